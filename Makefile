@@ -1,0 +1,18 @@
+# aligner: developer targets. The README's two commands are what a fresh machine runs.
+PYTHON ?= python3
+
+.PHONY: derive check-derive test bench
+
+## regenerate generated/ (C and Python) from the symbolic derivations in derive/
+derive:
+	PYTHONHASHSEED=0 $(PYTHON) -m derive
+
+## fail with a diff if generated/ is not what derive/ makes
+check-derive:
+	PYTHONHASHSEED=0 $(PYTHON) -m derive --check
+
+test:
+	$(PYTHON) -m pytest -q
+
+bench:
+	$(PYTHON) benchmarks/run.py

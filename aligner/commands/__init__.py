@@ -1,0 +1,1 @@
+"""Subcommands of the `aligner` CLI, one module each."""

@@ -1,0 +1,67 @@
+"""Errors raised on bad input, each saying which file, which column and where.
+
+Positions: `row` is the 1-based data row (the first record after the header is row 1).
+For a CSV file the message quotes the file's *line* number, counting the header as line 1,
+so data row r is line r + 1 and a problem with the header itself is row 0, "line 1".
+For in-memory input (a dict of arrays, shown as "<dict>" or any name in angle brackets)
+there are no lines and the message quotes "row r" (array index r - 1).
+
+A few errors concern two inputs at once (master and slave times that do not overlap);
+they carry the second file in `other_path` / `other_row` and name both.
+"""
+from __future__ import annotations
+
+
+def is_in_memory(path: str) -> bool:
+    """True for the pseudo-paths of in-memory input ("<dict>", "<memory>", ...)."""
+    return path.startswith("<") and path.endswith(">")
+
+
+def where(path: str, row: int | None) -> str:
+    """The position of data row `row` (1-based; 0 = header) in `path`, for a message.
+
+    "line r+1" for a file (header = line 1), "row r" for in-memory input, "" if unknown.
+    """
+    if row is None:
+        return ""
+    if is_in_memory(path):
+        return "keys" if row == 0 else f"row {row}"
+    return "line 1 (header)" if row == 0 else f"line {row + 1}"
+
+
+class InputError(ValueError):
+    """Bad input data, found before anything is computed from it.
+
+    Attributes: path (str, the file or "<dict>"), column (str or None), row (int or None,
+    1-based data row; 0 = the header), line (int or None: the file's line number, header =
+    line 1; None for in-memory input), detail (str, what is wrong), and for errors about
+    two inputs other_path / other_row. str(err) names path, column and position, e.g.
+    ``master.csv: column 'pitch_rad', line 17: value 1.92e+02 cannot be radians``.
+    """
+
+    def __init__(self, path: str, column: str | None, row: int | None, detail: str, *,
+                 other_path: str | None = None, other_row: int | None = None) -> None:
+        self.path = str(path)
+        self.column = column
+        self.row = row
+        self.line = None if (row is None or is_in_memory(self.path)) else row + 1
+        self.detail = detail
+        self.other_path = None if other_path is None else str(other_path)
+        self.other_row = other_row
+        super().__init__(self._message())
+
+    def _message(self) -> str:
+        parts = []
+        if self.column is not None:
+            parts.append(f"column {self.column!r}")
+        pos = where(self.path, self.row)
+        if pos:
+            parts.append(pos)
+        head = self.path + (": " + ", ".join(parts) if parts else "")
+        if self.other_path is not None:
+            other = self.other_path
+            opos = where(self.other_path, self.other_row)
+            if opos:
+                other += f" ({opos})"
+            head += f" and {other}"
+        return f"{head}: {self.detail}"

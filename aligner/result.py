@@ -1,0 +1,258 @@
+"""The estimate: what every estimator returns and what the CLI writes (formulation.md 7, 8).
+
+`EstimateResult` holds the slave's bias estimates with their one-sigma uncertainties,
+which axes the maneuver made observable, the estimate series against time and,
+when estimated, the optional unknowns. `to_json()` writes the result JSON of
+formulation.md section 7 (keys from aligner.columns.RESULT_*); `save_series()` writes
+the series CSV.
+
+NaN policy: JSON has no NaN. A value or sigma that is not finite is written as null, and
+only on an axis flagged unobservable; a non-finite value on an observable axis is an
+error (ValueError), never written silently.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import columns as C
+
+#: the observable-dict key and number of axes of each unknown, and its JSON value /
+#: sigma keys, in the order the JSON lists them.
+_VECTORS = (
+    # attribute / JSON key,  sigma key,                    observable key,          axes
+    (C.RESULT_BIAS_ACC, C.RESULT_SIGMA_ACC, C.OBSERVABLE_BIAS_ACC, 3),
+    (C.RESULT_BIAS_GYRO, C.RESULT_SIGMA_GYRO, C.OBSERVABLE_BIAS_GYRO, 3),
+)
+_OPTIONAL = (
+    (C.RESULT_MISALIGNMENT, C.RESULT_SIGMA_MISALIGNMENT, C.OBSERVABLE_MISALIGNMENT, 3),
+    (C.RESULT_LEVER_ARM, C.RESULT_SIGMA_LEVER_ARM, C.OBSERVABLE_LEVER_ARM, 3),
+    (C.RESULT_TIME_OFFSET, C.RESULT_SIGMA_TIME_OFFSET, C.OBSERVABLE_TIME_OFFSET, 1),
+)
+_AXES = {obs: n for _, _, obs, n in _VECTORS + _OPTIONAL}
+
+
+@dataclass(eq=False)
+class EstimateResult:
+    """Slave IMU bias estimates and their uncertainty.
+
+    bias_acc_mps2: (3,) accelerometer bias b_a, slave body axes x, y, z, m/s^2.
+    bias_gyro_radps: (3,) gyro bias b_g, slave body axes, rad/s.
+    sigma_bias_acc_mps2, sigma_bias_gyro_radps: (3,) one-sigma uncertainty of each, same
+        units; how it was computed goes in extra["sigma_note"] (or similar).
+    method: the estimator ("differential", "windowed", "imu", ...).
+    observable: per-axis booleans, {"bias_acc": [3 bools], "bias_gyro": [3 bools], ...};
+        one entry per unknown reported (keys aligner.columns.OBSERVABLE_*). Required for
+        every unknown present; an axis the maneuver does not determine is False and its
+        value may be NaN.
+    settings: the settings the estimator used (JSON-serialisable values).
+    series: the estimate series against time, the series CSV's columns as (N,) arrays,
+        keys aligner.columns.SERIES and optionally SERIES_SIGMA.
+    misalignment_rad: optional (3,) mounting misalignment mu of the slave w.r.t. the
+        master body axes (C_sb = I - [mu x], formulation.md 1), rad.
+    lever_arm_m: optional (3,) position of the slave IMU relative to the master IMU,
+        master body axes, m.
+    time_offset_s: optional scalar, slave time stamp minus the master time of the same
+        instant, s.
+    sigma_misalignment_rad, sigma_lever_arm_m, sigma_time_offset_s: their one-sigma twins.
+    extra: anything else worth keeping (e.g. the misalignment series, notes); written to
+        the JSON under "extra" as JSON values (numpy arrays become lists and come back as
+        lists from from_json).
+    """
+
+    bias_acc_mps2: np.ndarray
+    bias_gyro_radps: np.ndarray
+    sigma_bias_acc_mps2: np.ndarray
+    sigma_bias_gyro_radps: np.ndarray
+    method: str
+    observable: dict
+    settings: dict = field(default_factory=dict)
+    series: dict = field(default_factory=dict)
+    misalignment_rad: np.ndarray | None = None
+    sigma_misalignment_rad: np.ndarray | None = None
+    lever_arm_m: np.ndarray | None = None
+    sigma_lever_arm_m: np.ndarray | None = None
+    time_offset_s: float | None = None
+    sigma_time_offset_s: float | None = None
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for key, skey, obs, n in _VECTORS + _OPTIONAL:
+            value, sigma = getattr(self, key), getattr(self, skey)
+            if value is None:
+                if sigma is not None:
+                    raise ValueError(f"{skey} given without {key}")
+                continue
+            value = _vector(value, n, key)
+            sigma = _vector(np.nan if sigma is None else sigma, n, skey)
+            if n == 1:
+                value, sigma = float(value[0]), float(sigma[0])
+            setattr(self, key, value)
+            setattr(self, skey, sigma)
+        self.method = str(self.method)
+        self.observable = _normalise_observable(self.observable, self._present())
+        self.series = _normalise_series(self.series)
+        self.settings = dict(self.settings)
+        self.extra = dict(self.extra)
+        self.check()
+
+    def _present(self) -> list[tuple[str, str, str, int]]:
+        return [spec for spec in _VECTORS + _OPTIONAL if getattr(self, spec[0]) is not None]
+
+    def check(self) -> None:
+        """Raise ValueError if an observable axis has a non-finite value or sigma, or a
+        negative sigma. Called on construction and before every write."""
+        for key, skey, obs, n in self._present():
+            value = np.atleast_1d(getattr(self, key))
+            sigma = np.atleast_1d(getattr(self, skey))
+            for i in range(n):
+                if not self.observable[obs][i]:
+                    continue
+                if not np.isfinite(value[i]):
+                    raise ValueError(f"{key}[{i}] is {value[i]} but the axis is flagged observable")
+                if not np.isfinite(sigma[i]):
+                    raise ValueError(f"{skey}[{i}] is {sigma[i]} but the axis is flagged observable")
+            if np.any(sigma < 0):
+                raise ValueError(f"{skey} has a negative sigma: {sigma}")
+
+    # --- JSON -------------------------------------------------------------------------
+    def to_dict(self, *, include_series: bool = False) -> dict:
+        """The result as JSON-native values (formulation.md section 7 keys).
+
+        Non-finite values (only allowed on unobservable axes) become None. With
+        include_series the series columns are added under "series" as lists.
+        """
+        self.check()
+        out: dict = {}
+        for key, skey, obs, n in self._present():
+            out[key] = _json_number_or_list(getattr(self, key))
+            out[skey] = _json_number_or_list(getattr(self, skey))
+        out[C.RESULT_METHOD] = self.method
+        out[C.RESULT_SETTINGS] = _jsonable(self.settings, C.RESULT_SETTINGS)
+        out[C.RESULT_OBSERVABLE] = {k: list(v) for k, v in self.observable.items()}
+        out[C.RESULT_EXTRA] = _jsonable(self.extra, C.RESULT_EXTRA)
+        if include_series:
+            out[C.RESULT_SERIES] = _jsonable(self.series, C.RESULT_SERIES)
+        return out
+
+    def to_json(self, *, include_series: bool = False, indent: int | None = 2) -> str:
+        """The result JSON (formulation.md section 7) as a string; floats exact (repr)."""
+        # allow_nan=False: a NaN that slipped past the conversion fails loudly
+        return json.dumps(self.to_dict(include_series=include_series), indent=indent,
+                          allow_nan=False)
+
+    def save_json(self, path, *, include_series: bool = False) -> None:
+        """Write to_json() to path (UTF-8, trailing newline)."""
+        Path(path).write_text(self.to_json(include_series=include_series) + "\n", encoding="utf-8")
+
+    def save_series(self, path) -> None:
+        """Write the series CSV (aligner.columns.SERIES, then any SERIES_SIGMA columns)."""
+        from .io import write_series_csv
+
+        write_series_csv(path, self.series)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "EstimateResult":
+        """Inverse of to_dict: None -> NaN in the value and sigma fields."""
+        known = {C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE, C.RESULT_EXTRA,
+                 C.RESULT_SERIES}
+        kwargs: dict = {}
+        for key, skey, obs, n in _VECTORS + _OPTIONAL:
+            known |= {key, skey}
+            if key in d:
+                kwargs[key] = _from_json_number_or_list(d[key])
+                kwargs[skey] = _from_json_number_or_list(d.get(skey))
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown result keys: {sorted(unknown)}")
+        for key in (C.RESULT_BIAS_ACC, C.RESULT_BIAS_GYRO, C.RESULT_METHOD, C.RESULT_OBSERVABLE):
+            if key not in d:
+                raise ValueError(f"result JSON lacks {key!r}")
+        series = {k: np.asarray(v, dtype=float) for k, v in d.get(C.RESULT_SERIES, {}).items()}
+        return cls(method=d[C.RESULT_METHOD], observable=d[C.RESULT_OBSERVABLE],
+                   settings=d.get(C.RESULT_SETTINGS, {}), extra=d.get(C.RESULT_EXTRA, {}),
+                   series=series, **kwargs)
+
+    @classmethod
+    def from_json(cls, text: str) -> "EstimateResult":
+        """Parse to_json() output back into an EstimateResult."""
+        return cls.from_dict(json.loads(text))
+
+
+# --- helpers ------------------------------------------------------------------------------
+def _vector(x, n: int, name: str) -> np.ndarray:
+    a = np.array(x, dtype=float).reshape(-1)
+    if a.size == 1 and n > 1 and np.ndim(x) == 0:
+        a = np.full(n, a[0])  # a scalar NaN/None stands for "not computed" on every axis
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have {n} element(s), got shape {np.shape(x)}")
+    return a
+
+
+def _normalise_observable(obs: dict, present) -> dict:
+    if not isinstance(obs, dict):
+        raise ValueError(f"observable must be a dict of per-axis booleans, got {type(obs).__name__}")
+    out = {}
+    for k, v in obs.items():
+        flags = [bool(b) for b in np.atleast_1d(np.asarray(v, dtype=bool))]
+        if k in _AXES and len(flags) != _AXES[k]:
+            raise ValueError(f"observable[{k!r}] must have {_AXES[k]} flag(s), got {len(flags)}")
+        out[str(k)] = flags
+    for key, skey, obs_key, n in present:
+        if obs_key not in out:
+            raise ValueError(f"{key} is reported but observable has no {obs_key!r} entry")
+    return out
+
+
+def _normalise_series(series: dict) -> dict:
+    allowed = C.SERIES + C.SERIES_SIGMA
+    out = {}
+    n = None
+    for k, v in series.items():
+        if k not in allowed:
+            raise ValueError(f"series column {k!r} is not one of {allowed}")
+        a = np.asarray(v, dtype=float)
+        if a.ndim != 1 or (n is not None and a.shape[0] != n):
+            raise ValueError(f"series column {k!r} must be 1-D with the length of the others")
+        n = a.shape[0]
+        out[k] = a
+    return out
+
+
+def _json_number_or_list(x):
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    return [float(v) if np.isfinite(v) else None for v in np.asarray(x, dtype=float)]
+
+
+def _from_json_number_or_list(x):
+    if x is None:
+        return np.nan
+    if isinstance(x, list):
+        return np.array([np.nan if v is None else v for v in x], dtype=float)
+    return float(x)
+
+
+def _jsonable(x, where: str):
+    """numpy -> JSON-native, recursively; non-finite floats -> None."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v, f"{where}.{k}") for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v, where) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist(), where)
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    if x is None or isinstance(x, str):
+        return x
+    if isinstance(x, Path):
+        return str(x)
+    raise TypeError(f"{where}: {type(x).__name__} is not JSON-serialisable")

@@ -1,0 +1,352 @@
+"""Emit C99, numpy and CasADi-Python code from sympy expressions.
+
+A derivation returns a `Family`: a file stem, the derivation function that made it, and
+the `GenFunction`s it holds. `emit_family` turns it into
+
+    generated/c/aligner_<family>.h, generated/c/aligner_<family>.c   (C99, no allocation,
+        every symbol prefixed aligner_, double throughout)
+    generated/python/<family>.py                                     (numpy, vectorised
+        over leading axes)
+    generated/python/<family>_casadi.py                              (only if asked: the same
+        expressions over CasADi symbols)
+
+Each file starts with a banner naming the derivation function. Output is deterministic:
+common subexpressions are eliminated by sympy.cse in canonical order, floats are printed
+as the shortest string that round-trips the double (so C and Python see the same
+constants), and `python -m derive` runs with PYTHONHASHSEED=0.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import sympy as sp
+from sympy.printing.c import C99CodePrinter
+from sympy.printing.numpy import NumPyPrinter
+from sympy.printing.pycode import PythonCodePrinter
+
+from .symbolic import CONSTANT_VALUES
+
+PREFIX = "aligner_"
+
+
+@dataclass
+class Arg:
+    """One argument: `value` is a sympy Symbol/expression (scalar) or a Matrix (vector
+    (n, 1) or matrix (r, c), flattened row-major in C). For inputs, the entries must be
+    distinct Symbols."""
+
+    name: str
+    value: object
+    doc: str
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        if isinstance(self.value, sp.MatrixBase):
+            r, c = self.value.shape
+            return (r,) if c == 1 else (r, c)
+        return ()
+
+    @property
+    def size(self) -> int:
+        n = 1
+        for s in self.shape:
+            n *= s
+        return n
+
+    def flat(self) -> list:
+        if isinstance(self.value, sp.MatrixBase):
+            return list(self.value)  # row-major
+        return [self.value]
+
+
+@dataclass
+class GenFunction:
+    name: str
+    doc: str
+    inputs: list[Arg]
+    outputs: list[Arg]
+
+    def output_exprs(self) -> list:
+        """All output entries, constants substituted by their WGS-84 values."""
+        return [sp.sympify(e).xreplace(CONSTANT_VALUES) for a in self.outputs for e in a.flat()]
+
+
+@dataclass
+class Family:
+    name: str
+    source: str  # "derive/<file>.py:<function>()"
+    doc: str
+    functions: list[GenFunction]
+    casadi: bool = False
+    notes: list[str] = field(default_factory=list)
+
+
+# --------------------------------------------------------------------------------------
+# printers
+
+def _float_literal(x) -> str:
+    return repr(float(x))
+
+
+class _PowMixin:
+    """Small integer powers as products, half-integer powers through sqrt."""
+
+    _sqrt = "sqrt"
+
+    def _print_Pow(self, expr):
+        b, e = expr.base, expr.exp
+        pb = self.parenthesize(b, 100)  # always parenthesised unless atomic
+        if e.is_Integer and 1 < int(e) <= 4:
+            return "(" + "*".join([pb] * int(e)) + ")"
+        if e.is_Integer and -4 <= int(e) < 0:
+            return "(1.0/(" + "*".join([pb] * -int(e)) + "))"
+        if e == sp.Rational(1, 2):
+            return f"{self._sqrt}({self._print(b)})"
+        if e == -sp.Rational(1, 2):
+            return f"(1.0/{self._sqrt}({self._print(b)}))"
+        if e == sp.Rational(3, 2):
+            return f"({pb}*{self._sqrt}({self._print(b)}))"
+        if e == -sp.Rational(3, 2):
+            return f"(1.0/({pb}*{self._sqrt}({self._print(b)})))"
+        return self._pow_general(b, e)
+
+    def _print_Float(self, expr):
+        return _float_literal(expr)
+
+    def _print_Rational(self, expr):
+        return f"({_float_literal(expr.p)}/{_float_literal(expr.q)})"
+
+    def _print_Integer(self, expr):
+        return str(int(expr))
+
+
+class CPrinter(_PowMixin, C99CodePrinter):
+    def _pow_general(self, b, e):
+        return f"pow({self._print(b)}, {self._print(e)})"
+
+    def _print_Integer(self, expr):
+        return _float_literal(int(expr)) if abs(int(expr)) > 2**31 else str(int(expr))
+
+
+class NumpyPrinter(_PowMixin, NumPyPrinter):
+    _sqrt = "numpy.sqrt"
+
+    def _pow_general(self, b, e):
+        return f"numpy.power({self._print(b)}, {self._print(e)})"
+
+    def _print_Piecewise(self, expr):
+        # nested numpy.where; both branches are evaluated (callers silence 0/0 warnings).
+        (e0, c0), rest = expr.args[0], expr.args[1:]
+        if c0 == sp.true:
+            return self._print(e0)
+        other = self._print(sp.Piecewise(*rest)) if rest else "numpy.nan"
+        return f"numpy.where({self._print(c0)}, {self._print(e0)}, {other})"
+
+
+class CasadiPrinter(_PowMixin, PythonCodePrinter):
+    _sqrt = "ca.sqrt"
+    _fn = {"sin": "ca.sin", "cos": "ca.cos", "tan": "ca.tan", "atan2": "ca.atan2",
+           "asin": "ca.asin", "acos": "ca.acos", "atan": "ca.atan", "exp": "ca.exp",
+           "log": "ca.log", "Abs": "ca.fabs"}
+
+    def _pow_general(self, b, e):
+        return f"({self._print(b)})**({self._print(e)})"
+
+    def _print_Function(self, expr):
+        name = type(expr).__name__
+        if name not in self._fn:
+            raise NotImplementedError(f"no CasADi function for {name}")
+        return f"{self._fn[name]}({', '.join(self._print(a) for a in expr.args)})"
+
+    _print_sin = _print_cos = _print_tan = _print_atan2 = _print_Function
+    _print_asin = _print_acos = _print_atan = _print_exp = _print_log = _print_Function
+
+    def _print_Abs(self, expr):
+        return f"ca.fabs({self._print(expr.args[0])})"
+
+    def _print_Piecewise(self, expr):
+        (e0, c0), rest = expr.args[0], expr.args[1:]
+        if c0 == sp.true:
+            return self._print(e0)
+        return f"ca.if_else({self._print(c0)}, {self._print(e0)}, {self._print(sp.Piecewise(*rest))})"
+
+    def _print_StrictLessThan(self, expr):
+        return f"({self._print(expr.lhs)} < {self._print(expr.rhs)})"
+
+
+# --------------------------------------------------------------------------------------
+
+def _cse(fn: GenFunction):
+    exprs = fn.output_exprs()
+    temps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("x"), order="canonical")
+    return temps, reduced
+
+
+def _c_param(arg: Arg, const: bool) -> str:
+    q = "const double" if const else "double"
+    if const and arg.shape == ():
+        return f"const double {arg.name}"
+    return f"{q} {arg.name}[{arg.size}]"
+
+
+def _c_signature(fn: GenFunction) -> str:
+    params = [_c_param(a, True) for a in fn.inputs] + [_c_param(a, False) for a in fn.outputs]
+    return f"void {PREFIX}{fn.name}({', '.join(params)})"
+
+
+def _input_c_names(fn: GenFunction) -> dict:
+    sub = {}
+    for a in fn.inputs:
+        if a.shape == ():
+            continue
+        for i, s in enumerate(a.flat()):
+            sub[s] = sp.Symbol(f"{a.name}[{i}]")
+    return sub
+
+
+def _banner(family: Family, comment: str, tool: str) -> str:
+    lines = [
+        f"Generated by {family.source} -- DO NOT EDIT.",
+        f"Regenerate with `make derive` (sympy {sp.__version__}).",
+        "",
+        *family.doc.strip().splitlines(),
+        *family.notes,
+    ]
+    if comment == "c":
+        return "/*\n" + "\n".join((" * " + l).rstrip() for l in lines) + "\n */\n"
+    return "\n".join(("# " + l).rstrip() for l in lines) + "\n"
+
+
+def _arg_doc(a: Arg) -> str:
+    shape = "scalar" if a.shape == () else "x".join(map(str, a.shape)) + (" row-major" if len(a.shape) == 2 else "")
+    return f"{a.name} ({shape}): {a.doc}"
+
+
+def emit_c(family: Family) -> tuple[str, str]:
+    guard = f"ALIGNER_{family.name.upper()}_H"
+    h = [_banner(family, "c", "c"), f"#ifndef {guard}", f"#define {guard}", "",
+         "#ifdef __cplusplus", 'extern "C" {', "#endif", ""]
+    c = [_banner(family, "c", "c"), f'#include "{PREFIX}{family.name}.h"', "", "#include <math.h>", ""]
+    printer = CPrinter()
+    for fn in family.functions:
+        doc = [fn.doc.strip(), "", "inputs:"] + ["  " + _arg_doc(a) for a in fn.inputs] + \
+              ["outputs:"] + ["  " + _arg_doc(a) for a in fn.outputs]
+        h.append("/*\n" + "\n".join((" * " + l).rstrip() for l in doc) + "\n */")
+        h.append(_c_signature(fn) + ";")
+        h.append("")
+        temps, reduced = _cse(fn)
+        names = _input_c_names(fn)
+        c.append(_c_signature(fn))
+        c.append("{")
+        for sym, e in temps:
+            c.append(f"    const double {sym} = {printer.doprint(e.xreplace(names))};")
+        k = 0
+        for a in fn.outputs:
+            for i in range(a.size):
+                c.append(f"    {a.name}[{i}] = {printer.doprint(reduced[k].xreplace(names))};")
+                k += 1
+        c.append("}")
+        c.append("")
+    h += ["#ifdef __cplusplus", "}", "#endif", "", f"#endif /* {guard} */", ""]
+    return "\n".join(h), "\n".join(c)
+
+
+def _py_unpack(fn: GenFunction) -> list[str]:
+    out = []
+    for a in fn.inputs:
+        out.append(f"    {a.name} = numpy.asarray({a.name}, dtype=numpy.float64)")
+    leads = []
+    for a in fn.inputs:
+        nd = len(a.shape)
+        leads.append(f"{a.name}.shape[:{a.name}.ndim - {nd}]" if nd else f"{a.name}.shape")
+    out.append(f"    lead = numpy.broadcast_shapes({', '.join(leads)})")
+    for a in fn.inputs:
+        if a.shape == ():
+            continue
+        for i, s in enumerate(a.flat()):
+            idx = i if len(a.shape) == 1 else f"{i // a.shape[1]}, {i % a.shape[1]}"
+            out.append(f"    {s} = {a.name}[..., {idx}]")
+    return out
+
+
+def emit_python(family: Family) -> str:
+    src = [_banner(family, "py", "py"), '"""' + family.doc.strip().splitlines()[0] + '"""', "",
+           "import numpy", ""]
+    printer = NumpyPrinter({"fully_qualified_modules": True})
+    for fn in family.functions:
+        temps, reduced = _cse(fn)
+        has_pw = any(e.has(sp.Piecewise) for e in fn.output_exprs())
+        args = ", ".join(a.name for a in fn.inputs)
+        src.append("")
+        src.append(f"def {fn.name}({args}):")
+        doc = [fn.doc.strip(), "", "Inputs (leading axes broadcast):"] + \
+              ["    " + _arg_doc(a) for a in fn.inputs] + ["", "Returns:"] + \
+              ["    " + _arg_doc(a) for a in fn.outputs]
+        src.append('    """' + "\n".join(("    " + l).rstrip() if j else l for j, l in enumerate(doc)) + '\n    """')
+        src += _py_unpack(fn)
+        ind = "    "
+        if has_pw:
+            src.append('    with numpy.errstate(divide="ignore", invalid="ignore"):  # numpy.where evaluates both branches')
+            ind = "        "
+        for sym, e in temps:
+            src.append(f"{ind}{sym} = {printer.doprint(e)}")
+        k = 0
+        rets = []
+        for a in fn.outputs:
+            name = f"out_{a.name}"
+            src.append(f"{ind}{name} = numpy.empty(lead + {a.shape!r})")
+            for i in range(a.size):
+                idx = "..." if a.shape == () else (f"..., {i}" if len(a.shape) == 1 else f"..., {i // a.shape[1]}, {i % a.shape[1]}")
+                src.append(f"{ind}{name}[{idx}] = {printer.doprint(reduced[k])}")
+                k += 1
+            rets.append(name)
+        src.append(f"    return {', '.join(rets)}")
+        src.append("")
+    return "\n".join(src)
+
+
+def emit_casadi(family: Family) -> str:
+    src = [_banner(family, "py", "py"),
+           '"""' + family.doc.strip().splitlines()[0] + ' (CasADi symbols)."""', "",
+           "import casadi as ca", ""]
+    printer = CasadiPrinter()
+    for fn in family.functions:
+        temps, reduced = _cse(fn)
+        src.append("")
+        src.append(f"def {fn.name}({', '.join(a.name for a in fn.inputs)}):")
+        doc = [fn.doc.strip(), "",
+               "Arguments are CasADi SX/MX (or numbers); vectors as column vectors, matrices",
+               "flattened row-major. Returns CasADi column vectors (matrices row-major flattened)."]
+        src.append('    """' + "\n".join(("    " + l).rstrip() if j else l for j, l in enumerate(doc)) + '\n    """')
+        for a in fn.inputs:
+            if a.shape == ():
+                continue
+            for i, s in enumerate(a.flat()):
+                src.append(f"    {s} = {a.name}[{i}]")
+        for sym, e in temps:
+            src.append(f"    {sym} = {printer.doprint(e)}")
+        k = 0
+        rets = []
+        for a in fn.outputs:
+            parts = []
+            for _ in range(a.size):
+                parts.append(printer.doprint(reduced[k]))
+                k += 1
+            src.append(f"    out_{a.name} = ca.vertcat({', '.join(parts)})")
+            rets.append(f"out_{a.name}")
+        src.append(f"    return {', '.join(rets)}")
+        src.append("")
+    return "\n".join(src)
+
+
+def emit_family(family: Family) -> dict[str, str]:
+    """Relative path under generated/ -> file text."""
+    h, c = emit_c(family)
+    files = {
+        f"c/{PREFIX}{family.name}.h": h,
+        f"c/{PREFIX}{family.name}.c": c,
+        f"python/{family.name}.py": emit_python(family),
+    }
+    if family.casadi:
+        files[f"python/{family.name}_casadi.py"] = emit_casadi(family)
+    return files

@@ -4,7 +4,7 @@ Positions: `row` is the 1-based data row (the first record after the header is r
 For a CSV file the message quotes the file's *line* number, counting the header as line 1,
 so data row r is line r + 1 and a problem with the header itself is row 0, "line 1".
 For in-memory input (a dict of arrays, shown as "<dict>" or any name in angle brackets)
-there are no lines and the message quotes "row r" (array index r - 1).
+there are no lines and the message quotes "row r (index r-1)".
 
 A few errors concern two inputs at once (master and slave times that do not overlap);
 they carry the second file in `other_path` / `other_row` and name both.
@@ -25,7 +25,7 @@ def where(path: str, row: int | None) -> str:
     if row is None:
         return ""
     if is_in_memory(path):
-        return "keys" if row == 0 else f"row {row}"
+        return "keys" if row == 0 else f"row {row} (index {row - 1})"
     return "line 1 (header)" if row == 0 else f"line {row + 1}"
 
 

@@ -1,0 +1,566 @@
+"""Reading, checking, resampling and writing the master, slave and series files.
+
+File formats are formulation.md section 7; column names and units come from
+aligner.columns. Every reader validates before anything is computed and raises
+aligner.errors.InputError naming the file, the column and the line (header = line 1;
+for a dict of arrays, the row) of the first problem found:
+
+- a required column missing, or a header name that is not a known column but is close
+  to one (a misspelling: the closest valid name is suggested, difflib ratio >= 0.75);
+  both the radian and the degree variant of one quantity; half of an optional group
+  (the master IMU needs all six of fx..wz or none). Header names far from every known
+  column are ignored (a file may carry extra columns such as a status word).
+- a value that is not a number, NaN or infinite; a line with the wrong number of fields;
+  a blank line inside the data.
+- time not strictly increasing; a gap longer than twice the median time step.
+- a value out of the physically possible range for its unit (see LIMITS): this catches
+  degrees written in a `_rad` column, deg/s in a `_radps` column, mg in a `_mps2`.
+- fewer than two records (`require_duration` enforces the estimators' own needs).
+
+Angles: `_deg` / `_degps` columns (aligner.columns.DEGREE_VARIANTS) are converted to
+radians on reading; the containers always hold SI units.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation, RotationSpline, Slerp
+
+from . import columns as C
+from .data import ImuData, MasterData, NavSolution
+from .errors import InputError, where
+
+#: Largest magnitude accepted per column, in SI units (rad, rad/s, m/s^2). Beyond these a
+#: value cannot be in the column's unit; typically it is degrees (or deg/s, or mg):
+#: roll in (-pi, pi], pitch in [-pi/2, pi/2], latitude in [-pi/2, pi/2] by definition;
+#: yaw and longitude may use either the (-pi, pi] or the [0, 2 pi) convention, hence 2 pi.
+#: Gyro: 50 rad/s = 2865 deg/s is above the full-scale range of every common IMU gyro
+#: (MEMS parts top out at 2000 deg/s = 34.9 rad/s, navigation gyros far lower), while a
+#: deg/s column on a manoeuvring vehicle soon exceeds it. Accelerometer: 600 m/s^2 =
+#: 61 g is above tactical (+-50 g) and MEMS (+-16 g) ranges, and a column in mg reads
+#: about 1000 at rest. A value within these limits may still be in the wrong unit (5 deg/s
+#: read as rad/s passes); the limits catch what can be caught without a model.
+LIMITS = {
+    "roll_rad": (math.pi, "pi"),
+    "pitch_rad": (math.pi / 2, "pi/2"),
+    "yaw_rad": (2 * math.pi, "2 pi"),
+    "lat_rad": (math.pi / 2, "pi/2"),
+    "lon_rad": (2 * math.pi, "2 pi"),
+    **{c: (50.0, "50 rad/s") for c in C.IMU_GYRO},
+    **{c: (600.0, "600 m/s^2") for c in C.IMU_ACCEL},
+}
+#: slack on the angle limits for values rounded when written (pi to 10 digits is
+#: 3.1415926536 > pi by 1e-11); far below any real attitude.
+_ANGLE_SLACK_RAD = 1e-9
+
+#: a header name at least this similar (difflib ratio) to a valid name absent from the
+#: header is taken for a misspelling of it: 'ptich_rad' ~ 'pitch_rad' is 0.89,
+#: 'pitch_rad' ~ 'yaw_rad' only 0.62.
+_MISSPELT_RATIO = 0.75
+
+#: CSV number format: 17 significant digits round-trip every float64 exactly.
+FLOAT_FORMAT = "%.17g"
+
+_DEG_TO_RAD = {deg: rad for rad, deg in C.DEGREE_VARIANTS.items()}
+
+
+# --- reading tables -------------------------------------------------------------------------
+class _Table:
+    """Named columns from a CSV file or a dict, with where they came from."""
+
+    def __init__(self, path: str, names: list[str], values: dict[str, np.ndarray], n: int):
+        self.path = path
+        self.names = names  # in file order
+        self.values = values  # name as in the file -> (n,) float64
+        self.n = n
+
+
+def _read_csv(path) -> _Table:
+    p = str(path)
+    text = Path(path).read_text(encoding="utf-8-sig")
+    lines = text.splitlines()
+    while lines and not lines[-1].strip():
+        lines.pop()
+    if not lines:
+        raise InputError(p, None, 0, "the file is empty; expected a header line of column names")
+    names = [h.strip().strip('"').strip() for h in lines[0].split(",")]
+    body = lines[1:]
+    for i, line in enumerate(body):
+        if not line.strip():
+            raise InputError(p, None, i + 1, "blank line inside the data")
+    if not body:
+        raise InputError(p, None, 0, "no data lines after the header")
+    try:
+        data = np.loadtxt(body, delimiter=",", comments=None, dtype=float, ndmin=2)
+        if data.shape[1] != len(names):
+            raise ValueError("field count")
+    except ValueError:
+        data = _slow_parse(p, names, body)  # raises InputError at the first bad field
+    return _Table(p, names, {name: data[:, j] for j, name in enumerate(names)}, data.shape[0])
+
+
+def _slow_parse(p: str, names: list[str], body: list[str]) -> np.ndarray:
+    """Parse line by line to say where the fast parser failed."""
+    out = np.empty((len(body), len(names)))
+    for i, line in enumerate(body):
+        fields = line.split(",")
+        if len(fields) != len(names):
+            raise InputError(p, None, i + 1,
+                             f"{len(fields)} fields, but the header names {len(names)} columns")
+        for j, s in enumerate(fields):
+            try:
+                out[i, j] = float(s)
+            except ValueError:
+                raise InputError(p, names[j], i + 1, f"{s.strip()!r} is not a number") from None
+    return out  # numbers loadtxt refuses but float() reads, such as '1_000'
+
+
+def _read_mapping(source, path: str) -> _Table:
+    names = [str(k) for k in source.keys()]
+    values = {}
+    n = None
+    first = None
+    for name in names:
+        try:
+            a = np.asarray(source[name], dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InputError(path, name, None, f"values are not numbers ({exc})") from None
+        if a.ndim != 1:
+            raise InputError(path, name, None, f"expected a 1-D array, got shape {a.shape}")
+        if n is None:
+            n, first = a.shape[0], name
+        elif a.shape[0] != n:
+            raise InputError(path, name, None, f"has {a.shape[0]} values but {first!r} has {n}")
+        values[name] = a
+    if not names or n == 0:
+        raise InputError(path, None, None, "no data")
+    return _Table(path, names, values, n)
+
+
+def _table(source, path_hint: str | None) -> _Table:
+    if isinstance(source, (str, os.PathLike)):
+        return _read_csv(source)
+    if isinstance(source, Mapping) or hasattr(source, "keys"):
+        return _read_mapping(source, path_hint or "<dict>")
+    raise TypeError(f"expected a CSV path or a dict of arrays, got {type(source).__name__}")
+
+
+# --- columns -----------------------------------------------------------------------------
+def _resolve(t: _Table, required: tuple[str, ...], optional: tuple[str, ...] = (),
+             each_optional: tuple[str, ...] = ()) -> dict:
+    """Map each canonical (SI) column name to the name used in the table.
+
+    Returns {canonical: name in table}. The `optional` columns are all present or all
+    absent; each of `each_optional` may be there or not (it is only checked for
+    misspellings; read it from t.values directly).
+    """
+    wanted = required + optional
+    valid = (set(wanted) | set(each_optional)
+             | {C.DEGREE_VARIANTS[c] for c in wanted if c in C.DEGREE_VARIANTS})
+    present = set(t.names)
+    found: dict[str, str] = {}
+    for c in wanted:
+        hits = [n for n in (c, C.DEGREE_VARIANTS.get(c)) if n is not None and n in present]
+        if len(hits) == 2:
+            raise InputError(t.path, hits[1], 0,
+                             f"both {hits[0]!r} and {hits[1]!r} are given; keep one")
+        if hits:
+            found[c] = hits[0]
+    # a header name that is no valid column but close to one that is absent: misspelt
+    absent = sorted(valid - present - {C.DEGREE_VARIANTS.get(c) for c in found}
+                    - set(found))
+    for name in t.names:
+        if name in valid:
+            continue
+        close = difflib.get_close_matches(name, absent, n=1, cutoff=_MISSPELT_RATIO)
+        if close:
+            raise InputError(t.path, name, 0,
+                             f"{name!r} is not a known column; did you mean {close[0]!r}?")
+    for c in required:
+        if c not in found:
+            alt = f" (or {C.DEGREE_VARIANTS[c]!r})" if c in C.DEGREE_VARIANTS else ""
+            raise InputError(t.path, c, 0, f"required column {c!r}{alt} is missing; "
+                             f"the header has {t.names}")
+    got = [c for c in optional if c in found]
+    if got and len(got) != len(optional):
+        miss = [c for c in optional if c not in found]
+        raise InputError(t.path, miss[0], 0,
+                         f"column {miss[0]!r} is missing: the optional columns {list(optional)} "
+                         f"go together (found {[found[c] for c in got]})")
+    return found
+
+
+def _values(t: _Table, found: dict) -> dict:
+    """Checked SI values {canonical: (n,) array}: finite, time increasing without gaps,
+    in range. Raises InputError at the first problem (earliest row, then leftmost column)."""
+    cols = [c for c in found]  # canonical, in spec order
+    # finite
+    first_bad = None
+    for c in sorted(cols, key=lambda c: t.names.index(found[c])):
+        a = t.values[found[c]]
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size and (first_bad is None or bad[0] < first_bad[0]):
+            first_bad = (int(bad[0]), c)
+    if first_bad is not None:
+        k, c = first_bad
+        raise InputError(t.path, found[c], k + 1, f"value {t.values[found[c]][k]} is not finite")
+    if t.n < 2:
+        raise InputError(t.path, found[C.TIME], t.n,
+                         f"record too short: {t.n} record(s); at least 2 are needed for a time step")
+    time = t.values[found[C.TIME]]
+    dt = np.diff(time)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        k = int(bad[0]) + 1  # index of the offending sample
+        raise InputError(t.path, found[C.TIME], k + 1,
+                         f"time {float(time[k])!r} s is not after {float(time[k - 1])!r} s at "
+                         f"{where(t.path, k)}: time must increase strictly")
+    med = float(np.median(dt))
+    bad = np.flatnonzero(dt > 2 * med)
+    if bad.size:
+        k = int(bad[0]) + 1
+        raise InputError(t.path, found[C.TIME], k + 1,
+                         f"gap of {dt[k - 1]:.6g} s after t = {float(time[k - 1])!r} s "
+                         f"({where(t.path, k)}), more than twice the median step {med:.6g} s")
+    out = {}
+    for c in cols:
+        raw = t.values[found[c]]
+        si = np.deg2rad(raw) if found[c] in _DEG_TO_RAD else raw.copy()
+        if c in LIMITS:
+            _check_range(t, c, found[c], raw, si)
+        out[c] = si
+    return out
+
+
+def _check_range(t: _Table, c: str, name: str, raw: np.ndarray, si: np.ndarray) -> None:
+    limit, text = LIMITS[c]
+    slack = _ANGLE_SLACK_RAD if c.endswith("_rad") else 0.0
+    bad = np.flatnonzero(np.abs(si) > limit + slack)
+    if not bad.size:
+        return
+    k = int(bad[0])
+    qty = c.split("_")[0]
+    if name in _DEG_TO_RAD:
+        unit = "deg/s" if name.endswith("_degps") else "deg"
+        detail = (f"value {raw[k]:.6g} {unit} is out of range "
+                  f"(|{qty}| <= {text} = {np.rad2deg(limit):.6g} {unit})")
+    elif c in C.IMU_ACCEL:
+        detail = (f"value {raw[k]:.3g} cannot be m/s^2 (|{qty}| > {text}, 61 g); "
+                  "is the column in another unit (mg, ft/s^2)?")
+    else:
+        unit = "rad/s" if c in C.IMU_GYRO else "radians"
+        deg = C.DEGREE_VARIANTS.get(c)
+        detail = (f"value {raw[k]:.3g} cannot be {unit} (|{qty}| > {text}); "
+                  f"if it is in degrees, name the column {deg!r}")
+    raise InputError(t.path, name, k + 1, detail)
+
+
+# --- public readers ------------------------------------------------------------------------
+def load_master(source, *, path_hint: str | None = None, imu_samples: str = "instant") -> MasterData:
+    """Read and check a master file (formulation.md section 7).
+
+    source: a CSV path, or a dict (column name -> 1-D array) checked the same way and
+    shown in messages as path_hint or "<dict>" (a hint in angle brackets quotes rows; any
+    other hint is taken for the file the arrays were read from row for row, and quotes
+    its lines). Columns aligner.columns.MASTER_NAV
+    (t_s; roll, pitch, yaw rad, ZYX with C_b^n = Rz(yaw) Ry(pitch) Rx(roll); vn, ve, vd
+    m/s NED; lat, lon rad, h m WGS-84), optionally the master IMU IMU_ACCEL + IMU_GYRO
+    (body frame, m/s^2 and rad/s) whose sample meaning is imu_samples. `_deg` / `_degps`
+    variants are converted to radians. Raises InputError on bad input (module docstring).
+    """
+    if imu_samples not in C.IMU_SAMPLES:
+        raise ValueError(f"imu_samples must be one of {C.IMU_SAMPLES}, got {imu_samples!r}")
+    t = _table(source, path_hint)
+    found = _resolve(t, C.MASTER_NAV, C.IMU_ACCEL + C.IMU_GYRO)
+    v = _values(t, found)
+    time = v[C.TIME]
+    nav = NavSolution(
+        t_s=time,
+        rpy_rad=np.column_stack([v[c] for c in C.MASTER_ATTITUDE]),
+        v_ned_mps=np.column_stack([v[c] for c in C.MASTER_VELOCITY]),
+        lat_rad=v[C.MASTER_POSITION[0]], lon_rad=v[C.MASTER_POSITION[1]], h_m=v[C.MASTER_POSITION[2]],
+    )
+    imu = None
+    if C.IMU_ACCEL[0] in found:
+        imu = _with_source(ImuData(
+            t_s=time.copy(),
+            f_b_mps2=np.column_stack([v[c] for c in C.IMU_ACCEL]),
+            w_ib_b_radps=np.column_stack([v[c] for c in C.IMU_GYRO]),
+            samples=imu_samples,
+        ), t.path)
+    return MasterData(nav=nav, imu=imu, source=t.path)
+
+
+def load_imu(source, samples: str = "instant", *, path_hint: str | None = None) -> ImuData:
+    """Read and check a slave IMU file (formulation.md section 7).
+
+    source: a CSV path or a dict of arrays (shown as path_hint or "<dict>", as in
+    load_master). Columns
+    aligner.columns.IMU: t_s; fx, fy, fz specific force, body frame, m/s^2; wx, wy, wz
+    angular rate w_ib^b, rad/s (or `_degps`, converted). samples: what a sample means,
+    one of aligner.columns.IMU_SAMPLES. The returned ImuData carries the file name in
+    its `source` attribute, for later messages. Raises InputError on bad input.
+    """
+    if samples not in C.IMU_SAMPLES:
+        raise ValueError(f"samples must be one of {C.IMU_SAMPLES}, got {samples!r}")
+    t = _table(source, path_hint)
+    found = _resolve(t, C.IMU)
+    v = _values(t, found)
+    imu = ImuData(
+        t_s=v[C.TIME],
+        f_b_mps2=np.column_stack([v[c] for c in C.IMU_ACCEL]),
+        w_ib_b_radps=np.column_stack([v[c] for c in C.IMU_GYRO]),
+        samples=samples,
+    )
+    return _with_source(imu, t.path)
+
+
+def _with_source(imu: ImuData, path: str) -> ImuData:
+    # ImuData has no source field (data.py); an instance attribute keeps the file name
+    # for messages without changing the container.
+    imu.source = path
+    return imu
+
+
+def source_of(data) -> str:
+    """The file (or "<...>") a MasterData, ImuData or NavSolution came from."""
+    return str(getattr(data, "source", "<memory>"))
+
+
+def _times(data) -> np.ndarray:
+    if isinstance(data, MasterData):
+        return np.asarray(data.nav.t_s)
+    return np.asarray(data.t_s)
+
+
+# --- checks the estimators call ----------------------------------------------------------------
+def require_duration(data, min_duration_s: float, what: str) -> float:
+    """Check that a record spans at least min_duration_s seconds; return its span, s.
+
+    data: MasterData, ImuData or NavSolution. what: who needs it, for the message (e.g.
+    "differential estimator's 3 s low-pass filter, settled 5 time constants"). Raises
+    InputError naming the file, column t_s and the last line.
+    """
+    t = _times(data)
+    path = source_of(data)
+    span = float(t[-1] - t[0]) if t.size else 0.0
+    if t.size < 2 or span < min_duration_s:
+        raise InputError(path, C.TIME, max(t.size, 1),
+                         f"record too short: it spans {span:.6g} s ({t.size} records), "
+                         f"the {what} needs at least {min_duration_s:.6g} s")
+    return span
+
+
+def common_interval(master, slave, min_overlap_s: float = 0.0) -> tuple[float, float]:
+    """The time interval (t0, t1), s, covered by both the master and the slave.
+
+    master: MasterData (or NavSolution); slave: ImuData. Raises InputError naming both
+    files when they do not overlap by more than min_overlap_s seconds.
+    """
+    tm, ts = _times(master), _times(slave)
+    t0, t1 = max(tm[0], ts[0]), min(tm[-1], ts[-1])
+    if t1 - t0 > min_overlap_s:
+        return float(t0), float(t1)
+    pm, ps = source_of(master), source_of(slave)
+    if tm[-1] < ts[-1]:
+        rm, rs = tm.size, 1  # the master ends before (or soon after) the slave starts
+    else:
+        rm, rs = 1, ts.size  # the slave ends before (or soon after) the master starts
+    raise InputError(
+        pm, C.TIME, rm,
+        f"master and slave times do not overlap (by more than {min_overlap_s:.6g} s): "
+        f"master covers {float(tm[0])!r} .. {float(tm[-1])!r} s, slave {float(ts[0])!r} .. {float(ts[-1])!r} s",
+        other_path=ps, other_row=rs)
+
+
+# --- resampling ------------------------------------------------------------------------------
+def resample_master(master: MasterData, t_s, *, attitude: str = "slerp") -> MasterData:
+    """The master interpolated to the epochs t_s (s), e.g. the slave's.
+
+    Attitude is interpolated on the rotation group, never angle by angle: C_b^n =
+    Rotation.from_euler('ZYX', [yaw, pitch, roll]); attitude="slerp" (default) is scipy's
+    Slerp, geodesic between neighbouring epochs (error O(h^2 |dw/dt|) for master step h),
+    attitude="spline" scipy's RotationSpline, C2-continuous and cubic (error O(h^3)).
+    Either way the yaw wrap at +-pi is no discontinuity; yaw comes back in the master's
+    convention ([0, 2 pi) if any master yaw exceeds pi, else (-pi, pi]).
+    Velocity, latitude, longitude (unwrapped, then wrapped back) and height: not-a-knot
+    cubic splines, error O(h^4) on smooth data versus O(h^2) for linear interpolation.
+    The master IMU, if any, is resampled too: "instant" samples by cubic spline; "mean-prev"
+    / "mean-next" samples through a cubic spline of their running integral (the delta-v /
+    delta-theta sums), differenced over the new sample intervals, so a new sample is again
+    the mean over its own interval (error O(h^3)). At epochs equal to a master epoch the
+    master's values are returned bit for bit ("instant" samples included).
+
+    Raises InputError if t_s is not finite and strictly increasing (at least 2 epochs),
+    or reaches outside the master's time span.
+    """
+    if attitude not in ("slerp", "spline"):
+        raise ValueError(f"attitude must be 'slerp' or 'spline', got {attitude!r}")
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    req = "<requested epochs>"
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise InputError(req, C.TIME, int(bad[0]) + 1, f"epoch {t[bad[0]]} is not finite")
+    if t.size < 2:
+        raise InputError(req, C.TIME, None, f"need at least 2 epochs, got {t.size}")
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        k = int(bad[0]) + 1
+        raise InputError(req, C.TIME, k + 1, f"epoch {float(t[k])!r} s is not after {float(t[k - 1])!r} s")
+    nav = master.nav
+    tm = np.asarray(nav.t_s, dtype=float)
+    path = source_of(master)
+    _check_span(path, tm, t, req)
+    if master.imu is not None:
+        _check_span(path, np.asarray(master.imu.t_s, dtype=float), t, req)
+
+    knot = np.searchsorted(tm, t)
+    knot = np.minimum(knot, tm.size - 1)
+    exact = tm[knot] == t  # requested epochs that are master epochs
+
+    # attitude on SO(3)
+    rpy = np.asarray(nav.rpy_rad, dtype=float)
+    rot = Rotation.from_euler("ZYX", rpy[:, ::-1])
+    interp = Slerp(tm, rot) if attitude == "slerp" else RotationSpline(tm, rot)
+    ypr = interp(t).as_euler("ZYX")
+    if np.any(rpy[:, 2] > math.pi):
+        ypr[:, 0] = np.mod(ypr[:, 0], 2 * math.pi)
+    rpy_new = ypr[:, ::-1].copy()
+    rpy_new[exact] = rpy[knot[exact]]
+
+    def spline(y):
+        out = CubicSpline(tm, y, axis=0)(t)
+        out[exact] = np.asarray(y)[knot[exact]]
+        return out
+
+    lon = np.asarray(nav.lon_rad, dtype=float)
+    lon_new = spline(np.unwrap(lon))
+    if np.any(lon > math.pi):
+        lon_new = np.mod(lon_new, 2 * math.pi)
+    else:
+        lon_new = np.mod(lon_new + math.pi, 2 * math.pi) - math.pi
+    lon_new[exact] = lon[knot[exact]]
+
+    new_nav = NavSolution(
+        t_s=t.copy(), rpy_rad=rpy_new, v_ned_mps=spline(np.asarray(nav.v_ned_mps, dtype=float)),
+        lat_rad=spline(np.asarray(nav.lat_rad, dtype=float)), lon_rad=lon_new,
+        h_m=spline(np.asarray(nav.h_m, dtype=float)),
+    )
+    imu = None
+    if master.imu is not None:
+        imu = _with_source(ImuData(
+            t_s=t.copy(),
+            f_b_mps2=_resample_imu_signal(master.imu.t_s, master.imu.f_b_mps2, t, master.imu.samples),
+            w_ib_b_radps=_resample_imu_signal(master.imu.t_s, master.imu.w_ib_b_radps, t,
+                                              master.imu.samples),
+            samples=master.imu.samples,
+        ), path)
+    return MasterData(nav=new_nav, imu=imu, source=master.source)
+
+
+def _check_span(path: str, tm: np.ndarray, t: np.ndarray, req: str) -> None:
+    if t[0] < tm[0]:
+        raise InputError(path, C.TIME, 1,
+                         f"requested epoch {float(t[0])!r} s ({where(req, 1)} of the requested epochs) "
+                         f"is before the master's first epoch {float(tm[0])!r} s")
+    if t[-1] > tm[-1]:
+        raise InputError(path, C.TIME, tm.size,
+                         f"requested epoch {float(t[-1])!r} s ({where(req, t.size)} of the requested "
+                         f"epochs) is after the master's last epoch {float(tm[-1])!r} s")
+
+
+def _resample_imu_signal(tm, x, t, samples: str) -> np.ndarray:
+    """IMU samples x (N, 3) at tm, meaning `samples`, resampled to the epochs t."""
+    tm = np.asarray(tm, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if samples == "instant":
+        out = CubicSpline(tm, x, axis=0)(t)
+        knot = np.minimum(np.searchsorted(tm, t), tm.size - 1)
+        exact = tm[knot] == t
+        out[exact] = x[knot[exact]]
+        return out
+    # running integral S at interval boundaries tau: sample k is the mean over its
+    # interval, the first (mean-prev) or last (mean-next) interval taken as long as its
+    # neighbour's
+    if samples == "mean-prev":
+        tau = np.concatenate([[tm[0] - (tm[1] - tm[0])], tm])
+        t_new = np.concatenate([[t[0] - (t[1] - t[0])], t])
+    else:  # mean-next
+        tau = np.concatenate([tm, [tm[-1] + (tm[-1] - tm[-2])]])
+        t_new = np.concatenate([t, [t[-1] + (t[-1] - t[-2])]])
+    s = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x * np.diff(tau)[:, None], axis=0)])
+    # the new boundary one step beyond t lies within one new (shorter) step of tau's end;
+    # the spline's end polynomial covers it
+    s_new = CubicSpline(tau, s, axis=0)(t_new)
+    return np.diff(s_new, axis=0) / np.diff(t_new)[:, None]
+
+
+# --- writers ------------------------------------------------------------------------------------
+def _write(path, cols: tuple[str, ...], data: np.ndarray) -> None:
+    np.savetxt(path, data, fmt=FLOAT_FORMAT, delimiter=",", header=",".join(cols), comments="")
+
+
+def write_master_csv(path, master: MasterData) -> None:
+    """Write a master file: MASTER_NAV columns (SI, radians), then the master IMU's
+    IMU_ACCEL + IMU_GYRO if present (its epochs must be the navigation epochs). Numbers
+    with 17 significant digits, so load_master reads back the same float64 bits."""
+    nav = master.nav
+    cols = C.MASTER_NAV
+    parts = [nav.t_s[:, None], nav.rpy_rad, nav.v_ned_mps,
+             np.column_stack([nav.lat_rad, nav.lon_rad, nav.h_m])]
+    if master.imu is not None:
+        if not np.array_equal(master.imu.t_s, nav.t_s):
+            raise ValueError("the master IMU epochs differ from the navigation epochs; "
+                             "one CSV cannot hold both (resample_master first)")
+        cols = cols + C.IMU_ACCEL + C.IMU_GYRO
+        parts += [master.imu.f_b_mps2, master.imu.w_ib_b_radps]
+    _write(path, cols, np.column_stack(parts))
+
+
+def write_imu_csv(path, imu: ImuData) -> None:
+    """Write an IMU file (aligner.columns.IMU, SI units, 17 significant digits). The
+    sample meaning is not stored in the file; pass it to load_imu."""
+    _write(path, C.IMU, np.column_stack([imu.t_s, imu.f_b_mps2, imu.w_ib_b_radps]))
+
+
+def write_series_csv(path, series: dict) -> None:
+    """Write the estimate series: columns aligner.columns.SERIES (all required), then
+    whichever SERIES_SIGMA columns the dict has, in that order. Values (N,) each, SI
+    units as named; NaN (an estimate not yet available) is written as "nan"."""
+    unknown = set(series) - set(C.SERIES) - set(C.SERIES_SIGMA)
+    if unknown:
+        raise ValueError(f"unknown series columns {sorted(unknown)}; allowed {C.SERIES + C.SERIES_SIGMA}")
+    missing = [c for c in C.SERIES if c not in series]
+    if missing:
+        raise ValueError(f"series lacks {missing}")
+    cols = C.SERIES + tuple(c for c in C.SERIES_SIGMA if c in series)
+    arrays = [np.asarray(series[c], dtype=float) for c in cols]
+    if any(a.shape != arrays[0].shape or a.ndim != 1 for a in arrays):
+        raise ValueError("series columns must be 1-D arrays of one length")
+    _write(path, cols, np.column_stack(arrays))
+
+
+def load_series(path) -> dict:
+    """Read a series CSV written by write_series_csv: {column: (N,) array}. NaN allowed
+    in the estimates (not yet available); time must be finite and strictly increasing."""
+    t = _read_csv(path)
+    found = _resolve(t, C.SERIES, (), C.SERIES_SIGMA)
+    out = {c: t.values[found[c]] for c in C.SERIES}
+    for c in C.SERIES_SIGMA:
+        if c in t.values:
+            out[c] = t.values[c]
+    time = out[C.TIME]
+    bad = np.flatnonzero(~np.isfinite(time))
+    if bad.size:
+        raise InputError(t.path, C.TIME, int(bad[0]) + 1, f"value {time[bad[0]]} is not finite")
+    bad = np.flatnonzero(np.diff(time) <= 0)
+    if bad.size:
+        k = int(bad[0]) + 1
+        raise InputError(t.path, C.TIME, k + 1, f"time {float(time[k])!r} s is not after {float(time[k - 1])!r} s")
+    return out

@@ -1,0 +1,166 @@
+"""aligner.result.EstimateResult: the result JSON of formulation.md section 7."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from aligner import columns as C
+from aligner import io
+from aligner.result import EstimateResult
+
+
+def _strict_loads(text: str):
+    """json.loads that refuses NaN / Infinity tokens (they are not JSON)."""
+    def bad(token):
+        raise AssertionError(f"non-JSON token {token} in output")
+    return json.loads(text, parse_constant=bad)
+
+
+def full_result(**over) -> EstimateResult:
+    rng = np.random.default_rng(7)
+    n = 20
+    series = {c: rng.normal(0, 1e-3, n) for c in C.SERIES_BIAS}
+    series[C.TIME] = np.arange(n) * 0.5
+    series.update({c: rng.random(n) * 1e-4 for c in C.SERIES_SIGMA})
+    kw = dict(
+        bias_acc_mps2=rng.normal(0, 1e-3, 3), bias_gyro_radps=rng.normal(0, 1e-6, 3),
+        sigma_bias_acc_mps2=rng.random(3) * 1e-4, sigma_bias_gyro_radps=rng.random(3) * 1e-7,
+        method="windowed",
+        observable={"bias_acc": [True, True, True], "bias_gyro": [True, True, True],
+                    "misalignment": [True, True, True], "lever_arm": [True, True, False],
+                    "time_offset": True},
+        settings={"window_s": np.float64(60.0), "imu_samples": "mean-prev", "iterations": np.int64(4),
+                  "weights": np.array([1.0, 2.0])},
+        series=series,
+        misalignment_rad=rng.normal(0, 1e-3, 3), sigma_misalignment_rad=rng.random(3) * 1e-5,
+        lever_arm_m=np.array([0.5, -0.2, np.nan]), sigma_lever_arm_m=np.array([0.01, 0.02, np.nan]),
+        time_offset_s=0.0123, sigma_time_offset_s=1e-4,
+        extra={"sigma_note": "sqrt diag (J^T W J)^-1", "eps_series": np.zeros((2, 3))},
+    )
+    kw.update(over)
+    return EstimateResult(**kw)
+
+
+def test_json_has_section_7_keys():
+    d = _strict_loads(full_result().to_json())
+    expected = {C.RESULT_BIAS_ACC, C.RESULT_BIAS_GYRO, C.RESULT_SIGMA_ACC, C.RESULT_SIGMA_GYRO,
+                C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE,
+                C.RESULT_MISALIGNMENT, C.RESULT_SIGMA_MISALIGNMENT, C.RESULT_LEVER_ARM,
+                C.RESULT_SIGMA_LEVER_ARM, C.RESULT_TIME_OFFSET, C.RESULT_SIGMA_TIME_OFFSET,
+                C.RESULT_EXTRA}
+    assert set(d) == expected
+    # the literal names of formulation.md section 7
+    assert {"bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps",
+            "method", "observable", "misalignment_rad", "lever_arm_m", "time_offset_s",
+            "sigma_misalignment_rad", "sigma_lever_arm_m", "sigma_time_offset_s"} <= set(d)
+    for k in (C.RESULT_BIAS_ACC, C.RESULT_BIAS_GYRO, C.RESULT_SIGMA_ACC, C.RESULT_SIGMA_GYRO):
+        assert len(d[k]) == 3 and all(isinstance(v, float) for v in d[k])
+    assert d[C.RESULT_OBSERVABLE]["bias_acc"] == [True, True, True]
+    assert d[C.RESULT_OBSERVABLE]["time_offset"] == [True]
+    assert isinstance(d[C.RESULT_TIME_OFFSET], float)
+    assert d[C.RESULT_SETTINGS] == {"window_s": 60.0, "imu_samples": "mean-prev", "iterations": 4,
+                                    "weights": [1.0, 2.0]}
+
+
+def test_minimal_json_has_no_optional_keys():
+    r = EstimateResult(np.zeros(3), np.zeros(3), np.ones(3), np.ones(3), "imu",
+                       {"bias_acc": [1, 1, 1], "bias_gyro": [1, 1, 1]})
+    d = _strict_loads(r.to_json())
+    assert set(d) == {C.RESULT_BIAS_ACC, C.RESULT_BIAS_GYRO, C.RESULT_SIGMA_ACC, C.RESULT_SIGMA_GYRO,
+                      C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE, C.RESULT_EXTRA}
+
+
+@pytest.mark.parametrize("include_series", [False, True])
+def test_json_round_trip_exact(include_series):
+    r = full_result()
+    text = r.to_json(include_series=include_series)
+    back = EstimateResult.from_json(text)
+    for key in (C.RESULT_BIAS_ACC, C.RESULT_BIAS_GYRO, C.RESULT_SIGMA_ACC, C.RESULT_SIGMA_GYRO,
+                C.RESULT_MISALIGNMENT, C.RESULT_SIGMA_MISALIGNMENT, C.RESULT_LEVER_ARM,
+                C.RESULT_SIGMA_LEVER_ARM):
+        a, b = getattr(r, key), getattr(back, key)
+        # JSON floats are written with repr: the same float64 bits come back; NaN <-> null
+        assert a.tobytes() == b.tobytes(), key
+    assert back.time_offset_s == r.time_offset_s and back.sigma_time_offset_s == r.sigma_time_offset_s
+    assert back.method == r.method
+    assert back.observable == r.observable
+    assert back.settings == {"window_s": 60.0, "imu_samples": "mean-prev", "iterations": 4,
+                             "weights": [1.0, 2.0]}
+    assert back.extra["sigma_note"] == r.extra["sigma_note"]
+    np.testing.assert_array_equal(back.extra["eps_series"], r.extra["eps_series"])
+    if include_series:
+        assert set(back.series) == set(r.series)
+        for c in r.series:
+            assert back.series[c].tobytes() == r.series[c].tobytes()
+    else:
+        assert back.series == {}
+    assert back.to_json(include_series=include_series) == text  # and round again
+
+
+def test_unobservable_nan_written_as_null():
+    r = full_result()
+    d = _strict_loads(r.to_json())
+    assert d[C.RESULT_LEVER_ARM][2] is None and d[C.RESULT_SIGMA_LEVER_ARM][2] is None
+    assert d[C.RESULT_OBSERVABLE]["lever_arm"] == [True, True, False]
+    assert np.isnan(EstimateResult.from_json(r.to_json()).lever_arm_m[2])
+
+
+def test_nan_on_observable_axis_is_an_error():
+    with pytest.raises(ValueError, match=r"bias_gyro_radps\[1\] is nan but the axis is flagged observable"):
+        full_result(bias_gyro_radps=np.array([0.0, np.nan, 0.0]))
+    with pytest.raises(ValueError, match=r"sigma_bias_acc_mps2\[0\] is inf"):
+        full_result(sigma_bias_acc_mps2=np.array([np.inf, 1.0, 1.0]))
+    with pytest.raises(ValueError, match="time_offset_s"):
+        full_result(sigma_time_offset_s=None)  # no sigma for an observable unknown
+    r = full_result()
+    r.bias_acc_mps2[2] = np.nan  # set after construction: caught before writing
+    with pytest.raises(ValueError, match="flagged observable"):
+        r.to_json()
+
+
+def test_observable_must_cover_reported_unknowns():
+    obs = {"bias_acc": [True] * 3, "bias_gyro": [True] * 3, "misalignment": [True] * 3,
+           "lever_arm": [True] * 3}  # no time_offset entry
+    with pytest.raises(ValueError, match="no 'time_offset' entry"):
+        full_result(observable=obs)
+    with pytest.raises(ValueError, match=r"observable\['bias_acc'\] must have 3"):
+        full_result(observable=dict(obs, bias_acc=[True, True], time_offset=[True]))
+
+
+def test_shapes_and_negative_sigma_checked():
+    with pytest.raises(ValueError, match="must have 3 element"):
+        full_result(bias_acc_mps2=np.zeros(2))
+    with pytest.raises(ValueError, match="negative sigma"):
+        full_result(sigma_bias_gyro_radps=np.array([1.0, -1.0, 1.0]))
+    with pytest.raises(ValueError, match="series column 'bias_acc_x' is not one of"):
+        full_result(series={"bias_acc_x": np.zeros(3)})
+
+
+def test_settings_must_be_serialisable():
+    r = full_result(settings={"callback": object()})
+    with pytest.raises(TypeError, match="settings.callback"):
+        r.to_json()
+
+
+def test_save_json_and_series(tmp_path):
+    r = full_result()
+    r.save_json(tmp_path / "result.json")
+    back = EstimateResult.from_json((tmp_path / "result.json").read_text())
+    assert back.bias_acc_mps2.tobytes() == r.bias_acc_mps2.tobytes()
+    r.save_series(tmp_path / "series.csv")
+    header = (tmp_path / "series.csv").read_text().splitlines()[0].split(",")
+    assert header == list(C.SERIES + C.SERIES_SIGMA)
+    s = io.load_series(tmp_path / "series.csv")
+    for c in r.series:
+        assert s[c].tobytes() == r.series[c].tobytes()
+
+
+def test_from_json_rejects_unknown_or_missing_keys():
+    d = _strict_loads(full_result().to_json())
+    with pytest.raises(ValueError, match="unknown result keys"):
+        EstimateResult.from_dict(dict(d, bias_accel=[0, 0, 0]))
+    del d[C.RESULT_METHOD]
+    with pytest.raises(ValueError, match="lacks 'method'"):
+        EstimateResult.from_dict(d)

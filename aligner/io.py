@@ -83,7 +83,11 @@ class _Table:
 
 def _read_csv(path) -> _Table:
     p = str(path)
-    text = Path(path).read_text(encoding="utf-8-sig")
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(p, None, None, f"not a UTF-8 text (CSV) file: {exc.reason} at byte "
+                         f"{exc.start}") from None
     lines = text.splitlines()
     while lines and not lines[-1].strip():
         lines.pop()
@@ -385,8 +389,10 @@ def resample_master(master: MasterData, t_s, *, attitude: str = "slerp") -> Mast
 
     Attitude is interpolated on the rotation group, never angle by angle: C_b^n =
     Rotation.from_euler('ZYX', [yaw, pitch, roll]); attitude="slerp" (default) is scipy's
-    Slerp, geodesic between neighbouring epochs (error O(h^2 |dw/dt|) for master step h),
-    attitude="spline" scipy's RotationSpline, C2-continuous and cubic (error O(h^3)).
+    Slerp, geodesic between neighbouring epochs, error h^2/8 max|dw/dt| for master step h
+    (tests/test_io.py measures it); attitude="spline" is scipy's RotationSpline, C2 and
+    cubic: error O(h^4) inside, but O(h^2) within a few steps of the ends (its natural
+    end conditions), so use it for long records at a low master rate.
     Either way the yaw wrap at +-pi is no discontinuity; yaw comes back in the master's
     convention ([0, 2 pi) if any master yaw exceeds pi, else (-pi, pi]).
     Velocity, latitude, longitude (unwrapped, then wrapped back) and height: not-a-knot

@@ -365,6 +365,13 @@ def test_empty_file(tmp_path):
         aligner.load_imu(p)
 
 
+def test_binary_file(tmp_path):
+    p = tmp_path / "slave.csv"
+    p.write_bytes(b"t_s,fx\xff\xfe\x00")
+    with pytest.raises(InputError, match=r"slave.csv: not a UTF-8 text \(CSV\) file"):
+        aligner.load_imu(p)
+
+
 def test_require_duration(slave_csv):
     imu = aligner.load_imu(slave_csv)
     span = (N - 1) * DT

@@ -140,7 +140,7 @@ def _vandermonde(nodes_t, i, start, m):
 
 def _poly_eval(c, s):
     """Evaluate sum_p c[:, p] s^p at each s (1-D array): (n, P, d) -> (n, len(s), d)."""
-    return np.einsum("sp,npd->nsd", np.asarray(s)[:, None] ** np.arange(c.shape[1]), c)
+    return np.matmul(np.asarray(s, dtype=float)[:, None] ** np.arange(c.shape[1]), c)
 
 
 def _poly_der(c):
@@ -223,15 +223,15 @@ def _rot_apply(phi, x):
 
 
 def _qmul(p, q):
-    """Hamilton product p q of scalar-last quaternions (scipy's convention), vectorised."""
-    x1, y1, z1, w1 = np.moveaxis(p, -1, 0)
-    x2, y2, z2, w2 = np.moveaxis(q, -1, 0)
-    return np.stack([
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-    ], axis=-1)
+    """Hamilton product p q of scalar-last quaternions (scipy's convention), (n, 4)."""
+    x1, y1, z1, w1 = p[:, 0], p[:, 1], p[:, 2], p[:, 3]
+    x2, y2, z2, w2 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    out[:, 0] = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    out[:, 1] = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    out[:, 2] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    out[:, 3] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    return out
 
 
 def _prefix_products(q, later_on_left):
@@ -293,6 +293,7 @@ def _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0):
     lo = max(0, a - 2)
     idx, jw = _lagrange_integrals(t, k, lo, b)
     idx_rel = idx - lo                           # into the window arrays below
+    jw_end = jw[:, -1:]                          # plain integration weights over the interval
     # body attitude change since epoch a, then C_k = L_k C_a R_k.
     r_blk = _prefix_products(q_body[rows], later_on_left=False)
     q_a = q_att[a]
@@ -313,16 +314,16 @@ def _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0):
         acc = earth.gravity_ned_mps2(lat, hgt) - np.cross(2.0 * w_ie + w_en, v_w)
         prate = earth.position_rate(lat, hgt, v_w)
 
-        zeta = h[:, None, None] * np.einsum("nqj,njc->nqc", jw, w_in[idx_rel])  # (n, 6, 3)
-        g_int = h[:, None] * np.einsum("nj,njc->nc", jw[:, -1], acc[idx_rel])
-        p_int = h[:, None] * np.einsum("nj,njc->nc", jw[:, -1], prate[idx_rel])
+        zeta = h[:, None, None] * np.matmul(jw, w_in[idx_rel])  # (n, 6, 3): at s_q and s = 1
+        g_int = h[:, None] * np.matmul(jw_end, acc[idx_rel])[:, 0]
+        p_int = h[:, None] * np.matmul(jw_end, prate[idx_rel])[:, 0]
 
         q_nav = _prefix_products(Rotation.from_rotvec(-zeta[:, -1]).as_quat(), later_on_left=True)
-        q_new = _qmul(_qmul(q_nav, np.broadcast_to(q_a, q_nav.shape)), r_blk)
+        q_new = _qmul(_qmul(q_nav, q_a[None, :]), r_blk)
         q_prev = np.concatenate([q_a[None], q_new[:-1]])
         c_prev = Rotation.from_quat(q_prev).as_matrix()
         # velocity increment: int exp(-[zeta(tau) x]) C_{k-1} (body integrand) dtau
-        x_n = np.einsum("nij,nqj->nqi", c_prev, u_blk)
+        x_n = np.matmul(u_blk, np.transpose(c_prev, (0, 2, 1)))
         dv = _rot_apply(-zeta[:, :-1], x_n).sum(axis=1) + g_int
 
         v_new = v[a] + np.cumsum(dv, axis=0)

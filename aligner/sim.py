@@ -1,0 +1,825 @@
+"""Master/slave simulator: trajectories, the master's ideal IMU, the slave's error model.
+
+Trajectory (formulation.md section 6). The motion is given by four smooth channels of
+time, each a start value plus analytic terms with exact first and second derivatives:
+
+    V(t)    horizontal ground speed, m/s        chi(t)  track = heading (yaw), rad
+    vd(t)   down velocity, m/s                  rho(t)  roll added to the bank, rad
+
+    v_ned = (V cos chi, V sin chi, vd); yaw = chi; pitch = atan2(-vd, V) (body x along
+    the velocity: no angle of attack or sideslip); roll = atan(V chi' / g0) + rho, the
+    bank of a coordinated turn over the ground (g0: normal gravity at the start), so the
+    lateral specific force is zero up to the Coriolis/transport terms (~2 W V ~ 7e-3 m/s^2).
+
+Position (lat, lon, h) solves the WGS-84 position ODE (aligner.earth.position_rate) by
+DOP853 at rtol 1e-13, piecewise between the channels' breakpoints, from the start
+position at t = 0 (forwards and backwards, so samples before t = 0 exist too).
+
+The master's ideal IMU is the exact inverse of the mechanization:
+
+    f_b = C^T (v' + (2 w_ie + w_en) x v - g),   w_ib_b = w_nb_b + C^T (w_ie + w_en)
+
+with w_nb_b from the Euler-angle rates, evaluated with the generated Earth model;
+interval-mean samples are 8-point Gauss-Legendre means of these continuous rates
+(intervals that contain a breakpoint are split there).
+
+Slave (formulation.md section 1), per axis of the slave frame s:
+
+    f_s(t) = (I + S_a) C_sb [f_b + w' x r + w x (w x r)](t - dt_s) + b_a + d_a(t) + n_a
+    w_s(t) = (I + S_g) C_sb  w_ib_b(t - dt_s)                      + b_g + d_g(t) + n_g
+
+C_sb = expm(-[mu x]) (the exact rotation; "misalignment_form"="linear" gives
+I - [mu x]); r the lever arm from the master to the slave in body axes, m; w' by a 4th
+order central difference (step 1 ms); dt_s = "time_offset_s": a slave sample stamped t
+measured the motion at t - dt_s (positive: the slave lags). b: the constant biases (the
+truth); d(t): bias instability, a first-order Gauss-Markov process (steady-state sigma,
+correlation time) and/or a random walk, both starting at 0 so that b stays the turn-on
+bias; n: white noise with density N (VRW m/s/sqrt(s), ARW rad/sqrt(s)), per-sample std
+N sqrt(rate) for instant and interval-mean samples alike. Every random draw comes from
+its own stream of numpy.random.SeedSequence(seed).
+
+The public entry point is :func:`simulate`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.spatial.transform import Rotation
+
+from . import earth
+from .columns import IMU_SAMPLES
+from .data import ImuData, MasterData, NavSolution, Truth
+
+DEG = math.pi / 180.0
+G0_MPS2 = 9.80665                      # standard gravity: the unit "g" of sensor specs
+UG_MPS2 = 1e-6 * G0_MPS2
+MG_MPS2 = 1e-3 * G0_MPS2
+DEG_PER_H_RADPS = DEG / 3600.0
+DEG_PER_RTH_RAD_RTS = DEG / 60.0       # deg/sqrt(h) -> rad/sqrt(s)
+FT_M = 0.3048
+
+SCENARIOS = ("S1", "S2", "S3", "S4")
+SEGMENT_KINDS = ("cruise", "accelerate", "turn", "climb", "roll_sweep")
+
+#: Sensor grades of formulation.md section 6, in SI. A bias given as ("draw", lo, hi)
+#: is drawn per axis with magnitude uniform in [lo, hi] and a random sign.
+GRADES = {
+    "paper": dict(
+        bias_acc_mps2=[0.001, 0.002, 0.003], bias_gyro_radps=[1e-6, 5e-6, 8e-6],
+        # "per-sample std one tenth of the smallest bias": a per-sample spec, N = std/sqrt(rate)
+        noise_std_acc_mps2=1e-4, noise_std_gyro_radps=1e-7,
+    ),
+    "navigation": dict(   # HG9900 class
+        bias_acc_mps2=("draw", 25 * UG_MPS2, 25 * UG_MPS2),
+        bias_gyro_radps=("draw", 0.0035 * DEG_PER_H_RADPS, 0.0035 * DEG_PER_H_RADPS),
+        vrw_mps_rts=20 * UG_MPS2, arw_rad_rts=0.002 * DEG_PER_RTH_RAD_RTS,
+    ),
+    "tactical": dict(     # HG1700 class
+        bias_acc_mps2=("draw", 1 * MG_MPS2, 1 * MG_MPS2),
+        bias_gyro_radps=("draw", 1 * DEG_PER_H_RADPS, 1 * DEG_PER_H_RADPS),
+        vrw_mps_rts=0.065 * FT_M / 60.0, arw_rad_rts=0.125 * DEG_PER_RTH_RAD_RTS,
+    ),
+    "industrial": dict(   # STIM300 class: 250 deg/h turn-on, 0.5 deg/h in-run (Gauss-Markov, 100 s)
+        bias_acc_mps2=("draw", 0.75 * MG_MPS2, 0.75 * MG_MPS2),
+        bias_gyro_radps=("draw", 250 * DEG_PER_H_RADPS, 250 * DEG_PER_H_RADPS),
+        vrw_mps_rts=0.06 / 60.0, arw_rad_rts=0.15 * DEG_PER_RTH_RAD_RTS,
+        gm_sigma_gyro_radps=0.5 * DEG_PER_H_RADPS, gm_tau_s=100.0,
+    ),
+    "consumer": dict(     # MPU-6000 class: 50-80 mg, up to 20 deg/s
+        bias_acc_mps2=("draw", 50 * MG_MPS2, 80 * MG_MPS2),
+        bias_gyro_radps=("draw", 0.0, 20 * DEG),
+        vrw_mps_rts=400 * UG_MPS2, arw_rad_rts=0.3 * DEG_PER_RTH_RAD_RTS,
+    ),
+}
+
+#: every override simulate() accepts, with its default (None: from the grade / unused).
+_TRAJECTORY_DEFAULTS = dict(
+    lat_deg=35.7, lon_deg=51.4, h_m=1000.0, speed_mps=50.0,
+    accel_mps2=2.0,                                   # S1
+    roll_amplitude_deg=20.0, roll_freq_hz=0.25,       # S3
+    heading_amplitude_deg=30.0, heading_freq_hz=0.05,  # S4
+)
+_SENSOR_DEFAULTS = dict(
+    bias_acc_mps2=None, bias_gyro_radps=None,
+    vrw_mps_rts=None, arw_rad_rts=None, noise_std_acc_mps2=None, noise_std_gyro_radps=None,
+    gm_sigma_acc_mps2=0.0, gm_sigma_gyro_radps=0.0, gm_tau_s=100.0,
+    rw_acc_mps2_rts=0.0, rw_gyro_radps_rts=0.0,
+    scale_factor_acc=0.0, scale_factor_gyro=0.0,
+    misalignment_rad=0.0, misalignment_form="exp", lever_arm_m=0.0, time_offset_s=0.0,
+)
+OVERRIDES = tuple(_TRAJECTORY_DEFAULTS) + tuple(_SENSOR_DEFAULTS)
+_VECTOR_KEYS = ("bias_acc_mps2", "bias_gyro_radps", "vrw_mps_rts", "arw_rad_rts",
+                "noise_std_acc_mps2", "noise_std_gyro_radps", "gm_sigma_acc_mps2",
+                "gm_sigma_gyro_radps", "rw_acc_mps2_rts", "rw_gyro_radps_rts",
+                "scale_factor_acc", "scale_factor_gyro", "misalignment_rad", "lever_arm_m")
+
+
+@dataclass
+class Simulation:
+    """What :func:`simulate` returns.
+
+    master: the master's navigation solution at the epochs and its ideal (error-free)
+        IMU in the requested sample meaning. slave: the slave IMU (slave axes).
+    truth: the slave's constant biases and every parameter drawn or set (truth.json).
+    trajectory: the continuous motion (evaluate nav, IMU at any time).
+    bias_acc_series_mps2, bias_gyro_series_radps: (N, 3) the slave's total bias
+        (constant + instability) at each sample, m/s^2 and rad/s.
+    """
+
+    master: MasterData
+    slave: ImuData
+    truth: Truth
+    trajectory: "Trajectory"
+    bias_acc_series_mps2: np.ndarray = field(repr=False, default=None)
+    bias_gyro_series_radps: np.ndarray = field(repr=False, default=None)
+
+
+# ------------------------------------------------------------------------ channels
+
+@dataclass(frozen=True)
+class _Term:
+    """One analytic contribution to a channel.
+
+    kind: "rate" (amount is a rate, unbounded: amount (t - t0) for all t);
+    "ramp" (change by amount over [t0, t1] along the C4 smoothstep S(u));
+    "linear" (change by amount at a constant rate over [t0, t1]);
+    "bump" (value amount/T S'(u) on [t0, t1]: its integral over it is amount);
+    "sine" (amount sin(2 pi f (t - t0)), for all t when unbounded, else tapered to zero
+    over taper_s at both ends of [t0, t1]).
+    """
+
+    kind: str
+    t0: float
+    t1: float = math.inf
+    amount: float = 0.0
+    freq_hz: float = 0.0
+    taper_s: float = 0.0
+
+    def eval(self, t):
+        t = np.asarray(t, dtype=float)
+        z = np.zeros_like(t)
+        if self.kind == "rate":
+            return self.amount * (t - self.t0), z + self.amount, z
+        if self.kind == "sine" and math.isinf(self.t1):
+            w = 2 * math.pi * self.freq_hz
+            x = w * (t - self.t0)
+            a = self.amount
+            return a * np.sin(x), a * w * np.cos(x), -a * w * w * np.sin(x)
+        big_t = self.t1 - self.t0
+        u = np.clip((t - self.t0) / big_t, 0.0, 1.0)
+        inside = (t > self.t0) & (t < self.t1)
+        a, tp = self.amount, 2 * math.pi
+        if self.kind == "linear":
+            return a * u, np.where(inside, a / big_t, 0.0), z
+        if self.kind == "ramp":
+            s0, s1, s2, _ = _smoothstep(u)
+            return (a * s0, np.where(inside, a / big_t * s1, 0.0), np.where(inside, a / big_t**2 * s2, 0.0))
+        if self.kind == "bump":
+            _, s1, s2, s3 = _smoothstep(u)
+            return (np.where(inside, a / big_t * s1, 0.0), np.where(inside, a / big_t**2 * s2, 0.0),
+                    np.where(inside, a / big_t**3 * s3, 0.0))
+        if self.kind == "sine":
+            tau = np.clip(t - self.t0, 0.0, big_t)
+            w = tp * self.freq_hz
+            s, c = np.sin(w * tau), np.cos(w * tau)
+            e, e1, e2 = _taper(tau, big_t, self.taper_s)
+            val = a * e * s
+            d1 = a * (e1 * s + e * w * c)
+            d2 = a * (e2 * s + 2 * e1 * w * c - e * w * w * s)
+            return val, np.where(inside, d1, 0.0), np.where(inside, d2, 0.0)
+        raise AssertionError(self.kind)
+
+    def breakpoints(self):
+        out = [] if math.isinf(self.t1) else [self.t0, self.t1]
+        if self.kind == "sine" and self.taper_s > 0 and not math.isinf(self.t1):
+            out += [self.t0 + self.taper_s, self.t1 - self.taper_s]
+        return out
+
+
+def _smoothstep(u):
+    """The C4 smoothstep S(u) = u^5 (126 - 420u + 540u^2 - 315u^3 + 70u^4) on [0, 1]
+    and its first three derivatives; S' = 630 u^4 (1-u)^4, and the derivatives one to
+    four all vanish at both ends.
+
+    C4 is what the integrator needs to stay fourth order across segment boundaries: a
+    heading ramp feeds the bank through chi', so the body rate sees chi'' and its third
+    derivative (the fifth of S) is the first to jump. A jump in the k-th derivative of a
+    sampled rate costs the cubic sample model O(dt^(k+1)) at that interval, so k = 3
+    keeps the global O(dt^4) (k = 2, a C3 step, measurably gives O(dt^3)).
+    """
+    u = np.asarray(u, dtype=float)
+    v = 1.0 - u
+    s0 = u**5 * (126.0 + u * (-420.0 + u * (540.0 + u * (-315.0 + 70.0 * u))))
+    s1 = 630.0 * (u * v) ** 4
+    s2 = 2520.0 * (u * v) ** 3 * (1.0 - 2.0 * u)
+    s3 = 2520.0 * (u * v) ** 2 * (3.0 - 14.0 * u + 14.0 * u * u)
+    return s0, s1, s2, s3
+
+
+def _taper(tau, big_t, taper_s):
+    """Envelope rising 0 -> 1 over taper_s and falling back over the last taper_s of
+    [0, big_t], along the C4 smoothstep; value and two derivatives (taper_s <= big_t/2)."""
+    one = np.ones_like(tau)
+    if taper_s <= 0:
+        return one, 0 * one, 0 * one
+    e, e1, e2 = one.copy(), 0 * one, 0 * one
+    for x, sign in ((tau / taper_s, 1.0), ((big_t - tau) / taper_s, -1.0)):
+        m = x < 1.0
+        s0, s1, s2, _ = _smoothstep(np.clip(x[m], 0.0, 1.0))
+        # the rising and falling regions do not overlap, so the derivatives just add
+        e[m] *= s0
+        e1[m] += sign * s1 / taper_s
+        e2[m] += s2 / taper_s**2
+    return e, e1, e2
+
+
+@dataclass
+class _Channel:
+    start: float
+    terms: list = field(default_factory=list)
+
+    def eval(self, t):
+        t = np.asarray(t, dtype=float)
+        v, d1, d2 = np.full_like(t, self.start), np.zeros_like(t), np.zeros_like(t)
+        for term in self.terms:
+            a, b, c = term.eval(t)
+            v, d1, d2 = v + a, d1 + b, d2 + c
+        return v, d1, d2
+
+
+# ---------------------------------------------------------------------- trajectory
+
+class Trajectory:
+    """Continuous motion over [t_lo_s, t_hi_s] (see the module docstring for the model).
+
+    All methods take an array of times t (s) and are vectorised over it.
+    """
+
+    def __init__(self, lat_rad, lon_rad, h_m, speed_mps, heading_rad, t_lo_s, t_hi_s,
+                 speed_terms=(), heading_terms=(), vd_terms=(), roll_terms=()):
+        self.lat0_rad, self.lon0_rad, self.h0_m = float(lat_rad), float(lon_rad), float(h_m)
+        self.t_lo_s, self.t_hi_s = float(t_lo_s), float(t_hi_s)
+        self.speed = _Channel(float(speed_mps), list(speed_terms))
+        self.heading = _Channel(float(heading_rad), list(heading_terms))
+        self.vd = _Channel(0.0, list(vd_terms))
+        self.roll = _Channel(0.0, list(roll_terms))
+        self.g0_mps2 = float(earth.normal_gravity_mps2(self.lat0_rad, self.h0_m))
+        bps = set()
+        for ch in (self.speed, self.heading, self.vd, self.roll):
+            for term in ch.terms:
+                bps.update(term.breakpoints())
+        self.breakpoints_s = np.array(sorted(b for b in bps if self.t_lo_s < b < self.t_hi_s))
+        self._pos = self._integrate_position()
+
+    # -- kinematics from the channels
+    def kinematics(self, t):
+        """v_ned (M,3) m/s, v_dot (M,3) m/s^2, rpy (M,3) rad, rpy_dot (M,3) rad/s."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        sp, sp1, _ = self.speed.eval(t)
+        chi, chi1, chi2 = self.heading.eval(t)
+        vd, vd1, _ = self.vd.eval(t)
+        rho, rho1, _ = self.roll.eval(t)
+        c, s = np.cos(chi), np.sin(chi)
+        v = np.stack([sp * c, sp * s, vd], axis=-1)
+        v_dot = np.stack([sp1 * c - sp * chi1 * s, sp1 * s + sp * chi1 * c, vd1], axis=-1)
+        pitch = np.arctan2(-vd, sp)
+        den = sp * sp + vd * vd
+        with np.errstate(invalid="ignore", divide="ignore"):
+            pitch1 = np.where(den > 0, (-vd1 * sp + vd * sp1) / np.where(den > 0, den, 1.0), 0.0)
+        tb = sp * chi1 / self.g0_mps2
+        bank = np.arctan(tb)
+        bank1 = (sp1 * chi1 + sp * chi2) / self.g0_mps2 / (1 + tb * tb)
+        rpy = np.stack([bank + rho, pitch, chi], axis=-1)
+        rpy_dot = np.stack([bank1 + rho1, pitch1, chi1], axis=-1)
+        return v, v_dot, rpy, rpy_dot
+
+    def velocity(self, t):
+        return self.kinematics(t)[0]
+
+    # -- position by the ODE
+    def _integrate_position(self):
+        def rhs(tt, y):
+            v = self.velocity(tt)[0]
+            return earth.position_rate(self.lat0_rad + y[0], self.h0_m + y[2], v)
+
+        pieces = []
+        for lo, hi in ((0.0, self.t_hi_s), (0.0, self.t_lo_s)):
+            if hi == lo:
+                continue
+            inner = self.breakpoints_s[(self.breakpoints_s > min(lo, hi)) & (self.breakpoints_s < max(lo, hi))]
+            knots = [lo] + sorted(inner, reverse=hi < lo) + [hi]
+            y = np.zeros(3)
+            for a, b in zip(knots[:-1], knots[1:]):
+                sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=1e-13,
+                                atol=[1e-17, 1e-17, 1e-10], dense_output=True)
+                if not sol.success:
+                    raise RuntimeError(f"position integration failed: {sol.message}")
+                pieces.append((min(a, b), max(a, b), sol.sol))
+                y = sol.y[:, -1]
+        pieces.sort(key=lambda p: p[0])
+        return pieces
+
+    def position(self, t):
+        """(M, 3): lat rad, lon rad, h m."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if len(t) and (t.min() < self.t_lo_s - 1e-9 or t.max() > self.t_hi_s + 1e-9):
+            raise ValueError(f"time outside the trajectory's span [{self.t_lo_s}, {self.t_hi_s}] s")
+        off = np.zeros((len(t), 3))
+        if not self._pos:
+            pass
+        else:
+            starts = np.array([p[0] for p in self._pos])
+            which = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self._pos) - 1)
+            for j in np.unique(which):
+                m = which == j
+                off[m] = self._pos[j][2](t[m]).T
+        return off + np.array([self.lat0_rad, self.lon0_rad, self.h0_m])
+
+    # -- navigation solution and ideal IMU
+    def nav(self, t) -> NavSolution:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        v, _, rpy, _ = self.kinematics(t)
+        p = self.position(t)
+        return NavSolution(t_s=t.copy(), rpy_rad=rpy, v_ned_mps=v,
+                           lat_rad=p[:, 0], lon_rad=p[:, 1], h_m=p[:, 2])
+
+    def imu(self, t):
+        """Ideal body specific force f_b (M,3) m/s^2 and rate w_ib_b (M,3) rad/s at t,
+        by the exact inverse of the NED mechanization."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        v, v_dot, rpy, rpy_dot = self.kinematics(t)
+        p = self.position(t)
+        lat, hgt = p[:, 0], p[:, 2]
+        c_bn = Rotation.from_euler("ZYX", rpy[:, ::-1]).as_matrix()
+        w_ie = earth.earth_rate_ned_radps(lat)
+        w_en = earth.transport_rate_ned_radps(lat, hgt, v)
+        f_n = v_dot + np.cross(2 * w_ie + w_en, v) - earth.gravity_ned_mps2(lat, hgt)
+        f_b = np.einsum("nji,nj->ni", c_bn, f_n)
+        roll, pitch = rpy[:, 0], rpy[:, 1]
+        r1, p1, y1 = rpy_dot.T
+        sr, cr, sp_, cp = np.sin(roll), np.cos(roll), np.sin(pitch), np.cos(pitch)
+        w_nb_b = np.stack([r1 - y1 * sp_, p1 * cr + y1 * sr * cp, -p1 * sr + y1 * cr * cp], axis=-1)
+        w_b = w_nb_b + np.einsum("nji,nj->ni", c_bn, w_ie + w_en)
+        return f_b, w_b
+
+    def angular_acceleration(self, t, step_s=1e-3):
+        """d/dt w_ib_b, rad/s^2, by a 4th-order central difference (truncation
+        ~step^4 w^(5)/30, rounding ~1e-16 |w| / step)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        ws = [self.imu(t + k * step_s)[1] for k in (-2, -1, 1, 2)]
+        return (ws[0] - 8 * ws[1] + 8 * ws[2] - ws[3]) / (12 * step_s)
+
+
+# ------------------------------------------------------------------ sample meaning
+
+_GX, _GW = np.polynomial.legendre.leggauss(8)
+_GS, _GW = (_GX + 1) / 2, _GW / 2
+
+
+def sample_rates(fn: Callable, t_s, samples: str, step_s: float, breakpoints_s=(), chunk=20000,
+                 progress: Callable | None = None):
+    """Sample a continuous vector function of time at epochs t_s in a sample meaning.
+
+    fn(t) -> (M, d). instant: fn(t_k); mean-prev: the mean over [t_k - step_s, t_k];
+    mean-next: over [t_k, t_k + step_s]; means by 8-point Gauss-Legendre (exact for
+    polynomials of degree 15), intervals containing a breakpoint split there.
+    Returns (N, d).
+    """
+    t = np.asarray(t_s, dtype=float)
+    out = []
+    for c0 in range(0, len(t), chunk):
+        tc = t[c0:c0 + chunk]
+        if samples == "instant":
+            out.append(fn(tc))
+        else:
+            a = tc - step_s if samples == "mean-prev" else tc
+            nodes = a[:, None] + step_s * _GS[None, :]
+            vals = fn(nodes.ravel()).reshape(len(tc), len(_GS), -1)
+            mean = np.einsum("nqd,q->nd", vals, _GW)
+            bps = np.asarray(breakpoints_s, dtype=float)
+            if len(bps):
+                pos = np.searchsorted(bps, a, side="right")
+                inside = (pos < len(bps)) & (bps[np.minimum(pos, len(bps) - 1)] < a + step_s)
+                for j in np.flatnonzero(inside):
+                    cuts = np.concatenate([[a[j]], bps[(bps > a[j]) & (bps < a[j] + step_s)], [a[j] + step_s]])
+                    acc = 0.0
+                    for lo, hi in zip(cuts[:-1], cuts[1:]):
+                        acc = acc + np.einsum("qd,q->d", fn(lo + (hi - lo) * _GS), _GW) * (hi - lo)
+                    mean[j] = acc / step_s
+            out.append(mean)
+        if progress is not None:
+            progress(min(1.0, (c0 + len(tc)) / len(t)))
+    return np.concatenate(out, axis=0)
+
+
+# ---------------------------------------------------------------------- validation
+
+def _finite(name, x):
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {x!r}") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{name} must be finite, got {x}")
+    return x
+
+
+def _vec3(name, x):
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number or 3 numbers, got {x!r}") from None
+    if a.ndim == 0:
+        a = np.full(3, float(a))
+    if a.shape != (3,):
+        raise ValueError(f"{name} must be a number or 3 numbers, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {a.tolist()}")
+    return a
+
+
+def _check_segment(j, seg):
+    if not isinstance(seg, dict):
+        raise ValueError(f"segment {j} must be a dict with a 'kind', got {seg!r}")
+    kind = seg.get("kind")
+    allowed = {
+        "cruise": {"duration_s"},
+        "accelerate": {"duration_s", "dv_mps", "shape"},
+        "turn": {"duration_s", "dheading_deg", "shape"},
+        "climb": {"duration_s", "dh_m"},
+        "roll_sweep": {"duration_s", "amplitude_deg", "freq_hz", "taper_s"},
+    }
+    if kind not in allowed:
+        raise ValueError(f"segment {j}: unknown kind {kind!r}; kinds are {SEGMENT_KINDS}")
+    extra = set(seg) - allowed[kind] - {"kind"}
+    if extra:
+        raise ValueError(f"segment {j} ({kind}): unknown keys {sorted(extra)}; allowed {sorted(allowed[kind])}")
+    if "duration_s" not in seg:
+        raise ValueError(f"segment {j} ({kind}): duration_s is required")
+    out = {"kind": kind}
+    for key in allowed[kind] - {"shape"}:
+        if key in seg:
+            out[key] = _finite(f"segment {j} ({kind}) {key}", seg[key])
+    if out["duration_s"] <= 0:
+        raise ValueError(f"segment {j} ({kind}): duration_s must be > 0, got {out['duration_s']}")
+    if "shape" in allowed[kind]:
+        shape = seg.get("shape", "smooth")
+        if shape not in ("smooth", "linear"):
+            raise ValueError(f"segment {j} ({kind}): shape must be 'smooth' or 'linear', got {shape!r}")
+        out["shape"] = shape
+    if kind == "roll_sweep":
+        out.setdefault("amplitude_deg", 10.0)
+        out.setdefault("freq_hz", 0.25)
+        if out["freq_hz"] <= 0:
+            raise ValueError(f"segment {j} (roll_sweep): freq_hz must be > 0")
+        out.setdefault("taper_s", min(0.5 / out["freq_hz"], out["duration_s"] / 2))
+        if not 0 <= out["taper_s"] <= out["duration_s"] / 2:
+            raise ValueError(f"segment {j} (roll_sweep): taper_s must be in [0, duration_s/2]")
+    for key, default in (("dv_mps", 0.0), ("dheading_deg", 0.0), ("dh_m", 0.0)):
+        if key in allowed[kind]:
+            out.setdefault(key, default)
+    return out
+
+
+def _scenario_terms(scenario, p, duration_s):
+    """Channel terms (speed, heading, vd, roll), the record length and the normalised
+    scenario (its name, or the checked segment list)."""
+    sp, hd, vd, rl = [], [], [], []
+    if isinstance(scenario, str):
+        if scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {scenario!r}; scenarios are {SCENARIOS} or a list of segments")
+        if scenario == "S1":
+            sp.append(_Term("rate", 0.0, amount=p["accel_mps2"]))
+        elif scenario == "S3":
+            if p["roll_freq_hz"] <= 0:
+                raise ValueError(f"roll_freq_hz must be > 0, got {p['roll_freq_hz']}")
+            rl.append(_Term("sine", 0.0, amount=p["roll_amplitude_deg"] * DEG, freq_hz=p["roll_freq_hz"]))
+        elif scenario == "S4":
+            if p["heading_freq_hz"] <= 0:
+                raise ValueError(f"heading_freq_hz must be > 0, got {p['heading_freq_hz']}")
+            hd.append(_Term("sine", 0.0, amount=p["heading_amplitude_deg"] * DEG, freq_hz=p["heading_freq_hz"]))
+        return (sp, hd, vd, rl), (60.0 if duration_s is None else duration_s), scenario
+    try:
+        segs = [_check_segment(j, s) for j, s in enumerate(scenario)]
+    except TypeError:
+        raise ValueError(f"scenario must be one of {SCENARIOS} or a list of segments, got {scenario!r}") from None
+    if not segs:
+        raise ValueError("the segment list is empty")
+    t0 = 0.0
+    for s in segs:
+        t1 = t0 + s["duration_s"]
+        kind = "ramp" if s.get("shape") == "smooth" else "linear"
+        if s["kind"] == "accelerate":
+            sp.append(_Term(kind, t0, t1, amount=s["dv_mps"]))
+        elif s["kind"] == "turn":
+            hd.append(_Term(kind, t0, t1, amount=s["dheading_deg"] * DEG))
+        elif s["kind"] == "climb":
+            vd.append(_Term("bump", t0, t1, amount=-s["dh_m"]))
+        elif s["kind"] == "roll_sweep":
+            rl.append(_Term("sine", t0, t1, amount=s["amplitude_deg"] * DEG, freq_hz=s["freq_hz"],
+                            taper_s=s["taper_s"]))
+        t0 = t1
+    return (sp, hd, vd, rl), (t0 if duration_s is None else duration_s), segs
+
+
+def _trajectory_params(params):
+    p = dict(_TRAJECTORY_DEFAULTS)
+    for key, val in params.items():
+        if key not in p:
+            raise ValueError(f"unknown trajectory parameter {key!r}")
+        p[key] = _finite(key, val)
+    if not -89.0 <= p["lat_deg"] <= 89.0:
+        raise ValueError(f"lat_deg must be within [-89, 89] (NED is singular at the poles), got {p['lat_deg']}")
+    if p["speed_mps"] < 0:
+        raise ValueError(f"speed_mps must be >= 0, got {p['speed_mps']}")
+    if not -1.0e4 <= p["h_m"] <= 1.0e6:
+        raise ValueError(f"h_m must be within [-1e4, 1e6] m, got {p['h_m']}")
+    return p
+
+
+def build_trajectory(scenario="S1", heading_deg=0.0, duration_s=None, pad_s=0.0, **params):
+    """The Trajectory of a named scenario (S1..S4) or of a list of segment dicts.
+
+    Segments (run one after the other from t = 0; after the last one the state holds):
+      {"kind": "cruise", "duration_s"}; {"kind": "accelerate", "duration_s", "dv_mps",
+      "shape": "smooth"|"linear"}; {"kind": "turn", "duration_s", "dheading_deg",
+      "shape"} (coordinated); {"kind": "climb", "duration_s", "dh_m"} (down velocity a
+      smooth bump S'(u), net height change dh_m); {"kind": "roll_sweep", "duration_s",
+      "amplitude_deg" (10), "freq_hz" (0.25), "taper_s"} (roll sine with a C4 envelope
+      over taper_s at both ends, default half a period). "smooth" changes follow the C4
+      smoothstep S(u) (see _smoothstep), so rates and bank start and end at zero with
+      continuous derivatives; "linear" ones step the rate (and the IMU) at the
+      segment's ends, which the integrator only resolves to O(dt) there.
+    params: the trajectory keys of OVERRIDES (lat_deg, lon_deg, h_m, speed_mps,
+    accel_mps2, roll_amplitude_deg, roll_freq_hz, heading_amplitude_deg, heading_freq_hz).
+    The motion is defined on [-pad_s, duration_s + pad_s]. Returns (trajectory,
+    duration_s, normalised scenario).
+    """
+    p = _trajectory_params(params)
+    heading = _finite("heading_deg", heading_deg) * DEG
+    if duration_s is not None:
+        duration_s = _finite("duration_s", duration_s)
+    terms, duration_s, norm = _scenario_terms(scenario, p, duration_s)
+    if duration_s <= 0:
+        raise ValueError(f"duration_s must be > 0, got {duration_s}")
+    t_lo, t_hi = -float(pad_s), duration_s + float(pad_s)
+    _check_motion(terms, p, heading, t_lo, t_hi)
+    traj = Trajectory(p["lat_deg"] * DEG, p["lon_deg"] * DEG, p["h_m"], p["speed_mps"], heading,
+                      t_lo, t_hi, *terms)
+    return traj, duration_s, norm
+
+
+def _check_motion(terms, p, heading, t_lo, t_hi):
+    """Reject motions the model cannot represent, before integrating anything."""
+    sp = _Channel(p["speed_mps"], terms[0])
+    hd = _Channel(heading, terms[1])
+    vd = _Channel(0.0, terms[2])
+    rl = _Channel(0.0, terms[3])
+    tg = np.linspace(t_lo, t_hi, 4001)
+    speed = sp.eval(tg)[0]
+    if speed.min() < 0:
+        raise ValueError(f"the speed profile goes negative ({speed.min():.3g} m/s)")
+    g0 = float(earth.normal_gravity_mps2(p["lat_deg"] * DEG, p["h_m"]))
+    pitch = np.arctan2(-vd.eval(tg)[0], speed)
+    if np.abs(pitch).max() > 80 * DEG:
+        raise ValueError("the climb is too steep for the speed (pitch beyond 80 deg)")
+    roll = np.arctan(speed * hd.eval(tg)[1] / g0) + rl.eval(tg)[0]
+    if np.abs(roll).max() > 80 * DEG:
+        raise ValueError("the turn or roll is too large (roll beyond 80 deg)")
+
+
+# -------------------------------------------------------------------- slave errors
+
+def _sensor_params(grade, rate_hz, overrides, rng_bias):
+    if grade not in GRADES:
+        raise ValueError(f"unknown grade {grade!r}; grades are {tuple(GRADES)}")
+    preset = GRADES[grade]
+    p = dict(_SENSOR_DEFAULTS)
+    p.update({k: v for k, v in preset.items()})
+    for key, val in overrides.items():
+        p[key] = val
+    out = {}
+    for key in ("bias_acc_mps2", "bias_gyro_radps"):
+        val = p[key]
+        if isinstance(val, tuple) and val and val[0] == "draw":
+            lo, hi = val[1], val[2]
+            mag = rng_bias.uniform(lo, hi, 3)
+            sign = rng_bias.choice([-1.0, 1.0], 3)
+            out[key] = mag * sign
+        else:
+            out[key] = _vec3(key, val)
+    # white noise: a density, or a per-sample std (N = std / sqrt(rate)); an override
+    # beats the grade, and a density and a std may not both be given.
+    for dens, std in (("vrw_mps_rts", "noise_std_acc_mps2"), ("arw_rad_rts", "noise_std_gyro_radps")):
+        if overrides.get(dens) is not None and overrides.get(std) is not None:
+            raise ValueError(f"give {dens} or {std}, not both")
+        if overrides.get(dens) is not None:
+            spec = ("density", overrides[dens])
+        elif overrides.get(std) is not None:
+            spec = ("std", overrides[std])
+        elif preset.get(dens) is not None:
+            spec = ("density", preset[dens])
+        elif preset.get(std) is not None:
+            spec = ("std", preset[std])
+        else:
+            spec = ("density", 0.0)
+        val = _vec3(dens if spec[0] == "density" else std, spec[1])
+        if np.any(val < 0):
+            raise ValueError(f"{dens if spec[0] == 'density' else std} must be >= 0, got {val.tolist()}")
+        out[dens] = val if spec[0] == "density" else val / math.sqrt(rate_hz)
+        out[std] = out[dens] * math.sqrt(rate_hz)
+    for key in ("gm_sigma_acc_mps2", "gm_sigma_gyro_radps", "rw_acc_mps2_rts", "rw_gyro_radps_rts"):
+        out[key] = _vec3(key, p[key])
+        if np.any(out[key] < 0):
+            raise ValueError(f"{key} must be >= 0, got {out[key].tolist()}")
+    out["gm_tau_s"] = _finite("gm_tau_s", p["gm_tau_s"])
+    if out["gm_tau_s"] <= 0:
+        raise ValueError(f"gm_tau_s must be > 0, got {out['gm_tau_s']}")
+    for key in ("scale_factor_acc", "scale_factor_gyro", "misalignment_rad", "lever_arm_m"):
+        out[key] = _vec3(key, p[key])
+    if np.any(np.abs(out["scale_factor_acc"]) >= 1) or np.any(np.abs(out["scale_factor_gyro"]) >= 1):
+        raise ValueError("scale factors are fractions (ppm * 1e-6) and must be within (-1, 1)")
+    if np.linalg.norm(out["misalignment_rad"]) > 0.5:
+        raise ValueError("misalignment_rad must be a small rotation (|mu| <= 0.5 rad)")
+    if p["misalignment_form"] not in ("exp", "linear"):
+        raise ValueError(f"misalignment_form must be 'exp' or 'linear', got {p['misalignment_form']!r}")
+    out["misalignment_form"] = p["misalignment_form"]
+    out["time_offset_s"] = _finite("time_offset_s", p["time_offset_s"])
+    if abs(out["time_offset_s"]) > 10.0:
+        raise ValueError(f"time_offset_s must be within +-10 s, got {out['time_offset_s']}")
+    return out
+
+
+def mounting_dcm(mu_rad, form="exp"):
+    """C_sb for the mounting misalignment mu (rad, body axes): expm(-[mu x]) ("exp", a
+    rotation) or I - [mu x] ("linear")."""
+    mu = np.asarray(mu_rad, dtype=float)
+    if form == "linear":
+        x, y, z = mu
+        return np.eye(3) - np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+    return Rotation.from_rotvec(-mu).as_matrix()
+
+
+def _gauss_markov(rng, n, step_s, sigma, tau_s):
+    """(n, 3) first-order Gauss-Markov, exact discretisation, starting at 0."""
+    out = np.zeros((n, 3))
+    if not np.any(sigma > 0):
+        return out
+    phi = math.exp(-step_s / tau_s)
+    q = sigma * math.sqrt(1 - phi * phi)
+    e = rng.standard_normal((n, 3)) * q
+    e[0] = 0.0
+    # x_k = phi x_{k-1} + e_k as a linear filter (scipy.signal.lfilter would do the same)
+    from scipy.signal import lfilter
+    return lfilter([1.0], [1.0, -phi], e, axis=0)
+
+
+def _random_walk(rng, n, step_s, density):
+    if not np.any(density > 0):
+        return np.zeros((n, 3))
+    e = rng.standard_normal((n, 3)) * density * math.sqrt(step_s)
+    e[0] = 0.0
+    return np.cumsum(e, axis=0)
+
+
+# ------------------------------------------------------------------------ simulate
+
+def _jsonable(x):
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
+def simulate(scenario="S1", heading_deg=0.0, grade="paper", duration_s=None, rate_hz=100.0,
+             seed=None, imu_samples="instant", progress: Callable | None = None,
+             **overrides) -> Simulation:
+    """Simulate the master INS with its ideal IMU and the slave IMU on one vehicle.
+
+    scenario: "S1" (constant forward acceleration, accel_mps2=2), "S2" (straight level
+        cruise), "S3" (wing rock: roll roll_amplitude_deg=20 at roll_freq_hz=0.25), "S4"
+        (coordinated S-turn: heading +-heading_amplitude_deg=30 at heading_freq_hz=0.05),
+        or a list of segment dicts (see :func:`build_trajectory`).
+    heading_deg: initial heading (yaw), deg. grade: one of GRADES.
+    duration_s: record length, s (default 60 for S1..S4, the segments' total for a list).
+    rate_hz: IMU and navigation rate, Hz (>= 1). Epochs t_k = k / rate_hz, k = 0..N-1,
+        N = round(duration_s rate_hz) + 1.
+    seed: int seed of numpy.random.SeedSequence for every random draw (None: fresh
+        entropy; the one used is in truth.params["seed"]).
+    imu_samples: "instant" | "mean-prev" | "mean-next", for both IMUs.
+    progress: optional callable(fraction) called while the IMUs are generated.
+    overrides (OVERRIDES): trajectory — lat_deg (35.7), lon_deg (51.4), h_m (1000),
+        speed_mps (50), accel_mps2, roll_amplitude_deg, roll_freq_hz,
+        heading_amplitude_deg, heading_freq_hz; slave — bias_acc_mps2, bias_gyro_radps
+        (3 or scalar), vrw_mps_rts (m/s/sqrt(s)) or noise_std_acc_mps2 (per sample),
+        arw_rad_rts (rad/sqrt(s)) or noise_std_gyro_radps, gm_sigma_acc_mps2,
+        gm_sigma_gyro_radps, gm_tau_s (Gauss-Markov bias instability), rw_acc_mps2_rts,
+        rw_gyro_radps_rts (bias random walk densities), scale_factor_acc,
+        scale_factor_gyro (fractions), misalignment_rad (mu), misalignment_form
+        ("exp": C_sb = expm(-[mu x]), or "linear": I - [mu x]), lever_arm_m (body axes,
+        master to slave), time_offset_s (slave lags by it). Every bad value raises ValueError.
+    """
+    unknown = set(overrides) - set(OVERRIDES)
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {sorted(unknown)}; known: {', '.join(OVERRIDES)}")
+    if imu_samples not in IMU_SAMPLES:
+        raise ValueError(f"imu_samples must be one of {IMU_SAMPLES}, got {imu_samples!r}")
+    rate_hz = _finite("rate_hz", rate_hz)
+    if rate_hz < 1.0:
+        raise ValueError(f"rate_hz must be >= 1 Hz, got {rate_hz}")
+    if duration_s is not None:
+        duration_s = _finite("duration_s", duration_s)
+        if duration_s <= 0:
+            raise ValueError(f"duration_s must be > 0, got {duration_s}")
+    if seed is None:
+        ss = np.random.SeedSequence()
+    else:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        ss = np.random.SeedSequence(int(seed))
+    rng_bias, rng_na, rng_ng, rng_da, rng_dg = [np.random.default_rng(s) for s in ss.spawn(5)]
+
+    traj_keys = {k: overrides[k] for k in overrides if k in _TRAJECTORY_DEFAULTS}
+    sens_keys = {k: overrides[k] for k in overrides if k in _SENSOR_DEFAULTS}
+    sp = _sensor_params(grade, rate_hz, sens_keys, rng_bias)
+
+    step = 1.0 / rate_hz
+    # span of the continuous motion: one step either side (interval means), the slave's
+    # time offset, and the lever arm's finite difference.
+    pad = 2 * step + abs(sp["time_offset_s"]) + 0.01
+    p_traj = _trajectory_params(traj_keys)
+    _, duration_s, _ = _scenario_terms(scenario, p_traj, duration_s)
+    n_ep = int(round(duration_s * rate_hz)) + 1
+    if n_ep < 2:
+        raise ValueError(f"duration_s * rate_hz must give at least 2 epochs (got {duration_s} s at {rate_hz} Hz)")
+    t = np.arange(n_ep) / rate_hz
+    traj, _, norm = build_trajectory(scenario, heading_deg, t[-1], pad_s=pad, **traj_keys)
+
+    nav = traj.nav(t)
+
+    def master_fn(tt):
+        f_b, w_b = traj.imu(tt)
+        return np.concatenate([f_b, w_b], axis=1)
+
+    prog = (lambda x: progress(0.5 * x)) if progress is not None else None
+    ideal = sample_rates(master_fn, t, imu_samples, step, traj.breakpoints_s, progress=prog)
+
+    c_sb = mounting_dcm(sp["misalignment_rad"], sp["misalignment_form"])
+    m_acc = (np.eye(3) + np.diag(sp["scale_factor_acc"])) @ c_sb
+    m_gyro = (np.eye(3) + np.diag(sp["scale_factor_gyro"])) @ c_sb
+    lever = sp["lever_arm_m"]
+    dt_s = sp["time_offset_s"]
+    if dt_s == 0.0 and not np.any(lever):
+        sensed = ideal          # the maps are linear: averaging commutes with them
+    else:
+        def slave_fn(tt):
+            tt = np.asarray(tt) - dt_s
+            f_b, w_b = traj.imu(tt)
+            if np.any(lever):
+                w_dot = traj.angular_acceleration(tt)
+                f_b = f_b + np.cross(w_dot, lever) + np.cross(w_b, np.cross(w_b, lever))
+            return np.concatenate([f_b, w_b], axis=1)
+
+        prog = (lambda x: progress(0.5 + 0.5 * x)) if progress is not None else None
+        sensed = sample_rates(slave_fn, t, imu_samples, step, traj.breakpoints_s + dt_s, progress=prog)
+    f_s = sensed[:, :3] @ m_acc.T
+    w_s = sensed[:, 3:] @ m_gyro.T
+
+    bias_acc = sp["bias_acc_mps2"] + _gauss_markov(rng_da, n_ep, step, sp["gm_sigma_acc_mps2"], sp["gm_tau_s"]) \
+        + _random_walk(rng_da, n_ep, step, sp["rw_acc_mps2_rts"])
+    bias_gyro = sp["bias_gyro_radps"] + _gauss_markov(rng_dg, n_ep, step, sp["gm_sigma_gyro_radps"], sp["gm_tau_s"]) \
+        + _random_walk(rng_dg, n_ep, step, sp["rw_gyro_radps_rts"])
+    f_s = f_s + bias_acc + rng_na.standard_normal((n_ep, 3)) * sp["noise_std_acc_mps2"]
+    w_s = w_s + bias_gyro + rng_ng.standard_normal((n_ep, 3)) * sp["noise_std_gyro_radps"]
+    if progress is not None:
+        progress(1.0)
+
+    traj_params = dict(_TRAJECTORY_DEFAULTS)
+    traj_params.update({k: float(v) for k, v in traj_keys.items()})
+    params = dict(
+        scenario=norm, heading_deg=float(heading_deg), grade=grade, duration_s=duration_s,
+        rate_hz=rate_hz, n_epochs=n_ep, imu_samples=imu_samples,
+        seed=int(ss.entropy) if seed is None else int(seed),
+        **traj_params,
+        **{k: v for k, v in sp.items()},
+        misalignment_model="C_sb = expm(-[mu x])" if sp["misalignment_form"] == "exp" else "C_sb = I - [mu x]",
+        time_offset_meaning="a slave sample stamped t measured the motion at t - time_offset_s",
+        lever_arm_meaning="slave position minus master position, body axes (x fwd, y right, z down), m",
+        noise_meaning="white noise density N; per-sample std N*sqrt(rate_hz)",
+    )
+    truth = Truth(bias_acc_mps2=sp["bias_acc_mps2"].copy(), bias_gyro_radps=sp["bias_gyro_radps"].copy(),
+                  params=_jsonable(params))
+    master = MasterData(nav=nav, imu=ImuData(t.copy(), ideal[:, :3].copy(), ideal[:, 3:].copy(), imu_samples),
+                        source=f"simulate({norm if isinstance(norm, str) else 'segments'})")
+    slave = ImuData(t.copy(), f_s, w_s, imu_samples)
+    return Simulation(master=master, slave=slave, truth=truth, trajectory=traj,
+                      bias_acc_series_mps2=bias_acc, bias_gyro_series_radps=bias_gyro)

@@ -9,9 +9,12 @@ import importlib
 
 __version__ = "0.1.0"
 
-# public name -> module that defines it
+# The function shares its name with its module; binding it here, after the submodule
+# import has set the attribute, makes `aligner.misalignment(...)` the function.
+from .misalignment import misalignment  # noqa: E402
+
+# public name -> module that defines it (imported on first use)
 _API = {
-    "misalignment": "aligner.misalignment",
     "integrate": "aligner.ins",
     "load_master": "aligner.io",
     "load_imu": "aligner.io",
@@ -19,7 +22,7 @@ _API = {
     "simulate": "aligner.sim",
 }
 
-__all__ = sorted(_API)
+__all__ = sorted([*_API, "misalignment"])
 
 
 def __getattr__(name: str):

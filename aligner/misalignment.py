@@ -26,8 +26,10 @@ EXACT_LIMIT_RAD = 3.0
 
 
 def wrap_pi(a):
-    """Angles wrapped to [-pi, pi)."""
-    return (np.asarray(a, dtype=float) + np.pi) % (2 * np.pi) - np.pi
+    """Angles wrapped to [-pi, pi]. Values already inside are returned untouched: the
+    modulo would round a small difference to a multiple of ulp(pi) = 4e-16 rad."""
+    a = np.asarray(a, dtype=float)
+    return np.where(np.abs(a) <= np.pi, a, (a + np.pi) % (2 * np.pi) - np.pi)
 
 
 def dcm_from_euler(rpy_rad) -> np.ndarray:

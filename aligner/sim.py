@@ -213,7 +213,11 @@ def _smoothstep(u):
     """
     u = np.asarray(u, dtype=float)
     v = 1.0 - u
-    s0 = u**5 * (126.0 + u * (-420.0 + u * (540.0 + u * (-315.0 + 70.0 * u))))
+    # S(u) = 1 - S(1 - u): evaluate the small end, where the polynomial does not cancel
+    # (its coefficients sum to 1 from terms of ~500, which would cost ~1e-13 near u = 1).
+    x = np.minimum(u, v)
+    s_small = x**5 * (126.0 + x * (-420.0 + x * (540.0 + x * (-315.0 + 70.0 * x))))
+    s0 = np.where(u <= 0.5, s_small, 1.0 - s_small)
     s1 = 630.0 * (u * v) ** 4
     s2 = 2520.0 * (u * v) ** 3 * (1.0 - 2.0 * u)
     s3 = 2520.0 * (u * v) ** 2 * (3.0 - 14.0 * u + 14.0 * u * u)
@@ -286,7 +290,7 @@ class Trajectory:
         c, s = np.cos(chi), np.sin(chi)
         v = np.stack([sp * c, sp * s, vd], axis=-1)
         v_dot = np.stack([sp1 * c - sp * chi1 * s, sp1 * s + sp * chi1 * c, vd1], axis=-1)
-        pitch = np.arctan2(-vd, sp)
+        pitch = np.arctan2(-vd, sp) + 0.0          # + 0.0: no "-0" in level flight
         den = sp * sp + vd * vd
         with np.errstate(invalid="ignore", divide="ignore"):
             pitch1 = np.where(den > 0, (-vd1 * sp + vd * sp1) / np.where(den > 0, den, 1.0), 0.0)

@@ -1,0 +1,589 @@
+"""The paper's differential transfer alignment (formulation.md section 4.1).
+
+Pipeline, for a master navigation solution and a slave IMU on common epochs t_k:
+
+1. Transfer: the slave INS (aligner.ins.integrate) starts from the master's attitude,
+   velocity and position at t_0 and integrates the slave IMU alone.
+2. Errors, slave minus master, every epoch: the misalignment eps (rad, NED; C_hat =
+   exp([eps x]) C, aligner.misalignment, `misalignment_order`), the velocity error dv
+   (m/s, NED) and the position error dp = (dlat rad, dlon rad, dh m).
+3. Their rates eps' (rad/s), dv' (m/s^2) by a numerical differentiator (`differentiator`):
+   "central" -- numpy.gradient, second-order central differences (one-sided, second
+   order at the ends), any time steps; "savgol" -- the derivative of a local polynomial
+   fit (scipy.signal.savgol_filter deriv=1, `savgol_window_s`, `savgol_polyorder`),
+   uniform steps only.
+4. The six-equation bias solve every epoch (paper eq. 10-11, derive/bias_solve.py):
+   `solve` = "nonlinear" (default: closed form of the error equations without small-angle
+   truncation), "linear" (first-order closed form, the paper's equations) or
+   "rootfinder" (CasADi's rootfinder, `rootfinder_plugin` "newton" or "kinsol", on the
+   nonlinear residual; one function built once per process and mapped over the epochs).
+5. A first-order low-pass filter on the per-epoch estimates x_k (the paper's; its
+   transfer function is 1/(tau s + 1)), discretised exactly for an input held over each
+   step:  y_k = y_{k-1} + (1 - exp(-dt_k / tau_k)) (x_k - y_{k-1}),  y_{-1} = 0
+   (`lowpass_init`="zero", the paper's figures start from zero) or x_0 ("first").
+   The time constant is scheduled: tau_k = max(lowpass_tau_s, lowpass_growth (t_k - t_0)).
+   With `lowpass_growth` = 0 this is the paper's fixed filter; its output noise then
+   stays at N / sqrt(2 tau) for ever (N the noise density of the per-epoch estimates:
+   0.8 % of the paper's smallest biases at tau = 0.75 s). With growth g > 0 the memory
+   grows with the record once t > tau/g, the output noise falls like N / sqrt(2 g t)
+   (within sqrt(1/(2g)) of the Cramer-Rao bound N / sqrt(t)) and a step's lag decays
+   like (t_1 / t)^(1/g). Defaults: tau = 0.75 s (the step response is within 2 % after
+   4 tau = 3 s, the paper's "about three seconds") and g = 0.2 (the schedule starts at
+   3.75 s, after the paper's 3 s).
+6. Optional feedback (`feedback_interval_s`): every interval the slave IMU is corrected
+   by the current filtered estimate and the slave INS is re-initialised from the master;
+   the per-epoch solve then sees only the residual bias, and its estimate plus the
+   correction continues the filter. This keeps eps and dv small, which large (MEMS)
+   biases need: without it, a 10 deg/s gyro bias turns the slave through pi in 18 s.
+
+Noise and sigma: the per-epoch estimates are white-ish noise around the bias (the
+central difference of integrated sensor noise is a two-sample mean of that noise). Its
+low-frequency density N_hat is measured per axis from the record by the Allan variance
+at a 0.2 s cluster (N^2 = AVAR(tau) tau for white noise) and propagated through the
+filter recursion; sigma adds the filter's lag (with a zero start: the step response not
+yet reached, P_k |y_k| / (1 - P_k), P_k = prod_j exp(-dt_j / tau_j)) in quadrature.
+
+Everything is vectorised over epochs; the only loops are over feedback segments and
+over filter chunks.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from .misalignment import ORDERS as MISALIGNMENT_ORDERS, misalignment, wrap_pi
+from .data import ImuData, MasterData, NavSolution
+from .errors import InputError
+from .generated import bias_solve as _gen
+from .ins import integrate
+from .io import common_interval, require_duration, resample_master, source_of
+
+DIFFERENTIATORS = ("central", "savgol")
+SOLVES = ("nonlinear", "linear", "rootfinder")
+ROOTFINDER_PLUGINS = ("newton", "kinsol")
+LOWPASS_INITS = ("zero", "first")
+
+#: Allan-variance cluster for the noise density of the per-epoch estimates, s: long
+#: against the differentiator's span (2 samples; a Savitzky-Golay window) so that the
+#: short-range correlation it introduces averages out (2.5 % low at 20 samples for the
+#: central difference), short against the record.
+_NOISE_CLUSTER_S = 0.2
+
+#: smallest singular value of the per-epoch solve's Jacobian below which an epoch's
+#: solve counts as singular. The Jacobian (blockdiag(-C_hat, -C)) is orthogonal, so its
+#: singular values are 1 up to rounding; 1e-6 flags only a broken (non-finite or
+#: degenerate) epoch.
+SINGULAR_SV = 1e-6
+
+
+@dataclass(frozen=True)
+class DifferentialSettings:
+    """Settings of the differential estimator (module docstring for each step).
+
+    misalignment_order: "exact" | 1 | 2 (aligner.misalignment). differentiator:
+    "central" | "savgol"; savgol_window_s (s, rounded to an odd sample count >=
+    polyorder + 2) and savgol_polyorder. solve: "nonlinear" | "linear" | "rootfinder";
+    rootfinder_plugin: "newton" | "kinsol". lowpass_tau_s: the filter's time constant, s;
+    lowpass_growth: the schedule tau_k = max(tau, growth (t_k - t_0)), dimensionless (0 =
+    the paper's fixed filter); lowpass_init: "zero" | "first". feedback_interval_s:
+    seconds between IMU corrections and re-initialisations, None = no feedback.
+    """
+
+    misalignment_order: str | int = "exact"
+    differentiator: str = "central"
+    savgol_window_s: float = 0.21
+    savgol_polyorder: int = 2
+    solve: str = "nonlinear"
+    rootfinder_plugin: str = "newton"
+    lowpass_tau_s: float = 0.75
+    lowpass_growth: float = 0.2
+    lowpass_init: str = "zero"
+    feedback_interval_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.misalignment_order not in MISALIGNMENT_ORDERS and self.misalignment_order not in ("1", "2"):
+            raise ValueError(f"misalignment_order must be one of {MISALIGNMENT_ORDERS}, got {self.misalignment_order!r}")
+        if self.misalignment_order in ("1", "2"):
+            object.__setattr__(self, "misalignment_order", int(self.misalignment_order))
+        _choice("differentiator", self.differentiator, DIFFERENTIATORS)
+        _choice("solve", self.solve, SOLVES)
+        _choice("rootfinder_plugin", self.rootfinder_plugin, ROOTFINDER_PLUGINS)
+        _choice("lowpass_init", self.lowpass_init, LOWPASS_INITS)
+        _positive("lowpass_tau_s", self.lowpass_tau_s)
+        _positive("savgol_window_s", self.savgol_window_s)
+        if not (math.isfinite(self.lowpass_growth) and self.lowpass_growth >= 0):
+            raise ValueError(f"lowpass_growth must be >= 0, got {self.lowpass_growth!r}")
+        if int(self.savgol_polyorder) != self.savgol_polyorder or self.savgol_polyorder < 1:
+            raise ValueError(f"savgol_polyorder must be an integer >= 1, got {self.savgol_polyorder!r}")
+        if self.feedback_interval_s is not None:
+            _positive("feedback_interval_s", self.feedback_interval_s)
+
+    @classmethod
+    def from_kwargs(cls, **kwargs) -> "DifferentialSettings":
+        """Settings from keyword arguments; an unknown name is a ValueError listing the known."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise ValueError(f"unknown differential setting(s) {unknown}; known: {sorted(known)}")
+        return cls(**kwargs)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _choice(name, value, allowed):
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+
+
+def _positive(name, value):
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive number, got {value!r}")
+
+
+@dataclass
+class DifferentialOutput:
+    """Everything the differential estimator computed, at the N common epochs.
+
+    t_s (N,) s. eps_rad (N, 3) misalignment, NED, rad; eps_dot_radps (N, 3) its rate;
+    dv_mps, dv_dot_mps2 (N, 3) NED velocity error and its rate; dp (N, 3) position
+    error (dlat rad, dlon rad, dh m). All errors are slave minus master, of the INS run
+    of each feedback segment (they restart at zero after each re-initialisation).
+    raw_acc_mps2, raw_gyro_radps (N, 3): the per-epoch bias estimates (body axes),
+    including the feedback correction; acc_mps2, gyro_radps (N, 3): after the low-pass
+    filter; sigma_acc_mps2, sigma_gyro_radps (N, 3): their one-sigma uncertainty.
+    noise_density_acc_mps2_rts, noise_density_gyro_radps_rts (3,): measured density of
+    the per-epoch estimates (m/s^2/sqrt(Hz) = m/s/sqrt(s); rad/s/sqrt(Hz) = rad/sqrt(s)).
+    tau_s (N,): the filter's time constant at each epoch. min_singular_value (N,): of the
+    per-epoch solve's Jacobian. segment_starts: epoch indices where the slave INS was
+    (re-)initialised. master: the master on these epochs; slave_f_b_mps2 and
+    slave_w_ib_b_radps: the slave IMU samples used (uncorrected).
+    """
+
+    t_s: np.ndarray
+    eps_rad: np.ndarray
+    eps_dot_radps: np.ndarray
+    dv_mps: np.ndarray
+    dv_dot_mps2: np.ndarray
+    dp: np.ndarray
+    raw_acc_mps2: np.ndarray
+    raw_gyro_radps: np.ndarray
+    acc_mps2: np.ndarray
+    gyro_radps: np.ndarray
+    sigma_acc_mps2: np.ndarray
+    sigma_gyro_radps: np.ndarray
+    noise_density_acc_mps2_rts: np.ndarray
+    noise_density_gyro_radps_rts: np.ndarray
+    tau_s: np.ndarray
+    min_singular_value: np.ndarray
+    segment_starts: list
+    settings: DifferentialSettings
+    master: MasterData
+    slave_f_b_mps2: np.ndarray
+    slave_w_ib_b_radps: np.ndarray
+
+
+# ------------------------------------------------------------------------------ inputs
+
+def common_epochs(master: MasterData, slave: ImuData) -> tuple[MasterData, ImuData]:
+    """The master and slave on the slave's epochs inside their common interval.
+
+    The master is resampled (aligner.io.resample_master: attitude on SO(3), the rest by
+    cubic splines) unless its epochs already are the slave's. Raises InputError when the
+    records do not overlap.
+    """
+    t0, t1 = common_interval(master, slave)
+    ts = np.asarray(slave.t_s, dtype=float)
+    keep = (ts >= t0) & (ts <= t1)
+    if keep.sum() < 2:
+        raise InputError(source_of(slave), "t_s", 1, "fewer than 2 slave epochs inside the master's span")
+    if not keep.all():
+        sl = ImuData(ts[keep], slave.f_b_mps2[keep], slave.w_ib_b_radps[keep], slave.samples)
+        sl.source = source_of(slave)
+        slave = sl
+    tm = np.asarray(master.nav.t_s, dtype=float)
+    if not (tm.shape == slave.t_s.shape and np.array_equal(tm, slave.t_s)):
+        master = resample_master(master, slave.t_s)
+    return master, slave
+
+
+def _at_epochs(x: np.ndarray, samples: str) -> np.ndarray:
+    """IMU samples of meaning `samples` as point values at their epochs, O(h^2)."""
+    if samples == "instant" or len(x) < 2:
+        return x
+    out = np.empty_like(x)
+    if samples == "mean-prev":          # sample k covers [t_{k-1}, t_k]
+        out[:-1] = 0.5 * (x[:-1] + x[1:])
+        out[-1] = 1.5 * x[-1] - 0.5 * x[-2]
+    else:                               # mean-next: sample k covers [t_k, t_{k+1}]
+        out[1:] = 0.5 * (x[:-1] + x[1:])
+        out[0] = 1.5 * x[0] - 0.5 * x[1]
+    return out
+
+
+# ---------------------------------------------------------------------------- pieces
+
+def differentiate(t_s: np.ndarray, x: np.ndarray, settings: DifferentialSettings) -> np.ndarray:
+    """d x / dt along axis 0 for x (N, ...) at times t_s (N,), s, by settings.differentiator."""
+    t = np.asarray(t_s, dtype=float)
+    n = len(t)
+    if settings.differentiator == "central" or n < 3:
+        if n < 3:
+            return np.gradient(x, t, axis=0, edge_order=1)
+        return np.gradient(x, t, axis=0, edge_order=2)
+    from scipy.signal import savgol_filter
+
+    dt = np.diff(t)
+    h = float(np.mean(dt))
+    if np.max(np.abs(dt - h)) > 1e-6 * h:
+        raise ValueError("differentiator 'savgol' needs uniform time steps; use 'central'")
+    window = int(round(settings.savgol_window_s / h))
+    window = max(window, settings.savgol_polyorder + 2)
+    window += 1 - window % 2  # odd
+    if window > n:
+        # a segment shorter than the window: a central difference is the honest fallback
+        return np.gradient(x, t, axis=0, edge_order=2)
+    return savgol_filter(x, window, settings.savgol_polyorder, deriv=1, delta=h, axis=0, mode="interp")
+
+
+def errors(master_nav: NavSolution, slave_nav: NavSolution, order="exact"):
+    """(eps rad, dv m/s, dp) slave minus master at common epochs: eps (N, 3) NED
+    misalignment (aligner.misalignment of the given order), dv (N, 3) NED velocity error,
+    dp (N, 3) = (dlat rad, dlon rad wrapped to [-pi, pi), dh m)."""
+    eps = misalignment(master_nav.rpy_rad, slave_nav.rpy_rad, order=order)
+    dv = slave_nav.v_ned_mps - master_nav.v_ned_mps
+    dp = np.column_stack([
+        slave_nav.lat_rad - master_nav.lat_rad,
+        wrap_pi(slave_nav.lon_rad - master_nav.lon_rad),
+        slave_nav.h_m - master_nav.h_m,
+    ])
+    return eps, dv, dp
+
+
+def solve_biases(nav: NavSolution, f_b_mps2, eps_rad, dv_mps, dp, eps_dot_radps, dv_dot_mps2,
+                 solve: str = "nonlinear", rootfinder_plugin: str = "newton"):
+    """Per-epoch six-equation bias solve, vectorised over N epochs.
+
+    nav: the master at the N epochs. f_b_mps2 (N, 3): the slave's measured specific force
+    (body, m/s^2) at the epochs. eps_rad, dv_mps, dp, eps_dot_radps, dv_dot_mps2 (N, 3):
+    errors and their rates, slave minus master (see :func:`errors`). Returns
+    (b_acc_mps2 (N, 3), b_gyro_radps (N, 3)), body axes.
+    """
+    args = (nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.h_m, f_b_mps2, eps_rad, dv_mps, dp,
+            eps_dot_radps, dv_dot_mps2)
+    if solve == "linear":
+        return _gen.bias_solve_linear(*args)
+    if solve == "nonlinear":
+        return _gen.bias_solve_nonlinear(*args)
+    if solve == "rootfinder":
+        return rootfinder_solve(*args, plugin=rootfinder_plugin)
+    raise ValueError(f"solve must be one of {SOLVES}, got {solve!r}")
+
+
+#: the rootfinder's parameter vector: the solve's arguments, flattened in this order.
+_ARG_SIZES = (3, 3, 1, 1, 3, 3, 3, 3, 3, 3)
+
+
+@functools.lru_cache(maxsize=4)
+def _rootfinder(plugin: str):
+    """CasADi rootfinder b(p) of the nonlinear residual r(b; p) = 0, built once."""
+    import casadi as ca
+
+    from .generated import bias_solve_casadi as gc
+
+    b = ca.SX.sym("b", 6)            # (b_gyro rad/s, b_acc m/s^2)
+    p = ca.SX.sym("p", sum(_ARG_SIZES))
+    parts, k = [], 0
+    for n in _ARG_SIZES:
+        parts.append(p[k] if n == 1 else p[k:k + n])
+        k += n
+    r = gc.bias_residual_nonlinear(*parts, b[:3], b[3:])
+    g = ca.Function("bias_residual", [b, p], [r])
+    # the residual is affine in b: Newton converges in one step; abstol 1e-20 (far
+    # below the residual's rounding, ~1e-16 |r(0)|) makes it always take that step and
+    # stop on the next check instead of trusting a tiny |r(0)|.
+    opts = {"abstol": 1e-20, "max_iter": 20, "error_on_fail": False} if plugin == "newton" else {
+        "abstol": 1e-20, "error_on_fail": False}
+    return ca.rootfinder("bias_rootfinder", plugin, g, opts)
+
+
+@functools.lru_cache(maxsize=16)
+def _mapped_rootfinder(plugin: str, n: int):
+    return _rootfinder(plugin).map(n, "serial")
+
+
+def rootfinder_solve(*args, plugin: str = "newton"):
+    """The per-epoch bias solve by CasADi's rootfinder on the nonlinear residual (same
+    arguments and returns as the generated bias_solve_nonlinear; arrays (N, 3), (N,))."""
+    n = len(np.asarray(args[0]))
+    cols = []
+    for a, size in zip(args, _ARG_SIZES):
+        a = np.asarray(a, dtype=float)
+        cols.append(a.reshape(n, size))
+    p = np.hstack(cols).T                       # (26, N)
+    sol = np.asarray(_mapped_rootfinder(plugin, n)(np.zeros((6, n)), p)).T  # (N, 6)
+    return sol[:, 3:], sol[:, :3]
+
+
+def jacobian_min_singular_value(nav: NavSolution, f_b_mps2, eps_rad, dv_mps, dp, eps_dot_radps,
+                                dv_dot_mps2) -> np.ndarray:
+    """Smallest singular value (N,) of the per-epoch solve's 6x6 Jacobian d r / d b.
+
+    The nonlinear residual is affine in the biases, so its Jacobian is exactly the
+    difference of the residual at unit guesses and at zero (up to rounding).
+    """
+    args = (nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.h_m, f_b_mps2, eps_rad, dv_mps, dp,
+            eps_dot_radps, dv_dot_mps2)
+    n = len(nav.t_s)
+    z = np.zeros((n, 3))
+    r0 = _gen.bias_residual_nonlinear(*args, z, z)
+    jac = np.empty((n, 6, 6))
+    for i in range(6):
+        e = np.zeros((n, 6))
+        e[:, i] = 1.0
+        jac[:, :, i] = _gen.bias_residual_nonlinear(*args, e[:, :3], e[:, 3:]) - r0
+    return np.linalg.svd(jac, compute_uv=False)[:, -1]
+
+
+def linear_recursion(a: np.ndarray, u: np.ndarray, y_init) -> np.ndarray:
+    """y_k = a_k y_{k-1} + u_k for k = 0..N-1 from y_{-1} = y_init, vectorised.
+
+    a (N,) in (0, 1]; u (N, m); y_init (m,). Closed form y_k = A_k (y_init + sum_{j<=k}
+    u_j / A_j), A_k = prod_{j<=k} a_j, evaluated in chunks over which A falls by at most
+    e^-40 (so 1/A_j cannot overflow and the sums lose no digits that matter).
+    """
+    a = np.asarray(a, dtype=float)
+    u = np.asarray(u, dtype=float)
+    y = np.empty_like(u)
+    log_a = np.log(a)
+    start, n = 0, len(a)
+    prev = np.asarray(y_init, dtype=float)
+    cum = np.cumsum(log_a)
+    while start < n:
+        base = cum[start - 1] if start > 0 else 0.0
+        stop = int(np.searchsorted(-(cum - base), 40.0, side="right"))
+        stop = min(max(stop, start + 1), n)
+        log_big_a = cum[start:stop] - base          # log A_k relative to the chunk start
+        big_a = np.exp(log_big_a)[:, None]
+        s = np.cumsum(u[start:stop] * np.exp(-log_big_a)[:, None], axis=0)
+        y[start:stop] = big_a * (prev + s)
+        prev = y[stop - 1]
+        start = stop
+    return y
+
+
+def lowpass_coefficients(t_s: np.ndarray, settings: DifferentialSettings):
+    """(a (N,), tau_s (N,)): per-epoch decay a_k = exp(-dt_k / tau_k) of the low-pass filter
+    and its scheduled time constant tau_k = max(tau, growth (t_k - t_0)), s. dt_0 is taken
+    as the first step."""
+    t = np.asarray(t_s, dtype=float)
+    dt = np.diff(t, prepend=t[0] - (t[1] - t[0]) if len(t) > 1 else t[0] - 1.0)
+    tau = np.maximum(settings.lowpass_tau_s, settings.lowpass_growth * (t - t[0]))
+    return np.exp(-dt / tau), tau
+
+
+def noise_density(t_s: np.ndarray, x: np.ndarray, cluster_s: float = _NOISE_CLUSTER_S) -> np.ndarray:
+    """White-noise density (m,) of the columns of x (N, m) sampled at t_s, units of x times
+    sqrt(s): from the Allan variance at cluster time cluster_s (N^2 = AVAR tau), which a
+    constant or a slow drift does not bias. NaN if the record holds fewer than 3 clusters."""
+    t = np.asarray(t_s, dtype=float)
+    h = float(np.median(np.diff(t)))
+    m = max(int(round(cluster_s / h)), 1)
+    nb = len(t) // m
+    if nb < 3:
+        return np.full(x.shape[1], np.nan)
+    means = x[: nb * m].reshape(nb, m, -1).mean(axis=1)
+    avar = 0.5 * np.mean(np.diff(means, axis=0) ** 2, axis=0)
+    return np.sqrt(avar * m * h)
+
+
+# ---------------------------------------------------------------------------- estimator
+
+def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | None = None,
+        imu_samples: str | None = None) -> DifferentialOutput:
+    """The differential estimator on a master and a slave record (module docstring).
+
+    master: MasterData (navigation solution; its epochs may differ from the slave's,
+    it is then resampled to them). slave: ImuData (body axes; f m/s^2, w rad/s).
+    imu_samples: overrides slave.samples ("instant" | "mean-prev" | "mean-next").
+    Raises InputError (naming the file) when the records do not overlap or are shorter
+    than 4 filter time constants.
+    """
+    s = settings or DifferentialSettings()
+    if imu_samples is not None and imu_samples != slave.samples:
+        src = source_of(slave)
+        slave = ImuData(slave.t_s, slave.f_b_mps2, slave.w_ib_b_radps, imu_samples)
+        slave.source = src
+    master, slave = common_epochs(master, slave)
+    require_duration(slave, 4 * s.lowpass_tau_s,
+                     f"differential estimator's low-pass filter (tau = {s.lowpass_tau_s:g} s, "
+                     "settled to 2 % after 4 tau)")
+    t = np.asarray(slave.t_s, dtype=float)
+    n = len(t)
+    nav = master.nav
+    a_lp, tau = lowpass_coefficients(t, s)
+
+    # feedback segments: [starts[j], starts[j+1]) each; the INS restarts at each start
+    if s.feedback_interval_s is None:
+        starts = [0]
+    else:
+        edges = np.arange(t[0], t[-1], s.feedback_interval_s)
+        starts = sorted(set(int(i) for i in np.searchsorted(t, edges)))
+        # a last segment too short to differentiate joins the previous one
+        while len(starts) > 1 and n - starts[-1] < 3:
+            starts.pop()
+    bounds = list(zip(starts, starts[1:] + [n]))
+
+    out = {k: np.empty((n, 3)) for k in ("eps", "eps_dot", "dv", "dv_dot", "dp", "raw_a", "raw_g", "f_at")}
+    y = np.empty((n, 6))
+    min_sv = np.empty(n)
+    y_prev = None
+    correction = np.zeros(6)   # (acc, gyro) subtracted from the slave IMU
+    for k0, k1 in bounds:
+        seg = slice(k0, k1)
+        f_c = slave.f_b_mps2[seg] - correction[:3]
+        w_c = slave.w_ib_b_radps[seg] - correction[3:]
+        ts = t[seg]
+        if k1 - k0 >= 2:
+            sol = integrate(ts, f_c, w_c, nav.at(k0), imu_samples=slave.samples)
+        else:
+            sol = _sub_nav(nav, seg)
+        mseg = _sub_nav(nav, seg)
+        eps, dv, dp = errors(mseg, sol, s.misalignment_order)
+        eps_dot = differentiate(ts, eps, s)
+        dv_dot = differentiate(ts, dv, s)
+        f_at = _at_epochs(f_c, slave.samples)
+        b_a, b_g = solve_biases(mseg, f_at, eps, dv, dp, eps_dot, dv_dot, s.solve, s.rootfinder_plugin)
+        raw = np.hstack([b_a, b_g]) + correction
+        if y_prev is None:
+            y_prev = np.zeros(6) if s.lowpass_init == "zero" else raw[0]
+        y[seg] = linear_recursion(a_lp[seg], (1 - a_lp[seg])[:, None] * raw, y_prev)
+        y_prev = y[k1 - 1]
+        min_sv[seg] = jacobian_min_singular_value(mseg, f_at, eps, dv, dp, eps_dot, dv_dot)
+        for key, val in (("eps", eps), ("eps_dot", eps_dot), ("dv", dv), ("dv_dot", dv_dot),
+                         ("dp", dp), ("raw_a", raw[:, :3]), ("raw_g", raw[:, 3:]), ("f_at", f_at)):
+            out[key][seg] = val
+        if s.feedback_interval_s is not None:
+            correction = y_prev.copy()
+
+    raw = np.hstack([out["raw_a"], out["raw_g"]])
+    dens = noise_density(t, raw)
+    sigma = _filtered_sigma(t, a_lp, dens, y, s)
+    return DifferentialOutput(
+        t_s=t, eps_rad=out["eps"], eps_dot_radps=out["eps_dot"], dv_mps=out["dv"],
+        dv_dot_mps2=out["dv_dot"], dp=out["dp"], raw_acc_mps2=out["raw_a"], raw_gyro_radps=out["raw_g"],
+        acc_mps2=y[:, :3], gyro_radps=y[:, 3:], sigma_acc_mps2=sigma[:, :3],
+        sigma_gyro_radps=sigma[:, 3:], noise_density_acc_mps2_rts=dens[:3],
+        noise_density_gyro_radps_rts=dens[3:], tau_s=tau, min_singular_value=min_sv,
+        segment_starts=list(starts), settings=s, master=master,
+        slave_f_b_mps2=np.asarray(slave.f_b_mps2), slave_w_ib_b_radps=np.asarray(slave.w_ib_b_radps),
+    )
+
+
+def _sub_nav(nav: NavSolution, seg: slice) -> NavSolution:
+    return NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
+                       nav.lon_rad[seg], nav.h_m[seg])
+
+
+def _filtered_sigma(t, a_lp, dens, y, s: DifferentialSettings) -> np.ndarray:
+    """One-sigma of the filtered estimates (N, 6): white input of density `dens`
+    (per-sample variance dens^2 / dt) through the filter, plus the zero start's lag."""
+    dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+    var_in = (dens ** 2)[None, :] / dt[:, None]
+    v0 = np.zeros(6) if s.lowpass_init == "zero" else var_in[0]
+    var = linear_recursion(a_lp ** 2, ((1 - a_lp) ** 2)[:, None] * var_in, v0)
+    if s.lowpass_init == "zero":
+        # the step response reached so far is 1 - P_k: the part not reached is y P/(1-P)
+        p = np.exp(np.cumsum(np.log(a_lp)))[:, None]
+        lag = np.abs(y) * p / np.maximum(1 - p, 1e-300)
+        var = var + lag ** 2
+    return np.sqrt(var)
+
+
+# ------------------------------------------------------------------------------- result
+
+#: rate of the misalignment series written to the result JSON, Hz (the JSON stays small).
+MISALIGNMENT_SERIES_HZ = 10.0
+
+#: what the sigma means, written to the result JSON (extra["sigma_note"]).
+SIGMA_NOTE = (
+    "sigma: the noise of the per-epoch estimates (white-noise density measured per axis by "
+    "the Allan variance at a 0.2 s cluster, extra.noise_density_*) propagated through the "
+    "low-pass filter recursion, plus the filter's remaining step lag (zero start) in "
+    "quadrature. It ignores model errors (mounting misalignment, lever arm, time offset, "
+    "bias instability), which this method does not estimate. extra.spread_last_1s_* is the "
+    "standard deviation of the filtered estimates over the last second, for comparison "
+    "(it understates the error: the filtered estimates are correlated over tau).")
+OBSERVABLE_NOTE = (
+    "observable: the per-epoch solve's 6x6 Jacobian d(residual)/d(bias) is blockdiag(-C_hat, "
+    "-C), orthogonal, so the six biases are determined at every epoch whatever the maneuver; "
+    f"all axes are flagged False only if some epoch's smallest singular value falls below "
+    f"{SINGULAR_SV:g} or is not finite (a broken input), and an axis whose final estimate is "
+    "not finite is flagged False. The method assumes no mounting misalignment, lever arm or "
+    "time offset: with those present the estimates are biased, not flagged.")
+
+
+def estimate_differential(master: MasterData, slave: ImuData, **settings):
+    """The differential estimator as an aligner.result.EstimateResult.
+
+    master: MasterData; slave: ImuData (see :func:`run`). settings: the fields of
+    :class:`DifferentialSettings`. Returns the final (last-epoch) filtered biases with
+    their sigma, the series (aligner.columns.SERIES and SERIES_SIGMA), the misalignment
+    series in extra; the full :class:`DifferentialOutput` is attached as `.details`
+    (not written to JSON).
+    """
+    from . import columns as C
+    from .result import EstimateResult
+
+    for flag in ("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset"):
+        if settings.pop(flag, False):
+            raise ValueError(f"the differential method cannot {flag.replace('_', ' ')} (it assumes "
+                             "none); use a method that estimates it (e.g. --method windowed)")
+    s = DifferentialSettings.from_kwargs(**settings)
+    out = run(master, slave, s)
+    est = np.hstack([out.acc_mps2, out.gyro_radps])
+    sig = np.hstack([out.sigma_acc_mps2, out.sigma_gyro_radps])
+    singular = not np.all(np.isfinite(out.min_singular_value)) or float(np.nanmin(out.min_singular_value)) < SINGULAR_SV
+    final, final_sig = est[-1].copy(), sig[-1].copy()
+    obs = np.isfinite(final) & np.isfinite(final_sig) & (not singular)
+    final[~obs] = np.nan
+    final_sig[~obs] = np.nan
+    series = {C.TIME: out.t_s}
+    for j, name in enumerate(C.SERIES_BIAS):
+        series[name] = est[:, j]
+    for j, name in enumerate(C.SERIES_SIGMA):
+        series[name] = sig[:, j]
+    last = out.t_s >= out.t_s[-1] - 1.0
+    step = float(np.median(np.diff(out.t_s)))
+    stride = max(1, int(math.ceil(1.0 / (MISALIGNMENT_SERIES_HZ * step) - 1e-9)))
+    spread = est[last].std(axis=0, ddof=1) if last.sum() > 1 else np.full(6, np.nan)
+    extra = {
+        "sigma_note": SIGMA_NOTE,
+        "observable_note": OBSERVABLE_NOTE,
+        "noise_density_acc_mps2_rts": out.noise_density_acc_mps2_rts,
+        "noise_density_gyro_radps_rts": out.noise_density_gyro_radps_rts,
+        "spread_last_1s_acc_mps2": spread[:3],
+        "spread_last_1s_gyro_radps": spread[3:],
+        "min_jacobian_singular_value": float(np.nanmin(out.min_singular_value)),
+        "lowpass_tau_final_s": float(out.tau_s[-1]),
+        "reinitialised_at_s": out.t_s[out.segment_starts],
+        "misalignment_series_note": "eps, rad, NED, slave minus master (C_hat = exp([eps x]) C), "
+                                    "of each feedback segment's INS run, at misalignment_t_s: every "
+                                    f"{stride}th epoch (at most {MISALIGNMENT_SERIES_HZ:g} Hz; the "
+                                    "Python API's result.details has every epoch)",
+        "misalignment_t_s": out.t_s[::stride],
+        "misalignment_rad": out.eps_rad[::stride],
+    }
+    res = EstimateResult(
+        bias_acc_mps2=final[:3], bias_gyro_radps=final[3:],
+        sigma_bias_acc_mps2=final_sig[:3], sigma_bias_gyro_radps=final_sig[3:],
+        method="differential",
+        observable={C.OBSERVABLE_BIAS_ACC: obs[:3].tolist(), C.OBSERVABLE_BIAS_GYRO: obs[3:].tolist()},
+        settings={**s.to_dict(), "imu_samples": slave.samples},
+        series=series, extra=extra,
+    )
+    res.details = out
+    return res

@@ -60,7 +60,9 @@ _MAX_SWEEPS = 40
 def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = "instant") -> NavSolution:
     """Integrate IMU samples into a navigation solution at every epoch.
 
-    t_s: (N,) strictly increasing sample times, s (steps may vary).
+    t_s: (N,) strictly increasing sample times, s. Steps may vary; the cubic sample model
+        spans four samples, so a gap many steps long (a data dropout) lowers the accuracy
+        around it.
     f_b_mps2: (N, 3) specific force in body axes (x fwd, y right, z down), m/s^2.
     w_ib_b_radps: (N, 3) body rate w.r.t. inertial space, in body axes, rad/s.
     initial: the state at t_s[0] (attitude ZYX roll/pitch/yaw rad, NED velocity m/s,
@@ -277,10 +279,9 @@ def _navigate(t, phi, u_b, q_att, v, dpos, p0):
     dt = np.diff(t)
     a = 0
     while a < n_ep - 1:
-        b = a + 1
-        limit = min(n_ep - 1, a + _BLOCK_EPOCHS)
-        b = max(a + 1, int(np.searchsorted(t, t[a] + _BLOCK_SECONDS, side="right")) - 1)
-        b = min(b, limit)
+        # at most _BLOCK_EPOCHS epochs and _BLOCK_SECONDS s, at least one interval
+        b = int(np.searchsorted(t, t[a] + _BLOCK_SECONDS, side="right")) - 1
+        b = min(max(b, a + 1), n_ep - 1, a + _BLOCK_EPOCHS)
         _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0)
         a = b
 

@@ -72,6 +72,9 @@ LOWPASS_INITS = ("zero", "first")
 #: central difference), short against the record.
 _NOISE_CLUSTER_S = 0.2
 
+#: master steps dropped at each end when the master is resampled (common_epochs).
+RESAMPLE_EDGE_STEPS = 8
+
 #: smallest singular value of the per-epoch solve's Jacobian below which an epoch's
 #: solve counts as singular. The Jacobian (blockdiag(-C_hat, -C)) is orthogonal, so its
 #: singular values are 1 up to rounding; 1e-6 flags only a broken (non-finite or
@@ -191,12 +194,23 @@ class DifferentialOutput:
 def common_epochs(master: MasterData, slave: ImuData) -> tuple[MasterData, ImuData]:
     """The master and slave on the slave's epochs inside their common interval.
 
-    The master is resampled (aligner.io.resample_master: attitude on SO(3), the rest by
-    cubic splines) unless its epochs already are the slave's. Raises InputError when the
-    records do not overlap.
+    The master is resampled unless its epochs already are the slave's:
+    aligner.io.resample_master with attitude="spline" (RotationSpline, O(h^4)); slerp's
+    O(h^2) error, h^2/8 max|dw/dt| = 4e-6 rad for a 50 Hz master in the S-turn S4,
+    differentiated at 100 Hz, would swamp a 1e-6 rad/s gyro bias. The spline is only
+    O(h^2) next to the master's ends, an error that decays by about 3.7 per master step
+    (measured: 1.5e-6 rad at the end, 4e-11 rad 8 steps in, S4 at 50 Hz), so the
+    interval is trimmed by RESAMPLE_EDGE_STEPS master steps at each end. Raises
+    InputError when the records do not overlap.
     """
     t0, t1 = common_interval(master, slave)
+    tm = np.asarray(master.nav.t_s, dtype=float)
     ts = np.asarray(slave.t_s, dtype=float)
+    same = tm.shape == ts.shape and np.array_equal(tm, ts)
+    if not same:
+        k = RESAMPLE_EDGE_STEPS
+        if len(tm) > 2 * k + 2:
+            t0, t1 = max(t0, tm[k]), min(t1, tm[-1 - k])
     keep = (ts >= t0) & (ts <= t1)
     if keep.sum() < 2:
         raise InputError(source_of(slave), "t_s", 1, "fewer than 2 slave epochs inside the master's span")
@@ -204,9 +218,8 @@ def common_epochs(master: MasterData, slave: ImuData) -> tuple[MasterData, ImuDa
         sl = ImuData(ts[keep], slave.f_b_mps2[keep], slave.w_ib_b_radps[keep], slave.samples)
         sl.source = source_of(slave)
         slave = sl
-    tm = np.asarray(master.nav.t_s, dtype=float)
-    if not (tm.shape == slave.t_s.shape and np.array_equal(tm, slave.t_s)):
-        master = resample_master(master, slave.t_s)
+    if not same:
+        master = resample_master(master, slave.t_s, attitude="spline")
     return master, slave
 
 
@@ -452,7 +465,13 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
         else:
             sol = _sub_nav(nav, seg)
         mseg = _sub_nav(nav, seg)
-        eps, dv, dp = errors(mseg, sol, s.misalignment_order)
+        try:
+            eps, dv, dp = errors(mseg, sol, s.misalignment_order)
+        except ValueError as exc:
+            raise ValueError(
+                f"{source_of(slave)}: the slave INS drifted too far from the master between "
+                f"t = {ts[0]:g} and {ts[-1]:g} s ({exc}); a gyro bias this large needs feedback: "
+                "set feedback_interval_s (e.g. 1.0; CLI: --set feedback_interval_s=1)") from None
         eps_dot = differentiate(ts, eps, s)
         dv_dot = differentiate(ts, dv, s)
         f_at = _at_epochs(f_c, slave.samples)

@@ -17,6 +17,8 @@ import importlib
 import os
 from collections.abc import Callable, Mapping
 
+import numpy as np
+
 from .columns import IMU_SAMPLES
 from .data import ImuData, MasterData
 from .result import EstimateResult
@@ -92,3 +94,26 @@ def estimate(master, slave, method: str = "differential", imu_samples: str | Non
     else:
         slave = _with_samples(slave, imu_samples)
     return fn(master, slave, **settings)
+
+
+def settling_time_s(t_s, estimates, truth, fraction: float = 0.1):
+    """T10-style settling time per axis (formulation.md section 5), s from t_s[0].
+
+    t_s (N,), estimates (N, m), truth (m,): the time after which |estimate - truth| <=
+    fraction |truth| holds to the end of the record; 0 if it always holds, inf if it
+    does not hold at the last epoch (never settled).
+    """
+    t = np.asarray(t_s, dtype=float)
+    est = np.asarray(estimates, dtype=float)
+    tr = np.asarray(truth, dtype=float)
+    bad = ~(np.abs(est - tr) <= fraction * np.abs(tr))     # NaN counts as outside
+    out = np.empty(tr.shape)
+    for j in range(tr.size):
+        idx = np.flatnonzero(bad[:, j])
+        if idx.size == 0:
+            out[j] = 0.0
+        elif idx[-1] == len(t) - 1:
+            out[j] = np.inf
+        else:
+            out[j] = t[idx[-1] + 1] - t[0]
+    return out

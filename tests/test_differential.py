@@ -1,0 +1,308 @@
+"""The differential estimator (aligner/differential.py, aligner/estimate.py).
+
+Tolerances and where they come from:
+- The paper's targets (5 % at 3 s, 1 % at 60 s) are the brief's; what decides them here
+  is the filter: its lag at 3 s is exp(-3 / 0.75) = 1.8 %, and its output noise at 60 s
+  is N / sqrt(2 * 0.2 * 60) = 0.2 % of the smallest paper bias (N = 1e-8 rad/sqrt(s),
+  1e-5 m/s/sqrt(s)), so 1 % is a 5-sigma margin.
+- Noise-free runs: what is left is the slave INS's integration error (4th order,
+  ~1e-12 m/s over 60 s, tests/test_ins.py) and, for the linear solve, its truncation,
+  second order in eps and dv.
+- Rootfinder vs closed form: both solve the same affine residual; the closed form is
+  exact, Newton takes one step; they differ by rounding of terms that cancel to 4 digits
+  (|f| ~ 10 m/s^2 against a 1e-3 m/s^2 bias), ~1e-12 relative; the brief's 1e-9 holds.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import aligner
+from aligner import differential as D
+from aligner.data import ImuData, MasterData, NavSolution
+from aligner.errors import InputError
+from aligner.estimate import settling_time_s
+from aligner.sim import simulate
+
+HEADINGS = tuple(range(0, 360, 45))
+
+
+def _truth(sim):
+    return np.r_[sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps]
+
+
+def _filtered(out):
+    return np.hstack([out.acc_mps2, out.gyro_radps])
+
+
+def _at(out, t):
+    return int(np.searchsorted(out.t_s, t - 1e-9))
+
+
+@pytest.fixture(scope="module")
+def paper_runs():
+    """The paper's experiment: S1, paper grade, eight headings, 60 s at 100 Hz."""
+    runs = []
+    for i, hd in enumerate(HEADINGS):
+        sim = simulate("S1", heading_deg=hd, grade="paper", duration_s=60, seed=1 + i)
+        runs.append((hd, sim, D.run(sim.master, sim.slave)))
+    return runs
+
+
+def test_paper_experiment_5pct_at_3s_1pct_at_60s(paper_runs):
+    rows = []
+    for hd, sim, out in paper_runs:
+        b = _truth(sim)
+        y = _filtered(out)
+        rel3 = (y[_at(out, 3.0)] - b) / np.abs(b)
+        rel60 = (y[-1] - b) / np.abs(b)
+        rows.append((hd, rel3, rel60))
+        assert np.all(np.abs(rel3) < 0.05), (hd, rel3)
+        assert np.all(np.abs(rel60) < 0.01), (hd, rel60)
+    print("\nheading  worst |rel err| at 3 s, at 60 s")
+    for hd, r3, r60 in rows:
+        print(f"{hd:7d}  {np.abs(r3).max():.4f}  {np.abs(r60).max():.5f}")
+
+
+def test_paper_experiment_sigma_is_consistent(paper_runs):
+    """The reported sigma matches the actual error at 60 s (formulation.md 5, NEES)."""
+    z = []
+    for hd, sim, out in paper_runs:
+        err = _filtered(out)[-1] - _truth(sim)
+        sig = np.hstack([out.sigma_acc_mps2, out.sigma_gyro_radps])[-1]
+        z.append(err / sig)
+    z = np.concatenate(z)
+    # 48 errors: each |z| < 4 (P ~ 6e-5 each for a normal); the mean of z^2 (chi-square
+    # with 48 degrees of freedom / 48: std sqrt(2/48) = 0.2) within [0.4, 1.8], 3 std
+    assert np.all(np.abs(z) < 4), z
+    assert 0.4 < np.mean(z ** 2) < 1.8, np.mean(z ** 2)
+
+
+def test_paper_experiment_t10_is_the_papers_few_seconds(paper_runs):
+    """T10 (formulation.md 5) is about 2 s: 10 % lag at tau ln 10 = 1.73 s, plus noise."""
+    for hd, sim, out in paper_runs:
+        t10 = settling_time_s(out.t_s, _filtered(out), _truth(sim), 0.1)
+        # ln(10) tau = 1.73 s; noise of the early filtered estimates (N/sqrt(2 tau) ~ 8e-9
+        # rad/s against the 1e-7 rad/s 10 % band) can only move it by a few epochs
+        assert np.all((t10 > 1.4) & (t10 < 2.2)), (hd, t10)
+
+
+def test_noise_free_nonlinear_solve_is_exact_linear_truncates():
+    sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, seed=3,
+                   noise_std_acc_mps2=0.0, noise_std_gyro_radps=0.0)
+    b = _truth(sim)
+    raw = {}
+    for solve in ("nonlinear", "linear"):
+        out = D.run(sim.master, sim.slave, D.DifferentialSettings(solve=solve))
+        raw[solve] = np.hstack([out.raw_acc_mps2, out.raw_gyro_radps])
+    err_nl = np.abs(raw["nonlinear"] - b) / np.abs(b)
+    err_l = np.abs(raw["linear"] - b) / np.abs(b)
+    # nonlinear: INS integration error only, measured ~1e-9 relative; 1e-6 leaves room
+    assert err_nl.max() < 1e-6, err_nl.max(axis=0)
+    # linear: truncation O(eps * f, dv * w): eps ~ b_g t = 5e-4 rad at 60 s times f ~ 10
+    # m/s^2 enters squared, ~2.5e-6 m/s^2 = 0.1 % of 1e-3 (measured 0.046 %); it must be
+    # visible and grow with time
+    assert 1e-5 < err_l[:, :3].max() < 2e-3
+    assert err_l[-100:, :3].max() > 10 * err_l[:500, :3].max()
+
+
+def test_rootfinder_agrees_with_closed_form_all_epochs(paper_runs):
+    hd, sim, ref = paper_runs[1]  # heading 45 deg, all 6001 epochs
+    out = D.run(sim.master, sim.slave, D.DifferentialSettings(solve="rootfinder"))
+    a = np.hstack([ref.raw_acc_mps2, ref.raw_gyro_radps])
+    b = np.hstack([out.raw_acc_mps2, out.raw_gyro_radps])
+    rel = np.abs(b - a) / np.abs(a)
+    assert rel.max() < 1e-9, rel.max()
+
+
+def test_kinsol_rootfinder_agrees_on_a_short_record():
+    sim = simulate("S4", heading_deg=10, grade="paper", duration_s=5, seed=2)
+    ref = D.run(sim.master, sim.slave)
+    out = D.run(sim.master, sim.slave, D.DifferentialSettings(solve="rootfinder", rootfinder_plugin="kinsol"))
+    a = np.hstack([ref.raw_acc_mps2, ref.raw_gyro_radps])
+    b = np.hstack([out.raw_acc_mps2, out.raw_gyro_radps])
+    assert (np.abs(b - a) / np.abs(a)).max() < 1e-9
+
+
+@pytest.mark.parametrize("scenario", ["S2", "S3", "S4"])
+def test_other_scenarios_same_estimator(scenario):
+    """No tuning per scenario: the per-epoch solve needs no excitation (its Jacobian is
+    orthogonal), so S2-S4 meet the paper's targets too. Two headings for brevity; the
+    README table comes from `aligner demo --scenario S2` etc."""
+    print(f"\n{scenario}: heading, rel err at 3 s, at 60 s (acc x y z, gyro x y z)")
+    for i, hd in enumerate((0, 135)):
+        sim = simulate(scenario, heading_deg=hd, grade="paper", duration_s=60, seed=20 + i)
+        out = D.run(sim.master, sim.slave)
+        b = _truth(sim)
+        y = _filtered(out)
+        r3, r60 = (y[_at(out, 3.0)] - b) / b, (y[-1] - b) / b
+        print(hd, np.round(100 * r3, 2), np.round(100 * r60, 3))
+        assert np.all(np.abs(r3) < 0.05) and np.all(np.abs(r60) < 0.01)
+
+
+def test_consumer_grade_acc_fast_gyro_at_the_cramer_rao_bound():
+    """Consumer MEMS: 50-80 mg, up to 20 deg/s. Feedback (1 s) keeps the slave INS near
+    the master (open loop, such a gyro bias turns it through pi in seconds)."""
+    print("\nconsumer grade, S1: per axis truth, error at 3 s %, error at 60 s / CRB "
+          "(CRB = N/sqrt(60 s)), reported sigma / CRB")
+    for seed in (1, 2):
+        sim = simulate("S1", heading_deg=0, grade="consumer", duration_s=60, seed=seed)
+        out = D.run(sim.master, sim.slave, D.DifferentialSettings(feedback_interval_s=1.0))
+        b = _truth(sim)
+        y = _filtered(out)
+        sig = np.hstack([out.sigma_acc_mps2, out.sigma_gyro_radps])[-1]
+        dens = np.r_[sim.truth.params["vrw_mps_rts"], sim.truth.params["arw_rad_rts"]]
+        crb = dens / math.sqrt(60.0)
+        rel3 = (y[_at(out, 3.0)] - b) / np.abs(b)
+        z = (y[-1] - b) / crb
+        for j, name in enumerate(("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")):
+            print(f"seed {seed} {name}: truth {b[j]:+.4e}  err@3s {100 * rel3[j]:+6.2f} %  "
+                  f"err@60s {z[j]:+5.2f} CRB  sigma {sig[j] / crb[j]:.2f} CRB")
+        assert np.all(np.abs(rel3[:3]) < 0.10), rel3
+        # the scheduled filter's noise at 60 s is N/sqrt(2*0.2*60) = 1.58 CRB; 5 CRB is
+        # ~3 of its sigma
+        assert np.all(np.abs(z[3:]) < 5.0), z
+        assert np.all((sig[3:] / crb[3:] > 1.2) & (sig[3:] / crb[3:] < 2.5)), sig / crb
+
+
+def test_consumer_grade_open_loop_says_to_use_feedback():
+    sim = simulate("S1", heading_deg=0, grade="consumer", duration_s=30, seed=1,
+                   bias_gyro_radps=[0.3, -0.2, 0.25])
+    with pytest.raises(ValueError, match="feedback_interval_s"):
+        D.run(sim.master, sim.slave)
+
+
+def test_feedback_changes_little_on_paper_grade():
+    sim = simulate("S1", heading_deg=90, grade="paper", duration_s=20, seed=5)
+    ref = D.run(sim.master, sim.slave)
+    fb = D.run(sim.master, sim.slave, D.DifferentialSettings(feedback_interval_s=5.0))
+    assert fb.segment_starts == [0, 500, 1000, 1500]
+    # after a re-initialisation eps and dv restart at zero
+    assert np.all(fb.eps_rad[[0, 500, 1000, 1500]] == 0) and np.all(fb.dv_mps[1500] == 0)
+    sig = np.hstack([ref.sigma_acc_mps2, ref.sigma_gyro_radps])[-1]
+    d = _filtered(fb)[-1] - _filtered(ref)[-1]
+    # same noise, same filter: the runs differ only by the one-sided differences at the
+    # three restarts (3 of 2000 epochs): far below the noise sigma
+    assert np.all(np.abs(d) < 0.3 * sig), d / sig
+
+
+def test_master_at_half_the_rate_is_resampled():
+    sim = simulate("S4", heading_deg=30, grade="paper", duration_s=20, seed=4)
+    n = sim.master.nav
+    half = slice(None, None, 2)
+    m50 = MasterData(NavSolution(n.t_s[half], n.rpy_rad[half], n.v_ned_mps[half], n.lat_rad[half],
+                                 n.lon_rad[half], n.h_m[half]))
+    out = D.run(m50, sim.slave)
+    # trimmed by RESAMPLE_EDGE_STEPS master steps (0.02 s) at each end
+    assert out.t_s[0] == pytest.approx(8 * 0.02) and out.t_s[-1] == pytest.approx(20 - 8 * 0.02)
+    b = _truth(sim)
+    rel = (_filtered(out)[-1] - b) / b
+    # noise-limited as at full rate (0.35 % sigma for gyro x at 20 s, tau = 4 s); the
+    # spline attitude error 8 steps in from the ends is 4e-11 rad (common_epochs)
+    assert np.all(np.abs(rel) < 0.015), rel
+
+
+@pytest.mark.parametrize("kw", [dict(differentiator="savgol"), dict(misalignment_order=1),
+                                dict(misalignment_order=2), dict(imu_samples="mean-prev")])
+def test_variants_reach_the_same_accuracy(kw):
+    samples = kw.pop("imu_samples", "instant")
+    sim = simulate("S1", heading_deg=225, grade="paper", duration_s=30, seed=8, imu_samples=samples)
+    out = D.run(sim.master, sim.slave, D.DifferentialSettings(**kw))
+    b = _truth(sim)
+    rel = (_filtered(out)[-1] - b) / b
+    # noise sigma at 30 s (tau = 6 s): 1e-8/sqrt(12) = 0.29 % of 1e-6; 1.5 % is 5 sigma
+    assert np.all(np.abs(rel) < 0.015), rel
+
+
+def test_fixed_filter_noise_is_n_over_sqrt_2tau():
+    """lowpass_growth=0 is the paper's fixed filter: output noise N/sqrt(2 tau) forever."""
+    sim = simulate("S2", heading_deg=0, grade="paper", duration_s=60, seed=11)
+    tau = 0.75
+    out = D.run(sim.master, sim.slave, D.DifferentialSettings(lowpass_growth=0.0, lowpass_tau_s=tau))
+    err = (_filtered(out) - _truth(sim))[out.t_s > 10]
+    predicted = np.r_[sim.truth.params["vrw_mps_rts"], sim.truth.params["arw_rad_rts"]] / math.sqrt(2 * tau)
+    ratio = err.std(axis=0) / predicted
+    # 50 s hold ~33 independent 2-tau stretches: the std is known to ~1/sqrt(66) = 12 %;
+    # a 35 % band is ~3 of those
+    assert np.all(np.abs(ratio - 1) < 0.35), ratio
+    # and the reported sigma says the same
+    sig = np.hstack([out.sigma_acc_mps2, out.sigma_gyro_radps])[-1]
+    assert np.all(np.abs(sig / predicted - 1) < 0.2), sig / predicted
+
+
+def test_linear_recursion_matches_the_loop_across_chunks():
+    rng = np.random.default_rng(0)
+    n = 5000
+    a = np.exp(-rng.uniform(0.1, 2.0, n))       # fast decay: a chunk every ~40 steps
+    u = rng.standard_normal((n, 2))
+    y0 = np.array([3.0, -1.0])
+    y = D.linear_recursion(a, u, y0)
+    ref = np.empty_like(u)
+    prev = y0
+    for k in range(n):
+        prev = a[k] * prev + u[k]
+        ref[k] = prev
+    # float rounding of a few operations per step on O(1) values
+    assert np.allclose(y, ref, rtol=1e-12, atol=1e-12)
+
+
+def test_noise_density_recovers_white_noise():
+    rng = np.random.default_rng(1)
+    t = np.arange(6000) * 0.01
+    x = 5.0 + 2.0 * rng.standard_normal((6000, 2))     # std 2 at 100 Hz: N = 0.2
+    dens = D.noise_density(t, x)
+    # 299 Allan differences: variance known to sqrt(2/299) = 8 %, density to 4 %; 15 %
+    assert np.allclose(dens, 0.2, rtol=0.15), dens
+
+
+def test_settling_time():
+    t = np.arange(10.0)
+    est = np.array([0, 5, 9.5, 11.5, 10.5, 8.8, 10.2, 10, 10, 10])[:, None]
+    assert settling_time_s(t, est, [10.0])[0] == 6.0          # last outside 10 %: t = 5
+    assert settling_time_s(t, np.full((10, 1), 10.0), [10.0])[0] == 0.0
+    assert math.isinf(settling_time_s(t, est * 0.5, [10.0])[0])
+
+
+def test_estimate_api_result():
+    sim = simulate("S1", heading_deg=0, grade="paper", duration_s=10, seed=2)
+    res = aligner.estimate(sim.master, sim.slave)
+    assert res.method == "differential"
+    assert res.observable == {"bias_acc": [True] * 3, "bias_gyro": [True] * 3}
+    assert set(res.series) == set(aligner.columns.SERIES + aligner.columns.SERIES_SIGMA)
+    assert len(res.series["t_s"]) == 1001
+    assert np.allclose(res.bias_acc_mps2, sim.truth.bias_acc_mps2, rtol=0.02)   # 10 s: tau 2 s
+    assert "sigma_note" in res.extra and "observable_note" in res.extra
+    assert np.asarray(res.extra["misalignment_rad"]).shape == (101, 3)          # 10 Hz
+    assert res.settings["solve"] == "nonlinear" and res.settings["imu_samples"] == "instant"
+    back = aligner.result.EstimateResult.from_json(res.to_json())
+    assert np.array_equal(back.bias_gyro_radps, res.bias_gyro_radps)
+
+
+def test_estimate_api_errors_and_registry():
+    sim = simulate("S1", heading_deg=0, grade="paper", duration_s=10, seed=2)
+    with pytest.raises(ValueError, match="known methods: .*differential"):
+        aligner.estimate(sim.master, sim.slave, method="nope")
+    with pytest.raises(ValueError, match="unknown differential setting"):
+        aligner.estimate(sim.master, sim.slave, lowpass_tau=1.0)
+    with pytest.raises(ValueError, match="cannot estimate misalignment"):
+        aligner.estimate(sim.master, sim.slave, estimate_misalignment=True)
+    short = ImuData(sim.slave.t_s[:200], sim.slave.f_b_mps2[:200], sim.slave.w_ib_b_radps[:200])
+    with pytest.raises(InputError, match="record too short"):
+        aligner.estimate(sim.master, short)
+
+    from aligner.estimate import METHODS, method_function, register_method
+
+    seen = {}
+
+    def fake(master, slave, **settings):
+        seen.update(settings, n=len(slave))
+        return method_function("differential")(master, slave)
+
+    register_method("fake-for-test", fake)
+    try:
+        res = aligner.estimate(sim.master, sim.slave, method="fake-for-test", imu_samples="mean-prev", x=1)
+        assert seen == {"x": 1, "n": 1001} and res.settings["imu_samples"] == "mean-prev"
+    finally:
+        del METHODS["fake-for-test"]

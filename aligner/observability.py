@@ -1,0 +1,203 @@
+"""Observability of a window: Fisher information, Cramer-Rao bound, unobservable directions.
+
+For whitened residuals r(theta) with Jacobian J, the Fisher information of the window is
+H = J^T J (= J^T W J unwhitened) and the Cramer-Rao bound on unknown i is
+sqrt((H^-1)_ii). Which directions of theta does the maneuver determine?
+
+Criterion (Belsley, Kuh & Welsch, "Regression Diagnostics", 1980, ch. 3): scale H to
+unit diagonal, H~ = D^-1/2 H D^-1/2 with D = diag(H) (each unknown's information were it
+the only one: the criterion is then free of units and of the noise level), and take
+its eigen-decomposition H~ = V diag(l) V^T. The condition index of direction j is
+k_j = sqrt(l_max / l_j): 1/l_j is the factor by which the collinearity of the unknowns
+inflates the variance of that combination. BKW find that k > 30 marks a strong
+dependence (the combination is determined more than 30 times worse in sigma than the
+unknowns' own information would allow); such a direction is reported unobservable, by
+name ("b_a_y with mu_x, mu_z": the unknowns with weight >= 0.1 of its largest in the
+scaled eigenvector). An unknown is unobservable when the unobservable directions carry
+more than half of its variance (BKW's variance-decomposition proportion
+sum_j in bad V_ij^2 / l_j / sum_k V_ik^2 / l_k > 0.5), when it has no information at all
+(D_ii = 0), or when its bound exceeds the physical scale in ABSOLUTE_SCALES (the window
+says less than "somewhere within +-1 m/s^2"). Unobservable unknowns are reported with
+NaN value and sigma (null in JSON) and flag False, never as numbers.
+
+The solve uses the pseudo-inverse that drops only numerically singular directions
+(condition index > 1e5, i.e. l < 1e-10 l_max: the information there is at the rounding
+level of the scaled matrix); sigma is sqrt of its diagonal, which for an observable
+unknown includes the contribution of its weakly determined directions.
+
+Public: :func:`analyse` (an :class:`Observability` of one Fisher matrix),
+:func:`bounds_at_times` (the bound growing with the window), :func:`report` (the
+`aligner observability` table, from a simulated scenario or from files).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: condition index above which a direction is unobservable (BKW: > 30 is strong dependence)
+CONDITION_INDEX_LIMIT = 30.0
+#: condition index above which a direction is dropped from the solve (rounding level)
+SINGULAR_CONDITION_INDEX = 1e5
+#: variance-decomposition proportion above which an unknown is unobservable (BKW)
+PROPORTION_LIMIT = 0.5
+#: weight (relative to the largest) for naming an unknown in a combination
+NAME_WEIGHT = 0.1
+#: bound above which an unknown is unobservable whatever the collinearity: the window
+#: then says less than a generous a-priori range (b_a 1 m/s^2 ~ 0.1 g; b_g 0.5 rad/s ~
+#: 29 deg/s, beyond consumer MEMS; mu 0.5 rad, the simulator's limit; lever arm 100 m;
+#: time offset 10 s, the simulator's limit).
+ABSOLUTE_SCALES = {"b_a": 1.0, "b_g": 0.5, "mu": 0.5, "r": 100.0, "tau": 10.0}
+
+
+@dataclass
+class Observability:
+    """Observability of one window.
+
+    names: the unknowns (e.g. "b_a_x", "mu_z"). fisher: (p, p) Fisher information in SI.
+    pinv: (p, p) covariance bound (pseudo-inverse, see the module docstring).
+    sigma: (p,) Cramer-Rao bound per unknown, SI; NaN where unobservable.
+    observable: (p,) bool. condition_index: (p,) of the scaled eigen-directions, sorted
+    descending; combinations: names of the unobservable directions; directions: their
+    scaled eigenvectors (rows), for the same directions; threshold: the limit used.
+    """
+
+    names: list
+    fisher: np.ndarray
+    pinv: np.ndarray
+    sigma: np.ndarray
+    observable: np.ndarray
+    condition_index: np.ndarray
+    combinations: list = field(default_factory=list)
+    directions: np.ndarray | None = None
+    threshold: float = CONDITION_INDEX_LIMIT
+
+    def as_dict(self) -> dict:
+        return dict(names=list(self.names), sigma=[None if not np.isfinite(s) else float(s) for s in self.sigma],
+                    observable=[bool(b) for b in self.observable], combinations=list(self.combinations),
+                    condition_index=[float(c) for c in self.condition_index],
+                    condition_index_threshold=self.threshold)
+
+
+def _group(name: str) -> str:
+    return name.rsplit("_", 1)[0] if name.count("_") >= 1 and name != "tau" else name
+
+
+def analyse(fisher: np.ndarray, names) -> Observability:
+    """Observability of a Fisher information matrix (p, p) over the unknowns `names`."""
+    h = 0.5 * (np.asarray(fisher, dtype=float) + np.asarray(fisher, dtype=float).T)
+    names = list(names)
+    p = len(names)
+    d = np.diag(h).copy()
+    dmax = float(np.max(d)) if p else 0.0
+    info = d > 0  # an unknown with no information at all
+    idx = np.flatnonzero(info)
+    observable = np.zeros(p, dtype=bool)
+    pinv = np.zeros((p, p))
+    cond = np.full(p, np.inf)
+    combos, dirs = [], []
+    if idx.size:
+        s = 1.0 / np.sqrt(d[idx])
+        hs = h[np.ix_(idx, idx)] * s[:, None] * s[None, :]
+        lam, vec = np.linalg.eigh(hs)
+        lam_max = float(lam[-1])
+        lam_c = np.maximum(lam, lam_max * 1e-300)
+        ci = np.sqrt(lam_max / lam_c)
+        bad = ci > CONDITION_INDEX_LIMIT
+        keep = ci <= SINGULAR_CONDITION_INDEX
+        ps = (vec[:, keep] / lam_c[keep]) @ vec[:, keep].T
+        pinv[np.ix_(idx, idx)] = ps * s[:, None] * s[None, :]
+        contrib = vec ** 2 / lam_c[None, :]
+        prop_bad = contrib[:, bad].sum(axis=1) / contrib.sum(axis=1)
+        observable[idx] = prop_bad <= PROPORTION_LIMIT
+        cond[: len(ci)] = np.sort(ci)[::-1]
+        for j in np.flatnonzero(bad)[np.argsort(-ci[bad])]:
+            v = vec[:, j]
+            order = np.argsort(-np.abs(v))
+            big = [int(i) for i in order if abs(v[i]) >= NAME_WEIGHT * abs(v[order[0]])]
+            nm = [names[idx[i]] for i in big]
+            head = nm[0]
+            rest = [n for n in nm[1:]]
+            combos.append(head + (" with " + ", ".join(rest) if rest else " alone"))
+            full = np.zeros(p)
+            full[idx] = v
+            dirs.append(full)
+    for i in np.flatnonzero(~info):
+        combos.append(f"{names[i]} alone (no information)")
+    sigma = np.sqrt(np.maximum(np.diag(pinv), 0.0))
+    for i, n in enumerate(names):
+        if observable[i] and sigma[i] > ABSOLUTE_SCALES.get(_group(n), math.inf):
+            observable[i] = False
+    sigma = np.where(observable, sigma, np.nan)
+    return Observability(names=names, fisher=h, pinv=pinv, sigma=sigma, observable=observable,
+                         condition_index=cond, combinations=combos,
+                         directions=np.array(dirs) if dirs else np.zeros((0, p)))
+
+
+def bounds_at_times(data, active, times_s, theta=None, chunk_steps=500):
+    """Observability of the growing window [t_0, t_0 + T] for each T in times_s (s).
+
+    data: an aligner.windowed.WindowedData; active: bool (13,) mask of the unknowns.
+    The Fisher information is the sum of the step blocks J_k^T J_k at theta (default 0:
+    the bound depends on theta only at second order). Returns a list of Observability,
+    one per T (T beyond the record is clipped to it)."""
+    from . import windowed as W
+
+    active = np.asarray(active, dtype=bool)
+    theta = np.zeros(W.N_THETA) if theta is None else np.asarray(theta, dtype=float)
+    t = data.t_s
+    ends = [int(min(np.searchsorted(t, t[0] + T - 1e-9), len(t) - 1)) for T in times_s]
+    names = [n for n, on in zip(W.PARAM_NAMES, active) if on]
+    out, h, k = [], np.zeros((W.N_THETA, W.N_THETA)), 0
+    for e in ends:
+        while k < e:
+            k1 = min(k + chunk_steps, e)
+            _, j = W.evaluate_steps(data, theta, k, k1, active)
+            h += np.einsum("nia,nib->ab", j, j)
+            k = k1
+        out.append(analyse(h[np.ix_(active, active)], names))
+    return out
+
+
+#: times of the `aligner observability` table, s
+REPORT_TIMES_S = (1.0, 3.0, 10.0, 60.0)
+
+
+def report(*, scenario: str | None = None, grade: str = "paper", heading_deg: float = 0.0,
+           master=None, slave=None, estimate_misalignment=False, estimate_lever_arm=False,
+           estimate_time_offset=False, times_s=REPORT_TIMES_S, seed: int = 0, imu_samples="instant",
+           vrw_mps_rts=None, arw_rad_rts=None) -> dict:
+    """The observability table before any estimate.
+
+    Either scenario (S1..S4, simulated at `grade`, long enough for max(times_s)) or
+    master/slave (MasterData/ImuData; the noise from vrw/arw, else `grade` if given,
+    else estimated from the record). Returns {"times_s", "names", "units", "bounds":
+    [[sigma or None per unknown] per time], "observable": [[bool]...], "combinations":
+    [[str]...], "noise": {...}}."""
+    from . import windowed as W
+
+    if scenario is not None:
+        from .sim import simulate
+
+        sim = simulate(scenario, heading_deg=heading_deg, grade=grade, duration_s=max(times_s), seed=seed,
+                       imu_samples=imu_samples)
+        master, slave = sim.master, sim.slave
+    elif master is None or slave is None:
+        raise ValueError("give a scenario, or both master and slave")
+    rate = 1.0 / float(np.median(np.diff(slave.t_s)))
+    n_acc, n_gyro = W.noise_densities(grade, rate, vrw_mps_rts=vrw_mps_rts, arw_rad_rts=arw_rad_rts)
+    active = W._active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
+    data = W.prepare(master, slave, n_acc=n_acc, n_gyro=n_gyro,
+                     need_kinematics=bool(estimate_misalignment or estimate_lever_arm or estimate_time_offset))
+    obs = bounds_at_times(data, active, times_s)
+    names = obs[0].names
+    units = {"b_a": "m/s^2", "b_g": "rad/s", "mu": "rad", "r": "m", "tau": "s"}
+    t_len = float(data.t_s[-1] - data.t_s[0])
+    return dict(times_s=[min(float(T), t_len) for T in times_s], names=names,
+                units=[units[_group(n)] for n in names],
+                bounds=[[None if not np.isfinite(s) else float(s) for s in o.sigma] for o in obs],
+                observable=[[bool(b) for b in o.observable] for o in obs],
+                combinations=[list(o.combinations) for o in obs],
+                noise=dict(vrw_mps_rts=data.n_acc.tolist(), arw_rad_rts=data.n_gyro.tolist(),
+                           source=data.noise_source))

@@ -1,0 +1,787 @@
+"""Windowed least squares transfer alignment with CasADi (formulation.md section 4.2).
+
+Model. The slave INS starts from the master's state at t_0 and integrates the slave IMU
+alone (aligner.ins.integrate). Its errors against the master at every epoch t_k,
+
+    x_k = (eps_k rad NED, dv_k m/s NED),   dp_k = (dlat rad, dlon rad, dh m)
+
+obey the error equations without small-angle truncation (derive/bias_solve.py, the
+generated CasADi residual ``bias_residual_nonlinear``, solved for the rates):
+
+    x' = g(x, dp; master attitude C, v, lat, h; slave f_s; dw, df) + G (n_g, n_a)
+
+where dw = w_s - w_true, df = f_s - f_true are the slave's sensor errors (slave axes),
+predicted from the unknowns theta of the slave model of formulation.md section 1:
+
+    f_s = C_sb [f(t - tau) + w' x r + w x (w x r)] + b_a,   w_s = C_sb w(t - tau) + b_g
+    C_sb = expm(-[mu x]),  f(t - tau) ~ f - f' tau + f'' tau^2 / 2 (same for w)
+
+    theta = (b_a m/s^2 [3], b_g rad/s [3], mu rad [3], r m [3], tau s [1])
+
+b_a, b_g are always estimated, mu, r (lever arm, master to slave, body axes) and tau
+(slave time stamp minus true time) by option; the rest are held at zero. f, w (the
+master's body specific force and rate) and their derivatives come from the master IMU
+when the master has one, otherwise from its navigation solution by 4th-order central
+differences; only mu, r and tau need them.
+
+Likelihood. eps and dv are integrals of the white sensor noise: their errors are
+correlated random walks, so fitting x_k itself with a diagonal weight would be wrong
+(the reported sigma would be too small by a factor growing like sqrt(N)). The state x is
+Markov and, with a noise-free master, measured exactly at every epoch, so the exact
+likelihood factorises over the epochs: the residual of step k is the increment
+
+    r_k = x_{k+1} - Phi(x_k, dp_k, dp_{k+1}; theta)     (one third-order Runge-Kutta
+                                                          step of the nonlinear ODE)
+
+whose noise is the sensor noise integrated over the step, independent between steps,
+covariance Q_k = dt G diag(N_g^2, N_a^2) G^T with G = blockdiag(C, C) (the noise
+Jacobian; exact up to rounding at eps = 0, and to O(eps) otherwise). Residuals are
+whitened with Q_k^(-1/2) = dt^(-1/2) blockdiag(diag(1/N_g) C^T, diag(1/N_a) C^T). This
+is what makes the covariance (J^T W J)^-1 the Cramer-Rao bound. The formulation's eps_0,
+dv_0 drop out: the increments condition on the measured x_k (the slave is initialised
+from the master, and the master is taken noise-free; a noisy master would need a state
+space smoother, not done here). The position error dp has no noise of its own (dp' is a
+function of dv), so it enters as known data, not as a residual.
+
+Discretisation: Kutta's third-order step with the master data at the epochs and at the
+step midpoints (Simpson weights: the forcing C dw, C df, which carries mu and the lever
+arm and varies at the maneuver's frequency, is integrated exactly up to cubics; Heun's
+trapezoid left a systematic O(dt^2 w^2 / 12) relative error there, 20 sigma on mu_z in
+paper grade). tests/test_windowed.py checks that on a noise-free slave the estimate's
+error is a small fraction of the bound. The
+linearised model (generated F, B) would miss the second-order terms (1/2 [eps x]^2 f_n ~
+1e-6 m/s^2 after 60 s of the paper's biases, comparable to the bound); the test shows
+that too.
+
+Solver: Gauss-Newton on the whitened residuals; Jacobians by CasADi (one SX Function
+for a step, mapped over the epochs). Directions the window does not determine (see
+aligner.observability) are left out of the step (pseudo-inverse) and reported as
+unobservable with NaN value and sigma. Windows:
+
+- "batch": one window over the whole record.
+- "growing": the estimate as data arrives (every `update_interval_s`), the normal
+  equations accumulated chunk by chunk (each linearised at the then-current estimate,
+  warm start), re-linearised when the estimate has moved by more than 0.3 sigma from a
+  chunk's linearisation point, and a final full Gauss-Newton pass.
+- "sliding": the last `window_s` seconds only (bounded cost; tracks slowly varying biases).
+
+Public: :func:`estimate_windowed` (method "windowed" of aligner.estimate),
+:class:`WindowedProblem`, :func:`noise_densities`.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import columns as C
+from .data import ImuData, MasterData, NavState
+from .result import EstimateResult
+
+#: unknowns, in order: name, axes, unit
+PARAMS = (("b_a", 3, "m/s^2"), ("b_g", 3, "rad/s"), ("mu", 3, "rad"), ("r", 3, "m"), ("tau", 1, "s"))
+PARAM_NAMES = tuple(f"{p}_{a}" for p, n, _ in PARAMS for a in ("xyz" if n == 3 else [""]))
+PARAM_NAMES = tuple(n.rstrip("_") for n in PARAM_NAMES)
+N_THETA = 13
+SLICES = {"b_a": slice(0, 3), "b_g": slice(3, 6), "mu": slice(6, 9), "r": slice(9, 12), "tau": slice(12, 13)}
+
+#: per-epoch data columns fed to the CasADi step (order matters; see _node_columns)
+_NODE = (("rpy", 3), ("v", 3), ("lat", 1), ("h", 1), ("fs", 3), ("eps", 3), ("dv", 3), ("dp", 3),
+         ("wm", 3), ("wm1", 3), ("wm2", 3), ("fm", 3), ("fm1", 3), ("fm2", 3))
+_NODE_SIZE = sum(n for _, n in _NODE)
+#: relinearise a chunk when the estimate has moved this many sigma from its point
+RELINEARISE_SIGMA = 0.3
+
+
+# ------------------------------------------------------------------------------ noise
+def noise_densities(grade: str | None = None, rate_hz: float | None = None, *, vrw_mps_rts=None,
+                    arw_rad_rts=None, noise_std_acc_mps2=None, noise_std_gyro_radps=None):
+    """White-noise densities (N_a m/s/sqrt(s) (3,), N_g rad/sqrt(s) (3,)) of the slave.
+
+    From explicit densities, or per-sample standard deviations at rate_hz (N = std /
+    sqrt(rate)), or a sensor grade of aligner.sim.GRADES; explicit values win. Returns
+    (None, None) for a channel nothing specifies.
+    """
+    from .sim import GRADES
+
+    out = []
+    for dens, std, gkey_d, gkey_s in ((vrw_mps_rts, noise_std_acc_mps2, "vrw_mps_rts", "noise_std_acc_mps2"),
+                                      (arw_rad_rts, noise_std_gyro_radps, "arw_rad_rts", "noise_std_gyro_radps")):
+        if dens is None and std is None and grade is not None:
+            if grade not in GRADES:
+                raise ValueError(f"unknown grade {grade!r}; grades are {tuple(GRADES)}")
+            dens, std = GRADES[grade].get(gkey_d), GRADES[grade].get(gkey_s)
+        if dens is not None:
+            val = np.broadcast_to(np.asarray(dens, dtype=float), (3,)).copy()
+        elif std is not None:
+            if rate_hz is None:
+                raise ValueError("a per-sample noise std needs the sample rate")
+            val = np.broadcast_to(np.asarray(std, dtype=float), (3,)) / math.sqrt(rate_hz)
+        else:
+            val = None
+        if val is not None and not np.all(val > 0):
+            raise ValueError(f"noise densities must be > 0, got {val.tolist()}")
+        out.append(val)
+    return out[0], out[1]
+
+
+# ------------------------------------------------------------------------ CasADi model
+def _expm_neg_skew(mu):
+    """C_sb = expm(-[mu x]) by Rodrigues with the series of sin(a)/a, (1-cos a)/a^2 in
+    a^2 = |mu|^2 (no sqrt: smooth at mu = 0; 6 terms, truncation < 1e-16 for |mu| < 0.3)."""
+    a2 = ca.dot(mu, mu)
+    s, c, term_s, term_c = 0, 0, 1.0, 0.5
+    for k in range(6):
+        s += term_s
+        c += term_c
+        term_s *= -a2 / ((2 * k + 2) * (2 * k + 3))
+        term_c *= -a2 / ((2 * k + 3) * (2 * k + 4))
+    k_ = ca.skew(-mu)
+    return ca.SX.eye(3) + s * k_ + c * ca.mtimes(k_, k_)
+
+
+def _split(col):
+    out, i = {}, 0
+    for name, n in _NODE:
+        out[name] = col[i:i + n]
+        i += n
+    return out
+
+
+def _sensor_errors(theta, d):
+    """(dw, df): the slave's sensor error in slave axes predicted by theta at a node."""
+    b_a, b_g, mu, r, tau = (theta[SLICES[k]] for k in ("b_a", "b_g", "mu", "r", "tau"))
+    c_sb = _expm_neg_skew(mu)
+    wm, fm = d["wm"], d["fm"]
+    lever = ca.cross(d["wm1"], r) + ca.cross(wm, ca.cross(wm, r))
+    f_seen = fm - d["fm1"] * tau + 0.5 * d["fm2"] * tau ** 2 + lever
+    w_seen = wm - d["wm1"] * tau + 0.5 * d["wm2"] * tau ** 2
+    df = ca.mtimes(c_sb, f_seen) + b_a - fm
+    dw = ca.mtimes(c_sb, w_seen) + b_g - wm
+    return dw, df
+
+
+@functools.lru_cache(maxsize=None)
+def _rate_function() -> ca.Function:
+    """rates(node[_NODE_SIZE], dw[3], df[3]) -> x' (6): eps' rad/s, dv' m/s^2.
+
+    The generated residual r(eps', dv') is affine in the rates: r = A x' + r(0), with A =
+    blockdiag(J(eps), I), so x' = -A^-1 r(0)."""
+    from .generated import bias_solve_casadi as gen
+
+    node = ca.SX.sym("node", _NODE_SIZE)
+    dw, df = ca.SX.sym("dw", 3), ca.SX.sym("df", 3)
+    xdot = ca.SX.sym("xdot", 6)
+    d = _split(node)
+    res = gen.bias_residual_nonlinear(d["rpy"], d["v"], d["lat"], d["h"], d["fs"], d["eps"], d["dv"],
+                                      d["dp"], xdot[:3], xdot[3:], dw, df)
+    res = ca.vertcat(*[res[i] for i in range(6)]) if not isinstance(res, (ca.SX,)) else res
+    zero = ca.substitute(res, xdot, ca.DM.zeros(6))
+    a_g = ca.jacobian(res[:3], xdot[:3])
+    eps_dot = -ca.solve(a_g, zero[:3])
+    dv_dot = -zero[3:]
+    return ca.Function("error_rates", [node, dw, df], [ca.vertcat(eps_dot, dv_dot)])
+
+
+@functools.lru_cache(maxsize=None)
+def _step_function(active: tuple) -> ca.Function:
+    """step(theta[13], a[_NODE_SIZE], m[_NODE_SIZE], b[_NODE_SIZE], wsqrt[6x6], dt) ->
+    (r (6) whitened residual, J (6 x p) = d pred / d theta[active] whitened).
+
+    Kutta's third-order step of the error ODE from the measured x_a (eps, dv of node a,
+    epoch k) over [t_k, t_k+1], with the master data, slave f and dp of node a, the
+    midpoint node m and node b (epoch k+1); each stage's state replaces the node's
+    eps, dv. Its weights (1, 4, 1)/6 are Simpson's rule, exact for cubic forcing."""
+    rates = _rate_function()
+    theta = ca.SX.sym("theta", N_THETA)
+    a, m, b = ca.SX.sym("a", _NODE_SIZE), ca.SX.sym("m", _NODE_SIZE), ca.SX.sym("b", _NODE_SIZE)
+    wsqrt = ca.SX.sym("wsqrt", 6, 6)
+    dt = ca.SX.sym("dt")
+    da, dm, db = _split(a), _split(m), _split(b)
+    x_a = ca.vertcat(da["eps"], da["dv"])
+    x_b = ca.vertcat(db["eps"], db["dv"])
+    off = {name: sum(s for _, s in _NODE[:j]) for j, (name, _) in enumerate(_NODE)}
+
+    def with_state(node, x):
+        return ca.vertcat(node[:off["eps"]], x, node[off["dp"]:])
+
+    k1 = rates(a, *_sensor_errors(theta, da))
+    k2 = rates(with_state(m, x_a + 0.5 * dt * k1), *_sensor_errors(theta, dm))
+    k3 = rates(with_state(b, x_a + dt * (2 * k2 - k1)), *_sensor_errors(theta, db))
+    x_pred = x_a + dt / 6.0 * (k1 + 4 * k2 + k3)
+    r = ca.mtimes(wsqrt, x_b - x_pred)
+    idx = [i for i, on in enumerate(active) if on]
+    jac = ca.jacobian(r, ca.vertcat(*[theta[i] for i in idx]))
+    return ca.Function("windowed_step", [theta, a, m, b, wsqrt, dt], [r, -jac])
+
+
+def _cache_dir() -> str:
+    import os
+
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "aligner", f"casadi-{ca.__version__}")
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled_step(active: tuple) -> ca.Function:
+    """The step function compiled to C (gcc -O1, once per machine, cached under
+    ~/.cache/aligner keyed by the hash of the generated source): 4-5x faster than
+    CasADi's virtual machine. Falls back to the virtual machine if there is no C
+    compiler or ALIGNER_NO_JIT is set."""
+    import hashlib
+    import os
+    import shutil
+    import subprocess
+    import tempfile
+
+    fn = _step_function(active)
+    if os.environ.get("ALIGNER_NO_JIT") or shutil.which("gcc") is None:
+        return fn
+    try:
+        tmp = tempfile.mkdtemp(prefix="aligner-cg-")
+        cg = ca.CodeGenerator("windowed_step.c", {"with_header": False})
+        cg.add(fn)
+        cg.generate(tmp + os.sep)
+        src = os.path.join(tmp, "windowed_step.c")
+        with open(src, "rb") as fh:
+            key = hashlib.sha256(fh.read()).hexdigest()[:16]
+        cache = _cache_dir()
+        os.makedirs(cache, exist_ok=True)
+        lib = os.path.join(cache, f"windowed_step_{key}.so")
+        if not os.path.exists(lib):
+            part = lib + f".{os.getpid()}.tmp"
+            subprocess.run(["gcc", "-O1", "-fPIC", "-shared", src, "-o", part], check=True,
+                           capture_output=True)
+            os.replace(part, lib)  # atomic: concurrent processes never see half a library
+        shutil.rmtree(tmp, ignore_errors=True)
+        return ca.external("windowed_step", lib)
+    except (OSError, subprocess.CalledProcessError, RuntimeError):
+        return fn
+
+
+@functools.lru_cache(maxsize=256)
+def _mapped(n: int, active: tuple) -> ca.Function:
+    return _compiled_step(active).map(n, "serial")
+
+
+# ------------------------------------------------------------------------ data helpers
+def _node_values(x: np.ndarray, samples: str) -> np.ndarray:
+    """Instant values at the epochs from samples of meaning `samples` (uniform step).
+
+    instant: as is. mean-prev (m_k = mean over [t_k-1, t_k]): the value at t_k between
+    the cells k and k+1 is (-m_k-1 + 7 m_k + 7 m_k+1 - m_k+2) / 12 (4th order for cell
+    averages); mean-next is mean-prev shifted by one. Ends: second-order one-sided."""
+    x = np.asarray(x, dtype=float)
+    if samples == "instant" or len(x) < 4:
+        return x.copy()
+    if samples == "mean-next":
+        # cell [t_k, t_k+1] has mean x_k: that is mean-prev of the shifted sequence
+        m = np.concatenate([x[:1], x], axis=0)  # m_k (mean-prev) = x_{k-1}
+    else:
+        m = np.concatenate([x, x[-1:]], axis=0)  # pad so node N-1 has a right cell
+    n = len(x)
+    out = np.empty_like(x)
+    # node k (0..n-1) sits between cells m_k and m_{k+1}
+    k = np.arange(1, n - 2)
+    out[1:n - 2] = (-m[k - 1] + 7 * m[k] + 7 * m[k + 1] - m[k + 2]) / 12.0
+    out[0] = 0.5 * (m[0] + m[1])
+    out[n - 2:] = 0.5 * (m[n - 2:n] + m[n - 1:n + 1])
+    return out
+
+
+def _mid_values(x: np.ndarray, samples: str) -> np.ndarray:
+    """Values at the step midpoints (t_k + t_k+1)/2, k = 0..N-2, from samples of meaning
+    `samples` (uniform step), 4th order inside: instant: (-x_k-1 + 9 x_k + 9 x_k+1 -
+    x_k+2) / 16; interval means (the cell [t_k, t_k+1] has mean c): c - (c_left - 2 c +
+    c_right) / 24. Ends: quadratic (instant) or the cell mean."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    if n < 4:
+        return 0.5 * (x[:-1] + x[1:])
+    if samples == "instant":
+        out = np.empty((n - 1,) + x.shape[1:])
+        out[1:-1] = (-x[:-3] + 9 * x[1:-2] + 9 * x[2:-1] - x[3:]) / 16.0
+        out[0] = (3 * x[0] + 6 * x[1] - x[2]) / 8.0
+        out[-1] = (-x[-3] + 6 * x[-2] + 3 * x[-1]) / 8.0
+        return out
+    cells = x[1:] if samples == "mean-prev" else x[:-1]  # mean over [t_k, t_k+1]
+    out = cells.copy()
+    out[1:-1] = cells[1:-1] - (cells[:-2] - 2 * cells[1:-1] + cells[2:]) / 24.0
+    return out
+
+
+def _derivative(x: np.ndarray, dt: float) -> np.ndarray:
+    """d x / dt on a uniform grid: 4th-order central differences, 2nd order at the ends."""
+    out = np.gradient(x, dt, axis=0, edge_order=2)
+    if len(x) >= 5:
+        out[2:-2] = (x[:-4] - 8 * x[1:-3] + 8 * x[3:-1] - x[4:]) / (12 * dt)
+    return out
+
+
+def master_kinematics(master: MasterData, t_s: np.ndarray, samples: str):
+    """The master's body specific force f (m/s^2) and rate w_ib_b (rad/s) at the epochs
+    t_s, instant values, with their first and second time derivatives: a dict of (N, 3)
+    arrays f, f1, f2, w, w1, w2 (body axes). From the master IMU when it has one (sample
+    meaning `samples`), otherwise from its navigation solution (the inverse of the
+    mechanization with velocity and attitude rates by 4th-order central differences)."""
+    from . import earth
+    from .misalignment import dcm_from_euler
+
+    dt = float(np.median(np.diff(t_s)))
+    if master.imu is not None:
+        f = _node_values(master.imu.f_b_mps2, samples)
+        w = _node_values(master.imu.w_ib_b_radps, samples)
+    else:
+        nav = master.nav
+        c = dcm_from_euler(nav.rpy_rad)
+        v = nav.v_ned_mps
+        w_ie = earth.earth_rate_ned_radps(nav.lat_rad)
+        w_en = earth.transport_rate_ned_radps(nav.lat_rad, nav.h_m, v)
+        f_n = _derivative(v, dt) + np.cross(2 * w_ie + w_en, v) - earth.gravity_ned_mps2(nav.lat_rad, nav.h_m)
+        f = np.einsum("nji,nj->ni", c, f_n)
+        # body rate w.r.t. n from dC/dt: [w_nb x] = C^T C'
+        c_dot = _derivative(c.reshape(len(c), 9), dt).reshape(-1, 3, 3)
+        om = np.einsum("nji,njk->nik", c, c_dot)
+        w_nb = 0.5 * np.stack([om[:, 2, 1] - om[:, 1, 2], om[:, 0, 2] - om[:, 2, 0],
+                               om[:, 1, 0] - om[:, 0, 1]], axis=-1)
+        w = w_nb + np.einsum("nji,nj->ni", c, w_ie + w_en)
+    f1, w1 = _derivative(f, dt), _derivative(w, dt)
+    return dict(f=f, f1=f1, f2=_derivative(f1, dt), w=w, w1=w1, w2=_derivative(w1, dt))
+
+
+@dataclass
+class WindowedData:
+    """Everything the estimator reads, on common epochs t_s (N,), s.
+
+    nodes: (N, _NODE_SIZE) the per-epoch columns of _NODE (master attitude rad, NED
+    velocity m/s, lat rad, h m, slave f instant m/s^2, eps rad, dv m/s, dp, master body
+    w, w', w'' rad/s.., f, f', f'' m/s^2..); mids: (N-1, _NODE_SIZE) the same at the step
+    midpoints; wsqrt: (N-1, 6, 6) the whitening of each
+    step; dt_s: (N-1,) steps, s. noise: (N_a, N_g) densities used.
+    """
+
+    t_s: np.ndarray
+    nodes: np.ndarray
+    mids: np.ndarray
+    wsqrt: np.ndarray
+    dt_s: np.ndarray
+    n_acc: np.ndarray
+    n_gyro: np.ndarray
+    noise_source: str
+
+
+def slave_errors(master: MasterData, slave: ImuData):
+    """Run the slave INS from the master's state at the first common epoch and return
+    (master on the slave epochs, slave NavSolution, eps (N,3) rad, dv (N,3) m/s, dp (N,3))."""
+    from .ins import integrate
+    from .io import resample_master
+    from .misalignment import misalignment, wrap_pi
+
+    t = np.asarray(slave.t_s, dtype=float)
+    tm = np.asarray(master.nav.t_s, dtype=float)
+    keep = (t >= tm[0]) & (t <= tm[-1])
+    if keep.sum() < 3:
+        raise ValueError("master and slave share fewer than 3 epochs")
+    if not keep.all():
+        slave = ImuData(t[keep], slave.f_b_mps2[keep], slave.w_ib_b_radps[keep], slave.samples)
+        t = slave.t_s
+    if len(tm) == len(t) and np.array_equal(tm, t):
+        m = master
+    else:
+        m = resample_master(master, t)
+    nav = m.nav
+    init = NavState(rpy_rad=nav.rpy_rad[0].copy(), v_ned_mps=nav.v_ned_mps[0].copy(),
+                    lat_rad=float(nav.lat_rad[0]), lon_rad=float(nav.lon_rad[0]), h_m=float(nav.h_m[0]))
+    sl = integrate(t, slave.f_b_mps2, slave.w_ib_b_radps, init, imu_samples=slave.samples)
+    eps = misalignment(nav.rpy_rad, sl.rpy_rad, order="exact")
+    dv = sl.v_ned_mps - nav.v_ned_mps
+    dp = np.stack([sl.lat_rad - nav.lat_rad, wrap_pi(sl.lon_rad - nav.lon_rad), sl.h_m - nav.h_m], axis=-1)
+    return m, slave, sl, eps, dv, dp
+
+
+def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need_kinematics=False,
+            noise_source="given") -> WindowedData:
+    """Slave INS, errors and the per-epoch CasADi inputs (see WindowedData).
+
+    n_acc (m/s/sqrt(s)), n_gyro (rad/sqrt(s)): (3,) noise densities; None: estimated from
+    the record (see :func:`estimate_noise`)."""
+    from .misalignment import dcm_from_euler
+
+    m, slave, _, eps, dv, dp = slave_errors(master, slave)
+    # The generated residual's Rodrigues terms are if_else(|eps|^2 < 1e-6, series, exact)
+    # and CasADi evaluates both branches: at eps = 0 exactly (the transfer epoch) the
+    # exact branch's 1/|eps|^2 makes the Jacobian NaN. 1e-15 rad instead of 0 changes the
+    # prediction by ~1e-15 of a step's noise.
+    zero = np.linalg.norm(eps, axis=1) == 0.0
+    eps = eps.copy()
+    eps[zero, 0] = 1e-15
+    t = np.asarray(slave.t_s, dtype=float)
+    dt = np.diff(t)
+    if np.any(np.abs(dt - dt.mean()) > 1e-6 * dt.mean()):
+        raise ValueError("the windowed estimator needs uniformly sampled epochs")
+    nav = m.nav
+    n = len(t)
+    fs = _node_values(slave.f_b_mps2, slave.samples)
+    if need_kinematics:
+        kin = master_kinematics(m, t, m.imu.samples if m.imu is not None else "instant")
+    else:
+        z = np.zeros((n, 3))
+        kin = dict(f=z, f1=z, f2=z, w=z, w1=z, w2=z)
+    nodes = np.concatenate([nav.rpy_rad, nav.v_ned_mps, nav.lat_rad[:, None], nav.h_m[:, None], fs, eps, dv, dp,
+                            kin["w"], kin["w1"], kin["w2"], kin["f"], kin["f1"], kin["f2"]], axis=1)
+    assert nodes.shape[1] == _NODE_SIZE
+    # midpoints: attitude by RotationSpline (O(h^4) inside), the rest by the 4-point
+    # midpoint formula; eps, dv there are placeholders (the step uses its stage state)
+    from .io import resample_master
+
+    t_mid = 0.5 * (t[:-1] + t[1:])
+    rpy_mid = resample_master(MasterData(nav=nav, imu=None, source=m.source), t_mid, attitude="spline").nav.rpy_rad
+    inst = lambda x: _mid_values(x, "instant")  # noqa: E731
+    mids = np.concatenate([rpy_mid, inst(nav.v_ned_mps), inst(nav.lat_rad[:, None]), inst(nav.h_m[:, None]),
+                           _mid_values(slave.f_b_mps2, slave.samples), inst(eps), inst(dv),
+                           0.5 * (dp[:-1] + dp[1:])] + [inst(kin[k]) for k in ("w", "w1", "w2", "f", "f1", "f2")],
+                          axis=1)
+    c = dcm_from_euler(nav.rpy_rad[:-1])
+    data = WindowedData(t_s=t, nodes=np.ascontiguousarray(nodes), mids=np.ascontiguousarray(mids),
+                        wsqrt=np.zeros((n - 1, 6, 6)), dt_s=dt, n_acc=None, n_gyro=None, noise_source=noise_source)
+    data._c = c  # noqa: attribute for set_noise
+    if n_acc is None or n_gyro is None:
+        na, ng = estimate_noise(data)
+        n_acc = na if n_acc is None else n_acc
+        n_gyro = ng if n_gyro is None else n_gyro
+        data.noise_source = "estimated from the record (block sums of the step residuals)"
+    set_noise(data, n_acc, n_gyro)
+    return data
+
+
+def set_noise(data: WindowedData, n_acc, n_gyro) -> None:
+    """Whitening Q_k^(-1/2) = dt^(-1/2) blockdiag(diag(1/N_g) C_k^T, diag(1/N_a) C_k^T)."""
+    n_acc = np.broadcast_to(np.asarray(n_acc, dtype=float), (3,)).copy()
+    n_gyro = np.broadcast_to(np.asarray(n_gyro, dtype=float), (3,)).copy()
+    ct = np.swapaxes(data._c, 1, 2)
+    w = np.zeros((len(data.dt_s), 6, 6))
+    s = 1.0 / np.sqrt(data.dt_s)[:, None, None]
+    w[:, :3, :3] = ct / n_gyro[None, :, None] * s
+    w[:, 3:, 3:] = ct / n_acc[None, :, None] * s
+    data.wsqrt = w
+    data.n_acc, data.n_gyro = n_acc, n_gyro
+
+
+def estimate_noise(data: WindowedData, block: int = 20):
+    """Noise densities (N_a, N_g) (3,) each from the record: the unweighted step residuals
+    at theta = 0, biases removed by a straight-line fit per axis, summed over blocks of
+    `block` steps (the long-run variance, which is what the bias estimate feels: with
+    "instant" samples the INS's cubic sample model correlates neighbouring steps, and
+    single steps would read N low by ~sqrt(0.59)), N^2 = var(block sum) / (block dt),
+    resolved in body axes with the master attitude."""
+    saved = data.wsqrt
+    ct = np.swapaxes(data._c, 1, 2)
+    data.wsqrt = np.zeros((len(data.dt_s), 6, 6))
+    data.wsqrt[:, :3, :3] = ct
+    data.wsqrt[:, 3:, 3:] = ct
+    act = np.zeros(N_THETA, bool)
+    act[:6] = True
+    r, _ = evaluate_steps(data, np.zeros(N_THETA), 0, len(data.dt_s), act)
+    data.wsqrt = saved
+    nb = len(r) // block
+    if nb < 4:
+        raise ValueError("record too short to estimate the noise; give the noise densities or a grade")
+    sums = r[:nb * block].reshape(nb, block, 6).sum(axis=1)
+    tb = np.arange(nb, dtype=float)
+    out = []
+    for j in range(6):
+        coef = np.polyfit(tb, sums[:, j], 1)
+        res = sums[:, j] - np.polyval(coef, tb)
+        out.append(math.sqrt(res.var(ddof=2) / (block * float(np.mean(data.dt_s)))))
+    return np.array(out[3:]), np.array(out[:3])
+
+
+def evaluate_steps(data: WindowedData, theta: np.ndarray, k0: int, k1: int, active=None):
+    """Whitened residuals r (k1-k0, 6) and Jacobians J = d pred / d theta (k1-k0, 6, 13)
+    of steps k0..k1-1 (step k from epoch k to k+1), at theta (13,); columns of unknowns
+    not in `active` (bool (13,), default all) are zero."""
+    n = k1 - k0
+    if n <= 0:
+        return np.zeros((0, 6)), np.zeros((0, 6, N_THETA))
+    act = tuple(bool(x) for x in (np.ones(N_THETA, bool) if active is None else active))
+    fn = _mapped(n, act)
+    a = data.nodes[k0:k1].T
+    mid = data.mids[k0:k1].T
+    b = data.nodes[k0 + 1:k1 + 1].T
+    # CasADi stacks mapped matrix inputs horizontally: [W_0 W_1 ...], each 6x6
+    w = data.wsqrt[k0:k1].transpose(1, 0, 2).reshape(6, 6 * n)
+    r, j = fn(theta, a, mid, b, w, data.dt_s[k0:k1][None, :])
+    r = np.asarray(r).T
+    p = sum(act)
+    jj = np.asarray(j).reshape(6, n, p).transpose(1, 0, 2)
+    if p == N_THETA:
+        return r, jj
+    j = np.zeros((n, 6, N_THETA))
+    j[:, :, list(np.flatnonzero(act))] = jj
+    return r, j
+
+
+# ------------------------------------------------------------------------ the solver
+@dataclass
+class Chunk:
+    """Normal equations of the steps k0..k1-1 linearised at theta_lin: H = sum J^T J,
+    g = sum J^T r (r, J whitened, J = d pred / d theta), rtr = sum r^T r."""
+
+    k0: int
+    k1: int
+    theta_lin: np.ndarray
+    h: np.ndarray
+    g: np.ndarray
+    rtr: float
+
+
+def _chunk(data, theta, k0, k1, active=None) -> Chunk:
+    r, j = evaluate_steps(data, theta, k0, k1, active)
+    # r(theta + d) ~ r - J d  (J = d pred / d theta)
+    h = np.einsum("nia,nib->ab", j, j)
+    g = np.einsum("nia,ni->a", j, r)
+    return Chunk(k0, k1, theta.copy(), h, g, float(np.sum(r * r)))
+
+
+class Solver:
+    """Gauss-Newton over a set of chunks, for the active unknowns `active` (bool (13,))."""
+
+    def __init__(self, data: WindowedData, active: np.ndarray, scales: np.ndarray | None = None):
+        self.data = data
+        self.active = np.asarray(active, dtype=bool)
+        self.theta = np.zeros(N_THETA)
+        self.scales = scales
+
+    def solve_chunks(self, chunks) -> tuple[np.ndarray, "object"]:
+        """theta minimising the linearised cost sum ||r_c - J_c (theta - theta_c)||^2,
+        by the observability-truncated pseudo-inverse; returns (theta, Observability)."""
+        from .observability import analyse
+
+        a = self.active
+        h = sum(c.h for c in chunks)[np.ix_(a, a)]
+        rhs = sum(c.g + c.h @ c.theta_lin for c in chunks)[a]
+        obs = analyse(h, [n for n, on in zip(PARAM_NAMES, a) if on])
+        theta = np.zeros(N_THETA)
+        theta[a] = obs.pinv @ rhs
+        return theta, obs
+
+
+def _relinearise_needed(chunks, theta, obs, active) -> bool:
+    sig = np.sqrt(np.maximum(np.diag(obs.pinv), 0))
+    sig = np.where(sig > 0, sig, np.inf)
+    return any(np.max(np.abs((theta - c.theta_lin)[active]) / sig) > RELINEARISE_SIGMA for c in chunks)
+
+
+def gauss_newton(data: WindowedData, active, k0=0, k1=None, theta0=None, max_iter=8, chunk_steps=2000):
+    """Full Gauss-Newton over steps k0..k1-1: returns (theta (13,), Observability, chunks)."""
+    k1 = len(data.dt_s) if k1 is None else k1
+    active = np.asarray(active, dtype=bool)
+    theta = np.zeros(N_THETA) if theta0 is None else np.asarray(theta0, dtype=float).copy()
+    solver = Solver(data, active)
+    for it in range(max_iter):
+        chunks = [_chunk(data, theta, s, min(s + chunk_steps, k1), active) for s in range(k0, k1, chunk_steps)]
+        new, obs = solver.solve_chunks(chunks)
+        sig = np.sqrt(np.maximum(np.diag(obs.pinv), 0))
+        step = np.abs((new - theta)[active])
+        theta = new
+        if np.all(step <= 1e-3 * np.where(sig > 0, sig, np.inf)):
+            break
+    return theta, obs, chunks
+
+
+# ------------------------------------------------------------------------ results
+def _active_mask(estimate_misalignment=False, estimate_lever_arm=False, estimate_time_offset=False):
+    a = np.zeros(N_THETA, dtype=bool)
+    a[SLICES["b_a"]] = a[SLICES["b_g"]] = True
+    a[SLICES["mu"]] = bool(estimate_misalignment)
+    a[SLICES["r"]] = bool(estimate_lever_arm)
+    a[SLICES["tau"]] = bool(estimate_time_offset)
+    return a
+
+
+def full_vectors(theta, obs, active):
+    """(value (13,), sigma (13,), observable (13,) bool) with NaN for unobservable or
+    inactive unknowns."""
+    val = np.full(N_THETA, np.nan)
+    sig = np.full(N_THETA, np.nan)
+    ok = np.zeros(N_THETA, dtype=bool)
+    idx = np.flatnonzero(active)
+    ok[idx] = obs.observable
+    val[idx] = np.where(obs.observable, theta[idx], np.nan)
+    sig[idx] = np.where(obs.observable, obs.sigma, np.nan)
+    return val, sig, ok
+
+
+class GrowingWindow:
+    """The estimate as data arrives: feed epochs with update(k_end); warm-started.
+
+    Each update linearises only the new steps at the current estimate, adds them to the
+    accumulated normal equations and solves (cost O(new steps) + O(p^3)); the old chunks
+    are re-linearised only when the estimate has moved by more than RELINEARISE_SIGMA of
+    its sigma from their linearisation point."""
+
+    def __init__(self, data: WindowedData, active):
+        self.data = data
+        self.active = np.asarray(active, dtype=bool)
+        self.solver = Solver(data, self.active)
+        self.chunks: list[Chunk] = []
+        self.theta = np.zeros(N_THETA)
+        self.k = 0
+        self.obs = None
+        self.relinearisations = 0
+
+    def update(self, k_end: int):
+        """Take in the steps up to epoch k_end (exclusive of later ones); returns theta."""
+        k_end = min(int(k_end), len(self.data.dt_s))
+        if k_end > self.k:
+            self.chunks.append(_chunk(self.data, self.theta, self.k, k_end, self.active))
+            self.k = k_end
+        self.theta, self.obs = self.solver.solve_chunks(self.chunks)
+        if _relinearise_needed(self.chunks, self.theta, self.obs, self.active):
+            self.relinearisations += 1
+            self.chunks = [_chunk(self.data, self.theta, c.k0, c.k1, self.active) for c in self.chunks]
+            self._merge()
+            self.theta, self.obs = self.solver.solve_chunks(self.chunks)
+        return self.theta
+
+    def _merge(self):
+        """After a re-linearisation all chunks share theta_lin: merge them into one."""
+        if len(self.chunks) > 1:
+            c0 = self.chunks[0]
+            h = sum(c.h for c in self.chunks)
+            g = sum(c.g for c in self.chunks)
+            self.chunks = [Chunk(c0.k0, self.chunks[-1].k1, c0.theta_lin, h, g, sum(c.rtr for c in self.chunks))]
+
+    def finish(self, max_iter=8):
+        """A full Gauss-Newton pass over everything taken in; returns theta."""
+        self.theta, self.obs, self.chunks = gauss_newton(self.data, self.active, 0, self.k, self.theta, max_iter)
+        return self.theta
+
+
+class SlidingWindow:
+    """The estimate over the last window_steps steps only (bounded cost and memory).
+
+    Chunks older than the window are dropped (the window is chunk-aligned: it spans
+    between window_steps and window_steps + the last update's steps)."""
+
+    def __init__(self, data: WindowedData, active, window_steps: int):
+        self.data = data
+        self.active = np.asarray(active, dtype=bool)
+        self.solver = Solver(data, self.active)
+        self.window_steps = int(window_steps)
+        self.chunks: deque[Chunk] = deque()
+        self.theta = np.zeros(N_THETA)
+        self.k = 0
+        self.obs = None
+
+    def update(self, k_end: int):
+        k_end = min(int(k_end), len(self.data.dt_s))
+        if k_end > self.k:
+            self.chunks.append(_chunk(self.data, self.theta, self.k, k_end, self.active))
+            self.k = k_end
+        while len(self.chunks) > 1 and self.chunks[1].k0 <= self.k - self.window_steps:
+            self.chunks.popleft()
+        self.theta, self.obs = self.solver.solve_chunks(list(self.chunks))
+        if _relinearise_needed(self.chunks, self.theta, self.obs, self.active):
+            self.chunks = deque(_chunk(self.data, self.theta, c.k0, c.k1, self.active) for c in self.chunks)
+            self.theta, self.obs = self.solver.solve_chunks(list(self.chunks))
+        return self.theta
+
+
+def estimate_windowed(master: MasterData, slave: ImuData, *, window: str = "growing", window_s: float = 10.0,
+                      update_interval_s: float = 1.0, grade: str | None = None, vrw_mps_rts=None,
+                      arw_rad_rts=None, noise_std_acc_mps2=None, noise_std_gyro_radps=None,
+                      estimate_misalignment: bool = False, estimate_lever_arm: bool = False,
+                      estimate_time_offset: bool = False, max_iter: int = 8) -> EstimateResult:
+    """Windowed least-squares estimate of the slave biases (method "windowed").
+
+    master, slave: MasterData, ImuData (slave epochs uniform; the master is resampled to
+    them). window: "batch" (one solve over everything), "growing" (estimate every
+    update_interval_s s as data arrives, warm-started, then a final full solve) or
+    "sliding" (the last window_s s; the final estimate is the last window's).
+    Noise: vrw_mps_rts (m/s/sqrt(s)), arw_rad_rts (rad/sqrt(s)) or per-sample stds
+    noise_std_acc_mps2, noise_std_gyro_radps, or a grade of aligner.sim.GRADES; with none,
+    the densities are estimated from the record. estimate_misalignment (mu, rad),
+    estimate_lever_arm (r, m, master to slave, body axes), estimate_time_offset (tau, s,
+    slave stamp minus true time): optional unknowns.
+
+    Returns an EstimateResult with sigma = sqrt(diag (J^T W J)^-1) (the Cramer-Rao bound
+    of the window), observable flags from aligner.observability (unobservable axes NaN),
+    the series of estimates and sigmas at every update, and in extra the unobservable
+    combinations, the noise used, the final chi-square per degree of freedom.
+    """
+    if window not in ("batch", "growing", "sliding"):
+        raise ValueError(f"window must be 'batch', 'growing' or 'sliding', got {window!r}")
+    if update_interval_s <= 0 or window_s <= 0:
+        raise ValueError("update_interval_s and window_s must be > 0")
+    t = np.asarray(slave.t_s, dtype=float)
+    rate = 1.0 / float(np.median(np.diff(t)))
+    n_acc, n_gyro = noise_densities(grade, rate, vrw_mps_rts=vrw_mps_rts, arw_rad_rts=arw_rad_rts,
+                                    noise_std_acc_mps2=noise_std_acc_mps2,
+                                    noise_std_gyro_radps=noise_std_gyro_radps)
+    active = _active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
+    data = prepare(master, slave, n_acc=n_acc, n_gyro=n_gyro,
+                   need_kinematics=bool(estimate_misalignment or estimate_lever_arm or estimate_time_offset),
+                   noise_source="grade " + grade if grade and vrw_mps_rts is None else "given")
+    n_steps = len(data.dt_s)
+    per = max(1, int(round(update_interval_s * rate)))
+    ends = list(range(per, n_steps, per)) + [n_steps]
+    rows = []
+    if window == "batch":
+        theta, obs, _ = gauss_newton(data, active, max_iter=max_iter)
+    else:
+        est = GrowingWindow(data, active) if window == "growing" else \
+            SlidingWindow(data, active, max(1, int(round(window_s * rate))))
+        for k in ends:
+            th = est.update(k)
+            rows.append((data.t_s[k],) + full_vectors(th, est.obs, active))
+        if window == "growing":
+            theta = est.finish(max_iter)
+            rows[-1] = (data.t_s[n_steps],) + full_vectors(theta, est.obs, active)
+        else:
+            theta = est.theta
+        obs = est.obs
+    val, sig, ok = full_vectors(theta, obs, active)
+    if not rows:
+        rows = [(data.t_s[n_steps], val, sig, ok)]
+    series = {C.TIME: np.array([r[0] for r in rows])}
+    vals = np.array([r[1] for r in rows])
+    sigs = np.array([r[2] for r in rows])
+    for j, name in enumerate(C.SERIES_BIAS):
+        series[name] = vals[:, j]
+        series["sigma_" + name] = sigs[:, j]
+    # chi-square of the final fit
+    r_all = np.concatenate([evaluate_steps(data, theta, s, min(s + 2000, n_steps), active)[0]
+                            for s in range(0, n_steps, 2000)])
+    dof = r_all.size - int(obs.observable.sum())
+    names = [n for n, on in zip(PARAM_NAMES, active) if on]
+    settings = dict(window=window, window_s=window_s, update_interval_s=update_interval_s, grade=grade,
+                    vrw_mps_rts=data.n_acc, arw_rad_rts=data.n_gyro,
+                    estimate_misalignment=bool(estimate_misalignment), estimate_lever_arm=bool(estimate_lever_arm),
+                    estimate_time_offset=bool(estimate_time_offset), imu_samples=slave.samples)
+    observable = {C.OBSERVABLE_BIAS_ACC: ok[SLICES["b_a"]], C.OBSERVABLE_BIAS_GYRO: ok[SLICES["b_g"]]}
+    kw = {}
+    if estimate_misalignment:
+        observable[C.OBSERVABLE_MISALIGNMENT] = ok[SLICES["mu"]]
+        kw.update(misalignment_rad=val[SLICES["mu"]], sigma_misalignment_rad=sig[SLICES["mu"]])
+    if estimate_lever_arm:
+        observable[C.OBSERVABLE_LEVER_ARM] = ok[SLICES["r"]]
+        kw.update(lever_arm_m=val[SLICES["r"]], sigma_lever_arm_m=sig[SLICES["r"]])
+    if estimate_time_offset:
+        observable[C.OBSERVABLE_TIME_OFFSET] = ok[SLICES["tau"]]
+        kw.update(time_offset_s=float(val[12]), sigma_time_offset_s=float(sig[12]))
+    extra = dict(
+        unknowns=names, unobservable_combinations=obs.combinations,
+        noise_source=data.noise_source, chi2_per_dof=float(np.sum(r_all * r_all) / max(dof, 1)),
+        sigma_note="sqrt(diag((J^T W J)^-1)) of the whitened step increments: the Cramer-Rao bound of the window",
+        t_start_s=float(data.t_s[0]), t_end_s=float(data.t_s[-1]),
+        condition_index_threshold=obs.threshold,
+    )
+    return EstimateResult(
+        bias_acc_mps2=val[SLICES["b_a"]], bias_gyro_radps=val[SLICES["b_g"]],
+        sigma_bias_acc_mps2=sig[SLICES["b_a"]], sigma_bias_gyro_radps=sig[SLICES["b_g"]],
+        method="windowed", observable=observable, settings=settings, series=series, extra=extra, **kw)

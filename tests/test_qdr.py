@@ -1,0 +1,166 @@
+"""The QDR reader and the DOT-to-DOT calibration on real flights.
+
+Data: D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with Multiple Inertial Sensors",
+arXiv:2310.13452, 2023 (CC BY 4.0). Located by aligner.qdr.qdr_dir(): $ALIGNER_QDR_DIR, or
+<repo>/../shared/data/qdr; every test here that needs it skips, saying so, if it is absent.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from aligner import qdr
+from aligner.errors import InputError
+
+ROOT = qdr.qdr_dir()
+HAVE_DATA = (ROOT / "StraightLine" / "path_1" / "GT.csv").is_file()
+needs_data = pytest.mark.skipif(
+    not HAVE_DATA, reason=f"QDR data not found at {ROOT} (set ALIGNER_QDR_DIR to its directory)")
+
+G = 9.79  # m/s^2, normal gravity at 32.8 N near sea level (Somigliana: 9.7950)
+
+
+def _flight(name):
+    return qdr.load_flight(ROOT / name)
+
+
+def _dot_at(imu_t, x, t):
+    return np.column_stack([np.interp(t, imu_t, x[:, j]) for j in range(3)])
+
+
+# --- the reader ------------------------------------------------------------------------------
+@needs_data
+def test_reader_units_frames_and_shapes():
+    f = _flight("StraightLine/path_1")
+    assert set(f.imus) == {1, 2, 3, 4}
+    for imu in f.imus.values():
+        assert imu.f_b_mps2.shape == imu.w_ib_b_radps.shape == (imu.t_s.size, 3)
+        # 120 Hz DOT rate (the reader refuses anything else)
+        assert abs(np.median(np.diff(imu.t_s)) - 1 / 120) < 1e-6
+        # rad/s: a quadrotor's rates stay well below 10 rad/s; the file's deg/s would not
+        assert np.abs(imu.w_ib_b_radps).max() < 10.0
+    nav = f.nav
+    assert abs(np.median(np.diff(nav.t_s)) - 0.1) < 1e-9  # GT is 10 Hz
+    assert np.all(np.abs(nav.rpy_rad[:, 2]) <= math.pi)
+    # GTExtended: lat/lon in rad near the field (32.83 N, 34.96 E)
+    assert abs(math.degrees(nav.lat_rad[0]) - 32.8257) < 1e-3
+    assert abs(math.degrees(nav.lon_rad[0]) - 34.9560) < 1e-3
+    assert "GTExtended" in f.velocity_source and "GTExtended" in f.origin_source
+    # velocity: xSpeed/ySpeed integrate to the North/East track within 1.5 m over 24 s
+    # (the speeds are rounded to 0.1 m/s: a random-walk bound 0.05 m/s * 0.1 s * sqrt(240) = 0.08
+    # m plus a constant-rounding drift up to 0.05 m/s * 24 s = 1.2 m)
+    pos = np.cumsum(nav.v_ned_mps[:-1, :2] * np.diff(nav.t_s)[:, None], axis=0)
+    assert np.abs(pos - (f.ned_m[1:, :2] - f.ned_m[0, :2])).max() < 1.5
+
+
+@needs_data
+def test_reader_without_gtextended_uses_nominal_origin_and_track_velocity():
+    f = _flight("Horizontal/path_2")
+    assert "nominal origin" in f.origin_source and "Savitzky-Golay" in f.velocity_source
+    assert abs(math.degrees(f.nav.lat_rad[0]) - qdr.NOMINAL_ORIGIN[0]) < 1e-9
+    # the differentiated track integrates back to the track (trapezoid; within 0.3 m: the
+    # Savitzky-Golay fit's end effects over 0.5 s at <= 4 m/s^2 are (4 * 0.5^2)/2 = 0.5 m at
+    # worst, the interior error is far smaller)
+    v = f.nav.v_ned_mps
+    pos = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:, 0] + v[:-1, 0]) * np.diff(f.nav.t_s))])
+    assert np.abs(pos - (f.ned_m[:, 0] - f.ned_m[0, 0]))[5:-5].max() < 0.3
+
+
+@needs_data
+def test_dropped_packet_rows_are_removed():
+    # Horizontal/path_3 IMU_4.csv repeats the stamp 18.424263 (lines 2211-2212), the second
+    # row a made-up filler (-4, 0.1, 4, 35, -3, -2)
+    f = _flight("Horizontal/path_3")
+    assert list(f.dropped[4]) == [2209, 2210]  # 0-based data rows = file lines 2211, 2212
+    assert all(f.dropped[k].size == 0 for k in (1, 2, 3))
+    assert np.all(np.diff(f.imus[4].t_s) > 0)
+
+
+def test_reader_errors_name_file_and_column(tmp_path):
+    d = tmp_path / "path_x"
+    d.mkdir()
+    with pytest.raises(InputError, match="GT.csv"):
+        qdr.load_flight(d)
+    (d / "GT.csv").write_text("time,North,East\n0,0,0\n0.1,0,0\n")
+    with pytest.raises(InputError) as e:
+        qdr.load_flight(d)
+    assert e.value.column == "compass_heading(degrees)" and e.value.path.endswith("GT.csv")
+
+
+# --- the axis mapping --------------------------------------------------------------------------
+def test_mapping_matrix_is_a_proper_rotation():
+    c = qdr.DOT_TO_BODY
+    assert np.allclose(c @ c.T, np.eye(3)) and np.isclose(np.linalg.det(c), 1.0)
+    # DOT z up -> body z down; DOT x forward -> body x forward
+    assert np.allclose(c @ [0, 0, 1], [0, 0, -1]) and np.allclose(c @ [1, 0, 0], [1, 0, 0])
+
+
+@needs_data
+def test_gravity_on_body_z_in_level_flight():
+    """StraightLine/path_4, 5.8 to 14.8 s: |roll|, |pitch| < 4 deg (the only such stretch
+    longer than a second in the data). Specific force must be about (0, 0, -g)."""
+    f = _flight("StraightLine/path_4")
+    nav = f.nav
+    m = (nav.t_s >= 5.8) & (nav.t_s <= 14.8)
+    assert np.abs(np.rad2deg(nav.rpy_rad[m, :2])).max() < 4.0
+    for k, imu in f.imus.items():
+        sel = (imu.t_s >= 5.8) & (imu.t_s <= 14.8)
+        fm = imu.f_b_mps2[sel].mean(0)
+        # z: -g within 0.8 m/s^2 (README: DOT-to-DOT raw z differences up to 0.47 m/s^2;
+        # a DOT's own bias/scale adds a few tenths). x, y: g sin(4 deg) = 0.68 m/s^2 of
+        # tilt plus a few tenths of bias -> 1.0 m/s^2.
+        assert abs(fm[2] + G) < 0.8, (k, fm)
+        assert abs(fm[0]) < 1.0 and abs(fm[1]) < 1.0, (k, fm)
+
+
+@needs_data
+def test_pitch_convention_from_cruise():
+    """StraightLine/path_3 cruises forward at 5-8 m/s with GT pitch about -20 deg: the
+    drone flies where it heads, nose down (a multirotor tilts into its thrust), so GT
+    pitch is nose-up positive, the project's sign. The mapped f_x = g sin(pitch) agrees."""
+    f = _flight("StraightLine/path_3")
+    nav = f.nav
+    v = nav.v_ned_mps
+    track = np.arctan2(v[:, 1], v[:, 0])
+    fast = np.linalg.norm(v[:, :2], axis=1) > 3.0
+    dpsi = np.angle(np.exp(1j * (track[fast] - nav.rpy_rad[fast, 2])))
+    assert np.rad2deg(np.abs(dpsi)).max() < 10.0  # flies forward (10 deg: crab + 0.1 m/s rounding)
+    theta = nav.rpy_rad[:, 1].mean()
+    assert math.degrees(theta) < -15.0
+    for imu in f.imus.values():
+        fx = imu.f_b_mps2[:, 0].mean()
+        # g sin(-20 deg) = -3.4 m/s^2; within 1 m/s^2 (bias, drag changes, 3 deg mount pitch)
+        assert abs(fx - G * math.sin(theta)) < 1.0, fx
+
+
+@needs_data
+@pytest.mark.parametrize("name,axis", [("Horizontal/path_5", 0), ("Horizontal/path_5", 1),
+                                       ("StraightLine/path_1", 2)])
+def test_rate_signs_match_drone_attitude(name, axis):
+    """Mapped DOT gyro vs the body rate implied by GT's attitude, axis by axis, with no
+    rotation fitted: correlation > 0.9 (a flipped sign gives < -0.9; measured 0.97-1.00).
+    Roll and pitch from a horizontal flight (rates to 190 / 60 deg/s), yaw from
+    StraightLine path 1 (heading rate to 14 deg/s; the horizontal flights barely turn)."""
+    f = _flight(name)
+    nav = f.nav
+    wb = qdr.lowpass(nav.t_s, qdr.body_rate_from_attitude(nav.t_s, nav.rpy_rad), 1.0)
+    for k, imu in f.imus.items():
+        lag = qdr.estimate_dot_mounting(f, k).lag_s
+        wd = _dot_at(imu.t_s, qdr.lowpass(imu.t_s, imu.w_ib_b_radps, 1.0), nav.t_s + lag)
+        m = slice(10, -10)  # 1 s ends: filter edge effects
+        r = np.corrcoef(wd[m, axis], wb[m, axis])[0, 1]
+        assert r > 0.9, (k, axis, r)
+
+
+@needs_data
+def test_dot_mounting_is_near_identity_after_mapping():
+    """The rotation between each mapped DOT and the drone body is a few degrees (so DOT x
+    is forward): measured over all 31 flights |angle| <= 4 deg; 6 deg allows for GT's
+    0.1 deg rounding at 10 Hz on a short flight."""
+    f = _flight("Horizontal/path_7")
+    for k in qdr.DOTS:
+        m = qdr.estimate_dot_mounting(f, k)
+        assert np.abs(m.angles_deg).max() < 6.0, (k, m.angles_deg)
+        assert m.corr.min() > 0.95

@@ -1,0 +1,138 @@
+"""`aligner estimate` and `aligner demo` end to end (aligner/commands/estimate.py, demo.py).
+
+Records are 10-20 s: enough for the filter (tau 0.75 s, growing after 3.75 s) to reach
+its noise floor, short enough to keep the files small.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from aligner import columns as C
+from aligner.cli import main
+from aligner.io import load_series
+
+RESULT_KEYS = {C.RESULT_BIAS_ACC, C.RESULT_BIAS_GYRO, C.RESULT_SIGMA_ACC, C.RESULT_SIGMA_GYRO,
+               C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE, C.RESULT_EXTRA}
+
+
+@pytest.fixture(scope="module")
+def simdir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sim")
+    rc = main(["simulate", "--scenario", "S1", "--heading-deg", "135", "--grade", "paper",
+               "--duration-s", "20", "--seed", "7", "--out", str(d), "--quiet"])
+    assert rc == 0
+    return d
+
+
+def _truth(d):
+    t = json.loads((d / "truth.json").read_text())
+    return np.r_[t[C.RESULT_BIAS_ACC], t[C.RESULT_BIAS_GYRO]]
+
+
+def test_simulate_then_estimate_end_to_end_subprocess(simdir, tmp_path):
+    out, series, figs = tmp_path / "result.json", tmp_path / "series.csv", tmp_path / "figs"
+    proc = subprocess.run(
+        [sys.executable, "-m", "aligner.cli", "estimate", "--master", str(simdir / "master.csv"),
+         "--slave", str(simdir / "slave.csv"), "--method", "differential", "--out", str(out),
+         "--series", str(series), "--plot", str(figs), "--truth", str(simdir / "truth.json")],
+        capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "truth" in proc.stdout and "error %" in proc.stdout
+    d = json.loads(out.read_text())
+    assert RESULT_KEYS <= set(d)
+    assert d[C.RESULT_METHOD] == "differential"
+    assert d[C.RESULT_OBSERVABLE] == {"bias_acc": [True] * 3, "bias_gyro": [True] * 3}
+    assert d[C.RESULT_SETTINGS]["imu_samples"] == "instant"
+    assert d[C.RESULT_SETTINGS]["lowpass_tau_s"] == 0.75
+    assert "sigma_note" in d[C.RESULT_EXTRA]
+    est = np.r_[d[C.RESULT_BIAS_ACC], d[C.RESULT_BIAS_GYRO]]
+    sig = np.r_[d[C.RESULT_SIGMA_ACC], d[C.RESULT_SIGMA_GYRO]]
+    truth = _truth(simdir)
+    # at 20 s tau = 4 s: noise N/sqrt(8) = 0.35 % of the smallest bias; 2 % is ~6 sigma
+    assert np.all(np.abs(est - truth) / np.abs(truth) < 0.02)
+    assert np.all(np.abs(est - truth) < 5 * sig)
+    s = load_series(series)
+    assert set(C.SERIES + C.SERIES_SIGMA) <= set(s)
+    assert len(s[C.TIME]) == 2001
+    # the series' last row is the result (both written with 17 digits)
+    assert s[C.SERIES_BIAS[3]][-1] == d[C.RESULT_BIAS_GYRO][0]
+    for name in ("imu", "misalignment", "misalignment_rate", "bias_acc", "bias_gyro"):
+        png = figs / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_estimate_prints_json_without_out_and_takes_settings(simdir, capsys):
+    rc = main(["estimate", "--master", str(simdir / "master.csv"), "--slave", str(simdir / "slave.csv"),
+               "--imu-samples", "instant", "--set", "solve=rootfinder", "--set", "lowpass_tau_s=1.0"])
+    assert rc == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d[C.RESULT_SETTINGS]["solve"] == "rootfinder"
+    assert d[C.RESULT_SETTINGS]["lowpass_tau_s"] == 1.0
+
+
+def _bad(capsys, argv):
+    rc = main(argv)
+    err = capsys.readouterr().err
+    return rc, err
+
+
+def test_bad_value_names_file_column_line(simdir, tmp_path, capsys):
+    lines = (simdir / "slave.csv").read_text().splitlines()
+    fields = lines[16].split(",")
+    fields[4] = "abc"                       # column wx_radps, file line 17
+    lines[16] = ",".join(fields)
+    bad = tmp_path / "slave_bad.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    rc, err = _bad(capsys, ["estimate", "--master", str(simdir / "master.csv"), "--slave", str(bad)])
+    assert rc == 2
+    assert "slave_bad.csv" in err and "'wx_radps'" in err and "line 17" in err
+
+
+def test_missing_column_names_it(simdir, tmp_path, capsys):
+    lines = (simdir / "master.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    keep = [i for i, h in enumerate(header) if h != "vd_mps"]
+    bad = tmp_path / "master_bad.csv"
+    bad.write_text("\n".join(",".join(l.split(",")[i] for i in keep) for l in lines[:50]) + "\n")
+    rc, err = _bad(capsys, ["estimate", "--master", str(bad), "--slave", str(simdir / "slave.csv")])
+    assert rc == 2 and "master_bad.csv" in err and "'vd_mps'" in err and "line 1" in err
+
+
+def test_short_record_unknown_method_bad_truth(simdir, tmp_path, capsys):
+    lines = (simdir / "slave.csv").read_text().splitlines()
+    short = tmp_path / "short.csv"
+    short.write_text("\n".join(lines[:101]) + "\n")       # 1 s of data
+    rc, err = _bad(capsys, ["estimate", "--master", str(simdir / "master.csv"), "--slave", str(short)])
+    assert rc == 2 and "short.csv" in err and "record too short" in err and "'t_s'" in err
+
+    rc, err = _bad(capsys, ["estimate", "--master", str(simdir / "master.csv"),
+                            "--slave", str(simdir / "slave.csv"), "--method", "kalman"])
+    assert rc == 2 and "unknown method 'kalman'" in err and "differential" in err
+
+    truth = tmp_path / "truth.json"
+    truth.write_text(json.dumps({"bias_acc_mps2": [1, 2]}))
+    rc, err = _bad(capsys, ["estimate", "--master", str(simdir / "master.csv"),
+                            "--slave", str(simdir / "slave.csv"), "--truth", str(truth)])
+    assert rc == 2 and "truth.json" in err and "'bias_acc_mps2'" in err
+
+    rc, err = _bad(capsys, ["estimate", "--master", str(simdir / "master.csv"),
+                            "--slave", str(simdir / "slave.csv"), "--estimate-lever-arm"])
+    assert rc == 2 and "lever arm" in err
+
+
+def test_demo_runs_and_writes_its_files(tmp_path, capsys):
+    out = tmp_path / "demo"
+    rc = main(["demo", "--out", str(out), "--headings", "0,180", "--duration-s", "10"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "est 3 s" in text and "est 10 s" in text and "T10 s" in text
+    table = (out / "table.txt").read_text().splitlines()
+    assert len([l for l in table if l.strip().startswith(("0 ", "180 "))]) == 12   # 2 headings x 6
+    for name in ("imu", "misalignment", "misalignment_rate", "bias_acc", "bias_gyro", "relative_errors"):
+        assert (out / f"{name}.png").stat().st_size > 10_000
+    assert (out / "table.md").read_text().startswith("| heading deg |")

@@ -1,0 +1,172 @@
+"""Error-state Kalman filter model for transfer alignment (Kain & Cloutier; PSINS-style).
+
+State, 18 entries (the filter uses the first 15 when the mounting misalignment is not
+estimated):
+
+    x = (eps rad NED, dv m/s NED, dp = (dL rad, dlon rad, dh m),
+         b_g rad/s body, b_a m/s^2 body, mu rad body)
+
+eps, dv, dp are the slave INS's errors against the master, exactly as in
+derive/error_model.py (slave minus master; C_hat = exp([eps x]) C). The slave INS is
+initialised from the master's attitude (formulation.md section 1), so it carries the
+master's body axes and the mounting misalignment mu enters through the sensors, not the
+attitude: the slave measures w_s = C_sb w_b + b_g, f_s = C_sb f_b + b_a with
+C_sb = exp(-[mu x]) = I - [mu x] + O(mu^2). Lever arm and time offset are not states
+(they are zero in this model; the windowed estimator carries them).
+
+Dynamics (continuous, x' = F x + G w). F is NOT re-derived here: the 9 navigation rows
+are derive/error_model.py's linearised_error_rates() (its symbolic t-derivative of the
+perturbed mechanization), with its bias inputs replaced by the slave's effective sensor
+errors, linearised along the same ray t:
+
+    b_g -> b_g + d/dt|0 [C_sb(t mu) w_b] = b_g - mu x w_b,
+    b_a -> b_a + d/dt|0 [C_sb(t mu) f_b] = b_a - mu x f_b,
+
+then F = d x'/d x by sympy's jacobian. b_g, b_a, mu are constants (rows zero) up to an
+optional bias random walk. Noise input G (18 x 12): w = (n_g rad/s, n_a m/s^2, bias
+random-walk drivers u_g, u_a), w white with PSD diag(q); the sensor noise enters exactly
+where the biases do (G[:9, :6] = d x'/d b), the drivers integrate into b_g, b_a.
+
+Measurements (z = h(x) + v, slave minus master; H = dh/dx at x = 0):
+  velocity  z = v_hat - v                                        H = [0 I 0 ...]
+  attitude  z = vee(log(C_hat C^T)) (derive/misalignment.py's exact eps): with
+            C_hat = exp([eps x]) C this is eps itself, and mu does not enter (the
+            slave INS carries the master's axes, see above)       H = [I 0 ...]
+  attitude, Euler form  z = rpy_hat - rpy (wrapped): the inverse of the first-order
+            misalignment map eps = M(rpy) d of derive/misalignment.py, H = [M^-1 0 ...]
+            (M^-1 by the adjugate; det M = cos(pitch))
+  position  z = local-level displacement in metres, NED:
+            ((R_N + h) dL, (R_E + h) cos L dlon, -dh)             H = [0 0 D 0 ...]
+
+Discretisation over one step dt with F, Qc = G diag(q) G^T held constant: the truncated
+series (the Van Loan integrals expanded in dt)
+
+    Phi = I + F dt + (F dt)^2 / 2                             local error O(dt^3)
+    Qd  = Qc dt + (F Qc + Qc F^T) dt^2 / 2                    local error O(dt^3)
+
+(the next terms are F^3 dt^3/6 and (F^2 Qc + 2 F Qc F^T + Qc F^T2) dt^3/6; with
+|F| dt <= W_schuler dt ~ 1e-5 at dt = 0.01 s in the dimensionless sense that matters,
+they are below 1e-10 of the kept ones).
+"""
+from __future__ import annotations
+
+import sympy as sp
+
+from .codegen import Arg, Family, GenFunction
+from .error_model import BIAS, B_A, B_G, DP, DV, EPS, F_B, H, LAT, RPY, W_B, X, linearised_error_rates, master_args
+from .misalignment import D_RPY, RPY_M, misalignment_first_order_expr
+from .earth import radii
+from .symbolic import skew, trig_reduce, vec
+
+MU = vec("mu_rad")
+STATE = sp.Matrix([*X, *BIAS, *MU])          # 18
+N_STATE = 18
+NOISE = sp.Matrix([*vec("n_gyro"), *vec("n_acc"), *vec("u_gyro"), *vec("u_acc")])  # 12
+Q_PSD = vec("q_psd", 12)
+DT = sp.Symbol("dt_s", positive=True)
+
+STATE_DOC = ("x = (eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s body, "
+             "b_acc m/s^2 body, mu rad body)")
+
+
+def state_rates() -> sp.Matrix:
+    """x' (18) as a linear expression in STATE and NOISE.
+
+    The navigation rows come from error_model.linearised_error_rates() with the slave's
+    effective sensor error substituted for its bias input (see the module docstring)."""
+    t = sp.Symbol("t", real=True)
+    c_sb = sp.eye(3) - t * skew(MU)  # exp(-t [mu x]) to first order in t: same t-derivative at 0
+    dw = (c_sb * W_B).diff(t).subs(t, 0)   # -mu x w_b
+    df = (c_sb * F_B).diff(t).subs(t, 0)   # -mu x f_b
+    n_g, n_a, u_g, u_a = NOISE[0:3, :], NOISE[3:6, :], NOISE[6:9, :], NOISE[9:12, :]
+    nav = linearised_error_rates()
+    sub = {B_G[i]: B_G[i] + dw[i] + n_g[i] for i in range(3)}
+    sub.update({B_A[i]: B_A[i] + df[i] + n_a[i] for i in range(3)})
+    nav = nav.xreplace(sub)
+    return sp.Matrix([*nav, *u_g, *u_a, 0, 0, 0])
+
+
+def jacobians() -> tuple[sp.Matrix, sp.Matrix]:
+    """F (18x18) = dx'/dx and G (18x12) = dx'/dw."""
+    rates = state_rates()
+    f = rates.jacobian(STATE)
+    g = rates.jacobian(NOISE)
+    assert not f.has(*STATE, *NOISE) and not g.has(*STATE, *NOISE), "model must be linear"
+    # the bias/noise columns carry C = C_b^n: reduce the rotation products exactly
+    f = sp.Matrix(f)
+    f[:, 9:] = trig_reduce(f[:, 9:], list(RPY))
+    return f, trig_reduce(g, list(RPY))
+
+
+def discretise(f: sp.Matrix, g: sp.Matrix) -> tuple[sp.Matrix, sp.Matrix]:
+    """(Phi, Qd) by the truncated series of the module docstring (second order in dt)."""
+    fdt = f * DT
+    phi = sp.eye(N_STATE) + fdt + fdt * fdt / 2
+    qc = g * sp.diag(*Q_PSD) * g.T
+    fq = f * qc
+    qd = qc * DT + (fq + fq.T) * DT**2 / 2
+    return phi, qd
+
+
+def measurement_jacobians() -> dict[str, sp.Matrix]:
+    """H (3 x 18) of each measurement, as d h / d x at x = 0 of its function h."""
+    zero = {s: 0 for s in STATE}
+    out = {}
+    # velocity: h(x) = (v + dv) - v
+    out["H_velocity"] = sp.Matrix(DV).jacobian(STATE)
+    # attitude: h(x) = vee(log(exp([eps x]) C C^T)) = eps exactly
+    out["H_attitude"] = sp.Matrix(EPS).jacobian(STATE)
+    # attitude, Euler difference: d = M^-1 eps + O(eps^2), M = d eps / d d (first order)
+    m = misalignment_first_order_expr().jacobian(D_RPY).xreplace(dict(zip(RPY_M, RPY)))
+    det = trig_reduce(m.det(), list(RPY))
+    m_inv = trig_reduce(m.adjugate(), list(RPY)) / det
+    h_e = m_inv * sp.Matrix(EPS)
+    out["H_attitude_euler"] = h_e.jacobian(STATE).xreplace(zero)
+    # position in metres, NED, about the master's position
+    rn, re = radii(LAT)
+    h_p = sp.Matrix([(rn + H) * DP[0], (re + H) * sp.cos(LAT) * DP[1], -DP[2]])
+    out["H_position"] = h_p.jacobian(STATE)
+    return out, det
+
+
+def kalman() -> Family:
+    f, g = jacobians()
+    phi, qd = discretise(f, g)
+    hs, det = measurement_jacobians()
+    nav_in = master_args() + [Arg("w_ib_b_radps", W_B, "angular rate w_ib^b, body, rad/s")]
+    q_in = [Arg("dt_s", DT, "step, s"),
+            Arg("q_psd", Q_PSD, "PSD of w: ARW^2 (rad^2/s) x3, VRW^2 (m^2/s^3) x3, "
+                "gyro bias RW^2 (rad^2/s^3) x3, acc bias RW^2 (m^2/s^5) x3")]
+    h_doc = {
+        "H_velocity": "velocity matching, z = v_slave - v_master (m/s, NED)",
+        "H_attitude": "attitude matching, z = eps = vee(log(C_slave C_master^T)) (rad, NED)",
+        "H_attitude_euler": "attitude matching, z = rpy_slave - rpy_master wrapped (rad); "
+                            "singular at pitch = +-90 deg (det = cos pitch)",
+        "H_position": "position matching, z = ((R_N+h) dL, (R_E+h) cos L dlon, -dh) (m, NED)",
+    }
+    return Family(
+        name="kalman",
+        source="derive/kalman.py:kalman()",
+        doc="Error-state Kalman filter model for transfer alignment: F, G, Phi, Qd and H.",
+        notes=["", STATE_DOC + ";",
+               "w = (n_gyro, n_acc, bias random-walk drivers gyro, acc); errors are slave minus master.",
+               "F's navigation rows are derive/error_model.py's linearisation (see derive/kalman.py)."],
+        functions=[
+            GenFunction("kalman_jacobians",
+                        "Continuous error dynamics x' = F x + G w (derive/kalman.py:jacobians()).",
+                        nav_in, [Arg("F", f, "d x'/d x, 18x18"), Arg("G", g, "d x'/d w, 18x12")]),
+            GenFunction("kalman_discrete",
+                        "Phi = I + F dt + (F dt)^2/2, Qd = Qc dt + (F Qc + Qc F^T) dt^2/2, "
+                        "Qc = G diag(q) G^T (derive/kalman.py:discretise()).",
+                        nav_in + q_in,
+                        [Arg("Phi", phi, "transition matrix over dt, 18x18"),
+                         Arg("Qd", qd, "discrete process noise covariance over dt, 18x18")]),
+            GenFunction("kalman_measurement_jacobians",
+                        "Measurement Jacobians H (3x18 each) at x = 0 "
+                        "(derive/kalman.py:measurement_jacobians()).",
+                        [Arg("rpy_master_rad", RPY, "master roll, pitch, yaw, rad (ZYX)"),
+                         Arg("lat_rad", LAT, "master latitude, rad"),
+                         Arg("h_m", H, "master height, m")],
+                        [Arg(k, v, h_doc[k]) for k, v in hs.items()]),
+        ],
+    )

@@ -1,0 +1,226 @@
+"""The Kalman filter model of derive/kalman.py against the nonlinear equations it linearises.
+
+F: central finite differences of the slave-minus-master error rates computed from the
+full nonlinear mechanization (aligner.earth.mechanization_rates, the generated WGS-84
+model) for a slave whose state is the master's perturbed by x and whose sensors follow
+formulation.md section 1 with the exact C_sb = expm(-[mu x]).
+H: central differences of each measurement function (log map, Euler angles, ECEF
+displacement) at x = 0. Phi, Qd: against scipy's expm / Van Loan's block exponential.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+from scipy.spatial.transform import Rotation
+
+import aligner.generated.kalman as gen
+from aligner import earth
+from aligner.misalignment import dcm_from_euler, misalignment, wrap_pi
+
+N_POINTS = 12
+EPS_MACH = np.finfo(float).eps
+
+#: central-difference step per state entry. Central differences cancel the even terms, so
+#: the truncation error is h^2 |g'''| / 6 relative to h |g'|. With the nonlinearity scale of
+#: each entry (1 rad for angles and latitude, through sin/cos and the exponential map;
+#: v itself for velocity, where the rates are at most quadratic in v so the third
+#: derivative vanishes; the ellipsoid radius for height; biases enter affinely) the
+#: steps below put truncation at <= 1e-8 relative. Rounding: the rates are differences of
+#: slave and master rates of size M (up to ~30 m/s^2, ~3 rad/s); their rounding
+#: (a few ulp of M) divided by 2h is the `floor` of the test, kept below 1e-6 of the
+#: entries by choosing h as large as truncation allows.
+STEPS = np.array([1e-4] * 3 + [1.0] * 3 + [1e-4, 1e-4, 100.0] + [1e-4] * 3 + [1e-2] * 3 + [1e-4] * 3)
+
+
+def _skew(v):
+    x, y, z = v
+    return np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+
+
+def _vee(m):
+    return 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+
+
+def _jl_inv(phi):
+    """Inverse left Jacobian of SO(3): R' R^T = [(J_l(phi) phi') x] for R = exp([phi x])."""
+    t = np.linalg.norm(phi)
+    e = _skew(phi)
+    if t < 1e-8:
+        return np.eye(3) - e / 2 + e @ e / 12
+    return np.eye(3) - e / 2 + (1 / t**2 - (1 + np.cos(t)) / (2 * t * np.sin(t))) * e @ e
+
+
+def _master_points(rng, n):
+    """Master states in a physical range: any attitude (pitch within +-80 deg), speed
+    up to 250 m/s, latitude within +-75 deg, height to 12 km, specific force to 30 m/s^2,
+    body rate to 1 rad/s."""
+    out = []
+    for _ in range(n):
+        rpy = rng.uniform([-np.pi, -1.4, -np.pi], [np.pi, 1.4, np.pi])
+        out.append(dict(rpy=rpy, v=rng.uniform(-250, 250, 3), lat=rng.uniform(-1.3, 1.3),
+                        h=rng.uniform(-400, 12000), f=rng.uniform(-30, 30, 3), w=rng.uniform(-1, 1, 3)))
+    return out
+
+
+def nonlinear_error_rates(m, x):
+    """Slave-minus-master (eps', dv', dp') (9,) for the 18-state perturbation x: slave INS
+    at C_hat = exp([eps x]) C, v + dv, p + dp, sensing w_s = C_sb w_b + b_g,
+    f_s = C_sb f_b + b_a with C_sb = expm(-[mu x]); both through the full mechanization.
+    eps' = J_l(eps)^-1 vee(R' R^T), R = C_hat C^T. Also returns, per row, the size of the
+    slave's raw rate that was differenced (|C_hat'| for eps, |v_hat'_i|, |p_hat'_i|)."""
+    eps, dv, dp, bg, ba, mu = x[0:3], x[3:6], x[6:9], x[9:12], x[12:15], x[15:18]
+    c = dcm_from_euler(m["rpy"])
+    c_sb = Rotation.from_rotvec(-mu).as_matrix()
+    r = Rotation.from_rotvec(eps).as_matrix()
+    c_hat = r @ c
+    cd, vd, pd = earth.mechanization_rates(c, m["v"], m["lat"], m["h"], m["f"], m["w"])
+    cdh, vdh, pdh = earth.mechanization_rates(c_hat, m["v"] + dv, m["lat"] + dp[0], m["h"] + dp[2],
+                                              c_sb @ m["f"] + ba, c_sb @ m["w"] + bg)
+    r_dot = cdh @ c.T + c_hat @ cd.T
+    eps_dot = _jl_inv(eps) @ _vee(r_dot @ r.T)
+    size = np.concatenate([np.full(3, np.abs(cdh).max()), np.abs(vdh), np.abs(pdh)])
+    return np.concatenate([eps_dot, vdh - vd, pdh - pd]), size
+
+
+def _generated_f(m):
+    f, g = gen.kalman_jacobians(m["rpy"], m["v"], m["lat"], m["h"], m["f"], m["w"])
+    return f, g
+
+
+@pytest.mark.parametrize("k", range(N_POINTS))
+def test_F_equals_central_differences_of_the_nonlinear_mechanization(k):
+    """Every entry of the generated F (navigation rows) within 1e-6 relative of the
+    central difference, plus the rounding floor of the difference (module STEPS)."""
+    m = _master_points(np.random.default_rng(800 + k), N_POINTS)[k]
+    f_gen, _ = _generated_f(m)
+    fd = np.zeros((9, 18))
+    floor = np.zeros((9, 18))
+    for j in range(18):
+        e = np.zeros(18)
+        e[j] = STEPS[j]
+        gp, sp_ = nonlinear_error_rates(m, e)
+        gm, _ = nonlinear_error_rates(m, -e)
+        fd[:, j] = (gp - gm) / (2 * STEPS[j])
+        floor[:, j] = 16 * EPS_MACH * sp_ / STEPS[j]   # sp_: size of the raw rates per row
+    err = np.abs(fd - f_gen[:9])
+    tol = 1e-6 * np.abs(f_gen[:9]) + floor
+    worst = np.unravel_index(np.argmax(err / tol), err.shape)
+    assert np.all(err <= tol), (f"entry {worst}: generated {f_gen[:9][worst]:.10e}, "
+                                f"finite difference {fd[worst]:.10e}, tol {tol[worst]:.2e}")
+    # the relative criterion is the binding one for the entries that matter: every entry
+    # above 1e-3 of its row's largest is checked to 1e-6 relative with the floor < 1e-7
+    big = np.abs(f_gen[:9]) > 1e-3 * np.abs(f_gen[:9]).max(axis=1, keepdims=True)
+    assert np.all(floor[big] < 1e-6 * np.abs(f_gen[:9][big])), "rounding floor must not hide a 1e-6 error"
+    rel = err[big] / np.abs(f_gen[:9][big])
+    assert rel.max() < 1e-6, f"worst relative error {rel.max():.2e}"
+
+
+def test_F_rows_of_the_constant_states_and_G():
+    """b_g, b_a, mu are constants: their F rows are zero. G: the sensor noise enters where
+    the bias does (G[:, :6] = F[:, 9:15]); the random-walk drivers integrate into the
+    biases (G[9:15, 6:12] = I); nothing drives mu."""
+    for m in _master_points(np.random.default_rng(7), 5):
+        f, g = _generated_f(m)
+        assert np.all(f[9:] == 0)
+        np.testing.assert_array_equal(g[:, :6], f[:, 9:15])
+        np.testing.assert_array_equal(g[9:15, 6:12], np.eye(6))
+        assert np.all(g[:9, 6:] == 0) and np.all(g[15:] == 0) and np.all(g[9:15, :6] == 0)
+
+
+# ------------------------------------------------------------------ measurements
+
+def _h_attitude(m, x):
+    """Measured eps: the log map between the slave's Euler angles (from exp([eps x]) C) and
+    the master's, as the filter forms it (aligner.misalignment, exact)."""
+    c_hat = Rotation.from_rotvec(x[0:3]).as_matrix() @ dcm_from_euler(m["rpy"])
+    rpy_hat = Rotation.from_matrix(c_hat).as_euler("ZYX")[::-1]
+    return misalignment(m["rpy"], rpy_hat, order="exact"), rpy_hat
+
+
+def _h_attitude_euler(m, x):
+    _, rpy_hat = _h_attitude(m, x)
+    return wrap_pi(rpy_hat - m["rpy"])
+
+
+def _ecef(lat, lon, h):
+    rn, re = earth.radii_m(lat)
+    return np.array([(re + h) * np.cos(lat) * np.cos(lon), (re + h) * np.cos(lat) * np.sin(lon),
+                     (re * (1 - earth.E2) + h) * np.sin(lat)])
+
+
+def _h_position(m, x, lon=0.9):
+    """Slave minus master position as a NED vector at the master, m, from ECEF."""
+    lat, h = m["lat"], m["h"]
+    d = _ecef(lat + x[6], lon + x[7], h + x[8]) - _ecef(lat, lon, h)
+    sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
+    c_en = np.array([[-sl * co, -sl * so, cl], [-so, co, 0.0], [-cl * co, -cl * so, -sl]])
+    return c_en @ d
+
+
+def _fd(fun, m, steps):
+    out = np.zeros((3, 18))
+    for j in range(18):
+        e = np.zeros(18)
+        e[j] = steps[j]
+        out[:, j] = (fun(m, e) - fun(m, -e)) / (2 * steps[j])
+    return out
+
+
+@pytest.mark.parametrize("k", range(6))
+def test_H_equals_central_differences_of_the_measurement_functions(k):
+    """H of velocity, attitude (log map and Euler form) and position against central
+    differences of the measurement functions at x = 0. Steps: 1e-5 rad for eps (the
+    Euler map has curvature ~ 1/cos(pitch)^2 <= 33 at 80 deg, so truncation h^2 * 33 / 6
+    ~ 6e-10; rounding of angles ~ pi ulp / 1e-5 ~ 1e-10), 1e-6 rad / 10 m for position
+    (ECEF rounding 1e-9 m / 6 m ~ 2e-10; curvature 1/R: truncation (6 m / 6e6 m)^2).
+    Tolerance 1e-7 relative to each H's largest entry: above both by 100x."""
+    m = _master_points(np.random.default_rng(90 + k), 6)[k]
+    hs = gen.kalman_measurement_jacobians(m["rpy"], m["lat"], m["h"])
+    h_vel, h_att, h_eul, h_pos = hs
+    steps = np.full(18, 1e-5)
+    steps[6:9] = (1e-6, 1e-6, 10.0)
+    checks = [
+        (h_vel, lambda m_, x: x[3:6]),
+        (h_att, lambda m_, x: _h_attitude(m_, x)[0]),
+        (h_eul, _h_attitude_euler),
+        (h_pos, _h_position),
+    ]
+    for h, fun in checks:
+        fd = _fd(fun, m, steps)
+        scale = np.abs(h).max()
+        assert np.abs(fd - h).max() <= 1e-7 * scale, (h, fd)
+
+
+# ------------------------------------------------------------------ discretisation
+
+def _van_loan(f, qc, dt):
+    """Exact Phi and Qd = int_0^dt e^{F s} Qc e^{F^T s} ds for constant F, Qc (Van Loan 1978)."""
+    n = f.shape[0]
+    a = np.zeros((2 * n, 2 * n))
+    a[:n, :n] = -f
+    a[:n, n:] = qc
+    a[n:, n:] = f.T
+    b = expm(a * dt)
+    phi = b[n:, n:].T
+    return phi, phi @ b[:n, n:]
+
+
+def test_discretisation_is_second_order_against_van_loan():
+    """Phi and Qd of kalman_discrete against expm and Van Loan: the local error must be
+    third order in dt, so halving dt divides it by 8; we accept 6..10 (the next term's
+    coefficient changes slightly with dt). Also Phi equals I + F dt + F^2 dt^2/2 built
+    from the generated F to 1e-14 (rounding of 18-term sums)."""
+    m = _master_points(np.random.default_rng(3), 1)[0]
+    q = np.r_[np.full(3, 1e-10), np.full(3, 1e-6), np.full(3, 1e-16), np.full(3, 1e-12)]
+    f, g = _generated_f(m)
+    qc = g @ np.diag(q) @ g.T
+    errs = []
+    # dt large enough that the O(dt^3) error is far above rounding (F dt up to 30 * 40 s)
+    for dt in (0.02, 0.01):
+        phi, qd = gen.kalman_discrete(m["rpy"], m["v"], m["lat"], m["h"], m["f"], m["w"], dt, q)
+        phi_x, qd_x = _van_loan(f, qc, dt)
+        np.testing.assert_allclose(phi, np.eye(18) + f * dt + f @ f * dt**2 / 2, rtol=0, atol=1e-14 * np.abs(phi).max())
+        errs.append((np.abs(phi - phi_x).max(), np.abs(qd - qd_x).max()))
+    for a, b in zip(errs[0], errs[1]):
+        assert 6.0 < a / b < 10.0, errs

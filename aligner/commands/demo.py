@@ -48,7 +48,56 @@ def register(sub) -> None:
                    help="heading whose figures are written (default the first)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a differential-method setting, e.g. --set feedback_interval_s=1")
+    p.add_argument("--bounds", action="store_true",
+                   help="print the Cramer-Rao bounds of every sensor grade (formulation.md 5-6) and exit")
+    p.add_argument("--markdown", action="store_true", help="with --bounds: print a Markdown table")
     p.set_defaults(func=run)
+
+
+def cramer_rao_rows(gyro_bias_radps: float = 1e-6, fraction: float = 0.1, rate_hz: float = 100.0):
+    """Per sensor grade of aligner.sim.GRADES: white-noise densities N (VRW m/s/sqrt(s),
+    ARW rad/sqrt(s); a per-sample std sigma is N = sigma / sqrt(rate_hz)), the grade's
+    largest bias magnitudes, the bound N / sqrt(T) at 3 s and 60 s, and the time
+    T = (N / (fraction |b|))^2 at which the bound reaches `fraction` of the grade's bias
+    and of a gyro bias of gyro_bias_radps (formulation.md 5: nothing else unknown)."""
+    from ..sim import GRADES
+
+    def mag(spec):
+        if isinstance(spec, tuple) and spec and spec[0] == "draw":
+            return float(spec[2])
+        return float(np.max(np.abs(spec)))
+
+    def dens(g, d, std):
+        if g.get(d) is not None:
+            return float(np.max(g[d]))
+        return float(np.max(g[std])) / math.sqrt(rate_hz)
+
+    rows = []
+    for name, g in GRADES.items():
+        na, ng = dens(g, "vrw_mps_rts", "noise_std_acc_mps2"), dens(g, "arw_rad_rts", "noise_std_gyro_radps")
+        ba = float(np.min(np.abs(g["bias_acc_mps2"]))) if not isinstance(g["bias_acc_mps2"], tuple) else mag(g["bias_acc_mps2"])
+        bg = float(np.min(np.abs(g["bias_gyro_radps"]))) if not isinstance(g["bias_gyro_radps"], tuple) else mag(g["bias_gyro_radps"])
+        rows.append(dict(grade=name, vrw=na, arw=ng, bias_acc=ba, bias_gyro=bg,
+                         crb_acc_3=na / math.sqrt(3), crb_acc_60=na / math.sqrt(60),
+                         crb_gyro_3=ng / math.sqrt(3), crb_gyro_60=ng / math.sqrt(60),
+                         t_acc=(na / (fraction * ba)) ** 2, t_gyro=(ng / (fraction * bg)) ** 2,
+                         t_gyro_ref=(ng / (fraction * gyro_bias_radps)) ** 2))
+    return rows
+
+
+def format_bounds(rows, gyro_bias_radps: float = 1e-6, markdown: bool = False) -> str:
+    head = ["grade", "VRW m/s/sqrt(s)", "ARW rad/sqrt(s)", "acc bias m/s^2", "CRB acc 3 s", "CRB acc 60 s",
+            "T(1 sigma = 10 %) acc s", "gyro bias rad/s", "CRB gyro 3 s", "CRB gyro 60 s",
+            "T(1 sigma = 10 %) gyro s", f"T(1 sigma = 10 % of {gyro_bias_radps:g} rad/s) s"]
+    body = [[r["grade"], f"{r['vrw']:.3g}", f"{r['arw']:.3g}", f"{r['bias_acc']:.3g}", f"{r['crb_acc_3']:.2g}",
+             f"{r['crb_acc_60']:.2g}", f"{r['t_acc']:.3g}", f"{r['bias_gyro']:.3g}", f"{r['crb_gyro_3']:.2g}",
+             f"{r['crb_gyro_60']:.2g}", f"{r['t_gyro']:.3g}", f"{r['t_gyro_ref']:.3g}"] for r in rows]
+    if markdown:
+        return "\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+                         + ["| " + " | ".join(b) + " |" for b in body])
+    widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
+    fmt = lambda cells: "  ".join(c.rjust(w) for c, w in zip(cells, widths))
+    return "\n".join([fmt(head)] + [fmt(b) for b in body])
 
 
 def _headings(text: str) -> list[float]:
@@ -152,6 +201,11 @@ def run(args) -> int:
     from ..commands.estimate import parse_settings
     from ..plots import plot_relative_errors, write_figures
 
+    if args.bounds:
+        print("Cramer-Rao bound N/sqrt(T) on a constant bias, white noise of density N, nothing else "
+              "unknown (formulation.md 5); a grade's bias is its smallest axis, or the top of its drawn range")
+        print(format_bounds(cramer_rao_rows(), markdown=args.markdown))
+        return 0
     t_start = time.perf_counter()
     headings = _headings(args.headings)
     fig_heading = headings[0] if args.figure_heading is None else args.figure_heading

@@ -26,6 +26,7 @@ from .result import EstimateResult
 #: estimator name -> "module:function" (imported on first use).
 METHODS: dict[str, str | Callable] = {
     "differential": "aligner.differential:estimate_differential",
+    "windowed": "aligner.windowed:estimate_windowed",
 }
 
 

@@ -135,7 +135,7 @@ def analyse(fisher: np.ndarray, names) -> Observability:
                          directions=np.array(dirs) if dirs else np.zeros((0, p)))
 
 
-def bounds_at_times(data, active, times_s, theta=None, chunk_steps=500):
+def bounds_at_times(data, active, times_s, theta=None, chunk_steps=2000):
     """Observability of the growing window [t_0, t_0 + T] for each T in times_s (s).
 
     data: an aligner.windowed.WindowedData; active: bool (13,) mask of the unknowns.
@@ -153,8 +153,7 @@ def bounds_at_times(data, active, times_s, theta=None, chunk_steps=500):
     for e in ends:
         while k < e:
             k1 = min(k + chunk_steps, e)
-            _, j = W.evaluate_steps(data, theta, k, k1, active)
-            h += np.einsum("nia,nib->ab", j, j)
+            h += W.normal_equations(data, theta, k, k1, active)[0]
             k = k1
         out.append(analyse(h[np.ix_(active, active)], names))
     return out

@@ -93,8 +93,11 @@ SLICES = {"b_a": slice(0, 3), "b_g": slice(3, 6), "mu": slice(6, 9), "r": slice(
 _NODE = (("rpy", 3), ("v", 3), ("lat", 1), ("h", 1), ("fs", 3), ("eps", 3), ("dv", 3), ("dp", 3),
          ("wm", 3), ("wm1", 3), ("wm2", 3), ("fm", 3), ("fm1", 3), ("fm2", 3))
 _NODE_SIZE = sum(n for _, n in _NODE)
-#: relinearise a chunk when the estimate has moved this many sigma from its point
-RELINEARISE_SIGMA = 0.3
+#: relinearise a chunk when the estimate has moved this many sigma from its point. The
+#: model is affine in theta up to O(|mu|) (the expm of C_sb) and O(dt |F|) (the stage
+#: coupling), both < 1e-2 here, so a linearisation point off by Delta costs < 1e-2 Delta:
+#: at 3 sigma, < 0.03 sigma. (The final pass of the growing window is a full Gauss-Newton.)
+RELINEARISE_SIGMA = 3.0
 
 
 # ------------------------------------------------------------------------------ noise
@@ -215,8 +218,17 @@ def _step_function(active: tuple) -> ca.Function:
     x_pred = x_a + dt / 6.0 * (k1 + 4 * k2 + k3)
     r = ca.mtimes(wsqrt, x_b - x_pred)
     idx = [i for i, on in enumerate(active) if on]
-    jac = ca.jacobian(r, ca.vertcat(*[theta[i] for i in idx]))
-    return ca.Function("windowed_step", [theta, a, m, b, wsqrt, dt], [r, -jac])
+    jac = -ca.jacobian(r, ca.vertcat(*[theta[i] for i in idx]))
+    return ca.Function("windowed_step", [theta, a, m, b, wsqrt, dt], [r, jac])
+
+
+@functools.lru_cache(maxsize=None)
+def _normal_function(active: tuple) -> ca.Function:
+    """normal(theta, a, m, b, wsqrt, dt) -> (J^T J (p x p), J^T r (p), r^T r) of one step."""
+    step = _step_function(active)
+    ins = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
+    r, j = step(*ins)
+    return ca.Function("windowed_normal", ins, [ca.mtimes(j.T, j), ca.mtimes(j.T, r), ca.dot(r, r)])
 
 
 def _cache_dir() -> str:
@@ -238,13 +250,14 @@ def _compiled_step(active: tuple) -> ca.Function:
     import subprocess
     import tempfile
 
-    fn = _step_function(active)
+    fns = (_step_function(active), _normal_function(active))
     if os.environ.get("ALIGNER_NO_JIT") or shutil.which("gcc") is None:
-        return fn
+        return fns
     try:
         tmp = tempfile.mkdtemp(prefix="aligner-cg-")
         cg = ca.CodeGenerator("windowed_step.c", {"with_header": False})
-        cg.add(fn)
+        for fn in fns:
+            cg.add(fn)
         cg.generate(tmp + os.sep)
         src = os.path.join(tmp, "windowed_step.c")
         with open(src, "rb") as fh:
@@ -258,14 +271,20 @@ def _compiled_step(active: tuple) -> ca.Function:
                            capture_output=True)
             os.replace(part, lib)  # atomic: concurrent processes never see half a library
         shutil.rmtree(tmp, ignore_errors=True)
-        return ca.external("windowed_step", lib)
+        return ca.external("windowed_step", lib), ca.external("windowed_normal", lib)
     except (OSError, subprocess.CalledProcessError, RuntimeError):
-        return fn
+        return fns
 
 
 @functools.lru_cache(maxsize=256)
 def _mapped(n: int, active: tuple) -> ca.Function:
-    return _compiled_step(active).map(n, "serial")
+    return _compiled_step(active)[0].map(n, "serial")
+
+
+@functools.lru_cache(maxsize=256)
+def _mapped_normal(n: int, active: tuple) -> ca.Function:
+    """The normal equations summed over n steps (theta broadcast, outputs reduced)."""
+    return _compiled_step(active)[1].map("windowed_normal_map", "serial", n, [0], [0, 1, 2])
 
 
 # ------------------------------------------------------------------------ data helpers
@@ -539,12 +558,27 @@ class Chunk:
     rtr: float
 
 
+def normal_equations(data: WindowedData, theta, k0: int, k1: int, active=None):
+    """(H (13,13), g (13,), rtr) = (sum J^T J, sum J^T r, sum r^T r) of steps k0..k1-1 at
+    theta, summed inside CasADi; rows/columns of inactive unknowns are zero."""
+    act = tuple(bool(x) for x in (np.ones(N_THETA, bool) if active is None else active))
+    idx = np.flatnonzero(act)
+    h, g = np.zeros((N_THETA, N_THETA)), np.zeros(N_THETA)
+    n = k1 - k0
+    if n <= 0:
+        return h, g, 0.0
+    w = data.wsqrt[k0:k1].transpose(1, 0, 2).reshape(6, 6 * n)
+    hh, gg, rr = _mapped_normal(n, act)(theta, data.nodes[k0:k1].T, data.mids[k0:k1].T, data.nodes[k0 + 1:k1 + 1].T,
+                                         w, data.dt_s[k0:k1][None, :])
+    h[np.ix_(idx, idx)] = np.asarray(hh)
+    g[idx] = np.asarray(gg).ravel()
+    return h, g, float(rr)
+
+
 def _chunk(data, theta, k0, k1, active=None) -> Chunk:
-    r, j = evaluate_steps(data, theta, k0, k1, active)
     # r(theta + d) ~ r - J d  (J = d pred / d theta)
-    h = np.einsum("nia,nib->ab", j, j)
-    g = np.einsum("nia,ni->a", j, r)
-    return Chunk(k0, k1, theta.copy(), h, g, float(np.sum(r * r)))
+    h, g, rtr = normal_equations(data, theta, k0, k1, active)
+    return Chunk(k0, k1, np.asarray(theta, dtype=float).copy(), h, g, rtr)
 
 
 class Solver:
@@ -785,3 +819,51 @@ def estimate_windowed(master: MasterData, slave: ImuData, *, window: str = "grow
         bias_acc_mps2=val[SLICES["b_a"]], bias_gyro_radps=val[SLICES["b_g"]],
         sigma_bias_acc_mps2=sig[SLICES["b_a"]], sigma_bias_gyro_radps=sig[SLICES["b_g"]],
         method="windowed", observable=observable, settings=settings, series=series, extra=extra, **kw)
+
+
+# ------------------------------------------------------------------------ Monte Carlo
+def monte_carlo(scenario="S1", grade="paper", seeds=range(20), times_s=(1.0, 3.0, 10.0, 60.0), heading_deg=0.0,
+                estimate_misalignment=False, estimate_lever_arm=False, estimate_time_offset=False,
+                imu_samples="instant", **overrides) -> dict:
+    """Growing-window estimates over simulated runs (aligner.sim.simulate, one per seed).
+
+    For each seed and each T in times_s: the estimate from [0, T] (the growing window fed
+    at those times; the last one after the final Gauss-Newton pass), its sigma (the
+    Cramer-Rao bound of the window) and the truth. Returns dict(names, times_s,
+    err (M, len(times), p) estimate minus truth, sigma (M, len(times), p), observable
+    (len(times), p) of the first run). The truth of mu, r, tau is taken from the
+    overrides misalignment_rad, lever_arm_m, time_offset_s (default 0)."""
+    from .sim import simulate
+
+    times_s = tuple(float(T) for T in times_s)
+    active = _active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
+    names = [n for n, on in zip(PARAM_NAMES, active) if on]
+    errs, sigs, obs0 = [], [], None
+    for seed in seeds:
+        s = simulate(scenario, heading_deg=heading_deg, grade=grade, duration_s=max(times_s), seed=int(seed),
+                     imu_samples=imu_samples, **overrides)
+        rate = 1.0 / float(np.median(np.diff(s.slave.t_s)))
+        n_acc, n_gyro = noise_densities(grade, rate, vrw_mps_rts=overrides.get("vrw_mps_rts"),
+                                        arw_rad_rts=overrides.get("arw_rad_rts"))
+        data = prepare(s.master, s.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=bool(active[6:].any()))
+        truth = np.zeros(N_THETA)
+        truth[SLICES["b_a"]] = s.truth.bias_acc_mps2
+        truth[SLICES["b_g"]] = s.truth.bias_gyro_radps
+        truth[SLICES["mu"]] = np.broadcast_to(overrides.get("misalignment_rad", 0.0), (3,))
+        truth[SLICES["r"]] = np.broadcast_to(overrides.get("lever_arm_m", 0.0), (3,))
+        truth[12] = overrides.get("time_offset_s", 0.0)
+        est = GrowingWindow(data, active)
+        e_run, s_run, o_run = [], [], []
+        for i, T in enumerate(times_s):
+            k = int(min(np.searchsorted(data.t_s, data.t_s[0] + T - 1e-9), len(data.t_s) - 1))
+            th = est.update(k)
+            if i == len(times_s) - 1:
+                th = est.finish()
+            val, sig, ok = full_vectors(th, est.obs, active)
+            e_run.append((val - truth)[active])
+            s_run.append(sig[active])
+            o_run.append(ok[active])
+        errs.append(e_run)
+        sigs.append(s_run)
+        obs0 = o_run if obs0 is None else obs0
+    return dict(names=names, times_s=times_s, err=np.array(errs), sigma=np.array(sigs), observable=np.array(obs0))

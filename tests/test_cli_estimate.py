@@ -136,3 +136,16 @@ def test_demo_runs_and_writes_its_files(tmp_path, capsys):
     for name in ("imu", "misalignment", "misalignment_rate", "bias_acc", "bias_gyro", "relative_errors"):
         assert (out / f"{name}.png").stat().st_size > 10_000
     assert (out / "table.md").read_text().startswith("| heading deg |")
+
+
+def test_bounds_match_a_hand_conversion(capsys):
+    from aligner.commands.demo import cramer_rao_rows
+
+    rows = {r["grade"]: r for r in cramer_rao_rows()}
+    arw = 0.002 * (np.pi / 180) / 60          # 0.002 deg/sqrt(h) in rad/sqrt(s)
+    # T = (N / (0.1 * 1e-6 rad/s))^2 = 33.85 s; float rounding only
+    assert rows["navigation"]["t_gyro_ref"] == pytest.approx((arw / 1e-7) ** 2, rel=1e-12)
+    assert rows["navigation"]["t_gyro_ref"] == pytest.approx(33.85, abs=0.01)
+    assert rows["paper"]["arw"] == pytest.approx(1e-7 / 10, rel=1e-12)   # std 1e-7 at 100 Hz
+    assert main(["demo", "--bounds"]) == 0
+    assert "navigation" in capsys.readouterr().out

@@ -443,6 +443,10 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
     if s.feedback_interval_s is None:
         starts = [0]
     else:
+        step = float(np.median(np.diff(t)))
+        if s.feedback_interval_s < 3 * step:
+            raise ValueError(f"feedback_interval_s = {s.feedback_interval_s:g} s is shorter than 3 IMU steps "
+                             f"({3 * step:g} s): each segment must be long enough to differentiate")
         edges = np.arange(t[0], t[-1], s.feedback_interval_s)
         starts = sorted(set(int(i) for i in np.searchsorted(t, edges)))
         # a last segment too short to differentiate joins the previous one

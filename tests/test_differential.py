@@ -288,6 +288,8 @@ def test_estimate_api_errors_and_registry():
         aligner.estimate(sim.master, sim.slave, lowpass_tau=1.0)
     with pytest.raises(ValueError, match="cannot estimate misalignment"):
         aligner.estimate(sim.master, sim.slave, estimate_misalignment=True)
+    with pytest.raises(ValueError, match="shorter than 3 IMU steps"):
+        aligner.estimate(sim.master, sim.slave, feedback_interval_s=0.01)
     short = ImuData(sim.slave.t_s[:200], sim.slave.f_b_mps2[:200], sim.slave.w_ib_b_radps[:200])
     with pytest.raises(InputError, match="record too short"):
         aligner.estimate(sim.master, short)

@@ -1,0 +1,57 @@
+# aligner C runtime: static + shared library, the example program and the timing harness.
+#   make -C c            build into c/build/
+#   make -C c check      build with the strict flags at -O0 and -O2 (warnings are errors)
+#   make -C c clean
+CC ?= cc
+GEN := ../generated/c
+BUILD ?= build
+OPT ?= -O2
+CFLAGS_STRICT := -std=c99 -Wall -Wextra -Werror -pedantic
+CFLAGS ?=
+ALL_CFLAGS := $(CFLAGS_STRICT) $(OPT) -I. -I$(GEN) $(CFLAGS)
+LDLIBS := -lm
+
+LIB_SRC := aligner_runtime.c $(GEN)/aligner_misalignment.c $(GEN)/aligner_earth.c $(GEN)/aligner_bias_solve.c
+LIB_OBJ := $(BUILD)/aligner_runtime.o $(BUILD)/aligner_misalignment.o $(BUILD)/aligner_earth.o $(BUILD)/aligner_bias_solve.o
+PIC_OBJ := $(LIB_OBJ:.o=.pic.o)
+HDRS := aligner_runtime.h $(GEN)/aligner_misalignment.h $(GEN)/aligner_earth.h $(GEN)/aligner_bias_solve.h
+
+.PHONY: all check clean
+
+all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime
+
+$(BUILD):
+	mkdir -p $(BUILD)
+
+$(BUILD)/%.o: %.c $(HDRS) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+$(BUILD)/%.o: $(GEN)/%.c $(HDRS) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+$(BUILD)/%.pic.o: %.c $(HDRS) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -fPIC -c $< -o $@
+$(BUILD)/%.pic.o: $(GEN)/%.c $(HDRS) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -fPIC -c $< -o $@
+
+$(BUILD)/libaligner_runtime.a: $(LIB_OBJ)
+	rm -f $@
+	ar rcs $@ $^
+
+$(BUILD)/libaligner_runtime.so: $(PIC_OBJ)
+	$(CC) -shared -o $@ $^ $(LDLIBS)
+
+$(BUILD)/csv_io.o: csv_io.c csv_io.h | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+
+$(BUILD)/aligner_stream: aligner_stream.c $(BUILD)/csv_io.o $(BUILD)/libaligner_runtime.a
+	$(CC) $(ALL_CFLAGS) -o $@ aligner_stream.c $(BUILD)/csv_io.o $(BUILD)/libaligner_runtime.a $(LDLIBS)
+
+$(BUILD)/bench_runtime: bench_runtime.c $(BUILD)/csv_io.o $(BUILD)/libaligner_runtime.a
+	$(CC) $(ALL_CFLAGS) -o $@ bench_runtime.c $(BUILD)/csv_io.o $(BUILD)/libaligner_runtime.a $(LDLIBS)
+
+## the strict flags at -O0 and at -O2, in scratch build directories
+check:
+	$(MAKE) BUILD=$(BUILD)/check-O0 OPT=-O0 all
+	$(MAKE) BUILD=$(BUILD)/check-O2 OPT=-O2 all
+
+clean:
+	rm -rf $(BUILD)

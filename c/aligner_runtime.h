@@ -1,0 +1,163 @@
+/*
+ * aligner_runtime: embeddable streaming version of aligner's differential transfer
+ * alignment (formulation.md section 4.1; algorithm in c/README.md).
+ *
+ * A master INS and a slave IMU ride on one vehicle. The runtime integrates the slave
+ * IMU from the master's initial state (causal strapdown), forms the misalignment eps
+ * (rad, NED) and velocity error dv (m/s, NED) against the master every epoch,
+ * differentiates them, solves the six bias equations (generated/c/aligner_bias_solve)
+ * and low-pass filters the per-epoch estimates.
+ *
+ * Frames and units: body b = x forward, y right, z down; n = local-level NED on WGS-84;
+ * attitude ZYX Euler (roll, pitch, yaw) rad with C_b^n = Rz(yaw) Ry(pitch) Rx(roll);
+ * specific force m/s^2 and angular rate w_ib^b rad/s in body axes; errors slave minus
+ * master; biases in the slave's body axes (accelerometer m/s^2, gyro rad/s).
+ *
+ * Latency: the rate of eps and dv at epoch k is a central difference of epochs k-1,
+ * k, k+1 (numpy.gradient's second-order formula, any steps), so the estimate for epoch
+ * k is produced by the step that receives sample k+1. The step with sample 2 produces
+ * epochs 0 (one-sided second-order difference) and 1; aligner_runtime_finish produces
+ * the last epoch (one-sided) when the record ends.
+ *
+ * Memory: everything lives in aligner_runtime_t (fixed size, caller-owned, no
+ * allocation, no global state; one runtime per stream, re-entrant across runtimes).
+ * The library uses only <math.h>.
+ */
+#ifndef ALIGNER_RUNTIME_H
+#define ALIGNER_RUNTIME_H
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Return codes (negative = error; the runtime state is unchanged by a failed step). */
+#define ALIGNER_OK 0
+#define ALIGNER_ERR_ARG (-1)        /* NULL pointer or a setting out of range */
+#define ALIGNER_ERR_NONFINITE (-2)  /* NaN or infinite input */
+#define ALIGNER_ERR_TIME (-3)       /* time not increasing, or sample 0 not at the init time */
+#define ALIGNER_ERR_DIVERGED (-4)   /* misalignment beyond 3 rad: not a small misalignment */
+#define ALIGNER_ERR_TOO_FEW (-5)    /* finish before 3 epochs */
+#define ALIGNER_ERR_LATITUDE (-6)   /* within 1e-6 rad of a pole (NED is singular there) */
+#define ALIGNER_ERR_FINISHED (-7)   /* step or finish after finish */
+
+/* What an IMU sample means (formulation.md section 7). */
+#define ALIGNER_SAMPLES_INSTANT 0   /* the rate at t_k */
+#define ALIGNER_SAMPLES_MEAN_PREV 1 /* the mean over [t_{k-1}, t_k] */
+#define ALIGNER_SAMPLES_MEAN_NEXT 2 /* the mean over [t_k, t_{k+1}] */
+
+#define ALIGNER_MISALIGNMENT_EXACT 0 /* log map of C_hat C^T */
+#define ALIGNER_MISALIGNMENT_FIRST 1 /* first order in the Euler differences */
+#define ALIGNER_MISALIGNMENT_SECOND 2 /* the paper's eq. 5, second order */
+
+#define ALIGNER_SOLVE_NONLINEAR 0   /* error equations without small-angle truncation */
+#define ALIGNER_SOLVE_LINEAR 1      /* first-order error equations (the paper's) */
+
+#define ALIGNER_LOWPASS_ZERO 0      /* filter starts from y = 0 (the paper's figures) */
+#define ALIGNER_LOWPASS_FIRST 1     /* filter starts from the first per-epoch estimate */
+
+/* Settings (aligner.differential.DifferentialSettings of the same names). */
+typedef struct {
+    double lowpass_tau_s;   /* time constant, s (> 0); default 0.75 */
+    double lowpass_growth;  /* tau_k = max(tau, growth (t_k - t_0)), >= 0; default 0.2 */
+    int lowpass_init;       /* ALIGNER_LOWPASS_*; default ZERO */
+    int misalignment_order; /* ALIGNER_MISALIGNMENT_*; default EXACT */
+    int solve;              /* ALIGNER_SOLVE_*; default NONLINEAR */
+    int imu_samples;        /* ALIGNER_SAMPLES_*; default INSTANT */
+} aligner_config_t;
+
+/* One navigation solution of the master. */
+typedef struct {
+    double t_s;             /* time, s */
+    double rpy_rad[3];      /* roll, pitch, yaw, rad (ZYX) */
+    double v_ned_mps[3];    /* velocity, NED, m/s */
+    double lat_rad;         /* geodetic latitude, rad */
+    double lon_rad;         /* longitude, rad */
+    double h_m;             /* height above the WGS-84 ellipsoid, m */
+} aligner_nav_t;
+
+/* One slave IMU sample (body axes). */
+typedef struct {
+    double t_s;             /* time, s */
+    double f_b_mps2[3];     /* specific force, m/s^2 */
+    double w_ib_b_radps[3]; /* angular rate w.r.t. inertial space, rad/s */
+} aligner_imu_t;
+
+/* The estimate at one epoch. */
+typedef struct {
+    long epoch;               /* index of the epoch (0 = the init epoch) */
+    double t_s;               /* its time, s */
+    double bias_acc_mps2[3];  /* filtered accelerometer bias, body, m/s^2 */
+    double bias_gyro_radps[3];/* filtered gyro bias, body, rad/s */
+    double raw_acc_mps2[3];   /* per-epoch (unfiltered) accelerometer bias, m/s^2 */
+    double raw_gyro_radps[3]; /* per-epoch gyro bias, rad/s */
+    double eps_rad[3];        /* misalignment, NED, rad (slave vs master) */
+    double dv_mps[3];         /* velocity error, NED, m/s (slave minus master) */
+    double tau_s;             /* the filter's time constant at this epoch, s */
+} aligner_estimate_t;
+
+/* One epoch of history (internal; exposed only so that the state has a fixed size). */
+typedef struct {
+    double t_s;
+    double f[3], w[3];        /* the slave sample of this epoch */
+    aligner_nav_t master;     /* the master at this epoch */
+    double eps[3], dv[3], dp[3]; /* errors, slave minus master (dp: dlat rad, dlon rad, dh m) */
+    double v[3], lat, h;      /* the slave INS at this epoch (for midpoint extrapolation) */
+} aligner_epoch_t;
+
+/* The whole state: caller-owned, fixed size. Treat the fields as private. */
+typedef struct {
+    aligner_config_t cfg;
+    aligner_nav_t init;       /* the master's state the slave INS started from */
+    /* slave INS at the latest epoch */
+    double q[4];              /* attitude quaternion body -> NED, (w, x, y, z) */
+    double v[3], lat, lon, h;
+    /* history: epoch k is hist[k % 3] */
+    aligner_epoch_t hist[3];
+    long n_epochs;            /* samples received */
+    /* filter */
+    double y[6];              /* filtered (acc, gyro) */
+    long n_out;               /* epochs estimated */
+    aligner_estimate_t out[2];/* out[n_out % 2]: the latest two estimates */
+    int finished;
+} aligner_runtime_t;
+
+/* The default settings (the differential method's defaults). */
+void aligner_config_default(aligner_config_t *cfg);
+
+/* Start: the slave INS takes the master's state `master0` (its t_s is the first
+ * epoch). Returns ALIGNER_OK or an error code. */
+int aligner_runtime_init(aligner_runtime_t *rt, const aligner_config_t *cfg, const aligner_nav_t *master0);
+
+/* One epoch: the slave sample at imu->t_s and the master's solution at the same time
+ * (master->t_s must equal imu->t_s; the first call's time must equal the init time).
+ * Returns the number of epochs whose estimate this step produced (0, 1 or 2; see the
+ * latency note above) or a negative error code. */
+int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const aligner_nav_t *master);
+
+/* End of record: produces the last epoch's estimate (one-sided difference). Returns
+ * 1 or a negative error code; no step is accepted afterwards. */
+int aligner_runtime_finish(aligner_runtime_t *rt);
+
+/* The estimate `back` epochs before the latest (back = 0: the latest; 1: the one
+ * before, which a step producing 2 epochs also produced). Returns ALIGNER_OK, or
+ * ALIGNER_ERR_ARG when no such estimate exists (yet). */
+int aligner_runtime_read(const aligner_runtime_t *rt, int back, aligner_estimate_t *est);
+
+/* Convenience for whole records (used by the Python binding and the benchmark): runs
+ * init, n steps and finish on row-major arrays. t_s[n]; imu[n*6] = (f_b m/s^2, w_ib_b
+ * rad/s) per row; nav[n*9] = (roll, pitch, yaw rad, vn, ve, vd m/s, lat, lon rad, h m)
+ * per row, at the same epochs. Outputs (any may be NULL): est[n*6] filtered (acc m/s^2,
+ * gyro rad/s), raw[n*6] per-epoch, err[n*6] (eps rad, dv m/s), tau[n] s. Returns
+ * ALIGNER_OK or an error code; *bad_epoch (if not NULL) gets the failing epoch. */
+int aligner_runtime_run(const aligner_config_t *cfg, long n, const double *t_s, const double *imu,
+                        const double *nav, double *est, double *raw, double *err, double *tau,
+                        long *bad_epoch);
+
+/* A static description of a return code. */
+const char *aligner_runtime_strerror(int code);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* ALIGNER_RUNTIME_H */

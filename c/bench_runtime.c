@@ -1,0 +1,141 @@
+/*
+ * bench_runtime: timing harness for aligner_runtime (benchmarks/c_runtime_bench.py).
+ *
+ *   bench_runtime MASTER.csv SLAVE.csv [MIN_EPOCHS] [--imu-samples S]
+ *
+ * Loads both files (same epochs) into memory, then streams the record through init,
+ * one step per epoch, finish and a read of each estimate, again and again until at
+ * least MIN_EPOCHS (default 1000000) epochs have been stepped. Only that loop is timed
+ * (CLOCK_MONOTONIC). Prints one line: epochs=.. repeats=.. seconds=.. ns_per_epoch=..
+ * checksum=.. (a sum of the final estimates, so the work cannot be optimised away).
+ */
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "aligner_runtime.h"
+#include "csv_io.h"
+
+static int load(const char *path, const char *const *names, const char *const *deg, int ncol, double **out, long *n)
+{
+    csv_reader_t r;
+    long cap = 1024, k = 0;
+    double *a;
+    int rc;
+    if (csv_open(&r, path, names, deg, ncol) != 0) {
+        return -1;
+    }
+    a = malloc(sizeof(double) * (size_t)(cap * ncol));
+    while (a && (rc = csv_next(&r, a + k * ncol)) == 1) {
+        if (++k == cap) {
+            double *b;
+            cap *= 2;
+            b = realloc(a, sizeof(double) * (size_t)(cap * ncol));
+            if (!b) {
+                free(a);
+                a = NULL;
+                break;
+            }
+            a = b;
+        }
+    }
+    csv_close(&r);
+    if (!a || rc < 0) {
+        free(a);
+        fprintf(stderr, "bench_runtime: cannot read %s\n", path);
+        return -1;
+    }
+    *out = a;
+    *n = k;
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    double *m = NULL, *s = NULL, checksum = 0.0, secs;
+    long nm, ns, min_epochs = 1000000L, repeats, r, k, stepped = 0;
+    aligner_config_t cfg;
+    aligner_runtime_t rt;
+    aligner_nav_t *nav;
+    aligner_imu_t *imu;
+    struct timespec t0, t1;
+    int i;
+    aligner_config_default(&cfg);
+    if (argc < 3) {
+        fprintf(stderr, "usage: bench_runtime MASTER.csv SLAVE.csv [MIN_EPOCHS] [--imu-samples S]\n");
+        return 2;
+    }
+    for (i = 3; i < argc; i++) {
+        if (strcmp(argv[i], "--imu-samples") == 0 && i + 1 < argc) {
+            const char *v = argv[++i];
+            cfg.imu_samples = strcmp(v, "mean-prev") == 0 ? ALIGNER_SAMPLES_MEAN_PREV
+                              : strcmp(v, "mean-next") == 0 ? ALIGNER_SAMPLES_MEAN_NEXT
+                                                             : ALIGNER_SAMPLES_INSTANT;
+        } else {
+            min_epochs = atol(argv[i]);
+        }
+    }
+    if (load(argv[1], CSV_MASTER_NAMES, CSV_MASTER_DEG, 10, &m, &nm) != 0
+        || load(argv[2], CSV_SLAVE_NAMES, CSV_SLAVE_DEG, 7, &s, &ns) != 0) {
+        return 1;
+    }
+    if (nm != ns || nm < 3) {
+        fprintf(stderr, "bench_runtime: the files must hold the same (>= 3) epochs\n");
+        return 1;
+    }
+    nav = malloc(sizeof *nav * (size_t)nm);
+    imu = malloc(sizeof *imu * (size_t)nm);
+    if (!nav || !imu) {
+        return 1;
+    }
+    for (k = 0; k < nm; k++) {
+        const double *p = m + 10 * k, *q = s + 7 * k;
+        nav[k].t_s = p[0];
+        imu[k].t_s = q[0];
+        for (i = 0; i < 3; i++) {
+            nav[k].rpy_rad[i] = p[1 + i];
+            nav[k].v_ned_mps[i] = p[4 + i];
+            imu[k].f_b_mps2[i] = q[1 + i];
+            imu[k].w_ib_b_radps[i] = q[4 + i];
+        }
+        nav[k].lat_rad = p[7];
+        nav[k].lon_rad = p[8];
+        nav[k].h_m = p[9];
+    }
+    repeats = (min_epochs + nm - 1) / nm;
+    if (repeats < 1) {
+        repeats = 1;
+    }
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (r = 0; r < repeats; r++) {
+        aligner_estimate_t e;
+        if (aligner_runtime_init(&rt, &cfg, &nav[0]) != ALIGNER_OK) {
+            return 1;
+        }
+        for (k = 0; k < nm; k++) {
+            const int rc = aligner_runtime_step(&rt, &imu[k], &nav[k]);
+            if (rc < 0) {
+                fprintf(stderr, "bench_runtime: epoch %ld: %s\n", k, aligner_runtime_strerror(rc));
+                return 1;
+            }
+            if (rc > 0 && aligner_runtime_read(&rt, 0, &e) == ALIGNER_OK) {
+                checksum += e.bias_gyro_radps[2];
+            }
+        }
+        aligner_runtime_finish(&rt);
+        aligner_runtime_read(&rt, 0, &e);
+        checksum += e.bias_acc_mps2[0];
+        stepped += nm;
+    }
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    secs = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
+    printf("epochs=%ld repeats=%ld seconds=%.6f ns_per_epoch=%.1f checksum=%.17g\n", stepped, repeats, secs,
+           1e9 * secs / (double)stepped, checksum);
+    free(m);
+    free(s);
+    free(nav);
+    free(imu);
+    return 0;
+}

@@ -1,7 +1,7 @@
 # aligner: developer targets. The README's two commands are what a fresh machine runs.
 PYTHON ?= python3
 
-.PHONY: derive check-derive test bench
+.PHONY: derive check-derive test bench c
 
 ## regenerate generated/ (C and Python) from the symbolic derivations in derive/
 derive:
@@ -16,3 +16,7 @@ test:
 
 bench:
 	$(PYTHON) benchmarks/run.py
+
+## build the embeddable C runtime (c/): static + shared library, aligner_stream, bench_runtime
+c:
+	$(MAKE) -C c

@@ -1,0 +1,514 @@
+"""Monte Carlo harness: many seeds per case, figures of merit of formulation.md section 5.
+
+A case is (scenario, initial heading, sensor grade, method, record length, rate); a run
+is one simulated record of a case with one seed, estimated by the method. Every run is
+a pure function of (case, seed) -- :func:`run_task` -- so a local process pool and a
+Dask cluster give the same numbers (the wall-time fields aside). The simulator's seed is
+the run's seed itself, whatever the method: the methods see the same records (paired).
+
+Per run (:func:`run_task`): the truth, the final estimate and its reported sigma, the
+error of the estimate series at CURVE_TIMES_S, T10 per axis (:func:`t10`), the NEES of
+the final estimate with the reported sigma (:func:`nees`) and the wall times.
+
+Per case (:func:`summarise`): T10 median and 95th percentile per axis (order
+statistics, so that a run that never settles counts as inf and is never interpolated),
+RMS error over the seeds divided by the Cramer-Rao bound at each time, the mean NEES
+against its 95 % chi-square band, wall time per run.
+
+The bound (:func:`case_bound`, one per scenario/heading/grade, not per seed or method):
+aligner.observability's Fisher bound of the growing window when that module imports and
+works, else the simple bound N / sqrt(T) per axis (white noise of density N on the slave
+and nothing else unknown; N = the grade's VRW / ARW as the simulator used them). Both
+are kept; "bound_source" says which one the ratios use.
+
+Execution (:func:`execute`): a concurrent.futures process pool on all cores by default,
+or a Dask distributed cluster given its scheduler address (workers need aligner
+installed), with a progress bar on stderr and an optional stop time after which pending
+runs are cancelled (the summary then says how many runs each case has).
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from . import columns as C
+
+#: S1 at the paper's eight headings, then S2-S4 at heading 0 (formulation.md section 6)
+DEFAULT_SCENARIOS = tuple(("S1", float(h)) for h in range(0, 360, 45)) + (("S2", 0.0), ("S3", 0.0), ("S4", 0.0))
+DEFAULT_GRADES = ("paper", "tactical", "consumer")
+#: times of the results table, s
+TABLE_TIMES_S = (1.0, 3.0, 10.0, 60.0)
+#: times at which each run's error is kept (the error-against-bound plots), s
+CURVE_TIMES_S = (0.5, 1.0, 2.0, 3.0, 5.0, 10.0, 20.0, 30.0, 45.0, 60.0)
+AXES = ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")
+UNITS = ("m/s^2",) * 3 + ("rad/s",) * 3
+
+#: settings a method needs on a grade, with the reason. The differential estimator
+#: refuses open loop on consumer gyro biases (up to 20 deg/s turn the slave INS through
+#: pi in seconds) and asks for feedback; 1 s is what tests/test_differential.py's
+#: consumer-grade test uses.
+GRADE_SETTINGS = {
+    ("differential", "consumer"): {"feedback_interval_s": 1.0},
+}
+
+
+@dataclass(frozen=True)
+class Case:
+    scenario: str
+    heading_deg: float
+    grade: str
+    method: str
+    duration_s: float = 60.0
+    rate_hz: float = 100.0
+
+    @property
+    def place(self) -> str:
+        """scenario with its heading, e.g. "S1@045"."""
+        return f"{self.scenario}@{int(round(self.heading_deg)) % 360:03d}"
+
+    @property
+    def name(self) -> str:
+        return f"{self.place}/{self.grade}/{self.method}"
+
+    @property
+    def sim_key(self) -> tuple:
+        """what the simulated record (and so the bound) depends on."""
+        return (self.scenario, float(self.heading_deg), self.grade, float(self.duration_s), float(self.rate_hz))
+
+
+# ------------------------------------------------------------------------- methods
+def available_methods(stream=None) -> list[str]:
+    """The methods of aligner.estimate's registry whose function imports (a method still
+    being written that fails to import is skipped, with a note on `stream`)."""
+    from .estimate import known_methods, method_function
+
+    out = []
+    for name in known_methods():
+        try:
+            method_function(name)
+        except Exception as exc:  # noqa: BLE001 -- any import failure means "not available"
+            if stream is not None:
+                print(f"monte carlo: method {name!r} skipped: it does not import ({exc})", file=stream)
+            continue
+        out.append(name)
+    return out
+
+
+def method_settings(method: str, grade: str) -> dict:
+    """Settings for estimate(method=...) on `grade`: GRADE_SETTINGS, plus grade=<grade>
+    when the method takes a `grade` setting (the sensor's noise spec, known a priori)."""
+    import inspect
+
+    from .estimate import method_function
+
+    settings = dict(GRADE_SETTINGS.get((method, grade), {}))
+    try:
+        params = inspect.signature(method_function(method)).parameters
+    except (TypeError, ValueError):
+        params = {}
+    if "grade" in params:
+        settings["grade"] = grade
+    return settings
+
+
+def campaign_cases(scenarios=DEFAULT_SCENARIOS, grades=DEFAULT_GRADES, methods=None,
+                   duration_s: float = 60.0, rate_hz: float = 100.0) -> list[Case]:
+    """Every (scenario, heading) x grade x method; methods None: available_methods()."""
+    methods = available_methods(sys.stderr) if methods is None else list(methods)
+    return [Case(sc, float(h), g, m, float(duration_s), float(rate_hz))
+            for (sc, h) in scenarios for g in grades for m in methods]
+
+
+# --------------------------------------------------------------- figures of merit
+def t10(t_s, estimates, truth, fraction: float = 0.1) -> np.ndarray:
+    """T10 per axis (formulation.md section 5): the time after which |estimate - truth|
+    <= fraction |truth| holds to the end of the series.
+
+    t_s (N,): the series' times from the start of the record (not from its first
+    sample: an estimator whose first estimate comes at 1 s and is already inside the
+    band has T10 = 1 s). estimates (N, m), truth (m,). Returns (m,): the time of the
+    first sample of the final run inside the band; inf if the last sample is outside
+    (never settled); NaN for an empty series. A NaN estimate counts as outside.
+    """
+    t = np.asarray(t_s, dtype=float)
+    tr = np.asarray(truth, dtype=float).reshape(-1)
+    out = np.full(tr.shape, np.nan)
+    if len(t) == 0:
+        return out
+    est = np.asarray(estimates, dtype=float).reshape(len(t), tr.size)
+    bad = ~(np.abs(est - tr) <= fraction * np.abs(tr))     # NaN counts as outside
+    for j in range(tr.size):
+        idx = np.flatnonzero(bad[:, j])
+        if idx.size == 0:
+            out[j] = t[0]
+        elif idx[-1] == len(t) - 1:
+            out[j] = np.inf
+        else:
+            out[j] = t[idx[-1] + 1]
+    return out
+
+
+def nees(error, sigma) -> tuple[float, int]:
+    """Normalised estimation error squared sum((e_i / sigma_i)^2) over the axes with a
+    finite error and a finite positive sigma (diagonal covariance: the methods report
+    per-axis sigmas only), and the number of those axes (its chi-square dof)."""
+    e = np.asarray(error, dtype=float)
+    s = np.asarray(sigma, dtype=float)
+    ok = np.isfinite(e) & np.isfinite(s) & (s > 0)
+    return float(np.sum((e[ok] / s[ok]) ** 2)), int(ok.sum())
+
+
+def nees_band(dof_total: int, n_runs: int, level: float = 0.95) -> tuple[float, float]:
+    """Two-sided `level` band of the mean NEES over n_runs runs whose NEES are
+    independent chi-square variables with dof_total degrees of freedom in all: n_runs
+    times the mean is chi-square(dof_total) when the reported sigmas are right."""
+    from scipy.stats import chi2
+
+    if n_runs <= 0 or dof_total <= 0:
+        return (math.nan, math.nan)
+    a = (1.0 - level) / 2.0
+    return (float(chi2.ppf(a, dof_total) / n_runs), float(chi2.ppf(1.0 - a, dof_total) / n_runs))
+
+
+def value_at(t_rel, values, t: float) -> np.ndarray:
+    """The latest series row with t_rel <= t (the estimate available at time t); NaN rows
+    if the series starts after t or t is beyond its end by more than one sample step."""
+    t_rel = np.asarray(t_rel, dtype=float)
+    values = np.asarray(values, dtype=float)
+    i = int(np.searchsorted(t_rel, t + 1e-9, side="right")) - 1
+    step = float(np.median(np.diff(t_rel))) if len(t_rel) > 1 else 0.0
+    if i < 0 or t - t_rel[-1] > step + 1e-9:
+        return np.full(values.shape[1], np.nan)
+    return values[i]
+
+
+# ------------------------------------------------------------------------ one run
+def _series_matrix(series: dict, names) -> np.ndarray | None:
+    if not all(n in series for n in names):
+        return None
+    return np.column_stack([np.asarray(series[n], dtype=float) for n in names])
+
+
+def run_one(case: Case, seed: int) -> dict:
+    """One run: simulate (case, seed), estimate with case.method, and its figures.
+
+    Returns a flat dict of numbers and strings (see the module docstring); keys starting
+    with "wall_" are timings, everything else is a function of (case, seed) alone. A run
+    whose estimator raises is kept with ok=False, the error message and NaN figures."""
+    return run_group(case.sim_key, seed, (case.method,))[0]
+
+
+def run_group(sim_key: tuple, seed: int, methods) -> list[dict]:
+    """run_one for every method on one simulated record (simulated once: the methods
+    see the same data, and the simulation's cost is paid once)."""
+    from .sim import simulate
+
+    scenario, heading, grade, duration, rate = sim_key
+    t0 = time.perf_counter()
+    sim = simulate(scenario, heading_deg=heading, grade=grade, duration_s=duration, rate_hz=rate, seed=int(seed))
+    wall_sim = time.perf_counter() - t0
+    return [_estimate_record(Case(scenario, heading, grade, m, duration, rate), seed, sim, wall_sim) for m in methods]
+
+
+def _estimate_record(case: Case, seed: int, sim, wall_sim: float) -> dict:
+    from .estimate import estimate
+
+    rec: dict = dict(case=case.name, place=case.place, scenario=case.scenario, heading_deg=case.heading_deg,
+                     grade=case.grade, method=case.method, duration_s=case.duration_s, seed=int(seed))
+    t1 = time.perf_counter()
+    truth = np.concatenate([sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps])
+    est = np.full(6, np.nan)
+    sig = np.full(6, np.nan)
+    curve = np.full((len(CURVE_TIMES_S), 6), np.nan)
+    settle = np.full(6, np.nan)
+    error = ""
+    try:
+        res = estimate(sim.master, sim.slave, method=case.method, **method_settings(case.method, case.grade))
+        est = np.concatenate([res.bias_acc_mps2, res.bias_gyro_radps])
+        sig = np.concatenate([res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps])
+        vals = _series_matrix(res.series, C.SERIES_BIAS)
+        if vals is not None and len(vals):
+            t_rel = np.asarray(res.series[C.TIME], dtype=float) - float(sim.slave.t_s[0])
+            settle = t10(t_rel, vals, truth)
+            for k, t in enumerate(CURVE_TIMES_S):
+                if t <= case.duration_s + 1e-9:
+                    curve[k] = value_at(t_rel, vals, t) - truth
+    except Exception as exc:  # noqa: BLE001 -- a failing run is a result, not a crash
+        error = f"{type(exc).__name__}: {exc}"
+    t2 = time.perf_counter()
+    q, dof = nees(est - truth, sig)
+    rec.update(ok=not error, error=error, nees=q if dof else math.nan, nees_dof=dof)
+    for j, ax in enumerate(AXES):
+        rec[f"truth_{ax}"] = float(truth[j])
+        rec[f"est_{ax}"] = float(est[j])
+        rec[f"sigma_{ax}"] = float(sig[j])
+        rec[f"t10_{ax}"] = float(settle[j])
+        for k, t in enumerate(CURVE_TIMES_S):
+            rec[f"err_{t:g}s_{ax}"] = float(curve[k, j])
+    rec["wall_sim_s"] = wall_sim
+    rec["wall_estimate_s"] = t2 - t1
+    return rec
+
+
+def case_bound(sim_key: tuple, times_s=CURVE_TIMES_S) -> dict:
+    """Cramer-Rao bounds per axis at times_s for one (scenario, heading, grade, duration,
+    rate): "simple" N / sqrt(T) from the simulator's VRW/ARW, and "fisher" from
+    aligner.observability (None if it is absent or fails: "fisher_error" says why).
+    The Fisher bound is evaluated on a bias-free record (seed 0): it depends on the
+    biases only at second order, and large (consumer) biases would make the open-loop
+    slave INS run away before the end of the record."""
+    from .sim import simulate
+
+    scenario, heading, grade, duration, rate = sim_key
+    times = [float(t) for t in times_s if t <= duration + 1e-9]
+    sim = simulate(scenario, heading_deg=heading, grade=grade, duration_s=duration, rate_hz=rate, seed=0,
+                   bias_acc_mps2=0.0, bias_gyro_radps=0.0)
+    dens = np.concatenate([np.asarray(sim.truth.params["vrw_mps_rts"], dtype=float),
+                           np.asarray(sim.truth.params["arw_rad_rts"], dtype=float)])
+    simple = dens[None, :] / np.sqrt(np.asarray(times))[:, None]
+    out = dict(sim_key=list(sim_key), times_s=times, density=dens.tolist(), simple=simple.tolist(),
+               fisher=None, fisher_error="")
+    try:
+        from . import observability as O
+
+        rep = O.report(master=sim.master, slave=sim.slave, grade=grade, times_s=times)
+        want = [f"b_a_{a}" for a in "xyz"] + [f"b_g_{a}" for a in "xyz"]
+        idx = [rep["names"].index(n) for n in want]
+        fisher = np.array([[np.nan if row[i] is None else row[i] for i in idx] for row in rep["bounds"]])
+        out["fisher"] = fisher.tolist()
+    except Exception as exc:  # noqa: BLE001 -- the module is optional; say why it was not used
+        out["fisher_error"] = f"{type(exc).__name__}: {exc}"
+    return out
+
+
+def run_task(task: tuple):
+    """("runs", sim_key, seed, methods) -> run_group; ("bound", sim_key) -> case_bound.
+    The unit of work shipped to a process or a Dask worker."""
+    kind = task[0]
+    if kind == "runs":
+        return run_group(task[1], task[2], task[3])
+    if kind == "bound":
+        return case_bound(task[1])
+    raise ValueError(f"unknown task kind {kind!r}")
+
+
+# ---------------------------------------------------------------------- execution
+class Progress:
+    """A one-line progress bar on a stream (stderr): done/total, percent, elapsed, ETA."""
+
+    def __init__(self, total: int, stream=sys.stderr, label: str = "monte carlo", width: int = 30,
+                 min_interval_s: float = 0.5, enabled: bool = True):
+        self.total, self.stream, self.label, self.width = total, stream, label, width
+        self.min_interval_s, self.enabled = min_interval_s, enabled
+        self.done, self.t0, self._last = 0, time.monotonic(), -math.inf
+
+    def _fmt(self, s: float) -> str:
+        if not math.isfinite(s):
+            return "--:--"
+        s = int(round(s))
+        return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
+
+    def line(self) -> str:
+        frac = self.done / self.total if self.total else 1.0
+        el = time.monotonic() - self.t0
+        eta = el * (1 - frac) / frac if frac > 0 else math.inf
+        bar = "#" * int(round(frac * self.width))
+        return (f"{self.label} [{bar:<{self.width}}] {self.done}/{self.total} {100 * frac:5.1f}% "
+                f"{self._fmt(el)} elapsed, {self._fmt(eta)} left")
+
+    def update(self, n: int = 1) -> None:
+        self.done += n
+        now = time.monotonic()
+        if self.enabled and (now - self._last >= self.min_interval_s or self.done >= self.total):
+            self._last = now
+            self.stream.write("\r" + self.line())
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            # the last update() drew the final state already when everything finished
+            self.stream.write(("" if self.done >= self.total else "\r" + self.line()) + "\n")
+            self.stream.flush()
+
+
+def _single_threaded_env() -> None:
+    # one process per core: keep each worker's BLAS/OpenMP to one thread (set before the
+    # workers start; they inherit the environment)
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+def execute(tasks: list, *, workers: int | None = None, scheduler=None, progress: bool = True,
+            stop_at: _dt.datetime | None = None, stream=sys.stderr) -> list:
+    """run_task over `tasks`; results in the order of `tasks` (None for a task cancelled
+    because stop_at passed). scheduler: None (a local process pool of `workers`
+    processes, default os.cpu_count()), a Dask scheduler address "tcp://host:port", or a
+    distributed.Client."""
+    results: list = [None] * len(tasks)
+    bar = Progress(len(tasks), stream=stream, enabled=progress)
+
+    def expired() -> bool:
+        return stop_at is not None and _dt.datetime.now() >= stop_at
+
+    if scheduler is None:
+        import multiprocessing as mp
+
+        _single_threaded_env()
+        n = workers or os.cpu_count() or 1
+        # spawn: fresh interpreters (no forked BLAS/CasADi thread state), importing
+        # aligner.montecarlo.run_task by name
+        with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(run_task, task): i for i, task in enumerate(tasks)}
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=5.0, return_when=FIRST_COMPLETED)
+                for f in done:
+                    if not f.cancelled():
+                        results[futures[f]] = f.result()
+                    bar.update()
+                if expired() and pending:
+                    for f in pending:
+                        f.cancel()
+                    stream.write(f"\nmonte carlo: stop time {stop_at:%H:%M} reached; pending runs cancelled\n")
+                    done, _ = wait(pending)   # the running ones finish
+                    for f in done:
+                        if not f.cancelled():
+                            results[futures[f]] = f.result()
+                    pending = set()
+    else:
+        from distributed import Client, as_completed
+
+        client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+        try:
+            futures = client.map(run_task, tasks, pure=False)
+            index = {f.key: i for i, f in enumerate(futures)}
+            seq = as_completed(futures)
+            for f in seq:
+                results[index[f.key]] = f.result()
+                bar.update()
+                if expired():
+                    stream.write(f"\nmonte carlo: stop time {stop_at:%H:%M} reached; pending runs cancelled\n")
+                    rest = [g for g in futures if results[index[g.key]] is None and g.key != f.key]
+                    client.cancel(rest)
+                    break
+        finally:
+            if client is not scheduler:
+                client.close()
+    bar.close()
+    return results
+
+
+@dataclass
+class Campaign:
+    runs: list            # run_one dicts
+    bounds: dict          # sim_key tuple -> case_bound dict
+    cases: list           # Case
+    seeds: dict           # method -> seeds
+    wall_s: float
+
+
+def run_campaign(cases: list[Case], seeds, *, workers=None, scheduler=None, progress=True, stop_at=None,
+                 stream=sys.stderr) -> Campaign:
+    """All (case, seed) runs and one bound per distinct record, by :func:`execute`.
+
+    seeds: the seeds of every case, or a dict method -> seeds (a slow method may get
+    fewer). One task per (record, seed) runs every method that has that seed. Tasks
+    are ordered seed by seed (all records for the first seed, then the next, ...) so that
+    a campaign cut short by stop_at has about the same number of seeds in every case."""
+    methods = list(dict.fromkeys(c.method for c in cases))
+    per_method = {m: [int(s) for s in (seeds[m] if isinstance(seeds, dict) else seeds)] for m in methods}
+    keys = list(dict.fromkeys(c.sim_key for c in cases))
+    methods_of = {k: [c.method for c in cases if c.sim_key == k] for k in keys}
+    all_seeds = sorted(set().union(*per_method.values())) if per_method else []
+    tasks = [("bound", k) for k in keys]
+    for s in all_seeds:
+        for k in keys:
+            ms = tuple(m for m in methods_of[k] if s in per_method[m])
+            if ms:
+                tasks.append(("runs", k, s, ms))
+    t0 = time.perf_counter()
+    out = execute(tasks, workers=workers, scheduler=scheduler, progress=progress, stop_at=stop_at, stream=stream)
+    wall = time.perf_counter() - t0
+    bounds = {k: b for k, b in zip(keys, out[:len(keys)]) if b is not None}
+    runs = [r for group in out[len(keys):] if group is not None for r in group]
+    return Campaign(runs=runs, bounds=bounds, cases=list(cases), seeds=per_method, wall_s=wall)
+
+
+# ---------------------------------------------------------------------- summary
+def _order_stat(x: np.ndarray, q: float) -> float:
+    x = np.where(np.isnan(x), np.inf, x)      # a failed run never settled
+    return float(np.quantile(x, q, method="inverted_cdf")) if x.size else math.nan
+
+
+def bound_matrix(bound: dict) -> tuple[np.ndarray, np.ndarray, str]:
+    """(times (T,), bound (T, 6), source): the Fisher bound where it exists and is
+    finite, else the simple one."""
+    times = np.asarray(bound["times_s"], dtype=float)
+    simple = np.asarray(bound["simple"], dtype=float)
+    if bound.get("fisher") is not None:
+        fisher = np.asarray(bound["fisher"], dtype=float)
+        if np.all(np.isfinite(fisher)):
+            return times, fisher, "fisher"
+        return times, np.where(np.isfinite(fisher), fisher, simple), "fisher+simple"
+    return times, simple, "simple"
+
+
+def summarise(campaign: Campaign, times_s=TABLE_TIMES_S) -> list[dict]:
+    """One row per case: n, failures, T10 median / p95 per axis, RMS error, bound and
+    their ratio per axis at each time, mean NEES with its 95 % band, wall times."""
+    rows = []
+    by_case: dict = {}
+    for r in campaign.runs:
+        by_case.setdefault(r["case"], []).append(r)
+    for case in campaign.cases:
+        runs = by_case.get(case.name, [])
+        row: dict = dict(case=case.name, place=case.place, scenario=case.scenario, heading_deg=case.heading_deg,
+                         grade=case.grade, method=case.method, n_runs=len(runs),
+                         n_failed=sum(not r["ok"] for r in runs),
+                         errors=sorted({r["error"] for r in runs if r["error"]})[:3])
+        bound = campaign.bounds.get(case.sim_key)
+        btimes, bmat, source = bound_matrix(bound) if bound else (np.array([]), np.zeros((0, 6)), "none")
+        row["bound_source"] = source
+        for ax_i, ax in enumerate(AXES):
+            t10s = np.array([r[f"t10_{ax}"] for r in runs], dtype=float)
+            row[f"t10_median_{ax}"] = _order_stat(t10s, 0.5)
+            row[f"t10_p95_{ax}"] = _order_stat(t10s, 0.95)
+            for t in sorted(set(times_s) | set(CURVE_TIMES_S)):
+                key = f"err_{t:g}s_{ax}"
+                e = np.array([r.get(key, math.nan) for r in runs], dtype=float)
+                e = e[np.isfinite(e)]
+                rms = float(np.sqrt(np.mean(e * e))) if e.size else math.nan
+                k = np.flatnonzero(np.isclose(btimes, t))
+                b = float(bmat[k[0], ax_i]) if k.size else math.nan
+                row[f"rms_{t:g}s_{ax}"] = rms
+                row[f"crb_{t:g}s_{ax}"] = b
+                row[f"eff_{t:g}s_{ax}"] = rms / b if b > 0 else math.nan
+        q = np.array([r["nees"] for r in runs], dtype=float)
+        dof = np.array([r["nees_dof"] for r in runs], dtype=int)
+        okq = np.isfinite(q) & (dof > 0)
+        row["nees_mean"] = float(np.mean(q[okq])) if okq.any() else math.nan
+        row["nees_dof"] = float(np.mean(dof[okq])) if okq.any() else math.nan
+        lo, hi = nees_band(int(dof[okq].sum()), int(okq.sum()))
+        row["nees_band_lo"], row["nees_band_hi"] = lo, hi
+        row["nees_in_band"] = bool(lo <= row["nees_mean"] <= hi) if okq.any() else False
+        wall = np.array([r["wall_sim_s"] + r["wall_estimate_s"] for r in runs], dtype=float)
+        west = np.array([r["wall_estimate_s"] for r in runs], dtype=float)
+        row["wall_run_median_s"] = float(np.median(wall)) if wall.size else math.nan
+        row["wall_estimate_median_s"] = float(np.median(west)) if west.size else math.nan
+        rows.append(row)
+    return rows
+
+
+def case_from_dict(d: dict) -> Case:
+    return Case(**{k: d[k] for k in ("scenario", "heading_deg", "grade", "method", "duration_s", "rate_hz")})
+
+
+def case_to_dict(c: Case) -> dict:
+    return asdict(c)

@@ -581,44 +581,46 @@ def _chunk(data, theta, k0, k1, active=None) -> Chunk:
     return Chunk(k0, k1, np.asarray(theta, dtype=float).copy(), h, g, rtr)
 
 
-class Solver:
-    """Gauss-Newton over a set of chunks, for the active unknowns `active` (bool (13,))."""
+def _solve(h_full, rhs_full, active):
+    """theta minimising the linearised cost, given H = sum H_c and rhs = sum (g_c + H_c
+    theta_c) (each chunk's cost ||r_c - J_c (theta - theta_c)||^2), by the
+    observability-truncated pseudo-inverse; returns (theta (13,), Observability)."""
+    from .observability import analyse
 
-    def __init__(self, data: WindowedData, active: np.ndarray, scales: np.ndarray | None = None):
-        self.data = data
-        self.active = np.asarray(active, dtype=bool)
-        self.theta = np.zeros(N_THETA)
-        self.scales = scales
-
-    def solve_chunks(self, chunks) -> tuple[np.ndarray, "object"]:
-        """theta minimising the linearised cost sum ||r_c - J_c (theta - theta_c)||^2,
-        by the observability-truncated pseudo-inverse; returns (theta, Observability)."""
-        from .observability import analyse
-
-        a = self.active
-        h = sum(c.h for c in chunks)[np.ix_(a, a)]
-        rhs = sum(c.g + c.h @ c.theta_lin for c in chunks)[a]
-        obs = analyse(h, [n for n, on in zip(PARAM_NAMES, a) if on])
-        theta = np.zeros(N_THETA)
-        theta[a] = obs.pinv @ rhs
-        return theta, obs
+    a = np.asarray(active, dtype=bool)
+    obs = analyse(h_full[np.ix_(a, a)], [n for n, on in zip(PARAM_NAMES, a) if on])
+    theta = np.zeros(N_THETA)
+    theta[a] = obs.pinv @ rhs_full[a]
+    return theta, obs
 
 
-def _relinearise_needed(chunks, theta, obs, active) -> bool:
+def _solve_chunks(chunks, active):
+    return _solve(sum(c.h for c in chunks), sum(c.g + c.h @ c.theta_lin for c in chunks), active)
+
+
+def _moved(lin_lo, lin_hi, theta, obs, active) -> bool:
+    """Has theta moved more than RELINEARISE_SIGMA sigma from any linearisation point?
+    lin_lo, lin_hi: (13,) per-unknown minimum and maximum of the points."""
     sig = np.sqrt(np.maximum(np.diag(obs.pinv), 0))
     sig = np.where(sig > 0, sig, np.inf)
-    return any(np.max(np.abs((theta - c.theta_lin)[active]) / sig) > RELINEARISE_SIGMA for c in chunks)
+    d = np.maximum(lin_hi - theta, theta - lin_lo)[active] / sig
+    return bool(np.max(d) > RELINEARISE_SIGMA)
+
+
+def _span(points):
+    pts = np.asarray(list(points), dtype=float).reshape(-1, N_THETA)
+    return pts.min(axis=0), pts.max(axis=0)
 
 
 def gauss_newton(data: WindowedData, active, k0=0, k1=None, theta0=None, max_iter=8, chunk_steps=2000):
-    """Full Gauss-Newton over steps k0..k1-1: returns (theta (13,), Observability, chunks)."""
+    """Full Gauss-Newton over steps k0..k1-1, stopping when the step is below 1e-3 sigma
+    on every unknown: returns (theta (13,), Observability, chunks at the last point)."""
     k1 = len(data.dt_s) if k1 is None else k1
     active = np.asarray(active, dtype=bool)
     theta = np.zeros(N_THETA) if theta0 is None else np.asarray(theta0, dtype=float).copy()
-    solver = Solver(data, active)
     for it in range(max_iter):
         chunks = [_chunk(data, theta, s, min(s + chunk_steps, k1), active) for s in range(k0, k1, chunk_steps)]
-        new, obs = solver.solve_chunks(chunks)
+        new, obs = _solve_chunks(chunks, active)
         sig = np.sqrt(np.maximum(np.diag(obs.pinv), 0))
         step = np.abs((new - theta)[active])
         theta = new
@@ -653,46 +655,53 @@ def full_vectors(theta, obs, active):
 class GrowingWindow:
     """The estimate as data arrives: feed epochs with update(k_end); warm-started.
 
-    Each update linearises only the new steps at the current estimate, adds them to the
-    accumulated normal equations and solves (cost O(new steps) + O(p^3)); the old chunks
-    are re-linearised only when the estimate has moved by more than RELINEARISE_SIGMA of
-    its sigma from their linearisation point."""
+    Each update linearises only the new steps at the current estimate and adds them to
+    running sums of the normal equations (cost O(new steps) + O(p^3), independent of the
+    window's length); the window is re-linearised as a whole (one pass, O(window)) only
+    when the estimate has moved by more than RELINEARISE_SIGMA of its sigma from a
+    linearisation point, which happens O(log T) times."""
 
     def __init__(self, data: WindowedData, active):
         self.data = data
         self.active = np.asarray(active, dtype=bool)
-        self.solver = Solver(data, self.active)
-        self.chunks: list[Chunk] = []
+        self.h = np.zeros((N_THETA, N_THETA))
+        self.rhs = np.zeros(N_THETA)
+        self.lin_lo = np.full(N_THETA, np.inf)
+        self.lin_hi = np.full(N_THETA, -np.inf)
         self.theta = np.zeros(N_THETA)
         self.k = 0
         self.obs = None
         self.relinearisations = 0
 
+    def _add(self, k0, k1):
+        c = _chunk(self.data, self.theta, k0, k1, self.active)
+        self.h += c.h
+        self.rhs += c.g + c.h @ c.theta_lin
+        self.lin_lo = np.minimum(self.lin_lo, c.theta_lin)
+        self.lin_hi = np.maximum(self.lin_hi, c.theta_lin)
+
     def update(self, k_end: int):
-        """Take in the steps up to epoch k_end (exclusive of later ones); returns theta."""
+        """Take in the steps up to epoch k_end; returns theta (13,)."""
         k_end = min(int(k_end), len(self.data.dt_s))
         if k_end > self.k:
-            self.chunks.append(_chunk(self.data, self.theta, self.k, k_end, self.active))
+            self._add(self.k, k_end)
             self.k = k_end
-        self.theta, self.obs = self.solver.solve_chunks(self.chunks)
-        if _relinearise_needed(self.chunks, self.theta, self.obs, self.active):
+        self.theta, self.obs = _solve(self.h, self.rhs, self.active)
+        if _moved(self.lin_lo, self.lin_hi, self.theta, self.obs, self.active):
             self.relinearisations += 1
-            self.chunks = [_chunk(self.data, self.theta, c.k0, c.k1, self.active) for c in self.chunks]
-            self._merge()
-            self.theta, self.obs = self.solver.solve_chunks(self.chunks)
+            self.h[:], self.rhs[:] = 0.0, 0.0
+            self.lin_lo, self.lin_hi = np.full(N_THETA, np.inf), np.full(N_THETA, -np.inf)
+            for s in range(0, self.k, 2000):
+                self._add(s, min(s + 2000, self.k))
+            self.theta, self.obs = _solve(self.h, self.rhs, self.active)
         return self.theta
-
-    def _merge(self):
-        """After a re-linearisation all chunks share theta_lin: merge them into one."""
-        if len(self.chunks) > 1:
-            c0 = self.chunks[0]
-            h = sum(c.h for c in self.chunks)
-            g = sum(c.g for c in self.chunks)
-            self.chunks = [Chunk(c0.k0, self.chunks[-1].k1, c0.theta_lin, h, g, sum(c.rtr for c in self.chunks))]
 
     def finish(self, max_iter=8):
         """A full Gauss-Newton pass over everything taken in; returns theta."""
-        self.theta, self.obs, self.chunks = gauss_newton(self.data, self.active, 0, self.k, self.theta, max_iter)
+        self.theta, self.obs, chunks = gauss_newton(self.data, self.active, 0, self.k, self.theta, max_iter)
+        self.h = sum(c.h for c in chunks)
+        self.rhs = sum(c.g + c.h @ c.theta_lin for c in chunks)
+        self.lin_lo, self.lin_hi = _span(c.theta_lin for c in chunks)
         return self.theta
 
 
@@ -700,29 +709,45 @@ class SlidingWindow:
     """The estimate over the last window_steps steps only (bounded cost and memory).
 
     Chunks older than the window are dropped (the window is chunk-aligned: it spans
-    between window_steps and window_steps + the last update's steps)."""
+    between window_steps and window_steps + the last update's steps). Running sums,
+    recomputed from the kept chunks every 256 updates against rounding drift."""
 
     def __init__(self, data: WindowedData, active, window_steps: int):
         self.data = data
         self.active = np.asarray(active, dtype=bool)
-        self.solver = Solver(data, self.active)
         self.window_steps = int(window_steps)
         self.chunks: deque[Chunk] = deque()
+        self.h = np.zeros((N_THETA, N_THETA))
+        self.rhs = np.zeros(N_THETA)
         self.theta = np.zeros(N_THETA)
         self.k = 0
         self.obs = None
+        self.n_updates = 0
+
+    def _resum(self):
+        self.h = sum((c.h for c in self.chunks), np.zeros((N_THETA, N_THETA)))
+        self.rhs = sum((c.g + c.h @ c.theta_lin for c in self.chunks), np.zeros(N_THETA))
 
     def update(self, k_end: int):
         k_end = min(int(k_end), len(self.data.dt_s))
         if k_end > self.k:
-            self.chunks.append(_chunk(self.data, self.theta, self.k, k_end, self.active))
+            c = _chunk(self.data, self.theta, self.k, k_end, self.active)
+            self.chunks.append(c)
+            self.h += c.h
+            self.rhs += c.g + c.h @ c.theta_lin
             self.k = k_end
         while len(self.chunks) > 1 and self.chunks[1].k0 <= self.k - self.window_steps:
-            self.chunks.popleft()
-        self.theta, self.obs = self.solver.solve_chunks(list(self.chunks))
-        if _relinearise_needed(self.chunks, self.theta, self.obs, self.active):
+            c = self.chunks.popleft()
+            self.h -= c.h
+            self.rhs -= c.g + c.h @ c.theta_lin
+        self.n_updates += 1
+        if self.n_updates % 256 == 0:
+            self._resum()
+        self.theta, self.obs = _solve(self.h, self.rhs, self.active)
+        if _moved(*_span(c.theta_lin for c in self.chunks), self.theta, self.obs, self.active):
             self.chunks = deque(_chunk(self.data, self.theta, c.k0, c.k1, self.active) for c in self.chunks)
-            self.theta, self.obs = self.solver.solve_chunks(list(self.chunks))
+            self._resum()
+            self.theta, self.obs = _solve(self.h, self.rhs, self.active)
         return self.theta
 
 

@@ -1,0 +1,237 @@
+"""Windowed least squares (aligner.windowed): model choice, Cramer-Rao efficiency, NEES,
+windows, the result object, T10 against the differential method.
+
+The full Monte Carlo (200 runs per configuration, per-axis efficiency at 95 % bands) is
+benchmarks/windowed_mc.py; here a smaller one (24 runs per configuration) with
+thresholds from the chi-square distribution at that size (Bonferroni-corrected over the
+checks made, so the family of checks fails by chance with probability < 1 %).
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+from scipy import stats
+
+from aligner import columns as C
+from aligner import windowed as W
+from aligner.estimate import estimate, settling_time_s
+from aligner.generated.error_model import error_model_jacobians
+from aligner.result import EstimateResult
+from aligner.sim import simulate
+
+MU_RAD = [2e-3, -1e-3, 3e-3]
+
+
+def _noise_free(scenario, grade, **kw):
+    return simulate(scenario, grade=grade, seed=3, vrw_mps_rts=0.0, arw_rad_rts=0.0, **kw)
+
+
+def _truth(sim, mu=(0, 0, 0)):
+    t = np.zeros(W.N_THETA)
+    t[W.SLICES["b_a"]] = sim.truth.bias_acc_mps2
+    t[W.SLICES["b_g"]] = sim.truth.bias_gyro_radps
+    t[W.SLICES["mu"]] = mu
+    return t
+
+
+@pytest.mark.parametrize("scenario,grade,mu", [("S1", "paper", None), ("S3", "paper", None),
+                                               ("S3", "tactical", MU_RAD), ("S3", "paper", MU_RAD)])
+def test_nonlinear_increment_model_reproduces_the_slave_ins(scenario, grade, mu):
+    """On a noise-free slave the estimate equals the truth to a small fraction of the
+    bound: the prediction (third-order step of the untruncated error equations) matches
+    the slave INS's actual errors far below the noise. Tolerance 0.01 sigma: measured
+    < 1e-3 sigma (RK3 truncation at 100 Hz plus the INS's own); a model error that
+    mattered (0.1 sigma, e.g. the trapezoid step's 20 sigma on mu_z, or the linear
+    model's 0.14 sigma below) fails it."""
+    kw = {} if mu is None else dict(misalignment_rad=mu)
+    sim = _noise_free(scenario, grade, **kw)
+    n_acc, n_gyro = W.noise_densities(grade, 100.0)
+    active = W._active_mask(estimate_misalignment=mu is not None)
+    data = W.prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=mu is not None)
+    theta, obs, _ = W.gauss_newton(data, active)
+    val, sig, ok = W.full_vectors(theta, obs, active)
+    assert ok[active].all()
+    z = ((val - _truth(sim, mu if mu is not None else (0, 0, 0))) / sig)[active]
+    assert np.max(np.abs(z)) < 0.01, z
+
+
+def test_linearised_error_model_is_not_accurate_enough():
+    """Why the untruncated model: the first-order model x' = F x + B b (the generated F,
+    B, discretised exactly per step by the matrix exponential) on the same noise-free
+    S1 paper-grade data misses the second-order terms (1/2 [eps x]^2 f_n ~ 1e-6 m/s^2
+    after 60 s) and biases the accelerometer estimate by more than 0.05 sigma (measured
+    0.14), where the nonlinear model is within 0.01 sigma (test above)."""
+    sim = _noise_free("S1", "paper")
+    n_acc, n_gyro = W.noise_densities("paper", 100.0)
+    m, _, _, eps, dv, dp = W.slave_errors(sim.master, sim.slave)
+    nav = m.nav
+    f, b = error_model_jacobians(nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.h_m, sim.master.imu.f_b_mps2)
+    x = np.concatenate([eps, dv, dp], axis=1)
+    dt = float(np.diff(nav.t_s)[0])
+    aug = np.zeros((len(x) - 1, 15, 15))
+    aug[:, :9, :9] = 0.5 * (f[:-1] + f[1:]) * dt
+    aug[:, :9, 9:] = 0.5 * (b[:-1] + b[1:]) * dt
+    e = scipy.linalg.expm(aug)  # batched over the steps
+    r = x[1:] - np.einsum("nij,nj->ni", e[:, :9, :9], x[:-1])
+    data = W.prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro)
+    rw = np.einsum("nij,nj->ni", data.wsqrt, r[:, :6])
+    jw = np.einsum("nij,njk->nik", data.wsqrt, e[:, :6, 9:])
+    h = np.einsum("nia,nib->ab", jw, jw)
+    est = np.linalg.solve(h, np.einsum("nia,ni->a", jw, rw))
+    sig = np.sqrt(np.diag(np.linalg.inv(h)))
+    z = (est - np.r_[sim.truth.bias_gyro_radps, sim.truth.bias_acc_mps2]) / sig
+    assert np.max(np.abs(z[3:])) > 0.05, z
+
+
+def test_sigma_is_the_white_noise_bound_without_nuisance_unknowns():
+    """With only the six biases unknown the bound on each is N / sqrt(T) (formulation.md
+    section 5): the increments measure C b dt + C n dt directly. Tolerance 1e-3
+    relative: the eps-dependence of the noise Jacobian (|eps| < 1e-3 rad) and the
+    rotation of the coupling terms."""
+    sim = simulate("S3", grade="tactical", seed=1)
+    res = estimate(sim.master, sim.slave, method="windowed", grade="tactical", window="batch")
+    n_acc, n_gyro = W.noise_densities("tactical", 100.0)
+    t = sim.slave.t_s[-1] - sim.slave.t_s[0]
+    np.testing.assert_allclose(res.sigma_bias_acc_mps2, n_acc / math.sqrt(t), rtol=1e-3)
+    np.testing.assert_allclose(res.sigma_bias_gyro_radps, n_gyro / math.sqrt(t), rtol=1e-3)
+
+
+# --- Monte Carlo ----------------------------------------------------------------------
+CONFIGS = [("S1", "paper"), ("S1", "tactical"), ("S3", "paper"), ("S3", "tactical")]
+N_RUNS = 24
+TIMES = (1.0, 3.0, 10.0, 60.0)
+#: the family of checks below fails by chance with probability < 1 %: Bonferroni over
+#: the configurations x times x (axes + pooled + NEES)
+N_CHECKS = len(CONFIGS) * len(TIMES) * (6 + 1 + 1)
+ALPHA = 0.01 / N_CHECKS
+
+
+@pytest.fixture(scope="module")
+def monte_carlo():
+    return {cfg: W.monte_carlo(cfg[0], cfg[1], seeds=range(1000, 1000 + N_RUNS), times_s=TIMES) for cfg in CONFIGS}
+
+
+@pytest.mark.parametrize("cfg", CONFIGS)
+def test_efficiency_against_the_cramer_rao_bound(monte_carlo, cfg):
+    """RMS error over the runs / the bound, per axis and time. Efficient and consistent,
+    M (ratio)^2 is chi-square with M degrees of freedom per axis and 6 M pooled over the
+    axes. Pooled (144 dof), the claim "within 1.2x" is testable at this size: P(ratio >
+    1.2) = P(chi2_144 > 207) ~ 4e-4. Per axis (24 dof) 1.2x is not (P ~ 0.1), so the
+    per-axis check is the Bonferroni-corrected chi-square quantile, and the per-axis
+    1.2x claim is shown with 200 runs in benchmarks/windowed_mc.py."""
+    mc = monte_carlo[cfg]
+    crb = mc["sigma"].mean(axis=0)  # the bound varies with the run only through eps (< 1e-3)
+    ratio = np.sqrt(np.mean(mc["err"] ** 2, axis=0)) / crb
+    pooled = np.sqrt(np.mean((mc["err"] / crb) ** 2, axis=(0, 2)))
+    per_axis_limit = math.sqrt(stats.chi2.ppf(1 - ALPHA, N_RUNS) / N_RUNS)
+    pooled_limit = 1.2
+    assert stats.chi2.sf(pooled_limit ** 2 * 6 * N_RUNS, 6 * N_RUNS) < 1e-3
+    assert np.all(pooled <= pooled_limit), (cfg, pooled)
+    assert np.all(ratio <= per_axis_limit), (cfg, ratio)
+    # and not absurdly small (a bound that is too loose would pass the upper check)
+    assert np.all(pooled >= math.sqrt(stats.chi2.ppf(ALPHA, 6 * N_RUNS) / (6 * N_RUNS))), (cfg, pooled)
+
+
+@pytest.mark.parametrize("cfg", CONFIGS)
+def test_nees_in_its_band(monte_carlo, cfg):
+    """Average NEES over the runs: M * NEES_bar ~ chi2(6 M) when the reported covariance
+    is the actual one. Band: the chi-square quantiles at ALPHA/2 each side (95 % bands
+    per check are in the benchmark)."""
+    mc = monte_carlo[cfg]
+    nees = np.mean(np.sum((mc["err"] / mc["sigma"]) ** 2, axis=2), axis=0)
+    lo = stats.chi2.ppf(ALPHA / 2, 6 * N_RUNS) / N_RUNS
+    hi = stats.chi2.ppf(1 - ALPHA / 2, 6 * N_RUNS) / N_RUNS
+    assert np.all((nees >= lo) & (nees <= hi)), (cfg, nees, lo, hi)
+
+
+# --- windows ---------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def s3_tactical():
+    sim = simulate("S3", grade="tactical", seed=7)
+    return sim
+
+
+def test_growing_window_ends_at_the_batch_solution(s3_tactical):
+    sim = s3_tactical
+    g = estimate(sim.master, sim.slave, method="windowed", grade="tactical", window="growing",
+                 update_interval_s=0.5)
+    b = estimate(sim.master, sim.slave, method="windowed", grade="tactical", window="batch")
+    # both are converged Gauss-Newton solutions of the same cost (stopping rule 1e-3 sigma)
+    np.testing.assert_allclose(g.bias_acc_mps2, b.bias_acc_mps2, atol=3e-3 * b.sigma_bias_acc_mps2.max())
+    np.testing.assert_allclose(g.bias_gyro_radps, b.bias_gyro_radps, atol=3e-3 * b.sigma_bias_gyro_radps.max())
+    t = g.series[C.TIME]
+    assert len(t) == 120 and t[-1] == pytest.approx(60.0)
+    # the series' sigma shrinks like 1/sqrt(T) (nuisance-free bound)
+    s = g.series["sigma_bias_acc_x_mps2"]
+    np.testing.assert_allclose(s * np.sqrt(t - sim.slave.t_s[0]), s[-1] * math.sqrt(60.0), rtol=2e-3)
+
+
+def test_sliding_window_uses_only_its_window(s3_tactical):
+    sim = s3_tactical
+    res = estimate(sim.master, sim.slave, method="windowed", grade="tactical", window="sliding", window_s=10.0,
+                   update_interval_s=1.0)
+    n_acc, n_gyro = W.noise_densities("tactical", 100.0)
+    # window of 10 s (chunk-aligned): the bound is that of 10 s of data
+    np.testing.assert_allclose(res.sigma_bias_acc_mps2, n_acc / math.sqrt(10.0), rtol=2e-3)
+    z = np.r_[(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) / res.sigma_bias_acc_mps2,
+              (res.bias_gyro_radps - sim.truth.bias_gyro_radps) / res.sigma_bias_gyro_radps]
+    # six standard normals: |z| < 4.5 fails by chance with p ~ 4e-5
+    assert np.all(np.abs(z) < 4.5), z
+
+
+def test_sliding_window_tracks_a_bias_that_changes():
+    """A random-walk bias: the sliding window's estimate at the end is of the recent
+    bias, the growing window's of the record's mean."""
+    sim = simulate("S3", grade="tactical", seed=11, rw_acc_mps2_rts=2e-4)
+    sl = estimate(sim.master, sim.slave, method="windowed", grade="tactical", window="sliding", window_s=5.0)
+    gr = estimate(sim.master, sim.slave, method="windowed", grade="tactical", window="growing")
+    last = sim.bias_acc_series_mps2[-500:].mean(axis=0)
+    assert np.linalg.norm(sl.bias_acc_mps2 - last) < np.linalg.norm(gr.bias_acc_mps2 - last)
+
+
+# --- the result --------------------------------------------------------------------------
+def test_result_json_with_unobservable_axes_is_null():
+    """S1 with mu estimated: the accelerometer biases perpendicular to f are confused with
+    mu; the result says so (flags False, NaN -> null), and keeps the JSON contract."""
+    sim = simulate("S1", grade="paper", seed=5, duration_s=10.0)
+    res = estimate(sim.master, sim.slave, method="windowed", grade="paper", estimate_misalignment=True)
+    d = json.loads(res.to_json())
+    assert d["observable"]["bias_acc"] == [False, False, False]
+    assert d["bias_acc_mps2"] == [None, None, None]
+    assert "misalignment" in d["observable"] and "misalignment_rad" in d
+    assert any("b_a_y" in c and "mu_x" in c for c in d["extra"]["unobservable_combinations"])
+    back = EstimateResult.from_json(res.to_json())
+    assert back.observable == res.observable
+
+
+def test_noise_is_estimated_from_the_record_when_not_given():
+    """Without a grade or densities the noise comes from the record's step residuals.
+    300 blocks: the relative std of a density estimate is ~ 1/sqrt(2 * 300) = 4 %;
+    tolerance 15 % (3.7 sigma)."""
+    sim = simulate("S3", grade="tactical", seed=2)
+    res = estimate(sim.master, sim.slave, method="windowed", window="batch")
+    p = sim.truth.params
+    np.testing.assert_allclose(res.settings["vrw_mps_rts"], p["vrw_mps_rts"], rtol=0.15)
+    np.testing.assert_allclose(res.settings["arw_rad_rts"], p["arw_rad_rts"], rtol=0.15)
+
+
+def test_t10_beats_the_differential_method_on_the_paper_experiment():
+    """S1, paper grade, 8 headings (the paper's experiment): the windowed T10 is no later
+    than the differential method's on every axis and at most 0.2 s on all six (the
+    windowed series every 0.05 s: its T10 is resolved to that)."""
+    worst = 0.0
+    for i, hd in enumerate(range(0, 360, 45)):
+        sim = simulate("S1", heading_deg=hd, grade="paper", seed=100 + i)
+        truth = np.r_[sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps]
+        out = {}
+        for method, kw in (("windowed", dict(grade="paper", update_interval_s=0.05)), ("differential", {})):
+            res = estimate(sim.master, sim.slave, method=method, **kw)
+            est = np.column_stack([res.series[c] for c in C.SERIES_BIAS])
+            out[method] = settling_time_s(res.series[C.TIME], est, truth, 0.1) + (res.series[C.TIME][0] - 0.0)
+        assert np.all(out["windowed"] <= out["differential"]), (hd, out)
+        worst = max(worst, float(np.max(out["windowed"])))
+    assert worst <= 0.2, worst

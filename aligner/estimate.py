@@ -27,6 +27,7 @@ from .result import EstimateResult
 METHODS: dict[str, str | Callable] = {
     "differential": "aligner.differential:estimate_differential",
     "windowed": "aligner.windowed:estimate_windowed",
+    "kalman": "aligner.kalman:estimate_kalman",
 }
 
 

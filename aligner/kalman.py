@@ -1,0 +1,536 @@
+"""Kalman-filter transfer alignment, the reference method (Kain & Cloutier's rapid transfer
+alignment; a PSINS-style error-state filter). Issue 8.
+
+    res = aligner.estimate(master, slave, method="kalman", measurements="velocity+attitude")
+    res = kalman_align(master, slave, KalmanSettings(...))        # the same, plain function
+
+Model (derive/kalman.py, generated as aligner.generated.kalman): the error state
+
+    x = (eps rad NED, dv m/s NED, dp = (dL rad, dlon rad, dh m), b_g rad/s, b_a m/s^2,
+         [mu rad])                           15 states, 18 with estimate_misalignment
+
+errors of the slave INS against the master, slave minus master, eps as in
+formulation.md section 2 (C_hat = exp([eps x]) C); b_g, b_a the slave's biases and mu its
+mounting misalignment (C_sb = exp(-[mu x])), all in body axes. Lever arm and time offset
+are not modelled (use the windowed method). Continuous dynamics x' = F x + G w with w the
+slave's white sensor noise (ARW, VRW) and an optional bias random walk, F evaluated at
+the master's state and the slave's (corrected) IMU at each step's midpoint, discretised
+per IMU step by the second-order series of derive/kalman.py (Phi = I + F dt + (F dt)^2/2,
+Qd = Qc dt + (F Qc + Qc F^T) dt^2/2).
+
+Measurements at `measurement_rate_hz` (every round(f_imu / rate) slave epochs), any of
+`measurements` = "velocity", "attitude", "position" joined by "+":
+    velocity  v_slave - v_master, m/s NED;   sigma_velocity_mps
+    attitude  eps = vee(log(C_slave C_master^T)) (attitude_form="rotvec"), or the wrapped
+              Euler differences (attitude_form="euler", H = M(rpy)^-1);  sigma_attitude_rad
+    position  ((R_N+h) dL, (R_E+h) cos L dlon, -dh), m NED;   sigma_position_m
+The measurement noise stands for the master's errors (the slave's own noise is process
+noise): for a simulated, error-free master it only needs to be small and positive; for a
+real master, set its accuracy.
+
+Covariance update in Joseph form, P = (I - K H) P (I - K H)^T + K R K^T, then
+symmetrised, on a state scaled by the prior sigmas (x = D x_s, P = D P_s D, so P_s starts
+at the identity and its entries stay within a few decades whatever the units: dL in rad
+is 1e-10 of a metre-sized error otherwise). This keeps P symmetric positive definite over
+long runs (tests/test_kalman.py runs hours).
+
+Slave INS and the two modes (`mode`):
+    "feedforward"  aligner.ins.integrate over the whole record with the raw slave IMU
+                   (the transfer: initialised from the master at t0); the filter
+                   estimates the full, growing error. Linear model accuracy limits it
+                   to small biases (eps must stay a small angle).
+    "feedback"     closed loop: every `feedback_interval_s` (rounded to whole measurement
+                   intervals) the running estimate is fed back. The slave IMU is
+                   corrected (f = C_sb_hat^T (f_s - b_a_hat), w likewise with b_g_hat),
+                   the slave INS restarts from its own state minus the estimated errors
+                   (C <- exp(-[eps x]) C, v - dv, p - dp) by another aligner.ins.integrate
+                   run, and the error and bias states are reset to zero. Keeps the errors
+                   small for large (MEMS) biases.
+Both use aligner.ins.integrate (the fourth-order strapdown the other methods use); the
+feedback mode calls it once per feedback interval (~2 ms a call).
+
+Initial covariance from the transfer: the slave INS copies the master at t0, so its
+initial error is the master's own error, taken equal to the measurement sigmas; the
+biases start at zero with the grade's bias magnitude as sigma (`grade`, or
+sigma_bias_acc_mps2 / sigma_bias_gyro_radps), mu with sigma_misalignment_rad.
+Process noise from the grade (aligner.sim.GRADES: densities, or per-sample std over
+sqrt(slave rate)) unless arw_rad_rts / vrw_mps_rts are given.
+
+Result: the final estimate and its one-sigma (sqrt of the diagonal of P), the series at
+the measurement epochs (and t0 with the prior) with sigma columns. An axis is flagged
+unobservable when its sigma is still above `observable_ratio` of its prior sigma (the
+data did not tell it); its value is then NaN in the result (the filter's number is kept
+in extra["filter_bias_*"]) and the unobserved directions of the bias block (eigenvectors
+of the prior-normalised covariance with eigenvalue above observable_ratio^2) are listed
+in extra["unobservable_directions"].
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .data import ImuData, MasterData, NavSolution, NavState
+from .generated import kalman as _gen
+from .ins import integrate
+from .io import require_duration
+from .misalignment import dcm_from_euler, misalignment, wrap_pi
+
+MODES = ("feedforward", "feedback")
+MEASUREMENTS = ("velocity", "attitude", "position")
+ATTITUDE_FORMS = ("rotvec", "euler")
+
+#: state slices (18-state layout of derive/kalman.py)
+EPS, DV, DP, BG, BA, MU = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15),
+                           slice(15, 18))
+#: at most this many IMU steps of Phi/Qd (18x18 each) are formed at once (memory ~ 50 MB)
+_BLOCK_STEPS = 2000
+
+
+@dataclass(frozen=True)
+class KalmanSettings:
+    """Settings of the Kalman filter (module docstring for each).
+
+    measurements: "velocity" | "attitude" | "position" joined by "+" (e.g.
+    "velocity+attitude", the default). attitude_form: "rotvec" | "euler".
+    measurement_rate_hz: Hz (<= the slave rate). mode: "feedforward" | "feedback";
+    feedback_interval_s: s. grade: an aligner.sim.GRADES name for the noise and the
+    prior. arw_rad_rts (rad/sqrt(s)), vrw_mps_rts (m/s/sqrt(s)): white noise densities,
+    None = the grade's. rw_bias_gyro_radps_rts (rad/s/sqrt(s)), rw_bias_acc_mps2_rts
+    (m/s^2/sqrt(s)): bias random walk, 0 = constant biases. sigma_bias_gyro_radps,
+    sigma_bias_acc_mps2: prior sigma (scalar or 3), None = the grade's bias magnitude.
+    estimate_misalignment: add mu (3 states); sigma_misalignment_rad its prior sigma.
+    sigma_velocity_mps, sigma_attitude_rad, sigma_position_m: measurement noise (the
+    master's error) and the initial error of the transfer. observable_ratio: flag an
+    axis unobservable when sigma > ratio * prior sigma.
+    """
+
+    measurements: str = "velocity+attitude"
+    attitude_form: str = "rotvec"
+    measurement_rate_hz: float = 10.0
+    mode: str = "feedback"
+    feedback_interval_s: float = 1.0
+    grade: str = "paper"
+    arw_rad_rts: float | list | None = None
+    vrw_mps_rts: float | list | None = None
+    rw_bias_gyro_radps_rts: float | list = 0.0
+    rw_bias_acc_mps2_rts: float | list = 0.0
+    sigma_bias_gyro_radps: float | list | None = None
+    sigma_bias_acc_mps2: float | list | None = None
+    estimate_misalignment: bool = False
+    sigma_misalignment_rad: float | list = 1e-2
+    sigma_velocity_mps: float = 1e-5
+    sigma_attitude_rad: float = 1e-9
+    sigma_position_m: float = 1e-3
+    observable_ratio: float = 0.5
+
+    def __post_init__(self) -> None:
+        parts = self.measurement_list()
+        bad = [p for p in parts if p not in MEASUREMENTS]
+        if not parts or bad or len(set(parts)) != len(parts):
+            raise ValueError(f"measurements must be distinct names from {MEASUREMENTS} joined by '+', "
+                             f"got {self.measurements!r}")
+        _choice("attitude_form", self.attitude_form, ATTITUDE_FORMS)
+        _choice("mode", self.mode, MODES)
+        from .sim import GRADES
+        _choice("grade", self.grade, tuple(GRADES))
+        for name in ("measurement_rate_hz", "feedback_interval_s", "sigma_velocity_mps",
+                     "sigma_attitude_rad", "sigma_position_m", "observable_ratio"):
+            _positive(name, getattr(self, name))
+        for name in ("arw_rad_rts", "vrw_mps_rts", "sigma_bias_gyro_radps", "sigma_bias_acc_mps2"):
+            v = getattr(self, name)
+            if v is not None:
+                _vec3_nonneg(name, v, strict=name.startswith("sigma"))
+        for name in ("rw_bias_gyro_radps_rts", "rw_bias_acc_mps2_rts"):
+            _vec3_nonneg(name, getattr(self, name))
+        _vec3_nonneg("sigma_misalignment_rad", self.sigma_misalignment_rad, strict=True)
+        if not isinstance(self.estimate_misalignment, (bool, np.bool_)):
+            raise ValueError(f"estimate_misalignment must be true or false, got {self.estimate_misalignment!r}")
+
+    def measurement_list(self) -> list[str]:
+        return [p.strip() for p in str(self.measurements).split("+") if p.strip()]
+
+    @classmethod
+    def from_kwargs(cls, **kwargs) -> "KalmanSettings":
+        """Settings from keyword arguments; an unknown name is a ValueError listing the known."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise ValueError(f"unknown kalman setting(s) {unknown}; known: {sorted(known)}")
+        return cls(**kwargs)
+
+    def to_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+
+
+def _choice(name, value, allowed):
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+
+
+def _positive(name, value):
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive number, got {value!r}")
+
+
+def _vec3_nonneg(name, value, strict=False) -> np.ndarray:
+    try:
+        a = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number or 3 numbers, got {value!r}") from None
+    if not np.all(np.isfinite(a)) or np.any(a < 0) or (strict and np.any(a == 0)):
+        raise ValueError(f"{name} must be {'positive' if strict else 'non-negative'} and finite, got {value!r}")
+    return a
+
+
+# ------------------------------------------------------------------------ noise and prior
+
+def grade_noise(grade: str, rate_hz: float) -> dict:
+    """The grade's white-noise densities and bias magnitudes (aligner.sim.GRADES), SI:
+    arw_rad_rts, vrw_mps_rts (3,) (a per-sample std is divided by sqrt(rate_hz)),
+    bias_gyro_radps, bias_acc_mps2 (3,): the largest magnitude the grade lists or draws,
+    used as the prior sigma on every axis."""
+    from .sim import GRADES
+
+    g = GRADES[grade]
+    out = {}
+    for dens, std in (("arw_rad_rts", "noise_std_gyro_radps"), ("vrw_mps_rts", "noise_std_acc_mps2")):
+        if dens in g:
+            out[dens] = _vec3_nonneg(dens, g[dens])
+        else:
+            out[dens] = _vec3_nonneg(std, g[std]) / math.sqrt(rate_hz)
+    for key in ("bias_gyro_radps", "bias_acc_mps2"):
+        v = g[key]
+        mag = float(v[2]) if isinstance(v, tuple) and v and v[0] == "draw" else float(np.max(np.abs(v)))
+        out[key] = np.full(3, mag)
+    return out
+
+
+@dataclass
+class KalmanOutput:
+    """What the filter computed. t_s (M,) measurement epochs (t0 first, the prior);
+    bias_acc_mps2, bias_gyro_radps (M, 3) estimates (total: fed-back part plus state);
+    sigma_* (M, 3); misalignment_rad, sigma_misalignment_rad (M, 3) or None;
+    nis (M,) normalised innovation squared at each update (NaN at t0), its dimension
+    nis_dof; P_final (n, n) the final covariance (physical units, state order of
+    derive/kalman.py); prior_sigma (n,); settings; master (on the slave's epochs)."""
+
+    t_s: np.ndarray
+    bias_acc_mps2: np.ndarray
+    bias_gyro_radps: np.ndarray
+    sigma_bias_acc_mps2: np.ndarray
+    sigma_bias_gyro_radps: np.ndarray
+    misalignment_rad: np.ndarray | None
+    sigma_misalignment_rad: np.ndarray | None
+    nis: np.ndarray
+    nis_dof: int
+    P_final: np.ndarray
+    prior_sigma: np.ndarray
+    feedback_at_s: np.ndarray
+    settings: KalmanSettings
+
+
+# ------------------------------------------------------------------------ filter pieces
+
+def _midpoint_imu(x: np.ndarray, samples: str) -> np.ndarray:
+    """IMU values at the midpoints of the N-1 steps: the mean of the instant samples
+    either side (O(h^2)), or the interval mean the sample itself is."""
+    if samples == "instant":
+        return 0.5 * (x[:-1] + x[1:])
+    if samples == "mean-prev":      # sample k+1 covers [t_k, t_k+1]
+        return x[1:]
+    return x[:-1]                   # mean-next: sample k covers [t_k, t_k+1]
+
+
+def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd) -> tuple[np.ndarray, np.ndarray]:
+    """Phi, Qd (N-1, 18, 18) of every step [t_k, t_k+1] of `nav`'s epochs: the generated
+    kalman_discrete at the step's midpoint (master attitude halfway along the wrapped
+    Euler difference, velocity and position averaged, IMU from _midpoint_imu).
+    Midpoint evaluation makes the step second order, as the series itself is."""
+    t = np.asarray(nav.t_s, dtype=float)
+    dt = np.diff(t)
+    rpy = np.asarray(nav.rpy_rad, dtype=float)
+    rpy_mid = rpy[:-1] + 0.5 * wrap_pi(rpy[1:] - rpy[:-1])
+    v_mid = 0.5 * (nav.v_ned_mps[:-1] + nav.v_ned_mps[1:])
+    lat_mid = 0.5 * (nav.lat_rad[:-1] + nav.lat_rad[1:])
+    h_mid = 0.5 * (nav.h_m[:-1] + nav.h_m[1:])
+    f_mid = _midpoint_imu(np.asarray(f_b_mps2, dtype=float), samples)
+    w_mid = _midpoint_imu(np.asarray(w_ib_b_radps, dtype=float), samples)
+    return _gen.kalman_discrete(rpy_mid, v_mid, lat_mid, h_mid, f_mid, w_mid, dt, np.asarray(q_psd, dtype=float))
+
+
+def _position_ned_m(lat_m, h_m, dp) -> np.ndarray:
+    from .earth import radii_m
+
+    rn, re = radii_m(lat_m)
+    return np.array([(rn + h_m) * dp[0], (re + h_m) * math.cos(lat_m) * dp[1], -dp[2]])
+
+
+def _skew(v):
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def joseph_update(x, p, h, r_diag, innov):
+    """One measurement update (Joseph form, symmetrised). x (n,), p (n, n), h (m, n),
+    r_diag (m,), innov (m,) = z - h x. Returns x, p, nis (innov^T S^-1 innov)."""
+    s = h @ p @ h.T + np.diag(r_diag)
+    s = 0.5 * (s + s.T)
+    ph = p @ h.T
+    k = np.linalg.solve(s, ph.T).T
+    x = x + k @ innov
+    ikh = np.eye(len(x)) - k @ h
+    p = ikh @ p @ ikh.T + (k * r_diag) @ k.T
+    p = 0.5 * (p + p.T)
+    nis = float(innov @ np.linalg.solve(s, innov))
+    return x, p, nis
+
+
+# ------------------------------------------------------------------------ the filter
+
+def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = None) -> KalmanOutput:
+    """The filter on a master record and a slave IMU record (module docstring).
+
+    master: MasterData (resampled to the slave's epochs if they differ, see
+    aligner.differential.common_epochs). slave: ImuData (body axes; f m/s^2, w rad/s).
+    Raises InputError when the records do not overlap or hold less than one
+    measurement interval.
+    """
+    from .differential import common_epochs
+
+    s = settings or KalmanSettings()
+    master, slave = common_epochs(master, slave)
+    t = np.asarray(slave.t_s, dtype=float)
+    n = len(t)
+    nav = master.nav
+    dt_med = float(np.median(np.diff(t)))
+    rate = 1.0 / dt_med
+    if s.measurement_rate_hz > rate * (1 + 1e-9):
+        raise ValueError(f"measurement_rate_hz {s.measurement_rate_hz:g} exceeds the slave rate {rate:g} Hz")
+    stride = max(1, int(round(rate / s.measurement_rate_hz)))
+    require_duration(slave, stride * dt_med * (1 - 1e-9), f"Kalman filter's measurement interval ({stride} samples)")
+
+    g = grade_noise(s.grade, rate)
+    arw = g["arw_rad_rts"] if s.arw_rad_rts is None else _vec3_nonneg("arw", s.arw_rad_rts)
+    vrw = g["vrw_mps_rts"] if s.vrw_mps_rts is None else _vec3_nonneg("vrw", s.vrw_mps_rts)
+    q_psd = np.concatenate([arw**2, vrw**2, _vec3_nonneg("", s.rw_bias_gyro_radps_rts)**2,
+                            _vec3_nonneg("", s.rw_bias_acc_mps2_rts)**2])
+    sig_bg = g["bias_gyro_radps"] if s.sigma_bias_gyro_radps is None else _vec3_nonneg("", s.sigma_bias_gyro_radps)
+    sig_ba = g["bias_acc_mps2"] if s.sigma_bias_acc_mps2 is None else _vec3_nonneg("", s.sigma_bias_acc_mps2)
+    # initial errors of the transfer = the master's: its attitude, velocity, position sigma
+    from .earth import radii_m
+    rn0, re0 = radii_m(float(nav.lat_rad[0]))
+    sp_m = s.sigma_position_m
+    prior = np.concatenate([
+        np.full(3, s.sigma_attitude_rad), np.full(3, s.sigma_velocity_mps),
+        [sp_m / (rn0 + nav.h_m[0]), sp_m / ((re0 + nav.h_m[0]) * math.cos(nav.lat_rad[0])), sp_m],
+        sig_bg, sig_ba, _vec3_nonneg("", s.sigma_misalignment_rad)])
+    ns = 18 if s.estimate_misalignment else 15
+    prior = prior[:ns]
+    d = prior                      # scaling: x = d * x_s
+    x = np.zeros(ns)
+    p = np.eye(ns)                 # scaled prior covariance
+
+    parts = s.measurement_list()
+    r_parts = {"velocity": s.sigma_velocity_mps, "attitude": s.sigma_attitude_rad, "position": s.sigma_position_m}
+    r_diag = np.concatenate([np.full(3, r_parts[k] ** 2) for k in parts])
+
+    # epochs: measurements every `stride` samples; feedback every whole number of them
+    meas = np.zeros(n, dtype=bool)
+    meas[stride::stride] = True
+    if s.mode == "feedback":
+        fb = max(1, int(round(s.feedback_interval_s / (stride * dt_med)))) * stride
+        bounds = list(range(0, n - 1, fb)) + [n - 1]
+    else:
+        bounds = [0, n - 1]
+    bounds = sorted(set(bounds))
+
+    corr_g, corr_a, corr_mu = np.zeros(3), np.zeros(3), np.zeros(3)
+    start = nav.at(0)
+    rows_t, rows_est, rows_sig, rows_nis = [t[0]], [np.zeros(ns)], [prior.copy()], [np.nan]
+    feedback_at = []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        seg = slice(a, b + 1)
+        rot_mu = Rotation.from_rotvec(corr_mu).as_matrix()        # C_sb_hat^T
+        f_c = (slave.f_b_mps2[seg] - corr_a) @ rot_mu.T
+        w_c = (slave.w_ib_b_radps[seg] - corr_g) @ rot_mu.T
+        sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples)
+        mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
+                           nav.lon_rad[seg], nav.h_m[seg])
+        for c0 in range(0, b - a, _BLOCK_STEPS):
+            c1 = min(c0 + _BLOCK_STEPS, b - a)
+            sub = NavSolution(*(arr[c0:c1 + 1] for arr in (mnav.t_s, mnav.rpy_rad, mnav.v_ned_mps,
+                                                           mnav.lat_rad, mnav.lon_rad, mnav.h_m)))
+            phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd)
+            phi = phi[:, :ns, :ns] * (1.0 / d)[:, None] * d[None, :]     # D^-1 Phi D
+            qd = qd[:, :ns, :ns] / np.outer(d, d)                          # D^-1 Qd D^-1
+            for j in range(c1 - c0):
+                x = phi[j] @ x
+                p = phi[j] @ p @ phi[j].T + qd[j]
+                k = a + c0 + j + 1                                         # epoch reached
+                if not meas[k]:
+                    continue
+                i = k - a
+                z, h = _measurement(parts, s.attitude_form, nav, k, sol, i)
+                hs = h[:, :ns] * d[None, :]
+                x, p, nis = joseph_update(x, p, hs, r_diag, z - hs @ x)
+                rows_t.append(t[k])
+                est = d * x
+                tot = est.copy()
+                tot[BG] += corr_g
+                tot[BA] += corr_a
+                if ns == 18:
+                    tot[MU] += corr_mu
+                rows_est.append(tot)
+                rows_sig.append(d * np.sqrt(np.clip(np.diag(p), 0.0, None)))
+                rows_nis.append(nis)
+        if s.mode == "feedback" and b < n - 1:
+            est = d * x
+            c_hat = dcm_from_euler(sol.rpy_rad[-1])
+            c_new = Rotation.from_rotvec(-est[EPS]).as_matrix() @ c_hat
+            ypr = Rotation.from_matrix(c_new).as_euler("ZYX")
+            start = NavState(rpy_rad=ypr[::-1].copy(), v_ned_mps=sol.v_ned_mps[-1] - est[DV],
+                             lat_rad=float(sol.lat_rad[-1] - est[6]), lon_rad=float(sol.lon_rad[-1] - est[7]),
+                             h_m=float(sol.h_m[-1] - est[8]))
+            # residual bias of the corrected IMU is C_sb_hat^T (b - b_hat): map it back
+            corr_g = corr_g + rot_mu.T @ est[BG]
+            corr_a = corr_a + rot_mu.T @ est[BA]
+            if ns == 18:
+                corr_mu = corr_mu + est[MU]
+            x = np.zeros(ns)
+            feedback_at.append(t[b])
+
+    est = np.array(rows_est)
+    sig = np.array(rows_sig)
+    p_phys = p * np.outer(d, d)
+    return KalmanOutput(
+        t_s=np.array(rows_t), bias_acc_mps2=est[:, BA], bias_gyro_radps=est[:, BG],
+        sigma_bias_acc_mps2=sig[:, BA], sigma_bias_gyro_radps=sig[:, BG],
+        misalignment_rad=est[:, MU] if ns == 18 else None,
+        sigma_misalignment_rad=sig[:, MU] if ns == 18 else None,
+        nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
+        feedback_at_s=np.array(feedback_at), settings=s)
+
+
+def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolution, i: int):
+    """z (m,) and H (m, 18) at master epoch k / slave-INS epoch i (slave minus master)."""
+    rpy_m = nav.rpy_rad[k]
+    hv, ha, he, hp = _gen.kalman_measurement_jacobians(rpy_m, nav.lat_rad[k], nav.h_m[k])
+    zs, hs = [], []
+    for part in parts:
+        if part == "velocity":
+            zs.append(sol.v_ned_mps[i] - nav.v_ned_mps[k])
+            hs.append(hv)
+        elif part == "attitude":
+            if attitude_form == "rotvec":
+                zs.append(misalignment(rpy_m, sol.rpy_rad[i], order="exact"))
+                hs.append(ha)
+            else:
+                zs.append(wrap_pi(sol.rpy_rad[i] - rpy_m))
+                hs.append(he)
+        else:
+            dp = np.array([sol.lat_rad[i] - nav.lat_rad[k], wrap_pi(sol.lon_rad[i] - nav.lon_rad[k]),
+                           sol.h_m[i] - nav.h_m[k]])
+            zs.append(_position_ned_m(float(nav.lat_rad[k]), float(nav.h_m[k]), dp))
+            hs.append(hp)
+    return np.concatenate(zs), np.vstack(hs)
+
+
+# ------------------------------------------------------------------------ result
+
+SIGMA_NOTE = ("sigma: square root of the diagonal of the filter's covariance P (Joseph-form "
+              "updates); it is as good as the noise model: the grade's (or the given) ARW/VRW, "
+              "bias random walk and measurement sigmas. Lever arm, time offset, scale factors "
+              "are not modelled.")
+
+
+def _unobservable_directions(p_bias_scaled: np.ndarray, ratio: float, names) -> list:
+    """Unit directions (in prior-normalised bias coordinates) whose posterior variance is
+    still above ratio^2 of the prior: eigenvectors of the normalised bias covariance."""
+    w, v = np.linalg.eigh(0.5 * (p_bias_scaled + p_bias_scaled.T))
+    out = []
+    for lam, vec in zip(w[::-1], v[:, ::-1].T):
+        if lam <= ratio**2:
+            break
+        vec = vec * np.sign(vec[np.argmax(np.abs(vec))])
+        out.append({"sigma_over_prior": float(math.sqrt(lam)),
+                    "direction": {nm: float(c) for nm, c in zip(names, vec) if abs(c) > 1e-3}})
+    return out
+
+
+def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | dict | None = None):
+    """The Kalman filter as an aligner.result.EstimateResult (method "kalman").
+
+    settings: KalmanSettings, a dict of its fields, or None (defaults). Returns the final
+    biases (body axes; m/s^2, rad/s), their one-sigma, observable flags from the
+    covariance, the series with sigma columns; with estimate_misalignment also mu
+    (misalignment_rad, rad, body axes) and its sigma. The KalmanOutput is attached as
+    `.details` (not written to JSON).
+    """
+    from . import columns as C
+    from .result import EstimateResult
+
+    if settings is None:
+        s = KalmanSettings()
+    elif isinstance(settings, KalmanSettings):
+        s = settings
+    else:
+        s = KalmanSettings.from_kwargs(**dict(settings))
+    out = run(master, slave, s)
+    prior = out.prior_sigma
+    final = np.concatenate([out.bias_gyro_radps[-1], out.bias_acc_mps2[-1]])
+    fsig = np.concatenate([out.sigma_bias_gyro_radps[-1], out.sigma_bias_acc_mps2[-1]])
+    obs = fsig <= s.observable_ratio * prior[9:15]
+    value = np.where(obs, final, np.nan)
+    series = {C.TIME: out.t_s}
+    for j, name in enumerate(C.SERIES_BIAS):
+        series[name] = (out.bias_acc_mps2 if j < 3 else out.bias_gyro_radps)[:, j % 3]
+    for j, name in enumerate(C.SERIES_SIGMA):
+        series[name] = (out.sigma_bias_acc_mps2 if j < 3 else out.sigma_bias_gyro_radps)[:, j % 3]
+    names = ["b_gyro_x", "b_gyro_y", "b_gyro_z", "b_acc_x", "b_acc_y", "b_acc_z"]
+    ns = len(prior)
+    if ns == 18:
+        names += ["mu_x", "mu_y", "mu_z"]
+    sl = slice(9, ns)
+    p_norm = out.P_final[sl, sl] / np.outer(prior[sl], prior[sl])
+    nis_ok = out.nis[np.isfinite(out.nis)]
+    extra = {
+        "sigma_note": SIGMA_NOTE,
+        "observable_note": (f"an axis is observable when its final sigma is at most {s.observable_ratio:g} of "
+                            "its prior sigma; unobservable axes are NaN (the filter's values are in "
+                            "filter_bias_*)"),
+        "filter_bias_gyro_radps": final[:3], "filter_bias_acc_mps2": final[3:],
+        "prior_sigma_bias_gyro_radps": prior[9:12], "prior_sigma_bias_acc_mps2": prior[12:15],
+        "unobservable_directions": _unobservable_directions(p_norm, s.observable_ratio, names),
+        "mean_nis": float(nis_ok.mean()) if nis_ok.size else None, "nis_dof": out.nis_dof,
+        "feedback_at_s": out.feedback_at_s,
+        "state": "eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s, b_acc m/s^2"
+                 + (", mu rad" if ns == 18 else ""),
+    }
+    kw = {}
+    observable = {C.OBSERVABLE_BIAS_ACC: obs[3:].tolist(), C.OBSERVABLE_BIAS_GYRO: obs[:3].tolist()}
+    if ns == 18:
+        mu, smu = out.misalignment_rad[-1], out.sigma_misalignment_rad[-1]
+        obs_mu = smu <= s.observable_ratio * prior[15:18]
+        kw = dict(misalignment_rad=np.where(obs_mu, mu, np.nan), sigma_misalignment_rad=smu)
+        observable[C.OBSERVABLE_MISALIGNMENT] = obs_mu.tolist()
+        extra["filter_misalignment_rad"] = mu
+    res = EstimateResult(
+        bias_acc_mps2=value[3:], bias_gyro_radps=value[:3],
+        sigma_bias_acc_mps2=fsig[3:], sigma_bias_gyro_radps=fsig[:3],
+        method="kalman", observable=observable,
+        settings={**s.to_dict(), "imu_samples": slave.samples}, series=series, extra=extra, **kw)
+    res.details = out
+    return res
+
+
+def estimate_kalman(master: MasterData, slave: ImuData, **settings):
+    """aligner.estimate(method="kalman") entry: settings are KalmanSettings fields;
+    estimate_lever_arm / estimate_time_offset are refused (not modelled)."""
+    for flag in ("estimate_lever_arm", "estimate_time_offset"):
+        if settings.pop(flag, False):
+            raise ValueError(f"the kalman method cannot {flag.replace('_', ' ')} (not in its state); "
+                             "use --method windowed")
+    return kalman_align(master, slave, KalmanSettings.from_kwargs(**settings))

@@ -65,6 +65,8 @@ DIFFERENTIATORS = ("central", "savgol")
 SOLVES = ("nonlinear", "linear", "rootfinder")
 ROOTFINDER_PLUGINS = ("newton", "kinsol")
 LOWPASS_INITS = ("zero", "first")
+#: slave INS: aligner.ins.integrate (4th-order batch) or aligner.streaming.integrate (the C runtime's causal one)
+INS_CHOICES = ("batch", "streaming")
 
 #: Allan-variance cluster for the noise density of the per-epoch estimates, s: long
 #: against the differentiator's span (2 samples; a Savitzky-Golay window) so that the
@@ -92,7 +94,8 @@ class DifferentialSettings:
     rootfinder_plugin: "newton" | "kinsol". lowpass_tau_s: the filter's time constant, s;
     lowpass_growth: the schedule tau_k = max(tau, growth (t_k - t_0)), dimensionless (0 =
     the paper's fixed filter); lowpass_init: "zero" | "first". feedback_interval_s:
-    seconds between IMU corrections and re-initialisations, None = no feedback.
+    seconds between IMU corrections and re-initialisations, None = no feedback. ins:
+    "batch" (aligner.ins) | "streaming" (aligner.streaming, the C runtime's causal INS).
     """
 
     misalignment_order: str | int = "exact"
@@ -105,6 +108,7 @@ class DifferentialSettings:
     lowpass_growth: float = 0.2
     lowpass_init: str = "zero"
     feedback_interval_s: float | None = None
+    ins: str = "batch"
 
     def __post_init__(self) -> None:
         if self.misalignment_order not in MISALIGNMENT_ORDERS and self.misalignment_order not in ("1", "2"):
@@ -115,6 +119,7 @@ class DifferentialSettings:
         _choice("solve", self.solve, SOLVES)
         _choice("rootfinder_plugin", self.rootfinder_plugin, ROOTFINDER_PLUGINS)
         _choice("lowpass_init", self.lowpass_init, LOWPASS_INITS)
+        _choice("ins", self.ins, INS_CHOICES)
         _positive("lowpass_tau_s", self.lowpass_tau_s)
         _positive("savgol_window_s", self.savgol_window_s)
         if not (math.isfinite(self.lowpass_growth) and self.lowpass_growth >= 0):
@@ -465,7 +470,11 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
         w_c = slave.w_ib_b_radps[seg] - correction[3:]
         ts = t[seg]
         if k1 - k0 >= 2:
-            sol = integrate(ts, f_c, w_c, nav.at(k0), imu_samples=slave.samples)
+            if s.ins == "streaming":
+                from .streaming import integrate as integrate_streaming
+                sol = integrate_streaming(ts, f_c, w_c, nav.at(k0), imu_samples=slave.samples)
+            else:
+                sol = integrate(ts, f_c, w_c, nav.at(k0), imu_samples=slave.samples)
         else:
             sol = _sub_nav(nav, seg)
         mseg = _sub_nav(nav, seg)
@@ -565,6 +574,12 @@ def estimate_differential(master: MasterData, slave: ImuData, **settings):
         if settings.pop(flag, False):
             raise ValueError(f"the differential method cannot {flag.replace('_', ' ')} (it assumes "
                              "none); use a method that estimates it (e.g. --method windowed)")
+    backend = settings.pop("backend", "python")
+    if backend == "c":       # the C runtime (aligner/c_backend.py, c/README.md)
+        from .c_backend import estimate_differential_c
+        return estimate_differential_c(master, slave, **settings)
+    if backend != "python":
+        raise ValueError(f"backend must be 'python' or 'c', got {backend!r}")
     s = DifferentialSettings.from_kwargs(**settings)
     out = run(master, slave, s)
     est = np.hstack([out.acc_mps2, out.gyro_radps])

@@ -27,6 +27,7 @@ from .result import EstimateResult
 METHODS: dict[str, str | Callable] = {
     "differential": "aligner.differential:estimate_differential",
     "windowed": "aligner.windowed:estimate_windowed",
+    "imu": "aligner.imu_to_imu:estimate_imu",
     "kalman": "aligner.kalman:estimate_kalman",
 }
 

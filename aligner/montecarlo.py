@@ -306,7 +306,12 @@ class Progress:
     def __init__(self, total: int, stream=sys.stderr, label: str = "monte carlo", width: int = 30,
                  min_interval_s: float = 0.5, enabled: bool = True):
         self.total, self.stream, self.label, self.width = total, stream, label, width
-        self.min_interval_s, self.enabled = min_interval_s, enabled
+        # a terminal gets a live bar; a log file one line every 30 s
+        tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.min_interval_s = min_interval_s if tty else max(min_interval_s, 30.0)
+        self.enabled = enabled
+        self._cr = "\r" if tty else ""
+        self._nl = "" if tty else "\n"
         self.done, self.t0, self._last = 0, time.monotonic(), -math.inf
 
     def _fmt(self, s: float) -> str:
@@ -328,13 +333,14 @@ class Progress:
         now = time.monotonic()
         if self.enabled and (now - self._last >= self.min_interval_s or self.done >= self.total):
             self._last = now
-            self.stream.write("\r" + self.line())
+            self.stream.write(self._cr + self.line() + self._nl)
             self.stream.flush()
 
     def close(self) -> None:
         if self.enabled:
             # the last update() drew the final state already when everything finished
-            self.stream.write(("" if self.done >= self.total else "\r" + self.line()) + "\n")
+            self.stream.write(("" if self.done >= self.total else self._cr + self.line() + self._nl)
+                              + ("\n" if self._cr else ""))
             self.stream.flush()
 
 

@@ -97,7 +97,7 @@ def _num(x, fmt="%.3g"):
     return fmt % x
 
 
-def write_csv(path: Path, rows: list[dict]) -> None:
+def write_csv(path: Path, rows: list[dict], fmt: str = "%.9g") -> None:
     if not rows:
         path.write_text("")
         return
@@ -106,7 +106,7 @@ def write_csv(path: Path, rows: list[dict]) -> None:
         w = csv.writer(fh)
         w.writerow(keys)
         for r in rows:
-            w.writerow([("%.9g" % v) if isinstance(v, float) else
+            w.writerow([(fmt % v) if isinstance(v, float) else
                         ("; ".join(v) if isinstance(v, list) else v) for v in (r[k] for k in keys)])
 
 
@@ -319,7 +319,9 @@ def main(argv=None) -> int:
     expected = sum(len(seeds[c.method]) for c in cases)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "mc_runs.csv", camp.runs)
+    # 6 significant digits per run (the file stays small); the summary is computed in
+    # full precision and written with 9
+    write_csv(out / "mc_runs.csv", camp.runs, fmt="%.6g")
     write_csv(out / "mc_summary.csv", rows)
     rel = []
     for b in camp.bounds.values():

@@ -164,3 +164,60 @@ def test_dot_mounting_is_near_identity_after_mapping():
         m = qdr.estimate_dot_mounting(f, k)
         assert np.abs(m.angles_deg).max() < 6.0, (k, m.angles_deg)
         assert m.corr.min() > 0.95
+
+
+# --- DOT-to-DOT relative calibration ------------------------------------------------------------
+from aligner.data import ImuData  # noqa: E402
+from aligner.qdr_calibration import relative_calibration  # noqa: E402
+
+
+@needs_data
+@pytest.mark.parametrize("name", ["StraightLine/path_1", "StraightLine/path_3"])
+def test_time_offset_recovers_applied_shift_and_reduces_residual(name):
+    """DOT2 against DOT1 on a straight line (README: 8 to 11 samples apart). Shifting
+    DOT2's data by K = 5 samples against its own time column (no interpolation: sample
+    i takes the values of sample i + K) makes its motion appear K steps earlier, so the
+    estimate must move by -K * 8.33 ms, within its 1-sigma."""
+    f = _flight(name)
+    s, r = f.imus[2], f.imus[1]
+    c0 = relative_calibration(s, r)
+    # the README's 8 to 11 samples at 120 Hz: 67 to 92 ms; measured 98 (path 1), 65 (path 3)
+    assert 0.06 < c0.time_offset_s < 0.11
+    assert c0.observable["time_offset"] and np.isfinite(c0.sigma_time_offset_s)
+    # correcting by it reduces the gyro residual on every axis (fit with dt fixed at 0 vs free)
+    assert np.all(c0.gyro_rms_radps < c0.gyro_rms_no_offset_radps)
+    k = 5
+    step = float(np.median(np.diff(s.t_s)))
+    shifted = ImuData(t_s=s.t_s[:-k], f_b_mps2=s.f_b_mps2[k:], w_ib_b_radps=s.w_ib_b_radps[k:])
+    c1 = relative_calibration(shifted, r)
+    err = c1.time_offset_s - (c0.time_offset_s - k * step)
+    assert abs(err) < c1.sigma_time_offset_s, (err, c1.sigma_time_offset_s)
+    # a sub-sample shift of the time column itself (+3.1 ms) is recovered the same way
+    moved = ImuData(t_s=s.t_s + 0.0031, f_b_mps2=s.f_b_mps2, w_ib_b_radps=s.w_ib_b_radps)
+    c2 = relative_calibration(moved, r)
+    assert abs(c2.time_offset_s - (c0.time_offset_s + 0.0031)) < c2.sigma_time_offset_s
+
+
+@needs_data
+def test_relative_calibration_one_flight_finite_with_flags():
+    f = _flight("Horizontal/path_5")
+    c = relative_calibration(f.imus[4], f.imus[1])
+    for x in (c.bias_gyro_radps, c.bias_acc_mps2, c.misalignment_rad, c.lever_arm_m,
+              c.sigma_bias_gyro_radps, c.sigma_bias_acc_mps2, c.sigma_misalignment_rad,
+              c.sigma_lever_arm_m):
+        assert x.shape == (3,) and np.all(np.isfinite(x))
+    assert np.all(c.sigma_bias_gyro_radps > 0) and np.isfinite(c.time_offset_s)
+    assert set(c.observable) == {"misalignment", "bias_gyro", "time_offset", "bias_acc",
+                                 "lever_arm", "gyro_scale"}
+    assert all(isinstance(v, bool) for v in c.observable["bias_gyro"])
+    assert all(c.observable["bias_gyro"])  # 32 s of 30-deg rolls determine the gyro biases
+    # the README's raw mean difference DOT4 - DOT1 over 31 flights is (2.17, -0.67, 0.16)
+    # deg/s in DOT axes, i.e. (2.17, 0.67, -0.16) in body axes (DOT_TO_BODY flips y and z);
+    # the flight-to-flight spread of the estimate is <= 0.07 deg/s (docs/real-data.md), so
+    # 0.15 deg/s is a loose bound that a wrong axis or sign mapping fails by > 0.3 deg/s
+    expect = qdr.DOT_TO_BODY @ np.array([2.17, -0.67, 0.16])
+    assert np.abs(np.rad2deg(c.bias_gyro_radps) - expect).max() < 0.15
+    # HAC sigmas are not smaller than a tenth of the white ones (they account for colour;
+    # the white covariance is the optimistic reference)
+    white = np.sqrt(np.diag(c.cov_white))[3:6]
+    assert np.all(c.sigma_bias_gyro_radps > 0.1 * white)

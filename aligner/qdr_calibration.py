@@ -1,0 +1,351 @@
+"""Relative calibration of two IMUs on one rigid body (IMU-to-IMU), made for the QDR
+flights' Xsens DOTs but valid for any pair of ImuData in a common body frame.
+
+Data it was developed on: D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with
+Multiple Inertial Sensors", arXiv:2310.13452, 2023 (CC BY 4.0).
+
+    cal = relative_calibration(slave, reference)       # ImuData, ImuData
+    cal.bias_gyro_radps, cal.sigma_bias_gyro_radps      # slave minus rotated reference
+    cal.time_offset_s, cal.sigma_time_offset_s, cal.observable
+
+Model (units: rad/s, m/s^2, s, m; vectors in the body axes x fwd, y right, z down):
+
+    w_s(t) = C (I + S) w_r(t - dt) + b_g + n_g
+    f_s(t) = C [f_r + w_r' x l + w_r x (w_r x l)](t - dt) + b_a + n_a
+
+s = slave, r = reference (e.g. DOT 4 and DOT 1). C = exp(-[mu x]) is the mounting
+misalignment (formulation.md's C_sb = I - [mu x] to first order, here exact); l the lever
+arm from the reference to the slave in the reference's axes (m); S a small symmetric
+matrix, the two gyro triads' relative scale-factor (diagonal) and non-orthogonality
+(off-diagonal) errors — C (I + S) is the polar decomposition of the general linear map
+between them. S is needed: without it the DOT2-vs-DOT1 gyro residual reaches 0.8 deg/s
+RMS on z in fast rolls (Horizontal path 14; S_xz = 1.0e-2, repeatable flight to flight)
+and with it falls to 0.03 deg/s. The accelerometers share C but get no S: their z axis
+always reads about -g, so a z scale factor cannot be told from the z bias. dt the time offset (s;
+positive: the slave's file shows a motion dt later than the reference's); b_g, b_a the
+relative biases (what the slave reads beyond the rotated reference: the slave's bias minus
+the rotated reference's bias). 19 unknowns, one nonlinear least-squares problem.
+
+How it is solved
+----------------
+1. Both IMUs are low-passed by the same zero-phase Butterworth filter (CUTOFF_HZ): the
+   model is linear in the signals (apart from the small centripetal term), so filtering
+   both sides keeps it, and it removes the rotor vibration and the aliased noise above
+   the manoeuvres' band. EDGE_S is dropped at each end of the overlap.
+   The fit uses the slave's own samples (every k-th, k = slave rate / FIT_RATE_HZ), so the
+   slave is never interpolated. raw_mean_diff_* are the plain mean differences over every
+   slave sample of the window (unfiltered; reference linearly interpolated, dt = 0).
+2. dt is started from the cross-correlation of the two filtered gyros (sum over axes,
+   means removed, lags up to MAX_OFFSET_S, parabolic peak refinement).
+3. scipy.optimize.least_squares (trust region) over all 19 unknowns, the reference and its
+   derivative evaluated at t - dt by a cubic spline; gyro and accelerometer residuals
+   weighted by their own residual standard deviation (re-estimated once).
+
+Noise model and uncertainty
+---------------------------
+The residuals are not white: the filter colours them, and what remains is largely
+vibration and unmodelled behaviour (scale factors, g-sensitivity) that follows the
+manoeuvre. The white-noise covariance (J^T W J)^-1 is reported (`cov_white`) but is
+too optimistic. The reported sigmas come from a heteroscedasticity-and-autocorrelation-
+consistent (HAC, Newey-West) sandwich: Cov = A^-1 S A^-1 with A = J^T W J and
+S = sum_l k(l) sum_t g_t g_{t-l}^T, g_t = J_t^T W r_t the score of epoch t, Bartlett
+weights k(l) = 1 - l/(L+1) and bandwidth L = HAC_BANDWIDTH_S * FIT_RATE_HZ epochs (several
+times the residual correlation time measured on the development flights; see `n_eff`,
+the effective sample size per channel N (1 - rho_1)/(1 + rho_1) of an AR(1) fit, which is
+reported to show how coloured the residuals are). The report (benchmarks/qdr_report.py)
+checks these sigmas against the flight-to-flight spread and against a moving-block
+bootstrap.
+
+Observability: a parameter is flagged unobservable when its HAC sigma is not finite or
+when it is entangled with the others beyond use: the variance inflation factor
+sigma_marginal^2 / sigma_conditional^2 (conditional: all other unknowns known) above
+VIF_LIMIT. With little rotation the lever arm is the first to go.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from .data import ImuData
+from .qdr import lowpass
+
+#: low-pass cutoff applied to both IMUs before fitting (Hz). Tuned on development flights:
+#: the manoeuvres live below ~2 Hz; above ~5 Hz the DOT pair is dominated by vibration.
+CUTOFF_HZ = 5.0
+#: rate at which the slave is sampled for the fit (Hz): 4 x the cutoff.
+FIT_RATE_HZ = 20.0
+#: the largest time offset looked for by cross-correlation (s); the README reports up
+#: to ~0.1 s between DOTs sharing a time column.
+MAX_OFFSET_S = 0.3
+#: HAC bandwidth (s): the Bartlett window covers residual correlation up to this lag.
+HAC_BANDWIDTH_S = 2.0
+#: variance inflation factor above which a parameter is flagged unobservable.
+VIF_LIMIT = 100.0
+#: time dropped at each end of the overlap (s): filter transients and room for dt.
+EDGE_S = 1.0
+
+NAMES = ("mu_x", "mu_y", "mu_z", "bg_x", "bg_y", "bg_z", "dt",
+         "ba_x", "ba_y", "ba_z", "l_x", "l_y", "l_z",
+         "sg_xx", "sg_yy", "sg_zz", "sg_xy", "sg_xz", "sg_yz")
+_MU, _BG, _DT, _BA, _L, _SG = slice(0, 3), slice(3, 6), 6, slice(7, 10), slice(10, 13), slice(13, 19)
+NP = len(NAMES)
+
+
+def sym(s6) -> np.ndarray:
+    """The symmetric 3x3 matrix of (xx, yy, zz, xy, xz, yz)."""
+    xx, yy, zz, xy, xz, yz = s6
+    return np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+
+
+@dataclass
+class RelativeCalibration:
+    """Slave-vs-reference calibration (units: rad, rad/s, m/s^2, s, m; body axes).
+
+    misalignment_rad: mu, C = exp(-[mu x]) rotates reference axes into slave axes.
+    bias_gyro_radps, bias_acc_mps2: relative biases (slave minus rotated reference).
+    lever_arm_m: reference -> slave, reference axes. time_offset_s: dt (slave later > 0).
+    gyro_scale: S as (xx, yy, zz, xy, xz, yz), dimensionless (sym() makes the matrix).
+    sigma_*: 1-sigma from the HAC sandwich; cov (19x19, NAMES order) the same, cov_white
+    the white-noise one. observable: per-axis booleans per quantity. time_offset_xcorr_s:
+    the cross-correlation start value. gyro_rms_radps / acc_rms_mps2: (3,) residual RMS
+    of the fit; gyro_rms_no_offset_radps: the same with dt fixed at 0 (all else refitted).
+    n_eff: effective sample size per gyro and accelerometer axis (AR(1)), n the epochs.
+    raw_mean_diff_gyro_radps / _acc_mps2: mean(slave) - mean(reference) over the window.
+    """
+
+    misalignment_rad: np.ndarray
+    bias_gyro_radps: np.ndarray
+    bias_acc_mps2: np.ndarray
+    lever_arm_m: np.ndarray
+    time_offset_s: float
+    sigma_misalignment_rad: np.ndarray
+    sigma_bias_gyro_radps: np.ndarray
+    sigma_bias_acc_mps2: np.ndarray
+    sigma_lever_arm_m: np.ndarray
+    sigma_time_offset_s: float
+    gyro_scale: np.ndarray
+    sigma_gyro_scale: np.ndarray
+    cov: np.ndarray
+    cov_white: np.ndarray
+    observable: dict
+    time_offset_xcorr_s: float
+    gyro_rms_radps: np.ndarray
+    acc_rms_mps2: np.ndarray
+    gyro_rms_no_offset_radps: np.ndarray
+    n: int
+    n_eff: np.ndarray
+    raw_mean_diff_gyro_radps: np.ndarray
+    raw_mean_diff_acc_mps2: np.ndarray
+    settings: dict = field(default_factory=dict)
+    noise_model: str = ""
+
+    @property
+    def params(self) -> np.ndarray:
+        return np.concatenate([self.misalignment_rad, self.bias_gyro_radps, [self.time_offset_s],
+                               self.bias_acc_mps2, self.lever_arm_m, self.gyro_scale])
+
+
+def _skew(v):
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def _dcm(mu):
+    """C = exp(-[mu x]) (reference axes -> slave axes)."""
+    return Rotation.from_rotvec(-np.asarray(mu, float)).as_matrix()
+
+
+def cross_correlation_offset(t_s, x_s, t_r, x_r, max_offset_s: float = MAX_OFFSET_S) -> float:
+    """dt maximising the correlation of x_s(t) with x_r(t - dt) (s); both (N, 3), any
+    uniform rates (the reference is interpolated onto the slave's stamps). Means removed
+    per axis, correlations summed over axes, peak refined by a parabola through the best
+    step and its neighbours."""
+    step = float(np.median(np.diff(t_s)))
+    lags = np.arange(-round(max_offset_s / step), round(max_offset_s / step) + 1) * step
+    keep = (t_s > t_s[0] + max_offset_s + 0.1) & (t_s < t_s[-1] - max_offset_s - 0.1)
+    keep &= (t_s > t_r[0] + max_offset_s + 0.1) & (t_s < t_r[-1] - max_offset_s - 0.1)
+    ts = t_s[keep]
+    xs = x_s[keep] - x_s[keep].mean(0)
+    c = np.empty(lags.size)
+    for i, lag in enumerate(lags):
+        xr = np.column_stack([np.interp(ts - lag, t_r, x_r[:, j]) for j in range(3)])
+        xr -= xr.mean(0)
+        c[i] = np.sum(xs * xr) / np.sqrt(np.sum(xs ** 2) * np.sum(xr ** 2))
+    i = int(np.argmax(c))
+    if 0 < i < c.size - 1:
+        den = c[i - 1] - 2 * c[i] + c[i + 1]
+        frac = 0.5 * (c[i - 1] - c[i + 1]) / den if den < 0 else 0.0
+        return float(lags[i] + frac * step)
+    return float(lags[i])
+
+
+class _Problem:
+    """Residuals of the 13-parameter model on the slave's fit epochs."""
+
+    def __init__(self, slave: ImuData, ref: ImuData, cutoff_hz: float, fit_rate_hz: float,
+                 edge_s: float, window: tuple[float, float] | None):
+        self.ws = lowpass(slave.t_s, slave.w_ib_b_radps, cutoff_hz)
+        self.fs = lowpass(slave.t_s, slave.f_b_mps2, cutoff_hz)
+        wr = lowpass(ref.t_s, ref.w_ib_b_radps, cutoff_hz)
+        fr = lowpass(ref.t_s, ref.f_b_mps2, cutoff_hz)
+        self.w_spl = CubicSpline(ref.t_s, wr, axis=0)
+        self.wd_spl = self.w_spl.derivative()
+        self.f_spl = CubicSpline(ref.t_s, fr, axis=0)
+        lo = max(slave.t_s[0], ref.t_s[0]) + edge_s
+        hi = min(slave.t_s[-1], ref.t_s[-1]) - edge_s
+        if window is not None:
+            lo, hi = max(lo, window[0]), min(hi, window[1])
+        if hi - lo < 5.0:
+            raise ValueError(f"overlap of {hi - lo:.3g} s after trimming; need at least 5 s")
+        # the slave's own samples, every k-th (no interpolation of the slave): k = the
+        # nearest integer to slave rate / fit rate
+        k = max(1, int(round(1.0 / (fit_rate_hz * float(np.median(np.diff(slave.t_s)))))))
+        idx = np.flatnonzero((slave.t_s >= lo) & (slave.t_s <= hi))[::k]
+        self.t = slave.t_s[idx]
+        self.ys_w = self.ws[idx]
+        self.ys_f = self.fs[idx]
+
+        all_ = (slave.t_s >= lo) & (slave.t_s <= hi)
+
+        def raw_diff(xs, xr):
+            tr = slave.t_s[all_]
+            return xs[all_].mean(0) - np.array([np.interp(tr, ref.t_s, xr[:, j]).mean() for j in range(3)])
+
+        self.raw_w = raw_diff(slave.w_ib_b_radps, ref.w_ib_b_radps)
+        self.raw_f = raw_diff(slave.f_b_mps2, ref.f_b_mps2)
+        self.sig = np.ones(6)
+
+    def predict(self, p):
+        tq = self.t - p[_DT]
+        w = self.w_spl(tq)
+        wd = self.wd_spl(tq)
+        f = self.f_spl(tq)
+        lv = p[_L]
+        c = _dcm(p[_MU])
+        fw = f + np.cross(wd, lv) + np.cross(w, np.cross(w, lv))
+        m = c @ (np.eye(3) + sym(p[_SG]))
+        return w @ m.T + p[_BG], fw @ c.T + p[_BA]
+
+    def residual_matrix(self, p):
+        pw, pf = self.predict(p)
+        return np.hstack([self.ys_w - pw, self.ys_f - pf])  # (N, 6), unweighted
+
+    def residuals(self, p):
+        return (self.residual_matrix(p) / self.sig).ravel()
+
+
+def _jacobian(prob: _Problem, p: np.ndarray) -> np.ndarray:
+    """d(weighted residuals)/dp, (N, 6, 13), central differences with per-parameter steps."""
+    steps = np.array([1e-5] * 3 + [1e-6] * 3 + [1e-4] + [1e-5] * 3 + [1e-4] * 3 + [1e-5] * 6)
+    n = prob.t.size
+    jac = np.empty((n, 6, p.size))
+    for i in range(p.size):
+        dp = np.zeros_like(p)
+        dp[i] = steps[i]
+        jac[:, :, i] = (prob.residual_matrix(p + dp) - prob.residual_matrix(p - dp)) / (2 * steps[i]) / prob.sig
+    return jac
+
+
+def _hac_cov(jac: np.ndarray, r: np.ndarray, bandwidth: int) -> tuple[np.ndarray, np.ndarray]:
+    """(HAC sandwich covariance, white covariance) for weighted residuals r (N, 6) and
+    their Jacobian jac (N, 6, P) (residual = y - model, so d model = -jac)."""
+    n = r.shape[0]
+    jf = jac.reshape(n * 6, -1)
+    a = jf.T @ jf
+    a_inv = np.linalg.pinv(a)
+    s2 = float(np.sum(r ** 2) / max(n * 6 - jac.shape[2], 1))
+    g = np.einsum("nkp,nk->np", jac, r)  # score of each epoch
+    s = g.T @ g
+    for lag in range(1, bandwidth + 1):
+        w = 1.0 - lag / (bandwidth + 1.0)
+        gg = g[lag:].T @ g[:-lag]
+        s += w * (gg + gg.T)
+    return a_inv @ s @ a_inv, a_inv * s2
+
+
+def _n_eff(r: np.ndarray) -> np.ndarray:
+    """Effective sample size per column of r (N, k) from its lag-1 autocorrelation (AR(1))."""
+    x = r - r.mean(0)
+    rho = np.sum(x[1:] * x[:-1], axis=0) / np.sum(x * x, axis=0)
+    rho = np.clip(rho, -0.99, 0.999)
+    return r.shape[0] * (1 - rho) / (1 + rho)
+
+
+def _fit(prob: _Problem, p0: np.ndarray, fix_dt: bool) -> np.ndarray:
+    free = np.ones(p0.size, bool)
+    if fix_dt:
+        free[_DT] = False
+
+    def fun(q):
+        p = p0.copy()
+        p[free] = q
+        return prob.residuals(p)
+
+    sol = least_squares(fun, p0[free], method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12,
+                        max_nfev=200)
+    p = p0.copy()
+    p[free] = sol.x
+    return p
+
+
+def relative_calibration(slave: ImuData, reference: ImuData, *, cutoff_hz: float = CUTOFF_HZ,
+                         fit_rate_hz: float = FIT_RATE_HZ, max_offset_s: float = MAX_OFFSET_S,
+                         hac_bandwidth_s: float = HAC_BANDWIDTH_S, edge_s: float = EDGE_S,
+                         window_s: tuple[float, float] | None = None) -> RelativeCalibration:
+    """Calibrate `slave` against `reference` (two ImuData in body axes, rad/s and m/s^2,
+    each on its own time stamps in s). See the module docstring for model, solution and
+    uncertainty. window_s: optional (t0, t1) to restrict the fit (s, slave time).
+    Raises ValueError if the usable overlap is shorter than 5 s.
+    """
+    prob = _Problem(slave, reference, cutoff_hz, fit_rate_hz, edge_s, window_s)
+    dt0 = cross_correlation_offset(slave.t_s, prob.ws, reference.t_s,
+                                   lowpass(reference.t_s, reference.w_ib_b_radps, cutoff_hz),
+                                   max_offset_s)
+    p0 = np.zeros(NP)
+    p0[_DT] = dt0
+    p0[_BG] = prob.raw_w
+    p0[_BA] = prob.raw_f
+    p = _fit(prob, p0, fix_dt=False)
+    for _ in range(2):  # weights from the residuals, then refit
+        r = prob.residual_matrix(p)
+        prob.sig = np.sqrt(np.mean((r - r.mean(0)) ** 2, axis=0)) + 1e-12
+        p = _fit(prob, p, fix_dt=False)
+    r_w = prob.residuals(p).reshape(-1, 6)
+    jac = _jacobian(prob, p)
+    bw = int(round(hac_bandwidth_s * fit_rate_hz))
+    cov, cov_white = _hac_cov(jac, r_w, bw)
+    sig = np.sqrt(np.clip(np.diag(cov), 0, None))
+    # conditional sigma: every other unknown known -> 1 / sqrt(A_ii) scaled like cov
+    a = jac.reshape(-1, NP).T @ jac.reshape(-1, NP)
+    vif = np.diag(np.linalg.pinv(a)) * np.diag(a)
+    obs = np.isfinite(sig) & (vif < VIF_LIMIT)
+    r = prob.residual_matrix(p)
+    p_nodt = p.copy()
+    p_nodt[_DT] = 0.0
+    p_nodt = _fit(prob, p_nodt, fix_dt=True)
+    r0 = prob.residual_matrix(p_nodt)
+    rms = np.sqrt(np.mean((r - r.mean(0)) ** 2, axis=0))
+    return RelativeCalibration(
+        misalignment_rad=p[_MU], bias_gyro_radps=p[_BG], bias_acc_mps2=p[_BA], lever_arm_m=p[_L],
+        gyro_scale=p[_SG], sigma_gyro_scale=sig[_SG],
+        time_offset_s=float(p[_DT]),
+        sigma_misalignment_rad=sig[_MU], sigma_bias_gyro_radps=sig[_BG],
+        sigma_bias_acc_mps2=sig[_BA], sigma_lever_arm_m=sig[_L], sigma_time_offset_s=float(sig[_DT]),
+        cov=cov, cov_white=cov_white,
+        observable={"misalignment": obs[_MU].tolist(), "bias_gyro": obs[_BG].tolist(),
+                    "time_offset": bool(obs[_DT]), "bias_acc": obs[_BA].tolist(),
+                    "lever_arm": obs[_L].tolist(), "gyro_scale": obs[_SG].tolist()},
+        time_offset_xcorr_s=dt0, gyro_rms_radps=rms[:3], acc_rms_mps2=rms[3:],
+        gyro_rms_no_offset_radps=np.sqrt(np.mean((r0[:, :3] - r0[:, :3].mean(0)) ** 2, axis=0)),
+        n=int(prob.t.size), n_eff=_n_eff(r), raw_mean_diff_gyro_radps=prob.raw_w,
+        raw_mean_diff_acc_mps2=prob.raw_f,
+        settings={"cutoff_hz": cutoff_hz, "fit_rate_hz": fit_rate_hz, "max_offset_s": max_offset_s,
+                  "hac_bandwidth_s": hac_bandwidth_s, "edge_s": edge_s, "window_s": window_s,
+                  "vif_limit": VIF_LIMIT},
+        noise_model=("white noise per channel after a common low-pass; sigmas from a "
+                     f"Newey-West HAC sandwich (Bartlett, {hac_bandwidth_s:g} s bandwidth) "
+                     "for the coloured residuals"),
+    )

@@ -236,7 +236,13 @@ def machine() -> dict:
                                 text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         commit = "unknown"
-    return dict(nproc=os.cpu_count(), cpu=model, python=platform.python_version(), commit=commit)
+    try:
+        dirty = [line[3:] for line in subprocess.run(
+            ["git", "status", "--porcelain", "--", "aligner", "generated"], cwd=REPO, capture_output=True,
+            text=True, check=True).stdout.splitlines() if line.strip()]
+    except (OSError, subprocess.CalledProcessError):
+        dirty = []
+    return dict(nproc=os.cpu_count(), cpu=model, python=platform.python_version(), commit=commit, dirty=dirty)
 
 
 def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
@@ -250,7 +256,9 @@ def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
              "Written by `python3 benchmarks/monte_carlo.py " + m["args"] + "` on " + m["date"]
              + f" at commit `{m['commit']}`: a machine with nproc = {m['nproc']} ({m['cpu'] or 'CPU model unknown'}), "
              + f"{m['executor']}. Campaign wall time {wall / 60:.1f} min for {m['n_runs']} runs "
-             + f"({m['n_cases']} cases; seeds per case: {seeds}).", ""]
+             + f"({m['n_cases']} cases; seeds per case: {seeds})."
+             + (" The working tree differed from that commit in: " + ", ".join(f"`{d}`" for d in m["dirty"])
+                + " (estimators being written while the campaign ran)." if m.get("dirty") else ""), ""]
     if not full:
         lines += ["**This is a reduced campaign** (" + "; ".join(m["reduced_because"]) + "). The full one "
                   f"(every case, 100 seeds each): `{FULL_COMMAND}`.", ""]
@@ -313,6 +321,7 @@ def main(argv=None) -> int:
           f"{len(methods)} methods: {', '.join(methods)}), seeds {', '.join(f'{k} {len(v)}' for k, v in seeds.items())}",
           file=sys.stderr)
     t_start = dt.datetime.now()
+    where = machine()
     camp = M.run_campaign(cases, seeds, workers=args.workers, scheduler=args.scheduler,
                           progress=not args.no_progress, stop_at=stop_time(args.stop_at))
     rows = M.summarise(camp)
@@ -337,7 +346,7 @@ def main(argv=None) -> int:
         reduced.append(f"cut short at {args.stop_at}: {len(camp.runs)} of {expected} runs done")
     if args.duration != 60.0:
         reduced.append(f"{args.duration:g} s records")
-    meta = dict(machine(), date=t_start.strftime("%Y-%m-%d %H:%M"), args=shlex.join(argv if argv is not None else sys.argv[1:]),
+    meta = dict(where, date=t_start.strftime("%Y-%m-%d %H:%M"), args=shlex.join(argv if argv is not None else sys.argv[1:]),
                 executor=(f"Dask cluster {args.scheduler}" if args.scheduler else
                           f"local process pool of {args.workers or os.cpu_count()} processes"),
                 wall_s=camp.wall_s, n_runs=len(camp.runs), n_expected=expected, n_cases=len(cases),

@@ -1,7 +1,7 @@
 # aligner: developer targets. The README's two commands are what a fresh machine runs.
 PYTHON ?= python3
 
-.PHONY: derive check-derive test bench c
+.PHONY: derive check-derive test bench monte-carlo c
 
 ## regenerate generated/ (C and Python) from the symbolic derivations in derive/
 derive:
@@ -20,3 +20,7 @@ bench:
 ## build the embeddable C runtime (c/): static + shared library, aligner_stream, bench_runtime
 c:
 	$(MAKE) -C c
+
+## the Monte Carlo campaign of benchmarks/README.md (every case, 100 seeds; long on 2 cores)
+monte-carlo:
+	$(PYTHON) benchmarks/monte_carlo.py --seeds 100 --write-readme

@@ -16,8 +16,9 @@ name ("b_a_y with mu_x, mu_z": the unknowns with weight >= 0.1 of its largest in
 scaled eigenvector). An unknown is unobservable when the unobservable directions carry
 more than half of its variance (BKW's variance-decomposition proportion
 sum_j in bad V_ij^2 / l_j / sum_k V_ik^2 / l_k > 0.5), when it has no information at all
-(D_ii = 0), or when its bound exceeds the physical scale in ABSOLUTE_SCALES (the window
-says less than "somewhere within +-1 m/s^2"). Unobservable unknowns are reported with
+(D_ii = 0), or when its bound exceeds half the physical scale in ABSOLUTE_SCALES (the
+window does not even halve a generous a-priori range; that range also enters as a weak
+prior, see :func:`analyse`). Unobservable unknowns are reported with
 NaN value and sigma (null in JSON) and flag False, never as numbers.
 
 The solve uses the pseudo-inverse that drops only numerically singular directions
@@ -84,11 +85,21 @@ def _group(name: str) -> str:
     return name.rsplit("_", 1)[0] if name.count("_") >= 1 and name != "tau" else name
 
 
-def analyse(fisher: np.ndarray, names) -> Observability:
-    """Observability of a Fisher information matrix (p, p) over the unknowns `names`."""
+def analyse(fisher: np.ndarray, names, prior: bool = True) -> Observability:
+    """Observability of a Fisher information matrix (p, p) over the unknowns `names`.
+
+    prior: add the information of a zero-mean prior of standard deviation
+    ABSOLUTE_SCALES to the diagonal first. It changes nothing the data determine (its
+    information is ~1e-10 of theirs), but keeps an unknown the data say (almost)
+    nothing about (a lever-arm axis along a pure rotation's axis, whose effect is the
+    Earth rate squared, 5e-9 s^-2, times r) from being counted collinear with the biases:
+    such an unknown comes out with its prior sigma and is unobservable by the absolute
+    test, and the biases it would have confused stay observable."""
     h = 0.5 * (np.asarray(fisher, dtype=float) + np.asarray(fisher, dtype=float).T)
     names = list(names)
     p = len(names)
+    if prior:
+        h = h + np.diag([1.0 / ABSOLUTE_SCALES.get(_group(n), math.inf) ** 2 for n in names])
     d = np.diag(h).copy()
     dmax = float(np.max(d)) if p else 0.0
     info = d > 0  # an unknown with no information at all
@@ -127,7 +138,8 @@ def analyse(fisher: np.ndarray, names) -> Observability:
         combos.append(f"{names[i]} alone (no information)")
     sigma = np.sqrt(np.maximum(np.diag(pinv), 0.0))
     for i, n in enumerate(names):
-        if observable[i] and sigma[i] > ABSOLUTE_SCALES.get(_group(n), math.inf):
+        # half the prior sigma: the data must at least halve the a-priori range
+        if observable[i] and sigma[i] > 0.5 * ABSOLUTE_SCALES.get(_group(n), math.inf):
             observable[i] = False
     sigma = np.where(observable, sigma, np.nan)
     return Observability(names=names, fisher=h, pinv=pinv, sigma=sigma, observable=observable,

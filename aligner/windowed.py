@@ -13,8 +13,8 @@ generated CasADi residual ``bias_residual_nonlinear``, solved for the rates):
 where dw = w_s - w_true, df = f_s - f_true are the slave's sensor errors (slave axes),
 predicted from the unknowns theta of the slave model of formulation.md section 1:
 
-    f_s = C_sb [f(t - tau) + w' x r + w x (w x r)] + b_a,   w_s = C_sb w(t - tau) + b_g
-    C_sb = expm(-[mu x]),  f(t - tau) ~ f - f' tau + f'' tau^2 / 2 (same for w)
+    f_s = C_sb [f + L](t - tau) + b_a,   w_s = C_sb w(t - tau) + b_g,   L = w' x r + w x (w x r)
+    C_sb = expm(-[mu x]),  f(t - tau) ~ f - f' tau + f'' tau^2 / 2 (same for w),  L(t - tau) ~ L - L' tau
 
     theta = (b_a m/s^2 [3], b_g rad/s [3], mu rad [3], r m [3], tau s [1])
 
@@ -160,7 +160,8 @@ def _sensor_errors(theta, d):
     b_a, b_g, mu, r, tau = (theta[SLICES[k]] for k in ("b_a", "b_g", "mu", "r", "tau"))
     c_sb = _expm_neg_skew(mu)
     wm, fm = d["wm"], d["fm"]
-    lever = ca.cross(d["wm1"], r) + ca.cross(wm, ca.cross(wm, r))
+    lever = ca.cross(d["wm1"], r) + ca.cross(wm, ca.cross(wm, r)) \
+        - tau * (ca.cross(d["wm2"], r) + ca.cross(d["wm1"], ca.cross(wm, r)) + ca.cross(wm, ca.cross(d["wm1"], r)))
     f_seen = fm - d["fm1"] * tau + 0.5 * d["fm2"] * tau ** 2 + lever
     w_seen = wm - d["wm1"] * tau + 0.5 * d["wm2"] * tau ** 2
     df = ca.mtimes(c_sb, f_seen) + b_a - fm
@@ -755,7 +756,7 @@ def estimate_windowed(master: MasterData, slave: ImuData, *, window: str = "grow
                       update_interval_s: float = 1.0, grade: str | None = None, vrw_mps_rts=None,
                       arw_rad_rts=None, noise_std_acc_mps2=None, noise_std_gyro_radps=None,
                       estimate_misalignment: bool = False, estimate_lever_arm: bool = False,
-                      estimate_time_offset: bool = False, max_iter: int = 8) -> EstimateResult:
+                      estimate_time_offset: bool = False, max_iter: int = 8, **unknown) -> EstimateResult:
     """Windowed least-squares estimate of the slave biases (method "windowed").
 
     master, slave: MasterData, ImuData (slave epochs uniform; the master is resampled to
@@ -773,6 +774,8 @@ def estimate_windowed(master: MasterData, slave: ImuData, *, window: str = "grow
     the series of estimates and sigmas at every update, and in extra the unobservable
     combinations, the noise used, the final chi-square per degree of freedom.
     """
+    if unknown:
+        raise ValueError(f"unknown setting(s) for method 'windowed': {sorted(unknown)}")
     if window not in ("batch", "growing", "sliding"):
         raise ValueError(f"window must be 'batch', 'growing' or 'sliding', got {window!r}")
     if update_interval_s <= 0 or window_s <= 0:

@@ -1,0 +1,103 @@
+"""`aligner observability`: what a maneuver can determine, before any estimate.
+
+    aligner observability --scenario S1 [--grade paper] [--heading DEG]
+        [--estimate-misalignment] [--estimate-lever-arm] [--estimate-time-offset]
+        [--times 1,3,10,60] [--json OUT.json]
+    aligner observability --master M.csv --slave S.csv [--grade G | --vrw V --arw A] ...
+
+Prints, per unknown, the Cramer-Rao bound of the windowed estimator (aligner.windowed)
+after each time, "-" where the unknown is unobservable, then the unobservable
+combinations (aligner.observability explains the criterion).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+from ..columns import IMU_SAMPLES
+
+#: display factor and unit per unknown group
+_DISPLAY = {"b_a": (1e3 / 9.80665, "mg"), "b_g": (180 / math.pi * 3600, "deg/h"), "mu": (180 / math.pi * 3600, "arcsec"),
+            "r": (1e3, "mm"), "tau": (1e3, "ms")}
+
+
+def register(sub) -> None:
+    from ..sim import GRADES, SCENARIOS
+
+    p = sub.add_parser("observability", help="Cramer-Rao bounds and unobservable directions of a maneuver")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--scenario", choices=SCENARIOS, help="a simulated scenario (formulation.md section 6)")
+    src.add_argument("--master", help="master CSV (with --slave)")
+    p.add_argument("--slave", help="slave CSV (with --master)")
+    p.add_argument("--grade", default=None, choices=tuple(GRADES),
+                   help="sensor grade: the noise (and, for --scenario, the simulated slave); default paper "
+                        "for --scenario, else the noise is estimated from the files")
+    p.add_argument("--heading", type=float, default=0.0, help="initial heading for --scenario, deg")
+    p.add_argument("--vrw", type=float, default=None, help="accelerometer noise density, m/s/sqrt(s)")
+    p.add_argument("--arw", type=float, default=None, help="gyro noise density, rad/sqrt(s)")
+    p.add_argument("--imu-samples", default="instant", choices=IMU_SAMPLES)
+    p.add_argument("--times", default="1,3,10,60", help="window lengths, s, comma-separated")
+    p.add_argument("--estimate-misalignment", action="store_true", help="mounting misalignment mu unknown")
+    p.add_argument("--estimate-lever-arm", action="store_true", help="lever arm unknown")
+    p.add_argument("--estimate-time-offset", action="store_true", help="time offset unknown")
+    p.add_argument("--json", default=None, help="also write the report as JSON to this file")
+    p.set_defaults(func=run)
+
+
+def format_report(rep: dict) -> str:
+    """The report of aligner.observability.report as a fixed-width table."""
+    from ..observability import _group
+
+    times = rep["times_s"]
+    head = ["unknown", "unit"] + [f"{T:g} s" for T in times] + ["observable"]
+    body = []
+    for i, name in enumerate(rep["names"]):
+        fac, unit = _DISPLAY[_group(name)]
+        cells = [name, unit]
+        for j in range(len(times)):
+            b = rep["bounds"][j][i]
+            cells.append("-" if b is None else f"{b * fac:.3g}")
+        cells.append("yes" if rep["observable"][-1][i] else "NO")
+        body.append(cells)
+    widths = [max(len(h), *(len(r[k]) for r in body)) for k, h in enumerate(head)]
+    fmt = lambda cells: "  ".join(c.rjust(w) for c, w in zip(cells, widths))  # noqa: E731
+    lines = ["Cramer-Rao bound (1 sigma) of the windowed estimator after T seconds; '-': unobservable",
+             fmt(head), fmt(["-" * w for w in widths])] + [fmt(r) for r in body]
+    for j, T in enumerate(times):
+        combos = rep["combinations"][j]
+        lines.append(f"unobservable after {T:g} s: " + ("; ".join(combos) if combos else "none"))
+    n = rep["noise"]
+    lines.append(f"noise ({n['source']}): VRW {', '.join(f'{v:.3g}' for v in n['vrw_mps_rts'])} m/s/sqrt(s), "
+                 f"ARW {', '.join(f'{v:.3g}' for v in n['arw_rad_rts'])} rad/sqrt(s)")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from ..io import load_imu, load_master
+    from ..observability import report
+
+    try:
+        times = [float(x) for x in args.times.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"--times expects comma-separated numbers, got {args.times!r}") from None
+    if not times or min(times) <= 0:
+        raise ValueError("--times needs positive window lengths")
+    common = dict(estimate_misalignment=args.estimate_misalignment, estimate_lever_arm=args.estimate_lever_arm,
+                  estimate_time_offset=args.estimate_time_offset, times_s=times, imu_samples=args.imu_samples,
+                  vrw_mps_rts=args.vrw, arw_rad_rts=args.arw)
+    if args.scenario:
+        rep = report(scenario=args.scenario, grade=args.grade or "paper", heading_deg=args.heading, **common)
+    else:
+        if not args.slave:
+            raise ValueError("--master needs --slave")
+        master = load_master(args.master, imu_samples=args.imu_samples)
+        slave = load_imu(args.slave, args.imu_samples)
+        rep = report(master=master, slave=slave, grade=args.grade, **common)
+    print(format_report(rep))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(rep, fh, indent=2)
+            fh.write("\n")
+        print(f"wrote {args.json}", file=sys.stderr)
+    return 0

@@ -1,5 +1,6 @@
 # aligner C runtime: static + shared library, the example program and the timing harness.
 #   make -C c            build into c/build/
+#   make -C c test       run the API contract checks (test_runtime.c)
 #   make -C c check      build with the strict flags at -O0 and -O2 (warnings are errors)
 #   make -C c clean
 CC ?= cc
@@ -16,9 +17,10 @@ LIB_OBJ := $(BUILD)/aligner_runtime.o $(BUILD)/aligner_misalignment.o $(BUILD)/a
 PIC_OBJ := $(LIB_OBJ:.o=.pic.o)
 HDRS := aligner_runtime.h $(GEN)/aligner_misalignment.h $(GEN)/aligner_earth.h $(GEN)/aligner_bias_solve.h
 
-.PHONY: all check clean
+.PHONY: all check clean test
 
-all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime
+all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime \
+     $(BUILD)/test_runtime
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -47,6 +49,13 @@ $(BUILD)/aligner_stream: aligner_stream.c $(BUILD)/csv_io.o $(BUILD)/libaligner_
 
 $(BUILD)/bench_runtime: bench_runtime.c $(BUILD)/csv_io.o $(BUILD)/libaligner_runtime.a
 	$(CC) $(ALL_CFLAGS) -o $@ bench_runtime.c $(BUILD)/csv_io.o $(BUILD)/libaligner_runtime.a $(LDLIBS)
+
+$(BUILD)/test_runtime: test_runtime.c $(BUILD)/libaligner_runtime.a
+	$(CC) $(ALL_CFLAGS) -o $@ test_runtime.c $(BUILD)/libaligner_runtime.a $(LDLIBS)
+
+## the API contract checks
+test: $(BUILD)/test_runtime
+	$(BUILD)/test_runtime
 
 ## the strict flags at -O0 and at -O2, in scratch build directories
 check:

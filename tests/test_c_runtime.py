@@ -1,0 +1,321 @@
+"""The embeddable C runtime (c/), its binding (aligner/c_backend.py) and its Python twin
+(aligner/streaming.py).
+
+Tolerances and where they come from:
+- C vs Python streaming, 1e-9 relative on every epoch (the brief's figure). Both run
+  the same IEEE-754 double operations in the same order; glibc's sin/cos/atan2/sqrt
+  and numpy's agree bit for bit on this machine, tan and pow (inside the generated
+  bias solve and transport rate) differ by an ulp in ~0.5 % of arguments, and those
+  terms are ~1e-5 of the result: measured 2e-16 on the filtered estimates, 2e-15 on
+  the per-epoch ones; eps and dv are bit-identical.
+- C vs differential.run(ins="streaming"): the same INS, but numpy.gradient and the
+  chunked closed-form filter recursion round differently: measured 4e-14.
+- Accuracy against the truth (the paper's targets, 5 % at 3 s and 1 % at 60 s, as in
+  tests/test_differential.py): the filter's lag at 3 s is 1.8 %, noise at 60 s 0.2 %
+  of the smallest bias; the second-order streaming INS adds nothing visible in S1
+  (constant rates: its step is exact up to the O(dt^3) Earth-term extrapolation).
+  Measured worst 3.7 % at 3 s and 0.45 % at 60 s over the 8 headings (seeds 100-107),
+  the same to 3 digits as the batch Python method on the same data: noise decides.
+- C vs the default (4th-order batch INS) Python method at 60 s: same data, same noise,
+  so only the INS algorithms differ: measured 4e-5 relative; bound 1e-3.
+- Streaming INS order: errors against the exact master halve the step -> /4 (second
+  order); ratios measured 4.00 for S3 and S4, bound [3.5, 4.5] on the velocity.
+"""
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import aligner
+from aligner import c_backend as CB
+from aligner import streaming as S
+from aligner.columns import SERIES, SERIES_BIAS
+from aligner.data import ImuData, MasterData, NavSolution
+from aligner.io import write_imu_csv, write_master_csv
+from aligner.misalignment import misalignment
+from aligner.sim import simulate
+
+HEADINGS = tuple(range(0, 360, 45))
+#: the brief's agreement figure between the C backend and the Python streaming method
+AGREE = 1e-9
+
+
+def _truth(sim):
+    return np.r_[sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps]
+
+
+def _rel(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return float(np.max(np.abs(a - b) / np.abs(b)))
+
+
+def _sub(nav, sl):
+    return NavSolution(nav.t_s[sl], nav.rpy_rad[sl], nav.v_ned_mps[sl], nav.lat_rad[sl], nav.lon_rad[sl],
+                       nav.h_m[sl])
+
+
+def _series(res):
+    return np.column_stack([res.series[k] for k in SERIES_BIAS])
+
+
+@pytest.fixture(scope="module")
+def paper():
+    """The paper's experiment (S1, paper grade, 60 s at 100 Hz), all 8 headings, run by
+    the C backend and by the Python streaming reference."""
+    runs = []
+    for i, hd in enumerate(HEADINGS):
+        sim = simulate("S1", heading_deg=hd, grade="paper", duration_s=60, rate_hz=100, seed=100 + i)
+        runs.append((hd, sim, CB.run(sim.master.nav, sim.slave), S.run(sim.master.nav, sim.slave)))
+    return runs
+
+
+@pytest.fixture(scope="module")
+def build_dir(tmp_path_factory):
+    """c/ built by its Makefile with the strict flags (-std=c99 -Wall -Wextra -Werror
+    -pedantic) at -O0 and -O2; returns the -O2 build directory."""
+    if shutil.which("make") is None or shutil.which("gcc") is None:
+        pytest.skip("make and gcc are needed to build the example program")
+    d = tmp_path_factory.mktemp("cbuild")
+    proc = subprocess.run(["make", "-C", str(CB.C_DIR), f"BUILD={d}", "CC=gcc", "check"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return d / "check-O2"
+
+
+# ------------------------------------------------------------------ agreement
+
+def test_c_agrees_with_python_streaming_on_every_epoch(paper):
+    worst = {}
+    for hd, sim, c, py in paper:
+        n = len(sim.slave.t_s)
+        for key in ("acc_mps2", "gyro_radps", "raw_acc_mps2", "raw_gyro_radps", "eps_rad", "dv_mps"):
+            a, b = c[key], getattr(py, key)
+            assert a.shape == b.shape == (n, 3)
+            ok = b != 0                          # eps, dv are exactly 0 at epoch 0 in both
+            assert np.array_equal(a[~ok], b[~ok]), (hd, key)
+            r = float(np.max(np.abs(a[ok] - b[ok]) / np.abs(b[ok])))
+            worst[key] = max(worst.get(key, 0.0), r)
+            assert r <= AGREE, (hd, key, r)
+        assert np.array_equal(c["tau_s"], py.tau_s)
+    print("\nC vs Python streaming, worst relative difference over 8 headings x 6001 epochs:")
+    for key, r in worst.items():
+        print(f"  {key:15s} {r:.2e}")
+
+
+def test_c_backend_agrees_with_differential_ins_streaming():
+    """aligner.estimate(backend="c") against the Python method with ins="streaming"
+    (numpy.gradient and the closed-form filter: rounding only), series and sigma."""
+    for i, hd in enumerate((45, 270)):
+        sim = simulate("S1", heading_deg=hd, grade="paper", duration_s=60, rate_hz=100, seed=200 + i)
+        rc = aligner.estimate(sim.master, sim.slave, backend="c")
+        rp = aligner.estimate(sim.master, sim.slave, ins="streaming")
+        assert _rel(_series(rc), _series(rp)) <= AGREE
+        assert _rel(np.r_[rc.sigma_bias_acc_mps2, rc.sigma_bias_gyro_radps],
+                    np.r_[rp.sigma_bias_acc_mps2, rp.sigma_bias_gyro_radps]) <= AGREE
+        assert rc.settings["backend"] == "c" and rc.method == "differential"
+        assert set(SERIES) <= set(rc.series)
+        assert all(all(v) for v in rc.observable.values())
+
+
+def test_c_sample_meanings_agree_with_python_streaming():
+    """mean-prev / mean-next use other increments and coning terms: the S-turn (S4)
+    exercises them; 10 s."""
+    for samples in ("instant", "mean-prev", "mean-next"):
+        sim = simulate("S4", heading_deg=10, grade="paper", duration_s=10, seed=7, imu_samples=samples)
+        c = CB.run(sim.master.nav, sim.slave)
+        py = S.run(sim.master.nav, sim.slave)
+        assert _rel(c["acc_mps2"], py.acc_mps2) <= AGREE
+        assert _rel(c["gyro_radps"], py.gyro_radps) <= AGREE
+        for kw in ({"solve": "linear"}, {"misalignment_order": 2}, {"misalignment_order": 1},
+                   {"lowpass_init": "first", "lowpass_growth": 0.0, "lowpass_tau_s": 2.0}):
+            c = CB.run(sim.master.nav, sim.slave, **kw)
+            py = S.run(sim.master.nav, sim.slave, **kw)
+            assert _rel(c["acc_mps2"], py.acc_mps2) <= AGREE, kw
+            assert _rel(c["gyro_radps"], py.gyro_radps) <= AGREE, kw
+
+
+# ------------------------------------------------------------------ accuracy
+
+def test_c_meets_the_paper_targets(paper):
+    rows = []
+    for hd, sim, c, _ in paper:
+        b = _truth(sim)
+        y = np.hstack([c["acc_mps2"], c["gyro_radps"]])
+        k3 = int(np.searchsorted(c["t_s"], 3.0 - 1e-9))
+        rel3, rel60 = (y[k3] - b) / np.abs(b), (y[-1] - b) / np.abs(b)
+        rows.append((hd, np.abs(rel3).max(), np.abs(rel60).max()))
+        assert np.all(np.abs(rel3) < 0.05), (hd, rel3)
+        assert np.all(np.abs(rel60) < 0.01), (hd, rel60)
+    print("\nC runtime, S1 paper grade: heading, worst |rel err| at 3 s, at 60 s")
+    for hd, r3, r60 in rows:
+        print(f"  {hd:4d}  {r3:.4f}  {r60:.5f}")
+
+
+def test_c_backend_close_to_the_batch_python_method():
+    sim = simulate("S1", heading_deg=135, grade="paper", duration_s=60, seed=31)
+    rc = aligner.estimate(sim.master, sim.slave, backend="c")
+    rb = aligner.estimate(sim.master, sim.slave)
+    assert _rel(np.r_[rc.bias_acc_mps2, rc.bias_gyro_radps], np.r_[rb.bias_acc_mps2, rb.bias_gyro_radps]) < 1e-3
+
+
+def test_streaming_ins_is_second_order():
+    """Noise- and bias-free slave: the streaming INS against the exact master, 10 s of
+    wing rock (S3) and S-turn (S4); halving the step divides the velocity error by 4."""
+    for scenario in ("S3", "S4"):
+        for samples in ("instant", "mean-prev"):
+            errs = []
+            for rate in (50, 100, 200):
+                sim = simulate(scenario, heading_deg=10, grade="paper", duration_s=10, rate_hz=rate, seed=1,
+                               imu_samples=samples, bias_acc_mps2=0.0, bias_gyro_radps=0.0,
+                               noise_std_acc_mps2=0.0, noise_std_gyro_radps=0.0)
+                m = sim.master.nav
+                nav = S.integrate(m.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, m.at(0), samples)
+                errs.append(np.abs(nav.v_ned_mps - m.v_ned_mps).max())
+                assert np.abs(misalignment(m.rpy_rad, nav.rpy_rad)).max() < 1e-4
+            ratios = errs[0] / errs[1], errs[1] / errs[2]
+            assert all(3.5 < r < 4.5 for r in ratios), (scenario, samples, errs)
+
+
+# ------------------------------------------------------------------ example program
+
+def _write(tmp_path, sim, name):
+    m, s = tmp_path / f"{name}_master.csv", tmp_path / f"{name}_slave.csv"
+    write_master_csv(m, sim.master)      # with the master IMU columns, which the program ignores
+    write_imu_csv(s, sim.slave)
+    return m, s
+
+
+def _stream(build_dir, *args):
+    return subprocess.run([str(build_dir / "aligner_stream"), *map(str, args)], capture_output=True, text=True)
+
+
+def _read_series(text):
+    lines = text.strip().splitlines()
+    return lines[0].split(","), np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
+
+
+def test_example_program_streams_simulated_files(tmp_path, build_dir):
+    sim = simulate("S1", heading_deg=90, grade="paper", duration_s=20, seed=5)
+    m, s = _write(tmp_path, sim, "s1")
+    proc = _stream(build_dir, m, s)
+    assert proc.returncode == 0, proc.stderr
+    header, data = _read_series(proc.stdout)
+    assert tuple(header) == SERIES
+    c = CB.run(sim.master.nav, sim.slave)
+    assert data.shape == (len(sim.slave.t_s), 7)
+    assert np.array_equal(data[:, 0], sim.slave.t_s)
+    # the files hold the float64 bits (17 digits) and the program prints 17 digits: the
+    # same library code on the same numbers, so equal up to the last printed digit
+    np.testing.assert_allclose(data[:, 1:], np.hstack([c["acc_mps2"], c["gyro_radps"]]), rtol=1e-15, atol=0)
+
+    # other settings are passed through
+    sim2 = simulate("S4", heading_deg=0, grade="paper", duration_s=5, seed=6, imu_samples="mean-prev")
+    m2, s2 = _write(tmp_path, sim2, "s4")
+    proc = _stream(build_dir, "--imu-samples", "mean-prev", "--solve", "linear", "--tau", "0.5", "--raw", m2, s2)
+    assert proc.returncode == 0, proc.stderr
+    header, data = _read_series(proc.stdout)
+    assert len(header) == 19 and header[7] == "raw_acc_x_mps2"
+    c = CB.run(sim2.master.nav, sim2.slave, solve="linear", lowpass_tau_s=0.5)
+    np.testing.assert_allclose(data[:, 1:7], np.hstack([c["acc_mps2"], c["gyro_radps"]]), rtol=1e-15, atol=0)
+    np.testing.assert_allclose(data[:, 13:16], c["eps_rad"], rtol=1e-15, atol=0)
+
+
+def test_example_program_refuses_bad_input(tmp_path, build_dir):
+    sim = simulate("S1", heading_deg=0, grade="paper", duration_s=2, seed=9)
+    m, s = _write(tmp_path, sim, "ok")
+    # master on other epochs
+    lines = m.read_text().splitlines()
+    bad = tmp_path / "decimated.csv"
+    bad.write_text("\n".join(lines[:1] + lines[1::2]) + "\n")
+    proc = _stream(build_dir, bad, s)
+    assert proc.returncode == 1 and "slave's epochs" in proc.stderr, proc.stderr
+    # a missing column
+    nocol = tmp_path / "nocol.csv"
+    nocol.write_text(m.read_text().replace("yaw_rad", "psi", 1))
+    proc = _stream(build_dir, nocol, s)
+    assert proc.returncode == 1 and "missing column yaw_rad" in proc.stderr, proc.stderr
+    # a field that is not a number, with file and line
+    garbled = tmp_path / "garbled.csv"
+    rows = s.read_text().splitlines()
+    rows[5] = rows[5].replace(",", ",x", 1)
+    garbled.write_text("\n".join(rows) + "\n")
+    proc = _stream(build_dir, m, garbled)
+    assert proc.returncode == 1 and f"{garbled}:6:" in proc.stderr, proc.stderr
+    # a truncated slave
+    short = tmp_path / "short.csv"
+    short.write_text("\n".join(s.read_text().splitlines()[:50]) + "\n")
+    proc = _stream(build_dir, m, short)
+    assert proc.returncode == 1 and "same epochs" in proc.stderr, proc.stderr
+    # usage errors
+    assert _stream(build_dir, m).returncode == 2
+    assert _stream(build_dir, "--imu-samples", "sometimes", m, s).returncode == 2
+    assert _stream(build_dir, "--tau", "-1", m, s).returncode == 2
+
+
+# ------------------------------------------------------------------ C API and memory
+
+def test_c_api_contract(build_dir):
+    """c/test_runtime.c: latency (epochs 0 and 1 at step 2, then k-1 at step k), error
+    codes, a failed step leaves the state untouched, finish/read rules, biases at rest."""
+    proc = subprocess.run([str(build_dir / "test_runtime")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "all checks passed" in proc.stdout
+
+
+def test_valgrind_memcheck(tmp_path, build_dir):
+    if shutil.which("valgrind") is None:
+        pytest.skip("valgrind is not installed (.ci/run installs it)")
+    sim = simulate("S1", heading_deg=45, grade="paper", duration_s=3, seed=4)
+    m, s = _write(tmp_path, sim, "vg")
+    for cmd in ([build_dir / "test_runtime"], [build_dir / "aligner_stream", m, s],
+                [build_dir / "bench_runtime", m, s, "1000"]):
+        proc = subprocess.run(["valgrind", "--error-exitcode=99", "--leak-check=full", "--errors-for-leak-kinds=all",
+                               *map(str, cmd)], capture_output=True, text=True)
+        assert proc.returncode == 0, (cmd, proc.stderr[-3000:])
+        assert "ERROR SUMMARY: 0 errors" in proc.stderr, proc.stderr[-3000:]
+
+
+# ------------------------------------------------------------------ binding
+
+def test_binding_refuses_what_it_cannot_do():
+    sim = simulate("S1", heading_deg=0, grade="paper", duration_s=5, seed=2)
+    for kw in ({"solve": "rootfinder"}, {"feedback_interval_s": 1.0}, {"differentiator": "savgol"},
+               {"ins": "batch"}, {"no_such_setting": 1}):
+        with pytest.raises(ValueError):
+            aligner.estimate(sim.master, sim.slave, backend="c", **kw)
+    with pytest.raises(ValueError, match="backend"):
+        aligner.estimate(sim.master, sim.slave, backend="fortran")
+    other = _sub(sim.master.nav, slice(0, len(sim.slave.t_s) - 1))
+    with pytest.raises(ValueError, match="same epochs"):
+        CB.run(other, sim.slave)
+    # a slave INS that runs away is the C runtime's error with the epoch
+    f = sim.slave.f_b_mps2.copy()
+    w = sim.slave.w_ib_b_radps.copy()
+    w[:, 2] += 2.0                      # 2 rad/s of yaw bias: beyond 3 rad after 1.5 s
+    runaway = ImuData(sim.slave.t_s, f, w, sim.slave.samples)
+    with pytest.raises(ValueError, match=r"small misalignment.* at epoch 15[01] "):
+        CB.run(sim.master.nav, runaway)
+
+
+def test_master_on_other_epochs_is_resampled():
+    """estimate(backend="c") resamples a master on its own epochs, as the Python method does."""
+    sim = simulate("S1", heading_deg=0, grade="paper", duration_s=10, seed=12)
+    nav = sim.master.nav
+    half = MasterData(nav=_sub(nav, slice(0, None, 2)))
+    rc = aligner.estimate(half, sim.slave, backend="c")
+    rp = aligner.estimate(half, sim.slave, ins="streaming")
+    assert _rel(_series(rc), _series(rp)) <= AGREE
+
+
+def test_build_cache_and_missing_compiler(tmp_path):
+    with pytest.raises(RuntimeError, match="gcc"):
+        CB.build(cc="no-such-compiler-for-aligner", out_dir=tmp_path)
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is not installed")
+    p1 = CB.build(cc="gcc", out_dir=tmp_path)
+    p2 = CB.build(cc="gcc", out_dir=tmp_path)
+    assert p1 == p2 and p1.exists() and p1.parent == tmp_path
+    assert len(list(tmp_path.glob("*.so"))) == 1      # no stray temporaries

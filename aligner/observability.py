@@ -113,7 +113,10 @@ def analyse(fisher: np.ndarray, names, prior: bool = True) -> Observability:
         hs = h[np.ix_(idx, idx)] * s[:, None] * s[None, :]
         lam, vec = np.linalg.eigh(hs)
         lam_max = float(lam[-1])
-        lam_c = np.maximum(lam, lam_max * 1e-300)
+        # eigenvalues below the rounding level of the scaled matrix (p eps l_max) are
+        # noise: floor them there (a floor far below would let a rounding-level loading
+        # of an independent unknown on a null direction claim its variance)
+        lam_c = np.maximum(lam, lam_max * np.finfo(float).eps * max(len(idx), 1))
         ci = np.sqrt(lam_max / lam_c)
         bad = ci > CONDITION_INDEX_LIMIT
         keep = ci <= SINGULAR_CONDITION_INDEX

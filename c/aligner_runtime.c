@@ -574,7 +574,7 @@ int aligner_runtime_run(const aligner_config_t *cfg, long n, const double *t_s, 
                         long *bad_epoch)
 {
     aligner_runtime_t rt;
-    aligner_estimate_t o;
+    aligner_estimate_t o = {0};
     aligner_nav_t m;
     aligner_imu_t s;
     long k;
@@ -609,16 +609,18 @@ int aligner_runtime_run(const aligner_config_t *cfg, long n, const double *t_s, 
             return rc;
         }
         for (j = rc - 1; j >= 0; j--) {
-            aligner_runtime_read(&rt, j, &o);
-            put(&o, est, raw, err, tau);
+            if (aligner_runtime_read(&rt, j, &o) == ALIGNER_OK) {
+                put(&o, est, raw, err, tau);
+            }
         }
     }
     rc = aligner_runtime_finish(&rt);
     if (rc < 0) {
         return rc;
     }
-    aligner_runtime_read(&rt, 0, &o);
-    put(&o, est, raw, err, tau);
+    if (aligner_runtime_read(&rt, 0, &o) == ALIGNER_OK) {
+        put(&o, est, raw, err, tau);
+    }
     return ALIGNER_OK;
 }
 

@@ -1,0 +1,101 @@
+"""IMU-to-IMU regression (aligner.imu_to_imu, method "imu")."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from aligner.data import MasterData
+from aligner.estimate import estimate
+from aligner.sim import simulate
+from aligner.windowed import noise_densities
+
+MU_RAD = [2e-3, -1e-3, 3e-3]
+LEVER_M = [0.5, -0.3, 0.2]
+TAU_S = 0.003
+
+
+def _z(res, sim, mu=None, lever=None, tau=None):
+    out = [(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) / res.sigma_bias_acc_mps2,
+           (res.bias_gyro_radps - sim.truth.bias_gyro_radps) / res.sigma_bias_gyro_radps]
+    if mu is not None:
+        out.append((res.misalignment_rad - mu) / res.sigma_misalignment_rad)
+    if lever is not None:
+        out.append((res.lever_arm_m - lever) / res.sigma_lever_arm_m)
+    if tau is not None:
+        out.append(np.atleast_1d((res.time_offset_s - tau) / res.sigma_time_offset_s))
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("samples", ["instant", "mean-prev"])
+def test_noise_free_all_unknowns(samples):
+    """Noise-free slave with mu, lever arm and time offset on S3: the regression returns
+    them to < 0.1 sigma on every observable axis (measured <= 0.04: the master
+    derivatives' 4th-order differences and the dropped tau^2 L'' and mu tau cross terms).
+    Pure roll leaves the lever arm along x without effect: it must be flagged."""
+    sim = simulate("S3", grade="tactical", seed=4, imu_samples=samples, misalignment_rad=MU_RAD,
+                   lever_arm_m=LEVER_M, time_offset_s=TAU_S, vrw_mps_rts=0.0, arw_rad_rts=0.0)
+    res = estimate(sim.master, sim.slave, method="imu", grade="tactical", estimate_misalignment=True,
+                   estimate_lever_arm=True, estimate_time_offset=True)
+    z = _z(res, sim, MU_RAD, LEVER_M, TAU_S)
+    ok = np.concatenate([res.observable[k] for k in ("bias_acc", "bias_gyro", "misalignment", "lever_arm",
+                                                     "time_offset")])
+    assert not res.observable["lever_arm"][0]
+    assert np.all(np.abs(z[ok]) < 0.1), z
+    assert np.all(np.isnan(z[~ok]))
+
+
+def test_biases_only_monte_carlo_efficient_and_consistent():
+    """30 runs, S1 paper grade: NEES_bar * M ~ chi2(6 M) in its 99 % band, and the RMS
+    error pooled over the axes within 1.2 bounds (P(chi2_180 > 259) ~ 1e-4)."""
+    n = 30
+    errs, sigs = [], []
+    for seed in range(n):
+        sim = simulate("S1", grade="paper", seed=200 + seed)
+        res = estimate(sim.master, sim.slave, method="imu", grade="paper")
+        errs.append(np.r_[res.bias_acc_mps2 - sim.truth.bias_acc_mps2, res.bias_gyro_radps - sim.truth.bias_gyro_radps])
+        sigs.append(np.r_[res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps])
+    e, s = np.array(errs), np.array(sigs)
+    nees = np.mean(np.sum((e / s) ** 2, axis=1))
+    assert stats.chi2.ppf(0.005, 6 * n) / n <= nees <= stats.chi2.ppf(0.995, 6 * n) / n
+    pooled = math.sqrt(np.mean((e / s) ** 2))
+    assert pooled <= 1.2
+    # the bound itself: per-sample std / sqrt(samples) = N / sqrt(T)
+    n_acc, n_gyro = noise_densities("paper", 100.0)
+    t = sim.slave.t_s[-1] - sim.slave.t_s[0]
+    np.testing.assert_allclose(s[0], np.r_[n_acc, n_gyro] / math.sqrt(t), rtol=0.01)  # N+1 samples vs T
+
+
+def test_noise_estimated_from_residuals():
+    """6001 samples per axis: the std of a std estimate is 1/sqrt(2 * 6001) = 0.9 %;
+    tolerance 5 %."""
+    sim = simulate("S3", grade="tactical", seed=9)
+    res = estimate(sim.master, sim.slave, method="imu")
+    p = sim.truth.params
+    np.testing.assert_allclose(res.settings["vrw_mps_rts"], p["vrw_mps_rts"], rtol=0.05)
+    np.testing.assert_allclose(res.settings["arw_rad_rts"], p["arw_rad_rts"], rtol=0.05)
+    assert res.extra["noise_source"].startswith("estimated")
+
+
+def test_needs_the_master_imu_and_rejects_unknown_settings():
+    sim = simulate("S2", grade="tactical", seed=1, duration_s=2.0)
+    with pytest.raises(ValueError, match="master's IMU"):
+        estimate(MasterData(nav=sim.master.nav), sim.slave, method="imu")
+    with pytest.raises(ValueError, match="unknown setting"):
+        estimate(sim.master, sim.slave, method="imu", lowpass_tau_s=1.0)
+
+
+def test_series_and_json():
+    sim = simulate("S3", grade="tactical", seed=2, duration_s=10.0)
+    res = estimate(sim.master, sim.slave, method="imu", grade="tactical", update_interval_s=1.0)
+    # 1001 samples: estimates after 100, 200, ..., 1000 samples and at the last one
+    counts = np.r_[np.arange(1, 11) * 100, 1001]
+    np.testing.assert_allclose(res.series["t_s"], sim.slave.t_s[counts - 1])
+    s = res.series["sigma_bias_acc_x_mps2"]
+    # growing window: sigma = sigma_sample / sqrt(samples) (prior information ~1e-10 of it)
+    np.testing.assert_allclose(s * np.sqrt(counts), s[-1] * math.sqrt(1001), rtol=1e-6)
+    d = json.loads(res.to_json())
+    assert d["method"] == "imu" and d["observable"]["bias_acc"] == [True, True, True]

@@ -37,7 +37,7 @@ How it is solved
    slave sample of the window (unfiltered; reference linearly interpolated, dt = 0).
 2. dt is started from the cross-correlation of the two filtered gyros (sum over axes,
    means removed, lags up to MAX_OFFSET_S, parabolic peak refinement).
-3. scipy.optimize.least_squares (trust region) over all 19 unknowns, the reference and its
+3. scipy.optimize.least_squares (Levenberg-Marquardt) over all 19 unknowns, the reference and its
    derivative evaluated at t - dt by a cubic spline; gyro and accelerometer residuals
    weighted by their own residual standard deviation (re-estimated once).
 
@@ -284,8 +284,10 @@ def _fit(prob: _Problem, p0: np.ndarray, fix_dt: bool) -> np.ndarray:
         p[free] = q
         return prob.residuals(p)
 
-    sol = least_squares(fun, p0[free], method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12,
-                        max_nfev=200)
+    # Levenberg-Marquardt (MINPACK): for 19 unknowns and a few thousand residuals it is
+    # ~10x faster than "trf", whose SVD of the full Jacobian dominated the run time
+    sol = least_squares(fun, p0[free], method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12,
+                        max_nfev=2000)
     p = p0.copy()
     p[free] = sol.x
     return p

@@ -1,0 +1,121 @@
+"""Speed of the embeddable C runtime (c/aligner_runtime.c) against the Python API.
+
+    python3 benchmarks/c_runtime_bench.py [--epochs 1000000] [--repeats 5]
+
+Data: the paper's experiment, S1 paper grade, heading 45 deg, 60 s at 100 Hz (6001
+epochs), written to a temporary directory as master/slave CSV files.
+
+Rows of the table:
+- C step: c/bench_runtime (built here by c/Makefile with -std=c99 -O2 and the strict
+  warning flags) streams the record from memory through init / step / read / finish,
+  again and again until at least --epochs epochs have been stepped; only that loop is
+  timed. Best and median of --repeats runs.
+- C backend: aligner.estimate(master, slave, backend="c") -- the whole Python call
+  (common epochs, the C run through ctypes, sigma and the result built in Python).
+- C binding alone: aligner.c_backend.run (arrays in, arrays out).
+- Python API: aligner.estimate(master, slave) with the default batch INS, and with
+  ins="streaming" (the C runtime's algorithm in Python, aligner/streaming.py).
+Speed-up = Python API (default) time per record / that row's time per record. Times
+are the best of --repeats calls after one warm-up call (which also builds the
+library on first use).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import aligner  # noqa: E402
+from aligner import c_backend  # noqa: E402
+from aligner.io import write_imu_csv, write_master_csv  # noqa: E402
+from aligner.sim import simulate  # noqa: E402
+
+
+def _best(fn, repeats):
+    fn()                                   # warm-up (and first-use build)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def _cpu():
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+        m = re.search(r"model name\s*:\s*(.+)", text)
+        if m:
+            return m.group(1).strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--epochs", type=int, default=1_000_000, help="epochs stepped per C timing run (>= 1e6)")
+    ap.add_argument("--repeats", type=int, default=5, help="timing runs per row")
+    args = ap.parse_args(argv)
+
+    sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1)
+    n = len(sim.slave.t_s)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        mpath, spath = tmp / "master.csv", tmp / "slave.csv"
+        write_master_csv(mpath, sim.master)
+        write_imu_csv(spath, sim.slave)
+        build = tmp / "build"
+        proc = subprocess.run(["make", "-s", "-C", str(ROOT / "c"), f"BUILD={build}", "OPT=-O2",
+                               f"{build}/bench_runtime"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            sys.exit(f"building c/bench_runtime failed:\n{proc.stdout}{proc.stderr}")
+        ns = []
+        for _ in range(args.repeats):
+            out = subprocess.run([str(build / "bench_runtime"), str(mpath), str(spath), str(args.epochs)],
+                                 capture_output=True, text=True, check=True).stdout
+            fields = dict(kv.split("=") for kv in out.split())
+            ns.append(float(fields["ns_per_epoch"]))
+            stepped = int(fields["epochs"])
+
+    t_py = _best(lambda: aligner.estimate(sim.master, sim.slave), args.repeats)
+    t_pys = _best(lambda: aligner.estimate(sim.master, sim.slave, ins="streaming"), args.repeats)
+    t_cb = _best(lambda: aligner.estimate(sim.master, sim.slave, backend="c"), args.repeats)
+    t_run = _best(lambda: c_backend.run(sim.master.nav, sim.slave), args.repeats)
+    t_step = min(ns) * 1e-9 * n
+
+    cc = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
+    print(f"command: python3 benchmarks/c_runtime_bench.py --epochs {args.epochs} --repeats {args.repeats}")
+    print(f"data: S1 paper grade, heading 45 deg, 60 s at 100 Hz = {n} epochs; CPU: {_cpu()}; "
+          f"{cc[0] if cc else 'gcc ?'}; load average {os.getloadavg()[0]:.2f}; one core")
+    print()
+    print(f"| {'what':58s} | {'ns/epoch':>10s} | {'ms/record':>9s} | {'speed-up':>8s} |")
+    print(f"|{'-' * 60}|{'-' * 12}|{'-' * 11}|{'-' * 10}|")
+    rows = [
+        (f"C step, c/bench_runtime, {stepped} epochs (best; median {statistics.median(ns):.0f})",
+         min(ns) * 1e-9 * n),
+        ("C binding alone: aligner.c_backend.run", t_run),
+        ('C backend: aligner.estimate(..., backend="c")', t_cb),
+        ("Python API: aligner.estimate(...) (batch INS, default)", t_py),
+        ('Python API: aligner.estimate(..., ins="streaming")', t_pys),
+    ]
+    for what, t in rows:
+        print(f"| {what:58s} | {t / n * 1e9:10.0f} | {t * 1e3:9.2f} | {t_py / t:7.1f}x |")
+    print()
+    verdict = "meets" if min(ns) < 1000 else "MISSES"
+    print(f"C step: {min(ns):.0f} ns/epoch, {verdict} the 1 us/epoch target; "
+          f"{1e9 / min(ns):.3g} epochs/s on one core ({t_step * 1e3:.2f} ms for the 60 s record)")
+
+
+if __name__ == "__main__":
+    main()

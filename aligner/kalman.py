@@ -49,6 +49,16 @@ Slave INS and the two modes (`mode`):
 Both use aligner.ins.integrate (the fourth-order strapdown the other methods use); the
 feedback mode calls it once per feedback interval (~2 ms a call).
 
+Relinearisation (`passes` > 1): the filter's model is linear in the errors it has not
+yet fed back, so what it sees before its first estimates (the first feedback interval,
+or the whole record in feedforward) carries the neglected second-order terms: with a
+mounting misalignment of mrads under rotation (S3, S4: mu x (mu x w) ~ 1e-6 rad/s) or
+MEMS biases, those early errors are tens of the final sigma and the final NEES shows it.
+Each further pass runs the filter again over the record with the slave IMU corrected from
+the start by the previous pass's estimate (the linearisation point, as an iterated EKF
+does; the prior width is unchanged, centred there), so the residual it linearises about
+is small. Cost: one run per pass.
+
 Initial covariance from the transfer: the slave INS copies the master at t0, so its
 initial error is the master's own error, taken equal to the measurement sigmas; the
 biases start at zero with the grade's bias magnitude as sigma (`grade`, or
@@ -85,6 +95,10 @@ ATTITUDE_FORMS = ("rotvec", "euler")
 #: state slices (18-state layout of derive/kalman.py)
 EPS, DV, DP, BG, BA, MU = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15),
                            slice(15, 18))
+#: passes=None relinearises (2 passes) when the prior gyro sigma times the interval
+#: before the first feedback exceeds this, rad: the neglected second-order terms are then
+#: ~ eps b ~ (1e-2 rad) b, which the consumer-grade runs show as NEES far above its band
+LINEAR_LIMIT_RAD = 1e-2
 #: at most this many IMU steps of Phi/Qd (18x18 each) are formed at once (memory ~ 50 MB)
 _BLOCK_STEPS = 2000
 
@@ -104,7 +118,10 @@ class KalmanSettings:
     estimate_misalignment: add mu (3 states); sigma_misalignment_rad its prior sigma.
     sigma_velocity_mps, sigma_attitude_rad, sigma_position_m: measurement noise (the
     master's error) and the initial error of the transfer. observable_ratio: flag an
-    axis unobservable when sigma > ratio * prior sigma.
+    axis unobservable when sigma > ratio * prior sigma. passes: 1, or more to
+    relinearise (each pass starts the IMU correction at the previous pass's estimate);
+    None = automatic: 2 when the misalignment is estimated or when the prior gyro bias
+    turns the slave by more than LINEAR_LIMIT_RAD before the first feedback (MEMS), else 1.
     """
 
     measurements: str = "velocity+attitude"
@@ -125,6 +142,7 @@ class KalmanSettings:
     sigma_attitude_rad: float = 1e-9
     sigma_position_m: float = 1e-3
     observable_ratio: float = 0.5
+    passes: int | None = None
 
     def __post_init__(self) -> None:
         parts = self.measurement_list()
@@ -146,6 +164,9 @@ class KalmanSettings:
         for name in ("rw_bias_gyro_radps_rts", "rw_bias_acc_mps2_rts"):
             _vec3_nonneg(name, getattr(self, name))
         _vec3_nonneg("sigma_misalignment_rad", self.sigma_misalignment_rad, strict=True)
+        if self.passes is not None and (isinstance(self.passes, bool) or not isinstance(self.passes, (int, np.integer))
+                                        or self.passes < 1):
+            raise ValueError(f"passes must be an integer >= 1, got {self.passes!r}")
         if not isinstance(self.estimate_misalignment, (bool, np.bool_)):
             raise ValueError(f"estimate_misalignment must be true or false, got {self.estimate_misalignment!r}")
 
@@ -215,7 +236,8 @@ class KalmanOutput:
     sigma_* (M, 3); misalignment_rad, sigma_misalignment_rad (M, 3) or None;
     nis (M,) normalised innovation squared at each update (NaN at t0), its dimension
     nis_dof; P_final (n, n) the final covariance (physical units, state order of
-    derive/kalman.py); prior_sigma (n,); settings; master (on the slave's epochs)."""
+    derive/kalman.py); prior_sigma (n,); feedback_at_s: feedback epochs (last pass);
+    passes: how many passes ran; settings. All of the last pass."""
 
     t_s: np.ndarray
     bias_acc_mps2: np.ndarray
@@ -229,6 +251,7 @@ class KalmanOutput:
     P_final: np.ndarray
     prior_sigma: np.ndarray
     feedback_at_s: np.ndarray
+    passes: int
     settings: KalmanSettings
 
 
@@ -347,61 +370,76 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         bounds = [0, n - 1]
     bounds = sorted(set(bounds))
 
-    corr_g, corr_a, corr_mu = np.zeros(3), np.zeros(3), np.zeros(3)
-    start = nav.at(0)
-    rows_t, rows_est, rows_sig, rows_nis = [t[0]], [np.zeros(ns)], [prior.copy()], [np.nan]
-    feedback_at = []
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        seg = slice(a, b + 1)
-        rot_mu = Rotation.from_rotvec(corr_mu).as_matrix()        # C_sb_hat^T
-        f_c = (slave.f_b_mps2[seg] - corr_a) @ rot_mu.T
-        w_c = (slave.w_ib_b_radps[seg] - corr_g) @ rot_mu.T
-        sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples)
-        mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
-                           nav.lon_rad[seg], nav.h_m[seg])
-        for c0 in range(0, b - a, _BLOCK_STEPS):
-            c1 = min(c0 + _BLOCK_STEPS, b - a)
-            sub = NavSolution(*(arr[c0:c1 + 1] for arr in (mnav.t_s, mnav.rpy_rad, mnav.v_ned_mps,
-                                                           mnav.lat_rad, mnav.lon_rad, mnav.h_m)))
-            phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd)
-            phi = phi[:, :ns, :ns] * (1.0 / d)[:, None] * d[None, :]     # D^-1 Phi D
-            qd = qd[:, :ns, :ns] / np.outer(d, d)                          # D^-1 Qd D^-1
-            for j in range(c1 - c0):
-                x = phi[j] @ x
-                p = phi[j] @ p @ phi[j].T + qd[j]
-                k = a + c0 + j + 1                                         # epoch reached
-                if not meas[k]:
-                    continue
-                i = k - a
-                z, h = _measurement(parts, s.attitude_form, nav, k, sol, i)
-                hs = h[:, :ns] * d[None, :]
-                x, p, nis = joseph_update(x, p, hs, r_diag, z - hs @ x)
-                rows_t.append(t[k])
+    first_interval_s = t[bounds[1]] - t[0]
+    n_passes = s.passes
+    if n_passes is None:
+        n_passes = 2 if (ns == 18 or float(np.max(sig_bg)) * first_interval_s > LINEAR_LIMIT_RAD) else 1
+    corr0 = np.zeros(9)            # (gyro, acc, mu) the IMU is corrected by at the start
+    for pass_no in range(n_passes):
+        corr_g, corr_a, corr_mu = corr0[0:3].copy(), corr0[3:6].copy(), corr0[6:9].copy()
+        x = np.zeros(ns)
+        p = np.eye(ns)
+        start = nav.at(0)
+        est0 = np.zeros(ns)
+        est0[BG], est0[BA] = corr_g, corr_a
+        if ns == 18:
+            est0[MU] = corr_mu
+        rows_t, rows_est, rows_sig, rows_nis = [t[0]], [est0], [prior.copy()], [np.nan]
+        feedback_at = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            seg = slice(a, b + 1)
+            rot_mu = Rotation.from_rotvec(corr_mu).as_matrix()        # C_sb_hat^T
+            f_c = (slave.f_b_mps2[seg] - corr_a) @ rot_mu.T
+            w_c = (slave.w_ib_b_radps[seg] - corr_g) @ rot_mu.T
+            sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples)
+            mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
+                               nav.lon_rad[seg], nav.h_m[seg])
+            for c0 in range(0, b - a, _BLOCK_STEPS):
+                c1 = min(c0 + _BLOCK_STEPS, b - a)
+                sub = NavSolution(*(arr[c0:c1 + 1] for arr in (mnav.t_s, mnav.rpy_rad, mnav.v_ned_mps,
+                                                               mnav.lat_rad, mnav.lon_rad, mnav.h_m)))
+                phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd)
+                phi = phi[:, :ns, :ns] * (1.0 / d)[:, None] * d[None, :]     # D^-1 Phi D
+                qd = qd[:, :ns, :ns] / np.outer(d, d)                          # D^-1 Qd D^-1
+                for j in range(c1 - c0):
+                    x = phi[j] @ x
+                    p = phi[j] @ p @ phi[j].T + qd[j]
+                    k = a + c0 + j + 1                                         # epoch reached
+                    if not meas[k]:
+                        continue
+                    i = k - a
+                    z, h = _measurement(parts, s.attitude_form, nav, k, sol, i)
+                    hs = h[:, :ns] * d[None, :]
+                    x, p, nis = joseph_update(x, p, hs, r_diag, z - hs @ x)
+                    rows_t.append(t[k])
+                    est = d * x
+                    tot = est.copy()
+                    tot[BG] += corr_g
+                    tot[BA] += corr_a
+                    if ns == 18:
+                        tot[MU] += corr_mu
+                    rows_est.append(tot)
+                    rows_sig.append(d * np.sqrt(np.clip(np.diag(p), 0.0, None)))
+                    rows_nis.append(nis)
+            if s.mode == "feedback" and b < n - 1:
                 est = d * x
-                tot = est.copy()
-                tot[BG] += corr_g
-                tot[BA] += corr_a
+                c_hat = dcm_from_euler(sol.rpy_rad[-1])
+                c_new = Rotation.from_rotvec(-est[EPS]).as_matrix() @ c_hat
+                ypr = Rotation.from_matrix(c_new).as_euler("ZYX")
+                start = NavState(rpy_rad=ypr[::-1].copy(), v_ned_mps=sol.v_ned_mps[-1] - est[DV],
+                                 lat_rad=float(sol.lat_rad[-1] - est[6]), lon_rad=float(sol.lon_rad[-1] - est[7]),
+                                 h_m=float(sol.h_m[-1] - est[8]))
+                # residual bias of the corrected IMU is C_sb_hat^T (b - b_hat): map it back
+                corr_g = corr_g + rot_mu.T @ est[BG]
+                corr_a = corr_a + rot_mu.T @ est[BA]
                 if ns == 18:
-                    tot[MU] += corr_mu
-                rows_est.append(tot)
-                rows_sig.append(d * np.sqrt(np.clip(np.diag(p), 0.0, None)))
-                rows_nis.append(nis)
-        if s.mode == "feedback" and b < n - 1:
-            est = d * x
-            c_hat = dcm_from_euler(sol.rpy_rad[-1])
-            c_new = Rotation.from_rotvec(-est[EPS]).as_matrix() @ c_hat
-            ypr = Rotation.from_matrix(c_new).as_euler("ZYX")
-            start = NavState(rpy_rad=ypr[::-1].copy(), v_ned_mps=sol.v_ned_mps[-1] - est[DV],
-                             lat_rad=float(sol.lat_rad[-1] - est[6]), lon_rad=float(sol.lon_rad[-1] - est[7]),
-                             h_m=float(sol.h_m[-1] - est[8]))
-            # residual bias of the corrected IMU is C_sb_hat^T (b - b_hat): map it back
-            corr_g = corr_g + rot_mu.T @ est[BG]
-            corr_a = corr_a + rot_mu.T @ est[BA]
-            if ns == 18:
-                corr_mu = corr_mu + est[MU]
-            x = np.zeros(ns)
-            feedback_at.append(t[b])
+                    corr_mu = corr_mu + est[MU]
+                x = np.zeros(ns)
+                feedback_at.append(t[b])
 
+        # relinearise: the next pass starts from this pass's final estimate (see module docstring)
+        final = rows_est[-1]
+        corr0 = np.concatenate([final[BG], final[BA], final[MU] if ns == 18 else np.zeros(3)])
     est = np.array(rows_est)
     sig = np.array(rows_sig)
     p_phys = p * np.outer(d, d)
@@ -411,7 +449,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         misalignment_rad=est[:, MU] if ns == 18 else None,
         sigma_misalignment_rad=sig[:, MU] if ns == 18 else None,
         nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
-        feedback_at_s=np.array(feedback_at), settings=s)
+        feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s)
 
 
 def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolution, i: int):
@@ -506,6 +544,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         "unobservable_directions": _unobservable_directions(p_norm, s.observable_ratio, names),
         "mean_nis": float(nis_ok.mean()) if nis_ok.size else None, "nis_dof": out.nis_dof,
         "feedback_at_s": out.feedback_at_s,
+        "passes": out.passes,
         "state": "eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s, b_acc m/s^2"
                  + (", mu rad" if ns == 18 else ""),
     }

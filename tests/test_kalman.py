@@ -206,3 +206,32 @@ def test_lever_arm_is_refused_and_too_fast_measurements_are_an_error():
         aligner.estimate(sim.master, sim.slave, method="kalman", estimate_lever_arm=True)
     with pytest.raises(ValueError, match="exceeds the slave rate"):
         kalman_align(sim.master, sim.slave, {"measurement_rate_hz": 200.0})
+
+
+@pytest.mark.parametrize("case", ["mrad_misalignment_wing_rock", "consumer_mems"])
+def test_relinearisation_keeps_large_errors_consistent(case):
+    """Where the linear model's neglected terms before the first feedback are tens of
+    sigma (a 3 mrad mounting misalignment under 0.55 rad/s wing rock; consumer MEMS with
+    up to 20 deg/s gyro bias), the default passes (2 here: aligner.kalman.LINEAR_LIMIT_RAD)
+    relinearise about the first pass's estimate. Every estimate is then within 4 sigma
+    (a 6e-5 two-sided chance per axis) of the truth; with one pass the same runs are
+    5-20 sigma off (measured), which the second assertion keeps visible."""
+    if case == "mrad_misalignment_wing_rock":
+        mu = np.array([2e-3, -1e-3, 3e-3])
+        sim = simulate("S3", heading_deg=30.0, grade="paper", duration_s=60.0, seed=2, misalignment_rad=mu)
+        settings = {"estimate_misalignment": True}
+    else:
+        mu = None
+        sim = simulate("S4", heading_deg=30.0, grade="consumer", duration_s=60.0, seed=1)
+        settings = {"grade": "consumer"}
+    res = kalman_align(sim.master, sim.slave, settings)
+    assert res.details.passes == 2
+    z = np.r_[(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) / res.sigma_bias_acc_mps2,
+              (res.bias_gyro_radps - sim.truth.bias_gyro_radps) / res.sigma_bias_gyro_radps]
+    if mu is not None:
+        z = np.r_[z, (res.misalignment_rad - mu) / res.sigma_misalignment_rad]
+    assert np.all(np.abs(z) < 4), z
+    one = kalman_align(sim.master, sim.slave, {**settings, "passes": 1})
+    z1 = np.r_[(one.details.bias_acc_mps2[-1] - sim.truth.bias_acc_mps2) / one.sigma_bias_acc_mps2,
+               (one.details.bias_gyro_radps[-1] - sim.truth.bias_gyro_radps) / one.sigma_bias_gyro_radps]
+    assert np.abs(z1).max() > 4, z1

@@ -1,0 +1,187 @@
+"""Kalman-filter transfer alignment benchmark (issue 8).
+
+    python3 benchmarks/kalman_bench.py [--seeds 100] [--jobs 2] [--write-readme]
+
+Prints, and with --write-readme writes between <!-- kalman:begin --> and
+<!-- kalman:end --> of benchmarks/README.md (appended if absent; nothing else touched):
+
+1. Wall time of one 60 s run at 100 Hz with 10 Hz velocity+attitude measurements, per
+   mode (median of 5 runs, one process), and the IMU epochs per second that makes.
+2. NEES over --seeds seeds: S1, 60 s, paper-grade noise, random heading, biases drawn
+   from the filter's prior (so the prior is true as well). Mean NEES of the six final
+   bias errors, against the 95 % band of the mean of N chi-square(6) variables,
+   [chi2.ppf(0.025, 6N) / N, chi2.ppf(0.975, 6N) / N], and per-axis RMS of error/sigma.
+3. The paper's experiment: T10 per axis, worst over the eight S1 headings.
+4. Velocity-only vs velocity+attitude matching, S1..S4 at 60 s: sigma / prior sigma per
+   bias axis and the observable flags (S2 cruise with velocity only: the vertical gyro
+   bias stays near its prior).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+import numpy as np  # noqa: E402
+from scipy.stats import chi2  # noqa: E402
+
+from aligner import columns as C  # noqa: E402
+from aligner.kalman import grade_noise, kalman_align  # noqa: E402
+from aligner.sim import simulate  # noqa: E402
+
+BEGIN, END = "<!-- kalman:begin -->", "<!-- kalman:end -->"
+AXES = ("acc x", "acc y", "acc z", "gyro x", "gyro y", "gyro z")
+
+
+def wall_times(n_rep=5):
+    sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=60.0, rate_hz=100.0, seed=1)
+    rows = []
+    for mode in ("feedforward", "feedback"):
+        ts = []
+        for _ in range(n_rep):
+            t0 = time.perf_counter()
+            kalman_align(sim.master, sim.slave, {"mode": mode, "measurement_rate_hz": 10.0})
+            ts.append(time.perf_counter() - t0)
+        med = statistics.median(ts)
+        rows.append((mode, med, len(sim.slave.t_s) / med))
+    return rows
+
+
+def _nees_run(seed):
+    g = grade_noise("paper", 100.0)
+    rng = np.random.default_rng(90_000 + seed)
+    ba = rng.normal(0.0, g["bias_acc_mps2"])
+    bg = rng.normal(0.0, g["bias_gyro_radps"])
+    sim = simulate("S1", heading_deg=rng.uniform(0, 360), grade="paper", duration_s=60.0, seed=seed,
+                   bias_acc_mps2=ba, bias_gyro_radps=bg)
+    out = kalman_align(sim.master, sim.slave).details
+    p = out.P_final[9:15, 9:15]
+    e = np.r_[out.bias_acc_mps2[-1] - ba, out.bias_gyro_radps[-1] - bg]
+    e_g = np.r_[out.bias_gyro_radps[-1] - bg, out.bias_acc_mps2[-1] - ba]   # state order
+    z = e / np.sqrt(np.r_[np.diag(p)[3:], np.diag(p)[:3]])
+    return float(e_g @ np.linalg.solve(p, e_g)), z
+
+
+def nees(seeds, jobs):
+    with ProcessPoolExecutor(max_workers=jobs) as ex:
+        res = list(ex.map(_nees_run, range(seeds)))
+    vals = np.array([r[0] for r in res])
+    z = np.array([r[1] for r in res])
+    lo, hi = chi2.ppf([0.025, 0.975], 6 * seeds) / seeds
+    return vals.mean(), (lo, hi), np.sqrt((z**2).mean(axis=0))
+
+
+def _t10(t, est, truth):
+    bad = np.abs(est - truth) > 0.1 * np.abs(truth)
+    out = []
+    for j in range(est.shape[1]):
+        idx = np.flatnonzero(bad[:, j])
+        out.append(t[0] if idx.size == 0 else (t[idx[-1] + 1] if idx[-1] + 1 < len(t) else np.inf))
+    return np.array(out)
+
+
+def _paper_run(heading):
+    sim = simulate("S1", heading_deg=heading, grade="paper", duration_s=60.0, seed=100 + heading)
+    res = kalman_align(sim.master, sim.slave)
+    est = np.column_stack([res.series[c] for c in C.SERIES_BIAS])
+    truth = np.r_[sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps]
+    return _t10(res.series[C.TIME], est, truth)
+
+
+def paper_t10(jobs):
+    with ProcessPoolExecutor(max_workers=jobs) as ex:
+        return np.max(np.array(list(ex.map(_paper_run, range(0, 360, 45)))), axis=0)
+
+
+def _obs_run(args):
+    scen, meas = args
+    sim = simulate(scen, heading_deg=30.0, grade="paper", duration_s=60.0, seed=7)
+    res = kalman_align(sim.master, sim.slave, {"measurements": meas})
+    ratio = np.r_[res.sigma_bias_acc_mps2 / res.extra["prior_sigma_bias_acc_mps2"],
+                  res.sigma_bias_gyro_radps / res.extra["prior_sigma_bias_gyro_radps"]]
+    obs = res.observable["bias_acc"] + res.observable["bias_gyro"]
+    return scen, meas, ratio, obs
+
+
+def observability(jobs):
+    cases = [(s, m) for s in ("S1", "S2", "S3", "S4") for m in ("velocity", "velocity+attitude")]
+    with ProcessPoolExecutor(max_workers=jobs) as ex:
+        return list(ex.map(_obs_run, cases))
+
+
+def report(seeds, jobs) -> str:
+    t_start = time.perf_counter()
+    lines = [BEGIN, "## Kalman filter (issue 8): `python3 benchmarks/kalman_bench.py --seeds %d --write-readme`" % seeds, ""]
+    lines.append(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+                 f"Python {platform.python_version()}; {jobs} worker processes.")
+    lines.append("")
+    lines.append("Wall time of one 60 s record at 100 Hz (6001 epochs), velocity+attitude matching at 10 Hz, "
+                 "15 states, median of 5:")
+    lines.append("")
+    lines.append("| mode | wall time per 60 s run | IMU epochs / s |")
+    lines.append("|---|---|---|")
+    for mode, med, eps in wall_times():
+        lines.append(f"| {mode} | {med:.3f} s | {eps:,.0f} |")
+    lines.append("")
+    mean, (lo, hi), zrms = nees(seeds, jobs)
+    verdict = "inside" if lo <= mean <= hi else "OUTSIDE"
+    lines.append(f"NEES of the six final bias errors over {seeds} seeds (S1, 60 s, paper noise, random heading, "
+                 f"biases drawn from the prior, feedback mode): mean **{mean:.3f}**, {verdict} the 95 % band "
+                 f"[{lo:.3f}, {hi:.3f}] of the mean of {seeds} chi-square(6). RMS of error/sigma per axis: "
+                 + ", ".join(f"{a} {v:.2f}" for a, v in zip(AXES, zrms)) + ".")
+    lines.append("")
+    t10 = paper_t10(jobs)
+    lines.append("The paper's experiment (S1, paper grade, headings 0..315 deg, 60 s): T10 per axis, worst of "
+                 "the eight headings: " + ", ".join(f"{a} {v:.1f} s" for a, v in zip(AXES, t10)) + ".")
+    lines.append("")
+    lines.append("Velocity-only vs velocity+attitude matching (60 s, heading 30 deg, paper grade): final "
+                 "sigma / prior sigma per bias axis; * = flagged unobservable (sigma > 0.5 prior).")
+    lines.append("")
+    lines.append("| scenario | matching | " + " | ".join(AXES) + " |")
+    lines.append("|---|---|" + "---|" * 6)
+    for scen, meas, ratio, obs in observability(jobs):
+        cells = [f"{r:.2g}{'' if o else ' *'}" for r, o in zip(ratio, obs)]
+        lines.append(f"| {scen} | {meas} | " + " | ".join(cells) + " |")
+    lines.append("")
+    lines.append("In S2 cruise with velocity matching alone the heading error does not reach the velocity "
+                 "(f = -g is parallel to it) and only the Earth-rate coupling tells a little in 60 s: the "
+                 "vertical gyro bias keeps ~0.9 of its prior sigma. Matching attitude measures it directly.")
+    lines.append(f"(benchmark wall time {time.perf_counter() - t_start:.0f} s)")
+    lines.append(END)
+    return "\n".join(lines)
+
+
+def write_readme(section: str) -> None:
+    path = HERE / "README.md"
+    text = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n"
+    if BEGIN in text and END in text:
+        a, b = text.index(BEGIN), text.index(END) + len(END)
+        text = text[:a] + section + text[b:]
+    else:
+        text = text.rstrip("\n") + "\n\n" + section + "\n"
+    path.write_text(text, encoding="utf-8")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=100)
+    p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument("--write-readme", action="store_true")
+    args = p.parse_args(argv)
+    section = report(args.seeds, args.jobs)
+    print(section)
+    if args.write_readme:
+        write_readme(section)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

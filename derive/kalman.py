@@ -44,9 +44,11 @@ series (the Van Loan integrals expanded in dt)
     Phi = I + F dt + (F dt)^2 / 2                             local error O(dt^3)
     Qd  = Qc dt + (F Qc + Qc F^T) dt^2 / 2                    local error O(dt^3)
 
-(the next terms are F^3 dt^3/6 and (F^2 Qc + 2 F Qc F^T + Qc F^T2) dt^3/6; with
-|F| dt <= W_schuler dt ~ 1e-5 at dt = 0.01 s in the dimensionless sense that matters,
-they are below 1e-10 of the kept ones).
+(the first omitted terms are F^3 dt^3/6 and (F^2 Qc + 2 F Qc F^T + Qc F^T2) dt^3/6; the
+product of the steps over a record of length T then differs from exp(F T) by
+O(T |F|^3 dt^2). tests/test_derive_kalman.py measures the local order against expm and
+Van Loan's block exponential. The filter evaluates F at each step's midpoint, which
+keeps the time-varying case second order too.)
 """
 from __future__ import annotations
 

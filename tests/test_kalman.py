@@ -235,3 +235,24 @@ def test_relinearisation_keeps_large_errors_consistent(case):
     z1 = np.r_[(one.details.bias_acc_mps2[-1] - sim.truth.bias_acc_mps2) / one.sigma_bias_acc_mps2,
                (one.details.bias_gyro_radps[-1] - sim.truth.bias_gyro_radps) / one.sigma_bias_gyro_radps]
     assert np.abs(z1).max() > 4, z1
+
+
+def test_cli_estimate_method_kalman(tmp_path, capsys):
+    """`aligner simulate` then `aligner estimate --method kalman --estimate-misalignment`:
+    exit 0, the result JSON names the method and carries mu with its sigma, and the
+    series CSV has the sigma columns."""
+    from aligner.cli import main
+    from aligner.io import load_series
+
+    assert main(["simulate", "--scenario", "S4", "--duration-s", "10", "--seed", "3", "--out", str(tmp_path),
+                 "--quiet"]) == 0
+    out, series = tmp_path / "res.json", tmp_path / "series.csv"
+    rc = main(["estimate", "--master", str(tmp_path / "master.csv"), "--slave", str(tmp_path / "slave.csv"),
+               "--method", "kalman", "--estimate-misalignment", "--set", "measurement_rate_hz=20",
+               "--out", str(out), "--series", str(series)])
+    assert rc == 0
+    d = json.loads(out.read_text())
+    assert d["method"] == "kalman" and d["settings"]["measurement_rate_hz"] == 20
+    assert len(d["misalignment_rad"]) == 3 and len(d["sigma_misalignment_rad"]) == 3
+    cols = load_series(series)
+    assert set(C.SERIES_SIGMA) <= set(cols) and len(cols[C.TIME]) == 10 * 20 + 1

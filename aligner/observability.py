@@ -32,6 +32,7 @@ Public: :func:`analyse` (an :class:`Observability` of one Fisher matrix),
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -85,6 +86,11 @@ def _group(name: str) -> str:
     return name.rsplit("_", 1)[0] if name.count("_") >= 1 and name != "tau" else name
 
 
+@functools.lru_cache(maxsize=None)
+def _scales(names: tuple) -> np.ndarray:
+    return np.array([ABSOLUTE_SCALES.get(_group(n), math.inf) for n in names])
+
+
 def analyse(fisher: np.ndarray, names, prior: bool = True) -> Observability:
     """Observability of a Fisher information matrix (p, p) over the unknowns `names`.
 
@@ -95,22 +101,24 @@ def analyse(fisher: np.ndarray, names, prior: bool = True) -> Observability:
     Earth rate squared, 5e-9 s^-2, times r) from being counted collinear with the biases:
     such an unknown comes out with its prior sigma and is unobservable by the absolute
     test, and the biases it would have confused stay observable."""
-    h = 0.5 * (np.asarray(fisher, dtype=float) + np.asarray(fisher, dtype=float).T)
+    h = np.asarray(fisher, dtype=float)
+    h = 0.5 * (h + h.T)
     names = list(names)
     p = len(names)
+    scales = _scales(tuple(names))
     if prior:
-        h = h + np.diag([1.0 / ABSOLUTE_SCALES.get(_group(n), math.inf) ** 2 for n in names])
+        h = h + np.diag(1.0 / scales ** 2)
     d = np.diag(h).copy()
-    dmax = float(np.max(d)) if p else 0.0
     info = d > 0  # an unknown with no information at all
     idx = np.flatnonzero(info)
+    all_info = idx.size == p
     observable = np.zeros(p, dtype=bool)
     pinv = np.zeros((p, p))
     cond = np.full(p, np.inf)
     combos, dirs = [], []
     if idx.size:
         s = 1.0 / np.sqrt(d[idx])
-        hs = h[np.ix_(idx, idx)] * s[:, None] * s[None, :]
+        hs = (h if all_info else h[np.ix_(idx, idx)]) * s[:, None] * s[None, :]
         lam, vec = np.linalg.eigh(hs)
         lam_max = float(lam[-1])
         # eigenvalues below the rounding level of the scaled matrix (p eps l_max) are
@@ -121,7 +129,10 @@ def analyse(fisher: np.ndarray, names, prior: bool = True) -> Observability:
         bad = ci > CONDITION_INDEX_LIMIT
         keep = ci <= SINGULAR_CONDITION_INDEX
         ps = (vec[:, keep] / lam_c[keep]) @ vec[:, keep].T
-        pinv[np.ix_(idx, idx)] = ps * s[:, None] * s[None, :]
+        if all_info:
+            pinv = ps * s[:, None] * s[None, :]
+        else:
+            pinv[np.ix_(idx, idx)] = ps * s[:, None] * s[None, :]
         contrib = vec ** 2 / lam_c[None, :]
         prop_bad = contrib[:, bad].sum(axis=1) / contrib.sum(axis=1)
         observable[idx] = prop_bad <= PROPORTION_LIMIT
@@ -140,10 +151,8 @@ def analyse(fisher: np.ndarray, names, prior: bool = True) -> Observability:
     for i in np.flatnonzero(~info):
         combos.append(f"{names[i]} alone (no information)")
     sigma = np.sqrt(np.maximum(np.diag(pinv), 0.0))
-    for i, n in enumerate(names):
-        # half the prior sigma: the data must at least halve the a-priori range
-        if observable[i] and sigma[i] > 0.5 * ABSOLUTE_SCALES.get(_group(n), math.inf):
-            observable[i] = False
+    # half the prior sigma: the data must at least halve the a-priori range
+    observable &= ~(sigma > 0.5 * scales)
     sigma = np.where(observable, sigma, np.nan)
     return Observability(names=names, fisher=h, pinv=pinv, sigma=sigma, observable=observable,
                          condition_index=cond, combinations=combos,

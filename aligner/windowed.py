@@ -60,9 +60,10 @@ unobservable with NaN value and sigma. Windows:
 
 - "batch": one window over the whole record.
 - "growing": the estimate as data arrives (every `update_interval_s`), the normal
-  equations accumulated chunk by chunk (each linearised at the then-current estimate,
-  warm start), re-linearised when the estimate has moved by more than 0.3 sigma from a
-  chunk's linearisation point, and a final full Gauss-Newton pass.
+  equations accumulated block by block (each linearised at the then-current estimate,
+  warm start; blocks of max(update_interval_s, 1 s)), re-linearised when the estimate
+  has moved by more than RELINEARISE_SIGMA sigma from a block's linearisation point,
+  and a final full Gauss-Newton pass.
 - "sliding": the last `window_s` seconds only (bounded cost; tracks slowly varying biases).
 
 Public: :func:`estimate_windowed` (method "windowed" of aligner.estimate),
@@ -653,6 +654,19 @@ def full_vectors(theta, obs, active):
     return val, sig, ok
 
 
+def _rechunk(data, theta, chunks, active):
+    """The chunks re-linearised at theta with one CasADi call over their whole span
+    (per-step Jacobians summed per chunk in numpy), not one call per chunk."""
+    k0, k1 = chunks[0].k0, chunks[-1].k1
+    r, j = evaluate_steps(data, theta, k0, k1, active)
+    starts = np.array([c.k0 - k0 for c in chunks])
+    h = np.add.reduceat(np.einsum("nia,nib->nab", j, j), starts, axis=0)
+    g = np.add.reduceat(np.einsum("nia,ni->na", j, r), starts, axis=0)
+    rtr = np.add.reduceat(np.sum(r * r, axis=1), starts)
+    th = np.asarray(theta, dtype=float).copy()
+    return [Chunk(c.k0, c.k1, th, h[i], g[i], float(rtr[i])) for i, c in enumerate(chunks)]
+
+
 class GrowingWindow:
     """The estimate as data arrives: feed epochs with update(k_end); warm-started.
 
@@ -696,6 +710,53 @@ class GrowingWindow:
                 self._add(s, min(s + 2000, self.k))
             self.theta, self.obs = _solve(self.h, self.rhs, self.active)
         return self.theta
+
+    def update_many(self, k_ends, linearise_steps: int = 100):
+        """update() at every epoch of k_ends (increasing), linearising in blocks of at
+        least linearise_steps steps: one CasADi call per block, then a solve at each
+        k_end from cumulative sums of the block's per-step normal equations (all of a
+        block's steps linearised at the estimate at its start). Returns a list of
+        (theta (13,), Observability), one per k_end."""
+        out = []
+        ks = [min(int(k), len(self.data.dt_s)) for k in k_ends]
+        i = 0
+        while i < len(ks):
+            start = self.k
+            j = i
+            while j < len(ks) and ks[j] - start < linearise_steps:
+                j += 1
+            j = min(j, len(ks) - 1)
+            end = ks[j]
+            if end <= start:
+                self.theta, self.obs = _solve(self.h, self.rhs, self.active)
+                out.extend([(self.theta.copy(), self.obs)] * (j - i + 1))
+                i = j + 1
+                continue
+            theta_lin = self.theta.copy()
+            r, jac = evaluate_steps(self.data, theta_lin, start, end, self.active)
+            hk = np.cumsum(np.einsum("nia,nib->nab", jac, jac), axis=0)
+            gk = np.cumsum(np.einsum("nia,ni->na", jac, r), axis=0)
+            for k in ks[i:j + 1]:
+                m = k - start - 1
+                h = self.h + hk[m] if m >= 0 else self.h
+                rhs = self.rhs + (gk[m] + hk[m] @ theta_lin if m >= 0 else 0.0)
+                th, obs = _solve(h, rhs, self.active)
+                out.append((th, obs))
+            self.h = self.h + hk[-1]
+            self.rhs = self.rhs + gk[-1] + hk[-1] @ theta_lin
+            self.lin_lo = np.minimum(self.lin_lo, theta_lin)
+            self.lin_hi = np.maximum(self.lin_hi, theta_lin)
+            self.k = end
+            self.theta, self.obs = out[-1]
+            if _moved(self.lin_lo, self.lin_hi, self.theta, self.obs, self.active):
+                self.relinearisations += 1
+                self.h[:], self.rhs[:] = 0.0, 0.0
+                self.lin_lo, self.lin_hi = np.full(N_THETA, np.inf), np.full(N_THETA, -np.inf)
+                for s in range(0, self.k, 2000):
+                    self._add(s, min(s + 2000, self.k))
+                self.theta, self.obs = _solve(self.h, self.rhs, self.active)
+            i = j + 1
+        return out
 
     def finish(self, max_iter=8):
         """A full Gauss-Newton pass over everything taken in; returns theta."""
@@ -746,7 +807,7 @@ class SlidingWindow:
             self._resum()
         self.theta, self.obs = _solve(self.h, self.rhs, self.active)
         if _moved(*_span(c.theta_lin for c in self.chunks), self.theta, self.obs, self.active):
-            self.chunks = deque(_chunk(self.data, self.theta, c.k0, c.k1, self.active) for c in self.chunks)
+            self.chunks = deque(_rechunk(self.data, self.theta, list(self.chunks), self.active))
             self._resum()
             self.theta, self.obs = _solve(self.h, self.rhs, self.active)
         return self.theta
@@ -796,11 +857,15 @@ def estimate_windowed(master: MasterData, slave: ImuData, *, window: str = "grow
     if window == "batch":
         theta, obs, _ = gauss_newton(data, active, max_iter=max_iter)
     else:
-        est = GrowingWindow(data, active) if window == "growing" else \
-            SlidingWindow(data, active, max(1, int(round(window_s * rate))))
-        for k in ends:
-            th = est.update(k)
-            rows.append((data.t_s[k],) + full_vectors(th, est.obs, active))
+        if window == "growing":
+            est = GrowingWindow(data, active)
+            for k, (th, ob) in zip(ends, est.update_many(ends, max(per, int(round(rate))))):
+                rows.append((data.t_s[k],) + full_vectors(th, ob, active))
+        else:
+            est = SlidingWindow(data, active, max(1, int(round(window_s * rate))))
+            for k in ends:
+                th = est.update(k)
+                rows.append((data.t_s[k],) + full_vectors(th, est.obs, active))
         if window == "growing":
             theta = est.finish(max_iter)
             rows[-1] = (data.t_s[n_steps],) + full_vectors(theta, est.obs, active)

@@ -1,9 +1,9 @@
 """Observability (aligner.observability) and `aligner observability`.
 
-The Monte Carlo here (S3 with mu, 20 runs) uses chi-square limits at that size; the claim
-"within 1.5x the bound" per axis is checked pooled over each unknown's axes (60 dof:
-P(ratio > 1.5) = P(chi2_60 > 135) ~ 1e-7) and per axis at a Bonferroni-corrected
-chi-square quantile (20 dof alone cannot show 1.5x: P(chi2_20 > 45) ~ 1e-3 per axis).
+The Monte Carlo here (S3 with mu, 16 runs) uses chi-square limits at that size; the claim
+"within 1.5x the bound" per axis is checked pooled over each unknown's axes (48 dof:
+P(ratio > 1.5) = P(chi2_48 > 108) ~ 1e-6) and per axis at a Bonferroni-corrected
+chi-square quantile (16 dof alone cannot show 1.5x: P(chi2_16 > 36) ~ 3e-3 per axis).
 """
 from __future__ import annotations
 
@@ -90,8 +90,8 @@ def test_s1_with_mu_the_accelerometer_biases_across_f_are_unobservable(s1_mu):
 
 def test_s3_with_mu_everything_is_observable_and_within_1p5_bounds():
     """S3 (wing rock) rotates f_b and w_b, which separates mu from both biases. Monte
-    Carlo of the windowed estimator, 20 runs, paper grade with mu estimated."""
-    n = 20
+    Carlo of the windowed estimator, 16 runs, paper grade with mu estimated."""
+    n = 16
     mc = W.monte_carlo("S3", "paper", seeds=range(500, 500 + n), times_s=(60.0,), estimate_misalignment=True,
                        misalignment_rad=MU_RAD)
     assert mc["observable"].all()

@@ -39,8 +39,8 @@ and the report docs/real-data.md, which re-measure it on every run):
   by the drone's own attitude (body_rate_from_attitude): roll rate with roll rate, pitch
   rate with pitch rate, yaw rate with heading rate;
 - the remaining rotation between each DOT and the drone body, estimated by
-  estimate_dot_mounting (gyro against attitude-implied rate, a few degrees at most), is
-  small, i.e. the DOTs' x axes point forward. It is reported, not applied: the reader
+  estimate_dot_mounting (gyro against attitude-implied rate), is at most about 3 deg
+  (see Timing below for the numbers), i.e. the DOTs' x axes point forward. It is reported, not applied: the reader
   returns each DOT in DOT_TO_BODY-mapped axes and leaves the small residual mounting to
   the calibration that estimates it (aligner.qdr_calibration).
 
@@ -84,11 +84,18 @@ Coriolis 2 W v = 7.9e-4 m/s^2; a 1 km error of the nominal origin changes the Ea
 components by at most W * 1e3 / 6.37e6 = 1.1e-8 rad/s. All are stated here and used by
 nothing in this module.
 
-Timing: the DOT files of one flight share one time column starting at 0, and GT's time
-starts at 0 too, but the clocks are not synchronised: the drone attitude lags the DOTs by
-0.04 to 0.4 s (README), and DOT to DOT there are offsets up to ~0.1 s. The reader does not
-correct them; estimate_dot_mounting estimates the DOT-to-drone lag, and
-aligner.qdr_calibration the DOT-to-DOT offsets.
+Timing: the DOT files of one flight nearly share one time column starting at 0 (not
+exactly: see _dropped_packets), and GT's time starts at 0 too, but the clocks are not
+synchronised. Measured with estimate_dot_mounting over the 31 flights: the DOT sample at
+t_GT + lag matches GT at t_GT with lag from -0.64 to +0.69 s, the same for every flight of
+one recording session (the README's "0.04 to 0.4 s" is the size, the sign varies); DOT to
+DOT the offsets reach 98 ms (aligner.qdr_calibration). The reader corrects none of them.
+
+What estimate_dot_mounting finds (docs/real-data.md section 1, all 31 flights): per-axis
+correlation of the mapped DOT gyro with the attitude-implied rate >= 0.94, and the
+remaining DOT-in-body rotation (ZYX roll, pitch, yaw, deg, mean +- std over flights) about
+(-0.8 +- 1.5, -2.8 +- 0.6, -1.0 +- 0.2) for DOT1, similar for the others: x forward,
+about 3 deg nose down against the drone's attitude reference, yaw within 1 deg.
 """
 from __future__ import annotations
 
@@ -169,7 +176,8 @@ class QdrFlight:
 
     name: "Horizontal/path_k" or "StraightLine/path_k". imus: {1..4: ImuData}, DOT k's
     specific force (m/s^2) and rate (rad/s) in DOT_TO_BODY-mapped body axes (x fwd,
-    y right, z down), samples "instant", t_s the files' shared time column (s).
+    y right, z down), samples "instant", t_s the DOT's own time stamps (s; the four nearly
+agree, see _dropped_packets).
     master: MasterData, nav = the drone's solution at GT's 10 Hz epochs (ZYX attitude in
     rad, NED velocity m/s, lat/lon rad, h m), imu None (the drone's IMU is not in the
     data). ned_m: (N, 3) NED position from take-off, m. dot_euler_rad: {k: (M, 3)} the
@@ -261,8 +269,8 @@ def load_flight(directory: str | os.PathLike, name: str | None = None) -> QdrFli
 
     Returns a QdrFlight in the project's frames (see the module docstring for the axis
     mapping, attitude convention and velocity source). Raises InputError(path, column,
-    row, detail) for a missing file or column, a bad number, time not increasing, a gap,
-    DOT files that do not share one time column, or a DOT rate other than 120 Hz.
+    row, detail) for a missing file or column, a bad number, time going back, a gap, DOT
+    files of one flight ending at different times, or a DOT rate other than 120 Hz.
     """
     d = Path(directory)
     name = name or f"{d.parent.name}/{d.name}"

@@ -52,9 +52,14 @@ S = sum_l k(l) sum_t g_t g_{t-l}^T, g_t = J_t^T W r_t the score of epoch t, Bart
 weights k(l) = 1 - l/(L+1) and bandwidth L = HAC_BANDWIDTH_S * FIT_RATE_HZ epochs (several
 times the residual correlation time measured on the development flights; see `n_eff`,
 the effective sample size per channel N (1 - rho_1)/(1 + rho_1) of an AR(1) fit, which is
-reported to show how coloured the residuals are). The report (benchmarks/qdr_report.py)
-checks these sigmas against the flight-to-flight spread and against a moving-block
-bootstrap.
+reported to show how coloured the residuals are).
+
+Even so these sigmas are too small for the DOTs: fitting each half of a flight separately,
+the halves disagree by k sigma_HAC with k = 1.9 for the gyro biases, 1.2 for the
+accelerometer biases and the misalignment, 1.7 for dt (RMS over the development flights;
+the gyro factor checks at 1.05 on the held-out flights). What the HAC misses is in-run
+drift of the biases and motion-following model error. benchmarks/qdr_report.py measures k
+and reports k sigma_HAC; this function returns sigma_HAC itself.
 
 Observability: a parameter is flagged unobservable when its HAC sigma is not finite or
 when it is entangled with the others beyond use: the variance inflation factor

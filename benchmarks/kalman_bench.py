@@ -45,13 +45,14 @@ def wall_times(n_rep=5):
     sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=60.0, rate_hz=100.0, seed=1)
     rows = []
     for mode in ("feedforward", "feedback"):
-        ts = []
+        ts, cs = [], []
         for _ in range(n_rep):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             kalman_align(sim.master, sim.slave, {"mode": mode, "measurement_rate_hz": 10.0})
             ts.append(time.perf_counter() - t0)
-        med = statistics.median(ts)
-        rows.append((mode, med, len(sim.slave.t_s) / med))
+            cs.append(time.process_time() - c0)
+        med, cpu = statistics.median(ts), statistics.median(cs)
+        rows.append((mode, med, cpu, len(sim.slave.t_s) / cpu))
     return rows
 
 
@@ -121,15 +122,17 @@ def report(seeds, jobs) -> str:
     t_start = time.perf_counter()
     lines = [BEGIN, "## Kalman filter (issue 8): `python3 benchmarks/kalman_bench.py --seeds %d --write-readme`" % seeds, ""]
     lines.append(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-                 f"Python {platform.python_version()}; {jobs} worker processes.")
+                 f"Python {platform.python_version()}; {jobs} worker processes; load average "
+                 f"{os.getloadavg()[0]:.1f} at the start (other work shares the cores: CPU time is the "
+                 "steadier figure).")
     lines.append("")
     lines.append("Wall time of one 60 s record at 100 Hz (6001 epochs), velocity+attitude matching at 10 Hz, "
                  "15 states, median of 5:")
     lines.append("")
-    lines.append("| mode | wall time per 60 s run | IMU epochs / s |")
-    lines.append("|---|---|---|")
-    for mode, med, eps in wall_times():
-        lines.append(f"| {mode} | {med:.3f} s | {eps:,.0f} |")
+    lines.append("| mode | wall time per 60 s run | CPU time per run | IMU epochs per CPU second |")
+    lines.append("|---|---|---|---|")
+    for mode, med, cpu, eps in wall_times():
+        lines.append(f"| {mode} | {med:.3f} s | {cpu:.3f} s | {eps:,.0f} |")
     lines.append("")
     mean, (lo, hi), zrms = nees(seeds, jobs)
     verdict = "inside" if lo <= mean <= hi else "OUTSIDE"
@@ -151,6 +154,10 @@ def report(seeds, jobs) -> str:
         cells = [f"{r:.2g}{'' if o else ' *'}" for r, o in zip(ratio, obs)]
         lines.append(f"| {scen} | {meas} | " + " | ".join(cells) + " |")
     lines.append("")
+    lines.append("In S1 (constant forward acceleration a) with velocity matching alone the lateral velocity "
+                 "error grows as (a b_gz + g b_gx) t^2 / 2: heading and roll errors act through one "
+                 "combination, dominated by g b_gx, so gyro x is partly and gyro z hardly determined; a "
+                 "changing specific force (S3 roll, S4 turns) separates them.")
     lines.append("In S2 cruise with velocity matching alone the heading error does not reach the velocity "
                  "(f = -g is parallel to it) and only the Earth-rate coupling tells a little in 60 s: the "
                  "vertical gyro bias keeps ~0.9 of its prior sigma. Matching attitude measures it directly.")

@@ -256,3 +256,22 @@ def test_cli_estimate_method_kalman(tmp_path, capsys):
     assert len(d["misalignment_rad"]) == 3 and len(d["sigma_misalignment_rad"]) == 3
     cols = load_series(series)
     assert set(C.SERIES_SIGMA) <= set(cols) and len(cols[C.TIME]) == 10 * 20 + 1
+
+
+def test_ten_hertz_master_with_a_hundred_hertz_slave():
+    """A master at 10 Hz (every tenth epoch of the simulated one, no IMU) is resampled to
+    the slave's 100 Hz epochs (aligner.differential.common_epochs: spline, trimmed by 8
+    master steps at each end); the 10 Hz measurements then fall on master epochs, where
+    the resampled values are the master's own. S4 S-turn, 30 s: every bias within 4 sigma
+    of the truth (6e-5 two-sided per axis), the series starting at the trimmed t0 = 0.8 s."""
+    from aligner.data import MasterData, NavSolution
+
+    sim = simulate("S4", heading_deg=20.0, grade="paper", duration_s=30.0, seed=21)
+    nav = sim.master.nav
+    k = slice(0, None, 10)
+    m10 = MasterData(nav=NavSolution(nav.t_s[k], nav.rpy_rad[k], nav.v_ned_mps[k], nav.lat_rad[k],
+                                     nav.lon_rad[k], nav.h_m[k]))
+    res = kalman_align(m10, sim.slave)
+    np.testing.assert_allclose(res.series[C.TIME][:3], [0.8, 0.9, 1.0], atol=1e-9)
+    assert np.all(np.abs(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) < 4 * res.sigma_bias_acc_mps2)
+    assert np.all(np.abs(res.bias_gyro_radps - sim.truth.bias_gyro_radps) < 4 * res.sigma_bias_gyro_radps)

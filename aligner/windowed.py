@@ -833,7 +833,8 @@ def estimate_windowed(master: MasterData, slave: ImuData, *, window: str = "grow
     Returns an EstimateResult with sigma = sqrt(diag (J^T W J)^-1) (the Cramer-Rao bound
     of the window), observable flags from aligner.observability (unobservable axes NaN),
     the series of estimates and sigmas at every update, and in extra the unobservable
-    combinations, the noise used, the final chi-square per degree of freedom.
+    combinations, the noise used, the final chi-square per degree of freedom and
+    (series_optional) the series of the optional unknowns with their sigmas.
     """
     if unknown:
         raise ValueError(f"unknown setting(s) for method 'windowed': {sorted(unknown)}")
@@ -901,8 +902,18 @@ def estimate_windowed(master: MasterData, slave: ImuData, *, window: str = "grow
     if estimate_time_offset:
         observable[C.OBSERVABLE_TIME_OFFSET] = ok[SLICES["tau"]]
         kw.update(time_offset_s=float(val[12]), sigma_time_offset_s=float(sig[12]))
+    opt = {}
+    for key, sl, flag in (("misalignment_rad", SLICES["mu"], estimate_misalignment),
+                          ("lever_arm_m", SLICES["r"], estimate_lever_arm),
+                          ("time_offset_s", SLICES["tau"], estimate_time_offset)):
+        if flag:
+            opt[key] = vals[:, sl]
+            opt["sigma_" + key] = sigs[:, sl]
+    if opt:
+        opt[C.TIME] = series[C.TIME]
     extra = dict(
         unknowns=names, unobservable_combinations=obs.combinations,
+        series_optional=opt,
         noise_source=data.noise_source, chi2_per_dof=float(np.sum(r_all * r_all) / max(dof, 1)),
         sigma_note="sqrt(diag((J^T W J)^-1)) of the whitened step increments: the Cramer-Rao bound of the window",
         t_start_s=float(data.t_s[0]), t_end_s=float(data.t_s[-1]),

@@ -235,3 +235,28 @@ def test_t10_beats_the_differential_method_on_the_paper_experiment():
         assert np.all(out["windowed"] <= out["differential"]), (hd, out)
         worst = max(worst, float(np.max(out["windowed"])))
     assert worst <= 0.2, worst
+
+
+def test_cli_estimate_windowed_writes_json_series_and_figures(tmp_path, capsys):
+    """`aligner estimate --method windowed` with the optional-unknown flag: the result
+    JSON (with mu), the series CSV and the figures, band plot and mu series included."""
+    from aligner import cli
+    from aligner.io import load_series, write_imu_csv, write_master_csv
+
+    sim = simulate("S3", grade="tactical", seed=6, duration_s=8.0, misalignment_rad=MU_RAD)
+    write_master_csv(tmp_path / "m.csv", sim.master)
+    write_imu_csv(tmp_path / "s.csv", sim.slave)
+    (tmp_path / "truth.json").write_text(json.dumps({"bias_acc_mps2": sim.truth.bias_acc_mps2.tolist(),
+                                                     "bias_gyro_radps": sim.truth.bias_gyro_radps.tolist()}))
+    rc = cli.main(["estimate", "--master", str(tmp_path / "m.csv"), "--slave", str(tmp_path / "s.csv"),
+                   "--method", "windowed", "--set", "grade=tactical", "--estimate-misalignment",
+                   "--truth", str(tmp_path / "truth.json"), "--out", str(tmp_path / "r.json"),
+                   "--series", str(tmp_path / "series.csv"), "--plot", str(tmp_path / "figs")])
+    assert rc == 0
+    d = json.loads((tmp_path / "r.json").read_text())
+    assert d["method"] == "windowed" and len(d["misalignment_rad"]) == 3 and all(d["observable"]["misalignment"])
+    series = load_series(tmp_path / "series.csv")
+    assert set(C.SERIES + C.SERIES_SIGMA) <= set(series)
+    names = {p.name for p in (tmp_path / "figs").iterdir()}
+    assert {"bias_acc.png", "bias_gyro.png", "imu.png", "misalignment.png", "velocity_error.png",
+            "bias_error_band.png", "optional_unknowns.png"} <= names

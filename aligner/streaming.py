@@ -58,6 +58,12 @@ SAMPLES = ("instant", "mean-prev", "mean-next")
 QUAT_SERIES_N2 = 1e-8
 #: latitude margin of the NED mechanization, rad
 POLE_MARGIN_RAD = 1e-6
+#: Gauss-Legendre nodes and weights on [0, 1], 3 points (c/aligner_runtime.c)
+GL_N = 3
+GL_X = (0.1127016653792583, 0.5, 0.8872983346207417)
+GL_W = (0.27777777777777785, 0.4444444444444444, 0.27777777777777785)
+INV6 = 1.0 / 6.0
+INV24 = 1.0 / 24.0
 
 
 # ----------------------------------------------------------------- small algebra
@@ -122,50 +128,135 @@ def _earth_terms(lat, h, v):
 
 # ----------------------------------------------------------------- the INS
 
+def _lagrange_basis(m, s):
+    """L[j][d]: coefficient of s^d of the Lagrange basis polynomial j through nodes s[:m]."""
+    L = [[0.0] * 4 for _ in range(4)]
+    for j in range(m):
+        b = [1.0, 0.0, 0.0, 0.0]
+        den = 1.0
+        deg = 0
+        for i in range(m):
+            if i == j:
+                continue
+            for d in range(deg + 1, 0, -1):
+                b[d] = b[d - 1] - s[i] * b[d]
+            b[0] = -s[i] * b[0]
+            deg += 1
+            den = den * (s[j] - s[i])
+        for d in range(deg + 1):
+            L[j][d] = b[d] / den
+    return L
+
+
+def increment_table(instant: bool, m: int, s):
+    """T[j][d], d = 0..4: weight of node j's value in the coefficient of s^d of the
+    increment polynomial (instant: rate values, integrated, T = L[j][d-1] / d; interval
+    means: running-integral values, T = L[j][d])."""
+    L = _lagrange_basis(m, s)
+    T = [[0.0] * 5 for _ in range(4)]
+    for j in range(4):
+        for d in range(1, 5):
+            T[j][d] = L[j][d - 1] / float(d) if instant else (L[j][d] if d < 4 else 0.0)
+    return T
+
+
+#: the increment tables of the uniform nodes -2, -1, 0, 1
+UNIFORM_TABLES = {True: increment_table(True, 4, [-2.0, -1.0, 0.0, 1.0]),
+                  False: increment_table(False, 4, [-2.0, -1.0, 0.0, 1.0])}
+
+
+def increment_polys(samples, t, f, w, k):
+    """Coefficients a[d], n[d] (d = 0..4, 3-vectors) of the angle and velocity increments
+    since t_{k-1} as polynomials in s = (tau - t_{k-1}) / dt (c/aligner_runtime.c:
+    increment_polys)."""
+    t_prev = t[k - 1]
+    dt = t[k] - t_prev
+    instant = samples == "instant"
+    mean_prev = samples == "mean-prev"
+    avail = k + 1 if instant else (k + 2 if mean_prev else k + 1)
+    m = min(avail, 4)
+    uniform = m == 4
+    t_end = [0.0] * 4
+    sn = [0.0] * 4
+    for j in range(m):
+        e = k - m + 1 + j
+        t_end[j] = t[e] if e >= 0 else t[0] - (t[1] - t[0])
+        sn[j] = (t_end[j] - t_prev) / dt
+        if abs(sn[j] - float(j - 2)) > 1e-9:
+            uniform = False
+    T = UNIFORM_TABLES[instant] if uniform else increment_table(instant, m, sn)
+    yw = [[0.0] * 3 for _ in range(4)]
+    yf = [[0.0] * 3 for _ in range(4)]
+    if instant:
+        for j in range(m):
+            e = k - m + 1 + j
+            yw[j] = list(w[e])
+            yf[j] = list(f[e])
+    else:
+        ws, fs = (w[k], f[k]) if mean_prev else (w[k - 1], f[k - 1])
+        for q in range(3):
+            yw[m - 1][q] = ws[q] * dt
+            yf[m - 1][q] = fs[q] * dt
+        for j in range(m - 3, -1, -1):
+            cover = k - m + 2 + j if mean_prev else k - m + 1 + j
+            di = t_end[j + 1] - t_end[j]
+            for q in range(3):
+                yw[j][q] = yw[j + 1][q] - w[cover][q] * di
+                yf[j][q] = yf[j + 1][q] - f[cover][q] * di
+    scale = dt if instant else 1.0
+    a = [(0.0, 0.0, 0.0)]
+    n = [(0.0, 0.0, 0.0)]
+    for d in range(1, 5):
+        a.append(tuple(scale * (T[0][d] * yw[0][q] + T[1][d] * yw[1][q] + T[2][d] * yw[2][q]
+                                + T[3][d] * yw[3][q]) for q in range(3)))
+        n.append(tuple(scale * (T[0][d] * yf[0][q] + T[1][d] * yf[1][q] + T[2][d] * yf[2][q]
+                                + T[3][d] * yf[3][q]) for q in range(3)))
+    return a, n
+
+
+def body_increments(samples, t, f, w, k):
+    """(phi rad, dv_b m/s): rotation vector of the body from t_{k-1} to t_k and the
+    velocity increment in the body axes of t_{k-1} (c/aligner_runtime.c: strapdown, 1)."""
+    a, nu = increment_polys(samples, t, f, w, k)
+    cc = [[0.0, 0.0, 0.0] for _ in range(8)]
+    for i in range(1, 5):
+        for j in range(i + 1, 5):
+            fac = (j - i) / (2.0 * (i + j))
+            ax = _cross(a[i], a[j])
+            for d in range(3):
+                cc[i + j][d] = cc[i + j][d] + fac * ax[d]
+    dvb = [0.0, 0.0, 0.0]
+    phi = None
+    for g in range(GL_N + 1):
+        sq = GL_X[g] if g < GL_N else 1.0
+        pw = [1.0] * 8
+        for d in range(1, 8):
+            pw[d] = pw[d - 1] * sq
+        ph = tuple(a[1][i] * pw[1] + a[2][i] * pw[2] + a[3][i] * pw[3] + a[4][i] * pw[4]
+                   + (cc[3][i] * pw[3] + cc[4][i] * pw[4] + cc[5][i] * pw[5] + cc[6][i] * pw[6]
+                      + cc[7][i] * pw[7]) for i in range(3))
+        fv = tuple(nu[1][i] + 2.0 * nu[2][i] * pw[1] + 3.0 * nu[3][i] * pw[2] + 4.0 * nu[4][i] * pw[3]
+                   for i in range(3))
+        if g == GL_N:
+            phi = ph
+            break
+        n2 = ph[0] * ph[0] + ph[1] * ph[1] + ph[2] * ph[2]
+        s1 = 1.0 - n2 * INV6
+        s2 = 0.5 - n2 * INV24
+        pf = _cross(ph, fv)
+        ppf = _cross(ph, pf)
+        for i in range(3):
+            dvb[i] = dvb[i] + GL_W[g] * (fv[i] + s1 * pf[i] + s2 * ppf[i])
+    return phi, tuple(dvb)
+
+
 def _step(samples, t, f, w, k, q, v, lat, lon, h, vp, latp, hp):
     """One strapdown step k-1 -> k (c/aligner_runtime.c: strapdown). t, f, w: the
     records (lists of floats / 3-tuples); q, v, lat, lon, h: the state at k-1; vp, latp,
     hp: the state at k-2 (None at k = 1). Returns (q, v, lat, lon, h) at k."""
     dt = t[k] - t[k - 1]
     have_pp = k >= 2
-    wp, fp, wc, fc = w[k - 1], f[k - 1], w[k], f[k]
-    if samples == "instant":
-        s12 = dt * dt / 12.0
-        dth = tuple((wp[i] + wc[i]) * 0.5 * dt for i in range(3))
-        dnu = tuple((fp[i] + fc[i]) * 0.5 * dt for i in range(3))
-        cone = _cross(wp, wc)
-        a = _cross(wp, fc)
-        b = _cross(fp, wc)
-        cone = tuple(s12 * cone[i] for i in range(3))
-        scul = tuple(s12 * (a[i] + b[i]) for i in range(3))
-    else:
-        have_prev = True
-        if samples == "mean-prev":
-            dtp = t[k - 1] - t[k - 2] if have_pp else dt
-            dth = tuple(wc[i] * dt for i in range(3))
-            dnu = tuple(fc[i] * dt for i in range(3))
-            pth = tuple(wp[i] * dtp for i in range(3))
-            pnu = tuple(fp[i] * dtp for i in range(3))
-        else:
-            dth = tuple(wp[i] * dt for i in range(3))
-            dnu = tuple(fp[i] * dt for i in range(3))
-            if have_pp:
-                dtp = t[k - 1] - t[k - 2]
-                pth = tuple(w[k - 2][i] * dtp for i in range(3))
-                pnu = tuple(f[k - 2][i] * dtp for i in range(3))
-            else:
-                have_prev = False
-        if have_prev:
-            cone = _cross(pth, dth)
-            a = _cross(pth, dnu)
-            b = _cross(pnu, dth)
-            cone = tuple(cone[i] / 12.0 for i in range(3))
-            scul = tuple((a[i] + b[i]) / 12.0 for i in range(3))
-        else:
-            cone = scul = (0.0, 0.0, 0.0)
-    a = _cross(dth, dnu)
-    phi = tuple(dth[i] + cone[i] for i in range(3))
-    dvb = tuple(dnu[i] + 0.5 * a[i] + scul[i] for i in range(3))
+    phi, dvb = body_increments(samples, t, f, w, k)
 
     if have_pp:
         r = dt / (2.0 * (t[k - 1] - t[k - 2]))

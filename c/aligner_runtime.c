@@ -173,78 +173,216 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
     return finite3(e->eps) ? ALIGNER_OK : ALIGNER_ERR_NONFINITE;
 }
 
+/* Gauss-Legendre nodes and weights on [0, 1], 3 points (exact to degree 5) */
+#define GL_N 3
+static const double GL_X[GL_N] = {0.1127016653792583, 0.5, 0.8872983346207417};
+static const double GL_W[GL_N] = {0.27777777777777785, 0.4444444444444444, 0.27777777777777785};
+/* 1/6 and 1/24 of the rotation series */
+#define INV6 (1.0 / 6.0)
+#define INV24 (1.0 / 24.0)
+
+/* L[j][d]: the coefficient of s^d of the Lagrange basis polynomial j through the
+ * nodes s[0..m-1] (L_j(s_i) = delta_ij), d < m. */
+static void lagrange_basis(int m, const double s[4], double L[4][4])
+{
+    int j, i, d, deg;
+    for (j = 0; j < 4; j++) {
+        for (d = 0; d < 4; d++) {
+            L[j][d] = 0.0;
+        }
+    }
+    for (j = 0; j < m; j++) {
+        double b[4] = {1.0, 0.0, 0.0, 0.0}, den = 1.0;
+        deg = 0;
+        for (i = 0; i < m; i++) {
+            if (i == j) {
+                continue;
+            }
+            /* b(s) <- b(s) (s - s_i) */
+            for (d = deg + 1; d >= 1; d--) {
+                b[d] = b[d - 1] - s[i] * b[d];
+            }
+            b[0] = -s[i] * b[0];
+            deg++;
+            den = den * (s[j] - s[i]);
+        }
+        for (d = 0; d <= deg; d++) {
+            L[j][d] = b[d] / den;
+        }
+    }
+}
+
+/* T[j][d] (d = 1..4): the weight of node j's value in the coefficient of s^d of the
+ * increment polynomial, from the Lagrange basis L of the m nodes: instant samples (rate
+ * values; the interpolant is integrated, so T[j][d] = L[j][d-1] / d and the result is
+ * scaled by dt) or interval means (running-integral values: T[j][d] = L[j][d]). */
+static void increment_table(int instant, int m, const double s[4], double T[4][5])
+{
+    double L[4][4];
+    int j, d;
+    lagrange_basis(m, s, L);
+    for (j = 0; j < 4; j++) {
+        T[j][0] = 0.0;
+        for (d = 1; d <= 4; d++) {
+            T[j][d] = instant ? L[j][d - 1] / (double)d : (d < 4 ? L[j][d] : 0.0);
+        }
+    }
+}
+
+/* The body increments since t_{k-1} as polynomials in s = (tau - t_{k-1}) / dt in
+ * [0, 1]: alpha(s) = sum_d a[d] s^d (angle, rad) and nu(s) = sum_d n[d] s^d (velocity,
+ * m/s), d = 1..4, from the samples up to k (c/README.md): instant -- the rates'
+ * interpolant through the last m <= 4 samples, integrated; mean-prev / mean-next --
+ * the interpolant of the running integral through the last m <= 4 interval ends. For
+ * m = 4 and steps equal to 1e-9 the nodes are taken as -2, -1, 0, 1 exactly and the
+ * basis from the table computed at init. */
+static void increment_polys(const aligner_runtime_t *rt, long k, const aligner_imu_t *cur, double a[5][3],
+                            double n[5][3])
+{
+    double sn[4] = {0.0, 0.0, 0.0, 0.0}, t_end[4] = {0.0, 0.0, 0.0, 0.0};
+    double yw[4][3] = {{0.0}}, yf[4][3] = {{0.0}}, Tr[4][5];
+    const double (*T)[5] = (const double (*)[5])rt->tab4;
+    const double t_prev = rt->hist[(k - 1) % ALIGNER_HISTORY].t_s;
+    const double dt = cur->t_s - t_prev;
+    const int instant = rt->cfg.imu_samples == ALIGNER_SAMPLES_INSTANT;
+    const int mean_prev = rt->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV;
+    const long avail = instant ? k + 1 : (mean_prev ? k + 2 : k + 1); /* nodes known */
+    const int m = avail < 4 ? (int)avail : 4;
+    int j, q, d, uniform = m == 4;
+    long e;
+
+    /* nodes: epochs k-m+1 .. k (samples for instant data, interval ends for means); for
+     * mean-prev, the virtual t_{-1} = t_0 - (t_1 - t_0) */
+    for (j = 0; j < m; j++) {
+        e = k - m + 1 + j;
+        if (e == k) {
+            t_end[j] = cur->t_s;
+        } else if (e >= 0) {
+            t_end[j] = rt->hist[e % ALIGNER_HISTORY].t_s;
+        } else {
+            const double t1 = k >= 2 ? rt->hist[1].t_s : cur->t_s;
+            t_end[j] = rt->hist[0].t_s - (t1 - rt->hist[0].t_s);
+        }
+        sn[j] = (t_end[j] - t_prev) / dt;
+        if (fabs(sn[j] - (double)(j - 2)) > 1e-9) {
+            uniform = 0;
+        }
+    }
+    if (!uniform) {
+        increment_table(instant, m, sn, Tr);
+        T = (const double (*)[5])Tr;
+    }
+
+    if (instant) {
+        for (j = 0; j < m; j++) {
+            e = k - m + 1 + j;
+            if (e == k) {
+                copy3(cur->w_ib_b_radps, yw[j]);
+                copy3(cur->f_b_mps2, yf[j]);
+            } else {
+                copy3(rt->hist[e % ALIGNER_HISTORY].w, yw[j]);
+                copy3(rt->hist[e % ALIGNER_HISTORY].f, yf[j]);
+            }
+        }
+    } else {
+        /* running integral, 0 at t_{k-1} (node m-2): forwards over [t_{k-1}, t_k], then
+         * backwards interval by interval; for mean-prev sample e covers [t_{e-1}, t_e],
+         * for mean-next [t_e, t_{e+1}] */
+        const double *w_s = mean_prev ? cur->w_ib_b_radps : rt->hist[(k - 1) % ALIGNER_HISTORY].w;
+        const double *f_s = mean_prev ? cur->f_b_mps2 : rt->hist[(k - 1) % ALIGNER_HISTORY].f;
+        for (q = 0; q < 3; q++) {
+            yw[m - 1][q] = w_s[q] * dt;
+            yf[m - 1][q] = f_s[q] * dt;
+        }
+        for (j = m - 3; j >= 0; j--) {
+            const long cover = mean_prev ? k - m + 2 + j : k - m + 1 + j;
+            const aligner_epoch_t *h = &rt->hist[cover % ALIGNER_HISTORY];
+            const double di = t_end[j + 1] - t_end[j];
+            for (q = 0; q < 3; q++) {
+                yw[j][q] = yw[j + 1][q] - h->w[q] * di;
+                yf[j][q] = yf[j + 1][q] - h->f[q] * di;
+            }
+        }
+    }
+
+    /* nodes j >= m hold zeros (and T has zero rows there) */
+    {
+        const double scale = instant ? dt : 1.0;
+        for (q = 0; q < 3; q++) {
+            a[0][q] = 0.0;
+            n[0][q] = 0.0;
+        }
+        for (d = 1; d <= 4; d++) {
+            for (q = 0; q < 3; q++) {
+                a[d][q] = scale * (T[0][d] * yw[0][q] + T[1][d] * yw[1][q] + T[2][d] * yw[2][q]
+                                   + T[3][d] * yw[3][q]);
+                n[d][q] = scale * (T[0][d] * yf[0][q] + T[1][d] * yf[1][q] + T[2][d] * yf[2][q]
+                                   + T[3][d] * yf[3][q]);
+            }
+        }
+    }
+}
+
 /* The strapdown step from epoch k-1 (rt's INS state, hist[k-1]) to epoch k (sample
  * cur). Writes the new state to q, v, pos = (lat, lon, h). */
 static void strapdown(const aligner_runtime_t *rt, long k, const aligner_imu_t *cur, double q_out[4],
                       double v_out[3], double pos_out[3])
 {
-    const aligner_epoch_t *prev = &rt->hist[(k - 1) % 3];
-    const aligner_epoch_t *pp = k >= 2 ? &rt->hist[(k - 2) % 3] : 0;
+    const aligner_epoch_t *prev = &rt->hist[(k - 1) % ALIGNER_HISTORY];
+    const aligner_epoch_t *pp = k >= 2 ? &rt->hist[(k - 2) % ALIGNER_HISTORY] : 0;
     const double dt = cur->t_s - prev->t_s;
-    double dth[3], dnu[3], pth[3], pnu[3], cone[3], scul[3], a[3], b[3];
+    double a[5][3], nu[5][3], cc[8][3], ax[3];
     double phi[3], dvb[3], vm[3], latm, hm, radii[2], g, wie[3], wen[3], zeta[3], c[9];
     double u[3], zu[3], w2[3], cor[3], nz[3], qn[4], qb[4], tmp[4], qn_new[4], nrm;
-    int i, have_prev = 1;
+    int i, j, d, gq;
 
-    /* 1. body increments over [t_{k-1}, t_k] and the previous interval's */
-    if (rt->cfg.imu_samples == ALIGNER_SAMPLES_INSTANT) {
-        const double s12 = dt * dt / 12.0;
-        for (i = 0; i < 3; i++) {
-            dth[i] = (prev->w[i] + cur->w_ib_b_radps[i]) * 0.5 * dt;
-            dnu[i] = (prev->f[i] + cur->f_b_mps2[i]) * 0.5 * dt;
-        }
-        cross3(prev->w, cur->w_ib_b_radps, cone);
-        cross3(prev->w, cur->f_b_mps2, a);
-        cross3(prev->f, cur->w_ib_b_radps, b);
-        for (i = 0; i < 3; i++) {
-            cone[i] = s12 * cone[i];
-            scul[i] = s12 * (a[i] + b[i]);
-        }
-    } else {
-        if (rt->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV) {
-            /* sample k covers [t_{k-1}, t_k]; sample 0 covers a first step before t_0 */
-            const double dtp = pp ? prev->t_s - pp->t_s : dt;
-            for (i = 0; i < 3; i++) {
-                dth[i] = cur->w_ib_b_radps[i] * dt;
-                dnu[i] = cur->f_b_mps2[i] * dt;
-                pth[i] = prev->w[i] * dtp;
-                pnu[i] = prev->f[i] * dtp;
-            }
-        } else {
-            /* mean-next: sample k-1 covers [t_{k-1}, t_k] */
-            for (i = 0; i < 3; i++) {
-                dth[i] = prev->w[i] * dt;
-                dnu[i] = prev->f[i] * dt;
-            }
-            if (pp) {
-                const double dtp = prev->t_s - pp->t_s;
-                for (i = 0; i < 3; i++) {
-                    pth[i] = pp->w[i] * dtp;
-                    pnu[i] = pp->f[i] * dtp;
-                }
-            } else {
-                have_prev = 0;
-            }
-        }
-        if (have_prev) {
-            cross3(pth, dth, cone);
-            cross3(pth, dnu, a);
-            cross3(pnu, dth, b);
-            for (i = 0; i < 3; i++) {
-                cone[i] = cone[i] / 12.0;
-                scul[i] = (a[i] + b[i]) / 12.0;
-            }
-        } else {
-            for (i = 0; i < 3; i++) {
-                cone[i] = 0.0;
-                scul[i] = 0.0;
+    /* 1. body part. Rotation vector phi(s) = alpha + 1/2 int_0^s alpha x alpha' (Bortz
+     * to the coning term), exactly for the polynomial alpha:
+     * sum_{i<j} (j - i) / (2 (i + j)) (a_i x a_j) s^(i+j); cc[p] collects s^p. */
+    increment_polys(rt, k, cur, a, nu);
+    for (d = 0; d < 8; d++) {
+        cc[d][0] = cc[d][1] = cc[d][2] = 0.0;
+    }
+    for (i = 1; i <= 4; i++) {
+        for (j = i + 1; j <= 4; j++) {
+            const double fac = (double)(j - i) / (2.0 * (double)(i + j));
+            cross3(a[i], a[j], ax);
+            for (d = 0; d < 3; d++) {
+                cc[i + j][d] = cc[i + j][d] + fac * ax[d];
             }
         }
     }
-    cross3(dth, dnu, a);
     for (i = 0; i < 3; i++) {
-        phi[i] = dth[i] + cone[i];
-        dvb[i] = dnu[i] + 0.5 * a[i] + scul[i];
+        dvb[i] = 0.0;
+    }
+    /* velocity: int_0^1 exp([phi(s) x]) nu'(s) ds by 3-point Gauss-Legendre (exact for
+     * the first-order term up to degree 5; the rest is O(dt^6)); exp by its series to
+     * |phi|^3 (the next term is |phi|^4 / 120 of f); then phi(1) */
+    for (gq = 0; gq <= GL_N; gq++) {
+        const double sq = gq < GL_N ? GL_X[gq] : 1.0;
+        double pw[8], ph[3], fv[3], pf[3], ppf[3], n2, s1, s2;
+        pw[0] = 1.0;
+        for (d = 1; d < 8; d++) {
+            pw[d] = pw[d - 1] * sq;
+        }
+        for (i = 0; i < 3; i++) {
+            ph[i] = a[1][i] * pw[1] + a[2][i] * pw[2] + a[3][i] * pw[3] + a[4][i] * pw[4]
+                    + (cc[3][i] * pw[3] + cc[4][i] * pw[4] + cc[5][i] * pw[5] + cc[6][i] * pw[6]
+                       + cc[7][i] * pw[7]);
+            fv[i] = nu[1][i] + 2.0 * nu[2][i] * pw[1] + 3.0 * nu[3][i] * pw[2] + 4.0 * nu[4][i] * pw[3];
+        }
+        if (gq == GL_N) {
+            copy3(ph, phi);
+            break;
+        }
+        n2 = ph[0] * ph[0] + ph[1] * ph[1] + ph[2] * ph[2];
+        s1 = 1.0 - n2 * INV6;
+        s2 = 0.5 - n2 * INV24;
+        cross3(ph, fv, pf);
+        cross3(ph, pf, ppf);
+        for (i = 0; i < 3; i++) {
+            dvb[i] = dvb[i] + GL_W[gq] * (fv[i] + s1 * pf[i] + s2 * ppf[i]);
+        }
     }
 
     /* 2. Earth terms at the interval's midpoint, linearly extrapolated from k-2, k-1 */
@@ -307,10 +445,10 @@ static void strapdown(const aligner_runtime_t *rt, long k, const aligner_imu_t *
 static void emit(aligner_runtime_t *rt, long j, int kind)
 {
     const long base = kind == 0 ? j - 1 : (kind == 1 ? 0 : j - 2);
-    const aligner_epoch_t *e0 = &rt->hist[base % 3];
-    const aligner_epoch_t *e1 = &rt->hist[(base + 1) % 3];
-    const aligner_epoch_t *e2 = &rt->hist[(base + 2) % 3];
-    const aligner_epoch_t *ej = &rt->hist[j % 3];
+    const aligner_epoch_t *e0 = &rt->hist[base % ALIGNER_HISTORY];
+    const aligner_epoch_t *e1 = &rt->hist[(base + 1) % ALIGNER_HISTORY];
+    const aligner_epoch_t *e2 = &rt->hist[(base + 2) % ALIGNER_HISTORY];
+    const aligner_epoch_t *ej = &rt->hist[j % ALIGNER_HISTORY];
     const double dx1 = e1->t_s - e0->t_s, dx2 = e2->t_s - e1->t_s;
     double ca, cb, cc, eps_dot[3], dv_dot[3], f_at[3], x[6], dt, tau, a;
     aligner_estimate_t *o;
@@ -341,15 +479,15 @@ static void emit(aligner_runtime_t *rt, long j, int kind)
             f_at[i] = ej->f[i];
         } else if (rt->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV) {
             if (kind == 2) {
-                f_at[i] = 1.5 * ej->f[i] - 0.5 * rt->hist[(j - 1) % 3].f[i];
+                f_at[i] = 1.5 * ej->f[i] - 0.5 * rt->hist[(j - 1) % ALIGNER_HISTORY].f[i];
             } else {
-                f_at[i] = 0.5 * (ej->f[i] + rt->hist[(j + 1) % 3].f[i]);
+                f_at[i] = 0.5 * (ej->f[i] + rt->hist[(j + 1) % ALIGNER_HISTORY].f[i]);
             }
         } else {
             if (j == 0) {
                 f_at[i] = 1.5 * ej->f[i] - 0.5 * rt->hist[1].f[i];
             } else {
-                f_at[i] = 0.5 * (rt->hist[(j - 1) % 3].f[i] + ej->f[i]);
+                f_at[i] = 0.5 * (rt->hist[(j - 1) % ALIGNER_HISTORY].f[i] + ej->f[i]);
             }
         }
     }
@@ -365,7 +503,7 @@ static void emit(aligner_runtime_t *rt, long j, int kind)
     }
 
     /* first-order low-pass, exact for a held input, scheduled time constant */
-    dt = j == 0 ? rt->hist[1].t_s - rt->hist[0].t_s : ej->t_s - rt->hist[(j - 1) % 3].t_s;
+    dt = j == 0 ? rt->hist[1].t_s - rt->hist[0].t_s : ej->t_s - rt->hist[(j - 1) % ALIGNER_HISTORY].t_s;
     tau = rt->cfg.lowpass_growth * (ej->t_s - rt->init.t_s);
     if (tau < rt->cfg.lowpass_tau_s) {
         tau = rt->cfg.lowpass_tau_s;
@@ -429,6 +567,11 @@ int aligner_runtime_init(aligner_runtime_t *rt, const aligner_config_t *cfg, con
     }
     rt->cfg = *cfg;
     rt->init = *master0;
+    {
+        /* the increment table of the uniform nodes -2, -1, 0, 1 (increment_polys) */
+        const double s4[4] = {-2.0, -1.0, 0.0, 1.0};
+        increment_table(cfg->imu_samples == ALIGNER_SAMPLES_INSTANT, 4, s4, rt->tab4);
+    }
     quat_from_euler(master0->rpy_rad, rt->q);
     copy3(master0->v_ned_mps, rt->v);
     rt->lat = master0->lat_rad;
@@ -477,7 +620,7 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
         pos[1] = rt->lon;
         pos[2] = rt->h;
     } else {
-        if (!(imu->t_s > rt->hist[(k - 1) % 3].t_s)) {
+        if (!(imu->t_s > rt->hist[(k - 1) % ALIGNER_HISTORY].t_s)) {
             return ALIGNER_ERR_TIME;
         }
         strapdown(rt, k, imu, q, v, pos);
@@ -507,7 +650,7 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
     rt->lat = pos[0];
     rt->lon = pos[1];
     rt->h = pos[2];
-    rt->hist[k % 3] = e;
+    rt->hist[k % ALIGNER_HISTORY] = e;
     rt->n_epochs = k + 1;
     if (k == 2) {
         emit(rt, 0, 1);

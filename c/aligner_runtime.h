@@ -95,6 +95,9 @@ typedef struct {
     double tau_s;             /* the filter's time constant at this epoch, s */
 } aligner_estimate_t;
 
+/* epochs of history kept: the rate model spans 4 samples */
+#define ALIGNER_HISTORY 4
+
 /* One epoch of history (internal; exposed only so that the state has a fixed size). */
 typedef struct {
     double t_s;
@@ -108,11 +111,12 @@ typedef struct {
 typedef struct {
     aligner_config_t cfg;
     aligner_nav_t init;       /* the master's state the slave INS started from */
+    double tab4[4][5];        /* increment weights of the uniform rate-model nodes (set by init) */
     /* slave INS at the latest epoch */
     double q[4];              /* attitude quaternion body -> NED, (w, x, y, z) */
     double v[3], lat, lon, h;
-    /* history: epoch k is hist[k % 3] */
-    aligner_epoch_t hist[3];
+    /* history: epoch k is hist[k % ALIGNER_HISTORY] */
+    aligner_epoch_t hist[ALIGNER_HISTORY];
     long n_epochs;            /* samples received */
     /* filter */
     double y[6];              /* filtered (acc, gyro) */

@@ -154,6 +154,22 @@ def test_c_meets_the_paper_targets(paper):
         print(f"  {hd:4d}  {r3:.4f}  {r60:.5f}")
 
 
+def test_c_meets_the_paper_targets_in_manoeuvres():
+    """S2 cruise, S3 wing rock, S4 S-turn, every sample meaning: the causal rate model
+    keeps the INS error below the biases' effect (measured worst 2.7 % at 3 s, S3 with
+    instant samples, and 0.18 % at 60 s; the batch Python method: 2.1 %, 0.18 %)."""
+    for i, scenario in enumerate(("S2", "S3", "S4")):
+        for j, samples in enumerate(("instant", "mean-prev", "mean-next")):
+            sim = simulate(scenario, heading_deg=60 * j, grade="paper", duration_s=60, seed=40 + 3 * i + j,
+                           imu_samples=samples)
+            c = CB.run(sim.master.nav, sim.slave)
+            b = _truth(sim)
+            y = np.hstack([c["acc_mps2"], c["gyro_radps"]])
+            k3 = int(np.searchsorted(c["t_s"], 3.0 - 1e-9))
+            assert np.all(np.abs(y[k3] - b) < 0.05 * np.abs(b)), (scenario, samples, (y[k3] - b) / b)
+            assert np.all(np.abs(y[-1] - b) < 0.01 * np.abs(b)), (scenario, samples, (y[-1] - b) / b)
+
+
 def test_c_backend_close_to_the_batch_python_method():
     sim = simulate("S1", heading_deg=135, grade="paper", duration_s=60, seed=31)
     rc = aligner.estimate(sim.master, sim.slave, backend="c")
@@ -161,11 +177,17 @@ def test_c_backend_close_to_the_batch_python_method():
     assert _rel(np.r_[rc.bias_acc_mps2, rc.bias_gyro_radps], np.r_[rb.bias_acc_mps2, rb.bias_gyro_radps]) < 1e-3
 
 
-def test_streaming_ins_is_second_order():
+def test_streaming_ins_order_and_accuracy():
     """Noise- and bias-free slave: the streaming INS against the exact master, 10 s of
-    wing rock (S3) and S-turn (S4); halving the step divides the velocity error by 4."""
+    wing rock (S3) and S-turn (S4). Halving the step divides the velocity error by 4 to
+    16: the body part is 4th order in steady state; the first steps (fewer samples for
+    the causal rate model: 3rd order) and the Earth terms' midpoint extrapolation (2nd
+    order, ~1e-8 m/s at 100 Hz) set the global order. Measured ratios 4.0-15.9;
+    velocity error at 100 Hz at most 1.1e-5 m/s (S3, instant samples, from the first
+    step), bound 2e-5."""
+    rows = []
     for scenario in ("S3", "S4"):
-        for samples in ("instant", "mean-prev"):
+        for samples in ("instant", "mean-prev", "mean-next"):
             errs = []
             for rate in (50, 100, 200):
                 sim = simulate(scenario, heading_deg=10, grade="paper", duration_s=10, rate_hz=rate, seed=1,
@@ -174,9 +196,14 @@ def test_streaming_ins_is_second_order():
                 m = sim.master.nav
                 nav = S.integrate(m.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, m.at(0), samples)
                 errs.append(np.abs(nav.v_ned_mps - m.v_ned_mps).max())
-                assert np.abs(misalignment(m.rpy_rad, nav.rpy_rad)).max() < 1e-4
+                assert np.abs(misalignment(m.rpy_rad, nav.rpy_rad)).max() < 2e-6
             ratios = errs[0] / errs[1], errs[1] / errs[2]
-            assert all(3.5 < r < 4.5 for r in ratios), (scenario, samples, errs)
+            rows.append((scenario, samples, errs[1], ratios))
+            assert all(r > 3.5 for r in ratios), (scenario, samples, errs)
+            assert errs[1] < 2e-5, (scenario, samples, errs)
+    print("\nstreaming INS, |dv| max over 10 s at 100 Hz and error ratios 50->100->200 Hz")
+    for sc, sm, e, r in rows:
+        print(f"  {sc} {sm:9s} {e:.2e} m/s  {r[0]:5.1f} {r[1]:5.1f}")
 
 
 # ------------------------------------------------------------------ example program

@@ -158,6 +158,7 @@ def report(seeds, jobs) -> str:
                  "error grows as (a b_gz + g b_gx) t^2 / 2: heading and roll errors act through one "
                  "combination, dominated by g b_gx, so gyro x is partly and gyro z hardly determined; a "
                  "changing specific force (S3 roll, S4 turns) separates them.")
+    lines.append("")
     lines.append("In S2 cruise with velocity matching alone the heading error does not reach the velocity "
                  "(f = -g is parallel to it) and only the Earth-rate coupling tells a little in 60 s: the "
                  "vertical gyro bias keeps ~0.9 of its prior sigma. Matching attitude measures it directly.")

@@ -255,13 +255,13 @@ def _jacobian(prob: _Problem, p: np.ndarray) -> np.ndarray:
 
 
 def _hac_cov(jac: np.ndarray, r: np.ndarray, bandwidth: int) -> tuple[np.ndarray, np.ndarray]:
-    """(HAC sandwich covariance, white covariance) for weighted residuals r (N, 6) and
-    their Jacobian jac (N, 6, P) (residual = y - model, so d model = -jac)."""
+    """(HAC sandwich covariance, white covariance) for weighted residuals r (N, K) and
+    their Jacobian jac (N, K, P) (residual = y - model, so d model = -jac)."""
     n = r.shape[0]
-    jf = jac.reshape(n * 6, -1)
+    jf = jac.reshape(n * r.shape[1], -1)
     a = jf.T @ jf
     a_inv = np.linalg.pinv(a)
-    s2 = float(np.sum(r ** 2) / max(n * 6 - jac.shape[2], 1))
+    s2 = float(np.sum(r ** 2) / max(r.size - jac.shape[2], 1))
     g = np.einsum("nkp,nk->np", jac, r)  # score of each epoch
     s = g.T @ g
     for lag in range(1, bandwidth + 1):
@@ -356,3 +356,118 @@ def relative_calibration(slave: ImuData, reference: ImuData, *, cutoff_hz: float
                      f"Newey-West HAC sandwich (Bartlett, {hac_bandwidth_s:g} s bandwidth) "
                      "for the coloured residuals"),
     )
+
+
+# --- a DOT against the drone's navigation solution (issue 6 part 3) ---------------------------
+#: low-pass cutoff for the DOT-vs-drone fit (Hz): GT is 10 Hz with angles rounded to 0.1 deg,
+#: whose rate noise (0.1 deg / 0.1 s = 1 deg/s per step) must be filtered well below 5 Hz.
+DRONE_CUTOFF_HZ = 1.0
+#: HAC bandwidth for the DOT-vs-drone fit (s).
+DRONE_HAC_BANDWIDTH_S = 3.0
+
+
+@dataclass
+class DroneCalibration:
+    """A DOT against the drone's navigation solution (units rad, rad/s, m/s^2, s).
+
+    misalignment_rad: mu with w_dot = exp(-[mu x]) w_drone (DOT axes after DOT_TO_BODY);
+    bias_gyro_radps: the DOT's absolute gyro bias (the drone rate includes the Earth rate);
+    bias_acc_mps2: its accelerometer bias against the drone's specific force; lag_s: DOT
+    time minus GT time of one motion; sigma_*: HAC 1-sigma; gyro_rms_radps, acc_rms_mps2:
+    residual RMS; n: epochs used.
+    """
+
+    misalignment_rad: np.ndarray
+    bias_gyro_radps: np.ndarray
+    bias_acc_mps2: np.ndarray
+    lag_s: float
+    sigma_misalignment_rad: np.ndarray
+    sigma_bias_gyro_radps: np.ndarray
+    sigma_bias_acc_mps2: np.ndarray
+    sigma_lag_s: float
+    gyro_rms_radps: np.ndarray
+    acc_rms_mps2: np.ndarray
+    n: int
+
+
+def drone_specific_force(nav, ned_m: np.ndarray) -> np.ndarray:
+    """Specific force in body axes (m/s^2) implied by the drone's solution: C_n^b (a_n - g_n),
+    a_n the second Savitzky-Golay derivative of the NED track (quadratic, 11 points = 1.1 s
+    at 10 Hz), g_n = (0, 0, normal gravity) at the solution's latitude and height. Coriolis
+    and transport terms (< 1e-3 m/s^2 here) are left out."""
+    from scipy.signal import savgol_filter
+
+    from .earth import normal_gravity_mps2
+    from .misalignment import dcm_from_euler
+
+    dt = float(np.median(np.diff(nav.t_s)))
+    a = savgol_filter(ned_m, 11, 2, deriv=2, delta=dt, axis=0, mode="interp")
+    g = np.asarray(normal_gravity_mps2(nav.lat_rad, nav.h_m), float)
+    a[:, 2] -= g
+    c_bn = dcm_from_euler(nav.rpy_rad)
+    return np.einsum("nji,nj->ni", c_bn, a)
+
+
+def dot_vs_drone(flight, k: int, *, cutoff_hz: float = DRONE_CUTOFF_HZ,
+                 hac_bandwidth_s: float = DRONE_HAC_BANDWIDTH_S) -> DroneCalibration:
+    """Calibrate DOT k of a QdrFlight against the drone's navigation solution.
+
+    Gyro: w_dot(t + lag) = C (w_nb_b + C_n^b w_ie_n)(t) + b_g at GT epochs t, w_nb_b from
+    the attitude (aligner.qdr.body_rate_from_attitude), both sides low-passed at cutoff_hz;
+    unknowns mu, b_g, lag (7), by least squares started from estimate_dot_mounting.
+    Accelerometer, with C and lag from the gyro fit: f_dot(t + lag) = C f_drone(t) + b_a,
+    f_drone from drone_specific_force (lever arm from the drone's reference point to the
+    DOT neglected: at <= 1 rad/s and ~0.1 m it is <= 0.1 m/s^2 and mostly averages out).
+    Sigmas: Newey-West HAC as in relative_calibration.
+    """
+    from .earth import earth_rate_ned_radps
+    from .misalignment import dcm_from_euler
+    from .qdr import body_rate_from_attitude, estimate_dot_mounting
+
+    nav = flight.nav
+    imu = flight.imus[k]
+    c_bn = dcm_from_euler(nav.rpy_rad)
+    w_ie_b = np.einsum("nji,nj->ni", c_bn, np.asarray(earth_rate_ned_radps(nav.lat_rad), float))
+    wg = lowpass(nav.t_s, body_rate_from_attitude(nav.t_s, nav.rpy_rad) + w_ie_b, cutoff_hz)
+    fg = lowpass(nav.t_s, drone_specific_force(nav, flight.ned_m), cutoff_hz)
+    wd = CubicSpline(imu.t_s, lowpass(imu.t_s, imu.w_ib_b_radps, cutoff_hz), axis=0)
+    fd = CubicSpline(imu.t_s, lowpass(imu.t_s, imu.f_b_mps2, cutoff_hz), axis=0)
+    m0 = estimate_dot_mounting(flight, k, cutoff_hz=cutoff_hz)
+    edge = 1.5
+    sel = (nav.t_s >= nav.t_s[0] + edge) & (nav.t_s <= nav.t_s[-1] - edge)
+    sel &= (nav.t_s + m0.lag_s >= imu.t_s[0] + edge) & (nav.t_s + m0.lag_s <= imu.t_s[-1] - edge)
+    t, wg, fg = nav.t_s[sel], wg[sel], fg[sel]
+
+    def res(p):
+        c = _dcm(p[:3])
+        return (wd(t + p[6]) - wg @ c.T - p[3:6]).ravel()
+
+    mu0 = -Rotation.from_matrix(m0.C_dot_body).as_rotvec()
+    p0 = np.concatenate([mu0, m0.bias_radps, [m0.lag_s]])
+    p = least_squares(res, p0, method="lm", x_scale="jac").x
+    r = res(p).reshape(-1, 3)
+    sg = np.sqrt(np.mean((r - r.mean(0)) ** 2, axis=0)) + 1e-12
+    steps = np.array([1e-5] * 3 + [1e-6] * 3 + [1e-4])
+    jac = np.empty((t.size, 3, 7))
+    for i in range(7):
+        dp = np.zeros(7)
+        dp[i] = steps[i]
+        jac[:, :, i] = (res(p + dp) - res(p - dp)).reshape(-1, 3) / (2 * steps[i]) / sg
+    bw = int(round(hac_bandwidth_s / float(np.median(np.diff(t)))))
+    cov, _ = _hac_cov(jac, r / sg, bw)
+    sig = np.sqrt(np.clip(np.diag(cov), 0, None))
+    # accelerometer: C and lag fixed; b_a is the mean difference, its sigma the HAC one of a mean
+    c = _dcm(p[:3])
+    ra = fd(t + p[6]) - fg @ c.T
+    ba = ra.mean(0)
+    e = ra - ba
+    sa = np.empty(3)
+    for j in range(3):
+        g = e[:, j]
+        s = np.sum(g * g) + 2 * sum((1 - lag / (bw + 1)) * np.sum(g[lag:] * g[:-lag]) for lag in range(1, bw + 1))
+        sa[j] = np.sqrt(max(s, 0.0)) / g.size
+    return DroneCalibration(
+        misalignment_rad=p[:3], bias_gyro_radps=p[3:6], bias_acc_mps2=ba, lag_s=float(p[6]),
+        sigma_misalignment_rad=sig[:3], sigma_bias_gyro_radps=sig[3:6], sigma_bias_acc_mps2=sa,
+        sigma_lag_s=float(sig[6]), gyro_rms_radps=np.sqrt(np.mean((r - r.mean(0)) ** 2, axis=0)),
+        acc_rms_mps2=np.sqrt(np.mean(e ** 2, axis=0)), n=int(t.size))

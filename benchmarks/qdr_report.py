@@ -29,7 +29,8 @@ sys.path.insert(0, str(REPO))
 
 from aligner import qdr  # noqa: E402
 from aligner.data import ImuData  # noqa: E402
-from aligner.qdr_calibration import HAC_BANDWIDTH_S, CUTOFF_HZ, FIT_RATE_HZ, relative_calibration  # noqa: E402
+from aligner.qdr_calibration import (HAC_BANDWIDTH_S, CUTOFF_HZ, FIT_RATE_HZ, dot_vs_drone,  # noqa: E402
+                                     relative_calibration)
 
 PAIRS = ((4, 1), (2, 1))
 AX = "xyz"
@@ -79,6 +80,15 @@ def compute(root: Path, only: list[str] | None = None) -> dict:
             m = qdr.estimate_dot_mounting(f, k)
             rec["mount"][str(k)] = {"angles_deg": m.angles_deg.tolist(), "lag_s": m.lag_s,
                                "corr": m.corr.tolist(), "bias_degps": np.rad2deg(m.bias_radps).tolist()}
+        rec["drone"] = {}
+        for k in (1, 2, 4):
+            dc = dot_vs_drone(f, k)
+            rec["drone"][str(k)] = {
+                "bg_degps": np.rad2deg(dc.bias_gyro_radps).tolist(),
+                "s_bg_degps": np.rad2deg(dc.sigma_bias_gyro_radps).tolist(),
+                "ba_mps2": dc.bias_acc_mps2.tolist(), "s_ba_mps2": dc.sigma_bias_acc_mps2.tolist(),
+                "mu_deg": np.rad2deg(dc.misalignment_rad).tolist(), "lag_s": dc.lag_s,
+                "s_lag_s": dc.sigma_lag_s, "rms_g_degps": np.rad2deg(dc.gyro_rms_radps).tolist()}
         for a, b in PAIRS:
             s, r = f.imus[a], f.imus[b]
             c = relative_calibration(s, r)
@@ -271,6 +281,60 @@ def figures(res: dict, fig_dir: Path, ks: dict) -> list[str]:
     plt.close(fig)
     made.append("time_offset.png")
     return made
+
+
+def _drone_section(res: dict, w) -> None:
+    """Section 6: each DOT against the drone's navigation solution."""
+    fl = res["flights"]
+    names = [n for n in qdr.DEVELOPMENT + qdr.HELD_OUT if n in fl and "drone" in fl[n]]
+    if not names:
+        return
+    w("## 6. A DOT against the drone's navigation solution")
+    w("")
+    w("`aligner.qdr_calibration.dot_vs_drone`: w_dot(t + lag) = C (w_nb_b + C_n^b w_ie_n)(t) + b_g at "
+      "GT's 10 Hz epochs, w_nb_b from GT's attitude (Savitzky-Golay Euler rates), both sides "
+      "low-passed at 1 Hz (GT's angles are rounded to 0.1°); unknowns μ, b_g, lag; then b_a = mean of "
+      "f_dot(t + lag) - C f_drone(t), f_drone = C_n^b (a_n - g_n) from the second derivative of the NED "
+      "track. σ: HAC (3 s bandwidth), not rescaled. These are *absolute* DOT biases, with the "
+      "drone's attitude as the reference, so GT's own errors (rounding, its filter's lag, any "
+      "attitude-rate error) enter fully; they cancel in a difference of two DOTs, which gives a "
+      "check on the DOT-to-DOT calibration that shares none of its data processing.")
+    w("")
+    w("| flight | DOT1 b_g x, y, z (deg/s) | DOT1 b_a x, y, z (m/s²) | lag (s) | DOT4-DOT1 from drone − relative (deg/s) | DOT2-DOT1 from drone − relative (deg/s) |")
+    w("|---|---|---|---|---|---|")
+    dis = {"4-1": [], "2-1": []}
+    for n in names:
+        d1 = fl[n]["drone"]["1"]
+        row = [n.replace("Horizontal/path_", "H").replace("StraightLine/path_", "SL")
+               + (" (held out)" if n in qdr.HELD_OUT else ""),
+               ", ".join(_fmt(v, s, 3) for v, s in zip(d1["bg_degps"], d1["s_bg_degps"])),
+               ", ".join(_fmt(v, s, 3) for v, s in zip(d1["ba_mps2"], d1["s_ba_mps2"])),
+               f"{d1['lag_s']:+.3f}"]
+        for pair in ("4-1", "2-1"):
+            a = pair.split("-")[0]
+            diff = np.subtract(fl[n]["drone"][a]["bg_degps"], d1["bg_degps"]) - np.array(fl[n]["pairs"][pair]["bg_degps"])
+            dis[pair].append(diff)
+            row.append(", ".join(f"{v:+.3f}" for v in diff))
+        w("| " + " | ".join(row) + " |")
+    w("")
+    b1 = np.array([fl[n]["drone"]["1"]["bg_degps"] for n in names])
+    s1 = np.array([fl[n]["drone"]["1"]["s_bg_degps"] for n in names])
+    sdd = np.array([fl[n]["pairs"]["4-1"]["s_bg_degps"] for n in names])
+    w(f"- DOT1's absolute gyro bias over the {len(names)} flights: mean "
+      + ", ".join(f"{v:+.3f}" for v in b1.mean(0)) + " deg/s, std across flights "
+      + ", ".join(f"{v:.3f}" for v in b1.std(0, ddof=1)) + ", RMS σ "
+      + ", ".join(f"{v:.3f}" for v in np.sqrt(np.mean(s1 ** 2, axis=0)))
+      + f". The drone-referenced σ is {np.min(s1 / sdd):.0f} to {np.max(s1 / sdd):.0f} times the DOT-to-DOT one "
+      "(DOT4-DOT1's σ_HAC, per flight and axis): the drone's attitude, not "
+      "the DOT, limits it (x worst: the roll rates are largest, and GT's attitude lags and rounds).")
+    for pair in ("4-1", "2-1"):
+        x = np.array(dis[pair])
+        w(f"- DOT{pair.replace('-', '-DOT')} from the drone fits minus the DOT-to-DOT estimate: mean "
+          + ", ".join(f"{v:+.3f}" for v in x.mean(0)) + ", RMS "
+          + ", ".join(f"{v:.3f}" for v in np.sqrt(np.mean(x ** 2, axis=0)))
+          + " deg/s per axis — the two independent routes agree to a few hundredths of a deg/s; the "
+          f"remainder is the drone route's rotation error × rate and its missing gyro scale term S (S × mean rate).")
+    w("")
 
 
 def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dict) -> None:
@@ -496,11 +560,12 @@ def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dic
       "11.8 and 7.8 samples. On the Horizontal flights the DOTs are within 0.5 to 27 ms "
       "(per session, figure above).")
     w("")
-    w("## 6. What is not done here")
+    _drone_section(res, w)
+    w("## 7. What is not done here")
     w("")
-    w("- The slave DOT against the drone's navigation solution (issue 6 part 3): only the "
-      "DOT-to-drone rotation and lag from rates (section 1) exist; no bias estimate of a DOT "
-      "against GT's attitude/velocity is reported.")
+    w("- A DOT against the drone through the project's INS-based estimators (differential, "
+      "windowed): section 6 uses a direct rate/specific-force regression instead; GT's 0.1° "
+      "rounding at 10 Hz and its unknown lever arm limit what an INS comparison could add.")
     w("- Accelerometer scale factors are not estimated (z scale cannot be told from z bias here); "
       "a constant-dt model ignores the small clock drift within a flight.")
     w("- No block bootstrap: the HAC sandwich plus the half-flight test carry the uncertainty "

@@ -221,3 +221,21 @@ def test_relative_calibration_one_flight_finite_with_flags():
     # the white covariance is the optimistic reference)
     white = np.sqrt(np.diag(c.cov_white))[3:6]
     assert np.all(c.sigma_bias_gyro_radps > 0.1 * white)
+
+
+@needs_data
+def test_dot_vs_drone_agrees_with_dot_to_dot_calibration():
+    """Two independent routes to DOT4 - DOT1: each DOT against the drone's attitude rate
+    (dot_vs_drone), differenced, and the direct DOT-to-DOT fit. Over the 31 flights they
+    differ by at most 0.05 deg/s per axis (RMS <= 0.03; docs/real-data.md section 6), while
+    either absolute bias alone is uncertain to 0.01-0.6 deg/s."""
+    from aligner.qdr_calibration import dot_vs_drone
+
+    f = _flight("StraightLine/path_1")
+    d1, d4 = dot_vs_drone(f, 1), dot_vs_drone(f, 4)
+    assert np.all(np.isfinite(d1.sigma_bias_gyro_radps)) and np.all(d1.sigma_bias_gyro_radps > 0)
+    # the DOT-to-drone lag found here is the one estimate_dot_mounting finds (2 ms grid)
+    assert abs(d1.lag_s - qdr.estimate_dot_mounting(f, 1).lag_s) < 0.01
+    rel = relative_calibration(f.imus[4], f.imus[1])
+    diff = np.rad2deg(d4.bias_gyro_radps - d1.bias_gyro_radps - rel.bias_gyro_radps)
+    assert np.abs(diff).max() < 0.05, diff

@@ -239,3 +239,22 @@ def test_dot_vs_drone_agrees_with_dot_to_dot_calibration():
     rel = relative_calibration(f.imus[4], f.imus[1])
     diff = np.rad2deg(d4.bias_gyro_radps - d1.bias_gyro_radps - rel.bias_gyro_radps)
     assert np.abs(diff).max() < 0.05, diff
+
+
+@needs_data
+def test_readme_pitch_statement_is_the_dots_side():
+    """README: "the drone's pitch has the opposite sign to the DOT's Euler_Y". Measured:
+    GT pitch vs Euler_Y correlates at -0.95 to -1.00 and GT roll vs Euler_X at +1.00
+    (Horizontal 5, StraightLine 3). Together with test_pitch_convention_from_cruise this
+    places the flip on the DOT's FLU Euler angles, not on GT: the reader keeps GT's sign."""
+    f = _flight("Horizontal/path_5")
+    nav = f.nav
+    for k in (1, 4):
+        lag = qdr.estimate_dot_mounting(f, k).lag_s
+        e = f.dot_euler_rad[k]
+        t = f.imus[k].t_s
+        m = slice(15, -15)
+        ex = np.interp(nav.t_s + lag, t, e[:, 0])[m]
+        ey = np.interp(nav.t_s + lag, t, e[:, 1])[m]
+        assert np.corrcoef(ex, nav.rpy_rad[m, 0])[0, 1] > 0.9
+        assert np.corrcoef(ey, nav.rpy_rad[m, 1])[0, 1] < -0.9

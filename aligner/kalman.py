@@ -291,11 +291,6 @@ def _position_ned_m(lat_m, h_m, dp) -> np.ndarray:
     return np.array([(rn + h_m) * dp[0], (re + h_m) * math.cos(lat_m) * dp[1], -dp[2]])
 
 
-def _skew(v):
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
 def joseph_update(x, p, h, r_diag, innov):
     """One measurement update (Joseph form, symmetrised). x (n,), p (n, n), h (m, n),
     r_diag (m,), innov (m,) = z - h x. Returns x, p, nis (innov^T S^-1 innov)."""
@@ -353,8 +348,6 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     ns = 18 if s.estimate_misalignment else 15
     prior = prior[:ns]
     d = prior                      # scaling: x = d * x_s
-    x = np.zeros(ns)
-    p = np.eye(ns)                 # scaled prior covariance
 
     parts = s.measurement_list()
     r_parts = {"velocity": s.sigma_velocity_mps, "attitude": s.sigma_attitude_rad, "position": s.sigma_position_m}
@@ -378,7 +371,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     for pass_no in range(n_passes):
         corr_g, corr_a, corr_mu = corr0[0:3].copy(), corr0[3:6].copy(), corr0[6:9].copy()
         x = np.zeros(ns)
-        p = np.eye(ns)
+        p = np.eye(ns)                 # the prior covariance, scaled
         start = nav.at(0)
         est0 = np.zeros(ns)
         est0[BG], est0[BA] = corr_g, corr_a

@@ -66,6 +66,43 @@ def _shift_check(s: ImuData, r: ImuData, c0, k: int = 5) -> dict:
             "sigma_s": c1.sigma_time_offset_s}
 
 
+IMU_METHOD_CASES = (("StraightLine/path_1", 2), ("StraightLine/path_3", 2), ("Horizontal/path_5", 4))
+
+
+def imu_method_comparison(root: Path) -> list[dict]:
+    """aligner.estimate(method="imu") (aligner/imu_to_imu.py, another module of the
+    project) on a few raw DOT pairs, DOT1 as the master IMU, with misalignment, lever arm
+    and time offset estimated; recorded next to relative_calibration's result."""
+    import aligner
+    from aligner.data import MasterData
+
+    out = []
+    for name, k in IMU_METHOD_CASES:
+        if not (root / name).is_dir():
+            continue
+        f = qdr.load_flight(root / name)
+        t1 = f.nav.t_s[-1]  # the master's nav must cover the slave's epochs
+
+        def trim(imu):
+            m = imu.t_s <= t1
+            return ImuData(imu.t_s[m], imu.f_b_mps2[m], imu.w_ib_b_radps[m])
+
+        rec = {"flight": name, "pair": f"{k}-1"}
+        try:
+            t0 = time.time()
+            r = aligner.estimate(MasterData(nav=f.nav, imu=trim(f.imus[1])), trim(f.imus[k]), method="imu",
+                                 estimate_misalignment=True, estimate_lever_arm=True,
+                                 estimate_time_offset=True)
+            rec.update(bg_degps=np.rad2deg(r.bias_gyro_radps).tolist(),
+                       s_bg_degps=np.rad2deg(r.sigma_bias_gyro_radps).tolist(),
+                       dt_s=float(r.time_offset_s), s_dt_s=float(r.sigma_time_offset_s),
+                       mu_deg=np.rad2deg(np.asarray(r.misalignment_rad)).tolist(), wall_s=time.time() - t0)
+        except Exception as exc:  # another engineer's module: record, do not fail the report
+            rec["error"] = f"{type(exc).__name__}: {exc}"
+        out.append(rec)
+    return out
+
+
 def compute(root: Path, only: list[str] | None = None) -> dict:
     out = {"flights": {}, "settings": {"cutoff_hz": CUTOFF_HZ, "fit_rate_hz": FIT_RATE_HZ,
                                        "hac_bandwidth_s": HAC_BANDWIDTH_S}}
@@ -103,6 +140,7 @@ def compute(root: Path, only: list[str] | None = None) -> dict:
             rec["pairs"][f"{a}-{b}"] = d
         out["flights"][name] = rec
         print(f"{name}: done", flush=True)
+    out["imu_method"] = imu_method_comparison(root)
     return out
 
 
@@ -281,6 +319,44 @@ def figures(res: dict, fig_dir: Path, ks: dict) -> list[str]:
     plt.close(fig)
     made.append("time_offset.png")
     return made
+
+
+def _imu_method_section(res: dict, w) -> None:
+    rows = res.get("imu_method") or []
+    if not rows:
+        return
+    fl = res["flights"]
+    w("## 6b. The project's IMU-to-IMU method on the same pairs")
+    w("")
+    w("`aligner.estimate(master, slave, method=\"imu\")` (aligner/imu_to_imu.py, written in "
+      "parallel) with DOT1 as the master IMU and misalignment, lever arm and time offset "
+      "estimated, on the raw 120 Hz samples, next to `relative_calibration`:")
+    w("")
+    w("| flight | pair | method imu: b_g (deg/s) | σ | dt (ms) | relative_calibration: b_g (deg/s) | dt (ms) |")
+    w("|---|---|---|---|---|---|---|")
+    for r in rows:
+        mine = fl.get(r["flight"], {}).get("pairs", {}).get(r["pair"])
+        mb = ", ".join(f"{v:+.3f}" for v in mine["bg_degps"]) if mine else "—"
+        md = f"{1e3 * mine['dt_s']:.2f}" if mine else "—"
+        lab = r["flight"].replace("Horizontal/path_", "H").replace("StraightLine/path_", "SL")
+        if "error" in r:
+            w(f"| {lab} | DOT{r['pair'].replace('-', '-DOT')} | error: {r['error'][:120]} | | | {mb} | {md} |")
+            continue
+        w(f"| {lab} | DOT{r['pair'].replace('-', '-DOT')} | " + ", ".join(f"{v:+.3f}" for v in r["bg_degps"])
+          + " | " + ", ".join(f"{v:.3f}" for v in r["s_bg_degps"])
+          + f" | {1e3 * r['dt_s']:.2f} ± {1e3 * r['s_dt_s']:.2f} | {mb} | {md} |")
+    w("")
+    ok = [r for r in rows if "error" not in r]
+    lo = min(min(r["s_bg_degps"]) for r in ok) if ok else float("nan")
+    hi = max(max(r["s_bg_degps"]) for r in ok) if ok else float("nan")
+    w("On these data the regression as it stands does not fit: its time offset enters through a "
+      "second-order Taylor expansion started at 0, which cannot reach the DOTs' 65-98 ms (8-12 "
+      "samples; its estimate stays at a few ms with a σ of 0.1 ms), it has no gyro scale term, and "
+      f"it weights the raw 120 Hz samples as white noise, whose vibration makes its bias σ {lo:.2f}-{hi:.2f} "
+      "deg/s here. That is why the QDR work uses its own `relative_calibration` (common low-pass, "
+      "cross-correlation start, exact shift by spline, S, HAC). A cross-correlation start for τ "
+      "would be the first fix for method \"imu\".")
+    w("")
 
 
 def _drone_section(res: dict, w) -> None:
@@ -561,6 +637,7 @@ def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dic
       "(per session, figure above).")
     w("")
     _drone_section(res, w)
+    _imu_method_section(res, w)
     w("## 7. What is not done here")
     w("")
     w("- A DOT against the drone through the project's INS-based estimators (differential, "

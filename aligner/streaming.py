@@ -5,23 +5,23 @@ Two entry points:
 
 - :func:`integrate` -- the streaming strapdown, a drop-in for aligner.ins.integrate
   (differential.py uses it with the setting ``ins="streaming"``). Causal: epoch k uses
-  only samples up to k (instant, mean-prev) or k-1 (mean-next).
+  only samples up to k.
 - :func:`run` -- the whole C pipeline (INS, errors, central-difference rates, generated
   bias solve, scheduled low-pass) on one record, epoch for epoch what
   aligner_runtime_step produces; tests/test_c_runtime.py checks the C backend against it.
 
-The algorithm (c/README.md has the derivation notes). For the step [t_{k-1}, t_k], dt:
+The algorithm (c/README.md has the notes). For the step [t_{k-1}, t_k], dt, s = (tau -
+t_{k-1}) / dt in [0, 1]:
 
-1. Body increments. ``instant`` (rates linear between samples): dtheta = (w_{k-1} + w_k)
-   dt / 2, dnu likewise; coning (dt^2/12) w_{k-1} x w_k; sculling (dt^2/12) (w_{k-1} x
-   f_k + f_{k-1} x w_k) -- the exact integrals of the linear rate model.
-   ``mean-prev`` (sample k = mean over [t_{k-1}, t_k]): dtheta = w_k dt exactly, and the
-   two-sample forms with the previous interval's increments: coning dtheta_p x dtheta /
-   12, sculling (dtheta_p x dnu + dnu_p x dtheta) / 12 (sample 0's interval is taken as
-   long as the first step). ``mean-next``: the same with sample k-1 for the interval
-   (no coning/sculling on the first step, which has no previous interval).
-   Rotation vector phi = dtheta + coning; body velocity increment dv_b = dnu + 1/2
-   dtheta x dnu + sculling.
+1. Body part, from the samples up to k only (causal). A cubic model through the last
+   m <= 4 nodes (fewer in the first steps): ``instant`` -- the rates at epochs k-3..k,
+   integrated to the angle and velocity increments alpha(s), nu(s) (quartics);
+   ``mean-prev`` / ``mean-next`` -- the running integrals at the interval ends
+   t_{k-3}..t_k (so the increment over the step stays the sample times dt exactly).
+   Equal steps (to 1e-9) use the interpolation weights of nodes -2, -1, 0, 1 computed
+   once. Rotation vector phi(s) = alpha + 1/2 int_0^s alpha x alpha' (Bortz to the
+   coning term), exactly for the polynomial; body velocity increment int_0^1
+   exp([phi(s) x]) nu'(s) ds by 3-point Gauss-Legendre with exp to third order.
 2. Earth terms (radii, Somigliana gravity, w_ie, w_en; generated/ code) at the
    interval's midpoint, the velocity, latitude and height linearly extrapolated from
    epochs k-2 and k-1 (at the first step: the values at k-1).
@@ -30,8 +30,9 @@ The algorithm (c/README.md has the derivation notes). For the step [t_{k-1}, t_k
 4. Position: trapezoid of the velocity, radii at the midpoint.
 5. Attitude quaternion: q_k = q(-zeta) q_{k-1} q(phi), normalised.
 
-Local error O(dt^3) (second order globally) for smooth motion; exact for constant
-rates up to the Earth-term extrapolation, which is O(dt^3) per step.
+The body part is fourth order in steady state; the first steps (2-3 nodes) are lower
+order and the Earth-term extrapolation is second order with a tiny constant, so
+halving the step divides the error by 4 to 16 (tests/test_c_runtime.py).
 
 Errors and rates: eps by aligner.misalignment (generated), dv, dp slave minus master;
 eps' and dv' at epoch k by numpy.gradient's second-order formula on epochs k-1, k, k+1
@@ -288,7 +289,7 @@ def _step(samples, t, f, w, k, q, v, lat, lon, h, vp, latp, hp):
 
 
 def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = "instant") -> NavSolution:
-    """Streaming (causal) strapdown of the C runtime, second order (module docstring).
+    """Streaming (causal) strapdown of the C runtime (module docstring).
 
     t_s (N,) strictly increasing, s; f_b_mps2 (N, 3) specific force, body, m/s^2;
     w_ib_b_radps (N, 3) body rate, rad/s; initial: the state at t_s[0] (ZYX attitude rad,

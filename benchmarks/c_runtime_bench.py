@@ -42,13 +42,17 @@ from aligner.sim import simulate  # noqa: E402
 
 
 def _best(fn, repeats):
-    fn()                                   # warm-up (and first-use build)
-    times = []
+    """(CPU s, wall s) of one call: the least of `repeats` calls after a warm-up call
+    (which also builds the library on first use). CPU = process time, which counts
+    the time on a core and not the time the scheduler gave to other processes."""
+    fn()
+    cpu, wall = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, w0 = time.process_time(), time.perf_counter()
         fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return min(cpu), min(wall)
 
 
 def _cpu():
@@ -80,41 +84,47 @@ def main(argv=None):
                                f"{build}/bench_runtime"], capture_output=True, text=True)
         if proc.returncode != 0:
             sys.exit(f"building c/bench_runtime failed:\n{proc.stdout}{proc.stderr}")
-        ns = []
+        ns, wall_ns = [], []
         for _ in range(args.repeats):
             out = subprocess.run([str(build / "bench_runtime"), str(mpath), str(spath), str(args.epochs)],
                                  capture_output=True, text=True, check=True).stdout
             fields = dict(kv.split("=") for kv in out.split())
             ns.append(float(fields["ns_per_epoch"]))
+            wall_ns.append(float(fields["wall_ns_per_epoch"]))
             stepped = int(fields["epochs"])
 
     t_py = _best(lambda: aligner.estimate(sim.master, sim.slave), args.repeats)
     t_pys = _best(lambda: aligner.estimate(sim.master, sim.slave, ins="streaming"), args.repeats)
     t_cb = _best(lambda: aligner.estimate(sim.master, sim.slave, backend="c"), args.repeats)
     t_run = _best(lambda: c_backend.run(sim.master.nav, sim.slave), args.repeats)
-    t_step = min(ns) * 1e-9 * n
+    t_step = (min(ns) * 1e-9 * n, min(wall_ns) * 1e-9 * n)
 
     cc = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
     print(f"command: python3 benchmarks/c_runtime_bench.py --epochs {args.epochs} --repeats {args.repeats}")
     print(f"data: S1 paper grade, heading 45 deg, 60 s at 100 Hz = {n} epochs; CPU: {_cpu()}; "
           f"{cc[0] if cc else 'gcc ?'}; load average {os.getloadavg()[0]:.2f}; one core")
     print()
-    print(f"| {'what':58s} | {'ns/epoch':>10s} | {'ms/record':>9s} | {'speed-up':>8s} |")
-    print(f"|{'-' * 60}|{'-' * 12}|{'-' * 11}|{'-' * 10}|")
     rows = [
-        (f"C step, c/bench_runtime, {stepped} epochs (best; median {statistics.median(ns):.0f})",
-         min(ns) * 1e-9 * n),
+        (f"C step: c/bench_runtime, {stepped} epochs, best of {len(ns)} (median {statistics.median(ns):.0f} ns)",
+         t_step),
         ("C binding alone: aligner.c_backend.run", t_run),
         ('C backend: aligner.estimate(..., backend="c")', t_cb),
         ("Python API: aligner.estimate(...) (batch INS, default)", t_py),
         ('Python API: aligner.estimate(..., ins="streaming")', t_pys),
     ]
-    for what, t in rows:
-        print(f"| {what:58s} | {t / n * 1e9:10.0f} | {t * 1e3:9.2f} | {t_py / t:7.1f}x |")
+    wd = max(len(r[0]) for r in rows)
+    print("CPU time on one core (wall clock in the last column: it includes time the scheduler gave to")
+    print("other processes); speed-up = CPU time of the default Python API / CPU time of the row")
+    print()
+    print(f"| {'what':{wd}s} | {'ns/epoch':>9s} | {'ms/record':>9s} | {'speed-up':>8s} | {'wall ms':>8s} |")
+    print(f"|{'-' * (wd + 2)}|{'-' * 11}|{'-' * 11}|{'-' * 10}|{'-' * 10}|")
+    for what, (cpu, wall) in rows:
+        print(f"| {what:{wd}s} | {cpu / n * 1e9:9.0f} | {cpu * 1e3:9.2f} | {t_py[0] / cpu:7.1f}x | {wall * 1e3:8.2f} |")
     print()
     verdict = "meets" if min(ns) < 1000 else "MISSES"
-    print(f"C step: {min(ns):.0f} ns/epoch, {verdict} the 1 us/epoch target; "
-          f"{1e9 / min(ns):.3g} epochs/s on one core ({t_step * 1e3:.2f} ms for the 60 s record)")
+    print(f"C step: {min(ns):.0f} ns/epoch of CPU time, {verdict} the 1 us/epoch target; {1e9 / min(ns):.3g} "
+          f"epochs/s on one core ({t_step[0] * 1e3:.2f} ms for the 60 s record; wall clock "
+          f"{min(wall_ns):.0f} ns/epoch at this load)")
 
 
 if __name__ == "__main__":

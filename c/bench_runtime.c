@@ -5,9 +5,12 @@
  *
  * Loads both files (same epochs) into memory, then streams the record through init,
  * one step per epoch, finish and a read of each estimate, again and again until at
- * least MIN_EPOCHS (default 1000000) epochs have been stepped. Only that loop is timed
- * (CLOCK_MONOTONIC). Prints one line: epochs=.. repeats=.. seconds=.. ns_per_epoch=..
- * checksum=.. (a sum of the final estimates, so the work cannot be optimised away).
+ * least MIN_EPOCHS (default 1000000) epochs have been stepped. Only that loop is timed,
+ * by the thread's CPU clock (CLOCK_THREAD_CPUTIME_ID: time on a core, not counting
+ * time the scheduler gave to other processes) and by the wall clock (CLOCK_MONOTONIC).
+ * Prints one line: epochs=.. repeats=.. seconds=.. ns_per_epoch=.. (CPU) wall_seconds=..
+ * wall_ns_per_epoch=.. checksum=.. (a sum of estimates, so the work cannot be
+ * optimised away).
  */
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
@@ -54,13 +57,13 @@ static int load(const char *path, const char *const *names, const char *const *d
 
 int main(int argc, char **argv)
 {
-    double *m = NULL, *s = NULL, checksum = 0.0, secs;
+    double *m = NULL, *s = NULL, checksum = 0.0, secs, wall;
     long nm, ns, min_epochs = 1000000L, repeats, r, k, stepped = 0;
     aligner_config_t cfg;
     aligner_runtime_t rt;
     aligner_nav_t *nav;
     aligner_imu_t *imu;
-    struct timespec t0, t1;
+    struct timespec t0, t1, w0, w1;
     int i;
     aligner_config_default(&cfg);
     if (argc < 3) {
@@ -108,7 +111,8 @@ int main(int argc, char **argv)
     if (repeats < 1) {
         repeats = 1;
     }
-    clock_gettime(CLOCK_MONOTONIC, &t0);
+    clock_gettime(CLOCK_MONOTONIC, &w0);
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0);
     for (r = 0; r < repeats; r++) {
         aligner_estimate_t e;
         if (aligner_runtime_init(&rt, &cfg, &nav[0]) != ALIGNER_OK) {
@@ -129,10 +133,13 @@ int main(int argc, char **argv)
         checksum += e.bias_acc_mps2[0];
         stepped += nm;
     }
-    clock_gettime(CLOCK_MONOTONIC, &t1);
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t1);
+    clock_gettime(CLOCK_MONOTONIC, &w1);
     secs = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
-    printf("epochs=%ld repeats=%ld seconds=%.6f ns_per_epoch=%.1f checksum=%.17g\n", stepped, repeats, secs,
-           1e9 * secs / (double)stepped, checksum);
+    wall = (double)(w1.tv_sec - w0.tv_sec) + 1e-9 * (double)(w1.tv_nsec - w0.tv_nsec);
+    printf("epochs=%ld repeats=%ld seconds=%.6f ns_per_epoch=%.1f wall_seconds=%.6f wall_ns_per_epoch=%.1f "
+           "checksum=%.17g\n", stepped, repeats, secs, 1e9 * secs / (double)stepped, wall,
+           1e9 * wall / (double)stepped, checksum);
     free(m);
     free(s);
     free(nav);

@@ -6,20 +6,20 @@ Tolerances and where they come from:
   the same IEEE-754 double operations in the same order; glibc's sin/cos/atan2/sqrt
   and numpy's agree bit for bit on this machine, tan and pow (inside the generated
   bias solve and transport rate) differ by an ulp in ~0.5 % of arguments, and those
-  terms are ~1e-5 of the result: measured 2e-16 on the filtered estimates, 2e-15 on
+  terms are ~1e-5 of the result: measured 4e-16 on the filtered estimates, 3e-15 on
   the per-epoch ones; eps and dv are bit-identical.
 - C vs differential.run(ins="streaming"): the same INS, but numpy.gradient and the
   chunked closed-form filter recursion round differently: measured 4e-14.
 - Accuracy against the truth (the paper's targets, 5 % at 3 s and 1 % at 60 s, as in
   tests/test_differential.py): the filter's lag at 3 s is 1.8 %, noise at 60 s 0.2 %
-  of the smallest bias; the second-order streaming INS adds nothing visible in S1
+  of the smallest bias; the streaming INS adds nothing visible in S1
   (constant rates: its step is exact up to the O(dt^3) Earth-term extrapolation).
   Measured worst 3.7 % at 3 s and 0.45 % at 60 s over the 8 headings (seeds 100-107),
   the same to 3 digits as the batch Python method on the same data: noise decides.
 - C vs the default (4th-order batch INS) Python method at 60 s: same data, same noise,
-  so only the INS algorithms differ: measured 4e-5 relative; bound 1e-3.
-- Streaming INS order: errors against the exact master halve the step -> /4 (second
-  order); ratios measured 4.00 for S3 and S4, bound [3.5, 4.5] on the velocity.
+  so only the INS algorithms differ: measured 4e-6 relative; bound 1e-4.
+- Streaming INS order: halving the step divides the velocity error by 4 to 16
+  (test_streaming_ins_order_and_accuracy has the measured figures); bound > 3.5.
 """
 from __future__ import annotations
 
@@ -174,7 +174,7 @@ def test_c_backend_close_to_the_batch_python_method():
     sim = simulate("S1", heading_deg=135, grade="paper", duration_s=60, seed=31)
     rc = aligner.estimate(sim.master, sim.slave, backend="c")
     rb = aligner.estimate(sim.master, sim.slave)
-    assert _rel(np.r_[rc.bias_acc_mps2, rc.bias_gyro_radps], np.r_[rb.bias_acc_mps2, rb.bias_gyro_radps]) < 1e-3
+    assert _rel(np.r_[rc.bias_acc_mps2, rc.bias_gyro_radps], np.r_[rb.bias_acc_mps2, rb.bias_gyro_radps]) < 1e-4
 
 
 def test_streaming_ins_order_and_accuracy():

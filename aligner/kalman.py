@@ -57,7 +57,10 @@ MEMS biases, those early errors are tens of the final sigma and the final NEES s
 Each further pass runs the filter again over the record with the slave IMU corrected from
 the start by the previous pass's estimate (the linearisation point, as an iterated EKF
 does; the prior width is unchanged, centred there), so the residual it linearises about
-is small. Cost: one run per pass.
+is small. Cost: one run per pass. passes=None (the default) picks 2 in feedforward mode
+(paper biases drawn from the prior, 60 s: mean NEES 7.25 with one pass, above the 95 %
+band [4.97, 7.12] of 40 runs; 6.39 with two), with the misalignment estimated, or for
+MEMS-size gyro biases (LINEAR_LIMIT_RAD); else 1.
 
 Initial covariance from the transfer: the slave INS copies the master at t0, so its
 initial error is the master's own error, taken equal to the measurement sigmas; the
@@ -120,8 +123,9 @@ class KalmanSettings:
     master's error) and the initial error of the transfer. observable_ratio: flag an
     axis unobservable when sigma > ratio * prior sigma. passes: 1, or more to
     relinearise (each pass starts the IMU correction at the previous pass's estimate);
-    None = automatic: 2 when the misalignment is estimated or when the prior gyro bias
-    turns the slave by more than LINEAR_LIMIT_RAD before the first feedback (MEMS), else 1.
+    None = automatic: 2 in feedforward mode (it linearises about the raw slave for the
+    whole record), when the misalignment is estimated, or when the prior gyro bias turns
+    the slave by more than LINEAR_LIMIT_RAD before the first feedback (MEMS); else 1.
     """
 
     measurements: str = "velocity+attitude"
@@ -366,7 +370,8 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     first_interval_s = t[bounds[1]] - t[0]
     n_passes = s.passes
     if n_passes is None:
-        n_passes = 2 if (ns == 18 or float(np.max(sig_bg)) * first_interval_s > LINEAR_LIMIT_RAD) else 1
+        n_passes = 2 if (s.mode == "feedforward" or ns == 18
+                         or float(np.max(sig_bg)) * first_interval_s > LINEAR_LIMIT_RAD) else 1
     corr0 = np.zeros(9)            # (gyro, acc, mu) the IMU is corrected by at the start
     for pass_no in range(n_passes):
         corr_g, corr_a, corr_mu = corr0[0:3].copy(), corr0[3:6].copy(), corr0[6:9].copy()

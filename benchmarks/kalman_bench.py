@@ -7,7 +7,7 @@ Prints, and with --write-readme writes between <!-- kalman:begin --> and
 
 1. Wall time of one 60 s run at 100 Hz with 10 Hz velocity+attitude measurements, per
    mode (median of 5 runs, one process), and the IMU epochs per second that makes.
-2. NEES over --seeds seeds: S1, 60 s, paper-grade noise, random heading, biases drawn
+2. NEES over --seeds seeds, feedback and feedforward modes: S1, 60 s, paper-grade noise, random heading, biases drawn
    from the filter's prior (so the prior is true as well). Mean NEES of the six final
    bias errors, against the 95 % band of the mean of N chi-square(6) variables,
    [chi2.ppf(0.025, 6N) / N, chi2.ppf(0.975, 6N) / N], and per-axis RMS of error/sigma.
@@ -56,14 +56,15 @@ def wall_times(n_rep=5):
     return rows
 
 
-def _nees_run(seed):
+def _nees_run(args):
+    seed, mode = args
     g = grade_noise("paper", 100.0)
     rng = np.random.default_rng(90_000 + seed)
     ba = rng.normal(0.0, g["bias_acc_mps2"])
     bg = rng.normal(0.0, g["bias_gyro_radps"])
     sim = simulate("S1", heading_deg=rng.uniform(0, 360), grade="paper", duration_s=60.0, seed=seed,
                    bias_acc_mps2=ba, bias_gyro_radps=bg)
-    out = kalman_align(sim.master, sim.slave).details
+    out = kalman_align(sim.master, sim.slave, {"mode": mode}).details
     p = out.P_final[9:15, 9:15]
     e = np.r_[out.bias_acc_mps2[-1] - ba, out.bias_gyro_radps[-1] - bg]
     e_g = np.r_[out.bias_gyro_radps[-1] - bg, out.bias_acc_mps2[-1] - ba]   # state order
@@ -71,9 +72,9 @@ def _nees_run(seed):
     return float(e_g @ np.linalg.solve(p, e_g)), z
 
 
-def nees(seeds, jobs):
+def nees(seeds, jobs, mode):
     with ProcessPoolExecutor(max_workers=jobs) as ex:
-        res = list(ex.map(_nees_run, range(seeds)))
+        res = list(ex.map(_nees_run, [(k, mode) for k in range(seeds)]))
     vals = np.array([r[0] for r in res])
     z = np.array([r[1] for r in res])
     lo, hi = chi2.ppf([0.025, 0.975], 6 * seeds) / seeds
@@ -127,20 +128,21 @@ def report(seeds, jobs) -> str:
                  "steadier figure).")
     lines.append("")
     lines.append("Wall time of one 60 s record at 100 Hz (6001 epochs), velocity+attitude matching at 10 Hz, "
-                 "15 states, median of 5:")
+                 "15 states, default passes (feedforward: 2, feedback: 1), median of 5:")
     lines.append("")
     lines.append("| mode | wall time per 60 s run | CPU time per run | IMU epochs per CPU second |")
     lines.append("|---|---|---|---|")
     for mode, med, cpu, eps in wall_times():
         lines.append(f"| {mode} | {med:.3f} s | {cpu:.3f} s | {eps:,.0f} |")
     lines.append("")
-    mean, (lo, hi), zrms = nees(seeds, jobs)
-    verdict = "inside" if lo <= mean <= hi else "OUTSIDE"
-    lines.append(f"NEES of the six final bias errors over {seeds} seeds (S1, 60 s, paper noise, random heading, "
-                 f"biases drawn from the prior, feedback mode): mean **{mean:.3f}**, {verdict} the 95 % band "
-                 f"[{lo:.3f}, {hi:.3f}] of the mean of {seeds} chi-square(6). RMS of error/sigma per axis: "
-                 + ", ".join(f"{a} {v:.2f}" for a, v in zip(AXES, zrms)) + ".")
-    lines.append("")
+    for mode in ("feedback", "feedforward"):
+        mean, (lo, hi), zrms = nees(seeds, jobs, mode)
+        verdict = "inside" if lo <= mean <= hi else "OUTSIDE"
+        lines.append(f"NEES of the six final bias errors over {seeds} seeds (S1, 60 s, paper noise, random "
+                     f"heading, biases drawn from the prior, {mode} mode, default passes): mean **{mean:.3f}**, "
+                     f"{verdict} the 95 % band [{lo:.3f}, {hi:.3f}] of the mean of {seeds} chi-square(6). "
+                     "RMS of error/sigma per axis: " + ", ".join(f"{a} {v:.2f}" for a, v in zip(AXES, zrms)) + ".")
+        lines.append("")
     t10 = paper_t10(jobs)
     lines.append("The paper's experiment (S1, paper grade, headings 0..315 deg, 60 s): T10 per axis, worst of "
                  "the eight headings: " + ", ".join(f"{a} {v:.1f} s" for a, v in zip(AXES, t10)) + ".")

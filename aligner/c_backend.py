@@ -10,7 +10,7 @@ RuntimeError that says what to install or set.
 
 What the C backend computes is aligner/streaming.py's pipeline (causal INS, central
 differences, generated bias solve, recursive low-pass), not the batch INS of
-aligner/ins.py: the estimates agree with streaming.run to ~1e-12 relative and with
+aligner/ins.py: the estimates agree with streaming.run to ~1e-15 relative and with
 the default Python method to the accuracy of the two INS algorithms (c/README.md).
 """
 from __future__ import annotations
@@ -238,6 +238,10 @@ def estimate_differential_c(master, slave, **settings):
         series[name] = est[:, j]
     for j, name in enumerate(C.SERIES_SIGMA):
         series[name] = sig[:, j]
+    last = t >= t[-1] - 1.0
+    spread = est[last].std(axis=0, ddof=1) if last.sum() > 1 else np.full(6, np.nan)
+    step = float(np.median(np.diff(t)))
+    stride = max(1, int(math.ceil(1.0 / (D.MISALIGNMENT_SERIES_HZ * step) - 1e-9)))
     extra = {
         "backend": "c",
         "backend_note": "C runtime c/aligner_runtime.c: streaming (causal) slave INS, epoch k's estimate "
@@ -246,6 +250,15 @@ def estimate_differential_c(master, slave, **settings):
         "noise_density_acc_mps2_rts": dens[:3],
         "noise_density_gyro_radps_rts": dens[3:],
         "lowpass_tau_final_s": float(out["tau_s"][-1]),
+        "spread_last_1s_acc_mps2": spread[:3],
+        "spread_last_1s_gyro_radps": spread[3:],
+        "observable_note": "observable: the per-epoch solve's Jacobian is blockdiag(-C_hat, -C), orthogonal, so "
+                           "the six biases are determined at every epoch; an axis is flagged False only if its "
+                           "final estimate or sigma is not finite",
+        "misalignment_series_note": f"eps, rad, NED, slave minus master, every {stride}th epoch (at most "
+                                    f"{D.MISALIGNMENT_SERIES_HZ:g} Hz; result.details['eps_rad'] has every epoch)",
+        "misalignment_t_s": t[::stride],
+        "misalignment_rad": out["eps_rad"][::stride],
     }
     res = EstimateResult(
         bias_acc_mps2=final[:3], bias_gyro_radps=final[3:],

@@ -337,6 +337,26 @@ def test_master_on_other_epochs_is_resampled():
     assert _rel(_series(rc), _series(rp)) <= AGREE
 
 
+def test_cli_backend_c(tmp_path):
+    """`aligner estimate --set backend=c`: the CLI reaches the C backend; the result JSON
+    and series CSV carry its estimates."""
+    from aligner.cli import main
+    from aligner.result import EstimateResult
+
+    sim = simulate("S1", heading_deg=180, grade="paper", duration_s=10, seed=13)
+    m, s = _write(tmp_path, sim, "cli")
+    out, series = tmp_path / "res.json", tmp_path / "series.csv"
+    assert main(["estimate", "--master", str(m), "--slave", str(s), "--set", "backend=c", "--out", str(out),
+                 "--series", str(series)]) == 0
+    res = EstimateResult.from_json(out.read_text())
+    c = CB.run(sim.master.nav, sim.slave)
+    np.testing.assert_array_equal(res.bias_acc_mps2, c["acc_mps2"][-1])
+    np.testing.assert_array_equal(res.bias_gyro_radps, c["gyro_radps"][-1])
+    assert res.settings["backend"] == "c"
+    header = series.read_text().splitlines()[0].split(",")
+    assert tuple(header[:7]) == SERIES
+
+
 def test_build_cache_and_missing_compiler(tmp_path):
     with pytest.raises(RuntimeError, match="gcc"):
         CB.build(cc="no-such-compiler-for-aligner", out_dir=tmp_path)

@@ -563,9 +563,12 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     return res
 
 
-def estimate_kalman(master: MasterData, slave: ImuData, **settings):
-    """aligner.estimate(method="kalman") entry: settings are KalmanSettings fields;
+def estimate_kalman(master: MasterData, slave: ImuData, grade: str = "paper", **settings):
+    """aligner.estimate(method="kalman") entry: settings are KalmanSettings fields; grade
+    (the slave's aligner.sim.GRADES name: its noise and prior) is named in the signature
+    so that callers that know the sensor (aligner.montecarlo) can see it is taken.
     estimate_lever_arm / estimate_time_offset are refused (not modelled)."""
+    settings["grade"] = grade
     for flag in ("estimate_lever_arm", "estimate_time_offset"):
         if settings.pop(flag, False):
             raise ValueError(f"the kalman method cannot {flag.replace('_', ' ')} (not in its state); "

@@ -137,6 +137,24 @@ def test_c_sample_meanings_agree_with_python_streaming():
             assert _rel(c["gyro_radps"], py.gyro_radps) <= AGREE, kw
 
 
+def test_non_uniform_steps():
+    """Every 7th epoch dropped from an S-turn (steps of 10 and 20 ms, instant samples):
+    the general Lagrange weights replace the uniform table; C and Python still agree,
+    and the paper's targets still hold (measured 2.3 % at 3 s, 0.41 % at 60 s)."""
+    sim = simulate("S4", heading_deg=30, grade="paper", duration_s=60, seed=5)
+    keep = np.ones(len(sim.slave.t_s), bool)
+    keep[3::7] = False
+    nav = _sub(sim.master.nav, keep)
+    slave = ImuData(sim.slave.t_s[keep], sim.slave.f_b_mps2[keep], sim.slave.w_ib_b_radps[keep], "instant")
+    c = CB.run(nav, slave)
+    py = S.run(nav, slave)
+    assert _rel(c["acc_mps2"], py.acc_mps2) <= AGREE and _rel(c["gyro_radps"], py.gyro_radps) <= AGREE
+    b = _truth(sim)
+    y = np.hstack([c["acc_mps2"], c["gyro_radps"]])
+    k3 = int(np.searchsorted(c["t_s"], 3.0 - 1e-9))
+    assert np.all(np.abs(y[k3] - b) < 0.05 * np.abs(b)) and np.all(np.abs(y[-1] - b) < 0.01 * np.abs(b))
+
+
 # ------------------------------------------------------------------ accuracy
 
 def test_c_meets_the_paper_targets(paper):

@@ -471,3 +471,36 @@ def dot_vs_drone(flight, k: int, *, cutoff_hz: float = DRONE_CUTOFF_HZ,
         sigma_misalignment_rad=sig[:3], sigma_bias_gyro_radps=sig[3:6], sigma_bias_acc_mps2=sa,
         sigma_lag_s=float(sig[6]), gyro_rms_radps=np.sqrt(np.mean((r - r.mean(0)) ** 2, axis=0)),
         acc_rms_mps2=np.sqrt(np.mean(e ** 2, axis=0)), n=int(t.size))
+
+
+def synthetic_pair(reference: ImuData, truth: dict, *, seed: int = 0, gyro_noise_radps: float = 0.05,
+                   acc_noise_mps2: float = 0.5, smooth_hz: float = 15.0) -> ImuData:
+    """A slave IMU made from a real reference's motion with known calibration (for tests).
+
+    The reference is low-passed at smooth_hz (its motion, without its vibration), then
+    w_s(t) = C (I + S) w(t - dt) + b_g and f_s(t) = C [f + w' x l + w x (w x l)](t - dt) + b_a
+    at the reference's stamps (0.2 s trimmed at each end), plus white Gaussian noise of the
+    given per-sample std (defaults: about a DOT's raw 120 Hz scatter in flight, 3 deg/s and
+    0.5 m/s^2). truth: mu_rad, bg_radps, dt_s, ba_mps2, l_m, sg (the keys of NAMES' groups).
+    Units rad, rad/s, m/s^2, s, m; body axes.
+    """
+    rng = np.random.default_rng(seed)
+    t = reference.t_s
+    w_spl = CubicSpline(t, lowpass(t, reference.w_ib_b_radps, smooth_hz), axis=0)
+    f_spl = CubicSpline(t, lowpass(t, reference.f_b_mps2, smooth_hz), axis=0)
+    ts = t[(t > t[0] + 0.2) & (t < t[-1] - 0.2)]
+    tq = ts - truth["dt_s"]
+    w, wd, f = w_spl(tq), w_spl.derivative()(tq), f_spl(tq)
+    lv = np.asarray(truth["l_m"], float)
+    c = _dcm(truth["mu_rad"])
+    m = c @ (np.eye(3) + sym(truth["sg"]))
+    ws = w @ m.T + truth["bg_radps"] + rng.normal(0.0, gyro_noise_radps, w.shape)
+    fs = (f + np.cross(wd, lv) + np.cross(w, np.cross(w, lv))) @ c.T + truth["ba_mps2"] \
+        + rng.normal(0.0, acc_noise_mps2, f.shape)
+    return ImuData(t_s=ts, f_b_mps2=fs, w_ib_b_radps=ws)
+
+
+def truth_vector(truth: dict) -> np.ndarray:
+    """truth (as for synthetic_pair) in NAMES order."""
+    return np.concatenate([truth["mu_rad"], truth["bg_radps"], [truth["dt_s"]], truth["ba_mps2"],
+                           truth["l_m"], truth["sg"]])

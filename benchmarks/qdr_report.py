@@ -141,7 +141,31 @@ def compute(root: Path, only: list[str] | None = None) -> dict:
         out["flights"][name] = rec
         print(f"{name}: done", flush=True)
     out["imu_method"] = imu_method_comparison(root)
+    out["synthetic"] = synthetic_check(root)
     return out
+
+
+SYNTH_TRUTH = {"mu_rad": np.deg2rad([0.3, -0.5, 0.9]), "bg_radps": np.deg2rad([2.0, 0.6, -0.2]),
+               "dt_s": 0.05, "ba_mps2": np.array([-0.1, -0.15, 0.45]),
+               "l_m": np.array([-0.035, -0.1, 0.0]), "sg": np.array([2e-3, -3e-3, -5e-3, 0.0, 1e-2, -1e-3])}
+
+
+def synthetic_check(root: Path, seeds=range(10)) -> dict:
+    """z-scores of relative_calibration on slaves made from DOT1's real motion (Horizontal 5)
+    with known truth and white noise (aligner.qdr_calibration.synthetic_pair)."""
+    from aligner.qdr_calibration import NAMES, synthetic_pair, truth_vector
+
+    name = "Horizontal/path_5"
+    if not (root / name).is_dir():
+        return {}
+    f = qdr.load_flight(root / name)
+    r = f.imus[1]
+    ref = ImuData(r.t_s, qdr.lowpass(r.t_s, r.f_b_mps2, 15.0), qdr.lowpass(r.t_s, r.w_ib_b_radps, 15.0))
+    z = []
+    for seed in seeds:
+        c = relative_calibration(synthetic_pair(ref, SYNTH_TRUTH, seed=seed), ref)
+        z.append(((c.params - truth_vector(SYNTH_TRUTH)) / np.sqrt(np.diag(c.cov))).tolist())
+    return {"flight": name, "names": list(NAMES), "z": z}
 
 
 # --- analysis ----------------------------------------------------------------------------------
@@ -505,6 +529,18 @@ def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dic
       "Observability: a parameter is flagged when its variance inflation factor exceeds 100 "
       "(entangled with others). Biases are in the slave's body axes (slave minus rotated reference).")
     w("")
+    syn = res.get("synthetic") or {}
+    if syn.get("z"):
+        z = np.array(syn["z"])
+        w(f"Check on known truth: {len(z)} slaves made from DOT1's real motion (Horizontal 5) with "
+          "a known rotation, S, biases, lever arm and a 50 ms offset, plus white noise of a DOT's raw "
+          "scatter (`synthetic_pair`): the z-scores (estimate - truth)/σ_HAC of the 19 unknowns have "
+          f"RMS {np.sqrt(np.mean(z ** 2)):.2f} (per group: b_g {np.sqrt(np.mean(z[:, 3:6] ** 2)):.2f}, "
+          f"dt {np.sqrt(np.mean(z[:, 6] ** 2)):.2f}, b_a {np.sqrt(np.mean(z[:, 7:10] ** 2)):.2f}, "
+          f"μ {np.sqrt(np.mean(z[:, 0:3] ** 2)):.2f}), max |z| {np.abs(z).max():.2f}, mean "
+          f"{z.mean():+.2f}: unbiased, and the HAC σ is right when the noise is what the model says. "
+          "On the real pairs it is not (section 3).")
+        w("")
     w("The gyro scale term S was added after the development flights showed DOT2-DOT1 z "
       "residuals of 0.8 deg/s RMS in fast rolls; S_xz ≈ 1.0e-2 repeats on every flight, and with it "
       "the residual falls to ~0.03 deg/s.")

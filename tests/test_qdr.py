@@ -258,3 +258,26 @@ def test_readme_pitch_statement_is_the_dots_side():
         ey = np.interp(nav.t_s + lag, t, e[:, 1])[m]
         assert np.corrcoef(ex, nav.rpy_rad[m, 0])[0, 1] > 0.9
         assert np.corrcoef(ey, nav.rpy_rad[m, 1])[0, 1] < -0.9
+
+
+@needs_data
+def test_relative_calibration_recovers_known_truth_on_real_motion():
+    """DOT1's real motion (Horizontal 5, low-passed at 15 Hz), a slave made from it with a
+    known rotation, gyro scale/non-orthogonality, biases, lever arm and a 50 ms offset, plus
+    white noise the size of a DOT's raw scatter. With white noise the HAC sigma should be
+    right: every one of the 19 z-scores within 4 (19 draws: P(any > 4) = 1e-3) and their
+    RMS within 0.5-1.6 (sqrt(chi2_19 / 19) has its 99.9% interval at 0.48-1.55)."""
+    from aligner.qdr_calibration import synthetic_pair, truth_vector
+
+    f = _flight("Horizontal/path_5")
+    ref = f.imus[1]
+    ref = ImuData(ref.t_s, qdr.lowpass(ref.t_s, ref.f_b_mps2, 15.0),
+                  qdr.lowpass(ref.t_s, ref.w_ib_b_radps, 15.0))
+    truth = {"mu_rad": np.deg2rad([0.3, -0.5, 0.9]), "bg_radps": np.deg2rad([2.0, 0.6, -0.2]),
+             "dt_s": 0.05, "ba_mps2": np.array([-0.1, -0.15, 0.45]),
+             "l_m": np.array([-0.035, -0.1, 0.0]), "sg": np.array([2e-3, -3e-3, -5e-3, 0.0, 1e-2, -1e-3])}
+    slave = synthetic_pair(ref, truth, seed=1)
+    c = relative_calibration(slave, ref)
+    z = (c.params - truth_vector(truth)) / np.sqrt(np.diag(c.cov))
+    assert np.all(np.abs(z) < 4.0), z
+    assert 0.5 < np.sqrt(np.mean(z ** 2)) < 1.6

@@ -518,18 +518,18 @@ static void emit(aligner_runtime_t *rt, long j, int kind)
         rt->y[i] = a * rt->y[i] + (1.0 - a) * x[i];
     }
 
+    /* element-wise copies (copy3), not loops: a copy loop may be compiled into a call
+     * of libc's memmove, and the library uses nothing from libc but <math.h> */
     o = &rt->out[rt->n_out % 2];
     o->epoch = j;
     o->t_s = ej->t_s;
     o->tau_s = tau;
-    for (i = 0; i < 3; i++) {
-        o->bias_acc_mps2[i] = rt->y[i];
-        o->bias_gyro_radps[i] = rt->y[3 + i];
-        o->raw_acc_mps2[i] = x[i];
-        o->raw_gyro_radps[i] = x[3 + i];
-        o->eps_rad[i] = ej->eps[i];
-        o->dv_mps[i] = ej->dv[i];
-    }
+    copy3(rt->y, o->bias_acc_mps2);
+    copy3(rt->y + 3, o->bias_gyro_radps);
+    copy3(x, o->raw_acc_mps2);
+    copy3(x + 3, o->raw_gyro_radps);
+    copy3(ej->eps, o->eps_rad);
+    copy3(ej->dv, o->dv_mps);
     rt->n_out++;
 }
 

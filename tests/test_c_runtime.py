@@ -310,6 +310,20 @@ def test_c_api_contract(build_dir):
     assert "all checks passed" in proc.stdout
 
 
+def test_library_needs_only_libm(build_dir):
+    """The library's objects, built at -O0 and -O2, call nothing outside themselves but
+    <math.h> functions (sincos: GCC's fusion of a sin and cos of one argument, in libm).
+    A copy loop compiled into memmove would show here."""
+    if shutil.which("nm") is None:
+        pytest.skip("nm (binutils) is not installed")
+    libm = {"sin", "cos", "tan", "atan2", "sqrt", "pow", "exp", "fmod", "sincos"}
+    for lib in (build_dir / "libaligner_runtime.a", build_dir.parent / "check-O0" / "libaligner_runtime.a"):
+        out = subprocess.run(["nm", "-u", str(lib)], capture_output=True, text=True, check=True).stdout
+        undefined = {ln.split()[-1] for ln in out.splitlines() if ln.strip() and not ln.endswith(":")}
+        foreign = {u for u in undefined if not u.startswith("aligner_")} - libm
+        assert not foreign, (lib, foreign)
+
+
 def test_valgrind_memcheck(tmp_path, build_dir):
     if shutil.which("valgrind") is None:
         pytest.skip("valgrind is not installed (.ci/run installs it)")

@@ -449,8 +449,11 @@ def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dic
       "Inertial-Sensors, commit 4b129e47. Four Xsens DOT IMUs (120 Hz) on a DJI Phantom 4 RTK, "
       "whose own navigation solution (GT.csv, 10 Hz) is the master.")
     w("")
-    w(f"Produced by `python3 benchmarks/qdr_report.py` (wall time of this run: {wall_s:.0f} s on "
-      "this machine); every number below is in `docs/real-data/results.json`. Reader: "
+    cpu = res.get("cpu_s")
+    w(f"Produced by `python3 benchmarks/qdr_report.py` (or `python3 -m benchmarks.qdr_report`; wall "
+      f"time of this run: {wall_s:.0f} s"
+      + (f", CPU time {cpu:.0f} s — the machine's two cores are shared, so the wall time varies" if cpu else "")
+      + "); every number below is in `docs/real-data/results.json`. Reader: "
       "`aligner.qdr.load_flight`; calibration: `aligner.qdr_calibration.relative_calibration`. "
       "Development flights: Horizontal 1-20, StraightLine 1-2 (all tuning — filter cutoff, fit "
       "rate, HAC bandwidth, the gyro scale term — was done on these); held out: Horizontal 21-27, "
@@ -699,6 +702,7 @@ def main(argv=None) -> int:
     fig_dir = args.out.parent / "real-data"
     fig_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
+    c0 = time.process_time()
     if args.from_json:
         res = json.loads(args.from_json.read_text())
     else:
@@ -707,6 +711,7 @@ def main(argv=None) -> int:
             return 2
         res = compute(root, args.only)
         res["wall_s"] = time.time() - t0
+        res["cpu_s"] = time.process_time() - c0
     ks = sigma_scales(res)
     res["sigma_scales"] = ks
     figs = figures(res, fig_dir, ks)

@@ -717,6 +717,7 @@ def main(argv=None) -> int:
     figs = figures(res, fig_dir, ks)
     wall = res.get("wall_s", time.time() - t0)
     write_markdown(res, args.out, figs, wall, ks)
+    res["credit"] = qdr.CREDIT
     (fig_dir / "results.json").write_text(json.dumps(res, indent=1, default=float))
     print(f"wrote {args.out} and {fig_dir}/ in {time.time() - t0:.0f} s")
     return 0

@@ -10,7 +10,7 @@ import importlib
 import sys
 
 #: subcommand modules under aligner.commands, in the order `aligner --help` lists them.
-COMMANDS = ("demo", "simulate", "estimate", "observability")
+COMMANDS = ("demo", "simulate", "estimate", "observability", "qdr")
 
 
 def build_parser() -> argparse.ArgumentParser:

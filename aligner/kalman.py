@@ -7,12 +7,15 @@ alignment; a PSINS-style error-state filter). Issue 8.
 Model (derive/kalman.py, generated as aligner.generated.kalman): the error state
 
     x = (eps rad NED, dv m/s NED, dp = (dL rad, dlon rad, dh m), b_g rad/s, b_a m/s^2,
-         [mu rad])                           15 states, 18 with estimate_misalignment
+         [mu rad], [r m])        15 states; + 3 with estimate_misalignment, + 3 with
+                                 estimate_lever_arm (21: the PSINS-style filter)
 
-errors of the slave INS against the master, slave minus master, eps as in
-formulation.md section 2 (C_hat = exp([eps x]) C); b_g, b_a the slave's biases and mu its
-mounting misalignment (C_sb = exp(-[mu x])), all in body axes. Lever arm and time offset
-are not modelled (use the windowed method). Continuous dynamics x' = F x + G w with w the
+errors of the slave INS against the slave point's true state, slave minus master, eps as
+in formulation.md section 2 (C_hat = exp([eps x]) C); b_g, b_a the slave's biases, mu its
+mounting misalignment (C_sb = exp(-[mu x])) and r its lever arm (slave IMU minus the
+master's reference point), all in body axes; r enters the velocity and position
+measurements (derive/kalman.py). The time offset is not modelled (use the windowed
+method). Continuous dynamics x' = F x + G w with w the
 slave's white sensor noise (ARW, VRW) and an optional bias random walk, F evaluated at
 the master's state and the slave's (corrected) IMU at each step's midpoint, discretised
 per IMU step by the second-order series of derive/kalman.py (Phi = I + F dt + (F dt)^2/2,
@@ -96,8 +99,8 @@ MEASUREMENTS = ("velocity", "attitude", "position")
 ATTITUDE_FORMS = ("rotvec", "euler")
 
 #: state slices (18-state layout of derive/kalman.py)
-EPS, DV, DP, BG, BA, MU = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15),
-                           slice(15, 18))
+EPS, DV, DP, BG, BA, MU, LEVER = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15),
+                                  slice(15, 18), slice(18, 21))
 #: passes=None relinearises (2 passes) when the prior gyro sigma times the interval
 #: before the first feedback exceeds this, rad: the neglected second-order terms are then
 #: ~ eps b ~ (1e-2 rad) b, which the consumer-grade runs show as NEES far above its band
@@ -119,6 +122,8 @@ class KalmanSettings:
     (m/s^2/sqrt(s)): bias random walk, 0 = constant biases. sigma_bias_gyro_radps,
     sigma_bias_acc_mps2: prior sigma (scalar or 3), None = the grade's bias magnitude.
     estimate_misalignment: add mu (3 states); sigma_misalignment_rad its prior sigma.
+    estimate_lever_arm: add the lever arm r (3 states, m, body axes, slave minus master
+    point); sigma_lever_arm_m its prior sigma.
     sigma_velocity_mps, sigma_attitude_rad, sigma_position_m: measurement noise (the
     master's error) and the initial error of the transfer. observable_ratio: flag an
     axis unobservable when sigma > ratio * prior sigma. passes: 1, or more to
@@ -142,6 +147,8 @@ class KalmanSettings:
     sigma_bias_acc_mps2: float | list | None = None
     estimate_misalignment: bool = False
     sigma_misalignment_rad: float | list = 1e-2
+    estimate_lever_arm: bool = False
+    sigma_lever_arm_m: float | list = 1.0
     sigma_velocity_mps: float = 1e-5
     sigma_attitude_rad: float = 1e-9
     sigma_position_m: float = 1e-3
@@ -237,10 +244,12 @@ def grade_noise(grade: str, rate_hz: float) -> dict:
 class KalmanOutput:
     """What the filter computed. t_s (M,) measurement epochs (t0 first, the prior);
     bias_acc_mps2, bias_gyro_radps (M, 3) estimates (total: fed-back part plus state);
-    sigma_* (M, 3); misalignment_rad, sigma_misalignment_rad (M, 3) or None;
+    sigma_* (M, 3); misalignment_rad, sigma_misalignment_rad (M, 3) rad and lever_arm_m,
+    sigma_lever_arm_m (M, 3) m, body axes, or None when not estimated;
     nis (M,) normalised innovation squared at each update (NaN at t0), its dimension
-    nis_dof; P_final (n, n) the final covariance (physical units, state order of
-    derive/kalman.py); prior_sigma (n,); feedback_at_s: feedback epochs (last pass);
+    nis_dof; P_final (n, n) the final covariance (physical units) of the states kept,
+    state_index (n,) their indices in derive/kalman.py's 21-state order (0..14 always,
+    then mu 15..17, lever arm 18..20 when estimated); prior_sigma (n,); feedback_at_s: feedback epochs (last pass);
     passes: how many passes ran; settings. All of the last pass."""
 
     t_s: np.ndarray
@@ -250,10 +259,13 @@ class KalmanOutput:
     sigma_bias_gyro_radps: np.ndarray
     misalignment_rad: np.ndarray | None
     sigma_misalignment_rad: np.ndarray | None
+    lever_arm_m: np.ndarray | None
+    sigma_lever_arm_m: np.ndarray | None
     nis: np.ndarray
     nis_dof: int
     P_final: np.ndarray
     prior_sigma: np.ndarray
+    state_index: np.ndarray
     feedback_at_s: np.ndarray
     passes: int
     settings: KalmanSettings
@@ -345,13 +357,17 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     from .earth import radii_m
     rn0, re0 = radii_m(float(nav.lat_rad[0]))
     sp_m = s.sigma_position_m
-    prior = np.concatenate([
+    prior_full = np.concatenate([
         np.full(3, s.sigma_attitude_rad), np.full(3, s.sigma_velocity_mps),
         [sp_m / (rn0 + nav.h_m[0]), sp_m / ((re0 + nav.h_m[0]) * math.cos(nav.lat_rad[0])), sp_m],
-        sig_bg, sig_ba, _vec3_nonneg("", s.sigma_misalignment_rad)])
-    ns = 18 if s.estimate_misalignment else 15
-    prior = prior[:ns]
-    d = prior                      # scaling: x = d * x_s
+        sig_bg, sig_ba, _vec3_nonneg("", s.sigma_misalignment_rad), _vec3_nonneg("", s.sigma_lever_arm_m)])
+    keep = np.r_[np.arange(15), np.arange(15, 18)[:3 * bool(s.estimate_misalignment)],
+                 np.arange(18, 21)[:3 * bool(s.estimate_lever_arm)]]
+    ns = len(keep)
+    has_mu, has_r = bool(s.estimate_misalignment), bool(s.estimate_lever_arm)
+    prior = prior_full[keep]
+    d = prior                      # scaling: x = d * x_s (reduced state)
+    lever_red = np.flatnonzero(keep >= 18)      # lever-arm entries in the reduced state
 
     parts = s.measurement_list()
     r_parts = {"velocity": s.sigma_velocity_mps, "attitude": s.sigma_attitude_rad, "position": s.sigma_position_m}
@@ -370,25 +386,27 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     first_interval_s = t[bounds[1]] - t[0]
     n_passes = s.passes
     if n_passes is None:
-        n_passes = 2 if (s.mode == "feedforward" or ns == 18
+        n_passes = 2 if (s.mode == "feedforward" or has_mu
                          or float(np.max(sig_bg)) * first_interval_s > LINEAR_LIMIT_RAD) else 1
+    p0 = _initial_covariance(prior_full, keep, nav, slave, has_r) / np.outer(d, d)
     corr0 = np.zeros(9)            # (gyro, acc, mu) the IMU is corrected by at the start
     for pass_no in range(n_passes):
         corr_g, corr_a, corr_mu = corr0[0:3].copy(), corr0[3:6].copy(), corr0[6:9].copy()
         x = np.zeros(ns)
-        p = np.eye(ns)                 # the prior covariance, scaled
+        p = p0.copy()                  # the prior covariance, scaled
         start = nav.at(0)
-        est0 = np.zeros(ns)
-        est0[BG], est0[BA] = corr_g, corr_a
-        if ns == 18:
-            est0[MU] = corr_mu
-        rows_t, rows_est, rows_sig, rows_nis = [t[0]], [est0], [prior.copy()], [np.nan]
+        est0 = np.zeros(21)
+        est0[BG], est0[BA], est0[MU] = corr_g, corr_a, corr_mu
+        sig0 = np.full(21, np.nan)
+        sig0[keep] = prior
+        rows_t, rows_est, rows_sig, rows_nis = [t[0]], [est0], [sig0], [np.nan]
         feedback_at = []
         for a, b in zip(bounds[:-1], bounds[1:]):
             seg = slice(a, b + 1)
             rot_mu = Rotation.from_rotvec(corr_mu).as_matrix()        # C_sb_hat^T
             f_c = (slave.f_b_mps2[seg] - corr_a) @ rot_mu.T
             w_c = (slave.w_ib_b_radps[seg] - corr_g) @ rot_mu.T
+            w_pt = _at_epochs(w_c, slave.samples)
             sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples)
             mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
                                nav.lon_rad[seg], nav.h_m[seg])
@@ -397,8 +415,8 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 sub = NavSolution(*(arr[c0:c1 + 1] for arr in (mnav.t_s, mnav.rpy_rad, mnav.v_ned_mps,
                                                                mnav.lat_rad, mnav.lon_rad, mnav.h_m)))
                 phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd)
-                phi = phi[:, :ns, :ns] * (1.0 / d)[:, None] * d[None, :]     # D^-1 Phi D
-                qd = qd[:, :ns, :ns] / np.outer(d, d)                          # D^-1 Qd D^-1
+                phi = phi[:, keep[:, None], keep[None, :]] * (1.0 / d)[:, None] * d[None, :]   # D^-1 Phi D
+                qd = qd[:, keep[:, None], keep[None, :]] / np.outer(d, d)                      # D^-1 Qd D^-1
                 for j in range(c1 - c0):
                     x = phi[j] @ x
                     p = phi[j] @ p @ phi[j].T + qd[j]
@@ -406,21 +424,23 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                     if not meas[k]:
                         continue
                     i = k - a
-                    z, h = _measurement(parts, s.attitude_form, nav, k, sol, i)
-                    hs = h[:, :ns] * d[None, :]
+                    z, h = _measurement(parts, s.attitude_form, nav, k, sol, i, w_pt[i])
+                    hs = h[:, keep] * d[None, :]
                     x, p, nis = joseph_update(x, p, hs, r_diag, z - hs @ x)
                     rows_t.append(t[k])
-                    est = d * x
-                    tot = est.copy()
+                    tot = np.zeros(21)
+                    tot[keep] = d * x
                     tot[BG] += corr_g
                     tot[BA] += corr_a
-                    if ns == 18:
-                        tot[MU] += corr_mu
+                    tot[MU] += corr_mu
                     rows_est.append(tot)
-                    rows_sig.append(d * np.sqrt(np.clip(np.diag(p), 0.0, None)))
+                    sig = np.full(21, np.nan)
+                    sig[keep] = d * np.sqrt(np.clip(np.diag(p), 0.0, None))
+                    rows_sig.append(sig)
                     rows_nis.append(nis)
             if s.mode == "feedback" and b < n - 1:
-                est = d * x
+                est = np.zeros(21)
+                est[keep] = d * x
                 c_hat = dcm_from_euler(sol.rpy_rad[-1])
                 c_new = Rotation.from_rotvec(-est[EPS]).as_matrix() @ c_hat
                 ypr = Rotation.from_matrix(c_new).as_euler("ZYX")
@@ -430,30 +450,71 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 # residual bias of the corrected IMU is C_sb_hat^T (b - b_hat): map it back
                 corr_g = corr_g + rot_mu.T @ est[BG]
                 corr_a = corr_a + rot_mu.T @ est[BA]
-                if ns == 18:
-                    corr_mu = corr_mu + est[MU]
+                corr_mu = corr_mu + est[MU]
+                # everything is fed back but the lever arm, which no correction of the
+                # slave's IMU or INS removes: it stays a state
+                x_lever = x[lever_red].copy()
                 x = np.zeros(ns)
+                x[lever_red] = x_lever
                 feedback_at.append(t[b])
 
         # relinearise: the next pass starts from this pass's final estimate (see module docstring)
         final = rows_est[-1]
-        corr0 = np.concatenate([final[BG], final[BA], final[MU] if ns == 18 else np.zeros(3)])
+        corr0 = np.concatenate([final[BG], final[BA], final[MU]])
     est = np.array(rows_est)
     sig = np.array(rows_sig)
     p_phys = p * np.outer(d, d)
     return KalmanOutput(
         t_s=np.array(rows_t), bias_acc_mps2=est[:, BA], bias_gyro_radps=est[:, BG],
         sigma_bias_acc_mps2=sig[:, BA], sigma_bias_gyro_radps=sig[:, BG],
-        misalignment_rad=est[:, MU] if ns == 18 else None,
-        sigma_misalignment_rad=sig[:, MU] if ns == 18 else None,
+        misalignment_rad=est[:, MU] if has_mu else None,
+        sigma_misalignment_rad=sig[:, MU] if has_mu else None,
+        lever_arm_m=est[:, LEVER] if has_r else None,
+        sigma_lever_arm_m=sig[:, LEVER] if has_r else None,
         nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
-        feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s)
+        state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s)
 
 
-def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolution, i: int):
-    """z (m,) and H (m, 18) at master epoch k / slave-INS epoch i (slave minus master)."""
+def _at_epochs(x: np.ndarray, samples: str) -> np.ndarray:
+    """IMU samples as point values at their epochs: themselves for "instant", the mean of
+    the two intervals either side for interval means (O(h^2); one-sided at the ends)."""
+    if samples == "instant" or len(x) < 2:
+        return x
+    out = np.empty_like(x)
+    if samples == "mean-prev":          # sample k covers [t_k-1, t_k]
+        out[:-1] = 0.5 * (x[:-1] + x[1:])
+        out[-1] = x[-1]
+    else:                               # mean-next: sample k covers [t_k, t_k+1]
+        out[1:] = 0.5 * (x[:-1] + x[1:])
+        out[0] = x[0]
+    return out
+
+
+def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_r: bool) -> np.ndarray:
+    """P0 (physical units, reduced state). The transfer copies the master's point, so the
+    errors relative to the slave's point start at the master's error minus the lever-arm
+    offsets, x0 = n - (what the measurements would show of r): eps0 = n_eps - H_att,r r,
+    dv0 = n_v - H_vel,r r, dp0 = n_p - D^-1 C r (D the dp block of H_position). Without
+    the lever arm, diagonal."""
+    p = np.diag(prior_full**2)
+    if has_r:
+        w0 = _at_epochs(np.asarray(slave.w_ib_b_radps[:2], dtype=float), slave.samples)[0]
+        hv, ha, _, hp = _gen.kalman_measurement_jacobians(nav.rpy_rad[0], nav.v_ned_mps[0], nav.lat_rad[0],
+                                                          nav.h_m[0], w0)
+        a = np.eye(21)
+        a[EPS, LEVER] = -ha[:, LEVER]
+        a[DV, LEVER] = -hv[:, LEVER]
+        a[DP, LEVER] = -np.linalg.solve(hp[:, DP], hp[:, LEVER])
+        p = a @ p @ a.T
+    return p[np.ix_(keep, keep)]
+
+
+def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolution, i: int, w_ib_b_radps):
+    """z (m,) and H (m, 21) at master epoch k / slave-INS epoch i (slave minus master);
+    w_ib_b_radps: the (corrected) slave rate there, for the lever-arm columns."""
     rpy_m = nav.rpy_rad[k]
-    hv, ha, he, hp = _gen.kalman_measurement_jacobians(rpy_m, nav.lat_rad[k], nav.h_m[k])
+    hv, ha, he, hp = _gen.kalman_measurement_jacobians(rpy_m, nav.v_ned_mps[k], nav.lat_rad[k], nav.h_m[k],
+                                                       w_ib_b_radps)
     zs, hs = [], []
     for part in parts:
         if part == "velocity":
@@ -502,7 +563,8 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     settings: KalmanSettings, a dict of its fields, or None (defaults). Returns the final
     biases (body axes; m/s^2, rad/s), their one-sigma, observable flags from the
     covariance, the series with sigma columns; with estimate_misalignment also mu
-    (misalignment_rad, rad, body axes) and its sigma. The KalmanOutput is attached as
+    (misalignment_rad, rad, body axes), with estimate_lever_arm the lever arm
+    (lever_arm_m, m, body axes), each with its sigma. The KalmanOutput is attached as
     `.details` (not written to JSON).
     """
     from . import columns as C
@@ -516,6 +578,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         s = KalmanSettings.from_kwargs(**dict(settings))
     out = run(master, slave, s)
     prior = out.prior_sigma
+    keep = out.state_index
     final = np.concatenate([out.bias_gyro_radps[-1], out.bias_acc_mps2[-1]])
     fsig = np.concatenate([out.sigma_bias_gyro_radps[-1], out.sigma_bias_acc_mps2[-1]])
     obs = fsig <= s.observable_ratio * prior[9:15]
@@ -525,18 +588,17 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         series[name] = (out.bias_acc_mps2 if j < 3 else out.bias_gyro_radps)[:, j % 3]
     for j, name in enumerate(C.SERIES_SIGMA):
         series[name] = (out.sigma_bias_acc_mps2 if j < 3 else out.sigma_bias_gyro_radps)[:, j % 3]
-    names = ["b_gyro_x", "b_gyro_y", "b_gyro_z", "b_acc_x", "b_acc_y", "b_acc_z"]
-    ns = len(prior)
-    if ns == 18:
-        names += ["mu_x", "mu_y", "mu_z"]
-    sl = slice(9, ns)
+    all_names = (["b_gyro_x", "b_gyro_y", "b_gyro_z", "b_acc_x", "b_acc_y", "b_acc_z",
+                  "mu_x", "mu_y", "mu_z", "r_x", "r_y", "r_z"])
+    names = [all_names[i - 9] for i in keep[9:]]
+    sl = slice(9, len(keep))
     p_norm = out.P_final[sl, sl] / np.outer(prior[sl], prior[sl])
     nis_ok = out.nis[np.isfinite(out.nis)]
     extra = {
         "sigma_note": SIGMA_NOTE,
         "observable_note": (f"an axis is observable when its final sigma is at most {s.observable_ratio:g} of "
                             "its prior sigma; unobservable axes are NaN (the filter's values are in "
-                            "filter_bias_*)"),
+                            "filter_*)"),
         "filter_bias_gyro_radps": final[:3], "filter_bias_acc_mps2": final[3:],
         "prior_sigma_bias_gyro_radps": prior[9:12], "prior_sigma_bias_acc_mps2": prior[12:15],
         "unobservable_directions": _unobservable_directions(p_norm, s.observable_ratio, names),
@@ -544,16 +606,25 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         "feedback_at_s": out.feedback_at_s,
         "passes": out.passes,
         "state": "eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s, b_acc m/s^2"
-                 + (", mu rad" if ns == 18 else ""),
+                 + (", mu rad" if out.misalignment_rad is not None else "")
+                 + (", lever arm m" if out.lever_arm_m is not None else ""),
     }
     kw = {}
     observable = {C.OBSERVABLE_BIAS_ACC: obs[3:].tolist(), C.OBSERVABLE_BIAS_GYRO: obs[:3].tolist()}
-    if ns == 18:
-        mu, smu = out.misalignment_rad[-1], out.sigma_misalignment_rad[-1]
-        obs_mu = smu <= s.observable_ratio * prior[15:18]
-        kw = dict(misalignment_rad=np.where(obs_mu, mu, np.nan), sigma_misalignment_rad=smu)
-        observable[C.OBSERVABLE_MISALIGNMENT] = obs_mu.tolist()
-        extra["filter_misalignment_rad"] = mu
+    for key, val, sig, lo, obs_key, skey in (
+            ("misalignment_rad", out.misalignment_rad, out.sigma_misalignment_rad, 15,
+             C.OBSERVABLE_MISALIGNMENT, "sigma_misalignment_rad"),
+            ("lever_arm_m", out.lever_arm_m, out.sigma_lever_arm_m, 18, C.OBSERVABLE_LEVER_ARM,
+             "sigma_lever_arm_m")):
+        if val is None:
+            continue
+        v, sv = val[-1], sig[-1]
+        pri = prior[np.searchsorted(keep, lo):np.searchsorted(keep, lo) + 3]
+        ok = sv <= s.observable_ratio * pri
+        kw[key], kw[skey] = np.where(ok, v, np.nan), sv
+        observable[obs_key] = ok.tolist()
+        extra["filter_" + key] = v
+        extra["prior_sigma_" + key] = pri
     res = EstimateResult(
         bias_acc_mps2=value[3:], bias_gyro_radps=value[:3],
         sigma_bias_acc_mps2=fsig[3:], sigma_bias_gyro_radps=fsig[:3],
@@ -567,9 +638,9 @@ def estimate_kalman(master: MasterData, slave: ImuData, grade: str = "paper", **
     """aligner.estimate(method="kalman") entry: settings are KalmanSettings fields; grade
     (the slave's aligner.sim.GRADES name: its noise and prior) is named in the signature
     so that callers that know the sensor (aligner.montecarlo) can see it is taken.
-    estimate_lever_arm / estimate_time_offset are refused (not modelled)."""
+    estimate_time_offset is refused (not modelled)."""
     settings["grade"] = grade
-    for flag in ("estimate_lever_arm", "estimate_time_offset"):
+    for flag in ("estimate_time_offset",):
         if settings.pop(flag, False):
             raise ValueError(f"the kalman method cannot {flag.replace('_', ' ')} (not in its state); "
                              "use --method windowed")

@@ -1,18 +1,21 @@
 """Error-state Kalman filter model for transfer alignment (Kain & Cloutier; PSINS-style).
 
-State, 18 entries (the filter uses the first 15 when the mounting misalignment is not
-estimated):
+State, 21 entries, PSINS-style (the filter keeps the first 15 and, when estimated, the
+mounting misalignment mu and the lever arm r):
 
     x = (eps rad NED, dv m/s NED, dp = (dL rad, dlon rad, dh m),
-         b_g rad/s body, b_a m/s^2 body, mu rad body)
+         b_g rad/s body, b_a m/s^2 body, mu rad body, r m body)
 
 eps, dv, dp are the slave INS's errors against the master, exactly as in
 derive/error_model.py (slave minus master; C_hat = exp([eps x]) C). The slave INS is
 initialised from the master's attitude (formulation.md section 1), so it carries the
 master's body axes and the mounting misalignment mu enters through the sensors, not the
 attitude: the slave measures w_s = C_sb w_b + b_g, f_s = C_sb f_b + b_a with
-C_sb = exp(-[mu x]) = I - [mu x] + O(mu^2). Lever arm and time offset are not states
-(they are zero in this model; the windowed estimator carries them).
+C_sb = exp(-[mu x]) = I - [mu x] + O(mu^2). The lever arm r (slave IMU minus master
+reference point, body axes) enters through the measurements instead: the slave senses
+the specific force of its own point, so the errors eps, dv, dp are taken relative to the
+slave point's true state (v_s = v + C (w_eb x r), p_s = p + C r in NED metres) and F is
+unchanged; the master measures its own point. The time offset is not a state.
 
 Dynamics (continuous, x' = F x + G w). F is NOT re-derived here: the 9 navigation rows
 are derive/error_model.py's linearised_error_rates() (its symbolic t-derivative of the
@@ -22,21 +25,27 @@ errors, linearised along the same ray t:
     b_g -> b_g + d/dt|0 [C_sb(t mu) w_b] = b_g - mu x w_b,
     b_a -> b_a + d/dt|0 [C_sb(t mu) f_b] = b_a - mu x f_b,
 
-then F = d x'/d x by sympy's jacobian. b_g, b_a, mu are constants (rows zero) up to an
-optional bias random walk. Noise input G (18 x 12): w = (n_g rad/s, n_a m/s^2, bias
+then F = d x'/d x by sympy's jacobian. b_g, b_a, mu, r are constants (rows zero) up to
+an optional bias random walk on b_g, b_a. Noise input G (21 x 12): w = (n_g rad/s, n_a m/s^2, bias
 random-walk drivers u_g, u_a), w white with PSD diag(q); the sensor noise enters exactly
 where the biases do (G[:9, :6] = d x'/d b), the drivers integrate into b_g, b_a.
 
 Measurements (z = h(x) + v, slave minus master; H = dh/dx at x = 0):
-  velocity  z = v_hat - v                                        H = [0 I 0 ...]
+  velocity  z = v_hat - v = dv + C (w_eb x r) + v x dtheta,  w_eb = w_ib - C^T w_ie,
+            dtheta = w_en(C r): the slave point's local-level frame is turned by the
+            transport rate with the velocity replaced by the displacement C r (1.6e-7 rad
+            per m: 8e-6 m/s at 50 m/s, not negligible against 1e-5 m/s measurements); W is the
+            matrix of that map, dtheta = W C r
+                                                      H = [0 I 0 ... C [w_eb x] + [v x] W C]
   attitude  z = vee(log(C_hat C^T)) (derive/misalignment.py's exact eps): with
-            C_hat = exp([eps x]) C this is eps itself, and mu does not enter (the
-            slave INS carries the master's axes, see above)       H = [I 0 ...]
+            C_hat = exp([eps x]) (I - [dtheta x]) C this is eps - dtheta; mu does not
+            enter (the slave INS carries the master's axes, see above)
+                                                      H = [I 0 ... -W C]
   attitude, Euler form  z = rpy_hat - rpy (wrapped): the inverse of the first-order
             misalignment map eps = M(rpy) d of derive/misalignment.py, H = [M^-1 0 ...]
             (M^-1 by the adjugate; det M = cos(pitch))
   position  z = local-level displacement in metres, NED:
-            ((R_N + h) dL, (R_E + h) cos L dlon, -dh)             H = [0 0 D 0 ...]
+            ((R_N + h) dL, (R_E + h) cos L dlon, -dh) + C r       H = [0 0 D 0 ... C]
 
 Discretisation over one step dt with F, Qc = G diag(q) G^T held constant: the truncated
 series (the Van Loan integrals expanded in dt)
@@ -55,24 +64,26 @@ from __future__ import annotations
 import sympy as sp
 
 from .codegen import Arg, Family, GenFunction
-from .error_model import BIAS, B_A, B_G, DP, DV, EPS, F_B, H, LAT, RPY, W_B, X, linearised_error_rates, master_args
+from .error_model import (BIAS, B_A, B_G, DP, DV, EPS, F_B, H, LAT, RPY, V, W_B, X, linearised_error_rates,
+                          master_args)
 from .misalignment import D_RPY, RPY_M, misalignment_first_order_expr
-from .earth import radii
-from .symbolic import skew, trig_reduce, vec
+from .earth import earth_rate, radii, transport_rate
+from .symbolic import dcm_from_euler, skew, trig_reduce, vec
 
 MU = vec("mu_rad")
-STATE = sp.Matrix([*X, *BIAS, *MU])          # 18
-N_STATE = 18
+LEVER = vec("r_lever_m")
+STATE = sp.Matrix([*X, *BIAS, *MU, *LEVER])   # 21
+N_STATE = 21
 NOISE = sp.Matrix([*vec("n_gyro"), *vec("n_acc"), *vec("u_gyro"), *vec("u_acc")])  # 12
 Q_PSD = vec("q_psd", 12)
 DT = sp.Symbol("dt_s", positive=True)
 
 STATE_DOC = ("x = (eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s body, "
-             "b_acc m/s^2 body, mu rad body)")
+             "b_acc m/s^2 body, mu rad body, lever arm r m body)")
 
 
 def state_rates() -> sp.Matrix:
-    """x' (18) as a linear expression in STATE and NOISE.
+    """x' (21) as a linear expression in STATE and NOISE.
 
     The navigation rows come from error_model.linearised_error_rates() with the slave's
     effective sensor error substituted for its bias input (see the module docstring)."""
@@ -85,11 +96,11 @@ def state_rates() -> sp.Matrix:
     sub = {B_G[i]: B_G[i] + dw[i] + n_g[i] for i in range(3)}
     sub.update({B_A[i]: B_A[i] + df[i] + n_a[i] for i in range(3)})
     nav = nav.xreplace(sub)
-    return sp.Matrix([*nav, *u_g, *u_a, 0, 0, 0])
+    return sp.Matrix([*nav, *u_g, *u_a, 0, 0, 0, 0, 0, 0])
 
 
 def jacobians() -> tuple[sp.Matrix, sp.Matrix]:
-    """F (18x18) = dx'/dx and G (18x12) = dx'/dw."""
+    """F (21x21) = dx'/dx and G (21x12) = dx'/dw."""
     rates = state_rates()
     f = rates.jacobian(STATE)
     g = rates.jacobian(NOISE)
@@ -111,22 +122,31 @@ def discretise(f: sp.Matrix, g: sp.Matrix) -> tuple[sp.Matrix, sp.Matrix]:
 
 
 def measurement_jacobians() -> dict[str, sp.Matrix]:
-    """H (3 x 18) of each measurement, as d h / d x at x = 0 of its function h."""
+    """H (3 x 21) of each measurement, as d h / d x at x = 0 of its function h."""
     zero = {s: 0 for s in STATE}
     out = {}
-    # velocity: h(x) = (v + dv) - v
-    out["H_velocity"] = sp.Matrix(DV).jacobian(STATE)
-    # attitude: h(x) = vee(log(exp([eps x]) C C^T)) = eps exactly
-    out["H_attitude"] = sp.Matrix(EPS).jacobian(STATE)
+    c = dcm_from_euler(RPY)
+    # the slave point is displaced by C r (NED, m); its local-level frame is turned against
+    # the master's by dtheta = w_en(displacement) (the transport rate with the velocity
+    # replaced by the displacement), so its components of any vector differ by -dtheta x
+    w_eb = W_B - c.T * earth_rate(LAT)
+    dtheta = transport_rate(LAT, H, c * LEVER)
+    # velocity: h(x) = (v_s + dv) - v, v_s = (I - [dtheta x]) (v + C (w_eb x r)) in the
+    # slave's frame; to first order in r
+    h_v = sp.Matrix(DV) + c * w_eb.cross(LEVER) - dtheta.cross(V)
+    out["H_velocity"] = trig_reduce(h_v.jacobian(STATE), list(RPY))
+    # attitude: C_slave = exp([eps x]) (I - [dtheta x]) C, so h(x) = eps - dtheta to first order
+    h_a = sp.Matrix(EPS) - dtheta
+    out["H_attitude"] = trig_reduce(h_a.jacobian(STATE), list(RPY))
     # attitude, Euler difference: d = M^-1 eps + O(eps^2), M = d eps / d d (first order)
     m = misalignment_first_order_expr().jacobian(D_RPY).xreplace(dict(zip(RPY_M, RPY)))
     det = trig_reduce(m.det(), list(RPY))
     m_inv = trig_reduce(m.adjugate(), list(RPY)) / det
-    h_e = m_inv * sp.Matrix(EPS)
+    h_e = m_inv * h_a
     out["H_attitude_euler"] = h_e.jacobian(STATE).xreplace(zero)
     # position in metres, NED, about the master's position
     rn, re = radii(LAT)
-    h_p = sp.Matrix([(rn + H) * DP[0], (re + H) * sp.cos(LAT) * DP[1], -DP[2]])
+    h_p = sp.Matrix([(rn + H) * DP[0], (re + H) * sp.cos(LAT) * DP[1], -DP[2]]) + c * LEVER
     out["H_position"] = h_p.jacobian(STATE)
     return out, det
 
@@ -156,19 +176,21 @@ def kalman() -> Family:
         functions=[
             GenFunction("kalman_jacobians",
                         "Continuous error dynamics x' = F x + G w (derive/kalman.py:jacobians()).",
-                        nav_in, [Arg("F", f, "d x'/d x, 18x18"), Arg("G", g, "d x'/d w, 18x12")]),
+                        nav_in, [Arg("F", f, "d x'/d x, 21x21"), Arg("G", g, "d x'/d w, 21x12")]),
             GenFunction("kalman_discrete",
                         "Phi = I + F dt + (F dt)^2/2, Qd = Qc dt + (F Qc + Qc F^T) dt^2/2, "
                         "Qc = G diag(q) G^T (derive/kalman.py:discretise()).",
                         nav_in + q_in,
-                        [Arg("Phi", phi, "transition matrix over dt, 18x18"),
-                         Arg("Qd", qd, "discrete process noise covariance over dt, 18x18")]),
+                        [Arg("Phi", phi, "transition matrix over dt, 21x21"),
+                         Arg("Qd", qd, "discrete process noise covariance over dt, 21x21")]),
             GenFunction("kalman_measurement_jacobians",
-                        "Measurement Jacobians H (3x18 each) at x = 0 "
+                        "Measurement Jacobians H (3x21 each) at x = 0 "
                         "(derive/kalman.py:measurement_jacobians()).",
                         [Arg("rpy_master_rad", RPY, "master roll, pitch, yaw, rad (ZYX)"),
+                         Arg("v_ned_mps", V, "master velocity, NED, m/s"),
                          Arg("lat_rad", LAT, "master latitude, rad"),
-                         Arg("h_m", H, "master height, m")],
+                         Arg("h_m", H, "master height, m"),
+                         Arg("w_ib_b_radps", W_B, "angular rate w_ib^b, body, rad/s")],
                         [Arg(k, v, h_doc[k]) for k, v in hs.items()]),
         ],
     )

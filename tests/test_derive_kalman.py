@@ -30,7 +30,8 @@ EPS_MACH = np.finfo(float).eps
 #: slave and master rates of size M (up to ~30 m/s^2, ~3 rad/s); their rounding
 #: (a few ulp of M) divided by 2h is the `floor` of the test, kept below 1e-6 of the
 #: entries by choosing h as large as truncation allows.
-STEPS = np.array([1e-4] * 3 + [1.0] * 3 + [1e-4, 1e-4, 100.0] + [1e-4] * 3 + [1e-2] * 3 + [1e-4] * 3)
+STEPS = np.array([1e-4] * 3 + [1.0] * 3 + [1e-4, 1e-4, 100.0] + [1e-4] * 3 + [1e-2] * 3 + [1e-4] * 3
+                 + [1.0] * 3)
 
 
 def _skew(v):
@@ -64,7 +65,7 @@ def _master_points(rng, n):
 
 
 def nonlinear_error_rates(m, x):
-    """Slave-minus-master (eps', dv', dp') (9,) for the 18-state perturbation x: slave INS
+    """Slave-minus-master (eps', dv', dp') (9,) for the 21-state perturbation x: slave INS
     at C_hat = exp([eps x]) C, v + dv, p + dp, sensing w_s = C_sb w_b + b_g,
     f_s = C_sb f_b + b_a with C_sb = expm(-[mu x]); both through the full mechanization.
     eps' = J_l(eps)^-1 vee(R' R^T), R = C_hat C^T. Also returns, per row, the size of the
@@ -94,10 +95,10 @@ def test_F_equals_central_differences_of_the_nonlinear_mechanization(k):
     central difference, plus the rounding floor of the difference (module STEPS)."""
     m = _master_points(np.random.default_rng(800 + k), N_POINTS)[k]
     f_gen, _ = _generated_f(m)
-    fd = np.zeros((9, 18))
-    floor = np.zeros((9, 18))
-    for j in range(18):
-        e = np.zeros(18)
+    fd = np.zeros((9, 21))
+    floor = np.zeros((9, 21))
+    for j in range(21):
+        e = np.zeros(21)
         e[j] = STEPS[j]
         gp, sp_ = nonlinear_error_rates(m, e)
         gm, _ = nonlinear_error_rates(m, -e)
@@ -129,18 +130,7 @@ def test_F_rows_of_the_constant_states_and_G():
 
 
 # ------------------------------------------------------------------ measurements
-
-def _h_attitude(m, x):
-    """Measured eps: the log map between the slave's Euler angles (from exp([eps x]) C) and
-    the master's, as the filter forms it (aligner.misalignment, exact)."""
-    c_hat = Rotation.from_rotvec(x[0:3]).as_matrix() @ dcm_from_euler(m["rpy"])
-    rpy_hat = Rotation.from_matrix(c_hat).as_euler("ZYX")[::-1]
-    return misalignment(m["rpy"], rpy_hat, order="exact"), rpy_hat
-
-
-def _h_attitude_euler(m, x):
-    _, rpy_hat = _h_attitude(m, x)
-    return wrap_pi(rpy_hat - m["rpy"])
+LON = 0.9   # the master's longitude, rad (H does not depend on it)
 
 
 def _ecef(lat, lon, h):
@@ -149,19 +139,69 @@ def _ecef(lat, lon, h):
                      (re * (1 - earth.E2) + h) * np.sin(lat)])
 
 
-def _h_position(m, x, lon=0.9):
-    """Slave minus master position as a NED vector at the master, m, from ECEF."""
-    lat, h = m["lat"], m["h"]
-    d = _ecef(lat + x[6], lon + x[7], h + x[8]) - _ecef(lat, lon, h)
+def _geodetic(p):
+    """ECEF (m) -> (lat rad, lon rad, h m), by fixed-point iteration on the latitude
+    (converged to rounding: 8 sweeps contract by e2 ~ 7e-3 each)."""
+    lon = np.arctan2(p[1], p[0])
+    rho = np.hypot(p[0], p[1])
+    lat = np.arctan2(p[2], rho * (1 - earth.E2))
+    for _ in range(8):
+        n = earth.A_M / np.sqrt(1 - earth.E2 * np.sin(lat) ** 2)
+        h = rho / np.cos(lat) - n
+        lat = np.arctan2(p[2], rho * (1 - earth.E2 * n / (n + h)))
+    n = earth.A_M / np.sqrt(1 - earth.E2 * np.sin(lat) ** 2)
+    return lat, lon, rho / np.cos(lat) - n
+
+
+def _c_ne(lat, lon):
+    """C_e^n: ECEF to the local NED frame at (lat, lon)."""
     sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
-    c_en = np.array([[-sl * co, -sl * so, cl], [-so, co, 0.0], [-cl * co, -cl * so, -sl]])
-    return c_en @ d
+    return np.array([[-sl * co, -sl * so, cl], [-so, co, 0.0], [-cl * co, -cl * so, -sl]])
+
+
+def _slave_computed(m, x):
+    """The slave INS's computed state for the error state x (21): the slave point's truth,
+    built in ECEF from the master's (position + C_b^e r, velocity + C_b^e (w_eb x r),
+    w_eb = w_ib - C_e^b w_ie), resolved in the slave point's own NED frame, plus the
+    errors: (lat, lon, h) + dp, v + dv, exp([eps x]) C_b^n_s."""
+    c_m = dcm_from_euler(m["rpy"])
+    c_ne_m = _c_ne(m["lat"], LON)
+    c_be = c_ne_m.T @ c_m
+    r = x[18:21]
+    p_s = _ecef(m["lat"], LON, m["h"]) + c_be @ r
+    lat_s, lon_s, h_s = _geodetic(p_s)
+    w_eb = m["w"] - c_be.T @ np.array([0.0, 0.0, earth.OMEGA_IE_RADPS])
+    v_e = c_ne_m.T @ m["v"] + c_be @ np.cross(w_eb, r)
+    c_ne_s = _c_ne(lat_s, lon_s)
+    c_hat = Rotation.from_rotvec(x[0:3]).as_matrix() @ (c_ne_s @ c_be)
+    rpy_hat = Rotation.from_matrix(c_hat).as_euler("ZYX")[::-1]
+    return rpy_hat, c_ne_s @ v_e + x[3:6], (lat_s + x[6], lon_s + x[7], h_s + x[8])
+
+
+def _h_velocity(m, x):
+    return _slave_computed(m, x)[1] - m["v"]
+
+
+def _h_attitude(m, x):
+    """Measured eps: the log map between the slave's Euler angles and the master's, as the
+    filter forms it (aligner.misalignment, exact)."""
+    return misalignment(m["rpy"], _slave_computed(m, x)[0], order="exact")
+
+
+def _h_attitude_euler(m, x):
+    return wrap_pi(_slave_computed(m, x)[0] - m["rpy"])
+
+
+def _h_position(m, x):
+    """Slave (computed) minus master position as a NED vector at the master, m, via ECEF."""
+    d = _ecef(*_slave_computed(m, x)[2]) - _ecef(m["lat"], LON, m["h"])
+    return _c_ne(m["lat"], LON) @ d
 
 
 def _fd(fun, m, steps):
-    out = np.zeros((3, 18))
-    for j in range(18):
-        e = np.zeros(18)
+    out = np.zeros((3, 21))
+    for j in range(21):
+        e = np.zeros(21)
         e[j] = steps[j]
         out[:, j] = (fun(m, e) - fun(m, -e)) / (2 * steps[j])
     return out
@@ -170,26 +210,31 @@ def _fd(fun, m, steps):
 @pytest.mark.parametrize("k", range(6))
 def test_H_equals_central_differences_of_the_measurement_functions(k):
     """H of velocity, attitude (log map and Euler form) and position against central
-    differences of the measurement functions at x = 0. Steps: 1e-5 rad for eps (the
-    Euler map has curvature ~ 1/cos(pitch)^2 <= 33 at 80 deg, so truncation h^2 * 33 / 6
-    ~ 6e-10; rounding of angles ~ pi ulp / 1e-5 ~ 1e-10), 1e-6 rad / 10 m for position
-    (ECEF rounding 1e-9 m / 6 m ~ 2e-10; curvature 1/R: truncation (6 m / 6e6 m)^2).
-    Tolerance 1e-7 relative to each H's largest entry: above both by 100x."""
+    differences of the measurement functions at x = 0, the slave point built in ECEF
+    (_slave_computed), so the lever-arm columns (the slave's velocity w_eb x r and the
+    turn of its local-level frame, ~1.6e-7 rad per m) are checked against geometry, not
+    against the derivation's own formulas. Steps: 1e-5 rad for eps (the Euler map has
+    curvature ~ 1/cos(pitch)^2 <= 33 at 80 deg: truncation h^2 * 33 / 6 ~ 6e-10;
+    rounding of angles ~ pi ulp / 1e-5 ~ 1e-10), 1e-6 rad / 10 m for position (ECEF
+    rounding 1e-9 m / 6 m ~ 2e-10; curvature 1/R: truncation (6 m / 6e6 m)^2), 1 m for
+    the lever arm (truncation (1 m / 6e6 m)^2; rounding of angles 1e-16 rad / 1 m against
+    entries >= 1e-7 rad/m, of velocities 3e-14 m/s / 1 m against >= 4e-6 1/s).
+    Tolerance 1e-7 relative to the largest entry of each block of columns (navigation
+    states, lever arm), so the small lever-arm entries are held to their own scale."""
     m = _master_points(np.random.default_rng(90 + k), 6)[k]
-    hs = gen.kalman_measurement_jacobians(m["rpy"], m["lat"], m["h"])
+    hs = gen.kalman_measurement_jacobians(m["rpy"], m["v"], m["lat"], m["h"], m["w"])
     h_vel, h_att, h_eul, h_pos = hs
-    steps = np.full(18, 1e-5)
+    steps = np.full(21, 1e-5)
     steps[6:9] = (1e-6, 1e-6, 10.0)
-    checks = [
-        (h_vel, lambda m_, x: x[3:6]),
-        (h_att, lambda m_, x: _h_attitude(m_, x)[0]),
-        (h_eul, _h_attitude_euler),
-        (h_pos, _h_position),
-    ]
+    steps[18:21] = 1.0
+    checks = [(h_vel, _h_velocity), (h_att, _h_attitude), (h_eul, _h_attitude_euler), (h_pos, _h_position)]
     for h, fun in checks:
         fd = _fd(fun, m, steps)
-        scale = np.abs(h).max()
-        assert np.abs(fd - h).max() <= 1e-7 * scale, (h, fd)
+        for cols in (slice(0, 18), slice(18, 21)):
+            scale = np.abs(h[:, cols]).max()
+            assert scale > 0
+            err = np.abs(fd[:, cols] - h[:, cols]).max()
+            assert err <= 1e-7 * scale, (cols, h[:, cols], fd[:, cols])
 
 
 # ------------------------------------------------------------------ discretisation
@@ -210,7 +255,7 @@ def test_discretisation_is_second_order_against_van_loan():
     """Phi and Qd of kalman_discrete against expm and Van Loan: the local error must be
     third order in dt, so halving dt divides it by 8; we accept 6..10 (the next term's
     coefficient changes slightly with dt). Also Phi equals I + F dt + F^2 dt^2/2 built
-    from the generated F to 1e-14 (rounding of 18-term sums)."""
+    from the generated F to 1e-14 (rounding of 21-term sums)."""
     m = _master_points(np.random.default_rng(3), 1)[0]
     q = np.r_[np.full(3, 1e-10), np.full(3, 1e-6), np.full(3, 1e-16), np.full(3, 1e-12)]
     f, g = _generated_f(m)
@@ -220,7 +265,7 @@ def test_discretisation_is_second_order_against_van_loan():
     for dt in (0.02, 0.01):
         phi, qd = gen.kalman_discrete(m["rpy"], m["v"], m["lat"], m["h"], m["f"], m["w"], dt, q)
         phi_x, qd_x = _van_loan(f, qc, dt)
-        np.testing.assert_allclose(phi, np.eye(18) + f * dt + f @ f * dt**2 / 2, rtol=0, atol=1e-14 * np.abs(phi).max())
+        np.testing.assert_allclose(phi, np.eye(21) + f * dt + f @ f * dt**2 / 2, rtol=0, atol=1e-14 * np.abs(phi).max())
         errs.append((np.abs(phi - phi_x).max(), np.abs(qd - qd_x).max()))
     for a, b in zip(errs[0], errs[1]):
         assert 6.0 < a / b < 10.0, errs

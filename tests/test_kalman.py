@@ -200,10 +200,10 @@ def test_bad_settings_are_value_errors(bad):
         KalmanSettings.from_kwargs(**bad)
 
 
-def test_lever_arm_is_refused_and_too_fast_measurements_are_an_error():
+def test_time_offset_is_refused_and_too_fast_measurements_are_an_error():
     sim = simulate("S1", heading_deg=0.0, grade="paper", duration_s=2.0, seed=1)
-    with pytest.raises(ValueError, match="lever arm"):
-        aligner.estimate(sim.master, sim.slave, method="kalman", estimate_lever_arm=True)
+    with pytest.raises(ValueError, match="time offset"):
+        aligner.estimate(sim.master, sim.slave, method="kalman", estimate_time_offset=True)
     with pytest.raises(ValueError, match="exceeds the slave rate"):
         kalman_align(sim.master, sim.slave, {"measurement_rate_hz": 200.0})
 
@@ -275,3 +275,46 @@ def test_ten_hertz_master_with_a_hundred_hertz_slave():
     np.testing.assert_allclose(res.series[C.TIME][:3], [0.8, 0.9, 1.0], atol=1e-9)
     assert np.all(np.abs(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) < 4 * res.sigma_bias_acc_mps2)
     assert np.all(np.abs(res.bias_gyro_radps - sim.truth.bias_gyro_radps) < 4 * res.sigma_bias_gyro_radps)
+
+
+def test_lever_arm_states():
+    """A 1.2 m lever arm (slave minus master point, body axes). Not estimated, it wrecks
+    the estimates in an S-turn (velocity matching sees w x r ~ 0.2 m/s): > 100 sigma off.
+    Estimated (18 states: 15 + r), S4 S-turn, 60 s: all three components
+    observable, every bias and r within 4 sigma (6e-5 two-sided per axis) of the truth. In
+    S3 (roll about x only) r_x does not move the slave point: r_x flagged unobservable,
+    r_y, r_z observable. The simulator leaves out the gravitation gradient over the lever
+    arm (g/R ~ 1.5e-6 m/s^2 per m), which at these sigmas shows as ~1 sigma of acc bias
+    per metre (measured noise-free: 1.07 sigma on acc x at this r); within the 4-sigma bound."""
+    r = np.array([1.0, -0.5, 0.3])
+    s4 = simulate("S4", heading_deg=30.0, grade="paper", duration_s=60.0, seed=2, lever_arm_m=r)
+    off = kalman_align(s4.master, s4.slave)
+    z_off = (off.details.bias_acc_mps2[-1] - s4.truth.bias_acc_mps2) / off.sigma_bias_acc_mps2
+    assert np.abs(z_off).max() > 100
+    on = kalman_align(s4.master, s4.slave, {"estimate_lever_arm": True})
+    assert on.observable["lever_arm"] == [True, True, True]
+    assert np.all(np.abs(on.lever_arm_m - r) < 4 * on.sigma_lever_arm_m)
+    assert np.all(np.abs(on.bias_acc_mps2 - s4.truth.bias_acc_mps2) < 4 * on.sigma_bias_acc_mps2)
+    assert np.all(np.abs(on.bias_gyro_radps - s4.truth.bias_gyro_radps) < 4 * on.sigma_bias_gyro_radps)
+    assert list(on.details.state_index) == list(range(15)) + [18, 19, 20]
+    s3 = simulate("S3", heading_deg=30.0, grade="paper", duration_s=30.0, seed=2, lever_arm_m=r)
+    r3 = kalman_align(s3.master, s3.slave, {"estimate_lever_arm": True})
+    assert r3.observable["lever_arm"] == [False, True, True]
+    assert np.isnan(r3.lever_arm_m[0])
+
+
+def test_full_21_state_filter():
+    """All 21 states (15 + mu + lever arm), S4 S-turn, 60 s, mu of 1-2 mrad and a 1.2 m
+    lever arm: everything observable, every estimate within 4 sigma (6e-5 two-sided per
+    axis) of the truth; two passes by default (mu is estimated)."""
+    r = np.array([1.0, -0.5, 0.3])
+    mu = np.array([1e-3, -2e-3, 1.5e-3])
+    sim = simulate("S4", heading_deg=30.0, grade="paper", duration_s=60.0, seed=5, lever_arm_m=r, misalignment_rad=mu)
+    res = kalman_align(sim.master, sim.slave, {"estimate_lever_arm": True, "estimate_misalignment": True})
+    assert len(res.details.state_index) == 21 and res.details.passes == 2
+    assert all(all(v) for v in res.observable.values())
+    for est, sig, truth in ((res.bias_acc_mps2, res.sigma_bias_acc_mps2, sim.truth.bias_acc_mps2),
+                            (res.bias_gyro_radps, res.sigma_bias_gyro_radps, sim.truth.bias_gyro_radps),
+                            (res.misalignment_rad, res.sigma_misalignment_rad, mu),
+                            (res.lever_arm_m, res.sigma_lever_arm_m, r)):
+        assert np.all(np.abs(est - truth) < 4 * sig), (est, truth, sig)

@@ -4,7 +4,7 @@
  *
  * Error-state Kalman filter model for transfer alignment: F, G, Phi, Qd and H.
  *
- * x = (eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s body, b_acc m/s^2 body, mu rad body);
+ * x = (eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s body, b_acc m/s^2 body, mu rad body, lever arm r m body);
  * w = (n_gyro, n_acc, bias random-walk drivers gyro, acc); errors are slave minus master.
  * F's navigation rows are derive/error_model.py's linearisation (see derive/kalman.py).
  */
@@ -27,10 +27,10 @@ extern "C" {
  *   f_b_mps2 (3): specific force, body, m/s^2
  *   w_ib_b_radps (3): angular rate w_ib^b, body, rad/s
  * outputs:
- *   F (18x18 row-major): d x'/d x, 18x18
- *   G (18x12 row-major): d x'/d w, 18x12
+ *   F (21x21 row-major): d x'/d x, 21x21
+ *   G (21x12 row-major): d x'/d w, 21x12
  */
-void aligner_kalman_jacobians(const double rpy_master_rad[3], const double v_ned_mps[3], const double lat_rad, const double h_m, const double f_b_mps2[3], const double w_ib_b_radps[3], double F[324], double G[216]);
+void aligner_kalman_jacobians(const double rpy_master_rad[3], const double v_ned_mps[3], const double lat_rad, const double h_m, const double f_b_mps2[3], const double w_ib_b_radps[3], double F[441], double G[252]);
 
 /*
  * Phi = I + F dt + (F dt)^2/2, Qd = Qc dt + (F Qc + Qc F^T) dt^2/2, Qc = G diag(q) G^T (derive/kalman.py:discretise()).
@@ -45,25 +45,27 @@ void aligner_kalman_jacobians(const double rpy_master_rad[3], const double v_ned
  *   dt_s (scalar): step, s
  *   q_psd (12): PSD of w: ARW^2 (rad^2/s) x3, VRW^2 (m^2/s^3) x3, gyro bias RW^2 (rad^2/s^3) x3, acc bias RW^2 (m^2/s^5) x3
  * outputs:
- *   Phi (18x18 row-major): transition matrix over dt, 18x18
- *   Qd (18x18 row-major): discrete process noise covariance over dt, 18x18
+ *   Phi (21x21 row-major): transition matrix over dt, 21x21
+ *   Qd (21x21 row-major): discrete process noise covariance over dt, 21x21
  */
-void aligner_kalman_discrete(const double rpy_master_rad[3], const double v_ned_mps[3], const double lat_rad, const double h_m, const double f_b_mps2[3], const double w_ib_b_radps[3], const double dt_s, const double q_psd[12], double Phi[324], double Qd[324]);
+void aligner_kalman_discrete(const double rpy_master_rad[3], const double v_ned_mps[3], const double lat_rad, const double h_m, const double f_b_mps2[3], const double w_ib_b_radps[3], const double dt_s, const double q_psd[12], double Phi[441], double Qd[441]);
 
 /*
- * Measurement Jacobians H (3x18 each) at x = 0 (derive/kalman.py:measurement_jacobians()).
+ * Measurement Jacobians H (3x21 each) at x = 0 (derive/kalman.py:measurement_jacobians()).
  *
  * inputs:
  *   rpy_master_rad (3): master roll, pitch, yaw, rad (ZYX)
+ *   v_ned_mps (3): master velocity, NED, m/s
  *   lat_rad (scalar): master latitude, rad
  *   h_m (scalar): master height, m
+ *   w_ib_b_radps (3): angular rate w_ib^b, body, rad/s
  * outputs:
- *   H_velocity (3x18 row-major): velocity matching, z = v_slave - v_master (m/s, NED)
- *   H_attitude (3x18 row-major): attitude matching, z = eps = vee(log(C_slave C_master^T)) (rad, NED)
- *   H_attitude_euler (3x18 row-major): attitude matching, z = rpy_slave - rpy_master wrapped (rad); singular at pitch = +-90 deg (det = cos pitch)
- *   H_position (3x18 row-major): position matching, z = ((R_N+h) dL, (R_E+h) cos L dlon, -dh) (m, NED)
+ *   H_velocity (3x21 row-major): velocity matching, z = v_slave - v_master (m/s, NED)
+ *   H_attitude (3x21 row-major): attitude matching, z = eps = vee(log(C_slave C_master^T)) (rad, NED)
+ *   H_attitude_euler (3x21 row-major): attitude matching, z = rpy_slave - rpy_master wrapped (rad); singular at pitch = +-90 deg (det = cos pitch)
+ *   H_position (3x21 row-major): position matching, z = ((R_N+h) dL, (R_E+h) cos L dlon, -dh) (m, NED)
  */
-void aligner_kalman_measurement_jacobians(const double rpy_master_rad[3], const double lat_rad, const double h_m, double H_velocity[54], double H_attitude[54], double H_attitude_euler[54], double H_position[54]);
+void aligner_kalman_measurement_jacobians(const double rpy_master_rad[3], const double v_ned_mps[3], const double lat_rad, const double h_m, const double w_ib_b_radps[3], double H_velocity[63], double H_attitude[63], double H_attitude_euler[63], double H_position[63]);
 
 #ifdef __cplusplus
 }

@@ -3,7 +3,7 @@
 #
 # Error-state Kalman filter model for transfer alignment: F, G, Phi, Qd and H.
 #
-# x = (eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s body, b_acc m/s^2 body, mu rad body);
+# x = (eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s body, b_acc m/s^2 body, mu rad body, lever arm r m body);
 # w = (n_gyro, n_acc, bias random-walk drivers gyro, acc); errors are slave minus master.
 # F's navigation rows are derive/error_model.py's linearisation (see derive/kalman.py).
 
@@ -24,8 +24,8 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
         w_ib_b_radps (3): angular rate w_ib^b, body, rad/s
 
     Returns:
-        F (18x18 row-major): d x'/d x, 18x18
-        G (18x12 row-major): d x'/d w, 18x12
+        F (21x21 row-major): d x'/d x, 21x21
+        G (21x12 row-major): d x'/d w, 21x12
     """
     rpy_master_rad = numpy.asarray(rpy_master_rad, dtype=numpy.float64)
     v_ned_mps = numpy.asarray(v_ned_mps, dtype=numpy.float64)
@@ -120,7 +120,7 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     x71 = x16*(7.374516772941995e-14*(h_m*h_m) - 3.135711885774796e-07*h_m*(1.0068025971715875 - 0.006705621329494962*x3) + 1)
     x72 = (v_ned_mps_0*v_ned_mps_0)*x41
     x73 = (1.0/(x15))
-    out_F = numpy.empty(lead + (18, 18))
+    out_F = numpy.empty(lead + (21, 21))
     out_F[..., 0, 0] = 0
     out_F[..., 0, 1] = -x10
     out_F[..., 0, 2] = x14
@@ -139,6 +139,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 0, 15] = -w_ib_b_radps_1*x33 + w_ib_b_radps_2*x22*x28*x29 - w_ib_b_radps_2*x27 - x34*x37
     out_F[..., 0, 16] = w_ib_b_radps_0*x35 - w_ib_b_radps_2*x24 + x38
     out_F[..., 0, 17] = w_ib_b_radps_0*x27 - w_ib_b_radps_0*x31 + w_ib_b_radps_1*x24
+    out_F[..., 0, 18] = 0
+    out_F[..., 0, 19] = 0
+    out_F[..., 0, 20] = 0
     out_F[..., 1, 0] = x10
     out_F[..., 1, 1] = 0
     out_F[..., 1, 2] = x40
@@ -157,6 +160,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 1, 15] = w_ib_b_radps_1*x30 + w_ib_b_radps_2*x34 - x27*x37 + x33*x50
     out_F[..., 1, 16] = w_ib_b_radps_0*x25*x26*x28 - w_ib_b_radps_0*x30 - w_ib_b_radps_2*x46
     out_F[..., 1, 17] = -w_ib_b_radps_0*x34 + w_ib_b_radps_1*x23*x25 - x28*x38
+    out_F[..., 1, 18] = 0
+    out_F[..., 1, 19] = 0
+    out_F[..., 1, 20] = 0
     out_F[..., 2, 0] = -x14
     out_F[..., 2, 1] = -x40
     out_F[..., 2, 2] = 0
@@ -175,6 +181,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 2, 15] = -w_ib_b_radps_1*x56 + w_ib_b_radps_2*x23*x29
     out_F[..., 2, 16] = w_ib_b_radps_0*x56 + x50
     out_F[..., 2, 17] = -w_ib_b_radps_0*x55 - x37
+    out_F[..., 2, 18] = 0
+    out_F[..., 2, 19] = 0
+    out_F[..., 2, 20] = 0
     out_F[..., 3, 0] = 0
     out_F[..., 3, 1] = x58
     out_F[..., 3, 2] = -f_b_mps2_1*x47 + f_b_mps2_2*x48 - x59
@@ -193,6 +202,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 3, 15] = -f_b_mps2_1*x33 + f_b_mps2_2*x22*x28*x29 - f_b_mps2_2*x27 - x34*x65
     out_F[..., 3, 16] = f_b_mps2_0*x33 - f_b_mps2_2*x24 + x34*x57
     out_F[..., 3, 17] = f_b_mps2_0*x27 + f_b_mps2_1*x24 - x30*x57
+    out_F[..., 3, 18] = 0
+    out_F[..., 3, 19] = 0
+    out_F[..., 3, 20] = 0
     out_F[..., 4, 0] = -x58
     out_F[..., 4, 1] = 0
     out_F[..., 4, 2] = f_b_mps2_1*x32 + f_b_mps2_2*x36 + x66
@@ -211,6 +223,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 4, 15] = f_b_mps2_1*x30 + f_b_mps2_2*x34 - x27*x65 + x33*x68
     out_F[..., 4, 16] = f_b_mps2_0*x25*x26*x28 - f_b_mps2_0*x30 - f_b_mps2_2*x46
     out_F[..., 4, 17] = -f_b_mps2_0*x34 + f_b_mps2_1*x23*x25 - x33*x57
+    out_F[..., 4, 18] = 0
+    out_F[..., 4, 19] = 0
+    out_F[..., 4, 20] = 0
     out_F[..., 5, 0] = f_b_mps2_1*x47 + f_b_mps2_2*x49 + x59
     out_F[..., 5, 1] = -f_b_mps2_1*x32 - f_b_mps2_2*x36 - x66
     out_F[..., 5, 2] = 0
@@ -229,6 +244,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 5, 15] = -f_b_mps2_1*x56 + f_b_mps2_2*x23*x29
     out_F[..., 5, 16] = f_b_mps2_0*x56 + x68
     out_F[..., 5, 17] = -f_b_mps2_0*x55 - x65
+    out_F[..., 5, 18] = 0
+    out_F[..., 5, 19] = 0
+    out_F[..., 5, 20] = 0
     out_F[..., 6, 0] = 0
     out_F[..., 6, 1] = 0
     out_F[..., 6, 2] = 0
@@ -247,6 +265,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 6, 15] = 0
     out_F[..., 6, 16] = 0
     out_F[..., 6, 17] = 0
+    out_F[..., 6, 18] = 0
+    out_F[..., 6, 19] = 0
+    out_F[..., 6, 20] = 0
     out_F[..., 7, 0] = 0
     out_F[..., 7, 1] = 0
     out_F[..., 7, 2] = 0
@@ -265,6 +286,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 7, 15] = 0
     out_F[..., 7, 16] = 0
     out_F[..., 7, 17] = 0
+    out_F[..., 7, 18] = 0
+    out_F[..., 7, 19] = 0
+    out_F[..., 7, 20] = 0
     out_F[..., 8, 0] = 0
     out_F[..., 8, 1] = 0
     out_F[..., 8, 2] = 0
@@ -283,6 +307,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 8, 15] = 0
     out_F[..., 8, 16] = 0
     out_F[..., 8, 17] = 0
+    out_F[..., 8, 18] = 0
+    out_F[..., 8, 19] = 0
+    out_F[..., 8, 20] = 0
     out_F[..., 9, 0] = 0
     out_F[..., 9, 1] = 0
     out_F[..., 9, 2] = 0
@@ -301,6 +328,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 9, 15] = 0
     out_F[..., 9, 16] = 0
     out_F[..., 9, 17] = 0
+    out_F[..., 9, 18] = 0
+    out_F[..., 9, 19] = 0
+    out_F[..., 9, 20] = 0
     out_F[..., 10, 0] = 0
     out_F[..., 10, 1] = 0
     out_F[..., 10, 2] = 0
@@ -319,6 +349,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 10, 15] = 0
     out_F[..., 10, 16] = 0
     out_F[..., 10, 17] = 0
+    out_F[..., 10, 18] = 0
+    out_F[..., 10, 19] = 0
+    out_F[..., 10, 20] = 0
     out_F[..., 11, 0] = 0
     out_F[..., 11, 1] = 0
     out_F[..., 11, 2] = 0
@@ -337,6 +370,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 11, 15] = 0
     out_F[..., 11, 16] = 0
     out_F[..., 11, 17] = 0
+    out_F[..., 11, 18] = 0
+    out_F[..., 11, 19] = 0
+    out_F[..., 11, 20] = 0
     out_F[..., 12, 0] = 0
     out_F[..., 12, 1] = 0
     out_F[..., 12, 2] = 0
@@ -355,6 +391,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 12, 15] = 0
     out_F[..., 12, 16] = 0
     out_F[..., 12, 17] = 0
+    out_F[..., 12, 18] = 0
+    out_F[..., 12, 19] = 0
+    out_F[..., 12, 20] = 0
     out_F[..., 13, 0] = 0
     out_F[..., 13, 1] = 0
     out_F[..., 13, 2] = 0
@@ -373,6 +412,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 13, 15] = 0
     out_F[..., 13, 16] = 0
     out_F[..., 13, 17] = 0
+    out_F[..., 13, 18] = 0
+    out_F[..., 13, 19] = 0
+    out_F[..., 13, 20] = 0
     out_F[..., 14, 0] = 0
     out_F[..., 14, 1] = 0
     out_F[..., 14, 2] = 0
@@ -391,6 +433,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 14, 15] = 0
     out_F[..., 14, 16] = 0
     out_F[..., 14, 17] = 0
+    out_F[..., 14, 18] = 0
+    out_F[..., 14, 19] = 0
+    out_F[..., 14, 20] = 0
     out_F[..., 15, 0] = 0
     out_F[..., 15, 1] = 0
     out_F[..., 15, 2] = 0
@@ -409,6 +454,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 15, 15] = 0
     out_F[..., 15, 16] = 0
     out_F[..., 15, 17] = 0
+    out_F[..., 15, 18] = 0
+    out_F[..., 15, 19] = 0
+    out_F[..., 15, 20] = 0
     out_F[..., 16, 0] = 0
     out_F[..., 16, 1] = 0
     out_F[..., 16, 2] = 0
@@ -427,6 +475,9 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 16, 15] = 0
     out_F[..., 16, 16] = 0
     out_F[..., 16, 17] = 0
+    out_F[..., 16, 18] = 0
+    out_F[..., 16, 19] = 0
+    out_F[..., 16, 20] = 0
     out_F[..., 17, 0] = 0
     out_F[..., 17, 1] = 0
     out_F[..., 17, 2] = 0
@@ -445,7 +496,73 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_F[..., 17, 15] = 0
     out_F[..., 17, 16] = 0
     out_F[..., 17, 17] = 0
-    out_G = numpy.empty(lead + (18, 12))
+    out_F[..., 17, 18] = 0
+    out_F[..., 17, 19] = 0
+    out_F[..., 17, 20] = 0
+    out_F[..., 18, 0] = 0
+    out_F[..., 18, 1] = 0
+    out_F[..., 18, 2] = 0
+    out_F[..., 18, 3] = 0
+    out_F[..., 18, 4] = 0
+    out_F[..., 18, 5] = 0
+    out_F[..., 18, 6] = 0
+    out_F[..., 18, 7] = 0
+    out_F[..., 18, 8] = 0
+    out_F[..., 18, 9] = 0
+    out_F[..., 18, 10] = 0
+    out_F[..., 18, 11] = 0
+    out_F[..., 18, 12] = 0
+    out_F[..., 18, 13] = 0
+    out_F[..., 18, 14] = 0
+    out_F[..., 18, 15] = 0
+    out_F[..., 18, 16] = 0
+    out_F[..., 18, 17] = 0
+    out_F[..., 18, 18] = 0
+    out_F[..., 18, 19] = 0
+    out_F[..., 18, 20] = 0
+    out_F[..., 19, 0] = 0
+    out_F[..., 19, 1] = 0
+    out_F[..., 19, 2] = 0
+    out_F[..., 19, 3] = 0
+    out_F[..., 19, 4] = 0
+    out_F[..., 19, 5] = 0
+    out_F[..., 19, 6] = 0
+    out_F[..., 19, 7] = 0
+    out_F[..., 19, 8] = 0
+    out_F[..., 19, 9] = 0
+    out_F[..., 19, 10] = 0
+    out_F[..., 19, 11] = 0
+    out_F[..., 19, 12] = 0
+    out_F[..., 19, 13] = 0
+    out_F[..., 19, 14] = 0
+    out_F[..., 19, 15] = 0
+    out_F[..., 19, 16] = 0
+    out_F[..., 19, 17] = 0
+    out_F[..., 19, 18] = 0
+    out_F[..., 19, 19] = 0
+    out_F[..., 19, 20] = 0
+    out_F[..., 20, 0] = 0
+    out_F[..., 20, 1] = 0
+    out_F[..., 20, 2] = 0
+    out_F[..., 20, 3] = 0
+    out_F[..., 20, 4] = 0
+    out_F[..., 20, 5] = 0
+    out_F[..., 20, 6] = 0
+    out_F[..., 20, 7] = 0
+    out_F[..., 20, 8] = 0
+    out_F[..., 20, 9] = 0
+    out_F[..., 20, 10] = 0
+    out_F[..., 20, 11] = 0
+    out_F[..., 20, 12] = 0
+    out_F[..., 20, 13] = 0
+    out_F[..., 20, 14] = 0
+    out_F[..., 20, 15] = 0
+    out_F[..., 20, 16] = 0
+    out_F[..., 20, 17] = 0
+    out_F[..., 20, 18] = 0
+    out_F[..., 20, 19] = 0
+    out_F[..., 20, 20] = 0
+    out_G = numpy.empty(lead + (21, 12))
     out_G[..., 0, 0] = x24
     out_G[..., 0, 1] = x32
     out_G[..., 0, 2] = x36
@@ -662,6 +779,42 @@ def kalman_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_r
     out_G[..., 17, 9] = 0
     out_G[..., 17, 10] = 0
     out_G[..., 17, 11] = 0
+    out_G[..., 18, 0] = 0
+    out_G[..., 18, 1] = 0
+    out_G[..., 18, 2] = 0
+    out_G[..., 18, 3] = 0
+    out_G[..., 18, 4] = 0
+    out_G[..., 18, 5] = 0
+    out_G[..., 18, 6] = 0
+    out_G[..., 18, 7] = 0
+    out_G[..., 18, 8] = 0
+    out_G[..., 18, 9] = 0
+    out_G[..., 18, 10] = 0
+    out_G[..., 18, 11] = 0
+    out_G[..., 19, 0] = 0
+    out_G[..., 19, 1] = 0
+    out_G[..., 19, 2] = 0
+    out_G[..., 19, 3] = 0
+    out_G[..., 19, 4] = 0
+    out_G[..., 19, 5] = 0
+    out_G[..., 19, 6] = 0
+    out_G[..., 19, 7] = 0
+    out_G[..., 19, 8] = 0
+    out_G[..., 19, 9] = 0
+    out_G[..., 19, 10] = 0
+    out_G[..., 19, 11] = 0
+    out_G[..., 20, 0] = 0
+    out_G[..., 20, 1] = 0
+    out_G[..., 20, 2] = 0
+    out_G[..., 20, 3] = 0
+    out_G[..., 20, 4] = 0
+    out_G[..., 20, 5] = 0
+    out_G[..., 20, 6] = 0
+    out_G[..., 20, 7] = 0
+    out_G[..., 20, 8] = 0
+    out_G[..., 20, 9] = 0
+    out_G[..., 20, 10] = 0
+    out_G[..., 20, 11] = 0
     return out_F, out_G
 
 
@@ -679,8 +832,8 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
         q_psd (12): PSD of w: ARW^2 (rad^2/s) x3, VRW^2 (m^2/s^3) x3, gyro bias RW^2 (rad^2/s^3) x3, acc bias RW^2 (m^2/s^5) x3
 
     Returns:
-        Phi (18x18 row-major): transition matrix over dt, 18x18
-        Qd (18x18 row-major): discrete process noise covariance over dt, 18x18
+        Phi (21x21 row-major): transition matrix over dt, 21x21
+        Qd (21x21 row-major): discrete process noise covariance over dt, 21x21
     """
     rpy_master_rad = numpy.asarray(rpy_master_rad, dtype=numpy.float64)
     v_ned_mps = numpy.asarray(v_ned_mps, dtype=numpy.float64)
@@ -1008,7 +1161,7 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     x290 = -q_psd_9*x89
     x291 = q_psd_10*x93
     x292 = q_psd_11*x97
-    out_Phi = numpy.empty(lead + (18, 18))
+    out_Phi = numpy.empty(lead + (21, 21))
     out_Phi[..., 0, 0] = ((1.0/2.0))*x0*x29*x30 - x10 - x24 + 1
     out_Phi[..., 0, 1] = dt_s*x30 + x32*x37
     out_Phi[..., 0, 2] = x35*x40 + x39 - x54
@@ -1027,6 +1180,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 0, 15] = dt_s*x103 + x104*x105 - x109 + x111*x40
     out_Phi[..., 0, 16] = dt_s*x112 + x105*x113 - x115 + x116*x40
     out_Phi[..., 0, 17] = dt_s*x117 + x105*x118 - x121 + x122*x40
+    out_Phi[..., 0, 18] = 0
+    out_Phi[..., 0, 19] = 0
+    out_Phi[..., 0, 20] = 0
     out_Phi[..., 1, 0] = dt_s*x29 - x123*x32
     out_Phi[..., 1, 1] = x124 + x125 + x29*x40
     out_Phi[..., 1, 2] = dt_s*x35 + x126*x32 + x129
@@ -1045,6 +1201,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 1, 15] = dt_s*x111 + x103*x126 + x104*x123 + x157
     out_Phi[..., 1, 16] = dt_s*x116 + x112*x126 + x113*x123 + x159
     out_Phi[..., 1, 17] = dt_s*x122 + x117*x126 + x118*x123 + x161
+    out_Phi[..., 1, 18] = 0
+    out_Phi[..., 1, 19] = 0
+    out_Phi[..., 1, 20] = 0
     out_Phi[..., 2, 0] = x126*x36 + x24*x26 - x39
     out_Phi[..., 2, 1] = dt_s*x36 - x32*x40
     out_Phi[..., 2, 2] = -x10 + x125 + x162
@@ -1063,6 +1222,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 2, 15] = dt_s*x104 - x103*x105 + x109*x26 + x111*x37
     out_Phi[..., 2, 16] = dt_s*x113 - x105*x112 + x115*x26 + x116*x37
     out_Phi[..., 2, 17] = dt_s*x118 - x105*x117 + x121*x26 + x122*x37
+    out_Phi[..., 2, 18] = 0
+    out_Phi[..., 2, 19] = 0
+    out_Phi[..., 2, 20] = 0
     out_Phi[..., 3, 0] = x126*x17 + x167*x18 + x170 - x171*x32
     out_Phi[..., 3, 1] = dt_s*x17 + v_ned_mps_2*x124 + x128*x37 + x173*x32
     out_Phi[..., 3, 2] = dt_s*x128 + v_ned_mps_2*x129 + x123*x17 + x167*x53
@@ -1081,6 +1243,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 3, 15] = dt_s*x156 + v_ned_mps_2*x157 + x104*x171 + x108*x167 + x111*x186 + x188*x32
     out_Phi[..., 3, 16] = dt_s*x158 + v_ned_mps_2*x159 + x113*x171 + x114*x167 + x116*x186 + x190*x32
     out_Phi[..., 3, 17] = dt_s*x160 + v_ned_mps_2*x161 + x118*x171 + x120*x167 + x122*x186 + x192*x32
+    out_Phi[..., 3, 18] = 0
+    out_Phi[..., 3, 19] = 0
+    out_Phi[..., 3, 20] = 0
     out_Phi[..., 4, 0] = dt_s*x18 + x169*x71 + x18*x194 - x193*x32
     out_Phi[..., 4, 1] = x173*x71 + x18*x40 + x186*x56 + x37*x53
     out_Phi[..., 4, 2] = dt_s*x53 + x171*x56 + x194*x53 + x195*x32
@@ -1099,6 +1264,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 4, 15] = dt_s*x108 + x103*x195 + x104*x193 + x108*x194 + x156*x197 + x188*x71
     out_Phi[..., 4, 16] = dt_s*x114 + x112*x195 + x113*x193 + x114*x194 + x158*x197 + x190*x71
     out_Phi[..., 4, 17] = dt_s*x120 + x117*x195 + x118*x193 + x120*x194 + x160*x197 + x192*x71
+    out_Phi[..., 4, 18] = 0
+    out_Phi[..., 4, 19] = 0
+    out_Phi[..., 4, 20] = 0
     out_Phi[..., 5, 0] = dt_s*x168 + x173*x29 + x177*x18
     out_Phi[..., 5, 1] = dt_s*x172 + x169*x30 - x17*x196
     out_Phi[..., 5, 2] = -x128*x196 + x170 + x173*x35 + x177*x53
@@ -1117,6 +1285,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 5, 15] = dt_s*x187 + x103*x169 + x108*x177 + x111*x173 - x156*x196
     out_Phi[..., 5, 16] = dt_s*x189 + x112*x169 + x114*x177 + x116*x173 - x158*x196
     out_Phi[..., 5, 17] = dt_s*x191 + x117*x169 + x120*x177 + x122*x173 - x160*x196
+    out_Phi[..., 5, 18] = 0
+    out_Phi[..., 5, 19] = 0
+    out_Phi[..., 5, 20] = 0
     out_Phi[..., 6, 0] = 0
     out_Phi[..., 6, 1] = x124
     out_Phi[..., 6, 2] = x129
@@ -1135,6 +1306,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 6, 15] = x157
     out_Phi[..., 6, 16] = x159
     out_Phi[..., 6, 17] = x161
+    out_Phi[..., 6, 18] = 0
+    out_Phi[..., 6, 19] = 0
+    out_Phi[..., 6, 20] = 0
     out_Phi[..., 7, 0] = x199*x24
     out_Phi[..., 7, 1] = 0
     out_Phi[..., 7, 2] = x199*x54
@@ -1153,6 +1327,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 7, 15] = x109*x199
     out_Phi[..., 7, 16] = x115*x199
     out_Phi[..., 7, 17] = x121*x199
+    out_Phi[..., 7, 18] = 0
+    out_Phi[..., 7, 19] = 0
+    out_Phi[..., 7, 20] = 0
     out_Phi[..., 8, 0] = -x169
     out_Phi[..., 8, 1] = -x173
     out_Phi[..., 8, 2] = 0
@@ -1171,6 +1348,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 8, 15] = -x188
     out_Phi[..., 8, 16] = -x190
     out_Phi[..., 8, 17] = -x192
+    out_Phi[..., 8, 18] = 0
+    out_Phi[..., 8, 19] = 0
+    out_Phi[..., 8, 20] = 0
     out_Phi[..., 9, 0] = 0
     out_Phi[..., 9, 1] = 0
     out_Phi[..., 9, 2] = 0
@@ -1189,6 +1369,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 9, 15] = 0
     out_Phi[..., 9, 16] = 0
     out_Phi[..., 9, 17] = 0
+    out_Phi[..., 9, 18] = 0
+    out_Phi[..., 9, 19] = 0
+    out_Phi[..., 9, 20] = 0
     out_Phi[..., 10, 0] = 0
     out_Phi[..., 10, 1] = 0
     out_Phi[..., 10, 2] = 0
@@ -1207,6 +1390,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 10, 15] = 0
     out_Phi[..., 10, 16] = 0
     out_Phi[..., 10, 17] = 0
+    out_Phi[..., 10, 18] = 0
+    out_Phi[..., 10, 19] = 0
+    out_Phi[..., 10, 20] = 0
     out_Phi[..., 11, 0] = 0
     out_Phi[..., 11, 1] = 0
     out_Phi[..., 11, 2] = 0
@@ -1225,6 +1411,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 11, 15] = 0
     out_Phi[..., 11, 16] = 0
     out_Phi[..., 11, 17] = 0
+    out_Phi[..., 11, 18] = 0
+    out_Phi[..., 11, 19] = 0
+    out_Phi[..., 11, 20] = 0
     out_Phi[..., 12, 0] = 0
     out_Phi[..., 12, 1] = 0
     out_Phi[..., 12, 2] = 0
@@ -1243,6 +1432,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 12, 15] = 0
     out_Phi[..., 12, 16] = 0
     out_Phi[..., 12, 17] = 0
+    out_Phi[..., 12, 18] = 0
+    out_Phi[..., 12, 19] = 0
+    out_Phi[..., 12, 20] = 0
     out_Phi[..., 13, 0] = 0
     out_Phi[..., 13, 1] = 0
     out_Phi[..., 13, 2] = 0
@@ -1261,6 +1453,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 13, 15] = 0
     out_Phi[..., 13, 16] = 0
     out_Phi[..., 13, 17] = 0
+    out_Phi[..., 13, 18] = 0
+    out_Phi[..., 13, 19] = 0
+    out_Phi[..., 13, 20] = 0
     out_Phi[..., 14, 0] = 0
     out_Phi[..., 14, 1] = 0
     out_Phi[..., 14, 2] = 0
@@ -1279,6 +1474,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 14, 15] = 0
     out_Phi[..., 14, 16] = 0
     out_Phi[..., 14, 17] = 0
+    out_Phi[..., 14, 18] = 0
+    out_Phi[..., 14, 19] = 0
+    out_Phi[..., 14, 20] = 0
     out_Phi[..., 15, 0] = 0
     out_Phi[..., 15, 1] = 0
     out_Phi[..., 15, 2] = 0
@@ -1297,6 +1495,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 15, 15] = 1
     out_Phi[..., 15, 16] = 0
     out_Phi[..., 15, 17] = 0
+    out_Phi[..., 15, 18] = 0
+    out_Phi[..., 15, 19] = 0
+    out_Phi[..., 15, 20] = 0
     out_Phi[..., 16, 0] = 0
     out_Phi[..., 16, 1] = 0
     out_Phi[..., 16, 2] = 0
@@ -1315,6 +1516,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 16, 15] = 0
     out_Phi[..., 16, 16] = 1
     out_Phi[..., 16, 17] = 0
+    out_Phi[..., 16, 18] = 0
+    out_Phi[..., 16, 19] = 0
+    out_Phi[..., 16, 20] = 0
     out_Phi[..., 17, 0] = 0
     out_Phi[..., 17, 1] = 0
     out_Phi[..., 17, 2] = 0
@@ -1333,7 +1537,73 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Phi[..., 17, 15] = 0
     out_Phi[..., 17, 16] = 0
     out_Phi[..., 17, 17] = 1
-    out_Qd = numpy.empty(lead + (18, 18))
+    out_Phi[..., 17, 18] = 0
+    out_Phi[..., 17, 19] = 0
+    out_Phi[..., 17, 20] = 0
+    out_Phi[..., 18, 0] = 0
+    out_Phi[..., 18, 1] = 0
+    out_Phi[..., 18, 2] = 0
+    out_Phi[..., 18, 3] = 0
+    out_Phi[..., 18, 4] = 0
+    out_Phi[..., 18, 5] = 0
+    out_Phi[..., 18, 6] = 0
+    out_Phi[..., 18, 7] = 0
+    out_Phi[..., 18, 8] = 0
+    out_Phi[..., 18, 9] = 0
+    out_Phi[..., 18, 10] = 0
+    out_Phi[..., 18, 11] = 0
+    out_Phi[..., 18, 12] = 0
+    out_Phi[..., 18, 13] = 0
+    out_Phi[..., 18, 14] = 0
+    out_Phi[..., 18, 15] = 0
+    out_Phi[..., 18, 16] = 0
+    out_Phi[..., 18, 17] = 0
+    out_Phi[..., 18, 18] = 1
+    out_Phi[..., 18, 19] = 0
+    out_Phi[..., 18, 20] = 0
+    out_Phi[..., 19, 0] = 0
+    out_Phi[..., 19, 1] = 0
+    out_Phi[..., 19, 2] = 0
+    out_Phi[..., 19, 3] = 0
+    out_Phi[..., 19, 4] = 0
+    out_Phi[..., 19, 5] = 0
+    out_Phi[..., 19, 6] = 0
+    out_Phi[..., 19, 7] = 0
+    out_Phi[..., 19, 8] = 0
+    out_Phi[..., 19, 9] = 0
+    out_Phi[..., 19, 10] = 0
+    out_Phi[..., 19, 11] = 0
+    out_Phi[..., 19, 12] = 0
+    out_Phi[..., 19, 13] = 0
+    out_Phi[..., 19, 14] = 0
+    out_Phi[..., 19, 15] = 0
+    out_Phi[..., 19, 16] = 0
+    out_Phi[..., 19, 17] = 0
+    out_Phi[..., 19, 18] = 0
+    out_Phi[..., 19, 19] = 1
+    out_Phi[..., 19, 20] = 0
+    out_Phi[..., 20, 0] = 0
+    out_Phi[..., 20, 1] = 0
+    out_Phi[..., 20, 2] = 0
+    out_Phi[..., 20, 3] = 0
+    out_Phi[..., 20, 4] = 0
+    out_Phi[..., 20, 5] = 0
+    out_Phi[..., 20, 6] = 0
+    out_Phi[..., 20, 7] = 0
+    out_Phi[..., 20, 8] = 0
+    out_Phi[..., 20, 9] = 0
+    out_Phi[..., 20, 10] = 0
+    out_Phi[..., 20, 11] = 0
+    out_Phi[..., 20, 12] = 0
+    out_Phi[..., 20, 13] = 0
+    out_Phi[..., 20, 14] = 0
+    out_Phi[..., 20, 15] = 0
+    out_Phi[..., 20, 16] = 0
+    out_Phi[..., 20, 17] = 0
+    out_Phi[..., 20, 18] = 0
+    out_Phi[..., 20, 19] = 0
+    out_Phi[..., 20, 20] = 1
+    out_Qd = numpy.empty(lead + (21, 21))
     out_Qd[..., 0, 0] = dt_s*x206 + x22*(x211 + x216*x30)
     out_Qd[..., 0, 1] = x222
     out_Qd[..., 0, 2] = x227
@@ -1352,6 +1622,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 0, 15] = 0
     out_Qd[..., 0, 16] = 0
     out_Qd[..., 0, 17] = 0
+    out_Qd[..., 0, 18] = 0
+    out_Qd[..., 0, 19] = 0
+    out_Qd[..., 0, 20] = 0
     out_Qd[..., 1, 0] = x222
     out_Qd[..., 1, 1] = dt_s*x221 + x22*(x216*x29 + 2*x217*x35)
     out_Qd[..., 1, 2] = x247
@@ -1370,6 +1643,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 1, 15] = 0
     out_Qd[..., 1, 16] = 0
     out_Qd[..., 1, 17] = 0
+    out_Qd[..., 1, 18] = 0
+    out_Qd[..., 1, 19] = 0
+    out_Qd[..., 1, 20] = 0
     out_Qd[..., 2, 0] = x227
     out_Qd[..., 2, 1] = x247
     out_Qd[..., 2, 2] = dt_s*x226 + x22*(-x211 + 2*x217*x36)
@@ -1388,6 +1664,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 2, 15] = 0
     out_Qd[..., 2, 16] = 0
     out_Qd[..., 2, 17] = 0
+    out_Qd[..., 2, 18] = 0
+    out_Qd[..., 2, 19] = 0
+    out_Qd[..., 2, 20] = 0
     out_Qd[..., 3, 0] = x231
     out_Qd[..., 3, 1] = x250
     out_Qd[..., 3, 2] = x259
@@ -1406,6 +1685,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 3, 15] = 0
     out_Qd[..., 3, 16] = 0
     out_Qd[..., 3, 17] = 0
+    out_Qd[..., 3, 18] = 0
+    out_Qd[..., 3, 19] = 0
+    out_Qd[..., 3, 20] = 0
     out_Qd[..., 4, 0] = x234
     out_Qd[..., 4, 1] = x252
     out_Qd[..., 4, 2] = x260
@@ -1424,6 +1706,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 4, 15] = 0
     out_Qd[..., 4, 16] = 0
     out_Qd[..., 4, 17] = 0
+    out_Qd[..., 4, 18] = 0
+    out_Qd[..., 4, 19] = 0
+    out_Qd[..., 4, 20] = 0
     out_Qd[..., 5, 0] = x240
     out_Qd[..., 5, 1] = x255
     out_Qd[..., 5, 2] = x261
@@ -1442,6 +1727,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 5, 15] = 0
     out_Qd[..., 5, 16] = 0
     out_Qd[..., 5, 17] = 0
+    out_Qd[..., 5, 18] = 0
+    out_Qd[..., 5, 19] = 0
+    out_Qd[..., 5, 20] = 0
     out_Qd[..., 6, 0] = 0
     out_Qd[..., 6, 1] = 0
     out_Qd[..., 6, 2] = 0
@@ -1460,6 +1748,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 6, 15] = 0
     out_Qd[..., 6, 16] = 0
     out_Qd[..., 6, 17] = 0
+    out_Qd[..., 6, 18] = 0
+    out_Qd[..., 6, 19] = 0
+    out_Qd[..., 6, 20] = 0
     out_Qd[..., 7, 0] = 0
     out_Qd[..., 7, 1] = 0
     out_Qd[..., 7, 2] = 0
@@ -1478,6 +1769,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 7, 15] = 0
     out_Qd[..., 7, 16] = 0
     out_Qd[..., 7, 17] = 0
+    out_Qd[..., 7, 18] = 0
+    out_Qd[..., 7, 19] = 0
+    out_Qd[..., 7, 20] = 0
     out_Qd[..., 8, 0] = 0
     out_Qd[..., 8, 1] = 0
     out_Qd[..., 8, 2] = 0
@@ -1496,6 +1790,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 8, 15] = 0
     out_Qd[..., 8, 16] = 0
     out_Qd[..., 8, 17] = 0
+    out_Qd[..., 8, 18] = 0
+    out_Qd[..., 8, 19] = 0
+    out_Qd[..., 8, 20] = 0
     out_Qd[..., 9, 0] = x242
     out_Qd[..., 9, 1] = x256
     out_Qd[..., 9, 2] = x262
@@ -1514,6 +1811,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 9, 15] = 0
     out_Qd[..., 9, 16] = 0
     out_Qd[..., 9, 17] = 0
+    out_Qd[..., 9, 18] = 0
+    out_Qd[..., 9, 19] = 0
+    out_Qd[..., 9, 20] = 0
     out_Qd[..., 10, 0] = x244
     out_Qd[..., 10, 1] = x257
     out_Qd[..., 10, 2] = x263
@@ -1532,6 +1832,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 10, 15] = 0
     out_Qd[..., 10, 16] = 0
     out_Qd[..., 10, 17] = 0
+    out_Qd[..., 10, 18] = 0
+    out_Qd[..., 10, 19] = 0
+    out_Qd[..., 10, 20] = 0
     out_Qd[..., 11, 0] = x246
     out_Qd[..., 11, 1] = x258
     out_Qd[..., 11, 2] = x264
@@ -1550,6 +1853,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 11, 15] = 0
     out_Qd[..., 11, 16] = 0
     out_Qd[..., 11, 17] = 0
+    out_Qd[..., 11, 18] = 0
+    out_Qd[..., 11, 19] = 0
+    out_Qd[..., 11, 20] = 0
     out_Qd[..., 12, 0] = 0
     out_Qd[..., 12, 1] = 0
     out_Qd[..., 12, 2] = 0
@@ -1568,6 +1874,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 12, 15] = 0
     out_Qd[..., 12, 16] = 0
     out_Qd[..., 12, 17] = 0
+    out_Qd[..., 12, 18] = 0
+    out_Qd[..., 12, 19] = 0
+    out_Qd[..., 12, 20] = 0
     out_Qd[..., 13, 0] = 0
     out_Qd[..., 13, 1] = 0
     out_Qd[..., 13, 2] = 0
@@ -1586,6 +1895,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 13, 15] = 0
     out_Qd[..., 13, 16] = 0
     out_Qd[..., 13, 17] = 0
+    out_Qd[..., 13, 18] = 0
+    out_Qd[..., 13, 19] = 0
+    out_Qd[..., 13, 20] = 0
     out_Qd[..., 14, 0] = 0
     out_Qd[..., 14, 1] = 0
     out_Qd[..., 14, 2] = 0
@@ -1604,6 +1916,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 14, 15] = 0
     out_Qd[..., 14, 16] = 0
     out_Qd[..., 14, 17] = 0
+    out_Qd[..., 14, 18] = 0
+    out_Qd[..., 14, 19] = 0
+    out_Qd[..., 14, 20] = 0
     out_Qd[..., 15, 0] = 0
     out_Qd[..., 15, 1] = 0
     out_Qd[..., 15, 2] = 0
@@ -1622,6 +1937,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 15, 15] = 0
     out_Qd[..., 15, 16] = 0
     out_Qd[..., 15, 17] = 0
+    out_Qd[..., 15, 18] = 0
+    out_Qd[..., 15, 19] = 0
+    out_Qd[..., 15, 20] = 0
     out_Qd[..., 16, 0] = 0
     out_Qd[..., 16, 1] = 0
     out_Qd[..., 16, 2] = 0
@@ -1640,6 +1958,9 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 16, 15] = 0
     out_Qd[..., 16, 16] = 0
     out_Qd[..., 16, 17] = 0
+    out_Qd[..., 16, 18] = 0
+    out_Qd[..., 16, 19] = 0
+    out_Qd[..., 16, 20] = 0
     out_Qd[..., 17, 0] = 0
     out_Qd[..., 17, 1] = 0
     out_Qd[..., 17, 2] = 0
@@ -1658,38 +1979,189 @@ def kalman_discrete(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_ra
     out_Qd[..., 17, 15] = 0
     out_Qd[..., 17, 16] = 0
     out_Qd[..., 17, 17] = 0
+    out_Qd[..., 17, 18] = 0
+    out_Qd[..., 17, 19] = 0
+    out_Qd[..., 17, 20] = 0
+    out_Qd[..., 18, 0] = 0
+    out_Qd[..., 18, 1] = 0
+    out_Qd[..., 18, 2] = 0
+    out_Qd[..., 18, 3] = 0
+    out_Qd[..., 18, 4] = 0
+    out_Qd[..., 18, 5] = 0
+    out_Qd[..., 18, 6] = 0
+    out_Qd[..., 18, 7] = 0
+    out_Qd[..., 18, 8] = 0
+    out_Qd[..., 18, 9] = 0
+    out_Qd[..., 18, 10] = 0
+    out_Qd[..., 18, 11] = 0
+    out_Qd[..., 18, 12] = 0
+    out_Qd[..., 18, 13] = 0
+    out_Qd[..., 18, 14] = 0
+    out_Qd[..., 18, 15] = 0
+    out_Qd[..., 18, 16] = 0
+    out_Qd[..., 18, 17] = 0
+    out_Qd[..., 18, 18] = 0
+    out_Qd[..., 18, 19] = 0
+    out_Qd[..., 18, 20] = 0
+    out_Qd[..., 19, 0] = 0
+    out_Qd[..., 19, 1] = 0
+    out_Qd[..., 19, 2] = 0
+    out_Qd[..., 19, 3] = 0
+    out_Qd[..., 19, 4] = 0
+    out_Qd[..., 19, 5] = 0
+    out_Qd[..., 19, 6] = 0
+    out_Qd[..., 19, 7] = 0
+    out_Qd[..., 19, 8] = 0
+    out_Qd[..., 19, 9] = 0
+    out_Qd[..., 19, 10] = 0
+    out_Qd[..., 19, 11] = 0
+    out_Qd[..., 19, 12] = 0
+    out_Qd[..., 19, 13] = 0
+    out_Qd[..., 19, 14] = 0
+    out_Qd[..., 19, 15] = 0
+    out_Qd[..., 19, 16] = 0
+    out_Qd[..., 19, 17] = 0
+    out_Qd[..., 19, 18] = 0
+    out_Qd[..., 19, 19] = 0
+    out_Qd[..., 19, 20] = 0
+    out_Qd[..., 20, 0] = 0
+    out_Qd[..., 20, 1] = 0
+    out_Qd[..., 20, 2] = 0
+    out_Qd[..., 20, 3] = 0
+    out_Qd[..., 20, 4] = 0
+    out_Qd[..., 20, 5] = 0
+    out_Qd[..., 20, 6] = 0
+    out_Qd[..., 20, 7] = 0
+    out_Qd[..., 20, 8] = 0
+    out_Qd[..., 20, 9] = 0
+    out_Qd[..., 20, 10] = 0
+    out_Qd[..., 20, 11] = 0
+    out_Qd[..., 20, 12] = 0
+    out_Qd[..., 20, 13] = 0
+    out_Qd[..., 20, 14] = 0
+    out_Qd[..., 20, 15] = 0
+    out_Qd[..., 20, 16] = 0
+    out_Qd[..., 20, 17] = 0
+    out_Qd[..., 20, 18] = 0
+    out_Qd[..., 20, 19] = 0
+    out_Qd[..., 20, 20] = 0
     return out_Phi, out_Qd
 
 
-def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
-    """Measurement Jacobians H (3x18 each) at x = 0 (derive/kalman.py:measurement_jacobians()).
+def kalman_measurement_jacobians(rpy_master_rad, v_ned_mps, lat_rad, h_m, w_ib_b_radps):
+    """Measurement Jacobians H (3x21 each) at x = 0 (derive/kalman.py:measurement_jacobians()).
 
     Inputs (leading axes broadcast):
         rpy_master_rad (3): master roll, pitch, yaw, rad (ZYX)
+        v_ned_mps (3): master velocity, NED, m/s
         lat_rad (scalar): master latitude, rad
         h_m (scalar): master height, m
+        w_ib_b_radps (3): angular rate w_ib^b, body, rad/s
 
     Returns:
-        H_velocity (3x18 row-major): velocity matching, z = v_slave - v_master (m/s, NED)
-        H_attitude (3x18 row-major): attitude matching, z = eps = vee(log(C_slave C_master^T)) (rad, NED)
-        H_attitude_euler (3x18 row-major): attitude matching, z = rpy_slave - rpy_master wrapped (rad); singular at pitch = +-90 deg (det = cos pitch)
-        H_position (3x18 row-major): position matching, z = ((R_N+h) dL, (R_E+h) cos L dlon, -dh) (m, NED)
+        H_velocity (3x21 row-major): velocity matching, z = v_slave - v_master (m/s, NED)
+        H_attitude (3x21 row-major): attitude matching, z = eps = vee(log(C_slave C_master^T)) (rad, NED)
+        H_attitude_euler (3x21 row-major): attitude matching, z = rpy_slave - rpy_master wrapped (rad); singular at pitch = +-90 deg (det = cos pitch)
+        H_position (3x21 row-major): position matching, z = ((R_N+h) dL, (R_E+h) cos L dlon, -dh) (m, NED)
     """
     rpy_master_rad = numpy.asarray(rpy_master_rad, dtype=numpy.float64)
+    v_ned_mps = numpy.asarray(v_ned_mps, dtype=numpy.float64)
     lat_rad = numpy.asarray(lat_rad, dtype=numpy.float64)
     h_m = numpy.asarray(h_m, dtype=numpy.float64)
-    lead = numpy.broadcast_shapes(rpy_master_rad.shape[:rpy_master_rad.ndim - 1], lat_rad.shape, h_m.shape)
+    w_ib_b_radps = numpy.asarray(w_ib_b_radps, dtype=numpy.float64)
+    lead = numpy.broadcast_shapes(rpy_master_rad.shape[:rpy_master_rad.ndim - 1], v_ned_mps.shape[:v_ned_mps.ndim - 1], lat_rad.shape, h_m.shape, w_ib_b_radps.shape[:w_ib_b_radps.ndim - 1])
     phi = rpy_master_rad[..., 0]
     theta = rpy_master_rad[..., 1]
     psi = rpy_master_rad[..., 2]
-    x0 = numpy.cos(psi)
-    x1 = (1.0/((numpy.cos(theta))))
+    v_ned_mps_0 = v_ned_mps[..., 0]
+    v_ned_mps_1 = v_ned_mps[..., 1]
+    v_ned_mps_2 = v_ned_mps[..., 2]
+    w_ib_b_radps_0 = w_ib_b_radps[..., 0]
+    w_ib_b_radps_1 = w_ib_b_radps[..., 1]
+    w_ib_b_radps_2 = w_ib_b_radps[..., 2]
+    x0 = numpy.sin(phi)
+    x1 = numpy.sin(psi)
     x2 = x0*x1
-    x3 = numpy.sin(psi)
+    x3 = numpy.cos(phi)
     x4 = x1*x3
     x5 = numpy.sin(theta)
-    x6 = 1 - 0.006694379990141317*((numpy.sin(lat_rad))*(numpy.sin(lat_rad)))
-    out_H_velocity = numpy.empty(lead + (3, 18))
+    x6 = w_ib_b_radps_1*x5
+    x7 = numpy.cos(psi)
+    x8 = x3*x7
+    x9 = numpy.cos(theta)
+    x10 = x1*x9
+    x11 = numpy.sin(lat_rad)
+    x12 = 0.006694379990141317*(x11*x11)
+    x13 = 1 - x12
+    x14 = numpy.sqrt(x13)
+    x15 = h_m*x14
+    x16 = (1.0/((x15 + 6378137.0)))
+    x17 = 465.101094254277*x16
+    x18 = x11*x17
+    x19 = numpy.tan(lat_rad)
+    x20 = x14*x16
+    x21 = x10*x20
+    x22 = v_ned_mps_1*x21
+    x23 = 7.2921151467e-05*x11
+    x24 = x15*x16
+    x25 = x23*x24
+    x26 = (1.0/((h_m + 6335439.32729282/(-x12*x14 + x14))))
+    x27 = x7*x9
+    x28 = x2*x5
+    x29 = h_m + 6378137.0/x14
+    x30 = (1.0/(x29))
+    x31 = x19*x30
+    x32 = x28*x31
+    x33 = x20*x8
+    x34 = v_ned_mps_1*x33
+    x35 = x26*x4
+    x36 = w_ib_b_radps_0*x4
+    x37 = x0*x7
+    x38 = w_ib_b_radps_0*x37
+    x39 = x4*x5
+    x40 = x31*x39
+    x41 = x20*x37
+    x42 = x2*x26
+    x43 = x5*x8
+    x44 = x26*x43
+    x45 = numpy.cos(lat_rad)
+    x46 = 7.2921151467e-05*x45
+    x47 = x46*x5
+    x48 = v_ned_mps_2*x30
+    x49 = x10*x31
+    x50 = x0*x9
+    x51 = x37*x5
+    x52 = x31*x8
+    x53 = x3*x9
+    x54 = x31*x37
+    x55 = x17*x45
+    x56 = x24*x46
+    x57 = x26*x27
+    x58 = v_ned_mps_1*x30
+    x59 = x26*x51
+    x60 = (1.0/(x9))
+    x61 = x60*x7
+    x62 = x1*x60
+    x63 = x1*x7
+    x64 = x30*x63
+    x65 = h_m + 6335439.32729282/(x13*numpy.sqrt(x13))
+    x66 = (1.0/(x65))
+    x67 = x28 + x8
+    x68 = x30*x61
+    x69 = -x1*x3 + x51
+    x70 = -x69
+    x71 = x62*x66
+    x72 = -x1*x3*x5 + x37
+    x73 = -x72
+    x74 = x2 + x43
+    x75 = -x74
+    x76 = x1*x30
+    x77 = x66*x7
+    x78 = x5*x61
+    x79 = x5*x62
+    x80 = x30*x78
+    x81 = x66*x79
+    out_H_velocity = numpy.empty(lead + (3, 21))
     out_H_velocity[..., 0, 0] = 0
     out_H_velocity[..., 0, 1] = 0
     out_H_velocity[..., 0, 2] = 0
@@ -1708,6 +2180,9 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_velocity[..., 0, 15] = 0
     out_H_velocity[..., 0, 16] = 0
     out_H_velocity[..., 0, 17] = 0
+    out_H_velocity[..., 0, 18] = v_ned_mps_2*x26*x7*x9 - w_ib_b_radps_1*x2 + w_ib_b_radps_2*x0*x5*x7 - w_ib_b_radps_2*x4 - x10*x18 - x10*x25 - x19*x22 - x6*x8
+    out_H_velocity[..., 0, 19] = -v_ned_mps_1*x32 + v_ned_mps_2*x0*x26*x5*x7 - v_ned_mps_2*x35 + w_ib_b_radps_0*x0*x1 + w_ib_b_radps_0*x3*x5*x7 - w_ib_b_radps_2*x27 - x18*x8 - x19*x34 - x23*x28 - x25*x8
+    out_H_velocity[..., 0, 20] = v_ned_mps_1*x19*x41 - v_ned_mps_1*x40 + v_ned_mps_2*x42 + v_ned_mps_2*x44 + w_ib_b_radps_1*x27 + x18*x37 - x23*x39 + x25*x37 + x36 - x38*x5
     out_H_velocity[..., 1, 0] = 0
     out_H_velocity[..., 1, 1] = 0
     out_H_velocity[..., 1, 2] = 0
@@ -1726,6 +2201,9 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_velocity[..., 1, 15] = 0
     out_H_velocity[..., 1, 16] = 0
     out_H_velocity[..., 1, 17] = 0
+    out_H_velocity[..., 1, 18] = v_ned_mps_0*x49 + w_ib_b_radps_1*x37 + w_ib_b_radps_2*x2*x5 + w_ib_b_radps_2*x8 + x10*x48 + x23*x27 - x4*x6 - x47
+    out_H_velocity[..., 1, 19] = v_ned_mps_0*x32 + v_ned_mps_0*x52 - w_ib_b_radps_2*x10 - x23*x4 + x23*x51 + x28*x48 + x36*x5 - x38 + x46*x50 + x48*x8
+    out_H_velocity[..., 1, 20] = v_ned_mps_0*x40 - v_ned_mps_0*x54 - w_ib_b_radps_0*x2*x5 - w_ib_b_radps_0*x8 + w_ib_b_radps_1*x10 + x2*x23 + x23*x43 - x37*x48 + x39*x48 + x46*x53
     out_H_velocity[..., 2, 0] = 0
     out_H_velocity[..., 2, 1] = 0
     out_H_velocity[..., 2, 2] = 0
@@ -1744,7 +2222,10 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_velocity[..., 2, 15] = 0
     out_H_velocity[..., 2, 16] = 0
     out_H_velocity[..., 2, 17] = 0
-    out_H_attitude = numpy.empty(lead + (3, 18))
+    out_H_velocity[..., 2, 18] = -v_ned_mps_0*x57 - w_ib_b_radps_1*x53 + w_ib_b_radps_2*x0*x9 - x10*x55 - x10*x56 - x22
+    out_H_velocity[..., 2, 19] = v_ned_mps_0*x1*x26*x3 - v_ned_mps_0*x59 + w_ib_b_radps_0*x3*x9 + w_ib_b_radps_2*x5 - x2*x47 - x28*x58 - x34 - x55*x8 - x56*x8
+    out_H_velocity[..., 2, 20] = 7.2921151467e-05*h_m*x0*x14*x16*x45*x7 - v_ned_mps_0*x42 - v_ned_mps_0*x44 + v_ned_mps_1*x0*x14*x16*x7 - w_ib_b_radps_0*x50 + 465.101094254277*x0*x16*x45*x7 - x39*x58 - x4*x47 - x6
+    out_H_attitude = numpy.empty(lead + (3, 21))
     out_H_attitude[..., 0, 0] = 1
     out_H_attitude[..., 0, 1] = 0
     out_H_attitude[..., 0, 2] = 0
@@ -1763,6 +2244,9 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_attitude[..., 0, 15] = 0
     out_H_attitude[..., 0, 16] = 0
     out_H_attitude[..., 0, 17] = 0
+    out_H_attitude[..., 0, 18] = -x21
+    out_H_attitude[..., 0, 19] = -x20*x28 - x33
+    out_H_attitude[..., 0, 20] = -x20*x39 + x41
     out_H_attitude[..., 1, 0] = 0
     out_H_attitude[..., 1, 1] = 1
     out_H_attitude[..., 1, 2] = 0
@@ -1781,6 +2265,9 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_attitude[..., 1, 15] = 0
     out_H_attitude[..., 1, 16] = 0
     out_H_attitude[..., 1, 17] = 0
+    out_H_attitude[..., 1, 18] = x57
+    out_H_attitude[..., 1, 19] = -x35 + x59
+    out_H_attitude[..., 1, 20] = x42 + x44
     out_H_attitude[..., 2, 0] = 0
     out_H_attitude[..., 2, 1] = 0
     out_H_attitude[..., 2, 2] = 1
@@ -1799,9 +2286,12 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_attitude[..., 2, 15] = 0
     out_H_attitude[..., 2, 16] = 0
     out_H_attitude[..., 2, 17] = 0
-    out_H_attitude_euler = numpy.empty(lead + (3, 18))
-    out_H_attitude_euler[..., 0, 0] = x2
-    out_H_attitude_euler[..., 0, 1] = x4
+    out_H_attitude[..., 2, 18] = x49
+    out_H_attitude[..., 2, 19] = x32 + x52
+    out_H_attitude[..., 2, 20] = x1*x19*x3*x30*x5 - x54
+    out_H_attitude_euler = numpy.empty(lead + (3, 21))
+    out_H_attitude_euler[..., 0, 0] = x61
+    out_H_attitude_euler[..., 0, 1] = x62
     out_H_attitude_euler[..., 0, 2] = 0
     out_H_attitude_euler[..., 0, 3] = 0
     out_H_attitude_euler[..., 0, 4] = 0
@@ -1818,8 +2308,11 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_attitude_euler[..., 0, 15] = 0
     out_H_attitude_euler[..., 0, 16] = 0
     out_H_attitude_euler[..., 0, 17] = 0
-    out_H_attitude_euler[..., 1, 0] = -x3
-    out_H_attitude_euler[..., 1, 1] = x0
+    out_H_attitude_euler[..., 0, 18] = x1*x66*x7 - x64
+    out_H_attitude_euler[..., 0, 19] = -x67*x68 - x70*x71
+    out_H_attitude_euler[..., 0, 20] = -x68*x73 - x71*x75
+    out_H_attitude_euler[..., 1, 0] = -x1
+    out_H_attitude_euler[..., 1, 1] = x7
     out_H_attitude_euler[..., 1, 2] = 0
     out_H_attitude_euler[..., 1, 3] = 0
     out_H_attitude_euler[..., 1, 4] = 0
@@ -1836,8 +2329,11 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_attitude_euler[..., 1, 15] = 0
     out_H_attitude_euler[..., 1, 16] = 0
     out_H_attitude_euler[..., 1, 17] = 0
-    out_H_attitude_euler[..., 2, 0] = x2*x5
-    out_H_attitude_euler[..., 2, 1] = x4*x5
+    out_H_attitude_euler[..., 1, 18] = (x1*x1)*x30*x9 + x66*(x7*x7)*x9
+    out_H_attitude_euler[..., 1, 19] = x67*x76 - x70*x77
+    out_H_attitude_euler[..., 1, 20] = x73*x76 - x75*x77
+    out_H_attitude_euler[..., 2, 0] = x78
+    out_H_attitude_euler[..., 2, 1] = x79
     out_H_attitude_euler[..., 2, 2] = 1
     out_H_attitude_euler[..., 2, 3] = 0
     out_H_attitude_euler[..., 2, 4] = 0
@@ -1854,14 +2350,17 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_attitude_euler[..., 2, 15] = 0
     out_H_attitude_euler[..., 2, 16] = 0
     out_H_attitude_euler[..., 2, 17] = 0
-    out_H_position = numpy.empty(lead + (3, 18))
+    out_H_attitude_euler[..., 2, 18] = x49 + x5*x63*x66 - x5*x64
+    out_H_attitude_euler[..., 2, 19] = x31*x67 - x67*x80 - x70*x81
+    out_H_attitude_euler[..., 2, 20] = -x31*x72 - x73*x80 - x75*x81
+    out_H_position = numpy.empty(lead + (3, 21))
     out_H_position[..., 0, 0] = 0
     out_H_position[..., 0, 1] = 0
     out_H_position[..., 0, 2] = 0
     out_H_position[..., 0, 3] = 0
     out_H_position[..., 0, 4] = 0
     out_H_position[..., 0, 5] = 0
-    out_H_position[..., 0, 6] = h_m + 6335439.32729282/(x6*numpy.sqrt(x6))
+    out_H_position[..., 0, 6] = x65
     out_H_position[..., 0, 7] = 0
     out_H_position[..., 0, 8] = 0
     out_H_position[..., 0, 9] = 0
@@ -1873,6 +2372,9 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_position[..., 0, 15] = 0
     out_H_position[..., 0, 16] = 0
     out_H_position[..., 0, 17] = 0
+    out_H_position[..., 0, 18] = x27
+    out_H_position[..., 0, 19] = x69
+    out_H_position[..., 0, 20] = x74
     out_H_position[..., 1, 0] = 0
     out_H_position[..., 1, 1] = 0
     out_H_position[..., 1, 2] = 0
@@ -1880,7 +2382,7 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_position[..., 1, 4] = 0
     out_H_position[..., 1, 5] = 0
     out_H_position[..., 1, 6] = 0
-    out_H_position[..., 1, 7] = (h_m + 6378137.0/numpy.sqrt(x6))*numpy.cos(lat_rad)
+    out_H_position[..., 1, 7] = x29*x45
     out_H_position[..., 1, 8] = 0
     out_H_position[..., 1, 9] = 0
     out_H_position[..., 1, 10] = 0
@@ -1891,6 +2393,9 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_position[..., 1, 15] = 0
     out_H_position[..., 1, 16] = 0
     out_H_position[..., 1, 17] = 0
+    out_H_position[..., 1, 18] = x10
+    out_H_position[..., 1, 19] = x67
+    out_H_position[..., 1, 20] = x73
     out_H_position[..., 2, 0] = 0
     out_H_position[..., 2, 1] = 0
     out_H_position[..., 2, 2] = 0
@@ -1909,4 +2414,7 @@ def kalman_measurement_jacobians(rpy_master_rad, lat_rad, h_m):
     out_H_position[..., 2, 15] = 0
     out_H_position[..., 2, 16] = 0
     out_H_position[..., 2, 17] = 0
+    out_H_position[..., 2, 18] = -x5
+    out_H_position[..., 2, 19] = x50
+    out_H_position[..., 2, 20] = x53
     return out_H_velocity, out_H_attitude, out_H_attitude_euler, out_H_position

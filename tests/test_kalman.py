@@ -238,9 +238,9 @@ def test_relinearisation_keeps_large_errors_consistent(case):
 
 
 def test_cli_estimate_method_kalman(tmp_path, capsys):
-    """`aligner simulate` then `aligner estimate --method kalman --estimate-misalignment`:
-    exit 0, the result JSON names the method and carries mu with its sigma, and the
-    series CSV has the sigma columns."""
+    """`aligner simulate` then `aligner estimate --method kalman --estimate-misalignment
+    --estimate-lever-arm`: exit 0, the result JSON names the method and carries mu and the
+    lever arm with their sigma, and the series CSV has the sigma columns."""
     from aligner.cli import main
     from aligner.io import load_series
 
@@ -248,12 +248,14 @@ def test_cli_estimate_method_kalman(tmp_path, capsys):
                  "--quiet"]) == 0
     out, series = tmp_path / "res.json", tmp_path / "series.csv"
     rc = main(["estimate", "--master", str(tmp_path / "master.csv"), "--slave", str(tmp_path / "slave.csv"),
-               "--method", "kalman", "--estimate-misalignment", "--set", "measurement_rate_hz=20",
+               "--method", "kalman", "--estimate-misalignment", "--estimate-lever-arm",
+               "--set", "measurement_rate_hz=20",
                "--out", str(out), "--series", str(series)])
     assert rc == 0
     d = json.loads(out.read_text())
     assert d["method"] == "kalman" and d["settings"]["measurement_rate_hz"] == 20
     assert len(d["misalignment_rad"]) == 3 and len(d["sigma_misalignment_rad"]) == 3
+    assert len(d["lever_arm_m"]) == 3 and len(d["sigma_lever_arm_m"]) == 3
     cols = load_series(series)
     assert set(C.SERIES_SIGMA) <= set(cols) and len(cols[C.TIME]) == 10 * 20 + 1
 

@@ -507,6 +507,14 @@ def summarise(campaign: Campaign, times_s=TABLE_TIMES_S) -> list[dict]:
         wall = np.array([r["wall_sim_s"] + r["wall_estimate_s"] for r in runs], dtype=float)
         west = np.array([r["wall_estimate_s"] for r in runs], dtype=float)
         row["wall_run_median_s"] = float(np.median(wall)) if wall.size else math.nan
+        # the bound's own T10: the record length after which N / sqrt(T) = 0.1 |b|, i.e.
+        # (N / (0.1 |b|))^2 -- no unbiased estimator settles much sooner on average
+        dens = np.asarray(bound["density"], dtype=float) if bound else np.full(6, np.nan)
+        for j, ax in enumerate(AXES):
+            b = np.abs(np.array([r[f"truth_{ax}"] for r in runs], dtype=float))
+            with np.errstate(divide="ignore"):
+                tb = (dens[j] / (0.1 * b)) ** 2
+            row[f"t10_bound_median_{ax}"] = float(np.median(tb)) if tb.size else math.nan
         row["wall_estimate_median_s"] = float(np.median(west)) if west.size else math.nan
         rows.append(row)
     return rows

@@ -23,6 +23,8 @@ from __future__ import annotations
 import argparse
 import csv
 import datetime as dt
+import gzip
+import io
 import json
 import math
 import os
@@ -43,6 +45,7 @@ from aligner import montecarlo as M  # noqa: E402
 
 BEGIN, END = "<!-- mc:begin -->", "<!-- mc:end -->"
 FULL_COMMAND = "python3 benchmarks/monte_carlo.py --seeds 100 --write-readme"
+RUNS_FILE = "mc_runs.csv.gz"
 
 
 # ----------------------------------------------------------------------- arguments
@@ -76,6 +79,9 @@ def parse_args(argv=None):
                     help="cancel the runs not started by this local time (the summary counts what ran)")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--from-results", action="store_true",
+                    help="run nothing: re-summarise the runs saved in --out and rewrite the tables, plots "
+                         "(and with --write-readme the README section)")
     return ap.parse_args(argv)
 
 
@@ -98,16 +104,55 @@ def _num(x, fmt="%.3g"):
 
 
 def write_csv(path: Path, rows: list[dict], fmt: str = "%.9g") -> None:
-    if not rows:
-        path.write_text("")
-        return
-    keys = list(rows[0])
-    with path.open("w", newline="") as fh:
+    """rows as CSV (gzip'd when the name ends in .gz, without a time stamp: the same rows
+    give the same bytes)."""
+    keys = list(rows[0]) if rows else []
+    opener = (lambda: io.TextIOWrapper(gzip.GzipFile(path, "wb", mtime=0), encoding="utf-8", newline="")) \
+        if path.suffix == ".gz" else (lambda: path.open("w", newline=""))
+    with opener() as fh:
         w = csv.writer(fh)
         w.writerow(keys)
         for r in rows:
             w.writerow([(fmt % v) if isinstance(v, float) else
                         ("; ".join(v) if isinstance(v, list) else v) for v in (r[k] for k in keys)])
+
+
+_INT_KEYS = {"seed", "nees_dof"}
+_STR_KEYS = {"case", "place", "scenario", "grade", "method", "error"}
+
+
+def read_runs(path: Path) -> list[dict]:
+    """The runs CSV back as run_one dicts (numbers as float, "inf" / "nan" included)."""
+    opener = (lambda: io.TextIOWrapper(gzip.open(path, "rb"), encoding="utf-8", newline="")) \
+        if path.suffix == ".gz" else (lambda: path.open(newline=""))
+    out = []
+    with opener() as fh:
+        for rec in csv.DictReader(fh):
+            out.append({k: (v if k in _STR_KEYS else v == "True" if k == "ok" else
+                            int(v) if k in _INT_KEYS else float(v)) for k, v in rec.items()})
+    return out
+
+
+def _unjson(x):
+    return math.nan if x is None else math.inf if x == "inf" else -math.inf if x == "-inf" else x
+
+
+def load_results(out: Path):
+    """(Campaign, meta) from a results folder written by this script."""
+    saved = json.loads((out / "mc_summary.json").read_text())
+    meta = saved["meta"]
+    places = [tuple(p) for p in meta["places"]]
+    cases = M.campaign_cases(places, meta["grades"], meta["methods"], meta["duration_s"], meta["rate_hz"])
+    bounds = {}
+    for b in saved["bounds"]:
+        b = dict(b)
+        for key in ("simple", "fisher"):
+            if b.get(key) is not None:
+                b[key] = [[_unjson(v) for v in row] for row in b[key]]
+        bounds[tuple(b["sim_key"])] = b
+    camp = M.Campaign(runs=read_runs(out / RUNS_FILE), bounds=bounds, cases=cases,
+                      seeds={k: list(range(v)) for k, v in meta["seeds_per_method"].items()}, wall_s=meta["wall_s"])
+    return camp, meta
 
 
 def _jsonable(x):
@@ -245,6 +290,15 @@ def machine() -> dict:
     return dict(nproc=os.cpu_count(), cpu=model, python=platform.python_version(), commit=commit, dirty=dirty)
 
 
+def bound_t10_text(rows: list[dict]) -> str:
+    parts = []
+    for grade in dict.fromkeys(r["grade"] for r in rows):
+        r = next(x for x in rows if x["grade"] == grade and x["n_runs"])
+        parts.append(f"{grade} acc {_triple(r, 't10_bound_median_{ax}', M.AXES[:3], '%.2g')} s, "
+                     f"gyro {_triple(r, 't10_bound_median_{ax}', M.AXES[3:], '%.2g')} s")
+    return "; ".join(parts)
+
+
 def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
     m = meta
     wall = m["wall_s"]
@@ -281,7 +335,16 @@ def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
         f"{m['fisher_vs_simple_max_rel']:.1e} (relative) here, as it should with no nuisance states.",
         "- NEES: sum over the 6 axes of (error / reported sigma)^2 of the final estimate, averaged over the seeds; "
         "the band is the 95 % band of that mean for a consistent estimator, chi2(6 n)/n quantiles.",
-        "- ms/run: median wall time of one run (simulation + estimate) in one worker process.", ""]
+        "- ms/run: median wall time of one run (simulation + estimate) in one worker process, "
+        "including whatever else the machine ran meanwhile"
+        + (f" (1-minute load average {m['loadavg_1min_start_end'][0]:.1f} at the start, "
+           f"{m['loadavg_1min_start_end'][1]:.1f} at the end, on {m['nproc']} cores)" if m.get("loadavg_1min_start_end") else "")
+        + ".",
+        "- Bound-limited T10: (N / (0.1 |b|))^2, the record length at which N/sqrt(T) reaches 10 % of the "
+        "bias, median over the seeds (per grade: " + bound_t10_text(rows) + "). Where it exceeds the record, "
+        "T10 = inf is expected of any estimator, not a defect.", ""]
+    if m.get("rendered"):
+        lines += [f"Tables and plots {m['rendered']}.", ""]
     failed = [r for r in rows if r["n_failed"]]
     if failed:
         lines += ["Runs that raised (kept as failures, T10 = inf, no error in the RMS): "
@@ -289,7 +352,7 @@ def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
                   + (f"; and {len(failed) - 8} more cases" if len(failed) > 8 else "") + ".", ""]
     lines += ["Plots (RMS error over the seeds against the bound, per axis):", ""]
     lines += [f"![{p.stem}](results/{p.name})" for p in plot_files]
-    lines += ["", "Raw results: `results/mc_runs.csv` (one row per run), `results/mc_summary.csv` / `.json` (one row "
+    lines += ["", f"Raw results: `results/{RUNS_FILE}` (one row per run, gzip'd CSV), `results/mc_summary.csv` / `.json` (one row "
               "per case, every axis and time), the full per-axis table `results/mc_table.md`.", "",
               readme_tables(rows), END]
     return "\n".join(lines) + "\n"
@@ -308,6 +371,13 @@ def write_readme(path: Path, section: str) -> None:
 # ------------------------------------------------------------------------- main
 def main(argv=None) -> int:
     args = parse_args(argv)
+    out = Path(args.out)
+    if args.from_results:
+        camp, meta = load_results(out)
+        meta["rendered"] = ("re-summarised from the saved runs by `python3 benchmarks/monte_carlo.py --from-results"
+                            + (" --write-readme" if args.write_readme else "") + "`")
+        finish(camp, meta, out, args)
+        return 0
     methods = args.methods.split(",") if args.methods else M.available_methods(sys.stderr)
     grades = args.grades.split(",")
     places = parse_places(args.scenarios)
@@ -322,21 +392,10 @@ def main(argv=None) -> int:
           file=sys.stderr)
     t_start = dt.datetime.now()
     where = machine()
+    load0 = os.getloadavg()[0]
     camp = M.run_campaign(cases, seeds, workers=args.workers, scheduler=args.scheduler,
                           progress=not args.no_progress, stop_at=stop_time(args.stop_at))
-    rows = M.summarise(camp)
     expected = sum(len(seeds[c.method]) for c in cases)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    # 6 significant digits per run (the file stays small); the summary is computed in
-    # full precision and written with 9
-    write_csv(out / "mc_runs.csv", camp.runs, fmt="%.6g")
-    write_csv(out / "mc_summary.csv", rows)
-    rel = []
-    for b in camp.bounds.values():
-        if b.get("fisher") is not None:
-            f, s = np.asarray(b["fisher"], float), np.asarray(b["simple"], float)
-            rel.append(float(np.nanmax(np.abs(f / s - 1))))
     reduced = []
     if any(len(v) < 100 for v in seeds.values()):
         reduced.append("seeds per case: " + ", ".join(f"{k} {len(v)}" for k, v in seeds.items()))
@@ -353,17 +412,34 @@ def main(argv=None) -> int:
                 seeds_per_method={k: len(v) for k, v in seeds.items()}, places=[list(p) for p in places],
                 grades=grades, methods=methods, duration_s=args.duration, rate_hz=args.rate,
                 cut_short=len(camp.runs) < expected, reduced_because=reduced,
-                bound_sources=[r["bound_source"] for r in rows],
+                loadavg_1min_start_end=[load0, os.getloadavg()[0]])
+    out.mkdir(parents=True, exist_ok=True)
+    # 6 significant digits per run (the file stays small); the summary is computed in
+    # full precision and written with 9
+    write_csv(out / RUNS_FILE, camp.runs, fmt="%.6g")
+    finish(camp, meta, out, args)
+    print(f"monte carlo: {len(camp.runs)} runs in {camp.wall_s:.1f} s; results in {out}", file=sys.stderr)
+    return 0
+
+
+def finish(camp, meta: dict, out: Path, args) -> None:
+    """Summary CSV/JSON, the full table, the plots and (--write-readme) the README section."""
+    rows = M.summarise(camp)
+    write_csv(out / "mc_summary.csv", rows)
+    rel = []
+    for b in camp.bounds.values():
+        if b.get("fisher") is not None:
+            f, s = np.asarray(b["fisher"], float), np.asarray(b["simple"], float)
+            rel.append(float(np.nanmax(np.abs(f / s - 1))))
+    meta.update(bound_sources=[r["bound_source"] for r in rows],
                 fisher_vs_simple_max_rel=max(rel) if rel else math.nan,
                 fisher_errors=sorted({b["fisher_error"] for b in camp.bounds.values() if b["fisher_error"]}))
     (out / "mc_summary.json").write_text(json.dumps(_jsonable(dict(
-        meta=meta, cases=rows, bounds=[b for b in camp.bounds.values()])), indent=1) + "\n")
+        meta=meta, cases=rows, bounds=[b for b in camp.bounds.values()]))) + "\n")
     (out / "mc_table.md").write_text(full_table(rows))
     plot_files = [] if args.no_plots else plots(rows, out)
     if args.write_readme:
         write_readme(Path(args.readme), readme_section(meta, rows, plot_files))
-    print(f"monte carlo: {len(camp.runs)} runs in {camp.wall_s:.1f} s; results in {out}", file=sys.stderr)
-    return 0
 
 
 if __name__ == "__main__":

@@ -94,6 +94,7 @@ def _fake_run(case, seed, err, t10_val, nees_val=6.0):
     rec = dict(case=case.name, ok=True, error="", nees=nees_val, nees_dof=6,
                wall_sim_s=0.1, wall_estimate_s=0.2)
     for j, ax in enumerate(M.AXES):
+        rec[f"truth_{ax}"] = -1e-3 if j < 3 else 1e-6
         rec[f"t10_{ax}"] = t10_val
         for t in M.CURVE_TIMES_S:
             rec[f"err_{t:g}s_{ax}"] = err
@@ -106,7 +107,8 @@ def test_summarise_order_statistics_and_rms_over_bound():
     t10s = [1.0, 2.0, 3.0, math.inf]
     runs = [_fake_run(case, s, e, t) for s, (e, t) in enumerate(zip(errs, t10s))]
     times = list(M.CURVE_TIMES_S)
-    bound = dict(times_s=times, simple=[[2.0] * 6 for _ in times], fisher=None, fisher_error="x")
+    bound = dict(times_s=times, simple=[[2.0] * 6 for _ in times], fisher=None, fisher_error="x",
+                 density=[1e-5] * 3 + [1e-8] * 3)
     camp = M.Campaign(runs=runs, bounds={case.sim_key: bound}, cases=[case], seeds={"fake": [0, 1, 2, 3]}, wall_s=1)
     row = M.summarise(camp)[0]
     assert row["n_runs"] == 4 and row["n_failed"] == 0
@@ -117,6 +119,9 @@ def test_summarise_order_statistics_and_rms_over_bound():
     assert row["bound_source"] == "simple"
     assert row["nees_mean"] == 6.0 and row["nees_in_band"]
     assert row["wall_run_median_s"] == pytest.approx(0.3)
+    # bound-limited T10 (N / (0.1 |b|))^2: (1e-5 / 1e-4)^2 = 0.01 s, (1e-8 / 1e-7)^2 = 0.01 s
+    assert row["t10_bound_median_acc_z"] == pytest.approx(0.01)
+    assert row["t10_bound_median_gyro_y"] == pytest.approx(0.01)
 
 
 # ------------------------------------------------------------ methods, failures

@@ -13,17 +13,17 @@ Model (derive/kalman.py, generated as aligner.generated.kalman): the error state
 errors of the slave INS against the slave point's true state, slave minus master, eps as
 in formulation.md section 2 (C_hat = exp([eps x]) C); b_g, b_a the slave's biases, mu its
 mounting misalignment (C_sb = exp(-[mu x])) and r its lever arm (slave IMU minus the
-master's reference point), all in body axes; r enters the velocity and position
-measurements (derive/kalman.py). The time offset is not modelled (use the windowed
-method). Continuous dynamics x' = F x + G w with w the
-slave's white sensor noise (ARW, VRW) and an optional bias random walk, F evaluated at
+master's reference point), all in body axes; r enters the velocity, attitude and
+position measurements (derive/kalman.py). The time offset is not modelled (use the
+windowed method). Continuous dynamics x' = F x + G w with w the slave's white sensor noise (ARW, VRW) and an optional bias random walk, F evaluated at
 the master's state and the slave's (corrected) IMU at each step's midpoint, discretised
 per IMU step by the second-order series of derive/kalman.py (Phi = I + F dt + (F dt)^2/2,
 Qd = Qc dt + (F Qc + Qc F^T) dt^2/2).
 
 Measurements at `measurement_rate_hz` (every round(f_imu / rate) slave epochs), any of
 `measurements` = "velocity", "attitude", "position" joined by "+":
-    velocity  v_slave - v_master, m/s NED;   sigma_velocity_mps
+    velocity  v_slave - v_master, m/s NED (the slave INS moves with the slave point);
+              sigma_velocity_mps
     attitude  eps = vee(log(C_slave C_master^T)) (attitude_form="rotvec"), or the wrapped
               Euler differences (attitude_form="euler", H = M(rpy)^-1);  sigma_attitude_rad
     position  ((R_N+h) dL, (R_E+h) cos L dlon, -dh), m NED;   sigma_position_m
@@ -47,8 +47,9 @@ Slave INS and the two modes (`mode`):
                    corrected (f = C_sb_hat^T (f_s - b_a_hat), w likewise with b_g_hat),
                    the slave INS restarts from its own state minus the estimated errors
                    (C <- exp(-[eps x]) C, v - dv, p - dp) by another aligner.ins.integrate
-                   run, and the error and bias states are reset to zero. Keeps the errors
-                   small for large (MEMS) biases.
+                   run, and the error, bias and mu states are reset to zero (the lever
+                   arm stays a state: nothing in the slave removes it). Keeps the
+                   errors small for large (MEMS) biases.
 Both use aligner.ins.integrate (the fourth-order strapdown the other methods use); the
 feedback mode calls it once per feedback interval (~2 ms a call).
 
@@ -68,7 +69,9 @@ MEMS-size gyro biases (LINEAR_LIMIT_RAD); else 1.
 Initial covariance from the transfer: the slave INS copies the master at t0, so its
 initial error is the master's own error, taken equal to the measurement sigmas; the
 biases start at zero with the grade's bias magnitude as sigma (`grade`, or
-sigma_bias_acc_mps2 / sigma_bias_gyro_radps), mu with sigma_misalignment_rad.
+sigma_bias_acc_mps2 / sigma_bias_gyro_radps), mu with sigma_misalignment_rad, r with
+sigma_lever_arm_m; the transfer copied the master's point, so the errors against the
+slave point start correlated with r (dv0 = -C (w_eb x r) ..., see _initial_covariance).
 Process noise from the grade (aligner.sim.GRADES: densities, or per-sample std over
 sqrt(slave rate)) unless arw_rad_rts / vrw_mps_rts are given.
 
@@ -98,14 +101,14 @@ MODES = ("feedforward", "feedback")
 MEASUREMENTS = ("velocity", "attitude", "position")
 ATTITUDE_FORMS = ("rotvec", "euler")
 
-#: state slices (18-state layout of derive/kalman.py)
+#: state slices (21-state layout of derive/kalman.py)
 EPS, DV, DP, BG, BA, MU, LEVER = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15),
                                   slice(15, 18), slice(18, 21))
 #: passes=None relinearises (2 passes) when the prior gyro sigma times the interval
 #: before the first feedback exceeds this, rad: the neglected second-order terms are then
 #: ~ eps b ~ (1e-2 rad) b, which the consumer-grade runs show as NEES far above its band
 LINEAR_LIMIT_RAD = 1e-2
-#: at most this many IMU steps of Phi/Qd (18x18 each) are formed at once (memory ~ 50 MB)
+#: at most this many IMU steps of Phi/Qd (21x21 each) are formed at once (memory ~ 15 MB)
 _BLOCK_STEPS = 2000
 
 

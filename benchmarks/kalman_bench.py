@@ -44,11 +44,14 @@ AXES = ("acc x", "acc y", "acc z", "gyro x", "gyro y", "gyro z")
 def wall_times(n_rep=5):
     sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=60.0, rate_hz=100.0, seed=1)
     rows = []
-    for mode in ("feedforward", "feedback"):
+    cases = (("feedforward", {"mode": "feedforward"}), ("feedback", {"mode": "feedback"}),
+             ("feedback, 21 states (mu, lever arm)", {"mode": "feedback", "estimate_misalignment": True,
+                                                      "estimate_lever_arm": True}))
+    for mode, extra in cases:
         ts, cs = [], []
         for _ in range(n_rep):
             t0, c0 = time.perf_counter(), time.process_time()
-            kalman_align(sim.master, sim.slave, {"mode": mode, "measurement_rate_hz": 10.0})
+            kalman_align(sim.master, sim.slave, {**extra, "measurement_rate_hz": 10.0})
             ts.append(time.perf_counter() - t0)
             cs.append(time.process_time() - c0)
         med, cpu = statistics.median(ts), statistics.median(cs)
@@ -128,7 +131,7 @@ def report(seeds, jobs) -> str:
                  "steadier figure).")
     lines.append("")
     lines.append("Wall time of one 60 s record at 100 Hz (6001 epochs), velocity+attitude matching at 10 Hz, "
-                 "15 states, default passes (feedforward: 2, feedback: 1), median of 5:")
+                 "15 states unless stated, default passes (feedforward: 2, feedback: 1, with mu: 2), median of 5:")
     lines.append("")
     lines.append("| mode | wall time per 60 s run | CPU time per run | IMU epochs per CPU second |")
     lines.append("|---|---|---|---|")

@@ -345,11 +345,17 @@ def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
         "T10 = inf is expected of any estimator, not a defect.", ""]
     if m.get("rendered"):
         lines += [f"Tables and plots {m['rendered']}.", ""]
-    failed = [r for r in rows if r["n_failed"]]
+    failed: dict = {}
+    for r in rows:
+        if r["n_failed"]:
+            f = failed.setdefault((r["method"], r["grade"]), [0, 0, 0, r["errors"][0] if r["errors"] else ""])
+            f[0] += r["n_failed"]
+            f[1] += r["n_runs"]
+            f[2] += 1
     if failed:
-        lines += ["Runs that raised (kept as failures, T10 = inf, no error in the RMS): "
-                  + "; ".join(f"{r['case']}: {r['n_failed']}/{r['n_runs']} ({r['errors'][0][:90]})" for r in failed[:8])
-                  + (f"; and {len(failed) - 8} more cases" if len(failed) > 8 else "") + ".", ""]
+        lines += ["Runs that raised (kept as failures: T10 = inf, left out of the RMS and NEES): "
+                  + "; ".join(f"{m} on {g}: {nf} of {nr} runs in {nc} cases (e.g. {err[:100]})"
+                              for (m, g), (nf, nr, nc, err) in failed.items()) + ".", ""]
     lines += ["Plots (RMS error over the seeds against the bound, per axis):", ""]
     lines += [f"![{p.stem}](results/{p.name})" for p in plot_files]
     lines += ["", f"Raw results: `results/{RUNS_FILE}` (one row per run, gzip'd CSV), `results/mc_summary.csv` / `.json` (one row "

@@ -3,7 +3,7 @@
     python3 benchmarks/windowed_mc.py [--runs 200] [--jobs 2] [--json OUT.json]
 
 For S1 and S3 at paper and tactical grade (formulation.md section 6), --runs simulated
-runs each (seeds 10000 + i), the growing-window estimate after 1, 3, 10 and 60 s
+runs each (seeds 10000 + 100000 case + i), the growing-window estimate after 1, 3, 10 and 60 s
 (aligner.windowed.monte_carlo). Prints per configuration, time and axis:
 
 - efficiency: RMS error over the runs / the Cramer-Rao bound (the estimator's own
@@ -40,8 +40,8 @@ def _one(job):
     return W.monte_carlo(scenario, grade, seeds=seeds, times_s=TIMES, **kw)
 
 
-def run_case(pool, scenario, grade, runs, jobs, mu=False):
-    seeds = list(range(10000, 10000 + runs))
+def run_case(pool, scenario, grade, runs, jobs, mu=False, seed0=10000):
+    seeds = list(range(seed0, seed0 + runs))
     parts = [seeds[i::jobs] for i in range(jobs)]
     outs = list(pool.map(_one, [(scenario, grade, p, mu) for p in parts]))
     err = np.concatenate([o["err"] for o in outs])
@@ -69,8 +69,11 @@ def main(argv=None) -> int:
     with ProcessPoolExecutor(args.jobs) as pool:
         cases = [("S1", "paper", False), ("S1", "tactical", False), ("S3", "paper", False),
                  ("S3", "tactical", False), ("S3", "paper", True)]
-        for scenario, grade, mu in cases:
-            case = run_case(pool, scenario, grade, args.runs, args.jobs, mu)
+        for i, (scenario, grade, mu) in enumerate(cases):
+            # distinct seeds per case: the normalised errors of a linear estimator are the
+            # same standard normals whatever the grade or scenario, so common seeds would
+            # repeat one experiment five times
+            case = run_case(pool, scenario, grade, args.runs, args.jobs, mu, seed0=10000 + 100000 * i)
             ratio, nees, band, eff95 = summarise(case, args.runs)
             label = f"{scenario} {grade}" + (" + mu" if mu else "")
             claim = 1.5 if mu else 1.2

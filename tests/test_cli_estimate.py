@@ -111,8 +111,8 @@ def test_short_record_unknown_method_bad_truth(simdir, tmp_path, capsys):
     assert rc == 2 and "short.csv" in err and "record too short" in err and "'t_s'" in err
 
     rc, err = _bad(capsys, ["estimate", "--master", str(simdir / "master.csv"),
-                            "--slave", str(simdir / "slave.csv"), "--method", "kalman"])
-    assert rc == 2 and "unknown method 'kalman'" in err and "differential" in err
+                            "--slave", str(simdir / "slave.csv"), "--method", "no-such-method"])
+    assert rc == 2 and "unknown method 'no-such-method'" in err and "differential" in err
 
     truth = tmp_path / "truth.json"
     truth.write_text(json.dumps({"bias_acc_mps2": [1, 2]}))

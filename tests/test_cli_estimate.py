@@ -68,11 +68,30 @@ def test_simulate_then_estimate_end_to_end_subprocess(simdir, tmp_path):
 
 def test_estimate_prints_json_without_out_and_takes_settings(simdir, capsys):
     rc = main(["estimate", "--master", str(simdir / "master.csv"), "--slave", str(simdir / "slave.csv"),
+               "--method", "differential",
                "--imu-samples", "instant", "--set", "solve=rootfinder", "--set", "lowpass_tau_s=1.0"])
     assert rc == 0
     d = json.loads(capsys.readouterr().out)
     assert d[C.RESULT_SETTINGS]["solve"] == "rootfinder"
     assert d[C.RESULT_SETTINGS]["lowpass_tau_s"] == 1.0
+
+
+def test_method_defaults_to_imu_when_master_has_imu_columns(simdir, tmp_path, capsys):
+    """Issue 5: the CLI picks the IMU-to-IMU regression when the master file carries its
+    IMU, and the differential method when it does not (columns dropped here)."""
+    out = tmp_path / "r.json"
+    assert main(["estimate", "--master", str(simdir / "master.csv"), "--slave", str(simdir / "slave.csv"),
+                 "--out", str(out)]) == 0
+    assert json.loads(out.read_text())[C.RESULT_METHOD] == "imu"
+    assert "method imu" in capsys.readouterr().err
+    nav_only = tmp_path / "nav.csv"
+    lines = (simdir / "master.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    keep = [i for i, h in enumerate(header) if h in C.MASTER_NAV]
+    nav_only.write_text("\n".join(",".join(l.split(",")[i] for i in keep) for l in lines) + "\n")
+    assert main(["estimate", "--master", str(nav_only), "--slave", str(simdir / "slave.csv"),
+                 "--out", str(out)]) == 0
+    assert json.loads(out.read_text())[C.RESULT_METHOD] == "differential"
 
 
 def _bad(capsys, argv):
@@ -107,7 +126,8 @@ def test_short_record_unknown_method_bad_truth(simdir, tmp_path, capsys):
     lines = (simdir / "slave.csv").read_text().splitlines()
     short = tmp_path / "short.csv"
     short.write_text("\n".join(lines[:101]) + "\n")       # 1 s of data
-    rc, err = _bad(capsys, ["estimate", "--master", str(simdir / "master.csv"), "--slave", str(short)])
+    rc, err = _bad(capsys, ["estimate", "--master", str(simdir / "master.csv"), "--slave", str(short),
+                            "--method", "differential"])  # its low-pass filter needs the record
     assert rc == 2 and "short.csv" in err and "record too short" in err and "'t_s'" in err
 
     rc, err = _bad(capsys, ["estimate", "--master", str(simdir / "master.csv"),
@@ -121,7 +141,8 @@ def test_short_record_unknown_method_bad_truth(simdir, tmp_path, capsys):
     assert rc == 2 and "truth.json" in err and "'bias_acc_mps2'" in err
 
     rc, err = _bad(capsys, ["estimate", "--master", str(simdir / "master.csv"),
-                            "--slave", str(simdir / "slave.csv"), "--estimate-lever-arm"])
+                            "--slave", str(simdir / "slave.csv"), "--estimate-lever-arm",
+                            "--method", "differential"])
     assert rc == 2 and "lever arm" in err
 
 

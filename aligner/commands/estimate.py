@@ -30,8 +30,9 @@ def register(sub) -> None:
     p = sub.add_parser("estimate", help="estimate the slave IMU's biases from master and slave files")
     p.add_argument("--master", required=True, help="master CSV (navigation solution, optionally its IMU)")
     p.add_argument("--slave", required=True, help="slave IMU CSV")
-    p.add_argument("--method", default="differential",
-                   help=f"estimator (known: {', '.join(known_methods())}; default differential)")
+    p.add_argument("--method", default=None,
+                   help=f"estimator (known: {', '.join(known_methods())}); default: imu when the "
+                        "master file has its IMU columns (the direct regression, fastest), else differential")
     p.add_argument("--imu-samples", default=None, choices=IMU_SAMPLES,
                    help="what an IMU sample means, for both IMUs (default instant)")
     p.add_argument("--out", help="write the result JSON here (default: print it)")
@@ -112,7 +113,13 @@ def run(args) -> int:
     samples = args.imu_samples or "instant"
     master = load_master(args.master, imu_samples=samples)
     slave = load_imu(args.slave, samples)
-    res = estimate(master, slave, method=args.method, **settings)
+    method = args.method
+    if method is None:
+        method = "imu" if master.imu is not None else "differential"
+        print(f"aligner estimate: method {method} ("
+              + ("the master file has its IMU columns" if master.imu is not None else "no master IMU columns")
+              + "; --method to choose)", file=sys.stderr)
+    res = estimate(master, slave, method=method, **settings)
     if args.out:
         res.save_json(args.out)
     if args.series:

@@ -28,6 +28,7 @@ Public: :func:`estimate_imu` (method "imu" of aligner.estimate).
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -111,6 +112,35 @@ def _evaluate(d, theta, inv_sigma, active):
     return np.asarray(r).T, np.asarray(j).reshape(6, n, p).transpose(1, 0, 2)
 
 
+#: the regression's time-offset model is a second-order Taylor series in tau, good for a
+#: fraction of the motion's time scale only; a cross-correlation of the two gyro records
+#: gives the start (searched over +-COARSE_MAX_OFFSET_S) when it is trustworthy: its peak
+#: correlation above COARSE_MIN_CORRELATION (a record with no rate variation, such as a
+#: straight line in simulation, correlates its noise only and starts from zero instead).
+COARSE_MAX_OFFSET_S = 0.3
+COARSE_MIN_CORRELATION = 0.9
+
+
+def _coarse_time_offset(master: MasterData, slave: ImuData) -> tuple[float, float]:
+    """(tau0 s, peak correlation): the cross-correlation start of the time offset, 0 when
+    the gyro records do not correlate well enough for it to mean anything."""
+    from .timing import cross_correlation
+
+    if master.imu is None:
+        return 0.0, 0.0
+    tau0, peak = cross_correlation(slave.t_s, slave.w_ib_b_radps, master.imu.t_s, master.imu.w_ib_b_radps,
+                                   COARSE_MAX_OFFSET_S)
+    return (tau0 if peak >= COARSE_MIN_CORRELATION else 0.0), peak
+
+
+def _shifted(master: MasterData, tau_s: float) -> MasterData:
+    """The master relabelled so that its sample of time t appears at t + tau_s: then
+    w_m(t - tau_s) is read at the slave's stamp t."""
+    nav = dataclasses.replace(master.nav, t_s=np.asarray(master.nav.t_s, float) + tau_s)
+    imu = dataclasses.replace(master.imu, t_s=np.asarray(master.imu.t_s, float) + tau_s)
+    return dataclasses.replace(master, nav=nav, imu=imu)
+
+
 def estimate_imu(master: MasterData, slave: ImuData, *, grade: str | None = None, vrw_mps_rts=None,
                  arw_rad_rts=None, noise_std_acc_mps2=None, noise_std_gyro_radps=None,
                  estimate_misalignment: bool = False, estimate_lever_arm: bool = False,
@@ -132,6 +162,9 @@ def estimate_imu(master: MasterData, slave: ImuData, *, grade: str | None = None
 
     if update_interval_s <= 0:
         raise ValueError("update_interval_s must be > 0")
+    tau0, tau0_corr = (_coarse_time_offset(master, slave) if estimate_time_offset else (0.0, None))
+    if tau0 != 0.0:
+        master = _shifted(master, tau0)
     t, d = _data(master, slave)
     rate = 1.0 / float(np.mean(np.diff(t)))
     n_acc, n_gyro = noise_densities(grade, rate, vrw_mps_rts=vrw_mps_rts, arw_rad_rts=arw_rad_rts,
@@ -199,7 +232,7 @@ def estimate_imu(master: MasterData, slave: ImuData, *, grade: str | None = None
         kw.update(lever_arm_m=val[SLICES["r"]], sigma_lever_arm_m=sg[SLICES["r"]])
     if estimate_time_offset:
         observable[C.OBSERVABLE_TIME_OFFSET] = ok[SLICES["tau"]]
-        kw.update(time_offset_s=float(val[12]), sigma_time_offset_s=float(sg[12]))
+        kw.update(time_offset_s=float(tau0 + val[12]), sigma_time_offset_s=float(sg[12]))
     dof = r.size - int(obs.observable.sum())
     settings = dict(grade=grade, vrw_mps_rts=sig[3:] / math.sqrt(rate), arw_rad_rts=sig[:3] / math.sqrt(rate),
                     estimate_misalignment=bool(estimate_misalignment), estimate_lever_arm=bool(estimate_lever_arm),
@@ -208,7 +241,8 @@ def estimate_imu(master: MasterData, slave: ImuData, *, grade: str | None = None
     extra = dict(unknowns=names, unobservable_combinations=obs.combinations, noise_source=noise_source,
                  chi2_per_dof=float(np.sum(r * r) / max(dof, 1)),
                  sigma_note="sqrt(diag((J^T J)^-1)) of the per-sample whitened residuals: the Cramer-Rao bound",
-                 condition_index_threshold=obs.threshold, t_start_s=float(t[0]), t_end_s=float(t[-1]))
+                 condition_index_threshold=obs.threshold, t_start_s=float(t[0]), t_end_s=float(t[-1]),
+                 time_offset_start_s=tau0, time_offset_start_correlation=tau0_corr)
     return EstimateResult(
         bias_acc_mps2=val[SLICES["b_a"]], bias_gyro_radps=val[SLICES["b_g"]],
         sigma_bias_acc_mps2=sg[SLICES["b_a"]], sigma_bias_gyro_radps=sg[SLICES["b_g"]],

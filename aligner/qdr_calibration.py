@@ -75,6 +75,7 @@ from scipy.interpolate import CubicSpline
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from .timing import cross_correlation_offset  # noqa: F401  (also re-exported: used by the report)
 from .data import ImuData
 from .qdr import lowpass
 
@@ -161,30 +162,6 @@ def _skew(v):
 def _dcm(mu):
     """C = exp(-[mu x]) (reference axes -> slave axes)."""
     return Rotation.from_rotvec(-np.asarray(mu, float)).as_matrix()
-
-
-def cross_correlation_offset(t_s, x_s, t_r, x_r, max_offset_s: float = MAX_OFFSET_S) -> float:
-    """dt maximising the correlation of x_s(t) with x_r(t - dt) (s); both (N, 3), any
-    uniform rates (the reference is interpolated onto the slave's stamps). Means removed
-    per axis, correlations summed over axes, peak refined by a parabola through the best
-    step and its neighbours."""
-    step = float(np.median(np.diff(t_s)))
-    lags = np.arange(-round(max_offset_s / step), round(max_offset_s / step) + 1) * step
-    keep = (t_s > t_s[0] + max_offset_s + 0.1) & (t_s < t_s[-1] - max_offset_s - 0.1)
-    keep &= (t_s > t_r[0] + max_offset_s + 0.1) & (t_s < t_r[-1] - max_offset_s - 0.1)
-    ts = t_s[keep]
-    xs = x_s[keep] - x_s[keep].mean(0)
-    c = np.empty(lags.size)
-    for i, lag in enumerate(lags):
-        xr = np.column_stack([np.interp(ts - lag, t_r, x_r[:, j]) for j in range(3)])
-        xr -= xr.mean(0)
-        c[i] = np.sum(xs * xr) / np.sqrt(np.sum(xs ** 2) * np.sum(xr ** 2))
-    i = int(np.argmax(c))
-    if 0 < i < c.size - 1:
-        den = c[i - 1] - 2 * c[i] + c[i + 1]
-        frac = 0.5 * (c[i - 1] - c[i + 1]) / den if den < 0 else 0.0
-        return float(lags[i] + frac * step)
-    return float(lags[i])
 
 
 class _Problem:

@@ -71,6 +71,8 @@ Public: :func:`estimate_windowed` (method "windowed" of aligner.estimate),
 """
 from __future__ import annotations
 
+import dataclasses
+
 import functools
 import math
 from collections import deque
@@ -813,7 +815,83 @@ class SlidingWindow:
         return self.theta
 
 
-def estimate_windowed(master: MasterData, slave: ImuData, *, window: str = "growing", window_s: float = 10.0,
+#: first span of the bootstrap (s): short enough that an open-loop MEMS slave (20 deg/s
+#: gyro bias) turns less than 1 rad in it, long enough to resolve its biases well.
+BOOTSTRAP_FIRST_S = 2.0
+
+
+def estimate_windowed(master: MasterData, slave: ImuData, *, bootstrap_s="auto", **settings) -> EstimateResult:
+    """Windowed least-squares estimate of the slave biases (method "windowed").
+
+    bootstrap_s: None/0 -- one open-loop pass (the slave INS integrates the raw slave IMU
+    over the whole record); a number T0 (s) -- a causal bootstrap for biases so large that
+    the open-loop slave INS runs away (MEMS): pass j solves on [t0, t0 + T0 2^j] (the
+    last pass on the whole record) with the slave IMU corrected by the estimate of pass
+    j - 1, which used only data before the pass's own new span; the estimate series takes
+    each pass's rows on its new span only, so every series value uses data up to its own
+    time alone. The corrections are exact (constant biases subtract from the samples), so
+    the final sigma is the last pass's. "auto" (default): open loop, and the bootstrap
+    with T0 = BOOTSTRAP_FIRST_S when the open-loop misalignment reaches the limit of the
+    log map. Other settings: see :func:`_estimate_open_loop`.
+    """
+    if bootstrap_s == "auto":
+        try:
+            return _estimate_open_loop(master, slave, **settings)
+        except ValueError as exc:
+            if "not a small misalignment" not in str(exc):
+                raise
+        bootstrap_s = BOOTSTRAP_FIRST_S
+    if not bootstrap_s:
+        return _estimate_open_loop(master, slave, **settings)
+    return _bootstrapped(master, slave, float(bootstrap_s), settings)
+
+
+def _bootstrapped(master: MasterData, slave: ImuData, first_s: float, settings: dict) -> EstimateResult:
+    if not first_s > 0:
+        raise ValueError(f"bootstrap_s must be > 0 s, got {first_s}")
+    t = np.asarray(slave.t_s, dtype=float)
+    total = t[-1] - t[0]
+    spans = []
+    span = first_s
+    while span < total:
+        spans.append(span)
+        span *= 2
+    spans.append(total)
+    corr_a, corr_g = np.zeros(3), np.zeros(3)
+    pieces, passes = [], []
+    done = -np.inf
+    res = None
+    for span in spans:
+        n = int(np.searchsorted(t, t[0] + span, side="right"))
+        sub = dataclasses.replace(slave, t_s=t[:n], f_b_mps2=np.asarray(slave.f_b_mps2)[:n] - corr_a,
+                                  w_ib_b_radps=np.asarray(slave.w_ib_b_radps)[:n] - corr_g)
+        res = _estimate_open_loop(master, sub, **settings)
+        ser = res.series
+        keep = ser[C.TIME] > done
+        piece = {C.TIME: ser[C.TIME][keep]}
+        for j, name in enumerate(C.SERIES_BIAS):
+            piece[name] = ser[name][keep] + (corr_a if j < 3 else corr_g)[j % 3]
+            piece["sigma_" + name] = ser["sigma_" + name][keep]
+        pieces.append(piece)
+        passes.append(dict(span_s=float(span), correction_acc_mps2=corr_a.tolist(),
+                           correction_gyro_radps=corr_g.tolist()))
+        done = ser[C.TIME][-1]
+        # next correction: this pass's total estimate (an unobservable axis adds nothing)
+        corr_a = corr_a + np.nan_to_num(res.bias_acc_mps2)
+        corr_g = corr_g + np.nan_to_num(res.bias_gyro_radps)
+    last = passes[-1]
+    series = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
+    extra = dict(res.extra)
+    extra["bootstrap"] = dict(first_s=first_s, passes=passes,
+                              note="causal bootstrap: each pass corrects the slave IMU by the previous "
+                                   "pass's estimate; the series keeps each pass's rows on its new span")
+    return dataclasses.replace(
+        res, bias_acc_mps2=res.bias_acc_mps2 + np.asarray(last["correction_acc_mps2"]),
+        bias_gyro_radps=res.bias_gyro_radps + np.asarray(last["correction_gyro_radps"]),
+        series=series, settings=dict(res.settings, bootstrap_s=first_s), extra=extra)
+
+
+def _estimate_open_loop(master: MasterData, slave: ImuData, *, window: str = "growing", window_s: float = 10.0,
                       update_interval_s: float = 1.0, grade: str | None = None, vrw_mps_rts=None,
                       arw_rad_rts=None, noise_std_acc_mps2=None, noise_std_gyro_radps=None,
                       estimate_misalignment: bool = False, estimate_lever_arm: bool = False,

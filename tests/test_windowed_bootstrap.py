@@ -1,0 +1,58 @@
+"""Windowed estimator on MEMS-sized biases: the causal bootstrap (aligner.windowed)."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import aligner
+from aligner import columns as C
+from aligner.sim import simulate
+from aligner.windowed import BOOTSTRAP_FIRST_S, _estimate_open_loop
+
+
+@pytest.fixture(scope="module")
+def consumer():
+    return simulate("S1", heading_deg=45, grade="consumer", duration_s=60, rate_hz=100, seed=3)
+
+
+def test_consumer_grade_runs_and_is_within_its_sigma(consumer):
+    """Open loop, the slave INS turns through pi (gyro biases ~10 deg/s): the default
+    bootstraps, and every bias lands within 4 of its Cramer-Rao sigmas (a single run:
+    4 sigma on 6 axes fails by chance with probability 4e-4)."""
+    with pytest.raises(ValueError, match="not a small misalignment"):
+        aligner.estimate(consumer.master, consumer.slave, method="windowed", grade="consumer", bootstrap_s=None)
+    r = aligner.estimate(consumer.master, consumer.slave, method="windowed", grade="consumer")
+    assert r.extra["bootstrap"]["first_s"] == BOOTSTRAP_FIRST_S
+    err = np.r_[r.bias_acc_mps2 - consumer.truth.bias_acc_mps2, r.bias_gyro_radps - consumer.truth.bias_gyro_radps]
+    sig = np.r_[r.sigma_bias_acc_mps2, r.sigma_bias_gyro_radps]
+    assert np.all(np.abs(err) < 4 * sig), err / sig
+
+
+def test_series_is_causal(consumer):
+    """The series rows up to the first span are those of an open-loop solve on that span
+    alone: no later data reaches them (bit for bit: the same computation)."""
+    r = aligner.estimate(consumer.master, consumer.slave, method="windowed", grade="consumer")
+    t = consumer.slave.t_s
+    n = int(np.searchsorted(t, t[0] + BOOTSTRAP_FIRST_S, side="right"))
+    sub = dataclasses.replace(consumer.slave, t_s=t[:n], f_b_mps2=consumer.slave.f_b_mps2[:n],
+                              w_ib_b_radps=consumer.slave.w_ib_b_radps[:n])
+    first = _estimate_open_loop(consumer.master, sub, grade="consumer")
+    k = len(first.series[C.TIME])
+    for name in C.SERIES_BIAS:
+        assert np.array_equal(r.series[name][:k], first.series[name])
+    assert np.all(np.diff(r.series[C.TIME]) > 0)
+
+
+def test_bootstrap_changes_nothing_where_open_loop_works():
+    """Paper grade: the corrections subtract exactly from the samples and the model has no
+    small-angle truncation, so bootstrapped and open-loop estimates agree to a small
+    fraction of sigma (Gauss-Newton stops at 1e-3 sigma steps: 0.01 sigma)."""
+    sim = simulate("S3", heading_deg=0, grade="paper", duration_s=20, rate_hz=100, seed=5)
+    a = aligner.estimate(sim.master, sim.slave, method="windowed", grade="paper", bootstrap_s=None)
+    b = aligner.estimate(sim.master, sim.slave, method="windowed", grade="paper", bootstrap_s=2.0)
+    sig = np.r_[a.sigma_bias_acc_mps2, a.sigma_bias_gyro_radps]
+    d = np.r_[a.bias_acc_mps2 - b.bias_acc_mps2, a.bias_gyro_radps - b.bias_gyro_radps]
+    assert np.all(np.abs(d) < 0.01 * sig), d / sig
+    assert np.allclose(a.sigma_bias_gyro_radps, b.sigma_bias_gyro_radps, rtol=1e-3)

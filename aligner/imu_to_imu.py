@@ -39,7 +39,7 @@ from . import columns as C
 from .data import ImuData, MasterData
 from .result import EstimateResult
 from .windowed import (N_THETA, PARAM_NAMES, SLICES, _active_mask, _derivative, _expm_neg_skew, full_vectors,
-                       noise_densities)
+                       noise_densities, result_unknowns)
 
 #: per-sample data columns: slave w, f; master w, w', w'', f, f', f''; mean flag, dt
 _COLS = 8 * 3 + 2
@@ -222,17 +222,8 @@ def estimate_imu(master: MasterData, slave: ImuData, *, grade: str | None = None
     for i, name in enumerate(C.SERIES_BIAS):
         series[name] = rows_v[:, i]
         series["sigma_" + name] = rows_s[:, i]
-    observable = {C.OBSERVABLE_BIAS_ACC: ok[SLICES["b_a"]], C.OBSERVABLE_BIAS_GYRO: ok[SLICES["b_g"]]}
-    kw = {}
-    if estimate_misalignment:
-        observable[C.OBSERVABLE_MISALIGNMENT] = ok[SLICES["mu"]]
-        kw.update(misalignment_rad=val[SLICES["mu"]], sigma_misalignment_rad=sg[SLICES["mu"]])
-    if estimate_lever_arm:
-        observable[C.OBSERVABLE_LEVER_ARM] = ok[SLICES["r"]]
-        kw.update(lever_arm_m=val[SLICES["r"]], sigma_lever_arm_m=sg[SLICES["r"]])
-    if estimate_time_offset:
-        observable[C.OBSERVABLE_TIME_OFFSET] = ok[SLICES["tau"]]
-        kw.update(time_offset_s=float(tau0 + val[12]), sigma_time_offset_s=float(sg[12]))
+    observable, kw = result_unknowns(val, sg, ok, estimate_misalignment, estimate_lever_arm,
+                                     estimate_time_offset, time_offset_start_s=tau0)
     dof = r.size - int(obs.observable.sum())
     settings = dict(grade=grade, vrw_mps_rts=sig[3:] / math.sqrt(rate), arw_rad_rts=sig[:3] / math.sqrt(rate),
                     estimate_misalignment=bool(estimate_misalignment), estimate_lever_arm=bool(estimate_lever_arm),

@@ -656,6 +656,26 @@ def full_vectors(theta, obs, active):
     return val, sig, ok
 
 
+def result_unknowns(val, sig, ok, estimate_misalignment=False, estimate_lever_arm=False,
+                    estimate_time_offset=False, time_offset_start_s=0.0):
+    """(observable, kwargs) for EstimateResult from full parameter vectors (val, sig, ok of
+    full_vectors): the bias flags always, the optional unknowns that were estimated with
+    their sigmas. time_offset_start_s: an offset already removed from the data (added back)."""
+    observable = {C.OBSERVABLE_BIAS_ACC: ok[SLICES["b_a"]], C.OBSERVABLE_BIAS_GYRO: ok[SLICES["b_g"]]}
+    kw = {}
+    if estimate_misalignment:
+        observable[C.OBSERVABLE_MISALIGNMENT] = ok[SLICES["mu"]]
+        kw.update(misalignment_rad=val[SLICES["mu"]], sigma_misalignment_rad=sig[SLICES["mu"]])
+    if estimate_lever_arm:
+        observable[C.OBSERVABLE_LEVER_ARM] = ok[SLICES["r"]]
+        kw.update(lever_arm_m=val[SLICES["r"]], sigma_lever_arm_m=sig[SLICES["r"]])
+    if estimate_time_offset:
+        observable[C.OBSERVABLE_TIME_OFFSET] = ok[SLICES["tau"]]
+        kw.update(time_offset_s=float(time_offset_start_s + val[SLICES["tau"]][0]),
+                  sigma_time_offset_s=float(sig[SLICES["tau"]][0]))
+    return observable, kw
+
+
 def _rechunk(data, theta, chunks, active):
     """The chunks re-linearised at theta with one CasADi call over their whole span
     (per-step Jacobians summed per chunk in numpy), not one call per chunk."""
@@ -969,17 +989,8 @@ def _estimate_open_loop(master: MasterData, slave: ImuData, *, window: str = "gr
                     vrw_mps_rts=data.n_acc, arw_rad_rts=data.n_gyro,
                     estimate_misalignment=bool(estimate_misalignment), estimate_lever_arm=bool(estimate_lever_arm),
                     estimate_time_offset=bool(estimate_time_offset), imu_samples=slave.samples)
-    observable = {C.OBSERVABLE_BIAS_ACC: ok[SLICES["b_a"]], C.OBSERVABLE_BIAS_GYRO: ok[SLICES["b_g"]]}
-    kw = {}
-    if estimate_misalignment:
-        observable[C.OBSERVABLE_MISALIGNMENT] = ok[SLICES["mu"]]
-        kw.update(misalignment_rad=val[SLICES["mu"]], sigma_misalignment_rad=sig[SLICES["mu"]])
-    if estimate_lever_arm:
-        observable[C.OBSERVABLE_LEVER_ARM] = ok[SLICES["r"]]
-        kw.update(lever_arm_m=val[SLICES["r"]], sigma_lever_arm_m=sig[SLICES["r"]])
-    if estimate_time_offset:
-        observable[C.OBSERVABLE_TIME_OFFSET] = ok[SLICES["tau"]]
-        kw.update(time_offset_s=float(val[12]), sigma_time_offset_s=float(sig[12]))
+    observable, kw = result_unknowns(val, sig, ok, estimate_misalignment, estimate_lever_arm,
+                                     estimate_time_offset)
     opt = {}
     for key, sl, flag in (("misalignment_rad", SLICES["mu"], estimate_misalignment),
                           ("lever_arm_m", SLICES["r"], estimate_lever_arm),

@@ -378,8 +378,9 @@ def test_cli_backend_c(tmp_path):
     sim = simulate("S1", heading_deg=180, grade="paper", duration_s=10, seed=13)
     m, s = _write(tmp_path, sim, "cli")
     out, series = tmp_path / "res.json", tmp_path / "series.csv"
-    assert main(["estimate", "--master", str(m), "--slave", str(s), "--set", "backend=c", "--out", str(out),
-                 "--series", str(series)]) == 0
+    # the C backend is the differential method's (the CLI would pick imu for this master file)
+    assert main(["estimate", "--master", str(m), "--slave", str(s), "--method", "differential",
+                 "--set", "backend=c", "--out", str(out), "--series", str(series)]) == 0
     res = EstimateResult.from_json(out.read_text())
     c = CB.run(sim.master.nav, sim.slave)
     np.testing.assert_array_equal(res.bias_acc_mps2, c["acc_mps2"][-1])

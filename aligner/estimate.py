@@ -99,24 +99,36 @@ def estimate(master, slave, method: str = "differential", imu_samples: str | Non
     return fn(master, slave, **settings)
 
 
-def settling_time_s(t_s, estimates, truth, fraction: float = 0.1):
-    """T10-style settling time per axis (formulation.md section 5), s from t_s[0].
+def t10(t_s, estimates, truth, fraction: float = 0.1) -> np.ndarray:
+    """T10 per axis (formulation.md section 5): the time after which |estimate - truth|
+    <= fraction |truth| holds to the end of the series.
 
-    t_s (N,), estimates (N, m), truth (m,): the time after which |estimate - truth| <=
-    fraction |truth| holds to the end of the record; 0 if it always holds, inf if it
-    does not hold at the last epoch (never settled).
+    t_s (N,): the series' times, s (measured from whatever origin they carry: an
+    estimator whose first estimate comes at 1 s and is already inside the band has
+    T10 = 1 s). estimates (N, m), truth (m,). Returns (m,): the time of the first sample
+    of the final run inside the band; inf if the last sample is outside (never settled);
+    NaN for an empty series. A NaN estimate counts as outside.
     """
     t = np.asarray(t_s, dtype=float)
-    est = np.asarray(estimates, dtype=float)
-    tr = np.asarray(truth, dtype=float)
+    tr = np.asarray(truth, dtype=float).reshape(-1)
+    out = np.full(tr.shape, np.nan)
+    if len(t) == 0:
+        return out
+    est = np.asarray(estimates, dtype=float).reshape(len(t), tr.size)
     bad = ~(np.abs(est - tr) <= fraction * np.abs(tr))     # NaN counts as outside
-    out = np.empty(tr.shape)
     for j in range(tr.size):
         idx = np.flatnonzero(bad[:, j])
         if idx.size == 0:
-            out[j] = 0.0
+            out[j] = t[0]
         elif idx[-1] == len(t) - 1:
             out[j] = np.inf
         else:
-            out[j] = t[idx[-1] + 1] - t[0]
+            out[j] = t[idx[-1] + 1]
     return out
+
+
+def settling_time_s(t_s, estimates, truth, fraction: float = 0.1):
+    """:func:`t10` measured from t_s[0], s: 0 if the band always holds, inf if it does
+    not hold at the last epoch (never settled)."""
+    t = np.asarray(t_s, dtype=float)
+    return t10(t, estimates, truth, fraction) - t[0]

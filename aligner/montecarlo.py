@@ -39,6 +39,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from . import columns as C
+from .estimate import t10  # noqa: F401  (the figure of merit, re-exported for the harness)
 
 #: S1 at the paper's eight headings, then S2-S4 at heading 0 (formulation.md section 6)
 DEFAULT_SCENARIOS = tuple(("S1", float(h)) for h in range(0, 360, 45)) + (("S2", 0.0), ("S3", 0.0), ("S4", 0.0))
@@ -127,21 +128,6 @@ def campaign_cases(scenarios=DEFAULT_SCENARIOS, grades=DEFAULT_GRADES, methods=N
 
 
 # --------------------------------------------------------------- figures of merit
-def t10(t_s, estimates, truth, fraction: float = 0.1) -> np.ndarray:
-    """T10 per axis (formulation.md section 5): the time after which |estimate - truth|
-    <= fraction |truth| holds to the end of the series.
-
-    t_s (N,): the series' times from the start of the record (not from its first
-    sample: an estimator whose first estimate comes at 1 s and is already inside the
-    band has T10 = 1 s). estimates (N, m), truth (m,). Returns (m,): the time of the
-    first sample of the final run inside the band; inf if the last sample is outside
-    (never settled); NaN for an empty series. A NaN estimate counts as outside.
-    """
-    t = np.asarray(t_s, dtype=float)
-    tr = np.asarray(truth, dtype=float).reshape(-1)
-    out = np.full(tr.shape, np.nan)
-    if len(t) == 0:
-        return out
     est = np.asarray(estimates, dtype=float).reshape(len(t), tr.size)
     bad = ~(np.abs(est - tr) <= fraction * np.abs(tr))     # NaN counts as outside
     for j in range(tr.size):

@@ -35,6 +35,7 @@ from scipy.stats import chi2  # noqa: E402
 
 from aligner import columns as C  # noqa: E402
 from aligner.kalman import grade_noise, kalman_align  # noqa: E402
+from aligner.estimate import t10  # noqa: E402
 from aligner.sim import simulate  # noqa: E402
 
 BEGIN, END = "<!-- kalman:begin -->", "<!-- kalman:end -->"
@@ -84,21 +85,12 @@ def nees(seeds, jobs, mode):
     return vals.mean(), (lo, hi), np.sqrt((z**2).mean(axis=0))
 
 
-def _t10(t, est, truth):
-    bad = np.abs(est - truth) > 0.1 * np.abs(truth)
-    out = []
-    for j in range(est.shape[1]):
-        idx = np.flatnonzero(bad[:, j])
-        out.append(t[0] if idx.size == 0 else (t[idx[-1] + 1] if idx[-1] + 1 < len(t) else np.inf))
-    return np.array(out)
-
-
 def _paper_run(heading):
     sim = simulate("S1", heading_deg=heading, grade="paper", duration_s=60.0, seed=100 + heading)
     res = kalman_align(sim.master, sim.slave)
     est = np.column_stack([res.series[c] for c in C.SERIES_BIAS])
     truth = np.r_[sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps]
-    return _t10(res.series[C.TIME], est, truth)
+    return t10(res.series[C.TIME], est, truth)
 
 
 def paper_t10(jobs):
@@ -146,9 +138,9 @@ def report(seeds, jobs) -> str:
                      f"{verdict} the 95 % band [{lo:.3f}, {hi:.3f}] of the mean of {seeds} chi-square(6). "
                      "RMS of error/sigma per axis: " + ", ".join(f"{a} {v:.2f}" for a, v in zip(AXES, zrms)) + ".")
         lines.append("")
-    t10 = paper_t10(jobs)
+    settle = paper_t10(jobs)
     lines.append("The paper's experiment (S1, paper grade, headings 0..315 deg, 60 s): T10 per axis, worst of "
-                 "the eight headings: " + ", ".join(f"{a} {v:.1f} s" for a, v in zip(AXES, t10)) + ".")
+                 "the eight headings: " + ", ".join(f"{a} {v:.1f} s" for a, v in zip(AXES, settle)) + ".")
     lines.append("")
     lines.append("Velocity-only vs velocity+attitude matching (60 s, heading 30 deg, paper grade): final "
                  "sigma / prior sigma per bias axis; * = flagged unobservable (sigma > 0.5 prior).")

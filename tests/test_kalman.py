@@ -17,17 +17,8 @@ import aligner
 from aligner import columns as C
 from aligner.kalman import KalmanSettings, grade_noise, kalman_align
 from aligner.result import EstimateResult
+from aligner.estimate import t10
 from aligner.sim import simulate
-
-
-def _t10(t, est, truth):
-    """Per axis: the first time after which |est - truth| <= 0.1 |truth| holds to the end."""
-    bad = np.abs(est - truth) > 0.1 * np.abs(truth)
-    out = np.empty(est.shape[1])
-    for j in range(est.shape[1]):
-        idx = np.flatnonzero(bad[:, j])
-        out[j] = t[0] if idx.size == 0 else (t[idx[-1] + 1] if idx[-1] + 1 < len(t) else np.inf)
-    return out
 
 
 def _series(res):
@@ -47,8 +38,8 @@ def test_paper_experiment_every_bias_within_ten_percent_by_one_second(heading_de
     res = kalman_align(sim.master, sim.slave)
     t, est, sig = _series(res)
     truth = np.r_[sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps]
-    t10 = _t10(t, est, truth)
-    assert np.all(t10 <= 1.0 + 1e-9), f"T10 per axis (acc xyz, gyro xyz): {t10}"
+    settle = t10(t, est, truth)
+    assert np.all(settle <= 1.0 + 1e-9), f"T10 per axis (acc xyz, gyro xyz): {settle}"
     k1 = np.searchsorted(t, 1.0 - 1e-9)
     assert np.all(sig[k1] < 0.1 * np.abs(truth) / 6), sig[k1] / np.abs(truth)
     assert all(all(v) for v in res.observable.values())

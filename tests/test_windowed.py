@@ -18,7 +18,7 @@ from scipy import stats
 
 from aligner import columns as C
 from aligner import windowed as W
-from aligner.estimate import estimate, settling_time_s
+from aligner.estimate import estimate, t10
 from aligner.generated.error_model import error_model_jacobians
 from aligner.result import EstimateResult
 from aligner.sim import simulate
@@ -231,7 +231,7 @@ def test_t10_beats_the_differential_method_on_the_paper_experiment():
         for method, kw in (("windowed", dict(grade="paper", update_interval_s=0.05)), ("differential", {})):
             res = estimate(sim.master, sim.slave, method=method, **kw)
             est = np.column_stack([res.series[c] for c in C.SERIES_BIAS])
-            out[method] = settling_time_s(res.series[C.TIME], est, truth, 0.1) + (res.series[C.TIME][0] - 0.0)
+            out[method] = t10(res.series[C.TIME], est, truth, 0.1)
         assert np.all(out["windowed"] <= out["differential"]), (hd, out)
         worst = max(worst, float(np.max(out["windowed"])))
     assert worst <= 0.2, worst

@@ -724,14 +724,20 @@ class GrowingWindow:
             self._add(self.k, k_end)
             self.k = k_end
         self.theta, self.obs = _solve(self.h, self.rhs, self.active)
-        if _moved(self.lin_lo, self.lin_hi, self.theta, self.obs, self.active):
-            self.relinearisations += 1
-            self.h[:], self.rhs[:] = 0.0, 0.0
-            self.lin_lo, self.lin_hi = np.full(N_THETA, np.inf), np.full(N_THETA, -np.inf)
-            for s in range(0, self.k, 2000):
-                self._add(s, min(s + 2000, self.k))
-            self.theta, self.obs = _solve(self.h, self.rhs, self.active)
+        self._relinearise_if_moved()
         return self.theta
+
+    def _relinearise_if_moved(self) -> None:
+        """When theta has left the span the normal equations were linearised over, rebuild
+        them at the current theta from all epochs taken in so far, and re-solve."""
+        if not _moved(self.lin_lo, self.lin_hi, self.theta, self.obs, self.active):
+            return
+        self.relinearisations += 1
+        self.h[:], self.rhs[:] = 0.0, 0.0
+        self.lin_lo, self.lin_hi = np.full(N_THETA, np.inf), np.full(N_THETA, -np.inf)
+        for s in range(0, self.k, 2000):
+            self._add(s, min(s + 2000, self.k))
+        self.theta, self.obs = _solve(self.h, self.rhs, self.active)
 
     def update_many(self, k_ends, linearise_steps: int = 100):
         """update() at every epoch of k_ends (increasing), linearising in blocks of at
@@ -770,13 +776,7 @@ class GrowingWindow:
             self.lin_hi = np.maximum(self.lin_hi, theta_lin)
             self.k = end
             self.theta, self.obs = out[-1]
-            if _moved(self.lin_lo, self.lin_hi, self.theta, self.obs, self.active):
-                self.relinearisations += 1
-                self.h[:], self.rhs[:] = 0.0, 0.0
-                self.lin_lo, self.lin_hi = np.full(N_THETA, np.inf), np.full(N_THETA, -np.inf)
-                for s in range(0, self.k, 2000):
-                    self._add(s, min(s + 2000, self.k))
-                self.theta, self.obs = _solve(self.h, self.rhs, self.active)
+            self._relinearise_if_moved()
             i = j + 1
         return out
 

@@ -10,6 +10,7 @@ paper's eq. 5 second-order expansion, error O(d^3)).
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .generated import misalignment as _gen
 
@@ -35,6 +36,16 @@ def wrap_pi(a):
 def dcm_from_euler(rpy_rad) -> np.ndarray:
     """C_b^n = Rz(yaw) Ry(pitch) Rx(roll) for rpy_rad (..., 3); returns (..., 3, 3)."""
     return _gen.dcm_from_euler(rpy_rad)
+
+
+def mounting_dcm(mu_rad, form="exp") -> np.ndarray:
+    """C_sb for a mounting misalignment mu (rad, body axes; formulation.md section 1):
+    expm(-[mu x]) ("exp", a rotation) or its first order I - [mu x] ("linear")."""
+    mu = np.asarray(mu_rad, dtype=float)
+    if form == "linear":
+        x, y, z = mu
+        return np.eye(3) - np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+    return Rotation.from_rotvec(-mu).as_matrix()
 
 
 def misalignment(master_rpy_rad, slave_rpy_rad, order="exact") -> np.ndarray:

@@ -111,6 +111,7 @@ from scipy.spatial.transform import Rotation
 from .data import ImuData, MasterData, NavSolution
 from .errors import InputError
 from .io import _read_csv
+from .misalignment import wrap_pi
 
 CREDIT = ('D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with Multiple Inertial '
           'Sensors", arXiv:2310.13452, 2023 (CC BY 4.0)')
@@ -260,10 +261,6 @@ def _geodetic_from_ned(lat0_rad: float, lon0_rad: float, h0_m: float, ned_m: np.
     return lat, lon, h0_m - ned_m[:, 2]
 
 
-def _wrap_pi(a: np.ndarray) -> np.ndarray:
-    return np.angle(np.exp(1j * a))
-
-
 def load_flight(directory: str | os.PathLike, name: str | None = None) -> QdrFlight:
     """Read one QDR flight directory (GT.csv, IMU_1..4.csv, optionally GTExtended.csv).
 
@@ -283,7 +280,7 @@ def load_flight(directory: str | os.PathLike, name: str | None = None) -> QdrFli
     ned = np.column_stack([gt["North"], gt["East"], gt["Down"]])
     rpy = np.deg2rad(np.column_stack([gt["roll(degrees)"], gt["pitch(degrees)"],
                                       gt["compass_heading(degrees)"]]))
-    rpy[:, 2] = _wrap_pi(rpy[:, 2])
+    rpy[:, 2] = wrap_pi(rpy[:, 2])
     for j, c in ((0, "roll(degrees)"), (1, "pitch(degrees)")):
         bad = np.flatnonzero(np.abs(rpy[:, j]) > math.pi / 2)
         if bad.size:

@@ -77,6 +77,7 @@ from scipy.spatial.transform import Rotation
 
 from .timing import cross_correlation_offset  # noqa: F401  (also re-exported: used by the report)
 from .data import ImuData
+from .misalignment import mounting_dcm
 from .qdr import lowpass
 
 #: low-pass cutoff applied to both IMUs before fitting (Hz). Tuned on development flights:
@@ -159,11 +160,6 @@ def _skew(v):
     return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
 
 
-def _dcm(mu):
-    """C = exp(-[mu x]) (reference axes -> slave axes)."""
-    return Rotation.from_rotvec(-np.asarray(mu, float)).as_matrix()
-
-
 class _Problem:
     """Residuals of the 13-parameter model on the slave's fit epochs."""
 
@@ -206,7 +202,7 @@ class _Problem:
         wd = self.wd_spl(tq)
         f = self.f_spl(tq)
         lv = p[_L]
-        c = _dcm(p[_MU])
+        c = mounting_dcm(p[_MU])
         fw = f + np.cross(wd, lv) + np.cross(w, np.cross(w, lv))
         m = c @ (np.eye(3) + sym(p[_SG]))
         return w @ m.T + p[_BG], fw @ c.T + p[_BA]
@@ -416,7 +412,7 @@ def dot_vs_drone(flight, k: int, *, cutoff_hz: float = DRONE_CUTOFF_HZ,
     t, wg, fg = nav.t_s[sel], wg[sel], fg[sel]
 
     def res(p):
-        c = _dcm(p[:3])
+        c = mounting_dcm(p[:3])
         return (wd(t + p[6]) - wg @ c.T - p[3:6]).ravel()
 
     mu0 = -Rotation.from_matrix(m0.C_dot_body).as_rotvec()
@@ -434,7 +430,7 @@ def dot_vs_drone(flight, k: int, *, cutoff_hz: float = DRONE_CUTOFF_HZ,
     cov, _ = _hac_cov(jac, r / sg, bw)
     sig = np.sqrt(np.clip(np.diag(cov), 0, None))
     # accelerometer: C and lag fixed; b_a is the mean difference, its sigma the HAC one of a mean
-    c = _dcm(p[:3])
+    c = mounting_dcm(p[:3])
     ra = fd(t + p[6]) - fg @ c.T
     ba = ra.mean(0)
     e = ra - ba
@@ -469,7 +465,7 @@ def synthetic_pair(reference: ImuData, truth: dict, *, seed: int = 0, gyro_noise
     tq = ts - truth["dt_s"]
     w, wd, f = w_spl(tq), w_spl.derivative()(tq), f_spl(tq)
     lv = np.asarray(truth["l_m"], float)
-    c = _dcm(truth["mu_rad"])
+    c = mounting_dcm(truth["mu_rad"])
     m = c @ (np.eye(3) + sym(truth["sg"]))
     ws = w @ m.T + truth["bg_radps"] + rng.normal(0.0, gyro_noise_radps, w.shape)
     fs = (f + np.cross(wd, lv) + np.cross(w, np.cross(w, lv))) @ c.T + truth["ba_mps2"] \

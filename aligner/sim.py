@@ -53,6 +53,7 @@ from scipy.spatial.transform import Rotation
 from . import earth
 from .columns import IMU_SAMPLES
 from .data import ImuData, MasterData, NavSolution, Truth
+from .misalignment import mounting_dcm
 
 DEG = math.pi / 180.0
 G0_MPS2 = 9.80665                      # standard gravity: the unit "g" of sensor specs
@@ -656,16 +657,6 @@ def _sensor_params(grade, rate_hz, overrides, rng_bias):
     if abs(out["time_offset_s"]) > 10.0:
         raise ValueError(f"time_offset_s must be within +-10 s, got {out['time_offset_s']}")
     return out
-
-
-def mounting_dcm(mu_rad, form="exp"):
-    """C_sb for the mounting misalignment mu (rad, body axes): expm(-[mu x]) ("exp", a
-    rotation) or I - [mu x] ("linear")."""
-    mu = np.asarray(mu_rad, dtype=float)
-    if form == "linear":
-        x, y, z = mu
-        return np.eye(3) - np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
-    return Rotation.from_rotvec(-mu).as_matrix()
 
 
 def _gauss_markov(rng, n, step_s, sigma, tau_s):

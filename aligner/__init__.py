@@ -11,9 +11,9 @@ __version__ = "0.1.0"
 
 # The function shares its name with its module; binding it here, after the submodule
 # import has set the attribute, makes `aligner.misalignment(...)` the function.
-from .misalignment import misalignment  # noqa: E402
 # Same for estimate (aligner/estimate.py defines estimate()); the module is light (numpy only).
-from .estimate import estimate  # noqa: E402
+from .estimate import estimate  # noqa: E402, F401
+from .misalignment import misalignment  # noqa: E402, F401
 
 # public name -> module that defines it (imported on first use)
 _API = {

@@ -54,12 +54,13 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from .misalignment import ORDERS as MISALIGNMENT_ORDERS, misalignment, wrap_pi
 from .data import ImuData, MasterData, NavSolution
 from .errors import InputError
 from .generated import bias_solve as _gen
 from .ins import integrate
 from .io import common_interval, require_duration, resample_master, source_of
+from .misalignment import ORDERS as MISALIGNMENT_ORDERS
+from .misalignment import misalignment, wrap_pi
 
 DIFFERENTIATORS = ("central", "savgol")
 SOLVES = ("nonlinear", "linear", "rootfinder")

@@ -38,8 +38,17 @@ import numpy as np
 from . import columns as C
 from .data import ImuData, MasterData
 from .result import EstimateResult
-from .windowed import (N_THETA, PARAM_NAMES, SLICES, _active_mask, _derivative, _expm_neg_skew, full_vectors,
-                       noise_densities, result_unknowns)
+from .windowed import (
+    N_THETA,
+    PARAM_NAMES,
+    SLICES,
+    _active_mask,
+    _derivative,
+    _expm_neg_skew,
+    full_vectors,
+    noise_densities,
+    result_unknowns,
+)
 
 #: per-sample data columns: slave w, f; master w, w', w'', f, f', f''; mean flag, dt
 _COLS = 8 * 3 + 2

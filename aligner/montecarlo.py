@@ -128,18 +128,6 @@ def campaign_cases(scenarios=DEFAULT_SCENARIOS, grades=DEFAULT_GRADES, methods=N
 
 
 # --------------------------------------------------------------- figures of merit
-    est = np.asarray(estimates, dtype=float).reshape(len(t), tr.size)
-    bad = ~(np.abs(est - tr) <= fraction * np.abs(tr))     # NaN counts as outside
-    for j in range(tr.size):
-        idx = np.flatnonzero(bad[:, j])
-        if idx.size == 0:
-            out[j] = t[0]
-        elif idx[-1] == len(t) - 1:
-            out[j] = np.inf
-        else:
-            out[j] = t[idx[-1] + 1]
-    return out
-
 
 def nees(error, sigma) -> tuple[float, int]:
     """Normalised estimation error squared sum((e_i / sigma_i)^2) over the axes with a

@@ -75,10 +75,10 @@ from scipy.interpolate import CubicSpline
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from .timing import cross_correlation_offset  # noqa: F401  (also re-exported: used by the report)
 from .data import ImuData
 from .misalignment import mounting_dcm
 from .qdr import lowpass
+from .timing import cross_correlation_offset  # noqa: F401  (also re-exported: used by the report)
 
 #: low-pass cutoff applied to both IMUs before fitting (Hz). Tuned on development flights:
 #: the manoeuvres live below ~2 Hz; above ~5 Hz the DOT pair is dominated by vibration.

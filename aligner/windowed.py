@@ -72,7 +72,6 @@ Public: :func:`estimate_windowed` (method "windowed" of aligner.estimate),
 from __future__ import annotations
 
 import dataclasses
-
 import functools
 import math
 from collections import deque

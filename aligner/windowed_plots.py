@@ -21,7 +21,7 @@ import os
 import numpy as np
 
 from . import columns as C
-from .plots import NED, _COLORS, _plt, _save, plot_vectors, truth_biases
+from .plots import _COLORS, NED, _plt, _save, plot_vectors, truth_biases
 
 EPS_SCALE = (1e6, "$\\mu$rad")
 DV_SCALE = (1.0, "m/s")

@@ -34,8 +34,8 @@ import numpy as np  # noqa: E402
 from scipy.stats import chi2  # noqa: E402
 
 from aligner import columns as C  # noqa: E402
-from aligner.kalman import grade_noise, kalman_align  # noqa: E402
 from aligner.estimate import t10  # noqa: E402
+from aligner.kalman import grade_noise, kalman_align  # noqa: E402
 from aligner.sim import simulate  # noqa: E402
 
 BEGIN, END = "<!-- kalman:begin -->", "<!-- kalman:end -->"

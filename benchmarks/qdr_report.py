@@ -29,8 +29,7 @@ sys.path.insert(0, str(REPO))
 
 from aligner import qdr  # noqa: E402
 from aligner.data import ImuData  # noqa: E402
-from aligner.qdr_calibration import (HAC_BANDWIDTH_S, CUTOFF_HZ, FIT_RATE_HZ, dot_vs_drone,  # noqa: E402
-                                     relative_calibration)
+from aligner.qdr_calibration import CUTOFF_HZ, FIT_RATE_HZ, HAC_BANDWIDTH_S, dot_vs_drone, relative_calibration  # noqa: E402
 
 PAIRS = ((4, 1), (2, 1))
 AX = "xyz"
@@ -433,7 +432,7 @@ def _drone_section(res: dict, w) -> None:
           + ", ".join(f"{v:+.3f}" for v in x.mean(0)) + ", RMS "
           + ", ".join(f"{v:.3f}" for v in np.sqrt(np.mean(x ** 2, axis=0)))
           + " deg/s per axis — the two independent routes agree to a few hundredths of a deg/s; the "
-          f"remainder is the drone route's rotation error × rate and its missing gyro scale term S (S × mean rate).")
+          "remainder is the drone route's rotation error × rate and its missing gyro scale term S (S × mean rate).")
     w("")
 
 

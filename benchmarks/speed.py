@@ -14,9 +14,9 @@ import os
 import time
 
 import numpy as np
+from aligner.generated import bias_solve, misalignment
 
 import aligner
-from aligner.generated import bias_solve, misalignment
 from aligner.ins import integrate
 from aligner.sim import simulate
 

@@ -25,7 +25,7 @@ import sympy as sp
 
 from . import earth as E
 from .codegen import Arg, Family, GenFunction
-from .error_model import DP, DV, EPS, F_B, H, LAT, RPY, V, W_B, X, error_jacobians, master_args
+from .error_model import DP, DV, EPS, F_B, LAT, RPY, W_B, H, V, X, error_jacobians, master_args
 from .symbolic import dcm_from_euler, rodrigues, skew, trig_reduce, vec, vee
 
 EPS_DOT, DV_DOT = vec("eps_dot_radps"), vec("dv_dot_mps2")

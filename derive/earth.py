@@ -14,8 +14,7 @@ from __future__ import annotations
 import sympy as sp
 
 from .codegen import Arg, Family, GenFunction
-from .symbolic import (A_WGS84, E2_WGS84, F_WGS84, GAMMA_E, K_SOMIGLIANA, M_GRAV, OMEGA_IE,
-                       skew, vec)
+from .symbolic import A_WGS84, E2_WGS84, F_WGS84, GAMMA_E, K_SOMIGLIANA, M_GRAV, OMEGA_IE, skew, vec
 
 LAT = sp.Symbol("lat_rad", real=True)
 H = sp.Symbol("h_m", real=True)

@@ -64,10 +64,9 @@ from __future__ import annotations
 import sympy as sp
 
 from .codegen import Arg, Family, GenFunction
-from .error_model import (BIAS, B_A, B_G, DP, DV, EPS, F_B, H, LAT, RPY, V, W_B, X, linearised_error_rates,
-                          master_args)
-from .misalignment import D_RPY, RPY_M, misalignment_first_order_expr
 from .earth import earth_rate, radii, transport_rate
+from .error_model import B_A, B_G, BIAS, DP, DV, EPS, F_B, LAT, RPY, W_B, H, V, X, linearised_error_rates, master_args
+from .misalignment import D_RPY, RPY_M, misalignment_first_order_expr
 from .symbolic import dcm_from_euler, skew, trig_reduce, vec
 
 MU = vec("mu_rad")

@@ -19,7 +19,7 @@ from __future__ import annotations
 import sympy as sp
 
 from .codegen import Arg, Family, GenFunction
-from .symbolic import dcm_from_euler, skew, trig_reduce, vee
+from .symbolic import dcm_from_euler, trig_reduce, vee
 
 RPY_M = sp.Matrix(sp.symbols("phi theta psi", real=True))
 RPY_S = sp.Matrix(sp.symbols("phi_hat theta_hat psi_hat", real=True))

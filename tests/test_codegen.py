@@ -11,7 +11,6 @@ import mpmath
 import numpy as np
 import pytest
 import sympy as sp
-
 from gen_harness import ROOT, c_function, compile_c, draw_inputs, family, family_names, generated_python
 
 N_POINTS = 200

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-from scipy.spatial.transform import Rotation
-
 from aligner.generated import bias_solve as gen_bs
 from aligner.generated import bias_solve_casadi as gen_bs_ca
 from aligner.generated import earth as gen_earth
 from aligner.generated import error_model as gen_em
+from scipy.spatial.transform import Rotation
+
 from aligner.misalignment import dcm_from_euler
 
 N = 50

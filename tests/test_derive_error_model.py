@@ -5,13 +5,13 @@ from __future__ import annotations
 import mpmath
 import numpy as np
 import sympy as sp
+from aligner.generated import earth as gen_earth
+from aligner.generated import error_model as gen_em
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from aligner.generated import earth as gen_earth
-from aligner.generated import error_model as gen_em
 from derive import earth as E
-from derive.error_model import B_A, B_G, DP, DV, EPS, F_B, H, LAT, RPY, V, X, error_jacobians
+from derive.error_model import B_A, B_G, DP, DV, EPS, F_B, LAT, RPY, H, V, X, error_jacobians
 from derive.symbolic import CONSTANT_VALUES, dcm_from_euler
 
 

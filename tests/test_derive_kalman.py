@@ -9,12 +9,12 @@ displacement) at x = 0. Phi, Qd: against scipy's expm / Van Loan's block exponen
 """
 from __future__ import annotations
 
+import aligner.generated.kalman as gen
 import numpy as np
 import pytest
 from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
-import aligner.generated.kalman as gen
 from aligner import earth
 from aligner.misalignment import dcm_from_euler, misalignment, wrap_pi
 

@@ -15,9 +15,9 @@ from scipy.stats import chi2
 
 import aligner
 from aligner import columns as C
+from aligner.estimate import t10
 from aligner.kalman import KalmanSettings, grade_noise, kalman_align
 from aligner.result import EstimateResult
-from aligner.estimate import t10
 from aligner.sim import simulate
 
 

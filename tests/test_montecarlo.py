@@ -2,6 +2,7 @@
 merit on hand-made inputs, and the same numbers through the process pool and Dask."""
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import math
 from pathlib import Path
@@ -9,10 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import importlib
 E = importlib.import_module("aligner.estimate")  # the module (aligner.estimate is also the function)
-from aligner import montecarlo as M
-from aligner.result import EstimateResult
+from aligner import montecarlo as M  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 

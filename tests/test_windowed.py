@@ -14,12 +14,12 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
+from aligner.generated.error_model import error_model_jacobians
 from scipy import stats
 
 from aligner import columns as C
 from aligner import windowed as W
 from aligner.estimate import estimate, t10
-from aligner.generated.error_model import error_model_jacobians
 from aligner.result import EstimateResult
 from aligner.sim import simulate
 

@@ -56,13 +56,15 @@ class ImuData:
     t_s: (N,) s. f_b_mps2: (N, 3) specific force, m/s^2. w_ib_b_radps: (N, 3) angular rate
     of body w.r.t. inertial space, rad/s. samples: what a sample means (formulation.md
     section 7): "instant" (value at t_k), "mean-prev" (mean over [t_k-1, t_k]),
-    "mean-next" (mean over [t_k, t_k+1]).
+    "mean-next" (mean over [t_k, t_k+1]). source: the file (or "<...>") the samples came
+    from, for messages.
     """
 
     t_s: np.ndarray
     f_b_mps2: np.ndarray
     w_ib_b_radps: np.ndarray
     samples: str = "instant"
+    source: str = "<memory>"
 
     def __post_init__(self) -> None:
         if self.samples not in IMU_SAMPLES:

@@ -48,6 +48,7 @@ over filter chunks.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import asdict, dataclass, fields
@@ -221,9 +222,8 @@ def common_epochs(master: MasterData, slave: ImuData) -> tuple[MasterData, ImuDa
     if keep.sum() < 2:
         raise InputError(source_of(slave), "t_s", 1, "fewer than 2 slave epochs inside the master's span")
     if not keep.all():
-        sl = ImuData(ts[keep], slave.f_b_mps2[keep], slave.w_ib_b_radps[keep], slave.samples)
-        sl.source = source_of(slave)
-        slave = sl
+        slave = ImuData(ts[keep], slave.f_b_mps2[keep], slave.w_ib_b_radps[keep], slave.samples,
+                        source=source_of(slave))
     if not same:
         master = resample_master(master, slave.t_s, attitude="spline")
     return master, slave
@@ -433,9 +433,7 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
     """
     s = settings or DifferentialSettings()
     if imu_samples is not None and imu_samples != slave.samples:
-        src = source_of(slave)
-        slave = ImuData(slave.t_s, slave.f_b_mps2, slave.w_ib_b_radps, imu_samples)
-        slave.source = src
+        slave = dataclasses.replace(slave, samples=imu_samples)
     master, slave = common_epochs(master, slave)
     require_duration(slave, 4 * s.lowpass_tau_s,
                      f"differential estimator's low-pass filter (tau = {s.lowpass_tau_s:g} s, "

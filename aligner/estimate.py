@@ -1,6 +1,6 @@
 """`aligner.estimate`: one entry point for every estimator (formulation.md section 8).
 
-    res = aligner.estimate(master, slave, method="differential", imu_samples=None, **settings)
+    res = aligner.estimate(master, slave, method=None, imu_samples=None, **settings)
 
 master / slave: MasterData / ImuData, or a CSV path or a dict of arrays (read with
 aligner.io.load_master / load_imu, which check them and name file, column and line of
@@ -13,14 +13,14 @@ method is one line in METHODS (or a call to register_method); nothing else here 
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import os
 from collections.abc import Callable, Mapping
 
-import numpy as np
-
 from .columns import IMU_SAMPLES
 from .data import ImuData, MasterData
+from .metrics import settling_time_s, t10  # noqa: F401  (re-exported: the figures of merit's old home)
 from .result import EstimateResult
 
 #: estimator name -> "module:function" (imported on first use).
@@ -53,33 +53,42 @@ def method_function(name: str) -> Callable:
     return getattr(importlib.import_module(module), attr)
 
 
+def default_method(master: MasterData) -> tuple[str, str]:
+    """The method estimate(method=None) uses for this master, and why: "imu" (the direct
+    regression, fastest) when the master carries its own IMU, else "differential"."""
+    if master.imu is not None:
+        return "imu", "the master has its IMU"
+    return "differential", "the master has no IMU"
+
+
 def _with_samples(imu: ImuData | None, samples: str | None) -> ImuData | None:
     if imu is None or samples is None or imu.samples == samples:
         return imu
-    out = ImuData(imu.t_s, imu.f_b_mps2, imu.w_ib_b_radps, samples)
-    out.source = getattr(imu, "source", "<memory>")
-    return out
+    return dataclasses.replace(imu, samples=samples)
 
 
 def _is_source(x) -> bool:
     return isinstance(x, (str, os.PathLike, Mapping))
 
 
-def estimate(master, slave, method: str = "differential", imu_samples: str | None = None,
+def estimate(master, slave, method: str | None = None, imu_samples: str | None = None,
              **settings) -> EstimateResult:
     """Slave IMU biases from a master INS record and a slave IMU record.
 
     master: MasterData or a master CSV path / dict of arrays (formulation.md section 7:
     attitude rad ZYX, NED velocity m/s, lat/lon rad, h m; optionally its IMU). slave:
     ImuData or a slave CSV path / dict (body axes; f m/s^2, w rad/s). method: a key of
-    METHODS. imu_samples: sample meaning for both IMUs, or None. settings: passed to the
-    method (for "differential": aligner.differential.DifferentialSettings fields).
+    METHODS, or None for :func:`default_method` (imu when the master carries its IMU,
+    else differential; the CLI chooses the same way). imu_samples: sample meaning for
+    both IMUs, or None. settings: passed to the method (the fields of its settings
+    class, aligner.settings.settings_class(method)).
 
     Returns an EstimateResult: bias_acc_mps2, bias_gyro_radps (3,) body axes, their
     sigma, the series against time, observable flags, settings and method extras.
     Raises ValueError for an unknown method or setting, InputError for bad data.
     """
-    fn = method_function(method)
+    if method is not None:
+        method_function(method)          # an unknown method fails before any file is read
     if imu_samples is not None and imu_samples not in IMU_SAMPLES:
         raise ValueError(f"imu_samples must be one of {IMU_SAMPLES}, got {imu_samples!r}")
     from .io import load_imu, load_master
@@ -96,39 +105,6 @@ def estimate(master, slave, method: str = "differential", imu_samples: str | Non
         raise TypeError(f"slave must be ImuData, a CSV path or a dict, got {type(slave).__name__}")
     else:
         slave = _with_samples(slave, imu_samples)
-    return fn(master, slave, **settings)
-
-
-def t10(t_s, estimates, truth, fraction: float = 0.1) -> np.ndarray:
-    """T10 per axis (formulation.md section 5): the time after which |estimate - truth|
-    <= fraction |truth| holds to the end of the series.
-
-    t_s (N,): the series' times, s (measured from whatever origin they carry: an
-    estimator whose first estimate comes at 1 s and is already inside the band has
-    T10 = 1 s). estimates (N, m), truth (m,). Returns (m,): the time of the first sample
-    of the final run inside the band; inf if the last sample is outside (never settled);
-    NaN for an empty series. A NaN estimate counts as outside.
-    """
-    t = np.asarray(t_s, dtype=float)
-    tr = np.asarray(truth, dtype=float).reshape(-1)
-    out = np.full(tr.shape, np.nan)
-    if len(t) == 0:
-        return out
-    est = np.asarray(estimates, dtype=float).reshape(len(t), tr.size)
-    bad = ~(np.abs(est - tr) <= fraction * np.abs(tr))     # NaN counts as outside
-    for j in range(tr.size):
-        idx = np.flatnonzero(bad[:, j])
-        if idx.size == 0:
-            out[j] = t[0]
-        elif idx[-1] == len(t) - 1:
-            out[j] = np.inf
-        else:
-            out[j] = t[idx[-1] + 1]
-    return out
-
-
-def settling_time_s(t_s, estimates, truth, fraction: float = 0.1):
-    """:func:`t10` measured from t_s[0], s: 0 if the band always holds, inf if it does
-    not hold at the last epoch (never settled)."""
-    t = np.asarray(t_s, dtype=float)
-    return t10(t, estimates, truth, fraction) - t[0]
+    if method is None:
+        method = default_method(master)[0]
+    return method_function(method)(master, slave, **settings)

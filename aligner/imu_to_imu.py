@@ -42,9 +42,9 @@ from .windowed import (
     N_THETA,
     PARAM_NAMES,
     SLICES,
-    _active_mask,
     _derivative,
     _expm_neg_skew,
+    active_mask,
     full_vectors,
     noise_densities,
     result_unknowns,
@@ -167,7 +167,7 @@ def estimate_imu(master: MasterData, slave: ImuData, *, grade: str | None = None
     """
     if unknown:
         raise ValueError(f"unknown setting(s) for method 'imu': {sorted(unknown)}")
-    from .observability import analyse
+    from .fisher import analyse
 
     if update_interval_s <= 0:
         raise ValueError("update_interval_s must be > 0")
@@ -180,7 +180,7 @@ def estimate_imu(master: MasterData, slave: ImuData, *, grade: str | None = None
                                     noise_std_acc_mps2=noise_std_acc_mps2,
                                     noise_std_gyro_radps=noise_std_gyro_radps)
     noise_source = "given" if grade is None or vrw_mps_rts is not None else f"grade {grade}"
-    active = _active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
+    active = active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
     names = [n for n, on in zip(PARAM_NAMES, active) if on]
     estimated = n_acc is None or n_gyro is None
     sig = np.r_[n_gyro if n_gyro is not None else np.ones(3), n_acc if n_acc is not None else np.ones(3)]

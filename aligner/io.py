@@ -292,12 +292,12 @@ def load_master(source, *, path_hint: str | None = None, imu_samples: str = "ins
     )
     imu = None
     if C.IMU_ACCEL[0] in found:
-        imu = _with_source(ImuData(
+        imu = ImuData(
             t_s=time.copy(),
             f_b_mps2=np.column_stack([v[c] for c in C.IMU_ACCEL]),
             w_ib_b_radps=np.column_stack([v[c] for c in C.IMU_GYRO]),
-            samples=imu_samples,
-        ), t.path)
+            samples=imu_samples, source=t.path,
+        )
     return MasterData(nav=nav, imu=imu, source=t.path)
 
 
@@ -309,7 +309,7 @@ def load_imu(source, samples: str = "instant", *, path_hint: str | None = None) 
     aligner.columns.IMU: t_s; fx, fy, fz specific force, body frame, m/s^2; wx, wy, wz
     angular rate w_ib^b, rad/s (or `_degps`, converted). samples: what a sample means,
     one of aligner.columns.IMU_SAMPLES. The returned ImuData carries the file name in
-    its `source` attribute, for later messages. Raises InputError on bad input.
+    its `source` field, for later messages. Raises InputError on bad input.
     """
     if samples not in C.IMU_SAMPLES:
         raise ValueError(f"samples must be one of {C.IMU_SAMPLES}, got {samples!r}")
@@ -320,15 +320,8 @@ def load_imu(source, samples: str = "instant", *, path_hint: str | None = None) 
         t_s=v[C.TIME],
         f_b_mps2=np.column_stack([v[c] for c in C.IMU_ACCEL]),
         w_ib_b_radps=np.column_stack([v[c] for c in C.IMU_GYRO]),
-        samples=samples,
+        samples=samples, source=t.path,
     )
-    return _with_source(imu, t.path)
-
-
-def _with_source(imu: ImuData, path: str) -> ImuData:
-    # ImuData has no source field (data.py); an instance attribute keeps the file name
-    # for messages without changing the container.
-    imu.source = path
     return imu
 
 
@@ -460,13 +453,13 @@ def resample_master(master: MasterData, t_s, *, attitude: str = "slerp") -> Mast
     )
     imu = None
     if master.imu is not None:
-        imu = _with_source(ImuData(
+        imu = ImuData(
             t_s=t.copy(),
             f_b_mps2=_resample_imu_signal(master.imu.t_s, master.imu.f_b_mps2, t, master.imu.samples),
             w_ib_b_radps=_resample_imu_signal(master.imu.t_s, master.imu.w_ib_b_radps, t,
                                               master.imu.samples),
-            samples=master.imu.samples,
-        ), path)
+            samples=master.imu.samples, source=path,
+        )
     return MasterData(nav=new_nav, imu=imu, source=master.source)
 
 
@@ -508,14 +501,27 @@ def _resample_imu_signal(tm, x, t, samples: str) -> np.ndarray:
 
 
 # --- writers ------------------------------------------------------------------------------------
-def _write(path, cols: tuple[str, ...], data: np.ndarray) -> None:
-    np.savetxt(path, data, fmt=FLOAT_FORMAT, delimiter=",", header=",".join(cols), comments="")
+#: rows written per chunk when a writer reports progress.
+WRITE_CHUNK_ROWS = 20_000
 
 
-def write_master_csv(path, master: MasterData) -> None:
+def _write(path, cols: tuple[str, ...], data: np.ndarray, progress=None) -> None:
+    """One header row, then the rows in FLOAT_FORMAT; progress(fraction) after each chunk."""
+    if progress is None:
+        np.savetxt(path, data, fmt=FLOAT_FORMAT, delimiter=",", header=",".join(cols), comments="")
+        return
+    with open(path, "w", encoding="utf-8", newline="") as fh:
+        fh.write(",".join(cols) + "\n")
+        for c0 in range(0, len(data), WRITE_CHUNK_ROWS):
+            np.savetxt(fh, data[c0:c0 + WRITE_CHUNK_ROWS], fmt=FLOAT_FORMAT, delimiter=",")
+            progress(min(1.0, (c0 + WRITE_CHUNK_ROWS) / len(data)))
+
+
+def write_master_csv(path, master: MasterData, progress=None) -> None:
     """Write a master file: MASTER_NAV columns (SI, radians), then the master IMU's
     IMU_ACCEL + IMU_GYRO if present (its epochs must be the navigation epochs). Numbers
-    with 17 significant digits, so load_master reads back the same float64 bits."""
+    with 17 significant digits, so load_master reads back the same float64 bits.
+    progress: optional callable taking the fraction written (0..1)."""
     nav = master.nav
     cols = C.MASTER_NAV
     parts = [nav.t_s[:, None], nav.rpy_rad, nav.v_ned_mps,
@@ -526,13 +532,14 @@ def write_master_csv(path, master: MasterData) -> None:
                              "one CSV cannot hold both (resample_master first)")
         cols = cols + C.IMU_ACCEL + C.IMU_GYRO
         parts += [master.imu.f_b_mps2, master.imu.w_ib_b_radps]
-    _write(path, cols, np.column_stack(parts))
+    _write(path, cols, np.column_stack(parts), progress)
 
 
-def write_imu_csv(path, imu: ImuData) -> None:
+def write_imu_csv(path, imu: ImuData, progress=None) -> None:
     """Write an IMU file (aligner.columns.IMU, SI units, 17 significant digits). The
-    sample meaning is not stored in the file; pass it to load_imu."""
-    _write(path, C.IMU, np.column_stack([imu.t_s, imu.f_b_mps2, imu.w_ib_b_radps]))
+    sample meaning is not stored in the file; pass it to load_imu. progress: optional
+    callable taking the fraction written (0..1)."""
+    _write(path, C.IMU, np.column_stack([imu.t_s, imu.f_b_mps2, imu.w_ib_b_radps]), progress)
 
 
 def write_series_csv(path, series: dict) -> None:

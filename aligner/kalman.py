@@ -72,7 +72,7 @@ biases start at zero with the grade's bias magnitude as sigma (`grade`, or
 sigma_bias_acc_mps2 / sigma_bias_gyro_radps), mu with sigma_misalignment_rad, r with
 sigma_lever_arm_m; the transfer copied the master's point, so the errors against the
 slave point start correlated with r (dv0 = -C (w_eb x r) ..., see _initial_covariance).
-Process noise from the grade (aligner.sim.GRADES: densities, or per-sample std over
+Process noise from the grade (aligner.grades.GRADES: densities, or per-sample std over
 sqrt(slave rate)) unless arw_rad_rts / vrw_mps_rts are given.
 
 Result: the final estimate and its one-sigma (sqrt of the diagonal of P), the series at
@@ -119,7 +119,7 @@ class KalmanSettings:
     measurements: "velocity" | "attitude" | "position" joined by "+" (e.g.
     "velocity+attitude", the default). attitude_form: "rotvec" | "euler".
     measurement_rate_hz: Hz (<= the slave rate). mode: "feedforward" | "feedback";
-    feedback_interval_s: s. grade: an aligner.sim.GRADES name for the noise and the
+    feedback_interval_s: s. grade: an aligner.grades.GRADES name for the noise and the
     prior. arw_rad_rts (rad/sqrt(s)), vrw_mps_rts (m/s/sqrt(s)): white noise densities,
     None = the grade's. rw_bias_gyro_radps_rts (rad/s/sqrt(s)), rw_bias_acc_mps2_rts
     (m/s^2/sqrt(s)): bias random walk, 0 = constant biases. sigma_bias_gyro_radps,
@@ -223,24 +223,17 @@ def _vec3_nonneg(name, value, strict=False) -> np.ndarray:
 # ------------------------------------------------------------------------ noise and prior
 
 def grade_noise(grade: str, rate_hz: float) -> dict:
-    """The grade's white-noise densities and bias magnitudes (aligner.sim.GRADES), SI:
+    """The grade's white-noise densities and bias magnitudes (aligner.grades), SI:
     arw_rad_rts, vrw_mps_rts (3,) (a per-sample std is divided by sqrt(rate_hz)),
     bias_gyro_radps, bias_acc_mps2 (3,): the largest magnitude the grade lists or draws,
     used as the prior sigma on every axis."""
-    from .sim import GRADES
+    from .grades import grade as sensor_grade
 
-    g = GRADES[grade]
-    out = {}
-    for dens, std in (("arw_rad_rts", "noise_std_gyro_radps"), ("vrw_mps_rts", "noise_std_acc_mps2")):
-        if dens in g:
-            out[dens] = _vec3_nonneg(dens, g[dens])
-        else:
-            out[dens] = _vec3_nonneg(std, g[std]) / math.sqrt(rate_hz)
-    for key in ("bias_gyro_radps", "bias_acc_mps2"):
-        v = g[key]
-        mag = float(v[2]) if isinstance(v, tuple) and v and v[0] == "draw" else float(np.max(np.abs(v)))
-        out[key] = np.full(3, mag)
-    return out
+    g = sensor_grade(grade)
+    vrw, arw = g.densities(rate_hz)
+    b_acc, b_gyro = g.bias_magnitude()
+    return {"arw_rad_rts": arw, "vrw_mps_rts": vrw, "bias_gyro_radps": np.full(3, b_gyro),
+            "bias_acc_mps2": np.full(3, b_acc)}
 
 
 @dataclass
@@ -639,7 +632,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
 
 def estimate_kalman(master: MasterData, slave: ImuData, grade: str = "paper", **settings):
     """aligner.estimate(method="kalman") entry: settings are KalmanSettings fields; grade
-    (the slave's aligner.sim.GRADES name: its noise and prior) is named in the signature
+    (the slave's aligner.grades.GRADES name: its noise and prior) is named in the signature
     so that callers that know the sensor (aligner.montecarlo) can see it is taken.
     estimate_time_offset is refused (not modelled)."""
     settings["grade"] = grade

@@ -39,7 +39,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from . import columns as C
-from .estimate import t10  # noqa: F401  (the figure of merit, re-exported for the harness)
+from .metrics import nees, nees_band, t10  # noqa: F401  (the figures of merit, re-exported for the harness)
 
 #: S1 at the paper's eight headings, then S2-S4 at heading 0 (formulation.md section 6)
 DEFAULT_SCENARIOS = tuple(("S1", float(h)) for h in range(0, 360, 45)) + (("S2", 0.0), ("S3", 0.0), ("S4", 0.0))
@@ -128,28 +128,6 @@ def campaign_cases(scenarios=DEFAULT_SCENARIOS, grades=DEFAULT_GRADES, methods=N
 
 
 # --------------------------------------------------------------- figures of merit
-
-def nees(error, sigma) -> tuple[float, int]:
-    """Normalised estimation error squared sum((e_i / sigma_i)^2) over the axes with a
-    finite error and a finite positive sigma (diagonal covariance: the methods report
-    per-axis sigmas only), and the number of those axes (its chi-square dof)."""
-    e = np.asarray(error, dtype=float)
-    s = np.asarray(sigma, dtype=float)
-    ok = np.isfinite(e) & np.isfinite(s) & (s > 0)
-    return float(np.sum((e[ok] / s[ok]) ** 2)), int(ok.sum())
-
-
-def nees_band(dof_total: int, n_runs: int, level: float = 0.95) -> tuple[float, float]:
-    """Two-sided `level` band of the mean NEES over n_runs runs whose NEES are
-    independent chi-square variables with dof_total degrees of freedom in all: n_runs
-    times the mean is chi-square(dof_total) when the reported sigmas are right."""
-    from scipy.stats import chi2
-
-    if n_runs <= 0 or dof_total <= 0:
-        return (math.nan, math.nan)
-    a = (1.0 - level) / 2.0
-    return (float(chi2.ppf(a, dof_total) / n_runs), float(chi2.ppf(1.0 - a, dof_total) / n_runs))
-
 
 def value_at(t_rel, values, t: float) -> np.ndarray:
     """The latest series row with t_rel <= t (the estimate available at time t); NaN rows

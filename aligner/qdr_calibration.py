@@ -75,6 +75,13 @@ from scipy.interpolate import CubicSpline
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from .columns import (
+    OBSERVABLE_BIAS_ACC,
+    OBSERVABLE_BIAS_GYRO,
+    OBSERVABLE_LEVER_ARM,
+    OBSERVABLE_MISALIGNMENT,
+    OBSERVABLE_TIME_OFFSET,
+)
 from .data import ImuData
 from .misalignment import mounting_dcm
 from .qdr import lowpass
@@ -477,3 +484,48 @@ def truth_vector(truth: dict) -> np.ndarray:
     """truth (as for synthetic_pair) in NAMES order."""
     return np.concatenate([truth["mu_rad"], truth["bg_radps"], [truth["dt_s"]], truth["ba_mps2"],
                            truth["l_m"], truth["sg"]])
+
+
+def drone_result(cal: DroneCalibration, flight, slave_imu: int):
+    """The EstimateResult (formulation.md 7) of :func:`dot_vs_drone` for DOT slave_imu of
+    `flight`: every unknown reported is observable (the fit's sigma is HAC)."""
+    from .result import build_result
+
+    return build_result(
+        "qdr-against-nav",
+        bias_acc_mps2=cal.bias_acc_mps2, bias_gyro_radps=cal.bias_gyro_radps,
+        sigma_bias_acc_mps2=cal.sigma_bias_acc_mps2, sigma_bias_gyro_radps=cal.sigma_bias_gyro_radps,
+        misalignment_rad=cal.misalignment_rad, sigma_misalignment_rad=cal.sigma_misalignment_rad,
+        time_offset_s=cal.lag_s, sigma_time_offset_s=cal.sigma_lag_s,
+        observable={k: [True] * (1 if k == OBSERVABLE_TIME_OFFSET else 3)
+                    for k in (OBSERVABLE_BIAS_ACC, OBSERVABLE_BIAS_GYRO, OBSERVABLE_MISALIGNMENT,
+                              OBSERVABLE_TIME_OFFSET)},
+        settings={"flight": flight.name, "slave_imu": slave_imu}, hide_unobservable=False,
+        extra={"sigma_note": "HAC (Newey-West) 1-sigma of the fit against the drone's attitude rate "
+                             "and specific force", "credit": flight.credit},
+    )
+
+
+def relative_result(cal: RelativeCalibration, flight, master_imu: int, slave_imu: int):
+    """The EstimateResult (formulation.md 7) of :func:`relative_calibration` of DOT
+    slave_imu against DOT master_imu of `flight`, with the calibration's observable flags
+    (values are kept on every axis, as the calibration reports them)."""
+    from .result import build_result
+
+    observable = {}
+    for k in (OBSERVABLE_BIAS_ACC, OBSERVABLE_BIAS_GYRO, OBSERVABLE_MISALIGNMENT, OBSERVABLE_LEVER_ARM,
+              OBSERVABLE_TIME_OFFSET):
+        v = cal.observable.get(k)
+        observable[k] = [bool(v)] if k == OBSERVABLE_TIME_OFFSET else [bool(x) for x in v]
+    return build_result(
+        "qdr-imu-to-imu",
+        bias_acc_mps2=cal.bias_acc_mps2, bias_gyro_radps=cal.bias_gyro_radps,
+        sigma_bias_acc_mps2=cal.sigma_bias_acc_mps2, sigma_bias_gyro_radps=cal.sigma_bias_gyro_radps,
+        misalignment_rad=cal.misalignment_rad, sigma_misalignment_rad=cal.sigma_misalignment_rad,
+        lever_arm_m=cal.lever_arm_m, sigma_lever_arm_m=cal.sigma_lever_arm_m,
+        time_offset_s=cal.time_offset_s, sigma_time_offset_s=cal.sigma_time_offset_s,
+        observable=observable, hide_unobservable=False,
+        settings={"flight": flight.name, "master_imu": master_imu, "slave_imu": slave_imu, **cal.settings},
+        extra={"sigma_note": cal.noise_model, "credit": flight.credit,
+               "gyro_scale": cal.gyro_scale, "sigma_gyro_scale": cal.sigma_gyro_scale},
+    )

@@ -62,6 +62,8 @@ class EstimateResult:
     extra: anything else worth keeping (e.g. the misalignment series, notes); written to
         the JSON under "extra" as JSON values (numpy arrays become lists and come back as
         lists from from_json).
+    details: the method's full output for the Python API (e.g. every epoch of the
+        differential method's DifferentialOutput); never written to JSON.
     """
 
     bias_acc_mps2: np.ndarray
@@ -79,6 +81,7 @@ class EstimateResult:
     time_offset_s: float | None = None
     sigma_time_offset_s: float | None = None
     extra: dict = field(default_factory=dict)
+    details: object = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         for key, skey, obs, n in _VECTORS + _OPTIONAL:
@@ -181,6 +184,57 @@ class EstimateResult:
     def from_json(cls, text: str) -> "EstimateResult":
         """Parse to_json() output back into an EstimateResult."""
         return cls.from_dict(json.loads(text))
+
+
+# --- the one builder ----------------------------------------------------------------------
+def bias_series(t_s, est, sigma=None) -> dict:
+    """The series dict of a result: time t_s (N,), the six bias estimates est (N, 6:
+    acc x y z m/s^2, gyro x y z rad/s; columns.SERIES_BIAS order) and, when given,
+    their sigma (N, 6; columns.SERIES_SIGMA)."""
+    est = np.asarray(est, dtype=float)
+    series = {C.TIME: np.asarray(t_s, dtype=float)}
+    for j, name in enumerate(C.SERIES_BIAS):
+        series[name] = est[:, j]
+    if sigma is not None:
+        sigma = np.asarray(sigma, dtype=float)
+        for j, name in enumerate(C.SERIES_SIGMA):
+            series[name] = sigma[:, j]
+    return series
+
+
+def build_result(method: str, *, bias_acc_mps2, bias_gyro_radps, sigma_bias_acc_mps2, sigma_bias_gyro_radps,
+                 observable: dict | None = None, settings: dict | None = None, series: dict | None = None,
+                 extra: dict | None = None, details=None, hide_unobservable: bool = True,
+                 **optional) -> EstimateResult:
+    """The EstimateResult of any method: every estimator and every calibration builds
+    its result here.
+
+    The biases (3,) with their sigma (3,) in the units of their names; optional
+    unknowns as keywords (misalignment_rad, lever_arm_m, time_offset_s and their
+    sigma_*). observable: per-unknown flags (keys columns.OBSERVABLE_*); an unknown
+    without an entry is observable on the axes whose value and sigma are finite.
+    hide_unobservable: the value of an axis flagged unobservable becomes NaN (written as
+    null), so that no undetermined number is reported; its sigma is kept.
+    """
+    values = dict(bias_acc_mps2=bias_acc_mps2, bias_gyro_radps=bias_gyro_radps,
+                  sigma_bias_acc_mps2=sigma_bias_acc_mps2, sigma_bias_gyro_radps=sigma_bias_gyro_radps)
+    for key in optional:
+        if key not in {k for spec in _OPTIONAL for k in spec[:2]}:
+            raise TypeError(f"build_result got an unknown unknown {key!r}")
+    values.update(optional)
+    flags = dict(observable or {})
+    for key, skey, obs, n in _VECTORS + _OPTIONAL:
+        if values.get(key) is None:
+            continue
+        v = _vector(values[key], n, key)
+        sg = _vector(np.nan if values.get(skey) is None else values[skey], n, skey)
+        ok = np.asarray(flags[obs], dtype=bool).reshape(-1) if obs in flags else np.isfinite(v) & np.isfinite(sg)
+        flags[obs] = [bool(b) for b in ok]
+        if hide_unobservable:
+            v = np.where(ok, v, np.nan)
+        values[key], values[skey] = (float(v[0]), float(sg[0])) if n == 1 else (v, sg)
+    return EstimateResult(method=method, observable=flags, settings=dict(settings or {}),
+                          series=dict(series or {}), extra=dict(extra or {}), details=details, **values)
 
 
 # --- helpers ------------------------------------------------------------------------------

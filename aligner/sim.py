@@ -53,49 +53,22 @@ from scipy.spatial.transform import Rotation
 from . import earth
 from .columns import IMU_SAMPLES
 from .data import ImuData, MasterData, NavSolution, Truth
+from .grades import (  # noqa: F401  (GRADES and the unit constants: re-exported)
+    DEG,
+    DEG_PER_H_RADPS,
+    DEG_PER_RTH_RAD_RTS,
+    FT_M,
+    G0_MPS2,
+    GRADES,
+    MG_MPS2,
+    UG_MPS2,
+    draw_signed,
+)
+from .grades import grade as sensor_grade
 from .misalignment import mounting_dcm
-
-DEG = math.pi / 180.0
-G0_MPS2 = 9.80665                      # standard gravity: the unit "g" of sensor specs
-UG_MPS2 = 1e-6 * G0_MPS2
-MG_MPS2 = 1e-3 * G0_MPS2
-DEG_PER_H_RADPS = DEG / 3600.0
-DEG_PER_RTH_RAD_RTS = DEG / 60.0       # deg/sqrt(h) -> rad/sqrt(s)
-FT_M = 0.3048
 
 SCENARIOS = ("S1", "S2", "S3", "S4")
 SEGMENT_KINDS = ("cruise", "accelerate", "turn", "climb", "roll_sweep")
-
-#: Sensor grades of formulation.md section 6, in SI. A bias given as ("draw", lo, hi)
-#: is drawn per axis with magnitude uniform in [lo, hi] and a random sign.
-GRADES = {
-    "paper": dict(
-        bias_acc_mps2=[0.001, 0.002, 0.003], bias_gyro_radps=[1e-6, 5e-6, 8e-6],
-        # "per-sample std one tenth of the smallest bias": a per-sample spec, N = std/sqrt(rate)
-        noise_std_acc_mps2=1e-4, noise_std_gyro_radps=1e-7,
-    ),
-    "navigation": dict(   # HG9900 class
-        bias_acc_mps2=("draw", 25 * UG_MPS2, 25 * UG_MPS2),
-        bias_gyro_radps=("draw", 0.0035 * DEG_PER_H_RADPS, 0.0035 * DEG_PER_H_RADPS),
-        vrw_mps_rts=20 * UG_MPS2, arw_rad_rts=0.002 * DEG_PER_RTH_RAD_RTS,
-    ),
-    "tactical": dict(     # HG1700 class
-        bias_acc_mps2=("draw", 1 * MG_MPS2, 1 * MG_MPS2),
-        bias_gyro_radps=("draw", 1 * DEG_PER_H_RADPS, 1 * DEG_PER_H_RADPS),
-        vrw_mps_rts=0.065 * FT_M / 60.0, arw_rad_rts=0.125 * DEG_PER_RTH_RAD_RTS,
-    ),
-    "industrial": dict(   # STIM300 class: 250 deg/h turn-on, 0.5 deg/h in-run (Gauss-Markov, 100 s)
-        bias_acc_mps2=("draw", 0.75 * MG_MPS2, 0.75 * MG_MPS2),
-        bias_gyro_radps=("draw", 250 * DEG_PER_H_RADPS, 250 * DEG_PER_H_RADPS),
-        vrw_mps_rts=0.06 / 60.0, arw_rad_rts=0.15 * DEG_PER_RTH_RAD_RTS,
-        gm_sigma_gyro_radps=0.5 * DEG_PER_H_RADPS, gm_tau_s=100.0,
-    ),
-    "consumer": dict(     # MPU-6000 class: 50-80 mg, up to 20 deg/s
-        bias_acc_mps2=("draw", 50 * MG_MPS2, 80 * MG_MPS2),
-        bias_gyro_radps=("draw", 0.0, 20 * DEG),
-        vrw_mps_rts=400 * UG_MPS2, arw_rad_rts=0.3 * DEG_PER_RTH_RAD_RTS,
-    ),
-}
 
 #: every override simulate() accepts, with its default (None: from the grade / unused).
 _TRAJECTORY_DEFAULTS = dict(
@@ -600,21 +573,16 @@ def _check_motion(terms, p, heading, t_lo, t_hi):
 # -------------------------------------------------------------------- slave errors
 
 def _sensor_params(grade, rate_hz, overrides, rng_bias):
-    if grade not in GRADES:
-        raise ValueError(f"unknown grade {grade!r}; grades are {tuple(GRADES)}")
-    preset = GRADES[grade]
+    preset = sensor_grade(grade).simulator_defaults()
     p = dict(_SENSOR_DEFAULTS)
-    p.update({k: v for k, v in preset.items()})
+    p.update(preset)
     for key, val in overrides.items():
         p[key] = val
     out = {}
     for key in ("bias_acc_mps2", "bias_gyro_radps"):
         val = p[key]
         if isinstance(val, tuple) and val and val[0] == "draw":
-            lo, hi = val[1], val[2]
-            mag = rng_bias.uniform(lo, hi, 3)
-            sign = rng_bias.choice([-1.0, 1.0], 3)
-            out[key] = mag * sign
+            out[key] = draw_signed(val[1], val[2], rng_bias)
         else:
             out[key] = _vec3(key, val)
     # white noise: a density, or a per-sample std (N = std / sqrt(rate)); an override
@@ -693,6 +661,27 @@ def _jsonable(x):
     if isinstance(x, (list, tuple)):
         return [_jsonable(v) for v in x]
     return x
+
+
+def load_scenario(arg):
+    """A scenario for :func:`simulate` from text: a name of SCENARIOS, or the path of a
+    JSON file holding a list of segments (see :func:`build_trajectory`). ValueError naming
+    the file if it is not a JSON list, or the known names if arg is neither."""
+    import json
+    import os
+
+    if arg in SCENARIOS:
+        return arg
+    if os.path.isfile(arg):
+        with open(arg, encoding="utf-8") as fh:
+            try:
+                segs = json.load(fh)
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"{arg}: not valid JSON ({exc})") from None
+        if not isinstance(segs, list):
+            raise ValueError(f"{arg}: expected a JSON list of segments")
+        return segs
+    raise ValueError(f"unknown scenario {arg!r}: give one of {', '.join(SCENARIOS)} or a JSON file of segments")
 
 
 def simulate(scenario="S1", heading_deg=0.0, grade="paper", duration_s=None, rate_hz=100.0,

@@ -82,6 +82,7 @@ import numpy as np
 
 from . import columns as C
 from .data import ImuData, MasterData, NavState
+from .grades import noise_densities  # noqa: F401  (re-exported: its old home)
 from .result import EstimateResult
 
 #: unknowns, in order: name, axes, unit
@@ -100,38 +101,6 @@ _NODE_SIZE = sum(n for _, n in _NODE)
 #: coupling), both < 1e-2 here, so a linearisation point off by Delta costs < 1e-2 Delta:
 #: at 3 sigma, < 0.03 sigma. (The final pass of the growing window is a full Gauss-Newton.)
 RELINEARISE_SIGMA = 3.0
-
-
-# ------------------------------------------------------------------------------ noise
-def noise_densities(grade: str | None = None, rate_hz: float | None = None, *, vrw_mps_rts=None,
-                    arw_rad_rts=None, noise_std_acc_mps2=None, noise_std_gyro_radps=None):
-    """White-noise densities (N_a m/s/sqrt(s) (3,), N_g rad/sqrt(s) (3,)) of the slave.
-
-    From explicit densities, or per-sample standard deviations at rate_hz (N = std /
-    sqrt(rate)), or a sensor grade of aligner.sim.GRADES; explicit values win. Returns
-    (None, None) for a channel nothing specifies.
-    """
-    from .sim import GRADES
-
-    out = []
-    for dens, std, gkey_d, gkey_s in ((vrw_mps_rts, noise_std_acc_mps2, "vrw_mps_rts", "noise_std_acc_mps2"),
-                                      (arw_rad_rts, noise_std_gyro_radps, "arw_rad_rts", "noise_std_gyro_radps")):
-        if dens is None and std is None and grade is not None:
-            if grade not in GRADES:
-                raise ValueError(f"unknown grade {grade!r}; grades are {tuple(GRADES)}")
-            dens, std = GRADES[grade].get(gkey_d), GRADES[grade].get(gkey_s)
-        if dens is not None:
-            val = np.broadcast_to(np.asarray(dens, dtype=float), (3,)).copy()
-        elif std is not None:
-            if rate_hz is None:
-                raise ValueError("a per-sample noise std needs the sample rate")
-            val = np.broadcast_to(np.asarray(std, dtype=float), (3,)) / math.sqrt(rate_hz)
-        else:
-            val = None
-        if val is not None and not np.all(val > 0):
-            raise ValueError(f"noise densities must be > 0, got {val.tolist()}")
-        out.append(val)
-    return out[0], out[1]
 
 
 # ------------------------------------------------------------------------ CasADi model
@@ -588,7 +557,7 @@ def _solve(h_full, rhs_full, active):
     """theta minimising the linearised cost, given H = sum H_c and rhs = sum (g_c + H_c
     theta_c) (each chunk's cost ||r_c - J_c (theta - theta_c)||^2), by the
     observability-truncated pseudo-inverse; returns (theta (13,), Observability)."""
-    from .observability import analyse
+    from .fisher import analyse
 
     a = np.asarray(active, dtype=bool)
     obs = analyse(h_full[np.ix_(a, a)], [n for n, on in zip(PARAM_NAMES, a) if on])
@@ -633,7 +602,7 @@ def gauss_newton(data: WindowedData, active, k0=0, k1=None, theta0=None, max_ite
 
 
 # ------------------------------------------------------------------------ results
-def _active_mask(estimate_misalignment=False, estimate_lever_arm=False, estimate_time_offset=False):
+def active_mask(estimate_misalignment=False, estimate_lever_arm=False, estimate_time_offset=False):
     a = np.zeros(N_THETA, dtype=bool)
     a[SLICES["b_a"]] = a[SLICES["b_g"]] = True
     a[SLICES["mu"]] = bool(estimate_misalignment)
@@ -922,7 +891,7 @@ def _estimate_open_loop(master: MasterData, slave: ImuData, *, window: str = "gr
     update_interval_s s as data arrives, warm-started, then a final full solve) or
     "sliding" (the last window_s s; the final estimate is the last window's).
     Noise: vrw_mps_rts (m/s/sqrt(s)), arw_rad_rts (rad/sqrt(s)) or per-sample stds
-    noise_std_acc_mps2, noise_std_gyro_radps, or a grade of aligner.sim.GRADES; with none,
+    noise_std_acc_mps2, noise_std_gyro_radps, or a grade of aligner.grades.GRADES; with none,
     the densities are estimated from the record. estimate_misalignment (mu, rad),
     estimate_lever_arm (r, m, master to slave, body axes), estimate_time_offset (tau, s,
     slave stamp minus true time): optional unknowns.
@@ -944,7 +913,7 @@ def _estimate_open_loop(master: MasterData, slave: ImuData, *, window: str = "gr
     n_acc, n_gyro = noise_densities(grade, rate, vrw_mps_rts=vrw_mps_rts, arw_rad_rts=arw_rad_rts,
                                     noise_std_acc_mps2=noise_std_acc_mps2,
                                     noise_std_gyro_radps=noise_std_gyro_radps)
-    active = _active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
+    active = active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
     data = prepare(master, slave, n_acc=n_acc, n_gyro=n_gyro,
                    need_kinematics=bool(estimate_misalignment or estimate_lever_arm or estimate_time_offset),
                    noise_source="grade " + grade if grade and vrw_mps_rts is None else "given")
@@ -1028,7 +997,7 @@ def monte_carlo(scenario="S1", grade="paper", seeds=range(20), times_s=(1.0, 3.0
     from .sim import simulate
 
     times_s = tuple(float(T) for T in times_s)
-    active = _active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
+    active = active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
     names = [n for n, on in zip(PARAM_NAMES, active) if on]
     errs, sigs, obs0 = [], [], None
     for seed in seeds:

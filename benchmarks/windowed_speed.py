@@ -58,7 +58,7 @@ def main(argv=None) -> int:
     n_acc, n_gyro = W.noise_densities("tactical", 100.0)
     rows = []
     for label, mu in (("biases", False), ("biases + mu", True)):
-        active = W._active_mask(estimate_misalignment=mu)
+        active = W.active_mask(estimate_misalignment=mu)
         t0 = time.perf_counter()
         W._compiled_step(tuple(bool(a) for a in active))
         build = time.perf_counter() - t0

@@ -110,8 +110,8 @@ def test_c_backend_agrees_with_differential_ins_streaming():
     (numpy.gradient and the closed-form filter: rounding only), series and sigma."""
     for i, hd in enumerate((45, 270)):
         sim = simulate("S1", heading_deg=hd, grade="paper", duration_s=60, rate_hz=100, seed=200 + i)
-        rc = aligner.estimate(sim.master, sim.slave, backend="c")
-        rp = aligner.estimate(sim.master, sim.slave, ins="streaming")
+        rc = aligner.estimate(sim.master, sim.slave, method="differential", backend="c")
+        rp = aligner.estimate(sim.master, sim.slave, method="differential", ins="streaming")
         assert _rel(_series(rc), _series(rp)) <= AGREE
         assert _rel(np.r_[rc.sigma_bias_acc_mps2, rc.sigma_bias_gyro_radps],
                     np.r_[rp.sigma_bias_acc_mps2, rp.sigma_bias_gyro_radps]) <= AGREE
@@ -190,8 +190,8 @@ def test_c_meets_the_paper_targets_in_manoeuvres():
 
 def test_c_backend_close_to_the_batch_python_method():
     sim = simulate("S1", heading_deg=135, grade="paper", duration_s=60, seed=31)
-    rc = aligner.estimate(sim.master, sim.slave, backend="c")
-    rb = aligner.estimate(sim.master, sim.slave)
+    rc = aligner.estimate(sim.master, sim.slave, method="differential", backend="c")
+    rb = aligner.estimate(sim.master, sim.slave, method="differential")
     assert _rel(np.r_[rc.bias_acc_mps2, rc.bias_gyro_radps], np.r_[rb.bias_acc_mps2, rb.bias_gyro_radps]) < 1e-4
 
 
@@ -344,9 +344,9 @@ def test_binding_refuses_what_it_cannot_do():
     for kw in ({"solve": "rootfinder"}, {"feedback_interval_s": 1.0}, {"differentiator": "savgol"},
                {"ins": "batch"}, {"no_such_setting": 1}):
         with pytest.raises(ValueError):
-            aligner.estimate(sim.master, sim.slave, backend="c", **kw)
+            aligner.estimate(sim.master, sim.slave, method="differential", backend="c", **kw)
     with pytest.raises(ValueError, match="backend"):
-        aligner.estimate(sim.master, sim.slave, backend="fortran")
+        aligner.estimate(sim.master, sim.slave, method="differential", backend="fortran")
     other = _sub(sim.master.nav, slice(0, len(sim.slave.t_s) - 1))
     with pytest.raises(ValueError, match="same epochs"):
         CB.run(other, sim.slave)
@@ -364,8 +364,8 @@ def test_master_on_other_epochs_is_resampled():
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=10, seed=12)
     nav = sim.master.nav
     half = MasterData(nav=_sub(nav, slice(0, None, 2)))
-    rc = aligner.estimate(half, sim.slave, backend="c")
-    rp = aligner.estimate(half, sim.slave, ins="streaming")
+    rc = aligner.estimate(half, sim.slave, method="differential", backend="c")
+    rp = aligner.estimate(half, sim.slave, method="differential", ins="streaming")
     assert _rel(_series(rc), _series(rp)) <= AGREE
 
 

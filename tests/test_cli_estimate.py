@@ -160,7 +160,7 @@ def test_demo_runs_and_writes_its_files(tmp_path, capsys):
 
 
 def test_bounds_match_a_hand_conversion(capsys):
-    from aligner.commands.demo import cramer_rao_rows
+    from aligner.experiment import cramer_rao_rows
 
     rows = {r["grade"]: r for r in cramer_rao_rows()}
     arw = 0.002 * (np.pi / 180) / 60          # 0.002 deg/sqrt(h) in rad/sqrt(s)
@@ -170,3 +170,15 @@ def test_bounds_match_a_hand_conversion(capsys):
     assert rows["paper"]["arw"] == pytest.approx(1e-7 / 10, rel=1e-12)   # std 1e-7 at 100 Hz
     assert main(["demo", "--bounds"]) == 0
     assert "navigation" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["demo", "--markdown"], "--markdown"),
+    (["qdr", "--flight", "nowhere", "--against-nav", "--master-imu", "2"], "--master-imu"),
+    (["observability", "--scenario", "S1", "--slave", "s.csv"], "--slave"),
+    (["observability", "--master", "m.csv", "--slave", "s.csv", "--heading", "10"], "--heading"),
+])
+def test_options_that_do_not_apply_are_refused(capsys, argv, option):
+    """An option the command would ignore is refused (exit 2, naming it) before any work."""
+    rc, err = _bad(capsys, argv)
+    assert rc == 2 and f"{option} does not apply" in err

@@ -267,7 +267,7 @@ def test_settling_time():
 
 def test_estimate_api_result():
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=10, seed=2)
-    res = aligner.estimate(sim.master, sim.slave)
+    res = aligner.estimate(sim.master, sim.slave, method="differential")
     assert res.method == "differential"
     assert res.observable == {"bias_acc": [True] * 3, "bias_gyro": [True] * 3}
     assert set(res.series) == set(aligner.columns.SERIES + aligner.columns.SERIES_SIGMA)
@@ -285,14 +285,14 @@ def test_estimate_api_errors_and_registry():
     with pytest.raises(ValueError, match="known methods: .*differential"):
         aligner.estimate(sim.master, sim.slave, method="nope")
     with pytest.raises(ValueError, match="unknown differential setting"):
-        aligner.estimate(sim.master, sim.slave, lowpass_tau=1.0)
+        aligner.estimate(sim.master, sim.slave, method="differential", lowpass_tau=1.0)
     with pytest.raises(ValueError, match="cannot estimate misalignment"):
-        aligner.estimate(sim.master, sim.slave, estimate_misalignment=True)
+        aligner.estimate(sim.master, sim.slave, method="differential", estimate_misalignment=True)
     with pytest.raises(ValueError, match="shorter than 3 IMU steps"):
-        aligner.estimate(sim.master, sim.slave, feedback_interval_s=0.01)
+        aligner.estimate(sim.master, sim.slave, method="differential", feedback_interval_s=0.01)
     short = ImuData(sim.slave.t_s[:200], sim.slave.f_b_mps2[:200], sim.slave.w_ib_b_radps[:200])
     with pytest.raises(InputError, match="record too short"):
-        aligner.estimate(sim.master, short)
+        aligner.estimate(sim.master, short, method="differential")
 
     from aligner.estimate import METHODS, method_function, register_method
 
@@ -308,3 +308,16 @@ def test_estimate_api_errors_and_registry():
         assert seen == {"x": 1, "n": 1001} and res.settings["imu_samples"] == "mean-prev"
     finally:
         del METHODS["fake-for-test"]
+
+
+def test_estimate_without_a_method_chooses_as_the_cli_does():
+    """method=None: imu when the master carries its IMU, else differential
+    (aligner.estimate.default_method, which `aligner estimate` also reports)."""
+    from aligner.data import MasterData
+    from aligner.estimate import default_method
+
+    sim = simulate("S1", heading_deg=0, grade="paper", duration_s=10, seed=2)
+    bare = MasterData(nav=sim.master.nav, imu=None, source="<memory>")
+    assert default_method(sim.master)[0] == "imu" and default_method(bare)[0] == "differential"
+    assert aligner.estimate(bare, sim.slave).method == "differential"
+    assert aligner.estimate(sim.master, sim.slave).method == "imu"

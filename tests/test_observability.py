@@ -64,7 +64,7 @@ def test_s1_with_mu_the_accelerometer_biases_across_f_are_unobservable(s1_mu):
     along f_b stays determined, at the white-noise bound N/sqrt(T) (10 %: the weak gyro
     coupling of mu along f through the Earth and transport rates)."""
     sim, data, n_acc = s1_mu
-    active = W._active_mask(estimate_misalignment=True)
+    active = W.active_mask(estimate_misalignment=True)
     obs = bounds_at_times(data, active, [60.0])[0]
     assert not any(obs.observable[:3])
     assert any(c.startswith("b_a_y") and "mu_x" in c for c in obs.combinations)

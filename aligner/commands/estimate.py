@@ -14,14 +14,13 @@ naming the file, column and line.
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from ..columns import IMU_SAMPLES, RESULT_BIAS_ACC, RESULT_BIAS_GYRO
-from ..errors import InputError
+from .options import parse_set
 
 
 def register(sub) -> None:
@@ -50,41 +49,6 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def parse_settings(items) -> dict:
-    """{name: value} from NAME=VALUE strings; VALUE is JSON (numbers, null, lists) or a string."""
-    out = {}
-    for item in items:
-        name, eq, text = item.partition("=")
-        if not eq or not name.strip():
-            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
-        out[name.strip()] = value
-    return out
-
-
-def load_truth(path) -> dict:
-    """A truth.json as a dict; InputError naming the file and key if it lacks the biases."""
-    p = str(path)
-    try:
-        d = json.loads(Path(path).read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise InputError(p, None, None, f"not valid JSON: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(p, None, None, f"not a UTF-8 text (JSON) file: {exc.reason}") from None
-    for key in (RESULT_BIAS_ACC, RESULT_BIAS_GYRO):
-        v = d.get(key) if isinstance(d, dict) else None
-        try:
-            ok = v is not None and np.asarray(v, dtype=float).shape == (3,)
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            raise InputError(p, key, None, f"truth file needs {key!r}: a list of 3 numbers")
-    return d
-
-
 def summary(res, truth: dict | None = None) -> str:
     """A few lines: estimate, sigma (and truth, error) per bias axis."""
     rows = [f"method {res.method}: bias estimates, body axes x y z"]
@@ -102,10 +66,11 @@ def summary(res, truth: dict | None = None) -> str:
 
 
 def run(args) -> int:
-    from ..estimate import estimate
+    from ..estimate import default_method, estimate
     from ..io import load_imu, load_master
+    from ..truth import load_truth
 
-    settings = parse_settings(args.set)
+    settings = parse_set(args.set)
     for flag in ("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset"):
         if getattr(args, flag):
             settings[flag] = True
@@ -113,13 +78,10 @@ def run(args) -> int:
     samples = args.imu_samples or "instant"
     master = load_master(args.master, imu_samples=samples)
     slave = load_imu(args.slave, samples)
-    method = args.method
-    if method is None:
-        method = "imu" if master.imu is not None else "differential"
-        print(f"aligner estimate: method {method} ("
-              + ("the master file has its IMU columns" if master.imu is not None else "no master IMU columns")
-              + "; --method to choose)", file=sys.stderr)
-    res = estimate(master, slave, method=method, **settings)
+    if args.method is None:
+        method, why = default_method(master)
+        print(f"aligner estimate: method {method} ({why}; --method to choose)", file=sys.stderr)
+    res = estimate(master, slave, method=args.method, **settings)
     if args.out:
         res.save_json(args.out)
     if args.series:

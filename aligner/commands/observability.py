@@ -16,6 +16,7 @@ import math
 import sys
 
 from ..columns import IMU_SAMPLES
+from .options import refuse
 
 #: display factor and unit per unknown group
 _DISPLAY = {"b_a": (1e3 / 9.80665, "mg"), "b_g": (180 / math.pi * 3600, "deg/h"), "mu": (180 / math.pi * 3600, "arcsec"),
@@ -23,7 +24,8 @@ _DISPLAY = {"b_a": (1e3 / 9.80665, "mg"), "b_g": (180 / math.pi * 3600, "deg/h")
 
 
 def register(sub) -> None:
-    from ..sim import GRADES, SCENARIOS
+    from ..grades import GRADES
+    from ..sim import SCENARIOS
 
     p = sub.add_parser("observability", help="Cramer-Rao bounds and unobservable directions of a maneuver")
     src = p.add_mutually_exclusive_group(required=True)
@@ -33,7 +35,7 @@ def register(sub) -> None:
     p.add_argument("--grade", default=None, choices=tuple(GRADES),
                    help="sensor grade: the noise (and, for --scenario, the simulated slave); default paper "
                         "for --scenario, else the noise is estimated from the files")
-    p.add_argument("--heading", type=float, default=0.0, help="initial heading for --scenario, deg")
+    p.add_argument("--heading", type=float, default=None, help="initial heading for --scenario, deg (default 0)")
     p.add_argument("--vrw", type=float, default=None, help="accelerometer noise density, m/s/sqrt(s)")
     p.add_argument("--arw", type=float, default=None, help="gyro noise density, rad/sqrt(s)")
     p.add_argument("--imu-samples", default="instant", choices=IMU_SAMPLES)
@@ -47,13 +49,13 @@ def register(sub) -> None:
 
 def format_report(rep: dict) -> str:
     """The report of aligner.observability.report as a fixed-width table."""
-    from ..observability import _group
+    from ..observability import unknown_group
 
     times = rep["times_s"]
     head = ["unknown", "unit"] + [f"{T:g} s" for T in times] + ["observable"]
     body = []
     for i, name in enumerate(rep["names"]):
-        fac, unit = _DISPLAY[_group(name)]
+        fac, unit = _DISPLAY[unknown_group(name)]
         cells = [name, unit]
         for j in range(len(times)):
             b = rep["bounds"][j][i]
@@ -87,10 +89,16 @@ def run(args) -> int:
                   estimate_time_offset=args.estimate_time_offset, times_s=times, imu_samples=args.imu_samples,
                   vrw_mps_rts=args.vrw, arw_rad_rts=args.arw)
     if args.scenario:
-        rep = report(scenario=args.scenario, grade=args.grade or "paper", heading_deg=args.heading, **common)
+        if args.slave:
+            refuse("--slave", "with --scenario (the scenario simulates the slave)")
+        rep = report(scenario=args.scenario, grade=args.grade or "paper", heading_deg=args.heading or 0.0, **common)
     else:
         if not args.slave:
             raise ValueError("--master needs --slave")
+        if args.heading is not None:
+            refuse("--heading", "with --master (the heading is the master file's)")
+        if args.grade and args.vrw is not None and args.arw is not None:
+            refuse("--grade", "with both --vrw and --arw (the noise is given)")
         master = load_master(args.master, imu_samples=args.imu_samples)
         slave = load_imu(args.slave, args.imu_samples)
         rep = report(master=master, slave=slave, grade=args.grade, **common)

@@ -20,23 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..columns import (
-    OBSERVABLE_BIAS_ACC,
-    OBSERVABLE_BIAS_GYRO,
-    OBSERVABLE_LEVER_ARM,
-    OBSERVABLE_MISALIGNMENT,
-    OBSERVABLE_TIME_OFFSET,
-)
-
-_KEYS = (OBSERVABLE_BIAS_ACC, OBSERVABLE_BIAS_GYRO, OBSERVABLE_MISALIGNMENT,
-         OBSERVABLE_LEVER_ARM, OBSERVABLE_TIME_OFFSET)
+from .options import refuse
 
 
 def register(sub) -> None:
     p = sub.add_parser("qdr", help="calibrate IMUs of a QDR real flight (DOT vs DOT, or DOT vs the drone)",
                        description=__doc__.split("\n\n")[1])
     p.add_argument("--flight", required=True, help="flight folder, or e.g. StraightLine/path_1")
-    p.add_argument("--master-imu", type=int, default=1, choices=(1, 2, 3, 4), help="reference DOT (default 1)")
+    p.add_argument("--master-imu", type=int, default=None, choices=(1, 2, 3, 4), help="reference DOT (default 1)")
     p.add_argument("--slave-imu", type=int, default=4, choices=(1, 2, 3, 4), help="calibrated DOT (default 4)")
     p.add_argument("--against-nav", action="store_true", help="slave DOT against the drone's navigation solution")
     p.add_argument("--out", help="write the result JSON here")
@@ -65,9 +56,13 @@ def _row(name, value, sigma, unit, scale, obs=None):
 
 def run(args) -> int:
     from ..qdr import load_flight
-    from ..qdr_calibration import dot_vs_drone, relative_calibration
-    from ..result import EstimateResult
+    from ..qdr_calibration import dot_vs_drone, drone_result, relative_calibration, relative_result
 
+    if args.against_nav and args.master_imu is not None:
+        refuse("--master-imu", "with --against-nav (the reference is the drone's navigation solution)")
+    master_imu = 1 if args.master_imu is None else args.master_imu
+    if not args.against_nav and master_imu == args.slave_imu:
+        raise ValueError("--master-imu and --slave-imu must differ")
     flight = load_flight(_flight_dir(args.flight))
     deg = np.rad2deg(1.0)
     if args.against_nav:
@@ -77,25 +72,11 @@ def run(args) -> int:
         print(_row("accelerometer bias", cal.bias_acc_mps2, cal.sigma_bias_acc_mps2, "m/s^2", 1.0))
         print(_row("misalignment", cal.misalignment_rad, cal.sigma_misalignment_rad, "deg", deg))
         print(f"  {'lag (DOT minus GT)':<26s} {cal.lag_s * 1e3:+10.2f} ± {cal.sigma_lag_s * 1e3:.2f}  ms")
-        res = EstimateResult(
-            bias_acc_mps2=cal.bias_acc_mps2, bias_gyro_radps=cal.bias_gyro_radps,
-            sigma_bias_acc_mps2=cal.sigma_bias_acc_mps2, sigma_bias_gyro_radps=cal.sigma_bias_gyro_radps,
-            method="qdr-against-nav", misalignment_rad=cal.misalignment_rad,
-            sigma_misalignment_rad=cal.sigma_misalignment_rad, time_offset_s=cal.lag_s,
-            sigma_time_offset_s=cal.sigma_lag_s,
-            observable={k: [True] * (1 if k == OBSERVABLE_TIME_OFFSET else 3)
-                        for k in (OBSERVABLE_BIAS_ACC, OBSERVABLE_BIAS_GYRO, OBSERVABLE_MISALIGNMENT,
-                                  OBSERVABLE_TIME_OFFSET)},
-            settings={"flight": flight.name, "slave_imu": args.slave_imu},
-            extra={"sigma_note": "HAC (Newey-West) 1-sigma of the fit against the drone's attitude rate "
-                                 "and specific force", "credit": flight.credit},
-        )
+        res = drone_result(cal, flight, args.slave_imu)
     else:
-        if args.master_imu == args.slave_imu:
-            raise ValueError("--master-imu and --slave-imu must differ")
-        cal = relative_calibration(flight.imus[args.slave_imu], flight.imus[args.master_imu])
+        cal = relative_calibration(flight.imus[args.slave_imu], flight.imus[master_imu])
         obs = cal.observable
-        print(f"{flight.name}: DOT{args.slave_imu} relative to DOT{args.master_imu} (x y z, slave body axes)")
+        print(f"{flight.name}: DOT{args.slave_imu} relative to DOT{master_imu} (x y z, slave body axes)")
         print(_row("relative gyro bias", cal.bias_gyro_radps, cal.sigma_bias_gyro_radps, "deg/s", deg, obs["bias_gyro"]))
         print(_row("relative accelerometer bias", cal.bias_acc_mps2, cal.sigma_bias_acc_mps2, "m/s^2", 1.0, obs["bias_acc"]))
         print(_row("misalignment", cal.misalignment_rad, cal.sigma_misalignment_rad, "deg", deg, obs["misalignment"]))
@@ -104,22 +85,7 @@ def run(args) -> int:
               f"{cal.sigma_time_offset_s * 1e3:.2f}  ms")
         print(f"  gyro residual RMS {np.round(cal.gyro_rms_radps * deg, 3)} deg/s "
               f"(with the time offset fixed at 0: {np.round(cal.gyro_rms_no_offset_radps * deg, 3)})")
-        observable = {}
-        for k in _KEYS:
-            v = obs.get(k)
-            observable[k] = [bool(v)] if k == OBSERVABLE_TIME_OFFSET else [bool(x) for x in v]
-        res = EstimateResult(
-            bias_acc_mps2=cal.bias_acc_mps2, bias_gyro_radps=cal.bias_gyro_radps,
-            sigma_bias_acc_mps2=cal.sigma_bias_acc_mps2, sigma_bias_gyro_radps=cal.sigma_bias_gyro_radps,
-            method="qdr-imu-to-imu", misalignment_rad=cal.misalignment_rad,
-            sigma_misalignment_rad=cal.sigma_misalignment_rad, lever_arm_m=cal.lever_arm_m,
-            sigma_lever_arm_m=cal.sigma_lever_arm_m, time_offset_s=cal.time_offset_s,
-            sigma_time_offset_s=cal.sigma_time_offset_s, observable=observable,
-            settings={"flight": flight.name, "master_imu": args.master_imu, "slave_imu": args.slave_imu,
-                      **{k: v for k, v in cal.settings.items()}},
-            extra={"sigma_note": cal.noise_model, "credit": flight.credit,
-                   "gyro_scale": cal.gyro_scale, "sigma_gyro_scale": cal.sigma_gyro_scale},
-        )
+        res = relative_result(cal, flight, master_imu, args.slave_imu)
     if args.out:
         res.save_json(args.out)
         print(f"wrote {args.out}")

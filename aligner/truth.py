@@ -1,0 +1,52 @@
+"""truth.json: what a simulation drew or set for the slave (aligner.data.Truth).
+
+Keys: bias_acc_mps2 (3,) m/s^2, bias_gyro_radps (3,) rad/s (columns.RESULT_BIAS_*), then
+every parameter the simulation drew or set (aligner.sim.simulate's overrides, seed,
+rate, duration), and "files": the data files written beside it.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .columns import RESULT_BIAS_ACC, RESULT_BIAS_GYRO
+from .data import Truth
+from .errors import InputError
+
+
+def truth_dict(truth: Truth, files: dict | None = None) -> dict:
+    """The truth.json content of `truth`; files: {"master": ..., "slave": ...} names."""
+    out = {RESULT_BIAS_ACC: np.asarray(truth.bias_acc_mps2).tolist(),
+           RESULT_BIAS_GYRO: np.asarray(truth.bias_gyro_radps).tolist()}
+    out.update({k: v for k, v in truth.params.items() if k not in out})
+    if files is not None:
+        out["files"] = dict(files)
+    return out
+
+
+def save_truth(path, truth: Truth, files: dict | None = None) -> None:
+    """Write truth.json (indented, no NaN, trailing newline)."""
+    Path(path).write_text(json.dumps(truth_dict(truth, files), indent=2, allow_nan=False) + "\n",
+                          encoding="utf-8")
+
+
+def load_truth(path) -> dict:
+    """A truth.json as a dict; InputError naming the file and key if it lacks the biases."""
+    p = str(path)
+    try:
+        d = json.loads(Path(path).read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise InputError(p, None, None, f"not valid JSON: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(p, None, None, f"not a UTF-8 text (JSON) file: {exc.reason}") from None
+    for key in (RESULT_BIAS_ACC, RESULT_BIAS_GYRO):
+        v = d.get(key) if isinstance(d, dict) else None
+        try:
+            ok = v is not None and np.asarray(v, dtype=float).shape == (3,)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise InputError(p, key, None, f"truth file needs {key!r}: a list of 3 numbers")
+    return d

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .settings import LOWPASS_GROWTH, LOWPASS_TAU_S
+
 ROOT = Path(__file__).resolve().parent.parent
 C_DIR = ROOT / "c"
 GEN_DIR = ROOT / "generated" / "c"
@@ -133,7 +135,7 @@ def library() -> ctypes.CDLL:
         return _lib
 
 
-def make_config(lowpass_tau_s=0.75, lowpass_growth=0.2, lowpass_init="zero", misalignment_order="exact",
+def make_config(lowpass_tau_s=LOWPASS_TAU_S, lowpass_growth=LOWPASS_GROWTH, lowpass_init="zero", misalignment_order="exact",
                 solve="nonlinear", imu_samples="instant") -> Config:
     """An aligner_config_t from the Python setting names; ValueError for a value the C
     runtime does not offer."""
@@ -202,11 +204,9 @@ def estimate_differential_c(master, slave, **settings):
     from . import columns as C
     from . import differential as D
     from .io import require_duration
-    from .result import EstimateResult
+    from .result import bias_series, build_result
 
-    for flag in ("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset"):
-        if settings.pop(flag, False):
-            raise ValueError(f"the differential method cannot {flag.replace('_', ' ')} (it assumes none)")
+    D.refuse_unknowns(settings)
     ins = settings.pop("ins", "streaming")
     if ins != "streaming":
         raise ValueError(f"backend 'c' always runs the streaming INS; ins={ins!r} is the Python backend's")
@@ -228,20 +228,11 @@ def estimate_differential_c(master, slave, **settings):
     raw = np.hstack([out["raw_acc_mps2"], out["raw_gyro_radps"]])
     a_lp, _ = D.lowpass_coefficients(t, s)
     dens = D.noise_density(t, raw)
-    sig = D._filtered_sigma(t, a_lp, dens, est, s)
-    final, final_sig = est[-1].copy(), sig[-1].copy()
+    sig = D.filtered_sigma(t, a_lp, dens, est, s)
+    final, final_sig = est[-1], sig[-1]
     obs = np.isfinite(final) & np.isfinite(final_sig)
-    final[~obs] = np.nan
-    final_sig[~obs] = np.nan
-    series = {C.TIME: t}
-    for j, name in enumerate(C.SERIES_BIAS):
-        series[name] = est[:, j]
-    for j, name in enumerate(C.SERIES_SIGMA):
-        series[name] = sig[:, j]
-    last = t >= t[-1] - 1.0
-    spread = est[last].std(axis=0, ddof=1) if last.sum() > 1 else np.full(6, np.nan)
-    step = float(np.median(np.diff(t)))
-    stride = max(1, int(math.ceil(1.0 / (D.MISALIGNMENT_SERIES_HZ * step) - 1e-9)))
+    final_sig = np.where(obs, final_sig, np.nan)
+    spread = D.spread_last_1s(t, est)
     extra = {
         "backend": "c",
         "backend_note": "C runtime c/aligner_runtime.c: streaming (causal) slave INS, epoch k's estimate "
@@ -255,18 +246,11 @@ def estimate_differential_c(master, slave, **settings):
         "observable_note": "observable: the per-epoch solve's Jacobian is blockdiag(-C_hat, -C), orthogonal, so "
                            "the six biases are determined at every epoch; an axis is flagged False only if its "
                            "final estimate or sigma is not finite",
-        "misalignment_series_note": f"eps, rad, NED, slave minus master, every {stride}th epoch (at most "
-                                    f"{D.MISALIGNMENT_SERIES_HZ:g} Hz; result.details['eps_rad'] has every epoch)",
-        "misalignment_t_s": t[::stride],
-        "misalignment_rad": out["eps_rad"][::stride],
+        **D.misalignment_series(t, out["eps_rad"], "result.details['eps_rad']"),
     }
-    res = EstimateResult(
-        bias_acc_mps2=final[:3], bias_gyro_radps=final[3:],
+    return build_result(
+        "differential", bias_acc_mps2=final[:3], bias_gyro_radps=final[3:],
         sigma_bias_acc_mps2=final_sig[:3], sigma_bias_gyro_radps=final_sig[3:],
-        method="differential",
-        observable={C.OBSERVABLE_BIAS_ACC: obs[:3].tolist(), C.OBSERVABLE_BIAS_GYRO: obs[3:].tolist()},
+        observable={C.OBSERVABLE_BIAS_ACC: obs[:3], C.OBSERVABLE_BIAS_GYRO: obs[3:]},
         settings={**s.to_dict(), "imu_samples": slave.samples, "backend": "c", "ins": "streaming"},
-        series=series, extra=extra,
-    )
-    res.details = out
-    return res
+        series=bias_series(t, est, sig), extra=extra, details=out)

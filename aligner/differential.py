@@ -51,24 +51,26 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
+from typing import get_args
 
 import numpy as np
 
+from . import settings as S
 from .data import ImuData, MasterData, NavSolution
 from .errors import InputError
 from .generated import bias_solve as _gen
 from .ins import integrate
 from .io import common_interval, require_duration, resample_master, source_of
-from .misalignment import ORDERS as MISALIGNMENT_ORDERS
 from .misalignment import misalignment, wrap_pi
 
-DIFFERENTIATORS = ("central", "savgol")
-SOLVES = ("nonlinear", "linear", "rootfinder")
-ROOTFINDER_PLUGINS = ("newton", "kinsol")
-LOWPASS_INITS = ("zero", "first")
+#: the allowed values of the settings (aligner.settings, written once there)
+DIFFERENTIATORS = get_args(S.Differentiator)
+SOLVES = get_args(S.Solve)
+ROOTFINDER_PLUGINS = get_args(S.RootfinderPlugin)
+LOWPASS_INITS = get_args(S.LowpassInit)
 #: slave INS: aligner.ins.integrate (4th-order batch) or aligner.streaming.integrate (the C runtime's causal one)
-INS_CHOICES = ("batch", "streaming")
+INS_CHOICES = get_args(S.Ins)
 
 #: Allan-variance cluster for the noise density of the per-epoch estimates, s: long
 #: against the differentiator's span (2 samples; a Savitzky-Golay window) so that the
@@ -86,72 +88,8 @@ RESAMPLE_EDGE_STEPS = 8
 SINGULAR_SV = 1e-6
 
 
-@dataclass(frozen=True)
-class DifferentialSettings:
-    """Settings of the differential estimator (module docstring for each step).
-
-    misalignment_order: "exact" | 1 | 2 (aligner.misalignment). differentiator:
-    "central" | "savgol"; savgol_window_s (s, rounded to an odd sample count >=
-    polyorder + 2) and savgol_polyorder. solve: "nonlinear" | "linear" | "rootfinder";
-    rootfinder_plugin: "newton" | "kinsol". lowpass_tau_s: the filter's time constant, s;
-    lowpass_growth: the schedule tau_k = max(tau, growth (t_k - t_0)), dimensionless (0 =
-    the paper's fixed filter); lowpass_init: "zero" | "first". feedback_interval_s:
-    seconds between IMU corrections and re-initialisations, None = no feedback. ins:
-    "batch" (aligner.ins) | "streaming" (aligner.streaming, the C runtime's causal INS).
-    """
-
-    misalignment_order: str | int = "exact"
-    differentiator: str = "central"
-    savgol_window_s: float = 0.21
-    savgol_polyorder: int = 2
-    solve: str = "nonlinear"
-    rootfinder_plugin: str = "newton"
-    lowpass_tau_s: float = 0.75
-    lowpass_growth: float = 0.2
-    lowpass_init: str = "zero"
-    feedback_interval_s: float | None = None
-    ins: str = "batch"
-
-    def __post_init__(self) -> None:
-        if self.misalignment_order not in MISALIGNMENT_ORDERS and self.misalignment_order not in ("1", "2"):
-            raise ValueError(f"misalignment_order must be one of {MISALIGNMENT_ORDERS}, got {self.misalignment_order!r}")
-        if self.misalignment_order in ("1", "2"):
-            object.__setattr__(self, "misalignment_order", int(self.misalignment_order))
-        _choice("differentiator", self.differentiator, DIFFERENTIATORS)
-        _choice("solve", self.solve, SOLVES)
-        _choice("rootfinder_plugin", self.rootfinder_plugin, ROOTFINDER_PLUGINS)
-        _choice("lowpass_init", self.lowpass_init, LOWPASS_INITS)
-        _choice("ins", self.ins, INS_CHOICES)
-        _positive("lowpass_tau_s", self.lowpass_tau_s)
-        _positive("savgol_window_s", self.savgol_window_s)
-        if not (math.isfinite(self.lowpass_growth) and self.lowpass_growth >= 0):
-            raise ValueError(f"lowpass_growth must be >= 0, got {self.lowpass_growth!r}")
-        if int(self.savgol_polyorder) != self.savgol_polyorder or self.savgol_polyorder < 1:
-            raise ValueError(f"savgol_polyorder must be an integer >= 1, got {self.savgol_polyorder!r}")
-        if self.feedback_interval_s is not None:
-            _positive("feedback_interval_s", self.feedback_interval_s)
-
-    @classmethod
-    def from_kwargs(cls, **kwargs) -> "DifferentialSettings":
-        """Settings from keyword arguments; an unknown name is a ValueError listing the known."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(kwargs) - known)
-        if unknown:
-            raise ValueError(f"unknown differential setting(s) {unknown}; known: {sorted(known)}")
-        return cls(**kwargs)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-def _choice(name, value, allowed):
-    if value not in allowed:
-        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
-
-
-def _positive(name, value):
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
+#: the estimator's settings: aligner.settings.DifferentialSettings (re-exported here)
+DifferentialSettings = S.DifferentialSettings
 
 
 @dataclass
@@ -502,7 +440,7 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
 
     raw = np.hstack([out["raw_a"], out["raw_g"]])
     dens = noise_density(t, raw)
-    sigma = _filtered_sigma(t, a_lp, dens, y, s)
+    sigma = filtered_sigma(t, a_lp, dens, y, s)
     return DifferentialOutput(
         t_s=t, eps_rad=out["eps"], eps_dot_radps=out["eps_dot"], dv_mps=out["dv"],
         dv_dot_mps2=out["dv_dot"], dp=out["dp"], raw_acc_mps2=out["raw_a"], raw_gyro_radps=out["raw_g"],
@@ -519,7 +457,7 @@ def _sub_nav(nav: NavSolution, seg: slice) -> NavSolution:
                        nav.lon_rad[seg], nav.h_m[seg])
 
 
-def _filtered_sigma(t, a_lp, dens, y, s: DifferentialSettings) -> np.ndarray:
+def filtered_sigma(t, a_lp, dens, y, s: DifferentialSettings) -> np.ndarray:
     """One-sigma of the filtered estimates (N, 6): white input of density `dens`
     (per-sample variance dens^2 / dt) through the filter, plus the zero start's lag."""
     dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
@@ -557,46 +495,64 @@ OBSERVABLE_NOTE = (
     "time offset: with those present the estimates are biased, not flagged.")
 
 
-def estimate_differential(master: MasterData, slave: ImuData, **settings):
-    """The differential estimator as an aligner.result.EstimateResult.
-
-    master: MasterData; slave: ImuData (see :func:`run`). settings: the fields of
-    :class:`DifferentialSettings`. Returns the final (last-epoch) filtered biases with
-    their sigma, the series (aligner.columns.SERIES and SERIES_SIGMA), the misalignment
-    series in extra; the full :class:`DifferentialOutput` is attached as `.details`
-    (not written to JSON).
-    """
-    from . import columns as C
-    from .result import EstimateResult
-
+def refuse_unknowns(settings: dict) -> None:
+    """ValueError if settings ask for an unknown the differential method assumes zero
+    (misalignment, lever arm, time offset); the flags are removed when false."""
     for flag in ("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset"):
         if settings.pop(flag, False):
             raise ValueError(f"the differential method cannot {flag.replace('_', ' ')} (it assumes "
                              "none); use a method that estimates it (e.g. --method windowed)")
+
+
+def misalignment_series(t_s, eps_rad, where: str) -> dict:
+    """The misalignment series the result JSON keeps (extra): eps (rad, NED, slave minus
+    master) of each feedback segment's INS run at most MISALIGNMENT_SERIES_HZ, with its
+    note; `where` says where every epoch is (e.g. "the Python API's result.details")."""
+    step = float(np.median(np.diff(t_s)))
+    stride = max(1, int(math.ceil(1.0 / (MISALIGNMENT_SERIES_HZ * step) - 1e-9)))
+    return {
+        "misalignment_series_note": "eps, rad, NED, slave minus master (C_hat = exp([eps x]) C), "
+                                    "of each feedback segment's INS run, at misalignment_t_s: every "
+                                    f"{stride}th epoch (at most {MISALIGNMENT_SERIES_HZ:g} Hz; {where} "
+                                    "has every epoch)",
+        "misalignment_t_s": t_s[::stride],
+        "misalignment_rad": eps_rad[::stride],
+    }
+
+
+def spread_last_1s(t_s, est) -> np.ndarray:
+    """(6,) sample std of the estimates over the last second (NaN if fewer than 2)."""
+    last = t_s >= t_s[-1] - 1.0
+    return est[last].std(axis=0, ddof=1) if last.sum() > 1 else np.full(6, np.nan)
+
+
+def estimate_differential(master: MasterData, slave: ImuData, **settings):
+    """The differential estimator (Python backend) as an aligner.result.EstimateResult.
+
+    master: MasterData; slave: ImuData (see :func:`run`). settings: the fields of
+    :class:`DifferentialSettings`. Returns the final (last-epoch) filtered biases with
+    their sigma, the series (aligner.columns.SERIES and SERIES_SIGMA), the misalignment
+    series in extra; the full :class:`DifferentialOutput` is its `details` (not written
+    to JSON). aligner.estimate(method="differential") also offers the C backend
+    (aligner.backends).
+    """
+    from . import columns as C
+    from .result import bias_series, build_result
+
+    refuse_unknowns(settings)
     backend = settings.pop("backend", "python")
-    if backend == "c":       # the C runtime (aligner/c_backend.py, c/README.md)
-        from .c_backend import estimate_differential_c
-        return estimate_differential_c(master, slave, **settings)
     if backend != "python":
-        raise ValueError(f"backend must be 'python' or 'c', got {backend!r}")
+        raise ValueError(f"aligner.differential runs the Python backend; backend={backend!r} is chosen by "
+                         "aligner.estimate(method='differential', backend=...)")
     s = DifferentialSettings.from_kwargs(**settings)
     out = run(master, slave, s)
     est = np.hstack([out.acc_mps2, out.gyro_radps])
     sig = np.hstack([out.sigma_acc_mps2, out.sigma_gyro_radps])
     singular = not np.all(np.isfinite(out.min_singular_value)) or float(np.nanmin(out.min_singular_value)) < SINGULAR_SV
-    final, final_sig = est[-1].copy(), sig[-1].copy()
+    final, final_sig = est[-1], sig[-1]
     obs = np.isfinite(final) & np.isfinite(final_sig) & (not singular)
-    final[~obs] = np.nan
-    final_sig[~obs] = np.nan
-    series = {C.TIME: out.t_s}
-    for j, name in enumerate(C.SERIES_BIAS):
-        series[name] = est[:, j]
-    for j, name in enumerate(C.SERIES_SIGMA):
-        series[name] = sig[:, j]
-    last = out.t_s >= out.t_s[-1] - 1.0
-    step = float(np.median(np.diff(out.t_s)))
-    stride = max(1, int(math.ceil(1.0 / (MISALIGNMENT_SERIES_HZ * step) - 1e-9)))
-    spread = est[last].std(axis=0, ddof=1) if last.sum() > 1 else np.full(6, np.nan)
+    final_sig = np.where(obs, final_sig, np.nan)
+    spread = spread_last_1s(out.t_s, est)
     extra = {
         "sigma_note": SIGMA_NOTE,
         "observable_note": OBSERVABLE_NOTE,
@@ -607,20 +563,11 @@ def estimate_differential(master: MasterData, slave: ImuData, **settings):
         "min_jacobian_singular_value": float(np.nanmin(out.min_singular_value)),
         "lowpass_tau_final_s": float(out.tau_s[-1]),
         "reinitialised_at_s": out.t_s[out.segment_starts],
-        "misalignment_series_note": "eps, rad, NED, slave minus master (C_hat = exp([eps x]) C), "
-                                    "of each feedback segment's INS run, at misalignment_t_s: every "
-                                    f"{stride}th epoch (at most {MISALIGNMENT_SERIES_HZ:g} Hz; the "
-                                    "Python API's result.details has every epoch)",
-        "misalignment_t_s": out.t_s[::stride],
-        "misalignment_rad": out.eps_rad[::stride],
+        **misalignment_series(out.t_s, out.eps_rad, "the Python API's result.details"),
     }
-    res = EstimateResult(
-        bias_acc_mps2=final[:3], bias_gyro_radps=final[3:],
+    return build_result(
+        "differential", bias_acc_mps2=final[:3], bias_gyro_radps=final[3:],
         sigma_bias_acc_mps2=final_sig[:3], sigma_bias_gyro_radps=final_sig[3:],
-        method="differential",
-        observable={C.OBSERVABLE_BIAS_ACC: obs[:3].tolist(), C.OBSERVABLE_BIAS_GYRO: obs[3:].tolist()},
+        observable={C.OBSERVABLE_BIAS_ACC: obs[:3], C.OBSERVABLE_BIAS_GYRO: obs[3:]},
         settings={**s.to_dict(), "imu_samples": slave.samples},
-        series=series, extra=extra,
-    )
-    res.details = out
-    return res
+        series=bias_series(out.t_s, est, sig), extra=extra, details=out)

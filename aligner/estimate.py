@@ -25,16 +25,22 @@ from .result import EstimateResult
 
 #: estimator name -> "module:function" (imported on first use).
 METHODS: dict[str, str | Callable] = {
-    "differential": "aligner.differential:estimate_differential",
+    "differential": "aligner.backends:estimate_differential",
     "windowed": "aligner.windowed:estimate_windowed",
     "imu": "aligner.imu_to_imu:estimate_imu",
     "kalman": "aligner.kalman:estimate_kalman",
 }
 
 
-def register_method(name: str, fn: Callable | str) -> None:
-    """Make `fn` (or a "module:function" string) available as estimate(method=name)."""
+def register_method(name: str, fn: Callable | str, settings=None) -> None:
+    """Make `fn` (or a "module:function" string) available as estimate(method=name);
+    settings: its aligner.settings.Settings class, if it declares one (then
+    `--list-settings` and the Monte Carlo know its settings)."""
     METHODS[str(name)] = fn
+    if settings is not None:
+        from .settings import register_settings
+
+        register_settings(str(name), settings)
 
 
 def known_methods() -> tuple[str, ...]:

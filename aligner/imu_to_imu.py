@@ -150,11 +150,7 @@ def _shifted(master: MasterData, tau_s: float) -> MasterData:
     return dataclasses.replace(master, nav=nav, imu=imu)
 
 
-def estimate_imu(master: MasterData, slave: ImuData, *, grade: str | None = None, vrw_mps_rts=None,
-                 arw_rad_rts=None, noise_std_acc_mps2=None, noise_std_gyro_radps=None,
-                 estimate_misalignment: bool = False, estimate_lever_arm: bool = False,
-                 estimate_time_offset: bool = False, update_interval_s: float = 0.1,
-                 max_iter: int = 10, **unknown) -> EstimateResult:
+def estimate_imu(master: MasterData, slave: ImuData, **settings) -> EstimateResult:
     """Slave biases by direct regression on the master IMU (method "imu").
 
     master: MasterData with .imu (body axes, same sample meaning as the slave). slave:
@@ -163,14 +159,17 @@ def estimate_imu(master: MasterData, slave: ImuData, *, grade: str | None = None
     (per axis, a second pass). Optional unknowns: estimate_misalignment (mu rad),
     estimate_lever_arm (r m, master to slave, body axes), estimate_time_offset (tau s,
     slave stamp minus true time). Returns an EstimateResult with the Cramer-Rao sigma,
-    observable flags and the growing-window series every update_interval_s s.
+    observable flags and the growing-window series every update_interval_s s. settings:
+    the fields of aligner.settings.ImuSettings, validated there.
     """
-    if unknown:
-        raise ValueError(f"unknown setting(s) for method 'imu': {sorted(unknown)}")
     from .fisher import analyse
+    from .settings import ImuSettings
 
-    if update_interval_s <= 0:
-        raise ValueError("update_interval_s must be > 0")
+    cfg = ImuSettings.from_kwargs(**settings)
+    grade, vrw_mps_rts, arw_rad_rts = cfg.grade, cfg.vrw_mps_rts, cfg.arw_rad_rts
+    noise_std_acc_mps2, noise_std_gyro_radps = cfg.noise_std_acc_mps2, cfg.noise_std_gyro_radps
+    estimate_misalignment, estimate_lever_arm = cfg.estimate_misalignment, cfg.estimate_lever_arm
+    estimate_time_offset, update_interval_s, max_iter = cfg.estimate_time_offset, cfg.update_interval_s, cfg.max_iter
     tau0, tau0_corr = (_coarse_time_offset(master, slave) if estimate_time_offset else (0.0, None))
     if tau0 != 0.0:
         master = _shifted(master, tau0)

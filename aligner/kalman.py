@@ -86,20 +86,23 @@ in extra["unobservable_directions"].
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
+from typing import get_args
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from . import settings as S
 from .data import ImuData, MasterData, NavSolution, NavState
 from .generated import kalman as _gen
 from .ins import integrate
 from .io import require_duration
 from .misalignment import dcm_from_euler, misalignment, wrap_pi
 
-MODES = ("feedforward", "feedback")
-MEASUREMENTS = ("velocity", "attitude", "position")
-ATTITUDE_FORMS = ("rotvec", "euler")
+#: the allowed values of the settings (aligner.settings, written once there)
+MODES = get_args(S.KalmanMode)
+MEASUREMENTS = get_args(S.KalmanMeasurement)
+ATTITUDE_FORMS = get_args(S.AttitudeForm)
 
 #: state slices (21-state layout of derive/kalman.py)
 EPS, DV, DP, BG, BA, MU, LEVER = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15),
@@ -112,112 +115,9 @@ LINEAR_LIMIT_RAD = 1e-2
 _BLOCK_STEPS = 2000
 
 
-@dataclass(frozen=True)
-class KalmanSettings:
-    """Settings of the Kalman filter (module docstring for each).
-
-    measurements: "velocity" | "attitude" | "position" joined by "+" (e.g.
-    "velocity+attitude", the default). attitude_form: "rotvec" | "euler".
-    measurement_rate_hz: Hz (<= the slave rate). mode: "feedforward" | "feedback";
-    feedback_interval_s: s. grade: an aligner.grades.GRADES name for the noise and the
-    prior. arw_rad_rts (rad/sqrt(s)), vrw_mps_rts (m/s/sqrt(s)): white noise densities,
-    None = the grade's. rw_bias_gyro_radps_rts (rad/s/sqrt(s)), rw_bias_acc_mps2_rts
-    (m/s^2/sqrt(s)): bias random walk, 0 = constant biases. sigma_bias_gyro_radps,
-    sigma_bias_acc_mps2: prior sigma (scalar or 3), None = the grade's bias magnitude.
-    estimate_misalignment: add mu (3 states); sigma_misalignment_rad its prior sigma.
-    estimate_lever_arm: add the lever arm r (3 states, m, body axes, slave minus master
-    point); sigma_lever_arm_m its prior sigma.
-    sigma_velocity_mps, sigma_attitude_rad, sigma_position_m: measurement noise (the
-    master's error) and the initial error of the transfer. observable_ratio: flag an
-    axis unobservable when sigma > ratio * prior sigma. passes: 1, or more to
-    relinearise (each pass starts the IMU correction at the previous pass's estimate);
-    None = automatic: 2 in feedforward mode (it linearises about the raw slave for the
-    whole record), when the misalignment is estimated, or when the prior gyro bias turns
-    the slave by more than LINEAR_LIMIT_RAD before the first feedback (MEMS); else 1.
-    """
-
-    measurements: str = "velocity+attitude"
-    attitude_form: str = "rotvec"
-    measurement_rate_hz: float = 10.0
-    mode: str = "feedback"
-    feedback_interval_s: float = 1.0
-    grade: str = "paper"
-    arw_rad_rts: float | list | None = None
-    vrw_mps_rts: float | list | None = None
-    rw_bias_gyro_radps_rts: float | list = 0.0
-    rw_bias_acc_mps2_rts: float | list = 0.0
-    sigma_bias_gyro_radps: float | list | None = None
-    sigma_bias_acc_mps2: float | list | None = None
-    estimate_misalignment: bool = False
-    sigma_misalignment_rad: float | list = 1e-2
-    estimate_lever_arm: bool = False
-    sigma_lever_arm_m: float | list = 1.0
-    sigma_velocity_mps: float = 1e-5
-    sigma_attitude_rad: float = 1e-9
-    sigma_position_m: float = 1e-3
-    observable_ratio: float = 0.5
-    passes: int | None = None
-
-    def __post_init__(self) -> None:
-        parts = self.measurement_list()
-        bad = [p for p in parts if p not in MEASUREMENTS]
-        if not parts or bad or len(set(parts)) != len(parts):
-            raise ValueError(f"measurements must be distinct names from {MEASUREMENTS} joined by '+', "
-                             f"got {self.measurements!r}")
-        _choice("attitude_form", self.attitude_form, ATTITUDE_FORMS)
-        _choice("mode", self.mode, MODES)
-        from .sim import GRADES
-        _choice("grade", self.grade, tuple(GRADES))
-        for name in ("measurement_rate_hz", "feedback_interval_s", "sigma_velocity_mps",
-                     "sigma_attitude_rad", "sigma_position_m", "observable_ratio"):
-            _positive(name, getattr(self, name))
-        for name in ("arw_rad_rts", "vrw_mps_rts", "sigma_bias_gyro_radps", "sigma_bias_acc_mps2"):
-            v = getattr(self, name)
-            if v is not None:
-                _vec3_nonneg(name, v, strict=name.startswith("sigma"))
-        for name in ("rw_bias_gyro_radps_rts", "rw_bias_acc_mps2_rts"):
-            _vec3_nonneg(name, getattr(self, name))
-        _vec3_nonneg("sigma_misalignment_rad", self.sigma_misalignment_rad, strict=True)
-        if self.passes is not None and (isinstance(self.passes, bool) or not isinstance(self.passes, (int, np.integer))
-                                        or self.passes < 1):
-            raise ValueError(f"passes must be an integer >= 1, got {self.passes!r}")
-        if not isinstance(self.estimate_misalignment, (bool, np.bool_)):
-            raise ValueError(f"estimate_misalignment must be true or false, got {self.estimate_misalignment!r}")
-
-    def measurement_list(self) -> list[str]:
-        return [p.strip() for p in str(self.measurements).split("+") if p.strip()]
-
-    @classmethod
-    def from_kwargs(cls, **kwargs) -> "KalmanSettings":
-        """Settings from keyword arguments; an unknown name is a ValueError listing the known."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(kwargs) - known)
-        if unknown:
-            raise ValueError(f"unknown kalman setting(s) {unknown}; known: {sorted(known)}")
-        return cls(**kwargs)
-
-    def to_dict(self) -> dict:
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
-
-
-def _choice(name, value, allowed):
-    if value not in allowed:
-        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
-
-
-def _positive(name, value):
-    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
-
-
-def _vec3_nonneg(name, value, strict=False) -> np.ndarray:
-    try:
-        a = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number or 3 numbers, got {value!r}") from None
-    if not np.all(np.isfinite(a)) or np.any(a < 0) or (strict and np.any(a == 0)):
-        raise ValueError(f"{name} must be {'positive' if strict else 'non-negative'} and finite, got {value!r}")
-    return a
+#: the filter's settings: aligner.settings.KalmanSettings (re-exported here; the
+#: field documentation there, the model in this module's docstring)
+KalmanSettings = S.KalmanSettings
 
 
 # ------------------------------------------------------------------------ noise and prior
@@ -343,12 +243,12 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     require_duration(slave, stride * dt_med * (1 - 1e-9), f"Kalman filter's measurement interval ({stride} samples)")
 
     g = grade_noise(s.grade, rate)
-    arw = g["arw_rad_rts"] if s.arw_rad_rts is None else _vec3_nonneg("arw", s.arw_rad_rts)
-    vrw = g["vrw_mps_rts"] if s.vrw_mps_rts is None else _vec3_nonneg("vrw", s.vrw_mps_rts)
-    q_psd = np.concatenate([arw**2, vrw**2, _vec3_nonneg("", s.rw_bias_gyro_radps_rts)**2,
-                            _vec3_nonneg("", s.rw_bias_acc_mps2_rts)**2])
-    sig_bg = g["bias_gyro_radps"] if s.sigma_bias_gyro_radps is None else _vec3_nonneg("", s.sigma_bias_gyro_radps)
-    sig_ba = g["bias_acc_mps2"] if s.sigma_bias_acc_mps2 is None else _vec3_nonneg("", s.sigma_bias_acc_mps2)
+    arw = g["arw_rad_rts"] if s.arw_rad_rts is None else S.vec3(s.arw_rad_rts)
+    vrw = g["vrw_mps_rts"] if s.vrw_mps_rts is None else S.vec3(s.vrw_mps_rts)
+    q_psd = np.concatenate([arw**2, vrw**2, S.vec3(s.rw_bias_gyro_radps_rts)**2,
+                            S.vec3(s.rw_bias_acc_mps2_rts)**2])
+    sig_bg = g["bias_gyro_radps"] if s.sigma_bias_gyro_radps is None else S.vec3(s.sigma_bias_gyro_radps)
+    sig_ba = g["bias_acc_mps2"] if s.sigma_bias_acc_mps2 is None else S.vec3(s.sigma_bias_acc_mps2)
     # initial errors of the transfer = the master's: its attitude, velocity, position sigma
     from .earth import radii_m
     rn0, re0 = radii_m(float(nav.lat_rad[0]))
@@ -356,7 +256,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     prior_full = np.concatenate([
         np.full(3, s.sigma_attitude_rad), np.full(3, s.sigma_velocity_mps),
         [sp_m / (rn0 + nav.h_m[0]), sp_m / ((re0 + nav.h_m[0]) * math.cos(nav.lat_rad[0])), sp_m],
-        sig_bg, sig_ba, _vec3_nonneg("", s.sigma_misalignment_rad), _vec3_nonneg("", s.sigma_lever_arm_m)])
+        sig_bg, sig_ba, S.vec3(s.sigma_misalignment_rad), S.vec3(s.sigma_lever_arm_m)])
     keep = np.r_[np.arange(15), np.arange(15, 18)[:3 * bool(s.estimate_misalignment)],
                  np.arange(18, 21)[:3 * bool(s.estimate_lever_arm)]]
     ns = len(keep)
@@ -630,12 +530,10 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     return res
 
 
-def estimate_kalman(master: MasterData, slave: ImuData, grade: str = "paper", **settings):
-    """aligner.estimate(method="kalman") entry: settings are KalmanSettings fields; grade
-    (the slave's aligner.grades.GRADES name: its noise and prior) is named in the signature
-    so that callers that know the sensor (aligner.montecarlo) can see it is taken.
-    estimate_time_offset is refused (not modelled)."""
-    settings["grade"] = grade
+def estimate_kalman(master: MasterData, slave: ImuData, **settings):
+    """aligner.estimate(method="kalman") entry: settings are KalmanSettings fields (grade,
+    the slave's aligner.grades.GRADES name, sets its noise and prior). estimate_time_offset
+    is refused (not modelled)."""
     for flag in ("estimate_time_offset",):
         if settings.pop(flag, False):
             raise ValueError(f"the kalman method cannot {flag.replace('_', ' ')} (not in its state); "

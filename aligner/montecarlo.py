@@ -104,17 +104,13 @@ def available_methods(stream=None) -> list[str]:
 
 def method_settings(method: str, grade: str) -> dict:
     """Settings for estimate(method=...) on `grade`: GRADE_SETTINGS, plus grade=<grade>
-    when the method takes a `grade` setting (the sensor's noise spec, known a priori)."""
-    import inspect
-
-    from .estimate import method_function
+    when the method's settings (aligner.settings.settings_class) have a `grade` (the
+    sensor's noise spec, known a priori)."""
+    from .settings import settings_class
 
     settings = dict(GRADE_SETTINGS.get((method, grade), {}))
-    try:
-        params = inspect.signature(method_function(method)).parameters
-    except (TypeError, ValueError):
-        params = {}
-    if "grade" in params:
+    cls = settings_class(method)
+    if cls is not None and "grade" in cls.names():
         settings["grade"] = grade
     return settings
 

@@ -53,6 +53,7 @@ from .data import ImuData, NavSolution, NavState
 from .generated import bias_solve as _bias
 from .generated import earth as _earth
 from .misalignment import misalignment, wrap_pi
+from .settings import LOWPASS_GROWTH, LOWPASS_TAU_S
 
 SAMPLES = ("instant", "mean-prev", "mean-next")
 #: |v|^2 below which the rotation-vector quaternion uses its series (c/aligner_runtime.c)
@@ -393,7 +394,7 @@ def _f_at(f, samples):
     return out
 
 
-def run(master: NavSolution, slave: ImuData, lowpass_tau_s: float = 0.75, lowpass_growth: float = 0.2,
+def run(master: NavSolution, slave: ImuData, lowpass_tau_s: float = LOWPASS_TAU_S, lowpass_growth: float = LOWPASS_GROWTH,
         lowpass_init: str = "zero", misalignment_order="exact", solve: str = "nonlinear",
         imu_samples: str | None = None) -> StreamingOutput:
     """The C runtime's pipeline in Python on one record (module docstring).

@@ -820,18 +820,28 @@ def estimate_windowed(master: MasterData, slave: ImuData, *, bootstrap_s="auto",
     time alone. The corrections are exact (constant biases subtract from the samples), so
     the final sigma is the last pass's. "auto" (default): open loop, and the bootstrap
     with T0 = BOOTSTRAP_FIRST_S when the open-loop misalignment reaches the limit of the
-    log map. Other settings: see :func:`_estimate_open_loop`.
+    log map. Other settings: see :func:`_open_loop`; all are the fields of
+    aligner.settings.WindowedSettings, validated there.
     """
+    from .settings import WindowedSettings
+
+    settings = WindowedSettings.from_kwargs(bootstrap_s=bootstrap_s, **settings).to_dict()
+    bootstrap_s = settings.pop("bootstrap_s")
     if bootstrap_s == "auto":
         try:
-            return _estimate_open_loop(master, slave, **settings)
+            return _open_loop(master, slave, **settings)
         except ValueError as exc:
             if "not a small misalignment" not in str(exc):
                 raise
         bootstrap_s = BOOTSTRAP_FIRST_S
     if not bootstrap_s:
-        return _estimate_open_loop(master, slave, **settings)
+        return _open_loop(master, slave, **settings)
     return _bootstrapped(master, slave, float(bootstrap_s), settings)
+
+
+def estimate_open_loop(master: MasterData, slave: ImuData, **settings) -> EstimateResult:
+    """One open-loop pass (bootstrap_s=0): the fields of aligner.settings.WindowedSettings."""
+    return estimate_windowed(master, slave, **{**settings, "bootstrap_s": 0})
 
 
 def _bootstrapped(master: MasterData, slave: ImuData, first_s: float, settings: dict) -> EstimateResult:
@@ -853,7 +863,7 @@ def _bootstrapped(master: MasterData, slave: ImuData, first_s: float, settings: 
         n = int(np.searchsorted(t, t[0] + span, side="right"))
         sub = dataclasses.replace(slave, t_s=t[:n], f_b_mps2=np.asarray(slave.f_b_mps2)[:n] - corr_a,
                                   w_ib_b_radps=np.asarray(slave.w_ib_b_radps)[:n] - corr_g)
-        res = _estimate_open_loop(master, sub, **settings)
+        res = _open_loop(master, sub, **settings)
         ser = res.series
         keep = ser[C.TIME] > done
         piece = {C.TIME: ser[C.TIME][keep]}
@@ -879,11 +889,10 @@ def _bootstrapped(master: MasterData, slave: ImuData, first_s: float, settings: 
         series=series, settings=dict(res.settings, bootstrap_s=first_s), extra=extra)
 
 
-def _estimate_open_loop(master: MasterData, slave: ImuData, *, window: str = "growing", window_s: float = 10.0,
-                      update_interval_s: float = 1.0, grade: str | None = None, vrw_mps_rts=None,
-                      arw_rad_rts=None, noise_std_acc_mps2=None, noise_std_gyro_radps=None,
-                      estimate_misalignment: bool = False, estimate_lever_arm: bool = False,
-                      estimate_time_offset: bool = False, max_iter: int = 8, **unknown) -> EstimateResult:
+def _open_loop(master: MasterData, slave: ImuData, *, window: str, window_s: float,
+                        update_interval_s: float, grade: str | None, vrw_mps_rts, arw_rad_rts,
+                        noise_std_acc_mps2, noise_std_gyro_radps, estimate_misalignment: bool,
+                        estimate_lever_arm: bool, estimate_time_offset: bool, max_iter: int) -> EstimateResult:
     """Windowed least-squares estimate of the slave biases (method "windowed").
 
     master, slave: MasterData, ImuData (slave epochs uniform; the master is resampled to
@@ -896,18 +905,13 @@ def _estimate_open_loop(master: MasterData, slave: ImuData, *, window: str = "gr
     estimate_lever_arm (r, m, master to slave, body axes), estimate_time_offset (tau, s,
     slave stamp minus true time): optional unknowns.
 
-    Returns an EstimateResult with sigma = sqrt(diag (J^T W J)^-1) (the Cramer-Rao bound
+    Every setting is given (aligner.settings.WindowedSettings holds the defaults and
+    checks them). Returns an EstimateResult with sigma = sqrt(diag (J^T W J)^-1) (the Cramer-Rao bound
     of the window), observable flags from aligner.observability (unobservable axes NaN),
     the series of estimates and sigmas at every update, and in extra the unobservable
     combinations, the noise used, the final chi-square per degree of freedom and
     (series_optional) the series of the optional unknowns with their sigmas.
     """
-    if unknown:
-        raise ValueError(f"unknown setting(s) for method 'windowed': {sorted(unknown)}")
-    if window not in ("batch", "growing", "sliding"):
-        raise ValueError(f"window must be 'batch', 'growing' or 'sliding', got {window!r}")
-    if update_interval_s <= 0 or window_s <= 0:
-        raise ValueError("update_interval_s and window_s must be > 0")
     t = np.asarray(slave.t_s, dtype=float)
     rate = 1.0 / float(np.median(np.diff(t)))
     n_acc, n_gyro = noise_densities(grade, rate, vrw_mps_rts=vrw_mps_rts, arw_rad_rts=arw_rad_rts,

@@ -84,7 +84,7 @@ def test_needs_the_master_imu_and_rejects_unknown_settings():
     sim = simulate("S2", grade="tactical", seed=1, duration_s=2.0)
     with pytest.raises(ValueError, match="master's IMU"):
         estimate(MasterData(nav=sim.master.nav), sim.slave, method="imu")
-    with pytest.raises(ValueError, match="unknown setting"):
+    with pytest.raises(ValueError, match="unknown imu setting"):
         estimate(sim.master, sim.slave, method="imu", lowpass_tau_s=1.0)
 
 

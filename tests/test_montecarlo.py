@@ -143,11 +143,19 @@ def test_method_settings_per_grade_and_grade_passthrough(monkeypatch):
     assert M.method_settings("differential", "consumer") == {"feedback_interval_s": 1.0}
     assert M.method_settings("differential", "paper") == {}
 
-    def takes_grade(master, slave, *, grade=None):
-        return None
+    import dataclasses
 
-    monkeypatch.setitem(E.METHODS, "mc_test_grade", takes_grade)
+    from aligner import settings as S
+
+    @dataclasses.dataclass(frozen=True)
+    class TakesGrade(S.Settings):
+        grade: str = S.setting("paper", "the sensor grade", check=S.grade_name)
+
+    monkeypatch.setitem(E.METHODS, "mc_test_grade", lambda master, slave, **kw: None)
+    monkeypatch.setitem(S._REGISTRY, "mc_test_grade", TakesGrade)
     assert M.method_settings("mc_test_grade", "tactical") == {"grade": "tactical"}
+    monkeypatch.setitem(E.METHODS, "mc_test_no_grade", lambda master, slave, **kw: None)
+    assert M.method_settings("mc_test_no_grade", "tactical") == {}
 
 
 def test_a_real_run_on_a_short_record_has_sensible_figures():

@@ -9,7 +9,7 @@ import pytest
 import aligner
 from aligner import columns as C
 from aligner.sim import simulate
-from aligner.windowed import BOOTSTRAP_FIRST_S, _estimate_open_loop
+from aligner.windowed import BOOTSTRAP_FIRST_S, estimate_open_loop
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +38,7 @@ def test_series_is_causal(consumer):
     n = int(np.searchsorted(t, t[0] + BOOTSTRAP_FIRST_S, side="right"))
     sub = dataclasses.replace(consumer.slave, t_s=t[:n], f_b_mps2=consumer.slave.f_b_mps2[:n],
                               w_ib_b_radps=consumer.slave.w_ib_b_radps[:n])
-    first = _estimate_open_loop(consumer.master, sub, grade="consumer")
+    first = estimate_open_loop(consumer.master, sub, grade="consumer")
     k = len(first.series[C.TIME])
     for name in C.SERIES_BIAS:
         assert np.array_equal(r.series[name][:k], first.series[name])

@@ -3,13 +3,15 @@
     aligner estimate --master M.csv --slave S.csv [--method differential]
         [--imu-samples instant|mean-prev|mean-next] [--out result.json]
         [--series series.csv] [--plot DIR] [--truth truth.json] [--set NAME=VALUE ...]
+    aligner estimate --list-settings [METHOD]
 
 A thin layer over aligner.estimate(): --out writes the result JSON (formulation.md
 section 7; without --out it goes to stdout), --series the estimate series CSV, --plot the
 figures (aligner.plots), drawn with the truth of --truth (a truth.json as written by
 `aligner simulate`: keys bias_acc_mps2, bias_gyro_radps), which is also compared in the
 printed summary. --set passes a method setting (VALUE is JSON, else a string), e.g.
---set lowpass_tau_s=1.0 --set solve=rootfinder. Bad input: exit code 2 and a message
+--set lowpass_tau_s=1.0 --set solve=rootfinder; --list-settings prints them all
+(aligner.settings). Bad input: exit code 2 and a message
 naming the file, column and line.
 """
 from __future__ import annotations
@@ -27,8 +29,11 @@ def register(sub) -> None:
     from ..estimate import known_methods
 
     p = sub.add_parser("estimate", help="estimate the slave IMU's biases from master and slave files")
-    p.add_argument("--master", required=True, help="master CSV (navigation solution, optionally its IMU)")
-    p.add_argument("--slave", required=True, help="slave IMU CSV")
+    p.add_argument("--master", help="master CSV (navigation solution, optionally its IMU); required")
+    p.add_argument("--slave", help="slave IMU CSV; required")
+    p.add_argument("--list-settings", nargs="?", const="", default=None, metavar="METHOD",
+                   help="print every setting of METHOD (default: of every method) with its unit, default, "
+                        "allowed values and meaning, and exit")
     p.add_argument("--method", default=None,
                    help=f"estimator (known: {', '.join(known_methods())}); default: imu when the "
                         "master file has its IMU columns (the direct regression, fastest), else differential")
@@ -65,11 +70,27 @@ def summary(res, truth: dict | None = None) -> str:
     return "\n".join(rows)
 
 
+def list_settings(method: str) -> int:
+    from ..estimate import known_methods, method_function
+    from ..settings import format_settings, settings_class
+
+    if method:
+        method_function(method)          # an unknown method: ValueError listing the known
+    names = [method] if method else [m for m in known_methods() if settings_class(m) is not None]
+    print("\n\n".join(format_settings(m) for m in names))
+    return 0
+
+
 def run(args) -> int:
     from ..estimate import default_method, estimate
     from ..io import load_imu, load_master
     from ..truth import load_truth
 
+    if args.list_settings is not None:
+        return list_settings(args.list_settings)
+    missing = [o for o, v in (("--master", args.master), ("--slave", args.slave)) if not v]
+    if missing:
+        raise ValueError(f"{' and '.join(missing)} required (or --list-settings)")
     settings = parse_set(args.set)
     for flag in ("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset"):
         if getattr(args, flag):

@@ -1,0 +1,90 @@
+"""The one settings contract (aligner.settings): every method's settings are documented,
+checked alike, and garbage is refused with a message naming the setting."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from aligner import settings as S
+from aligner.cli import main
+
+METHODS = ("differential", "windowed", "imu", "kalman")
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_setting_is_documented_and_round_trips(method):
+    cls = S.settings_class(method)
+    rows = S.describe(method)
+    assert [r["name"] for r in rows] == list(cls.names())
+    for r in rows:
+        assert r["doc"] and r["allowed"], r["name"]
+    default = cls()
+    assert cls.from_kwargs(**default.to_dict()) == default
+    assert dataclasses.is_dataclass(default)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        default.__setattr__(cls.names()[0], None)
+
+
+@pytest.mark.parametrize("method", ("windowed", "imu", "kalman"))
+def test_grade_is_a_setting_of_every_method_that_uses_it(method):
+    assert "grade" in S.settings_class(method).names()
+    with pytest.raises(ValueError, match="grade must be one of"):
+        S.settings_class(method).from_kwargs(grade="military")
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    ({"lowpass_growth": 1e308}, "lowpass_growth"),
+    ({"lowpass_tau_s": 1e-300}, "lowpass_tau_s"),
+    ({"lowpass_tau_s": math.nan}, "lowpass_tau_s"),
+    ({"lowpass_tau_s": math.inf}, "lowpass_tau_s"),
+    ({"lowpass_tau_s": True}, "lowpass_tau_s"),            # a bool is not a number
+    ({"differentiator": "savgol", "savgol_polyorder": 50}, "savgol_polyorder"),
+    ({"savgol_polyorder": 2.5}, "savgol_polyorder"),
+    ({"misalignment_order": True}, "misalignment_order"),   # not taken as 1
+    ({"feedback_interval_s": -1.0}, "feedback_interval_s"),
+    ({"savgol_window_s": 0.0}, "savgol_window_s"),
+    ({"solve": "magic"}, "solve"),
+])
+def test_differential_garbage_is_refused_naming_the_setting(kwargs, name):
+    with pytest.raises(ValueError, match=f"^{name} must be"):
+        S.DifferentialSettings.from_kwargs(**kwargs)
+
+
+@pytest.mark.parametrize("method, kwargs, name", [
+    ("windowed", {"window_s": -2.0}, "window_s"),
+    ("windowed", {"max_iter": True}, "max_iter"),
+    ("windowed", {"vrw_mps_rts": [1e-3, math.nan, 1e-3]}, "vrw_mps_rts"),
+    ("windowed", {"estimate_lever_arm": 1}, "estimate_lever_arm"),   # a number is not a flag
+    ("imu", {"update_interval_s": 0.0}, "update_interval_s"),
+    ("imu", {"arw_rad_rts": [1e-5, 1e-5]}, "arw_rad_rts"),
+    ("kalman", {"passes": True}, "passes"),
+    ("kalman", {"sigma_velocity_mps": -1.0}, "sigma_velocity_mps"),
+    ("kalman", {"measurements": "velocity+velocity"}, "measurements"),
+    ("kalman", {"sigma_misalignment_rad": 0.0}, "sigma_misalignment_rad"),
+])
+def test_other_methods_refuse_garbage_naming_the_setting(method, kwargs, name):
+    with pytest.raises(ValueError, match=f"^{name} must be"):
+        S.settings_class(method).from_kwargs(**kwargs)
+
+
+def test_names_in_use_keep_working_and_cli_strings_are_taken():
+    s = S.DifferentialSettings.from_kwargs(misalignment_order="2", lowpass_tau_s=1, feedback_interval_s=None)
+    assert s.misalignment_order == 2 and s.lowpass_tau_s == 1
+    assert S.DifferentialSettings().lowpass_tau_s == S.LOWPASS_TAU_S == 0.75
+    assert S.DifferentialSettings().lowpass_growth == S.LOWPASS_GROWTH == 0.2
+    with pytest.raises(ValueError, match="unknown differential setting.*known: "):
+        S.DifferentialSettings.from_kwargs(lowpass_tau=1.0)
+
+
+def test_list_settings_prints_every_setting(capsys):
+    assert main(["estimate", "--list-settings", "windowed"]) == 0
+    out = capsys.readouterr().out
+    for name in S.WindowedSettings.names():
+        assert f"  {name}" in out
+    assert "window_s [s] = 10.0; a number in [0.0001, 1e+06]" in out
+    assert main(["estimate", "--list-settings"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"settings of method {m}" in out for m in METHODS)
+    assert main(["estimate", "--list-settings", "nope"]) == 2

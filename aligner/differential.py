@@ -58,11 +58,13 @@ import numpy as np
 
 from . import settings as S
 from .data import ImuData, MasterData, NavSolution
-from .errors import InputError
+from .epochs import RESAMPLE_EDGE_STEPS, common_epochs  # noqa: F401  (re-exported: their old home)
 from .generated import bias_solve as _gen
 from .ins import integrate
-from .io import common_interval, require_duration, resample_master, source_of
-from .misalignment import misalignment, wrap_pi
+from .io import require_duration, source_of
+from .misalignment import misalignment
+from .rotations import wrap_pi
+from .samples import at_epochs
 
 #: the allowed values of the settings (aligner.settings, written once there)
 DIFFERENTIATORS = get_args(S.Differentiator)
@@ -78,8 +80,6 @@ INS_CHOICES = get_args(S.Ins)
 #: central difference), short against the record.
 _NOISE_CLUSTER_S = 0.2
 
-#: master steps dropped at each end when the master is resampled (common_epochs).
-RESAMPLE_EDGE_STEPS = 8
 
 #: smallest singular value of the per-epoch solve's Jacobian below which an epoch's
 #: solve counts as singular. The Jacobian (blockdiag(-C_hat, -C)) is orthogonal, so its
@@ -135,51 +135,6 @@ class DifferentialOutput:
 
 
 # ------------------------------------------------------------------------------ inputs
-
-def common_epochs(master: MasterData, slave: ImuData) -> tuple[MasterData, ImuData]:
-    """The master and slave on the slave's epochs inside their common interval.
-
-    The master is resampled unless its epochs already are the slave's:
-    aligner.io.resample_master with attitude="spline" (RotationSpline, O(h^4)); slerp's
-    O(h^2) error, h^2/8 max|dw/dt| = 4e-6 rad for a 50 Hz master in the S-turn S4,
-    differentiated at 100 Hz, would swamp a 1e-6 rad/s gyro bias. The spline is only
-    O(h^2) next to the master's ends, an error that decays by about 3.7 per master step
-    (measured: 1.5e-6 rad at the end, 4e-11 rad 8 steps in, S4 at 50 Hz), so the
-    interval is trimmed by RESAMPLE_EDGE_STEPS master steps at each end. Raises
-    InputError when the records do not overlap.
-    """
-    t0, t1 = common_interval(master, slave)
-    tm = np.asarray(master.nav.t_s, dtype=float)
-    ts = np.asarray(slave.t_s, dtype=float)
-    same = tm.shape == ts.shape and np.array_equal(tm, ts)
-    if not same:
-        k = RESAMPLE_EDGE_STEPS
-        if len(tm) > 2 * k + 2:
-            t0, t1 = max(t0, tm[k]), min(t1, tm[-1 - k])
-    keep = (ts >= t0) & (ts <= t1)
-    if keep.sum() < 2:
-        raise InputError(source_of(slave), "t_s", 1, "fewer than 2 slave epochs inside the master's span")
-    if not keep.all():
-        slave = ImuData(ts[keep], slave.f_b_mps2[keep], slave.w_ib_b_radps[keep], slave.samples,
-                        source=source_of(slave))
-    if not same:
-        master = resample_master(master, slave.t_s, attitude="spline")
-    return master, slave
-
-
-def _at_epochs(x: np.ndarray, samples: str) -> np.ndarray:
-    """IMU samples of meaning `samples` as point values at their epochs, O(h^2)."""
-    if samples == "instant" or len(x) < 2:
-        return x
-    out = np.empty_like(x)
-    if samples == "mean-prev":          # sample k covers [t_{k-1}, t_k]
-        out[:-1] = 0.5 * (x[:-1] + x[1:])
-        out[-1] = 1.5 * x[-1] - 0.5 * x[-2]
-    else:                               # mean-next: sample k covers [t_k, t_{k+1}]
-        out[1:] = 0.5 * (x[:-1] + x[1:])
-        out[0] = 1.5 * x[0] - 0.5 * x[1]
-    return out
-
 
 # ---------------------------------------------------------------------------- pieces
 
@@ -424,7 +379,7 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
                 "set feedback_interval_s (e.g. 1.0; CLI: --set feedback_interval_s=1)") from None
         eps_dot = differentiate(ts, eps, s)
         dv_dot = differentiate(ts, dv, s)
-        f_at = _at_epochs(f_c, slave.samples)
+        f_at = at_epochs(f_c, slave.samples)
         b_a, b_g = solve_biases(mseg, f_at, eps, dv, dp, eps_dot, dv_dot, s.solve, s.rootfinder_plugin)
         raw = np.hstack([b_a, b_g]) + correction
         if y_prev is None:

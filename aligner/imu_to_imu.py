@@ -37,13 +37,13 @@ import numpy as np
 
 from . import columns as C
 from .data import ImuData, MasterData
-from .result import EstimateResult
+from .result import EstimateResult, build_result
+from .rotations import expm_neg_skew_sx
+from .samples import derivative
 from .windowed import (
     N_THETA,
     PARAM_NAMES,
     SLICES,
-    _derivative,
-    _expm_neg_skew,
     active_mask,
     full_vectors,
     noise_densities,
@@ -64,7 +64,7 @@ def _sample_function(active: tuple) -> ca.Function:
     ws, fs, wm, w1, w2, fm, f1, f2 = (d[3 * i:3 * i + 3] for i in range(8))
     mean, dt = d[24], d[25]
     b_a, b_g, mu, r, tau = (theta[SLICES[k]] for k in ("b_a", "b_g", "mu", "r", "tau"))
-    c_sb = _expm_neg_skew(mu)
+    c_sb = expm_neg_skew_sx(mu)
     lever = ca.cross(w1, r) + ca.cross(wm, ca.cross(wm, r)) + mean * dt ** 2 / 12.0 * ca.cross(w1, ca.cross(w1, r))
     # the lever-arm term is seen late too: minus its rate times tau
     lever = lever - tau * (ca.cross(w2, r) + ca.cross(w1, ca.cross(wm, r)) + ca.cross(wm, ca.cross(w1, r)))
@@ -104,11 +104,11 @@ def _data(master: MasterData, slave: ImuData):
         raise ValueError("the IMU-to-IMU regression needs uniformly sampled epochs")
     h = float(dt.mean())
     w, f = np.asarray(imu.w_ib_b_radps, dtype=float), np.asarray(imu.f_b_mps2, dtype=float)
-    w1, f1 = _derivative(w, h), _derivative(f, h)
+    w1, f1 = derivative(w, h), derivative(f, h)
     n = len(t)
     mean = np.full((n, 1), 0.0 if slave.samples == "instant" else 1.0)
-    d = np.concatenate([slave.w_ib_b_radps[keep], slave.f_b_mps2[keep], w, w1, _derivative(w1, h), f, f1,
-                        _derivative(f1, h), mean, np.full((n, 1), h)], axis=1)
+    d = np.concatenate([slave.w_ib_b_radps[keep], slave.f_b_mps2[keep], w, w1, derivative(w1, h), f, f1,
+                        derivative(f1, h), mean, np.full((n, 1), h)], axis=1)
     return t, np.ascontiguousarray(d)
 
 
@@ -242,7 +242,7 @@ def estimate_imu(master: MasterData, slave: ImuData, **settings) -> EstimateResu
                  sigma_note="sqrt(diag((J^T J)^-1)) of the per-sample whitened residuals: the Cramer-Rao bound",
                  condition_index_threshold=obs.threshold, t_start_s=float(t[0]), t_end_s=float(t[-1]),
                  time_offset_start_s=tau0, time_offset_start_correlation=tau0_corr)
-    return EstimateResult(
-        bias_acc_mps2=val[SLICES["b_a"]], bias_gyro_radps=val[SLICES["b_g"]],
+    return build_result(
+        "imu", bias_acc_mps2=val[SLICES["b_a"]], bias_gyro_radps=val[SLICES["b_g"]],
         sigma_bias_acc_mps2=sg[SLICES["b_a"]], sigma_bias_gyro_radps=sg[SLICES["b_g"]],
-        method="imu", observable=observable, settings=settings, series=series, extra=extra, **kw)
+        observable=observable, settings=settings, series=series, extra=extra, **kw)

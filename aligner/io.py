@@ -81,6 +81,14 @@ class _Table:
         self.n = n
 
 
+def read_table(path):
+    """A CSV file as named float64 columns: an object with .path, .names (file order),
+    .values {name: (n,) array} and .n rows; InputError (file, column, line) for
+    non-UTF-8 text, blank lines, bad numbers or field counts. For readers of other
+    formats' CSV files (aligner.qdr)."""
+    return _read_csv(path)
+
+
 def _read_csv(path) -> _Table:
     p = str(path)
     try:

@@ -97,7 +97,10 @@ from .data import ImuData, MasterData, NavSolution, NavState
 from .generated import kalman as _gen
 from .ins import integrate
 from .io import require_duration
-from .misalignment import dcm_from_euler, misalignment, wrap_pi
+from .misalignment import misalignment
+from .rotations import dcm_from_euler, wrap_pi
+from .samples import at_epochs as _at_epochs  # (the names run() and discrete_model use)
+from .samples import at_midpoints as _midpoint_imu
 
 #: the allowed values of the settings (aligner.settings, written once there)
 MODES = get_args(S.KalmanMode)
@@ -169,20 +172,10 @@ class KalmanOutput:
 
 # ------------------------------------------------------------------------ filter pieces
 
-def _midpoint_imu(x: np.ndarray, samples: str) -> np.ndarray:
-    """IMU values at the midpoints of the N-1 steps: the mean of the instant samples
-    either side (O(h^2)), or the interval mean the sample itself is."""
-    if samples == "instant":
-        return 0.5 * (x[:-1] + x[1:])
-    if samples == "mean-prev":      # sample k+1 covers [t_k, t_k+1]
-        return x[1:]
-    return x[:-1]                   # mean-next: sample k covers [t_k, t_k+1]
-
-
 def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd) -> tuple[np.ndarray, np.ndarray]:
     """Phi, Qd (N-1, 18, 18) of every step [t_k, t_k+1] of `nav`'s epochs: the generated
     kalman_discrete at the step's midpoint (master attitude halfway along the wrapped
-    Euler difference, velocity and position averaged, IMU from _midpoint_imu).
+    Euler difference, velocity and position averaged, IMU from aligner.samples.at_midpoints).
     Midpoint evaluation makes the step second order, as the series itself is."""
     t = np.asarray(nav.t_s, dtype=float)
     dt = np.diff(t)
@@ -224,11 +217,11 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     """The filter on a master record and a slave IMU record (module docstring).
 
     master: MasterData (resampled to the slave's epochs if they differ, see
-    aligner.differential.common_epochs). slave: ImuData (body axes; f m/s^2, w rad/s).
+    aligner.epochs.common_epochs). slave: ImuData (body axes; f m/s^2, w rad/s).
     Raises InputError when the records do not overlap or hold less than one
     measurement interval.
     """
-    from .differential import common_epochs
+    from .epochs import common_epochs
 
     s = settings or KalmanSettings()
     master, slave = common_epochs(master, slave)
@@ -371,21 +364,6 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s)
 
 
-def _at_epochs(x: np.ndarray, samples: str) -> np.ndarray:
-    """IMU samples as point values at their epochs: themselves for "instant", the mean of
-    the two intervals either side for interval means (O(h^2); one-sided at the ends)."""
-    if samples == "instant" or len(x) < 2:
-        return x
-    out = np.empty_like(x)
-    if samples == "mean-prev":          # sample k covers [t_k-1, t_k]
-        out[:-1] = 0.5 * (x[:-1] + x[1:])
-        out[-1] = x[-1]
-    else:                               # mean-next: sample k covers [t_k, t_k+1]
-        out[1:] = 0.5 * (x[:-1] + x[1:])
-        out[0] = x[0]
-    return out
-
-
 def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_r: bool) -> np.ndarray:
     """P0 (physical units, reduced state). The transfer copies the master's point, so the
     errors relative to the slave's point start at the master's error minus the lever-arm
@@ -464,7 +442,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     `.details` (not written to JSON).
     """
     from . import columns as C
-    from .result import EstimateResult
+    from .result import build_result
 
     if settings is None:
         s = KalmanSettings()
@@ -521,13 +499,11 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         observable[obs_key] = ok.tolist()
         extra["filter_" + key] = v
         extra["prior_sigma_" + key] = pri
-    res = EstimateResult(
-        bias_acc_mps2=value[3:], bias_gyro_radps=value[:3],
+    return build_result(
+        "kalman", bias_acc_mps2=value[3:], bias_gyro_radps=value[:3],
         sigma_bias_acc_mps2=fsig[3:], sigma_bias_gyro_radps=fsig[:3],
-        method="kalman", observable=observable,
-        settings={**s.to_dict(), "imu_samples": slave.samples}, series=series, extra=extra, **kw)
-    res.details = out
-    return res
+        observable=observable,
+        settings={**s.to_dict(), "imu_samples": slave.samples}, series=series, extra=extra, details=out, **kw)
 
 
 def estimate_kalman(master: MasterData, slave: ImuData, **settings):

@@ -10,9 +10,9 @@ paper's eq. 5 second-order expansion, error O(d^3)).
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .generated import misalignment as _gen
+from .rotations import dcm_from_euler, mounting_dcm, wrap_pi  # noqa: F401  (re-exported: their old home)
 
 ORDERS = ("exact", 1, 2)
 
@@ -24,28 +24,6 @@ PITCH_LIMIT_RAD = np.deg2rad(89.0)
 #: the log map is exact below pi; the formula used loses its axis near pi, and nothing
 #: near pi is a misalignment.
 EXACT_LIMIT_RAD = 3.0
-
-
-def wrap_pi(a):
-    """Angles wrapped to [-pi, pi]. Values already inside are returned untouched: the
-    modulo would round a small difference to a multiple of ulp(pi) = 4e-16 rad."""
-    a = np.asarray(a, dtype=float)
-    return np.where(np.abs(a) <= np.pi, a, (a + np.pi) % (2 * np.pi) - np.pi)
-
-
-def dcm_from_euler(rpy_rad) -> np.ndarray:
-    """C_b^n = Rz(yaw) Ry(pitch) Rx(roll) for rpy_rad (..., 3); returns (..., 3, 3)."""
-    return _gen.dcm_from_euler(rpy_rad)
-
-
-def mounting_dcm(mu_rad, form="exp") -> np.ndarray:
-    """C_sb for a mounting misalignment mu (rad, body axes; formulation.md section 1):
-    expm(-[mu x]) ("exp", a rotation) or its first order I - [mu x] ("linear")."""
-    mu = np.asarray(mu_rad, dtype=float)
-    if form == "linear":
-        x, y, z = mu
-        return np.eye(3) - np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
-    return Rotation.from_rotvec(-mu).as_matrix()
 
 
 def misalignment(master_rpy_rad, slave_rpy_rad, order="exact") -> np.ndarray:

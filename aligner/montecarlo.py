@@ -474,3 +474,56 @@ def case_from_dict(d: dict) -> Case:
 
 def case_to_dict(c: Case) -> dict:
     return asdict(c)
+
+
+# --------------------------------------------------------------- the windowed estimator's growing window
+def growing_window_monte_carlo(scenario="S1", grade="paper", seeds=range(20), times_s=(1.0, 3.0, 10.0, 60.0),
+                               heading_deg=0.0, estimate_misalignment=False, estimate_lever_arm=False,
+                               estimate_time_offset=False, imu_samples="instant", **overrides) -> dict:
+    """The windowed estimator's growing window over simulated runs (aligner.sim.simulate,
+    one per seed): unlike :func:`run_campaign`'s loop (one aligner.estimate per run and
+    method, the final estimate and its series), it feeds one aligner.windowed.GrowingWindow
+    at each of times_s and keeps every unknown, for the Cramer-Rao consistency tests.
+
+    For each seed and each T in times_s: the estimate from [0, T] (the growing window fed
+    at those times; the last one after the final Gauss-Newton pass), its sigma (the
+    Cramer-Rao bound of the window) and the truth. Returns dict(names, times_s,
+    err (M, len(times), p) estimate minus truth, sigma (M, len(times), p), observable
+    (len(times), p) of the first run). The truth of mu, r, tau is taken from the
+    overrides misalignment_rad, lever_arm_m, time_offset_s (default 0)."""
+    from . import windowed as W
+    from .grades import noise_densities
+    from .sim import simulate
+
+    times_s = tuple(float(T) for T in times_s)
+    active = W.active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
+    names = [n for n, on in zip(W.PARAM_NAMES, active) if on]
+    errs, sigs, obs0 = [], [], None
+    for seed in seeds:
+        s = simulate(scenario, heading_deg=heading_deg, grade=grade, duration_s=max(times_s), seed=int(seed),
+                     imu_samples=imu_samples, **overrides)
+        rate = 1.0 / float(np.median(np.diff(s.slave.t_s)))
+        n_acc, n_gyro = noise_densities(grade, rate, vrw_mps_rts=overrides.get("vrw_mps_rts"),
+                                        arw_rad_rts=overrides.get("arw_rad_rts"))
+        data = W.prepare(s.master, s.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=bool(active[6:].any()))
+        truth = np.zeros(W.N_THETA)
+        truth[W.SLICES["b_a"]] = s.truth.bias_acc_mps2
+        truth[W.SLICES["b_g"]] = s.truth.bias_gyro_radps
+        truth[W.SLICES["mu"]] = np.broadcast_to(overrides.get("misalignment_rad", 0.0), (3,))
+        truth[W.SLICES["r"]] = np.broadcast_to(overrides.get("lever_arm_m", 0.0), (3,))
+        truth[12] = overrides.get("time_offset_s", 0.0)
+        est = W.GrowingWindow(data, active)
+        e_run, s_run, o_run = [], [], []
+        for i, T in enumerate(times_s):
+            k = int(min(np.searchsorted(data.t_s, data.t_s[0] + T - 1e-9), len(data.t_s) - 1))
+            th = est.update(k)
+            if i == len(times_s) - 1:
+                th = est.finish()
+            val, sig, ok = W.full_vectors(th, est.obs, active)
+            e_run.append((val - truth)[active])
+            s_run.append(sig[active])
+            o_run.append(ok[active])
+        errs.append(e_run)
+        sigs.append(s_run)
+        obs0 = o_run if obs0 is None else obs0
+    return dict(names=names, times_s=times_s, err=np.array(errs), sigma=np.array(sigs), observable=np.array(obs0))

@@ -25,10 +25,12 @@ EPS_SCALE = (1e6, "$\\mu$rad")
 EPS_RATE_SCALE = (1e6, "$\\mu$rad/s")
 AXES = ("x", "y", "z")
 NED = ("north", "east", "down")
-_COLORS = ("tab:blue", "tab:orange", "tab:green")
+#: line colours of the x, y, z axes in every figure
+AXIS_COLORS = ("tab:blue", "tab:orange", "tab:green")
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot on the file-only Agg backend (imported on first use)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -51,16 +53,17 @@ def truth_biases(truth) -> tuple[np.ndarray, np.ndarray] | None:
     return np.asarray(a, dtype=float), np.asarray(g, dtype=float)
 
 
-def _save(fig, path) -> str:
+def save_figure(fig, path) -> str:
+    """Write fig to path (PNG, 110 dpi), close it; the path as a string."""
     fig.savefig(path, dpi=110)
-    _plt().close(fig)
+    pyplot().close(fig)
     return str(path)
 
 
 def plot_imu(path, t_s, slave_f_mps2, slave_w_radps, master_f_mps2=None, master_w_radps=None,
              title: str = "IMU data") -> str:
     """Slave (and master) specific force, m/s^2, and angular rate, deg/s, body axes."""
-    plt = _plt()
+    plt = pyplot()
     fig, axs = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
     t = np.asarray(t_s) - t_s[0]
     for j in range(3):
@@ -79,30 +82,30 @@ def plot_imu(path, t_s, slave_f_mps2, slave_w_radps, master_f_mps2=None, master_
     axs[0, 0].legend(loc="best", fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_vectors(path, t_s, x, scale, ylabel: str, names=NED, title: str = "") -> str:
     """Three components of x (N, 3) against time, one panel each."""
-    plt = _plt()
+    plt = pyplot()
     fac, unit = scale
     fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     t = np.asarray(t_s) - t_s[0]
     for j, ax in enumerate(axs):
-        ax.plot(t, np.asarray(x)[:, j] * fac, lw=0.8, color=_COLORS[j])
+        ax.plot(t, np.asarray(x)[:, j] * fac, lw=0.8, color=AXIS_COLORS[j])
         ax.set_ylabel(f"{ylabel} {names[j]}, {unit}")
         ax.grid(alpha=0.3)
     axs[-1].set_xlabel("time, s")
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_bias(path, t_s, filtered, scale, name: str, raw=None, truth=None, sigma=None,
               title: str = "") -> str:
     """Bias estimates (N, 3) body axes: raw per-epoch estimates (left, when given) and the
     filtered ones with their one-sigma band (right), the truth (3,) dashed."""
-    plt = _plt()
+    plt = pyplot()
     fac, unit = scale
     ncol = 2 if raw is not None else 1
     fig, axs = plt.subplots(3, ncol, figsize=(6 * ncol, 7), sharex=True, squeeze=False)
@@ -112,10 +115,10 @@ def plot_bias(path, t_s, filtered, scale, name: str, raw=None, truth=None, sigma
         panels.append((axs[j, ncol - 1], filtered, "filtered" if raw is not None else "estimate"))
         for ax, x, lab in panels:
             y = np.asarray(x)[:, j] * fac
-            ax.plot(t, y, lw=0.5 if x is raw else 1.2, color=_COLORS[j], label=lab)
+            ax.plot(t, y, lw=0.5 if x is raw else 1.2, color=AXIS_COLORS[j], label=lab)
             if x is filtered and sigma is not None:
                 s = np.asarray(sigma)[:, j] * fac
-                ax.fill_between(t, y - s, y + s, color=_COLORS[j], alpha=0.2, lw=0, label="1 sigma")
+                ax.fill_between(t, y - s, y + s, color=AXIS_COLORS[j], alpha=0.2, lw=0, label="1 sigma")
             if truth is not None:
                 ax.axhline(truth[j] * fac, color="k", ls="--", lw=1.0, label="truth")
             ax.set_ylabel(f"{name} {AXES[j]}, {unit}")
@@ -133,7 +136,7 @@ def plot_bias(path, t_s, filtered, scale, name: str, raw=None, truth=None, sigma
         ax.set_xlabel("time, s")
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def write_figures(out_dir, result, master=None, slave=None, truth=None, label: str = "") -> list[str]:
@@ -192,7 +195,7 @@ def plot_relative_errors(path, runs, marks=((3.0, 0.05), (60.0, 0.01)), title: s
     runs: list of (label, t_s (N,), estimates (N, 6) acc then gyro, truth (6,)).
     marks: (time s, tolerance) pairs drawn as the targets to meet.
     """
-    plt = _plt()
+    plt = pyplot()
     fig, axs = plt.subplots(1, 2, figsize=(12, 4.8), sharey=True)
     cmap = plt.get_cmap("viridis")
     for i, (label, t, est, truth) in enumerate(runs):
@@ -216,4 +219,4 @@ def plot_relative_errors(path, runs, marks=((3.0, 0.05), (60.0, 0.01)), title: s
     axs[1].legend(loc="upper right", fontsize=7, ncol=2, title="heading")
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -106,12 +106,11 @@ from pathlib import Path
 
 import numpy as np
 from scipy.signal import butter, savgol_filter, sosfiltfilt
-from scipy.spatial.transform import Rotation
 
 from .data import ImuData, MasterData, NavSolution
 from .errors import InputError
-from .io import _read_csv
-from .misalignment import wrap_pi
+from .io import read_table
+from .rotations import euler_from_dcm, wrap_pi
 
 CREDIT = ('D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with Multiple Inertial '
           'Sensors", arXiv:2310.13452, 2023 (CC BY 4.0)')
@@ -209,7 +208,7 @@ agree, see _dropped_packets).
 
 
 def _columns(path: Path, needed: tuple[str, ...]) -> dict[str, np.ndarray]:
-    t = _read_csv(path)  # InputError for non-UTF-8, blank lines, bad numbers, field counts
+    t = read_table(path)  # InputError for non-UTF-8, blank lines, bad numbers, field counts
     for c in needed:
         if c not in t.values:
             raise InputError(str(path), c, 0, f"column missing; the header has {t.names}")
@@ -452,7 +451,7 @@ def estimate_dot_mounting(flight: QdrFlight, k: int, cutoff_hz: float = 1.0,
     _, lag, r, a, b = best
     resid = a - b @ r.T
     corr = np.array([np.corrcoef(a[:, j], (b @ r.T)[:, j])[0, 1] for j in range(3)])
-    ang = Rotation.from_matrix(r.T).as_euler("ZYX", degrees=True)[::-1]  # C_body_dot -> rpy
+    ang = euler_from_dcm(r.T, degrees=True)  # C_body_dot -> rpy
     return DotMounting(C_dot_body=r, angles_deg=ang, lag_s=float(lag), corr=corr,
                        rms_radps=np.sqrt(np.mean((resid - resid.mean(0)) ** 2, axis=0)),
                        bias_radps=resid.mean(0))

@@ -73,7 +73,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from .columns import (
     OBSERVABLE_BIAS_ACC,
@@ -83,8 +82,8 @@ from .columns import (
     OBSERVABLE_TIME_OFFSET,
 )
 from .data import ImuData
-from .misalignment import mounting_dcm
 from .qdr import lowpass
+from .rotations import mounting_dcm, rotvec_from_dcm
 from .timing import cross_correlation_offset  # noqa: F401  (also re-exported: used by the report)
 
 #: low-pass cutoff applied to both IMUs before fitting (Hz). Tuned on development flights:
@@ -161,10 +160,6 @@ class RelativeCalibration:
     def params(self) -> np.ndarray:
         return np.concatenate([self.misalignment_rad, self.bias_gyro_radps, [self.time_offset_s],
                                self.bias_acc_mps2, self.lever_arm_m, self.gyro_scale])
-
-
-def _skew(v):
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
 
 
 class _Problem:
@@ -378,7 +373,7 @@ def drone_specific_force(nav, ned_m: np.ndarray) -> np.ndarray:
     from scipy.signal import savgol_filter
 
     from .earth import normal_gravity_mps2
-    from .misalignment import dcm_from_euler
+    from .rotations import dcm_from_euler
 
     dt = float(np.median(np.diff(nav.t_s)))
     a = savgol_filter(ned_m, 11, 2, deriv=2, delta=dt, axis=0, mode="interp")
@@ -401,8 +396,8 @@ def dot_vs_drone(flight, k: int, *, cutoff_hz: float = DRONE_CUTOFF_HZ,
     Sigmas: Newey-West HAC as in relative_calibration.
     """
     from .earth import earth_rate_ned_radps
-    from .misalignment import dcm_from_euler
     from .qdr import body_rate_from_attitude, estimate_dot_mounting
+    from .rotations import dcm_from_euler
 
     nav = flight.nav
     imu = flight.imus[k]
@@ -422,7 +417,7 @@ def dot_vs_drone(flight, k: int, *, cutoff_hz: float = DRONE_CUTOFF_HZ,
         c = mounting_dcm(p[:3])
         return (wd(t + p[6]) - wg @ c.T - p[3:6]).ravel()
 
-    mu0 = -Rotation.from_matrix(m0.C_dot_body).as_rotvec()
+    mu0 = -rotvec_from_dcm(m0.C_dot_body)
     p0 = np.concatenate([mu0, m0.bias_radps, [m0.lag_s]])
     p = least_squares(res, p0, method="lm", x_scale="jac").x
     r = res(p).reshape(-1, 3)
@@ -486,16 +481,18 @@ def truth_vector(truth: dict) -> np.ndarray:
                            truth["l_m"], truth["sg"]])
 
 
+def _biases_and_misalignment(cal) -> dict:
+    names = ("bias_acc_mps2", "bias_gyro_radps", "misalignment_rad")
+    return {k: getattr(cal, k) for n in names for k in (n, "sigma_" + n)}
+
+
 def drone_result(cal: DroneCalibration, flight, slave_imu: int):
     """The EstimateResult (formulation.md 7) of :func:`dot_vs_drone` for DOT slave_imu of
     `flight`: every unknown reported is observable (the fit's sigma is HAC)."""
     from .result import build_result
 
     return build_result(
-        "qdr-against-nav",
-        bias_acc_mps2=cal.bias_acc_mps2, bias_gyro_radps=cal.bias_gyro_radps,
-        sigma_bias_acc_mps2=cal.sigma_bias_acc_mps2, sigma_bias_gyro_radps=cal.sigma_bias_gyro_radps,
-        misalignment_rad=cal.misalignment_rad, sigma_misalignment_rad=cal.sigma_misalignment_rad,
+        "qdr-against-nav", **_biases_and_misalignment(cal),
         time_offset_s=cal.lag_s, sigma_time_offset_s=cal.sigma_lag_s,
         observable={k: [True] * (1 if k == OBSERVABLE_TIME_OFFSET else 3)
                     for k in (OBSERVABLE_BIAS_ACC, OBSERVABLE_BIAS_GYRO, OBSERVABLE_MISALIGNMENT,
@@ -518,10 +515,7 @@ def relative_result(cal: RelativeCalibration, flight, master_imu: int, slave_imu
         v = cal.observable.get(k)
         observable[k] = [bool(v)] if k == OBSERVABLE_TIME_OFFSET else [bool(x) for x in v]
     return build_result(
-        "qdr-imu-to-imu",
-        bias_acc_mps2=cal.bias_acc_mps2, bias_gyro_radps=cal.bias_gyro_radps,
-        sigma_bias_acc_mps2=cal.sigma_bias_acc_mps2, sigma_bias_gyro_radps=cal.sigma_bias_gyro_radps,
-        misalignment_rad=cal.misalignment_rad, sigma_misalignment_rad=cal.sigma_misalignment_rad,
+        "qdr-imu-to-imu", **_biases_and_misalignment(cal),
         lever_arm_m=cal.lever_arm_m, sigma_lever_arm_m=cal.sigma_lever_arm_m,
         time_offset_s=cal.time_offset_s, sigma_time_offset_s=cal.sigma_time_offset_s,
         observable=observable, hide_unobservable=False,

@@ -235,21 +235,6 @@ def _plain(v):
     return v
 
 
-def _grade_fields():
-    return dict(
-        grade=setting(None, "sensor grade (aligner.grades): the noise when no density is given",
-                      check=optional(grade_name), choices=tuple(GRADES)),
-        vrw_mps_rts=setting(None, "accelerometer white-noise density (velocity random walk), None = the grade's "
-                            "or estimated", unit="m/s/sqrt(s)", check=optional(vector3(strict=True))),
-        arw_rad_rts=setting(None, "gyro white-noise density (angle random walk), None = the grade's or estimated",
-                            unit="rad/sqrt(s)", check=optional(vector3(strict=True))),
-        noise_std_acc_mps2=setting(None, "accelerometer per-sample noise std (density = std / sqrt(rate))",
-                                   unit="m/s^2", check=optional(vector3(strict=True))),
-        noise_std_gyro_radps=setting(None, "gyro per-sample noise std (density = std / sqrt(rate))",
-                                     unit="rad/s", check=optional(vector3(strict=True))),
-    )
-
-
 # ------------------------------------------------------------------------- differential
 @dataclasses.dataclass(frozen=True)
 class DifferentialSettings(Settings):
@@ -292,6 +277,31 @@ class DifferentialMethodSettings(DifferentialSettings):
     backend: Backend = choice_setting("python", "python, or the C runtime (streaming INS, no feedback)", Backend)
 
 
+# ------------------------------------------------------------------------- windowed, imu
+@dataclasses.dataclass(frozen=True)
+class LeastSquaresSettings(Settings):
+    """What the two least-squares methods (windowed, imu) share: the noise model and the
+    optional unknowns."""
+
+    grade: str | None = setting(None, "sensor grade (aligner.grades): the noise when no density is given",
+                                check=optional(grade_name), choices=tuple(GRADES))
+    vrw_mps_rts: float | list | None = setting(
+        None, "accelerometer white-noise density (velocity random walk), None = the grade's or estimated",
+        unit="m/s/sqrt(s)", check=optional(vector3(strict=True)))
+    arw_rad_rts: float | list | None = setting(
+        None, "gyro white-noise density (angle random walk), None = the grade's or estimated",
+        unit="rad/sqrt(s)", check=optional(vector3(strict=True)))
+    noise_std_acc_mps2: float | list | None = setting(
+        None, "accelerometer per-sample noise std (density = std / sqrt(rate))", unit="m/s^2",
+        check=optional(vector3(strict=True)))
+    noise_std_gyro_radps: float | list | None = setting(
+        None, "gyro per-sample noise std (density = std / sqrt(rate))", unit="rad/s",
+        check=optional(vector3(strict=True)))
+    estimate_misalignment: bool = setting(False, "also estimate the mounting misalignment mu", check=flag)
+    estimate_lever_arm: bool = setting(False, "also estimate the lever arm (master to slave, body axes)", check=flag)
+    estimate_time_offset: bool = setting(False, "also estimate the slave's time offset", check=flag)
+
+
 # ------------------------------------------------------------------------- windowed
 def _bootstrap(name, value):
     if value == "auto" or (_is_number(value) and value == 0):
@@ -303,7 +313,7 @@ _bootstrap.allowed = f"auto, 0, or a number in [{DURATION_MIN_S:g}, {DURATION_MA
 
 
 @dataclasses.dataclass(frozen=True)
-class WindowedSettings(Settings):
+class WindowedSettings(LeastSquaresSettings):
     """Settings of the windowed least-squares estimator (aligner.windowed)."""
 
     METHOD: ClassVar[str] = "windowed"
@@ -313,14 +323,6 @@ class WindowedSettings(Settings):
                                     Window)
     window_s: float = setting(10.0, "sliding window length", unit="s", check=duration())
     update_interval_s: float = setting(1.0, "time between estimates of the series", unit="s", check=duration())
-    grade: str | None = _grade_fields()["grade"]
-    vrw_mps_rts: float | list | None = _grade_fields()["vrw_mps_rts"]
-    arw_rad_rts: float | list | None = _grade_fields()["arw_rad_rts"]
-    noise_std_acc_mps2: float | list | None = _grade_fields()["noise_std_acc_mps2"]
-    noise_std_gyro_radps: float | list | None = _grade_fields()["noise_std_gyro_radps"]
-    estimate_misalignment: bool = setting(False, "also estimate the mounting misalignment mu", check=flag)
-    estimate_lever_arm: bool = setting(False, "also estimate the lever arm (master to slave, body axes)", check=flag)
-    estimate_time_offset: bool = setting(False, "also estimate the slave's time offset", check=flag)
     max_iter: int = setting(8, "Gauss-Newton iterations at most", check=integer(1, 1000))
     bootstrap_s: Literal["auto"] | float | None = setting(
         "auto", "causal bootstrap for large biases: first span T0 (doubling), 0/None = open loop, auto = open "
@@ -329,19 +331,11 @@ class WindowedSettings(Settings):
 
 # ------------------------------------------------------------------------- imu
 @dataclasses.dataclass(frozen=True)
-class ImuSettings(Settings):
+class ImuSettings(LeastSquaresSettings):
     """Settings of the direct IMU-to-IMU regression (aligner.imu_to_imu)."""
 
     METHOD: ClassVar[str] = "imu"
 
-    grade: str | None = _grade_fields()["grade"]
-    vrw_mps_rts: float | list | None = _grade_fields()["vrw_mps_rts"]
-    arw_rad_rts: float | list | None = _grade_fields()["arw_rad_rts"]
-    noise_std_acc_mps2: float | list | None = _grade_fields()["noise_std_acc_mps2"]
-    noise_std_gyro_radps: float | list | None = _grade_fields()["noise_std_gyro_radps"]
-    estimate_misalignment: bool = setting(False, "also estimate the mounting misalignment mu", check=flag)
-    estimate_lever_arm: bool = setting(False, "also estimate the lever arm (master to slave, body axes)", check=flag)
-    estimate_time_offset: bool = setting(False, "also estimate the slave's time offset", check=flag)
     update_interval_s: float = setting(0.1, "time between estimates of the growing-window series", unit="s",
                                        check=duration())
     max_iter: int = setting(10, "Gauss-Newton iterations at most", check=integer(1, 1000))

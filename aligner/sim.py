@@ -65,7 +65,7 @@ from .grades import (  # noqa: F401  (GRADES and the unit constants: re-exported
     draw_signed,
 )
 from .grades import grade as sensor_grade
-from .misalignment import mounting_dcm
+from .rotations import mounting_dcm
 
 SCENARIOS = ("S1", "S2", "S3", "S4")
 SEGMENT_KINDS = ("cruise", "accelerate", "turn", "climb", "roll_sweep")

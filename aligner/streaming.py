@@ -49,13 +49,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .columns import IMU_SAMPLES
 from .data import ImuData, NavSolution, NavState
 from .generated import bias_solve as _bias
 from .generated import earth as _earth
-from .misalignment import misalignment, wrap_pi
+from .misalignment import misalignment
+from .rotations import wrap_pi
+from .samples import at_epochs
 from .settings import LOWPASS_GROWTH, LOWPASS_TAU_S
 
-SAMPLES = ("instant", "mean-prev", "mean-next")
+#: what a sample means (aligner.columns.IMU_SAMPLES)
+SAMPLES = IMU_SAMPLES
 #: |v|^2 below which the rotation-vector quaternion uses its series (c/aligner_runtime.c)
 QUAT_SERIES_N2 = 1e-8
 #: latitude margin of the NED mechanization, rad
@@ -381,19 +385,6 @@ def _rates(t, x):
     return a[:, None] * x[j0] + b[:, None] * x[j0 + 1] + c[:, None] * x[j0 + 2]
 
 
-def _f_at(f, samples):
-    if samples == "instant":
-        return f
-    out = np.empty_like(f)
-    if samples == "mean-prev":
-        out[:-1] = 0.5 * (f[:-1] + f[1:])
-        out[-1] = 1.5 * f[-1] - 0.5 * f[-2]
-    else:
-        out[1:] = 0.5 * (f[:-1] + f[1:])
-        out[0] = 1.5 * f[0] - 0.5 * f[1]
-    return out
-
-
 def run(master: NavSolution, slave: ImuData, lowpass_tau_s: float = LOWPASS_TAU_S, lowpass_growth: float = LOWPASS_GROWTH,
         lowpass_init: str = "zero", misalignment_order="exact", solve: str = "nonlinear",
         imu_samples: str | None = None) -> StreamingOutput:
@@ -419,7 +410,7 @@ def run(master: NavSolution, slave: ImuData, lowpass_tau_s: float = LOWPASS_TAU_
     dp = np.column_stack([nav.lat_rad - master.lat_rad, wrap_pi(nav.lon_rad - master.lon_rad),
                           nav.h_m - master.h_m])
     fn = _bias.bias_solve_linear if solve == "linear" else _bias.bias_solve_nonlinear
-    b_a, b_g = fn(master.rpy_rad, master.v_ned_mps, master.lat_rad, master.h_m, _f_at(f, samples), eps, dv,
+    b_a, b_g = fn(master.rpy_rad, master.v_ned_mps, master.lat_rad, master.h_m, at_epochs(f, samples), eps, dv,
                   dp, _rates(t, eps), _rates(t, dv))
     x = np.hstack([b_a, b_g])
     y = np.empty_like(x)

@@ -83,7 +83,9 @@ import numpy as np
 from . import columns as C
 from .data import ImuData, MasterData, NavState
 from .grades import noise_densities  # noqa: F401  (re-exported: its old home)
-from .result import EstimateResult
+from .result import EstimateResult, build_result
+from .rotations import expm_neg_skew_sx
+from .samples import at_epochs, at_midpoints, derivative
 
 #: unknowns, in order: name, axes, unit
 PARAMS = (("b_a", 3, "m/s^2"), ("b_g", 3, "rad/s"), ("mu", 3, "rad"), ("r", 3, "m"), ("tau", 1, "s"))
@@ -104,20 +106,6 @@ RELINEARISE_SIGMA = 3.0
 
 
 # ------------------------------------------------------------------------ CasADi model
-def _expm_neg_skew(mu):
-    """C_sb = expm(-[mu x]) by Rodrigues with the series of sin(a)/a, (1-cos a)/a^2 in
-    a^2 = |mu|^2 (no sqrt: smooth at mu = 0; 6 terms, truncation < 1e-16 for |mu| < 0.3)."""
-    a2 = ca.dot(mu, mu)
-    s, c, term_s, term_c = 0, 0, 1.0, 0.5
-    for k in range(6):
-        s += term_s
-        c += term_c
-        term_s *= -a2 / ((2 * k + 2) * (2 * k + 3))
-        term_c *= -a2 / ((2 * k + 3) * (2 * k + 4))
-    k_ = ca.skew(-mu)
-    return ca.SX.eye(3) + s * k_ + c * ca.mtimes(k_, k_)
-
-
 def _split(col):
     out, i = {}, 0
     for name, n in _NODE:
@@ -129,7 +117,7 @@ def _split(col):
 def _sensor_errors(theta, d):
     """(dw, df): the slave's sensor error in slave axes predicted by theta at a node."""
     b_a, b_g, mu, r, tau = (theta[SLICES[k]] for k in ("b_a", "b_g", "mu", "r", "tau"))
-    c_sb = _expm_neg_skew(mu)
+    c_sb = expm_neg_skew_sx(mu)
     wm, fm = d["wm"], d["fm"]
     lever = ca.cross(d["wm1"], r) + ca.cross(wm, ca.cross(wm, r)) \
         - tau * (ca.cross(d["wm2"], r) + ca.cross(d["wm1"], ca.cross(wm, r)) + ca.cross(wm, ca.cross(d["wm1"], r)))
@@ -260,59 +248,6 @@ def _mapped_normal(n: int, active: tuple) -> ca.Function:
 
 
 # ------------------------------------------------------------------------ data helpers
-def _node_values(x: np.ndarray, samples: str) -> np.ndarray:
-    """Instant values at the epochs from samples of meaning `samples` (uniform step).
-
-    instant: as is. mean-prev (m_k = mean over [t_k-1, t_k]): the value at t_k between
-    the cells k and k+1 is (-m_k-1 + 7 m_k + 7 m_k+1 - m_k+2) / 12 (4th order for cell
-    averages); mean-next is mean-prev shifted by one. Ends: second-order one-sided."""
-    x = np.asarray(x, dtype=float)
-    if samples == "instant" or len(x) < 4:
-        return x.copy()
-    if samples == "mean-next":
-        # cell [t_k, t_k+1] has mean x_k: that is mean-prev of the shifted sequence
-        m = np.concatenate([x[:1], x], axis=0)  # m_k (mean-prev) = x_{k-1}
-    else:
-        m = np.concatenate([x, x[-1:]], axis=0)  # pad so node N-1 has a right cell
-    n = len(x)
-    out = np.empty_like(x)
-    # node k (0..n-1) sits between cells m_k and m_{k+1}
-    k = np.arange(1, n - 2)
-    out[1:n - 2] = (-m[k - 1] + 7 * m[k] + 7 * m[k + 1] - m[k + 2]) / 12.0
-    out[0] = 0.5 * (m[0] + m[1])
-    out[n - 2:] = 0.5 * (m[n - 2:n] + m[n - 1:n + 1])
-    return out
-
-
-def _mid_values(x: np.ndarray, samples: str) -> np.ndarray:
-    """Values at the step midpoints (t_k + t_k+1)/2, k = 0..N-2, from samples of meaning
-    `samples` (uniform step), 4th order inside: instant: (-x_k-1 + 9 x_k + 9 x_k+1 -
-    x_k+2) / 16; interval means (the cell [t_k, t_k+1] has mean c): c - (c_left - 2 c +
-    c_right) / 24. Ends: quadratic (instant) or the cell mean."""
-    x = np.asarray(x, dtype=float)
-    n = len(x)
-    if n < 4:
-        return 0.5 * (x[:-1] + x[1:])
-    if samples == "instant":
-        out = np.empty((n - 1,) + x.shape[1:])
-        out[1:-1] = (-x[:-3] + 9 * x[1:-2] + 9 * x[2:-1] - x[3:]) / 16.0
-        out[0] = (3 * x[0] + 6 * x[1] - x[2]) / 8.0
-        out[-1] = (-x[-3] + 6 * x[-2] + 3 * x[-1]) / 8.0
-        return out
-    cells = x[1:] if samples == "mean-prev" else x[:-1]  # mean over [t_k, t_k+1]
-    out = cells.copy()
-    out[1:-1] = cells[1:-1] - (cells[:-2] - 2 * cells[1:-1] + cells[2:]) / 24.0
-    return out
-
-
-def _derivative(x: np.ndarray, dt: float) -> np.ndarray:
-    """d x / dt on a uniform grid: 4th-order central differences, 2nd order at the ends."""
-    out = np.gradient(x, dt, axis=0, edge_order=2)
-    if len(x) >= 5:
-        out[2:-2] = (x[:-4] - 8 * x[1:-3] + 8 * x[3:-1] - x[4:]) / (12 * dt)
-    return out
-
-
 def master_kinematics(master: MasterData, t_s: np.ndarray, samples: str):
     """The master's body specific force f (m/s^2) and rate w_ib_b (rad/s) at the epochs
     t_s, instant values, with their first and second time derivatives: a dict of (N, 3)
@@ -320,28 +255,28 @@ def master_kinematics(master: MasterData, t_s: np.ndarray, samples: str):
     meaning `samples`), otherwise from its navigation solution (the inverse of the
     mechanization with velocity and attitude rates by 4th-order central differences)."""
     from . import earth
-    from .misalignment import dcm_from_euler
+    from .rotations import dcm_from_euler
 
     dt = float(np.median(np.diff(t_s)))
     if master.imu is not None:
-        f = _node_values(master.imu.f_b_mps2, samples)
-        w = _node_values(master.imu.w_ib_b_radps, samples)
+        f = at_epochs(master.imu.f_b_mps2, samples, order=4)
+        w = at_epochs(master.imu.w_ib_b_radps, samples, order=4)
     else:
         nav = master.nav
         c = dcm_from_euler(nav.rpy_rad)
         v = nav.v_ned_mps
         w_ie = earth.earth_rate_ned_radps(nav.lat_rad)
         w_en = earth.transport_rate_ned_radps(nav.lat_rad, nav.h_m, v)
-        f_n = _derivative(v, dt) + np.cross(2 * w_ie + w_en, v) - earth.gravity_ned_mps2(nav.lat_rad, nav.h_m)
+        f_n = derivative(v, dt) + np.cross(2 * w_ie + w_en, v) - earth.gravity_ned_mps2(nav.lat_rad, nav.h_m)
         f = np.einsum("nji,nj->ni", c, f_n)
         # body rate w.r.t. n from dC/dt: [w_nb x] = C^T C'
-        c_dot = _derivative(c.reshape(len(c), 9), dt).reshape(-1, 3, 3)
+        c_dot = derivative(c.reshape(len(c), 9), dt).reshape(-1, 3, 3)
         om = np.einsum("nji,njk->nik", c, c_dot)
         w_nb = 0.5 * np.stack([om[:, 2, 1] - om[:, 1, 2], om[:, 0, 2] - om[:, 2, 0],
                                om[:, 1, 0] - om[:, 0, 1]], axis=-1)
         w = w_nb + np.einsum("nji,nj->ni", c, w_ie + w_en)
-    f1, w1 = _derivative(f, dt), _derivative(w, dt)
-    return dict(f=f, f1=f1, f2=_derivative(f1, dt), w=w, w1=w1, w2=_derivative(w1, dt))
+    f1, w1 = derivative(f, dt), derivative(w, dt)
+    return dict(f=f, f1=f1, f2=derivative(f1, dt), w=w, w1=w1, w2=derivative(w1, dt))
 
 
 @dataclass
@@ -352,7 +287,8 @@ class WindowedData:
     velocity m/s, lat rad, h m, slave f instant m/s^2, eps rad, dv m/s, dp, master body
     w, w', w'' rad/s.., f, f', f'' m/s^2..); mids: (N-1, _NODE_SIZE) the same at the step
     midpoints; wsqrt: (N-1, 6, 6) the whitening of each
-    step; dt_s: (N-1,) steps, s. noise: (N_a, N_g) densities used.
+    step; dt_s: (N-1,) steps, s. noise: (N_a, N_g) densities used. c_bn_start: (N-1, 3, 3)
+    C_b^n at the start of each step (set_noise resolves the noise in body axes with it).
     """
 
     t_s: np.ndarray
@@ -363,6 +299,7 @@ class WindowedData:
     n_acc: np.ndarray
     n_gyro: np.ndarray
     noise_source: str
+    c_bn_start: np.ndarray | None = None
 
 
 def slave_errors(master: MasterData, slave: ImuData):
@@ -370,7 +307,8 @@ def slave_errors(master: MasterData, slave: ImuData):
     (master on the slave epochs, slave NavSolution, eps (N,3) rad, dv (N,3) m/s, dp (N,3))."""
     from .ins import integrate
     from .io import resample_master
-    from .misalignment import misalignment, wrap_pi
+    from .misalignment import misalignment
+    from .rotations import wrap_pi
 
     t = np.asarray(slave.t_s, dtype=float)
     tm = np.asarray(master.nav.t_s, dtype=float)
@@ -400,7 +338,7 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
 
     n_acc (m/s/sqrt(s)), n_gyro (rad/sqrt(s)): (3,) noise densities; None: estimated from
     the record (see :func:`estimate_noise`)."""
-    from .misalignment import dcm_from_euler
+    from .rotations import dcm_from_euler
 
     m, slave, _, eps, dv, dp = slave_errors(master, slave)
     # The generated residual's Rodrigues terms are if_else(|eps|^2 < 1e-6, series, exact)
@@ -416,7 +354,7 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
         raise ValueError("the windowed estimator needs uniformly sampled epochs")
     nav = m.nav
     n = len(t)
-    fs = _node_values(slave.f_b_mps2, slave.samples)
+    fs = at_epochs(slave.f_b_mps2, slave.samples, order=4)
     if need_kinematics:
         kin = master_kinematics(m, t, m.imu.samples if m.imu is not None else "instant")
     else:
@@ -431,15 +369,15 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
 
     t_mid = 0.5 * (t[:-1] + t[1:])
     rpy_mid = resample_master(MasterData(nav=nav, imu=None, source=m.source), t_mid, attitude="spline").nav.rpy_rad
-    inst = lambda x: _mid_values(x, "instant")  # noqa: E731
+    inst = lambda x: at_midpoints(x, "instant", order=4)  # noqa: E731
     mids = np.concatenate([rpy_mid, inst(nav.v_ned_mps), inst(nav.lat_rad[:, None]), inst(nav.h_m[:, None]),
-                           _mid_values(slave.f_b_mps2, slave.samples), inst(eps), inst(dv),
+                           at_midpoints(slave.f_b_mps2, slave.samples, order=4), inst(eps), inst(dv),
                            0.5 * (dp[:-1] + dp[1:])] + [inst(kin[k]) for k in ("w", "w1", "w2", "f", "f1", "f2")],
                           axis=1)
     c = dcm_from_euler(nav.rpy_rad[:-1])
     data = WindowedData(t_s=t, nodes=np.ascontiguousarray(nodes), mids=np.ascontiguousarray(mids),
-                        wsqrt=np.zeros((n - 1, 6, 6)), dt_s=dt, n_acc=None, n_gyro=None, noise_source=noise_source)
-    data._c = c  # noqa: attribute for set_noise
+                        wsqrt=np.zeros((n - 1, 6, 6)), dt_s=dt, n_acc=None, n_gyro=None, noise_source=noise_source,
+                        c_bn_start=c)
     if n_acc is None or n_gyro is None:
         na, ng = estimate_noise(data)
         n_acc = na if n_acc is None else n_acc
@@ -453,7 +391,7 @@ def set_noise(data: WindowedData, n_acc, n_gyro) -> None:
     """Whitening Q_k^(-1/2) = dt^(-1/2) blockdiag(diag(1/N_g) C_k^T, diag(1/N_a) C_k^T)."""
     n_acc = np.broadcast_to(np.asarray(n_acc, dtype=float), (3,)).copy()
     n_gyro = np.broadcast_to(np.asarray(n_gyro, dtype=float), (3,)).copy()
-    ct = np.swapaxes(data._c, 1, 2)
+    ct = np.swapaxes(data.c_bn_start, 1, 2)
     w = np.zeros((len(data.dt_s), 6, 6))
     s = 1.0 / np.sqrt(data.dt_s)[:, None, None]
     w[:, :3, :3] = ct / n_gyro[None, :, None] * s
@@ -470,7 +408,7 @@ def estimate_noise(data: WindowedData, block: int = 20):
     single steps would read N low by ~sqrt(0.59)), N^2 = var(block sum) / (block dt),
     resolved in body axes with the master attitude."""
     saved = data.wsqrt
-    ct = np.swapaxes(data._c, 1, 2)
+    ct = np.swapaxes(data.c_bn_start, 1, 2)
     data.wsqrt = np.zeros((len(data.dt_s), 6, 6))
     data.wsqrt[:, :3, :3] = ct
     data.wsqrt[:, 3:, 3:] = ct
@@ -980,55 +918,7 @@ def _open_loop(master: MasterData, slave: ImuData, *, window: str, window_s: flo
         t_start_s=float(data.t_s[0]), t_end_s=float(data.t_s[-1]),
         condition_index_threshold=obs.threshold,
     )
-    return EstimateResult(
-        bias_acc_mps2=val[SLICES["b_a"]], bias_gyro_radps=val[SLICES["b_g"]],
+    return build_result(
+        "windowed", bias_acc_mps2=val[SLICES["b_a"]], bias_gyro_radps=val[SLICES["b_g"]],
         sigma_bias_acc_mps2=sig[SLICES["b_a"]], sigma_bias_gyro_radps=sig[SLICES["b_g"]],
-        method="windowed", observable=observable, settings=settings, series=series, extra=extra, **kw)
-
-
-# ------------------------------------------------------------------------ Monte Carlo
-def monte_carlo(scenario="S1", grade="paper", seeds=range(20), times_s=(1.0, 3.0, 10.0, 60.0), heading_deg=0.0,
-                estimate_misalignment=False, estimate_lever_arm=False, estimate_time_offset=False,
-                imu_samples="instant", **overrides) -> dict:
-    """Growing-window estimates over simulated runs (aligner.sim.simulate, one per seed).
-
-    For each seed and each T in times_s: the estimate from [0, T] (the growing window fed
-    at those times; the last one after the final Gauss-Newton pass), its sigma (the
-    Cramer-Rao bound of the window) and the truth. Returns dict(names, times_s,
-    err (M, len(times), p) estimate minus truth, sigma (M, len(times), p), observable
-    (len(times), p) of the first run). The truth of mu, r, tau is taken from the
-    overrides misalignment_rad, lever_arm_m, time_offset_s (default 0)."""
-    from .sim import simulate
-
-    times_s = tuple(float(T) for T in times_s)
-    active = active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
-    names = [n for n, on in zip(PARAM_NAMES, active) if on]
-    errs, sigs, obs0 = [], [], None
-    for seed in seeds:
-        s = simulate(scenario, heading_deg=heading_deg, grade=grade, duration_s=max(times_s), seed=int(seed),
-                     imu_samples=imu_samples, **overrides)
-        rate = 1.0 / float(np.median(np.diff(s.slave.t_s)))
-        n_acc, n_gyro = noise_densities(grade, rate, vrw_mps_rts=overrides.get("vrw_mps_rts"),
-                                        arw_rad_rts=overrides.get("arw_rad_rts"))
-        data = prepare(s.master, s.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=bool(active[6:].any()))
-        truth = np.zeros(N_THETA)
-        truth[SLICES["b_a"]] = s.truth.bias_acc_mps2
-        truth[SLICES["b_g"]] = s.truth.bias_gyro_radps
-        truth[SLICES["mu"]] = np.broadcast_to(overrides.get("misalignment_rad", 0.0), (3,))
-        truth[SLICES["r"]] = np.broadcast_to(overrides.get("lever_arm_m", 0.0), (3,))
-        truth[12] = overrides.get("time_offset_s", 0.0)
-        est = GrowingWindow(data, active)
-        e_run, s_run, o_run = [], [], []
-        for i, T in enumerate(times_s):
-            k = int(min(np.searchsorted(data.t_s, data.t_s[0] + T - 1e-9), len(data.t_s) - 1))
-            th = est.update(k)
-            if i == len(times_s) - 1:
-                th = est.finish()
-            val, sig, ok = full_vectors(th, est.obs, active)
-            e_run.append((val - truth)[active])
-            s_run.append(sig[active])
-            o_run.append(ok[active])
-        errs.append(e_run)
-        sigs.append(s_run)
-        obs0 = o_run if obs0 is None else obs0
-    return dict(names=names, times_s=times_s, err=np.array(errs), sigma=np.array(sigs), observable=np.array(obs0))
+        observable=observable, settings=settings, series=series, extra=extra, **kw)

@@ -21,7 +21,7 @@ import os
 import numpy as np
 
 from . import columns as C
-from .plots import _COLORS, NED, _plt, _save, plot_vectors, truth_biases
+from .plots import AXIS_COLORS, NED, plot_vectors, pyplot, save_figure, truth_biases
 
 EPS_SCALE = (1e6, "$\\mu$rad")
 DV_SCALE = (1.0, "m/s")
@@ -33,7 +33,7 @@ _OPT = (("misalignment_rad", 180 / math.pi * 3600, "arcsec", "mounting misalignm
 def plot_error_band(path, t_s, est, sigma, truth, title: str = "") -> str:
     """(estimate - truth) and +-sigma against log time: 2 x 3 panels (acc mm/s^2,
     gyro urad/s)."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
     t = np.asarray(t_s, dtype=float)
     t = t - t[0] + (t[1] - t[0] if len(t) > 1 else 1.0)
@@ -42,8 +42,8 @@ def plot_error_band(path, t_s, est, sigma, truth, title: str = "") -> str:
             ax = axes[k, j]
             e = (est[:, 3 * k + j] - truth[3 * k + j]) * fac
             s = sigma[:, 3 * k + j] * fac
-            ax.fill_between(t, -s, s, color=_COLORS[j], alpha=0.25, lw=0, label="$\\pm 1\\sigma$ (bound)")
-            ax.plot(t, e, color=_COLORS[j], lw=1, label="estimate - truth")
+            ax.fill_between(t, -s, s, color=AXIS_COLORS[j], alpha=0.25, lw=0, label="$\\pm 1\\sigma$ (bound)")
+            ax.plot(t, e, color=AXIS_COLORS[j], lw=1, label="estimate - truth")
             ax.axhline(0, color="k", lw=0.5)
             ax.set_xscale("log")
             ax.set_title(f"{lab}_{'xyz'[j]}")
@@ -57,12 +57,12 @@ def plot_error_band(path, t_s, est, sigma, truth, title: str = "") -> str:
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_optional(path, series: dict, title: str = "") -> str:
     """The optional unknowns' series with their one-sigma bands."""
-    plt = _plt()
+    plt = pyplot()
     present = [o for o in _OPT if o[0] in series]
     fig, axes = plt.subplots(len(present), 1, figsize=(9, 3 * len(present)), sharex=True, squeeze=False)
     t = np.asarray(series[C.TIME], dtype=float)
@@ -72,14 +72,14 @@ def plot_optional(path, series: dict, title: str = "") -> str:
         s = np.asarray(series["sigma_" + key], dtype=float).reshape(len(t), -1) * fac
         for j in range(v.shape[1]):
             name = "xyz"[j] if v.shape[1] == 3 else ""
-            ax.plot(t, v[:, j], color=_COLORS[j], lw=1, label=name or lab)
-            ax.fill_between(t, v[:, j] - s[:, j], v[:, j] + s[:, j], color=_COLORS[j], alpha=0.2, lw=0)
+            ax.plot(t, v[:, j], color=AXIS_COLORS[j], lw=1, label=name or lab)
+            ax.fill_between(t, v[:, j] - s[:, j], v[:, j] + s[:, j], color=AXIS_COLORS[j], alpha=0.2, lw=0)
         ax.set_ylabel(f"{lab}, {unit}")
         ax.legend(fontsize=8)
     axes[-1, 0].set_xlabel("time s")
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def write_figures(out_dir, result, master=None, slave=None, truth=None, label: str = "") -> list[str]:

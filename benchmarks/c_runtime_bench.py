@@ -93,9 +93,9 @@ def main(argv=None):
             wall_ns.append(float(fields["wall_ns_per_epoch"]))
             stepped = int(fields["epochs"])
 
-    t_py = _best(lambda: aligner.estimate(sim.master, sim.slave), args.repeats)
-    t_pys = _best(lambda: aligner.estimate(sim.master, sim.slave, ins="streaming"), args.repeats)
-    t_cb = _best(lambda: aligner.estimate(sim.master, sim.slave, backend="c"), args.repeats)
+    t_py = _best(lambda: aligner.estimate(sim.master, sim.slave, method="differential"), args.repeats)
+    t_pys = _best(lambda: aligner.estimate(sim.master, sim.slave, method="differential", ins="streaming"), args.repeats)
+    t_cb = _best(lambda: aligner.estimate(sim.master, sim.slave, method="differential", backend="c"), args.repeats)
     t_run = _best(lambda: c_backend.run(sim.master.nav, sim.slave), args.repeats)
     t_step = (min(ns) * 1e-9 * n, min(wall_ns) * 1e-9 * n)
 

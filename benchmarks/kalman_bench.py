@@ -31,11 +31,10 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 import numpy as np  # noqa: E402
-from scipy.stats import chi2  # noqa: E402
 
 from aligner import columns as C  # noqa: E402
-from aligner.estimate import t10  # noqa: E402
 from aligner.kalman import grade_noise, kalman_align  # noqa: E402
+from aligner.metrics import nees_band, t10  # noqa: E402
 from aligner.sim import simulate  # noqa: E402
 
 BEGIN, END = "<!-- kalman:begin -->", "<!-- kalman:end -->"
@@ -81,7 +80,7 @@ def nees(seeds, jobs, mode):
         res = list(ex.map(_nees_run, [(k, mode) for k in range(seeds)]))
     vals = np.array([r[0] for r in res])
     z = np.array([r[1] for r in res])
-    lo, hi = chi2.ppf([0.025, 0.975], 6 * seeds) / seeds
+    lo, hi = nees_band(6 * seeds, seeds, level=0.95)
     return vals.mean(), (lo, hi), np.sqrt((z**2).mean(axis=0))
 
 

@@ -48,8 +48,8 @@ def main(argv=None) -> int:
     rows = [
         ("ins.integrate (slave strapdown)",
          lambda: integrate(s.t_s, s.f_b_mps2, s.w_ib_b_radps, nav.at(0))),
-        ("estimate differential (closed form)", lambda: aligner.estimate(sim.master, s)),
-        ("estimate differential (rootfinder)", lambda: aligner.estimate(sim.master, s, solve="rootfinder")),
+        ("estimate differential (closed form)", lambda: aligner.estimate(sim.master, s, method="differential")),
+        ("estimate differential (rootfinder)", lambda: aligner.estimate(sim.master, s, method="differential", solve="rootfinder")),
         ("generated misalignment_exact", lambda: misalignment.misalignment_exact(nav.rpy_rad, nav.rpy_rad + eps)),
         ("generated bias_solve_nonlinear",
          lambda: bias_solve.bias_solve_nonlinear(nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.h_m, s.f_b_mps2,

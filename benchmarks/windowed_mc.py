@@ -4,7 +4,7 @@
 
 For S1 and S3 at paper and tactical grade (formulation.md section 6), --runs simulated
 runs each (seeds 10000 + 100000 case + i), the growing-window estimate after 1, 3, 10 and 60 s
-(aligner.windowed.monte_carlo). Prints per configuration, time and axis:
+(aligner.montecarlo.growing_window_monte_carlo). Prints per configuration, time and axis:
 
 - efficiency: RMS error over the runs / the Cramer-Rao bound (the estimator's own
   sigma, the bound of the window); the claim is <= 1.2. With M runs an efficient
@@ -28,16 +28,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
+from aligner.metrics import nees_band  # noqa: E402
+
 TIMES = (1.0, 3.0, 10.0, 60.0)
 MU_RAD = [2e-3, -1e-3, 3e-3]
 
 
 def _one(job):
-    from aligner import windowed as W
+    from aligner.montecarlo import growing_window_monte_carlo
 
     scenario, grade, seeds, mu = job
     kw = dict(estimate_misalignment=True, misalignment_rad=MU_RAD) if mu else {}
-    return W.monte_carlo(scenario, grade, seeds=seeds, times_s=TIMES, **kw)
+    return growing_window_monte_carlo(scenario, grade, seeds=seeds, times_s=TIMES, **kw)
 
 
 def run_case(pool, scenario, grade, runs, jobs, mu=False, seed0=10000):
@@ -54,7 +56,7 @@ def summarise(case, runs):
     ratio = np.sqrt(np.mean(case["err"] ** 2, axis=0)) / crb
     p = case["err"].shape[2]
     nees = np.mean(np.sum((case["err"] / case["sigma"]) ** 2, axis=2), axis=0)
-    band = (stats.chi2.ppf(0.025, p * runs) / runs, stats.chi2.ppf(0.975, p * runs) / runs)
+    band = nees_band(p * runs, runs, level=0.95)
     eff95 = (math.sqrt(stats.chi2.ppf(0.025, runs) / runs), math.sqrt(stats.chi2.ppf(0.975, runs) / runs))
     return ratio, nees, band, eff95
 

@@ -16,6 +16,7 @@ from scipy import stats
 
 from aligner import cli
 from aligner import windowed as W
+from aligner.montecarlo import growing_window_monte_carlo
 from aligner.observability import CONDITION_INDEX_LIMIT, analyse, bounds_at_times, report
 from aligner.sim import simulate
 
@@ -92,7 +93,7 @@ def test_s3_with_mu_everything_is_observable_and_within_1p5_bounds():
     """S3 (wing rock) rotates f_b and w_b, which separates mu from both biases. Monte
     Carlo of the windowed estimator, 16 runs, paper grade with mu estimated."""
     n = 16
-    mc = W.monte_carlo("S3", "paper", seeds=range(500, 500 + n), times_s=(60.0,), estimate_misalignment=True,
+    mc = growing_window_monte_carlo("S3", "paper", seeds=range(500, 500 + n), times_s=(60.0,), estimate_misalignment=True,
                        misalignment_rad=MU_RAD)
     assert mc["observable"].all()
     crb = mc["sigma"].mean(axis=0)[-1]

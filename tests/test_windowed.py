@@ -20,6 +20,7 @@ from scipy import stats
 from aligner import columns as C
 from aligner import windowed as W
 from aligner.estimate import estimate, t10
+from aligner.montecarlo import growing_window_monte_carlo
 from aligner.result import EstimateResult
 from aligner.sim import simulate
 
@@ -112,7 +113,7 @@ ALPHA = 0.01 / N_CHECKS
 
 @pytest.fixture(scope="module")
 def monte_carlo():
-    return {cfg: W.monte_carlo(cfg[0], cfg[1], seeds=range(1000, 1000 + N_RUNS), times_s=TIMES) for cfg in CONFIGS}
+    return {cfg: growing_window_monte_carlo(cfg[0], cfg[1], seeds=range(1000, 1000 + N_RUNS), times_s=TIMES) for cfg in CONFIGS}
 
 
 @pytest.mark.parametrize("cfg", CONFIGS)

@@ -1,0 +1,42 @@
+"""The master and the slave on common epochs: the slave's, inside both records."""
+from __future__ import annotations
+
+import numpy as np
+
+from .data import ImuData, MasterData
+from .errors import InputError
+from .io import common_interval, resample_master, source_of
+
+#: master steps dropped at each end when the master is resampled (common_epochs).
+RESAMPLE_EDGE_STEPS = 8
+
+
+def common_epochs(master: MasterData, slave: ImuData) -> tuple[MasterData, ImuData]:
+    """The master and slave on the slave's epochs inside their common interval.
+
+    The master is resampled unless its epochs already are the slave's:
+    aligner.io.resample_master with attitude="spline" (RotationSpline, O(h^4)); slerp's
+    O(h^2) error, h^2/8 max|dw/dt| = 4e-6 rad for a 50 Hz master in the S-turn S4,
+    differentiated at 100 Hz, would swamp a 1e-6 rad/s gyro bias. The spline is only
+    O(h^2) next to the master's ends, an error that decays by about 3.7 per master step
+    (measured: 1.5e-6 rad at the end, 4e-11 rad 8 steps in, S4 at 50 Hz), so the
+    interval is trimmed by RESAMPLE_EDGE_STEPS master steps at each end. Raises
+    InputError when the records do not overlap.
+    """
+    t0, t1 = common_interval(master, slave)
+    tm = np.asarray(master.nav.t_s, dtype=float)
+    ts = np.asarray(slave.t_s, dtype=float)
+    same = tm.shape == ts.shape and np.array_equal(tm, ts)
+    if not same:
+        k = RESAMPLE_EDGE_STEPS
+        if len(tm) > 2 * k + 2:
+            t0, t1 = max(t0, tm[k]), min(t1, tm[-1 - k])
+    keep = (ts >= t0) & (ts <= t1)
+    if keep.sum() < 2:
+        raise InputError(source_of(slave), "t_s", 1, "fewer than 2 slave epochs inside the master's span")
+    if not keep.all():
+        slave = ImuData(ts[keep], slave.f_b_mps2[keep], slave.w_ib_b_radps[keep], slave.samples,
+                        source=source_of(slave))
+    if not same:
+        master = resample_master(master, slave.t_s, attitude="spline")
+    return master, slave

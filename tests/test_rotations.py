@@ -1,0 +1,33 @@
+"""aligner.rotations: the one home of DCMs, Euler angles, rotation vectors and skews.
+Tolerances: float64 rounding of O(1) rotation entries (1e-14), except the CasADi
+Rodrigues series, truncated after 6 terms (< 1e-16 for |mu| < 0.3, its docstring)."""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+from scipy.linalg import expm
+
+from aligner import rotations as R
+
+
+def test_euler_and_rotvec_round_trips():
+    rpy = np.array([[0.3, -0.4, 2.9], [-1.0, 0.2, -0.5]])
+    np.testing.assert_allclose(R.euler_from_dcm(R.dcm_from_euler(rpy)), rpy, atol=1e-14)
+    phi = np.array([0.1, -0.2, 0.3])
+    np.testing.assert_allclose(R.rotvec_from_dcm(R.dcm_from_rotvec(phi)), phi, atol=1e-14)
+    np.testing.assert_allclose(R.dcm_from_rotvec(phi), expm(R.skew(phi)), atol=1e-14)
+
+
+def test_skew_is_the_cross_product_and_wrap_pi_keeps_small_angles():
+    v, w = np.array([1.0, -2.0, 0.5]), np.array([0.3, 0.1, -4.0])
+    np.testing.assert_allclose(R.skew(v) @ w, np.cross(v, w), atol=1e-14)
+    assert R.wrap_pi(1e-17) == 1e-17 and abs(abs(R.wrap_pi(3 * np.pi)) - np.pi) < 1e-14
+
+
+def test_mounting_dcm_forms_and_the_casadi_twin():
+    mu = np.array([2e-3, -0.25, 0.1])
+    np.testing.assert_allclose(R.mounting_dcm(mu), expm(-R.skew(mu)), atol=1e-14)
+    np.testing.assert_allclose(R.mounting_dcm(mu, "linear"), np.eye(3) - R.skew(mu), atol=0)
+    x = ca.SX.sym("mu", 3)
+    f = ca.Function("c", [x], [R.expm_neg_skew_sx(x)])
+    np.testing.assert_allclose(np.array(f(mu)), R.mounting_dcm(mu), atol=1e-15)

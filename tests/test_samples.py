@@ -1,0 +1,73 @@
+"""aligner.samples: converting IMU samples by their meaning, one rule at the record's ends.
+
+Exactness checks use polynomials, for which the formulas' truncation error is zero
+(order 2: exact for linear signals; order 4: exact for cubics inside): the tolerances are
+float64 rounding of O(1) values (1e-12). The end-of-record rule (a linearly extrapolated
+cell) is checked by its order: the end error of a quadratic signal falls 4x per halving
+of the step (O(h^2)); copying the last sample would fall only 2x (O(h)).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aligner.samples import at_epochs, at_midpoints, derivative
+
+
+def _means(p, t, samples):
+    """Exact interval means of the polynomial p over each sample's interval."""
+    P = p.integ()
+    h = t[1] - t[0]
+    if samples == "mean-prev":
+        return (P(t) - P(t - h)) / h
+    return (P(t + h) - P(t)) / h
+
+
+@pytest.mark.parametrize("samples", ["mean-prev", "mean-next"])
+@pytest.mark.parametrize("order", [2, 4])
+def test_linear_signals_are_exact_at_every_epoch_including_the_ends(samples, order):
+    t = np.linspace(0.0, 1.0, 21)
+    p = np.polynomial.Polynomial([0.3, -2.0])
+    got = at_epochs(_means(p, t, samples), samples, order=order)
+    np.testing.assert_allclose(got, p(t), atol=1e-12)
+
+
+@pytest.mark.parametrize("samples", ["mean-prev", "mean-next"])
+def test_order_4_is_exact_for_cubics_inside(samples):
+    t = np.linspace(0.0, 1.0, 41)
+    p = np.polynomial.Polynomial([0.1, 1.0, -3.0, 2.0])
+    got = at_epochs(_means(p, t, samples), samples, order=4)
+    np.testing.assert_allclose(got[2:-2], p(t)[2:-2], atol=1e-12)
+
+
+@pytest.mark.parametrize("samples", ["mean-prev", "mean-next"])
+def test_the_open_end_is_second_order(samples):
+    p = np.polynomial.Polynomial([0.0, 0.0, 1.0])
+    errs = []
+    for n in (11, 21, 41):
+        t = np.linspace(0.0, 1.0, n)
+        got = at_epochs(_means(p, t, samples), samples)
+        end = -1 if samples == "mean-prev" else 0
+        errs.append(abs(got[end] - p(t[end])))
+    ratios = np.array(errs[:-1]) / np.array(errs[1:])
+    np.testing.assert_allclose(ratios, 4.0, rtol=1e-6)      # O(h^2): exactly h^2 for x^2
+
+
+def test_instant_samples_pass_through_and_midpoints_average():
+    x = np.arange(6.0)[:, None] * np.ones((1, 3))
+    assert at_epochs(x, "instant") is x
+    np.testing.assert_allclose(at_midpoints(x, "instant"), x[:-1] + 0.5)
+    np.testing.assert_allclose(at_midpoints(x, "instant", order=4), x[:-1] + 0.5, atol=1e-12)
+    np.testing.assert_array_equal(at_midpoints(x, "mean-prev"), x[1:])
+    np.testing.assert_array_equal(at_midpoints(x, "mean-next"), x[:-1])
+    with pytest.raises(ValueError, match="imu samples must be one of"):
+        at_epochs(x, "mean")
+
+
+def test_derivative_is_exact_for_quartics_inside_and_quadratics_at_the_ends():
+    t = np.linspace(0.0, 2.0, 41)
+    h = t[1] - t[0]
+    q4 = np.polynomial.Polynomial([1.0, -1.0, 0.5, 0.25, -0.1])
+    np.testing.assert_allclose(derivative(q4(t), h)[2:-2], q4.deriv()(t)[2:-2], atol=1e-10)
+    q2 = np.polynomial.Polynomial([1.0, -1.0, 0.5])
+    np.testing.assert_allclose(derivative(q2(t), h), q2.deriv()(t), atol=1e-10)

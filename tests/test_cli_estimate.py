@@ -174,6 +174,7 @@ def test_bounds_match_a_hand_conversion(capsys):
 
 @pytest.mark.parametrize("argv, option", [
     (["demo", "--markdown"], "--markdown"),
+    (["demo", "--bounds", "--headings", "0,90"], "--headings"),
     (["qdr", "--flight", "nowhere", "--against-nav", "--master-imu", "2"], "--master-imu"),
     (["observability", "--scenario", "S1", "--slave", "s.csv"], "--slave"),
     (["observability", "--master", "m.csv", "--slave", "s.csv", "--heading", "10"], "--heading"),

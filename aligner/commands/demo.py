@@ -30,14 +30,13 @@ def register(sub) -> None:
     from ..sim import SCENARIOS
 
     p = sub.add_parser("demo", help="simulate the paper's experiment and estimate the biases")
-    p.add_argument("--out", default="demo-out", help="output folder (default ./demo-out)")
-    p.add_argument("--scenario", default="S1", choices=SCENARIOS, help="scenario (default S1, the paper's)")
-    p.add_argument("--grade", default="paper", choices=tuple(GRADES), help="slave grade (default paper)")
-    p.add_argument("--headings", default=",".join(str(h) for h in X.DEFAULT_HEADINGS_DEG),
-                   help="initial headings, deg, comma-separated (default 0,45,...,315)")
-    p.add_argument("--duration-s", type=float, default=60.0, help="record length, s (default 60)")
-    p.add_argument("--seed", type=int, default=X.DEFAULT_SEED,
-                   help="base seed; heading i uses seed + i (default 1)")
+    # None: not given (--bounds refuses the experiment's options); run() fills EXPERIMENT_DEFAULTS
+    p.add_argument("--out", default=None, help="output folder (default ./demo-out)")
+    p.add_argument("--scenario", default=None, choices=SCENARIOS, help="scenario (default S1, the paper's)")
+    p.add_argument("--grade", default=None, choices=tuple(GRADES), help="slave grade (default paper)")
+    p.add_argument("--headings", default=None, help="initial headings, deg, comma-separated (default 0,45,...,315)")
+    p.add_argument("--duration-s", type=float, default=None, help="record length, s (default 60)")
+    p.add_argument("--seed", type=int, default=None, help="base seed; heading i uses seed + i (default 1)")
     p.add_argument("--figure-heading", type=float, default=None,
                    help="heading whose figures are written (default the first)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
@@ -58,13 +57,25 @@ def _headings(text: str) -> list[float]:
     return out
 
 
+#: the experiment's options and their defaults when not given
+EXPERIMENT_DEFAULTS = dict(out="demo-out", scenario="S1", grade="paper",
+                           headings=",".join(str(h) for h in X.DEFAULT_HEADINGS_DEG), duration_s=60.0,
+                           seed=X.DEFAULT_SEED, figure_heading=None, set=[])
+
+
 def run(args) -> int:
+    given = [k for k in EXPERIMENT_DEFAULTS if getattr(args, k) not in (None, [])]
     if args.bounds:
+        if given:
+            refuse("--" + given[0].replace("_", "-"), "with --bounds (it prints the bounds of every grade)")
         print(X.BOUNDS_NOTE)
         print(X.format_bounds(X.cramer_rao_rows(), markdown=args.markdown))
         return 0
     if args.markdown:
         refuse("--markdown", "without --bounds (the experiment's table is written as table.md)")
+    for k, v in EXPERIMENT_DEFAULTS.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
     t_start = time.perf_counter()
     headings = _headings(args.headings)
     fig_heading = headings[0] if args.figure_heading is None else args.figure_heading

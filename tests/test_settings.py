@@ -88,3 +88,15 @@ def test_list_settings_prints_every_setting(capsys):
     out = capsys.readouterr().out
     assert all(f"settings of method {m}" in out for m in METHODS)
     assert main(["estimate", "--list-settings", "nope"]) == 2
+
+
+def test_docs_settings_md_is_what_list_settings_prints(capsys):
+    """docs/settings.md holds the output of `aligner estimate --list-settings`: regenerate it
+    when a setting changes (the block between the ```text fences)."""
+    from pathlib import Path
+
+    assert main(["estimate", "--list-settings"]) == 0
+    out = capsys.readouterr().out.strip()
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "settings.md").read_text(encoding="utf-8")
+    block = doc.split("```text\n", 1)[1].split("```", 1)[0].strip()
+    assert block == out

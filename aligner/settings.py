@@ -97,10 +97,11 @@ def number(lo: float, hi: float, unit: str = "", *, lo_open: bool = False) -> Ch
 
 
 def integer(lo: int, hi: int) -> Check:
-    """An integer (not a bool; a float with an integer value is taken) in [lo, hi]."""
+    """An integer (not a bool; a float with an integer value, e.g. 2.0 from JSON, is taken
+    as that int) in [lo, hi]."""
     def check(name, value):
         if _is_number(value) and math.isfinite(value) and int(value) == value and lo <= value <= hi:
-            return int(value) if isinstance(value, (np.integer,)) else value
+            return int(value)
         raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
     check.allowed = f"an integer in [{lo}, {hi}]"
     return check

@@ -38,6 +38,7 @@ from scipy.spatial.transform import Rotation
 from . import earth
 from .columns import IMU_SAMPLES
 from .data import NavSolution, NavState
+from .samples import cell_edges
 
 #: Gauss-Legendre nodes and weights on [0, 1]: 5 outer (velocity integrand, exact to
 #: degree 9), 4 inner (coning integrand alpha x alpha', a polynomial of degree <= 7).
@@ -172,12 +173,9 @@ def _body_increments(t, f, w, samples):
         # span sample j covers.
         if n_ep == 1:
             raise ValueError("interval-mean samples need at least two epochs")
-        if samples == "mean-prev":
-            nodes = np.concatenate([[t[0] - (t[1] - t[0])], t])
-            i = np.arange(1, n_ep)               # node intervals that are [t_{k-1}, t_k]
-        else:
-            nodes = np.concatenate([t, [t[-1] + (t[-1] - t[-2])]])
-            i = np.arange(0, n_ep - 1)
+        nodes = cell_edges(t, samples)
+        # the node intervals between two epochs (the remaining one lies beyond the record)
+        i = np.arange(1, n_ep) if samples == "mean-prev" else np.arange(0, n_ep - 1)
         inc = y * np.diff(nodes)[:, None]        # exact increments of every node interval
         n_nodes = len(nodes)
         m = min(4, n_nodes)

@@ -35,6 +35,7 @@ from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 from . import columns as C
 from .data import ImuData, MasterData, NavSolution
 from .errors import InputError, where
+from .samples import cell_edges
 
 #: Largest magnitude accepted per column, in SI units (rad, rad/s, m/s^2). Beyond these a
 #: value cannot be in the column's unit; typically it is degrees (or deg/s, or mg):
@@ -495,12 +496,7 @@ def _resample_imu_signal(tm, x, t, samples: str) -> np.ndarray:
     # running integral S at interval boundaries tau: sample k is the mean over its
     # interval, the first (mean-prev) or last (mean-next) interval taken as long as its
     # neighbour's
-    if samples == "mean-prev":
-        tau = np.concatenate([[tm[0] - (tm[1] - tm[0])], tm])
-        t_new = np.concatenate([[t[0] - (t[1] - t[0])], t])
-    else:  # mean-next
-        tau = np.concatenate([tm, [tm[-1] + (tm[-1] - tm[-2])]])
-        t_new = np.concatenate([t, [t[-1] + (t[-1] - t[-2])]])
+    tau, t_new = cell_edges(tm, samples), cell_edges(t, samples)
     s = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x * np.diff(tau)[:, None], axis=0)])
     # the new boundary one step beyond t lies within one new (shorter) step of tau's end;
     # the spline's end polynomial covers it

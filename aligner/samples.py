@@ -7,7 +7,11 @@ or values at the step midpoints, converts here:
 
     at_epochs(x, samples, order=2 | 4)      values at t_k
     at_midpoints(x, samples, order=2 | 4)   values at (t_k + t_{k+1}) / 2, k = 0..N-2
+    cell_edges(t, samples)                  the N+1 edges of the intervals the samples cover
     derivative(x, dt)                       d x / dt on a uniform grid
+
+(The strapdown integration, aligner.ins, and the master resampling, aligner.io, work on
+the running integral of interval means over cell_edges instead.)
 
 End of record, one rule for all: where a conversion would need the cell beyond the
 record (the value at t_{N-1} from mean-prev samples, at t_0 from mean-next ones), the
@@ -87,6 +91,19 @@ def at_midpoints(x, samples: str, order: int = 2) -> np.ndarray:
     out = cells.copy()
     out[1:-1] = cells[1:-1] - (cells[:-2] - 2 * cells[1:-1] + cells[2:]) / 24.0
     return out
+
+
+def cell_edges(t_s, samples: str) -> np.ndarray:
+    """The N+1 edges of the intervals N interval-mean samples at epochs t_s cover: sample
+    k covers [edge_k, edge_k+1]. mean-prev: (t_0 - (t_1 - t_0), t_0, ..., t_{N-1});
+    mean-next: (t_0, ..., t_{N-1}, t_{N-1} + (t_{N-1} - t_{N-2})): the interval at the
+    open end is taken as long as its neighbour. Needs N >= 2."""
+    t = np.asarray(t_s, dtype=float)
+    if samples == "mean-prev":
+        return np.concatenate([[t[0] - (t[1] - t[0])], t])
+    if samples == "mean-next":
+        return np.concatenate([t, [t[-1] + (t[-1] - t[-2])]])
+    raise ValueError(f"cell edges are for interval means (mean-prev, mean-next), got {samples!r}")
 
 
 def derivative(x, dt: float) -> np.ndarray:

@@ -164,3 +164,28 @@ def test_from_json_rejects_unknown_or_missing_keys():
     del d[C.RESULT_METHOD]
     with pytest.raises(ValueError, match="lacks 'method'"):
         EstimateResult.from_dict(d)
+
+
+def test_build_result_flags_hides_and_keeps_details():
+    """The one result builder: an unknown without flags is observable where value and
+    sigma are finite; a value on an axis flagged unobservable becomes NaN (null in JSON),
+    its sigma stays; details never reach the JSON; a misspelt unknown is refused."""
+    from aligner.result import bias_series, build_result
+
+    t = np.linspace(0.0, 1.0, 5)
+    est = np.arange(30.0).reshape(5, 6)
+    res = build_result(
+        "test", bias_acc_mps2=[1.0, np.nan, 3.0], bias_gyro_radps=[4.0, 5.0, 6.0],
+        sigma_bias_acc_mps2=[0.1, 0.2, 0.3], sigma_bias_gyro_radps=[0.4, 0.5, 0.6],
+        observable={"bias_gyro": [True, False, True]}, time_offset_s=0.01, sigma_time_offset_s=0.001,
+        series=bias_series(t, est, 0.1 * est), details={"every": "epoch"})
+    assert res.observable == {"bias_gyro": [True, False, True], "bias_acc": [True, False, True],
+                              "time_offset": [True]}
+    assert np.isnan(res.bias_gyro_radps[1]) and res.sigma_bias_gyro_radps[1] == 0.5
+    assert res.time_offset_s == 0.01 and res.details == {"every": "epoch"}
+    d = json.loads(res.to_json(include_series=True))
+    assert d["bias_gyro_radps"] == [4.0, None, 6.0] and "details" not in d
+    assert d["series"][C.SERIES_BIAS[1]] == est[:, 1].tolist()
+    with pytest.raises(TypeError, match="lever_arm"):
+        build_result("test", bias_acc_mps2=[0, 0, 0], bias_gyro_radps=[0, 0, 0], sigma_bias_acc_mps2=[1, 1, 1],
+                     sigma_bias_gyro_radps=[1, 1, 1], lever_arm=[0, 0, 0])

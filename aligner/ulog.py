@@ -24,6 +24,8 @@ Slave (or master) IMU, by topic:
   accelerometer is interpolated linearly to the gyro's times. Refused when their median
   step is longer than `max_step_s` (default 0.02 s): an INS cannot run on a 1-Hz IMU.
 
+Errors name the file, the topic.field and the sample (0-based index in the topic).
+
 Drop-outs: a step longer than 1.5 median steps is a drop-out. With gaps="fill" (default)
 the missing samples are put back at the median step, linearly interpolated between the
 samples either side of the gap (an approximation: the motion during the gap is not in
@@ -123,8 +125,8 @@ def _increasing(path, topic, t_us: np.ndarray) -> np.ndarray:
     keep = np.concatenate([[True], np.diff(t_us) > 0])
     if np.any(np.diff(t_us) < 0):
         k = int(np.flatnonzero(np.diff(t_us) < 0)[0]) + 1
-        raise InputError(str(path), f"{topic}.timestamp", k + 1,
-                         f"time stamp {int(t_us[k])} us goes back from {int(t_us[k - 1])} us")
+        raise InputError(str(path), f"{topic}.timestamp", None,
+                         f"sample {k}: time stamp {int(t_us[k])} us goes back from {int(t_us[k - 1])} us")
     return keep
 
 
@@ -183,8 +185,8 @@ def imu_from_sensor_combined(data: dict, start_us: int, *, path="<ulog>", gaps: 
     rel = np.asarray(data.get("accelerometer_timestamp_relative", np.zeros(len(t_us))), dtype=np.int64)
     bad = np.flatnonzero(rel != 0)
     if bad.size:
-        raise InputError(str(path), f"{topic}.accelerometer_timestamp_relative", int(bad[0]) + 1,
-                         f"accelerometer sampled {int(rel[bad[0]])} us away from the gyro; "
+        raise InputError(str(path), f"{topic}.accelerometer_timestamp_relative", None,
+                         f"sample {int(bad[0])}: accelerometer sampled {int(rel[bad[0]])} us away from the gyro; "
                          "this reader needs them together")
     keep = _increasing(path, topic, t_us)
     t = seconds(t_us[keep], start_us)
@@ -212,7 +214,7 @@ def imu_from_vehicle_imu(data: dict, start_us: int, *, path="<ulog>", instance: 
                          f"rate ({t.size} samples); use sensor_combined or a log with the topic at full rate")
     if np.any(dta_s <= 0) or np.any(dtv_s <= 0):
         k = int(np.flatnonzero((dta_s <= 0) | (dtv_s <= 0))[0])
-        raise InputError(str(path), f"{topic}.delta_angle_dt", k + 1, "interval is not positive")
+        raise InputError(str(path), f"{topic}.delta_angle_dt", None, f"sample {k}: interval is not positive")
     w = _vec(data, "delta_angle")[keep] / dta_s[:, None]
     f = _vec(data, "delta_velocity")[keep] / dtv_s[:, None]
     notes["device_id"] = {"gyro": int(data["gyro_device_id"][-1]), "accel": int(data["accel_device_id"][-1])}

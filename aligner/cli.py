@@ -18,6 +18,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="aligner",
         description="In-motion transfer alignment: slave IMU biases from a master INS.",
     )
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"aligner {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
         importlib.import_module(f"aligner.commands.{name}").register(sub)

@@ -59,6 +59,8 @@ RESULT_SETTINGS = "settings"
 RESULT_OBSERVABLE = "observable"
 RESULT_EXTRA = "extra"
 RESULT_SERIES = "series"
+#: where the result came from: package version, inputs with sha256, settings, time of the run.
+RESULT_PROVENANCE = "provenance"
 
 #: keys of the result's `observable` dict: per-axis booleans for each unknown.
 OBSERVABLE_BIAS_ACC = "bias_acc"

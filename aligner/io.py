@@ -577,3 +577,19 @@ def load_series(path) -> dict:
         k = int(bad[0]) + 1
         raise InputError(t.path, C.TIME, k + 1, f"time {float(time[k])!r} s is not after {float(time[k - 1])!r} s")
     return out
+
+
+# --- the other formats' readers, re-exported lazily (importing aligner.io does not import
+# pyulog or rosbags): aligner.ulog, aligner.rosbag, aligner.column_map, aligner.logs.
+_OTHER_FORMATS = {
+    "read_ulog": "aligner.ulog", "read_bag": "aligner.rosbag", "write_bag": "aligner.rosbag",
+    "read_pair": "aligner.column_map", "load_map": "aligner.column_map", "read_log": "aligner.logs",
+}
+
+
+def __getattr__(name: str):
+    if name in _OTHER_FORMATS:
+        import importlib
+
+        return getattr(importlib.import_module(_OTHER_FORMATS[name]), name)
+    raise AttributeError(f"module 'aligner.io' has no attribute {name!r}")

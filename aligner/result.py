@@ -62,6 +62,9 @@ class EstimateResult:
     extra: anything else worth keeping (e.g. the misalignment series, notes); written to
         the JSON under "extra" as JSON values (numpy arrays become lists and come back as
         lists from from_json).
+    provenance: where the result came from (aligner.provenance.provenance: package
+        version, input files with their sha256, every setting, time of the run); written
+        under "provenance" when not empty.
     details: the method's full output for the Python API (e.g. every epoch of the
         differential method's DifferentialOutput); never written to JSON.
     """
@@ -81,6 +84,7 @@ class EstimateResult:
     time_offset_s: float | None = None
     sigma_time_offset_s: float | None = None
     extra: dict = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)
     details: object = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -101,6 +105,7 @@ class EstimateResult:
         self.series = _normalise_series(self.series)
         self.settings = dict(self.settings)
         self.extra = dict(self.extra)
+        self.provenance = dict(self.provenance or {})
         self.check()
 
     def _present(self) -> list[tuple[str, str, str, int]]:
@@ -138,6 +143,8 @@ class EstimateResult:
         out[C.RESULT_SETTINGS] = _jsonable(self.settings, C.RESULT_SETTINGS)
         out[C.RESULT_OBSERVABLE] = {k: list(v) for k, v in self.observable.items()}
         out[C.RESULT_EXTRA] = _jsonable(self.extra, C.RESULT_EXTRA)
+        if self.provenance:
+            out[C.RESULT_PROVENANCE] = _jsonable(self.provenance, C.RESULT_PROVENANCE)
         if include_series:
             out[C.RESULT_SERIES] = _jsonable(self.series, C.RESULT_SERIES)
         return out
@@ -162,7 +169,7 @@ class EstimateResult:
     def from_dict(cls, d: dict) -> "EstimateResult":
         """Inverse of to_dict: None -> NaN in the value and sigma fields."""
         known = {C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE, C.RESULT_EXTRA,
-                 C.RESULT_SERIES}
+                 C.RESULT_SERIES, C.RESULT_PROVENANCE}
         kwargs: dict = {}
         for key, skey, obs, n in _VECTORS + _OPTIONAL:
             known |= {key, skey}
@@ -178,6 +185,7 @@ class EstimateResult:
         series = {k: np.asarray(v, dtype=float) for k, v in d.get(C.RESULT_SERIES, {}).items()}
         return cls(method=d[C.RESULT_METHOD], observable=d[C.RESULT_OBSERVABLE],
                    settings=d.get(C.RESULT_SETTINGS, {}), extra=d.get(C.RESULT_EXTRA, {}),
+                   provenance=d.get(C.RESULT_PROVENANCE, {}),
                    series=series, **kwargs)
 
     @classmethod

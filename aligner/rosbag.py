@@ -106,6 +106,8 @@ def _messages(path, topics: dict[str, str]) -> dict[str, list]:
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such bag")
+    if p.is_file() and p.suffix.lower() in (".db3", ".mcap"):
+        p = p.parent  # a ROS 2 bag is its directory (metadata.yaml beside the storage file)
     try:
         reader = AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()

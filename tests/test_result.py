@@ -164,3 +164,19 @@ def test_from_json_rejects_unknown_or_missing_keys():
     del d[C.RESULT_METHOD]
     with pytest.raises(ValueError, match="lacks 'method'"):
         EstimateResult.from_dict(d)
+
+
+def test_provenance_round_trips_through_json():
+    from aligner.result import EstimateResult
+
+    prov = {"aligner_version": "0.1.0", "inputs": [{"role": "log", "path": "a.ulg", "sha256": "ab" * 32}],
+            "settings": {"options": {"log": "a.ulg"}}, "time_utc": "2026-12-15T16:00:00Z"}
+    res = EstimateResult(bias_acc_mps2=[1e-3, 2e-3, 3e-3], bias_gyro_radps=[1e-6, 2e-6, 3e-6],
+                         sigma_bias_acc_mps2=[1e-4] * 3, sigma_bias_gyro_radps=[1e-7] * 3, method="differential",
+                         observable={"bias_acc": [True] * 3, "bias_gyro": [True] * 3}, provenance=prov)
+    d = json.loads(res.to_json())
+    assert d["provenance"] == prov
+    assert EstimateResult.from_json(res.to_json()).provenance == prov
+    # an empty provenance is not written (results built in memory)
+    res.provenance = {}
+    assert "provenance" not in json.loads(res.to_json())

@@ -1,14 +1,21 @@
 """`aligner estimate`: slave IMU biases from a master file and a slave file.
 
-    aligner estimate --master M.csv --slave S.csv [--method differential]
+    aligner estimate --master M.csv --slave S.csv [--column-map MAP.toml] [--method differential]
         [--imu-samples instant|mean-prev|mean-next] [--out result.json]
         [--series series.csv] [--plot DIR] [--truth truth.json] [--set NAME=VALUE ...]
+    aligner estimate --log FILE.ulg [--slave-imu N] [--master-imu N | --against-nav] ...
+    aligner estimate --log BAG --slave-topic T (--master-topic T | --master-odom T |
+        --master-pose T --master-twist T) [--origin LAT,LON,H] ...
+    aligner estimate --config run.toml [any option]
 
 A thin layer over aligner.estimate(): --out writes the result JSON (formulation.md
 section 7; without --out it goes to stdout), --series the estimate series CSV, --plot the
 figures (aligner.plots), drawn with the truth of --truth (a truth.json as written by
 `aligner simulate`: keys bias_acc_mps2, bias_gyro_radps), which is also compared in the
-printed summary. --set passes a method setting (VALUE is JSON, else a string), e.g.
+printed summary. --log reads a PX4 ULog file or a ROS bag instead of the two CSVs
+(aligner.logs); --column-map reads CSVs of any layout (aligner.column_map); --config
+takes every option and setting from a TOML file (aligner.config). The result JSON
+records its provenance (aligner.provenance). --set passes a method setting (VALUE is JSON, else a string), e.g.
 --set lowpass_tau_s=1.0 --set solve=rootfinder. Bad input: exit code 2 and a message
 naming the file, column and line.
 """
@@ -20,15 +27,16 @@ from pathlib import Path
 import numpy as np
 
 from ..columns import IMU_SAMPLES, RESULT_BIAS_ACC, RESULT_BIAS_GYRO
-from .options import parse_set
+from .options import parse_set, refuse
 
 
 def register(sub) -> None:
     from ..estimate import known_methods
 
     p = sub.add_parser("estimate", help="estimate the slave IMU's biases from master and slave files")
-    p.add_argument("--master", required=True, help="master CSV (navigation solution, optionally its IMU)")
-    p.add_argument("--slave", required=True, help="slave IMU CSV")
+    p.add_argument("--master", help="master CSV (navigation solution, optionally its IMU)")
+    p.add_argument("--slave", help="slave IMU CSV")
+    _add_log_options(p)
     p.add_argument("--method", default=None,
                    help=f"estimator (known: {', '.join(known_methods())}); default: imu when the "
                         "master file has its IMU columns (the direct regression, fastest), else differential")
@@ -49,6 +57,113 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+#: options whose values are paths (resolved against a configuration file's folder).
+PATH_OPTIONS = ("master", "slave", "log", "column_map", "out", "series", "plot", "truth")
+
+
+def _add_log_options(p) -> None:
+    """The options for logs, column maps and configuration files (formats in docs/formats.md)."""
+    p.add_argument("--column-map", metavar="MAP.toml",
+                   help="read --master and --slave through a column map: names, units, time, axes")
+    p.add_argument("--log", metavar="FILE",
+                   help="a PX4 ULog file (.ulg) or a ROS 1 / ROS 2 bag, instead of --master and --slave")
+    g = p.add_argument_group("ULog (--log FILE.ulg)")
+    g.add_argument("--slave-imu", type=int, metavar="N",
+                   help="slave IMU instance N (vehicle_imu, or sensor_gyro + sensor_accel); default sensor_combined")
+    g.add_argument("--master-imu", type=int, metavar="N",
+                   help="master carries IMU instance N too (IMU-to-IMU)")
+    g.add_argument("--against-nav", action="store_true",
+                   help="master is the autopilot's navigation solution alone (the default without --master-imu)")
+    g.add_argument("--nav", choices=("local", "global"), default=None,
+                   help="position from vehicle_local_position (default) or vehicle_global_position")
+    g.add_argument("--stretch", choices=("longest", "last"), default=None,
+                   help="which valid, reset-free stretch of the log to use (default longest)")
+    g.add_argument("--gaps", choices=("fill", "error"), default=None,
+                   help="IMU drop-outs: fill by interpolation and list them (default) or refuse the log")
+    g = p.add_argument_group("ROS bag (--log BAG)")
+    g.add_argument("--slave-topic", metavar="T", help="slave sensor_msgs/Imu topic")
+    g.add_argument("--master-topic", metavar="T", help="master sensor_msgs/Imu topic (IMU-to-IMU)")
+    g.add_argument("--master-odom", metavar="T", help="master nav_msgs/Odometry topic")
+    g.add_argument("--master-pose", metavar="T", help="master geometry_msgs/PoseStamped topic (with --master-twist)")
+    g.add_argument("--master-twist", metavar="T", help="master geometry_msgs/TwistStamped topic")
+    g.add_argument("--twist-frame", choices=("body", "world"), default=None,
+                   help="frame of --master-twist: body FLU (default) or world ENU")
+    g.add_argument("--origin", metavar="LAT,LON,H",
+                   help="geodetic origin of the bag's world frame: latitude, longitude deg, height m")
+    p.add_argument("--config", metavar="RUN.toml",
+                   help="take options and [settings] from a TOML file (the command line wins)")
+
+
+def _option_defaults() -> dict:
+    """Every option of the command and its default (the keys a configuration file may use)."""
+    from ..cli import build_parser
+
+    d = vars(build_parser().parse_args(["estimate"]))
+    return {k: v for k, v in d.items() if k not in ("func", "command", "config")}
+
+
+def _apply_config(args) -> dict:
+    """Fill the options not given on the command line from --config; return its settings."""
+    if not args.config:
+        return {}
+    from ..config import load_config
+
+    defaults = _option_defaults()
+    options, settings = load_config(args.config, defaults, PATH_OPTIONS)
+    for name, value in options.items():
+        if getattr(args, name) == defaults[name]:
+            setattr(args, name, value)
+    return settings
+
+
+def _check_sources(args) -> None:
+    csv = args.master is not None or args.slave is not None
+    if args.log is not None and csv:
+        refuse("--log", "with --master / --slave: give one or the other")
+    if args.log is None and not (args.master and args.slave):
+        raise ValueError("give --master and --slave (CSV files), or --log (a ULog file or ROS bag)")
+    if args.column_map and args.log:
+        refuse("--column-map", "to --log (it maps CSV columns)")
+    if args.against_nav and args.master_imu is not None:
+        refuse("--against-nav", "with --master-imu: the master is either the navigation solution or an IMU")
+
+
+def _origin(text):
+    if text is None or isinstance(text, (list, tuple)):
+        return text
+    try:
+        vals = [float(x) for x in str(text).split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) != 3:
+        raise ValueError(f"--origin expects LAT,LON,H (deg, deg, m), got {text!r}")
+    return vals
+
+
+def load_sources(args):
+    """(master, slave, notes, inputs) as the options say: CSVs, a column map, or a log."""
+    from ..io import load_imu, load_master
+
+    if args.log is not None:
+        from ..logs import read_log
+
+        rec = read_log(args.log, imu_samples=args.imu_samples, slave_imu=args.slave_imu,
+                       master_imu=args.master_imu, nav=args.nav, gaps=args.gaps, stretch=args.stretch,
+                       slave_topic=args.slave_topic, master_topic=args.master_topic,
+                       master_odom=args.master_odom, master_pose=args.master_pose,
+                       master_twist=args.master_twist, twist_frame=args.twist_frame,
+                       origin=_origin(args.origin))
+        return rec.master, rec.slave, rec.notes, {"log": args.log}
+    inputs = {"master": args.master, "slave": args.slave, "column_map": args.column_map}
+    if args.column_map:
+        from ..column_map import read_pair
+
+        master, slave = read_pair(args.master, args.slave, args.column_map, imu_samples=args.imu_samples)
+        return master, slave, {}, inputs
+    samples = args.imu_samples or "instant"
+    return load_master(args.master, imu_samples=samples), load_imu(args.slave, samples), {}, inputs
+
+
 def summary(res, truth: dict | None = None) -> str:
     """A few lines: estimate, sigma (and truth, error) per bias axis."""
     rows = [f"method {res.method}: bias estimates, body axes x y z"]
@@ -67,21 +182,36 @@ def summary(res, truth: dict | None = None) -> str:
 
 def run(args) -> int:
     from ..estimate import default_method, estimate
-    from ..io import load_imu, load_master
+    from ..logs import is_ulog
+    from ..provenance import provenance
     from ..truth import load_truth
+    from ..ulog import apply_reference_flags
 
-    settings = parse_set(args.set)
+    settings = _apply_config(args)
+    settings.update(parse_set(args.set))
+    _check_sources(args)
     for flag in ("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset"):
         if getattr(args, flag):
             settings[flag] = True
     truth = load_truth(args.truth) if args.truth else None
-    samples = args.imu_samples or "instant"
-    master = load_master(args.master, imu_samples=samples)
-    slave = load_imu(args.slave, samples)
+    master, slave, notes, inputs = load_sources(args)
     if args.method is None:
         method, why = default_method(master)
         print(f"aligner estimate: method {method} ({why}; --method to choose)", file=sys.stderr)
     res = estimate(master, slave, method=args.method, **settings)
+    if args.log is not None and not is_ulog(args.log):
+        res.extra["rosbag"] = notes
+    elif args.log is not None:
+        apply_reference_flags(res, notes)
+        for key in ("horizontal_reference_note", "position_note"):
+            if key in notes["nav"]:
+                print(f"aligner estimate: {notes['nav'][key]}", file=sys.stderr)
+        if notes["slave"]["gaps"]:
+            print(f"aligner estimate: {len(notes['slave']['gaps'])} IMU drop-out(s) filled by interpolation "
+                  f"(longest {notes['slave']['longest_gap_s']:.4g} s; listed in the result's extra)", file=sys.stderr)
+    options = {k: v for k, v in vars(args).items() if k not in ("func", "command", "set")}
+    inputs.update(config=args.config, truth=args.truth)
+    res.provenance = provenance(inputs, {"options": options, "method_settings": res.settings})
     if args.out:
         res.save_json(args.out)
     if args.series:
@@ -89,11 +219,11 @@ def run(args) -> int:
     if args.plot:
         from ..plots import write_figures
 
-        paths = write_figures(args.plot, res, master, slave, truth, label=Path(args.slave).name)
+        paths = write_figures(args.plot, res, master, slave, truth, label=Path(args.slave or args.log).name)
         if res.method in ("windowed", "imu"):
             from ..windowed_plots import write_figures as write_windowed_figures
 
-            paths += write_windowed_figures(args.plot, res, master, slave, truth, label=Path(args.slave).name)
+            paths += write_windowed_figures(args.plot, res, master, slave, truth, label=Path(args.slave or args.log).name)
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
     if args.out:
         print(summary(res, truth))

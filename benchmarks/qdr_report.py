@@ -686,7 +686,11 @@ def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dic
     w("- No block bootstrap: the HAC sandwich plus the half-flight test carry the uncertainty "
       "check.")
     w("")
-    out.write_text("\n".join(L) + "\n")
+    # the page's PX4 section is benchmarks/px4_ekf2_report.py's: keep it
+    keep = "<!-- px4-ekf2"
+    old = out.read_text() if out.exists() else ""
+    tail = "\n" + old[old.index(keep):] if keep in old else ""
+    out.write_text("\n".join(L) + "\n" + tail)
 
 
 def main(argv=None) -> int:

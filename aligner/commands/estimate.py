@@ -7,6 +7,7 @@
     aligner estimate --log BAG --slave-topic T (--master-topic T | --master-odom T |
         --master-pose T --master-twist T) [--origin LAT,LON,H] ...
     aligner estimate --config run.toml [any option]
+    aligner estimate --list-settings [METHOD]
 
 A thin layer over aligner.estimate(): --out writes the result JSON (formulation.md
 section 7; without --out it goes to stdout), --series the estimate series CSV, --plot the
@@ -15,8 +16,9 @@ figures (aligner.plots), drawn with the truth of --truth (a truth.json as writte
 printed summary. --log reads a PX4 ULog file or a ROS bag instead of the two CSVs
 (aligner.logs); --column-map reads CSVs of any layout (aligner.column_map); --config
 takes every option and setting from a TOML file (aligner.config). The result JSON
-records its provenance (aligner.provenance). --set passes a method setting (VALUE is JSON, else a string), e.g.
---set lowpass_tau_s=1.0 --set solve=rootfinder. Bad input: exit code 2 and a message
+records its provenance (aligner.provenance). --set passes a method setting (VALUE is
+JSON, else a string), e.g. --set lowpass_tau_s=1.0 --set solve=rootfinder;
+--list-settings prints them all (aligner.settings). Bad input: exit code 2 and a message
 naming the file, column and line.
 """
 from __future__ import annotations
@@ -36,6 +38,9 @@ def register(sub) -> None:
     p = sub.add_parser("estimate", help="estimate the slave IMU's biases from master and slave files")
     p.add_argument("--master", help="master CSV (navigation solution, optionally its IMU)")
     p.add_argument("--slave", help="slave IMU CSV")
+    p.add_argument("--list-settings", nargs="?", const="", default=None, metavar="METHOD",
+                   help="print every setting of METHOD (default: of every method) with its unit, default, "
+                        "allowed values and meaning, and exit")
     _add_log_options(p)
     p.add_argument("--method", default=None,
                    help=f"estimator (known: {', '.join(known_methods())}); default: imu when the "
@@ -99,7 +104,7 @@ def _option_defaults() -> dict:
     from ..cli import build_parser
 
     d = vars(build_parser().parse_args(["estimate"]))
-    return {k: v for k, v in d.items() if k not in ("func", "command", "config")}
+    return {k: v for k, v in d.items() if k not in ("func", "command", "config", "list_settings")}
 
 
 def _apply_config(args) -> dict:
@@ -180,6 +185,17 @@ def summary(res, truth: dict | None = None) -> str:
     return "\n".join(rows)
 
 
+def list_settings(method: str) -> int:
+    from ..estimate import known_methods, method_function
+    from ..settings import format_settings, settings_class
+
+    if method:
+        method_function(method)          # an unknown method: ValueError listing the known
+    names = [method] if method else [m for m in known_methods() if settings_class(m) is not None]
+    print("\n\n".join(format_settings(m) for m in names))
+    return 0
+
+
 def run(args) -> int:
     from ..estimate import default_method, estimate
     from ..logs import is_ulog
@@ -187,6 +203,8 @@ def run(args) -> int:
     from ..truth import load_truth
     from ..ulog import apply_reference_flags
 
+    if args.list_settings is not None:
+        return list_settings(args.list_settings)
     settings = _apply_config(args)
     settings.update(parse_set(args.set))
     _check_sources(args)

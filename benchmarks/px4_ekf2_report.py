@@ -195,8 +195,8 @@ def markdown(res: dict, wall_s: float) -> str:
          "PX4 sample logs of the pyulog repository (BSD 3-Clause, PX4 Pro Drone Autopilot), read by "
          "`aligner.ulog` (frames, times, drop-outs and stretches in docs/formats.md). Slave: "
          "`sensor_combined` (the selected, calibrated IMU; the same device id as EKF2's "
-         "`estimator_sensor_bias`); master: `vehicle_attitude` + `vehicle_local_position`; method "
-         "`differential`, default settings. A stretch is a run of samples with a valid reference and "
+         "`estimator_sensor_bias`); master: `vehicle_attitude` + `vehicle_local_position`; methods "
+         "`differential` and `windowed`, default settings. A stretch is a run of samples with a valid reference and "
          "no reset counter change (PX4 resets heading and position when GPS fusion starts); "
          "\"longest\" and \"last\" (the one that ends the log, where EKF2's final values belong).", "",
          "Gyro in mrad/s, accelerometer in m/s², ± one sigma (EKF2: the square root of its variance). "

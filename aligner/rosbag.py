@@ -258,12 +258,15 @@ def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_
 # --- writing ---------------------------------------------------------------------------------
 def write_bag(path, master: MasterData, slave: ImuData, *, origin, fmt: str = "ros2-sqlite3",
               slave_topic: str = "/slave/imu", master_topic: str = "/master/imu",
-              master_odom: str = "/master/odom", zero_ns: int = 0) -> None:
+              master_odom: str = "/master/odom", master_pose: str = "/master/pose",
+              master_twist: str = "/master/twist", zero_ns: int = 0) -> None:
     """Write a record as a bag, the exact inverse of read_bag's mapping.
 
     fmt: "ros2-sqlite3", "ros2-mcap" or "ros1". The slave goes to slave_topic
     (sensor_msgs/Imu); the master's navigation solution to master_odom
-    (nav_msgs/Odometry, pose ENU from origin, twist FLU body) and, if it has its IMU, that
+    (nav_msgs/Odometry, pose ENU from origin, twist FLU body), the same pose and twist
+    to master_pose / master_twist (geometry_msgs/PoseStamped, TwistStamped, body frame)
+    and, if it has its IMU, that
     IMU to master_topic (sensor_msgs/Imu, orientation from the navigation solution at the
     same epochs). Stamps: zero_ns + round(t_s * 1e9).
     """
@@ -318,7 +321,24 @@ def write_bag(path, master: MasterData, slave: ImuData, *, origin, fmt: str = "r
             yield ns, Odom(header=header(ns, "map"), child_frame_id="base_link",
                            pose=PWC(pose=pose, covariance=cov36.copy()), twist=TWC(twist=twist, covariance=cov36.copy()))
 
-    streams = [(slave_topic, IMU_TYPE, imu_msgs(slave, None)), (master_odom, ODOM_TYPE, odom_msgs())]
+    def pose_msgs():
+        Pose = T["geometry_msgs/msg/Pose"]
+        for k in range(len(nav.t_s)):
+            ns = zero_ns + int(round(float(nav.t_s[k]) * 1e9))
+            q = quats[k]
+            yield ns, T[POSE_TYPE](header=header(ns, "map"), pose=Pose(
+                position=Point(x=float(enu[k, 0]), y=float(enu[k, 1]), z=float(enu[k, 2])),
+                orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])))
+
+    def twist_msgs():
+        Twist = T["geometry_msgs/msg/Twist"]
+        for k in range(len(nav.t_s)):
+            ns = zero_ns + int(round(float(nav.t_s[k]) * 1e9))
+            yield ns, T[TWIST_TYPE](header=header(ns, "base_link"),
+                                    twist=Twist(linear=vec(v_flu[k]), angular=vec((0.0, 0.0, 0.0))))
+
+    streams = [(slave_topic, IMU_TYPE, imu_msgs(slave, None)), (master_odom, ODOM_TYPE, odom_msgs()),
+               (master_pose, POSE_TYPE, pose_msgs()), (master_twist, TWIST_TYPE, twist_msgs())]
     if master.imu is not None:
         if not np.array_equal(master.imu.t_s, nav.t_s):
             raise ValueError("write_bag: the master IMU must share the navigation solution's epochs")

@@ -334,6 +334,9 @@ def nav_from_ulog_topics(att: dict, lpos: dict, start_us: int, *, gpos: dict | N
     ta_us = ta_us[keep]
     q = np.column_stack([np.asarray(att[f"q[{i}]"], dtype=float)[keep] for i in range(4)])
     inside = (ta_us >= tp_us[i0]) & (ta_us <= tp_us[i1 - 1])
+    if gpos is not None:  # and within the global position's own span (no extrapolation)
+        tg_us = _stamp_us(gpos)
+        inside &= (ta_us >= tg_us[0]) & (ta_us <= tg_us[-1])
     if "quat_reset_counter" in att:
         qc = np.asarray(att["quat_reset_counter"], dtype=np.int64)[keep]
         j0, j1 = _run(inside, [qc], "longest")

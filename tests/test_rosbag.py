@@ -112,6 +112,35 @@ def test_odometry_round_trip_equals_csv(record, fmt):
     np.testing.assert_allclose(ref.bias_gyro_radps, sim.truth.bias_gyro_radps, rtol=0.05)
 
 
+def test_pose_twist_master_equals_odometry(record):
+    d, sim, origin, bags = record
+    odom = read_bag(bags["ros2-mcap"], "/slave/imu", master_odom="/master/odom", origin=origin).master.nav
+    pt = read_bag(bags["ros2-mcap"], "/slave/imu", master_pose="/master/pose", master_twist="/master/twist",
+                  origin=origin).master.nav
+    # the same numbers through the same mapping: identical
+    for a, b in ((odom.t_s, pt.t_s), (odom.rpy_rad, pt.rpy_rad), (odom.v_ned_mps, pt.v_ned_mps),
+                 (odom.lat_rad, pt.lat_rad), (odom.h_m, pt.h_m)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_world_twist_is_enu():
+    # a world-frame (ENU) twist east 3, north 4, up 1 m/s is NED (4, 3, -1), whatever the attitude
+    from types import SimpleNamespace as NS
+
+    from aligner.rosbag import nav_from_pose_twist
+
+    def stamp(k):
+        return NS(sec=k, nanosec=0)
+
+    poses = [(k * 10**9, NS(header=NS(stamp=stamp(k)), pose=NS(position=NS(x=0.0, y=0.0, z=0.0),
+                                                             orientation=NS(x=0.0, y=0.0, z=0.6, w=0.8))))
+             for k in range(3)]
+    twists = [(k * 10**9, NS(header=NS(stamp=stamp(k)), twist=NS(linear=NS(x=3.0, y=4.0, z=1.0))))
+              for k in range(3)]
+    nav = nav_from_pose_twist(poses, twists, 0, (10.0, 20.0, 0.0), twist_frame="world")
+    np.testing.assert_array_equal(nav.v_ned_mps, [[4.0, 3.0, -1.0]] * 3)
+
+
 def test_bag_errors_name_bag_and_topic(record):
     d, sim, origin, bags = record
     with pytest.raises(InputError, match=r"rec_ros1.bag: column '/nope'.*no such topic"):

@@ -126,6 +126,14 @@ def test_local_position_to_geodetic_and_stretch_without_resets():
     np.testing.assert_allclose(nav.h_m, h, rtol=1e-15)
     np.testing.assert_allclose(nav.lat_rad, np.deg2rad(47.0) + 111.0 / (r_n + h), rtol=1e-14)
     assert notes["horizontal_reference_valid"] is True
+    # with vehicle_global_position, only where it has samples (no extrapolation)
+    k = np.arange(20, 40)
+    gpos = {"timestamp_sample": tp[k], "lat": np.full(20, 47.001), "lon": np.full(20, 8.0),
+            "alt_ellipsoid": np.full(20, 450.0)}
+    nav_g = nav_from_ulog_topics(att, lpos, start, gpos=gpos)
+    assert nav_g.t_s[0] == pytest.approx(2.0) and nav_g.t_s[-1] == pytest.approx(3.9)
+    np.testing.assert_allclose(nav_g.lat_rad, np.deg2rad(47.001), rtol=1e-15)
+    np.testing.assert_allclose(nav_g.h_m, 450.0, rtol=1e-15)
     # "last" picks the stretch nearest the end, the same one here; "first" is no choice
     with pytest.raises(ValueError, match="stretch"):
         nav_from_ulog_topics(att, lpos, start, stretch="first")

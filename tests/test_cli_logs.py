@@ -89,3 +89,42 @@ def test_config_and_option_errors(bag, tmp_path, capsys):
     assert "--against-nav does not apply with --master-imu" in capsys.readouterr().err
     assert main(["estimate"]) == 2
     assert "give --master and --slave" in capsys.readouterr().err
+
+
+def test_column_map_cli_equals_api(tmp_path):
+    from aligner.column_map import read_pair
+    from aligner.io import write_imu_csv, write_master_csv
+
+    sim = simulate("S1", heading_deg=0, grade="paper", duration_s=6, seed=4)
+    write_master_csv(tmp_path / "m.csv", sim.master)
+    write_imu_csv(tmp_path / "s.csv", sim.slave)
+    text = (tmp_path / "s.csv").read_text().replace("wx_radps", "gx").replace("wy_radps", "gy").replace("wz_radps", "gz")
+    (tmp_path / "s.csv").write_text(text)
+    (tmp_path / "map.toml").write_text(
+        '[slave]\ntime = { column = "t_s" }\n'
+        'accel = { columns = { x = "fx_mps2", y = "fy_mps2", z = "fz_mps2" } }\n'
+        'gyro = { columns = { x = "gx", y = "gy", z = "gz" }, unit = "rad/s" }\n'
+        '[master]\ntime = { column = "t_s" }\n'
+        'attitude = { columns = { roll = "roll_rad", pitch = "pitch_rad", yaw = "yaw_rad" } }\n'
+        'velocity = { columns = { north = "vn_mps", east = "ve_mps", down = "vd_mps" } }\n'
+        'position = { columns = { lat = "lat_rad", lon = "lon_rad", h = "h_m" } }\n')
+    out = tmp_path / "r.json"
+    assert main(["estimate", "--master", str(tmp_path / "m.csv"), "--slave", str(tmp_path / "s.csv"),
+                 "--column-map", str(tmp_path / "map.toml"), "--method", "differential", "--out", str(out)]) == 0
+    m, s = read_pair(tmp_path / "m.csv", tmp_path / "s.csv", tmp_path / "map.toml")
+    ref = estimate(m, s, method="differential")
+    np.testing.assert_array_equal(json.loads(out.read_text())["bias_acc_mps2"], ref.bias_acc_mps2)
+    roles = {i["role"] for i in json.loads(out.read_text())["provenance"]["inputs"]}
+    assert roles == {"master", "slave", "column_map"}
+
+
+def test_io_reexports_readers_without_importing_their_libraries():
+    import subprocess
+    import sys
+
+    code = ("import sys, aligner.io as io; assert 'pyulog' not in sys.modules and 'rosbags' not in sys.modules; "
+            "from aligner.ulog import read_ulog; from aligner.rosbag import read_bag; "
+            "from aligner.column_map import read_pair; "
+            "assert io.read_ulog is read_ulog and io.read_bag is read_bag and io.read_pair is read_pair; print('ok')")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.stdout.strip() == "ok", r.stderr

@@ -149,3 +149,7 @@ def test_bag_errors_name_bag_and_topic(record):
         read_bag(bags["ros1"], "/slave/imu", master_topic="/master/odom")
     with pytest.raises(ValueError, match="origin"):
         read_bag(bags["ros1"], "/slave/imu", master_odom="/master/odom")
+    junk = d / "junk.bag"
+    junk.write_bytes(b"not a bag at all")
+    with pytest.raises(InputError, match=r"junk.bag: not a readable ROS bag"):
+        read_bag(junk, "/slave/imu", master_topic="/master/imu")

@@ -134,8 +134,9 @@ def _messages(path, topics: dict[str, str]) -> dict[str, list]:
         st = np.array([m[0] for m in msgs], dtype=np.int64)
         bad = np.flatnonzero(np.diff(st) <= 0)
         if bad.size:
-            raise InputError(str(p), topic, int(bad[0]) + 2,
-                             f"header stamp {int(st[bad[0] + 1])} ns repeats (message {int(bad[0]) + 2})")
+            raise InputError(str(p), topic, None,
+                             f"message {int(bad[0]) + 1} (0-based): header stamp {int(st[bad[0] + 1])} ns "
+                             "repeats the one before")
     return out
 
 

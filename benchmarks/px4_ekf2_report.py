@@ -34,7 +34,7 @@ from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
 from aligner import estimate  # noqa: E402
 from aligner.earth import normal_gravity_mps2  # noqa: E402
 from aligner.errors import InputError  # noqa: E402
-from aligner.ulog import apply_reference_flags, ekf2_sensor_bias, read_ulog, seconds  # noqa: E402
+from aligner.ulog import apply_reference_flags, ekf2_sensor_bias, read_imu, read_ulog, seconds  # noqa: E402
 
 BEGIN = "<!-- px4-ekf2: written by benchmarks/px4_ekf2_report.py; do not edit by hand -->"
 END = "<!-- /px4-ekf2 -->"
@@ -121,6 +121,13 @@ def compute(logs: Path) -> dict:
                     m[f"z_{q}"] = d / np.hypot(m[f"sigma_bias_{q}"], ekf[f"sigma_bias_{q}"])
                 row["methods"][method] = m
             out["sitl"].append(row)
+    refused = {}
+    for inst in (1, 2):
+        try:
+            read_imu(logs / SITL[1], inst)
+        except InputError as exc:
+            refused[inst] = exc.detail
+    out["other_instances"] = refused
     path = logs / REAL
     rec = read_ulog(path)
     res = apply_reference_flags(estimate(rec.master, rec.slave, method="differential"), rec.notes)
@@ -240,6 +247,10 @@ def markdown(res: dict, wall_s: float) -> str:
     for r in [r for r in res["sitl"] if "error" not in r]:
         L.append(f"- {r['log']}, {r['stretch']}: {r['max_rate_radps']:.3f} rad/s, vd {r['vd_range_mps'][0]:+.2f} "
                  f"to {r['vd_range_mps'][1]:+.2f} m/s; horizontal reference valid: {r['horizontal_reference_valid']}")
+    if res.get("other_instances"):
+        L += ["", f"{SITL[1]}'s other IMU instances (EKF2 instances 1 and 2 estimate their biases) cannot be "
+              "compared: the reader refuses them, saying why —", ""]
+        L += [f"- instance {k}: {v}" for k, v in res["other_instances"].items()]
     rr = res["real"]
     long8 = [g for g in rr["gaps"] if g["t_after_s"] - g["t_before_s"] > 0.008]
     L += ["", f"### The real-hardware log {rr['log']}", "",

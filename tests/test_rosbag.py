@@ -112,6 +112,14 @@ def test_odometry_round_trip_equals_csv(record, fmt):
     np.testing.assert_allclose(ref.bias_gyro_radps, sim.truth.bias_gyro_radps, rtol=0.05)
 
 
+def test_ros2_storage_file_stands_for_its_bag(record):
+    d, sim, origin, bags = record
+    (mcap,) = bags["ros2-mcap"].glob("*.mcap")
+    a = read_bag(mcap, "/slave/imu", master_topic="/master/imu")
+    b = read_bag(bags["ros2-mcap"], "/slave/imu", master_topic="/master/imu")
+    np.testing.assert_array_equal(a.slave.w_ib_b_radps, b.slave.w_ib_b_radps)
+
+
 def test_pose_twist_master_equals_odometry(record):
     d, sim, origin, bags = record
     odom = read_bag(bags["ros2-mcap"], "/slave/imu", master_odom="/master/odom", origin=origin).master.nav

@@ -14,13 +14,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .units import FOOT_M, G0_MPS2, UNITS  # noqa: F401  (G0_MPS2 re-exported)
+
+# the unit factors of sensor specs, from aligner.units (written once there)
 DEG = math.pi / 180.0
-G0_MPS2 = 9.80665                      # standard gravity: the unit "g" of sensor specs
-UG_MPS2 = 1e-6 * G0_MPS2
-MG_MPS2 = 1e-3 * G0_MPS2
-DEG_PER_H_RADPS = DEG / 3600.0
+UG_MPS2 = UNITS["accel"]["ug"]
+MG_MPS2 = UNITS["accel"]["mg"]
+DEG_PER_H_RADPS = UNITS["rate"]["deg/h"]
 DEG_PER_RTH_RAD_RTS = DEG / 60.0       # deg/sqrt(h) -> rad/sqrt(s)
-FT_M = 0.3048
+FT_M = FOOT_M
 
 
 @dataclass(frozen=True)

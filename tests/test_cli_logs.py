@@ -87,6 +87,9 @@ def test_config_and_option_errors(bag, tmp_path, capsys):
     assert "slave_imu apply to ULog files only" in capsys.readouterr().err
     assert main(["estimate", "--log", "x.ulg", "--master-imu", "1", "--against-nav"]) == 2
     assert "--against-nav does not apply with --master-imu" in capsys.readouterr().err
+    assert main(["estimate", "--log", str(bag), "--slave-topic", "/slave/imu", "--master-topic", "/master/imu",
+                 "--against-nav"]) == 2
+    assert "--against-nav does not apply without a ULog file" in capsys.readouterr().err
     assert main(["estimate"]) == 2
     assert "give --master and --slave" in capsys.readouterr().err
 

@@ -131,6 +131,8 @@ def _check_sources(args) -> None:
         refuse("--column-map", "to --log (it maps CSV columns)")
     if args.against_nav and args.master_imu is not None:
         refuse("--against-nav", "with --master-imu: the master is either the navigation solution or an IMU")
+    if args.against_nav and not (args.log and str(args.log).lower().endswith(".ulg")):
+        refuse("--against-nav", "without a ULog file (--log FILE.ulg)")
 
 
 def _origin(text):

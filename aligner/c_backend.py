@@ -2,11 +2,15 @@
 backend="c") runs the differential method's streaming pipeline in C.
 
 The shared library is found, in this order: the path in $ALIGNER_C_LIBRARY; the one
-`make c` builds (c/build/libaligner_runtime.so) if it is newer than every source; else
-it is compiled on first use with gcc (or $CC) into a cache directory
+`make c` builds (c/build/libaligner_runtime.so, in a checkout) if it is newer than every
+source; else it is compiled on first use with gcc (or $CC) into a cache directory
 ($ALIGNER_CACHE_DIR, else $XDG_CACHE_HOME/aligner, else ~/.cache/aligner), named by a
-hash of the sources and flags so an edited source is rebuilt. A missing compiler is a
-RuntimeError that says what to install or set.
+hash of the sources and flags so an edited source is rebuilt. The sources are the
+package's own (c/ and generated/c, installed as aligner.csrc and aligner.generated_c and
+found through importlib.resources), so an installed wheel builds exactly as a checkout
+does. A missing compiler is a RuntimeError that says what to install or set. Another C
+library built from these folders uses the same machinery: build(sources, name) and
+library_path(sources, name, env).
 
 What the C backend computes is aligner/streaming.py's pipeline (causal INS, central
 differences, generated bias solve, recursive low-pass), not the batch INS of
@@ -23,20 +27,21 @@ import shutil
 import subprocess
 import tempfile
 import threading
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-C_DIR = ROOT / "c"
-GEN_DIR = ROOT / "generated" / "c"
-SOURCES = (C_DIR / "aligner_runtime.c", GEN_DIR / "aligner_misalignment.c", GEN_DIR / "aligner_earth.c",
-           GEN_DIR / "aligner_bias_solve.c")
-HEADERS = (C_DIR / "aligner_runtime.h", GEN_DIR / "aligner_misalignment.h", GEN_DIR / "aligner_earth.h",
-           GEN_DIR / "aligner_bias_solve.h")
-PREBUILT = C_DIR / "build" / "libaligner_runtime.so"
-#: the flags of c/Makefile's library build (strict C99, -O2) plus -fPIC -shared.
-CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-fPIC", "-shared")
+#: the packages holding the C sources: c/ and generated/c, installed as aligner.csrc and
+#: aligner.generated_c (setup.py), so they are found the same way in a wheel and a checkout
+SOURCE_PACKAGES = ("aligner.csrc", "aligner.generated_c")
+#: the differential runtime's translation units (file names in SOURCE_PACKAGES)
+RUNTIME_SOURCES = ("aligner_runtime.c", "aligner_misalignment.c", "aligner_earth.c", "aligner_bias_solve.c")
+RUNTIME_NAME = "aligner_runtime"
+#: c/Makefile's language and optimisation flags plus -fPIC -shared. Not -Werror: a newer
+#: compiler's new warning must not stop a user's first run (`make -C c check` and
+#: tests/test_c_runtime.py build with -Werror -pedantic).
+CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-O2", "-fPIC", "-shared")
 
 SAMPLES = {"instant": 0, "mean-prev": 1, "mean-next": 2}
 ORDERS = {"exact": 0, 1: 1, 2: 2}
@@ -59,24 +64,51 @@ _lib = None
 
 
 def cache_dir() -> Path:
-    """Where the compiled library is cached."""
+    """Where compiled libraries are cached: $ALIGNER_CACHE_DIR, else
+    $XDG_CACHE_HOME/aligner, else ~/.cache/aligner."""
     if os.environ.get("ALIGNER_CACHE_DIR"):
         return Path(os.environ["ALIGNER_CACHE_DIR"])
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "aligner"
 
 
-def _digest(cc: str) -> str:
+def source_dir(package: str) -> Path:
+    """The folder of one of SOURCE_PACKAGES (c/ or generated/c in a checkout,
+    site-packages/aligner/csrc or .../generated_c in a wheel)."""
+    return Path(str(resources.files(package)))
+
+
+def _source_files(sources) -> tuple[list[Path], list[Path]]:
+    """(the translation units named in sources, every header of SOURCE_PACKAGES).
+
+    Raises RuntimeError naming a source found in none of the packages."""
+    dirs = [source_dir(p) for p in SOURCE_PACKAGES]
+    units = []
+    for name in sources:
+        found = [d / name for d in dirs if (d / name).is_file()]
+        if not found:
+            raise RuntimeError(f"C source {name!r} is in none of {SOURCE_PACKAGES} ({', '.join(map(str, dirs))}); "
+                               "an install without the C sources cannot build the C backend")
+        units.append(found[0])
+    headers = sorted((h for d in dirs for h in d.glob("*.h")), key=lambda p: p.name)
+    return units, headers
+
+
+def _digest(cc: str, units, headers) -> str:
     h = hashlib.sha256()
-    for p in SOURCES + HEADERS:
+    for p in list(units) + list(headers):
         h.update(p.name.encode())
         h.update(p.read_bytes())
     h.update(" ".join((cc,) + CFLAGS).encode())
     return h.hexdigest()[:16]
 
 
-def build(cc: str | None = None, out_dir: Path | None = None) -> Path:
-    """Compile the runtime into a shared library (cached by source hash); its path.
+def build(sources=RUNTIME_SOURCES, name: str = RUNTIME_NAME, cc: str | None = None,
+          out_dir: Path | None = None) -> Path:
+    """Compile the C files `sources` (names in SOURCE_PACKAGES; every header of those
+    packages is on the include path) into out_dir/lib<name>-<hash>.so and return its
+    path. The hash covers the sources, all the headers, the compiler and CFLAGS, so an
+    edited file is rebuilt and an unchanged one is loaded from the cache (cache_dir()).
 
     Raises RuntimeError when no C compiler is found or the compilation fails.
     """
@@ -84,35 +116,39 @@ def build(cc: str | None = None, out_dir: Path | None = None) -> Path:
     exe = shutil.which(cc)
     if exe is None:
         raise RuntimeError(
-            f"the C backend needs a C compiler to build c/aligner_runtime.c on first use, and {cc!r} "
+            f"the C backend needs a C compiler to build {name} on first use, and {cc!r} "
             "was not found: install gcc (e.g. apt-get install gcc), set CC to a C99 compiler, or "
-            "point ALIGNER_C_LIBRARY at a prebuilt libaligner_runtime.so (`make c`)")
+            "point ALIGNER_C_LIBRARY at a prebuilt libaligner_runtime.so (`make c` in a checkout)")
+    units, headers = _source_files(sources)
     out_dir = Path(out_dir) if out_dir is not None else cache_dir()
     out_dir.mkdir(parents=True, exist_ok=True)
-    target = out_dir / f"libaligner_runtime-{_digest(cc)}.so"
+    target = out_dir / f"lib{name}-{_digest(cc, units, headers)}.so"
     if target.exists():
         return target
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
+    fd, tmp = tempfile.mkstemp(suffix=".so.tmp", dir=out_dir)
     os.close(fd)
-    cmd = [exe, *CFLAGS, f"-I{C_DIR}", f"-I{GEN_DIR}", *map(str, SOURCES), "-o", tmp, "-lm"]
+    includes = sorted({f"-I{p.parent}" for p in units + headers})
+    cmd = [exe, *CFLAGS, *includes, *map(str, units), "-o", tmp, "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         os.unlink(tmp)
-        raise RuntimeError(f"building the C runtime failed ({' '.join(cmd)}):\n{proc.stderr}")
+        raise RuntimeError(f"building the C library {name} failed ({' '.join(cmd)}):\n{proc.stderr}")
     os.replace(tmp, target)   # atomic: a concurrent build never sees a half-written file
     return target
 
 
-def library_path() -> Path:
-    """The shared library to load (module docstring for the order)."""
-    env = os.environ.get("ALIGNER_C_LIBRARY")
-    if env:
-        return Path(env)
-    if PREBUILT.exists():
-        newest = max(p.stat().st_mtime for p in SOURCES + HEADERS)
-        if PREBUILT.stat().st_mtime >= newest:
-            return PREBUILT
-    return build()
+def library_path(sources=RUNTIME_SOURCES, name: str = RUNTIME_NAME, env: str = "ALIGNER_C_LIBRARY") -> Path:
+    """The shared library to load: the path in $<env> if set; else the one `make c` builds
+    (c/build/lib<name>.so, checkouts only) if it is newer than every source and header;
+    else build(sources, name)."""
+    if os.environ.get(env):
+        return Path(os.environ[env])
+    prebuilt = source_dir(SOURCE_PACKAGES[0]) / "build" / f"lib{name}.so"
+    if prebuilt.exists():
+        units, headers = _source_files(sources)
+        if prebuilt.stat().st_mtime >= max(p.stat().st_mtime for p in units + headers):
+            return prebuilt
+    return build(sources, name)
 
 
 def library() -> ctypes.CDLL:

@@ -79,7 +79,7 @@ def build_dir(tmp_path_factory):
     if shutil.which("make") is None or shutil.which("gcc") is None:
         pytest.skip("make and gcc are needed to build the example program")
     d = tmp_path_factory.mktemp("cbuild")
-    proc = subprocess.run(["make", "-C", str(CB.C_DIR), f"BUILD={d}", "CC=gcc", "check"],
+    proc = subprocess.run(["make", "-C", str(CB.source_dir("aligner.csrc")), f"BUILD={d}", "CC=gcc", "check"],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return d / "check-O2"

@@ -1,20 +1,40 @@
 # aligner: developer targets. The README's two commands are what a fresh machine runs.
-PYTHON ?= python3
+#
+# The interpreter: $(PYTHON) if given (make PYTHON=...), else the project's venv
+# (.venv/bin/python) if it exists, else python3 if it can import aligner (an activated
+# venv or another install). Each target checks first and says how to set up otherwise,
+# so nothing needs an activated venv.
+VENV_PYTHON := $(CURDIR)/.venv/bin/python
+ifeq ($(origin PYTHON),undefined)
+  PYTHON := $(if $(wildcard $(VENV_PYTHON)),$(VENV_PYTHON),python3)
+endif
 
-.PHONY: derive check-derive test bench monte-carlo c
+.PHONY: python-ok derive check-derive test test-fast bench monte-carlo c
+
+## fail with a how-to when $(PYTHON) cannot import aligner and its generated code
+python-ok:
+	@$(PYTHON) -c "import aligner.generated" 2>/dev/null || { \
+	  echo "make: $(PYTHON) cannot import aligner.generated (aligner is not installed for it)." >&2; \
+	  echo "  Set up the project's venv once:  python3 -m venv .venv && .venv/bin/pip install -e '.[test]'" >&2; \
+	  echo "  or name an interpreter that has it:  make $(or $(MAKECMDGOALS),derive) PYTHON=/path/to/python" >&2; \
+	  exit 1; }
 
 ## regenerate generated/ (C and Python) from the symbolic derivations in derive/
-derive:
+derive: python-ok
 	PYTHONHASHSEED=0 $(PYTHON) -m derive
 
 ## fail with a diff if generated/ is not what derive/ makes
-check-derive:
+check-derive: python-ok
 	PYTHONHASHSEED=0 $(PYTHON) -m derive --check
 
-test:
+## every test (CI); `make test-fast` skips the long ones
+test: python-ok
 	$(PYTHON) -m pytest -q
 
-bench:
+test-fast: python-ok
+	$(PYTHON) -m pytest -q -m "not slow"
+
+bench: python-ok
 	$(PYTHON) benchmarks/run.py
 
 ## build the embeddable C runtime (c/): static + shared library, aligner_stream, bench_runtime
@@ -22,5 +42,5 @@ c:
 	$(MAKE) -C c
 
 ## the Monte Carlo campaign of benchmarks/README.md (every case, 100 seeds; long on 2 cores)
-monte-carlo:
+monte-carlo: python-ok
 	$(PYTHON) benchmarks/monte_carlo.py --seeds 100 --write-readme

@@ -1,4 +1,4 @@
-"""Kalman-filter transfer alignment benchmark (issue 8).
+"""Kalman-filter transfer alignment benchmark: speed, NEES and observability of aligner.kalman.
 
     python3 benchmarks/kalman_bench.py [--seeds 100] [--jobs 2] [--write-readme]
 
@@ -116,7 +116,7 @@ def observability(jobs):
 
 def report(seeds, jobs) -> str:
     t_start = time.perf_counter()
-    lines = [BEGIN, "## Kalman filter (issue 8): `python3 benchmarks/kalman_bench.py --seeds %d --write-readme`" % seeds, ""]
+    lines = [BEGIN, "## Kalman filter: `python3 benchmarks/kalman_bench.py --seeds %d --write-readme`" % seeds, ""]
     lines.append(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                  f"Python {platform.python_version()}; {jobs} worker processes; load average "
                  f"{os.getloadavg()[0]:.1f} at the start (other work shares the cores: CPU time is the "

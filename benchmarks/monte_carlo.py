@@ -1,4 +1,4 @@
-"""Monte Carlo campaign of the estimators (issue 5 item 5): figures of merit per case.
+"""Monte Carlo campaign of the estimators: figures of merit per case.
 
     python3 benchmarks/monte_carlo.py --seeds 100 --write-readme
 

@@ -54,8 +54,12 @@ def test_wheel_in_a_fresh_venv_runs_the_cli_and_the_c_backend(tmp_path):
     if shutil.which("gcc") is None:
         pytest.skip("the C backend needs gcc")
     t0 = time.perf_counter()
+    # setuptools writes build/ and *.egg-info into the source tree: build from a copy
+    src = tmp_path / "src"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info",
+                                                             "__pycache__", ".pytest_cache", "*.so", "*.o"))
     dist = tmp_path / "dist"
-    _run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q", "-w", str(dist)])
+    _run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "-q", "-w", str(dist)])
     (wheel,) = dist.glob("aligner-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     for src in (ROOT / "aligner").rglob("*.py"):

@@ -20,12 +20,12 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def build() -> dict[str, str]:
-    from .codegen import emit_family
+    from .codegen import derive_family, emit_family
 
     files: dict[str, str] = {}
     for name in FAMILIES:
         t0 = time.perf_counter()
-        family = getattr(importlib.import_module(f"derive.{name}"), name)()
+        family = derive_family(getattr(importlib.import_module(f"derive.{name}"), name))
         out = emit_family(family)
         files.update(out)
         size = sum(len(v) for v in out.values())

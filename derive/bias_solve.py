@@ -95,7 +95,6 @@ def bias_solve() -> Family:
                         Arg("b_gyro_radps", g, "gyro bias, body, rad/s")]
     return Family(
         name="bias_solve",
-        source="derive/bias_solve.py:bias_solve()",
         doc="Per-epoch bias solve (paper eq. 10-11): linear closed form, nonlinear closed form and residual.",
         notes=["", "f_b_mps2 is the slave's measured specific force; errors are slave minus master."],
         casadi=True,

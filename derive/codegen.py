@@ -1,7 +1,7 @@
 """Emit C99, numpy and CasADi-Python code from sympy expressions.
 
-A derivation returns a `Family`: a file stem, the derivation function that made it, and
-the `GenFunction`s it holds. `emit_family` turns it into
+A derivation returns a `Family`: a file stem, a description and the `GenFunction`s it
+holds; `derive_family` runs it and finds who built what; `emit_family` turns it into
 
     generated/c/aligner_<family>.h, generated/c/aligner_<family>.c   (C99, no allocation,
         every symbol prefixed aligner_, double throughout)
@@ -10,13 +10,20 @@ the `GenFunction`s it holds. `emit_family` turns it into
     generated/python/<family>_casadi.py                              (only if asked: the same
         expressions over CasADi symbols)
 
-Each file starts with a banner naming the derivation function. Output is deterministic:
-common subexpressions are eliminated by sympy.cse in canonical order, floats are printed
-as the shortest string that round-trips the double (so C and Python see the same
-constants), and `python -m derive` runs with PYTHONHASHSEED=0.
+Each file starts with a banner naming the derivation function and, for every output, the
+derive function that built it (module:function:line) with the formulation.md section it
+cites: found by running the derivation (derive_family) and read off the code by inspect,
+never typed. Output is deterministic: common subexpressions are eliminated by sympy.cse
+in canonical order, floats are printed as the shortest string that round-trips the
+double (so C and Python see the same constants), and `python -m derive` runs with
+PYTHONHASHSEED=0.
 """
 from __future__ import annotations
 
+import functools
+import inspect
+import re
+import sys
 from dataclasses import dataclass, field
 
 import sympy as sp
@@ -73,12 +80,127 @@ class GenFunction:
 
 @dataclass
 class Family:
+    """What one derivation function returns. Who built it and each of its expressions is
+    not typed here: derive_family() finds it out (Builder)."""
+
     name: str
-    source: str  # "derive/<file>.py:<function>()"
     doc: str
     functions: list[GenFunction]
     casadi: bool = False
     notes: list[str] = field(default_factory=list)
+    #: the derivation as once typed ("derive/<file>.py:<function>()"); optional, and if
+    #: given it must agree with what derive_family() finds
+    source: str | None = None
+    #: set by derive_family(): the derivation function, and per (function, output) name
+    #: the derive functions that built that output
+    derivation: Builder | None = None
+    builders: dict[tuple[str, str], tuple[Builder, ...]] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------------------
+# provenance: which derive function built each generated expression
+
+#: building blocks (rotations, skew, trig_reduce; the code printers): used by every
+#: derivation, never named as the builder of an expression
+HELPER_MODULES = frozenset({"derive.codegen", "derive.symbolic", "derive.__main__"})
+_SECTION = re.compile(r"formulation\.md\s+section\s+(\d+(?:\.\d+)*)")
+
+
+@dataclass(frozen=True)
+class Builder:
+    """A derive function as inspect locates it: module, qualified name, the line of its
+    `def`, and the formulation.md section that its docstring cites (else its module's
+    docstring; None if neither does)."""
+
+    module: str
+    function: str
+    line: int
+    section: str | None
+
+    @classmethod
+    def of(cls, fn) -> Builder:
+        fn = inspect.unwrap(fn)                      # through functools.lru_cache
+        lines, start = inspect.getsourcelines(fn)
+        skip = next(i for i, l in enumerate(lines) if l.lstrip().startswith(("def ", "async def ")))
+        module = inspect.getmodule(fn)
+        cited = [_SECTION.search(d or "") for d in (inspect.getdoc(fn), inspect.getdoc(module))]
+        section = next((m.group(1) for m in cited if m), None)
+        return cls(module.__name__, fn.__qualname__, start + skip, section)
+
+    def __str__(self) -> str:
+        where = f"{self.module}:{self.function}:{self.line}"
+        return where + (f" (formulation.md section {self.section})" if self.section else "")
+
+
+def _is_builder(obj) -> bool:
+    fn = inspect.unwrap(obj) if callable(obj) else None
+    return (inspect.isfunction(fn) and fn.__module__.startswith("derive.")
+            and fn.__module__ not in HELPER_MODULES)
+
+
+def _parts(value, depth: int = 3):
+    """value and what it holds, through tuples, lists and dict values (not into matrices)."""
+    yield value
+    if depth and isinstance(value, (tuple, list)):
+        for v in value:
+            yield from _parts(v, depth - 1)
+    elif depth and isinstance(value, dict):
+        for v in value.values():
+            yield from _parts(v, depth - 1)
+
+
+def derive_family(fn) -> Family:
+    """fn() (a derivation returning a Family), with its provenance found by running it:
+    while it runs, every function of the derive modules (HELPER_MODULES aside) is
+    wrapped to record what it returned; afterwards each output expression is attributed
+    to the innermost of them whose return value was that very object (or, for a matrix
+    assembled from returned entries, to those entries' builders), else to fn itself.
+    The names, lines and sections come from inspect (Builder.of): nothing is typed."""
+    returned: list[tuple[object, object]] = []      # (original function, return value), in return order
+    wrappers: dict[int, object] = {}
+
+    def wrap(orig):
+        @functools.wraps(orig)
+        def recorder(*args, **kwargs):
+            out = orig(*args, **kwargs)
+            returned.append((orig, out))
+            return out
+        return recorder
+
+    patched = []
+    for mod in [m for name, m in sorted(sys.modules.items()) if name.startswith("derive.") and m is not None]:
+        if mod.__name__ in HELPER_MODULES:
+            continue
+        for attr, obj in list(vars(mod).items()):
+            if _is_builder(obj):
+                w = wrappers.setdefault(id(obj), wrap(obj))
+                patched.append((mod, attr, obj))
+                setattr(mod, attr, w)
+    try:
+        family = fn()
+    finally:
+        for mod, attr, obj in patched:
+            setattr(mod, attr, obj)
+
+    first: dict[int, object] = {}
+    for orig, out in returned:                       # innermost (earliest to return) first
+        for part in _parts(out):
+            first.setdefault(id(part), orig)
+    derivation = Builder.of(fn)
+    if family.source is not None:
+        typed = f"{derivation.module.replace('.', '/')}.py:{derivation.function}()"
+        if family.source != typed:
+            raise ValueError(f"Family {family.name!r}: source={family.source!r} but it is built by {typed}")
+    family.derivation = derivation
+    for g in family.functions:
+        for a in g.outputs:
+            if id(a.value) in first:
+                found = [first[id(a.value)]]
+            else:
+                found = list(dict.fromkeys(first[id(e)] for e in a.flat()
+                                           if id(e) in first and not getattr(e, "is_Number", False)))
+            family.builders[(g.name, a.name)] = tuple(Builder.of(f) for f in found) or (derivation,)
+    return family
 
 
 # --------------------------------------------------------------------------------------
@@ -205,13 +327,20 @@ def _input_c_names(fn: GenFunction) -> dict:
 
 
 def _banner(family: Family, comment: str, tool: str) -> str:
+    if family.derivation is None:
+        raise ValueError(f"Family {family.name!r} has no provenance: emit what derive_family() returns")
     lines = [
-        f"Generated by {family.source} -- DO NOT EDIT.",
+        f"Generated by {family.derivation} -- DO NOT EDIT.",
         f"Regenerate with `make derive` (sympy {sp.__version__}).",
         "",
         *family.doc.strip().splitlines(),
         *family.notes,
+        "",
+        "Each output and the derive function that built it (module:function:line):",
     ]
+    for g in family.functions:
+        for a in g.outputs:
+            lines.append(f"  {g.name} {a.name}: " + ", ".join(map(str, family.builders[(g.name, a.name)])))
     if comment == "c":
         return "/*\n" + "\n".join((" * " + l).rstrip() for l in lines) + "\n */\n"
     return "\n".join(("# " + l).rstrip() for l in lines) + "\n"

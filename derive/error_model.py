@@ -91,7 +91,6 @@ def error_model() -> Family:
     f, b = error_jacobians()
     return Family(
         name="error_model",
-        source="derive/error_model.py:error_model()",
         doc="Linearised NED navigation error equations x' = F x + B b (paper eq. 6-9).",
         notes=["", "x = (eps rad, dv m/s, dL rad, dlon rad, dh m), b = (b_gyro rad/s, b_acc m/s^2);",
                "errors are slave minus master, eps as in derive/misalignment.py."],

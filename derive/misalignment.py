@@ -90,7 +90,6 @@ def misalignment() -> Family:
     inputs_d = [Arg("rpy_master_rad", RPY_M, _DOC_M), Arg("d_rpy_rad", D_RPY, _DOC_D)]
     return Family(
         name="misalignment",
-        source="derive/misalignment.py:misalignment()",
         doc="Misalignment eps between master and slave frames (paper eq. 1-5), C_hat = exp([eps x]) C.",
         functions=[
             GenFunction("dcm_from_euler", "C_b^n = Rz(yaw) Ry(pitch) Rx(roll) (paper's [T]^NB).",

@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
 import aligner
 from aligner import differential as D
@@ -74,19 +75,46 @@ def test_paper_experiment_sigma_is_consistent(paper_runs):
         sig = np.hstack([out.sigma_acc_mps2, out.sigma_gyro_radps])[-1]
         z.append(err / sig)
     z = np.concatenate(z)
-    # 48 errors: each |z| < 4 (P ~ 6e-5 each for a normal); the mean of z^2 (chi-square
-    # with 48 degrees of freedom / 48: std sqrt(2/48) = 0.2) within [0.4, 1.8], 3 std
-    assert np.all(np.abs(z) < 4), z
-    assert 0.4 < np.mean(z ** 2) < 1.8, np.mean(z ** 2)
+    n = len(z)                                     # 8 headings x 6 axes = 48
+    # each |z| below the normal quantile that all 48 pass with probability 1 - 1e-3
+    # (Bonferroni); sum z^2 ~ chi-square with 48 dof, inside its 0.1 % .. 99.9 % quantiles
+    assert np.all(np.abs(z) < stats.norm.isf(1e-3 / (2 * n))), z
+    lo, hi = stats.chi2.ppf([1e-3, 1 - 1e-3], n) / n
+    assert lo < np.mean(z ** 2) < hi, (np.mean(z ** 2), lo, hi)
 
 
-def test_paper_experiment_t10_is_the_papers_few_seconds(paper_runs):
-    """T10 (formulation.md 5) is about 2 s: 10 % lag at tau ln 10 = 1.73 s, plus noise."""
+def test_paper_experiment_t10_is_the_filters_step_response(paper_runs):
+    """T10 (formulation.md 5) is where the low-pass filter's step response reaches 90 %,
+    moved by the noise of the filtered estimate.
+
+    Noise-free, the per-epoch estimates are the bias (to 1e-9, below), so the filtered
+    one is b (1 - P_k), P_k = prod_{j<=k} a_j, and T10_0 is the first epoch with P_k <= 0.1:
+    tau ln 10 = 1.73 s for tau = 0.75 s (the growth 0.2 t passes tau only at 3.75 s). The
+    noise n of the filtered estimate (std s: the estimator's measured density through the
+    filter recursion) moves the crossing by n / |b P'| = n tau / (0.1 |b|), to first order:
+    T10 ~ N(T10_0, (s tau / 0.1 |b|)^2), s / 0.1 |b| ~ 0.1 here. The band is that normal's
+    quantile which all 48 T10 (8 headings x 6 axes) pass with probability 1 - 1e-3
+    (Bonferroni), plus one epoch for the sampling of the crossing. (T10 is the last
+    crossing; a later one needs the noise to beat a margin growing as e^(dt / tau), rarer
+    than the first-order tail. Over 40 other seeds and headings, (T10 - T10_0) / std had
+    means 0.0 to 0.4 and standard deviations 0.9 to 1.3 per axis, the larger where std is
+    one epoch or less: what the one-epoch allowance covers.)"""
+    z = stats.norm.isf(1e-3 / (2 * len(HEADINGS) * 6))
     for hd, sim, out in paper_runs:
-        t10 = settling_time_s(out.t_s, _filtered(out), _truth(sim), 0.1)
-        # ln(10) tau = 1.73 s; noise of the early filtered estimates (N/sqrt(2 tau) ~ 8e-9
-        # rad/s against the 1e-7 rad/s 10 % band) can only move it by a few epochs
-        assert np.all((t10 > 1.4) & (t10 < 2.2)), (hd, t10)
+        t = out.t_s
+        a, tau = D.lowpass_coefficients(t, out.settings)
+        p = np.exp(np.cumsum(np.log(a)))
+        k0 = int(np.argmax(p <= 0.1))
+        t10_0 = t[k0] - t[0]
+        assert abs(t10_0 - out.settings.lowpass_tau_s * math.log(10)) <= 0.01 + 1e-9
+        dens = np.r_[out.noise_density_acc_mps2_rts, out.noise_density_gyro_radps_rts]
+        dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+        var = D.linear_recursion(a ** 2, ((1 - a) ** 2)[:, None] * (dens ** 2)[None, :] / dt[:, None], np.zeros(6))
+        b = _truth(sim)
+        std_t = np.sqrt(var[k0]) * tau[k0] / (0.1 * np.abs(b))
+        t10 = settling_time_s(t, _filtered(out), b, 0.1)
+        band = z * std_t + 0.01
+        assert np.all(np.abs(t10 - t10_0) < band), (hd, t10, t10_0, band)
 
 
 def test_noise_free_nonlinear_solve_is_exact_linear_truncates():

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from aligner import qdr
 from aligner.errors import InputError
@@ -279,5 +280,9 @@ def test_relative_calibration_recovers_known_truth_on_real_motion():
     slave = synthetic_pair(ref, truth, seed=1)
     c = relative_calibration(slave, ref)
     z = (c.params - truth_vector(truth)) / np.sqrt(np.diag(c.cov))
-    assert np.all(np.abs(z) < 4.0), z
-    assert 0.5 < np.sqrt(np.mean(z ** 2)) < 1.6
+    n = len(z)
+    # every |z| under the normal quantile all 19 pass with probability 1 - 1e-3 (4.04);
+    # the RMS inside sqrt(chi2_19 / 19)'s 99.9 % interval (0.51 .. 1.56)
+    assert np.all(np.abs(z) < stats.norm.isf(1e-3 / (2 * n))), z
+    lo, hi = np.sqrt(stats.chi2.ppf([5e-4, 1 - 5e-4], n) / n)
+    assert lo < np.sqrt(np.mean(z ** 2)) < hi, (np.sqrt(np.mean(z ** 2)), lo, hi)

@@ -87,6 +87,7 @@ def build_dir(tmp_path_factory):
 
 # ------------------------------------------------------------------ agreement
 
+@pytest.mark.slow
 def test_c_agrees_with_python_streaming_on_every_epoch(paper):
     worst = {}
     for hd, sim, c, py in paper:
@@ -157,6 +158,7 @@ def test_non_uniform_steps():
 
 # ------------------------------------------------------------------ accuracy
 
+@pytest.mark.slow
 def test_c_meets_the_paper_targets(paper):
     rows = []
     for hd, sim, c, _ in paper:
@@ -195,6 +197,7 @@ def test_c_backend_close_to_the_batch_python_method():
     assert _rel(np.r_[rc.bias_acc_mps2, rc.bias_gyro_radps], np.r_[rb.bias_acc_mps2, rb.bias_gyro_radps]) < 1e-4
 
 
+@pytest.mark.slow
 def test_streaming_ins_order_and_accuracy():
     """Noise- and bias-free slave: the streaming INS against the exact master, 10 s of
     wing rock (S3) and S-turn (S4). Halving the step divides the velocity error by 4 to
@@ -242,6 +245,7 @@ def _read_series(text):
     return lines[0].split(","), np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
 
 
+@pytest.mark.slow
 def test_example_program_streams_simulated_files(tmp_path, build_dir):
     sim = simulate("S1", heading_deg=90, grade="paper", duration_s=20, seed=5)
     m, s = _write(tmp_path, sim, "s1")
@@ -268,6 +272,7 @@ def test_example_program_streams_simulated_files(tmp_path, build_dir):
     np.testing.assert_allclose(data[:, 13:16], c["eps_rad"], rtol=1e-15, atol=0)
 
 
+@pytest.mark.slow
 def test_example_program_refuses_bad_input(tmp_path, build_dir):
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=2, seed=9)
     m, s = _write(tmp_path, sim, "ok")
@@ -302,6 +307,7 @@ def test_example_program_refuses_bad_input(tmp_path, build_dir):
 
 # ------------------------------------------------------------------ C API and memory
 
+@pytest.mark.slow
 def test_c_api_contract(build_dir):
     """c/test_runtime.c: latency (epochs 0 and 1 at step 2, then k-1 at step k), error
     codes, a failed step leaves the state untouched, finish/read rules, biases at rest."""
@@ -310,6 +316,7 @@ def test_c_api_contract(build_dir):
     assert "all checks passed" in proc.stdout
 
 
+@pytest.mark.slow
 def test_library_needs_only_libm(build_dir):
     """The library's objects, built at -O0 and -O2, call nothing outside themselves but
     <math.h> functions (sincos: GCC's fusion of a sin and cos of one argument, in libm).
@@ -324,6 +331,7 @@ def test_library_needs_only_libm(build_dir):
         assert not foreign, (lib, foreign)
 
 
+@pytest.mark.slow
 def test_valgrind_memcheck(tmp_path, build_dir):
     if shutil.which("valgrind") is None:
         pytest.skip("valgrind is not installed (.ci/run installs it)")

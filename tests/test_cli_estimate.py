@@ -34,6 +34,7 @@ def _truth(d):
     return np.r_[t[C.RESULT_BIAS_ACC], t[C.RESULT_BIAS_GYRO]]
 
 
+@pytest.mark.slow
 def test_simulate_then_estimate_end_to_end_subprocess(simdir, tmp_path):
     out, series, figs = tmp_path / "result.json", tmp_path / "series.csv", tmp_path / "figs"
     proc = subprocess.run(

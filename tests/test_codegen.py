@@ -87,6 +87,7 @@ def test_generated_c_equals_generated_python(clib, fam, name):
     assert rel.max() < 1e-13, f"{fam}.{name}: worst C vs Python relative difference {rel.max():.2e}"
 
 
+@pytest.mark.slow
 def test_regeneration_is_byte_identical(tmp_path):
     """`python -m derive --out TMP` reproduces generated/ exactly (no file added, missing
     or changed). To accept a change on purpose: `make derive` and commit."""

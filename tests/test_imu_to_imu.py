@@ -48,6 +48,7 @@ def test_noise_free_all_unknowns(samples):
     assert np.all(np.isnan(z[~ok]))
 
 
+@pytest.mark.slow
 def test_biases_only_monte_carlo_efficient_and_consistent():
     """30 runs, S1 paper grade: NEES_bar * M ~ chi2(6 M) in its 99 % band, and the RMS
     error pooled over the axes within 1.2 bounds (P(chi2_180 > 259) ~ 1e-4)."""

@@ -56,6 +56,7 @@ def round_trip(scenario, rate_hz, samples):
     return nav_errors(sol, m.nav)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("samples", ["instant", "mean-prev", "mean-next"])
 def test_round_trip_reproduces_every_scenario_at_fourth_order(samples):
     """Ideal master IMU -> integrate -> the simulator's trajectory, 60 s, heading 45 deg.
@@ -163,6 +164,7 @@ def test_agrees_with_solve_ivp_reference_at_fourth_order(scenario):
     assert d[2, 0] < LIMIT_ATT_RAD and d[2, 1] < LIMIT_VEL_MPS and d[2, 2] < LIMIT_POS_M, "\n".join(rows)
 
 
+@pytest.mark.slow
 def test_stationary_hour_at_35_7_deg_drifts_less_than_a_metre():
     """At rest for one hour at 35.7 N, 1000 m: the ideal IMU (f = -C^T g, w = C^T w_ie)
     integrated from the true state. The vertical channel is unstable (time constant

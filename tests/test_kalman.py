@@ -27,7 +27,9 @@ def _series(res):
     return res.series[C.TIME], est, sig
 
 
-@pytest.mark.parametrize("heading_deg", [0, 45, 90, 135, 180, 225, 270, 315])
+# heading 0 in the fast tier, the other seven (the paper's full experiment) in the slow one
+@pytest.mark.parametrize("heading_deg", [0] + [pytest.param(h, marks=pytest.mark.slow)
+                                              for h in (45, 90, 135, 180, 225, 270, 315)])
 def test_paper_experiment_every_bias_within_ten_percent_by_one_second(heading_deg):
     """S1 (2 m/s^2 forward), paper grade, 60 s, velocity+attitude matching at 10 Hz: every
     bias axis is within 10 % of the truth from t = 1 s to the end (T10 <= 1 s). The
@@ -45,6 +47,7 @@ def test_paper_experiment_every_bias_within_ten_percent_by_one_second(heading_de
     assert all(all(v) for v in res.observable.values())
 
 
+@pytest.mark.slow
 def test_nees_inside_its_chi_square_band():
     """Consistency: 40 runs (S1, 20 s, random heading, paper-grade noise, biases drawn
     from the filter's own prior N(0, grade magnitude^2) so the prior is true too). The
@@ -99,6 +102,7 @@ def test_velocity_only_leaves_the_vertical_gyro_bias_unobservable_attitude_match
     assert vel.observable["bias_acc"] == [True, True, True]
 
 
+@pytest.mark.slow
 def test_covariance_stays_symmetric_positive_definite_over_two_hours():
     """Two hours of S2 cruise at 20 Hz, measurements at 2 Hz, navigation grade: P stays
     exactly symmetric (the update symmetrises), its smallest eigenvalue in the
@@ -199,7 +203,7 @@ def test_time_offset_is_refused_and_too_fast_measurements_are_an_error():
         kalman_align(sim.master, sim.slave, {"measurement_rate_hz": 200.0})
 
 
-@pytest.mark.parametrize("case", ["mrad_misalignment_wing_rock", "consumer_mems"])
+@pytest.mark.parametrize("case", ["mrad_misalignment_wing_rock", pytest.param("consumer_mems", marks=pytest.mark.slow)])
 def test_relinearisation_keeps_large_errors_consistent(case):
     """Where the linear model's neglected terms before the first feedback are tens of
     sigma (a 3 mrad mounting misalignment under 0.55 rad/s wing rock; consumer MEMS with

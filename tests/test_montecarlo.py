@@ -180,6 +180,7 @@ def _same(a, b):
     return a == b
 
 
+@pytest.mark.slow
 def test_process_pool_and_dask_local_cluster_give_identical_numbers():
     distributed = pytest.importorskip("distributed")
     # differential only: its numbers are a deterministic function of the record

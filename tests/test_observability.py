@@ -88,6 +88,7 @@ def test_s1_with_mu_the_accelerometer_biases_across_f_are_unobservable(s1_mu):
     assert sigma_along == pytest.approx(bound, rel=0.1)
 
 
+@pytest.mark.slow
 def test_s3_with_mu_everything_is_observable_and_within_1p5_bounds():
     """S3 (wing rock) rotates f_b and w_b, which separates mu from both biases. Monte
     Carlo of the windowed estimator, 16 runs, paper grade with mu estimated."""

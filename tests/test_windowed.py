@@ -59,6 +59,7 @@ def test_nonlinear_increment_model_reproduces_the_slave_ins(scenario, grade, mu)
     assert np.max(np.abs(z)) < 0.01, z
 
 
+@pytest.mark.slow
 def test_linearised_error_model_is_not_accurate_enough():
     """Why the untruncated model: the first-order model x' = F x + B b (the generated F,
     B, discretised exactly per step by the matrix exponential) on the same noise-free
@@ -115,6 +116,7 @@ def monte_carlo():
     return {cfg: W.monte_carlo(cfg[0], cfg[1], seeds=range(1000, 1000 + N_RUNS), times_s=TIMES) for cfg in CONFIGS}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cfg", CONFIGS)
 def test_efficiency_against_the_cramer_rao_bound(monte_carlo, cfg):
     """RMS error over the runs / the bound, per axis and time. Efficient and consistent,
@@ -136,6 +138,7 @@ def test_efficiency_against_the_cramer_rao_bound(monte_carlo, cfg):
     assert np.all(pooled >= math.sqrt(stats.chi2.ppf(ALPHA, 6 * N_RUNS) / (6 * N_RUNS))), (cfg, pooled)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cfg", CONFIGS)
 def test_nees_in_its_band(monte_carlo, cfg):
     """Average NEES over the runs: M * NEES_bar ~ chi2(6 M) when the reported covariance
@@ -219,6 +222,7 @@ def test_noise_is_estimated_from_the_record_when_not_given():
     np.testing.assert_allclose(res.settings["arw_rad_rts"], p["arw_rad_rts"], rtol=0.15)
 
 
+@pytest.mark.slow
 def test_t10_beats_the_differential_method_on_the_paper_experiment():
     """S1, paper grade, 8 headings (the paper's experiment): the windowed T10 is no later
     than the differential method's on every axis and at most 0.2 s on all six (the

@@ -17,6 +17,7 @@ def consumer():
     return simulate("S1", heading_deg=45, grade="consumer", duration_s=60, rate_hz=100, seed=3)
 
 
+@pytest.mark.slow
 def test_consumer_grade_runs_and_is_within_its_sigma(consumer):
     """Open loop, the slave INS turns through pi (gyro biases ~10 deg/s): the default
     bootstraps, and every bias lands within 4 of its Cramer-Rao sigmas (a single run:

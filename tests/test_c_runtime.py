@@ -121,6 +121,7 @@ def test_c_backend_agrees_with_differential_ins_streaming():
         assert all(all(v) for v in rc.observable.values())
 
 
+@pytest.mark.slow
 def test_c_sample_meanings_agree_with_python_streaming():
     """mean-prev / mean-next use other increments and coning terms: the S-turn (S4)
     exercises them; 10 s."""
@@ -174,6 +175,7 @@ def test_c_meets_the_paper_targets(paper):
         print(f"  {hd:4d}  {r3:.4f}  {r60:.5f}")
 
 
+@pytest.mark.slow
 def test_c_meets_the_paper_targets_in_manoeuvres():
     """S2 cruise, S3 wing rock, S4 S-turn, every sample meaning: the causal rate model
     keeps the INS error below the biases' effect (measured worst 2.7 % at 3 s, S3 with

@@ -147,6 +147,7 @@ def test_euler_attitude_form_agrees_with_the_rotation_vector_form():
     np.testing.assert_allclose(b.sigma_bias_gyro_radps, a.sigma_bias_gyro_radps, rtol=1e-2)
 
 
+@pytest.mark.slow
 def test_misalignment_state_and_the_acc_bias_it_hides_under_constant_specific_force():
     """S1 with a 0.2 mrad mounting misalignment and mu estimated: formulation.md section 4
     says the acc bias perpendicular to f_b (f = (2, 0, -9.8) m/s^2 here) cannot be told
@@ -274,6 +275,7 @@ def test_ten_hertz_master_with_a_hundred_hertz_slave():
     assert np.all(np.abs(res.bias_gyro_radps - sim.truth.bias_gyro_radps) < 4 * res.sigma_bias_gyro_radps)
 
 
+@pytest.mark.slow
 def test_lever_arm_states():
     """A 1.2 m lever arm (slave minus master point, body axes). Not estimated, it wrecks
     the estimates in an S-turn (velocity matching sees w x r ~ 0.2 m/s): > 100 sigma off.

@@ -48,9 +48,9 @@ def _run(cmd, **kw):
 @pytest.mark.slow
 def test_wheel_in_a_fresh_venv_runs_the_cli_and_the_c_backend(tmp_path):
     """pip wheel, a fresh venv, the wheel installed (its dependencies from the pip cache or
-    the index: the slow part, ~1-2 min), then the commands a user types, in a folder
-    outside the checkout, with empty aligner caches so the C library and the windowed
-    method's compiled step are built from the installed files."""
+    the index: the slow part, ~40 s here), then every command as a user types it, in a
+    folder outside the checkout, with empty aligner caches so the C library and the
+    windowed method's compiled step are built from the installed files."""
     if shutil.which("gcc") is None:
         pytest.skip("the C backend needs gcc")
     t0 = time.perf_counter()
@@ -90,6 +90,16 @@ def test_wheel_in_a_fresh_venv_runs_the_cli_and_the_c_backend(tmp_path):
           "--set", "backend=c", "--out", "D/r.json"], cwd=work, env=env)
     _run([str(exe), "estimate", "--master", "D/master.csv", "--slave", "D/slave.csv", "--method", "windowed",
           "--out", "D/w.json"], cwd=work, env=env)
+    # the other commands: the demo with its figures, observability, and qdr if the
+    # real-data set is on this machine
+    _run([str(exe), "demo", "--out", "demo", "--headings", "0", "--duration-s", "10"], cwd=work, env=env)
+    assert (work / "demo" / "bias_gyro.png").stat().st_size > 10_000
+    assert "unobservable" in _run([str(exe), "observability", "--scenario", "S1", "--times", "10"], cwd=work, env=env)
+    from aligner.qdr import qdr_dir
+    flight = qdr_dir() / "StraightLine" / "path_1"
+    if (flight / "GT.csv").is_file():
+        _run([str(exe), "qdr", "--flight", str(flight), "--out", "q.json"], cwd=work, env=env)
+        assert json.loads((work / "q.json").read_text())
     t_total = time.perf_counter() - t0
     print(f"wheel + venv + install {t_install:.0f} s; with the commands {t_total:.0f} s")
 

@@ -112,14 +112,14 @@ def build(sources=RUNTIME_SOURCES, name: str = RUNTIME_NAME, cc: str | None = No
 
     Raises RuntimeError when no C compiler is found or the compilation fails.
     """
+    units, headers = _source_files(sources)
     cc = cc or os.environ.get("CC") or "gcc"
     exe = shutil.which(cc)
     if exe is None:
         raise RuntimeError(
-            f"the C backend needs a C compiler to build {name} on first use, and {cc!r} "
+            f"the C backend needs a C compiler to build lib{name}.so on first use, and {cc!r} "
             "was not found: install gcc (e.g. apt-get install gcc), set CC to a C99 compiler, or "
             "point ALIGNER_C_LIBRARY at a prebuilt libaligner_runtime.so (`make c` in a checkout)")
-    units, headers = _source_files(sources)
     out_dir = Path(out_dir) if out_dir is not None else cache_dir()
     out_dir.mkdir(parents=True, exist_ok=True)
     target = out_dir / f"lib{name}-{_digest(cc, units, headers)}.so"

@@ -74,8 +74,15 @@ def cache_dir() -> Path:
 
 def source_dir(package: str) -> Path:
     """The folder of one of SOURCE_PACKAGES (c/ or generated/c in a checkout,
-    site-packages/aligner/csrc or .../generated_c in a wheel)."""
-    return Path(str(resources.files(package)))
+    site-packages/aligner/csrc or .../generated_c in a wheel).
+
+    RuntimeError if the installed package does not have it (an editable install made
+    before the C sources became package data: reinstall)."""
+    try:
+        return Path(str(resources.files(package)))
+    except ModuleNotFoundError as exc:
+        raise RuntimeError(f"the installed aligner has no {package} (the C sources): reinstall it "
+                           "(pip install -e . in a checkout, or pip install of a current wheel)") from exc
 
 
 def _source_files(sources) -> tuple[list[Path], list[Path]]:

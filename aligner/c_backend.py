@@ -201,10 +201,8 @@ def estimate_differential_c(master, slave, **settings):
     Settings it cannot honour (differentiator other than "central", solve "rootfinder",
     feedback_interval_s) are a ValueError; `ins` must be "streaming" if given.
     """
-    from . import columns as C
     from . import differential as D
     from .io import require_duration
-    from .result import bias_series, build_result
 
     D.refuse_unknowns(settings)
     ins = settings.pop("ins", "streaming")
@@ -229,9 +227,7 @@ def estimate_differential_c(master, slave, **settings):
     a_lp, _ = D.lowpass_coefficients(t, s)
     dens = D.noise_density(t, raw)
     sig = D.filtered_sigma(t, a_lp, dens, est, s)
-    final, final_sig = est[-1], sig[-1]
-    obs = np.isfinite(final) & np.isfinite(final_sig)
-    final_sig = np.where(obs, final_sig, np.nan)
+    obs = np.isfinite(est[-1]) & np.isfinite(sig[-1])
     spread = D.spread_last_1s(t, est)
     extra = {
         "backend": "c",
@@ -248,9 +244,5 @@ def estimate_differential_c(master, slave, **settings):
                            "final estimate or sigma is not finite",
         **D.misalignment_series(t, out["eps_rad"], "result.details['eps_rad']"),
     }
-    return build_result(
-        "differential", bias_acc_mps2=final[:3], bias_gyro_radps=final[3:],
-        sigma_bias_acc_mps2=final_sig[:3], sigma_bias_gyro_radps=final_sig[3:],
-        observable={C.OBSERVABLE_BIAS_ACC: obs[:3], C.OBSERVABLE_BIAS_GYRO: obs[3:]},
-        settings={**s.to_dict(), "imu_samples": slave.samples, "backend": "c", "ins": "streaming"},
-        series=bias_series(t, est, sig), extra=extra, details=out)
+    settings = {**s.to_dict(), "imu_samples": slave.samples, "backend": "c", "ins": "streaming"}
+    return D.series_result(t, est, sig, obs, settings, extra, out)

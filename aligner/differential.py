@@ -491,9 +491,6 @@ def estimate_differential(master: MasterData, slave: ImuData, **settings):
     to JSON). aligner.estimate(method="differential") also offers the C backend
     (aligner.backends).
     """
-    from . import columns as C
-    from .result import bias_series, build_result
-
     refuse_unknowns(settings)
     backend = settings.pop("backend", "python")
     if backend != "python":
@@ -504,9 +501,7 @@ def estimate_differential(master: MasterData, slave: ImuData, **settings):
     est = np.hstack([out.acc_mps2, out.gyro_radps])
     sig = np.hstack([out.sigma_acc_mps2, out.sigma_gyro_radps])
     singular = not np.all(np.isfinite(out.min_singular_value)) or float(np.nanmin(out.min_singular_value)) < SINGULAR_SV
-    final, final_sig = est[-1], sig[-1]
-    obs = np.isfinite(final) & np.isfinite(final_sig) & (not singular)
-    final_sig = np.where(obs, final_sig, np.nan)
+    obs = np.isfinite(est[-1]) & np.isfinite(sig[-1]) & (not singular)
     spread = spread_last_1s(out.t_s, est)
     extra = {
         "sigma_note": SIGMA_NOTE,
@@ -520,9 +515,19 @@ def estimate_differential(master: MasterData, slave: ImuData, **settings):
         "reinitialised_at_s": out.t_s[out.segment_starts],
         **misalignment_series(out.t_s, out.eps_rad, "the Python API's result.details"),
     }
+    return series_result(out.t_s, est, sig, obs, {**s.to_dict(), "imu_samples": slave.samples}, extra, out)
+
+
+def series_result(t_s, est, sig, observable, settings: dict, extra: dict, details):
+    """The differential method's EstimateResult (either backend) from its filtered series:
+    t_s (N,), est and sig (N, 6: acc m/s^2 then gyro rad/s); the final epoch is the
+    estimate, NaN (value and sigma) on the axes `observable` (6,) flags False."""
+    from . import columns as C
+    from .result import bias_series, build_result
+
+    final, final_sig = est[-1], np.where(observable, sig[-1], np.nan)
     return build_result(
         "differential", bias_acc_mps2=final[:3], bias_gyro_radps=final[3:],
         sigma_bias_acc_mps2=final_sig[:3], sigma_bias_gyro_radps=final_sig[3:],
-        observable={C.OBSERVABLE_BIAS_ACC: obs[:3], C.OBSERVABLE_BIAS_GYRO: obs[3:]},
-        settings={**s.to_dict(), "imu_samples": slave.samples},
-        series=bias_series(out.t_s, est, sig), extra=extra, details=out)
+        observable={C.OBSERVABLE_BIAS_ACC: observable[:3], C.OBSERVABLE_BIAS_GYRO: observable[3:]},
+        settings=settings, series=bias_series(t_s, est, sig), extra=extra, details=details)

@@ -316,7 +316,8 @@ def slave_errors(master: MasterData, slave: ImuData):
     if keep.sum() < 3:
         raise ValueError("master and slave share fewer than 3 epochs")
     if not keep.all():
-        slave = ImuData(t[keep], slave.f_b_mps2[keep], slave.w_ib_b_radps[keep], slave.samples)
+        slave = dataclasses.replace(slave, t_s=t[keep], f_b_mps2=slave.f_b_mps2[keep],
+                                    w_ib_b_radps=slave.w_ib_b_radps[keep])
         t = slave.t_s
     if len(tm) == len(t) and np.array_equal(tm, t):
         m = master

@@ -357,7 +357,16 @@ _measurements.allowed = "distinct names of velocity, attitude, position joined b
 @dataclasses.dataclass(frozen=True)
 class KalmanSettings(Settings):
     """Settings of the error-state Kalman filter (aligner.kalman; its module docstring
-    explains each)."""
+    explains each).
+
+    sigma_velocity_mps, sigma_attitude_rad, sigma_position_m are the measurement noise
+    (the master's error) and the initial error of the transfer. passes: 1, or more to
+    relinearise (each pass starts the IMU correction at the previous pass's estimate);
+    None = automatic: 2 in feedforward mode (it linearises about the raw slave for the
+    whole record), when the misalignment is estimated, or when the prior gyro bias turns
+    the slave by more than aligner.kalman.LINEAR_LIMIT_RAD before the first feedback
+    (MEMS); else 1.
+    """
 
     METHOD: ClassVar[str] = "kalman"
 

@@ -164,6 +164,18 @@ def qdr_dir(repo: str | os.PathLike | None = None) -> Path:
     return (root / ".." / "shared" / "data" / "qdr").resolve()
 
 
+def flight_dir(name: str | os.PathLike) -> Path:
+    """A flight folder: `name` itself if it is a folder, else qdr_dir() / name (e.g.
+    "StraightLine/path_1"); FileNotFoundError naming both if neither is."""
+    p = Path(name)
+    if p.is_dir():
+        return p
+    q = qdr_dir() / name
+    if q.is_dir():
+        return q
+    raise FileNotFoundError(f"no flight folder {str(name)!r} (nor {q}); set ALIGNER_QDR_DIR to the QDR data directory")
+
+
 def flight_names(root: str | os.PathLike | None = None) -> list[str]:
     """The flights present under root ("Horizontal/path_1", ...), development then held out."""
     base = Path(root) if root is not None else qdr_dir()

@@ -16,8 +16,6 @@ Sensors", arXiv:2310.13452, 2023 (CC BY 4.0).
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from .options import refuse
@@ -34,18 +32,6 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _flight_dir(arg: str) -> Path:
-    from ..qdr import qdr_dir
-
-    p = Path(arg)
-    if p.is_dir():
-        return p
-    q = qdr_dir() / arg
-    if q.is_dir():
-        return q
-    raise FileNotFoundError(f"no flight folder {arg!r} (nor {q}); set ALIGNER_QDR_DIR to the QDR data directory")
-
-
 def _row(name, value, sigma, unit, scale, obs=None):
     cells = []
     for i in range(len(value)):
@@ -55,7 +41,7 @@ def _row(name, value, sigma, unit, scale, obs=None):
 
 
 def run(args) -> int:
-    from ..qdr import load_flight
+    from ..qdr import flight_dir, load_flight
     from ..qdr_calibration import dot_vs_drone, drone_result, relative_calibration, relative_result
 
     if args.against_nav and args.master_imu is not None:
@@ -63,7 +49,7 @@ def run(args) -> int:
     master_imu = 1 if args.master_imu is None else args.master_imu
     if not args.against_nav and master_imu == args.slave_imu:
         raise ValueError("--master-imu and --slave-imu must differ")
-    flight = load_flight(_flight_dir(args.flight))
+    flight = load_flight(flight_dir(args.flight))
     deg = np.rad2deg(1.0)
     if args.against_nav:
         cal = dot_vs_drone(flight, args.slave_imu)

@@ -233,7 +233,7 @@ def run(args) -> int:
     paths = write_figures(args.out, kept["result"], sim.master, sim.slave, sim.truth, label=label)
     paths.append(plot_relative_errors(
         os.path.join(args.out, "relative_errors.png"),
-        [(f"{r['heading_deg']:g}", r["t_s"], r["est"], r["truth"]) for r in runs],
+        [(f"{r['heading_deg']:g}", r["t_s"], r["est"], r["truth"], r["density"]) for r in runs],
         marks=((EARLY_S, 0.05), (rows[0]["t_end_s"], 0.01)),
         title=f"differential method, {args.scenario}, {args.grade} grade: relative error of the filtered estimates"))
     print(f"wrote {len(paths) + 2} files to {args.out}: table.txt, table.md, "

@@ -128,10 +128,6 @@ def run(args) -> int:
         from ..plots import write_figures
 
         paths = write_figures(args.plot, res, master, slave, truth, label=Path(args.slave).name)
-        if res.method in ("windowed", "imu"):
-            from ..windowed_plots import write_figures as write_windowed_figures
-
-            paths += write_windowed_figures(args.plot, res, master, slave, truth, label=Path(args.slave).name)
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
     if args.out:
         print(summary(res, truth))

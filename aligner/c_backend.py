@@ -42,6 +42,7 @@ SAMPLES = {"instant": 0, "mean-prev": 1, "mean-next": 2}
 ORDERS = {"exact": 0, 1: 1, 2: 2}
 SOLVES = {"nonlinear": 0, "linear": 1}
 INITS = {"zero": 0, "first": 1}
+FILTERS = {"mean": 0, "lowpass": 1}
 ERRORS = {-1: "bad argument", -2: "non-finite input", -3: "time not increasing / master and slave epochs differ",
           -4: "the slave INS drifted beyond a small misalignment", -5: "fewer than 3 epochs",
           -6: "latitude at a pole", -7: "already finished"}
@@ -51,7 +52,7 @@ class Config(ctypes.Structure):
     """aligner_config_t."""
     _fields_ = [("lowpass_tau_s", ctypes.c_double), ("lowpass_growth", ctypes.c_double),
                 ("lowpass_init", ctypes.c_int), ("misalignment_order", ctypes.c_int),
-                ("solve", ctypes.c_int), ("imu_samples", ctypes.c_int)]
+                ("solve", ctypes.c_int), ("imu_samples", ctypes.c_int), ("filter", ctypes.c_int)]
 
 
 _lock = threading.Lock()
@@ -134,12 +135,13 @@ def library() -> ctypes.CDLL:
 
 
 def make_config(lowpass_tau_s=0.75, lowpass_growth=0.2, lowpass_init="zero", misalignment_order="exact",
-                solve="nonlinear", imu_samples="instant") -> Config:
+                solve="nonlinear", imu_samples="instant", filter="mean") -> Config:
     """An aligner_config_t from the Python setting names; ValueError for a value the C
     runtime does not offer."""
     order = int(misalignment_order) if misalignment_order in ("1", "2") else misalignment_order
     for name, val, table in (("lowpass_init", lowpass_init, INITS), ("misalignment_order", order, ORDERS),
-                             ("solve", solve, SOLVES), ("imu_samples", imu_samples, SAMPLES)):
+                             ("solve", solve, SOLVES), ("imu_samples", imu_samples, SAMPLES),
+                             ("filter", filter, FILTERS)):
         if val not in table:
             raise ValueError(f"backend 'c': {name} must be one of {tuple(table)}, got {val!r}")
     if not (math.isfinite(lowpass_tau_s) and lowpass_tau_s > 0):
@@ -147,7 +149,7 @@ def make_config(lowpass_tau_s=0.75, lowpass_growth=0.2, lowpass_init="zero", mis
     if not (math.isfinite(lowpass_growth) and lowpass_growth >= 0):
         raise ValueError(f"lowpass_growth must be >= 0, got {lowpass_growth!r}")
     return Config(float(lowpass_tau_s), float(lowpass_growth), INITS[lowpass_init], ORDERS[order],
-                  SOLVES[solve], SAMPLES[imu_samples])
+                  SOLVES[solve], SAMPLES[imu_samples], FILTERS[filter])
 
 
 def _ptr(a: np.ndarray):
@@ -186,7 +188,7 @@ def run(master_nav, slave, **settings) -> dict:
 
 
 #: DifferentialSettings fields the C runtime implements (others must keep their defaults)
-_C_SETTINGS = ("lowpass_tau_s", "lowpass_growth", "lowpass_init", "misalignment_order", "solve")
+_C_SETTINGS = ("filter", "lowpass_tau_s", "lowpass_growth", "lowpass_init", "misalignment_order", "solve")
 
 
 def estimate_differential_c(master, slave, **settings):
@@ -219,16 +221,13 @@ def estimate_differential_c(master, slave, **settings):
     if s.feedback_interval_s is not None:
         raise ValueError("backend 'c' has no feedback; use the Python backend for feedback_interval_s")
     master, slave = D.common_epochs(master, slave)
-    require_duration(slave, 4 * s.lowpass_tau_s,
-                     f"differential estimator's low-pass filter (tau = {s.lowpass_tau_s:g} s, settled to 2 % "
-                     "after 4 tau)")
+    require_duration(slave, *D.minimum_duration_s(s, float(np.median(np.diff(slave.t_s)))))
     out = run(master.nav, slave, **{k: getattr(s, k) for k in _C_SETTINGS})
     t = out["t_s"]
     est = np.hstack([out["acc_mps2"], out["gyro_radps"]])
     raw = np.hstack([out["raw_acc_mps2"], out["raw_gyro_radps"]])
-    a_lp, _ = D.lowpass_coefficients(t, s)
     dens = D.noise_density(t, raw)
-    sig = D._filtered_sigma(t, a_lp, dens, est, s)
+    sig = D.filtered_sigma(t, out["tau_s"], dens, est, s)
     final, final_sig = est[-1].copy(), sig[-1].copy()
     obs = np.isfinite(final) & np.isfinite(final_sig)
     final[~obs] = np.nan
@@ -249,7 +248,7 @@ def estimate_differential_c(master, slave, **settings):
         "sigma_note": D.SIGMA_NOTE,
         "noise_density_acc_mps2_rts": dens[:3],
         "noise_density_gyro_radps_rts": dens[3:],
-        "lowpass_tau_final_s": float(out["tau_s"][-1]),
+        ("averaging_window_s" if s.filter == "mean" else "lowpass_tau_final_s"): float(out["tau_s"][-1]),
         "spread_last_1s_acc_mps2": spread[:3],
         "spread_last_1s_gyro_radps": spread[3:],
         "observable_note": "observable: the per-epoch solve's Jacobian is blockdiag(-C_hat, -C), orthogonal, so "

@@ -17,19 +17,29 @@ Pipeline, for a master navigation solution and a slave IMU on common epochs t_k:
    truncation), "linear" (first-order closed form, the paper's equations) or
    "rootfinder" (CasADi's rootfinder, `rootfinder_plugin` "newton" or "kinsol", on the
    nonlinear residual; one function built once per process and mapped over the epochs).
-5. A first-order low-pass filter on the per-epoch estimates x_k (the paper's; its
-   transfer function is 1/(tau s + 1)), discretised exactly for an input held over each
-   step:  y_k = y_{k-1} + (1 - exp(-dt_k / tau_k)) (x_k - y_{k-1}),  y_{-1} = 0
+5. The per-epoch estimates x_k are averaged (`filter`):
+   "mean" (default) -- the expanding-window, time-weighted average of the estimates
+   since the start, y_k = sum_j dt_j x_j / sum_j dt_j. The per-epoch estimates are the
+   bias plus white-ish noise of density N (the central difference of integrated sensor
+   noise), so the average has no lag and its noise N / sqrt(window) is the Cramer-Rao
+   bound of a constant bias: T10 is a fraction of a second on the paper's experiment.
+   The first MEAN_START_EPOCHS epochs of each slave INS run (the record's start and each
+   feedback restart) are left out of the average (a short start): their rates come from
+   one-sided differences and, in the C runtime's causal INS, from its shortest rate
+   models, whose errors an average would carry for ever; until the first epoch the
+   average holds, the per-epoch estimate is reported.
+   "lowpass" -- the paper's first-order low-pass filter (transfer function
+   1/(tau s + 1)), discretised exactly for an input held over each step:
+   y_k = y_{k-1} + (1 - exp(-dt_k / tau_k)) (x_k - y_{k-1}),  y_{-1} = 0
    (`lowpass_init`="zero", the paper's figures start from zero) or x_0 ("first").
    The time constant is scheduled: tau_k = max(lowpass_tau_s, lowpass_growth (t_k - t_0)).
    With `lowpass_growth` = 0 this is the paper's fixed filter; its output noise then
-   stays at N / sqrt(2 tau) for ever (N the noise density of the per-epoch estimates:
-   0.8 % of the paper's smallest biases at tau = 0.75 s). With growth g > 0 the memory
-   grows with the record once t > tau/g, the output noise falls like N / sqrt(2 g t)
-   (within sqrt(1/(2g)) of the Cramer-Rao bound N / sqrt(t)) and a step's lag decays
-   like (t_1 / t)^(1/g). Defaults: tau = 0.75 s (the step response is within 2 % after
-   4 tau = 3 s, the paper's "about three seconds") and g = 0.2 (the schedule starts at
-   3.75 s, after the paper's 3 s).
+   stays at N / sqrt(2 tau) for ever (0.8 % of the paper's smallest biases at tau =
+   0.75 s). With growth g > 0 the memory grows with the record once t > tau/g, the
+   output noise falls like N / sqrt(2 g t) (within sqrt(1/(2g)) of the bound) and a
+   step's lag decays like (t_1 / t)^(1/g). Defaults: tau = 0.75 s (the step response is
+   within 2 % after 4 tau = 3 s, the paper's "about three seconds") and g = 0.2.
+   The paper's fixed filter is filter="lowpass", lowpass_growth=0.
 6. Optional feedback (`feedback_interval_s`): every interval the slave IMU is corrected
    by the current filtered estimate and the slave INS is re-initialised from the master;
    the per-epoch solve then sees only the residual bias, and its estimate plus the
@@ -40,8 +50,9 @@ Noise and sigma: the per-epoch estimates are white-ish noise around the bias (th
 central difference of integrated sensor noise is a two-sample mean of that noise). Its
 low-frequency density N_hat is measured per axis from the record by the Allan variance
 at a 0.2 s cluster (N^2 = AVAR(tau) tau for white noise) and propagated through the
-filter recursion; sigma adds the filter's lag (with a zero start: the step response not
-yet reached, P_k |y_k| / (1 - P_k), P_k = prod_j exp(-dt_j / tau_j)) in quadrature.
+average (N_hat / sqrt(t - t_0 + dt_0)) or the filter recursion; with the low-pass filter
+sigma adds its lag (with a zero start: the step response not yet reached,
+P_k |y_k| / (1 - P_k), P_k = prod_j exp(-dt_j / tau_j)) in quadrature.
 
 Everything is vectorised over epochs; the only loops are over feedback segments and
 over filter chunks.
@@ -61,11 +72,15 @@ from .ins import integrate
 from .io import common_interval, require_duration, resample_master, source_of
 from .misalignment import ORDERS as MISALIGNMENT_ORDERS
 from .misalignment import misalignment, wrap_pi
+from .streaming import MEAN_START_EPOCHS
 
 DIFFERENTIATORS = ("central", "savgol")
 SOLVES = ("nonlinear", "linear", "rootfinder")
 ROOTFINDER_PLUGINS = ("newton", "kinsol")
 LOWPASS_INITS = ("zero", "first")
+#: how the per-epoch estimates are averaged (module docstring, step 5)
+FILTERS = ("mean", "lowpass")
+
 #: slave INS: aligner.ins.integrate (4th-order batch) or aligner.streaming.integrate (the C runtime's causal one)
 INS_CHOICES = ("batch", "streaming")
 
@@ -92,9 +107,11 @@ class DifferentialSettings:
     misalignment_order: "exact" | 1 | 2 (aligner.misalignment). differentiator:
     "central" | "savgol"; savgol_window_s (s, rounded to an odd sample count >=
     polyorder + 2) and savgol_polyorder. solve: "nonlinear" | "linear" | "rootfinder";
-    rootfinder_plugin: "newton" | "kinsol". lowpass_tau_s: the filter's time constant, s;
-    lowpass_growth: the schedule tau_k = max(tau, growth (t_k - t_0)), dimensionless (0 =
-    the paper's fixed filter); lowpass_init: "zero" | "first". feedback_interval_s:
+    rootfinder_plugin: "newton" | "kinsol". filter: "mean" (expanding-window average, no
+    lag, at the Cramer-Rao bound) | "lowpass" (the paper's first-order filter, with:)
+    lowpass_tau_s: the filter's time constant, s; lowpass_growth: the schedule
+    tau_k = max(tau, growth (t_k - t_0)), dimensionless (0 = the paper's fixed filter);
+    lowpass_init: "zero" | "first". feedback_interval_s:
     seconds between IMU corrections and re-initialisations, None = no feedback. ins:
     "batch" (aligner.ins) | "streaming" (aligner.streaming, the C runtime's causal INS).
     """
@@ -105,6 +122,7 @@ class DifferentialSettings:
     savgol_polyorder: int = 2
     solve: str = "nonlinear"
     rootfinder_plugin: str = "newton"
+    filter: str = "mean"
     lowpass_tau_s: float = 0.75
     lowpass_growth: float = 0.2
     lowpass_init: str = "zero"
@@ -119,6 +137,7 @@ class DifferentialSettings:
         _choice("differentiator", self.differentiator, DIFFERENTIATORS)
         _choice("solve", self.solve, SOLVES)
         _choice("rootfinder_plugin", self.rootfinder_plugin, ROOTFINDER_PLUGINS)
+        _choice("filter", self.filter, FILTERS)
         _choice("lowpass_init", self.lowpass_init, LOWPASS_INITS)
         _choice("ins", self.ins, INS_CHOICES)
         _positive("lowpass_tau_s", self.lowpass_tau_s)
@@ -166,7 +185,8 @@ class DifferentialOutput:
     filter; sigma_acc_mps2, sigma_gyro_radps (N, 3): their one-sigma uncertainty.
     noise_density_acc_mps2_rts, noise_density_gyro_radps_rts (3,): measured density of
     the per-epoch estimates (m/s^2/sqrt(Hz) = m/s/sqrt(s); rad/s/sqrt(Hz) = rad/sqrt(s)).
-    tau_s (N,): the filter's time constant at each epoch. min_singular_value (N,): of the
+    tau_s (N,): the averaging's memory at each epoch, s (the low-pass filter's time
+    constant, or the mean's window t - t_0 + dt_0). min_singular_value (N,): of the
     per-epoch solve's Jacobian. segment_starts: epoch indices where the slave INS was
     (re-)initialised. master: the master on these epochs; slave_f_b_mps2 and
     slave_w_ib_b_radps: the slave IMU samples used (uncorrected).
@@ -394,14 +414,44 @@ def linear_recursion(a: np.ndarray, u: np.ndarray, y_init) -> np.ndarray:
     return y
 
 
+def step_lengths(t_s: np.ndarray) -> np.ndarray:
+    """dt_k = t_k - t_{k-1} (N,), s, with dt_0 taken as the first step."""
+    t = np.asarray(t_s, dtype=float)
+    return np.diff(t, prepend=t[0] - (t[1] - t[0]) if len(t) > 1 else t[0] - 1.0)
+
+
 def lowpass_coefficients(t_s: np.ndarray, settings: DifferentialSettings):
     """(a (N,), tau_s (N,)): per-epoch decay a_k = exp(-dt_k / tau_k) of the low-pass filter
-    and its scheduled time constant tau_k = max(tau, growth (t_k - t_0)), s. dt_0 is taken
-    as the first step."""
+    (filter "lowpass") and its scheduled time constant tau_k = max(tau, growth (t_k - t_0)),
+    s. dt_0 is taken as the first step."""
     t = np.asarray(t_s, dtype=float)
-    dt = np.diff(t, prepend=t[0] - (t[1] - t[0]) if len(t) > 1 else t[0] - 1.0)
     tau = np.maximum(settings.lowpass_tau_s, settings.lowpass_growth * (t - t[0]))
-    return np.exp(-dt / tau), tau
+    return np.exp(-step_lengths(t) / tau), tau
+
+
+def expanding_mean(x: np.ndarray, dt_s: np.ndarray, skip: int, sum_prev, window_prev: float):
+    """The time-weighted expanding mean (filter "mean") over one slave INS run.
+
+    x (n, m) per-epoch estimates; dt_s (n,) their steps, s; skip: leading epochs left out
+    (weight 0); sum_prev (m,), window_prev s: sum_j dt_j x_j and sum_j dt_j of the runs
+    before. Returns (y (n, m), window_s (n,), sum (m,), window s): the mean at each epoch
+    (the per-epoch estimate itself while the window is still empty) and its window.
+    """
+    w = np.asarray(dt_s, dtype=float).copy()
+    w[:skip] = 0.0
+    cum = np.asarray(sum_prev, dtype=float) + np.cumsum(w[:, None] * x, axis=0)
+    win = window_prev + np.cumsum(w)
+    y = np.where(win[:, None] > 0, cum / np.where(win > 0, win, 1.0)[:, None], x)
+    return y, win, cum[-1], float(win[-1])
+
+
+def minimum_duration_s(settings: DifferentialSettings, step_s: float) -> tuple[float, str]:
+    """(the shortest record the averaging needs, s; why): 4 time constants for the
+    low-pass filter (settled to 2 %), 10 steps for the mean."""
+    if settings.filter == "mean":
+        return 10 * step_s, "differential estimator (10 epochs to differentiate and average)"
+    return (4 * settings.lowpass_tau_s,
+            f"differential estimator's low-pass filter (tau = {settings.lowpass_tau_s:g} s, settled to 2 % after 4 tau)")
 
 
 def noise_density(t_s: np.ndarray, x: np.ndarray, cluster_s: float = _NOISE_CLUSTER_S) -> np.ndarray:
@@ -437,13 +487,16 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
         slave = ImuData(slave.t_s, slave.f_b_mps2, slave.w_ib_b_radps, imu_samples)
         slave.source = src
     master, slave = common_epochs(master, slave)
-    require_duration(slave, 4 * s.lowpass_tau_s,
-                     f"differential estimator's low-pass filter (tau = {s.lowpass_tau_s:g} s, "
-                     "settled to 2 % after 4 tau)")
+    require_duration(slave, *minimum_duration_s(s, float(np.median(np.diff(slave.t_s)))))
     t = np.asarray(slave.t_s, dtype=float)
     n = len(t)
     nav = master.nav
-    a_lp, tau = lowpass_coefficients(t, s)
+    dt_all = step_lengths(t)
+    if s.filter == "lowpass":
+        a_lp, tau = lowpass_coefficients(t, s)
+    else:
+        tau = np.empty(n)
+        mean_sum, mean_window = np.zeros(6), 0.0
 
     # feedback segments: [starts[j], starts[j+1]) each; the INS restarts at each start
     if s.feedback_interval_s is None:
@@ -491,9 +544,13 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
         f_at = _at_epochs(f_c, slave.samples)
         b_a, b_g = solve_biases(mseg, f_at, eps, dv, dp, eps_dot, dv_dot, s.solve, s.rootfinder_plugin)
         raw = np.hstack([b_a, b_g]) + correction
-        if y_prev is None:
-            y_prev = np.zeros(6) if s.lowpass_init == "zero" else raw[0]
-        y[seg] = linear_recursion(a_lp[seg], (1 - a_lp[seg])[:, None] * raw, y_prev)
+        if s.filter == "mean":
+            y[seg], tau[seg], mean_sum, mean_window = expanding_mean(raw, dt_all[seg], MEAN_START_EPOCHS,
+                                                                     mean_sum, mean_window)
+        else:
+            if y_prev is None:
+                y_prev = raw[0] if s.lowpass_init == "first" else np.zeros(6)
+            y[seg] = linear_recursion(a_lp[seg], (1 - a_lp[seg])[:, None] * raw, y_prev)
         y_prev = y[k1 - 1]
         min_sv[seg] = jacobian_min_singular_value(mseg, f_at, eps, dv, dp, eps_dot, dv_dot)
         for key, val in (("eps", eps), ("eps_dot", eps_dot), ("dv", dv), ("dv_dot", dv_dot),
@@ -504,7 +561,7 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
 
     raw = np.hstack([out["raw_a"], out["raw_g"]])
     dens = noise_density(t, raw)
-    sigma = _filtered_sigma(t, a_lp, dens, y, s)
+    sigma = filtered_sigma(t, tau, dens, y, s)
     return DifferentialOutput(
         t_s=t, eps_rad=out["eps"], eps_dot_radps=out["eps_dot"], dv_mps=out["dv"],
         dv_dot_mps2=out["dv_dot"], dp=out["dp"], raw_acc_mps2=out["raw_a"], raw_gyro_radps=out["raw_g"],
@@ -521,12 +578,23 @@ def _sub_nav(nav: NavSolution, seg: slice) -> NavSolution:
                        nav.lon_rad[seg], nav.h_m[seg])
 
 
-def _filtered_sigma(t, a_lp, dens, y, s: DifferentialSettings) -> np.ndarray:
-    """One-sigma of the filtered estimates (N, 6): white input of density `dens`
-    (per-sample variance dens^2 / dt) through the filter, plus the zero start's lag."""
-    dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+def filtered_sigma(t, memory_s, dens, y, s: DifferentialSettings) -> np.ndarray:
+    """One-sigma of the averaged estimates (N, 6) from the white-noise density `dens` (6,)
+    of the per-epoch estimates (per-sample variance dens^2 / dt).
+
+    memory_s (N,): the averaging's memory, s -- filter "mean": its window (0 while empty:
+    sigma is then the per-sample dens / sqrt(dt)); sigma = dens / sqrt(window).
+    filter "lowpass": the time constant tau_k; the input variance through the filter
+    recursion, plus a zero-started filter's lag (the step response not yet reached,
+    |y_k| P_k / (1 - P_k), P_k = prod_j exp(-dt_j / tau_j)) in quadrature.
+    """
+    dt = step_lengths(t)
+    memory = np.asarray(memory_s, dtype=float)
+    if s.filter == "mean":
+        return dens[None, :] / np.sqrt(np.where(memory > 0, memory, dt))[:, None]
+    a_lp = np.exp(-dt / memory)
     var_in = (dens ** 2)[None, :] / dt[:, None]
-    v0 = np.zeros(6) if s.lowpass_init == "zero" else var_in[0]
+    v0 = var_in[0] if s.lowpass_init == "first" else np.zeros(6)
     var = linear_recursion(a_lp ** 2, ((1 - a_lp) ** 2)[:, None] * var_in, v0)
     if s.lowpass_init == "zero":
         # the step response reached so far is 1 - P_k: the part not reached is y P/(1-P)
@@ -545,11 +613,11 @@ MISALIGNMENT_SERIES_HZ = 10.0
 SIGMA_NOTE = (
     "sigma: the noise of the per-epoch estimates (white-noise density measured per axis by "
     "the Allan variance at a 0.2 s cluster, extra.noise_density_*) propagated through the "
-    "low-pass filter recursion, plus the filter's remaining step lag (zero start) in "
-    "quadrature. It ignores model errors (mounting misalignment, lever arm, time offset, "
+    "averaging (the expanding-window mean: density / sqrt(window); the low-pass filter: its "
+    "recursion, plus its remaining step lag from a zero start, in quadrature). It ignores model errors (mounting misalignment, lever arm, time offset, "
     "bias instability), which this method does not estimate. extra.spread_last_1s_* is the "
-    "standard deviation of the filtered estimates over the last second, for comparison "
-    "(it understates the error: the filtered estimates are correlated over tau).")
+    "standard deviation of the averaged estimates over the last second, for comparison "
+    "(it understates the error: the averaged estimates are correlated over their memory).")
 OBSERVABLE_NOTE = (
     "observable: the per-epoch solve's 6x6 Jacobian d(residual)/d(bias) is blockdiag(-C_hat, "
     "-C), orthogonal, so the six biases are determined at every epoch whatever the maneuver; "
@@ -607,7 +675,7 @@ def estimate_differential(master: MasterData, slave: ImuData, **settings):
         "spread_last_1s_acc_mps2": spread[:3],
         "spread_last_1s_gyro_radps": spread[3:],
         "min_jacobian_singular_value": float(np.nanmin(out.min_singular_value)),
-        "lowpass_tau_final_s": float(out.tau_s[-1]),
+        ("averaging_window_s" if s.filter == "mean" else "lowpass_tau_final_s"): float(out.tau_s[-1]),
         "reinitialised_at_s": out.t_s[out.segment_starts],
         "misalignment_series_note": "eps, rad, NED, slave minus master (C_hat = exp([eps x]) C), "
                                     "of each feedback segment's INS run, at misalignment_t_s: every "

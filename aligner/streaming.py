@@ -54,6 +54,11 @@ from .generated import bias_solve as _bias
 from .generated import earth as _earth
 from .misalignment import misalignment, wrap_pi
 
+#: epochs at the start of each slave INS run left out of the differential method's mean
+#: (c/aligner_runtime.h ALIGNER_MEAN_START_EPOCHS): the one-sided difference at the start
+#: and this causal INS's shortest rate models, whose errors an average would keep.
+MEAN_START_EPOCHS = 2
+
 SAMPLES = ("instant", "mean-prev", "mean-next")
 #: |v|^2 below which the rotation-vector quaternion uses its series (c/aligner_runtime.c)
 QUAT_SERIES_N2 = 1e-8
@@ -338,7 +343,7 @@ class StreamingOutput:
 
     t_s (N,) s; acc_mps2, gyro_radps (N, 3) filtered biases (body); raw_acc_mps2,
     raw_gyro_radps (N, 3) per-epoch biases; eps_rad (N, 3) misalignment (NED, rad);
-    dv_mps (N, 3) velocity error (NED, m/s); tau_s (N,) filter time constant, s; nav:
+    dv_mps (N, 3) velocity error (NED, m/s); tau_s (N,) the averaging's memory, s; nav:
     the slave INS solution.
     """
 
@@ -395,7 +400,7 @@ def _f_at(f, samples):
 
 def run(master: NavSolution, slave: ImuData, lowpass_tau_s: float = 0.75, lowpass_growth: float = 0.2,
         lowpass_init: str = "zero", misalignment_order="exact", solve: str = "nonlinear",
-        imu_samples: str | None = None) -> StreamingOutput:
+        imu_samples: str | None = None, filter: str = "mean") -> StreamingOutput:
     """The C runtime's pipeline in Python on one record (module docstring).
 
     master: the master's NavSolution on the slave's epochs (same t_s); slave: ImuData
@@ -423,13 +428,26 @@ def run(master: NavSolution, slave: ImuData, lowpass_tau_s: float = 0.75, lowpas
     x = np.hstack([b_a, b_g])
     y = np.empty_like(x)
     tau = np.empty(len(t))
-    yk = x[0].tolist() if lowpass_init == "first" else [0.0] * 6
+    if filter not in ("mean", "lowpass"):
+        raise ValueError(f"filter must be 'mean' or 'lowpass', got {filter!r}")
+    yk = x[0].tolist() if (filter == "mean" or lowpass_init == "first") else [0.0] * 6
+    window = 0.0
     for k in range(len(t)):
         dt = t[1] - t[0] if k == 0 else t[k] - t[k - 1]
-        tk = lowpass_growth * (t[k] - t[0])
-        if tk < lowpass_tau_s:
-            tk = lowpass_tau_s
-        a = math.exp(-dt / tk)
+        if filter == "mean":
+            # y_k = y_{k-1} + (dt_k / W_k)(x_k - y_{k-1}), W_k the window; the first
+            # MEAN_START_EPOCHS epochs are left out (y = x while the window is empty)
+            if k >= MEAN_START_EPOCHS:
+                window += dt
+                a = 1.0 - dt / window
+            else:
+                a = 0.0
+            tk = window
+        else:
+            tk = lowpass_growth * (t[k] - t[0])
+            if tk < lowpass_tau_s:
+                tk = lowpass_tau_s
+            a = math.exp(-dt / tk)
         xk = x[k]
         yk = [a * yk[i] + (1.0 - a) * float(xk[i]) for i in range(6)]
         y[k] = yk

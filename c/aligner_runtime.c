@@ -502,16 +502,29 @@ static void emit(aligner_runtime_t *rt, long j, int kind)
                                      x, x + 3);
     }
 
-    /* first-order low-pass, exact for a held input, scheduled time constant */
     dt = j == 0 ? rt->hist[1].t_s - rt->hist[0].t_s : ej->t_s - rt->hist[(j - 1) % ALIGNER_HISTORY].t_s;
-    tau = rt->cfg.lowpass_growth * (ej->t_s - rt->init.t_s);
-    if (tau < rt->cfg.lowpass_tau_s) {
-        tau = rt->cfg.lowpass_tau_s;
+    if (rt->cfg.filter == ALIGNER_FILTER_MEAN) {
+        /* expanding-window mean: y_k = y_{k-1} + (dt_k / W_k) (x_k - y_{k-1}), W_k the
+         * window; y = x while the first epochs are left out */
+        if (j >= ALIGNER_MEAN_START_EPOCHS) {
+            rt->window_s += dt;
+            a = 1.0 - dt / rt->window_s;
+        } else {
+            a = 0.0;
+        }
+        tau = rt->window_s;
+    } else {
+        /* first-order low-pass, exact for a held input, scheduled time constant */
+        tau = rt->cfg.lowpass_growth * (ej->t_s - rt->init.t_s);
+        if (tau < rt->cfg.lowpass_tau_s) {
+            tau = rt->cfg.lowpass_tau_s;
+        }
+        a = exp(-dt / tau);
     }
-    a = exp(-dt / tau);
     if (j == 0) {
         for (i = 0; i < 6; i++) {
-            rt->y[i] = rt->cfg.lowpass_init == ALIGNER_LOWPASS_FIRST ? x[i] : 0.0;
+            rt->y[i] = (rt->cfg.filter == ALIGNER_FILTER_MEAN || rt->cfg.lowpass_init == ALIGNER_LOWPASS_FIRST)
+                           ? x[i] : 0.0;
         }
     }
     for (i = 0; i < 6; i++) {
@@ -543,6 +556,7 @@ void aligner_config_default(aligner_config_t *cfg)
     cfg->lowpass_tau_s = 0.75;
     cfg->lowpass_growth = 0.2;
     cfg->lowpass_init = ALIGNER_LOWPASS_ZERO;
+    cfg->filter = ALIGNER_FILTER_MEAN;
     cfg->misalignment_order = ALIGNER_MISALIGNMENT_EXACT;
     cfg->solve = ALIGNER_SOLVE_NONLINEAR;
     cfg->imu_samples = ALIGNER_SAMPLES_INSTANT;
@@ -556,7 +570,8 @@ int aligner_runtime_init(aligner_runtime_t *rt, const aligner_config_t *cfg, con
     }
     if (!(isfinite(cfg->lowpass_tau_s) && cfg->lowpass_tau_s > 0.0 && isfinite(cfg->lowpass_growth)
           && cfg->lowpass_growth >= 0.0)
-        || cfg->lowpass_init < 0 || cfg->lowpass_init > 1 || cfg->misalignment_order < 0
+        || cfg->lowpass_init < 0 || cfg->lowpass_init > 1 || cfg->filter < 0 || cfg->filter > 1
+        || cfg->misalignment_order < 0
         || cfg->misalignment_order > 2 || cfg->solve < 0 || cfg->solve > 1 || cfg->imu_samples < 0
         || cfg->imu_samples > 2) {
         return ALIGNER_ERR_ARG;
@@ -580,6 +595,7 @@ int aligner_runtime_init(aligner_runtime_t *rt, const aligner_config_t *cfg, con
     rt->n_epochs = 0;
     rt->n_out = 0;
     rt->finished = 0;
+    rt->window_s = 0.0;
     for (i = 0; i < 6; i++) {
         rt->y[i] = 0.0;
     }

@@ -55,6 +55,12 @@ extern "C" {
 #define ALIGNER_LOWPASS_ZERO 0      /* filter starts from y = 0 (the paper's figures) */
 #define ALIGNER_LOWPASS_FIRST 1     /* filter starts from the first per-epoch estimate */
 
+#define ALIGNER_FILTER_MEAN 0       /* expanding-window time-weighted mean of the per-epoch estimates,
+                                     * from epoch ALIGNER_MEAN_START_EPOCHS on */
+#define ALIGNER_MEAN_START_EPOCHS 2 /* epochs left out of the mean: the one-sided difference at the
+                                     * start and the causal INS's shortest rate models */
+#define ALIGNER_FILTER_LOWPASS 1    /* the paper's first-order low-pass filter (lowpass_*) */
+
 /* Settings (aligner.differential.DifferentialSettings of the same names). */
 typedef struct {
     double lowpass_tau_s;   /* time constant, s (> 0); default 0.75 */
@@ -63,6 +69,7 @@ typedef struct {
     int misalignment_order; /* ALIGNER_MISALIGNMENT_*; default EXACT */
     int solve;              /* ALIGNER_SOLVE_*; default NONLINEAR */
     int imu_samples;        /* ALIGNER_SAMPLES_*; default INSTANT */
+    int filter;             /* ALIGNER_FILTER_*; default MEAN (no lag, at the Cramer-Rao bound) */
 } aligner_config_t;
 
 /* One navigation solution of the master. */
@@ -92,7 +99,8 @@ typedef struct {
     double raw_gyro_radps[3]; /* per-epoch gyro bias, rad/s */
     double eps_rad[3];        /* misalignment, NED, rad (slave vs master) */
     double dv_mps[3];         /* velocity error, NED, m/s (slave minus master) */
-    double tau_s;             /* the filter's time constant at this epoch, s */
+    double tau_s;             /* the averaging's memory at this epoch, s: the low-pass time
+                               * constant, or the mean's window (0 while still empty) */
 } aligner_estimate_t;
 
 /* epochs of history kept: the rate model spans 4 samples */
@@ -120,6 +128,7 @@ typedef struct {
     long n_epochs;            /* samples received */
     /* filter */
     double y[6];              /* filtered (acc, gyro) */
+    double window_s;          /* the mean's window so far (sum of the steps averaged), s */
     long n_out;               /* epochs estimated */
     aligner_estimate_t out[2];/* out[n_out % 2]: the latest two estimates */
     int finished;

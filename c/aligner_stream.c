@@ -34,8 +34,9 @@ static int usage(const char *msg)
         fprintf(stderr, "aligner_stream: %s\n", msg);
     }
     fprintf(stderr,
-            "usage: aligner_stream [--imu-samples instant|mean-prev|mean-next] [--tau S] [--growth G]\n"
-            "                      [--lowpass-init zero|first] [--order exact|1|2] [--solve nonlinear|linear]\n"
+            "usage: aligner_stream [--imu-samples instant|mean-prev|mean-next] [--filter mean|lowpass]\n"
+            "                      [--tau S] [--growth G] [--lowpass-init zero|first] [--order exact|1|2]\n"
+            "                      [--solve nonlinear|linear]\n"
             "                      [--raw] MASTER.csv SLAVE.csv\n");
     return 2;
 }
@@ -110,6 +111,14 @@ int main(int argc, char **argv)
                     cfg.imu_samples = ALIGNER_SAMPLES_MEAN_NEXT;
                 } else {
                     return usage("--imu-samples must be instant, mean-prev or mean-next");
+                }
+            } else if (strcmp(a, "--filter") == 0) {
+                if (strcmp(val, "mean") == 0) {
+                    cfg.filter = ALIGNER_FILTER_MEAN;
+                } else if (strcmp(val, "lowpass") == 0) {
+                    cfg.filter = ALIGNER_FILTER_LOWPASS;
+                } else {
+                    return usage("--filter must be mean or lowpass");
                 }
             } else if (strcmp(a, "--tau") == 0) {
                 if (!number(val, &cfg.lowpass_tau_s) || cfg.lowpass_tau_s <= 0) {

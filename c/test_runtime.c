@@ -69,6 +69,7 @@ int main(void)
     /* zeroed so that the byte comparison below never reads struct padding uninitialised */
     memset(&rt, 0, sizeof rt);
     memset(&copy, 0, sizeof copy);
+    memset(&cfg, 0, sizeof cfg);   /* its tail padding is copied into the state */
     aligner_config_default(&cfg);
     record(0, &m, &s);
 
@@ -142,7 +143,7 @@ int main(void)
     CHECK(aligner_runtime_finish(&rt) == ALIGNER_ERR_FINISHED, "finish twice accepted");
     CHECK(aligner_runtime_read(&rt, 2, &e2) == ALIGNER_ERR_ARG, "read back=2 accepted");
 
-    /* the biases at rest, 20 s: the filter lag bound of the header comment, 1 % */
+    /* the biases at rest, 20 s: the mean has no lag; 1 % bounds the INS and difference errors */
     for (i = 0; i < 3; i++) {
         CHECK(fabs(e.bias_acc_mps2[i] - B_ACC[i]) < 0.01 * fabs(B_ACC[i]), "acc %d: %.9g vs %.9g", i,
               e.bias_acc_mps2[i], B_ACC[i]);
@@ -153,7 +154,8 @@ int main(void)
         CHECK(fabs(e.raw_gyro_radps[i] - B_GYRO[i]) < 1e-4 * fabs(B_GYRO[i]), "raw gyro %d: %.12g", i,
               e.raw_gyro_radps[i]);
     }
-    CHECK(fabs(e.tau_s - 0.2 * 20.0) < 1e-12, "tau %g", e.tau_s);
+    /* the mean's window: the steps of epochs 2.. (ALIGNER_MEAN_START_EPOCHS = 2 left out), t_end - t_1 */
+    CHECK(fabs(e.tau_s - (20.0 - 0.01)) < 1e-9, "tau %.15g", e.tau_s);
     CHECK(aligner_runtime_strerror(-4)[0] != '\0' && aligner_runtime_strerror(12345)[0] == 'u', "strerror");
 
     if (failures) {

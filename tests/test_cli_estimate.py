@@ -127,7 +127,7 @@ def test_short_record_unknown_method_bad_truth(simdir, tmp_path, capsys):
     short = tmp_path / "short.csv"
     short.write_text("\n".join(lines[:101]) + "\n")       # 1 s of data
     rc, err = _bad(capsys, ["estimate", "--master", str(simdir / "master.csv"), "--slave", str(short),
-                            "--method", "differential"])  # its low-pass filter needs the record
+                            "--method", "differential", "--set", "filter=lowpass"])  # 4 tau = 3 s needed
     assert rc == 2 and "short.csv" in err and "record too short" in err and "'t_s'" in err
 
     rc, err = _bad(capsys, ["estimate", "--master", str(simdir / "master.csv"),

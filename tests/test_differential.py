@@ -2,9 +2,11 @@
 
 Tolerances and where they come from:
 - The paper's targets (5 % at 3 s, 1 % at 60 s) are the brief's; what decides them here
-  is the filter: its lag at 3 s is exp(-3 / 0.75) = 1.8 %, and its output noise at 60 s
-  is N / sqrt(2 * 0.2 * 60) = 0.2 % of the smallest paper bias (N = 1e-8 rad/sqrt(s),
-  1e-5 m/s/sqrt(s)), so 1 % is a 5-sigma margin.
+  is the averaging: the default expanding-window mean has no lag and its noise at t is
+  the Cramer-Rao bound N / sqrt(t): 0.58 % of the smallest paper bias at 3 s (N = 1e-8
+  rad/sqrt(s) on 1e-6 rad/s, 1e-5 m/s/sqrt(s) on 1e-3 m/s^2), so 5 % is 8.7 sigma, and
+  0.13 % at 60 s, so 1 % is 7.7 sigma. (The paper's low-pass filter, filter="lowpass":
+  lag exp(-3 / 0.75) = 1.8 % at 3 s, noise N / sqrt(2 * 0.2 * 60) = 0.2 % at 60 s.)
 - Noise-free runs: what is left is the slave INS's integration error (4th order,
   ~1e-12 m/s over 60 s, tests/test_ins.py) and, for the linear solve, its truncation,
   second order in eps and dv.
@@ -80,13 +82,27 @@ def test_paper_experiment_sigma_is_consistent(paper_runs):
     assert 0.4 < np.mean(z ** 2) < 1.8, np.mean(z ** 2)
 
 
-def test_paper_experiment_t10_is_the_papers_few_seconds(paper_runs):
-    """T10 (formulation.md 5) is about 2 s: 10 % lag at tau ln 10 = 1.73 s, plus noise."""
+def test_paper_experiment_t10_is_a_fraction_of_a_second(paper_runs):
+    """The default expanding-window mean has no lag: T10 (formulation.md 5) <= 0.2 s."""
     for hd, sim, out in paper_runs:
         t10 = settling_time_s(out.t_s, _filtered(out), _truth(sim), 0.1)
-        # ln(10) tau = 1.73 s; noise of the early filtered estimates (N/sqrt(2 tau) ~ 8e-9
-        # rad/s against the 1e-7 rad/s 10 % band) can only move it by a few epochs
-        assert np.all((t10 > 1.4) & (t10 < 2.2)), (hd, t10)
+        # The mean's error after t is N W(t)/t with W a Wiener process; by time inversion
+        # sup_{t >= 0.2 s} |W(t)/t| is sup_{s <= 5} |W(s)|. The tightest axis is gyro x
+        # (N = 1e-8 rad/sqrt(s), 10 % band 1e-7 rad/s): leaving the band after 0.2 s needs
+        # sup_{s<=5} |W| > 10, P <= 4 P(Z > 10/sqrt(5) = 4.47) = 1.6e-5 per axis, 8e-4 for 48.
+        assert np.all(t10 <= 0.2), (hd, t10)
+
+
+def test_papers_lowpass_filter_t10_is_its_lag():
+    """filter="lowpass" (the paper's first-order filter): T10 is its lag, ln(10) tau."""
+    sim = simulate("S1", heading_deg=45, grade="paper", duration_s=20, seed=2)
+    out = D.run(sim.master, sim.slave, D.DifferentialSettings(filter="lowpass"))
+    t10 = settling_time_s(out.t_s, _filtered(out), _truth(sim), 0.1)
+    # ln(10) tau = 1.73 s at tau = 0.75 s; the noise of the early filtered estimates
+    # (N/sqrt(2 tau) ~ 8e-9 rad/s against the 1e-7 rad/s 10 % band, 12 sigma) moves the
+    # crossing by at most the time the lag takes to change by a sigma: 0.75 s * 8e-9 /
+    # 1e-7 = 0.06 s per sigma; 4 sigma either side is [1.49, 1.97] s
+    assert np.all((t10 > 1.49) & (t10 < 1.97)), t10
 
 
 def test_noise_free_nonlinear_solve_is_exact_linear_truncates():
@@ -161,10 +177,11 @@ def test_consumer_grade_acc_fast_gyro_at_the_cramer_rao_bound():
             print(f"seed {seed} {name}: truth {b[j]:+.4e}  err@3s {100 * rel3[j]:+6.2f} %  "
                   f"err@60s {z[j]:+5.2f} CRB  sigma {sig[j] / crb[j]:.2f} CRB")
         assert np.all(np.abs(rel3[:3]) < 0.10), rel3
-        # the scheduled filter's noise at 60 s is N/sqrt(2*0.2*60) = 1.58 CRB; 5 CRB is
-        # ~3 of its sigma
-        assert np.all(np.abs(z[3:]) < 5.0), z
-        assert np.all((sig[3:] / crb[3:] > 1.2) & (sig[3:] / crb[3:] < 2.5)), sig / crb
+        # the mean is at the bound: |error| < 4 CRB (P = 6e-5 per axis)
+        assert np.all(np.abs(z) < 4.0), z
+        # sigma is the measured density over sqrt(60 s): the Allan variance over 300
+        # clusters of 0.2 s knows the density to sqrt(1/(2 * 299)) = 4 %; 20 % is 5 of those
+        assert np.all(np.abs(sig / crb - 1) < 0.2), sig / crb
 
 
 def test_consumer_grade_open_loop_says_to_use_feedback():
@@ -220,7 +237,8 @@ def test_fixed_filter_noise_is_n_over_sqrt_2tau():
     """lowpass_growth=0 is the paper's fixed filter: output noise N/sqrt(2 tau) forever."""
     sim = simulate("S2", heading_deg=0, grade="paper", duration_s=60, seed=11)
     tau = 0.75
-    out = D.run(sim.master, sim.slave, D.DifferentialSettings(lowpass_growth=0.0, lowpass_tau_s=tau))
+    out = D.run(sim.master, sim.slave, D.DifferentialSettings(filter="lowpass", lowpass_growth=0.0,
+                                                               lowpass_tau_s=tau))
     err = (_filtered(out) - _truth(sim))[out.t_s > 10]
     predicted = np.r_[sim.truth.params["vrw_mps_rts"], sim.truth.params["arw_rad_rts"]] / math.sqrt(2 * tau)
     ratio = err.std(axis=0) / predicted
@@ -290,9 +308,12 @@ def test_estimate_api_errors_and_registry():
         aligner.estimate(sim.master, sim.slave, estimate_misalignment=True)
     with pytest.raises(ValueError, match="shorter than 3 IMU steps"):
         aligner.estimate(sim.master, sim.slave, feedback_interval_s=0.01)
+    short = ImuData(sim.slave.t_s[20:28], sim.slave.f_b_mps2[20:28], sim.slave.w_ib_b_radps[20:28])
+    with pytest.raises(InputError, match="record too short"):
+        aligner.estimate(sim.master, short)       # the mean needs 10 epochs
     short = ImuData(sim.slave.t_s[:200], sim.slave.f_b_mps2[:200], sim.slave.w_ib_b_radps[:200])
     with pytest.raises(InputError, match="record too short"):
-        aligner.estimate(sim.master, short)
+        aligner.estimate(sim.master, short, filter="lowpass")   # 2 s < 4 tau = 3 s
 
     from aligner.estimate import METHODS, method_function, register_method
 

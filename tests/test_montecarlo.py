@@ -153,10 +153,10 @@ def test_method_settings_per_grade_and_grade_passthrough(monkeypatch):
 def test_a_real_run_on_a_short_record_has_sensible_figures():
     rec = M.run_one(M.Case("S1", 90.0, "paper", "differential", duration_s=3.0), 1)
     assert rec["ok"], rec["error"]
-    # the differential's filter starts from zero and settles in about 3 s (its docstring:
-    # within 2 % after 4 tau = 3 s): the 10 % band is reached before the end of 3 s
+    # the differential's expanding-window mean has no lag: T10 <= 0.2 s on the paper
+    # grade (tests/test_differential.py derives the probability of a later crossing)
     for ax in M.AXES:
-        assert 0.5 < rec[f"t10_{ax}"] < 3.0
+        assert 0.0 <= rec[f"t10_{ax}"] <= 0.2
     assert math.isnan(rec["err_10s_acc_x"])            # beyond the record
     assert rec["nees_dof"] == 6 and rec["nees"] > 0
 

@@ -265,7 +265,7 @@ def estimate_differential_c(master, slave, **settings):
         method="differential",
         observable={C.OBSERVABLE_BIAS_ACC: obs[:3].tolist(), C.OBSERVABLE_BIAS_GYRO: obs[3:].tolist()},
         settings={**s.to_dict(), "imu_samples": slave.samples, "backend": "c", "ins": "streaming"},
-        series=series, extra=extra,
+        series=series, extra=extra, consistency=D.per_epoch_consistency(t, raw, dens),
     )
     res.details = out
     return res

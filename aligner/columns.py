@@ -58,6 +58,8 @@ RESULT_METHOD = "method"
 RESULT_SETTINGS = "settings"
 RESULT_OBSERVABLE = "observable"
 RESULT_EXTRA = "extra"
+#: whether the result's residuals agree with the noise it assumed (aligner.consistency)
+RESULT_CONSISTENCY = "consistency"
 RESULT_SERIES = "series"
 
 #: keys of the result's `observable` dict: per-axis booleans for each unknown.

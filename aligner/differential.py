@@ -627,6 +627,25 @@ OBSERVABLE_NOTE = (
     "time offset: with those present the estimates are biased, not flagged.")
 
 
+def raw_estimates(out: DifferentialOutput) -> np.ndarray:
+    """The per-epoch estimates (N, 6), acc then gyro."""
+    return np.hstack([out.raw_acc_mps2, out.raw_gyro_radps])
+
+
+def per_epoch_consistency(t_s, raw, density) -> dict:
+    """The consistency entry (aligner.consistency) of the differential method: the block
+    means of the per-epoch estimates raw (N, 6) against white noise of the measured
+    density (6,) -- the model behind sigma = density / sqrt(window)."""
+    from .consistency import block_means_statistic, check
+
+    stat, dof = block_means_statistic(t_s, raw, density)
+    return check(stat, dof, "block_means_chi2_per_dof",
+                 "white noise of the measured density around constant biases",
+                 "the biases are not constant over the record, or a mounting misalignment, lever arm or time "
+                 "offset the method does not estimate is present: use a method that estimates them "
+                 "(--method windowed --estimate-misalignment) or a shorter record")
+
+
 def estimate_differential(master: MasterData, slave: ImuData, **settings):
     """The differential estimator as an aligner.result.EstimateResult.
 
@@ -688,6 +707,8 @@ def estimate_differential(master: MasterData, slave: ImuData, **settings):
         bias_acc_mps2=final[:3], bias_gyro_radps=final[3:],
         sigma_bias_acc_mps2=final_sig[:3], sigma_bias_gyro_radps=final_sig[3:],
         method="differential",
+        consistency=per_epoch_consistency(out.t_s, raw_estimates(out), np.r_[out.noise_density_acc_mps2_rts,
+                                                                             out.noise_density_gyro_radps_rts]),
         observable={C.OBSERVABLE_BIAS_ACC: obs[:3].tolist(), C.OBSERVABLE_BIAS_GYRO: obs[3:].tolist()},
         settings={**s.to_dict(), "imu_samples": slave.samples},
         series=series, extra=extra,

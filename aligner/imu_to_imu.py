@@ -50,6 +50,13 @@ from .windowed import (
     result_unknowns,
 )
 
+#: fit / noise rounds when the noise is estimated: stop when no density moves by more
+#: than NOISE_TOLERANCE (relative), after NOISE_ROUNDS at the most
+NOISE_TOLERANCE = 1e-3
+NOISE_ROUNDS = 12
+#: MAD of a normal sample over its standard deviation (robust scale)
+_MAD_NORMAL = 0.6744897501960817
+
 #: per-sample data columns: slave w, f; master w, w', w'', f, f', f''; mean flag, dt
 _COLS = 8 * 3 + 2
 
@@ -186,7 +193,8 @@ def estimate_imu(master: MasterData, slave: ImuData, *, grade: str | None = None
     sig = np.r_[n_gyro if n_gyro is not None else np.ones(3), n_acc if n_acc is not None else np.ones(3)]
     sig = sig * math.sqrt(rate)
     theta = np.zeros(N_THETA)
-    for rounds in range(2 if estimated else 1):
+    noise_rounds = 0
+    for noise_rounds in range(1, (NOISE_ROUNDS if estimated else 1) + 1):
         for _ in range(max_iter):
             r, j = _evaluate(d, theta, 1.0 / sig, active)
             h = np.einsum("nia,nib->ab", j, j)
@@ -196,15 +204,27 @@ def estimate_imu(master: MasterData, slave: ImuData, *, grade: str | None = None
             s_ = np.sqrt(np.maximum(np.diag(obs.pinv), 0))
             if np.all(np.abs(step) <= 1e-3 * np.where(s_ > 0, s_, np.inf)):
                 break
-        if estimated and rounds == 0:
-            r, _ = _evaluate(d, theta, 1.0 / sig, active)
-            dof = max(len(r) - len(names) / 6.0, 1.0)
-            est = sig * np.sqrt(np.sum(r * r, axis=0) / dof)
-            if n_gyro is None:
-                sig[:3] = est[:3]
-            if n_acc is None:
-                sig[3:] = est[3:]
-            noise_source = "estimated from the regression residuals"
+        if not estimated:
+            break
+        # the noise from the residuals at this fit, robust (median absolute deviation)
+        # and per axis; fit and noise iterate until no density moves by NOISE_TOLERANCE
+        # (the first fit, weighted by a unit guess, may stop short of convergence)
+        r, _ = _evaluate(d, theta, 1.0 / sig, active)
+        raw = r * sig
+        est = np.median(np.abs(raw - np.median(raw, axis=0)), axis=0) / _MAD_NORMAL
+        new = sig.copy()
+        if n_gyro is None:
+            new[:3] = est[:3]
+        if n_acc is None:
+            new[3:] = est[3:]
+        change = float(np.max(np.abs(new / sig - 1)))
+        sig = new
+        if change <= NOISE_TOLERANCE:
+            break
+    if estimated:
+        noise_source = (f"estimated from the regression residuals at the fit: robust (median absolute "
+                        f"deviation) per axis, fit and noise iterated to {NOISE_TOLERANCE:.1%} "
+                        f"({noise_rounds} rounds)")
     r, j = _evaluate(d, theta, 1.0 / sig, active)
     h = np.einsum("nia,nib->ab", j, j)
     obs = analyse(h, names)
@@ -243,7 +263,17 @@ def estimate_imu(master: MasterData, slave: ImuData, *, grade: str | None = None
                  sigma_note="sqrt(diag((J^T J)^-1)) of the per-sample whitened residuals: the Cramer-Rao bound",
                  condition_index_threshold=obs.threshold, t_start_s=float(t[0]), t_end_s=float(t[-1]),
                  time_offset_start_s=tau0, time_offset_start_correlation=tau0_corr)
+    from .consistency import check, residual_blocks_statistic
+    from .windowed import RESIDUAL_REMEDY
+
+    what = f"the noise densities ({noise_source})"
+    if estimated:      # the level is the residuals' own: test their whiteness over the record
+        consistency = check(*residual_blocks_statistic(r, int(obs.observable.sum())),
+                            "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY)
+    else:
+        consistency = check(float(np.sum(r * r) / max(dof, 1)), dof, "residual_chi2_per_dof", what, RESIDUAL_REMEDY)
     return EstimateResult(
         bias_acc_mps2=val[SLICES["b_a"]], bias_gyro_radps=val[SLICES["b_g"]],
         sigma_bias_acc_mps2=sg[SLICES["b_a"]], sigma_bias_gyro_radps=sg[SLICES["b_g"]],
-        method="imu", observable=observable, settings=settings, series=series, extra=extra, **kw)
+        method="imu", observable=observable, settings=settings, series=series, extra=extra,
+        consistency=consistency, **kw)

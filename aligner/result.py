@@ -59,6 +59,9 @@ class EstimateResult:
     time_offset_s: optional scalar, slave time stamp minus the master time of the same
         instant, s.
     sigma_misalignment_rad, sigma_lever_arm_m, sigma_time_offset_s: their one-sigma twins.
+    consistency: whether the residuals agree with the noise the method assumed
+        (aligner.consistency.check: statistic, band, consistent, dof, kind, note);
+        written to the JSON under "consistency".
     extra: anything else worth keeping (e.g. the misalignment series, notes); written to
         the JSON under "extra" as JSON values (numpy arrays become lists and come back as
         lists from from_json).
@@ -79,6 +82,7 @@ class EstimateResult:
     time_offset_s: float | None = None
     sigma_time_offset_s: float | None = None
     extra: dict = field(default_factory=dict)
+    consistency: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for key, skey, obs, n in _VECTORS + _OPTIONAL:
@@ -98,6 +102,7 @@ class EstimateResult:
         self.series = _normalise_series(self.series)
         self.settings = dict(self.settings)
         self.extra = dict(self.extra)
+        self.consistency = dict(self.consistency or {})
         self.check()
 
     def _present(self) -> list[tuple[str, str, str, int]]:
@@ -135,6 +140,8 @@ class EstimateResult:
         out[C.RESULT_SETTINGS] = _jsonable(self.settings, C.RESULT_SETTINGS)
         out[C.RESULT_OBSERVABLE] = {k: list(v) for k, v in self.observable.items()}
         out[C.RESULT_EXTRA] = _jsonable(self.extra, C.RESULT_EXTRA)
+        if self.consistency:
+            out[C.RESULT_CONSISTENCY] = _jsonable(self.consistency, C.RESULT_CONSISTENCY)
         if include_series:
             out[C.RESULT_SERIES] = _jsonable(self.series, C.RESULT_SERIES)
         return out
@@ -159,7 +166,7 @@ class EstimateResult:
     def from_dict(cls, d: dict) -> "EstimateResult":
         """Inverse of to_dict: None -> NaN in the value and sigma fields."""
         known = {C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE, C.RESULT_EXTRA,
-                 C.RESULT_SERIES}
+                 C.RESULT_SERIES, C.RESULT_CONSISTENCY}
         kwargs: dict = {}
         for key, skey, obs, n in _VECTORS + _OPTIONAL:
             known |= {key, skey}
@@ -175,7 +182,7 @@ class EstimateResult:
         series = {k: np.asarray(v, dtype=float) for k, v in d.get(C.RESULT_SERIES, {}).items()}
         return cls(method=d[C.RESULT_METHOD], observable=d[C.RESULT_OBSERVABLE],
                    settings=d.get(C.RESULT_SETTINGS, {}), extra=d.get(C.RESULT_EXTRA, {}),
-                   series=series, **kwargs)
+                   consistency=d.get(C.RESULT_CONSISTENCY, {}), series=series, **kwargs)
 
     @classmethod
     def from_json(cls, text: str) -> "EstimateResult":

@@ -475,7 +475,7 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
         na, ng = estimate_noise(data)
         n_acc = na if n_acc is None else n_acc
         n_gyro = ng if n_gyro is None else n_gyro
-        data.noise_source = "estimated from the record (block sums of the step residuals)"
+        data.noise_source = "estimated from the record (robust block sums of the step residuals)"
     set_noise(data, n_acc, n_gyro)
     return data
 
@@ -493,33 +493,69 @@ def set_noise(data: WindowedData, n_acc, n_gyro) -> None:
     data.n_acc, data.n_gyro = n_acc, n_gyro
 
 
-def estimate_noise(data: WindowedData, block: int = 20):
+#: relative change of every noise density below which fit and noise have converged
+NOISE_TOLERANCE = 0.01
+#: at most this many fit / noise rounds (each a batch Gauss-Newton solve)
+NOISE_ROUNDS = 6
+#: MAD of a normal sample over its standard deviation (robust scale)
+_MAD_NORMAL = 0.6744897501960817
+
+
+def estimate_noise(data: WindowedData, block: int = 20, theta=None, active=None):
     """Noise densities (N_a, N_g) (3,) each from the record: the unweighted step residuals
-    at theta = 0, biases removed by a straight-line fit per axis, summed over blocks of
-    `block` steps (the long-run variance, which is what the bias estimate feels: with
-    "instant" samples the INS's cubic sample model correlates neighbouring steps, and
-    single steps would read N low by ~sqrt(0.59)), N^2 = var(block sum) / (block dt),
-    resolved in body axes with the master attitude."""
+    (resolved in body axes with the master attitude) at theta (13,) with the unknowns in
+    `active`, summed over blocks of `block` steps (the long-run variance, which is what
+    the bias estimate feels: with "instant" samples the INS's cubic sample model
+    correlates neighbouring steps, and single steps would read N low by ~sqrt(0.59)),
+    N^2 = var(block sum) / (block dt), per axis. The variance is robust: the median
+    absolute deviation of the block sums about their median, over 0.6745 (outliers and a
+    few bad blocks do not inflate it). theta None: at theta = 0 with the biases removed
+    by a straight-line fit per axis (the start, before any fit)."""
     saved = data.wsqrt
     ct = np.swapaxes(data._c, 1, 2)
     data.wsqrt = np.zeros((len(data.dt_s), 6, 6))
     data.wsqrt[:, :3, :3] = ct
     data.wsqrt[:, 3:, 3:] = ct
-    act = np.zeros(N_THETA, bool)
-    act[:6] = True
-    r, _ = evaluate_steps(data, np.zeros(N_THETA), 0, len(data.dt_s), act)
-    data.wsqrt = saved
+    if theta is None:
+        act = np.zeros(N_THETA, bool)
+        act[:6] = True
+        th = np.zeros(N_THETA)
+    else:
+        act, th = np.asarray(active, dtype=bool), np.asarray(theta, dtype=float)
+    try:
+        r = np.concatenate([evaluate_steps(data, th, k, min(k + 2000, len(data.dt_s)), act)[0]
+                            for k in range(0, len(data.dt_s), 2000)])
+    finally:
+        data.wsqrt = saved
     nb = len(r) // block
     if nb < 4:
         raise ValueError("record too short to estimate the noise; give the noise densities or a grade")
     sums = r[:nb * block].reshape(nb, block, 6).sum(axis=1)
-    tb = np.arange(nb, dtype=float)
-    out = []
-    for j in range(6):
-        coef = np.polyfit(tb, sums[:, j], 1)
-        res = sums[:, j] - np.polyval(coef, tb)
-        out.append(math.sqrt(res.var(ddof=2) / (block * float(np.mean(data.dt_s)))))
-    return np.array(out[3:]), np.array(out[:3])
+    if theta is None:
+        tb = np.arange(nb, dtype=float)
+        sums = sums - np.stack([np.polyval(np.polyfit(tb, sums[:, j], 1), tb) for j in range(6)], axis=1)
+    dev = np.abs(sums - np.median(sums, axis=0))
+    sd = np.median(dev, axis=0) / _MAD_NORMAL
+    out = sd / math.sqrt(block * float(np.mean(data.dt_s)))
+    return out[3:], out[:3]
+
+
+def converged_noise(data: WindowedData, active, max_iter: int = 8):
+    """Fit and noise iterated until both are stable: a batch Gauss-Newton fit with the
+    current noise, the noise re-estimated from the residuals at that fit
+    (:func:`estimate_noise`), until no density moves by more than NOISE_TOLERANCE
+    (at most NOISE_ROUNDS rounds). The unmodelled part of the residuals at theta = 0
+    (a mounting misalignment times the specific force, a lever arm) is then fitted, not
+    taken for noise. Sets data's noise; returns (theta (13,), rounds)."""
+    theta = None
+    for rounds in range(1, NOISE_ROUNDS + 1):
+        theta, _, _ = gauss_newton(data, active, theta0=theta, max_iter=max_iter)
+        na, ng = estimate_noise(data, theta=theta, active=active)
+        change = max(float(np.max(np.abs(na / data.n_acc - 1))), float(np.max(np.abs(ng / data.n_gyro - 1))))
+        set_noise(data, na, ng)
+        if change <= NOISE_TOLERANCE:
+            break
+    return theta, rounds
 
 
 def evaluate_steps(data: WindowedData, theta: np.ndarray, k0: int, k1: int, active=None):
@@ -948,6 +984,12 @@ def _estimate_open_loop(master: MasterData, slave: ImuData, *, window: str = "gr
     data = prepare(master, slave, n_acc=n_acc, n_gyro=n_gyro,
                    need_kinematics=bool(estimate_misalignment or estimate_lever_arm or estimate_time_offset),
                    noise_source="grade " + grade if grade and vrw_mps_rts is None else "given")
+    noise_rounds = 0
+    if n_acc is None and n_gyro is None:
+        # the noise from the residuals at the converged fit, not at theta = 0
+        _, noise_rounds = converged_noise(data, active, max_iter)
+        data.noise_source = (f"estimated from the record: robust block sums of the step residuals at the "
+                             f"fit, fit and noise iterated to {NOISE_TOLERANCE:.0%} ({noise_rounds} rounds)")
     n_steps = len(data.dt_s)
     per = max(1, int(round(update_interval_s * rate)))
     ends = list(range(per, n_steps, per)) + [n_steps]
@@ -984,6 +1026,8 @@ def _estimate_open_loop(master: MasterData, slave: ImuData, *, window: str = "gr
                             for s in range(0, n_steps, 2000)])
     dof = r_all.size - int(obs.observable.sum())
     names = [n for n, on in zip(PARAM_NAMES, active) if on]
+    consistency = block_consistency(r_all, int(obs.observable.sum()), data.noise_source,
+                                    estimated=noise_rounds > 0)
     settings = dict(window=window, window_s=window_s, update_interval_s=update_interval_s, grade=grade,
                     vrw_mps_rts=data.n_acc, arw_rad_rts=data.n_gyro,
                     estimate_misalignment=bool(estimate_misalignment), estimate_lever_arm=bool(estimate_lever_arm),
@@ -1010,7 +1054,39 @@ def _estimate_open_loop(master: MasterData, slave: ImuData, *, window: str = "gr
     return EstimateResult(
         bias_acc_mps2=val[SLICES["b_a"]], bias_gyro_radps=val[SLICES["b_g"]],
         sigma_bias_acc_mps2=sig[SLICES["b_a"]], sigma_bias_gyro_radps=sig[SLICES["b_g"]],
-        method="windowed", observable=observable, settings=settings, series=series, extra=extra, **kw)
+        method="windowed", observable=observable, settings=settings, series=series, extra=extra,
+        consistency=consistency, **kw)
+
+
+#: steps summed per block of the consistency check (as :func:`estimate_noise`'s blocks)
+CONSISTENCY_BLOCK = 20
+
+
+def block_consistency(r_all: np.ndarray, n_unknowns: int, noise_source: str, estimated: bool) -> dict:
+    """The consistency entry (aligner.consistency) of a windowed fit from the whitened
+    step residuals r_all (n, 6) at the solution. Noise given: their level, summed over
+    blocks of CONSISTENCY_BLOCK steps (the INS's sample model correlates neighbouring
+    steps: a single step's whitened residual has variance ~0.6, a block sum's the long-run
+    variance the densities describe), sum of squares / block over (blocks x 6 - unknowns).
+    Noise estimated from the record: whiteness over the record (residual_blocks_statistic)."""
+    from .consistency import check, residual_blocks_statistic
+
+    what = f"the noise densities ({noise_source})"
+    if estimated:
+        stat, dof = residual_blocks_statistic(r_all, n_unknowns)
+        return check(stat, dof, "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY)
+    nb = len(r_all) // CONSISTENCY_BLOCK
+    sums = r_all[:nb * CONSISTENCY_BLOCK].reshape(nb, CONSISTENCY_BLOCK, -1).sum(axis=1)
+    dof = sums.size - n_unknowns
+    stat = float(np.sum(sums * sums) / CONSISTENCY_BLOCK / max(dof, 1))
+    return check(stat, dof, "residual_chi2_per_dof", what, RESIDUAL_REMEDY)
+
+
+#: what to change when a regression's residuals disagree with its noise (windowed, imu)
+RESIDUAL_REMEDY = (
+    "give the slave's noise densities (vrw_mps_rts, arw_rad_rts) or its grade as settings, or leave them out to "
+    "have them estimated; a model error (an unestimated misalignment, lever arm or time offset: "
+    "--estimate-misalignment and the like), or biases that are not constant, also show here")
 
 
 # ------------------------------------------------------------------------ Monte Carlo

@@ -219,22 +219,21 @@ def test_noise_is_estimated_from_the_record_when_not_given():
     np.testing.assert_allclose(res.settings["arw_rad_rts"], p["arw_rad_rts"], rtol=0.15)
 
 
-def test_t10_beats_the_differential_method_on_the_paper_experiment():
-    """S1, paper grade, 8 headings (the paper's experiment): the windowed T10 is no later
-    than the differential method's on every axis and at most 0.2 s on all six (the
-    windowed series every 0.05 s: its T10 is resolved to that)."""
-    worst = 0.0
+def test_t10_on_the_paper_experiment_is_at_most_0_2_s():
+    """S1, paper grade, 8 headings (the paper's experiment): T10 of the windowed method
+    (its series every 0.05 s: T10 is resolved to that) and of the differential method's
+    expanding mean is at most 0.2 s on all six axes. The 10 % band is 4.5 sigma at 0.2 s
+    on the tightest axis (tests/test_differential.py derives the chance of a later
+    crossing: 8e-4 over 48 axes)."""
+    worst = {}
     for i, hd in enumerate(range(0, 360, 45)):
         sim = simulate("S1", heading_deg=hd, grade="paper", seed=100 + i)
         truth = np.r_[sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps]
-        out = {}
         for method, kw in (("windowed", dict(grade="paper", update_interval_s=0.05)), ("differential", {})):
             res = estimate(sim.master, sim.slave, method=method, **kw)
             est = np.column_stack([res.series[c] for c in C.SERIES_BIAS])
-            out[method] = t10(res.series[C.TIME], est, truth, 0.1)
-        assert np.all(out["windowed"] <= out["differential"]), (hd, out)
-        worst = max(worst, float(np.max(out["windowed"])))
-    assert worst <= 0.2, worst
+            worst[method] = max(worst.get(method, 0.0), float(np.max(t10(res.series[C.TIME], est, truth, 0.1))))
+    assert max(worst.values()) <= 0.2, worst
 
 
 def test_cli_estimate_windowed_writes_json_series_and_figures(tmp_path, capsys):

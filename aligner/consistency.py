@@ -1,0 +1,134 @@
+"""Whether an estimate's own residuals agree with the noise it assumed.
+
+Every result carries a `consistency` entry (result JSON key "consistency"):
+
+    {"statistic": s, "band": [lo, hi], "consistent": lo <= s <= hi, "dof": n,
+     "kind": ..., "note": ...}
+
+where s is a chi-square variable with n degrees of freedom divided by n when the
+noise model holds (the expected value is 1), and [lo, hi] is its two-sided 95 % band.
+What s is depends on the method (`kind`):
+
+- "residual_chi2_per_dof" (windowed, imu, with the noise given as a setting): the
+  weighted residual sum of squares at the solution over its degrees of freedom
+  (residuals minus unknowns): it tests the noise level the user gave.
+- "residual_block_chi2_per_dof" (windowed, imu, with the noise estimated from the
+  record): the whitened residuals summed over N_BLOCKS equal blocks of the record;
+  sum_b S_b^2 / n_b over (blocks x axes - unknowns). A level estimated from the same
+  residuals cannot be tested against them, but whether they are white at the scale of
+  the record can: a drift, a bias that is not constant or an unmodelled misalignment,
+  lever arm or time offset in a maneuver make the block sums too large.
+- "nis_per_dof" (kalman): the normalised innovations squared, summed over the updates,
+  over the measurements' dimension times the number of updates.
+- "block_means_chi2_per_dof" (differential): the per-epoch estimates averaged over
+  equal blocks of the record; the spread of the block means about the overall mean
+  against what white noise of the measured density gives (chi-square with blocks - 1
+  degrees of freedom per axis). It tests the white-noise model behind sigma =
+  N / sqrt(T): a drift, an unmodelled misalignment in a maneuver or a bias that is not
+  constant makes the blocks disagree.
+
+When s is outside its band the result is still written, flagged, and the note says
+which setting to change; the CLI repeats the note as a warning on stderr.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: the band's two-sided probability
+LEVEL = 0.95
+#: blocks of the differential method's check: 10 blocks give 9 degrees of freedom per
+#: axis (54 for the six biases), a band of about [0.67, 1.40]
+N_BLOCKS = 10
+
+KINDS = ("residual_chi2_per_dof", "residual_block_chi2_per_dof", "nis_per_dof", "block_means_chi2_per_dof")
+
+
+def chi2_per_dof_band(dof: int, level: float = LEVEL) -> tuple[float, float]:
+    """Two-sided `level` band of chi-square(dof) / dof; (nan, nan) for dof <= 0."""
+    from scipy.stats import chi2
+
+    if dof <= 0:
+        return (math.nan, math.nan)
+    a = (1.0 - level) / 2.0
+    return float(chi2.ppf(a, dof) / dof), float(chi2.ppf(1.0 - a, dof) / dof)
+
+
+def check(statistic: float, dof: int, kind: str, what: str, remedy: str) -> dict:
+    """The `consistency` entry of a result.
+
+    statistic: chi-square / dof (expected 1); dof: its degrees of freedom; kind: one of
+    KINDS; what: the noise the method assumed (e.g. "the noise densities estimated from
+    the record"); remedy: the setting to change when inconsistent (e.g. "give the
+    sensor's noise with --set arw_rad_rts=... or leave the noise to be estimated").
+    A non-finite statistic or no degrees of freedom is reported as inconsistent, with a
+    note saying the check could not be made.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    lo, hi = chi2_per_dof_band(int(dof))
+    s = float(statistic)
+    ok = bool(math.isfinite(s) and math.isfinite(lo) and lo <= s <= hi)
+    if not (math.isfinite(s) and dof > 0):
+        note = f"the consistency check could not be made ({kind} = {s!r} with {int(dof)} degrees of freedom)"
+    elif ok:
+        note = (f"{kind} = {s:.3g} is inside its 95 % band [{lo:.3g}, {hi:.3g}]: the residuals agree with "
+                f"{what}")
+    else:
+        side = "above" if s > hi else "below"
+        scale = "larger" if s > hi else "smaller"
+        note = (f"{kind} = {s:.3g} is {side} its 95 % band [{lo:.3g}, {hi:.3g}] ({int(dof)} degrees of "
+                f"freedom): the residuals are {scale} than {what} predicts, so the reported sigma "
+                f"may {'understate' if s > hi else 'overstate'} the error; {remedy}")
+    return {"statistic": s, "band": [lo, hi], "consistent": ok, "dof": int(dof), "kind": kind, "note": note}
+
+
+def block_means_statistic(t_s, x, density, n_blocks: int = N_BLOCKS) -> tuple[float, int]:
+    """(chi-square / dof, dof) of the block means of per-epoch estimates against white noise.
+
+    t_s (N,) s; x (N, m) per-epoch estimates; density (m,) their white-noise density
+    (units of x times sqrt(s)). The record is cut into n_blocks blocks of equal duration;
+    the time-weighted mean m_b of each (duration T_b) is compared with the overall mean M:
+    sum_b T_b (m_b - M)^2 / density^2 is chi-square with n_blocks - 1 degrees of freedom
+    for white noise. Axes with a non-finite or zero density are left out; dof =
+    (n_blocks - 1) per axis kept.
+    """
+    t = np.asarray(t_s, dtype=float)
+    x = np.asarray(x, dtype=float).reshape(len(t), -1)
+    d = np.asarray(density, dtype=float).reshape(-1)
+    if len(t) < 2 * n_blocks:
+        return math.nan, 0
+    dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+    edges = np.linspace(t[0], t[-1] + 1e-9 * max(abs(t[-1]), 1.0), n_blocks + 1)
+    idx = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, n_blocks - 1)
+    w_b = np.bincount(idx, weights=dt, minlength=n_blocks)
+    total = float(w_b.sum())
+    keep = np.isfinite(d) & (d > 0) & np.all(np.isfinite(x), axis=0)
+    if not keep.any() or np.any(w_b <= 0):
+        return math.nan, 0
+    stat = 0.0
+    for j in np.flatnonzero(keep):
+        sums = np.bincount(idx, weights=dt * x[:, j], minlength=n_blocks)
+        means = sums / w_b
+        overall = sums.sum() / total
+        stat += float(np.sum(w_b * (means - overall) ** 2) / d[j] ** 2)
+    dof = int(keep.sum()) * (n_blocks - 1)
+    return stat / dof, dof
+
+
+def residual_blocks_statistic(r, n_unknowns: int, n_blocks: int = N_BLOCKS) -> tuple[float, int]:
+    """(chi-square / dof, dof) of whitened residuals r (n, m) summed over n_blocks equal
+    blocks: sum over blocks and axes of S_b^2 / n_b (each S_b^2 / n_b is chi-square(1)
+    when the rows are white with unit long-run variance), over n_blocks m - n_unknowns
+    degrees of freedom (the fit takes n_unknowns directions out of the block sums)."""
+    r = np.asarray(r, dtype=float)
+    r = r.reshape(len(r), -1)
+    if len(r) < n_blocks:
+        return math.nan, 0
+    edges = np.linspace(0, len(r), n_blocks + 1).astype(int)
+    stat = 0.0
+    for a, b in zip(edges[:-1], edges[1:]):
+        stat += float(np.sum(r[a:b].sum(axis=0) ** 2) / (b - a))
+    dof = n_blocks * r.shape[1] - int(n_unknowns)
+    return (stat / dof, dof) if dof > 0 else (math.nan, 0)

@@ -1,0 +1,87 @@
+"""Honest by default: the noise is estimated from the record at the converged fit, the
+sigma is then the Cramer-Rao bound of the method's own model, and every result says
+whether its residuals agree with the noise it assumed."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import aligner
+from aligner.sim import simulate
+
+MU_RAD = [1e-3, -2e-3, 3e-3]
+LEVER_M = [1.0, 0.5, 0.2]
+
+
+def _truth(sim):
+    return np.r_[sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps]
+
+
+def _est(r):
+    return np.r_[r.bias_acc_mps2, r.bias_gyro_radps], np.r_[r.sigma_bias_acc_mps2, r.sigma_bias_gyro_radps]
+
+
+def _given_noise(sim):
+    p = sim.truth.params
+    return dict(vrw_mps_rts=p["vrw_mps_rts"], arw_rad_rts=p["arw_rad_rts"])
+
+
+@pytest.mark.slow
+def test_windowed_with_misalignment_and_lever_arm_estimates_the_noise_at_the_fit():
+    sim = simulate("S4", heading_deg=30, grade="paper", duration_s=60, seed=3, misalignment_rad=MU_RAD,
+                   lever_arm_m=LEVER_M)
+    kw = dict(method="windowed", estimate_misalignment=True, estimate_lever_arm=True)
+    r = aligner.estimate(sim.master, sim.slave, **kw)
+    # the noise at theta = 0 read the unmodelled mu x f as noise: 850 to 1600 times the
+    # truth; at the converged fit it is the sensor's. 300 blocks of 20 steps: the MAD's
+    # sd is ~1.17/sqrt(2 * 300) = 5 % of a density; 25 % is 5 of those
+    dens = np.r_[r.settings["vrw_mps_rts"], r.settings["arw_rad_rts"]]
+    true = np.r_[np.broadcast_to(sim.truth.params["vrw_mps_rts"], 3), np.broadcast_to(sim.truth.params["arw_rad_rts"], 3)]
+    assert np.all(np.abs(dens / true - 1) < 0.25), dens / true
+    est, sig = _est(r)
+    ref = aligner.estimate(sim.master, sim.slave, **kw, **_given_noise(sim))   # sigma = the bound
+    _, crb = _est(ref)
+    # sigma scales with the density: within the 25 % above, and 1.2 at most
+    assert np.all(np.abs(sig / crb - 1) < 0.2), sig / crb
+    assert np.all(np.abs(est - _truth(sim)) < 4 * sig)
+    assert r.consistency["consistent"], r.consistency["note"]
+
+
+@pytest.mark.slow
+def test_imu_with_small_noise_and_misalignment_sigma_at_the_bound():
+    sim = simulate("S3", heading_deg=30, grade="paper", duration_s=60, seed=3, misalignment_rad=MU_RAD,
+                   noise_std_gyro_radps=1e-6, noise_std_acc_mps2=1e-4)
+    kw = dict(method="imu", estimate_misalignment=True)
+    r = aligner.estimate(sim.master, sim.slave, **kw)
+    ref = aligner.estimate(sim.master, sim.slave, **kw, **_given_noise(sim))
+    val = np.r_[_est(r)[0], r.misalignment_rad]
+    sig = np.r_[_est(r)[1], r.sigma_misalignment_rad]
+    crb = np.r_[_est(ref)[1], ref.sigma_misalignment_rad]
+    # 6000 samples per axis: the MAD knows each density to 1.17/sqrt(2 * 6000) = 1.1 %;
+    # 1.2 is the issue's floor and 18 of those
+    assert np.all(np.abs(sig / crb - 1) < 0.2), sig / crb
+    assert np.all(np.abs(val - np.r_[_truth(sim), MU_RAD]) < 4 * sig)
+    assert r.consistency["consistent"], r.consistency["note"]
+
+
+@pytest.mark.parametrize("method", ["windowed", "imu"])
+def test_a_wrong_noise_setting_is_flagged(method):
+    sim = simulate("S1", heading_deg=30, grade="consumer", duration_s=20, seed=3)
+    r = aligner.estimate(sim.master, sim.slave, method=method, grade="paper")
+    c = r.consistency
+    assert not c["consistent"] and c["statistic"] > c["band"][1]
+    assert "grade" in c["note"] and "arw_rad_rts" in c["note"]
+    d = r.to_dict()
+    assert d["consistency"]["consistent"] is False
+    # with the noise estimated from the record the same data is consistent
+    assert aligner.estimate(sim.master, sim.slave, method=method).consistency["consistent"]
+
+
+@pytest.mark.parametrize("method", ["differential", "windowed", "imu"])
+def test_an_unmodelled_misalignment_is_flagged(method):
+    """Noise estimated, but the model lacks the S-turn's mounting misalignment: the
+    residuals are not white over the record, and the result says so."""
+    sim = simulate("S4", heading_deg=30, grade="paper", duration_s=60, seed=3, misalignment_rad=MU_RAD)
+    c = aligner.estimate(sim.master, sim.slave, method=method).consistency
+    assert not c["consistent"] and c["statistic"] > c["band"][1], c
+    assert "misalignment" in c["note"]

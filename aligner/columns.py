@@ -58,6 +58,8 @@ RESULT_METHOD = "method"
 RESULT_SETTINGS = "settings"
 RESULT_OBSERVABLE = "observable"
 RESULT_EXTRA = "extra"
+#: whether the result's residuals agree with the noise it assumed (aligner.consistency)
+RESULT_CONSISTENCY = "consistency"
 RESULT_SERIES = "series"
 #: where the result came from: package version, inputs with sha256, settings, time of the run.
 RESULT_PROVENANCE = "provenance"

@@ -167,7 +167,7 @@ def write_figures(out_dir, runs, rows, scenario: str, grade: str, heading_deg: f
     paths = write_result_figures(out_dir, kept["result"], sim.master, sim.slave, sim.truth, label=label)
     paths.append(plot_relative_errors(
         os.path.join(out_dir, "relative_errors.png"),
-        [(f"{r['heading_deg']:g}", r["t_s"], r["est"], r["truth"]) for r in runs],
+        [(f"{r['heading_deg']:g}", r["t_s"], r["est"], r["truth"], r["density"]) for r in runs],
         marks=((EARLY_S, 0.05), (rows[0]["t_end_s"], 0.01)),
         title=f"differential method, {scenario}, {grade} grade: relative error of the filtered estimates"))
     return paths

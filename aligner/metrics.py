@@ -79,3 +79,15 @@ def nees_band(dof_total: int, n_runs: int, level: float = 0.95) -> tuple[float, 
         return (math.nan, math.nan)
     a = (1.0 - level) / 2.0
     return (float(chi2.ppf(a, dof_total) / n_runs), float(chi2.ppf(1.0 - a, dof_total) / n_runs))
+
+
+#: the median absolute deviation of a normal sample over its standard deviation
+MAD_NORMAL = 0.6744897501960817
+
+
+def robust_std(x, axis: int = 0) -> np.ndarray:
+    """Standard deviation from the median absolute deviation about the median, along
+    `axis`: what the noise estimates use, so that outliers and a few bad blocks do not
+    inflate the noise (for a normal sample it estimates the standard deviation)."""
+    x = np.asarray(x, dtype=float)
+    return np.median(np.abs(x - np.median(x, axis=axis, keepdims=True)), axis=axis) / MAD_NORMAL

@@ -59,6 +59,9 @@ class EstimateResult:
     time_offset_s: optional scalar, slave time stamp minus the master time of the same
         instant, s.
     sigma_misalignment_rad, sigma_lever_arm_m, sigma_time_offset_s: their one-sigma twins.
+    consistency: whether the residuals agree with the noise the method assumed
+        (aligner.consistency.check: statistic, band, consistent, dof, kind, note);
+        written to the JSON under "consistency".
     extra: anything else worth keeping (e.g. the misalignment series, notes); written to
         the JSON under "extra" as JSON values (numpy arrays become lists and come back as
         lists from from_json).
@@ -85,6 +88,7 @@ class EstimateResult:
     sigma_time_offset_s: float | None = None
     extra: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
+    consistency: dict = field(default_factory=dict)
     details: object = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -106,6 +110,7 @@ class EstimateResult:
         self.settings = dict(self.settings)
         self.extra = dict(self.extra)
         self.provenance = dict(self.provenance or {})
+        self.consistency = dict(self.consistency or {})
         self.check()
 
     def _present(self) -> list[tuple[str, str, str, int]]:
@@ -143,6 +148,8 @@ class EstimateResult:
         out[C.RESULT_SETTINGS] = _jsonable(self.settings, C.RESULT_SETTINGS)
         out[C.RESULT_OBSERVABLE] = {k: list(v) for k, v in self.observable.items()}
         out[C.RESULT_EXTRA] = _jsonable(self.extra, C.RESULT_EXTRA)
+        if self.consistency:
+            out[C.RESULT_CONSISTENCY] = _jsonable(self.consistency, C.RESULT_CONSISTENCY)
         if self.provenance:
             out[C.RESULT_PROVENANCE] = _jsonable(self.provenance, C.RESULT_PROVENANCE)
         if include_series:
@@ -169,7 +176,7 @@ class EstimateResult:
     def from_dict(cls, d: dict) -> "EstimateResult":
         """Inverse of to_dict: None -> NaN in the value and sigma fields."""
         known = {C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE, C.RESULT_EXTRA,
-                 C.RESULT_SERIES, C.RESULT_PROVENANCE}
+                 C.RESULT_SERIES, C.RESULT_PROVENANCE, C.RESULT_CONSISTENCY}
         kwargs: dict = {}
         for key, skey, obs, n in _VECTORS + _OPTIONAL:
             known |= {key, skey}
@@ -186,7 +193,7 @@ class EstimateResult:
         return cls(method=d[C.RESULT_METHOD], observable=d[C.RESULT_OBSERVABLE],
                    settings=d.get(C.RESULT_SETTINGS, {}), extra=d.get(C.RESULT_EXTRA, {}),
                    provenance=d.get(C.RESULT_PROVENANCE, {}),
-                   series=series, **kwargs)
+                   consistency=d.get(C.RESULT_CONSISTENCY, {}), series=series, **kwargs)
 
     @classmethod
     def from_json(cls, text: str) -> "EstimateResult":
@@ -213,7 +220,7 @@ def bias_series(t_s, est, sigma=None) -> dict:
 def build_result(method: str, *, bias_acc_mps2, bias_gyro_radps, sigma_bias_acc_mps2, sigma_bias_gyro_radps,
                  observable: dict | None = None, settings: dict | None = None, series: dict | None = None,
                  extra: dict | None = None, details=None, hide_unobservable: bool = True,
-                 **optional) -> EstimateResult:
+                 consistency: dict | None = None, **optional) -> EstimateResult:
     """The EstimateResult of any method: every estimator and every calibration builds
     its result here.
 
@@ -222,7 +229,8 @@ def build_result(method: str, *, bias_acc_mps2, bias_gyro_radps, sigma_bias_acc_
     sigma_*). observable: per-unknown flags (keys columns.OBSERVABLE_*); an unknown
     without an entry is observable on the axes whose value and sigma are finite.
     hide_unobservable: the value of an axis flagged unobservable becomes NaN (written as
-    null), so that no undetermined number is reported; its sigma is kept.
+    null), so that no undetermined number is reported; its sigma is kept. consistency:
+    aligner.consistency.check's entry (whether the residuals agree with the noise).
     """
     values = dict(bias_acc_mps2=bias_acc_mps2, bias_gyro_radps=bias_gyro_radps,
                   sigma_bias_acc_mps2=sigma_bias_acc_mps2, sigma_bias_gyro_radps=sigma_bias_gyro_radps)
@@ -242,7 +250,8 @@ def build_result(method: str, *, bias_acc_mps2, bias_gyro_radps, sigma_bias_acc_
             v = np.where(ok, v, np.nan)
         values[key], values[skey] = (float(v[0]), float(sg[0])) if n == 1 else (v, sg)
     return EstimateResult(method=method, observable=flags, settings=dict(settings or {}),
-                          series=dict(series or {}), extra=dict(extra or {}), details=details, **values)
+                          series=dict(series or {}), extra=dict(extra or {}), details=details,
+                          consistency=dict(consistency or {}), **values)
 
 
 # --- helpers ------------------------------------------------------------------------------

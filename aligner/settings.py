@@ -31,6 +31,7 @@ Differentiator = Literal["central", "savgol"]
 Solve = Literal["nonlinear", "linear", "rootfinder"]
 RootfinderPlugin = Literal["newton", "kinsol"]
 LowpassInit = Literal["zero", "first"]
+Filter = Literal["mean", "lowpass"]
 Ins = Literal["batch", "streaming"]
 Backend = Literal["python", "c"]
 Window = Literal["batch", "growing", "sliding"]
@@ -257,8 +258,11 @@ class DifferentialSettings(Settings):
         "(the paper's), or CasADi's rootfinder", Solve)
     rootfinder_plugin: RootfinderPlugin = choice_setting("newton", "CasADi rootfinder plugin (solve=rootfinder)",
                                                          RootfinderPlugin)
-    lowpass_tau_s: float = setting(LOWPASS_TAU_S, "low-pass time constant (the step response is within 2 % "
-                                   "after 4 tau)", unit="s", check=duration())
+    filter: Filter = choice_setting(
+        "mean", "averaging of the per-epoch estimates: the expanding-window mean (no lag, at the Cramer-Rao "
+        "bound) or the paper's first-order low-pass filter (lowpass_*)", Filter)
+    lowpass_tau_s: float = setting(LOWPASS_TAU_S, "low-pass time constant, filter=lowpass (the step response is "
+                                   "within 2 % after 4 tau)", unit="s", check=duration())
     lowpass_growth: float = setting(LOWPASS_GROWTH, "schedule tau_k = max(tau, growth (t_k - t_0)); 0 = the "
                                     "paper's fixed filter", check=number(0.0, LOWPASS_GROWTH_MAX))
     lowpass_init: LowpassInit = choice_setting("zero", "filter start: from zero (the paper's) or the first "

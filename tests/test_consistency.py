@@ -21,7 +21,7 @@ def test_check_flags_outside_the_band_and_names_the_remedy():
     ok = K.check(1.0, 100, "residual_chi2_per_dof", "the assumed noise", "change X")
     assert ok["consistent"] and ok["band"][0] < 1 < ok["band"][1] and "change X" not in ok["note"]
     bad = K.check(9.0, 100, "residual_chi2_per_dof", "the assumed noise", "change X")
-    assert not bad["consistent"] and "change X" in bad["note"] and "understates" in bad["note"]
+    assert not bad["consistent"] and "change X" in bad["note"] and "understate the error" in bad["note"]
     assert not K.check(float("nan"), 100, "nis_per_dof", "w", "r")["consistent"]
     with pytest.raises(ValueError, match="kind"):
         K.check(1.0, 10, "nope", "w", "r")

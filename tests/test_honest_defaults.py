@@ -85,3 +85,34 @@ def test_an_unmodelled_misalignment_is_flagged(method):
     c = aligner.estimate(sim.master, sim.slave, method=method).consistency
     assert not c["consistent"] and c["statistic"] > c["band"][1], c
     assert "misalignment" in c["note"]
+
+
+def test_cli_warns_on_an_inconsistent_result_and_prints_unobservable_axes(tmp_path, capsys):
+    import json
+
+    from aligner.cli import main
+
+    d = tmp_path / "c"
+    assert main(["simulate", "--scenario", "S1", "--grade", "consumer", "--duration-s", "20", "--seed", "3",
+                 "--out", str(d), "--quiet"]) == 0
+    rc = main(["estimate", "--master", str(d / "master.csv"), "--slave", str(d / "slave.csv"), "--method", "windowed",
+               "--set", "grade=paper", "--out", str(tmp_path / "r.json")])
+    out, err = capsys.readouterr()
+    assert rc == 0                       # the estimate is written, flagged
+    assert json.loads((tmp_path / "r.json").read_text())["consistency"]["consistent"] is False
+    assert "warning" in err and "inconsistent" in err and "vrw_mps_rts" in err
+    assert "NOT consistent" in out
+
+    # S1 with a mounting misalignment: the fit cannot separate mu from b_a; the table says
+    # "unobservable" and names the combinations, never a NaN
+    from aligner.io import write_imu_csv, write_master_csv
+
+    sim = simulate("S1", heading_deg=0, grade="paper", duration_s=20, seed=1, misalignment_rad=MU_RAD)
+    write_master_csv(tmp_path / "m.csv", sim.master)
+    write_imu_csv(tmp_path / "s.csv", sim.slave)
+    rc = main(["estimate", "--master", str(tmp_path / "m.csv"), "--slave", str(tmp_path / "s.csv"),
+               "--method", "windowed", "--estimate-misalignment", "--out", str(tmp_path / "w.json")])
+    out, _ = capsys.readouterr()
+    assert rc == 0
+    assert "nan" not in out.lower() and "unobservable" in out and "misalignment" in out
+    assert "not separated by this maneuver" in out and "mu_" in out

@@ -26,9 +26,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from ..columns import IMU_SAMPLES, RESULT_BIAS_ACC, RESULT_BIAS_GYRO
+from ..columns import IMU_SAMPLES
 from .options import parse_set, refuse
 
 
@@ -171,22 +169,6 @@ def load_sources(args):
     return load_master(args.master, imu_samples=samples), load_imu(args.slave, samples), {}, inputs
 
 
-def summary(res, truth: dict | None = None) -> str:
-    """A few lines: estimate, sigma (and truth, error) per bias axis."""
-    rows = [f"method {res.method}: bias estimates, body axes x y z"]
-    for name, val, sig, key, unit, fac in (
-            ("accelerometer", res.bias_acc_mps2, res.sigma_bias_acc_mps2, RESULT_BIAS_ACC, "m/s^2", 1.0),
-            ("gyro", res.bias_gyro_radps, res.sigma_bias_gyro_radps, RESULT_BIAS_GYRO, "rad/s", 1.0)):
-        rows.append(f"  {name:13s} estimate  " + "  ".join(f"{v:+.6e}" for v in val) + f"  {unit}")
-        rows.append(f"  {'':13s} sigma     " + "  ".join(f"{v:.6e}" for v in sig))
-        if truth is not None:
-            tv = np.asarray(truth[key], dtype=float)
-            rows.append(f"  {'':13s} truth     " + "  ".join(f"{v:+.6e}" for v in tv))
-            rel = (np.asarray(val) - tv) / np.where(tv != 0, np.abs(tv), np.nan)
-            rows.append(f"  {'':13s} error %   " + "  ".join(f"{100 * v:+13.4f}" for v in rel))
-    return "\n".join(rows)
-
-
 def list_settings(method: str) -> int:
     from ..estimate import known_methods, method_function
     from ..settings import format_settings, settings_class
@@ -202,6 +184,7 @@ def run(args) -> int:
     from ..estimate import default_method, estimate
     from ..logs import is_ulog
     from ..provenance import provenance
+    from ..report import consistency_warning, format_result
     from ..truth import load_truth
     from ..ulog import apply_reference_flags
 
@@ -242,9 +225,12 @@ def run(args) -> int:
         paths = write_figures(args.plot, res, master, slave, truth, label=Path(args.slave or args.log).name)
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
     if args.out:
-        print(summary(res, truth))
+        print(format_result(res, truth))
     else:
         print(res.to_json())
         if truth is not None:
-            print(summary(res, truth), file=sys.stderr)
+            print(format_result(res, truth), file=sys.stderr)
+    warning = consistency_warning(res)
+    if warning:
+        print(f"aligner estimate: {warning}", file=sys.stderr)
     return 0

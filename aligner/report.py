@@ -1,0 +1,98 @@
+"""The printed summary of an estimate (what `aligner estimate` shows): one block per
+unknown the method reported, "unobservable" where the maneuver did not determine an
+axis, the combinations it could not separate, and whether the residuals agree with the
+noise the method assumed.
+
+Units: accelerometer bias m/s^2, gyro bias rad/s, mounting misalignment rad, lever arm
+m, time offset s; body axes x, y, z.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import columns as C
+
+#: (attribute, observable key, label, unit) of every unknown a result may carry
+UNKNOWNS = (
+    (C.RESULT_BIAS_ACC, C.OBSERVABLE_BIAS_ACC, "accelerometer", "m/s^2"),
+    (C.RESULT_BIAS_GYRO, C.OBSERVABLE_BIAS_GYRO, "gyro", "rad/s"),
+    (C.RESULT_MISALIGNMENT, C.OBSERVABLE_MISALIGNMENT, "misalignment", "rad"),
+    (C.RESULT_LEVER_ARM, C.OBSERVABLE_LEVER_ARM, "lever arm", "m"),
+    (C.RESULT_TIME_OFFSET, C.OBSERVABLE_TIME_OFFSET, "time offset", "s"),
+)
+#: width of one value column
+WIDTH = 14
+UNOBSERVABLE = "unobservable"
+
+
+def _cells(values, flags, fmt: str) -> str:
+    out = []
+    for v, ok in zip(values, flags):
+        if not ok:
+            out.append(f"{UNOBSERVABLE:>{WIDTH}s}")
+        elif v is None or not math.isfinite(float(v)):
+            out.append(f"{'-':>{WIDTH}s}")
+        else:
+            out.append(f"{v:{fmt}}".rjust(WIDTH))
+    return "".join(out)
+
+
+def unobservable_lines(res) -> list[str]:
+    """The combinations of unknowns the maneuver did not separate, one per line, from the
+    result's extra (the least-squares methods' unobservable_combinations, the Kalman
+    filter's unobservable_directions)."""
+    extra = res.extra or {}
+    lines = [str(c) for c in extra.get("unobservable_combinations") or []]
+    for d in extra.get("unobservable_directions") or []:
+        comp = d.get("direction", {}) if isinstance(d, dict) else {}
+        big = sorted(comp.items(), key=lambda kv: -abs(kv[1]))
+        big = [f"{v:+.2f} {k}" for k, v in big if abs(v) >= 0.05][:4]
+        if big:
+            ratio = d.get("sigma_over_prior")
+            tail = f" (sigma {ratio:.2f} of its prior)" if isinstance(ratio, (int, float)) else ""
+            lines.append(" ".join(big) + tail)
+    return lines
+
+
+def format_result(res, truth: dict | None = None) -> str:
+    """A few lines per unknown: estimate, sigma (and truth, error % with a truth dict as
+    truth.json holds it); 'unobservable' on the axes the maneuver did not determine,
+    never a number; then the unseparated combinations and the consistency check."""
+    rows = [f"method {res.method}: estimates, body axes x y z"]
+    for attr, obs_key, label, unit in UNKNOWNS:
+        val = getattr(res, attr, None)
+        if val is None:
+            continue
+        sig = getattr(res, "sigma_" + attr)
+        val, sig = np.atleast_1d(np.asarray(val, dtype=float)), np.atleast_1d(np.asarray(sig, dtype=float))
+        flags = list(res.observable.get(obs_key, [True] * len(val)))
+        rows.append(f"  {label:13s} estimate " + _cells(val, flags, "+.6e") + f"  {unit}")
+        rows.append(f"  {'':13s} sigma    " + _cells(sig, [True] * len(sig), ".6e"))
+        if truth is not None and attr in truth and truth[attr] is not None:
+            tv = np.atleast_1d(np.asarray(truth[attr], dtype=float))
+            rows.append(f"  {'':13s} truth    " + _cells(tv, [True] * len(tv), "+.6e"))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rel = 100 * (val - tv) / np.where(tv != 0, np.abs(tv), np.nan)
+            rows.append(f"  {'':13s} error %  " + _cells(rel, flags, "+.4f"))
+    combos = unobservable_lines(res)
+    if combos:
+        rows.append("  not separated by this maneuver:")
+        rows += [f"    {c}" for c in combos]
+    c = res.consistency or {}
+    if c:
+        rows.append(f"  consistency: {'consistent' if c.get('consistent') else 'NOT consistent'} "
+                    f"({c.get('kind')} = {c.get('statistic', float('nan')):.3g}, 95 % band "
+                    f"[{c['band'][0]:.3g}, {c['band'][1]:.3g}])")
+    return "\n".join(rows)
+
+
+def consistency_warning(res) -> str | None:
+    """The warning to print when the result's residuals disagree with the noise its
+    method assumed (its consistency note, which names the setting to change); None when
+    they agree or no check was made."""
+    c = res.consistency or {}
+    if not c or c.get("consistent", True):
+        return None
+    return f"warning: the result is flagged inconsistent: {c.get('note', '')}"

@@ -6,8 +6,8 @@ alignment; a PSINS-style error-state filter). Issue 8.
 
 Model (derive/kalman.py, generated as aligner.generated.kalman): the error state
 
-    x = (eps rad NED, dv m/s NED, dp = (dL rad, dlon rad, dh m), b_g rad/s, b_a m/s^2,
-         [mu rad], [r m])        15 states; + 3 with estimate_misalignment, + 3 with
+    x = (eps rad NED, dv m/s NED, dp = (dL rad, dlon rad, dh m), b_a m/s^2, b_g rad/s,
+         [mu rad], [r m])    (layout: aligner.generated.kalman_state)        15 states; + 3 with estimate_misalignment, + 3 with
                                  estimate_lever_arm (21: the PSINS-style filter)
 
 errors of the slave INS against the slave point's true state, slave minus master, eps as
@@ -93,6 +93,8 @@ from scipy.spatial.transform import Rotation
 
 from .data import ImuData, MasterData, NavSolution, NavState
 from .generated import kalman as _gen
+from .generated import kalman_state as S
+from .generated.kalman_state import B_A, B_G, DP, DV, EPS, LEVER, MU
 from .ins import integrate
 from .io import require_duration
 from .misalignment import dcm_from_euler, misalignment, wrap_pi
@@ -101,9 +103,6 @@ MODES = ("feedforward", "feedback")
 MEASUREMENTS = ("velocity", "attitude", "position")
 ATTITUDE_FORMS = ("rotvec", "euler")
 
-#: state slices (21-state layout of derive/kalman.py)
-EPS, DV, DP, BG, BA, MU, LEVER = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15),
-                                  slice(15, 18), slice(18, 21))
 #: passes=None relinearises (2 passes) when the prior gyro sigma times the interval
 #: before the first feedback exceeds this, rad: the neglected second-order terms are then
 #: ~ eps b ~ (1e-2 rad) b, which the consumer-grade runs show as NEES far above its band
@@ -251,8 +250,8 @@ class KalmanOutput:
     sigma_lever_arm_m (M, 3) m, body axes, or None when not estimated;
     nis (M,) normalised innovation squared at each update (NaN at t0), its dimension
     nis_dof; P_final (n, n) the final covariance (physical units) of the states kept,
-    state_index (n,) their indices in derive/kalman.py's 21-state order (0..14 always,
-    then mu 15..17, lever arm 18..20 when estimated); prior_sigma (n,); feedback_at_s: feedback epochs (last pass);
+    state_index (n,) their indices in the full state (aligner.generated.kalman_state: the
+    N_BASE first always, then MU, LEVER when estimated); prior_sigma (n,); feedback_at_s: feedback epochs (last pass);
     passes: how many passes ran; settings. All of the last pass."""
 
     t_s: np.ndarray
@@ -287,7 +286,7 @@ def _midpoint_imu(x: np.ndarray, samples: str) -> np.ndarray:
 
 
 def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd) -> tuple[np.ndarray, np.ndarray]:
-    """Phi, Qd (N-1, 18, 18) of every step [t_k, t_k+1] of `nav`'s epochs: the generated
+    """Phi, Qd (N-1, N_STATE, N_STATE) of every step [t_k, t_k+1] of `nav`'s epochs: the generated
     kalman_discrete at the step's midpoint (master attitude halfway along the wrapped
     Euler difference, velocity and position averaged, IMU from _midpoint_imu).
     Midpoint evaluation makes the step second order, as the series itself is."""
@@ -352,25 +351,27 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     g = grade_noise(s.grade, rate)
     arw = g["arw_rad_rts"] if s.arw_rad_rts is None else _vec3_nonneg("arw", s.arw_rad_rts)
     vrw = g["vrw_mps_rts"] if s.vrw_mps_rts is None else _vec3_nonneg("vrw", s.vrw_mps_rts)
-    q_psd = np.concatenate([arw**2, vrw**2, _vec3_nonneg("", s.rw_bias_gyro_radps_rts)**2,
-                            _vec3_nonneg("", s.rw_bias_acc_mps2_rts)**2])
+    q_psd = np.zeros(S.N_NOISE)
+    q_psd[S.N_ACC], q_psd[S.N_GYRO] = vrw**2, arw**2
+    q_psd[S.U_ACC] = _vec3_nonneg("", s.rw_bias_acc_mps2_rts)**2
+    q_psd[S.U_GYRO] = _vec3_nonneg("", s.rw_bias_gyro_radps_rts)**2
     sig_bg = g["bias_gyro_radps"] if s.sigma_bias_gyro_radps is None else _vec3_nonneg("", s.sigma_bias_gyro_radps)
     sig_ba = g["bias_acc_mps2"] if s.sigma_bias_acc_mps2 is None else _vec3_nonneg("", s.sigma_bias_acc_mps2)
     # initial errors of the transfer = the master's: its attitude, velocity, position sigma
     from .earth import radii_m
     rn0, re0 = radii_m(float(nav.lat_rad[0]))
     sp_m = s.sigma_position_m
-    prior_full = np.concatenate([
-        np.full(3, s.sigma_attitude_rad), np.full(3, s.sigma_velocity_mps),
-        [sp_m / (rn0 + nav.h_m[0]), sp_m / ((re0 + nav.h_m[0]) * math.cos(nav.lat_rad[0])), sp_m],
-        sig_bg, sig_ba, _vec3_nonneg("", s.sigma_misalignment_rad), _vec3_nonneg("", s.sigma_lever_arm_m)])
-    keep = np.r_[np.arange(15), np.arange(15, 18)[:3 * bool(s.estimate_misalignment)],
-                 np.arange(18, 21)[:3 * bool(s.estimate_lever_arm)]]
+    prior_full = np.empty(S.N_STATE)
+    prior_full[EPS], prior_full[DV] = s.sigma_attitude_rad, s.sigma_velocity_mps
+    prior_full[DP] = [sp_m / (rn0 + nav.h_m[0]), sp_m / ((re0 + nav.h_m[0]) * math.cos(nav.lat_rad[0])), sp_m]
+    prior_full[B_A], prior_full[B_G] = sig_ba, sig_bg
+    prior_full[MU], prior_full[LEVER] = _vec3_nonneg("", s.sigma_misalignment_rad), _vec3_nonneg("", s.sigma_lever_arm_m)
+    keep = state_index(s)
     ns = len(keep)
     has_mu, has_r = bool(s.estimate_misalignment), bool(s.estimate_lever_arm)
     prior = prior_full[keep]
     d = prior                      # scaling: x = d * x_s (reduced state)
-    lever_red = np.flatnonzero(keep >= 18)      # lever-arm entries in the reduced state
+    lever_red = np.flatnonzero(keep >= LEVER.start)      # lever-arm entries in the reduced state
 
     parts = s.measurement_list()
     r_parts = {"velocity": s.sigma_velocity_mps, "attitude": s.sigma_attitude_rad, "position": s.sigma_position_m}
@@ -392,15 +393,15 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         n_passes = 2 if (s.mode == "feedforward" or has_mu
                          or float(np.max(sig_bg)) * first_interval_s > LINEAR_LIMIT_RAD) else 1
     p0 = _initial_covariance(prior_full, keep, nav, slave, has_r) / np.outer(d, d)
-    corr0 = np.zeros(9)            # (gyro, acc, mu) the IMU is corrected by at the start
+    corr0 = (np.zeros(3), np.zeros(3), np.zeros(3))    # (gyro, acc, mu) the IMU is corrected by at the start
     for pass_no in range(n_passes):
-        corr_g, corr_a, corr_mu = corr0[0:3].copy(), corr0[3:6].copy(), corr0[6:9].copy()
+        corr_g, corr_a, corr_mu = (c.copy() for c in corr0)
         x = np.zeros(ns)
         p = p0.copy()                  # the prior covariance, scaled
         start = nav.at(0)
-        est0 = np.zeros(21)
-        est0[BG], est0[BA], est0[MU] = corr_g, corr_a, corr_mu
-        sig0 = np.full(21, np.nan)
+        est0 = np.zeros(S.N_STATE)
+        est0[B_G], est0[B_A], est0[MU] = corr_g, corr_a, corr_mu
+        sig0 = np.full(S.N_STATE, np.nan)
         sig0[keep] = prior
         rows_t, rows_est, rows_sig, rows_nis = [t[0]], [est0], [sig0], [np.nan]
         feedback_at = []
@@ -431,28 +432,29 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                     hs = h[:, keep] * d[None, :]
                     x, p, nis = joseph_update(x, p, hs, r_diag, z - hs @ x)
                     rows_t.append(t[k])
-                    tot = np.zeros(21)
+                    tot = np.zeros(S.N_STATE)
                     tot[keep] = d * x
-                    tot[BG] += corr_g
-                    tot[BA] += corr_a
+                    tot[B_G] += corr_g
+                    tot[B_A] += corr_a
                     tot[MU] += corr_mu
                     rows_est.append(tot)
-                    sig = np.full(21, np.nan)
+                    sig = np.full(S.N_STATE, np.nan)
                     sig[keep] = d * np.sqrt(np.clip(np.diag(p), 0.0, None))
                     rows_sig.append(sig)
                     rows_nis.append(nis)
             if s.mode == "feedback" and b < n - 1:
-                est = np.zeros(21)
+                est = np.zeros(S.N_STATE)
                 est[keep] = d * x
                 c_hat = dcm_from_euler(sol.rpy_rad[-1])
                 c_new = Rotation.from_rotvec(-est[EPS]).as_matrix() @ c_hat
                 ypr = Rotation.from_matrix(c_new).as_euler("ZYX")
+                dlat, dlon, dh = est[DP]
                 start = NavState(rpy_rad=ypr[::-1].copy(), v_ned_mps=sol.v_ned_mps[-1] - est[DV],
-                                 lat_rad=float(sol.lat_rad[-1] - est[6]), lon_rad=float(sol.lon_rad[-1] - est[7]),
-                                 h_m=float(sol.h_m[-1] - est[8]))
+                                 lat_rad=float(sol.lat_rad[-1] - dlat), lon_rad=float(sol.lon_rad[-1] - dlon),
+                                 h_m=float(sol.h_m[-1] - dh))
                 # residual bias of the corrected IMU is C_sb_hat^T (b - b_hat): map it back
-                corr_g = corr_g + rot_mu.T @ est[BG]
-                corr_a = corr_a + rot_mu.T @ est[BA]
+                corr_g = corr_g + rot_mu.T @ est[B_G]
+                corr_a = corr_a + rot_mu.T @ est[B_A]
                 corr_mu = corr_mu + est[MU]
                 # everything is fed back but the lever arm, which no correction of the
                 # slave's IMU or INS removes: it stays a state
@@ -463,19 +465,26 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
 
         # relinearise: the next pass starts from this pass's final estimate (see module docstring)
         final = rows_est[-1]
-        corr0 = np.concatenate([final[BG], final[BA], final[MU]])
+        corr0 = (final[B_G], final[B_A], final[MU])
     est = np.array(rows_est)
     sig = np.array(rows_sig)
     p_phys = p * np.outer(d, d)
     return KalmanOutput(
-        t_s=np.array(rows_t), bias_acc_mps2=est[:, BA], bias_gyro_radps=est[:, BG],
-        sigma_bias_acc_mps2=sig[:, BA], sigma_bias_gyro_radps=sig[:, BG],
+        t_s=np.array(rows_t), bias_acc_mps2=est[:, B_A], bias_gyro_radps=est[:, B_G],
+        sigma_bias_acc_mps2=sig[:, B_A], sigma_bias_gyro_radps=sig[:, B_G],
         misalignment_rad=est[:, MU] if has_mu else None,
         sigma_misalignment_rad=sig[:, MU] if has_mu else None,
         lever_arm_m=est[:, LEVER] if has_r else None,
         sigma_lever_arm_m=sig[:, LEVER] if has_r else None,
         nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
         state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s)
+
+
+def state_index(s: KalmanSettings) -> np.ndarray:
+    """Indices in the full state (aligner.generated.kalman_state) of the states the filter
+    keeps with settings s: the N_BASE first, then MU, LEVER when estimated."""
+    return np.r_[np.arange(S.N_BASE), np.arange(MU.start, MU.stop)[:MU.stop - MU.start if s.estimate_misalignment else 0],
+                 np.arange(LEVER.start, LEVER.stop)[:LEVER.stop - LEVER.start if s.estimate_lever_arm else 0]]
 
 
 def _at_epochs(x: np.ndarray, samples: str) -> np.ndarray:
@@ -504,7 +513,7 @@ def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_
         w0 = _at_epochs(np.asarray(slave.w_ib_b_radps[:2], dtype=float), slave.samples)[0]
         hv, ha, _, hp = _gen.kalman_measurement_jacobians(nav.rpy_rad[0], nav.v_ned_mps[0], nav.lat_rad[0],
                                                           nav.h_m[0], w0)
-        a = np.eye(21)
+        a = np.eye(S.N_STATE)
         a[EPS, LEVER] = -ha[:, LEVER]
         a[DV, LEVER] = -hv[:, LEVER]
         a[DP, LEVER] = -np.linalg.solve(hp[:, DP], hp[:, LEVER])
@@ -513,7 +522,7 @@ def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_
 
 
 def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolution, i: int, w_ib_b_radps):
-    """z (m,) and H (m, 21) at master epoch k / slave-INS epoch i (slave minus master);
+    """z (m,) and H (m, N_STATE) at master epoch k / slave-INS epoch i (slave minus master);
     w_ib_b_radps: the (corrected) slave rate there, for the lever-arm columns."""
     rpy_m = nav.rpy_rad[k]
     hv, ha, he, hp = _gen.kalman_measurement_jacobians(rpy_m, nav.v_ned_mps[k], nav.lat_rad[k], nav.h_m[k],
@@ -540,6 +549,10 @@ def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolutio
 
 # ------------------------------------------------------------------------ result
 
+#: axis names of the full state's entries, for the result's unobservable directions
+STATE_AXIS_NAMES = tuple(f"{block}_{axis}" for block, sl in (("eps", EPS), ("dv", DV), ("dp", DP), ("b_acc", B_A),
+                                                            ("b_gyro", B_G), ("mu", MU), ("r", LEVER))
+                         for axis in "xyz"[:sl.stop - sl.start])
 SIGMA_NOTE = ("sigma: square root of the diagonal of the filter's covariance P (Joseph-form "
               "updates); it is as good as the noise model: the grade's (or the given) ARW/VRW, "
               "bias random walk and measurement sigmas. Lever arm, time offset, scale factors "
@@ -582,19 +595,19 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     out = run(master, slave, s)
     prior = out.prior_sigma
     keep = out.state_index
-    final = np.concatenate([out.bias_gyro_radps[-1], out.bias_acc_mps2[-1]])
-    fsig = np.concatenate([out.sigma_bias_gyro_radps[-1], out.sigma_bias_acc_mps2[-1]])
-    obs = fsig <= s.observable_ratio * prior[9:15]
+    # the bias block (acc, gyro) of the state, its prior and the flags
+    bias = slice(B_A.start, B_G.stop)
+    final = np.concatenate([out.bias_acc_mps2[-1], out.bias_gyro_radps[-1]])
+    fsig = np.concatenate([out.sigma_bias_acc_mps2[-1], out.sigma_bias_gyro_radps[-1]])
+    obs = fsig <= s.observable_ratio * prior[bias]
     value = np.where(obs, final, np.nan)
     series = {C.TIME: out.t_s}
     for j, name in enumerate(C.SERIES_BIAS):
         series[name] = (out.bias_acc_mps2 if j < 3 else out.bias_gyro_radps)[:, j % 3]
     for j, name in enumerate(C.SERIES_SIGMA):
         series[name] = (out.sigma_bias_acc_mps2 if j < 3 else out.sigma_bias_gyro_radps)[:, j % 3]
-    all_names = (["b_gyro_x", "b_gyro_y", "b_gyro_z", "b_acc_x", "b_acc_y", "b_acc_z",
-                  "mu_x", "mu_y", "mu_z", "r_x", "r_y", "r_z"])
-    names = [all_names[i - 9] for i in keep[9:]]
-    sl = slice(9, len(keep))
+    names = [STATE_AXIS_NAMES[i] for i in keep[bias.start:]]
+    sl = slice(bias.start, len(keep))
     p_norm = out.P_final[sl, sl] / np.outer(prior[sl], prior[sl])
     nis_ok = out.nis[np.isfinite(out.nis)]
     extra = {
@@ -602,22 +615,22 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         "observable_note": (f"an axis is observable when its final sigma is at most {s.observable_ratio:g} of "
                             "its prior sigma; unobservable axes are NaN (the filter's values are in "
                             "filter_*)"),
-        "filter_bias_gyro_radps": final[:3], "filter_bias_acc_mps2": final[3:],
-        "prior_sigma_bias_gyro_radps": prior[9:12], "prior_sigma_bias_acc_mps2": prior[12:15],
+        "filter_bias_gyro_radps": final[3:], "filter_bias_acc_mps2": final[:3],
+        "prior_sigma_bias_gyro_radps": prior[B_G], "prior_sigma_bias_acc_mps2": prior[B_A],
         "unobservable_directions": _unobservable_directions(p_norm, s.observable_ratio, names),
         "mean_nis": float(nis_ok.mean()) if nis_ok.size else None, "nis_dof": out.nis_dof,
         "feedback_at_s": out.feedback_at_s,
         "passes": out.passes,
-        "state": "eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s, b_acc m/s^2"
+        "state": "eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_acc m/s^2, b_gyro rad/s"
                  + (", mu rad" if out.misalignment_rad is not None else "")
                  + (", lever arm m" if out.lever_arm_m is not None else ""),
     }
     kw = {}
-    observable = {C.OBSERVABLE_BIAS_ACC: obs[3:].tolist(), C.OBSERVABLE_BIAS_GYRO: obs[:3].tolist()}
+    observable = {C.OBSERVABLE_BIAS_ACC: obs[:3].tolist(), C.OBSERVABLE_BIAS_GYRO: obs[3:].tolist()}
     for key, val, sig, lo, obs_key, skey in (
-            ("misalignment_rad", out.misalignment_rad, out.sigma_misalignment_rad, 15,
+            ("misalignment_rad", out.misalignment_rad, out.sigma_misalignment_rad, MU.start,
              C.OBSERVABLE_MISALIGNMENT, "sigma_misalignment_rad"),
-            ("lever_arm_m", out.lever_arm_m, out.sigma_lever_arm_m, 18, C.OBSERVABLE_LEVER_ARM,
+            ("lever_arm_m", out.lever_arm_m, out.sigma_lever_arm_m, LEVER.start, C.OBSERVABLE_LEVER_ARM,
              "sigma_lever_arm_m")):
         if val is None:
             continue
@@ -629,8 +642,8 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         extra["filter_" + key] = v
         extra["prior_sigma_" + key] = pri
     res = EstimateResult(
-        bias_acc_mps2=value[3:], bias_gyro_radps=value[:3],
-        sigma_bias_acc_mps2=fsig[3:], sigma_bias_gyro_radps=fsig[:3],
+        bias_acc_mps2=value[:3], bias_gyro_radps=value[3:],
+        sigma_bias_acc_mps2=fsig[:3], sigma_bias_gyro_radps=fsig[3:],
         method="kalman", observable=observable,
         settings={**s.to_dict(), "imu_samples": slave.samples}, series=series, extra=extra, **kw)
     res.details = out

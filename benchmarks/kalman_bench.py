@@ -31,6 +31,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 import numpy as np  # noqa: E402
+from aligner.generated import kalman_state as S  # noqa: E402
 from scipy.stats import chi2  # noqa: E402
 
 from aligner import columns as C  # noqa: E402
@@ -69,11 +70,11 @@ def _nees_run(args):
     sim = simulate("S1", heading_deg=rng.uniform(0, 360), grade="paper", duration_s=60.0, seed=seed,
                    bias_acc_mps2=ba, bias_gyro_radps=bg)
     out = kalman_align(sim.master, sim.slave, {"mode": mode}).details
-    p = out.P_final[9:15, 9:15]
+    bias = slice(S.B_A.start, S.B_G.stop)     # (acc, gyro): the state's order
+    p = out.P_final[bias, bias]
     e = np.r_[out.bias_acc_mps2[-1] - ba, out.bias_gyro_radps[-1] - bg]
-    e_g = np.r_[out.bias_gyro_radps[-1] - bg, out.bias_acc_mps2[-1] - ba]   # state order
-    z = e / np.sqrt(np.r_[np.diag(p)[3:], np.diag(p)[:3]])
-    return float(e_g @ np.linalg.solve(p, e_g)), z
+    z = e / np.sqrt(np.diag(p))
+    return float(e @ np.linalg.solve(p, e)), z
 
 
 def nees(seeds, jobs, mode):

@@ -79,6 +79,21 @@ class Family:
     functions: list[GenFunction]
     casadi: bool = False
     notes: list[str] = field(default_factory=list)
+    layout: "StateLayout | None" = None
+
+
+@dataclass
+class StateLayout:
+    """A state vector's layout, emitted as generated/python/<name>.py and
+    generated/c/aligner_<name>.h (offsets and sizes, as PX4 generates its state.h).
+    blocks, noise: (NAME, size, unit, description, entry names) in order; sizes:
+    (SIZE_NAME, names of the blocks that state size keeps, a prefix of blocks)."""
+
+    name: str
+    doc: str
+    blocks: list
+    sizes: list
+    noise: list = field(default_factory=list)
 
 
 # --------------------------------------------------------------------------------------
@@ -349,4 +364,58 @@ def emit_family(family: Family) -> dict[str, str]:
     }
     if family.casadi:
         files[f"python/{family.name}_casadi.py"] = emit_casadi(family)
+    if family.layout is not None:
+        files.update(emit_layout(family, family.layout))
     return files
+
+
+def _offsets(blocks) -> list[tuple]:
+    out, at = [], 0
+    for name, size, unit, what, entries in blocks:
+        out.append((name, at, size, unit, what, entries))
+        at += size
+    return out
+
+
+def emit_layout(family: Family, layout: StateLayout) -> dict[str, str]:
+    """The layout as a Python module (slices, sizes, entry names) and a C header (#defines)."""
+    state, noise = _offsets(layout.blocks), _offsets(layout.noise)
+    sizes = {}
+    for size_name, kept in layout.sizes:
+        names = [b[0] for b in layout.blocks[:len(kept)]]
+        assert list(kept) == names, f"state size {size_name} must keep a prefix of the blocks"
+        sizes[size_name] = sum(b[1] for b in layout.blocks[:len(kept)])
+    n_state, n_noise = sum(b[1] for b in layout.blocks), sum(b[1] for b in layout.noise)
+    py = [_banner(family, "py", "py"), f'"""{layout.doc}"""', "", "#: the state, block by block"]
+    for name, at, size, unit, what, _ in state:
+        py.append(f"{name} = slice({at}, {at + size})  # {unit}: {what}")
+    py += ["", f"N_STATE = {n_state}", "#: the state sizes the filter runs with"]
+    for size_name, n in sizes.items():
+        py.append(f"N_{size_name} = {n}")
+    py += ["", "#: block name -> slice, in state order",
+           "BLOCKS = {" + ", ".join(f'"{b[0]}": {b[0]}' for b in state) + "}",
+           "#: entry names, in state order",
+           "NAMES = (" + ", ".join(f'"{e}"' for b in state for e in b[5]) + ",)"]
+    if noise:
+        py += ["", "#: the noise vector w, block by block"]
+        for name, at, size, unit, what, _ in noise:
+            py.append(f"{name} = slice({at}, {at + size})  # {unit}: {what}")
+        py += [f"N_NOISE = {n_noise}"]
+    guard = f"ALIGNER_{layout.name.upper()}_H"
+    pre = f"ALIGNER_{layout.name.upper()}"
+    h = [_banner(family, "c", "c"), f"#ifndef {guard}", f"#define {guard}", "",
+         f"/* {layout.doc} */", "", "/* the state: offset and size of each block */"]
+    for name, at, size, unit, what, _ in state:
+        h.append(f"#define {pre}_{name} {at} /* {unit}: {what} */")
+        h.append(f"#define {pre}_{name}_SIZE {size}")
+    h += ["", f"#define {pre}_N {n_state}", "/* the state sizes the filter runs with */"]
+    for size_name, n in sizes.items():
+        h.append(f"#define {pre}_N_{size_name} {n}")
+    if noise:
+        h += ["", "/* the noise vector w */"]
+        for name, at, size, unit, what, _ in noise:
+            h.append(f"#define {pre}_{name} {at} /* {unit}: {what} */")
+        h.append(f"#define {pre}_N_NOISE {n_noise}")
+    h += ["", f"#endif /* {guard} */", ""]
+    return {f"python/{layout.name}.py": "\n".join(py) + "\n",
+            f"c/{PREFIX}{layout.name}.h": "\n".join(h)}

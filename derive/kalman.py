@@ -4,7 +4,11 @@ State, 21 entries, PSINS-style (the filter keeps the first 15 and, when estimate
 mounting misalignment mu and the lever arm r):
 
     x = (eps rad NED, dv m/s NED, dp = (dL rad, dlon rad, dh m),
-         b_g rad/s body, b_a m/s^2 body, mu rad body, r m body)
+         b_a m/s^2 body, b_g rad/s body, mu rad body, r m body)
+
+(biases accelerometer first, as everywhere in aligner). The layout (names, slices, the
+15/18/21 sizes) is generated from STATE_BLOCKS below into generated/python/kalman_state.py
+and generated/c/aligner_kalman_state.h, which the filters import instead of raw indices.
 
 eps, dv, dp are the slave INS's errors against the master, exactly as in
 derive/error_model.py (slave minus master; C_hat = exp([eps x]) C). The slave INS is
@@ -26,8 +30,8 @@ errors, linearised along the same ray t:
     b_a -> b_a + d/dt|0 [C_sb(t mu) f_b] = b_a - mu x f_b,
 
 then F = d x'/d x by sympy's jacobian. b_g, b_a, mu, r are constants (rows zero) up to
-an optional bias random walk on b_g, b_a. Noise input G (21 x 12): w = (n_g rad/s, n_a m/s^2, bias
-random-walk drivers u_g, u_a), w white with PSD diag(q); the sensor noise enters exactly
+an optional bias random walk on b_a, b_g. Noise input G (21 x 12): w = (n_a m/s^2, n_g rad/s, bias
+random-walk drivers u_a, u_g), w white with PSD diag(q); the sensor noise enters exactly
 where the biases do (G[:9, :6] = d x'/d b), the drivers integrate into b_g, b_a.
 
 Measurements (z = h(x) + v, slave minus master; H = dh/dx at x = 0):
@@ -63,22 +67,44 @@ from __future__ import annotations
 
 import sympy as sp
 
-from .codegen import Arg, Family, GenFunction
+from .codegen import Arg, Family, GenFunction, StateLayout
 from .earth import earth_rate, radii, transport_rate
-from .error_model import B_A, B_G, BIAS, DP, DV, EPS, F_B, LAT, RPY, W_B, H, V, X, linearised_error_rates, master_args
+from .error_model import B_A, B_G, DP, DV, EPS, F_B, LAT, RPY, W_B, H, V, linearised_error_rates, master_args
 from .misalignment import D_RPY, RPY_M, misalignment_first_order_expr
 from .symbolic import dcm_from_euler, skew, trig_reduce, vec
 
-MU = vec("mu_rad")
-LEVER = vec("r_lever_m")
-STATE = sp.Matrix([*X, *BIAS, *MU, *LEVER])   # 21
-N_STATE = 21
-NOISE = sp.Matrix([*vec("n_gyro"), *vec("n_acc"), *vec("u_gyro"), *vec("u_acc")])  # 12
+#: the state, block by block: (name, symbols, unit and frame, what it is); the base
+#: filter keeps the first five blocks (15 states), + mu (18), + lever arm (21)
+STATE_BLOCKS = (
+    ("EPS", EPS, "rad, NED", "misalignment of the slave INS (C_hat = exp([eps x]) C)"),
+    ("DV", DV, "m/s, NED", "velocity error, slave minus master"),
+    ("DP", DP, "rad, rad, m", "position error (dlat, dlon, dh), slave minus master"),
+    ("B_A", B_A, "m/s^2, body", "accelerometer bias"),
+    ("B_G", B_G, "rad/s, body", "gyro bias"),
+    ("MU", vec("mu_rad"), "rad, body", "mounting misalignment (C_sb = exp(-[mu x]))"),
+    ("LEVER", vec("r_lever_m"), "m, body", "lever arm, slave IMU minus the master's reference point"),
+)
+#: the state sizes the filter runs with: the blocks each keeps
+STATE_SIZES = (("BASE", ("EPS", "DV", "DP", "B_A", "B_G")),
+               ("WITH_MISALIGNMENT", ("EPS", "DV", "DP", "B_A", "B_G", "MU")),
+               ("FULL", ("EPS", "DV", "DP", "B_A", "B_G", "MU", "LEVER")))
+#: the noise vector w, block by block (same form)
+NOISE_BLOCKS = (
+    ("N_ACC", vec("n_acc"), "m/s^2", "accelerometer white noise (PSD VRW^2)"),
+    ("N_GYRO", vec("n_gyro"), "rad/s", "gyro white noise (PSD ARW^2)"),
+    ("U_ACC", vec("u_acc"), "m/s^3", "accelerometer bias random-walk driver"),
+    ("U_GYRO", vec("u_gyro"), "rad/s^2", "gyro bias random-walk driver"),
+)
+MU = STATE_BLOCKS[5][1]
+LEVER = STATE_BLOCKS[6][1]
+STATE = sp.Matrix([s for _, sym, _, _ in STATE_BLOCKS for s in sym])   # 21
+N_STATE = len(STATE)
+NOISE = sp.Matrix([s for _, sym, _, _ in NOISE_BLOCKS for s in sym])   # 12
 Q_PSD = vec("q_psd", 12)
 DT = sp.Symbol("dt_s", positive=True)
 
-STATE_DOC = ("x = (eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s body, "
-             "b_acc m/s^2 body, mu rad body, lever arm r m body)")
+STATE_DOC = ("x = (eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_acc m/s^2 body, "
+             "b_gyro rad/s body, mu rad body, lever arm r m body)")
 
 
 def state_rates() -> sp.Matrix:
@@ -90,12 +116,14 @@ def state_rates() -> sp.Matrix:
     c_sb = sp.eye(3) - t * skew(MU)  # exp(-t [mu x]) to first order in t: same t-derivative at 0
     dw = (c_sb * W_B).diff(t).subs(t, 0)   # -mu x w_b
     df = (c_sb * F_B).diff(t).subs(t, 0)   # -mu x f_b
-    n_g, n_a, u_g, u_a = NOISE[0:3, :], NOISE[3:6, :], NOISE[6:9, :], NOISE[9:12, :]
+    n_a, n_g, u_a, u_g = (sym for _, sym, _, _ in NOISE_BLOCKS)
     nav = linearised_error_rates()
     sub = {B_G[i]: B_G[i] + dw[i] + n_g[i] for i in range(3)}
     sub.update({B_A[i]: B_A[i] + df[i] + n_a[i] for i in range(3)})
     nav = nav.xreplace(sub)
-    return sp.Matrix([*nav, *u_g, *u_a, 0, 0, 0, 0, 0, 0])
+    rates = {"EPS": nav[0:3, :], "DV": nav[3:6, :], "DP": nav[6:9, :], "B_A": u_a, "B_G": u_g,
+             "MU": sp.zeros(3, 1), "LEVER": sp.zeros(3, 1)}
+    return sp.Matrix([r for name, _, _, _ in STATE_BLOCKS for r in rates[name]])
 
 
 def jacobians() -> tuple[sp.Matrix, sp.Matrix]:
@@ -150,14 +178,24 @@ def measurement_jacobians() -> dict[str, sp.Matrix]:
     return out, det
 
 
+def state_layout() -> StateLayout:
+    """The layout of STATE and NOISE (names, offsets, sizes) for generated/."""
+    return StateLayout(
+        name="kalman_state",
+        doc="Layout of the Kalman filter's error state x and noise w (derive/kalman.py STATE_BLOCKS).",
+        blocks=[(n, len(sym), unit, what, [str(s) for s in sym]) for n, sym, unit, what in STATE_BLOCKS],
+        sizes=list(STATE_SIZES),
+        noise=[(n, len(sym), unit, what, [str(s) for s in sym]) for n, sym, unit, what in NOISE_BLOCKS])
+
+
 def kalman() -> Family:
     f, g = jacobians()
     phi, qd = discretise(f, g)
     hs, det = measurement_jacobians()
     nav_in = master_args() + [Arg("w_ib_b_radps", W_B, "angular rate w_ib^b, body, rad/s")]
     q_in = [Arg("dt_s", DT, "step, s"),
-            Arg("q_psd", Q_PSD, "PSD of w: ARW^2 (rad^2/s) x3, VRW^2 (m^2/s^3) x3, "
-                "gyro bias RW^2 (rad^2/s^3) x3, acc bias RW^2 (m^2/s^5) x3")]
+            Arg("q_psd", Q_PSD, "PSD of w: VRW^2 (m^2/s^3) x3, ARW^2 (rad^2/s) x3, "
+                "acc bias RW^2 (m^2/s^5) x3, gyro bias RW^2 (rad^2/s^3) x3")]
     h_doc = {
         "H_velocity": "velocity matching, z = v_slave - v_master (m/s, NED)",
         "H_attitude": "attitude matching, z = eps = vee(log(C_slave C_master^T)) (rad, NED)",
@@ -170,8 +208,9 @@ def kalman() -> Family:
         source="derive/kalman.py:kalman()",
         doc="Error-state Kalman filter model for transfer alignment: F, G, Phi, Qd and H.",
         notes=["", STATE_DOC + ";",
-               "w = (n_gyro, n_acc, bias random-walk drivers gyro, acc); errors are slave minus master.",
+               "w = (n_acc, n_gyro, bias random-walk drivers acc, gyro); errors are slave minus master.",
                "F's navigation rows are derive/error_model.py's linearisation (see derive/kalman.py)."],
+        layout=state_layout(),
         functions=[
             GenFunction("kalman_jacobians",
                         "Continuous error dynamics x' = F x + G w (derive/kalman.py:jacobians()).",

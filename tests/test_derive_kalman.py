@@ -10,6 +10,7 @@ displacement) at x = 0. Phi, Qd: against scipy's expm / Van Loan's block exponen
 from __future__ import annotations
 
 import aligner.generated.kalman as gen
+import aligner.generated.kalman_state as S
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -30,8 +31,9 @@ EPS_MACH = np.finfo(float).eps
 #: slave and master rates of size M (up to ~30 m/s^2, ~3 rad/s); their rounding
 #: (a few ulp of M) divided by 2h is the `floor` of the test, kept below 1e-6 of the
 #: entries by choosing h as large as truncation allows.
-STEPS = np.array([1e-4] * 3 + [1.0] * 3 + [1e-4, 1e-4, 100.0] + [1e-4] * 3 + [1e-2] * 3 + [1e-4] * 3
-                 + [1.0] * 3)
+STEPS = np.empty(S.N_STATE)
+STEPS[S.EPS], STEPS[S.DV], STEPS[S.DP] = 1e-4, 1.0, (1e-4, 1e-4, 100.0)
+STEPS[S.B_A], STEPS[S.B_G], STEPS[S.MU], STEPS[S.LEVER] = 1e-2, 1e-4, 1e-4, 1.0
 
 
 def _skew(v):
@@ -70,7 +72,7 @@ def nonlinear_error_rates(m, x):
     f_s = C_sb f_b + b_a with C_sb = expm(-[mu x]); both through the full mechanization.
     eps' = J_l(eps)^-1 vee(R' R^T), R = C_hat C^T. Also returns, per row, the size of the
     slave's raw rate that was differenced (|C_hat'| for eps, |v_hat'_i|, |p_hat'_i|)."""
-    eps, dv, dp, bg, ba, mu = x[0:3], x[3:6], x[6:9], x[9:12], x[12:15], x[15:18]
+    eps, dv, dp, bg, ba, mu = x[S.EPS], x[S.DV], x[S.DP], x[S.B_G], x[S.B_A], x[S.MU]
     c = dcm_from_euler(m["rpy"])
     c_sb = Rotation.from_rotvec(-mu).as_matrix()
     r = Rotation.from_rotvec(eps).as_matrix()
@@ -95,10 +97,10 @@ def test_F_equals_central_differences_of_the_nonlinear_mechanization(k):
     central difference, plus the rounding floor of the difference (module STEPS)."""
     m = _master_points(np.random.default_rng(800 + k), N_POINTS)[k]
     f_gen, _ = _generated_f(m)
-    fd = np.zeros((9, 21))
-    floor = np.zeros((9, 21))
-    for j in range(21):
-        e = np.zeros(21)
+    fd = np.zeros((9, S.N_STATE))
+    floor = np.zeros((9, S.N_STATE))
+    for j in range(S.N_STATE):
+        e = np.zeros(S.N_STATE)
         e[j] = STEPS[j]
         gp, sp_ = nonlinear_error_rates(m, e)
         gm, _ = nonlinear_error_rates(m, -e)
@@ -118,15 +120,21 @@ def test_F_equals_central_differences_of_the_nonlinear_mechanization(k):
 
 
 def test_F_rows_of_the_constant_states_and_G():
-    """b_g, b_a, mu are constants: their F rows are zero. G: the sensor noise enters where
-    the bias does (G[:, :6] = F[:, 9:15]); the random-walk drivers integrate into the
-    biases (G[9:15, 6:12] = I); nothing drives mu."""
+    """b_a, b_g, mu are constants: their F rows are zero. G: the sensor noise enters where
+    the bias does (G[:, n_a] = F[:, b_a], G[:, n_g] = F[:, b_g]); the random-walk drivers
+    integrate into the biases (G[b_a, u_a] = G[b_g, u_g] = I); nothing drives mu."""
+    nav = slice(0, S.DP.stop)
     for m in _master_points(np.random.default_rng(7), 5):
         f, g = _generated_f(m)
-        assert np.all(f[9:] == 0)
-        np.testing.assert_array_equal(g[:, :6], f[:, 9:15])
-        np.testing.assert_array_equal(g[9:15, 6:12], np.eye(6))
-        assert np.all(g[:9, 6:] == 0) and np.all(g[15:] == 0) and np.all(g[9:15, :6] == 0)
+        assert np.all(f[nav.stop:] == 0)
+        np.testing.assert_array_equal(g[:, S.N_ACC], f[:, S.B_A])
+        np.testing.assert_array_equal(g[:, S.N_GYRO], f[:, S.B_G])
+        np.testing.assert_array_equal(g[S.B_A, S.U_ACC], np.eye(3))
+        np.testing.assert_array_equal(g[S.B_G, S.U_GYRO], np.eye(3))
+        np.testing.assert_array_equal(g[S.B_A, S.U_GYRO], 0)
+        np.testing.assert_array_equal(g[S.B_G, S.U_ACC], 0)
+        assert np.all(g[nav, S.U_ACC] == 0) and np.all(g[nav, S.U_GYRO] == 0) and np.all(g[S.MU.start:] == 0)
+        assert np.all(g[S.B_A.start:S.B_G.stop, :S.N_GYRO.stop] == 0)
 
 
 # ------------------------------------------------------------------ measurements
@@ -167,15 +175,16 @@ def _slave_computed(m, x):
     c_m = dcm_from_euler(m["rpy"])
     c_ne_m = _c_ne(m["lat"], LON)
     c_be = c_ne_m.T @ c_m
-    r = x[18:21]
+    r = x[S.LEVER]
     p_s = _ecef(m["lat"], LON, m["h"]) + c_be @ r
     lat_s, lon_s, h_s = _geodetic(p_s)
     w_eb = m["w"] - c_be.T @ np.array([0.0, 0.0, earth.OMEGA_IE_RADPS])
     v_e = c_ne_m.T @ m["v"] + c_be @ np.cross(w_eb, r)
     c_ne_s = _c_ne(lat_s, lon_s)
-    c_hat = Rotation.from_rotvec(x[0:3]).as_matrix() @ (c_ne_s @ c_be)
+    c_hat = Rotation.from_rotvec(x[S.EPS]).as_matrix() @ (c_ne_s @ c_be)
     rpy_hat = Rotation.from_matrix(c_hat).as_euler("ZYX")[::-1]
-    return rpy_hat, c_ne_s @ v_e + x[3:6], (lat_s + x[6], lon_s + x[7], h_s + x[8])
+    dlat, dlon, dh = x[S.DP]
+    return rpy_hat, c_ne_s @ v_e + x[S.DV], (lat_s + dlat, lon_s + dlon, h_s + dh)
 
 
 def _h_velocity(m, x):
@@ -199,9 +208,9 @@ def _h_position(m, x):
 
 
 def _fd(fun, m, steps):
-    out = np.zeros((3, 21))
-    for j in range(21):
-        e = np.zeros(21)
+    out = np.zeros((3, S.N_STATE))
+    for j in range(S.N_STATE):
+        e = np.zeros(S.N_STATE)
         e[j] = steps[j]
         out[:, j] = (fun(m, e) - fun(m, -e)) / (2 * steps[j])
     return out
@@ -224,13 +233,13 @@ def test_H_equals_central_differences_of_the_measurement_functions(k):
     m = _master_points(np.random.default_rng(90 + k), 6)[k]
     hs = gen.kalman_measurement_jacobians(m["rpy"], m["v"], m["lat"], m["h"], m["w"])
     h_vel, h_att, h_eul, h_pos = hs
-    steps = np.full(21, 1e-5)
-    steps[6:9] = (1e-6, 1e-6, 10.0)
-    steps[18:21] = 1.0
+    steps = np.full(S.N_STATE, 1e-5)
+    steps[S.DP] = (1e-6, 1e-6, 10.0)
+    steps[S.LEVER] = 1.0
     checks = [(h_vel, _h_velocity), (h_att, _h_attitude), (h_eul, _h_attitude_euler), (h_pos, _h_position)]
     for h, fun in checks:
         fd = _fd(fun, m, steps)
-        for cols in (slice(0, 18), slice(18, 21)):
+        for cols in (slice(0, S.LEVER.start), S.LEVER):
             scale = np.abs(h[:, cols]).max()
             assert scale > 0
             err = np.abs(fd[:, cols] - h[:, cols]).max()
@@ -257,7 +266,8 @@ def test_discretisation_is_second_order_against_van_loan():
     coefficient changes slightly with dt). Also Phi equals I + F dt + F^2 dt^2/2 built
     from the generated F to 1e-14 (rounding of 21-term sums)."""
     m = _master_points(np.random.default_rng(3), 1)[0]
-    q = np.r_[np.full(3, 1e-10), np.full(3, 1e-6), np.full(3, 1e-16), np.full(3, 1e-12)]
+    q = np.empty(S.N_NOISE)
+    q[S.N_GYRO], q[S.N_ACC], q[S.U_GYRO], q[S.U_ACC] = 1e-10, 1e-6, 1e-16, 1e-12
     f, g = _generated_f(m)
     qc = g @ np.diag(q) @ g.T
     errs = []
@@ -265,7 +275,7 @@ def test_discretisation_is_second_order_against_van_loan():
     for dt in (0.02, 0.01):
         phi, qd = gen.kalman_discrete(m["rpy"], m["v"], m["lat"], m["h"], m["f"], m["w"], dt, q)
         phi_x, qd_x = _van_loan(f, qc, dt)
-        np.testing.assert_allclose(phi, np.eye(21) + f * dt + f @ f * dt**2 / 2, rtol=0, atol=1e-14 * np.abs(phi).max())
+        np.testing.assert_allclose(phi, np.eye(S.N_STATE) + f * dt + f @ f * dt**2 / 2, rtol=0, atol=1e-14 * np.abs(phi).max())
         errs.append((np.abs(phi - phi_x).max(), np.abs(qd - qd_x).max()))
     for a, b in zip(errs[0], errs[1]):
         assert 6.0 < a / b < 10.0, errs

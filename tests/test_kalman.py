@@ -11,6 +11,7 @@ import json
 
 import numpy as np
 import pytest
+from aligner.generated import kalman_state as S
 from scipy.stats import chi2
 
 import aligner
@@ -64,8 +65,9 @@ def test_nees_inside_its_chi_square_band():
         sim = simulate("S1", heading_deg=rng.uniform(0, 360), grade="paper", duration_s=20.0, seed=seed,
                        bias_acc_mps2=ba, bias_gyro_radps=bg)
         out = kalman_align(sim.master, sim.slave).details
-        p = out.P_final[9:15, 9:15]
-        e = np.r_[out.bias_gyro_radps[-1] - bg, out.bias_acc_mps2[-1] - ba]
+        bias = slice(S.B_A.start, S.B_G.stop)          # acc then gyro, the state's order
+        p = out.P_final[bias, bias]
+        e = np.r_[out.bias_acc_mps2[-1] - ba, out.bias_gyro_radps[-1] - bg]
         nees.append(float(e @ np.linalg.solve(p, e)))
     total = sum(nees)
     lo, hi = chi2.ppf([0.005, 0.995], 6 * n_runs)
@@ -289,7 +291,7 @@ def test_lever_arm_states():
     assert np.all(np.abs(on.lever_arm_m - r) < 4 * on.sigma_lever_arm_m)
     assert np.all(np.abs(on.bias_acc_mps2 - s4.truth.bias_acc_mps2) < 4 * on.sigma_bias_acc_mps2)
     assert np.all(np.abs(on.bias_gyro_radps - s4.truth.bias_gyro_radps) < 4 * on.sigma_bias_gyro_radps)
-    assert list(on.details.state_index) == list(range(15)) + [18, 19, 20]
+    assert list(on.details.state_index) == list(range(S.N_BASE)) + list(range(S.LEVER.start, S.LEVER.stop))
     s3 = simulate("S3", heading_deg=30.0, grade="paper", duration_s=30.0, seed=2, lever_arm_m=r)
     r3 = kalman_align(s3.master, s3.slave, {"estimate_lever_arm": True})
     assert r3.observable["lever_arm"] == [False, True, True]
@@ -304,7 +306,7 @@ def test_full_21_state_filter():
     mu = np.array([1e-3, -2e-3, 1.5e-3])
     sim = simulate("S4", heading_deg=30.0, grade="paper", duration_s=60.0, seed=5, lever_arm_m=r, misalignment_rad=mu)
     res = kalman_align(sim.master, sim.slave, {"estimate_lever_arm": True, "estimate_misalignment": True})
-    assert len(res.details.state_index) == 21 and res.details.passes == 2
+    assert len(res.details.state_index) == S.N_FULL and res.details.passes == 2
     assert all(all(v) for v in res.observable.values())
     for est, sig, truth in ((res.bias_acc_mps2, res.sigma_bias_acc_mps2, sim.truth.bias_acc_mps2),
                             (res.bias_gyro_radps, res.sigma_bias_gyro_radps, sim.truth.bias_gyro_radps),

@@ -4,8 +4,8 @@
  *
  * Error-state Kalman filter model for transfer alignment: F, G, Phi, Qd and H.
  *
- * x = (eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s body, b_acc m/s^2 body, mu rad body, lever arm r m body);
- * w = (n_gyro, n_acc, bias random-walk drivers gyro, acc); errors are slave minus master.
+ * x = (eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_acc m/s^2 body, b_gyro rad/s body, mu rad body, lever arm r m body);
+ * w = (n_acc, n_gyro, bias random-walk drivers acc, gyro); errors are slave minus master.
  * F's navigation rows are derive/error_model.py's linearisation (see derive/kalman.py).
  */
 
@@ -43,7 +43,7 @@ void aligner_kalman_jacobians(const double rpy_master_rad[3], const double v_ned
  *   f_b_mps2 (3): specific force, body, m/s^2
  *   w_ib_b_radps (3): angular rate w_ib^b, body, rad/s
  *   dt_s (scalar): step, s
- *   q_psd (12): PSD of w: ARW^2 (rad^2/s) x3, VRW^2 (m^2/s^3) x3, gyro bias RW^2 (rad^2/s^3) x3, acc bias RW^2 (m^2/s^5) x3
+ *   q_psd (12): PSD of w: VRW^2 (m^2/s^3) x3, ARW^2 (rad^2/s) x3, acc bias RW^2 (m^2/s^5) x3, gyro bias RW^2 (rad^2/s^3) x3
  * outputs:
  *   Phi (21x21 row-major): transition matrix over dt, 21x21
  *   Qd (21x21 row-major): discrete process noise covariance over dt, 21x21

@@ -30,10 +30,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 C_DIR = ROOT / "c"
 GEN_DIR = ROOT / "generated" / "c"
-SOURCES = (C_DIR / "aligner_runtime.c", GEN_DIR / "aligner_misalignment.c", GEN_DIR / "aligner_earth.c",
-           GEN_DIR / "aligner_bias_solve.c")
-HEADERS = (C_DIR / "aligner_runtime.h", GEN_DIR / "aligner_misalignment.h", GEN_DIR / "aligner_earth.h",
-           GEN_DIR / "aligner_bias_solve.h")
+#: every source of the shared library (the differential runtime, the Kalman filter, the
+#: streaming INS they share, the generated code they call) and the headers they include
+SOURCES = (C_DIR / "aligner_runtime.c", C_DIR / "aligner_ins.c", C_DIR / "aligner_kf.c",
+           GEN_DIR / "aligner_misalignment.c", GEN_DIR / "aligner_earth.c", GEN_DIR / "aligner_bias_solve.c",
+           GEN_DIR / "aligner_kalman.c")
+HEADERS = (C_DIR / "aligner_runtime.h", C_DIR / "aligner_ins.h", C_DIR / "aligner_kf.h",
+           GEN_DIR / "aligner_misalignment.h", GEN_DIR / "aligner_earth.h", GEN_DIR / "aligner_bias_solve.h",
+           GEN_DIR / "aligner_kalman.h", GEN_DIR / "aligner_kalman_state.h")
 PREBUILT = C_DIR / "build" / "libaligner_runtime.so"
 #: the flags of c/Makefile's library build (strict C99, -O2) plus -fPIC -shared.
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-fPIC", "-shared")
@@ -42,16 +46,13 @@ SAMPLES = {"instant": 0, "mean-prev": 1, "mean-next": 2}
 ORDERS = {"exact": 0, 1: 1, 2: 2}
 SOLVES = {"nonlinear": 0, "linear": 1}
 INITS = {"zero": 0, "first": 1}
-ERRORS = {-1: "bad argument", -2: "non-finite input", -3: "time not increasing / master and slave epochs differ",
-          -4: "the slave INS drifted beyond a small misalignment", -5: "fewer than 3 epochs",
-          -6: "latitude at a pole", -7: "already finished"}
 
 
 class Config(ctypes.Structure):
     """aligner_config_t."""
     _fields_ = [("lowpass_tau_s", ctypes.c_double), ("lowpass_growth", ctypes.c_double),
                 ("lowpass_init", ctypes.c_int), ("misalignment_order", ctypes.c_int),
-                ("solve", ctypes.c_int), ("imu_samples", ctypes.c_int)]
+                ("solve", ctypes.c_int), ("imu_samples", ctypes.c_int), ("feedback_interval_s", ctypes.c_double)]
 
 
 _lock = threading.Lock()
@@ -134,7 +135,7 @@ def library() -> ctypes.CDLL:
 
 
 def make_config(lowpass_tau_s=0.75, lowpass_growth=0.2, lowpass_init="zero", misalignment_order="exact",
-                solve="nonlinear", imu_samples="instant") -> Config:
+                solve="nonlinear", imu_samples="instant", feedback_interval_s=None) -> Config:
     """An aligner_config_t from the Python setting names; ValueError for a value the C
     runtime does not offer."""
     order = int(misalignment_order) if misalignment_order in ("1", "2") else misalignment_order
@@ -146,8 +147,11 @@ def make_config(lowpass_tau_s=0.75, lowpass_growth=0.2, lowpass_init="zero", mis
         raise ValueError(f"lowpass_tau_s must be a positive number, got {lowpass_tau_s!r}")
     if not (math.isfinite(lowpass_growth) and lowpass_growth >= 0):
         raise ValueError(f"lowpass_growth must be >= 0, got {lowpass_growth!r}")
+    fb = 0.0 if feedback_interval_s is None else float(feedback_interval_s)
+    if not (math.isfinite(fb) and fb >= 0):
+        raise ValueError(f"feedback_interval_s must be a positive number, got {feedback_interval_s!r}")
     return Config(float(lowpass_tau_s), float(lowpass_growth), INITS[lowpass_init], ORDERS[order],
-                  SOLVES[solve], SAMPLES[imu_samples])
+                  SOLVES[solve], SAMPLES[imu_samples], fb)
 
 
 def _ptr(a: np.ndarray):
@@ -186,7 +190,8 @@ def run(master_nav, slave, **settings) -> dict:
 
 
 #: DifferentialSettings fields the C runtime implements (others must keep their defaults)
-_C_SETTINGS = ("lowpass_tau_s", "lowpass_growth", "lowpass_init", "misalignment_order", "solve")
+_C_SETTINGS = ("lowpass_tau_s", "lowpass_growth", "lowpass_init", "misalignment_order", "solve",
+               "feedback_interval_s")
 
 
 def estimate_differential_c(master, slave, **settings):
@@ -196,8 +201,11 @@ def estimate_differential_c(master, slave, **settings):
     Same inputs and result layout as aligner.differential.estimate_differential: the
     master is resampled to the slave's epochs there too (common_epochs); sigma is the
     same noise-density propagation, computed in Python from the C per-epoch estimates.
-    Settings it cannot honour (differentiator other than "central", solve "rootfinder",
-    feedback_interval_s) are a ValueError; `ins` must be "streaming" if given.
+    Settings it cannot honour (differentiator other than "central", solve "rootfinder")
+    are a ValueError; `ins` must be "streaming" if given. With feedback_interval_s the
+    C runtime starts each feedback segment at its first sample (causal), as the Python
+    method does, except at the record's end: Python joins a last segment shorter than 3
+    epochs to the one before, the C runtime closes it with a two-point (or no) rate.
     """
     from . import columns as C
     from . import differential as D
@@ -217,7 +225,10 @@ def estimate_differential_c(master, slave, **settings):
         raise ValueError("backend 'c' solves in closed form: solve='nonlinear' (what the rootfinder converges "
                          "to) or 'linear'")
     if s.feedback_interval_s is not None:
-        raise ValueError("backend 'c' has no feedback; use the Python backend for feedback_interval_s")
+        step = float(np.median(np.diff(np.asarray(slave.t_s, dtype=float))))
+        if s.feedback_interval_s < 3 * step:
+            raise ValueError(f"feedback_interval_s = {s.feedback_interval_s:g} s is shorter than 3 IMU steps "
+                             f"({3 * step:g} s): each segment must be long enough to differentiate")
     master, slave = D.common_epochs(master, slave)
     require_duration(slave, 4 * s.lowpass_tau_s,
                      f"differential estimator's low-pass filter (tau = {s.lowpass_tau_s:g} s, settled to 2 % "

@@ -250,6 +250,8 @@ def differentiate(t_s: np.ndarray, x: np.ndarray, settings: DifferentialSettings
     t = np.asarray(t_s, dtype=float)
     n = len(t)
     if settings.differentiator == "central" or n < 3:
+        if n == 1:
+            return np.zeros_like(x)       # one epoch: no rate (a feedback segment cut by the record's end)
         if n < 3:
             return np.gradient(x, t, axis=0, edge_order=1)
         return np.gradient(x, t, axis=0, edge_order=2)
@@ -453,11 +455,7 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
         if s.feedback_interval_s < 3 * step:
             raise ValueError(f"feedback_interval_s = {s.feedback_interval_s:g} s is shorter than 3 IMU steps "
                              f"({3 * step:g} s): each segment must be long enough to differentiate")
-        edges = np.arange(t[0], t[-1], s.feedback_interval_s)
-        starts = sorted(set(int(i) for i in np.searchsorted(t, edges)))
-        # a last segment too short to differentiate joins the previous one
-        while len(starts) > 1 and n - starts[-1] < 3:
-            starts.pop()
+        starts = feedback_starts(t, s.feedback_interval_s)
     bounds = list(zip(starts, starts[1:] + [n]))
 
     out = {k: np.empty((n, 3)) for k in ("eps", "eps_dot", "dv", "dv_dot", "dp", "raw_a", "raw_g", "f_at")}
@@ -514,6 +512,20 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
         segment_starts=list(starts), settings=s, master=master,
         slave_f_b_mps2=np.asarray(slave.f_b_mps2), slave_w_ib_b_radps=np.asarray(slave.w_ib_b_radps),
     )
+
+
+def feedback_starts(t_s: np.ndarray, interval_s: float) -> list[int]:
+    """The epochs where the slave INS restarts with feedback every interval_s: the first
+    epoch at or after each edge t_0 + i * ((t_0 + interval_s) - t_0) up to the last epoch.
+    Causal (the C runtime decides at each sample, c/aligner_runtime.c): a segment that
+    the record's end leaves shorter than 3 epochs stays a segment of its own (its rates
+    are the two-point difference, or zero for one epoch)."""
+    t = np.asarray(t_s, dtype=float)
+    step = (t[0] + interval_s) - t[0]
+    count = int(math.floor((t[-1] - t[0]) / step)) + 2
+    edges = t[0] + step * np.arange(count)
+    edges = edges[edges <= t[-1]]
+    return sorted(set(int(i) for i in np.searchsorted(t, edges)))
 
 
 def _sub_nav(nav: NavSolution, seg: slice) -> NavSolution:

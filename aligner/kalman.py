@@ -100,6 +100,11 @@ from .io import require_duration
 from .misalignment import dcm_from_euler, misalignment, wrap_pi
 
 MODES = ("feedforward", "feedback")
+#: where the filter runs: this module (numpy) or the C runtime (c/aligner_kf.c, aligner/c_kalman.py)
+BACKENDS = ("python", "c")
+#: the slave INS: aligner.ins.integrate (4th-order batch) or aligner.streaming.integrate
+#: (the C runtime's causal one; the C backend always runs it)
+INS_CHOICES = ("batch", "streaming")
 MEASUREMENTS = ("velocity", "attitude", "position")
 ATTITUDE_FORMS = ("rotvec", "euler")
 
@@ -156,6 +161,11 @@ class KalmanSettings:
     sigma_position_m: float = 1e-3
     observable_ratio: float = 0.5
     passes: int | None = None
+    #: "python" | "c": the C runtime (c/aligner_kf.c), the same filter with the streaming INS
+    backend: str = "python"
+    #: the slave INS: "batch" (aligner.ins) | "streaming" (the C runtime's); None = batch
+    #: for the Python backend, streaming for the C one
+    ins: str | None = None
 
     def __post_init__(self) -> None:
         parts = self.measurement_list()
@@ -165,6 +175,11 @@ class KalmanSettings:
                              f"got {self.measurements!r}")
         _choice("attitude_form", self.attitude_form, ATTITUDE_FORMS)
         _choice("mode", self.mode, MODES)
+        _choice("backend", self.backend, BACKENDS)
+        if self.ins is not None:
+            _choice("ins", self.ins, INS_CHOICES)
+        if self.backend == "c" and self.ins == "batch":
+            raise ValueError("backend 'c' always runs the streaming INS; ins='batch' is the Python backend's")
         from .sim import GRADES
         _choice("grade", self.grade, tuple(GRADES))
         for name in ("measurement_rate_hz", "feedback_interval_s", "sigma_velocity_mps",
@@ -384,6 +399,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         fb = max(1, int(round(s.feedback_interval_s / (stride * dt_med)))) * stride
         bounds = list(range(0, n - 1, fb)) + [n - 1]
     else:
+        fb = 0                     # feedforward: no feedback
         bounds = [0, n - 1]
     bounds = sorted(set(bounds))
 
@@ -392,6 +408,11 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     if n_passes is None:
         n_passes = 2 if (s.mode == "feedforward" or has_mu
                          or float(np.max(sig_bg)) * first_interval_s > LINEAR_LIMIT_RAD) else 1
+    if s.backend == "c":
+        from .c_kalman import run_c
+        return run_c(master, slave, s, stride=stride, feedback_stride=fb,
+                     q_psd=q_psd, prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes)
+    streaming = s.ins == "streaming"
     p0 = _initial_covariance(prior_full, keep, nav, slave, has_r) / np.outer(d, d)
     corr0 = (np.zeros(3), np.zeros(3), np.zeros(3))    # (gyro, acc, mu) the IMU is corrected by at the start
     for pass_no in range(n_passes):
@@ -411,7 +432,11 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             f_c = (slave.f_b_mps2[seg] - corr_a) @ rot_mu.T
             w_c = (slave.w_ib_b_radps[seg] - corr_g) @ rot_mu.T
             w_pt = _at_epochs(w_c, slave.samples)
-            sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples)
+            if streaming:
+                from .streaming import integrate as integrate_streaming
+                sol = integrate_streaming(t[seg], f_c, w_c, start, imu_samples=slave.samples)
+            else:
+                sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples)
             mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
                                nav.lon_rad[seg], nav.h_m[seg])
             for c0 in range(0, b - a, _BLOCK_STEPS):

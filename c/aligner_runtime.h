@@ -30,20 +30,7 @@
 extern "C" {
 #endif
 
-/* Return codes (negative = error; the runtime state is unchanged by a failed step). */
-#define ALIGNER_OK 0
-#define ALIGNER_ERR_ARG (-1)        /* NULL pointer or a setting out of range */
-#define ALIGNER_ERR_NONFINITE (-2)  /* NaN or infinite input */
-#define ALIGNER_ERR_TIME (-3)       /* time not increasing, or sample 0 not at the init time */
-#define ALIGNER_ERR_DIVERGED (-4)   /* misalignment beyond 3 rad: not a small misalignment */
-#define ALIGNER_ERR_TOO_FEW (-5)    /* finish before 3 epochs */
-#define ALIGNER_ERR_LATITUDE (-6)   /* within 1e-6 rad of a pole (NED is singular there) */
-#define ALIGNER_ERR_FINISHED (-7)   /* step or finish after finish */
-
-/* What an IMU sample means (formulation.md section 7). */
-#define ALIGNER_SAMPLES_INSTANT 0   /* the rate at t_k */
-#define ALIGNER_SAMPLES_MEAN_PREV 1 /* the mean over [t_{k-1}, t_k] */
-#define ALIGNER_SAMPLES_MEAN_NEXT 2 /* the mean over [t_k, t_{k+1}] */
+#include "aligner_ins.h" /* aligner_nav_t, aligner_imu_t, return codes, sample meanings, limits */
 
 #define ALIGNER_MISALIGNMENT_EXACT 0 /* log map of C_hat C^T */
 #define ALIGNER_MISALIGNMENT_FIRST 1 /* first order in the Euler differences */
@@ -63,24 +50,11 @@ typedef struct {
     int misalignment_order; /* ALIGNER_MISALIGNMENT_*; default EXACT */
     int solve;              /* ALIGNER_SOLVE_*; default NONLINEAR */
     int imu_samples;        /* ALIGNER_SAMPLES_*; default INSTANT */
+    double feedback_interval_s; /* > 0: every so many seconds the slave IMU is corrected by the
+                                 * running estimate and the slave INS restarts from the master
+                                 * (the Python method's feedback_interval_s); 0 = open loop
+                                 * (default); at least 3 samples long */
 } aligner_config_t;
-
-/* One navigation solution of the master. */
-typedef struct {
-    double t_s;             /* time, s */
-    double rpy_rad[3];      /* roll, pitch, yaw, rad (ZYX) */
-    double v_ned_mps[3];    /* velocity, NED, m/s */
-    double lat_rad;         /* geodetic latitude, rad */
-    double lon_rad;         /* longitude, rad */
-    double h_m;             /* height above the WGS-84 ellipsoid, m */
-} aligner_nav_t;
-
-/* One slave IMU sample (body axes). */
-typedef struct {
-    double t_s;             /* time, s */
-    double f_b_mps2[3];     /* specific force, m/s^2 */
-    double w_ib_b_radps[3]; /* angular rate w.r.t. inertial space, rad/s */
-} aligner_imu_t;
 
 /* The estimate at one epoch. */
 typedef struct {
@@ -101,23 +75,24 @@ typedef struct {
 /* One epoch of history (internal; exposed only so that the state has a fixed size). */
 typedef struct {
     double t_s;
-    double f[3], w[3];        /* the slave sample of this epoch */
+    double f[3], w[3];        /* the slave sample of this epoch, corrected by the feedback */
     aligner_nav_t master;     /* the master at this epoch */
     double eps[3], dv[3], dp[3]; /* errors, slave minus master (dp: dlat rad, dlon rad, dh m) */
-    double v[3], lat, h;      /* the slave INS at this epoch (for midpoint extrapolation) */
 } aligner_epoch_t;
 
 /* The whole state: caller-owned, fixed size. Treat the fields as private. */
 typedef struct {
     aligner_config_t cfg;
     aligner_nav_t init;       /* the master's state the slave INS started from */
-    double tab4[4][5];        /* increment weights of the uniform rate-model nodes (set by init) */
-    /* slave INS at the latest epoch */
-    double q[4];              /* attitude quaternion body -> NED, (w, x, y, z) */
-    double v[3], lat, lon, h;
+    aligner_ins_t ins;        /* the slave INS (restarted at each feedback) */
     /* history: epoch k is hist[k % ALIGNER_HISTORY] */
     aligner_epoch_t hist[ALIGNER_HISTORY];
     long n_epochs;            /* samples received */
+    /* feedback */
+    long seg_start;           /* epoch where the slave INS last (re)started */
+    long next_edge;           /* index i of the next feedback edge t_0 + i * edge_step */
+    double edge_step_s;       /* (t_0 + feedback_interval_s) - t_0, as numpy.arange spaces its values */
+    double correction[6];     /* (acc m/s^2, gyro rad/s) subtracted from the slave IMU */
     /* filter */
     double y[6];              /* filtered (acc, gyro) */
     long n_out;               /* epochs estimated */
@@ -135,7 +110,12 @@ int aligner_runtime_init(aligner_runtime_t *rt, const aligner_config_t *cfg, con
 /* One epoch: the slave sample at imu->t_s and the master's solution at the same time
  * (master->t_s must equal imu->t_s; the first call's time must equal the init time).
  * Returns the number of epochs whose estimate this step produced (0, 1 or 2; see the
- * latency note above) or a negative error code. */
+ * latency note above; with feedback, the step that starts a new segment produces the
+ * last epochs of the one before) or a negative error code, and then the state is
+ * unchanged: NULL pointers (ARG), non-finite or out-of-range samples (NONFINITE,
+ * RANGE), a time not after the previous one or a step outside [MIN_DT, MAX_DT]
+ * (TIME, DT), the master at a pole (LATITUDE), a slave INS that left the physical range
+ * or the small-misalignment regime (DIVERGED), a non-finite estimate (NUMERIC). */
 int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const aligner_nav_t *master);
 
 /* End of record: produces the last epoch's estimate (one-sided difference). Returns
@@ -157,7 +137,10 @@ int aligner_runtime_run(const aligner_config_t *cfg, long n, const double *t_s, 
                         const double *nav, double *est, double *raw, double *err, double *tau,
                         long *bad_epoch);
 
-/* A static description of a return code. */
+/* sizeof(aligner_runtime_t), for callers that allocate the state themselves (bindings). */
+long aligner_runtime_state_size(void);
+
+/* A static description of a return code (for every runtime: aligner_runtime, aligner_kf). */
 const char *aligner_runtime_strerror(int code);
 
 #ifdef __cplusplus

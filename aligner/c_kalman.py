@@ -1,0 +1,184 @@
+"""ctypes binding of the C Kalman filter (c/aligner_kf.{h,c}): aligner.estimate(...,
+method="kalman", backend="c") and aligner.online.Kalman run it.
+
+The C filter is aligner.kalman's filter with the streaming INS (settings ins="streaming"),
+statement for statement: the same generated model (Phi, Qd, H of derive/kalman.py), the
+same scaling of the state by the prior sigmas, Joseph-form updates, feedback and
+relinearisation passes (each pass is one C run, started at the previous pass's estimate).
+What depends on the whole record (the median step, hence the measurement and feedback
+strides and the grade's noise per sample) is computed here, as aligner.kalman.run does,
+and handed to the C filter as numbers. The library is aligner.c_backend.library().
+"""
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+from . import c_backend
+from .generated import kalman_state as S
+
+N = S.N_STATE
+MEASUREMENT_CODES = {"velocity": 0, "attitude": 1, "position": 2}
+ATTITUDE_CODES = {"rotvec": 0, "euler": 1}
+
+_d3 = ctypes.c_double * 3
+
+
+class KfConfig(ctypes.Structure):
+    """aligner_kf_config_t (c/aligner_kf.h)."""
+    _fields_ = [("estimate_misalignment", ctypes.c_int), ("estimate_lever_arm", ctypes.c_int),
+                ("n_measurements", ctypes.c_int), ("measurements", ctypes.c_int * 3),
+                ("attitude_form", ctypes.c_int), ("imu_samples", ctypes.c_int),
+                ("measurement_stride", ctypes.c_long), ("feedback_stride", ctypes.c_long),
+                ("q_psd", ctypes.c_double * S.N_NOISE),
+                ("sigma_velocity_mps", ctypes.c_double), ("sigma_attitude_rad", ctypes.c_double),
+                ("sigma_position_m", ctypes.c_double),
+                ("sigma_bias_acc_mps2", _d3), ("sigma_bias_gyro_radps", _d3), ("sigma_misalignment_rad", _d3),
+                ("sigma_lever_arm_m", _d3),
+                ("start_acc_mps2", _d3), ("start_gyro_radps", _d3), ("start_misalignment_rad", _d3)]
+
+
+class KfEstimate(ctypes.Structure):
+    """aligner_kf_estimate_t."""
+    _fields_ = [("epoch", ctypes.c_long), ("t_s", ctypes.c_double), ("x", ctypes.c_double * N),
+                ("sigma", ctypes.c_double * N), ("nis", ctypes.c_double), ("nis_dof", ctypes.c_int)]
+
+
+class Nav(ctypes.Structure):
+    """aligner_nav_t."""
+    _fields_ = [("t_s", ctypes.c_double), ("rpy_rad", _d3), ("v_ned_mps", _d3), ("lat_rad", ctypes.c_double),
+                ("lon_rad", ctypes.c_double), ("h_m", ctypes.c_double)]
+
+
+class Imu(ctypes.Structure):
+    """aligner_imu_t."""
+    _fields_ = [("t_s", ctypes.c_double), ("f_b_mps2", _d3), ("w_ib_b_radps", _d3)]
+
+
+_declared = False
+
+
+def library() -> ctypes.CDLL:
+    """The C runtime library with the Kalman filter's functions declared."""
+    global _declared
+    lib = c_backend.library()
+    if not _declared:
+        dp = ctypes.POINTER(ctypes.c_double)
+        lib.aligner_kf_run.argtypes = [ctypes.POINTER(KfConfig), ctypes.c_long, dp, dp, dp, ctypes.c_long, dp, dp,
+                                       dp, dp, ctypes.POINTER(ctypes.c_long), dp, ctypes.POINTER(ctypes.c_long)]
+        lib.aligner_kf_run.restype = ctypes.c_int
+        lib.aligner_kf_init.argtypes = [ctypes.c_void_p, ctypes.POINTER(KfConfig), ctypes.POINTER(Nav)]
+        lib.aligner_kf_init.restype = ctypes.c_int
+        lib.aligner_kf_step.argtypes = [ctypes.c_void_p, ctypes.POINTER(Imu), ctypes.POINTER(Nav)]
+        lib.aligner_kf_step.restype = ctypes.c_int
+        lib.aligner_kf_finish.argtypes = [ctypes.c_void_p]
+        lib.aligner_kf_finish.restype = ctypes.c_int
+        lib.aligner_kf_read.argtypes = [ctypes.c_void_p, ctypes.POINTER(KfEstimate)]
+        lib.aligner_kf_read.restype = ctypes.c_int
+        lib.aligner_kf_covariance.argtypes = [ctypes.c_void_p, dp]
+        lib.aligner_kf_covariance.restype = ctypes.c_int
+        lib.aligner_kf_state_size.argtypes = []
+        lib.aligner_kf_state_size.restype = ctypes.c_long
+        lib.aligner_runtime_strerror.argtypes = [ctypes.c_int]
+        lib.aligner_runtime_strerror.restype = ctypes.c_char_p
+        _declared = True
+    return lib
+
+
+def make_config(s, imu_samples: str, stride: int, feedback_stride: int, q_psd, prior_full, parts,
+                start=(np.zeros(3), np.zeros(3), np.zeros(3))) -> KfConfig:
+    """aligner_kf_config_t from KalmanSettings s and what aligner.kalman.run derived from
+    the record; start = (gyro, acc, mu) the IMU correction starts from."""
+    cfg = KfConfig()
+    cfg.estimate_misalignment = int(bool(s.estimate_misalignment))
+    cfg.estimate_lever_arm = int(bool(s.estimate_lever_arm))
+    cfg.n_measurements = len(parts)
+    for i, part in enumerate(parts):
+        cfg.measurements[i] = MEASUREMENT_CODES[part]
+    cfg.attitude_form = ATTITUDE_CODES[s.attitude_form]
+    cfg.imu_samples = c_backend.SAMPLES[imu_samples]
+    cfg.measurement_stride = int(stride)
+    cfg.feedback_stride = int(feedback_stride)
+    cfg.q_psd[:] = [float(v) for v in q_psd]
+    cfg.sigma_velocity_mps = float(s.sigma_velocity_mps)
+    cfg.sigma_attitude_rad = float(s.sigma_attitude_rad)
+    cfg.sigma_position_m = float(s.sigma_position_m)
+    for name, sl in (("sigma_bias_acc_mps2", S.B_A), ("sigma_bias_gyro_radps", S.B_G),
+                     ("sigma_misalignment_rad", S.MU), ("sigma_lever_arm_m", S.LEVER)):
+        getattr(cfg, name)[:] = [float(v) for v in prior_full[sl]]
+    corr_g, corr_a, corr_mu = start
+    cfg.start_gyro_radps[:] = [float(v) for v in corr_g]
+    cfg.start_acc_mps2[:] = [float(v) for v in corr_a]
+    cfg.start_misalignment_rad[:] = [float(v) for v in corr_mu]
+    return cfg
+
+
+def error_message(code: int) -> str:
+    return library().aligner_runtime_strerror(code).decode()
+
+
+def _ptr(a: np.ndarray):
+    return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+
+def run_record(cfg: KfConfig, t_s, imu, nav, source: str = "C Kalman filter") -> dict:
+    """One aligner_kf_run over row-major arrays t_s (N,), imu (N, 6), nav (N, 9). Returns
+    t_s (M,), x (M, 21), sigma (M, 21), nis (M,), p_final (21, 21). Raises ValueError with
+    the C runtime's message and the epoch on bad data."""
+    t = np.ascontiguousarray(t_s, dtype=float)
+    n = len(t)
+    imu = np.ascontiguousarray(imu, dtype=float)
+    nav = np.ascontiguousarray(nav, dtype=float)
+    max_rows = n // max(1, cfg.measurement_stride) + 2
+    t_out, nis = np.empty(max_rows), np.empty(max_rows)
+    x, sig = np.empty((max_rows, N)), np.empty((max_rows, N))
+    p = np.zeros((N, N))
+    rows, bad = ctypes.c_long(0), ctypes.c_long(-1)
+    rc = library().aligner_kf_run(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), _ptr(nav), max_rows, _ptr(t_out),
+                                  _ptr(x), _ptr(sig), _ptr(nis), ctypes.byref(rows), _ptr(p), ctypes.byref(bad))
+    if rc != 0:
+        where = f" at epoch {bad.value} (t = {t[bad.value]:g} s)" if 0 <= bad.value < n else ""
+        raise ValueError(f"{source}: C runtime: {error_message(rc)}{where}")
+    r = rows.value
+    return {"t_s": t_out[:r].copy(), "x": x[:r].copy(), "sigma": sig[:r].copy(), "nis": nis[:r].copy(), "p_final": p}
+
+
+def record_arrays(master_nav, slave):
+    """(t (N,), imu (N, 6), nav (N, 9)) row-major, for aligner_kf_run / aligner_runtime_run."""
+    t = np.asarray(slave.t_s, dtype=float)
+    imu = np.hstack([slave.f_b_mps2, slave.w_ib_b_radps])
+    nav = np.column_stack([master_nav.rpy_rad, master_nav.v_ned_mps, master_nav.lat_rad, master_nav.lon_rad,
+                           master_nav.h_m])
+    return t, imu, nav
+
+
+def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep, parts, n_passes):
+    """aligner.kalman.run's filter in C (called by it for backend="c", after the common
+    set-up): every pass one aligner_kf_run; returns the same aligner.kalman.KalmanOutput."""
+    from .io import source_of
+    from .kalman import KalmanOutput
+
+    t, imu, nav = record_arrays(master.nav, slave)
+    start = (np.zeros(3), np.zeros(3), np.zeros(3))
+    for _ in range(n_passes):
+        cfg = make_config(s, slave.samples, stride, feedback_stride, q_psd, prior_full, parts, start)
+        out = run_record(cfg, t, imu, nav, source_of(slave))
+        final = out["x"][-1]
+        start = (final[S.B_G].copy(), final[S.B_A].copy(), final[S.MU].copy())
+    est, sig = out["x"], out["sigma"]
+    has_mu, has_r = bool(s.estimate_misalignment), bool(s.estimate_lever_arm)
+    p_phys = out["p_final"][np.ix_(keep, keep)]
+    if feedback_stride > 0:
+        fb_epochs = np.arange(feedback_stride, len(t) - 1, feedback_stride)
+    else:
+        fb_epochs = np.array([], dtype=int)
+    return KalmanOutput(
+        t_s=out["t_s"], bias_acc_mps2=est[:, S.B_A], bias_gyro_radps=est[:, S.B_G],
+        sigma_bias_acc_mps2=sig[:, S.B_A], sigma_bias_gyro_radps=sig[:, S.B_G],
+        misalignment_rad=est[:, S.MU] if has_mu else None,
+        sigma_misalignment_rad=sig[:, S.MU] if has_mu else None,
+        lever_arm_m=est[:, S.LEVER] if has_r else None,
+        sigma_lever_arm_m=sig[:, S.LEVER] if has_r else None,
+        nis=out["nis"], nis_dof=3 * len(parts), P_final=p_phys, prior_sigma=prior_full[keep],
+        state_index=keep, feedback_at_s=t[fb_epochs], passes=n_passes, settings=s)

@@ -1,0 +1,521 @@
+/*
+ * aligner_ins: the streaming (causal) strapdown shared by the C runtimes (the
+ * differential method, aligner_runtime.c, and the Kalman filter, aligner_kf.c); the
+ * algorithm is in c/README.md, its Python twin is aligner/streaming.py. C99, <math.h>
+ * only, no allocation, no global state.
+ */
+#include "aligner_ins.h"
+
+#include <math.h>
+
+/* The library uses nothing from libc but <math.h>: GCC would turn the copy and zeroing
+ * loops into calls of memcpy / memset (tests/test_c_runtime.py checks with nm). */
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC optimize("no-tree-loop-distribute-patterns")
+#endif
+
+#include "aligner_earth.h"
+
+#define PI 3.14159265358979323846
+/* |v|^2 below which the rotation-vector quaternion uses its series (error ~|v|^6/1e5) */
+#define QUAT_SERIES_N2 1e-8
+
+/* ------------------------------------------------------------------ small algebra */
+
+static void cross3(const double a[3], const double b[3], double out[3])
+{
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+static void copy3(const double a[3], double out[3])
+{
+    out[0] = a[0];
+    out[1] = a[1];
+    out[2] = a[2];
+}
+
+static int finite3(const double a[3])
+{
+    return isfinite(a[0]) && isfinite(a[1]) && isfinite(a[2]);
+}
+
+/* angle wrapped to [-pi, pi]; inside values untouched (aligner.misalignment.wrap_pi) */
+double aligner_wrap_pi(double a)
+{
+    double m;
+    if (fabs(a) <= PI) {
+        return a;
+    }
+    m = fmod(a + PI, 2.0 * PI);
+    if (m < 0.0) {
+        m += 2.0 * PI;
+    }
+    return m - PI;
+}
+
+/* quaternion (w, x, y, z) of the rotation vector v (rad) */
+static void quat_from_rotvec(const double v[3], double q[4])
+{
+    const double n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    double c, s;
+    if (n2 < QUAT_SERIES_N2) {
+        c = 1.0 - n2 / 8.0 + n2 * n2 / 384.0;
+        s = 0.5 - n2 / 48.0 + n2 * n2 / 3840.0;
+    } else {
+        const double n = sqrt(n2);
+        c = cos(0.5 * n);
+        s = sin(0.5 * n) / n;
+    }
+    q[0] = c;
+    q[1] = s * v[0];
+    q[2] = s * v[1];
+    q[3] = s * v[2];
+}
+
+/* out = a * b (Hamilton product) */
+static void quat_mul(const double a[4], const double b[4], double out[4])
+{
+    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
+    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];
+    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1];
+    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0];
+}
+
+/* q of C_b^n = Rz(yaw) Ry(pitch) Rx(roll) */
+void aligner_quat_from_euler(const double rpy[3], double q[4])
+{
+    const double cr = cos(0.5 * rpy[0]), sr = sin(0.5 * rpy[0]);
+    const double cp = cos(0.5 * rpy[1]), sp = sin(0.5 * rpy[1]);
+    const double cy = cos(0.5 * rpy[2]), sy = sin(0.5 * rpy[2]);
+    q[0] = cr * cp * cy + sr * sp * sy;
+    q[1] = sr * cp * cy - cr * sp * sy;
+    q[2] = cr * sp * cy + sr * cp * sy;
+    q[3] = cr * cp * sy - sr * sp * cy;
+}
+
+/* C_b^n (row-major) of a unit quaternion */
+void aligner_dcm_from_quat(const double q[4], double c[9])
+{
+    const double w = q[0], x = q[1], y = q[2], z = q[3];
+    c[0] = 1.0 - 2.0 * (y * y + z * z);
+    c[1] = 2.0 * (x * y - w * z);
+    c[2] = 2.0 * (x * z + w * y);
+    c[3] = 2.0 * (x * y + w * z);
+    c[4] = 1.0 - 2.0 * (x * x + z * z);
+    c[5] = 2.0 * (y * z - w * x);
+    c[6] = 2.0 * (x * z - w * y);
+    c[7] = 2.0 * (y * z + w * x);
+    c[8] = 1.0 - 2.0 * (x * x + y * y);
+}
+
+/* roll, pitch, yaw (ZYX) of a unit quaternion */
+void aligner_euler_from_quat(const double q[4], double rpy[3])
+{
+    double c[9];
+    aligner_dcm_from_quat(q, c);
+    aligner_euler_from_dcm(c, rpy);
+}
+
+/* Gauss-Legendre nodes and weights on [0, 1], 3 points (exact to degree 5) */
+#define GL_N 3
+static const double GL_X[GL_N] = {0.1127016653792583, 0.5, 0.8872983346207417};
+static const double GL_W[GL_N] = {0.27777777777777785, 0.4444444444444444, 0.27777777777777785};
+/* 1/6 and 1/24 of the rotation series */
+#define INV6 (1.0 / 6.0)
+#define INV24 (1.0 / 24.0)
+
+/* L[j][d]: the coefficient of s^d of the Lagrange basis polynomial j through the
+ * nodes s[0..m-1] (L_j(s_i) = delta_ij), d < m. */
+static void lagrange_basis(int m, const double s[4], double L[4][4])
+{
+    int j, i, d, deg;
+    for (j = 0; j < 4; j++) {
+        for (d = 0; d < 4; d++) {
+            L[j][d] = 0.0;
+        }
+    }
+    for (j = 0; j < m; j++) {
+        double b[4] = {1.0, 0.0, 0.0, 0.0}, den = 1.0;
+        deg = 0;
+        for (i = 0; i < m; i++) {
+            if (i == j) {
+                continue;
+            }
+            /* b(s) <- b(s) (s - s_i) */
+            for (d = deg + 1; d >= 1; d--) {
+                b[d] = b[d - 1] - s[i] * b[d];
+            }
+            b[0] = -s[i] * b[0];
+            deg++;
+            den = den * (s[j] - s[i]);
+        }
+        for (d = 0; d <= deg; d++) {
+            L[j][d] = b[d] / den;
+        }
+    }
+}
+
+/* T[j][d] (d = 1..4): the weight of node j's value in the coefficient of s^d of the
+ * increment polynomial, from the Lagrange basis L of the m nodes: instant samples (rate
+ * values; the interpolant is integrated, so T[j][d] = L[j][d-1] / d and the result is
+ * scaled by dt) or interval means (running-integral values: T[j][d] = L[j][d]). */
+static void increment_table(int instant, int m, const double s[4], double T[4][5])
+{
+    double L[4][4];
+    int j, d;
+    lagrange_basis(m, s, L);
+    for (j = 0; j < 4; j++) {
+        T[j][0] = 0.0;
+        for (d = 1; d <= 4; d++) {
+            T[j][d] = instant ? L[j][d - 1] / (double)d : (d < 4 ? L[j][d] : 0.0);
+        }
+    }
+}
+
+/* The body increments since t_{k-1} as polynomials in s = (tau - t_{k-1}) / dt in
+ * [0, 1]: alpha(s) = sum_d a[d] s^d (angle, rad) and nu(s) = sum_d n[d] s^d (velocity,
+ * m/s), d = 1..4, from the samples up to k (c/README.md): instant -- the rates'
+ * interpolant through the last m <= 4 samples, integrated; mean-prev / mean-next --
+ * the interpolant of the running integral through the last m <= 4 interval ends. For
+ * m = 4 and steps equal to 1e-9 the nodes are taken as -2, -1, 0, 1 exactly and the
+ * basis from the table computed at init. */
+static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t *cur, double a[5][3],
+                            double n[5][3])
+{
+    double sn[4] = {0.0, 0.0, 0.0, 0.0}, t_end[4] = {0.0, 0.0, 0.0, 0.0};
+    double yw[4][3] = {{0.0}}, yf[4][3] = {{0.0}}, Tr[4][5];
+    const double (*T)[5] = (const double (*)[5])rt->tab4;
+    const double t_prev = rt->hist[(k - 1) % ALIGNER_INS_HISTORY].t_s;
+    const double dt = cur->t_s - t_prev;
+    const int instant = rt->imu_samples == ALIGNER_SAMPLES_INSTANT;
+    const int mean_prev = rt->imu_samples == ALIGNER_SAMPLES_MEAN_PREV;
+    const long avail = instant ? k + 1 : (mean_prev ? k + 2 : k + 1); /* nodes known */
+    const int m = avail < 4 ? (int)avail : 4;
+    int j, q, d, uniform = m == 4;
+    long e;
+
+    /* nodes: epochs k-m+1 .. k (samples for instant data, interval ends for means); for
+     * mean-prev, the virtual t_{-1} = t_0 - (t_1 - t_0) */
+    for (j = 0; j < m; j++) {
+        e = k - m + 1 + j;
+        if (e == k) {
+            t_end[j] = cur->t_s;
+        } else if (e >= 0) {
+            t_end[j] = rt->hist[e % ALIGNER_INS_HISTORY].t_s;
+        } else {
+            const double t1 = k >= 2 ? rt->hist[1].t_s : cur->t_s;
+            t_end[j] = rt->hist[0].t_s - (t1 - rt->hist[0].t_s);
+        }
+        sn[j] = (t_end[j] - t_prev) / dt;
+        if (fabs(sn[j] - (double)(j - 2)) > 1e-9) {
+            uniform = 0;
+        }
+    }
+    if (!uniform) {
+        increment_table(instant, m, sn, Tr);
+        T = (const double (*)[5])Tr;
+    }
+
+    if (instant) {
+        for (j = 0; j < m; j++) {
+            e = k - m + 1 + j;
+            if (e == k) {
+                copy3(cur->w_ib_b_radps, yw[j]);
+                copy3(cur->f_b_mps2, yf[j]);
+            } else {
+                copy3(rt->hist[e % ALIGNER_INS_HISTORY].w, yw[j]);
+                copy3(rt->hist[e % ALIGNER_INS_HISTORY].f, yf[j]);
+            }
+        }
+    } else {
+        /* running integral, 0 at t_{k-1} (node m-2): forwards over [t_{k-1}, t_k], then
+         * backwards interval by interval; for mean-prev sample e covers [t_{e-1}, t_e],
+         * for mean-next [t_e, t_{e+1}] */
+        const double *w_s = mean_prev ? cur->w_ib_b_radps : rt->hist[(k - 1) % ALIGNER_INS_HISTORY].w;
+        const double *f_s = mean_prev ? cur->f_b_mps2 : rt->hist[(k - 1) % ALIGNER_INS_HISTORY].f;
+        for (q = 0; q < 3; q++) {
+            yw[m - 1][q] = w_s[q] * dt;
+            yf[m - 1][q] = f_s[q] * dt;
+        }
+        for (j = m - 3; j >= 0; j--) {
+            const long cover = mean_prev ? k - m + 2 + j : k - m + 1 + j;
+            const aligner_ins_node_t *h = &rt->hist[cover % ALIGNER_INS_HISTORY];
+            const double di = t_end[j + 1] - t_end[j];
+            for (q = 0; q < 3; q++) {
+                yw[j][q] = yw[j + 1][q] - h->w[q] * di;
+                yf[j][q] = yf[j + 1][q] - h->f[q] * di;
+            }
+        }
+    }
+
+    /* nodes j >= m hold zeros (and T has zero rows there) */
+    {
+        const double scale = instant ? dt : 1.0;
+        for (q = 0; q < 3; q++) {
+            a[0][q] = 0.0;
+            n[0][q] = 0.0;
+        }
+        for (d = 1; d <= 4; d++) {
+            for (q = 0; q < 3; q++) {
+                a[d][q] = scale * (T[0][d] * yw[0][q] + T[1][d] * yw[1][q] + T[2][d] * yw[2][q]
+                                   + T[3][d] * yw[3][q]);
+                n[d][q] = scale * (T[0][d] * yf[0][q] + T[1][d] * yf[1][q] + T[2][d] * yf[2][q]
+                                   + T[3][d] * yf[3][q]);
+            }
+        }
+    }
+}
+
+/* The strapdown step from epoch k-1 (rt's INS state, hist[k-1]) to epoch k (sample
+ * cur). Writes the new state to q, v, pos = (lat, lon, h). */
+static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur, double q_out[4],
+                      double v_out[3], double pos_out[3])
+{
+    const aligner_ins_node_t *prev = &rt->hist[(k - 1) % ALIGNER_INS_HISTORY];
+    const aligner_ins_node_t *pp = k >= 2 ? &rt->hist[(k - 2) % ALIGNER_INS_HISTORY] : 0;
+    const double dt = cur->t_s - prev->t_s;
+    double a[5][3], nu[5][3], cc[8][3], ax[3];
+    double phi[3], dvb[3], vm[3], latm, hm, radii[2], g, wie[3], wen[3], zeta[3], c[9];
+    double u[3], zu[3], w2[3], cor[3], nz[3], qn[4], qb[4], tmp[4], qn_new[4], nrm;
+    int i, j, d, gq;
+
+    /* 1. body part. Rotation vector phi(s) = alpha + 1/2 int_0^s alpha x alpha' (Bortz
+     * to the coning term), exactly for the polynomial alpha:
+     * sum_{i<j} (j - i) / (2 (i + j)) (a_i x a_j) s^(i+j); cc[p] collects s^p. */
+    increment_polys(rt, k, cur, a, nu);
+    for (d = 0; d < 8; d++) {
+        cc[d][0] = cc[d][1] = cc[d][2] = 0.0;
+    }
+    for (i = 1; i <= 4; i++) {
+        for (j = i + 1; j <= 4; j++) {
+            const double fac = (double)(j - i) / (2.0 * (double)(i + j));
+            cross3(a[i], a[j], ax);
+            for (d = 0; d < 3; d++) {
+                cc[i + j][d] = cc[i + j][d] + fac * ax[d];
+            }
+        }
+    }
+    for (i = 0; i < 3; i++) {
+        dvb[i] = 0.0;
+    }
+    /* velocity: int_0^1 exp([phi(s) x]) nu'(s) ds by 3-point Gauss-Legendre (exact for
+     * the first-order term up to degree 5; the rest is O(dt^6)); exp by its series to
+     * |phi|^3 (the next term is |phi|^4 / 120 of f); then phi(1) */
+    for (gq = 0; gq <= GL_N; gq++) {
+        const double sq = gq < GL_N ? GL_X[gq] : 1.0;
+        double pw[8], ph[3], fv[3], pf[3], ppf[3], n2, s1, s2;
+        pw[0] = 1.0;
+        for (d = 1; d < 8; d++) {
+            pw[d] = pw[d - 1] * sq;
+        }
+        for (i = 0; i < 3; i++) {
+            ph[i] = a[1][i] * pw[1] + a[2][i] * pw[2] + a[3][i] * pw[3] + a[4][i] * pw[4]
+                    + (cc[3][i] * pw[3] + cc[4][i] * pw[4] + cc[5][i] * pw[5] + cc[6][i] * pw[6]
+                       + cc[7][i] * pw[7]);
+            fv[i] = nu[1][i] + 2.0 * nu[2][i] * pw[1] + 3.0 * nu[3][i] * pw[2] + 4.0 * nu[4][i] * pw[3];
+        }
+        if (gq == GL_N) {
+            copy3(ph, phi);
+            break;
+        }
+        n2 = ph[0] * ph[0] + ph[1] * ph[1] + ph[2] * ph[2];
+        s1 = 1.0 - n2 * INV6;
+        s2 = 0.5 - n2 * INV24;
+        cross3(ph, fv, pf);
+        cross3(ph, pf, ppf);
+        for (i = 0; i < 3; i++) {
+            dvb[i] = dvb[i] + GL_W[gq] * (fv[i] + s1 * pf[i] + s2 * ppf[i]);
+        }
+    }
+
+    /* 2. Earth terms at the interval's midpoint, linearly extrapolated from k-2, k-1 */
+    if (pp) {
+        const double r = dt / (2.0 * (prev->t_s - pp->t_s));
+        for (i = 0; i < 3; i++) {
+            vm[i] = rt->v[i] + r * (rt->v[i] - pp->v[i]);
+        }
+        latm = rt->lat + r * (rt->lat - pp->lat);
+        hm = rt->h + r * (rt->h - pp->h);
+    } else {
+        copy3(rt->v, vm);
+        latm = rt->lat;
+        hm = rt->h;
+    }
+    aligner_earth_radii(latm, radii);
+    aligner_normal_gravity(latm, hm, &g);
+    aligner_earth_rate_ned(latm, wie);
+    aligner_transport_rate_ned(latm, hm, vm, wen);
+    for (i = 0; i < 3; i++) {
+        zeta[i] = (wie[i] + wen[i]) * dt;
+        w2[i] = 2.0 * wie[i] + wen[i];
+    }
+
+    /* 3. velocity: specific force rotated by C_{k-1} and half the n-frame turn, then
+     * gravity and Coriolis at the midpoint */
+    aligner_dcm_from_quat(rt->q, c);
+    for (i = 0; i < 3; i++) {
+        u[i] = c[3 * i] * dvb[0] + c[3 * i + 1] * dvb[1] + c[3 * i + 2] * dvb[2];
+    }
+    cross3(zeta, u, zu);
+    cross3(w2, vm, cor);
+    for (i = 0; i < 3; i++) {
+        v_out[i] = rt->v[i] + (u[i] - 0.5 * zu[i]) + (-cor[i]) * dt;
+    }
+    v_out[2] = v_out[2] + g * dt;
+
+    /* 4. position: trapezoid of the velocity, radii at the midpoint */
+    pos_out[2] = rt->h - dt * 0.5 * (rt->v[2] + v_out[2]);
+    pos_out[0] = rt->lat + dt * 0.5 * (rt->v[0] + v_out[0]) / (radii[0] + hm);
+    pos_out[1] = rt->lon + dt * 0.5 * (rt->v[1] + v_out[1]) / ((radii[1] + hm) * cos(latm));
+
+    /* 5. attitude: q_k = q(-zeta) q_{k-1} q(phi), normalised */
+    for (i = 0; i < 3; i++) {
+        nz[i] = -zeta[i];
+    }
+    quat_from_rotvec(nz, qn);
+    quat_from_rotvec(phi, qb);
+    quat_mul(rt->q, qb, tmp);
+    quat_mul(qn, tmp, qn_new);
+    nrm = sqrt(qn_new[0] * qn_new[0] + qn_new[1] * qn_new[1] + qn_new[2] * qn_new[2]
+               + qn_new[3] * qn_new[3]);
+    for (i = 0; i < 4; i++) {
+        q_out[i] = qn_new[i] / nrm;
+    }
+}
+
+
+/* ------------------------------------------------------------------ API */
+
+void aligner_euler_from_dcm(const double c[9], double rpy[3])
+{
+    rpy[0] = atan2(c[7], c[8]);
+    rpy[1] = atan2(-c[6], sqrt(c[7] * c[7] + c[8] * c[8]));
+    rpy[2] = atan2(c[3], c[0]);
+}
+
+void aligner_rotvec_quat(const double v[3], double q[4])
+{
+    quat_from_rotvec(v, q);
+}
+
+void aligner_ins_start(aligner_ins_t *ins, int imu_samples, const aligner_nav_t *start, const aligner_imu_t *imu0)
+{
+    const double s4[4] = {-2.0, -1.0, 0.0, 1.0};
+    aligner_ins_node_t *n0 = &ins->hist[0];
+    /* the increment table of the uniform nodes -2, -1, 0, 1 (increment_polys) */
+    increment_table(imu_samples == ALIGNER_SAMPLES_INSTANT, 4, s4, ins->tab4);
+    ins->imu_samples = imu_samples;
+    aligner_quat_from_euler(start->rpy_rad, ins->q);
+    copy3(start->v_ned_mps, ins->v);
+    ins->lat = start->lat_rad;
+    ins->lon = start->lon_rad;
+    ins->h = start->h_m;
+    n0->t_s = imu0->t_s;
+    copy3(imu0->f_b_mps2, n0->f);
+    copy3(imu0->w_ib_b_radps, n0->w);
+    copy3(ins->v, n0->v);
+    n0->lat = ins->lat;
+    n0->h = ins->h;
+    ins->n = 1;
+}
+
+void aligner_ins_propose(const aligner_ins_t *ins, const aligner_imu_t *cur, double q[4], double v[3],
+                         double pos[3])
+{
+    strapdown(ins, ins->n, cur, q, v, pos);
+}
+
+void aligner_ins_commit(aligner_ins_t *ins, const aligner_imu_t *cur, const double q[4], const double v[3],
+                        const double pos[3])
+{
+    aligner_ins_node_t *e = &ins->hist[ins->n % ALIGNER_INS_HISTORY];
+    int i;
+    for (i = 0; i < 4; i++) {
+        ins->q[i] = q[i];
+    }
+    copy3(v, ins->v);
+    ins->lat = pos[0];
+    ins->lon = pos[1];
+    ins->h = pos[2];
+    e->t_s = cur->t_s;
+    copy3(cur->f_b_mps2, e->f);
+    copy3(cur->w_ib_b_radps, e->w);
+    copy3(v, e->v);
+    e->lat = pos[0];
+    e->h = pos[2];
+    ins->n++;
+}
+
+double aligner_ins_last_time(const aligner_ins_t *ins)
+{
+    return ins->hist[(ins->n - 1) % ALIGNER_INS_HISTORY].t_s;
+}
+
+/* ------------------------------------------------------------------ input checks */
+
+int aligner_check_nav(const aligner_nav_t *m)
+{
+    int i;
+    if (!(isfinite(m->t_s) && finite3(m->rpy_rad) && finite3(m->v_ned_mps) && isfinite(m->lat_rad)
+          && isfinite(m->lon_rad) && isfinite(m->h_m))) {
+        return ALIGNER_ERR_NONFINITE;
+    }
+    if (fabs(m->lat_rad) >= PI / 2.0 - ALIGNER_POLE_MARGIN_RAD) {
+        return ALIGNER_ERR_LATITUDE;
+    }
+    for (i = 0; i < 3; i++) {
+        if (fabs(m->rpy_rad[i]) > ALIGNER_MAX_ANGLE_RAD || fabs(m->v_ned_mps[i]) > ALIGNER_MAX_SPEED_MPS) {
+            return ALIGNER_ERR_RANGE;
+        }
+    }
+    if (fabs(m->lon_rad) > ALIGNER_MAX_ANGLE_RAD || m->h_m < ALIGNER_MIN_HEIGHT_M || m->h_m > ALIGNER_MAX_HEIGHT_M) {
+        return ALIGNER_ERR_RANGE;
+    }
+    return ALIGNER_OK;
+}
+
+int aligner_check_imu(const aligner_imu_t *s)
+{
+    int i;
+    if (!(isfinite(s->t_s) && finite3(s->f_b_mps2) && finite3(s->w_ib_b_radps))) {
+        return ALIGNER_ERR_NONFINITE;
+    }
+    for (i = 0; i < 3; i++) {
+        if (fabs(s->f_b_mps2[i]) > ALIGNER_MAX_SPECIFIC_FORCE_MPS2 || fabs(s->w_ib_b_radps[i]) > ALIGNER_MAX_RATE_RADPS) {
+            return ALIGNER_ERR_RANGE;
+        }
+    }
+    return ALIGNER_OK;
+}
+
+int aligner_check_step(double t_prev_s, double t_s)
+{
+    const double dt = t_s - t_prev_s;
+    if (!(dt > 0.0)) {
+        return ALIGNER_ERR_TIME;
+    }
+    if (!(dt >= ALIGNER_MIN_DT_S && dt <= ALIGNER_MAX_DT_S)) {
+        return ALIGNER_ERR_DT;
+    }
+    return ALIGNER_OK;
+}
+
+int aligner_check_ins(const double q[4], const double v[3], const double pos[3])
+{
+    int i;
+    if (!(isfinite(q[0]) && isfinite(q[1]) && isfinite(q[2]) && isfinite(q[3]) && finite3(v) && finite3(pos))) {
+        return ALIGNER_ERR_DIVERGED;
+    }
+    for (i = 0; i < 3; i++) {
+        if (fabs(v[i]) > ALIGNER_MAX_SPEED_MPS) {
+            return ALIGNER_ERR_DIVERGED;
+        }
+    }
+    if (fabs(pos[0]) >= PI / 2.0 - ALIGNER_POLE_MARGIN_RAD || pos[2] < ALIGNER_MIN_HEIGHT_M
+        || pos[2] > ALIGNER_MAX_HEIGHT_M) {
+        return ALIGNER_ERR_DIVERGED;
+    }
+    return ALIGNER_OK;
+}

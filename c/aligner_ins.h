@@ -1,0 +1,116 @@
+/*
+ * aligner_ins: what the C runtimes share -- the types of a master navigation solution
+ * and a slave IMU sample, the return codes, the input checks, and the streaming
+ * (causal) strapdown of the slave INS (algorithm in c/README.md; Python twin
+ * aligner/streaming.py).
+ *
+ * Frames and units: body b = x forward, y right, z down; n = local-level NED on WGS-84;
+ * attitude ZYX Euler (roll, pitch, yaw) rad with C_b^n = Rz(yaw) Ry(pitch) Rx(roll);
+ * specific force m/s^2 and angular rate w_ib^b rad/s in body axes.
+ */
+#ifndef ALIGNER_INS_H
+#define ALIGNER_INS_H
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Return codes (negative = error; a runtime's state is unchanged by a failed call). */
+#define ALIGNER_OK 0
+#define ALIGNER_ERR_ARG (-1)        /* NULL pointer or a setting out of range */
+#define ALIGNER_ERR_NONFINITE (-2)  /* NaN or infinite input */
+#define ALIGNER_ERR_TIME (-3)       /* time not increasing, master and slave times differ, or sample 0 not at the init time */
+#define ALIGNER_ERR_DIVERGED (-4)   /* the slave INS left the small-error regime or the physical range */
+#define ALIGNER_ERR_TOO_FEW (-5)    /* finish before enough epochs */
+#define ALIGNER_ERR_LATITUDE (-6)   /* the master's latitude within 1e-6 rad of a pole (NED is singular there) */
+#define ALIGNER_ERR_FINISHED (-7)   /* step or finish after finish */
+#define ALIGNER_ERR_DT (-8)         /* time step outside [ALIGNER_MIN_DT_S, ALIGNER_MAX_DT_S] */
+#define ALIGNER_ERR_RANGE (-9)      /* a finite sample outside the physical range (limits below) */
+#define ALIGNER_ERR_NUMERIC (-10)   /* the update produced a non-finite value (e.g. a covariance lost definiteness) */
+
+/* The physical range of the inputs. A sample outside it is refused (ALIGNER_ERR_RANGE)
+ * rather than integrated: one absurd master value (a v or h of 1e300) would otherwise
+ * poison every later estimate. The same limits bound the slave INS's own state. */
+#define ALIGNER_MAX_SPECIFIC_FORCE_MPS2 2000.0 /* |f| per axis: 200 g */
+#define ALIGNER_MAX_RATE_RADPS 100.0           /* |w| per axis: ~16 rev/s */
+#define ALIGNER_MAX_SPEED_MPS 12000.0          /* |v| per axis: above orbital speed */
+#define ALIGNER_MIN_HEIGHT_M (-12000.0)        /* below the deepest ocean */
+#define ALIGNER_MAX_HEIGHT_M 1.0e6             /* low Earth orbit */
+#define ALIGNER_MAX_ANGLE_RAD 100.0            /* |roll|, |pitch|, |yaw|, |lon|: wrapped or not, not garbage */
+#define ALIGNER_MIN_DT_S 1e-6                  /* IMU rates up to 1 MHz */
+#define ALIGNER_MAX_DT_S 1.0                   /* a gap longer than this is not one strapdown step */
+#define ALIGNER_POLE_MARGIN_RAD 1e-6           /* latitude limit of the NED mechanization */
+
+/* What an IMU sample means (formulation.md section 7). */
+#define ALIGNER_SAMPLES_INSTANT 0   /* the rate at t_k */
+#define ALIGNER_SAMPLES_MEAN_PREV 1 /* the mean over [t_{k-1}, t_k] */
+#define ALIGNER_SAMPLES_MEAN_NEXT 2 /* the mean over [t_k, t_{k+1}] */
+
+/* One navigation solution of the master. */
+typedef struct {
+    double t_s;             /* time, s */
+    double rpy_rad[3];      /* roll, pitch, yaw, rad (ZYX) */
+    double v_ned_mps[3];    /* velocity, NED, m/s */
+    double lat_rad;         /* geodetic latitude, rad */
+    double lon_rad;         /* longitude, rad */
+    double h_m;             /* height above the WGS-84 ellipsoid, m */
+} aligner_nav_t;
+
+/* One slave IMU sample (body axes). */
+typedef struct {
+    double t_s;             /* time, s */
+    double f_b_mps2[3];     /* specific force, m/s^2 */
+    double w_ib_b_radps[3]; /* angular rate w.r.t. inertial space, rad/s */
+} aligner_imu_t;
+
+/* epochs of history kept: the rate model spans 4 samples */
+#define ALIGNER_INS_HISTORY 4
+
+/* One epoch of the INS's history (internal). */
+typedef struct {
+    double t_s;
+    double f[3], w[3];        /* the sample of this epoch */
+    double v[3], lat, h;      /* the INS at this epoch (for midpoint extrapolation) */
+} aligner_ins_node_t;
+
+/* The streaming strapdown's state: caller-owned, fixed size; treat the fields as private. */
+typedef struct {
+    int imu_samples;          /* ALIGNER_SAMPLES_* */
+    double tab4[4][5];        /* increment weights of the uniform rate-model nodes */
+    double q[4];              /* attitude quaternion body -> NED, (w, x, y, z), at the latest epoch */
+    double v[3], lat, lon, h; /* velocity m/s NED, lat rad, lon rad, h m at the latest epoch */
+    aligner_ins_node_t hist[ALIGNER_INS_HISTORY]; /* epoch j (since the start) is hist[j % 4] */
+    long n;                   /* epochs since the start (the start epoch included) */
+} aligner_ins_t;
+
+/* (Re)start the INS at `start` (its attitude, velocity, position) with the first sample
+ * imu0 (at start's epoch; for mean-prev it covers the step before). */
+void aligner_ins_start(aligner_ins_t *ins, int imu_samples, const aligner_nav_t *start, const aligner_imu_t *imu0);
+/* The state at cur->t_s (one strapdown step from the latest epoch), not committed. */
+void aligner_ins_propose(const aligner_ins_t *ins, const aligner_imu_t *cur, double q[4], double v[3], double pos[3]);
+/* Commit a proposed step (q, v, pos = lat rad, lon rad, h m). */
+void aligner_ins_commit(aligner_ins_t *ins, const aligner_imu_t *cur, const double q[4], const double v[3],
+                        const double pos[3]);
+/* The time of the latest epoch, s. */
+double aligner_ins_last_time(const aligner_ins_t *ins);
+
+/* Input checks shared by the runtimes: ALIGNER_OK or the error code. */
+int aligner_check_nav(const aligner_nav_t *m);              /* finite, off the poles, in range */
+int aligner_check_imu(const aligner_imu_t *s);              /* finite, in range */
+int aligner_check_step(double t_prev_s, double t_s);        /* increasing, dt in [MIN_DT, MAX_DT] */
+int aligner_check_ins(const double q[4], const double v[3], const double pos[3]); /* the INS output in range */
+
+/* Rotations (ZYX Euler, C_b^n row-major, quaternion (w, x, y, z)); C from Euler angles is the
+ * generated aligner_dcm_from_euler (aligner_misalignment.h). */
+double aligner_wrap_pi(double a);
+void aligner_quat_from_euler(const double rpy[3], double q[4]);
+void aligner_euler_from_quat(const double q[4], double rpy[3]);
+void aligner_dcm_from_quat(const double q[4], double c[9]);
+void aligner_euler_from_dcm(const double c[9], double rpy[3]);
+void aligner_rotvec_quat(const double v[3], double q[4]);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* ALIGNER_INS_H */

@@ -1,0 +1,963 @@
+/*
+ * aligner_kf: the error-state Kalman filter's driver (see aligner_kf.h, c/README.md).
+ * C99, <math.h> only, no allocation, no global state. The model is generated
+ * (aligner_kalman.c from derive/kalman.py); aligner/kalman.py (ins="streaming") is the
+ * same filter in Python and the reference tests/test_c_kalman.py compares it with.
+ */
+#include "aligner_kf.h"
+
+#include <math.h>
+
+/* The library uses nothing from libc but <math.h>: GCC would turn the copy and zeroing
+ * loops into calls of memcpy / memset (tests/test_c_runtime.py checks with nm). */
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC optimize("no-tree-loop-distribute-patterns")
+#endif
+
+#include "aligner_earth.h"
+#include "aligner_kalman.h"
+#include "aligner_misalignment.h"
+
+#define N ALIGNER_KF_N
+#define EPS_ ALIGNER_KALMAN_STATE_EPS
+#define DV_ ALIGNER_KALMAN_STATE_DV
+#define DP_ ALIGNER_KALMAN_STATE_DP
+#define BA_ ALIGNER_KALMAN_STATE_B_A
+#define BG_ ALIGNER_KALMAN_STATE_B_G
+#define MU_ ALIGNER_KALMAN_STATE_MU
+#define LEVER_ ALIGNER_KALMAN_STATE_LEVER
+
+static void copy3(const double a[3], double out[3])
+{
+    out[0] = a[0];
+    out[1] = a[1];
+    out[2] = a[2];
+}
+
+static int finite_n(const double *a, int n)
+{
+    int i;
+    for (i = 0; i < n; i++) {
+        if (!isfinite(a[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* out = c x (c row-major 3x3) */
+static void mat3_vec(const double c[9], const double x[3], double out[3])
+{
+    int i;
+    for (i = 0; i < 3; i++) {
+        out[i] = c[3 * i] * x[0] + c[3 * i + 1] * x[1] + c[3 * i + 2] * x[2];
+    }
+}
+
+/* out = c^T x */
+static void mat3t_vec(const double c[9], const double x[3], double out[3])
+{
+    int i;
+    for (i = 0; i < 3; i++) {
+        out[i] = c[i] * x[0] + c[3 + i] * x[1] + c[6 + i] * x[2];
+    }
+}
+
+/* the rotation matrix of the rotation vector v */
+static void dcm_from_rotvec(const double v[3], double c[9])
+{
+    double q[4];
+    aligner_rotvec_quat(v, q);
+    aligner_dcm_from_quat(q, c);
+}
+
+/* the IMU sample corrected by the running estimate: f_c = rot_mu (f - corr_a), likewise w */
+static void correct(const aligner_kf_t *kf, const aligner_imu_t *raw, aligner_imu_t *out)
+{
+    double a[3], g[3];
+    int i;
+    for (i = 0; i < 3; i++) {
+        a[i] = raw->f_b_mps2[i] - kf->corr_a[i];
+        g[i] = raw->w_ib_b_radps[i] - kf->corr_g[i];
+    }
+    out->t_s = raw->t_s;
+    mat3_vec(kf->rot_mu, a, out->f_b_mps2);
+    mat3_vec(kf->rot_mu, g, out->w_ib_b_radps);
+}
+
+/* ------------------------------------------------------------------ covariance */
+
+/* P0 (scaled, reduced) from the prior and the lever-arm correlation of the transfer
+ * (aligner.kalman._initial_covariance): x0 = A n, A = I with A[eps, r] = -H_att[:, r],
+ * A[dv, r] = -H_vel[:, r], A[dp, r] = -H_pos[:, dp]^-1 H_pos[:, r] (H_pos[:, dp] is
+ * diagonal). w0: the slave's rate at t_0 as a point value. */
+static void initial_covariance(const aligner_kf_t *kf, const double w0[3], double *p)
+{
+    double a[N * N], pf[N * N], hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N];
+    int i, j, l;
+    for (i = 0; i < N * N; i++) {
+        a[i] = 0.0;
+    }
+    for (i = 0; i < N; i++) {
+        a[i * N + i] = 1.0;
+    }
+    if (kf->cfg.estimate_lever_arm) {
+        aligner_kalman_measurement_jacobians(kf->init.rpy_rad, kf->init.v_ned_mps, kf->init.lat_rad, kf->init.h_m,
+                                             w0, hv, ha, he, hp);
+        for (i = 0; i < 3; i++) {
+            for (j = 0; j < 3; j++) {
+                a[(EPS_ + i) * N + LEVER_ + j] = -ha[i * N + LEVER_ + j];
+                a[(DV_ + i) * N + LEVER_ + j] = -hv[i * N + LEVER_ + j];
+                a[(DP_ + i) * N + LEVER_ + j] = -(hp[i * N + LEVER_ + j] / hp[i * N + DP_ + i]);
+            }
+        }
+    }
+    /* pf = A diag(prior^2) A^T */
+    for (i = 0; i < N; i++) {
+        for (j = 0; j < N; j++) {
+            double s = 0.0;
+            for (l = 0; l < N; l++) {
+                s += a[i * N + l] * (kf->prior[l] * kf->prior[l]) * a[j * N + l];
+            }
+            pf[i * N + j] = s;
+        }
+    }
+    for (i = 0; i < kf->n; i++) {
+        for (j = 0; j < kf->n; j++) {
+            p[i * N + j] = pf[kf->keep[i] * N + kf->keep[j]] / (kf->d[i] * kf->d[j]);
+        }
+    }
+}
+
+/* x <- Phi x, P <- Phi P Phi^T + Qd over [k-1, k] (scaled, reduced), Phi and Qd the
+ * generated ones at the step's midpoint (aligner.kalman.discrete_model). Phi is sparse
+ * (about a third of its entries are nonzero): the products skip its zeros. */
+static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const aligner_nav_t *m1, const double f0[3],
+                      const double w0[3], const double f1[3], const double w1[3], double *x, double *p)
+{
+    double phi_f[N * N], qd_f[N * N], phi[N * N], a[N * N], xn[N];
+    double rpy[3], v[3], f[3], w[3], lat, h, inv_d[N];
+    int nz[N][N], nnz[N];
+    const int n = kf->n;
+    int i, j, l, c;
+    for (i = 0; i < 3; i++) {
+        rpy[i] = m0->rpy_rad[i] + 0.5 * aligner_wrap_pi(m1->rpy_rad[i] - m0->rpy_rad[i]);
+        v[i] = 0.5 * (m0->v_ned_mps[i] + m1->v_ned_mps[i]);
+        if (kf->cfg.imu_samples == ALIGNER_SAMPLES_INSTANT) {
+            f[i] = 0.5 * (f0[i] + f1[i]);
+            w[i] = 0.5 * (w0[i] + w1[i]);
+        } else if (kf->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV) {
+            f[i] = f1[i];
+            w[i] = w1[i];
+        } else {
+            f[i] = f0[i];
+            w[i] = w0[i];
+        }
+    }
+    lat = 0.5 * (m0->lat_rad + m1->lat_rad);
+    h = 0.5 * (m0->h_m + m1->h_m);
+    aligner_kalman_discrete(rpy, v, lat, h, f, w, m1->t_s - m0->t_s, kf->cfg.q_psd, phi_f, qd_f);
+    for (i = 0; i < n; i++) {
+        inv_d[i] = 1.0 / kf->d[i];
+    }
+    for (i = 0; i < n; i++) {
+        nnz[i] = 0;
+        for (j = 0; j < n; j++) {
+            const double e = phi_f[kf->keep[i] * N + kf->keep[j]] * inv_d[i] * kf->d[j];
+            phi[i * N + j] = e;
+            if (e != 0.0) {
+                nz[i][nnz[i]++] = j;
+            }
+        }
+    }
+    for (i = 0; i < n; i++) {
+        double s = 0.0;
+        for (c = 0; c < nnz[i]; c++) {
+            s += phi[i * N + nz[i][c]] * x[nz[i][c]];
+        }
+        xn[i] = s;
+    }
+    for (i = 0; i < n; i++) {
+        x[i] = xn[i];
+    }
+    /* a = Phi P */
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) {
+            double s = 0.0;
+            for (c = 0; c < nnz[i]; c++) {
+                l = nz[i][c];
+                s += phi[i * N + l] * p[l * N + j];
+            }
+            a[i * N + j] = s;
+        }
+    }
+    /* P = a Phi^T + Qd */
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) {
+            double s = 0.0;
+            for (c = 0; c < nnz[j]; c++) {
+                l = nz[j][c];
+                s += a[i * N + l] * phi[j * N + l];
+            }
+            p[i * N + j] = s + qd_f[kf->keep[i] * N + kf->keep[j]] / (kf->d[i] * kf->d[j]);
+        }
+    }
+}
+
+/* Cholesky factor L (lower, row-major m x m) of s; 0 if s is not positive definite */
+static int cholesky(const double *s, int m, double *l)
+{
+    int i, j, c;
+    for (i = 0; i < m; i++) {
+        for (j = 0; j <= i; j++) {
+            double v = s[i * m + j];
+            for (c = 0; c < j; c++) {
+                v -= l[i * m + c] * l[j * m + c];
+            }
+            if (i == j) {
+                if (!(v > 0.0)) {
+                    return 0;
+                }
+                l[i * m + i] = sqrt(v);
+            } else {
+                l[i * m + j] = v / l[j * m + j];
+            }
+        }
+        for (j = i + 1; j < m; j++) {
+            l[i * m + j] = 0.0;
+        }
+    }
+    return 1;
+}
+
+/* solve L L^T u = b in place */
+static void chol_solve(const double *l, int m, double *b)
+{
+    int i, c;
+    for (i = 0; i < m; i++) {
+        for (c = 0; c < i; c++) {
+            b[i] -= l[i * m + c] * b[c];
+        }
+        b[i] /= l[i * m + i];
+    }
+    for (i = m - 1; i >= 0; i--) {
+        for (c = i + 1; c < m; c++) {
+            b[i] -= l[c * m + i] * b[c];
+        }
+        b[i] /= l[i * m + i];
+    }
+}
+
+/* The measurement update at master epoch `m` with the slave INS at (q, v, pos) and the
+ * slave's (corrected) body rate w_pt there (aligner.kalman._measurement and
+ * joseph_update): x, p updated, *nis. ALIGNER_OK or ALIGNER_ERR_NUMERIC. */
+static int update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q[4], const double v[3],
+                  const double pos[3], const double w_pt[3], double *x, double *p, double *nis)
+{
+    double hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N], z[ALIGNER_KF_MAX_Z], hs[ALIGNER_KF_MAX_Z * N];
+    double ph[N * ALIGNER_KF_MAX_Z], s[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z], l[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z];
+    double kg[N * ALIGNER_KF_MAX_Z], innov[ALIGNER_KF_MAX_Z], u[ALIGNER_KF_MAX_Z], ikh[N * N], a[N * N], b[N * N];
+    double rpy_s[3], radii[2];
+    const int n = kf->n, mz = kf->m;
+    int i, j, c, part;
+    aligner_euler_from_quat(q, rpy_s);
+    aligner_kalman_measurement_jacobians(m->rpy_rad, m->v_ned_mps, m->lat_rad, m->h_m, w_pt, hv, ha, he, hp);
+    for (part = 0; part < kf->cfg.n_measurements; part++) {
+        const int kind = kf->cfg.measurements[part];
+        const double *hfull = kind == ALIGNER_KF_VELOCITY ? hv
+                              : kind == ALIGNER_KF_POSITION ? hp
+                              : kf->cfg.attitude_form == ALIGNER_KF_ROTVEC ? ha : he;
+        double *zp = z + 3 * part;
+        if (kind == ALIGNER_KF_VELOCITY) {
+            for (i = 0; i < 3; i++) {
+                zp[i] = v[i] - m->v_ned_mps[i];
+            }
+        } else if (kind == ALIGNER_KF_ATTITUDE) {
+            if (kf->cfg.attitude_form == ALIGNER_KF_ROTVEC) {
+                aligner_misalignment_exact(m->rpy_rad, rpy_s, zp);
+            } else {
+                for (i = 0; i < 3; i++) {
+                    zp[i] = aligner_wrap_pi(rpy_s[i] - m->rpy_rad[i]);
+                }
+            }
+        } else {
+            const double dp0 = pos[0] - m->lat_rad, dp1 = aligner_wrap_pi(pos[1] - m->lon_rad), dp2 = pos[2] - m->h_m;
+            aligner_earth_radii(m->lat_rad, radii);
+            zp[0] = (radii[0] + m->h_m) * dp0;
+            zp[1] = (radii[1] + m->h_m) * cos(m->lat_rad) * dp1;
+            zp[2] = -dp2;
+        }
+        for (i = 0; i < 3; i++) {
+            for (j = 0; j < n; j++) {
+                hs[(3 * part + i) * N + j] = hfull[i * N + kf->keep[j]] * kf->d[j];
+            }
+        }
+    }
+    /* innovation z - H x; PH = P H^T; S = H P H^T + R, symmetrised */
+    for (i = 0; i < mz; i++) {
+        double sx = 0.0;
+        for (j = 0; j < n; j++) {
+            sx += hs[i * N + j] * x[j];
+        }
+        innov[i] = z[i] - sx;
+    }
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < mz; j++) {
+            double sp = 0.0;
+            for (c = 0; c < n; c++) {
+                sp += p[i * N + c] * hs[j * N + c];
+            }
+            ph[i * ALIGNER_KF_MAX_Z + j] = sp;
+        }
+    }
+    for (i = 0; i < mz; i++) {
+        for (j = 0; j < mz; j++) {
+            double ss = 0.0;
+            for (c = 0; c < n; c++) {
+                ss += hs[i * N + c] * ph[c * ALIGNER_KF_MAX_Z + j];
+            }
+            s[i * mz + j] = ss;
+        }
+        s[i * mz + i] += kf->r_diag[i];
+    }
+    for (i = 0; i < mz; i++) {
+        for (j = 0; j < i; j++) {
+            const double e = 0.5 * (s[i * mz + j] + s[j * mz + i]);
+            s[i * mz + j] = e;
+            s[j * mz + i] = e;
+        }
+    }
+    for (i = 0; i < ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z; i++) {
+        l[i] = 0.0;
+    }
+    if (!cholesky(s, mz, l)) {
+        return ALIGNER_ERR_NUMERIC;
+    }
+    /* K = PH S^-1 (row i of K solves S k = row i of PH) */
+    for (i = 0; i < n; i++) {
+        double *kr = kg + i * ALIGNER_KF_MAX_Z;
+        for (j = 0; j < mz; j++) {
+            kr[j] = ph[i * ALIGNER_KF_MAX_Z + j];
+        }
+        chol_solve(l, mz, kr);
+    }
+    for (i = 0; i < mz; i++) {
+        u[i] = innov[i];
+    }
+    chol_solve(l, mz, u);
+    *nis = 0.0;
+    for (i = 0; i < mz; i++) {
+        *nis += innov[i] * u[i];
+    }
+    for (i = 0; i < n; i++) {
+        double dx = 0.0;
+        for (j = 0; j < mz; j++) {
+            dx += kg[i * ALIGNER_KF_MAX_Z + j] * innov[j];
+        }
+        x[i] += dx;
+    }
+    /* Joseph form: P = (I - K H) P (I - K H)^T + K R K^T, symmetrised */
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) {
+            double kh = 0.0;
+            for (c = 0; c < mz; c++) {
+                kh += kg[i * ALIGNER_KF_MAX_Z + c] * hs[c * N + j];
+            }
+            ikh[i * N + j] = (i == j ? 1.0 : 0.0) - kh;
+        }
+    }
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) {
+            double sa = 0.0;
+            for (c = 0; c < n; c++) {
+                sa += ikh[i * N + c] * p[c * N + j];
+            }
+            a[i * N + j] = sa;
+        }
+    }
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) {
+            double sp = 0.0, kr = 0.0;
+            for (c = 0; c < n; c++) {
+                sp += a[i * N + c] * ikh[j * N + c];
+            }
+            for (c = 0; c < mz; c++) {
+                kr += kg[i * ALIGNER_KF_MAX_Z + c] * kf->r_diag[c] * kg[j * ALIGNER_KF_MAX_Z + c];
+            }
+            b[i * N + j] = sp + kr;
+        }
+    }
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) {
+            p[i * N + j] = 0.5 * (b[i * N + j] + b[j * N + i]);
+        }
+    }
+    return finite_n(x, n) && isfinite(*nis) ? ALIGNER_OK : ALIGNER_ERR_NUMERIC;
+}
+
+/* the estimate of epoch k (total biases and mu: fed back plus state) */
+static void make_estimate(const aligner_kf_t *kf, long k, double t_s, const double *x, const double *p, double nis,
+                          aligner_kf_estimate_t *o)
+{
+    int i;
+    o->epoch = k;
+    o->t_s = t_s;
+    o->nis = nis;
+    o->nis_dof = kf->m;
+    for (i = 0; i < N; i++) {
+        o->x[i] = 0.0;
+        o->sigma[i] = NAN;
+    }
+    for (i = 0; i < kf->n; i++) {
+        const double pii = p[i * N + i];
+        o->x[kf->keep[i]] = kf->d[i] * x[i];
+        o->sigma[kf->keep[i]] = kf->d[i] * sqrt(pii > 0.0 ? pii : 0.0);
+    }
+    for (i = 0; i < 3; i++) {
+        o->x[BG_ + i] += kf->corr_g[i];
+        o->x[BA_ + i] += kf->corr_a[i];
+        o->x[MU_ + i] += kf->corr_mu[i];
+    }
+}
+
+/* ------------------------------------------------------------------ API */
+
+void aligner_kf_config_default(aligner_kf_config_t *cfg)
+{
+    int i;
+    if (!cfg) {
+        return;
+    }
+    cfg->estimate_misalignment = 0;
+    cfg->estimate_lever_arm = 0;
+    cfg->n_measurements = 2;
+    cfg->measurements[0] = ALIGNER_KF_VELOCITY;
+    cfg->measurements[1] = ALIGNER_KF_ATTITUDE;
+    cfg->measurements[2] = ALIGNER_KF_POSITION;
+    cfg->attitude_form = ALIGNER_KF_ROTVEC;
+    cfg->imu_samples = ALIGNER_SAMPLES_INSTANT;
+    cfg->measurement_stride = 10;
+    cfg->feedback_stride = 100;
+    for (i = 0; i < 3; i++) {
+        /* the paper grade at 100 Hz: per-sample std 1e-4 m/s^2 and 1e-7 rad/s over sqrt(100 Hz) */
+        cfg->q_psd[ALIGNER_KALMAN_STATE_N_ACC + i] = 1e-10 / 100.0;
+        cfg->q_psd[ALIGNER_KALMAN_STATE_N_GYRO + i] = 1e-16 / 100.0;
+        cfg->q_psd[ALIGNER_KALMAN_STATE_U_ACC + i] = 0.0;
+        cfg->q_psd[ALIGNER_KALMAN_STATE_U_GYRO + i] = 0.0;
+        cfg->sigma_bias_acc_mps2[i] = 3e-3;
+        cfg->sigma_bias_gyro_radps[i] = 8e-6;
+        cfg->sigma_misalignment_rad[i] = 1e-2;
+        cfg->sigma_lever_arm_m[i] = 1.0;
+        cfg->start_acc_mps2[i] = 0.0;
+        cfg->start_gyro_radps[i] = 0.0;
+        cfg->start_misalignment_rad[i] = 0.0;
+    }
+    cfg->sigma_velocity_mps = 1e-5;
+    cfg->sigma_attitude_rad = 1e-9;
+    cfg->sigma_position_m = 1e-3;
+}
+
+static int positive3(const double a[3])
+{
+    return isfinite(a[0]) && isfinite(a[1]) && isfinite(a[2]) && a[0] > 0.0 && a[1] > 0.0 && a[2] > 0.0;
+}
+
+static int config_ok(const aligner_kf_config_t *c)
+{
+    int i, j, ok = 1;
+    if (c->estimate_misalignment < 0 || c->estimate_misalignment > 1 || c->estimate_lever_arm < 0
+        || c->estimate_lever_arm > 1 || c->n_measurements < 1 || c->n_measurements > 3 || c->attitude_form < 0
+        || c->attitude_form > 1 || c->imu_samples < 0 || c->imu_samples > 2 || c->measurement_stride < 1
+        || c->feedback_stride < 0 || (c->feedback_stride > 0 && c->feedback_stride % c->measurement_stride != 0)) {
+        return 0;
+    }
+    for (i = 0; i < c->n_measurements; i++) {
+        ok = ok && c->measurements[i] >= 0 && c->measurements[i] <= 2;
+        for (j = 0; j < i; j++) {
+            ok = ok && c->measurements[i] != c->measurements[j];
+        }
+    }
+    for (i = 0; i < ALIGNER_KALMAN_STATE_N_NOISE; i++) {
+        ok = ok && isfinite(c->q_psd[i]) && c->q_psd[i] >= 0.0;
+    }
+    ok = ok && isfinite(c->sigma_velocity_mps) && c->sigma_velocity_mps > 0.0 && isfinite(c->sigma_attitude_rad)
+         && c->sigma_attitude_rad > 0.0 && isfinite(c->sigma_position_m) && c->sigma_position_m > 0.0;
+    ok = ok && positive3(c->sigma_bias_acc_mps2) && positive3(c->sigma_bias_gyro_radps)
+         && positive3(c->sigma_misalignment_rad) && positive3(c->sigma_lever_arm_m);
+    ok = ok && finite_n(c->start_acc_mps2, 3) && finite_n(c->start_gyro_radps, 3)
+         && finite_n(c->start_misalignment_rad, 3);
+    return ok;
+}
+
+int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const aligner_nav_t *master0)
+{
+    double radii[2];
+    int i, rc, part;
+    if (!kf || !cfg || !master0) {
+        return ALIGNER_ERR_ARG;
+    }
+    if (!config_ok(cfg)) {
+        return ALIGNER_ERR_ARG;
+    }
+    rc = aligner_check_nav(master0);
+    if (rc != ALIGNER_OK) {
+        return rc;
+    }
+    kf->cfg = *cfg;
+    kf->init = *master0;
+    /* prior sigmas: the transfer's initial error is the master's (the measurement sigmas) */
+    aligner_earth_radii(master0->lat_rad, radii);
+    for (i = 0; i < 3; i++) {
+        kf->prior[EPS_ + i] = cfg->sigma_attitude_rad;
+        kf->prior[DV_ + i] = cfg->sigma_velocity_mps;
+        kf->prior[BA_ + i] = cfg->sigma_bias_acc_mps2[i];
+        kf->prior[BG_ + i] = cfg->sigma_bias_gyro_radps[i];
+        kf->prior[MU_ + i] = cfg->sigma_misalignment_rad[i];
+        kf->prior[LEVER_ + i] = cfg->sigma_lever_arm_m[i];
+    }
+    kf->prior[DP_] = cfg->sigma_position_m / (radii[0] + master0->h_m);
+    kf->prior[DP_ + 1] = cfg->sigma_position_m / ((radii[1] + master0->h_m) * cos(master0->lat_rad));
+    kf->prior[DP_ + 2] = cfg->sigma_position_m;
+    kf->n = 0;
+    for (i = 0; i < ALIGNER_KALMAN_STATE_N_BASE; i++) {
+        kf->keep[kf->n++] = i;
+    }
+    for (i = 0; i < 3 && cfg->estimate_misalignment; i++) {
+        kf->keep[kf->n++] = MU_ + i;
+    }
+    for (i = 0; i < 3 && cfg->estimate_lever_arm; i++) {
+        kf->keep[kf->n++] = LEVER_ + i;
+    }
+    for (i = 0; i < kf->n; i++) {
+        kf->d[i] = kf->prior[kf->keep[i]];
+        kf->x[i] = 0.0;
+    }
+    kf->m = 3 * cfg->n_measurements;
+    for (part = 0; part < cfg->n_measurements; part++) {
+        const int kind = cfg->measurements[part];
+        const double sg = kind == ALIGNER_KF_VELOCITY ? cfg->sigma_velocity_mps
+                          : kind == ALIGNER_KF_ATTITUDE ? cfg->sigma_attitude_rad : cfg->sigma_position_m;
+        for (i = 0; i < 3; i++) {
+            kf->r_diag[3 * part + i] = sg * sg;
+        }
+    }
+    copy3(cfg->start_acc_mps2, kf->corr_a);
+    copy3(cfg->start_gyro_radps, kf->corr_g);
+    copy3(cfg->start_misalignment_rad, kf->corr_mu);
+    dcm_from_rotvec(kf->corr_mu, kf->rot_mu);
+    kf->k = 0;
+    kf->pending = 0;
+    kf->finished = 0;
+    /* the prior as the first estimate (P0 itself is formed at the first step, which
+     * brings the rate it needs) */
+    kf->out.epoch = 0;
+    kf->out.t_s = master0->t_s;
+    kf->out.nis = NAN;
+    kf->out.nis_dof = kf->m;
+    for (i = 0; i < N; i++) {
+        kf->out.x[i] = 0.0;
+        kf->out.sigma[i] = NAN;
+    }
+    for (i = 0; i < kf->n; i++) {
+        kf->out.sigma[kf->keep[i]] = kf->d[i];
+    }
+    for (i = 0; i < 3; i++) {
+        kf->out.x[BG_ + i] = kf->corr_g[i];
+        kf->out.x[BA_ + i] = kf->corr_a[i];
+        kf->out.x[MU_ + i] = kf->corr_mu[i];
+    }
+    kf->n_out = 1;
+    return ALIGNER_OK;
+}
+
+/* the update at epoch k is deferred to the next step (latency note in aligner_kf.h) */
+static int defers(const aligner_kf_t *kf, long k)
+{
+    const int fb = kf->cfg.feedback_stride > 0 && k % kf->cfg.feedback_stride == 0;
+    return kf->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV && kf->cfg.estimate_lever_arm && !fb;
+}
+
+/* The body rate at the update epoch as a point value (aligner.kalman._at_epochs over
+ * the INS segment: instant samples themselves, interval means averaged with the
+ * neighbour; the last epoch of a segment keeps its own sample). */
+static void rate_at(const aligner_kf_t *kf, const double w_prev[3], const double w_k[3], const double *w_next,
+                    double out[3])
+{
+    int i;
+    for (i = 0; i < 3; i++) {
+        if (kf->cfg.imu_samples == ALIGNER_SAMPLES_INSTANT) {
+            out[i] = w_k[i];
+        } else if (kf->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV) {
+            out[i] = w_next ? 0.5 * (w_k[i] + w_next[i]) : w_k[i];
+        } else {
+            out[i] = 0.5 * (w_prev[i] + w_k[i]);
+        }
+    }
+}
+
+int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master)
+{
+    double x[N], p[N * N], q[4], v[3], pos[3], w_pt[3], nis = NAN, corr_a[3], corr_g[3], corr_mu[3], rot_mu[9];
+    aligner_imu_t cur;
+    aligner_ins_t ins_new;
+    aligner_kf_estimate_t est;
+    long k;
+    int rc, i, j, n_new = 0, restart = 0, pending = 0;
+    if (!kf || !imu || !master) {
+        return ALIGNER_ERR_ARG;
+    }
+    if (kf->finished) {
+        return ALIGNER_ERR_FINISHED;
+    }
+    k = kf->k;
+    rc = aligner_check_imu(imu);
+    if (rc == ALIGNER_OK) {
+        rc = aligner_check_nav(master);
+    }
+    if (rc != ALIGNER_OK) {
+        return rc;
+    }
+    if (master->t_s != imu->t_s) {
+        return ALIGNER_ERR_TIME;
+    }
+    if (k == 0) {
+        if (imu->t_s != kf->init.t_s) {
+            return ALIGNER_ERR_TIME;
+        }
+        correct(kf, imu, &cur);
+        aligner_ins_start(&kf->ins, kf->cfg.imu_samples, &kf->init, &cur);
+        kf->master_prev = *master;
+        copy3(cur.f_b_mps2, kf->f_prev);
+        copy3(cur.w_ib_b_radps, kf->w_prev);
+        copy3(imu->w_ib_b_radps, kf->w0_raw);
+        kf->k = 1;
+        return 0;
+    }
+    rc = aligner_check_step(aligner_ins_last_time(&kf->ins), imu->t_s);
+    if (rc != ALIGNER_OK) {
+        return rc;
+    }
+    for (i = 0; i < kf->n; i++) {
+        x[i] = kf->x[i];
+    }
+    if (k == 1) {
+        /* P0: the rate at t_0 as a point value of the raw samples */
+        double w0[3];
+        for (i = 0; i < 3; i++) {
+            w0[i] = kf->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV ? 0.5 * (kf->w0_raw[i] + imu->w_ib_b_radps[i])
+                                                                     : kf->w0_raw[i];
+        }
+        initial_covariance(kf, w0, p);
+    } else {
+        for (i = 0; i < kf->n; i++) {
+            for (j = 0; j < kf->n; j++) {
+                p[i * N + j] = kf->p[i * N + j];
+            }
+        }
+    }
+    correct(kf, imu, &cur);
+    if (kf->pending) {
+        /* the deferred update of epoch k-1: the INS is still there */
+        rate_at(kf, kf->w_prev, kf->w_prev, cur.w_ib_b_radps, w_pt);
+        rc = update(kf, &kf->master_prev, kf->ins.q, kf->ins.v, (const double[3]){kf->ins.lat, kf->ins.lon, kf->ins.h},
+                    w_pt, x, p, &nis);
+        if (rc != ALIGNER_OK) {
+            return rc;
+        }
+        make_estimate(kf, k - 1, kf->master_prev.t_s, x, p, nis, &est);
+        n_new = 1;
+    }
+    /* propagate the slave INS and the covariance to epoch k */
+    aligner_ins_propose(&kf->ins, &cur, q, v, pos);
+    rc = aligner_check_ins(q, v, pos);
+    if (rc != ALIGNER_OK) {
+        return rc;
+    }
+    propagate(kf, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2, cur.w_ib_b_radps, x, p);
+    if (k % kf->cfg.measurement_stride == 0) {
+        if (defers(kf, k)) {
+            pending = 1;
+        } else {
+            rate_at(kf, kf->w_prev, cur.w_ib_b_radps, 0, w_pt);
+            rc = update(kf, master, q, v, pos, w_pt, x, p, &nis);
+            if (rc != ALIGNER_OK) {
+                return rc;
+            }
+            make_estimate(kf, k, imu->t_s, x, p, nis, &est);
+            n_new = 1;
+        }
+    }
+    if (!finite_n(x, kf->n)) {
+        return ALIGNER_ERR_NUMERIC;
+    }
+    for (i = 0; i < kf->n; i++) {
+        if (!finite_n(p + i * N, kf->n) || !(p[i * N + i] >= 0.0)) {
+            return ALIGNER_ERR_NUMERIC;
+        }
+    }
+    copy3(kf->corr_a, corr_a);
+    copy3(kf->corr_g, corr_g);
+    copy3(kf->corr_mu, corr_mu);
+    for (i = 0; i < 9; i++) {
+        rot_mu[i] = kf->rot_mu[i];
+    }
+    if (kf->cfg.feedback_stride > 0 && k % kf->cfg.feedback_stride == 0) {
+        /* feedback: correct the IMU by the estimate, restart the INS from its own state
+         * minus the estimated errors, reset everything but the lever arm */
+        double e[N], c_hat[9], c_eps[9], c_new[9], neg[3], rpy_s[3], tmp[3];
+        aligner_nav_t start;
+        for (i = 0; i < N; i++) {
+            e[i] = 0.0;
+        }
+        for (i = 0; i < kf->n; i++) {
+            e[kf->keep[i]] = kf->d[i] * x[i];
+        }
+        aligner_euler_from_quat(q, rpy_s);
+        aligner_dcm_from_euler(rpy_s, c_hat);
+        for (i = 0; i < 3; i++) {
+            neg[i] = -e[EPS_ + i];
+        }
+        dcm_from_rotvec(neg, c_eps);
+        for (i = 0; i < 3; i++) {
+            for (j = 0; j < 3; j++) {
+                c_new[3 * i + j] = c_eps[3 * i] * c_hat[j] + c_eps[3 * i + 1] * c_hat[3 + j]
+                                   + c_eps[3 * i + 2] * c_hat[6 + j];
+            }
+        }
+        start.t_s = imu->t_s;
+        aligner_euler_from_dcm(c_new, start.rpy_rad);
+        for (i = 0; i < 3; i++) {
+            start.v_ned_mps[i] = v[i] - e[DV_ + i];
+        }
+        start.lat_rad = pos[0] - e[DP_];
+        start.lon_rad = pos[1] - e[DP_ + 1];
+        start.h_m = pos[2] - e[DP_ + 2];
+        mat3t_vec(rot_mu, e + BG_, tmp);
+        for (i = 0; i < 3; i++) {
+            corr_g[i] += tmp[i];
+        }
+        mat3t_vec(rot_mu, e + BA_, tmp);
+        for (i = 0; i < 3; i++) {
+            corr_a[i] += tmp[i];
+            corr_mu[i] += e[MU_ + i];
+        }
+        dcm_from_rotvec(corr_mu, rot_mu);
+        for (i = 0; i < kf->n; i++) {
+            if (kf->keep[i] < LEVER_) {
+                x[i] = 0.0;
+            }
+        }
+        /* the sample of epoch k starts the new segment, corrected anew */
+        {
+            double a[3], g[3];
+            for (i = 0; i < 3; i++) {
+                a[i] = imu->f_b_mps2[i] - corr_a[i];
+                g[i] = imu->w_ib_b_radps[i] - corr_g[i];
+            }
+            mat3_vec(rot_mu, a, cur.f_b_mps2);
+            mat3_vec(rot_mu, g, cur.w_ib_b_radps);
+        }
+        rc = aligner_check_nav(&start);
+        if (rc != ALIGNER_OK) {
+            return ALIGNER_ERR_DIVERGED;
+        }
+        aligner_ins_start(&ins_new, kf->cfg.imu_samples, &start, &cur);
+        restart = 1;
+    }
+    /* commit */
+    if (restart) {
+        kf->ins = ins_new;
+    } else {
+        aligner_ins_commit(&kf->ins, &cur, q, v, pos);
+    }
+    for (i = 0; i < kf->n; i++) {
+        kf->x[i] = x[i];
+        for (j = 0; j < kf->n; j++) {
+            kf->p[i * N + j] = p[i * N + j];
+        }
+    }
+    copy3(corr_a, kf->corr_a);
+    copy3(corr_g, kf->corr_g);
+    copy3(corr_mu, kf->corr_mu);
+    for (i = 0; i < 9; i++) {
+        kf->rot_mu[i] = rot_mu[i];
+    }
+    kf->master_prev = *master;
+    copy3(cur.f_b_mps2, kf->f_prev);
+    copy3(cur.w_ib_b_radps, kf->w_prev);
+    kf->pending = pending;
+    kf->k = k + 1;
+    if (n_new) {
+        kf->out = est;
+        kf->n_out++;
+    }
+    return n_new;
+}
+
+int aligner_kf_finish(aligner_kf_t *kf)
+{
+    double x[N], p[N * N], w_pt[3], nis = NAN;
+    int i, j, rc;
+    if (!kf) {
+        return ALIGNER_ERR_ARG;
+    }
+    if (kf->finished) {
+        return ALIGNER_ERR_FINISHED;
+    }
+    if (kf->k < 2) {
+        return ALIGNER_ERR_TOO_FEW;
+    }
+    if (!kf->pending) {
+        kf->finished = 1;
+        return 0;
+    }
+    for (i = 0; i < kf->n; i++) {
+        x[i] = kf->x[i];
+        for (j = 0; j < kf->n; j++) {
+            p[i * N + j] = kf->p[i * N + j];
+        }
+    }
+    rate_at(kf, kf->w_prev, kf->w_prev, 0, w_pt);
+    rc = update(kf, &kf->master_prev, kf->ins.q, kf->ins.v, (const double[3]){kf->ins.lat, kf->ins.lon, kf->ins.h},
+                w_pt, x, p, &nis);
+    if (rc != ALIGNER_OK) {
+        return rc;
+    }
+    for (i = 0; i < kf->n; i++) {
+        kf->x[i] = x[i];
+        for (j = 0; j < kf->n; j++) {
+            kf->p[i * N + j] = p[i * N + j];
+        }
+    }
+    make_estimate(kf, kf->k - 1, kf->master_prev.t_s, x, p, nis, &kf->out);
+    kf->n_out++;
+    kf->pending = 0;
+    kf->finished = 1;
+    return 1;
+}
+
+int aligner_kf_read(const aligner_kf_t *kf, aligner_kf_estimate_t *est)
+{
+    if (!kf || !est || kf->n_out < 1) {
+        return ALIGNER_ERR_ARG;
+    }
+    *est = kf->out;
+    return ALIGNER_OK;
+}
+
+int aligner_kf_covariance(const aligner_kf_t *kf, double p[N * N])
+{
+    int i, j;
+    if (!kf || !p || kf->k < 2) {
+        return ALIGNER_ERR_ARG;
+    }
+    for (i = 0; i < N * N; i++) {
+        p[i] = 0.0;
+    }
+    for (i = 0; i < kf->n; i++) {
+        for (j = 0; j < kf->n; j++) {
+            p[kf->keep[i] * N + kf->keep[j]] = kf->p[i * N + j] * (kf->d[i] * kf->d[j]);
+        }
+    }
+    return ALIGNER_OK;
+}
+
+static void put_row(const aligner_kf_estimate_t *o, long r, double *t_out, double *x_out, double *sigma_out,
+                    double *nis_out)
+{
+    int i;
+    t_out[r] = o->t_s;
+    nis_out[r] = o->nis;
+    for (i = 0; i < N; i++) {
+        x_out[r * N + i] = o->x[i];
+        sigma_out[r * N + i] = o->sigma[i];
+    }
+}
+
+int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, const double *imu, const double *nav,
+                   long max_rows, double *t_out, double *x_out, double *sigma_out, double *nis_out, long *rows,
+                   double *p_final, long *bad_epoch)
+{
+    aligner_kf_t kf;
+    aligner_kf_estimate_t o = {0};
+    aligner_nav_t m;
+    aligner_imu_t s;
+    long k, r = 0;
+    int rc, i;
+    if (bad_epoch) {
+        *bad_epoch = -1;
+    }
+    if (rows) {
+        *rows = 0;
+    }
+    if (!cfg || !t_s || !imu || !nav || !t_out || !x_out || !sigma_out || !nis_out || !rows) {
+        return ALIGNER_ERR_ARG;
+    }
+    if (n < 2 || max_rows < 1) {
+        return ALIGNER_ERR_TOO_FEW;
+    }
+    for (k = 0; k < n; k++) {
+        const double *pn = nav + 9 * k, *u = imu + 6 * k;
+        m.t_s = t_s[k];
+        for (i = 0; i < 3; i++) {
+            m.rpy_rad[i] = pn[i];
+            m.v_ned_mps[i] = pn[3 + i];
+            s.f_b_mps2[i] = u[i];
+            s.w_ib_b_radps[i] = u[3 + i];
+        }
+        m.lat_rad = pn[6];
+        m.lon_rad = pn[7];
+        m.h_m = pn[8];
+        s.t_s = t_s[k];
+        if (k == 0) {
+            rc = aligner_kf_init(&kf, cfg, &m);
+            if (rc == ALIGNER_OK) {
+                aligner_kf_read(&kf, &o);
+                put_row(&o, r++, t_out, x_out, sigma_out, nis_out);
+            }
+        } else {
+            rc = ALIGNER_OK;
+        }
+        if (rc == ALIGNER_OK) {
+            rc = aligner_kf_step(&kf, &s, &m);
+        }
+        if (rc > 0) {
+            if (r >= max_rows) {
+                rc = ALIGNER_ERR_TOO_FEW;
+            } else {
+                aligner_kf_read(&kf, &o);
+                put_row(&o, r++, t_out, x_out, sigma_out, nis_out);
+            }
+        }
+        if (rc < 0) {
+            if (bad_epoch) {
+                *bad_epoch = k;
+            }
+            *rows = r;
+            return rc;
+        }
+    }
+    rc = aligner_kf_finish(&kf);
+    if (rc > 0 && r < max_rows) {
+        aligner_kf_read(&kf, &o);
+        put_row(&o, r++, t_out, x_out, sigma_out, nis_out);
+    } else if (rc > 0) {
+        rc = ALIGNER_ERR_TOO_FEW;
+    }
+    *rows = r;
+    if (rc < 0) {
+        if (bad_epoch) {
+            *bad_epoch = n - 1;
+        }
+        return rc;
+    }
+    if (p_final) {
+        aligner_kf_covariance(&kf, p_final);
+    }
+    return ALIGNER_OK;
+}
+
+long aligner_kf_state_size(void)
+{
+    return (long)sizeof(aligner_kf_t);
+}

@@ -1,0 +1,156 @@
+/*
+ * aligner_kf: the error-state Kalman filter of transfer alignment as an embeddable C99
+ * runtime (aligner/kalman.py's filter with ins="streaming", statement for statement;
+ * c/README.md). 15, 18 or 21 states: the navigation errors and the two biases, plus the
+ * mounting misalignment mu, plus the lever arm (layout: generated/c/aligner_kalman_state.h,
+ * derived in derive/kalman.py). The model is the generated code (aligner_kalman.h: Phi,
+ * Qd, H); this file is the driver: the slave INS (aligner_ins.h, the streaming
+ * strapdown), the covariance propagation, velocity / attitude / position matching every
+ * measurement_stride IMU epochs with a Joseph-form update, and the feedback.
+ *
+ * Frames and units as aligner_ins.h; errors slave minus master; biases in the slave's
+ * body axes (accelerometer m/s^2, gyro rad/s).
+ *
+ * Per IMU epoch k (step): propagate the slave INS and the covariance from k-1 to k
+ * (Phi, Qd at the step's midpoint: master halfway, IMU at the midpoint, as
+ * aligner.kalman.discrete_model); at a measurement epoch (k a multiple of
+ * measurement_stride) the update; at a feedback epoch (a multiple of feedback_stride)
+ * the estimate is fed back: the slave IMU is corrected (f = C_sb_hat^T (f_s - b_a_hat),
+ * w likewise), the slave INS restarts from its own state minus the estimated errors and
+ * the error, bias and mu states are reset (the lever arm stays a state).
+ *
+ * Latency: the update at epoch k is made by the step that receives sample k, except
+ * with mean-prev samples and the lever arm estimated: its H needs the body rate at t_k,
+ * the mean of samples k and k+1, so that update is made by the step that receives
+ * sample k+1 (and by aligner_kf_finish for the last epoch).
+ *
+ * Memory: everything lives in aligner_kf_t (fixed size, caller-owned, no allocation,
+ * no global state). The library uses only <math.h>.
+ */
+#ifndef ALIGNER_KF_H
+#define ALIGNER_KF_H
+
+#include "aligner_ins.h"
+#include "aligner_kalman_state.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define ALIGNER_KF_N ALIGNER_KALMAN_STATE_N /* the full state (21) */
+
+/* Measurements (the order of cfg.measurements is the order of z). */
+#define ALIGNER_KF_VELOCITY 0 /* v_slave - v_master, m/s NED */
+#define ALIGNER_KF_ATTITUDE 1 /* eps (rotvec form) or the wrapped Euler differences, rad */
+#define ALIGNER_KF_POSITION 2 /* ((R_N+h) dL, (R_E+h) cos L dlon, -dh), m NED */
+#define ALIGNER_KF_MAX_Z 9
+
+#define ALIGNER_KF_ROTVEC 0 /* attitude z = vee(log(C_slave C_master^T)) */
+#define ALIGNER_KF_EULER 1  /* attitude z = rpy_slave - rpy_master, wrapped (singular at pitch +-90 deg) */
+
+/* Settings (aligner.kalman.KalmanSettings; the Python binding derives the integers and
+ * the noise from them and the record). */
+typedef struct {
+    int estimate_misalignment;   /* 0 | 1: add mu (3 states) */
+    int estimate_lever_arm;      /* 0 | 1: add the lever arm (3 states) */
+    int n_measurements;          /* 1..3 */
+    int measurements[3];         /* ALIGNER_KF_VELOCITY | ATTITUDE | POSITION, distinct */
+    int attitude_form;           /* ALIGNER_KF_ROTVEC | ALIGNER_KF_EULER */
+    int imu_samples;             /* ALIGNER_SAMPLES_* */
+    long measurement_stride;     /* IMU epochs between updates, >= 1 */
+    long feedback_stride;        /* IMU epochs between feedbacks, a multiple of measurement_stride;
+                                  * 0 = feedforward (no feedback) */
+    double q_psd[ALIGNER_KALMAN_STATE_N_NOISE]; /* PSD of w (layout aligner_kalman_state.h): VRW^2
+                                  * m^2/s^3, ARW^2 rad^2/s, acc / gyro bias random walk^2 */
+    double sigma_velocity_mps;   /* measurement noise and initial error, > 0 */
+    double sigma_attitude_rad;
+    double sigma_position_m;
+    double sigma_bias_acc_mps2[3];     /* prior sigma, > 0 */
+    double sigma_bias_gyro_radps[3];
+    double sigma_misalignment_rad[3];
+    double sigma_lever_arm_m[3];
+    double start_acc_mps2[3];          /* the IMU correction at the start (a relinearisation */
+    double start_gyro_radps[3];        /* pass starts at the previous pass's estimate); 0 */
+    double start_misalignment_rad[3];
+} aligner_kf_config_t;
+
+/* The estimate at one measurement epoch (or the prior, epoch 0). */
+typedef struct {
+    long epoch;                  /* IMU epoch (0 = the init epoch) */
+    double t_s;                  /* its time, s */
+    double x[ALIGNER_KF_N];      /* full layout: errors of the current INS segment; b_a, b_g, mu
+                                  * the total (fed back plus state); lever arm; 0 if not estimated */
+    double sigma[ALIGNER_KF_N];  /* one-sigma (sqrt of the diagonal of P); NaN if not estimated */
+    double nis;                  /* normalised innovation squared of the update (NaN for the prior) */
+    int nis_dof;                 /* its degrees of freedom (the size of z) */
+} aligner_kf_estimate_t;
+
+/* The whole state: caller-owned, fixed size (about 9 kB). Treat the fields as private. */
+typedef struct {
+    aligner_kf_config_t cfg;
+    int n;                       /* states kept */
+    int keep[ALIGNER_KF_N];      /* their indices in the full layout */
+    double d[ALIGNER_KF_N];      /* scaling x = d * x_s (the prior sigmas) */
+    double prior[ALIGNER_KF_N];  /* prior sigma, full layout */
+    int m;                       /* size of z */
+    double r_diag[ALIGNER_KF_MAX_Z];
+    aligner_nav_t init;
+    aligner_ins_t ins;
+    double x[ALIGNER_KF_N];      /* scaled state, reduced */
+    double p[ALIGNER_KF_N * ALIGNER_KF_N]; /* scaled covariance, reduced, row stride ALIGNER_KF_N */
+    double corr_a[3], corr_g[3], corr_mu[3], rot_mu[9]; /* IMU correction: f_c = rot_mu (f - corr_a) */
+    aligner_nav_t master_prev;   /* the master at epoch k-1 */
+    double f_prev[3], w_prev[3]; /* the corrected sample at k-1 */
+    double w0_raw[3];            /* the raw rate of sample 0 (initial covariance) */
+    long k;                      /* epochs received */
+    int pending;                 /* the update of epoch k-1 is still to be made (latency note) */
+    aligner_kf_estimate_t out;   /* the latest estimate */
+    long n_out;                  /* estimates produced (the prior included) */
+    int finished;
+} aligner_kf_t;
+
+/* Defaults (KalmanSettings' with the paper grade's noise at 100 Hz, 10 Hz updates,
+ * velocity + attitude, feedback every 10 updates, 15 states). */
+void aligner_kf_config_default(aligner_kf_config_t *cfg);
+
+/* Start at the master's state master0 (its t_s is epoch 0). ALIGNER_OK or an error code. */
+int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const aligner_nav_t *master0);
+
+/* One IMU epoch: the slave sample and the master's solution at the same t_s (the first
+ * call at the init time). Returns the number of estimates produced (0 or 1; read them
+ * with aligner_kf_read) or a negative error code, and then the state is unchanged: NULL
+ * pointers (ARG), non-finite or out-of-range samples (NONFINITE, RANGE), a time not
+ * after the previous one, a zero or negative step (TIME) or one outside [MIN_DT, MAX_DT]
+ * (DT), the master at a pole (LATITUDE), a slave INS out of range (DIVERGED), a
+ * non-finite or indefinite update (NUMERIC). */
+int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master);
+
+/* End of record: makes a pending update (latency note). Returns 0 or 1 (estimates
+ * produced) or an error code; no step is accepted afterwards. */
+int aligner_kf_finish(aligner_kf_t *kf);
+
+/* The latest estimate. ALIGNER_OK or ALIGNER_ERR_ARG. */
+int aligner_kf_read(const aligner_kf_t *kf, aligner_kf_estimate_t *est);
+
+/* The covariance P (physical units, full layout, row-major 21 x 21; zero rows and
+ * columns for states not estimated). ALIGNER_OK or ALIGNER_ERR_ARG. */
+int aligner_kf_covariance(const aligner_kf_t *kf, double p[ALIGNER_KF_N * ALIGNER_KF_N]);
+
+/* sizeof(aligner_kf_t), for callers that allocate the state themselves (bindings). */
+long aligner_kf_state_size(void);
+
+/* Whole records (the Python binding and the benchmark): init, n steps, finish on
+ * row-major arrays t_s[n], imu[n*6] (f m/s^2, w rad/s), nav[n*9] (roll, pitch, yaw rad,
+ * vn, ve, vd m/s, lat, lon rad, h m). Writes up to max_rows estimates (the prior first):
+ * t_out[rows], x_out[rows*21], sigma_out[rows*21], nis_out[rows], *rows; p_final[441]
+ * (may be NULL) the final covariance. Returns ALIGNER_OK or an error code (*bad_epoch,
+ * if not NULL, the failing epoch; ALIGNER_ERR_TOO_FEW when max_rows is too small). */
+int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, const double *imu, const double *nav,
+                   long max_rows, double *t_out, double *x_out, double *sigma_out, double *nis_out, long *rows,
+                   double *p_final, long *bad_epoch);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* ALIGNER_KF_H */

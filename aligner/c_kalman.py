@@ -42,7 +42,7 @@ class KfConfig(ctypes.Structure):
 class KfEstimate(ctypes.Structure):
     """aligner_kf_estimate_t."""
     _fields_ = [("epoch", ctypes.c_long), ("t_s", ctypes.c_double), ("x", ctypes.c_double * N),
-                ("sigma", ctypes.c_double * N), ("nis", ctypes.c_double), ("nis_dof", ctypes.c_int)]
+                ("sigma", ctypes.c_double * N), ("nis", ctypes.c_double), ("nis_dof", ctypes.c_long)]
 
 
 class Nav(ctypes.Structure):

@@ -404,9 +404,17 @@ void aligner_ins_start(aligner_ins_t *ins, int imu_samples, const aligner_nav_t 
 {
     const double s4[4] = {-2.0, -1.0, 0.0, 1.0};
     aligner_ins_node_t *n0 = &ins->hist[0];
+    int i;
     /* the increment table of the uniform nodes -2, -1, 0, 1 (increment_polys) */
     increment_table(imu_samples == ALIGNER_SAMPLES_INSTANT, 4, s4, ins->tab4);
     ins->imu_samples = imu_samples;
+    /* the whole history is defined (only hist[0] is read before it is written): the
+     * state is then a deterministic function of its inputs, byte for byte */
+    for (i = 1; i < ALIGNER_INS_HISTORY; i++) {
+        aligner_ins_node_t *e = &ins->hist[i];
+        e->t_s = e->lat = e->h = 0.0;
+        e->f[0] = e->f[1] = e->f[2] = e->w[0] = e->w[1] = e->w[2] = e->v[0] = e->v[1] = e->v[2] = 0.0;
+    }
     aligner_quat_from_euler(start->rpy_rad, ins->q);
     copy3(start->v_ned_mps, ins->v);
     ins->lat = start->lat_rad;

@@ -75,7 +75,7 @@ typedef struct {
 
 /* The streaming strapdown's state: caller-owned, fixed size; treat the fields as private. */
 typedef struct {
-    int imu_samples;          /* ALIGNER_SAMPLES_* */
+    long imu_samples;         /* ALIGNER_SAMPLES_* (a long: the struct has no padding, so copies are defined byte for byte) */
     double tab4[4][5];        /* increment weights of the uniform rate-model nodes */
     double q[4];              /* attitude quaternion body -> NED, (w, x, y, z), at the latest epoch */
     double v[3], lat, lon, h; /* velocity m/s NED, lat rad, lon rad, h m at the latest epoch */

@@ -82,7 +82,7 @@ typedef struct {
                                   * the total (fed back plus state); lever arm; 0 if not estimated */
     double sigma[ALIGNER_KF_N];  /* one-sigma (sqrt of the diagonal of P); NaN if not estimated */
     double nis;                  /* normalised innovation squared of the update (NaN for the prior) */
-    int nis_dof;                 /* its degrees of freedom (the size of z) */
+    long nis_dof;                /* its degrees of freedom (the size of z; a long: no padding) */
 } aligner_kf_estimate_t;
 
 /* The whole state: caller-owned, fixed size (about 9 kB). Treat the fields as private. */

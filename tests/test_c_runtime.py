@@ -341,7 +341,7 @@ def test_valgrind_memcheck(tmp_path, build_dir):
 
 def test_binding_refuses_what_it_cannot_do():
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=5, seed=2)
-    for kw in ({"solve": "rootfinder"}, {"feedback_interval_s": 1.0}, {"differentiator": "savgol"},
+    for kw in ({"solve": "rootfinder"}, {"differentiator": "savgol"},
                {"ins": "batch"}, {"no_such_setting": 1}):
         with pytest.raises(ValueError):
             aligner.estimate(sim.master, sim.slave, backend="c", **kw)
@@ -355,7 +355,7 @@ def test_binding_refuses_what_it_cannot_do():
     w = sim.slave.w_ib_b_radps.copy()
     w[:, 2] += 2.0                      # 2 rad/s of yaw bias: beyond 3 rad after 1.5 s
     runaway = ImuData(sim.slave.t_s, f, w, sim.slave.samples)
-    with pytest.raises(ValueError, match=r"small misalignment.* at epoch 15[01] "):
+    with pytest.raises(ValueError, match=r"diverged from the master.* at epoch 15[01] "):
         CB.run(sim.master.nav, runaway)
 
 

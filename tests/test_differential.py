@@ -178,7 +178,9 @@ def test_feedback_changes_little_on_paper_grade():
     sim = simulate("S1", heading_deg=90, grade="paper", duration_s=20, seed=5)
     ref = D.run(sim.master, sim.slave)
     fb = D.run(sim.master, sim.slave, D.DifferentialSettings(feedback_interval_s=5.0))
-    assert fb.segment_starts == [0, 500, 1000, 1500]
+    # feedback is decided sample by sample (as the C runtime must): the last sample, at the
+    # edge t = 20 s, starts a segment of one epoch (no rate: it keeps the estimate)
+    assert fb.segment_starts == [0, 500, 1000, 1500, 2000]
     # after a re-initialisation eps and dv restart at zero
     assert np.all(fb.eps_rad[[0, 500, 1000, 1500]] == 0) and np.all(fb.dv_mps[1500] == 0)
     sig = np.hstack([ref.sigma_acc_mps2, ref.sigma_gyro_radps])[-1]

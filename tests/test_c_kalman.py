@@ -1,0 +1,196 @@
+"""The C Kalman filter (c/aligner_kf.c) against the Python filter with the same INS
+(aligner.kalman, ins="streaming"), and feedback in the C differential runtime against
+the Python differential method (ins="streaming").
+
+Tolerances and where they come from:
+- 1e-9 relative on every epoch (the figure the C runtime is held to). The two run the
+  same algorithm with the same generated model; the slave INS and the measurements are
+  bit for bit the same arithmetic (aligner/streaming.py is the C strapdown statement for
+  statement), the matrix products and the solve of S are not (numpy's BLAS and LAPACK
+  against plain loops and a Cholesky): they differ by rounding, ~1e-16 relative per step.
+  The filter carries rounding of its inputs into the estimates with a gain that depends
+  on how small the biases are against the signals: perturbing the slave's specific force
+  by 1e-15 relative moves the Python filter's own estimates by 1e-13 (consumer grade) and
+  by up to 1e-9 for the paper grade's 1e-6 rad/s gyro biases with the misalignment
+  estimated (measured; a double cannot say more about a bias 1e-7 of the signal). The
+  cases below are the ones where that floor is far under 1e-9: the consumer grade with
+  15 and 21 states (S4 S-turn, everything observable), and the paper grade's 15-state
+  filter in the paper's S1 experiment. Measured: 5e-13 (consumer, 15), 8e-12 on the
+  biases and 1.5e-9 on mu at its first estimates (consumer, 21; mu and the lever arm are
+  compared relative to the largest value of their series, as they pass near zero
+  early), 5e-11 (paper, 15).
+- Sigma: the square root of the covariance's diagonal; same rounding argument: 1e-9.
+- Differential with feedback, consumer grade: measured 1e-14 (filtered), 2e-12
+  (per-epoch); the bound is 1e-9.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aligner import c_kalman as CK
+from aligner.data import ImuData
+from aligner.differential import estimate_differential, feedback_starts
+from aligner.kalman import kalman_align
+from aligner.sim import simulate
+
+AGREE = 1e-9
+
+
+def _rel_per_epoch(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return float(np.max(np.abs(a - b) / np.abs(a)))
+
+
+def _rel_to_scale(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return float(np.max(np.abs(a - b) / np.abs(a).max(axis=0)))
+
+
+def _compare(py, c):
+    """Worst relative difference per quantity over every estimate after the prior. The
+    prior rows: the same sigmas exactly; the biases the pass starts from (zero, or the
+    previous pass's final estimate) to the same tolerance."""
+    assert np.array_equal(py.t_s, c.t_s)
+    np.testing.assert_allclose(c.bias_acc_mps2[0], py.bias_acc_mps2[0], rtol=AGREE, atol=0)
+    np.testing.assert_array_equal(py.sigma_bias_gyro_radps[0], c.sigma_bias_gyro_radps[0])
+    out = {}
+    for name in ("bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
+        out[name] = _rel_per_epoch(getattr(py, name)[1:], getattr(c, name)[1:])
+    for name in ("misalignment_rad", "lever_arm_m", "sigma_misalignment_rad", "sigma_lever_arm_m"):
+        if getattr(py, name) is not None:
+            out[name] = _rel_to_scale(getattr(py, name)[1:], getattr(c, name)[1:])
+    return out
+
+
+@pytest.fixture(scope="module")
+def s4_consumer():
+    r = np.array([1.0, -0.5, 0.3])
+    mu = np.array([1e-3, -2e-3, 1.5e-3])
+    return simulate("S4", heading_deg=30.0, grade="consumer", duration_s=20.0, seed=5, lever_arm_m=r,
+                    misalignment_rad=mu)
+
+
+@pytest.mark.parametrize("states", [15, 21])
+def test_c_kalman_agrees_with_python_on_every_epoch_consumer_grade(s4_consumer, states):
+    sim = s4_consumer
+    kw = {"grade": "consumer"}
+    if states == 21:
+        kw.update(estimate_misalignment=True, estimate_lever_arm=True)
+    py = kalman_align(sim.master, sim.slave, {"ins": "streaming", **kw})
+    c = kalman_align(sim.master, sim.slave, {"backend": "c", **kw})
+    assert len(c.details.state_index) == states and c.details.passes == py.details.passes == 2
+    worst = _compare(py.details, c.details)
+    print(f"\nC vs Python, consumer, {states} states: " + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()))
+    assert max(worst.values()) < AGREE, worst
+    # the result built from them: the same numbers, flags and settings
+    np.testing.assert_allclose(c.bias_gyro_radps, py.bias_gyro_radps, rtol=AGREE, atol=0)
+    assert c.observable == py.observable
+    assert c.settings["backend"] == "c"
+    np.testing.assert_allclose(c.details.P_final, py.details.P_final, rtol=1e-9,
+                               atol=1e-9 * np.abs(py.details.P_final).max())
+
+
+def test_c_kalman_agrees_with_python_paper_experiment():
+    """The paper's S1 experiment, paper grade, the default 15-state filter, 20 s."""
+    sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=20.0, seed=1)
+    py = kalman_align(sim.master, sim.slave, {"ins": "streaming"}).details
+    c = kalman_align(sim.master, sim.slave, {"backend": "c"}).details
+    worst = _compare(py, c)
+    assert max(worst.values()) < AGREE, worst
+
+
+@pytest.mark.parametrize("kw", [
+    {"mode": "feedforward"},
+    {"measurements": "attitude+velocity+position", "attitude_form": "euler"},
+    {"estimate_lever_arm": True, "samples": "mean-prev"},    # the update that waits for the next sample
+    {"estimate_lever_arm": True, "samples": "mean-next", "measurement_rate_hz": 25.0, "feedback_interval_s": 0.4},
+])
+def test_c_kalman_variants(kw):
+    """Modes, measurement sets and orders, the Euler attitude form, sample meanings (with
+    the lever arm, whose H takes the body rate at the epoch), other rates."""
+    kw = dict(kw)
+    samples = kw.pop("samples", "instant")
+    sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=8.0, seed=3, lever_arm_m=[0.5, 0.2, -0.1])
+    slave = ImuData(sim.slave.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, samples)
+    py = kalman_align(sim.master, slave, {"ins": "streaming", **kw}).details
+    c = kalman_align(sim.master, slave, {"backend": "c", **kw}).details
+    worst = _compare(py, c)
+    assert max(worst.values()) < AGREE, (kw, samples, worst)
+    np.testing.assert_array_equal(py.feedback_at_s, c.feedback_at_s)
+
+
+def test_c_kalman_refuses_batch_ins_and_reports_bad_data():
+    sim = simulate("S1", heading_deg=0.0, grade="paper", duration_s=3.0, seed=2)
+    with pytest.raises(ValueError, match="streaming INS"):
+        kalman_align(sim.master, sim.slave, {"backend": "c", "ins": "batch"})
+    f = sim.slave.f_b_mps2.copy()
+    f[120, 0] = 1e5                      # 10^4 g: a corrupt sample, not a motion
+    bad = ImuData(sim.slave.t_s, f, sim.slave.w_ib_b_radps, sim.slave.samples)
+    with pytest.raises(ValueError, match=r"outside the physical range.* at epoch 120 "):
+        kalman_align(sim.master, bad, {"backend": "c"})
+
+
+def test_c_stream_api_state_unchanged_on_bad_samples():
+    """Through ctypes: a NaN sample, a zero and a negative step return an error code and
+    the state's bytes are unchanged (the C harness tests every field; this is the binding)."""
+    import ctypes
+
+    lib = CK.library()
+    sim = simulate("S1", heading_deg=0.0, grade="paper", duration_s=1.0, seed=2)
+    from aligner.generated import kalman_state as S
+
+    from aligner.kalman import KalmanSettings
+
+    s = KalmanSettings()
+    prior = np.ones(S.N_STATE) * 1e-3
+    cfg = CK.make_config(s, "instant", 10, 100, np.full(S.N_NOISE, 1e-12), prior, ["velocity", "attitude"])
+    size = lib.aligner_kf_state_size()
+    buf = ctypes.create_string_buffer(size)
+    nav = sim.master.nav
+
+    def nav_at(k):
+        return CK.Nav(nav.t_s[k], CK._d3(*nav.rpy_rad[k]), CK._d3(*nav.v_ned_mps[k]), nav.lat_rad[k], nav.lon_rad[k],
+                      nav.h_m[k])
+
+    def imu_at(k, t=None, f0=None):
+        f = list(sim.slave.f_b_mps2[k])
+        if f0 is not None:
+            f[0] = f0
+        return CK.Imu(sim.slave.t_s[k] if t is None else t, CK._d3(*f), CK._d3(*sim.slave.w_ib_b_radps[k]))
+
+    assert lib.aligner_kf_init(buf, ctypes.byref(cfg), ctypes.byref(nav_at(0))) == 0
+    for k in range(20):
+        assert lib.aligner_kf_step(buf, ctypes.byref(imu_at(k)), ctypes.byref(nav_at(k))) >= 0
+    for bad, m in ((imu_at(20, f0=float("nan")), nav_at(20)), (imu_at(20, t=nav.t_s[19]), nav_at(19)),
+                   (imu_at(20, t=nav.t_s[18]), nav_at(18))):
+        before = buf.raw
+        rc = lib.aligner_kf_step(buf, ctypes.byref(bad), ctypes.byref(m))
+        assert rc < 0 and buf.raw == before, rc
+
+
+# ------------------------------------------------------------------ differential with feedback
+
+@pytest.mark.parametrize("samples", ["instant", "mean-prev", "mean-next"])
+def test_c_differential_feedback_agrees_with_python(samples):
+    """Consumer grade (50-80 mg, up to 20 deg/s: needs feedback), feedback every second
+    and every 0.37 s (edges between samples), every epoch filtered and per-epoch."""
+    sim = simulate("S1", heading_deg=45.0, grade="consumer", duration_s=12.0, seed=1)
+    slave = ImuData(sim.slave.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, samples)
+    for interval in (1.0, 0.37):
+        py = estimate_differential(sim.master, slave, ins="streaming", feedback_interval_s=interval)
+        c = estimate_differential(sim.master, slave, backend="c", feedback_interval_s=interval)
+        d, o = py.details, c.details
+        assert _rel_per_epoch(np.hstack([d.acc_mps2, d.gyro_radps]), np.hstack([o["acc_mps2"], o["gyro_radps"]])) < AGREE
+        assert _rel_per_epoch(np.hstack([d.raw_acc_mps2, d.raw_gyro_radps]),
+                              np.hstack([o["raw_acc_mps2"], o["raw_gyro_radps"]])) < AGREE
+        assert np.abs(d.eps_rad - o["eps_rad"]).max() < 1e-14     # rad; bit-level (rounding of 1e-3 rad)
+        np.testing.assert_allclose(c.bias_acc_mps2, py.bias_acc_mps2, rtol=AGREE)
+
+
+def test_feedback_segments_are_causal():
+    """Each segment starts at the first sample at or after its edge, whatever follows: the
+    segment a record's end cuts short stays a segment (the C runtime cannot look ahead)."""
+    t = np.arange(0, 301) * 0.01
+    assert feedback_starts(t, 1.0) == [0, 100, 200, 300]
+    assert feedback_starts(t[:302 - 1], 0.37) == [0, 37, 74, 111, 148, 185, 222, 259, 296]

@@ -12,6 +12,10 @@
  * loops into calls of memcpy / memset (tests/test_c_runtime.py checks with nm). */
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC optimize("no-tree-loop-distribute-patterns")
+/* the matrix loops run over the number of states kept (15..21, not known when compiling):
+ * GCC's -O2 vectorises only loops whose trip count needs no remainder; with the dynamic
+ * cost model it vectorises these too (about 1.5x faster on x86-64) */
+#pragma GCC optimize("vect-cost-model=dynamic")
 #endif
 
 #include "aligner_earth.h"
@@ -34,15 +38,15 @@ static void copy3(const double a[3], double out[3])
     out[2] = a[2];
 }
 
+/* all of a[0..n-1] finite: x - x is 0 for a finite x and NaN otherwise (one branch, vectorisable) */
 static int finite_n(const double *a, int n)
 {
+    double s = 0.0;
     int i;
     for (i = 0; i < n; i++) {
-        if (!isfinite(a[i])) {
-            return 0;
-        }
+        s += a[i] - a[i];
     }
-    return 1;
+    return s == 0.0;
 }
 
 /* out = c x (c row-major 3x3) */
@@ -130,16 +134,22 @@ static void initial_covariance(const aligner_kf_t *kf, const double w0[3], doubl
 }
 
 /* x <- Phi x, P <- Phi P Phi^T + Qd over [k-1, k] (scaled, reduced), Phi and Qd the
- * generated ones at the step's midpoint (aligner.kalman.discrete_model). Phi is sparse
- * (about a third of its entries are nonzero): the products skip its zeros. */
+ * generated ones at the step's midpoint (aligner.kalman.discrete_model). Only the rows
+ * of the navigation errors (eps, dv, dp: the first ND states) are dynamic; the biases,
+ * mu and the lever arm are constants, so their rows of Phi are unit rows (F's rows are
+ * zero there: tests/test_derive_kalman.py checks it). In blocks, n = navigation and
+ * c = constant states, with A = Phi_n. P (ND x n):
+ *     P'_nn = A Phi_n.^T,   P'_nc = A_.c,   P'_cc = P_cc,   plus Qd,
+ * about 6000 multiply-adds instead of the 2 x 21^3 of the dense product. P' is
+ * symmetric by construction (the dense product is, to rounding). */
+#define ND ALIGNER_KALMAN_STATE_B_A
 static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const aligner_nav_t *m1, const double f0[3],
                       const double w0[3], const double f1[3], const double w1[3], double *x, double *p)
 {
-    double phi_f[N * N], qd_f[N * N], phi[N * N], a[N * N], xn[N];
-    double rpy[3], v[3], f[3], w[3], lat, h, inv_d[N];
-    int nz[N][N], nnz[N];
+    double phi_f[N * N], qd_f[N * N], phi[ND * N], a[ND * N], xn[ND];
+    double rpy[3], v[3], f[3], w[3], lat, h, inv_d[ND];
     const int n = kf->n;
-    int i, j, l, c;
+    int i, j, l;
     for (i = 0; i < 3; i++) {
         rpy[i] = m0->rpy_rad[i] + 0.5 * aligner_wrap_pi(m1->rpy_rad[i] - m0->rpy_rad[i]);
         v[i] = 0.5 * (m0->v_ned_mps[i] + m1->v_ned_mps[i]);
@@ -157,49 +167,62 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
     lat = 0.5 * (m0->lat_rad + m1->lat_rad);
     h = 0.5 * (m0->h_m + m1->h_m);
     aligner_kalman_discrete(rpy, v, lat, h, f, w, m1->t_s - m0->t_s, kf->cfg.q_psd, phi_f, qd_f);
-    for (i = 0; i < n; i++) {
+    /* the dynamic rows, scaled: D^-1 Phi D (the first ND kept states are the first ND) */
+    for (i = 0; i < ND; i++) {
         inv_d[i] = 1.0 / kf->d[i];
     }
-    for (i = 0; i < n; i++) {
-        nnz[i] = 0;
+    for (i = 0; i < ND; i++) {
         for (j = 0; j < n; j++) {
-            const double e = phi_f[kf->keep[i] * N + kf->keep[j]] * inv_d[i] * kf->d[j];
-            phi[i * N + j] = e;
-            if (e != 0.0) {
-                nz[i][nnz[i]++] = j;
-            }
+            phi[i * N + j] = phi_f[i * N + kf->keep[j]] * inv_d[i] * kf->d[j];
         }
     }
-    for (i = 0; i < n; i++) {
-        double s = 0.0;
-        for (c = 0; c < nnz[i]; c++) {
-            s += phi[i * N + nz[i][c]] * x[nz[i][c]];
+    for (i = 0; i < ND; i++) {
+        double sx = 0.0;
+        for (j = 0; j < n; j++) {
+            sx += phi[i * N + j] * x[j];
         }
-        xn[i] = s;
+        xn[i] = sx;
     }
-    for (i = 0; i < n; i++) {
+    for (i = 0; i < ND; i++) {
         x[i] = xn[i];
     }
-    /* a = Phi P */
-    for (i = 0; i < n; i++) {
+    /* a = Phi_n. P */
+    for (i = 0; i < ND; i++) {
         for (j = 0; j < n; j++) {
-            double s = 0.0;
-            for (c = 0; c < nnz[i]; c++) {
-                l = nz[i][c];
-                s += phi[i * N + l] * p[l * N + j];
+            a[i * N + j] = 0.0;
+        }
+        for (l = 0; l < n; l++) {
+            const double e = phi[i * N + l];
+            if (e == 0.0) {
+                continue;
             }
-            a[i * N + j] = s;
+            for (j = 0; j < n; j++) {
+                a[i * N + j] += e * p[l * N + j];
+            }
         }
     }
-    /* P = a Phi^T + Qd */
+    /* P'_nn = a Phi_n.^T, P'_nc = a_.c (and P'_cn its transpose), P'_cc unchanged */
+    for (i = 0; i < ND; i++) {
+        for (j = 0; j <= i; j++) {
+            double sp = 0.0;
+            for (l = 0; l < n; l++) {
+                sp += a[i * N + l] * phi[j * N + l];
+            }
+            p[i * N + j] = sp;
+            p[j * N + i] = sp;
+        }
+        for (j = ND; j < n; j++) {
+            p[i * N + j] = a[i * N + j];
+            p[j * N + i] = a[i * N + j];
+        }
+    }
+    /* + Qd, scaled: D^-1 Qd D^-1 (its nonzero entries) */
     for (i = 0; i < n; i++) {
         for (j = 0; j < n; j++) {
-            double s = 0.0;
-            for (c = 0; c < nnz[j]; c++) {
-                l = nz[j][c];
-                s += a[i * N + l] * phi[j * N + l];
+            const double q = qd_f[kf->keep[i] * N + kf->keep[j]];
+            if (q != 0.0) {
+                p[i * N + j] += q / (kf->d[i] * kf->d[j]);
             }
-            p[i * N + j] = s + qd_f[kf->keep[i] * N + kf->keep[j]] / (kf->d[i] * kf->d[j]);
         }
     }
 }

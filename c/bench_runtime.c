@@ -1,7 +1,12 @@
 /*
- * bench_runtime: timing harness for aligner_runtime (benchmarks/c_runtime_bench.py).
+ * bench_runtime: timing harness for aligner_runtime (benchmarks/c_runtime_bench.py) and
+ * for the Kalman filter aligner_kf (benchmarks/c_kalman_bench.py).
  *
- *   bench_runtime MASTER.csv SLAVE.csv [MIN_EPOCHS] [--imu-samples S]
+ *   bench_runtime MASTER.csv SLAVE.csv [MIN_EPOCHS] [--imu-samples S] [--kalman STATES]
+ *                 [--stride K] [--feedback-stride F]
+ *
+ * --kalman 15|18|21 times the Kalman filter (18: with the misalignment) with updates
+ * every K epochs (default 10: 10 Hz at 100 Hz) and feedback every F (default 100).
  *
  * Loads both files (same epochs) into memory, then streams the record through init,
  * one step per epoch, finish and a read of each estimate, again and again until at
@@ -18,6 +23,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "aligner_kf.h"
 #include "aligner_runtime.h"
 #include "csv_io.h"
 
@@ -61,11 +67,15 @@ int main(int argc, char **argv)
     long nm, ns, min_epochs = 1000000L, repeats, r, k, stepped = 0;
     aligner_config_t cfg;
     aligner_runtime_t rt;
+    aligner_kf_config_t kcfg;
+    static aligner_kf_t kf;
+    int kalman = 0;
     aligner_nav_t *nav;
     aligner_imu_t *imu;
     struct timespec t0, t1, w0, w1;
     int i;
     aligner_config_default(&cfg);
+    aligner_kf_config_default(&kcfg);
     if (argc < 3) {
         fprintf(stderr, "usage: bench_runtime MASTER.csv SLAVE.csv [MIN_EPOCHS] [--imu-samples S]\n");
         return 2;
@@ -76,6 +86,15 @@ int main(int argc, char **argv)
             cfg.imu_samples = strcmp(v, "mean-prev") == 0 ? ALIGNER_SAMPLES_MEAN_PREV
                               : strcmp(v, "mean-next") == 0 ? ALIGNER_SAMPLES_MEAN_NEXT
                                                              : ALIGNER_SAMPLES_INSTANT;
+            kcfg.imu_samples = cfg.imu_samples;
+        } else if (strcmp(argv[i], "--kalman") == 0 && i + 1 < argc) {
+            kalman = atoi(argv[++i]);
+            kcfg.estimate_misalignment = kalman >= 18;
+            kcfg.estimate_lever_arm = kalman >= 21;
+        } else if (strcmp(argv[i], "--stride") == 0 && i + 1 < argc) {
+            kcfg.measurement_stride = atol(argv[++i]);
+        } else if (strcmp(argv[i], "--feedback-stride") == 0 && i + 1 < argc) {
+            kcfg.feedback_stride = atol(argv[++i]);
         } else {
             min_epochs = atol(argv[i]);
         }
@@ -113,7 +132,26 @@ int main(int argc, char **argv)
     }
     clock_gettime(CLOCK_MONOTONIC, &w0);
     clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0);
-    for (r = 0; r < repeats; r++) {
+    for (r = 0; r < repeats && kalman; r++) {
+        aligner_kf_estimate_t e;
+        if (aligner_kf_init(&kf, &kcfg, &nav[0]) != ALIGNER_OK) {
+            fprintf(stderr, "bench_runtime: bad Kalman settings\n");
+            return 1;
+        }
+        for (k = 0; k < nm; k++) {
+            const int rc = aligner_kf_step(&kf, &imu[k], &nav[k]);
+            if (rc < 0) {
+                fprintf(stderr, "bench_runtime: epoch %ld: %s\n", k, aligner_runtime_strerror(rc));
+                return 1;
+            }
+            if (rc > 0 && aligner_kf_read(&kf, &e) == ALIGNER_OK) {
+                checksum += e.x[ALIGNER_KALMAN_STATE_B_G + 2];
+            }
+        }
+        aligner_kf_finish(&kf);
+        stepped += nm;
+    }
+    for (r = 0; r < repeats && !kalman; r++) {
         aligner_estimate_t e;
         if (aligner_runtime_init(&rt, &cfg, &nav[0]) != ALIGNER_OK) {
             return 1;

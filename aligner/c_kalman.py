@@ -1,5 +1,6 @@
 """ctypes binding of the C Kalman filter (c/aligner_kf.{h,c}): aligner.estimate(...,
-method="kalman", backend="c") and aligner.online.Kalman run it.
+method="kalman", backend="c") and aligner.online.Kalman run it; also the sample-by-sample
+calls of both C runtimes (aligner_kf_* and aligner_runtime_*) that aligner.online uses.
 
 The C filter is aligner.kalman's filter with the streaming INS (settings ins="streaming"),
 statement for statement: the same generated model (Phi, Qd, H of derive/kalman.py), the
@@ -22,7 +23,7 @@ N = S.N_STATE
 MEASUREMENT_CODES = {"velocity": 0, "attitude": 1, "position": 2}
 ATTITUDE_CODES = {"rotvec": 0, "euler": 1}
 
-_d3 = ctypes.c_double * 3
+D3 = ctypes.c_double * 3
 
 
 class KfConfig(ctypes.Structure):
@@ -34,9 +35,9 @@ class KfConfig(ctypes.Structure):
                 ("q_psd", ctypes.c_double * S.N_NOISE),
                 ("sigma_velocity_mps", ctypes.c_double), ("sigma_attitude_rad", ctypes.c_double),
                 ("sigma_position_m", ctypes.c_double),
-                ("sigma_bias_acc_mps2", _d3), ("sigma_bias_gyro_radps", _d3), ("sigma_misalignment_rad", _d3),
-                ("sigma_lever_arm_m", _d3),
-                ("start_acc_mps2", _d3), ("start_gyro_radps", _d3), ("start_misalignment_rad", _d3)]
+                ("sigma_bias_acc_mps2", D3), ("sigma_bias_gyro_radps", D3), ("sigma_misalignment_rad", D3),
+                ("sigma_lever_arm_m", D3),
+                ("start_acc_mps2", D3), ("start_gyro_radps", D3), ("start_misalignment_rad", D3)]
 
 
 class KfEstimate(ctypes.Structure):
@@ -47,13 +48,20 @@ class KfEstimate(ctypes.Structure):
 
 class Nav(ctypes.Structure):
     """aligner_nav_t."""
-    _fields_ = [("t_s", ctypes.c_double), ("rpy_rad", _d3), ("v_ned_mps", _d3), ("lat_rad", ctypes.c_double),
+    _fields_ = [("t_s", ctypes.c_double), ("rpy_rad", D3), ("v_ned_mps", D3), ("lat_rad", ctypes.c_double),
                 ("lon_rad", ctypes.c_double), ("h_m", ctypes.c_double)]
 
 
 class Imu(ctypes.Structure):
     """aligner_imu_t."""
-    _fields_ = [("t_s", ctypes.c_double), ("f_b_mps2", _d3), ("w_ib_b_radps", _d3)]
+    _fields_ = [("t_s", ctypes.c_double), ("f_b_mps2", D3), ("w_ib_b_radps", D3)]
+
+
+class Estimate(ctypes.Structure):
+    """aligner_estimate_t (c/aligner_runtime.h): the differential runtime's estimate."""
+    _fields_ = [("epoch", ctypes.c_long), ("t_s", ctypes.c_double), ("bias_acc_mps2", D3),
+                ("bias_gyro_radps", D3), ("raw_acc_mps2", D3), ("raw_gyro_radps", D3), ("eps_rad", D3),
+                ("dv_mps", D3), ("tau_s", ctypes.c_double)]
 
 
 _declared = False
@@ -80,6 +88,16 @@ def library() -> ctypes.CDLL:
         lib.aligner_kf_covariance.restype = ctypes.c_int
         lib.aligner_kf_state_size.argtypes = []
         lib.aligner_kf_state_size.restype = ctypes.c_long
+        lib.aligner_runtime_state_size.argtypes = []
+        lib.aligner_runtime_state_size.restype = ctypes.c_long
+        lib.aligner_runtime_init.argtypes = [ctypes.c_void_p, ctypes.POINTER(c_backend.Config), ctypes.POINTER(Nav)]
+        lib.aligner_runtime_init.restype = ctypes.c_int
+        lib.aligner_runtime_step.argtypes = [ctypes.c_void_p, ctypes.POINTER(Imu), ctypes.POINTER(Nav)]
+        lib.aligner_runtime_step.restype = ctypes.c_int
+        lib.aligner_runtime_finish.argtypes = [ctypes.c_void_p]
+        lib.aligner_runtime_finish.restype = ctypes.c_int
+        lib.aligner_runtime_read.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.POINTER(Estimate)]
+        lib.aligner_runtime_read.restype = ctypes.c_int
         lib.aligner_runtime_strerror.argtypes = [ctypes.c_int]
         lib.aligner_runtime_strerror.restype = ctypes.c_char_p
         _declared = True

@@ -341,6 +341,49 @@ def joseph_update(x, p, h, r_diag, innov):
 
 # ------------------------------------------------------------------------ the filter
 
+@dataclass(frozen=True)
+class FilterConstants:
+    """What the filter runs with besides the settings, from the IMU step and the start:
+    stride (IMU epochs between updates), feedback_stride (epochs between feedbacks, a
+    multiple of stride; 0 = feedforward), q_psd (aligner.generated.kalman_state noise
+    layout: VRW^2, ARW^2, bias random walks^2), prior_full (N_STATE,) prior sigmas."""
+
+    stride: int
+    feedback_stride: int
+    q_psd: np.ndarray
+    prior_full: np.ndarray
+
+
+def filter_constants(s: KalmanSettings, dt_s: float, lat0_rad: float, h0_m: float) -> FilterConstants:
+    """The filter's constants for an IMU step dt_s (s; the record's median step) and a
+    start at latitude lat0_rad, height h0_m (the prior of dp is the position sigma in
+    radians there). Used by run() and by the online filter (aligner.online)."""
+    rate = 1.0 / dt_s
+    if s.measurement_rate_hz > rate * (1 + 1e-9):
+        raise ValueError(f"measurement_rate_hz {s.measurement_rate_hz:g} exceeds the slave rate {rate:g} Hz")
+    stride = max(1, int(round(rate / s.measurement_rate_hz)))
+    fb = max(1, int(round(s.feedback_interval_s / (stride * dt_s)))) * stride if s.mode == "feedback" else 0
+    g = grade_noise(s.grade, rate)
+    arw = g["arw_rad_rts"] if s.arw_rad_rts is None else _vec3_nonneg("arw", s.arw_rad_rts)
+    vrw = g["vrw_mps_rts"] if s.vrw_mps_rts is None else _vec3_nonneg("vrw", s.vrw_mps_rts)
+    q_psd = np.zeros(S.N_NOISE)
+    q_psd[S.N_ACC], q_psd[S.N_GYRO] = vrw**2, arw**2
+    q_psd[S.U_ACC] = _vec3_nonneg("", s.rw_bias_acc_mps2_rts)**2
+    q_psd[S.U_GYRO] = _vec3_nonneg("", s.rw_bias_gyro_radps_rts)**2
+    sig_bg = g["bias_gyro_radps"] if s.sigma_bias_gyro_radps is None else _vec3_nonneg("", s.sigma_bias_gyro_radps)
+    sig_ba = g["bias_acc_mps2"] if s.sigma_bias_acc_mps2 is None else _vec3_nonneg("", s.sigma_bias_acc_mps2)
+    # initial errors of the transfer = the master's: its attitude, velocity, position sigma
+    from .earth import radii_m
+    rn0, re0 = radii_m(lat0_rad)
+    sp_m = s.sigma_position_m
+    prior_full = np.empty(S.N_STATE)
+    prior_full[EPS], prior_full[DV] = s.sigma_attitude_rad, s.sigma_velocity_mps
+    prior_full[DP] = [sp_m / (rn0 + h0_m), sp_m / ((re0 + h0_m) * math.cos(lat0_rad)), sp_m]
+    prior_full[B_A], prior_full[B_G] = sig_ba, sig_bg
+    prior_full[MU], prior_full[LEVER] = _vec3_nonneg("", s.sigma_misalignment_rad), _vec3_nonneg("", s.sigma_lever_arm_m)
+    return FilterConstants(stride, fb, q_psd, prior_full)
+
+
 def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = None) -> KalmanOutput:
     """The filter on a master record and a slave IMU record (module docstring).
 
@@ -357,30 +400,9 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     n = len(t)
     nav = master.nav
     dt_med = float(np.median(np.diff(t)))
-    rate = 1.0 / dt_med
-    if s.measurement_rate_hz > rate * (1 + 1e-9):
-        raise ValueError(f"measurement_rate_hz {s.measurement_rate_hz:g} exceeds the slave rate {rate:g} Hz")
-    stride = max(1, int(round(rate / s.measurement_rate_hz)))
+    fc = filter_constants(s, dt_med, float(nav.lat_rad[0]), float(nav.h_m[0]))
+    stride, q_psd, prior_full, sig_bg = fc.stride, fc.q_psd, fc.prior_full, fc.prior_full[B_G]
     require_duration(slave, stride * dt_med * (1 - 1e-9), f"Kalman filter's measurement interval ({stride} samples)")
-
-    g = grade_noise(s.grade, rate)
-    arw = g["arw_rad_rts"] if s.arw_rad_rts is None else _vec3_nonneg("arw", s.arw_rad_rts)
-    vrw = g["vrw_mps_rts"] if s.vrw_mps_rts is None else _vec3_nonneg("vrw", s.vrw_mps_rts)
-    q_psd = np.zeros(S.N_NOISE)
-    q_psd[S.N_ACC], q_psd[S.N_GYRO] = vrw**2, arw**2
-    q_psd[S.U_ACC] = _vec3_nonneg("", s.rw_bias_acc_mps2_rts)**2
-    q_psd[S.U_GYRO] = _vec3_nonneg("", s.rw_bias_gyro_radps_rts)**2
-    sig_bg = g["bias_gyro_radps"] if s.sigma_bias_gyro_radps is None else _vec3_nonneg("", s.sigma_bias_gyro_radps)
-    sig_ba = g["bias_acc_mps2"] if s.sigma_bias_acc_mps2 is None else _vec3_nonneg("", s.sigma_bias_acc_mps2)
-    # initial errors of the transfer = the master's: its attitude, velocity, position sigma
-    from .earth import radii_m
-    rn0, re0 = radii_m(float(nav.lat_rad[0]))
-    sp_m = s.sigma_position_m
-    prior_full = np.empty(S.N_STATE)
-    prior_full[EPS], prior_full[DV] = s.sigma_attitude_rad, s.sigma_velocity_mps
-    prior_full[DP] = [sp_m / (rn0 + nav.h_m[0]), sp_m / ((re0 + nav.h_m[0]) * math.cos(nav.lat_rad[0])), sp_m]
-    prior_full[B_A], prior_full[B_G] = sig_ba, sig_bg
-    prior_full[MU], prior_full[LEVER] = _vec3_nonneg("", s.sigma_misalignment_rad), _vec3_nonneg("", s.sigma_lever_arm_m)
     keep = state_index(s)
     ns = len(keep)
     has_mu, has_r = bool(s.estimate_misalignment), bool(s.estimate_lever_arm)
@@ -395,12 +417,8 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     # epochs: measurements every `stride` samples; feedback every whole number of them
     meas = np.zeros(n, dtype=bool)
     meas[stride::stride] = True
-    if s.mode == "feedback":
-        fb = max(1, int(round(s.feedback_interval_s / (stride * dt_med)))) * stride
-        bounds = list(range(0, n - 1, fb)) + [n - 1]
-    else:
-        fb = 0                     # feedforward: no feedback
-        bounds = [0, n - 1]
+    fb = fc.feedback_stride
+    bounds = list(range(0, n - 1, fb)) + [n - 1] if fb else [0, n - 1]
     bounds = sorted(set(bounds))
 
     first_interval_s = t[bounds[1]] - t[0]

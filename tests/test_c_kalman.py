@@ -150,14 +150,14 @@ def test_c_stream_api_state_unchanged_on_bad_samples():
     nav = sim.master.nav
 
     def nav_at(k):
-        return CK.Nav(nav.t_s[k], CK._d3(*nav.rpy_rad[k]), CK._d3(*nav.v_ned_mps[k]), nav.lat_rad[k], nav.lon_rad[k],
+        return CK.Nav(nav.t_s[k], CK.D3(*nav.rpy_rad[k]), CK.D3(*nav.v_ned_mps[k]), nav.lat_rad[k], nav.lon_rad[k],
                       nav.h_m[k])
 
     def imu_at(k, t=None, f0=None):
         f = list(sim.slave.f_b_mps2[k])
         if f0 is not None:
             f[0] = f0
-        return CK.Imu(sim.slave.t_s[k] if t is None else t, CK._d3(*f), CK._d3(*sim.slave.w_ib_b_radps[k]))
+        return CK.Imu(sim.slave.t_s[k] if t is None else t, CK.D3(*f), CK.D3(*sim.slave.w_ib_b_radps[k]))
 
     assert lib.aligner_kf_init(buf, ctypes.byref(cfg), ctypes.byref(nav_at(0))) == 0
     for k in range(20):

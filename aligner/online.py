@@ -1,0 +1,472 @@
+"""Online (sample-by-sample) transfer alignment: the differential method and the Kalman
+filter fed one master solution and one slave IMU sample at a time, for live use (a ROS 2
+node, a companion computer, a test stand). docs/online.md has the contract and a ROS 2
+example.
+
+    est = aligner.online.Kalman({"grade": "consumer"}, rate_hz=100.0)
+    est.push_master(t, rpy_rad, v_ned_mps, lat_rad, lon_rad, h_m)   # the master INS's solution
+    est.push_slave(t, f_b_mps2, w_ib_b_radps)                       # the slave IMU
+    e = est.estimate()          # OnlineEstimate: the latest biases with sigma, or None
+    est.finish()                # end of record (the last epoch); est.reset() starts again
+
+Contract:
+- The master's solution is needed at every slave epoch (the same t_s): the runtimes
+  compare the two there (a navigation system usually outputs at its IMU's epochs;
+  resample upstream otherwise). The two streams may arrive in any interleaving: a slave
+  sample waits until the master at its time arrives, and the other way round (late
+  samples are buffered). Within each stream times must increase: a sample at or before
+  the stream's previous one is refused (ValueError); so is a master solution at a time no
+  slave sample has, and a slave sample whose master never comes (detected when the other
+  stream has moved past it). A refused or bad sample (NaN, out of range, a bad step)
+  raises ValueError and changes nothing: the caller may skip it and go on.
+- Backend: the C runtimes (c/aligner_runtime.c, c/aligner_kf.c, through ctypes) when
+  the library is built or can be built; otherwise Python (backend="python"), which
+  recomputes the record so far with the batch Python method at each estimate() (the same
+  numbers as the C runtime to 1e-9, tests/test_online.py; O(record) per estimate()).
+- The estimates are those of the batch method with the same backend, epoch for epoch:
+  aligner.estimate(..., backend="c") (the differential method's, and for the Kalman
+  filter the one-pass filter, passes=1: an online filter cannot go over the record
+  twice). estimate() returns the latest epoch estimated so far: the differential method
+  estimates epoch k when sample k+1 arrives (central differences); the Kalman filter at
+  each update epoch (with mean-prev samples and the lever arm: one sample later).
+- sigma: the Kalman filter's covariance; for the differential method the batch method's
+  noise propagation with the noise density measured (Allan variance at 0.2 s clusters)
+  from the per-epoch estimates so far, so that at the end it is the batch's sigma.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .data import ImuData, MasterData, NavSolution
+
+__all__ = ["Differential", "Kalman", "OnlineEstimate"]
+
+
+@dataclass(frozen=True)
+class OnlineEstimate:
+    """The latest estimate. epoch: index of the slave epoch it is for (0 = the first);
+    t_s: its time, s. bias_acc_mps2, bias_gyro_radps (3,): body axes; sigma_* their
+    one-sigma (NaN while the differential method has measured no noise yet: fewer than 3
+    clusters of 0.2 s). misalignment_rad, lever_arm_m and their sigmas (3,): the Kalman
+    filter's when estimated, else None. backend: "c" | "python"."""
+
+    epoch: int
+    t_s: float
+    bias_acc_mps2: np.ndarray
+    bias_gyro_radps: np.ndarray
+    sigma_bias_acc_mps2: np.ndarray
+    sigma_bias_gyro_radps: np.ndarray
+    misalignment_rad: np.ndarray | None
+    sigma_misalignment_rad: np.ndarray | None
+    lever_arm_m: np.ndarray | None
+    sigma_lever_arm_m: np.ndarray | None
+    backend: str
+
+
+def _vec3(name, v) -> tuple:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape != (3,):
+        raise ValueError(f"{name} must have 3 components, got {v!r}")
+    return tuple(float(x) for x in a)
+
+
+def _c_available() -> bool:
+    try:
+        from . import c_kalman
+        c_kalman.library()
+        return True
+    except (OSError, RuntimeError):
+        return False
+
+
+class _Online:
+    """The buffering and ordering shared by both estimators; subclasses provide the engine."""
+
+    method = ""
+
+    def __init__(self, rate_hz: float, imu_samples: str, backend: str | None):
+        from .c_backend import SAMPLES
+
+        if isinstance(rate_hz, bool) or not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz)
+                                             and rate_hz > 0):
+            raise ValueError(f"rate_hz (the slave IMU's nominal rate, Hz) must be a positive number, got {rate_hz!r}")
+        if imu_samples not in SAMPLES:
+            raise ValueError(f"imu_samples must be one of {tuple(SAMPLES)}, got {imu_samples!r}")
+        if backend is None:
+            backend = "c" if _c_available() else "python"
+        if backend not in ("c", "python"):
+            raise ValueError(f"backend must be 'c', 'python' or None (C when available), got {backend!r}")
+        self.rate_hz = float(rate_hz)
+        self.imu_samples = imu_samples
+        self.backend = backend
+        self.reset()
+
+    # ---------------------------------------------------------------- the streams
+
+    def reset(self) -> None:
+        """Forget everything: the next matched pair of samples starts a new alignment."""
+        self._slave: deque = deque()
+        self._master: deque = deque()
+        self._last_slave_t = -math.inf
+        self._last_master_t = -math.inf
+        self._n = 0                       # epochs stepped
+        self._finished = False
+        self._records = []                # python backend: the (t, f, w, nav) stepped
+        self._reset_engine()
+
+    def push_slave(self, t_s: float, f_b_mps2, w_ib_b_radps) -> None:
+        """One slave IMU sample at t_s (s): specific force f_b_mps2 (m/s^2) and angular rate
+        w_ib_b_radps (rad/s), body axes (x forward, y right, z down)."""
+        t = float(t_s)
+        if self._finished:
+            raise ValueError(f"{self.method}: finished; reset() to start again")
+        if not t > self._last_slave_t:
+            raise ValueError(f"{self.method}: slave sample at t = {t!r} s is not after the previous one "
+                             f"(t = {self._last_slave_t!r} s): out of order, refused")
+        sample = (t, _vec3("f_b_mps2", f_b_mps2), _vec3("w_ib_b_radps", w_ib_b_radps))
+        self._slave.append(sample)
+        self._last_slave_t = t
+        self._drain()
+
+    def push_master(self, t_s: float, rpy_rad, v_ned_mps, lat_rad: float, lon_rad: float, h_m: float) -> None:
+        """The master's navigation solution at t_s (s): roll, pitch, yaw (rad, ZYX), NED
+        velocity (m/s), geodetic latitude and longitude (rad), height (m, WGS-84)."""
+        t = float(t_s)
+        if self._finished:
+            raise ValueError(f"{self.method}: finished; reset() to start again")
+        if not t > self._last_master_t:
+            raise ValueError(f"{self.method}: master solution at t = {t!r} s is not after the previous one "
+                             f"(t = {self._last_master_t!r} s): out of order, refused")
+        nav = (t, _vec3("rpy_rad", rpy_rad), _vec3("v_ned_mps", v_ned_mps), float(lat_rad), float(lon_rad),
+               float(h_m))
+        self._master.append(nav)
+        self._last_master_t = t
+        self._drain()
+
+    def _drain(self) -> None:
+        while self._slave and self._master:
+            s, m = self._slave[0], self._master[0]
+            if s[0] == m[0]:
+                self._slave.popleft()
+                self._master.popleft()
+                self._step(s, m)
+            elif m[0] < s[0]:
+                self._master.popleft()
+                raise ValueError(f"{self.method}: master solution at t = {m[0]!r} s has no slave sample at its time "
+                                 "(the master is needed at the slave's epochs; resample it upstream): refused")
+            else:
+                self._slave.popleft()
+                raise ValueError(f"{self.method}: slave sample at t = {s[0]!r} s has no master solution at its time "
+                                 f"(the master's next one is at t = {m[0]!r} s): refused")
+
+    def _step(self, s, m) -> None:
+        if self.backend == "python":
+            self._check_python(s, m)
+            self._records.append((s, m))
+            self._n += 1
+            return
+        self._c_step(s, m)
+        self._n += 1
+
+    def _check_python(self, s, m) -> None:
+        """The Python backend's refusals: non-finite values and a time step outside
+        [1e-6 s, 1 s] (the C runtime also checks the physical range of every value)."""
+        vals = [s[0], *s[1], *s[2], m[0], *m[1], *m[2], *m[3:]]
+        if not all(math.isfinite(v) for v in vals):
+            raise ValueError(f"{self.method}: a sample at t = {s[0]!r} s is NaN or infinite: refused")
+        if self._records and not 1e-6 <= s[0] - self._records[-1][0][0] <= 1.0:
+            raise ValueError(f"{self.method}: time step at t = {s[0]!r} s outside [1e-6, 1] s: refused")
+
+    def finish(self) -> OnlineEstimate | None:
+        """End of the record: estimates the last epoch(s); no sample is taken afterwards."""
+        if self._finished:
+            raise ValueError(f"{self.method}: already finished")
+        if self.backend == "c" and self._n:
+            self._c_finish()
+        self._finished = True
+        return self.estimate()
+
+    # python backend: the buffered record as data objects
+    def _record(self):
+        t = np.array([s[0] for s, _ in self._records])
+        f = np.array([s[1] for s, _ in self._records])
+        w = np.array([s[2] for s, _ in self._records])
+        nav = NavSolution(t, np.array([m[1] for _, m in self._records]), np.array([m[2] for _, m in self._records]),
+                          np.array([m[3] for _, m in self._records]), np.array([m[4] for _, m in self._records]),
+                          np.array([m[5] for _, m in self._records]))
+        slave = ImuData(t, f, w, self.imu_samples)
+        slave.source = f"online {self.method}"
+        return MasterData(nav), slave
+
+    def _raise_c(self, rc: int, s) -> None:
+        from .c_kalman import error_message
+
+        raise ValueError(f"{self.method}: sample at t = {s[0]!r} s refused by the C runtime: {error_message(rc)}")
+
+    @staticmethod
+    def _structs(s, m):
+        from .c_kalman import D3, Imu, Nav
+
+        return Imu(s[0], D3(*s[1]), D3(*s[2])), Nav(m[0], D3(*m[1]), D3(*m[2]), m[3], m[4], m[5])
+
+
+class Differential(_Online):
+    """The differential method online (aligner.differential; the C runtime
+    c/aligner_runtime.c). settings: DifferentialSettings fields (a dict or the
+    dataclass; differentiator "central", solve "nonlinear" or "linear", the feedback
+    interval at least 3 samples); rate_hz: the slave IMU's nominal rate (the noise
+    density's cluster length and the feedback check use it); imu_samples: what a slave
+    sample means; backend: "c", "python" or None (C when available)."""
+
+    method = "online differential"
+
+    def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = "instant", backend: str | None = None):
+        from .differential import DifferentialSettings
+
+        if settings is None:
+            s = DifferentialSettings()
+        elif isinstance(settings, DifferentialSettings):
+            s = settings
+        else:
+            s = DifferentialSettings.from_kwargs(**dict(settings))
+        if s.differentiator != "central" or s.solve == "rootfinder":
+            raise ValueError("the online differential method differentiates by central differences and solves "
+                             "in closed form (differentiator='central', solve='nonlinear' or 'linear')")
+        if s.feedback_interval_s is not None and s.feedback_interval_s * rate_hz < 3 * (1 - 1e-9):
+            raise ValueError(f"feedback_interval_s = {s.feedback_interval_s:g} s is shorter than 3 IMU steps")
+        self.settings = s
+        super().__init__(rate_hz, imu_samples, backend)
+
+    def _reset_engine(self) -> None:
+        self._rt = None
+        self._t0 = None
+        self._emitted = []                  # (epoch, t, y (6,), raw (6,))
+
+    def _c_step(self, s, m) -> None:
+        from . import c_backend
+        from .c_kalman import library
+
+        lib = library()
+        imu, nav = self._structs(s, m)
+        if self._rt is None:
+            st = self.settings
+            cfg = c_backend.make_config(st.lowpass_tau_s, st.lowpass_growth, st.lowpass_init, st.misalignment_order,
+                                        st.solve, self.imu_samples, st.feedback_interval_s)
+            buf = ctypes.create_string_buffer(lib.aligner_runtime_state_size())
+            rc = lib.aligner_runtime_init(buf, ctypes.byref(cfg), ctypes.byref(nav))
+            if rc != 0:
+                self._raise_c(rc, s)
+            self._rt = buf
+        rc = lib.aligner_runtime_step(self._rt, ctypes.byref(imu), ctypes.byref(nav))
+        if rc < 0:
+            if self._n == 0:
+                self._rt = None
+            self._raise_c(rc, s)
+        self._collect(rc)
+
+    def _collect(self, count: int) -> None:
+        from .c_kalman import Estimate, library
+
+        lib = library()
+        e = Estimate()
+        for back in range(count - 1, -1, -1):
+            lib.aligner_runtime_read(self._rt, back, ctypes.byref(e))
+            self._emitted.append((e.epoch, e.t_s, np.r_[e.bias_acc_mps2[:], e.bias_gyro_radps[:]],
+                                  np.r_[e.raw_acc_mps2[:], e.raw_gyro_radps[:]]))
+
+    def _c_finish(self) -> None:
+        from .c_kalman import error_message, library
+
+        rc = library().aligner_runtime_finish(self._rt)
+        if rc < 0:
+            raise ValueError(f"{self.method}: finish: {error_message(rc)}")
+        self._collect(rc)
+
+    def estimate(self) -> OnlineEstimate | None:
+        """The latest estimate (None before the first: the differential method needs 3 epochs)."""
+        if self.backend == "python":
+            rows = self._python_rows()
+        else:
+            rows = self._emitted
+        if not rows:
+            return None
+        return self._with_sigma(rows)
+
+    def _python_rows(self):
+        from .differential import run
+
+        n = len(self._records)
+        s = self.settings
+        if n < 3 or self._records[-1][0][0] - self._records[0][0][0] < 4 * s.lowpass_tau_s:
+            return []                  # the batch method needs 4 filter time constants
+        master, slave = self._record()
+        out = run(master, slave, type(s)(**{**s.to_dict(), "ins": "streaming"}))
+        last = n - 1 if self._finished else n - 2
+        raw = np.hstack([out.raw_acc_mps2, out.raw_gyro_radps])
+        y = np.hstack([out.acc_mps2, out.gyro_radps])
+        return [(k, out.t_s[k], y[k], raw[k]) for k in range(last + 1)]
+
+    def _with_sigma(self, rows) -> OnlineEstimate:
+        """sigma of the latest row: the batch method's propagation (differential._filtered_sigma)
+        with the noise density (differential.noise_density) of the rows so far."""
+        from .differential import lowpass_coefficients, noise_density
+
+        t = np.array([r[1] for r in rows])
+        y = np.array([r[2] for r in rows])
+        raw = np.array([r[3] for r in rows])
+        k, tk = rows[-1][0], rows[-1][1]
+        if len(t) < 2:
+            sig = np.full(6, np.nan)
+        else:
+            dens = noise_density(t, raw)
+            a_lp, _ = lowpass_coefficients(t, self.settings)
+            dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+            g = 0.0 if self.settings.lowpass_init == "zero" else 1.0 / dt[0]
+            for ak, dk in zip(a_lp, dt):
+                g = ak * ak * g + (1 - ak) ** 2 / dk
+            var = dens**2 * g
+            if self.settings.lowpass_init == "zero":
+                p = math.exp(float(np.sum(np.log(a_lp))))
+                var = var + (np.abs(y[-1]) * p / max(1 - p, 1e-300)) ** 2
+            sig = np.sqrt(var)
+        return OnlineEstimate(epoch=int(k), t_s=float(tk), bias_acc_mps2=y[-1][:3].copy(),
+                              bias_gyro_radps=y[-1][3:].copy(), sigma_bias_acc_mps2=sig[:3],
+                              sigma_bias_gyro_radps=sig[3:], misalignment_rad=None, sigma_misalignment_rad=None,
+                              lever_arm_m=None, sigma_lever_arm_m=None, backend=self.backend)
+
+
+class Kalman(_Online):
+    """The Kalman filter online (aligner.kalman; the C runtime c/aligner_kf.c), one pass
+    (passes must be None or 1). settings: KalmanSettings fields (a dict or the
+    dataclass); rate_hz: the slave IMU's nominal rate (the update and feedback strides
+    and the grade's noise per sample come from it, as from the median step in the batch
+    method); imu_samples: what a slave sample means; backend: "c", "python" or None."""
+
+    method = "online kalman"
+
+    def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = "instant", backend: str | None = None):
+        from .kalman import KalmanSettings
+
+        if settings is None:
+            s = KalmanSettings()
+        elif isinstance(settings, KalmanSettings):
+            s = settings
+        else:
+            s = KalmanSettings.from_kwargs(**dict(settings))
+        if s.passes not in (None, 1):
+            raise ValueError(f"the online Kalman filter makes one pass over the data (passes=1), got passes={s.passes}")
+        if s.ins == "batch":
+            raise ValueError("the online Kalman filter runs the streaming (causal) INS; ins='batch' needs the record")
+        self.settings = s
+        super().__init__(rate_hz, imu_samples, backend)
+
+    def _reset_engine(self) -> None:
+        self._kf = None
+        self._latest = None
+        self._fc = None
+
+    def _constants(self, m):
+        from .kalman import filter_constants
+
+        if self._fc is None:
+            self._fc = filter_constants(self.settings, 1.0 / self.rate_hz, m[3], m[5])
+        return self._fc
+
+    def _c_step(self, s, m) -> None:
+        from .c_kalman import library, make_config
+
+        lib = library()
+        imu, nav = self._structs(s, m)
+        if self._kf is None:
+            fc = self._constants(m)
+            cfg = make_config(self.settings, self.imu_samples, fc.stride, fc.feedback_stride, fc.q_psd, fc.prior_full,
+                              self.settings.measurement_list())
+            buf = ctypes.create_string_buffer(lib.aligner_kf_state_size())
+            rc = lib.aligner_kf_init(buf, ctypes.byref(cfg), ctypes.byref(nav))
+            if rc != 0:
+                self._fc = None
+                self._raise_c(rc, s)
+            self._kf = buf
+            self._read()
+        rc = lib.aligner_kf_step(self._kf, ctypes.byref(imu), ctypes.byref(nav))
+        if rc < 0:
+            if self._n == 0:
+                self._kf, self._fc = None, None
+            self._raise_c(rc, s)
+        if rc > 0:
+            self._read()
+
+    def _read(self) -> None:
+        from .c_kalman import KfEstimate, library
+
+        e = KfEstimate()
+        library().aligner_kf_read(self._kf, ctypes.byref(e))
+        self._latest = (e.epoch, e.t_s, np.array(e.x[:]), np.array(e.sigma[:]))
+
+    def _c_finish(self) -> None:
+        from .c_kalman import error_message, library
+
+        rc = library().aligner_kf_finish(self._kf)
+        if rc < 0:
+            raise ValueError(f"{self.method}: finish: {error_message(rc)}")
+        if rc > 0:
+            self._read()
+
+    def estimate(self) -> OnlineEstimate | None:
+        """The latest estimate: the prior after the first epoch, then each update's."""
+        row = self._python_row() if self.backend == "python" else self._latest
+        if row is None:
+            return None
+        from .generated import kalman_state as S
+
+        k, t, x, sig = row
+        has_mu, has_r = bool(self.settings.estimate_misalignment), bool(self.settings.estimate_lever_arm)
+        return OnlineEstimate(epoch=int(k), t_s=float(t), bias_acc_mps2=x[S.B_A].copy(),
+                              bias_gyro_radps=x[S.B_G].copy(), sigma_bias_acc_mps2=sig[S.B_A].copy(),
+                              sigma_bias_gyro_radps=sig[S.B_G].copy(),
+                              misalignment_rad=x[S.MU].copy() if has_mu else None,
+                              sigma_misalignment_rad=sig[S.MU].copy() if has_mu else None,
+                              lever_arm_m=x[S.LEVER].copy() if has_r else None,
+                              sigma_lever_arm_m=sig[S.LEVER].copy() if has_r else None, backend=self.backend)
+
+    def _python_row(self):
+        """The Python filter (streaming INS, one pass) over the record so far; its latest
+        row the C filter would have produced by now."""
+        from .generated import kalman_state as S
+        from .kalman import run, state_index
+
+        n = len(self._records)
+        if n == 0:
+            return None
+        m0 = self._records[0][1]
+        fc = self._constants(m0)
+        s = type(self.settings)(**{**self.settings.to_dict(), "ins": "streaming", "passes": 1, "backend": "python"})
+        if n < fc.stride + 1:          # no update yet: the prior
+            keep = state_index(s)
+            x = np.zeros(S.N_STATE)
+            sig = np.full(S.N_STATE, np.nan)
+            sig[keep] = fc.prior_full[keep]
+            return (0, m0[0], x, sig)
+        master, slave = self._record()
+        out = run(master, slave, s)
+        rows_epochs = np.r_[0, np.arange(fc.stride, n, fc.stride)]
+        rows_epochs = rows_epochs[:len(out.t_s)]
+        j = len(out.t_s) - 1
+        deferred = (self.imu_samples == "mean-prev" and s.estimate_lever_arm and not self._finished
+                    and rows_epochs[j] == n - 1 and not (fc.feedback_stride and (n - 1) % fc.feedback_stride == 0))
+        if deferred:
+            j -= 1
+        x = np.zeros(S.N_STATE)
+        sig = np.full(S.N_STATE, np.nan)
+        x[S.B_A], x[S.B_G] = out.bias_acc_mps2[j], out.bias_gyro_radps[j]
+        sig[S.B_A], sig[S.B_G] = out.sigma_bias_acc_mps2[j], out.sigma_bias_gyro_radps[j]
+        if out.misalignment_rad is not None:
+            x[S.MU], sig[S.MU] = out.misalignment_rad[j], out.sigma_misalignment_rad[j]
+        if out.lever_arm_m is not None:
+            x[S.LEVER], sig[S.LEVER] = out.lever_arm_m[j], out.sigma_lever_arm_m[j]
+        return (int(rows_epochs[j]), float(out.t_s[j]), x, sig)

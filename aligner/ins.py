@@ -57,7 +57,8 @@ _TOL_POS_M = 1e-8
 _MAX_SWEEPS = 40
 
 
-def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = "instant") -> NavSolution:
+def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = "instant", *,
+              q0_wxyz=None, return_quaternions: bool = False):
     """Integrate IMU samples into a navigation solution at every epoch.
 
     t_s: (N,) strictly increasing sample times, s. Steps may vary; the cubic sample model
@@ -74,6 +75,9 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
 
     Returns a :class:`~aligner.data.NavSolution` at the N epochs t_s, with initial at
     epoch 0. Fourth-order accurate in the step (see the module docstring).
+    q0_wxyz: the initial attitude as a quaternion (w, x, y, z) body -> NED, instead of
+    initial's Euler angles (exact at pitch +-90 deg, where Euler angles lose digits);
+    return_quaternions: also return the attitude quaternions (N, 4), (w, x, y, z).
     """
     t, f, w = _check_inputs(t_s, f_b_mps2, w_ib_b_radps, imu_samples)
     rpy0 = np.asarray(initial.rpy_rad, dtype=float).reshape(3)
@@ -86,7 +90,11 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
 
     n_ep = len(t)
     q_att = np.empty((n_ep, 4))
-    q_att[0] = Rotation.from_euler("ZYX", rpy0[::-1]).as_quat()
+    if q0_wxyz is None:
+        q_att[0] = Rotation.from_euler("ZYX", rpy0[::-1]).as_quat()
+    else:
+        w0, x0, y0, z0 = (float(c) for c in q0_wxyz)
+        q_att[0] = (x0, y0, z0, w0)               # scipy's order: (x, y, z, w)
     v = np.empty((n_ep, 3))
     v[0] = v0
     # position as offsets from the start keeps the increments' relative precision.
@@ -97,10 +105,11 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
 
     rot = Rotation.from_quat(q_att)
     rpy = rot.as_euler("ZYX")[:, ::-1]
-    return NavSolution(
+    sol = NavSolution(
         t_s=t.copy(), rpy_rad=rpy, v_ned_mps=v,
         lat_rad=p0[0] + dpos[:, 0], lon_rad=p0[1] + dpos[:, 1], h_m=p0[2] + dpos[:, 2],
     )
+    return (sol, q_att[:, [3, 0, 1, 2]].copy()) if return_quaternions else sol
 
 
 # ----------------------------------------------------------------------------- inputs

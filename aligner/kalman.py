@@ -97,7 +97,8 @@ from .generated import kalman_state as S
 from .generated.kalman_state import B_A, B_G, DP, DV, EPS, LEVER, MU
 from .ins import integrate
 from .io import require_duration
-from .misalignment import dcm_from_euler, misalignment, wrap_pi
+from .misalignment import wrap_pi
+from .streaming import euler_from_quat, quat_from_euler, quat_from_rotvec, quat_mul, rotvec_between
 
 MODES = ("feedforward", "feedback")
 #: where the filter runs: this module (numpy) or the C runtime (c/aligner_kf.c, aligner/c_kalman.py)
@@ -437,7 +438,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         corr_g, corr_a, corr_mu = (c.copy() for c in corr0)
         x = np.zeros(ns)
         p = p0.copy()                  # the prior covariance, scaled
-        start = nav.at(0)
+        start, q_start = nav.at(0), None      # q_start: the restart's attitude quaternion (w, x, y, z)
         est0 = np.zeros(S.N_STATE)
         est0[B_G], est0[B_A], est0[MU] = corr_g, corr_a, corr_mu
         sig0 = np.full(S.N_STATE, np.nan)
@@ -452,9 +453,11 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             w_pt = _at_epochs(w_c, slave.samples)
             if streaming:
                 from .streaming import integrate as integrate_streaming
-                sol = integrate_streaming(t[seg], f_c, w_c, start, imu_samples=slave.samples)
+                sol, q_sol = integrate_streaming(t[seg], f_c, w_c, start, imu_samples=slave.samples,
+                                                 q0_wxyz=q_start, return_quaternions=True)
             else:
-                sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples)
+                sol, q_sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples, q0_wxyz=q_start,
+                                       return_quaternions=True)
             mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
                                nav.lon_rad[seg], nav.h_m[seg])
             for c0 in range(0, b - a, _BLOCK_STEPS):
@@ -471,7 +474,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                     if not meas[k]:
                         continue
                     i = k - a
-                    z, h = _measurement(parts, s.attitude_form, nav, k, sol, i, w_pt[i])
+                    z, h = _measurement(parts, s.attitude_form, nav, k, sol, q_sol, i, w_pt[i])
                     hs = h[:, keep] * d[None, :]
                     x, p, nis = joseph_update(x, p, hs, r_diag, z - hs @ x)
                     rows_t.append(t[k])
@@ -488,11 +491,10 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             if s.mode == "feedback" and b < n - 1:
                 est = np.zeros(S.N_STATE)
                 est[keep] = d * x
-                c_hat = dcm_from_euler(sol.rpy_rad[-1])
-                c_new = Rotation.from_rotvec(-est[EPS]).as_matrix() @ c_hat
-                ypr = Rotation.from_matrix(c_new).as_euler("ZYX")
+                # C <- exp(-[eps x]) C, in quaternions (no Euler angles: exact at pitch +-90 deg)
+                q_start = quat_mul(quat_from_rotvec(tuple(-est[EPS])), tuple(q_sol[-1]))
                 dlat, dlon, dh = est[DP]
-                start = NavState(rpy_rad=ypr[::-1].copy(), v_ned_mps=sol.v_ned_mps[-1] - est[DV],
+                start = NavState(rpy_rad=np.array(euler_from_quat(q_start)), v_ned_mps=sol.v_ned_mps[-1] - est[DV],
                                  lat_rad=float(sol.lat_rad[-1] - dlat), lon_rad=float(sol.lon_rad[-1] - dlon),
                                  h_m=float(sol.h_m[-1] - dh))
                 # residual bias of the corrected IMU is C_sb_hat^T (b - b_hat): map it back
@@ -564,9 +566,12 @@ def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_
     return p[np.ix_(keep, keep)]
 
 
-def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolution, i: int, w_ib_b_radps):
+def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolution, q_sol, i: int, w_ib_b_radps):
     """z (m,) and H (m, N_STATE) at master epoch k / slave-INS epoch i (slave minus master);
-    w_ib_b_radps: the (corrected) slave rate there, for the lever-arm columns."""
+    q_sol: the slave INS's attitude quaternions (w, x, y, z); w_ib_b_radps: the (corrected)
+    slave rate there, for the lever-arm columns. The rotation-vector attitude measurement
+    is formed from the quaternions, not from the slave's Euler angles, which lose digits
+    near pitch +-90 deg (roll and yaw are then each the angle of two tiny numbers)."""
     rpy_m = nav.rpy_rad[k]
     hv, ha, he, hp = _gen.kalman_measurement_jacobians(rpy_m, nav.v_ned_mps[k], nav.lat_rad[k], nav.h_m[k],
                                                        w_ib_b_radps)
@@ -577,7 +582,7 @@ def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolutio
             hs.append(hv)
         elif part == "attitude":
             if attitude_form == "rotvec":
-                zs.append(misalignment(rpy_m, sol.rpy_rad[i], order="exact"))
+                zs.append(np.array(rotvec_between(quat_from_euler(rpy_m), q_sol[i])))
                 hs.append(ha)
             else:
                 zs.append(wrap_pi(sol.rpy_rad[i] - rpy_m))

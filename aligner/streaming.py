@@ -115,6 +115,30 @@ def euler_from_quat(q):
             math.atan2(c[3], c[0]))
 
 
+def quat_mul(a, b):
+    """Hamilton product a b of quaternions (w, x, y, z): C(a b) = C(a) C(b)."""
+    return _quat_mul(a, b)
+
+
+def quat_from_rotvec(v):
+    """Quaternion (w, x, y, z) of the rotation vector v (rad), as the C runtime forms it."""
+    return _quat_from_rotvec(v)
+
+
+def rotvec_between(q_master, q_slave):
+    """eps (rad, NED) with C_slave = exp([eps x]) C_master, from the two attitude
+    quaternions (w, x, y, z): the rotation vector of q_slave conj(q_master). Unlike the
+    log map of Euler angles it has no singularity at pitch +-90 deg (c/aligner_kf.c
+    computes it statement for statement)."""
+    m = (q_master[0], -q_master[1], -q_master[2], -q_master[3])
+    r = _quat_mul(q_slave, m)
+    if r[0] < 0.0:
+        r = (-r[0], -r[1], -r[2], -r[3])
+    n = math.sqrt(r[1] * r[1] + r[2] * r[2] + r[3] * r[3])
+    k = 2.0 * math.atan2(n, r[0]) / n if n > 0.0 else 2.0 / r[0]
+    return (k * r[1], k * r[2], k * r[3])
+
+
 def _f(x) -> float:
     return float(x)
 
@@ -288,7 +312,8 @@ def _step(samples, t, f, w, k, q, v, lat, lon, h, vp, latp, hp):
     return tuple(x / nrm for x in qq), tuple(vn), lat_new, lon_new, h_new
 
 
-def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = "instant") -> NavSolution:
+def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = "instant", *,
+              q0_wxyz=None, return_quaternions: bool = False):
     """Streaming (causal) strapdown of the C runtime (module docstring).
 
     t_s (N,) strictly increasing, s; f_b_mps2 (N, 3) specific force, body, m/s^2;
@@ -296,6 +321,9 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
     NED velocity m/s, lat/lon rad, h m); imu_samples: "instant" | "mean-prev" |
     "mean-next". Returns the NavSolution at the N epochs (attitude as ZYX Euler angles
     of the propagated quaternion). Same interface as aligner.ins.integrate.
+    q0_wxyz: the initial attitude as a quaternion (w, x, y, z), instead of initial's
+    Euler angles (exact at pitch +-90 deg, where Euler angles lose digits);
+    return_quaternions: also return the attitude quaternions (N, 4), (w, x, y, z).
     """
     if imu_samples not in SAMPLES:
         raise ValueError(f"imu_samples must be one of {SAMPLES}, got {imu_samples!r}")
@@ -309,7 +337,12 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
         raise ValueError("t_s must be strictly increasing")
     f = [tuple(map(float, r)) for r in fa]
     w = [tuple(map(float, r)) for r in wa]
-    q = quat_from_euler([float(x) for x in np.asarray(initial.rpy_rad).reshape(3)])
+    if q0_wxyz is None:
+        q = quat_from_euler([float(x) for x in np.asarray(initial.rpy_rad).reshape(3)])
+    else:
+        q = tuple(float(x) for x in q0_wxyz)
+    quats = np.empty((n, 4))
+    quats[0] = q
     v = tuple(float(x) for x in np.asarray(initial.v_ned_mps).reshape(3))
     lat, lon, h = float(initial.lat_rad), float(initial.lon_rad), float(initial.h_m)
     if abs(lat) >= math.pi / 2 - POLE_MARGIN_RAD:
@@ -326,8 +359,10 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
         if abs(lat) >= math.pi / 2 - POLE_MARGIN_RAD:
             raise ValueError(f"the slave INS reached a pole at t = {t[k]:g} s")
         rpy[k], vel[k], pos[k] = euler_from_quat(q), v, (lat, lon, h)
-    return NavSolution(t_s=np.asarray(t), rpy_rad=rpy, v_ned_mps=vel,
-                       lat_rad=pos[:, 0].copy(), lon_rad=pos[:, 1].copy(), h_m=pos[:, 2].copy())
+        quats[k] = q
+    sol = NavSolution(t_s=np.asarray(t), rpy_rad=rpy, v_ned_mps=vel,
+                      lat_rad=pos[:, 0].copy(), lon_rad=pos[:, 1].copy(), h_m=pos[:, 2].copy())
+    return (sol, quats) if return_quaternions else sol
 
 
 # ----------------------------------------------------------------- the pipeline

@@ -400,6 +400,37 @@ void aligner_rotvec_quat(const double v[3], double q[4])
     quat_from_rotvec(v, q);
 }
 
+void aligner_quat_mul(const double a[4], const double b[4], double out[4])
+{
+    quat_mul(a, b, out);
+}
+
+void aligner_rotvec_between(const double q_master[4], const double q_slave[4], double eps[3])
+{
+    const double m[4] = {q_master[0], -q_master[1], -q_master[2], -q_master[3]};
+    double r[4], n, k;
+    int i;
+    quat_mul(q_slave, m, r);
+    if (r[0] < 0.0) {
+        for (i = 0; i < 4; i++) {
+            r[i] = -r[i];
+        }
+    }
+    n = sqrt(r[1] * r[1] + r[2] * r[2] + r[3] * r[3]);
+    k = n > 0.0 ? 2.0 * atan2(n, r[0]) / n : 2.0 / r[0];
+    eps[0] = k * r[1];
+    eps[1] = k * r[2];
+    eps[2] = k * r[3];
+}
+
+void aligner_ins_set_attitude(aligner_ins_t *ins, const double q[4])
+{
+    int i;
+    for (i = 0; i < 4; i++) {
+        ins->q[i] = q[i];
+    }
+}
+
 void aligner_ins_start(aligner_ins_t *ins, int imu_samples, const aligner_nav_t *start, const aligner_imu_t *imu0)
 {
     const double s4[4] = {-2.0, -1.0, 0.0, 1.0};

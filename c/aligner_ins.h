@@ -91,6 +91,9 @@ void aligner_ins_propose(const aligner_ins_t *ins, const aligner_imu_t *cur, dou
 /* Commit a proposed step (q, v, pos = lat rad, lon rad, h m). */
 void aligner_ins_commit(aligner_ins_t *ins, const aligner_imu_t *cur, const double q[4], const double v[3],
                         const double pos[3]);
+/* Set the attitude quaternion (w, x, y, z) of a just (re)started INS (exact where Euler
+ * angles lose digits, at pitch +-90 deg). */
+void aligner_ins_set_attitude(aligner_ins_t *ins, const double q[4]);
 /* The time of the latest epoch, s. */
 double aligner_ins_last_time(const aligner_ins_t *ins);
 
@@ -108,6 +111,10 @@ void aligner_euler_from_quat(const double q[4], double rpy[3]);
 void aligner_dcm_from_quat(const double q[4], double c[9]);
 void aligner_euler_from_dcm(const double c[9], double rpy[3]);
 void aligner_rotvec_quat(const double v[3], double q[4]);
+void aligner_quat_mul(const double a[4], const double b[4], double out[4]); /* C(a b) = C(a) C(b) */
+/* eps (rad) with C_slave = exp([eps x]) C_master: the rotation vector of q_slave conj(q_master)
+ * (no singularity at pitch +-90 deg, unlike a log map of Euler angles; aligner.streaming.rotvec_between) */
+void aligner_rotvec_between(const double q_master[4], const double q_slave[4], double eps[3]);
 
 #ifdef __cplusplus
 }

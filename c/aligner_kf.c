@@ -20,7 +20,6 @@
 
 #include "aligner_earth.h"
 #include "aligner_kalman.h"
-#include "aligner_misalignment.h"
 
 #define N ALIGNER_KF_N
 #define EPS_ ALIGNER_KALMAN_STATE_EPS
@@ -297,7 +296,11 @@ static int update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q
             }
         } else if (kind == ALIGNER_KF_ATTITUDE) {
             if (kf->cfg.attitude_form == ALIGNER_KF_ROTVEC) {
-                aligner_misalignment_exact(m->rpy_rad, rpy_s, zp);
+                /* from the quaternions, not the slave's Euler angles (they lose digits
+                 * near pitch +-90 deg) */
+                double q_m[4];
+                aligner_quat_from_euler(m->rpy_rad, q_m);
+                aligner_rotvec_between(q_m, q, zp);
             } else {
                 for (i = 0; i < 3; i++) {
                     zp[i] = aligner_wrap_pi(rpy_s[i] - m->rpy_rad[i]);
@@ -727,7 +730,7 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
     if (kf->cfg.feedback_stride > 0 && k % kf->cfg.feedback_stride == 0) {
         /* feedback: correct the IMU by the estimate, restart the INS from its own state
          * minus the estimated errors, reset everything but the lever arm */
-        double e[N], c_hat[9], c_eps[9], c_new[9], neg[3], rpy_s[3], tmp[3];
+        double e[N], q_eps[4], q_new[4], neg[3], tmp[3];
         aligner_nav_t start;
         for (i = 0; i < N; i++) {
             e[i] = 0.0;
@@ -735,20 +738,14 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
         for (i = 0; i < kf->n; i++) {
             e[kf->keep[i]] = kf->d[i] * x[i];
         }
-        aligner_euler_from_quat(q, rpy_s);
-        aligner_dcm_from_euler(rpy_s, c_hat);
+        /* C <- exp(-[eps x]) C, in quaternions (no Euler angles: exact at pitch +-90 deg) */
         for (i = 0; i < 3; i++) {
             neg[i] = -e[EPS_ + i];
         }
-        dcm_from_rotvec(neg, c_eps);
-        for (i = 0; i < 3; i++) {
-            for (j = 0; j < 3; j++) {
-                c_new[3 * i + j] = c_eps[3 * i] * c_hat[j] + c_eps[3 * i + 1] * c_hat[3 + j]
-                                   + c_eps[3 * i + 2] * c_hat[6 + j];
-            }
-        }
+        aligner_rotvec_quat(neg, q_eps);
+        aligner_quat_mul(q_eps, q, q_new);
         start.t_s = imu->t_s;
-        aligner_euler_from_dcm(c_new, start.rpy_rad);
+        aligner_euler_from_quat(q_new, start.rpy_rad);
         for (i = 0; i < 3; i++) {
             start.v_ned_mps[i] = v[i] - e[DV_ + i];
         }
@@ -785,6 +782,7 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
             return ALIGNER_ERR_DIVERGED;
         }
         aligner_ins_start(&ins_new, kf->cfg.imu_samples, &start, &cur);
+        aligner_ins_set_attitude(&ins_new, q_new);
         restart = 1;
     }
     /* commit */

@@ -313,3 +313,43 @@ def test_full_21_state_filter():
                             (res.misalignment_rad, res.sigma_misalignment_rad, mu),
                             (res.lever_arm_m, res.sigma_lever_arm_m, r)):
         assert np.all(np.abs(est - truth) < 4 * sig), (est, truth, sig)
+
+
+def _at_rest(pitch_deg, duration_s=20.0, rate_hz=100.0):
+    """A vehicle at rest with pitch `pitch_deg`, the slave reading the exact rest values
+    (f = C^T (0, 0, -g), w = C^T w_ie) plus the paper's biases, no noise."""
+    from aligner import earth
+    from aligner.data import ImuData, MasterData, NavSolution
+    from aligner.misalignment import dcm_from_euler
+
+    n = int(round(duration_s * rate_hz)) + 1
+    t = np.arange(n) / rate_hz
+    rpy = np.array([0.0, np.radians(pitch_deg), 0.3])
+    lat, h = 0.6, 100.0
+    c = dcm_from_euler(rpy)
+    wie = earth.OMEGA_IE_RADPS * np.array([np.cos(lat), 0.0, -np.sin(lat)])
+    f = c.T @ np.array([0.0, 0.0, -float(earth.normal_gravity_mps2(lat, h))]) + PAPER_BA
+    w = c.T @ wie + PAPER_BG
+    nav = NavSolution(t, np.tile(rpy, (n, 1)), np.zeros((n, 3)), np.full(n, lat), np.full(n, 0.2), np.full(n, h))
+    return MasterData(nav), ImuData(t, np.tile(f, (n, 1)), np.tile(w, (n, 1)), "instant")
+
+
+PAPER_BA = np.array([1e-3, 2e-3, 3e-3])
+PAPER_BG = np.array([1e-6, 5e-6, 8e-6])
+
+
+@pytest.mark.parametrize("kw", [{}, {"ins": "streaming"}, {"backend": "c"}])
+def test_pitch_exactly_ninety_degrees(kw):
+    """At pitch exactly 90 deg the slave's Euler angles are singular: roll and yaw are each
+    the angle of two numbers ~ |eps| ~ 1e-7 whose rounding (1e-16) then puts ~1e-9 rad on
+    the attitude measurement, the size of its sigma. The rotation-vector measurement and
+    the feedback are formed from the INS's quaternions, so pitch 90 deg is like any other:
+    noiseless, 20 s, every gyro bias within 1e-6 relative of the truth (measured 8e-8 at
+    0, 45, 89.99 and 90 deg: the filter's residual; before the quaternion form, 2.5e-5
+    with the batch INS and 0.5 with the streaming one)."""
+    for pitch in (89.99, 90.0):
+        master, slave = _at_rest(pitch)
+        res = kalman_align(master, slave, {"passes": 1, **kw})
+        rel = np.abs(res.bias_gyro_radps - PAPER_BG) / PAPER_BG
+        assert rel.max() < 1e-6, (pitch, kw, rel)
+        assert np.all(np.abs(res.bias_acc_mps2 - PAPER_BA) / PAPER_BA < 1e-5)

@@ -74,6 +74,8 @@ INS_CHOICES = ("batch", "streaming")
 #: short-range correlation it introduces averages out (2.5 % low at 20 samples for the
 #: central difference), short against the record.
 _NOISE_CLUSTER_S = 0.2
+#: the Allan-variance cluster length of the noise density, s (public for aligner.online)
+NOISE_CLUSTER_S = _NOISE_CLUSTER_S
 
 #: master steps dropped at each end when the master is resampled (common_epochs).
 RESAMPLE_EDGE_STEPS = 8

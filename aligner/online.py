@@ -244,8 +244,9 @@ class Differential(_Online):
 
     def _reset_engine(self) -> None:
         self._rt = None
-        self._t0 = None
         self._emitted = []                  # (epoch, t, y (6,), raw (6,))
+        self._tracker = _SigmaTracker(self.settings, 1.0 / self.rate_hz)
+        self._tracked = 0                   # rows the tracker has seen
 
     def _c_step(self, s, m) -> None:
         from . import c_backend
@@ -312,32 +313,90 @@ class Differential(_Online):
         return [(k, out.t_s[k], y[k], raw[k]) for k in range(last + 1)]
 
     def _with_sigma(self, rows) -> OnlineEstimate:
-        """sigma of the latest row: the batch method's propagation (differential._filtered_sigma)
-        with the noise density (differential.noise_density) of the rows so far."""
-        from .differential import lowpass_coefficients, noise_density
-
-        t = np.array([r[1] for r in rows])
-        y = np.array([r[2] for r in rows])
-        raw = np.array([r[3] for r in rows])
-        k, tk = rows[-1][0], rows[-1][1]
-        if len(t) < 2:
-            sig = np.full(6, np.nan)
+        """The latest row with its sigma (_SigmaTracker), O(1) per new row for the C backend."""
+        if self.backend == "python":
+            tracker = _SigmaTracker(self.settings, 1.0 / self.rate_hz)
+            for r in rows:
+                tracker.add(r[1], r[2], r[3])
         else:
-            dens = noise_density(t, raw)
-            a_lp, _ = lowpass_coefficients(t, self.settings)
-            dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
-            g = 0.0 if self.settings.lowpass_init == "zero" else 1.0 / dt[0]
-            for ak, dk in zip(a_lp, dt):
-                g = ak * ak * g + (1 - ak) ** 2 / dk
-            var = dens**2 * g
-            if self.settings.lowpass_init == "zero":
-                p = math.exp(float(np.sum(np.log(a_lp))))
-                var = var + (np.abs(y[-1]) * p / max(1 - p, 1e-300)) ** 2
-            sig = np.sqrt(var)
-        return OnlineEstimate(epoch=int(k), t_s=float(tk), bias_acc_mps2=y[-1][:3].copy(),
-                              bias_gyro_radps=y[-1][3:].copy(), sigma_bias_acc_mps2=sig[:3],
+            tracker = self._tracker
+            for r in rows[self._tracked:]:
+                tracker.add(r[1], r[2], r[3])
+            del rows[:-1]                   # the tracker holds what the sigma needs: memory stays bounded
+            self._tracked = 1
+        k, tk, y = rows[-1][0], rows[-1][1], rows[-1][2]
+        sig = tracker.sigma(y)
+        return OnlineEstimate(epoch=int(k), t_s=float(tk), bias_acc_mps2=y[:3].copy(),
+                              bias_gyro_radps=y[3:].copy(), sigma_bias_acc_mps2=sig[:3],
                               sigma_bias_gyro_radps=sig[3:], misalignment_rad=None, sigma_misalignment_rad=None,
                               lever_arm_m=None, sigma_lever_arm_m=None, backend=self.backend)
+
+
+class _SigmaTracker:
+    """The differential method's sigma (aligner.differential: noise_density and the
+    filter's variance recursion, _filtered_sigma), as running sums over the estimates so
+    far: the Allan variance of the per-epoch estimates at the method's cluster length,
+    the filter's gain recursion g_k = a_k^2 g_{k-1} + (1 - a_k)^2 / dt_k (the variance is
+    density^2 g_k), and the zero start's lag |y| P / (1 - P), P = prod a_k."""
+
+    def __init__(self, settings, step_s: float):
+        from .differential import NOISE_CLUSTER_S
+
+        self.s = settings
+        self.h = step_s
+        self.m = max(int(round(NOISE_CLUSTER_S / step_s)), 1)
+        self.pending = None           # the first row waits for the second (dt_0 = t_1 - t_0)
+        self.t0 = self.t_prev = None
+        self.g = 0.0
+        self.log_p = 0.0
+        self.block = np.zeros(6)
+        self.in_block = 0
+        self.prev_mean = None
+        self.sumsq = np.zeros(6)
+        self.n_diff = 0
+        self.n = 0
+
+    def add(self, t, y, raw) -> None:
+        if self.n == 0 and self.pending is None:
+            self.pending = (t, raw)
+            return
+        if self.pending is not None:
+            t0, raw0 = self.pending
+            self.pending = None
+            self.t0, self.t_prev = t0, t0 - (t - t0)
+            if self.s.lowpass_init != "zero":
+                self.g = 1.0 / (t - t0)
+            self._row(t0, raw0)
+        self._row(t, raw)
+
+    def _row(self, t, raw) -> None:
+        dt = t - self.t_prev
+        tau = max(self.s.lowpass_tau_s, self.s.lowpass_growth * (t - self.t0))
+        a = math.exp(-dt / tau)
+        self.g = a * a * self.g + (1 - a) ** 2 / dt
+        self.log_p += math.log(a)
+        self.t_prev = t
+        self.n += 1
+        self.block += raw
+        self.in_block += 1
+        if self.in_block == self.m:
+            mean = self.block / self.m
+            if self.prev_mean is not None:
+                self.sumsq += (mean - self.prev_mean) ** 2
+                self.n_diff += 1
+            self.prev_mean = mean
+            self.block = np.zeros(6)
+            self.in_block = 0
+
+    def sigma(self, y) -> np.ndarray:
+        if self.n_diff < 2:                 # fewer than 3 clusters: no density yet
+            return np.full(6, np.nan)
+        dens2 = 0.5 * self.sumsq / self.n_diff * self.m * self.h
+        var = dens2 * self.g
+        if self.s.lowpass_init == "zero":
+            p = math.exp(self.log_p)
+            var = var + (np.abs(y) * p / max(1 - p, 1e-300)) ** 2
+        return np.sqrt(var)
 
 
 class Kalman(_Online):

@@ -1,0 +1,155 @@
+"""Speed of the C Kalman filter (c/aligner_kf.c) against the Python filter, and the
+per-sample overhead of the online API (aligner.online).
+
+    python3 benchmarks/c_kalman_bench.py [--epochs 1000000] [--repeats 3]
+
+Data: S1 paper grade, heading 45 deg, 60 s at 100 Hz (6001 epochs), written to a
+temporary directory as master/slave CSV files. Updates at 10 Hz (velocity + attitude),
+feedback every second, one pass (the relinearisation passes multiply every row alike).
+
+Rows:
+- C step: c/bench_runtime --kalman STATES (built by c/Makefile, -std=c99 -O2) streams
+  the record from memory through init / step / read / finish until at least --epochs
+  epochs have been stepped; only that loop is timed (the thread's CPU clock). Best and
+  median of --repeats runs.
+- C backend: aligner.estimate(..., method="kalman", backend="c", passes=1), the whole
+  Python call (the C run through ctypes, the result built in Python).
+- Python: the same filter in aligner/kalman.py (numpy), the default batch INS and the
+  streaming INS (the C runtime's algorithm in Python).
+- online: aligner.online.Kalman / Differential (C backend) fed push_master + push_slave
+  per epoch and estimate() after each; overhead = its time per epoch minus the C step's.
+Speed-up = the Python filter's CPU time (default INS) / the row's. CPU time on one core;
+the machine is shared, so the wall clock is longer.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+import aligner  # noqa: E402
+from aligner import online  # noqa: E402
+from aligner.io import write_imu_csv, write_master_csv  # noqa: E402
+from aligner.sim import simulate  # noqa: E402
+
+
+def _cpu_time(fn, repeats):
+    """The least CPU time (process time) of `repeats` calls after a warm-up call."""
+    fn()
+    best = float("inf")
+    for _ in range(repeats):
+        c0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - c0)
+    return best
+
+
+def _cpu_name():
+    try:
+        m = re.search(r"model name\s*:\s*(.+)", Path("/proc/cpuinfo").read_text())
+        if m:
+            return m.group(1).strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _feed(est, sim):
+    nav, sl = sim.master.nav, sim.slave
+    t, rpy, v, lat, lon, h = nav.t_s, nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.lon_rad, nav.h_m
+    f, w = sl.f_b_mps2, sl.w_ib_b_radps
+    for k in range(len(t)):
+        est.push_master(t[k], rpy[k], v[k], lat[k], lon[k], h[k])
+        est.push_slave(t[k], f[k], w[k])
+        est.estimate()
+    est.finish()
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--epochs", type=int, default=1_000_000, help="epochs stepped per C timing run (>= 1e6)")
+    ap.add_argument("--repeats", type=int, default=3, help="timing runs per row")
+    args = ap.parse_args(argv)
+
+    sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1)
+    n = len(sim.slave.t_s)
+    c_ns = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        mpath, spath = tmp / "master.csv", tmp / "slave.csv"
+        write_master_csv(mpath, sim.master)
+        write_imu_csv(spath, sim.slave)
+        build = tmp / "build"
+        proc = subprocess.run(["make", "-s", "-C", str(ROOT / "c"), f"BUILD={build}", "OPT=-O2",
+                               f"{build}/bench_runtime"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            sys.exit(f"building c/bench_runtime failed:\n{proc.stdout}{proc.stderr}")
+        for states in (15, 21):
+            runs = []
+            for _ in range(args.repeats):
+                out = subprocess.run([str(build / "bench_runtime"), str(mpath), str(spath), str(args.epochs),
+                                      "--kalman", str(states)], capture_output=True, text=True, check=True).stdout
+                fields = dict(kv.split("=") for kv in out.split())
+                runs.append(float(fields["ns_per_epoch"]))
+                stepped = int(fields["epochs"])
+            c_ns[states] = runs
+
+    rows = []
+    for states, kw in ((15, {}), (21, {"estimate_misalignment": True, "estimate_lever_arm": True})):
+        kw = {"passes": 1, **kw}
+        t_py = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="kalman", **kw), args.repeats)
+        t_pys = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="kalman", ins="streaming", **kw),
+                          1)
+        t_cb = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="kalman", backend="c", **kw),
+                         args.repeats)
+        best = min(c_ns[states])
+        rows += [
+            (f"C step, {states} states: c/bench_runtime --kalman {states}, {stepped} epochs, best of "
+             f"{len(c_ns[states])} (median {statistics.median(c_ns[states]):.0f} ns)", best * 1e-9 * n, t_py),
+            (f'C backend, {states} states: aligner.estimate(..., backend="c")', t_cb, t_py),
+            (f"Python, {states} states: aligner.estimate(...) (batch INS, default)", t_py, t_py),
+            (f'Python, {states} states: aligner.estimate(..., ins="streaming")', t_pys, t_py),
+        ]
+    kal = (lambda: _feed(online.Kalman({"passes": 1}, rate_hz=100.0, backend="c"), sim))
+    dif = (lambda: _feed(online.Differential(None, rate_hz=100.0, backend="c"), sim))
+    t_ok = _cpu_time(kal, args.repeats)
+    t_od = _cpu_time(dif, args.repeats)
+    t_dc = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, backend="c"), args.repeats)
+
+    cc = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
+    print(f"command: python3 benchmarks/c_kalman_bench.py --epochs {args.epochs} --repeats {args.repeats}")
+    print(f"data: S1 paper grade, heading 45 deg, 60 s at 100 Hz = {n} epochs, updates at 10 Hz, feedback every "
+          f"1 s, one pass; CPU: {_cpu_name()}; {cc[0] if cc else 'gcc ?'}; load average "
+          f"{os.getloadavg()[0]:.2f}; one core")
+    print()
+    wd = max(len(r[0]) for r in rows)
+    print(f"| {'what':{wd}s} | {'us/epoch':>9s} | {'ms/record':>9s} | {'speed-up':>8s} |")
+    print(f"|{'-' * (wd + 2)}|{'-' * 11}|{'-' * 11}|{'-' * 10}|")
+    for what, cpu, ref in rows:
+        print(f"| {what:{wd}s} | {cpu / n * 1e6:9.2f} | {cpu * 1e3:9.1f} | {ref / cpu:7.1f}x |")
+    print()
+    best21 = min(c_ns[21])
+    verdict = "meets" if best21 < 5000 else "MISSES"
+    print(f"C Kalman filter, 21 states, 10 Hz updates: {best21 / 1e3:.2f} us per IMU epoch of CPU time, {verdict} "
+          f"the 5 us/epoch floor")
+    k_step = min(c_ns[15]) * 1e-9
+    d_step = t_dc / n
+    print(f"online API (C backend), push_master + push_slave + estimate() per epoch: Kalman 15 states "
+          f"{t_ok / n * 1e6:.1f} us/epoch (C step {k_step * 1e6:.1f} us: overhead {(t_ok / n - k_step) * 1e6:.1f} us); "
+          f"differential {t_od / n * 1e6:.1f} us/epoch (the whole batch C call {d_step * 1e6:.2f} us/epoch: "
+          f"overhead {(t_od / n - d_step) * 1e6:.1f} us)")
+
+
+if __name__ == "__main__":
+    main()

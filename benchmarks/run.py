@@ -14,6 +14,7 @@ QUICK = [
     ["speed.py"],
     ["windowed_speed.py"],
     ["c_runtime_bench.py"],
+    ["c_kalman_bench.py"],
 ]
 
 

@@ -643,17 +643,17 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     out = run(master, slave, s)
     prior = out.prior_sigma
     keep = out.state_index
-    # the bias block (acc, gyro) of the state, its prior and the flags
+    # the biases (the base states are the first N_BASE of the reduced state too), their
+    # prior and the flags
     bias = slice(B_A.start, B_G.stop)
-    final = np.concatenate([out.bias_acc_mps2[-1], out.bias_gyro_radps[-1]])
-    fsig = np.concatenate([out.sigma_bias_acc_mps2[-1], out.sigma_bias_gyro_radps[-1]])
-    obs = fsig <= s.observable_ratio * prior[bias]
-    value = np.where(obs, final, np.nan)
+    final_a, final_g = out.bias_acc_mps2[-1], out.bias_gyro_radps[-1]
+    fsig_a, fsig_g = out.sigma_bias_acc_mps2[-1], out.sigma_bias_gyro_radps[-1]
+    obs_a = fsig_a <= s.observable_ratio * prior[B_A]
+    obs_g = fsig_g <= s.observable_ratio * prior[B_G]
     series = {C.TIME: out.t_s}
-    for j, name in enumerate(C.SERIES_BIAS):
-        series[name] = (out.bias_acc_mps2 if j < 3 else out.bias_gyro_radps)[:, j % 3]
-    for j, name in enumerate(C.SERIES_SIGMA):
-        series[name] = (out.sigma_bias_acc_mps2 if j < 3 else out.sigma_bias_gyro_radps)[:, j % 3]
+    # the series columns: acc x, y, z then gyro x, y, z (aligner.columns)
+    series.update(zip(C.SERIES_BIAS, np.hstack([out.bias_acc_mps2, out.bias_gyro_radps]).T))
+    series.update(zip(C.SERIES_SIGMA, np.hstack([out.sigma_bias_acc_mps2, out.sigma_bias_gyro_radps]).T))
     names = [STATE_AXIS_NAMES[i] for i in keep[bias.start:]]
     sl = slice(bias.start, len(keep))
     p_norm = out.P_final[sl, sl] / np.outer(prior[sl], prior[sl])
@@ -663,7 +663,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         "observable_note": (f"an axis is observable when its final sigma is at most {s.observable_ratio:g} of "
                             "its prior sigma; unobservable axes are NaN (the filter's values are in "
                             "filter_*)"),
-        "filter_bias_gyro_radps": final[3:], "filter_bias_acc_mps2": final[:3],
+        "filter_bias_gyro_radps": final_g, "filter_bias_acc_mps2": final_a,
         "prior_sigma_bias_gyro_radps": prior[B_G], "prior_sigma_bias_acc_mps2": prior[B_A],
         "unobservable_directions": _unobservable_directions(p_norm, s.observable_ratio, names),
         "mean_nis": float(nis_ok.mean()) if nis_ok.size else None, "nis_dof": out.nis_dof,
@@ -674,7 +674,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
                  + (", lever arm m" if out.lever_arm_m is not None else ""),
     }
     kw = {}
-    observable = {C.OBSERVABLE_BIAS_ACC: obs[:3].tolist(), C.OBSERVABLE_BIAS_GYRO: obs[3:].tolist()}
+    observable = {C.OBSERVABLE_BIAS_ACC: obs_a.tolist(), C.OBSERVABLE_BIAS_GYRO: obs_g.tolist()}
     for key, val, sig, lo, obs_key, skey in (
             ("misalignment_rad", out.misalignment_rad, out.sigma_misalignment_rad, MU.start,
              C.OBSERVABLE_MISALIGNMENT, "sigma_misalignment_rad"),
@@ -683,15 +683,16 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         if val is None:
             continue
         v, sv = val[-1], sig[-1]
-        pri = prior[np.searchsorted(keep, lo):np.searchsorted(keep, lo) + 3]
+        at = int(np.searchsorted(keep, lo))
+        pri = prior[at:at + len(v)]
         ok = sv <= s.observable_ratio * pri
         kw[key], kw[skey] = np.where(ok, v, np.nan), sv
         observable[obs_key] = ok.tolist()
         extra["filter_" + key] = v
         extra["prior_sigma_" + key] = pri
     res = EstimateResult(
-        bias_acc_mps2=value[:3], bias_gyro_radps=value[3:],
-        sigma_bias_acc_mps2=fsig[:3], sigma_bias_gyro_radps=fsig[3:],
+        bias_acc_mps2=np.where(obs_a, final_a, np.nan), bias_gyro_radps=np.where(obs_g, final_g, np.nan),
+        sigma_bias_acc_mps2=fsig_a, sigma_bias_gyro_radps=fsig_g,
         method="kalman", observable=observable,
         settings={**s.to_dict(), "imu_samples": slave.samples}, series=series, extra=extra, **kw)
     res.details = out

@@ -330,7 +330,8 @@ def test_valgrind_memcheck(tmp_path, build_dir):
     sim = simulate("S1", heading_deg=45, grade="paper", duration_s=3, seed=4)
     m, s = _write(tmp_path, sim, "vg")
     for cmd in ([build_dir / "test_runtime"], [build_dir / "aligner_stream", m, s],
-                [build_dir / "bench_runtime", m, s, "1000"]):
+                [build_dir / "bench_runtime", m, s, "1000"],
+                [build_dir / "bench_runtime", m, s, "1000", "--kalman", "21", "--imu-samples", "mean-prev"]):
         proc = subprocess.run(["valgrind", "--error-exitcode=99", "--leak-check=full", "--errors-for-leak-kinds=all",
                                *map(str, cmd)], capture_output=True, text=True)
         assert proc.returncode == 0, (cmd, proc.stderr[-3000:])

@@ -338,6 +338,7 @@ PAPER_BA = np.array([1e-3, 2e-3, 3e-3])
 PAPER_BG = np.array([1e-6, 5e-6, 8e-6])
 
 
+@pytest.mark.filterwarnings("ignore:Gimbal lock detected")   # scipy, for the INS's Euler output at 90 deg
 @pytest.mark.parametrize("kw", [{}, {"ins": "streaming"}, {"backend": "c"}])
 def test_pitch_exactly_ninety_degrees(kw):
     """At pitch exactly 90 deg the slave's Euler angles are singular: roll and yaw are each

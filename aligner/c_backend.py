@@ -261,6 +261,7 @@ def estimate_differential_c(master, slave, **settings):
         "noise_density_acc_mps2_rts": dens[:3],
         "noise_density_gyro_radps_rts": dens[3:],
         "lowpass_tau_final_s": float(out["tau_s"][-1]),
+        "reinitialised_at_s": t[D.feedback_starts(t, s.feedback_interval_s)] if s.feedback_interval_s else t[:1],
         "spread_last_1s_acc_mps2": spread[:3],
         "spread_last_1s_gyro_radps": spread[3:],
         "observable_note": "observable: the per-epoch solve's Jacobian is blockdiag(-C_hat, -C), orthogonal, so "

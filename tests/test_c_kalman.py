@@ -15,11 +15,11 @@ Tolerances and where they come from:
   estimated (measured; a double cannot say more about a bias 1e-7 of the signal). The
   cases below are the ones where that floor is far under 1e-9: the consumer grade with
   15 and 21 states (S4 S-turn, everything observable), and the paper grade's 15-state
-  filter in the paper's S1 experiment. Measured: 5e-13 (consumer, 15), 8e-12 on the
-  biases and 1.5e-9 on mu at its first estimates (consumer, 21; mu and the lever arm are
-  compared relative to the largest value of their series, as they pass near zero
-  early), 5e-11 (paper, 15).
-- Sigma: the square root of the covariance's diagonal; same rounding argument: 1e-9.
+  filter in the paper's S1 experiment. Measured on the biases: 7e-13 (consumer, 15),
+  2e-12 (consumer, 21; mu 6e-11, the lever arm 4e-12, both relative to the largest value
+  of their series, as they pass near zero early), 3e-13 (paper, 15).
+- Sigma: the square root of the covariance's diagonal; same rounding argument: 1e-9
+  (measured 2e-10 at worst, consumer 15 states, gyro).
 - Differential with feedback, consumer grade: measured 1e-14 (filtered), 2e-12
   (per-epoch); the bound is 1e-9.
 """

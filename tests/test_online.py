@@ -76,6 +76,34 @@ def test_online_kalman_gives_the_batch_estimates(record):
     assert final.backend == "c"
 
 
+@pytest.mark.parametrize("imu_samples", ["mean-prev", "mean-next"])
+def test_online_kalman_sample_meanings(record, imu_samples):
+    """Interval-mean samples with the lever arm: with mean-prev the update of epoch k
+    waits for sample k+1 (its H takes the body rate at t_k); the same updates as the batch
+    filter, and the Python backend's estimate in the middle of the record is the C one."""
+    master, slave = record
+    slave = type(slave)(slave.t_s, slave.f_b_mps2, slave.w_ib_b_radps, imu_samples)
+    settings = {"grade": "consumer", "estimate_lever_arm": True, "passes": 1}
+    est = online.Kalman(settings, rate_hz=100.0, imu_samples=imu_samples, backend="c")
+    seen = _feed(est, master, slave, master_lag=0)
+    d = aligner.estimate(master, slave, method="kalman", backend="c", **settings).details
+    epochs = sorted(seen)
+    np.testing.assert_array_equal([seen[k].t_s for k in epochs], d.t_s)
+    got = np.array([np.r_[seen[k].bias_acc_mps2, seen[k].bias_gyro_radps] for k in epochs[1:]])
+    assert _rel(got, np.hstack([d.bias_acc_mps2, d.bias_gyro_radps])[1:]) < AGREE
+    nav = master.nav
+    results = []
+    for backend in ("c", "python"):
+        e = online.Kalman(settings, rate_hz=100.0, imu_samples=imu_samples, backend=backend)
+        for k in range(311):                  # ends on an update epoch (310; no feedback): mean-prev defers it
+            e.push_master(nav.t_s[k], nav.rpy_rad[k], nav.v_ned_mps[k], nav.lat_rad[k], nav.lon_rad[k], nav.h_m[k])
+            e.push_slave(slave.t_s[k], slave.f_b_mps2[k], slave.w_ib_b_radps[k])
+        results.append(e.estimate())
+    c, p = results
+    assert c.epoch == p.epoch == (300 if imu_samples == "mean-prev" else 310)
+    assert _rel(p.bias_gyro_radps, c.bias_gyro_radps) < AGREE and _rel(p.lever_arm_m, c.lever_arm_m) < AGREE
+
+
 def test_online_differential_gives_the_batch_estimates(record):
     master, slave = record
     settings = {"feedback_interval_s": 1.0}

@@ -194,3 +194,19 @@ def test_feedback_segments_are_causal():
     t = np.arange(0, 301) * 0.01
     assert feedback_starts(t, 1.0) == [0, 100, 200, 300]
     assert feedback_starts(t[:302 - 1], 0.37) == [0, 37, 74, 111, 148, 185, 222, 259, 296]
+
+
+@pytest.mark.parametrize("method", ["differential", "kalman"])
+def test_one_absurd_master_value_is_refused_not_poisoning(method):
+    """One master velocity of 1e300 (one line of a file): the C runtimes refuse it with
+    the epoch instead of integrating it into every later estimate (NaN or null)."""
+    import aligner
+    from aligner.data import MasterData, NavSolution
+
+    sim = simulate("S1", heading_deg=0.0, grade="paper", duration_s=5.0, seed=2)
+    nav = sim.master.nav
+    v = nav.v_ned_mps.copy()
+    v[250, 0] = 1e300
+    bad = MasterData(NavSolution(nav.t_s, nav.rpy_rad, v, nav.lat_rad, nav.lon_rad, nav.h_m))
+    with pytest.raises(ValueError, match=r"outside the physical range.* at epoch 250 "):
+        aligner.estimate(bad, sim.slave, method=method, backend="c")

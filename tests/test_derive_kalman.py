@@ -279,3 +279,31 @@ def test_discretisation_is_second_order_against_van_loan():
         errs.append((np.abs(phi - phi_x).max(), np.abs(qd - qd_x).max()))
     for a, b in zip(errs[0], errs[1]):
         assert 6.0 < a / b < 10.0, errs
+
+
+def test_generated_state_layout_is_the_derivation_s():
+    """generated/python/kalman_state.py and generated/c/aligner_kalman_state.h hold the
+    layout of derive/kalman.py's STATE and NOISE: every block at its offset with its size,
+    the entry names in order, the filter sizes 15/18/21, and the C header's #defines the
+    same numbers as the Python module (the filters import these, no raw index)."""
+    import re
+    from pathlib import Path
+
+    from derive import kalman as dk
+
+    at = 0
+    for name, sym, _, _ in dk.STATE_BLOCKS:
+        assert getattr(S, name) == slice(at, at + len(sym))
+        at += len(sym)
+    assert at == S.N_STATE == len(dk.STATE) == 21
+    assert S.NAMES == tuple(str(s) for s in dk.STATE)
+    assert (S.N_BASE, S.N_WITH_MISALIGNMENT, S.N_FULL) == (15, 18, 21)
+    assert S.B_A.start < S.B_G.start, "biases accelerometer first, as everywhere in aligner"
+    header = (Path(__file__).resolve().parent.parent / "generated" / "c" / "aligner_kalman_state.h").read_text()
+    defines = dict(re.findall(r"#define ALIGNER_KALMAN_STATE_(\w+) (\d+)", header))
+    for name in S.BLOCKS:
+        assert int(defines[name]) == S.BLOCKS[name].start
+        assert int(defines[name + "_SIZE"]) == S.BLOCKS[name].stop - S.BLOCKS[name].start
+    assert int(defines["N"]) == S.N_STATE and int(defines["N_NOISE"]) == S.N_NOISE
+    for name in ("N_ACC", "N_GYRO", "U_ACC", "U_GYRO"):
+        assert int(defines[name]) == getattr(S, name).start

@@ -18,7 +18,8 @@ Contract:
   the stream's previous one is refused (ValueError); so is a master solution at a time no
   slave sample has, and a slave sample whose master never comes (detected when the other
   stream has moved past it). A refused or bad sample (NaN, out of range, a bad step)
-  raises ValueError and changes nothing: the caller may skip it and go on.
+  raises ValueError; the pair of that epoch is dropped and the estimator's state is
+  unchanged (as if the epoch had never been pushed): the caller may log it and go on.
 - Backend: the C runtimes (c/aligner_runtime.c, c/aligner_kf.c, through ctypes) when
   the library is built or can be built; otherwise Python (backend="python"), which
   recomputes the record so far with the batch Python method at each estimate() (the same

@@ -173,25 +173,31 @@ def test_out_of_order_and_unmatched_samples_are_refused(record):
         est.push_slave(slave.t_s[40], [0.0, 1.0], slave.w_ib_b_radps[40])
 
 
-def test_a_bad_sample_is_refused_and_changes_nothing(record):
+@pytest.mark.parametrize("backend", ["c", "python"])
+def test_a_bad_sample_is_refused_and_changes_nothing(record, backend):
+    """A NaN slave sample: ValueError naming it; the pair of that epoch is dropped and the
+    estimator goes on exactly as if that epoch had never been pushed."""
     master, slave = record
     nav = master.nav
-    clean = online.Kalman({"grade": "consumer", "passes": 1}, rate_hz=100.0, backend="c")
-    hit = online.Kalman({"grade": "consumer", "passes": 1}, rate_hz=100.0, backend="c")
-    for k in range(300):
-        for est in (clean, hit):
+    skipped = online.Kalman({"grade": "consumer", "passes": 1}, rate_hz=100.0, backend=backend)
+    hit = online.Kalman({"grade": "consumer", "passes": 1}, rate_hz=100.0, backend=backend)
+    for k in range(311):
+        for est in (skipped, hit):
+            if k == 150 and est is skipped:
+                continue
             est.push_master(nav.t_s[k], nav.rpy_rad[k], nav.v_ned_mps[k], nav.lat_rad[k], nav.lon_rad[k], nav.h_m[k])
-        if k == 150:
             f = np.array(slave.f_b_mps2[k])
-            f[0] = np.nan
-            with pytest.raises(ValueError, match="NaN or infinite"):
-                hit.push_slave(slave.t_s[k], f, slave.w_ib_b_radps[k])
-            # the caller skips it: the master of that epoch waits for a slave sample that
-            # never comes; the next slave sample reports it, and the stream goes on
-            hit.reset()
-            break
-        for est in (clean, hit):
-            est.push_slave(slave.t_s[k], slave.f_b_mps2[k], slave.w_ib_b_radps[k])
+            if k == 150:
+                f[0] = np.nan
+                with pytest.raises(ValueError, match="NaN or infinite"):
+                    est.push_slave(slave.t_s[k], f, slave.w_ib_b_radps[k])
+                continue
+            est.push_slave(slave.t_s[k], f, slave.w_ib_b_radps[k])
+    a, b = skipped.estimate(), hit.estimate()
+    assert a.epoch == b.epoch and a.t_s == b.t_s
+    np.testing.assert_array_equal(a.bias_gyro_radps, b.bias_gyro_radps)
+    np.testing.assert_array_equal(a.sigma_bias_acc_mps2, b.sigma_bias_acc_mps2)
+    hit.reset()
     assert hit.estimate() is None            # reset forgets everything
 
 

@@ -37,8 +37,11 @@ from .settings import LOWPASS_GROWTH, LOWPASS_TAU_S
 #: the packages holding the C sources: c/ and generated/c, installed as aligner.csrc and
 #: aligner.generated_c (setup.py), so they are found the same way in a wheel and a checkout
 SOURCE_PACKAGES = ("aligner.csrc", "aligner.generated_c")
-#: the differential runtime's translation units (file names in SOURCE_PACKAGES)
-RUNTIME_SOURCES = ("aligner_runtime.c", "aligner_misalignment.c", "aligner_earth.c", "aligner_bias_solve.c")
+#: every translation unit of the shared library (file names in SOURCE_PACKAGES): the
+#: differential runtime, the Kalman filter, the streaming INS they share and the
+#: generated code they call
+RUNTIME_SOURCES = ("aligner_runtime.c", "aligner_ins.c", "aligner_kf.c", "aligner_misalignment.c",
+                   "aligner_earth.c", "aligner_bias_solve.c", "aligner_kalman.c")
 RUNTIME_NAME = "aligner_runtime"
 #: c/Makefile's language and optimisation flags plus -fPIC -shared. Not -Werror: a newer
 #: compiler's new warning must not stop a user's first run (`make -C c check` and
@@ -50,16 +53,14 @@ ORDERS = {"exact": 0, 1: 1, 2: 2}
 SOLVES = {"nonlinear": 0, "linear": 1}
 INITS = {"zero": 0, "first": 1}
 FILTERS = {"mean": 0, "lowpass": 1}
-ERRORS = {-1: "bad argument", -2: "non-finite input", -3: "time not increasing / master and slave epochs differ",
-          -4: "the slave INS drifted beyond a small misalignment", -5: "fewer than 3 epochs",
-          -6: "latitude at a pole", -7: "already finished"}
 
 
 class Config(ctypes.Structure):
     """aligner_config_t."""
     _fields_ = [("lowpass_tau_s", ctypes.c_double), ("lowpass_growth", ctypes.c_double),
                 ("lowpass_init", ctypes.c_int), ("misalignment_order", ctypes.c_int),
-                ("solve", ctypes.c_int), ("imu_samples", ctypes.c_int), ("filter", ctypes.c_int)]
+                ("solve", ctypes.c_int), ("imu_samples", ctypes.c_int), ("feedback_interval_s", ctypes.c_double),
+                ("filter", ctypes.c_int), ("reserved", ctypes.c_int)]
 
 
 _lock = threading.Lock()
@@ -180,7 +181,7 @@ def library() -> ctypes.CDLL:
 
 
 def make_config(lowpass_tau_s=LOWPASS_TAU_S, lowpass_growth=LOWPASS_GROWTH, lowpass_init="zero", misalignment_order="exact",
-                solve="nonlinear", imu_samples="instant", filter="mean") -> Config:
+                solve="nonlinear", imu_samples="instant", feedback_interval_s=None, filter="mean") -> Config:
     """An aligner_config_t from the Python setting names; ValueError for a value the C
     runtime does not offer."""
     order = int(misalignment_order) if misalignment_order in ("1", "2") else misalignment_order
@@ -193,8 +194,11 @@ def make_config(lowpass_tau_s=LOWPASS_TAU_S, lowpass_growth=LOWPASS_GROWTH, lowp
         raise ValueError(f"lowpass_tau_s must be a positive number, got {lowpass_tau_s!r}")
     if not (math.isfinite(lowpass_growth) and lowpass_growth >= 0):
         raise ValueError(f"lowpass_growth must be >= 0, got {lowpass_growth!r}")
+    fb = 0.0 if feedback_interval_s is None else float(feedback_interval_s)
+    if not (math.isfinite(fb) and fb >= 0):
+        raise ValueError(f"feedback_interval_s must be a positive number, got {feedback_interval_s!r}")
     return Config(float(lowpass_tau_s), float(lowpass_growth), INITS[lowpass_init], ORDERS[order],
-                  SOLVES[solve], SAMPLES[imu_samples], FILTERS[filter])
+                  SOLVES[solve], SAMPLES[imu_samples], fb, FILTERS[filter], 0)
 
 
 def _ptr(a: np.ndarray):
@@ -233,7 +237,8 @@ def run(master_nav, slave, **settings) -> dict:
 
 
 #: DifferentialSettings fields the C runtime implements (others must keep their defaults)
-_C_SETTINGS = ("filter", "lowpass_tau_s", "lowpass_growth", "lowpass_init", "misalignment_order", "solve")
+_C_SETTINGS = ("filter", "lowpass_tau_s", "lowpass_growth", "lowpass_init", "misalignment_order", "solve",
+               "feedback_interval_s")
 
 
 def estimate_differential_c(master, slave, **settings):
@@ -243,8 +248,11 @@ def estimate_differential_c(master, slave, **settings):
     Same inputs and result layout as aligner.differential.estimate_differential: the
     master is resampled to the slave's epochs there too (common_epochs); sigma is the
     same noise-density propagation, computed in Python from the C per-epoch estimates.
-    Settings it cannot honour (differentiator other than "central", solve "rootfinder",
-    feedback_interval_s) are a ValueError; `ins` must be "streaming" if given.
+    Settings it cannot honour (differentiator other than "central", solve "rootfinder")
+    are a ValueError; `ins` must be "streaming" if given. With feedback_interval_s the
+    C runtime starts each feedback segment at its first sample (causal), as the Python
+    method does, except at the record's end: Python joins a last segment shorter than 3
+    epochs to the one before, the C runtime closes it with a two-point (or no) rate.
     """
     from . import differential as D
     from .io import require_duration
@@ -260,7 +268,10 @@ def estimate_differential_c(master, slave, **settings):
         raise ValueError("backend 'c' solves in closed form: solve='nonlinear' (what the rootfinder converges "
                          "to) or 'linear'")
     if s.feedback_interval_s is not None:
-        raise ValueError("backend 'c' has no feedback; use the Python backend for feedback_interval_s")
+        step = float(np.median(np.diff(np.asarray(slave.t_s, dtype=float))))
+        if s.feedback_interval_s < 3 * step:
+            raise ValueError(f"feedback_interval_s = {s.feedback_interval_s:g} s is shorter than 3 IMU steps "
+                             f"({3 * step:g} s): each segment must be long enough to differentiate")
     master, slave = D.common_epochs(master, slave)
     require_duration(slave, *D.minimum_duration_s(s, float(np.median(np.diff(slave.t_s)))))
     out = run(master.nav, slave, **{k: getattr(s, k) for k in _C_SETTINGS})
@@ -279,6 +290,7 @@ def estimate_differential_c(master, slave, **settings):
         "noise_density_acc_mps2_rts": dens[:3],
         "noise_density_gyro_radps_rts": dens[3:],
         ("averaging_window_s" if s.filter == "mean" else "lowpass_tau_final_s"): float(out["tau_s"][-1]),
+        "reinitialised_at_s": t[D.feedback_starts(t, s.feedback_interval_s)] if s.feedback_interval_s else t[:1],
         "spread_last_1s_acc_mps2": spread[:3],
         "spread_last_1s_gyro_radps": spread[3:],
         "observable_note": "observable: the per-epoch solve's Jacobian is blockdiag(-C_hat, -C), orthogonal, so "

@@ -1,13 +1,13 @@
 """Kalman-filter transfer alignment, the reference method (Kain & Cloutier's rapid transfer
-alignment; a PSINS-style error-state filter).
+alignment; a PSINS-style error-state filter). Issue 8.
 
     res = aligner.estimate(master, slave, method="kalman", measurements="velocity+attitude")
     res = kalman_align(master, slave, KalmanSettings(...))        # the same, plain function
 
 Model (derive/kalman.py, generated as aligner.generated.kalman): the error state
 
-    x = (eps rad NED, dv m/s NED, dp = (dL rad, dlon rad, dh m), b_g rad/s, b_a m/s^2,
-         [mu rad], [r m])        15 states; + 3 with estimate_misalignment, + 3 with
+    x = (eps rad NED, dv m/s NED, dp = (dL rad, dlon rad, dh m), b_a m/s^2, b_g rad/s,
+         [mu rad], [r m])    (layout: aligner.generated.kalman_state)        15 states; + 3 with estimate_misalignment, + 3 with
                                  estimate_lever_arm (21: the PSINS-style filter)
 
 errors of the slave INS against the slave point's true state, slave minus master, eps as
@@ -72,7 +72,7 @@ biases start at zero with the grade's bias magnitude as sigma (`grade`, or
 sigma_bias_acc_mps2 / sigma_bias_gyro_radps), mu with sigma_misalignment_rad, r with
 sigma_lever_arm_m; the transfer copied the master's point, so the errors against the
 slave point start correlated with r (dv0 = -C (w_eb x r) ..., see _initial_covariance).
-Process noise from the grade (aligner.grades.GRADES: densities, or per-sample std over
+Process noise from the grade (aligner.grades: densities, or per-sample std over
 sqrt(slave rate)) unless arw_rad_rts / vrw_mps_rts are given.
 
 Result: the final estimate and its one-sigma (sqrt of the diagonal of P), the series at
@@ -92,24 +92,28 @@ from typing import get_args
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import settings as S
+from . import settings as KS
 from .data import ImuData, MasterData, NavSolution, NavState
 from .generated import kalman as _gen
+from .generated import kalman_state as S
+from .generated.kalman_state import B_A, B_G, DP, DV, EPS, LEVER, MU
 from .ins import integrate
 from .io import require_duration
-from .misalignment import misalignment
-from .rotations import dcm_from_euler, wrap_pi
+from .rotations import wrap_pi
 from .samples import at_epochs as _at_epochs  # (the names run() and discrete_model use)
 from .samples import at_midpoints as _midpoint_imu
+from .streaming import euler_from_quat, quat_from_euler, quat_from_rotvec, quat_mul, rotvec_between
 
 #: the allowed values of the settings (aligner.settings, written once there)
-MODES = get_args(S.KalmanMode)
-MEASUREMENTS = get_args(S.KalmanMeasurement)
-ATTITUDE_FORMS = get_args(S.AttitudeForm)
+MODES = get_args(KS.KalmanMode)
+#: where the filter runs: this module (numpy) or the C runtime (c/aligner_kf.c, aligner/c_kalman.py)
+BACKENDS = get_args(KS.Backend)
+#: the slave INS: aligner.ins.integrate (4th-order batch) or aligner.streaming.integrate
+#: (the C runtime's causal one; the C backend always runs it)
+INS_CHOICES = get_args(KS.Ins)
+MEASUREMENTS = get_args(KS.KalmanMeasurement)
+ATTITUDE_FORMS = get_args(KS.AttitudeForm)
 
-#: state slices (21-state layout of derive/kalman.py)
-EPS, DV, DP, BG, BA, MU, LEVER = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15),
-                                  slice(15, 18), slice(18, 21))
 #: passes=None relinearises (2 passes) when the prior gyro sigma times the interval
 #: before the first feedback exceeds this, rad: the neglected second-order terms are then
 #: ~ eps b ~ (1e-2 rad) b, which the consumer-grade runs show as NEES far above its band
@@ -120,7 +124,7 @@ _BLOCK_STEPS = 2000
 
 #: the filter's settings: aligner.settings.KalmanSettings (re-exported here; the
 #: field documentation there, the model in this module's docstring)
-KalmanSettings = S.KalmanSettings
+KalmanSettings = KS.KalmanSettings
 
 
 # ------------------------------------------------------------------------ noise and prior
@@ -139,6 +143,33 @@ def grade_noise(grade: str, rate_hz: float) -> dict:
             "bias_acc_mps2": np.full(3, b_acc)}
 
 
+def wide_prior() -> tuple[float, float]:
+    """(acc m/s^2, gyro rad/s): the largest bias magnitude of any grade (aligner.grades),
+    the prior sigma of the biases when no grade is given."""
+    from .grades import GRADES
+
+    mags = [g.bias_magnitude() for g in GRADES.values()]
+    return max(m[0] for m in mags), max(m[1] for m in mags)
+
+
+#: feedback of the differential first pass that measures the noise: 1 s keeps the slave
+#: INS linear for every grade (a 20 deg/s consumer gyro bias included)
+NOISE_PASS_FEEDBACK_S = 1.0
+
+
+def noise_from_record(master: MasterData, slave: ImuData) -> tuple[np.ndarray, np.ndarray]:
+    """(vrw_mps_rts (3,), arw_rad_rts (3,)): the slave's white-noise densities measured
+    from the record: the Allan variance of the differential method's per-epoch estimates
+    (aligner.differential.noise_density), run with feedback every NOISE_PASS_FEEDBACK_S
+    so that it holds for every grade. Within a few % of the simulated truth for every
+    grade of aligner.grades."""
+    from .differential import DifferentialSettings
+    from .differential import run as differential_run
+
+    out = differential_run(master, slave, DifferentialSettings(feedback_interval_s=NOISE_PASS_FEEDBACK_S))
+    return out.noise_density_acc_mps2_rts, out.noise_density_gyro_radps_rts
+
+
 @dataclass
 class KalmanOutput:
     """What the filter computed. t_s (M,) measurement epochs (t0 first, the prior);
@@ -147,8 +178,8 @@ class KalmanOutput:
     sigma_lever_arm_m (M, 3) m, body axes, or None when not estimated;
     nis (M,) normalised innovation squared at each update (NaN at t0), its dimension
     nis_dof; P_final (n, n) the final covariance (physical units) of the states kept,
-    state_index (n,) their indices in derive/kalman.py's 21-state order (0..14 always,
-    then mu 15..17, lever arm 18..20 when estimated); prior_sigma (n,); feedback_at_s: feedback epochs (last pass);
+    state_index (n,) their indices in the full state (aligner.generated.kalman_state: the
+    N_BASE first always, then MU, LEVER when estimated); prior_sigma (n,); feedback_at_s: feedback epochs (last pass);
     passes: how many passes ran; settings. All of the last pass."""
 
     t_s: np.ndarray
@@ -171,11 +202,10 @@ class KalmanOutput:
 
 
 # ------------------------------------------------------------------------ filter pieces
-
 def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd) -> tuple[np.ndarray, np.ndarray]:
-    """Phi, Qd (N-1, 18, 18) of every step [t_k, t_k+1] of `nav`'s epochs: the generated
+    """Phi, Qd (N-1, N_STATE, N_STATE) of every step [t_k, t_k+1] of `nav`'s epochs: the generated
     kalman_discrete at the step's midpoint (master attitude halfway along the wrapped
-    Euler difference, velocity and position averaged, IMU from aligner.samples.at_midpoints).
+    Euler difference, velocity and position averaged, IMU from _midpoint_imu).
     Midpoint evaluation makes the step second order, as the series itself is."""
     t = np.asarray(nav.t_s, dtype=float)
     dt = np.diff(t)
@@ -213,6 +243,57 @@ def joseph_update(x, p, h, r_diag, innov):
 
 # ------------------------------------------------------------------------ the filter
 
+@dataclass(frozen=True)
+class FilterConstants:
+    """What the filter runs with besides the settings, from the IMU step and the start:
+    stride (IMU epochs between updates), feedback_stride (epochs between feedbacks, a
+    multiple of stride; 0 = feedforward), q_psd (aligner.generated.kalman_state noise
+    layout: VRW^2, ARW^2, bias random walks^2), prior_full (N_STATE,) prior sigmas."""
+
+    stride: int
+    feedback_stride: int
+    q_psd: np.ndarray
+    prior_full: np.ndarray
+
+
+def filter_constants(s: KalmanSettings, dt_s: float, lat0_rad: float, h0_m: float) -> FilterConstants:
+    """The filter's constants for an IMU step dt_s (s; the record's median step) and a
+    start at latitude lat0_rad, height h0_m (the prior of dp is the position sigma in
+    radians there). Used by run() and by the online filter (aligner.online)."""
+    rate = 1.0 / dt_s
+    if s.measurement_rate_hz > rate * (1 + 1e-9):
+        raise ValueError(f"measurement_rate_hz {s.measurement_rate_hz:g} exceeds the slave rate {rate:g} Hz")
+    stride = max(1, int(round(rate / s.measurement_rate_hz)))
+    fb = max(1, int(round(s.feedback_interval_s / (stride * dt_s)))) * stride if s.mode == "feedback" else 0
+    if s.grade is None:
+        if s.arw_rad_rts is None or s.vrw_mps_rts is None:
+            raise ValueError("the Kalman filter needs its noise: give a grade or arw_rad_rts and vrw_mps_rts "
+                             "(aligner.estimate(method='kalman') estimates them from the record when neither is "
+                             "given)")
+        wide_acc, wide_gyro = wide_prior()
+        g = {"bias_acc_mps2": np.full(3, wide_acc), "bias_gyro_radps": np.full(3, wide_gyro)}
+    else:
+        g = grade_noise(s.grade, rate)
+    arw = g["arw_rad_rts"] if s.arw_rad_rts is None else KS.vec3(s.arw_rad_rts)
+    vrw = g["vrw_mps_rts"] if s.vrw_mps_rts is None else KS.vec3(s.vrw_mps_rts)
+    q_psd = np.zeros(S.N_NOISE)
+    q_psd[S.N_ACC], q_psd[S.N_GYRO] = vrw**2, arw**2
+    q_psd[S.U_ACC] = KS.vec3(s.rw_bias_acc_mps2_rts)**2
+    q_psd[S.U_GYRO] = KS.vec3(s.rw_bias_gyro_radps_rts)**2
+    sig_bg = g["bias_gyro_radps"] if s.sigma_bias_gyro_radps is None else KS.vec3(s.sigma_bias_gyro_radps)
+    sig_ba = g["bias_acc_mps2"] if s.sigma_bias_acc_mps2 is None else KS.vec3(s.sigma_bias_acc_mps2)
+    # initial errors of the transfer = the master's: its attitude, velocity, position sigma
+    from .earth import radii_m
+    rn0, re0 = radii_m(lat0_rad)
+    sp_m = s.sigma_position_m
+    prior_full = np.empty(S.N_STATE)
+    prior_full[EPS], prior_full[DV] = s.sigma_attitude_rad, s.sigma_velocity_mps
+    prior_full[DP] = [sp_m / (rn0 + h0_m), sp_m / ((re0 + h0_m) * math.cos(lat0_rad)), sp_m]
+    prior_full[B_A], prior_full[B_G] = sig_ba, sig_bg
+    prior_full[MU], prior_full[LEVER] = KS.vec3(s.sigma_misalignment_rad), KS.vec3(s.sigma_lever_arm_m)
+    return FilterConstants(stride, fb, q_psd, prior_full)
+
+
 def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = None) -> KalmanOutput:
     """The filter on a master record and a slave IMU record (module docstring).
 
@@ -229,34 +310,15 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     n = len(t)
     nav = master.nav
     dt_med = float(np.median(np.diff(t)))
-    rate = 1.0 / dt_med
-    if s.measurement_rate_hz > rate * (1 + 1e-9):
-        raise ValueError(f"measurement_rate_hz {s.measurement_rate_hz:g} exceeds the slave rate {rate:g} Hz")
-    stride = max(1, int(round(rate / s.measurement_rate_hz)))
+    fc = filter_constants(s, dt_med, float(nav.lat_rad[0]), float(nav.h_m[0]))
+    stride, q_psd, prior_full, sig_bg = fc.stride, fc.q_psd, fc.prior_full, fc.prior_full[B_G]
     require_duration(slave, stride * dt_med * (1 - 1e-9), f"Kalman filter's measurement interval ({stride} samples)")
-
-    g = grade_noise(s.grade, rate)
-    arw = g["arw_rad_rts"] if s.arw_rad_rts is None else S.vec3(s.arw_rad_rts)
-    vrw = g["vrw_mps_rts"] if s.vrw_mps_rts is None else S.vec3(s.vrw_mps_rts)
-    q_psd = np.concatenate([arw**2, vrw**2, S.vec3(s.rw_bias_gyro_radps_rts)**2,
-                            S.vec3(s.rw_bias_acc_mps2_rts)**2])
-    sig_bg = g["bias_gyro_radps"] if s.sigma_bias_gyro_radps is None else S.vec3(s.sigma_bias_gyro_radps)
-    sig_ba = g["bias_acc_mps2"] if s.sigma_bias_acc_mps2 is None else S.vec3(s.sigma_bias_acc_mps2)
-    # initial errors of the transfer = the master's: its attitude, velocity, position sigma
-    from .earth import radii_m
-    rn0, re0 = radii_m(float(nav.lat_rad[0]))
-    sp_m = s.sigma_position_m
-    prior_full = np.concatenate([
-        np.full(3, s.sigma_attitude_rad), np.full(3, s.sigma_velocity_mps),
-        [sp_m / (rn0 + nav.h_m[0]), sp_m / ((re0 + nav.h_m[0]) * math.cos(nav.lat_rad[0])), sp_m],
-        sig_bg, sig_ba, S.vec3(s.sigma_misalignment_rad), S.vec3(s.sigma_lever_arm_m)])
-    keep = np.r_[np.arange(15), np.arange(15, 18)[:3 * bool(s.estimate_misalignment)],
-                 np.arange(18, 21)[:3 * bool(s.estimate_lever_arm)]]
+    keep = state_index(s)
     ns = len(keep)
     has_mu, has_r = bool(s.estimate_misalignment), bool(s.estimate_lever_arm)
     prior = prior_full[keep]
     d = prior                      # scaling: x = d * x_s (reduced state)
-    lever_red = np.flatnonzero(keep >= 18)      # lever-arm entries in the reduced state
+    lever_red = np.flatnonzero(keep >= LEVER.start)      # lever-arm entries in the reduced state
 
     parts = s.measurement_list()
     r_parts = {"velocity": s.sigma_velocity_mps, "attitude": s.sigma_attitude_rad, "position": s.sigma_position_m}
@@ -265,11 +327,8 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     # epochs: measurements every `stride` samples; feedback every whole number of them
     meas = np.zeros(n, dtype=bool)
     meas[stride::stride] = True
-    if s.mode == "feedback":
-        fb = max(1, int(round(s.feedback_interval_s / (stride * dt_med)))) * stride
-        bounds = list(range(0, n - 1, fb)) + [n - 1]
-    else:
-        bounds = [0, n - 1]
+    fb = fc.feedback_stride
+    bounds = list(range(0, n - 1, fb)) + [n - 1] if fb else [0, n - 1]
     bounds = sorted(set(bounds))
 
     first_interval_s = t[bounds[1]] - t[0]
@@ -277,16 +336,21 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     if n_passes is None:
         n_passes = 2 if (s.mode == "feedforward" or has_mu
                          or float(np.max(sig_bg)) * first_interval_s > LINEAR_LIMIT_RAD) else 1
+    if s.backend == "c":
+        from .c_kalman import run_c
+        return run_c(master, slave, s, stride=stride, feedback_stride=fb,
+                     q_psd=q_psd, prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes)
+    streaming = s.ins == "streaming"
     p0 = _initial_covariance(prior_full, keep, nav, slave, has_r) / np.outer(d, d)
-    corr0 = np.zeros(9)            # (gyro, acc, mu) the IMU is corrected by at the start
+    corr0 = (np.zeros(3), np.zeros(3), np.zeros(3))    # (gyro, acc, mu) the IMU is corrected by at the start
     for pass_no in range(n_passes):
-        corr_g, corr_a, corr_mu = corr0[0:3].copy(), corr0[3:6].copy(), corr0[6:9].copy()
+        corr_g, corr_a, corr_mu = (c.copy() for c in corr0)
         x = np.zeros(ns)
         p = p0.copy()                  # the prior covariance, scaled
-        start = nav.at(0)
-        est0 = np.zeros(21)
-        est0[BG], est0[BA], est0[MU] = corr_g, corr_a, corr_mu
-        sig0 = np.full(21, np.nan)
+        start, q_start = nav.at(0), None      # q_start: the restart's attitude quaternion (w, x, y, z)
+        est0 = np.zeros(S.N_STATE)
+        est0[B_G], est0[B_A], est0[MU] = corr_g, corr_a, corr_mu
+        sig0 = np.full(S.N_STATE, np.nan)
         sig0[keep] = prior
         rows_t, rows_est, rows_sig, rows_nis = [t[0]], [est0], [sig0], [np.nan]
         feedback_at = []
@@ -296,7 +360,13 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             f_c = (slave.f_b_mps2[seg] - corr_a) @ rot_mu.T
             w_c = (slave.w_ib_b_radps[seg] - corr_g) @ rot_mu.T
             w_pt = _at_epochs(w_c, slave.samples)
-            sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples)
+            if streaming:
+                from .streaming import integrate as integrate_streaming
+                sol, q_sol = integrate_streaming(t[seg], f_c, w_c, start, imu_samples=slave.samples,
+                                                 q0_wxyz=q_start, return_quaternions=True)
+            else:
+                sol, q_sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples, q0_wxyz=q_start,
+                                       return_quaternions=True)
             mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
                                nav.lon_rad[seg], nav.h_m[seg])
             for c0 in range(0, b - a, _BLOCK_STEPS):
@@ -313,32 +383,32 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                     if not meas[k]:
                         continue
                     i = k - a
-                    z, h = _measurement(parts, s.attitude_form, nav, k, sol, i, w_pt[i])
+                    z, h = _measurement(parts, s.attitude_form, nav, k, sol, q_sol, i, w_pt[i])
                     hs = h[:, keep] * d[None, :]
                     x, p, nis = joseph_update(x, p, hs, r_diag, z - hs @ x)
                     rows_t.append(t[k])
-                    tot = np.zeros(21)
+                    tot = np.zeros(S.N_STATE)
                     tot[keep] = d * x
-                    tot[BG] += corr_g
-                    tot[BA] += corr_a
+                    tot[B_G] += corr_g
+                    tot[B_A] += corr_a
                     tot[MU] += corr_mu
                     rows_est.append(tot)
-                    sig = np.full(21, np.nan)
+                    sig = np.full(S.N_STATE, np.nan)
                     sig[keep] = d * np.sqrt(np.clip(np.diag(p), 0.0, None))
                     rows_sig.append(sig)
                     rows_nis.append(nis)
             if s.mode == "feedback" and b < n - 1:
-                est = np.zeros(21)
+                est = np.zeros(S.N_STATE)
                 est[keep] = d * x
-                c_hat = dcm_from_euler(sol.rpy_rad[-1])
-                c_new = Rotation.from_rotvec(-est[EPS]).as_matrix() @ c_hat
-                ypr = Rotation.from_matrix(c_new).as_euler("ZYX")
-                start = NavState(rpy_rad=ypr[::-1].copy(), v_ned_mps=sol.v_ned_mps[-1] - est[DV],
-                                 lat_rad=float(sol.lat_rad[-1] - est[6]), lon_rad=float(sol.lon_rad[-1] - est[7]),
-                                 h_m=float(sol.h_m[-1] - est[8]))
+                # C <- exp(-[eps x]) C, in quaternions (no Euler angles: exact at pitch +-90 deg)
+                q_start = quat_mul(quat_from_rotvec(tuple(-est[EPS])), tuple(q_sol[-1]))
+                dlat, dlon, dh = est[DP]
+                start = NavState(rpy_rad=np.array(euler_from_quat(q_start)), v_ned_mps=sol.v_ned_mps[-1] - est[DV],
+                                 lat_rad=float(sol.lat_rad[-1] - dlat), lon_rad=float(sol.lon_rad[-1] - dlon),
+                                 h_m=float(sol.h_m[-1] - dh))
                 # residual bias of the corrected IMU is C_sb_hat^T (b - b_hat): map it back
-                corr_g = corr_g + rot_mu.T @ est[BG]
-                corr_a = corr_a + rot_mu.T @ est[BA]
+                corr_g = corr_g + rot_mu.T @ est[B_G]
+                corr_a = corr_a + rot_mu.T @ est[B_A]
                 corr_mu = corr_mu + est[MU]
                 # everything is fed back but the lever arm, which no correction of the
                 # slave's IMU or INS removes: it stays a state
@@ -349,13 +419,13 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
 
         # relinearise: the next pass starts from this pass's final estimate (see module docstring)
         final = rows_est[-1]
-        corr0 = np.concatenate([final[BG], final[BA], final[MU]])
+        corr0 = (final[B_G], final[B_A], final[MU])
     est = np.array(rows_est)
     sig = np.array(rows_sig)
     p_phys = p * np.outer(d, d)
     return KalmanOutput(
-        t_s=np.array(rows_t), bias_acc_mps2=est[:, BA], bias_gyro_radps=est[:, BG],
-        sigma_bias_acc_mps2=sig[:, BA], sigma_bias_gyro_radps=sig[:, BG],
+        t_s=np.array(rows_t), bias_acc_mps2=est[:, B_A], bias_gyro_radps=est[:, B_G],
+        sigma_bias_acc_mps2=sig[:, B_A], sigma_bias_gyro_radps=sig[:, B_G],
         misalignment_rad=est[:, MU] if has_mu else None,
         sigma_misalignment_rad=sig[:, MU] if has_mu else None,
         lever_arm_m=est[:, LEVER] if has_r else None,
@@ -363,6 +433,12 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
         state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s)
 
+
+def state_index(s: KalmanSettings) -> np.ndarray:
+    """Indices in the full state (aligner.generated.kalman_state) of the states the filter
+    keeps with settings s: the N_BASE first, then MU, LEVER when estimated."""
+    return np.r_[np.arange(S.N_BASE), np.arange(MU.start, MU.stop)[:MU.stop - MU.start if s.estimate_misalignment else 0],
+                 np.arange(LEVER.start, LEVER.stop)[:LEVER.stop - LEVER.start if s.estimate_lever_arm else 0]]
 
 def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_r: bool) -> np.ndarray:
     """P0 (physical units, reduced state). The transfer copies the master's point, so the
@@ -375,7 +451,7 @@ def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_
         w0 = _at_epochs(np.asarray(slave.w_ib_b_radps[:2], dtype=float), slave.samples)[0]
         hv, ha, _, hp = _gen.kalman_measurement_jacobians(nav.rpy_rad[0], nav.v_ned_mps[0], nav.lat_rad[0],
                                                           nav.h_m[0], w0)
-        a = np.eye(21)
+        a = np.eye(S.N_STATE)
         a[EPS, LEVER] = -ha[:, LEVER]
         a[DV, LEVER] = -hv[:, LEVER]
         a[DP, LEVER] = -np.linalg.solve(hp[:, DP], hp[:, LEVER])
@@ -383,9 +459,12 @@ def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_
     return p[np.ix_(keep, keep)]
 
 
-def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolution, i: int, w_ib_b_radps):
-    """z (m,) and H (m, 21) at master epoch k / slave-INS epoch i (slave minus master);
-    w_ib_b_radps: the (corrected) slave rate there, for the lever-arm columns."""
+def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolution, q_sol, i: int, w_ib_b_radps):
+    """z (m,) and H (m, N_STATE) at master epoch k / slave-INS epoch i (slave minus master);
+    q_sol: the slave INS's attitude quaternions (w, x, y, z); w_ib_b_radps: the (corrected)
+    slave rate there, for the lever-arm columns. The rotation-vector attitude measurement
+    is formed from the quaternions, not from the slave's Euler angles, which lose digits
+    near pitch +-90 deg (roll and yaw are then each the angle of two tiny numbers)."""
     rpy_m = nav.rpy_rad[k]
     hv, ha, he, hp = _gen.kalman_measurement_jacobians(rpy_m, nav.v_ned_mps[k], nav.lat_rad[k], nav.h_m[k],
                                                        w_ib_b_radps)
@@ -396,7 +475,7 @@ def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolutio
             hs.append(hv)
         elif part == "attitude":
             if attitude_form == "rotvec":
-                zs.append(misalignment(rpy_m, sol.rpy_rad[i], order="exact"))
+                zs.append(np.array(rotvec_between(quat_from_euler(rpy_m), q_sol[i])))
                 hs.append(ha)
             else:
                 zs.append(wrap_pi(sol.rpy_rad[i] - rpy_m))
@@ -411,6 +490,10 @@ def _measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolutio
 
 # ------------------------------------------------------------------------ result
 
+#: axis names of the full state's entries, for the result's unobservable directions
+STATE_AXIS_NAMES = tuple(f"{block}_{axis}" for block, sl in (("eps", EPS), ("dv", DV), ("dp", DP), ("b_acc", B_A),
+                                                            ("b_gyro", B_G), ("mu", MU), ("r", LEVER))
+                         for axis in "xyz"[:sl.stop - sl.start])
 SIGMA_NOTE = ("sigma: square root of the diagonal of the filter's covariance P (Joseph-form "
               "updates); it is as good as the noise model: the grade's (or the given) ARW/VRW, "
               "bias random walk and measurement sigmas. Lever arm, time offset, scale factors "
@@ -431,7 +514,8 @@ def _unobservable_directions(p_bias_scaled: np.ndarray, ratio: float, names) -> 
     return out
 
 
-def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | dict | None = None):
+def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | dict | None = None,
+                 noise_source: str | None = None):
     """The Kalman filter as an aligner.result.EstimateResult (method "kalman").
 
     settings: KalmanSettings, a dict of its fields, or None (defaults). Returns the final
@@ -453,19 +537,19 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     out = run(master, slave, s)
     prior = out.prior_sigma
     keep = out.state_index
-    final = np.concatenate([out.bias_gyro_radps[-1], out.bias_acc_mps2[-1]])
-    fsig = np.concatenate([out.sigma_bias_gyro_radps[-1], out.sigma_bias_acc_mps2[-1]])
-    obs = fsig <= s.observable_ratio * prior[9:15]
-    value = np.where(obs, final, np.nan)
+    # the biases (the base states are the first N_BASE of the reduced state too), their
+    # prior and the flags
+    bias = slice(B_A.start, B_G.stop)
+    final_a, final_g = out.bias_acc_mps2[-1], out.bias_gyro_radps[-1]
+    fsig_a, fsig_g = out.sigma_bias_acc_mps2[-1], out.sigma_bias_gyro_radps[-1]
+    obs_a = fsig_a <= s.observable_ratio * prior[B_A]
+    obs_g = fsig_g <= s.observable_ratio * prior[B_G]
     series = {C.TIME: out.t_s}
-    for j, name in enumerate(C.SERIES_BIAS):
-        series[name] = (out.bias_acc_mps2 if j < 3 else out.bias_gyro_radps)[:, j % 3]
-    for j, name in enumerate(C.SERIES_SIGMA):
-        series[name] = (out.sigma_bias_acc_mps2 if j < 3 else out.sigma_bias_gyro_radps)[:, j % 3]
-    all_names = (["b_gyro_x", "b_gyro_y", "b_gyro_z", "b_acc_x", "b_acc_y", "b_acc_z",
-                  "mu_x", "mu_y", "mu_z", "r_x", "r_y", "r_z"])
-    names = [all_names[i - 9] for i in keep[9:]]
-    sl = slice(9, len(keep))
+    # the series columns: acc x, y, z then gyro x, y, z (aligner.columns)
+    series.update(zip(C.SERIES_BIAS, np.hstack([out.bias_acc_mps2, out.bias_gyro_radps]).T))
+    series.update(zip(C.SERIES_SIGMA, np.hstack([out.sigma_bias_acc_mps2, out.sigma_bias_gyro_radps]).T))
+    names = [STATE_AXIS_NAMES[i] for i in keep[bias.start:]]
+    sl = slice(bias.start, len(keep))
     p_norm = out.P_final[sl, sl] / np.outer(prior[sl], prior[sl])
     nis_ok = out.nis[np.isfinite(out.nis)]
     extra = {
@@ -473,45 +557,77 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         "observable_note": (f"an axis is observable when its final sigma is at most {s.observable_ratio:g} of "
                             "its prior sigma; unobservable axes are NaN (the filter's values are in "
                             "filter_*)"),
-        "filter_bias_gyro_radps": final[:3], "filter_bias_acc_mps2": final[3:],
-        "prior_sigma_bias_gyro_radps": prior[9:12], "prior_sigma_bias_acc_mps2": prior[12:15],
+        "filter_bias_gyro_radps": final_g, "filter_bias_acc_mps2": final_a,
+        "prior_sigma_bias_gyro_radps": prior[B_G], "prior_sigma_bias_acc_mps2": prior[B_A],
         "unobservable_directions": _unobservable_directions(p_norm, s.observable_ratio, names),
         "mean_nis": float(nis_ok.mean()) if nis_ok.size else None, "nis_dof": out.nis_dof,
         "feedback_at_s": out.feedback_at_s,
         "passes": out.passes,
-        "state": "eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_gyro rad/s, b_acc m/s^2"
+        "state": "eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_acc m/s^2, b_gyro rad/s"
                  + (", mu rad" if out.misalignment_rad is not None else "")
                  + (", lever arm m" if out.lever_arm_m is not None else ""),
     }
     kw = {}
-    observable = {C.OBSERVABLE_BIAS_ACC: obs[3:].tolist(), C.OBSERVABLE_BIAS_GYRO: obs[:3].tolist()}
+    observable = {C.OBSERVABLE_BIAS_ACC: obs_a.tolist(), C.OBSERVABLE_BIAS_GYRO: obs_g.tolist()}
     for key, val, sig, lo, obs_key, skey in (
-            ("misalignment_rad", out.misalignment_rad, out.sigma_misalignment_rad, 15,
+            ("misalignment_rad", out.misalignment_rad, out.sigma_misalignment_rad, MU.start,
              C.OBSERVABLE_MISALIGNMENT, "sigma_misalignment_rad"),
-            ("lever_arm_m", out.lever_arm_m, out.sigma_lever_arm_m, 18, C.OBSERVABLE_LEVER_ARM,
+            ("lever_arm_m", out.lever_arm_m, out.sigma_lever_arm_m, LEVER.start, C.OBSERVABLE_LEVER_ARM,
              "sigma_lever_arm_m")):
         if val is None:
             continue
         v, sv = val[-1], sig[-1]
-        pri = prior[np.searchsorted(keep, lo):np.searchsorted(keep, lo) + 3]
+        at = int(np.searchsorted(keep, lo))
+        pri = prior[at:at + len(v)]
         ok = sv <= s.observable_ratio * pri
         kw[key], kw[skey] = np.where(ok, v, np.nan), sv
         observable[obs_key] = ok.tolist()
         extra["filter_" + key] = v
         extra["prior_sigma_" + key] = pri
     return build_result(
-        "kalman", bias_acc_mps2=value[3:], bias_gyro_radps=value[:3],
-        sigma_bias_acc_mps2=fsig[3:], sigma_bias_gyro_radps=fsig[:3],
-        observable=observable,
-        settings={**s.to_dict(), "imu_samples": slave.samples}, series=series, extra=extra, details=out, **kw)
+        "kalman", bias_acc_mps2=final_a, bias_gyro_radps=final_g,
+        sigma_bias_acc_mps2=fsig_a, sigma_bias_gyro_radps=fsig_g, observable=observable,
+        settings={**s.to_dict(), "imu_samples": slave.samples}, series=series, extra=extra, details=out,
+        consistency=nis_consistency(nis_ok, out.nis_dof, noise_source or (
+            f"grade {s.grade}" if s.grade is not None and s.arw_rad_rts is None else "given")), **kw)
+
+
+def nis_consistency(nis, nis_dof: int, noise_source: str) -> dict:
+    """The consistency entry (aligner.consistency) of a filter run: the normalised
+    innovations squared of its updates, summed, over nis_dof times their number
+    (chi-square / dof when the filter's noise and model are right); noise_source says
+    where the process noise came from, for the note."""
+    from .consistency import check
+
+    nis = np.asarray(nis, dtype=float)
+    dof = int(nis_dof) * int(nis.size)
+    noise = noise_source
+    return check(float(nis.sum() / dof) if dof else float("nan"), dof, "nis_per_dof",
+                 f"the filter's noise ({noise}) and measurement noise",
+                 "give the slave's noise (arw_rad_rts, vrw_mps_rts) or grade, or leave them out to have them "
+                 "estimated; the measurement noise (sigma_velocity_mps, sigma_attitude_rad) is the master's error; "
+                 "an unmodelled misalignment or lever arm (--estimate-misalignment, --estimate-lever-arm) also "
+                 "shows here")
 
 
 def estimate_kalman(master: MasterData, slave: ImuData, **settings):
-    """aligner.estimate(method="kalman") entry: settings are KalmanSettings fields (grade,
-    the slave's aligner.grades.GRADES name, sets its noise and prior). estimate_time_offset
-    is refused (not modelled)."""
+    """aligner.estimate(method="kalman") entry: settings are KalmanSettings fields. With no
+    grade and no noise densities the densities are measured from the record
+    (:func:`noise_from_record`) and the prior on the biases is the widest grade's; a
+    grade or the densities override that. estimate_time_offset is refused (not
+    modelled)."""
     for flag in ("estimate_time_offset",):
         if settings.pop(flag, False):
             raise ValueError(f"the kalman method cannot {flag.replace('_', ' ')} (not in its state); "
                              "use --method windowed")
-    return kalman_align(master, slave, KalmanSettings.from_kwargs(**settings))
+    s = KalmanSettings.from_kwargs(**settings)
+    noise_source = "given" if s.grade is None else f"grade {s.grade}"
+    if s.grade is None and (s.arw_rad_rts is None or s.vrw_mps_rts is None):
+        vrw, arw = noise_from_record(master, slave)
+        s = KalmanSettings.from_kwargs(**{**settings, "arw_rad_rts": (arw if s.arw_rad_rts is None else s.arw_rad_rts),
+                                          "vrw_mps_rts": (vrw if s.vrw_mps_rts is None else s.vrw_mps_rts)})
+        noise_source = ("estimated from the record: Allan variance of a differential first pass (feedback every "
+                        f"{NOISE_PASS_FEEDBACK_S:g} s)")
+    res = kalman_align(master, slave, s, noise_source)
+    res.extra["noise_source"] = noise_source
+    return res

@@ -382,22 +382,24 @@ class KalmanSettings(Settings):
                                          check=number(0.0, 1e5, "Hz", lo_open=True))
     mode: KalmanMode = choice_setting("feedback", "feed the estimate back into the slave INS, or not", KalmanMode)
     feedback_interval_s: float = setting(1.0, "time between feedbacks", unit="s", check=duration())
-    grade: str = setting("paper", "sensor grade (aligner.grades): process noise and prior sigma of the biases",
-                         check=grade_name, choices=tuple(GRADES))
-    arw_rad_rts: float | list | None = setting(None, "gyro white-noise density, None = the grade's", unit="rad/sqrt(s)",
-                                               check=optional(vector3(strict=False)))
-    vrw_mps_rts: float | list | None = setting(None, "accelerometer white-noise density, None = the grade's",
-                                               unit="m/s/sqrt(s)", check=optional(vector3(strict=False)))
+    grade: str | None = setting(None, "sensor grade (aligner.grades): process noise and prior sigma of the biases; "
+                                "None = the noise estimated from the record (a differential first pass) and a "
+                                "prior as wide as the widest grade's biases", check=optional(grade_name),
+                                choices=tuple(GRADES))
+    arw_rad_rts: float | list | None = setting(None, "gyro white-noise density, None = the grade's or estimated",
+                                               unit="rad/sqrt(s)", check=optional(vector3(strict=False)))
+    vrw_mps_rts: float | list | None = setting(None, "accelerometer white-noise density, None = the grade's or "
+                                               "estimated", unit="m/s/sqrt(s)", check=optional(vector3(strict=False)))
     rw_bias_gyro_radps_rts: float | list = setting(0.0, "gyro bias random walk, 0 = constant biases",
                                                    unit="rad/s/sqrt(s)", check=vector3(strict=False))
     rw_bias_acc_mps2_rts: float | list = setting(0.0, "accelerometer bias random walk, 0 = constant biases",
                                                  unit="m/s^2/sqrt(s)", check=vector3(strict=False))
     sigma_bias_gyro_radps: float | list | None = setting(None, "prior sigma of the gyro bias, None = the grade's "
-                                                         "bias magnitude", unit="rad/s",
+                                                         "bias magnitude (no grade: the widest grade's)", unit="rad/s",
                                                          check=optional(vector3(strict=True)))
     sigma_bias_acc_mps2: float | list | None = setting(None, "prior sigma of the accelerometer bias, None = the "
-                                                       "grade's bias magnitude", unit="m/s^2",
-                                                       check=optional(vector3(strict=True)))
+                                                       "grade's bias magnitude (no grade: the widest grade's)",
+                                                       unit="m/s^2", check=optional(vector3(strict=True)))
     estimate_misalignment: bool = setting(False, "add the mounting misalignment mu (3 states)", check=flag)
     sigma_misalignment_rad: float | list = setting(1e-2, "prior sigma of mu", unit="rad", check=vector3(strict=True))
     estimate_lever_arm: bool = setting(False, "add the lever arm (3 states, body axes, slave minus master point)",
@@ -413,6 +415,16 @@ class KalmanSettings(Settings):
     observable_ratio: float = setting(0.5, "an axis is unobservable when sigma > ratio * prior sigma",
                                       check=number(0.0, 1.0, lo_open=True))
     passes: int | None = setting(None, "passes (more relinearise), None = automatic", check=optional(integer(1, 10)))
+    backend: Backend = choice_setting("python", "python, or the C runtime (c/aligner_kf.c; the streaming INS)",
+                                      Backend)
+    ins: Ins | None = setting(None, "slave INS: batch (aligner.ins) or the C runtime's causal streaming one; None = "
+                              "batch for the Python backend, streaming for the C one", check=optional(choice(
+                                  get_args(Ins))), choices=get_args(Ins))
+
+    def validate(self) -> None:
+        super().validate()
+        if self.backend == "c" and self.ins == "batch":
+            raise ValueError("backend 'c' always runs the streaming INS; ins='batch' is the Python backend's")
 
     def measurement_list(self) -> list[str]:
         return [p.strip() for p in str(self.measurements).split("+") if p.strip()]

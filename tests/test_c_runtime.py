@@ -340,7 +340,8 @@ def test_valgrind_memcheck(tmp_path, build_dir):
     sim = simulate("S1", heading_deg=45, grade="paper", duration_s=3, seed=4)
     m, s = _write(tmp_path, sim, "vg")
     for cmd in ([build_dir / "test_runtime"], [build_dir / "aligner_stream", m, s],
-                [build_dir / "bench_runtime", m, s, "1000"]):
+                [build_dir / "bench_runtime", m, s, "1000"],
+                [build_dir / "bench_runtime", m, s, "1000", "--kalman", "21", "--imu-samples", "mean-prev"]):
         proc = subprocess.run(["valgrind", "--error-exitcode=99", "--leak-check=full", "--errors-for-leak-kinds=all",
                                *map(str, cmd)], capture_output=True, text=True)
         assert proc.returncode == 0, (cmd, proc.stderr[-3000:])
@@ -351,7 +352,7 @@ def test_valgrind_memcheck(tmp_path, build_dir):
 
 def test_binding_refuses_what_it_cannot_do():
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=5, seed=2)
-    for kw in ({"solve": "rootfinder"}, {"feedback_interval_s": 1.0}, {"differentiator": "savgol"},
+    for kw in ({"solve": "rootfinder"}, {"differentiator": "savgol"},
                {"ins": "batch"}, {"no_such_setting": 1}):
         with pytest.raises(ValueError):
             aligner.estimate(sim.master, sim.slave, method="differential", backend="c", **kw)
@@ -365,7 +366,7 @@ def test_binding_refuses_what_it_cannot_do():
     w = sim.slave.w_ib_b_radps.copy()
     w[:, 2] += 2.0                      # 2 rad/s of yaw bias: beyond 3 rad after 1.5 s
     runaway = ImuData(sim.slave.t_s, f, w, sim.slave.samples)
-    with pytest.raises(ValueError, match=r"small misalignment.* at epoch 15[01] "):
+    with pytest.raises(ValueError, match=r"diverged from the master.* at epoch 15[01] "):
         CB.run(sim.master.nav, runaway)
 
 

@@ -11,6 +11,7 @@ import json
 
 import numpy as np
 import pytest
+from aligner.generated import kalman_state as S
 from scipy.stats import chi2
 
 import aligner
@@ -67,8 +68,9 @@ def test_nees_inside_its_chi_square_band():
         sim = simulate("S1", heading_deg=rng.uniform(0, 360), grade="paper", duration_s=20.0, seed=seed,
                        bias_acc_mps2=ba, bias_gyro_radps=bg)
         out = kalman_align(sim.master, sim.slave).details
-        p = out.P_final[9:15, 9:15]
-        e = np.r_[out.bias_gyro_radps[-1] - bg, out.bias_acc_mps2[-1] - ba]
+        bias = slice(S.B_A.start, S.B_G.stop)          # acc then gyro, the state's order
+        p = out.P_final[bias, bias]
+        e = np.r_[out.bias_acc_mps2[-1] - ba, out.bias_gyro_radps[-1] - bg]
         nees.append(float(e @ np.linalg.solve(p, e)))
     total = sum(nees)
     lo, hi = chi2.ppf([0.005, 0.995], 6 * n_runs)
@@ -295,7 +297,7 @@ def test_lever_arm_states():
     assert np.all(np.abs(on.lever_arm_m - r) < 4 * on.sigma_lever_arm_m)
     assert np.all(np.abs(on.bias_acc_mps2 - s4.truth.bias_acc_mps2) < 4 * on.sigma_bias_acc_mps2)
     assert np.all(np.abs(on.bias_gyro_radps - s4.truth.bias_gyro_radps) < 4 * on.sigma_bias_gyro_radps)
-    assert list(on.details.state_index) == list(range(15)) + [18, 19, 20]
+    assert list(on.details.state_index) == list(range(S.N_BASE)) + list(range(S.LEVER.start, S.LEVER.stop))
     s3 = simulate("S3", heading_deg=30.0, grade="paper", duration_s=30.0, seed=2, lever_arm_m=r)
     r3 = kalman_align(s3.master, s3.slave, {"estimate_lever_arm": True})
     assert r3.observable["lever_arm"] == [False, True, True]
@@ -310,10 +312,51 @@ def test_full_21_state_filter():
     mu = np.array([1e-3, -2e-3, 1.5e-3])
     sim = simulate("S4", heading_deg=30.0, grade="paper", duration_s=60.0, seed=5, lever_arm_m=r, misalignment_rad=mu)
     res = kalman_align(sim.master, sim.slave, {"estimate_lever_arm": True, "estimate_misalignment": True})
-    assert len(res.details.state_index) == 21 and res.details.passes == 2
+    assert len(res.details.state_index) == S.N_FULL and res.details.passes == 2
     assert all(all(v) for v in res.observable.values())
     for est, sig, truth in ((res.bias_acc_mps2, res.sigma_bias_acc_mps2, sim.truth.bias_acc_mps2),
                             (res.bias_gyro_radps, res.sigma_bias_gyro_radps, sim.truth.bias_gyro_radps),
                             (res.misalignment_rad, res.sigma_misalignment_rad, mu),
                             (res.lever_arm_m, res.sigma_lever_arm_m, r)):
         assert np.all(np.abs(est - truth) < 4 * sig), (est, truth, sig)
+
+
+def _at_rest(pitch_deg, duration_s=20.0, rate_hz=100.0):
+    """A vehicle at rest with pitch `pitch_deg`, the slave reading the exact rest values
+    (f = C^T (0, 0, -g), w = C^T w_ie) plus the paper's biases, no noise."""
+    from aligner import earth
+    from aligner.data import ImuData, MasterData, NavSolution
+    from aligner.misalignment import dcm_from_euler
+
+    n = int(round(duration_s * rate_hz)) + 1
+    t = np.arange(n) / rate_hz
+    rpy = np.array([0.0, np.radians(pitch_deg), 0.3])
+    lat, h = 0.6, 100.0
+    c = dcm_from_euler(rpy)
+    wie = earth.OMEGA_IE_RADPS * np.array([np.cos(lat), 0.0, -np.sin(lat)])
+    f = c.T @ np.array([0.0, 0.0, -float(earth.normal_gravity_mps2(lat, h))]) + PAPER_BA
+    w = c.T @ wie + PAPER_BG
+    nav = NavSolution(t, np.tile(rpy, (n, 1)), np.zeros((n, 3)), np.full(n, lat), np.full(n, 0.2), np.full(n, h))
+    return MasterData(nav), ImuData(t, np.tile(f, (n, 1)), np.tile(w, (n, 1)), "instant")
+
+
+PAPER_BA = np.array([1e-3, 2e-3, 3e-3])
+PAPER_BG = np.array([1e-6, 5e-6, 8e-6])
+
+
+@pytest.mark.filterwarnings("ignore:Gimbal lock detected")   # scipy, for the INS's Euler output at 90 deg
+@pytest.mark.parametrize("kw", [{}, {"ins": "streaming"}, {"backend": "c"}])
+def test_pitch_exactly_ninety_degrees(kw):
+    """At pitch exactly 90 deg the slave's Euler angles are singular: roll and yaw are each
+    the angle of two numbers ~ |eps| ~ 1e-7 whose rounding (1e-16) then puts ~1e-9 rad on
+    the attitude measurement, the size of its sigma. The rotation-vector measurement and
+    the feedback are formed from the INS's quaternions, so pitch 90 deg is like any other:
+    noiseless, 20 s, every gyro bias within 1e-6 relative of the truth (measured 8e-8 at
+    0, 45, 89.99 and 90 deg: the filter's residual; before the quaternion form, 2.5e-5
+    with the batch INS and 0.5 with the streaming one)."""
+    for pitch in (89.99, 90.0):
+        master, slave = _at_rest(pitch)
+        res = kalman_align(master, slave, {"passes": 1, **kw})
+        rel = np.abs(res.bias_gyro_radps - PAPER_BG) / PAPER_BG
+        assert rel.max() < 1e-6, (pitch, kw, rel)
+        assert np.all(np.abs(res.bias_acc_mps2 - PAPER_BA) / PAPER_BA < 1e-5)

@@ -173,9 +173,9 @@ def record_arrays(master_nav, slave):
 
 def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep, parts, n_passes):
     """aligner.kalman.run's filter in C (called by it for backend="c", after the common
-    set-up): every pass one aligner_kf_run; returns the same aligner.kalman.KalmanOutput."""
+    set-up): every pass one aligner_kf_run; returns the fields of aligner.kalman.KalmanOutput
+    as a dict (aligner.kalman builds it: this module does not import that one)."""
     from .io import source_of
-    from .kalman import KalmanOutput
 
     t, imu, nav = record_arrays(master.nav, slave)
     start = (np.zeros(3), np.zeros(3), np.zeros(3))
@@ -191,7 +191,7 @@ def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep,
         fb_epochs = np.arange(feedback_stride, len(t) - 1, feedback_stride)
     else:
         fb_epochs = np.array([], dtype=int)
-    return KalmanOutput(
+    return dict(
         t_s=out["t_s"], bias_acc_mps2=est[:, S.B_A], bias_gyro_radps=est[:, S.B_G],
         sigma_bias_acc_mps2=sig[:, S.B_A], sigma_bias_gyro_radps=sig[:, S.B_G],
         misalignment_rad=est[:, S.MU] if has_mu else None,

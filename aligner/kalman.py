@@ -100,9 +100,16 @@ from .generated.kalman_state import B_A, B_G, DP, DV, EPS, LEVER, MU
 from .ins import integrate
 from .io import require_duration
 from .rotations import wrap_pi
-from .samples import at_epochs as _at_epochs  # (the names run() and discrete_model use)
+from .samples import at_epochs
 from .samples import at_midpoints as _midpoint_imu
+
 from .streaming import euler_from_quat, quat_from_euler, quat_from_rotvec, quat_mul, rotvec_between
+
+
+def _at_epochs(x, samples: str):
+    """Point values at the epochs (aligner.samples.at_epochs) with the end sample held at
+    each segment's open end, as the C filter (c/aligner_kf.c rate_at) takes it."""
+    return at_epochs(x, samples, end="hold")
 
 #: the allowed values of the settings (aligner.settings, written once there)
 MODES = get_args(KS.KalmanMode)
@@ -144,8 +151,7 @@ def grade_noise(grade: str, rate_hz: float) -> dict:
 
 
 def wide_prior() -> tuple[float, float]:
-    """(acc m/s^2, gyro rad/s): the largest bias magnitude of any grade (aligner.grades),
-    the prior sigma of the biases when no grade is given."""
+    """(acc m/s^2, gyro rad/s): the largest bias magnitude of any grade (aligner.grades)."""
     from .grades import GRADES
 
     mags = [g.bias_magnitude() for g in GRADES.values()]
@@ -155,19 +161,46 @@ def wide_prior() -> tuple[float, float]:
 #: feedback of the differential first pass that measures the noise: 1 s keeps the slave
 #: INS linear for every grade (a 20 deg/s consumer gyro bias included)
 NOISE_PASS_FEEDBACK_S = 1.0
+#: the data-scaled prior: PRIOR_FACTOR times what the first pass says of each bias after
+#: PRIOR_SPAN_S of record (its magnitude and its sigma then, in quadrature)
+PRIOR_FACTOR = 10.0
+PRIOR_SPAN_S = 1.0
 
 
-def noise_from_record(master: MasterData, slave: ImuData) -> tuple[np.ndarray, np.ndarray]:
-    """(vrw_mps_rts (3,), arw_rad_rts (3,)): the slave's white-noise densities measured
-    from the record: the Allan variance of the differential method's per-epoch estimates
-    (aligner.differential.noise_density), run with feedback every NOISE_PASS_FEEDBACK_S
-    so that it holds for every grade. Within a few % of the simulated truth for every
-    grade of aligner.grades."""
+@dataclass(frozen=True)
+class RecordNoise:
+    """What the differential first pass measures on a record (:func:`noise_from_record`):
+    white-noise densities vrw_mps_rts, arw_rad_rts (3,) and the data-scaled prior sigma of
+    the biases, sigma_bias_acc_mps2, sigma_bias_gyro_radps (3,)."""
+
+    vrw_mps_rts: np.ndarray
+    arw_rad_rts: np.ndarray
+    sigma_bias_acc_mps2: np.ndarray
+    sigma_bias_gyro_radps: np.ndarray
+
+
+def noise_from_record(master: MasterData, slave: ImuData) -> RecordNoise:
+    """The slave's noise and a prior for its biases, measured from the record by the
+    differential method with feedback every NOISE_PASS_FEEDBACK_S (so that it holds for
+    every grade, a 20 deg/s gyro bias included).
+
+    Densities: the Allan variance of the per-epoch estimates
+    (aligner.differential.noise_density), within a few % of the simulated truth for every
+    grade of aligner.grades. Prior: PRIOR_FACTOR x sqrt(b^2 + (N / sqrt(PRIOR_SPAN_S))^2)
+    per axis, b the first pass's estimate and N its density: ten times what one second of
+    data says, so it holds the bias of whatever grade the sensor is, and its information
+    is negligible against the record's (a prior as wide as the widest grade's, 0.35 rad/s,
+    on a 1e-6 rad/s bias leaves a posterior/prior variance ratio below double precision).
+    """
     from .differential import DifferentialSettings
     from .differential import run as differential_run
 
     out = differential_run(master, slave, DifferentialSettings(feedback_interval_s=NOISE_PASS_FEEDBACK_S))
-    return out.noise_density_acc_mps2_rts, out.noise_density_gyro_radps_rts
+    vrw, arw = out.noise_density_acc_mps2_rts, out.noise_density_gyro_radps_rts
+    b_a, b_g = out.acc_mps2[-1], out.gyro_radps[-1]
+    scale = 1.0 / math.sqrt(PRIOR_SPAN_S)
+    return RecordNoise(vrw, arw, PRIOR_FACTOR * np.hypot(b_a, vrw * scale),
+                       PRIOR_FACTOR * np.hypot(b_g, arw * scale))
 
 
 @dataclass
@@ -270,6 +303,7 @@ def filter_constants(s: KalmanSettings, dt_s: float, lat0_rad: float, h0_m: floa
             raise ValueError("the Kalman filter needs its noise: give a grade or arw_rad_rts and vrw_mps_rts "
                              "(aligner.estimate(method='kalman') estimates them from the record when neither is "
                              "given)")
+        # no grade and no prior given: as wide as the widest grade's biases
         wide_acc, wide_gyro = wide_prior()
         g = {"bias_acc_mps2": np.full(3, wide_acc), "bias_gyro_radps": np.full(3, wide_gyro)}
     else:
@@ -338,8 +372,8 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                          or float(np.max(sig_bg)) * first_interval_s > LINEAR_LIMIT_RAD) else 1
     if s.backend == "c":
         from .c_kalman import run_c
-        return run_c(master, slave, s, stride=stride, feedback_stride=fb,
-                     q_psd=q_psd, prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes)
+        return KalmanOutput(**run_c(master, slave, s, stride=stride, feedback_stride=fb, q_psd=q_psd,
+                                    prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes))
     streaming = s.ins == "streaming"
     p0 = _initial_covariance(prior_full, keep, nav, slave, has_r) / np.outer(d, d)
     corr0 = (np.zeros(3), np.zeros(3), np.zeros(3))    # (gyro, acc, mu) the IMU is corrected by at the start
@@ -518,7 +552,11 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
                  noise_source: str | None = None):
     """The Kalman filter as an aligner.result.EstimateResult (method "kalman").
 
-    settings: KalmanSettings, a dict of its fields, or None (defaults). Returns the final
+    settings: KalmanSettings, a dict of its fields, or None (defaults). With no grade, the
+    noise densities and the bias prior not given are measured from the record first
+    (:func:`noise_from_record`); noise_source overrides the note of where the noise came
+    from.
+    Returns the final
     biases (body axes; m/s^2, rad/s), their one-sigma, observable flags from the
     covariance, the series with sigma columns; with estimate_misalignment also mu
     (misalignment_rad, rad, body axes), with estimate_lever_arm the lever arm
@@ -534,6 +572,19 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         s = settings
     else:
         s = KalmanSettings.from_kwargs(**dict(settings))
+    if noise_source is None:
+        noise_source = "given" if s.grade is None else f"grade {s.grade}"
+    if s.grade is None and (s.arw_rad_rts is None or s.vrw_mps_rts is None or s.sigma_bias_acc_mps2 is None
+                            or s.sigma_bias_gyro_radps is None):
+        rec = noise_from_record(master, slave)
+        given = s.to_dict()
+        filled = {k: (getattr(rec, k) if given[k] is None else given[k])
+                  for k in ("arw_rad_rts", "vrw_mps_rts", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps")}
+        s = KalmanSettings.from_kwargs(**{**given, **filled})
+        if given["arw_rad_rts"] is None or given["vrw_mps_rts"] is None:
+            noise_source = ("estimated from the record: Allan variance of a differential first pass (feedback "
+                            f"every {NOISE_PASS_FEEDBACK_S:g} s); bias prior {PRIOR_FACTOR:g} x what "
+                            f"{PRIOR_SPAN_S:g} s of it says")
     out = run(master, slave, s)
     prior = out.prior_sigma
     keep = out.state_index
@@ -563,6 +614,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         "mean_nis": float(nis_ok.mean()) if nis_ok.size else None, "nis_dof": out.nis_dof,
         "feedback_at_s": out.feedback_at_s,
         "passes": out.passes,
+        "noise_source": noise_source,
         "state": "eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_acc m/s^2, b_gyro rad/s"
                  + (", mu rad" if out.misalignment_rad is not None else "")
                  + (", lever arm m" if out.lever_arm_m is not None else ""),
@@ -588,8 +640,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         "kalman", bias_acc_mps2=final_a, bias_gyro_radps=final_g,
         sigma_bias_acc_mps2=fsig_a, sigma_bias_gyro_radps=fsig_g, observable=observable,
         settings={**s.to_dict(), "imu_samples": slave.samples}, series=series, extra=extra, details=out,
-        consistency=nis_consistency(nis_ok, out.nis_dof, noise_source or (
-            f"grade {s.grade}" if s.grade is not None and s.arw_rad_rts is None else "given")), **kw)
+        consistency=nis_consistency(nis_ok, out.nis_dof, noise_source), **kw)
 
 
 def nis_consistency(nis, nis_dof: int, noise_source: str) -> dict:
@@ -612,22 +663,11 @@ def nis_consistency(nis, nis_dof: int, noise_source: str) -> dict:
 
 def estimate_kalman(master: MasterData, slave: ImuData, **settings):
     """aligner.estimate(method="kalman") entry: settings are KalmanSettings fields. With no
-    grade and no noise densities the densities are measured from the record
-    (:func:`noise_from_record`) and the prior on the biases is the widest grade's; a
-    grade or the densities override that. estimate_time_offset is refused (not
+    grade, the noise densities and the bias prior are measured from the record
+    (:func:`noise_from_record`); a grade, the densities or the prior override that. estimate_time_offset is refused (not
     modelled)."""
     for flag in ("estimate_time_offset",):
         if settings.pop(flag, False):
             raise ValueError(f"the kalman method cannot {flag.replace('_', ' ')} (not in its state); "
                              "use --method windowed")
-    s = KalmanSettings.from_kwargs(**settings)
-    noise_source = "given" if s.grade is None else f"grade {s.grade}"
-    if s.grade is None and (s.arw_rad_rts is None or s.vrw_mps_rts is None):
-        vrw, arw = noise_from_record(master, slave)
-        s = KalmanSettings.from_kwargs(**{**settings, "arw_rad_rts": (arw if s.arw_rad_rts is None else s.arw_rad_rts),
-                                          "vrw_mps_rts": (vrw if s.vrw_mps_rts is None else s.vrw_mps_rts)})
-        noise_source = ("estimated from the record: Allan variance of a differential first pass (feedback every "
-                        f"{NOISE_PASS_FEEDBACK_S:g} s)")
-    res = kalman_align(master, slave, s, noise_source)
-    res.extra["noise_source"] = noise_source
-    return res
+    return kalman_align(master, slave, KalmanSettings.from_kwargs(**settings))

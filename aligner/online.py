@@ -245,7 +245,7 @@ class Differential(_Online):
 
     def _reset_engine(self) -> None:
         self._rt = None
-        self._emitted = []                  # (epoch, t, y (6,), raw (6,))
+        self._emitted = []                  # (epoch, t, y (6,), raw (6,), memory s)
         self._tracker = _SigmaTracker(self.settings, 1.0 / self.rate_hz)
         self._tracked = 0                   # rows the tracker has seen
 
@@ -258,7 +258,7 @@ class Differential(_Online):
         if self._rt is None:
             st = self.settings
             cfg = c_backend.make_config(st.lowpass_tau_s, st.lowpass_growth, st.lowpass_init, st.misalignment_order,
-                                        st.solve, self.imu_samples, st.feedback_interval_s)
+                                        st.solve, self.imu_samples, st.feedback_interval_s, filter=st.filter)
             buf = ctypes.create_string_buffer(lib.aligner_runtime_state_size())
             rc = lib.aligner_runtime_init(buf, ctypes.byref(cfg), ctypes.byref(nav))
             if rc != 0:
@@ -279,7 +279,7 @@ class Differential(_Online):
         for back in range(count - 1, -1, -1):
             lib.aligner_runtime_read(self._rt, back, ctypes.byref(e))
             self._emitted.append((e.epoch, e.t_s, np.r_[e.bias_acc_mps2[:], e.bias_gyro_radps[:]],
-                                  np.r_[e.raw_acc_mps2[:], e.raw_gyro_radps[:]]))
+                                  np.r_[e.raw_acc_mps2[:], e.raw_gyro_radps[:]], e.tau_s))
 
     def _c_finish(self) -> None:
         from .c_kalman import error_message, library
@@ -300,33 +300,33 @@ class Differential(_Online):
         return self._with_sigma(rows)
 
     def _python_rows(self):
-        from .differential import run
+        from .differential import minimum_duration_s, run
 
         n = len(self._records)
         s = self.settings
-        if n < 3 or self._records[-1][0][0] - self._records[0][0][0] < 4 * s.lowpass_tau_s:
-            return []                  # the batch method needs 4 filter time constants
+        if n < 3 or self._records[-1][0][0] - self._records[0][0][0] < minimum_duration_s(s, 1.0 / self.rate_hz)[0]:
+            return []                  # the batch method needs its shortest record
         master, slave = self._record()
         out = run(master, slave, type(s)(**{**s.to_dict(), "ins": "streaming"}))
         last = n - 1 if self._finished else n - 2
         raw = np.hstack([out.raw_acc_mps2, out.raw_gyro_radps])
         y = np.hstack([out.acc_mps2, out.gyro_radps])
-        return [(k, out.t_s[k], y[k], raw[k]) for k in range(last + 1)]
+        return [(k, out.t_s[k], y[k], raw[k], out.tau_s[k]) for k in range(last + 1)]
 
     def _with_sigma(self, rows) -> OnlineEstimate:
         """The latest row with its sigma (_SigmaTracker), O(1) per new row for the C backend."""
         if self.backend == "python":
             tracker = _SigmaTracker(self.settings, 1.0 / self.rate_hz)
             for r in rows:
-                tracker.add(r[1], r[2], r[3])
+                tracker.add(r[1], r[2], r[3], r[4])
         else:
             tracker = self._tracker
             for r in rows[self._tracked:]:
-                tracker.add(r[1], r[2], r[3])
+                tracker.add(r[1], r[2], r[3], r[4])
             del rows[:-1]                   # the tracker holds what the sigma needs: memory stays bounded
             self._tracked = 1
         k, tk, y = rows[-1][0], rows[-1][1], rows[-1][2]
-        sig = tracker.sigma(y)
+        sig = tracker.sigma(y, rows[-1][4])
         return OnlineEstimate(epoch=int(k), t_s=float(tk), bias_acc_mps2=y[:3].copy(),
                               bias_gyro_radps=y[3:].copy(), sigma_bias_acc_mps2=sig[:3],
                               sigma_bias_gyro_radps=sig[3:], misalignment_rad=None, sigma_misalignment_rad=None,
@@ -334,11 +334,12 @@ class Differential(_Online):
 
 
 class _SigmaTracker:
-    """The differential method's sigma (aligner.differential: noise_density and the
-    filter's variance recursion, _filtered_sigma), as running sums over the estimates so
-    far: the Allan variance of the per-epoch estimates at the method's cluster length,
-    the filter's gain recursion g_k = a_k^2 g_{k-1} + (1 - a_k)^2 / dt_k (the variance is
-    density^2 g_k), and the zero start's lag |y| P / (1 - P), P = prod a_k."""
+    """The differential method's sigma (aligner.differential: noise_density and
+    filtered_sigma), as running sums over the estimates so far: the Allan variance of the
+    per-epoch estimates at the method's cluster length; for filter "mean", density /
+    sqrt(window) with the window the estimator reports (its memory); for "lowpass", the
+    filter's gain recursion g_k = a_k^2 g_{k-1} + (1 - a_k)^2 / dt_k (the variance is
+    density^2 g_k) and the zero start's lag |y| P / (1 - P), P = prod a_k."""
 
     def __init__(self, settings, step_s: float):
         from .differential import NOISE_CLUSTER_S
@@ -357,7 +358,7 @@ class _SigmaTracker:
         self.n_diff = 0
         self.n = 0
 
-    def add(self, t, y, raw) -> None:
+    def add(self, t, y, raw, memory_s: float = 0.0) -> None:
         if self.n == 0 and self.pending is None:
             self.pending = (t, raw)
             return
@@ -389,10 +390,12 @@ class _SigmaTracker:
             self.block = np.zeros(6)
             self.in_block = 0
 
-    def sigma(self, y) -> np.ndarray:
+    def sigma(self, y, memory_s: float = 0.0) -> np.ndarray:
         if self.n_diff < 2:                 # fewer than 3 clusters: no density yet
             return np.full(6, np.nan)
         dens2 = 0.5 * self.sumsq / self.n_diff * self.m * self.h
+        if self.s.filter == "mean":
+            return np.sqrt(dens2 / (memory_s if memory_s > 0 else self.h))
         var = dens2 * self.g
         if self.s.lowpass_init == "zero":
             p = math.exp(self.log_p)
@@ -422,6 +425,9 @@ class Kalman(_Online):
             raise ValueError(f"the online Kalman filter makes one pass over the data (passes=1), got passes={s.passes}")
         if s.ins == "batch":
             raise ValueError("the online Kalman filter runs the streaming (causal) INS; ins='batch' needs the record")
+        if s.grade is None and (s.arw_rad_rts is None or s.vrw_mps_rts is None):
+            raise ValueError("the online Kalman filter needs the slave's noise before the first sample: give its "
+                             "grade, or arw_rad_rts and vrw_mps_rts (the batch method measures them from the record)")
         self.settings = s
         super().__init__(rate_hz, imu_samples, backend)
 

@@ -40,14 +40,17 @@ def _cells(x: np.ndarray, samples: str) -> np.ndarray:
     return np.concatenate([2 * x[:1] - x[1:2], x], axis=0)   # mean-next: x_k = m_{k+1}; m_0 before t_0
 
 
-def at_epochs(x, samples: str, order: int = 2) -> np.ndarray:
+def at_epochs(x, samples: str, order: int = 2, end: str = "extrapolate") -> np.ndarray:
     """Point values at the epochs t_k from samples of meaning `samples`, (N, ...).
 
     order 2: the mean of the two cells either side of t_k (O(h^2)). order 4: the
     cell-average reconstruction (-m_{k-1} + 7 m_k + 7 m_{k+1} - m_{k+2}) / 12 (O(h^4))
     inside, the order-2 value at the two nodes nearest each end. "instant" samples are
     returned as they are (a copy for order 4). The record's open end follows the module's
-    rule (a linearly extrapolated cell)."""
+    rule (a linearly extrapolated cell), or with end="hold" takes the end sample itself
+    (the Kalman filter's rule, as its C runtime applies it at every segment end)."""
+    if end not in ("extrapolate", "hold"):
+        raise ValueError(f"end must be 'extrapolate' or 'hold', got {end!r}")
     _check(samples)
     x = np.asarray(x, dtype=float)
     if samples == "instant" or len(x) < 2:
@@ -58,10 +61,9 @@ def at_epochs(x, samples: str, order: int = 2) -> np.ndarray:
         k = np.arange(1, len(x) - 2)
         out[1:len(x) - 2] = (-m[k - 1] + 7 * m[k] + 7 * m[k + 1] - m[k + 2]) / 12.0
     # the open end, 0.5 (x_end + (2 x_end - x_next)), written as the O(h^2) extrapolation
-    if samples == "mean-prev":
-        out[-1] = 1.5 * x[-1] - 0.5 * x[-2]
-    else:
-        out[0] = 1.5 * x[0] - 0.5 * x[1]
+    k_end = -1 if samples == "mean-prev" else 0
+    nxt = -2 if samples == "mean-prev" else 1
+    out[k_end] = x[k_end] if end == "hold" else 1.5 * x[k_end] - 0.5 * x[nxt]
     return out
 
 

@@ -272,6 +272,7 @@ int aligner_runtime_init(aligner_runtime_t *rt, const aligner_config_t *cfg, con
     rt->seg_start = 0;
     rt->next_edge = 1;
     rt->edge_step_s = (master0->t_s + cfg->feedback_interval_s) - master0->t_s;
+    rt->y[6] = 0.0;
     for (i = 0; i < 6; i++) {
         rt->y[i] = 0.0;
         rt->correction[i] = 0.0;

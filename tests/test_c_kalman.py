@@ -28,9 +28,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import aligner
 from aligner import c_kalman as CK
 from aligner.data import ImuData
-from aligner.differential import estimate_differential, feedback_starts
+from aligner.differential import feedback_starts
 from aligner.kalman import kalman_align
 from aligner.sim import simulate
 
@@ -77,6 +78,7 @@ def test_c_kalman_agrees_with_python_on_every_epoch_consumer_grade(s4_consumer, 
     kw = {"grade": "consumer"}
     if states == 21:
         kw.update(estimate_misalignment=True, estimate_lever_arm=True)
+    kw = {"grade": sim.truth.params.get("grade", "paper"), **kw}     # the same given noise for both
     py = kalman_align(sim.master, sim.slave, {"ins": "streaming", **kw})
     c = kalman_align(sim.master, sim.slave, {"backend": "c", **kw})
     assert len(c.details.state_index) == states and c.details.passes == py.details.passes == 2
@@ -94,8 +96,8 @@ def test_c_kalman_agrees_with_python_on_every_epoch_consumer_grade(s4_consumer, 
 def test_c_kalman_agrees_with_python_paper_experiment():
     """The paper's S1 experiment, paper grade, the default 15-state filter, 20 s."""
     sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=20.0, seed=1)
-    py = kalman_align(sim.master, sim.slave, {"ins": "streaming"}).details
-    c = kalman_align(sim.master, sim.slave, {"backend": "c"}).details
+    py = kalman_align(sim.master, sim.slave, {"ins": "streaming", "grade": "paper"}).details
+    c = kalman_align(sim.master, sim.slave, {"backend": "c", "grade": "paper"}).details
     worst = _compare(py, c)
     assert max(worst.values()) < AGREE, worst
 
@@ -113,8 +115,8 @@ def test_c_kalman_variants(kw):
     samples = kw.pop("samples", "instant")
     sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=8.0, seed=3, lever_arm_m=[0.5, 0.2, -0.1])
     slave = ImuData(sim.slave.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, samples)
-    py = kalman_align(sim.master, slave, {"ins": "streaming", **kw}).details
-    c = kalman_align(sim.master, slave, {"backend": "c", **kw}).details
+    py = kalman_align(sim.master, slave, {"ins": "streaming", "grade": "paper", **kw}).details
+    c = kalman_align(sim.master, slave, {"backend": "c", "grade": "paper", **kw}).details
     worst = _compare(py, c)
     assert max(worst.values()) < AGREE, (kw, samples, worst)
     np.testing.assert_array_equal(py.feedback_at_s, c.feedback_at_s)
@@ -128,7 +130,7 @@ def test_c_kalman_refuses_batch_ins_and_reports_bad_data():
     f[120, 0] = 1e5                      # 10^4 g: a corrupt sample, not a motion
     bad = ImuData(sim.slave.t_s, f, sim.slave.w_ib_b_radps, sim.slave.samples)
     with pytest.raises(ValueError, match=r"outside the physical range.* at epoch 120 "):
-        kalman_align(sim.master, bad, {"backend": "c"})
+        kalman_align(sim.master, bad, {"backend": "c", "grade": "paper"})
 
 
 def test_c_stream_api_state_unchanged_on_bad_samples():
@@ -178,8 +180,8 @@ def test_c_differential_feedback_agrees_with_python(samples):
     sim = simulate("S1", heading_deg=45.0, grade="consumer", duration_s=12.0, seed=1)
     slave = ImuData(sim.slave.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, samples)
     for interval in (1.0, 0.37):
-        py = estimate_differential(sim.master, slave, ins="streaming", feedback_interval_s=interval)
-        c = estimate_differential(sim.master, slave, backend="c", feedback_interval_s=interval)
+        py = aligner.estimate(sim.master, slave, method="differential", ins="streaming", feedback_interval_s=interval)
+        c = aligner.estimate(sim.master, slave, method="differential", backend="c", feedback_interval_s=interval)
         d, o = py.details, c.details
         assert _rel_per_epoch(np.hstack([d.acc_mps2, d.gyro_radps]), np.hstack([o["acc_mps2"], o["gyro_radps"]])) < AGREE
         assert _rel_per_epoch(np.hstack([d.raw_acc_mps2, d.raw_gyro_radps]),
@@ -209,4 +211,5 @@ def test_one_absurd_master_value_is_refused_not_poisoning(method):
     v[250, 0] = 1e300
     bad = MasterData(NavSolution(nav.t_s, nav.rpy_rad, v, nav.lat_rad, nav.lon_rad, nav.h_m))
     with pytest.raises(ValueError, match=r"outside the physical range.* at epoch 250 "):
-        aligner.estimate(bad, sim.slave, method=method, backend="c")
+        aligner.estimate(bad, sim.slave, method=method, backend="c",
+                         **({"grade": "paper"} if method == "kalman" else {}))

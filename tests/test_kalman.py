@@ -88,8 +88,9 @@ def test_velocity_only_leaves_the_vertical_gyro_bias_unobservable_attitude_match
     truth. The other axes are observable either way."""
     sim = simulate("S2", heading_deg=30.0, grade="paper", duration_s=60.0, seed=2)
     truth_g = sim.truth.bias_gyro_radps
-    vel = kalman_align(sim.master, sim.slave, {"measurements": "velocity"})
-    att = kalman_align(sim.master, sim.slave, {"measurements": "velocity+attitude"})
+    # the paper grade's noise and prior, as a user who knows the sensor gives them
+    vel = kalman_align(sim.master, sim.slave, {"measurements": "velocity", "grade": "paper"})
+    att = kalman_align(sim.master, sim.slave, {"measurements": "velocity+attitude", "grade": "paper"})
     prior_g = vel.extra["prior_sigma_bias_gyro_radps"]
     ratio_vel = vel.sigma_bias_gyro_radps / prior_g
     ratio_att = att.sigma_bias_gyro_radps / prior_g
@@ -160,7 +161,7 @@ def test_misalignment_state_and_the_acc_bias_it_hides_under_constant_specific_fo
     4 sigma of the truth."""
     mu = np.array([1e-4, -1e-4, 2e-4])
     s1 = simulate("S1", heading_deg=30.0, grade="paper", duration_s=30.0, seed=13, misalignment_rad=mu)
-    r1 = kalman_align(s1.master, s1.slave, {"estimate_misalignment": True})
+    r1 = kalman_align(s1.master, s1.slave, {"estimate_misalignment": True, "grade": "paper"})
     dirs = r1.extra["unobservable_directions"]
     assert dirs, "an acc-bias / mu direction must be unobservable under constant f_b"
     d = dirs[0]["direction"]
@@ -168,7 +169,7 @@ def test_misalignment_state_and_the_acc_bias_it_hides_under_constant_specific_fo
     v_acc = np.array([d.get(k, 0.0) for k in ("b_acc_x", "b_acc_y", "b_acc_z")])
     assert np.linalg.norm(v_acc) > 0.9 and abs(v_acc @ f) / np.linalg.norm(f) < 0.1
     s4 = simulate("S4", heading_deg=30.0, grade="paper", duration_s=60.0, seed=14, misalignment_rad=mu)
-    r4 = kalman_align(s4.master, s4.slave, {"estimate_misalignment": True})
+    r4 = kalman_align(s4.master, s4.slave, {"estimate_misalignment": True, "grade": "paper"})
     assert all(all(v) for v in r4.observable.values())
     assert np.all(np.abs(r4.misalignment_rad - mu) < 4 * r4.sigma_misalignment_rad)
     assert np.all(np.abs(r4.bias_acc_mps2 - s4.truth.bias_acc_mps2) < 4 * r4.sigma_bias_acc_mps2)
@@ -217,7 +218,7 @@ def test_relinearisation_keeps_large_errors_consistent(case):
     if case == "mrad_misalignment_wing_rock":
         mu = np.array([2e-3, -1e-3, 3e-3])
         sim = simulate("S3", heading_deg=30.0, grade="paper", duration_s=60.0, seed=2, misalignment_rad=mu)
-        settings = {"estimate_misalignment": True}
+        settings = {"estimate_misalignment": True, "grade": "paper"}
     else:
         mu = None
         sim = simulate("S4", heading_deg=30.0, grade="consumer", duration_s=60.0, seed=1)

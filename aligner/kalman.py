@@ -102,7 +102,6 @@ from .io import require_duration
 from .rotations import wrap_pi
 from .samples import at_epochs
 from .samples import at_midpoints as _midpoint_imu
-
 from .streaming import euler_from_quat, quat_from_euler, quat_from_rotvec, quat_mul, rotvec_between
 
 

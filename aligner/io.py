@@ -10,8 +10,13 @@ for a dict of arrays, the row) of the first problem found:
   both the radian and the degree variant of one quantity; half of an optional group
   (the master IMU needs all six of fx..wz or none). Header names far from every known
   column are ignored (a file may carry extra columns such as a status word).
-- a value that is not a number, NaN or infinite; a line with the wrong number of fields;
-  a blank line inside the data.
+- a value that is not a number (plain decimal: no hex, no digit separators), NaN or
+  infinite; a line with the wrong number of fields; a blank line inside the data.
+- a file layout aligner does not read, with a hint: a header of one field holding
+  semicolons or tabs (another delimiter), a `#` comment line, an empty header field,
+  a column name given twice. A trailing comma at the end of the lines is no column and
+  is accepted. Only the columns a reader uses are converted to numbers: any other
+  column (text, empty fields) is ignored.
 - time not strictly increasing; a gap longer than twice the median time step.
 - a value out of the physically possible range for its unit (see LIMITS): this catches
   degrees written in a `_rad` column, deg/s in a `_radps` column, mg in a `_mps2`.
@@ -72,79 +77,166 @@ _DEG_TO_RAD = {deg: rad for rad, deg in C.DEGREE_VARIANTS.items()}
 
 # --- reading tables -------------------------------------------------------------------------
 class _Table:
-    """Named columns from a CSV file or a dict, with where they came from."""
+    """Named columns from a CSV file or a dict, with where they came from.
 
-    def __init__(self, path: str, names: list[str], values: dict[str, np.ndarray], n: int):
+    Values are converted to numbers only for the columns a reader asks for
+    (`require`), so a column the reader does not use (a status word in text, an empty
+    column) is ignored however it is filled.
+    """
+
+    def __init__(self, path: str, names: list[str], n: int | None, *, body: list[str] | None = None,
+                 values: dict | None = None, bad: dict | None = None):
         self.path = path
         self.names = names  # in file order
-        self.values = values  # name as in the file -> (n,) float64
+        self.values: dict[str, np.ndarray] = dict(values or {})  # name as in the file -> (n,)
         self.n = n
+        self._body = body  # CSV data lines (None for a dict)
+        self._bad = dict(bad or {})  # name -> InputError raised when the column is required
+
+    def require(self, names) -> None:
+        """Convert the columns `names` (as in the file) to float64 arrays in self.values;
+        InputError at the first field that is not a number (earliest line, then the
+        leftmost column)."""
+        todo = [n for n in dict.fromkeys(names) if n not in self.values]
+        if not todo:
+            return
+        if self._body is None:
+            for name in todo:
+                if name in self._bad:
+                    raise self._bad[name]
+            return
+        idx = [self.names.index(n) for n in todo]
+        idx_sorted = sorted(idx)
+        try:
+            data = np.loadtxt(self._body, delimiter=",", comments=None, dtype=float, ndmin=2,
+                              usecols=idx_sorted)
+        except ValueError:
+            data = _slow_parse(self.path, self.names, self._body, idx_sorted)
+        for k, j in enumerate(idx_sorted):
+            self.values[self.names[j]] = data[:, k]
+
+
+#: delimiters other than the comma that a one-field header may reveal, for the hint
+_OTHER_DELIMITERS = ((";", "semicolon"), ("\t", "tab"), ("|", "vertical bar"))
+
+
+def read_text(path, what: str = "CSV") -> str:
+    """The UTF-8 text of `path` (a BOM is dropped); InputError naming the file for a
+    missing file, a directory, no permission or another OS error, and for non-UTF-8."""
+    p = str(path)
+    try:
+        return Path(path).read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(p, None, None, f"not a UTF-8 text ({what}) file: {exc.reason} at byte "
+                         f"{exc.start}") from None
+    except IsADirectoryError:
+        raise InputError(p, None, None, f"is a directory; expected a {what} file") from None
+    except FileNotFoundError:
+        raise InputError(p, None, None, "no such file") from None
+    except PermissionError:
+        raise InputError(p, None, None, "permission denied (cannot read the file)") from None
+    except OSError as exc:
+        raise InputError(p, None, None, f"cannot read: {exc.strerror or exc}") from None
 
 
 def _read_csv(path) -> _Table:
     p = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InputError(p, None, None, f"not a UTF-8 text (CSV) file: {exc.reason} at byte "
-                         f"{exc.start}") from None
+    if os.path.isdir(p):
+        raise InputError(p, None, None, "is a directory; expected a CSV file")
+    text = read_text(path)
     lines = text.splitlines()
     while lines and not lines[-1].strip():
         lines.pop()
     if not lines:
         raise InputError(p, None, 0, "the file is empty; expected a header line of column names")
-    names = [h.strip().strip('"').strip() for h in lines[0].split(",")]
+    header = lines[0]
+    if header.lstrip().startswith("#"):
+        raise InputError(p, None, 0, "the first line starts with '#': comment lines are not read; "
+                         "the first line must be the header of column names (remove the comments)")
+    names = [h.strip().strip('"').strip() for h in header.split(",")]
+    if len(names) == 1:
+        for d, label in _OTHER_DELIMITERS:
+            if d in header:
+                raise InputError(p, None, 0, f"the header is one field holding {label}s: the file seems "
+                                 f"to use {d!r} as its delimiter, but aligner reads comma-separated "
+                                 "files (replace the delimiter by ',')")
+    trailing = len(names) > 1 and names[-1] == ""  # 'a,b,c,': a trailing comma, not a column
+    if trailing:
+        names = names[:-1]
+    for j, name in enumerate(names):
+        if not name:
+            raise InputError(p, None, 0, f"field {j + 1} of the header is empty: every column needs "
+                             "a name")
+    seen: dict[str, int] = {}
+    for j, name in enumerate(names):
+        if name in seen:
+            raise InputError(p, name, 0, f"the column name {name!r} appears twice in the header "
+                             f"(fields {seen[name] + 1} and {j + 1}); keep one")
+        seen[name] = j
     body = lines[1:]
-    for i, line in enumerate(body):
-        if not line.strip():
-            raise InputError(p, None, i + 1, "blank line inside the data")
     if not body:
         raise InputError(p, None, 0, "no data lines after the header")
-    try:
-        data = np.loadtxt(body, delimiter=",", comments=None, dtype=float, ndmin=2)
-        if data.shape[1] != len(names):
-            raise ValueError("field count")
-    except ValueError:
-        data = _slow_parse(p, names, body)  # raises InputError at the first bad field
-    return _Table(p, names, {name: data[:, j] for j, name in enumerate(names)}, data.shape[0])
+    nf = len(names)
+    for i, line in enumerate(body):
+        count = line.count(",") + 1
+        if count == nf:
+            continue
+        if not line.strip():
+            raise InputError(p, None, i + 1, "blank line inside the data")
+        if line.lstrip().startswith("#"):
+            raise InputError(p, None, i + 1, "a comment line ('#') inside the data: comment lines "
+                             "are not read (remove it)")
+        if count == nf + 1 and line.rstrip().endswith(","):
+            continue  # a trailing comma: the empty last field is no value
+        raise InputError(p, None, i + 1, f"{count} fields, but the header names {nf} columns"
+                         + (" (and ends in a comma)" if trailing else ""))
+    return _Table(p, names, len(body), body=body)
 
 
-def _slow_parse(p: str, names: list[str], body: list[str]) -> np.ndarray:
-    """Parse line by line to say where the fast parser failed."""
-    out = np.empty((len(body), len(names)))
+def _slow_parse(p: str, names: list[str], body: list[str], idx: list[int]) -> np.ndarray:
+    """Parse the columns idx line by line to say where the fast parser failed: InputError
+    at the first field (earliest line, then leftmost column) that is not a number."""
+    out = np.empty((len(body), len(idx)))
     for i, line in enumerate(body):
         fields = line.split(",")
-        if len(fields) != len(names):
-            raise InputError(p, None, i + 1,
-                             f"{len(fields)} fields, but the header names {len(names)} columns")
-        for j, s in enumerate(fields):
+        for k, j in enumerate(idx):
+            s = fields[j].strip()
             try:
-                out[i, j] = float(s)
+                if "_" in s:  # float() reads '1_000'; a CSV number has no separators
+                    raise ValueError(s)
+                out[i, k] = float(s)
             except ValueError:
-                raise InputError(p, names[j], i + 1, f"{s.strip()!r} is not a number") from None
-    return out  # numbers loadtxt refuses but float() reads, such as '1_000'
+                what = "an empty field" if not s else f"{s!r}"
+                raise InputError(p, names[j], i + 1, f"{what} is not a number") from None
+    return out
 
 
 def _read_mapping(source, path: str) -> _Table:
     names = [str(k) for k in source.keys()]
-    values = {}
+    if not names:
+        raise InputError(path, None, None, "no data")
+    values: dict[str, np.ndarray] = {}
+    bad: dict[str, InputError] = {}
     n = None
     first = None
-    for name in names:
+    for name, key in zip(names, source.keys()):
         try:
-            a = np.asarray(source[name], dtype=float)
+            a = np.asarray(source[key], dtype=float)
         except (TypeError, ValueError) as exc:
-            raise InputError(path, name, None, f"values are not numbers ({exc})") from None
+            bad[name] = InputError(path, name, None, f"values are not numbers ({exc})")
+            continue
         if a.ndim != 1:
-            raise InputError(path, name, None, f"expected a 1-D array, got shape {a.shape}")
+            bad[name] = InputError(path, name, None, f"expected a 1-D array, got shape {a.shape}")
+            continue
         if n is None:
             n, first = a.shape[0], name
         elif a.shape[0] != n:
-            raise InputError(path, name, None, f"has {a.shape[0]} values but {first!r} has {n}")
+            bad[name] = InputError(path, name, None, f"has {a.shape[0]} values but {first!r} has {n}")
+            continue
         values[name] = a
-    if not names or n == 0:
+    if n == 0:
         raise InputError(path, None, None, "no data")
-    return _Table(path, names, values, n)
+    return _Table(path, names, n, values=values, bad=bad)
 
 
 def _table(source, path_hint: str | None) -> _Table:
@@ -153,6 +245,23 @@ def _table(source, path_hint: str | None) -> _Table:
     if isinstance(source, Mapping) or hasattr(source, "keys"):
         return _read_mapping(source, path_hint or "<dict>")
     raise TypeError(f"expected a CSV path or a dict of arrays, got {type(source).__name__}")
+
+
+def read_columns(path, needed: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The columns `needed` of a CSV file as finite float64 arrays (other columns are
+    ignored). InputError naming the file, column and line for a missing column, a field
+    that is not a number, a non-finite value, or any problem of the file's layout."""
+    t = _read_csv(path)
+    for c in needed:
+        if c not in t.names:
+            raise InputError(t.path, c, 0, f"column missing; the header has {t.names}")
+    t.require(needed)
+    out = {c: t.values[c] for c in needed}
+    for c, v in out.items():
+        bad = np.flatnonzero(~np.isfinite(v))
+        if bad.size:
+            raise InputError(t.path, c, int(bad[0]) + 1, f"value {float(v[bad[0]])} is not finite")
+    return out
 
 
 # --- columns -----------------------------------------------------------------------------
@@ -204,6 +313,7 @@ def _values(t: _Table, found: dict) -> dict:
     """Checked SI values {canonical: (n,) array}: finite, time increasing without gaps,
     in range. Raises InputError at the first problem (earliest row, then leftmost column)."""
     cols = [c for c in found]  # canonical, in spec order
+    t.require([found[c] for c in cols])
     # finite
     first_bad = None
     for c in sorted(cols, key=lambda c: t.names.index(found[c])):
@@ -557,6 +667,7 @@ def load_series(path) -> dict:
     in the estimates (not yet available); time must be finite and strictly increasing."""
     t = _read_csv(path)
     found = _resolve(t, C.SERIES, (), C.SERIES_SIGMA)
+    t.require([found[c] for c in C.SERIES] + [c for c in C.SERIES_SIGMA if c in t.names])
     out = {c: t.values[found[c]] for c in C.SERIES}
     for c in C.SERIES_SIGMA:
         if c in t.values:
@@ -564,7 +675,7 @@ def load_series(path) -> dict:
     time = out[C.TIME]
     bad = np.flatnonzero(~np.isfinite(time))
     if bad.size:
-        raise InputError(t.path, C.TIME, int(bad[0]) + 1, f"value {time[bad[0]]} is not finite")
+        raise InputError(t.path, C.TIME, int(bad[0]) + 1, f"value {float(time[bad[0]])} is not finite")
     bad = np.flatnonzero(np.diff(time) <= 0)
     if bad.size:
         k = int(bad[0]) + 1

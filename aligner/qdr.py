@@ -110,7 +110,7 @@ from scipy.spatial.transform import Rotation
 
 from .data import ImuData, MasterData, NavSolution
 from .errors import InputError
-from .io import _read_csv
+from .io import read_columns
 from .misalignment import wrap_pi
 
 CREDIT = ('D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with Multiple Inertial '
@@ -209,16 +209,8 @@ agree, see _dropped_packets).
 
 
 def _columns(path: Path, needed: tuple[str, ...]) -> dict[str, np.ndarray]:
-    t = _read_csv(path)  # InputError for non-UTF-8, blank lines, bad numbers, field counts
-    for c in needed:
-        if c not in t.values:
-            raise InputError(str(path), c, 0, f"column missing; the header has {t.names}")
-    out = {c: t.values[c] for c in needed}
-    for c, v in out.items():
-        bad = np.flatnonzero(~np.isfinite(v))
-        if bad.size:
-            raise InputError(str(path), c, int(bad[0]) + 1, f"value {v[bad[0]]!r} is not finite")
-    return out
+    # InputError for non-UTF-8, blank lines, bad numbers, field counts, non-finite values
+    return read_columns(path, needed)
 
 
 def _check_time(path: Path, col: str, t: np.ndarray, step_s: float | None = None,

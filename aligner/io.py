@@ -125,7 +125,9 @@ def read_text(path, what: str = "CSV") -> str:
     missing file, a directory, no permission or another OS error, and for non-UTF-8."""
     p = str(path)
     try:
-        return Path(path).read_text(encoding="utf-8-sig")
+        # bytes, not read_text: no newline translation, so a lone '\r' stays inside its
+        # line (as in the C reader) and line numbers count '\n' only
+        return Path(path).read_bytes().decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise InputError(p, None, None, f"not a UTF-8 text ({what}) file: {exc.reason} at byte "
                          f"{exc.start}") from None
@@ -144,7 +146,12 @@ def _read_csv(path) -> _Table:
     if os.path.isdir(p):
         raise InputError(p, None, None, "is a directory; expected a CSV file")
     text = read_text(path)
-    lines = text.splitlines()
+    nul = text.find("\0")
+    if nul >= 0:
+        raise InputError(p, None, text.count("\n", 0, nul), "a NUL byte: not a text (CSV) file")
+    # lines end at '\n' (an '\r' before it is dropped); str.splitlines would also split
+    # at '\v', '\f', '\x1c'.., which no CSV writer means as a line end
+    lines = [ln[:-1] if ln.endswith("\r") else ln for ln in text.split("\n")]
     while lines and not lines[-1].strip():
         lines.pop()
     if not lines:

@@ -15,8 +15,11 @@
  *   --order exact|1|2          misalignment form
  *   --solve nonlinear|linear   per-epoch bias solve
  *   --raw           also print the per-epoch estimates (raw_ columns) and eps, dv
- * Exit status 0, 1 on bad data (message on stderr naming file and line), 2 on usage.
+ * Exit status 0; 2 on bad input: usage, or data the reader (csv_io.h) or the runtime
+ * refuses, with a message on stderr naming the file and line; 1 when the output cannot
+ * be written or memory runs out.
  */
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -158,12 +161,20 @@ int main(int argc, char **argv)
     if (nfiles != 2) {
         return usage("need MASTER.csv and SLAVE.csv");
     }
-    if (csv_open(&mr, files[0], CSV_MASTER_NAMES, CSV_MASTER_DEG, 10) != 0) {
-        return 1;
+    rc = csv_open(&mr, files[0], CSV_MASTER_NAMES, CSV_MASTER_DEG, 10);
+    if (rc != 0) {
+        return rc == CSV_ERR_NOMEM ? 1 : 2;
     }
-    if (csv_open(&sr, files[1], CSV_SLAVE_NAMES, CSV_SLAVE_DEG, 7) != 0) {
+    rc = csv_open(&sr, files[1], CSV_SLAVE_NAMES, CSV_SLAVE_DEG, 7);
+    if (rc == 0) {
+        /* the master must hold the slave's epochs (checked row by row), so one scan for
+         * the median step covers both files */
+        rc = csv_scan_steps(&sr);
+    }
+    if (rc != 0) {
         csv_close(&mr);
-        return 1;
+        csv_close(&sr);
+        return rc == CSV_ERR_NOMEM ? 1 : 2;
     }
 
     printf("%s", SERIES[0]);
@@ -181,7 +192,7 @@ int main(int argc, char **argv)
         aligner_imu_t s;
         const int rm = csv_next(&mr, mv), rs = csv_next(&sr, sv);
         if (rm < 0 || rs < 0) {
-            rc = 1;
+            rc = rm == CSV_ERR_NOMEM || rs == CSV_ERR_NOMEM ? 1 : 2;
             goto done;
         }
         if (rm == 0 || rs == 0) {
@@ -189,7 +200,7 @@ int main(int argc, char **argv)
                 fprintf(stderr, "aligner_stream: %s ends at line %ld but %s goes on: the files must hold "
                         "the same epochs\n", rm == 0 ? files[0] : files[1], rm == 0 ? mr.line : sr.line,
                         rm == 0 ? files[1] : files[0]);
-                rc = 1;
+                rc = 2;
                 goto done;
             }
             break;
@@ -198,7 +209,7 @@ int main(int argc, char **argv)
             fprintf(stderr, "aligner_stream: %s:%ld has t_s = %.17g but %s:%ld has t_s = %.17g: the master "
                     "must be on the slave's epochs (resample it first)\n", files[0], mr.line, mv[0], files[1],
                     sr.line, sv[0]);
-            rc = 1;
+            rc = 2;
             goto done;
         }
         m.t_s = mv[0];
@@ -219,7 +230,7 @@ int main(int argc, char **argv)
         if (rc < 0) {
             fprintf(stderr, "aligner_stream: %s:%ld / %s:%ld (t = %.17g s): %s\n", files[0], mr.line, files[1],
                     sr.line, sv[0], aligner_runtime_strerror(rc));
-            rc = 1;
+            rc = 2;
             goto done;
         }
         for (i = rc - 1; i >= 0; i--) {
@@ -233,7 +244,7 @@ int main(int argc, char **argv)
     if (rc < 0) {
         fprintf(stderr, "aligner_stream: %s and %s: %s (%ld rows)\n", files[0], files[1],
                 aligner_runtime_strerror(rc), k);
-        rc = 1;
+        rc = 2;
         goto done;
     }
     {
@@ -245,7 +256,8 @@ int main(int argc, char **argv)
 done:
     csv_close(&mr);
     csv_close(&sr);
-    if (fflush(stdout) != 0) {
+    if (fflush(stdout) != 0 || ferror(stdout)) {
+        fprintf(stderr, "aligner_stream: cannot write the output: %s\n", strerror(errno));
         rc = 1;
     }
     return rc;

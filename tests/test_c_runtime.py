@@ -276,24 +276,24 @@ def test_example_program_refuses_bad_input(tmp_path, build_dir):
     bad = tmp_path / "decimated.csv"
     bad.write_text("\n".join(lines[:1] + lines[1::2]) + "\n")
     proc = _stream(build_dir, bad, s)
-    assert proc.returncode == 1 and "slave's epochs" in proc.stderr, proc.stderr
+    assert proc.returncode == 2 and "slave's epochs" in proc.stderr, proc.stderr
     # a missing column
     nocol = tmp_path / "nocol.csv"
     nocol.write_text(m.read_text().replace("yaw_rad", "psi", 1))
     proc = _stream(build_dir, nocol, s)
-    assert proc.returncode == 1 and "missing column yaw_rad" in proc.stderr, proc.stderr
+    assert proc.returncode == 2 and "missing column yaw_rad" in proc.stderr, proc.stderr
     # a field that is not a number, with file and line
     garbled = tmp_path / "garbled.csv"
     rows = s.read_text().splitlines()
     rows[5] = rows[5].replace(",", ",x", 1)
     garbled.write_text("\n".join(rows) + "\n")
     proc = _stream(build_dir, m, garbled)
-    assert proc.returncode == 1 and f"{garbled}:6:" in proc.stderr, proc.stderr
+    assert proc.returncode == 2 and f"{garbled}:6:" in proc.stderr, proc.stderr
     # a truncated slave
     short = tmp_path / "short.csv"
     short.write_text("\n".join(s.read_text().splitlines()[:50]) + "\n")
     proc = _stream(build_dir, m, short)
-    assert proc.returncode == 1 and "same epochs" in proc.stderr, proc.stderr
+    assert proc.returncode == 2 and "same epochs" in proc.stderr, proc.stderr
     # usage errors
     assert _stream(build_dir, m).returncode == 2
     assert _stream(build_dir, "--imu-samples", "sometimes", m, s).returncode == 2

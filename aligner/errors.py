@@ -65,3 +65,18 @@ class InputError(ValueError):
                 other += f" ({opos})"
             head += f" and {other}"
         return f"{head}: {self.detail}"
+
+
+class EstimationError(ValueError):
+    """An estimator that broke down on data that passed the loaders (a numerical failure,
+    a slave INS that ran away, no finite estimate). str(err) names the method, the
+    files, what failed and the likely cause. Attributes: method, paths (tuple of str),
+    detail, hint."""
+
+    def __init__(self, method: str, paths, detail: str, hint: str) -> None:
+        self.method = str(method)
+        self.paths = tuple(str(p) for p in paths)
+        self.detail = detail
+        self.hint = hint
+        super().__init__(f"{' and '.join(self.paths)}: the {self.method} method failed: {detail}; "
+                         f"likely cause: {hint}")

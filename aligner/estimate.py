@@ -85,7 +85,9 @@ def estimate(master, slave, method: str | None = None, imu_samples: str | None =
 
     Returns an EstimateResult: bias_acc_mps2, bias_gyro_radps (3,) body axes, their
     sigma, the series against time, observable flags, settings and method extras.
-    Raises ValueError for an unknown method or setting, InputError for bad data.
+    Raises ValueError for an unknown method or setting, InputError for bad data
+    (aligner.io's checks, then aligner.plausibility's), EstimationError when the method
+    breaks down on the data (aligner.breakdown).
     """
     if method is not None:
         method_function(method)          # an unknown method fails before any file is read
@@ -107,4 +109,7 @@ def estimate(master, slave, method: str | None = None, imu_samples: str | None =
         slave = _with_samples(slave, imu_samples)
     if method is None:
         method = default_method(master)[0]
-    return method_function(method)(master, slave, **settings)
+    from .breakdown import run_checked
+
+    # plausibility checks first; numerical breakdowns become EstimationError
+    return run_checked(method, method_function(method), master, slave, settings)

@@ -51,6 +51,9 @@ from .errors import InputError, where
 #: 61 g is above tactical (+-50 g) and MEMS (+-16 g) ranges, and a column in mg reads
 #: about 1000 at rest. A value within these limits may still be in the wrong unit (5 deg/s
 #: read as rad/s passes); the limits catch what can be caught without a model.
+#: Velocity: 12 km/s is above the Earth's escape velocity (11.2 km/s); height: 1000 km is
+#: above every orbit a strapdown NED navigation serves. Both catch absurd values such as
+#: 1e300 that would poison every estimate downstream.
 LIMITS = {
     "roll_rad": (math.pi, "pi"),
     "pitch_rad": (math.pi / 2, "pi/2"),
@@ -58,6 +61,8 @@ LIMITS = {
     "lat_rad": (math.pi / 2, "pi/2"),
     "lon_rad": (2 * math.pi, "2 pi"),
     **{c: (50.0, "50 rad/s") for c in C.IMU_GYRO},
+    **{c: (1.2e4, "12 km/s") for c in C.MASTER_VELOCITY},
+    C.MASTER_POSITION[2]: (1e6, "1000 km"),
     **{c: (600.0, "600 m/s^2") for c in C.IMU_ACCEL},
 }
 #: slack on the angle limits for values rounded when written (pi to 10 digits is
@@ -371,6 +376,9 @@ def _check_range(t: _Table, c: str, name: str, raw: np.ndarray, si: np.ndarray) 
         unit = "deg/s" if name.endswith("_degps") else "deg"
         detail = (f"value {raw[k]:.6g} {unit} is out of range "
                   f"(|{qty}| <= {text} = {np.rad2deg(limit):.6g} {unit})")
+    elif c in C.MASTER_VELOCITY or c == C.MASTER_POSITION[2]:
+        unit = "m/s" if c in C.MASTER_VELOCITY else "m"
+        detail = f"value {raw[k]:.6g} {unit} is out of range (|{qty}| <= {text})"
     elif c in C.IMU_ACCEL:
         detail = (f"value {raw[k]:.3g} cannot be m/s^2 (|{qty}| > {text}, 61 g); "
                   "is the column in another unit (mg, ft/s^2)?")
@@ -623,15 +631,17 @@ WRITE_CHUNK_ROWS = 20_000
 
 
 def _write(path, cols: tuple[str, ...], data: np.ndarray, progress=None) -> None:
-    """One header row, then the rows in FLOAT_FORMAT; progress(fraction) after each chunk."""
-    if progress is None:
-        np.savetxt(path, data, fmt=FLOAT_FORMAT, delimiter=",", header=",".join(cols), comments="")
-        return
-    with open(path, "w", encoding="utf-8", newline="") as fh:
+    """One header row, then the rows in FLOAT_FORMAT; progress(fraction) after each chunk.
+    Atomic (aligner.output.atomic_file): a failed write leaves no partial file, and the
+    error is an OutputError naming the file."""
+    from .output import atomic_file
+
+    with atomic_file(path, newline="") as fh:
         fh.write(",".join(cols) + "\n")
         for c0 in range(0, len(data), WRITE_CHUNK_ROWS):
             np.savetxt(fh, data[c0:c0 + WRITE_CHUNK_ROWS], fmt=FLOAT_FORMAT, delimiter=",")
-            progress(min(1.0, (c0 + WRITE_CHUNK_ROWS) / len(data)))
+            if progress is not None:
+                progress(min(1.0, (c0 + WRITE_CHUNK_ROWS) / len(data)))
 
 
 def write_master_csv(path, master: MasterData, progress=None) -> None:

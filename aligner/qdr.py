@@ -221,7 +221,7 @@ def _check_time(path: Path, col: str, t: np.ndarray, step_s: float | None = None
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         raise InputError(str(path), col, int(bad[0]) + 2,
-                         f"time does not increase ({t[bad[0]]!r} then {t[bad[0] + 1]!r})")
+                         f"time does not increase ({float(t[bad[0]])!r} then {float(t[bad[0] + 1])!r})")
     med = float(np.median(dt))
     if step_s is not None and abs(med - step_s) > 0.01 * step_s:
         raise InputError(str(path), col, None, f"median step {med:.6g} s, expected {step_s:.6g} s")
@@ -347,7 +347,7 @@ def _dropped_packets(path: Path, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     back = np.flatnonzero(dt < 0)
     if back.size:
         raise InputError(str(path), "time", int(back[0]) + 2,
-                         f"time goes back ({t[back[0]]!r} then {t[back[0] + 1]!r})")
+                         f"time goes back ({float(t[back[0]])!r} then {float(t[back[0] + 1])!r})")
     drop = np.unique(np.concatenate([i, i + 1])) if i.size else np.zeros(0, int)
     keep = np.ones(t.size, bool)
     keep[drop] = False

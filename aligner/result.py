@@ -149,8 +149,10 @@ class EstimateResult:
                           allow_nan=False)
 
     def save_json(self, path, *, include_series: bool = False) -> None:
-        """Write to_json() to path (UTF-8, trailing newline)."""
-        Path(path).write_text(self.to_json(include_series=include_series) + "\n", encoding="utf-8")
+        """Write to_json() to path (UTF-8, trailing newline), atomically (aligner.output)."""
+        from .output import write_text
+
+        write_text(path, self.to_json(include_series=include_series) + "\n")
 
     def save_series(self, path) -> None:
         """Write the series CSV (aligner.columns.SERIES, then any SERIES_SIGMA columns)."""

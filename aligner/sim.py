@@ -43,6 +43,7 @@ The public entry point is :func:`simulate`.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -66,8 +67,12 @@ from .grades import (  # noqa: F401  (GRADES and the unit constants: re-exported
 )
 from .grades import grade as sensor_grade
 from .misalignment import mounting_dcm
+from .plausibility import PlausibilityWarning
 
 SCENARIOS = ("S1", "S2", "S3", "S4")
+#: a motion faster than this (m/s, about Mach 3 at altitude) gives a PlausibilityWarning
+#: before the run: S1 (2 m/s^2 from 50 m/s) passes it after 475 s.
+MAX_PLAUSIBLE_SPEED_MPS = 1000.0
 SEGMENT_KINDS = ("cruise", "accelerate", "turn", "climb", "roll_sweep")
 
 #: every override simulate() accepts, with its default (None: from the grade / unused).
@@ -561,6 +566,11 @@ def _check_motion(terms, p, heading, t_lo, t_hi):
     speed = sp.eval(tg)[0]
     if speed.min() < 0:
         raise ValueError(f"the speed profile goes negative ({speed.min():.3g} m/s)")
+    k = int(np.argmax(speed))
+    if speed[k] > MAX_PLAUSIBLE_SPEED_MPS:
+        warnings.warn(f"the motion reaches {speed[k] / 1000:.3g} km/s at t = {tg[k]:.6g} s, faster than any "
+                      "aircraft or land vehicle (is the duration or the acceleration what you meant? S1 "
+                      f"accelerates {p['accel_mps2']:g} m/s^2 throughout)", PlausibilityWarning, stacklevel=3)
     g0 = float(earth.normal_gravity_mps2(p["lat_deg"] * DEG, p["h_m"]))
     pitch = np.arctan2(-vd.eval(tg)[0], speed)
     if np.abs(pitch).max() > 80 * DEG:

@@ -7,13 +7,13 @@ rate, duration), and "files": the data files written beside it.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 
 from .columns import RESULT_BIAS_ACC, RESULT_BIAS_GYRO
 from .data import Truth
 from .errors import InputError
+from .io import read_text
 
 
 def truth_dict(truth: Truth, files: dict | None = None) -> dict:
@@ -28,15 +28,16 @@ def truth_dict(truth: Truth, files: dict | None = None) -> dict:
 
 def save_truth(path, truth: Truth, files: dict | None = None) -> None:
     """Write truth.json (indented, no NaN, trailing newline)."""
-    Path(path).write_text(json.dumps(truth_dict(truth, files), indent=2, allow_nan=False) + "\n",
-                          encoding="utf-8")
+    from .output import write_text
+
+    write_text(path, json.dumps(truth_dict(truth, files), indent=2, allow_nan=False) + "\n")
 
 
 def load_truth(path) -> dict:
     """A truth.json as a dict; InputError naming the file and key if it lacks the biases."""
     p = str(path)
     try:
-        d = json.loads(Path(path).read_text(encoding="utf-8"))
+        d = json.loads(read_text(path, "JSON"))
     except json.JSONDecodeError as exc:
         raise InputError(p, None, None, f"not valid JSON: {exc}") from None
     except UnicodeDecodeError as exc:

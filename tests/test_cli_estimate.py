@@ -90,7 +90,7 @@ def test_method_defaults_to_imu_when_master_has_imu_columns(simdir, tmp_path, ca
     keep = [i for i, h in enumerate(header) if h in C.MASTER_NAV]
     nav_only.write_text("\n".join(",".join(l.split(",")[i] for i in keep) for l in lines) + "\n")
     assert main(["estimate", "--master", str(nav_only), "--slave", str(simdir / "slave.csv"),
-                 "--out", str(out)]) == 0
+                 "--out", str(out), "--force"]) == 0  # r.json exists: overwritten only with --force
     assert json.loads(out.read_text())[C.RESULT_METHOD] == "differential"
 
 

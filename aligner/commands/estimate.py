@@ -10,7 +10,9 @@ figures (aligner.plots), drawn with the truth of --truth (a truth.json as writte
 `aligner simulate`: keys bias_acc_mps2, bias_gyro_radps), which is also compared in the
 printed summary. --set passes a method setting (VALUE is JSON, else a string), e.g.
 --set lowpass_tau_s=1.0 --set solve=rootfinder. Bad input: exit code 2 and a message
-naming the file, column and line.
+naming the file, column and line. Output paths are checked before any work; an existing
+file (or figures in --plot) is overwritten only with --force; every file is written
+atomically (aligner.output).
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..columns import IMU_SAMPLES, RESULT_BIAS_ACC, RESULT_BIAS_GYRO
+from ..output import OutputError, atomic_dir, check_dir, check_file
 from .options import parse_set
 
 
@@ -38,6 +41,8 @@ def register(sub) -> None:
     p.add_argument("--series", help="write the estimate series CSV here")
     p.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
     p.add_argument("--truth", help="truth.json (from `aligner simulate`) to compare with and plot")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite existing output files (--out, --series, figures in --plot)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a setting of the method, e.g. --set lowpass_tau_s=1.0")
     p.add_argument("--estimate-misalignment", action="store_true",
@@ -65,11 +70,24 @@ def summary(res, truth: dict | None = None) -> str:
     return "\n".join(rows)
 
 
+def check_outputs(args) -> None:
+    """OutputError before any work if an output cannot be written, would overwrite a
+    file without --force, or two outputs name one file."""
+    files = [(opt, getattr(args, opt)) for opt in ("out", "series") if getattr(args, opt)]
+    for opt, path in files:
+        check_file(path, force=args.force)
+    if len(files) == 2 and Path(files[0][1]).resolve() == Path(files[1][1]).resolve():
+        raise OutputError(files[0][1], "given to both --out and --series")
+    if args.plot:
+        check_dir(args.plot, pattern="*.png", force=args.force)
+
+
 def run(args) -> int:
     from ..estimate import default_method, estimate
     from ..io import load_imu, load_master
     from ..truth import load_truth
 
+    check_outputs(args)
     settings = parse_set(args.set)
     for flag in ("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset"):
         if getattr(args, flag):
@@ -89,11 +107,12 @@ def run(args) -> int:
     if args.plot:
         from ..plots import write_figures
 
-        paths = write_figures(args.plot, res, master, slave, truth, label=Path(args.slave).name)
-        if res.method in ("windowed", "imu"):
-            from ..windowed_plots import write_figures as write_windowed_figures
+        with atomic_dir(args.plot) as staging:
+            paths = write_figures(staging, res, master, slave, truth, label=Path(args.slave).name)
+            if res.method in ("windowed", "imu"):
+                from ..windowed_plots import write_figures as write_windowed_figures
 
-            paths += write_windowed_figures(args.plot, res, master, slave, truth, label=Path(args.slave).name)
+                paths += write_windowed_figures(staging, res, master, slave, truth, label=Path(args.slave).name)
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
     if args.out:
         print(summary(res, truth))

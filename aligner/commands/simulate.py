@@ -9,7 +9,9 @@ which round-trips every float64; aligner.io.write_master_csv / write_imu_csv).
 DIR/truth.json: the slave's biases (bias_acc_mps2, bias_gyro_radps) and every parameter
 drawn or set (aligner.truth). --scenario also takes a JSON file holding a list of
 segments (see aligner.sim.build_trajectory); --set NAME=VALUE passes any other override
-of aligner.sim.simulate (VALUE is JSON, or comma-separated numbers).
+of aligner.sim.simulate (VALUE is JSON, or comma-separated numbers). DIR is checked
+before the run; files already in it are overwritten only with --force, and each file is
+written atomically (aligner.output).
 """
 from __future__ import annotations
 
@@ -19,8 +21,11 @@ import sys
 import numpy as np
 
 from ..columns import IMU_SAMPLES
+from ..output import check_dir
 from .options import parse_set
 
+#: the files written to --out DIR
+OUTPUT_FILES = ("master.csv", "slave.csv", "truth.json")
 #: runs at least this long (epochs) show a progress bar unless --quiet.
 PROGRESS_MIN_EPOCHS = 100_000
 
@@ -47,6 +52,8 @@ def register(sub) -> None:
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="any other override of aligner.sim.simulate, e.g. --set lever_arm_m=0.5,0,0.1")
     p.add_argument("--out", required=True, help="output directory (created if missing)")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite master.csv, slave.csv, truth.json if DIR already holds them")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -81,6 +88,7 @@ def run(args) -> int:
     from ..sim import load_scenario, simulate
     from ..truth import save_truth
 
+    check_dir(args.out, OUTPUT_FILES, force=args.force)  # before the (possibly long) run
     overrides = parse_set(args.set, comma_lists=True)
     for key in ("lat_deg", "lon_deg", "h_m", "speed_mps"):
         val = getattr(args, key)

@@ -1,0 +1,85 @@
+"""An estimator run with its breakdowns turned into clear errors.
+
+`run_checked(method, fn, master, slave, settings)` checks the inputs' plausibility
+(aligner.plausibility), runs the method and turns a numerical breakdown deep inside it
+into an EstimationError naming the method, both files and the likely cause, instead of a
+traceback or a silent all-null result:
+
+- the strapdown integrator not converging, an SVD that does not converge, zero-norm
+  quaternions (all three follow from non-finite or absurd intermediates);
+- a fit whose chi-square per degree of freedom exceeds CHI2_PER_DOF_WARN: a warning;
+- a result with no finite bias estimate on any axis (every axis flagged unobservable
+  because its intermediates went non-finite).
+
+Errors that already name a file, column or setting (InputError, the settings'
+ValueErrors) pass through unchanged.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from .data import ImuData, MasterData
+from .errors import EstimationError, InputError
+from .plausibility import PlausibilityWarning, check_inputs
+from .result import EstimateResult
+
+#: a fit's chi-square per degree of freedom beyond this gives a PlausibilityWarning: a
+#: consistent fit gives about 1 (0.57 on the simulated S1 record, whose noise the default
+#: grade overstates); unit mistakes give 285 (radians under yaw_deg) to 6e5 (deg/s).
+CHI2_PER_DOF_WARN = 20.0
+
+#: phrases of numerical breakdowns raised as ValueError by numpy / scipy / aligner.ins
+_NUMERICAL = ("svd did not converge", "zero norm quaternions", "did not converge", "singular matrix",
+              "array must not contain infs or nans", "must be finite")
+
+#: what restarts the slave INS from the master, per method
+_RESTART = {
+    "differential": "set feedback_interval_s (CLI: --set feedback_interval_s=10), which corrects the "
+                    "slave IMU and restarts its INS from the master at that interval",
+    "windowed": "the windowed method has no restarts: cut the record into pieces of at most about "
+                "30 minutes, or use --method differential --set feedback_interval_s=10, or --method kalman",
+}
+
+
+def _hint(method: str, master: MasterData, slave: ImuData, detail: str) -> str:
+    t = np.asarray(slave.t_s, dtype=float)
+    span = float(t[-1] - t[0]) if t.size else 0.0
+    if "strapdown" in detail or "drifted" in detail or span > 600:
+        fix = _RESTART.get(method, "restart the slave INS from the master more often (feedback) or "
+                           "cut the record into shorter pieces")
+        return (f"the slave INS ran open loop for {span:.4g} s and its errors grew until the integration "
+                f"broke down (the vertical channel of a free INS diverges within the hour); {fix}")
+    return ("an intermediate went non-finite: look for an absurd value in the files, a time step "
+            "far from the rest, or settings far from their defaults")
+
+
+def run_checked(method: str, fn, master: MasterData, slave: ImuData, settings: dict) -> EstimateResult:
+    """fn(master, slave, **settings) with the checks of the module docstring."""
+    check_inputs(master, slave)
+    paths = (master.source, slave.source)
+    try:
+        res = fn(master, slave, **settings)
+    except InputError:
+        raise
+    except RuntimeError as exc:
+        raise EstimationError(method, paths, str(exc), _hint(method, master, slave, str(exc))) from exc
+    except ValueError as exc:
+        text = str(exc)
+        if isinstance(exc, np.linalg.LinAlgError) or any(p in text.lower() for p in _NUMERICAL):
+            raise EstimationError(method, paths, text, _hint(method, master, slave, text)) from exc
+        raise
+    if isinstance(res, EstimateResult):
+        chi2 = res.extra.get("chi2_per_dof")
+        if isinstance(chi2, float) and chi2 > CHI2_PER_DOF_WARN:
+            warnings.warn(f"{slave.source}: the {method} fit's chi-square per degree of freedom is {chi2:.4g} "
+                          "(about 1 when the data fit the model): a unit mistake (deg/s under '_radps', "
+                          "mg under '_mps2', radians under '_deg'), an unmodelled misalignment, lever arm "
+                          "or time offset, or noise densities set far too low?", PlausibilityWarning,
+                          stacklevel=2)
+        values = np.r_[np.atleast_1d(res.bias_acc_mps2), np.atleast_1d(res.bias_gyro_radps)]
+        if not np.any(np.isfinite(values)):
+            raise EstimationError(method, paths, "no bias axis has a finite estimate (every "
+                                  "intermediate went non-finite)", _hint(method, master, slave, ""))
+    return res

@@ -1,0 +1,229 @@
+"""Plausibility of a master/slave pair: evidence of a unit mistake in data the loaders
+accept (every value finite and within its unit's range, aligner.io.LIMITS).
+
+`check_inputs(master, slave)` runs every check below before an estimator starts. A
+gross mistake raises InputError naming the file, the column and the likely mistake; a
+doubtful record gives a PlausibilityWarning (the command line prints it) and goes on.
+
+- time step: the slave's median step must lie in [MIN_STEP_S, MAX_STEP_S] (an IMU
+  samples between 1 Hz and 100 kHz): times in ms read as s give steps of 10 s at 100 Hz,
+  times in ns or scaled by 1e-9 steps of 1e-11 s.
+- time unit of the master: its positions (lat, lon, h) must move as its velocities
+  integrated over t_s say (ratio within [1/TIME_RATIO, TIME_RATIO]), once either moves
+  more than MIN_TRAVEL_M; a ratio near 1e-3 says ms, 1e-6 us, 1e-9 ns.
+- gravity: the median magnitude of each IMU's specific force must lie within
+  [G_REFUSE_LOW, G_REFUSE_HIGH] g0 (any vehicle that is not in free fall or a centrifuge
+  feels about 1 g; warn outside [G_WARN_LOW, G_WARN_HIGH]); about 1 (m/s^2 units
+  expected) says g, about 3.28 g ft/s^2, about 100 g or more mg.
+- gyro scale: the slave's gyro rates against the master's attitude rates (rotations
+  between epochs plus the Earth's rate), fitted as one scale factor over the record
+  when the master turns enough (RMS rate variation >= MIN_RATE_VARIATION_RADPS) to
+  tell; 180/pi says deg/s under `_radps` names (or master angles in radians under
+  `_deg` names), pi/180 the reverse.
+- heading: where the ground speed exceeds MIN_SPEED_MPS, the master's yaw against its
+  track over ground atan2(ve, vn); when yaw x 180/pi fits the track and yaw does not,
+  the `yaw_deg` column holds radians.
+
+A straight, level record carries no rate variation, so the gyro scale check cannot see
+a deg/s column there; the gravity, step and time-unit checks need no motion.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from . import columns as C
+from . import earth
+from .data import ImuData, MasterData
+from .errors import InputError
+
+G0_MPS2 = 9.80665
+MIN_STEP_S = 1e-5
+MAX_STEP_S = 1.0
+MIN_TRAVEL_M = 10.0
+TIME_RATIO = 1.5
+G_REFUSE_LOW, G_REFUSE_HIGH = 0.25, 5.0
+G_WARN_LOW, G_WARN_HIGH = 0.7, 1.5
+MIN_RATE_VARIATION_RADPS = 0.005
+#: the gyro scale check uses at most this many master epochs (a stride over longer
+#: records: the rate between epochs a stride apart is the mean over the stride, which
+#: attenuates a 0.25-Hz wing rock by 1.3 % at a stride of 0.36 s, a 10-h record at 100 Hz)
+MAX_RATE_EPOCHS = 100_000
+RATE_SCALE_OK = (0.8, 1.25)
+MIN_SPEED_MPS = 5.0
+HEADING_WARN_DEG = 30.0
+HEADING_FIT_DEG = 5.0
+
+
+class PlausibilityWarning(UserWarning):
+    """A record that loads but looks doubtful (a unit or axis mistake, maybe)."""
+
+
+def _warn(text: str) -> None:
+    warnings.warn(text, PlausibilityWarning, stacklevel=3)
+
+
+def check_inputs(master: MasterData, slave: ImuData) -> None:
+    """Run every check of the module docstring; InputError for a gross mistake."""
+    check_time_step(slave)
+    check_time_step(master)
+    check_master_time_unit(master)
+    check_gravity(slave)
+    if master.imu is not None:
+        check_gravity(master.imu, master.source)
+    check_gyro_scale(master, slave)
+    check_heading(master)
+
+
+def _unit_guess(ratio: float) -> str:
+    """The time unit whose mistake scales seconds by `ratio` (measured/true)."""
+    for factor, unit in ((1e3, "milliseconds"), (1e6, "microseconds"), (1e9, "nanoseconds")):
+        if abs(math.log10(ratio / factor)) < 0.3:
+            return f"are the times in {unit}? (t_s must be in seconds)"
+        if abs(math.log10(ratio * factor)) < 0.3:
+            return f"are the times {factor:.0e} times too small? (t_s must be in seconds)"
+    return "is t_s in seconds?"
+
+
+def check_time_step(data) -> float:
+    """The median time step, s; InputError when it is no IMU's or navigation rate."""
+    t = np.asarray(data.nav.t_s if isinstance(data, MasterData) else data.t_s, dtype=float)
+    path = str(getattr(data, "source", "<memory>"))
+    if t.size < 2:
+        return math.nan
+    step = float(np.median(np.diff(t)))
+    if not (MIN_STEP_S <= step <= MAX_STEP_S):
+        ratio = step / 0.01  # against a 100-Hz record
+        raise InputError(path, C.TIME, None,
+                         f"median time step {step:.6g} s ({1 / step:.6g} Hz) is outside "
+                         f"{MIN_STEP_S:g} .. {MAX_STEP_S:g} s, where every IMU samples; "
+                         + _unit_guess(ratio))
+    return step
+
+
+def check_master_time_unit(master: MasterData) -> None:
+    """The master's positions against its velocities integrated over t_s."""
+    nav = master.nav
+    t = np.asarray(nav.t_s, dtype=float)
+    v = np.asarray(nav.v_ned_mps, dtype=float)
+    lat = np.asarray(nav.lat_rad, dtype=float)
+    lon = np.unwrap(np.asarray(nav.lon_rad, dtype=float))
+    h = np.asarray(nav.h_m, dtype=float)
+    rn, re = earth.radii_m(float(np.mean(lat)))
+    hm = float(np.mean(h))
+    d_pos = np.array([(lat[-1] - lat[0]) * (rn + hm),
+                      (lon[-1] - lon[0]) * (re + hm) * math.cos(float(np.mean(lat))),
+                      -(h[-1] - h[0])])
+    d_vel = np.trapezoid(v, t, axis=0) if hasattr(np, "trapezoid") else np.trapz(v, t, axis=0)
+    a, b = float(np.linalg.norm(d_pos)), float(np.linalg.norm(d_vel))
+    if max(a, b) < MIN_TRAVEL_M:
+        return
+    ratio = b / a if a > 0 else math.inf  # velocity-integrated over position-measured
+    if 1 / TIME_RATIO <= ratio <= TIME_RATIO:
+        return
+    if not math.isfinite(ratio) or ratio == 0:
+        guess = "are lat/lon in radians and h in metres, t_s in seconds?"
+    else:
+        guess = _unit_guess(ratio)
+    raise InputError(master.source, C.TIME, None,
+                     f"the velocities integrated over t_s travel {b:.4g} m but the positions "
+                     f"(lat, lon, h) move {a:.4g} m (ratio {ratio:.3g}); " + guess)
+
+
+def check_gravity(imu: ImuData, path: str | None = None) -> None:
+    """The median specific-force magnitude against 1 g."""
+    path = str(path or getattr(imu, "source", "<memory>"))
+    f = np.asarray(imu.f_b_mps2, dtype=float)
+    mag = float(np.median(np.linalg.norm(f, axis=1))) / G0_MPS2
+    if G_WARN_LOW <= mag <= G_WARN_HIGH:
+        return
+    axis = int(np.argmax(np.median(np.abs(f), axis=0)))
+    col = C.IMU_ACCEL[axis]
+    if mag < G_REFUSE_LOW and abs(math.log10(mag * G0_MPS2)) < 0.15:
+        hint = "the specific force is about 1: are the accelerometer columns in g? (m/s^2 expected)"
+    elif mag > G_REFUSE_HIGH and abs(math.log10(mag / 3.28084)) < 0.1:
+        hint = "are the accelerometer columns in ft/s^2? (m/s^2 expected)"
+    elif mag > 10:
+        hint = f"is {col!r} (or another accelerometer column) in mg? (m/s^2 expected)"
+    else:
+        hint = "is an accelerometer column in another unit (g, mg, ft/s^2), or scaled?"
+    text = (f"the median specific force is {mag:.3g} g ({mag * G0_MPS2:.4g} m/s^2, largest on "
+            f"{col!r}); a vehicle feels about 1 g; " + hint)
+    if G_REFUSE_LOW <= mag <= G_REFUSE_HIGH:
+        _warn(f"{path}: {text}")
+        return
+    raise InputError(path, col, None, text)
+
+
+def _master_rates(master: MasterData):
+    """The master's angular rate w_ib^b (attitude rotations between its epochs plus the
+    Earth's rate in body axes) at the midpoints of its epochs; times, rates."""
+    nav = master.nav
+    stride = max(1, len(nav.t_s) // MAX_RATE_EPOCHS)
+    t = np.asarray(nav.t_s, dtype=float)[::stride]
+    rot = Rotation.from_euler("ZYX", np.asarray(nav.rpy_rad, dtype=float)[::stride, ::-1])
+    rel = (rot[:-1].inv() * rot[1:]).as_rotvec() / np.diff(t)[:, None]  # body axes, rad/s
+    lat = np.asarray(nav.lat_rad, dtype=float)[::stride]
+    w_ie_n = np.column_stack([earth.OMEGA_IE_RADPS * np.cos(lat), 0 * lat, -earth.OMEGA_IE_RADPS * np.sin(lat)])
+    w_ie_b = rot.inv().apply(w_ie_n)
+    return 0.5 * (t[:-1] + t[1:]), rel + 0.5 * (w_ie_b[:-1] + w_ie_b[1:])
+
+
+def check_gyro_scale(master: MasterData, slave: ImuData) -> None:
+    """One scale factor between the slave's gyro and the master's attitude rates."""
+    tm, wm = _master_rates(master)
+    ts = np.asarray(slave.t_s, dtype=float)
+    inside = (tm >= ts[0]) & (tm <= ts[-1])
+    if inside.sum() < 10:
+        return
+    tm, wm = tm[inside], wm[inside]
+    ws = np.column_stack([np.interp(tm, ts, slave.w_ib_b_radps[:, j]) for j in range(3)])
+    dm, ds = wm - wm.mean(axis=0), ws - ws.mean(axis=0)
+    rms = float(np.sqrt(np.mean(np.sum(dm * dm, axis=1))))
+    if rms < MIN_RATE_VARIATION_RADPS:
+        return
+    k = float(np.sum(dm * ds) / np.sum(dm * dm))
+    if RATE_SCALE_OK[0] <= k <= RATE_SCALE_OK[1]:
+        return
+    deg = 180 / math.pi
+    head = (f"the slave's gyro rates vary {k:.4g} times as much as the master's attitude rates "
+            f"(fitted over {tm.size} epochs, master RMS rate variation {rms:.3g} rad/s)")
+    if abs(k / deg - 1) < 0.1:
+        raise InputError(slave.source, C.IMU_GYRO[0], None,
+                         head + ": the gyro columns seem to hold deg/s under '_radps' names (name them "
+                         "'_degps'), or the master's attitude holds radians under '_deg' names",
+                         other_path=master.source)
+    if abs(k * deg - 1) < 0.1:
+        raise InputError(slave.source, C.IMU_GYRO[0], None,
+                         head + ": the gyro columns seem to hold rad/s under '_degps' names, or the "
+                         "master's attitude holds degrees under '_rad' names", other_path=master.source)
+    _warn(f"{slave.source}: {head}; a scale factor, a sign or an axis mistake?")
+
+
+def check_heading(master: MasterData) -> None:
+    """The master's yaw against its track over ground, where it moves."""
+    nav = master.nav
+    v = np.asarray(nav.v_ned_mps, dtype=float)
+    moving = np.hypot(v[:, 0], v[:, 1]) > MIN_SPEED_MPS
+    if moving.sum() < 10:
+        return
+    track = np.arctan2(v[moving, 1], v[moving, 0])
+    yaw = np.asarray(nav.rpy_rad, dtype=float)[moving, 2]
+
+    def median_abs_deg(a):
+        return float(np.degrees(np.median(np.abs(np.angle(np.exp(1j * a))))))
+
+    off = median_abs_deg(yaw - track)
+    if off <= HEADING_WARN_DEG:
+        return
+    off_scaled = median_abs_deg(np.degrees(yaw) - track)
+    text = (f"the yaw differs from the track over ground atan2(ve, vn) by {off:.3g} deg (median over "
+            f"{int(moving.sum())} epochs above {MIN_SPEED_MPS:g} m/s)")
+    if off_scaled < HEADING_FIT_DEG:
+        raise InputError(master.source, "yaw_deg", None,
+                         text + f", but yaw x 180/pi fits the track to {off_scaled:.2g} deg: the 'yaw_deg' "
+                         "column seems to hold radians (name it 'yaw_rad')")
+    _warn(f"{master.source}: {text}; wrong yaw convention or unit, or a vehicle moving sideways?")

@@ -8,8 +8,11 @@ traceback or a silent all-null result:
 - the strapdown integrator not converging, an SVD that does not converge, zero-norm
   quaternions (all three follow from non-finite or absurd intermediates);
 - a fit whose chi-square per degree of freedom exceeds CHI2_PER_DOF_WARN: a warning;
-- a result with no finite bias estimate on any axis (every axis flagged unobservable
-  because its intermediates went non-finite).
+- a result with no finite bias estimate on any axis and no finite fit (every axis
+  flagged unobservable because its intermediates went non-finite, e.g. one master
+  value of 1e300 given as MasterData, which bypasses the loaders' ranges). An all-null
+  result from a finite fit (chi-square per degree of freedom finite) is a legitimate
+  "nothing is observable" and passes.
 
 Errors that already name a file, column or setting (InputError, the settings'
 ValueErrors) pass through unchanged.
@@ -26,9 +29,9 @@ from .plausibility import PlausibilityWarning, check_inputs
 from .result import EstimateResult
 
 #: a fit's chi-square per degree of freedom beyond this gives a PlausibilityWarning: a
-#: consistent fit gives about 1 (0.57 on the simulated S1 record, whose noise the default
-#: grade overstates); unit mistakes give 285 (radians under yaw_deg) to 6e5 (deg/s).
-CHI2_PER_DOF_WARN = 20.0
+#: consistent fit gives about 1 (0.57 to 0.63 on simulated S1 records, whose noise the default
+#: grade overstates); deg/s under _radps gives 19 after 10 s of S1, 132 after 30 s.
+CHI2_PER_DOF_WARN = 10.0
 
 #: phrases of numerical breakdowns raised as ValueError by numpy / scipy / aligner.ins
 _NUMERICAL = ("svd did not converge", "zero norm quaternions", "did not converge", "singular matrix",
@@ -79,7 +82,10 @@ def run_checked(method: str, fn, master: MasterData, slave: ImuData, settings: d
                           "or time offset, or noise densities set far too low?", PlausibilityWarning,
                           stacklevel=2)
         values = np.r_[np.atleast_1d(res.bias_acc_mps2), np.atleast_1d(res.bias_gyro_radps)]
-        if not np.any(np.isfinite(values)):
+        # every axis unobservable is a legitimate answer (S1 with the misalignment
+        # estimated) when the fit itself is finite; a non-finite fit is a breakdown
+        fit_ok = isinstance(chi2, float) and np.isfinite(chi2)
+        if not np.any(np.isfinite(values)) and not fit_ok:
             raise EstimationError(method, paths, "no bias axis has a finite estimate (every "
                                   "intermediate went non-finite)", _hint(method, master, slave, ""))
     return res

@@ -37,6 +37,7 @@ import numpy as np
 
 from . import columns as C
 from .data import ImuData, MasterData
+from .errors import InputError
 from .result import EstimateResult
 from .windowed import (
     N_THETA,
@@ -91,7 +92,10 @@ def _data(master: MasterData, slave: ImuData):
     tm = np.asarray(master.imu.t_s, dtype=float)
     keep = (t >= tm[0]) & (t <= tm[-1])
     if keep.sum() < 8:
-        raise ValueError("master IMU and slave share fewer than 8 epochs")
+        raise InputError(master.source, C.TIME, None,
+                         f"the master IMU ({float(tm[0])!r} .. {float(tm[-1])!r} s) and the slave "
+                         f"({float(t[0])!r} .. {float(t[-1])!r} s) share {int(keep.sum())} epochs; the imu "
+                         "method needs at least 8", other_path=slave.source)
     t = t[keep]
     if len(tm) == len(t) and np.array_equal(tm, t):
         imu = master.imu

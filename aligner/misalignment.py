@@ -38,10 +38,22 @@ def dcm_from_euler(rpy_rad) -> np.ndarray:
     return _gen.dcm_from_euler(rpy_rad)
 
 
+#: the largest mounting misalignment angle |mu|, rad: beyond pi a rotation vector wraps
+#: round, and no mounting is misaligned by half a turn
+MAX_MOUNTING_RAD = np.pi
+
+
 def mounting_dcm(mu_rad, form="exp") -> np.ndarray:
     """C_sb for a mounting misalignment mu (rad, body axes; formulation.md section 1):
-    expm(-[mu x]) ("exp", a rotation) or its first order I - [mu x] ("linear")."""
+    expm(-[mu x]) ("exp", a rotation) or its first order I - [mu x] ("linear").
+    ValueError for a mu that is not finite or turns by more than MAX_MOUNTING_RAD."""
     mu = np.asarray(mu_rad, dtype=float)
+    if mu.shape != (3,) or not np.all(np.isfinite(mu)):
+        raise ValueError(f"the mounting misalignment must be 3 finite angles in rad, got {mu_rad!r}")
+    # max-norm first: |mu|^2 overflows beyond 1.3e154 (scipy then returns NaN)
+    if np.max(np.abs(mu)) > MAX_MOUNTING_RAD or np.linalg.norm(mu) > MAX_MOUNTING_RAD:
+        raise ValueError(f"the mounting misalignment {mu.tolist()} rad turns by more than pi rad: no "
+                         "mounting misalignment (are the angles in rad?)")
     if form == "linear":
         x, y, z = mu
         return np.eye(3) - np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])

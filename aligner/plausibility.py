@@ -5,6 +5,7 @@ accept (every value finite and within its unit's range, aligner.io.LIMITS).
 gross mistake raises InputError naming the file, the column and the likely mistake; a
 doubtful record gives a PlausibilityWarning (the command line prints it) and goes on.
 
+- latitude: off the poles by POLE_MARGIN_RAD (NED is singular there).
 - time step: the slave's median step must lie in [MIN_STEP_S, MAX_STEP_S] (an IMU
   samples between 1 Hz and 100 kHz): times in ms read as s give steps of 10 s at 100 Hz,
   times in ns or scaled by 1e-9 steps of 1e-11 s.
@@ -14,7 +15,7 @@ doubtful record gives a PlausibilityWarning (the command line prints it) and goe
 - gravity: the median magnitude of each IMU's specific force must lie within
   [G_REFUSE_LOW, G_REFUSE_HIGH] g0 (any vehicle that is not in free fall or a centrifuge
   feels about 1 g; warn outside [G_WARN_LOW, G_WARN_HIGH]); about 1 (m/s^2 units
-  expected) says g, about 3.28 g ft/s^2, about 100 g or more mg.
+  expected) says g, 3.0 to 3.7 g (refused too) ft/s^2, more than 10 g mg.
 - gyro scale: the slave's gyro rates against the master's attitude rates (rotations
   between epochs plus the Earth's rate), fitted as one scale factor over the record
   when the master turns enough (RMS rate variation >= MIN_RATE_VARIATION_RADPS) to
@@ -39,8 +40,11 @@ from . import columns as C
 from . import earth
 from .data import ImuData, MasterData
 from .errors import InputError
+from .io import LIMITS
 
 G0_MPS2 = 9.80665
+#: the strapdown's pole margin (aligner.ins refuses to start closer), rad
+POLE_MARGIN_RAD = 1e-6
 MIN_STEP_S = 1e-5
 MAX_STEP_S = 1.0
 MIN_TRAVEL_M = 10.0
@@ -68,6 +72,8 @@ def _warn(text: str) -> None:
 
 def check_inputs(master: MasterData, slave: ImuData) -> None:
     """Run every check of the module docstring; InputError for a gross mistake."""
+    check_ranges(master, slave)
+    check_latitude(master)
     check_time_step(slave)
     check_time_step(master)
     check_master_time_unit(master)
@@ -76,6 +82,44 @@ def check_inputs(master: MasterData, slave: ImuData) -> None:
         check_gravity(master.imu, master.source)
     check_gyro_scale(master, slave)
     check_heading(master)
+
+
+def _first_out_of_range(path: str, columns, values) -> None:
+    for c, a in zip(columns, values):
+        a = np.asarray(a, dtype=float)
+        bad = ~np.isfinite(a)
+        if c in LIMITS:
+            bad |= np.abs(a) > LIMITS[c][0] + (1e-9 if c.endswith("_rad") else 0.0)
+        k = np.flatnonzero(bad)
+        if k.size:
+            lim = f" (|value| <= {LIMITS[c][1]})" if c in LIMITS else ""
+            raise InputError(path, c, int(k[0]) + 1, f"value {float(a[k[0]]):.6g} is not finite or out of "
+                             f"range{lim}")
+
+
+def check_ranges(master: MasterData, slave: ImuData) -> None:
+    """The loaders' finiteness and ranges (aligner.io.LIMITS), for containers built in
+    Python (which bypass the loaders)."""
+    nav = master.nav
+    _first_out_of_range(master.source, C.MASTER_NAV,
+                        [nav.t_s, *np.asarray(nav.rpy_rad).T, *np.asarray(nav.v_ned_mps).T,
+                         nav.lat_rad, nav.lon_rad, nav.h_m])
+    for imu, path in ((slave, slave.source), (master.imu, master.source)):
+        if imu is not None:
+            _first_out_of_range(path, C.IMU, [imu.t_s, *np.asarray(imu.f_b_mps2).T,
+                                              *np.asarray(imu.w_ib_b_radps).T])
+
+
+def check_latitude(master: MasterData) -> None:
+    """InputError at the first master latitude within POLE_MARGIN_RAD of a pole, where the
+    NED frame (and every method's strapdown) is singular."""
+    lat = np.asarray(master.nav.lat_rad, dtype=float)
+    bad = np.flatnonzero(np.abs(lat) >= math.pi / 2 - POLE_MARGIN_RAD)
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(master.source, C.MASTER_POSITION[0], k + 1,
+                         f"latitude {math.degrees(float(lat[k])):.9g} deg is within {POLE_MARGIN_RAD:g} rad of a "
+                         "pole, where the NED frame is singular; aligner cannot navigate there")
 
 
 def _unit_guess(ratio: float) -> str:
@@ -142,9 +186,10 @@ def check_gravity(imu: ImuData, path: str | None = None) -> None:
         return
     axis = int(np.argmax(np.median(np.abs(f), axis=0)))
     col = C.IMU_ACCEL[axis]
+    ft = abs(math.log10(mag / 3.28084)) < 0.05  # 3.0 .. 3.7 g: the ratio ft/m, sustained
     if mag < G_REFUSE_LOW and abs(math.log10(mag * G0_MPS2)) < 0.15:
         hint = "the specific force is about 1: are the accelerometer columns in g? (m/s^2 expected)"
-    elif mag > G_REFUSE_HIGH and abs(math.log10(mag / 3.28084)) < 0.1:
+    elif ft:
         hint = "are the accelerometer columns in ft/s^2? (m/s^2 expected)"
     elif mag > 10:
         hint = f"is {col!r} (or another accelerometer column) in mg? (m/s^2 expected)"
@@ -152,7 +197,7 @@ def check_gravity(imu: ImuData, path: str | None = None) -> None:
         hint = "is an accelerometer column in another unit (g, mg, ft/s^2), or scaled?"
     text = (f"the median specific force is {mag:.3g} g ({mag * G0_MPS2:.4g} m/s^2, largest on "
             f"{col!r}); a vehicle feels about 1 g; " + hint)
-    if G_REFUSE_LOW <= mag <= G_REFUSE_HIGH:
+    if G_REFUSE_LOW <= mag <= G_REFUSE_HIGH and not ft:
         _warn(f"{path}: {text}")
         return
     raise InputError(path, col, None, text)

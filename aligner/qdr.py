@@ -110,7 +110,7 @@ from scipy.spatial.transform import Rotation
 
 from .data import ImuData, MasterData, NavSolution
 from .errors import InputError
-from .io import read_columns
+from .io import LIMITS, read_columns
 from .misalignment import wrap_pi
 
 CREDIT = ('D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with Multiple Inertial '
@@ -213,6 +213,19 @@ def _columns(path: Path, needed: tuple[str, ...]) -> dict[str, np.ndarray]:
     return read_columns(path, needed)
 
 
+def _check_imu_range(path: Path, c: dict) -> None:
+    """A DOT value beyond what any IMU measures (aligner.io.LIMITS: 50 rad/s = 2865 deg/s,
+    600 m/s^2) is refused: one absurd sample (1e300) would wreck the calibration."""
+    for cols, scale, limit, unit in ((("Gyr_X", "Gyr_Y", "Gyr_Z"), math.pi / 180, LIMITS["wx_radps"][0], "deg/s"),
+                                     (("Acc_X", "Acc_Y", "Acc_Z"), 1.0, LIMITS["fx_mps2"][0], "m/s^2")):
+        for col in cols:
+            bad = np.flatnonzero(np.abs(c[col] * scale) > limit)
+            if bad.size:
+                raise InputError(str(path), col, int(bad[0]) + 1,
+                                 f"value {float(c[col][bad[0]]):.6g} {unit} is beyond what any IMU "
+                                 f"measures (|value| <= {limit / scale:.4g} {unit})")
+
+
 def _check_time(path: Path, col: str, t: np.ndarray, step_s: float | None = None,
                 max_gap_steps: float = 2.0) -> None:
     if t.size < 2:
@@ -268,6 +281,10 @@ def load_flight(directory: str | os.PathLike, name: str | None = None) -> QdrFli
         raise InputError(str(gt_path), None, None, "no GT.csv: not a QDR flight directory")
     gt = _columns(gt_path, _GT_COLS)
     t = gt["time"]
+    if t.size < SAVGOL_WINDOW:
+        raise InputError(str(gt_path), "time", max(t.size, 1),
+                         f"{t.size} record(s); the velocity's Savitzky-Golay derivative needs at least "
+                         f"{SAVGOL_WINDOW}")
     _check_time(gt_path, "time", t)
     ned = np.column_stack([gt["North"], gt["East"], gt["Down"]])
     rpy = np.deg2rad(np.column_stack([gt["roll(degrees)"], gt["pitch(degrees)"],
@@ -311,6 +328,7 @@ def load_flight(directory: str | os.PathLike, name: str | None = None) -> QdrFli
         if not p.is_file():
             raise InputError(str(p), None, None, "missing: a QDR flight has IMU_1..4.csv")
         c = _columns(p, _IMU_COLS)
+        _check_imu_range(p, c)
         keep, dropped[k] = _dropped_packets(p, c["time"])
         ti = c["time"][keep]
         _check_time(p, "time", ti, DOT_STEP_S, max_gap_steps=3.5)

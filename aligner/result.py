@@ -8,7 +8,9 @@ the series CSV.
 
 NaN policy: JSON has no NaN. A value or sigma that is not finite is written as null, and
 only on an axis flagged unobservable; a non-finite value on an observable axis is an
-error (ValueError), never written silently.
+error (ValueError), never written silently; so is an infinite value anywhere in the
+series (NaN there means "not yet available"). A result whose intermediates went
+non-finite is refused before it is built (aligner.breakdown).
 """
 from __future__ import annotations
 
@@ -121,6 +123,11 @@ class EstimateResult:
                     raise ValueError(f"{skey}[{i}] is {sigma[i]} but the axis is flagged observable")
             if np.any(sigma < 0):
                 raise ValueError(f"{skey} has a negative sigma: {sigma}")
+        for k, a in self.series.items():
+            bad = np.flatnonzero(np.isinf(a))
+            if bad.size:
+                raise ValueError(f"series column {k!r} is {float(a[bad[0]])} at index {int(bad[0])}: an "
+                                 "estimate is finite or NaN (not yet available), never infinite")
 
     # --- JSON -------------------------------------------------------------------------
     def to_dict(self, *, include_series: bool = False) -> dict:

@@ -129,12 +129,15 @@ def read_text(path, what: str = "CSV") -> str:
     """The UTF-8 text of `path` (a BOM is dropped); InputError naming the file for a
     missing file, a directory, no permission or another OS error, and for non-UTF-8."""
     p = str(path)
+    raw = b""
     try:
         # bytes, not read_text: no newline translation, so a lone '\r' stays inside its
         # line (as in the C reader) and line numbers count '\n' only
-        return Path(path).read_bytes().decode("utf-8-sig")
+        raw = Path(path).read_bytes()
+        return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise InputError(p, None, None, f"not a UTF-8 text ({what}) file: {exc.reason} at byte "
+        row = raw.count(b"\n", 0, exc.start)  # the line holding the byte, as a data row
+        raise InputError(p, None, row, f"not a UTF-8 text ({what}) file: {exc.reason} at byte "
                          f"{exc.start}") from None
     except IsADirectoryError:
         raise InputError(p, None, None, f"is a directory; expected a {what} file") from None

@@ -197,8 +197,8 @@ int main(int argc, char **argv)
         }
         if (rm == 0 || rs == 0) {
             if (rm != rs) {
-                fprintf(stderr, "aligner_stream: %s ends at line %ld but %s goes on: the files must hold "
-                        "the same epochs\n", rm == 0 ? files[0] : files[1], rm == 0 ? mr.line : sr.line,
+                fprintf(stderr, "%s:%ld: the file ends here but %s goes on: the files must hold the same "
+                        "epochs\n", rm == 0 ? files[0] : files[1], rm == 0 ? mr.line : sr.line,
                         rm == 0 ? files[1] : files[0]);
                 rc = 2;
                 goto done;
@@ -206,9 +206,8 @@ int main(int argc, char **argv)
             break;
         }
         if (mv[0] != sv[0]) {
-            fprintf(stderr, "aligner_stream: %s:%ld has t_s = %.17g but %s:%ld has t_s = %.17g: the master "
-                    "must be on the slave's epochs (resample it first)\n", files[0], mr.line, mv[0], files[1],
-                    sr.line, sv[0]);
+            fprintf(stderr, "%s:%ld: column t_s: %.17g s, but %s:%ld has t_s = %.17g s: the master must be on "
+                    "the slave's epochs (resample it first)\n", files[0], mr.line, mv[0], files[1], sr.line, sv[0]);
             rc = 2;
             goto done;
         }
@@ -228,8 +227,8 @@ int main(int argc, char **argv)
             rc = aligner_runtime_step(&rt, &s, &m);
         }
         if (rc < 0) {
-            fprintf(stderr, "aligner_stream: %s:%ld / %s:%ld (t = %.17g s): %s\n", files[0], mr.line, files[1],
-                    sr.line, sv[0], aligner_runtime_strerror(rc));
+            fprintf(stderr, "%s:%ld: (and %s:%ld, t = %.17g s): %s\n", files[1], sr.line, files[0], mr.line,
+                    sv[0], aligner_runtime_strerror(rc));
             rc = 2;
             goto done;
         }
@@ -242,7 +241,7 @@ int main(int argc, char **argv)
     }
     rc = k > 0 ? aligner_runtime_finish(&rt) : ALIGNER_ERR_TOO_FEW;
     if (rc < 0) {
-        fprintf(stderr, "aligner_stream: %s and %s: %s (%ld rows)\n", files[0], files[1],
+        fprintf(stderr, "%s:%ld: (and %s): %s (%ld rows)\n", files[1], sr.line, files[0],
                 aligner_runtime_strerror(rc), k);
         rc = 2;
         goto done;

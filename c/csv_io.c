@@ -26,7 +26,8 @@ static const struct {
     {"roll_rad", PI, "pi"},           {"pitch_rad", PI / 2, "pi/2"},    {"yaw_rad", 2 * PI, "2 pi"},
     {"lat_rad", PI / 2, "pi/2"},      {"lon_rad", 2 * PI, "2 pi"},      {"wx_radps", 50.0, "50 rad/s"},
     {"wy_radps", 50.0, "50 rad/s"},   {"wz_radps", 50.0, "50 rad/s"},   {"fx_mps2", 600.0, "600 m/s^2"},
-    {"fy_mps2", 600.0, "600 m/s^2"},  {"fz_mps2", 600.0, "600 m/s^2"},
+    {"fy_mps2", 600.0, "600 m/s^2"},  {"fz_mps2", 600.0, "600 m/s^2"},  {"vn_mps", 1.2e4, "12 km/s"},
+    {"ve_mps", 1.2e4, "12 km/s"},     {"vd_mps", 1.2e4, "12 km/s"},     {"h_m", 1e6, "1000 km"},
 };
 
 static int is_space(char c)

@@ -9,7 +9,8 @@
  * a line with another number of fields than the header (a trailing comma is no field),
  * a blank line inside the data; a value that is not a plain decimal number (no hex, no
  * digit separators), NaN or infinite, or beyond the range its unit allows (aligner.io
- * LIMITS: |roll| <= pi, |pitch| <= pi/2, ... |w| <= 50 rad/s, |f| <= 600 m/s^2); time
+ * LIMITS: |roll| <= pi, |pitch| <= pi/2, ... |w| <= 50 rad/s, |f| <= 600 m/s^2, |v| <=
+ * 12 km/s, |h| <= 1000 km); time
  * not increasing, or a gap longer than twice the median time step (csv_scan_steps). A
  * UTF-8 byte-order mark is skipped; lines may be of any length. Columns the reader is
  * not asked for are not read (a text status column is ignored, as in Python); unlike

@@ -368,7 +368,7 @@ def test_empty_file(tmp_path):
 def test_binary_file(tmp_path):
     p = tmp_path / "slave.csv"
     p.write_bytes(b"t_s,fx\xff\xfe\x00")
-    with pytest.raises(InputError, match=r"slave.csv: not a UTF-8 text \(CSV\) file"):
+    with pytest.raises(InputError, match=r"slave.csv: line 1 \(header\): not a UTF-8 text \(CSV\) file"):
         aligner.load_imu(p)
 
 

@@ -1,0 +1,495 @@
+"""The bad-input case table: what each interface answers to each bad input.
+
+    python3 benchmarks/bad_input_table.py [--write docs/bad-input.md]
+
+Builds every case from one simulated record (S1, heading 45 deg, seed 1, 10 s at
+100 Hz) in a scratch folder, runs it through its interface (`aligner estimate`,
+`aligner simulate`, the C example program aligner_stream, or the Python API) and
+prints the table: case, interface, exit code (or the exception for the Python API), and
+the message on stderr (file names relative to the scratch folder). --write also writes
+it as the Markdown page. About 40 s, most of it the open-loop 10-hour record.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import io as sio
+import os
+import subprocess
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+import stream_helpers  # noqa: E402
+
+from aligner import io  # noqa: E402
+from aligner.cli import main as cli  # noqa: E402
+from aligner.data import ImuData, MasterData, NavSolution  # noqa: E402
+
+CASES: list[tuple[str, str, object]] = []
+
+
+def case(name: str, interface: str):
+    def deco(fn):
+        CASES.append((name, interface, fn))
+        return fn
+    return deco
+
+
+def run_cli(*argv) -> tuple[str, str]:
+    err, out = sio.StringIO(), sio.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        rc = cli([str(a) for a in argv])
+    lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
+    return str(rc), " / ".join(lines)
+
+
+def run_stream(master, slave) -> tuple[str, str]:
+    proc = stream_helpers.stream(EXE, master, slave)
+    return str(proc.returncode), " / ".join(ln for ln in proc.stderr.splitlines() if ln.strip())
+
+
+def run_api(fn) -> tuple[str, str]:
+    try:
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            fn()
+    except Exception as exc:  # the table shows what the API raises
+        return f"raises {type(exc).__name__}", str(exc)
+    return "returns", " / ".join(f"{type(x.message).__name__}: {x.message}" for x in w)
+
+
+# --- the files ------------------------------------------------------------------------------
+def lines(p) -> list[str]:
+    return Path(p).read_text().split("\n")[:-1]
+
+
+def put(name, rows, prefix=b"") -> str:
+    Path(name).write_bytes(prefix + ("\n".join(rows) + "\n").encode())
+    return name
+
+
+def set_field(rows, col, row, value):
+    rows = list(rows)
+    j = rows[0].split(",").index(col)
+    f = rows[row].split(",")
+    f[j] = value
+    rows[row] = ",".join(f)
+    return rows
+
+
+M, S = "B/master.csv", "B/slave.csv"
+EST = ["estimate", "--method", "differential"]
+
+
+def est(master=M, slave=S, *extra, method="differential"):
+    return run_cli("estimate", "--master", master, "--slave", slave, "--method", method, *extra)
+
+
+def scaled_time(name, scale, which="both"):
+    m, s = io.load_master(M), io.load_imu(S)
+    n = m.nav
+    nav = NavSolution(n.t_s * scale, n.rpy_rad, n.v_ned_mps, n.lat_rad, n.lon_rad, n.h_m)
+    os.makedirs(name, exist_ok=True)
+    io.write_master_csv(f"{name}/master.csv", MasterData(nav=nav, imu=ImuData(
+        m.imu.t_s * scale, m.imu.f_b_mps2, m.imu.w_ib_b_radps)))
+    io.write_imu_csv(f"{name}/slave.csv", ImuData(s.t_s * scale, s.f_b_mps2, s.w_ib_b_radps))
+    return f"{name}/master.csv", f"{name}/slave.csv"
+
+
+def slave_with(name, f=None, w=None):
+    s = io.load_imu(S)
+    io.write_imu_csv(name, ImuData(s.t_s, s.f_b_mps2 if f is None else f(s.f_b_mps2),
+                                   s.w_ib_b_radps if w is None else w(s.w_ib_b_radps)))
+    return name
+
+
+# --- aligner estimate -----------------------------------------------------------------------
+@case("clean record", "aligner estimate")
+def _():
+    return est()
+
+
+@case("a second fx_mps2 column (of zeros)", "aligner estimate")
+def _():
+    r = lines(S)
+    return est(M, put("dup.csv", [r[0] + ",fx_mps2"] + [x + ",0" for x in r[1:]]))
+
+
+@case("semicolon delimiter", "aligner estimate")
+def _():
+    return est(M, put("semi.csv", [x.replace(",", ";") for x in lines(S)]))
+
+
+@case("tab delimiter", "aligner estimate")
+def _():
+    return est(M, put("tab.csv", [x.replace(",", "\t") for x in lines(S)]))
+
+
+@case("'#' comment before the header", "aligner estimate")
+def _():
+    return est(M, put("hash.csv", ["# bench run 3"] + lines(S)))
+
+
+@case("'#' comment line inside the data", "aligner estimate")
+def _():
+    r = lines(S)
+    return est(M, put("hash2.csv", r[:100] + ["# pause"] + r[100:]))
+
+
+@case("a trailing comma on every line", "aligner estimate")
+def _():
+    return est(M, put("trail.csv", [x + "," for x in lines(S)]))
+
+
+@case("a text status column and an empty column", "aligner estimate")
+def _():
+    r = lines(S)
+    return est(M, put("status.csv", [r[0] + ",status,note"] + [x + ",OK," for x in r[1:]]))
+
+
+@case("UTF-8 byte-order mark", "aligner estimate")
+def _():
+    return est(M, put("bom.csv", lines(S), prefix=b"\xef\xbb\xbf"))
+
+
+@case("blank line inside the data", "aligner estimate")
+def _():
+    r = lines(S)
+    return est(M, put("blank.csv", r[:50] + [""] + r[50:]))
+
+
+@case("hex number 0x1p-3", "aligner estimate")
+def _():
+    return est(M, put("hex.csv", set_field(lines(S), "fx_mps2", 60, "0x1p-3")))
+
+
+@case("NaN value", "aligner estimate")
+def _():
+    return est(M, put("nan.csv", set_field(lines(S), "wy_radps", 70, "nan")))
+
+
+@case("a 2-s gap in both files", "aligner estimate")
+def _():
+    m, s = lines(M), lines(S)
+    return est(put("gap_m.csv", m[:300] + m[500:]), put("gap_s.csv", s[:300] + s[500:]))
+
+
+@case("vn = 1e300 on one line (windowed)", "aligner estimate")
+def _():
+    return est(put("vn.csv", set_field(lines(M), "vn_mps", 300, "1e300")), S, method="windowed")
+
+
+@case("h = 1e300 on one line (differential)", "aligner estimate")
+def _():
+    return est(put("h.csv", set_field(lines(M), "h_m", 300, "1e300")), S)
+
+
+@case("radians under yaw_deg", "aligner estimate")
+def _():
+    return est(put("yawdeg.csv", [lines(M)[0].replace("yaw_rad", "yaw_deg")] + lines(M)[1:]), S)
+
+
+@case("deg/s under _radps, straight flight (windowed)", "aligner estimate")
+def _():
+    return est(M, slave_with("dps.csv", w=np.degrees), method="windowed")
+
+
+@case("fx in mg under fx_mps2", "aligner estimate")
+def _():
+    return est(M, slave_with("mg.csv", f=lambda f: f * np.array([1000 / 9.80665, 1, 1])))
+
+
+@case("specific force in g under _mps2", "aligner estimate")
+def _():
+    return est(M, slave_with("g.csv", f=lambda f: f / 9.80665))
+
+
+@case("times in ms", "aligner estimate")
+def _():
+    return est(*scaled_time("ms", 1000.0))
+
+
+@case("times x 1e-9 (imu method)", "aligner estimate")
+def _():
+    return est(*scaled_time("ns", 1e-9), method="imu")
+
+
+@case("time step 1e4 s", "aligner estimate")
+def _():
+    return est(*scaled_time("big", 1e6))
+
+
+@case("latitude 90 deg from line 6 on", "aligner estimate")
+def _():
+    r = lines(M)
+    for k in range(5, len(r)):
+        r = set_field(r, "lat_rad", k, repr(np.pi / 2))
+    return est(put("pole.csv", r), S)
+
+
+@case("--slave given a directory", "aligner estimate")
+def _():
+    return est(M, "B")
+
+
+@case("--out a directory", "aligner estimate")
+def _():
+    return est(M, S, "--out", "B")
+
+
+@case("--out inside a file (afile/r.json)", "aligner estimate")
+def _():
+    return est(M, S, "--out", "B/slave.csv/r.json")
+
+
+@case("--series in a missing folder (with --out)", "aligner estimate")
+def _():
+    rc, msg = est(M, S, "--out", "r_series.json", "--series", "nodir/s.csv")
+    return rc, msg + f" (r_series.json written: {Path('r_series.json').exists()})"
+
+
+@case("--out an existing file, no --force", "aligner estimate")
+def _():
+    Path("exists.json").write_text("{}")
+    return est(M, S, "--out", "exists.json")
+
+
+@case("--out /dev/full (disk full)", "aligner estimate")
+def _():
+    return est(M, S, "--out", "/dev/full")
+
+
+@case("file-size limit while the series is written", "aligner estimate")
+def _():
+    import resource
+
+    proc = subprocess.run([sys.executable, "-m", "aligner.cli", *EST, "--master", M, "--slave", S,
+                           "--series", "big_series.csv"], capture_output=True, text=True,
+                          preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000)))
+    return str(proc.returncode), proc.stderr.strip() + f" (big_series.csv left: {Path('big_series.csv').exists()})"
+
+
+@case("`aligner estimate ... | head -c 10`", "aligner estimate")
+def _():
+    proc = subprocess.run(f"set -o pipefail; {sys.executable} -m aligner.cli estimate --method differential "
+                          f"--master {M} --slave {S} | head -c 10 > /dev/null", shell=True,
+                          capture_output=True, text=True, executable="/bin/bash")
+    return str(proc.returncode), proc.stderr.strip()
+
+
+@case("an unknown method", "aligner estimate")
+def _():
+    return est(M, S, method="magic")
+
+
+@case("a bug inside a method (simulated: raises KeyError)", "aligner estimate")
+def _():
+    E = importlib.import_module("aligner.estimate")
+
+    def broken(master, slave, **settings):
+        raise KeyError("a bug")
+
+    E.METHODS["broken"] = broken
+    os.environ["ALIGNER_LOG_DIR"] = os.getcwd()
+    try:
+        rc, msg = est(M, S, method="broken")
+    finally:
+        del E.METHODS["broken"]
+        del os.environ["ALIGNER_LOG_DIR"]
+    head, _, tail = msg.partition("traceback in ")
+    return rc, head + "traceback in " + Path(tail.split(";")[0]).name.split("-")[0] + "-<time>-<id>.log;" \
+        + tail.split(";", 1)[1]
+
+
+@case("open loop, 10 h at 1 Hz, S2 (differential)", "aligner estimate")
+def _():
+    cli(["simulate", "--scenario", "S2", "--duration-s", "36000", "--rate-hz", "1", "--seed", "1",
+         "--out", "L", "--quiet"])
+    return est("L/master.csv", "L/slave.csv")
+
+
+@case("open loop, 10 h at 1 Hz, S2 (windowed)", "aligner estimate")
+def _():
+    return est("L/master.csv", "L/slave.csv", method="windowed")
+
+
+# --- aligner simulate -----------------------------------------------------------------------
+@case("S1 for 3600 s (at 1 Hz here)", "aligner simulate")
+def _():
+    return run_cli("simulate", "--scenario", "S1", "--duration-s", "3600", "--rate-hz", "1", "--out", "long",
+                   "--quiet")
+
+
+@case("--out holding a previous run, no --force", "aligner simulate")
+def _():
+    return run_cli("simulate", "--out", "B", "--quiet")
+
+
+# --- aligner_stream -------------------------------------------------------------------------
+def nav_only():
+    if not Path("Bn/master.csv").exists():
+        os.makedirs("Bn", exist_ok=True)
+        io.write_master_csv("Bn/master.csv", MasterData(nav=io.load_master(M).nav))
+    return "Bn/master.csv"
+
+
+@case("clean record", "aligner_stream")
+def _():
+    return run_stream(nav_only(), S)
+
+
+@case("UTF-8 byte-order mark", "aligner_stream")
+def _():
+    return run_stream(nav_only(), put("bom.csv", lines(S), prefix=b"\xef\xbb\xbf"))
+
+
+@case("a 2-s gap in both files", "aligner_stream")
+def _():
+    m, s = lines(nav_only()), lines(S)
+    return run_stream(put("gap_mn.csv", m[:300] + m[500:]), put("gap_s.csv", s[:300] + s[500:]))
+
+
+@case("blank line inside the data", "aligner_stream")
+def _():
+    r = lines(S)
+    return run_stream(nav_only(), put("blank.csv", r[:50] + [""] + r[50:]))
+
+
+@case("hex number 0x1p-3", "aligner_stream")
+def _():
+    return run_stream(nav_only(), put("hex.csv", set_field(lines(S), "fx_mps2", 60, "0x1p-3")))
+
+
+@case("9000-character lines, a bad field on line 301", "aligner_stream")
+def _():
+    r = lines(S)
+    r = [r[0] + ",pad"] + [x + "," + " " * 9000 for x in r[1:]]
+    r[300] = r[300].replace(",", ",x", 1)
+    return run_stream(nav_only(), put("long.csv", r))
+
+
+@case("a second fx_mps2 column", "aligner_stream")
+def _():
+    r = lines(S)
+    return run_stream(nav_only(), put("dup.csv", [r[0] + ",fx_mps2"] + [x + ",0" for x in r[1:]]))
+
+
+@case("a trailing comma on every line", "aligner_stream")
+def _():
+    return run_stream(nav_only(), put("trail.csv", [x + "," for x in lines(S)]))
+
+
+@case("missing file", "aligner_stream")
+def _():
+    return run_stream(nav_only(), "nope.csv")
+
+
+# --- Python API -----------------------------------------------------------------------------
+def qdr_flight(name, n_gt=30, gyr_x=None):
+    d = Path(name)
+    d.mkdir(exist_ok=True)
+    t = np.arange(n_gt) * 0.1
+    put(f"{name}/GT.csv", ["time,compass_heading(degrees),pitch(degrees),roll(degrees),North,East,Down"]
+        + [f"{float(x)!r},10,1,2,{0.5 * float(x)!r},0,0" for x in t])
+    ti = np.arange(n_gt * 12) / 120.0
+    for k in (1, 2, 3, 4):
+        rows = ["time,Euler_X,Euler_Y,Euler_Z,Acc_X,Acc_Y,Acc_Z,Gyr_X,Gyr_Y,Gyr_Z"]
+        rows += [f"{float(x)!r},0,0,0,0,0,9.8,0.1,0,0" for x in ti]
+        if gyr_x is not None and k == 2:
+            rows[40] = rows[40].replace(",0.1,", f",{gyr_x},")
+        put(f"{name}/IMU_{k}.csv", rows)
+    return name
+
+
+@case("QDR flight with a 2-line GT.csv", "aligner.qdr.load_flight")
+def _():
+    from aligner.qdr import load_flight
+
+    return run_api(lambda: load_flight(qdr_flight("q2", n_gt=2)))
+
+
+@case("QDR flight with Gyr_X = 1e300 on one line", "aligner.qdr.load_flight")
+def _():
+    from aligner.qdr import load_flight
+
+    return run_api(lambda: load_flight(qdr_flight("q300", gyr_x="1e300")))
+
+
+@case("mounting misalignment of 1.3e154 rad", "aligner.misalignment.mounting_dcm")
+def _():
+    from aligner.misalignment import mounting_dcm
+
+    return run_api(lambda: mounting_dcm([1.3e154, 0, 0]))
+
+
+# --- the table ------------------------------------------------------------------------------
+def table() -> str:
+    rows = ["| case | interface | exit | message on stderr |", "|---|---|---|---|"]
+    for name, interface, fn in CASES:
+        rc, msg = fn()
+        msg = msg.replace("|", "\\|") if msg else "(none)"
+        shown = name.replace("|", "\\|")
+        rows.append(f"| {shown} | `{interface}` | {rc} | {msg} |")
+    return "\n".join(rows)
+
+
+HEAD = """# Bad input: what each interface answers
+
+Every case below is built from one simulated record (`aligner simulate --scenario S1
+--heading-deg 45 --seed 1 --duration-s 10 --out B`) and run through its interface; the
+table is written by
+
+    python3 benchmarks/bad_input_table.py --write docs/bad-input.md
+
+Exit codes of `aligner` and `aligner_stream`: 0 done; 2 bad input, a setting or an output
+that cannot be written (one message naming the file, column and line, or the setting);
+1 an internal error (one line, and the path of a log file holding the traceback). A
+warning ("warning: ...") does not stop the run. Outputs are checked before any work,
+written atomically (a temporary file in the same folder, then a rename) and overwritten
+only with `--force`.
+
+The plausibility checks (`aligner/plausibility.py`) refuse unit mistakes that pass the
+per-column ranges: a median time step outside 1e-5 .. 1 s, master positions that do not
+move as its velocities say (a time unit), a median specific force far from 1 g, slave
+gyro rates a factor 180/pi from the master's attitude rates (only when the master
+turns), a yaw that fits the track over ground only after x 180/pi. A straight, level
+record shows no rate variation, so deg/s under `_radps` there is seen only by the
+windowed fit's chi-square (a warning).
+
+"""
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--write", help="also write the Markdown page here")
+    args = ap.parse_args(argv)
+    out = Path(args.write).resolve() if args.write else None
+    global EXE
+    with tempfile.TemporaryDirectory(prefix="aligner-bad-") as tmp:
+        os.chdir(tmp)
+        EXE = stream_helpers.build(Path(tmp) / "cbuild")
+        if EXE is None:
+            CASES[:] = [c for c in CASES if c[1] != "aligner_stream"]
+        cli(["simulate", "--scenario", "S1", "--heading-deg", "45", "--seed", "1", "--duration-s", "10",
+             "--out", "B", "--quiet"])
+        text = table()
+        os.chdir(ROOT)
+    print(text)
+    if out is not None:
+        out.write_text(HEAD + text + "\n", encoding="utf-8")
+        print(f"wrote {out}", file=sys.stderr)
+    return 0
+
+
+EXE = None
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -7,11 +7,12 @@ doubtful record gives a PlausibilityWarning (the command line prints it) and goe
 
 - latitude: off the poles by POLE_MARGIN_RAD (NED is singular there).
 - time step: the slave's median step must lie in [MIN_STEP_S, MAX_STEP_S] (an IMU
-  samples between 1 Hz and 100 kHz): times in ms read as s give steps of 10 s at 100 Hz,
+  samples between 1 Hz and 100 kHz), the master's in [MIN_STEP_S, MAX_MASTER_STEP_S]: times in ms read as s give steps of 10 s at 100 Hz,
   times in ns or scaled by 1e-9 steps of 1e-11 s.
 - time unit of the master: its positions (lat, lon, h) must move as its velocities
-  integrated over t_s say (ratio within [1/TIME_RATIO, TIME_RATIO]), once either moves
-  more than MIN_TRAVEL_M; a ratio near 1e-3 says ms, 1e-6 us, 1e-9 ns.
+  integrated over t_s say: a warning outside [1/TIME_RATIO, TIME_RATIO] once either
+  moves more than MIN_TRAVEL_M, a refusal outside [1/TIME_RATIO_REFUSE, TIME_RATIO_REFUSE]
+  once either moves MIN_REFUSE_TRAVEL_M; a ratio near 1e3 says ms, 1e6 us, 1e9 ns.
 - gravity: the median magnitude of each IMU's specific force must lie within
   [G_REFUSE_LOW, G_REFUSE_HIGH] g0 (any vehicle that is not in free fall or a centrifuge
   feels about 1 g; warn outside [G_WARN_LOW, G_WARN_HIGH]); about 1 (m/s^2 units
@@ -49,6 +50,12 @@ MIN_STEP_S = 1e-5
 MAX_STEP_S = 1.0
 MIN_TRAVEL_M = 10.0
 TIME_RATIO = 1.5
+#: refused (not only warned) beyond a factor 10 once the record travels 100 m: a time
+#: unit mistake is a factor 1000 or more, GPS noise on a short record a few metres
+MIN_REFUSE_TRAVEL_M = 100.0
+TIME_RATIO_REFUSE = 10.0
+#: the master's navigation may be slower than any IMU (a 0.1-Hz GNSS/INS solution)
+MAX_MASTER_STEP_S = 10.0
 G_REFUSE_LOW, G_REFUSE_HIGH = 0.25, 5.0
 G_WARN_LOW, G_WARN_HIGH = 0.7, 1.5
 MIN_RATE_VARIATION_RADPS = 0.005
@@ -75,7 +82,7 @@ def check_inputs(master: MasterData, slave: ImuData) -> None:
     check_ranges(master, slave)
     check_latitude(master)
     check_time_step(slave)
-    check_time_step(master)
+    check_time_step(master, MAX_MASTER_STEP_S)
     check_master_time_unit(master)
     check_gravity(slave)
     if master.imu is not None:
@@ -132,19 +139,19 @@ def _unit_guess(ratio: float) -> str:
     return "is t_s in seconds?"
 
 
-def check_time_step(data) -> float:
-    """The median time step, s; InputError when it is no IMU's or navigation rate."""
+def check_time_step(data, max_step_s: float = MAX_STEP_S) -> float:
+    """The median time step, s; InputError outside [MIN_STEP_S, max_step_s]."""
     t = np.asarray(data.nav.t_s if isinstance(data, MasterData) else data.t_s, dtype=float)
     path = str(getattr(data, "source", "<memory>"))
     if t.size < 2:
         return math.nan
     step = float(np.median(np.diff(t)))
-    if not (MIN_STEP_S <= step <= MAX_STEP_S):
+    if not (MIN_STEP_S <= step <= max_step_s):
         ratio = step / 0.01  # against a 100-Hz record
         raise InputError(path, C.TIME, None,
                          f"median time step {step:.6g} s ({1 / step:.6g} Hz) is outside "
-                         f"{MIN_STEP_S:g} .. {MAX_STEP_S:g} s, where every IMU samples; "
-                         + _unit_guess(ratio))
+                         f"{MIN_STEP_S:g} .. {max_step_s:g} s, where every IMU (and navigation "
+                         "solution) samples; " + _unit_guess(ratio))
     return step
 
 
@@ -172,9 +179,11 @@ def check_master_time_unit(master: MasterData) -> None:
         guess = "are lat/lon in radians and h in metres, t_s in seconds?"
     else:
         guess = _unit_guess(ratio)
-    raise InputError(master.source, C.TIME, None,
-                     f"the velocities integrated over t_s travel {b:.4g} m but the positions "
-                     f"(lat, lon, h) move {a:.4g} m (ratio {ratio:.3g}); " + guess)
+    text = (f"the velocities integrated over t_s travel {b:.4g} m but the positions (lat, lon, h) "
+            f"move {a:.4g} m (ratio {ratio:.3g}); " + guess)
+    if max(a, b) >= MIN_REFUSE_TRAVEL_M and not (1 / TIME_RATIO_REFUSE <= ratio <= TIME_RATIO_REFUSE):
+        raise InputError(master.source, C.TIME, None, text)
+    _warn(f"{master.source}: column {C.TIME!r}: {text}")
 
 
 def check_gravity(imu: ImuData, path: str | None = None) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -391,3 +392,33 @@ def test_messages_show_plain_numbers():
 
     assert message(ValueError(f"got {[np.float64('nan'), np.float64(2.5)]!r}")) == "got [nan, 2.5]"
     assert message(FileNotFoundError(2, "No such file or directory", "x.csv")) == "x.csv: No such file or directory"
+
+
+def test_plot_folder_with_figures_needs_force(rec, tmp_path, capsys):
+    figs = tmp_path / "figs"
+    figs.mkdir()
+    (figs / "old.png").write_bytes(b"png")
+    base = ["--master", rec / "master.csv", "--slave", rec / "slave.csv", "--method", "differential"]
+    rc, _, err = _estimate(capsys, *base, "--plot", figs)
+    assert rc == 2 and "already holds old.png" in err and "--force" in err
+
+
+def test_atomic_file_keeps_the_old_file_when_writing_fails(tmp_path):
+    from aligner.output import atomic_file
+
+    p = tmp_path / "series.csv"
+    p.write_text("old\n")
+    with pytest.raises(RuntimeError), atomic_file(p) as fh:
+        fh.write("half of the new")
+        raise RuntimeError("the writer fails half-way")
+    assert p.read_text() == "old\n" and sorted(x.name for x in tmp_path.iterdir()) == ["series.csv"]
+    with atomic_file(p) as fh:
+        fh.write("new\n")
+    assert p.read_text() == "new\n" and sorted(x.name for x in tmp_path.iterdir()) == ["series.csv"]
+    assert (p.stat().st_mode & 0o777) == (0o666 & ~_umask())  # as a plain open() would create it
+
+
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m

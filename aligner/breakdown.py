@@ -35,7 +35,7 @@ CHI2_PER_DOF_WARN = 10.0
 
 #: phrases of numerical breakdowns raised as ValueError by numpy / scipy / aligner.ins
 _NUMERICAL = ("svd did not converge", "zero norm quaternions", "did not converge", "singular matrix",
-              "array must not contain infs or nans", "must be finite")
+              "array must not contain infs or nans")
 
 #: what restarts the slave INS from the master, per method
 _RESTART = {

@@ -3,7 +3,9 @@ mark, gaps, blank lines, hex numbers, long lines, repeated columns; its error pa
 leak nothing (valgrind, where installed)."""
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -152,3 +154,20 @@ def test_open_error_paths_close_the_file(exe, files, tmp_path, case):
     assert proc.returncode == 2, proc.stderr
     assert str(target) in proc.stderr
     assert python_verdict(m, target) is not None
+
+
+def test_unwritable_output_is_exit_1_with_a_message(exe, files):
+    if not os.path.exists("/dev/full") or os.path.isfile("/dev/full"):
+        pytest.skip("no /dev/full device")
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([str(exe), *map(str, files)], stdout=full, stderr=subprocess.PIPE, text=True)
+    assert proc.returncode == 1 and "cannot write the output: No space left on device" in proc.stderr
+
+
+def test_a_pipe_is_read_without_the_gap_check_and_says_so(exe, files):
+    m, s = files
+    proc = subprocess.run([str(exe), str(m), "/dev/stdin"], input=s.read_text(), capture_output=True,
+                          text=True)  # input= goes through a pipe
+    assert proc.returncode == 0, proc.stderr
+    assert "not a regular file; the check for gaps in time is off" in proc.stderr
+    assert proc.stdout == stream(exe, m, s).stdout

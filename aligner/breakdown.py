@@ -6,7 +6,8 @@ into an EstimationError naming the method, both files and the likely cause, inst
 traceback or a silent all-null result:
 
 - the strapdown integrator not converging, an SVD that does not converge, zero-norm
-  quaternions (all three follow from non-finite or absurd intermediates);
+  quaternions, a non-finite estimate on an axis flagged observable (all follow from
+  non-finite or absurd intermediates);
 - a fit whose chi-square per degree of freedom exceeds CHI2_PER_DOF_WARN: a warning;
 - a result with no finite bias estimate on any axis and no finite fit (every axis
   flagged unobservable because its intermediates went non-finite, e.g. one master
@@ -35,7 +36,7 @@ CHI2_PER_DOF_WARN = 10.0
 
 #: phrases of numerical breakdowns raised as ValueError by numpy / scipy / aligner.ins
 _NUMERICAL = ("svd did not converge", "zero norm quaternions", "did not converge", "singular matrix",
-              "array must not contain infs or nans")
+              "array must not contain infs or nans", "but the axis is flagged observable")
 
 #: what restarts the slave INS from the master, per method
 _RESTART = {

@@ -16,8 +16,8 @@
  *   --solve nonlinear|linear   per-epoch bias solve
  *   --raw           also print the per-epoch estimates (raw_ columns) and eps, dv
  * Exit status 0; 2 on bad input: usage, or data the reader (csv_io.h) or the runtime
- * refuses, with a message on stderr naming the file and line; 1 when the output cannot
- * be written or memory runs out.
+ * refuses, or an estimate that is not finite (never printed), with a message on stderr
+ * naming the file and line; 1 when the output cannot be written or memory runs out.
  */
 #include <errno.h>
 #include <math.h>
@@ -48,6 +48,18 @@ static int number(const char *s, double *out)
     char *end;
     *out = strtod(s, &end);
     return end != s && *end == '\0' && isfinite(*out);
+}
+
+/* every number print_estimate writes is finite: a series never holds NaN or inf */
+static int finite_estimate(const aligner_estimate_t *e)
+{
+    int i;
+    int ok = isfinite(e->t_s);
+    for (i = 0; i < 3; i++) {
+        ok = ok && isfinite(e->bias_acc_mps2[i]) && isfinite(e->bias_gyro_radps[i]) && isfinite(e->raw_acc_mps2[i])
+             && isfinite(e->raw_gyro_radps[i]) && isfinite(e->eps_rad[i]) && isfinite(e->dv_mps[i]);
+    }
+    return ok;
 }
 
 static void print_estimate(const aligner_estimate_t *e, int raw)
@@ -235,6 +247,13 @@ int main(int argc, char **argv)
         for (i = rc - 1; i >= 0; i--) {
             aligner_estimate_t e;
             aligner_runtime_read(&rt, i, &e);
+            if (!finite_estimate(&e)) {
+                fprintf(stderr, "%s:%ld: (and %s:%ld): the estimate at t = %.17g s is not finite: an absurd "
+                        "sample or time step in the files; nothing more is written\n", files[1], sr.line,
+                        files[0], mr.line, e.t_s);
+                rc = 2;
+                goto done;
+            }
             print_estimate(&e, raw);
         }
         k++;
@@ -249,6 +268,12 @@ int main(int argc, char **argv)
     {
         aligner_estimate_t e;
         aligner_runtime_read(&rt, 0, &e);
+        if (!finite_estimate(&e)) {
+            fprintf(stderr, "%s:%ld: (and %s): the last estimate is not finite: an absurd sample or time step "
+                    "in the files\n", files[1], sr.line, files[0]);
+            rc = 2;
+            goto done;
+        }
         print_estimate(&e, raw);
     }
     rc = 0;

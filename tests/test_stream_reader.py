@@ -171,3 +171,22 @@ def test_a_pipe_is_read_without_the_gap_check_and_says_so(exe, files):
     assert proc.returncode == 0, proc.stderr
     assert "not a regular file; the check for gaps in time is off" in proc.stderr
     assert proc.stdout == stream(exe, m, s).stdout
+
+
+def test_no_non_finite_estimate_is_ever_printed(exe, files, tmp_path):
+    """Time steps of 1e-302 s pass the reader (increasing, no gap) but not the runtime's
+    arithmetic: the program stops with exit 2 and the line, and what it printed before is
+    all finite."""
+    out = []
+    for p in files:
+        rows = _lines(p)
+        scaled = [rows[0]]
+        for ln in rows[1:]:
+            f = ln.split(",")
+            f[0] = repr(float(f[0]) * 1e-300)
+            scaled.append(",".join(f))
+        out.append(_put(tmp_path, "tiny_" + p.name, scaled))
+    proc = stream(exe, *out)
+    assert proc.returncode == 2 and c_location(proc.stderr) is not None, proc.stderr
+    body = proc.stdout.strip().splitlines()[1:]
+    assert all(np.isfinite(float(x)) for ln in body for x in ln.split(","))

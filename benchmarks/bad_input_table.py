@@ -227,6 +227,11 @@ def _():
     return est(*scaled_time("big", 1e6))
 
 
+@case("time steps of 1e-302 s", "aligner estimate")
+def _():
+    return est(*scaled_time("tiny", 1e-300))
+
+
 @case("latitude 90 deg from line 6 on", "aligner estimate")
 def _():
     r = lines(M)
@@ -385,6 +390,20 @@ def _():
 @case("a trailing comma on every line", "aligner_stream")
 def _():
     return run_stream(nav_only(), put("trail.csv", [x + "," for x in lines(S)]))
+
+
+@case("time steps of 1e-302 s", "aligner_stream")
+def _():
+    def tiny(src, name):
+        r = lines(src)
+        out = [r[0]]
+        for x in r[1:]:
+            f = x.split(",")
+            f[0] = repr(float(f[0]) * 1e-300)
+            out.append(",".join(f))
+        return put(name, out)
+
+    return run_stream(tiny(nav_only(), "tiny_m.csv"), tiny(S, "tiny_s.csv"))
 
 
 @case("missing file", "aligner_stream")

@@ -1,6 +1,7 @@
 """Writing output files safely: paths checked before any work, files written atomically.
 
-- `check_file(path, force=...)` / `check_dir(path, names, force=...)`: raise OutputError
+- `check_outputs(files, folders, force=...)`, `check_file(path, force=...)`,
+  `check_dir(path, names, force=...)`: raise OutputError
   before anything is computed when an output cannot be written (its folder missing, a
   file where a folder should be, no write permission, a read-only file system) or
   would overwrite an existing file without `force`.
@@ -83,6 +84,24 @@ def check_dir(path, names=(), *, force: bool = False, pattern: str | None = None
             shown = ", ".join(existing[:3]) + (" ..." if len(existing) > 3 else "")
             raise OutputError(p, f"already holds {shown}; give {option} to overwrite")
     return p
+
+
+def check_outputs(files=(), folders=(), *, force: bool = False) -> None:
+    """Check every output of one run before any work: `files` (paths, None skipped) with
+    check_file, `folders` ((path, glob pattern of the files it will hold), path None
+    skipped) with check_dir; OutputError also when two outputs name one file."""
+    seen: dict[Path, str] = {}
+    for path in files:
+        if path is None:
+            continue
+        p = check_file(path, force=force)
+        key = p.resolve()
+        if key in seen:
+            raise OutputError(path, f"named twice as an output (also as {seen[key]!r})")
+        seen[key] = str(path)
+    for path, pattern in folders:
+        if path is not None:
+            check_dir(path, pattern=pattern, force=force)
 
 
 def _error(path, exc: OSError) -> OutputError:

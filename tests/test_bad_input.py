@@ -250,7 +250,8 @@ def test_output_paths_are_checked_before_the_work(rec, tmp_path, capsys):
     for extra, words in ((["--out", tmp_path / "adir"], "is a folder"),
                          (["--out", afile / "r.json"], "is a file, not a folder"),
                          (["--out", out, "--series", tmp_path / "nodir" / "s.csv"], "does not exist"),
-                         (["--plot", afile], "is a file; expected a folder")):
+                         (["--plot", afile], "is a file; expected a folder"),
+                         (["--out", out, "--series", out], "named twice as an output")):
         rc, stdout, err = _estimate(capsys, *base, *extra)
         assert rc == 2 and stdout == "" and words in _one_line_error(err), err
         assert not out.exists()  # nothing written before the check failed

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..columns import IMU_SAMPLES, RESULT_BIAS_ACC, RESULT_BIAS_GYRO
-from ..output import OutputError, atomic_dir, check_dir, check_file
+from ..output import atomic_dir, check_outputs
 from .options import parse_set
 
 
@@ -74,18 +74,6 @@ def summary(res, truth: dict | None = None) -> str:
     return "\n".join(rows)
 
 
-def check_outputs(args) -> None:
-    """OutputError before any work if an output cannot be written, would overwrite a
-    file without --force, or two outputs name one file."""
-    files = [(opt, getattr(args, opt)) for opt in ("out", "series") if getattr(args, opt)]
-    for opt, path in files:
-        check_file(path, force=args.force)
-    if len(files) == 2 and Path(files[0][1]).resolve() == Path(files[1][1]).resolve():
-        raise OutputError(files[0][1], "given to both --out and --series")
-    if args.plot:
-        check_dir(args.plot, pattern="*.png", force=args.force)
-
-
 def list_settings(method: str) -> int:
     from ..estimate import known_methods, method_function
     from ..settings import format_settings, settings_class
@@ -107,7 +95,7 @@ def run(args) -> int:
     missing = [o for o, v in (("--master", args.master), ("--slave", args.slave)) if not v]
     if missing:
         raise ValueError(f"{' and '.join(missing)} required (or --list-settings)")
-    check_outputs(args)
+    check_outputs((args.out, args.series), ((args.plot, "*.png"),), force=args.force)
     settings = parse_set(args.set)
     for flag in ("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset"):
         if getattr(args, flag):

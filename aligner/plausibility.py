@@ -22,6 +22,10 @@ doubtful record gives a PlausibilityWarning (the command line prints it) and goe
   when the master turns enough (RMS rate variation >= MIN_RATE_VARIATION_RADPS) to
   tell; 180/pi says deg/s under `_radps` names (or master angles in radians under
   `_deg` names), pi/180 the reverse.
+- roll and pitch: the slave's specific force against the one the master's attitude and
+  velocity predict (gravity's direction in body axes), RMS over the record; a warning
+  beyond FORCE_WARN_DEG, a refusal when roll and/or pitch x 180/pi halve it
+  (FORCE_FIT_RATIO): the `roll_deg` / `pitch_deg` column holds radians.
 - heading: where the ground speed exceeds MIN_SPEED_MPS, the master's yaw against its
   track over ground atan2(ve, vn); when yaw x 180/pi fits the track and yaw does not,
   the `yaw_deg` column holds radians.
@@ -66,6 +70,15 @@ MAX_RATE_EPOCHS = 100_000
 RATE_SCALE_OK = (0.8, 1.25)
 MIN_SPEED_MPS = 5.0
 HEADING_WARN_DEG = 30.0
+#: the slave's specific force against the master's attitude: consumer accelerometer
+#: biases (80 mg) tilt it by 4.6 deg (4.4 to 5.6 deg measured on S1..S4 at consumer
+#: grade), so beyond 10 deg something else is wrong
+FORCE_WARN_DEG = 10.0
+#: refused when roll and/or pitch x 180/pi cut the RMS angle to below this fraction of
+#: itself (a units error tracks the attitude; a bias tilt stays whichever scale), once it
+#: exceeds FORCE_REFUSE_MIN_DEG
+FORCE_FIT_RATIO = 0.5
+FORCE_REFUSE_MIN_DEG = 2.0
 HEADING_FIT_DEG = 5.0
 
 
@@ -87,6 +100,7 @@ def check_inputs(master: MasterData, slave: ImuData) -> None:
     check_gravity(slave)
     if master.imu is not None:
         check_gravity(master.imu, master.source)
+    check_attitude(master, slave)  # before the gyro scale: the more specific message
     check_gyro_scale(master, slave)
     check_heading(master)
 
@@ -255,6 +269,54 @@ def check_gyro_scale(master: MasterData, slave: ImuData) -> None:
                          head + ": the gyro columns seem to hold rad/s under '_degps' names, or the "
                          "master's attitude holds degrees under '_rad' names", other_path=master.source)
     _warn(f"{slave.source}: {head}; a scale factor, a sign or an axis mistake?")
+
+
+def _force_angles_deg(rpy, t, v, lat, h, f_slave) -> np.ndarray:
+    """Angle, deg, between the slave's specific force and the one the master's attitude
+    and velocity predict, C_b^n^T (dv/dt - g), at each master epoch (Coriolis and
+    transport terms, ~0.01 m/s^2, neglected)."""
+    f_n = np.gradient(v, t, axis=0) - earth.gravity_ned_mps2(lat, h)
+    f_pred = Rotation.from_euler("ZYX", rpy[:, ::-1]).inv().apply(f_n)
+    num = np.sum(f_pred * f_slave, axis=1)
+    den = np.linalg.norm(f_pred, axis=1) * np.linalg.norm(f_slave, axis=1)
+    return np.degrees(np.arccos(np.clip(num / np.where(den > 0, den, np.inf), -1.0, 1.0)))
+
+
+def check_attitude(master: MasterData, slave: ImuData) -> None:
+    """The slave's specific force against the master's roll and pitch (gravity's
+    direction in body axes); refused when roll or pitch x 180/pi fits and they do not."""
+    nav = master.nav
+    stride = max(1, len(nav.t_s) // MAX_RATE_EPOCHS)
+    t = np.asarray(nav.t_s, dtype=float)[::stride]
+    ts = np.asarray(slave.t_s, dtype=float)
+    inside = (t >= ts[0]) & (t <= ts[-1])
+    if inside.sum() < 10:
+        return
+    rpy = np.asarray(nav.rpy_rad, dtype=float)[::stride][inside]
+    v = np.asarray(nav.v_ned_mps, dtype=float)[::stride][inside]
+    lat = np.asarray(nav.lat_rad, dtype=float)[::stride][inside]
+    h = np.asarray(nav.h_m, dtype=float)[::stride][inside]
+    t = t[inside]
+    f = np.column_stack([np.interp(t, ts, slave.f_b_mps2[:, j]) for j in range(3)])
+
+    def rms(a):
+        return float(np.sqrt(np.mean(a * a)))
+
+    off = rms(_force_angles_deg(rpy, t, v, lat, h, f))
+    fits = []
+    for cols, name in (((0,), "roll_deg"), ((1,), "pitch_deg"), ((0, 1), "roll_deg and pitch_deg")):
+        scaled = rpy.copy()
+        scaled[:, cols] = np.degrees(rpy[:, cols])
+        fits.append((rms(_force_angles_deg(scaled, t, v, lat, h, f)), name))
+    best, name = min(fits)
+    text = (f"the slave's specific force points {off:.3g} deg (RMS) away from the direction the master's "
+            "roll, pitch and velocity predict")
+    if off > FORCE_REFUSE_MIN_DEG and best < FORCE_FIT_RATIO * off:
+        raise InputError(master.source, name.split()[0], None,
+                         text + f", but with {name} x 180/pi only {best:.2g} deg: the {name} column(s) seem to "
+                         "hold radians (name them '_rad')", other_path=slave.source)
+    if off > FORCE_WARN_DEG:
+        _warn(f"{master.source}: {text}; wrong axes, attitude units or a large mounting misalignment?")
 
 
 def check_heading(master: MasterData) -> None:

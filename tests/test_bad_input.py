@@ -423,3 +423,28 @@ def _umask() -> int:
     m = os.umask(0)
     os.umask(m)
     return m
+
+
+@pytest.mark.parametrize("column, scenario", [
+    ("roll_deg", "S3"),                                                   # wing rock, roll 20 deg
+    ("pitch_deg", [{"kind": "climb", "duration_s": 20.0, "dh_m": 300.0}]),  # pitch up to ~25 deg
+])
+def test_radians_under_roll_or_pitch_deg_are_refused(column, scenario):
+    """The master's attitude holding radians under a `_deg` name (57 times too small once
+    read) no longer explains the direction of gravity the slave feels."""
+    from aligner.sim import simulate
+
+    # industrial grade: RMS angle 0.1 to 0.16 deg clean, 14 to 20 deg with the radians;
+    # consumer biases (80 mg) tilt gravity by up to 9 deg RMS in the climb, where the
+    # check only warns (the scaled fit is not twice better)
+    sim = simulate(scenario, heading_deg=30, grade="industrial", duration_s=20, seed=2)
+    n = sim.master.nav
+    j = 0 if column == "roll_deg" else 1
+    assert np.max(np.abs(n.rpy_rad[:, j])) > np.radians(15)  # the motion has the angle to see
+    rpy = n.rpy_rad.copy()
+    rpy[:, j] = np.radians(rpy[:, j])
+    bad = MasterData(nav=NavSolution(n.t_s, rpy, n.v_ned_mps, n.lat_rad, n.lon_rad, n.h_m))
+    with pytest.raises(InputError) as ei:
+        run_checked("differential", lambda *a, **k: None, bad, sim.slave, {})
+    assert ei.value.column == column and "seem to hold radians" in str(ei.value)
+    run_checked("differential", lambda *a, **k: None, sim.master, sim.slave, {})  # the clean one passes

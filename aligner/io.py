@@ -22,6 +22,9 @@ for a dict of arrays, the row) of the first problem found:
   degrees written in a `_rad` column, deg/s in a `_radps` column, mg in a `_mps2`.
 - fewer than two records (`require_duration` enforces the estimators' own needs).
 
+Evidence across columns and files (a time unit, gravity, rates against attitude) is
+aligner.plausibility's, which aligner.estimate runs after reading.
+
 Angles: `_deg` / `_degps` columns (aligner.columns.DEGREE_VARIANTS) are converted to
 radians on reading; the containers always hold SI units.
 """

@@ -3,7 +3,7 @@
     python3 benchmarks/bad_input_table.py [--write docs/bad-input.md]
 
 Builds every case from one simulated record (S1, heading 45 deg, seed 1, 10 s at
-100 Hz) in a scratch folder, runs it through its interface (`aligner estimate`,
+100 Hz; two cases need a turning master: S3, industrial grade, 20 s) in a scratch folder, runs it through its interface (`aligner estimate`,
 `aligner simulate`, the C example program aligner_stream, or the Python API) and
 prints the table: case, interface, exit code (or the exception for the Python API), and
 the message on stderr (file names relative to the scratch folder). --write also writes
@@ -200,6 +200,27 @@ def _():
 @case("deg/s under _radps, straight flight (windowed)", "aligner estimate")
 def _():
     return est(M, slave_with("dps.csv", w=np.degrees), method="windowed")
+
+
+def s3():
+    if not Path("S3/master.csv").exists():
+        cli(["simulate", "--scenario", "S3", "--grade", "industrial", "--heading-deg", "30", "--seed", "2",
+             "--duration-s", "20", "--out", "S3", "--quiet"])
+    return "S3/master.csv", "S3/slave.csv"
+
+
+@case("radians under roll_deg (S3 wing rock, industrial grade)", "aligner estimate")
+def _():
+    m, s = s3()
+    return est(put("rolldeg.csv", [lines(m)[0].replace("roll_rad", "roll_deg")] + lines(m)[1:]), s)
+
+
+@case("deg/s under _radps (S3 wing rock, industrial grade)", "aligner estimate")
+def _():
+    m, s = s3()
+    sl = io.load_imu(s)
+    io.write_imu_csv("s3dps.csv", ImuData(sl.t_s, sl.f_b_mps2, np.degrees(sl.w_ib_b_radps)))
+    return est(m, "s3dps.csv")
 
 
 @case("fx in mg under fx_mps2", "aligner estimate")
@@ -463,8 +484,9 @@ def table() -> str:
 HEAD = """# Bad input: what each interface answers
 
 Every case below is built from one simulated record (`aligner simulate --scenario S1
---heading-deg 45 --seed 1 --duration-s 10 --out B`) and run through its interface; the
-table is written by
+--heading-deg 45 --seed 1 --duration-s 10 --out B`; the two S3 cases from `aligner
+simulate --scenario S3 --grade industrial --heading-deg 30 --seed 2 --duration-s 20`)
+and run through its interface; the table is written by
 
     python3 benchmarks/bad_input_table.py --write docs/bad-input.md
 
@@ -479,7 +501,8 @@ The plausibility checks (`aligner/plausibility.py`) refuse unit mistakes that pa
 per-column ranges: a median time step outside 1e-5 .. 1 s, master positions that do not
 move as its velocities say (a time unit), a median specific force far from 1 g, slave
 gyro rates a factor 180/pi from the master's attitude rates (only when the master
-turns), a yaw that fits the track over ground only after x 180/pi. A straight, level
+turns), a roll or pitch that explains the gravity the slave feels only after x 180/pi,
+a yaw that fits the track over ground only after x 180/pi. A straight, level
 record shows no rate variation, so deg/s under `_radps` there is seen only by the
 windowed fit's chi-square (a warning).
 

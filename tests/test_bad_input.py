@@ -448,3 +448,23 @@ def test_radians_under_roll_or_pitch_deg_are_refused(column, scenario):
         run_checked("differential", lambda *a, **k: None, bad, sim.slave, {})
     assert ei.value.column == column and "seem to hold radians" in str(ei.value)
     run_checked("differential", lambda *a, **k: None, sim.master, sim.slave, {})  # the clean one passes
+
+
+def test_unwritable_folder_is_refused_before_the_work(tmp_path, monkeypatch):
+    """A read-only file system (or no permission): os.access says so before any work.
+    Simulated, since the tests may run as root, for whom every folder is writable."""
+    from aligner import output
+
+    real = os.access
+    monkeypatch.setattr(output.os, "access", lambda p, mode: False if Path(p) == tmp_path else real(p, mode))
+    with pytest.raises(output.OutputError, match="cannot write in the folder .*read-only file system"):
+        output.check_file(tmp_path / "r.json")
+    with pytest.raises(output.OutputError, match="cannot write in the folder"):
+        output.check_dir(tmp_path / "new" / "figs")
+
+
+def test_log_folder_that_cannot_be_written_is_said(tmp_path, monkeypatch):
+    from aligner.failures import write_log
+
+    monkeypatch.setenv("ALIGNER_LOG_DIR", str(tmp_path / "missing"))
+    assert write_log(RuntimeError("x"), ["estimate"]).startswith("<no log: cannot write in")

@@ -62,12 +62,14 @@ TIME_RATIO_REFUSE = 10.0
 MAX_MASTER_STEP_S = 10.0
 G_REFUSE_LOW, G_REFUSE_HIGH = 0.25, 5.0
 G_WARN_LOW, G_WARN_HIGH = 0.7, 1.5
-MIN_RATE_VARIATION_RADPS = 0.005
+MIN_RATE_VARIATION_RADPS = 0.02
 #: the gyro scale check uses at most this many master epochs (a stride over longer
 #: records: the rate between epochs a stride apart is the mean over the stride, which
 #: attenuates a 0.25-Hz wing rock by 1.3 % at a stride of 0.36 s, a 10-h record at 100 Hz)
 MAX_RATE_EPOCHS = 100_000
-RATE_SCALE_OK = (0.8, 1.25)
+#: no warning inside this band: a slow master (a 10-Hz attitude on a PX4 log) fits the
+#: slave's rates with k = 0.5 at 0.008 rad/s RMS variation; a unit mistake is k = 57
+RATE_SCALE_OK = (0.5, 2.0)
 MIN_SPEED_MPS = 5.0
 HEADING_WARN_DEG = 30.0
 #: the slave's specific force against the master's attitude: consumer accelerometer
@@ -294,6 +296,8 @@ def check_attitude(master: MasterData, slave: ImuData) -> None:
         return
     rpy = np.asarray(nav.rpy_rad, dtype=float)[::stride][inside]
     v = np.asarray(nav.v_ned_mps, dtype=float)[::stride][inside]
+    if not np.any(v):
+        return  # a placeholder velocity (an IMU-only master: attitude but no velocity)
     lat = np.asarray(nav.lat_rad, dtype=float)[::stride][inside]
     h = np.asarray(nav.h_m, dtype=float)[::stride][inside]
     t = t[inside]

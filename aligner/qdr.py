@@ -109,7 +109,7 @@ from scipy.signal import butter, savgol_filter, sosfiltfilt
 
 from .data import ImuData, MasterData, NavSolution
 from .errors import InputError
-from .io import read_table
+from .io import LIMITS, read_columns
 from .rotations import euler_from_dcm, wrap_pi
 
 CREDIT = ('D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with Multiple Inertial '
@@ -220,16 +220,21 @@ agree, see _dropped_packets).
 
 
 def _columns(path: Path, needed: tuple[str, ...]) -> dict[str, np.ndarray]:
-    t = read_table(path)  # InputError for non-UTF-8, blank lines, bad numbers, field counts
-    for c in needed:
-        if c not in t.values:
-            raise InputError(str(path), c, 0, f"column missing; the header has {t.names}")
-    out = {c: t.values[c] for c in needed}
-    for c, v in out.items():
-        bad = np.flatnonzero(~np.isfinite(v))
-        if bad.size:
-            raise InputError(str(path), c, int(bad[0]) + 1, f"value {v[bad[0]]!r} is not finite")
-    return out
+    # InputError for non-UTF-8, blank lines, bad numbers, field counts, non-finite values
+    return read_columns(path, needed)
+
+
+def _check_imu_range(path: Path, c: dict) -> None:
+    """A DOT value beyond what any IMU measures (aligner.io.LIMITS: 50 rad/s = 2865 deg/s,
+    600 m/s^2) is refused: one absurd sample (1e300) would wreck the calibration."""
+    for cols, scale, limit, unit in ((("Gyr_X", "Gyr_Y", "Gyr_Z"), math.pi / 180, LIMITS["wx_radps"][0], "deg/s"),
+                                     (("Acc_X", "Acc_Y", "Acc_Z"), 1.0, LIMITS["fx_mps2"][0], "m/s^2")):
+        for col in cols:
+            bad = np.flatnonzero(np.abs(c[col] * scale) > limit)
+            if bad.size:
+                raise InputError(str(path), col, int(bad[0]) + 1,
+                                 f"value {float(c[col][bad[0]]):.6g} {unit} is beyond what any IMU "
+                                 f"measures (|value| <= {limit / scale:.4g} {unit})")
 
 
 def _check_time(path: Path, col: str, t: np.ndarray, step_s: float | None = None,
@@ -240,7 +245,7 @@ def _check_time(path: Path, col: str, t: np.ndarray, step_s: float | None = None
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         raise InputError(str(path), col, int(bad[0]) + 2,
-                         f"time does not increase ({t[bad[0]]!r} then {t[bad[0] + 1]!r})")
+                         f"time does not increase ({float(t[bad[0]])!r} then {float(t[bad[0] + 1])!r})")
     med = float(np.median(dt))
     if step_s is not None and abs(med - step_s) > 0.01 * step_s:
         raise InputError(str(path), col, None, f"median step {med:.6g} s, expected {step_s:.6g} s")
@@ -287,6 +292,10 @@ def load_flight(directory: str | os.PathLike, name: str | None = None) -> QdrFli
         raise InputError(str(gt_path), None, None, "no GT.csv: not a QDR flight directory")
     gt = _columns(gt_path, _GT_COLS)
     t = gt["time"]
+    if t.size < SAVGOL_WINDOW:
+        raise InputError(str(gt_path), "time", max(t.size, 1),
+                         f"{t.size} record(s); the velocity's Savitzky-Golay derivative needs at least "
+                         f"{SAVGOL_WINDOW}")
     _check_time(gt_path, "time", t)
     ned = np.column_stack([gt["North"], gt["East"], gt["Down"]])
     rpy = np.deg2rad(np.column_stack([gt["roll(degrees)"], gt["pitch(degrees)"],
@@ -330,6 +339,7 @@ def load_flight(directory: str | os.PathLike, name: str | None = None) -> QdrFli
         if not p.is_file():
             raise InputError(str(p), None, None, "missing: a QDR flight has IMU_1..4.csv")
         c = _columns(p, _IMU_COLS)
+        _check_imu_range(p, c)
         keep, dropped[k] = _dropped_packets(p, c["time"])
         ti = c["time"][keep]
         _check_time(p, "time", ti, DOT_STEP_S, max_gap_steps=3.5)
@@ -366,7 +376,7 @@ def _dropped_packets(path: Path, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     back = np.flatnonzero(dt < 0)
     if back.size:
         raise InputError(str(path), "time", int(back[0]) + 2,
-                         f"time goes back ({t[back[0]]!r} then {t[back[0] + 1]!r})")
+                         f"time goes back ({float(t[back[0]])!r} then {float(t[back[0] + 1])!r})")
     drop = np.unique(np.concatenate([i, i + 1])) if i.size else np.zeros(0, int)
     keep = np.ones(t.size, bool)
     keep[drop] = False

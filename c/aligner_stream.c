@@ -15,8 +15,11 @@
  *   --order exact|1|2          misalignment form
  *   --solve nonlinear|linear   per-epoch bias solve
  *   --raw           also print the per-epoch estimates (raw_ columns) and eps, dv
- * Exit status 0, 1 on bad data (message on stderr naming file and line), 2 on usage.
+ * Exit status 0; 2 on bad input: usage, or data the reader (csv_io.h) or the runtime
+ * refuses, or an estimate that is not finite (never printed), with a message on stderr
+ * naming the file and line; 1 when the output cannot be written or memory runs out.
  */
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -46,6 +49,18 @@ static int number(const char *s, double *out)
     char *end;
     *out = strtod(s, &end);
     return end != s && *end == '\0' && isfinite(*out);
+}
+
+/* every number print_estimate writes is finite: a series never holds NaN or inf */
+static int finite_estimate(const aligner_estimate_t *e)
+{
+    int i;
+    int ok = isfinite(e->t_s);
+    for (i = 0; i < 3; i++) {
+        ok = ok && isfinite(e->bias_acc_mps2[i]) && isfinite(e->bias_gyro_radps[i]) && isfinite(e->raw_acc_mps2[i])
+             && isfinite(e->raw_gyro_radps[i]) && isfinite(e->eps_rad[i]) && isfinite(e->dv_mps[i]);
+    }
+    return ok;
 }
 
 static void print_estimate(const aligner_estimate_t *e, int raw)
@@ -167,12 +182,20 @@ int main(int argc, char **argv)
     if (nfiles != 2) {
         return usage("need MASTER.csv and SLAVE.csv");
     }
-    if (csv_open(&mr, files[0], CSV_MASTER_NAMES, CSV_MASTER_DEG, 10) != 0) {
-        return 1;
+    rc = csv_open(&mr, files[0], CSV_MASTER_NAMES, CSV_MASTER_DEG, 10);
+    if (rc != 0) {
+        return rc == CSV_ERR_NOMEM ? 1 : 2;
     }
-    if (csv_open(&sr, files[1], CSV_SLAVE_NAMES, CSV_SLAVE_DEG, 7) != 0) {
+    rc = csv_open(&sr, files[1], CSV_SLAVE_NAMES, CSV_SLAVE_DEG, 7);
+    if (rc == 0) {
+        /* the master must hold the slave's epochs (checked row by row), so one scan for
+         * the median step covers both files */
+        rc = csv_scan_steps(&sr);
+    }
+    if (rc != 0) {
         csv_close(&mr);
-        return 1;
+        csv_close(&sr);
+        return rc == CSV_ERR_NOMEM ? 1 : 2;
     }
 
     printf("%s", SERIES[0]);
@@ -190,24 +213,23 @@ int main(int argc, char **argv)
         aligner_imu_t s;
         const int rm = csv_next(&mr, mv), rs = csv_next(&sr, sv);
         if (rm < 0 || rs < 0) {
-            rc = 1;
+            rc = rm == CSV_ERR_NOMEM || rs == CSV_ERR_NOMEM ? 1 : 2;
             goto done;
         }
         if (rm == 0 || rs == 0) {
             if (rm != rs) {
-                fprintf(stderr, "aligner_stream: %s ends at line %ld but %s goes on: the files must hold "
-                        "the same epochs\n", rm == 0 ? files[0] : files[1], rm == 0 ? mr.line : sr.line,
+                fprintf(stderr, "%s:%ld: the file ends here but %s goes on: the files must hold the same "
+                        "epochs\n", rm == 0 ? files[0] : files[1], rm == 0 ? mr.line : sr.line,
                         rm == 0 ? files[1] : files[0]);
-                rc = 1;
+                rc = 2;
                 goto done;
             }
             break;
         }
         if (mv[0] != sv[0]) {
-            fprintf(stderr, "aligner_stream: %s:%ld has t_s = %.17g but %s:%ld has t_s = %.17g: the master "
-                    "must be on the slave's epochs (resample it first)\n", files[0], mr.line, mv[0], files[1],
-                    sr.line, sv[0]);
-            rc = 1;
+            fprintf(stderr, "%s:%ld: column t_s: %.17g s, but %s:%ld has t_s = %.17g s: the master must be on "
+                    "the slave's epochs (resample it first)\n", files[0], mr.line, mv[0], files[1], sr.line, sv[0]);
+            rc = 2;
             goto done;
         }
         m.t_s = mv[0];
@@ -226,35 +248,49 @@ int main(int argc, char **argv)
             rc = aligner_runtime_step(&rt, &s, &m);
         }
         if (rc < 0) {
-            fprintf(stderr, "aligner_stream: %s:%ld / %s:%ld (t = %.17g s): %s\n", files[0], mr.line, files[1],
-                    sr.line, sv[0], aligner_runtime_strerror(rc));
-            rc = 1;
+            fprintf(stderr, "%s:%ld: (and %s:%ld, t = %.17g s): %s\n", files[1], sr.line, files[0], mr.line,
+                    sv[0], aligner_runtime_strerror(rc));
+            rc = 2;
             goto done;
         }
         for (i = rc - 1; i >= 0; i--) {
             aligner_estimate_t e;
             aligner_runtime_read(&rt, i, &e);
+            if (!finite_estimate(&e)) {
+                fprintf(stderr, "%s:%ld: (and %s:%ld): the estimate at t = %.17g s is not finite: an absurd "
+                        "sample or time step in the files; nothing more is written\n", files[1], sr.line,
+                        files[0], mr.line, e.t_s);
+                rc = 2;
+                goto done;
+            }
             print_estimate(&e, raw);
         }
         k++;
     }
     rc = k > 0 ? aligner_runtime_finish(&rt) : ALIGNER_ERR_TOO_FEW;
     if (rc < 0) {
-        fprintf(stderr, "aligner_stream: %s and %s: %s (%ld rows)\n", files[0], files[1],
+        fprintf(stderr, "%s:%ld: (and %s): %s (%ld rows)\n", files[1], sr.line, files[0],
                 aligner_runtime_strerror(rc), k);
-        rc = 1;
+        rc = 2;
         goto done;
     }
     {
         aligner_estimate_t e;
         aligner_runtime_read(&rt, 0, &e);
+        if (!finite_estimate(&e)) {
+            fprintf(stderr, "%s:%ld: (and %s): the last estimate is not finite: an absurd sample or time step "
+                    "in the files\n", files[1], sr.line, files[0]);
+            rc = 2;
+            goto done;
+        }
         print_estimate(&e, raw);
     }
     rc = 0;
 done:
     csv_close(&mr);
     csv_close(&sr);
-    if (fflush(stdout) != 0) {
+    if (fflush(stdout) != 0 || ferror(stdout)) {
+        fprintf(stderr, "aligner_stream: cannot write the output: %s\n", strerror(errno));
         rc = 1;
     }
     return rc;

@@ -19,7 +19,9 @@ takes every option and setting from a TOML file (aligner.config). The result JSO
 records its provenance (aligner.provenance). --set passes a method setting (VALUE is
 JSON, else a string), e.g. --set lowpass_tau_s=1.0 --set solve=rootfinder;
 --list-settings prints them all (aligner.settings). Bad input: exit code 2 and a message
-naming the file, column and line.
+naming the file, column and line. Output paths are checked before any work; an existing
+file (or figures in --plot) is overwritten only with --force; every file is written
+atomically (aligner.output).
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ import sys
 from pathlib import Path
 
 from ..columns import IMU_SAMPLES
+from ..output import atomic_dir, check_outputs
 from .options import parse_set, refuse
 
 
@@ -49,6 +52,8 @@ def register(sub) -> None:
     p.add_argument("--series", help="write the estimate series CSV here")
     p.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
     p.add_argument("--truth", help="truth.json (from `aligner simulate`) to compare with and plot")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite existing output files (--out, --series, figures in --plot)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a setting of the method, e.g. --set lowpass_tau_s=1.0")
     p.add_argument("--estimate-misalignment", action="store_true",
@@ -193,6 +198,7 @@ def run(args) -> int:
     settings = _apply_config(args)
     settings.update(parse_set(args.set))
     _check_sources(args)
+    check_outputs((args.out, args.series), ((args.plot, "*.png"),), force=args.force)
     for flag in ("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset"):
         if getattr(args, flag):
             settings[flag] = True
@@ -222,7 +228,8 @@ def run(args) -> int:
     if args.plot:
         from ..plots import write_figures
 
-        paths = write_figures(args.plot, res, master, slave, truth, label=Path(args.slave or args.log).name)
+        with atomic_dir(args.plot) as staging:
+            paths = write_figures(staging, res, master, slave, truth, label=Path(args.slave or args.log).name)
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
     if args.out:
         print(format_result(res, truth))

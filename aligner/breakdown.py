@@ -8,7 +8,9 @@ traceback or a silent all-null result:
 - the strapdown integrator not converging, an SVD that does not converge, zero-norm
   quaternions, a non-finite estimate on an axis flagged observable (all follow from
   non-finite or absurd intermediates);
-- a fit whose chi-square per degree of freedom exceeds CHI2_PER_DOF_WARN: a warning;
+- a result whose consistency check (aligner.consistency) fails: a warning with its note,
+  which names the setting to change; a fit without one whose chi-square per degree of
+  freedom exceeds CHI2_PER_DOF_WARN: a warning;
 - a result with no finite bias estimate on any axis and no finite fit (every axis
   flagged unobservable because its intermediates went non-finite, e.g. one master
   value of 1e300 given as MasterData, which bypasses the loaders' ranges). An all-null
@@ -76,7 +78,12 @@ def run_checked(method: str, fn, master: MasterData, slave: ImuData, settings: d
         raise
     if isinstance(res, EstimateResult):
         chi2 = res.extra.get("chi2_per_dof")
-        if isinstance(chi2, float) and chi2 > CHI2_PER_DOF_WARN:
+        cons = res.consistency or {}
+        if cons and not cons.get("consistent", True):
+            warnings.warn(f"{slave.source}: the {method} result is flagged inconsistent: {cons.get('note', '')} "
+                          "(a unit mistake such as deg/s under '_radps' or mg under '_mps2' shows here too)",
+                          PlausibilityWarning, stacklevel=2)
+        elif isinstance(chi2, float) and chi2 > CHI2_PER_DOF_WARN:
             warnings.warn(f"{slave.source}: the {method} fit's chi-square per degree of freedom is {chi2:.4g} "
                           "(about 1 when the data fit the model): a unit mistake (deg/s under '_radps', "
                           "mg under '_mps2', radians under '_deg'), an unmodelled misalignment, lever arm "

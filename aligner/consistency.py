@@ -41,37 +41,53 @@ LEVEL = 0.95
 #: blocks of the differential method's check: 10 blocks give 9 degrees of freedom per
 #: axis (54 for the six biases), a band of about [0.67, 1.40]
 N_BLOCKS = 10
+#: asymptotic efficiency of the median absolute deviation against the standard deviation
+#: for normal data: a MAD noise estimate over n values is worth ~0.37 n degrees of freedom
+MAD_EFFICIENCY = 0.37
 
 KINDS = ("residual_chi2_per_dof", "residual_block_chi2_per_dof", "nis_per_dof", "block_means_chi2_per_dof")
 
 
-def chi2_per_dof_band(dof: int, level: float = LEVEL) -> tuple[float, float]:
-    """Two-sided `level` band of chi-square(dof) / dof; (nan, nan) for dof <= 0."""
-    from scipy.stats import chi2
+def chi2_per_dof_band(dof: int, level: float = LEVEL, dof_noise: float | None = None) -> tuple[float, float]:
+    """Two-sided `level` band of chi-square(dof) / dof; (nan, nan) for dof <= 0. With
+    dof_noise, the noise the statistic divides by was itself estimated from the record
+    with that many degrees of freedom: the statistic is then F(dof, dof_noise)
+    distributed, whose band is wider (a 10-s record's Allan variance knows the density to
+    ~20 %)."""
+    from scipy.stats import chi2, f
 
     if dof <= 0:
         return (math.nan, math.nan)
     a = (1.0 - level) / 2.0
+    if dof_noise is not None and dof_noise > 0:
+        return float(f.ppf(a, dof, dof_noise)), float(f.ppf(1.0 - a, dof, dof_noise))
     return float(chi2.ppf(a, dof) / dof), float(chi2.ppf(1.0 - a, dof) / dof)
 
 
-def check(statistic: float, dof: int, kind: str, what: str, remedy: str) -> dict:
+def check(statistic: float, dof: int, kind: str, what: str, remedy: str, dof_noise: float | None = None,
+          upper_only: bool = False) -> dict:
     """The `consistency` entry of a result.
 
     statistic: chi-square / dof (expected 1); dof: its degrees of freedom; kind: one of
     KINDS; what: the noise the method assumed (e.g. "the noise densities estimated from
     the record"); remedy: the setting to change when inconsistent (e.g. "give the
     sensor's noise with --set arw_rad_rts=... or leave the noise to be estimated").
-    A non-finite statistic or no degrees of freedom is reported as inconsistent, with a
-    note saying the check could not be made.
+    dof_noise: the degrees of freedom of a noise estimated from the same record (the band
+    is then F's, chi2_per_dof_band). upper_only: only a statistic above the band is
+    inconsistent (below it the reported sigma is conservative: it still covers the error;
+    the note says so). A non-finite statistic or no degrees of freedom is reported as
+    inconsistent, with a note saying the check could not be made.
     """
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
-    lo, hi = chi2_per_dof_band(int(dof))
+    lo, hi = chi2_per_dof_band(int(dof), dof_noise=dof_noise)
     s = float(statistic)
-    ok = bool(math.isfinite(s) and math.isfinite(lo) and lo <= s <= hi)
+    ok = bool(math.isfinite(s) and math.isfinite(lo) and (lo <= s or upper_only) and s <= hi)
     if not (math.isfinite(s) and dof > 0):
         note = f"the consistency check could not be made ({kind} = {s!r} with {int(dof)} degrees of freedom)"
+    elif ok and s < lo:
+        note = (f"{kind} = {s:.3g} is below its 95 % band [{lo:.3g}, {hi:.3g}]: the innovations are smaller than "
+                f"{what} predicts, so the reported sigma is conservative (it covers the error, with room)")
     elif ok:
         note = (f"{kind} = {s:.3g} is inside its 95 % band [{lo:.3g}, {hi:.3g}]: the residuals agree with "
                 f"{what}")
@@ -81,7 +97,10 @@ def check(statistic: float, dof: int, kind: str, what: str, remedy: str) -> dict
         note = (f"{kind} = {s:.3g} is {side} its 95 % band [{lo:.3g}, {hi:.3g}] ({int(dof)} degrees of "
                 f"freedom): the residuals are {scale} than {what} predicts, so the reported sigma "
                 f"may {'understate' if s > hi else 'overstate'} the error; {remedy}")
-    return {"statistic": s, "band": [lo, hi], "consistent": ok, "dof": int(dof), "kind": kind, "note": note}
+    out = {"statistic": s, "band": [lo, hi], "consistent": ok, "dof": int(dof), "kind": kind, "note": note}
+    if dof_noise is not None:
+        out["dof_noise"] = float(dof_noise)
+    return out
 
 
 def block_means_statistic(t_s, x, density, n_blocks: int = N_BLOCKS) -> tuple[float, int]:

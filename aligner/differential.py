@@ -569,11 +569,15 @@ def per_epoch_consistency(t_s, raw, density) -> dict:
     from .consistency import block_means_statistic, check
 
     stat, dof = block_means_statistic(t_s, raw, density)
+    # the density is the record's own Allan variance: (clusters - 1) differences per axis
+    t = np.asarray(t_s, dtype=float)
+    clusters = int((t[-1] - t[0]) // NOISE_CLUSTER_S) if len(t) > 1 else 0
+    dof_noise = 6 * max(clusters - 1, 1)
     return check(stat, dof, "block_means_chi2_per_dof",
                  "white noise of the measured density around constant biases",
                  "the biases are not constant over the record, or a mounting misalignment, lever arm or time "
                  "offset the method does not estimate is present: use a method that estimates them "
-                 "(--method windowed --estimate-misalignment) or a shorter record")
+                 "(--method windowed --estimate-misalignment) or a shorter record", dof_noise=dof_noise)
 
 
 def estimate_differential(master: MasterData, slave: ImuData, **settings):

@@ -265,13 +265,14 @@ def estimate_imu(master: MasterData, slave: ImuData, **settings) -> EstimateResu
                  sigma_note="sqrt(diag((J^T J)^-1)) of the per-sample whitened residuals: the Cramer-Rao bound",
                  condition_index_threshold=obs.threshold, t_start_s=float(t[0]), t_end_s=float(t[-1]),
                  time_offset_start_s=tau0, time_offset_start_correlation=tau0_corr)
-    from .consistency import check, residual_blocks_statistic
+    from .consistency import MAD_EFFICIENCY, check, residual_blocks_statistic
     from .windowed import RESIDUAL_REMEDY
 
     what = f"the noise densities ({noise_source})"
-    if estimated:      # the level is the residuals' own: test their whiteness over the record
+    if estimated:      # the level is the residuals' own (MADs): test their whiteness over the record
         consistency = check(*residual_blocks_statistic(r, int(obs.observable.sum())),
-                            "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY)
+                            "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY,
+                            dof_noise=MAD_EFFICIENCY * r.size)
     else:
         consistency = check(float(np.sum(r * r) / max(dof, 1)), dof, "residual_chi2_per_dof", what, RESIDUAL_REMEDY)
     return build_result(

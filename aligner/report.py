@@ -86,13 +86,3 @@ def format_result(res, truth: dict | None = None) -> str:
                     f"({c.get('kind')} = {c.get('statistic', float('nan')):.3g}, 95 % band "
                     f"[{c['band'][0]:.3g}, {c['band'][1]:.3g}])")
     return "\n".join(rows)
-
-
-def consistency_warning(res) -> str | None:
-    """The warning to print when the result's residuals disagree with the noise its
-    method assumed (its consistency note, which names the setting to change); None when
-    they agree or no check was made."""
-    c = res.consistency or {}
-    if not c or c.get("consistent", True):
-        return None
-    return f"warning: the result is flagged inconsistent: {c.get('note', '')}"

@@ -978,12 +978,14 @@ def block_consistency(r_all: np.ndarray, n_unknowns: int, noise_source: str, est
     steps: a single step's whitened residual has variance ~0.6, a block sum's the long-run
     variance the densities describe), sum of squares / block over (blocks x 6 - unknowns).
     Noise estimated from the record: whiteness over the record (residual_blocks_statistic)."""
-    from .consistency import check, residual_blocks_statistic
+    from .consistency import MAD_EFFICIENCY, check, residual_blocks_statistic
 
     what = f"the noise densities ({noise_source})"
     if estimated:
         stat, dof = residual_blocks_statistic(r_all, n_unknowns)
-        return check(stat, dof, "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY)
+        # the densities are MADs of the record's own 20-step block sums (estimate_noise)
+        dof_noise = MAD_EFFICIENCY * 6 * (len(r_all) // 20)
+        return check(stat, dof, "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY, dof_noise=dof_noise)
     nb = len(r_all) // CONSISTENCY_BLOCK
     sums = r_all[:nb * CONSISTENCY_BLOCK].reshape(nb, CONSISTENCY_BLOCK, -1).sum(axis=1)
     dof = sums.size - n_unknowns

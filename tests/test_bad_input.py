@@ -63,7 +63,7 @@ def _nav(master, **kw):
 
 def _one_line_error(err):
     assert "Traceback" not in err
-    lines = [ln for ln in err.splitlines() if "error" in ln]
+    lines = [ln for ln in err.splitlines() if ": error:" in ln]
     assert len(lines) == 1, err
     return lines[0]
 
@@ -151,12 +151,13 @@ def test_degps_under_radps_refused_when_the_master_turns(tmp_path):
 
 def test_windowed_warns_when_the_fit_does_not_fit(loaded):
     """deg/s under _radps in straight flight: no rate variation to see it, but the fit's
-    chi-square per degree of freedom (0.57 clean, hundreds here) says so."""
+    residuals are not white over the record (its consistency check: 14 against a band of
+    about [0.66, 1.4]; clean, inside it) and the result says so with a warning."""
     master, slave = loaded
     bad = ImuData(slave.t_s, slave.f_b_mps2, np.degrees(slave.w_ib_b_radps), source="s.csv")
     from aligner.estimate import estimate
 
-    with pytest.warns(PlausibilityWarning, match="chi-square per degree of freedom"):
+    with pytest.warns(PlausibilityWarning, match="flagged inconsistent"):
         estimate(master, bad, method="windowed")
     with warnings.catch_warnings():
         warnings.simplefilter("error", PlausibilityWarning)

@@ -210,6 +210,8 @@ def test_one_absurd_master_value_is_refused_not_poisoning(method):
     v = nav.v_ned_mps.copy()
     v[250, 0] = 1e300
     bad = MasterData(NavSolution(nav.t_s, nav.rpy_rad, v, nav.lat_rad, nav.lon_rad, nav.h_m))
-    with pytest.raises(ValueError, match=r"outside the physical range.* at epoch 250 "):
+    # refused before the C runtime by the loader's ranges (aligner.io.LIMITS), or by the C
+    # runtime's own checks when they are bypassed
+    with pytest.raises(ValueError, match=r"outside the physical range.* at epoch 250 |row 251 .*out of range"):
         aligner.estimate(bad, sim.slave, method=method, backend="c",
                          **({"grade": "paper"} if method == "kalman" else {}))

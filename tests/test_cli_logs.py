@@ -74,7 +74,7 @@ def test_config_file_takes_options_and_settings(bag, tmp_path):
     d = json.loads((tmp_path / "res.json").read_text())  # relative to the file's folder
     assert d["settings"]["lowpass_tau_s"] == 1.5
     # the command line wins over the file
-    assert main(["estimate", "--config", str(run), "--set", "lowpass_tau_s=2.0"]) == 0
+    assert main(["estimate", "--config", str(run), "--set", "lowpass_tau_s=2.0", "--force"]) == 0
     assert json.loads((tmp_path / "res.json").read_text())["settings"]["lowpass_tau_s"] == 2.0
 
 

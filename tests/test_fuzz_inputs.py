@@ -65,7 +65,11 @@ def _cli(m, s, out):
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(sio.StringIO()):
         rc = main(["estimate", "--master", str(m), "--slave", str(s), "--method", "differential",
                    "--out", str(out), "--force"])
-    return rc, json.loads(out.read_text()) if rc == 0 else err.getvalue()
+    if rc != 0:
+        return rc, err.getvalue()
+    res = json.loads(out.read_text())
+    res.pop("provenance", None)          # the run's time and the files' names differ by design
+    return rc, res
 
 
 def _same_data(a, b) -> bool:

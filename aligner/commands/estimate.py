@@ -189,7 +189,7 @@ def run(args) -> int:
     from ..estimate import default_method, estimate
     from ..logs import is_ulog
     from ..provenance import provenance
-    from ..report import consistency_warning, format_result
+    from ..report import format_result
     from ..truth import load_truth
     from ..ulog import apply_reference_flags
 
@@ -237,7 +237,4 @@ def run(args) -> int:
         print(res.to_json())
         if truth is not None:
             print(format_result(res, truth), file=sys.stderr)
-    warning = consistency_warning(res)
-    if warning:
-        print(f"aligner estimate: {warning}", file=sys.stderr)
     return 0

@@ -11,7 +11,8 @@ What s is depends on the method (`kind`):
 
 - "residual_chi2_per_dof" (windowed, imu, with the noise given as a setting): the
   weighted residual sum of squares at the solution over its degrees of freedom
-  (residuals minus unknowns): it tests the noise level the user gave.
+  (residuals minus unknowns): it tests the noise level the user gave. Only a value above
+  the band is inconsistent: a noise given too large makes the sigma conservative.
 - "residual_block_chi2_per_dof" (windowed, imu, with the noise estimated from the
   record): the whitened residuals summed over N_BLOCKS equal blocks of the record;
   sum_b S_b^2 / n_b over (blocks x axes - unknowns). A level estimated from the same
@@ -19,7 +20,9 @@ What s is depends on the method (`kind`):
   the record can: a drift, a bias that is not constant or an unmodelled misalignment,
   lever arm or time offset in a maneuver make the block sums too large.
 - "nis_per_dof" (kalman): the normalised innovations squared, summed over the updates,
-  over the measurements' dimension times the number of updates.
+  over the measurements' dimension times the number of updates. Only a value above the
+  band is inconsistent (below it, the measurement noise the filter assumed is larger than
+  the innovations show, and its sigma is conservative).
 - "block_means_chi2_per_dof" (differential): the per-epoch estimates averaged over
   equal blocks of the record; the spread of the block means about the overall mean
   against what white noise of the measured density gives (chi-square with blocks - 1
@@ -86,7 +89,7 @@ def check(statistic: float, dof: int, kind: str, what: str, remedy: str, dof_noi
     if not (math.isfinite(s) and dof > 0):
         note = f"the consistency check could not be made ({kind} = {s!r} with {int(dof)} degrees of freedom)"
     elif ok and s < lo:
-        note = (f"{kind} = {s:.3g} is below its 95 % band [{lo:.3g}, {hi:.3g}]: the innovations are smaller than "
+        note = (f"{kind} = {s:.3g} is below its 95 % band [{lo:.3g}, {hi:.3g}]: the residuals are smaller than "
                 f"{what} predicts, so the reported sigma is conservative (it covers the error, with room)")
     elif ok:
         note = (f"{kind} = {s:.3g} is inside its 95 % band [{lo:.3g}, {hi:.3g}]: the residuals agree with "

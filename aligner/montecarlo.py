@@ -68,6 +68,9 @@ class Case:
     method: str
     duration_s: float = 60.0
     rate_hz: float = 100.0
+    #: whether the method is told the grade (its noise and prior); False: every method
+    #: with its default settings, the noise taken from the record
+    grade_given: bool = True
 
     @property
     def place(self) -> str:
@@ -76,7 +79,7 @@ class Case:
 
     @property
     def name(self) -> str:
-        return f"{self.place}/{self.grade}/{self.method}"
+        return f"{self.place}/{self.grade}/{self.method}" + ("" if self.grade_given else "/defaults")
 
     @property
     def sim_key(self) -> tuple:
@@ -102,24 +105,24 @@ def available_methods(stream=None) -> list[str]:
     return out
 
 
-def method_settings(method: str, grade: str) -> dict:
+def method_settings(method: str, grade: str, grade_given: bool = True) -> dict:
     """Settings for estimate(method=...) on `grade`: GRADE_SETTINGS, plus grade=<grade>
-    when the method's settings (aligner.settings.settings_class) have a `grade` (the
-    sensor's noise spec, known a priori)."""
+    when grade_given and the method's settings (aligner.settings.settings_class) have a
+    `grade` (the sensor's noise spec, known a priori)."""
     from .settings import settings_class
 
     settings = dict(GRADE_SETTINGS.get((method, grade), {}))
     cls = settings_class(method)
-    if cls is not None and "grade" in cls.names():
+    if grade_given and cls is not None and "grade" in cls.names():
         settings["grade"] = grade
     return settings
 
 
 def campaign_cases(scenarios=DEFAULT_SCENARIOS, grades=DEFAULT_GRADES, methods=None,
-                   duration_s: float = 60.0, rate_hz: float = 100.0) -> list[Case]:
+                   duration_s: float = 60.0, rate_hz: float = 100.0, grade_given: bool = True) -> list[Case]:
     """Every (scenario, heading) x grade x method; methods None: available_methods()."""
     methods = available_methods(sys.stderr) if methods is None else list(methods)
-    return [Case(sc, float(h), g, m, float(duration_s), float(rate_hz))
+    return [Case(sc, float(h), g, m, float(duration_s), float(rate_hz), bool(grade_given))
             for (sc, h) in scenarios for g in grades for m in methods]
 
 
@@ -178,7 +181,8 @@ def _estimate_record(case: Case, seed: int, sim, wall_sim: float) -> dict:
     settle = np.full(6, np.nan)
     error = ""
     try:
-        res = estimate(sim.master, sim.slave, method=case.method, **method_settings(case.method, case.grade))
+        res = estimate(sim.master, sim.slave, method=case.method,
+                       **method_settings(case.method, case.grade, case.grade_given))
         est = np.concatenate([res.bias_acc_mps2, res.bias_gyro_radps])
         sig = np.concatenate([res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps])
         vals = _series_matrix(res.series, C.SERIES_BIAS)
@@ -469,7 +473,8 @@ def summarise(campaign: Campaign, times_s=TABLE_TIMES_S) -> list[dict]:
 
 
 def case_from_dict(d: dict) -> Case:
-    return Case(**{k: d[k] for k in ("scenario", "heading_deg", "grade", "method", "duration_s", "rate_hz")})
+    return Case(**{k: d[k] for k in ("scenario", "heading_deg", "grade", "method", "duration_s", "rate_hz")},
+                grade_given=bool(d.get("grade_given", True)))
 
 
 def case_to_dict(c: Case) -> dict:

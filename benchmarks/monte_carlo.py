@@ -76,6 +76,8 @@ def parse_args(argv=None):
     ap.add_argument("--readme", default=str(HERE / "README.md"))
     ap.add_argument("--stop-at", default=None, metavar="HH:MM",
                     help="cancel the runs not started by this local time (the summary counts what ran)")
+    ap.add_argument("--defaults", action="store_true",
+                    help="run every method with its default settings: no grade given, the noise taken from the record")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--from-results", action="store_true",
@@ -141,7 +143,8 @@ def load_results(out: Path):
     saved = json.loads((out / "mc_summary.json").read_text())
     meta = saved["meta"]
     places = [tuple(p) for p in meta["places"]]
-    cases = M.campaign_cases(places, meta["grades"], meta["methods"], meta["duration_s"], meta["rate_hz"])
+    cases = M.campaign_cases(places, meta["grades"], meta["methods"], meta["duration_s"], meta["rate_hz"],
+                             grade_given=not meta.get("defaults", False))
     bounds = {}
     for b in saved["bounds"]:
         b = dict(b)
@@ -391,7 +394,7 @@ def main(argv=None) -> int:
         name, _, n = item.partition("=")
         if name in seeds:
             seeds[name] = list(range(int(n)))
-    cases = M.campaign_cases(places, grades, methods, args.duration, args.rate)
+    cases = M.campaign_cases(places, grades, methods, args.duration, args.rate, grade_given=not args.defaults)
     print(f"monte carlo: {len(cases)} cases ({len(places)} scenarios x {len(grades)} grades x "
           f"{len(methods)} methods: {', '.join(methods)}), seeds {', '.join(f'{k} {len(v)}' for k, v in seeds.items())}",
           file=sys.stderr)
@@ -415,7 +418,7 @@ def main(argv=None) -> int:
                           f"local process pool of {args.workers or os.cpu_count()} processes"),
                 wall_s=camp.wall_s, n_runs=len(camp.runs), n_expected=expected, n_cases=len(cases),
                 seeds_per_method={k: len(v) for k, v in seeds.items()}, places=[list(p) for p in places],
-                grades=grades, methods=methods, duration_s=args.duration, rate_hz=args.rate,
+                grades=grades, methods=methods, duration_s=args.duration, rate_hz=args.rate, defaults=args.defaults,
                 cut_short=len(camp.runs) < expected, reduced_because=reduced,
                 loadavg_1min_start_end=[load0, os.getloadavg()[0]])
     out.mkdir(parents=True, exist_ok=True)

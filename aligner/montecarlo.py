@@ -153,19 +153,20 @@ def run_one(case: Case, seed: int) -> dict:
     Returns a flat dict of numbers and strings (see the module docstring); keys starting
     with "wall_" are timings, everything else is a function of (case, seed) alone. A run
     whose estimator raises is kept with ok=False, the error message and NaN figures."""
-    return run_group(case.sim_key, seed, (case.method,))[0]
+    return run_group(case.sim_key, seed, (case.method,), case.grade_given)[0]
 
 
-def run_group(sim_key: tuple, seed: int, methods) -> list[dict]:
+def run_group(sim_key: tuple, seed: int, methods, grade_given: bool = True) -> list[dict]:
     """run_one for every method on one simulated record (simulated once: the methods
-    see the same data, and the simulation's cost is paid once)."""
+    see the same data, and the simulation's cost is paid once); grade_given as Case's."""
     from .sim import simulate
 
     scenario, heading, grade, duration, rate = sim_key
     t0 = time.perf_counter()
     sim = simulate(scenario, heading_deg=heading, grade=grade, duration_s=duration, rate_hz=rate, seed=int(seed))
     wall_sim = time.perf_counter() - t0
-    return [_estimate_record(Case(scenario, heading, grade, m, duration, rate), seed, sim, wall_sim) for m in methods]
+    return [_estimate_record(Case(scenario, heading, grade, m, duration, rate, bool(grade_given)), seed, sim, wall_sim)
+            for m in methods]
 
 
 def _estimate_record(case: Case, seed: int, sim, wall_sim: float) -> dict:
@@ -180,11 +181,13 @@ def _estimate_record(case: Case, seed: int, sim, wall_sim: float) -> dict:
     curve = np.full((len(CURVE_TIMES_S), 6), np.nan)
     settle = np.full(6, np.nan)
     error = ""
+    consistent = None
     try:
         res = estimate(sim.master, sim.slave, method=case.method,
                        **method_settings(case.method, case.grade, case.grade_given))
         est = np.concatenate([res.bias_acc_mps2, res.bias_gyro_radps])
         sig = np.concatenate([res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps])
+        consistent = (res.consistency or {}).get("consistent")
         vals = _series_matrix(res.series, C.SERIES_BIAS)
         if vals is not None and len(vals):
             t_rel = np.asarray(res.series[C.TIME], dtype=float) - float(sim.slave.t_s[0])
@@ -196,7 +199,8 @@ def _estimate_record(case: Case, seed: int, sim, wall_sim: float) -> dict:
         error = f"{type(exc).__name__}: {exc}"
     t2 = time.perf_counter()
     q, dof = nees(est - truth, sig)
-    rec.update(ok=not error, error=error, nees=q if dof else math.nan, nees_dof=dof)
+    rec.update(ok=not error, error=error, nees=q if dof else math.nan, nees_dof=dof,
+               consistent=math.nan if consistent is None else float(bool(consistent)))
     for j, ax in enumerate(AXES):
         rec[f"truth_{ax}"] = float(truth[j])
         rec[f"est_{ax}"] = float(est[j])
@@ -241,11 +245,11 @@ def case_bound(sim_key: tuple, times_s=CURVE_TIMES_S) -> dict:
 
 
 def run_task(task: tuple):
-    """("runs", sim_key, seed, methods) -> run_group; ("bound", sim_key) -> case_bound.
-    The unit of work shipped to a process or a Dask worker."""
+    """("runs", sim_key, seed, methods[, grade_given]) -> run_group; ("bound", sim_key) ->
+    case_bound. The unit of work shipped to a process or a Dask worker."""
     kind = task[0]
     if kind == "runs":
-        return run_group(task[1], task[2], task[3])
+        return run_group(task[1], task[2], task[3], *task[4:5])
     if kind == "bound":
         return case_bound(task[1])
     raise ValueError(f"unknown task kind {kind!r}")
@@ -384,13 +388,14 @@ def run_campaign(cases: list[Case], seeds, *, workers=None, scheduler=None, prog
     per_method = {m: [int(s) for s in (seeds[m] if isinstance(seeds, dict) else seeds)] for m in methods}
     keys = list(dict.fromkeys(c.sim_key for c in cases))
     methods_of = {k: [c.method for c in cases if c.sim_key == k] for k in keys}
+    given = {k: all(c.grade_given for c in cases if c.sim_key == k) for k in keys}
     all_seeds = sorted(set().union(*per_method.values())) if per_method else []
     tasks = [("bound", k) for k in keys]
     for s in all_seeds:
         for k in keys:
             ms = tuple(m for m in methods_of[k] if s in per_method[m])
             if ms:
-                tasks.append(("runs", k, s, ms))
+                tasks.append(("runs", k, s, ms, given[k]))
     t0 = time.perf_counter()
     out = execute(tasks, workers=workers, scheduler=scheduler, progress=progress, stop_at=stop_at, stream=stream)
     wall = time.perf_counter() - t0
@@ -456,6 +461,8 @@ def summarise(campaign: Campaign, times_s=TABLE_TIMES_S) -> list[dict]:
         lo, hi = nees_band(int(dof[okq].sum()), int(okq.sum()))
         row["nees_band_lo"], row["nees_band_hi"] = lo, hi
         row["nees_in_band"] = bool(lo <= row["nees_mean"] <= hi) if okq.any() else False
+        cons = np.array([r.get("consistent", math.nan) for r in runs], dtype=float)
+        row["consistent_fraction"] = float(np.mean(cons[np.isfinite(cons)])) if np.isfinite(cons).any() else math.nan
         wall = np.array([r["wall_sim_s"] + r["wall_estimate_s"] for r in runs], dtype=float)
         west = np.array([r["wall_estimate_s"] for r in runs], dtype=float)
         row["wall_run_median_s"] = float(np.median(wall)) if wall.size else math.nan

@@ -30,8 +30,10 @@ What s is depends on the method (`kind`):
   N / sqrt(T): a drift, an unmodelled misalignment in a maneuver or a bias that is not
   constant makes the blocks disagree.
 
-When s is outside its band the result is still written, flagged, and the note says
-which setting to change; the CLI repeats the note as a warning on stderr.
+Only a statistic above its band makes a result inconsistent (residuals larger than the
+noise assumed: the sigma may understate the error); below it the note says the sigma is
+conservative. An inconsistent result is still written, flagged, and the note says which
+setting to change; aligner.estimate and the CLI repeat it as a warning.
 """
 from __future__ import annotations
 
@@ -68,7 +70,7 @@ def chi2_per_dof_band(dof: int, level: float = LEVEL, dof_noise: float | None = 
 
 
 def check(statistic: float, dof: int, kind: str, what: str, remedy: str, dof_noise: float | None = None,
-          upper_only: bool = False) -> dict:
+          upper_only: bool = True) -> dict:
     """The `consistency` entry of a result.
 
     statistic: chi-square / dof (expected 1); dof: its degrees of freedom; kind: one of
@@ -76,9 +78,11 @@ def check(statistic: float, dof: int, kind: str, what: str, remedy: str, dof_noi
     the record"); remedy: the setting to change when inconsistent (e.g. "give the
     sensor's noise with --set arw_rad_rts=... or leave the noise to be estimated").
     dof_noise: the degrees of freedom of a noise estimated from the same record (the band
-    is then F's, chi2_per_dof_band). upper_only: only a statistic above the band is
-    inconsistent (below it the reported sigma is conservative: it still covers the error;
-    the note says so). A non-finite statistic or no degrees of freedom is reported as
+    is then F's, chi2_per_dof_band). upper_only (default): only a statistic above the band
+    is inconsistent -- residuals larger than the model predicts, a sigma that may
+    understate the error; below it the reported sigma is conservative (it still covers
+    the error; the note says so). upper_only=False: both tails are inconsistent. A
+    non-finite statistic or no degrees of freedom is reported as
     inconsistent, with a note saying the check could not be made.
     """
     if kind not in KINDS:

@@ -274,9 +274,7 @@ def estimate_imu(master: MasterData, slave: ImuData, **settings) -> EstimateResu
                             "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY,
                             dof_noise=MAD_EFFICIENCY * r.size)
     else:
-        # a given noise larger than the residuals' only makes the sigma conservative
-        consistency = check(float(np.sum(r * r) / max(dof, 1)), dof, "residual_chi2_per_dof", what, RESIDUAL_REMEDY,
-                            upper_only=True)
+            consistency = check(float(np.sum(r * r) / max(dof, 1)), dof, "residual_chi2_per_dof", what, RESIDUAL_REMEDY)
     return build_result(
         "imu", bias_acc_mps2=val[SLICES["b_a"]], bias_gyro_radps=val[SLICES["b_g"]],
         sigma_bias_acc_mps2=sg[SLICES["b_a"]], sigma_bias_gyro_radps=sg[SLICES["b_g"]],

@@ -657,7 +657,7 @@ def nis_consistency(nis, nis_dof: int, noise_source: str) -> dict:
                  "give the slave's noise (arw_rad_rts, vrw_mps_rts) or grade, or leave them out to have them "
                  "estimated; the measurement noise (sigma_velocity_mps, sigma_attitude_rad) is the master's error; "
                  "an unmodelled misalignment or lever arm (--estimate-misalignment, --estimate-lever-arm) also "
-                 "shows here", upper_only=True)
+                 "shows here")
 
 
 def estimate_kalman(master: MasterData, slave: ImuData, **settings):

@@ -990,8 +990,7 @@ def block_consistency(r_all: np.ndarray, n_unknowns: int, noise_source: str, est
     sums = r_all[:nb * CONSISTENCY_BLOCK].reshape(nb, CONSISTENCY_BLOCK, -1).sum(axis=1)
     dof = sums.size - n_unknowns
     stat = float(np.sum(sums * sums) / CONSISTENCY_BLOCK / max(dof, 1))
-    # a given noise larger than the residuals' only makes the sigma conservative
-    return check(stat, dof, "residual_chi2_per_dof", what, RESIDUAL_REMEDY, upper_only=True)
+    return check(stat, dof, "residual_chi2_per_dof", what, RESIDUAL_REMEDY)
 
 
 #: what to change when a regression's residuals disagree with its noise (windowed, imu)

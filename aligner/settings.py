@@ -327,7 +327,8 @@ class WindowedSettings(LeastSquaresSettings):
                                     "update_interval_s as data arrives (growing), or the last window_s (sliding)",
                                     Window)
     window_s: float = setting(10.0, "sliding window length", unit="s", check=duration())
-    update_interval_s: float = setting(1.0, "time between estimates of the series", unit="s", check=duration())
+    update_interval_s: float = setting(0.1, "time between estimates of the series (T10 is resolved to it)", unit="s",
+                                       check=duration())
     max_iter: int = setting(8, "Gauss-Newton iterations at most", check=integer(1, 1000))
     bootstrap_s: Literal["auto"] | float | None = setting(
         "auto", "causal bootstrap for large biases: first span T0 (doubling), 0/None = open loop, auto = open "

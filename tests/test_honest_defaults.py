@@ -116,3 +116,24 @@ def test_cli_warns_on_an_inconsistent_result_and_prints_unobservable_axes(tmp_pa
     assert rc == 0
     assert "nan" not in out.lower() and "unobservable" in out and "misalignment" in out
     assert "not separated by this maneuver" in out and "mu_" in out
+
+
+def test_kalman_on_mems_data_with_default_settings_covers_its_error():
+    """The case that used to break: S1, a MEMS slave (VRW 0.1 m/s/sqrt(h), ARW 0.3
+    deg/sqrt(h), biases 50-80 mg and 5e-5 to 8e-5 rad/s), no setting given. The filter
+    used to assume the paper grade (errors 250 to 16,700 times its sigma); now its noise
+    and prior come from the record and every error is within 4 sigma (6e-5 two-sided per
+    axis for a normal), the noise within 10 % of the truth (the Allan variance over 300
+    clusters knows a density to 4 %)."""
+    vrw, arw = 0.1 / 60.0, np.radians(0.3) / 60.0          # m/s/sqrt(s), rad/sqrt(s)
+    sim = simulate("S1", heading_deg=30, grade="consumer", duration_s=60, seed=4,
+                   bias_acc_mps2=[0.5, -0.65, 0.78], bias_gyro_radps=[5e-5, -6.5e-5, 8e-5],
+                   noise_std_acc_mps2=vrw * 10.0, noise_std_gyro_radps=arw * 10.0)   # 100 Hz: std = N sqrt(100)
+    r = aligner.estimate(sim.master, sim.slave, method="kalman")
+    est, sig = _est(r)
+    z = (est - _truth(sim)) / sig
+    assert np.all(np.isfinite(z)) and np.all(np.abs(z) < 4), z
+    assert "estimated from the record" in r.extra["noise_source"]
+    np.testing.assert_allclose(r.settings["vrw_mps_rts"], vrw, rtol=0.1)
+    np.testing.assert_allclose(r.settings["arw_rad_rts"], arw, rtol=0.1)
+    assert r.consistency["kind"] == "nis_per_dof"

@@ -116,6 +116,11 @@ void aligner_quat_mul(const double a[4], const double b[4], double out[4]); /* C
  * (no singularity at pitch +-90 deg, unlike a log map of Euler angles; aligner.streaming.rotvec_between) */
 void aligner_rotvec_between(const double q_master[4], const double q_slave[4], double eps[3]);
 
+/* 3-vector helpers shared by the runtimes: an element-wise copy (not a loop, which a
+ * compiler may turn into a libc memmove call) and whether all three are finite. */
+void aligner_copy3(const double a[3], double out[3]);
+int aligner_finite3(const double a[3]);
+
 #ifdef __cplusplus
 }
 #endif

@@ -30,12 +30,6 @@
 #define MU_ ALIGNER_KALMAN_STATE_MU
 #define LEVER_ ALIGNER_KALMAN_STATE_LEVER
 
-static void copy3(const double a[3], double out[3])
-{
-    out[0] = a[0];
-    out[1] = a[1];
-    out[2] = a[2];
-}
 
 /* all of a[0..n-1] finite: x - x is 0 for a finite x and NaN otherwise (one branch, vectorisable) */
 static int finite_n(const double *a, int n)
@@ -567,9 +561,9 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
             kf->r_diag[3 * part + i] = sg * sg;
         }
     }
-    copy3(cfg->start_acc_mps2, kf->corr_a);
-    copy3(cfg->start_gyro_radps, kf->corr_g);
-    copy3(cfg->start_misalignment_rad, kf->corr_mu);
+    aligner_copy3(cfg->start_acc_mps2, kf->corr_a);
+    aligner_copy3(cfg->start_gyro_radps, kf->corr_g);
+    aligner_copy3(cfg->start_misalignment_rad, kf->corr_mu);
     dcm_from_rotvec(kf->corr_mu, kf->rot_mu);
     kf->k = 0;
     kf->pending = 0;
@@ -653,9 +647,9 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
         correct(kf, imu, &cur);
         aligner_ins_start(&kf->ins, kf->cfg.imu_samples, &kf->init, &cur);
         kf->master_prev = *master;
-        copy3(cur.f_b_mps2, kf->f_prev);
-        copy3(cur.w_ib_b_radps, kf->w_prev);
-        copy3(imu->w_ib_b_radps, kf->w0_raw);
+        aligner_copy3(cur.f_b_mps2, kf->f_prev);
+        aligner_copy3(cur.w_ib_b_radps, kf->w_prev);
+        aligner_copy3(imu->w_ib_b_radps, kf->w0_raw);
         kf->k = 1;
         return 0;
     }
@@ -721,9 +715,9 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
             return ALIGNER_ERR_NUMERIC;
         }
     }
-    copy3(kf->corr_a, corr_a);
-    copy3(kf->corr_g, corr_g);
-    copy3(kf->corr_mu, corr_mu);
+    aligner_copy3(kf->corr_a, corr_a);
+    aligner_copy3(kf->corr_g, corr_g);
+    aligner_copy3(kf->corr_mu, corr_mu);
     for (i = 0; i < 9; i++) {
         rot_mu[i] = kf->rot_mu[i];
     }
@@ -797,15 +791,15 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
             kf->p[i * N + j] = p[i * N + j];
         }
     }
-    copy3(corr_a, kf->corr_a);
-    copy3(corr_g, kf->corr_g);
-    copy3(corr_mu, kf->corr_mu);
+    aligner_copy3(corr_a, kf->corr_a);
+    aligner_copy3(corr_g, kf->corr_g);
+    aligner_copy3(corr_mu, kf->corr_mu);
     for (i = 0; i < 9; i++) {
         kf->rot_mu[i] = rot_mu[i];
     }
     kf->master_prev = *master;
-    copy3(cur.f_b_mps2, kf->f_prev);
-    copy3(cur.w_ib_b_radps, kf->w_prev);
+    aligner_copy3(cur.f_b_mps2, kf->f_prev);
+    aligner_copy3(cur.w_ib_b_radps, kf->w_prev);
     kf->pending = pending;
     kf->k = k + 1;
     if (n_new) {

@@ -24,17 +24,7 @@
 /* |pitch| beyond which the Euler-difference forms are refused (PITCH_LIMIT_RAD, 89 deg) */
 #define PITCH_LIMIT_RAD (89.0 * 3.14159265358979323846 / 180.0)
 
-static void copy3(const double a[3], double out[3])
-{
-    out[0] = a[0];
-    out[1] = a[1];
-    out[2] = a[2];
-}
 
-static int finite3(const double a[3])
-{
-    return isfinite(a[0]) && isfinite(a[1]) && isfinite(a[2]);
-}
 
 /* errors slave minus master of the INS state (q, v, lat, lon, h) against m */
 static int errors(const aligner_runtime_t *rt, const double q[4], const double v[3], double lat,
@@ -69,7 +59,7 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
     e->dp[0] = lat - m->lat_rad;
     e->dp[1] = aligner_wrap_pi(lon - m->lon_rad);
     e->dp[2] = h - m->h_m;
-    return finite3(e->eps) && finite3(e->dv) && finite3(e->dp) ? ALIGNER_OK : ALIGNER_ERR_DIVERGED;
+    return aligner_finite3(e->eps) && aligner_finite3(e->dv) && aligner_finite3(e->dp) ? ALIGNER_OK : ALIGNER_ERR_DIVERGED;
 }
 
 /* How the rates of an epoch are differenced (numpy.gradient over the epochs of its
@@ -192,18 +182,18 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
         y[i] = a * y[i] + (1.0 - a) * x[i];
     }
 
-    /* element-wise copies (copy3), not loops: a copy loop may be compiled into a call
+    /* element-wise copies (aligner_copy3), not loops: a copy loop may be compiled into a call
      * of libc's memmove, and the library uses nothing from libc but <math.h> */
     o->epoch = j;
     o->t_s = ej->t_s;
     o->tau_s = tau;
-    copy3(y, o->bias_acc_mps2);
-    copy3(y + 3, o->bias_gyro_radps);
-    copy3(x, o->raw_acc_mps2);
-    copy3(x + 3, o->raw_gyro_radps);
-    copy3(ej->eps, o->eps_rad);
-    copy3(ej->dv, o->dv_mps);
-    return finite3(y) && finite3(y + 3) && finite3(x) && finite3(x + 3) && isfinite(tau) ? ALIGNER_OK
+    aligner_copy3(y, o->bias_acc_mps2);
+    aligner_copy3(y + 3, o->bias_gyro_radps);
+    aligner_copy3(x, o->raw_acc_mps2);
+    aligner_copy3(x + 3, o->raw_gyro_radps);
+    aligner_copy3(ej->eps, o->eps_rad);
+    aligner_copy3(ej->dv, o->dv_mps);
+    return aligner_finite3(y) && aligner_finite3(y + 3) && aligner_finite3(x) && aligner_finite3(x + 3) && isfinite(tau) ? ALIGNER_OK
                                                                                           : ALIGNER_ERR_NUMERIC;
 }
 
@@ -328,8 +318,8 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
             return rc;
         }
         /* the correction is the filtered estimate at the segment's last epoch */
-        copy3(outs[n_new - 1].bias_acc_mps2, corr);
-        copy3(outs[n_new - 1].bias_gyro_radps, corr + 3);
+        aligner_copy3(outs[n_new - 1].bias_acc_mps2, corr);
+        aligner_copy3(outs[n_new - 1].bias_gyro_radps, corr + 3);
         s0 = k;
     }
     cur.t_s = imu->t_s;
@@ -343,7 +333,7 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
         for (i = 0; i < 4; i++) {
             q[i] = ins_new.q[i];
         }
-        copy3(ins_new.v, v);
+        aligner_copy3(ins_new.v, v);
         pos[0] = ins_new.lat;
         pos[1] = ins_new.lon;
         pos[2] = ins_new.h;
@@ -355,8 +345,8 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
         }
     }
     e.t_s = imu->t_s;
-    copy3(cur.f_b_mps2, e.f);
-    copy3(cur.w_ib_b_radps, e.w);
+    aligner_copy3(cur.f_b_mps2, e.f);
+    aligner_copy3(cur.w_ib_b_radps, e.w);
     e.master = *master;
     rc = errors(rt, q, v, pos[0], pos[1], pos[2], master, &e);
     if (rc != ALIGNER_OK) {

@@ -22,6 +22,7 @@ import sys
 import time
 
 from .. import experiment as X
+from ..output import atomic_dir
 from .options import parse_set, refuse
 
 
@@ -90,9 +91,9 @@ def run(args) -> int:
     rows = X.table_rows(runs)
     print(X.format_table(rows))
     print(X.format_summary(rows))
-    os.makedirs(args.out, exist_ok=True)
-    tables = X.write_tables(args.out, rows)
-    paths = X.write_figures(args.out, runs, rows, args.scenario, args.grade, fig_heading)
+    with atomic_dir(args.out) as staging:      # every file appears whole, or none does
+        tables = X.write_tables(staging, rows)
+        paths = X.write_figures(staging, runs, rows, args.scenario, args.grade, fig_heading)
     print(f"wrote {len(paths) + len(tables)} files to {args.out}: "
           + ", ".join(os.path.basename(p) for p in tables + paths)
           + f" ({time.perf_counter() - t_start:.1f} s)", file=sys.stderr)

@@ -1,5 +1,5 @@
 """Kalman-filter transfer alignment, the reference method (Kain & Cloutier's rapid transfer
-alignment; a PSINS-style error-state filter). Issue 8.
+alignment; a PSINS-style error-state filter).
 
     res = aligner.estimate(master, slave, method="kalman", measurements="velocity+attitude")
     res = kalman_align(master, slave, KalmanSettings(...))        # the same, plain function

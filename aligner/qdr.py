@@ -122,7 +122,7 @@ DOT_TO_BODY = np.diag([1.0, -1.0, -1.0])
 #: the DOT indices in a flight (IMU_1.csv .. IMU_4.csv)
 DOTS = (1, 2, 3, 4)
 
-#: development flights (tune only on these) and held-out flights (report only), issue 6.
+#: development flights (tune only on these) and held-out flights (report only).
 DEVELOPMENT = tuple([f"Horizontal/path_{i}" for i in range(1, 21)]
                     + [f"StraightLine/path_{i}" for i in (1, 2)])
 HELD_OUT = tuple([f"Horizontal/path_{i}" for i in range(21, 28)]

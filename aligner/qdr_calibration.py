@@ -333,7 +333,7 @@ def relative_calibration(slave: ImuData, reference: ImuData, *, cutoff_hz: float
     )
 
 
-# --- a DOT against the drone's navigation solution (issue 6 part 3) ---------------------------
+# --- a DOT against the drone's navigation solution ------------------------------------------
 #: low-pass cutoff for the DOT-vs-drone fit (Hz): GT is 10 Hz with angles rounded to 0.1 deg,
 #: whose rate noise (0.1 deg / 0.1 s = 1 deg/s per step) must be filtered well below 5 Hz.
 DRONE_CUTOFF_HZ = 1.0

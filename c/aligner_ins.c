@@ -558,3 +558,15 @@ int aligner_check_ins(const double q[4], const double v[3], const double pos[3])
     }
     return ALIGNER_OK;
 }
+
+int aligner_check_pair(const aligner_imu_t *imu, const aligner_nav_t *master)
+{
+    int rc = aligner_check_imu(imu);
+    if (rc == ALIGNER_OK) {
+        rc = aligner_check_nav(master);
+    }
+    if (rc == ALIGNER_OK && master->t_s != imu->t_s) {
+        rc = ALIGNER_ERR_TIME;
+    }
+    return rc;
+}

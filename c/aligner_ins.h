@@ -120,6 +120,9 @@ void aligner_rotvec_between(const double q_master[4], const double q_slave[4], d
  * compiler may turn into a libc memmove call) and whether all three are finite. */
 void aligner_copy3(const double a[3], double out[3]);
 int aligner_finite3(const double a[3]);
+/* aligner_check_imu and aligner_check_nav of one step's sample pair, and their common
+ * time (ALIGNER_ERR_TIME when the master's t_s is not the slave's). */
+int aligner_check_pair(const aligner_imu_t *imu, const aligner_nav_t *master);
 
 #ifdef __cplusplus
 }

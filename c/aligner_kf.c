@@ -630,15 +630,9 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
         return ALIGNER_ERR_FINISHED;
     }
     k = kf->k;
-    rc = aligner_check_imu(imu);
-    if (rc == ALIGNER_OK) {
-        rc = aligner_check_nav(master);
-    }
+    rc = aligner_check_pair(imu, master);
     if (rc != ALIGNER_OK) {
         return rc;
-    }
-    if (master->t_s != imu->t_s) {
-        return ALIGNER_ERR_TIME;
     }
     if (k == 0) {
         if (imu->t_s != kf->init.t_s) {

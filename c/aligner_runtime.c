@@ -286,15 +286,9 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
         return ALIGNER_ERR_FINISHED;
     }
     k = rt->n_epochs;
-    rc = aligner_check_imu(imu);
-    if (rc == ALIGNER_OK) {
-        rc = aligner_check_nav(master);
-    }
+    rc = aligner_check_pair(imu, master);
     if (rc != ALIGNER_OK) {
         return rc;
-    }
-    if (master->t_s != imu->t_s) {
-        return ALIGNER_ERR_TIME;
     }
     if (k == 0 ? imu->t_s != rt->init.t_s : (rc = aligner_check_step(rt->hist[(k - 1) % ALIGNER_HISTORY].t_s, imu->t_s)) != ALIGNER_OK) {
         return k == 0 ? ALIGNER_ERR_TIME : rc;

@@ -38,6 +38,7 @@ import numpy as np
 from . import columns as C
 from .data import ImuData, MasterData
 from .errors import InputError
+from .grades import noise_densities
 from .metrics import robust_std
 from .result import EstimateResult, build_result
 from .rotations import expm_neg_skew_sx
@@ -48,7 +49,6 @@ from .windowed import (
     SLICES,
     active_mask,
     full_vectors,
-    noise_densities,
     result_unknowns,
 )
 

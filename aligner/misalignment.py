@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .generated import misalignment as _gen
-from .rotations import dcm_from_euler, mounting_dcm, wrap_pi  # noqa: F401  (re-exported: their old home)
+from .rotations import wrap_pi
 
 ORDERS = ("exact", 1, 2)
 

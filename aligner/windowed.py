@@ -67,7 +67,7 @@ unobservable with NaN value and sigma. Windows:
 - "sliding": the last `window_s` seconds only (bounded cost; tracks slowly varying biases).
 
 Public: :func:`estimate_windowed` (method "windowed" of aligner.estimate),
-:class:`WindowedProblem`, :func:`noise_densities`.
+:class:`WindowedProblem` (the noise of a grade: aligner.grades.noise_densities).
 """
 from __future__ import annotations
 
@@ -82,7 +82,7 @@ import numpy as np
 
 from . import columns as C
 from .data import ImuData, MasterData, NavState
-from .grades import noise_densities  # noqa: F401  (re-exported: its old home)
+from .grades import noise_densities
 from .metrics import robust_std
 from .result import EstimateResult, build_result
 from .rotations import expm_neg_skew_sx

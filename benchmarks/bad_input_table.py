@@ -463,9 +463,9 @@ def _():
     return run_api(lambda: load_flight(qdr_flight("q300", gyr_x="1e300")))
 
 
-@case("mounting misalignment of 1.3e154 rad", "aligner.misalignment.mounting_dcm")
+@case("mounting misalignment of 1.3e154 rad", "aligner.rotations.mounting_dcm")
 def _():
-    from aligner.misalignment import mounting_dcm
+    from aligner.rotations import mounting_dcm
 
     return run_api(lambda: mounting_dcm([1.3e154, 0, 0]))
 

@@ -51,11 +51,12 @@ def main(argv=None) -> int:
 
     from aligner import windowed as W
     from aligner.estimate import estimate
+    from aligner.grades import noise_densities
     from aligner.sim import simulate
 
     sim = simulate("S3", grade="tactical", seed=1, duration_s=60.0)
     duration = float(sim.slave.t_s[-1] - sim.slave.t_s[0])
-    n_acc, n_gyro = W.noise_densities("tactical", 100.0)
+    n_acc, n_gyro = noise_densities("tactical", 100.0)
     rows = []
     for label, mu in (("biases", False), ("biases + mu", True)):
         active = W.active_mask(estimate_misalignment=mu)

@@ -20,9 +20,9 @@ from aligner.breakdown import run_checked
 from aligner.cli import main
 from aligner.data import ImuData, MasterData, NavSolution
 from aligner.errors import EstimationError, InputError
-from aligner.misalignment import mounting_dcm
 from aligner.plausibility import PlausibilityWarning
 from aligner.result import EstimateResult
+from aligner.rotations import mounting_dcm
 
 ALIGNER = [sys.executable, "-m", "aligner.cli"]
 

@@ -17,7 +17,8 @@ from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
 from aligner import earth
-from aligner.misalignment import dcm_from_euler, misalignment, wrap_pi
+from aligner.misalignment import misalignment
+from aligner.rotations import dcm_from_euler, wrap_pi
 
 N_POINTS = 12
 EPS_MACH = np.finfo(float).eps

@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import aligner
-from aligner.misalignment import dcm_from_euler
+from aligner.rotations import dcm_from_euler
 
 mpmath.mp.dps = 40
 

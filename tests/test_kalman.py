@@ -327,7 +327,7 @@ def _at_rest(pitch_deg, duration_s=20.0, rate_hz=100.0):
     (f = C^T (0, 0, -g), w = C^T w_ie) plus the paper's biases, no noise."""
     from aligner import earth
     from aligner.data import ImuData, MasterData, NavSolution
-    from aligner.misalignment import dcm_from_euler
+    from aligner.rotations import dcm_from_euler
 
     n = int(round(duration_s * rate_hz)) + 1
     t = np.arange(n) / rate_hz

@@ -16,6 +16,7 @@ from scipy import stats
 
 from aligner import cli
 from aligner import windowed as W
+from aligner.grades import noise_densities
 from aligner.montecarlo import growing_window_monte_carlo
 from aligner.observability import CONDITION_INDEX_LIMIT, analyse, bounds_at_times, report
 from aligner.sim import simulate
@@ -52,7 +53,7 @@ def test_weak_collinearity_below_the_condition_index_limit_is_observable():
 @pytest.fixture(scope="module")
 def s1_mu():
     sim = simulate("S1", grade="paper", seed=3, duration_s=60.0, misalignment_rad=MU_RAD)
-    n_acc, n_gyro = W.noise_densities("paper", 100.0)
+    n_acc, n_gyro = noise_densities("paper", 100.0)
     data = W.prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=True)
     return sim, data, n_acc
 
@@ -112,7 +113,7 @@ def test_report_bounds_grow_like_one_over_sqrt_t_without_nuisance():
     """Biases only: the bound at T is N / sqrt(T) on every axis (formulation.md 5);
     1e-3 relative: rotation coupling through eps < 1e-3 rad."""
     rep = report(scenario="S2", grade="tactical", times_s=(1.0, 3.0, 10.0))
-    n_acc, n_gyro = W.noise_densities("tactical", 100.0)
+    n_acc, n_gyro = noise_densities("tactical", 100.0)
     for j, T in enumerate(rep["times_s"]):
         np.testing.assert_allclose(rep["bounds"][j], np.r_[n_acc, n_gyro] / math.sqrt(T), rtol=1e-3)
         assert all(rep["observable"][j])

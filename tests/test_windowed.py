@@ -20,6 +20,7 @@ from scipy import stats
 from aligner import columns as C
 from aligner import windowed as W
 from aligner.estimate import estimate, t10
+from aligner.grades import noise_densities
 from aligner.montecarlo import growing_window_monte_carlo
 from aligner.result import EstimateResult
 from aligner.sim import simulate
@@ -50,7 +51,7 @@ def test_nonlinear_increment_model_reproduces_the_slave_ins(scenario, grade, mu)
     model's 0.14 sigma below) fails it."""
     kw = {} if mu is None else dict(misalignment_rad=mu)
     sim = _noise_free(scenario, grade, **kw)
-    n_acc, n_gyro = W.noise_densities(grade, 100.0)
+    n_acc, n_gyro = noise_densities(grade, 100.0)
     active = W.active_mask(estimate_misalignment=mu is not None)
     data = W.prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=mu is not None)
     theta, obs, _ = W.gauss_newton(data, active)
@@ -68,7 +69,7 @@ def test_linearised_error_model_is_not_accurate_enough():
     after 60 s) and biases the accelerometer estimate by more than 0.05 sigma (measured
     0.14), where the nonlinear model is within 0.01 sigma (test above)."""
     sim = _noise_free("S1", "paper")
-    n_acc, n_gyro = W.noise_densities("paper", 100.0)
+    n_acc, n_gyro = noise_densities("paper", 100.0)
     m, _, _, eps, dv, dp = W.slave_errors(sim.master, sim.slave)
     nav = m.nav
     f, b = error_model_jacobians(nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.h_m, sim.master.imu.f_b_mps2)
@@ -96,7 +97,7 @@ def test_sigma_is_the_white_noise_bound_without_nuisance_unknowns():
     rotation of the coupling terms."""
     sim = simulate("S3", grade="tactical", seed=1)
     res = estimate(sim.master, sim.slave, method="windowed", grade="tactical", window="batch")
-    n_acc, n_gyro = W.noise_densities("tactical", 100.0)
+    n_acc, n_gyro = noise_densities("tactical", 100.0)
     t = sim.slave.t_s[-1] - sim.slave.t_s[0]
     np.testing.assert_allclose(res.sigma_bias_acc_mps2, n_acc / math.sqrt(t), rtol=1e-3)
     np.testing.assert_allclose(res.sigma_bias_gyro_radps, n_gyro / math.sqrt(t), rtol=1e-3)
@@ -178,7 +179,7 @@ def test_sliding_window_uses_only_its_window(s3_tactical):
     sim = s3_tactical
     res = estimate(sim.master, sim.slave, method="windowed", grade="tactical", window="sliding", window_s=10.0,
                    update_interval_s=1.0)
-    n_acc, n_gyro = W.noise_densities("tactical", 100.0)
+    n_acc, n_gyro = noise_densities("tactical", 100.0)
     # window of 10 s (chunk-aligned): the bound is that of 10 s of data
     np.testing.assert_allclose(res.sigma_bias_acc_mps2, n_acc / math.sqrt(10.0), rtol=2e-3)
     z = np.r_[(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) / res.sigma_bias_acc_mps2,

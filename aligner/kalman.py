@@ -149,12 +149,8 @@ def grade_noise(grade: str, rate_hz: float) -> dict:
             "bias_acc_mps2": np.full(3, b_acc)}
 
 
-def wide_prior() -> tuple[float, float]:
-    """(acc m/s^2, gyro rad/s): the largest bias magnitude of any grade (aligner.grades)."""
-    from .grades import GRADES
-
-    mags = [g.bias_magnitude() for g in GRADES.values()]
-    return max(m[0] for m in mags), max(m[1] for m in mags)
+#: what the filter needs when no grade is given (kalman_align measures them from the record)
+NO_GRADE_NEEDS = ("arw_rad_rts", "vrw_mps_rts", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps")
 
 
 #: feedback of the differential first pass that measures the noise: 1 s keeps the slave
@@ -298,13 +294,12 @@ def filter_constants(s: KalmanSettings, dt_s: float, lat0_rad: float, h0_m: floa
     stride = max(1, int(round(rate / s.measurement_rate_hz)))
     fb = max(1, int(round(s.feedback_interval_s / (stride * dt_s)))) * stride if s.mode == "feedback" else 0
     if s.grade is None:
-        if s.arw_rad_rts is None or s.vrw_mps_rts is None:
-            raise ValueError("the Kalman filter needs its noise: give a grade or arw_rad_rts and vrw_mps_rts "
-                             "(aligner.estimate(method='kalman') estimates them from the record when neither is "
+        missing = [k for k in NO_GRADE_NEEDS if getattr(s, k) is None]
+        if missing:
+            raise ValueError(f"the Kalman filter needs its noise and bias prior: give a grade, or {', '.join(missing)} "
+                             "(aligner.estimate(method='kalman') measures them from the record when no grade is "
                              "given)")
-        # no grade and no prior given: as wide as the widest grade's biases
-        wide_acc, wide_gyro = wide_prior()
-        g = {"bias_acc_mps2": np.full(3, wide_acc), "bias_gyro_radps": np.full(3, wide_gyro)}
+        g = {}
     else:
         g = grade_noise(s.grade, rate)
     arw = g["arw_rad_rts"] if s.arw_rad_rts is None else KS.vec3(s.arw_rad_rts)
@@ -573,12 +568,10 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         s = KalmanSettings.from_kwargs(**dict(settings))
     if noise_source is None:
         noise_source = "given" if s.grade is None else f"grade {s.grade}"
-    if s.grade is None and (s.arw_rad_rts is None or s.vrw_mps_rts is None or s.sigma_bias_acc_mps2 is None
-                            or s.sigma_bias_gyro_radps is None):
+    if s.grade is None and any(getattr(s, k) is None for k in NO_GRADE_NEEDS):
         rec = noise_from_record(master, slave)
         given = s.to_dict()
-        filled = {k: (getattr(rec, k) if given[k] is None else given[k])
-                  for k in ("arw_rad_rts", "vrw_mps_rts", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps")}
+        filled = {k: (getattr(rec, k) if given[k] is None else given[k]) for k in NO_GRADE_NEEDS}
         s = KalmanSettings.from_kwargs(**{**given, **filled})
         if given["arw_rad_rts"] is None or given["vrw_mps_rts"] is None:
             noise_source = ("estimated from the record: Allan variance of a differential first pass (feedback "

@@ -425,9 +425,13 @@ class Kalman(_Online):
             raise ValueError(f"the online Kalman filter makes one pass over the data (passes=1), got passes={s.passes}")
         if s.ins == "batch":
             raise ValueError("the online Kalman filter runs the streaming (causal) INS; ins='batch' needs the record")
-        if s.grade is None and (s.arw_rad_rts is None or s.vrw_mps_rts is None):
-            raise ValueError("the online Kalman filter needs the slave's noise before the first sample: give its "
-                             "grade, or arw_rad_rts and vrw_mps_rts (the batch method measures them from the record)")
+        from .kalman import NO_GRADE_NEEDS
+
+        missing = [k for k in NO_GRADE_NEEDS if getattr(s, k) is None]
+        if s.grade is None and missing:
+            raise ValueError("the online Kalman filter needs the slave's noise and bias prior before the first "
+                             f"sample: give its grade, or {', '.join(missing)} (the batch method measures them "
+                             "from the record)")
         self.settings = s
         super().__init__(rate_hz, imu_samples, backend)
 

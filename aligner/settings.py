@@ -385,7 +385,7 @@ class KalmanSettings(Settings):
     feedback_interval_s: float = setting(1.0, "time between feedbacks", unit="s", check=duration())
     grade: str | None = setting(None, "sensor grade (aligner.grades): process noise and prior sigma of the biases; "
                                 "None = the noise estimated from the record (a differential first pass) and a "
-                                "prior as wide as the widest grade's biases", check=optional(grade_name),
+                                "bias prior scaled from it", check=optional(grade_name),
                                 choices=tuple(GRADES))
     arw_rad_rts: float | list | None = setting(None, "gyro white-noise density, None = the grade's or estimated",
                                                unit="rad/sqrt(s)", check=optional(vector3(strict=False)))
@@ -396,10 +396,10 @@ class KalmanSettings(Settings):
     rw_bias_acc_mps2_rts: float | list = setting(0.0, "accelerometer bias random walk, 0 = constant biases",
                                                  unit="m/s^2/sqrt(s)", check=vector3(strict=False))
     sigma_bias_gyro_radps: float | list | None = setting(None, "prior sigma of the gyro bias, None = the grade's "
-                                                         "bias magnitude (no grade: the widest grade's)", unit="rad/s",
+                                                         "bias magnitude (no grade: scaled from the record)", unit="rad/s",
                                                          check=optional(vector3(strict=True)))
     sigma_bias_acc_mps2: float | list | None = setting(None, "prior sigma of the accelerometer bias, None = the "
-                                                       "grade's bias magnitude (no grade: the widest grade's)",
+                                                       "grade's bias magnitude (no grade: scaled from the record)",
                                                        unit="m/s^2", check=optional(vector3(strict=True)))
     estimate_misalignment: bool = setting(False, "add the mounting misalignment mu (3 states)", check=flag)
     sigma_misalignment_rad: float | list = setting(1e-2, "prior sigma of mu", unit="rad", check=vector3(strict=True))

@@ -9,8 +9,8 @@ traceback or a silent all-null result:
   quaternions, a non-finite estimate on an axis flagged observable (all follow from
   non-finite or absurd intermediates);
 - a result whose consistency check (aligner.consistency) fails: a warning with its note,
-  which names the setting to change; a fit without one whose chi-square per degree of
-  freedom exceeds CHI2_PER_DOF_WARN: a warning;
+  which names the setting to change (deg/s under '_radps' in straight flight shows here:
+  the rates carry no variation to refuse it on);
 - a result with no finite bias estimate on any axis and no finite fit (every axis
   flagged unobservable because its intermediates went non-finite, e.g. one master
   value of 1e300 given as MasterData, which bypasses the loaders' ranges). An all-null
@@ -30,11 +30,6 @@ from .data import ImuData, MasterData
 from .errors import EstimationError, InputError
 from .plausibility import PlausibilityWarning, check_inputs
 from .result import EstimateResult
-
-#: a fit's chi-square per degree of freedom beyond this gives a PlausibilityWarning: a
-#: consistent fit gives about 1 (0.57 to 0.63 on simulated S1 records, whose noise the default
-#: grade overstates); deg/s under _radps gives 19 after 10 s of S1, 132 after 30 s.
-CHI2_PER_DOF_WARN = 10.0
 
 #: phrases of numerical breakdowns raised as ValueError by numpy / scipy / aligner.ins
 _NUMERICAL = ("svd did not converge", "zero norm quaternions", "did not converge", "singular matrix",
@@ -83,12 +78,6 @@ def run_checked(method: str, fn, master: MasterData, slave: ImuData, settings: d
             warnings.warn(f"{slave.source}: the {method} result is flagged inconsistent: {cons.get('note', '')} "
                           "(a unit mistake such as deg/s under '_radps' or mg under '_mps2' shows here too)",
                           PlausibilityWarning, stacklevel=2)
-        elif isinstance(chi2, float) and chi2 > CHI2_PER_DOF_WARN:
-            warnings.warn(f"{slave.source}: the {method} fit's chi-square per degree of freedom is {chi2:.4g} "
-                          "(about 1 when the data fit the model): a unit mistake (deg/s under '_radps', "
-                          "mg under '_mps2', radians under '_deg'), an unmodelled misalignment, lever arm "
-                          "or time offset, or noise densities set far too low?", PlausibilityWarning,
-                          stacklevel=2)
         values = np.r_[np.atleast_1d(res.bias_acc_mps2), np.atleast_1d(res.bias_gyro_radps)]
         # every axis unobservable is a legitimate answer (S1 with the misalignment
         # estimated) when the fit itself is finite; a non-finite fit is a breakdown

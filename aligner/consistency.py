@@ -59,14 +59,16 @@ def chi2_per_dof_band(dof: int, level: float = LEVEL, dof_noise: float | None = 
     with that many degrees of freedom: the statistic is then F(dof, dof_noise)
     distributed, whose band is wider (a 10-s record's Allan variance knows the density to
     ~20 %)."""
-    from scipy.stats import chi2, f
+    from scipy.stats import f
+
+    from .metrics import nees_band
 
     if dof <= 0:
         return (math.nan, math.nan)
-    a = (1.0 - level) / 2.0
     if dof_noise is not None and dof_noise > 0:
+        a = (1.0 - level) / 2.0
         return float(f.ppf(a, dof, dof_noise)), float(f.ppf(1.0 - a, dof, dof_noise))
-    return float(chi2.ppf(a, dof) / dof), float(chi2.ppf(1.0 - a, dof) / dof)
+    return nees_band(int(dof), int(dof), level)        # chi-square(dof) / dof
 
 
 def check(statistic: float, dof: int, kind: str, what: str, remedy: str, dof_noise: float | None = None,

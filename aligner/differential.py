@@ -92,9 +92,7 @@ INS_CHOICES = get_args(S.Ins)
 #: against the differentiator's span (2 samples; a Savitzky-Golay window) so that the
 #: short-range correlation it introduces averages out (2.5 % low at 20 samples for the
 #: central difference), short against the record.
-_NOISE_CLUSTER_S = 0.2
-#: the Allan-variance cluster length of the noise density, s (public for aligner.online)
-NOISE_CLUSTER_S = _NOISE_CLUSTER_S
+NOISE_CLUSTER_S = 0.2
 
 
 #: smallest singular value of the per-epoch solve's Jacobian below which an epoch's
@@ -345,7 +343,7 @@ def minimum_duration_s(settings: DifferentialSettings, step_s: float) -> tuple[f
             f"differential estimator's low-pass filter (tau = {settings.lowpass_tau_s:g} s, settled to 2 % after 4 tau)")
 
 
-def noise_density(t_s: np.ndarray, x: np.ndarray, cluster_s: float = _NOISE_CLUSTER_S) -> np.ndarray:
+def noise_density(t_s: np.ndarray, x: np.ndarray, cluster_s: float = NOISE_CLUSTER_S) -> np.ndarray:
     """White-noise density (m,) of the columns of x (N, m) sampled at t_s, units of x times
     sqrt(s): from the Allan variance at cluster time cluster_s (N^2 = AVAR tau), which a
     constant or a slow drift does not bias. NaN if the record holds fewer than 3 clusters."""

@@ -373,10 +373,11 @@ class _SigmaTracker:
 
     def _row(self, t, raw) -> None:
         dt = t - self.t_prev
-        tau = max(self.s.lowpass_tau_s, self.s.lowpass_growth * (t - self.t0))
-        a = math.exp(-dt / tau)
-        self.g = a * a * self.g + (1 - a) ** 2 / dt
-        self.log_p += math.log(a)
+        if self.s.filter == "lowpass":       # the mean's sigma needs only its window (sigma())
+            tau = max(self.s.lowpass_tau_s, self.s.lowpass_growth * (t - self.t0))
+            a = math.exp(-dt / tau)
+            self.g = a * a * self.g + (1 - a) ** 2 / dt
+            self.log_p += math.log(a)
         self.t_prev = t
         self.n += 1
         self.block += raw

@@ -402,13 +402,15 @@ def set_noise(data: WindowedData, n_acc, n_gyro) -> None:
     data.n_acc, data.n_gyro = n_acc, n_gyro
 
 
+#: steps summed per block of the noise estimate and of the consistency check
+NOISE_BLOCK = 20
 #: relative change of every noise density below which fit and noise have converged
 NOISE_TOLERANCE = 0.01
 #: at most this many fit / noise rounds (each a batch Gauss-Newton solve)
 NOISE_ROUNDS = 6
 
 
-def estimate_noise(data: WindowedData, block: int = 20, theta=None, active=None):
+def estimate_noise(data: WindowedData, block: int = NOISE_BLOCK, theta=None, active=None):
     """Noise densities (N_a, N_g) (3,) each from the record: the unweighted step residuals
     (resolved in body axes with the master attitude) at theta (13,) with the unknowns in
     `active`, summed over blocks of `block` steps (the long-run variance, which is what
@@ -967,14 +969,12 @@ def _open_loop(master: MasterData, slave: ImuData, *, window: str, window_s: flo
         observable=observable, settings=settings, series=series, extra=extra, consistency=consistency, **kw)
 
 
-#: steps summed per block of the consistency check (as :func:`estimate_noise`'s blocks)
-CONSISTENCY_BLOCK = 20
 
 
 def block_consistency(r_all: np.ndarray, n_unknowns: int, noise_source: str, estimated: bool) -> dict:
     """The consistency entry (aligner.consistency) of a windowed fit from the whitened
     step residuals r_all (n, 6) at the solution. Noise given: their level, summed over
-    blocks of CONSISTENCY_BLOCK steps (the INS's sample model correlates neighbouring
+    blocks of NOISE_BLOCK steps (the INS's sample model correlates neighbouring
     steps: a single step's whitened residual has variance ~0.6, a block sum's the long-run
     variance the densities describe), sum of squares / block over (blocks x 6 - unknowns).
     Noise estimated from the record: whiteness over the record (residual_blocks_statistic)."""
@@ -984,12 +984,12 @@ def block_consistency(r_all: np.ndarray, n_unknowns: int, noise_source: str, est
     if estimated:
         stat, dof = residual_blocks_statistic(r_all, n_unknowns)
         # the densities are MADs of the record's own 20-step block sums (estimate_noise)
-        dof_noise = MAD_EFFICIENCY * 6 * (len(r_all) // 20)
+        dof_noise = MAD_EFFICIENCY * 6 * (len(r_all) // NOISE_BLOCK)
         return check(stat, dof, "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY, dof_noise=dof_noise)
-    nb = len(r_all) // CONSISTENCY_BLOCK
-    sums = r_all[:nb * CONSISTENCY_BLOCK].reshape(nb, CONSISTENCY_BLOCK, -1).sum(axis=1)
+    nb = len(r_all) // NOISE_BLOCK
+    sums = r_all[:nb * NOISE_BLOCK].reshape(nb, NOISE_BLOCK, -1).sum(axis=1)
     dof = sums.size - n_unknowns
-    stat = float(np.sum(sums * sums) / CONSISTENCY_BLOCK / max(dof, 1))
+    stat = float(np.sum(sums * sums) / NOISE_BLOCK / max(dof, 1))
     return check(stat, dof, "residual_chi2_per_dof", what, RESIDUAL_REMEDY)
 
 

@@ -78,7 +78,6 @@ def test_c_kalman_agrees_with_python_on_every_epoch_consumer_grade(s4_consumer, 
     kw = {"grade": "consumer"}
     if states == 21:
         kw.update(estimate_misalignment=True, estimate_lever_arm=True)
-    kw = {"grade": sim.truth.params.get("grade", "paper"), **kw}     # the same given noise for both
     py = kalman_align(sim.master, sim.slave, {"ins": "streaming", **kw})
     c = kalman_align(sim.master, sim.slave, {"backend": "c", **kw})
     assert len(c.details.state_index) == states and c.details.passes == py.details.passes == 2
@@ -210,8 +209,15 @@ def test_one_absurd_master_value_is_refused_not_poisoning(method):
     v = nav.v_ned_mps.copy()
     v[250, 0] = 1e300
     bad = MasterData(NavSolution(nav.t_s, nav.rpy_rad, v, nav.lat_rad, nav.lon_rad, nav.h_m))
-    # refused before the C runtime by the loader's ranges (aligner.io.LIMITS), or by the C
-    # runtime's own checks when they are bypassed
-    with pytest.raises(ValueError, match=r"outside the physical range.* at epoch 250 |row 251 .*out of range"):
+    # aligner.estimate refuses it first, with the loader's ranges (aligner.io.LIMITS) ...
+    with pytest.raises(ValueError, match=r"row 251 .*out of range"):
         aligner.estimate(bad, sim.slave, method=method, backend="c",
                          **({"grade": "paper"} if method == "kalman" else {}))
+    # ... and the C runtime, called behind it, refuses it too, at its epoch
+    from aligner import c_backend as CB
+
+    with pytest.raises(ValueError, match=r"outside the physical range.* at epoch 250 "):
+        if method == "differential":
+            CB.run(bad.nav, sim.slave)
+        else:
+            kalman_align(bad, sim.slave, {"backend": "c", "grade": "paper"})

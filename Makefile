@@ -1,18 +1,26 @@
 # aligner: developer targets. The README's two commands are what a fresh machine runs.
 #
 # The interpreter: $(PYTHON) if given (make PYTHON=...), else the project's venv
-# (.venv/bin/python) if it exists, else python3 if it can import aligner (an activated
-# venv or another install). Each target checks first and says how to set up otherwise,
-# so nothing needs an activated venv.
+# .venv/bin/python, which the first target that needs it creates from the project's own
+# files (python3 -m venv .venv && pip install -e '.[test]': about a minute, once; again
+# when pyproject.toml or setup.py change). Nothing needs an activated venv.
 VENV_PYTHON := $(CURDIR)/.venv/bin/python
+VENV_STAMP := $(CURDIR)/.venv/.installed
 ifeq ($(origin PYTHON),undefined)
-  PYTHON := $(if $(wildcard $(VENV_PYTHON)),$(VENV_PYTHON),python3)
+  PYTHON := $(VENV_PYTHON)
+  SETUP := $(VENV_STAMP)
 endif
 
 .PHONY: python-ok derive check-derive test test-fast bench monte-carlo c
 
+## the project's venv, installed editable with the test extras
+$(VENV_STAMP): pyproject.toml setup.py
+	python3 -m venv $(CURDIR)/.venv
+	$(VENV_PYTHON) -m pip install -q -e '.[test]'
+	@touch $@
+
 ## fail with a how-to when $(PYTHON) cannot import aligner and its generated code
-python-ok:
+python-ok: $(SETUP)
 	@$(PYTHON) -c "import aligner.generated" 2>/dev/null || { \
 	  echo "make: $(PYTHON) cannot import aligner.generated (aligner is not installed for it)." >&2; \
 	  echo "  Set up the project's venv once:  python3 -m venv .venv && .venv/bin/pip install -e '.[test]'" >&2; \

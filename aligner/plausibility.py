@@ -39,13 +39,13 @@ import math
 import warnings
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from . import columns as C
 from . import earth
 from .data import ImuData, MasterData
 from .errors import InputError
 from .io import LIMITS
+from .rotations import dcm_from_euler, rotvec_from_dcm
 
 G0_MPS2 = 9.80665
 #: the strapdown's pole margin (aligner.ins refuses to start closer), rad
@@ -234,11 +234,12 @@ def _master_rates(master: MasterData):
     nav = master.nav
     stride = max(1, len(nav.t_s) // MAX_RATE_EPOCHS)
     t = np.asarray(nav.t_s, dtype=float)[::stride]
-    rot = Rotation.from_euler("ZYX", np.asarray(nav.rpy_rad, dtype=float)[::stride, ::-1])
-    rel = (rot[:-1].inv() * rot[1:]).as_rotvec() / np.diff(t)[:, None]  # body axes, rad/s
+    c_bn = dcm_from_euler(np.asarray(nav.rpy_rad, dtype=float)[::stride])
+    # body axes, rad/s: the rotation C_b^n(k)^T C_b^n(k+1) between neighbouring epochs
+    rel = rotvec_from_dcm(np.einsum("nji,njk->nik", c_bn[:-1], c_bn[1:])) / np.diff(t)[:, None]
     lat = np.asarray(nav.lat_rad, dtype=float)[::stride]
     w_ie_n = np.column_stack([earth.OMEGA_IE_RADPS * np.cos(lat), 0 * lat, -earth.OMEGA_IE_RADPS * np.sin(lat)])
-    w_ie_b = rot.inv().apply(w_ie_n)
+    w_ie_b = np.einsum("nji,nj->ni", c_bn, w_ie_n)
     return 0.5 * (t[:-1] + t[1:]), rel + 0.5 * (w_ie_b[:-1] + w_ie_b[1:])
 
 
@@ -278,7 +279,7 @@ def _force_angles_deg(rpy, t, v, lat, h, f_slave) -> np.ndarray:
     and velocity predict, C_b^n^T (dv/dt - g), at each master epoch (Coriolis and
     transport terms, ~0.01 m/s^2, neglected)."""
     f_n = np.gradient(v, t, axis=0) - earth.gravity_ned_mps2(lat, h)
-    f_pred = Rotation.from_euler("ZYX", rpy[:, ::-1]).inv().apply(f_n)
+    f_pred = np.einsum("nji,nj->ni", dcm_from_euler(rpy), f_n)      # C_b^n^T f_n
     num = np.sum(f_pred * f_slave, axis=1)
     den = np.linalg.norm(f_pred, axis=1) * np.linalg.norm(f_slave, axis=1)
     return np.degrees(np.arccos(np.clip(num / np.where(den > 0, den, np.inf), -1.0, 1.0)))

@@ -107,7 +107,7 @@ def main(argv=None):
 
     rows = []
     for states, kw in ((15, {}), (21, {"estimate_misalignment": True, "estimate_lever_arm": True})):
-        kw = {"passes": 1, **kw}
+        kw = {"passes": 1, "grade": "paper", **kw}   # the grade given: the filter is timed, not a noise pass
         t_py = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="kalman", **kw), args.repeats)
         t_pys = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="kalman", ins="streaming", **kw),
                           1)
@@ -121,11 +121,12 @@ def main(argv=None):
             (f"Python, {states} states: aligner.estimate(...) (batch INS, default)", t_py, t_py),
             (f'Python, {states} states: aligner.estimate(..., ins="streaming")', t_pys, t_py),
         ]
-    kal = (lambda: _feed(online.Kalman({"passes": 1}, rate_hz=100.0, backend="c"), sim))
+    kal = (lambda: _feed(online.Kalman({"passes": 1, "grade": "paper"}, rate_hz=100.0, backend="c"), sim))
     dif = (lambda: _feed(online.Differential(None, rate_hz=100.0, backend="c"), sim))
     t_ok = _cpu_time(kal, args.repeats)
     t_od = _cpu_time(dif, args.repeats)
-    t_dc = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, backend="c"), args.repeats)
+    t_dc = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="differential", backend="c"),
+                      args.repeats)
 
     cc = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
     print(f"command: python3 benchmarks/c_kalman_bench.py --epochs {args.epochs} --repeats {args.repeats}")

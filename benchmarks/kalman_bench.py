@@ -35,6 +35,10 @@ from aligner.generated import kalman_state as S  # noqa: E402
 
 from aligner import columns as C  # noqa: E402
 from aligner.kalman import grade_noise, kalman_align  # noqa: E402
+
+#: the filter told the sensor's grade: these tables measure the filter, not the noise
+#: estimate that a record with no settings first runs (tests/test_honest_defaults.py)
+PAPER = {"grade": "paper"}
 from aligner.metrics import nees_band, t10  # noqa: E402
 from aligner.sim import simulate  # noqa: E402
 
@@ -52,7 +56,7 @@ def wall_times(n_rep=5):
         ts, cs = [], []
         for _ in range(n_rep):
             t0, c0 = time.perf_counter(), time.process_time()
-            kalman_align(sim.master, sim.slave, {**extra, "measurement_rate_hz": 10.0})
+            kalman_align(sim.master, sim.slave, {**extra, "measurement_rate_hz": 10.0, **PAPER})
             ts.append(time.perf_counter() - t0)
             cs.append(time.process_time() - c0)
         med, cpu = statistics.median(ts), statistics.median(cs)
@@ -68,7 +72,7 @@ def _nees_run(args):
     bg = rng.normal(0.0, g["bias_gyro_radps"])
     sim = simulate("S1", heading_deg=rng.uniform(0, 360), grade="paper", duration_s=60.0, seed=seed,
                    bias_acc_mps2=ba, bias_gyro_radps=bg)
-    out = kalman_align(sim.master, sim.slave, {"mode": mode}).details
+    out = kalman_align(sim.master, sim.slave, {"mode": mode, **PAPER}).details
     bias = slice(S.B_A.start, S.B_G.stop)     # (acc, gyro): the state's order
     p = out.P_final[bias, bias]
     e = np.r_[out.bias_acc_mps2[-1] - ba, out.bias_gyro_radps[-1] - bg]
@@ -87,7 +91,7 @@ def nees(seeds, jobs, mode):
 
 def _paper_run(heading):
     sim = simulate("S1", heading_deg=heading, grade="paper", duration_s=60.0, seed=100 + heading)
-    res = kalman_align(sim.master, sim.slave)
+    res = kalman_align(sim.master, sim.slave, PAPER)
     est = np.column_stack([res.series[c] for c in C.SERIES_BIAS])
     truth = np.r_[sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps]
     return t10(res.series[C.TIME], est, truth)
@@ -101,7 +105,7 @@ def paper_t10(jobs):
 def _obs_run(args):
     scen, meas = args
     sim = simulate(scen, heading_deg=30.0, grade="paper", duration_s=60.0, seed=7)
-    res = kalman_align(sim.master, sim.slave, {"measurements": meas})
+    res = kalman_align(sim.master, sim.slave, {"measurements": meas, **PAPER})
     ratio = np.r_[res.sigma_bias_acc_mps2 / res.extra["prior_sigma_bias_acc_mps2"],
                   res.sigma_bias_gyro_radps / res.extra["prior_sigma_bias_gyro_radps"]]
     obs = res.observable["bias_acc"] + res.observable["bias_gyro"]

@@ -1,64 +1,10 @@
-"""The paper's differential transfer alignment (formulation.md section 4.1).
+"""The paper's differential estimator (method "differential"): per-epoch bias solve and averaging.
 
-Pipeline, for a master navigation solution and a slave IMU on common epochs t_k:
-
-1. Transfer: the slave INS (aligner.ins.integrate) starts from the master's attitude,
-   velocity and position at t_0 and integrates the slave IMU alone.
-2. Errors, slave minus master, every epoch: the misalignment eps (rad, NED; C_hat =
-   exp([eps x]) C, aligner.misalignment, `misalignment_order`), the velocity error dv
-   (m/s, NED) and the position error dp = (dlat rad, dlon rad, dh m).
-3. Their rates eps' (rad/s), dv' (m/s^2) by a numerical differentiator (`differentiator`):
-   "central" -- numpy.gradient, second-order central differences (one-sided, second
-   order at the ends), any time steps; "savgol" -- the derivative of a local polynomial
-   fit (scipy.signal.savgol_filter deriv=1, `savgol_window_s`, `savgol_polyorder`),
-   uniform steps only.
-   The specific force at the epochs (aligner.samples.at_epochs) comes from the real
-   steps on a non-uniform grid (order 4; the C runtime keeps its order-2 two-cell mean).
-4. The six-equation bias solve every epoch (paper eq. 10-11, derive/bias_solve.py):
-   `solve` = "nonlinear" (default: closed form of the error equations without small-angle
-   truncation), "linear" (first-order closed form, the paper's equations) or
-   "rootfinder" (CasADi's rootfinder, `rootfinder_plugin` "newton" or "kinsol", on the
-   nonlinear residual; one function built once per process and mapped over the epochs).
-5. The per-epoch estimates x_k are averaged (`filter`):
-   "mean" (default) -- the expanding-window, time-weighted average of the estimates
-   since the start, y_k = sum_j dt_j x_j / sum_j dt_j. The per-epoch estimates are the
-   bias plus white-ish noise of density N (the central difference of integrated sensor
-   noise), so the average has no lag and its noise N / sqrt(window) is the Cramer-Rao
-   bound of a constant bias: T10 is a fraction of a second on the paper's experiment.
-   The first MEAN_START_EPOCHS epochs of each slave INS run (the record's start and each
-   feedback restart) are left out of the average (a short start): their rates come from
-   one-sided differences and, in the C runtime's causal INS, from its shortest rate
-   models, whose errors an average would carry for ever; until the first epoch the
-   average holds, the per-epoch estimate is reported. The per-epoch estimates within
-   BRIDGED_EXCLUDE_EPOCHS (2) epochs of a bridged sample (ImuData.bridged: put back
-   across a drop-out, its error larger) get weight 0 too: 5 epochs around a lone one
-   (the low-pass filter takes them as they are; so does the C runtime, which says so).
-   "lowpass" -- the paper's first-order low-pass filter (transfer function
-   1/(tau s + 1)), discretised exactly for an input held over each step:
-   y_k = y_{k-1} + (1 - exp(-dt_k / tau_k)) (x_k - y_{k-1}),  y_{-1} = 0
-   (`lowpass_init`="zero", the paper's figures start from zero) or x_0 ("first").
-   The time constant is scheduled: tau_k = max(lowpass_tau_s, lowpass_growth (t_k - t_0)).
-   With `lowpass_growth` = 0 this is the paper's fixed filter; its output noise then
-   stays at N / sqrt(2 tau) for ever (0.8 % of the paper's smallest biases at tau =
-   0.75 s). With growth g > 0 the memory grows with the record once t > tau/g, the
-   output noise falls like N / sqrt(2 g t) (within sqrt(1/(2g)) of the bound) and a
-   step's lag decays like (t_1 / t)^(1/g). Defaults: tau = 0.75 s (the step response is
-   within 2 % after 4 tau = 3 s, the paper's "about three seconds") and g = 0.2.
-   The paper's fixed filter is filter="lowpass", lowpass_growth=0.
-6. Optional feedback (`feedback_interval_s`): every interval the slave IMU is corrected
-   by the current filtered estimate and the slave INS is re-initialised from the master;
-   the per-epoch solve then sees only the residual bias, and its estimate plus the
-   correction continues the filter. This keeps eps and dv small, which large (MEMS)
-   biases need: without it, a 10 deg/s gyro bias turns the slave through pi in 18 s.
-
-Noise and sigma: the per-epoch estimates are white-ish noise around the bias (the
-central difference of integrated sensor noise is a two-sample mean of that noise). Its
-low-frequency density N_hat is measured per axis from the record by the Allan variance
-at a 0.2 s cluster (N^2 = AVAR(tau) tau for white noise; on a non-uniform grid the
-clusters are cut by time and their means weighted by the real steps) and propagated through the
-average (N_hat / sqrt(t - t_0 + dt_0)) or the filter recursion; with the low-pass filter
-sigma adds its lag (with a zero start: the step response not yet reached,
-P_k |y_k| / (1 - P_k), P_k = prod_j exp(-dt_j / tau_j)) in quadrature.
+The design (docs/formulation.md section 4.1) in full is docs/methods/differential.md: the
+slave INS's errors eps, dv against the master, their rates by numerical differentiation,
+the six-equation bias solve every epoch (nonlinear, linear or CasADi rootfinder), the
+average of the per-epoch estimates (the expanding-window mean, or the paper's low-pass
+filter), optional feedback, and the sigma from the per-epoch estimates' Allan density.
 
 Everything is vectorised over epochs; the only loops are over feedback segments and
 over filter chunks.
@@ -89,7 +35,7 @@ DIFFERENTIATORS = get_args(S.Differentiator)
 SOLVES = get_args(S.Solve)
 ROOTFINDER_PLUGINS = get_args(S.RootfinderPlugin)
 LOWPASS_INITS = get_args(S.LowpassInit)
-#: how the per-epoch estimates are averaged (module docstring, step 5)
+#: how the per-epoch estimates are averaged (docs/methods/differential.md, step 5)
 FILTERS = get_args(S.Filter)
 #: slave INS: aligner.ins.integrate (4th-order batch) or aligner.streaming.integrate (the C runtime's causal one)
 INS_CHOICES = get_args(S.Ins)
@@ -436,7 +382,7 @@ def _noise_density_t(t: np.ndarray, x: np.ndarray, tau_s: float, weights=None) -
 
 def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | None = None,
         imu_samples: str | None = None) -> DifferentialOutput:
-    """The differential estimator on a master and a slave record (module docstring).
+    """The differential estimator on a master and a slave record (docs/methods/differential.md).
 
     master: MasterData (navigation solution; its epochs may differ from the slave's,
     it is then resampled to them). slave: ImuData (body axes; f m/s^2, w rad/s).

@@ -1,41 +1,10 @@
-"""IMU-to-IMU regression (formulation.md section 4.3): the fastest path when the master
-has its own IMU.
+"""The IMU-to-IMU estimator (method "imu"): a direct regression of the slave IMU on the master's.
 
-Sample by sample, in slave axes, the slave model of formulation.md section 1:
-
-    w_s = C_sb (w - w' tau + w'' tau^2 / 2) + b_g + n_g
-    f_s = C_sb (f - f' tau + f'' tau^2 / 2 + L - L' tau [+ mean correction]) + b_a + n_a
-    L = w' x r + w x (w x r),  L' = w'' x r + w' x (w x r) + w x (w' x r)
-
-with w, f the master IMU (body axes, resampled to the slave epochs if needed), C_sb =
-expm(-[mu x]), theta = (b_a, b_g, mu, r, tau) as in aligner.windowed (b_a, b_g always,
-the others by option). The master's derivatives are 4th-order central differences of
-its samples; for interval-mean samples (both IMUs share the meaning) the derivative of
-the means is the mean of the derivative to O(dt^2), and the mean of w x (w x r) over an
-interval exceeds the product of the means by dt^2/12 w' x (w' x r) (the variance of a
-linear rate over the interval), which is added.
-
-The samples' noise is white and independent, so the exact likelihood weights each
-residual by its per-sample standard deviation sigma = N sqrt(rate) (rate the sensor's own
-for instant samples, whatever samples were dropped; N the density from a grade, given,
-or estimated from the residuals); Gauss-Newton with CasADi Jacobians (one
-SX Function per sample, mapped with the normal equations summed), covariance (J^T J)^-1
-of the whitened residuals, observability from aligner.observability (unobservable axes
-NaN, flag False). The series is the growing-window estimate at every update_interval_s,
-from cumulative sums of the per-sample normal equations linearised at the final
-estimate (exact for the biases, which enter linearly).
-
-With estimate_scale_factor / estimate_axis_misalignment the slave model carries the
-symmetric axis matrices of docs/sensor-model.md: w_s = (I + M_g) C_sb (...) + b_g and
-f_s = (I + M_a) C_sb (...) + b_a, the (...) as above, theta extended by the six
-SYM_ORDER entries of each (THETA_SLICES "M_a", "M_g"). The model is linear in M for a
-given C_sb, r and tau (with b_a, b_g and M alone it is exactly linear, and the
-Gauss-Newton covariance is the Cramer-Rao bound exactly). An entry of M with too little
-information of its own (:func:`weak_matrix_entries`: a gyro entry seen through the Earth
-rate only) is not estimated (zero, null, zero information) and the fit is redone without
-it: Gauss-Newton would otherwise step along it by its noise (up to the a-priori 0.05),
-moving the linearisation point of the products (I + M) C_sb and with it the flags of the
-well-determined unknowns.
+The design (docs/formulation.md section 4.3) in full is docs/methods/imu.md: the slave
+model sample by sample (biases, and optionally mu, lever arm, time offset and the axis
+matrices), weighted by the per-sample noise, Gauss-Newton with CasADi Jacobians, the
+growing-window series, and the weak axis-matrix entries left out. The fastest path when
+the master has its own IMU.
 
 Public: :func:`estimate_imu` (method "imu" of aligner.estimate), :func:`fisher_information`
 (the regression's Fisher information on a master IMU record, before any estimate: what

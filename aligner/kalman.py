@@ -1,142 +1,15 @@
-"""Kalman-filter transfer alignment, the reference method (Kain & Cloutier's rapid transfer
-alignment; a PSINS-style error-state filter).
+"""The Kalman-filter estimator (method "kalman"), the reference: noise from the record,
+the error-state model, the filter run and its result.
+
+The design (docs/formulation.md section 4.4) in full is docs/methods/kalman.md: the 15 to
+21-state error state (39 with the axis matrices and flexure of derive/kalman_ext.py), its
+discretisation per IMU step, the velocity / attitude / position measurements, the Joseph
+update on a scaled state, the feedforward and feedback modes, relinearisation passes,
+the initial covariance from the transfer, the noise measured from the record, and the
+observability flags.
 
     res = aligner.estimate(master, slave, method="kalman", measurements="velocity+attitude")
     res = kalman_align(master, slave, KalmanSettings(...))        # the same, plain function
-
-Model (derive/kalman.py, generated as aligner.generated.kalman): the error state
-
-    x = (eps rad NED, dv m/s NED, dp = (dL rad, dlon rad, dh m), b_a m/s^2, b_g rad/s,
-         [mu rad], [r m])    (layout: aligner.generated.kalman_state)        15 states; + 3 with estimate_misalignment, + 3 with
-                                 estimate_lever_arm (21: the PSINS-style filter)
-
-errors of the slave INS against the slave point's true state, slave minus master, eps as
-in formulation.md section 2 (C_hat = exp([eps x]) C); b_g, b_a the slave's biases, mu its
-mounting misalignment (C_sb = exp(-[mu x])) and r its lever arm (slave IMU minus the
-master's reference point), all in body axes; r enters the velocity, attitude and
-position measurements (derive/kalman.py). The time offset is not modelled (use the
-windowed method). Continuous dynamics x' = F x + G w with w the slave's white sensor noise (ARW, VRW) and an optional bias random walk, F evaluated at
-the master's state and the slave's (corrected) IMU at each step's midpoint, discretised
-per IMU step by the second-order series of derive/kalman.py (Phi = I + F dt + (F dt)^2/2,
-Qd = Qc dt + (F Qc + Qc F^T) dt^2/2), each step with its own dt. The midpoint IMU value
-is the order-2 one (the mean of the two instant samples, the interval mean itself), exact
-to O(h^2) on any grid, as the C filter takes it. A bridged sample (ImuData.bridged, put
-back across a drop-out) has BRIDGED_VARIANCE_FACTOR times the error variance of a
-measured one (aligner.gaps): the white noise (VRW, ARW) of the steps it enters is
-scaled by that (bridged_steps; the C filter does not, and says so in the result).
-
-Axis matrices and flexure (estimate_scale_factor, estimate_axis_misalignment,
-flexure="gauss-markov"; docs/sensor-model.md sections 5 and 6): the filter then runs
-derive/kalman_ext.py's 39-state model (aligner.generated.kalman_ext_state: the 21 above,
-then M_a, M_g as their six symmetric entries each, then the flexure angle theta and its
-rate per body axis), keeping the states asked for (state_index). F and G come from the
-generated kalman_ext_jacobians, the columns of M and theta evaluated with the master's
-IMU when it has one (model_signal); Phi, Qd by the same series, the flexure blocks
-exactly (flexure_discrete); H is the 21-state one with zero columns. Feedback corrects
-the IMU by (I + M_hat)^-1 too and leaves the flexure states in place (like the lever arm).
-M makes passes=None pick 2. The C backend refuses these options.
-
-With the axis matrices the bias and axis-matrix states are the raw sensor's additive
-errors db = b - b_hat, dM = M - M_hat (dM symmetric, like M and M_hat, in the gauge of
-docs/sensor-model.md section 2), not the residual bias and matrix of the corrected IMU:
-with the correction A = C_sb_hat^T (I + M_hat)^-1 the corrected specific force is f_c =
-A (f_s - b_a_hat) = f - dmu x f + A (db + dM f) (to first order in mu dM), so their F
-columns, and the white noise's, are derive/kalman_ext.py's (C (b + M f) in dv', C (b_g +
-M_g w) in eps') premultiplied by C A C^T (discrete_model_ext, correction=), and a
-feedback adds db, dM to b_hat, M_hat and leaves P as it is: the reset is exact, and a
-steady f keeps M f exactly as undetermined against b as it is (the same A on both). The
-residual of the corrected IMU, (I + M_hat)^-1 (I + M) - I, is not symmetric; composing
-it multiplicatively into M_hat and symmetrising drops a rotation of size |M_hat| |dM|
-and, with P kept, couples the poorly determined entries (S4: M_a xx, yy, xy, sigma
-~0.02) into the well determined ones (sigma ~1e-4): at consumer size (1.5 %, 10 mrad)
-the filter diverged that way on S4 (z of -37 and worse; benchmarks/axis_matrix_mc.py measures it).
-
-Segments (aligner.segments): estimate_segment runs the filter on one gap-free segment,
-the slave INS started from the master there, the unknowns' states from the earlier
-segments' combined estimate (sequential: it carries them).
-
-Measurements at `measurement_rate_hz` (every round(f_imu / rate) slave epochs; on a
-non-uniform grid -- jitter, bridged drop-outs -- by time: the first epoch at or after each
-multiple of that interval, measurement_epochs), any of
-`measurements` = "velocity", "attitude", "position" joined by "+":
-    velocity  v_slave - v_master, m/s NED (the slave INS moves with the slave point);
-              sigma_velocity_mps
-    attitude  eps = vee(log(C_slave C_master^T)) (attitude_form="rotvec"), or the wrapped
-              Euler differences (attitude_form="euler", H = M(rpy)^-1);  sigma_attitude_rad
-    position  ((R_N+h) dL, (R_E+h) cos L dlon, -dh), m NED;   sigma_position_m
-The measurement noise stands for the master's errors (the slave's own noise is process
-noise): for a simulated, error-free master it only needs to be small and positive; for a
-real master, set its accuracy.
-
-Covariance update in Joseph form, P = (I - K H) P (I - K H)^T + K R K^T, then
-symmetrised, on a state scaled by the prior sigmas (x = D x_s, P = D P_s D, so P_s starts
-at the identity and its entries stay within a few decades whatever the units: dL in rad
-is 1e-10 of a metre-sized error otherwise). This keeps P symmetric positive definite over
-long runs (tests/test_kalman.py runs hours).
-
-Slave INS and the two modes (`mode`):
-    "feedforward"  aligner.ins.integrate over the whole record with the raw slave IMU
-                   (the transfer: initialised from the master at t0); the filter
-                   estimates the full, growing error. Linear model accuracy limits it
-                   to small biases (eps must stay a small angle).
-    "feedback"     closed loop: every `feedback_interval_s` (rounded to whole measurement
-                   intervals) the running estimate is fed back. The slave IMU is
-                   corrected (f = C_sb_hat^T (f_s - b_a_hat), w likewise with b_g_hat),
-                   the slave INS restarts from its own state minus the estimated errors
-                   (C <- exp(-[eps x]) C, v - dv, p - dp) by another aligner.ins.integrate
-                   run, and the error, bias and mu states are reset to zero (the lever
-                   arm stays a state: nothing in the slave removes it). Keeps the
-                   errors small for large (MEMS) biases.
-Both use aligner.ins.integrate (the fourth-order strapdown the other methods use); the
-feedback mode calls it once per feedback interval (~2 ms a call).
-
-Relinearisation (`passes` > 1): the filter's model is linear in the errors it has not
-yet fed back, so what it sees before its first estimates (the first feedback interval,
-or the whole record in feedforward) carries the neglected second-order terms: with a
-mounting misalignment of mrads under rotation (S3, S4: mu x (mu x w) ~ 1e-6 rad/s) or
-MEMS biases, those early errors are tens of the final sigma and the final NEES shows it.
-Each further pass runs the filter again over the record with the slave IMU corrected from
-the start by the previous pass's estimate (the linearisation point, as an iterated EKF
-does; the prior width is unchanged, centred there), so the residual it linearises about
-is small. Cost: one run per pass. passes=None (the default) picks 2 in feedforward mode
-(paper biases drawn from the prior, 60 s: mean NEES 7.25 with one pass, above the 95 %
-band [4.97, 7.12] of 40 runs; 6.39 with two), with the misalignment estimated, or for
-MEMS-size gyro biases (LINEAR_LIMIT_RAD); else 1. A segment started from the earlier
-segments' estimate (estimate_segment) has its IMU corrected by it from the start, so
-the gyro rule takes that prior's sigma (one pass for a consumer-grade segment after the
-first: the second pass would cost as much again).
-
-Initial covariance from the transfer: the slave INS copies the master at t0, so its
-initial error is the master's own error, taken equal to the measurement sigmas; the
-biases start at zero with the grade's bias magnitude as sigma (`grade`, or
-sigma_bias_acc_mps2 / sigma_bias_gyro_radps), mu with sigma_misalignment_rad, r with
-sigma_lever_arm_m; the transfer copied the master's point, so the errors against the
-slave point start correlated with r (dv0 = -C (w_eb x r) ..., see _initial_covariance).
-Process noise from the grade (aligner.grades: densities, or per-sample std over
-sqrt(slave rate)) unless arw_rad_rts / vrw_mps_rts are given.
-
-With no grade (kalman_align) the noise, the bias prior and the measurement noise are
-measured from the record (noise_from_record). When the filter models the flexure
-(flexure="gauss-markov"), what the record measures holds the flexure too (the per-epoch
-gyro estimates carry theta', the acc ones theta x f, the attitude errors theta), so the
-model's share is taken out (record_flexure, flexure_white_density): the densities come
-from one-epoch differences of the per-epoch estimates less the model's exact share there,
-scaled by the pipeline's white-noise response (a seeded probe pass); an ARW hidden under
-the flexure rate (its share is ~20 times a tactical ARW even there) is taken at the
-statistic's standard error, an upper bound; a gyro axis holding less than half the
-model's flexure-rate share (the mount flexes less than the model says, or not at all) has
-nothing taken out on it; R's attitude differences lose the model's share
-(combination_variance; the velocity differences carry none of it: the slave INS follows
-the flexed slave). The prior keeps the whole Allan density (flexure and all),
-so it holds the bias. benchmarks/flexure_table.py --defaults measures it.
-
-Result: the final estimate and its one-sigma (sqrt of the diagonal of P), the series at
-the measurement epochs (and t0 with the prior) with sigma columns. An axis is flagged
-unobservable when its sigma is still above `observable_ratio` of its prior sigma (the
-data did not tell it); its value is then NaN in the result (the filter's number is kept
-in extra["filter_bias_*"]) and the unobserved directions of the bias block (eigenvectors
-of the prior-normalised covariance with eigenvalue above observable_ratio^2) are listed
-in extra["unobservable_directions"].
 """
 from __future__ import annotations
 
@@ -212,7 +85,7 @@ _BLOCK_STEPS = 2000
 
 
 #: the filter's settings: aligner.settings.KalmanSettings (re-exported here; the
-#: field documentation there, the model in this module's docstring)
+#: field documentation there, the model in docs/methods/kalman.md)
 KalmanSettings = KS.KalmanSettings
 
 
@@ -675,7 +548,7 @@ def discrete_model_ext(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q
     (flexure_discrete). q_psd: the 12 densities of the base model; flex: flexure_model().
     correction: None, or (A_a, A_g) (3, 3) the matrices the slave's IMU is corrected by
     (C_sb_hat^T (I + M_hat)^-1, constant over the block): the columns of the biases'
-    and the axis matrices' additive errors b - b_hat, dM (module docstring) and of the
+    and the axis matrices' additive errors b - b_hat, dM (docs/methods/kalman.md) and of the
     white sensor noise become C A C^T times the generated ones (C = C_b^n at the
     midpoint).
     signal: None, or (f, w) (N, 3) the specific force and rate the columns of the axis
@@ -952,7 +825,7 @@ def bridged_psd(q_psd) -> np.ndarray:
 
 def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = None,
         start_prior: KalmanStart | None = None, schedule: str = "time") -> KalmanOutput:
-    """The filter on a master record and a slave IMU record (module docstring).
+    """The filter on a master record and a slave IMU record (docs/methods/kalman.md).
 
     master: MasterData (resampled to the slave's epochs if they differ, see
     aligner.epochs.common_epochs). slave: ImuData (body axes; f m/s^2, w rad/s); its
@@ -1155,7 +1028,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 # residual bias of the corrected IMU is C_sb_hat^T (b - b_hat): map it back
                 if ext:
                     # ... with the axis matrices the states are the raw sensor's additive
-                    # errors b - b_hat, M - M_hat (module docstring): added
+                    # errors b - b_hat, M - M_hat (docs/methods/kalman.md): added
                     corr_g, corr_a = corr_g + est[B_G], corr_a + est[B_A]
                     corr_ma, corr_mg = corr_ma + est[M_A], corr_mg + est[M_G]
                 else:
@@ -1169,7 +1042,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 x[lever_red] = x_lever
                 feedback_at.append(t[b])
 
-        # relinearise: the next pass starts from this pass's final estimate (see module docstring)
+        # relinearise: the next pass starts from this pass's final estimate (see docs/methods/kalman.md)
         final = rows_est[-1]
         corr0 = (final[B_G], final[B_A], final[MU], final[M_A], final[M_G])
     est = np.array(rows_est)

@@ -422,8 +422,8 @@ _measurements.allowed = "distinct names of velocity, attitude, position joined b
 
 @dataclasses.dataclass(frozen=True)
 class KalmanSettings(RecordSettings):
-    """Settings of the error-state Kalman filter (aligner.kalman; its module docstring
-    explains each).
+    """Settings of the error-state Kalman filter (aligner.kalman;
+    docs/methods/kalman.md explains each).
 
     sigma_velocity_mps, sigma_attitude_rad, sigma_position_m are the measurement noise
     (the master's error) and the initial error of the transfer; None (default): measured

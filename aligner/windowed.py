@@ -1,136 +1,12 @@
-"""Windowed least squares transfer alignment with CasADi (formulation.md section 4.2).
+"""The windowed least-squares estimator (method "windowed", CasADi): model, fit, windows.
 
-Model. The slave INS starts from the master's state at t_0 and integrates the slave IMU
-alone (aligner.ins.integrate). Its errors against the master at every epoch t_k,
-
-    x_k = (eps_k rad NED, dv_k m/s NED),   dp_k = (dlat rad, dlon rad, dh m)
-
-obey the error equations without small-angle truncation (derive/bias_solve.py, the
-generated CasADi residual ``bias_residual_nonlinear``, solved for the rates):
-
-    x' = g(x, dp; master attitude C, v, lat, h; slave f_s; dw, df) + G (n_g, n_a)
-
-where dw = w_s - w_true, df = f_s - f_true are the slave's sensor errors (slave axes),
-predicted from the unknowns theta of the slave model of formulation.md section 1:
-
-    f_s = C_sb [f + L](t - tau) + b_a,   w_s = C_sb w(t - tau) + b_g,   L = w' x r + w x (w x r)
-    C_sb = expm(-[mu x]),  f(t - tau) ~ f - f' tau + f'' tau^2 / 2 (same for w),  L(t - tau) ~ L - L' tau
-
-    theta = (b_a m/s^2 [3], b_g rad/s [3], mu rad [3], r m [3], tau s [1], M_a [6], M_g [6])
-
-b_a, b_g are always estimated, mu, r (lever arm, master to slave, body axes) and tau
-(slave time stamp minus true time) by option; the rest are held at zero. f, w (the
-master's body specific force and rate) and their derivatives come from the master IMU
-when the master has one, otherwise from its navigation solution by 4th-order central
-differences; only mu, r, tau and the axis matrices need them.
-
-Axis matrices (docs/sensor-model.md): the slave reads f_s = (I + M_a) C_sb f + b_a and
-w_s = (I + M_g) C_sb w + b_g with M symmetric (the gauge: every rotation is in C_sb), six
-entries each in aligner.segments.SYM_ORDER (xx, yy, zz, xy, xz, yz; names "M_a_xx" ...).
-The step's sensor errors are then df = (I + M_a) C_sb f_seen + b_a - f and dw likewise
-(:func:`_sensor_errors`): exact in M, no small-M expansion. estimate_scale_factor adds the
-diagonals of both matrices, estimate_axis_misalignment the off-diagonals; the compiled step
-is keyed by the set of active unknowns and contains the matrices only when one of their
-entries is active (without them the step is the model's of before, operation for
-operation). What the record determines follows docs/sensor-model.md section 3 (a term
-is seen only through the variation of the signal it multiplies) and is flagged by the
-same criterion as every unknown (aligner.fisher; scale ABSOLUTE_SCALES["M_a"], ["M_g"]).
-
-Flexure (setting flexure="gauss-markov"; flexure_freq_hz, flexure_damping,
-flexure_sigma_rad): the slave flexes against the master by an angle theta(t) per axis,
-a stationary 2nd-order Gauss-Markov process (theta'' + 2 zeta w_n theta' + w_n^2 theta =
-white, std sigma), C_sb(t) = exp(-[(mu + theta) x]), the slave's gyro sees theta'. Its
-slave INS then follows the flexed slave, and to first order in theta the step residuals
-gain (:func:`flexure_loads`)
-
-    attitude rows: C_k (theta_k+1 - theta_k) + dt_k C_k [w_k x] theta_k
-    velocity rows: dt_k C_k [f_k x] theta_k
-
-(the slave INS's attitude carries theta - theta_0, the model expects none, and the model's
-coupling of that attitude error with the rotation, w the master's body rate, differs from
-the flexed slave's by [w x] theta; the slave's f is rotated by theta and rotated back by
-that attitude, the model rotates it by the measured attitude error). Checked against the
-residuals of a flexed and an unflexed copy of one record, step by step and summed
-(tests/test_windowed_axis_flexure.py predicts the error of the estimate from the drawn
-angle). Zero mean, strongly coloured (correlation time 1 / (zeta w_n),
-a few tenths of a second at a wing's few Hz), and large against the white noise: the
-white model's sigma is too small by a factor ~1.7 (accelerometer) to ~2.2 (gyro) at 1 mrad and
-2 Hz (S3, benchmarks/README.md).
-What is done: the nuisance enters the covariance, not the fit. The estimate stays the
-white model's least squares (the flexure is zero-mean, so it is unbiased; and for the
-biases, which are constants, and the slowly varying signatures of mu and M, least squares
-is asymptotically as efficient as the generalised one under stationary coloured noise:
-Grenander's theorem, only the spectrum near zero frequency matters), and its covariance
-is the sandwich P (H + S) P, P = (J^T J)^-1 the white bound, H = J^T J, S = sigma^2 sum_a
-E_a^T R E_a with R the GM's autocorrelation over the epochs (:func:`flexure_covariance`,
-summed out to FLEXURE_TIME_CONSTANTS time constants as a convolution). The attitude
-increments telescope (their share of the gyro bias is (theta_N - theta_0) / T, variance 2
-sigma^2 / T^2), the velocity term averages (g^2 S_theta(0) / T, S_theta(0) = 4 zeta sigma^2
-/ w_n): both come out of the same E. Not done: a whitening of the banded covariance of the
-increments (a generalised least squares, N x 6 residuals with a band of ~100 steps per
-window: the gain is small, see above), and estimating theta itself (it is 3 unknowns per
-epoch). Left out as second order: theta^2 terms (g sigma^2 ~ 1e-5 m/s^2 on the vertical
-axis) and the midpoint stage. The noise should be given (densities or grade) with a
-flexing slave: estimated from the record it would take the flexure's coloured power for
-sensor noise. The consistency check (block chi-square) still tests the white model.
-
-Likelihood. eps and dv are integrals of the white sensor noise: their errors are
-correlated random walks, so fitting x_k itself with a diagonal weight would be wrong
-(the reported sigma would be too small by a factor growing like sqrt(N)). The state x is
-Markov and, with a noise-free master, measured exactly at every epoch, so the exact
-likelihood factorises over the epochs: the residual of step k is the increment
-
-    r_k = x_{k+1} - Phi(x_k, dp_k, dp_{k+1}; theta)     (one third-order Runge-Kutta
-                                                          step of the nonlinear ODE)
-
-whose noise is the sensor noise integrated over the step, independent between steps,
-covariance Q_k = dt_k v_k G diag(N_g^2, N_a^2) G^T with G = blockdiag(C, C) (the noise
-Jacobian; exact up to rounding at eps = 0, and to O(eps) otherwise). Residuals are
-whitened with Q_k^(-1/2) = (dt_k v_k)^(-1/2) blockdiag(diag(1/N_g) C^T, diag(1/N_a) C^T).
-This is what makes the covariance (J^T W J)^-1 the Cramer-Rao bound. Every step has its
-own dt_k (records as they come: clock jitter, bridged drop-outs), and v_k = 1 except for
-a step that integrates a bridged sample (ImuData.bridged: put back by interpolation,
-error variance aligner.gaps.BRIDGED_VARIANCE_FACTOR times a measured one's), which
-weighs less (:func:`step_variance`). The conversions of the samples (aligner.samples
-at_epochs / at_midpoints) and the master's derivatives use the real steps too. The formulation's eps_0,
-dv_0 drop out: the increments condition on the measured x_k (the slave is initialised
-from the master, and the master is taken noise-free; a noisy master would need a state
-space smoother, not done here). The position error dp has no noise of its own (dp' is a
-function of dv), so it enters as known data, not as a residual.
-
-Discretisation: Kutta's third-order step with the master data at the epochs and at the
-step midpoints (Simpson weights: the forcing C dw, C df, which carries mu and the lever
-arm and varies at the maneuver's frequency, is integrated exactly up to cubics; Heun's
-trapezoid left a systematic O(dt^2 w^2 / 12) relative error there, 20 sigma on mu_z in
-paper grade). tests/test_windowed.py checks that on a noise-free slave the estimate's
-error is a small fraction of the bound. The
-linearised model (generated F, B) would miss the second-order terms (1/2 [eps x]^2 f_n ~
-1e-6 m/s^2 after 60 s of the paper's biases, comparable to the bound); the test shows
-that too.
-
-Solver: Gauss-Newton on the whitened residuals; Jacobians by CasADi (one SX Function
-for a step, mapped over the epochs). Directions the window does not determine (see
-aligner.observability) are left out of the step (pseudo-inverse) and reported as
-unobservable with NaN value and sigma. Windows:
-
-- "batch": one window over the whole record.
-- "growing": the estimate as data arrives (every `update_interval_s`), the normal
-  equations accumulated block by block (each linearised at the then-current estimate,
-  warm start; blocks of max(update_interval_s, 1 s)), re-linearised when the estimate
-  has moved by more than RELINEARISE_SIGMA sigma from a block's linearisation point,
-  and a final full Gauss-Newton pass.
-- "sliding": the last `window_s` seconds only (bounded cost; tracks slowly varying biases).
-
-Records and segments: :func:`estimate_windowed` (method "windowed" of aligner.estimate)
-hands the record to aligner.segments.estimate, which cuts it into gap-free segments and
-calls :func:`estimate_segment` on each: the fit on one segment, its unknown vector and
-Fisher information (the Gauss-Newton normal matrix at the solution) for combining. The
-series' update interval is coarsened to the record's series_step_s when that is longer
-(the growing window then solves only where a row is written).
-
-Speed: the step, its normal-equation terms and its residual alone are CasADi functions
-compiled to C once per machine, evaluated over the steps by a C loop that reads the numpy
-arrays in place (:class:`_Loop`); without a C compiler, CasADi maps them.
+The design (docs/formulation.md section 4.2) in full is docs/methods/windowed.md: the
+slave INS's errors eps, dv against the master, their step increments whitened by the
+sensor noise integrated over each step (the exact likelihood, so (J^T W J)^-1 is the
+Cramer-Rao bound), the unknowns b_a, b_g and optionally mu, lever arm, time offset and
+the axis matrices (docs/sensor-model.md), the flexure nuisance in the covariance,
+Gauss-Newton over a batch, growing or sliding window, the causal bootstrap for large
+biases, and the compiled step.
 
 Public: :func:`estimate_windowed`, :func:`estimate_segment`, :func:`prepare`
 (:class:`WindowedData`), :func:`gauss_newton`, :class:`GrowingWindow`,
@@ -1412,7 +1288,7 @@ def _open_loop(master: MasterData, slave: ImuData, *, window: str, window_s: flo
     estimate_lever_arm (r, m, master to slave, body axes), estimate_time_offset (tau, s,
     slave stamp minus true time), estimate_scale_factor (the diagonals of M_a, M_g),
     estimate_axis_misalignment (their off-diagonals): optional unknowns. flexure, flexure_*:
-    the flexure nuisance (module docstring, "Flexure"). series_interval_s: the series' step
+    the flexure nuisance (docs/methods/windowed.md, "Flexure"). series_interval_s: the series' step
     when coarser than update_interval_s (the record's series_step_s): the growing and
     sliding windows then solve only at the series' epochs.
 
@@ -1617,7 +1493,7 @@ def flexure_loads(data: WindowedData, theta, active, chunk_steps: int = 20000) -
 def flexure_covariance(data: WindowedData, theta, active, fisher, pinv, freq_hz, damping, sigma_rad,
                        chunk_steps: int = 20000):
     """(cov (p, p), lags): the covariance of the active unknowns' estimate when the slave
-    flexes by a 2nd-order Gauss-Markov angle theta(t) per body axis (module docstring,
+    flexes by a 2nd-order Gauss-Markov angle theta(t) per body axis (docs/methods/windowed.md,
     Flexure): P (H + S) P, P = pinv (the white model's (J^T J)^+ of the active unknowns),
     H = fisher (their J^T J: the white noise's share), S the flexure's: the score sum_k
     J_k^T r_k moves by sum_j E_j theta_j (:func:`flexure_loads`) and S = sum_a sigma_a^2

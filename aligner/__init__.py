@@ -1,6 +1,6 @@
 """aligner: in-motion transfer alignment of a slave IMU against a master INS.
 
-The stable API (formulation.md section 8) is re-exported here lazily, so that importing
+The stable API (docs/formulation.md section 8) is re-exported here lazily, so that importing
 one part never pays for, or breaks on, another.
 """
 from __future__ import annotations

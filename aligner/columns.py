@@ -1,4 +1,4 @@
-"""Data contracts: CSV column names, units and frames (formulation.md section 7).
+"""Data contracts: CSV column names, units and frames (docs/formulation.md section 7).
 
 Written once here and imported everywhere else; never retype a column name.
 
@@ -32,7 +32,7 @@ DEGREE_VARIANTS = {
     "wz_radps": "wz_degps",
 }
 
-#: IMU sample meanings (formulation.md section 7).
+#: IMU sample meanings (docs/formulation.md section 7).
 IMU_SAMPLES = ("instant", "mean-prev", "mean-next")
 
 #: estimate series CSV.

@@ -55,7 +55,7 @@ class ImuData:
     """IMU samples at N epochs, body frame.
 
     t_s: (N,) s. f_b_mps2: (N, 3) specific force, m/s^2. w_ib_b_radps: (N, 3) angular rate
-    of body w.r.t. inertial space, rad/s. samples: what a sample means (formulation.md
+    of body w.r.t. inertial space, rad/s. samples: what a sample means (docs/formulation.md
     section 7): "instant" (value at t_k), "mean-prev" (mean over [t_k-1, t_k]),
     "mean-next" (mean over [t_k, t_k+1]). source: the file (or "<...>") the samples came
     from, for messages. bridged: None, or (N,) booleans: True for a sample that was not

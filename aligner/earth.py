@@ -1,4 +1,4 @@
-"""WGS-84 Earth model for the NED mechanization (formulation.md section 2).
+"""WGS-84 Earth model for the NED mechanization (docs/formulation.md section 2).
 
 Thin, documented wrappers over the code generated from the symbolic derivation in
 derive/earth.py (module ``aligner.generated.earth``, regenerate with ``make derive``).

@@ -1,4 +1,4 @@
-"""`aligner.estimate`: one entry point for every estimator (formulation.md section 8).
+"""`aligner.estimate`: one entry point for every estimator (docs/formulation.md section 8).
 
     res = aligner.estimate(master, slave, method=None, imu_samples=None, **settings)
 
@@ -111,7 +111,7 @@ def estimate(master, slave, method: str | None = None, imu_samples: str | None =
              progress: Callable | None = None, **settings) -> EstimateResult:
     """Slave IMU biases from a master INS record and a slave IMU record.
 
-    master: MasterData or a master CSV path / dict of arrays (formulation.md section 7:
+    master: MasterData or a master CSV path / dict of arrays (docs/formulation.md section 7:
     attitude rad ZYX, NED velocity m/s, lat/lon rad, h m; optionally its IMU). slave:
     ImuData or a slave CSV path / dict (body axes; f m/s^2, w rad/s). method: a key of
     METHODS, or None for :func:`default_method` (imu when the master carries its IMU,

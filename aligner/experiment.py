@@ -1,9 +1,9 @@
-"""The paper's experiment (formulation.md section 6) and its tables.
+"""The paper's experiment (docs/formulation.md section 6) and its tables.
 
 `run_experiment` simulates one record per initial heading and estimates the biases by
 the differential method; `table_rows` turns the runs into one row per (heading, bias
 axis): truth, estimate at ~3 s and at the end, relative error, error in Cramer-Rao
-bounds N / sqrt(T) and T10 (formulation.md section 5). `cramer_rao_rows` gives the
+bounds N / sqrt(T) and T10 (docs/formulation.md section 5). `cramer_rao_rows` gives the
 bounds of every sensor grade. The `format_*` functions lay the rows out as fixed-width
 text or Markdown; `aligner demo` prints and writes them.
 """
@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-#: the paper's experiment (formulation.md section 6).
+#: the paper's experiment (docs/formulation.md section 6).
 DEFAULT_HEADINGS_DEG = tuple(range(0, 360, 45))
 DEFAULT_SEED = 1
 #: the times the table reports, s (the paper's ~3 s, and the record's end).
@@ -30,7 +30,7 @@ def cramer_rao_rows(gyro_bias_radps: float = 1e-6, fraction: float = 0.1, rate_h
     ARW rad/sqrt(s); a per-sample std sigma is N = sigma / sqrt(rate_hz)), the grade's
     smallest listed bias (or the top of its drawn range), the bound N / sqrt(T) at 3 s
     and 60 s, and the time T = (N / (fraction |b|))^2 at which the bound reaches
-    `fraction` of the grade's bias and of a gyro bias of gyro_bias_radps (formulation.md 5:
+    `fraction` of the grade's bias and of a gyro bias of gyro_bias_radps (docs/formulation.md section 5:
     nothing else unknown)."""
     from .grades import GRADES
     from .metrics import cramer_rao_bound, time_to_bound_s
@@ -49,7 +49,7 @@ def cramer_rao_rows(gyro_bias_radps: float = 1e-6, fraction: float = 0.1, rate_h
 
 
 BOUNDS_NOTE = ("Cramer-Rao bound N/sqrt(T) on a constant bias, white noise of density N, nothing else "
-               "unknown (formulation.md 5); a grade's bias is its smallest axis, or the top of its drawn range")
+               "unknown (docs/formulation.md section 5); a grade's bias is its smallest axis, or the top of its drawn range")
 
 
 def format_bounds(rows, gyro_bias_radps: float = 1e-6, markdown: bool = False) -> str:

@@ -1,4 +1,4 @@
-"""Sensor grades (formulation.md section 6): one home for what a grade means.
+"""Sensor grades (docs/formulation.md section 6): one home for what a grade means.
 
 A :class:`SensorGrade` holds a slave IMU class's constant biases (fixed per axis, or a
 magnitude range drawn per axis with a random sign), its white noise (a density, or a
@@ -133,7 +133,7 @@ FLEXURE_DAMPING = 0.1
 FLEXURE_SIGMA_RAD = 1e-3
 
 
-#: The grades of formulation.md section 6, by name.
+#: The grades of docs/formulation.md section 6, by name.
 GRADES: dict[str, SensorGrade] = {g.name: g for g in (
     # "per-sample std one tenth of the smallest bias": a per-sample spec, N = std/sqrt(rate)
     SensorGrade("paper", bias_acc_mps2=(0.001, 0.002, 0.003), bias_gyro_radps=(1e-6, 5e-6, 8e-6),

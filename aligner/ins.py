@@ -1,4 +1,4 @@
-"""NED strapdown inertial navigation over arrays (the slave INS of formulation.md section 1).
+"""NED strapdown inertial navigation over arrays (the slave INS of docs/formulation.md section 1).
 
     C' = C [w_ib_b x] - [w_in x] C,   v' = C f_b - (2 w_ie + w_en) x v + g,
     (lat', lon', h') = (vn / (R_N + h), ve / ((R_E + h) cos lat), -vd)
@@ -69,7 +69,7 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
     w_ib_b_radps: (N, 3) body rate w.r.t. inertial space, in body axes, rad/s.
     initial: the state at t_s[0] (attitude ZYX roll/pitch/yaw rad, NED velocity m/s,
         geodetic lat/lon rad, ellipsoidal height m).
-    imu_samples: what sample k means (formulation.md section 7): "instant" — the rate at
+    imu_samples: what sample k means (docs/formulation.md section 7): "instant" — the rate at
         t_k; "mean-prev" — the mean over [t_{k-1}, t_k] (sample 0 then covers the step
         before t_0, taken equal to the first step); "mean-next" — the mean over
         [t_k, t_{k+1}] (the last sample covers the step after t_{N-1}).

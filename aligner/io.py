@@ -1,6 +1,6 @@
 """Reading, checking, resampling and writing the master, slave and series files.
 
-File formats are formulation.md section 7; column names and units come from
+File formats are docs/formulation.md section 7; column names and units come from
 aligner.columns. Every reader validates before anything is computed and raises
 aligner.errors.InputError naming the file, the column and the line (header = line 1;
 for a dict of arrays, the row) of the first problem found:
@@ -543,7 +543,7 @@ def _check_range(t: _Table, c: str, name: str, raw: np.ndarray, si: np.ndarray) 
 
 # --- public readers ------------------------------------------------------------------------
 def load_master(source, *, path_hint: str | None = None, imu_samples: str = "instant") -> MasterData:
-    """Read and check a master file (formulation.md section 7).
+    """Read and check a master file (docs/formulation.md section 7).
 
     source: a CSV path, or a dict (column name -> 1-D array) checked the same way and
     shown in messages as path_hint or "<dict>" (a hint in angle brackets quotes rows; any
@@ -583,7 +583,7 @@ def master_from_table(t: _Table, imu_samples: str = "instant") -> MasterData:
 
 
 def load_imu(source, samples: str = "instant", *, path_hint: str | None = None) -> ImuData:
-    """Read and check a slave IMU file (formulation.md section 7).
+    """Read and check a slave IMU file (docs/formulation.md section 7).
 
     source: a CSV path or a dict of arrays (shown as path_hint or "<dict>", as in
     load_master). Columns

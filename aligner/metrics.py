@@ -1,4 +1,4 @@
-"""Figures of merit of an estimate (formulation.md section 5): one home for each.
+"""Figures of merit of an estimate (docs/formulation.md section 5): one home for each.
 
 t10 / settling_time_s: when an estimate series settles inside a band around the truth.
 nees / nees_band: the normalised estimation error squared and its chi-square band.
@@ -25,7 +25,7 @@ def time_to_bound_s(density, bias, fraction: float = 0.1):
 
 
 def t10(t_s, estimates, truth, fraction: float = 0.1) -> np.ndarray:
-    """T10 per axis (formulation.md section 5): the time after which |estimate - truth|
+    """T10 per axis (docs/formulation.md section 5): the time after which |estimate - truth|
     <= fraction |truth| holds to the end of the series.
 
     t_s (N,): the series' times, s (measured from whatever origin they carry: an

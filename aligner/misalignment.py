@@ -1,4 +1,4 @@
-"""Misalignment eps between the master's and the slave's frames (formulation.md section 2).
+"""Misalignment eps between the master's and the slave's frames (docs/formulation.md section 2).
 
     C_hat_b^n = exp([eps x]) C_b^n
 

@@ -1,4 +1,4 @@
-"""Monte Carlo harness: many seeds per case, figures of merit of formulation.md section 5.
+"""Monte Carlo harness: many seeds per case, figures of merit of docs/formulation.md section 5.
 
 A case is (scenario, initial heading, sensor grade, method, record length, rate); a run
 is one simulated record of a case with one seed, estimated by the method. Every run is
@@ -47,7 +47,7 @@ import numpy as np
 from . import columns as C
 from .metrics import nees, nees_band, t10  # noqa: F401  (the figures of merit, re-exported for the harness)
 
-#: S1 at the paper's eight headings, then S2-S4 at heading 0 (formulation.md section 6)
+#: S1 at the paper's eight headings, then S2-S4 at heading 0 (docs/formulation.md section 6)
 DEFAULT_SCENARIOS = tuple(("S1", float(h)) for h in range(0, 360, 45)) + (("S2", 0.0), ("S3", 0.0), ("S4", 0.0))
 DEFAULT_GRADES = ("paper", "tactical", "consumer")
 #: times of the results table, s

@@ -10,7 +10,7 @@ Phantom 4 RTK carries four Xsens DOT IMUs; see the data's README.md for what was
     flight.imus[1]       # ImuData, DOT 1 in the project's body frame (x fwd, y right, z down)
     flight.master        # MasterData: the drone's navigation solution (GT.csv, 10 Hz)
 
-Frames and units after reading (formulation.md section 2):
+Frames and units after reading (docs/formulation.md section 2):
 
 - IMU: t_s in s (the files' shared `time` column), f_b_mps2 in m/s^2 (specific force),
   w_ib_b_radps in rad/s, resolved in the project's body axes x forward, y right, z down.

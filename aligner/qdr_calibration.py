@@ -14,7 +14,7 @@ Model (units: rad/s, m/s^2, s, m; vectors in the body axes x fwd, y right, z dow
     f_s(t) = C (I + S_a) [f_r + w_r' x l + w_r x (w_r x l)](t - dt) + b_a + n_a
 
 s = slave, r = reference (e.g. DOT 4 and DOT 1). C = exp(-[mu x]) is the mounting
-misalignment (formulation.md's C_sb = I - [mu x] to first order, here exact); l the lever
+misalignment (docs/formulation.md section 1's C_sb = I - [mu x] to first order, here exact); l the lever
 arm from the reference to the slave in the reference's axes (m); S, S_a small symmetric
 matrices, the two triads' relative scale-factor (diagonal) and non-orthogonality
 (off-diagonal) errors — C (I + S) is the polar decomposition of the general linear map
@@ -642,7 +642,7 @@ def _biases_and_misalignment(cal) -> dict:
 
 
 def drone_result(cal: DroneCalibration, flight, slave_imu: int):
-    """The EstimateResult (formulation.md 7) of :func:`dot_vs_drone` for DOT slave_imu of
+    """The EstimateResult (docs/formulation.md section 7) of :func:`dot_vs_drone` for DOT slave_imu of
     `flight`: every unknown reported is observable (the fit's sigma is HAC)."""
     from .result import build_result
 
@@ -659,7 +659,7 @@ def drone_result(cal: DroneCalibration, flight, slave_imu: int):
 
 
 def relative_result(cal: RelativeCalibration, flight, master_imu: int, slave_imu: int):
-    """The EstimateResult (formulation.md 7) of :func:`relative_calibration` of DOT
+    """The EstimateResult (docs/formulation.md section 7) of :func:`relative_calibration` of DOT
     slave_imu against DOT master_imu of `flight`, with the calibration's observable flags
     (values are kept on every axis, as the calibration reports them, except the axis
     matrices: an entry not observable, or not estimated, is NaN, written null; its sigma

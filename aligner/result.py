@@ -1,9 +1,9 @@
-"""The estimate: what every estimator returns and what the CLI writes (formulation.md 7, 8).
+"""The estimate: what every estimator returns and what the CLI writes (docs/formulation.md sections 7, 8).
 
 `EstimateResult` holds the slave's bias estimates with their one-sigma uncertainties,
 which axes the maneuver made observable, the estimate series against time and,
 when estimated, the optional unknowns. `to_json()` writes the result JSON of
-formulation.md section 7 (keys from aligner.columns.RESULT_*); `save_series()` writes
+docs/formulation.md section 7 (keys from aligner.columns.RESULT_*); `save_series()` writes
 the series CSV.
 
 NaN policy: JSON has no NaN. A value or sigma that is not finite is written as null, and
@@ -58,7 +58,7 @@ class EstimateResult:
     series: the estimate series against time, the series CSV's columns as (N,) arrays,
         keys aligner.columns.SERIES and optionally SERIES_SIGMA.
     misalignment_rad: optional (3,) mounting misalignment mu of the slave w.r.t. the
-        master body axes (C_sb = I - [mu x], formulation.md 1), rad.
+        master body axes (C_sb = I - [mu x], docs/formulation.md section 1), rad.
     lever_arm_m: optional (3,) position of the slave IMU relative to the master IMU,
         master body axes, m.
     time_offset_s: optional scalar, slave time stamp minus the master time of the same
@@ -166,7 +166,7 @@ class EstimateResult:
 
     # --- JSON -------------------------------------------------------------------------
     def to_dict(self, *, include_series: bool = False) -> dict:
-        """The result as JSON-native values (formulation.md section 7 keys).
+        """The result as JSON-native values (docs/formulation.md section 7 keys).
 
         Non-finite values (only allowed on unobservable axes) become None. With
         include_series the series columns are added under "series" as lists.
@@ -193,7 +193,7 @@ class EstimateResult:
         return out
 
     def to_json(self, *, include_series: bool = False, indent: int | None = 2) -> str:
-        """The result JSON (formulation.md section 7) as a string; floats exact (repr)."""
+        """The result JSON (docs/formulation.md section 7) as a string; floats exact (repr)."""
         # allow_nan=False: a NaN that slipped past the conversion fails loudly
         return json.dumps(self.to_dict(include_series=include_series), indent=indent,
                           allow_nan=False)

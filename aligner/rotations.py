@@ -1,4 +1,4 @@
-"""Rotations, one home (formulation.md sections 1-2): DCMs, Euler angles, rotation
+"""Rotations, one home (docs/formulation.md sections 1-2): DCMs, Euler angles, rotation
 vectors, the skew matrix and the mounting rotation expm(-[mu x]).
 
 Conventions: Euler angles are roll, pitch, yaw (ZYX: C_b^n = Rz(yaw) Ry(pitch) Rx(roll)),
@@ -54,7 +54,7 @@ MAX_MOUNTING_RAD = np.pi
 
 
 def mounting_dcm(mu_rad, form="exp") -> np.ndarray:
-    """C_sb for a mounting misalignment mu (rad, body axes; formulation.md section 1):
+    """C_sb for a mounting misalignment mu (rad, body axes; docs/formulation.md section 1):
     expm(-[mu x]) ("exp", a rotation) or its first order I - [mu x] ("linear").
     ValueError for a mu that is not finite or turns by more than MAX_MOUNTING_RAD."""
     mu = np.asarray(mu_rad, dtype=float)

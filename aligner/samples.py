@@ -1,4 +1,4 @@
-"""What an IMU sample means, and converting samples by their meaning (formulation.md 7).
+"""What an IMU sample means, and converting samples by their meaning (docs/formulation.md section 7).
 
 A sample x_k of an IMU series at epochs t_k is one of aligner.columns.IMU_SAMPLES:
 "instant" (the value at t_k), "mean-prev" (the mean over [t_{k-1}, t_k]) or "mean-next"

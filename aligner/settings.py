@@ -1,4 +1,4 @@
-"""The settings of every method, in one contract (formulation.md section 8).
+"""The settings of every method, in one contract (docs/formulation.md section 8).
 
 Each method's settings are a frozen dataclass deriving from :class:`Settings`; every
 field is declared with :func:`setting`, which records one line of documentation, the

@@ -1,6 +1,6 @@
 """Master/slave simulator: trajectories, the master's ideal IMU, the slave's error model.
 
-Trajectory (formulation.md section 6). The motion is given by four smooth channels of
+Trajectory (docs/formulation.md section 6). The motion is given by four smooth channels of
 time, each a start value plus analytic terms with exact first and second derivatives:
 
     V(t)    horizontal ground speed, m/s        chi(t)  track = heading (yaw), rad
@@ -23,7 +23,7 @@ with w_nb_b from the Euler-angle rates, evaluated with the generated Earth model
 interval-mean samples are 8-point Gauss-Legendre means of these continuous rates
 (intervals that contain a breakpoint are split there).
 
-Slave (formulation.md section 1, docs/sensor-model.md), per axis of the slave frame s:
+Slave (docs/formulation.md section 1, docs/sensor-model.md), per axis of the slave frame s:
 
     f_s(t) = (I + M_a) C_sb [f_b + w' x r + w x (w x r)](t - dt_s) + b_a + d_a(t) + n_a
     w_s(t) = (I + M_g) C_sb  w_ib_b(t - dt_s)                      + b_g + d_g(t) + n_g

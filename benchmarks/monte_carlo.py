@@ -332,7 +332,7 @@ def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
         lines += ["**This is a reduced campaign** (" + "; ".join(m["reduced_because"]) + "). The full one "
                   f"(every case, 100 seeds each): `{FULL_COMMAND}`.", ""]
     lines += [
-        "What the figures are (formulation.md section 5; code in `aligner/montecarlo.py`):", "",
+        "What the figures are (docs/formulation.md section 5; code in `aligner/montecarlo.py`):", "",
         f"- Records: {m['duration_s']:g} s at {m['rate_hz']:g} Hz, simulated by `aligner.sim.simulate` with seed = "
         + ("the run's seed (0 .. N-1) whatever the case (the same noise in every case)"
            if m.get("seed_mode", "shared") == "shared" else

@@ -1,4 +1,4 @@
-"""Speed of the Python API (formulation.md section 5: epochs per second), one table.
+"""Speed of the Python API (docs/formulation.md section 5: epochs per second), one table.
 
     python3 benchmarks/speed.py [--repeat 5] [--markdown]
 

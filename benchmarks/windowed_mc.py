@@ -2,7 +2,7 @@
 
     python3 benchmarks/windowed_mc.py [--runs 200] [--jobs 2] [--json OUT.json]
 
-For S1 and S3 at paper and tactical grade (formulation.md section 6), --runs simulated
+For S1 and S3 at paper and tactical grade (docs/formulation.md section 6), --runs simulated
 runs each (seeds 10000 + 100000 case + i), the growing-window estimate after 1, 3, 10 and 60 s
 (aligner.montecarlo.growing_window_monte_carlo). Prints per configuration, time and axis:
 

@@ -41,7 +41,7 @@ extern "C" {
 #define ALIGNER_MAX_DT_S 1.0                   /* a gap longer than this is not one strapdown step */
 #define ALIGNER_POLE_MARGIN_RAD 1e-6           /* latitude limit of the NED mechanization */
 
-/* What an IMU sample means (formulation.md section 7). */
+/* What an IMU sample means (docs/formulation.md section 7). */
 #define ALIGNER_SAMPLES_INSTANT 0   /* the rate at t_k */
 #define ALIGNER_SAMPLES_MEAN_PREV 1 /* the mean over [t_{k-1}, t_k] */
 #define ALIGNER_SAMPLES_MEAN_NEXT 2 /* the mean over [t_k, t_{k+1}] */

@@ -1,6 +1,6 @@
 /*
  * aligner_runtime: embeddable streaming version of aligner's differential transfer
- * alignment (formulation.md section 4.1; algorithm in c/README.md).
+ * alignment (docs/formulation.md section 4.1; algorithm in c/README.md).
  *
  * A master INS and a slave IMU ride on one vehicle. The runtime integrates the slave
  * IMU from the master's initial state (causal strapdown), forms the misalignment eps

@@ -1,5 +1,5 @@
 /*
- * aligner_stream: stream a master/slave CSV pair (formulation.md section 7) through
+ * aligner_stream: stream a master/slave CSV pair (docs/formulation.md section 7) through
  * aligner_runtime and print the estimates as the series CSV (aligner.columns.SERIES).
  *
  *   aligner_stream [options] MASTER.csv SLAVE.csv > series.csv

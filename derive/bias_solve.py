@@ -1,6 +1,6 @@
 """Per-epoch six-equation bias solve (paper eq. 10-11), linear and nonlinear.
 
-Linear (formulation.md section 3): the error equations x' = F x + B b of
+Linear (docs/formulation.md section 3): the error equations x' = F x + B b of
 derive/error_model.py, rows eps and dv, solved for b. Their B block is blockdiag(C, C),
 orthogonal, so b = B6^T (x6' - F6 x) exactly:
 

@@ -8,7 +8,7 @@ RN, RE: meridian and prime-vertical radii; gamma: Somigliana normal gravity with
 second-order height term of NIMA TR8350.2 eq. 4-3 (normal gravity is taken along the
 ellipsoid normal; its sub-microgal north component above the ellipsoid is neglected).
 The functions below are the symbolic source used by every other derivation. The frames,
-the ellipsoid and the gravity model are formulation.md section 2; the mechanization is
+the ellipsoid and the gravity model are docs/formulation.md section 2; the mechanization is
 the starting point of its section 3.
 """
 from __future__ import annotations
@@ -54,19 +54,19 @@ def gravity_vector(lat, h) -> sp.Matrix:
 
 
 def attitude_rate(c, w_ib_b, lat, h, v) -> sp.Matrix:
-    """C' = C [w_ib x] - [w_in x] C (the mechanization of formulation.md section 3)."""
+    """C' = C [w_ib x] - [w_in x] C (the mechanization of docs/formulation.md section 3)."""
     w_in = earth_rate(lat) + transport_rate(lat, h, v)
     return c * skew(w_ib_b) - skew(w_in) * c
 
 
 def velocity_rate(c, f_b, lat, h, v) -> sp.Matrix:
-    """v' = C f - (2 w_ie + w_en) x v + g (the mechanization of formulation.md section 3)."""
+    """v' = C f - (2 w_ie + w_en) x v + g (the mechanization of docs/formulation.md section 3)."""
     cor = 2 * earth_rate(lat) + transport_rate(lat, h, v)
     return c * f_b - cor.cross(v) + gravity_vector(lat, h)
 
 
 def position_rate(lat, h, v) -> sp.Matrix:
-    """(L', lon', h') (the mechanization of formulation.md section 3)."""
+    """(L', lon', h') (the mechanization of docs/formulation.md section 3)."""
     rn, re = radii(lat)
     return sp.Matrix([v[0] / (rn + h), v[1] / ((re + h) * sp.cos(lat)), -v[2]])
 

@@ -13,7 +13,7 @@ t-derivatives at t = 0:
 
 and F = d(eps', dv', dp')/d(eps, dv, dp), B = d(...)/d(b_g, b_a). Rotation products are
 reduced exactly (trig_reduce: cos^2 + sin^2 = 1 for roll, pitch, yaw), so F and B come out
-in closed form; tests/test_derive_error_model.py shows they equal formulation.md section 3.
+in closed form; tests/test_derive_error_model.py shows they equal docs/formulation.md section 3.
 State order: eps (rad, NED), dv (m/s, NED), dp = (dL rad, dlon rad, dh m).
 """
 from __future__ import annotations

@@ -12,7 +12,7 @@ and generated/c/aligner_kalman_state.h, which the filters import instead of raw 
 
 eps, dv, dp are the slave INS's errors against the master, exactly as in
 derive/error_model.py (slave minus master; C_hat = exp([eps x]) C). The slave INS is
-initialised from the master's attitude (formulation.md section 1), so it carries the
+initialised from the master's attitude (docs/formulation.md section 1), so it carries the
 master's body axes and the mounting misalignment mu enters through the sensors, not the
 attitude: the slave measures w_s = C_sb w_b + b_g, f_s = C_sb f_b + b_a with
 C_sb = exp(-[mu x]) = I - [mu x] + O(mu^2). The lever arm r (slave IMU minus master

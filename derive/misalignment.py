@@ -1,7 +1,7 @@
 """Misalignment between the master's and the slave's frames (paper eq. 1-5).
 
 eps is the rotation from the master's (true) navigation frame to the slave's computed one,
-resolved in n (formulation.md section 2):
+resolved in n (docs/formulation.md section 2):
 
     C_hat_b^n = exp([eps x]) C_b^n,    [eps x] ~= C_hat (C)^T - I     (paper eq. 1-3)
 

@@ -1,7 +1,7 @@
 """Sympy building blocks shared by the derivations: rotations, skew/vee, WGS-84 constants,
 and the trigonometric reduction that stands in for `simplify` on rotation products.
 
-Frames and signs are those of formulation.md section 2: body x fwd / y right / z down,
+Frames and signs are those of docs/formulation.md section 2: body x fwd / y right / z down,
 n = NED, C_b^n = Rz(yaw) Ry(pitch) Rx(roll).
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The linearised error equations (paper eq. 6-9): equal to formulation.md section 3's
+"""The linearised error equations (paper eq. 6-9): equal to docs/formulation.md section 3's
 closed forms, and they predict a nonlinear slave-minus-master simulation to second order."""
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from derive.symbolic import CONSTANT_VALUES, dcm_from_euler
 
 
 def closed_form_rates() -> sp.Matrix:
-    """formulation.md section 3 written out, with dw_ie, dw_en, dg and the position-rate
+    """docs/formulation.md section 3 written out, with dw_ie, dw_en, dg and the position-rate
     perturbation from the partial derivatives of the Earth model (the page says they
     'follow from the position and velocity errors')."""
     c = dcm_from_euler(RPY)

@@ -3,7 +3,7 @@
 F: central finite differences of the slave-minus-master error rates computed from the
 full nonlinear mechanization (aligner.earth.mechanization_rates, the generated WGS-84
 model) for a slave whose state is the master's perturbed by x and whose sensors follow
-formulation.md section 1 with the exact C_sb = expm(-[mu x]).
+docs/formulation.md section 1 with the exact C_sb = expm(-[mu x]).
 H: central differences of each measurement function (log map, Euler angles, ECEF
 displacement) at x = 0. Phi, Qd: against scipy's expm / Van Loan's block exponential.
 """

@@ -70,7 +70,7 @@ def test_paper_experiment_5pct_at_3s_1pct_at_60s(paper_runs):
 
 
 def test_paper_experiment_sigma_is_consistent(paper_runs):
-    """The reported sigma matches the actual error at 60 s (formulation.md 5, NEES)."""
+    """The reported sigma matches the actual error at 60 s (docs/formulation.md section 5, NEES)."""
     z = []
     for hd, sim, out in paper_runs:
         err = _filtered(out)[-1] - _truth(sim)
@@ -86,7 +86,7 @@ def test_paper_experiment_sigma_is_consistent(paper_runs):
 
 
 def test_paper_experiment_t10_is_a_fraction_of_a_second(paper_runs):
-    """The default expanding-window mean has no lag: T10 (formulation.md 5) <= 0.2 s."""
+    """The default expanding-window mean has no lag: T10 (docs/formulation.md section 5) <= 0.2 s."""
     for hd, sim, out in paper_runs:
         t10 = settling_time_s(out.t_s, _filtered(out), _truth(sim), 0.1)
         # The mean's error after t is N W(t)/t with W a Wiener process; by time inversion

@@ -72,7 +72,7 @@ def test_radii_at_equator_and_pole():
 
 
 def test_earth_and_transport_rate_against_formulation_page():
-    # formulation.md section 3: w_ie = W [cos L, 0, -sin L],
+    # docs/formulation.md section 3: w_ie = W [cos L, 0, -sin L],
     # w_en = [ve/(RE+h), -vn/(RN+h), -ve tan L/(RE+h)]. Float64 rounding only (1e-18 rad/s).
     rng = np.random.default_rng(0)
     lat = rng.uniform(-1.4, 1.4, 50)

@@ -153,7 +153,7 @@ def test_euler_attitude_form_agrees_with_the_rotation_vector_form():
 
 @pytest.mark.slow
 def test_misalignment_state_and_the_acc_bias_it_hides_under_constant_specific_force():
-    """S1 with a 0.2 mrad mounting misalignment and mu estimated: formulation.md section 4
+    """S1 with a 0.2 mrad mounting misalignment and mu estimated: docs/formulation.md section 4
     says the acc bias perpendicular to f_b (f = (2, 0, -9.8) m/s^2 here) cannot be told
     from mu. The filter reports this through its covariance: its most uncertain bias
     direction (measured: 0.94 of the prior) is b_acc perpendicular to f (in the x-z

@@ -60,7 +60,7 @@ def s1_mu():
 
 def test_s1_with_mu_the_accelerometer_biases_across_f_are_unobservable(s1_mu):
     """S1 (constant f_b) with mu unknown: f x mu is indistinguishable from the b_a
-    components perpendicular to f_b (formulation.md section 4). The flags say so on all
+    components perpendicular to f_b (docs/formulation.md section 4). The flags say so on all
     three accelerometer axes (each has a component across f), the unobservable
     directions' b_a part spans exactly the plane perpendicular to f_b, and the component
     along f_b stays determined, at the white-noise bound N/sqrt(T) (10 %: the weak gyro
@@ -110,7 +110,7 @@ def test_s3_with_mu_everything_is_observable_and_within_1p5_bounds():
 
 
 def test_report_bounds_grow_like_one_over_sqrt_t_without_nuisance():
-    """Biases only: the bound at T is N / sqrt(T) on every axis (formulation.md 5);
+    """Biases only: the bound at T is N / sqrt(T) on every axis (docs/formulation.md section 5);
     1e-3 relative: rotation coupling through eps < 1e-3 rad."""
     rep = report(scenario="S2", grade="tactical", times_s=(1.0, 3.0, 10.0))
     n_acc, n_gyro = noise_densities("tactical", 100.0)

@@ -1,4 +1,4 @@
-"""aligner.result.EstimateResult: the result JSON of formulation.md section 7."""
+"""aligner.result.EstimateResult: the result JSON of docs/formulation.md section 7."""
 from __future__ import annotations
 
 import json
@@ -51,7 +51,7 @@ def test_json_has_section_7_keys():
                 C.RESULT_SIGMA_LEVER_ARM, C.RESULT_TIME_OFFSET, C.RESULT_SIGMA_TIME_OFFSET,
                 C.RESULT_EXTRA}
     assert set(d) == expected
-    # the literal names of formulation.md section 7
+    # the literal names of docs/formulation.md section 7
     assert {"bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps",
             "method", "observable", "misalignment_rad", "lever_arm_m", "time_offset_s",
             "sigma_misalignment_rad", "sigma_lever_arm_m", "sigma_time_offset_s"} <= set(d)

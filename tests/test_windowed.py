@@ -92,7 +92,7 @@ def test_linearised_error_model_is_not_accurate_enough():
 
 
 def test_sigma_is_the_white_noise_bound_without_nuisance_unknowns():
-    """With only the six biases unknown the bound on each is N / sqrt(T) (formulation.md
+    """With only the six biases unknown the bound on each is N / sqrt(T) (docs/formulation.md
     section 5): the increments measure C b dt + C n dt directly. Tolerance 1e-3
     relative: the eps-dependence of the noise Jacobian (|eps| < 1e-3 rad) and the
     rotation of the coupling terms."""

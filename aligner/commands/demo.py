@@ -10,7 +10,7 @@ paper's maneuver), paper-grade slave, headings 0 to 315 deg in 45-deg steps, 60 
 (aligner.estimate, default settings); print a table of the true and estimated biases at
 3 s and at the end, the error at the end in units of the Cramer-Rao bound N / sqrt(T)
 (N the simulated white-noise density, T the record length), and T10 per bias (the time
-after which the estimate stays within 10 % of the truth; formulation.md section 5).
+after which the estimate stays within 10 % of the truth; docs/formulation.md section 5).
 Writes to DIR (default ./demo-out): the paper's figures for one heading (imu.png,
 misalignment.png, misalignment_rate.png, bias_acc.png, bias_gyro.png),
 relative_errors.png (all headings), table.txt (the printed table) and table.md.
@@ -43,7 +43,7 @@ def register(sub) -> None:
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a differential-method setting, e.g. --set feedback_interval_s=1")
     p.add_argument("--bounds", action="store_true",
-                   help="print the Cramer-Rao bounds of every sensor grade (formulation.md 5-6) and exit")
+                   help="print the Cramer-Rao bounds of every sensor grade (docs/formulation.md sections 5-6) and exit")
     p.add_argument("--markdown", action="store_true", help="with --bounds: print a Markdown table")
     p.set_defaults(func=run)
 

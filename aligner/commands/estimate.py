@@ -9,7 +9,7 @@
     aligner estimate --config run.toml [any option]
     aligner estimate --list-settings [METHOD]
 
-A thin layer over aligner.estimate(): --out writes the result JSON (formulation.md
+A thin layer over aligner.estimate(): --out writes the result JSON (docs/formulation.md
 section 7; without --out it goes to stdout), --series the estimate series CSV, --plot the
 figures (aligner.plots), drawn with the truth of --truth (a truth.json as written by
 `aligner simulate`: keys bias_acc_mps2, bias_gyro_radps), which is also compared in the

@@ -35,7 +35,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("observability", help="Cramer-Rao bounds and unobservable directions of a maneuver")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--scenario", choices=SCENARIOS, help="a simulated scenario (formulation.md section 6)")
+    src.add_argument("--scenario", choices=SCENARIOS, help="a simulated scenario (docs/formulation.md section 6)")
     src.add_argument("--master", help="master CSV (with --slave)")
     p.add_argument("--slave", help="slave CSV (with --master)")
     p.add_argument("--grade", default=None, choices=tuple(GRADES),

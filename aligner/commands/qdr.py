@@ -9,7 +9,7 @@ directory (ALIGNER_QDR_DIR, else ../shared/data/qdr beside the repo). IMU-to-IMU
 biases, mounting misalignment, lever arm and time offset of DOT <slave> against DOT
 <master>, with HAC 1-sigma and observability flags. --against-nav: DOT <slave> against
 the drone's own navigation solution (GT.csv attitude rate and specific force, its lag
-estimated). The result JSON has the keys of formulation.md section 7.
+estimated). The result JSON has the keys of docs/formulation.md section 7.
 
 Data: D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with Multiple Inertial
 Sensors", arXiv:2310.13452, 2023 (CC BY 4.0).

@@ -1,5 +1,4 @@
-"""The Kalman-filter estimator (method "kalman"), the reference: noise from the record,
-the error-state model, the filter run and its result.
+"""The Kalman-filter estimator (method "kalman", the reference): noise, model, run, result.
 
 The design (docs/formulation.md section 4.4) in full is docs/methods/kalman.md: the 15 to
 21-state error state (39 with the axis matrices and flexure of derive/kalman_ext.py), its

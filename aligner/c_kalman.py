@@ -24,6 +24,8 @@ MEASUREMENT_CODES = {"velocity": 0, "attitude": 1, "position": 2}
 ATTITUDE_CODES = {"rotvec": 0, "euler": 1}
 
 D3 = ctypes.c_double * 3
+#: the settings of the measurement noise, in make_config's order
+MEASUREMENT_NOISE_SETTINGS = ("sigma_velocity_mps", "sigma_attitude_rad", "sigma_position_m")
 
 
 class KfConfig(ctypes.Structure):
@@ -136,10 +138,15 @@ def make_config(s, imu_samples: str, stride: int, feedback_stride: int, q_psd, p
     cfg.measurement_stride = int(stride)
     cfg.feedback_stride = int(feedback_stride)
     cfg.q_psd[:] = [float(v) for v in q_psd]
-    meas = s.measurement_sigmas()       # None (not measured from a record): the fallback
-    cfg.sigma_velocity_mps = meas["sigma_velocity_mps"]
-    cfg.sigma_attitude_rad = meas["sigma_attitude_rad"]
-    cfg.sigma_position_m = meas["sigma_position_m"]
+    # the measurement noise: given, or measured from the record by aligner.kalman.run
+    # before it gets here; the online filter requires it (aligner.online.Kalman). No
+    # fallback here: a silent one gave the online C filter another R than the batch's
+    missing = [k for k in MEASUREMENT_NOISE_SETTINGS if getattr(s, k) is None]
+    if missing:
+        raise ValueError(f"the C Kalman filter needs the measurement noise: give {', '.join(missing)}")
+    cfg.sigma_velocity_mps = float(s.sigma_velocity_mps)
+    cfg.sigma_attitude_rad = float(s.sigma_attitude_rad)
+    cfg.sigma_position_m = float(s.sigma_position_m)
     for name, sl in (("sigma_bias_acc_mps2", S.B_A), ("sigma_bias_gyro_radps", S.B_G),
                      ("sigma_misalignment_rad", S.MU), ("sigma_lever_arm_m", S.LEVER)):
         getattr(cfg, name)[:] = [float(v) for v in prior_full[sl]]

@@ -207,6 +207,17 @@ ATTITUDE_FORMS = get_args(KS.AttitudeForm)
 #: before the first feedback exceeds this, rad: the neglected second-order terms are then
 #: ~ eps b ~ (1e-2 rad) b, which the consumer-grade runs show as NEES far above its band
 LINEAR_LIMIT_RAD = 1e-2
+
+
+def automatic_passes(s, sigma_bias_gyro_radps, first_interval_s: float) -> int:
+    """The passes passes=None picks (module docstring, Relinearisation): 2 in feedforward
+    mode, with the misalignment or an axis matrix estimated, or when the prior gyro sigma
+    sigma_bias_gyro_radps (rad/s, (3,)) times first_interval_s (s: the record's start to
+    its first feedback, or to its end) exceeds LINEAR_LIMIT_RAD; else 1. run() and the
+    online filter (aligner.online, which refuses what would need 2) share it."""
+    if s.mode == "feedforward" or s.estimate_misalignment or s.estimate_scale_factor or s.estimate_axis_misalignment:
+        return 2
+    return 2 if float(np.max(sigma_bias_gyro_radps)) * float(first_interval_s) > LINEAR_LIMIT_RAD else 1
 #: at most this many IMU steps of Phi/Qd (21x21 each) are formed at once (memory ~ 15 MB)
 _BLOCK_STEPS = 2000
 
@@ -1029,8 +1040,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             left = sig_bg.copy()
             left[g[known] - B_G.start] = np.minimum(left[g[known] - B_G.start], sd[known])
             sig_bg = left
-        n_passes = 2 if (s.mode == "feedforward" or has_mu or has_ma or has_mg
-                         or float(np.max(sig_bg)) * first_interval_s > LINEAR_LIMIT_RAD) else 1
+        n_passes = automatic_passes(s, sig_bg, first_interval_s)
     if s.backend == "c":
         from .c_kalman import refuse_extended, run_c
         refuse_extended(s)

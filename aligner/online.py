@@ -232,11 +232,14 @@ class Differential(_Online):
         from .differential import DifferentialSettings
 
         if settings is None:
-            s = DifferentialSettings()
+            s = DifferentialSettings(ins="streaming")
         elif isinstance(settings, DifferentialSettings):
             s = settings
-        else:
-            s = DifferentialSettings.from_kwargs(**dict(settings))
+        else:       # ins left out: the streaming INS, as aligner.estimate(..., backend="c") takes it
+            s = DifferentialSettings.from_kwargs(**{"ins": "streaming", **dict(settings)})
+        if s.ins != "streaming":
+            raise ValueError(f"the online differential method runs the streaming (causal) INS; ins={s.ins!r} needs "
+                             "the record (give ins='streaming', or leave it out)")
         if s.differentiator != "central" or s.solve == "rootfinder":
             raise ValueError("the online differential method differentiates by central differences and solves "
                              "in closed form (differentiator='central', solve='nonlinear' or 'linear')")
@@ -472,15 +475,45 @@ class Kalman(_Online):
             raise ValueError(f"the online Kalman filter makes one pass over the data (passes=1), got passes={s.passes}")
         if s.ins == "batch":
             raise ValueError("the online Kalman filter runs the streaming (causal) INS; ins='batch' needs the record")
-        from .kalman import NO_GRADE_NEEDS
+        from .kalman import MEASUREMENT_NOISE_NAMES, NO_GRADE_NEEDS
 
         missing = [k for k in NO_GRADE_NEEDS if getattr(s, k) is None]
         if s.grade is None and missing:
             raise ValueError("the online Kalman filter needs the slave's noise and bias prior before the first "
                              f"sample: give its grade, or {', '.join(missing)} (the batch method measures them "
                              "from the record)")
+        missing = [k for k in MEASUREMENT_NOISE_NAMES if getattr(s, k) is None]
+        if missing:
+            raise ValueError("the online Kalman filter needs the master's errors before the first sample (the "
+                             "measurement noise and the transfer's initial error): give "
+                             f"{', '.join(missing)} (the batch method measures them from the record; "
+                             "aligner.estimate(..., method='kalman') on a recorded stretch reports what it "
+                             "measured in result.settings)")
         self.settings = s
         super().__init__(rate_hz, imu_samples, backend)
+        self._refuse_two_passes()
+
+    def _refuse_two_passes(self) -> None:
+        """passes=None: the batch filter's automatic choice (aligner.kalman.automatic_passes,
+        with the first feedback one feedback interval in) must be one pass; where it is
+        two, the online filter (one pass) would not give the batch's answer: refused."""
+        from .generated.kalman_state import B_G
+        from .kalman import automatic_passes, filter_constants
+
+        s = self.settings
+        if s.passes is not None:
+            return
+        fc = filter_constants(s, 1.0 / self.rate_hz, 0.0, 0.0)     # the gyro prior and strides only
+        first_s = fc.feedback_stride / self.rate_hz if fc.feedback_stride else math.inf
+        sig_bg = fc.prior_full[B_G]
+        if automatic_passes(s, sig_bg, first_s) > 1:
+            why = ("feedforward mode" if s.mode == "feedforward" else
+                   "the misalignment or an axis matrix estimated" if automatic_passes(s, [0.0], 0.0) > 1 else
+                   f"the prior gyro bias sigma {float(np.max(sig_bg)):.3g} rad/s over the {first_s:g} s before "
+                   "the first feedback")
+            raise ValueError(f"passes=None: the batch Kalman filter makes 2 passes with these settings ({why}); "
+                             "the online filter makes one: give passes=1 (the batch with passes=1 gives the "
+                             "online filter's answer)")
 
     def _reset_engine(self) -> None:
         self._kf = None

@@ -143,7 +143,7 @@ def test_c_stream_api_state_unchanged_on_bad_samples():
 
     from aligner.kalman import KalmanSettings
 
-    s = KalmanSettings()
+    s = KalmanSettings(**KalmanSettings.MEASUREMENT_NOISE_FALLBACK)    # make_config needs R given
     prior = np.ones(S.N_STATE) * 1e-3
     cfg = CK.make_config(s, "instant", 10, 100, np.full(S.N_NOISE, 1e-12), prior, ["velocity", "attitude"])
     size = lib.aligner_kf_state_size()

@@ -8,6 +8,12 @@ where the batch method uses a chunked closed form (differential.linear_recursion
 cumulative sums: they round differently, measured 1e-15; the bound is 1e-9 too.
 Python backend against C: the Python methods with the streaming INS agree with the C
 runtimes to 1e-9 (tests/test_c_kalman.py, tests/test_c_runtime.py).
+Online against batch with the same runtime (SAME): the only difference left is the IMU
+step, 1 / rate_hz online against the record's median step (a few ulps apart), and the
+differential sigma's running sums against numpy's sums: measured at most 2e-13
+(benchmarks/online_vs_batch.py, docs/online.md); SAME = 1e-11 leaves 50 times that for
+other summation orders of numpy, and is seven decades below the 1e-4 a different
+measurement noise made.
 """
 from __future__ import annotations
 
@@ -21,6 +27,7 @@ from aligner.settings import KalmanSettings
 from aligner.sim import simulate
 
 AGREE = 1e-9
+SAME = 1e-11
 #: the batch filter measures its measurement noise from the whole record when it is not
 #: given; the online one cannot (it is causal) and takes the fallback: the comparisons
 #: give both the same
@@ -157,7 +164,7 @@ def test_python_backend_gives_the_c_backend_estimates(record):
 def test_out_of_order_and_unmatched_samples_are_refused(record):
     master, slave = record
     nav = master.nav
-    est = online.Kalman({"grade": "consumer"}, rate_hz=100.0)
+    est = online.Kalman({"grade": "consumer", "passes": 1, **ONLINE_R}, rate_hz=100.0)
 
     def push(k):
         est.push_master(nav.t_s[k], nav.rpy_rad[k], nav.v_ned_mps[k], nav.lat_rad[k], nav.lon_rad[k], nav.h_m[k])
@@ -184,8 +191,8 @@ def test_a_bad_sample_is_refused_and_changes_nothing(record, backend):
     estimator goes on exactly as if that epoch had never been pushed."""
     master, slave = record
     nav = master.nav
-    skipped = online.Kalman({"grade": "consumer", "passes": 1}, rate_hz=100.0, backend=backend)
-    hit = online.Kalman({"grade": "consumer", "passes": 1}, rate_hz=100.0, backend=backend)
+    skipped = online.Kalman({"grade": "consumer", "passes": 1, **ONLINE_R}, rate_hz=100.0, backend=backend)
+    hit = online.Kalman({"grade": "consumer", "passes": 1, **ONLINE_R}, rate_hz=100.0, backend=backend)
     for k in range(311):
         for est in (skipped, hit):
             if k == 150 and est is skipped:
@@ -211,6 +218,8 @@ def test_settings_the_online_filters_cannot_honour():
         online.Kalman({"passes": 2}, rate_hz=100.0)
     with pytest.raises(ValueError, match="streaming"):
         online.Kalman({"ins": "batch"}, rate_hz=100.0)
+    with pytest.raises(ValueError, match="streaming"):
+        online.Differential({"ins": "batch"}, rate_hz=100.0)
     with pytest.raises(ValueError, match="central differences"):
         online.Differential({"solve": "rootfinder"}, rate_hz=100.0)
     with pytest.raises(ValueError, match="rate_hz"):
@@ -247,3 +256,78 @@ def test_online_sigma_tracker_makes_the_batch_correlation_correction():
     # a spread of ~1 % (and is clipped at 1), the mean of six ~0.5 %
     corr = np.sqrt(allan_correction(t, raw, NOISE_CLUSTER_S))
     assert 1.005 < corr.mean() < 1.04
+
+
+# ------------------------------------------------------------------ one answer: online = batch
+
+@pytest.fixture(scope="module")
+def paper_record(tmp_path_factory):
+    """A short paper-grade S4 record through CSV (6 s: the batch's noise pass and the
+    Python filter stay cheap)."""
+    d = tmp_path_factory.mktemp("online_paper")
+    sim = simulate("S4", heading_deg=30.0, grade="paper", duration_s=6.0, seed=7)
+    write_master_csv(d / "master.csv", sim.master)
+    write_imu_csv(d / "slave.csv", sim.slave)
+    return load_master(d / "master.csv"), load_imu(d / "slave.csv")
+
+
+def _final(est, master, slave):
+    nav = master.nav
+    for k in range(len(slave.t_s)):
+        est.push_master(nav.t_s[k], nav.rpy_rad[k], nav.v_ned_mps[k], nav.lat_rad[k], nav.lon_rad[k], nav.h_m[k])
+        est.push_slave(slave.t_s[k], slave.f_b_mps2[k], slave.w_ib_b_radps[k])
+    return est.finish()
+
+
+@pytest.mark.parametrize("backend", ["c", "python"])
+def test_online_kalman_with_default_settings_is_the_batch_filter(paper_record, backend):
+    """Default settings (a grade, passes and the rest left to their defaults): the online
+    filter, given the master's errors the batch filter measured from the record when
+    they are left None (result.settings), ends where that batch filter ends, biases and
+    sigmas. The online filter needs them (it cannot measure them before its first sample)."""
+    master, slave = paper_record
+    batch = aligner.estimate(master, slave, method="kalman", backend="c", grade="paper")
+    assert batch.details.passes == 1          # passes=None picks one pass here: the online filter's
+    measured = {k: batch.settings[k] for k in ("sigma_velocity_mps", "sigma_attitude_rad", "sigma_position_m")}
+    with pytest.raises(ValueError, match="sigma_velocity_mps, sigma_attitude_rad, sigma_position_m"):
+        online.Kalman({"grade": "paper"}, rate_hz=100.0, backend=backend)
+    e = _final(online.Kalman({"grade": "paper", **measured}, rate_hz=100.0, backend=backend), master, slave)
+    d = batch.details
+    tol = SAME if backend == "c" else AGREE
+    assert e.t_s == d.t_s[-1]
+    assert _rel(np.r_[e.bias_acc_mps2, e.bias_gyro_radps], np.r_[d.bias_acc_mps2[-1], d.bias_gyro_radps[-1]]) < tol
+    assert _rel(np.r_[e.sigma_bias_acc_mps2, e.sigma_bias_gyro_radps],
+                np.r_[d.sigma_bias_acc_mps2[-1], d.sigma_bias_gyro_radps[-1]]) < tol
+
+
+@pytest.mark.parametrize("backend", ["c", "python"])
+def test_online_differential_with_default_settings_is_the_batch_method(paper_record, backend):
+    """No settings at all: the online differential method ends at the batch method's
+    biases and sigmas (backend c: the streaming INS, what the online method runs)."""
+    master, slave = paper_record
+    batch = aligner.estimate(master, slave, method="differential", backend="c")
+    e = _final(online.Differential(None, rate_hz=100.0, backend=backend), master, slave)
+    tol = SAME if backend == "c" else AGREE
+    assert _rel(np.r_[e.bias_acc_mps2, e.bias_gyro_radps], np.r_[batch.bias_acc_mps2, batch.bias_gyro_radps]) < tol
+    assert _rel(np.r_[e.sigma_bias_acc_mps2, e.sigma_bias_gyro_radps],
+                np.r_[batch.sigma_bias_acc_mps2, batch.sigma_bias_gyro_radps]) < tol
+
+
+def test_passes_none_is_refused_where_the_batch_makes_two():
+    """passes=None: where the batch filter's automatic choice is two passes (a consumer
+    gyro bias prior over the first feedback interval, feedforward, the misalignment), the
+    one-pass online filter refuses, naming passes; where it is one, it runs."""
+    for settings in ({"grade": "consumer"}, {"grade": "paper", "mode": "feedforward"},
+                     {"grade": "paper", "estimate_misalignment": True}):
+        with pytest.raises(ValueError, match="passes=1"):
+            online.Kalman({**settings, **ONLINE_R}, rate_hz=100.0)
+        online.Kalman({**settings, **ONLINE_R, "passes": 1}, rate_hz=100.0)
+    online.Kalman({"grade": "paper", **ONLINE_R}, rate_hz=100.0)
+
+
+def test_the_batch_makes_two_passes_where_the_online_filter_refuses(record):
+    """The other half of the shared rule (aligner.kalman.automatic_passes): the batch
+    filter picks two passes for the consumer settings the online filter refuses."""
+    master, slave = record
+    res = aligner.estimate(master, slave, method="kalman", backend="c", grade="consumer", **ONLINE_R)
+    assert res.details.passes == 2

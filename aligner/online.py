@@ -3,7 +3,8 @@ filter fed one master solution and one slave IMU sample at a time, for live use 
 node, a companion computer, a test stand). docs/online.md has the contract and a ROS 2
 example.
 
-    est = aligner.online.Kalman({"grade": "consumer"}, rate_hz=100.0)
+    est = aligner.online.Kalman({"grade": "consumer", "passes": 1, "sigma_velocity_mps": 0.02,
+                                 "sigma_attitude_rad": 1e-4, "sigma_position_m": 1.0}, rate_hz=100.0)
     est.push_master(t, rpy_rad, v_ned_mps, lat_rad, lon_rad, h_m)   # the master INS's solution
     est.push_slave(t, f_b_mps2, w_ib_b_radps)                       # the slave IMU
     e = est.estimate()          # OnlineEstimate: the latest biases with sigma, or None
@@ -24,10 +25,14 @@ Contract:
   the library is built or can be built; otherwise Python (backend="python"), which
   recomputes the record so far with the batch Python method at each estimate() (the same
   numbers as the C runtime to 1e-9, tests/test_online.py; O(record) per estimate()).
-- The estimates are those of the batch method with the same backend, epoch for epoch:
-  aligner.estimate(..., backend="c") (the differential method's, and for the Kalman
-  filter the one-pass filter, passes=1: an online filter cannot go over the record
-  twice). estimate() returns the latest epoch estimated so far: the differential method
+- The estimates are those of the batch method with the same settings, epoch for epoch:
+  aligner.estimate(..., backend="c"), or backend="python" with ins="streaming" (the
+  online estimators run the streaming INS). What the batch method measures from the
+  record is required here (the Kalman filter's noise and bias prior without a grade,
+  and the master's errors sigma_velocity_mps, sigma_attitude_rad, sigma_position_m) or
+  taken by a rule the batch shares (passes=None: aligner.kalman.automatic_passes, refused
+  where it picks two; the IMU step: 1 / rate_hz for the median step); docs/online.md
+  ("One answer") lists them. estimate() returns the latest epoch estimated so far: the differential method
   estimates epoch k when sample k+1 arrives (central differences); the Kalman filter at
   each update epoch (with mean-prev samples and the lever arm: one sample later).
 - sigma: the Kalman filter's covariance; for the differential method the batch method's
@@ -222,7 +227,7 @@ class Differential(_Online):
     """The differential method online (aligner.differential; the C runtime
     c/aligner_runtime.c). settings: DifferentialSettings fields (a dict or the
     dataclass; differentiator "central", solve "nonlinear" or "linear", the feedback
-    interval at least 3 samples); rate_hz: the slave IMU's nominal rate (the noise
+    interval at least 3 samples, ins "streaming": left out of a dict it is); rate_hz: the slave IMU's nominal rate (the noise
     density's cluster length and the feedback check use it); imu_samples: what a slave
     sample means; backend: "c", "python" or None (C when available)."""
 
@@ -455,8 +460,9 @@ class _SigmaTracker:
 
 class Kalman(_Online):
     """The Kalman filter online (aligner.kalman; the C runtime c/aligner_kf.c), one pass
-    (passes must be None or 1). settings: KalmanSettings fields (a dict or the
-    dataclass); rate_hz: the slave IMU's nominal rate (the update and feedback strides
+    (passes must be 1, or None where the batch filter's automatic choice is one pass).
+    settings: KalmanSettings fields (a dict or the dataclass), the master's errors
+    (sigma_velocity_mps, sigma_attitude_rad, sigma_position_m) among them; rate_hz: the slave IMU's nominal rate (the update and feedback strides
     and the grade's noise per sample come from it, as from the median step in the batch
     method); imu_samples: what a slave sample means; backend: "c", "python" or None."""
 

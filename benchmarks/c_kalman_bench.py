@@ -41,6 +41,7 @@ sys.path.insert(0, str(ROOT))
 import aligner  # noqa: E402
 from aligner import online  # noqa: E402
 from aligner.io import write_imu_csv, write_master_csv  # noqa: E402
+from aligner.settings import KalmanSettings  # noqa: E402
 from aligner.sim import simulate  # noqa: E402
 
 
@@ -121,7 +122,9 @@ def main(argv=None):
             (f"Python, {states} states: aligner.estimate(...) (batch INS, default)", t_py, t_py),
             (f'Python, {states} states: aligner.estimate(..., ins="streaming")', t_pys, t_py),
         ]
-    kal = (lambda: _feed(online.Kalman({"passes": 1, "grade": "paper"}, rate_hz=100.0, backend="c"), sim))
+    # the online filter needs the master's errors: the small ones of a simulated, error-free master
+    r_sim = dict(KalmanSettings.MEASUREMENT_NOISE_FALLBACK)
+    kal = (lambda: _feed(online.Kalman({"passes": 1, "grade": "paper", **r_sim}, rate_hz=100.0, backend="c"), sim))
     dif = (lambda: _feed(online.Differential(None, rate_hz=100.0, backend="c"), sim))
     t_ok = _cpu_time(kal, args.repeats)
     t_od = _cpu_time(dif, args.repeats)

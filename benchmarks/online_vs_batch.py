@@ -106,12 +106,10 @@ def cases(duration_s: float, folder: Path):
                     "sigma_attitude_rad": 1e-4, "sigma_position_m": 0.5}
     dif_explicit = {"feedback_interval_s": 1.0, "filter": "lowpass", "lowpass_tau_s": 2.0, "solve": "linear",
                     "misalignment_order": 2}
-    return [("kalman", "default: grade=paper, the master's errors as the batch measured them", {"grade": "paper", **r},
-             paper),
-            ("kalman", "explicit: " + ", ".join(f"{k}={v}" for k, v in kal_explicit.items()), kal_explicit, consumer),
-            ("differential", "default (no settings)", {}, paper),
-            ("differential", "explicit: " + ", ".join(f"{k}={v}" for k, v in dif_explicit.items()), dif_explicit,
-             consumer)]
+    return [("kalman", "default", {"grade": "paper", **r}, paper),
+            ("kalman", "explicit", kal_explicit, consumer),
+            ("differential", "default", {}, paper),
+            ("differential", "explicit", dif_explicit, consumer)]
 
 
 def main(argv=None) -> int:
@@ -122,9 +120,10 @@ def main(argv=None) -> int:
     # the plausibility checks judge the estimates, not their agreement: not this table's business
     warnings.simplefilter("ignore", PlausibilityWarning)
     t0 = time.perf_counter()
-    rows = []
+    rows, used = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for method, label, settings, (master, slave) in cases(args.duration, Path(tmp)):
+            used.append(f"{method} {label}: {settings or 'none'}")
             ref = {"c": batch_vectors(method, aligner.estimate(master, slave, method=method, backend="c",
                                                                **settings)),
                    "python": batch_vectors(method, aligner.estimate(master, slave, method=method, backend="python",
@@ -144,7 +143,10 @@ def main(argv=None) -> int:
             print("| " + " | ".join([r[0], r[1], r[2], *(f"{v:.1e}" for v in r[3:])]) + " |")
     else:
         for r in rows:
-            print(f"{r[0]:13s} {r[2]:7s} " + "  ".join(f"{v:.1e}" for v in r[3:]) + f"   {r[1]}")
+            print(f"{r[0]:13s} {r[1]:9s} {r[2]:7s} " + "  ".join(f"{v:.1e}" for v in r[3:]))
+    print("\nsettings (the kalman default's master errors: what the batch measured from the record):")
+    for u in used:
+        print(f"- {u}")
     print(f"\n{args.duration:g}-s records; {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return 0
 

@@ -16,6 +16,14 @@ def estimate_differential(master: MasterData, slave: ImuData, **settings) -> Est
     """aligner.estimate(method="differential") entry: settings are the fields of
     aligner.settings.DifferentialMethodSettings (the estimator's, and backend "python" |
     "c"; aligner.settings.describe("differential") lists them). The backend's own refusals (e.g. feedback on the C runtime) stay its own."""
+    from .differential import refuse_unknowns
+    from .settings import DifferentialMethodSettings, unknown_settings_message
+
+    refuse_unknowns(settings)        # the unknowns it assumes zero: refused with their own reason
+    known = DifferentialMethodSettings.names()
+    unknown = sorted(set(settings) - set(known))
+    if unknown:                      # named against every setting of the method, backend too
+        raise ValueError(unknown_settings_message("differential", unknown, known))
     backend = settings.pop("backend", "python")
     if backend == "c":       # the C runtime (aligner/c_backend.py, c/README.md)
         from .c_backend import estimate_differential_c

@@ -81,7 +81,8 @@ def run_checked(method: str, fn, master: MasterData, slave: ImuData, settings: d
         cons = res.consistency or {}
         if cons and not cons.get("consistent", True):
             warnings.warn(f"{slave.source}: the {method} result is flagged inconsistent: {cons.get('note', '')} "
-                          "(a unit mistake such as deg/s under '_radps' or mg under '_mps2' shows here too)",
+                          + ("(a unit mistake such as deg/s declared rad/s shows here too)" if getattr(slave, "names", None) else
+                             "(a unit mistake such as deg/s under '_radps' or mg under '_mps2' shows here too)"),
                           PlausibilityWarning, stacklevel=2)
         values = np.r_[np.atleast_1d(res.bias_acc_mps2), np.atleast_1d(res.bias_gyro_radps)]
         # every axis unobservable is a legitimate answer (S1 with the misalignment

@@ -338,8 +338,8 @@ class Chunk:
 
             raise InputError(exc.path, exc.column, moved(exc.path, exc.row), exc.detail,
                              other_path=exc.other_path,
-                             other_row=None if exc.other_path is None else moved(exc.other_path, exc.other_row)
-                             ) from exc
+                             other_row=None if exc.other_path is None else moved(exc.other_path, exc.other_row),
+                             kind=exc.kind) from exc
 
 
 class CsvSource:

@@ -47,7 +47,7 @@ import numpy as np
 
 from . import columns as C
 from .data import ImuData, MasterData
-from .errors import InputError
+from .errors import InputError, did_you_mean
 from .io import ABSOLUTE_TIME_S, load_imu, load_master, split_seconds
 from .units import factor
 
@@ -62,10 +62,11 @@ def load_map(path) -> dict:
     try:
         m = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(p, None, None, f"not valid TOML: {exc}") from None
+        raise InputError(p, None, None, f"not valid TOML: {exc}", kind="key") from None
     for section in m:
         if section not in ("master", "slave"):
-            raise InputError(p, section, None, "unknown section; a column map has [master] and [slave]")
+            raise InputError(p, section, None, f"unknown section{did_you_mean(section, ('master', 'slave'))}; a "
+                             "column map has [master] and [slave]", kind="key")
     for kind in ("master", "slave"):
         if kind in m:
             _check_section(p, kind, m[kind])
@@ -77,15 +78,16 @@ def _check_section(p: str, kind: str, sec: dict) -> None:
     known = set(need) | {"samples", "accel", "gyro"}
     for key in sec:
         if key not in known:
-            raise InputError(p, f"{kind}.{key}", None, f"unknown key; known: {sorted(known)}")
+            raise InputError(p, f"{kind}.{key}", None, f"unknown key{did_you_mean(key, known)}; the keys of "
+                             f"[{kind}]: {', '.join(sorted(known))}", kind="key")
     for key in need:
         if key not in sec:
-            raise InputError(p, f"{kind}.{key}", None, "required key is missing")
+            raise InputError(p, f"{kind}.{key}", None, "required key is missing", kind="key")
     t = sec["time"]
     if "column" not in t:
-        raise InputError(p, f"{kind}.time.column", None, "required key is missing")
+        raise InputError(p, f"{kind}.time.column", None, "required key is missing", kind="key")
     if t.get("origin", "relative") not in ORIGINS:
-        raise InputError(p, f"{kind}.time.origin", None, f"must be one of {ORIGINS}, got {t['origin']!r}")
+        raise InputError(p, f"{kind}.time.origin", None, f"must be one of {ORIGINS}, got {t['origin']!r}", kind="key")
     _unit(p, f"{kind}.time.unit", "time", t.get("unit", "s"))
     for key, qty in (("accel", "accel"), ("gyro", "rate")):
         if key in sec:
@@ -94,10 +96,10 @@ def _check_section(p: str, kind: str, sec: dict) -> None:
             _columns(p, f"{kind}.{key}", g, _AXES)
             _axes(p, f"{kind}.{key}.axes", g.get("axes", {}))
     if kind == "slave" and ("accel" in sec) != ("gyro" in sec):
-        raise InputError(p, "slave", None, "needs both accel and gyro")
+        raise InputError(p, "slave", None, "needs both accel and gyro", kind="key")
     if kind == "master":
         if ("accel" in sec) != ("gyro" in sec):
-            raise InputError(p, "master", None, "the master IMU needs both accel and gyro, or neither")
+            raise InputError(p, "master", None, "the master IMU needs both accel and gyro, or neither", kind="key")
         _unit(p, "master.attitude.unit", "angle", sec["attitude"].get("unit", "rad"))
         _columns(p, "master.attitude", sec["attitude"], ("roll", "pitch", "yaw"))
         vel = sec["velocity"]
@@ -105,7 +107,7 @@ def _check_section(p: str, kind: str, sec: dict) -> None:
         cols = vel.get("columns", {})
         if set(cols) not in ({"north", "east", "down"}, {"east", "north", "up"}):
             raise InputError(p, "master.velocity.columns", None,
-                             f"needs north, east and down (or up) columns, got {sorted(cols)}")
+                             f"needs north, east and down (or up) columns, got {sorted(cols)}", kind="key")
         pos = sec["position"]
         _unit(p, "master.position.angle_unit", "angle", pos.get("angle_unit", "rad"))
         _unit(p, "master.position.height_unit", "length", pos.get("height_unit", "m"))
@@ -116,14 +118,14 @@ def _unit(p: str, key: str, qty: str, unit) -> float:
     try:
         return factor(qty, str(unit))
     except ValueError as exc:
-        raise InputError(p, key, None, str(exc)) from None
+        raise InputError(p, key, None, str(exc), kind="key") from None
 
 
 def _columns(p: str, key: str, sec: dict, names) -> None:
     cols = sec.get("columns")
     if not isinstance(cols, dict) or set(cols) != set(names):
         raise InputError(p, f"{key}.columns", None,
-                         f"needs a table with exactly {list(names)}, got {sorted(cols) if isinstance(cols, dict) else cols!r}")
+                         f"needs a table with exactly {list(names)}, got {sorted(cols) if isinstance(cols, dict) else cols!r}", kind="key")
 
 
 def _axes(p: str, key: str, axes: dict) -> list[tuple[str, float]]:
@@ -134,10 +136,10 @@ def _axes(p: str, key: str, axes: dict) -> list[tuple[str, float]]:
         sign = -1.0 if spec.startswith("-") else 1.0
         src = spec.lstrip("+-")
         if src not in _AXES:
-            raise InputError(p, f"{key}.{a}", None, f"{spec!r} is not an axis: use x, y, z or -x, -y, -z")
+            raise InputError(p, f"{key}.{a}", None, f"{spec!r} is not an axis: use x, y, z or -x, -y, -z", kind="key")
         out.append((src, sign))
     if sorted(s for s, _ in out) != list(_AXES):
-        raise InputError(p, key, None, f"the axes {axes!r} do not use each of x, y, z once")
+        raise InputError(p, key, None, f"the axes {axes!r} do not use each of x, y, z once", kind="key")
     return out
 
 
@@ -180,7 +182,8 @@ def read_csv_columns(path) -> tuple[dict[str, np.ndarray], int]:
 
 def _col(p: str, table: dict, name: str, key: str) -> np.ndarray:
     if name not in table:
-        raise InputError(p, name, 0, f"column named by the map's {key} is not in the header {sorted(table)}")
+        raise InputError(p, name, 0, f"column named by the map's {key} is not in the header"
+                         f"{did_you_mean(name, table)}: {sorted(table)}")
     return table[name]
 
 
@@ -247,9 +250,19 @@ def _time(p, table, spec, key, zero) -> tuple[np.ndarray, float]:
 
 
 def _remapped(exc: InputError, rename: dict) -> InputError:
-    """The same error, naming the file's own column instead of aligner's."""
+    """The same error, naming the file's own columns instead of aligner's (in the detail
+    too: "largest on 'fz_mps2'" becomes "largest on 'acc3'")."""
     col = rename.get(exc.column, exc.column)
-    return InputError(exc.path, col, exc.row, exc.detail.replace(repr(exc.column), repr(col)) if exc.column else exc.detail)
+    detail = exc.detail
+    for ours, theirs in rename.items():
+        detail = detail.replace(repr(ours), repr(theirs))
+    return InputError(exc.path, col, exc.row, detail, other_path=exc.other_path, other_row=exc.other_row,
+                      kind=exc.kind)
+
+
+def _names(rename: dict) -> dict:
+    """rename as aligner.data.ImuData.names: {aligner column: ("column", the file's)}."""
+    return {ours: ("column", theirs) for ours, theirs in rename.items()}
 
 
 def read_slave(csv_path, map_, *, zero=None, samples: str | None = None) -> ImuData:
@@ -272,6 +285,7 @@ def read_slave(csv_path, map_, *, zero=None, samples: str | None = None) -> ImuD
         imu = load_imu(cols, samples or sec.get("samples", "instant"), path_hint=p)
     except InputError as exc:
         raise _remapped(exc, rename) from None
+    imu = dataclasses.replace(imu, names=_names(rename))
     return dataclasses.replace(imu, time_origin_s=origin + imu.time_origin_s) if origin else imu
 
 
@@ -305,6 +319,7 @@ def read_master(csv_path, map_, *, zero=None, imu_samples: str | None = None) ->
     for name, target, fac in zip(("lat", "lon", "h"), C.MASTER_POSITION, (fang, fang, fh)):
         cols[target] = fac * _col(p, table, pos["columns"][name], f"master.position.columns.{name}")
         rename[target] = pos["columns"][name]
+    nav_names = _names(rename)
     if "accel" in sec:
         accel = {c: None for c in C.IMU_ACCEL}
         gyro = {c: None for c in C.IMU_GYRO}
@@ -316,6 +331,9 @@ def read_master(csv_path, map_, *, zero=None, imu_samples: str | None = None) ->
         master = load_master(cols, path_hint=p, imu_samples=imu_samples or sec.get("samples", "instant"))
     except InputError as exc:
         raise _remapped(exc, rename) from None
+    imu_names = {c: n for c, n in _names(rename).items() if c in C.IMU}
+    master = dataclasses.replace(master, names=nav_names, imu=None if master.imu is None else
+                                 dataclasses.replace(master.imu, names=imu_names))
     if not origin:
         return master
     origin += master.time_origin_s
@@ -328,7 +346,7 @@ def read_pair(master_csv, slave_csv, map_path, *, imu_samples: str | None = None
     m = load_map(map_path)
     for kind in ("master", "slave"):
         if kind not in m:
-            raise InputError(str(map_path), kind, None, f"the column map has no [{kind}] section")
+            raise InputError(str(map_path), kind, None, f"the column map has no [{kind}] section", kind="key")
     zero = time_zero_parts(m, master_csv)
     return (read_master(master_csv, m, zero=zero, imu_samples=imu_samples),
             read_slave(slave_csv, m, zero=zero, samples=imu_samples))

@@ -5,29 +5,93 @@
     against_nav = true
     method = "differential"
     out = "result.json"
-    [settings]                  # the method's settings, as --set NAME=VALUE
+    [settings]                  # settings every method shares, as --set NAME=VALUE
+    max_gap_s = 0.2
+    [settings.differential]     # settings of one method: applied when it runs
     lowpass_tau_s = 1.0
+    [settings.kalman]           # ... and ignored when another method runs
+    measurement_rate_hz = 20.0
 
 Relative paths are taken from the configuration file's folder. An option given on the
-command line wins over the file; a --set wins over [settings].
+command line wins over the file. Settings: those of [settings] apply to whichever
+method runs, so each must be a setting of that method (one that is not is refused,
+naming its section, with the advice to move it to [settings.METHOD]); those of
+[settings.METHOD] apply when METHOD runs and override [settings]; the sections of the
+other methods are checked (a misspelt method or setting is refused) and left for their
+method; a --set wins over both. Every message names the file and the key with its
+section ("key 'settings.kalman.mode'"), and offers the near names of a misspelt one.
 """
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from pathlib import Path
 
-from .errors import InputError
+from .errors import InputError, did_you_mean
 
 SETTINGS_TABLE = "settings"
 
 
-def load_config(path, options: dict, path_options=()) -> tuple[dict, dict]:
+@dataclasses.dataclass
+class ConfigSettings:
+    """The settings of a configuration file: `common` ([settings], for every method) and
+    `per_method` ({method: its [settings.METHOD] table}); `path` for messages."""
+
+    path: str = ""
+    common: dict = dataclasses.field(default_factory=dict)
+    per_method: dict = dataclasses.field(default_factory=dict)
+
+    def for_method(self, method: str, known=None) -> dict:
+        """The settings to run `method` with: [settings], then [settings.METHOD] over it.
+
+        known: {method: its setting names} (aligner.settings; a method without a settings
+        class is left out and takes its tables unchecked). InputError naming the file and
+        the key (with its section) for a key of [settings] that is no setting of `method`
+        (the advice: move it to [settings.M], M the methods that have it), and for a key of
+        any [settings.M] that is no setting of M.
+        """
+        known = known_settings() if known is None else known
+        for m, table in self.per_method.items():
+            if m in known:
+                for key in table:
+                    if key not in known[m]:
+                        raise InputError(self.path, f"{SETTINGS_TABLE}.{m}.{key}", None,
+                                         f"no setting of method {m}{did_you_mean(key, known[m])}; "
+                                         f"`aligner estimate --list-settings {m}` lists them", kind="key")
+        names = known.get(method)
+        if names is not None:
+            for key in self.common:
+                if key in names:
+                    continue
+                having = sorted(m for m, n in known.items() if key in n)
+                if having:
+                    where = " or ".join(f"[{SETTINGS_TABLE}.{m}]" for m in having)
+                    detail = (f"not a setting of method {method}, and [{SETTINGS_TABLE}] holds the settings "
+                              f"of every method: move it to {where}")
+                else:
+                    every = sorted({n for ns in known.values() for n in ns})
+                    detail = (f"no setting of any method{did_you_mean(key, every)}; "
+                              "`aligner estimate --list-settings` lists them")
+                raise InputError(self.path, f"{SETTINGS_TABLE}.{key}", None, detail, kind="key")
+        return {**self.common, **self.per_method.get(method, {})}
+
+
+def known_settings() -> dict:
+    """{method: setting names} of every method that declares a settings class."""
+    from .estimate import known_methods
+    from .settings import settings_class
+
+    return {m: set(settings_class(m).names()) for m in known_methods() if settings_class(m) is not None}
+
+
+def load_config(path, options: dict, path_options=(), methods=None) -> tuple[dict, ConfigSettings]:
     """(options, settings) from a configuration file.
 
     options: {option name: its default} of the command (the accepted keys); a key not
-    among them is refused naming the file and key. path_options: the options that are
-    paths, resolved against the file's folder. Returns the file's options (underscored
-    names) and its [settings] table.
+    among them is refused naming the file and key (and the near names). path_options:
+    the options that are paths, resolved against the file's folder. methods: the method
+    names a [settings.METHOD] section may have (default: aligner.estimate.known_methods()).
+    Returns the file's options (underscored names) and its settings (ConfigSettings).
     """
     p = Path(path)
     try:
@@ -36,17 +100,33 @@ def load_config(path, options: dict, path_options=()) -> tuple[dict, dict]:
         raise InputError(str(p), None, None, f"not valid TOML: {exc}") from None
     settings = data.pop(SETTINGS_TABLE, {})
     if not isinstance(settings, dict):
-        raise InputError(str(p), SETTINGS_TABLE, None, "must be a table of NAME = VALUE")
+        raise InputError(str(p), SETTINGS_TABLE, None, "must be a table of NAME = VALUE", kind="key")
     out = {}
     for key, value in data.items():
         name = key.replace("-", "_")
         if name not in options:
-            raise InputError(str(p), key, None, f"unknown option; known: {', '.join(sorted(options))} "
-                                                f"and the [{SETTINGS_TABLE}] table")
+            known = sorted(options)
+            near = did_you_mean(name, known)
+            raise InputError(str(p), key, None, f"no option of `aligner estimate`{near}; the options: "
+                             f"{', '.join(known)}, and the [{SETTINGS_TABLE}] table", kind="key")
         default = options[name]
         if isinstance(default, bool) and not isinstance(value, bool):
-            raise InputError(str(p), key, None, f"must be true or false, got {value!r}")
+            raise InputError(str(p), key, None, f"must be true or false, got {value!r}", kind="key")
         if name in path_options and isinstance(value, str):
             value = str((p.parent / value)) if not Path(value).is_absolute() else value
         out[name] = value
-    return out, dict(settings)
+    if methods is None:
+        from .estimate import known_methods
+
+        methods = known_methods()
+    common, per_method = {}, {}
+    for key, value in settings.items():
+        if not isinstance(value, dict):
+            common[key] = value
+        elif key in methods:
+            per_method[key] = dict(value)
+        else:
+            raise InputError(str(p), f"{SETTINGS_TABLE}.{key}", None,
+                             f"a table in [{SETTINGS_TABLE}] is one method's settings, and {key!r} is no "
+                             f"method{did_you_mean(key, methods)}; the methods: {', '.join(methods)}", kind="key")
+    return out, ConfigSettings(str(p), common, per_method)

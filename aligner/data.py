@@ -62,7 +62,11 @@ class ImuData:
     in the record but put back by interpolation across a drop-out (aligner.gaps); its
     value carries extra noise (aligner.gaps.BRIDGED_VARIANCE_FACTOR). time_origin_s: the
     absolute time of t_s = 0 (e.g. Unix or GPS seconds, a whole number), so that t_s
-    stays relative and keeps float64's precision.
+    stays relative and keeps float64's precision. names: {aligner column (aligner.columns,
+    e.g. "fz_mps2"): (kind, name)} the user knows it by, for messages: ("column", "acc3")
+    through a column map, ("field", "sensor_combined.accelerometer_m_s2[2]") in a ULog,
+    ("field", "/imu linear_acceleration.z") in a bag; empty: aligner's own names
+    (aligner.errors.user_name).
     """
 
     t_s: np.ndarray
@@ -72,6 +76,7 @@ class ImuData:
     source: str = "<memory>"
     bridged: np.ndarray | None = None
     time_origin_s: float = 0.0
+    names: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.samples not in IMU_SAMPLES:
@@ -102,6 +107,8 @@ class MasterData:
     source: str = "<memory>"
     #: absolute time of t_s = 0 (Unix or GPS seconds, a whole number); see ImuData
     time_origin_s: float = 0.0
+    #: {aligner column of the navigation solution: (kind, name)} the user knows it by; see ImuData
+    names: dict = field(default_factory=dict)
 
 
 @dataclass

@@ -11,6 +11,18 @@ they carry the second file in `other_path` / `other_row` and name both.
 """
 from __future__ import annotations
 
+import difflib
+
+#: what InputError's `column` names, as its message says it: a CSV column, a key of a
+#: TOML file (with its section, "settings.kalman.mode"), a log's topic or a topic's field
+KINDS = ("column", "key", "topic", "field")
+#: a name at least this similar (difflib ratio) to a known one is offered as the near name
+#: ("lgo" to "log": 0.67), and only the names within NEAR_MARGIN of the closest: a clear
+#: closest name ("/slave/imux" to "/slave/imu": 0.95) is offered alone, not with
+#: "/master/imu" (0.64)
+NEAR_RATIO = 0.6
+NEAR_MARGIN = 0.1
+
 
 def is_in_memory(path: str) -> bool:
     """True for the pseudo-paths of in-memory input ("<dict>", "<memory>", ...)."""
@@ -29,10 +41,48 @@ def where(path: str, row: int | None) -> str:
     return "line 1 (header)" if row == 0 else f"line {row + 1}"
 
 
+def near_names(name: str, known, n: int = 3) -> list[str]:
+    """At most n names of `known` closest to `name` (difflib ratio >= NEAR_RATIO and
+    within NEAR_MARGIN of the closest), closest first."""
+    scored = []
+    for k in sorted({str(k) for k in known}):
+        m = difflib.SequenceMatcher(None, str(name), k)
+        scored.append((m.ratio(), k))
+    scored.sort(key=lambda rk: -rk[0])
+    if not scored or scored[0][0] < NEAR_RATIO:
+        return []
+    floor = max(NEAR_RATIO, scored[0][0] - NEAR_MARGIN)
+    return [k for r, k in scored[:n] if r >= floor]
+
+
+def did_you_mean(name: str, known) -> str:
+    """" (did you mean 'x'?)" (or "'x' or 'y'") for the near names of `name`, else ""."""
+    near = near_names(name, known)
+    return f" (did you mean {' or '.join(map(repr, near))}?)" if near else ""
+
+
+def user_name(data, column: str | None) -> tuple[str, str | None]:
+    """(kind, name) by which the user knows aligner's column `column` of `data` (an
+    ImuData or MasterData): its `names` entry (a column map's column, a ULog field, a bag
+    topic's field), else ("column", column) for a file in aligner's own layout."""
+    names = getattr(data, "names", None) or {}
+    if column in names:
+        kind, name = names[column]
+        return kind, name
+    return "column", column
+
+
+def said(data, column: str) -> str:
+    """user_name as message text: "'acc3'" for a column, "field 'x.y'" for another kind."""
+    kind, name = user_name(data, column)
+    return repr(name) if kind == "column" else f"{kind} {name!r}"
+
+
 class InputError(ValueError):
     """Bad input data, found before anything is computed from it.
 
-    Attributes: path (str, the file or "<dict>"), column (str or None), row (int or None,
+    Attributes: path (str, the file or "<dict>"), column (str or None: a column, or the
+    key, topic or field `kind` says), kind (one of KINDS), row (int or None,
     1-based data row; 0 = the header), line (int or None: the file's line number, header =
     line 1; None for in-memory input), detail (str, what is wrong), and for errors about
     two inputs other_path / other_row. str(err) names path, column and position, e.g.
@@ -40,9 +90,12 @@ class InputError(ValueError):
     """
 
     def __init__(self, path: str, column: str | None, row: int | None, detail: str, *,
-                 other_path: str | None = None, other_row: int | None = None) -> None:
+                 other_path: str | None = None, other_row: int | None = None, kind: str = "column") -> None:
+        if kind not in KINDS:
+            raise ValueError(f"InputError kind must be one of {KINDS}, got {kind!r}")
         self.path = str(path)
         self.column = column
+        self.kind = kind
         self.row = row
         self.line = None if (row is None or is_in_memory(self.path)) else row + 1
         self.detail = detail
@@ -53,7 +106,7 @@ class InputError(ValueError):
     def _message(self) -> str:
         parts = []
         if self.column is not None:
-            parts.append(f"column {self.column!r}")
+            parts.append(f"{self.kind} {self.column!r}")
         pos = where(self.path, self.row)
         if pos:
             parts.append(pos)
@@ -65,6 +118,13 @@ class InputError(ValueError):
                 other += f" ({opos})"
             head += f" and {other}"
         return f"{head}: {self.detail}"
+
+    @classmethod
+    def about(cls, data, column: str | None, row: int | None, detail: str, **kw) -> "InputError":
+        """An InputError on aligner's column `column` of `data` (ImuData / MasterData),
+        naming the source and the user's name for it (user_name)."""
+        kind, name = user_name(data, column)
+        return cls(str(getattr(data, "source", "<memory>")), name, row, detail, kind=kind, **kw)
 
 
 class EstimationError(ValueError):

@@ -83,8 +83,7 @@ def _in_memory(master, slave, imu_samples, load_master, load_imu):
     elif not isinstance(master, MasterData):
         raise TypeError(f"master must be MasterData, a CSV path or a dict, got {type(master).__name__}")
     elif imu_samples is not None and master.imu is not None and master.imu.samples != imu_samples:
-        master = MasterData(nav=master.nav, imu=_with_samples(master.imu, imu_samples), source=master.source,
-                            time_origin_s=master.time_origin_s)
+        master = dataclasses.replace(master, imu=_with_samples(master.imu, imu_samples))
     if _is_source(slave):
         slave = load_imu(slave, imu_samples or "instant")
     elif not isinstance(slave, ImuData):

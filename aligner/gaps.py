@@ -257,7 +257,7 @@ def condition(master: MasterData, slave: ImuData, max_gap_s: float) -> Condition
             exc = InputError(exc.path, exc.column, exc.row, exc.detail + (
                 f" (both on the slave's time origin {origin:.0f} s; the master's own is "
                 f"{float(master_origin):.0f} s: are both files on the same time scale, e.g. Unix or GPS "
-                "seconds?)"), other_path=exc.other_path, other_row=exc.other_row)
+                "seconds?)"), other_path=exc.other_path, other_row=exc.other_row, kind=exc.kind)
         raise exc from None
 
     # 2. steps of each stream

@@ -577,9 +577,10 @@ def master_from_table(t: _Table, imu_samples: str = "instant") -> MasterData:
             t_s=time.copy(),
             f_b_mps2=np.column_stack([v[c] for c in C.IMU_ACCEL]),
             w_ib_b_radps=np.column_stack([v[c] for c in C.IMU_GYRO]),
-            samples=imu_samples, source=t.path, time_origin_s=v[TIME_ORIGIN],
+            samples=imu_samples, source=t.path, time_origin_s=v[TIME_ORIGIN], names=_renamed(found, C.IMU),
         )
-    return MasterData(nav=nav, imu=imu, source=t.path, time_origin_s=v[TIME_ORIGIN])
+    return MasterData(nav=nav, imu=imu, source=t.path, time_origin_s=v[TIME_ORIGIN],
+                      names=_renamed(found, C.MASTER_NAV))
 
 
 def load_imu(source, samples: str = "instant", *, path_hint: str | None = None) -> ImuData:
@@ -605,9 +606,15 @@ def imu_from_table(t: _Table, samples: str = "instant") -> ImuData:
         t_s=v[C.TIME],
         f_b_mps2=np.column_stack([v[c] for c in C.IMU_ACCEL]),
         w_ib_b_radps=np.column_stack([v[c] for c in C.IMU_GYRO]),
-        samples=samples, source=t.path, time_origin_s=v[TIME_ORIGIN],
+        samples=samples, source=t.path, time_origin_s=v[TIME_ORIGIN], names=_renamed(found, C.IMU),
     )
     return imu
+
+
+def _renamed(found: dict, columns) -> dict:
+    """{aligner column: ("column", the file's header name)} where they differ (a `_deg`
+    variant), for messages (aligner.data.ImuData.names)."""
+    return {c: ("column", found[c]) for c in columns if c in found and found[c] != c}
 
 
 def source_of(data) -> str:
@@ -744,8 +751,10 @@ def resample_master(master: MasterData, t_s, *, attitude: str = "slerp") -> Mast
             w_ib_b_radps=_resample_imu_signal(master.imu.t_s, master.imu.w_ib_b_radps, t,
                                               master.imu.samples),
             samples=master.imu.samples, source=path, time_origin_s=master.imu.time_origin_s,
+            names=master.imu.names,
         )
-    return MasterData(nav=new_nav, imu=imu, source=master.source, time_origin_s=master.time_origin_s)
+    return MasterData(nav=new_nav, imu=imu, source=master.source, time_origin_s=master.time_origin_s,
+                      names=master.names)
 
 
 def _check_span(path: str, tm: np.ndarray, t: np.ndarray, req: str) -> None:

@@ -20,15 +20,19 @@ def is_ulog(path) -> bool:
     return Path(path).suffix.lower() == ".ulg"
 
 
-def read_log(path, *, imu_samples: str | None = None, **options):
+def read_log(path, *, imu_samples: str | None = None, option_names: dict | None = None, **options):
     """A UlogRecord or BagRecord (master, slave, notes) from a log file.
 
     ULog options: slave_imu, master_imu, nav, gaps, stretch (aligner.ulog.read_ulog).
     Bag options: slave_topic (required), master_topic | master_odom | master_pose +
     master_twist, twist_frame, origin (aligner.rosbag.read_bag). imu_samples: for a bag,
     the IMU sample meaning (ROS does not say; default "instant"); a ULog's topics say
-    their own, so any other value is refused.
+    their own, so any other value is refused. option_names: {keyword: how the caller's
+    user writes it} for messages (the command line's "--slave-topic"); else the keywords.
     """
+    def say(key: str) -> str:
+        return (option_names or {}).get(key, key)
+
     given = {k: v for k, v in options.items() if v is not None}
     p = Path(path)
     if not p.exists():
@@ -36,21 +40,21 @@ def read_log(path, *, imu_samples: str | None = None, **options):
     if is_ulog(p):
         wrong = sorted(set(given) - set(ULOG_OPTIONS))
         if wrong:
-            raise ValueError(f"{p} is a ULog file: {', '.join(wrong)} apply to ROS bags only")
+            raise ValueError(f"{p} is a ULog file: {', '.join(map(say, wrong))} apply to ROS bags only")
         from .ulog import read_ulog
 
         rec = read_ulog(p, **given)
         if imu_samples is not None and imu_samples != rec.slave.samples:
             raise ValueError(f"{p}: the ULog topic's samples are {rec.slave.samples!r}; "
-                             f"--imu-samples {imu_samples} would misread them")
+                             f"{say('imu_samples')} {imu_samples} would misread them")
         return rec
     wrong = sorted(set(given) - set(BAG_OPTIONS))
     if wrong:
         raise ValueError(f"{p} is not a ULog file (.ulg), so it is read as a ROS bag: "
-                         f"{', '.join(wrong)} apply to ULog files only")
+                         f"{', '.join(map(say, wrong))} apply to ULog files only")
     if "slave_topic" not in given:
-        raise ValueError(f"{p}: a ROS bag needs the slave's sensor_msgs/Imu topic (slave_topic)")
+        raise ValueError(f"{p}: a ROS bag needs the slave's sensor_msgs/Imu topic: give {say('slave_topic')}")
     from .rosbag import read_bag
 
     topic = given.pop("slave_topic")
-    return read_bag(p, topic, samples=imu_samples or "instant", **given)
+    return read_bag(p, topic, samples=imu_samples or "instant", option_names=option_names, **given)

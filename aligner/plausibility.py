@@ -43,7 +43,7 @@ import numpy as np
 from . import columns as C
 from . import earth
 from .data import ImuData, MasterData
-from .errors import InputError
+from .errors import InputError, said, user_name
 from .io import LIMITS
 from .rotations import dcm_from_euler, rotvec_from_dcm
 
@@ -92,6 +92,19 @@ def _warn(text: str) -> None:
     warnings.warn(text, PlausibilityWarning, stacklevel=3)
 
 
+def _mapped(data, column: str) -> bool:
+    """Whether the user named aligner's `column` of `data` otherwise than aligner's own
+    layout does (a column map, a log's field): then a unit is declared, not named."""
+    kind, name = user_name(data, column)
+    return kind != "column" or name not in (column, C.DEGREE_VARIANTS.get(column))
+
+
+def _head(data, column: str) -> str:
+    """"file: column 'x'" (or "field 'x'") for a warning's text."""
+    kind, name = user_name(data, column)
+    return f"{getattr(data, 'source', '<memory>')}: {kind} {name!r}"
+
+
 def check_inputs(master: MasterData, slave: ImuData) -> None:
     """Run every check of the module docstring; InputError for a gross mistake."""
     check_ranges(master, slave)
@@ -107,7 +120,7 @@ def check_inputs(master: MasterData, slave: ImuData) -> None:
     check_heading(master)
 
 
-def _first_out_of_range(path: str, columns, values) -> None:
+def _first_out_of_range(data, columns, values) -> None:
     for c, a in zip(columns, values):
         a = np.asarray(a, dtype=float)
         bad = ~np.isfinite(a)
@@ -116,21 +129,21 @@ def _first_out_of_range(path: str, columns, values) -> None:
         k = np.flatnonzero(bad)
         if k.size:
             lim = f" (|value| <= {LIMITS[c][1]})" if c in LIMITS else ""
-            raise InputError(path, c, int(k[0]) + 1, f"value {float(a[k[0]]):.6g} is not finite or out of "
-                             f"range{lim}")
+            raise InputError.about(data, c, int(k[0]) + 1, f"value {float(a[k[0]]):.6g} is not finite or out "
+                                   f"of range{lim}")
 
 
 def check_ranges(master: MasterData, slave: ImuData) -> None:
     """The loaders' finiteness and ranges (aligner.io.LIMITS), for containers built in
     Python (which bypass the loaders)."""
     nav = master.nav
-    _first_out_of_range(master.source, C.MASTER_NAV,
+    _first_out_of_range(master, C.MASTER_NAV,
                         [nav.t_s, *np.asarray(nav.rpy_rad).T, *np.asarray(nav.v_ned_mps).T,
                          nav.lat_rad, nav.lon_rad, nav.h_m])
-    for imu, path in ((slave, slave.source), (master.imu, master.source)):
+    for imu in (slave, master.imu):
         if imu is not None:
-            _first_out_of_range(path, C.IMU, [imu.t_s, *np.asarray(imu.f_b_mps2).T,
-                                              *np.asarray(imu.w_ib_b_radps).T])
+            _first_out_of_range(imu, C.IMU, [imu.t_s, *np.asarray(imu.f_b_mps2).T,
+                                             *np.asarray(imu.w_ib_b_radps).T])
 
 
 def check_latitude(master: MasterData) -> None:
@@ -140,9 +153,9 @@ def check_latitude(master: MasterData) -> None:
     bad = np.flatnonzero(np.abs(lat) >= math.pi / 2 - POLE_MARGIN_RAD)
     if bad.size:
         k = int(bad[0])
-        raise InputError(master.source, C.MASTER_POSITION[0], k + 1,
-                         f"latitude {math.degrees(float(lat[k])):.9g} deg is within {POLE_MARGIN_RAD:g} rad of a "
-                         "pole, where the NED frame is singular; aligner cannot navigate there")
+        raise InputError.about(master, C.MASTER_POSITION[0], k + 1,
+                               f"latitude {math.degrees(float(lat[k])):.9g} deg is within {POLE_MARGIN_RAD:g} rad of "
+                               "a pole, where the NED frame is singular; aligner cannot navigate there")
 
 
 def _unit_guess(ratio: float) -> str:
@@ -158,13 +171,12 @@ def _unit_guess(ratio: float) -> str:
 def check_time_step(data, max_step_s: float = MAX_STEP_S) -> float:
     """The median time step, s; InputError outside [MIN_STEP_S, max_step_s]."""
     t = np.asarray(data.nav.t_s if isinstance(data, MasterData) else data.t_s, dtype=float)
-    path = str(getattr(data, "source", "<memory>"))
     if t.size < 2:
         return math.nan
     step = float(np.median(np.diff(t)))
     if not (MIN_STEP_S <= step <= max_step_s):
         ratio = step / 0.01  # against a 100-Hz record
-        raise InputError(path, C.TIME, None,
+        raise InputError.about(data, C.TIME, None,
                          f"median time step {step:.6g} s ({1 / step:.6g} Hz) is outside "
                          f"{MIN_STEP_S:g} .. {max_step_s:g} s, where every IMU (and navigation "
                          "solution) samples; " + _unit_guess(ratio))
@@ -198,12 +210,13 @@ def check_master_time_unit(master: MasterData) -> None:
     text = (f"the velocities integrated over t_s travel {b:.4g} m but the positions (lat, lon, h) "
             f"move {a:.4g} m (ratio {ratio:.3g}); " + guess)
     if max(a, b) >= MIN_REFUSE_TRAVEL_M and not (1 / TIME_RATIO_REFUSE <= ratio <= TIME_RATIO_REFUSE):
-        raise InputError(master.source, C.TIME, None, text)
-    _warn(f"{master.source}: column {C.TIME!r}: {text}")
+        raise InputError.about(master, C.TIME, None, text)
+    _warn(f"{_head(master, C.TIME)}: {text}")
 
 
 def check_gravity(imu: ImuData, path: str | None = None) -> None:
-    """The median specific-force magnitude against 1 g."""
+    """The median specific-force magnitude against 1 g. path: the file to name, if not
+    imu.source."""
     path = str(path or getattr(imu, "source", "<memory>"))
     f = np.asarray(imu.f_b_mps2, dtype=float)
     mag = float(np.median(np.linalg.norm(f, axis=1))) / G0_MPS2
@@ -211,21 +224,24 @@ def check_gravity(imu: ImuData, path: str | None = None) -> None:
         return
     axis = int(np.argmax(np.median(np.abs(f), axis=0)))
     col = C.IMU_ACCEL[axis]
+    kind, name = user_name(imu, col)
     ft = abs(math.log10(mag / 3.28084)) < 0.05  # 3.0 .. 3.7 g: the ratio ft/m, sustained
+    # a column map or a log declares its units: the remedy is the declaration
+    expected = "declared m/s^2" if _mapped(imu, col) else "m/s^2 expected"
     if mag < G_REFUSE_LOW and abs(math.log10(mag * G0_MPS2)) < 0.15:
-        hint = "the specific force is about 1: are the accelerometer columns in g? (m/s^2 expected)"
+        hint = f"the specific force is about 1: are the accelerometer values in g? ({expected})"
     elif ft:
-        hint = "are the accelerometer columns in ft/s^2? (m/s^2 expected)"
+        hint = f"are the accelerometer values in ft/s^2? ({expected})"
     elif mag > 10:
-        hint = f"is {col!r} (or another accelerometer column) in mg? (m/s^2 expected)"
+        hint = f"is {said(imu, col)} (or another accelerometer {kind}) in mg? ({expected})"
     else:
-        hint = "is an accelerometer column in another unit (g, mg, ft/s^2), or scaled?"
+        hint = "is an accelerometer value in another unit (g, mg, ft/s^2), or scaled?"
     text = (f"the median specific force is {mag:.3g} g ({mag * G0_MPS2:.4g} m/s^2, largest on "
-            f"{col!r}); a vehicle feels about 1 g; " + hint)
+            f"{said(imu, col)}); a vehicle feels about 1 g; " + hint)
     if G_REFUSE_LOW <= mag <= G_REFUSE_HIGH and not ft:
         _warn(f"{path}: {text}")
         return
-    raise InputError(path, col, None, text)
+    raise InputError(path, name, None, text, kind=kind)
 
 
 def _master_rates(master: MasterData):
@@ -262,15 +278,19 @@ def check_gyro_scale(master: MasterData, slave: ImuData) -> None:
     deg = 180 / math.pi
     head = (f"the slave's gyro rates vary {k:.4g} times as much as the master's attitude rates "
             f"(fitted over {tm.size} epochs, master RMS rate variation {rms:.3g} rad/s)")
+    mapped = _mapped(slave, C.IMU_GYRO[0]) or _mapped(master, C.MASTER_ATTITUDE[0])
     if abs(k / deg - 1) < 0.1:
-        raise InputError(slave.source, C.IMU_GYRO[0], None,
-                         head + ": the gyro columns seem to hold deg/s under '_radps' names (name them "
-                         "'_degps'), or the master's attitude holds radians under '_deg' names",
-                         other_path=master.source)
+        raise InputError.about(slave, C.IMU_GYRO[0], None, head + (
+            ": the gyro values seem to be deg/s where rad/s is declared, or the master's attitude radians "
+            "where degrees are declared" if mapped else
+            ": the gyro columns seem to hold deg/s under '_radps' names (name them '_degps'), or the "
+            "master's attitude holds radians under '_deg' names"), other_path=master.source)
     if abs(k * deg - 1) < 0.1:
-        raise InputError(slave.source, C.IMU_GYRO[0], None,
-                         head + ": the gyro columns seem to hold rad/s under '_degps' names, or the "
-                         "master's attitude holds degrees under '_rad' names", other_path=master.source)
+        raise InputError.about(slave, C.IMU_GYRO[0], None, head + (
+            ": the gyro values seem to be rad/s where deg/s is declared, or the master's attitude degrees "
+            "where radians are declared" if mapped else
+            ": the gyro columns seem to hold rad/s under '_degps' names, or the master's attitude holds "
+            "degrees under '_rad' names"), other_path=master.source)
     _warn(f"{slave.source}: {head}; a scale factor, a sign or an axis mistake?")
 
 
@@ -309,17 +329,25 @@ def check_attitude(master: MasterData, slave: ImuData) -> None:
 
     off = rms(_force_angles_deg(rpy, t, v, lat, h, f))
     fits = []
-    for cols, name in (((0,), "roll_deg"), ((1,), "pitch_deg"), ((0, 1), "roll_deg and pitch_deg")):
+    for cols in ((0,), (1,), (0, 1)):
         scaled = rpy.copy()
         scaled[:, cols] = np.degrees(rpy[:, cols])
-        fits.append((rms(_force_angles_deg(scaled, t, v, lat, h, f)), name))
-    best, name = min(fits)
+        fits.append((rms(_force_angles_deg(scaled, t, v, lat, h, f)), len(cols), cols))
+    best, _, cols = min(fits)        # on a tie (a zero roll scales to zero) the fewer columns
     text = (f"the slave's specific force points {off:.3g} deg (RMS) away from the direction the master's "
             "roll, pitch and velocity predict")
     if off > FORCE_REFUSE_MIN_DEG and best < FORCE_FIT_RATIO * off:
-        raise InputError(master.source, name.split()[0], None,
-                         text + f", but with {name} x 180/pi only {best:.2g} deg: the {name} column(s) seem to "
-                         "hold radians (name them '_rad')", other_path=slave.source)
+        ours = [C.MASTER_ATTITUDE[i] for i in cols]
+        if any(_mapped(master, c) for c in ours):
+            name = " and ".join(said(master, c) for c in ours)
+            remedy = "hold radians where degrees are declared"
+        else:
+            name = " and ".join(repr(C.DEGREE_VARIANTS[c]) for c in ours)
+            remedy = "hold radians (name them '_rad')"
+        kind, first = user_name(master, ours[0])
+        raise InputError(master.source, first if _mapped(master, ours[0]) else C.DEGREE_VARIANTS[ours[0]], None,
+                         text + f", but with {name} x 180/pi only {best:.2g} deg: {name} seem to {remedy}",
+                         other_path=slave.source, kind=kind)
     if off > FORCE_WARN_DEG:
         _warn(f"{master.source}: {text}; wrong axes, attitude units or a large mounting misalignment?")
 
@@ -344,7 +372,13 @@ def check_heading(master: MasterData) -> None:
     text = (f"the yaw differs from the track over ground atan2(ve, vn) by {off:.3g} deg (median over "
             f"{int(moving.sum())} epochs above {MIN_SPEED_MPS:g} m/s)")
     if off_scaled < HEADING_FIT_DEG:
-        raise InputError(master.source, "yaw_deg", None,
-                         text + f", but yaw x 180/pi fits the track to {off_scaled:.2g} deg: the 'yaw_deg' "
-                         "column seems to hold radians (name it 'yaw_rad')")
+        yaw = C.MASTER_ATTITUDE[2]
+        kind, name = user_name(master, yaw)
+        if _mapped(master, yaw):
+            remedy = f"{said(master, yaw)} seems to hold radians where degrees are declared"
+        else:
+            name = C.DEGREE_VARIANTS[yaw]
+            remedy = f"the {name!r} column seems to hold radians (name it {yaw!r})"
+        raise InputError(master.source, name, None,
+                         text + f", but yaw x 180/pi fits the track to {off_scaled:.2g} deg: " + remedy, kind=kind)
     _warn(f"{master.source}: {text}; wrong yaw convention or unit, or a vehicle moving sideways?")

@@ -34,9 +34,10 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
+from . import columns as C
 from .data import ImuData, MasterData, NavSolution
 from .earth import radii_m
-from .errors import InputError
+from .errors import InputError, did_you_mean
 
 #: FLU <-> FRD (its own inverse).
 D_FLU_FRD = np.diag([1.0, -1.0, -1.0])
@@ -89,6 +90,10 @@ def geodetic_to_enu(lat_rad, lon_rad, h_m, origin) -> np.ndarray:
                             (np.asarray(lat_rad) - lat0) * (r_n + h0), np.asarray(h_m) - h0])
 
 
+#: how read_bag's messages name its keywords when the caller gives no option_names
+_KEYWORD_SAYS = {"origin": "origin=(lat_deg, lon_deg, h_m)"}
+
+
 # --- reading -----------------------------------------------------------------------------------
 def _xyz(v) -> tuple[float, float, float]:
     return (v.x, v.y, v.z)
@@ -117,9 +122,10 @@ def _messages(path, topics: dict[str, str]) -> dict[str, list]:
         have = {c.topic: c.msgtype for c in reader.connections}
         for topic, msgtype in topics.items():
             if topic not in have:
-                raise InputError(str(p), topic, None, f"no such topic; the bag has {sorted(have)}")
+                raise InputError(str(p), topic, None, f"no such topic{did_you_mean(topic, have)}; the bag has "
+                                 f"{sorted(have)}", kind="topic")
             if have[topic] != msgtype:
-                raise InputError(str(p), topic, None, f"is {have[topic]}, expected {msgtype}")
+                raise InputError(str(p), topic, None, f"is {have[topic]}, expected {msgtype}", kind="topic")
         out: dict[str, list] = {t: [] for t in topics}
         conns = [c for c in reader.connections if c.topic in topics]
         for conn, _, raw in reader.messages(connections=conns):
@@ -130,13 +136,13 @@ def _messages(path, topics: dict[str, str]) -> dict[str, list]:
     for topic, msgs in out.items():
         msgs.sort(key=lambda m: m[0])
         if len(msgs) < 2:
-            raise InputError(str(p), topic, None, f"{len(msgs)} message(s); at least 2 are needed")
+            raise InputError(str(p), topic, None, f"{len(msgs)} message(s); at least 2 are needed", kind="topic")
         st = np.array([m[0] for m in msgs], dtype=np.int64)
         bad = np.flatnonzero(np.diff(st) <= 0)
         if bad.size:
             raise InputError(str(p), topic, None,
                              f"message {int(bad[0]) + 1} (0-based): header stamp {int(st[bad[0] + 1])} ns "
-                             "repeats the one before")
+                             "repeats the one before", kind="topic")
     return out
 
 
@@ -144,12 +150,38 @@ def _seconds(stamps_ns, zero_ns: int) -> np.ndarray:
     return (np.asarray(stamps_ns, dtype=np.int64) - np.int64(zero_ns)) * 1e-9
 
 
-def imu_from_messages(msgs, zero_ns: int, samples: str = "instant", source: str = "<bag>") -> ImuData:
-    """ImuData (FRD) from [(stamp_ns, sensor_msgs/Imu)] (FLU): y and z negated."""
+def topic_names(topic: str, fields: dict) -> dict:
+    """aligner.data.ImuData / MasterData.names: {aligner column: ("field", "TOPIC field")}."""
+    return {c: ("field", f"{topic} {f}") for c, f in fields.items()}
+
+
+def imu_names(topic: str) -> dict:
+    """The names of an IMU read from a sensor_msgs/Imu topic (aligner's y, z are the
+    message's negated: FLU to FRD)."""
+    fields = {C.TIME: "header.stamp"}
+    fields.update({c: f"linear_acceleration.{a}" for c, a in zip(C.IMU_ACCEL, "xyz")})
+    fields.update({c: f"angular_velocity.{a}" for c, a in zip(C.IMU_GYRO, "xyz")})
+    return topic_names(topic, fields)
+
+
+def nav_names(pose_topic: str, pose: str, twist_topic: str, twist: str) -> dict:
+    """The names of a navigation solution from a pose (orientation, position) and a twist."""
+    fields = {C.TIME: (pose_topic, "header.stamp")}
+    fields.update({c: (pose_topic, f"{pose}.orientation") for c in C.MASTER_ATTITUDE})
+    fields.update({c: (twist_topic, f"{twist}.linear") for c in C.MASTER_VELOCITY})
+    fields.update({c: (pose_topic, f"{pose}.position") for c in C.MASTER_POSITION})
+    return {c: ("field", f"{t} {f}") for c, (t, f) in fields.items()}
+
+
+def imu_from_messages(msgs, zero_ns: int, samples: str = "instant", source: str = "<bag>",
+                      topic: str | None = None) -> ImuData:
+    """ImuData (FRD) from [(stamp_ns, sensor_msgs/Imu)] (FLU): y and z negated. topic:
+    the topic's name, for messages (ImuData.names)."""
     t = _seconds([m[0] for m in msgs], zero_ns)
     w = np.array([_xyz(m[1].angular_velocity) for m in msgs], dtype=float) @ D_FLU_FRD
     f = np.array([_xyz(m[1].linear_acceleration) for m in msgs], dtype=float) @ D_FLU_FRD
-    imu = ImuData(t_s=t, f_b_mps2=f, w_ib_b_radps=w, samples=samples)
+    imu = ImuData(t_s=t, f_b_mps2=f, w_ib_b_radps=w, samples=samples,
+                  names={} if topic is None else imu_names(topic))
     imu.source = source
     return imu
 
@@ -202,7 +234,7 @@ def nav_from_imu_orientation(msgs, zero_ns: int, origin) -> NavSolution:
 
 def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_odom: str | None = None,
              master_pose: str | None = None, master_twist: str | None = None, twist_frame: str = "body",
-             origin=None, samples: str = "instant") -> BagRecord:
+             origin=None, samples: str = "instant", option_names: dict | None = None) -> BagRecord:
     """Master and slave from a ROS 1 (.bag) or ROS 2 (directory, sqlite3 or MCAP) bag.
 
     slave_topic: a sensor_msgs/Imu topic. The master is one of: master_topic, another
@@ -211,20 +243,29 @@ def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_
     geometry_msgs/PoseStamped + TwistStamped (twist_frame "body" or "world"). origin:
     (lat_deg, lon_deg, h_m) of the world frame's origin, needed with an odometry or pose
     master (and used for gravity and Earth rate). samples: the IMU sample meaning.
+    option_names: {keyword: how the caller's user writes it} for messages (the command
+    line: {"origin": "--origin LAT,LON,H", ...}); else the keywords.
     """
+    def say(key: str) -> str:
+        return (option_names or {}).get(key, _KEYWORD_SAYS.get(key, key))
+
     if sum(x is not None for x in (master_topic, master_odom, master_pose)) != 1:
-        raise ValueError("give exactly one master: master_topic (IMU), master_odom, or master_pose + master_twist")
+        raise ValueError(f"{path}: give exactly one master: {say('master_topic')} (IMU), {say('master_odom')}, or "
+                         f"{say('master_pose')} with {say('master_twist')}")
     if (master_pose is None) != (master_twist is None):
-        raise ValueError("master_pose and master_twist go together")
+        raise ValueError(f"{path}: {say('master_pose')} and {say('master_twist')} go together")
     if twist_frame not in TWIST_FRAMES:
-        raise ValueError(f"twist_frame must be one of {TWIST_FRAMES}, got {twist_frame!r}")
+        raise ValueError(f"{say('twist_frame')}: must be one of {TWIST_FRAMES}, got {twist_frame!r}")
     if origin is None:
         if master_topic is None:
-            raise ValueError("a bag's odometry or pose carries no geodetic origin: give origin=(lat_deg, lon_deg, h_m)")
+            raise ValueError(f"{path}: a bag's odometry or pose carries no geodetic origin: give {say('origin')}")
         origin = (0.0, 0.0, 0.0)
-    origin = tuple(float(x) for x in origin)
+    try:
+        origin = tuple(float(x) for x in origin)
+    except (TypeError, ValueError):
+        origin = ()
     if len(origin) != 3:
-        raise ValueError(f"origin must be (lat_deg, lon_deg, h_m), got {origin!r}")
+        raise ValueError(f"{say('origin')}: expects latitude, longitude deg and height m, got {origin!r}")
     topics = {slave_topic: IMU_TYPE}
     if master_topic is not None:
         topics[master_topic] = IMU_TYPE
@@ -237,23 +278,27 @@ def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_
     first = min(m[0][0] for m in msgs.values())
     zero_ns = first - first % NS_PER_S
     p = str(path)
-    slave = imu_from_messages(msgs[slave_topic], zero_ns, samples, f"{p}:{slave_topic}")
+    slave = imu_from_messages(msgs[slave_topic], zero_ns, samples, f"{p}:{slave_topic}", slave_topic)
     notes = {"file": p, "slave_topic": slave_topic, "time_zero_ns": int(zero_ns), "origin": list(origin),
              "frames": "FLU body -> FRD, ENU world -> NED"}
     mimu = None
     if master_topic is not None:
         nav = nav_from_imu_orientation(msgs[master_topic], zero_ns, origin)
-        mimu = imu_from_messages(msgs[master_topic], zero_ns, samples, f"{p}:{master_topic}")
+        mimu = imu_from_messages(msgs[master_topic], zero_ns, samples, f"{p}:{master_topic}", master_topic)
+        names = {c: n for c, n in imu_names(master_topic).items() if c == C.TIME}
+        names.update({c: ("field", f"{master_topic} orientation") for c in C.MASTER_ATTITUDE})
         notes["master_topic"] = master_topic
     elif master_odom is not None:
         nav = nav_from_odometry(msgs[master_odom], zero_ns, origin)
+        names = nav_names(master_odom, "pose.pose", master_odom, "twist.twist")
         notes["master_odom"] = master_odom
     else:
         nav = nav_from_pose_twist(msgs[master_pose], msgs[master_twist], zero_ns, origin, twist_frame)
+        names = nav_names(master_pose, "pose", master_twist, "twist")
         notes.update(master_pose=master_pose, master_twist=master_twist, twist_frame=twist_frame)
     src = f"{p}:{master_topic or master_odom or master_pose}"
     nav.source = src
-    return BagRecord(master=MasterData(nav=nav, imu=mimu, source=src), slave=slave, notes=notes)
+    return BagRecord(master=MasterData(nav=nav, imu=mimu, source=src, names=names), slave=slave, notes=notes)
 
 
 # --- writing ---------------------------------------------------------------------------------

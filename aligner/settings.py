@@ -215,7 +215,7 @@ class Settings:
         known = cls.names()
         unknown = sorted(set(kwargs) - set(known))
         if unknown:
-            raise ValueError(f"unknown {cls.METHOD} setting(s) {unknown}; known: {sorted(known)}")
+            raise ValueError(unknown_settings_message(cls.METHOD, unknown, known))
         return cls(**kwargs)
 
     def to_dict(self) -> dict:
@@ -234,6 +234,16 @@ class Settings:
                              allowed=getattr(f.metadata.get("check"), "allowed", ""),
                              doc=f.metadata.get("doc", "")))
         return rows
+
+
+def unknown_settings_message(method: str, unknown, known) -> str:
+    """"unknown METHOD setting 'x'; did you mean 'y'? known: ..." for names `unknown`."""
+    from .errors import did_you_mean
+
+    near = "".join(did_you_mean(u, known) for u in unknown)
+    names = ", ".join(map(repr, unknown))
+    return (f"unknown {method} setting{'s' if len(unknown) > 1 else ''} {names}{near}; known: "
+            f"{', '.join(sorted(known))}")
 
 
 def _plain(v):

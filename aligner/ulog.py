@@ -57,6 +57,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
+from . import columns as C
 from .data import ImuData, MasterData, NavSolution
 from .earth import radii_m
 from .errors import InputError
@@ -100,7 +101,7 @@ def _dataset(ulog, path, name: str, instance: int = 0) -> dict:
             return d.data
     have = sorted({f"{d.name}[{d.multi_id}]" for d in ulog.data_list if d.name.startswith(name.split("_")[0])})
     raise InputError(str(path), f"{name}[{instance}]", None,
-                     f"the log has no topic {name} instance {instance}; related topics: {have}")
+                     f"the log has no topic {name} instance {instance}; related topics: {have}", kind="topic")
 
 
 def _instances(ulog, name: str) -> list[int]:
@@ -126,7 +127,7 @@ def _increasing(path, topic, t_us: np.ndarray) -> np.ndarray:
     if np.any(np.diff(t_us) < 0):
         k = int(np.flatnonzero(np.diff(t_us) < 0)[0]) + 1
         raise InputError(str(path), f"{topic}.timestamp", None,
-                         f"sample {k}: time stamp {int(t_us[k])} us goes back from {int(t_us[k - 1])} us")
+                         f"sample {k}: time stamp {int(t_us[k])} us goes back from {int(t_us[k - 1])} us", kind="field")
     return keep
 
 
@@ -160,17 +161,26 @@ def fill_gaps(t_s, f_b_mps2, w_ib_b_radps, factor: float = GAP_FACTOR):
     return tt, ff, ww, gaps
 
 
-def _finish_imu(path, topic, t, f, w, samples, gaps_mode, notes) -> ImuData:
+def imu_names(topic: str, time: str, accel, gyro) -> dict:
+    """aligner.data.ImuData.names of an IMU read from `topic`: its time field and the
+    fields of aligner's accelerometer and gyro x, y, z (FRD, as PX4's)."""
+    names = {C.TIME: ("field", f"{topic}.{time}")}
+    names.update({c: ("field", f"{topic}.{a}") for c, a in zip(C.IMU_ACCEL, accel)})
+    names.update({c: ("field", f"{topic}.{g}") for c, g in zip(C.IMU_GYRO, gyro)})
+    return names
+
+
+def _finish_imu(path, topic, t, f, w, samples, gaps_mode, notes, names=None) -> ImuData:
     med, spans = find_gaps(t)
     if spans and gaps_mode == "error":
         a, b = spans[0]
         raise InputError(str(path), f"{topic}.timestamp", None,
                          f"{len(spans)} drop-out(s): the first is {b - a:.6g} s long after t = {a:.6g} s "
-                         f"(median step {med:.6g} s); gaps='fill' puts the samples back by interpolation")
+                         f"(median step {med:.6g} s); gaps='fill' puts the samples back by interpolation", kind="field")
     t, f, w, gaps = fill_gaps(t, f, w)
     notes.update({"topic": topic, "median_step_s": med, "gaps": gaps,
                   "longest_gap_s": max((g["t_after_s"] - g["t_before_s"] for g in gaps), default=0.0)})
-    imu = ImuData(t_s=t, f_b_mps2=f, w_ib_b_radps=w, samples=samples)
+    imu = ImuData(t_s=t, f_b_mps2=f, w_ib_b_radps=w, samples=samples, names=names or {})
     imu.source = f"{path}:{topic}"
     return imu
 
@@ -187,12 +197,14 @@ def imu_from_sensor_combined(data: dict, start_us: int, *, path="<ulog>", gaps: 
     if bad.size:
         raise InputError(str(path), f"{topic}.accelerometer_timestamp_relative", None,
                          f"sample {int(bad[0])}: accelerometer sampled {int(rel[bad[0]])} us away from the gyro; "
-                         "this reader needs them together")
+                         "this reader needs them together", kind="field")
     keep = _increasing(path, topic, t_us)
     t = seconds(t_us[keep], start_us)
     w = _vec(data, "gyro_rad")[keep]
     f = _vec(data, "accelerometer_m_s2")[keep]
-    return _finish_imu(path, topic, t, f, w, "mean-prev", gaps, notes)
+    return _finish_imu(path, topic, t, f, w, "mean-prev", gaps, notes,
+                       imu_names(topic, "timestamp", [f"accelerometer_m_s2[{i}]" for i in range(3)],
+                                 [f"gyro_rad[{i}]" for i in range(3)]))
 
 
 def imu_from_vehicle_imu(data: dict, start_us: int, *, path="<ulog>", instance: int = 0,
@@ -211,14 +223,16 @@ def imu_from_vehicle_imu(data: dict, start_us: int, *, path="<ulog>", instance: 
         raise InputError(str(path), f"{topic}.delta_angle_dt", None,
                          f"its delta intervals cover {covered:.4g} s of the {span:.4g} s record "
                          f"({100 * covered / max(span, 1e-300):.3g} %): the topic was logged below the IMU's "
-                         f"rate ({t.size} samples); use sensor_combined or a log with the topic at full rate")
+                         f"rate ({t.size} samples); use sensor_combined or a log with the topic at full rate", kind="field")
     if np.any(dta_s <= 0) or np.any(dtv_s <= 0):
         k = int(np.flatnonzero((dta_s <= 0) | (dtv_s <= 0))[0])
-        raise InputError(str(path), f"{topic}.delta_angle_dt", None, f"sample {k}: interval is not positive")
+        raise InputError(str(path), f"{topic}.delta_angle_dt", None, f"sample {k}: interval is not positive", kind="field")
     w = _vec(data, "delta_angle")[keep] / dta_s[:, None]
     f = _vec(data, "delta_velocity")[keep] / dtv_s[:, None]
     notes["device_id"] = {"gyro": int(data["gyro_device_id"][-1]), "accel": int(data["accel_device_id"][-1])}
-    return _finish_imu(path, topic, t, f, w, "mean-prev", gaps, notes)
+    return _finish_imu(path, topic, t, f, w, "mean-prev", gaps, notes,
+                       imu_names(topic, "timestamp_sample" if "timestamp_sample" in data else "timestamp",
+                                 [f"delta_velocity[{i}]" for i in range(3)], [f"delta_angle[{i}]" for i in range(3)]))
 
 
 def imu_from_sensor_gyro_accel(gyro: dict, accel: dict, start_us: int, *, path="<ulog>", instance: int = 0,
@@ -239,12 +253,14 @@ def imu_from_sensor_gyro_accel(gyro: dict, accel: dict, start_us: int, *, path="
     if med > max_step_s:
         raise InputError(str(path), f"{topic}.timestamp", None,
                          f"median step {med:.4g} s is longer than {max_step_s:.4g} s: the topic was logged "
-                         "too slowly to integrate; use sensor_combined or a log with the topic at full rate")
+                         "too slowly to integrate; use sensor_combined or a log with the topic at full rate", kind="field")
     inside = (t >= ta[0]) & (t <= ta[-1])
     t, w = t[inside], w[inside]
     f = np.column_stack([np.interp(t, ta, fa[:, i]) for i in range(3)])
     notes["device_id"] = {"gyro": int(gyro["device_id"][-1]), "accel": int(accel["device_id"][-1])}
-    return _finish_imu(path, topic, t, f, w, "instant", gaps, notes)
+    names = imu_names(topic, "timestamp_sample" if "timestamp_sample" in gyro else "timestamp", (), "xyz")
+    names.update({c: ("field", f"sensor_accel[{instance}].{a}") for c, a in zip(C.IMU_ACCEL, "xyz")})
+    return _finish_imu(path, topic, t, f, w, "instant", gaps, notes, names)
 
 
 def read_imu(path, instance: int | None = None, *, gaps: str = "fill", notes: dict | None = None) -> ImuData:
@@ -327,7 +343,7 @@ def nav_from_ulog_topics(att: dict, lpos: dict, start_us: int, *, gpos: dict | N
     i0, i1 = _run(ok, counters, stretch)
     if i1 - i0 < 4:
         raise InputError(str(path), "vehicle_local_position", None,
-                         "no stretch of at least 4 samples with a valid velocity reference and no reset")
+                         "no stretch of at least 4 samples with a valid velocity reference and no reset", kind="topic")
     # the attitude's own resets (quat_reset_counter) bound the stretch too
     ta_us = _stamp_us(att)
     keep = _increasing(path, "vehicle_attitude", ta_us)
@@ -344,7 +360,8 @@ def nav_from_ulog_topics(att: dict, lpos: dict, start_us: int, *, gpos: dict | N
         inside[j0:j1] = True
     ta_us, q = ta_us[inside], q[inside]
     if ta_us.size < 4:
-        raise InputError(str(path), "vehicle_attitude", None, "fewer than 4 attitude samples in the valid stretch")
+        raise InputError(str(path), "vehicle_attitude", None, "fewer than 4 attitude samples in the valid stretch",
+                         kind="topic")
     tp = seconds(tp_us[i0:i1], start_us)
     t = seconds(ta_us, start_us)
     vel = CubicSpline(tp, v[i0:i1], axis=0)(t)
@@ -398,6 +415,17 @@ def read_nav(path, nav: str = "local", *, stretch: str = "longest", notes: dict 
     return sol
 
 
+def nav_names(nav: str = "local") -> dict:
+    """aligner.data.MasterData.names of the navigation solution read_nav reads."""
+    names = {C.TIME: ("field", "vehicle_attitude.timestamp")}
+    names.update({c: ("field", "vehicle_attitude.q") for c in C.MASTER_ATTITUDE})
+    names.update({c: ("field", f"vehicle_local_position.{v}") for c, v in zip(C.MASTER_VELOCITY, ("vx", "vy", "vz"))})
+    pos = (("lat", "lon", "alt") if nav == "global" else ("x", "y", "z"))
+    topic = "vehicle_global_position" if nav == "global" else "vehicle_local_position"
+    names.update({c: ("field", f"{topic}.{v}") for c, v in zip(C.MASTER_POSITION, pos)})
+    return names
+
+
 def read_ulog(path, slave_imu: int | None = None, master_imu: int | None = None, *, nav: str = "local",
               gaps: str = "fill", stretch: str = "longest") -> UlogRecord:
     """Master and slave from one ULog file.
@@ -414,7 +442,7 @@ def read_ulog(path, slave_imu: int | None = None, master_imu: int | None = None,
     mimu, master_notes = None, {}
     if master_imu is not None:
         mimu = read_imu(path, master_imu, gaps=gaps, notes=master_notes)
-    master = MasterData(nav=sol, imu=mimu, source=f"{path}:vehicle_attitude")
+    master = MasterData(nav=sol, imu=mimu, source=f"{path}:vehicle_attitude", names=nav_names(nav))
     notes = {"file": str(path), "slave": slave_notes, "nav": nav_notes}
     if master_notes:
         notes["master_imu"] = master_notes
@@ -445,7 +473,7 @@ def ekf2_sensor_bias(path, gyro_device_id: int | None = None) -> dict:
             "gyro_bias_valid": bool(d["gyro_bias_valid"][-1]), "accel_bias_valid": bool(d["accel_bias_valid"][-1]),
         }
     raise InputError(str(path), "estimator_sensor_bias", None,
-                     f"no estimator_sensor_bias instance for gyro device id {gyro_device_id}")
+                     f"no estimator_sensor_bias instance for gyro device id {gyro_device_id}", kind="topic")
 
 
 def apply_reference_flags(result, notes: dict):

@@ -82,9 +82,9 @@ def test_config_and_option_errors(bag, tmp_path, capsys):
     run = tmp_path / "run.toml"
     run.write_text('lgo = "x.ulg"\n')
     assert main(["estimate", "--config", str(run)]) == 2
-    assert "run.toml: column 'lgo': unknown option" in capsys.readouterr().err
+    assert "run.toml: key 'lgo': no option of `aligner estimate` (did you mean 'log'?)" in capsys.readouterr().err
     assert main(["estimate", "--log", str(bag), "--slave-imu", "1"]) == 2
-    assert "slave_imu apply to ULog files only" in capsys.readouterr().err
+    assert "--slave-imu apply to ULog files only" in capsys.readouterr().err
     assert main(["estimate", "--log", "x.ulg", "--master-imu", "1", "--against-nav"]) == 2
     assert "--against-nav does not apply with --master-imu" in capsys.readouterr().err
     assert main(["estimate", "--log", str(bag), "--slave-topic", "/slave/imu", "--master-topic", "/master/imu",

@@ -115,7 +115,7 @@ def test_map_errors_name_file_and_key(record, tmp_path):
     d, _ = record
     bad = tmp_path / "bad.toml"
     bad.write_text(MAP.replace('unit = "deg/h"', 'unit = "deg/fortnight"'))
-    with pytest.raises(InputError, match=r"bad.toml: column 'slave.gyro.unit'.*accepted"):
+    with pytest.raises(InputError, match=r"bad.toml: key 'slave.gyro.unit'.*accepted"):
         load_map(bad)
     bad.write_text(MAP.replace('x = "-y", y = "x"', 'x = "-y", y = "y"', 1))
     with pytest.raises(InputError, match=r"slave.accel.axes.*each of x, y, z once"):

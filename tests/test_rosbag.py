@@ -151,7 +151,7 @@ def test_world_twist_is_enu():
 
 def test_bag_errors_name_bag_and_topic(record):
     d, sim, origin, bags = record
-    with pytest.raises(InputError, match=r"rec_ros1.bag: column '/nope'.*no such topic"):
+    with pytest.raises(InputError, match=r"rec_ros1.bag: topic '/nope'.*no such topic"):
         read_bag(bags["ros1"], "/nope", master_topic="/master/imu")
     with pytest.raises(InputError, match=r"'/master/odom'.*is nav_msgs/msg/Odometry, expected sensor_msgs/msg/Imu"):
         read_bag(bags["ros1"], "/slave/imu", master_topic="/master/odom")

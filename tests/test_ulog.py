@@ -72,7 +72,7 @@ def test_sensor_combined_mapping_and_drop_out_filled():
         imu_from_sensor_combined(_combined(drop=(20, 21, 22)), 10_000, gaps="error")
     d = _combined()
     d["accelerometer_timestamp_relative"][5] = 800
-    with pytest.raises(InputError, match=r"x.ulg: column 'sensor_combined.accelerometer_timestamp_relative': sample 5: .*800 us"):
+    with pytest.raises(InputError, match=r"x.ulg: field 'sensor_combined.accelerometer_timestamp_relative': sample 5: .*800 us"):
         imu_from_sensor_combined(d, 10_000, path="x.ulg")
 
 

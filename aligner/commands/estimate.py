@@ -123,11 +123,13 @@ def _option_defaults() -> dict:
     return {k: v for k, v in d.items() if k not in ("func", "command", "config", "list_settings")}
 
 
-def _apply_config(args) -> dict:
-    """Fill the options not given on the command line from --config; return its settings."""
+def _apply_config(args):
+    """Fill the options not given on the command line from --config; return its settings
+    (an aligner.config.ConfigSettings, empty without --config)."""
+    from ..config import ConfigSettings, load_config
+
     if not args.config:
-        return {}
-    from ..config import load_config
+        return ConfigSettings()
 
     defaults = _option_defaults()
     options, settings = load_config(args.config, defaults, PATH_OPTIONS)
@@ -163,6 +165,12 @@ def _origin(text):
     return vals
 
 
+#: the log readers' keywords as a user of the command line types them
+_LOG_OPTION_NAMES = {k: "--" + k.replace("_", "-") for k in (
+    "imu_samples", "slave_imu", "master_imu", "nav", "gaps", "stretch", "slave_topic", "master_topic", "master_odom",
+    "master_pose", "master_twist", "twist_frame", "origin")}
+
+
 def load_sources(args):
     """(master, slave, notes, inputs) as the options say: CSVs (handles of an
     aligner.chunks.CsvRecord), a column map, or a log (both in memory)."""
@@ -174,7 +182,7 @@ def load_sources(args):
                        slave_topic=args.slave_topic, master_topic=args.master_topic,
                        master_odom=args.master_odom, master_pose=args.master_pose,
                        master_twist=args.master_twist, twist_frame=args.twist_frame,
-                       origin=_origin(args.origin))
+                       origin=_origin(args.origin), option_names=_LOG_OPTION_NAMES)
         return rec.master, rec.slave, rec.notes, {"log": args.log}
     inputs = {"master": args.master, "slave": args.slave, "column_map": args.column_map}
     if args.column_map:
@@ -187,6 +195,26 @@ def load_sources(args):
 
     record = CsvRecord(args.master, args.slave, args.imu_samples or "instant")
     return record.master, record.slave, {}, inputs
+
+
+def method_settings(method: str, config, given: dict) -> dict:
+    """The settings `method` runs with: the configuration file's (aligner.config:
+    [settings], then [settings.METHOD]), then the --set NAME=VALUE `given`. A --set name
+    that is no setting of the method is refused as typed, with the near names."""
+    from ..config import known_settings
+    from ..errors import did_you_mean
+
+    settings = config.for_method(method)
+    known = known_settings()
+    names = known.get(method)
+    for name in given:
+        if names is not None and name not in names:
+            having = sorted(m for m, n in known.items() if name in n)
+            also = f" (a setting of {', '.join(having)})" if having else ""
+            raise ValueError(f"--set {name}: no setting of method {method}{also}"
+                             f"{did_you_mean(name, names)}; `aligner estimate --list-settings {method}` lists them")
+    settings.update(given)
+    return settings
 
 
 def list_settings(method: str) -> int:
@@ -218,7 +246,7 @@ def _in_memory_for_plot(master, slave):
 
 
 def run(args) -> int:
-    from ..estimate import default_method, estimate
+    from ..estimate import default_method, estimate, method_function
     from ..logs import is_ulog
     from ..provenance import provenance
     from ..report import format_result
@@ -227,23 +255,28 @@ def run(args) -> int:
 
     if args.list_settings is not None:
         return list_settings(args.list_settings)
-    settings = _apply_config(args)
-    settings.update(parse_set(args.set))
+    config = _apply_config(args)
+    given = parse_set(args.set)
+    if args.method is not None:
+        method_function(args.method)     # an unknown method: refused before any file is read
+        settings = method_settings(args.method, config, given)
     _check_sources(args)
     check_outputs((args.out, args.series), ((args.plot, "*.png"),), force=args.force)
+    truth = load_truth(args.truth) if args.truth else None
+    master, slave, notes, inputs = load_sources(args)
+    method = args.method
+    if method is None:
+        method, why = default_method(master)
+        print(f"aligner estimate: method {method} ({why}; --method to choose)", file=sys.stderr)
+        settings = method_settings(method, config, given)
     for flag in ("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset"):
         if getattr(args, flag):
             settings[flag] = True
     if args.series_step_s is not None:
         settings["series_step_s"] = args.series_step_s
-    truth = load_truth(args.truth) if args.truth else None
-    master, slave, notes, inputs = load_sources(args)
-    if args.method is None:
-        method, why = default_method(master)
-        print(f"aligner estimate: method {method} ({why}; --method to choose)", file=sys.stderr)
     bar = None if args.quiet else ProgressBar("estimate", delay_s=PROGRESS_DELAY_S)
     try:
-        res = estimate(master, slave, method=args.method, progress=bar, **settings)
+        res = estimate(master, slave, method=method, progress=bar, **settings)
         if bar is not None:
             bar.done()
     finally:

@@ -48,7 +48,7 @@ import numpy as np
 from . import columns as C
 from .data import ImuData, MasterData
 from .errors import InputError, did_you_mean
-from .io import ABSOLUTE_TIME_S, load_imu, load_master, split_seconds
+from .io import ABSOLUTE_TIME_S, DEGREE_HINT, load_imu, load_master, split_seconds
 from .units import factor
 
 ORIGINS = ("relative", "epoch")
@@ -254,6 +254,9 @@ def _remapped(exc: InputError, rename: dict) -> InputError:
     too: "largest on 'fz_mps2'" becomes "largest on 'acc3'")."""
     col = rename.get(exc.column, exc.column)
     detail = exc.detail
+    head, hint, _ = detail.partition(DEGREE_HINT)
+    if hint:                         # a map declares its units; it does not name them
+        detail = head + "if it is in degrees, declare it in the column map (unit = \"deg/s\" or \"deg\")"
     for ours, theirs in rename.items():
         detail = detail.replace(repr(ours), repr(theirs))
     return InputError(exc.path, col, exc.row, detail, other_path=exc.other_path, other_row=exc.other_row,

@@ -73,7 +73,25 @@ class ConfigSettings:
                     detail = (f"no setting of any method{did_you_mean(key, every)}; "
                               "`aligner estimate --list-settings` lists them")
                 raise InputError(self.path, f"{SETTINGS_TABLE}.{key}", None, detail, kind="key")
-        return {**self.common, **self.per_method.get(method, {})}
+        chosen = self.per_method.get(method, {})
+        for key, value in {**self.common, **chosen}.items():
+            section = f"{SETTINGS_TABLE}.{method}" if key in chosen else SETTINGS_TABLE
+            _check_value(self.path, method, f"{section}.{key}", key, value)
+        return {**self.common, **chosen}
+
+
+def _check_value(path: str, method: str, where: str, name: str, value) -> None:
+    """The setting's own check (aligner.settings) on one value; InputError naming the key."""
+    from .settings import settings_class
+
+    cls = settings_class(method)
+    field = next((f for f in dataclasses.fields(cls) if f.name == name), None) if cls is not None else None
+    check = None if field is None else field.metadata.get("check")
+    if check is not None:
+        try:
+            check(name, value)
+        except ValueError as exc:
+            raise InputError(path, where, None, str(exc), kind="key") from None
 
 
 def known_settings() -> dict:

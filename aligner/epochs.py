@@ -7,7 +7,7 @@ import numpy as np
 
 from .data import ImuData, MasterData, NavSolution
 from .errors import InputError
-from .io import common_interval, resample_master, source_of
+from .io import common_interval, resample_master
 
 #: master steps dropped at each end when the master is resampled (common_epochs).
 RESAMPLE_EDGE_STEPS = 8
@@ -41,7 +41,7 @@ def common_epochs(master: MasterData, slave: ImuData) -> tuple[MasterData, ImuDa
             t0, t1 = max(t0, tm[k]), min(t1, tm[-1 - k])
     keep = (ts >= t0) & (ts <= t1)
     if keep.sum() < 2:
-        raise InputError(source_of(slave), "t_s", 1, "fewer than 2 slave epochs inside the master's span")
+        raise InputError.about(slave, "t_s", 1, "fewer than 2 slave epochs inside the master's span")
     if not keep.all():
         slave = slave.subset(keep)   # the bridged flags and time origin go along
     if not same:

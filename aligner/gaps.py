@@ -330,7 +330,7 @@ def condition(master: MasterData, slave: ImuData, max_gap_s: float) -> Condition
             run = None
         segments.append((_master_window(master, t0, t1, m_lo, m_hi, run), s_seg))
     if not segments:
-        raise InputError(source_of(slave), C.TIME, 1,
+        raise InputError.about(slave, C.TIME, 1,
                          f"no stretch of at least {MIN_SEGMENT_SAMPLES} slave samples between the gaps "
                          f"(longer than max_gap_s = {max_gap_s:g} s or 2.5 median steps) inside the "
                          "master's span", other_path=source_of(master), other_row=1)

@@ -54,7 +54,7 @@ import numpy as np
 
 from . import columns as C
 from .data import ImuData, MasterData
-from .errors import InputError
+from .errors import InputError, user_name
 from .fisher import absolute_scales
 from .grades import noise_densities
 from .metrics import robust_std
@@ -206,10 +206,11 @@ def _data(master: MasterData, slave: ImuData):
     tm = np.asarray(master.imu.t_s, dtype=float)
     keep = (t >= tm[0]) & (t <= tm[-1])
     if keep.sum() < 8:
-        raise InputError(master.source, C.TIME, None,
+        kind, name = user_name(master.imu, C.TIME)
+        raise InputError(master.source, name, None,
                          f"the master IMU ({float(tm[0])!r} .. {float(tm[-1])!r} s) and the slave "
                          f"({float(t[0])!r} .. {float(t[-1])!r} s) share {int(keep.sum())} epochs; the imu "
-                         "method needs at least 8", other_path=slave.source)
+                         "method needs at least 8", other_path=slave.source, kind=kind)
     t = t[keep]
     if master.imu.samples != slave.samples:
         raise ValueError(f"master IMU samples are {master.imu.samples!r} but slave samples are {slave.samples!r}")

@@ -515,6 +515,11 @@ def _values(t: _Table, found: dict) -> dict:
     return out
 
 
+#: the remedy for degrees in a radian column (aligner.column_map puts its own remedy
+#: in its place: a map declares the unit)
+DEGREE_HINT = "if it is in degrees, name the column "
+
+
 def _check_range(t: _Table, c: str, name: str, raw: np.ndarray, si: np.ndarray) -> None:
     limit, text = LIMITS[c]
     slack = _ANGLE_SLACK_RAD if c.endswith("_rad") else 0.0
@@ -537,7 +542,7 @@ def _check_range(t: _Table, c: str, name: str, raw: np.ndarray, si: np.ndarray) 
         unit = "rad/s" if c in C.IMU_GYRO else "radians"
         deg = C.DEGREE_VARIANTS.get(c)
         detail = (f"value {raw[k]:.3g} cannot be {unit} (|{qty}| > {text}); "
-                  f"if it is in degrees, name the column {deg!r}")
+                  f"{DEGREE_HINT}{deg!r}")
     raise InputError(t.path, name, t.row0 + k + 1, detail)
 
 

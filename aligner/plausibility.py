@@ -229,13 +229,13 @@ def check_gravity(imu: ImuData, path: str | None = None) -> None:
     # a column map or a log declares its units: the remedy is the declaration
     expected = "declared m/s^2" if _mapped(imu, col) else "m/s^2 expected"
     if mag < G_REFUSE_LOW and abs(math.log10(mag * G0_MPS2)) < 0.15:
-        hint = f"the specific force is about 1: are the accelerometer values in g? ({expected})"
+        hint = f"the specific force is about 1: are the accelerometer {kind}s in g? ({expected})"
     elif ft:
-        hint = f"are the accelerometer values in ft/s^2? ({expected})"
+        hint = f"are the accelerometer {kind}s in ft/s^2? ({expected})"
     elif mag > 10:
         hint = f"is {said(imu, col)} (or another accelerometer {kind}) in mg? ({expected})"
     else:
-        hint = "is an accelerometer value in another unit (g, mg, ft/s^2), or scaled?"
+        hint = f"is an accelerometer {kind} in another unit (g, mg, ft/s^2), or scaled?"
     text = (f"the median specific force is {mag:.3g} g ({mag * G0_MPS2:.4g} m/s^2, largest on "
             f"{said(imu, col)}); a vehicle feels about 1 g; " + hint)
     if G_REFUSE_LOW <= mag <= G_REFUSE_HIGH and not ft:
@@ -338,16 +338,16 @@ def check_attitude(master: MasterData, slave: ImuData) -> None:
             "roll, pitch and velocity predict")
     if off > FORCE_REFUSE_MIN_DEG and best < FORCE_FIT_RATIO * off:
         ours = [C.MASTER_ATTITUDE[i] for i in cols]
+        kind, first = user_name(master, ours[0])
         if any(_mapped(master, c) for c in ours):
             name = " and ".join(said(master, c) for c in ours)
-            remedy = "hold radians where degrees are declared"
+            remedy = f"{name} seem to hold radians where degrees are declared"
         else:
-            name = " and ".join(repr(C.DEGREE_VARIANTS[c]) for c in ours)
-            remedy = "hold radians (name them '_rad')"
-        kind, first = user_name(master, ours[0])
-        raise InputError(master.source, first if _mapped(master, ours[0]) else C.DEGREE_VARIANTS[ours[0]], None,
-                         text + f", but with {name} x 180/pi only {best:.2g} deg: {name} seem to {remedy}",
-                         other_path=slave.source, kind=kind)
+            first = C.DEGREE_VARIANTS[ours[0]]
+            name = " and ".join(C.DEGREE_VARIANTS[c] for c in ours)
+            remedy = f"the {name} column(s) seem to hold radians (name them '_rad')"
+        raise InputError(master.source, first, None, text + f", but with {name} x 180/pi only {best:.2g} deg: "
+                         + remedy, other_path=slave.source, kind=kind)
     if off > FORCE_WARN_DEG:
         _warn(f"{master.source}: {text}; wrong axes, attitude units or a large mounting misalignment?")
 

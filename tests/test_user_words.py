@@ -273,3 +273,28 @@ def test_ulog_reader_errors_name_fields_and_topics():
 def test_near_names():
     assert near_names("methd", ["method", "master", "out"]) == ["method"]
     assert near_names("zzz", ["method"]) == []
+
+
+def test_config_bad_value_names_its_key_and_section(tmp_path):
+    run = tmp_path / "run.toml"
+    run.write_text("[settings]\nmax_gap_s = 0.2\n[settings.kalman]\nmeasurement_rate_hz = -3.0\n")
+    _, cfg = load_config(run, {}, ())
+    with pytest.raises(InputError, match=r"run.toml: key 'settings.kalman.measurement_rate_hz': measurement_rate_hz "
+                       r"must be a number in \(0, 100000\] Hz, got -3.0"):
+        cfg.for_method("kalman")
+    assert cfg.for_method("differential") == {"max_gap_s": 0.2}     # the kalman section is not this run's
+
+
+def test_column_map_degrees_remedy_is_the_maps_unit(record, tmp_path):
+    d, _, _ = record
+    text = (d / "slave_g.csv").read_text().splitlines()
+    fields = text[4].split(",")
+    fields[5] = "5000"                    # rate2 = 5000: degrees per second read as rad/s
+    text[4] = ",".join(fields)
+    (tmp_path / "slave.csv").write_text("\n".join(text) + "\n")
+    with pytest.raises(InputError) as exc:
+        read_pair(d / "master_user.csv", tmp_path / "slave.csv", d / "map.toml")
+    msg = str(exc.value)
+    assert "slave.csv: column 'rate2', line 5" in msg and "declare it in the column map" in msg, msg
+    assert "name the column" not in msg
+    _no_internal(msg)

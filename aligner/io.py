@@ -515,6 +515,11 @@ def _values(t: _Table, found: dict) -> dict:
     return out
 
 
+#: the remedy for degrees in a radian column (aligner.column_map puts its own remedy
+#: in its place: a map declares the unit)
+DEGREE_HINT = "if it is in degrees, name the column "
+
+
 def _check_range(t: _Table, c: str, name: str, raw: np.ndarray, si: np.ndarray) -> None:
     limit, text = LIMITS[c]
     slack = _ANGLE_SLACK_RAD if c.endswith("_rad") else 0.0
@@ -537,7 +542,7 @@ def _check_range(t: _Table, c: str, name: str, raw: np.ndarray, si: np.ndarray) 
         unit = "rad/s" if c in C.IMU_GYRO else "radians"
         deg = C.DEGREE_VARIANTS.get(c)
         detail = (f"value {raw[k]:.3g} cannot be {unit} (|{qty}| > {text}); "
-                  f"if it is in degrees, name the column {deg!r}")
+                  f"{DEGREE_HINT}{deg!r}")
     raise InputError(t.path, name, t.row0 + k + 1, detail)
 
 
@@ -577,9 +582,10 @@ def master_from_table(t: _Table, imu_samples: str = "instant") -> MasterData:
             t_s=time.copy(),
             f_b_mps2=np.column_stack([v[c] for c in C.IMU_ACCEL]),
             w_ib_b_radps=np.column_stack([v[c] for c in C.IMU_GYRO]),
-            samples=imu_samples, source=t.path, time_origin_s=v[TIME_ORIGIN],
+            samples=imu_samples, source=t.path, time_origin_s=v[TIME_ORIGIN], names=_renamed(found, C.IMU),
         )
-    return MasterData(nav=nav, imu=imu, source=t.path, time_origin_s=v[TIME_ORIGIN])
+    return MasterData(nav=nav, imu=imu, source=t.path, time_origin_s=v[TIME_ORIGIN],
+                      names=_renamed(found, C.MASTER_NAV))
 
 
 def load_imu(source, samples: str = "instant", *, path_hint: str | None = None) -> ImuData:
@@ -605,9 +611,15 @@ def imu_from_table(t: _Table, samples: str = "instant") -> ImuData:
         t_s=v[C.TIME],
         f_b_mps2=np.column_stack([v[c] for c in C.IMU_ACCEL]),
         w_ib_b_radps=np.column_stack([v[c] for c in C.IMU_GYRO]),
-        samples=samples, source=t.path, time_origin_s=v[TIME_ORIGIN],
+        samples=samples, source=t.path, time_origin_s=v[TIME_ORIGIN], names=_renamed(found, C.IMU),
     )
     return imu
+
+
+def _renamed(found: dict, columns) -> dict:
+    """{aligner column: ("column", the file's header name)} where they differ (a `_deg`
+    variant), for messages (aligner.data.ImuData.names)."""
+    return {c: ("column", found[c]) for c in columns if c in found and found[c] != c}
 
 
 def source_of(data) -> str:
@@ -744,8 +756,10 @@ def resample_master(master: MasterData, t_s, *, attitude: str = "slerp") -> Mast
             w_ib_b_radps=_resample_imu_signal(master.imu.t_s, master.imu.w_ib_b_radps, t,
                                               master.imu.samples),
             samples=master.imu.samples, source=path, time_origin_s=master.imu.time_origin_s,
+            names=master.imu.names,
         )
-    return MasterData(nav=new_nav, imu=imu, source=master.source, time_origin_s=master.time_origin_s)
+    return MasterData(nav=new_nav, imu=imu, source=master.source, time_origin_s=master.time_origin_s,
+                      names=master.names)
 
 
 def _check_span(path: str, tm: np.ndarray, t: np.ndarray, req: str) -> None:

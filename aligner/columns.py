@@ -74,6 +74,7 @@ RESULT_PROVENANCE = "provenance"
 RESULT_SEGMENTS = "segments"
 RESULT_SAMPLES_BRIDGED = "samples_bridged"
 RESULT_GAPS = "gaps"
+RESULT_GAP_COUNTS = "gap_counts"
 
 #: keys of the result's `observable` dict: per-axis booleans for each unknown.
 OBSERVABLE_BIAS_ACC = "bias_acc"

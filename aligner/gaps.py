@@ -67,9 +67,13 @@ master and a slave record into gap-free segments:
    listed among the gaps (action "dropped"). A record without gap, drop-out or origin
    difference is returned as it is (the very same objects).
 
+   Slave samples outside the master's span (before its first or after its last epoch)
+   are in no segment: a segment is the span the methods actually use.
+
 Report: ``gaps`` (list of :class:`Gap`, JSON through Gap.to_dict), ``samples_bridged``
 (samples inserted plus samples missing in drop-outs of streams that need no invented
-sample: the sum of ``missing`` over the bridged gaps) and ``bridging`` (one sentence).
+sample: the sum of ``missing`` over the bridged gaps), per stream and kind
+:func:`gap_counts` (the result's ``gap_counts``), and ``bridging`` (one sentence).
 """
 from __future__ import annotations
 
@@ -295,7 +299,13 @@ def condition(master: MasterData, slave: ImuData, max_gap_s: float) -> Condition
     samples_bridged = sum(g.missing for g in gaps if g.action == "bridged")
     bridging = _bridging_sentence(slave.samples, None if m_imu is None else m_imu.samples, gaps)
 
-    if not changed and not splits:
+    # the slave samples outside the master's span are no part of any segment: the
+    # segments are the span actually used
+    lo_all, hi_all = float(master.nav.t_s[0]), float(master.nav.t_s[-1])
+    if m_imu is not None:
+        lo_all, hi_all = max(lo_all, float(m_imu.t_s[0])), min(hi_all, float(m_imu.t_s[-1]))
+    inside = float(slave.t_s[0]) >= lo_all and float(slave.t_s[-1]) <= hi_all
+    if not changed and not splits and inside:
         return Conditioned([(master, slave)], gaps, samples_bridged, bridging)
 
     # 4. segments between the gaps, inside the master's span
@@ -336,6 +346,39 @@ def condition(master: MasterData, slave: ImuData, max_gap_s: float) -> Condition
                          "master's span", other_path=source_of(master), other_row=1)
     gaps.sort(key=lambda g: (g.start_s, g.stream))
     return Conditioned(segments, gaps, samples_bridged, bridging)
+
+
+def gap_counts(gaps) -> dict:
+    """One count per stream and kind, from a result's gaps (Gap or its dict): {"slave":
+    {...}, "master": {...}}, each {"drop_outs_bridged", "samples_bridged", "gaps_split",
+    "stretches_dropped"} (samples_bridged: the samples missing in its bridged drop-outs;
+    the streams' samples_bridged add up to the result's samples_bridged)."""
+    out = {s: {"drop_outs_bridged": 0, "samples_bridged": 0, "gaps_split": 0, "stretches_dropped": 0}
+           for s in STREAMS[::-1]}
+    key = {"bridged": "drop_outs_bridged", "split": "gaps_split", "dropped": "stretches_dropped"}
+    for g in gaps:
+        g = g.to_dict() if isinstance(g, Gap) else g
+        c = out[g["stream"]]
+        c[key[g["action"]]] += 1
+        if g["action"] == "bridged":
+            c["samples_bridged"] += int(g["missing"])
+    return out
+
+
+def describe_counts(counts: dict) -> str:
+    """gap_counts as one phrase: 'slave: 8 drop-out(s) bridged (51 samples), 0 gap(s) split;
+    master: ...' (a stream with nothing to say is left out; 'no drop-out or gap' when no
+    stream has anything)."""
+    parts = []
+    for stream, c in counts.items():
+        if not any(c.values()):
+            continue
+        text = (f"{stream}: {c['drop_outs_bridged']} drop-out(s) bridged ({c['samples_bridged']} sample(s)), "
+                f"{c['gaps_split']} gap(s) split")
+        if c["stretches_dropped"]:
+            text += f", {c['stretches_dropped']} stretch(es) too short dropped"
+        parts.append(text)
+    return "; ".join(parts) or "no drop-out or gap"
 
 
 def _between(splits: list[tuple[float, float]]) -> list[tuple[float, float]]:

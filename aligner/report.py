@@ -71,19 +71,18 @@ def unobservable_lines(res) -> list[str]:
 
 
 def record_line(res) -> str:
-    """One line on the record's segments, bridged samples and gaps (aligner.segments), or
-    "" for a record of one segment without gaps."""
+    """One line on the record's segments and, per stream, its drop-outs bridged, samples
+    bridged and gaps split (aligner.gaps.gap_counts, as in the result JSON's gap_counts),
+    or "" for a record of one segment without gaps."""
+    from .gaps import describe_counts, gap_counts
+
     segments = list(getattr(res, "segments", None) or [])
     gaps = list(getattr(res, "gaps", None) or [])
     if len(segments) <= 1 and not gaps:
         return ""
-    used = sum(1 for s in segments if s.get("used"))
-    kinds = {}
-    for g in gaps:
-        kinds[g.get("action")] = kinds.get(g.get("action"), 0) + 1
-    detail = ", ".join(f"{n} {a}" for a, n in kinds.items())
-    return (f"  record: {len(segments)} segment(s), {used} used; {int(getattr(res, 'samples_bridged', 0))} "
-            f"sample(s) bridged; {len(gaps)} gap(s)" + (f" ({detail})" if detail else ""))
+    used = [s for s in segments if s.get("used")]
+    span = f" ({used[0]['start_s']:.3f}-{used[-1]['end_s']:.3f} s)" if used else ""
+    return f"  record: {len(segments)} segment(s), {len(used)} used{span}; {describe_counts(gap_counts(gaps))}"
 
 
 def format_result(res, truth: dict | None = None) -> str:

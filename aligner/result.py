@@ -83,7 +83,9 @@ class EstimateResult:
         "used" (bool), and for an unused one "reason"}; samples_bridged (int): samples
         missing in drop-outs that were bridged; gaps: the drop-outs and gaps, a list of
         aligner.gaps.Gap dicts. Written under "segments", "samples_bridged", "gaps" when
-        segments is not empty (every method's result; not a calibration's).
+        segments is not empty (every method's result; not a calibration's), with
+        "gap_counts" (aligner.gaps.gap_counts of the gaps: per stream, drop-outs bridged,
+        samples bridged, gaps split; recomputed from gaps when read).
     details: the method's full output for the Python API (e.g. every epoch of the
         differential method's DifferentialOutput); never written to JSON.
     """
@@ -186,6 +188,9 @@ class EstimateResult:
             out[C.RESULT_SEGMENTS] = _jsonable(self.segments, C.RESULT_SEGMENTS)
             out[C.RESULT_SAMPLES_BRIDGED] = int(self.samples_bridged)
             out[C.RESULT_GAPS] = _jsonable(self.gaps, C.RESULT_GAPS)
+            from .gaps import gap_counts
+
+            out[C.RESULT_GAP_COUNTS] = gap_counts(self.gaps)
         if self.provenance:
             out[C.RESULT_PROVENANCE] = _jsonable(self.provenance, C.RESULT_PROVENANCE)
         if include_series:
@@ -215,7 +220,7 @@ class EstimateResult:
         """Inverse of to_dict: None -> NaN in the value and sigma fields."""
         known = {C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE, C.RESULT_EXTRA,
                  C.RESULT_SERIES, C.RESULT_PROVENANCE, C.RESULT_CONSISTENCY, C.RESULT_SEGMENTS,
-                 C.RESULT_SAMPLES_BRIDGED, C.RESULT_GAPS}
+                 C.RESULT_SAMPLES_BRIDGED, C.RESULT_GAPS, C.RESULT_GAP_COUNTS}
         kwargs: dict = {}
         for key, skey, obs, n in _VECTORS + _OPTIONAL:
             known |= {key, skey}

@@ -27,10 +27,12 @@ Slave (or master) IMU, by topic:
 Errors name the file, the topic.field and the sample (0-based index in the topic).
 
 Drop-outs: a step longer than 1.5 median steps is a drop-out. With gaps="fill" (default)
-the missing samples are put back at the median step, linearly interpolated between the
-samples either side of the gap (an approximation: the motion during the gap is not in
-the log); the gaps are listed in the record's notes, which the CLI writes into the
-result's `extra`. gaps="error" refuses the log instead, naming the first gap.
+the reader leaves the samples as the log has them and the estimate bridges each
+drop-out, or splits the record at a gap, by the rules every record follows
+(aligner.gaps: interval means put back at evenly spaced epochs, interpolated linearly,
+flagged and weighted as bridged): one account of them, in the result's `gaps`,
+`gap_counts` and `samples_bridged`. gaps="error" refuses the log instead, naming the
+first drop-out.
 
 Master navigation: `vehicle_attitude` (q) with the velocity (vx, vy, vz, NED m/s) and
 position of `vehicle_local_position`. The local position (x, y north/east, z down, m)
@@ -138,28 +140,6 @@ def find_gaps(t_s: np.ndarray, factor: float = GAP_FACTOR) -> tuple[float, list[
     return med, [(float(t_s[k]), float(t_s[k + 1])) for k in idx]
 
 
-def fill_gaps(t_s, f_b_mps2, w_ib_b_radps, factor: float = GAP_FACTOR):
-    """Put back the samples missing in drop-outs at the median step, linearly interpolated.
-
-    Returns (t_s, f, w, gaps) with gaps a list of dicts {t_before_s, t_after_s, filled}.
-    The new epochs are t_before + k h for k = 1 .. round(gap / h) - 1 (h the median step).
-    """
-    t = np.asarray(t_s, dtype=float)
-    med, spans = find_gaps(t, factor)
-    if not spans:
-        return t, f_b_mps2, w_ib_b_radps, []
-    new_t, gaps = [t], []
-    for a, b in spans:
-        n = int(round((b - a) / med)) - 1
-        if n > 0:
-            new_t.append(a + med * np.arange(1, n + 1))
-        gaps.append({"t_before_s": a, "t_after_s": b, "filled": max(n, 0)})
-    tt = np.sort(np.concatenate(new_t))
-    ff = np.column_stack([np.interp(tt, t, f_b_mps2[:, i]) for i in range(3)])
-    ww = np.column_stack([np.interp(tt, t, w_ib_b_radps[:, i]) for i in range(3)])
-    return tt, ff, ww, gaps
-
-
 def _finish_imu(path, topic, t, f, w, samples, gaps_mode, notes) -> ImuData:
     med, spans = find_gaps(t)
     if spans and gaps_mode == "error":
@@ -167,9 +147,7 @@ def _finish_imu(path, topic, t, f, w, samples, gaps_mode, notes) -> ImuData:
         raise InputError(str(path), f"{topic}.timestamp", None,
                          f"{len(spans)} drop-out(s): the first is {b - a:.6g} s long after t = {a:.6g} s "
                          f"(median step {med:.6g} s); gaps='fill' puts the samples back by interpolation")
-    t, f, w, gaps = fill_gaps(t, f, w)
-    notes.update({"topic": topic, "median_step_s": med, "gaps": gaps,
-                  "longest_gap_s": max((g["t_after_s"] - g["t_before_s"] for g in gaps), default=0.0)})
+    notes.update({"topic": topic, "median_step_s": med})
     imu = ImuData(t_s=t, f_b_mps2=f, w_ib_b_radps=w, samples=samples)
     imu.source = f"{path}:{topic}"
     return imu
@@ -406,7 +384,8 @@ def read_ulog(path, slave_imu: int | None = None, master_imu: int | None = None,
     the master is the autopilot's navigation solution only; N -> it carries IMU instance N
     too (for the IMU-to-IMU method). nav: "local" or "global", stretch: "longest" or
     "last" (read_nav); gaps: "fill" or "error" (module docstring). The notes
-    (under "ulog" in the result's extra) say which topics, gaps, intervals and validity.
+    (under "ulog" in the result's extra) say which topics, intervals and validity, and
+    (under "stretch", :func:`stretch_notes`) what of the log the stretch leaves out.
     """
     slave_notes, nav_notes = {}, {}
     slave = read_imu(path, slave_imu, gaps=gaps, notes=slave_notes)
@@ -415,10 +394,33 @@ def read_ulog(path, slave_imu: int | None = None, master_imu: int | None = None,
     if master_imu is not None:
         mimu = read_imu(path, master_imu, gaps=gaps, notes=master_notes)
     master = MasterData(nav=sol, imu=mimu, source=f"{path}:vehicle_attitude")
-    notes = {"file": str(path), "slave": slave_notes, "nav": nav_notes}
+    notes = {"file": str(path), "slave": slave_notes, "nav": nav_notes,
+             "stretch": stretch_notes(slave.t_s, sol.t_s, None if mimu is None else mimu.t_s, stretch)}
     if master_notes:
         notes["master_imu"] = master_notes
     return UlogRecord(master=master, slave=slave, notes=notes)
+
+
+def stretch_notes(slave_t_s, nav_t_s, master_imu_t_s=None, stretch: str = "longest") -> dict:
+    """What of the slave's samples the stretch keeps and what it leaves out (s, log time).
+
+    The estimate uses the slave's samples inside the master's span (the navigation's
+    stretch, and the master IMU's span when there is one): used_s [first, last] of those
+    samples; before_s / after_s [first, last] of the slave samples left out before and
+    after it (None when there are none) with their counts samples_before / samples_after.
+    """
+    t = np.asarray(slave_t_s, dtype=float)
+    lo, hi = float(nav_t_s[0]), float(nav_t_s[-1])
+    if master_imu_t_s is not None:
+        lo, hi = max(lo, float(master_imu_t_s[0])), min(hi, float(master_imu_t_s[-1]))
+    inside = (t >= lo) & (t <= hi)
+    before, after = t[t < lo], t[t > hi]
+    used = t[inside]
+    span = (lambda x: [float(x[0]), float(x[-1])] if x.size else None)  # noqa: E731
+    return {"rule": f"the {stretch} stretch with a valid reference and no estimator reset",
+            "log_s": span(t), "used_s": span(used), "samples_used": int(used.size),
+            "before_s": span(before), "samples_before": int(before.size),
+            "after_s": span(after), "samples_after": int(after.size)}
 
 
 # --- EKF2's own estimates ---------------------------------------------------------------------
@@ -446,6 +448,16 @@ def ekf2_sensor_bias(path, gyro_device_id: int | None = None) -> dict:
         }
     raise InputError(str(path), "estimator_sensor_bias", None,
                      f"no estimator_sensor_bias instance for gyro device id {gyro_device_id}")
+
+
+def stretch_sentence(stretch: dict) -> str:
+    """stretch_notes as one sentence: what of the log was used and what was left out."""
+    used = stretch["used_s"]
+    text = (f"used {used[0]:.3f}-{used[1]:.3f} s of the log's {stretch['log_s'][0]:.3f}-{stretch['log_s'][1]:.3f} s "
+            f"({stretch['samples_used']} slave samples; {stretch['rule']})")
+    left = [f"{stretch[k][0]:.3f}-{stretch[k][1]:.3f} s {k.split('_')[0]} it ({stretch['samples_' + k.split('_')[0]]} "
+            "samples)" for k in ("before_s", "after_s") if stretch[k] is not None]
+    return text + ("; left out " + " and ".join(left) if left else "; nothing left out")
 
 
 def apply_reference_flags(result, notes: dict):

@@ -29,11 +29,24 @@ def test_version(capsys):
 def test_ulog_result_has_flags_notes_and_provenance(tmp_path, capsys):
     out = tmp_path / "r.json"
     assert main(["estimate", "--log", str(SAMPLE), "--out", str(out)]) == 0
-    err = capsys.readouterr().err
-    assert "no valid horizontal velocity" in err and "8 IMU drop-out(s) filled" in err
+    cap = capsys.readouterr()
+    err = cap.err
+    assert "no valid horizontal velocity" in err
     d = json.loads(out.read_text())
     assert d["observable"]["bias_acc"] == [False, False, False]
-    assert len(d["extra"]["ulog"]["slave"]["gaps"]) == 8
+    # one account of the drop-outs, per stream: the JSON's counts, the table's and stderr's agree
+    c = d["gap_counts"]
+    assert c["slave"]["drop_outs_bridged"] == 8 == sum(g["stream"] == "slave" for g in d["gaps"])
+    assert c["slave"]["samples_bridged"] + c["master"]["samples_bridged"] == d["samples_bridged"]
+    said = (f"slave: {c['slave']['drop_outs_bridged']} drop-out(s) bridged ({c['slave']['samples_bridged']} "
+            f"sample(s)), {c['slave']['gaps_split']} gap(s) split; master: {c['master']['drop_outs_bridged']} "
+            f"drop-out(s) bridged ({c['master']['samples_bridged']} sample(s))")
+    assert said in err and said in cap.out
+    # the segment is the span used; the stretch's notes say what was left out after it
+    st = d["extra"]["ulog"]["stretch"]
+    assert [d["segments"][0]["start_s"], d["segments"][-1]["end_s"]] == st["used_s"]
+    assert f"used {st['used_s'][0]:.3f}-{st['used_s'][1]:.3f} s" in err
+    assert f"left out {st['after_s'][0]:.3f}-{st['after_s'][1]:.3f} s after it" in err
     prov = d["provenance"]
     assert prov["aligner_version"] == aligner.__version__
     assert prov["inputs"][0]["sha256"] == hashlib.sha256(SAMPLE.read_bytes()).hexdigest()

@@ -418,7 +418,7 @@ def test_cli_estimate_reads_windows_and_thins_the_series(csv_pair, tmp_path, mon
                "--quiet"])
     o = capsys.readouterr()
     assert rc == 0 and "estimate:" not in o.err                # --quiet: no bar
-    assert "record: 3 segment(s), 3 used; 0 sample(s) bridged; 0 gap(s)" in o.out
+    assert "record: 3 segment(s), 3 used (0.000-30.000 s); no drop-out or gap" in o.out
     d = json.loads(out.read_text())
     assert [s["epochs"] for s in d[C.RESULT_SEGMENTS]] == [1000, 1000, 1001] and d[C.RESULT_GAPS] == []
     t = load_series(str(series))[C.TIME]

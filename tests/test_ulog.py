@@ -11,11 +11,11 @@ import pytest
 from aligner import estimate
 from aligner.earth import radii_m
 from aligner.errors import InputError
+from aligner.gaps import bridge_means, classify, gap_counts
 from aligner.result import EstimateResult
 from aligner.ulog import (
     apply_reference_flags,
     ekf2_sensor_bias,
-    fill_gaps,
     imu_from_sensor_combined,
     imu_from_vehicle_imu,
     nav_from_ulog_topics,
@@ -23,6 +23,7 @@ from aligner.ulog import (
     read_ulog,
     rpy_from_quaternion,
     seconds,
+    stretch_notes,
 )
 
 ULOG = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ulog"
@@ -59,15 +60,21 @@ def _combined(n=50, step_us=4000, drop=()):
     return d
 
 
-def test_sensor_combined_mapping_and_drop_out_filled():
+def test_sensor_combined_mapping_and_drop_out_left_to_the_estimate():
     notes = {}
     imu = imu_from_sensor_combined(_combined(drop=(20, 21, 22)), 10_000, notes=notes)
     assert imu.samples == "mean-prev"  # means over gyro_integral_dt ending at the stamp
-    # the three missing samples are back at the 4-ms step, linear in between
-    np.testing.assert_allclose(np.diff(imu.t_s), 0.004, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(imu.w_ib_b_radps[:, 1], 0.02 * np.arange(50), rtol=1e-6)  # float32 data
-    np.testing.assert_allclose(imu.f_b_mps2[0], [0.1, -0.2, -9.8], rtol=1e-7)
-    assert notes["gaps"] == [{"t_before_s": 0.076, "t_after_s": 0.092, "filled": 3}]
+    # the reader keeps the samples as logged: one 16-ms step, nothing invented, no count of its own
+    assert imu.t_s.size == 47 and np.diff(imu.t_s).max() == pytest.approx(0.016, abs=1e-15)
+    assert "gaps" not in notes and notes["median_step_s"] == pytest.approx(0.004, abs=1e-15)
+    # the estimate's bridging (aligner.gaps, the rule of every record) puts the three back:
+    # at the 4-ms step (evenly spaced in the 16-ms step), linear in between, flagged
+    h, drop, _, missing = classify(imu.t_s, 0.1)
+    bridged = bridge_means(imu, drop, missing)
+    np.testing.assert_allclose(np.diff(bridged.t_s), 0.004, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(bridged.w_ib_b_radps[:, 1], 0.02 * np.arange(50), rtol=1e-6)  # float32 data
+    np.testing.assert_allclose(bridged.f_b_mps2[0], [0.1, -0.2, -9.8], rtol=1e-7)
+    assert np.flatnonzero(bridged.bridged).tolist() == [20, 21, 22]
     with pytest.raises(InputError, match=r"sensor_combined.timestamp.*1 drop-out.*0.016 s long"):
         imu_from_sensor_combined(_combined(drop=(20, 21, 22)), 10_000, gaps="error")
     d = _combined()
@@ -76,13 +83,16 @@ def test_sensor_combined_mapping_and_drop_out_filled():
         imu_from_sensor_combined(d, 10_000, path="x.ulg")
 
 
-def test_fill_gaps_keeps_samples_and_steps():
-    t = np.array([0.0, 0.01, 0.02, 0.05, 0.06])
-    x = np.column_stack([t, 2 * t, 3 * t])
-    tt, f, w, gaps = fill_gaps(t, x, x)
-    np.testing.assert_allclose(tt, [0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06], atol=1e-15)
-    np.testing.assert_allclose(f[:, 1], 2 * tt, atol=1e-15)
-    assert gaps[0]["filled"] == 2
+def test_stretch_notes_say_what_is_used_and_left_out():
+    t = np.arange(0.0, 10.0, 0.5)             # slave 0 .. 9.5 s, 20 samples
+    st = stretch_notes(t, np.array([2.2, 5.0, 7.1]))
+    assert st["used_s"] == [2.5, 7.0] and st["samples_used"] == 10
+    assert st["before_s"] == [0.0, 2.0] and st["samples_before"] == 5
+    assert st["after_s"] == [7.5, 9.5] and st["samples_after"] == 5
+    # a master IMU narrows it further; a stretch covering the slave leaves nothing out
+    assert stretch_notes(t, np.array([2.2, 7.1]), np.array([3.0, 6.0]))["used_s"] == [3.0, 6.0]
+    whole = stretch_notes(t, np.array([-1.0, 20.0]))
+    assert whole["before_s"] is None and whole["after_s"] is None and whole["samples_used"] == 20
 
 
 def test_vehicle_imu_delta_over_own_dt_and_coverage():
@@ -143,16 +153,24 @@ def test_local_position_to_geodetic_and_stretch_without_resets():
 @needs_logs
 def test_sample_ulg_drop_outs_handled_and_result_written_with_flags(tmp_path):
     rec = read_ulog(SAMPLE)
-    gaps = rec.notes["slave"]["gaps"]
-    # the log's known drop-outs: 8 steps longer than 8 ms, the longest 65 ms (README of the logs)
-    long_ = [g for g in gaps if g["t_after_s"] - g["t_before_s"] > 0.008]
-    assert len(long_) == 8
-    assert rec.notes["slave"]["longest_gap_s"] == pytest.approx(0.0648, abs=5e-4)
-    assert np.diff(rec.slave.t_s).max() < 0.005  # filled: no step beyond the IMU's 4.8-ms longest
+    # the reader leaves the log's drop-outs as they are: its longest step is the 65-ms one
+    assert np.diff(rec.slave.t_s).max() == pytest.approx(0.0648, abs=5e-4)
     with pytest.raises(InputError, match="sample.ulg:.*sensor_combined.timestamp.*8 drop-out"):
         read_ulog(SAMPLE, gaps="error")
     assert rec.notes["nav"]["horizontal_reference_valid"] is False
     res = apply_reference_flags(estimate(rec.master, rec.slave, method="differential"), rec.notes)
+    # one account: the log's known drop-outs (8 steps longer than 8 ms, README of the logs),
+    # bridged by the estimate, counted once per stream, and the counts add up to samples_bridged
+    slave_gaps = [g for g in res.gaps if g["stream"] == "slave"]
+    assert len(slave_gaps) == 8 and all(g["action"] == "bridged" and g["length_s"] > 0.008 for g in slave_gaps)
+    counts = gap_counts(res.gaps)
+    assert counts["slave"]["drop_outs_bridged"] == 8
+    assert counts["slave"]["samples_bridged"] == sum(g["missing"] for g in slave_gaps)
+    assert counts["slave"]["samples_bridged"] + counts["master"]["samples_bridged"] == res.samples_bridged
+    # the segment is the span used: the slave inside the master's stretch, as the notes say
+    st = rec.notes["stretch"]
+    assert [res.segments[0]["start_s"], res.segments[-1]["end_s"]] == st["used_s"]
+    assert st["used_s"][1] <= rec.notes["nav"]["master_interval_s"][1] and st["samples_after"] > 0
     out = tmp_path / "result.json"
     res.save_json(out)
     d = json.loads(out.read_text())
@@ -178,3 +196,20 @@ def test_gyro_biases_agree_with_ekf2_on_the_sitl_log():
     # EKF2's attitude integrates the same IMU corrected by its bias: within 3 combined sigma
     comb = np.hypot(res.sigma_bias_gyro_radps, ekf["sigma_bias_gyro_radps"])
     assert np.all(np.abs(res.bias_gyro_radps - ekf["bias_gyro_radps"]) < 3 * comb)
+
+
+@needs_logs
+def test_events_log_segment_is_the_stretch_and_the_rest_is_said_left_out():
+    rec = read_ulog(EVENTS)                   # the longest stretch: GPS fusion resets bound it
+    res = estimate(rec.master, rec.slave, method="differential")
+    st = rec.notes["stretch"]
+    t = rec.slave.t_s
+    # the log's IMU runs 0.008 .. 31.1 s; the segment is the part inside the stretch only
+    assert [res.segments[0]["start_s"], res.segments[-1]["end_s"]] == st["used_s"]
+    assert st["log_s"] == [float(t[0]), float(t[-1])]
+    t0, t1 = rec.notes["nav"]["master_interval_s"]
+    assert t0 <= st["used_s"][0] and st["used_s"][1] <= t1 and t0 > t[0] + 1.0 and t1 < t[-1] - 1.0
+    # every slave sample is either used, or left out before or after, and said so
+    assert st["samples_before"] + st["samples_used"] + st["samples_after"] == t.size
+    assert st["before_s"][1] < st["used_s"][0] and st["after_s"][0] > st["used_s"][1]
+    assert res.segments[0]["epochs"] == st["samples_used"]   # no drop-out bridged in this stretch

@@ -100,7 +100,7 @@ def _add_log_options(p) -> None:
     g.add_argument("--stretch", choices=("longest", "last"), default=None,
                    help="which valid, reset-free stretch of the log to use (default longest)")
     g.add_argument("--gaps", choices=("fill", "error"), default=None,
-                   help="IMU drop-outs: fill by interpolation and list them (default) or refuse the log")
+                   help="IMU drop-outs: bridge them as every record's are and count them in the result (default) or refuse the log")
     g = p.add_argument_group("ROS bag (--log BAG)")
     g.add_argument("--slave-topic", metavar="T", help="slave sensor_msgs/Imu topic")
     g.add_argument("--master-topic", metavar="T", help="master sensor_msgs/Imu topic (IMU-to-IMU)")
@@ -223,7 +223,7 @@ def run(args) -> int:
     from ..provenance import provenance
     from ..report import format_result
     from ..truth import load_truth
-    from ..ulog import apply_reference_flags
+    from ..ulog import apply_reference_flags, stretch_sentence
 
     if args.list_settings is not None:
         return list_settings(args.list_settings)
@@ -256,9 +256,12 @@ def run(args) -> int:
         for key in ("horizontal_reference_note", "position_note"):
             if key in notes["nav"]:
                 print(f"aligner estimate: {notes['nav'][key]}", file=sys.stderr)
-        if notes["slave"]["gaps"]:
-            print(f"aligner estimate: {len(notes['slave']['gaps'])} IMU drop-out(s) filled by interpolation "
-                  f"(longest {notes['slave']['longest_gap_s']:.4g} s; listed in the result's extra)", file=sys.stderr)
+        print(f"aligner estimate: {stretch_sentence(notes['stretch'])}", file=sys.stderr)
+    if res.gaps:
+        from ..gaps import describe_counts, gap_counts
+
+        print(f"aligner estimate: {describe_counts(gap_counts(res.gaps))} (the result's gaps and gap_counts)",
+              file=sys.stderr)
     options = {k: v for k, v in vars(args).items() if k not in ("func", "command", "set")}
     inputs.update(config=args.config, truth=args.truth)
     res.provenance = provenance(inputs, {"options": options, "method_settings": res.settings})

@@ -39,6 +39,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(HERE))   # benchmarks/doc_sections.py, the one splicer
 
 import numpy as np  # noqa: E402
 
@@ -384,13 +385,11 @@ def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
 
 
 def write_readme(path: Path, section: str) -> None:
-    text = path.read_text() if path.exists() else "# Benchmarks\n\n"
-    if BEGIN in text and END in text:
-        a, b = text.index(BEGIN), text.index(END) + len(END)
-        text = text[:a] + section.rstrip("\n") + text[b:]
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    path.write_text(text)
+    from doc_sections import splice
+
+    if not path.exists():
+        path.write_text("# Benchmarks\n", encoding="utf-8")
+    splice(path, section, BEGIN, END)
 
 
 # ------------------------------------------------------------------------- main

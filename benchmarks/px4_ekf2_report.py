@@ -28,12 +28,15 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))   # doc_sections, the one splicer
 
+from doc_sections import splice  # noqa: E402
 from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
 
 from aligner import estimate  # noqa: E402
 from aligner.earth import normal_gravity_mps2  # noqa: E402
 from aligner.errors import InputError  # noqa: E402
+from aligner.gaps import gap_counts  # noqa: E402
 from aligner.ulog import apply_reference_flags, ekf2_sensor_bias, read_imu, read_ulog, seconds  # noqa: E402
 
 BEGIN = "<!-- px4-ekf2: written by benchmarks/px4_ekf2_report.py; do not edit by hand -->"
@@ -114,8 +117,8 @@ def compute(logs: Path) -> dict:
                 if isinstance(res, str):
                     row["methods"][method] = {"error": res}
                     continue
-                m = {"bias_gyro_radps": res.bias_gyro_radps, "sigma_bias_gyro_radps": res.sigma_bias_gyro_radps,
-                     "bias_acc_mps2": res.bias_acc_mps2, "sigma_bias_acc_mps2": res.sigma_bias_acc_mps2}
+                m = {"filter": res.settings.get("filter"), "bias_gyro_radps": res.bias_gyro_radps,
+                     "sigma_bias_gyro_radps": res.sigma_bias_gyro_radps, "bias_acc_mps2": res.bias_acc_mps2, "sigma_bias_acc_mps2": res.sigma_bias_acc_mps2}
                 for q in ("gyro_radps", "acc_mps2"):
                     d = m[f"bias_{q}"] - ekf[f"bias_{q}"]
                     m[f"z_{q}"] = d / np.hypot(m[f"sigma_bias_{q}"], ekf[f"sigma_bias_{q}"])
@@ -131,9 +134,9 @@ def compute(logs: Path) -> dict:
     path = logs / REAL
     rec = read_ulog(path)
     res = apply_reference_flags(estimate(rec.master, rec.slave, method="differential"), rec.notes)
-    gaps = rec.notes["slave"]["gaps"]
-    out["real"] = {"log": REAL, "gaps": gaps, "longest_gap_s": rec.notes["slave"]["longest_gap_s"],
-                   "observable": res.observable, "bias_gyro_radps": res.bias_gyro_radps,
+    out["real"] = {"log": REAL, "gaps": res.gaps, "gap_counts": gap_counts(res.gaps),
+                   "samples_bridged": res.samples_bridged, "segments": res.segments,
+                   "stretch": rec.notes["stretch"], "observable": res.observable, "bias_gyro_radps": res.bias_gyro_radps,
                    "sigma_bias_gyro_radps": res.sigma_bias_gyro_radps, "bias_acc_mps2": res.bias_acc_mps2,
                    "interval_s": rec.notes["nav"]["master_interval_s"], "notes": rec.notes["nav"]}
     return out
@@ -183,10 +186,7 @@ def _reading(res: dict) -> list[str]:
         "and its z bias itself moves over the log (mean over the stretch "
         f"{last['ekf2_mean_over_stretch']['bias_acc_mps2'][2]:+.4f}, at the end "
         f"{last['ekf2_end']['bias_acc_mps2'][2]:+.4f} m/s²). A transfer alignment against EKF2's "
-        "velocity reads those updates as accelerometer bias. The differential method's final value is "
-        "its low-pass filter's output, whose time constant grows as 0.2 t and so weights the last "
-        "seconds more than the first; the windowed least squares and the residual weigh the whole "
-        "stretch evenly, so with a reference error that is not constant the two methods differ.",
+        "velocity reads those updates as accelerometer bias. " + _final_value(last),
         f"- {tag['log']}: EKF2 had no horizontal aiding (v_xy_valid false), so aligner reports the "
         "accelerometer biases not determined; the bias implied by EKF2's velocity, "
         f"{tag['acc_bias_implied_by_ekf2_velocity_mps2'][2]:+.4f} m/s² on z against EKF2's "
@@ -195,10 +195,29 @@ def _reading(res: dict) -> list[str]:
     ]
 
 
-def markdown(res: dict, wall_s: float) -> str:
+def _final_value(row: dict) -> str:
+    """What the differential method's final value is, from the filter setting it ran with,
+    and how far it is from the windowed method's on z in this stretch."""
+    diff, win = row["methods"]["differential"], row["methods"]["windowed"]
+    dz = abs(float(diff["bias_acc_mps2"][2]) - float(win["bias_acc_mps2"][2]))
+    if diff["filter"] == "mean":
+        what = ("the time-weighted mean of its per-epoch estimates over the stretch (`filter` = mean), which "
+                "weighs the stretch evenly, as the windowed least squares and the residual do")
+    else:
+        what = (f"its {diff['filter']} filter's output, whose time constant grows with t and so weights the last "
+                "seconds more than the first, where the windowed least squares and the residual weigh the "
+                "whole stretch evenly")
+    return (f"The differential method's final value is {what}; on z the two methods differ by {dz:.4f} m/s² "
+            "in that stretch.")
+
+
+def markdown(res: dict) -> str:
+    """The page's section (BEGIN ... END) from compute()'s results: the same text for the
+    same results (no time of the run in it)."""
     L = [BEGIN, "", "## PX4 flight logs: aligner against the autopilot's EKF2", "",
-         "Produced by `python3 benchmarks/px4_ekf2_report.py` (wall time of this run "
-         f"{wall_s:.0f} s); every number is in `docs/real-data/px4_results.json`. Logs: the three "
+         "Produced by `python3 benchmarks/px4_ekf2_report.py` (a few seconds; "
+         "tests/test_published_numbers.py re-makes it and fails when this section differs); "
+         "every number is in `docs/real-data/px4_results.json`. Logs: the three "
          "PX4 sample logs of the pyulog repository (BSD 3-Clause, PX4 Pro Drone Autopilot), read by "
          "`aligner.ulog` (frames, times, drop-outs and stretches in docs/formats.md). Slave: "
          "`sensor_combined` (the selected, calibrated IMU; the same device id as EKF2's "
@@ -252,16 +271,24 @@ def markdown(res: dict, wall_s: float) -> str:
               "compared: the reader refuses them, saying why —", ""]
         L += [f"- instance {k}: {v}" for k, v in res["other_instances"].items()]
     rr = res["real"]
-    long8 = [g for g in rr["gaps"] if g["t_after_s"] - g["t_before_s"] > 0.008]
+    slave = [g for g in rr["gaps"] if g["stream"] == "slave" and g["action"] == "bridged"]
+    c, st = rr["gap_counts"], rr["stretch"]
     L += ["", f"### The real-hardware log {rr['log']}", "",
-          f"`sensor_combined` has {len(rr['gaps'])} drop-outs ({len(long8)} longer than 8 ms, the longest "
-          f"{1e3 * rr['longest_gap_s']:.1f} ms); the reader puts the "
-          f"{sum(g['filled'] for g in rr['gaps'])} missing 4-ms samples back by linear interpolation and lists "
-          f"every gap in the result's `extra.ulog.slave.gaps`. Its `vehicle_local_position` has no valid "
+          f"`sensor_combined` has {c['slave']['drop_outs_bridged']} drop-outs (the longest "
+          f"{1e3 * max(g['length_s'] for g in slave):.1f} ms) and the navigation solution "
+          f"{c['master']['drop_outs_bridged']}; the estimate bridges them as it does every record's "
+          f"(aligner.gaps: {c['slave']['samples_bridged']} missing 4-ms interval means put back by linear "
+          f"interpolation and weighted as bridged; {c['master']['samples_bridged']} navigation samples missing, "
+          "the longer steps used as they are), none splits the record, and the result counts them per "
+          f"stream (`gap_counts`; {rr['samples_bridged']} samples in all, `samples_bridged`) and lists each "
+          f"(`gaps`). The stretch used is {st['used_s'][0]:.1f}-{st['used_s'][1]:.1f} s (`segments`); the "
+          f"{st['samples_before']} slave samples before it and {st['samples_after']} after it are left out "
+          "(`extra.ulog.stretch`). "
+          f"Its `vehicle_local_position` has no valid "
           f"horizontal reference (v_xy_valid, xy_valid false; velocity logged as zero; no reference latitude), "
           f"so the result flags the accelerometer biases unobservable (`observable.bias_acc` = "
           f"{rr['observable']['bias_acc']}, values null) and says why in `extra.ulog.nav`; the gyro biases "
-          f"come from the attitude alone over {rr['interval_s'][0]:.1f}-{rr['interval_s'][1]:.1f} s: "
+          "come from the attitude alone: "
           f"{_pm(rr['bias_gyro_radps'], rr['sigma_bias_gyro_radps'], 1e3)} mrad/s (latitude unknown: the "
           "Earth-rate term, up to 0.073 mrad/s, is not in that sigma). The same result with the CLI: "
           "`aligner estimate --log sample.ulg --out result.json`.", "", END]
@@ -278,18 +305,13 @@ def main(argv=None) -> int:
         return 2
     t0 = time.time()
     res = compute(args.logs)
-    wall = time.time() - t0
-    text = markdown(res, wall)
-    page = args.out.read_text() if args.out.exists() else ""
-    if BEGIN in page and END in page:
-        page = page[:page.index(BEGIN)] + text + page[page.index(END) + len(END):]
-    else:
-        page = page.rstrip("\n") + "\n\n" + text + "\n"
-    args.out.write_text(page)
+    text = markdown(res)
+    splice(args.out, text, BEGIN, END)
     js = args.out.parent / "real-data" / "px4_results.json"
     js.parent.mkdir(parents=True, exist_ok=True)
     js.write_text(json.dumps(res, indent=1, default=lambda x: np.asarray(x).tolist()))
     print(text)
+    print(f"wrote {args.out} and {js} in {time.time() - t0:.1f} s", file=sys.stderr)
     return 0
 
 

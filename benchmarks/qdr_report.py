@@ -26,6 +26,9 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))   # doc_sections: the stamp of an expensive page
+
+from doc_sections import made_at  # noqa: E402
 
 from aligner import qdr  # noqa: E402
 from aligner.data import ImuData  # noqa: E402
@@ -702,6 +705,9 @@ def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dic
       "whose own navigation solution (GT.csv, 10 Hz) is the master.")
     w("")
     cpu = res.get("cpu_s")
+    w(made_at("python3 benchmarks/qdr_report.py") + " Expensive (minutes), so no test re-makes it: "
+      "docs/published-numbers.md says when to.")
+    w("")
     w(f"Produced by `python3 benchmarks/qdr_report.py` (or `python3 -m benchmarks.qdr_report`; wall "
       f"time of this run: {wall_s:.0f} s"
       + (f", CPU time {cpu:.0f} s — the machine's two cores are shared, so the wall time varies" if cpu else "")

@@ -705,7 +705,7 @@ def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dic
       "whose own navigation solution (GT.csv, 10 Hz) is the master.")
     w("")
     cpu = res.get("cpu_s")
-    w(made_at("python3 benchmarks/qdr_report.py") + " Expensive (minutes), so no test re-makes it: "
+    w(res.get("made_at", made_at("python3 benchmarks/qdr_report.py")) + " Expensive (minutes), so no test re-makes it: "
       "docs/published-numbers.md says when to.")
     w("")
     w(f"Produced by `python3 benchmarks/qdr_report.py` (or `python3 -m benchmarks.qdr_report`; wall "
@@ -977,6 +977,7 @@ def main(argv=None) -> int:
     fig_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     c0 = time.process_time()
+    stamp = made_at("python3 benchmarks/qdr_report.py")   # the code as it was when the run started
     if args.from_json:
         res = json.loads(args.from_json.read_text())
     else:
@@ -986,6 +987,7 @@ def main(argv=None) -> int:
         res = compute(root, args.only)
         res["wall_s"] = time.time() - t0
         res["cpu_s"] = time.process_time() - c0
+        res["made_at"] = stamp
     if not args.from_json:  # keep the fits even if writing the page fails
         (fig_dir / "results.json").write_text(json.dumps(res, indent=1, default=float))
     ks = sigma_scales(res)

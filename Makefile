@@ -11,7 +11,7 @@ ifeq ($(origin PYTHON),undefined)
   SETUP := $(VENV_STAMP)
 endif
 
-.PHONY: python-ok derive check-derive test test-fast bench monte-carlo c
+.PHONY: python-ok derive check-derive test test-fast bench monte-carlo c docs-numbers
 
 ## the project's venv, installed editable with the test extras
 $(VENV_STAMP): pyproject.toml setup.py
@@ -44,6 +44,11 @@ test-fast: python-ok
 
 bench: python-ok
 	$(PYTHON) benchmarks/run.py
+
+## re-make every cheap published table (README.md, docs/), each spliced between its markers
+## (benchmarks/published_numbers.py; the expensive ones: docs/published-numbers.md)
+docs-numbers: python-ok
+	$(PYTHON) benchmarks/published_numbers.py
 
 ## build the embeddable C runtime (c/): static + shared library, aligner_stream, bench_runtime
 c:

@@ -527,6 +527,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.write).resolve() if args.write else None
     global EXE
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from doc_sections import made_at
+
+    stamp = made_at("python3 benchmarks/bad_input_table.py --write docs/bad-input.md")  # the code that runs
     with tempfile.TemporaryDirectory(prefix="aligner-bad-") as tmp:
         os.chdir(tmp)
         EXE = stream_helpers.build(Path(tmp) / "cbuild")
@@ -538,7 +542,8 @@ def main(argv=None) -> int:
         os.chdir(ROOT)
     print(text)
     if out is not None:
-        out.write_text(HEAD + text + "\n", encoding="utf-8")
+        out.write_text(HEAD + stamp + " Expensive (about 40 s), so no test re-makes it.\n\n" + text + "\n",
+                       encoding="utf-8")
         print(f"wrote {out}", file=sys.stderr)
     return 0
 

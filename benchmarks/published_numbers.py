@@ -59,7 +59,7 @@ class Generator:
 DEMO_BEGIN, DEMO_END = "<!-- demo-table:begin -->", "<!-- demo-table:end -->"
 
 
-def _demo_runs():
+def demo_runs():
     """The demo's runs with its default options (aligner demo): S1, paper grade, eight headings."""
     from aligner import experiment as X
     from aligner.commands.demo import EXPERIMENT_DEFAULTS as D
@@ -70,16 +70,16 @@ def _demo_runs():
     return D, headings, runs
 
 
-def _demo_rows():
+def demo_rows():
     from aligner import experiment as X
 
-    return X.table_rows(_demo_runs()[2])
+    return X.table_rows(demo_runs()[2])
 
 
 def demo_section(rows=None) -> str:
     from aligner import experiment as X
 
-    rows = _demo_rows() if rows is None else rows
+    rows = demo_rows() if rows is None else rows
     n = len({r["heading_deg"] for r in rows})
     return "\n".join([
         DEMO_BEGIN, X.format_summary(rows).replace("\n", "  \n"), "",
@@ -99,7 +99,7 @@ def demo_write() -> None:
     from aligner import experiment as X
     from aligner.output import atomic_dir
 
-    d, headings, runs = _demo_runs()
+    d, headings, runs = demo_runs()
     rows = X.table_rows(runs)
     with atomic_dir(DEMO_DIR) as staging:
         X.write_tables(staging, rows)

@@ -35,7 +35,7 @@ def test_gravity_table_is_current():
 
 @pytest.mark.slow
 def test_demo_table_in_readme_and_docs_demo_is_current():
-    rows = P._demo_rows()
+    rows = P.demo_rows()
     d = P.difference("demo", P.demo_section(rows))
     assert not d, d
     assert (REPO / "docs" / "demo" / "table.md").read_text(encoding="utf-8") == P.demo_table_md(rows), (

@@ -2,38 +2,54 @@
 
 - imu.png: the slave's IMU samples, with the master's where recorded (paper fig. 1-2).
 - misalignment.png: eps against time, NED, microradians (fig. 3).
-- misalignment_rate.png: eps' against time, microradians per second (fig. 4).
-- bias_acc.png, bias_gyro.png: the per-epoch bias estimates before (left) and after
-  (right) the low-pass filter, with the truth when given (fig. 5-8). For estimators
-  without per-epoch estimates only the series (and its one-sigma band) is drawn. The
-  estimate panels are zoomed on the second half of the record, so that the final error
-  can be seen; the per-epoch panels are autoscaled.
-- bias_error_band.png (every method, when the truth is known): estimate minus truth with
-  its +-1 sigma band, and the Cramer-Rao bound N/sqrt(t) when the truth carries the noise
-  densities, on a log time axis and a symmetric-log error axis (linear within the final
-  sigma, logarithmic beyond), autoscaled so that nothing is clipped; legend below the
-  panels, outside the data.
+- misalignment_rate.png: eps' against time, deg/h (the gyro-bias unit: eps' is the
+  gyro bias seen through the attitude) (fig. 4).
+- bias_acc.png, bias_gyro.png: the per-epoch bias estimates (left, when the method has
+  them) and the method's estimate series with its one-sigma band (right), the truth
+  dashed when given (fig. 5-8). The labels name what the series is under the settings
+  used (:func:`estimate_label`: the expanding mean, the low-pass filter with its time
+  constant, the Kalman filter, the growing or sliding window). The estimate panels are
+  zoomed on the second half of the record, so that the final error can be seen; the
+  per-epoch panels are autoscaled.
+- bias_error_band.png (every method, when the truth is known): |estimate - truth| with
+  the reported 1-sigma and 3-sigma of the estimate, and the Cramer-Rao bound N/sqrt(t)
+  when the truth carries the noise densities, log-log (the convergence N/sqrt(t) is a
+  straight line); each panel's title gives the final |error| in sigmas.
 - optional_unknowns.png: mounting misalignment, lever arm and time offset series with
   their bands, when the method estimated them (result.extra["series_optional"]).
 - misalignment.png, velocity_error.png for method "windowed": the slave INS's eps (urad)
   and dv (m/s), NED, against the master: the data the windowed estimator fits.
 
-Units on the axes: accelerometer biases in mm/s^2 (1e-3 m/s^2), gyro biases in
-microrad/s (1e-6 rad/s), time in s from the record's first epoch.
+Units, the same on every figure (and on the axis labels): angular rates of motion in
+deg/s (RATE_SCALE), gyro biases and the misalignment rate in deg/h (GYRO_SCALE),
+accelerometer biases in mm/s^2 (ACC_SCALE), specific force in m/s^2.
+
+Time: every figure of one record has the same time axis, the record's own time from a
+common origin (:func:`write_figures`' t0_s: for a log, its own time; for CSV files, the
+slave's first sample); when the estimate used only a stretch of the record, that stretch
+is shaded on every figure, and the time-series panels span the whole record.
 """
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
 from . import columns as C
 
-#: display scales: (factor from SI, unit label).
+#: display scales: (factor from SI, unit label). Accelerometer biases in mm/s^2, gyro
+#: biases (and the misalignment rate, the gyro bias seen through the attitude) in deg/h,
+#: angular rates of motion in deg/s, specific force in m/s^2: one unit each on every figure.
 ACC_SCALE = (1e3, "mm/s$^2$")
-GYRO_SCALE = (1e6, "$\\mu$rad/s")
+GYRO_SCALE = (180.0 / np.pi * 3600.0, "deg/h")
+RATE_SCALE = (180.0 / np.pi, "deg/s")
+FORCE_SCALE = (1.0, "m/s$^2$")
 EPS_SCALE = (1e6, "$\\mu$rad")
-EPS_RATE_SCALE = (1e6, "$\\mu$rad/s")
+EPS_RATE_SCALE = GYRO_SCALE
+#: the x label of every time axis, from a record's first sample or in a log's own time
+TIME_LABEL = "time from the first sample, s"
+LOG_TIME_LABEL = "log time, s"
 AXES = ("x", "y", "z")
 NED = ("north", "east", "down")
 #: line colours of the x, y, z axes in every figure
@@ -71,82 +87,176 @@ def save_figure(fig, path) -> str:
     return str(path)
 
 
+@dataclass(frozen=True)
+class TimeAxis:
+    """The time axis every figure of one record shares.
+
+    origin_s: the time drawn as 0, s in the record's own time (a log's own time: 0;
+    CSV files: the slave's first sample). label: the axis label. span_s: (first, last)
+    sample of the whole record, s in the record's time, or None (the series' own span).
+    used_s: (first, last) epoch the estimate used, s, shaded when it is not the whole span.
+    """
+
+    origin_s: float = 0.0
+    label: str = TIME_LABEL
+    span_s: tuple[float, float] | None = None
+    used_s: tuple[float, float] | None = None
+
+    def x(self, t_s) -> np.ndarray:
+        """Times t_s (s, the record's time) on this axis."""
+        return np.asarray(t_s, dtype=float) - self.origin_s
+
+    def apply(self, ax) -> None:
+        """The span as x limits and the stretch used shaded, on a linear time axis."""
+        if self.span_s is not None and self.span_s[1] > self.span_s[0]:
+            ax.set_xlim(self.span_s[0] - self.origin_s, self.span_s[1] - self.origin_s)
+        if self.stretch_shown():
+            ax.axvspan(self.used_s[0] - self.origin_s, self.used_s[1] - self.origin_s, color="0.5", alpha=0.12,
+                       lw=0, label=STRETCH_LABEL, zorder=0)
+
+    def stretch_shown(self) -> bool:
+        """True when the estimate used a part of the record only (the shading is drawn)."""
+        if self.span_s is None or self.used_s is None:
+            return False
+        tol = 1e-6 * max(self.span_s[1] - self.span_s[0], 1e-9)
+        return self.used_s[0] > self.span_s[0] + tol or self.used_s[1] < self.span_s[1] - tol
+
+
+#: the legend entry of the shaded stretch
+STRETCH_LABEL = "stretch the estimate used"
+
+
+def default_time_axis(t_s) -> TimeAxis:
+    """A TimeAxis from the first of t_s (s), spanning t_s."""
+    t = np.asarray(t_s, dtype=float)
+    return TimeAxis(origin_s=float(t[0]), span_s=(float(t[0]), float(t[-1])))
+
+
 def plot_imu(path, t_s, slave_f_mps2, slave_w_radps, master_f_mps2=None, master_w_radps=None,
-             title: str = "IMU data") -> str:
-    """Slave (and master) specific force, m/s^2, and angular rate, deg/s, body axes."""
+             title: str = "IMU data", time: TimeAxis | None = None) -> str:
+    """Slave (and master) specific force, m/s^2 (FORCE_SCALE), and angular rate, deg/s
+    (RATE_SCALE), body axes, against time (TimeAxis; default from t_s[0])."""
     plt = pyplot()
+    ta = time or default_time_axis(t_s)
     fig, axs = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
-    t = np.asarray(t_s) - t_s[0]
+    t = ta.x(t_s)
     for j in range(3):
-        for row, (s, m, lab, fac) in enumerate(((slave_f_mps2, master_f_mps2, "f", 1.0),
-                                                (slave_w_radps, master_w_radps, "w", np.rad2deg(1.0)))):
+        for row, (s, m, lab, (fac, unit)) in enumerate(((slave_f_mps2, master_f_mps2, "f", FORCE_SCALE),
+                                                        (slave_w_radps, master_w_radps, "w", RATE_SCALE))):
             ax = axs[row, j]
             ax.plot(t, np.asarray(s)[:, j] * fac, lw=0.6, color="tab:red", label="slave")
             if m is not None:
                 ax.plot(t, np.asarray(m)[:, j] * fac, lw=1.0, color="k", ls="--", label="master")
-            unit = "m/s$^2$" if lab == "f" else "deg/s"
             ax.set_ylabel(f"{lab}$_{AXES[j]}$, {unit}")
             ax.grid(alpha=0.3)
             ax.ticklabel_format(axis="y", useOffset=False)
+            ta.apply(ax)
     for ax in axs[1]:
-        ax.set_xlabel("time, s")
-    axs[0, 0].legend(loc="best", fontsize=8)
+        ax.set_xlabel(ta.label)
     fig.suptitle(title)
-    fig.tight_layout()
+    handles, labels = axs[0, 0].get_legend_handles_labels()
+    legend_below(fig, handles, labels)
     return save_figure(fig, path)
 
 
-def plot_vectors(path, t_s, x, scale, ylabel: str, names=NED, title: str = "") -> str:
-    """Three components of x (N, 3) against time, one panel each."""
+def plot_vectors(path, t_s, x, scale, ylabel: str, names=NED, title: str = "",
+                 time: TimeAxis | None = None) -> str:
+    """Three components of x (N, 3) against time (TimeAxis), one panel each."""
     plt = pyplot()
+    ta = time or default_time_axis(t_s)
     fac, unit = scale
     fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    t = np.asarray(t_s) - t_s[0]
+    t = ta.x(t_s)
     for j, ax in enumerate(axs):
         ax.plot(t, np.asarray(x)[:, j] * fac, lw=0.8, color=AXIS_COLORS[j])
         ax.set_ylabel(f"{ylabel} {names[j]}, {unit}")
         ax.grid(alpha=0.3)
-    axs[-1].set_xlabel("time, s")
+        ta.apply(ax)
+    axs[-1].set_xlabel(ta.label)
     fig.suptitle(title)
-    fig.tight_layout()
+    handles, labels = axs[0].get_legend_handles_labels()
+    if handles:
+        legend_below(fig, handles, labels, bottom=0.05)
+    else:
+        fig.tight_layout()
     return save_figure(fig, path)
 
 
+def estimate_label(method: str, settings: dict | None) -> str:
+    """What a method's estimate series is under its settings (the legend of the bias
+    figures): the differential method's expanding mean or low-pass filter (with its time
+    constant), the Kalman filter (its mode), the windowed fit's window, the regression's."""
+    s = settings or {}
+    if method == "differential":
+        if s.get("filter", "mean") == "lowpass":
+            tau, growth = float(s.get("lowpass_tau_s", float("nan"))), float(s.get("lowpass_growth", 0.0))
+            sched = f"tau = max({tau:g} s, {growth:g} t)" if growth > 0 else f"fixed tau = {tau:g} s"
+            return f"low-pass filtered ({sched})"
+        return "expanding mean of the per-epoch estimates"
+    if method == "kalman":
+        return f"Kalman filter estimate ({s.get('mode', 'feedback')}, measuring {s.get('measurements', '?')})"
+    if method == "windowed":
+        w = s.get("window", "growing")
+        if w == "sliding":
+            return f"sliding-window fit (last {float(s.get('window_s', float('nan'))):g} s)"
+        if w == "batch":
+            return "batch fit (one solve over the record)"
+        return f"growing-window fit (every {float(s.get('update_interval_s', float('nan'))):g} s)"
+    if method == "imu":
+        return f"growing-window regression (every {float(s.get('update_interval_s', float('nan'))):g} s)"
+    return f"{method} estimate"
+
+
+def raw_label(method: str, settings: dict | None) -> str:
+    """The legend of the per-epoch estimates (the differential method's), named by what
+    takes them: the expanding mean or the low-pass filter."""
+    s = settings or {}
+    into = "the low-pass filter" if s.get("filter", "mean") == "lowpass" else "the mean"
+    return f"per-epoch estimates (input of {into})"
+
+
 def plot_bias(path, t_s, filtered, scale, name: str, raw=None, truth=None, sigma=None,
-              title: str = "") -> str:
-    """Bias estimates (N, 3) body axes: raw per-epoch estimates (left, when given) and the
-    filtered ones with their one-sigma band (right), the truth (3,) dashed."""
+              title: str = "", label: str = "estimate", raw_t_s=None, raw_label_text: str = "per-epoch estimates",
+              time: TimeAxis | None = None) -> str:
+    """Bias estimates (N, 3) body axes: raw per-epoch estimates (left, when given; at
+    raw_t_s, default t_s) and the estimate series `label` with its one-sigma band
+    (right), the truth (3,) dashed, against time (TimeAxis)."""
     plt = pyplot()
+    ta = time or default_time_axis(t_s)
     fac, unit = scale
     ncol = 2 if raw is not None else 1
     fig, axs = plt.subplots(3, ncol, figsize=(6 * ncol, 7), sharex=True, squeeze=False)
-    t = np.asarray(t_s) - t_s[0]
+    t = ta.x(t_s)
+    tr = t if raw_t_s is None else ta.x(raw_t_s)
     for j in range(3):
-        panels = [(axs[j, 0], raw, "per-epoch (before low-pass)")] if raw is not None else []
-        panels.append((axs[j, ncol - 1], filtered, "filtered" if raw is not None else "estimate"))
-        for ax, x, lab in panels:
+        panels = [(axs[j, 0], raw, tr, raw_label_text)] if raw is not None else []
+        panels.append((axs[j, ncol - 1], filtered, t, label))
+        for ax, x, tx, lab in panels:
             y = np.asarray(x)[:, j] * fac
-            ax.plot(t, y, lw=0.5 if x is raw else 1.2, color=AXIS_COLORS[j], label=lab)
+            ax.plot(tx, y, lw=0.5 if x is raw else 1.2, color=AXIS_COLORS[j], label=lab)
             if x is filtered and sigma is not None:
                 s = np.asarray(sigma)[:, j] * fac
-                ax.fill_between(t, y - s, y + s, color=AXIS_COLORS[j], alpha=0.2, lw=0, label="1 sigma")
+                ax.fill_between(tx, y - s, y + s, color=AXIS_COLORS[j], alpha=0.2, lw=0,
+                                label="$\\pm 1\\sigma$ reported")
             if truth is not None:
                 ax.axhline(truth[j] * fac, color="k", ls="--", lw=1.0, label="truth")
             ax.set_ylabel(f"{name} {AXES[j]}, {unit}")
             ax.grid(alpha=0.3)
             if x is filtered:
-                ax.set_ylim(*zoom_limits(t, y, None if sigma is None else s,
+                ax.set_ylim(*zoom_limits(tx, y, None if sigma is None else s,
                                          None if truth is None else truth[j] * fac))
+            ta.apply(ax)
             if j == 0:
-                ax.set_title(lab + (" (zoomed on the second half)" if x is filtered else ""))
+                ax.set_title(("estimate" if x is filtered else "per-epoch estimates")
+                             + (" (zoomed on the second half)" if x is filtered else ""), fontsize=10)
     handles, labels = axs[0, ncol - 1].get_legend_handles_labels()
     if raw is not None:
         h0, l0 = axs[0, 0].get_legend_handles_labels()
         handles, labels = h0[:1] + handles, l0[:1] + labels
     for ax in axs[-1]:
-        ax.set_xlabel("time, s")
+        ax.set_xlabel(ta.label)
     fig.suptitle(title)
-    legend_below(fig, handles, labels)
+    legend_below(fig, handles, labels, ncol=2, bottom=0.1)
     return save_figure(fig, path)
 
 
@@ -200,47 +310,72 @@ def log_time(t_s) -> np.ndarray:
     return t
 
 
-def plot_error_band(path, t_s, est, sigma, truth, density=None, title: str = "") -> str:
+def plot_error_band(path, t_s, est, sigma, truth, density=None, title: str = "",
+                    time: TimeAxis | None = None) -> str:
     """:func:`error_band_figure` written to path (PNG); the path."""
-    return save_figure(error_band_figure(t_s, est, sigma, truth, density, title), path)
+    return save_figure(error_band_figure(t_s, est, sigma, truth, density, title, time=time), path)
 
 
-def error_band_figure(t_s, est, sigma, truth, density=None, title: str = ""):
-    """Estimate minus truth and its +-1 sigma band against log time, 2 x 3 panels
-    (accelerometer mm/s^2, gyro urad/s), autoscaled on a symmetric-log error axis (linear
-    within the final sigma of the axis, logarithmic beyond) so that nothing is clipped.
+def error_band_limits(abs_err, sigma, bound=None) -> tuple[float, float]:
+    """Log y-limits of an error panel (plotted units): the top above every |error|, 3
+    sigma and bound value (x 2); the bottom below the smallest sigma (/ 3) and the 5th
+    percentile of |error| (its dips to zero at sign changes go below), at most 7 decades
+    under the top."""
+    def positive(a):
+        a = np.asarray(a, dtype=float).ravel() if a is not None else np.zeros(0)
+        return a[np.isfinite(a) & (a > 0)]
+
+    e, s, b = positive(abs_err), positive(sigma), positive(bound)
+    tops = [v.max() for v in (e, 3 * s, b) if v.size]
+    if not tops:
+        return 1e-3, 1.0
+    hi = 2.0 * max(tops)
+    lows = [v for v in ((s.min() / 3 if s.size else None), (np.percentile(e, 5) if e.size else None)) if v]
+    lo = min(lows) if lows else hi * 1e-3
+    return max(lo, hi * 1e-7), hi
+
+
+def error_band_figure(t_s, est, sigma, truth, density=None, title: str = "", time: TimeAxis | None = None):
+    """|estimate - truth| with the reported 1-sigma (shaded) and 3-sigma (dotted) of the
+    estimate against time, log-log, 2 x 3 panels (accelerometer mm/s^2, gyro deg/h);
+    each panel titled with its final |error| in sigmas.
 
     t_s (N,) s; est, sigma (N, 6): acc m/s^2 then gyro rad/s, body axes; truth (6,).
     density: optional (6,) white-noise densities (VRW m/s/sqrt(s), ARW rad/sqrt(s)) for
-    the Cramer-Rao bound N/sqrt(t) of a constant bias with nothing else unknown.
+    the Cramer-Rao bound N/sqrt(t) of a constant bias with nothing else unknown (t from
+    the first epoch). time: the record's TimeAxis (its origin and label; a log axis has
+    no zero, so an epoch at the origin is drawn at half the first step).
     """
     plt = pyplot()
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6.4), sharex=True)
-    t = log_time(t_s)
+    ta = time or default_time_axis(t_s)
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6.6), sharex=True)
+    elapsed = log_time(t_s)
+    x = ta.x(t_s)
+    x = np.where(x > 0, x, elapsed)
     est = np.asarray(est, dtype=float)
     sigma = np.asarray(sigma, dtype=float)
     truth = np.asarray(truth, dtype=float)
     for k, (fac, unit, lab) in enumerate((ACC_SCALE + ("b_a",), GYRO_SCALE + ("b_g",))):
         for j in range(3):
             ax, c = axes[k, j], 3 * k + j
-            e = (est[:, c] - truth[c]) * fac
+            e = np.abs(est[:, c] - truth[c]) * fac
             s = sigma[:, c] * fac
-            ax.fill_between(t, -s, s, color=AXIS_COLORS[j], alpha=0.25, lw=0, label="$\\pm 1\\sigma$ reported")
-            ax.plot(t, e, color=AXIS_COLORS[j], lw=1, label="estimate - truth")
-            if density is not None:
-                b = float(density[c]) / np.sqrt(t) * fac
-                ax.plot(t, b, color="k", ls="--", lw=0.8, label="$\\pm$ Cramer-Rao bound $N/\\sqrt{t}$")
-                ax.plot(t, -b, color="k", ls="--", lw=0.8)
-            ax.axhline(0, color="k", lw=0.5)
+            b = None if density is None else float(density[c]) / np.sqrt(elapsed) * fac
+            lo, hi = error_band_limits(e, s, b)
+            ax.fill_between(x, lo, s, color=AXIS_COLORS[j], alpha=0.25, lw=0, label="1$\\sigma$ reported")
+            ax.plot(x, 3 * s, color=AXIS_COLORS[j], ls=":", lw=1.0, label="3$\\sigma$ reported")
+            ax.plot(x, e, color=AXIS_COLORS[j], lw=1, label="|estimate - truth|")
+            if b is not None:
+                ax.plot(x, b, color="k", ls="--", lw=0.8, label="Cramer-Rao bound $N/\\sqrt{t}$")
             ax.set_xscale("log")
-            fin = np.abs(s[np.isfinite(s) & (s > 0)])
-            if fin.size:
-                ax.set_yscale("symlog", linthresh=float(fin[-1]))
-            ax.set_title(f"{lab}_{'xyz'[j]}")
-            ax.set_ylabel(unit)
+            ax.set_yscale("log")
+            ax.set_ylim(lo, hi)
+            end = f"{e[-1] / s[-1]:.2f}" if np.isfinite(s[-1]) and s[-1] > 0 and np.isfinite(e[-1]) else "-"
+            ax.set_title(f"{lab}_{'xyz'[j]}: final |error| = {end} $\\sigma$", fontsize=10)
+            ax.set_ylabel(f"|error|, {unit}")
             ax.grid(alpha=0.3, which="both")
             if k == 1:
-                ax.set_xlabel("time from the first epoch, s (log)")
+                ax.set_xlabel(ta.label + " (log)")
     fig.suptitle(title)
     handles, labels = axes[0, 0].get_legend_handles_labels()
     legend_below(fig, handles, labels)
@@ -253,14 +388,14 @@ OPTIONAL_SERIES = (("misalignment_rad", 180 / np.pi * 3600, "arcsec", "mounting 
                    ("time_offset_s", 1e3, "ms", "time offset tau"))
 
 
-def plot_optional(path, series: dict, title: str = "") -> str:
+def plot_optional(path, series: dict, title: str = "", time: TimeAxis | None = None) -> str:
     """The optional unknowns' series (keys of OPTIONAL_SERIES, with their "sigma_" twins)
-    with their one-sigma bands, time s from the first epoch."""
+    with their one-sigma bands, against time (TimeAxis)."""
     plt = pyplot()
     present = [o for o in OPTIONAL_SERIES if o[0] in series]
     fig, axes = plt.subplots(len(present), 1, figsize=(9, 3 * len(present)), sharex=True, squeeze=False)
-    t = np.asarray(series[C.TIME], dtype=float)
-    t = t - t[0]
+    ta = time or default_time_axis(series[C.TIME])
+    t = ta.x(series[C.TIME])
     for ax, (key, fac, unit, lab) in zip(axes[:, 0], present):
         v = np.asarray(series[key], dtype=float).reshape(len(t), -1) * fac
         s = np.asarray(series["sigma_" + key], dtype=float).reshape(len(t), -1) * fac
@@ -271,26 +406,56 @@ def plot_optional(path, series: dict, title: str = "") -> str:
             ax.set_ylim(*zoom_limits(t, v[:, j], s[:, j]) if v.shape[1] == 1 else ax.get_ylim())
         ax.set_ylabel(f"{lab}, {unit}")
         ax.grid(alpha=0.3)
+        ta.apply(ax)
         ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
-    axes[-1, 0].set_xlabel("time, s")
+    axes[-1, 0].set_xlabel(ta.label)
     fig.suptitle(title)
     fig.tight_layout()
     return save_figure(fig, path)
 
 
-def write_figures(out_dir, result, master=None, slave=None, truth=None, label: str = "") -> list[str]:
+def details_field(det, name: str):
+    """Field `name` of a method's details: an attribute (aligner.differential's
+    DifferentialOutput) or a key (the C runtime's dict); None when absent."""
+    if det is None:
+        return None
+    if isinstance(det, dict):
+        return det.get(name)
+    return getattr(det, name, None)
+
+
+def record_time_axis(series_t_s, slave=None, t0_s: float | None = None, time_label: str | None = None) -> TimeAxis:
+    """The TimeAxis of a record's figures: origin t0_s (default the slave's first sample,
+    else the series' first epoch), spanning the slave's samples (else the series), the
+    series' span marked as the stretch used. time_label: the axis label (default
+    TIME_LABEL, LOG_TIME_LABEL when t0_s is given)."""
+    ts = np.asarray(series_t_s, dtype=float)
+    used = (float(ts[0]), float(ts[-1]))
+    span = (float(slave.t_s[0]), float(slave.t_s[-1])) if slave is not None else used
+    origin = span[0] if t0_s is None else float(t0_s)
+    label = time_label or (TIME_LABEL if t0_s is None else LOG_TIME_LABEL)
+    return TimeAxis(origin_s=origin, label=label, span_s=(min(span[0], used[0]), max(span[1], used[1])), used_s=used)
+
+
+def write_figures(out_dir, result, master=None, slave=None, truth=None, label: str = "",
+                  t0_s: float | None = None, time_label: str | None = None) -> list[str]:
     """Write the figures of `result` (an EstimateResult) to out_dir; return their paths.
 
     master, slave: the inputs (MasterData / ImuData) for imu.png; truth: Truth, a truth
     dict (truth.json) or (acc, gyro) arrays, drawn on the bias figures and the error
-    band. Uses result.details when it is the differential method's DifferentialOutput
-    (per-epoch estimates, misalignment figures); every method gets the bias figures, the
-    error band (with a truth) and its optional unknowns.
+    band. Uses result.details when it carries the differential method's per-epoch output
+    (either backend: the per-epoch estimates, the misalignment figures); every method
+    gets the bias figures, the error band (with a truth) and its optional unknowns.
+    t0_s: the time drawn as 0 on every figure, s in the record's time (a log's own
+    time: 0); default the slave's first sample. time_label: the time axes' label.
     """
     os.makedirs(out_dir, exist_ok=True)
     tb = truth_biases(truth)
     det = getattr(result, "details", None)
     suffix = f" ({label})" if label else ""
+    s = result.series
+    t = s[C.TIME]
+    ta = record_time_axis(t, slave, t0_s, time_label)
     paths = []
     if slave is not None:
         mf = mw = None
@@ -306,54 +471,63 @@ def write_figures(out_dir, result, master=None, slave=None, truth=None, label: s
             if m is not None:
                 mf, mw = m.imu.f_b_mps2, m.imu.w_ib_b_radps
         paths.append(plot_imu(os.path.join(out_dir, "imu.png"), slave.t_s, slave.f_b_mps2,
-                              slave.w_ib_b_radps, mf, mw, title="slave and master IMU" + suffix))
-    s = result.series
-    t = s[C.TIME]
+                              slave.w_ib_b_radps, mf, mw, title="slave and master IMU" + suffix, time=ta))
     est = np.column_stack([s[c] for c in C.SERIES_BIAS])
     sig = np.column_stack([s[c] for c in C.SERIES_SIGMA]) if all(c in s for c in C.SERIES_SIGMA) else None
-    raw = None
-    if det is not None and hasattr(det, "eps_rad"):       # the differential method's per-epoch output
-        paths.append(plot_vectors(os.path.join(out_dir, "misalignment.png"), det.t_s, det.eps_rad,
-                                  EPS_SCALE, "eps", title="misalignment eps, slave minus master" + suffix))
-        paths.append(plot_vectors(os.path.join(out_dir, "misalignment_rate.png"), det.t_s, det.eps_dot_radps,
-                                  EPS_RATE_SCALE, "d eps/dt", title="misalignment rate" + suffix))
-        raw = np.hstack([det.raw_acc_mps2, det.raw_gyro_radps])
+    raw = raw_t = None
+    det_t, eps = details_field(det, "t_s"), details_field(det, "eps_rad")
+    if det_t is not None and eps is not None:       # the differential method's per-epoch output
+        paths.append(plot_vectors(os.path.join(out_dir, "misalignment.png"), det_t, eps,
+                                  EPS_SCALE, "eps", title="misalignment eps, slave minus master" + suffix, time=ta))
+        eps_dot = details_field(det, "eps_dot_radps")
+        if eps_dot is not None:
+            paths.append(plot_vectors(os.path.join(out_dir, "misalignment_rate.png"), det_t, eps_dot,
+                                      EPS_RATE_SCALE, "d eps/dt", title="misalignment rate" + suffix, time=ta))
+        ra, rg = details_field(det, "raw_acc_mps2"), details_field(det, "raw_gyro_radps")
+        if ra is not None and rg is not None:
+            raw, raw_t = np.hstack([ra, rg]), det_t
+    settings = result.settings or {}
+    series_label = estimate_label(result.method, settings)
     for k, (name, scale, fname) in enumerate((("b_acc", ACC_SCALE, "bias_acc.png"),
                                                ("b_gyro", GYRO_SCALE, "bias_gyro.png"))):
         cols = slice(3 * k, 3 * k + 3)
         paths.append(plot_bias(
             os.path.join(out_dir, fname), t, est[:, cols], scale, name,
             raw=None if raw is None else raw[:, cols], truth=None if tb is None else tb[k],
-            sigma=None if sig is None else sig[:, cols],
-            title=("accelerometer" if k == 0 else "gyro") + f" bias, {result.method}" + suffix))
+            sigma=None if sig is None else sig[:, cols], label=series_label, raw_t_s=raw_t,
+            raw_label_text=raw_label(result.method, settings),
+            title=("accelerometer" if k == 0 else "gyro") + f" bias, {result.method}" + suffix, time=ta))
     if tb is not None and sig is not None:
         paths.append(plot_error_band(os.path.join(out_dir, "bias_error_band.png"), t, est, sig,
                                      np.r_[tb[0], tb[1]], density=truth_density(truth),
-                                     title=f"{result.method}: error and its reported one-sigma band" + suffix))
+                                     title=f"{result.method} ({series_label}): |error| and its reported sigma"
+                                     + suffix, time=ta))
     opt = (result.extra or {}).get("series_optional") or {}
     if any(o[0] in opt for o in OPTIONAL_SERIES):
         paths.append(plot_optional(os.path.join(out_dir, "optional_unknowns.png"), opt,
-                                   title=f"{result.method}: optional unknowns" + suffix))
+                                   title=f"{result.method}: optional unknowns" + suffix, time=ta))
     if result.method == "windowed" and master is not None and slave is not None:
-        paths += write_slave_error_figures(out_dir, master, slave, label=label)
+        paths += write_slave_error_figures(out_dir, master, slave, label=label, time=ta)
     return paths
 
 
 DV_SCALE = (1.0, "m/s")
 
 
-def write_slave_error_figures(out_dir, master, slave, label: str = "") -> list[str]:
+def write_slave_error_figures(out_dir, master, slave, label: str = "", time: TimeAxis | None = None) -> list[str]:
     """misalignment.png and velocity_error.png of the slave INS run from the master at the
-    first epoch (MasterData, ImuData), as the windowed estimator sees them; their paths."""
+    first epoch (MasterData, ImuData), as the windowed estimator sees them, against time
+    (TimeAxis; default from the slave's first epoch used); their paths."""
     from .windowed import slave_errors
 
     os.makedirs(out_dir, exist_ok=True)
     suffix = f" ({label})" if label else ""
     _, sl, _, eps, dv, _ = slave_errors(master, slave)
+    ta = time or default_time_axis(sl.t_s)
     return [plot_vectors(os.path.join(out_dir, "misalignment.png"), sl.t_s, eps, EPS_SCALE, "eps",
-                         names=NED, title="misalignment eps, slave INS minus master" + suffix),
+                         names=NED, title="misalignment eps, slave INS minus master" + suffix, time=ta),
             plot_vectors(os.path.join(out_dir, "velocity_error.png"), sl.t_s, dv, DV_SCALE, "dv",
-                         names=NED, title="velocity error, slave INS minus master" + suffix)]
+                         names=NED, title="velocity error, slave INS minus master" + suffix, time=ta)]
 
 
 def truth_density(truth) -> np.ndarray | None:

@@ -24,10 +24,10 @@ Units, the same on every figure (and on the axis labels): angular rates of motio
 deg/s (RATE_SCALE), gyro biases and the misalignment rate in deg/h (GYRO_SCALE),
 accelerometer biases in mm/s^2 (ACC_SCALE), specific force in m/s^2.
 
-Time: every figure of one record has the same time axis, the record's own time from a
-common origin (:func:`write_figures`' t0_s: for a log, its own time; for CSV files, the
-slave's first sample); when the estimate used only a stretch of the record, that stretch
-is shaded on every figure, and the time-series panels span the whole record.
+Time: every figure of one record has the same time axis, the record's own time (a log's
+time from its start, a CSV file's stamps: :func:`record_time_axis`); when the estimate
+used only a stretch of the record, that stretch is shaded on every figure, and the
+time-series panels span the whole record.
 """
 from __future__ import annotations
 
@@ -47,9 +47,9 @@ RATE_SCALE = (180.0 / np.pi, "deg/s")
 FORCE_SCALE = (1.0, "m/s$^2$")
 EPS_SCALE = (1e6, "$\\mu$rad")
 EPS_RATE_SCALE = GYRO_SCALE
-#: the x label of every time axis, from a record's first sample or in a log's own time
-TIME_LABEL = "time from the first sample, s"
-LOG_TIME_LABEL = "log time, s"
+#: the x label of every time axis: the record's own time (a log's from its start, a CSV
+#: file's stamps), s
+TIME_LABEL = "record time, s"
 AXES = ("x", "y", "z")
 NED = ("north", "east", "down")
 #: line colours of the x, y, z axes in every figure
@@ -91,8 +91,8 @@ def save_figure(fig, path) -> str:
 class TimeAxis:
     """The time axis every figure of one record shares.
 
-    origin_s: the time drawn as 0, s in the record's own time (a log's own time: 0;
-    CSV files: the slave's first sample). label: the axis label. span_s: (first, last)
+    origin_s: the time drawn as 0, s in the record's own time (0: that time as it is).
+    label: the axis label. span_s: (first, last)
     sample of the whole record, s in the record's time, or None (the series' own span).
     used_s: (first, last) epoch the estimate used, s, shaded when it is not the whole span.
     """
@@ -127,13 +127,13 @@ STRETCH_LABEL = "stretch the estimate used"
 
 
 def default_time_axis(t_s) -> TimeAxis:
-    """A TimeAxis from the first of t_s (s), spanning t_s."""
+    """A TimeAxis of the record's own time (origin 0), spanning t_s (s)."""
     t = np.asarray(t_s, dtype=float)
-    return TimeAxis(origin_s=float(t[0]), span_s=(float(t[0]), float(t[-1])))
+    return TimeAxis(span_s=(float(t[0]), float(t[-1])))
 
 
-def plot_imu(path, t_s, slave_f_mps2, slave_w_radps, master_f_mps2=None, master_w_radps=None,
-             title: str = "IMU data", time: TimeAxis | None = None) -> str:
+def imu_figure(t_s, slave_f_mps2, slave_w_radps, master_f_mps2=None, master_w_radps=None,
+             title: str = "IMU data", time: TimeAxis | None = None):
     """Slave (and master) specific force, m/s^2 (FORCE_SCALE), and angular rate, deg/s
     (RATE_SCALE), body axes, against time (TimeAxis; default from t_s[0])."""
     plt = pyplot()
@@ -156,11 +156,16 @@ def plot_imu(path, t_s, slave_f_mps2, slave_w_radps, master_f_mps2=None, master_
     fig.suptitle(title)
     handles, labels = axs[0, 0].get_legend_handles_labels()
     legend_below(fig, handles, labels)
-    return save_figure(fig, path)
+    return fig
 
 
-def plot_vectors(path, t_s, x, scale, ylabel: str, names=NED, title: str = "",
-                 time: TimeAxis | None = None) -> str:
+def plot_imu(path, *args, **kwargs) -> str:
+    """:func:`imu_figure` written to path (PNG); the path."""
+    return save_figure(imu_figure(*args, **kwargs), path)
+
+
+def vectors_figure(t_s, x, scale, ylabel: str, names=NED, title: str = "",
+                 time: TimeAxis | None = None):
     """Three components of x (N, 3) against time (TimeAxis), one panel each."""
     plt = pyplot()
     ta = time or default_time_axis(t_s)
@@ -179,7 +184,12 @@ def plot_vectors(path, t_s, x, scale, ylabel: str, names=NED, title: str = "",
         legend_below(fig, handles, labels, bottom=0.05)
     else:
         fig.tight_layout()
-    return save_figure(fig, path)
+    return fig
+
+
+def plot_vectors(path, *args, **kwargs) -> str:
+    """:func:`vectors_figure` written to path (PNG); the path."""
+    return save_figure(vectors_figure(*args, **kwargs), path)
 
 
 def estimate_label(method: str, settings: dict | None) -> str:
@@ -215,9 +225,9 @@ def raw_label(method: str, settings: dict | None) -> str:
     return f"per-epoch estimates (input of {into})"
 
 
-def plot_bias(path, t_s, filtered, scale, name: str, raw=None, truth=None, sigma=None,
+def bias_figure(t_s, filtered, scale, name: str, raw=None, truth=None, sigma=None,
               title: str = "", label: str = "estimate", raw_t_s=None, raw_label_text: str = "per-epoch estimates",
-              time: TimeAxis | None = None) -> str:
+              time: TimeAxis | None = None):
     """Bias estimates (N, 3) body axes: raw per-epoch estimates (left, when given; at
     raw_t_s, default t_s) and the estimate series `label` with its one-sigma band
     (right), the truth (3,) dashed, against time (TimeAxis)."""
@@ -257,7 +267,12 @@ def plot_bias(path, t_s, filtered, scale, name: str, raw=None, truth=None, sigma
         ax.set_xlabel(ta.label)
     fig.suptitle(title)
     legend_below(fig, handles, labels, ncol=2, bottom=0.1)
-    return save_figure(fig, path)
+    return fig
+
+
+def plot_bias(path, *args, **kwargs) -> str:
+    """:func:`bias_figure` written to path (PNG); the path."""
+    return save_figure(bias_figure(*args, **kwargs), path)
 
 
 def zoom_limits(t_s, y, sigma=None, truth=None, from_fraction: float = 0.5) -> tuple[float, float]:
@@ -388,7 +403,7 @@ OPTIONAL_SERIES = (("misalignment_rad", 180 / np.pi * 3600, "arcsec", "mounting 
                    ("time_offset_s", 1e3, "ms", "time offset tau"))
 
 
-def plot_optional(path, series: dict, title: str = "", time: TimeAxis | None = None) -> str:
+def optional_figure(series: dict, title: str = "", time: TimeAxis | None = None):
     """The optional unknowns' series (keys of OPTIONAL_SERIES, with their "sigma_" twins)
     with their one-sigma bands, against time (TimeAxis)."""
     plt = pyplot()
@@ -411,7 +426,12 @@ def plot_optional(path, series: dict, title: str = "", time: TimeAxis | None = N
     axes[-1, 0].set_xlabel(ta.label)
     fig.suptitle(title)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return fig
+
+
+def plot_optional(path, *args, **kwargs) -> str:
+    """:func:`optional_figure` written to path (PNG); the path."""
+    return save_figure(optional_figure(*args, **kwargs), path)
 
 
 def details_field(det, name: str):
@@ -424,39 +444,48 @@ def details_field(det, name: str):
     return getattr(det, name, None)
 
 
-def record_time_axis(series_t_s, slave=None, t0_s: float | None = None, time_label: str | None = None) -> TimeAxis:
-    """The TimeAxis of a record's figures: origin t0_s (default the slave's first sample,
-    else the series' first epoch), spanning the slave's samples (else the series), the
-    series' span marked as the stretch used. time_label: the axis label (default
-    TIME_LABEL, LOG_TIME_LABEL when t0_s is given)."""
+def record_time_axis(series_t_s, slave=None, t0_s: float = 0.0, time_label: str | None = None,
+                     master=None) -> TimeAxis:
+    """The TimeAxis of a record's figures: the record's own time (t_s as read: a log's
+    time from its start, a CSV file's stamps, less the whole-second time_origin_s of
+    absolute stamps, which the label names), t0_s drawn as 0; spanning the slave's samples
+    (else the series). The stretch used, shaded when it is not the whole span: where the
+    master's navigation solution overlaps the slave (the epochs the methods share), else
+    the series' span."""
     ts = np.asarray(series_t_s, dtype=float)
     used = (float(ts[0]), float(ts[-1]))
     span = (float(slave.t_s[0]), float(slave.t_s[-1])) if slave is not None else used
-    origin = span[0] if t0_s is None else float(t0_s)
-    label = time_label or (TIME_LABEL if t0_s is None else LOG_TIME_LABEL)
-    return TimeAxis(origin_s=origin, label=label, span_s=(min(span[0], used[0]), max(span[1], used[1])), used_s=used)
+    nav = getattr(master, "nav", None)
+    if nav is not None and len(nav.t_s):
+        lo, hi = max(float(nav.t_s[0]), span[0]), min(float(nav.t_s[-1]), span[1])
+        if hi > lo:
+            used = (lo, hi)
+    origin = float(getattr(slave, "time_origin_s", 0.0) or 0.0) + float(t0_s)
+    label = time_label or (TIME_LABEL if origin == 0 else f"record time - {origin:.0f} s, s")
+    return TimeAxis(origin_s=float(t0_s), label=label, span_s=(min(span[0], used[0]), max(span[1], used[1])),
+                    used_s=used)
 
 
-def write_figures(out_dir, result, master=None, slave=None, truth=None, label: str = "",
-                  t0_s: float | None = None, time_label: str | None = None) -> list[str]:
-    """Write the figures of `result` (an EstimateResult) to out_dir; return their paths.
+def record_figures(result, master=None, slave=None, truth=None, label: str = "",
+                   t0_s: float = 0.0, time_label: str | None = None) -> dict:
+    """The figures of `result` (an EstimateResult) as matplotlib Figures, {file name: Figure},
+    in the order :func:`write_figures` writes them (the caller closes them; save_figure does).
 
     master, slave: the inputs (MasterData / ImuData) for imu.png; truth: Truth, a truth
     dict (truth.json) or (acc, gyro) arrays, drawn on the bias figures and the error
     band. Uses result.details when it carries the differential method's per-epoch output
     (either backend: the per-epoch estimates, the misalignment figures); every method
     gets the bias figures, the error band (with a truth) and its optional unknowns.
-    t0_s: the time drawn as 0 on every figure, s in the record's time (a log's own
-    time: 0); default the slave's first sample. time_label: the time axes' label.
+    t0_s: the record time drawn as 0 on every figure, s (default 0: the record's own
+    time, :func:`record_time_axis`). time_label: the time axes' label.
     """
-    os.makedirs(out_dir, exist_ok=True)
     tb = truth_biases(truth)
     det = getattr(result, "details", None)
     suffix = f" ({label})" if label else ""
     s = result.series
     t = s[C.TIME]
-    ta = record_time_axis(t, slave, t0_s, time_label)
-    paths = []
+    ta = record_time_axis(t, slave, t0_s, time_label, master)
+    figs = {}
     if slave is not None:
         mf = mw = None
         if master is not None and master.imu is not None:
@@ -470,19 +499,19 @@ def write_figures(out_dir, result, master=None, slave=None, truth=None, label: s
                     m = None
             if m is not None:
                 mf, mw = m.imu.f_b_mps2, m.imu.w_ib_b_radps
-        paths.append(plot_imu(os.path.join(out_dir, "imu.png"), slave.t_s, slave.f_b_mps2,
-                              slave.w_ib_b_radps, mf, mw, title="slave and master IMU" + suffix, time=ta))
+        figs["imu.png"] = imu_figure(slave.t_s, slave.f_b_mps2, slave.w_ib_b_radps, mf, mw,
+                                     title="slave and master IMU" + suffix, time=ta)
     est = np.column_stack([s[c] for c in C.SERIES_BIAS])
     sig = np.column_stack([s[c] for c in C.SERIES_SIGMA]) if all(c in s for c in C.SERIES_SIGMA) else None
     raw = raw_t = None
     det_t, eps = details_field(det, "t_s"), details_field(det, "eps_rad")
     if det_t is not None and eps is not None:       # the differential method's per-epoch output
-        paths.append(plot_vectors(os.path.join(out_dir, "misalignment.png"), det_t, eps,
-                                  EPS_SCALE, "eps", title="misalignment eps, slave minus master" + suffix, time=ta))
+        figs["misalignment.png"] = vectors_figure(det_t, eps, EPS_SCALE, "eps",
+                                                  title="misalignment eps, slave minus master" + suffix, time=ta)
         eps_dot = details_field(det, "eps_dot_radps")
         if eps_dot is not None:
-            paths.append(plot_vectors(os.path.join(out_dir, "misalignment_rate.png"), det_t, eps_dot,
-                                      EPS_RATE_SCALE, "d eps/dt", title="misalignment rate" + suffix, time=ta))
+            figs["misalignment_rate.png"] = vectors_figure(det_t, eps_dot, EPS_RATE_SCALE, "d eps/dt",
+                                                           title="misalignment rate" + suffix, time=ta)
         ra, rg = details_field(det, "raw_acc_mps2"), details_field(det, "raw_gyro_radps")
         if ra is not None and rg is not None:
             raw, raw_t = np.hstack([ra, rg]), det_t
@@ -491,43 +520,56 @@ def write_figures(out_dir, result, master=None, slave=None, truth=None, label: s
     for k, (name, scale, fname) in enumerate((("b_acc", ACC_SCALE, "bias_acc.png"),
                                                ("b_gyro", GYRO_SCALE, "bias_gyro.png"))):
         cols = slice(3 * k, 3 * k + 3)
-        paths.append(plot_bias(
-            os.path.join(out_dir, fname), t, est[:, cols], scale, name,
+        figs[fname] = bias_figure(
+            t, est[:, cols], scale, name,
             raw=None if raw is None else raw[:, cols], truth=None if tb is None else tb[k],
             sigma=None if sig is None else sig[:, cols], label=series_label, raw_t_s=raw_t,
             raw_label_text=raw_label(result.method, settings),
-            title=("accelerometer" if k == 0 else "gyro") + f" bias, {result.method}" + suffix, time=ta))
+            title=("accelerometer" if k == 0 else "gyro") + f" bias, {result.method}" + suffix, time=ta)
     if tb is not None and sig is not None:
-        paths.append(plot_error_band(os.path.join(out_dir, "bias_error_band.png"), t, est, sig,
-                                     np.r_[tb[0], tb[1]], density=truth_density(truth),
-                                     title=f"{result.method} ({series_label}): |error| and its reported sigma"
-                                     + suffix, time=ta))
+        figs["bias_error_band.png"] = error_band_figure(
+            t, est, sig, np.r_[tb[0], tb[1]], density=truth_density(truth),
+            title=f"{result.method} ({series_label}): |error| and its reported sigma" + suffix, time=ta)
     opt = (result.extra or {}).get("series_optional") or {}
     if any(o[0] in opt for o in OPTIONAL_SERIES):
-        paths.append(plot_optional(os.path.join(out_dir, "optional_unknowns.png"), opt,
-                                   title=f"{result.method}: optional unknowns" + suffix, time=ta))
+        figs["optional_unknowns.png"] = optional_figure(opt, title=f"{result.method}: optional unknowns" + suffix,
+                                                        time=ta)
     if result.method == "windowed" and master is not None and slave is not None:
-        paths += write_slave_error_figures(out_dir, master, slave, label=label, time=ta)
-    return paths
+        figs.update(slave_error_figures(master, slave, label=label, time=ta))
+    return figs
+
+
+def write_figures(out_dir, result, master=None, slave=None, truth=None, label: str = "",
+                  t0_s: float = 0.0, time_label: str | None = None) -> list[str]:
+    """Write :func:`record_figures` (same arguments) to out_dir as PNGs; their paths."""
+    os.makedirs(out_dir, exist_ok=True)
+    figs = record_figures(result, master, slave, truth, label, t0_s, time_label)
+    return [save_figure(fig, os.path.join(out_dir, name)) for name, fig in figs.items()]
 
 
 DV_SCALE = (1.0, "m/s")
 
 
-def write_slave_error_figures(out_dir, master, slave, label: str = "", time: TimeAxis | None = None) -> list[str]:
-    """misalignment.png and velocity_error.png of the slave INS run from the master at the
-    first epoch (MasterData, ImuData), as the windowed estimator sees them, against time
-    (TimeAxis; default from the slave's first epoch used); their paths."""
+def slave_error_figures(master, slave, label: str = "", time: TimeAxis | None = None) -> dict:
+    """{"misalignment.png", "velocity_error.png": Figure} of the slave INS run from the
+    master at the first epoch (MasterData, ImuData), as the windowed estimator sees
+    them, against time (TimeAxis; default from the slave's first epoch used)."""
     from .windowed import slave_errors
 
-    os.makedirs(out_dir, exist_ok=True)
     suffix = f" ({label})" if label else ""
     _, sl, _, eps, dv, _ = slave_errors(master, slave)
     ta = time or default_time_axis(sl.t_s)
-    return [plot_vectors(os.path.join(out_dir, "misalignment.png"), sl.t_s, eps, EPS_SCALE, "eps",
-                         names=NED, title="misalignment eps, slave INS minus master" + suffix, time=ta),
-            plot_vectors(os.path.join(out_dir, "velocity_error.png"), sl.t_s, dv, DV_SCALE, "dv",
-                         names=NED, title="velocity error, slave INS minus master" + suffix, time=ta)]
+    return {"misalignment.png": vectors_figure(sl.t_s, eps, EPS_SCALE, "eps", names=NED,
+                                               title="misalignment eps, slave INS minus master" + suffix, time=ta),
+            "velocity_error.png": vectors_figure(sl.t_s, dv, DV_SCALE, "dv", names=NED,
+                                                 title="velocity error, slave INS minus master" + suffix, time=ta)}
+
+
+def write_slave_error_figures(out_dir, master, slave, label: str = "", time: TimeAxis | None = None) -> list[str]:
+    """:func:`slave_error_figures` written to out_dir as PNGs; their paths."""
+    os.makedirs(out_dir, exist_ok=True)
+    return [save_figure(fig, os.path.join(out_dir, name))
+            for name, fig in slave_error_figures(master, slave, label, time).items()]
 
 
 def truth_density(truth) -> np.ndarray | None:

@@ -271,9 +271,7 @@ def run(args) -> int:
 
         master, slave = _in_memory_for_plot(master, slave)
         with atomic_dir(args.plot) as staging:
-            # a log's times are its own (from its start): every figure keeps them
-            paths = write_figures(staging, res, master, slave, truth, label=Path(args.slave or args.log).name,
-                                  t0_s=0.0 if args.log is not None else None)
+            paths = write_figures(staging, res, master, slave, truth, label=Path(args.slave or args.log).name)
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
     if args.out:
         print(format_result(res, truth))

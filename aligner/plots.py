@@ -353,7 +353,8 @@ def error_band_limits(abs_err, sigma, bound=None) -> tuple[float, float]:
 def error_band_figure(t_s, est, sigma, truth, density=None, title: str = "", time: TimeAxis | None = None):
     """|estimate - truth| with the reported 1-sigma (shaded) and 3-sigma (dotted) of the
     estimate against time, log-log, 2 x 3 panels (accelerometer mm/s^2, gyro deg/h);
-    each panel titled with its final |error| in sigmas.
+    each panel titled with its final |error| in sigmas (or "unobservable" when the final
+    estimate is NaN).
 
     t_s (N,) s; est, sigma (N, 6): acc m/s^2 then gyro rad/s, body axes; truth (6,).
     density: optional (6,) white-noise densities (VRW m/s/sqrt(s), ARW rad/sqrt(s)) for
@@ -385,8 +386,11 @@ def error_band_figure(t_s, est, sigma, truth, density=None, title: str = "", tim
             ax.set_xscale("log")
             ax.set_yscale("log")
             ax.set_ylim(lo, hi)
-            end = f"{e[-1] / s[-1]:.2f}" if np.isfinite(s[-1]) and s[-1] > 0 and np.isfinite(e[-1]) else "-"
-            ax.set_title(f"{lab}_{'xyz'[j]}: final |error| = {end} $\\sigma$", fontsize=10)
+            if np.isfinite(s[-1]) and s[-1] > 0 and np.isfinite(e[-1]):
+                end = f"final |error| = {e[-1] / s[-1]:.2f} $\\sigma$"
+            else:                                   # NaN: the method flagged the axis unobservable
+                end = "no final estimate (unobservable)"
+            ax.set_title(f"{lab}_{'xyz'[j]}: {end}", fontsize=10)
             ax.set_ylabel(f"|error|, {unit}")
             ax.grid(alpha=0.3, which="both")
             if k == 1:

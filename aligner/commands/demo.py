@@ -12,7 +12,7 @@ paper's maneuver), paper-grade slave, headings 0 to 315 deg in 45-deg steps, 60 
 (N the simulated white-noise density, T the record length), and T10 per bias (the time
 after which the estimate stays within 10 % of the truth; formulation.md section 5).
 Writes to DIR (default ./demo-out): the paper's figures for one heading (imu.png,
-misalignment.png, misalignment_rate.png, bias_acc.png, bias_gyro.png),
+misalignment.png, misalignment_rate.png, bias_acc.png, bias_gyro.png, bias_error_band.png),
 relative_errors.png (all headings), table.txt (the printed table) and table.md.
 """
 from __future__ import annotations

@@ -29,6 +29,7 @@ sys.path.insert(0, str(REPO))
 
 from aligner import qdr  # noqa: E402
 from aligner.data import ImuData  # noqa: E402
+from aligner.plots import ACC_SCALE, GYRO_SCALE  # noqa: E402
 from aligner.qdr_calibration import CUTOFF_HZ, FIT_RATE_HZ, HAC_BANDWIDTH_S, dot_vs_drone, relative_calibration  # noqa: E402
 
 PAIRS = ((4, 1), (2, 1))
@@ -357,8 +358,12 @@ def figures(res: dict, fig_dir: Path, ks: dict) -> list[str]:
         plt.close(fig)
         made.append(p.name)
 
-    panel("bg_degps", "s_bg_degps", "raw_bg_degps", "deg/s", "relative gyro bias", "gyro_bias.png")
-    panel("ba_mps2", "s_ba_mps2", "raw_ba_mps2", "m/s²", "relative accelerometer bias", "acc_bias.png")
+    # the figures' units of every aligner figure (aligner.plots): gyro biases deg/h, accelerometer mm/s^2
+    (g_fac, g_unit), (a_fac, a_unit) = GYRO_SCALE, ACC_SCALE
+    panel("bg_degps", "s_bg_degps", "raw_bg_degps", g_unit, "relative gyro bias", "gyro_bias.png",
+          scale=g_fac * math.pi / 180.0)                     # deg/s -> rad/s -> the figures' unit
+    panel("ba_mps2", "s_ba_mps2", "raw_ba_mps2", a_unit, "relative accelerometer bias", "acc_bias.png",
+          scale=a_fac)
     panel("mu_deg", "s_mu_deg", None, "deg", "misalignment μ", "misalignment.png")
 
     fig, ax = plt.subplots(figsize=(11, 3.6))

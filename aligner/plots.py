@@ -25,9 +25,9 @@ deg/s (RATE_SCALE), gyro biases and the misalignment rate in deg/h (GYRO_SCALE),
 accelerometer biases in mm/s^2 (ACC_SCALE), specific force in m/s^2.
 
 Time: every figure of one record has the same time axis, the record's own time (a log's
-time from its start, a CSV file's stamps: :func:`record_time_axis`); when the estimate
-used only a stretch of the record, that stretch is shaded on every figure, and the
-time-series panels span the whole record.
+time from its start, a CSV file's stamps: :func:`record_time_axis`); the time-series
+panels span the whole record, and when the estimate used only a stretch of it, the
+record outside the stretch is shaded and the stretch's ends are marked (dotted).
 """
 from __future__ import annotations
 
@@ -94,7 +94,8 @@ class TimeAxis:
     origin_s: the time drawn as 0, s in the record's own time (0: that time as it is).
     label: the axis label. span_s: (first, last)
     sample of the whole record, s in the record's time, or None (the series' own span).
-    used_s: (first, last) epoch the estimate used, s, shaded when it is not the whole span.
+    used_s: (first, last) epoch the estimate used, s: when it is not the whole span, the
+    record outside it is shaded and its ends are marked.
     """
 
     origin_s: float = 0.0
@@ -107,12 +108,19 @@ class TimeAxis:
         return np.asarray(t_s, dtype=float) - self.origin_s
 
     def apply(self, ax) -> None:
-        """The span as x limits and the stretch used shaded, on a linear time axis."""
+        """The span as x limits, on a linear time axis; when the estimate used a stretch
+        only, the record outside it shaded and the stretch's ends marked (dotted)."""
         if self.span_s is not None and self.span_s[1] > self.span_s[0]:
             ax.set_xlim(self.span_s[0] - self.origin_s, self.span_s[1] - self.origin_s)
         if self.stretch_shown():
-            ax.axvspan(self.used_s[0] - self.origin_s, self.used_s[1] - self.origin_s, color="0.5", alpha=0.12,
-                       lw=0, label=STRETCH_LABEL, zorder=0)
+            # each artist carries its kind as gid; only the first of a kind is labelled (one legend entry)
+            (s0, s1), (u0, u1) = self.span_s, self.used_s
+            for k, (a, b) in enumerate(p for p in ((s0, u0), (u1, s1)) if p[1] > p[0]):
+                ax.axvspan(a - self.origin_s, b - self.origin_s, color="0.5", alpha=0.15, lw=0, zorder=0,
+                           label=OUTSIDE_LABEL if k == 0 else "_" + OUTSIDE_LABEL, gid=OUTSIDE_LABEL)
+            for k, u in enumerate((u0, u1)):
+                ax.axvline(u - self.origin_s, color="0.4", ls=":", lw=0.9, zorder=0,
+                           label=STRETCH_LABEL if k == 0 else "_" + STRETCH_LABEL, gid=STRETCH_LABEL)
 
     def stretch_shown(self) -> bool:
         """True when the estimate used a part of the record only (the shading is drawn)."""
@@ -122,8 +130,9 @@ class TimeAxis:
         return self.used_s[0] > self.span_s[0] + tol or self.used_s[1] < self.span_s[1] - tol
 
 
-#: the legend entry of the shaded stretch
-STRETCH_LABEL = "stretch the estimate used"
+#: the legend entries of the stretch's ends (dotted lines) and of the record outside it (shaded)
+STRETCH_LABEL = "ends of the stretch the estimate used"
+OUTSIDE_LABEL = "not used by the estimate"
 
 
 def default_time_axis(t_s) -> TimeAxis:
@@ -453,7 +462,7 @@ def record_time_axis(series_t_s, slave=None, t0_s: float = 0.0, time_label: str 
     """The TimeAxis of a record's figures: the record's own time (t_s as read: a log's
     time from its start, a CSV file's stamps, less the whole-second time_origin_s of
     absolute stamps, which the label names), t0_s drawn as 0; spanning the slave's samples
-    (else the series). The stretch used, shaded when it is not the whole span: where the
+    (else the series). The stretch used (marked when it is not the whole span): where the
     master's navigation solution overlaps the slave (the epochs the methods share), else
     the series' span."""
     ts = np.asarray(series_t_s, dtype=float)

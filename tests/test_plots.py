@@ -205,7 +205,8 @@ def test_figures_of_every_method_carry_the_units_and_the_settings(short_sim, met
         for name in set(TIME_FIGURES) & set(figs):
             for ax in figs[name].axes:
                 assert ax.get_xlabel() in ("", plots.TIME_LABEL), (name, ax.get_xlabel())
-                assert plots.STRETCH_LABEL not in [p.get_label() for p in ax.patches], name
+                marks = [p.get_gid() for p in ax.patches] + [ln.get_gid() for ln in ax.lines]
+                assert plots.STRETCH_LABEL not in marks and plots.OUTSIDE_LABEL not in marks, name
     finally:
         close_all(figs)
 
@@ -226,19 +227,27 @@ def shifted(sim, dt_s: float, master_span_s: tuple[float, float]):
 
 def check_record_time(figs: dict, slave, used_s: tuple[float, float]) -> None:
     """Every time axis spans the slave's samples in the record's own time, the stretch the
-    estimate used (used_s: the master's span) shaded at its times, the estimate drawn at
-    its own times."""
+    estimate used (used_s: the master's span) marked at its times and the record outside
+    it shaded, the estimate drawn at its own times."""
     span = (slave.t_s[0], slave.t_s[-1])
     shown = set(TIME_FIGURES) & set(figs)
     assert {"imu.png", "bias_acc.png", "bias_gyro.png"} <= shown
     for name in shown:
         for ax in figs[name].axes:
             np.testing.assert_allclose(ax.get_xlim(), span, rtol=0, atol=1e-9, err_msg=name)
-            patches = [p for p in ax.patches if p.get_label() == plots.STRETCH_LABEL]
-            assert len(patches) == 1, name
-            # its extent in data x (axvspan is a Rectangle or a Polygon, by matplotlib version)
-            box = ax.transData.inverted().transform(patches[0].get_window_extent())
-            np.testing.assert_allclose(box[:, 0], used_s, rtol=0, atol=1e-6, err_msg=name)   # display round trip
+            # the stretch's ends marked at its times
+            ends = [ln.get_xdata()[0] for ln in ax.lines if ln.get_gid() == plots.STRETCH_LABEL]
+            np.testing.assert_allclose(ends, used_s, rtol=0, atol=1e-9, err_msg=name)
+            # the record outside it shaded: span start to stretch start, stretch end to span end
+            # (extents in data x: axvspan is a Rectangle or a Polygon, by matplotlib version;
+            # 1e-6 s: the round trip through display coordinates)
+            boxes = sorted(tuple(ax.transData.inverted().transform(p.get_window_extent())[:, 0])
+                           for p in ax.patches if p.get_gid() == plots.OUTSIDE_LABEL)
+            np.testing.assert_allclose(boxes, [(span[0], used_s[0]), (used_s[1], span[1])], rtol=0, atol=1e-6,
+                                       err_msg=name)
+    for name in ("imu.png", "bias_gyro.png"):                          # each named once in the legend
+        texts = legend_texts(figs[name])
+        assert texts.count(plots.STRETCH_LABEL) == 1 and texts.count(plots.OUTSIDE_LABEL) == 1, texts
     x = figs["bias_gyro.png"].axes[-1].lines[0].get_xdata()          # the estimate, right column
     # at its own times: from the stretch's first epochs (within 1 s; an axis restarted at the
     # stretch would draw it at 0, the stretch's start off)

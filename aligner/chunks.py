@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from typing import Any
 
 import numpy as np
 
@@ -115,7 +116,7 @@ def _concat_master(parts: list[MasterData]) -> MasterData:
     navs = [p.nav for p in parts]
     nav = NavSolution(*(np.concatenate([getattr(n, f.name) for n in navs])
                         for f in dataclasses.fields(NavSolution)))
-    imu = None if parts[0].imu is None else _concat_imu([p.imu for p in parts])
+    imu = None if parts[0].imu is None else _concat_imu([p.imu for p in parts])  # type: ignore[misc]  # one file's blocks: all carry an IMU or none
     return dataclasses.replace(parts[0], nav=nav, imu=imu)
 
 
@@ -213,7 +214,7 @@ class _Stream:
         self.names, self.trailing = csv_header(self.path, lines[0])
         self._pending = (row + 1, lines[1:]) if len(lines) > 1 else None
         self._last: tuple[int, str] | None = None     # (row, line) ending the previous block
-        self.data = None
+        self.data: Any = None     # MasterData or ImuData (by kind) once a block is read
         self.origin: float | None = None
         self.done = False
         self.rows_read = 0
@@ -236,7 +237,7 @@ class _Stream:
             return False
         row, lines = got
         overlap = self._last is not None
-        if overlap:
+        if self._last is not None:
             row, lines = self._last[0], [self._last[1]] + lines
         # rows before the block: the block's first line is data row `row`
         table = csv_block(self.path, self.names, self.trailing, lines, row - 1, origin=self.origin)
@@ -250,7 +251,7 @@ class _Stream:
         self.rows_read = self._last[0]
         if _length(block):
             self.data = block if self.data is None or not _length(self.data) else \
-                (_concat_master if self.kind == "master" else _concat_imu)([self.data, block])
+                (_concat_master if self.kind == "master" else _concat_imu)([self.data, block])  # type: ignore[list-item]  # block is of the stream's kind
         return True
 
     def times(self) -> np.ndarray:
@@ -374,7 +375,7 @@ class CsvRecord:
         if imu_samples not in C.IMU_SAMPLES:
             raise ValueError(f"imu_samples must be one of {C.IMU_SAMPLES}, got {imu_samples!r}")
         self.master_path, self.slave_path, self.imu_samples = str(master_path), str(slave_path), imu_samples
-        self._whole = None
+        self._whole: tuple[MasterData, ImuData] | None = None
         self.master = CsvSource(self, "master", self.master_path)
         self.slave = CsvSource(self, "slave", self.slave_path)
         # the first blocks: the headers' checks and the master IMU's presence, before any work

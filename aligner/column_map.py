@@ -153,7 +153,7 @@ class Columns(dict):
         return [r[j] for r in self.rows[1:]]
 
 
-def read_csv_columns(path) -> tuple[dict[str, np.ndarray], int]:
+def read_csv_columns(path) -> tuple[Columns, int]:
     """{header name: float array} of a CSV file (a :class:`Columns`, which keeps the text
     too) and its row count; InputError at a bad field."""
     p = str(path)
@@ -184,7 +184,7 @@ def _col(p: str, table: dict, name: str, key: str) -> np.ndarray:
     return table[name]
 
 
-def _vector(p, table, spec, qty, key, rename) -> np.ndarray:
+def _vector(p, table, spec, qty, key, rename) -> list[np.ndarray]:
     fac = factor(qty, spec.get("unit", "m/s^2" if qty == "accel" else "rad/s"))
     cols = spec["columns"]
     out = []

@@ -372,7 +372,7 @@ def _noise_density_t(t: np.ndarray, x: np.ndarray, tau_s: float, weights=None) -
     dur = np.bincount(idx, weights=w, minlength=nb)
     if np.any(dur <= 0):
         return np.full(x.shape[1], np.nan)
-    means = np.stack([np.bincount(idx, weights=w * xs[:, j], minlength=nb) for j in range(x.shape[1])], axis=1)
+    means: np.ndarray = np.stack([np.bincount(idx, weights=w * xs[:, j], minlength=nb) for j in range(x.shape[1])], axis=1)
     means /= dur[:, None]
     avar = 0.5 * np.mean(np.diff(means, axis=0) ** 2, axis=0)
     return np.sqrt(avar * float(dur.mean()))
@@ -706,7 +706,7 @@ def segment_result(master: MasterData, slave: ImuData, s: DifferentialSettings):
     }
     n_bridged = 0 if slave.bridged is None else int(np.count_nonzero(slave.bridged))
     if n_bridged:
-        left_out = int(np.count_nonzero(bridged_weights(slave.bridged, len(slave.bridged)) == 0))
+        left_out = int(np.count_nonzero(bridged_weights(slave.bridged, len(slave.bridged)) == 0))  # type: ignore[arg-type]  # n_bridged > 0: set
         extra["bridged_note"] = (f"{n_bridged} bridged sample(s): the {left_out} per-epoch estimates within "
                                  f"{BRIDGED_EXCLUDE_EPOCHS} epochs of them are left out of the mean"
                                  if s.filter == "mean" else

@@ -75,6 +75,7 @@ class SensorGrade:
             else:
                 if rate_hz is None:
                     raise ValueError(f"grade {self.name!r} gives a per-sample noise std; its density needs the sample rate")
+                assert std is not None, f"grade {self.name!r} gives neither a density nor a per-sample std"
                 out.append(np.full(3, float(std)) / math.sqrt(rate_hz))
         return out[0], out[1]
 
@@ -99,15 +100,16 @@ class SensorGrade:
                           else (self.bias_gyro_radps, self.bias_gyro_range_radps))
         if fixed is not None:
             return np.asarray(fixed, dtype=float).copy()
+        assert rng_mag is not None, f"grade {self.name!r} gives neither fixed {sensor} biases nor their range"
         return draw_signed(rng_mag[0], rng_mag[1], rng)
 
     def simulator_defaults(self) -> dict:
         """The grade as aligner.sim.simulate overrides (bias specs and noise): the keys
         the grade sets, a drawn bias as the marker ("draw", lo, hi)."""
-        out = {}
+        out: dict = {}
         for key, fixed, rng in (("bias_acc_mps2", self.bias_acc_mps2, self.bias_acc_range_mps2),
                                 ("bias_gyro_radps", self.bias_gyro_radps, self.bias_gyro_range_radps)):
-            out[key] = list(fixed) if fixed is not None else ("draw", rng[0], rng[1])
+            out[key] = list(fixed) if fixed is not None else ("draw", rng[0], rng[1])  # type: ignore[index]  # a grade without fixed biases has their range
         for key in ("vrw_mps_rts", "arw_rad_rts", "noise_std_acc_mps2", "noise_std_gyro_radps"):
             if getattr(self, key) is not None:
                 out[key] = getattr(self, key)

@@ -186,7 +186,7 @@ def _data(master: MasterData, slave: ImuData):
         imu = master.imu
         master_bridged = None if imu.bridged is None or not np.any(imu.bridged) else np.asarray(imu.bridged)
     else:
-        imu = resample_master(master, t).imu
+        imu = resample_master(master, t).imu  # type: ignore[assignment]  # the master's IMU, resampled
         master_bridged = _bridged_on(master.imu, t, slave.samples)
     dt = np.diff(t)
     h = float(dt.mean())
@@ -314,7 +314,7 @@ def _shifted(master: MasterData, tau_s: float) -> MasterData:
     """The master relabelled so that its sample of time t appears at t + tau_s: then
     w_m(t - tau_s) is read at the slave's stamp t."""
     nav = dataclasses.replace(master.nav, t_s=np.asarray(master.nav.t_s, float) + tau_s)
-    imu = dataclasses.replace(master.imu, t_s=np.asarray(master.imu.t_s, float) + tau_s)
+    imu = dataclasses.replace(master.imu, t_s=np.asarray(master.imu.t_s, float) + tau_s)  # type: ignore[type-var, union-attr]  # callers check the master's IMU
     return dataclasses.replace(master, nav=nav, imu=imu)
 
 
@@ -532,11 +532,11 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
         rows_v.append(v)
         rows_s.append(s)
     rows_v[-1], rows_s[-1] = val, sg
-    rows_v, rows_s = np.array(rows_v), np.array(rows_s)
+    v_rows, s_rows = np.array(rows_v), np.array(rows_s)
     series = {C.TIME: t[np.array(ends) - 1]}
     for i, name in enumerate(C.SERIES_BIAS):
-        series[name] = rows_v[:, i]
-        series["sigma_" + name] = rows_s[:, i]
+        series[name] = v_rows[:, i]
+        series["sigma_" + name] = s_rows[:, i]
     observable, kw = result_unknowns(val, sg, ok, estimate_misalignment, estimate_lever_arm,
                                      estimate_time_offset, time_offset_start_s=tau0)
     dof = r.size - int(obs.observable.sum())

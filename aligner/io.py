@@ -483,7 +483,7 @@ def _values(t: _Table, found: dict) -> dict:
     cols = [c for c in found]  # canonical, in spec order
     t.require([found[c] for c in cols])
     # finite
-    first_bad = None
+    first_bad: tuple[int, str] | None = None
     for c in sorted(cols, key=lambda c: t.names.index(found[c])):
         a = t.values[found[c]]
         bad = np.flatnonzero(~np.isfinite(a))
@@ -492,6 +492,7 @@ def _values(t: _Table, found: dict) -> dict:
     if first_bad is not None:
         k, c = first_bad
         raise InputError(t.path, found[c], t.row0 + k + 1, f"value {t.values[found[c]][k]} is not finite")
+    assert t.n is not None, "a table without a row count has no usable column: require() raised"
     if t.n < 2:
         raise InputError(t.path, found[C.TIME], t.n,
                          f"record too short: {t.n} record(s); at least 2 are needed for a time step")
@@ -814,7 +815,7 @@ def write_master_csv(path, master: MasterData, progress=None) -> None:
     read back to 1e-15 s.
     progress: optional callable taking the fraction written (0..1)."""
     nav = master.nav
-    cols = C.MASTER_NAV
+    cols: tuple[str, ...] = C.MASTER_NAV
     parts = [nav.t_s[:, None], nav.rpy_rad, nav.v_ned_mps,
              np.column_stack([nav.lat_rad, nav.lon_rad, nav.h_m])]
     if master.imu is not None:

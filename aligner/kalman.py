@@ -381,8 +381,8 @@ def one_epoch_density2(out) -> tuple[np.ndarray, int]:
          for a, b in zip(edges[:-1], edges[1:]) if b - a > 2 * SEGMENT_END_EPOCHS + 1]
     if not d:
         return np.full(6, np.nan), 0
-    d = np.concatenate(d)
-    return 0.5 * h * np.mean(d ** 2, axis=0), len(d)
+    steps = np.concatenate(d)
+    return 0.5 * h * np.mean(steps ** 2, axis=0), len(steps)
 
 
 def flexure_white_density(master: MasterData, slave: ImuData, first_pass, flex: dict,
@@ -870,9 +870,9 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     lever_red = np.flatnonzero(((keep >= LEVER.start) & (keep < LEVER.stop)) | (keep >= THETA.start))
 
     parts = s.measurement_list()
-    meas = measurement_sigmas(s)
-    r_parts = {"velocity": meas["sigma_velocity_mps"], "attitude": meas["sigma_attitude_rad"],
-               "position": meas["sigma_position_m"]}
+    sigmas = measurement_sigmas(s)
+    r_parts = {"velocity": sigmas["sigma_velocity_mps"], "attitude": sigmas["sigma_attitude_rad"],
+               "position": sigmas["sigma_position_m"]}
     r_diag = np.concatenate([np.full(3, r_parts[k] ** 2) for k in parts])
 
     # epochs: measurements every `stride` samples (on a non-uniform grid: the first epoch
@@ -1248,6 +1248,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     if need_q:
         rec = noise_from_record(master, slave, s.measurement_rate_hz, flexure=record_flexure(s))
     if need_q:
+        assert rec is not None      # need_q: read from the record above
         given = s.to_dict()
         filled = {k: (getattr(rec, k) if given[k] is None else given[k]) for k in NO_GRADE_NEEDS}
         s = KalmanSettings.from_kwargs(**{**given, **filled})
@@ -1314,7 +1315,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
             f"{n_bridged} bridged sample(s): the C filter propagates their steps like any other" if s.backend == "c"
             else f"{n_bridged} bridged sample(s): the white process noise of the steps they enter is "
                  f"{BRIDGED_VARIANCE_FACTOR:g} times the measured samples'")
-    kw = {}
+    kw: dict = {}
     observable = {C.OBSERVABLE_BIAS_ACC: obs_a.tolist(), C.OBSERVABLE_BIAS_GYRO: obs_g.tolist()}
     for key, val, sig, lo, obs_key, skey in (
             ("misalignment_rad", out.misalignment_rad, out.sigma_misalignment_rad, MU.start,
@@ -1323,7 +1324,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
              "sigma_lever_arm_m")):
         if val is None:
             continue
-        v, sv = val[-1], sig[-1]
+        v, sv = val[-1], sig[-1]  # type: ignore[index]  # an estimated unknown has its sigma
         at = int(np.searchsorted(keep, lo))
         pri = prior[at:at + len(v)]
         ok = sv <= s.observable_ratio * pri
@@ -1349,7 +1350,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         if val is None:
             continue
         # the six SYM_ORDER entries; those not estimated have no sigma (NaN) and are unobservable
-        v, sv = val[-1], sig[-1]
+        v, sv = val[-1], sig[-1]  # type: ignore[index]  # an estimated unknown has its sigma
         pri = np.full(6, np.nan)
         kept = (keep >= block.start) & (keep < block.stop)
         pri[keep[kept] - block.start] = prior[kept]
@@ -1364,14 +1365,14 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         extra["prior_sigma_" + key] = pri
     if (s.flexure == "gauss-markov"):
         fl = flexure_model(s)
-        th = out.flexure_rad[1:]
+        th = out.flexure_rad[1:]  # type: ignore[index]  # flexure states run: set
         extra["flexure"] = {
             "model": "second-order Gauss-Markov per body axis, theta'' = -2 zeta omega theta' - omega^2 theta + u "
                      "(docs/sensor-model.md section 6); nuisance states",
             "freq_hz": fl["omega_radps"] / (2 * math.pi), "damping": fl["zeta"], "sigma_rad": fl["sigma_rad"],
             "estimated_rms_rad": np.sqrt(np.mean(th**2, axis=0)) if len(th) else np.full(3, np.nan),
             # the angle at the record's end (body axes, rad) and its one-sigma
-            "angle_rad": out.flexure_rad[-1], "sigma_angle_rad": out.sigma_flexure_rad[-1]}
+            "angle_rad": out.flexure_rad[-1], "sigma_angle_rad": out.sigma_flexure_rad[-1]}  # type: ignore[index]  # flexure states run: set
     return build_result(
         "kalman", bias_acc_mps2=final_a, bias_gyro_radps=final_g,
         sigma_bias_acc_mps2=fsig_a, sigma_bias_gyro_radps=fsig_g, observable=observable,

@@ -142,7 +142,7 @@ def method_settings(method: str, grade: str, grade_given: bool = True) -> dict:
     `grade` (the sensor's noise spec, known a priori)."""
     from .settings import settings_class
 
-    settings = dict(GRADE_SETTINGS.get((method, grade), {}))
+    settings: dict = dict(GRADE_SETTINGS.get((method, grade), {}))
     cls = settings_class(method)
     if grade_given and cls is not None and "grade" in cls.names():
         settings["grade"] = grade
@@ -217,7 +217,8 @@ def _estimate_record(case: Case, seed: int, sim, wall_sim: float, s_sim: int) ->
     settle = np.full(6, np.nan)
     error = ""
     consistent = None
-    cons_stat, cons_band = math.nan, (math.nan, math.nan)
+    cons_stat = math.nan
+    cons_band: tuple[float, ...] = (math.nan, math.nan)
     try:
         res = estimate(sim.master, sim.slave, method=case.method,
                        **method_settings(case.method, case.grade, case.grade_given))
@@ -394,15 +395,15 @@ def execute(tasks: list, *, workers: int | None = None, scheduler=None, progress
 
         client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
         try:
-            futures = client.map(run_task, tasks, pure=False)
-            index = {f.key: i for i, f in enumerate(futures)}
-            seq = as_completed(futures)
+            dask_futures = client.map(run_task, tasks, pure=False)
+            index = {f.key: i for i, f in enumerate(dask_futures)}
+            seq = as_completed(dask_futures)
             for f in seq:
                 keep(index[f.key], f.result())
                 bar.update()
                 if expired():
                     stream.write(f"\nmonte carlo: stop time {stop_at:%H:%M} reached; pending runs cancelled\n")
-                    rest = [g for g in futures if results[index[g.key]] is None and g.key != f.key]
+                    rest = [g for g in dask_futures if results[index[g.key]] is None and g.key != f.key]
                     client.cancel(rest)
                     break
         finally:
@@ -430,7 +431,7 @@ def task_key(task) -> str:
 def read_journal(path) -> dict:
     """{task_key: result} of the tasks a journal (written by run_campaign) holds; a last
     line cut short by a stopped run is skipped."""
-    done = {}
+    done: dict = {}
     p = Path(path)
     if not p.exists():
         return done
@@ -487,7 +488,7 @@ def run_campaign(cases: list[Case], seeds, *, workers=None, scheduler=None, prog
     methods_of = {k: [c.method for c in cases if c.sim_key == k] for k in keys}
     given = {k: all(c.grade_given for c in cases if c.sim_key == k) for k in keys}
     all_seeds = sorted(set().union(*per_method.values())) if per_method else []
-    tasks = [("bound", k) for k in keys]
+    tasks: list[tuple] = [("bound", k) for k in keys]
     for s in all_seeds:
         for k in keys:
             ms = tuple(m for m in methods_of[k] if s in per_method[m])

@@ -40,6 +40,7 @@ import ctypes
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -89,6 +90,20 @@ class _Online:
     """The buffering and ordering shared by both estimators; subclasses provide the engine."""
 
     method = ""
+    settings: Any       # the subclass's settings dataclass, set before __init__ here runs
+
+    # the engine, per subclass
+    def _reset_engine(self) -> None:
+        raise NotImplementedError
+
+    def _c_step(self, s, m) -> None:
+        raise NotImplementedError
+
+    def _c_finish(self) -> None:
+        raise NotImplementedError
+
+    def estimate(self) -> OnlineEstimate | None:
+        raise NotImplementedError
 
     def __init__(self, rate_hz: float, imu_samples: str, backend: str | None):
         from .c_backend import SAMPLES, require_wgs84
@@ -119,7 +134,7 @@ class _Online:
         self._last_master_t = -math.inf
         self._n = 0                       # epochs stepped
         self._finished = False
-        self._records = []                # python backend: the (t, f, w, nav) stepped
+        self._records: list = []          # python backend: the (t, f, w, nav) stepped
         self._reset_engine()
 
     def push_slave(self, t_s: float, f_b_mps2, w_ib_b_radps) -> None:
@@ -246,8 +261,8 @@ class Differential(_Online):
         super().__init__(rate_hz, imu_samples, backend)
 
     def _reset_engine(self) -> None:
-        self._rt = None
-        self._emitted = []                  # (epoch, t, y (6,), raw (6,), memory s)
+        self._rt: ctypes.Array[ctypes.c_char] | None = None
+        self._emitted: list = []            # (epoch, t, y (6,), raw (6,), memory s)
         self._tracker = _SigmaTracker(self.settings, 1.0 / self.rate_hz)
         self._tracked = 0                   # rows the tracker has seen
 
@@ -353,23 +368,23 @@ class _SigmaTracker:
         self.s = settings
         self.h = step_s
         self.m = max(int(round(NOISE_CLUSTER_S / step_s)), 1)
-        self.pending = None           # the first row waits for the second (dt_0 = t_1 - t_0)
+        self.pending: tuple | None = None  # the first row waits for the second (dt_0 = t_1 - t_0)
         self.t0 = self.t_prev = None
         self.g = 0.0
         self.log_p = 0.0
         self.block = np.zeros(6)
         self.in_block = 0
-        self.prev_mean = None
+        self.prev_mean: np.ndarray | None = None
         self.sumsq = np.zeros(6)
         self.n_diff = 0
         self.n = 0
         # allan_correction's autocovariances, lags 1..3 q: sums of z_i z_{i+k}, z = raw - raw_0,
         # the sum of z, the first and the latest 3 q values of z
         self.lags = 3 * CORRELATION_LAGS
-        self.ref = None
+        self.ref: np.ndarray | None = None
         self.prod = np.zeros((self.lags, 6))
         self.total = np.zeros(6)
-        self.head = []
+        self.head: list = []
         self.tail = np.zeros((self.lags, 6))    # tail[-1] the latest
 
     def add(self, t, y, raw, memory_s: float = 0.0) -> None:
@@ -483,8 +498,8 @@ class Kalman(_Online):
         super().__init__(rate_hz, imu_samples, backend)
 
     def _reset_engine(self) -> None:
-        self._kf = None
-        self._latest = None
+        self._kf: ctypes.Array[ctypes.c_char] | None = None
+        self._latest: tuple | None = None
         self._fc = None
 
     def _constants(self, m):

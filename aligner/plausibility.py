@@ -184,7 +184,7 @@ def check_master_time_unit(master: MasterData) -> None:
     d_pos = np.array([(lat[-1] - lat[0]) * (rn + hm),
                       (lon[-1] - lon[0]) * (re + hm) * math.cos(float(np.mean(lat))),
                       -(h[-1] - h[0])])
-    d_vel = np.trapezoid(v, t, axis=0) if hasattr(np, "trapezoid") else np.trapz(v, t, axis=0)
+    d_vel = np.trapezoid(v, t, axis=0) if hasattr(np, "trapezoid") else getattr(np, "trapz")(v, t, axis=0)
     a, b = float(np.linalg.norm(d_pos)), float(np.linalg.norm(d_vel))
     if max(a, b) < MIN_TRAVEL_M:
         return

@@ -181,7 +181,7 @@ def zoom_limits(t_s, y, sigma=None, truth=None, from_fraction: float = 0.5) -> t
 def legend_below(fig, handles, labels, ncol: int | None = None, bottom: float = 0.07) -> None:
     """One legend for the figure, below the panels (outside the data), de-duplicated;
     bottom: the figure fraction kept free for it."""
-    seen = {}
+    seen: dict = {}
     for h, lab in zip(handles, labels):
         seen.setdefault(lab, h)
     fig.tight_layout(rect=(0, bottom, 1, 1))
@@ -381,7 +381,7 @@ def plot_relative_errors(path, runs, marks=((3.0, 0.05), (60.0, 0.01)), title: s
     plt = pyplot()
     fig, axs = plt.subplots(1, 2, figsize=(12, 5.2), sharey=True)
     cmap = plt.get_cmap("viridis")
-    bound = [None, None]
+    bound: list[np.ndarray | None] = [None, None]
     floor = 1e-6
     for i, run in enumerate(runs):
         label, t, est, truth = run[:4]
@@ -394,7 +394,7 @@ def plot_relative_errors(path, runs, marks=((3.0, 0.05), (60.0, 0.01)), title: s
             if len(run) > 4 and run[4] is not None:
                 b = np.max(np.asarray(run[4], dtype=float)[3 * k:3 * k + 3] / np.abs(truth[3 * k:3 * k + 3]))
                 curve = b / np.sqrt(tt)
-                bound[k] = curve if bound[k] is None else np.maximum(bound[k], curve)
+                bound[k] = curve if bound[k] is None else np.maximum(bound[k], curve)  # type: ignore[arg-type]  # not None here
                 bound_t = tt
     for k, ax in enumerate(axs):
         if bound[k] is not None:

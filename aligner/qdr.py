@@ -301,10 +301,10 @@ def load_flight(directory: str | os.PathLike, name: str | None = None) -> QdrFli
     rpy = np.deg2rad(np.column_stack([gt["roll(degrees)"], gt["pitch(degrees)"],
                                       gt["compass_heading(degrees)"]]))
     rpy[:, 2] = wrap_pi(rpy[:, 2])
-    for j, c in ((0, "roll(degrees)"), (1, "pitch(degrees)")):
+    for j, col in ((0, "roll(degrees)"), (1, "pitch(degrees)")):
         bad = np.flatnonzero(np.abs(rpy[:, j]) > math.pi / 2)
         if bad.size:
-            raise InputError(str(gt_path), c, int(bad[0]) + 1,
+            raise InputError(str(gt_path), col, int(bad[0]) + 1,
                              f"{np.rad2deg(rpy[bad[0], j]):.4g} deg: a multirotor in flight "
                              "stays within +-90 deg")
     v = differentiate_track(t, ned)

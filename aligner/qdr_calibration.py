@@ -670,8 +670,8 @@ def relative_result(cal: RelativeCalibration, flight, master_imu: int, slave_imu
     for k in (OBSERVABLE_BIAS_ACC, OBSERVABLE_BIAS_GYRO, OBSERVABLE_MISALIGNMENT, OBSERVABLE_LEVER_ARM,
               OBSERVABLE_TIME_OFFSET):
         v = cal.observable.get(k)
-        observable[k] = [bool(v)] if k == OBSERVABLE_TIME_OFFSET else [bool(x) for x in v]
-    matrices = {}
+        observable[k] = [bool(v)] if k == OBSERVABLE_TIME_OFFSET else [bool(x) for x in v]  # type: ignore[union-attr]  # the calibration flags each vector unknown
+    matrices: dict = {}
     for k, obs_key in (("axis_matrix_acc", OBSERVABLE_AXIS_MATRIX_ACC), ("axis_matrix_gyro", OBSERVABLE_AXIS_MATRIX_GYRO)):
         ok = np.asarray(cal.observable[obs_key], dtype=bool)
         observable[obs_key] = ok.tolist()

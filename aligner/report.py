@@ -61,8 +61,8 @@ def unobservable_lines(res) -> list[str]:
     lines = [str(c) for c in extra.get("unobservable_combinations") or []]
     for d in extra.get("unobservable_directions") or []:
         comp = d.get("direction", {}) if isinstance(d, dict) else {}
-        big = sorted(comp.items(), key=lambda kv: -abs(kv[1]))
-        big = [f"{v:+.2f} {k}" for k, v in big if abs(v) >= 0.05][:4]
+        ranked = sorted(comp.items(), key=lambda kv: -abs(kv[1]))
+        big = [f"{v:+.2f} {k}" for k, v in ranked if abs(v) >= 0.05][:4]
         if big:
             ratio = d.get("sigma_over_prior")
             tail = f" (sigma {ratio:.2f} of its prior)" if isinstance(ratio, (int, float)) else ""
@@ -78,7 +78,7 @@ def record_line(res) -> str:
     if len(segments) <= 1 and not gaps:
         return ""
     used = sum(1 for s in segments if s.get("used"))
-    kinds = {}
+    kinds: dict = {}
     for g in gaps:
         kinds[g.get("action")] = kinds.get(g.get("action"), 0) + 1
     detail = ", ".join(f"{n} {a}" for a, n in kinds.items())

@@ -139,7 +139,7 @@ class EstimateResult:
         self.gaps = [dict(g) for g in (self.gaps or [])]
         self.check()
 
-    def _present(self) -> list[tuple[str, str, str, int]]:
+    def _present(self) -> list[tuple[str, str, str, int | tuple[int, int]]]:
         return [spec for spec in _VECTORS + _OPTIONAL if getattr(self, spec[0]) is not None]
 
     def check(self) -> None:

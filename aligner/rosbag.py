@@ -231,8 +231,8 @@ def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_
     elif master_odom is not None:
         topics[master_odom] = ODOM_TYPE
     else:
-        topics[master_pose] = POSE_TYPE
-        topics[master_twist] = TWIST_TYPE
+        topics[master_pose] = POSE_TYPE  # type: ignore[index]  # checked above: one master, a pose with its twist
+        topics[master_twist] = TWIST_TYPE  # type: ignore[index]  # checked above: one master, a pose with its twist
     msgs = _messages(path, topics)
     first = min(m[0][0] for m in msgs.values())
     zero_ns = first - first % NS_PER_S
@@ -249,10 +249,10 @@ def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_
         nav = nav_from_odometry(msgs[master_odom], zero_ns, origin)
         notes["master_odom"] = master_odom
     else:
-        nav = nav_from_pose_twist(msgs[master_pose], msgs[master_twist], zero_ns, origin, twist_frame)
+        nav = nav_from_pose_twist(msgs[master_pose], msgs[master_twist], zero_ns, origin, twist_frame)  # type: ignore[index]  # checked above: one master, a pose with its twist
         notes.update(master_pose=master_pose, master_twist=master_twist, twist_frame=twist_frame)
     src = f"{p}:{master_topic or master_odom or master_pose}"
-    nav.source = src
+    nav.source = src  # type: ignore[attr-defined]  # not a field: the label messages read
     return BagRecord(master=MasterData(nav=nav, imu=mimu, source=src), slave=slave, notes=notes)
 
 
@@ -358,7 +358,7 @@ def write_bag(path, master: MasterData, slave: ImuData, *, origin, fmt: str = "r
     from rosbags.rosbag2 import Writer as Writer2
 
     plugin = StoragePlugin.MCAP if fmt == "ros2-mcap" else StoragePlugin.SQLITE3
-    with Writer2(p, version=9, storage_plugin=plugin) as w:
+    with Writer2(p, version=9, storage_plugin=plugin) as w:  # type: ignore[assignment]  # the ROS 2 writer: same add_connection/write use
         for topic, msgtype, gen in streams:
             conn = w.add_connection(topic, msgtype, typestore=ts)
             for ns, msg in gen:

@@ -16,6 +16,7 @@ values)` for each chunk; the file is written atomically (aligner.output.atomic_f
 from __future__ import annotations
 
 import io
+from typing import Any
 
 import numpy as np
 
@@ -54,7 +55,8 @@ class RowWriter:
     def __init__(self, path, columns, time_origin_s: float = 0.0):
         self.path, self.columns, self.time_origin_s = str(path), tuple(columns), float(time_origin_s)
         self.rows = 0
-        self._ctx = self._fh = None
+        self._ctx: Any = None     # the atomic_file context and its open file, inside `with`
+        self._fh: Any = None
 
     def __enter__(self) -> "RowWriter":
         from .output import atomic_file

@@ -28,6 +28,7 @@ import contextlib
 import contextvars
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -212,7 +213,7 @@ def combine_consistency(entries: list[dict], remedy: str = "") -> dict:
         raise ValueError(f"segments report different consistency kinds: {sorted(kinds)}")
     dof = sum(int(e.get("dof", 0)) for e in entries)
     stat = sum(float(e["statistic"]) * int(e.get("dof", 0)) for e in entries) / dof if dof else math.nan
-    dof_noise = [e.get("dof_noise") for e in entries]
+    dof_noise: list[Any] = [e.get("dof_noise") for e in entries]
     noise = sum(dof_noise) if all(v is not None for v in dof_noise) else None
     what = "the noise the method assumed in each segment"
     return check(stat, dof, kinds.pop(), what, remedy, dof_noise=noise)
@@ -346,7 +347,7 @@ class _Run:
         self.errors: list[InputError] = []
         self.series = _Series(settings.series_step_s)
         self.epochs = 0
-        self.last_slave = None                        # (t, median step) of the previous chunk's end
+        self.last_slave: tuple[float, float] | None = None  # (t, median step) of the previous chunk's end
 
     def chunk(self, master, slave, index: int, count: int) -> None:
         from .gaps import DROPOUT_STEPS, Gap, condition
@@ -390,7 +391,7 @@ class _Run:
 
     def piece(self, master: MasterData, slave: ImuData) -> None:
         t = np.asarray(slave.t_s, dtype=float)
-        entry = {"start_s": float(t[0]), "end_s": float(t[-1]), "epochs": int(t.size), "used": False}
+        entry: dict[str, Any] = {"start_s": float(t[0]), "end_s": float(t[-1]), "epochs": int(t.size), "used": False}
         self.entries.append(entry)
         self.epochs += int(t.size)
         prior = combine(self.parts) if self.parts else None
@@ -426,6 +427,7 @@ class _Run:
         series = self.series.rows(self.epochs)
         if len(self.parts) == 1:
             res = self.full
+            assert res is not None, "one used segment: its whole result is kept"
             res.series = series
         else:
             res = self._combined(series)
@@ -441,7 +443,8 @@ class _Run:
         comb = combine(self.parts)
         lay = layout(comb.unknowns)
         sigma = comb.sigma
-        values, observable = {}, {}
+        values: dict[str, Any] = {}
+        observable: dict = {}
         for name, sl in lay.items():
             attr = RESULT_ATTRIBUTES[name]
             if name in MATRIX_UNKNOWNS:
@@ -570,6 +573,7 @@ class _Series:
 
     def _thin(self) -> None:
         t = self.cols[C.TIME]
+        assert self.step is not None, "thinned only once the step is known"
         while True:
             b = np.floor((t - self.t0) / self.step)
             keep = np.r_[True, b[1:] != b[:-1]]

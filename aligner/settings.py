@@ -86,7 +86,7 @@ def choice(allowed: tuple) -> Check:
         if value not in allowed:
             raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
         return value
-    check.allowed = "one of " + ", ".join(map(str, allowed))
+    check.allowed = "one of " + ", ".join(map(str, allowed))  # type: ignore[attr-defined]  # a function attribute: the text describe() shows
     return check
 
 
@@ -98,7 +98,7 @@ def number(lo: float, hi: float, unit: str = "", *, lo_open: bool = False) -> Ch
             span = f"({lo:g}, {hi:g}]" if lo_open else f"[{lo:g}, {hi:g}]"
             raise ValueError(f"{name} must be a number in {span}{' ' + unit if unit else ''}, got {value!r}")
         return value
-    check.allowed = f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}]"
+    check.allowed = f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}]"  # type: ignore[attr-defined]  # a function attribute: the text describe() shows
     return check
 
 
@@ -109,7 +109,7 @@ def integer(lo: int, hi: int) -> Check:
         if _is_number(value) and math.isfinite(value) and int(value) == value and lo <= value <= hi:
             return int(value)
         raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
-    check.allowed = f"an integer in [{lo}, {hi}]"
+    check.allowed = f"an integer in [{lo}, {hi}]"  # type: ignore[attr-defined]  # a function attribute: the text describe() shows
     return check
 
 
@@ -120,7 +120,7 @@ def flag(name, value):
     return bool(value)
 
 
-flag.allowed = "true or false"
+flag.allowed = "true or false"  # type: ignore[attr-defined]  # a function attribute: the text describe() shows
 
 
 def vector3(*, strict: bool, hi: float = MAGNITUDE_MAX, unit: str = "") -> Check:
@@ -139,7 +139,7 @@ def vector3(*, strict: bool, hi: float = MAGNITUDE_MAX, unit: str = "") -> Check
             raise ValueError(f"{name} must be {'positive' if strict else 'non-negative'}, finite and at most "
                              f"{hi:g}{' ' + unit if unit else ''}, got {value!r}")
         return list(value) if isinstance(value, tuple) else value
-    check.allowed = f"a number or 3 numbers (x, y, z) in {'(0' if strict else '[0'}, {hi:g}]"
+    check.allowed = f"a number or 3 numbers (x, y, z) in {'(0' if strict else '[0'}, {hi:g}]"  # type: ignore[attr-defined]  # a function attribute: the text describe() shows
     return check
 
 
@@ -152,7 +152,7 @@ def optional(inner: Check) -> Check:
     """None, or a value `inner` accepts."""
     def check(name, value):
         return None if value is None else inner(name, value)
-    check.allowed = "None or " + getattr(inner, "allowed", "a value")
+    check.allowed = "None or " + getattr(inner, "allowed", "a value")  # type: ignore[attr-defined]  # a function attribute: the text describe() shows
     return check
 
 
@@ -163,7 +163,7 @@ def grade_name(name, value):
     return value
 
 
-grade_name.allowed = "one of " + ", ".join(GRADES)
+grade_name.allowed = "one of " + ", ".join(GRADES)  # type: ignore[attr-defined]  # a function attribute: the text describe() shows
 
 
 def duration(*, lo: float = DURATION_MIN_S) -> Check:
@@ -228,7 +228,7 @@ class Settings:
         None), allowed (the values the check accepts, as text), doc."""
         rows = []
         for f in dataclasses.fields(cls):
-            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[operator]  # setting() gives each field a default or a factory
             rows.append(dict(name=f.name, unit=f.metadata.get("unit", ""), default=default,
                              choices=f.metadata.get("choices"),
                              allowed=getattr(f.metadata.get("check"), "allowed", ""),
@@ -365,7 +365,7 @@ def _bootstrap(name, value):
     return duration()(name, value)
 
 
-_bootstrap.allowed = f"auto, 0, or a number in [{DURATION_MIN_S:g}, {DURATION_MAX_S:g}]"
+_bootstrap.allowed = f"auto, 0, or a number in [{DURATION_MIN_S:g}, {DURATION_MAX_S:g}]"  # type: ignore[attr-defined]  # a function attribute: the text describe() shows
 
 
 @dataclasses.dataclass(frozen=True)
@@ -417,7 +417,7 @@ def _measurements(name, value):
     return value
 
 
-_measurements.allowed = "distinct names of velocity, attitude, position joined by '+'"
+_measurements.allowed = "distinct names of velocity, attitude, position joined by '+'"  # type: ignore[attr-defined]  # a function attribute: the text describe() shows
 
 
 @dataclasses.dataclass(frozen=True)

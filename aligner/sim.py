@@ -163,10 +163,10 @@ class Simulation:
     slave: ImuData
     truth: Truth
     trajectory: "Trajectory"
-    bias_acc_series_mps2: np.ndarray = field(repr=False, default=None)
-    bias_gyro_series_radps: np.ndarray = field(repr=False, default=None)
-    flexure_rad: np.ndarray = field(repr=False, default=None)
-    flexure_rate_radps: np.ndarray = field(repr=False, default=None)
+    bias_acc_series_mps2: np.ndarray | None = field(repr=False, default=None)
+    bias_gyro_series_radps: np.ndarray | None = field(repr=False, default=None)
+    flexure_rad: np.ndarray | None = field(repr=False, default=None)
+    flexure_rate_radps: np.ndarray | None = field(repr=False, default=None)
 
 
 # ------------------------------------------------------------------------ channels
@@ -470,7 +470,7 @@ _GX, _GW = np.polynomial.legendre.leggauss(8)
 _GS, _GW = (_GX + 1) / 2, _GW / 2
 
 
-def sample_rates(fn: Callable, t_s, samples: str, step_s: float, breakpoints_s=(), chunk=20000,
+def sample_rates(fn: Callable, t_s, samples: str, step_s: float | np.ndarray, breakpoints_s=(), chunk=20000,
                  progress: Callable | None = None):
     """Sample a continuous vector function of time at epochs t_s in a sample meaning.
 
@@ -492,9 +492,9 @@ def sample_rates(fn: Callable, t_s, samples: str, step_s: float, breakpoints_s=(
         if samples == "instant":
             out.append(fn(tc))
         else:
-            h = step_s[c0:c0 + chunk] if per_sample else step_s
+            h = step_s[c0:c0 + chunk] if per_sample else step_s  # type: ignore[index]  # per_sample: an (N,) array
             a = tc - h if samples == "mean-prev" else tc
-            nodes = a[:, None] + (h[:, None] if per_sample else h) * _GS[None, :]
+            nodes = a[:, None] + (h[:, None] if per_sample else h) * _GS[None, :]  # type: ignore[index]  # per_sample: an (N,) array
             vals = fn(nodes.ravel()).reshape(len(tc), len(_GS), -1)
             mean = np.einsum("nqd,q->nd", vals, _GW)
             bps = np.asarray(breakpoints_s, dtype=float)
@@ -502,7 +502,7 @@ def sample_rates(fn: Callable, t_s, samples: str, step_s: float, breakpoints_s=(
                 pos = np.searchsorted(bps, a, side="right")
                 inside = (pos < len(bps)) & (bps[np.minimum(pos, len(bps) - 1)] < a + h)
                 for j in np.flatnonzero(inside):
-                    hj = h[j] if per_sample else h
+                    hj = h[j] if per_sample else h  # type: ignore[index]  # per_sample: an (N,) array
                     cuts = np.concatenate([[a[j]], bps[(bps > a[j]) & (bps < a[j] + hj)], [a[j] + hj]])
                     acc = 0.0
                     for lo, hi in zip(cuts[:-1], cuts[1:]):

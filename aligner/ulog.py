@@ -394,7 +394,7 @@ def read_nav(path, nav: str = "local", *, stretch: str = "longest", notes: dict 
     gpos = _dataset(u, path, "vehicle_global_position") if nav == "global" else None
     sol = nav_from_ulog_topics(_dataset(u, path, "vehicle_attitude"), _dataset(u, path, "vehicle_local_position"),
                                int(u.start_timestamp), gpos=gpos, path=path, stretch=stretch, notes=notes)
-    sol.source = f"{path}:vehicle_attitude"
+    sol.source = f"{path}:vehicle_attitude"  # type: ignore[attr-defined]  # not a field: the label messages read
     return sol
 
 
@@ -408,10 +408,12 @@ def read_ulog(path, slave_imu: int | None = None, master_imu: int | None = None,
     "last" (read_nav); gaps: "fill" or "error" (module docstring). The notes
     (under "ulog" in the result's extra) say which topics, gaps, intervals and validity.
     """
-    slave_notes, nav_notes = {}, {}
+    slave_notes: dict = {}
+    nav_notes: dict = {}
     slave = read_imu(path, slave_imu, gaps=gaps, notes=slave_notes)
     sol = read_nav(path, nav, stretch=stretch, notes=nav_notes)
-    mimu, master_notes = None, {}
+    mimu = None
+    master_notes: dict = {}
     if master_imu is not None:
         mimu = read_imu(path, master_imu, gaps=gaps, notes=master_notes)
     master = MasterData(nav=sol, imu=mimu, source=f"{path}:vehicle_attitude")

@@ -174,7 +174,7 @@ def _cache_dir() -> str:
     import os
 
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "aligner", f"casadi-{ca.__version__}")
+    return os.path.join(base, "aligner", f"casadi-{ca.__version__}")  # type: ignore[attr-defined]  # casadi's stubs omit it
 
 
 #: C loops appended to the generated source: evaluate one of the generated functions over
@@ -400,7 +400,7 @@ class WindowedData:
     n_acc: np.ndarray
     n_gyro: np.ndarray
     noise_source: str
-    c_bn_start: np.ndarray | None = None
+    c_bn_start: np.ndarray
     step_variance: np.ndarray | None = None
 
     def casadi_inputs(self, k0: int, k1: int) -> tuple:
@@ -538,7 +538,7 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
                           axis=1)
     c = dcm_from_euler(nav.rpy_rad[:-1])
     data = WindowedData(t_s=t, nodes=np.ascontiguousarray(nodes), mids=np.ascontiguousarray(mids),
-                        wsqrt=np.zeros((n - 1, 6, 6)), dt_s=dt, n_acc=None, n_gyro=None, noise_source=noise_source,
+                        wsqrt=np.zeros((n - 1, 6, 6)), dt_s=dt, n_acc=None, n_gyro=None, noise_source=noise_source,  # type: ignore[arg-type]  # set_noise sets them below
                         c_bn_start=c, step_variance=step_variance(slave.bridged, slave.samples))
     if n_acc is None or n_gyro is None:
         na, ng = estimate_noise(data)
@@ -745,7 +745,7 @@ def _moved(lin_lo, lin_hi, theta, obs, active) -> bool:
     return bool(np.max(d) > RELINEARISE_SIGMA)
 
 
-def _span(points):
+def _span(points) -> tuple[np.ndarray, np.ndarray]:
     pts = np.asarray(list(points), dtype=float).reshape(-1, N_THETA)
     return pts.min(axis=0), pts.max(axis=0)
 
@@ -1117,7 +1117,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
         unknowns += ["axis_matrix_acc", "axis_matrix_gyro"]
         x += [matrix_to_sym(res.axis_matrix_acc), matrix_to_sym(res.axis_matrix_gyro)]
         a[SLICES["M_a"].start:] = True
-    x = np.concatenate([np.asarray(v, dtype=float).reshape(-1) for v in x])
+    x_all = np.concatenate([np.asarray(v, dtype=float).reshape(-1) for v in x])
     ok_active = np.asarray(info.obs.observable, dtype=bool)
     ok_full = np.zeros(N_THETA, dtype=bool)
     ok_full[info.active] = ok_active
@@ -1135,7 +1135,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
             d = np.sqrt(np.diag(cov))
             inv = np.linalg.inv(cov / np.outer(d, d)) / np.outer(d, d)   # scaled: mixed units
             information[np.ix_(k, k)] = 0.5 * (inv + inv.T)
-    return SegmentEstimate(unknowns=tuple(unknowns), x=np.where(ok, x, np.nan), information=information,
+    return SegmentEstimate(unknowns=tuple(unknowns), x=np.where(ok, x_all, np.nan), information=information,
                            observable=ok, result=res)
 
 
@@ -1203,7 +1203,7 @@ def bootstrap_correction(master: MasterData, slave: ImuData, settings: dict, res
         return step_a, step_g, []
     # the pass's own noise densities (given, or estimated at its full-model fit): no
     # noise rounds of its own, and the same weights
-    only = dict(settings, window="batch", estimate_misalignment=False, estimate_lever_arm=False,
+    only: dict = dict(settings, window="batch", estimate_misalignment=False, estimate_lever_arm=False,
                 estimate_time_offset=False, estimate_scale_factor=False, estimate_axis_misalignment=False,
                 flexure="none", vrw_mps_rts=res.settings["vrw_mps_rts"], arw_rad_rts=res.settings["arw_rad_rts"])
     rough, _ = _open_loop(master, slave, **only)
@@ -1255,6 +1255,7 @@ def _bootstrapped(master: MasterData, slave: ImuData, first_s: float, settings: 
         corr_a = corr_a + step_a
         corr_g = corr_g + step_g
     last = passes[-1]
+    assert res is not None, "spans ends with the whole segment: at least one pass"
     series = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
     extra = dict(res.extra)
     extra["bootstrap"] = dict(first_s=first_s, passes=passes,
@@ -1322,14 +1323,14 @@ def _open_loop(master: MasterData, slave: ImuData, *, window: str, window_s: flo
     rows = []
     if window == "batch":
         theta, obs, chunks = gauss_newton(data, active, max_iter=max_iter)
-        h_fit = sum(c.h for c in chunks)
+        h_fit: np.ndarray = sum(c.h for c in chunks)  # type: ignore[assignment]  # at least one chunk: an array
     else:
         if window == "growing":
             est = GrowingWindow(data, active)
             for k, (th, ob) in zip(ends, est.update_many(ends, max(per, int(round(rate))))):
                 rows.append((data.t_s[k],) + full_vectors(th, ob, active))
         else:
-            est = SlidingWindow(data, active, max(1, int(round(window_s * rate))))
+            est = SlidingWindow(data, active, max(1, int(round(window_s * rate))))  # type: ignore[assignment]  # both windows give theta, obs, h
             for k in ends:
                 th = est.update(k)
                 rows.append((data.t_s[k],) + full_vectors(th, est.obs, active))
@@ -1531,8 +1532,7 @@ def update_ends(t_s, interval_s: float, per: int) -> list:
         return list(range(per, n_steps, per)) + [n_steps]
     marks = t[0] + interval_s * np.arange(1, int((t[-1] - t[0]) / interval_s) + 1)
     ks = np.unique(np.clip(np.searchsorted(t, marks - 1e-9 * interval_s, side="left"), 1, n_steps))
-    ks = [int(k) for k in ks if k < n_steps]
-    return ks + [n_steps]
+    return [int(k) for k in ks if k < n_steps] + [n_steps]
 
 
 

@@ -55,13 +55,13 @@ def run(args) -> int:
     flight = load_flight(flight_dir(args.flight))
     deg = np.rad2deg(1.0)
     if args.against_nav:
-        cal = dot_vs_drone(flight, args.slave_imu)
+        drone_cal = dot_vs_drone(flight, args.slave_imu)
         print(f"{flight.name}: DOT{args.slave_imu} against the drone's navigation solution (x y z, body axes)")
-        print(_row("gyro bias", cal.bias_gyro_radps, cal.sigma_bias_gyro_radps, "deg/s", deg))
-        print(_row("accelerometer bias", cal.bias_acc_mps2, cal.sigma_bias_acc_mps2, "m/s^2", 1.0))
-        print(_row("misalignment", cal.misalignment_rad, cal.sigma_misalignment_rad, "deg", deg))
-        print(f"  {'lag (DOT minus GT)':<26s} {cal.lag_s * 1e3:+10.2f} ± {cal.sigma_lag_s * 1e3:.2f}  ms")
-        res = drone_result(cal, flight, args.slave_imu)
+        print(_row("gyro bias", drone_cal.bias_gyro_radps, drone_cal.sigma_bias_gyro_radps, "deg/s", deg))
+        print(_row("accelerometer bias", drone_cal.bias_acc_mps2, drone_cal.sigma_bias_acc_mps2, "m/s^2", 1.0))
+        print(_row("misalignment", drone_cal.misalignment_rad, drone_cal.sigma_misalignment_rad, "deg", deg))
+        print(f"  {'lag (DOT minus GT)':<26s} {drone_cal.lag_s * 1e3:+10.2f} ± {drone_cal.sigma_lag_s * 1e3:.2f}  ms")
+        res = drone_result(drone_cal, flight, args.slave_imu)
     else:
         cal = relative_calibration(flight.imus[args.slave_imu], flight.imus[master_imu])
         obs = cal.observable

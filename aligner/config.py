@@ -99,7 +99,8 @@ def known_settings() -> dict:
     from .estimate import known_methods
     from .settings import settings_class
 
-    return {m: set(settings_class(m).names()) for m in known_methods() if settings_class(m) is not None}
+    classes = {m: settings_class(m) for m in known_methods()}
+    return {m: set(cls.names()) for m, cls in classes.items() if cls is not None}
 
 
 def load_config(path, options: dict, path_options=(), methods=None) -> tuple[dict, ConfigSettings]:

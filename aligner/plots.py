@@ -114,6 +114,7 @@ class TimeAxis:
             ax.set_xlim(self.span_s[0] - self.origin_s, self.span_s[1] - self.origin_s)
         if self.stretch_shown():
             # each artist carries its kind as gid; only the first of a kind is labelled (one legend entry)
+            assert self.span_s is not None and self.used_s is not None  # stretch_shown() says both are set
             (s0, s1), (u0, u1) = self.span_s, self.used_s
             for k, (a, b) in enumerate(p for p in ((s0, u0), (u1, s1)) if p[1] > p[0]):
                 ax.axvspan(a - self.origin_s, b - self.origin_s, color="0.5", alpha=0.15, lw=0, zorder=0,
@@ -315,7 +316,7 @@ def zoom_limits(t_s, y, sigma=None, truth=None, from_fraction: float = 0.5) -> t
 def legend_below(fig, handles, labels, ncol: int | None = None, bottom: float = 0.07) -> None:
     """One legend for the figure, below the panels (outside the data), de-duplicated;
     bottom: the figure fraction kept free for it."""
-    seen = {}
+    seen: dict = {}
     for h, lab in zip(handles, labels):
         seen.setdefault(lab, h)
     fig.tight_layout(rect=(0, bottom, 1, 1))
@@ -610,7 +611,7 @@ def plot_relative_errors(path, runs, marks=((3.0, 0.05), (60.0, 0.01)), title: s
     plt = pyplot()
     fig, axs = plt.subplots(1, 2, figsize=(12, 5.2), sharey=True)
     cmap = plt.get_cmap("viridis")
-    bound = [None, None]
+    bound: list[np.ndarray | None] = [None, None]
     floor = 1e-6
     for i, run in enumerate(runs):
         label, t, est, truth = run[:4]
@@ -623,7 +624,7 @@ def plot_relative_errors(path, runs, marks=((3.0, 0.05), (60.0, 0.01)), title: s
             if len(run) > 4 and run[4] is not None:
                 b = np.max(np.asarray(run[4], dtype=float)[3 * k:3 * k + 3] / np.abs(truth[3 * k:3 * k + 3]))
                 curve = b / np.sqrt(tt)
-                bound[k] = curve if bound[k] is None else np.maximum(bound[k], curve)
+                bound[k] = curve if bound[k] is None else np.maximum(bound[k], curve)  # type: ignore[arg-type]  # not None here
                 bound_t = tt
     for k, ax in enumerate(axs):
         if bound[k] is not None:

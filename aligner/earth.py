@@ -35,6 +35,10 @@ GM_M3PS2 = 3.986004418e14
 #: Somigliana normal gravity at the equator and at the poles, m/s^2 (TR8350.2 table 3.4).
 GAMMA_EQUATOR_MPS2 = 9.7803253359
 GAMMA_POLE_MPS2 = 9.8321849378
+#: latitude margin of the NED mechanization, rad: NED is singular at the poles, so the
+#: strapdown (aligner.ins, aligner.streaming, c/aligner_ins.h ALIGNER_POLE_MARGIN_RAD)
+#: refuses to run closer and the input check (aligner.plausibility) refuses such a master
+POLE_MARGIN_RAD = 1e-6
 #: Somigliana's constant k = (b gamma_p) / (a gamma_e) - 1 (TR8350.2 eq. 4-1).
 K_SOMIGLIANA = 0.00193185265241
 #: WGS-84 second degree zonal harmonic J2 of the ellipsoid's normal field (dynamic form

@@ -90,7 +90,7 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
     p0 = np.array([initial.lat_rad, initial.lon_rad, initial.h_m], dtype=float)
     if not (np.all(np.isfinite(rpy0)) and np.all(np.isfinite(v0)) and np.all(np.isfinite(p0))):
         raise ValueError("initial state must be finite")
-    if abs(p0[0]) >= np.pi / 2 - 1e-6:
+    if abs(p0[0]) >= np.pi / 2 - earth.POLE_MARGIN_RAD:
         raise ValueError("initial latitude must be off the poles (NED is singular there)")
 
     n_ep = len(t)

@@ -43,13 +43,12 @@ import numpy as np
 from . import columns as C
 from . import earth
 from .data import ImuData, MasterData
+from .earth import POLE_MARGIN_RAD
 from .errors import InputError
 from .io import LIMITS
 from .rotations import dcm_from_euler, rotvec_from_dcm
+from .units import G0_MPS2
 
-G0_MPS2 = 9.80665
-#: the strapdown's pole margin (aligner.ins refuses to start closer), rad
-POLE_MARGIN_RAD = 1e-6
 MIN_STEP_S = 1e-5
 MAX_STEP_S = 1.0
 MIN_TRAVEL_M = 10.0

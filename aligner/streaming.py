@@ -51,6 +51,7 @@ import numpy as np
 
 from .columns import IMU_SAMPLES
 from .data import ImuData, NavSolution, NavState
+from .earth import POLE_MARGIN_RAD
 from .generated import bias_solve as _bias
 from .generated import earth as _earth
 from .misalignment import misalignment
@@ -67,8 +68,6 @@ SAMPLES = IMU_SAMPLES
 MEAN_START_EPOCHS = 2
 #: |v|^2 below which the rotation-vector quaternion uses its series (c/aligner_runtime.c)
 QUAT_SERIES_N2 = 1e-8
-#: latitude margin of the NED mechanization, rad
-POLE_MARGIN_RAD = 1e-6
 #: Gauss-Legendre nodes and weights on [0, 1], 3 points (c/aligner_runtime.c)
 GL_N = 3
 GL_X = (0.1127016653792583, 0.5, 0.8872983346207417)

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .columns import INSTANT, MEAN_NEXT, MEAN_PREV
 from .settings import LOWPASS_GROWTH, LOWPASS_TAU_S
 
 #: the packages holding the C sources: c/ and generated/c, installed as aligner.csrc and
@@ -48,7 +49,7 @@ RUNTIME_NAME = "aligner_runtime"
 #: tests/test_c_runtime.py build with -Werror -pedantic).
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-O2", "-fPIC", "-shared")
 
-SAMPLES = {"instant": 0, "mean-prev": 1, "mean-next": 2}
+SAMPLES = {INSTANT: 0, MEAN_PREV: 1, MEAN_NEXT: 2}
 ORDERS = {"exact": 0, 1: 1, 2: 2}
 SOLVES = {"nonlinear": 0, "linear": 1}
 INITS = {"zero": 0, "first": 1}
@@ -181,7 +182,7 @@ def library() -> ctypes.CDLL:
 
 
 def make_config(lowpass_tau_s=LOWPASS_TAU_S, lowpass_growth=LOWPASS_GROWTH, lowpass_init="zero", misalignment_order="exact",
-                solve="nonlinear", imu_samples="instant", feedback_interval_s=None, filter="mean") -> Config:
+                solve="nonlinear", imu_samples=INSTANT, feedback_interval_s=None, filter="mean") -> Config:
     """An aligner_config_t from the Python setting names; ValueError for a value the C
     runtime does not offer."""
     order = int(misalignment_order) if misalignment_order in ("1", "2") else misalignment_order

@@ -370,7 +370,7 @@ class CsvRecord:
     bad header or a missing column).
     """
 
-    def __init__(self, master_path, slave_path, imu_samples: str = "instant"):
+    def __init__(self, master_path, slave_path, imu_samples: str = C.INSTANT):
         if imu_samples not in C.IMU_SAMPLES:
             raise ValueError(f"imu_samples must be one of {C.IMU_SAMPLES}, got {imu_samples!r}")
         self.master_path, self.slave_path, self.imu_samples = str(master_path), str(slave_path), imu_samples

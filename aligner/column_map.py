@@ -269,7 +269,7 @@ def read_slave(csv_path, map_, *, zero=None, samples: str | None = None) -> ImuD
     rename.update(accel)
     rename.update(gyro)
     try:
-        imu = load_imu(cols, samples or sec.get("samples", "instant"), path_hint=p)
+        imu = load_imu(cols, samples or sec.get("samples", C.INSTANT), path_hint=p)
     except InputError as exc:
         raise _remapped(exc, rename) from None
     return dataclasses.replace(imu, time_origin_s=origin + imu.time_origin_s) if origin else imu
@@ -313,7 +313,7 @@ def read_master(csv_path, map_, *, zero=None, imu_samples: str | None = None) ->
         rename.update(accel)
         rename.update(gyro)
     try:
-        master = load_master(cols, path_hint=p, imu_samples=imu_samples or sec.get("samples", "instant"))
+        master = load_master(cols, path_hint=p, imu_samples=imu_samples or sec.get("samples", C.INSTANT))
     except InputError as exc:
         raise _remapped(exc, rename) from None
     if not origin:

@@ -33,7 +33,10 @@ DEGREE_VARIANTS = {
 }
 
 #: IMU sample meanings (docs/formulation.md section 7).
-IMU_SAMPLES = ("instant", "mean-prev", "mean-next")
+INSTANT = "instant"          # the value at t_k
+MEAN_PREV = "mean-prev"      # the mean over [t_{k-1}, t_k]
+MEAN_NEXT = "mean-next"      # the mean over [t_k, t_{k+1}]
+IMU_SAMPLES = (INSTANT, MEAN_PREV, MEAN_NEXT)
 
 #: estimate series CSV.
 SERIES_BIAS = (

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .columns import IMU_SAMPLES
+from .columns import IMU_SAMPLES, INSTANT
 
 
 @dataclass
@@ -68,7 +68,7 @@ class ImuData:
     t_s: np.ndarray
     f_b_mps2: np.ndarray
     w_ib_b_radps: np.ndarray
-    samples: str = "instant"
+    samples: str = INSTANT
     source: str = "<memory>"
     bridged: np.ndarray | None = None
     time_origin_s: float = 0.0

@@ -18,7 +18,7 @@ import importlib
 import os
 from collections.abc import Callable, Mapping
 
-from .columns import IMU_SAMPLES
+from .columns import IMU_SAMPLES, INSTANT
 from .data import ImuData, MasterData
 from .metrics import settling_time_s, t10  # noqa: F401  (re-exported: the figures of merit's old home)
 from .result import EstimateResult
@@ -79,14 +79,14 @@ def _with_samples(imu: ImuData | None, samples: str | None) -> ImuData | None:
 def _in_memory(master, slave, imu_samples, load_master, load_imu):
     """(MasterData, ImuData) from data or sources (dicts, paths), with imu_samples applied."""
     if _is_source(master):
-        master = load_master(master, imu_samples=imu_samples or "instant")
+        master = load_master(master, imu_samples=imu_samples or INSTANT)
     elif not isinstance(master, MasterData):
         raise TypeError(f"master must be MasterData, a CSV path or a dict, got {type(master).__name__}")
     elif imu_samples is not None and master.imu is not None and master.imu.samples != imu_samples:
         master = MasterData(nav=master.nav, imu=_with_samples(master.imu, imu_samples), source=master.source,
                             time_origin_s=master.time_origin_s)
     if _is_source(slave):
-        slave = load_imu(slave, imu_samples or "instant")
+        slave = load_imu(slave, imu_samples or INSTANT)
     elif not isinstance(slave, ImuData):
         raise TypeError(f"slave must be ImuData, a CSV path or a dict, got {type(slave).__name__}")
     else:
@@ -138,7 +138,7 @@ def estimate(master, slave, method: str | None = None, imu_samples: str | None =
     from .io import load_imu, load_master
 
     if isinstance(master, (str, os.PathLike)) and isinstance(slave, (str, os.PathLike)):
-        record = CsvRecord(master, slave, imu_samples or "instant")
+        record = CsvRecord(master, slave, imu_samples or INSTANT)
         master, slave = record.master, record.slave
     elif isinstance(master, CsvSource) and imu_samples is not None and master.record.imu_samples != imu_samples:
         record = CsvRecord(master.record.master_path, master.record.slave_path, imu_samples)

@@ -184,7 +184,7 @@ def bridge_means(imu: ImuData, steps: np.ndarray, missing: np.ndarray) -> ImuDat
     """Interval-mean samples with the drop-outs at step indices `steps` (m = missing[k]
     samples each) put back: evenly spaced epochs, values interpolated linearly from the
     neighbours, flagged bridged (module docstring, item 3). Instant samples: unchanged."""
-    if imu.samples == "instant" or steps.size == 0:
+    if imu.samples == C.INSTANT or steps.size == 0:
         return imu
     t = np.asarray(imu.t_s, dtype=float)
     f = np.asarray(imu.f_b_mps2, dtype=float)
@@ -285,10 +285,10 @@ def condition(master: MasterData, slave: ImuData, max_gap_s: float) -> Condition
         _, mi_drop, _, mi_missing = classify(np.asarray(m_imu.t_s, dtype=float), max_gap_s)
 
     # 3. bridging
-    if s_drop.size and slave.samples != "instant":
+    if s_drop.size and slave.samples != C.INSTANT:
         slave = bridge_means(slave, s_drop, s_missing)
         changed = True
-    if m_imu is not None and mi_drop.size and m_imu.samples != "instant":
+    if m_imu is not None and mi_drop.size and m_imu.samples != C.INSTANT:
         m_imu = bridge_means(m_imu, mi_drop, mi_missing)
         master = dataclasses.replace(master, imu=m_imu)
         changed = True
@@ -382,7 +382,7 @@ def _bridging_sentence(slave_samples: str, master_imu_samples: str | None, gaps:
             continue
         n = sum(g.missing for g in mine)
         samples = slave_samples if stream == "slave" else master_imu_samples
-        if samples in ("mean-prev", "mean-next"):
+        if samples in (C.MEAN_PREV, C.MEAN_NEXT):
             how = ("interval means put back at evenly spaced epochs, interpolated linearly from the "
                    f"neighbours (noise variance x{BRIDGED_VARIANCE_FACTOR:g})")
         else:

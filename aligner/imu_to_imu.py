@@ -138,7 +138,7 @@ def _bridged_on(imu: ImuData, t: np.ndarray, samples: str) -> np.ndarray | None:
         return None
     tm = np.asarray(imu.t_s, dtype=float)
     bad = np.asarray(imu.bridged, dtype=bool)
-    if samples == "instant":
+    if samples == C.INSTANT:
         lo_m, hi_m = tm, tm
         lo, hi = t, t
     else:
@@ -192,7 +192,7 @@ def _data(master: MasterData, slave: ImuData):
     h = float(dt.mean())
     w, f = np.asarray(imu.w_ib_b_radps, dtype=float), np.asarray(imu.f_b_mps2, dtype=float)
     n = len(t)
-    mean = slave.samples != "instant"
+    mean = slave.samples != C.INSTANT
     uniform = is_uniform(t)
     if uniform:
         w1, f1 = derivative(w, h), derivative(f, h)
@@ -234,7 +234,7 @@ def _noise_rate_hz(t_s: np.ndarray, samples: str) -> float:
     noise 2.5 % smaller on every sample: a chi-square per dof of 1.05 on a clean record
     and a sigma 2.5 % small). A uniform record: the mean step either way."""
     dt = np.diff(np.asarray(t_s, dtype=float))
-    if samples == "instant" and not is_uniform(t_s):
+    if samples == C.INSTANT and not is_uniform(t_s):
         return 1.0 / float(np.median(dt))
     return 1.0 / float(np.mean(dt))
 
@@ -286,7 +286,7 @@ COARSE_MIN_CORRELATION = 0.9
 
 def _centres(t: np.ndarray, samples: str) -> np.ndarray:
     """The centres of the cells interval-mean samples at epochs t cover (t for instant)."""
-    if samples == "instant":
+    if samples == C.INSTANT:
         return t
     e = cell_edges(t, samples)
     return 0.5 * (e[:-1] + e[1:])
@@ -300,7 +300,7 @@ def _coarse_time_offset(master: MasterData, slave: ImuData) -> tuple[float, floa
     if master.imu is None:
         return 0.0, 0.0
     t_s, t_m = np.asarray(slave.t_s, dtype=float), np.asarray(master.imu.t_s, dtype=float)
-    if slave.samples != "instant" and not (is_uniform(t_s) and is_uniform(t_m) and math.isclose(
+    if slave.samples != C.INSTANT and not (is_uniform(t_s) and is_uniform(t_m) and math.isclose(
             float(np.mean(np.diff(t_s))), float(np.mean(np.diff(t_m))), rel_tol=1e-9)):
         # interval means stand for their cells' centres: cells of other lengths (another
         # rate, jitter) would otherwise read as a time offset of half their difference

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import earth
-from .columns import IMU_SAMPLES
+from .columns import IMU_SAMPLES, INSTANT, MEAN_PREV
 from .data import NavSolution, NavState
 from .samples import cell_edges
 
@@ -58,7 +58,7 @@ _TOL_POS_M = 1e-8
 _MAX_SWEEPS = 40
 
 
-def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = "instant", *,
+def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = INSTANT, *,
               q0_wxyz=None, return_quaternions: bool = False, gravity: str = "wgs84"):
     """Integrate IMU samples into a navigation solution at every epoch.
 
@@ -172,7 +172,7 @@ def _body_increments(t, f, w, samples):
     t_{k-1} (sum over q gives the body-frame velocity increment)."""
     y = np.concatenate([w, f], axis=1)           # (N, 6): rate channels then force channels
     n_ep = len(t)
-    if samples == "instant":
+    if samples == INSTANT:
         i = np.arange(n_ep - 1)
         m = min(4, n_ep)
         idx, h, vdm = _vandermonde(t, i, _stencil_start(i, n_ep, m), m)
@@ -188,7 +188,7 @@ def _body_increments(t, f, w, samples):
             raise ValueError("interval-mean samples need at least two epochs")
         nodes = cell_edges(t, samples)
         # the node intervals between two epochs (the remaining one lies beyond the record)
-        i = np.arange(1, n_ep) if samples == "mean-prev" else np.arange(0, n_ep - 1)
+        i = np.arange(1, n_ep) if samples == MEAN_PREV else np.arange(0, n_ep - 1)
         inc = y * np.diff(nodes)[:, None]        # exact increments of every node interval
         n_nodes = len(nodes)
         m = min(4, n_nodes)

@@ -542,7 +542,7 @@ def _check_range(t: _Table, c: str, name: str, raw: np.ndarray, si: np.ndarray) 
 
 
 # --- public readers ------------------------------------------------------------------------
-def load_master(source, *, path_hint: str | None = None, imu_samples: str = "instant") -> MasterData:
+def load_master(source, *, path_hint: str | None = None, imu_samples: str = C.INSTANT) -> MasterData:
     """Read and check a master file (docs/formulation.md section 7).
 
     source: a CSV path, or a dict (column name -> 1-D array) checked the same way and
@@ -559,7 +559,7 @@ def load_master(source, *, path_hint: str | None = None, imu_samples: str = "ins
     return master_from_table(_table(source, path_hint), imu_samples)
 
 
-def master_from_table(t: _Table, imu_samples: str = "instant") -> MasterData:
+def master_from_table(t: _Table, imu_samples: str = C.INSTANT) -> MasterData:
     """The checked MasterData of a table (load_master's checks; csv_block for a block of
     a longer file, whose messages quote the file's lines)."""
     found = _resolve(t, C.MASTER_NAV, C.IMU_ACCEL + C.IMU_GYRO)
@@ -582,7 +582,7 @@ def master_from_table(t: _Table, imu_samples: str = "instant") -> MasterData:
     return MasterData(nav=nav, imu=imu, source=t.path, time_origin_s=v[TIME_ORIGIN])
 
 
-def load_imu(source, samples: str = "instant", *, path_hint: str | None = None) -> ImuData:
+def load_imu(source, samples: str = C.INSTANT, *, path_hint: str | None = None) -> ImuData:
     """Read and check a slave IMU file (docs/formulation.md section 7).
 
     source: a CSV path or a dict of arrays (shown as path_hint or "<dict>", as in
@@ -597,7 +597,7 @@ def load_imu(source, samples: str = "instant", *, path_hint: str | None = None) 
     return imu_from_table(_table(source, path_hint), samples)
 
 
-def imu_from_table(t: _Table, samples: str = "instant") -> ImuData:
+def imu_from_table(t: _Table, samples: str = C.INSTANT) -> ImuData:
     """The checked ImuData of a table (load_imu's checks; see master_from_table)."""
     found = _resolve(t, C.IMU)
     v = _values(t, found)
@@ -763,7 +763,7 @@ def _resample_imu_signal(tm, x, t, samples: str) -> np.ndarray:
     """IMU samples x (N, 3) at tm, meaning `samples`, resampled to the epochs t."""
     tm = np.asarray(tm, dtype=float)
     x = np.asarray(x, dtype=float)
-    if samples == "instant":
+    if samples == C.INSTANT:
         out = CubicSpline(tm, x, axis=0)(t)
         knot = np.minimum(np.searchsorted(tm, t), tm.size - 1)
         exact = tm[knot] == t

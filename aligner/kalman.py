@@ -20,6 +20,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import settings as KS
+from .columns import INSTANT, MEAN_NEXT, MEAN_PREV
 from .data import ImuData, MasterData, NavSolution, NavState
 from .gaps import BRIDGED_VARIANCE_FACTOR
 from .generated import kalman as _gen
@@ -52,12 +53,12 @@ def _at_epochs(x, samples: str, t_s=None):
     from .samples import is_uniform
 
     x = np.asarray(x, dtype=float)
-    if t_s is None or samples == "instant" or len(x) < 3 or is_uniform(t_s):
+    if t_s is None or samples == INSTANT or len(x) < 3 or is_uniform(t_s):
         return at_epochs(x, samples, end="hold")
     t = np.asarray(t_s, dtype=float)
     h = np.diff(t)
     out = x.copy()
-    if samples == "mean-prev":      # sample k covers [t_k-1, t_k]: width c_k, c_0 = the first step
+    if samples == MEAN_PREV:      # sample k covers [t_k-1, t_k]: width c_k, c_0 = the first step
         c = np.r_[h[0], h]
         out[:-1] = (c[1:, None] * x[:-1] + c[:-1, None] * x[1:]) / (c[:-1] + c[1:])[:, None]
     else:                           # mean-next: sample k covers [t_k, t_k+1], the last as long as the step before
@@ -816,9 +817,9 @@ def bridged_steps(bridged, samples: str) -> np.ndarray:
     if bridged is None:
         return np.zeros(0, dtype=bool)
     b = np.asarray(bridged, dtype=bool)
-    if samples == "mean-prev":
+    if samples == MEAN_PREV:
         return b[1:].copy()
-    if samples == "mean-next":
+    if samples == MEAN_NEXT:
         return b[:-1].copy()
     return b[1:] | b[:-1]
 

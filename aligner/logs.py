@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .columns import INSTANT
+
 ULOG_OPTIONS = ("slave_imu", "master_imu", "nav", "gaps", "stretch")
 BAG_OPTIONS = ("slave_topic", "master_topic", "master_odom", "master_pose", "master_twist", "twist_frame",
                "origin")
@@ -53,4 +55,4 @@ def read_log(path, *, imu_samples: str | None = None, **options):
     from .rosbag import read_bag
 
     topic = given.pop("slave_topic")
-    return read_bag(p, topic, samples=imu_samples or "instant", **given)
+    return read_bag(p, topic, samples=imu_samples or INSTANT, **given)

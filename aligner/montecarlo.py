@@ -605,7 +605,7 @@ def case_to_dict(c: Case) -> dict:
 # --------------------------------------------------------------- the windowed estimator's growing window
 def growing_window_monte_carlo(scenario="S1", grade="paper", seeds=range(20), times_s=(1.0, 3.0, 10.0, 60.0),
                                heading_deg=0.0, estimate_misalignment=False, estimate_lever_arm=False,
-                               estimate_time_offset=False, imu_samples="instant", **overrides) -> dict:
+                               estimate_time_offset=False, imu_samples=C.INSTANT, **overrides) -> dict:
     """The windowed estimator's growing window over simulated runs (aligner.sim.simulate,
     one per seed): unlike :func:`run_campaign`'s loop (one aligner.estimate per run and
     method, the final estimate and its series), it feeds one aligner.windowed.GrowingWindow

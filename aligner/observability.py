@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import windowed as W
+from .columns import INSTANT
 from .fisher import (  # noqa: F401  (re-exported: the criterion's public names)
     ABSOLUTE_SCALES,
     CONDITION_INDEX_LIMIT,
@@ -101,7 +102,7 @@ REPORT_TIMES_S = (1.0, 3.0, 10.0, 60.0)
 def report(*, scenario: str | None = None, grade: str = "paper", heading_deg: float = 0.0,
            master=None, slave=None, estimate_misalignment=False, estimate_lever_arm=False,
            estimate_time_offset=False, estimate_scale_factor=False, estimate_axis_misalignment=False,
-           times_s=REPORT_TIMES_S, seed: int = 0, imu_samples="instant", vrw_mps_rts=None,
+           times_s=REPORT_TIMES_S, seed: int = 0, imu_samples=INSTANT, vrw_mps_rts=None,
            arw_rad_rts=None) -> dict:
     """The observability table before any estimate.
 

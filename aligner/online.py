@@ -48,6 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .columns import INSTANT, MEAN_PREV
 from .data import ImuData, MasterData, NavSolution
 
 __all__ = ["Differential", "Kalman", "OnlineEstimate"]
@@ -233,7 +234,7 @@ class Differential(_Online):
 
     method = "online differential"
 
-    def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = "instant", backend: str | None = None):
+    def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = INSTANT, backend: str | None = None):
         from .differential import DifferentialSettings
 
         if settings is None:
@@ -468,7 +469,7 @@ class Kalman(_Online):
 
     method = "online kalman"
 
-    def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = "instant", backend: str | None = None):
+    def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = INSTANT, backend: str | None = None):
         from .kalman import KalmanSettings
 
         if settings is None:
@@ -613,7 +614,7 @@ class Kalman(_Online):
         rows_epochs = np.r_[0, np.arange(fc.stride, n, fc.stride)]
         rows_epochs = rows_epochs[:len(out.t_s)]
         j = len(out.t_s) - 1
-        deferred = (self.imu_samples == "mean-prev" and s.estimate_lever_arm and not self._finished
+        deferred = (self.imu_samples == MEAN_PREV and s.estimate_lever_arm and not self._finished
                     and rows_epochs[j] == n - 1 and not (fc.feedback_stride and (n - 1) % fc.feedback_stride == 0))
         if deferred:
             j -= 1

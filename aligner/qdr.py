@@ -107,6 +107,7 @@ from pathlib import Path
 import numpy as np
 from scipy.signal import butter, savgol_filter, sosfiltfilt
 
+from .columns import INSTANT
 from .data import ImuData, MasterData, NavSolution
 from .errors import InputError
 from .io import LIMITS, read_columns
@@ -346,7 +347,7 @@ def load_flight(directory: str | os.PathLike, name: str | None = None) -> QdrFli
         acc = np.column_stack([c["Acc_X"], c["Acc_Y"], c["Acc_Z"]])[keep]
         gyr = np.deg2rad(np.column_stack([c["Gyr_X"], c["Gyr_Y"], c["Gyr_Z"]]))[keep]
         imu = ImuData(t_s=ti.copy(), f_b_mps2=acc @ DOT_TO_BODY.T,
-                      w_ib_b_radps=gyr @ DOT_TO_BODY.T, samples="instant", source=str(p))
+                      w_ib_b_radps=gyr @ DOT_TO_BODY.T, samples=INSTANT, source=str(p))
         imus[k] = imu
         euler[k] = np.deg2rad(np.column_stack([c["Euler_X"], c["Euler_Y"], c["Euler_Z"]]))[keep]
     t_end = {k: imu.t_s[-1] for k, imu in imus.items()}

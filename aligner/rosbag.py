@@ -34,6 +34,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
+from .columns import INSTANT
 from .data import ImuData, MasterData, NavSolution
 from .earth import radii_m
 from .errors import InputError
@@ -144,7 +145,7 @@ def _seconds(stamps_ns, zero_ns: int) -> np.ndarray:
     return (np.asarray(stamps_ns, dtype=np.int64) - np.int64(zero_ns)) * 1e-9
 
 
-def imu_from_messages(msgs, zero_ns: int, samples: str = "instant", source: str = "<bag>") -> ImuData:
+def imu_from_messages(msgs, zero_ns: int, samples: str = INSTANT, source: str = "<bag>") -> ImuData:
     """ImuData (FRD) from [(stamp_ns, sensor_msgs/Imu)] (FLU): y and z negated."""
     t = _seconds([m[0] for m in msgs], zero_ns)
     w = np.array([_xyz(m[1].angular_velocity) for m in msgs], dtype=float) @ D_FLU_FRD
@@ -202,7 +203,7 @@ def nav_from_imu_orientation(msgs, zero_ns: int, origin) -> NavSolution:
 
 def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_odom: str | None = None,
              master_pose: str | None = None, master_twist: str | None = None, twist_frame: str = "body",
-             origin=None, samples: str = "instant") -> BagRecord:
+             origin=None, samples: str = INSTANT) -> BagRecord:
     """Master and slave from a ROS 1 (.bag) or ROS 2 (directory, sqlite3 or MCAP) bag.
 
     slave_topic: a sensor_msgs/Imu topic. The master is one of: master_topic, another

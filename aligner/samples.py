@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .columns import IMU_SAMPLES
+from .columns import IMU_SAMPLES, INSTANT, MEAN_NEXT, MEAN_PREV
 
 
 def _check(samples: str) -> None:
@@ -40,7 +40,7 @@ def _check(samples: str) -> None:
 def _cells(x: np.ndarray, samples: str) -> np.ndarray:
     """The N+1 cell means m_j over [t_{j-1}, t_j], j = 0..N, of interval-mean samples:
     the record's N and the one missing at its open end, extrapolated linearly."""
-    if samples == "mean-prev":       # x_k = m_k; m_N beyond the end
+    if samples == MEAN_PREV:       # x_k = m_k; m_N beyond the end
         return np.concatenate([x, 2 * x[-1:] - x[-2:-1]], axis=0)
     return np.concatenate([2 * x[:1] - x[1:2], x], axis=0)   # mean-next: x_k = m_{k+1}; m_0 before t_0
 
@@ -109,7 +109,7 @@ def _running_integral(t: np.ndarray, x: np.ndarray, samples: str) -> tuple[np.nd
     edges, the open end's cell extrapolated linearly (the module's end rule) and as long
     as its neighbour."""
     m = _cells(x, samples)                                 # N+1 cells
-    if samples == "mean-prev":
+    if samples == MEAN_PREV:
         edges = np.concatenate([[t[0] - (t[1] - t[0])], t, [t[-1] + (t[-1] - t[-2])]])
     else:
         edges = np.concatenate([[t[0] - (t[1] - t[0])], t, [t[-1] + (t[-1] - t[-2])]])
@@ -127,7 +127,7 @@ def _at_epochs_t(t: np.ndarray, x: np.ndarray, samples: str, end: str) -> np.nda
     w = lagrange_weights(edges[idx], t, deriv=1)
     out = _apply(w, idx, X)
     if end == "hold":
-        k_end = -1 if samples == "mean-prev" else 0
+        k_end = -1 if samples == MEAN_PREV else 0
         out[k_end] = x[k_end]
     return out
 
@@ -135,7 +135,7 @@ def _at_epochs_t(t: np.ndarray, x: np.ndarray, samples: str, end: str) -> np.nda
 def _at_midpoints_t(t: np.ndarray, x: np.ndarray, samples: str) -> np.ndarray:
     mid = 0.5 * (t[:-1] + t[1:])
     n = len(t)
-    if samples == "instant":
+    if samples == INSTANT:
         idx = _stencil(n, np.arange(n - 1), 4)
         return _apply(lagrange_weights(t[idx], mid, deriv=0), idx, x)
     edges, X = _running_integral(t, x, samples)
@@ -158,7 +158,7 @@ def at_epochs(x, samples: str, order: int = 2, end: str = "extrapolate", t_s=Non
         raise ValueError(f"end must be 'extrapolate' or 'hold', got {end!r}")
     _check(samples)
     x = np.asarray(x, dtype=float)
-    if samples == "instant" or len(x) < 2:
+    if samples == INSTANT or len(x) < 2:
         return x.copy() if order == 4 else x
     if t_s is not None and len(x) >= 3 and not is_uniform(t_s):
         return _at_epochs_t(np.asarray(t_s, dtype=float), x, samples, end)
@@ -168,8 +168,8 @@ def at_epochs(x, samples: str, order: int = 2, end: str = "extrapolate", t_s=Non
         k = np.arange(1, len(x) - 2)
         out[1:len(x) - 2] = (-m[k - 1] + 7 * m[k] + 7 * m[k + 1] - m[k + 2]) / 12.0
     # the open end, 0.5 (x_end + (2 x_end - x_next)), written as the O(h^2) extrapolation
-    k_end = -1 if samples == "mean-prev" else 0
-    nxt = -2 if samples == "mean-prev" else 1
+    k_end = -1 if samples == MEAN_PREV else 0
+    nxt = -2 if samples == MEAN_PREV else 1
     out[k_end] = x[k_end] if end == "hold" else 1.5 * x[k_end] - 0.5 * x[nxt]
     return out
 
@@ -189,7 +189,7 @@ def at_midpoints(x, samples: str, order: int = 2, t_s=None) -> np.ndarray:
     n = len(x)
     if t_s is not None and n >= 4 and not is_uniform(t_s):
         return _at_midpoints_t(np.asarray(t_s, dtype=float), x, samples)
-    if samples == "instant":
+    if samples == INSTANT:
         if order == 2 or n < 4:
             return 0.5 * (x[:-1] + x[1:])
         out = np.empty((n - 1,) + x.shape[1:])
@@ -197,7 +197,7 @@ def at_midpoints(x, samples: str, order: int = 2, t_s=None) -> np.ndarray:
         out[0] = (3 * x[0] + 6 * x[1] - x[2]) / 8.0
         out[-1] = (-x[-3] + 6 * x[-2] + 3 * x[-1]) / 8.0
         return out
-    cells = x[1:] if samples == "mean-prev" else x[:-1]  # the mean over [t_k, t_k+1]
+    cells = x[1:] if samples == MEAN_PREV else x[:-1]  # the mean over [t_k, t_k+1]
     if order == 2 or n < 4:
         return cells
     out = cells.copy()
@@ -211,9 +211,9 @@ def cell_edges(t_s, samples: str) -> np.ndarray:
     mean-next: (t_0, ..., t_{N-1}, t_{N-1} + (t_{N-1} - t_{N-2})): the interval at the
     open end is taken as long as its neighbour. Needs N >= 2."""
     t = np.asarray(t_s, dtype=float)
-    if samples == "mean-prev":
+    if samples == MEAN_PREV:
         return np.concatenate([[t[0] - (t[1] - t[0])], t])
-    if samples == "mean-next":
+    if samples == MEAN_NEXT:
         return np.concatenate([t, [t[-1] + (t[-1] - t[-2])]])
     raise ValueError(f"cell edges are for interval means (mean-prev, mean-next), got {samples!r}")
 

@@ -94,7 +94,7 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from . import earth
-from .columns import IMU_SAMPLES
+from .columns import IMU_SAMPLES, INSTANT, MEAN_NEXT, MEAN_PREV
 from .data import ImuData, MasterData, NavSolution, Truth
 from .grades import (  # noqa: F401  (GRADES and the unit constants: re-exported)
     DEG,
@@ -489,11 +489,11 @@ def sample_rates(fn: Callable, t_s, samples: str, step_s: float, breakpoints_s=(
     out = []
     for c0 in range(0, len(t), chunk):
         tc = t[c0:c0 + chunk]
-        if samples == "instant":
+        if samples == INSTANT:
             out.append(fn(tc))
         else:
             h = step_s[c0:c0 + chunk] if per_sample else step_s
-            a = tc - h if samples == "mean-prev" else tc
+            a = tc - h if samples == MEAN_PREV else tc
             nodes = a[:, None] + (h[:, None] if per_sample else h) * _GS[None, :]
             vals = fn(nodes.ravel()).reshape(len(tc), len(_GS), -1)
             mean = np.einsum("nqd,q->nd", vals, _GW)
@@ -907,10 +907,10 @@ def _sample_nodes(t, samples, h, breakpoints_s):
     (M,), weights (M,), sample index (M,)); the mean of sample k is the sum of its
     weights times the function at its nodes."""
     n = len(t)
-    if samples == "instant":
+    if samples == INSTANT:
         return t.copy(), np.ones(n), np.arange(n)
     hh = np.broadcast_to(np.asarray(h, dtype=float), (n,))
-    a = t - hh if samples == "mean-prev" else t
+    a = t - hh if samples == MEAN_PREV else t
     nodes = a[:, None] + hh[:, None] * _GS[None, :]
     wts = np.broadcast_to(_GW, nodes.shape)
     which = np.repeat(np.arange(n), len(_GS)).reshape(n, -1)
@@ -1200,9 +1200,9 @@ class _Plan:
             u[1 - i0] = abs(u[1 - i0])
         s = np.arange(i0 - 1, i1 + 1) / rate + u
         t = s[1:-1]
-        if self.samples == "mean-prev":
+        if self.samples == MEAN_PREV:
             return t, t - s[:-2]
-        if self.samples == "mean-next":
+        if self.samples == MEAN_NEXT:
             return t, s[2:] - t
         return t, 1.0 / rate
 
@@ -1461,7 +1461,7 @@ _SIMULATE_DOC = """
 
 
 def simulate(scenario="S1", heading_deg=0.0, grade="paper", duration_s=None, rate_hz=100.0,
-             seed=None, imu_samples="instant", progress: Callable | None = None, gravity: str = "wgs84",
+             seed=None, imu_samples=INSTANT, progress: Callable | None = None, gravity: str = "wgs84",
              **overrides) -> Simulation:
     plan = _Plan(scenario, heading_deg, grade, duration_s, rate_hz, seed, imu_samples, None, dict(overrides), gravity)
     nav, ideal, t, f_s, w_s, bias_acc, bias_gyro = plan.chunk(0, plan.n_ep, progress)
@@ -1528,7 +1528,7 @@ class SimulationStream:
 
 
 def simulate_stream(scenario="S1", heading_deg=0.0, grade="paper", duration_s=None, rate_hz=100.0,
-                    seed=None, imu_samples="instant", chunk_epochs: int = CHUNK_EPOCHS,
+                    seed=None, imu_samples=INSTANT, chunk_epochs: int = CHUNK_EPOCHS,
                     piece_s: float = STREAM_PIECE_S, gravity: str = "wgs84", **overrides) -> SimulationStream:
     if int(chunk_epochs) < 2:
         raise ValueError(f"chunk_epochs must be >= 2, got {chunk_epochs}")

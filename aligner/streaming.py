@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .columns import IMU_SAMPLES
+from .columns import IMU_SAMPLES, INSTANT, MEAN_PREV
 from .data import ImuData, NavSolution, NavState
 from .earth import POLE_MARGIN_RAD
 from .generated import bias_solve as _bias
@@ -212,8 +212,8 @@ def increment_polys(samples, t, f, w, k):
     increment_polys)."""
     t_prev = t[k - 1]
     dt = t[k] - t_prev
-    instant = samples == "instant"
-    mean_prev = samples == "mean-prev"
+    instant = samples == INSTANT
+    mean_prev = samples == MEAN_PREV
     avail = k + 1 if instant else (k + 2 if mean_prev else k + 1)
     m = min(avail, 4)
     uniform = m == 4
@@ -331,7 +331,7 @@ def _step(samples, t, f, w, k, q, v, lat, lon, h, vp, latp, hp, gravity="wgs84")
     return tuple(x / nrm for x in qq), tuple(vn), lat_new, lon_new, h_new
 
 
-def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = "instant", *,
+def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = INSTANT, *,
               q0_wxyz=None, return_quaternions: bool = False, gravity: str = "wgs84"):
     """Streaming (causal) strapdown of the C runtime (module docstring).
 

@@ -57,6 +57,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
+from .columns import INSTANT, MEAN_PREV
 from .data import ImuData, MasterData, NavSolution
 from .earth import radii_m
 from .errors import InputError
@@ -192,7 +193,7 @@ def imu_from_sensor_combined(data: dict, start_us: int, *, path="<ulog>", gaps: 
     t = seconds(t_us[keep], start_us)
     w = _vec(data, "gyro_rad")[keep]
     f = _vec(data, "accelerometer_m_s2")[keep]
-    return _finish_imu(path, topic, t, f, w, "mean-prev", gaps, notes)
+    return _finish_imu(path, topic, t, f, w, MEAN_PREV, gaps, notes)
 
 
 def imu_from_vehicle_imu(data: dict, start_us: int, *, path="<ulog>", instance: int = 0,
@@ -218,7 +219,7 @@ def imu_from_vehicle_imu(data: dict, start_us: int, *, path="<ulog>", instance: 
     w = _vec(data, "delta_angle")[keep] / dta_s[:, None]
     f = _vec(data, "delta_velocity")[keep] / dtv_s[:, None]
     notes["device_id"] = {"gyro": int(data["gyro_device_id"][-1]), "accel": int(data["accel_device_id"][-1])}
-    return _finish_imu(path, topic, t, f, w, "mean-prev", gaps, notes)
+    return _finish_imu(path, topic, t, f, w, MEAN_PREV, gaps, notes)
 
 
 def imu_from_sensor_gyro_accel(gyro: dict, accel: dict, start_us: int, *, path="<ulog>", instance: int = 0,
@@ -244,7 +245,7 @@ def imu_from_sensor_gyro_accel(gyro: dict, accel: dict, start_us: int, *, path="
     t, w = t[inside], w[inside]
     f = np.column_stack([np.interp(t, ta, fa[:, i]) for i in range(3)])
     notes["device_id"] = {"gyro": int(gyro["device_id"][-1]), "accel": int(accel["device_id"][-1])}
-    return _finish_imu(path, topic, t, f, w, "instant", gaps, notes)
+    return _finish_imu(path, topic, t, f, w, INSTANT, gaps, notes)
 
 
 def read_imu(path, instance: int | None = None, *, gaps: str = "fill", notes: dict | None = None) -> ImuData:

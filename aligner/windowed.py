@@ -440,9 +440,9 @@ def step_variance(bridged, samples: str) -> np.ndarray | None:
     from .gaps import BRIDGED_VARIANCE_FACTOR
 
     v = np.where(b, BRIDGED_VARIANCE_FACTOR, 1.0)
-    if samples == "mean-prev":
+    if samples == C.MEAN_PREV:
         return v[1:].copy()
-    if samples == "mean-next":
+    if samples == C.MEAN_NEXT:
         return v[:-1].copy()
     return 0.5 * (v[:-1] + v[1:])
 
@@ -518,7 +518,7 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
     # every conversion on the real steps (identical to the uniform formulas on a uniform grid)
     fs = at_epochs(slave.f_b_mps2, slave.samples, order=4, t_s=t)
     if need_kinematics:
-        kin = master_kinematics(m, t, m.imu.samples if m.imu is not None else "instant", gravity)
+        kin = master_kinematics(m, t, m.imu.samples if m.imu is not None else C.INSTANT, gravity)
     else:
         z = np.zeros((n, 3))
         kin = dict(f=z, f1=z, f2=z, w=z, w1=z, w2=z)
@@ -531,7 +531,7 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
 
     t_mid = 0.5 * (t[:-1] + t[1:])
     rpy_mid = resample_master(MasterData(nav=nav, imu=None, source=m.source), t_mid, attitude="spline").nav.rpy_rad
-    inst = lambda x: at_midpoints(x, "instant", order=4, t_s=t)  # noqa: E731
+    inst = lambda x: at_midpoints(x, C.INSTANT, order=4, t_s=t)  # noqa: E731
     mids = np.concatenate([rpy_mid, inst(nav.v_ned_mps), inst(nav.lat_rad[:, None]), inst(nav.h_m[:, None]),
                            at_midpoints(slave.f_b_mps2, slave.samples, order=4, t_s=t), inst(eps), inst(dv),
                            0.5 * (dp[:-1] + dp[1:])] + [inst(kin[k]) for k in ("w", "w1", "w2", "f", "f1", "f2")],

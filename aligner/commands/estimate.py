@@ -28,7 +28,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ..columns import IMU_SAMPLES
+from ..columns import IMU_SAMPLES, INSTANT
 from ..output import atomic_dir, check_outputs
 from ..progress import ProgressBar
 from .options import parse_set, refuse
@@ -185,7 +185,7 @@ def load_sources(args):
     # two CSV files: read a window at a time by the estimate (aligner.chunks), never whole
     from ..chunks import CsvRecord
 
-    record = CsvRecord(args.master, args.slave, args.imu_samples or "instant")
+    record = CsvRecord(args.master, args.slave, args.imu_samples or INSTANT)
     return record.master, record.slave, {}, inputs
 
 

@@ -21,7 +21,7 @@ import json
 import math
 import sys
 
-from ..columns import IMU_SAMPLES
+from ..columns import IMU_SAMPLES, INSTANT
 from .options import refuse
 
 #: display factor and unit per unknown group
@@ -44,7 +44,7 @@ def register(sub) -> None:
     p.add_argument("--heading", type=float, default=None, help="initial heading for --scenario, deg (default 0)")
     p.add_argument("--vrw", type=float, default=None, help="accelerometer noise density, m/s/sqrt(s)")
     p.add_argument("--arw", type=float, default=None, help="gyro noise density, rad/sqrt(s)")
-    p.add_argument("--imu-samples", default="instant", choices=IMU_SAMPLES)
+    p.add_argument("--imu-samples", default=INSTANT, choices=IMU_SAMPLES)
     p.add_argument("--times", default="1,3,10,60", help="window lengths, s, comma-separated")
     p.add_argument("--estimate-misalignment", action="store_true", help="mounting misalignment mu unknown")
     p.add_argument("--estimate-lever-arm", action="store_true", help="lever arm unknown")

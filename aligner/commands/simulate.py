@@ -31,7 +31,7 @@ import os
 
 import numpy as np
 
-from ..columns import IMU_SAMPLES
+from ..columns import IMU_SAMPLES, INSTANT
 from ..output import check_dir
 from ..progress import ProgressBar
 from .options import parse_set
@@ -55,7 +55,7 @@ def register(sub) -> None:
                    help="record length, s (default 60, or the segments' total)")
     p.add_argument("--rate-hz", type=float, default=100.0, help="IMU and navigation rate, Hz (default 100)")
     p.add_argument("--seed", type=int, default=None, help="seed of every random draw (default: fresh, recorded in truth.json)")
-    p.add_argument("--imu-samples", default="instant", choices=IMU_SAMPLES,
+    p.add_argument("--imu-samples", default=INSTANT, choices=IMU_SAMPLES,
                    help="what an IMU sample means, for both IMUs (default instant)")
     p.add_argument("--lat-deg", type=float, default=None, help="start latitude, deg (default 35.7)")
     p.add_argument("--lon-deg", type=float, default=None, help="start longitude, deg (default 51.4)")

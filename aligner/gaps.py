@@ -117,6 +117,27 @@ def integrated_variance_factor(m) -> np.ndarray:
     return (np.asarray(m, dtype=float) + 4.0) / 2.0
 
 
+def bridged_step_variance(bridged, samples: str) -> np.ndarray | None:
+    """(N-1,) the noise variance of each step [t_k, t_k+1] over a measured step's, from
+    the bridged flags (N,) of ImuData.bridged (None, or no sample flagged: None). A step
+    integrates the sample covering it: mean-prev sample k+1, mean-next sample k, and for
+    instant samples the two at its ends, half each (the INS and the models interpolate
+    between samples); a bridged sample's error variance is BRIDGED_VARIANCE_FACTOR times
+    a measured one's, so the step's is that factor (instant: the mean of its two ends'
+    factors). A step whose factor exceeds 1 is one a bridged sample enters."""
+    if bridged is None:
+        return None
+    b = np.asarray(bridged, dtype=bool)
+    if not b.any():
+        return None
+    v = np.where(b, BRIDGED_VARIANCE_FACTOR, 1.0)
+    if samples == C.MEAN_PREV:
+        return v[1:].copy()
+    if samples == C.MEAN_NEXT:
+        return v[:-1].copy()
+    return 0.5 * (v[:-1] + v[1:])
+
+
 @dataclass
 class Gap:
     """A drop-out or gap in one stream.

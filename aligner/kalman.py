@@ -20,9 +20,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import settings as KS
-from .columns import INSTANT, MEAN_NEXT, MEAN_PREV
+from .columns import INSTANT, MEAN_PREV
 from .data import ImuData, MasterData, NavSolution, NavState
-from .gaps import BRIDGED_VARIANCE_FACTOR
+from .gaps import BRIDGED_VARIANCE_FACTOR, bridged_step_variance
 from .generated import kalman as _gen
 from .generated import kalman_ext as _gen_ext
 from .generated import kalman_ext_state as E
@@ -810,18 +810,15 @@ def feedback_epochs(meas: np.ndarray, stride: int, feedback_stride: int) -> np.n
 
 
 def bridged_steps(bridged, samples: str) -> np.ndarray:
-    """(N-1,) booleans: the steps [t_k, t_k+1] a bridged sample enters. Instant samples
-    enter the two steps either side (the INS and the model interpolate between samples);
-    mean-prev sample k is the mean over step k-1, mean-next sample k over step k. All
-    False without flags (bridged None)."""
-    if bridged is None:
+    """(N-1,) booleans: the steps [t_k, t_k+1] a bridged sample enters (the steps whose
+    variance factor aligner.gaps.bridged_step_variance puts above 1: instant samples
+    enter the two steps either side, mean-prev sample k the step k-1, mean-next sample k
+    the step k). Empty without a flagged sample. The filter gives such a step the whole
+    BRIDGED_VARIANCE_FACTOR (:func:`bridged_psd`), an instant step's too."""
+    v = bridged_step_variance(bridged, samples)
+    if v is None:
         return np.zeros(0, dtype=bool)
-    b = np.asarray(bridged, dtype=bool)
-    if samples == MEAN_PREV:
-        return b[1:].copy()
-    if samples == MEAN_NEXT:
-        return b[:-1].copy()
-    return b[1:] | b[:-1]
+    return v > 1.0
 
 
 def bridged_psd(q_psd) -> np.ndarray:

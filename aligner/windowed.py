@@ -25,6 +25,7 @@ import numpy as np
 
 from . import columns as C
 from .data import ImuData, MasterData, NavState
+from .gaps import bridged_step_variance
 from .grades import noise_densities
 from .metrics import robust_std
 from .result import EstimateResult, build_result
@@ -389,7 +390,7 @@ class WindowedData:
     densities used. c_bn_start: (N-1, 3, 3) C_b^n at the start of each step (set_noise
     resolves the noise in body axes with it). step_variance: (N-1,) the variance of each
     step's noise over that of a step of measured samples (1, or more for a step that
-    integrates a bridged sample: :func:`step_variance`); None = all 1.
+    integrates a bridged sample: :func:`aligner.gaps.bridged_step_variance`); None = all 1.
     """
 
     t_s: np.ndarray
@@ -423,28 +424,6 @@ class WindowedData:
     def step_weight(self) -> np.ndarray:
         """(N-1,) dt_k times the step's variance factor: Q_k = N^2 dt_k v_k, s."""
         return self.dt_s if self.step_variance is None else self.dt_s * self.step_variance
-
-
-def step_variance(bridged, samples: str) -> np.ndarray | None:
-    """(N-1,) the noise variance of each step over a measured step's, from the slave's
-    bridged flags (N,) (None: no bridged sample, returns None). A step [t_k, t_k+1]
-    integrates the sample covering it: mean-prev sample k+1, mean-next sample k, and for
-    instant samples the two at its ends, half each; a bridged sample's error variance is
-    aligner.gaps.BRIDGED_VARIANCE_FACTOR times a measured one's, so the step's is that factor
-    (instant: the mean of its two ends' factors)."""
-    if bridged is None:
-        return None
-    b = np.asarray(bridged, dtype=bool)
-    if not b.any():
-        return None
-    from .gaps import BRIDGED_VARIANCE_FACTOR
-
-    v = np.where(b, BRIDGED_VARIANCE_FACTOR, 1.0)
-    if samples == C.MEAN_PREV:
-        return v[1:].copy()
-    if samples == C.MEAN_NEXT:
-        return v[:-1].copy()
-    return 0.5 * (v[:-1] + v[1:])
 
 
 #: master steps left out at each end of a resampled master (slave_errors): the rotation
@@ -498,7 +477,7 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
     """Slave INS, errors and the per-epoch CasADi inputs (see WindowedData).
 
     The slave's epochs may be at any steps (jitter, bridged drop-outs: every step uses its
-    own; bridged flags weigh the steps, :func:`step_variance`); the master is resampled
+    own; bridged flags weigh the steps, :func:`aligner.gaps.bridged_step_variance`); the master is resampled
     to them. n_acc (m/s/sqrt(s)), n_gyro (rad/sqrt(s)): (3,) noise densities; None:
     estimated from the record (see :func:`estimate_noise`)."""
     from .rotations import dcm_from_euler
@@ -539,7 +518,7 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
     c = dcm_from_euler(nav.rpy_rad[:-1])
     data = WindowedData(t_s=t, nodes=np.ascontiguousarray(nodes), mids=np.ascontiguousarray(mids),
                         wsqrt=np.zeros((n - 1, 6, 6)), dt_s=dt, n_acc=None, n_gyro=None, noise_source=noise_source,
-                        c_bn_start=c, step_variance=step_variance(slave.bridged, slave.samples))
+                        c_bn_start=c, step_variance=bridged_step_variance(slave.bridged, slave.samples))
     if n_acc is None or n_gyro is None:
         na, ng = estimate_noise(data)
         n_acc = na if n_acc is None else n_acc

@@ -33,8 +33,9 @@ Stamps below ABSOLUTE_TIME_S (e.g. a record counted from 0) are read as they are
 (its spacing at 1.7e9 is 2.4e-7 s), so the text of a CSV time field is split into whole
 seconds (int64, exact) and fraction: time_origin_s = the first stamp's whole second and
 t_s = (whole - origin) + fraction, exact to the float64 spacing of the relative time
-(1e-15 s over an hour). The writers put the origin back the same way, so a file
-round-trips to 1e-15 s (:func:`split_seconds`, :func:`format_seconds`). A dict of arrays
+(1e-15 s over an hour). The writers put the origin back the same way (aligner.row_writer.format_times:
+the whole seconds, then the fraction's shortest decimal), so a file round-trips bit for
+bit (:func:`split_seconds`). A dict of arrays
 holds float64 already: large stamps get the same origin, t_s = t - origin (exact), but
 what float64 lost on the way in stays lost.
 
@@ -56,6 +57,7 @@ from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 from . import columns as C
 from .data import ImuData, MasterData, NavSolution
 from .errors import InputError, where
+from .row_writer import RowWriter
 from .samples import cell_edges
 
 #: Largest magnitude accepted per column, in SI units (rad, rad/s, m/s^2). Beyond these a
@@ -91,8 +93,6 @@ _ANGLE_SLACK_RAD = 1e-9
 #: 'pitch_rad' ~ 'yaw_rad' only 0.62.
 _MISSPELT_RATIO = 0.75
 
-#: CSV number format: 17 significant digits round-trip every float64 exactly.
-FLOAT_FORMAT = "%.17g"
 
 _DEG_TO_RAD = {deg: rad for rad, deg in C.DEGREE_VARIANTS.items()}
 
@@ -198,28 +198,6 @@ def split_seconds(texts) -> tuple[np.ndarray, np.ndarray]:
         w = int(d.to_integral_value(rounding=decimal.ROUND_FLOOR))
         whole[k], frac[k] = w, float(d - w)
     return whole, frac
-
-
-#: decimals written for the fraction of an absolute stamp
-FRACTION_DIGITS = 17
-
-
-def seconds_columns(origin_s: float, t_s) -> tuple[np.ndarray, np.ndarray]:
-    """Absolute stamps origin_s + t_s (origin a whole number, t_s (n,) relative) as
-    (whole seconds (n,), fraction in units of 10^-FRACTION_DIGITS s (n,)), both float64
-    holding integers, for the row format "%d.%017d": the fraction to 1e-16 s."""
-    t = np.asarray(t_s, dtype=float)
-    w = np.floor(t)
-    digits = np.rint((t - w) * 10.0 ** FRACTION_DIGITS)   # t - w is exact
-    carry = digits >= 10.0 ** FRACTION_DIGITS
-    return float(int(origin_s)) + w + carry, np.where(carry, 0.0, digits)
-
-
-def format_seconds(origin_s: float, t_s) -> list[str]:
-    """Absolute stamps origin_s + t_s as decimal text with no loss: the whole seconds
-    exact, FRACTION_DIGITS decimals (what :func:`split_seconds` reads back)."""
-    w, d = seconds_columns(origin_s, t_s)
-    return [f"{int(a)}.{int(b):0{FRACTION_DIGITS}d}" for a, b in zip(w, d)]
 
 
 def stamp_text(origin_s: float, t_s: float) -> str:
@@ -788,20 +766,13 @@ WRITE_CHUNK_ROWS = 20_000
 def _write(path, cols: tuple[str, ...], data: np.ndarray, progress=None, time_origin_s: float = 0.0) -> None:
     """One header row, then the rows in FLOAT_FORMAT; progress(fraction) after each chunk.
     time_origin_s: when not 0, the first column is relative time written as absolute
-    stamps (format_seconds). Atomic (aligner.output.atomic_file): a failed write leaves
-    no partial file, and the error is an OutputError naming the file."""
-    from .output import atomic_file
-
-    with atomic_file(path, newline="") as fh:
-        fh.write(",".join(cols) + "\n")
+    stamps (aligner.row_writer.format_times, the one absolute-time format of every CSV
+    aligner writes). Atomic (aligner.output.atomic_file): a failed write leaves no
+    partial file, and the error is an OutputError naming the file."""
+    with RowWriter(path, cols, time_origin_s) as out:
         for c0 in range(0, len(data), WRITE_CHUNK_ROWS):
             chunk = data[c0:c0 + WRITE_CHUNK_ROWS]
-            if not time_origin_s:
-                np.savetxt(fh, chunk, fmt=FLOAT_FORMAT, delimiter=",")
-            else:
-                w, d = seconds_columns(time_origin_s, chunk[:, 0])
-                row = f"%d.%0{FRACTION_DIGITS}d" + ("," + FLOAT_FORMAT) * (chunk.shape[1] - 1)
-                np.savetxt(fh, np.column_stack([w, d, chunk[:, 1:]]), fmt=row)
+            out.write(chunk[:, 0], chunk[:, 1:])
             if progress is not None:
                 progress(min(1.0, (c0 + WRITE_CHUNK_ROWS) / len(data)))
 
@@ -810,8 +781,8 @@ def write_master_csv(path, master: MasterData, progress=None) -> None:
     """Write a master file: MASTER_NAV columns (SI, radians), then the master IMU's
     IMU_ACCEL + IMU_GYRO if present (its epochs must be the navigation epochs). Numbers
     with 17 significant digits, so load_master reads back the same float64 bits; with a
-    time_origin_s the time column holds absolute stamps (whole seconds and 17 decimals),
-    read back to 1e-15 s.
+    time_origin_s the time column holds absolute stamps (aligner.row_writer.format_times),
+    read back bit for bit.
     progress: optional callable taking the fraction written (0..1)."""
     nav = master.nav
     cols = C.MASTER_NAV

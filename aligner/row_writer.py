@@ -8,7 +8,7 @@ seconds and the fraction formatted separately, e.g. "1700000000.123456789": the
 fraction is t_s - floor(t_s) (exact in float64 for t_s >= 0) in its shortest decimal
 that reads back to the same double, so (whole - origin) + float("0." + digits) is t_s
 bit for bit. With time_origin_s = 0 the time is written like every other column
-(aligner.io.FLOAT_FORMAT, '%.17g', which also round-trips every float64).
+(FLOAT_FORMAT, '%.17g', which also round-trips every float64).
 
 Use `RowWriter(path, columns, time_origin_s)` as a context manager and `write(t_s,
 values)` for each chunk; the file is written atomically (aligner.output.atomic_file).
@@ -19,7 +19,9 @@ import io
 
 import numpy as np
 
-from .io import FLOAT_FORMAT
+#: CSV number format: 17 significant digits round-trip every float64 exactly (every
+#: writer's, aligner.io's too).
+FLOAT_FORMAT = "%.17g"
 
 
 def format_times(t_s, time_origin_s: float = 0.0) -> list[str]:

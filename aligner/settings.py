@@ -187,6 +187,14 @@ def choice_setting(default, doc: str, allowed_type) -> Any:
     return setting(default, doc, check=choice(allowed), choices=allowed)
 
 
+#: the check of a white-noise density (vrw_mps_rts, arw_rad_rts), one rule for every
+#: method: None, or a number or 3 numbers > 0. Zero is refused: every accelerometer and
+#: gyro has white noise, and a zero density makes the least-squares weighting (1 / N^2)
+#: singular and gives the Kalman filter no process noise in that channel, so it would
+#: trust the slave INS there without bound.
+WHITE_NOISE_DENSITY: Check = optional(vector3(strict=True))
+
+
 # ------------------------------------------------------------------------- the base class
 @dataclasses.dataclass(frozen=True)
 class Settings:
@@ -337,10 +345,10 @@ class LeastSquaresSettings(RecordSettings):
                                 check=optional(grade_name), choices=tuple(GRADES))
     vrw_mps_rts: float | list | None = setting(
         None, "accelerometer white-noise density (velocity random walk), None = the grade's or estimated",
-        unit="m/s/sqrt(s)", check=optional(vector3(strict=True)))
+        unit="m/s/sqrt(s)", check=WHITE_NOISE_DENSITY)
     arw_rad_rts: float | list | None = setting(
         None, "gyro white-noise density (angle random walk), None = the grade's or estimated",
-        unit="rad/sqrt(s)", check=optional(vector3(strict=True)))
+        unit="rad/sqrt(s)", check=WHITE_NOISE_DENSITY)
     noise_std_acc_mps2: float | list | None = setting(
         None, "accelerometer per-sample noise std (density = std / sqrt(rate))", unit="m/s^2",
         check=optional(vector3(strict=True)))
@@ -450,9 +458,9 @@ class KalmanSettings(RecordSettings):
                                 "bias prior scaled from it", check=optional(grade_name),
                                 choices=tuple(GRADES))
     arw_rad_rts: float | list | None = setting(None, "gyro white-noise density, None = the grade's or estimated",
-                                               unit="rad/sqrt(s)", check=optional(vector3(strict=False)))
+                                               unit="rad/sqrt(s)", check=WHITE_NOISE_DENSITY)
     vrw_mps_rts: float | list | None = setting(None, "accelerometer white-noise density, None = the grade's or "
-                                               "estimated", unit="m/s/sqrt(s)", check=optional(vector3(strict=False)))
+                                               "estimated", unit="m/s/sqrt(s)", check=WHITE_NOISE_DENSITY)
     rw_bias_gyro_radps_rts: float | list = setting(0.0, "gyro bias random walk, 0 = constant biases",
                                                    unit="rad/s/sqrt(s)", check=vector3(strict=False))
     rw_bias_acc_mps2_rts: float | list = setting(0.0, "accelerometer bias random walk, 0 = constant biases",

@@ -63,6 +63,10 @@ def test_differential_garbage_is_refused_naming_the_setting(kwargs, name):
     ("kalman", {"sigma_velocity_mps": -1.0}, "sigma_velocity_mps"),
     ("kalman", {"measurements": "velocity+velocity"}, "measurements"),
     ("kalman", {"sigma_misalignment_rad": 0.0}, "sigma_misalignment_rad"),
+    # a zero white-noise density is refused by every method alike (settings.WHITE_NOISE_DENSITY)
+    ("windowed", {"arw_rad_rts": 0.0}, "arw_rad_rts"),
+    ("kalman", {"arw_rad_rts": 0.0}, "arw_rad_rts"),
+    ("kalman", {"vrw_mps_rts": [1e-3, 0.0, 1e-3]}, "vrw_mps_rts"),
 ])
 def test_other_methods_refuse_garbage_naming_the_setting(method, kwargs, name):
     with pytest.raises(ValueError, match=f"^{name} must be"):

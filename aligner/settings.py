@@ -290,6 +290,24 @@ def refuse_axis_matrices(settings, method: str) -> None:
 #: (aligner.grades holds them: one source for the simulator and the estimators)
 
 
+def flexure_freq_setting() -> Any:
+    """The flexure_freq_hz field of every method with a flexure model (declared here once)."""
+    return setting(FLEXURE_FREQ_HZ, "flexure natural (stiffness) frequency per body axis (2nd-order Gauss-Markov; "
+                   "docs/sensor-model.md section 6)", unit="Hz", check=vector3(strict=True, hi=1e3, unit="Hz"))
+
+
+def flexure_damping_setting() -> Any:
+    """The flexure_damping field of every method with a flexure model."""
+    return setting(FLEXURE_DAMPING, "flexure damping ratio per body axis (docs/sensor-model.md section 6)",
+                   check=vector3(strict=True, hi=10.0))
+
+
+def flexure_sigma_setting() -> Any:
+    """The flexure_sigma_rad field of every method with a flexure model."""
+    return setting(FLEXURE_SIGMA_RAD, "stationary one-sigma flexure angle per body axis (docs/sensor-model.md "
+                   "section 6)", unit="rad", check=vector3(strict=True, hi=0.1, unit="rad"))
+
+
 # ------------------------------------------------------------------------- differential
 @dataclasses.dataclass(frozen=True)
 class DifferentialSettings(RecordSettings):
@@ -395,13 +413,9 @@ class WindowedSettings(LeastSquaresSettings):
     flexure: Flexure = choice_setting(
         "none", "flexure of the slave against the master: none, or a 2nd-order Gauss-Markov angle per axis "
         "treated as a nuisance (its coloured residuals in the covariance: aligner.windowed, Flexure)", Flexure)
-    flexure_freq_hz: float | list = setting(
-        FLEXURE_FREQ_HZ, "flexure natural (stiffness) frequency per body axis (2nd-order Gauss-Markov)", unit="Hz",
-        check=vector3(strict=True, hi=1e3, unit="Hz"))
-    flexure_damping: float | list = setting(FLEXURE_DAMPING, "flexure damping ratio per body axis",
-                                            check=vector3(strict=True, hi=10.0))
-    flexure_sigma_rad: float | list = setting(FLEXURE_SIGMA_RAD, "stationary one-sigma flexure angle per body axis",
-                                              unit="rad", check=vector3(strict=True, hi=0.1, unit="rad"))
+    flexure_freq_hz: float | list = flexure_freq_setting()
+    flexure_damping: float | list = flexure_damping_setting()
+    flexure_sigma_rad: float | list = flexure_sigma_setting()
 
 
 # ------------------------------------------------------------------------- imu
@@ -487,16 +501,9 @@ class KalmanSettings(RecordSettings):
     flexure: Flexure = choice_setting(
         "none", "the slave's flexure relative to the master: none, or a second-order Gauss-Markov angle per body "
         "axis carried as 6 nuisance states (theta, theta'; docs/sensor-model.md section 6)", Flexure)
-    flexure_freq_hz: float | list = setting(
-        FLEXURE_FREQ_HZ, "flexure natural (stiffness) frequency per body axis (docs/sensor-model.md section 6)",
-        unit="Hz", check=vector3(strict=True, hi=1e3, unit="Hz"))
-    flexure_damping: float | list = setting(
-        FLEXURE_DAMPING, "flexure damping ratio per body axis (docs/sensor-model.md section 6)",
-        check=vector3(strict=True, hi=10.0))
-    flexure_sigma_rad: float | list = setting(
-        FLEXURE_SIGMA_RAD, "stationary one-sigma flexure angle per body axis (docs/sensor-model.md section 6)",
-        unit="rad",
-        check=vector3(strict=True, hi=0.1, unit="rad"))
+    flexure_freq_hz: float | list = flexure_freq_setting()
+    flexure_damping: float | list = flexure_damping_setting()
+    flexure_sigma_rad: float | list = flexure_sigma_setting()
     sigma_misalignment_rad: float | list = setting(1e-2, "prior sigma of mu", unit="rad", check=vector3(strict=True))
     estimate_lever_arm: bool = setting(False, "add the lever arm (3 states, body axes, slave minus master point)",
                                        check=flag)

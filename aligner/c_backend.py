@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .columns import INSTANT, MEAN_NEXT, MEAN_PREV
+from .errors import refuse
 from .settings import LOWPASS_GROWTH, LOWPASS_TAU_S
 
 #: the packages holding the C sources: c/ and generated/c, installed as aligner.csrc and
@@ -246,8 +247,8 @@ def require_wgs84(gravity: str) -> None:
     """The C runtime's gravity is the generated WGS-84 Somigliana model only: another
     `gravity` setting is a ValueError naming it."""
     if gravity != "wgs84":
-        raise ValueError(f"backend 'c' supports only the setting gravity='wgs84' (the C runtime's generated "
-                         f"WGS-84 Somigliana gravity); gravity={gravity!r} needs backend='python'")
+        refuse(f"gravity={gravity!r}", "with backend='c' (its gravity is the generated WGS-84 Somigliana model, "
+               "gravity='wgs84'); use backend='python'")
 
 
 def estimate_differential_c(master, slave, **settings):
@@ -269,14 +270,15 @@ def estimate_differential_c(master, slave, **settings):
     D.refuse_unknowns(settings)
     ins = settings.pop("ins", "streaming")
     if ins != "streaming":
-        raise ValueError(f"backend 'c' always runs the streaming INS; ins={ins!r} is the Python backend's")
+        refuse(f"ins={ins!r}", "with backend='c' (it always runs the streaming INS)")
     s = D.DifferentialSettings.from_kwargs(**settings, ins="streaming")
     require_wgs84(s.gravity)
     if s.differentiator != "central":
-        raise ValueError("backend 'c' differentiates by central differences only (differentiator='central')")
+        refuse(f"differentiator={s.differentiator!r}", "with backend='c' (it differentiates by central differences "
+               "only, differentiator='central')")
     if s.solve == "rootfinder":
-        raise ValueError("backend 'c' solves in closed form: solve='nonlinear' (what the rootfinder converges "
-                         "to) or 'linear'")
+        refuse("solve='rootfinder'", "with backend='c' (it solves in closed form: solve='nonlinear', what the "
+               "rootfinder converges to, or 'linear')")
     return estimate(master, slave, s, estimate_segment_c, method="differential")
 
 

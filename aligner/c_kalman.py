@@ -17,6 +17,7 @@ import ctypes
 import numpy as np
 
 from . import c_backend
+from .errors import refuse
 from .generated import kalman_state as S
 
 N = S.N_STATE
@@ -116,8 +117,7 @@ def refuse_extended(s) -> None:
     the flexure (c/aligner_kf.c keeps the 21-state model; the Python backend has them)."""
     on = [f"{k}={getattr(s, k)!r}" for k in EXTENDED_SETTINGS if getattr(s, k, False) not in (False, None, "none")]
     if on:
-        raise ValueError(f"{', '.join(on)} is not available with backend='c' (c/aligner_kf.c keeps the "
-                         "21-state model); use backend='python'")
+        refuse(", ".join(on), "with backend='c' (c/aligner_kf.c keeps the 21-state model); use backend='python'")
 
 
 def make_config(s, imu_samples: str, stride: int, feedback_stride: int, q_psd, prior_full, parts,

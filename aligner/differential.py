@@ -22,6 +22,7 @@ import numpy as np
 from . import settings as S
 from .data import ImuData, MasterData, NavSolution
 from .epochs import RESAMPLE_EDGE_STEPS, common_epochs  # noqa: F401  (re-exported: their old home)
+from .errors import refuse
 from .generated import bias_solve as _gen
 from .ins import integrate
 from .io import require_duration, source_of
@@ -119,9 +120,9 @@ def differentiate(t_s: np.ndarray, x: np.ndarray, settings: DifferentialSettings
     dt = np.diff(t)
     h = float(np.mean(dt))
     if np.max(np.abs(dt - h)) > 1e-6 * h:
-        raise ValueError(f"the setting differentiator='savgol' needs uniform time steps (this record's steps "
-                         f"range from {dt.min():.6g} to {dt.max():.6g} s); use differentiator='central', which "
-                         "differentiates on the real steps")
+        refuse("differentiator='savgol'", f"to this record: it needs uniform time steps (this record's steps "
+               f"range from {dt.min():.6g} to {dt.max():.6g} s); use differentiator='central', which "
+               "differentiates on the real steps")
     window = int(round(settings.savgol_window_s / h))
     window = max(window, settings.savgol_polyorder + 2)
     window += 1 - window % 2  # odd

@@ -11,6 +11,15 @@ they carry the second file in `other_path` / `other_row` and name both.
 """
 from __future__ import annotations
 
+from typing import NoReturn
+
+
+def refuse(option: str, reason: str) -> NoReturn:
+    """ValueError saying that `option` (a CLI option, or a setting as NAME=VALUE) does not
+    apply, and why: "OPTION does not apply REASON". The one form of every refusal of an
+    option or setting that the chosen method, backend or other options cannot honour."""
+    raise ValueError(f"{option} does not apply {reason}")
+
 
 def is_in_memory(path: str) -> bool:
     """True for the pseudo-paths of in-memory input ("<dict>", "<memory>", ...)."""

@@ -50,6 +50,7 @@ import numpy as np
 
 from .columns import INSTANT, MEAN_PREV
 from .data import ImuData, MasterData, NavSolution
+from .errors import refuse
 
 __all__ = ["Differential", "Kalman", "OnlineEstimate"]
 
@@ -244,11 +245,12 @@ class Differential(_Online):
         else:       # ins left out: the streaming INS, as aligner.estimate(..., backend="c") takes it
             s = DifferentialSettings.from_kwargs(**{"ins": "streaming", **dict(settings)})
         if s.ins != "streaming":
-            raise ValueError(f"the online differential method runs the streaming (causal) INS; ins={s.ins!r} needs "
-                             "the record (give ins='streaming', or leave it out)")
+            refuse(f"ins={s.ins!r}", "to the online differential method (it runs the streaming, causal INS; give "
+                   "ins='streaming', or leave it out)")
         if s.differentiator != "central" or s.solve == "rootfinder":
-            raise ValueError("the online differential method differentiates by central differences and solves "
-                             "in closed form (differentiator='central', solve='nonlinear' or 'linear')")
+            refuse(f"differentiator={s.differentiator!r}" if s.differentiator != "central" else "solve='rootfinder'",
+                   "to the online differential method (it differentiates by central differences and solves in "
+                   "closed form: differentiator='central', solve='nonlinear' or 'linear')")
         if s.feedback_interval_s is not None and s.feedback_interval_s * rate_hz < 3 * (1 - 1e-9):
             raise ValueError(f"feedback_interval_s = {s.feedback_interval_s:g} s is shorter than 3 IMU steps")
         self.settings = s
@@ -479,9 +481,10 @@ class Kalman(_Online):
         else:
             s = KalmanSettings.from_kwargs(**dict(settings))
         if s.passes not in (None, 1):
-            raise ValueError(f"the online Kalman filter makes one pass over the data (passes=1), got passes={s.passes}")
+            refuse(f"passes={s.passes}", "to the online Kalman filter (it makes one pass over the data, passes=1)")
         if s.ins == "batch":
-            raise ValueError("the online Kalman filter runs the streaming (causal) INS; ins='batch' needs the record")
+            refuse("ins='batch'", "to the online Kalman filter (it runs the streaming, causal INS; the batch INS "
+                   "needs the whole record)")
         from .kalman import MEASUREMENT_NOISE_NAMES, NO_GRADE_NEEDS
 
         missing = [k for k in NO_GRADE_NEEDS if getattr(s, k) is None]

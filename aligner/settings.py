@@ -23,6 +23,7 @@ from typing import Any, ClassVar, Literal, get_args
 
 import numpy as np
 
+from .errors import refuse
 from .grades import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, FLEXURE_SIGMA_RAD, GRADES  # noqa: F401  (FLEXURE_*: re-exported)
 
 # ------------------------------------------------------------------------- allowed values
@@ -269,15 +270,6 @@ class RecordSettings(Settings):
     gravity: Gravity = choice_setting(
         "wgs84", "gravity model of the slave INS, to match the master's: WGS-84 Somigliana with the "
         "second-order height term, Somigliana with a linear free-air term, or J2 normal gravity", Gravity)
-
-
-def refuse_axis_matrices(settings, method: str) -> None:
-    """ValueError when settings ask for the axis matrices (estimate_scale_factor,
-    estimate_axis_misalignment) from a method that does not estimate them yet."""
-    for name in ("estimate_scale_factor", "estimate_axis_misalignment"):
-        if getattr(settings, name, False):
-            raise ValueError(f"{name}=true is not available in method {method!r} yet (docs/sensor-model.md "
-                             "describes the model)")
 
 
 # ------------------------------------------------------------------------- flexure
@@ -529,7 +521,7 @@ class KalmanSettings(RecordSettings):
     def validate(self) -> None:
         super().validate()
         if self.backend == "c" and self.ins == "batch":
-            raise ValueError("backend 'c' always runs the streaming INS; ins='batch' is the Python backend's")
+            refuse("ins='batch'", "with backend='c' (it always runs the streaming INS)")
 
     def measurement_list(self) -> list[str]:
         return [p.strip() for p in str(self.measurements).split("+") if p.strip()]

@@ -143,7 +143,7 @@ def test_c_backend_and_bad_settings_refused():
     rec = make_record("S1", "paper", 2.0, seed=0)
     for key, on in (("estimate_scale_factor", True), ("estimate_axis_misalignment", True),
                     ("flexure", "gauss-markov")):
-        with pytest.raises(ValueError, match=f"{key}={on!r} is not available with backend='c'"):
+        with pytest.raises(ValueError, match=f"{key}={on!r} does not apply with backend='c'"):
             run(rec.master, rec.slave, KalmanSettings(grade="paper", backend="c", **{key: on}))
     for key, bad in (("flexure_damping", 0.0), ("flexure_freq_hz", -1.0), ("flexure_sigma_rad", 1.0)):
         with pytest.raises(ValueError, match=key):

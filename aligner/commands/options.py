@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from ..errors import refuse  # noqa: F401  (the subcommands' refusals: aligner.errors holds it)
+
 
 def parse_set(items, *, comma_lists: bool = False) -> dict:
     """{name: value} from NAME=VALUE strings. VALUE is JSON (numbers, true/false, null,
@@ -27,8 +29,3 @@ def parse_set(items, *, comma_lists: bool = False) -> dict:
                     value = nums[0] if len(nums) == 1 else nums
         out[name.strip()] = value
     return out
-
-
-def refuse(option: str, reason: str) -> None:
-    """ValueError saying that `option` does not apply, and why."""
-    raise ValueError(f"{option} does not apply {reason}")

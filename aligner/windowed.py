@@ -1020,19 +1020,6 @@ def estimate_windowed(master: MasterData, slave: ImuData, **settings) -> Estimat
     return estimate(master, slave, WindowedSettings.from_kwargs(**settings), estimate_segment, method="windowed")
 
 
-def fit_settings(settings) -> dict:
-    """The fit's own settings from a WindowedSettings (or its dict): the record's
-    (aligner.settings.RecordSettings: gaps, segments, series) and bootstrap_s left out;
-    gravity kept (the slave INS's). series_step_s, when set, coarsens the series' update
-    interval."""
-    from .settings import RecordSettings
-
-    d = dict(settings.to_dict() if hasattr(settings, "to_dict") else settings)
-    for name in set(RecordSettings.names()) - {"gravity"} | {"bootstrap_s"}:
-        d.pop(name, None)
-    return d
-
-
 def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
     """The windowed estimate on ONE gap-free segment -> aligner.segments.SegmentEstimate.
 
@@ -1068,29 +1055,28 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
     """
     from .segments import SegmentEstimate
 
-    fit = fit_settings(settings)
-    bootstrap_s = settings.bootstrap_s if hasattr(settings, "bootstrap_s") else "auto"
-    step = getattr(settings, "series_step_s", None)
-    if step is not None and step > fit["update_interval_s"]:
-        fit["series_interval_s"] = float(step)
+    s = settings
+    # series_step_s, when set and coarser, coarsens the series' update interval
+    step = s.series_step_s
+    series_interval_s = float(step) if step is not None and step > s.update_interval_s else None
     corr_a, corr_g = np.zeros(3), np.zeros(3)
     if prior is not None:
         px, pobs = np.asarray(prior.x, dtype=float), np.asarray(prior.observable, dtype=bool)
         corr_a = np.where(pobs[0:3] & np.isfinite(px[0:3]), px[0:3], 0.0)
         corr_g = np.where(pobs[3:6] & np.isfinite(px[3:6]), px[3:6], 0.0)
-    res, info = _windowed_pass(master, slave, bootstrap_s, fit, corr_a, corr_g)
-    unknowns = ["bias_acc", "bias_gyro"] + [name for name, _, flag in _OPTIONAL if fit[flag]]
+    res, info = _windowed_pass(master, slave, s, series_interval_s, corr_a, corr_g)
+    unknowns = ["bias_acc", "bias_gyro"] + [name for name, _, flag in _OPTIONAL if getattr(s, flag)]
     x = [res.bias_acc_mps2, res.bias_gyro_radps]
-    if fit["estimate_misalignment"]:
+    if s.estimate_misalignment:
         x.append(res.misalignment_rad)
-    if fit["estimate_lever_arm"]:
+    if s.estimate_lever_arm:
         x.append(res.lever_arm_m)
-    if fit["estimate_time_offset"]:
+    if s.estimate_time_offset:
         x.append([res.time_offset_s])
     # the axis matrices: all six entries of each whenever either flag is set (the entries
     # not estimated, inactive, carry zero information and are flagged unobservable)
     a = info.active.copy()
-    if fit.get("estimate_scale_factor") or fit.get("estimate_axis_misalignment"):
+    if s.estimate_scale_factor or s.estimate_axis_misalignment:
         from .segments import matrix_to_sym
 
         unknowns += ["axis_matrix_acc", "axis_matrix_gyro"]
@@ -1118,28 +1104,30 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
                            observable=ok, result=res)
 
 
-def _windowed_pass(master, slave, bootstrap_s, fit: dict, corr_a, corr_g):
-    """(EstimateResult, _Fit) of one segment: open loop, or the bootstrap (see
-    :func:`estimate_segment`), on the slave corrected by (corr_a, corr_g) (added back)."""
+def _windowed_pass(master, slave, s, series_interval_s, corr_a, corr_g):
+    """(EstimateResult, _Fit) of one segment with the WindowedSettings s: open loop, or
+    the bootstrap (see :func:`estimate_segment`), on the slave corrected by (corr_a,
+    corr_g) (added back)."""
+    bootstrap_s = s.bootstrap_s
     if bootstrap_s == "auto":
         try:
-            return _corrected(master, slave, fit, corr_a, corr_g)
+            return _corrected(master, slave, s, series_interval_s, corr_a, corr_g)
         except ValueError as exc:
             if "not a small misalignment" not in str(exc):
                 raise
         bootstrap_s = BOOTSTRAP_FIRST_S
     if not bootstrap_s:
-        return _corrected(master, slave, fit, corr_a, corr_g)
-    return _bootstrapped(master, slave, float(bootstrap_s), fit, corr_a, corr_g)
+        return _corrected(master, slave, s, series_interval_s, corr_a, corr_g)
+    return _bootstrapped(master, slave, float(bootstrap_s), s, series_interval_s, corr_a, corr_g)
 
 
-def _corrected(master, slave, fit, corr_a, corr_g):
+def _corrected(master, slave, s, series_interval_s, corr_a, corr_g):
     """One open-loop pass on the slave IMU minus (corr_a, corr_g), the biases added back."""
     if not (np.any(corr_a) or np.any(corr_g)):
-        return _open_loop(master, slave, **fit)
+        return _open_loop(master, slave, s, series_interval_s)
     sub = dataclasses.replace(slave, f_b_mps2=np.asarray(slave.f_b_mps2) - corr_a,
                               w_ib_b_radps=np.asarray(slave.w_ib_b_radps) - corr_g)
-    res, info = _open_loop(master, sub, **fit)
+    res, info = _open_loop(master, sub, s, series_interval_s)
     return _add_correction(res, corr_a, corr_g), info
 
 
@@ -1158,13 +1146,15 @@ def estimate_open_loop(master: MasterData, slave: ImuData, **settings) -> Estima
     return estimate_windowed(master, slave, **{**settings, "bootstrap_s": 0})
 
 
-def bootstrap_correction(master: MasterData, slave: ImuData, settings: dict, res: EstimateResult):
+def bootstrap_correction(master: MasterData, slave: ImuData, settings, res: EstimateResult,
+                         series_interval_s: float | None = None):
     """(acc m/s^2 (3,), gyro rad/s (3,), axes): what a bootstrap pass adds to the slave
     IMU's correction for the next, longer pass, from its estimate res on `slave` (the span,
     already corrected): its biases where res flags them observable; where it does not,
     the biases of a fit with the biases alone (batch window, no optional unknowns, no
     flexure nuisance, res's noise densities) on the same span, and `axes` names them
-    ("b_g_x" ...; [] if none).
+    ("b_g_x" ...; [] if none). settings: the pass's WindowedSettings; series_interval_s:
+    its series' step when coarser (aligner.windowed.estimate_segment).
 
     Why: on a span of a few seconds the signals the optional unknowns multiply (the
     specific force and rate for M_a, M_g and mu) barely vary, so their terms are
@@ -1182,17 +1172,18 @@ def bootstrap_correction(master: MasterData, slave: ImuData, settings: dict, res
         return step_a, step_g, []
     # the pass's own noise densities (given, or estimated at its full-model fit): no
     # noise rounds of its own, and the same weights
-    only = dict(settings, window="batch", estimate_misalignment=False, estimate_lever_arm=False,
-                estimate_time_offset=False, estimate_scale_factor=False, estimate_axis_misalignment=False,
-                flexure="none", vrw_mps_rts=res.settings["vrw_mps_rts"], arw_rad_rts=res.settings["arw_rad_rts"])
-    rough, _ = _open_loop(master, slave, **only)
+    only = dataclasses.replace(settings, window="batch", estimate_misalignment=False, estimate_lever_arm=False,
+                               estimate_time_offset=False, estimate_scale_factor=False,
+                               estimate_axis_misalignment=False, flexure="none",
+                               vrw_mps_rts=res.settings["vrw_mps_rts"], arw_rad_rts=res.settings["arw_rad_rts"])
+    rough, _ = _open_loop(master, slave, only, series_interval_s)
     step_a = np.where(bad_a, np.nan_to_num(rough.bias_acc_mps2), step_a)
     step_g = np.where(bad_g, np.nan_to_num(rough.bias_gyro_radps), step_g)
     axes = [f"b_a_{a}" for a, b in zip("xyz", bad_a) if b] + [f"b_g_{a}" for a, b in zip("xyz", bad_g) if b]
     return step_a, step_g, axes
 
 
-def _bootstrapped(master: MasterData, slave: ImuData, first_s: float, settings: dict,
+def _bootstrapped(master: MasterData, slave: ImuData, first_s: float, settings, series_interval_s=None,
                   corr_a=None, corr_g=None):
     if not first_s > 0:
         raise ValueError(f"bootstrap_s must be > 0 s, got {first_s}")
@@ -1213,7 +1204,7 @@ def _bootstrapped(master: MasterData, slave: ImuData, first_s: float, settings: 
         n = int(np.searchsorted(t, t[0] + span, side="right"))
         sub = slave.subset(slice(0, n))
         sub = dataclasses.replace(sub, f_b_mps2=sub.f_b_mps2 - corr_a, w_ib_b_radps=sub.w_ib_b_radps - corr_g)
-        res, info = _open_loop(master, sub, **settings)
+        res, info = _open_loop(master, sub, settings, series_interval_s)
         ser = res.series
         keep = ser[C.TIME] > done
         piece = {C.TIME: ser[C.TIME][keep]}
@@ -1228,7 +1219,7 @@ def _bootstrapped(master: MasterData, slave: ImuData, first_s: float, settings: 
             break
         # next correction: this pass's bias estimate, and where the pass leaves a bias
         # unobservable, the span's mean sensor error (bootstrap_correction)
-        step_a, step_g, rough = bootstrap_correction(master, sub, settings, res)
+        step_a, step_g, rough = bootstrap_correction(master, sub, settings, res, series_interval_s)
         if rough:
             passes[-1]["next_correction_from_biases_only"] = rough
         corr_a = corr_a + step_a
@@ -1247,15 +1238,11 @@ def _bootstrapped(master: MasterData, slave: ImuData, first_s: float, settings: 
         series=series, settings=dict(res.settings, bootstrap_s=first_s), extra=extra), info
 
 
-def _open_loop(master: MasterData, slave: ImuData, *, window: str, window_s: float,
-                        update_interval_s: float, grade: str | None, vrw_mps_rts, arw_rad_rts,
-                        noise_std_acc_mps2, noise_std_gyro_radps, estimate_misalignment: bool,
-                        estimate_lever_arm: bool, estimate_time_offset: bool, max_iter: int,
-                        series_interval_s: float | None = None, gravity: str = "wgs84",
-                        estimate_scale_factor: bool = False, estimate_axis_misalignment: bool = False,
-                        flexure: str = "none", flexure_freq_hz=None, flexure_damping=None,
-                        flexure_sigma_rad=None):
+def _open_loop(master: MasterData, slave: ImuData, s, series_interval_s: float | None = None):
     """Windowed least-squares estimate of the slave biases on one segment: (EstimateResult, _Fit).
+
+    s: the aligner.settings.WindowedSettings (its record settings, gaps and segments, are
+    aligner.segments'; bootstrap_s is estimate_segment's). Its fields used here:
 
     master, slave: MasterData, ImuData (slave epochs at any steps; the master is resampled
     to them). window: "batch" (one solve over everything), "growing" (estimate every
@@ -1278,6 +1265,14 @@ def _open_loop(master: MasterData, slave: ImuData, *, window: str, window_s: flo
     combinations, the noise used, the final chi-square per degree of freedom and
     (series_optional) the series of the optional unknowns with their sigmas.
     """
+    window, window_s, update_interval_s, grade = s.window, s.window_s, s.update_interval_s, s.grade
+    vrw_mps_rts, arw_rad_rts = s.vrw_mps_rts, s.arw_rad_rts
+    noise_std_acc_mps2, noise_std_gyro_radps = s.noise_std_acc_mps2, s.noise_std_gyro_radps
+    estimate_misalignment, estimate_lever_arm = s.estimate_misalignment, s.estimate_lever_arm
+    estimate_time_offset, max_iter, gravity = s.estimate_time_offset, s.max_iter, s.gravity
+    estimate_scale_factor, estimate_axis_misalignment = s.estimate_scale_factor, s.estimate_axis_misalignment
+    flexure, flexure_freq_hz = s.flexure, s.flexure_freq_hz
+    flexure_damping, flexure_sigma_rad = s.flexure_damping, s.flexure_sigma_rad
     t = np.asarray(slave.t_s, dtype=float)
     rate = 1.0 / float(np.median(np.diff(t)))
     n_acc, n_gyro = noise_densities(grade, rate, vrw_mps_rts=vrw_mps_rts, arw_rad_rts=arw_rad_rts,

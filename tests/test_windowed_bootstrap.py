@@ -99,7 +99,7 @@ def test_bootstrap_correction_fills_the_biases_a_short_span_leaves_unobservable(
     of a constant over the span (N / sqrt(T), N the grade's density)."""
     from aligner.grades import GRADES
     from aligner.settings import WindowedSettings
-    from aligner.windowed import bootstrap_correction, fit_settings
+    from aligner.windowed import bootstrap_correction
 
     sim = consumer_matrices
     t = sim.slave.t_s
@@ -108,7 +108,7 @@ def test_bootstrap_correction_fills_the_biases_a_short_span_leaves_unobservable(
     kw = dict(estimate_scale_factor=True, estimate_axis_misalignment=True, grade="consumer")
     res = estimate_open_loop(sim.master, sub, **kw)
     assert np.isnan(res.bias_gyro_radps).all() and np.isnan(res.bias_acc_mps2).all()
-    acc, gyro, axes = bootstrap_correction(sim.master, sub, fit_settings(WindowedSettings.from_kwargs(**kw)), res)
+    acc, gyro, axes = bootstrap_correction(sim.master, sub, WindowedSettings.from_kwargs(**kw), res)
     assert axes == [f"b_{s}_{a}" for s in "ag" for a in "xyz"]
     n_acc, n_gyro = GRADES["consumer"].densities(100)
     span = t[n - 1] - t[0]
@@ -123,14 +123,14 @@ def test_bootstrap_correction_fills_the_biases_a_short_span_leaves_unobservable(
 def test_bootstrap_correction_keeps_an_observable_estimate(consumer):
     """Where the pass's biases are observable, the correction is that estimate, untouched."""
     from aligner.settings import WindowedSettings
-    from aligner.windowed import bootstrap_correction, fit_settings
+    from aligner.windowed import bootstrap_correction
 
     t = consumer.slave.t_s
     n = int(np.searchsorted(t, t[0] + BOOTSTRAP_FIRST_S, side="right"))
     sub = consumer.slave.subset(slice(0, n))
     res = estimate_open_loop(consumer.master, sub, grade="consumer")
     acc, gyro, axes = bootstrap_correction(consumer.master, sub,
-                                           fit_settings(WindowedSettings.from_kwargs(grade="consumer")), res)
+                                           WindowedSettings.from_kwargs(grade="consumer"), res)
     assert axes == []
     assert np.array_equal(acc, res.bias_acc_mps2) and np.array_equal(gyro, res.bias_gyro_radps)
 

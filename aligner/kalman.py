@@ -483,7 +483,7 @@ def fill_measurement_noise(s: KalmanSettings, master: MasterData, slave: ImuData
         vrw = s.vrw_mps_rts if s.vrw_mps_rts is not None else g.get("vrw_mps_rts", rec.vrw_mps_rts)
         arw = s.arw_rad_rts if s.arw_rad_rts is not None else g.get("arw_rad_rts", rec.arw_rad_rts)
         sig = measurement_sigmas_from_record(rec, vrw, arw)
-    return KalmanSettings.from_kwargs(**{**s.to_dict(), **{k: sig[k] for k in missing}})
+    return replace(s, **{k: sig[k] for k in missing})
 
 
 @dataclass
@@ -1256,10 +1256,9 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     if need_q:
         rec = noise_from_record(master, slave, s.measurement_rate_hz, flexure=record_flexure(s))
     if need_q:
-        given = s.to_dict()
-        filled = {k: (getattr(rec, k) if given[k] is None else given[k]) for k in NO_GRADE_NEEDS}
-        s = KalmanSettings.from_kwargs(**{**given, **filled})
-        if given["arw_rad_rts"] is None or given["vrw_mps_rts"] is None:
+        unset = [k for k in NO_GRADE_NEEDS if getattr(s, k) is None]
+        s = replace(s, **{k: getattr(rec, k) for k in unset})
+        if "arw_rad_rts" in unset or "vrw_mps_rts" in unset:
             noise_source = ("estimated from the record: Allan variance of a differential first pass (feedback "
                             f"every {NOISE_PASS_FEEDBACK_S:g} s); bias prior {PRIOR_FACTOR:g} x what "
                             f"{PRIOR_SPAN_S:g} s of it says")
@@ -1556,7 +1555,7 @@ def estimate_kalman(master: MasterData, slave: ImuData, **settings):
             needs += [k for k in NO_GRADE_NEEDS if getattr(st, k) is None]
         if needs:
             measured = {k: part.result.settings[k] for k in needs}
-            first["settings"] = KalmanSettings.from_kwargs(**{**st.to_dict(), **measured})
+            first["settings"] = replace(st, **measured)
             first["source"] = part.result.extra["noise_source"] + " (of the record's first segment)"
         return part
 

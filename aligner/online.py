@@ -44,7 +44,7 @@ from __future__ import annotations
 import ctypes
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -320,7 +320,7 @@ class Differential(_Online):
         if n < 3 or self._records[-1][0][0] - self._records[0][0][0] < minimum_duration_s(s, 1.0 / self.rate_hz)[0]:
             return []                  # the batch method needs its shortest record
         master, slave = self._record()
-        out = run(master, slave, type(s)(**{**s.to_dict(), "ins": "streaming"}))
+        out = run(master, slave, replace(s, ins="streaming"))
         last = n - 1 if self._finished else n - 2
         raw = np.hstack([out.raw_acc_mps2, out.raw_gyro_radps])
         y = np.hstack([out.acc_mps2, out.gyro_radps])
@@ -605,7 +605,7 @@ class Kalman(_Online):
             return None
         m0 = self._records[0][1]
         fc = self._constants(m0)
-        s = type(self.settings)(**{**self.settings.to_dict(), "ins": "streaming", "passes": 1, "backend": "python"})
+        s = replace(self.settings, ins="streaming", passes=1, backend="python")
         if n < fc.stride + 1:          # no update yet: the prior
             keep = state_index(s)
             x = np.zeros(S.N_STATE)

@@ -7,40 +7,29 @@ aligner.io.load_master / load_imu, which check them and name file, column and li
 any problem). imu_samples ("instant" | "mean-prev" | "mean-next") sets what an IMU
 sample means for both IMUs; None keeps the containers' own (or "instant" when reading).
 
-Methods are looked up in METHODS: name -> "module:function". A method function takes
-(master: MasterData, slave: ImuData, **settings) and returns an EstimateResult. Adding a
-method is one line in METHODS (or a call to register_method); nothing else here changes.
+Methods are looked up in METHODS (aligner.registry: name -> its function and settings
+class). A method function takes (master: MasterData, slave: ImuData, **settings) and
+returns an EstimateResult. Adding a method is one line in METHODS (or a call to
+register_method); nothing else here changes.
 """
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import os
 from collections.abc import Callable, Mapping
 
 from .columns import IMU_SAMPLES, INSTANT
 from .data import ImuData, MasterData
 from .metrics import settling_time_s, t10  # noqa: F401  (re-exported: the figures of merit's old home)
+from .registry import METHODS, Method, entry, resolve
 from .result import EstimateResult
-
-#: estimator name -> "module:function" (imported on first use).
-METHODS: dict[str, str | Callable] = {
-    "differential": "aligner.backends:estimate_differential",
-    "windowed": "aligner.windowed:estimate_windowed",
-    "imu": "aligner.imu_to_imu:estimate_imu",
-    "kalman": "aligner.kalman:estimate_kalman",
-}
 
 
 def register_method(name: str, fn: Callable | str, settings=None) -> None:
     """Make `fn` (or a "module:function" string) available as estimate(method=name);
     settings: its aligner.settings.Settings class, if it declares one (then
     `--list-settings` and the Monte Carlo know its settings)."""
-    METHODS[str(name)] = fn
-    if settings is not None:
-        from .settings import register_settings
-
-        register_settings(str(name), settings)
+    METHODS[str(name)] = Method(fn, settings)
 
 
 def known_methods() -> tuple[str, ...]:
@@ -49,14 +38,10 @@ def known_methods() -> tuple[str, ...]:
 
 def method_function(name: str) -> Callable:
     """The function registered for `name`; ValueError listing the known methods if none."""
-    try:
-        target = METHODS[name]
-    except (KeyError, TypeError):
-        raise ValueError(f"unknown method {name!r}; known methods: {', '.join(known_methods())}") from None
-    if callable(target):
-        return target
-    module, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module), attr)
+    found = entry(name)
+    if found is None:
+        raise ValueError(f"unknown method {name!r}; known methods: {', '.join(known_methods())}")
+    return resolve(found.function)
 
 
 def default_method(master: MasterData) -> tuple[str, str]:

@@ -540,22 +540,19 @@ class KalmanSettings(RecordSettings):
 
 
 # ------------------------------------------------------------------------- registry
-_REGISTRY: dict[str, type[Settings]] = {
-    "differential": DifferentialMethodSettings,
-    "windowed": WindowedSettings,
-    "imu": ImuSettings,
-    "kalman": KalmanSettings,
-}
-
-
-def register_settings(method: str, cls: type[Settings]) -> None:
-    """Make `cls` the settings class of `method` (with aligner.estimate.register_method)."""
-    _REGISTRY[str(method)] = cls
-
-
 def settings_class(method: str) -> type[Settings] | None:
-    """The settings class of `method`, or None if it registered none."""
-    return _REGISTRY.get(method)
+    """The settings class of `method` (aligner.registry), or None if it registered none."""
+    from .registry import entry, resolve
+
+    found = entry(method)
+    return None if found is None or found.settings is None else resolve(found.settings)
+
+
+def methods_with_settings() -> list[str]:
+    """The registered methods that declare a settings class, sorted."""
+    from .registry import METHODS
+
+    return sorted(m for m in METHODS if settings_class(m) is not None)
 
 
 def describe(method: str) -> list[dict]:
@@ -563,7 +560,7 @@ def describe(method: str) -> list[dict]:
     doc). ValueError if the method has no settings class."""
     cls = settings_class(method)
     if cls is None:
-        raise ValueError(f"method {method!r} declares no settings; methods with settings: {sorted(_REGISTRY)}")
+        raise ValueError(f"method {method!r} declares no settings; methods with settings: {methods_with_settings()}")
     return cls.describe()
 
 

@@ -153,8 +153,8 @@ def test_method_settings_per_grade_and_grade_passthrough(monkeypatch):
     class TakesGrade(S.Settings):
         grade: str = S.setting("paper", "the sensor grade", check=S.grade_name)
 
-    monkeypatch.setitem(E.METHODS, "mc_test_grade", lambda master, slave, **kw: None)
-    monkeypatch.setitem(S._REGISTRY, "mc_test_grade", TakesGrade)
+    # one registry entry: the function and its settings class (aligner.registry)
+    monkeypatch.setitem(E.METHODS, "mc_test_grade", E.Method(lambda master, slave, **kw: None, TakesGrade))
     assert M.method_settings("mc_test_grade", "tactical") == {"grade": "tactical"}
     monkeypatch.setitem(E.METHODS, "mc_test_no_grade", lambda master, slave, **kw: None)
     assert M.method_settings("mc_test_no_grade", "tactical") == {}

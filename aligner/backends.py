@@ -1,31 +1,47 @@
-"""The differential method's backends: aligner.estimate(method="differential") runs
-the Python estimator (aligner.differential) or, with backend="c", the C runtime
-(aligner.c_backend). Both depend on aligner.differential; neither imports this module,
-so the two never import each other in a circle.
+"""The backends of the methods that have two, and the one dispatch between them.
+
+BACKENDS names, per method, what runs each backend: the differential method runs the
+Python estimator (aligner.differential) or, with backend="c", the C runtime
+(aligner.c_backend); the Kalman filter runs its own Python filter (aligner.kalman.run)
+or, with backend="c", the C filter (aligner.c_kalman.run_c) after the common set-up.
+:func:`backend_function` is the dispatch. The implementations are named as
+"module:function" strings, imported on first use: neither imports this module, so none
+imports another in a circle.
 """
 from __future__ import annotations
 
 from typing import get_args
 
 from .data import ImuData, MasterData
+from .registry import resolve
 from .result import EstimateResult
 from .settings import Backend
+
+#: method -> backend -> "module:function" that runs it; None: the method's own Python
+#: code (the Kalman filter's, in aligner.kalman.run where it dispatches)
+BACKENDS: dict[str, dict[str, str | None]] = {
+    "differential": {"python": "aligner.differential:estimate_differential",
+                     "c": "aligner.c_backend:estimate_differential_c"},
+    "differential segment": {"python": "aligner.differential:estimate_segment",
+                             "c": "aligner.c_backend:estimate_segment_c"},
+    "kalman": {"python": None, "c": "aligner.c_kalman:run_c"},
+}
+
+
+def backend_function(method: str, backend: str):
+    """The function that runs `method` on `backend` (BACKENDS), None for the method's own
+    Python code; ValueError naming the backends for another backend."""
+    table = BACKENDS[method]
+    if backend not in table:
+        raise ValueError(f"backend must be one of {get_args(Backend)}, got {backend!r}")
+    return resolve(table[backend])
 
 
 def estimate_differential(master: MasterData, slave: ImuData, **settings) -> EstimateResult:
     """aligner.estimate(method="differential") entry: settings are the fields of
     aligner.settings.DifferentialMethodSettings (the estimator's, and backend "python" |
     "c"; aligner.settings.describe("differential") lists them). The backend's own refusals (e.g. feedback on the C runtime) stay its own."""
-    backend = settings.pop("backend", "python")
-    if backend == "c":       # the C runtime (aligner/c_backend.py, c/README.md)
-        from .c_backend import estimate_differential_c
-
-        return estimate_differential_c(master, slave, **settings)
-    if backend != "python":
-        raise ValueError(f"backend must be one of {get_args(Backend)}, got {backend!r}")
-    from .differential import estimate_differential as python_estimate
-
-    return python_estimate(master, slave, **settings)
+    return backend_function("differential", settings.pop("backend", "python"))(master, slave, **settings)
 
 
 def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
@@ -39,13 +55,9 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
     from .settings import DifferentialSettings
 
     backend = getattr(settings, "backend", "python")
+    run = backend_function("differential segment", backend)
+    # the estimator's own settings class (a DifferentialMethodSettings carries the backend too)
     fields = {f.name: getattr(settings, f.name) for f in dataclasses.fields(DifferentialSettings)}
     if backend == "c":
-        from .c_backend import estimate_segment_c
-
-        return estimate_segment_c(master, slave, DifferentialSettings(**{**fields, "ins": "streaming"}), prior)
-    if backend != "python":
-        raise ValueError(f"backend must be one of {get_args(Backend)}, got {backend!r}")
-    from .differential import estimate_segment as python_segment
-
-    return python_segment(master, slave, DifferentialSettings(**fields), prior)
+        fields["ins"] = "streaming"
+    return run(master, slave, DifferentialSettings(**fields), prior)

@@ -911,15 +911,16 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             left[g[known] - B_G.start] = np.minimum(left[g[known] - B_G.start], sd[known])
             sig_bg = left
         n_passes = automatic_passes(s, sig_bg, first_interval_s)
-    if s.backend == "c":
-        from .c_kalman import refuse_extended, run_c
-        refuse_extended(s)
+    from .backends import backend_function
+
+    run_backend = backend_function("kalman", s.backend)     # None: the Python filter below
+    if run_backend is not None:
         if start_prior is not None:
             raise ValueError("the C Kalman filter starts from its settings' prior only (backend='c' estimates each "
                              "segment on its own; aligner.kalman.estimate_segment combines them)")
-        return KalmanOutput(**run_c(master, slave, s, stride=stride, feedback_stride=fb, q_psd=q_psd,
-                                    prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes,
-                                    measurement_interval_s=interval_s, feedback_epochs=fb_epochs))
+        return KalmanOutput(**run_backend(master, slave, s, stride=stride, feedback_stride=fb, q_psd=q_psd,
+                                          prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes,
+                                          measurement_interval_s=interval_s, feedback_epochs=fb_epochs))
     streaming = s.ins == "streaming"
     p0, m0 = _initial_covariance(prior_full, keep, nav, slave, has_r, start_prior)
     p0 = p0 / np.outer(d, d)

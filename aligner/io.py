@@ -57,7 +57,7 @@ from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 from . import columns as C
 from .data import ImuData, MasterData, NavSolution
 from .errors import InputError, where
-from .row_writer import RowWriter
+from .row_writer import RowWriter, stamp_text
 from .samples import cell_edges
 
 #: Largest magnitude accepted per column, in SI units (rad, rad/s, m/s^2). Beyond these a
@@ -198,17 +198,6 @@ def split_seconds(texts) -> tuple[np.ndarray, np.ndarray]:
         w = int(d.to_integral_value(rounding=decimal.ROUND_FLOOR))
         whole[k], frac[k] = w, float(d - w)
     return whole, frac
-
-
-def stamp_text(origin_s: float, t_s: float) -> str:
-    """One stamp for a message: repr of t_s (origin 0), else the absolute time to 1 ns."""
-    if not origin_s:
-        return repr(float(t_s))
-    w = math.floor(t_s)
-    text = format(t_s - w, ".9f")
-    if text.startswith("1"):
-        w, text = w + 1, format(0.0, ".9f")
-    return f"{int(origin_s) + w}{text[1:]}"
 
 
 #: delimiters other than the comma that a one-field header may reveal, for the hint

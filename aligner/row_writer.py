@@ -1,4 +1,4 @@
-"""Writing CSV rows a chunk at a time, with an absolute time column that loses nothing.
+"""Writing CSV rows a chunk at a time, with an absolute time column that loses nothing; absolute times as text.
 
 A record whose time stamps are absolute (Unix or GPS seconds, ~1.7e9 s) cannot hold
 them in one float64 without losing ~0.2 us (the spacing of doubles at 1.7e9 is 2.4e-7
@@ -16,6 +16,7 @@ values)` for each chunk; the file is written atomically (aligner.output.atomic_f
 from __future__ import annotations
 
 import io
+import math
 
 import numpy as np
 
@@ -46,6 +47,20 @@ def format_times(t_s, time_origin_s: float = 0.0) -> list[str]:
             s = np.format_float_positional(f, unique=True)
         out.append(f"{w}{s[1:]}")           # s is "0.ddd": keep ".ddd"
     return out
+
+
+def stamp_text(origin_s: float, t_s: float) -> str:
+    """One stamp for a message: repr of t_s (origin 0), else the absolute time origin_s +
+    t_s to 1 ns. Unlike :func:`format_times` (what files hold: every digit, t_s >= 0) it
+    rounds, for a reader, and takes any t_s (a stamp before the origin, e.g. a time that
+    steps back before the first row's whole second)."""
+    if not origin_s:
+        return repr(float(t_s))
+    w = math.floor(t_s)
+    text = format(t_s - w, ".9f")
+    if text.startswith("1"):
+        w, text = w + 1, format(0.0, ".9f")
+    return f"{int(origin_s) + w}{text[1:]}"
 
 
 class RowWriter:

@@ -285,7 +285,7 @@ def read_slave(csv_path, map_, *, zero=None, samples: str | None = None) -> ImuD
     rename.update(accel)
     rename.update(gyro)
     try:
-        imu = load_imu(cols, samples or sec.get("samples", "instant"), path_hint=p)
+        imu = load_imu(cols, samples or sec.get("samples", C.INSTANT), path_hint=p)
     except InputError as exc:
         raise _remapped(exc, rename) from None
     imu = dataclasses.replace(imu, names=_names(rename))
@@ -331,7 +331,7 @@ def read_master(csv_path, map_, *, zero=None, imu_samples: str | None = None) ->
         rename.update(accel)
         rename.update(gyro)
     try:
-        master = load_master(cols, path_hint=p, imu_samples=imu_samples or sec.get("samples", "instant"))
+        master = load_master(cols, path_hint=p, imu_samples=imu_samples or sec.get("samples", C.INSTANT))
     except InputError as exc:
         raise _remapped(exc, rename) from None
     imu_names = {c: n for c, n in _names(rename).items() if c in C.IMU}

@@ -12,6 +12,7 @@ they carry the second file in `other_path` / `other_row` and name both.
 from __future__ import annotations
 
 import difflib
+from typing import NoReturn
 
 #: what InputError's `column` names, as its message says it: a CSV column, a key of a
 #: TOML file (with its section, "settings.kalman.mode"), a log's topic or a topic's field
@@ -22,6 +23,13 @@ KINDS = ("column", "key", "topic", "field")
 #: "/master/imu" (0.64)
 NEAR_RATIO = 0.6
 NEAR_MARGIN = 0.1
+
+
+def refuse(option: str, reason: str) -> NoReturn:
+    """ValueError saying that `option` (a CLI option, or a setting as NAME=VALUE) does not
+    apply, and why: "OPTION does not apply REASON". The one form of every refusal of an
+    option or setting that the chosen method, backend or other options cannot honour."""
+    raise ValueError(f"{option} does not apply {reason}")
 
 
 def is_in_memory(path: str) -> bool:

@@ -121,6 +121,27 @@ def integrated_variance_factor(m) -> np.ndarray:
     return (np.asarray(m, dtype=float) + 4.0) / 2.0
 
 
+def bridged_step_variance(bridged, samples: str) -> np.ndarray | None:
+    """(N-1,) the noise variance of each step [t_k, t_k+1] over a measured step's, from
+    the bridged flags (N,) of ImuData.bridged (None, or no sample flagged: None). A step
+    integrates the sample covering it: mean-prev sample k+1, mean-next sample k, and for
+    instant samples the two at its ends, half each (the INS and the models interpolate
+    between samples); a bridged sample's error variance is BRIDGED_VARIANCE_FACTOR times
+    a measured one's, so the step's is that factor (instant: the mean of its two ends'
+    factors). A step whose factor exceeds 1 is one a bridged sample enters."""
+    if bridged is None:
+        return None
+    b = np.asarray(bridged, dtype=bool)
+    if not b.any():
+        return None
+    v = np.where(b, BRIDGED_VARIANCE_FACTOR, 1.0)
+    if samples == C.MEAN_PREV:
+        return v[1:].copy()
+    if samples == C.MEAN_NEXT:
+        return v[:-1].copy()
+    return 0.5 * (v[:-1] + v[1:])
+
+
 @dataclass
 class Gap:
     """A drop-out or gap in one stream.
@@ -188,7 +209,7 @@ def bridge_means(imu: ImuData, steps: np.ndarray, missing: np.ndarray) -> ImuDat
     """Interval-mean samples with the drop-outs at step indices `steps` (m = missing[k]
     samples each) put back: evenly spaced epochs, values interpolated linearly from the
     neighbours, flagged bridged (module docstring, item 3). Instant samples: unchanged."""
-    if imu.samples == "instant" or steps.size == 0:
+    if imu.samples == C.INSTANT or steps.size == 0:
         return imu
     t = np.asarray(imu.t_s, dtype=float)
     f = np.asarray(imu.f_b_mps2, dtype=float)
@@ -289,10 +310,10 @@ def condition(master: MasterData, slave: ImuData, max_gap_s: float) -> Condition
         _, mi_drop, _, mi_missing = classify(np.asarray(m_imu.t_s, dtype=float), max_gap_s)
 
     # 3. bridging
-    if s_drop.size and slave.samples != "instant":
+    if s_drop.size and slave.samples != C.INSTANT:
         slave = bridge_means(slave, s_drop, s_missing)
         changed = True
-    if m_imu is not None and mi_drop.size and m_imu.samples != "instant":
+    if m_imu is not None and mi_drop.size and m_imu.samples != C.INSTANT:
         m_imu = bridge_means(m_imu, mi_drop, mi_missing)
         master = dataclasses.replace(master, imu=m_imu)
         changed = True
@@ -425,7 +446,7 @@ def _bridging_sentence(slave_samples: str, master_imu_samples: str | None, gaps:
             continue
         n = sum(g.missing for g in mine)
         samples = slave_samples if stream == "slave" else master_imu_samples
-        if samples in ("mean-prev", "mean-next"):
+        if samples in (C.MEAN_PREV, C.MEAN_NEXT):
             how = ("interval means put back at evenly spaced epochs, interpolated linearly from the "
                    f"neighbours (noise variance x{BRIDGED_VARIANCE_FACTOR:g})")
         else:

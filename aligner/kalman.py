@@ -20,8 +20,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import settings as KS
+from .columns import INSTANT, MEAN_PREV
 from .data import ImuData, MasterData, NavSolution, NavState
-from .gaps import BRIDGED_VARIANCE_FACTOR
+from .gaps import BRIDGED_VARIANCE_FACTOR, bridged_step_variance
 from .generated import kalman as _gen
 from .generated import kalman_ext as _gen_ext
 from .generated import kalman_ext_state as E
@@ -52,12 +53,12 @@ def _at_epochs(x, samples: str, t_s=None):
     from .samples import is_uniform
 
     x = np.asarray(x, dtype=float)
-    if t_s is None or samples == "instant" or len(x) < 3 or is_uniform(t_s):
+    if t_s is None or samples == INSTANT or len(x) < 3 or is_uniform(t_s):
         return at_epochs(x, samples, end="hold")
     t = np.asarray(t_s, dtype=float)
     h = np.diff(t)
     out = x.copy()
-    if samples == "mean-prev":      # sample k covers [t_k-1, t_k]: width c_k, c_0 = the first step
+    if samples == MEAN_PREV:      # sample k covers [t_k-1, t_k]: width c_k, c_0 = the first step
         c = np.r_[h[0], h]
         out[:-1] = (c[1:, None] * x[:-1] + c[:-1, None] * x[1:]) / (c[:-1] + c[1:])[:, None]
     else:                           # mean-next: sample k covers [t_k, t_k+1], the last as long as the step before
@@ -482,7 +483,7 @@ def fill_measurement_noise(s: KalmanSettings, master: MasterData, slave: ImuData
         vrw = s.vrw_mps_rts if s.vrw_mps_rts is not None else g.get("vrw_mps_rts", rec.vrw_mps_rts)
         arw = s.arw_rad_rts if s.arw_rad_rts is not None else g.get("arw_rad_rts", rec.arw_rad_rts)
         sig = measurement_sigmas_from_record(rec, vrw, arw)
-    return KalmanSettings.from_kwargs(**{**s.to_dict(), **{k: sig[k] for k in missing}})
+    return replace(s, **{k: sig[k] for k in missing})
 
 
 @dataclass
@@ -809,18 +810,15 @@ def feedback_epochs(meas: np.ndarray, stride: int, feedback_stride: int) -> np.n
 
 
 def bridged_steps(bridged, samples: str) -> np.ndarray:
-    """(N-1,) booleans: the steps [t_k, t_k+1] a bridged sample enters. Instant samples
-    enter the two steps either side (the INS and the model interpolate between samples);
-    mean-prev sample k is the mean over step k-1, mean-next sample k over step k. All
-    False without flags (bridged None)."""
-    if bridged is None:
+    """(N-1,) booleans: the steps [t_k, t_k+1] a bridged sample enters (the steps whose
+    variance factor aligner.gaps.bridged_step_variance puts above 1: instant samples
+    enter the two steps either side, mean-prev sample k the step k-1, mean-next sample k
+    the step k). Empty without a flagged sample. The filter gives such a step the whole
+    BRIDGED_VARIANCE_FACTOR (:func:`bridged_psd`), an instant step's too."""
+    v = bridged_step_variance(bridged, samples)
+    if v is None:
         return np.zeros(0, dtype=bool)
-    b = np.asarray(bridged, dtype=bool)
-    if samples == "mean-prev":
-        return b[1:].copy()
-    if samples == "mean-next":
-        return b[:-1].copy()
-    return b[1:] | b[:-1]
+    return v > 1.0
 
 
 def bridged_psd(q_psd) -> np.ndarray:
@@ -913,15 +911,16 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             left[g[known] - B_G.start] = np.minimum(left[g[known] - B_G.start], sd[known])
             sig_bg = left
         n_passes = automatic_passes(s, sig_bg, first_interval_s)
-    if s.backend == "c":
-        from .c_kalman import refuse_extended, run_c
-        refuse_extended(s)
+    from .backends import backend_function
+
+    run_backend = backend_function("kalman", s.backend)     # None: the Python filter below
+    if run_backend is not None:
         if start_prior is not None:
             raise ValueError("the C Kalman filter starts from its settings' prior only (backend='c' estimates each "
                              "segment on its own; aligner.kalman.estimate_segment combines them)")
-        return KalmanOutput(**run_c(master, slave, s, stride=stride, feedback_stride=fb, q_psd=q_psd,
-                                    prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes,
-                                    measurement_interval_s=interval_s, feedback_epochs=fb_epochs))
+        return KalmanOutput(**run_backend(master, slave, s, stride=stride, feedback_stride=fb, q_psd=q_psd,
+                                          prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes,
+                                          measurement_interval_s=interval_s, feedback_epochs=fb_epochs))
     streaming = s.ins == "streaming"
     p0, m0 = _initial_covariance(prior_full, keep, nav, slave, has_r, start_prior)
     p0 = p0 / np.outer(d, d)
@@ -1259,10 +1258,9 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         rec = noise_from_record(master, slave, s.measurement_rate_hz, flexure=record_flexure(s))
     if need_q:
         assert rec is not None      # need_q: read from the record above
-        given = s.to_dict()
-        filled = {k: (getattr(rec, k) if given[k] is None else given[k]) for k in NO_GRADE_NEEDS}
-        s = KalmanSettings.from_kwargs(**{**given, **filled})
-        if given["arw_rad_rts"] is None or given["vrw_mps_rts"] is None:
+        unset = [k for k in NO_GRADE_NEEDS if getattr(s, k) is None]
+        s = replace(s, **{k: getattr(rec, k) for k in unset})
+        if "arw_rad_rts" in unset or "vrw_mps_rts" in unset:
             noise_source = ("estimated from the record: Allan variance of a differential first pass (feedback "
                             f"every {NOISE_PASS_FEEDBACK_S:g} s); bias prior {PRIOR_FACTOR:g} x what "
                             f"{PRIOR_SPAN_S:g} s of it says")
@@ -1559,7 +1557,7 @@ def estimate_kalman(master: MasterData, slave: ImuData, **settings):
             needs += [k for k in NO_GRADE_NEEDS if getattr(st, k) is None]
         if needs:
             measured = {k: part.result.settings[k] for k in needs}
-            first["settings"] = KalmanSettings.from_kwargs(**{**st.to_dict(), **measured})
+            first["settings"] = replace(st, **measured)
             first["source"] = part.result.extra["noise_source"] + " (of the record's first segment)"
         return part
 

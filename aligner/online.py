@@ -44,12 +44,14 @@ from __future__ import annotations
 import ctypes
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
+from .columns import INSTANT, MEAN_PREV
 from .data import ImuData, MasterData, NavSolution
+from .errors import refuse
 
 __all__ = ["Differential", "Kalman", "OnlineEstimate"]
 
@@ -248,7 +250,7 @@ class Differential(_Online):
 
     method = "online differential"
 
-    def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = "instant", backend: str | None = None):
+    def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = INSTANT, backend: str | None = None):
         from .differential import DifferentialSettings
 
         if settings is None:
@@ -258,11 +260,12 @@ class Differential(_Online):
         else:       # ins left out: the streaming INS, as aligner.estimate(..., backend="c") takes it
             s = DifferentialSettings.from_kwargs(**{"ins": "streaming", **dict(settings)})
         if s.ins != "streaming":
-            raise ValueError(f"the online differential method runs the streaming (causal) INS; ins={s.ins!r} needs "
-                             "the record (give ins='streaming', or leave it out)")
+            refuse(f"ins={s.ins!r}", "to the online differential method (it runs the streaming, causal INS; give "
+                   "ins='streaming', or leave it out)")
         if s.differentiator != "central" or s.solve == "rootfinder":
-            raise ValueError("the online differential method differentiates by central differences and solves "
-                             "in closed form (differentiator='central', solve='nonlinear' or 'linear')")
+            refuse(f"differentiator={s.differentiator!r}" if s.differentiator != "central" else "solve='rootfinder'",
+                   "to the online differential method (it differentiates by central differences and solves in "
+                   "closed form: differentiator='central', solve='nonlinear' or 'linear')")
         if s.feedback_interval_s is not None and s.feedback_interval_s * rate_hz < 3 * (1 - 1e-9):
             raise ValueError(f"feedback_interval_s = {s.feedback_interval_s:g} s is shorter than 3 IMU steps")
         self.settings = s
@@ -332,7 +335,7 @@ class Differential(_Online):
         if n < 3 or self._records[-1][0][0] - self._records[0][0][0] < minimum_duration_s(s, 1.0 / self.rate_hz)[0]:
             return []                  # the batch method needs its shortest record
         master, slave = self._record()
-        out = run(master, slave, type(s)(**{**s.to_dict(), "ins": "streaming"}))
+        out = run(master, slave, replace(s, ins="streaming"))
         last = n - 1 if self._finished else n - 2
         raw = np.hstack([out.raw_acc_mps2, out.raw_gyro_radps])
         y = np.hstack([out.acc_mps2, out.gyro_radps])
@@ -483,7 +486,7 @@ class Kalman(_Online):
 
     method = "online kalman"
 
-    def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = "instant", backend: str | None = None):
+    def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = INSTANT, backend: str | None = None):
         from .kalman import KalmanSettings
 
         if settings is None:
@@ -493,9 +496,10 @@ class Kalman(_Online):
         else:
             s = KalmanSettings.from_kwargs(**dict(settings))
         if s.passes not in (None, 1):
-            raise ValueError(f"the online Kalman filter makes one pass over the data (passes=1), got passes={s.passes}")
+            refuse(f"passes={s.passes}", "to the online Kalman filter (it makes one pass over the data, passes=1)")
         if s.ins == "batch":
-            raise ValueError("the online Kalman filter runs the streaming (causal) INS; ins='batch' needs the record")
+            refuse("ins='batch'", "to the online Kalman filter (it runs the streaming, causal INS; the batch INS "
+                   "needs the whole record)")
         from .kalman import MEASUREMENT_NOISE_NAMES, NO_GRADE_NEEDS
 
         missing = [k for k in NO_GRADE_NEEDS if getattr(s, k) is None]
@@ -616,7 +620,7 @@ class Kalman(_Online):
             return None
         m0 = self._records[0][1]
         fc = self._constants(m0)
-        s = type(self.settings)(**{**self.settings.to_dict(), "ins": "streaming", "passes": 1, "backend": "python"})
+        s = replace(self.settings, ins="streaming", passes=1, backend="python")
         if n < fc.stride + 1:          # no update yet: the prior
             keep = state_index(s)
             x = np.zeros(S.N_STATE)
@@ -628,7 +632,7 @@ class Kalman(_Online):
         rows_epochs = np.r_[0, np.arange(fc.stride, n, fc.stride)]
         rows_epochs = rows_epochs[:len(out.t_s)]
         j = len(out.t_s) - 1
-        deferred = (self.imu_samples == "mean-prev" and s.estimate_lever_arm and not self._finished
+        deferred = (self.imu_samples == MEAN_PREV and s.estimate_lever_arm and not self._finished
                     and rows_epochs[j] == n - 1 and not (fc.feedback_stride and (n - 1) % fc.feedback_stride == 0))
         if deferred:
             j -= 1

@@ -35,6 +35,7 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from . import columns as C
+from .columns import INSTANT
 from .data import ImuData, MasterData, NavSolution
 from .earth import radii_m
 from .errors import InputError, did_you_mean
@@ -173,7 +174,7 @@ def nav_names(pose_topic: str, pose: str, twist_topic: str, twist: str) -> dict:
     return {c: ("field", f"{t} {f}") for c, (t, f) in fields.items()}
 
 
-def imu_from_messages(msgs, zero_ns: int, samples: str = "instant", source: str = "<bag>",
+def imu_from_messages(msgs, zero_ns: int, samples: str = INSTANT, source: str = "<bag>",
                       topic: str | None = None) -> ImuData:
     """ImuData (FRD) from [(stamp_ns, sensor_msgs/Imu)] (FLU): y and z negated. topic:
     the topic's name, for messages (ImuData.names)."""
@@ -234,7 +235,7 @@ def nav_from_imu_orientation(msgs, zero_ns: int, origin) -> NavSolution:
 
 def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_odom: str | None = None,
              master_pose: str | None = None, master_twist: str | None = None, twist_frame: str = "body",
-             origin=None, samples: str = "instant", option_names: dict | None = None) -> BagRecord:
+             origin=None, samples: str = INSTANT, option_names: dict | None = None) -> BagRecord:
     """Master and slave from a ROS 1 (.bag) or ROS 2 (directory, sqlite3 or MCAP) bag.
 
     slave_topic: a sensor_msgs/Imu topic. The master is one of: master_topic, another

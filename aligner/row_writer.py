@@ -1,4 +1,4 @@
-"""Writing CSV rows a chunk at a time, with an absolute time column that loses nothing.
+"""Writing CSV rows a chunk at a time, with an absolute time column that loses nothing; absolute times as text.
 
 A record whose time stamps are absolute (Unix or GPS seconds, ~1.7e9 s) cannot hold
 them in one float64 without losing ~0.2 us (the spacing of doubles at 1.7e9 is 2.4e-7
@@ -8,7 +8,7 @@ seconds and the fraction formatted separately, e.g. "1700000000.123456789": the
 fraction is t_s - floor(t_s) (exact in float64 for t_s >= 0) in its shortest decimal
 that reads back to the same double, so (whole - origin) + float("0." + digits) is t_s
 bit for bit. With time_origin_s = 0 the time is written like every other column
-(aligner.io.FLOAT_FORMAT, '%.17g', which also round-trips every float64).
+(FLOAT_FORMAT, '%.17g', which also round-trips every float64).
 
 Use `RowWriter(path, columns, time_origin_s)` as a context manager and `write(t_s,
 values)` for each chunk; the file is written atomically (aligner.output.atomic_file).
@@ -16,11 +16,14 @@ values)` for each chunk; the file is written atomically (aligner.output.atomic_f
 from __future__ import annotations
 
 import io
+import math
 from typing import Any
 
 import numpy as np
 
-from .io import FLOAT_FORMAT
+#: CSV number format: 17 significant digits round-trip every float64 exactly (every
+#: writer's, aligner.io's too).
+FLOAT_FORMAT = "%.17g"
 
 
 def format_times(t_s, time_origin_s: float = 0.0) -> list[str]:
@@ -45,6 +48,20 @@ def format_times(t_s, time_origin_s: float = 0.0) -> list[str]:
             s = np.format_float_positional(f, unique=True)
         out.append(f"{w}{s[1:]}")           # s is "0.ddd": keep ".ddd"
     return out
+
+
+def stamp_text(origin_s: float, t_s: float) -> str:
+    """One stamp for a message: repr of t_s (origin 0), else the absolute time origin_s +
+    t_s to 1 ns. Unlike :func:`format_times` (what files hold: every digit, t_s >= 0) it
+    rounds, for a reader, and takes any t_s (a stamp before the origin, e.g. a time that
+    steps back before the first row's whole second)."""
+    if not origin_s:
+        return repr(float(t_s))
+    w = math.floor(t_s)
+    text = format(t_s - w, ".9f")
+    if text.startswith("1"):
+        w, text = w + 1, format(0.0, ".9f")
+    return f"{int(origin_s) + w}{text[1:]}"
 
 
 class RowWriter:

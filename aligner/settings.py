@@ -23,6 +23,7 @@ from typing import Any, ClassVar, Literal, get_args
 
 import numpy as np
 
+from .errors import refuse
 from .grades import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, FLEXURE_SIGMA_RAD, GRADES  # noqa: F401  (FLEXURE_*: re-exported)
 
 # ------------------------------------------------------------------------- allowed values
@@ -187,6 +188,14 @@ def choice_setting(default, doc: str, allowed_type) -> Any:
     return setting(default, doc, check=choice(allowed), choices=allowed)
 
 
+#: the check of a white-noise density (vrw_mps_rts, arw_rad_rts), one rule for every
+#: method: None, or a number or 3 numbers > 0. Zero is refused: every accelerometer and
+#: gyro has white noise, and a zero density makes the least-squares weighting (1 / N^2)
+#: singular and gives the Kalman filter no process noise in that channel, so it would
+#: trust the slave INS there without bound.
+WHITE_NOISE_DENSITY: Check = optional(vector3(strict=True))
+
+
 # ------------------------------------------------------------------------- the base class
 @dataclasses.dataclass(frozen=True)
 class Settings:
@@ -273,15 +282,6 @@ class RecordSettings(Settings):
         "second-order height term, Somigliana with a linear free-air term, or J2 normal gravity", Gravity)
 
 
-def refuse_axis_matrices(settings, method: str) -> None:
-    """ValueError when settings ask for the axis matrices (estimate_scale_factor,
-    estimate_axis_misalignment) from a method that does not estimate them yet."""
-    for name in ("estimate_scale_factor", "estimate_axis_misalignment"):
-        if getattr(settings, name, False):
-            raise ValueError(f"{name}=true is not available in method {method!r} yet (docs/sensor-model.md "
-                             "describes the model)")
-
-
 # ------------------------------------------------------------------------- flexure
 #: the flexure model's defaults, shared by every method that has one (windowed: the
 #: nuisance; kalman: the flexure states): a second-order Gauss-Markov angle per axis,
@@ -290,6 +290,24 @@ def refuse_axis_matrices(settings, method: str) -> None:
 #: FLEXURE_SIGMA_RAD: a wing's first bending modes are at a few Hz, lightly damped, and
 #: move a pylon-mounted slave by about a milliradian.
 #: (aligner.grades holds them: one source for the simulator and the estimators)
+
+
+def flexure_freq_setting() -> Any:
+    """The flexure_freq_hz field of every method with a flexure model (declared here once)."""
+    return setting(FLEXURE_FREQ_HZ, "flexure natural (stiffness) frequency per body axis (2nd-order Gauss-Markov; "
+                   "docs/sensor-model.md section 6)", unit="Hz", check=vector3(strict=True, hi=1e3, unit="Hz"))
+
+
+def flexure_damping_setting() -> Any:
+    """The flexure_damping field of every method with a flexure model."""
+    return setting(FLEXURE_DAMPING, "flexure damping ratio per body axis (docs/sensor-model.md section 6)",
+                   check=vector3(strict=True, hi=10.0))
+
+
+def flexure_sigma_setting() -> Any:
+    """The flexure_sigma_rad field of every method with a flexure model."""
+    return setting(FLEXURE_SIGMA_RAD, "stationary one-sigma flexure angle per body axis (docs/sensor-model.md "
+                   "section 6)", unit="rad", check=vector3(strict=True, hi=0.1, unit="rad"))
 
 
 # ------------------------------------------------------------------------- differential
@@ -347,10 +365,10 @@ class LeastSquaresSettings(RecordSettings):
                                 check=optional(grade_name), choices=tuple(GRADES))
     vrw_mps_rts: float | list | None = setting(
         None, "accelerometer white-noise density (velocity random walk), None = the grade's or estimated",
-        unit="m/s/sqrt(s)", check=optional(vector3(strict=True)))
+        unit="m/s/sqrt(s)", check=WHITE_NOISE_DENSITY)
     arw_rad_rts: float | list | None = setting(
         None, "gyro white-noise density (angle random walk), None = the grade's or estimated",
-        unit="rad/sqrt(s)", check=optional(vector3(strict=True)))
+        unit="rad/sqrt(s)", check=WHITE_NOISE_DENSITY)
     noise_std_acc_mps2: float | list | None = setting(
         None, "accelerometer per-sample noise std (density = std / sqrt(rate))", unit="m/s^2",
         check=optional(vector3(strict=True)))
@@ -397,13 +415,9 @@ class WindowedSettings(LeastSquaresSettings):
     flexure: Flexure = choice_setting(
         "none", "flexure of the slave against the master: none, or a 2nd-order Gauss-Markov angle per axis "
         "treated as a nuisance (its coloured residuals in the covariance: aligner.windowed, Flexure)", Flexure)
-    flexure_freq_hz: float | list = setting(
-        FLEXURE_FREQ_HZ, "flexure natural (stiffness) frequency per body axis (2nd-order Gauss-Markov)", unit="Hz",
-        check=vector3(strict=True, hi=1e3, unit="Hz"))
-    flexure_damping: float | list = setting(FLEXURE_DAMPING, "flexure damping ratio per body axis",
-                                            check=vector3(strict=True, hi=10.0))
-    flexure_sigma_rad: float | list = setting(FLEXURE_SIGMA_RAD, "stationary one-sigma flexure angle per body axis",
-                                              unit="rad", check=vector3(strict=True, hi=0.1, unit="rad"))
+    flexure_freq_hz: float | list = flexure_freq_setting()
+    flexure_damping: float | list = flexure_damping_setting()
+    flexure_sigma_rad: float | list = flexure_sigma_setting()
 
 
 # ------------------------------------------------------------------------- imu
@@ -460,9 +474,9 @@ class KalmanSettings(RecordSettings):
                                 "bias prior scaled from it", check=optional(grade_name),
                                 choices=tuple(GRADES))
     arw_rad_rts: float | list | None = setting(None, "gyro white-noise density, None = the grade's or estimated",
-                                               unit="rad/sqrt(s)", check=optional(vector3(strict=False)))
+                                               unit="rad/sqrt(s)", check=WHITE_NOISE_DENSITY)
     vrw_mps_rts: float | list | None = setting(None, "accelerometer white-noise density, None = the grade's or "
-                                               "estimated", unit="m/s/sqrt(s)", check=optional(vector3(strict=False)))
+                                               "estimated", unit="m/s/sqrt(s)", check=WHITE_NOISE_DENSITY)
     rw_bias_gyro_radps_rts: float | list = setting(0.0, "gyro bias random walk, 0 = constant biases",
                                                    unit="rad/s/sqrt(s)", check=vector3(strict=False))
     rw_bias_acc_mps2_rts: float | list = setting(0.0, "accelerometer bias random walk, 0 = constant biases",
@@ -489,16 +503,9 @@ class KalmanSettings(RecordSettings):
     flexure: Flexure = choice_setting(
         "none", "the slave's flexure relative to the master: none, or a second-order Gauss-Markov angle per body "
         "axis carried as 6 nuisance states (theta, theta'; docs/sensor-model.md section 6)", Flexure)
-    flexure_freq_hz: float | list = setting(
-        FLEXURE_FREQ_HZ, "flexure natural (stiffness) frequency per body axis (docs/sensor-model.md section 6)",
-        unit="Hz", check=vector3(strict=True, hi=1e3, unit="Hz"))
-    flexure_damping: float | list = setting(
-        FLEXURE_DAMPING, "flexure damping ratio per body axis (docs/sensor-model.md section 6)",
-        check=vector3(strict=True, hi=10.0))
-    flexure_sigma_rad: float | list = setting(
-        FLEXURE_SIGMA_RAD, "stationary one-sigma flexure angle per body axis (docs/sensor-model.md section 6)",
-        unit="rad",
-        check=vector3(strict=True, hi=0.1, unit="rad"))
+    flexure_freq_hz: float | list = flexure_freq_setting()
+    flexure_damping: float | list = flexure_damping_setting()
+    flexure_sigma_rad: float | list = flexure_sigma_setting()
     sigma_misalignment_rad: float | list = setting(1e-2, "prior sigma of mu", unit="rad", check=vector3(strict=True))
     estimate_lever_arm: bool = setting(False, "add the lever arm (3 states, body axes, slave minus master point)",
                                        check=flag)
@@ -524,7 +531,7 @@ class KalmanSettings(RecordSettings):
     def validate(self) -> None:
         super().validate()
         if self.backend == "c" and self.ins == "batch":
-            raise ValueError("backend 'c' always runs the streaming INS; ins='batch' is the Python backend's")
+            refuse("ins='batch'", "with backend='c' (it always runs the streaming INS)")
 
     def measurement_list(self) -> list[str]:
         return [p.strip() for p in str(self.measurements).split("+") if p.strip()]
@@ -543,22 +550,19 @@ class KalmanSettings(RecordSettings):
 
 
 # ------------------------------------------------------------------------- registry
-_REGISTRY: dict[str, type[Settings]] = {
-    "differential": DifferentialMethodSettings,
-    "windowed": WindowedSettings,
-    "imu": ImuSettings,
-    "kalman": KalmanSettings,
-}
-
-
-def register_settings(method: str, cls: type[Settings]) -> None:
-    """Make `cls` the settings class of `method` (with aligner.estimate.register_method)."""
-    _REGISTRY[str(method)] = cls
-
-
 def settings_class(method: str) -> type[Settings] | None:
-    """The settings class of `method`, or None if it registered none."""
-    return _REGISTRY.get(method)
+    """The settings class of `method` (aligner.registry), or None if it registered none."""
+    from .registry import entry, resolve
+
+    found = entry(method)
+    return None if found is None or found.settings is None else resolve(found.settings)
+
+
+def methods_with_settings() -> list[str]:
+    """The registered methods that declare a settings class, sorted."""
+    from .registry import METHODS
+
+    return sorted(m for m in METHODS if settings_class(m) is not None)
 
 
 def describe(method: str) -> list[dict]:
@@ -566,7 +570,7 @@ def describe(method: str) -> list[dict]:
     doc). ValueError if the method has no settings class."""
     cls = settings_class(method)
     if cls is None:
-        raise ValueError(f"method {method!r} declares no settings; methods with settings: {sorted(_REGISTRY)}")
+        raise ValueError(f"method {method!r} declares no settings; methods with settings: {methods_with_settings()}")
     return cls.describe()
 
 

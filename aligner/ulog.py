@@ -60,6 +60,7 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from . import columns as C
+from .columns import INSTANT, MEAN_PREV
 from .data import ImuData, MasterData, NavSolution
 from .earth import radii_m
 from .errors import InputError
@@ -180,7 +181,7 @@ def imu_from_sensor_combined(data: dict, start_us: int, *, path="<ulog>", gaps: 
     t = seconds(t_us[keep], start_us)
     w = _vec(data, "gyro_rad")[keep]
     f = _vec(data, "accelerometer_m_s2")[keep]
-    return _finish_imu(path, topic, t, f, w, "mean-prev", gaps, notes,
+    return _finish_imu(path, topic, t, f, w, MEAN_PREV, gaps, notes,
                        imu_names(topic, "timestamp", [f"accelerometer_m_s2[{i}]" for i in range(3)],
                                  [f"gyro_rad[{i}]" for i in range(3)]))
 
@@ -208,7 +209,7 @@ def imu_from_vehicle_imu(data: dict, start_us: int, *, path="<ulog>", instance: 
     w = _vec(data, "delta_angle")[keep] / dta_s[:, None]
     f = _vec(data, "delta_velocity")[keep] / dtv_s[:, None]
     notes["device_id"] = {"gyro": int(data["gyro_device_id"][-1]), "accel": int(data["accel_device_id"][-1])}
-    return _finish_imu(path, topic, t, f, w, "mean-prev", gaps, notes,
+    return _finish_imu(path, topic, t, f, w, MEAN_PREV, gaps, notes,
                        imu_names(topic, "timestamp_sample" if "timestamp_sample" in data else "timestamp",
                                  [f"delta_velocity[{i}]" for i in range(3)], [f"delta_angle[{i}]" for i in range(3)]))
 
@@ -238,7 +239,7 @@ def imu_from_sensor_gyro_accel(gyro: dict, accel: dict, start_us: int, *, path="
     notes["device_id"] = {"gyro": int(gyro["device_id"][-1]), "accel": int(accel["device_id"][-1])}
     names = imu_names(topic, "timestamp_sample" if "timestamp_sample" in gyro else "timestamp", (), "xyz")
     names.update({c: ("field", f"sensor_accel[{instance}].{a}") for c, a in zip(C.IMU_ACCEL, "xyz")})
-    return _finish_imu(path, topic, t, f, w, "instant", gaps, notes, names)
+    return _finish_imu(path, topic, t, f, w, INSTANT, gaps, notes, names)
 
 
 def read_imu(path, instance: int | None = None, *, gaps: str = "fill", notes: dict | None = None) -> ImuData:

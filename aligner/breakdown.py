@@ -5,9 +5,13 @@
 into an EstimationError naming the method, both files and the likely cause, instead of a
 traceback or a silent all-null result:
 
-- the strapdown integrator not converging, an SVD that does not converge, zero-norm
-  quaternions, a non-finite estimate on an axis flagged observable (all follow from
-  non-finite or absurd intermediates);
+- a slave INS that ran away from the master (aligner.errors.InsRunawayError: its
+  misalignment beyond the small-angle limit, a pole; the strapdown integrator not
+  converging; a non-finite intermediate on a record longer than 10 minutes): one message
+  and one remedy (runaway_hint), whichever of these checks sees the runaway first, as
+  that depends on the numerical path;
+- an SVD that does not converge, zero-norm quaternions, a non-finite estimate on an
+  axis flagged observable (all follow from non-finite or absurd intermediates);
 - a result whose consistency check (aligner.consistency) fails: a warning with its note,
   which names the setting to change (deg/s under '_radps' in straight flight shows here:
   the rates carry no variation to refuse it on);
@@ -27,7 +31,7 @@ import warnings
 import numpy as np
 
 from .data import ImuData, MasterData
-from .errors import EstimationError, InputError
+from .errors import EstimationError, InputError, InsRunawayError, StrapdownDivergedError
 from .plausibility import PlausibilityWarning, check_inputs
 from .result import EstimateResult
 
@@ -37,23 +41,42 @@ _NUMERICAL = ("svd did not converge", "zero norm quaternions", "did not converge
 
 #: what restarts the slave INS from the master, per method
 _RESTART = {
-    "differential": "set feedback_interval_s (CLI: --set feedback_interval_s=10), which corrects the "
-                    "slave IMU and restarts its INS from the master at that interval",
-    "windowed": "the windowed method has no restarts: cut the record into pieces of at most about "
+    "differential": "set feedback_interval_s (CLI: --set feedback_interval_s=10, or 1 for a gyro bias of "
+                    "degrees per second), which corrects the slave IMU and restarts its INS from the master "
+                    "at that interval",
+    "windowed": "the windowed method has no restarts: leave bootstrap_s at auto (a runaway within a "
+                "short record is bootstrapped from short spans), cut the record into pieces of at most about "
                 "30 minutes, or use --method differential --set feedback_interval_s=10, or --method kalman",
 }
 
+#: records longer than this (s) whose numbers went non-finite are taken for a runaway
+_RUNAWAY_SPAN_S = 600
 
-def _hint(method: str, master: MasterData, slave: ImuData, detail: str) -> str:
+
+def runaway_hint(method: str, span_s: float | None) -> str:
+    """The one likely cause and remedy of a slave INS that ran away from the master
+    (span_s: how long it ran open loop, s; None if not known), whichever check saw it:
+    the misalignment limit, a pole, the strapdown fixed point, a non-finite intermediate."""
+    fix = _RESTART.get(method, "restart the slave INS from the master more often (feedback) or "
+                       "cut the record into shorter pieces")
+    ran = f"ran open loop for {span_s:.4g} s" if span_s else "ran open loop"
+    return (f"the slave INS {ran} and drifted away from the master until its integration broke down "
+            f"(the vertical channel of a free INS diverges within the hour, a gyro bias of degrees per "
+            f"second turns it over within seconds); {fix}")
+
+
+def _span_s(slave) -> float | None:
     # a CSV record read a window at a time (aligner.chunks) has no samples here
     t = np.asarray(slave.t_s, dtype=float) if isinstance(slave, ImuData) else np.zeros(0)
-    span = float(t[-1] - t[0]) if t.size else 0.0
-    if "strapdown" in detail or "drifted" in detail or span > 600:
-        fix = _RESTART.get(method, "restart the slave INS from the master more often (feedback) or "
-                           "cut the record into shorter pieces")
-        ran = f"ran open loop for {span:.4g} s" if t.size else "ran open loop"
-        return (f"the slave INS {ran} and its errors grew until the integration "
-                f"broke down (the vertical channel of a free INS diverges within the hour); {fix}")
+    return float(t[-1] - t[0]) if t.size else None
+
+
+def _hint(method: str, master: MasterData, slave: ImuData, exc: BaseException | None) -> str:
+    if isinstance(exc, InsRunawayError):
+        return runaway_hint(method, exc.t1_s - exc.t0_s)
+    span = _span_s(slave)
+    if isinstance(exc, StrapdownDivergedError) or (span or 0.0) > _RUNAWAY_SPAN_S:
+        return runaway_hint(method, span)
     return ("an intermediate went non-finite: look for an absurd value in the files, a time step "
             "far from the rest, or settings far from their defaults")
 
@@ -69,12 +92,12 @@ def run_checked(method: str, fn, master: MasterData, slave: ImuData, settings: d
         res = fn(master, slave, **settings)
     except InputError:
         raise
-    except RuntimeError as exc:
-        raise EstimationError(method, paths, str(exc), _hint(method, master, slave, str(exc))) from exc
+    except (RuntimeError, InsRunawayError) as exc:
+        raise EstimationError(method, paths, str(exc), _hint(method, master, slave, exc)) from exc
     except ValueError as exc:
         text = str(exc)
         if isinstance(exc, np.linalg.LinAlgError) or any(p in text.lower() for p in _NUMERICAL):
-            raise EstimationError(method, paths, text, _hint(method, master, slave, text)) from exc
+            raise EstimationError(method, paths, text, _hint(method, master, slave, exc)) from exc
         raise
     if isinstance(res, EstimateResult):
         chi2 = res.extra.get("chi2_per_dof")
@@ -89,5 +112,5 @@ def run_checked(method: str, fn, master: MasterData, slave: ImuData, settings: d
         fit_ok = isinstance(chi2, float) and np.isfinite(chi2)
         if not np.any(np.isfinite(values)) and not fit_ok:
             raise EstimationError(method, paths, "no bias axis has a finite estimate (every "
-                                  "intermediate went non-finite)", _hint(method, master, slave, ""))
+                                  "intermediate went non-finite)", _hint(method, master, slave, None))
     return res

@@ -76,6 +76,7 @@ import numpy as np
 from . import settings as S
 from .data import ImuData, MasterData, NavSolution
 from .epochs import RESAMPLE_EDGE_STEPS, common_epochs  # noqa: F401  (re-exported: their old home)
+from .errors import InsRunawayError, MisalignmentLimitError
 from .generated import bias_solve as _gen
 from .ins import integrate
 from .io import require_duration, source_of
@@ -494,11 +495,11 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
         mseg = _sub_nav(nav, seg)
         try:
             eps, dv, dp = errors(mseg, sol, s.misalignment_order)
+        except MisalignmentLimitError as exc:
+            # a runaway: aligner.breakdown names the remedy, whichever check saw it first
+            raise InsRunawayError.misalignment(source_of(slave), exc, ts[0], ts[-1]) from None
         except ValueError as exc:
-            raise ValueError(
-                f"{source_of(slave)}: the slave INS drifted too far from the master between "
-                f"t = {ts[0]:g} and {ts[-1]:g} s ({exc}); a gyro bias this large needs feedback: "
-                "set feedback_interval_s (e.g. 1.0; CLI: --set feedback_interval_s=1)") from None
+            raise ValueError(f"{source_of(slave)}: between t = {ts[0]:g} and {ts[-1]:g} s: {exc}") from None
         eps_dot = differentiate(ts, eps, s)
         dv_dot = differentiate(ts, dv, s)
         f_at = at_epochs(f_c, slave.samples, t_s=ts)

@@ -80,3 +80,39 @@ class EstimationError(ValueError):
         self.hint = hint
         super().__init__(f"{' and '.join(self.paths)}: the {self.method} method failed: {detail}; "
                          f"likely cause: {hint}")
+
+
+class MisalignmentLimitError(ValueError):
+    """Two attitudes further apart than aligner.misalignment's exact limit: not a small
+    misalignment. Attributes: max_rad (the largest misalignment), limit_rad."""
+
+    def __init__(self, max_rad: float, limit_rad: float) -> None:
+        self.max_rad, self.limit_rad = float(max_rad), float(limit_rad)
+        super().__init__(f"misalignment reaches {self.max_rad:.3f} rad (> {self.limit_rad} rad): not a small "
+                         "misalignment; check the attitude inputs")
+
+
+class InsRunawayError(ValueError):
+    """The slave INS, integrated from the master's state without a restart, drifted away
+    from the master until a check on it broke down: its misalignment beyond the
+    small-angle limit, its latitude at a pole, or (ins.StrapdownDivergedError) the
+    strapdown fixed point not converging. Which check sees a runaway first depends on
+    the numerical path; aligner.breakdown gives every one the same message and remedy.
+    Attributes: detail (what the check saw), check ("misalignment" | "pole"), t0_s, t1_s
+    (the stretch the INS ran open loop, s)."""
+
+    def __init__(self, detail: str, check: str, t0_s: float, t1_s: float) -> None:
+        self.detail, self.check, self.t0_s, self.t1_s = detail, check, float(t0_s), float(t1_s)
+        super().__init__(detail)
+
+    @classmethod
+    def misalignment(cls, source: str, exc: MisalignmentLimitError, t0_s: float, t1_s: float):
+        """The runaway a MisalignmentLimitError on the slave INS against the master means."""
+        return cls(f"{source}: the slave INS's misalignment to the master reaches {exc.max_rad:.3f} rad "
+                   f"(> {exc.limit_rad} rad) between t = {t0_s:g} and {t1_s:g} s", "misalignment", t0_s, t1_s)
+
+
+class StrapdownDivergedError(RuntimeError):
+    """The strapdown integrator's fixed point did not converge in a block (aligner.ins):
+    a slave INS that ran away, or absurd inputs. A RuntimeError, as it always was;
+    aligner.breakdown treats it as a runaway (InsRunawayError's message)."""

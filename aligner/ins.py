@@ -38,6 +38,7 @@ from scipy.spatial.transform import Rotation
 from . import earth
 from .columns import IMU_SAMPLES
 from .data import NavSolution, NavState
+from .errors import StrapdownDivergedError
 from .samples import cell_edges
 
 #: Gauss-Legendre nodes and weights on [0, 1]: 5 outer (velocity integrand, exact to
@@ -350,7 +351,7 @@ def _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0, gravity="wgs84"):
         if sweep > 0 and dv_change < _TOL_V_MPS + 1e-13 * np.abs(v_new).max() and dp_change < _TOL_POS_M:
             break
     else:
-        raise RuntimeError(
+        raise StrapdownDivergedError(
             f"strapdown fixed point did not converge in block t = {t[a]:.3f}..{t[b]:.3f} s "
             f"(last change {dv_change:.3g} m/s, {dp_change:.3g} m)")
     q_att[a + 1:b + 1] = q_new

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import MisalignmentLimitError
 from .generated import misalignment as _gen
 from .rotations import wrap_pi
 
@@ -44,8 +45,7 @@ def misalignment(master_rpy_rad, slave_rpy_rad, order="exact") -> np.ndarray:
         eps = _gen.misalignment_exact(m, s)
         big = np.linalg.norm(eps, axis=-1) > EXACT_LIMIT_RAD
         if np.any(big):
-            raise ValueError(f"misalignment reaches {np.max(np.linalg.norm(eps, axis=-1)):.3f} rad "
-                             f"(> {EXACT_LIMIT_RAD} rad): not a small misalignment; check the attitude inputs")
+            raise MisalignmentLimitError(np.max(np.linalg.norm(eps, axis=-1)), EXACT_LIMIT_RAD)
         return eps
     if order in (1, 2, "1", "2"):
         pitch = np.maximum(np.abs(m[..., 1]), np.abs(s[..., 1]))

@@ -51,6 +51,7 @@ import numpy as np
 
 from .columns import IMU_SAMPLES
 from .data import ImuData, NavSolution, NavState
+from .errors import InsRunawayError
 from .generated import bias_solve as _bias
 from .generated import earth as _earth
 from .misalignment import misalignment
@@ -382,7 +383,7 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
         vp, latp, hp = v, lat, h
         q, v, lat, lon, h = state
         if abs(lat) >= math.pi / 2 - POLE_MARGIN_RAD:
-            raise ValueError(f"the slave INS reached a pole at t = {t[k]:g} s")
+            raise InsRunawayError(f"the slave INS reached a pole at t = {t[k]:g} s", "pole", t[0], t[k])
         rpy[k], vel[k], pos[k] = euler_from_quat(q), v, (lat, lon, h)
         quats[k] = q
     sol = NavSolution(t_s=np.asarray(t), rpy_rad=rpy, v_ned_mps=vel,

@@ -149,6 +149,7 @@ import numpy as np
 
 from . import columns as C
 from .data import ImuData, MasterData, NavState
+from .errors import InsRunawayError, MisalignmentLimitError
 from .grades import noise_densities
 from .metrics import robust_std
 from .result import EstimateResult, build_result
@@ -580,7 +581,7 @@ def slave_errors(master: MasterData, slave: ImuData, gravity: str = "wgs84"):
     """Run the slave INS from the master's state at the first common epoch and return
     (master on the slave epochs, slave NavSolution, eps (N,3) rad, dv (N,3) m/s, dp (N,3))."""
     from .ins import integrate
-    from .io import resample_master
+    from .io import resample_master, source_of
     from .misalignment import misalignment
     from .rotations import wrap_pi
 
@@ -611,7 +612,11 @@ def slave_errors(master: MasterData, slave: ImuData, gravity: str = "wgs84"):
     init = NavState(rpy_rad=nav.rpy_rad[0].copy(), v_ned_mps=nav.v_ned_mps[0].copy(),
                     lat_rad=float(nav.lat_rad[0]), lon_rad=float(nav.lon_rad[0]), h_m=float(nav.h_m[0]))
     sl = integrate(t, slave.f_b_mps2, slave.w_ib_b_radps, init, imu_samples=slave.samples, gravity=gravity)
-    eps = misalignment(nav.rpy_rad, sl.rpy_rad, order="exact")
+    try:
+        eps = misalignment(nav.rpy_rad, sl.rpy_rad, order="exact")
+    except MisalignmentLimitError as exc:
+        # a runaway: aligner.breakdown names the remedy, whichever check saw it first
+        raise InsRunawayError.misalignment(source_of(slave), exc, t[0], t[-1]) from None
     dv = sl.v_ned_mps - nav.v_ned_mps
     dp = np.stack([sl.lat_rad - nav.lat_rad, wrap_pi(sl.lon_rad - nav.lon_rad), sl.h_m - nav.h_m], axis=-1)
     return m, slave, sl, eps, dv, dp
@@ -1269,10 +1274,18 @@ def _windowed_pass(master, slave, bootstrap_s, fit: dict, corr_a, corr_g):
     if bootstrap_s == "auto":
         try:
             return _corrected(master, slave, fit, corr_a, corr_g)
-        except ValueError as exc:
-            if "not a small misalignment" not in str(exc):
+        except InsRunawayError as exc:
+            if exc.check != "misalignment":
                 raise
-        bootstrap_s = BOOTSTRAP_FIRST_S
+            runaway = exc
+        try:
+            return _bootstrapped(master, slave, BOOTSTRAP_FIRST_S, fit, corr_a, corr_g)
+        except (ValueError, RuntimeError) as exc:
+            # the bootstrap could not recover the runaway (a first span too short for a
+            # low rate, a vertical channel that no bias correction holds): the runaway is
+            # what the user hears, with its remedy (aligner.breakdown)
+            raise InsRunawayError(f"{runaway.detail} (the bootstrap from {BOOTSTRAP_FIRST_S:g}-s spans could "
+                                  f"not recover it: {exc})", runaway.check, runaway.t0_s, runaway.t1_s) from exc
     if not bootstrap_s:
         return _corrected(master, slave, fit, corr_a, corr_g)
     return _bootstrapped(master, slave, float(bootstrap_s), fit, corr_a, corr_g)

@@ -19,7 +19,7 @@ from aligner import io
 from aligner.breakdown import run_checked
 from aligner.cli import main
 from aligner.data import ImuData, MasterData, NavSolution
-from aligner.errors import EstimationError, InputError
+from aligner.errors import EstimationError, InputError, InsRunawayError, StrapdownDivergedError
 from aligner.plausibility import PlausibilityWarning
 from aligner.result import EstimateResult
 from aligner.rotations import mounting_dcm
@@ -176,7 +176,7 @@ def test_pole_latitude_is_refused_with_its_line(loaded):
 # --- breakdowns --------------------------------------------------------------------------
 @pytest.mark.parametrize("exc", [np.linalg.LinAlgError("SVD did not converge"),
                                  ValueError("Found zero norm quaternions in `quat`."),
-                                 RuntimeError("strapdown fixed point did not converge in block t = 1..2 s")])
+                                 StrapdownDivergedError("strapdown fixed point did not converge in block t = 1..2 s")])
 def test_numerical_breakdowns_name_the_files_and_a_cause(loaded, exc):
     master, slave = loaded
 
@@ -227,20 +227,43 @@ def test_infinite_series_value_is_never_written():
 @pytest.mark.slow
 def test_open_loop_ten_hour_record_asks_for_feedback(tmp_path, capsys):
     """The free INS's vertical channel runs away (dv_down 624 m/s after 1 h): differential
-    and windowed end with a message naming the remedy, exit 2. 1 Hz keeps it cheap; the
-    breakdown comes at 5220 s. One segment of the whole record (segment_s beyond its
-    length): the default 300-s segments restart the INS from the master and never let it
-    run away."""
+    and windowed end with a message naming the slave file and the remedy, exit 2. Which
+    check sees the runaway first (the misalignment limit, the strapdown fixed point, a
+    non-finite intermediate) depends on the numerical path, so the contract is asserted,
+    not the check (test_every_runaway_check_gives_one_remedy covers each). 1 Hz keeps it
+    cheap. One segment of the whole record (segment_s beyond its length): the default
+    300-s segments restart the INS from the master and never let it run away."""
     d = tmp_path / "long"
     assert main(["simulate", "--scenario", "S2", "--duration-s", "6000", "--rate-hz", "1", "--seed", "1",
                  "--out", str(d), "--quiet"]) == 0
     capsys.readouterr()
-    for method, remedy in (("differential", "feedback_interval_s"), ("windowed", "no restarts")):
+    for method, remedy in (("differential", "--set feedback_interval_s=10"), ("windowed", "no restarts")):
         rc, out, err = _estimate(capsys, "--master", d / "master.csv", "--slave", d / "slave.csv",
                                  "--method", method, "--set", "segment_s=7000")
         assert rc == 2 and out == ""
         line = _one_line_error(err)
-        assert "open loop" in line and remedy in line, line
+        assert str(d / "slave.csv") in line and f"the {method} method failed" in line and remedy in line, line
+
+
+@pytest.mark.parametrize("exc", [InsRunawayError("s.csv: the slave INS's misalignment to the master reaches 3.140 "
+                                                 "rad (> 3.0 rad) between t = 0 and 6000 s", "misalignment", 0, 6000),
+                                 InsRunawayError("the slave INS reached a pole at t = 6000 s", "pole", 0, 6000),
+                                 StrapdownDivergedError("strapdown fixed point did not converge in block "
+                                                        "t = 5220.000..5230.000 s")])
+@pytest.mark.parametrize("method, remedy", [("differential", "--set feedback_interval_s=10"),
+                                            ("windowed", "no restarts")])
+def test_every_runaway_check_gives_one_remedy(loaded, exc, method, remedy):
+    """A slave INS that runs away is seen by whichever check trips first (the misalignment
+    limit, a pole, the strapdown fixed point); each gives the same cause and remedy."""
+    master, slave = loaded
+
+    def fn(*a, **k):
+        raise exc
+
+    with pytest.raises(EstimationError) as ei:
+        run_checked(method, fn, master, slave, {})
+    assert ei.value.hint.startswith("the slave INS ran open loop") and remedy in ei.value.hint, ei.value.hint
+    assert master.source in str(ei.value) and slave.source in str(ei.value)
 
 
 # --- outputs -----------------------------------------------------------------------------

@@ -25,8 +25,8 @@ from scipy import stats
 import aligner
 from aligner import differential as D
 from aligner.data import ImuData, MasterData, NavSolution
-from aligner.errors import InputError
-from aligner.estimate import settling_time_s
+from aligner.errors import EstimationError, InputError, InsRunawayError
+from aligner.estimate import estimate, settling_time_s
 from aligner.sim import simulate
 
 HEADINGS = tuple(range(0, 360, 45))
@@ -190,8 +190,10 @@ def test_consumer_grade_acc_fast_gyro_at_the_cramer_rao_bound():
 def test_consumer_grade_open_loop_says_to_use_feedback():
     sim = simulate("S1", heading_deg=0, grade="consumer", duration_s=30, seed=1,
                    bias_gyro_radps=[0.3, -0.2, 0.25])
-    with pytest.raises(ValueError, match="feedback_interval_s"):
+    with pytest.raises(InsRunawayError):   # the method itself says what broke down
         D.run(sim.master, sim.slave)
+    with pytest.raises(EstimationError, match="--set feedback_interval_s="):   # the API adds the remedy
+        estimate(sim.master, sim.slave, method="differential")
 
 
 def test_feedback_changes_little_on_paper_grade():

@@ -8,6 +8,7 @@ import pytest
 
 import aligner
 from aligner import columns as C
+from aligner.errors import EstimationError
 from aligner.sim import simulate
 from aligner.windowed import BOOTSTRAP_FIRST_S, estimate_open_loop
 
@@ -22,7 +23,7 @@ def test_consumer_grade_runs_and_is_within_its_sigma(consumer):
     """Open loop, the slave INS turns through pi (gyro biases ~10 deg/s): the default
     bootstraps, and every bias lands within 4 of its Cramer-Rao sigmas (a single run:
     4 sigma on 6 axes fails by chance with probability 4e-4)."""
-    with pytest.raises(ValueError, match="not a small misalignment"):
+    with pytest.raises(EstimationError, match="leave bootstrap_s at auto"):
         aligner.estimate(consumer.master, consumer.slave, method="windowed", grade="consumer", bootstrap_s=None)
     r = aligner.estimate(consumer.master, consumer.slave, method="windowed", grade="consumer")
     assert r.extra["bootstrap"]["first_s"] == BOOTSTRAP_FIRST_S

@@ -315,10 +315,10 @@ def _():
     return str(proc.returncode), proc.stderr.strip() + f" (big_series.csv left: {Path('big_series.csv').exists()})"
 
 
-@case("`aligner estimate ... | head -c 10`", "aligner estimate")
+@case("`aligner estimate ... --json | head -c 10`", "aligner estimate")
 def _():
     proc = subprocess.run(f"set -o pipefail; {sys.executable} -m aligner.cli estimate --method differential "
-                          f"--master {M} --slave {S} | head -c 10 > /dev/null", shell=True,
+                          f"--master {M} --slave {S} --json | head -c 10 > /dev/null", shell=True,
                           capture_output=True, text=True, executable="/bin/bash")
     return str(proc.returncode), proc.stderr.strip()
 

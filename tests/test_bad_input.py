@@ -329,9 +329,9 @@ def test_file_size_limit_while_writing_the_series(rec, tmp_path):
 
 
 def test_closed_pipe_is_no_error(rec):
-    """`aligner estimate ... | head`: the JSON on stdout is cut short; no traceback."""
+    """`aligner estimate ... --json | head`: the JSON on stdout is cut short; no traceback."""
     proc = subprocess.run(f"set -o pipefail; {' '.join(ALIGNER)} estimate --master {rec / 'master.csv'} "
-                          f"--slave {rec / 'slave.csv'} --method differential | head -c 10", shell=True,
+                          f"--slave {rec / 'slave.csv'} --method differential --json | head -c 10", shell=True,
                           capture_output=True, text=True, executable="/bin/bash")
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     assert proc.stdout == '{\n  "bias_'

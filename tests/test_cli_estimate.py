@@ -15,6 +15,8 @@ import pytest
 from aligner import columns as C
 from aligner.cli import main
 from aligner.io import load_series
+from aligner.report import format_result
+from aligner.result import EstimateResult
 
 RESULT_KEYS = {C.RESULT_BIAS_ACC, C.RESULT_BIAS_GYRO, C.RESULT_SIGMA_ACC, C.RESULT_SIGMA_GYRO,
                C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE, C.RESULT_EXTRA}
@@ -67,14 +69,30 @@ def test_simulate_then_estimate_end_to_end_subprocess(simdir, tmp_path):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_estimate_prints_json_without_out_and_takes_settings(simdir, capsys):
-    rc = main(["estimate", "--master", str(simdir / "master.csv"), "--slave", str(simdir / "slave.csv"),
-               "--method", "differential",
-               "--imu-samples", "instant", "--set", "solve=rootfinder", "--set", "lowpass_tau_s=1.0"])
-    assert rc == 0
-    d = json.loads(capsys.readouterr().out)
+def test_estimate_prints_json_with_json_and_takes_settings(simdir, capsys):
+    argv = ["estimate", "--master", str(simdir / "master.csv"), "--slave", str(simdir / "slave.csv"),
+            "--method", "differential",
+            "--imu-samples", "instant", "--set", "solve=rootfinder", "--set", "lowpass_tau_s=1.0"]
+    assert main(argv + ["--json"]) == 0
+    cap = capsys.readouterr()
+    d = json.loads(cap.out)   # stdout holds the JSON alone; the table goes to stderr
     assert d[C.RESULT_SETTINGS]["solve"] == "rootfinder"
     assert d[C.RESULT_SETTINGS]["lowpass_tau_s"] == 1.0
+    assert format_result(EstimateResult.from_json(cap.out)) in cap.err
+
+
+def test_estimate_prints_the_table_without_out(simdir, tmp_path, capsys):
+    """Without --out or --json: the summary table on stdout, and where the JSON would go;
+    with --out: the same table, the JSON in the file."""
+    argv = ["estimate", "--master", str(simdir / "master.csv"), "--slave", str(simdir / "slave.csv"),
+            "--method", "differential"]
+    assert main(argv) == 0
+    cap = capsys.readouterr()
+    out = tmp_path / "r.json"
+    assert main(argv + ["--out", str(out)]) == 0
+    cap_out = capsys.readouterr()
+    assert cap.out == cap_out.out == format_result(EstimateResult.from_json(out.read_text())) + "\n"
+    assert "--out FILE" in cap.err and "--json" in cap.err and "--out FILE" not in cap_out.err
 
 
 def test_method_defaults_to_imu_when_master_has_imu_columns(simdir, tmp_path, capsys):

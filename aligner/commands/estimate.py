@@ -1,7 +1,7 @@
 """`aligner estimate`: slave IMU biases from a master file and a slave file.
 
     aligner estimate --master M.csv --slave S.csv [--column-map MAP.toml] [--method differential]
-        [--imu-samples instant|mean-prev|mean-next] [--out result.json]
+        [--imu-samples instant|mean-prev|mean-next] [--out result.json] [--json]
         [--series series.csv] [--plot DIR] [--truth truth.json] [--set NAME=VALUE ...]
     aligner estimate --log FILE.ulg [--slave-imu N] [--master-imu N | --against-nav] ...
     aligner estimate --log BAG --slave-topic T (--master-topic T | --master-odom T |
@@ -9,8 +9,9 @@
     aligner estimate --config run.toml [any option]
     aligner estimate --list-settings [METHOD]
 
-A thin layer over aligner.estimate(): --out writes the result JSON (formulation.md
-section 7; without --out it goes to stdout), --series the estimate series CSV, --plot the
+A thin layer over aligner.estimate(): stdout gets the summary table; --out writes the
+result JSON (formulation.md section 7), --json prints it on stdout instead of the table
+(the table then goes to stderr), --series the estimate series CSV, --plot the
 figures (aligner.plots), drawn with the truth of --truth (a truth.json as written by
 `aligner simulate`: keys bias_acc_mps2, bias_gyro_radps), which is also compared in the
 printed summary. --log reads a PX4 ULog file or a ROS bag instead of the two CSVs
@@ -49,7 +50,10 @@ def register(sub) -> None:
                         "master file has its IMU columns (the direct regression, fastest), else differential")
     p.add_argument("--imu-samples", default=None, choices=IMU_SAMPLES,
                    help="what an IMU sample means, for both IMUs (default instant)")
-    p.add_argument("--out", help="write the result JSON here (default: print it)")
+    p.add_argument("--out", help="write the result JSON here (without it, or --json, the JSON is not written)")
+    p.add_argument("--json", action="store_true",
+                   help="print the result JSON on stdout instead of the summary table (which then goes "
+                        "to stderr)")
     p.add_argument("--series", help="write the estimate series CSV here")
     p.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
     p.add_argument("--truth", help="truth.json (from `aligner simulate`) to compare with and plot")
@@ -273,10 +277,12 @@ def run(args) -> int:
         with atomic_dir(args.plot) as staging:
             paths = write_figures(staging, res, master, slave, truth, label=Path(args.slave or args.log).name)
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
-    if args.out:
-        print(format_result(res, truth))
-    else:
+    if args.json:
         print(res.to_json())
-        if truth is not None:
-            print(format_result(res, truth), file=sys.stderr)
+        print(format_result(res, truth), file=sys.stderr)
+    else:
+        print(format_result(res, truth))
+        if not args.out:
+            print("aligner estimate: the result JSON was not written: --out FILE writes it, --json prints it",
+                  file=sys.stderr)
     return 0

@@ -76,6 +76,12 @@ def cache_dir() -> Path:
     return Path(base) / "aligner"
 
 
+def compiler(cc: str | None = None) -> str:
+    """The C compiler every build uses (the C runtime here, the windowed method's JIT):
+    cc if given, else $CC, else gcc."""
+    return cc or os.environ.get("CC") or "gcc"
+
+
 def source_dir(package: str) -> Path:
     """The folder of one of SOURCE_PACKAGES (c/ or generated/c in a checkout,
     site-packages/aligner/csrc or .../generated_c in a wheel).
@@ -124,7 +130,7 @@ def build(sources=RUNTIME_SOURCES, name: str = RUNTIME_NAME, cc: str | None = No
     Raises RuntimeError when no C compiler is found or the compilation fails.
     """
     units, headers = _source_files(sources)
-    cc = cc or os.environ.get("CC") or "gcc"
+    cc = compiler(cc)
     exe = shutil.which(cc)
     if exe is None:
         raise RuntimeError(

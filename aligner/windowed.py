@@ -295,13 +295,6 @@ def _normal_function(active: tuple) -> ca.Function:
     return ca.Function("windowed_normal", ins, [ca.mtimes(j.T, j), ca.mtimes(j.T, r), ca.dot(r, r)])
 
 
-def _cache_dir() -> str:
-    import os
-
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "aligner", f"casadi-{ca.__version__}")
-
-
 #: C loops appended to the generated source: evaluate one of the generated functions over
 #: the steps k0..k1-1 reading the numpy arrays in place (row k of nodes / mids is node k's
 #: column; wsqrt_columns()[k] the whitening's column-major 6x6), writing each step's
@@ -344,6 +337,9 @@ ALIGNER_LOOP(windowed_step)
 ALIGNER_LOOP(windowed_normal)
 ALIGNER_LOOP(windowed_residual)
 """
+
+#: the JIT's compiler flags (the same as before it took $CC: -O1 keeps gcc's arithmetic)
+_JIT_FLAGS = ("-O1", "-fPIC", "-shared")
 
 #: the generated functions, in the order of _compiled_step's tuple
 _FUNCTION_NAMES = ("windowed_step", "windowed_normal", "windowed_residual")
@@ -389,8 +385,9 @@ class _Loop:
 
 @functools.lru_cache(maxsize=None)
 def _compiled_step(active: tuple) -> tuple:
-    """The step, normal-equation and residual functions compiled to C (gcc -O1, once per
-    machine, cached under ~/.cache/aligner keyed by the hash of the generated source):
+    """The step, normal-equation and residual functions compiled to C ($CC or gcc, -O1,
+    once per machine, cached in aligner.c_backend.cache_dir()/casadi-VERSION keyed by the
+    hash of the generated source, the compiler and its flags):
     4-5x faster than CasADi's virtual machine, as casadi.external Functions. Falls back
     to the virtual machine if there is no C compiler or ALIGNER_NO_JIT is set."""
     return _compiled(active)[0]
@@ -412,8 +409,12 @@ def _compiled(active: tuple):
     import subprocess
     import tempfile
 
+    from .c_backend import cache_dir, compiler
+
     fns = (_step_function(active), _normal_function(active), _residual_function(active))
-    if os.environ.get("ALIGNER_NO_JIT") or shutil.which("gcc") is None:
+    cc = compiler()
+    exe = shutil.which(cc)
+    if os.environ.get("ALIGNER_NO_JIT") or exe is None:
         return fns, None
     try:
         tmp = tempfile.mkdtemp(prefix="aligner-cg-")
@@ -425,14 +426,13 @@ def _compiled(active: tuple):
         with open(src, "a") as fh:
             fh.write(_LOOP_C)
         with open(src, "rb") as fh:
-            key = hashlib.sha256(fh.read()).hexdigest()[:16]
-        cache = _cache_dir()
+            key = hashlib.sha256(fh.read() + " ".join((cc,) + _JIT_FLAGS).encode()).hexdigest()[:16]
+        cache = os.path.join(cache_dir(), f"casadi-{ca.__version__}")
         os.makedirs(cache, exist_ok=True)
         lib = os.path.join(cache, f"windowed_step_{key}.so")
         if not os.path.exists(lib):
             part = lib + f".{os.getpid()}.tmp"
-            subprocess.run(["gcc", "-O1", "-fPIC", "-shared", src, "-o", part], check=True,
-                           capture_output=True)
+            subprocess.run([exe, *_JIT_FLAGS, src, "-o", part], check=True, capture_output=True)
             os.replace(part, lib)  # atomic: concurrent processes never see half a library
         shutil.rmtree(tmp, ignore_errors=True)
         compiled = tuple(ca.external(name, lib) for name in _FUNCTION_NAMES)

@@ -465,6 +465,43 @@ def test_segment_prior_and_series_step():
     assert np.all(np.abs(thin.x - base.x) < 0.01 * sig)
 
 
+def test_jit_without_the_compiler_of_cc_falls_back_and_writes_nothing(tmp_path, monkeypatch):
+    """The windowed JIT takes its compiler from $CC (aligner.c_backend.compiler) and its
+    folder from $ALIGNER_CACHE_DIR (c_backend.cache_dir): a $CC that does not exist means
+    CasADi's virtual machine, and nothing written to the cache."""
+    monkeypatch.setenv("ALIGNER_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    act = tuple(bool(a) for a in W.active_mask())
+    fns, loops = W._compiled.__wrapped__(act)   # past the lru cache: this environment
+    assert loops is None and [f.name() for f in fns] == ["windowed_step", "windowed_normal", "windowed_residual"]
+    assert not (tmp_path / "cache").exists()
+
+
+@pytest.mark.slow
+def test_jit_builds_with_cc_into_the_cache_dir(tmp_path, monkeypatch):
+    """A long test: it compiles the windowed step (CasADi's generated C, several seconds).
+    The library is built by $CC (a wrapper that logs its call, then runs gcc) into
+    $ALIGNER_CACHE_DIR/casadi-VERSION, and loaded from there the second time."""
+    import shutil
+
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.skip("no gcc")
+    log = tmp_path / "cc.log"
+    cc = tmp_path / "cc"
+    cc.write_text(f'#!/bin/sh\necho "$@" >> {log}\nexec {gcc} "$@"\n')
+    cc.chmod(0o755)
+    monkeypatch.setenv("ALIGNER_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(cc))
+    act = tuple(bool(a) for a in W.active_mask())
+    _, loops = W._compiled.__wrapped__(act)
+    assert loops is not None and len(log.read_text().splitlines()) == 1
+    libs = list((tmp_path / "cache").glob("casadi-*/windowed_step_*.so"))
+    assert len(libs) == 1
+    W._compiled.__wrapped__(act)
+    assert len(log.read_text().splitlines()) == 1   # the cached library, not a second build
+
+
 def test_compiled_loops_equal_the_casadi_map():
     """The C loops over the steps (reading the numpy arrays in place) give the CasADi
     map's numbers: the same compiled step on the same inputs, bit for bit, the normal

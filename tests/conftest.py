@@ -19,3 +19,12 @@ def session_compile_cache(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("ALIGNER_CACHE_DIR", str(cache))
         yield cache
+
+
+@pytest.fixture(scope="session")
+def aligner_stream_exe(tmp_path_factory):
+    """c/'s aligner_stream (stream_helpers.build: make, strict flags, -O2), built once a
+    session for every module that runs it; None without make or gcc."""
+    from stream_helpers import build
+
+    return build(tmp_path_factory.mktemp("aligner-stream"))

@@ -26,20 +26,20 @@ FUZZ_EXAMPLES = int(os.environ.get("ALIGNER_FUZZ_EXAMPLES", "40"))
 
 
 @pytest.fixture(scope="module")
-def clean(tmp_path_factory):
-    return make_clean(tmp_path_factory.mktemp)
+def clean(tmp_path_factory, aligner_stream_exe):
+    return make_clean(tmp_path_factory.mktemp, aligner_stream_exe)
 
 
-def make_clean(mktemp):
+def make_clean(mktemp, exe=None):
     """A clean pair (S1, 4 s at 100 Hz; the master without its IMU columns, which
     aligner_stream does not read) and its results from each interface; mktemp(name)
-    gives a new folder."""
+    gives a new folder; exe: a built aligner_stream (None: built here)."""
     d = mktemp("clean")
     sim = simulate("S1", heading_deg=45, grade="paper", duration_s=4, seed=1)
     m, s = d / "master.csv", d / "slave.csv"
     io.write_master_csv(m, MasterData(nav=sim.master.nav))
     io.write_imu_csv(s, sim.slave)
-    exe = build(mktemp("cbuild"))
+    exe = exe if exe is not None else build(mktemp("cbuild"))
     ref = Clean({"files": {"master": m.read_bytes(), "slave": s.read_bytes()},
                  "loaded": (io.load_master(m), io.load_imu(s)), "exe": exe,
                  "cli": _cli(m, s, d / "r.json")[1]})

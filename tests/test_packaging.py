@@ -21,6 +21,16 @@ from aligner import c_backend as CB
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def test_tests_compile_into_their_session_folder(session_compile_cache):
+    """tests/conftest.py points $ALIGNER_CACHE_DIR, and with it every compile cache
+    (c_backend.cache_dir(): the C runtime and the windowed JIT), at the session's
+    temporary folder: nothing a test builds lands in the user's ~/.cache/aligner."""
+    assert os.environ["ALIGNER_CACHE_DIR"] == str(session_compile_cache)
+    assert CB.cache_dir() == session_compile_cache
+    home = Path(os.path.expanduser("~")) / ".cache" / "aligner"
+    assert home not in CB.cache_dir().parents and CB.cache_dir() != home
+
+
 def test_every_folder_of_the_package_is_a_package():
     """setup.py finds aligner's subpackages by their __init__.py: a folder of modules
     without one would work from a checkout (namespace package) and be missing from the wheel."""

@@ -9,15 +9,15 @@ import subprocess
 
 import numpy as np
 import pytest
-from stream_helpers import build, c_location, python_verdict, series, stream
+from stream_helpers import c_location, python_verdict, series, stream
 
 from aligner.io import write_imu_csv, write_master_csv
 from aligner.sim import simulate
 
 
 @pytest.fixture(scope="module")
-def exe(tmp_path_factory):
-    e = build(tmp_path_factory.mktemp("cbuild"))
+def exe(aligner_stream_exe):
+    e = aligner_stream_exe            # built once a session (conftest.py)
     if e is None:
         pytest.skip("make and gcc are needed to build aligner_stream")
     return e

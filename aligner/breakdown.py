@@ -72,7 +72,7 @@ def _span_s(slave) -> float | None:
 
 
 def _hint(method: str, master: MasterData, slave: ImuData, exc: BaseException | None) -> str:
-    if isinstance(exc, InsRunawayError):
+    if isinstance(exc, (InsRunawayError, StrapdownDivergedError)) and np.isfinite(exc.t1_s - exc.t0_s):
         return runaway_hint(method, exc.t1_s - exc.t0_s)
     span = _span_s(slave)
     if isinstance(exc, StrapdownDivergedError) or (span or 0.0) > _RUNAWAY_SPAN_S:

@@ -115,4 +115,10 @@ class InsRunawayError(ValueError):
 class StrapdownDivergedError(RuntimeError):
     """The strapdown integrator's fixed point did not converge in a block (aligner.ins):
     a slave INS that ran away, or absurd inputs. A RuntimeError, as it always was;
-    aligner.breakdown treats it as a runaway (InsRunawayError's message)."""
+    aligner.breakdown treats it as a runaway (InsRunawayError's message). Attributes:
+    detail, t0_s (the integration's start), t1_s (the failed block's end), s; nan where
+    not known."""
+
+    def __init__(self, detail: str, t0_s: float = float("nan"), t1_s: float = float("nan")) -> None:
+        self.detail, self.t0_s, self.t1_s = detail, float(t0_s), float(t1_s)
+        super().__init__(detail)

@@ -353,7 +353,7 @@ def _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0, gravity="wgs84"):
     else:
         raise StrapdownDivergedError(
             f"strapdown fixed point did not converge in block t = {t[a]:.3f}..{t[b]:.3f} s "
-            f"(last change {dv_change:.3g} m/s, {dp_change:.3g} m)")
+            f"(last change {dv_change:.3g} m/s, {dp_change:.3g} m)", t[0], t[b])
     q_att[a + 1:b + 1] = q_new
     v[a + 1:b + 1] = v_new
     dpos[a + 1:b + 1] = p_new

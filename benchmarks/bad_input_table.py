@@ -351,12 +351,13 @@ def _():
 def _():
     cli(["simulate", "--scenario", "S2", "--duration-s", "36000", "--rate-hz", "1", "--seed", "1",
          "--out", "L", "--quiet"])
-    return est("L/master.csv", "L/slave.csv")
+    # one segment of the whole record: the default segments restart the INS from the master
+    return est("L/master.csv", "L/slave.csv", "--set", "segment_s=40000", "--quiet")
 
 
 @case("open loop, 10 h at 1 Hz, S2 (windowed)", "aligner estimate")
 def _():
-    return est("L/master.csv", "L/slave.csv", method="windowed")
+    return est("L/master.csv", "L/slave.csv", "--set", "segment_s=40000", "--quiet", method="windowed")
 
 
 # --- aligner simulate -----------------------------------------------------------------------

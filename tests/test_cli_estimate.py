@@ -75,10 +75,10 @@ def test_estimate_prints_json_with_json_and_takes_settings(simdir, capsys):
             "--imu-samples", "instant", "--set", "solve=rootfinder", "--set", "lowpass_tau_s=1.0"]
     assert main(argv + ["--json"]) == 0
     cap = capsys.readouterr()
-    d = json.loads(cap.out)   # stdout holds the JSON alone; the table goes to stderr
+    d = json.loads(cap.out)   # stdout holds the JSON alone, no table anywhere
     assert d[C.RESULT_SETTINGS]["solve"] == "rootfinder"
     assert d[C.RESULT_SETTINGS]["lowpass_tau_s"] == 1.0
-    assert format_result(EstimateResult.from_json(cap.out)) in cap.err
+    assert "estimates, body axes" not in cap.err
 
 
 def test_estimate_prints_the_table_without_out(simdir, tmp_path, capsys):

@@ -10,8 +10,8 @@
     aligner estimate --list-settings [METHOD]
 
 A thin layer over aligner.estimate(): stdout gets the summary table; --out writes the
-result JSON (formulation.md section 7), --json prints it on stdout instead of the table
-(the table then goes to stderr), --series the estimate series CSV, --plot the
+result JSON (formulation.md section 7), --json prints it on stdout instead of the table,
+--series the estimate series CSV, --plot the
 figures (aligner.plots), drawn with the truth of --truth (a truth.json as written by
 `aligner simulate`: keys bias_acc_mps2, bias_gyro_radps), which is also compared in the
 printed summary. --log reads a PX4 ULog file or a ROS bag instead of the two CSVs
@@ -52,8 +52,7 @@ def register(sub) -> None:
                    help="what an IMU sample means, for both IMUs (default instant)")
     p.add_argument("--out", help="write the result JSON here (without it, or --json, the JSON is not written)")
     p.add_argument("--json", action="store_true",
-                   help="print the result JSON on stdout instead of the summary table (which then goes "
-                        "to stderr)")
+                   help="print the result JSON on stdout instead of the summary table")
     p.add_argument("--series", help="write the estimate series CSV here")
     p.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
     p.add_argument("--truth", help="truth.json (from `aligner simulate`) to compare with and plot")
@@ -279,7 +278,6 @@ def run(args) -> int:
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
     if args.json:
         print(res.to_json())
-        print(format_result(res, truth), file=sys.stderr)
     else:
         print(format_result(res, truth))
         if not args.out:

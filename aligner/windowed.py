@@ -25,6 +25,7 @@ import numpy as np
 
 from . import columns as C
 from .data import ImuData, MasterData, NavState
+from .errors import InsRunawayError, MisalignmentLimitError
 from .gaps import bridged_step_variance
 from .grades import noise_densities
 from .metrics import robust_std
@@ -171,13 +172,6 @@ def _normal_function(active: tuple) -> ca.Function:
     return ca.Function("windowed_normal", ins, [ca.mtimes(j.T, j), ca.mtimes(j.T, r), ca.dot(r, r)])
 
 
-def _cache_dir() -> str:
-    import os
-
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "aligner", f"casadi-{ca.__version__}")  # type: ignore[attr-defined]  # casadi's stubs omit it
-
-
 #: C loops appended to the generated source: evaluate one of the generated functions over
 #: the steps k0..k1-1 reading the numpy arrays in place (row k of nodes / mids is node k's
 #: column; wsqrt_columns()[k] the whitening's column-major 6x6), writing each step's
@@ -220,6 +214,9 @@ ALIGNER_LOOP(windowed_step)
 ALIGNER_LOOP(windowed_normal)
 ALIGNER_LOOP(windowed_residual)
 """
+
+#: the JIT's compiler flags (the same as before it took $CC: -O1 keeps gcc's arithmetic)
+_JIT_FLAGS = ("-O1", "-fPIC", "-shared")
 
 #: the generated functions, in the order of _compiled_step's tuple
 _FUNCTION_NAMES = ("windowed_step", "windowed_normal", "windowed_residual")
@@ -265,8 +262,9 @@ class _Loop:
 
 @functools.lru_cache(maxsize=None)
 def _compiled_step(active: tuple) -> tuple:
-    """The step, normal-equation and residual functions compiled to C (gcc -O1, once per
-    machine, cached under ~/.cache/aligner keyed by the hash of the generated source):
+    """The step, normal-equation and residual functions compiled to C ($CC or gcc, -O1,
+    once per machine, cached in aligner.c_backend.cache_dir()/casadi-VERSION keyed by the
+    hash of the generated source, the compiler and its flags):
     4-5x faster than CasADi's virtual machine, as casadi.external Functions. Falls back
     to the virtual machine if there is no C compiler or ALIGNER_NO_JIT is set."""
     return _compiled(active)[0]
@@ -288,8 +286,12 @@ def _compiled(active: tuple):
     import subprocess
     import tempfile
 
+    from .c_backend import cache_dir, compiler
+
     fns = (_step_function(active), _normal_function(active), _residual_function(active))
-    if os.environ.get("ALIGNER_NO_JIT") or shutil.which("gcc") is None:
+    cc = compiler()
+    exe = shutil.which(cc)
+    if os.environ.get("ALIGNER_NO_JIT") or exe is None:
         return fns, None
     try:
         tmp = tempfile.mkdtemp(prefix="aligner-cg-")
@@ -301,14 +303,13 @@ def _compiled(active: tuple):
         with open(src, "a") as fh:
             fh.write(_LOOP_C)
         with open(src, "rb") as fh:
-            key = hashlib.sha256(fh.read()).hexdigest()[:16]
-        cache = _cache_dir()
+            key = hashlib.sha256(fh.read() + " ".join((cc,) + _JIT_FLAGS).encode()).hexdigest()[:16]
+        cache = os.path.join(cache_dir(), f"casadi-{ca.__version__}")  # type: ignore[attr-defined]  # casadi's stubs omit it
         os.makedirs(cache, exist_ok=True)
         lib = os.path.join(cache, f"windowed_step_{key}.so")
         if not os.path.exists(lib):
             part = lib + f".{os.getpid()}.tmp"
-            subprocess.run(["gcc", "-O1", "-fPIC", "-shared", src, "-o", part], check=True,
-                           capture_output=True)
+            subprocess.run([exe, *_JIT_FLAGS, src, "-o", part], check=True, capture_output=True)
             os.replace(part, lib)  # atomic: concurrent processes never see half a library
         shutil.rmtree(tmp, ignore_errors=True)
         compiled = tuple(ca.external(name, lib) for name in _FUNCTION_NAMES)
@@ -435,7 +436,7 @@ def slave_errors(master: MasterData, slave: ImuData, gravity: str = "wgs84"):
     """Run the slave INS from the master's state at the first common epoch and return
     (master on the slave epochs, slave NavSolution, eps (N,3) rad, dv (N,3) m/s, dp (N,3))."""
     from .ins import integrate
-    from .io import resample_master
+    from .io import resample_master, source_of
     from .misalignment import misalignment
     from .rotations import wrap_pi
 
@@ -466,7 +467,11 @@ def slave_errors(master: MasterData, slave: ImuData, gravity: str = "wgs84"):
     init = NavState(rpy_rad=nav.rpy_rad[0].copy(), v_ned_mps=nav.v_ned_mps[0].copy(),
                     lat_rad=float(nav.lat_rad[0]), lon_rad=float(nav.lon_rad[0]), h_m=float(nav.h_m[0]))
     sl = integrate(t, slave.f_b_mps2, slave.w_ib_b_radps, init, imu_samples=slave.samples, gravity=gravity)
-    eps = misalignment(nav.rpy_rad, sl.rpy_rad, order="exact")
+    try:
+        eps = misalignment(nav.rpy_rad, sl.rpy_rad, order="exact")
+    except MisalignmentLimitError as exc:
+        # a runaway: aligner.breakdown names the remedy, whichever check saw it first
+        raise InsRunawayError.misalignment(source_of(slave), exc, t[0], t[-1]) from None
     dv = sl.v_ned_mps - nav.v_ned_mps
     dp = np.stack([sl.lat_rad - nav.lat_rad, wrap_pi(sl.lon_rad - nav.lon_rad), sl.h_m - nav.h_m], axis=-1)
     return m, slave, sl, eps, dv, dp
@@ -1112,10 +1117,18 @@ def _windowed_pass(master, slave, s, series_interval_s, corr_a, corr_g):
     if bootstrap_s == "auto":
         try:
             return _corrected(master, slave, s, series_interval_s, corr_a, corr_g)
-        except ValueError as exc:
-            if "not a small misalignment" not in str(exc):
+        except InsRunawayError as exc:
+            if exc.check != "misalignment":
                 raise
-        bootstrap_s = BOOTSTRAP_FIRST_S
+            runaway = exc
+        try:
+            return _bootstrapped(master, slave, BOOTSTRAP_FIRST_S, s, series_interval_s, corr_a, corr_g)
+        except (ValueError, RuntimeError) as exc:
+            # the bootstrap could not recover the runaway (a first span too short for a
+            # low rate, a vertical channel that no bias correction holds): the runaway is
+            # what the user hears, with its remedy (aligner.breakdown)
+            raise InsRunawayError(f"{runaway.detail} (the bootstrap from {BOOTSTRAP_FIRST_S:g}-s spans could "
+                                  f"not recover it: {exc})", runaway.check, runaway.t0_s, runaway.t1_s) from exc
     if not bootstrap_s:
         return _corrected(master, slave, s, series_interval_s, corr_a, corr_g)
     return _bootstrapped(master, slave, float(bootstrap_s), s, series_interval_s, corr_a, corr_g)

@@ -43,12 +43,12 @@ test-fast: python-ok
 	$(PYTHON) -m pytest -q -m "not slow"
 
 bench: python-ok
-	$(PYTHON) benchmarks/run.py
+	$(PYTHON) -m benchmarks.run
 
 ## re-make every cheap published table (README.md, docs/), each spliced between its markers
-## (benchmarks/published_numbers.py; the expensive ones: docs/published-numbers.md)
+## (benchmarks/docs_published_numbers.py; the expensive ones: docs/published-numbers.md)
 docs-numbers: python-ok
-	$(PYTHON) benchmarks/published_numbers.py
+	$(PYTHON) -m benchmarks.docs_published_numbers
 
 ## build the embeddable C runtime (c/): static + shared library, aligner_stream, bench_runtime
 c:
@@ -56,4 +56,4 @@ c:
 
 ## the Monte Carlo campaign of benchmarks/README.md (every case, 100 seeds; long on 2 cores)
 monte-carlo: python-ok
-	$(PYTHON) benchmarks/monte_carlo.py --seeds 100 --write-readme
+	$(PYTHON) -m benchmarks.mc_campaign --seeds 100 --write

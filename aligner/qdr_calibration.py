@@ -67,7 +67,7 @@ Even so these sigmas are too small for the DOTs: fitting each half of a flight s
 the halves disagree by k sigma_HAC with k = 1.9 for the gyro biases, 1.2 for the
 accelerometer biases and the misalignment, 1.7 for dt (RMS over the development flights;
 the gyro factor checks at 1.05 on the held-out flights). What the HAC misses is in-run
-drift of the biases and motion-following model error. benchmarks/qdr_report.py measures k
+drift of the biases and motion-following model error. benchmarks/real_qdr.py measures k
 and reports k sigma_HAC; this function returns sigma_HAC itself.
 
 Observability: a parameter is flagged unobservable when its HAC sigma is not finite or

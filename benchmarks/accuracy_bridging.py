@@ -2,7 +2,7 @@
 slave's interval-mean samples dropped (single drop-outs, the longer steps used as they
 are), and that record conditioned by aligner.gaps.condition (the missing means put back).
 
-    python3 benchmarks/bridging.py [--seeds 4] [--methods differential,kalman]
+    python3 -m benchmarks.accuracy_bridging [--seeds 4] [--methods differential,kalman]
 
 S4 S-turn, 60 s at 100 Hz, paper grade, mean-prev samples; per seed and method the
 largest |error| / sigma over the three axes of the gyro and of the accelerometer biases.
@@ -20,14 +20,11 @@ from __future__ import annotations
 import argparse
 import sys
 import warnings
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from aligner.gaps import condition  # noqa: E402
-from aligner.sim import simulate  # noqa: E402
+from aligner.gaps import condition
+from aligner.sim import simulate
 
 #: fraction of the slave's samples dropped (isolated single drop-outs)
 DROPPED = 0.05

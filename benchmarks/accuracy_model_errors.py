@@ -1,7 +1,7 @@
 """What an unmodelled mounting misalignment, lever arm or time offset does to the
 differential method, and whether its consistency check flags it.
 
-    python3 benchmarks/model_errors.py
+    python3 -m benchmarks.accuracy_model_errors
 
 Paper grade, heading 0, 60 s at 100 Hz, seed 1; each row one model error in the
 simulated slave that the differential method assumes absent. Prints the worst relative

@@ -1,7 +1,7 @@
 """The online estimators (aligner.online) against the batch method with the same settings:
 max relative difference of the final biases and of their sigmas.
 
-    python3 benchmarks/online_vs_batch.py [--duration 20] [--markdown]
+    python3 -m benchmarks.accuracy_online_vs_batch [--duration 20] [--markdown]
 
 Records: simulated S4 (heading 30 deg, 100 Hz, --duration s, seed 7), paper grade for
 the default settings, consumer grade (lever arm 0.8, -0.3, 0.2 m) for the explicit
@@ -32,15 +32,15 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+import aligner
+from aligner import online
+from aligner.io import load_imu, load_master
+from aligner.kalman import MEASUREMENT_NOISE_NAMES
+from aligner.plausibility import PlausibilityWarning
+from aligner.sim import simulate
+from benchmarks.harness import write_record
 
-import aligner  # noqa: E402
-from aligner import online  # noqa: E402
-from aligner.io import load_imu, load_master, write_imu_csv, write_master_csv  # noqa: E402
-from aligner.kalman import MEASUREMENT_NOISE_NAMES  # noqa: E402
-from aligner.plausibility import PlausibilityWarning  # noqa: E402
-from aligner.sim import simulate  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 RATE_HZ = 100.0
 
@@ -48,9 +48,8 @@ RATE_HZ = 100.0
 def record(grade: str, duration_s: float, folder: Path, **overrides):
     """(master, slave) of a simulated S4 record through CSV."""
     sim = simulate("S4", heading_deg=30.0, grade=grade, duration_s=duration_s, rate_hz=RATE_HZ, seed=7, **overrides)
-    write_master_csv(folder / f"master_{grade}.csv", sim.master)
-    write_imu_csv(folder / f"slave_{grade}.csv", sim.slave)
-    return load_master(folder / f"master_{grade}.csv"), load_imu(folder / f"slave_{grade}.csv")
+    mpath, spath = write_record(folder, sim, f"master_{grade}.csv", f"slave_{grade}.csv")
+    return load_master(mpath), load_imu(spath)
 
 
 def feed(est, master, slave):

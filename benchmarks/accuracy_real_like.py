@@ -1,8 +1,8 @@
 """Every method on a real-like record against the same record clean: error and sigma ratio.
 
-    python3 benchmarks/real_records_table.py [--methods differential,windowed,imu,kalman]
+    python3 -m benchmarks.accuracy_real_like [--methods differential,windowed,imu,kalman]
         [--grades paper,tactical] [--seed 1]
-    python3 benchmarks/real_records_table.py --by-feature windowed paper   (each feature alone)
+    python3 -m benchmarks.accuracy_real_like --by-feature windowed paper   (each feature alone)
 
 The real-like record (REAL_LIKE): what a vehicle's log looks like — Unix-epoch stamps
 (time_origin_s 1.7e9), +-0.3 ms jitter on both streams, the master (navigation and IMU)
@@ -47,7 +47,7 @@ sigma also owes something to the gyro noise, through the tilt) and combining per
 rather than by the full information (the axes' correlations differ between the
 segments). Measured: after the normalisation every method's expected ratio is the
 lost-time ratio of the gap, sqrt(60 / 58.5) = 1.013, to 0.6 % (python3
-benchmarks/real_records_table.py), so the restart costs no information beyond the
+benchmarks/accuracy_real_like.py), so the restart costs no information beyond the
 time lost, for these methods on S4 in a minute.
 """
 from __future__ import annotations
@@ -56,15 +56,12 @@ import argparse
 import math
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-import aligner  # noqa: E402
-from aligner.data import MasterData, NavSolution  # noqa: E402
-from aligner.sim import simulate  # noqa: E402
+import aligner
+from aligner.data import MasterData, NavSolution
+from aligner.sim import simulate
 
 METHODS = ("differential", "windowed", "imu", "kalman")
 GRADES = ("paper", "tactical")

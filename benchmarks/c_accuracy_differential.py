@@ -1,6 +1,6 @@
 """Accuracy of the C runtime's differential method against the simulated truth (c/README.md).
 
-    python3 benchmarks/c_accuracy.py
+    python3 -m benchmarks.c_accuracy_differential
 
 Paper grade, 60 s at 100 Hz, default settings with backend="c": S1 at the eight headings
 (seeds 100-107, instant samples), S2-S4 at heading 0 (seed 100) with every sample
@@ -8,17 +8,13 @@ meaning. Prints the worst relative error of the six biases at 3 s and at 60 s.
 """
 from __future__ import annotations
 
-import sys
 import warnings
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-import aligner  # noqa: E402
-from aligner import columns as C  # noqa: E402
-from aligner.sim import simulate  # noqa: E402
+import aligner
+from aligner import columns as C
+from aligner.sim import simulate
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
 """Speed of the embeddable C runtime (c/aligner_runtime.c) against the Python API.
 
-    python3 benchmarks/c_runtime_bench.py [--epochs 1000000] [--repeats 5]
+    python3 -m benchmarks.c_speed_differential [--epochs 1000000] [--repeats 5]
 
 Data: the paper's experiment, S1 paper grade, heading 45 deg, 60 s at 100 Hz (6001
 epochs), written to a temporary directory as master/slave CSV files.
@@ -22,9 +22,6 @@ library on first use).
 from __future__ import annotations
 
 import argparse
-import os
-import platform
-import re
 import statistics
 import subprocess
 import sys
@@ -32,13 +29,12 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+import aligner
+from aligner import c_backend
+from aligner.sim import simulate
+from benchmarks.harness import load_average, machine_line, write_record
 
-import aligner  # noqa: E402
-from aligner import c_backend  # noqa: E402
-from aligner.io import write_imu_csv, write_master_csv  # noqa: E402
-from aligner.sim import simulate  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _best(fn, repeats):
@@ -55,30 +51,18 @@ def _best(fn, repeats):
     return min(cpu), min(wall)
 
 
-def _cpu():
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-        m = re.search(r"model name\s*:\s*(.+)", text)
-        if m:
-            return m.group(1).strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--epochs", type=int, default=1_000_000, help="epochs stepped per C timing run (>= 1e6)")
     ap.add_argument("--repeats", type=int, default=5, help="timing runs per row")
     args = ap.parse_args(argv)
+    load0 = load_average()
 
     sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1)
     n = len(sim.slave.t_s)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        mpath, spath = tmp / "master.csv", tmp / "slave.csv"
-        write_master_csv(mpath, sim.master)
-        write_imu_csv(spath, sim.slave)
+        mpath, spath = write_record(tmp, sim)
         build = tmp / "build"
         proc = subprocess.run(["make", "-s", "-C", str(ROOT / "c"), f"BUILD={build}", "OPT=-O2",
                                f"{build}/bench_runtime"], capture_output=True, text=True)
@@ -100,9 +84,10 @@ def main(argv=None):
     t_step = (min(ns) * 1e-9 * n, min(wall_ns) * 1e-9 * n)
 
     cc = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
-    print(f"command: python3 benchmarks/c_runtime_bench.py --epochs {args.epochs} --repeats {args.repeats}")
-    print(f"data: S1 paper grade, heading 45 deg, 60 s at 100 Hz = {n} epochs; CPU: {_cpu()}; "
-          f"{cc[0] if cc else 'gcc ?'}; load average {os.getloadavg()[0]:.2f}; one core")
+    print(f"command: python3 -m benchmarks.c_speed_differential --epochs {args.epochs} --repeats {args.repeats}")
+    print(f"data: S1 paper grade, heading 45 deg, 60 s at 100 Hz = {n} epochs; "
+          f"{cc[0] if cc else 'gcc ?'}; one core")
+    print(machine_line(load0))
     print()
     rows = [
         (f"C step: c/bench_runtime, {stepped} epochs, best of {len(ns)} (median {statistics.median(ns):.0f} ns)",

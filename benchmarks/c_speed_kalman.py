@@ -1,7 +1,7 @@
 """Speed of the C Kalman filter (c/aligner_kf.c) against the Python filter, and the
 per-sample overhead of the online API (aligner.online).
 
-    python3 benchmarks/c_kalman_bench.py [--epochs 1000000] [--repeats 3]
+    python3 -m benchmarks.c_speed_kalman [--epochs 1000000] [--repeats 3]
 
 Data: S1 paper grade, heading 45 deg, 60 s at 100 Hz (6001 epochs), written to a
 temporary directory as master/slave CSV files. Updates at 10 Hz (velocity + attitude),
@@ -35,7 +35,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 
 import aligner  # noqa: E402

@@ -1,7 +1,7 @@
 """How often the imu method's consistency check flags a clean record (its false-alarm
 rate), with and without gaps, with and without the axis matrices.
 
-    nice -n 10 python3 benchmarks/imu_consistency_rate.py [--seeds 40] [--duration 30]
+    nice -n 10 python3 -m benchmarks.consistency_imu_false_alarms [--seeds 40] [--duration 30]
         [--noise given,estimated] [--gaps none,split,bridged,dropouts] [--matrices off,on]
         [--scenario S4] [--heading-freq-hz 0.05] [--method imu] [--checks]
 
@@ -32,17 +32,13 @@ noise-free one, in sigma) on the 120-s S4 record of seed 1 with the matrices dra
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from aligner import estimate  # noqa: E402
-from aligner.sim import simulate  # noqa: E402
+from aligner import estimate
+from aligner.sim import simulate
 
 GRADE = "tactical"
 #: the expected false-alarm rate of an upper-only check at a 95 % two-sided band

@@ -1,7 +1,7 @@
 """Peak memory and time of the chunked CSV reader alone (aligner.chunks) against the
 record length: bounded, and independent of the length.
 
-    python3 benchmarks/chunks_memory.py [--hours 0.1,1,10] [--data /tmp/aligner-chunks-mem]
+    python3 -m benchmarks.cost_chunks_reader [--hours 0.1,1,10] [--data /tmp/aligner-chunks-mem]
         [--segment-s 300] [--regenerate]
 
 Records: a master file (aligner.columns.MASTER_NAV plus the master IMU, 16 columns) and a
@@ -28,9 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from aligner import columns as C  # noqa: E402
+from aligner import columns as C
 
 RATE_HZ = 100.0
 BLOCK_ROWS = 200_000

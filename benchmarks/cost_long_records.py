@@ -1,6 +1,6 @@
 """Every method on long records, from CSV through the CLI: wall time, peak memory, accuracy.
 
-    python3 benchmarks/long_records.py [--lengths 1m,1h,10h] [--methods differential,windowed,imu,kalman]
+    python3 -m benchmarks.cost_long_records [--lengths 1m,1h,10h] [--methods differential,windowed,imu,kalman]
         [--data /tmp/aligner-long] [--real] [--timeout 3600] [--max-mem-mb 8000] [--regenerate]
 
 Records (generated once with `aligner simulate`, then reused from --data): S4 (S-turns,
@@ -39,9 +39,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from aligner.columns import (  # noqa: E402
+from aligner.columns import (
     RESULT_BIAS_ACC,
     RESULT_BIAS_GYRO,
     RESULT_SIGMA_ACC,

@@ -1,10 +1,10 @@
 """What one segment costs (aligner.segments: long records are cut every segment_s = 300 s
 and the slave INS restarts from the master at each cut), in a fresh process.
 
-    python3 benchmarks/segment_cost.py estimate kalman paper          # one 300-s 100-Hz segment
-    python3 benchmarks/segment_cost.py estimate differential consumer --set feedback_interval_s=1
-    python3 benchmarks/segment_cost.py vertical paper --duration 300   # the open-loop INS's vertical channel
-    python3 benchmarks/segment_cost.py vertical consumer --feedback 1  # and between restarts every 1 s
+    python3 -m benchmarks.cost_segment estimate kalman paper          # one 300-s 100-Hz segment
+    python3 -m benchmarks.cost_segment estimate differential consumer --set feedback_interval_s=1
+    python3 -m benchmarks.cost_segment vertical paper --duration 300   # the open-loop INS's vertical channel
+    python3 -m benchmarks.cost_segment vertical consumer --feedback 1  # and between restarts every 1 s
 
 estimate: simulates the S-turn S4 (duration_s, rate_hz; seed 1), then times
 aligner.estimate(method=...) on it (the whole record: one segment) and prints one JSON
@@ -23,14 +23,10 @@ from __future__ import annotations
 import argparse
 import json
 import resource
-import sys
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
 def _rss_mb() -> float:

@@ -1,6 +1,6 @@
 """Cost of the IMU-to-IMU regression per segment: time and peak RSS.
 
-    python3 benchmarks/imu_segment_cost.py [--samples mean-prev] [--all-unknowns] [--segments 12]
+    python3 -m benchmarks.cost_segment_imu [--samples mean-prev] [--all-unknowns] [--segments 12]
 
 Simulates one 300-s 100-Hz segment (S4, tactical grade) and writes it to a temporary
 pickle; a fresh process then loads it and runs aligner.imu_to_imu.estimate_segment on it
@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from benchmarks.harness import REPO
 
 
 def _child(path: str, segments: int, all_unknowns: bool) -> None:
@@ -62,8 +62,8 @@ def main() -> None:
     with tempfile.NamedTemporaryFile(suffix=".pkl", delete=False) as fh:
         pickle.dump((sim.master, sim.slave), fh)
     try:
-        cmd = [sys.executable, __file__, "--child", fh.name, "--segments", str(a.segments)]
-        subprocess.run(cmd + (["--all-unknowns"] if a.all_unknowns else []), check=True)
+        cmd = [sys.executable, "-m", "benchmarks.cost_segment_imu", "--child", fh.name, "--segments", str(a.segments)]
+        subprocess.run(cmd + (["--all-unknowns"] if a.all_unknowns else []), check=True, cwd=REPO)
     finally:
         Path(fh.name).unlink()
 

@@ -1,7 +1,7 @@
 """Peak memory and wall time of the windowed method on one segment (a long record is
 processed a segment, segment_s = 300 s by default, at a time: aligner.segments).
 
-    python3 benchmarks/windowed_segment.py [--duration 300] [--rate 100] [--grade tactical|none]
+    python3 -m benchmarks.cost_segment_windowed [--duration 300] [--rate 100] [--grade tactical|none]
                                            [--segments 12] [--window growing] [--set NAME=VALUE]
                                            [--root CHECKOUT]
 
@@ -29,7 +29,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parent.parent
 if "--root" in sys.argv:                 # another checkout's aligner (e.g. the main branch: before/after)
     ROOT = Path(sys.argv[sys.argv.index("--root") + 1]).resolve()
-sys.path.insert(0, str(ROOT))
 
 
 def _simulate(path: str, duration: float, rate: float) -> None:
@@ -91,12 +90,15 @@ def main(argv=None) -> int:
                  {k: json.loads(v) for k, v in (a.split("=", 1) for a in args.set)})
         return 0
     cache = Path(tempfile.gettempdir()) / f"aligner-segment-S3-{args.duration:g}s-{args.rate:g}hz.pkl"
+    # the child is this file run by its path, the measured checkout first on its path (--root),
+    # so that its aligner package is the one imported
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([args.root, *filter(None, [os.environ.get("PYTHONPATH")])]))
     me = [sys.executable, __file__, "--duration", str(args.duration), "--rate", str(args.rate), "--root", args.root]
     if not cache.exists():
-        subprocess.run(me + ["--_child", "sim", str(cache)], check=True)
+        subprocess.run(me + ["--_child", "sim", str(cache)], check=True, env=env)
     sets = [x for a in args.set for x in ("--set", a)]
     subprocess.run(me + ["--grade", args.grade, "--window", args.window, "--segments", str(args.segments)] + sets
-                   + ["--_child", "run", str(cache)], check=True)
+                   + ["--_child", "run", str(cache)], check=True, env=env)
     return 0
 
 

@@ -1,6 +1,6 @@
 """The bad-input case table: what each interface answers to each bad input.
 
-    python3 benchmarks/bad_input_table.py [--write docs/bad-input.md]
+    python3 -m benchmarks.docs_bad_input [--write docs/bad-input.md]
 
 Builds every case from one simulated record (S1, heading 45 deg, seed 1, 10 s at
 100 Hz; two cases need a turning master: S3, industrial grade, 20 s) in a scratch folder, runs it through its interface (`aligner estimate`,
@@ -24,14 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
+from aligner import io
+from aligner.cli import main as cli
+from aligner.data import ImuData, MasterData, NavSolution
+from benchmarks.harness import REPO as ROOT
+from benchmarks.harness import made_at, tests_module
 
-import stream_helpers  # noqa: E402
+stream_helpers = tests_module("stream_helpers")   # the C example's build and run, as the tests use them
 
-from aligner import io  # noqa: E402
-from aligner.cli import main as cli  # noqa: E402
-from aligner.data import ImuData, MasterData, NavSolution  # noqa: E402
 
 CASES: list[tuple[str, str, object]] = []
 
@@ -500,7 +500,7 @@ Every case below is built from one simulated record (`aligner simulate --scenari
 simulate --scenario S3 --grade industrial --heading-deg 30 --seed 2 --duration-s 20`)
 and run through its interface; the table is written by
 
-    python3 benchmarks/bad_input_table.py --write docs/bad-input.md
+    python3 -m benchmarks.docs_bad_input --write docs/bad-input.md
 
 Exit codes of `aligner` and `aligner_stream`: 0 done; 2 bad input, a setting or an output
 that cannot be written (one message naming the file, column and line, or the setting);
@@ -527,10 +527,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.write).resolve() if args.write else None
     global EXE
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from doc_sections import made_at
-
-    stamp = made_at("python3 benchmarks/bad_input_table.py --write docs/bad-input.md")  # the code that runs
+    stamp = made_at("python3 -m benchmarks.docs_bad_input --write docs/bad-input.md")  # the code that runs
     with tempfile.TemporaryDirectory(prefix="aligner-bad-") as tmp:
         os.chdir(tmp)
         EXE = stream_helpers.build(Path(tmp) / "cbuild")

@@ -1,12 +1,12 @@
 """The published numbers a cheap command makes, each spliced into its page between markers.
 
-    python3 benchmarks/published_numbers.py [NAME ...]          # re-make them (make docs-numbers)
-    python3 benchmarks/published_numbers.py --check [NAME ...]  # exit 1 with a diff where a page differs
+    python3 -m benchmarks.docs_published_numbers [NAME ...]          # re-make them (make docs-numbers)
+    python3 -m benchmarks.docs_published_numbers --check [NAME ...]  # exit 1 with a diff where a page differs
 
 NAME: one of GENERATORS (default: all). Each is deterministic (fixed seeds, fixed inputs,
-no time of the run in its text), so the page must hold exactly the text the current code
-makes: tests/test_published_numbers.py compares the text exactly, to the last printed
-digit. The expensive tables (minutes) are not here: each carries the commit it was made
+no time of the run in its text), so the page must hold the text the current code makes:
+tests/test_published_numbers.py compares it word for word, each number to one unit of its
+last printed digit (harness.same_but_last_digit says why that unit). The expensive tables (minutes) are not here: each carries the commit it was made
 at; docs/published-numbers.md lists every table and figure of README.md and docs/ with
 its command.
 
@@ -14,7 +14,7 @@ its command.
   eight headings; also docs/demo/table.md, and with the writing run the figures).
 - bounds: README.md's Cramer-Rao table (`aligner demo --bounds --markdown`).
 - gravity: docs/gravity.md's table of the three gravity models (aligner.earth).
-- px4: docs/real-data.md's PX4 section (`python3 benchmarks/px4_ekf2_report.py`: the
+- px4: docs/real-data.md's PX4 section (`python3 -m benchmarks.real_px4`: the
   three PX4 sample logs of ../shared/data/ulog; also docs/real-data/px4_results.json).
 """
 from __future__ import annotations
@@ -28,12 +28,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from benchmarks.harness import same_but_last_digit, section_of, splice
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(HERE))
-
-from doc_sections import section_of, splice  # noqa: E402
 
 ULOGS = REPO / ".." / "shared" / "data" / "ulog"
 DEMO_DIR = REPO / "docs" / "demo"
@@ -145,9 +143,9 @@ def gravity_section() -> str:
 
 # --- px4: docs/real-data.md's PX4 section ------------------------------------------------
 def _px4():
-    import px4_ekf2_report
+    from benchmarks import real_px4
 
-    return px4_ekf2_report
+    return real_px4
 
 
 def px4_section() -> str:
@@ -164,30 +162,32 @@ GENERATORS = {
     "demo": Generator("README.md", DEMO_BEGIN, DEMO_END, "aligner demo --out docs/demo", demo_section, demo_write),
     "bounds": Generator("README.md", BOUNDS_BEGIN, BOUNDS_END, "aligner demo --bounds --markdown", bounds_section,
                         lambda: splice(REPO / "README.md", bounds_section(), BOUNDS_BEGIN, BOUNDS_END)),
-    "gravity": Generator("docs/gravity.md", GRAVITY_BEGIN, GRAVITY_END, "python3 benchmarks/published_numbers.py "
+    "gravity": Generator("docs/gravity.md", GRAVITY_BEGIN, GRAVITY_END, "python3 -m benchmarks.docs_published_numbers "
                          "gravity", gravity_section,
                          lambda: splice(REPO / "docs" / "gravity.md", gravity_section(), GRAVITY_BEGIN, GRAVITY_END)),
-    "px4": Generator("docs/real-data.md", "<!-- px4-ekf2: written by benchmarks/px4_ekf2_report.py; do not edit "
-                     "by hand -->", "<!-- /px4-ekf2 -->", "python3 benchmarks/px4_ekf2_report.py", px4_section,
+    "px4": Generator("docs/real-data.md", "<!-- px4-ekf2: written by benchmarks/real_px4.py; do not edit "
+                     "by hand -->", "<!-- /px4-ekf2 -->", "python3 -m benchmarks.real_px4", px4_section,
                      px4_write, needs=ULOGS / "sample.ulg"),
 }
 
 
 def difference(name: str, made: str | None = None) -> str:
-    """'' when the page holds exactly what the generator makes now, else a unified diff
+    """'' when the page holds what the generator makes now (the same text, each number equal
+    or one unit apart in its last printed digit: harness.same_but_last_digit), else a unified diff
     (page's text -> the current code's) naming the page and the command that re-makes it."""
     g = GENERATORS[name]
     made = g.make() if made is None else made
     page = REPO / g.page
     have = section_of(page.read_text(encoding="utf-8"), g.begin, g.end) if page.exists() else None
-    if have == made:
-        return ""
     if have is None:
         return f"{g.page} has no section {g.begin} ... {g.end}; `make docs-numbers` writes it"
+    what = same_but_last_digit(have, made)
+    if not what:
+        return ""
     diff = difflib.unified_diff(have.splitlines(), made.splitlines(), f"{g.page} (as published)",
                                 f"{g.page} (as `{g.command}` makes it now)", lineterm="", n=1)
-    return (f"{g.page}: the numbers of `{g.command}` are stale; re-make them with `make docs-numbers` "
-            f"(or python3 benchmarks/published_numbers.py {name})\n" + "\n".join(diff))
+    return (f"{g.page}: the numbers of `{g.command}` are stale ({what}); re-make them with `make docs-numbers` "
+            f"(or python3 -m benchmarks.docs_published_numbers {name})\n" + "\n".join(diff))
 
 
 def main(argv=None) -> int:

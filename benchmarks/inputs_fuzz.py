@@ -1,6 +1,6 @@
 """The input fuzz suite's long run: many more file mutations than CI's.
 
-    python3 benchmarks/fuzz_inputs.py [--examples 2000] [--seed 0]
+    python3 -m benchmarks.inputs_fuzz [--examples 2000] [--seed 0]
 
 Runs tests/test_fuzz_inputs.py's contract (every damaged master/slave pair refused
 with exit 2 and the same file and line by the Python loaders, `aligner estimate` and
@@ -18,12 +18,13 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
+from hypothesis import HealthCheck, given, seed, settings
 
-import fuzz_mutations  # noqa: E402
-import test_fuzz_inputs as T  # noqa: E402
-from hypothesis import HealthCheck, given, seed, settings  # noqa: E402
+from benchmarks.harness import tests_module
+
+fuzz_mutations = tests_module("fuzz_mutations")   # the mutations and the contract: the test's own
+T = tests_module("test_fuzz_inputs")
+
 
 
 def main(argv=None) -> int:

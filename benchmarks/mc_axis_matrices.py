@@ -2,16 +2,16 @@
 methods that estimate them -- imu, windowed, kalman -- on records the simulator draws
 with its own slave model, against the Cramer-Rao bound.
 
-    nice -n 10 .venv/bin/python benchmarks/axis_matrix_mc.py [--seeds 40] [--flag-seeds 8] \
+    nice -n 10 .venv/bin/python -m benchmarks.mc_axis_matrices [--seeds 40] [--flag-seeds 8] \
         [--methods imu windowed kalman] [--scenarios S1 S2 S3 S4] [--grades industrial consumer] \
         [--workers 2] [--out benchmarks/results/axis_matrix_mc.jsonl] [--fresh] [--report-only] \
-        [--no-bias-instability] [--write-readme]
+        [--no-bias-instability] [--write]
 
 The full campaign (640 records of about 3.6 CPU s each for the three methods: about 19 min
 on 2 idle cores):
 
-    nice -n 10 .venv/bin/python benchmarks/axis_matrix_mc.py --seeds 150 --flag-seeds 10 \
-        --workers 2 --fresh --write-readme
+    nice -n 10 .venv/bin/python -m benchmarks.mc_axis_matrices --seeds 150 --flag-seeds 10 \
+        --workers 2 --fresh --write
 
 The records: aligner.sim.simulate(scenario, grade=..., draw_axis_matrices=True), 60 s at
 100 Hz, instant samples, a random heading per run, everything else the grade's: its
@@ -42,7 +42,7 @@ chi2(sum k) / sum k. The segment information is read by wrapping
 aligner.segments.estimate for the call (the estimate itself is untouched); the record is
 one segment (60 s < segment_s).
 
-The report (printed; --write-readme puts it in benchmarks/README.md between the
+The report (printed; --write puts it in benchmarks/results/axis_matrices.md between the
 axis_matrix_mc markers), per method, scenario and grade: per entry of M the RMS of
 error / CRB and of error / own sigma over the runs that flag it observable, the largest
 |error| / sigma, the count beyond 3 sigma (expected 0.27 % of the samples), the NEES, and
@@ -67,8 +67,6 @@ import warnings
 from collections import defaultdict
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")      # one core per worker process
 
@@ -81,6 +79,8 @@ from aligner.grades import GRADES  # noqa: E402
 from aligner.observability import axis_matrix_bounds  # noqa: E402
 from aligner.segments import layout, matrix_to_sym  # noqa: E402
 from aligner.sim import simulate  # noqa: E402
+from benchmarks.harness import REPO as ROOT  # noqa: E402
+from benchmarks.harness import RESULTS, splice  # noqa: E402
 
 RATE_HZ = 100.0
 DURATION_S = 60.0
@@ -95,7 +95,7 @@ M_NAMES = tuple(f"M_a_{s}" for s in SYM) + tuple(f"M_g_{s}" for s in SYM)
 NAMES = BIAS_NAMES + M_NAMES           # the SegmentEstimate order of the four unknowns
 UNKNOWNS = ("bias_acc", "bias_gyro", "axis_matrix_acc", "axis_matrix_gyro")
 OUT = ROOT / "benchmarks" / "results" / "axis_matrix_mc.jsonl"
-README = ROOT / "benchmarks" / "README.md"
+README = RESULTS / "axis_matrices.md"
 BEGIN, END = "<!-- axis_matrix_mc:begin -->", "<!-- axis_matrix_mc:end -->"
 
 
@@ -520,8 +520,8 @@ def report(rows: list[dict], args, wall_s: float | None) -> str:
     commits = sorted({r.get("commit", "?") for r in rows})
     n_acc = sorted({r["seed"] for r in rows if r["scenario"] in ACCURACY_SCENARIOS})
     n_flag = sorted({r["seed"] for r in rows if r["scenario"] in FLAG_SCENARIOS})
-    cmd = ("nice -n 10 .venv/bin/python benchmarks/axis_matrix_mc.py --seeds "
-           f"{len(n_acc)} --flag-seeds {len(n_flag)} --workers {args.workers} --write-readme")
+    cmd = ("nice -n 10 .venv/bin/python -m benchmarks.mc_axis_matrices --seeds "
+           f"{len(n_acc)} --flag-seeds {len(n_flag)} --workers {args.workers} --write")
     text = [
         BEGIN,
         f"## Axis matrices: `{cmd}`",
@@ -593,12 +593,8 @@ def report(rows: list[dict], args, wall_s: float | None) -> str:
 
 
 def write_readme(text: str) -> None:
-    old = README.read_text(encoding="utf-8")
-    if BEGIN in old and END in old:
-        new = old.split(BEGIN)[0] + text + old.split(END, 1)[1]
-    else:
-        new = old.rstrip("\n") + "\n\n" + text + "\n"
-    README.write_text(new, encoding="utf-8")
+    """The report into benchmarks/results/axis_matrices.md, between its markers (the rest of the page kept)."""
+    splice(README, text, BEGIN, END, title="Axis matrices: imu, windowed, kalman against the Cramer-Rao bound")
 
 
 def main(argv=None) -> int:
@@ -614,8 +610,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-bias-instability", dest="bias_instability", action="store_false",
                     help="switch the grade's Gauss-Markov gyro-bias instability off (rows marked so)")
     ap.add_argument("--report-only", action="store_true", help="no runs: the report of the runs file")
-    ap.add_argument("--write-readme", action="store_true", help="replace this benchmark's section of "
-                    "benchmarks/README.md")
+    ap.add_argument("--write", "--write-readme", dest="write_readme", action="store_true", help="replace this benchmark's section of "
+                    "benchmarks/results/axis_matrices.md")
     args = ap.parse_args(argv)
     t0 = time.time()
     if not args.report_only:

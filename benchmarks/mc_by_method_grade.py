@@ -1,4 +1,4 @@
-"""One row per method and grade from saved Monte Carlo results (benchmarks/monte_carlo.py
+"""One row per method and grade from saved Monte Carlo results (benchmarks/mc_campaign.py
 --out DIR, several DIRs pooled), each figure with the 95 % range it has by chance alone
 for the number of runs behind it (an efficient, consistent estimator):
 
@@ -12,26 +12,23 @@ for the number of runs behind it (an efficient, consistent estimator):
   inside their two-sided band (95 % expected: the NIS of the Kalman filter included);
 - T10 (95th percentile, worst axis) on the paper's experiment (S1 at heading 0, paper grade).
 
-    python3 benchmarks/mc_by_method_grade.py DIR [DIR ...] [--json OUT.json] [--markdown OUT.md]
+    python3 -m benchmarks.mc_by_method_grade DIR [DIR ...] [--json OUT.json] [--markdown OUT.md]
 
-(the table of benchmarks/README.md's default-settings section).
+(the table of benchmarks/results/monte_carlo_defaults.md).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import math
-import sys
 from pathlib import Path
 
+import numpy as np
+from scipy.stats import binom, chi2
+
+from aligner.metrics import nees_band
+
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE))
-
-import numpy as np  # noqa: E402
-from scipy.stats import binom, chi2  # noqa: E402
-
-from aligner.metrics import nees_band  # noqa: E402
 
 AXES = ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")
 GRADES = ("paper", "navigation", "tactical", "industrial", "consumer")
@@ -52,7 +49,7 @@ def rms_range(n: int) -> tuple[float, float]:
 
 def load(dirs):
     """(case rows of every mc_summary.json, runs of every mc_runs.csv.gz)."""
-    from monte_carlo import RUNS_FILE, read_runs
+    from benchmarks.mc_campaign import RUNS_FILE, read_runs
 
     rows, runs = [], []
     for d in dirs:
@@ -137,7 +134,7 @@ def _jsonable(x):
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("dirs", nargs="+", help="results folders of benchmarks/monte_carlo.py --out")
+    ap.add_argument("dirs", nargs="+", help="results folders of benchmarks/mc_campaign.py --out")
     ap.add_argument("--json", default=None, help="also write the figures as JSON here")
     ap.add_argument("--markdown", default=None, help="also write the table here")
     args = ap.parse_args(argv)

@@ -1,6 +1,6 @@
 """Monte Carlo campaign of the estimators: figures of merit per case.
 
-    python3 benchmarks/monte_carlo.py --seeds 100 --write-readme
+    python3 -m benchmarks.mc_campaign --seeds 100 --write
 
 Cases: scenario (S1 at headings 0, 45, ..., 315; S2, S3, S4) x grade (paper, tactical,
 consumer) x method (every method of aligner.estimate's registry that imports), each
@@ -17,8 +17,8 @@ are the same either way). The logic is aligner.montecarlo; this script adds the 
     benchmarks/results/mc_table.md        the full per-axis table
     benchmarks/results/mc_<grade>_<method>.png   RMS error against the bound vs time
 
-and with --write-readme the section between <!-- mc:begin --> and <!-- mc:end --> of
-benchmarks/README.md (created if absent; the rest of the file is left alone).
+and with --write the section between <!-- mc:begin --> and <!-- mc:end --> of
+benchmarks/results/monte_carlo.md (created if absent; the rest of the file is left alone).
 """
 from __future__ import annotations
 
@@ -36,17 +36,16 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
+from aligner import montecarlo as M
+from benchmarks.harness import RESULTS, splice
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(HERE))   # benchmarks/doc_sections.py, the one splicer
-
-import numpy as np  # noqa: E402
-
-from aligner import montecarlo as M  # noqa: E402
 
 BEGIN, END = "<!-- mc:begin -->", "<!-- mc:end -->"
-FULL_COMMAND = "python3 benchmarks/monte_carlo.py --seeds 100 --write-readme"
+FULL_COMMAND = "python3 -m benchmarks.mc_campaign --seeds 100 --write"
 RUNS_FILE = "mc_runs.csv.gz"
 #: every finished task, one JSON line each, written as it finishes (a stopped campaign keeps
 #: them; --resume runs only the rest)
@@ -78,8 +77,8 @@ def parse_args(argv=None):
     ap.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
     ap.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://host:port")
     ap.add_argument("--out", default=str(HERE / "results"), help="results folder")
-    ap.add_argument("--write-readme", action="store_true", help="rewrite the mc section of benchmarks/README.md")
-    ap.add_argument("--readme", default=str(HERE / "README.md"))
+    ap.add_argument("--write", "--write-readme", dest="write_readme", action="store_true", help="rewrite the mc section of benchmarks/results/monte_carlo.md")
+    ap.add_argument("--readme", default=str(RESULTS / "monte_carlo.md"), help="the page of --write")
     ap.add_argument("--stop-at", default=None, metavar="HH:MM",
                     help="cancel the runs not started by this local time (the summary counts what ran)")
     ap.add_argument("--defaults", action="store_true",
@@ -95,7 +94,7 @@ def parse_args(argv=None):
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--from-results", action="store_true",
                     help="run nothing: re-summarise the runs saved in --out and rewrite the tables, plots "
-                         "(and with --write-readme the README section)")
+                         "(and with --write the README section)")
     return ap.parse_args(argv)
 
 
@@ -323,7 +322,7 @@ def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
             and all(v >= 100 for v in m["seeds_per_method"].values()) and m["duration_s"] == 60.0
             and not m["cut_short"])
     lines = [BEGIN, "## Monte Carlo campaign (aligner.montecarlo)", "",
-             "Written by `python3 benchmarks/monte_carlo.py " + m["args"] + "` on " + m["date"]
+             "Written by `python3 -m benchmarks.mc_campaign " + m["args"] + "` on " + m["date"]
              + f" at commit `{m['commit']}`: a machine with nproc = {m['nproc']} ({m['cpu'] or 'CPU model unknown'}), "
              + f"{m['executor']}. Campaign wall time {wall / 60:.1f} min for {m['n_runs']} runs "
              + f"({m['n_cases']} cases; seeds per case: {seeds})."
@@ -377,18 +376,16 @@ def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
                   + "; ".join(f"{m} on {g}: {nf} of {nr} runs in {nc} cases (e.g. {err[:100]})"
                               for (m, g), (nf, nr, nc, err) in failed.items()) + ".", ""]
     lines += ["Plots (RMS error over the seeds against the bound, per axis):", ""]
-    lines += [f"![{p.stem}](results/{p.name})" for p in plot_files]
-    lines += ["", f"Raw results: `results/{RUNS_FILE}` (one row per run, gzip'd CSV), `results/mc_summary.csv` / `.json` (one row "
-              "per case, every axis and time), the full per-axis table `results/mc_table.md`.", "",
+    lines += [f"![{p.stem}]({p.name})" for p in plot_files]
+    lines += ["", f"Raw results (beside this page): `{RUNS_FILE}` (one row per run, gzip'd CSV), `mc_summary.csv` / `.json` (one row "
+              "per case, every axis and time), the full per-axis table `mc_table.md`.", "",
               readme_tables(rows), END]
     return "\n".join(lines) + "\n"
 
 
 def write_readme(path: Path, section: str) -> None:
-    from doc_sections import splice
-
     if not path.exists():
-        path.write_text("# Benchmarks\n", encoding="utf-8")
+        path.write_text("# Monte Carlo campaign\n", encoding="utf-8")
     splice(path, section, BEGIN, END)
 
 
@@ -398,8 +395,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     if args.from_results:
         camp, meta = load_results(out)
-        meta["rendered"] = ("re-summarised from the saved runs by `python3 benchmarks/monte_carlo.py --from-results"
-                            + (" --write-readme" if args.write_readme else "") + "`")
+        meta["rendered"] = ("re-summarised from the saved runs by `python3 -m benchmarks.mc_campaign --from-results"
+                            + (" --write" if args.write_readme else "") + "`")
         finish(camp, meta, out, args)
         return 0
     methods = args.methods.split(",") if args.methods else M.available_methods(sys.stderr)
@@ -453,7 +450,7 @@ def main(argv=None) -> int:
 
 
 def finish(camp, meta: dict, out: Path, args) -> None:
-    """Summary CSV/JSON, the full table, the plots and (--write-readme) the README section."""
+    """Summary CSV/JSON, the full table, the plots and (--write) the README section."""
     rows = M.summarise(camp)
     write_csv(out / "mc_summary.csv", rows)
     rel = []

@@ -1,9 +1,9 @@
 """Kalman-filter transfer alignment benchmark: speed, NEES and observability of aligner.kalman.
 
-    python3 benchmarks/kalman_bench.py [--seeds 100] [--jobs 2] [--write-readme]
+    python3 -m benchmarks.mc_kalman [--seeds 100] [--jobs 2] [--write]
 
-Prints, and with --write-readme writes between <!-- kalman:begin --> and
-<!-- kalman:end --> of benchmarks/README.md (appended if absent; nothing else touched):
+Prints, and with --write writes between <!-- kalman:begin --> and
+<!-- kalman:end --> of benchmarks/results/kalman.md (appended if absent; nothing else touched):
 
 1. Wall time of one 60 s run at 100 Hz with 10 Hz velocity+attitude measurements, per
    mode (median of 5 runs, one process), and the IMU epochs per second that makes.
@@ -20,27 +20,25 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numpy as np
+from aligner.generated import kalman_state as S
+
+from aligner import columns as C
+from aligner.kalman import grade_noise, kalman_align
+from aligner.metrics import nees_band, t10
+from aligner.sim import simulate
+from benchmarks.harness import RESULTS, load_average, machine_line, splice
+
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-
-import numpy as np  # noqa: E402
-from aligner.generated import kalman_state as S  # noqa: E402
-
-from aligner import columns as C  # noqa: E402
-from aligner.kalman import grade_noise, kalman_align  # noqa: E402
-
 #: the filter told the sensor's grade: these tables measure the filter, not the noise
 #: estimate that a record with no settings first runs (tests/test_honest_defaults.py)
 PAPER = {"grade": "paper"}
-from aligner.metrics import nees_band, t10  # noqa: E402
-from aligner.sim import simulate  # noqa: E402
 
 BEGIN, END = "<!-- kalman:begin -->", "<!-- kalman:end -->"
 AXES = ("acc x", "acc y", "acc z", "gyro x", "gyro y", "gyro z")
@@ -120,11 +118,10 @@ def observability(jobs):
 
 def report(seeds, jobs) -> str:
     t_start = time.perf_counter()
-    lines = [BEGIN, "## Kalman filter: `python3 benchmarks/kalman_bench.py --seeds %d --write-readme`" % seeds, ""]
-    lines.append(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-                 f"Python {platform.python_version()}; {jobs} worker processes; load average "
-                 f"{os.getloadavg()[0]:.1f} at the start (other work shares the cores: CPU time is the "
-                 "steadier figure).")
+    lines = [BEGIN, "## Kalman filter: `python3 -m benchmarks.mc_kalman --seeds %d --write`" % seeds, ""]
+    load0 = load_average()
+    lines.append("")                  # the machine line: written at the end, with the load average after
+    machine_at = len(lines) - 1
     lines.append("")
     lines.append("Wall time of one 60 s record at 100 Hz (6001 epochs), velocity+attitude matching at 10 Hz, "
                  "15 states unless stated, default passes (feedforward: 2, feedback: 1, with mu: 2), median of 5:")
@@ -165,25 +162,21 @@ def report(seeds, jobs) -> str:
                  "vertical gyro bias keeps ~0.9 of its prior sigma. Matching attitude measures it directly.")
     lines.append(f"(benchmark wall time {time.perf_counter() - t_start:.0f} s)")
     lines.append(END)
+    lines[machine_at] = (machine_line(load0) + f"; {jobs} worker processes (other work shares the cores: CPU time "
+                         "is the steadier figure).")
     return "\n".join(lines)
 
 
 def write_readme(section: str) -> None:
-    path = HERE / "README.md"
-    text = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n"
-    if BEGIN in text and END in text:
-        a, b = text.index(BEGIN), text.index(END) + len(END)
-        text = text[:a] + section + text[b:]
-    else:
-        text = text.rstrip("\n") + "\n\n" + section + "\n"
-    path.write_text(text, encoding="utf-8")
+    """The section into benchmarks/results/kalman.md, between its markers (the rest of the page kept)."""
+    splice(RESULTS / "kalman.md", section, BEGIN, END, title="Kalman filter: speed, NEES, observability")
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=100)
     p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
-    p.add_argument("--write-readme", action="store_true")
+    p.add_argument("--write", "--write-readme", dest="write_readme", action="store_true")
     args = p.parse_args(argv)
     section = report(args.seeds, args.jobs)
     print(section)

@@ -1,7 +1,7 @@
 """The Kalman filter on a flexing slave, with and without the flexure states.
 
-    nice -n 10 python3 benchmarks/flexure_table.py --seeds 30 --write-readme
-    nice -n 10 python3 benchmarks/flexure_table.py --defaults --seeds 20 --write-readme
+    nice -n 10 python3 -m benchmarks.mc_kalman_flexure --seeds 30 --write
+    nice -n 10 python3 -m benchmarks.mc_kalman_flexure --defaults --seeds 20 --write
 
 --defaults: no grade given (the filter's default: its noise, bias prior and measurement
 noise measured from the record, aligner.kalman.noise_from_record; with the flexure states
@@ -27,14 +27,14 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+from scipy import stats
+
+from aligner.kalman import kalman_align
+from aligner.sim import simulate
+from benchmarks.harness import RESULTS, splice
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-import numpy as np  # noqa: E402
-from scipy import stats  # noqa: E402
-
-from aligner.kalman import kalman_align  # noqa: E402
-from aligner.sim import simulate  # noqa: E402
 
 GRADE = "tactical"
 FLEX = dict(freq_hz=2.0, damping=0.1, sigma_rad=1e-3)
@@ -88,13 +88,13 @@ def main(argv=None) -> int:
     p.add_argument("--defaults", action="store_true",
                    help="no grade given: the filter's noise, bias prior and measurement noise from the record")
     p.add_argument("--duration", type=float, default=60.0, help="record length, s")
-    p.add_argument("--write-readme", action="store_true")
+    p.add_argument("--write", "--write-readme", dest="write_readme", action="store_true")
     a = p.parse_args(argv)
     t0 = time.time()
     tab = table(a.scenarios.split(","), a.seeds, a.defaults, a.duration)
     begin, end = MARKERS[a.defaults]
-    cmd = (f"nice -n 10 python3 benchmarks/flexure_table.py{' --defaults' if a.defaults else ''} --seeds {a.seeds}"
-           + (f" --duration {a.duration:g}" if a.duration != 60.0 else "") + " --write-readme")
+    cmd = (f"nice -n 10 python3 -m benchmarks.mc_kalman_flexure{' --defaults' if a.defaults else ''} --seeds {a.seeds}"
+           + (f" --duration {a.duration:g}" if a.duration != 60.0 else "") + " --write")
     noise = ("no grade given: the noise densities, bias prior and measurement noise measured from the record "
              "(aligner.kalman.noise_from_record; with the flexure states, the flexure model's share taken out of "
              "what the record measures)" if a.defaults else
@@ -109,13 +109,7 @@ def main(argv=None) -> int:
             f"{tab}\n\n(benchmark wall time {time.time() - t0:.0f} s)\n{end}")
     print(text)
     if a.write_readme:
-        path = ROOT / "benchmarks" / "README.md"
-        old = path.read_text()
-        if begin in old:
-            new = old[:old.index(begin)] + text + old[old.index(end) + len(end):]
-        else:
-            new = old.rstrip("\n") + "\n\n" + text + "\n"
-        path.write_text(new)
+        splice(RESULTS / "kalman_flexure.md", text, begin, end, title="Kalman filter on a flexing slave")
     return 0
 
 

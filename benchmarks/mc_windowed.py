@@ -1,6 +1,6 @@
 """Monte Carlo of the windowed least-squares estimator against the Cramer-Rao bound.
 
-    python3 benchmarks/windowed_mc.py [--runs 200] [--jobs 2] [--json OUT.json]
+    python3 -m benchmarks.mc_windowed [--runs 200] [--jobs 2] [--json OUT.json]
 
 For S1 and S3 at paper and tactical grade (docs/formulation.md section 6), --runs simulated
 runs each (seeds 10000 + 100000 case + i), the growing-window estimate after 1, 3, 10 and 60 s
@@ -23,12 +23,10 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+import numpy as np
+from scipy import stats
 
-import numpy as np  # noqa: E402
-from scipy import stats  # noqa: E402
-
-from aligner.metrics import nees_band  # noqa: E402
+from aligner.metrics import nees_band
 
 TIMES = (1.0, 3.0, 10.0, 60.0)
 MU_RAD = [2e-3, -1e-3, 3e-3]

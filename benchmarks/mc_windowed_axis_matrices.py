@@ -1,6 +1,6 @@
 """Monte Carlo of the windowed estimator's axis matrices M_a, M_g against the Cramer-Rao bound.
 
-    nice -n 10 python3 benchmarks/windowed_axis_matrices.py [--runs 20] [--first-seed 0]
+    nice -n 10 python3 -m benchmarks.mc_windowed_axis_matrices [--runs 20] [--first-seed 0]
         [--scenario S3 S4] [--grade industrial] [--noise-scale 1] [--sandwich]
 
 Each run: aligner.sim.simulate(scenario, grade, seed, 60 s, 100 Hz, instant samples,
@@ -33,16 +33,15 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+from scipy import stats
+
+from aligner import windowed as W
+from aligner.grades import noise_densities
+from aligner.segments import matrix_to_sym
+from aligner.sim import simulate
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-import numpy as np  # noqa: E402
-from scipy import stats  # noqa: E402
-
-from aligner import windowed as W  # noqa: E402
-from aligner.grades import noise_densities  # noqa: E402
-from aligner.segments import matrix_to_sym  # noqa: E402
-from aligner.sim import simulate  # noqa: E402
 
 GRADE = "industrial"
 NAMES = [f"b_a_{a}" for a in "xyz"] + [f"b_g_{a}" for a in "xyz"] + \

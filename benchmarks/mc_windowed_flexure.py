@@ -1,7 +1,7 @@
 """The windowed estimator on a flexing slave: bias error over sigma with the flexure
 nuisance (flexure=gauss-markov) against without it (flexure=none), same records.
 
-    nice -n 10 python3 benchmarks/windowed_flexure.py [--runs 20] [--first-seed 0] [--scenario S3]
+    nice -n 10 python3 -m benchmarks.mc_windowed_flexure [--runs 20] [--first-seed 0] [--scenario S3]
         [--grade industrial]
 
 Each run: aligner.sim.simulate(scenario, grade, seed, 60 s, 100 Hz, interval-mean
@@ -19,15 +19,14 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+from scipy import stats
+
+from aligner.settings import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, FLEXURE_SIGMA_RAD
+from aligner.sim import simulate
+from aligner.windowed import estimate_windowed
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-import numpy as np  # noqa: E402
-from scipy import stats  # noqa: E402
-
-from aligner.settings import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, FLEXURE_SIGMA_RAD  # noqa: E402
-from aligner.sim import simulate  # noqa: E402
-from aligner.windowed import estimate_windowed  # noqa: E402
 
 GRADE = "industrial"
 AXES = ("b_a_x", "b_a_y", "b_a_z", "b_g_x", "b_g_y", "b_g_z")

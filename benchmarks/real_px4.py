@@ -1,6 +1,6 @@
 """The PX4 section of docs/real-data.md: aligner's biases against EKF2's own, in one command:
 
-    python3 benchmarks/px4_ekf2_report.py [--logs DIR] [--out docs/real-data.md]
+    python3 -m benchmarks.real_px4 [--logs DIR] [--out docs/real-data.md]
 
 Logs: the three PX4 sample logs of the pyulog repository (BSD 3-Clause), by default in
 <repo>/../shared/data/ulog. For the two software-in-the-loop logs, per stretch of valid,
@@ -25,21 +25,18 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from aligner import estimate
+from aligner.earth import normal_gravity_mps2
+from aligner.errors import InputError
+from aligner.gaps import gap_counts
+from aligner.ulog import apply_reference_flags, ekf2_sensor_bias, read_imu, read_ulog, seconds
+from benchmarks.harness import splice
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "benchmarks"))   # doc_sections, the one splicer
 
-from doc_sections import splice  # noqa: E402
-from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
-
-from aligner import estimate  # noqa: E402
-from aligner.earth import normal_gravity_mps2  # noqa: E402
-from aligner.errors import InputError  # noqa: E402
-from aligner.gaps import gap_counts  # noqa: E402
-from aligner.ulog import apply_reference_flags, ekf2_sensor_bias, read_imu, read_ulog, seconds  # noqa: E402
-
-BEGIN = "<!-- px4-ekf2: written by benchmarks/px4_ekf2_report.py; do not edit by hand -->"
+BEGIN = "<!-- px4-ekf2: written by benchmarks/real_px4.py; do not edit by hand -->"
 END = "<!-- /px4-ekf2 -->"
 METHODS = ("differential", "windowed")
 SITL = ("sample_px4_events.ulg", "sample_logging_tagged_and_default_params.ulg")
@@ -215,7 +212,7 @@ def markdown(res: dict) -> str:
     """The page's section (BEGIN ... END) from compute()'s results: the same text for the
     same results (no time of the run in it)."""
     L = [BEGIN, "", "## PX4 flight logs: aligner against the autopilot's EKF2", "",
-         "Produced by `python3 benchmarks/px4_ekf2_report.py` (a few seconds; "
+         "Produced by `python3 -m benchmarks.real_px4` (a few seconds; "
          "tests/test_published_numbers.py re-makes it and fails when this section differs); "
          "every number is in `docs/real-data/px4_results.json`. Logs: the three "
          "PX4 sample logs of the pyulog repository (BSD 3-Clause, PX4 Pro Drone Autopilot), read by "

@@ -1,6 +1,6 @@
 """docs/real-data.md and its figures from the QDR flights, in one command:
 
-    python3 benchmarks/qdr_report.py [--data DIR] [--out docs/real-data.md]
+    python3 -m benchmarks.real_qdr [--data DIR] [--out docs/real-data.md]
 
 Data: D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with Multiple Inertial Sensors",
 arXiv:2310.13452, 2023 (CC BY 4.0). Located by aligner.qdr.qdr_dir() ($ALIGNER_QDR_DIR or
@@ -24,16 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
+from aligner import qdr
+from aligner.data import ImuData
+from aligner.plots import ACC_SCALE, GYRO_SCALE
+from aligner.qdr_calibration import CUTOFF_HZ, FIT_RATE_HZ, HAC_BANDWIDTH_S, dot_vs_drone, relative_calibration
+from benchmarks.harness import made_at
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "benchmarks"))   # doc_sections: the stamp of an expensive page
-
-from doc_sections import made_at  # noqa: E402
-
-from aligner import qdr  # noqa: E402
-from aligner.data import ImuData  # noqa: E402
-from aligner.plots import ACC_SCALE, GYRO_SCALE  # noqa: E402
-from aligner.qdr_calibration import CUTOFF_HZ, FIT_RATE_HZ, HAC_BANDWIDTH_S, dot_vs_drone, relative_calibration  # noqa: E402
 
 PAIRS = ((4, 1), (2, 1))
 AX = "xyz"
@@ -710,10 +707,10 @@ def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dic
       "whose own navigation solution (GT.csv, 10 Hz) is the master.")
     w("")
     cpu = res.get("cpu_s")
-    w(res.get("made_at", made_at("python3 benchmarks/qdr_report.py")) + " Expensive (minutes), so no test re-makes it: "
+    w(res.get("made_at", made_at("python3 -m benchmarks.real_qdr")) + " Expensive (minutes), so no test re-makes it: "
       "docs/published-numbers.md says when to.")
     w("")
-    w(f"Produced by `python3 benchmarks/qdr_report.py` (or `python3 -m benchmarks.qdr_report`; wall "
+    w(f"Produced by `python3 -m benchmarks.real_qdr` (from the repository root; wall "
       f"time of this run: {wall_s:.0f} s"
       + (f", CPU time {cpu:.0f} s — the machine's two cores are shared, so the wall time varies" if cpu else "")
       + "); every number below is in `docs/real-data/results.json`. Reader: "
@@ -962,7 +959,7 @@ def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dic
     w("- No block bootstrap: the HAC sandwich plus the half-flight test carry the uncertainty "
       "check.")
     w("")
-    # the page's PX4 section is benchmarks/px4_ekf2_report.py's: keep it
+    # the page's PX4 section is benchmarks/real_px4.py's: keep it
     keep = "<!-- px4-ekf2"
     old = out.read_text() if out.exists() else ""
     tail = "\n" + old[old.index(keep):] if keep in old else ""
@@ -982,7 +979,7 @@ def main(argv=None) -> int:
     fig_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     c0 = time.process_time()
-    stamp = made_at("python3 benchmarks/qdr_report.py")   # the code as it was when the run started
+    stamp = made_at("python3 -m benchmarks.real_qdr")   # the code as it was when the run started
     if args.from_json:
         res = json.loads(args.from_json.read_text())
     else:

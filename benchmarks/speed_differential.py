@@ -1,6 +1,6 @@
 """Speed of the Python API (docs/formulation.md section 5: epochs per second), one table.
 
-    python3 benchmarks/speed.py [--repeat 5] [--markdown]
+    python3 -m benchmarks.speed_differential [--repeat 5] [--markdown]
 
 Rows: the slave strapdown (aligner.ins.integrate), the differential method end to end
 (aligner.estimate, closed form and CasADi rootfinder), and the generated numpy kernels
@@ -19,6 +19,7 @@ from aligner.generated import bias_solve, misalignment
 import aligner
 from aligner.ins import integrate
 from aligner.sim import simulate
+from benchmarks.harness import load_average, machine_line
 
 
 def best_of(fn, repeat: int) -> float:
@@ -37,6 +38,7 @@ def main(argv=None) -> int:
     ap.add_argument("--markdown", action="store_true")
     args = ap.parse_args(argv)
 
+    load0 = load_average()
     sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1)
     s, nav = sim.slave, sim.master.nav
     n = len(s.t_s)
@@ -60,6 +62,7 @@ def main(argv=None) -> int:
         t = best_of(fn, args.repeat)
         out.append((name, t, n / t))
     cpu = os.cpu_count()
+    print(machine_line(load0))
     if args.markdown:
         print(f"| {n} epochs (60 s at 100 Hz), best of {args.repeat}, {cpu} cores | wall s | epochs/s |")
         print("|---|---|---|")

@@ -1,6 +1,6 @@
 """Speed of the windowed least-squares estimator and the IMU-to-IMU regression, one core.
 
-    python3 benchmarks/windowed_speed.py [--repeat 5] [--markdown]
+    python3 -m benchmarks.speed_windowed [--repeat 5] [--markdown]
 
 Pins the process to one CPU (os.sched_setaffinity) and numpy's BLAS to one thread, then
 times, on S3 (wing rock) tactical grade, 60 s at 100 Hz (6001 epochs), best of --repeat:
@@ -23,12 +23,12 @@ import argparse
 import os
 import sys
 import time
-from pathlib import Path
+
+from benchmarks.harness import load_average, machine_line
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
 
@@ -46,6 +46,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--markdown", action="store_true", help="print a Markdown table")
     args = ap.parse_args(argv)
+    load0 = load_average()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
 
@@ -106,6 +107,7 @@ def main(argv=None) -> int:
     rows.append(("imu-to-imu regression [biases + mu + lever arm + time offset]", t_imu2, duration / t_imu2, ""))
 
     print(f"S3 tactical, {duration:g} s at 100 Hz ({len(sim.slave.t_s)} epochs), one core, best of {args.repeat}")
+    print(machine_line(load0))
     if args.markdown:
         print("| stage | wall time s | x real time | note |\n|---|---|---|---|")
         for name, t, rt, note in rows:

@@ -1,5 +1,5 @@
 """File mutations for the input fuzz suite (tests/test_fuzz_inputs.py) and its longer run
-(benchmarks/fuzz_inputs.py): hypothesis strategies that damage, or harmlessly reformat,
+(benchmarks/inputs_fuzz.py): hypothesis strategies that damage, or harmlessly reformat,
 a clean master/slave CSV pair.
 
 A mutation is `Mutation(kind, benign, apply)`: apply(files) takes {"master": bytes,

@@ -3,7 +3,7 @@ master/slave pair is refused by the Python loaders, by `aligner estimate` (exit 
 by aligner_stream (exit 2), each naming the file and the same line; every harmless
 reformatting gives the clean result bit for bit, in all three.
 
-CI runs FUZZ_EXAMPLES examples (about 4 s, C build included); benchmarks/fuzz_inputs.py runs
+CI runs FUZZ_EXAMPLES examples (about 4 s, C build included); benchmarks/inputs_fuzz.py runs
 thousands.
 """
 from __future__ import annotations

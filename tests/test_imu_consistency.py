@@ -141,7 +141,7 @@ def test_instant_drop_outs_keep_the_per_sample_noise():
 def test_windowed_block_statistic_takes_out_the_fits_own_share():
     """The same check in windowed (its whitened step residuals, noise estimated from the
     record): 20 of the records above. Counting one degree of freedom per unknown its
-    mean was 1.26 (5 of 40 flagged, benchmarks/imu_consistency_rate.py --method windowed
+    mean was 1.26 (5 of 40 flagged, benchmarks/consistency_imu_false_alarms.py --method windowed
     --matrices on --heading-freq-hz 0.3); with the fit's share taken out 1.05 (1 of 40;
     1.04 without the matrices, where both counts agree). Tolerance: 3 standard errors of
     the mean of 20 statistics of ~54 degrees of freedom, 3 sqrt(2 / 54 / 20) = 0.13."""

@@ -1,4 +1,4 @@
-"""Monte Carlo harness (aligner.montecarlo, benchmarks/monte_carlo.py): the figures of
+"""Monte Carlo harness (aligner.montecarlo, benchmarks/mc_campaign.py): the figures of
 merit on hand-made inputs, and the same numbers through the process pool and Dask."""
 from __future__ import annotations
 
@@ -213,10 +213,9 @@ def test_process_pool_and_dask_local_cluster_give_identical_numbers():
 
 # ------------------------------------------------------------------- README
 def _script():
-    spec = importlib.util.spec_from_file_location("mc_script", REPO / "benchmarks" / "monte_carlo.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    from benchmarks import mc_campaign
+
+    return mc_campaign
 
 
 def test_readme_section_is_replaced_between_the_markers_only(tmp_path):

@@ -11,7 +11,7 @@ runtimes to 1e-9 (tests/test_c_kalman.py, tests/test_c_runtime.py).
 Online against batch with the same runtime (SAME): the only difference left is the IMU
 step, 1 / rate_hz online against the record's median step (a few ulps apart), and the
 differential sigma's running sums against numpy's sums: measured at most 1.4e-14
-(benchmarks/online_vs_batch.py, docs/online.md: online c against batch c, online python
+(benchmarks/accuracy_online_vs_batch.py, docs/online.md: online c against batch c, online python
 against batch python); SAME = 1e-11 leaves room for other summation orders of numpy,
 and is seven decades below the 1e-4 a different measurement noise made.
 """

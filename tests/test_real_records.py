@@ -1,6 +1,6 @@
 """Every method on a record as it comes from a vehicle: Unix-epoch stamps, +-0.3 ms
 jitter on both streams, the master at 50 Hz beside a 100-Hz slave, 25 dropped slave
-samples and a 1.5-s slave gap (benchmarks/real_records_table.py, REAL_LIKE), against
+samples and a 1.5-s slave gap (benchmarks/accuracy_real_like.py, REAL_LIKE), against
 the same record clean (same seed: the same biases and noise draws).
 
 For each method and two grades: |estimate - truth| <= 3 sigma on every bias axis, and
@@ -11,18 +11,15 @@ for a sigma proportional to 1 / sqrt(time)); the derivation and the allowance ar
 the benchmark's docstring, which prints the same comparison as a table."""
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from aligner.sim import simulate
+from benchmarks import accuracy_real_like as table
 
 REPO = Path(__file__).resolve().parent.parent
-_spec = importlib.util.spec_from_file_location("real_records_table", REPO / "benchmarks" / "real_records_table.py")
-table = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(table)
 
 
 def test_the_real_like_record_is_what_the_table_says():

@@ -2,7 +2,7 @@
 windows, the result object, T10 against the differential method.
 
 The full Monte Carlo (200 runs per configuration, per-axis efficiency at 95 % bands) is
-benchmarks/windowed_mc.py; here a smaller one (24 runs per configuration) with
+benchmarks/mc_windowed.py; here a smaller one (24 runs per configuration) with
 thresholds from the chi-square distribution at that size (Bonferroni-corrected over the
 checks made, so the family of checks fails by chance with probability < 1 %).
 """
@@ -127,7 +127,7 @@ def test_efficiency_against_the_cramer_rao_bound(monte_carlo, cfg):
     axes. Pooled (144 dof), the claim "within 1.2x" is testable at this size: P(ratio >
     1.2) = P(chi2_144 > 207) ~ 4e-4. Per axis (24 dof) 1.2x is not (P ~ 0.1), so the
     per-axis check is the Bonferroni-corrected chi-square quantile, and the per-axis
-    1.2x claim is shown with 200 runs in benchmarks/windowed_mc.py."""
+    1.2x claim is shown with 200 runs in benchmarks/mc_windowed.py."""
     mc = monte_carlo[cfg]
     crb = mc["sigma"].mean(axis=0)  # the bound varies with the run only through eps (< 1e-3)
     ratio = np.sqrt(np.mean(mc["err"] ** 2, axis=0)) / crb

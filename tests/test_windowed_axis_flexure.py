@@ -258,23 +258,18 @@ def test_flexure_per_axis_settings_equal_the_scalar():
 
 def _benchmark(name):
     import importlib
-    import sys
-    from pathlib import Path
 
-    path = str(Path(__file__).resolve().parents[1] / "benchmarks")
-    if path not in sys.path:
-        sys.path.insert(0, path)
-    return importlib.import_module(name)
+    return importlib.import_module(f"benchmarks.{name}")
 
 
 @pytest.mark.slow
 def test_flexure_nees_in_band_monte_carlo():
-    """20 flexing S3 records (benchmarks/windowed_flexure.py, the simulator's flexure): the
+    """20 flexing S3 records (benchmarks/mc_windowed_flexure.py, the simulator's flexure): the
     flexure-aware sigma's NEES of the six biases is inside its 95 % band (chi2_{6M} / M:
-    4.58..7.61), the white model's above it (benchmarks/README.md)."""
+    4.58..7.61), the white model's above it (benchmarks/results/windowed_axis_flexure.md)."""
     from scipy import stats
 
-    run = _benchmark("windowed_flexure").run
+    run = _benchmark("mc_windowed_flexure").run
     m = 20
     lo, hi = stats.chi2.ppf([0.025, 0.975], 6 * m) / m
     nees = {"none": [], "gauss-markov": []}
@@ -288,12 +283,12 @@ def test_flexure_nees_in_band_monte_carlo():
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["S3", "S4"])
 def test_axis_matrices_monte_carlo_efficiency(scenario):
-    """20 runs with M drawn per run from the grade's sizes (benchmarks/windowed_axis_matrices.py,
+    """20 runs with M drawn per run from the grade's sizes (benchmarks/mc_windowed_axis_matrices.py,
     the simulator's draw_axis_matrices): pooled over the entries each run determines, the
     RMS of error / sigma is at most 1.2 (the efficiency claim; measured 0.97 in S3, 1.02 in
-    S4, benchmarks/README.md), and no single error beyond 4 sigma (over ~300 draws a
+    S4, benchmarks/results/windowed_axis_flexure.md), and no single error beyond 4 sigma (over ~300 draws a
     3-sigma exceedance is expected once; 4 sigma has probability 6e-5 a draw)."""
-    run = _benchmark("windowed_axis_matrices").run
+    run = _benchmark("mc_windowed_axis_matrices").run
     z = np.array([np.divide(*run(i, scenario)) for i in range(20)])
     ok = np.isfinite(z)
     assert ok.any(axis=0).sum() >= 10

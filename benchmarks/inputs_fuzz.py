@@ -22,6 +22,7 @@ from hypothesis import HealthCheck, given, seed, settings
 
 from benchmarks.harness import tests_module
 
+tests_module("stream_helpers")                     # imported by name by the test module
 fuzz_mutations = tests_module("fuzz_mutations")   # the mutations and the contract: the test's own
 T = tests_module("test_fuzz_inputs")
 

@@ -161,8 +161,8 @@ def blas_threads() -> str:
     import numpy  # noqa: F401  (loads the BLAS, so that threadpoolctl sees it)
     from threadpoolctl import threadpool_info
 
-    libs = [f"{i.get('prefix', i.get('internal_api', '?'))} {i.get('num_threads', '?')} thread(s)"
-            for i in threadpool_info() if i.get("user_api") == "blas"]   # prefix: numpy's and scipy's own
+    libs = [f"{Path(i.get('filepath', '?')).parent.name}: {i.get('internal_api', '?')} {i.get('num_threads', '?')} thread(s)"
+            for i in threadpool_info() if i.get("user_api") == "blas"]   # numpy.libs, scipy.libs: each its own
     return ", ".join(libs) or "no BLAS found"
 
 

@@ -78,6 +78,8 @@ RESULT_SEGMENTS = "segments"
 RESULT_SAMPLES_BRIDGED = "samples_bridged"
 RESULT_GAPS = "gaps"
 RESULT_GAP_COUNTS = "gap_counts"
+#: the keys a result holds about the whole record, not one segment's estimate
+RESULT_RECORD_KEYS = (RESULT_SEGMENTS, RESULT_SAMPLES_BRIDGED, RESULT_GAPS, RESULT_GAP_COUNTS)
 
 #: keys of the result's `observable` dict: per-axis booleans for each unknown.
 OBSERVABLE_BIAS_ACC = "bias_acc"

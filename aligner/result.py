@@ -219,8 +219,7 @@ class EstimateResult:
     def from_dict(cls, d: dict) -> "EstimateResult":
         """Inverse of to_dict: None -> NaN in the value and sigma fields."""
         known = {C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE, C.RESULT_EXTRA,
-                 C.RESULT_SERIES, C.RESULT_PROVENANCE, C.RESULT_CONSISTENCY, C.RESULT_SEGMENTS,
-                 C.RESULT_SAMPLES_BRIDGED, C.RESULT_GAPS, C.RESULT_GAP_COUNTS}
+                 C.RESULT_SERIES, C.RESULT_PROVENANCE, C.RESULT_CONSISTENCY, *C.RESULT_RECORD_KEYS}
         kwargs: dict = {}
         for key, skey, obs, n in _VECTORS + _OPTIONAL:
             known |= {key, skey}

@@ -1,21 +1,29 @@
 """Test isolation: every compiled library of a test session (the C runtime,
-aligner.c_backend.build; the windowed method's JIT step, aligner.windowed) goes to one
-temporary folder of the session, never to the user's ~/.cache/aligner nor to a folder
+aligner.c_backend.build; the windowed method's JIT step, aligner.windowed) goes to a
+folder the tests own, never to the user's ~/.cache/aligner nor to a folder
 $ALIGNER_CACHE_DIR names outside the tests. Both builds read aligner.c_backend.cache_dir(),
 which takes $ALIGNER_CACHE_DIR first; the variable is set in os.environ, so a CLI or
-make run in a subprocess by a test inherits it. Within a session each library is
-compiled once and shared by every test (the cache is keyed by source, compiler and
-flags)."""
+make run in a subprocess by a test inherits it.
+
+The folder is pytest's own cache of this checkout (.pytest_cache/d/aligner-build), so a
+developer's second run of the fast tier loads what the first compiled (the windowed JIT
+takes 30-50 s per set of unknowns on a loaded 2-core machine) instead of compiling it
+again; `pytest --cache-clear` starts it empty, and with the cache provider off
+(`-p no:cacheprovider`) it is a temporary folder of the session. Sharing it between runs
+is sound because every library in it is keyed by the hash of its source, compiler and
+flags: an edited source is a new key, never a stale library. A fresh clone (CI) starts
+empty and compiles everything."""
 from __future__ import annotations
 
 import pytest
 
 
 @pytest.fixture(scope="session", autouse=True)
-def session_compile_cache(tmp_path_factory):
-    """$ALIGNER_CACHE_DIR -> a folder of this session's temporary tree (pytest keeps the
-    last few sessions' trees and removes older ones)."""
-    cache = tmp_path_factory.mktemp("aligner-cache")
+def session_compile_cache(request, tmp_path_factory):
+    """$ALIGNER_CACHE_DIR -> .pytest_cache/d/aligner-build of this checkout, or a folder of
+    this session's temporary tree when pytest's cache provider is off."""
+    store = getattr(request.config, "cache", None)
+    cache = store.mkdir("aligner-build") if store is not None else tmp_path_factory.mktemp("aligner-cache")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("ALIGNER_CACHE_DIR", str(cache))
         yield cache

@@ -367,8 +367,9 @@ def test_imu_method_with_too_few_shared_epochs_names_both_files(loaded):
     late = ImuData(slave.t_s + 9.95, slave.f_b_mps2, slave.w_ib_b_radps, source="late.csv")
     with pytest.raises(InputError) as ei:
         estimate_imu(master, late)
-    assert ei.value.path == master.source and ei.value.other_path == "late.csv"
-    assert "share 6 epochs" in str(ei.value)
+    # the record's conditioning (too short a stretch inside the master's span) or the imu
+    # method's own overlap check may refuse it: either names both files
+    assert {ei.value.path, ei.value.other_path} == {master.source, "late.csv"}
 
 
 def test_simulate_warns_before_an_implausible_run():

@@ -21,10 +21,11 @@ from aligner import c_backend as CB
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_tests_compile_into_their_session_folder(session_compile_cache):
+def test_tests_compile_into_their_own_folder(session_compile_cache):
     """tests/conftest.py points $ALIGNER_CACHE_DIR, and with it every compile cache
-    (c_backend.cache_dir(): the C runtime and the windowed JIT), at the session's
-    temporary folder: nothing a test builds lands in the user's ~/.cache/aligner."""
+    (c_backend.cache_dir(): the C runtime and the windowed JIT), at the tests' own folder
+    (pytest's cache of this checkout, or the session's temporary folder): nothing a test
+    builds lands in the user's ~/.cache/aligner."""
     assert os.environ["ALIGNER_CACHE_DIR"] == str(session_compile_cache)
     assert CB.cache_dir() == session_compile_cache
     home = Path(os.path.expanduser("~")) / ".cache" / "aligner"

@@ -422,7 +422,7 @@ def test_segment_information_is_the_inverse_of_the_reported_covariance(scenario,
     # the whole record's result is the segment's plus the record's keys (segments, gaps)
     from aligner import columns as C
 
-    record_keys = (C.RESULT_SEGMENTS, C.RESULT_SAMPLES_BRIDGED, C.RESULT_GAPS)
+    record_keys = C.RESULT_RECORD_KEYS
     whole = {k: v for k, v in res.to_dict().items() if k not in record_keys}
     seg = {k: v for k, v in part.result.to_dict().items() if k not in record_keys}
     assert json.dumps(whole, sort_keys=True) == json.dumps(seg, sort_keys=True)

@@ -3,9 +3,11 @@ method="kalman", backend="c") and aligner.online.Kalman run it; also the sample-
 calls of both C runtimes (aligner_kf_* and aligner_runtime_*) that aligner.online uses.
 
 The C filter is aligner.kalman's filter with the streaming INS (settings ins="streaming"),
-statement for statement: the same generated model (Phi, Qd, H of derive/kalman.py), the
-same scaling of the state by the prior sigmas, Joseph-form updates, feedback and
-relinearisation passes (each pass is one C run, started at the previous pass's estimate).
+statement for statement, in every configuration of the one state (the axis matrices and
+the flexure included): the same generated model (F, G, H of derive/kalman.py) and layout
+(aligner.generated.kalman_state), the same discretisation, the same scaling of the state
+by the prior sigmas, Joseph-form updates, feedback and relinearisation passes (each pass
+is one C run, started at the previous pass's estimate).
 What depends on the whole record (the median step, hence the measurement and feedback
 strides and the grade's noise per sample) is computed here, as aligner.kalman.run does,
 and handed to the C filter as numbers. The library is aligner.c_backend.library().
@@ -24,6 +26,7 @@ MEASUREMENT_CODES = {"velocity": 0, "attitude": 1, "position": 2}
 ATTITUDE_CODES = {"rotvec": 0, "euler": 1}
 
 D3 = ctypes.c_double * 3
+D6 = ctypes.c_double * 6
 
 
 class KfConfig(ctypes.Structure):
@@ -38,7 +41,13 @@ class KfConfig(ctypes.Structure):
                 ("sigma_bias_acc_mps2", D3), ("sigma_bias_gyro_radps", D3), ("sigma_misalignment_rad", D3),
                 ("sigma_lever_arm_m", D3),
                 ("start_acc_mps2", D3), ("start_gyro_radps", D3), ("start_misalignment_rad", D3),
-                ("measurement_interval_s", ctypes.c_double)]
+                ("measurement_interval_s", ctypes.c_double),
+                ("estimate_scale_factor", ctypes.c_int), ("estimate_axis_misalignment", ctypes.c_int),
+                ("flexure", ctypes.c_int), ("model_imu", ctypes.c_int),
+                ("sigma_axis_matrix_acc", D6), ("sigma_axis_matrix_gyro", D6),
+                ("sigma_flexure_rad", D3), ("sigma_flexure_rate_radps", D3),
+                ("flexure_omega_radps", D3), ("flexure_zeta", D3),
+                ("start_axis_matrix_acc", D6), ("start_axis_matrix_gyro", D6)]
 
 
 class KfEstimate(ctypes.Structure):
@@ -74,13 +83,16 @@ def library() -> ctypes.CDLL:
     lib = c_backend.library()
     if not _declared:
         dp = ctypes.POINTER(ctypes.c_double)
-        lib.aligner_kf_run.argtypes = [ctypes.POINTER(KfConfig), ctypes.c_long, dp, dp, dp, ctypes.c_long, dp, dp,
-                                       dp, dp, ctypes.POINTER(ctypes.c_long), dp, ctypes.POINTER(ctypes.c_long)]
+        lib.aligner_kf_run.argtypes = [ctypes.POINTER(KfConfig), ctypes.c_long, dp, dp, dp, dp, ctypes.c_long, dp,
+                                       dp, dp, dp, ctypes.POINTER(ctypes.c_long), dp, ctypes.POINTER(ctypes.c_long)]
         lib.aligner_kf_run.restype = ctypes.c_int
         lib.aligner_kf_init.argtypes = [ctypes.c_void_p, ctypes.POINTER(KfConfig), ctypes.POINTER(Nav)]
         lib.aligner_kf_init.restype = ctypes.c_int
         lib.aligner_kf_step.argtypes = [ctypes.c_void_p, ctypes.POINTER(Imu), ctypes.POINTER(Nav)]
         lib.aligner_kf_step.restype = ctypes.c_int
+        lib.aligner_kf_step_model.argtypes = [ctypes.c_void_p, ctypes.POINTER(Imu), ctypes.POINTER(Nav),
+                                              ctypes.POINTER(Imu)]
+        lib.aligner_kf_step_model.restype = ctypes.c_int
         lib.aligner_kf_finish.argtypes = [ctypes.c_void_p]
         lib.aligner_kf_finish.restype = ctypes.c_int
         lib.aligner_kf_read.argtypes = [ctypes.c_void_p, ctypes.POINTER(KfEstimate)]
@@ -105,26 +117,17 @@ def library() -> ctypes.CDLL:
     return lib
 
 
-#: the settings that need derive/kalman_ext.py's 39-state model, which c/aligner_kf.c has not
-EXTENDED_SETTINGS = ("estimate_scale_factor", "estimate_axis_misalignment", "flexure")
-
-
-def refuse_extended(s) -> None:
-    """ValueError naming the settings when s asks the C filter for the axis matrices or
-    the flexure (c/aligner_kf.c keeps the 21-state model; the Python backend has them)."""
-    on = [f"{k}={getattr(s, k)!r}" for k in EXTENDED_SETTINGS if getattr(s, k, False) not in (False, None, "none")]
-    if on:
-        raise ValueError(f"{', '.join(on)} is not available with backend='c' (c/aligner_kf.c keeps the "
-                         "21-state model); use backend='python'")
-
-
 def make_config(s, imu_samples: str, stride: int, feedback_stride: int, q_psd, prior_full, parts,
-                start=(np.zeros(3), np.zeros(3), np.zeros(3)), measurement_interval_s: float = 0.0) -> KfConfig:
+                start=(np.zeros(3), np.zeros(3), np.zeros(3)), measurement_interval_s: float = 0.0,
+                flexure=None, model_imu: bool = False) -> KfConfig:
     """aligner_kf_config_t from KalmanSettings s and what aligner.kalman.run derived from
-    the record; start = (gyro, acc, mu) the IMU correction starts from;
+    the record; start = (gyro, acc, mu[, M_a, M_g]) the IMU correction starts from;
     measurement_interval_s: 0 (updates every `stride` epochs) or the interval of the
-    time schedule, s (aligner.kalman.measurement_epochs: a non-uniform record)."""
-    refuse_extended(s)
+    time schedule, s (aligner.kalman.measurement_epochs: a non-uniform record);
+    flexure: aligner.kalman.flexure_model(s) (omega_radps, zeta), needed when s models
+    the flexure; model_imu: the columns of the axis matrices and the flexure from a
+    model IMU given with the record (aligner.kalman.model_signal). The states kept are
+    the settings' configuration (the layout's OPTIONS), as aligner.kalman.state_index."""
     cfg = KfConfig()
     cfg.estimate_misalignment = int(bool(s.estimate_misalignment))
     cfg.estimate_lever_arm = int(bool(s.estimate_lever_arm))
@@ -143,12 +146,39 @@ def make_config(s, imu_samples: str, stride: int, feedback_stride: int, q_psd, p
     for name, sl in (("sigma_bias_acc_mps2", S.B_A), ("sigma_bias_gyro_radps", S.B_G),
                      ("sigma_misalignment_rad", S.MU), ("sigma_lever_arm_m", S.LEVER)):
         getattr(cfg, name)[:] = [float(v) for v in prior_full[sl]]
-    corr_g, corr_a, corr_mu = start
+    corr_g, corr_a, corr_mu = start[:3]
     cfg.start_gyro_radps[:] = [float(v) for v in corr_g]
     cfg.start_acc_mps2[:] = [float(v) for v in corr_a]
     cfg.start_misalignment_rad[:] = [float(v) for v in corr_mu]
     cfg.measurement_interval_s = float(measurement_interval_s)
+    set_optional_blocks(cfg, s, prior_full, start[3:], flexure, model_imu)
     return cfg
+
+
+def set_optional_blocks(cfg: KfConfig, s, prior_full, start_axis_matrices=(), flexure=None,
+                        model_imu: bool = False) -> None:
+    """The config's fields of the axis matrices and the flexure (c/aligner_kf.h) from
+    KalmanSettings s: their flags, prior sigmas (prior_full, the full layout), the
+    flexure's omega and zeta (flexure, as make_config), the start correction of M_a,
+    M_g (start_axis_matrices: () or their six entries each)."""
+    cfg.estimate_scale_factor = int(bool(s.estimate_scale_factor))
+    cfg.estimate_axis_misalignment = int(bool(s.estimate_axis_misalignment))
+    cfg.flexure = int(s.flexure == "gauss-markov")
+    cfg.model_imu = int(bool(model_imu))
+    cfg.sigma_axis_matrix_acc[:] = [float(v) for v in prior_full[S.M_A]]
+    cfg.sigma_axis_matrix_gyro[:] = [float(v) for v in prior_full[S.M_G]]
+    cfg.sigma_flexure_rad[:] = [float(v) for v in prior_full[S.THETA]]
+    cfg.sigma_flexure_rate_radps[:] = [float(v) for v in prior_full[S.THETA_DOT]]
+    if flexure is None:
+        if cfg.flexure:
+            raise ValueError("the C Kalman filter with flexure='gauss-markov' needs the flexure model "
+                             "(aligner.kalman.flexure_model)")
+        flexure = {"omega_radps": np.ones(3), "zeta": np.ones(3)}     # unused without the flexure states
+    cfg.flexure_omega_radps[:] = [float(v) for v in flexure["omega_radps"]]
+    cfg.flexure_zeta[:] = [float(v) for v in flexure["zeta"]]
+    m_a, m_g = start_axis_matrices if len(start_axis_matrices) else (np.zeros(6), np.zeros(6))
+    cfg.start_axis_matrix_acc[:] = [float(v) for v in m_a]
+    cfg.start_axis_matrix_gyro[:] = [float(v) for v in m_g]
 
 
 def error_message(code: int) -> str:
@@ -159,13 +189,15 @@ def _ptr(a: np.ndarray):
     return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
 
-def run_record(cfg: KfConfig, t_s, imu, nav, source: str = "C Kalman filter") -> dict:
-    """One aligner_kf_run over row-major arrays t_s (N,), imu (N, 6), nav (N, 9). Returns
-    t_s (M,), x (M, 21), sigma (M, 21), nis (M,), p_final (21, 21). Raises ValueError with
-    the C runtime's message and the epoch on bad data."""
+def run_record(cfg: KfConfig, t_s, imu, nav, source: str = "C Kalman filter", model_imu=None) -> dict:
+    """One aligner_kf_run over row-major arrays t_s (N,), imu (N, 6), nav (N, 9) and, with
+    cfg.model_imu, model_imu (N, 6). Returns t_s (M,), x (M, N_STATE), sigma (M, N_STATE),
+    nis (M,), p_final (N_STATE, N_STATE) (the full layout). Raises ValueError with the C
+    runtime's message and the epoch on bad data."""
     t = np.ascontiguousarray(t_s, dtype=float)
     n = len(t)
     imu = np.ascontiguousarray(imu, dtype=float)
+    model = None if model_imu is None else np.ascontiguousarray(model_imu, dtype=float)
     nav = np.ascontiguousarray(nav, dtype=float)
     max_rows = n // max(1, cfg.measurement_stride) + 2
     if cfg.measurement_interval_s > 0:     # by time: at most one update per interval started
@@ -174,7 +206,8 @@ def run_record(cfg: KfConfig, t_s, imu, nav, source: str = "C Kalman filter") ->
     x, sig = np.empty((max_rows, N)), np.empty((max_rows, N))
     p = np.zeros((N, N))
     rows, bad = ctypes.c_long(0), ctypes.c_long(-1)
-    rc = library().aligner_kf_run(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), _ptr(nav), max_rows, _ptr(t_out),
+    rc = library().aligner_kf_run(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), None if model is None else _ptr(model),
+                                  _ptr(nav), max_rows, _ptr(t_out),
                                   _ptr(x), _ptr(sig), _ptr(nis), ctypes.byref(rows), _ptr(p), ctypes.byref(bad))
     if rc != 0:
         where = f" at epoch {bad.value} (t = {t[bad.value]:g} s)" if 0 <= bad.value < n else ""
@@ -193,25 +226,32 @@ def record_arrays(master_nav, slave):
 
 
 def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep, parts, n_passes,
-          measurement_interval_s: float = 0.0, feedback_epochs=None):
+          measurement_interval_s: float = 0.0, feedback_epochs=None, flexure=None, signal=None):
     """aligner.kalman.run's filter in C (called by it for backend="c", after the common
     set-up): every pass one aligner_kf_run; returns the fields of aligner.kalman.KalmanOutput
     as a dict (aligner.kalman builds it: this module does not import that one).
     measurement_interval_s: make_config's; feedback_epochs: the feedback epochs of that
-    schedule (aligner.kalman.feedback_epochs), else every feedback_stride-th."""
+    schedule (aligner.kalman.feedback_epochs), else every feedback_stride-th; flexure:
+    aligner.kalman.flexure_model(s); signal: None or (f, w) (N, 3) the model IMU
+    (aligner.kalman.model_signal)."""
     from .io import source_of
 
     c_backend.require_wgs84(s.gravity)
     t, imu, nav = record_arrays(master.nav, slave)
-    start = (np.zeros(3), np.zeros(3), np.zeros(3))
+    model = None if signal is None else np.hstack([signal[0], signal[1]])
+    start = (np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(6), np.zeros(6))
     for _ in range(n_passes):
         cfg = make_config(s, slave.samples, stride, feedback_stride, q_psd, prior_full, parts, start,
-                          measurement_interval_s)
-        out = run_record(cfg, t, imu, nav, source_of(slave))
+                          measurement_interval_s, flexure=flexure, model_imu=model is not None)
+        out = run_record(cfg, t, imu, nav, source_of(slave), model_imu=model)
         final = out["x"][-1]
-        start = (final[S.B_G].copy(), final[S.B_A].copy(), final[S.MU].copy())
+        start = (final[S.B_G].copy(), final[S.B_A].copy(), final[S.MU].copy(), final[S.M_A].copy(),
+                 final[S.M_G].copy())
     est, sig = out["x"], out["sigma"]
     has_mu, has_r = bool(s.estimate_misalignment), bool(s.estimate_lever_arm)
+    has_ma = bool(np.any((keep >= S.M_A.start) & (keep < S.M_A.stop)))
+    has_mg = bool(np.any((keep >= S.M_G.start) & (keep < S.M_G.stop)))
+    has_flex = s.flexure == "gauss-markov"
     p_phys = out["p_final"][np.ix_(keep, keep)]
     if feedback_epochs is not None:
         fb_epochs = np.asarray(feedback_epochs, dtype=int)
@@ -226,5 +266,9 @@ def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep,
         sigma_misalignment_rad=sig[:, S.MU] if has_mu else None,
         lever_arm_m=est[:, S.LEVER] if has_r else None,
         sigma_lever_arm_m=sig[:, S.LEVER] if has_r else None,
+        axis_matrix_acc=est[:, S.M_A] if has_ma else None, sigma_axis_matrix_acc=sig[:, S.M_A] if has_ma else None,
+        axis_matrix_gyro=est[:, S.M_G] if has_mg else None,
+        sigma_axis_matrix_gyro=sig[:, S.M_G] if has_mg else None,
+        flexure_rad=est[:, S.THETA] if has_flex else None, sigma_flexure_rad=sig[:, S.THETA] if has_flex else None,
         nis=out["nis"], nis_dof=3 * len(parts), P_final=p_phys, prior_sigma=prior_full[keep],
         state_index=keep, feedback_at_s=t[fb_epochs], passes=n_passes, settings=s)

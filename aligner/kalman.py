@@ -4,11 +4,16 @@ alignment; a PSINS-style error-state filter).
     res = aligner.estimate(master, slave, method="kalman", measurements="velocity+attitude")
     res = kalman_align(master, slave, KalmanSettings(...))        # the same, plain function
 
-Model (derive/kalman.py, generated as aligner.generated.kalman): the error state
+Model (derive/kalman.py, generated as aligner.generated.kalman): one error state of 39
+entries with optional blocks (layout and every configuration's offsets:
+aligner.generated.kalman_state), of which the filter keeps the core and the blocks its
+settings ask for (state_index):
 
     x = (eps rad NED, dv m/s NED, dp = (dL rad, dlon rad, dh m), b_a m/s^2, b_g rad/s,
-         [mu rad], [r m])    (layout: aligner.generated.kalman_state)        15 states; + 3 with estimate_misalignment, + 3 with
-                                 estimate_lever_arm (21: the PSINS-style filter)
+         [mu rad], [r m], [M_a, M_g entries], [theta rad, theta' rad/s])
+    15 states; + 3 with estimate_misalignment, + 3 with estimate_lever_arm (21: the
+    PSINS-style filter); + 6 with estimate_scale_factor, + 6 with
+    estimate_axis_misalignment, + 6 with flexure="gauss-markov" (39 with everything)
 
 errors of the slave INS against the slave point's true state, slave minus master, eps as
 in formulation.md section 2 (C_hat = exp([eps x]) C); b_g, b_a the slave's biases, mu its
@@ -26,23 +31,22 @@ measured one (aligner.gaps): the white noise (VRW, ARW) of the steps it enters i
 scaled by that (bridged_steps; the C filter does not, and says so in the result).
 
 Axis matrices and flexure (estimate_scale_factor, estimate_axis_misalignment,
-flexure="gauss-markov"; docs/sensor-model.md sections 5 and 6): the filter then runs
-derive/kalman_ext.py's 39-state model (aligner.generated.kalman_ext_state: the 21 above,
-then M_a, M_g as their six symmetric entries each, then the flexure angle theta and its
-rate per body axis), keeping the states asked for (state_index). F and G come from the
-generated kalman_ext_jacobians, the columns of M and theta evaluated with the master's
-IMU when it has one (model_signal); Phi, Qd by the same series, the flexure blocks
-exactly (flexure_discrete); H is the 21-state one with zero columns. Feedback corrects
-the IMU by (I + M_hat)^-1 too and leaves the flexure states in place (like the lever arm).
-M makes passes=None pick 2. The C backend refuses these options.
+flexure="gauss-markov"; docs/sensor-model.md sections 5 and 6): M_a, M_g as their six
+symmetric entries each, then the flexure angle theta and its rate per body axis. F and G
+come from the same generated kalman_jacobians (discrete_model: one path for every
+configuration), the columns of M and theta evaluated with the master's IMU when it has
+one (model_signal); Phi, Qd by the same series, the flexure blocks exactly
+(flexure_discrete); H has no columns for them. Feedback corrects the IMU by
+(I + M_hat)^-1 too and leaves the flexure states in place (like the lever arm). M makes
+passes=None pick 2. The C backend runs these configurations too (c/aligner_kf.c).
 
 With the axis matrices the bias and axis-matrix states are the raw sensor's additive
 errors db = b - b_hat, dM = M - M_hat (dM symmetric, like M and M_hat, in the gauge of
 docs/sensor-model.md section 2), not the residual bias and matrix of the corrected IMU:
 with the correction A = C_sb_hat^T (I + M_hat)^-1 the corrected specific force is f_c =
 A (f_s - b_a_hat) = f - dmu x f + A (db + dM f) (to first order in mu dM), so their F
-columns, and the white noise's, are derive/kalman_ext.py's (C (b + M f) in dv', C (b_g +
-M_g w) in eps') premultiplied by C A C^T (discrete_model_ext, correction=), and a
+columns, and the white noise's, are derive/kalman.py's (C (b + M f) in dv', C (b_g +
+M_g w) in eps') premultiplied by C A C^T (discrete_model, correction=), and a
 feedback adds db, dM to b_hat, M_hat and leaves P as it is: the reset is exact, and a
 steady f keeps M f exactly as undetermined against b as it is (the same A on both). The
 residual of the corrected IMU, (I + M_hat)^-1 (I + M) - I, is not symmetric; composing
@@ -151,11 +155,8 @@ from . import settings as KS
 from .data import ImuData, MasterData, NavSolution, NavState
 from .gaps import BRIDGED_VARIANCE_FACTOR
 from .generated import kalman as _gen
-from .generated import kalman_ext as _gen_ext
-from .generated import kalman_ext_state as E
 from .generated import kalman_state as S
-from .generated.kalman_ext_state import M_A, M_G, THETA, THETA_DOT
-from .generated.kalman_state import B_A, B_G, DP, DV, EPS, LEVER, MU
+from .generated.kalman_state import B_A, B_G, DP, DV, EPS, LEVER, M_A, M_G, MU, THETA, THETA_DOT
 from .ins import integrate
 from .io import require_duration
 from .rotations import dcm_from_euler, wrap_pi
@@ -632,7 +633,7 @@ class KalmanOutput:
     passes: int
     settings: KalmanSettings
     #: (M, 6) SYM_ORDER entries of M_a, M_g (NaN sigma where not estimated), or None;
-    #: flexure_rad (M, 3) the flexure angle's estimate, or None (derive/kalman_ext.py)
+    #: flexure_rad (M, 3) the flexure angle's estimate, or None (derive/kalman.py)
     axis_matrix_acc: np.ndarray | None = None
     sigma_axis_matrix_acc: np.ndarray | None = None
     axis_matrix_gyro: np.ndarray | None = None
@@ -642,42 +643,55 @@ class KalmanOutput:
 
 
 # ------------------------------------------------------------------------ filter pieces
-def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd) -> tuple[np.ndarray, np.ndarray]:
-    """Phi, Qd (N-1, N_STATE, N_STATE) of every step [t_k, t_k+1] of `nav`'s epochs: the generated
-    kalman_discrete at the step's midpoint (master attitude halfway along the wrapped
-    Euler difference, velocity and position averaged, IMU from _midpoint_imu).
-    Midpoint evaluation makes the step second order, as the series itself is."""
-    t = np.asarray(nav.t_s, dtype=float)
-    dt = np.diff(t)
-    rpy = np.asarray(nav.rpy_rad, dtype=float)
-    rpy_mid = rpy[:-1] + 0.5 * wrap_pi(rpy[1:] - rpy[:-1])
-    v_mid = 0.5 * (nav.v_ned_mps[:-1] + nav.v_ned_mps[1:])
-    lat_mid = 0.5 * (nav.lat_rad[:-1] + nav.lat_rad[1:])
-    h_mid = 0.5 * (nav.h_m[:-1] + nav.h_m[1:])
-    f_mid = _midpoint_imu(np.asarray(f_b_mps2, dtype=float), samples)
-    w_mid = _midpoint_imu(np.asarray(w_ib_b_radps, dtype=float), samples)
-    return _gen.kalman_discrete(rpy_mid, v_mid, lat_mid, h_mid, f_mid, w_mid, dt, np.asarray(q_psd, dtype=float))
+def series_discretise(f, g, q_psd, dt_s) -> tuple[np.ndarray, np.ndarray]:
+    """Phi, Qd (M, n, n) of F (M, n, n), G (M, n, w) held constant over steps dt_s (M,),
+    w white of PSD q_psd (w,): derive/kalman.py's truncated series, Phi = I + F dt +
+    (F dt)^2/2, Qd = Qc dt + (F Qc + Qc F^T) dt^2/2 with Qc = G diag(q) G^T (local error
+    O(dt^3)). The C filter (c/aligner_kf.c) evaluates the same series."""
+    dt = np.asarray(dt_s, dtype=float)
+    qc = np.einsum("kij,j,klj->kil", g, np.asarray(q_psd, dtype=float), g)
+    fdt = f * dt[:, None, None]
+    phi = np.eye(f.shape[-1]) + fdt + fdt @ fdt / 2
+    fq = f @ qc
+    qd = qc * dt[:, None, None] + (fq + np.swapaxes(fq, 1, 2)) * (dt**2 / 2)[:, None, None]
+    return phi, qd
 
 
 def extended(s: KalmanSettings) -> bool:
-    """True when the settings ask for states beyond derive/kalman.py's 21 (axis matrices,
-    flexure): the filter then runs derive/kalman_ext.py's 39-state model."""
+    """True when the settings ask for the axis matrices or the flexure: the bias and
+    axis-matrix states are then the raw sensor's additive errors (module docstring) and
+    the IMU correction enters the model (discrete_model, correction=)."""
     return bool(s.estimate_scale_factor or s.estimate_axis_misalignment or (s.flexure == "gauss-markov"))
 
 
-def discrete_model_ext(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd, keep,
-                       flex: dict, signal=None, correction=None) -> tuple[np.ndarray, np.ndarray]:
-    """Phi, Qd (N-1, n, n) over the kept states `keep` (indices in the 39-state layout
-    aligner.generated.kalman_ext_state) of every step: F, G from the generated
-    kalman_ext_jacobians at the step's midpoint (as discrete_model), discretised by the
-    same second-order series (Phi = I + F dt + (F dt)^2/2, Qd = Qc dt + (F Qc + Qc F^T)
-    dt^2/2), the flexure blocks (theta_i, theta'_i) replaced by their exact discretisation
-    (flexure_discrete). q_psd: the 12 densities of the base model; flex: flexure_model().
+#: the settings behind each option of the layout (aligner.generated.kalman_state.OPTIONS)
+OPTION_SETTINGS = {"MISALIGNMENT": lambda s: s.estimate_misalignment, "LEVER_ARM": lambda s: s.estimate_lever_arm,
+                   "SCALE_FACTOR": lambda s: s.estimate_scale_factor,
+                   "AXIS_MISALIGNMENT": lambda s: s.estimate_axis_misalignment,
+                   "FLEXURE": lambda s: s.flexure == "gauss-markov"}
+
+
+def configuration(s: KalmanSettings) -> int:
+    """The configuration settings s run (aligner.generated.kalman_state: the mask of the
+    OPTIONS' bits the settings turn on); the C filter forms the same from its flags."""
+    return sum(bit for name, (bit, _, _) in S.OPTIONS.items() if OPTION_SETTINGS[name](s))
+
+
+def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd, keep,
+                   flex: dict, signal=None, correction=None) -> tuple[np.ndarray, np.ndarray]:
+    """Phi, Qd (N-1, n, n) over the kept states `keep` (indices in the layout
+    aligner.generated.kalman_state) of every step [t_k, t_k+1] of `nav`'s epochs: F, G
+    from the generated kalman_jacobians at the step's midpoint (master attitude halfway
+    along the wrapped Euler difference, velocity and position averaged, IMU from
+    _midpoint_imu: midpoint evaluation makes the step second order, as the series
+    itself is), discretised by series_discretise, the flexure blocks (theta_i, theta'_i)
+    replaced by their exact discretisation (flexure_discrete). q_psd: the densities of
+    the noise layout (N_NOISE); flex: flexure_model().
     correction: None, or (A_a, A_g) (3, 3) the matrices the slave's IMU is corrected by
-    (C_sb_hat^T (I + M_hat)^-1, constant over the block): the columns of the biases'
-    and the axis matrices' additive errors b - b_hat, dM (module docstring) and of the
-    white sensor noise become C A C^T times the generated ones (C = C_b^n at the
-    midpoint).
+    (C_sb_hat^T (I + M_hat)^-1, constant over the block; with the axis matrices or the
+    flexure, extended()): the columns of the biases' and the axis matrices' additive
+    errors b - b_hat, dM (module docstring) and of the white sensor noise become C A C^T
+    times the generated ones (C = C_b^n at the midpoint).
     signal: None, or (f, w) (N, 3) the specific force and rate the columns of the axis
     matrices and the flexure angle (M f, theta x f, M w, theta x w) are evaluated with
     (model_signal: the master's IMU): with the slave's own samples those columns carry
@@ -685,7 +699,7 @@ def discrete_model_ext(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q
     reads a spurious correlation into M (on S4, whose f_x is ~0, M_a xx ran to 0.07
     with zero truth).
     States not kept are held at zero (their F rows and columns dropped: exact, as they
-    are constants or, for the flexure, kept or dropped together)."""
+    are constants or, for the flexure, kept or dropped together; derive/kalman.py)."""
     t = np.asarray(nav.t_s, dtype=float)
     dt = np.diff(t)
     rpy = np.asarray(nav.rpy_rad, dtype=float)
@@ -697,34 +711,26 @@ def discrete_model_ext(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q
     w_mid = _midpoint_imu(np.asarray(w_ib_b_radps, dtype=float), samples)
     m = len(dt)
     om, ze = np.broadcast_to(flex["omega_radps"], (m, 3)), np.broadcast_to(flex["zeta"], (m, 3))
-    f, g = _gen_ext.kalman_ext_jacobians(rpy_mid, v_mid, lat_mid, h_mid, f_mid, w_mid, om, ze)
+    f, g = _gen.kalman_jacobians(rpy_mid, v_mid, lat_mid, h_mid, f_mid, w_mid, om, ze)
     if signal is not None:
         fs = _midpoint_imu(np.asarray(signal[0], dtype=float), samples)
         ws = _midpoint_imu(np.asarray(signal[1], dtype=float), samples)
-        f_sig, _ = _gen_ext.kalman_ext_jacobians(rpy_mid, v_mid, lat_mid, h_mid, fs, ws, om, ze)
-        f[:, :, S.N_STATE:] = f_sig[:, :, S.N_STATE:]
+        f_sig, _ = _gen.kalman_jacobians(rpy_mid, v_mid, lat_mid, h_mid, fs, ws, om, ze)
+        f[:, :, M_A.start:] = f_sig[:, :, M_A.start:]
     if correction is not None:
         c_bn = dcm_from_euler(rpy_mid)
-        for a_mat, rows, b, mm, n in ((correction[0], DV, B_A, M_A, E.N_ACC), (correction[1], EPS, B_G, M_G, E.N_GYRO)):
+        for a_mat, rows, b, mm, n in ((correction[0], DV, B_A, M_A, S.N_ACC), (correction[1], EPS, B_G, M_G, S.N_GYRO)):
             t_n = c_bn @ np.asarray(a_mat, dtype=float) @ np.swapaxes(c_bn, 1, 2)
             f[:, rows, b] = t_n @ f[:, rows, b]
             f[:, rows, mm] = t_n @ f[:, rows, mm]
             g[:, rows, n] = t_n @ g[:, rows, n]
-    f = f[:, keep[:, None], keep[None, :]]
-    g = g[:, keep, :]
-    q = np.zeros(E.N_NOISE)
-    q[:S.N_NOISE] = q_psd
-    q[E.U_FLEX] = flex["q_psd"]
-    qc = np.einsum("kij,j,klj->kil", g, q, g)
-    fdt = f * dt[:, None, None]
-    phi = np.eye(len(keep)) + fdt + fdt @ fdt / 2
-    fq = f @ qc
-    qd = qc * dt[:, None, None] + (fq + np.swapaxes(fq, 1, 2)) * (dt**2 / 2)[:, None, None]
+    q = np.asarray(q_psd, dtype=float)
+    phi, qd = series_discretise(f[:, keep[:, None], keep[None, :]], g[:, keep, :], q, dt)
     th = np.flatnonzero((keep >= THETA.start) & (keep < THETA.stop))
     if th.size:
         thd = np.flatnonzero((keep >= THETA_DOT.start) & (keep < THETA_DOT.stop))
         steps, inv = np.unique(dt, return_inverse=True)     # one exponential per distinct step
-        pf, qf = (np.array(a) for a in zip(*(flexure_discrete(flex["omega_radps"], flex["zeta"], flex["q_psd"],
+        pf, qf = (np.array(a) for a in zip(*(flexure_discrete(flex["omega_radps"], flex["zeta"], q[S.U_FLEX],
                                                               float(h)) for h in steps)))
         for i in range(3):
             for r, row in enumerate((th[i], thd[i])):
@@ -736,10 +742,10 @@ def discrete_model_ext(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q
 
 def model_signal(master: MasterData, slave: ImuData):
     """(f (N, 3), w (N, 3)) noise-free enough for the columns of the axis matrices and
-    the flexure (discrete_model_ext): the master's own IMU when the master carries one on
+    the flexure (discrete_model): the master's own IMU when the master carries one on
     the slave's epochs (body axes, the same sample meaning), else None (the slave's
     corrected samples are used, and the estimate of an M entry whose signal is small
-    against the slave's noise is then biased: see discrete_model_ext)."""
+    against the slave's noise is then biased: see discrete_model)."""
     imu = master.imu
     if imu is None or imu.samples != slave.samples or len(imu.t_s) != len(slave.t_s):
         return None
@@ -809,6 +815,8 @@ def filter_constants(s: KalmanSettings, dt_s: float, lat0_rad: float, h0_m: floa
     q_psd[S.N_ACC], q_psd[S.N_GYRO] = vrw**2, arw**2
     q_psd[S.U_ACC] = KS.vec3(s.rw_bias_acc_mps2_rts)**2
     q_psd[S.U_GYRO] = KS.vec3(s.rw_bias_gyro_radps_rts)**2
+    fl = flexure_model(s)
+    q_psd[S.U_FLEX] = fl["q_psd"]           # drives theta' only: no effect unless the flexure is kept
     sig_bg = g["bias_gyro_radps"] if s.sigma_bias_gyro_radps is None else KS.vec3(s.sigma_bias_gyro_radps)
     sig_ba = g["bias_acc_mps2"] if s.sigma_bias_acc_mps2 is None else KS.vec3(s.sigma_bias_acc_mps2)
     # initial errors of the transfer = the master's: its attitude, velocity, position sigma
@@ -816,20 +824,19 @@ def filter_constants(s: KalmanSettings, dt_s: float, lat0_rad: float, h0_m: floa
     rn0, re0 = radii_m(lat0_rad)
     meas = measurement_sigmas(s)          # None (no record here): the fallback
     sp_m = meas["sigma_position_m"]
-    prior_full = np.empty(E.N_STATE)
+    prior_full = np.empty(S.N_STATE)
     prior_full[EPS], prior_full[DV] = meas["sigma_attitude_rad"], meas["sigma_velocity_mps"]
     prior_full[DP] = [sp_m / (rn0 + h0_m), sp_m / ((re0 + h0_m) * math.cos(lat0_rad)), sp_m]
     prior_full[B_A], prior_full[B_G] = sig_ba, sig_bg
     prior_full[MU], prior_full[LEVER] = KS.vec3(s.sigma_misalignment_rad), KS.vec3(s.sigma_lever_arm_m)
     sym = np.r_[np.full(3, s.sigma_scale_factor), np.full(3, s.sigma_axis_misalignment)]
     prior_full[M_A], prior_full[M_G] = sym, sym
-    fl = flexure_model(s)
     prior_full[THETA], prior_full[THETA_DOT] = fl["sigma_rad"], fl["sigma_rate_radps"]
     return FilterConstants(stride, fb, q_psd, prior_full)
 
 
 def flexure_model(s: KalmanSettings) -> dict:
-    """The flexure's second-order Gauss-Markov model per body axis (derive/kalman_ext.py):
+    """The flexure's second-order Gauss-Markov model per body axis (derive/kalman.py):
     omega_radps = 2 pi flexure_freq_hz, zeta = flexure_damping, sigma_rad =
     flexure_sigma_rad (the stationary sigma of theta), sigma_rate_radps = omega sigma (of
     theta'), q_psd = 4 zeta omega^3 sigma^2 (rad^2/s^3, the driver's PSD that makes that
@@ -873,7 +880,7 @@ class KalmanStart:
     @property
     def mean_full(self) -> np.ndarray:
         """The mean as a full state vector (N_STATE,), zero elsewhere."""
-        out = np.zeros(E.N_STATE)
+        out = np.zeros(S.N_STATE)
         out[self.state_index] = np.where(np.isfinite(self.mean), self.mean, 0.0)
         return out
 
@@ -1032,14 +1039,14 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         n_passes = 2 if (s.mode == "feedforward" or has_mu or has_ma or has_mg
                          or float(np.max(sig_bg)) * first_interval_s > LINEAR_LIMIT_RAD) else 1
     if s.backend == "c":
-        from .c_kalman import refuse_extended, run_c
-        refuse_extended(s)
+        from .c_kalman import run_c
         if start_prior is not None:
             raise ValueError("the C Kalman filter starts from its settings' prior only (backend='c' estimates each "
                              "segment on its own; aligner.kalman.estimate_segment combines them)")
         return KalmanOutput(**run_c(master, slave, s, stride=stride, feedback_stride=fb, q_psd=q_psd,
                                     prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes,
-                                    measurement_interval_s=interval_s, feedback_epochs=fb_epochs))
+                                    measurement_interval_s=interval_s, feedback_epochs=fb_epochs, flexure=flex,
+                                    signal=signal))
     streaming = s.ins == "streaming"
     p0, m0 = _initial_covariance(prior_full, keep, nav, slave, has_r, start_prior)
     p0 = p0 / np.outer(d, d)
@@ -1062,10 +1069,10 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             x = mean[keep] / d
         p = p0.copy()                  # the prior covariance, scaled
         start, q_start = nav.at(0), None      # q_start: the restart's attitude quaternion (w, x, y, z)
-        est0 = np.zeros(E.N_STATE)
+        est0 = np.zeros(S.N_STATE)
         est0[B_G], est0[B_A], est0[MU] = corr_g, corr_a, corr_mu
         est0[M_A], est0[M_G] = corr_ma, corr_mg
-        sig0 = np.full(E.N_STATE, np.nan)
+        sig0 = np.full(S.N_STATE, np.nan)
         sig0[keep] = prior
         rows_t, rows_est, rows_sig, rows_nis = [t[0]], [est0], [sig0], [np.nan]
         feedback_at = []
@@ -1095,27 +1102,17 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 c1 = min(c0 + _BLOCK_STEPS, b - a)
                 sub = NavSolution(*(arr[c0:c1 + 1] for arr in (mnav.t_s, mnav.rpy_rad, mnav.v_ned_mps,
                                                                mnav.lat_rad, mnav.lon_rad, mnav.h_m)))
-                if ext:
-                    sig_blk = None if signal is None else tuple(x[seg][c0:c1 + 1] for x in signal)
-                    phi, qd = discrete_model_ext(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd,
-                                                 keep, flex, sig_blk, (rot_mu @ ia, rot_mu @ ig))
-                else:
-                    phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd)
+                sig_blk = None if signal is None else tuple(x[seg][c0:c1 + 1] for x in signal)
+                corr = (rot_mu @ ia, rot_mu @ ig) if ext else None
+                phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd, keep, flex,
+                                         sig_blk, corr)
                 steps = q_scale[a + c0:a + c1]
                 if steps.any():
                     # a bridged sample's step: its white noise BRIDGED_VARIANCE_FACTOR times as large
                     # (Qd is linear in the densities; the block is formed again with them scaled)
                     j_b = np.flatnonzero(steps)
-                    if ext:
-                        qd[j_b] = discrete_model_ext(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples,
-                                                     bridged_psd(q_psd), keep, flex, sig_blk,
-                                                     (rot_mu @ ia, rot_mu @ ig))[1][j_b]
-                    else:
-                        qd[j_b] = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples,
-                                                 bridged_psd(q_psd))[1][j_b]
-                if not ext:
-                    phi = phi[:, keep[:, None], keep[None, :]]
-                    qd = qd[:, keep[:, None], keep[None, :]]
+                    qd[j_b] = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, bridged_psd(q_psd),
+                                             keep, flex, sig_blk, corr)[1][j_b]
                 phi = phi * (1.0 / d)[:, None] * d[None, :]   # D^-1 Phi D
                 qd = qd / np.outer(d, d)                      # D^-1 Qd D^-1
                 for j in range(c1 - c0):
@@ -1126,12 +1123,10 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                         continue
                     i = k - a
                     z, h = _measurement(parts, s.attitude_form, nav, k, sol, q_sol, i, w_pt[i])
-                    if ext:    # no column of the axis matrices or the flexure (derive/kalman_ext.py)
-                        h = np.hstack([h, np.zeros((len(h), E.N_STATE - S.N_STATE))])
                     hs = h[:, keep] * d[None, :]
                     x, p, nis = joseph_update(x, p, hs, r_diag, z - hs @ x)
                     rows_t.append(t[k])
-                    tot = np.zeros(E.N_STATE)
+                    tot = np.zeros(S.N_STATE)
                     tot[keep] = d * x
                     tot[B_G] += corr_g
                     tot[B_A] += corr_a
@@ -1139,12 +1134,12 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                     tot[M_A] += corr_ma
                     tot[M_G] += corr_mg
                     rows_est.append(tot)
-                    sig = np.full(E.N_STATE, np.nan)
+                    sig = np.full(S.N_STATE, np.nan)
                     sig[keep] = d * np.sqrt(np.clip(np.diag(p), 0.0, None))
                     rows_sig.append(sig)
                     rows_nis.append(nis)
             if s.mode == "feedback" and b < n - 1:
-                est = np.zeros(E.N_STATE)
+                est = np.zeros(S.N_STATE)
                 est[keep] = d * x
                 # C <- exp(-[eps x]) C, in quaternions (no Euler angles: exact at pitch +-90 deg)
                 q_start = quat_mul(quat_from_rotvec(tuple(-est[EPS])), tuple(q_sol[-1]))
@@ -1192,20 +1187,11 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
 
 def state_index(s: KalmanSettings) -> np.ndarray:
     """Indices in the full state (aligner.generated.kalman_state) of the states the filter
-    keeps with settings s: the N_BASE first, then MU, LEVER when estimated."""
-    base = np.r_[np.arange(S.N_BASE), np.arange(MU.start, MU.stop)[:MU.stop - MU.start if s.estimate_misalignment else 0],
-                 np.arange(LEVER.start, LEVER.stop)[:LEVER.stop - LEVER.start if s.estimate_lever_arm else 0]]
-    if not extended(s):
-        return base
-    extra = []
-    for m in (M_A, M_G):    # SYM_ORDER: the diagonal first, then xy, xz, yz
-        if s.estimate_scale_factor:
-            extra += list(range(m.start, m.start + 3))
-        if s.estimate_axis_misalignment:
-            extra += list(range(m.start + 3, m.stop))
-    if (s.flexure == "gauss-markov"):
-        extra += list(range(THETA.start, THETA_DOT.stop))
-    return np.r_[base, np.array(sorted(extra), dtype=int)].astype(int)
+    keeps with settings s: the blocks of its configuration (configuration(): the core,
+    then MU, LEVER, the axis matrices' entries and the flexure as asked), in state order."""
+    offsets = S.CONFIG_OFFSETS[configuration(s)]
+    return np.concatenate([np.arange(sl.start, sl.stop) for sl, at in zip(S.BLOCKS.values(), offsets) if at >= 0])
+
 
 def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_r: bool,
                         start: KalmanStart | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -1217,7 +1203,7 @@ def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_
     prior (mean and covariance of the bias, mu and lever-arm states) replacing the
     settings' (zero mean, prior_full sigmas); the navigation errors keep theirs."""
     p = np.diag(prior_full**2)
-    mean = np.zeros(E.N_STATE)
+    mean = np.zeros(S.N_STATE)
     if start is not None:
         # entries the earlier segments did not determine (NaN) keep the settings' prior
         idx = np.asarray(start.state_index)
@@ -1230,7 +1216,7 @@ def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_
         w0 = _at_epochs(np.asarray(slave.w_ib_b_radps[:2], dtype=float), slave.samples)[0]
         hv, ha, _, hp = _gen.kalman_measurement_jacobians(nav.rpy_rad[0], nav.v_ned_mps[0], nav.lat_rad[0],
                                                           nav.h_m[0], w0)
-        a = np.eye(E.N_STATE)
+        a = np.eye(S.N_STATE)
         a[EPS, LEVER] = -ha[:, LEVER]
         a[DV, LEVER] = -hv[:, LEVER]
         a[DP, LEVER] = -np.linalg.solve(hp[:, DP], hp[:, LEVER])
@@ -1303,7 +1289,7 @@ def axis_matrix_data_sigma(p_final, keep, prior, bias_prior: bool = True) -> np.
     the biases' prior information is taken out too, and the biases' data-only sigma is
     returned as well: an entry of M (or a bias) seen only as a bias (M f with f steady) is
     then undetermined, as the Cramer-Rao bound of the data (aligner.observability) has it."""
-    out = np.full(E.N_STATE, np.inf)
+    out = np.full(S.N_STATE, np.inf)
     keep = np.asarray(keep)
     u = np.flatnonzero((keep >= B_A.start) & (keep < THETA.start))
     is_m = keep[u] >= M_A.start

@@ -1,8 +1,10 @@
 /*
  * aligner_kf: the error-state Kalman filter's driver (see aligner_kf.h, c/README.md).
  * C99, <math.h> only, no allocation, no global state. The model is generated
- * (aligner_kalman.c from derive/kalman.py); aligner/kalman.py (ins="streaming") is the
- * same filter in Python and the reference tests/test_c_kalman.py compares it with.
+ * (aligner_kalman.c from derive/kalman.py: F, G, H over the one 39-state layout); the
+ * configuration's states are picked from the generated layout table
+ * (aligner_kalman_state.h); aligner/kalman.py (ins="streaming") is the same filter in
+ * Python and the reference tests/test_c_kalman.py compares it with.
  */
 #include "aligner_kf.h"
 
@@ -20,8 +22,14 @@
 
 #include "aligner_earth.h"
 #include "aligner_kalman.h"
+#include "aligner_misalignment.h"
 
 #define N ALIGNER_KF_N
+#define NW ALIGNER_KALMAN_STATE_N_NOISE
+#define MA_ ALIGNER_KALMAN_STATE_M_A
+#define MG_ ALIGNER_KALMAN_STATE_M_G
+#define THETA_ ALIGNER_KALMAN_STATE_THETA
+#define ND_MAX (ALIGNER_KALMAN_STATE_B_A + ALIGNER_KALMAN_STATE_THETA_SIZE + ALIGNER_KALMAN_STATE_THETA_DOT_SIZE)
 #define EPS_ ALIGNER_KALMAN_STATE_EPS
 #define DV_ ALIGNER_KALMAN_STATE_DV
 #define DP_ ALIGNER_KALMAN_STATE_DP
@@ -68,18 +76,173 @@ static void dcm_from_rotvec(const double v[3], double c[9])
     aligner_dcm_from_quat(q, c);
 }
 
-/* the IMU sample corrected by the running estimate: f_c = rot_mu (f - corr_a), likewise w */
-static void correct(const aligner_kf_t *kf, const aligner_imu_t *raw, aligner_imu_t *out)
+/* out = a b (row-major 3x3) */
+static void mat3_mul(const double a[9], const double b[9], double out[9])
+{
+    int i, j;
+    for (i = 0; i < 3; i++) {
+        for (j = 0; j < 3; j++) {
+            out[3 * i + j] = a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j];
+        }
+    }
+}
+
+/* (I + M)^-1 of the symmetric M of six entries (xx yy zz xy xz yz), by the adjugate */
+static void inv_identity_plus_sym(const double m[6], double out[9])
+{
+    const double a = 1.0 + m[0], e = 1.0 + m[1], k = 1.0 + m[2], b = m[3], c = m[4], f = m[5];
+    const double c00 = e * k - f * f, c01 = c * f - b * k, c02 = b * f - c * e;
+    const double det = a * c00 + b * c01 + c * c02;
+    out[0] = c00 / det;
+    out[1] = c01 / det;
+    out[2] = c02 / det;
+    out[3] = c01 / det;
+    out[4] = (a * k - c * c) / det;
+    out[5] = (b * c - a * f) / det;
+    out[6] = c02 / det;
+    out[7] = out[5];
+    out[8] = (a * e - b * b) / det;
+}
+
+/* The IMU correction from the running estimate: rot_mu = C_sb_hat^T = exp([mu_hat x]);
+ * a_acc = rot_mu, or rot_mu (I + M_a_hat)^-1 with additive states (the axis matrices or
+ * the flexure, aligner/kalman.py), a_gyro likewise */
+static void correction(int additive, const double mu[3], const double ma[6], const double mg[6], double rot_mu[9],
+                       double a_acc[9], double a_gyro[9])
+{
+    double inv[9];
+    int i;
+    dcm_from_rotvec(mu, rot_mu);
+    if (!additive) {
+        for (i = 0; i < 9; i++) {
+            a_acc[i] = rot_mu[i];
+            a_gyro[i] = rot_mu[i];
+        }
+        return;
+    }
+    inv_identity_plus_sym(ma, inv);
+    mat3_mul(rot_mu, inv, a_acc);
+    inv_identity_plus_sym(mg, inv);
+    mat3_mul(rot_mu, inv, a_gyro);
+}
+
+/* the IMU sample corrected: f_c = a_acc (f - corr_a), w_c = a_gyro (w - corr_g) */
+static void correct_with(const double corr_a[3], const double corr_g[3], const double a_acc[9],
+                         const double a_gyro[9], const aligner_imu_t *raw, aligner_imu_t *out)
 {
     double a[3], g[3];
     int i;
     for (i = 0; i < 3; i++) {
-        a[i] = raw->f_b_mps2[i] - kf->corr_a[i];
-        g[i] = raw->w_ib_b_radps[i] - kf->corr_g[i];
+        a[i] = raw->f_b_mps2[i] - corr_a[i];
+        g[i] = raw->w_ib_b_radps[i] - corr_g[i];
     }
     out->t_s = raw->t_s;
-    mat3_vec(kf->rot_mu, a, out->f_b_mps2);
-    mat3_vec(kf->rot_mu, g, out->w_ib_b_radps);
+    mat3_vec(a_acc, a, out->f_b_mps2);
+    mat3_vec(a_gyro, g, out->w_ib_b_radps);
+}
+
+static void correct(const aligner_kf_t *kf, const aligner_imu_t *raw, aligner_imu_t *out)
+{
+    correct_with(kf->corr_a, kf->corr_g, kf->a_acc, kf->a_gyro, raw, out);
+}
+
+/* e = expm(a) (row-major 4x4) by scaling and squaring: a / 2^s of norm <= 1/2, its
+ * Taylor series to the 20th power (remainder below 2^-21 / 21! ~ 1e-26), squared s times */
+static void expm4(const double a[16], double e[16])
+{
+    double b[16], term[16], t2[16], norm = 0.0, scale;
+    int i, j, l, s = 0, k;
+    for (i = 0; i < 4; i++) {
+        double row = 0.0;
+        for (j = 0; j < 4; j++) {
+            row += fabs(a[4 * i + j]);
+        }
+        norm = row > norm ? row : norm;
+    }
+    while (norm > 0.5 && s < 64) {
+        norm *= 0.5;
+        s++;
+    }
+    scale = ldexp(1.0, -s);
+    for (i = 0; i < 16; i++) {
+        b[i] = a[i] * scale;
+        e[i] = (i % 5 == 0) ? 1.0 : 0.0;
+        term[i] = e[i];
+    }
+    for (k = 1; k <= 20; k++) {
+        for (i = 0; i < 4; i++) {
+            for (j = 0; j < 4; j++) {
+                double v = 0.0;
+                for (l = 0; l < 4; l++) {
+                    v += term[4 * i + l] * b[4 * l + j];
+                }
+                t2[4 * i + j] = v / k;
+            }
+        }
+        for (i = 0; i < 16; i++) {
+            term[i] = t2[i];
+            e[i] += term[i];
+        }
+    }
+    for (k = 0; k < s; k++) {
+        for (i = 0; i < 4; i++) {
+            for (j = 0; j < 4; j++) {
+                double v = 0.0;
+                for (l = 0; l < 4; l++) {
+                    v += e[4 * i + l] * e[4 * l + j];
+                }
+                t2[4 * i + j] = v;
+            }
+        }
+        for (i = 0; i < 16; i++) {
+            e[i] = t2[i];
+        }
+    }
+}
+
+/* The flexure's exact (Phi, Qd) (row-major 2x2, state (theta, theta')) of one axis over
+ * dt (aligner.kalman.flexure_discrete): Phi = expm(A dt), Qd by Van Loan's block
+ * exponential of [[-A, B q B^T], [0, A^T]] dt, A = [[0, 1], [-omega^2, -2 zeta omega]] */
+static void flexure_discrete(double omega, double zeta, double q, double dt, double phi[4], double qd[4])
+{
+    double vl[16], e[16], q01;
+    int i, j;
+    const double a[4] = {0.0, 1.0, -omega * omega, -2.0 * zeta * omega};
+    for (i = 0; i < 16; i++) {
+        vl[i] = 0.0;
+    }
+    for (i = 0; i < 2; i++) {
+        for (j = 0; j < 2; j++) {
+            vl[4 * i + j] = -a[2 * i + j] * dt;
+            vl[4 * (2 + i) + 2 + j] = a[2 * j + i] * dt;
+        }
+    }
+    vl[4 * 1 + 3] = q * dt;
+    expm4(vl, e);
+    for (i = 0; i < 2; i++) {
+        for (j = 0; j < 2; j++) {
+            phi[2 * i + j] = e[4 * (2 + j) + 2 + i];      /* e[2:, 2:]^T */
+        }
+    }
+    for (i = 0; i < 2; i++) {
+        for (j = 0; j < 2; j++) {
+            qd[2 * i + j] = phi[2 * i] * e[4 * 0 + 2 + j] + phi[2 * i + 1] * e[4 * 1 + 2 + j];
+        }
+    }
+    q01 = 0.5 * (qd[1] + qd[2]);
+    qd[1] = q01;
+    qd[2] = q01;
+}
+
+/* the IMU value over a step [k-1, k] (aligner.kalman._midpoint_imu): the mean of two
+ * instant samples, else the interval mean itself */
+static void midpoint_imu(int samples, const double a0[3], const double a1[3], double out[3])
+{
+    int i;
+    for (i = 0; i < 3; i++) {
+        out[i] = samples == ALIGNER_SAMPLES_INSTANT ? 0.5 * (a0[i] + a1[i])
+                 : samples == ALIGNER_SAMPLES_MEAN_PREV ? a1[i] : a0[i];
+    }
 }
 
 /* ------------------------------------------------------------------ covariance */
@@ -126,93 +289,225 @@ static void initial_covariance(const aligner_kf_t *kf, const double w0[3], doubl
     }
 }
 
-/* x <- Phi x, P <- Phi P Phi^T + Qd over [k-1, k] (scaled, reduced), Phi and Qd the
- * generated ones at the step's midpoint (aligner.kalman.discrete_model). Only the rows
- * of the navigation errors (eps, dv, dp: the first ND states) are dynamic; the biases,
- * mu and the lever arm are constants, so their rows of Phi are unit rows (F's rows are
- * zero there: tests/test_derive_kalman.py checks it). In blocks, n = navigation and
- * c = constant states, with A = Phi_n. P (ND x n):
- *     P'_nn = A Phi_n.^T,   P'_nc = A_.c,   P'_cc = P_cc,   plus Qd,
- * about 6000 multiply-adds instead of the 2 x 21^3 of the dense product. P' is
- * symmetric by construction (the dense product is, to rounding). */
-#define ND ALIGNER_KALMAN_STATE_B_A
+/* x <- Phi x, P <- Phi P Phi^T + Qd over [k-1, k] (scaled, reduced), from F, G of the
+ * generated model at the step's midpoint (aligner.kalman.discrete_model): the columns
+ * of the axis matrices and the flexure from the model IMU (cfg.model_imu: fm, wm, else
+ * NULL), with additive states the bias, axis-matrix and white-noise columns turned by
+ * C A C^T (A the IMU correction, C = C_b^n); then the configuration's rows and columns,
+ * the series Phi = I + F dt + (F dt)^2/2, Qd = Qc dt + (F Qc + Qc F^T) dt^2/2, Qc = G
+ * diag(q) G^T (aligner.kalman.series_discretise), the flexure's 2x2 blocks exact. Only
+ * the rows of the navigation errors and the flexure (the dyn states) are dynamic; the
+ * biases, mu, the lever arm and the axis matrices are constants, so their rows of Phi
+ * are unit rows (F's rows are zero there: tests/test_derive_kalman.py checks it). In
+ * blocks, d = dynamic and c = constant states, with A = Phi_d. P:
+ *     P'_dd = A Phi_d.^T,   P'_dc = A_.c,   P'_cc = P_cc,   plus Qd,
+ * instead of the 2 n^3 of the dense product. P' is symmetric by construction (the dense
+ * product is, to rounding). */
 static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const aligner_nav_t *m1, const double f0[3],
-                      const double w0[3], const double f1[3], const double w1[3], double *x, double *p)
+                      const double w0[3], const double f1[3], const double w1[3], const double *fm0,
+                      const double *wm0, const double *fm1, const double *wm1, double *x, double *p)
 {
-    double phi_f[N * N], qd_f[N * N], phi[ND * N], a[ND * N], xn[ND];
-    double rpy[3], v[3], f[3], w[3], lat, h, inv_d[ND];
-    const int n = kf->n;
-    int i, j, l;
+    double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fd[ND_MAX * N], gr[N * NW], qc[N * N], qd[N * N];
+    double phi[ND_MAX * N], a[ND_MAX * N], fq[ND_MAX * N], xn[ND_MAX];
+    double rpy[3], v[3], f[3], w[3], lat, h, dt, half_dt2;
+    int dyn_of[N];
+    const int n = kf->n, nd = kf->n_dyn;
+    int i, j, l, di;
     for (i = 0; i < 3; i++) {
         rpy[i] = m0->rpy_rad[i] + 0.5 * aligner_wrap_pi(m1->rpy_rad[i] - m0->rpy_rad[i]);
         v[i] = 0.5 * (m0->v_ned_mps[i] + m1->v_ned_mps[i]);
-        if (kf->cfg.imu_samples == ALIGNER_SAMPLES_INSTANT) {
-            f[i] = 0.5 * (f0[i] + f1[i]);
-            w[i] = 0.5 * (w0[i] + w1[i]);
-        } else if (kf->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV) {
-            f[i] = f1[i];
-            w[i] = w1[i];
-        } else {
-            f[i] = f0[i];
-            w[i] = w0[i];
-        }
     }
     lat = 0.5 * (m0->lat_rad + m1->lat_rad);
     h = 0.5 * (m0->h_m + m1->h_m);
-    aligner_kalman_discrete(rpy, v, lat, h, f, w, m1->t_s - m0->t_s, kf->cfg.q_psd, phi_f, qd_f);
-    /* the dynamic rows, scaled: D^-1 Phi D (the first ND kept states are the first ND) */
-    for (i = 0; i < ND; i++) {
-        inv_d[i] = 1.0 / kf->d[i];
-    }
-    for (i = 0; i < ND; i++) {
-        for (j = 0; j < n; j++) {
-            phi[i * N + j] = phi_f[i * N + kf->keep[j]] * inv_d[i] * kf->d[j];
+    dt = m1->t_s - m0->t_s;
+    if (fm0) {
+        midpoint_imu(kf->cfg.imu_samples, fm0, fm1, f);
+        midpoint_imu(kf->cfg.imu_samples, wm0, wm1, w);
+        aligner_kalman_jacobians(rpy, v, lat, h, f, w, kf->cfg.flexure_omega_radps, kf->cfg.flexure_zeta, fj, gj);
+        for (i = 0; i < N; i++) {
+            for (j = MA_; j < N; j++) {
+                cols[i * (N - MA_) + j - MA_] = fj[i * N + j];
+            }
         }
     }
-    for (i = 0; i < ND; i++) {
+    midpoint_imu(kf->cfg.imu_samples, f0, f1, f);
+    midpoint_imu(kf->cfg.imu_samples, w0, w1, w);
+    aligner_kalman_jacobians(rpy, v, lat, h, f, w, kf->cfg.flexure_omega_radps, kf->cfg.flexure_zeta, fj, gj);
+    if (fm0) {
+        for (i = 0; i < N; i++) {
+            for (j = MA_; j < N; j++) {
+                fj[i * N + j] = cols[i * (N - MA_) + j - MA_];
+            }
+        }
+    }
+    if (kf->additive) {
+        /* rows dv (acc) and eps (gyro): the bias, axis-matrix and white-noise columns times C A C^T */
+        double c[9], ca[9], t[9];
+        int s, r, k;
+        aligner_dcm_from_euler(rpy, c);
+        for (s = 0; s < 2; s++) {
+            const double *am = s == 0 ? kf->a_acc : kf->a_gyro;
+            const int row = s == 0 ? DV_ : EPS_, bias = s == 0 ? BA_ : BG_, mm = s == 0 ? MA_ : MG_;
+            const int noise = s == 0 ? ALIGNER_KALMAN_STATE_N_ACC : ALIGNER_KALMAN_STATE_N_GYRO;
+            int fcols[9];
+            mat3_mul(c, am, ca);
+            for (i = 0; i < 3; i++) {          /* t = (C A) C^T */
+                for (j = 0; j < 3; j++) {
+                    t[3 * i + j] = ca[3 * i] * c[3 * j] + ca[3 * i + 1] * c[3 * j + 1] + ca[3 * i + 2] * c[3 * j + 2];
+                }
+            }
+            for (k = 0; k < 3; k++) {
+                fcols[k] = bias + k;
+            }
+            for (k = 0; k < 6; k++) {
+                fcols[3 + k] = mm + k;
+            }
+            for (k = 0; k < 9; k++) {
+                double col[3];
+                for (r = 0; r < 3; r++) {
+                    col[r] = fj[(row + r) * N + fcols[k]];
+                }
+                for (r = 0; r < 3; r++) {
+                    fj[(row + r) * N + fcols[k]] = t[3 * r] * col[0] + t[3 * r + 1] * col[1] + t[3 * r + 2] * col[2];
+                }
+            }
+            for (k = 0; k < 3; k++) {
+                double col[3];
+                for (r = 0; r < 3; r++) {
+                    col[r] = gj[(row + r) * NW + noise + k];
+                }
+                for (r = 0; r < 3; r++) {
+                    gj[(row + r) * NW + noise + k] = t[3 * r] * col[0] + t[3 * r + 1] * col[1] + t[3 * r + 2] * col[2];
+                }
+            }
+        }
+    }
+    /* the configuration's rows and columns: F's dynamic rows, G's rows */
+    for (i = 0; i < n; i++) {
+        dyn_of[i] = -1;
+    }
+    for (di = 0; di < nd; di++) {
+        dyn_of[kf->dyn[di]] = di;
+        for (j = 0; j < n; j++) {
+            fd[di * N + j] = fj[kf->keep[kf->dyn[di]] * N + kf->keep[j]];
+        }
+    }
+    for (i = 0; i < n; i++) {
+        for (l = 0; l < NW; l++) {
+            gr[i * NW + l] = gj[kf->keep[i] * NW + l];
+        }
+    }
+    /* Qc = G diag(q) G^T */
+    for (i = 0; i < n; i++) {
+        for (j = 0; j <= i; j++) {
+            double sq = 0.0;
+            for (l = 0; l < NW; l++) {
+                sq += gr[i * NW + l] * kf->cfg.q_psd[l] * gr[j * NW + l];
+            }
+            qc[i * N + j] = sq;
+            qc[j * N + i] = sq;
+        }
+    }
+    /* Phi's dynamic rows: I + F dt + (F dt)^2 / 2 (F is zero off the dynamic rows) */
+    for (di = 0; di < nd; di++) {
+        for (j = 0; j < n; j++) {
+            double s2 = 0.0;
+            int dl;
+            for (dl = 0; dl < nd; dl++) {
+                s2 += (fd[di * N + kf->dyn[dl]] * dt) * (fd[dl * N + j] * dt);
+            }
+            phi[di * N + j] = ((kf->dyn[di] == j ? 1.0 : 0.0) + fd[di * N + j] * dt) + s2 / 2;
+        }
+    }
+    /* Qd = Qc dt + (F Qc + Qc F^T) dt^2 / 2 (F Qc: its dynamic rows) */
+    for (di = 0; di < nd; di++) {
+        for (j = 0; j < n; j++) {
+            double sf = 0.0;
+            for (l = 0; l < n; l++) {
+                sf += fd[di * N + l] * qc[l * N + j];
+            }
+            fq[di * N + j] = sf;
+        }
+    }
+    half_dt2 = dt * dt / 2;
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) {
+            const double a_ij = dyn_of[i] >= 0 ? fq[dyn_of[i] * N + j] : 0.0;
+            const double a_ji = dyn_of[j] >= 0 ? fq[dyn_of[j] * N + i] : 0.0;
+            qd[i * N + j] = qc[i * N + j] * dt + (a_ij + a_ji) * half_dt2;
+        }
+    }
+    if (kf->theta >= 0) {
+        /* the flexure's blocks (theta_i, theta'_i) exact */
+        for (i = 0; i < 3; i++) {
+            double pf[4], qf[4];
+            const int r[2] = {kf->theta + i, kf->theta + 3 + i};
+            int u, c2;
+            flexure_discrete(kf->cfg.flexure_omega_radps[i], kf->cfg.flexure_zeta[i],
+                             kf->cfg.q_psd[ALIGNER_KALMAN_STATE_U_FLEX + i], dt, pf, qf);
+            for (u = 0; u < 2; u++) {
+                for (c2 = 0; c2 < 2; c2++) {
+                    phi[dyn_of[r[u]] * N + r[c2]] = pf[2 * u + c2];
+                    qd[r[u] * N + r[c2]] = qf[2 * u + c2];
+                }
+            }
+        }
+    }
+    /* scaled: D^-1 Phi D */
+    for (di = 0; di < nd; di++) {
+        const double inv_d = 1.0 / kf->d[kf->dyn[di]];
+        for (j = 0; j < n; j++) {
+            phi[di * N + j] = phi[di * N + j] * inv_d * kf->d[j];
+        }
+    }
+    for (di = 0; di < nd; di++) {
         double sx = 0.0;
         for (j = 0; j < n; j++) {
-            sx += phi[i * N + j] * x[j];
+            sx += phi[di * N + j] * x[j];
         }
-        xn[i] = sx;
+        xn[di] = sx;
     }
-    for (i = 0; i < ND; i++) {
-        x[i] = xn[i];
+    for (di = 0; di < nd; di++) {
+        x[kf->dyn[di]] = xn[di];
     }
-    /* a = Phi_n. P */
-    for (i = 0; i < ND; i++) {
+    /* a = Phi_d. P */
+    for (di = 0; di < nd; di++) {
         for (j = 0; j < n; j++) {
-            a[i * N + j] = 0.0;
+            a[di * N + j] = 0.0;
         }
         for (l = 0; l < n; l++) {
-            const double e = phi[i * N + l];
+            const double e = phi[di * N + l];
             if (e == 0.0) {
                 continue;
             }
             for (j = 0; j < n; j++) {
-                a[i * N + j] += e * p[l * N + j];
+                a[di * N + j] += e * p[l * N + j];
             }
         }
     }
-    /* P'_nn = a Phi_n.^T, P'_nc = a_.c (and P'_cn its transpose), P'_cc unchanged */
-    for (i = 0; i < ND; i++) {
-        for (j = 0; j <= i; j++) {
+    /* P'_dd = a Phi_d.^T, P'_dc = a_.c (and P'_cd its transpose), P'_cc unchanged */
+    for (di = 0; di < nd; di++) {
+        const int i1 = kf->dyn[di];
+        int dj;
+        for (dj = 0; dj <= di; dj++) {
             double sp = 0.0;
             for (l = 0; l < n; l++) {
-                sp += a[i * N + l] * phi[j * N + l];
+                sp += a[di * N + l] * phi[dj * N + l];
             }
-            p[i * N + j] = sp;
-            p[j * N + i] = sp;
+            p[i1 * N + kf->dyn[dj]] = sp;
+            p[kf->dyn[dj] * N + i1] = sp;
         }
-        for (j = ND; j < n; j++) {
-            p[i * N + j] = a[i * N + j];
-            p[j * N + i] = a[i * N + j];
+        for (j = 0; j < n; j++) {
+            if (dyn_of[j] < 0) {
+                p[i1 * N + j] = a[di * N + j];
+                p[j * N + i1] = a[di * N + j];
+            }
         }
     }
     /* + Qd, scaled: D^-1 Qd D^-1 (its nonzero entries) */
     for (i = 0; i < n; i++) {
         for (j = 0; j < n; j++) {
-            const double q = qd_f[kf->keep[i] * N + kf->keep[j]];
+            const double q = qd[i * N + j];
             if (q != 0.0) {
                 p[i * N + j] += q / (kf->d[i] * kf->d[j]);
             }
@@ -415,7 +710,7 @@ static int update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q
     return finite_n(x, n) && isfinite(*nis) ? ALIGNER_OK : ALIGNER_ERR_NUMERIC;
 }
 
-/* the estimate of epoch k (total biases and mu: fed back plus state) */
+/* the estimate of epoch k (total biases, mu and axis matrices: fed back plus state) */
 static void make_estimate(const aligner_kf_t *kf, long k, double t_s, const double *x, const double *p, double nis,
                           aligner_kf_estimate_t *o)
 {
@@ -437,6 +732,10 @@ static void make_estimate(const aligner_kf_t *kf, long k, double t_s, const doub
         o->x[BG_ + i] += kf->corr_g[i];
         o->x[BA_ + i] += kf->corr_a[i];
         o->x[MU_ + i] += kf->corr_mu[i];
+    }
+    for (i = 0; i < 6; i++) {
+        o->x[MA_ + i] += kf->corr_ma[i];
+        o->x[MG_ + i] += kf->corr_mg[i];
     }
 }
 
@@ -476,6 +775,26 @@ void aligner_kf_config_default(aligner_kf_config_t *cfg)
     cfg->sigma_velocity_mps = 1e-5;
     cfg->sigma_attitude_rad = 1e-9;
     cfg->sigma_position_m = 1e-3;
+    /* the optional blocks off; their settings KalmanSettings' defaults (sigma 0.03 of each
+     * axis-matrix entry; flexure at 2 Hz, damping 0.1, sigma 1 mrad) */
+    cfg->estimate_scale_factor = 0;
+    cfg->estimate_axis_misalignment = 0;
+    cfg->flexure = 0;
+    cfg->model_imu = 0;
+    for (i = 0; i < 6; i++) {
+        cfg->sigma_axis_matrix_acc[i] = 0.03;
+        cfg->sigma_axis_matrix_gyro[i] = 0.03;
+        cfg->start_axis_matrix_acc[i] = 0.0;
+        cfg->start_axis_matrix_gyro[i] = 0.0;
+    }
+    for (i = 0; i < 3; i++) {
+        const double omega = 2.0 * 3.14159265358979323846 * 2.0, zeta = 0.1, sigma = 1e-3;
+        cfg->flexure_omega_radps[i] = omega;
+        cfg->flexure_zeta[i] = zeta;
+        cfg->sigma_flexure_rad[i] = sigma;
+        cfg->sigma_flexure_rate_radps[i] = omega * sigma;
+        cfg->q_psd[ALIGNER_KALMAN_STATE_U_FLEX + i] = 4.0 * zeta * omega * omega * omega * sigma * sigma;
+    }
 }
 
 static int positive3(const double a[3])
@@ -508,13 +827,26 @@ static int config_ok(const aligner_kf_config_t *c)
          && positive3(c->sigma_misalignment_rad) && positive3(c->sigma_lever_arm_m);
     ok = ok && finite_n(c->start_acc_mps2, 3) && finite_n(c->start_gyro_radps, 3)
          && finite_n(c->start_misalignment_rad, 3);
+    for (i = 0; i < 2; i++) {
+        const int flag = i == 0 ? c->estimate_scale_factor : c->estimate_axis_misalignment;
+        ok = ok && flag >= 0 && flag <= 1;
+        if (flag) {   /* the entries this option keeps: the diagonal (i = 0) or the off-diagonal ones */
+            ok = ok && positive3(c->sigma_axis_matrix_acc + 3 * i) && positive3(c->sigma_axis_matrix_gyro + 3 * i);
+        }
+    }
+    ok = ok && c->flexure >= 0 && c->flexure <= 1 && c->model_imu >= 0 && c->model_imu <= 1;
+    if (c->flexure) {
+        ok = ok && positive3(c->sigma_flexure_rad) && positive3(c->sigma_flexure_rate_radps)
+             && positive3(c->flexure_omega_radps) && positive3(c->flexure_zeta);
+    }
+    ok = ok && finite_n(c->start_axis_matrix_acc, 6) && finite_n(c->start_axis_matrix_gyro, 6);
     return ok;
 }
 
 int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const aligner_nav_t *master0)
 {
     double radii[2];
-    int i, rc, part;
+    int i, b, rc, part;
     if (!kf || !cfg || !master0) {
         return ALIGNER_ERR_ARG;
     }
@@ -540,15 +872,36 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
     kf->prior[DP_] = cfg->sigma_position_m / (radii[0] + master0->h_m);
     kf->prior[DP_ + 1] = cfg->sigma_position_m / ((radii[1] + master0->h_m) * cos(master0->lat_rad));
     kf->prior[DP_ + 2] = cfg->sigma_position_m;
-    kf->n = 0;
-    for (i = 0; i < ALIGNER_KALMAN_STATE_N_BASE; i++) {
-        kf->keep[kf->n++] = i;
+    /* the optional blocks' priors (1 where not kept: never used, but finite) */
+    for (i = 0; i < 6; i++) {
+        const int on = i < 3 ? cfg->estimate_scale_factor : cfg->estimate_axis_misalignment;
+        kf->prior[MA_ + i] = on ? cfg->sigma_axis_matrix_acc[i] : 1.0;
+        kf->prior[MG_ + i] = on ? cfg->sigma_axis_matrix_gyro[i] : 1.0;
     }
-    for (i = 0; i < 3 && cfg->estimate_misalignment; i++) {
-        kf->keep[kf->n++] = MU_ + i;
+    for (i = 0; i < 3; i++) {
+        kf->prior[THETA_ + i] = cfg->flexure ? cfg->sigma_flexure_rad[i] : 1.0;
+        kf->prior[ALIGNER_KALMAN_STATE_THETA_DOT + i] = cfg->flexure ? cfg->sigma_flexure_rate_radps[i] : 1.0;
     }
-    for (i = 0; i < 3 && cfg->estimate_lever_arm; i++) {
-        kf->keep[kf->n++] = LEVER_ + i;
+    /* the configuration's states: its blocks, from the generated layout table */
+    kf->config = (cfg->estimate_misalignment ? ALIGNER_KALMAN_STATE_OPT_MISALIGNMENT : 0)
+                 | (cfg->estimate_lever_arm ? ALIGNER_KALMAN_STATE_OPT_LEVER_ARM : 0)
+                 | (cfg->estimate_scale_factor ? ALIGNER_KALMAN_STATE_OPT_SCALE_FACTOR : 0)
+                 | (cfg->estimate_axis_misalignment ? ALIGNER_KALMAN_STATE_OPT_AXIS_MISALIGNMENT : 0)
+                 | (cfg->flexure ? ALIGNER_KALMAN_STATE_OPT_FLEXURE : 0);
+    kf->additive = cfg->estimate_scale_factor || cfg->estimate_axis_misalignment || cfg->flexure;
+    kf->n = aligner_kalman_state_config_n[kf->config];
+    for (b = 0; b < ALIGNER_KALMAN_STATE_N_BLOCKS; b++) {
+        const int at = aligner_kalman_state_config_offset[kf->config][b];
+        for (i = 0; at >= 0 && i < aligner_kalman_state_block_size[b]; i++) {
+            kf->keep[at + i] = aligner_kalman_state_block_start[b] + i;
+        }
+    }
+    kf->n_dyn = 0;
+    kf->theta = aligner_kalman_state_config_offset[kf->config][ALIGNER_KALMAN_STATE_BLOCK_THETA];
+    for (i = 0; i < kf->n; i++) {
+        if (kf->keep[i] < BA_ || kf->keep[i] >= THETA_) {
+            kf->dyn[kf->n_dyn++] = i;
+        }
     }
     for (i = 0; i < kf->n; i++) {
         kf->d[i] = kf->prior[kf->keep[i]];
@@ -566,7 +919,11 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
     aligner_copy3(cfg->start_acc_mps2, kf->corr_a);
     aligner_copy3(cfg->start_gyro_radps, kf->corr_g);
     aligner_copy3(cfg->start_misalignment_rad, kf->corr_mu);
-    dcm_from_rotvec(kf->corr_mu, kf->rot_mu);
+    for (i = 0; i < 6; i++) {
+        kf->corr_ma[i] = cfg->start_axis_matrix_acc[i];
+        kf->corr_mg[i] = cfg->start_axis_matrix_gyro[i];
+    }
+    correction(kf->additive, kf->corr_mu, kf->corr_ma, kf->corr_mg, kf->rot_mu, kf->a_acc, kf->a_gyro);
     kf->k = 0;
     kf->pending = 0;
     kf->finished = 0;
@@ -589,6 +946,10 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
         kf->out.x[BG_ + i] = kf->corr_g[i];
         kf->out.x[BA_ + i] = kf->corr_a[i];
         kf->out.x[MU_ + i] = kf->corr_mu[i];
+    }
+    for (i = 0; i < 6; i++) {
+        kf->out.x[MA_ + i] = kf->corr_ma[i];
+        kf->out.x[MG_ + i] = kf->corr_mg[i];
     }
     kf->n_out = 1;
     return ALIGNER_OK;
@@ -656,7 +1017,14 @@ static void rate_at(const aligner_kf_t *kf, const double w_prev[3], const double
 
 int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master)
 {
+    return aligner_kf_step_model(kf, imu, master, 0);
+}
+
+int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master,
+                          const aligner_imu_t *model)
+{
     double x[N], p[N * N], q[4], v[3], pos[3], w_pt[3], nis = NAN, corr_a[3], corr_g[3], corr_mu[3], rot_mu[9];
+    double corr_ma[6], corr_mg[6], a_acc[9], a_gyro[9];
     aligner_imu_t cur;
     aligner_ins_t ins_new;
     aligner_kf_estimate_t est;
@@ -674,6 +1042,18 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
     if (rc != ALIGNER_OK) {
         return rc;
     }
+    if (kf->cfg.model_imu) {
+        if (!model) {
+            return ALIGNER_ERR_ARG;
+        }
+        rc = aligner_check_imu(model);
+        if (rc != ALIGNER_OK) {
+            return rc;
+        }
+        if (model->t_s != imu->t_s) {
+            return ALIGNER_ERR_TIME;
+        }
+    }
     if (k == 0) {
         if (imu->t_s != kf->init.t_s) {
             return ALIGNER_ERR_TIME;
@@ -685,6 +1065,10 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
         aligner_copy3(cur.f_b_mps2, kf->f_prev);
         aligner_copy3(cur.w_ib_b_radps, kf->w_prev);
         aligner_copy3(imu->w_ib_b_radps, kf->w0_raw);
+        if (kf->cfg.model_imu) {
+            aligner_copy3(model->f_b_mps2, kf->fm_prev);
+            aligner_copy3(model->w_ib_b_radps, kf->wm_prev);
+        }
         kf->k = 1;
         return 0;
     }
@@ -728,7 +1112,13 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
     if (rc != ALIGNER_OK) {
         return rc;
     }
-    propagate(kf, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2, cur.w_ib_b_radps, x, p);
+    if (kf->cfg.model_imu) {
+        propagate(kf, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2, cur.w_ib_b_radps, kf->fm_prev,
+                  kf->wm_prev, model->f_b_mps2, model->w_ib_b_radps, x, p);
+    } else {
+        propagate(kf, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2, cur.w_ib_b_radps, 0, 0, 0, 0,
+                  x, p);
+    }
     schedule(kf, k, imu->t_s, &is_meas, &is_fb, &count);
     if (is_meas) {
         if (defers(kf, is_fb)) {
@@ -754,8 +1144,14 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
     aligner_copy3(kf->corr_a, corr_a);
     aligner_copy3(kf->corr_g, corr_g);
     aligner_copy3(kf->corr_mu, corr_mu);
+    for (i = 0; i < 6; i++) {
+        corr_ma[i] = kf->corr_ma[i];
+        corr_mg[i] = kf->corr_mg[i];
+    }
     for (i = 0; i < 9; i++) {
         rot_mu[i] = kf->rot_mu[i];
+        a_acc[i] = kf->a_acc[i];
+        a_gyro[i] = kf->a_gyro[i];
     }
     if (is_fb) {
         /* feedback: correct the IMU by the estimate, restart the INS from its own state
@@ -782,31 +1178,40 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
         start.lat_rad = pos[0] - e[DP_];
         start.lon_rad = pos[1] - e[DP_ + 1];
         start.h_m = pos[2] - e[DP_ + 2];
-        mat3t_vec(rot_mu, e + BG_, tmp);
-        for (i = 0; i < 3; i++) {
-            corr_g[i] += tmp[i];
+        if (kf->additive) {
+            /* the states are the raw sensor's additive errors b - b_hat, M - M_hat: added */
+            for (i = 0; i < 3; i++) {
+                corr_g[i] += e[BG_ + i];
+                corr_a[i] += e[BA_ + i];
+            }
+            for (i = 0; i < 6; i++) {
+                corr_ma[i] += e[MA_ + i];
+                corr_mg[i] += e[MG_ + i];
+            }
+        } else {
+            /* the residual bias of the corrected IMU is C_sb_hat^T (b - b_hat): mapped back */
+            mat3t_vec(rot_mu, e + BG_, tmp);
+            for (i = 0; i < 3; i++) {
+                corr_g[i] += tmp[i];
+            }
+            mat3t_vec(rot_mu, e + BA_, tmp);
+            for (i = 0; i < 3; i++) {
+                corr_a[i] += tmp[i];
+            }
         }
-        mat3t_vec(rot_mu, e + BA_, tmp);
         for (i = 0; i < 3; i++) {
-            corr_a[i] += tmp[i];
             corr_mu[i] += e[MU_ + i];
         }
-        dcm_from_rotvec(corr_mu, rot_mu);
+        correction(kf->additive, corr_mu, corr_ma, corr_mg, rot_mu, a_acc, a_gyro);
+        /* everything is fed back but the lever arm (nothing in the slave removes it) and
+         * the flexure (the mount's state, not an error of the slave INS) */
         for (i = 0; i < kf->n; i++) {
-            if (kf->keep[i] < LEVER_) {
+            if (kf->keep[i] < LEVER_ || (kf->keep[i] >= MA_ && kf->keep[i] < THETA_)) {
                 x[i] = 0.0;
             }
         }
         /* the sample of epoch k starts the new segment, corrected anew */
-        {
-            double a[3], g[3];
-            for (i = 0; i < 3; i++) {
-                a[i] = imu->f_b_mps2[i] - corr_a[i];
-                g[i] = imu->w_ib_b_radps[i] - corr_g[i];
-            }
-            mat3_vec(rot_mu, a, cur.f_b_mps2);
-            mat3_vec(rot_mu, g, cur.w_ib_b_radps);
-        }
+        correct_with(corr_a, corr_g, a_acc, a_gyro, imu, &cur);
         rc = aligner_check_nav(&start);
         if (rc != ALIGNER_OK) {
             return ALIGNER_ERR_DIVERGED;
@@ -830,8 +1235,18 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
     aligner_copy3(corr_a, kf->corr_a);
     aligner_copy3(corr_g, kf->corr_g);
     aligner_copy3(corr_mu, kf->corr_mu);
+    for (i = 0; i < 6; i++) {
+        kf->corr_ma[i] = corr_ma[i];
+        kf->corr_mg[i] = corr_mg[i];
+    }
     for (i = 0; i < 9; i++) {
         kf->rot_mu[i] = rot_mu[i];
+        kf->a_acc[i] = a_acc[i];
+        kf->a_gyro[i] = a_gyro[i];
+    }
+    if (kf->cfg.model_imu) {
+        aligner_copy3(model->f_b_mps2, kf->fm_prev);
+        aligner_copy3(model->w_ib_b_radps, kf->wm_prev);
     }
     kf->t_prev2 = kf->master_prev.t_s;
     kf->master_prev = *master;
@@ -928,14 +1343,14 @@ static void put_row(const aligner_kf_estimate_t *o, long r, double *t_out, doubl
     }
 }
 
-int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, const double *imu, const double *nav,
-                   long max_rows, double *t_out, double *x_out, double *sigma_out, double *nis_out, long *rows,
-                   double *p_final, long *bad_epoch)
+int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, const double *imu,
+                   const double *model_imu, const double *nav, long max_rows, double *t_out, double *x_out,
+                   double *sigma_out, double *nis_out, long *rows, double *p_final, long *bad_epoch)
 {
     aligner_kf_t kf;
     aligner_kf_estimate_t o = {0};
     aligner_nav_t m;
-    aligner_imu_t s;
+    aligner_imu_t s, sm;
     long k, r = 0;
     int rc, i;
     if (bad_epoch) {
@@ -944,7 +1359,8 @@ int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, co
     if (rows) {
         *rows = 0;
     }
-    if (!cfg || !t_s || !imu || !nav || !t_out || !x_out || !sigma_out || !nis_out || !rows) {
+    if (!cfg || !t_s || !imu || !nav || !t_out || !x_out || !sigma_out || !nis_out || !rows
+        || (cfg->model_imu && !model_imu)) {
         return ALIGNER_ERR_ARG;
     }
     if (n < 2 || max_rows < 1) {
@@ -958,7 +1374,12 @@ int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, co
             m.v_ned_mps[i] = pn[3 + i];
             s.f_b_mps2[i] = u[i];
             s.w_ib_b_radps[i] = u[3 + i];
+            if (model_imu) {
+                sm.f_b_mps2[i] = model_imu[6 * k + i];
+                sm.w_ib_b_radps[i] = model_imu[6 * k + 3 + i];
+            }
         }
+        sm.t_s = t_s[k];
         m.lat_rad = pn[6];
         m.lon_rad = pn[7];
         m.h_m = pn[8];
@@ -973,7 +1394,7 @@ int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, co
             rc = ALIGNER_OK;
         }
         if (rc == ALIGNER_OK) {
-            rc = aligner_kf_step(&kf, &s, &m);
+            rc = aligner_kf_step_model(&kf, &s, &m, cfg->model_imu ? &sm : 0);
         }
         if (rc > 0) {
             if (r >= max_rows) {

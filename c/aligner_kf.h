@@ -1,11 +1,14 @@
 /*
  * aligner_kf: the error-state Kalman filter of transfer alignment as an embeddable C99
  * runtime (aligner/kalman.py's filter with ins="streaming", statement for statement;
- * c/README.md). 15, 18 or 21 states: the navigation errors and the two biases, plus the
- * mounting misalignment mu, plus the lever arm (layout: generated/c/aligner_kalman_state.h,
- * derived in derive/kalman.py). The model is the generated code (aligner_kalman.h: Phi,
- * Qd, H); this file is the driver: the slave INS (aligner_ins.h, the streaming
- * strapdown), the covariance propagation, velocity / attitude / position matching every
+ * c/README.md). Every configuration of the one state the Python filter runs: the
+ * navigation errors and the two biases (15), plus the mounting misalignment mu, the lever
+ * arm, the axis matrices' diagonals (scale factors) and off-diagonal entries, the flexure
+ * (up to 39; layout and every configuration's offsets: generated/c/aligner_kalman_state.h,
+ * derived in derive/kalman.py). The model is the generated code (aligner_kalman.h: F, G,
+ * H); this file is the driver: the slave INS (aligner_ins.h, the streaming strapdown),
+ * the discretisation (derive/kalman.py's second-order series, the flexure blocks exactly),
+ * the covariance propagation, velocity / attitude / position matching every
  * measurement_stride IMU epochs (or by time: measurement_interval_s) with a Joseph-form
  * update, and the feedback. Each step is propagated with its own dt (t_k - t_k-1).
  *
@@ -13,12 +16,15 @@
  * body axes (accelerometer m/s^2, gyro rad/s).
  *
  * Per IMU epoch k (step): propagate the slave INS and the covariance from k-1 to k
- * (Phi, Qd at the step's midpoint: master halfway, IMU at the midpoint, as
+ * (F, G at the step's midpoint: master halfway, IMU at the midpoint, as
  * aligner.kalman.discrete_model); at a measurement epoch (k a multiple of
  * measurement_stride) the update; at a feedback epoch (a multiple of feedback_stride)
  * the estimate is fed back: the slave IMU is corrected (f = C_sb_hat^T (f_s - b_a_hat),
- * w likewise), the slave INS restarts from its own state minus the estimated errors and
- * the error, bias and mu states are reset (the lever arm stays a state).
+ * w likewise; with the axis matrices or the flexure also by (I + M_hat)^-1, and the bias
+ * and axis-matrix states are then the raw sensor's additive errors, as in
+ * aligner/kalman.py), the slave INS restarts from its own state minus the estimated
+ * errors and the error, bias, mu and axis-matrix states are reset (the lever arm and the
+ * flexure stay states).
  *
  * Latency: the update at epoch k is made by the step that receives sample k, except
  * with mean-prev samples and the lever arm estimated: its H needs the body rate at t_k,
@@ -26,7 +32,8 @@
  * sample k+1 (and by aligner_kf_finish for the last epoch).
  *
  * Memory: everything lives in aligner_kf_t (fixed size, caller-owned, no allocation,
- * no global state). The library uses only <math.h>.
+ * no global state); a step uses about 90 KB of stack (the 39 x 39 matrices). The
+ * library uses only <math.h>.
  */
 #ifndef ALIGNER_KF_H
 #define ALIGNER_KF_H
@@ -38,7 +45,7 @@
 extern "C" {
 #endif
 
-#define ALIGNER_KF_N ALIGNER_KALMAN_STATE_N /* the full state (21) */
+#define ALIGNER_KF_N ALIGNER_KALMAN_STATE_N /* the full state (39) */
 
 /* Measurements (the order of cfg.measurements is the order of z). */
 #define ALIGNER_KF_VELOCITY 0 /* v_slave - v_master, m/s NED */
@@ -79,6 +86,22 @@ typedef struct {
                                         * ALIGNER_KF_SCHEDULE_TOLERANCE of it), a feedback at every
                                         * (feedback_stride / measurement_stride)-th update (a
                                         * non-uniform record: jitter, bridged drop-outs) */
+    /* the optional blocks beyond mu and the lever arm (aligner_kalman_state.h OPTIONS) */
+    int estimate_scale_factor;         /* 0 | 1: M_a's and M_g's diagonals (6 states) */
+    int estimate_axis_misalignment;    /* 0 | 1: their off-diagonal entries xy, xz, yz (6 states) */
+    int flexure;                       /* 0 | 1: theta, theta' per body axis (6 states, 2nd-order Gauss-Markov;
+                                        * its driver's PSD is q_psd[ALIGNER_KALMAN_STATE_U_FLEX..]) */
+    int model_imu;                     /* 0 | 1: the axis matrices' and the flexure's columns of F from a model
+                                        * IMU given with every sample (aligner_kf_step_model: the master's own
+                                        * IMU, aligner.kalman.model_signal), else from the corrected slave's */
+    double sigma_axis_matrix_acc[6];   /* prior sigma of M_a's entries, xx yy zz xy xz yz (> 0 where kept) */
+    double sigma_axis_matrix_gyro[6];  /* of M_g's */
+    double sigma_flexure_rad[3];       /* prior sigma of theta, rad (> 0 with the flexure) */
+    double sigma_flexure_rate_radps[3]; /* of theta', rad/s */
+    double flexure_omega_radps[3];     /* natural frequency per body axis, rad/s (> 0 with the flexure) */
+    double flexure_zeta[3];            /* damping ratio per body axis (> 0 with the flexure) */
+    double start_axis_matrix_acc[6];   /* the IMU correction's M_a, M_g at the start (a relinearisation */
+    double start_axis_matrix_gyro[6];  /* pass starts at the previous pass's estimate); 0 */
 } aligner_kf_config_t;
 
 /* an epoch counts as at an update edge within this fraction of measurement_interval_s */
@@ -88,18 +111,24 @@ typedef struct {
 typedef struct {
     long epoch;                  /* IMU epoch (0 = the init epoch) */
     double t_s;                  /* its time, s */
-    double x[ALIGNER_KF_N];      /* full layout: errors of the current INS segment; b_a, b_g, mu
-                                  * the total (fed back plus state); lever arm; 0 if not estimated */
+    double x[ALIGNER_KF_N];      /* full layout: errors of the current INS segment; b_a, b_g, mu, M_a,
+                                  * M_g the total (fed back plus state); lever arm, flexure; 0 if not
+                                  * estimated */
     double sigma[ALIGNER_KF_N];  /* one-sigma (sqrt of the diagonal of P); NaN if not estimated */
     double nis;                  /* normalised innovation squared of the update (NaN for the prior) */
     long nis_dof;                /* its degrees of freedom (the size of z; a long: no padding) */
 } aligner_kf_estimate_t;
 
-/* The whole state: caller-owned, fixed size (5976 bytes on x86-64: aligner_kf_state_size()). Treat the fields as private. */
+/* The whole state: caller-owned, fixed size (aligner_kf_state_size()). Treat the fields as private. */
 typedef struct {
     aligner_kf_config_t cfg;
+    int config;                  /* the configuration: the mask of ALIGNER_KALMAN_STATE_OPT_* kept */
+    int additive;                /* the axis matrices or the flexure: additive bias / M states (aligner_kf.c) */
     int n;                       /* states kept */
     int keep[ALIGNER_KF_N];      /* their indices in the full layout */
+    int n_dyn;                   /* states whose F rows are not zero (eps, dv, dp, the flexure) */
+    int dyn[ALIGNER_KF_N];       /* their indices in the reduced state */
+    int theta;                   /* the reduced index of theta_x (theta' at theta + 3), or -1 */
     double d[ALIGNER_KF_N];      /* scaling x = d * x_s (the prior sigmas) */
     double prior[ALIGNER_KF_N];  /* prior sigma, full layout */
     int m;                       /* size of z */
@@ -108,9 +137,12 @@ typedef struct {
     aligner_ins_t ins;
     double x[ALIGNER_KF_N];      /* scaled state, reduced */
     double p[ALIGNER_KF_N * ALIGNER_KF_N]; /* scaled covariance, reduced, row stride ALIGNER_KF_N */
-    double corr_a[3], corr_g[3], corr_mu[3], rot_mu[9]; /* IMU correction: f_c = rot_mu (f - corr_a) */
+    double corr_a[3], corr_g[3], corr_mu[3], corr_ma[6], corr_mg[6]; /* the IMU correction */
+    double rot_mu[9];            /* C_sb_hat^T */
+    double a_acc[9], a_gyro[9];  /* f_c = a_acc (f - corr_a), w_c = a_gyro (w - corr_g) */
     aligner_nav_t master_prev;   /* the master at epoch k-1 */
     double f_prev[3], w_prev[3]; /* the corrected sample at k-1 */
+    double fm_prev[3], wm_prev[3]; /* the model IMU's sample at k-1 (model_imu) */
     double w0_raw[3];            /* the raw rate of sample 0 (initial covariance) */
     long k;                      /* epochs received */
     int pending;                 /* the update of epoch k-1 is still to be made (latency note) */
@@ -138,6 +170,13 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
  * non-finite or indefinite update (NUMERIC). */
 int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master);
 
+/* aligner_kf_step with the model IMU's sample at the same t_s (cfg.model_imu: the
+ * master's own IMU, body axes, the slave's sample meaning; NULL when cfg.model_imu is 0,
+ * and aligner_kf_step is this with NULL). ALIGNER_ERR_ARG when cfg.model_imu and
+ * model is NULL; the model sample is checked like the slave's. */
+int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master,
+                          const aligner_imu_t *model);
+
 /* End of record: makes a pending update (latency note). Returns 0 or 1 (estimates
  * produced) or an error code; no step is accepted afterwards. */
 int aligner_kf_finish(aligner_kf_t *kf);
@@ -145,7 +184,7 @@ int aligner_kf_finish(aligner_kf_t *kf);
 /* The latest estimate. ALIGNER_OK or ALIGNER_ERR_ARG. */
 int aligner_kf_read(const aligner_kf_t *kf, aligner_kf_estimate_t *est);
 
-/* The covariance P (physical units, full layout, row-major 21 x 21; zero rows and
+/* The covariance P (physical units, full layout, row-major 39 x 39; zero rows and
  * columns for states not estimated). ALIGNER_OK or ALIGNER_ERR_ARG. */
 int aligner_kf_covariance(const aligner_kf_t *kf, double p[ALIGNER_KF_N * ALIGNER_KF_N]);
 
@@ -153,14 +192,16 @@ int aligner_kf_covariance(const aligner_kf_t *kf, double p[ALIGNER_KF_N * ALIGNE
 long aligner_kf_state_size(void);
 
 /* Whole records (the Python binding and the benchmark): init, n steps, finish on
- * row-major arrays t_s[n], imu[n*6] (f m/s^2, w rad/s), nav[n*9] (roll, pitch, yaw rad,
- * vn, ve, vd m/s, lat, lon rad, h m). Writes up to max_rows estimates (the prior first):
- * t_out[rows], x_out[rows*21], sigma_out[rows*21], nis_out[rows], *rows; p_final[441]
- * (may be NULL) the final covariance. Returns ALIGNER_OK or an error code (*bad_epoch,
- * if not NULL, the failing epoch; ALIGNER_ERR_TOO_FEW when max_rows is too small). */
-int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, const double *imu, const double *nav,
-                   long max_rows, double *t_out, double *x_out, double *sigma_out, double *nis_out, long *rows,
-                   double *p_final, long *bad_epoch);
+ * row-major arrays t_s[n], imu[n*6] (f m/s^2, w rad/s), model_imu[n*6] (the model IMU,
+ * cfg.model_imu; else NULL), nav[n*9] (roll, pitch, yaw rad, vn, ve, vd m/s, lat, lon rad,
+ * h m). Writes up to max_rows estimates (the prior first): t_out[rows],
+ * x_out[rows*ALIGNER_KF_N], sigma_out[rows*ALIGNER_KF_N], nis_out[rows], *rows;
+ * p_final[ALIGNER_KF_N*ALIGNER_KF_N] (may be NULL) the final covariance. Returns
+ * ALIGNER_OK or an error code (*bad_epoch, if not NULL, the failing epoch;
+ * ALIGNER_ERR_TOO_FEW when max_rows is too small). */
+int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, const double *imu,
+                   const double *model_imu, const double *nav, long max_rows, double *t_out, double *x_out,
+                   double *sigma_out, double *nis_out, long *rows, double *p_final, long *bad_epoch);
 
 #ifdef __cplusplus
 }

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 #: derivation modules; each defines a function of its own name returning a codegen.Family
-FAMILIES = ("misalignment", "earth", "error_model", "bias_solve", "kalman", "kalman_ext")
+FAMILIES = ("misalignment", "earth", "error_model", "bias_solve", "kalman")
 
 ROOT = Path(__file__).resolve().parent.parent
 

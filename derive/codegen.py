@@ -96,6 +96,8 @@ class Family:
     derivation: Builder | None = None
     builders: dict[tuple[str, str], tuple[Builder, ...]] = field(default_factory=dict)
     layout: "StateLayout | None" = None
+    #: set by derive_family(): the derive function that built the layout
+    layout_builder: Builder | None = None
 
 
 @dataclass
@@ -103,13 +105,20 @@ class StateLayout:
     """A state vector's layout, emitted as generated/python/<name>.py and
     generated/c/aligner_<name>.h (offsets and sizes, as PX4 generates its state.h).
     blocks, noise: (NAME, size, unit, description, entry names) in order; sizes:
-    (SIZE_NAME, names of the blocks that state size keeps, a prefix of blocks)."""
+    (SIZE_NAME, names of the blocks that state size keeps); groups: (NAME, first block,
+    last block) of consecutive blocks named together; core, options: the blocks every
+    configuration keeps and (OPTION, blocks it adds, the settings flag that asks for
+    it): the layout then lists, per configuration (a bit mask over options), each
+    block's offset in the reduced state and the reduced size."""
 
     name: str
     doc: str
     blocks: list
     sizes: list
     noise: list = field(default_factory=list)
+    groups: list = field(default_factory=list)
+    core: list = field(default_factory=list)
+    options: list = field(default_factory=list)
 
 
 # --------------------------------------------------------------------------------------
@@ -207,6 +216,8 @@ def derive_family(fn) -> Family:
         if family.source != typed:
             raise ValueError(f"Family {family.name!r}: source={family.source!r} but it is built by {typed}")
     family.derivation = derivation
+    if family.layout is not None:
+        family.layout_builder = Builder.of(first[id(family.layout)]) if id(family.layout) in first else derivation
     for g in family.functions:
         for a in g.outputs:
             if id(a.value) in first:
@@ -438,10 +449,12 @@ def emit_python(family: Family) -> str:
         rets = []
         for a in fn.outputs:
             name = f"out_{a.name}"
-            src.append(f"{ind}{name} = numpy.empty(lead + {a.shape!r})")
+            # zero-filled: the entries that are identically zero (most of a sparse F) are not written
+            src.append(f"{ind}{name} = numpy.zeros(lead + {a.shape!r})")
             for i in range(a.size):
                 idx = "..." if a.shape == () else (f"..., {i}" if len(a.shape) == 1 else f"..., {i // a.shape[1]}, {i % a.shape[1]}")
-                src.append(f"{ind}{name}[{idx}] = {printer.doprint(reduced[k])}")
+                if not (reduced[k].is_Number and reduced[k] == 0):
+                    src.append(f"{ind}{name}[{idx}] = {printer.doprint(reduced[k])}")
                 k += 1
             rets.append(name)
         src.append(f"    return {', '.join(rets)}")
@@ -506,25 +519,66 @@ def _offsets(blocks) -> list[tuple]:
     return out
 
 
+def layout_configurations(layout: StateLayout) -> list[tuple[int, list[int]]]:
+    """Per configuration (bit mask over layout.options, in order): (the reduced size,
+    each block's offset in the reduced state or -1 when the configuration drops it)."""
+    optional = {b for _, blocks, _ in layout.options for b in blocks}
+    names = [b[0] for b in layout.blocks]
+    assert set(layout.core) | optional == set(names) and not set(layout.core) & optional, \
+        "every block is core or added by exactly one option"
+    out = []
+    for mask in range(2 ** len(layout.options)):
+        kept = set(layout.core).union(*[blocks for i, (_, blocks, _) in enumerate(layout.options) if mask >> i & 1])
+        at, offsets = 0, []
+        for name, size, *_ in layout.blocks:
+            offsets.append(at if name in kept else -1)
+            at += size if name in kept else 0
+        out.append((at, offsets))
+    return out
+
+
 def emit_layout(family: Family, layout: StateLayout) -> dict[str, str]:
-    """The layout as a Python module (slices, sizes, entry names) and a C header (#defines)."""
+    """The layout as a Python module (slices, sizes, entry names, the configurations'
+    offsets) and a C header (#defines and the same tables as static const arrays)."""
     state, noise = _offsets(layout.blocks), _offsets(layout.noise)
-    sizes = {}
-    for size_name, kept in layout.sizes:
-        names = [b[0] for b in layout.blocks[:len(kept)]]
-        assert list(kept) == names, f"state size {size_name} must keep a prefix of the blocks"
-        sizes[size_name] = sum(b[1] for b in layout.blocks[:len(kept)])
+    at_of = {b[0]: (b[1], b[2]) for b in state}
+    index = {b[0]: i for i, b in enumerate(state)}
+    sizes = {size_name: sum(b[1] for b in layout.blocks if b[0] in kept) for size_name, kept in layout.sizes}
+    groups = [(g, at_of[first][0], at_of[last][0] + at_of[last][1]) for g, first, last in layout.groups]
+    for g, first, last in layout.groups:
+        assert index[first] <= index[last], f"group {g}: {first} must come before {last}"
+    configs = layout_configurations(layout) if layout.options else []
     n_state, n_noise = sum(b[1] for b in layout.blocks), sum(b[1] for b in layout.noise)
-    py = [_banner(family, "py", "py"), f'"""{layout.doc}"""', "", "#: the state, block by block"]
+    made_by = f"Layout built by {family.layout_builder or family.derivation}."
+    py = [_banner(family, "py", "py"), f'"""{layout.doc}"""', "", f"# {made_by}", "", "#: the state, block by block"]
     for name, at, size, unit, what, _ in state:
         py.append(f"{name} = slice({at}, {at + size})  # {unit}: {what}")
-    py += ["", f"N_STATE = {n_state}", "#: the state sizes the filter runs with"]
+    if groups:
+        py += ["#: consecutive blocks named together"]
+        py += [f"{g} = slice({a}, {b})" for g, a, b in groups]
+    py += ["", f"N_STATE = {n_state}", "#: configurations named for the code that uses them: their sizes"]
     for size_name, n in sizes.items():
         py.append(f"N_{size_name} = {n}")
     py += ["", "#: block name -> slice, in state order",
            "BLOCKS = {" + ", ".join(f'"{b[0]}": {b[0]}' for b in state) + "}",
            "#: entry names, in state order",
            "NAMES = (" + ", ".join(f'"{e}"' for b in state for e in b[5]) + ",)"]
+    if configs:
+        py += ["", "#: the blocks every configuration keeps",
+               "CORE = (" + ", ".join(f'"{c}"' for c in layout.core) + ",)",
+               "#: the optional blocks: option -> (its bit in a configuration's mask, the blocks it adds, the "
+               "settings flag)",
+               "OPTIONS = {"]
+        for i, (o, blocks, flag) in enumerate(layout.options):
+            py.append(f'    "{o}": ({1 << i}, (' + ", ".join(f'"{b}"' for b in blocks) + f',), "{flag}"),')
+        py += ["}", f"N_CONFIGS = {len(configs)}",
+               "#: per configuration (index: the mask of its options' bits): the number of states it keeps",
+               "CONFIG_N = (" + ", ".join(str(n) for n, _ in configs) + ",)",
+               "#: per configuration: each block's offset in the reduced state (-1: not kept), in BLOCKS order",
+               "CONFIG_OFFSETS = ("]
+        for mask, (_, offs) in enumerate(configs):
+            py.append("    (" + ", ".join(map(str, offs)) + f"),  # {mask}")
+        py.append(")")
     if noise:
         py += ["", "#: the noise vector w, block by block"]
         for name, at, size, unit, what, _ in noise:
@@ -532,14 +586,37 @@ def emit_layout(family: Family, layout: StateLayout) -> dict[str, str]:
         py += [f"N_NOISE = {n_noise}"]
     guard = f"ALIGNER_{layout.name.upper()}_H"
     pre = f"ALIGNER_{layout.name.upper()}"
+    low = f"aligner_{layout.name}"
     h = [_banner(family, "c", "c"), f"#ifndef {guard}", f"#define {guard}", "",
-         f"/* {layout.doc} */", "", "/* the state: offset and size of each block */"]
+         f"/* {layout.doc} */", f"/* {made_by} */", "", "/* the state: offset and size of each block */"]
     for name, at, size, unit, what, _ in state:
         h.append(f"#define {pre}_{name} {at} /* {unit}: {what} */")
         h.append(f"#define {pre}_{name}_SIZE {size}")
-    h += ["", f"#define {pre}_N {n_state}", "/* the state sizes the filter runs with */"]
+    for g, a, b in groups:
+        h.append(f"#define {pre}_{g} {a} /* consecutive blocks named together */")
+        h.append(f"#define {pre}_{g}_SIZE {b - a}")
+    h += ["", f"#define {pre}_N {n_state}", "/* configurations named for the code that uses them: their sizes */"]
     for size_name, n in sizes.items():
         h.append(f"#define {pre}_N_{size_name} {n}")
+    if configs:
+        h += ["", "/* the blocks as numbered in the tables below */"]
+        h += [f"#define {pre}_BLOCK_{b[0]} {i}" for i, b in enumerate(state)]
+        h += [f"#define {pre}_N_BLOCKS {len(state)}", "",
+              "/* the optional blocks: an option's bit in a configuration's mask (the blocks it adds; the settings flag) */"]
+        for i, (o, blocks, flag) in enumerate(layout.options):
+            h.append(f"#define {pre}_OPT_{o} {1 << i} /* {', '.join(blocks)}; {flag} */")
+        h += [f"#define {pre}_N_CONFIGS {len(configs)}", "",
+              "/* offset and size of each block in the full state */",
+              f"static const int {low}_block_start[{pre}_N_BLOCKS] = {{" + ", ".join(str(b[1]) for b in state) + "};",
+              f"static const int {low}_block_size[{pre}_N_BLOCKS] = {{" + ", ".join(str(b[2]) for b in state) + "};",
+              "/* per configuration (index: the mask of its options' bits): the number of states it keeps */",
+              f"static const int {low}_config_n[{pre}_N_CONFIGS] = {{" + ", ".join(str(n) for n, _ in configs) + "};",
+              "/* per configuration: each block's offset in the reduced state (-1: not kept) */",
+              f"static const int {low}_config_offset[{pre}_N_CONFIGS][{pre}_N_BLOCKS] = {{"]
+        for mask, (_, offs) in enumerate(configs):
+            sep = "," if mask < len(configs) - 1 else ""
+            h.append("    {" + ", ".join(map(str, offs)) + "}" + sep + f" /* {mask} */")
+        h.append("};")
     if noise:
         h += ["", "/* the noise vector w */"]
         for name, at, size, unit, what, _ in noise:

@@ -248,7 +248,8 @@ static void kf_config(aligner_kf_config_t *cfg)
     cfg->sigma_bias_gyro_radps[0] = cfg->sigma_bias_gyro_radps[1] = cfg->sigma_bias_gyro_radps[2] = 1e-4;
 }
 
-static void attack_kf(int samples)
+/* every option on (39 states) when all is 1: the axis matrices and the flexure too */
+static void attack_kf(int samples, int all)
 {
     aligner_kf_config_t cfg;
     static aligner_kf_t kf, clean, before;
@@ -262,6 +263,7 @@ static void attack_kf(int samples)
 
     kf_config(&cfg);
     cfg.imu_samples = samples;
+    cfg.estimate_scale_factor = cfg.estimate_axis_misalignment = cfg.flexure = all;
     memset(&kf, 0, sizeof kf);
     memset(&clean, 0, sizeof clean);
     record(0, &m, &s);
@@ -345,6 +347,16 @@ static void kf_configs(void)
     BAD(cfg.sigma_misalignment_rad[0] = -1.0, "sigma_misalignment -1");
     BAD(cfg.sigma_lever_arm_m[0] = NAN, "sigma_lever_arm NaN");
     BAD(cfg.start_gyro_radps[0] = NAN, "start gyro NaN");
+    BAD(cfg.estimate_scale_factor = 2, "estimate_scale_factor 2");
+    BAD(cfg.estimate_axis_misalignment = -1, "estimate_axis_misalignment -1");
+    BAD(cfg.flexure = 2, "flexure 2");
+    BAD(cfg.model_imu = 2, "model_imu 2");
+    BAD((cfg.estimate_scale_factor = 1, cfg.sigma_axis_matrix_gyro[2] = 0.0), "sigma of M_g zz 0");
+    BAD((cfg.estimate_axis_misalignment = 1, cfg.sigma_axis_matrix_acc[4] = NAN), "sigma of M_a xz NaN");
+    BAD((cfg.flexure = 1, cfg.flexure_zeta[1] = 0.0), "flexure damping 0");
+    BAD((cfg.flexure = 1, cfg.flexure_omega_radps[0] = -1.0), "flexure frequency -1");
+    BAD((cfg.flexure = 1, cfg.sigma_flexure_rate_radps[2] = INFINITY), "flexure rate sigma inf");
+    BAD(cfg.start_axis_matrix_gyro[5] = NAN, "start M_g NaN");
 #undef BAD
     kf_config(&cfg);
     CHECK(aligner_kf_init(NULL, &cfg, &m) == ALIGNER_ERR_ARG, "kf init NULL state");
@@ -352,8 +364,13 @@ static void kf_configs(void)
     CHECK(aligner_kf_init(&kf, &cfg, NULL) == ALIGNER_ERR_ARG, "kf init NULL master");
     m.lat_rad = NAN;
     CHECK(aligner_kf_init(&kf, &cfg, &m) == ALIGNER_ERR_NONFINITE, "kf init at lat NaN");
-    CHECK(aligner_kf_run(NULL, 10, NULL, NULL, NULL, 0, NULL, NULL, NULL, NULL, NULL, NULL, NULL) == ALIGNER_ERR_ARG,
-          "kf run NULL");
+    CHECK(aligner_kf_run(NULL, 10, NULL, NULL, NULL, NULL, 0, NULL, NULL, NULL, NULL, NULL, NULL, NULL)
+          == ALIGNER_ERR_ARG, "kf run NULL");
+    record(0, &m, &s);
+    kf_config(&cfg);
+    cfg.model_imu = 1;      /* a model IMU asked for and not given */
+    CHECK(aligner_kf_init(&kf, &cfg, &m) == ALIGNER_OK, "kf init with a model IMU");
+    CHECK(aligner_kf_step(&kf, &s, &m) == ALIGNER_ERR_ARG, "kf step without the model IMU it was configured for");
 }
 
 int main(void)
@@ -364,7 +381,8 @@ int main(void)
     attack_differential(1.0);
     kf_configs();
     for (samples = 0; samples < 3; samples++) {
-        attack_kf(samples);
+        attack_kf(samples, 0);
+        attack_kf(samples, 1);
     }
     if (failures) {
         printf("c_api_attack: %d of %d checks failed\n", failures, checks);

@@ -138,11 +138,11 @@ def bias_solve_linear(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, eps_rad
     x64 = dp_0*x23*x38 + dp_2*x23 + eps_dot_radps_1 - eps_rad_0*x63 - eps_rad_2*x61 - x6
     x65 = -dp_0*(x41 + x62) - dp_2*x40 + dv_mps_1*x19 + eps_dot_radps_0 + eps_rad_1*x63 - eps_rad_2*x7
     x66 = -dp_0*(x42 + x60) + dp_2*v_ned_mps_1*x16*x26 - dv_mps_1*x16*x19 + eps_dot_radps_2 + eps_rad_0*v_ned_mps_0*x5 + eps_rad_1*x61
-    out_b_acc_mps2 = numpy.empty(lead + (3,))
+    out_b_acc_mps2 = numpy.zeros(lead + (3,))
     out_b_acc_mps2[..., 0] = x44*x45 + x52*x53 - x59*x8
     out_b_acc_mps2[..., 1] = x11*x59 + x35*x52 + x44*x50
     out_b_acc_mps2[..., 2] = x13*x59 + x44*x49 + x52*x54
-    out_b_gyro_radps = numpy.empty(lead + (3,))
+    out_b_gyro_radps = numpy.zeros(lead + (3,))
     out_b_gyro_radps[..., 0] = x45*x65 + x53*x64 - x66*x8
     out_b_gyro_radps[..., 1] = x11*x66 + x35*x64 + x50*x65
     out_b_gyro_radps[..., 2] = x13*x66 + x49*x65 + x54*x64
@@ -389,11 +389,11 @@ def bias_solve_nonlinear(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, eps_
         x182 = x1*x7*x75 - x5*x73 - x74*x8
         x183 = -x11*x73 + x4*x6*x7*x73 - x64*x77
         x184 = -x10*x154 + x11*x75 + x158*x8 + x5*x77
-        out_b_acc_mps2 = numpy.empty(lead + (3,))
+        out_b_acc_mps2 = numpy.zeros(lead + (3,))
         out_b_acc_mps2[..., 0] = x2*x66 + x58*x78 - x6*x84
         out_b_acc_mps2[..., 1] = x12*x66 + x62*x84 + x63*x78
         out_b_acc_mps2[..., 2] = x64*x84 + x65*x78 + x66*x9
-        out_b_gyro_radps = numpy.empty(lead + (3,))
+        out_b_gyro_radps = numpy.zeros(lead + (3,))
         out_b_gyro_radps[..., 0] = x153*(((1.0/2.0))*x52*x88 + ((1.0/2.0))*x57*x93 + ((1.0/2.0))*x61*x95 - x86*x87 - x90*x91 - x96*x97) + x165*(((1.0/2.0))*x155*x79 - x156*x88 - x157*x95 + ((1.0/2.0))*x159*x80 - x160*x93 + ((1.0/2.0))*x161*x81) + x166*(-x117*x161 - x136*x155 - x145*x159 + x156*x96 + x157*x86 + x160*x90)
         out_b_gyro_radps[..., 1] = x153*(-x167*x87 - x168*x91 + ((1.0/2.0))*x169*x57 + ((1.0/2.0))*x170*x61 + ((1.0/2.0))*x171*x52 - x172*x97) + x165*(-x156*x171 - x157*x170 - x160*x169 + ((1.0/2.0))*x173*x79 + ((1.0/2.0))*x174*x80 + ((1.0/2.0))*x175*x81) + x166*(-x117*x175 - x136*x173 - x145*x174 + x156*x172 + x157*x167 + x160*x168)
         out_b_gyro_radps[..., 2] = x153*(-x176*x87 - x177*x91 + ((1.0/2.0))*x178*x57 + ((1.0/2.0))*x179*x61 + ((1.0/2.0))*x180*x52 - x181*x97) + x165*(-x156*x180 - x157*x179 - x160*x178 + ((1.0/2.0))*x182*x79 + ((1.0/2.0))*x183*x80 + ((1.0/2.0))*x184*x81) + x166*(-x117*x184 - x136*x182 - x145*x183 + x156*x181 + x157*x176 + x160*x177)
@@ -633,7 +633,7 @@ def bias_residual_nonlinear(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, e
         x166 = 0.000145842302934*x52 + x60
         x167 = x21*x28
         x168 = x114*x21
-        out_residual = numpy.empty(lead + (6,))
+        out_residual = numpy.zeros(lead + (6,))
         out_residual[..., 0] = -x110*x111 + x126*x17 + x133*x90 + x143*x28 - x146*x147 - x82*x83
         out_residual[..., 1] = x111*x151 - x126*x97 - x133*x66 - x139*x143 + x147*x153 + x152*x83
         out_residual[..., 2] = ((1.0/2.0))*x110*x97 + ((1.0/2.0))*x139*x146 - (1.0/2.0)*x151*x17 - (1.0/2.0)*x152*x90 - (1.0/2.0)*x153*x28 + ((1.0/2.0))*x66*x82

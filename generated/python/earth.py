@@ -29,7 +29,7 @@ def earth_radii(lat_rad):
     lat_rad = numpy.asarray(lat_rad, dtype=numpy.float64)
     lead = numpy.broadcast_shapes(lat_rad.shape)
     x0 = 1 - 0.006694379990141317*((numpy.sin(lat_rad))*(numpy.sin(lat_rad)))
-    out_radii_m = numpy.empty(lead + (2,))
+    out_radii_m = numpy.zeros(lead + (2,))
     out_radii_m[..., 0] = 6335439.32729282/(x0*numpy.sqrt(x0))
     out_radii_m[..., 1] = 6378137.0/numpy.sqrt(x0)
     return out_radii_m
@@ -49,7 +49,7 @@ def normal_gravity(lat_rad, h_m):
     h_m = numpy.asarray(h_m, dtype=numpy.float64)
     lead = numpy.broadcast_shapes(lat_rad.shape, h_m.shape)
     x0 = ((numpy.sin(lat_rad))*(numpy.sin(lat_rad)))
-    out_g_mps2 = numpy.empty(lead + ())
+    out_g_mps2 = numpy.zeros(lead + ())
     out_g_mps2[...] = 9.7803253359*(0.00193185265241*x0 + 1)*(7.374516772941995e-14*(h_m*h_m) - 3.135711885774796e-07*h_m*(1.0068025971715875 - 0.006705621329494962*x0) + 1)/numpy.sqrt(1 - 0.006694379990141317*x0)
     return out_g_mps2
 
@@ -65,9 +65,8 @@ def earth_rate_ned(lat_rad):
     """
     lat_rad = numpy.asarray(lat_rad, dtype=numpy.float64)
     lead = numpy.broadcast_shapes(lat_rad.shape)
-    out_w_ie_n_radps = numpy.empty(lead + (3,))
+    out_w_ie_n_radps = numpy.zeros(lead + (3,))
     out_w_ie_n_radps[..., 0] = 7.2921151467e-05*numpy.cos(lat_rad)
-    out_w_ie_n_radps[..., 1] = 0
     out_w_ie_n_radps[..., 2] = -7.2921151467e-05*numpy.sin(lat_rad)
     return out_w_ie_n_radps
 
@@ -92,7 +91,7 @@ def transport_rate_ned(lat_rad, h_m, v_ned_mps):
     v_ned_mps_2 = v_ned_mps[..., 2]
     x0 = 1 - 0.006694379990141317*((numpy.sin(lat_rad))*(numpy.sin(lat_rad)))
     x1 = v_ned_mps_1/(h_m + 6378137.0/numpy.sqrt(x0))
-    out_w_en_n_radps = numpy.empty(lead + (3,))
+    out_w_en_n_radps = numpy.zeros(lead + (3,))
     out_w_en_n_radps[..., 0] = x1
     out_w_en_n_radps[..., 1] = -v_ned_mps_0/(h_m + 6335439.32729282/(x0*numpy.sqrt(x0)))
     out_w_en_n_radps[..., 2] = -x1*numpy.tan(lat_rad)
@@ -155,7 +154,7 @@ def mechanization_rates(dcm_bn, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps)
     x12 = -x8
     x13 = -0.000145842302934*x0 - x7
     x14 = x6 + 0.000145842302934*x9
-    out_dcm_dot = numpy.empty(lead + (3, 3))
+    out_dcm_dot = numpy.zeros(lead + (3, 3))
     out_dcm_dot[..., 0, 0] = dcm_bn_1*w_ib_b_radps_2 - dcm_bn_2*w_ib_b_radps_1 - dcm_bn_3*x8 + dcm_bn_6*x4
     out_dcm_dot[..., 0, 1] = -dcm_bn_0*w_ib_b_radps_2 + dcm_bn_2*w_ib_b_radps_0 - dcm_bn_4*x8 + dcm_bn_7*v_ned_mps_0*x3
     out_dcm_dot[..., 0, 2] = dcm_bn_0*w_ib_b_radps_1 - dcm_bn_1*w_ib_b_radps_0 - dcm_bn_5*x8 + dcm_bn_8*x4
@@ -165,11 +164,11 @@ def mechanization_rates(dcm_bn, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps)
     out_dcm_dot[..., 2, 0] = -dcm_bn_0*x4 - dcm_bn_3*x10 + dcm_bn_7*w_ib_b_radps_2 - dcm_bn_8*w_ib_b_radps_1
     out_dcm_dot[..., 2, 1] = -dcm_bn_1*x4 - dcm_bn_4*x10 - dcm_bn_6*w_ib_b_radps_2 + dcm_bn_8*w_ib_b_radps_0
     out_dcm_dot[..., 2, 2] = -dcm_bn_2*x4 - dcm_bn_5*x10 + dcm_bn_6*w_ib_b_radps_1 - dcm_bn_7*w_ib_b_radps_0
-    out_v_dot_mps2 = numpy.empty(lead + (3,))
+    out_v_dot_mps2 = numpy.zeros(lead + (3,))
     out_v_dot_mps2[..., 0] = dcm_bn_0*f_b_mps2_0 + dcm_bn_1*f_b_mps2_1 + dcm_bn_2*f_b_mps2_2 + v_ned_mps_1*x13 + v_ned_mps_2*x4
     out_v_dot_mps2[..., 1] = dcm_bn_3*f_b_mps2_0 + dcm_bn_4*f_b_mps2_1 + dcm_bn_5*f_b_mps2_2 - v_ned_mps_0*x13 + v_ned_mps_2*x14
     out_v_dot_mps2[..., 2] = dcm_bn_6*f_b_mps2_0 + dcm_bn_7*f_b_mps2_1 + dcm_bn_8*f_b_mps2_2 - (v_ned_mps_0*v_ned_mps_0)*x3 - v_ned_mps_1*x14 + 9.7803253359*x5*(0.00193185265241*x1 + 1)*(7.374516772941995e-14*(h_m*h_m) - 3.135711885774796e-07*h_m*(1.0068025971715875 - 0.006705621329494962*x1) + 1)
-    out_pos_dot = numpy.empty(lead + (3,))
+    out_pos_dot = numpy.zeros(lead + (3,))
     out_pos_dot[..., 0] = x4
     out_pos_dot[..., 1] = x6/x9
     out_pos_dot[..., 2] = -v_ned_mps_2

@@ -37,7 +37,7 @@ def dcm_from_euler(rpy_rad):
     x6 = x0*x5
     x7 = x2*x5
     x8 = x0*x3
-    out_dcm_bn = numpy.empty(lead + (3, 3))
+    out_dcm_bn = numpy.zeros(lead + (3, 3))
     out_dcm_bn[..., 0, 0] = x0*x1
     out_dcm_bn[..., 0, 1] = -x2*x3 + x4*x6
     out_dcm_bn[..., 0, 2] = x4*x8 + x7
@@ -116,7 +116,7 @@ def misalignment_exact(rpy_master_rad, rpy_slave_rad):
         x43 = x35 + x36 + x42
         x44 = numpy.sqrt(x43)
         x45 = numpy.where(numpy.less(x43, 1e-06), ((1.0/6.0))*x35 + ((1.0/6.0))*x36 + ((1.0/6.0))*x42 + ((3.0/40.0))*(x43*x43) + 1, numpy.arctan2(x44, x1*x7 + x14*x22 + x17*x23 + x18*x37*x9 + x19*x39 + x25*x28 + x30*x31 + x32*x40 + x38*x4 + (-1.0/2.0))/x44)
-        out_eps_rad = numpy.empty(lead + (3,))
+        out_eps_rad = numpy.zeros(lead + (3,))
         out_eps_rad[..., 0] = x29*x45
         out_eps_rad[..., 1] = x34*x45
         out_eps_rad[..., 2] = x41*x45
@@ -145,7 +145,7 @@ def misalignment_first_order(rpy_master_rad, d_rpy_rad):
     x0 = numpy.sin(psi)
     x1 = numpy.cos(psi)
     x2 = d_phi*numpy.cos(theta)
-    out_eps_rad = numpy.empty(lead + (3,))
+    out_eps_rad = numpy.zeros(lead + (3,))
     out_eps_rad[..., 0] = -d_theta*x0 + x1*x2
     out_eps_rad[..., 1] = d_theta*x1 + x0*x2
     out_eps_rad[..., 2] = -d_phi*numpy.sin(theta) + d_psi
@@ -181,7 +181,7 @@ def misalignment_second_order(rpy_master_rad, d_rpy_rad):
     x7 = x0*x6
     x8 = d_phi*numpy.sin(theta)
     x9 = ((1.0/2.0))*x8
-    out_eps_rad = numpy.empty(lead + (3,))
+    out_eps_rad = numpy.zeros(lead + (3,))
     out_eps_rad[..., 0] = d_phi*x2*x5 - x1 - x3*x4 - x3*x9 - x4*x7
     out_eps_rad[..., 1] = -x1*x4 - x1*x9 + x2*x4*x6 + x3 + x7
     out_eps_rad[..., 2] = d_psi - (1.0/2.0)*d_theta*x6 - x8

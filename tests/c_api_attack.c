@@ -296,7 +296,9 @@ static void attack_kf(int samples, int all)
     CHECK(aligner_kf_covariance(&kf, p_kf) == ALIGNER_OK && aligner_kf_covariance(&clean, p_clean) == ALIGNER_OK
               && memcmp(p_kf, p_clean, sizeof p_kf) == 0,
           "kf: the refused samples changed the covariance");
-    CHECK(fabs(e_kf.x[ALIGNER_KALMAN_STATE_B_A + 2] - B_ACC[2]) < 1e-3, "kf: final acc z %g (truth %g)",
+    /* the truth only without the axis matrices: at rest f is steady, and b_a z and M_a zz g
+     * are then one unknown to the data */
+    CHECK(all || fabs(e_kf.x[ALIGNER_KALMAN_STATE_B_A + 2] - B_ACC[2]) < 1e-3, "kf: final acc z %g (truth %g)",
           e_kf.x[ALIGNER_KALMAN_STATE_B_A + 2], B_ACC[2]);
     record(N_EPOCHS, &m, &s);
     CHECK(aligner_kf_step(&kf, &s, &m) == ALIGNER_ERR_FINISHED, "kf step after finish");

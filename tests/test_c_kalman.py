@@ -20,6 +20,15 @@ Tolerances and where they come from:
   of their series, as they pass near zero early), 3e-13 (paper, 15).
 - Sigma: the square root of the covariance's diagonal; same rounding argument: 1e-9
   (measured 2e-10 at worst, consumer 15 states, gyro).
+- The axis matrices and the flexure (up to 39 states, consumer grade, S4 with M and the
+  flexure): the same argument, the same 1e-9, relative to the largest value of each
+  series rather than to each epoch's: the poorly determined axis-matrix entries raise the
+  rounding gain, and the consumer gyro biases (up to 0.2 rad/s) pass near zero. Measured
+  (axis misalignment and mu, 10 s): the Python filter against itself with the slave's
+  specific force scaled by 1 + 1e-15 moves by 2e-10 of the scale (1.4e-9 of one epoch's
+  gyro bias, 4e-7 of mu's where it crosses zero); C against Python 4e-10 of the scale.
+  benchmarks/c_kalman_bench.py --accuracy prints the worst difference of every quantity
+  on the 39-state model.
 - Differential with feedback, consumer grade: measured 1e-14 (filtered), 2e-12
   (per-epoch); the bound is 1e-9.
 """
@@ -44,23 +53,38 @@ def _rel_per_epoch(a, b):
 
 
 def _rel_to_scale(a, b):
+    """Worst |a - b| relative to the largest |a| of each column over the epochs; a column
+    that is zero throughout (an axis-matrix entry that is not a state) must be zero in b."""
     a, b = np.asarray(a), np.asarray(b)
-    return float(np.max(np.abs(a - b) / np.abs(a).max(axis=0)))
+    scale = np.abs(a).max(axis=0)
+    assert np.all(b[:, scale == 0] == 0)
+    return float(np.max(np.abs(a - b)[:, scale > 0] / scale[scale > 0]))
 
 
-def _compare(py, c):
-    """Worst relative difference per quantity over every estimate after the prior. The
-    prior rows: the same sigmas exactly; the biases the pass starts from (zero, or the
-    previous pass's final estimate) to the same tolerance."""
+def _compare(py, c, per_epoch: bool = True):
+    """Worst relative difference per quantity over every estimate after the prior (the
+    biases and their sigmas relative to each epoch's own value, or with per_epoch False
+    to the largest value of their series). The prior rows: the same sigmas exactly; the
+    biases the pass starts from (zero, or the previous pass's final estimate) to the
+    same tolerance."""
     assert np.array_equal(py.t_s, c.t_s)
     np.testing.assert_allclose(c.bias_acc_mps2[0], py.bias_acc_mps2[0], rtol=AGREE, atol=0)
     np.testing.assert_array_equal(py.sigma_bias_gyro_radps[0], c.sigma_bias_gyro_radps[0])
     out = {}
+    rel = _rel_per_epoch if per_epoch else _rel_to_scale
     for name in ("bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
-        out[name] = _rel_per_epoch(getattr(py, name)[1:], getattr(c, name)[1:])
-    for name in ("misalignment_rad", "lever_arm_m", "sigma_misalignment_rad", "sigma_lever_arm_m"):
+        out[name] = rel(getattr(py, name)[1:], getattr(c, name)[1:])
+    for name in ("misalignment_rad", "lever_arm_m", "sigma_misalignment_rad", "sigma_lever_arm_m",
+                 "axis_matrix_acc", "axis_matrix_gyro", "flexure_rad", "sigma_flexure_rad"):
+        assert (getattr(py, name) is None) == (getattr(c, name) is None), name
         if getattr(py, name) is not None:
             out[name] = _rel_to_scale(getattr(py, name)[1:], getattr(c, name)[1:])
+    for name in ("sigma_axis_matrix_acc", "sigma_axis_matrix_gyro"):
+        if getattr(py, name) is not None:       # NaN where an entry is not a state
+            a, b = getattr(py, name)[1:], getattr(c, name)[1:]
+            assert np.array_equal(np.isnan(a), np.isnan(b)), name
+            kept = ~np.isnan(a[0])
+            out[name] = rel(a[:, kept], b[:, kept])
     return out
 
 
@@ -119,6 +143,69 @@ def test_c_kalman_variants(kw):
     worst = _compare(py, c)
     assert max(worst.values()) < AGREE, (kw, samples, worst)
     np.testing.assert_array_equal(py.feedback_at_s, c.feedback_at_s)
+
+
+# ------------------------------------------------------------------ the axis matrices and the flexure
+#: the S4 S-turn record with axis matrices and the flexure (docs/sensor-model.md): sizes
+#: of a consumer-grade triad's, the filter's default flexure model
+M_ACC = np.array([2e-3, -1e-3, 1.5e-3, 5e-4, -4e-4, 3e-4])
+M_GYRO = np.array([1e-3, -2e-3, 5e-4, 6e-4, -3e-4, 2e-4])
+ALL_OPTIONS = dict(estimate_misalignment=True, estimate_lever_arm=True, estimate_scale_factor=True,
+                   estimate_axis_misalignment=True, flexure="gauss-markov")
+
+
+def _s4_axis_flexure(duration_s):
+    return simulate("S4", heading_deg=30.0, grade="consumer", duration_s=duration_s, seed=5,
+                    lever_arm_m=[1.0, -0.5, 0.3], misalignment_rad=[1e-3, -2e-3, 1.5e-3], axis_matrix_acc=M_ACC,
+                    axis_matrix_gyro=M_GYRO, flexure_sigma_rad=1e-3, flexure_freq_hz=2.0, flexure_damping=0.1)
+
+
+def _agree(master, slave, kw):
+    """Python and C on one record, every epoch to AGREE relative to each series' largest
+    value (see the module docstring for why not per epoch here)."""
+    py = kalman_align(master, slave, {"ins": "streaming", **kw}).details
+    c = kalman_align(master, slave, {"backend": "c", **kw}).details
+    assert np.array_equal(py.state_index, c.state_index) and py.passes == c.passes
+    worst = _compare(py, c, per_epoch=False)
+    assert max(worst.values()) < AGREE, worst
+    np.testing.assert_allclose(c.P_final, py.P_final, rtol=1e-9, atol=1e-9 * np.abs(py.P_final).max())
+    return py, c, worst
+
+
+@pytest.mark.slow  # about 4 s: both filters, two passes, 39 states
+def test_c_kalman_39_states_agrees_with_python_on_every_epoch():
+    """Every option on (39 states: mu, the lever arm, M_a, M_g, the flexure), the master's
+    own IMU as the model signal (model_signal), consumer grade, 4 s of the S-turn with
+    feedback: every estimate and sigma on every epoch to AGREE, as for 15 and 21 states
+    (the same rounding argument: the flexure's exponential is scipy's Pade against the C's
+    Taylor series, both to ~1e-15)."""
+    sim = _s4_axis_flexure(4.0)
+    assert sim.master.imu is not None
+    py, c, worst = _agree(sim.master, sim.slave, {"grade": "consumer", **ALL_OPTIONS})
+    assert len(c.state_index) == 39
+    print("\nC vs Python, consumer, 39 states: " + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()))
+
+
+@pytest.mark.slow  # several seconds each: both filters over the record, two passes
+@pytest.mark.parametrize("kw", [
+    {"estimate_scale_factor": True},
+    {"estimate_axis_misalignment": True, "estimate_misalignment": True},
+    {"flexure": "gauss-markov", "estimate_lever_arm": True, "samples": "mean-prev"},
+    {**ALL_OPTIONS, "mode": "feedforward"},
+    {**ALL_OPTIONS, "model_imu": False, "samples": "mean-next"},
+], ids=["scale", "cross+mu", "flexure+lever+mean-prev", "all-feedforward", "all-no-model-imu-mean-next"])
+def test_c_kalman_optional_blocks_agree_with_python(kw):
+    """Each option on its own and with others, the sample meanings, feedforward, and the
+    slave's own corrected samples as the model signal (a master without an IMU): every
+    epoch to AGREE over 10 s."""
+    from aligner.data import MasterData
+
+    kw = dict(kw)
+    samples = kw.pop("samples", "instant")
+    sim = _s4_axis_flexure(10.0)
+    master = sim.master if kw.pop("model_imu", True) else MasterData(sim.master.nav)
+    slave = ImuData(sim.slave.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, samples)
+    _agree(master, slave, {"grade": "consumer", **kw})
 
 
 def test_c_kalman_refuses_batch_ins_and_reports_bad_data():

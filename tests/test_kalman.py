@@ -315,7 +315,7 @@ def test_full_21_state_filter():
     mu = np.array([1e-3, -2e-3, 1.5e-3])
     sim = simulate("S4", heading_deg=30.0, grade="paper", duration_s=60.0, seed=5, lever_arm_m=r, misalignment_rad=mu)
     res = kalman_align(sim.master, sim.slave, {"estimate_lever_arm": True, "estimate_misalignment": True})
-    assert len(res.details.state_index) == S.N_FULL and res.details.passes == 2
+    assert len(res.details.state_index) == S.N_WITH_LEVER_ARM and res.details.passes == 2
     assert all(all(v) for v in res.observable.values())
     for est, sig, truth in ((res.bias_acc_mps2, res.sigma_bias_acc_mps2, sim.truth.bias_acc_mps2),
                             (res.bias_gyro_radps, res.sigma_bias_gyro_radps, sim.truth.bias_gyro_radps),

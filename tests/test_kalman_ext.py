@@ -1,4 +1,4 @@
-"""The Kalman filter's axis matrices and flexure states (aligner.kalman, derive/kalman_ext.py)
+"""The Kalman filter's axis matrices and flexure states (aligner.kalman, derive/kalman.py)
 on the simulator's own records (aligner.sim.simulate with axis_matrix_acc /
 axis_matrix_gyro and flexure_sigma_rad: docs/sensor-model.md sections 1 and 6; the
 grade's noise and its drawn biases)."""
@@ -137,14 +137,9 @@ def test_flexure_discretisation_is_exact():
         assert np.allclose(phi[i] @ p @ phi[i].T + qd[i], p, rtol=1e-12, atol=1e-12 * p.max())
 
 
-def test_c_backend_and_bad_settings_refused():
-    """The C filter keeps the 21-state model: asking it for the new states is refused,
-    naming the setting and the backend; the flexure settings are checked."""
-    rec = make_record("S1", "paper", 2.0, seed=0)
-    for key, on in (("estimate_scale_factor", True), ("estimate_axis_misalignment", True),
-                    ("flexure", "gauss-markov")):
-        with pytest.raises(ValueError, match=f"{key}={on!r} is not available with backend='c'"):
-            run(rec.master, rec.slave, KalmanSettings(grade="paper", backend="c", **{key: on}))
+def test_bad_flexure_settings_refused():
+    """The flexure settings are checked, naming the setting (the C backend runs these
+    states too: tests/test_c_kalman.py)."""
     for key, bad in (("flexure_damping", 0.0), ("flexure_freq_hz", -1.0), ("flexure_sigma_rad", 1.0)):
         with pytest.raises(ValueError, match=key):
             KalmanSettings(**{key: bad})

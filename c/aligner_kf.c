@@ -308,11 +308,11 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
                       const double *wm0, const double *fm1, const double *wm1, double *x, double *p)
 {
     double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fd[ND_MAX * N], gr[N * NW], qc[N * N], qd[N * N];
-    double phi[ND_MAX * N], a[ND_MAX * N], fq[ND_MAX * N], xn[ND_MAX];
+    double phi[ND_MAX * N], a[ND_MAX * N], fq[ND_MAX * N], fdt[ND_MAX * N], xn[ND_MAX];
     double rpy[3], v[3], f[3], w[3], lat, h, dt, half_dt2;
-    int dyn_of[N];
+    int dyn_of[N], nz[N * NW], nzc[N], noisy[N], in_q[N], wset[N];
     const int n = kf->n, nd = kf->n_dyn;
-    int i, j, l, di;
+    int i, j, l, di, u, v2, nq, nw;
     for (i = 0; i < 3; i++) {
         rpy[i] = m0->rpy_rad[i] + 0.5 * aligner_wrap_pi(m1->rpy_rad[i] - m0->rpy_rad[i]);
         v[i] = 0.5 * (m0->v_ned_mps[i] + m1->v_ned_mps[i]);
@@ -389,7 +389,7 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
     for (di = 0; di < nd; di++) {
         dyn_of[kf->dyn[di]] = di;
         for (j = 0; j < n; j++) {
-            fd[di * N + j] = fj[kf->keep[kf->dyn[di]] * N + kf->keep[j]];
+            fd[di * n + j] = fj[kf->keep[kf->dyn[di]] * N + kf->keep[j]];
         }
     }
     for (i = 0; i < n; i++) {
@@ -397,44 +397,92 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
             gr[i * NW + l] = gj[kf->keep[i] * NW + l];
         }
     }
-    /* Qc = G diag(q) G^T */
+    /* Qc = G diag(q) G^T: nonzero only on the rows (and columns) G diag(q) drives, the
+     * noisy states nq (the navigation errors, the biases with a random walk, theta') */
+    nq = 0;
     for (i = 0; i < n; i++) {
-        for (j = 0; j <= i; j++) {
-            double sq = 0.0;
-            for (l = 0; l < NW; l++) {
-                sq += gr[i * NW + l] * kf->cfg.q_psd[l] * gr[j * NW + l];
+        nzc[i] = 0;
+        for (l = 0; l < NW; l++) {
+            if (gr[i * NW + l] != 0.0 && kf->cfg.q_psd[l] != 0.0) {
+                nz[i * NW + nzc[i]++] = l;
             }
-            qc[i * N + j] = sq;
-            qc[j * N + i] = sq;
+        }
+        if (nzc[i]) {
+            noisy[nq++] = i;
+        }
+    }
+    for (u = 0; u < nq; u++) {
+        const int r = noisy[u];
+        for (v2 = 0; v2 <= u; v2++) {
+            const int c = noisy[v2];
+            double sq = 0.0;
+            int c2;
+            for (c2 = 0; c2 < nzc[r]; c2++) {
+                l = nz[r * NW + c2];
+                sq += gr[r * NW + l] * kf->cfg.q_psd[l] * gr[c * NW + l];
+            }
+            qc[r * n + c] = sq;
+            qc[c * n + r] = sq;
         }
     }
     /* Phi's dynamic rows: I + F dt + (F dt)^2 / 2 (F is zero off the dynamic rows) */
+    for (i = 0; i < nd * n; i++) {
+        fdt[i] = fd[i] * dt;
+    }
     for (di = 0; di < nd; di++) {
+        double s2[N];
+        int dl;
         for (j = 0; j < n; j++) {
-            double s2 = 0.0;
-            int dl;
-            for (dl = 0; dl < nd; dl++) {
-                s2 += (fd[di * N + kf->dyn[dl]] * dt) * (fd[dl * N + j] * dt);
+            s2[j] = 0.0;
+        }
+        for (dl = 0; dl < nd; dl++) {
+            const double e = fdt[di * n + kf->dyn[dl]];
+            if (e == 0.0) {
+                continue;
             }
-            phi[di * N + j] = ((kf->dyn[di] == j ? 1.0 : 0.0) + fd[di * N + j] * dt) + s2 / 2;
+            for (j = 0; j < n; j++) {
+                s2[j] += e * fdt[dl * n + j];
+            }
+        }
+        for (j = 0; j < n; j++) {
+            phi[di * n + j] = fdt[di * n + j] + s2[j] / 2;
+        }
+        /* (I + F dt) + (F dt)^2 / 2 on the diagonal, as aligner.kalman.series_discretise */
+        phi[di * n + kf->dyn[di]] = (1.0 + fdt[di * n + kf->dyn[di]]) + s2[kf->dyn[di]] / 2;
+    }
+    /* Qd = Qc dt + (F Qc + Qc F^T) dt^2 / 2: F Qc on its dynamic rows and the noisy
+     * columns; Qd nonzero on the dynamic and the noisy states only (the set w) */
+    for (di = 0; di < nd; di++) {
+        for (v2 = 0; v2 < nq; v2++) {
+            const int c = noisy[v2];
+            double sf = 0.0;
+            for (u = 0; u < nq; u++) {
+                sf += fd[di * n + noisy[u]] * qc[noisy[u] * n + c];
+            }
+            fq[di * n + c] = sf;
         }
     }
-    /* Qd = Qc dt + (F Qc + Qc F^T) dt^2 / 2 (F Qc: its dynamic rows) */
-    for (di = 0; di < nd; di++) {
-        for (j = 0; j < n; j++) {
-            double sf = 0.0;
-            for (l = 0; l < n; l++) {
-                sf += fd[di * N + l] * qc[l * N + j];
-            }
-            fq[di * N + j] = sf;
+    nw = 0;
+    for (i = 0; i < n; i++) {
+        in_q[i] = 0;
+    }
+    for (u = 0; u < nq; u++) {
+        in_q[noisy[u]] = 1;
+    }
+    for (i = 0; i < n; i++) {
+        if (dyn_of[i] >= 0 || in_q[i]) {
+            wset[nw++] = i;
         }
     }
     half_dt2 = dt * dt / 2;
-    for (i = 0; i < n; i++) {
-        for (j = 0; j < n; j++) {
-            const double a_ij = dyn_of[i] >= 0 ? fq[dyn_of[i] * N + j] : 0.0;
-            const double a_ji = dyn_of[j] >= 0 ? fq[dyn_of[j] * N + i] : 0.0;
-            qd[i * N + j] = qc[i * N + j] * dt + (a_ij + a_ji) * half_dt2;
+    for (u = 0; u < nw; u++) {
+        const int r = wset[u];
+        for (v2 = 0; v2 < nw; v2++) {
+            const int c = wset[v2];
+            const double a_rc = dyn_of[r] >= 0 && in_q[c] ? fq[dyn_of[r] * n + c] : 0.0;
+            const double a_cr = dyn_of[c] >= 0 && in_q[r] ? fq[dyn_of[c] * n + r] : 0.0;
+            const double q_rc = in_q[r] && in_q[c] ? qc[r * n + c] : 0.0;
+            qd[r * n + c] = q_rc * dt + (a_rc + a_cr) * half_dt2;
         }
     }
     if (kf->theta >= 0) {
@@ -442,13 +490,12 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
         for (i = 0; i < 3; i++) {
             double pf[4], qf[4];
             const int r[2] = {kf->theta + i, kf->theta + 3 + i};
-            int u, c2;
             flexure_discrete(kf->cfg.flexure_omega_radps[i], kf->cfg.flexure_zeta[i],
                              kf->cfg.q_psd[ALIGNER_KALMAN_STATE_U_FLEX + i], dt, pf, qf);
             for (u = 0; u < 2; u++) {
-                for (c2 = 0; c2 < 2; c2++) {
-                    phi[dyn_of[r[u]] * N + r[c2]] = pf[2 * u + c2];
-                    qd[r[u] * N + r[c2]] = qf[2 * u + c2];
+                for (v2 = 0; v2 < 2; v2++) {
+                    phi[dyn_of[r[u]] * n + r[v2]] = pf[2 * u + v2];
+                    qd[r[u] * n + r[v2]] = qf[2 * u + v2];
                 }
             }
         }
@@ -457,13 +504,13 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
     for (di = 0; di < nd; di++) {
         const double inv_d = 1.0 / kf->d[kf->dyn[di]];
         for (j = 0; j < n; j++) {
-            phi[di * N + j] = phi[di * N + j] * inv_d * kf->d[j];
+            phi[di * n + j] = phi[di * n + j] * inv_d * kf->d[j];
         }
     }
     for (di = 0; di < nd; di++) {
         double sx = 0.0;
         for (j = 0; j < n; j++) {
-            sx += phi[di * N + j] * x[j];
+            sx += phi[di * n + j] * x[j];
         }
         xn[di] = sx;
     }
@@ -473,15 +520,15 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
     /* a = Phi_d. P */
     for (di = 0; di < nd; di++) {
         for (j = 0; j < n; j++) {
-            a[di * N + j] = 0.0;
+            a[di * n + j] = 0.0;
         }
         for (l = 0; l < n; l++) {
-            const double e = phi[di * N + l];
+            const double e = phi[di * n + l];
             if (e == 0.0) {
                 continue;
             }
             for (j = 0; j < n; j++) {
-                a[di * N + j] += e * p[l * N + j];
+                a[di * n + j] += e * p[l * N + j];
             }
         }
     }
@@ -492,24 +539,26 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
         for (dj = 0; dj <= di; dj++) {
             double sp = 0.0;
             for (l = 0; l < n; l++) {
-                sp += a[di * N + l] * phi[dj * N + l];
+                sp += a[di * n + l] * phi[dj * n + l];
             }
             p[i1 * N + kf->dyn[dj]] = sp;
             p[kf->dyn[dj] * N + i1] = sp;
         }
         for (j = 0; j < n; j++) {
             if (dyn_of[j] < 0) {
-                p[i1 * N + j] = a[di * N + j];
-                p[j * N + i1] = a[di * N + j];
+                p[i1 * N + j] = a[di * n + j];
+                p[j * N + i1] = a[di * n + j];
             }
         }
     }
-    /* + Qd, scaled: D^-1 Qd D^-1 (its nonzero entries) */
-    for (i = 0; i < n; i++) {
-        for (j = 0; j < n; j++) {
-            const double q = qd[i * N + j];
+    /* + Qd, scaled: D^-1 Qd D^-1 (its nonzero entries, on the set w) */
+    for (u = 0; u < nw; u++) {
+        const int r = wset[u];
+        for (v2 = 0; v2 < nw; v2++) {
+            const int c = wset[v2];
+            const double q = qd[r * n + c];
             if (q != 0.0) {
-                p[i * N + j] += q / (kf->d[i] * kf->d[j]);
+                p[r * N + c] += q / (kf->d[r] * kf->d[c]);
             }
         }
     }

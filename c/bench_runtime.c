@@ -5,8 +5,10 @@
  *   bench_runtime MASTER.csv SLAVE.csv [MIN_EPOCHS] [--imu-samples S] [--kalman STATES]
  *                 [--stride K] [--feedback-stride F]
  *
- * --kalman 15|18|21 times the Kalman filter (18: with the misalignment) with updates
- * every K epochs (default 10: 10 Hz at 100 Hz) and feedback every F (default 100).
+ * --kalman 15|18|21|33|39 times the Kalman filter (18: with the misalignment, 21: and the
+ * lever arm, 33: and the axis matrices M_a, M_g, 39: and the flexure; the axis matrices'
+ * and the flexure's columns from the slave's own corrected samples, no model IMU) with
+ * updates every K epochs (default 10: 10 Hz at 100 Hz) and feedback every F (default 100).
  *
  * Loads both files (same epochs) into memory, then streams the record through init,
  * one step per epoch, finish and a read of each estimate, again and again until at
@@ -91,6 +93,9 @@ int main(int argc, char **argv)
             kalman = atoi(argv[++i]);
             kcfg.estimate_misalignment = kalman >= 18;
             kcfg.estimate_lever_arm = kalman >= 21;
+            kcfg.estimate_scale_factor = kalman >= 33;
+            kcfg.estimate_axis_misalignment = kalman >= 33;
+            kcfg.flexure = kalman >= 39;
         } else if (strcmp(argv[i], "--stride") == 0 && i + 1 < argc) {
             kcfg.measurement_stride = atol(argv[++i]);
         } else if (strcmp(argv[i], "--feedback-stride") == 0 && i + 1 < argc) {

@@ -1,7 +1,7 @@
 """Speed of the C Kalman filter (c/aligner_kf.c) against the Python filter, and the
 per-sample overhead of the online API (aligner.online).
 
-    python3 benchmarks/c_kalman_bench.py [--epochs 1000000] [--repeats 3]
+    python3 benchmarks/c_kalman_bench.py [--epochs 1000000] [--repeats 3] [--accuracy-only]
 
 Data: S1 paper grade, heading 45 deg, 60 s at 100 Hz (6001 epochs), written to a
 temporary directory as master/slave CSV files. Updates at 10 Hz (velocity + attitude),
@@ -19,7 +19,16 @@ Rows:
 - online: aligner.online.Kalman / Differential (C backend) fed push_master + push_slave
   per epoch and estimate() after each; overhead = its time per epoch minus the C step's.
 Speed-up = the Python filter's CPU time (default INS) / the row's. CPU time on one core;
-the machine is shared, so the wall clock is longer.
+the machine is shared, so the wall clock is longer. The states: 15, 21 (mu and the lever
+arm) and 39 (also M_a, M_g and the flexure; c/bench_runtime --kalman 39 evaluates their
+columns with the slave's own samples, the Python rows with the master's IMU).
+
+Accuracy (also alone with --accuracy-only): the C backend against the Python filter with
+the same INS (ins="streaming") on the 39-state model, every estimate of every epoch:
+S4 S-turn, consumer grade, 20 s at 100 Hz with the axis matrices (M_a entries 0.5 to 2
+mrad, M_g 0.2 to 2 mrad) and a 1 mrad, 2 Hz flexure simulated, two passes. Per quantity
+the largest |C - Python| over all epochs and entries, and that relative to the largest
+|Python| of its entry's series (tests/test_c_kalman.py holds this to 1e-9).
 """
 from __future__ import annotations
 
@@ -37,6 +46,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+
+import numpy as np  # noqa: E402
 
 import aligner  # noqa: E402
 from aligner import online  # noqa: E402
@@ -76,11 +87,61 @@ def _feed(est, sim):
     est.finish()
 
 
+#: every option of the one state: 39 states
+ALL_OPTIONS = dict(estimate_misalignment=True, estimate_lever_arm=True, estimate_scale_factor=True,
+                   estimate_axis_misalignment=True, flexure="gauss-markov")
+STATES = {15: {}, 21: {"estimate_misalignment": True, "estimate_lever_arm": True}, 39: ALL_OPTIONS}
+
+
+def accuracy():
+    """The accuracy table (module docstring): rows (quantity, max |C - Python|, relative)."""
+    from aligner.kalman import kalman_align
+
+    m_acc = [2e-3, -1e-3, 1.5e-3, 5e-4, -4e-4, 3e-4]
+    m_gyro = [1e-3, -2e-3, 5e-4, 6e-4, -3e-4, 2e-4]
+    sim = simulate("S4", heading_deg=30.0, grade="consumer", duration_s=20.0, seed=5, lever_arm_m=[1.0, -0.5, 0.3],
+                   misalignment_rad=[1e-3, -2e-3, 1.5e-3], axis_matrix_acc=m_acc, axis_matrix_gyro=m_gyro,
+                   flexure_sigma_rad=1e-3, flexure_freq_hz=2.0, flexure_damping=0.1)
+    kw = {"grade": "consumer", **ALL_OPTIONS}
+    py = kalman_align(sim.master, sim.slave, {"ins": "streaming", **kw}).details
+    c = kalman_align(sim.master, sim.slave, {"backend": "c", **kw}).details
+    assert np.array_equal(py.t_s, c.t_s) and len(c.state_index) == 39
+    rows = []
+    for name in ("bias_acc_mps2", "bias_gyro_radps", "misalignment_rad", "lever_arm_m", "axis_matrix_acc",
+                 "axis_matrix_gyro", "flexure_rad", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps",
+                 "sigma_misalignment_rad", "sigma_lever_arm_m", "sigma_axis_matrix_acc", "sigma_axis_matrix_gyro",
+                 "sigma_flexure_rad"):
+        a, b = getattr(py, name)[1:], getattr(c, name)[1:]
+        diff = np.abs(a - b)
+        scale = np.abs(a).max(axis=0)
+        rows.append((name, float(diff.max()), float((diff / scale).max())))
+    p_rel = float(np.abs(py.P_final - c.P_final).max() / np.abs(py.P_final).max())
+    return rows, len(py.t_s) - 1, py.passes, p_rel
+
+
+def print_accuracy():
+    rows, n_epochs, passes, p_rel = accuracy()
+    print(f"accuracy, 39 states: C backend vs Python (ins=\"streaming\"), S4 consumer grade with axis matrices and "
+          f"flexure, 20 s at 100 Hz, {n_epochs} update epochs, {passes} passes")
+    print()
+    print("| quantity | max abs difference, all epochs | relative to its series' largest value |")
+    print("|---|---|---|")
+    for name, d, r in rows:
+        print(f"| {name} | {d:.1e} | {r:.1e} |")
+    print(f"| P_final (39 x 39) | | {p_rel:.1e} (of its largest entry) |")
+    print()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--epochs", type=int, default=1_000_000, help="epochs stepped per C timing run (>= 1e6)")
     ap.add_argument("--repeats", type=int, default=3, help="timing runs per row")
+    ap.add_argument("--accuracy-only", action="store_true", help="only the 39-state accuracy table")
     args = ap.parse_args(argv)
+    if args.accuracy_only:
+        print("command: python3 benchmarks/c_kalman_bench.py --accuracy-only")
+        print_accuracy()
+        return
 
     sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1)
     n = len(sim.slave.t_s)
@@ -95,7 +156,7 @@ def main(argv=None):
                                f"{build}/bench_runtime"], capture_output=True, text=True)
         if proc.returncode != 0:
             sys.exit(f"building c/bench_runtime failed:\n{proc.stdout}{proc.stderr}")
-        for states in (15, 21):
+        for states in STATES:
             runs = []
             for _ in range(args.repeats):
                 out = subprocess.run([str(build / "bench_runtime"), str(mpath), str(spath), str(args.epochs),
@@ -106,7 +167,7 @@ def main(argv=None):
             c_ns[states] = runs
 
     rows = []
-    for states, kw in ((15, {}), (21, {"estimate_misalignment": True, "estimate_lever_arm": True})):
+    for states, kw in STATES.items():
         kw = {"passes": 1, "grade": "paper", **kw}   # the grade given: the filter is timed, not a noise pass
         t_py = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="kalman", **kw), args.repeats)
         t_pys = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="kalman", ins="streaming", **kw),
@@ -140,6 +201,7 @@ def main(argv=None):
     for what, cpu, ref in rows:
         print(f"| {what:{wd}s} | {cpu / n * 1e6:9.2f} | {cpu * 1e3:9.1f} | {ref / cpu:7.1f}x |")
     print()
+    print_accuracy()
     best21 = min(c_ns[21])
     verdict = "meets" if best21 < 5000 else "MISSES"
     print(f"C Kalman filter, 21 states, 10 Hz updates: {best21 / 1e3:.2f} us per IMU epoch of CPU time, {verdict} "

@@ -215,7 +215,7 @@ def test_flexure_stationary_std_and_frequency():
 
 @pytest.mark.parametrize("samples", ["instant", "mean-prev"])
 def test_flexure_matches_the_reference_formulas(samples):
-    """The reference formulas (the Kalman filter's model, derive/kalman_ext.py) f_s = (I +
+    """The reference formulas (the Kalman filter's model, derive/kalman.py) f_s = (I +
     M_a) R f, w_s = (I + M_g)(R w + theta'), R = exp(-[theta x]); with the simulator's own
     theta that is its record, the gyro to the J_r - I term (< |theta| |theta'| / 2, and
     at second order in the interval mean)."""

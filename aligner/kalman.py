@@ -208,7 +208,7 @@ ATTITUDE_FORMS = get_args(KS.AttitudeForm)
 #: before the first feedback exceeds this, rad: the neglected second-order terms are then
 #: ~ eps b ~ (1e-2 rad) b, which the consumer-grade runs show as NEES far above its band
 LINEAR_LIMIT_RAD = 1e-2
-#: at most this many IMU steps of Phi/Qd (21x21 each) are formed at once (memory ~ 15 MB)
+#: at most this many IMU steps of F (39x39), G and Phi, Qd (n x n) are formed at once (~25 MB per 39x39 array)
 _BLOCK_STEPS = 2000
 
 

@@ -167,20 +167,26 @@ def main(argv=None):
             c_ns[states] = runs
 
     rows = []
+    from aligner.kalman import KalmanSettings, run
+
     for states, kw in STATES.items():
         kw = {"passes": 1, "grade": "paper", **kw}   # the grade given: the filter is timed, not a noise pass
-        t_py = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="kalman", **kw), args.repeats)
-        t_pys = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="kalman", ins="streaming", **kw),
-                          1)
-        t_cb = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="kalman", backend="c", **kw),
-                         args.repeats)
+        if states < 39:
+            call, what = (lambda **k: aligner.estimate(sim.master, sim.slave, method="kalman", **kw, **k)), \
+                "aligner.estimate(...{})"
+        else:   # on S1's level flight M and the biases are one unknown: estimate()'s result flags them all
+            call, what = (lambda **k: run(sim.master, sim.slave, KalmanSettings(**kw, **k))), \
+                "aligner.kalman.run(...{}) (the filter; S1 determines no M)"
+        t_py = _cpu_time(call, args.repeats)
+        t_pys = _cpu_time(lambda: call(ins="streaming"), 1)
+        t_cb = _cpu_time(lambda: call(backend="c"), args.repeats)
         best = min(c_ns[states])
         rows += [
             (f"C step, {states} states: c/bench_runtime --kalman {states}, {stepped} epochs, best of "
              f"{len(c_ns[states])} (median {statistics.median(c_ns[states]):.0f} ns)", best * 1e-9 * n, t_py),
-            (f'C backend, {states} states: aligner.estimate(..., backend="c")', t_cb, t_py),
-            (f"Python, {states} states: aligner.estimate(...) (batch INS, default)", t_py, t_py),
-            (f'Python, {states} states: aligner.estimate(..., ins="streaming")', t_pys, t_py),
+            (f"C backend, {states} states: " + what.format(', backend="c"'), t_cb, t_py),
+            (f"Python, {states} states: " + what.format("") + " (batch INS, default)", t_py, t_py),
+            (f"Python, {states} states: " + what.format(', ins="streaming"'), t_pys, t_py),
         ]
     kal = (lambda: _feed(online.Kalman({"passes": 1, "grade": "paper"}, rate_hz=100.0, backend="c"), sim))
     dif = (lambda: _feed(online.Differential(None, rate_hz=100.0, backend="c"), sim))

@@ -6,7 +6,7 @@ here), plus three folders outside aligner/ mapped in:
     aligner.csrc         <- c/                 the C runtime's sources (package data)
     aligner.generated_c  <- generated/c        the C code derive/ emits (package data)
 
-The C sources travel in the wheel so that aligner.c_backend can compile them on first
+The C sources travel in the wheel so that aligner.runtime.c_backend can compile them on first
 use (into a per-user cache) from an installed package as from a checkout. Everything
 else about the project is in pyproject.toml.
 """

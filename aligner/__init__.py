@@ -9,19 +9,18 @@ import importlib
 
 __version__ = "0.1.0"
 
-# The function shares its name with its module; binding it here, after the submodule
-# import has set the attribute, makes `aligner.misalignment(...)` the function.
-# Same for estimate (aligner/estimate.py defines estimate()); the module is light (numpy only).
-from .estimate import estimate  # noqa: E402, F401
-from .misalignment import misalignment  # noqa: E402, F401
+# The two functions are bound here at import (both modules are light: numpy only), so
+# that `aligner.estimate(...)` and `aligner.misalignment(...)` are the functions.
+from .core.misalignment import misalignment  # noqa: E402, F401
+from .estimators.estimate import estimate  # noqa: E402, F401
 
 # public name -> module that defines it (imported on first use)
 _API = {
-    "integrate": "aligner.ins",
-    "load_master": "aligner.io",
-    "load_imu": "aligner.io",
-    "estimate": "aligner.estimate",
-    "simulate": "aligner.sim",
+    "integrate": "aligner.core.ins",
+    "load_master": "aligner.io.csv_files",
+    "load_imu": "aligner.io.csv_files",
+    "estimate": "aligner.estimators.estimate",
+    "simulate": "aligner.sim.simulator",
 }
 
 __all__ = sorted([*_API, "misalignment"])

@@ -30,7 +30,7 @@ Contract:
   online estimators run the streaming INS). What the batch method measures from the
   record is required here (the Kalman filter's noise and bias prior without a grade,
   and the master's errors sigma_velocity_mps, sigma_attitude_rad, sigma_position_m) or
-  taken by a rule the batch shares (passes=None: aligner.kalman.automatic_passes, refused
+  taken by a rule the batch shares (passes=None: aligner.estimators.kalman.automatic_passes, refused
   where it picks two; the IMU step: 1 / rate_hz for the median step); docs/online.md
   ("One answer") lists them. estimate() returns the latest epoch estimated so far: the differential method
   estimates epoch k when sample k+1 arrives (central differences); the Kalman filter at
@@ -49,9 +49,15 @@ from typing import Any
 
 import numpy as np
 
-from .columns import INSTANT, MEAN_PREV
-from .data import ImuData, MasterData, NavSolution
-from .errors import refuse
+from .core.columns import INSTANT, MEAN_PREV
+from .core.data import ImuData, MasterData, NavSolution
+from .core.errors import refuse
+from .diagnostics.consistency import CORRELATION_LAGS, correction_factor
+from .generated import kalman_state as S
+from .generated.kalman_state import B_G
+from .runtime import c_backend
+from .runtime.c_backend import SAMPLES, require_wgs84
+from .runtime.c_kalman import D3, Estimate, Imu, KfEstimate, Nav, error_message, library, make_config
 
 __all__ = ["Differential", "Kalman", "OnlineEstimate"]
 
@@ -86,7 +92,7 @@ def _vec3(name, v) -> tuple:
 
 def _c_available() -> bool:
     try:
-        from . import c_kalman
+        from .runtime import c_kalman
         c_kalman.library()
         return True
     except (OSError, RuntimeError):
@@ -113,8 +119,6 @@ class _Online:
         raise NotImplementedError
 
     def __init__(self, rate_hz: float, imu_samples: str, backend: str | None):
-        from .c_backend import SAMPLES, require_wgs84
-
         if isinstance(rate_hz, bool) or not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz)
                                              and rate_hz > 0):
             raise ValueError(f"rate_hz (the slave IMU's nominal rate, Hz) must be a positive number, got {rate_hz!r}")
@@ -229,19 +233,15 @@ class _Online:
         return MasterData(nav), slave
 
     def _raise_c(self, rc: int, s) -> None:
-        from .c_kalman import error_message
-
         raise ValueError(f"{self.method}: sample at t = {s[0]!r} s refused by the C runtime: {error_message(rc)}")
 
     @staticmethod
     def _structs(s, m):
-        from .c_kalman import D3, Imu, Nav
-
         return Imu(s[0], D3(*s[1]), D3(*s[2])), Nav(m[0], D3(*m[1]), D3(*m[2]), m[3], m[4], m[5])
 
 
 class Differential(_Online):
-    """The differential method online (aligner.differential; the C runtime
+    """The differential method online (aligner.estimators.differential; the C runtime
     c/aligner_runtime.c). settings: DifferentialSettings fields (a dict or the
     dataclass; differentiator "central", solve "nonlinear" or "linear", the feedback
     interval at least 3 samples, ins "streaming": left out of a dict it is); rate_hz: the slave IMU's nominal rate (the noise
@@ -251,7 +251,7 @@ class Differential(_Online):
     method = "online differential"
 
     def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = INSTANT, backend: str | None = None):
-        from .differential import DifferentialSettings
+        from .estimators.differential import DifferentialSettings
 
         if settings is None:
             s = DifferentialSettings(ins="streaming")
@@ -278,9 +278,6 @@ class Differential(_Online):
         self._tracked = 0                   # rows the tracker has seen
 
     def _c_step(self, s, m) -> None:
-        from . import c_backend
-        from .c_kalman import library
-
         lib = library()
         imu, nav = self._structs(s, m)
         if self._rt is None:
@@ -300,8 +297,6 @@ class Differential(_Online):
         self._collect(rc)
 
     def _collect(self, count: int) -> None:
-        from .c_kalman import Estimate, library
-
         lib = library()
         e = Estimate()
         for back in range(count - 1, -1, -1):
@@ -310,8 +305,6 @@ class Differential(_Online):
                                   np.r_[e.raw_acc_mps2[:], e.raw_gyro_radps[:]], e.tau_s))
 
     def _c_finish(self) -> None:
-        from .c_kalman import error_message, library
-
         rc = library().aligner_runtime_finish(self._rt)
         if rc < 0:
             raise ValueError(f"{self.method}: finish: {error_message(rc)}")
@@ -328,7 +321,7 @@ class Differential(_Online):
         return self._with_sigma(rows)
 
     def _python_rows(self):
-        from .differential import minimum_duration_s, run
+        from .estimators.differential import minimum_duration_s, run
 
         n = len(self._records)
         s = self.settings
@@ -362,10 +355,10 @@ class Differential(_Online):
 
 
 class _SigmaTracker:
-    """The differential method's sigma (aligner.differential: noise_density and
+    """The differential method's sigma (aligner.estimators.differential: noise_density and
     filtered_sigma), as running sums over the estimates so far: the Allan variance of the
     per-epoch estimates at the method's cluster length, corrected for their correlation
-    (estimates_density: aligner.consistency.allan_correction, its autocovariances from
+    (estimates_density: aligner.diagnostics.consistency.allan_correction, its autocovariances from
     running lagged products, shifted by the first estimate so that large biases do not
     cancel digits); for filter "mean", density /
     sqrt(window) with the window the estimator reports (its memory); for "lowpass", the
@@ -373,8 +366,7 @@ class _SigmaTracker:
     density^2 g_k) and the zero start's lag |y| P / (1 - P), P = prod a_k."""
 
     def __init__(self, settings, step_s: float):
-        from .consistency import CORRELATION_LAGS
-        from .differential import NOISE_CLUSTER_S
+        from .estimators.differential import NOISE_CLUSTER_S
 
         self.s = settings
         self.h = step_s
@@ -456,9 +448,7 @@ class _SigmaTracker:
 
 
     def _correction(self) -> np.ndarray:
-        """allan_correction (aligner.consistency) of the estimates so far, from the sums."""
-        from .consistency import CORRELATION_LAGS, correction_factor
-
+        """allan_correction (aligner.diagnostics.consistency) of the estimates so far, from the sums."""
         q, n, m = CORRELATION_LAGS, self.n, self.m
         nb = self.n_diff + 1
         if n < 4 or nb < 3 or m <= q or n <= 4 * q:
@@ -477,7 +467,7 @@ class _SigmaTracker:
 
 
 class Kalman(_Online):
-    """The Kalman filter online (aligner.kalman; the C runtime c/aligner_kf.c), one pass
+    """The Kalman filter online (aligner.estimators.kalman; the C runtime c/aligner_kf.c), one pass
     (passes must be 1, or None where the batch filter's automatic choice is one pass).
     settings: KalmanSettings fields (a dict or the dataclass), the master's errors
     (sigma_velocity_mps, sigma_attitude_rad, sigma_position_m) among them; rate_hz: the slave IMU's nominal rate (the update and feedback strides
@@ -487,7 +477,7 @@ class Kalman(_Online):
     method = "online kalman"
 
     def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = INSTANT, backend: str | None = None):
-        from .kalman import KalmanSettings
+        from .estimators.kalman import KalmanSettings
 
         if settings is None:
             s = KalmanSettings()
@@ -500,7 +490,7 @@ class Kalman(_Online):
         if s.ins == "batch":
             refuse("ins='batch'", "to the online Kalman filter (it runs the streaming, causal INS; the batch INS "
                    "needs the whole record)")
-        from .kalman import MEASUREMENT_NOISE_NAMES, NO_GRADE_NEEDS
+        from .estimators.kalman import MEASUREMENT_NOISE_NAMES, NO_GRADE_NEEDS
 
         missing = [k for k in NO_GRADE_NEEDS if getattr(s, k) is None]
         if s.grade is None and missing:
@@ -519,11 +509,10 @@ class Kalman(_Online):
         self._refuse_two_passes()
 
     def _refuse_two_passes(self) -> None:
-        """passes=None: the batch filter's automatic choice (aligner.kalman.automatic_passes,
+        """passes=None: the batch filter's automatic choice (aligner.estimators.kalman.automatic_passes,
         with the first feedback one feedback interval in) must be one pass; where it is
         two, the online filter (one pass) would not give the batch's answer: refused."""
-        from .generated.kalman_state import B_G
-        from .kalman import automatic_passes, filter_constants
+        from .estimators.kalman import automatic_passes, filter_constants
 
         s = self.settings
         if s.passes is not None:
@@ -546,15 +535,13 @@ class Kalman(_Online):
         self._fc = None
 
     def _constants(self, m):
-        from .kalman import filter_constants
+        from .estimators.kalman import filter_constants
 
         if self._fc is None:
             self._fc = filter_constants(self.settings, 1.0 / self.rate_hz, m[3], m[5])
         return self._fc
 
     def _c_step(self, s, m) -> None:
-        from .c_kalman import library, make_config
-
         lib = library()
         imu, nav = self._structs(s, m)
         if self._kf is None:
@@ -577,15 +564,11 @@ class Kalman(_Online):
             self._read()
 
     def _read(self) -> None:
-        from .c_kalman import KfEstimate, library
-
         e = KfEstimate()
         library().aligner_kf_read(self._kf, ctypes.byref(e))
         self._latest = (e.epoch, e.t_s, np.array(e.x[:]), np.array(e.sigma[:]))
 
     def _c_finish(self) -> None:
-        from .c_kalman import error_message, library
-
         rc = library().aligner_kf_finish(self._kf)
         if rc < 0:
             raise ValueError(f"{self.method}: finish: {error_message(rc)}")
@@ -597,7 +580,6 @@ class Kalman(_Online):
         row = self._python_row() if self.backend == "python" else self._latest
         if row is None:
             return None
-        from .generated import kalman_state as S
 
         k, t, x, sig = row
         has_mu, has_r = bool(self.settings.estimate_misalignment), bool(self.settings.estimate_lever_arm)
@@ -612,8 +594,7 @@ class Kalman(_Online):
     def _python_row(self):
         """The Python filter (streaming INS, one pass) over the record so far; its latest
         row the C filter would have produced by now."""
-        from .generated import kalman_state as S
-        from .kalman import run, state_index
+        from .estimators.kalman import run, state_index
 
         n = len(self._records)
         if n == 0:

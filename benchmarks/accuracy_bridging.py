@@ -1,6 +1,6 @@
 """What bridging drop-outs is worth: estimates on a clean record, the same with 5 % of the
 slave's interval-mean samples dropped (single drop-outs, the longer steps used as they
-are), and that record conditioned by aligner.gaps.condition (the missing means put back).
+are), and that record conditioned by aligner.records.gaps.condition (the missing means put back).
 
     python3 -m benchmarks.accuracy_bridging [--seeds 4] [--methods differential,kalman]
 
@@ -23,8 +23,8 @@ import warnings
 
 import numpy as np
 
-from aligner.gaps import condition
-from aligner.sim import simulate
+from aligner.records.gaps import condition
+from aligner.sim.simulator import simulate
 
 #: fraction of the slave's samples dropped (isolated single drop-outs)
 DROPPED = 0.05
@@ -32,9 +32,9 @@ DROPPED = 0.05
 
 def run(method: str, master, slave):
     """The method on one record as it is: its estimate_segment when it has one (so that
-    aligner.segments does not condition the raw record), else its estimate function."""
-    from aligner.estimate import method_function
-    from aligner.settings import settings_class
+    aligner.records.segments does not condition the raw record), else its estimate function."""
+    from aligner.core.settings import settings_class
+    from aligner.estimators.estimate import method_function
 
     fn = method_function(method)
     seg = getattr(sys.modules[fn.__module__], "estimate_segment", None)

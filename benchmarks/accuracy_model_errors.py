@@ -6,14 +6,14 @@ differential method, and whether its consistency check flags it.
 Paper grade, heading 0, 60 s at 100 Hz, seed 1; each row one model error in the
 simulated slave that the differential method assumes absent. Prints the worst relative
 error of the accelerometer and gyro biases, per axis, and the result's consistency
-statistic with its band (aligner.consistency).
+statistic with its band (aligner.diagnostics.consistency).
 """
 from __future__ import annotations
 
 import numpy as np
 
 import aligner
-from aligner.sim import simulate
+from aligner.sim.simulator import simulate
 
 CASES = (
     ("none", "S1", {}),

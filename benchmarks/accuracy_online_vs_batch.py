@@ -34,10 +34,10 @@ import numpy as np
 
 import aligner
 from aligner import online
-from aligner.io import load_imu, load_master
-from aligner.kalman import MEASUREMENT_NOISE_NAMES
-from aligner.plausibility import PlausibilityWarning
-from aligner.sim import simulate
+from aligner.estimators.kalman import MEASUREMENT_NOISE_NAMES
+from aligner.io.csv_files import load_imu, load_master
+from aligner.records.plausibility import PlausibilityWarning
+from aligner.sim.simulator import simulate
 from benchmarks.harness import write_record
 
 ROOT = Path(__file__).resolve().parent.parent

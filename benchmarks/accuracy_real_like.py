@@ -60,8 +60,8 @@ import time
 import numpy as np
 
 import aligner
-from aligner.data import MasterData, NavSolution
-from aligner.sim import simulate
+from aligner.core.data import MasterData, NavSolution
+from aligner.sim.simulator import simulate
 
 METHODS = ("differential", "windowed", "imu", "kalman")
 GRADES = ("paper", "tactical")

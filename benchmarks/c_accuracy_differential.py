@@ -13,8 +13,8 @@ import warnings
 import numpy as np
 
 import aligner
-from aligner import columns as C
-from aligner.sim import simulate
+from aligner.core import columns as C
+from aligner.sim.simulator import simulate
 
 
 def main() -> None:

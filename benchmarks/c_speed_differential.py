@@ -12,9 +12,9 @@ Rows of the table:
   timed. Best and median of --repeats runs.
 - C backend: aligner.estimate(master, slave, backend="c") -- the whole Python call
   (common epochs, the C run through ctypes, sigma and the result built in Python).
-- C binding alone: aligner.c_backend.run (arrays in, arrays out).
+- C binding alone: aligner.runtime.c_backend.run (arrays in, arrays out).
 - Python API: aligner.estimate(master, slave) with the default batch INS, and with
-  ins="streaming" (the C runtime's algorithm in Python, aligner/streaming.py).
+  ins="streaming" (the C runtime's algorithm in Python, aligner/runtime/streaming.py).
 Speed-up = Python API (default) time per record / that row's time per record. Times
 are the best of --repeats calls after one warm-up call (which also builds the
 library on first use).
@@ -30,8 +30,8 @@ import time
 from pathlib import Path
 
 import aligner
-from aligner import c_backend
-from aligner.sim import simulate
+from aligner.runtime import c_backend
+from aligner.sim.simulator import simulate
 from benchmarks.harness import load_average, machine_line, write_record
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -92,7 +92,7 @@ def main(argv=None):
     rows = [
         (f"C step: c/bench_runtime, {stepped} epochs, best of {len(ns)} (median {statistics.median(ns):.0f} ns)",
          t_step),
-        ("C binding alone: aligner.c_backend.run", t_run),
+        ("C binding alone: aligner.runtime.c_backend.run", t_run),
         ('C backend: aligner.estimate(..., backend="c")', t_cb),
         ("Python API: aligner.estimate(...) (batch INS, default)", t_py),
         ('Python API: aligner.estimate(..., ins="streaming")', t_pys),

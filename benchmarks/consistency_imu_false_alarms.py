@@ -38,7 +38,7 @@ import warnings
 import numpy as np
 
 from aligner import estimate
-from aligner.sim import simulate
+from aligner.sim.simulator import simulate
 
 GRADE = "tactical"
 #: the expected false-alarm rate of an upper-only check at a 95 % two-sided band
@@ -73,7 +73,7 @@ def one(seed: int, duration_s: float, noise: str, gap: str, matrices: str, scena
 
 def checks() -> None:
     """The --checks lines (module docstring)."""
-    from aligner.grades import noise_densities
+    from aligner.core.grades import noise_densities
 
     both = dict(estimate_scale_factor=True, estimate_axis_misalignment=True, grade=GRADE)
     for samples in ("instant", "mean-prev"):

@@ -1,18 +1,18 @@
-"""Peak memory and time of the chunked CSV reader alone (aligner.chunks) against the
+"""Peak memory and time of the chunked CSV reader alone (aligner.records.chunks) against the
 record length: bounded, and independent of the length.
 
     python3 -m benchmarks.cost_chunks_reader [--hours 0.1,1,10] [--data /tmp/aligner-chunks-mem]
         [--segment-s 300] [--regenerate]
 
-Records: a master file (aligner.columns.MASTER_NAV plus the master IMU, 16 columns) and a
-slave file (aligner.columns.IMU, 7 columns) at 100 Hz, written here a block at a time
-(synthetic values inside every range aligner.io checks: the reader does not look at the
+Records: a master file (aligner.core.columns.MASTER_NAV plus the master IMU, 16 columns) and a
+slave file (aligner.core.columns.IMU, 7 columns) at 100 Hz, written here a block at a time
+(synthetic values inside every range aligner.io.csv_files checks: the reader does not look at the
 physics), generated once into --data. Each length is read by its own child process,
 
     CsvRecord(master, slave).windows(segment_s)   (every window, every check)
 
 and the child's own rusage (os.wait4) gives its peak RSS; wall time around it. For
-comparison the same child reading both files whole with aligner.io.load_master /
+comparison the same child reading both files whole with aligner.io.csv_files.load_master /
 load_imu is run for the shortest length. Floors checked (exit code 1 if one fails):
 peak RSS of the reader below RSS_FLOOR_MB on every length, and its growth from the
 shortest to the longest length below RSS_GROWTH_MB.
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aligner import columns as C
+from aligner.core import columns as C
 
 RATE_HZ = 100.0
 BLOCK_ROWS = 200_000
@@ -37,8 +37,8 @@ RSS_GROWTH_MB = 20.0
 
 CHILD = """
 import sys, time
-from aligner.chunks import CsvRecord
-from aligner.io import load_imu, load_master
+from aligner.records.chunks import CsvRecord
+from aligner.io.csv_files import load_imu, load_master
 mode, master, slave, segment_s = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
 rows = 0
 if mode == "chunks":
@@ -106,7 +106,7 @@ def main() -> int:
     h0 = hours[0]
     pm, ps = data / f"master-{h0:g}h.csv", data / f"slave-{h0:g}h.csv"
     wall, rss, n = run_child("whole", pm, ps, args.segment_s)
-    print(f"whole   {h0:6g} h {n:9d} rows (aligner.io loaders, for comparison): {wall:7.1f} s, peak RSS {rss:7.1f} MB")
+    print(f"whole   {h0:6g} h {n:9d} rows (aligner.io.csv_files loaders, for comparison): {wall:7.1f} s, peak RSS {rss:7.1f} MB")
     peak = [r[4] for r in rows]
     ok = max(peak) < RSS_FLOOR_MB and peak[-1] - peak[0] < RSS_GROWTH_MB
     print(f"reader peak RSS {min(peak):.1f} .. {max(peak):.1f} MB over {hours[0]:g} .. {hours[-1]:g} h "

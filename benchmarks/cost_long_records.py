@@ -39,7 +39,7 @@ import sys
 import time
 from pathlib import Path
 
-from aligner.columns import (
+from aligner.core.columns import (
     RESULT_BIAS_ACC,
     RESULT_BIAS_GYRO,
     RESULT_SIGMA_ACC,
@@ -48,7 +48,7 @@ from aligner.columns import (
 
 METHODS = ("differential", "windowed", "imu", "kalman")
 #: the `aligner` command, run by this interpreter (the checkout's package, as `aligner` would)
-ALIGNER = [sys.executable, "-c", "import sys; from aligner.cli import main; sys.exit(main())"]
+ALIGNER = [sys.executable, "-c", "import sys; from aligner.cli.main import main; sys.exit(main())"]
 UNITS_S = {"s": 1.0, "m": 60.0, "h": 3600.0}
 RSS_FLOOR_MB = 500.0
 HOUR_FLOOR_S = 60.0

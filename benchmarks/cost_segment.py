@@ -1,4 +1,4 @@
-"""What one segment costs (aligner.segments: long records are cut every segment_s = 300 s
+"""What one segment costs (aligner.records.segments: long records are cut every segment_s = 300 s
 and the slave INS restarts from the master at each cut), in a fresh process.
 
     python3 -m benchmarks.cost_segment estimate kalman paper          # one 300-s 100-Hz segment
@@ -12,7 +12,7 @@ line: wall and CPU time of the estimate, s (with --repeat, of each run: the firs
 carries the one-time imports, ~2 s, and a C build if the sources changed; CPU time is
 the steadier figure on a shared machine); peak RSS of the process (resource.getrusage, the
 simulation included) and the RSS before the estimate, MB; the bias errors over sigma.
-vertical: integrates the slave IMU open loop (aligner.ins.integrate from the master's
+vertical: integrates the slave IMU open loop (aligner.core.ins.integrate from the master's
 state at t0, no feedback) over the record and prints the vertical channel's velocity
 and height errors at the end, with the horizontal ones for comparison.
 
@@ -56,12 +56,12 @@ def main() -> None:
     a = ap.parse_args()
     warnings.simplefilter("ignore")
     import aligner
-    from aligner.sim import simulate
+    from aligner.sim.simulator import simulate
 
     grade = a.args[-1]
     sim = simulate("S4", heading_deg=30.0, grade=grade, duration_s=a.duration, rate_hz=a.rate, seed=1)
     if a.what == "vertical":
-        from aligner.ins import integrate
+        from aligner.core.ins import integrate
 
         nav = sim.master.nav
         sol = integrate(sim.slave.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, nav.at(0),
@@ -72,7 +72,7 @@ def main() -> None:
                "open_loop_dv_east_mps": float(dv[1])}
         if a.feedback:
             # with feedback the slave INS restarts every interval: its largest error in between
-            from aligner.differential import DifferentialSettings, run
+            from aligner.estimators.differential import DifferentialSettings, run
 
             d = run(sim.master, sim.slave, DifferentialSettings(feedback_interval_s=a.feedback))
             out.update({"feedback_interval_s": a.feedback, "max_abs_dv_down_mps": float(np.abs(d.dv_mps[:, 2]).max()),

@@ -3,9 +3,9 @@
     python3 -m benchmarks.cost_segment_imu [--samples mean-prev] [--all-unknowns] [--segments 12]
 
 Simulates one 300-s 100-Hz segment (S4, tactical grade) and writes it to a temporary
-pickle; a fresh process then loads it and runs aligner.imu_to_imu.estimate_segment on it
+pickle; a fresh process then loads it and runs aligner.estimators.imu_to_imu.estimate_segment on it
 `--segments` times (the cost of a 1-h record of 12 segments, 300 s each, combined by
-aligner.segments.combine), reporting wall and CPU time and the peak RSS of that process
+aligner.records.segments.combine), reporting wall and CPU time and the peak RSS of that process
 (resource.getrusage: the record, the imports and the estimate, not the simulator).
 """
 from __future__ import annotations
@@ -25,9 +25,9 @@ from benchmarks.harness import REPO
 def _child(path: str, segments: int, all_unknowns: bool) -> None:
     import scipy.stats  # noqa: F401  (the consistency check's import: not the estimate's cost)
 
-    from aligner.imu_to_imu import estimate_segment
-    from aligner.segments import combine
-    from aligner.settings import ImuSettings
+    from aligner.core.settings import ImuSettings
+    from aligner.estimators.imu_to_imu import estimate_segment
+    from aligner.records.segments import combine
 
     with open(path, "rb") as fh:
         master, slave = pickle.load(fh)
@@ -56,7 +56,7 @@ def main() -> None:
     if a.child:
         _child(a.child, a.segments, a.all_unknowns)
         return
-    from aligner.sim import simulate
+    from aligner.sim.simulator import simulate
 
     sim = simulate("S4", grade="tactical", seed=1, duration_s=300.0, rate_hz=100.0, imu_samples=a.samples)
     with tempfile.NamedTemporaryFile(suffix=".pkl", delete=False) as fh:

@@ -1,5 +1,5 @@
 """Peak memory and wall time of the windowed method on one segment (a long record is
-processed a segment, segment_s = 300 s by default, at a time: aligner.segments).
+processed a segment, segment_s = 300 s by default, at a time: aligner.records.segments).
 
     python3 -m benchmarks.cost_segment_windowed [--duration 300] [--rate 100] [--grade tactical|none]
                                            [--segments 12] [--window growing] [--set NAME=VALUE]
@@ -34,7 +34,7 @@ if "--root" in sys.argv:                 # another checkout's aligner (e.g. the 
 def _simulate(path: str, duration: float, rate: float) -> None:
     import pickle
 
-    from aligner.sim import simulate
+    from aligner.sim.simulator import simulate
 
     sim = simulate("S3", grade="tactical", seed=1, duration_s=duration, rate_hz=rate)
     with open(path, "wb") as fh:
@@ -48,7 +48,7 @@ def _run(path: str, segments: int, grade: str, window: str, extra: dict) -> None
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     import aligner
-    from aligner import windowed as W
+    from aligner.estimators import windowed as W
 
     with open(path, "rb") as fh:
         master, slave = pickle.load(fh)

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from aligner import io
-from aligner.cli import main as cli
-from aligner.data import ImuData, MasterData, NavSolution
+from aligner.cli.main import main as cli
+from aligner.core.data import ImuData, MasterData, NavSolution
+from aligner.io import csv_files as io
 from benchmarks.harness import REPO as ROOT
 from benchmarks.harness import made_at, tests_module
 
@@ -309,7 +309,7 @@ def _():
 def _():
     import resource
 
-    proc = subprocess.run([sys.executable, "-m", "aligner.cli", *EST, "--master", M, "--slave", S,
+    proc = subprocess.run([sys.executable, "-m", "aligner.cli.main", *EST, "--master", M, "--slave", S,
                            "--series", "big_series.csv"], capture_output=True, text=True,
                           preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000)))
     return str(proc.returncode), proc.stderr.strip() + f" (big_series.csv left: {Path('big_series.csv').exists()})"
@@ -317,7 +317,7 @@ def _():
 
 @case("`aligner estimate ... --json | head -c 10`", "aligner estimate")
 def _():
-    proc = subprocess.run(f"set -o pipefail; {sys.executable} -m aligner.cli estimate --method differential "
+    proc = subprocess.run(f"set -o pipefail; {sys.executable} -m aligner.cli.main estimate --method differential "
                           f"--master {M} --slave {S} --json | head -c 10 > /dev/null", shell=True,
                           capture_output=True, text=True, executable="/bin/bash")
     return str(proc.returncode), proc.stderr.strip()
@@ -330,7 +330,7 @@ def _():
 
 @case("a bug inside a method (simulated: raises KeyError)", "aligner estimate")
 def _():
-    E = importlib.import_module("aligner.estimate")
+    E = importlib.import_module("aligner.estimators.estimate")
 
     def broken(master, slave, **settings):
         raise KeyError("a bug")
@@ -462,23 +462,23 @@ def qdr_flight(name, n_gt=30, gyr_x=None):
     return name
 
 
-@case("QDR flight with a 2-line GT.csv", "aligner.qdr.load_flight")
+@case("QDR flight with a 2-line GT.csv", "aligner.io.qdr.load_flight")
 def _():
-    from aligner.qdr import load_flight
+    from aligner.io.qdr import load_flight
 
     return run_api(lambda: load_flight(qdr_flight("q2", n_gt=2)))
 
 
-@case("QDR flight with Gyr_X = 1e300 on one line", "aligner.qdr.load_flight")
+@case("QDR flight with Gyr_X = 1e300 on one line", "aligner.io.qdr.load_flight")
 def _():
-    from aligner.qdr import load_flight
+    from aligner.io.qdr import load_flight
 
     return run_api(lambda: load_flight(qdr_flight("q300", gyr_x="1e300")))
 
 
-@case("mounting misalignment of 1.3e154 rad", "aligner.rotations.mounting_dcm")
+@case("mounting misalignment of 1.3e154 rad", "aligner.core.rotations.mounting_dcm")
 def _():
-    from aligner.rotations import mounting_dcm
+    from aligner.core.rotations import mounting_dcm
 
     return run_api(lambda: mounting_dcm([1.3e154, 0, 0]))
 
@@ -510,7 +510,7 @@ warning ("warning: ...") does not stop the run. Outputs are checked before any w
 written atomically (a temporary file in the same folder, then a rename) and overwritten
 only with `--force`.
 
-The plausibility checks (`aligner/plausibility.py`) refuse unit mistakes that pass the
+The plausibility checks (`aligner/records/plausibility.py`) refuse unit mistakes that pass the
 per-column ranges: a median time step outside 1e-5 .. 1 s, master positions that do not
 move as its velocities say (a time unit), a median specific force far from 1 g, slave
 gyro rates a factor 180/pi from the master's attitude rates (only when the master

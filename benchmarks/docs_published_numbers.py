@@ -13,7 +13,7 @@ its command.
 - demo: README.md's table of the demo (`aligner demo --out docs/demo`: S1, paper grade,
   eight headings; also docs/demo/table.md, and with the writing run the figures).
 - bounds: README.md's Cramer-Rao table (`aligner demo --bounds --markdown`).
-- gravity: docs/gravity.md's table of the three gravity models (aligner.earth).
+- gravity: docs/gravity.md's table of the three gravity models (aligner.core.earth).
 - px4: docs/real-data.md's PX4 section (`python3 -m benchmarks.real_px4`: the
   three PX4 sample logs of ../shared/data/ulog; also docs/real-data/px4_results.json).
 """
@@ -59,8 +59,8 @@ DEMO_BEGIN, DEMO_END = "<!-- demo-table:begin -->", "<!-- demo-table:end -->"
 
 def demo_runs():
     """The demo's runs with its default options (aligner demo): S1, paper grade, eight headings."""
-    from aligner import experiment as X
-    from aligner.commands.demo import EXPERIMENT_DEFAULTS as D
+    from aligner.cli.commands.demo import EXPERIMENT_DEFAULTS as D
+    from aligner.evaluation import experiment as X
 
     headings = [float(h) for h in D["headings"].split(",")]
     runs = X.run_experiment(D["scenario"], D["grade"], headings, D["duration_s"], D["seed"], {},
@@ -69,13 +69,13 @@ def demo_runs():
 
 
 def demo_rows():
-    from aligner import experiment as X
+    from aligner.evaluation import experiment as X
 
     return X.table_rows(demo_runs()[2])
 
 
 def demo_section(rows=None) -> str:
-    from aligner import experiment as X
+    from aligner.evaluation import experiment as X
 
     rows = demo_rows() if rows is None else rows
     n = len({r["heading_deg"] for r in rows})
@@ -86,16 +86,16 @@ def demo_section(rows=None) -> str:
 
 
 def demo_table_md(rows) -> str:
-    """docs/demo/table.md as aligner.experiment.write_tables writes it."""
-    from aligner import experiment as X
+    """docs/demo/table.md as aligner.evaluation.experiment.write_tables writes it."""
+    from aligner.evaluation import experiment as X
 
     return X.format_table(rows, markdown=True) + "\n\n" + X.format_summary(rows).replace("\n", "  \n") + "\n"
 
 
 def demo_write() -> None:
     """What `aligner demo --out docs/demo` writes (tables and figures), and the README's section."""
-    from aligner import experiment as X
-    from aligner.output import atomic_dir
+    from aligner.evaluation import experiment as X
+    from aligner.io.output import atomic_dir
 
     d, headings, runs = demo_runs()
     rows = X.table_rows(runs)
@@ -110,7 +110,7 @@ BOUNDS_BEGIN, BOUNDS_END = "<!-- bounds:begin -->", "<!-- bounds:end -->"
 
 
 def bounds_section() -> str:
-    from aligner import experiment as X
+    from aligner.evaluation import experiment as X
 
     return "\n".join([BOUNDS_BEGIN, X.format_bounds(X.cramer_rao_rows(), markdown=True), BOUNDS_END])
 
@@ -120,10 +120,10 @@ GRAVITY_BEGIN, GRAVITY_END = "<!-- gravity-table:begin -->", "<!-- gravity-table
 
 
 def gravity_section() -> str:
-    """The models' gravity and differences, m/s^2, at 0 and 60 deg, 0, 1 and 10 km (aligner.earth)."""
+    """The models' gravity and differences, m/s^2, at 0 and 60 deg, 0, 1 and 10 km (aligner.core.earth)."""
     import numpy as np
 
-    from aligner import earth
+    from aligner.core import earth
 
     def diff(x: float) -> str:
         return "0" if abs(x) < 1e-12 else f"{x:+.2e}"      # below 1e-12 m/s^2: zero to float rounding

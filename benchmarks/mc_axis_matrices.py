@@ -13,10 +13,10 @@ on 2 idle cores):
     nice -n 10 .venv/bin/python -m benchmarks.mc_axis_matrices --seeds 150 --flag-seeds 10 \
         --workers 2 --fresh --write
 
-The records: aligner.sim.simulate(scenario, grade=..., draw_axis_matrices=True), 60 s at
+The records: aligner.sim.simulator.simulate(scenario, grade=..., draw_axis_matrices=True), 60 s at
 100 Hz, instant samples, a random heading per run, everything else the grade's: its
 biases (and the industrial grade's Gauss-Markov gyro-bias instability), its white noise,
-its axis-matrix sizes (aligner.grades, docs/sensor-model.md section 4). One record per
+its axis-matrix sizes (aligner.core.grades, docs/sensor-model.md section 4). One record per
 (scenario, grade, seed) is shared by the methods. Each method runs through
 aligner.estimate(method=..., estimate_scale_factor=True, estimate_axis_misalignment=True)
 with its default settings otherwise (no grade given: the noise comes from the record).
@@ -28,7 +28,7 @@ that a stopped campaign keeps what it did; a second call skips the runs already 
 file, --fresh starts over): the truth (the drawn biases -- the gyro's the record mean of
 its series, which the Gauss-Markov instability moves -- and the drawn M), the estimate,
 its sigma and flags, the Cramer-Rao bound of each entry of M from
-aligner.observability.axis_matrix_bounds on the record's master IMU with the
+aligner.evaluation.observability.axis_matrix_bounds on the record's master IMU with the
 simulator's true noise densities (what `aligner observability --estimate-scale-factor
 --estimate-axis-misalignment` reports for the maneuver) and its flags, the NEES of the
 observable unknowns, the wall time; a method that raises gets a row with
@@ -36,10 +36,10 @@ status="failed" and the error, and the campaign goes on.
 
 The NEES: e_o^T I_o e_o over the unknowns o the method flags observable (biases and
 entries of M), I_o their marginal Fisher information (the Schur complement of the
-method's segment information, aligner.segments.SegmentEstimate.information, over the
+method's segment information, aligner.records.segments.SegmentEstimate.information, over the
 unknowns it does not flag); mean over the runs / k is expected 1, the 95 % band that of
 chi2(sum k) / sum k. The segment information is read by wrapping
-aligner.segments.estimate for the call (the estimate itself is untouched); the record is
+aligner.records.segments.estimate for the call (the estimate itself is untouched); the record is
 one segment (60 s < segment_s).
 
 The report (printed; --write puts it in benchmarks/results/axis_matrices.md between the
@@ -74,11 +74,11 @@ import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
 import aligner  # noqa: E402
-import aligner.segments as segments  # noqa: E402
-from aligner.grades import GRADES  # noqa: E402
-from aligner.observability import axis_matrix_bounds  # noqa: E402
-from aligner.segments import layout, matrix_to_sym  # noqa: E402
-from aligner.sim import simulate  # noqa: E402
+import aligner.records.segments as segments  # noqa: E402
+from aligner.core.grades import GRADES  # noqa: E402
+from aligner.evaluation.observability import axis_matrix_bounds  # noqa: E402
+from aligner.records.segments import layout, matrix_to_sym  # noqa: E402
+from aligner.sim.simulator import simulate  # noqa: E402
 from benchmarks.harness import REPO as ROOT  # noqa: E402
 from benchmarks.harness import RESULTS, splice  # noqa: E402
 
@@ -113,7 +113,7 @@ def heading_deg(scenario: str, grade: str, seed: int) -> float:
 @contextlib.contextmanager
 def captured_segments():
     """Yield a list that receives every SegmentEstimate a method's estimate_segment returns
-    inside aligner.segments.estimate while the context is open (every method of
+    inside aligner.records.segments.estimate while the context is open (every method of
     aligner.estimate imports that function at call time)."""
     parts: list = []
     original = segments.estimate
@@ -527,13 +527,13 @@ def report(rows: list[dict], args, wall_s: float | None) -> str:
         f"## Axis matrices: `{cmd}`",
         "",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; code "
-        f"{', '.join(commits)}. Records from the simulator's own slave model (aligner.sim, "
+        f"{', '.join(commits)}. Records from the simulator's own slave model (aligner.sim.simulator, "
         "`draw_axis_matrices=true`): 60 s at 100 Hz, instant samples, random heading, the grade's biases, white noise "
         "and axis-matrix sizes (industrial: 500 ppm / 500 urad; consumer, MPU-6000 class: 1.5 % / 10 mrad; "
         f"docs/sensor-model.md section 4); {len(n_acc)} seeds per case on S3 and S4, {len(n_flag)} on S1 and S2, "
         "the same record for the three methods. Each method: `aligner.estimate(method=..., "
         "estimate_scale_factor=True, estimate_axis_misalignment=True)`, defaults otherwise (noise from the record). "
-        "CRB: aligner.observability.axis_matrix_bounds on the record with the simulator's true noise densities "
+        "CRB: aligner.evaluation.observability.axis_matrix_bounds on the record with the simulator's true noise densities "
         "(`aligner observability --estimate-scale-factor --estimate-axis-misalignment`). Per-run rows: the JSONL "
         "file of `--out` (default benchmarks/results/axis_matrix_mc.jsonl, not kept in git; the command appends "
         "to it and skips the runs already there, `--fresh` starts over, `--report-only` rebuilds these tables "

@@ -7,7 +7,7 @@ for the number of runs behind it (an efficient, consistent estimator):
   grade (the cases are independent when the campaign ran with per-case seeds), whose
   range is sqrt(chi2(n) / n) quantiles, n = runs (per axis) or 6 runs (pooled);
 - the mean NEES (6 dof) of every run, against the 95 % band of that mean, chi2(6 n) / n;
-- consistent runs (aligner.consistency: only a statistic above its band flags), against
+- consistent runs (aligner.diagnostics.consistency: only a statistic above its band flags), against
   the 95 % binomial range of a 2.5 % false-alarm rate; and the fraction of statistics
   inside their two-sided band (95 % expected: the NIS of the Kalman filter included);
 - T10 (95th percentile, worst axis) on the paper's experiment (S1 at heading 0, paper grade).
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import binom, chi2
 
-from aligner.metrics import nees_band
+from aligner.diagnostics.metrics import nees_band
 
 HERE = Path(__file__).resolve().parent
 

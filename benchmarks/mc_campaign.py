@@ -5,10 +5,10 @@
 Cases: scenario (S1 at headings 0, 45, ..., 315; S2, S3, S4) x grade (paper, tactical,
 consumer) x method (every method of aligner.estimate's registry that imports), each
 with --seeds seeds (0 .. N-1); the simulator seed of a run mixes the record's case into
-the seed (aligner.montecarlo.sim_seed: every case its own noise, the methods of a case
+the seed (aligner.evaluation.montecarlo.sim_seed: every case its own noise, the methods of a case
 paired), --seed-mode shared gives the seed itself (the campaigns written before). Runs on all cores by a local process pool, or on a Dask
 cluster with --scheduler tcp://host:port (workers need aligner installed; the numbers
-are the same either way). The logic is aligner.montecarlo; this script adds the files:
+are the same either way). The logic is aligner.evaluation.montecarlo; this script adds the files:
 
     benchmarks/results/mc_runs.csv        one row per run (truth, estimate, sigma, errors,
                                           T10, NEES, wall times)
@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aligner import montecarlo as M
+from aligner.evaluation import montecarlo as M
 from benchmarks.harness import RESULTS, splice
 
 HERE = Path(__file__).resolve().parent
@@ -321,7 +321,7 @@ def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
     full = (m["places"] == [list(p) for p in M.DEFAULT_SCENARIOS] and m["grades"] == list(M.DEFAULT_GRADES)
             and all(v >= 100 for v in m["seeds_per_method"].values()) and m["duration_s"] == 60.0
             and not m["cut_short"])
-    lines = [BEGIN, "## Monte Carlo campaign (aligner.montecarlo)", "",
+    lines = [BEGIN, "## Monte Carlo campaign (aligner.evaluation.montecarlo)", "",
              "Written by `python3 -m benchmarks.mc_campaign " + m["args"] + "` on " + m["date"]
              + f" at commit `{m['commit']}`: a machine with nproc = {m['nproc']} ({m['cpu'] or 'CPU model unknown'}), "
              + f"{m['executor']}. Campaign wall time {wall / 60:.1f} min for {m['n_runs']} runs "
@@ -332,11 +332,11 @@ def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
         lines += ["**This is a reduced campaign** (" + "; ".join(m["reduced_because"]) + "). The full one "
                   f"(every case, 100 seeds each): `{FULL_COMMAND}`.", ""]
     lines += [
-        "What the figures are (docs/formulation.md section 5; code in `aligner/montecarlo.py`):", "",
-        f"- Records: {m['duration_s']:g} s at {m['rate_hz']:g} Hz, simulated by `aligner.sim.simulate` with seed = "
+        "What the figures are (docs/formulation.md section 5; code in `aligner/evaluation/montecarlo.py`):", "",
+        f"- Records: {m['duration_s']:g} s at {m['rate_hz']:g} Hz, simulated by `aligner.sim.simulator.simulate` with seed = "
         + ("the run's seed (0 .. N-1) whatever the case (the same noise in every case)"
            if m.get("seed_mode", "shared") == "shared" else
-           "`aligner.montecarlo.sim_seed(case, seed)` (SeedSequence of the run's seed 0 .. N-1 and the case: "
+           "`aligner.evaluation.montecarlo.sim_seed(case, seed)` (SeedSequence of the run's seed 0 .. N-1 and the case: "
            "every case its own noise; `sim_seed` in the runs file)")
         + ", the same records for every method. Method settings: the defaults, plus "
         + ("; ".join(f"{k[0]} on {k[1]}: " + ", ".join(f"{a}={b}" for a, b in v.items())
@@ -348,7 +348,7 @@ def readme_section(meta: dict, rows: list[dict], plot_files: list[Path]) -> str:
         "- RMS/CRB: RMS over the seeds of the error of the latest estimate at 1, 3, 10, 60 s, divided by the "
         "Cramér-Rao bound there. The simple bound is N/sqrt(T) per axis (white noise of density N = the grade's "
         "VRW/ARW on the slave and nothing else unknown); it ignores nuisance states (misalignment, lever arm, "
-        "time offset, bias instability). Where `aligner.observability` imports, its Fisher bound of the growing "
+        "time offset, bias instability). Where `aligner.evaluation.observability` imports, its Fisher bound of the growing "
         "window (biases only, on a bias-free record of the same case) is used instead: bound source "
         f"{', '.join(sorted(set(m['bound_sources'])))}; it differs from N/sqrt(T) by at most "
         f"{m['fisher_vs_simple_max_rel']:.1e} (relative) here, as it should with no nuisance states.",

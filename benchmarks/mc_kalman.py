@@ -1,4 +1,4 @@
-"""Kalman-filter transfer alignment benchmark: speed, NEES and observability of aligner.kalman.
+"""Kalman-filter transfer alignment benchmark: speed, NEES and observability of aligner.estimators.kalman.
 
     python3 -m benchmarks.mc_kalman [--seeds 100] [--jobs 2] [--write]
 
@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 from aligner.generated import kalman_state as S
 
-from aligner import columns as C
-from aligner.kalman import grade_noise, kalman_align
-from aligner.metrics import nees_band, t10
-from aligner.sim import simulate
+from aligner.core import columns as C
+from aligner.diagnostics.metrics import nees_band, t10
+from aligner.estimators.kalman import grade_noise, kalman_align
+from aligner.sim.simulator import simulate
 from benchmarks.harness import RESULTS, load_average, machine_line, splice
 
 HERE = Path(__file__).resolve().parent

@@ -4,11 +4,11 @@
     nice -n 10 python3 -m benchmarks.mc_kalman_flexure --defaults --seeds 20 --write
 
 --defaults: no grade given (the filter's default: its noise, bias prior and measurement
-noise measured from the record, aligner.kalman.noise_from_record; with the flexure states
+noise measured from the record, aligner.estimators.kalman.noise_from_record; with the flexure states
 the model's share is taken out of what the record measures); without it the grade's
 noise and bias prior (grade tactical).
 
-Records: aligner.sim.simulate with flexure_sigma_rad (the simulator's own flexure,
+Records: aligner.sim.simulator.simulate with flexure_sigma_rad (the simulator's own flexure,
 docs/sensor-model.md section 6): S4 (and S3), 60 s at 100 Hz, tactical-grade noise and
 biases (the simulator's draw: 1 mg, 1 deg/h per axis, random signs), random heading, no
 axis matrices; the slave flexes with the filter's default flexure parameters (2 Hz,
@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from aligner.kalman import kalman_align
-from aligner.sim import simulate
+from aligner.estimators.kalman import kalman_align
+from aligner.sim.simulator import simulate
 from benchmarks.harness import RESULTS, splice
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -96,11 +96,11 @@ def main(argv=None) -> int:
     cmd = (f"nice -n 10 python3 -m benchmarks.mc_kalman_flexure{' --defaults' if a.defaults else ''} --seeds {a.seeds}"
            + (f" --duration {a.duration:g}" if a.duration != 60.0 else "") + " --write")
     noise = ("no grade given: the noise densities, bias prior and measurement noise measured from the record "
-             "(aligner.kalman.noise_from_record; with the flexure states, the flexure model's share taken out of "
+             "(aligner.estimators.kalman.noise_from_record; with the flexure states, the flexure model's share taken out of "
              "what the record measures)" if a.defaults else
              f"grade {GRADE} given (its noise densities and bias prior)")
     text = (f"{begin}\n## Flexure{', default noise settings' if a.defaults else ''}: `{cmd}`\n\n"
-            f"{a.seeds} seeds per scenario: aligner.sim records (flexure_sigma_rad), {a.duration:g} s at 100 Hz, tactical-grade "
+            f"{a.seeds} seeds per scenario: aligner.sim.simulator records (flexure_sigma_rad), {a.duration:g} s at 100 Hz, tactical-grade "
             f"noise and biases (the simulator's draw), random heading, the slave flexing (second-order Gauss-Markov per axis, {FLEX['freq_hz']:g} Hz, damping "
             f"{FLEX['damping']:g}, {FLEX['sigma_rad'] * 1e3:g} mrad; docs/sensor-model.md section 6); the default "
             "Kalman filter (feedback, velocity+attitude at 10 Hz) without and with `flexure=gauss-markov` (the same "

@@ -4,7 +4,7 @@
 
 For S1 and S3 at paper and tactical grade (docs/formulation.md section 6), --runs simulated
 runs each (seeds 10000 + 100000 case + i), the growing-window estimate after 1, 3, 10 and 60 s
-(aligner.montecarlo.growing_window_monte_carlo). Prints per configuration, time and axis:
+(aligner.evaluation.montecarlo.growing_window_monte_carlo). Prints per configuration, time and axis:
 
 - efficiency: RMS error over the runs / the Cramer-Rao bound (the estimator's own
   sigma, the bound of the window); the claim is <= 1.2. With M runs an efficient
@@ -26,14 +26,14 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from aligner.metrics import nees_band
+from aligner.diagnostics.metrics import nees_band
 
 TIMES = (1.0, 3.0, 10.0, 60.0)
 MU_RAD = [2e-3, -1e-3, 3e-3]
 
 
 def _one(job):
-    from aligner.montecarlo import growing_window_monte_carlo
+    from aligner.evaluation.montecarlo import growing_window_monte_carlo
 
     scenario, grade, seeds, mu = job
     kw = dict(estimate_misalignment=True, misalignment_rad=MU_RAD) if mu else {}

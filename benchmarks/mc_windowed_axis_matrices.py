@@ -3,7 +3,7 @@
     nice -n 10 python3 -m benchmarks.mc_windowed_axis_matrices [--runs 20] [--first-seed 0]
         [--scenario S3 S4] [--grade industrial] [--noise-scale 1] [--sandwich]
 
-Each run: aligner.sim.simulate(scenario, grade, seed, 60 s, 100 Hz, instant samples,
+Each run: aligner.sim.simulator.simulate(scenario, grade, seed, 60 s, 100 Hz, instant samples,
 draw_axis_matrices=True): the simulator's own slave model (docs/sensor-model.md), M_a
 and M_g drawn from the grade's sizes (industrial: 500 ppm scale factors, 500 urad axis
 misalignments), the grade's biases (drawn signs) and white noise; the grade's bias
@@ -36,10 +36,10 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from aligner import windowed as W
-from aligner.grades import noise_densities
-from aligner.segments import matrix_to_sym
-from aligner.sim import simulate
+from aligner.core.grades import noise_densities
+from aligner.estimators import windowed as W
+from aligner.records.segments import matrix_to_sym
+from aligner.sim.simulator import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 

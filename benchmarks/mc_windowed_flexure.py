@@ -4,7 +4,7 @@ nuisance (flexure=gauss-markov) against without it (flexure=none), same records.
     nice -n 10 python3 -m benchmarks.mc_windowed_flexure [--runs 20] [--first-seed 0] [--scenario S3]
         [--grade industrial]
 
-Each run: aligner.sim.simulate(scenario, grade, seed, 60 s, 100 Hz, interval-mean
+Each run: aligner.sim.simulator.simulate(scenario, grade, seed, 60 s, 100 Hz, interval-mean
 samples, flexure_sigma_rad = the settings' default 1 mrad at their 2 Hz and damping 0.1):
 the simulator's own flexure (docs/sensor-model.md; a 2nd-order Gauss-Markov angle per
 axis, the slave's rate against the master in its gyro), the grade's biases and white
@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from aligner.settings import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, FLEXURE_SIGMA_RAD
-from aligner.sim import simulate
-from aligner.windowed import estimate_windowed
+from aligner.core.settings import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, FLEXURE_SIGMA_RAD
+from aligner.estimators.windowed import estimate_windowed
+from aligner.sim.simulator import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 

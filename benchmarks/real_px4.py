@@ -4,7 +4,7 @@
 
 Logs: the three PX4 sample logs of the pyulog repository (BSD 3-Clause), by default in
 <repo>/../shared/data/ulog. For the two software-in-the-loop logs, per stretch of valid,
-reset-free reference ("longest" and "last", aligner.ulog): the differential method's
+reset-free reference ("longest" and "last", aligner.io.ulog): the differential method's
 gyro and accelerometer biases of sensor_combined against the autopilot's navigation
 solution (vehicle_attitude + vehicle_local_position), next to EKF2's
 estimator_sensor_bias for the same IMU (by device id) at the end of the log and averaged
@@ -28,10 +28,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from aligner import estimate
-from aligner.earth import normal_gravity_mps2
-from aligner.errors import InputError
-from aligner.gaps import gap_counts
-from aligner.ulog import apply_reference_flags, ekf2_sensor_bias, read_imu, read_ulog, seconds
+from aligner.core.earth import normal_gravity_mps2
+from aligner.core.errors import InputError
+from aligner.io.ulog import apply_reference_flags, ekf2_sensor_bias, read_imu, read_ulog, seconds
+from aligner.records.gaps import gap_counts
 from benchmarks.harness import splice
 
 REPO = Path(__file__).resolve().parents[1]
@@ -216,7 +216,7 @@ def markdown(res: dict) -> str:
          "tests/test_published_numbers.py re-makes it and fails when this section differs); "
          "every number is in `docs/real-data/px4_results.json`. Logs: the three "
          "PX4 sample logs of the pyulog repository (BSD 3-Clause, PX4 Pro Drone Autopilot), read by "
-         "`aligner.ulog` (frames, times, drop-outs and stretches in docs/formats.md). Slave: "
+         "`aligner.io.ulog` (frames, times, drop-outs and stretches in docs/formats.md). Slave: "
          "`sensor_combined` (the selected, calibrated IMU; the same device id as EKF2's "
          "`estimator_sensor_bias`); master: `vehicle_attitude` + `vehicle_local_position`; methods "
          "`differential` and `windowed`, default settings. A stretch is a run of samples with a valid reference and "
@@ -274,7 +274,7 @@ def markdown(res: dict) -> str:
           f"`sensor_combined` has {c['slave']['drop_outs_bridged']} drop-outs (the longest "
           f"{1e3 * max(g['length_s'] for g in slave):.1f} ms) and the navigation solution "
           f"{c['master']['drop_outs_bridged']}; the estimate bridges them as it does every record's "
-          f"(aligner.gaps: {c['slave']['samples_bridged']} missing 4-ms interval means put back by linear "
+          f"(aligner.records.gaps: {c['slave']['samples_bridged']} missing 4-ms interval means put back by linear "
           f"interpolation and weighted as bridged; {c['master']['samples_bridged']} navigation samples missing, "
           "the longer steps used as they are), none splits the record, and the result counts them per "
           f"stream (`gap_counts`; {rr['samples_bridged']} samples in all, `samples_bridged`) and lists each "

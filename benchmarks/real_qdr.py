@@ -3,11 +3,11 @@
     python3 -m benchmarks.real_qdr [--data DIR] [--out docs/real-data.md]
 
 Data: D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with Multiple Inertial Sensors",
-arXiv:2310.13452, 2023 (CC BY 4.0). Located by aligner.qdr.qdr_dir() ($ALIGNER_QDR_DIR or
+arXiv:2310.13452, 2023 (CC BY 4.0). Located by aligner.io.qdr.qdr_dir() ($ALIGNER_QDR_DIR or
 <repo>/../shared/data/qdr) unless --data is given.
 
-What it computes, per flight: the DOT-to-drone mapping evidence (aligner.qdr), and the
-relative calibration DOT4-DOT1 and DOT2-DOT1 (aligner.qdr_calibration) on the whole
+What it computes, per flight: the DOT-to-drone mapping evidence (aligner.io.qdr), and the
+relative calibration DOT4-DOT1 and DOT2-DOT1 (aligner.evaluation.qdr_calibration) on the whole
 flight and on each half. Development flights (Horizontal 1-20, StraightLine 1-2) and
 held-out flights (Horizontal 21-27, StraightLine 3-4) are reported separately; nothing
 here was tuned on the held-out ones. Writes docs/real-data.md, docs/real-data/*.png and
@@ -24,10 +24,16 @@ from pathlib import Path
 
 import numpy as np
 
-from aligner import qdr
-from aligner.data import ImuData
-from aligner.plots import ACC_SCALE, GYRO_SCALE
-from aligner.qdr_calibration import CUTOFF_HZ, FIT_RATE_HZ, HAC_BANDWIDTH_S, dot_vs_drone, relative_calibration
+from aligner.core.data import ImuData
+from aligner.evaluation.qdr_calibration import (
+    CUTOFF_HZ,
+    FIT_RATE_HZ,
+    HAC_BANDWIDTH_S,
+    dot_vs_drone,
+    relative_calibration,
+)
+from aligner.io import qdr
+from aligner.results.plots import ACC_SCALE, GYRO_SCALE
 from benchmarks.harness import made_at
 
 REPO = Path(__file__).resolve().parents[1]
@@ -89,11 +95,11 @@ IMU_METHOD_CASES = (("StraightLine/path_1", 2), ("StraightLine/path_3", 2), ("Ho
 
 
 def imu_method_comparison(root: Path) -> list[dict]:
-    """aligner.estimate(method="imu") (aligner/imu_to_imu.py, another module of the
+    """aligner.estimate(method="imu") (aligner/estimators/imu_to_imu.py, another module of the
     project) on a few raw DOT pairs, DOT1 as the master IMU, with misalignment, lever arm
     and time offset estimated; recorded next to relative_calibration's result."""
     import aligner
-    from aligner.data import MasterData
+    from aligner.core.data import MasterData
 
     out = []
     for name, k in IMU_METHOD_CASES:
@@ -176,8 +182,8 @@ SYNTH_TRUTH = {"mu_rad": np.deg2rad([0.3, -0.5, 0.9]), "bg_radps": np.deg2rad([2
 
 def synthetic_check(root: Path, seeds=range(10)) -> dict:
     """z-scores of relative_calibration on slaves made from DOT1's real motion (Horizontal 5)
-    with known truth and white noise (aligner.qdr_calibration.synthetic_pair)."""
-    from aligner.qdr_calibration import NAMES, synthetic_pair, truth_vector
+    with known truth and white noise (aligner.evaluation.qdr_calibration.synthetic_pair)."""
+    from aligner.evaluation.qdr_calibration import NAMES, synthetic_pair, truth_vector
 
     name = "Horizontal/path_5"
     if not (root / name).is_dir():
@@ -358,7 +364,7 @@ def figures(res: dict, fig_dir: Path, ks: dict) -> list[str]:
         plt.close(fig)
         made.append(p.name)
 
-    # the figures' units of every aligner figure (aligner.plots): gyro biases deg/h, accelerometer mm/s^2
+    # the figures' units of every aligner figure (aligner.results.plots): gyro biases deg/h, accelerometer mm/s^2
     (g_fac, g_unit), (a_fac, a_unit) = GYRO_SCALE, ACC_SCALE
     panel("bg_degps", "s_bg_degps", "raw_bg_degps", g_unit, "relative gyro bias", "gyro_bias.png",
           scale=g_fac * math.pi / 180.0)                     # deg/s -> rad/s -> the figures' unit
@@ -391,7 +397,7 @@ def _imu_method_section(res: dict, w) -> None:
     fl = res["flights"]
     w("## 6b. The project's IMU-to-IMU method on the same pairs")
     w("")
-    w("`aligner.estimate(master, slave, method=\"imu\")` (aligner/imu_to_imu.py, written in "
+    w("`aligner.estimate(master, slave, method=\"imu\")` (aligner/estimators/imu_to_imu.py, written in "
       "parallel) with DOT1 as the master IMU and misalignment, lever arm and time offset "
       "estimated, on the raw 120 Hz samples, next to `relative_calibration`:")
     w("")
@@ -430,7 +436,7 @@ def _drone_section(res: dict, w) -> None:
         return
     w("## 6. A DOT against the drone's navigation solution")
     w("")
-    w("`aligner.qdr_calibration.dot_vs_drone`: w_dot(t + lag) = C (w_nb_b + C_n^b w_ie_n)(t) + b_g at "
+    w("`aligner.evaluation.qdr_calibration.dot_vs_drone`: w_dot(t + lag) = C (w_nb_b + C_n^b w_ie_n)(t) + b_g at "
       "GT's 10 Hz epochs, w_nb_b from GT's attitude (Savitzky-Golay Euler rates), both sides "
       "low-passed at 1 Hz (GT's angles are rounded to 0.1°); unknowns μ, b_g, lag; then b_a = mean of "
       "f_dot(t + lag) - C f_drone(t), f_drone = C_n^b (a_n - g_n) from the second derivative of the NED "
@@ -714,7 +720,7 @@ def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dic
       f"time of this run: {wall_s:.0f} s"
       + (f", CPU time {cpu:.0f} s — the machine's two cores are shared, so the wall time varies" if cpu else "")
       + "); every number below is in `docs/real-data/results.json`. Reader: "
-      "`aligner.qdr.load_flight`; calibration: `aligner.qdr_calibration.relative_calibration`. "
+      "`aligner.io.qdr.load_flight`; calibration: `aligner.evaluation.qdr_calibration.relative_calibration`. "
       "Development flights: Horizontal 1-20, StraightLine 1-2 (all tuning — filter cutoff, fit "
       "rate, HAC bandwidth, the gyro scale term — was done on these); held out: Horizontal 21-27, "
       "StraightLine 3-4, reported separately.")
@@ -773,7 +779,7 @@ def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dic
     w("- Lost packets: " + "; ".join(f"{n}: " + ", ".join(f"DOT{k} {v} rows" for k, v in d.items() if v)
                                      for n, d in drops.items())
       + " — a repeated time stamp with a made-up filler row; both rows are dropped "
-      "(`aligner.qdr._dropped_packets`).")
+      "(`aligner.io.qdr._dropped_packets`).")
     w("")
     # ---- method
     w("## 2. The DOT-to-DOT calibration")
@@ -968,7 +974,7 @@ def write_markdown(res: dict, out: Path, figs: list[str], wall_s: float, ks: dic
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=None, help="QDR directory (default: aligner.qdr.qdr_dir())")
+    ap.add_argument("--data", type=Path, default=None, help="QDR directory (default: aligner.io.qdr.qdr_dir())")
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "real-data.md")
     ap.add_argument("--from-json", type=Path, default=None,
                     help="re-write the page from a results.json of an earlier run (no fitting)")

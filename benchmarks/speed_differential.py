@@ -2,7 +2,7 @@
 
     python3 -m benchmarks.speed_differential [--repeat 5] [--markdown]
 
-Rows: the slave strapdown (aligner.ins.integrate), the differential method end to end
+Rows: the slave strapdown (aligner.core.ins.integrate), the differential method end to end
 (aligner.estimate, closed form and CasADi rootfinder), and the generated numpy kernels
 it calls per epoch (vectorised over the record). Paper experiment: S1, paper grade,
 60 s at 100 Hz (6001 epochs). Best of --repeat runs, wall clock, one process.
@@ -17,8 +17,8 @@ import numpy as np
 from aligner.generated import bias_solve, misalignment
 
 import aligner
-from aligner.ins import integrate
-from aligner.sim import simulate
+from aligner.core.ins import integrate
+from aligner.sim.simulator import simulate
 from benchmarks.harness import load_average, machine_line
 
 

@@ -5,7 +5,7 @@
 Pins the process to one CPU (os.sched_setaffinity) and numpy's BLAS to one thread, then
 times, on S3 (wing rock) tactical grade, 60 s at 100 Hz (6001 epochs), best of --repeat:
 
-- prepare: slave INS (aligner.ins.integrate), eps/dv/dp, the CasADi inputs;
+- prepare: slave INS (aligner.core.ins.integrate), eps/dv/dp, the CasADi inputs;
 - growing: the growing window fed every 1 s (60 updates, warm-started) plus its final
   Gauss-Newton pass, from prepared data; "growing, total" adds prepare;
 - batch: one Gauss-Newton solve over the record;
@@ -14,7 +14,7 @@ times, on S3 (wing rock) tactical grade, 60 s at 100 Hz (6001 epochs), best of -
 - imu: the IMU-to-IMU regression (method "imu") from the raw records;
 each for the six biases, and the growing window also with mu estimated.
 
-The compiled CasADi step (aligner.windowed._compiled_step) is built before timing (it is
+The compiled CasADi step (aligner.estimators.windowed._compiled_step) is built before timing (it is
 compiled once per machine and cached); its build time is printed separately.
 """
 from __future__ import annotations
@@ -50,10 +50,10 @@ def main(argv=None) -> int:
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
 
-    from aligner import windowed as W
-    from aligner.estimate import estimate
-    from aligner.grades import noise_densities
-    from aligner.sim import simulate
+    from aligner.core.grades import noise_densities
+    from aligner.estimators import windowed as W
+    from aligner.estimators.estimate import estimate
+    from aligner.sim.simulator import simulate
 
     sim = simulate("S3", grade="tactical", seed=1, duration_s=60.0)
     duration = float(sim.slave.t_s[-1] - sim.slave.t_s[0])

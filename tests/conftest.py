@@ -1,7 +1,7 @@
 """Test isolation: every compiled library of a test session (the C runtime,
-aligner.c_backend.build; the windowed method's JIT step, aligner.windowed) goes to a
+aligner.runtime.c_backend.build; the windowed method's JIT step, aligner.estimators.windowed) goes to a
 folder the tests own, never to the user's ~/.cache/aligner nor to a folder
-$ALIGNER_CACHE_DIR names outside the tests. Both builds read aligner.c_backend.cache_dir(),
+$ALIGNER_CACHE_DIR names outside the tests. Both builds read aligner.runtime.c_backend.cache_dir(),
 which takes $ALIGNER_CACHE_DIR first; the variable is set in os.environ, so a CLI or
 make run in a subprocess by a test inherits it.
 

@@ -8,7 +8,7 @@ benign mutation (a byte-order mark, CRLF, a trailing comma, an unknown text colu
 blanks around fields, quoted names, numbers written another way, columns reordered,
 blank lines at the end) must give the clean result bit for bit; any other must be
 refused with exit 2 and the file and line. A gap in time is no damage: the Python
-loaders read it and aligner.gaps bridges or splits there (tests/test_gaps.py);
+loaders read it and aligner.records.gaps bridges or splits there (tests/test_gaps.py);
 aligner_stream's own refusal of gaps is tests/test_stream_reader.py's.
 """
 from __future__ import annotations
@@ -18,8 +18,8 @@ from typing import Callable
 
 from hypothesis import strategies as st
 
-from aligner import columns as C
-from aligner.io import LIMITS
+from aligner.core import columns as C
+from aligner.io.csv_files import LIMITS
 
 Files = dict  # {"master": bytes, "slave": bytes}
 

@@ -1,13 +1,13 @@
 """Records with jittered epochs and bridged samples for the tests, from a simulation at a
-high rate (aligner/sim.py makes uniform records only): the slave's instants are picked
+high rate (aligner/sim/simulator.py makes uniform records only): the slave's instants are picked
 from the fine grid (instant samples) or its fine interval means averaged over each real
 step (mean-prev samples), the master taken at the same epochs."""
 from __future__ import annotations
 
 import numpy as np
 
-from aligner.data import ImuData, MasterData, NavSolution
-from aligner.sim import simulate
+from aligner.core.data import ImuData, MasterData, NavSolution
+from aligner.sim.simulator import simulate
 
 
 def jittered_indices(n_fine: int, every: int, jitter: int, seed: int) -> np.ndarray:

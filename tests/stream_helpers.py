@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from aligner import io
-from aligner.errors import InputError
+from aligner.core.errors import InputError
+from aligner.io import csv_files as io
 
 C_DIR = Path(__file__).resolve().parents[1] / "c"
 #: aligner_stream's location in its messages: "path:line:"

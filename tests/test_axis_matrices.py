@@ -9,16 +9,16 @@ import json
 import numpy as np
 import pytest
 
-from aligner import columns as C
-from aligner.data import ImuData
-from aligner.qdr_calibration import (
+from aligner.core import columns as C
+from aligner.core.data import ImuData
+from aligner.core.rotations import dcm_from_euler, mounting_dcm
+from aligner.evaluation.qdr_calibration import (
     SYM_INDEX,
     axis_matrices,
     relative_calibration,
     synthetic_pair,
 )
-from aligner.result import EstimateResult, build_result
-from aligner.rotations import dcm_from_euler, mounting_dcm
+from aligner.results.result import EstimateResult, build_result
 
 G = 9.81  # m/s^2, the simulated gravity (any value: both IMUs see the same one)
 
@@ -103,7 +103,7 @@ def test_level_motion_drops_the_accelerometer_z_scale():
 def test_axis_matrix_of_the_fit_is_c_s_ct():
     """axis_matrices: M = C S C^T, i.e. (I + M) C == C (I + S) to rounding (exact polar
     factors of one map), and an S_a entry not estimated (NaN) blanks its M entries."""
-    from aligner.qdr_calibration import NAMES, NP, sym
+    from aligner.evaluation.qdr_calibration import NAMES, NP, sym
 
     rng = np.random.default_rng(0)
     p = np.zeros(NP)
@@ -163,7 +163,7 @@ def test_nothing_kept_is_the_model_without_the_matrix_to_the_bit(monkeypatch):
     bit (that fit is the first pass, and is kept). The criterion is forced here (a VIF
     limit below 1 drops every entry: a VIF is at least 1); on a record it is the motion
     that decides (test_level_motion_drops_the_accelerometer_z_scale)."""
-    import aligner.qdr_calibration as qc
+    import aligner.evaluation.qdr_calibration as qc
 
     ref = _tumbling_reference(level=True)
     slave = synthetic_pair(ref, _truth(), seed=5, gyro_noise_radps=0.01, acc_noise_mps2=0.05)

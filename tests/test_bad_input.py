@@ -14,17 +14,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aligner import columns as C
-from aligner import io
-from aligner.breakdown import run_checked
-from aligner.cli import main
-from aligner.data import ImuData, MasterData, NavSolution
-from aligner.errors import EstimationError, InputError, InsRunawayError, StrapdownDivergedError
-from aligner.plausibility import PlausibilityWarning
-from aligner.result import EstimateResult
-from aligner.rotations import mounting_dcm
+from aligner.cli.main import main
+from aligner.core import columns as C
+from aligner.core.data import ImuData, MasterData, NavSolution
+from aligner.core.errors import EstimationError, InputError, InsRunawayError, StrapdownDivergedError
+from aligner.core.rotations import mounting_dcm
+from aligner.estimators.breakdown import run_checked
+from aligner.io import csv_files as io
+from aligner.records.plausibility import PlausibilityWarning
+from aligner.results.result import EstimateResult
 
-ALIGNER = [sys.executable, "-m", "aligner.cli"]
+ALIGNER = [sys.executable, "-m", "aligner.cli.main"]
 
 
 @pytest.fixture(scope="module")
@@ -131,7 +131,7 @@ def test_time_units_are_named(loaded, tmp_path, capsys, scale, words):
 def test_master_time_unit_from_positions(loaded):
     """Master times in ms with the velocities in m/s: the positions move 1000 times less
     than the velocities integrate to (checked even when the step check would pass)."""
-    from aligner.plausibility import check_master_time_unit
+    from aligner.records.plausibility import check_master_time_unit
 
     master, _ = loaded
     with pytest.raises(InputError, match="milliseconds"):
@@ -140,7 +140,7 @@ def test_master_time_unit_from_positions(loaded):
 
 
 def test_degps_under_radps_refused_when_the_master_turns(tmp_path):
-    from aligner.sim import simulate
+    from aligner.sim.simulator import simulate
 
     sim = simulate("S3", heading_deg=0, grade="paper", duration_s=10, seed=3)  # wing rock, 20 deg at 0.25 Hz
     bad = ImuData(sim.slave.t_s, sim.slave.f_b_mps2, np.degrees(sim.slave.w_ib_b_radps))
@@ -155,7 +155,7 @@ def test_windowed_warns_when_the_fit_does_not_fit(loaded):
     about [0.66, 1.4]; clean, inside it) and the result says so with a warning."""
     master, slave = loaded
     bad = ImuData(slave.t_s, slave.f_b_mps2, np.degrees(slave.w_ib_b_radps), source="s.csv")
-    from aligner.estimate import estimate
+    from aligner.estimators.estimate import estimate
 
     with pytest.warns(PlausibilityWarning, match="flagged inconsistent"):
         estimate(master, bad, method="windowed")
@@ -205,8 +205,8 @@ def test_absurd_master_value_given_in_memory_is_refused_at_its_row():
     """MasterData built in Python bypasses the loaders: one vn = 1e300 made the windowed
     method return an all-null "unobservable" result, exit 0. The plausibility checks
     apply the loaders' ranges to the containers too."""
-    from aligner.estimate import estimate
-    from aligner.sim import simulate
+    from aligner.estimators.estimate import estimate
+    from aligner.sim.simulator import simulate
 
     sim = simulate("S1", grade="paper", seed=5, duration_s=10.0)
     v = sim.master.nav.v_ned_mps.copy()
@@ -338,7 +338,7 @@ def test_closed_pipe_is_no_error(rec):
 
 
 def test_internal_error_is_one_line_and_a_log(rec, tmp_path, capsys, monkeypatch):
-    E = importlib.import_module("aligner.estimate")
+    E = importlib.import_module("aligner.estimators.estimate")
 
     def broken(master, slave, **settings):
         raise KeyError("a bug")
@@ -361,7 +361,7 @@ def test_slave_given_a_directory(rec, tmp_path, capsys):
 
 
 def test_imu_method_with_too_few_shared_epochs_names_both_files(loaded):
-    from aligner.imu_to_imu import estimate_imu
+    from aligner.estimators.imu_to_imu import estimate_imu
 
     master, slave = loaded
     late = ImuData(slave.t_s + 9.95, slave.f_b_mps2, slave.w_ib_b_radps, source="late.csv")
@@ -373,7 +373,7 @@ def test_imu_method_with_too_few_shared_epochs_names_both_files(loaded):
 
 
 def test_simulate_warns_before_an_implausible_run():
-    from aligner.sim import build_trajectory
+    from aligner.sim.simulator import build_trajectory
 
     with pytest.warns(PlausibilityWarning, match=r"7\.25 km/s"):
         build_trajectory("S1", duration_s=3600)
@@ -404,7 +404,7 @@ def _qdr_flight(tmp_path, n_gt=30, gyr_x=None):
 
 
 def test_qdr_short_ground_truth_and_absurd_gyro(tmp_path):
-    from aligner.qdr import load_flight
+    from aligner.io.qdr import load_flight
 
     with pytest.raises(InputError, match="needs at least 11") as ei:
         load_flight(_qdr_flight(tmp_path / "a", n_gt=2))
@@ -416,7 +416,7 @@ def test_qdr_short_ground_truth_and_absurd_gyro(tmp_path):
 
 
 def test_messages_show_plain_numbers():
-    from aligner.failures import message
+    from aligner.cli.failures import message
 
     assert message(ValueError(f"got {[np.float64('nan'), np.float64(2.5)]!r}")) == "got [nan, 2.5]"
     assert message(FileNotFoundError(2, "No such file or directory", "x.csv")) == "x.csv: No such file or directory"
@@ -432,7 +432,7 @@ def test_plot_folder_with_figures_needs_force(rec, tmp_path, capsys):
 
 
 def test_atomic_file_keeps_the_old_file_when_writing_fails(tmp_path):
-    from aligner.output import atomic_file
+    from aligner.io.output import atomic_file
 
     p = tmp_path / "series.csv"
     p.write_text("old\n")
@@ -459,7 +459,7 @@ def _umask() -> int:
 def test_radians_under_roll_or_pitch_deg_are_refused(column, scenario):
     """The master's attitude holding radians under a `_deg` name (57 times too small once
     read) no longer explains the direction of gravity the slave feels."""
-    from aligner.sim import simulate
+    from aligner.sim.simulator import simulate
 
     # industrial grade: RMS angle 0.1 to 0.16 deg clean, 14 to 20 deg with the radians;
     # consumer biases (80 mg) tilt gravity by up to 9 deg RMS in the climb, where the
@@ -480,7 +480,7 @@ def test_radians_under_roll_or_pitch_deg_are_refused(column, scenario):
 def test_unwritable_folder_is_refused_before_the_work(tmp_path, monkeypatch):
     """A read-only file system (or no permission): os.access says so before any work.
     Simulated, since the tests may run as root, for whom every folder is writable."""
-    from aligner import output
+    from aligner.io import output
 
     real = os.access
     monkeypatch.setattr(output.os, "access", lambda p, mode: False if Path(p) == tmp_path else real(p, mode))
@@ -491,7 +491,7 @@ def test_unwritable_folder_is_refused_before_the_work(tmp_path, monkeypatch):
 
 
 def test_log_folder_that_cannot_be_written_is_said(tmp_path, monkeypatch):
-    from aligner.failures import write_log
+    from aligner.cli.failures import write_log
 
     monkeypatch.setenv("ALIGNER_LOG_DIR", str(tmp_path / "missing"))
     assert write_log(RuntimeError("x"), ["estimate"]).startswith("<no log: cannot write in")

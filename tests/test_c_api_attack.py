@@ -3,7 +3,7 @@ NULL pointers, bad samples (NaN, inf, 1e300, absurd values, zero / negative / ti
 time steps) in every field; each refused with an error code that says what is wrong and
 with the state left byte for byte unchanged, and the good samples after them giving bit
 for bit the clean run's estimates. Compiled with the strict flags from the library's
-sources (aligner.c_backend.RUNTIME_SOURCES), run natively and under valgrind memcheck."""
+sources (aligner.runtime.c_backend.RUNTIME_SOURCES), run natively and under valgrind memcheck."""
 from __future__ import annotations
 
 import shutil
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from aligner import c_backend as CB
+from aligner.runtime import c_backend as CB
 
 HARNESS = Path(__file__).with_name("c_api_attack.c")
 

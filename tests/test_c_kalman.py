@@ -1,11 +1,11 @@
 """The C Kalman filter (c/aligner_kf.c) against the Python filter with the same INS
-(aligner.kalman, ins="streaming"), and feedback in the C differential runtime against
+(aligner.estimators.kalman, ins="streaming"), and feedback in the C differential runtime against
 the Python differential method (ins="streaming").
 
 Tolerances and where they come from:
 - 1e-9 relative on every epoch (the figure the C runtime is held to). The two run the
   same algorithm with the same generated model; the slave INS and the measurements are
-  bit for bit the same arithmetic (aligner/streaming.py is the C strapdown statement for
+  bit for bit the same arithmetic (aligner/runtime/streaming.py is the C strapdown statement for
   statement), the matrix products and the solve of S are not (numpy's BLAS and LAPACK
   against plain loops and a Cholesky): they differ by rounding, ~1e-16 relative per step.
   The filter carries rounding of its inputs into the estimates with a gain that depends
@@ -38,11 +38,11 @@ import numpy as np
 import pytest
 
 import aligner
-from aligner import c_kalman as CK
-from aligner.data import ImuData
-from aligner.differential import feedback_starts
-from aligner.kalman import kalman_align
-from aligner.sim import simulate
+from aligner.core.data import ImuData
+from aligner.estimators.differential import feedback_starts
+from aligner.estimators.kalman import kalman_align
+from aligner.runtime import c_kalman as CK
+from aligner.sim.simulator import simulate
 
 AGREE = 1e-9
 
@@ -198,7 +198,7 @@ def test_c_kalman_optional_blocks_agree_with_python(kw):
     """Each option on its own and with others, the sample meanings, feedforward, and the
     slave's own corrected samples as the model signal (a master without an IMU): every
     epoch to AGREE over 10 s."""
-    from aligner.data import MasterData
+    from aligner.core.data import MasterData
 
     kw = dict(kw)
     samples = kw.pop("samples", "instant")
@@ -228,7 +228,7 @@ def test_c_stream_api_state_unchanged_on_bad_samples():
     sim = simulate("S1", heading_deg=0.0, grade="paper", duration_s=1.0, seed=2)
     from aligner.generated import kalman_state as S
 
-    from aligner.kalman import KalmanSettings
+    from aligner.estimators.kalman import KalmanSettings
 
     s = KalmanSettings(**KalmanSettings.MEASUREMENT_NOISE_FALLBACK)    # make_config needs R given
     prior = np.ones(S.N_STATE) * 1e-3
@@ -289,19 +289,19 @@ def test_one_absurd_master_value_is_refused_not_poisoning(method):
     """One master velocity of 1e300 (one line of a file): the C runtimes refuse it with
     the epoch instead of integrating it into every later estimate (NaN or null)."""
     import aligner
-    from aligner.data import MasterData, NavSolution
+    from aligner.core.data import MasterData, NavSolution
 
     sim = simulate("S1", heading_deg=0.0, grade="paper", duration_s=5.0, seed=2)
     nav = sim.master.nav
     v = nav.v_ned_mps.copy()
     v[250, 0] = 1e300
     bad = MasterData(NavSolution(nav.t_s, nav.rpy_rad, v, nav.lat_rad, nav.lon_rad, nav.h_m))
-    # aligner.estimate refuses it first, with the loader's ranges (aligner.io.LIMITS) ...
+    # aligner.estimate refuses it first, with the loader's ranges (aligner.io.csv_files.LIMITS) ...
     with pytest.raises(ValueError, match=r"row 251 .*out of range"):
         aligner.estimate(bad, sim.slave, method=method, backend="c",
                          **({"grade": "paper"} if method == "kalman" else {}))
     # ... and the C runtime, called behind it, refuses it too, at its epoch
-    from aligner import c_backend as CB
+    from aligner.runtime import c_backend as CB
 
     with pytest.raises(ValueError, match=r"outside the physical range.* at epoch 250 "):
         if method == "differential":

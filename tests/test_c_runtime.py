@@ -1,5 +1,5 @@
-"""The embeddable C runtime (c/), its binding (aligner/c_backend.py) and its Python twin
-(aligner/streaming.py).
+"""The embeddable C runtime (c/), its binding (aligner/runtime/c_backend.py) and its Python twin
+(aligner/runtime/streaming.py).
 
 Tolerances and where they come from:
 - C vs Python streaming, 1e-9 relative on every epoch (the brief's figure). Both run
@@ -30,13 +30,13 @@ import numpy as np
 import pytest
 
 import aligner
-from aligner import c_backend as CB
-from aligner import streaming as S
-from aligner.columns import SERIES, SERIES_BIAS
-from aligner.data import ImuData, MasterData, NavSolution
-from aligner.io import write_imu_csv, write_master_csv
-from aligner.misalignment import misalignment
-from aligner.sim import simulate
+from aligner.core.columns import SERIES, SERIES_BIAS
+from aligner.core.data import ImuData, MasterData, NavSolution
+from aligner.core.misalignment import misalignment
+from aligner.io.csv_files import write_imu_csv, write_master_csv
+from aligner.runtime import c_backend as CB
+from aligner.runtime import streaming as S
+from aligner.sim.simulator import simulate
 
 HEADINGS = tuple(range(0, 360, 45))
 #: the brief's agreement figure between the C backend and the Python streaming method
@@ -384,8 +384,8 @@ def test_master_on_other_epochs_is_resampled():
 def test_cli_backend_c(tmp_path):
     """`aligner estimate --set backend=c`: the CLI reaches the C backend; the result JSON
     and series CSV carry its estimates."""
-    from aligner.cli import main
-    from aligner.result import EstimateResult
+    from aligner.cli.main import main
+    from aligner.results.result import EstimateResult
 
     sim = simulate("S1", heading_deg=180, grade="paper", duration_s=10, seed=13)
     m, s = _write(tmp_path, sim, "cli")

@@ -1,4 +1,4 @@
-"""`aligner estimate` and `aligner demo` end to end (aligner/commands/estimate.py, demo.py).
+"""`aligner estimate` and `aligner demo` end to end (aligner/cli/commands/estimate.py, demo.py).
 
 Records are 10-20 s: enough for the filter (tau 0.75 s, growing after 3.75 s) to reach
 its noise floor, short enough to keep the files small.
@@ -12,11 +12,11 @@ import sys
 import numpy as np
 import pytest
 
-from aligner import columns as C
-from aligner.cli import main
-from aligner.io import load_series
-from aligner.report import format_result
-from aligner.result import EstimateResult
+from aligner.cli.main import main
+from aligner.core import columns as C
+from aligner.io.csv_files import load_series
+from aligner.results.report import format_result
+from aligner.results.result import EstimateResult
 
 RESULT_KEYS = {C.RESULT_BIAS_ACC, C.RESULT_BIAS_GYRO, C.RESULT_SIGMA_ACC, C.RESULT_SIGMA_GYRO,
                C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE, C.RESULT_EXTRA}
@@ -40,7 +40,7 @@ def _truth(d):
 def test_simulate_then_estimate_end_to_end_subprocess(simdir, tmp_path):
     out, series, figs = tmp_path / "result.json", tmp_path / "series.csv", tmp_path / "figs"
     proc = subprocess.run(
-        [sys.executable, "-m", "aligner.cli", "estimate", "--master", str(simdir / "master.csv"),
+        [sys.executable, "-m", "aligner.cli.main", "estimate", "--master", str(simdir / "master.csv"),
          "--slave", str(simdir / "slave.csv"), "--method", "differential", "--out", str(out),
          "--series", str(series), "--plot", str(figs), "--truth", str(simdir / "truth.json")],
         capture_output=True, text=True, timeout=120)
@@ -180,7 +180,7 @@ def test_demo_runs_and_writes_its_files(tmp_path, capsys):
 
 
 def test_bounds_match_a_hand_conversion(capsys):
-    from aligner.experiment import cramer_rao_rows
+    from aligner.evaluation.experiment import cramer_rao_rows
 
     rows = {r["grade"]: r for r in cramer_rao_rows()}
     arw = 0.002 * (np.pi / 180) / 60          # 0.002 deg/sqrt(h) in rad/sqrt(s)

@@ -11,9 +11,9 @@ import pytest
 
 import aligner
 from aligner import estimate
-from aligner.cli import main
-from aligner.rosbag import read_bag, write_bag
-from aligner.sim import simulate
+from aligner.cli.main import main
+from aligner.io.rosbag import read_bag, write_bag
+from aligner.sim.simulator import simulate
 
 SAMPLE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ulog" / "sample.ulg"
 
@@ -108,8 +108,8 @@ def test_config_and_option_errors(bag, tmp_path, capsys):
 
 
 def test_column_map_cli_equals_api(tmp_path):
-    from aligner.column_map import read_pair
-    from aligner.io import write_imu_csv, write_master_csv
+    from aligner.io.column_map import read_pair
+    from aligner.io.csv_files import write_imu_csv, write_master_csv
 
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=6, seed=4)
     write_master_csv(tmp_path / "m.csv", sim.master)
@@ -134,13 +134,15 @@ def test_column_map_cli_equals_api(tmp_path):
     assert roles == {"master", "slave", "column_map"}
 
 
-def test_io_reexports_readers_without_importing_their_libraries():
+def test_the_csv_readers_do_not_import_the_log_libraries():
+    """The CSV readers and the column map load without pyulog or rosbags, and the log
+    readers live in their own modules only (no lazy re-export through the CSV reader)."""
     import subprocess
     import sys
 
-    code = ("import sys, aligner.io as io; assert 'pyulog' not in sys.modules and 'rosbags' not in sys.modules; "
-            "from aligner.ulog import read_ulog; from aligner.rosbag import read_bag; "
-            "from aligner.column_map import read_pair; "
-            "assert io.read_ulog is read_ulog and io.read_bag is read_bag and io.read_pair is read_pair; print('ok')")
+    code = ("import sys; import aligner.io.csv_files; import aligner.io.column_map; "
+            "assert 'pyulog' not in sys.modules and 'rosbags' not in sys.modules; "
+            "import aligner.io.ulog; import aligner.io.rosbag; "
+            "assert not hasattr(sys.modules['aligner.io.csv_files'], 'read_ulog'); print('ok')")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.stdout.strip() == "ok", r.stderr

@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from aligner.cli import main
-from aligner.qdr import qdr_dir
+from aligner.cli.main import main
+from aligner.io.qdr import qdr_dir
 
 pytestmark = pytest.mark.skipif(not (qdr_dir() / "StraightLine" / "path_1").is_dir(),
                                 reason=f"QDR data not found at {qdr_dir()} (set ALIGNER_QDR_DIR)")

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from aligner.cli import main
-from aligner.columns import IMU, IMU_ACCEL, IMU_GYRO, MASTER_NAV
-from aligner.progress import ProgressBar
-from aligner.sim import simulate
+from aligner.cli.main import main
+from aligner.cli.progress import ProgressBar
+from aligner.core.columns import IMU, IMU_ACCEL, IMU_GYRO, MASTER_NAV
+from aligner.sim.simulator import simulate
 
 
 def read_csv(path):
@@ -52,7 +52,7 @@ def test_writes_three_files_that_parse_back_exactly(tmp_path, capsys):
 
 
 def test_files_load_with_the_io_layer(tmp_path):
-    aio = pytest.importorskip("aligner.io")
+    aio = pytest.importorskip("aligner.io.csv_files")
     out = tmp_path / "run"
     assert main(["simulate", "--scenario", "S3", "--duration-s", "5", "--rate-hz", "50", "--seed", "3",
                  "--grade", "tactical", "--quiet", "--out", str(out)]) == 0

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 from aligner import estimate
-from aligner.column_map import load_map, read_pair
-from aligner.errors import InputError
-from aligner.io import write_imu_csv, write_master_csv
-from aligner.sim import simulate
-from aligner.units import G0_MPS2, KNOT_MPS, UNITS, factor
+from aligner.core.errors import InputError
+from aligner.core.units import G0_MPS2, KNOT_MPS, UNITS, factor
+from aligner.io.column_map import load_map, read_pair
+from aligner.io.csv_files import write_imu_csv, write_master_csv
+from aligner.sim.simulator import simulate
 
 EPS = np.finfo(float).eps
 #: a whole millisecond count since 1970 near the end of 2026

@@ -1,4 +1,4 @@
-"""The consistency check (aligner.consistency): its band is chi-square's, and the block
+"""The consistency check (aligner.diagnostics.consistency): its band is chi-square's, and the block
 statistic of the differential method is chi-square / dof under white noise and large
 under a drift."""
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from aligner import consistency as K
+from aligner.diagnostics import consistency as K
 
 
 def test_band_is_the_chi2_quantiles_over_dof():
@@ -61,7 +61,7 @@ def _ma1(rng, n, cols=1):
 
 def test_allan_correction_removes_the_bias_of_correlated_estimates():
     """Allan variance of 20-sample clusters of the MA(1) above: m AVAR = L - 3 S / m =
-    1 - 0.0375 (aligner.consistency.allan_correction's docstring), a 3.75 % bias. With
+    1 - 0.0375 (aligner.diagnostics.consistency.allan_correction's docstring), a 3.75 % bias. With
     1.2e6 samples (60,000 clusters) the Allan variance's own scatter is chi-square with
     nb - 1 dof: its 99.9 % band is +-1.9 %, so the plain value sits outside it and the
     corrected one inside (the autocovariances add ~0.1 %)."""

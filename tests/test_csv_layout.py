@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aligner import columns as C
-from aligner import io
-from aligner.errors import InputError
+from aligner.core import columns as C
+from aligner.core.errors import InputError
+from aligner.io import csv_files as io
 
 N = 20
 

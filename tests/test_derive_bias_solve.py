@@ -10,7 +10,7 @@ from aligner.generated import earth as gen_earth
 from aligner.generated import error_model as gen_em
 from scipy.spatial.transform import Rotation
 
-from aligner.rotations import dcm_from_euler
+from aligner.core.rotations import dcm_from_euler
 
 N = 50
 

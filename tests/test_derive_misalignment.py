@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import aligner
-from aligner.rotations import dcm_from_euler
+from aligner.core.rotations import dcm_from_euler
 
 mpmath.mp.dps = 40
 

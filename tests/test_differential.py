@@ -1,4 +1,4 @@
-"""The differential estimator (aligner/differential.py, aligner/estimate.py).
+"""The differential estimator (aligner/estimators/differential.py, aligner/estimators/estimate.py).
 
 Tolerances and where they come from:
 - The paper's targets (5 % at 3 s, 1 % at 60 s) are the brief's; what decides them here
@@ -23,11 +23,11 @@ import pytest
 from scipy import stats
 
 import aligner
-from aligner import differential as D
-from aligner.data import ImuData, MasterData, NavSolution
-from aligner.errors import EstimationError, InputError, InsRunawayError
-from aligner.estimate import estimate, settling_time_s
-from aligner.sim import simulate
+from aligner.core.data import ImuData, MasterData, NavSolution
+from aligner.core.errors import EstimationError, InputError, InsRunawayError
+from aligner.estimators import differential as D
+from aligner.estimators.estimate import estimate, settling_time_s
+from aligner.sim.simulator import simulate
 
 HEADINGS = tuple(range(0, 360, 45))
 
@@ -295,13 +295,13 @@ def test_estimate_api_result():
     res = aligner.estimate(sim.master, sim.slave, method="differential")
     assert res.method == "differential"
     assert res.observable == {"bias_acc": [True] * 3, "bias_gyro": [True] * 3}
-    assert set(res.series) == set(aligner.columns.SERIES + aligner.columns.SERIES_SIGMA)
+    assert set(res.series) == set(aligner.core.columns.SERIES + aligner.core.columns.SERIES_SIGMA)
     assert len(res.series["t_s"]) == 1001
     assert np.allclose(res.bias_acc_mps2, sim.truth.bias_acc_mps2, rtol=0.02)   # 10 s: tau 2 s
     assert "sigma_note" in res.extra and "observable_note" in res.extra
     assert np.asarray(res.extra["misalignment_rad"]).shape == (101, 3)          # 10 Hz
     assert res.settings["solve"] == "nonlinear" and res.settings["imu_samples"] == "instant"
-    back = aligner.result.EstimateResult.from_json(res.to_json())
+    back = aligner.results.result.EstimateResult.from_json(res.to_json())
     assert np.array_equal(back.bias_gyro_radps, res.bias_gyro_radps)
 
 
@@ -322,7 +322,7 @@ def test_estimate_api_errors_and_registry():
     with pytest.raises(InputError, match="record too short"):
         aligner.estimate(sim.master, short, method="differential", filter="lowpass")   # 2 s < 4 tau = 3 s
 
-    from aligner.estimate import METHODS, method_function, register_method
+    from aligner.estimators.estimate import METHODS, method_function, register_method
 
     seen = {}
 
@@ -340,9 +340,9 @@ def test_estimate_api_errors_and_registry():
 
 def test_estimate_without_a_method_chooses_as_the_cli_does():
     """method=None: imu when the master carries its IMU, else differential
-    (aligner.estimate.default_method, which `aligner estimate` also reports)."""
-    from aligner.data import MasterData
-    from aligner.estimate import default_method
+    (aligner.estimators.estimate.default_method, which `aligner estimate` also reports)."""
+    from aligner.core.data import MasterData
+    from aligner.estimators.estimate import default_method
 
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=10, seed=2)
     bare = MasterData(nav=sim.master.nav, imu=None, source="<memory>")

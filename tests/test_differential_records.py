@@ -1,6 +1,6 @@
 """The differential method on records as they come from a vehicle: jittered steps,
-bridged samples, segments combined by information (aligner.differential.estimate_segment,
-aligner.backends.estimate_segment).
+bridged samples, segments combined by information (aligner.estimators.differential.estimate_segment,
+aligner.estimators.backends.estimate_segment).
 
 Tolerances and where they come from:
 - C vs Python (ins="streaming") on a jittered record: 1e-9 relative, the figure of
@@ -21,12 +21,18 @@ import pytest
 from jitter_helpers import jittered_record
 
 import aligner
-from aligner.backends import estimate_segment
-from aligner.data import ImuData, MasterData, NavSolution
-from aligner.differential import BRIDGED_EXCLUDE_EPOCHS, DifferentialSettings, bridged_weights, noise_density, run
-from aligner.segments import combine
-from aligner.settings import DifferentialMethodSettings
-from aligner.sim import simulate
+from aligner.core.data import ImuData, MasterData, NavSolution
+from aligner.core.settings import DifferentialMethodSettings
+from aligner.estimators.backends import estimate_segment
+from aligner.estimators.differential import (
+    BRIDGED_EXCLUDE_EPOCHS,
+    DifferentialSettings,
+    bridged_weights,
+    noise_density,
+    run,
+)
+from aligner.records.segments import combine
+from aligner.sim.simulator import simulate
 
 AGREE = 1e-9
 
@@ -45,7 +51,7 @@ def test_c_agrees_with_python_on_a_jittered_record():
     rp = aligner.estimate(master, slave, method="differential", ins="streaming")
     for key in ("bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
         assert _rel(getattr(rc, key), getattr(rp, key)) <= AGREE, key
-    from aligner.columns import SERIES_BIAS
+    from aligner.core.columns import SERIES_BIAS
     for col in SERIES_BIAS:
         assert _rel(rc.series[col][20:], rp.series[col][20:]) <= AGREE, col
     # and against the truth: the paper's 1 % at 10 s holds on the jittered record
@@ -79,7 +85,7 @@ def test_bridged_samples_are_left_out_of_the_mean():
     weight 0: the final mean is the step-weighted mean of the other per-epoch estimates
     (after the MEAN_START_EPOCHS start), to float rounding; sigma counts only their
     window."""
-    from aligner.streaming import MEAN_START_EPOCHS
+    from aligner.runtime.streaming import MEAN_START_EPOCHS
 
     sim = simulate("S4", heading_deg=30.0, grade="paper", duration_s=6.0, seed=4)
     n = len(sim.slave.t_s)
@@ -130,7 +136,7 @@ def test_segments_combine_by_information(backend):
     assert np.all(np.abs(both.x - whole.x) < 0.25 * sig), (both.x - whole.x) / sig
     # the information adds: the halves' sigma is the whole's to the few epochs left out at
     # the restart and the spread of each half's correlation correction of the density
-    # (aligner.consistency.allan_correction from 15 s: ~1.4 % in sigma per axis, measured
+    # (aligner.diagnostics.consistency.allan_correction from 15 s: ~1.4 % in sigma per axis, measured
     # spread of one axis's factor from 30 s ~1 %): 5 % is over 3 of those spreads
     np.testing.assert_allclose(both.sigma, sig, rtol=0.05)
 
@@ -143,7 +149,7 @@ def test_segments_density_leaves_out_the_feedback_segments_ends():
     change at all (the same epochs enter it)."""
     from dataclasses import replace
 
-    from aligner.differential import SEGMENT_END_EPOCHS, estimates_density, raw_estimates, segments_density
+    from aligner.estimators.differential import SEGMENT_END_EPOCHS, estimates_density, raw_estimates, segments_density
 
     sim = simulate("S2", grade="tactical", duration_s=10.0, seed=4)
     out = run(sim.master, sim.slave, DifferentialSettings(feedback_interval_s=1.0))

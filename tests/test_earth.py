@@ -1,10 +1,10 @@
-"""aligner.earth: WGS-84 values against published numbers and independent formulas."""
+"""aligner.core.earth: WGS-84 values against published numbers and independent formulas."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from aligner import earth
+from aligner.core import earth
 
 DEG = np.pi / 180.0
 

@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from aligner import columns as C
-from aligner.cli import build_parser
-from aligner.units import UNITS
+from aligner.cli.main import build_parser
+from aligner.core import columns as C
+from aligner.core.units import UNITS
 
 DOC = (Path(__file__).resolve().parents[1] / "docs" / "formats.md").read_text(encoding="utf-8")
 

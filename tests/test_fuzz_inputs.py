@@ -17,10 +17,10 @@ from fuzz_mutations import mutations
 from hypothesis import HealthCheck, given, settings
 from stream_helpers import build, c_location, python_verdict, stream
 
-from aligner import io
-from aligner.cli import main
-from aligner.data import MasterData
-from aligner.sim import simulate
+from aligner.cli.main import main
+from aligner.core.data import MasterData
+from aligner.io import csv_files as io
+from aligner.sim.simulator import simulate
 
 FUZZ_EXAMPLES = int(os.environ.get("ALIGNER_FUZZ_EXAMPLES", "40"))
 

@@ -1,4 +1,4 @@
-"""aligner.gaps (drop-outs bridged, gaps split, one time origin) and the loaders' time:
+"""aligner.records.gaps (drop-outs bridged, gaps split, one time origin) and the loaders' time:
 absolute stamps without loss of precision, gaps no longer refused."""
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from aligner import columns as C
-from aligner import gaps as G
-from aligner import io
-from aligner.data import ImuData, MasterData, NavSolution
-from aligner.errors import InputError
-from aligner.sim import simulate
+from aligner.core import columns as C
+from aligner.core.data import ImuData, MasterData, NavSolution
+from aligner.core.errors import InputError
+from aligner.io import csv_files as io
+from aligner.records import gaps as G
+from aligner.sim.simulator import simulate
 
 H = 0.01  # s, the 100 Hz step of the simulated records
 
@@ -315,7 +315,7 @@ def test_loaders_accept_gaps_refuse_time_going_back(tmp_path):
 def test_column_map_time_keeps_decimals_of_large_counts(tmp_path):
     """ms since 1970 with decimals (1700000000123.456 ms): the origin is the zero's whole
     second, t_s the rest, exact to the float64 spacing of t_s (not of 1.7e12)."""
-    from aligner.column_map import read_pair
+    from aligner.io.column_map import read_pair
 
     m, s = record("instant", duration_s=2.0)
     t_ms = [f"{T_ABS * 1000 + 123 + 10 * k}.456" for k in range(len(s))]
@@ -343,10 +343,10 @@ def test_column_map_time_keeps_decimals_of_large_counts(tmp_path):
 # --- resampling a master at another rate, both grids jittered -------------------------------
 def _gauss_means(traj, t, samples):
     """Exact interval means of the trajectory's (f, w) over each sample's real interval
-    (aligner.samples.cell_edges' convention), 8-point Gauss-Legendre (exact to degree 15)."""
+    (aligner.core.samples.cell_edges' convention), 8-point Gauss-Legendre (exact to degree 15)."""
     from numpy.polynomial.legendre import leggauss
 
-    from aligner.samples import cell_edges
+    from aligner.core.samples import cell_edges
 
     xg, wg = leggauss(8)
     e = cell_edges(t, samples)
@@ -360,7 +360,7 @@ def _resampling_errors(traj, rate_hz, samples, jitter, seed=0):
     of common_epochs: a master at rate_hz (jittered +-10 % or not) to a jittered 100 Hz slave."""
     from scipy.spatial.transform import Rotation
 
-    from aligner.epochs import common_epochs
+    from aligner.records.epochs import common_epochs
 
     def grid(rate, dur, jit, sd):
         n = int(dur * rate)

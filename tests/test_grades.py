@@ -1,4 +1,4 @@
-"""aligner.grades: one SensorGrade per grade; the estimators' noise and prior and the
+"""aligner.core.grades: one SensorGrade per grade; the estimators' noise and prior and the
 simulator's draw read it. Equalities are exact (the same float operations) or to float
 rounding (rel 1e-12) where a unit conversion is recomputed by hand."""
 from __future__ import annotations
@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from aligner import grades as G
-from aligner.kalman import grade_noise
-from aligner.sim import simulate
+from aligner.core import grades as G
+from aligner.estimators.kalman import grade_noise
+from aligner.sim.simulator import simulate
 
 
 def test_densities_magnitudes_and_the_kalman_prior():

@@ -1,4 +1,4 @@
-"""The gravity models (aligner.earth; the `gravity` setting, docs/gravity.md)."""
+"""The gravity models (aligner.core.earth; the `gravity` setting, docs/gravity.md)."""
 from __future__ import annotations
 
 import typing
@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from aligner.generated import earth as generated
 
-from aligner import earth
-from aligner.data import NavState
-from aligner.estimate import estimate
-from aligner.ins import integrate
-from aligner.rotations import dcm_from_euler
-from aligner.settings import Gravity
-from aligner.sim import simulate
-from aligner.streaming import integrate as integrate_streaming
+from aligner.core import earth
+from aligner.core.data import NavState
+from aligner.core.ins import integrate
+from aligner.core.rotations import dcm_from_euler
+from aligner.core.settings import Gravity
+from aligner.estimators.estimate import estimate
+from aligner.runtime.streaming import integrate as integrate_streaming
+from aligner.sim.simulator import simulate
 
 DEG = np.pi / 180
 #: J4 of the WGS-84 ellipsoid's normal field (NIMA TR8350.2: normalised C40 =

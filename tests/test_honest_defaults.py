@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import aligner
-from aligner.sim import simulate
+from aligner.sim.simulator import simulate
 
 MU_RAD = [1e-3, -2e-3, 3e-3]
 LEVER_M = [1.0, 0.5, 0.2]
@@ -91,7 +91,7 @@ def test_an_unmodelled_misalignment_is_flagged(method):
 def test_cli_warns_on_an_inconsistent_result_and_prints_unobservable_axes(tmp_path, capsys):
     import json
 
-    from aligner.cli import main
+    from aligner.cli.main import main
 
     d = tmp_path / "c"
     assert main(["simulate", "--scenario", "S1", "--grade", "consumer", "--duration-s", "20", "--seed", "3",
@@ -106,7 +106,7 @@ def test_cli_warns_on_an_inconsistent_result_and_prints_unobservable_axes(tmp_pa
 
     # S1 with a mounting misalignment: the fit cannot separate mu from b_a; the table says
     # "unobservable" and names the combinations, never a NaN
-    from aligner.io import write_imu_csv, write_master_csv
+    from aligner.io.csv_files import write_imu_csv, write_master_csv
 
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=20, seed=1, misalignment_rad=MU_RAD)
     write_master_csv(tmp_path / "m.csv", sim.master)

@@ -125,10 +125,10 @@ def test_the_intra_package_import_graph_has_no_cycle():
 def test_the_checks_see_what_they_must():
     """The scanner itself: a function-level relative import, a private name and a
     two-module cycle are found (guards against a checker that finds nothing)."""
-    src = "def f():\n    from .io import _read_csv\n    from . import windowed as W\n"
+    src = "def f():\n    from .reader import _read_csv\n    from .. import kernel as W\n"
     tree = ast.parse(src)
-    found = [(_resolve("aligner.qdr", False, n), tuple(a.name for a in n.names))
+    found = [(_resolve("aligner.part.module", False, n), tuple(a.name for a in n.names))
              for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
-    assert ("aligner.io", ("_read_csv",)) in found and ("aligner", ("windowed",)) in found
+    assert ("aligner.part.reader", ("_read_csv",)) in found and ("aligner", ("kernel",)) in found
     assert _cycles({"a": {"b"}, "b": {"a"}, "c": set()}) == [["a", "b"]]
-    assert "aligner.windowed" in _graph()["aligner.imu_to_imu"]
+    assert "aligner.estimators.windowed" in _graph()["aligner.estimators.imu_to_imu"]

@@ -1,6 +1,6 @@
-"""The axis matrices M_a, M_g in the IMU-to-IMU regression (aligner.imu_to_imu, method
+"""The axis matrices M_a, M_g in the IMU-to-IMU regression (aligner.estimators.imu_to_imu, method
 "imu"; docs/sensor-model.md): estimates within their bounds on S3 and S4, sigma equal to
-the Cramer-Rao bound of aligner.imu_to_imu.fisher_information, and the flags on S1 and S2
+the Cramer-Rao bound of aligner.estimators.imu_to_imu.fisher_information, and the flags on S1 and S2
 (section 3's reasoning), in the result, the CLI table and `aligner observability`."""
 from __future__ import annotations
 
@@ -11,15 +11,15 @@ import math
 import numpy as np
 import pytest
 
-from aligner.estimate import estimate
-from aligner.fisher import analyse
-from aligner.grades import GRADES
-from aligner.imu_to_imu import estimate_segment, fisher_information, weak_matrix_entries
-from aligner.observability import axis_matrix_bounds, report
-from aligner.report import format_result
-from aligner.segments import SYM_ORDER, matrix_to_sym, sym_to_matrix
-from aligner.settings import ImuSettings
-from aligner.sim import simulate
+from aligner.core.grades import GRADES
+from aligner.core.settings import ImuSettings
+from aligner.diagnostics.fisher import analyse
+from aligner.estimators.estimate import estimate
+from aligner.estimators.imu_to_imu import estimate_segment, fisher_information, weak_matrix_entries
+from aligner.evaluation.observability import axis_matrix_bounds, report
+from aligner.records.segments import SYM_ORDER, matrix_to_sym, sym_to_matrix
+from aligner.results.report import format_result
+from aligner.sim.simulator import simulate
 
 RATE_HZ = 100.0
 #: consumer (uncalibrated, MPU-6000 class) sizes of docs/sensor-model.md section 4: the
@@ -103,7 +103,7 @@ def test_full_matrices_within_3_sigma_and_sigma_is_the_bound(scenario):
     assert z.size >= 10 and np.all(np.abs(z) < 3.0), z
     # the bound before any estimate, on the master IMU with the grade's noise: the
     # Fisher information of the whole record with the same entries left out (those with
-    # too little information of their own) and aligner.fisher's criterion
+    # too little information of their own) and aligner.diagnostics.fisher's criterion
     n_acc, n_gyro = GRADES["consumer"].densities(RATE_HZ)
     names, (h,) = fisher_information(sim.master, n_acc, n_gyro, **BOTH)
     keep = ~weak_matrix_entries(np.diag(h), names)
@@ -220,7 +220,7 @@ def test_observability_report_matches_the_estimate():
 
 
 def test_observability_cli(capsys):
-    from aligner.cli import main
+    from aligner.cli.main import main
 
     assert main(["observability", "--scenario", "S4", "--grade", "industrial", "--times", "60",
                  "--estimate-scale-factor"]) == 0
@@ -245,7 +245,7 @@ def test_fisher_information_bad_input():
 @pytest.mark.slow  # over a second: the fast tier stays under two minutes
 def test_interval_means_and_segments():
     """Interval-mean samples (mean-prev) and a record cut into two segments (segment_s =
-    30 s of 60): the segments' information adds (aligner.segments.combine) with the
+    30 s of 60): the segments' information adds (aligner.records.segments.combine) with the
     entries of M in their SYM_ORDER places; every observable estimate within 3 sigma,
     the observable entries S4's, and the combined sigma close to the one-segment
     sigma of the whole record (information adds; 30 s pieces of a 20 s heading period

@@ -1,5 +1,5 @@
 """The imu method's consistency check with the noise estimated from the record: the
-whiteness of the residuals over ten blocks (aligner.consistency's
+whiteness of the residuals over ten blocks (aligner.diagnostics.consistency's
 fitted_residual_blocks_statistic), whose degrees of freedom are what the fit leaves in the
 block sums, not blocks x axes minus the number of unknowns."""
 from __future__ import annotations
@@ -9,9 +9,9 @@ import warnings
 import numpy as np
 import pytest
 
-from aligner import consistency as K
-from aligner.estimate import estimate
-from aligner.sim import simulate
+from aligner.diagnostics import consistency as K
+from aligner.estimators.estimate import estimate
+from aligner.sim.simulator import simulate
 
 
 def _regression(n, columns, draws, seed):
@@ -118,7 +118,7 @@ def test_instant_drop_outs_keep_the_per_sample_noise():
     steps used as they are), noise given (the tactical grade, the simulator's): each
     remaining sample's noise is N sqrt(100 Hz) still. The bias sigma is then the clean
     record's times sqrt(3001 / 2851) (biases only: the information is the count of
-    samples over their variance; 1e-6 for aligner.fisher's weak prior, ~1e-10, and the
+    samples over their variance; 1e-6 for aligner.diagnostics.fisher's weak prior, ~1e-10, and the
     sums' rounding), and the residual chi-square per dof moves only by what the dropped
     rows held: 4 standard deviations of that, 4 sqrt(2 x 900) / 17100 = 0.01 (the same
     noise draws: the simulator removes samples from the clean record's). Whitened by the

@@ -1,6 +1,6 @@
-"""The IMU-to-IMU regression (aligner.imu_to_imu) on records as they come from a vehicle:
+"""The IMU-to-IMU regression (aligner.estimators.imu_to_imu) on records as they come from a vehicle:
 jittered epochs, master and slave at different, non-integer-ratio rates, bridged samples,
-and its per-segment estimate (aligner.segments.SegmentEstimate).
+and its per-segment estimate (aligner.records.segments.SegmentEstimate).
 
 The records are built here from the simulator's continuous trajectory: the master IMU
 at ~50 Hz and the slave at ~100 Hz, each epoch moved by up to +-5 % of the step (steps
@@ -13,23 +13,23 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aligner.data import ImuData, MasterData
-from aligner.fisher import ABSOLUTE_SCALES
-from aligner.grades import GRADES
-from aligner.imu_to_imu import estimate_imu, estimate_segment
-from aligner.samples import cell_edges
-from aligner.segments import SegmentEstimate
-from aligner.settings import ImuSettings
-from aligner.sim import mounting_dcm, simulate
+from aligner.core.data import ImuData, MasterData
+from aligner.core.grades import GRADES
+from aligner.core.samples import cell_edges
+from aligner.core.settings import ImuSettings
+from aligner.diagnostics.fisher import ABSOLUTE_SCALES
+from aligner.estimators.imu_to_imu import estimate_imu, estimate_segment
+from aligner.records.segments import SegmentEstimate
+from aligner.sim.simulator import mounting_dcm, simulate
 
 MU_RAD = np.array([1e-3, -2e-3, 3e-3])
 LEVER_M = np.array([0.5, -0.3, 0.2])
 TAU_S = 0.003
 GRADE = GRADES["tactical"]
 NOISE = dict(vrw_mps_rts=GRADE.vrw_mps_rts, arw_rad_rts=GRADE.arw_rad_rts)
-#: the factor the regression applies to a bridged sample's noise variance (aligner.gaps)
+#: the factor the regression applies to a bridged sample's noise variance (aligner.records.gaps)
 try:
-    from aligner.gaps import BRIDGED_VARIANCE_FACTOR
+    from aligner.records.gaps import BRIDGED_VARIANCE_FACTOR
 except ImportError:          # until the gaps module is merged: its value, 1.5
     BRIDGED_VARIANCE_FACTOR = 1.5
 
@@ -140,14 +140,14 @@ def test_jittered_within_3_sigma_and_sigma_as_clean(samples):
 
 def _bias_sigma(total_s):
     """The bias sigma (6,) of a biases-only regression whose samples' information sums
-    to total_s / N^2 (N the density): plus aligner.fisher's weak prior (1/scale^2)."""
+    to total_s / N^2 (N the density): plus aligner.diagnostics.fisher's weak prior (1/scale^2)."""
     n = np.repeat([GRADE.vrw_mps_rts, GRADE.arw_rad_rts], 3)
     scale = np.repeat([ABSOLUTE_SCALES["b_a"], ABSOLUTE_SCALES["b_g"]], 3)
     return 1.0 / np.sqrt(total_s / n ** 2 + 1.0 / scale ** 2)
 
 
 def _bridge(slave: ImuData, every: int) -> tuple[ImuData, np.ndarray]:
-    """Drop every `every`-th sample (single drop-outs) and put it back as aligner.gaps
+    """Drop every `every`-th sample (single drop-outs) and put it back as aligner.records.gaps
     does for interval means: at the midpoint of its neighbours' epochs, their mean,
     flagged bridged."""
     t, f, w = slave.t_s.copy(), slave.f_b_mps2.copy(), slave.w_ib_b_radps.copy()
@@ -164,7 +164,7 @@ def test_bridged_slave_samples_weigh_less():
     """Interval means with 2 % of the slave samples bridged: the bias information is
     sum_k h_k / (N^2 F_k), F_k = BRIDGED_VARIANCE_FACTOR on a bridged sample, 1 on the
     others (biases only, no misalignment: the Jacobian is the identity per sample), so
-    sigma = N / sqrt(sum h_k / F_k) (with aligner.fisher's weak prior) to float
+    sigma = N / sqrt(sum h_k / F_k) (with aligner.diagnostics.fisher's weak prior) to float
     precision (1e-9 relative: sums of 3000 terms); and the estimates stay within 3 sigma."""
     master, slave, truth = record("mean-prev", 5)
     bridged, idx = _bridge(slave, 50)
@@ -199,7 +199,7 @@ def test_bridged_master_samples_weigh_less():
 
 
 def test_estimate_segment_is_the_segment_estimate():
-    """estimate_segment: x in aligner.segments' order (biases, misalignment, lever arm,
+    """estimate_segment: x in aligner.records.segments' order (biases, misalignment, lever arm,
     time offset) equal to the result's values; information the inverse of the result's
     covariance on the observable axes (sigma to 1e-6: the observability analysis' weak
     prior, ~1e-10 of the data's information, and a plain inverse of it); zero rows and

@@ -1,4 +1,4 @@
-"""IMU-to-IMU regression (aligner.imu_to_imu, method "imu")."""
+"""IMU-to-IMU regression (aligner.estimators.imu_to_imu, method "imu")."""
 from __future__ import annotations
 
 import json
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from aligner.data import MasterData
-from aligner.estimate import estimate
-from aligner.sim import simulate
-from aligner.windowed import noise_densities
+from aligner.core.data import MasterData
+from aligner.estimators.estimate import estimate
+from aligner.estimators.windowed import noise_densities
+from aligner.sim.simulator import simulate
 
 MU_RAD = [2e-3, -1e-3, 3e-3]
 LEVER_M = [0.5, -0.3, 0.2]

@@ -1,4 +1,4 @@
-"""aligner.ins.integrate: round trips through the simulator, an independent solve_ivp
+"""aligner.core.ins.integrate: round trips through the simulator, an independent solve_ivp
 reference, long-term drift at rest, sample meanings, non-uniform steps, bad input.
 
 Run with -s to see the measured tables.
@@ -10,10 +10,10 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from aligner import earth
-from aligner.data import NavState
-from aligner.ins import integrate
-from aligner.sim import simulate
+from aligner.core import earth
+from aligner.core.data import NavState
+from aligner.core.ins import integrate
+from aligner.sim.simulator import simulate
 
 #: a user-defined segment list exercising every channel (speed, heading, height, roll).
 MIX = [

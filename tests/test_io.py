@@ -1,4 +1,4 @@
-"""aligner.io: reading with validation, resampling the master, writing bit-exact CSV."""
+"""aligner.io.csv_files: reading with validation, resampling the master, writing bit-exact CSV."""
 from __future__ import annotations
 
 import math
@@ -8,10 +8,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import aligner
-from aligner import columns as C
-from aligner import io
-from aligner.data import ImuData, MasterData, NavSolution
-from aligner.errors import InputError
+from aligner.core import columns as C
+from aligner.core.data import ImuData, MasterData, NavSolution
+from aligner.core.errors import InputError
+from aligner.io import csv_files as io
 
 # --- test data ------------------------------------------------------------------------------
 N = 50  # records in the small test files
@@ -279,7 +279,7 @@ def test_non_increasing_time(slave_csv, dt_bad):
 
 
 def test_gap_is_no_error_for_the_loader(slave_csv):
-    """Gaps are aligner.gaps' business (bridged or split before an estimator runs)."""
+    """Gaps are aligner.records.gaps' business (bridged or split before an estimator runs)."""
     d = imu_dict()
     d[C.TIME] = d[C.TIME].copy()
     d[C.TIME][30:] += 1.5 * DT  # step 29 -> 30 is 2.5 median steps

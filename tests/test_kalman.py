@@ -1,4 +1,4 @@
-"""The Kalman-filter transfer alignment (aligner/kalman.py, issue 8) on simulated records.
+"""The Kalman-filter transfer alignment (aligner/estimators/kalman.py, issue 8) on simulated records.
 
 The paper's experiment (S1, paper grade, eight headings), consistency (NEES over seeds
 with biases drawn from the filter's prior), observability through the covariance (S2
@@ -15,11 +15,11 @@ from aligner.generated import kalman_state as S
 from scipy.stats import chi2
 
 import aligner
-from aligner import columns as C
-from aligner.estimate import t10
-from aligner.kalman import KalmanSettings, grade_noise, kalman_align
-from aligner.result import EstimateResult
-from aligner.sim import simulate
+from aligner.core import columns as C
+from aligner.estimators.estimate import t10
+from aligner.estimators.kalman import KalmanSettings, grade_noise, kalman_align
+from aligner.results.result import EstimateResult
+from aligner.sim.simulator import simulate
 
 
 def _series(res):
@@ -212,7 +212,7 @@ def test_time_offset_is_refused_and_too_fast_measurements_are_an_error():
 def test_relinearisation_keeps_large_errors_consistent(case):
     """Where the linear model's neglected terms before the first feedback are tens of
     sigma (a 3 mrad mounting misalignment under 0.55 rad/s wing rock; consumer MEMS with
-    up to 20 deg/s gyro bias), the default passes (2 here: aligner.kalman.LINEAR_LIMIT_RAD)
+    up to 20 deg/s gyro bias), the default passes (2 here: aligner.estimators.kalman.LINEAR_LIMIT_RAD)
     relinearise about the first pass's estimate. Every estimate is then within 4 sigma
     (a 6e-5 two-sided chance per axis) of the truth; with one pass the same runs are
     5-20 sigma off (measured), which the second assertion keeps visible."""
@@ -241,8 +241,8 @@ def test_cli_estimate_method_kalman(tmp_path, capsys):
     """`aligner simulate` then `aligner estimate --method kalman --estimate-misalignment
     --estimate-lever-arm`: exit 0, the result JSON names the method and carries mu and the
     lever arm with their sigma, and the series CSV has the sigma columns."""
-    from aligner.cli import main
-    from aligner.io import load_series
+    from aligner.cli.main import main
+    from aligner.io.csv_files import load_series
 
     assert main(["simulate", "--scenario", "S4", "--duration-s", "10", "--seed", "3", "--out", str(tmp_path),
                  "--quiet"]) == 0
@@ -262,11 +262,11 @@ def test_cli_estimate_method_kalman(tmp_path, capsys):
 
 def test_ten_hertz_master_with_a_hundred_hertz_slave():
     """A master at 10 Hz (every tenth epoch of the simulated one, no IMU) is resampled to
-    the slave's 100 Hz epochs (aligner.differential.common_epochs: spline, trimmed by 8
+    the slave's 100 Hz epochs (aligner.estimators.differential.common_epochs: spline, trimmed by 8
     master steps at each end); the 10 Hz measurements then fall on master epochs, where
     the resampled values are the master's own. S4 S-turn, 30 s: every bias within 4 sigma
     of the truth (6e-5 two-sided per axis), the series starting at the trimmed t0 = 0.8 s."""
-    from aligner.data import MasterData, NavSolution
+    from aligner.core.data import MasterData, NavSolution
 
     sim = simulate("S4", heading_deg=20.0, grade="paper", duration_s=30.0, seed=21)
     nav = sim.master.nav
@@ -327,9 +327,9 @@ def test_full_21_state_filter():
 def _at_rest(pitch_deg, duration_s=20.0, rate_hz=100.0):
     """A vehicle at rest with pitch `pitch_deg`, the slave reading the exact rest values
     (f = C^T (0, 0, -g), w = C^T w_ie) plus the paper's biases, no noise."""
-    from aligner import earth
-    from aligner.data import ImuData, MasterData, NavSolution
-    from aligner.rotations import dcm_from_euler
+    from aligner.core import earth
+    from aligner.core.data import ImuData, MasterData, NavSolution
+    from aligner.core.rotations import dcm_from_euler
 
     n = int(round(duration_s * rate_hz)) + 1
     t = np.arange(n) / rate_hz

@@ -1,5 +1,5 @@
-"""The Kalman filter's axis matrices and flexure states (aligner.kalman, derive/kalman.py)
-on the simulator's own records (aligner.sim.simulate with axis_matrix_acc /
+"""The Kalman filter's axis matrices and flexure states (aligner.estimators.kalman, derive/kalman.py)
+on the simulator's own records (aligner.sim.simulator.simulate with axis_matrix_acc /
 axis_matrix_gyro and flexure_sigma_rad: docs/sensor-model.md sections 1 and 6; the
 grade's noise and its drawn biases)."""
 from __future__ import annotations
@@ -8,21 +8,21 @@ import numpy as np
 import pytest
 
 import aligner
-from aligner import columns as C
-from aligner.grades import grade as sensor_grade
-from aligner.kalman import KalmanSettings, flexure_discrete, flexure_model, kalman_align, run
-from aligner.segments import SYM_ORDER
-from aligner.sim import simulate
+from aligner.core import columns as C
+from aligner.core.grades import grade as sensor_grade
+from aligner.estimators.kalman import KalmanSettings, flexure_discrete, flexure_model, kalman_align, run
+from aligner.records.segments import SYM_ORDER
+from aligner.sim.simulator import simulate
 
 M_ACC = np.array([2e-3, -1e-3, 1.5e-3, 5e-4, -4e-4, 3e-4])
 M_GYRO = np.array([1e-3, -2e-3, 5e-4, 6e-4, -3e-4, 2e-4])
-#: the filter's default flexure model (aligner.grades FLEXURE_*), also the simulator's defaults
+#: the filter's default flexure model (aligner.core.grades FLEXURE_*), also the simulator's defaults
 FLEX = dict(freq_hz=2.0, damping=0.1, sigma_rad=1e-3)
 
 
 def make_record(scenario, grade="tactical", duration_s=60.0, seed=0, m_acc=None, m_gyro=None, flexure=False,
                 heading_deg=30.0):
-    """aligner.sim.simulate's record: the grade's noise and drawn biases, M_a, M_g (six
+    """aligner.sim.simulator.simulate's record: the grade's noise and drawn biases, M_a, M_g (six
     SYM_ORDER entries, zero by default), the default flexure (1 mrad, 2 Hz, damping 0.1)
     when asked."""
     kw = {} if not flexure else dict(flexure_sigma_rad=FLEX["sigma_rad"], flexure_freq_hz=FLEX["freq_hz"],
@@ -207,14 +207,14 @@ def _check_within_three_sigma(res, m_acc, m_gyro, b_a, b_g):
 @pytest.mark.parametrize("noise, seed", [("tactical", 2), ("consumer", 1)])
 def test_consumer_size_axis_matrices_converge_on_s4(noise, seed):
     """S4, 60 s, M_a and M_g of the consumer grade's size (1.5 % diagonal, 10 mrad off it,
-    aligner.grades; one fixed draw), the noise and biases of a tactical or of the consumer
+    aligner.core.grades; one fixed draw), the noise and biases of a tactical or of the consumer
     grade (50-80 mg, up to 20 deg/s): every entry flagged observable within 3 sigma of
     the truth, the biases too, and the innovations consistent (mean NIS per dof within 30
     % of 1: the run's ~600 updates of 6 dof put the sampling spread at ~2 %; the noise
     model's own misfit on S4 shows as ~0.95). These records made the filter diverge
     (tactical: NIS ~1e7, M_a z ~1e8; consumer: bias and M_a z ~50) when it carried the
     corrected IMU's residual bias and matrix and composed them multiplicatively at each
-    feedback (aligner.kalman module docstring)."""
+    feedback (aligner.estimators.kalman module docstring)."""
     rng = np.random.default_rng(30_000 + seed)
     g = sensor_grade("consumer")
     m_a, m_g = rng.standard_normal(6) * g.axis_matrix_sigmas("acc"), rng.standard_normal(6) * g.axis_matrix_sigmas("gyro")
@@ -235,9 +235,9 @@ def test_s1_s2_flag_the_entries_the_data_do_not_determine(scenario):
     both (~7e-5 rad/s: M_g w ~1e-7 rad/s, below the 4.8e-6 rad/s gyro-bias prior): every
     M_g entry flagged unobservable and NaN in the result. f is steady, so M_a f is a
     constant, a bias: the data determine b_a + M_a f, not b_a or an entry of M_a, and the
-    flags count the data's information only (aligner.kalman.axis_matrix_data_sigma with
+    flags count the data's information only (aligner.estimators.kalman.axis_matrix_data_sigma with
     neither the matrices' prior nor the biases' taken as data), as the Cramer-Rao bound
-    of aligner.observability does: every M_a entry and every accelerometer bias flagged
+    of aligner.evaluation.observability does: every M_a entry and every accelerometer bias flagged
     unobservable, on S1 and S2 alike (the gyro biases keep the filter's own rule). The priors still give the sigma: on S2 xz, yz, zz
     (rows x, y, z through f_z) are known as far as the accelerometer-bias prior goes,
     sigma = prior / g (1 mg / g = 1e-3, within 10 %: the data add a little); whatever is

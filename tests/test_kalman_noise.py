@@ -1,5 +1,5 @@
 """The Kalman filter's measurement noise measured from the record
-(aligner.kalman.measurement_noise_from_record and the functions around it): the
+(aligner.estimators.kalman.measurement_noise_from_record and the functions around it): the
 difference gains, the recovery of a known white master error under a random walk and a
 smooth drift, the floor on an error-free master, the NIS band of a record-estimated noise."""
 from __future__ import annotations
@@ -10,8 +10,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from aligner import kalman as K
-from aligner.settings import KalmanSettings
+from aligner.core.settings import KalmanSettings
+from aligner.estimators import kalman as K
 
 
 def test_difference_gains_are_the_closed_forms():
@@ -77,7 +77,7 @@ def test_defaults_measure_the_noise_and_settings_override():
     slave's noise is there), the NIS per dof is not above its F band (the noise itself
     estimated from the record with RecordNoise.dof_noise dof), the biases are within 4
     sigma (6e-5 two-sided per axis), and a given sigma wins."""
-    from aligner.sim import simulate
+    from aligner.sim.simulator import simulate
 
     sim = simulate("S2", grade="tactical", duration_s=20.0, seed=4)
     res = K.kalman_align(sim.master, sim.slave)

@@ -1,5 +1,5 @@
 """The Kalman filter on records as they come from a vehicle: jittered steps, bridged
-samples, segments estimated in sequence (aligner.kalman.estimate_segment).
+samples, segments estimated in sequence (aligner.estimators.kalman.estimate_segment).
 
 Records with jitter: tests/jitter_helpers.py picks instants from a simulation at 10x
 the rate, each step 10 ms +-1 ms (the brief's +-10 %).
@@ -26,8 +26,8 @@ import pytest
 from aligner.generated import kalman_state as S
 from jitter_helpers import jittered_record
 
-from aligner.data import ImuData, MasterData, NavSolution
-from aligner.kalman import (
+from aligner.core.data import ImuData, MasterData, NavSolution
+from aligner.estimators.kalman import (
     KalmanSettings,
     bridged_psd,
     bridged_steps,
@@ -37,8 +37,8 @@ from aligner.kalman import (
     kalman_align,
     measurement_epochs,
 )
-from aligner.segments import combine
-from aligner.sim import simulate
+from aligner.records.segments import combine
+from aligner.sim.simulator import simulate
 
 AGREE = 1e-9
 
@@ -124,7 +124,7 @@ def test_bridged_samples_inflate_the_process_noise():
     assert bridged_steps(b, "instant").tolist() == [False, True, True, False]
     assert bridged_steps(b, "mean-prev").tolist() == [False, True, False, False]
     assert bridged_steps(b, "mean-next").tolist() == [False, False, True, False]
-    from aligner.gaps import BRIDGED_VARIANCE_FACTOR as f
+    from aligner.records.gaps import BRIDGED_VARIANCE_FACTOR as f
     assert f > 1.0
     q = np.arange(1.0, 13.0)
     assert np.allclose(bridged_psd(q)[:6], f * q[:6]) and np.array_equal(bridged_psd(q)[6:], q[6:])
@@ -184,7 +184,7 @@ def test_two_halves_in_sequence_give_the_whole_record(backend):
 
 
 def test_one_segment_is_todays_result():
-    """estimate_kalman goes through aligner.segments.estimate: one segment gives
+    """estimate_kalman goes through aligner.records.segments.estimate: one segment gives
     kalman_align's result, the same numbers."""
     sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=6.0, seed=3)
     a = estimate_kalman(sim.master, sim.slave, grade="paper")
@@ -202,7 +202,7 @@ def test_one_segment_is_todays_result():
 def test_a_prior_with_undetermined_entries_falls_back_to_the_settings_prior():
     """A Combined with NaN where earlier segments knew nothing: those states start from
     the settings' prior, the others from the given one; the result is finite."""
-    from aligner.segments import Combined
+    from aligner.records.segments import Combined
 
     sim = simulate("S4", heading_deg=30.0, grade="paper", duration_s=6.0, seed=3)
     s = KalmanSettings.from_kwargs(grade="paper")
@@ -222,9 +222,9 @@ def test_a_prior_with_undetermined_entries_falls_back_to_the_settings_prior():
 
 def test_record_noise_is_measured_on_the_first_segment_only(monkeypatch):
     """With no grade, estimate_kalman measures the noise on the first segment and
-    reuses it (a two-halves driver stands in for aligner.segments.estimate's cutting)."""
-    import aligner.kalman as K
-    import aligner.segments as SG
+    reuses it (a two-halves driver stands in for aligner.records.segments.estimate's cutting)."""
+    import aligner.estimators.kalman as K
+    import aligner.records.segments as SG
 
     calls = []
     real = K.noise_from_record
@@ -256,7 +256,7 @@ def test_lever_arm_rate_at_the_epochs_uses_the_real_cells(samples):
     two cells (widths a, b) weighted by their widths are second order, error w'' a b / 6
     (w = 3 sin 3t: 27 x 0.011^2 / 6 = 5.4e-4 rad/s at worst), the plain mean first order
     in the jitter, w' (b - a) / 4 (up to 9 x 2 ms / 4 = 4.5e-3)."""
-    from aligner.kalman import _at_epochs
+    from aligner.estimators.kalman import _at_epochs
 
     rng = np.random.default_rng(1)
     t = np.r_[0.0, np.cumsum(0.01 * (1 + rng.uniform(-0.1, 0.1, 199)))]

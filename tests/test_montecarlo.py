@@ -1,4 +1,4 @@
-"""Monte Carlo harness (aligner.montecarlo, benchmarks/mc_campaign.py): the figures of
+"""Monte Carlo harness (aligner.evaluation.montecarlo, benchmarks/mc_campaign.py): the figures of
 merit on hand-made inputs, and the same numbers through the process pool and Dask."""
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-E = importlib.import_module("aligner.estimate")  # the module (aligner.estimate is also the function)
-from aligner import montecarlo as M  # noqa: E402
+E = importlib.import_module("aligner.estimators.estimate")  # the module (aligner.estimate is also the function)
+from aligner.evaluation import montecarlo as M  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -147,13 +147,13 @@ def test_method_settings_per_grade_and_grade_passthrough(monkeypatch):
 
     import dataclasses
 
-    from aligner import settings as S
+    from aligner.core import settings as S
 
     @dataclasses.dataclass(frozen=True)
     class TakesGrade(S.Settings):
         grade: str = S.setting("paper", "the sensor grade", check=S.grade_name)
 
-    # one registry entry: the function and its settings class (aligner.registry)
+    # one registry entry: the function and its settings class (aligner.estimators.registry)
     monkeypatch.setitem(E.METHODS, "mc_test_grade", E.Method(lambda master, slave, **kw: None, TakesGrade))
     assert M.method_settings("mc_test_grade", "tactical") == {"grade": "tactical"}
     monkeypatch.setitem(E.METHODS, "mc_test_no_grade", lambda master, slave, **kw: None)

@@ -1,4 +1,4 @@
-"""Observability (aligner.observability) and `aligner observability`.
+"""Observability (aligner.evaluation.observability) and `aligner observability`.
 
 The Monte Carlo here (S3 with mu, 16 runs) uses chi-square limits at that size; the claim
 "within 1.5x the bound" per axis is checked pooled over each unknown's axes (48 dof:
@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from aligner import cli
-from aligner import windowed as W
-from aligner.grades import noise_densities
-from aligner.montecarlo import growing_window_monte_carlo
-from aligner.observability import CONDITION_INDEX_LIMIT, analyse, bounds_at_times, report
-from aligner.sim import simulate
+from aligner.cli import main as cli
+from aligner.core.grades import noise_densities
+from aligner.estimators import windowed as W
+from aligner.evaluation.montecarlo import growing_window_monte_carlo
+from aligner.evaluation.observability import CONDITION_INDEX_LIMIT, analyse, bounds_at_times, report
+from aligner.sim.simulator import simulate
 
 MU_RAD = [2e-3, -1e-3, 3e-3]
 
@@ -131,7 +131,7 @@ def test_cli_observability_prints_the_table(capsys, tmp_path):
 
 
 def test_cli_observability_from_files(capsys, tmp_path):
-    from aligner.io import write_imu_csv, write_master_csv
+    from aligner.io.csv_files import write_imu_csv, write_master_csv
 
     sim = simulate("S3", grade="tactical", seed=1, duration_s=5.0)
     write_master_csv(tmp_path / "m.csv", sim.master)

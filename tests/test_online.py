@@ -22,9 +22,9 @@ import pytest
 
 import aligner
 from aligner import online
-from aligner.io import load_imu, load_master, write_imu_csv, write_master_csv
-from aligner.settings import KalmanSettings
-from aligner.sim import simulate
+from aligner.core.settings import KalmanSettings
+from aligner.io.csv_files import load_imu, load_master, write_imu_csv, write_master_csv
+from aligner.sim.simulator import simulate
 
 AGREE = 1e-9
 SAME = 1e-11
@@ -235,8 +235,8 @@ def test_online_sigma_tracker_makes_the_batch_correlation_correction():
     lengths the online user sees. The batch is a closed form over the array, the tracker
     sums row by row from the first estimate: they round differently, 1e-12 relative is
     a few hundred ulps of the products' cancellation (offset / noise ~ 1e2 squared)."""
-    from aligner.consistency import allan_correction
-    from aligner.differential import NOISE_CLUSTER_S, DifferentialSettings, noise_density
+    from aligner.diagnostics.consistency import allan_correction
+    from aligner.estimators.differential import NOISE_CLUSTER_S, DifferentialSettings, noise_density
 
     h = 0.01
     rng = np.random.default_rng(5)
@@ -326,7 +326,7 @@ def test_passes_none_is_refused_where_the_batch_makes_two():
 
 
 def test_the_batch_makes_two_passes_where_the_online_filter_refuses(record):
-    """The other half of the shared rule (aligner.kalman.automatic_passes): the batch
+    """The other half of the shared rule (aligner.estimators.kalman.automatic_passes): the batch
     filter picks two passes for the consumer settings the online filter refuses."""
     master, slave = record
     res = aligner.estimate(master, slave, method="kalman", backend="c", grade="consumer", **ONLINE_R)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aligner import c_backend as CB
+from aligner.runtime import c_backend as CB
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -106,7 +106,7 @@ def test_wheel_in_a_fresh_venv_runs_the_cli_and_the_c_backend(tmp_path):
     _run([str(exe), "demo", "--out", "demo", "--headings", "0", "--duration-s", "10"], cwd=work, env=env)
     assert (work / "demo" / "bias_gyro.png").stat().st_size > 10_000
     assert "unobservable" in _run([str(exe), "observability", "--scenario", "S1", "--times", "10"], cwd=work, env=env)
-    from aligner.qdr import qdr_dir
+    from aligner.io.qdr import qdr_dir
     flight = qdr_dir() / "StraightLine" / "path_1"
     if (flight / "GT.csv").is_file():
         _run([str(exe), "qdr", "--flight", str(flight), "--out", "q.json"], cwd=work, env=env)
@@ -120,7 +120,7 @@ def test_wheel_in_a_fresh_venv_runs_the_cli_and_the_c_backend(tmp_path):
     assert res["method"] == "differential" and res["settings"]["backend"] == "c"
     # the same files through the checkout's C backend: the same C code compiled with the
     # same flags, so the same numbers to float rounding (1e-12 relative is loose for that)
-    from aligner.cli import main
+    from aligner.cli.main import main
     assert main(["estimate", "--master", str(d / "master.csv"), "--slave", str(d / "slave.csv"), "--method",
                  "differential", "--set", "backend=c", "--out", str(tmp_path / "ref.json")]) == 0
     ref = json.loads((tmp_path / "ref.json").read_text())

@@ -1,4 +1,4 @@
-"""Figures (aligner.plots): the error band is never clipped, the estimate panels are zoomed
+"""Figures (aligner.results.plots): the error band is never clipped, the estimate panels are zoomed
 so that the final error shows, --plot works for every method, one unit per quantity on
 every axis, legends named by the settings used, and the record's own time on every figure
 (read back from the matplotlib Figures, not from pixels)."""
@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aligner import columns as C
-from aligner import plots
-from aligner.cli import main
+from aligner.cli.main import main
+from aligner.core import columns as C
+from aligner.results import plots
 
 
 def test_zoom_limits_show_the_final_error_not_the_start():
@@ -57,7 +57,7 @@ def test_error_band_log_axes_clip_nothing():
 
 
 def test_estimate_label_follows_the_settings():
-    from aligner.settings import DifferentialSettings, KalmanSettings, WindowedSettings
+    from aligner.core.settings import DifferentialSettings, KalmanSettings, WindowedSettings
 
     # the differential method's default averaging is named as such, never as a low-pass filter
     default = DifferentialSettings().to_dict()
@@ -77,14 +77,14 @@ def test_estimate_label_follows_the_settings():
 
 
 def _nav(t):
-    from aligner.data import NavSolution
+    from aligner.core.data import NavSolution
 
     z = np.zeros((len(t), 3))
     return NavSolution(t_s=t, rpy_rad=z, v_ned_mps=z, lat_rad=z[:, 0], lon_rad=z[:, 0], h_m=z[:, 0])
 
 
 def test_record_time_axis_is_the_records_own_time_with_the_stretch_marked():
-    from aligner.data import ImuData, MasterData
+    from aligner.core.data import ImuData, MasterData
 
     t = np.arange(100.0, 130.0, 0.01)
     slave = ImuData(t, np.zeros((len(t), 3)), np.zeros((len(t), 3)), "instant")
@@ -172,7 +172,7 @@ def close_all(figs: dict) -> None:
 
 @pytest.fixture(scope="module")
 def short_sim():
-    from aligner import sim
+    from aligner.sim import simulator as sim
 
     return sim.simulate("S1", 45.0, "paper", duration_s=6.0, seed=2)
 
@@ -214,7 +214,7 @@ def test_figures_of_every_method_carry_the_units_and_the_settings(short_sim, met
 def shifted(sim, dt_s: float, master_span_s: tuple[float, float]):
     """sim's master and slave with dt_s added to every time, the master's navigation cut to
     master_span_s (s, shifted time): a record whose reference covers a stretch only."""
-    from aligner.data import MasterData
+    from aligner.core.data import MasterData
 
     nav = sim.master.nav
     t = nav.t_s + dt_s
@@ -277,11 +277,11 @@ EVENTS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ulog"
 
 @pytest.mark.slow  # a few seconds: a PX4 log read and estimated
 # this log's differential result is flagged inconsistent (docs/real-data.md); its figures are the point here
-@pytest.mark.filterwarnings("ignore:.*flagged inconsistent:aligner.plausibility.PlausibilityWarning")
+@pytest.mark.filterwarnings("ignore:.*flagged inconsistent:aligner.records.plausibility.PlausibilityWarning")
 @pytest.mark.skipif(not EVENTS.exists(), reason=f"PX4 sample log not found: {EVENTS} (../shared absent)")
 def test_a_ulog_is_drawn_in_its_own_time_with_the_stretch_shaded():
     from aligner import estimate
-    from aligner.ulog import read_ulog
+    from aligner.io.ulog import read_ulog
 
     rec = read_ulog(EVENTS)
     res = estimate(rec.master, rec.slave, method="differential")

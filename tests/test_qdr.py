@@ -1,7 +1,7 @@
 """The QDR reader and the DOT-to-DOT calibration on real flights.
 
 Data: D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with Multiple Inertial Sensors",
-arXiv:2310.13452, 2023 (CC BY 4.0). Located by aligner.qdr.qdr_dir(): $ALIGNER_QDR_DIR, or
+arXiv:2310.13452, 2023 (CC BY 4.0). Located by aligner.io.qdr.qdr_dir(): $ALIGNER_QDR_DIR, or
 <repo>/../shared/data/qdr; every test here that needs it skips, saying so, if it is absent.
 """
 from __future__ import annotations
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from aligner import qdr
-from aligner.errors import InputError
+from aligner.core.errors import InputError
+from aligner.io import qdr
 
 ROOT = qdr.qdr_dir()
 HAVE_DATA = (ROOT / "StraightLine" / "path_1" / "GT.csv").is_file()
@@ -168,8 +168,8 @@ def test_dot_mounting_is_near_identity_after_mapping():
 
 
 # --- DOT-to-DOT relative calibration ------------------------------------------------------------
-from aligner.data import ImuData  # noqa: E402
-from aligner.qdr_calibration import NAMES, relative_calibration  # noqa: E402
+from aligner.core.data import ImuData  # noqa: E402
+from aligner.evaluation.qdr_calibration import NAMES, relative_calibration  # noqa: E402
 
 
 @pytest.mark.slow  # over a second: the fast tier stays under two minutes
@@ -235,7 +235,7 @@ def test_dot_vs_drone_agrees_with_dot_to_dot_calibration():
     (dot_vs_drone), differenced, and the direct DOT-to-DOT fit. Over the 31 flights they
     differ by at most 0.05 deg/s per axis (RMS <= 0.03; docs/real-data.md section 6), while
     either absolute bias alone is uncertain to 0.01-0.6 deg/s."""
-    from aligner.qdr_calibration import dot_vs_drone
+    from aligner.evaluation.qdr_calibration import dot_vs_drone
 
     f = _flight("StraightLine/path_1")
     d1, d4 = dot_vs_drone(f, 1), dot_vs_drone(f, 4)
@@ -274,7 +274,7 @@ def test_relative_calibration_recovers_known_truth_on_real_motion():
     right: every one of the n z-scores (n = 19 + the accelerometer-matrix entries kept, 22
     here) within the normal quantile that all n pass with probability 1 - 1e-3 (about 4)
     and their RMS inside sqrt(chi2_n / n)'s 99.9 % interval (about 0.5-1.5)."""
-    from aligner.qdr_calibration import synthetic_pair, truth_vector
+    from aligner.evaluation.qdr_calibration import synthetic_pair, truth_vector
 
     f = _flight("Horizontal/path_5")
     ref = f.imus[1]

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aligner.sim import simulate
+from aligner.sim.simulator import simulate
 from benchmarks import accuracy_real_like as table
 
 REPO = Path(__file__).resolve().parent.parent

@@ -1,4 +1,4 @@
-"""aligner.result.EstimateResult: the result JSON of docs/formulation.md section 7."""
+"""aligner.results.result.EstimateResult: the result JSON of docs/formulation.md section 7."""
 from __future__ import annotations
 
 import json
@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from aligner import columns as C
-from aligner import io
-from aligner.result import EstimateResult
+from aligner.core import columns as C
+from aligner.io import csv_files as io
+from aligner.results.result import EstimateResult
 
 
 def _strict_loads(text: str):
@@ -170,7 +170,7 @@ def test_build_result_flags_hides_and_keeps_details():
     """The one result builder: an unknown without flags is observable where value and
     sigma are finite; a value on an axis flagged unobservable becomes NaN (null in JSON),
     its sigma stays; details never reach the JSON; a misspelt unknown is refused."""
-    from aligner.result import bias_series, build_result
+    from aligner.results.result import bias_series, build_result
 
     t = np.linspace(0.0, 1.0, 5)
     est = np.arange(30.0).reshape(5, 6)
@@ -192,7 +192,7 @@ def test_build_result_flags_hides_and_keeps_details():
 
 
 def test_provenance_round_trips_through_json():
-    from aligner.result import EstimateResult
+    from aligner.results.result import EstimateResult
 
     prov = {"aligner_version": "0.1.0", "inputs": [{"role": "log", "path": "a.ulg", "sha256": "ab" * 32}],
             "settings": {"options": {"log": "a.ulg"}}, "time_utc": "2026-12-15T16:00:00Z"}

@@ -7,9 +7,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from aligner import estimate
-from aligner.errors import InputError
-from aligner.io import load_imu, load_master, write_imu_csv, write_master_csv
-from aligner.rosbag import (
+from aligner.core.errors import InputError
+from aligner.io.csv_files import load_imu, load_master, write_imu_csv, write_master_csv
+from aligner.io.rosbag import (
     D_FLU_FRD,
     enu_to_geodetic,
     geodetic_to_enu,
@@ -18,7 +18,7 @@ from aligner.rosbag import (
     ros_to_ned_attitude,
     write_bag,
 )
-from aligner.sim import simulate
+from aligner.sim.simulator import simulate
 
 EPS = np.finfo(float).eps
 FORMATS = ("ros2-sqlite3", "ros2-mcap", "ros1")
@@ -102,7 +102,7 @@ def test_odometry_round_trip_equals_csv(record, fmt):
     got = estimate(rec.master, rec.slave, method="differential")
     # The attitude crosses a quaternion and two frame changes: a few ulp of pi, and the
     # body-frame twist a few ulp of |v| <= 60 m/s. The differential method differentiates
-    # them over one step h = 0.01 s (module docstring of aligner.differential), so the
+    # them over one step h = 0.01 s (module docstring of aligner.estimators.differential), so the
     # biases may differ by 4 eps pi / h rad/s and 4 eps 60 / h m/s^2, a weighted mean of
     # per-epoch errors bounded so.
     h = 0.01
@@ -135,7 +135,7 @@ def test_world_twist_is_enu():
     # a world-frame (ENU) twist east 3, north 4, up 1 m/s is NED (4, 3, -1), whatever the attitude
     from types import SimpleNamespace as NS
 
-    from aligner.rosbag import nav_from_pose_twist
+    from aligner.io.rosbag import nav_from_pose_twist
 
     def stamp(k):
         return NS(sec=k, nanosec=0)

@@ -1,4 +1,4 @@
-"""aligner.rotations: the one home of DCMs, Euler angles, rotation vectors and skews.
+"""aligner.core.rotations: the one home of DCMs, Euler angles, rotation vectors and skews.
 Tolerances: float64 rounding of O(1) rotation entries (1e-14), except the CasADi
 Rodrigues series, truncated after 6 terms (< 1e-16 for |mu| < 0.3, its docstring)."""
 from __future__ import annotations
@@ -7,7 +7,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 
-from aligner import rotations as R
+from aligner.core import rotations as R
 
 
 def test_euler_and_rotvec_round_trips():

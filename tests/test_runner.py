@@ -1,6 +1,6 @@
-"""aligner.segments.estimate (the segment runner) and aligner.chunks (long CSV records a
+"""aligner.records.segments.estimate (the segment runner) and aligner.records.chunks (long CSV records a
 window at a time): segments combined, skipped, reported; the series thinned; the chunked
-reader against aligner.io's loaders; the progress bars."""
+reader against aligner.io.csv_files's loaders; the progress bars."""
 from __future__ import annotations
 
 import io as _io
@@ -9,15 +9,15 @@ import json
 import numpy as np
 import pytest
 
-from aligner import chunks, segments
-from aligner import columns as C
-from aligner.errors import InputError
-from aligner.imu_to_imu import estimate_imu
-from aligner.io import load_imu, load_master, require_duration, write_imu_csv, write_master_csv
-from aligner.report import format_result
-from aligner.result import EstimateResult
-from aligner.settings import ImuSettings, RecordSettings
-from aligner.sim import simulate
+from aligner.core import columns as C
+from aligner.core.errors import InputError
+from aligner.core.settings import ImuSettings, RecordSettings
+from aligner.estimators.imu_to_imu import estimate_imu
+from aligner.io.csv_files import load_imu, load_master, require_duration, write_imu_csv, write_master_csv
+from aligner.records import chunks, segments
+from aligner.results.report import format_result
+from aligner.results.result import EstimateResult
+from aligner.sim.simulator import simulate
 
 SIGMA_TOLERANCE = 0.10
 
@@ -25,7 +25,7 @@ SIGMA_TOLERANCE = 0.10
 def imu_segment(master, slave, settings, prior, min_s: float = 0.0):
     """A test adapter: the imu regression (estimate_imu) on one segment as a
     SegmentEstimate with information diag(1 / sigma^2); min_s: refuse shorter segments
-    with aligner.io.require_duration's "too short"."""
+    with aligner.io.csv_files.require_duration's "too short"."""
     if min_s:
         require_duration(slave, min_s, "test adapter")
     kw = {k: v for k, v in settings.to_dict().items() if k not in RecordSettings.names()}
@@ -251,7 +251,7 @@ def _corrupt(src, dst, line: int, column: str, text: str):
 ])
 def test_chunks_raise_the_loaders_error(csv_pair, tmp_path, monkeypatch, line, column, text):
     """A bad row deep in the file: the same message (file, column, global line) as
-    aligner.io.load_imu, whatever block it falls in."""
+    aligner.io.csv_files.load_imu, whatever block it falls in."""
     _, sp = csv_pair
     bad = tmp_path / "slave.csv"
     _corrupt(sp, bad, line, column, text)
@@ -281,7 +281,7 @@ def test_chunks_refuse_what_the_loaders_refuse(tmp_path):
 
 # --- progress bars ---------------------------------------------------------------------------
 def test_progress_bar_waits_for_its_delay():
-    from aligner.progress import ProgressBar
+    from aligner.cli.progress import ProgressBar
 
     buf = _io.StringIO()
     bar = ProgressBar("estimate", stream=buf, delay_s=3600)
@@ -297,9 +297,9 @@ def test_progress_bar_waits_for_its_delay():
 def test_simulate_bar_advances_while_writing(tmp_path, monkeypatch):
     """`aligner simulate`: the bar advances with every chunk generated and written, to
     100 %, never by more than a chunk's share at once (here 50 of 500 epochs)."""
-    import aligner.commands.simulate as cmd
-    import aligner.sim as asim
-    from aligner.cli import main
+    import aligner.cli.commands.simulate as cmd
+    import aligner.sim.simulator as asim
+    from aligner.cli.main import main
 
     seen = []
 
@@ -376,7 +376,7 @@ def test_a_gap_across_a_window_cut_is_listed_as_in_memory(record, tmp_path):
 
 
 def test_a_failed_run_ends_the_bar_line_on_a_terminal():
-    from aligner.progress import ProgressBar
+    from aligner.cli.progress import ProgressBar
 
     class Tty(_io.StringIO):
         def isatty(self):
@@ -389,10 +389,10 @@ def test_a_failed_run_ends_the_bar_line_on_a_terminal():
     assert tty.getvalue() == "\restimate [###.......]  30%\n"
 
 
-# --- the CLI, through a method that runs on aligner.segments ------------------------------------
+# --- the CLI, through a method that runs on aligner.records.segments ------------------------------------
 def estimate_segment(master, slave, settings, prior):
     """This module's method (the imu adapter), so that aligner.estimate reads CSV records a
-    window at a time for it (aligner.estimate.reads_windows)."""
+    window at a time for it (aligner.estimators.estimate.reads_windows)."""
     return imu_segment(master, slave, settings, prior)
 
 
@@ -404,9 +404,9 @@ def estimate_runner_test(master, slave, **settings):
 def test_cli_estimate_reads_windows_and_thins_the_series(csv_pair, tmp_path, monkeypatch, capsys):
     import importlib
 
-    est = importlib.import_module("aligner.estimate")
-    from aligner.cli import main
-    from aligner.io import load_series
+    est = importlib.import_module("aligner.estimators.estimate")
+    from aligner.cli.main import main
+    from aligner.io.csv_files import load_series
 
     monkeypatch.setitem(est.METHODS, "runner-test", estimate_runner_test)
     monkeypatch.setattr(chunks.CsvSource, "load", lambda self: pytest.fail("the record was read whole"))
@@ -464,7 +464,7 @@ def test_a_long_record_warns_once_per_kind():
     import dataclasses
     import warnings
 
-    from aligner.plausibility import PlausibilityWarning
+    from aligner.records.plausibility import PlausibilityWarning
 
     sim = simulate(scenario="S4", duration_s=60, rate_hz=50, seed=2, grade="paper")
     slave = dataclasses.replace(sim.slave, w_ib_b_radps=sim.slave.w_ib_b_radps * 3.0)

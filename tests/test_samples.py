@@ -1,4 +1,4 @@
-"""aligner.samples: converting IMU samples by their meaning, one rule at the record's ends.
+"""aligner.core.samples: converting IMU samples by their meaning, one rule at the record's ends.
 
 Exactness checks use polynomials, for which the formulas' truncation error is zero
 (order 2: exact for linear signals; order 4: exact for cubics inside): the tolerances are
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aligner.samples import at_epochs, at_midpoints, derivative
+from aligner.core.samples import at_epochs, at_midpoints, derivative
 
 
 def _means(p, t, samples):
@@ -82,7 +82,7 @@ def _jittered(h, seed=1):
 def _errors_on_jittered_grid(h):
     """Max errors of derivative_t, at_epochs and at_midpoints (mean-prev and instant) on
     sin(3 t) sampled with +-10 % jitter, away from the two end nodes."""
-    from aligner.samples import at_epochs, at_midpoints, derivative_t
+    from aligner.core.samples import at_epochs, at_midpoints, derivative_t
 
     t = _jittered(h)
     f = np.sin(3 * t)
@@ -113,7 +113,7 @@ def test_nonuniform_paths_match_the_uniform_formulas_on_a_uniform_grid():
     """On a uniform grid the general (Lagrange) reconstruction and the uniform formulas
     are the same polynomials: equal to float rounding (1e-12 of values of order 1 over
     steps of 0.01)."""
-    from aligner.samples import _at_epochs_t, _at_midpoints_t, derivative, derivative_t
+    from aligner.core.samples import _at_epochs_t, _at_midpoints_t, derivative, derivative_t
 
     t = np.arange(0.0, 1.0, 0.01)
     x = np.sin(3 * t)[:, None] * np.ones((1, 3))

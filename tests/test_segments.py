@@ -1,10 +1,10 @@
-"""aligner.segments: combining the estimates of gap-free segments."""
+"""aligner.records.segments: combining the estimates of gap-free segments."""
 from __future__ import annotations
 
 import numpy as np
 
-from aligner.result import build_result
-from aligner.segments import SegmentEstimate, combine, combine_consistency, layout
+from aligner.records.segments import SegmentEstimate, combine, combine_consistency, layout
+from aligner.results.result import build_result
 
 
 def _result():
@@ -64,7 +64,7 @@ def test_a_sequential_part_replaces_what_came_before():
 
 
 def test_consistency_of_segments_adds_their_chi_square():
-    from aligner.consistency import check
+    from aligner.diagnostics.consistency import check
 
     e1 = check(1.0, 100, "residual_chi2_per_dof", "the noise", "fix it")
     e2 = check(2.0, 300, "residual_chi2_per_dof", "the noise", "fix it")

@@ -1,5 +1,5 @@
 """The axis matrices M_a, M_g across the segments of a record split at a gap
-(aligner.gaps, aligner.segments.combine): information adds, flags combine, the result's
+(aligner.records.gaps, aligner.records.segments.combine): information adds, flags combine, the result's
 axis_matrix_* fields come from the combination; for windowed and imu (each segment its
 own information) and kalman (sequential: the filter carries the earlier segments)."""
 from __future__ import annotations
@@ -7,11 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aligner import columns as C
-from aligner import estimate, gaps, imu_to_imu, kalman, windowed
-from aligner.segments import SegmentEstimate, combine, matrix_to_sym
-from aligner.settings import settings_class
-from aligner.sim import simulate
+from aligner import estimate
+from aligner.core import columns as C
+from aligner.core.settings import settings_class
+from aligner.estimators import imu_to_imu, kalman, windowed
+from aligner.records import gaps
+from aligner.records.segments import SegmentEstimate, combine, matrix_to_sym
+from aligner.sim.simulator import simulate
 
 GRADE = "tactical"
 BOTH = dict(estimate_scale_factor=True, estimate_axis_misalignment=True, grade=GRADE)

@@ -1,4 +1,4 @@
-"""The one settings contract (aligner.settings): every method's settings are documented,
+"""The one settings contract (aligner.core.settings): every method's settings are documented,
 checked alike, and garbage is refused with a message naming the setting."""
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from aligner import settings as S
-from aligner.cli import main
+from aligner.cli.main import main
+from aligner.core import settings as S
 
 METHODS = ("differential", "windowed", "imu", "kalman")
 

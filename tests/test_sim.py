@@ -1,4 +1,4 @@
-"""aligner.sim: the trajectory's consistency, the scenarios, sample meanings, the slave's
+"""aligner.sim.simulator: the trajectory's consistency, the scenarios, sample meanings, the slave's
 error model (noise statistics, biases, misalignment, scale factor, lever arm, time
 offset, bias instability), grades, seeds and every bad parameter."""
 from __future__ import annotations
@@ -11,9 +11,9 @@ import pytest
 from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
-from aligner import earth
-from aligner.data import ImuData, MasterData, NavSolution, Truth
-from aligner.sim import GRADES, OVERRIDES, Simulation, mounting_dcm, simulate
+from aligner.core import earth
+from aligner.core.data import ImuData, MasterData, NavSolution, Truth
+from aligner.sim.simulator import GRADES, OVERRIDES, Simulation, mounting_dcm, simulate
 
 DEG = np.pi / 180
 NOISE_OFF = dict(vrw_mps_rts=0.0, arw_rad_rts=0.0)
@@ -354,7 +354,7 @@ def test_time_offset_delays_the_slave(samples):
     kw = dict(heading_deg=5, rate_hz=50, duration_s=10, seed=0, bias_acc_mps2=0.0, bias_gyro_radps=0.0,
               imu_samples=samples, **NOISE_OFF)
     sim = simulate("S4", time_offset_s=dts, **kw)
-    from aligner.sim import sample_rates
+    from aligner.sim.simulator import sample_rates
 
     def fn(tt):
         f, w = sim.trajectory.imu(tt)
@@ -478,7 +478,7 @@ def test_master_yaw_stays_within_pi_and_round_trips_through_csv(tmp_path):
     attitude (the rotation matrices agree to rounding, 1e-15)."""
     from scipy.spatial.transform import Rotation
 
-    from aligner.io import load_master, write_master_csv
+    from aligner.io.csv_files import load_master, write_master_csv
 
     sim = simulate("S4", grade="tactical", heading_deg=348.4, duration_s=20.0, seed=1)
     yaw = sim.master.nav.rpy_rad[:, 2]

@@ -1,4 +1,4 @@
-"""The simulator's axis matrices (docs/sensor-model.md) and flexure (aligner.sim)."""
+"""The simulator's axis matrices (docs/sensor-model.md) and flexure (aligner.sim.simulator)."""
 from __future__ import annotations
 
 import json
@@ -11,9 +11,9 @@ from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
-from aligner.grades import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, GRADES
-from aligner.segments import SYM_ORDER, sym_to_matrix
-from aligner.sim import (
+from aligner.core.grades import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, GRADES
+from aligner.records.segments import SYM_ORDER, sym_to_matrix
+from aligner.sim.simulator import (
     _sensor_params,
     flexure_transition,
     mounting_dcm,
@@ -142,7 +142,7 @@ def test_defaults_unchanged_by_the_new_options_off():
 # ----------------------------------------------------------------------- flexure
 
 def _van_loan(dt, f_hz, zeta, sigma):
-    """An independent discretisation: Van Loan's block exponential (as aligner.kalman.flexure_discrete)."""
+    """An independent discretisation: Van Loan's block exponential (as aligner.estimators.kalman.flexure_discrete)."""
     w = 2 * np.pi * f_hz
     q = 4 * zeta * w**3 * sigma**2
     a = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
@@ -290,7 +290,7 @@ def test_right_jacobian_is_the_rate_of_the_mounting():
 
 
 def test_grade_sizes_are_the_docs_table():
-    """aligner/grades.py's axis-matrix sizes are docs/sensor-model.md section 4's table."""
+    """aligner/core/grades.py's axis-matrix sizes are docs/sensor-model.md section 4's table."""
     import pathlib
     import re
 
@@ -312,9 +312,9 @@ def test_grade_sizes_are_the_docs_table():
 
 def test_flexure_defaults_are_the_kalman_filters():
     """One source for the flexure's typical values: the simulator's defaults and, when
-    the Kalman filter has flexure settings, theirs are aligner.grades' constants."""
-    from aligner.grades import FLEXURE_SIGMA_RAD
-    from aligner.settings import KalmanSettings
+    the Kalman filter has flexure settings, theirs are aligner.core.grades' constants."""
+    from aligner.core.grades import FLEXURE_SIGMA_RAD
+    from aligner.core.settings import KalmanSettings
 
     sim = simulate("S2", seed=1, rate_hz=5, duration_s=2, flexure_sigma_rad=FLEXURE_SIGMA_RAD)
     assert sim.truth.params["flexure_freq_hz"] == [FLEXURE_FREQ_HZ] * 3

@@ -1,6 +1,6 @@
-"""aligner.sim's real-record options (time origin, jitter, master rate, drop-outs, gaps),
+"""aligner.sim.simulator's real-record options (time origin, jitter, master rate, drop-outs, gaps),
 the generation in chunks (simulate_stream) and the absolute time column
-(aligner.row_writer), as written by `aligner simulate`."""
+(aligner.io.row_writer), as written by `aligner simulate`."""
 from __future__ import annotations
 
 import json
@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from aligner.cli import main
-from aligner.row_writer import format_times
-from aligner.sim import sample_rates, simulate, simulate_stream
+from aligner.cli.main import main
+from aligner.io.row_writer import format_times
+from aligner.sim.simulator import sample_rates, simulate, simulate_stream
 
 QUIET = dict(vrw_mps_rts=0.0, arw_rad_rts=0.0, bias_acc_mps2=0.0, bias_gyro_radps=0.0)
 REAL = dict(time_origin_s=1_700_000_000, slave_jitter_s=3e-4, master_jitter_s=3e-4, master_rate_hz=50.0,
@@ -265,7 +265,7 @@ def test_bad_record_options_raise(kwargs, match):
 
 
 def test_row_writer_appends_chunks_and_refuses_a_wrong_width(tmp_path):
-    from aligner.row_writer import RowWriter
+    from aligner.io.row_writer import RowWriter
 
     path = tmp_path / "x.csv"
     t = np.array([0.0, 0.01, 0.5, 1.25])

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from stream_helpers import c_location, python_verdict, series, stream
 
-from aligner.io import write_imu_csv, write_master_csv
-from aligner.sim import simulate
+from aligner.io.csv_files import write_imu_csv, write_master_csv
+from aligner.sim.simulator import simulate
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +72,7 @@ def test_byte_order_mark_is_skipped(exe, files, tmp_path):
 
 
 def test_two_second_gap_is_read_by_python_and_refused_by_the_streaming_program(exe, files, tmp_path):
-    """A gap is a segment boundary for the Python estimators (aligner.gaps), which read it;
+    """A gap is a segment boundary for the Python estimators (aligner.records.gaps), which read it;
     the C streaming program runs one segment and refuses it, naming the line."""
     m, s = files
     cut = slice(150, 350)  # data lines 150..349 = 2 s at 100 Hz

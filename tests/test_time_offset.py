@@ -1,4 +1,4 @@
-"""Large master-slave time offsets: the cross-correlation start (aligner.timing) lets the
+"""Large master-slave time offsets: the cross-correlation start (aligner.records.timing) lets the
 IMU-to-IMU regression, whose offset model is a Taylor series, reach offsets of many
 samples (the QDR DOTs are 8 to 12 samples apart)."""
 from __future__ import annotations
@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 import aligner
-from aligner.sim import simulate
-from aligner.timing import cross_correlation
+from aligner.records.timing import cross_correlation
+from aligner.sim.simulator import simulate
 
 
 def test_cross_correlation_recovers_a_known_shift():

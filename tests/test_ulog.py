@@ -9,11 +9,9 @@ import numpy as np
 import pytest
 
 from aligner import estimate
-from aligner.earth import radii_m
-from aligner.errors import InputError
-from aligner.gaps import bridge_means, classify, gap_counts
-from aligner.result import EstimateResult
-from aligner.ulog import (
+from aligner.core.earth import radii_m
+from aligner.core.errors import InputError
+from aligner.io.ulog import (
     apply_reference_flags,
     ekf2_sensor_bias,
     imu_from_sensor_combined,
@@ -25,6 +23,8 @@ from aligner.ulog import (
     seconds,
     stretch_notes,
 )
+from aligner.records.gaps import bridge_means, classify, gap_counts
+from aligner.results.result import EstimateResult
 
 ULOG = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ulog"
 SAMPLE = ULOG / "sample.ulg"
@@ -67,7 +67,7 @@ def test_sensor_combined_mapping_and_drop_out_left_to_the_estimate():
     # the reader keeps the samples as logged: one 16-ms step, nothing invented, no count of its own
     assert imu.t_s.size == 47 and np.diff(imu.t_s).max() == pytest.approx(0.016, abs=1e-15)
     assert "gaps" not in notes and notes["median_step_s"] == pytest.approx(0.004, abs=1e-15)
-    # the estimate's bridging (aligner.gaps, the rule of every record) puts the three back:
+    # the estimate's bridging (aligner.records.gaps, the rule of every record) puts the three back:
     # at the 4-ms step (evenly spaced in the 16-ms step), linear in between, flagged
     h, drop, _, missing = classify(imu.t_s, 0.1)
     bridged = bridge_means(imu, drop, missing)

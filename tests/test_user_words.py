@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 
 from aligner import estimate
-from aligner.cli import main
-from aligner.column_map import read_pair
-from aligner.config import ConfigSettings, load_config
-from aligner.errors import InputError, near_names
-from aligner.io import write_imu_csv, write_master_csv
-from aligner.plausibility import check_gravity, check_inputs
-from aligner.rosbag import read_bag, write_bag
-from aligner.sim import simulate
-from aligner.ulog import imu_from_sensor_combined, imu_from_vehicle_imu
-from aligner.units import G0_MPS2
+from aligner.cli.config import ConfigSettings, load_config
+from aligner.cli.main import main
+from aligner.core.errors import InputError, near_names
+from aligner.core.units import G0_MPS2
+from aligner.io.column_map import read_pair
+from aligner.io.csv_files import write_imu_csv, write_master_csv
+from aligner.io.rosbag import read_bag, write_bag
+from aligner.io.ulog import imu_from_sensor_combined, imu_from_vehicle_imu
+from aligner.records.plausibility import check_gravity, check_inputs
+from aligner.sim.simulator import simulate
 
 #: aligner's internal names, which a message about the user's own names must not show
 INTERNAL = ("fx_mps2", "fy_mps2", "fz_mps2", "wx_radps", "wy_radps", "wz_radps", "column 't_s'")
@@ -171,7 +171,7 @@ def test_config_misspelt_method_section_and_setting(tmp_path):
 
 
 def test_set_overrides_both_sections(record, tmp_path):
-    from aligner.commands.estimate import method_settings
+    from aligner.cli.commands.estimate import method_settings
 
     cfg = ConfigSettings("run.toml", {"max_gap_s": 0.2}, {"differential": {"max_gap_s": 0.3}})
     assert method_settings("differential", cfg, {"max_gap_s": 0.4}) == {"max_gap_s": 0.4}

@@ -1,4 +1,4 @@
-"""Windowed least squares (aligner.windowed): model choice, Cramer-Rao efficiency, NEES,
+"""Windowed least squares (aligner.estimators.windowed): model choice, Cramer-Rao efficiency, NEES,
 windows, the result object, T10 against the differential method.
 
 The full Monte Carlo (200 runs per configuration, per-axis efficiency at 95 % bands) is
@@ -18,13 +18,13 @@ import scipy.linalg
 from aligner.generated.error_model import error_model_jacobians
 from scipy import stats
 
-from aligner import columns as C
-from aligner import windowed as W
-from aligner.estimate import estimate, t10
-from aligner.grades import noise_densities
-from aligner.montecarlo import growing_window_monte_carlo
-from aligner.result import EstimateResult
-from aligner.sim import simulate
+from aligner.core import columns as C
+from aligner.core.grades import noise_densities
+from aligner.estimators import windowed as W
+from aligner.estimators.estimate import estimate, t10
+from aligner.evaluation.montecarlo import growing_window_monte_carlo
+from aligner.results.result import EstimateResult
+from aligner.sim.simulator import simulate
 
 MU_RAD = [2e-3, -1e-3, 3e-3]
 
@@ -247,8 +247,8 @@ def test_t10_on_the_paper_experiment_is_at_most_0_2_s():
 def test_cli_estimate_windowed_writes_json_series_and_figures(tmp_path, capsys):
     """`aligner estimate --method windowed` with the optional-unknown flag: the result
     JSON (with mu), the series CSV and the figures, band plot and mu series included."""
-    from aligner import cli
-    from aligner.io import load_series, write_imu_csv, write_master_csv
+    from aligner.cli import main as cli
+    from aligner.io.csv_files import load_series, write_imu_csv, write_master_csv
 
     sim = simulate("S3", grade="tactical", seed=6, duration_s=8.0, misalignment_rad=MU_RAD)
     write_master_csv(tmp_path / "m.csv", sim.master)
@@ -278,7 +278,7 @@ def _picked(fine, jitter: bool, seed: int = 0):
     index 10 k + j_k, j_k in {-1, 0, 1} (+-10 % of the step) when jittered, each sample
     the mean of the fine samples over its own interval -- exactly what an IMU whose
     clock jitters delivers (the noise of a mean over T is N / sqrt(T), the biases stay)."""
-    from aligner.data import ImuData
+    from aligner.core.data import ImuData
 
     n_fine = len(fine.slave.t_s)
     idx = np.arange(SUB, n_fine, SUB)
@@ -359,7 +359,7 @@ def test_jittered_record_estimate_and_sigma(fine_noisy):
 
 
 def test_bridged_dropouts_weigh_less(fine_noisy):
-    """Twenty single drop-outs bridged as aligner.gaps does for mean-prev samples (the
+    """Twenty single drop-outs bridged as aligner.records.gaps does for mean-prev samples (the
     missing interval mean interpolated from its neighbours, flagged in ImuData.bridged):
     the step that integrates a bridged sample has its noise variance times the bridged
     factor, its whitening divided by its root (exactly), and the biases' bound grows to
@@ -376,7 +376,7 @@ def test_bridged_dropouts_weigh_less(fine_noisy):
     n_acc, n_gyro = noise_densities("tactical", 100.0)
     dc = W.prepare(fine_noisy.master, clean, n_acc=n_acc, n_gyro=n_gyro)
     db = W.prepare(fine_noisy.master, bridged, n_acc=n_acc, n_gyro=n_gyro)
-    from aligner.gaps import BRIDGED_VARIANCE_FACTOR as factor
+    from aligner.records.gaps import BRIDGED_VARIANCE_FACTOR as factor
     assert factor > 1
     steps = j - 1                                    # mean-prev sample j covers step j-1 -> j
     expect = np.ones(len(dc.dt_s))
@@ -397,7 +397,7 @@ def test_bridged_dropouts_weigh_less(fine_noisy):
 
 
 def _segment(master, slave, **kw):
-    from aligner.settings import WindowedSettings
+    from aligner.core.settings import WindowedSettings
 
     return W.estimate_segment(master, slave, WindowedSettings.from_kwargs(**kw), None)
 
@@ -408,11 +408,11 @@ def test_segment_information_is_the_inverse_of_the_reported_covariance(scenario,
     (bit for bit: estimate() on a one-segment record is this result), and the information
     inverts to the result's sigma. All observable (S3, mu estimated): the Gauss-Newton
     normal matrix, whose inverse differs from the reported covariance only by the weak
-    a-priori range aligner.fisher adds (1e-10 relative) -- rtol 1e-6. S1 with mu:
+    a-priori range aligner.diagnostics.fisher adds (1e-10 relative) -- rtol 1e-6. S1 with mu:
     b_a_y, b_a_z, mu_x.. unobservable, zero rows and columns there, the rest inverting to
     the reported sigma to rounding (rtol 1e-9). Combining the one segment
-    (aligner.segments.combine) gives the same sigma."""
-    from aligner.segments import combine
+    (aligner.records.segments.combine) gives the same sigma."""
+    from aligner.records.segments import combine
 
     sim = simulate(scenario, grade="paper", seed=5, duration_s=10.0, misalignment_rad=MU_RAD)
     part = _segment(sim.master, sim.slave, grade="paper", estimate_misalignment=True, window="batch")
@@ -420,7 +420,7 @@ def test_segment_information_is_the_inverse_of_the_reported_covariance(scenario,
                    window="batch")
     assert part.unknowns == ("bias_acc", "bias_gyro", "misalignment")
     # the whole record's result is the segment's plus the record's keys (segments, gaps)
-    from aligner import columns as C
+    from aligner.core import columns as C
 
     record_keys = C.RESULT_RECORD_KEYS
     whole = {k: v for k, v in res.to_dict().items() if k not in record_keys}
@@ -445,14 +445,14 @@ def test_segment_prior_and_series_step():
     stopping rule (1e-3 sigma steps: 0.01 sigma), the sigma to the eps-dependence of the
     bound (1e-3). series_step_s (the record's) thins the growing window's series to one
     row per series step, the final estimate unchanged (the same final full pass; 0.01 sigma)."""
-    from aligner.segments import Combined
+    from aligner.records.segments import Combined
 
     sim = simulate("S3", grade="tactical", seed=8, duration_s=10.0)
     base = _segment(sim.master, sim.slave, grade="tactical", update_interval_s=0.1)
     x = np.r_[sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps]
     prior = Combined(unknowns=("bias_acc", "bias_gyro"), x=x, covariance=np.diag(np.full(6, 1e-12)),
                      observable=np.ones(6, bool), information=np.eye(6))
-    from aligner.settings import WindowedSettings
+    from aligner.core.settings import WindowedSettings
 
     with_prior = W.estimate_segment(sim.master, sim.slave, WindowedSettings.from_kwargs(grade="tactical"), prior)
     sig = np.sqrt(np.diag(np.linalg.inv(base.information)))
@@ -466,7 +466,7 @@ def test_segment_prior_and_series_step():
 
 
 def test_jit_without_the_compiler_of_cc_falls_back_and_writes_nothing(tmp_path, monkeypatch):
-    """The windowed JIT takes its compiler from $CC (aligner.c_backend.compiler) and its
+    """The windowed JIT takes its compiler from $CC (aligner.runtime.c_backend.compiler) and its
     folder from $ALIGNER_CACHE_DIR (c_backend.cache_dir): a $CC that does not exist means
     CasADi's virtual machine, and nothing written to the cache."""
     monkeypatch.setenv("ALIGNER_CACHE_DIR", str(tmp_path / "cache"))

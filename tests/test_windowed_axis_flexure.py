@@ -1,6 +1,6 @@
 """The windowed estimator's axis matrices M_a, M_g (estimate_scale_factor,
 estimate_axis_misalignment) and its flexure nuisance (flexure=gauss-markov), on records of
-aligner.sim.simulate's own slave model (axis_matrix_acc / axis_matrix_gyro, flexure_sigma_rad:
+aligner.sim.simulator.simulate's own slave model (axis_matrix_acc / axis_matrix_gyro, flexure_sigma_rad:
 docs/sensor-model.md)."""
 from __future__ import annotations
 
@@ -9,17 +9,17 @@ import math
 import numpy as np
 import pytest
 
-from aligner import columns as C
-from aligner import windowed as W
-from aligner.grades import noise_densities
-from aligner.observability import bounds_at_times
-from aligner.segments import SYM_ORDER, matrix_to_sym
-from aligner.settings import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, FLEXURE_SIGMA_RAD, WindowedSettings
-from aligner.sim import simulate
+from aligner.core import columns as C
+from aligner.core.grades import noise_densities
+from aligner.core.settings import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, FLEXURE_SIGMA_RAD, WindowedSettings
+from aligner.estimators import windowed as W
+from aligner.evaluation.observability import bounds_at_times
+from aligner.records.segments import SYM_ORDER, matrix_to_sym
+from aligner.sim.simulator import simulate
 
 #: the slave's grade: its biases (0.75 mg, 250 deg/h, signs drawn), its white noise
 #: (N_a 1e-3 m/s/sqrt(s), N_g 4.4e-5 rad/sqrt(s)) and the sizes of its axis matrices
-#: (500 ppm, 500 urad: aligner.grades); its bias instability is switched off (the
+#: (500 ppm, 500 urad: aligner.core.grades); its bias instability is switched off (the
 #: windowed model's biases are constants)
 GRADE = "industrial"
 N_A, N_G = noise_densities(GRADE)
@@ -79,7 +79,7 @@ def test_axis_matrices_within_3_sigma_and_sigma_is_the_bound(scenario):
     """S3 (wing rock) and S4 (S-turn) with M_a, M_g of a consumer IMU: every entry the
     record determines within 3 sigma of the truth (one seeded run each: 3 sigma is the
     brief's per-entry claim), and the reported sigma equals the Cramer-Rao bound of
-    the window that `aligner observability` computes (aligner.observability.bounds_at_times,
+    the window that `aligner observability` computes (aligner.evaluation.observability.bounds_at_times,
     the same Fisher information: to rounding, 1e-9 relative)."""
     sim = _sim(scenario, seed=3)
     res = _fit(sim, **BOTH)

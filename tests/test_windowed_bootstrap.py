@@ -1,4 +1,4 @@
-"""Windowed estimator on MEMS-sized biases: the causal bootstrap (aligner.windowed)."""
+"""Windowed estimator on MEMS-sized biases: the causal bootstrap (aligner.estimators.windowed)."""
 from __future__ import annotations
 
 import dataclasses
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import aligner
-from aligner import columns as C
-from aligner.errors import EstimationError
-from aligner.sim import simulate
-from aligner.windowed import BOOTSTRAP_FIRST_S, estimate_open_loop
+from aligner.core import columns as C
+from aligner.core.errors import EstimationError
+from aligner.estimators.windowed import BOOTSTRAP_FIRST_S, estimate_open_loop
+from aligner.sim.simulator import simulate
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +67,7 @@ def test_bootstrap_keeps_the_bridged_flags(consumer):
     unflagged one's times sqrt(T / (T - (1 - 1/f) sum of the flagged steps)) (the
     flagged steps weigh 1/f; the biases' bound is N / sqrt(sum dt_k / v_k): to 1e-3, the
     eps-dependence of the bound -- consumer grade, the slave INS turns far)."""
-    from aligner.gaps import BRIDGED_VARIANCE_FACTOR
+    from aligner.records.gaps import BRIDGED_VARIANCE_FACTOR
 
     flags = np.zeros(len(consumer.slave.t_s), bool)
     flags[100:6000:20] = True
@@ -98,9 +98,9 @@ def test_bootstrap_correction_fills_the_biases_a_short_span_leaves_unobservable(
     comes from the biases alone: finite, and off the true bias by no more than what the
     axis matrices add to the sensor error on that span (max |M w|, max |M f|) plus 4 sigma
     of a constant over the span (N / sqrt(T), N the grade's density)."""
-    from aligner.grades import GRADES
-    from aligner.settings import WindowedSettings
-    from aligner.windowed import bootstrap_correction
+    from aligner.core.grades import GRADES
+    from aligner.core.settings import WindowedSettings
+    from aligner.estimators.windowed import bootstrap_correction
 
     sim = consumer_matrices
     t = sim.slave.t_s
@@ -123,8 +123,8 @@ def test_bootstrap_correction_fills_the_biases_a_short_span_leaves_unobservable(
 
 def test_bootstrap_correction_keeps_an_observable_estimate(consumer):
     """Where the pass's biases are observable, the correction is that estimate, untouched."""
-    from aligner.settings import WindowedSettings
-    from aligner.windowed import bootstrap_correction
+    from aligner.core.settings import WindowedSettings
+    from aligner.estimators.windowed import bootstrap_correction
 
     t = consumer.slave.t_s
     n = int(np.searchsorted(t, t[0] + BOOTSTRAP_FIRST_S, side="right"))
@@ -143,8 +143,8 @@ def test_consumer_axis_matrices_bootstrap_and_land_within_their_sigma(consumer_m
     slave INS passed the log map's limit), and every bias and observable entry of M is
     within 4 of its sigmas (a single run: 4 sigma on 18 unknowns fails by chance with
     probability 1e-3). Flagged observable: the biases and all of M_g, and at least M_a's
-    zz, xz, yz (what aligner.observability.axis_matrix_bounds finds for S4)."""
-    from aligner.segments import matrix_to_sym
+    zz, xz, yz (what aligner.evaluation.observability.axis_matrix_bounds finds for S4)."""
+    from aligner.records.segments import matrix_to_sym
 
     sim = consumer_matrices
     r = aligner.estimate(sim.master, sim.slave, method="windowed", estimate_scale_factor=True,

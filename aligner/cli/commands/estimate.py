@@ -1,0 +1,312 @@
+"""`aligner estimate`: slave IMU biases from a master file and a slave file.
+
+    aligner estimate --master M.csv --slave S.csv [--column-map MAP.toml] [--method differential]
+        [--imu-samples instant|mean-prev|mean-next] [--out result.json] [--json]
+        [--series series.csv] [--plot DIR] [--truth truth.json] [--set NAME=VALUE ...]
+    aligner estimate --log FILE.ulg [--slave-imu N] [--master-imu N | --against-nav] ...
+    aligner estimate --log BAG --slave-topic T (--master-topic T | --master-odom T |
+        --master-pose T --master-twist T) [--origin LAT,LON,H] ...
+    aligner estimate --config run.toml [any option]
+    aligner estimate --list-settings [METHOD]
+
+A thin layer over aligner.estimate(): stdout gets the summary table; --out writes the
+result JSON (docs/formulation.md section 7), --json prints it on stdout instead of the
+table, --series the estimate series CSV, --plot the
+figures (aligner.results.plots), drawn with the truth of --truth (a truth.json as written by
+`aligner simulate`: keys bias_acc_mps2, bias_gyro_radps), which is also compared in the
+printed summary. --log reads a PX4 ULog file or a ROS bag instead of the two CSVs
+(aligner.io.logs); --column-map reads CSVs of any layout (aligner.io.column_map); --config
+takes every option and setting from a TOML file (aligner.cli.config). The result JSON
+records its provenance (aligner.results.provenance). --set passes a method setting (VALUE is
+JSON, else a string), e.g. --set lowpass_tau_s=1.0 --set solve=rootfinder;
+--list-settings prints them all (aligner.core.settings). Bad input: exit code 2 and a message
+naming the file, column and line. Output paths are checked before any work; an existing
+file (or figures in --plot) is overwritten only with --force; every file is written
+atomically (aligner.io.output).
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ...core.columns import IMU_SAMPLES, INSTANT
+from ...core.errors import did_you_mean
+from ...core.settings import format_settings, settings_class
+from ...estimators.estimate import known_methods, method_function
+from ...io.logs import is_ulog, read_log
+from ...io.output import atomic_dir, check_outputs
+from ...results.plots import write_figures
+from ...results.provenance import provenance
+from ...results.report import format_result
+from ..config import ConfigSettings, known_settings, load_config
+from ..main import build_parser
+from ..progress import ProgressBar
+from .options import parse_set, refuse
+
+
+def register(sub) -> None:
+    p = sub.add_parser("estimate", help="estimate the slave IMU's biases from master and slave files")
+    p.add_argument("--master", help="master CSV (navigation solution, optionally its IMU)")
+    p.add_argument("--slave", help="slave IMU CSV")
+    p.add_argument("--list-settings", nargs="?", const="", default=None, metavar="METHOD",
+                   help="print every setting of METHOD (default: of every method) with its unit, default, "
+                        "allowed values and meaning, and exit")
+    _add_log_options(p)
+    p.add_argument("--method", default=None,
+                   help=f"estimator (known: {', '.join(known_methods())}); default: imu when the "
+                        "master file has its IMU columns (the direct regression, fastest), else differential")
+    p.add_argument("--imu-samples", default=None, choices=IMU_SAMPLES,
+                   help="what an IMU sample means, for both IMUs (default instant)")
+    p.add_argument("--out", help="write the result JSON here (without it, or --json, the JSON is not written)")
+    p.add_argument("--json", action="store_true",
+                   help="print the result JSON on stdout instead of the summary table")
+    p.add_argument("--series", help="write the estimate series CSV here")
+    p.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
+    p.add_argument("--truth", help="truth.json (from `aligner simulate`) to compare with and plot")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite existing output files (--out, --series, figures in --plot)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="a setting of the method, e.g. --set lowpass_tau_s=1.0")
+    p.add_argument("--estimate-misalignment", action="store_true",
+                   help="also estimate the mounting misalignment (methods that can)")
+    p.add_argument("--estimate-lever-arm", action="store_true",
+                   help="also estimate the lever arm (methods that can)")
+    p.add_argument("--estimate-time-offset", action="store_true",
+                   help="also estimate the slave's time offset (methods that can)")
+    p.add_argument("--series-step-s", type=float, default=None, metavar="S",
+                   help="one row of the estimate series every S seconds (the series_step_s setting; default: "
+                        "every row for records of up to 60,000 epochs, else at most 20,000 rows)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar (shown on stderr when an estimate runs longer than a few seconds)")
+    p.set_defaults(func=run)
+
+
+#: an estimate shows its progress bar once it has run this long, s
+PROGRESS_DELAY_S = 3.0
+#: --plot: the IMU figure needs the samples in memory; a slave CSV up to this size (bytes,
+#: about 300,000 rows) is read whole for it, a larger one gets no IMU figure
+PLOT_IMU_MAX_BYTES = 50_000_000
+
+
+#: options whose values are paths (resolved against a configuration file's folder).
+PATH_OPTIONS = ("master", "slave", "log", "column_map", "out", "series", "plot", "truth")
+
+
+def _add_log_options(p) -> None:
+    """The options for logs, column maps and configuration files (formats in docs/formats.md)."""
+    p.add_argument("--column-map", metavar="MAP.toml",
+                   help="read --master and --slave through a column map: names, units, time, axes")
+    p.add_argument("--log", metavar="FILE",
+                   help="a PX4 ULog file (.ulg) or a ROS 1 / ROS 2 bag, instead of --master and --slave")
+    g = p.add_argument_group("ULog (--log FILE.ulg)")
+    g.add_argument("--slave-imu", type=int, metavar="N",
+                   help="slave IMU instance N (vehicle_imu, or sensor_gyro + sensor_accel); default sensor_combined")
+    g.add_argument("--master-imu", type=int, metavar="N",
+                   help="master carries IMU instance N too (IMU-to-IMU)")
+    g.add_argument("--against-nav", action="store_true",
+                   help="master is the autopilot's navigation solution alone (the default without --master-imu)")
+    g.add_argument("--nav", choices=("local", "global"), default=None,
+                   help="position from vehicle_local_position (default) or vehicle_global_position")
+    g.add_argument("--stretch", choices=("longest", "last"), default=None,
+                   help="which valid, reset-free stretch of the log to use (default longest)")
+    g.add_argument("--gaps", choices=("fill", "error"), default=None,
+                   help="IMU drop-outs: bridge them as every record's are and count them in the result (default) or refuse the log")
+    g = p.add_argument_group("ROS bag (--log BAG)")
+    g.add_argument("--slave-topic", metavar="T", help="slave sensor_msgs/Imu topic")
+    g.add_argument("--master-topic", metavar="T", help="master sensor_msgs/Imu topic (IMU-to-IMU)")
+    g.add_argument("--master-odom", metavar="T", help="master nav_msgs/Odometry topic")
+    g.add_argument("--master-pose", metavar="T", help="master geometry_msgs/PoseStamped topic (with --master-twist)")
+    g.add_argument("--master-twist", metavar="T", help="master geometry_msgs/TwistStamped topic")
+    g.add_argument("--twist-frame", choices=("body", "world"), default=None,
+                   help="frame of --master-twist: body FLU (default) or world ENU")
+    g.add_argument("--origin", metavar="LAT,LON,H",
+                   help="geodetic origin of the bag's world frame: latitude, longitude deg, height m")
+    p.add_argument("--config", metavar="RUN.toml",
+                   help="take options and [settings] from a TOML file (the command line wins)")
+
+
+def _option_defaults() -> dict:
+    """Every option of the command and its default (the keys a configuration file may use)."""
+    d = vars(build_parser().parse_args(["estimate"]))
+    return {k: v for k, v in d.items() if k not in ("func", "command", "config", "list_settings")}
+
+
+def _apply_config(args):
+    """Fill the options not given on the command line from --config; return its settings
+    (an aligner.cli.config.ConfigSettings, empty without --config)."""
+    if not args.config:
+        return ConfigSettings()
+
+    defaults = _option_defaults()
+    options, settings = load_config(args.config, defaults, PATH_OPTIONS)
+    for name, value in options.items():
+        if getattr(args, name) == defaults[name]:
+            setattr(args, name, value)
+    return settings
+
+
+def _check_sources(args) -> None:
+    csv = args.master is not None or args.slave is not None
+    if args.log is not None and csv:
+        refuse("--log", "with --master / --slave: give one or the other")
+    if args.log is None and not (args.master and args.slave):
+        raise ValueError("give --master and --slave (CSV files), or --log (a ULog file or ROS bag)")
+    if args.column_map and args.log:
+        refuse("--column-map", "to --log (it maps CSV columns)")
+    if args.against_nav and args.master_imu is not None:
+        refuse("--against-nav", "with --master-imu: the master is either the navigation solution or an IMU")
+    if args.against_nav and not (args.log and str(args.log).lower().endswith(".ulg")):
+        refuse("--against-nav", "without a ULog file (--log FILE.ulg)")
+
+
+def _origin(text):
+    if text is None or isinstance(text, (list, tuple)):
+        return text
+    try:
+        vals = [float(x) for x in str(text).split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) != 3:
+        raise ValueError(f"--origin expects LAT,LON,H (deg, deg, m), got {text!r}")
+    return vals
+
+
+#: the log readers' keywords as a user of the command line types them
+_LOG_OPTION_NAMES = {k: "--" + k.replace("_", "-") for k in (
+    "imu_samples", "slave_imu", "master_imu", "nav", "gaps", "stretch", "slave_topic", "master_topic", "master_odom",
+    "master_pose", "master_twist", "twist_frame", "origin")}
+
+
+def load_sources(args):
+    """(master, slave, notes, inputs) as the options say: CSVs (handles of an
+    aligner.records.chunks.CsvRecord), a column map, or a log (both in memory)."""
+    if args.log is not None:
+        rec = read_log(args.log, imu_samples=args.imu_samples, slave_imu=args.slave_imu,
+                       master_imu=args.master_imu, nav=args.nav, gaps=args.gaps, stretch=args.stretch,
+                       slave_topic=args.slave_topic, master_topic=args.master_topic,
+                       master_odom=args.master_odom, master_pose=args.master_pose,
+                       master_twist=args.master_twist, twist_frame=args.twist_frame,
+                       origin=_origin(args.origin), option_names=_LOG_OPTION_NAMES)
+        return rec.master, rec.slave, rec.notes, {"log": args.log}
+    inputs = {"master": args.master, "slave": args.slave, "column_map": args.column_map}
+    if args.column_map:
+        from ...io.column_map import read_pair
+
+        master, slave = read_pair(args.master, args.slave, args.column_map, imu_samples=args.imu_samples)
+        return master, slave, {}, inputs
+    # two CSV files: read a window at a time by the estimate (aligner.records.chunks), never whole
+    from ...records.chunks import CsvRecord
+
+    record = CsvRecord(args.master, args.slave, args.imu_samples or INSTANT)
+    return record.master, record.slave, {}, inputs
+
+
+def method_settings(method: str, config, given: dict) -> dict:
+    """The settings `method` runs with: the configuration file's (aligner.cli.config:
+    [settings], then [settings.METHOD]), then the --set NAME=VALUE `given`. A --set name
+    that is no setting of the method is refused as typed, with the near names."""
+    settings = config.for_method(method)
+    known = known_settings()
+    names = known.get(method)
+    for name in given:
+        if names is not None and name not in names:
+            having = sorted(m for m, n in known.items() if name in n)
+            also = f" (a setting of {', '.join(having)})" if having else ""
+            raise ValueError(f"--set {name}: no setting of method {method}{also}"
+                             f"{did_you_mean(name, names)}; `aligner estimate --list-settings {method}` lists them")
+    settings.update(given)
+    return settings
+
+
+def list_settings(method: str) -> int:
+    if method:
+        method_function(method)          # an unknown method: ValueError listing the known
+    names = [method] if method else [m for m in known_methods() if settings_class(m) is not None]
+    print("\n\n".join(format_settings(m) for m in names))
+    return 0
+
+
+def _in_memory_for_plot(master, slave):
+    """The master and slave as data for the IMU figure: a CSV record read whole when the
+    slave file is at most PLOT_IMU_MAX_BYTES, else (None, None) with a note (no IMU
+    figure)."""
+    import os
+
+    from ...records.chunks import CsvSource
+
+    if not isinstance(master, CsvSource):
+        return master, slave
+    if os.path.getsize(slave.source) <= PLOT_IMU_MAX_BYTES:
+        return master.record.load()
+    print(f"aligner estimate: no IMU figure: {slave.source} is over {PLOT_IMU_MAX_BYTES / 1e6:.0f} MB "
+          "(the figure needs the record in memory)", file=sys.stderr)
+    return None, None
+
+
+def run(args) -> int:
+    from ...estimators.estimate import default_method, estimate, method_function
+    from ...io.truth import load_truth
+    from ...io.ulog import apply_reference_flags, stretch_sentence
+
+    if args.list_settings is not None:
+        return list_settings(args.list_settings)
+    config = _apply_config(args)
+    given = parse_set(args.set)
+    if args.method is not None:
+        method_function(args.method)     # an unknown method: refused before any file is read
+        settings = method_settings(args.method, config, given)
+    _check_sources(args)
+    check_outputs((args.out, args.series), ((args.plot, "*.png"),), force=args.force)
+    truth = load_truth(args.truth) if args.truth else None
+    master, slave, notes, inputs = load_sources(args)
+    method = args.method
+    if method is None:
+        method, why = default_method(master)
+        print(f"aligner estimate: method {method} ({why}; --method to choose)", file=sys.stderr)
+        settings = method_settings(method, config, given)
+    for flag in ("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset"):
+        if getattr(args, flag):
+            settings[flag] = True
+    if args.series_step_s is not None:
+        settings["series_step_s"] = args.series_step_s
+    bar = None if args.quiet else ProgressBar("estimate", delay_s=PROGRESS_DELAY_S)
+    try:
+        res = estimate(master, slave, method=method, progress=bar, **settings)
+        if bar is not None:
+            bar.done()
+    finally:
+        if bar is not None:
+            bar.close()
+    if args.log is not None and not is_ulog(args.log):
+        res.extra["rosbag"] = notes
+    elif args.log is not None:
+        apply_reference_flags(res, notes)
+        for key in ("horizontal_reference_note", "position_note"):
+            if key in notes["nav"]:
+                print(f"aligner estimate: {notes['nav'][key]}", file=sys.stderr)
+        print(f"aligner estimate: {stretch_sentence(notes['stretch'])}", file=sys.stderr)
+    if res.gaps:
+        from ...records.gaps import describe_counts, gap_counts
+
+        print(f"aligner estimate: {describe_counts(gap_counts(res.gaps))} (the result's gaps and gap_counts)",
+              file=sys.stderr)
+    options = {k: v for k, v in vars(args).items() if k not in ("func", "command", "set")}
+    inputs.update(config=args.config, truth=args.truth)
+    res.provenance = provenance(inputs, {"options": options, "method_settings": res.settings})
+    if args.out:
+        res.save_json(args.out)
+    if args.series:
+        res.save_series(args.series)
+    if args.plot:
+        master, slave = _in_memory_for_plot(master, slave)
+        with atomic_dir(args.plot) as staging:
+            paths = write_figures(staging, res, master, slave, truth, label=Path(args.slave or args.log).name)
+        print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
+    if args.json:
+        print(res.to_json())
+    else:
+        print(format_result(res, truth))
+        if not args.out:
+            print("aligner estimate: the result JSON was not written: --out FILE writes it, --json prints it",
+                  file=sys.stderr)
+    return 0

@@ -1,0 +1,1 @@
+"""The contracts every layer reads (CSV columns, data containers, settings, errors, units, sensor grades) and the navigation maths they rest on (rotations, misalignment, WGS-84 Earth, strapdown INS, sample meanings)."""

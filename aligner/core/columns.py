@@ -1,0 +1,91 @@
+"""Data contracts: CSV column names, units and frames (docs/formulation.md section 7).
+
+Written once here and imported everywhere else; never retype a column name.
+
+Frames: body b is x forward, y right, z down; navigation n is local-level NED on the
+WGS-84 ellipsoid; attitude is ZYX Euler (roll, pitch, yaw) with C_b^n = Rz(yaw) Ry(pitch) Rx(roll).
+"""
+from __future__ import annotations
+
+TIME = "t_s"
+
+#: master navigation solution: attitude (rad), NED velocity (m/s), geodetic position.
+MASTER_ATTITUDE = ("roll_rad", "pitch_rad", "yaw_rad")
+MASTER_VELOCITY = ("vn_mps", "ve_mps", "vd_mps")
+MASTER_POSITION = ("lat_rad", "lon_rad", "h_m")
+MASTER_NAV = (TIME,) + MASTER_ATTITUDE + MASTER_VELOCITY + MASTER_POSITION
+
+#: IMU samples, body frame: specific force (m/s^2) and angular rate w_ib^b (rad/s).
+IMU_ACCEL = ("fx_mps2", "fy_mps2", "fz_mps2")
+IMU_GYRO = ("wx_radps", "wy_radps", "wz_radps")
+IMU = (TIME,) + IMU_ACCEL + IMU_GYRO
+
+#: accepted degree variants of radian columns and the factor that converts them to SI.
+DEGREE_VARIANTS = {
+    "roll_rad": "roll_deg",
+    "pitch_rad": "pitch_deg",
+    "yaw_rad": "yaw_deg",
+    "lat_rad": "lat_deg",
+    "lon_rad": "lon_deg",
+    "wx_radps": "wx_degps",
+    "wy_radps": "wy_degps",
+    "wz_radps": "wz_degps",
+}
+
+#: IMU sample meanings (docs/formulation.md section 7).
+INSTANT = "instant"          # the value at t_k
+MEAN_PREV = "mean-prev"      # the mean over [t_{k-1}, t_k]
+MEAN_NEXT = "mean-next"      # the mean over [t_k, t_{k+1}]
+IMU_SAMPLES = (INSTANT, MEAN_PREV, MEAN_NEXT)
+
+#: estimate series CSV.
+SERIES_BIAS = (
+    "bias_acc_x_mps2", "bias_acc_y_mps2", "bias_acc_z_mps2",
+    "bias_gyro_x_radps", "bias_gyro_y_radps", "bias_gyro_z_radps",
+)
+SERIES = (TIME,) + SERIES_BIAS
+SERIES_SIGMA = tuple("sigma_" + c for c in SERIES_BIAS)
+
+#: result JSON keys.
+RESULT_BIAS_ACC = "bias_acc_mps2"
+RESULT_BIAS_GYRO = "bias_gyro_radps"
+RESULT_SIGMA_ACC = "sigma_bias_acc_mps2"
+RESULT_SIGMA_GYRO = "sigma_bias_gyro_radps"
+RESULT_MISALIGNMENT = "misalignment_rad"
+RESULT_LEVER_ARM = "lever_arm_m"
+RESULT_TIME_OFFSET = "time_offset_s"
+RESULT_SIGMA_MISALIGNMENT = "sigma_" + RESULT_MISALIGNMENT
+RESULT_SIGMA_LEVER_ARM = "sigma_" + RESULT_LEVER_ARM
+RESULT_SIGMA_TIME_OFFSET = "sigma_" + RESULT_TIME_OFFSET
+#: the slave's axis matrices M (3x3, dimensionless; docs/sensor-model.md): scale-factor
+#: errors on the diagonal, axis misalignments off it, symmetric gauge
+RESULT_AXIS_MATRIX_ACC = "axis_matrix_acc"
+RESULT_AXIS_MATRIX_GYRO = "axis_matrix_gyro"
+RESULT_SIGMA_AXIS_MATRIX_ACC = "sigma_" + RESULT_AXIS_MATRIX_ACC
+RESULT_SIGMA_AXIS_MATRIX_GYRO = "sigma_" + RESULT_AXIS_MATRIX_GYRO
+RESULT_METHOD = "method"
+RESULT_SETTINGS = "settings"
+RESULT_OBSERVABLE = "observable"
+RESULT_EXTRA = "extra"
+#: whether the result's residuals agree with the noise it assumed (aligner.diagnostics.consistency)
+RESULT_CONSISTENCY = "consistency"
+RESULT_SERIES = "series"
+#: where the result came from: package version, inputs with sha256, settings, time of the run.
+RESULT_PROVENANCE = "provenance"
+#: the record's segments ({start_s, end_s, epochs, used}), the samples bridged across
+#: drop-outs, and the drop-outs and gaps (aligner.records.segments, aligner.records.gaps)
+RESULT_SEGMENTS = "segments"
+RESULT_SAMPLES_BRIDGED = "samples_bridged"
+RESULT_GAPS = "gaps"
+RESULT_GAP_COUNTS = "gap_counts"
+#: the keys a result holds about the whole record, not one segment's estimate
+RESULT_RECORD_KEYS = (RESULT_SEGMENTS, RESULT_SAMPLES_BRIDGED, RESULT_GAPS, RESULT_GAP_COUNTS)
+
+#: keys of the result's `observable` dict: per-axis booleans for each unknown.
+OBSERVABLE_BIAS_ACC = "bias_acc"
+OBSERVABLE_BIAS_GYRO = "bias_gyro"
+OBSERVABLE_MISALIGNMENT = "misalignment"
+OBSERVABLE_LEVER_ARM = "lever_arm"
+OBSERVABLE_TIME_OFFSET = "time_offset"
+OBSERVABLE_AXIS_MATRIX_ACC = "axis_matrix_acc"
+OBSERVABLE_AXIS_MATRIX_GYRO = "axis_matrix_gyro"

@@ -1,0 +1,86 @@
+"""Rotations, one home (docs/formulation.md sections 1-2): DCMs, Euler angles, rotation
+vectors, the skew matrix and the mounting rotation expm(-[mu x]).
+
+Conventions: Euler angles are roll, pitch, yaw (ZYX: C_b^n = Rz(yaw) Ry(pitch) Rx(roll)),
+rad; a rotation vector phi stands for expm([phi x]); [v x] is the skew (cross-product)
+matrix of v. The numeric functions take numpy arrays (..., 3); :func:`expm_neg_skew_sx`
+is the CasADi (symbolic) twin of :func:`mounting_dcm` for the least-squares models.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..generated import misalignment as _gen
+
+
+def wrap_pi(a):
+    """Angles wrapped to [-pi, pi]. Values already inside are returned untouched: the
+    modulo would round a small difference to a multiple of ulp(pi) = 4e-16 rad."""
+    a = np.asarray(a, dtype=float)
+    return np.where(np.abs(a) <= np.pi, a, (a + np.pi) % (2 * np.pi) - np.pi)
+
+
+def dcm_from_euler(rpy_rad) -> np.ndarray:
+    """C_b^n = Rz(yaw) Ry(pitch) Rx(roll) for rpy_rad (..., 3); returns (..., 3, 3)."""
+    return _gen.dcm_from_euler(rpy_rad)
+
+
+def euler_from_dcm(c, degrees: bool = False) -> np.ndarray:
+    """Roll, pitch, yaw (ZYX) of C_b^n (..., 3, 3), rad (deg with degrees); inverse of
+    :func:`dcm_from_euler` for |pitch| < 90 deg."""
+    return Rotation.from_matrix(c).as_euler("ZYX", degrees=degrees)[..., ::-1]
+
+
+def dcm_from_rotvec(phi) -> np.ndarray:
+    """expm([phi x]) for rotation vectors phi (..., 3), rad; (..., 3, 3)."""
+    return Rotation.from_rotvec(phi).as_matrix()
+
+
+def rotvec_from_dcm(c) -> np.ndarray:
+    """The rotation vector phi (rad) with expm([phi x]) = c; inverse of dcm_from_rotvec."""
+    return Rotation.from_matrix(c).as_rotvec()
+
+
+def skew(v) -> np.ndarray:
+    """[v x] for v (3,): skew(v) @ w = cross(v, w)."""
+    x, y, z = np.asarray(v, dtype=float)
+    return np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+
+
+#: the largest mounting misalignment angle |mu|, rad: beyond pi a rotation vector wraps
+#: round, and no mounting is misaligned by half a turn
+MAX_MOUNTING_RAD = np.pi
+
+
+def mounting_dcm(mu_rad, form="exp") -> np.ndarray:
+    """C_sb for a mounting misalignment mu (rad, body axes; docs/formulation.md section 1):
+    expm(-[mu x]) ("exp", a rotation) or its first order I - [mu x] ("linear").
+    ValueError for a mu that is not finite or turns by more than MAX_MOUNTING_RAD."""
+    mu = np.asarray(mu_rad, dtype=float)
+    if mu.shape != (3,) or not np.all(np.isfinite(mu)):
+        raise ValueError(f"the mounting misalignment must be 3 finite angles in rad, got {mu_rad!r}")
+    # max-norm first: |mu|^2 overflows beyond 1.3e154 (scipy then returns NaN)
+    if np.max(np.abs(mu)) > MAX_MOUNTING_RAD or np.linalg.norm(mu) > MAX_MOUNTING_RAD:
+        raise ValueError(f"the mounting misalignment {mu.tolist()} rad turns by more than pi rad: no "
+                         "mounting misalignment (are the angles in rad?)")
+    if form == "linear":
+        return np.eye(3) - skew(mu)
+    return dcm_from_rotvec(-mu)
+
+
+def expm_neg_skew_sx(mu):
+    """CasADi: C_sb = expm(-[mu x]) by Rodrigues with the series of sin(a)/a,
+    (1-cos a)/a^2 in a^2 = |mu|^2 (no sqrt: smooth at mu = 0; 6 terms, truncation < 1e-16
+    for |mu| < 0.3). mu: a CasADi 3-vector."""
+    import casadi as ca
+
+    a2 = ca.dot(mu, mu)
+    s, c, term_s, term_c = 0, 0, 1.0, 0.5
+    for k in range(6):
+        s += term_s
+        c += term_c
+        term_s *= -a2 / ((2 * k + 2) * (2 * k + 3))
+        term_c *= -a2 / ((2 * k + 3) * (2 * k + 4))
+    k_ = ca.skew(-mu)
+    return ca.SX.eye(3) + s * k_ + c * ca.mtimes(k_, k_)

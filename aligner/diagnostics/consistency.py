@@ -1,0 +1,263 @@
+"""Whether an estimate's own residuals agree with the noise it assumed.
+
+Every result carries a `consistency` entry (result JSON key "consistency"):
+
+    {"statistic": s, "band": [lo, hi], "consistent": lo <= s <= hi, "dof": n,
+     "kind": ..., "note": ...}
+
+where s is a chi-square variable with n degrees of freedom divided by n when the
+noise model holds (the expected value is 1), and [lo, hi] is its two-sided 95 % band.
+What s is depends on the method (`kind`):
+
+- "residual_chi2_per_dof" (windowed, imu, with the noise given as a setting): the
+  weighted residual sum of squares at the solution over its degrees of freedom
+  (residuals minus unknowns): it tests the noise level the user gave. Only a value above
+  the band is inconsistent: a noise given too large makes the sigma conservative.
+- "residual_block_chi2_per_dof" (windowed, imu, with the noise estimated from the
+  record): the whitened residuals summed over N_BLOCKS equal blocks of the record;
+  sum_b S_b^2 / n_b over (blocks x axes - unknowns). A level estimated from the same
+  residuals cannot be tested against them, but whether they are white at the scale of
+  the record can: a drift, a bias that is not constant or an unmodelled misalignment,
+  lever arm or time offset in a maneuver make the block sums too large. The imu method
+  takes the fit's share out of the block sums exactly
+  (:func:`fitted_residual_blocks_statistic`): an unknown seen through a signal that
+  varies within a block removes less than one degree of freedom from them.
+- "nis_per_dof" (kalman): the normalised innovations squared, summed over the updates,
+  over the measurements' dimension times the number of updates. Only a value above the
+  band is inconsistent (below it, the measurement noise the filter assumed is larger than
+  the innovations show, and its sigma is conservative). With the process noise measured
+  from the record the band is F's, with the Allan variance's degrees of freedom.
+- "block_means_chi2_per_dof" (differential): the per-epoch estimates averaged over
+  equal blocks of the record; the spread of the block means about the overall mean
+  against what white noise of the measured density gives (chi-square with blocks - 1
+  degrees of freedom per axis). It tests the white-noise model behind sigma =
+  N / sqrt(T): a drift, an unmodelled misalignment in a maneuver or a bias that is not
+  constant makes the blocks disagree. The density is the Allan variance's corrected for
+  the per-epoch estimates' correlation (:func:`allan_correction`; uncorrected it is ~6 %
+  low in variance, and 4-5 % of clean records were flagged instead of 2.5 %).
+
+Only a statistic above its band makes a result inconsistent (residuals larger than the
+noise assumed: the sigma may understate the error); below it the note says the sigma is
+conservative. An inconsistent result is still written, flagged, and the note says which
+setting to change; aligner.estimate and the CLI repeat it as a warning.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .metrics import nees_band
+
+#: the band's two-sided probability
+LEVEL = 0.95
+#: blocks of the differential method's check: 10 blocks give 9 degrees of freedom per
+#: axis (54 for the six biases), a band of about [0.67, 1.40]
+N_BLOCKS = 10
+#: asymptotic efficiency of the median absolute deviation against the standard deviation
+#: for normal data: a MAD noise estimate over n values is worth ~0.37 n degrees of freedom
+MAD_EFFICIENCY = 0.37
+
+#: lags of the per-epoch estimates' autocovariance that allan_correction sums (the
+#: derivative stencils correlate neighbours over a few epochs; 8 is ample), and the lags
+#: after them whose mean is taken as the zero line (slow content, a settling transient)
+CORRELATION_LAGS = 8
+
+KINDS = ("residual_chi2_per_dof", "residual_block_chi2_per_dof", "nis_per_dof", "block_means_chi2_per_dof")
+
+
+def chi2_per_dof_band(dof: int, level: float = LEVEL, dof_noise: float | None = None) -> tuple[float, float]:
+    """Two-sided `level` band of chi-square(dof) / dof; (nan, nan) for dof <= 0. With
+    dof_noise, the noise the statistic divides by was itself estimated from the record
+    with that many degrees of freedom: the statistic is then F(dof, dof_noise)
+    distributed, whose band is wider (a 10-s record's Allan variance knows the density to
+    ~20 %)."""
+    from scipy.stats import f
+
+    if dof <= 0:
+        return (math.nan, math.nan)
+    if dof_noise is not None and dof_noise > 0:
+        a = (1.0 - level) / 2.0
+        return float(f.ppf(a, dof, dof_noise)), float(f.ppf(1.0 - a, dof, dof_noise))
+    return nees_band(int(dof), int(dof), level)        # chi-square(dof) / dof
+
+
+def check(statistic: float, dof: int, kind: str, what: str, remedy: str, dof_noise: float | None = None,
+          upper_only: bool = True) -> dict:
+    """The `consistency` entry of a result.
+
+    statistic: chi-square / dof (expected 1); dof: its degrees of freedom; kind: one of
+    KINDS; what: the noise the method assumed (e.g. "the noise densities estimated from
+    the record"); remedy: the setting to change when inconsistent (e.g. "give the
+    sensor's noise with --set arw_rad_rts=... or leave the noise to be estimated").
+    dof_noise: the degrees of freedom of a noise estimated from the same record (the band
+    is then F's, chi2_per_dof_band). upper_only (default): only a statistic above the band
+    is inconsistent -- residuals larger than the model predicts, a sigma that may
+    understate the error; below it the reported sigma is conservative (it still covers
+    the error; the note says so). upper_only=False: both tails are inconsistent. A
+    non-finite statistic or no degrees of freedom is reported as
+    inconsistent, with a note saying the check could not be made.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    lo, hi = chi2_per_dof_band(int(dof), dof_noise=dof_noise)
+    s = float(statistic)
+    ok = bool(math.isfinite(s) and math.isfinite(lo) and (lo <= s or upper_only) and s <= hi)
+    if not (math.isfinite(s) and dof > 0):
+        note = f"the consistency check could not be made ({kind} = {s!r} with {int(dof)} degrees of freedom)"
+    elif ok and s < lo:
+        note = (f"{kind} = {s:.3g} is below its 95 % band [{lo:.3g}, {hi:.3g}]: the residuals are smaller than "
+                f"{what} predicts, so the reported sigma is conservative (it covers the error, with room)")
+    elif ok:
+        note = (f"{kind} = {s:.3g} is inside its 95 % band [{lo:.3g}, {hi:.3g}]: the residuals agree with "
+                f"{what}")
+    else:
+        side = "above" if s > hi else "below"
+        scale = "larger" if s > hi else "smaller"
+        note = (f"{kind} = {s:.3g} is {side} its 95 % band [{lo:.3g}, {hi:.3g}] ({int(dof)} degrees of "
+                f"freedom): the residuals are {scale} than {what} predicts, so the reported sigma "
+                f"may {'understate' if s > hi else 'overstate'} the error; {remedy}")
+    out = {"statistic": s, "band": [lo, hi], "consistent": ok, "dof": int(dof), "kind": kind, "note": note}
+    if dof_noise is not None:
+        out["dof_noise"] = float(dof_noise)
+    return out
+
+
+def block_means_statistic(t_s, x, density, n_blocks: int = N_BLOCKS) -> tuple[float, int]:
+    """(chi-square / dof, dof) of the block means of per-epoch estimates against white noise.
+
+    t_s (N,) s; x (N, m) per-epoch estimates; density (m,) their white-noise density
+    (units of x times sqrt(s)). The record is cut into n_blocks blocks of equal duration;
+    the time-weighted mean m_b of each (duration T_b) is compared with the overall mean M:
+    sum_b T_b (m_b - M)^2 / density^2 is chi-square with n_blocks - 1 degrees of freedom
+    for white noise. Axes with a non-finite or zero density are left out; dof =
+    (n_blocks - 1) per axis kept.
+    """
+    t = np.asarray(t_s, dtype=float)
+    x = np.asarray(x, dtype=float).reshape(len(t), -1)
+    d = np.asarray(density, dtype=float).reshape(-1)
+    if len(t) < 2 * n_blocks:
+        return math.nan, 0
+    dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+    edges = np.linspace(t[0], t[-1] + 1e-9 * max(abs(t[-1]), 1.0), n_blocks + 1)
+    idx = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, n_blocks - 1)
+    w_b = np.bincount(idx, weights=dt, minlength=n_blocks)
+    total = float(w_b.sum())
+    keep = np.isfinite(d) & (d > 0) & np.all(np.isfinite(x), axis=0)
+    if not keep.any() or np.any(w_b <= 0):
+        return math.nan, 0
+    stat = 0.0
+    for j in np.flatnonzero(keep):
+        sums = np.bincount(idx, weights=dt * x[:, j], minlength=n_blocks)
+        means = sums / w_b
+        overall = sums.sum() / total
+        stat += float(np.sum(w_b * (means - overall) ** 2) / d[j] ** 2)
+    dof = int(keep.sum()) * (n_blocks - 1)
+    return stat / dof, dof
+
+
+def residual_blocks_statistic(r, n_unknowns: int, n_blocks: int = N_BLOCKS) -> tuple[float, int]:
+    """(chi-square / dof, dof) of whitened residuals r (n, m) summed over n_blocks equal
+    blocks: sum over blocks and axes of S_b^2 / n_b (each S_b^2 / n_b is chi-square(1)
+    when the rows are white with unit long-run variance), over n_blocks m - n_unknowns
+    degrees of freedom (the fit takes n_unknowns directions out of the block sums: exact
+    when each unknown's Jacobian is constant within every block, as a bias's is; for
+    unknowns seen through a signal that varies within a block, see
+    :func:`fitted_residual_blocks_statistic`)."""
+    r = np.asarray(r, dtype=float)
+    r = r.reshape(len(r), -1)
+    if len(r) < n_blocks:
+        return math.nan, 0
+    edges = np.linspace(0, len(r), n_blocks + 1).astype(int)
+    stat = 0.0
+    for a, b in zip(edges[:-1], edges[1:]):
+        stat += float(np.sum(r[a:b].sum(axis=0) ** 2) / (b - a))
+    dof = n_blocks * r.shape[1] - int(n_unknowns)
+    return (stat / dof, dof) if dof > 0 else (math.nan, 0)
+
+
+def fitted_residual_blocks_statistic(r, jacobian, covariance, n_blocks: int = N_BLOCKS) -> tuple[float, int]:
+    """(chi-square / dof, dof) of the block sums of :func:`residual_blocks_statistic`,
+    with the fit's own share of them taken out exactly.
+
+    r (n, m): the whitened residuals at the solution; jacobian (n, m, p): the whitened
+    Jacobian d predicted / d theta at the solution, rows weighted as r; covariance (p, p):
+    the fit's (J^T J)^-1 (the pseudo-inverse its steps used). Subtracting p from the
+    degrees of freedom is right only for unknowns whose Jacobian is constant within each
+    block (the biases): a fit takes out of the block sums only what its columns have
+    there. An axis matrix, a misalignment or a lever arm seen through a signal that
+    varies within a block (a maneuver faster than a tenth of the record) takes out less,
+    so the sum of squares over (blocks x axes - p) has an expected value above 1 (1.17
+    for the axis matrices on 120 s of S-turns) and a clean record is flagged too often.
+
+    With A the (orthonormal) block-sum operator and H = J cov J^T the fit's hat matrix,
+    the block sums of white residuals are A (I - H) e, whose sum of squares Q has
+    expected value tr(M) = blocks x axes - tr(cov H_b) and variance 2 tr(M^2),
+    M = I - A J cov J^T A^T, H_b = (A J)^T (A J). Returned: Q / tr(M) (expected value
+    1) and nu = tr(M)^2 / tr(M^2) (Satterthwaite's degrees of freedom: the statistic's
+    variance is 2 / nu, as chi-square(nu) / nu's), rounded. For block-constant columns
+    H_b = J^T J and this is :func:`residual_blocks_statistic` exactly."""
+    r = np.asarray(r, dtype=float)
+    r = r.reshape(len(r), -1)
+    j = np.asarray(jacobian, dtype=float).reshape(len(r), r.shape[1], -1)
+    cov = np.asarray(covariance, dtype=float)
+    if len(r) < n_blocks:
+        return math.nan, 0
+    edges = np.linspace(0, len(r), n_blocks + 1).astype(int)
+    stat = 0.0
+    h_b = np.zeros((j.shape[2], j.shape[2]))
+    for a, b in zip(edges[:-1], edges[1:]):
+        stat += float(np.sum(r[a:b].sum(axis=0) ** 2) / (b - a))
+        s = j[a:b].sum(axis=0)                       # (m, p): the block's sums of the columns
+        h_b += s.T @ s / (b - a)
+    k = cov @ h_b
+    total = n_blocks * r.shape[1]
+    expected = total - float(np.trace(k))
+    spread = total - 2.0 * float(np.trace(k)) + float(np.sum(k * k.T))      # tr(M^2)
+    if not (expected > 0 and spread > 0):
+        return math.nan, 0
+    return stat / expected, max(int(round(expected ** 2 / spread)), 1)
+
+
+def allan_correction(t_s, x, cluster_s: float) -> np.ndarray:
+    """(m,) factor by which the Allan-variance density of the columns of x (N, m) at
+    cluster time cluster_s (aligner.estimators.differential.noise_density: N^2 = AVAR tau) is to be
+    multiplied, in variance, to give the long-run (white-noise) density.
+
+    Per-epoch estimates are not white from one epoch to the next (the derivative stencils
+    share samples: lag-1 correlation ~0.6), and the Allan variance of m-sample clusters of
+    a process with autocovariances g_k (zero beyond q < m) is (L - 3 S / m) / m, L =
+    sum_k g_k the long-run variance, S = sum_{k>=1} k g_k: at 20-epoch clusters N^2 is ~6 %
+    low and a statistic divided by it ~6 % high. The factor is L / (L - 3 S / m) with S
+    from the sample autocovariances up to CORRELATION_LAGS, each less the mean
+    autocovariance at the next 2 CORRELATION_LAGS lags (slow content -- a settling
+    transient, feedback steps -- raises every small lag alike and is taken out), and
+    L - 3 S / m = m AVAR. 1 where it cannot be computed; clipped to [1, 2]: the
+    correlation of a derivative stencil is positive at lag 1, never a halving."""
+    t = np.asarray(t_s, dtype=float)
+    x = np.asarray(x, dtype=float).reshape(len(t), -1)
+    ones = np.ones(x.shape[1])
+    if len(t) < 4:
+        return ones
+    h = float(np.median(np.diff(t)))
+    m = max(int(round(cluster_s / h)), 1)
+    nb = len(t) // m
+    q = CORRELATION_LAGS
+    if nb < 3 or m <= q or len(t) <= 4 * q:
+        return ones
+    means = x[: nb * m].reshape(nb, m, -1).mean(axis=1)
+    m_avar = m * 0.5 * np.mean(np.diff(means, axis=0) ** 2, axis=0)
+    d = x - np.mean(x, axis=0)
+    g = np.array([np.mean(d[:-k] * d[k:], axis=0) for k in range(1, 3 * q + 1)])
+    base = g[q:].mean(axis=0)
+    s = np.sum(np.arange(1, q + 1)[:, None] * (g[:q] - base), axis=0)
+    return correction_factor(m_avar, s, m)
+
+
+def correction_factor(m_avar, s, m: int) -> np.ndarray:
+    """allan_correction's factor from its sums: m_avar (m,) m times the Allan variance of
+    m-epoch clusters, s (m,) sum_{k<=q} k (g_k - base) of the autocovariances; 1 where it
+    is not finite, clipped to [1, 2]. (The online API's running sums call it too.)"""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = (np.asarray(m_avar, dtype=float) + 3.0 * np.asarray(s, dtype=float) / m) / np.asarray(m_avar, dtype=float)
+    return np.where(np.isfinite(f), np.clip(f, 1.0, 2.0), 1.0)

@@ -1,0 +1,848 @@
+"""Reading, checking, resampling and writing the master, slave and series files.
+
+File formats are docs/formulation.md section 7; column names and units come from
+aligner.core.columns. Every reader validates before anything is computed and raises
+aligner.core.errors.InputError naming the file, the column and the line (header = line 1;
+for a dict of arrays, the row) of the first problem found:
+
+- a required column missing, or a header name that is not a known column but is close
+  to one (a misspelling: the closest valid name is suggested, difflib ratio >= 0.75);
+  both the radian and the degree variant of one quantity; half of an optional group
+  (the master IMU needs all six of fx..wz or none). Header names far from every known
+  column are ignored (a file may carry extra columns such as a status word).
+- a value that is not a number (plain decimal: no hex, no digit separators), NaN or
+  infinite; a line with the wrong number of fields; a blank line inside the data.
+- a file layout aligner does not read, with a hint: a header of one field holding
+  semicolons or tabs (another delimiter), a `#` comment line, an empty header field,
+  a column name given twice. A trailing comma at the end of the lines is no column and
+  is accepted. Only the columns a reader uses are converted to numbers: any other
+  column (text, empty fields) is ignored.
+- time not strictly increasing (a repeated stamp, or time going back). Gaps and
+  drop-outs are no error: aligner.records.gaps bridges or splits at them before an estimator
+  runs, and reports them.
+- a value out of the physically possible range for its unit (see LIMITS): this catches
+  degrees written in a `_rad` column, deg/s in a `_radps` column, mg in a `_mps2`.
+- fewer than two records (`require_duration` enforces the estimators' own needs).
+
+Evidence across columns and files (a time unit, gravity, rates against attitude) is
+aligner.records.plausibility's, which aligner.estimate runs after reading.
+
+Time: t_s is kept relative to a whole-second `time_origin_s` (the containers' field).
+Stamps below ABSOLUTE_TIME_S (e.g. a record counted from 0) are read as they are, origin
+0. Larger ones (Unix or GPS seconds, 1.7e9) would lose their microseconds in one float64
+(its spacing at 1.7e9 is 2.4e-7 s), so the text of a CSV time field is split into whole
+seconds (int64, exact) and fraction: time_origin_s = the first stamp's whole second and
+t_s = (whole - origin) + fraction, exact to the float64 spacing of the relative time
+(1e-15 s over an hour). The writers put the origin back the same way (aligner.io.row_writer.format_times:
+the whole seconds, then the fraction's shortest decimal), so a file round-trips bit for
+bit (:func:`split_seconds`). A dict of arrays
+holds float64 already: large stamps get the same origin, t_s = t - origin (exact), but
+what float64 lost on the way in stays lost.
+
+Angles: `_deg` / `_degps` columns (aligner.core.columns.DEGREE_VARIANTS) are converted to
+radians on reading; the containers always hold SI units.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation, RotationSpline, Slerp
+
+from ..core import columns as C
+from ..core.data import ImuData, MasterData, NavSolution
+from ..core.errors import InputError, where
+from ..core.samples import cell_edges
+from .row_writer import RowWriter, stamp_text
+
+#: Largest magnitude accepted per column, in SI units (rad, rad/s, m/s^2). Beyond these a
+#: value cannot be in the column's unit; typically it is degrees (or deg/s, or mg):
+#: roll in (-pi, pi], pitch in [-pi/2, pi/2], latitude in [-pi/2, pi/2] by definition;
+#: yaw and longitude may use either the (-pi, pi] or the [0, 2 pi) convention, hence 2 pi.
+#: Gyro: 50 rad/s = 2865 deg/s is above the full-scale range of every common IMU gyro
+#: (MEMS parts top out at 2000 deg/s = 34.9 rad/s, navigation gyros far lower), while a
+#: deg/s column on a manoeuvring vehicle soon exceeds it. Accelerometer: 600 m/s^2 =
+#: 61 g is above tactical (+-50 g) and MEMS (+-16 g) ranges, and a column in mg reads
+#: about 1000 at rest. A value within these limits may still be in the wrong unit (5 deg/s
+#: read as rad/s passes); the limits catch what can be caught without a model.
+#: Velocity: 12 km/s is above the Earth's escape velocity (11.2 km/s); height: 1000 km is
+#: above every orbit a strapdown NED navigation serves. Both catch absurd values such as
+#: 1e300 that would poison every estimate downstream.
+LIMITS = {
+    "roll_rad": (math.pi, "pi"),
+    "pitch_rad": (math.pi / 2, "pi/2"),
+    "yaw_rad": (2 * math.pi, "2 pi"),
+    "lat_rad": (math.pi / 2, "pi/2"),
+    "lon_rad": (2 * math.pi, "2 pi"),
+    **{c: (50.0, "50 rad/s") for c in C.IMU_GYRO},
+    **{c: (1.2e4, "12 km/s") for c in C.MASTER_VELOCITY},
+    C.MASTER_POSITION[2]: (1e6, "1000 km"),
+    **{c: (600.0, "600 m/s^2") for c in C.IMU_ACCEL},
+}
+#: slack on the angle limits for values rounded when written (pi to 10 digits is
+#: 3.1415926536 > pi by 1e-11); far below any real attitude.
+_ANGLE_SLACK_RAD = 1e-9
+
+#: a header name at least this similar (difflib ratio) to a valid name absent from the
+#: header is taken for a misspelling of it: 'ptich_rad' ~ 'pitch_rad' is 0.89,
+#: 'pitch_rad' ~ 'yaw_rad' only 0.62.
+_MISSPELT_RATIO = 0.75
+
+
+_DEG_TO_RAD = {deg: rad for rad, deg in C.DEGREE_VARIANTS.items()}
+
+
+# --- reading tables -------------------------------------------------------------------------
+class _Table:
+    """Named columns from a CSV file or a dict, with where they came from.
+
+    Values are converted to numbers only for the columns a reader asks for
+    (`require`), so a column the reader does not use (a status word in text, an empty
+    column) is ignored however it is filled.
+    """
+
+    def __init__(self, path: str, names: list[str], n: int | None, *, body: list[str] | None = None,
+                 values: dict | None = None, bad: dict | None = None, row0: int = 0,
+                 origin: float | None = None):
+        self.path = path
+        #: the time origin to use (a block of a longer file: the file's), None = the rule of
+        #: the module docstring on this table's first stamp
+        self.origin = origin
+        #: data rows before this table's first one (a block of a longer file, aligner.records.chunks):
+        #: messages quote row0 + the row within the table
+        self.row0 = int(row0)
+        self.names = names  # in file order
+        self.values: dict[str, np.ndarray] = dict(values or {})  # name as in the file -> (n,)
+        self.n = n
+        self._body = body  # CSV data lines (None for a dict)
+        self._bad = dict(bad or {})  # name -> InputError raised when the column is required
+
+    def require(self, names) -> None:
+        """Convert the columns `names` (as in the file) to float64 arrays in self.values;
+        InputError at the first field that is not a number (earliest line, then the
+        leftmost column)."""
+        todo = [n for n in dict.fromkeys(names) if n not in self.values]
+        if not todo:
+            return
+        if self._body is None:
+            for name in todo:
+                if name in self._bad:
+                    raise self._bad[name]
+            return
+        idx = [self.names.index(n) for n in todo]
+        idx_sorted = sorted(idx)
+        try:
+            data = np.loadtxt(self._body, delimiter=",", comments=None, dtype=float, ndmin=2,
+                              usecols=idx_sorted)
+        except ValueError:
+            data = _slow_parse(self.path, self.names, self._body, idx_sorted, self.row0)
+        for k, j in enumerate(idx_sorted):
+            self.values[self.names[j]] = data[:, k]
+
+
+    def time(self, name: str) -> tuple[float, np.ndarray]:
+        """(time_origin_s, t_s relative to it) of the time column `name` (already
+        required and finite): the module docstring's rule."""
+        v = self.values[name]
+        fixed = self.origin
+        if fixed == 0 or (fixed is None and (not v.size or abs(float(v[0])) < ABSOLUTE_TIME_S)):
+            return 0.0, v.copy()
+        if self._body is None:
+            origin = math.floor(float(v[0])) if fixed is None else fixed
+            return float(origin), v - origin
+        j = self.names.index(name)
+        whole, frac = split_seconds([line.split(",")[j] for line in self._body])
+        origin = int(whole[0]) if fixed is None else int(fixed)
+        return float(origin), (whole - origin).astype(float) + frac
+
+
+#: stamps at least this large (s) are absolute (Unix, GPS seconds): kept relative to a
+#: whole-second origin (module docstring); below it the float64 spacing is <= 1.2e-10 s
+ABSOLUTE_TIME_S = 1e6
+#: key of the time origin in the checked values of a record
+TIME_ORIGIN = "time_origin_s"
+
+
+def split_seconds(texts) -> tuple[np.ndarray, np.ndarray]:
+    """Decimal numbers as text (valid floats, finite) split exactly into (whole (n,)
+    int64, fraction (n,) float64 in [0, 1)): value = whole + fraction, the fraction
+    rounded once to float64. Plain unsigned decimals ("W.F", "W") go through numpy's C
+    parser at once (1e6 stamps in about a second); anything else (a sign, an exponent,
+    blanks) number by number, exactly (decimal.Decimal)."""
+    texts = list(texts)
+    n = len(texts)
+    if not n:
+        return np.zeros(0, np.int64), np.zeros(0)
+    joined = ",".join(texts)
+    plain = not any(c in joined for c in "eE+- \t\"")
+    if plain and joined.count(".") != n:
+        texts = [x if "." in x else x + ".0" for x in texts]   # whole numbers: "W" -> "W.0"
+        joined = ",".join(texts)
+    if plain and joined.count(".") == n and ",." not in "," + joined:
+        # "W.F" -> "W,0.F": the whole part and the fraction as two floats (the whole part
+        # is an integer below 2^53, exact)
+        v = np.fromstring(joined.replace(".", ",0."), sep=",")
+        if v.size == 2 * n:
+            return v[0::2].astype(np.int64), v[1::2]
+    import decimal
+
+    whole = np.empty(n, np.int64)
+    frac = np.empty(n)
+    for k, text in enumerate(texts):
+        d = decimal.Decimal(text.strip())
+        w = int(d.to_integral_value(rounding=decimal.ROUND_FLOOR))
+        whole[k], frac[k] = w, float(d - w)
+    return whole, frac
+
+
+#: delimiters other than the comma that a one-field header may reveal, for the hint
+_OTHER_DELIMITERS = ((";", "semicolon"), ("\t", "tab"), ("|", "vertical bar"))
+
+
+def read_text(path, what: str = "CSV") -> str:
+    """The UTF-8 text of `path` (a BOM is dropped); InputError naming the file for a
+    missing file, a directory, no permission or another OS error, and for non-UTF-8."""
+    p = str(path)
+    raw = b""
+    try:
+        # bytes, not read_text: no newline translation, so a lone '\r' stays inside its
+        # line (as in the C reader) and line numbers count '\n' only
+        raw = Path(path).read_bytes()
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        row = raw.count(b"\n", 0, exc.start)  # the line holding the byte, as a data row
+        raise not_utf8(p, row, exc.reason, exc.start, what) from None
+    except OSError as exc:
+        raise os_error(p, exc, what) from None
+
+
+def not_utf8(p: str, row: int, reason: str, byte: int, what: str = "CSV") -> InputError:
+    """The InputError of a byte that is not UTF-8 at data row `row` (0 = header)."""
+    return InputError(p, None, row, f"not a UTF-8 text ({what}) file: {reason} at byte {byte}")
+
+
+def nul_byte(p: str, row: int) -> InputError:
+    """The InputError of a NUL byte at data row `row` (0 = header)."""
+    return InputError(p, None, row, "a NUL byte: not a text (CSV) file")
+
+
+def os_error(p: str, exc: OSError, what: str = "CSV") -> InputError:
+    """The InputError naming file p for an OSError met opening or reading it."""
+    if isinstance(exc, IsADirectoryError):
+        return InputError(p, None, None, f"is a directory; expected a {what} file")
+    if isinstance(exc, FileNotFoundError):
+        return InputError(p, None, None, "no such file")
+    if isinstance(exc, PermissionError):
+        return InputError(p, None, None, "permission denied (cannot read the file)")
+    return InputError(p, None, None, f"cannot read: {exc.strerror or exc}")
+
+
+def read_table(path):
+    """A CSV file as named float64 columns: an object with .path, .names (file order),
+    .values {name: (n,) array} and .n rows; InputError (file, column, line) for
+    non-UTF-8 text, blank lines, bad numbers or field counts. For readers of other
+    formats' CSV files (aligner.io.qdr)."""
+    return _read_csv(path)
+
+
+def _read_csv(path) -> _Table:
+    p = str(path)
+    if os.path.isdir(p):
+        raise InputError(p, None, None, "is a directory; expected a CSV file")
+    text = read_text(path)
+    nul = text.find("\0")
+    if nul >= 0:
+        raise nul_byte(p, text.count("\n", 0, nul))
+    # lines end at '\n' (an '\r' before it is dropped); str.splitlines would also split
+    # at '\v', '\f', '\x1c'.., which no CSV writer means as a line end
+    lines = [ln[:-1] if ln.endswith("\r") else ln for ln in text.split("\n")]
+    while lines and not lines[-1].strip():
+        lines.pop()
+    if not lines:
+        raise InputError(p, None, 0, "the file is empty; expected a header line of column names")
+    names, trailing = csv_header(p, lines[0])
+    body = lines[1:]
+    if not body:
+        raise InputError(p, None, 0, "no data lines after the header")
+    return csv_block(p, names, trailing, body)
+
+
+def csv_header(p: str, header: str) -> tuple[list[str], bool]:
+    """The column names of a CSV header line (file order) and whether the lines end in a
+    trailing comma; InputError (file, line 1) for a layout aligner does not read."""
+    if header.lstrip().startswith("#"):
+        raise InputError(p, None, 0, "the first line starts with '#': comment lines are not read; "
+                         "the first line must be the header of column names (remove the comments)")
+    names = [h.strip().strip('"').strip() for h in header.split(",")]
+    if len(names) == 1:
+        for d, label in _OTHER_DELIMITERS:
+            if d in header:
+                raise InputError(p, None, 0, f"the header is one field holding {label}s: the file seems "
+                                 f"to use {d!r} as its delimiter, but aligner reads comma-separated "
+                                 "files (replace the delimiter by ',')")
+    trailing = len(names) > 1 and names[-1] == ""  # 'a,b,c,': a trailing comma, not a column
+    if trailing:
+        names = names[:-1]
+    for j, name in enumerate(names):
+        if not name:
+            raise InputError(p, None, 0, f"field {j + 1} of the header is empty: every column needs "
+                             "a name")
+    seen: dict[str, int] = {}
+    for j, name in enumerate(names):
+        if name in seen:
+            raise InputError(p, name, 0, f"the column name {name!r} appears twice in the header "
+                             f"(fields {seen[name] + 1} and {j + 1}); keep one")
+        seen[name] = j
+    return names, trailing
+
+
+def csv_block(p: str, names: list[str], trailing: bool, body: list[str], row0: int = 0,
+              origin: float | None = None) -> _Table:
+    """A table of CSV data lines `body` (no line ends) under the header `names`
+    (csv_header), the first line being data row row0 + 1 of file p: InputError (file,
+    line) for a blank or comment line or a wrong field count. origin: the time origin
+    (s, whole) of the file when the block is not its first, else None (module
+    docstring). aligner.records.chunks reads a long file as such blocks and gives them to
+    master_from_table / imu_from_table."""
+    nf = len(names)
+    for i, line in enumerate(body):
+        count = line.count(",") + 1
+        if count == nf:
+            continue
+        if not line.strip():
+            raise InputError(p, None, row0 + i + 1, "blank line inside the data")
+        if line.lstrip().startswith("#"):
+            raise InputError(p, None, row0 + i + 1, "a comment line ('#') inside the data: comment lines "
+                             "are not read (remove it)")
+        if count == nf + 1 and line.rstrip().endswith(","):
+            continue  # a trailing comma: the empty last field is no value
+        raise InputError(p, None, row0 + i + 1, f"{count} fields, but the header names {nf} columns"
+                         + (" (and ends in a comma)" if trailing else ""))
+    return _Table(p, names, len(body), body=body, row0=row0, origin=origin)
+
+
+def _slow_parse(p: str, names: list[str], body: list[str], idx: list[int], row0: int = 0) -> np.ndarray:
+    """Parse the columns idx line by line to say where the fast parser failed: InputError
+    at the first field (earliest line, then leftmost column) that is not a number."""
+    out = np.empty((len(body), len(idx)))
+    for i, line in enumerate(body):
+        fields = line.split(",")
+        for k, j in enumerate(idx):
+            s = fields[j].strip()
+            try:
+                if "_" in s:  # float() reads '1_000'; a CSV number has no separators
+                    raise ValueError(s)
+                out[i, k] = float(s)
+            except ValueError:
+                what = "an empty field" if not s else f"{s!r}"
+                raise InputError(p, names[j], row0 + i + 1, f"{what} is not a number") from None
+    return out
+
+
+def _read_mapping(source, path: str) -> _Table:
+    names = [str(k) for k in source.keys()]
+    if not names:
+        raise InputError(path, None, None, "no data")
+    values: dict[str, np.ndarray] = {}
+    bad: dict[str, InputError] = {}
+    n = None
+    first = None
+    for name, key in zip(names, source.keys()):
+        try:
+            a = np.asarray(source[key], dtype=float)
+        except (TypeError, ValueError) as exc:
+            bad[name] = InputError(path, name, None, f"values are not numbers ({exc})")
+            continue
+        if a.ndim != 1:
+            bad[name] = InputError(path, name, None, f"expected a 1-D array, got shape {a.shape}")
+            continue
+        if n is None:
+            n, first = a.shape[0], name
+        elif a.shape[0] != n:
+            bad[name] = InputError(path, name, None, f"has {a.shape[0]} values but {first!r} has {n}")
+            continue
+        values[name] = a
+    if n == 0:
+        raise InputError(path, None, None, "no data")
+    return _Table(path, names, n, values=values, bad=bad)
+
+
+def _table(source, path_hint: str | None) -> _Table:
+    if isinstance(source, (str, os.PathLike)):
+        return _read_csv(source)
+    if isinstance(source, Mapping) or hasattr(source, "keys"):
+        return _read_mapping(source, path_hint or "<dict>")
+    raise TypeError(f"expected a CSV path or a dict of arrays, got {type(source).__name__}")
+
+
+def read_columns(path, needed: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The columns `needed` of a CSV file as finite float64 arrays (other columns are
+    ignored). InputError naming the file, column and line for a missing column, a field
+    that is not a number, a non-finite value, or any problem of the file's layout."""
+    t = _read_csv(path)
+    for c in needed:
+        if c not in t.names:
+            raise InputError(t.path, c, 0, f"column missing; the header has {t.names}")
+    t.require(needed)
+    out = {c: t.values[c] for c in needed}
+    for c, v in out.items():
+        bad = np.flatnonzero(~np.isfinite(v))
+        if bad.size:
+            raise InputError(t.path, c, int(bad[0]) + 1, f"value {float(v[bad[0]])} is not finite")
+    return out
+
+
+# --- columns -----------------------------------------------------------------------------
+def _resolve(t: _Table, required: tuple[str, ...], optional: tuple[str, ...] = (),
+             each_optional: tuple[str, ...] = ()) -> dict:
+    """Map each canonical (SI) column name to the name used in the table.
+
+    Returns {canonical: name in table}. The `optional` columns are all present or all
+    absent; each of `each_optional` may be there or not (it is only checked for
+    misspellings; read it from t.values directly).
+    """
+    wanted = required + optional
+    valid = (set(wanted) | set(each_optional)
+             | {C.DEGREE_VARIANTS[c] for c in wanted if c in C.DEGREE_VARIANTS})
+    present = set(t.names)
+    found: dict[str, str] = {}
+    for c in wanted:
+        hits = [n for n in (c, C.DEGREE_VARIANTS.get(c)) if n is not None and n in present]
+        if len(hits) == 2:
+            raise InputError(t.path, hits[1], 0,
+                             f"both {hits[0]!r} and {hits[1]!r} are given; keep one")
+        if hits:
+            found[c] = hits[0]
+    # a header name that is no valid column but close to one that is absent: misspelt
+    absent = sorted(valid - present - {C.DEGREE_VARIANTS.get(c) for c in found}
+                    - set(found))
+    for name in t.names:
+        if name in valid:
+            continue
+        close = difflib.get_close_matches(name, absent, n=1, cutoff=_MISSPELT_RATIO)
+        if close:
+            raise InputError(t.path, name, 0,
+                             f"{name!r} is not a known column; did you mean {close[0]!r}?")
+    for c in required:
+        if c not in found:
+            alt = f" (or {C.DEGREE_VARIANTS[c]!r})" if c in C.DEGREE_VARIANTS else ""
+            raise InputError(t.path, c, 0, f"required column {c!r}{alt} is missing; "
+                             f"the header has {t.names}")
+    got = [c for c in optional if c in found]
+    if got and len(got) != len(optional):
+        miss = [c for c in optional if c not in found]
+        raise InputError(t.path, miss[0], 0,
+                         f"column {miss[0]!r} is missing: the optional columns {list(optional)} "
+                         f"go together (found {[found[c] for c in got]})")
+    return found
+
+
+def _values(t: _Table, found: dict) -> dict:
+    """Checked SI values {canonical: (n,) array}: finite, time strictly increasing, in
+    range; t_s relative to the whole-second origin under the key TIME_ORIGIN (module
+    docstring). Raises InputError at the first problem (earliest row, then leftmost
+    column)."""
+    cols = [c for c in found]  # canonical, in spec order
+    t.require([found[c] for c in cols])
+    # finite
+    first_bad: tuple[int, str] | None = None
+    for c in sorted(cols, key=lambda c: t.names.index(found[c])):
+        a = t.values[found[c]]
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size and (first_bad is None or bad[0] < first_bad[0]):
+            first_bad = (int(bad[0]), c)
+    if first_bad is not None:
+        k, c = first_bad
+        raise InputError(t.path, found[c], t.row0 + k + 1, f"value {t.values[found[c]][k]} is not finite")
+    assert t.n is not None, "a table without a row count has no usable column: require() raised"
+    if t.n < 2:
+        raise InputError(t.path, found[C.TIME], t.n,
+                         f"record too short: {t.n} record(s); at least 2 are needed for a time step")
+    origin, time = t.time(found[C.TIME])
+    dt = np.diff(time)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        k = int(bad[0]) + 1  # index of the offending sample
+        raise InputError(t.path, found[C.TIME], t.row0 + k + 1,
+                         f"time {stamp_text(origin, time[k])} s is not after {stamp_text(origin, time[k - 1])} s "
+                         f"at {where(t.path, t.row0 + k)}: time must increase strictly")
+    out = {TIME_ORIGIN: origin, C.TIME: time}
+    for c in cols:
+        if c == C.TIME:
+            continue
+        raw = t.values[found[c]]
+        si = np.deg2rad(raw) if found[c] in _DEG_TO_RAD else raw.copy()
+        if c in LIMITS:
+            _check_range(t, c, found[c], raw, si)
+        out[c] = si
+    return out
+
+
+#: the remedy for degrees in a radian column (aligner.io.column_map puts its own remedy
+#: in its place: a map declares the unit)
+DEGREE_HINT = "if it is in degrees, name the column "
+
+
+def _check_range(t: _Table, c: str, name: str, raw: np.ndarray, si: np.ndarray) -> None:
+    limit, text = LIMITS[c]
+    slack = _ANGLE_SLACK_RAD if c.endswith("_rad") else 0.0
+    bad = np.flatnonzero(np.abs(si) > limit + slack)
+    if not bad.size:
+        return
+    k = int(bad[0])
+    qty = c.split("_")[0]
+    if name in _DEG_TO_RAD:
+        unit = "deg/s" if name.endswith("_degps") else "deg"
+        detail = (f"value {raw[k]:.6g} {unit} is out of range "
+                  f"(|{qty}| <= {text} = {np.rad2deg(limit):.6g} {unit})")
+    elif c in C.MASTER_VELOCITY or c == C.MASTER_POSITION[2]:
+        unit = "m/s" if c in C.MASTER_VELOCITY else "m"
+        detail = f"value {raw[k]:.6g} {unit} is out of range (|{qty}| <= {text})"
+    elif c in C.IMU_ACCEL:
+        detail = (f"value {raw[k]:.3g} cannot be m/s^2 (|{qty}| > {text}, 61 g); "
+                  "is the column in another unit (mg, ft/s^2)?")
+    else:
+        unit = "rad/s" if c in C.IMU_GYRO else "radians"
+        deg = C.DEGREE_VARIANTS.get(c)
+        detail = (f"value {raw[k]:.3g} cannot be {unit} (|{qty}| > {text}); "
+                  f"{DEGREE_HINT}{deg!r}")
+    raise InputError(t.path, name, t.row0 + k + 1, detail)
+
+
+# --- public readers ------------------------------------------------------------------------
+def load_master(source, *, path_hint: str | None = None, imu_samples: str = C.INSTANT) -> MasterData:
+    """Read and check a master file (docs/formulation.md section 7).
+
+    source: a CSV path, or a dict (column name -> 1-D array) checked the same way and
+    shown in messages as path_hint or "<dict>" (a hint in angle brackets quotes rows; any
+    other hint is taken for the file the arrays were read from row for row, and quotes
+    its lines). Columns aligner.core.columns.MASTER_NAV
+    (t_s; roll, pitch, yaw rad, ZYX with C_b^n = Rz(yaw) Ry(pitch) Rx(roll); vn, ve, vd
+    m/s NED; lat, lon rad, h m WGS-84), optionally the master IMU IMU_ACCEL + IMU_GYRO
+    (body frame, m/s^2 and rad/s) whose sample meaning is imu_samples. `_deg` / `_degps`
+    variants are converted to radians. Raises InputError on bad input (module docstring).
+    """
+    if imu_samples not in C.IMU_SAMPLES:
+        raise ValueError(f"imu_samples must be one of {C.IMU_SAMPLES}, got {imu_samples!r}")
+    return master_from_table(_table(source, path_hint), imu_samples)
+
+
+def master_from_table(t: _Table, imu_samples: str = C.INSTANT) -> MasterData:
+    """The checked MasterData of a table (load_master's checks; csv_block for a block of
+    a longer file, whose messages quote the file's lines)."""
+    found = _resolve(t, C.MASTER_NAV, C.IMU_ACCEL + C.IMU_GYRO)
+    v = _values(t, found)
+    time = v[C.TIME]
+    nav = NavSolution(
+        t_s=time,
+        rpy_rad=np.column_stack([v[c] for c in C.MASTER_ATTITUDE]),
+        v_ned_mps=np.column_stack([v[c] for c in C.MASTER_VELOCITY]),
+        lat_rad=v[C.MASTER_POSITION[0]], lon_rad=v[C.MASTER_POSITION[1]], h_m=v[C.MASTER_POSITION[2]],
+    )
+    imu = None
+    if C.IMU_ACCEL[0] in found:
+        imu = ImuData(
+            t_s=time.copy(),
+            f_b_mps2=np.column_stack([v[c] for c in C.IMU_ACCEL]),
+            w_ib_b_radps=np.column_stack([v[c] for c in C.IMU_GYRO]),
+            samples=imu_samples, source=t.path, time_origin_s=v[TIME_ORIGIN], names=_renamed(found, C.IMU),
+        )
+    return MasterData(nav=nav, imu=imu, source=t.path, time_origin_s=v[TIME_ORIGIN],
+                      names=_renamed(found, C.MASTER_NAV))
+
+
+def load_imu(source, samples: str = C.INSTANT, *, path_hint: str | None = None) -> ImuData:
+    """Read and check a slave IMU file (docs/formulation.md section 7).
+
+    source: a CSV path or a dict of arrays (shown as path_hint or "<dict>", as in
+    load_master). Columns
+    aligner.core.columns.IMU: t_s; fx, fy, fz specific force, body frame, m/s^2; wx, wy, wz
+    angular rate w_ib^b, rad/s (or `_degps`, converted). samples: what a sample means,
+    one of aligner.core.columns.IMU_SAMPLES. The returned ImuData carries the file name in
+    its `source` field, for later messages. Raises InputError on bad input.
+    """
+    if samples not in C.IMU_SAMPLES:
+        raise ValueError(f"samples must be one of {C.IMU_SAMPLES}, got {samples!r}")
+    return imu_from_table(_table(source, path_hint), samples)
+
+
+def imu_from_table(t: _Table, samples: str = C.INSTANT) -> ImuData:
+    """The checked ImuData of a table (load_imu's checks; see master_from_table)."""
+    found = _resolve(t, C.IMU)
+    v = _values(t, found)
+    imu = ImuData(
+        t_s=v[C.TIME],
+        f_b_mps2=np.column_stack([v[c] for c in C.IMU_ACCEL]),
+        w_ib_b_radps=np.column_stack([v[c] for c in C.IMU_GYRO]),
+        samples=samples, source=t.path, time_origin_s=v[TIME_ORIGIN], names=_renamed(found, C.IMU),
+    )
+    return imu
+
+
+def _renamed(found: dict, columns) -> dict:
+    """{aligner column: ("column", the file's header name)} where they differ (a `_deg`
+    variant), for messages (aligner.core.data.ImuData.names)."""
+    return {c: ("column", found[c]) for c in columns if c in found and found[c] != c}
+
+
+def source_of(data) -> str:
+    """The file (or "<...>") a MasterData, ImuData or NavSolution came from."""
+    return str(getattr(data, "source", "<memory>"))
+
+
+def _times(data) -> np.ndarray:
+    if isinstance(data, MasterData):
+        return np.asarray(data.nav.t_s)
+    return np.asarray(data.t_s)
+
+
+# --- checks the estimators call ----------------------------------------------------------------
+def require_duration(data, min_duration_s: float, what: str) -> float:
+    """Check that a record spans at least min_duration_s seconds; return its span, s.
+
+    data: MasterData, ImuData or NavSolution. what: who needs it, for the message (e.g.
+    "differential estimator's 3 s low-pass filter, settled 5 time constants"). Raises
+    InputError naming the file, column t_s and the last line.
+    """
+    t = _times(data)
+    path = source_of(data)
+    span = float(t[-1] - t[0]) if t.size else 0.0
+    if t.size < 2 or span < min_duration_s:
+        raise InputError(path, C.TIME, max(t.size, 1),
+                         f"record too short: it spans {span:.6g} s ({t.size} records), "
+                         f"the {what} needs at least {min_duration_s:.6g} s")
+    return span
+
+
+def common_interval(master, slave, min_overlap_s: float = 0.0) -> tuple[float, float]:
+    """The time interval (t0, t1), s, covered by both the master and the slave.
+
+    master: MasterData (or NavSolution); slave: ImuData. Raises InputError naming both
+    files when they do not overlap by more than min_overlap_s seconds.
+    """
+    tm, ts = _times(master), _times(slave)
+    t0, t1 = max(tm[0], ts[0]), min(tm[-1], ts[-1])
+    if t1 - t0 > min_overlap_s:
+        return float(t0), float(t1)
+    pm, ps = source_of(master), source_of(slave)
+    if tm[-1] < ts[-1]:
+        rm, rs = tm.size, 1  # the master ends before (or soon after) the slave starts
+    else:
+        rm, rs = 1, ts.size  # the slave ends before (or soon after) the master starts
+    raise InputError(
+        pm, C.TIME, rm,
+        f"master and slave times do not overlap (by more than {min_overlap_s:.6g} s): "
+        f"master covers {float(tm[0])!r} .. {float(tm[-1])!r} s, slave {float(ts[0])!r} .. {float(ts[-1])!r} s",
+        other_path=ps, other_row=rs)
+
+
+# --- resampling ------------------------------------------------------------------------------
+def resample_master(master: MasterData, t_s, *, attitude: str = "slerp") -> MasterData:
+    """The master interpolated to the epochs t_s (s), e.g. the slave's.
+
+    Attitude is interpolated on the rotation group, never angle by angle: C_b^n =
+    Rotation.from_euler('ZYX', [yaw, pitch, roll]); attitude="slerp" (default) is scipy's
+    Slerp, geodesic between neighbouring epochs, error h^2/8 max|dw/dt| for master step h
+    (tests/test_io.py measures it); attitude="spline" is scipy's RotationSpline, C2 and
+    cubic: error O(h^4) inside, but O(h^2) within a few steps of the ends (its natural
+    end conditions), so use it for long records at a low master rate.
+    Either way the yaw wrap at +-pi is no discontinuity; yaw comes back in the master's
+    convention ([0, 2 pi) if any master yaw exceeds pi, else (-pi, pi]).
+    Velocity, latitude, longitude (unwrapped, then wrapped back) and height: not-a-knot
+    cubic splines, error O(h^4) on smooth data versus O(h^2) for linear interpolation.
+    The master IMU, if any, is resampled too: "instant" samples by cubic spline; "mean-prev"
+    / "mean-next" samples through a cubic spline of their running integral (the delta-v /
+    delta-theta sums), differenced over the new sample intervals, so a new sample is again
+    the mean over its own interval (error O(h^3)). At epochs equal to a master epoch the
+    master's values are returned bit for bit ("instant" samples included).
+
+    Raises InputError if t_s is not finite and strictly increasing (at least 2 epochs),
+    or reaches outside the master's time span.
+    """
+    if attitude not in ("slerp", "spline"):
+        raise ValueError(f"attitude must be 'slerp' or 'spline', got {attitude!r}")
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    req = "<requested epochs>"
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise InputError(req, C.TIME, int(bad[0]) + 1, f"epoch {t[bad[0]]} is not finite")
+    if t.size < 2:
+        raise InputError(req, C.TIME, None, f"need at least 2 epochs, got {t.size}")
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        k = int(bad[0]) + 1
+        raise InputError(req, C.TIME, k + 1, f"epoch {float(t[k])!r} s is not after {float(t[k - 1])!r} s")
+    nav = master.nav
+    tm = np.asarray(nav.t_s, dtype=float)
+    path = source_of(master)
+    _check_span(path, tm, t, req)
+    if master.imu is not None:
+        _check_span(path, np.asarray(master.imu.t_s, dtype=float), t, req)
+
+    knot = np.searchsorted(tm, t)
+    knot = np.minimum(knot, tm.size - 1)
+    exact = tm[knot] == t  # requested epochs that are master epochs
+
+    # attitude on SO(3)
+    rpy = np.asarray(nav.rpy_rad, dtype=float)
+    rot = Rotation.from_euler("ZYX", rpy[:, ::-1])
+    interp = Slerp(tm, rot) if attitude == "slerp" else RotationSpline(tm, rot)
+    ypr = interp(t).as_euler("ZYX")
+    if np.any(rpy[:, 2] > math.pi):
+        ypr[:, 0] = np.mod(ypr[:, 0], 2 * math.pi)
+    rpy_new = ypr[:, ::-1].copy()
+    rpy_new[exact] = rpy[knot[exact]]
+
+    def spline(y):
+        out = CubicSpline(tm, y, axis=0)(t)
+        out[exact] = np.asarray(y)[knot[exact]]
+        return out
+
+    lon = np.asarray(nav.lon_rad, dtype=float)
+    lon_new = spline(np.unwrap(lon))
+    if np.any(lon > math.pi):
+        lon_new = np.mod(lon_new, 2 * math.pi)
+    else:
+        lon_new = np.mod(lon_new + math.pi, 2 * math.pi) - math.pi
+    lon_new[exact] = lon[knot[exact]]
+
+    new_nav = NavSolution(
+        t_s=t.copy(), rpy_rad=rpy_new, v_ned_mps=spline(np.asarray(nav.v_ned_mps, dtype=float)),
+        lat_rad=spline(np.asarray(nav.lat_rad, dtype=float)), lon_rad=lon_new,
+        h_m=spline(np.asarray(nav.h_m, dtype=float)),
+    )
+    imu = None
+    if master.imu is not None:
+        imu = ImuData(
+            t_s=t.copy(),
+            f_b_mps2=_resample_imu_signal(master.imu.t_s, master.imu.f_b_mps2, t, master.imu.samples),
+            w_ib_b_radps=_resample_imu_signal(master.imu.t_s, master.imu.w_ib_b_radps, t,
+                                              master.imu.samples),
+            samples=master.imu.samples, source=path, time_origin_s=master.imu.time_origin_s,
+            names=master.imu.names,
+        )
+    return MasterData(nav=new_nav, imu=imu, source=master.source, time_origin_s=master.time_origin_s,
+                      names=master.names)
+
+
+def _check_span(path: str, tm: np.ndarray, t: np.ndarray, req: str) -> None:
+    if t[0] < tm[0]:
+        raise InputError(path, C.TIME, 1,
+                         f"requested epoch {float(t[0])!r} s ({where(req, 1)} of the requested epochs) "
+                         f"is before the master's first epoch {float(tm[0])!r} s")
+    if t[-1] > tm[-1]:
+        raise InputError(path, C.TIME, tm.size,
+                         f"requested epoch {float(t[-1])!r} s ({where(req, t.size)} of the requested "
+                         f"epochs) is after the master's last epoch {float(tm[-1])!r} s")
+
+
+def _resample_imu_signal(tm, x, t, samples: str) -> np.ndarray:
+    """IMU samples x (N, 3) at tm, meaning `samples`, resampled to the epochs t."""
+    tm = np.asarray(tm, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if samples == C.INSTANT:
+        out = CubicSpline(tm, x, axis=0)(t)
+        knot = np.minimum(np.searchsorted(tm, t), tm.size - 1)
+        exact = tm[knot] == t
+        out[exact] = x[knot[exact]]
+        return out
+    # running integral S at interval boundaries tau: sample k is the mean over its
+    # interval, the first (mean-prev) or last (mean-next) interval taken as long as its
+    # neighbour's
+    tau, t_new = cell_edges(tm, samples), cell_edges(t, samples)
+    s = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x * np.diff(tau)[:, None], axis=0)])
+    # the new boundary one step beyond t lies within one new (shorter) step of tau's end;
+    # the spline's end polynomial covers it
+    s_new = CubicSpline(tau, s, axis=0)(t_new)
+    return np.diff(s_new, axis=0) / np.diff(t_new)[:, None]
+
+
+# --- writers ------------------------------------------------------------------------------------
+#: rows written per chunk when a writer reports progress.
+WRITE_CHUNK_ROWS = 20_000
+
+
+def _write(path, cols: tuple[str, ...], data: np.ndarray, progress=None, time_origin_s: float = 0.0) -> None:
+    """One header row, then the rows in FLOAT_FORMAT; progress(fraction) after each chunk.
+    time_origin_s: when not 0, the first column is relative time written as absolute
+    stamps (aligner.io.row_writer.format_times, the one absolute-time format of every CSV
+    aligner writes). Atomic (aligner.io.output.atomic_file): a failed write leaves no
+    partial file, and the error is an OutputError naming the file."""
+    with RowWriter(path, cols, time_origin_s) as out:
+        for c0 in range(0, len(data), WRITE_CHUNK_ROWS):
+            chunk = data[c0:c0 + WRITE_CHUNK_ROWS]
+            out.write(chunk[:, 0], chunk[:, 1:])
+            if progress is not None:
+                progress(min(1.0, (c0 + WRITE_CHUNK_ROWS) / len(data)))
+
+
+def write_master_csv(path, master: MasterData, progress=None) -> None:
+    """Write a master file: MASTER_NAV columns (SI, radians), then the master IMU's
+    IMU_ACCEL + IMU_GYRO if present (its epochs must be the navigation epochs). Numbers
+    with 17 significant digits, so load_master reads back the same float64 bits; with a
+    time_origin_s the time column holds absolute stamps (aligner.io.row_writer.format_times),
+    read back bit for bit.
+    progress: optional callable taking the fraction written (0..1)."""
+    nav = master.nav
+    cols: tuple[str, ...] = C.MASTER_NAV
+    parts = [nav.t_s[:, None], nav.rpy_rad, nav.v_ned_mps,
+             np.column_stack([nav.lat_rad, nav.lon_rad, nav.h_m])]
+    if master.imu is not None:
+        if not np.array_equal(master.imu.t_s, nav.t_s):
+            raise ValueError("the master IMU epochs differ from the navigation epochs; "
+                             "one CSV cannot hold both (resample_master first)")
+        cols = cols + C.IMU_ACCEL + C.IMU_GYRO
+        parts += [master.imu.f_b_mps2, master.imu.w_ib_b_radps]
+    _write(path, cols, np.column_stack(parts), progress, time_origin_s=master.time_origin_s)
+
+
+def write_imu_csv(path, imu: ImuData, progress=None) -> None:
+    """Write an IMU file (aligner.core.columns.IMU, SI units, 17 significant digits). The
+    sample meaning is not stored in the file; pass it to load_imu. progress: optional
+    callable taking the fraction written (0..1)."""
+    _write(path, C.IMU, np.column_stack([imu.t_s, imu.f_b_mps2, imu.w_ib_b_radps]), progress,
+           time_origin_s=imu.time_origin_s)
+
+
+def write_series_csv(path, series: dict) -> None:
+    """Write the estimate series: columns aligner.core.columns.SERIES (all required), then
+    whichever SERIES_SIGMA columns the dict has, in that order. Values (N,) each, SI
+    units as named; NaN (an estimate not yet available) is written as "nan"."""
+    unknown = set(series) - set(C.SERIES) - set(C.SERIES_SIGMA)
+    if unknown:
+        raise ValueError(f"unknown series columns {sorted(unknown)}; allowed {C.SERIES + C.SERIES_SIGMA}")
+    missing = [c for c in C.SERIES if c not in series]
+    if missing:
+        raise ValueError(f"series lacks {missing}")
+    cols = C.SERIES + tuple(c for c in C.SERIES_SIGMA if c in series)
+    arrays = [np.asarray(series[c], dtype=float) for c in cols]
+    if any(a.shape != arrays[0].shape or a.ndim != 1 for a in arrays):
+        raise ValueError("series columns must be 1-D arrays of one length")
+    _write(path, cols, np.column_stack(arrays))
+
+
+def load_series(path) -> dict:
+    """Read a series CSV written by write_series_csv: {column: (N,) array}. NaN allowed
+    in the estimates (not yet available); time must be finite and strictly increasing."""
+    t = _read_csv(path)
+    found = _resolve(t, C.SERIES, (), C.SERIES_SIGMA)
+    t.require([found[c] for c in C.SERIES] + [c for c in C.SERIES_SIGMA if c in t.names])
+    out = {c: t.values[found[c]] for c in C.SERIES}
+    for c in C.SERIES_SIGMA:
+        if c in t.values:
+            out[c] = t.values[c]
+    time = out[C.TIME]
+    bad = np.flatnonzero(~np.isfinite(time))
+    if bad.size:
+        raise InputError(t.path, C.TIME, int(bad[0]) + 1, f"value {float(time[bad[0]])} is not finite")
+    bad = np.flatnonzero(np.diff(time) <= 0)
+    if bad.size:
+        k = int(bad[0]) + 1
+        raise InputError(t.path, C.TIME, k + 1, f"time {float(time[k])!r} s is not after {float(time[k - 1])!r} s")
+    return out
+

@@ -1,0 +1,62 @@
+"""One entry for the logs users have: a PX4 ULog file or a ROS 1 / ROS 2 bag.
+
+    rec = read_log(path, slave_imu=None, master_imu=None, slave_topic=None, ...)
+    rec.master, rec.slave, rec.notes
+
+A path ending in .ulg is read by aligner.io.ulog.read_ulog; anything else (a ROS 1 .bag
+file, a ROS 2 bag directory or its .db3 / .mcap file) by aligner.io.rosbag.read_bag.
+Options that belong to the other kind of log are refused, not ignored.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..core.columns import INSTANT
+
+ULOG_OPTIONS = ("slave_imu", "master_imu", "nav", "gaps", "stretch")
+BAG_OPTIONS = ("slave_topic", "master_topic", "master_odom", "master_pose", "master_twist", "twist_frame",
+               "origin")
+
+
+def is_ulog(path) -> bool:
+    return Path(path).suffix.lower() == ".ulg"
+
+
+def read_log(path, *, imu_samples: str | None = None, option_names: dict | None = None, **options):
+    """A UlogRecord or BagRecord (master, slave, notes) from a log file.
+
+    ULog options: slave_imu, master_imu, nav, gaps, stretch (aligner.io.ulog.read_ulog).
+    Bag options: slave_topic (required), master_topic | master_odom | master_pose +
+    master_twist, twist_frame, origin (aligner.io.rosbag.read_bag). imu_samples: for a bag,
+    the IMU sample meaning (ROS does not say; default "instant"); a ULog's topics say
+    their own, so any other value is refused. option_names: {keyword: how the caller's
+    user writes it} for messages (the command line's "--slave-topic"); else the keywords.
+    """
+    def say(key: str) -> str:
+        return (option_names or {}).get(key, key)
+
+    given = {k: v for k, v in options.items() if v is not None}
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such log file")
+    if is_ulog(p):
+        wrong = sorted(set(given) - set(ULOG_OPTIONS))
+        if wrong:
+            raise ValueError(f"{p} is a ULog file: {', '.join(map(say, wrong))} apply to ROS bags only")
+        from .ulog import read_ulog
+
+        rec = read_ulog(p, **given)
+        if imu_samples is not None and imu_samples != rec.slave.samples:
+            raise ValueError(f"{p}: the ULog topic's samples are {rec.slave.samples!r}; "
+                             f"{say('imu_samples')} {imu_samples} would misread them")
+        return rec
+    wrong = sorted(set(given) - set(BAG_OPTIONS))
+    if wrong:
+        raise ValueError(f"{p} is not a ULog file (.ulg), so it is read as a ROS bag: "
+                         f"{', '.join(map(say, wrong))} apply to ULog files only")
+    if "slave_topic" not in given:
+        raise ValueError(f"{p}: a ROS bag needs the slave's sensor_msgs/Imu topic: give {say('slave_topic')}")
+    from .rosbag import read_bag
+
+    topic = given.pop("slave_topic")
+    return read_bag(p, topic, samples=imu_samples or INSTANT, option_names=option_names, **given)

@@ -1,0 +1,342 @@
+"""ctypes binding of the C runtime (c/aligner_runtime.{h,c}): aligner.estimate(...,
+backend="c") runs the differential method's streaming pipeline in C.
+
+The shared library is found, in this order: the path in $ALIGNER_C_LIBRARY; the one
+`make c` builds (c/build/libaligner_runtime.so, in a checkout) if it is newer than every
+source; else it is compiled on first use with gcc (or $CC) into a cache directory
+($ALIGNER_CACHE_DIR, else $XDG_CACHE_HOME/aligner, else ~/.cache/aligner), named by a
+hash of the sources and flags so an edited source is rebuilt. The sources are the
+package's own (c/ and generated/c, installed as aligner.csrc and aligner.generated_c and
+found through importlib.resources), so an installed wheel builds exactly as a checkout
+does. A missing compiler is a RuntimeError that says what to install or set. Another C
+library built from these folders uses the same machinery: build(sources, name) and
+library_path(sources, name, env).
+
+What the C backend computes is aligner/runtime/streaming.py's pipeline (causal INS, central
+differences, generated bias solve, recursive low-pass), not the batch INS of
+aligner/core/ins.py: the estimates agree with streaming.run to ~1e-15 relative and with
+the default Python method to the accuracy of the two INS algorithms (c/README.md).
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..core.columns import INSTANT, MEAN_NEXT, MEAN_PREV
+from ..core.errors import refuse
+from ..core.settings import LOWPASS_GROWTH, LOWPASS_TAU_S
+
+#: the packages holding the C sources: c/ and generated/c, installed as aligner.csrc and
+#: aligner.generated_c (setup.py), so they are found the same way in a wheel and a checkout
+SOURCE_PACKAGES = ("aligner.csrc", "aligner.generated_c")
+#: every translation unit of the shared library (file names in SOURCE_PACKAGES): the
+#: differential runtime, the Kalman filter, the streaming INS they share and the
+#: generated code they call
+RUNTIME_SOURCES = ("aligner_runtime.c", "aligner_ins.c", "aligner_kf.c", "aligner_misalignment.c",
+                   "aligner_earth.c", "aligner_bias_solve.c", "aligner_kalman.c")
+RUNTIME_NAME = "aligner_runtime"
+#: c/Makefile's language and optimisation flags plus -fPIC -shared. Not -Werror: a newer
+#: compiler's new warning must not stop a user's first run (`make -C c check` and
+#: tests/test_c_runtime.py build with -Werror -pedantic).
+CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-O2", "-fPIC", "-shared")
+
+SAMPLES = {INSTANT: 0, MEAN_PREV: 1, MEAN_NEXT: 2}
+ORDERS = {"exact": 0, 1: 1, 2: 2}
+SOLVES = {"nonlinear": 0, "linear": 1}
+INITS = {"zero": 0, "first": 1}
+FILTERS = {"mean": 0, "lowpass": 1}
+
+
+class Config(ctypes.Structure):
+    """aligner_config_t."""
+    _fields_ = [("lowpass_tau_s", ctypes.c_double), ("lowpass_growth", ctypes.c_double),
+                ("lowpass_init", ctypes.c_int), ("misalignment_order", ctypes.c_int),
+                ("solve", ctypes.c_int), ("imu_samples", ctypes.c_int), ("feedback_interval_s", ctypes.c_double),
+                ("filter", ctypes.c_int), ("reserved", ctypes.c_int)]
+
+
+_lock = threading.Lock()
+_lib = None
+
+
+def cache_dir() -> Path:
+    """Where compiled libraries are cached: $ALIGNER_CACHE_DIR, else
+    $XDG_CACHE_HOME/aligner, else ~/.cache/aligner."""
+    if os.environ.get("ALIGNER_CACHE_DIR"):
+        return Path(os.environ["ALIGNER_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "aligner"
+
+
+def compiler(cc: str | None = None) -> str:
+    """The C compiler every build uses (the C runtime here, the windowed method's JIT):
+    cc if given, else $CC, else gcc."""
+    return cc or os.environ.get("CC") or "gcc"
+
+
+def source_dir(package: str) -> Path:
+    """The folder of one of SOURCE_PACKAGES (c/ or generated/c in a checkout,
+    site-packages/aligner/csrc or .../generated_c in a wheel).
+
+    RuntimeError if the installed package does not have it (an editable install made
+    before the C sources became package data: reinstall)."""
+    try:
+        return Path(str(resources.files(package)))
+    except ModuleNotFoundError as exc:
+        raise RuntimeError(f"the installed aligner has no {package} (the C sources): reinstall it "
+                           "(pip install -e . in a checkout, or pip install of a current wheel)") from exc
+
+
+def _source_files(sources) -> tuple[list[Path], list[Path]]:
+    """(the translation units named in sources, every header of SOURCE_PACKAGES).
+
+    Raises RuntimeError naming a source found in none of the packages."""
+    dirs = [source_dir(p) for p in SOURCE_PACKAGES]
+    units = []
+    for name in sources:
+        found = [d / name for d in dirs if (d / name).is_file()]
+        if not found:
+            raise RuntimeError(f"C source {name!r} is in none of {SOURCE_PACKAGES} ({', '.join(map(str, dirs))}); "
+                               "an install without the C sources cannot build the C backend")
+        units.append(found[0])
+    headers = sorted((h for d in dirs for h in d.glob("*.h")), key=lambda p: p.name)
+    return units, headers
+
+
+def _digest(cc: str, units, headers) -> str:
+    h = hashlib.sha256()
+    for p in list(units) + list(headers):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    h.update(" ".join((cc,) + CFLAGS).encode())
+    return h.hexdigest()[:16]
+
+
+def build(sources=RUNTIME_SOURCES, name: str = RUNTIME_NAME, cc: str | None = None,
+          out_dir: Path | None = None) -> Path:
+    """Compile the C files `sources` (names in SOURCE_PACKAGES; every header of those
+    packages is on the include path) into out_dir/lib<name>-<hash>.so and return its
+    path. The hash covers the sources, all the headers, the compiler and CFLAGS, so an
+    edited file is rebuilt and an unchanged one is loaded from the cache (cache_dir()).
+
+    Raises RuntimeError when no C compiler is found or the compilation fails.
+    """
+    units, headers = _source_files(sources)
+    cc = compiler(cc)
+    exe = shutil.which(cc)
+    if exe is None:
+        raise RuntimeError(
+            f"the C backend needs a C compiler to build lib{name}.so on first use, and {cc!r} "
+            "was not found: install gcc (e.g. apt-get install gcc), set CC to a C99 compiler, or "
+            "point ALIGNER_C_LIBRARY at a prebuilt libaligner_runtime.so (`make c` in a checkout)")
+    out_dir = Path(out_dir) if out_dir is not None else cache_dir()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = out_dir / f"lib{name}-{_digest(cc, units, headers)}.so"
+    if target.exists():
+        return target
+    fd, tmp = tempfile.mkstemp(suffix=".so.tmp", dir=out_dir)
+    os.close(fd)
+    includes = sorted({f"-I{p.parent}" for p in units + headers})
+    cmd = [exe, *CFLAGS, *includes, *map(str, units), "-o", tmp, "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        os.unlink(tmp)
+        raise RuntimeError(f"building the C library {name} failed ({' '.join(cmd)}):\n{proc.stderr}")
+    os.replace(tmp, target)   # atomic: a concurrent build never sees a half-written file
+    return target
+
+
+def library_path(sources=RUNTIME_SOURCES, name: str = RUNTIME_NAME, env: str = "ALIGNER_C_LIBRARY") -> Path:
+    """The shared library to load: the path in $<env> if set; else the one `make c` builds
+    (c/build/lib<name>.so, checkouts only) if it is newer than every source and header;
+    else build(sources, name)."""
+    if os.environ.get(env):
+        return Path(os.environ[env])
+    prebuilt = source_dir(SOURCE_PACKAGES[0]) / "build" / f"lib{name}.so"
+    if prebuilt.exists():
+        units, headers = _source_files(sources)
+        if prebuilt.stat().st_mtime >= max(p.stat().st_mtime for p in units + headers):
+            return prebuilt
+    return build(sources, name)
+
+
+def library() -> ctypes.CDLL:
+    """The loaded runtime with argtypes and restype declared (loaded once)."""
+    global _lib
+    with _lock:
+        if _lib is None:
+            lib = ctypes.CDLL(str(library_path()))
+            dp = ctypes.POINTER(ctypes.c_double)
+            lib.aligner_config_default.argtypes = [ctypes.POINTER(Config)]
+            lib.aligner_config_default.restype = None
+            lib.aligner_runtime_run.argtypes = [ctypes.POINTER(Config), ctypes.c_long, dp, dp, dp, dp, dp, dp,
+                                                dp, ctypes.POINTER(ctypes.c_long)]
+            lib.aligner_runtime_run.restype = ctypes.c_int
+            lib.aligner_runtime_strerror.argtypes = [ctypes.c_int]
+            lib.aligner_runtime_strerror.restype = ctypes.c_char_p
+            _lib = lib
+        return _lib
+
+
+def make_config(lowpass_tau_s=LOWPASS_TAU_S, lowpass_growth=LOWPASS_GROWTH, lowpass_init="zero", misalignment_order="exact",
+                solve="nonlinear", imu_samples=INSTANT, feedback_interval_s=None, filter="mean") -> Config:
+    """An aligner_config_t from the Python setting names; ValueError for a value the C
+    runtime does not offer."""
+    order = int(misalignment_order) if misalignment_order in ("1", "2") else misalignment_order
+    for name, val, table in (("lowpass_init", lowpass_init, INITS), ("misalignment_order", order, ORDERS),
+                             ("solve", solve, SOLVES), ("imu_samples", imu_samples, SAMPLES),
+                             ("filter", filter, FILTERS)):
+        if val not in table:
+            raise ValueError(f"backend 'c': {name} must be one of {tuple(table)}, got {val!r}")
+    if not (math.isfinite(lowpass_tau_s) and lowpass_tau_s > 0):
+        raise ValueError(f"lowpass_tau_s must be a positive number, got {lowpass_tau_s!r}")
+    if not (math.isfinite(lowpass_growth) and lowpass_growth >= 0):
+        raise ValueError(f"lowpass_growth must be >= 0, got {lowpass_growth!r}")
+    fb = 0.0 if feedback_interval_s is None else float(feedback_interval_s)
+    if not (math.isfinite(fb) and fb >= 0):
+        raise ValueError(f"feedback_interval_s must be a positive number, got {feedback_interval_s!r}")
+    return Config(float(lowpass_tau_s), float(lowpass_growth), INITS[lowpass_init], ORDERS[order],
+                  SOLVES[solve], SAMPLES[imu_samples], fb, FILTERS[filter], 0)
+
+
+def _ptr(a: np.ndarray):
+    return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+
+def run(master_nav, slave, **settings) -> dict:
+    """The C runtime over one record, every epoch.
+
+    master_nav: aligner.core.data.NavSolution on the slave's epochs (same t_s); slave: ImuData
+    (its .samples unless settings has imu_samples). settings: make_config's. Returns
+    arrays: t_s (N,); acc_mps2, gyro_radps (N, 3) filtered biases (body); raw_acc_mps2,
+    raw_gyro_radps (N, 3) per-epoch; eps_rad (N, 3) NED rad; dv_mps (N, 3) NED m/s;
+    tau_s (N,). Raises ValueError on bad data with the C runtime's message and epoch.
+    """
+    settings.setdefault("imu_samples", slave.samples)
+    cfg = make_config(**settings)
+    t = np.ascontiguousarray(slave.t_s, dtype=float)
+    n = len(t)
+    if not np.array_equal(np.asarray(master_nav.t_s, dtype=float), t):
+        raise ValueError("backend 'c': master and slave must be on the same epochs (resample the master)")
+    imu = np.ascontiguousarray(np.hstack([slave.f_b_mps2, slave.w_ib_b_radps]), dtype=float)
+    nav = np.ascontiguousarray(np.column_stack([master_nav.rpy_rad, master_nav.v_ned_mps, master_nav.lat_rad,
+                                                master_nav.lon_rad, master_nav.h_m]), dtype=float)
+    est, raw, err = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
+    tau = np.empty(n)
+    bad = ctypes.c_long(-1)
+    rc = library().aligner_runtime_run(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), _ptr(nav), _ptr(est), _ptr(raw),
+                                       _ptr(err), _ptr(tau), ctypes.byref(bad))
+    if rc != 0:
+        msg = library().aligner_runtime_strerror(rc).decode()
+        where = f" at epoch {bad.value} (t = {t[bad.value]:g} s)" if 0 <= bad.value < n else ""
+        raise ValueError(f"C runtime: {msg}{where}")
+    return {"t_s": t, "acc_mps2": est[:, :3], "gyro_radps": est[:, 3:], "raw_acc_mps2": raw[:, :3],
+            "raw_gyro_radps": raw[:, 3:], "eps_rad": err[:, :3], "dv_mps": err[:, 3:], "tau_s": tau}
+
+
+#: DifferentialSettings fields the C runtime implements (others must keep their defaults)
+_C_SETTINGS = ("filter", "lowpass_tau_s", "lowpass_growth", "lowpass_init", "misalignment_order", "solve",
+               "feedback_interval_s")
+
+
+def require_wgs84(gravity: str) -> None:
+    """The C runtime's gravity is the generated WGS-84 Somigliana model only: another
+    `gravity` setting is a ValueError naming it."""
+    if gravity != "wgs84":
+        refuse(f"gravity={gravity!r}", "with backend='c' (its gravity is the generated WGS-84 Somigliana model, "
+               "gravity='wgs84'); use backend='python'")
+
+
+def estimate_differential_c(master, slave, **settings):
+    """aligner.estimate(..., method="differential", backend="c"): the differential method
+    with the C runtime (streaming INS, module docstring) as an EstimateResult.
+
+    Same inputs and result layout as aligner.estimators.differential.estimate_differential: the
+    master is resampled to the slave's epochs there too (common_epochs); sigma is the
+    same noise-density propagation, computed in Python from the C per-epoch estimates.
+    Settings it cannot honour (differentiator other than "central", solve "rootfinder")
+    are a ValueError; `ins` must be "streaming" if given. With feedback_interval_s the
+    C runtime starts each feedback segment at its first sample (causal), as the Python
+    method does, except at the record's end: Python joins a last segment shorter than 3
+    epochs to the one before, the C runtime closes it with a two-point (or no) rate.
+    """
+    from ..estimators import differential as D
+    from ..records.segments import estimate
+
+    D.refuse_unknowns(settings)
+    ins = settings.pop("ins", "streaming")
+    if ins != "streaming":
+        refuse(f"ins={ins!r}", "with backend='c' (it always runs the streaming INS)")
+    s = D.DifferentialSettings.from_kwargs(**settings, ins="streaming")
+    require_wgs84(s.gravity)
+    if s.differentiator != "central":
+        refuse(f"differentiator={s.differentiator!r}", "with backend='c' (it differentiates by central differences "
+               "only, differentiator='central')")
+    if s.solve == "rootfinder":
+        refuse("solve='rootfinder'", "with backend='c' (it solves in closed form: solve='nonlinear', what the "
+               "rootfinder converges to, or 'linear')")
+    return estimate(master, slave, s, estimate_segment_c, method="differential")
+
+
+def estimate_segment_c(master, slave, s, prior=None):
+    """The C runtime on one gap-free segment (aligner.records.segments): the slave INS starts
+    from the master at its first epoch; prior is not used (as the Python method's,
+    aligner.estimators.differential.estimate_segment). s: aligner.core.settings.DifferentialSettings.
+    Returns aligner.estimators.differential.segment_estimate of the segment's result."""
+    from ..estimators import differential as D
+
+    return D.segment_estimate(segment_result_c(master, slave, s))
+
+
+def segment_result_c(master, slave, s):
+    """The C runtime's EstimateResult on one segment (estimate_differential_c)."""
+    from ..estimators import differential as D
+    from ..io.csv_files import require_duration
+
+    bridged = 0 if slave.bridged is None else int(np.count_nonzero(slave.bridged))
+    if s.feedback_interval_s is not None:
+        step = float(np.median(np.diff(np.asarray(slave.t_s, dtype=float))))
+        if s.feedback_interval_s < 3 * step:
+            raise ValueError(f"feedback_interval_s = {s.feedback_interval_s:g} s is shorter than 3 IMU steps "
+                             f"({3 * step:g} s): each segment must be long enough to differentiate")
+    master, slave = D.common_epochs(master, slave)
+    require_duration(slave, *D.minimum_duration_s(s, float(np.median(np.diff(slave.t_s)))))
+    out = run(master.nav, slave, **{k: getattr(s, k) for k in _C_SETTINGS})
+    t = out["t_s"]
+    est = np.hstack([out["acc_mps2"], out["gyro_radps"]])
+    raw = np.hstack([out["raw_acc_mps2"], out["raw_gyro_radps"]])
+    dens = D.estimates_density(t, raw)
+    sig = D.filtered_sigma(t, out["tau_s"], dens, est, s)
+    obs = np.isfinite(est[-1]) & np.isfinite(sig[-1])
+    spread = D.spread_last_1s(t, est)
+    extra = {
+        "backend": "c",
+        "backend_note": "C runtime c/aligner_runtime.c: streaming (causal) slave INS, epoch k's estimate "
+                        "produced at sample k+1 (central difference); aligner/runtime/streaming.py is its Python twin",
+        "sigma_note": D.SIGMA_NOTE,
+        "noise_density_acc_mps2_rts": dens[:3],
+        "noise_density_gyro_radps_rts": dens[3:],
+        ("averaging_window_s" if s.filter == "mean" else "lowpass_tau_final_s"): float(out["tau_s"][-1]),
+        "reinitialised_at_s": t[D.feedback_starts(t, s.feedback_interval_s)] if s.feedback_interval_s else t[:1],
+        "spread_last_1s_acc_mps2": spread[:3],
+        "spread_last_1s_gyro_radps": spread[3:],
+        "observable_note": "observable: the per-epoch solve's Jacobian is blockdiag(-C_hat, -C), orthogonal, so "
+                           "the six biases are determined at every epoch; an axis is flagged False only if its "
+                           "final estimate or sigma is not finite",
+        **D.misalignment_series(t, out["eps_rad"], "result.details['eps_rad']"),
+    }
+    if bridged:
+        extra["bridged_note"] = (f"{bridged} bridged sample(s): the C runtime averages the per-epoch estimates "
+                                 "around them like any other (the Python backend leaves them out of the mean)")
+    settings = {**s.to_dict(), "imu_samples": slave.samples, "backend": "c", "ins": "streaming"}
+    return D.series_result(t, est, sig, obs, settings, extra, out, D.per_epoch_consistency(t, raw, dens))

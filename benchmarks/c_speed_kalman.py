@@ -51,7 +51,7 @@ import numpy as np  # noqa: E402
 import aligner  # noqa: E402
 from aligner import online  # noqa: E402
 from aligner.core.settings import KalmanSettings  # noqa: E402
-from aligner.io.csv_files import write_imu_csv, write_master_csv  # noqa: E402
+from aligner.io.csv_writers import write_imu_csv, write_master_csv  # noqa: E402
 from aligner.sim.simulator import simulate  # noqa: E402
 
 

@@ -27,6 +27,7 @@ import numpy as np
 from aligner.cli.main import main as cli
 from aligner.core.data import ImuData, MasterData, NavSolution
 from aligner.io import csv_files as io
+from aligner.io import csv_writers
 from benchmarks.harness import REPO as ROOT
 from benchmarks.harness import made_at, tests_module
 
@@ -98,15 +99,15 @@ def scaled_time(name, scale, which="both"):
     n = m.nav
     nav = NavSolution(n.t_s * scale, n.rpy_rad, n.v_ned_mps, n.lat_rad, n.lon_rad, n.h_m)
     os.makedirs(name, exist_ok=True)
-    io.write_master_csv(f"{name}/master.csv", MasterData(nav=nav, imu=ImuData(
+    csv_writers.write_master_csv(f"{name}/master.csv", MasterData(nav=nav, imu=ImuData(
         m.imu.t_s * scale, m.imu.f_b_mps2, m.imu.w_ib_b_radps)))
-    io.write_imu_csv(f"{name}/slave.csv", ImuData(s.t_s * scale, s.f_b_mps2, s.w_ib_b_radps))
+    csv_writers.write_imu_csv(f"{name}/slave.csv", ImuData(s.t_s * scale, s.f_b_mps2, s.w_ib_b_radps))
     return f"{name}/master.csv", f"{name}/slave.csv"
 
 
 def slave_with(name, f=None, w=None):
     s = io.load_imu(S)
-    io.write_imu_csv(name, ImuData(s.t_s, s.f_b_mps2 if f is None else f(s.f_b_mps2),
+    csv_writers.write_imu_csv(name, ImuData(s.t_s, s.f_b_mps2 if f is None else f(s.f_b_mps2),
                                    s.w_ib_b_radps if w is None else w(s.w_ib_b_radps)))
     return name
 
@@ -231,7 +232,7 @@ def _():
 def _():
     m, s = s3()
     sl = io.load_imu(s)
-    io.write_imu_csv("s3dps.csv", ImuData(sl.t_s, sl.f_b_mps2, np.degrees(sl.w_ib_b_radps)))
+    csv_writers.write_imu_csv("s3dps.csv", ImuData(sl.t_s, sl.f_b_mps2, np.degrees(sl.w_ib_b_radps)))
     return est(m, "s3dps.csv")
 
 
@@ -376,7 +377,7 @@ def _():
 def nav_only():
     if not Path("Bn/master.csv").exists():
         os.makedirs("Bn", exist_ok=True)
-        io.write_master_csv("Bn/master.csv", MasterData(nav=io.load_master(M).nav))
+        csv_writers.write_master_csv("Bn/master.csv", MasterData(nav=io.load_master(M).nav))
     return "Bn/master.csv"
 
 

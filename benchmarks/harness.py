@@ -132,8 +132,8 @@ def same_but_last_digit(have: str, made: str) -> str:
 # -------------------------------------------------------------------- records on disk
 def write_record(folder, sim, master: str = "master.csv", slave: str = "slave.csv") -> tuple[Path, Path]:
     """A simulated record (aligner.sim.simulator.simulate's result) as its master and slave CSV files
-    in `folder` (aligner.io.csv_files's writers); returns their paths."""
-    from aligner.io.csv_files import write_imu_csv, write_master_csv
+    in `folder` (aligner.io.csv_writers); returns their paths."""
+    from aligner.io.csv_writers import write_imu_csv, write_master_csv
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

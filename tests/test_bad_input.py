@@ -21,6 +21,7 @@ from aligner.core.errors import EstimationError, InputError, InsRunawayError, St
 from aligner.core.rotations import mounting_dcm
 from aligner.estimators.breakdown import run_checked
 from aligner.io import csv_files as io
+from aligner.io import csv_writers
 from aligner.records.plausibility import PlausibilityWarning
 from aligner.results.result import EstimateResult
 
@@ -49,8 +50,8 @@ def _estimate(capsys, *argv):
 
 def _files(tmp_path, master, slave):
     m, s = tmp_path / "master.csv", tmp_path / "slave.csv"
-    io.write_master_csv(m, master)
-    io.write_imu_csv(s, slave)
+    csv_writers.write_master_csv(m, master)
+    csv_writers.write_imu_csv(s, slave)
     return m, s
 
 

@@ -33,7 +33,7 @@ import aligner
 from aligner.core.columns import SERIES, SERIES_BIAS
 from aligner.core.data import ImuData, MasterData, NavSolution
 from aligner.core.misalignment import misalignment
-from aligner.io.csv_files import write_imu_csv, write_master_csv
+from aligner.io.csv_writers import write_imu_csv, write_master_csv
 from aligner.runtime import c_backend as CB
 from aligner.runtime import streaming as S
 from aligner.sim.simulator import simulate

@@ -109,7 +109,7 @@ def test_config_and_option_errors(bag, tmp_path, capsys):
 
 def test_column_map_cli_equals_api(tmp_path):
     from aligner.io.column_map import read_pair
-    from aligner.io.csv_files import write_imu_csv, write_master_csv
+    from aligner.io.csv_writers import write_imu_csv, write_master_csv
 
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=6, seed=4)
     write_master_csv(tmp_path / "m.csv", sim.master)

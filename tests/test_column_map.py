@@ -8,7 +8,7 @@ from aligner import estimate
 from aligner.core.errors import InputError
 from aligner.core.units import G0_MPS2, KNOT_MPS, UNITS, factor
 from aligner.io.column_map import load_map, read_pair
-from aligner.io.csv_files import write_imu_csv, write_master_csv
+from aligner.io.csv_writers import write_imu_csv, write_master_csv
 from aligner.sim.simulator import simulate
 
 EPS = np.finfo(float).eps

@@ -20,6 +20,7 @@ from stream_helpers import build, c_location, python_verdict, stream
 from aligner.cli.main import main
 from aligner.core.data import MasterData
 from aligner.io import csv_files as io
+from aligner.io import csv_writers
 from aligner.sim.simulator import simulate
 
 FUZZ_EXAMPLES = int(os.environ.get("ALIGNER_FUZZ_EXAMPLES", "40"))
@@ -37,8 +38,8 @@ def make_clean(mktemp, exe=None):
     d = mktemp("clean")
     sim = simulate("S1", heading_deg=45, grade="paper", duration_s=4, seed=1)
     m, s = d / "master.csv", d / "slave.csv"
-    io.write_master_csv(m, MasterData(nav=sim.master.nav))
-    io.write_imu_csv(s, sim.slave)
+    csv_writers.write_master_csv(m, MasterData(nav=sim.master.nav))
+    csv_writers.write_imu_csv(s, sim.slave)
     exe = exe if exe is not None else build(mktemp("cbuild"))
     ref = Clean({"files": {"master": m.read_bytes(), "slave": s.read_bytes()},
                  "loaded": (io.load_master(m), io.load_imu(s)), "exe": exe,

@@ -11,7 +11,9 @@ from aligner.core import columns as C
 from aligner.core.data import ImuData, MasterData, NavSolution
 from aligner.core.errors import InputError
 from aligner.io import csv_files as io
+from aligner.io import csv_writers, timestamps
 from aligner.records import gaps as G
+from aligner.records import resample
 from aligner.sim.simulator import simulate
 
 H = 0.01  # s, the 100 Hz step of the simulated records
@@ -256,7 +258,7 @@ def test_absolute_time_round_trip(tmp_path, samples):
     rng = np.random.default_rng(1)
     t = s.t_s + 0.3 + rng.uniform(-0.05, 0.05, len(s)) * H     # jittered, not on a decimal grid
     s_abs = dataclasses.replace(s, t_s=t, time_origin_s=float(T_ABS))
-    io.write_imu_csv(tmp_path / "s.csv", s_abs)
+    csv_writers.write_imu_csv(tmp_path / "s.csv", s_abs)
     first = (tmp_path / "s.csv").read_text().split("\n")[1].split(",")[0]
     assert first.startswith(f"{T_ABS}.3")
     back = io.load_imu(tmp_path / "s.csv", samples)
@@ -267,7 +269,7 @@ def test_absolute_time_round_trip(tmp_path, samples):
     np.testing.assert_array_equal(back.f_b_mps2, s.f_b_mps2)
     m_abs = MasterData(nav=dataclasses.replace(m.nav, t_s=m.nav.t_s + 5.25), source=m.source,
                        time_origin_s=float(T_ABS - 5))
-    io.write_master_csv(tmp_path / "m.csv", m_abs)
+    csv_writers.write_master_csv(tmp_path / "m.csv", m_abs)
     mb = io.load_master(tmp_path / "m.csv")
     assert mb.time_origin_s == T_ABS
     # the origin moved to the first stamp's whole second: t_s shifted by 5 s exactly
@@ -278,11 +280,11 @@ def test_absolute_time_round_trip(tmp_path, samples):
 
 
 def test_split_seconds_exact_forms():
-    w, f = io.split_seconds(["1700000000.000001", "-1.25", "+3", ".5", "1.7000000001234567e9", " 12.5 "])
+    w, f = timestamps.split_seconds(["1700000000.000001", "-1.25", "+3", ".5", "1.7000000001234567e9", " 12.5 "])
     assert w.tolist() == [1700000000, -2, 3, 0, 1700000000, 12]
     np.testing.assert_allclose(f, [1e-6, 0.75, 0.0, 0.5, 0.1234567, 0.5], rtol=0, atol=1e-16)
     # the fast path: plain decimals, whole numbers among them
-    w, f = io.split_seconds(["1700000000.25", "1700000001", "1700000001.000000000000000001"])
+    w, f = timestamps.split_seconds(["1700000000.25", "1700000001", "1700000001.000000000000000001"])
     assert w.tolist() == [1700000000, 1700000001, 1700000001] and f.tolist() == [0.25, 0.0, 1e-18]
 
 
@@ -436,7 +438,7 @@ def test_slerp_on_a_jittered_master_keeps_its_bound():
     n = int(18.5 * 37.3)
     tm = 0.5 + (np.arange(n) + rng.uniform(-0.05, 0.05, n)) / 37.3
     ts = 0.7 + (np.arange(1800) + rng.uniform(-0.05, 0.05, 1800)) / 100.0
-    r = io.resample_master(MasterData(nav=traj.nav(tm)), ts, attitude="slerp")
+    r = resample.resample_master(MasterData(nav=traj.nav(tm)), ts, attitude="slerp")
     truth = traj.nav(ts)
     err = (Rotation.from_euler("ZYX", r.nav.rpy_rad[:, ::-1])
            * Rotation.from_euler("ZYX", truth.rpy_rad[:, ::-1]).inv()).magnitude()

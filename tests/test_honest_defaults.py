@@ -106,7 +106,7 @@ def test_cli_warns_on_an_inconsistent_result_and_prints_unobservable_axes(tmp_pa
 
     # S1 with a mounting misalignment: the fit cannot separate mu from b_a; the table says
     # "unobservable" and names the combinations, never a NaN
-    from aligner.io.csv_files import write_imu_csv, write_master_csv
+    from aligner.io.csv_writers import write_imu_csv, write_master_csv
 
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=20, seed=1, misalignment_rad=MU_RAD)
     write_master_csv(tmp_path / "m.csv", sim.master)

@@ -1,4 +1,4 @@
-"""aligner.io.csv_files: reading with validation, resampling the master, writing bit-exact CSV."""
+"""aligner.io.csv_files: reading with validation; aligner.records.resample: resampling the master; aligner.io.csv_writers: writing bit-exact CSV."""
 from __future__ import annotations
 
 import math
@@ -12,6 +12,8 @@ from aligner.core import columns as C
 from aligner.core.data import ImuData, MasterData, NavSolution
 from aligner.core.errors import InputError
 from aligner.io import csv_files as io
+from aligner.io import csv_writers
+from aligner.records import resample
 
 # --- test data ------------------------------------------------------------------------------
 N = 50  # records in the small test files
@@ -385,23 +387,23 @@ def test_common_interval_and_non_overlap(tmp_path, master_csv):
     m = aligner.load_master(master_csv)
     p = tmp_path / "slave.csv"
     write_dict_csv(p, imu_dict(t0=0.2))
-    t0, t1 = io.common_interval(m, aligner.load_imu(p))
+    t0, t1 = resample.common_interval(m, aligner.load_imu(p))
     assert (t0, t1) == (0.2, (N - 1) * DT)
     write_dict_csv(p, imu_dict(t0=10.0))  # slave starts after the master ends
     slave = aligner.load_imu(p)
     with pytest.raises(InputError) as e:
-        io.common_interval(m, slave)
+        resample.common_interval(m, slave)
     err, msg = e.value, str(e.value)
     assert err.path == str(master_csv) and err.other_path == str(p)
     assert str(master_csv) in msg and str(p) in msg
     assert f"column 't_s', line {N + 1} and {p} (line 2)" in msg  # master's end, slave's start
     assert "do not overlap" in msg
     with pytest.raises(InputError) as e:
-        io.common_interval(slave, m)  # either order names both
+        resample.common_interval(slave, m)  # either order names both
     assert str(master_csv) in str(e.value) and str(p) in str(e.value)
     write_dict_csv(p, imu_dict(t0=0.45))  # 0.04 s of overlap
     with pytest.raises(InputError, match="by more than 1 s"):
-        io.common_interval(m, aligner.load_imu(p), min_overlap_s=1.0)
+        resample.common_interval(m, aligner.load_imu(p), min_overlap_s=1.0)
 
 
 # --- round trip -----------------------------------------------------------------------------------
@@ -420,7 +422,7 @@ def test_master_round_trip_bit_exact(tmp_path):
     nav.h_m[3] = 5e-324  # a subnormal survives too
     imu = ImuData(t.copy(), rng.normal(0, 10, (n, 3)), rng.normal(0, 1, (n, 3)))
     p = tmp_path / "m.csv"
-    io.write_master_csv(p, MasterData(nav, imu))
+    csv_writers.write_master_csv(p, MasterData(nav, imu))
     back = aligner.load_master(p)
     for a, b in [(nav.t_s, back.nav.t_s), (nav.rpy_rad, back.nav.rpy_rad),
                  (nav.v_ned_mps, back.nav.v_ned_mps), (nav.lat_rad, back.nav.lat_rad),
@@ -436,7 +438,7 @@ def test_imu_round_trip_bit_exact(tmp_path):
     imu = ImuData(np.arange(n) * 0.01 + 1e-9 * rng.random(n), rng.normal(0, 10, (n, 3)),
                   rng.normal(0, 1, (n, 3)))
     p = tmp_path / "s.csv"
-    io.write_imu_csv(p, imu)
+    csv_writers.write_imu_csv(p, imu)
     back = aligner.load_imu(p)
     assert _bits(imu.t_s) == _bits(back.t_s)
     assert _bits(imu.f_b_mps2) == _bits(back.f_b_mps2)
@@ -452,7 +454,7 @@ def test_series_round_trip_bit_exact(tmp_path):
     series[C.SERIES_SIGMA[0]] = rng.random(n)
     series[C.SERIES_SIGMA[4]] = rng.random(n)
     p = tmp_path / "series.csv"
-    io.write_series_csv(p, series)
+    csv_writers.write_series_csv(p, series)
     header = open(p).readline().strip().split(",")
     assert header == list(C.SERIES) + [C.SERIES_SIGMA[0], C.SERIES_SIGMA[4]]
     back = io.load_series(p)
@@ -460,16 +462,16 @@ def test_series_round_trip_bit_exact(tmp_path):
     for c in series:
         assert _bits(series[c]) == _bits(back[c])  # NaN bits too
     with pytest.raises(ValueError, match="series lacks"):
-        io.write_series_csv(p, {C.TIME: np.zeros(2)})
+        csv_writers.write_series_csv(p, {C.TIME: np.zeros(2)})
     with pytest.raises(ValueError, match="unknown series columns"):
-        io.write_series_csv(p, dict(series, bias_accx=np.zeros(n)))
+        csv_writers.write_series_csv(p, dict(series, bias_accx=np.zeros(n)))
 
 
 def test_master_csv_needs_common_epochs(tmp_path):
     m = aligner.load_master(master_dict())
     m.imu.t_s = m.imu.t_s + 1e-3
     with pytest.raises(ValueError, match="IMU epochs differ"):
-        io.write_master_csv(tmp_path / "m.csv", m)
+        csv_writers.write_master_csv(tmp_path / "m.csv", m)
 
 
 # --- resampling -----------------------------------------------------------------------------------
@@ -522,7 +524,7 @@ def test_resample_slerp_accuracy_10_to_100_hz():
     for h in (0.1, 0.05):
         m = analytic_master(h)
         tq = np.arange(0, 2000) * 0.01  # 100 Hz within the 10 Hz master's span
-        r = io.resample_master(m, tq)
+        r = resample.resample_master(m, tq)
         err = attitude_error(r.nav.rpy_rad, tq)
         bound = h ** 2 / 8 * wdot_max
         assert err.max() <= 1.1 * bound
@@ -540,10 +542,10 @@ def test_resample_rotation_spline_higher_order_inside():
     inner = (tq > 2) & (tq < 18)
     e = []
     for h in (0.1, 0.05):
-        r = io.resample_master(analytic_master(h), tq, attitude="spline")
+        r = resample.resample_master(analytic_master(h), tq, attitude="spline")
         e.append(attitude_error(r.nav.rpy_rad, tq)[inner].max())
     assert math.log2(e[0] / e[1]) > 3.5
-    slerp = attitude_error(io.resample_master(analytic_master(0.1), tq).nav.rpy_rad, tq)[inner].max()
+    slerp = attitude_error(resample.resample_master(analytic_master(0.1), tq).nav.rpy_rad, tq)[inner].max()
     assert e[0] < 1e-3 * slerp
 
 
@@ -556,7 +558,7 @@ def test_resample_velocity_position_cubic_accuracy():
     vn = 50 + 2 * tq + 3 * np.sin(0.8 * tq)
     full = []
     for h in (0.1, 0.05):
-        r = io.resample_master(analytic_master(h), tq)
+        r = resample.resample_master(analytic_master(h), tq)
         err = np.abs(r.nav.v_ned_mps[:, 0] - vn)
         inner = (tq > 3 * h) & (tq < 20 - 3 * h)
         bound = 5 / 384 * h ** 4 * 3 * 0.8 ** 4
@@ -573,7 +575,7 @@ def test_resample_longitude_across_antimeridian():
     m = analytic_master(0.1)
     m.nav.lon_rad = wrap_pi(m.nav.lon_rad)  # crosses +pi at t = 5 s, recorded wrapped
     assert m.nav.lon_rad.min() < -3 and m.nav.lon_rad.max() > 3
-    r = io.resample_master(m, tq)
+    r = resample.resample_master(m, tq)
     truth = wrap_pi(math.pi - 1e-5 + 2e-6 * tq)
     # linear in time: the spline reproduces it to rounding of ~pi (1e-15 rad, 1e-12 allowed)
     assert np.abs(wrap_pi(r.nav.lon_rad - truth)).max() < 1e-12
@@ -591,7 +593,7 @@ def test_slerp_across_yaw_wrap():
         z = np.zeros(2)
         m = MasterData(NavSolution(tm, rpy, np.zeros((2, 3)), z + 0.6, z, z))
         tq = np.linspace(0, 1, 11)
-        r = io.resample_master(m, tq)
+        r = resample.resample_master(m, tq)
         # truth: constant roll and pitch, yaw moving uniformly through the short way
         dyaw = wrap_pi(yaw1 - yaw0)
         truth = Rotation.from_euler("ZYX", np.column_stack(
@@ -612,7 +614,7 @@ def test_slerp_across_yaw_wrap():
 
 def test_resample_at_master_epochs_is_identity():
     m = analytic_master(0.1)
-    r = io.resample_master(m, m.nav.t_s[5:50])
+    r = resample.resample_master(m, m.nav.t_s[5:50])
     for a, b in [(m.nav.rpy_rad[5:50], r.nav.rpy_rad), (m.nav.v_ned_mps[5:50], r.nav.v_ned_mps),
                  (m.nav.lat_rad[5:50], r.nav.lat_rad), (m.nav.lon_rad[5:50], r.nav.lon_rad),
                  (m.nav.h_m[5:50], r.nav.h_m)]:
@@ -624,15 +626,15 @@ def test_resample_outside_master_span():
     m = analytic_master(0.1)
     n = len(m.nav)
     with pytest.raises(InputError) as e:
-        io.resample_master(m, np.array([-0.01, 0.0, 0.01]))
+        resample.resample_master(m, np.array([-0.01, 0.0, 0.01]))
     expect(e.value, "analytic.csv", C.TIME, 2)
     assert "before the master's first epoch 0.0 s" in str(e.value)
     with pytest.raises(InputError) as e:
-        io.resample_master(m, np.array([19.9, 20.0, 20.01]))
+        resample.resample_master(m, np.array([19.9, 20.0, 20.01]))
     expect(e.value, "analytic.csv", C.TIME, n + 1)
     assert "requested epoch 20.01 s (row 3 (index 2) of the requested epochs)" in str(e.value)
     with pytest.raises(InputError, match="not after"):
-        io.resample_master(m, np.array([1.0, 1.0]))
+        resample.resample_master(m, np.array([1.0, 1.0]))
 
 
 @pytest.mark.parametrize("samples", ["instant", "mean-prev", "mean-next"])
@@ -661,7 +663,7 @@ def test_resample_master_imu(samples):
     x = means(tm, h)
     m.imu = ImuData(tm.copy(), np.column_stack([x, 2 * x, 0 * x]), np.column_stack([x, -x, x]), samples)
     tq = np.arange(0, 2000) * 0.01
-    r = io.resample_master(m, tq)
+    r = resample.resample_master(m, tq)
     assert r.imu.samples == samples
     np.testing.assert_array_equal(r.imu.t_s, tq)
     err = np.abs(r.imu.w_ib_b_radps[:, 1] + means(tq, 0.01))

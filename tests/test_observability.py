@@ -131,7 +131,7 @@ def test_cli_observability_prints_the_table(capsys, tmp_path):
 
 
 def test_cli_observability_from_files(capsys, tmp_path):
-    from aligner.io.csv_files import write_imu_csv, write_master_csv
+    from aligner.io.csv_writers import write_imu_csv, write_master_csv
 
     sim = simulate("S3", grade="tactical", seed=1, duration_s=5.0)
     write_master_csv(tmp_path / "m.csv", sim.master)

@@ -23,7 +23,8 @@ import pytest
 import aligner
 from aligner import online
 from aligner.core.settings import KalmanSettings
-from aligner.io.csv_files import load_imu, load_master, write_imu_csv, write_master_csv
+from aligner.io.csv_files import load_imu, load_master
+from aligner.io.csv_writers import write_imu_csv, write_master_csv
 from aligner.sim.simulator import simulate
 
 AGREE = 1e-9

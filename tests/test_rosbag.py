@@ -8,7 +8,8 @@ from scipy.spatial.transform import Rotation
 
 from aligner import estimate
 from aligner.core.errors import InputError
-from aligner.io.csv_files import load_imu, load_master, write_imu_csv, write_master_csv
+from aligner.io.csv_files import load_imu, load_master
+from aligner.io.csv_writers import write_imu_csv, write_master_csv
 from aligner.io.rosbag import (
     D_FLU_FRD,
     enu_to_geodetic,

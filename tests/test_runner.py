@@ -13,7 +13,8 @@ from aligner.core import columns as C
 from aligner.core.errors import InputError
 from aligner.core.settings import ImuSettings, RecordSettings
 from aligner.estimators.imu_to_imu import estimate_imu
-from aligner.io.csv_files import load_imu, load_master, require_duration, write_imu_csv, write_master_csv
+from aligner.io.csv_files import load_imu, load_master, require_duration
+from aligner.io.csv_writers import write_imu_csv, write_master_csv
 from aligner.records import chunks, segments
 from aligner.results.report import format_result
 from aligner.results.result import EstimateResult

@@ -478,7 +478,8 @@ def test_master_yaw_stays_within_pi_and_round_trips_through_csv(tmp_path):
     attitude (the rotation matrices agree to rounding, 1e-15)."""
     from scipy.spatial.transform import Rotation
 
-    from aligner.io.csv_files import load_master, write_master_csv
+    from aligner.io.csv_files import load_master
+    from aligner.io.csv_writers import write_master_csv
 
     sim = simulate("S4", grade="tactical", heading_deg=348.4, duration_s=20.0, seed=1)
     yaw = sim.master.nav.rpy_rad[:, 2]

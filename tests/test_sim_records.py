@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from aligner.cli.main import main
-from aligner.io.row_writer import format_times
+from aligner.io.timestamps import format_times
 from aligner.sim.simulator import sample_rates, simulate, simulate_stream
 
 QUIET = dict(vrw_mps_rts=0.0, arw_rad_rts=0.0, bias_acc_mps2=0.0, bias_gyro_radps=0.0)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from stream_helpers import c_location, python_verdict, series, stream
 
-from aligner.io.csv_files import write_imu_csv, write_master_csv
+from aligner.io.csv_writers import write_imu_csv, write_master_csv
 from aligner.sim.simulator import simulate
 
 

@@ -15,7 +15,7 @@ from aligner.cli.main import main
 from aligner.core.errors import InputError, near_names
 from aligner.core.units import G0_MPS2
 from aligner.io.column_map import read_pair
-from aligner.io.csv_files import write_imu_csv, write_master_csv
+from aligner.io.csv_writers import write_imu_csv, write_master_csv
 from aligner.io.rosbag import read_bag, write_bag
 from aligner.io.ulog import imu_from_sensor_combined, imu_from_vehicle_imu
 from aligner.records.plausibility import check_gravity, check_inputs

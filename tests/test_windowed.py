@@ -248,7 +248,8 @@ def test_cli_estimate_windowed_writes_json_series_and_figures(tmp_path, capsys):
     """`aligner estimate --method windowed` with the optional-unknown flag: the result
     JSON (with mu), the series CSV and the figures, band plot and mu series included."""
     from aligner.cli import main as cli
-    from aligner.io.csv_files import load_series, write_imu_csv, write_master_csv
+    from aligner.io.csv_files import load_series
+    from aligner.io.csv_writers import write_imu_csv, write_master_csv
 
     sim = simulate("S3", grade="tactical", seed=6, duration_s=8.0, misalignment_rad=MU_RAD)
     write_master_csv(tmp_path / "m.csv", sim.master)

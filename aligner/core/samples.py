@@ -16,7 +16,7 @@ at_epochs and at_midpoints take the epochs too (t_s=...): on a grid that is not 
 derivative of the running integral of the cell means, or Lagrange interpolation of
 instant values, on the nearest nodes -- and on a uniform grid exactly the formulas below.
 
-(The strapdown integration, aligner.core.ins, and the master resampling, aligner.io.csv_files, work on
+(The strapdown integration, aligner.core.ins, and the master resampling, aligner.records.resample, work on
 the running integral of interval means over cell_edges instead.)
 
 End of record, one rule for all: where a conversion would need the cell beyond the

@@ -31,8 +31,8 @@ from ..core.settings import ImuSettings
 from ..diagnostics.consistency import MAD_EFFICIENCY, check, fitted_residual_blocks_statistic
 from ..diagnostics.fisher import absolute_scales, analyse, unknown_group
 from ..diagnostics.metrics import robust_std
-from ..io.csv_files import resample_master
 from ..records.gaps import BRIDGED_VARIANCE_FACTOR as factor
+from ..records.resample import resample_master
 from ..records.segments import SegmentEstimate, sym_to_matrix
 from ..records.timing import cross_correlation
 from ..results.result import EstimateResult, build_result

@@ -37,8 +37,9 @@ from ..diagnostics.consistency import MAD_EFFICIENCY, check, fitted_residual_blo
 from ..diagnostics.fisher import analyse
 from ..diagnostics.metrics import robust_std
 from ..generated import bias_solve_casadi as gen
-from ..io.csv_files import resample_master, source_of
+from ..io.csv_files import source_of
 from ..records.gaps import bridged_step_variance
+from ..records.resample import resample_master
 from ..records.segments import SegmentEstimate, matrix_to_sym, sym_to_matrix
 from ..results.result import EstimateResult, build_result
 from ..runtime.c_backend import cache_dir, compiler

@@ -23,12 +23,12 @@ aligner. Time: origin "relative" takes t_s = value * unit; origin "epoch" (a cou
 since 1970-01-01 UTC, or any fixed origin far from the record) takes t_s = (value -
 zero) * unit, where zero is the map's `zero` (same unit as the column) or else the
 master file's first time value, so that both files keep one origin. The time text is
-split exactly into a whole count and a fraction (aligner.io.csv_files.split_seconds) before any
+split exactly into a whole count and a fraction (aligner.io.timestamps.split_seconds) before any
 float arithmetic, so a large count with decimals (1700000000123.456 ms) loses nothing:
 time_origin_s is the zero's whole second (computed in decimal), t_s the time after it.
 A zero that is a whole second (integer counts of ms since 1970 at a whole second) gives
 exactly t_s = (value - zero) * unit. A "relative" time of absolute size (at least
-aligner.io.csv_files.ABSOLUTE_TIME_S seconds, e.g. Unix seconds) is read the same way, its first
+aligner.io.timestamps.ABSOLUTE_TIME_S seconds, e.g. Unix seconds) is read the same way, its first
 stamp as the zero.
 
 The mapped arrays then go through aligner.io.csv_files.load_master / load_imu, which check
@@ -49,7 +49,8 @@ from ..core import columns as C
 from ..core.data import ImuData, MasterData
 from ..core.errors import InputError, did_you_mean
 from ..core.units import factor
-from .csv_files import ABSOLUTE_TIME_S, DEGREE_HINT, load_imu, load_master, split_seconds
+from .csv_files import DEGREE_HINT, load_imu, load_master
+from .timestamps import ABSOLUTE_TIME_S, split_seconds
 
 ORIGINS = ("relative", "epoch")
 _AXES = ("x", "y", "z")

@@ -1,4 +1,4 @@
-"""Reading, checking, resampling and writing the master, slave and series files.
+"""Reading and checking the master, slave and series CSV files (and dicts of arrays).
 
 File formats are docs/formulation.md section 7; column names and units come from
 aligner.core.columns. Every reader validates before anything is computed and raises
@@ -28,14 +28,14 @@ Evidence across columns and files (a time unit, gravity, rates against attitude)
 aligner.records.plausibility's, which aligner.estimate runs after reading.
 
 Time: t_s is kept relative to a whole-second `time_origin_s` (the containers' field).
-Stamps below ABSOLUTE_TIME_S (e.g. a record counted from 0) are read as they are, origin
+Stamps below aligner.io.timestamps.ABSOLUTE_TIME_S (e.g. a record counted from 0) are read as they are, origin
 0. Larger ones (Unix or GPS seconds, 1.7e9) would lose their microseconds in one float64
 (its spacing at 1.7e9 is 2.4e-7 s), so the text of a CSV time field is split into whole
 seconds (int64, exact) and fraction: time_origin_s = the first stamp's whole second and
 t_s = (whole - origin) + fraction, exact to the float64 spacing of the relative time
-(1e-15 s over an hour). The writers put the origin back the same way (aligner.io.row_writer.format_times:
-the whole seconds, then the fraction's shortest decimal), so a file round-trips bit for
-bit (:func:`split_seconds`). A dict of arrays
+(1e-15 s over an hour). The writers (aligner.io.csv_writers) put the origin back the same
+way (aligner.io.timestamps.format_times: the whole seconds, then the fraction's shortest
+decimal), so a file round-trips bit for bit (aligner.io.timestamps.split_seconds). A dict of arrays
 holds float64 already: large stamps get the same origin, t_s = t - origin (exact), but
 what float64 lost on the way in stays lost.
 
@@ -51,14 +51,11 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 
 from ..core import columns as C
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.errors import InputError, where
-from ..core.samples import cell_edges
-from .row_writer import RowWriter, stamp_text
+from .timestamps import ABSOLUTE_TIME_S, split_seconds, stamp_text
 
 #: Largest magnitude accepted per column, in SI units (rad, rad/s, m/s^2). Beyond these a
 #: value cannot be in the column's unit; typically it is degrees (or deg/s, or mg):
@@ -161,43 +158,8 @@ class _Table:
         return float(origin), (whole - origin).astype(float) + frac
 
 
-#: stamps at least this large (s) are absolute (Unix, GPS seconds): kept relative to a
-#: whole-second origin (module docstring); below it the float64 spacing is <= 1.2e-10 s
-ABSOLUTE_TIME_S = 1e6
 #: key of the time origin in the checked values of a record
 TIME_ORIGIN = "time_origin_s"
-
-
-def split_seconds(texts) -> tuple[np.ndarray, np.ndarray]:
-    """Decimal numbers as text (valid floats, finite) split exactly into (whole (n,)
-    int64, fraction (n,) float64 in [0, 1)): value = whole + fraction, the fraction
-    rounded once to float64. Plain unsigned decimals ("W.F", "W") go through numpy's C
-    parser at once (1e6 stamps in about a second); anything else (a sign, an exponent,
-    blanks) number by number, exactly (decimal.Decimal)."""
-    texts = list(texts)
-    n = len(texts)
-    if not n:
-        return np.zeros(0, np.int64), np.zeros(0)
-    joined = ",".join(texts)
-    plain = not any(c in joined for c in "eE+- \t\"")
-    if plain and joined.count(".") != n:
-        texts = [x if "." in x else x + ".0" for x in texts]   # whole numbers: "W" -> "W.0"
-        joined = ",".join(texts)
-    if plain and joined.count(".") == n and ",." not in "," + joined:
-        # "W.F" -> "W,0.F": the whole part and the fraction as two floats (the whole part
-        # is an integer below 2^53, exact)
-        v = np.fromstring(joined.replace(".", ",0."), sep=",")
-        if v.size == 2 * n:
-            return v[0::2].astype(np.int64), v[1::2]
-    import decimal
-
-    whole = np.empty(n, np.int64)
-    frac = np.empty(n)
-    for k, text in enumerate(texts):
-        d = decimal.Decimal(text.strip())
-        w = int(d.to_integral_value(rounding=decimal.ROUND_FLOOR))
-        whole[k], frac[k] = w, float(d - w)
-    return whole, frac
 
 
 #: delimiters other than the comma that a one-field header may reveal, for the hint
@@ -595,7 +557,8 @@ def source_of(data) -> str:
     return str(getattr(data, "source", "<memory>"))
 
 
-def _times(data) -> np.ndarray:
+def times(data) -> np.ndarray:
+    """The time stamps t_s (s) of a MasterData (its navigation epochs), ImuData or NavSolution."""
     if isinstance(data, MasterData):
         return np.asarray(data.nav.t_s)
     return np.asarray(data.t_s)
@@ -609,7 +572,7 @@ def require_duration(data, min_duration_s: float, what: str) -> float:
     "differential estimator's 3 s low-pass filter, settled 5 time constants"). Raises
     InputError naming the file, column t_s and the last line.
     """
-    t = _times(data)
+    t = times(data)
     path = source_of(data)
     span = float(t[-1] - t[0]) if t.size else 0.0
     if t.size < 2 or span < min_duration_s:
@@ -619,215 +582,8 @@ def require_duration(data, min_duration_s: float, what: str) -> float:
     return span
 
 
-def common_interval(master, slave, min_overlap_s: float = 0.0) -> tuple[float, float]:
-    """The time interval (t0, t1), s, covered by both the master and the slave.
-
-    master: MasterData (or NavSolution); slave: ImuData. Raises InputError naming both
-    files when they do not overlap by more than min_overlap_s seconds.
-    """
-    tm, ts = _times(master), _times(slave)
-    t0, t1 = max(tm[0], ts[0]), min(tm[-1], ts[-1])
-    if t1 - t0 > min_overlap_s:
-        return float(t0), float(t1)
-    pm, ps = source_of(master), source_of(slave)
-    if tm[-1] < ts[-1]:
-        rm, rs = tm.size, 1  # the master ends before (or soon after) the slave starts
-    else:
-        rm, rs = 1, ts.size  # the slave ends before (or soon after) the master starts
-    raise InputError(
-        pm, C.TIME, rm,
-        f"master and slave times do not overlap (by more than {min_overlap_s:.6g} s): "
-        f"master covers {float(tm[0])!r} .. {float(tm[-1])!r} s, slave {float(ts[0])!r} .. {float(ts[-1])!r} s",
-        other_path=ps, other_row=rs)
-
-
-# --- resampling ------------------------------------------------------------------------------
-def resample_master(master: MasterData, t_s, *, attitude: str = "slerp") -> MasterData:
-    """The master interpolated to the epochs t_s (s), e.g. the slave's.
-
-    Attitude is interpolated on the rotation group, never angle by angle: C_b^n =
-    Rotation.from_euler('ZYX', [yaw, pitch, roll]); attitude="slerp" (default) is scipy's
-    Slerp, geodesic between neighbouring epochs, error h^2/8 max|dw/dt| for master step h
-    (tests/test_io.py measures it); attitude="spline" is scipy's RotationSpline, C2 and
-    cubic: error O(h^4) inside, but O(h^2) within a few steps of the ends (its natural
-    end conditions), so use it for long records at a low master rate.
-    Either way the yaw wrap at +-pi is no discontinuity; yaw comes back in the master's
-    convention ([0, 2 pi) if any master yaw exceeds pi, else (-pi, pi]).
-    Velocity, latitude, longitude (unwrapped, then wrapped back) and height: not-a-knot
-    cubic splines, error O(h^4) on smooth data versus O(h^2) for linear interpolation.
-    The master IMU, if any, is resampled too: "instant" samples by cubic spline; "mean-prev"
-    / "mean-next" samples through a cubic spline of their running integral (the delta-v /
-    delta-theta sums), differenced over the new sample intervals, so a new sample is again
-    the mean over its own interval (error O(h^3)). At epochs equal to a master epoch the
-    master's values are returned bit for bit ("instant" samples included).
-
-    Raises InputError if t_s is not finite and strictly increasing (at least 2 epochs),
-    or reaches outside the master's time span.
-    """
-    if attitude not in ("slerp", "spline"):
-        raise ValueError(f"attitude must be 'slerp' or 'spline', got {attitude!r}")
-    t = np.asarray(t_s, dtype=float).reshape(-1)
-    req = "<requested epochs>"
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
-        raise InputError(req, C.TIME, int(bad[0]) + 1, f"epoch {t[bad[0]]} is not finite")
-    if t.size < 2:
-        raise InputError(req, C.TIME, None, f"need at least 2 epochs, got {t.size}")
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        k = int(bad[0]) + 1
-        raise InputError(req, C.TIME, k + 1, f"epoch {float(t[k])!r} s is not after {float(t[k - 1])!r} s")
-    nav = master.nav
-    tm = np.asarray(nav.t_s, dtype=float)
-    path = source_of(master)
-    _check_span(path, tm, t, req)
-    if master.imu is not None:
-        _check_span(path, np.asarray(master.imu.t_s, dtype=float), t, req)
-
-    knot = np.searchsorted(tm, t)
-    knot = np.minimum(knot, tm.size - 1)
-    exact = tm[knot] == t  # requested epochs that are master epochs
-
-    # attitude on SO(3)
-    rpy = np.asarray(nav.rpy_rad, dtype=float)
-    rot = Rotation.from_euler("ZYX", rpy[:, ::-1])
-    interp = Slerp(tm, rot) if attitude == "slerp" else RotationSpline(tm, rot)
-    ypr = interp(t).as_euler("ZYX")
-    if np.any(rpy[:, 2] > math.pi):
-        ypr[:, 0] = np.mod(ypr[:, 0], 2 * math.pi)
-    rpy_new = ypr[:, ::-1].copy()
-    rpy_new[exact] = rpy[knot[exact]]
-
-    def spline(y):
-        out = CubicSpline(tm, y, axis=0)(t)
-        out[exact] = np.asarray(y)[knot[exact]]
-        return out
-
-    lon = np.asarray(nav.lon_rad, dtype=float)
-    lon_new = spline(np.unwrap(lon))
-    if np.any(lon > math.pi):
-        lon_new = np.mod(lon_new, 2 * math.pi)
-    else:
-        lon_new = np.mod(lon_new + math.pi, 2 * math.pi) - math.pi
-    lon_new[exact] = lon[knot[exact]]
-
-    new_nav = NavSolution(
-        t_s=t.copy(), rpy_rad=rpy_new, v_ned_mps=spline(np.asarray(nav.v_ned_mps, dtype=float)),
-        lat_rad=spline(np.asarray(nav.lat_rad, dtype=float)), lon_rad=lon_new,
-        h_m=spline(np.asarray(nav.h_m, dtype=float)),
-    )
-    imu = None
-    if master.imu is not None:
-        imu = ImuData(
-            t_s=t.copy(),
-            f_b_mps2=_resample_imu_signal(master.imu.t_s, master.imu.f_b_mps2, t, master.imu.samples),
-            w_ib_b_radps=_resample_imu_signal(master.imu.t_s, master.imu.w_ib_b_radps, t,
-                                              master.imu.samples),
-            samples=master.imu.samples, source=path, time_origin_s=master.imu.time_origin_s,
-            names=master.imu.names,
-        )
-    return MasterData(nav=new_nav, imu=imu, source=master.source, time_origin_s=master.time_origin_s,
-                      names=master.names)
-
-
-def _check_span(path: str, tm: np.ndarray, t: np.ndarray, req: str) -> None:
-    if t[0] < tm[0]:
-        raise InputError(path, C.TIME, 1,
-                         f"requested epoch {float(t[0])!r} s ({where(req, 1)} of the requested epochs) "
-                         f"is before the master's first epoch {float(tm[0])!r} s")
-    if t[-1] > tm[-1]:
-        raise InputError(path, C.TIME, tm.size,
-                         f"requested epoch {float(t[-1])!r} s ({where(req, t.size)} of the requested "
-                         f"epochs) is after the master's last epoch {float(tm[-1])!r} s")
-
-
-def _resample_imu_signal(tm, x, t, samples: str) -> np.ndarray:
-    """IMU samples x (N, 3) at tm, meaning `samples`, resampled to the epochs t."""
-    tm = np.asarray(tm, dtype=float)
-    x = np.asarray(x, dtype=float)
-    if samples == C.INSTANT:
-        out = CubicSpline(tm, x, axis=0)(t)
-        knot = np.minimum(np.searchsorted(tm, t), tm.size - 1)
-        exact = tm[knot] == t
-        out[exact] = x[knot[exact]]
-        return out
-    # running integral S at interval boundaries tau: sample k is the mean over its
-    # interval, the first (mean-prev) or last (mean-next) interval taken as long as its
-    # neighbour's
-    tau, t_new = cell_edges(tm, samples), cell_edges(t, samples)
-    s = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x * np.diff(tau)[:, None], axis=0)])
-    # the new boundary one step beyond t lies within one new (shorter) step of tau's end;
-    # the spline's end polynomial covers it
-    s_new = CubicSpline(tau, s, axis=0)(t_new)
-    return np.diff(s_new, axis=0) / np.diff(t_new)[:, None]
-
-
-# --- writers ------------------------------------------------------------------------------------
-#: rows written per chunk when a writer reports progress.
-WRITE_CHUNK_ROWS = 20_000
-
-
-def _write(path, cols: tuple[str, ...], data: np.ndarray, progress=None, time_origin_s: float = 0.0) -> None:
-    """One header row, then the rows in FLOAT_FORMAT; progress(fraction) after each chunk.
-    time_origin_s: when not 0, the first column is relative time written as absolute
-    stamps (aligner.io.row_writer.format_times, the one absolute-time format of every CSV
-    aligner writes). Atomic (aligner.io.output.atomic_file): a failed write leaves no
-    partial file, and the error is an OutputError naming the file."""
-    with RowWriter(path, cols, time_origin_s) as out:
-        for c0 in range(0, len(data), WRITE_CHUNK_ROWS):
-            chunk = data[c0:c0 + WRITE_CHUNK_ROWS]
-            out.write(chunk[:, 0], chunk[:, 1:])
-            if progress is not None:
-                progress(min(1.0, (c0 + WRITE_CHUNK_ROWS) / len(data)))
-
-
-def write_master_csv(path, master: MasterData, progress=None) -> None:
-    """Write a master file: MASTER_NAV columns (SI, radians), then the master IMU's
-    IMU_ACCEL + IMU_GYRO if present (its epochs must be the navigation epochs). Numbers
-    with 17 significant digits, so load_master reads back the same float64 bits; with a
-    time_origin_s the time column holds absolute stamps (aligner.io.row_writer.format_times),
-    read back bit for bit.
-    progress: optional callable taking the fraction written (0..1)."""
-    nav = master.nav
-    cols: tuple[str, ...] = C.MASTER_NAV
-    parts = [nav.t_s[:, None], nav.rpy_rad, nav.v_ned_mps,
-             np.column_stack([nav.lat_rad, nav.lon_rad, nav.h_m])]
-    if master.imu is not None:
-        if not np.array_equal(master.imu.t_s, nav.t_s):
-            raise ValueError("the master IMU epochs differ from the navigation epochs; "
-                             "one CSV cannot hold both (resample_master first)")
-        cols = cols + C.IMU_ACCEL + C.IMU_GYRO
-        parts += [master.imu.f_b_mps2, master.imu.w_ib_b_radps]
-    _write(path, cols, np.column_stack(parts), progress, time_origin_s=master.time_origin_s)
-
-
-def write_imu_csv(path, imu: ImuData, progress=None) -> None:
-    """Write an IMU file (aligner.core.columns.IMU, SI units, 17 significant digits). The
-    sample meaning is not stored in the file; pass it to load_imu. progress: optional
-    callable taking the fraction written (0..1)."""
-    _write(path, C.IMU, np.column_stack([imu.t_s, imu.f_b_mps2, imu.w_ib_b_radps]), progress,
-           time_origin_s=imu.time_origin_s)
-
-
-def write_series_csv(path, series: dict) -> None:
-    """Write the estimate series: columns aligner.core.columns.SERIES (all required), then
-    whichever SERIES_SIGMA columns the dict has, in that order. Values (N,) each, SI
-    units as named; NaN (an estimate not yet available) is written as "nan"."""
-    unknown = set(series) - set(C.SERIES) - set(C.SERIES_SIGMA)
-    if unknown:
-        raise ValueError(f"unknown series columns {sorted(unknown)}; allowed {C.SERIES + C.SERIES_SIGMA}")
-    missing = [c for c in C.SERIES if c not in series]
-    if missing:
-        raise ValueError(f"series lacks {missing}")
-    cols = C.SERIES + tuple(c for c in C.SERIES_SIGMA if c in series)
-    arrays = [np.asarray(series[c], dtype=float) for c in cols]
-    if any(a.shape != arrays[0].shape or a.ndim != 1 for a in arrays):
-        raise ValueError("series columns must be 1-D arrays of one length")
-    _write(path, cols, np.column_stack(arrays))
-
-
 def load_series(path) -> dict:
-    """Read a series CSV written by write_series_csv: {column: (N,) array}. NaN allowed
+    """Read a series CSV written by aligner.io.csv_writers.write_series_csv: {column: (N,) array}. NaN allowed
     in the estimates (not yet available); time must be finite and strictly increasing."""
     t = _read_csv(path)
     found = _resolve(t, C.SERIES, (), C.SERIES_SIGMA)

@@ -50,8 +50,8 @@ from ..io.csv_files import (
     not_utf8,
     nul_byte,
     os_error,
-    split_seconds,
 )
+from ..io.timestamps import split_seconds
 from .epochs import master_subset
 from .gaps import SUPPORT_STEPS
 from .plausibility import MAX_MASTER_STEP_S, check_inputs, check_time_step

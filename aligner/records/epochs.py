@@ -7,7 +7,7 @@ import numpy as np
 
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.errors import InputError
-from ..io.csv_files import common_interval, resample_master
+from .resample import common_interval, resample_master
 
 #: master steps dropped at each end when the master is resampled (common_epochs).
 RESAMPLE_EDGE_STEPS = 8
@@ -17,7 +17,7 @@ def common_epochs(master: MasterData, slave: ImuData) -> tuple[MasterData, ImuDa
     """The master and slave on the slave's epochs inside their common interval.
 
     The master is resampled unless its epochs already are the slave's:
-    aligner.io.csv_files.resample_master with attitude="spline" (RotationSpline, O(h^4)); slerp's
+    aligner.records.resample.resample_master with attitude="spline" (RotationSpline, O(h^4)); slerp's
     O(h^2) error, h^2/8 max|dw/dt| = 4e-6 rad for a 50 Hz master in the S-turn S4,
     differentiated at 100 Hz, would swamp a 1e-6 rad/s gyro bias. The spline is only
     O(h^2) next to the master's ends, an error that decays by about 3.7 per master step

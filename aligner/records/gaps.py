@@ -87,8 +87,9 @@ import numpy as np
 from ..core import columns as C
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.errors import InputError
-from ..io.csv_files import common_interval, source_of
+from ..io.csv_files import source_of
 from .epochs import RESAMPLE_EDGE_STEPS, master_subset, run_of
+from .resample import common_interval
 
 #: variance of a bridged interval-mean sample's error over a measured sample's noise
 #: variance, white noise, one missing sample (module docstring, item 3)

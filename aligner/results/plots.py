@@ -503,7 +503,7 @@ def record_figures(result, master=None, slave=None, truth=None, label: str = "",
     if slave is not None:
         mf = mw = None
         if master is not None and master.imu is not None:
-            from ..io.csv_files import resample_master
+            from ..records.resample import resample_master
 
             m = master
             if not np.array_equal(master.imu.t_s, slave.t_s):

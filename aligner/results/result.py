@@ -210,7 +210,7 @@ class EstimateResult:
 
     def save_series(self, path) -> None:
         """Write the series CSV (aligner.core.columns.SERIES, then any SERIES_SIGMA columns)."""
-        from ..io.csv_files import write_series_csv
+        from ..io.csv_writers import write_series_csv
 
         write_series_csv(path, self.series)
 

@@ -2,6 +2,21 @@
 
 The stable API (docs/formulation.md section 8) is re-exported here lazily, so that importing
 one part never pays for, or breaks on, another.
+
+Package map, bottom layer first; each imports only the layers below it (tests/test_layers.py):
+
+    core         data contracts, units, rotations, earth, the INS, misalignment, settings
+    diagnostics  statistics on estimates: Fisher information, consistency, metrics
+    io           every file format, read and written (CSV, time stamps, ULog, ROS bags, QDR)
+    records      a raw record made ready for the methods: resampling, gaps, windows of long
+                 files, plausibility, the segments and their combination
+    results      the result, its report, plots and provenance
+    runtime      the C library (build, bindings) and its Python twin, the streaming pipeline
+    estimators   the methods, their registry and dispatch, the C-backend drivers
+    sim          simulated records
+    evaluation   Monte Carlo runs and experiments
+    online       the sample-by-sample estimator (aligner.online)
+    cli          the command line
 """
 from __future__ import annotations
 

@@ -33,8 +33,8 @@ DROPPED = 0.05
 def run(method: str, master, slave):
     """The method on one record as it is: its estimate_segment when it has one (so that
     aligner.records.segments does not condition the raw record), else its estimate function."""
-    from aligner.core.settings import settings_class
     from aligner.estimators.estimate import method_function
+    from aligner.estimators.registry import settings_class
 
     fn = method_function(method)
     seg = getattr(sys.modules[fn.__module__], "estimate_segment", None)

@@ -182,7 +182,7 @@ def test_index_maps_every_page():
 def test_method_page_quotes_the_settings_defaults(method):
     """A method page writes "`name` (default `value`)": the name must be a setting of the
     method and the value its default, as `aligner estimate --list-settings` has it."""
-    from aligner.core.settings import describe
+    from aligner.estimators.registry import describe
 
     defaults = {row["name"]: row["default"] for row in describe(method)}
     page = DOCS / "methods" / f"{method}.md"

@@ -9,14 +9,15 @@ import pytest
 
 from aligner.cli.main import main
 from aligner.core import settings as S
+from aligner.estimators import registry as R
 
 METHODS = ("differential", "windowed", "imu", "kalman")
 
 
 @pytest.mark.parametrize("method", METHODS)
 def test_every_setting_is_documented_and_round_trips(method):
-    cls = S.settings_class(method)
-    rows = S.describe(method)
+    cls = R.settings_class(method)
+    rows = R.describe(method)
     assert [r["name"] for r in rows] == list(cls.names())
     for r in rows:
         assert r["doc"] and r["allowed"], r["name"]
@@ -29,9 +30,9 @@ def test_every_setting_is_documented_and_round_trips(method):
 
 @pytest.mark.parametrize("method", ("windowed", "imu", "kalman"))
 def test_grade_is_a_setting_of_every_method_that_uses_it(method):
-    assert "grade" in S.settings_class(method).names()
+    assert "grade" in R.settings_class(method).names()
     with pytest.raises(ValueError, match="grade must be one of"):
-        S.settings_class(method).from_kwargs(grade="military")
+        R.settings_class(method).from_kwargs(grade="military")
 
 
 @pytest.mark.parametrize("kwargs, name", [
@@ -70,7 +71,7 @@ def test_differential_garbage_is_refused_naming_the_setting(kwargs, name):
 ])
 def test_other_methods_refuse_garbage_naming_the_setting(method, kwargs, name):
     with pytest.raises(ValueError, match=f"^{name} must be"):
-        S.settings_class(method).from_kwargs(**kwargs)
+        R.settings_class(method).from_kwargs(**kwargs)
 
 
 def test_names_in_use_keep_working_and_cli_strings_are_taken():

@@ -28,8 +28,8 @@ import tomllib
 from pathlib import Path
 
 from ..core.errors import InputError, did_you_mean
-from ..core.settings import settings_class
 from ..estimators.estimate import known_methods
+from ..estimators.registry import settings_class
 
 SETTINGS_TABLE = "settings"
 

@@ -9,8 +9,9 @@ construction, so garbage is refused with a message naming the setting:
     DifferentialSettings.from_kwargs(lowpass_tau_s=1e-300)
     -> ValueError: lowpass_tau_s must be a number in [0.0001, 1e+06] s, got 1e-300
 
-`settings_class(method)` finds a method's class, `describe(method)` lists its settings
-(what `aligner estimate --list-settings` prints), `from_kwargs` builds settings from
+aligner.estimators.registry.settings_class(method) finds a method's class and
+describe(method) lists its settings (what `aligner estimate --list-settings` prints);
+`from_kwargs` builds settings from
 keyword arguments (an unknown name is an error listing the known ones) and `to_dict`
 gives them back as JSON-native values, in declaration order.
 """
@@ -23,7 +24,6 @@ from typing import Any, ClassVar, Literal, get_args
 
 import numpy as np
 
-from ..estimators.registry import METHODS, entry, resolve
 from .errors import did_you_mean, refuse
 from .grades import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, FLEXURE_SIGMA_RAD, GRADES  # noqa: F401  (FLEXURE_*: re-exported)
 
@@ -546,36 +546,3 @@ class KalmanSettings(RecordSettings):
         them from the record before the filter runs; this is for a filter with no record)."""
         return {k: (v if getattr(self, k) is None else float(getattr(self, k)))
                 for k, v in self.MEASUREMENT_NOISE_FALLBACK.items()}
-
-
-# ------------------------------------------------------------------------- registry
-def settings_class(method: str) -> type[Settings] | None:
-    """The settings class of `method` (aligner.estimators.registry), or None if it registered none."""
-    found = entry(method)
-    return None if found is None or found.settings is None else resolve(found.settings)
-
-
-def methods_with_settings() -> list[str]:
-    """The registered methods that declare a settings class, sorted."""
-    return sorted(m for m in METHODS if settings_class(m) is not None)
-
-
-def describe(method: str) -> list[dict]:
-    """The settings of `method`: one row per setting (name, unit, default, choices,
-    doc). ValueError if the method has no settings class."""
-    cls = settings_class(method)
-    if cls is None:
-        raise ValueError(f"method {method!r} declares no settings; methods with settings: {methods_with_settings()}")
-    return cls.describe()
-
-
-def format_settings(method: str) -> str:
-    """describe(method) as text: per setting, a line with its name, unit, default and
-    allowed values, then one with its meaning."""
-    lines = [f"settings of method {method} (--set NAME=VALUE):"]
-    for r in describe(method):
-        unit = f" [{r['unit']}]" if r["unit"] else ""
-        allowed = f"; {r['allowed']}" if r["allowed"] else ""
-        lines.append(f"  {r['name']}{unit} = {r['default']!r}{allowed}")
-        lines.append(f"      {r['doc']}")
-    return "\n".join(lines)

@@ -2,7 +2,7 @@
 
 BACKENDS names, per method, what runs each backend: the differential method runs the
 Python estimator (aligner.estimators.differential) or, with backend="c", the C runtime
-(aligner.runtime.c_backend); the Kalman filter runs its own Python filter (aligner.estimators.kalman.run)
+(aligner.estimators.differential_c, on aligner.runtime.c_backend); the Kalman filter runs its own Python filter (aligner.estimators.kalman.run)
 or, with backend="c", the C filter (aligner.runtime.c_kalman.run_c) after the common set-up.
 :func:`backend_function` is the dispatch. The implementations are named as
 "module:function" strings, imported on first use: neither imports this module, so none
@@ -21,9 +21,9 @@ from .registry import resolve
 #: code (the Kalman filter's, in aligner.estimators.kalman.run where it dispatches)
 BACKENDS: dict[str, dict[str, str | None]] = {
     "differential": {"python": "aligner.estimators.differential:estimate_differential",
-                     "c": "aligner.runtime.c_backend:estimate_differential_c"},
+                     "c": "aligner.estimators.differential_c:estimate_differential_c"},
     "differential segment": {"python": "aligner.estimators.differential:estimate_segment",
-                             "c": "aligner.runtime.c_backend:estimate_segment_c"},
+                             "c": "aligner.estimators.differential_c:estimate_segment_c"},
     "kalman": {"python": None, "c": "aligner.runtime.c_kalman:run_c"},
 }
 
@@ -40,7 +40,7 @@ def backend_function(method: str, backend: str):
 def estimate_differential(master: MasterData, slave: ImuData, **settings) -> EstimateResult:
     """aligner.estimate(method="differential") entry: settings are the fields of
     aligner.core.settings.DifferentialMethodSettings (the estimator's, and backend "python" |
-    "c"; aligner.core.settings.describe("differential") lists them). The backend's own refusals (e.g. feedback on the C runtime) stay its own."""
+    "c"; aligner.estimators.registry.describe("differential") lists them). The backend's own refusals (e.g. feedback on the C runtime) stay its own."""
     from .differential import refuse_unknowns
 
     refuse_unknowns(settings)        # the unknowns it assumes zero: refused with their own reason
@@ -55,7 +55,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
     """The differential method on one gap-free segment (aligner.records.segments.SegmentEstimate)
     with the backend settings.backend names (aligner.core.settings.DifferentialMethodSettings;
     plain DifferentialSettings: the Python backend): aligner.estimators.differential.estimate_segment
-    or aligner.runtime.c_backend.estimate_segment_c (ins "streaming", as that backend always
+    or aligner.estimators.differential_c.estimate_segment_c (ins "streaming", as that backend always
     runs). prior: unused by both (module docstrings there)."""
     import dataclasses
 

@@ -102,7 +102,7 @@ def estimate(master, slave, method: str | None = None, imu_samples: str | None =
     else differential; the CLI chooses the same way). imu_samples: sample meaning for
     both IMUs, or None. progress: optional callable(fraction 0..1), called after each
     segment of the record (aligner.records.segments.reporting). settings: passed to the method
-    (the fields of its settings class, aligner.core.settings.settings_class(method)).
+    (the fields of its settings class, aligner.estimators.registry.settings_class(method)).
 
     Two CSV paths are read a window of segment_s at a time (aligner.records.chunks.CsvRecord),
     never whole: bounded memory however long the record; the plausibility checks run

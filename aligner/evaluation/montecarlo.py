@@ -46,9 +46,9 @@ import numpy as np
 
 from ..core import columns as C
 from ..core.grades import noise_densities
-from ..core.settings import settings_class
 from ..diagnostics.metrics import nees, nees_band, t10  # noqa: F401  (the figures of merit, re-exported for the harness)
 from ..estimators.estimate import known_methods, method_function
+from ..estimators.registry import settings_class
 
 #: S1 at the paper's eight headings, then S2-S4 at heading 0 (docs/formulation.md section 6)
 DEFAULT_SCENARIOS = tuple(("S1", float(h)) for h in range(0, 360, 45)) + (("S2", 0.0), ("S3", 0.0), ("S4", 0.0))
@@ -139,7 +139,7 @@ def available_methods(stream=None) -> list[str]:
 
 def method_settings(method: str, grade: str, grade_given: bool = True) -> dict:
     """Settings for estimate(method=...) on `grade`: GRADE_SETTINGS, plus grade=<grade>
-    when grade_given and the method's settings (aligner.core.settings.settings_class) have a
+    when grade_given and the method's settings (aligner.estimators.registry.settings_class) have a
     `grade` (the sensor's noise spec, known a priori)."""
     settings: dict = dict(GRADE_SETTINGS.get((method, grade), {}))
     cls = settings_class(method)

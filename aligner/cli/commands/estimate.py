@@ -31,8 +31,8 @@ from pathlib import Path
 
 from ...core.columns import IMU_SAMPLES, INSTANT
 from ...core.errors import did_you_mean
-from ...core.settings import format_settings, settings_class
 from ...estimators.estimate import known_methods, method_function
+from ...estimators.registry import format_settings, settings_class
 from ...io.logs import is_ulog, read_log
 from ...io.output import atomic_dir, check_outputs
 from ...results.plots import write_figures

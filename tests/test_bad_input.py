@@ -373,7 +373,7 @@ def test_imu_method_with_too_few_shared_epochs_names_both_files(loaded):
 
 
 def test_simulate_warns_before_an_implausible_run():
-    from aligner.sim.simulator import build_trajectory
+    from aligner.sim.trajectory import build_trajectory
 
     with pytest.warns(PlausibilityWarning, match=r"7\.25 km/s"):
         build_trajectory("S1", duration_s=3600)

@@ -15,12 +15,13 @@ import pytest
 
 from aligner.core.data import ImuData, MasterData
 from aligner.core.grades import GRADES
+from aligner.core.rotations import mounting_dcm
 from aligner.core.samples import cell_edges
 from aligner.core.settings import ImuSettings
 from aligner.diagnostics.fisher import ABSOLUTE_SCALES
 from aligner.estimators.imu_to_imu import estimate_imu, estimate_segment
 from aligner.records.segments import SegmentEstimate
-from aligner.sim.simulator import mounting_dcm, simulate
+from aligner.sim.simulator import simulate
 
 MU_RAD = np.array([1e-3, -2e-3, 3e-3])
 LEVER_M = np.array([0.5, -0.3, 0.2])

@@ -46,13 +46,13 @@ def test_combination_variance_is_the_models_double_sum():
 @pytest.mark.slow  # ~1.2 s: 200,000 steps of the flexure drawn
 def test_flexure_share_matches_a_simulated_flexure():
     """The model's one-epoch share (flexure_density_share) against a long flexure series
-    drawn by the simulator's exact transition (aligner.sim.simulator.flexure_transition), with a
+    drawn by the simulator's exact transition (aligner.sim.sensors.flexure_transition), with a
     constant f = (0, 2, -9.8) m/s^2: the gyro's stencil (theta_k+2 - theta_k+1 - theta_k
     + theta_k-1) / 2h and the acc's -theta x f, first-differenced, h/2 times their mean
     square. 20 chains of 100 s of a process correlated over 1 / (zeta omega) = 0.8 s:
     ~2,500 independent stretches, ~3 % relative standard error of a variance; 10 % is
     over 3 of it."""
-    from aligner.sim.simulator import flexure_transition
+    from aligner.sim.sensors import flexure_transition
 
     h, n, b = 0.01, 10_000, 20                 # b independent chains of n steps, vectorised
     rng = np.random.default_rng(7)
@@ -88,7 +88,7 @@ def test_measurement_noise_takes_the_flexures_attitude_share_out():
     scattering too: ~3 % in variance, 10 % asserted on the variance, 5 % on the sigma."""
     from types import SimpleNamespace
 
-    from aligner.sim.simulator import flexure_transition
+    from aligner.sim.sensors import flexure_transition
 
     big_t, seg, n_seg, r_att = 0.1, 100, 240, 2.5e-4
     n = seg * n_seg

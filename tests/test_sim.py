@@ -13,7 +13,10 @@ from scipy.spatial.transform import Rotation
 
 from aligner.core import earth
 from aligner.core.data import ImuData, MasterData, NavSolution, Truth
-from aligner.sim.simulator import GRADES, OVERRIDES, Simulation, mounting_dcm, simulate
+from aligner.core.grades import GRADES
+from aligner.core.rotations import mounting_dcm
+from aligner.sim.record import OVERRIDES
+from aligner.sim.simulator import Simulation, simulate
 
 DEG = np.pi / 180
 NOISE_OFF = dict(vrw_mps_rts=0.0, arw_rad_rts=0.0)
@@ -354,7 +357,7 @@ def test_time_offset_delays_the_slave(samples):
     kw = dict(heading_deg=5, rate_hz=50, duration_s=10, seed=0, bias_acc_mps2=0.0, bias_gyro_radps=0.0,
               imu_samples=samples, **NOISE_OFF)
     sim = simulate("S4", time_offset_s=dts, **kw)
-    from aligner.sim.simulator import sample_rates
+    from aligner.sim.sensors import sample_rates
 
     def fn(tt):
         f, w = sim.trajectory.imu(tt)

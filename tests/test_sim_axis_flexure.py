@@ -1,4 +1,4 @@
-"""The simulator's axis matrices (docs/sensor-model.md) and flexure (aligner.sim.simulator)."""
+"""The simulator's axis matrices (docs/sensor-model.md) and flexure (aligner.sim.sensors)."""
 from __future__ import annotations
 
 import json
@@ -12,15 +12,10 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from aligner.core.grades import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, GRADES
+from aligner.core.rotations import mounting_dcm
 from aligner.records.segments import SYM_ORDER, sym_to_matrix
-from aligner.sim.simulator import (
-    _sensor_params,
-    flexure_transition,
-    mounting_dcm,
-    right_jacobian,
-    simulate,
-    simulate_stream,
-)
+from aligner.sim.sensors import flexure_transition, right_jacobian, sensor_params
+from aligner.sim.simulator import simulate, simulate_stream
 
 EPS = np.finfo(float).eps
 #: an error-free slave: what is left of it is the model's linear map
@@ -89,7 +84,7 @@ def test_draws_have_the_grade_sizes(name):
     draws = {"acc": [], "gyro": []}
     for k in range(n):
         rng_b, rng_a = np.random.default_rng([k, 1]), np.random.default_rng([k, 2])
-        sp = _sensor_params(name, 100.0, {"draw_axis_matrices": True}, rng_b, rng_a)
+        sp = sensor_params(name, 100.0, {"draw_axis_matrices": True}, rng_b, rng_a)
         for kind in draws:
             m = sp[f"axis_matrix_{kind}"]
             assert np.array_equal(m, m.T)

@@ -10,7 +10,8 @@ import pytest
 
 from aligner.cli.main import main
 from aligner.io.row_writer import format_times
-from aligner.sim.simulator import sample_rates, simulate, simulate_stream
+from aligner.sim.sensors import sample_rates
+from aligner.sim.simulator import simulate, simulate_stream
 
 QUIET = dict(vrw_mps_rts=0.0, arw_rad_rts=0.0, bias_acc_mps2=0.0, bias_gyro_radps=0.0)
 REAL = dict(time_origin_s=1_700_000_000, slave_jitter_s=3e-4, master_jitter_s=3e-4, master_rate_hz=50.0,

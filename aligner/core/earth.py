@@ -3,7 +3,7 @@
 Thin, documented wrappers over the code generated from the symbolic derivation in
 derive/earth.py (module ``aligner.generated.earth``, regenerate with ``make derive``).
 Nothing here re-derives a formula: every function calls the generated one, so the
-strapdown integrator (aligner.core.ins), the simulator (aligner.sim.simulator) and the estimators all
+strapdown integrator (aligner.core.ins), the simulator (aligner.sim.trajectory) and the estimators all
 use one and the same Earth.
 
 Frames and units: n is local-level NED on the WGS-84 ellipsoid; latitude is geodetic,

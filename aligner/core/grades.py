@@ -3,7 +3,7 @@
 A :class:`SensorGrade` holds a slave IMU class's constant biases (fixed per axis, or a
 magnitude range drawn per axis with a random sign), its white noise (a density, or a
 per-sample standard deviation whose density is std / sqrt(rate)) and its bias
-instability. The simulator draws from it (aligner.sim.simulator); the estimators read its noise
+instability. The simulator draws from it (aligner.sim.sensors); the estimators read its noise
 densities and bias magnitudes (their noise model and prior) from it, never from the
 simulator.
 """
@@ -42,7 +42,7 @@ class SensorGrade:
         and of each off-diagonal entry M_ij = M_ji of the symmetric M
         (docs/sensor-model.md sections 2 and 4, the table there); (0, 0) when the grade
         has none (the paper grade). The simulator draws the six entries of each matrix
-        independently, zero mean, when asked to (aligner.sim.simulator, draw_axis_matrices).
+        independently, zero mean, when asked to (aligner.sim.sensors, draw_axis_matrices).
     """
 
     name: str
@@ -125,7 +125,7 @@ URAD = 1e-6
 MRAD = 1e-3
 #: the flexure model's defaults (docs/sensor-model.md section 6): natural frequency Hz,
 #: damping ratio, stationary one-sigma angle rad per body axis. One source for the
-#: simulator's defaults (aligner.sim.simulator) and the estimators' settings. Where they stand
+#: simulator's defaults (aligner.sim.sensors) and the estimators' settings. Where they stand
 #: against the literature (the doc says it in full): the angle and the rate it gives
 #: (omega sigma, 12.6 mrad/s) are of the order of PSINS' transfer-alignment demo (1.7-2.9
 #: mrad, critically damped, 0.68-0.85 Hz on x and y); the lightly damped 2-Hz mode is the

@@ -14,7 +14,7 @@ drop_slave / drop_master (counts), slave_gaps / master_gaps (e.g. [[20, 1.5]]: s
 length_s); see aligner.sim.simulator.simulate.
 DIR/truth.json: the slave's biases (bias_acc_mps2, bias_gyro_radps) and every parameter
 drawn or set (aligner.io.truth). --scenario also takes a JSON file holding a list of
-segments (see aligner.sim.simulator.build_trajectory); --set NAME=VALUE passes any other override
+segments (see aligner.sim.trajectory.build_trajectory); --set NAME=VALUE passes any other override
 of aligner.sim.simulator.simulate (VALUE is JSON, or comma-separated numbers). The slave's axis
 matrices and flexure (docs/sensor-model.md): --set axis_matrix_acc=[[1e-3,2e-4,0],
 [2e-4,0,0],[0,0,-5e-4]] (symmetric 3x3, or the six entries xx,yy,zz,xy,xz,yz), likewise
@@ -45,7 +45,7 @@ PROGRESS_MIN_EPOCHS = 100_000
 
 
 def register(sub) -> None:
-    from ...sim.simulator import SCENARIOS
+    from ...sim.trajectory import SCENARIOS
 
     p = sub.add_parser("simulate", help="simulate a master INS and a slave IMU and write master.csv, slave.csv, truth.json")
     p.add_argument("--scenario", default="S1",
@@ -78,7 +78,8 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ...io.truth import save_truth
-    from ...sim.simulator import load_scenario, simulate_stream
+    from ...sim.simulator import simulate_stream
+    from ...sim.trajectory import load_scenario
 
     check_dir(args.out, OUTPUT_FILES, force=args.force)  # before the (possibly long) run
     overrides = parse_set(args.set, comma_lists=True)

@@ -30,7 +30,7 @@ Contract:
   online estimators run the streaming INS). What the batch method measures from the
   record is required here (the Kalman filter's noise and bias prior without a grade,
   and the master's errors sigma_velocity_mps, sigma_attitude_rad, sigma_position_m) or
-  taken by a rule the batch shares (passes=None: aligner.estimators.kalman.automatic_passes, refused
+  taken by a rule the batch shares (passes=None: aligner.estimators.kalman.filter.automatic_passes, refused
   where it picks two; the IMU step: 1 / rate_hz for the median step); docs/online.md
   ("One answer") lists them. estimate() returns the latest epoch estimated so far: the differential method
   estimates epoch k when sample k+1 arrives (central differences); the Kalman filter at
@@ -477,7 +477,7 @@ class Kalman(_Online):
     method = "online kalman"
 
     def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = INSTANT, backend: str | None = None):
-        from .estimators.kalman import KalmanSettings
+        from .core.settings import KalmanSettings
 
         if settings is None:
             s = KalmanSettings()
@@ -490,7 +490,7 @@ class Kalman(_Online):
         if s.ins == "batch":
             refuse("ins='batch'", "to the online Kalman filter (it runs the streaming, causal INS; the batch INS "
                    "needs the whole record)")
-        from .estimators.kalman import MEASUREMENT_NOISE_NAMES, NO_GRADE_NEEDS
+        from .estimators.kalman.noise import MEASUREMENT_NOISE_NAMES, NO_GRADE_NEEDS
 
         missing = [k for k in NO_GRADE_NEEDS if getattr(s, k) is None]
         if s.grade is None and missing:
@@ -509,10 +509,10 @@ class Kalman(_Online):
         self._refuse_two_passes()
 
     def _refuse_two_passes(self) -> None:
-        """passes=None: the batch filter's automatic choice (aligner.estimators.kalman.automatic_passes,
+        """passes=None: the batch filter's automatic choice (aligner.estimators.kalman.filter.automatic_passes,
         with the first feedback one feedback interval in) must be one pass; where it is
         two, the online filter (one pass) would not give the batch's answer: refused."""
-        from .estimators.kalman import automatic_passes, filter_constants
+        from .estimators.kalman.filter import automatic_passes, filter_constants
 
         s = self.settings
         if s.passes is not None:
@@ -535,7 +535,7 @@ class Kalman(_Online):
         self._fc = None
 
     def _constants(self, m):
-        from .estimators.kalman import filter_constants
+        from .estimators.kalman.filter import filter_constants
 
         if self._fc is None:
             self._fc = filter_constants(self.settings, 1.0 / self.rate_hz, m[3], m[5])
@@ -594,7 +594,8 @@ class Kalman(_Online):
     def _python_row(self):
         """The Python filter (streaming INS, one pass) over the record so far; its latest
         row the C filter would have produced by now."""
-        from .estimators.kalman import run, state_index
+        from .estimators.kalman.filter import run
+        from .estimators.kalman.model import state_index
 
         n = len(self._records)
         if n == 0:

@@ -34,7 +34,7 @@ import numpy as np
 
 import aligner
 from aligner import online
-from aligner.estimators.kalman import MEASUREMENT_NOISE_NAMES
+from aligner.estimators.kalman.noise import MEASUREMENT_NOISE_NAMES
 from aligner.io.csv_files import load_imu, load_master
 from aligner.records.plausibility import PlausibilityWarning
 from aligner.sim.simulator import simulate

@@ -14,7 +14,7 @@ Rows:
   median of --repeats runs.
 - C backend: aligner.estimate(..., method="kalman", backend="c", passes=1), the whole
   Python call (the C run through ctypes, the result built in Python).
-- Python: the same filter in aligner/estimators/kalman.py (numpy), the default batch INS and the
+- Python: the same filter in aligner/estimators/kalman/filter.py (numpy), the default batch INS and the
   streaming INS (the C runtime's algorithm in Python).
 - online: aligner.online.Kalman / Differential (C backend) fed push_master + push_slave
   per epoch and estimate() after each; overhead = its time per epoch minus the C step's.
@@ -95,7 +95,7 @@ STATES = {15: {}, 21: {"estimate_misalignment": True, "estimate_lever_arm": True
 
 def accuracy():
     """The accuracy table (module docstring): rows (quantity, max |C - Python|, relative)."""
-    from aligner.estimators.kalman import kalman_align
+    from aligner.estimators.kalman.method import kalman_align
 
     m_acc = [2e-3, -1e-3, 1.5e-3, 5e-4, -4e-4, 3e-4]
     m_gyro = [1e-3, -2e-3, 5e-4, 6e-4, -3e-4, 2e-4]
@@ -167,7 +167,7 @@ def main(argv=None):
             c_ns[states] = runs
 
     rows = []
-    from aligner.estimators.kalman import run
+    from aligner.estimators.kalman.filter import run
 
     for states, kw in STATES.items():
         kw = {"passes": 1, "grade": "paper", **kw}   # the grade given: the filter is timed, not a noise pass
@@ -176,7 +176,7 @@ def main(argv=None):
                 "aligner.estimate(...{})"
         else:   # on S1's level flight M and the biases are one unknown: estimate()'s result flags them all
             call, what = (lambda **k: run(sim.master, sim.slave, KalmanSettings(**kw, **k))), \
-                "aligner.estimators.kalman.run(...{}) (the filter; S1 determines no M)"
+                "aligner.estimators.kalman.filter.run(...{}) (the filter; S1 determines no M)"
         t_py = _cpu_time(call, args.repeats)
         t_pys = _cpu_time(lambda: call(ins="streaming"), 1)
         t_cb = _cpu_time(lambda: call(backend="c"), args.repeats)

@@ -31,7 +31,8 @@ from aligner.generated import kalman_state as S
 
 from aligner.core import columns as C
 from aligner.diagnostics.metrics import nees_band, t10
-from aligner.estimators.kalman import grade_noise, kalman_align
+from aligner.estimators.kalman.method import kalman_align
+from aligner.estimators.kalman.noise import grade_noise
 from aligner.sim.simulator import simulate
 from benchmarks.harness import RESULTS, load_average, machine_line, splice
 

@@ -4,7 +4,7 @@
     nice -n 10 python3 -m benchmarks.mc_kalman_flexure --defaults --seeds 20 --write
 
 --defaults: no grade given (the filter's default: its noise, bias prior and measurement
-noise measured from the record, aligner.estimators.kalman.noise_from_record; with the flexure states
+noise measured from the record, aligner.estimators.kalman.noise.noise_from_record; with the flexure states
 the model's share is taken out of what the record measures); without it the grade's
 noise and bias prior (grade tactical).
 
@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from aligner.estimators.kalman import kalman_align
+from aligner.estimators.kalman.method import kalman_align
 from aligner.sim.simulator import simulate
 from benchmarks.harness import RESULTS, splice
 
@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     cmd = (f"nice -n 10 python3 -m benchmarks.mc_kalman_flexure{' --defaults' if a.defaults else ''} --seeds {a.seeds}"
            + (f" --duration {a.duration:g}" if a.duration != 60.0 else "") + " --write")
     noise = ("no grade given: the noise densities, bias prior and measurement noise measured from the record "
-             "(aligner.estimators.kalman.noise_from_record; with the flexure states, the flexure model's share taken out of "
+             "(aligner.estimators.kalman.noise.noise_from_record; with the flexure states, the flexure model's share taken out of "
              "what the record measures)" if a.defaults else
              f"grade {GRADE} given (its noise densities and bias prior)")
     text = (f"{begin}\n## Flexure{', default noise settings' if a.defaults else ''}: `{cmd}`\n\n"

@@ -40,7 +40,7 @@ import pytest
 import aligner
 from aligner.core.data import ImuData
 from aligner.estimators.differential import feedback_starts
-from aligner.estimators.kalman import kalman_align
+from aligner.estimators.kalman.method import kalman_align
 from aligner.runtime import c_kalman as CK
 from aligner.sim.simulator import simulate
 
@@ -228,7 +228,7 @@ def test_c_stream_api_state_unchanged_on_bad_samples():
     sim = simulate("S1", heading_deg=0.0, grade="paper", duration_s=1.0, seed=2)
     from aligner.generated import kalman_state as S
 
-    from aligner.estimators.kalman import KalmanSettings
+    from aligner.core.settings import KalmanSettings
 
     s = KalmanSettings(**KalmanSettings.MEASUREMENT_NOISE_FALLBACK)    # make_config needs R given
     prior = np.ones(S.N_STATE) * 1e-3

@@ -13,7 +13,7 @@ Deleting a block (derive.kalman.state_rates(options), as PX4's derivation remove
 leaves the rows and columns of the one generated F: the 15- and 21-state models are that
 F's upper-left blocks.
 H: central differences of each measurement function (log map, Euler angles, ECEF
-displacement) at x = 0. Phi, Qd (aligner.estimators.kalman.series_discretise, the runtime's): against
+displacement) at x = 0. Phi, Qd (aligner.estimators.kalman.model.series_discretise, the runtime's): against
 scipy's expm / Van Loan's block exponential.
 """
 from __future__ import annotations
@@ -33,7 +33,7 @@ from scipy.spatial.transform import Rotation
 from aligner.core import earth
 from aligner.core.misalignment import misalignment
 from aligner.core.rotations import dcm_from_euler, wrap_pi
-from aligner.estimators.kalman import series_discretise
+from aligner.estimators.kalman.model import series_discretise
 from derive import kalman as dk
 
 N_POINTS = 12
@@ -363,7 +363,7 @@ def _van_loan(f, qc, dt):
 
 
 def test_discretisation_is_second_order_against_van_loan():
-    """Phi and Qd of the runtime's series (aligner.estimators.kalman.series_discretise, which
+    """Phi and Qd of the runtime's series (aligner.estimators.kalman.model.series_discretise, which
     c/aligner_kf.c evaluates the same way) against expm and Van Loan, over the whole
     39-state F: the local error must be third order in dt, so halving dt divides it by
     8; we accept 6..10 (the next term's coefficient changes slightly with dt). Also Phi

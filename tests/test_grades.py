@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from aligner.core import grades as G
-from aligner.estimators.kalman import grade_noise
+from aligner.estimators.kalman.noise import grade_noise
 from aligner.sim.simulator import simulate
 
 

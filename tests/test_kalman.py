@@ -1,4 +1,4 @@
-"""The Kalman-filter transfer alignment (aligner/estimators/kalman.py, issue 8) on simulated records.
+"""The Kalman-filter transfer alignment (aligner/estimators/kalman/, issue 8) on simulated records.
 
 The paper's experiment (S1, paper grade, eight headings), consistency (NEES over seeds
 with biases drawn from the filter's prior), observability through the covariance (S2
@@ -16,8 +16,10 @@ from scipy.stats import chi2
 
 import aligner
 from aligner.core import columns as C
+from aligner.core.settings import KalmanSettings
 from aligner.estimators.estimate import t10
-from aligner.estimators.kalman import KalmanSettings, grade_noise, kalman_align
+from aligner.estimators.kalman.method import kalman_align
+from aligner.estimators.kalman.noise import grade_noise
 from aligner.results.result import EstimateResult
 from aligner.sim.simulator import simulate
 
@@ -212,7 +214,7 @@ def test_time_offset_is_refused_and_too_fast_measurements_are_an_error():
 def test_relinearisation_keeps_large_errors_consistent(case):
     """Where the linear model's neglected terms before the first feedback are tens of
     sigma (a 3 mrad mounting misalignment under 0.55 rad/s wing rock; consumer MEMS with
-    up to 20 deg/s gyro bias), the default passes (2 here: aligner.estimators.kalman.LINEAR_LIMIT_RAD)
+    up to 20 deg/s gyro bias), the default passes (2 here: aligner.estimators.kalman.filter.LINEAR_LIMIT_RAD)
     relinearise about the first pass's estimate. Every estimate is then within 4 sigma
     (a 6e-5 two-sided chance per axis) of the truth; with one pass the same runs are
     5-20 sigma off (measured), which the second assertion keeps visible."""

@@ -10,7 +10,10 @@ import pytest
 import aligner
 from aligner.core import columns as C
 from aligner.core.grades import grade as sensor_grade
-from aligner.estimators.kalman import KalmanSettings, flexure_discrete, flexure_model, kalman_align, run
+from aligner.core.settings import KalmanSettings
+from aligner.estimators.kalman.filter import run
+from aligner.estimators.kalman.method import kalman_align
+from aligner.estimators.kalman.model import flexure_discrete, flexure_model
 from aligner.records.segments import SYM_ORDER
 from aligner.sim.simulator import simulate
 
@@ -214,7 +217,7 @@ def test_consumer_size_axis_matrices_converge_on_s4(noise, seed):
     model's own misfit on S4 shows as ~0.95). These records made the filter diverge
     (tactical: NIS ~1e7, M_a z ~1e8; consumer: bias and M_a z ~50) when it carried the
     corrected IMU's residual bias and matrix and composed them multiplicatively at each
-    feedback (aligner.estimators.kalman module docstring)."""
+    feedback (docs/methods/kalman.md)."""
     rng = np.random.default_rng(30_000 + seed)
     g = sensor_grade("consumer")
     m_a, m_g = rng.standard_normal(6) * g.axis_matrix_sigmas("acc"), rng.standard_normal(6) * g.axis_matrix_sigmas("gyro")
@@ -235,7 +238,7 @@ def test_s1_s2_flag_the_entries_the_data_do_not_determine(scenario):
     both (~7e-5 rad/s: M_g w ~1e-7 rad/s, below the 4.8e-6 rad/s gyro-bias prior): every
     M_g entry flagged unobservable and NaN in the result. f is steady, so M_a f is a
     constant, a bias: the data determine b_a + M_a f, not b_a or an entry of M_a, and the
-    flags count the data's information only (aligner.estimators.kalman.axis_matrix_data_sigma with
+    flags count the data's information only (aligner.estimators.kalman.method.axis_matrix_data_sigma with
     neither the matrices' prior nor the biases' taken as data), as the Cramer-Rao bound
     of aligner.evaluation.observability does: every M_a entry and every accelerometer bias flagged
     unobservable, on S1 and S2 alike (the gyro biases keep the filter's own rule). The priors still give the sigma: on S2 xz, yz, zz

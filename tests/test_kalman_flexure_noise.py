@@ -10,14 +10,18 @@ import math
 
 import numpy as np
 import pytest
+from aligner.generated.kalman_state import B_A, B_G
 from scipy.linalg import expm
 
 from aligner.core.grades import grade as sensor_grade
-from aligner.estimators import kalman as K
+from aligner.core.settings import KalmanSettings
+from aligner.estimators.kalman import noise as K
+from aligner.estimators.kalman.method import kalman_align
+from aligner.estimators.kalman.model import flexure_model
 from aligner.sim.simulator import simulate
 
 #: the simulator's and the filter's default flexure (2 Hz, damping 0.1, 1 mrad per axis)
-FLEX = K.flexure_model(K.KalmanSettings(flexure="gauss-markov"))
+FLEX = flexure_model(KalmanSettings(flexure="gauss-markov"))
 
 
 def _autocovariance_by_expm(lag_s: float, axis: int = 0) -> float:
@@ -165,10 +169,10 @@ def test_defaults_with_the_flexure_model_are_consistent():
     flexure limits it to ~2e-5 at 30 s: within 5 times), the acc sigma below 1e-3 m/s^2,
     and the NEES of the six biases below chi-square(6)'s 99.9 % point, 22.5."""
     rec = simulate("S3", grade="tactical", duration_s=30.0, seed=0, flexure_sigma_rad=1e-3)
-    res = K.kalman_align(rec.master, rec.slave, dict(flexure="gauss-markov"))
+    res = kalman_align(rec.master, rec.slave, dict(flexure="gauss-markov"))
     d = res.details
     err = np.r_[d.bias_acc_mps2[-1] - rec.truth.bias_acc_mps2, d.bias_gyro_radps[-1] - rec.truth.bias_gyro_radps]
-    idx = np.r_[K.B_A.start:K.B_G.stop]           # the base states come first in the reduced state
+    idx = np.r_[B_A.start:B_G.stop]           # the base states come first in the reduced state
     p = d.P_final[np.ix_(idx, idx)]
     assert res.consistency["consistent"], res.consistency
     lo, hi = res.consistency["band"]
@@ -181,5 +185,5 @@ def test_defaults_with_the_flexure_model_are_consistent():
 
 def test_without_the_flexure_model_the_record_noise_is_unchanged():
     """flexure="none" (the default) asks noise_from_record for no flexure share."""
-    assert K.record_flexure(K.KalmanSettings()) is None
-    assert K.record_flexure(K.KalmanSettings(flexure="gauss-markov"))["sigma_rad"][0] == FLEX["sigma_rad"][0]
+    assert K.record_flexure(KalmanSettings()) is None
+    assert K.record_flexure(KalmanSettings(flexure="gauss-markov"))["sigma_rad"][0] == FLEX["sigma_rad"][0]

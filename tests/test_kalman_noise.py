@@ -1,5 +1,5 @@
 """The Kalman filter's measurement noise measured from the record
-(aligner.estimators.kalman.measurement_noise_from_record and the functions around it): the
+(aligner.estimators.kalman.noise.measurement_noise_from_record and the functions around it): the
 difference gains, the recovery of a known white master error under a random walk and a
 smooth drift, the floor on an error-free master, the NIS band of a record-estimated noise."""
 from __future__ import annotations
@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from aligner.core.settings import KalmanSettings
-from aligner.estimators import kalman as K
+from aligner.estimators.kalman import noise as K
+from aligner.estimators.kalman.method import kalman_align, nis_consistency
 
 
 def test_difference_gains_are_the_closed_forms():
@@ -80,7 +81,7 @@ def test_defaults_measure_the_noise_and_settings_override():
     from aligner.sim.simulator import simulate
 
     sim = simulate("S2", grade="tactical", duration_s=20.0, seed=4)
-    res = K.kalman_align(sim.master, sim.slave)
+    res = kalman_align(sim.master, sim.slave)
     s = res.settings
     vrw = np.asarray(res.settings["vrw_mps_rts"], dtype=float)
     # the master is error-free: the measured variance is the estimate's scatter about 0,
@@ -95,7 +96,7 @@ def test_defaults_measure_the_noise_and_settings_override():
     z = np.r_[(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) / res.sigma_bias_acc_mps2,
               (res.bias_gyro_radps - sim.truth.bias_gyro_radps) / res.sigma_bias_gyro_radps]
     assert np.all(np.abs(z) < 4), z
-    given = K.kalman_align(sim.master, sim.slave, {"sigma_velocity_mps": 2e-5})
+    given = kalman_align(sim.master, sim.slave, {"sigma_velocity_mps": 2e-5})
     assert given.settings["sigma_velocity_mps"] == 2e-5
     assert given.settings["sigma_attitude_rad"] == s["sigma_attitude_rad"]
     assert KalmanSettings().measurement_sigmas() == KalmanSettings.MEASUREMENT_NOISE_FALLBACK
@@ -108,8 +109,8 @@ def test_nis_band_is_f_with_the_record_noise_degrees_of_freedom():
     from scipy.stats import chi2, f
 
     nis = np.full(600, 6.0)                       # 600 updates of 6 measurements, NIS/dof = 1
-    c = K.nis_consistency(nis, 6, "estimated", dof_noise=1794.0)
+    c = nis_consistency(nis, 6, "estimated", dof_noise=1794.0)
     assert c["band"] == pytest.approx([f.ppf(0.025, 3600, 1794), f.ppf(0.975, 3600, 1794)], rel=1e-12)
-    g = K.nis_consistency(nis, 6, "given")
+    g = nis_consistency(nis, 6, "given")
     assert g["band"] == pytest.approx([chi2.ppf(0.025, 3600) / 3600, chi2.ppf(0.975, 3600) / 3600], rel=1e-9)
     assert c["band"][1] > g["band"][1] and c["consistent"] and g["consistent"]

@@ -1,5 +1,5 @@
 """The Kalman filter on records as they come from a vehicle: jittered steps, bridged
-samples, segments estimated in sequence (aligner.estimators.kalman.estimate_segment).
+samples, segments estimated in sequence (aligner.estimators.kalman.method.estimate_segment).
 
 Records with jitter: tests/jitter_helpers.py picks instants from a simulation at 10x
 the rate, each step 10 ms +-1 ms (the brief's +-10 %).
@@ -27,16 +27,9 @@ from aligner.generated import kalman_state as S
 from jitter_helpers import jittered_record
 
 from aligner.core.data import ImuData, MasterData, NavSolution
-from aligner.estimators.kalman import (
-    KalmanSettings,
-    bridged_psd,
-    bridged_steps,
-    estimate_kalman,
-    estimate_segment,
-    feedback_epochs,
-    kalman_align,
-    measurement_epochs,
-)
+from aligner.core.settings import KalmanSettings
+from aligner.estimators.kalman.filter import bridged_psd, bridged_steps, feedback_epochs, measurement_epochs
+from aligner.estimators.kalman.method import estimate_kalman, estimate_segment, kalman_align
 from aligner.records.segments import combine
 from aligner.sim.simulator import simulate
 
@@ -223,7 +216,7 @@ def test_a_prior_with_undetermined_entries_falls_back_to_the_settings_prior():
 def test_record_noise_is_measured_on_the_first_segment_only(monkeypatch):
     """With no grade, estimate_kalman measures the noise on the first segment and
     reuses it (a two-halves driver stands in for aligner.records.segments.estimate's cutting)."""
-    import aligner.estimators.kalman as K
+    import aligner.estimators.kalman.method as K
     import aligner.records.segments as SG
 
     calls = []
@@ -256,7 +249,7 @@ def test_lever_arm_rate_at_the_epochs_uses_the_real_cells(samples):
     two cells (widths a, b) weighted by their widths are second order, error w'' a b / 6
     (w = 3 sin 3t: 27 x 0.011^2 / 6 = 5.4e-4 rad/s at worst), the plain mean first order
     in the jitter, w' (b - a) / 4 (up to 9 x 2 ms / 4 = 4.5e-3)."""
-    from aligner.estimators.kalman import _at_epochs
+    from aligner.estimators.kalman.filter import _at_epochs
 
     rng = np.random.default_rng(1)
     t = np.r_[0.0, np.cumsum(0.01 * (1 + rng.uniform(-0.1, 0.1, 199)))]

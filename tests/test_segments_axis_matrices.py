@@ -10,7 +10,8 @@ import pytest
 from aligner import estimate
 from aligner.core import columns as C
 from aligner.core.settings import settings_class
-from aligner.estimators import imu_to_imu, kalman, windowed
+from aligner.estimators import imu_to_imu, windowed
+from aligner.estimators.kalman import method as kalman
 from aligner.records import gaps
 from aligner.records.segments import SegmentEstimate, combine, matrix_to_sym
 from aligner.sim.simulator import simulate

@@ -142,7 +142,7 @@ def test_defaults_unchanged_by_the_new_options_off():
 # ----------------------------------------------------------------------- flexure
 
 def _van_loan(dt, f_hz, zeta, sigma):
-    """An independent discretisation: Van Loan's block exponential (as aligner.estimators.kalman.flexure_discrete)."""
+    """An independent discretisation: Van Loan's block exponential (as aligner.estimators.kalman.model.flexure_discrete)."""
     w = 2 * np.pi * f_hz
     q = 4 * zeta * w**3 * sigma**2
     a = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])

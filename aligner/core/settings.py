@@ -450,11 +450,11 @@ class KalmanSettings(RecordSettings):
 
     sigma_velocity_mps, sigma_attitude_rad, sigma_position_m are the measurement noise
     (the master's error) and the initial error of the transfer; None (default): measured
-    from the record (aligner.estimators.kalman.measurement_noise_from_record). passes: 1, or more to
+    from the record (aligner.estimators.kalman.noise.measurement_noise_from_record). passes: 1, or more to
     relinearise (each pass starts the IMU correction at the previous pass's estimate);
     None = automatic: 2 in feedforward mode (it linearises about the raw slave for the
     whole record), when the misalignment is estimated, or when the prior gyro bias turns
-    the slave by more than aligner.estimators.kalman.LINEAR_LIMIT_RAD before the first feedback
+    the slave by more than aligner.estimators.kalman.filter.LINEAR_LIMIT_RAD before the first feedback
     (MEMS); else 1.
     """
 

@@ -2,7 +2,7 @@
 
 BACKENDS names, per method, what runs each backend: the differential method runs the
 Python estimator (aligner.estimators.differential) or, with backend="c", the C runtime
-(aligner.runtime.c_backend); the Kalman filter runs its own Python filter (aligner.estimators.kalman.run)
+(aligner.runtime.c_backend); the Kalman filter runs its own Python filter (aligner.estimators.kalman.filter.run)
 or, with backend="c", the C filter (aligner.runtime.c_kalman.run_c) after the common set-up.
 :func:`backend_function` is the dispatch. The implementations are named as
 "module:function" strings, imported on first use: neither imports this module, so none
@@ -18,7 +18,7 @@ from ..results.result import EstimateResult
 from .registry import resolve
 
 #: method -> backend -> "module:function" that runs it; None: the method's own Python
-#: code (the Kalman filter's, in aligner.estimators.kalman.run where it dispatches)
+#: code (the Kalman filter's, in aligner.estimators.kalman.filter.run where it dispatches)
 BACKENDS: dict[str, dict[str, str | None]] = {
     "differential": {"python": "aligner.estimators.differential:estimate_differential",
                      "c": "aligner.runtime.c_backend:estimate_differential_c"},

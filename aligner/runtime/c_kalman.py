@@ -9,7 +9,7 @@ the flexure included): the same generated model (F, G, H of derive/kalman.py) an
 by the prior sigmas, Joseph-form updates, feedback and relinearisation passes (each pass
 is one C run, started at the previous pass's estimate).
 What depends on the whole record (the median step, hence the measurement and feedback
-strides and the grade's noise per sample) is computed here, as aligner.estimators.kalman.run does,
+strides and the grade's noise per sample) is computed here, as aligner.estimators.kalman.filter.run does,
 and handed to the C filter as numbers. The library is aligner.runtime.c_backend.library().
 """
 from __future__ import annotations
@@ -122,14 +122,14 @@ def library() -> ctypes.CDLL:
 def make_config(s, imu_samples: str, stride: int, feedback_stride: int, q_psd, prior_full, parts,
                 start=(np.zeros(3), np.zeros(3), np.zeros(3)), measurement_interval_s: float = 0.0,
                 flexure=None, model_imu: bool = False) -> KfConfig:
-    """aligner_kf_config_t from KalmanSettings s and what aligner.estimators.kalman.run derived from
+    """aligner_kf_config_t from KalmanSettings s and what aligner.estimators.kalman.filter.run derived from
     the record; start = (gyro, acc, mu[, M_a, M_g]) the IMU correction starts from;
     measurement_interval_s: 0 (updates every `stride` epochs) or the interval of the
-    time schedule, s (aligner.estimators.kalman.measurement_epochs: a non-uniform record);
-    flexure: aligner.estimators.kalman.flexure_model(s) (omega_radps, zeta), needed when s models
+    time schedule, s (aligner.estimators.kalman.filter.measurement_epochs: a non-uniform record);
+    flexure: aligner.estimators.kalman.model.flexure_model(s) (omega_radps, zeta), needed when s models
     the flexure; model_imu: the columns of the axis matrices and the flexure from a
-    model IMU given with the record (aligner.estimators.kalman.model_signal). The states kept are
-    the settings' configuration (the layout's OPTIONS), as aligner.estimators.kalman.state_index."""
+    model IMU given with the record (aligner.estimators.kalman.model.model_signal). The states kept are
+    the settings' configuration (the layout's OPTIONS), as aligner.estimators.kalman.model.state_index."""
     cfg = KfConfig()
     cfg.estimate_misalignment = int(bool(s.estimate_misalignment))
     cfg.estimate_lever_arm = int(bool(s.estimate_lever_arm))
@@ -141,7 +141,7 @@ def make_config(s, imu_samples: str, stride: int, feedback_stride: int, q_psd, p
     cfg.measurement_stride = int(stride)
     cfg.feedback_stride = int(feedback_stride)
     cfg.q_psd[:] = [float(v) for v in q_psd]
-    # the measurement noise: given, or measured from the record by aligner.estimators.kalman.run
+    # the measurement noise: given, or measured from the record by aligner.estimators.kalman.filter.run
     # before it gets here; the online filter requires it (aligner.online.Kalman). No
     # fallback here: a silent one gave the online C filter another R than the batch's
     missing = [k for k in MEASUREMENT_NOISE_SETTINGS if getattr(s, k) is None]
@@ -179,7 +179,7 @@ def set_optional_blocks(cfg: KfConfig, s, prior_full, start_axis_matrices=(), fl
     if flexure is None:
         if cfg.flexure:
             raise ValueError("the C Kalman filter with flexure='gauss-markov' needs the flexure model "
-                             "(aligner.estimators.kalman.flexure_model)")
+                             "(aligner.estimators.kalman.model.flexure_model)")
         flexure = {"omega_radps": np.ones(3), "zeta": np.ones(3)}     # unused without the flexure states
     cfg.flexure_omega_radps[:] = [float(v) for v in flexure["omega_radps"]]
     cfg.flexure_zeta[:] = [float(v) for v in flexure["zeta"]]
@@ -234,13 +234,13 @@ def record_arrays(master_nav, slave):
 
 def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep, parts, n_passes,
           measurement_interval_s: float = 0.0, feedback_epochs=None, flexure=None, signal=None):
-    """aligner.estimators.kalman.run's filter in C (called by it for backend="c", after the common
-    set-up): every pass one aligner_kf_run; returns the fields of aligner.estimators.kalman.KalmanOutput
-    as a dict (aligner.estimators.kalman builds it: this module does not import that one).
+    """aligner.estimators.kalman.filter.run's filter in C (called by it for backend="c", after the common
+    set-up): every pass one aligner_kf_run; returns the fields of aligner.estimators.kalman.filter.KalmanOutput
+    as a dict (aligner.estimators.kalman.filter.run builds it: this module does not import that one).
     measurement_interval_s: make_config's; feedback_epochs: the feedback epochs of that
-    schedule (aligner.estimators.kalman.feedback_epochs), else every feedback_stride-th; flexure:
-    aligner.estimators.kalman.flexure_model(s); signal: None or (f, w) (N, 3) the model IMU
-    (aligner.estimators.kalman.model_signal)."""
+    schedule (aligner.estimators.kalman.filter.feedback_epochs), else every feedback_stride-th; flexure:
+    aligner.estimators.kalman.model.flexure_model(s); signal: None or (f, w) (N, 3) the model IMU
+    (aligner.estimators.kalman.model.model_signal)."""
     from ..io.csv_files import source_of
 
     c_backend.require_wgs84(s.gravity)

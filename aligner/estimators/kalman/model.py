@@ -1,0 +1,221 @@
+"""The Kalman filter's model: the configuration settings run (the states kept), F and G discretised per IMU step (the flexure blocks exactly), the flexure model, the measurements' z and H, the Joseph update.
+
+The model is derived once in derive/kalman.py (aligner.generated.kalman; the layout of the
+39 states and their optional blocks in aligner.generated.kalman_state); the C filter
+(c/aligner_kf.c) evaluates the same. The design: docs/methods/kalman.md.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ...core import settings as KS
+from ...core.data import ImuData, MasterData, NavSolution
+from ...core.earth import radii_m
+from ...core.rotations import dcm_from_euler, wrap_pi
+from ...core.samples import at_midpoints as _midpoint_imu
+from ...core.settings import KalmanSettings
+from ...generated import kalman as _gen
+from ...generated import kalman_state as S
+from ...generated.kalman_state import B_A, B_G, DV, EPS, M_A, M_G, THETA, THETA_DOT
+from ...runtime.streaming import quat_from_euler, rotvec_between
+
+
+def series_discretise(f, g, q_psd, dt_s) -> tuple[np.ndarray, np.ndarray]:
+    """Phi, Qd (M, n, n) of F (M, n, n), G (M, n, w) held constant over steps dt_s (M,),
+    w white of PSD q_psd (w,): derive/kalman.py's truncated series, Phi = I + F dt +
+    (F dt)^2/2, Qd = Qc dt + (F Qc + Qc F^T) dt^2/2 with Qc = G diag(q) G^T (local error
+    O(dt^3)). The C filter (c/aligner_kf.c) evaluates the same series."""
+    dt = np.asarray(dt_s, dtype=float)
+    qc = np.einsum("kij,j,klj->kil", g, np.asarray(q_psd, dtype=float), g)
+    fdt = f * dt[:, None, None]
+    phi = np.eye(f.shape[-1]) + fdt + fdt @ fdt / 2
+    fq = f @ qc
+    qd = qc * dt[:, None, None] + (fq + np.swapaxes(fq, 1, 2)) * (dt**2 / 2)[:, None, None]
+    return phi, qd
+
+
+def extended(s: KalmanSettings) -> bool:
+    """True when the settings ask for the axis matrices or the flexure: the bias and
+    axis-matrix states are then the raw sensor's additive errors (docs/methods/kalman.md) and
+    the IMU correction enters the model (discrete_model, correction=)."""
+    return bool(s.estimate_scale_factor or s.estimate_axis_misalignment or (s.flexure == "gauss-markov"))
+
+
+#: the settings behind each option of the layout (aligner.generated.kalman_state.OPTIONS)
+OPTION_SETTINGS = {"MISALIGNMENT": lambda s: s.estimate_misalignment, "LEVER_ARM": lambda s: s.estimate_lever_arm,
+                   "SCALE_FACTOR": lambda s: s.estimate_scale_factor,
+                   "AXIS_MISALIGNMENT": lambda s: s.estimate_axis_misalignment,
+                   "FLEXURE": lambda s: s.flexure == "gauss-markov"}
+
+
+def configuration(s: KalmanSettings) -> int:
+    """The configuration settings s run (aligner.generated.kalman_state: the mask of the
+    OPTIONS' bits the settings turn on); the C filter forms the same from its flags."""
+    return sum(bit for name, (bit, _, _) in S.OPTIONS.items() if OPTION_SETTINGS[name](s))
+
+
+def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd, keep,
+                   flex: dict, signal=None, correction=None) -> tuple[np.ndarray, np.ndarray]:
+    """Phi, Qd (N-1, n, n) over the kept states `keep` (indices in the layout
+    aligner.generated.kalman_state) of every step [t_k, t_k+1] of `nav`'s epochs: F, G
+    from the generated kalman_jacobians at the step's midpoint (master attitude halfway
+    along the wrapped Euler difference, velocity and position averaged, IMU from
+    _midpoint_imu: midpoint evaluation makes the step second order, as the series
+    itself is), discretised by series_discretise, the flexure blocks (theta_i, theta'_i)
+    replaced by their exact discretisation (flexure_discrete). q_psd: the densities of
+    the noise layout (N_NOISE); flex: flexure_model().
+    correction: None, or (A_a, A_g) (3, 3) the matrices the slave's IMU is corrected by
+    (C_sb_hat^T (I + M_hat)^-1, constant over the block; with the axis matrices or the
+    flexure, extended()): the columns of the biases' and the axis matrices' additive
+    errors b - b_hat, dM (docs/methods/kalman.md) and of the white sensor noise become C A C^T
+    times the generated ones (C = C_b^n at the midpoint).
+    signal: None, or (f, w) (N, 3) the specific force and rate the columns of the axis
+    matrices and the flexure angle (M f, theta x f, M w, theta x w) are evaluated with
+    (model_signal: the master's IMU): with the slave's own samples those columns carry
+    its white noise, which is the very noise that drives dv and eps, and the filter then
+    reads a spurious correlation into M (on S4, whose f_x is ~0, M_a xx ran to 0.07
+    with zero truth).
+    States not kept are held at zero (their F rows and columns dropped: exact, as they
+    are constants or, for the flexure, kept or dropped together; derive/kalman.py)."""
+    t = np.asarray(nav.t_s, dtype=float)
+    dt = np.diff(t)
+    rpy = np.asarray(nav.rpy_rad, dtype=float)
+    rpy_mid = rpy[:-1] + 0.5 * wrap_pi(rpy[1:] - rpy[:-1])
+    v_mid = 0.5 * (nav.v_ned_mps[:-1] + nav.v_ned_mps[1:])
+    lat_mid = 0.5 * (nav.lat_rad[:-1] + nav.lat_rad[1:])
+    h_mid = 0.5 * (nav.h_m[:-1] + nav.h_m[1:])
+    f_mid = _midpoint_imu(np.asarray(f_b_mps2, dtype=float), samples)
+    w_mid = _midpoint_imu(np.asarray(w_ib_b_radps, dtype=float), samples)
+    m = len(dt)
+    om, ze = np.broadcast_to(flex["omega_radps"], (m, 3)), np.broadcast_to(flex["zeta"], (m, 3))
+    f, g = _gen.kalman_jacobians(rpy_mid, v_mid, lat_mid, h_mid, f_mid, w_mid, om, ze)
+    if signal is not None:
+        fs = _midpoint_imu(np.asarray(signal[0], dtype=float), samples)
+        ws = _midpoint_imu(np.asarray(signal[1], dtype=float), samples)
+        f_sig, _ = _gen.kalman_jacobians(rpy_mid, v_mid, lat_mid, h_mid, fs, ws, om, ze)
+        f[:, :, M_A.start:] = f_sig[:, :, M_A.start:]
+    if correction is not None:
+        c_bn = dcm_from_euler(rpy_mid)
+        for a_mat, rows, b, mm, n in ((correction[0], DV, B_A, M_A, S.N_ACC), (correction[1], EPS, B_G, M_G, S.N_GYRO)):
+            t_n = c_bn @ np.asarray(a_mat, dtype=float) @ np.swapaxes(c_bn, 1, 2)
+            f[:, rows, b] = t_n @ f[:, rows, b]
+            f[:, rows, mm] = t_n @ f[:, rows, mm]
+            g[:, rows, n] = t_n @ g[:, rows, n]
+    q = np.asarray(q_psd, dtype=float)
+    phi, qd = series_discretise(f[:, keep[:, None], keep[None, :]], g[:, keep, :], q, dt)
+    th = np.flatnonzero((keep >= THETA.start) & (keep < THETA.stop))
+    if th.size:
+        thd = np.flatnonzero((keep >= THETA_DOT.start) & (keep < THETA_DOT.stop))
+        steps, inv = np.unique(dt, return_inverse=True)     # one exponential per distinct step
+        pf, qf = (np.array(a) for a in zip(*(flexure_discrete(flex["omega_radps"], flex["zeta"], q[S.U_FLEX],
+                                                              float(h)) for h in steps)))
+        for i in range(3):
+            for r, row in enumerate((th[i], thd[i])):
+                for c, col in enumerate((th[i], thd[i])):
+                    phi[:, row, col] = pf[inv, i, r, c]
+                    qd[:, row, col] = qf[inv, i, r, c]
+    return phi, qd
+
+
+def model_signal(master: MasterData, slave: ImuData):
+    """(f (N, 3), w (N, 3)) noise-free enough for the columns of the axis matrices and
+    the flexure (discrete_model): the master's own IMU when the master carries one on
+    the slave's epochs (body axes, the same sample meaning), else None (the slave's
+    corrected samples are used, and the estimate of an M entry whose signal is small
+    against the slave's noise is then biased: see discrete_model)."""
+    imu = master.imu
+    if imu is None or imu.samples != slave.samples or len(imu.t_s) != len(slave.t_s):
+        return None
+    if not np.allclose(np.asarray(imu.t_s, dtype=float), np.asarray(slave.t_s, dtype=float), rtol=0, atol=1e-9):
+        return None
+    return np.asarray(imu.f_b_mps2, dtype=float), np.asarray(imu.w_ib_b_radps, dtype=float)
+
+
+def position_ned_m(lat_m, h_m, dp) -> np.ndarray:
+    rn, re = radii_m(lat_m)
+    return np.array([(rn + h_m) * dp[0], (re + h_m) * math.cos(lat_m) * dp[1], -dp[2]])
+
+
+def joseph_update(x, p, h, r_diag, innov):
+    """One measurement update (Joseph form, symmetrised). x (n,), p (n, n), h (m, n),
+    r_diag (m,), innov (m,) = z - h x. Returns x, p, nis (innov^T S^-1 innov)."""
+    s = h @ p @ h.T + np.diag(r_diag)
+    s = 0.5 * (s + s.T)
+    ph = p @ h.T
+    k = np.linalg.solve(s, ph.T).T
+    x = x + k @ innov
+    ikh = np.eye(len(x)) - k @ h
+    p = ikh @ p @ ikh.T + (k * r_diag) @ k.T
+    p = 0.5 * (p + p.T)
+    nis = float(innov @ np.linalg.solve(s, innov))
+    return x, p, nis
+
+
+def flexure_model(s: KalmanSettings) -> dict:
+    """The flexure's second-order Gauss-Markov model per body axis (derive/kalman.py):
+    omega_radps = 2 pi flexure_freq_hz, zeta = flexure_damping, sigma_rad =
+    flexure_sigma_rad (the stationary sigma of theta), sigma_rate_radps = omega sigma (of
+    theta'), q_psd = 4 zeta omega^3 sigma^2 (rad^2/s^3, the driver's PSD that makes that
+    the stationary variance)."""
+    omega = 2.0 * math.pi * KS.vec3(s.flexure_freq_hz)
+    zeta = KS.vec3(s.flexure_damping)
+    sig = KS.vec3(s.flexure_sigma_rad)
+    return {"omega_radps": omega, "zeta": zeta, "sigma_rad": sig, "sigma_rate_radps": omega * sig,
+            "q_psd": 4.0 * zeta * omega**3 * sig**2}
+
+
+def flexure_discrete(omega, zeta, q_psd, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact (Phi, Qd) (3, 2, 2) per axis of theta'' = -2 zeta omega theta' - omega^2 theta
+    + u over dt_s, u white of PSD q_psd: Phi = expm(A dt), Qd by Van Loan's block
+    exponential of [[-A, B q B^T], [0, A^T]] dt (state (theta, theta'))."""
+    from scipy.linalg import expm
+
+    phi, qd = np.empty((3, 2, 2)), np.empty((3, 2, 2))
+    for i in range(3):
+        a = np.array([[0.0, 1.0], [-omega[i] ** 2, -2.0 * zeta[i] * omega[i]]])
+        vl = np.zeros((4, 4))
+        vl[:2, :2], vl[:2, 2:], vl[2:, 2:] = -a, np.diag([0.0, q_psd[i]]), a.T
+        e = expm(vl * dt_s)
+        phi[i] = e[2:, 2:].T
+        qd[i] = phi[i] @ e[:2, 2:]
+        qd[i] = 0.5 * (qd[i] + qd[i].T)
+    return phi, qd
+
+
+def state_index(s: KalmanSettings) -> np.ndarray:
+    """Indices in the full state (aligner.generated.kalman_state) of the states the filter
+    keeps with settings s: the blocks of its configuration (configuration(): the core,
+    then MU, LEVER, the axis matrices' entries and the flexure as asked), in state order."""
+    offsets = S.CONFIG_OFFSETS[configuration(s)]
+    return np.concatenate([np.arange(sl.start, sl.stop) for sl, at in zip(S.BLOCKS.values(), offsets) if at >= 0])
+
+
+def measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolution, q_sol, i: int, w_ib_b_radps):
+    """z (m,) and H (m, N_STATE) at master epoch k / slave-INS epoch i (slave minus master);
+    q_sol: the slave INS's attitude quaternions (w, x, y, z); w_ib_b_radps: the (corrected)
+    slave rate there, for the lever-arm columns. The rotation-vector attitude measurement
+    is formed from the quaternions, not from the slave's Euler angles, which lose digits
+    near pitch +-90 deg (roll and yaw are then each the angle of two tiny numbers)."""
+    rpy_m = nav.rpy_rad[k]
+    hv, ha, he, hp = _gen.kalman_measurement_jacobians(rpy_m, nav.v_ned_mps[k], nav.lat_rad[k], nav.h_m[k],
+                                                       w_ib_b_radps)
+    zs, hs = [], []
+    for part in parts:
+        if part == "velocity":
+            zs.append(sol.v_ned_mps[i] - nav.v_ned_mps[k])
+            hs.append(hv)
+        elif part == "attitude":
+            if attitude_form == "rotvec":
+                zs.append(np.array(rotvec_between(quat_from_euler(rpy_m), q_sol[i])))
+                hs.append(ha)
+            else:
+                zs.append(wrap_pi(sol.rpy_rad[i] - rpy_m))
+                hs.append(he)
+        else:
+            dp = np.array([sol.lat_rad[i] - nav.lat_rad[k], wrap_pi(sol.lon_rad[i] - nav.lon_rad[k]),
+                           sol.h_m[i] - nav.h_m[k]])
+            zs.append(position_ned_m(float(nav.lat_rad[k]), float(nav.h_m[k]), dp))
+            hs.append(hp)
+    return np.concatenate(zs), np.vstack(hs)

@@ -1,0 +1,535 @@
+"""The Kalman filter's run on a record: its constants and start, the measurement and feedback schedule, the passes over the record (numpy, or the C filter for backend="c"), and what it computed (KalmanOutput).
+
+The 15 to 21-state error state (39 with the axis matrices and flexure: one model, optional
+blocks; aligner.estimators.kalman.model), propagated per IMU step, updated by the velocity /
+attitude / position measurements on a scaled state, in feedforward or feedback mode, with
+relinearisation passes and the initial covariance from the transfer (docs/methods/kalman.md).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import get_args
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ...core import settings as KS
+from ...core.columns import INSTANT, MEAN_PREV
+from ...core.data import ImuData, MasterData, NavSolution, NavState
+from ...core.earth import radii_m
+from ...core.ins import integrate
+from ...core.samples import at_epochs, is_uniform
+from ...core.settings import KalmanSettings
+from ...generated import kalman as _gen
+from ...generated import kalman_state as S
+from ...generated.kalman_state import B_A, B_G, DP, DV, EPS, LEVER, M_A, M_G, MU, THETA, THETA_DOT
+from ...io.csv_files import require_duration
+from ...records.epochs import common_epochs
+from ...records.gaps import BRIDGED_VARIANCE_FACTOR, bridged_step_variance
+from ...records.segments import sym_to_matrix
+from ...runtime.streaming import euler_from_quat, quat_from_rotvec, quat_mul
+from ...runtime.streaming import integrate as integrate_streaming
+from ..backends import backend_function
+from ..differential import flags_on
+from .model import (
+    discrete_model,
+    extended,
+    flexure_model,
+    joseph_update,
+    measurement,
+    model_signal,
+    state_index,
+)
+from .noise import NO_GRADE_NEEDS, fill_measurement_noise, grade_noise, measurement_sigmas
+
+
+def _at_epochs(x, samples: str, t_s=None):
+    """Point values at the epochs (aligner.core.samples.at_epochs, order 2) with the end sample
+    held at each segment's open end, as the C filter (c/aligner_kf.c rate_at) takes it.
+
+    On a non-uniform grid t_s (N,) the two cells either side of t_k are weighted by their
+    real widths, (c_k+1 m_k + c_k m_k+1) / (c_k + c_k+1) (the value at t_k of the linear
+    reconstruction; the plain mean is first order in the jitter there: with steps 10 ms
+    +-1 ms, 0.5 ms times the rate's derivative), the order-2 rule on any grid, which the
+    C filter applies to mean-prev samples alike. (aligner.core.samples.at_epochs(t_s=) is
+    order 4; the filter keeps the C filter's order 2, identical on a uniform grid.)
+    Mean-next samples use the real width of sample k's cell [t_k, t_k+1] here; the C
+    filter, updating epoch k before that sample's end is known, keeps the plain mean."""
+    x = np.asarray(x, dtype=float)
+    if t_s is None or samples == INSTANT or len(x) < 3 or is_uniform(t_s):
+        return at_epochs(x, samples, end="hold")
+    t = np.asarray(t_s, dtype=float)
+    h = np.diff(t)
+    out = x.copy()
+    if samples == MEAN_PREV:      # sample k covers [t_k-1, t_k]: width c_k, c_0 = the first step
+        c = np.r_[h[0], h]
+        out[:-1] = (c[1:, None] * x[:-1] + c[:-1, None] * x[1:]) / (c[:-1] + c[1:])[:, None]
+    else:                           # mean-next: sample k covers [t_k, t_k+1], the last as long as the step before
+        c = np.r_[h, h[-1]]
+        out[1:] = (c[1:, None] * x[:-1] + c[:-1, None] * x[1:]) / (c[:-1] + c[1:])[:, None]
+    return out
+
+
+#: the allowed values of the settings (aligner.core.settings, written once there)
+MODES = get_args(KS.KalmanMode)
+#: where the filter runs: this module (numpy) or the C runtime (c/aligner_kf.c, aligner/runtime/c_kalman.py)
+BACKENDS = get_args(KS.Backend)
+#: the slave INS: aligner.core.ins.integrate (4th-order batch) or aligner.runtime.streaming.integrate
+#: (the C runtime's causal one; the C backend always runs it)
+INS_CHOICES = get_args(KS.Ins)
+MEASUREMENTS = get_args(KS.KalmanMeasurement)
+ATTITUDE_FORMS = get_args(KS.AttitudeForm)
+
+#: passes=None relinearises (2 passes) when the prior gyro sigma times the interval
+#: before the first feedback exceeds this, rad: the neglected second-order terms are then
+#: ~ eps b ~ (1e-2 rad) b, which the consumer-grade runs show as NEES far above its band
+LINEAR_LIMIT_RAD = 1e-2
+
+
+def automatic_passes(s, sigma_bias_gyro_radps, first_interval_s: float) -> int:
+    """The passes passes=None picks (docs/methods/kalman.md, Relinearisation): 2 in feedforward
+    mode, with the misalignment or an axis matrix estimated, or when the prior gyro sigma
+    sigma_bias_gyro_radps (rad/s, (3,)) times first_interval_s (s: the record's start to
+    its first feedback, or to its end) exceeds LINEAR_LIMIT_RAD; else 1. run() and the
+    online filter (aligner.online, which refuses what would need 2) share it."""
+    if s.mode == "feedforward" or s.estimate_misalignment or s.estimate_scale_factor or s.estimate_axis_misalignment:
+        return 2
+    return 2 if float(np.max(sigma_bias_gyro_radps)) * float(first_interval_s) > LINEAR_LIMIT_RAD else 1
+#: at most this many IMU steps of F (39x39), G and Phi, Qd (n x n) are formed at once (~25 MB per 39x39 array)
+_BLOCK_STEPS = 2000
+
+
+@dataclass
+class KalmanOutput:
+    """What the filter computed. t_s (M,) measurement epochs (t0 first, the prior);
+    bias_acc_mps2, bias_gyro_radps (M, 3) estimates (total: fed-back part plus state);
+    sigma_* (M, 3); misalignment_rad, sigma_misalignment_rad (M, 3) rad and lever_arm_m,
+    sigma_lever_arm_m (M, 3) m, body axes, or None when not estimated;
+    nis (M,) normalised innovation squared at each update (NaN at t0), its dimension
+    nis_dof; P_final (n, n) the final covariance (physical units) of the states kept,
+    state_index (n,) their indices in the full state (aligner.generated.kalman_state: the
+    N_BASE first always, then MU, LEVER when estimated); prior_sigma (n,); feedback_at_s: feedback epochs (last pass);
+    passes: how many passes ran; settings. All of the last pass."""
+
+    t_s: np.ndarray
+    bias_acc_mps2: np.ndarray
+    bias_gyro_radps: np.ndarray
+    sigma_bias_acc_mps2: np.ndarray
+    sigma_bias_gyro_radps: np.ndarray
+    misalignment_rad: np.ndarray | None
+    sigma_misalignment_rad: np.ndarray | None
+    lever_arm_m: np.ndarray | None
+    sigma_lever_arm_m: np.ndarray | None
+    nis: np.ndarray
+    nis_dof: int
+    P_final: np.ndarray
+    prior_sigma: np.ndarray
+    state_index: np.ndarray
+    feedback_at_s: np.ndarray
+    passes: int
+    settings: KalmanSettings
+    #: (M, 6) SYM_ORDER entries of M_a, M_g (NaN sigma where not estimated), or None;
+    #: flexure_rad (M, 3) the flexure angle's estimate, or None (derive/kalman.py)
+    axis_matrix_acc: np.ndarray | None = None
+    sigma_axis_matrix_acc: np.ndarray | None = None
+    axis_matrix_gyro: np.ndarray | None = None
+    sigma_axis_matrix_gyro: np.ndarray | None = None
+    flexure_rad: np.ndarray | None = None
+    sigma_flexure_rad: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class FilterConstants:
+    """What the filter runs with besides the settings, from the IMU step and the start:
+    stride (IMU epochs between updates), feedback_stride (epochs between feedbacks, a
+    multiple of stride; 0 = feedforward), q_psd (aligner.generated.kalman_state noise
+    layout: VRW^2, ARW^2, bias random walks^2), prior_full (N_STATE,) prior sigmas."""
+
+    stride: int
+    feedback_stride: int
+    q_psd: np.ndarray
+    prior_full: np.ndarray
+
+
+def filter_constants(s: KalmanSettings, dt_s: float, lat0_rad: float, h0_m: float) -> FilterConstants:
+    """The filter's constants for an IMU step dt_s (s; the record's median step) and a
+    start at latitude lat0_rad, height h0_m (the prior of dp is the position sigma in
+    radians there). Used by run() and by the online filter (aligner.online)."""
+    rate = 1.0 / dt_s
+    if s.measurement_rate_hz > rate * (1 + 1e-9):
+        raise ValueError(f"measurement_rate_hz {s.measurement_rate_hz:g} exceeds the slave rate {rate:g} Hz")
+    stride = max(1, int(round(rate / s.measurement_rate_hz)))
+    fb = max(1, int(round(s.feedback_interval_s / (stride * dt_s)))) * stride if s.mode == "feedback" else 0
+    if s.grade is None:
+        missing = [k for k in NO_GRADE_NEEDS if getattr(s, k) is None]
+        if missing:
+            raise ValueError(f"the Kalman filter needs its noise and bias prior: give a grade, or {', '.join(missing)} "
+                             "(aligner.estimate(method='kalman') measures them from the record when no grade is "
+                             "given)")
+        g = {}
+    else:
+        g = grade_noise(s.grade, rate)
+    arw = g["arw_rad_rts"] if s.arw_rad_rts is None else KS.vec3(s.arw_rad_rts)
+    vrw = g["vrw_mps_rts"] if s.vrw_mps_rts is None else KS.vec3(s.vrw_mps_rts)
+    q_psd = np.zeros(S.N_NOISE)
+    q_psd[S.N_ACC], q_psd[S.N_GYRO] = vrw**2, arw**2
+    q_psd[S.U_ACC] = KS.vec3(s.rw_bias_acc_mps2_rts)**2
+    q_psd[S.U_GYRO] = KS.vec3(s.rw_bias_gyro_radps_rts)**2
+    fl = flexure_model(s)
+    q_psd[S.U_FLEX] = fl["q_psd"]           # drives theta' only: no effect unless the flexure is kept
+    sig_bg = g["bias_gyro_radps"] if s.sigma_bias_gyro_radps is None else KS.vec3(s.sigma_bias_gyro_radps)
+    sig_ba = g["bias_acc_mps2"] if s.sigma_bias_acc_mps2 is None else KS.vec3(s.sigma_bias_acc_mps2)
+    # initial errors of the transfer = the master's: its attitude, velocity, position sigma
+    rn0, re0 = radii_m(lat0_rad)
+    meas = measurement_sigmas(s)          # None (no record here): the fallback
+    sp_m = meas["sigma_position_m"]
+    prior_full = np.empty(S.N_STATE)
+    prior_full[EPS], prior_full[DV] = meas["sigma_attitude_rad"], meas["sigma_velocity_mps"]
+    prior_full[DP] = [sp_m / (rn0 + h0_m), sp_m / ((re0 + h0_m) * math.cos(lat0_rad)), sp_m]
+    prior_full[B_A], prior_full[B_G] = sig_ba, sig_bg
+    prior_full[MU], prior_full[LEVER] = KS.vec3(s.sigma_misalignment_rad), KS.vec3(s.sigma_lever_arm_m)
+    sym = np.r_[np.full(3, s.sigma_scale_factor), np.full(3, s.sigma_axis_misalignment)]
+    prior_full[M_A], prior_full[M_G] = sym, sym
+    prior_full[THETA], prior_full[THETA_DOT] = fl["sigma_rad"], fl["sigma_rate_radps"]
+    return FilterConstants(stride, fb, q_psd, prior_full)
+
+
+@dataclass(frozen=True)
+class KalmanStart:
+    """A prior for the filter's unknown states from earlier segments: state_index (m,)
+    indices in the full state (aligner.generated.kalman_state: B_A, B_G, then MU, LEVER
+    when estimated), mean (m,) and covariance (m, m), physical units (m/s^2, rad/s,
+    rad, m)."""
+
+    state_index: np.ndarray
+    mean: np.ndarray
+    covariance: np.ndarray
+
+    @property
+    def mean_full(self) -> np.ndarray:
+        """The mean as a full state vector (N_STATE,), zero elsewhere."""
+        out = np.zeros(S.N_STATE)
+        out[self.state_index] = np.where(np.isfinite(self.mean), self.mean, 0.0)
+        return out
+
+
+#: epochs count as at or after a measurement edge within this fraction of the interval
+#: (float rounding of t_0 + i interval against a recorded epoch)
+SCHEDULE_TOLERANCE = 1e-6
+
+
+def measurement_epochs(t_s, stride: int, dt_s: float) -> tuple[np.ndarray, float]:
+    """(meas (N,) booleans: the update epochs, interval s: 0 for the uniform schedule).
+
+    On a uniform grid (aligner.core.samples.is_uniform) every `stride`-th epoch, as before.
+    Otherwise the schedule follows time: an update at the first epoch at or after each
+    edge t_0 + i stride dt_s, i = 1, 2, ... (dt_s the median step), an epoch counting
+    as at an edge within SCHEDULE_TOLERANCE of the interval; the C filter decides the
+    same way, sample by sample (c/aligner_kf.c), from the same floor((t - t_0 + tol) /
+    interval). stride 1: every epoch (the interval is still returned on a non-uniform
+    grid: it tells the C filter the grid is not uniform, :func:`_at_epochs`)."""
+    t = np.asarray(t_s, dtype=float)
+    n = len(t)
+    meas = np.zeros(n, dtype=bool)
+    if is_uniform(t):
+        meas[stride::stride] = True
+        return meas, 0.0
+    interval = stride * dt_s
+    if stride <= 1:
+        meas[1:] = True
+        return meas, float(interval)
+    count = np.floor((t - t[0] + SCHEDULE_TOLERANCE * interval) / interval)
+    meas[1:] = np.diff(count) > 0
+    return meas, float(interval)
+
+
+def feedback_epochs(meas: np.ndarray, stride: int, feedback_stride: int) -> np.ndarray:
+    """The epochs of the feedbacks (before the record's last epoch): every
+    feedback_stride / stride-th update epoch (every feedback_stride-th epoch on the
+    uniform schedule); none in feedforward (feedback_stride 0)."""
+    n = len(meas)
+    if not feedback_stride:
+        return np.array([], dtype=int)
+    every = feedback_stride // stride
+    upd = np.flatnonzero(meas)
+    out = upd[every - 1::every]
+    return out[out < n - 1]
+
+
+def bridged_steps(bridged, samples: str) -> np.ndarray:
+    """(N-1,) booleans: the steps [t_k, t_k+1] a bridged sample enters (the steps whose
+    variance factor aligner.records.gaps.bridged_step_variance puts above 1: instant samples
+    enter the two steps either side, mean-prev sample k the step k-1, mean-next sample k
+    the step k). Empty without a flagged sample. The filter gives such a step the whole
+    BRIDGED_VARIANCE_FACTOR (:func:`bridged_psd`), an instant step's too."""
+    v = bridged_step_variance(bridged, samples)
+    if v is None:
+        return np.zeros(0, dtype=bool)
+    return v > 1.0
+
+
+def bridged_psd(q_psd) -> np.ndarray:
+    """The process-noise densities of a step a bridged sample enters: the white noises
+    (VRW, ARW) times aligner.records.gaps.BRIDGED_VARIANCE_FACTOR; the bias random walks unchanged."""
+    q = np.array(q_psd, dtype=float)
+    f = BRIDGED_VARIANCE_FACTOR
+    q[S.N_ACC] *= f
+    q[S.N_GYRO] *= f
+    return q
+
+
+def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = None,
+        start_prior: KalmanStart | None = None, schedule: str = "time") -> KalmanOutput:
+    """The filter on a master record and a slave IMU record (docs/methods/kalman.md).
+
+    master: MasterData (resampled to the slave's epochs if they differ, see
+    aligner.records.epochs.common_epochs). slave: ImuData (body axes; f m/s^2, w rad/s); its
+    steps may be non-uniform (every step is propagated with its own dt, the updates
+    follow time: :func:`measurement_epochs`) and it may carry bridged flags (the steps a
+    bridged sample enters get BRIDGED_VARIANCE_FACTOR times the white-noise process
+    noise: :func:`bridged_steps`). start_prior: the bias (and misalignment, lever-arm) states'
+    prior from earlier segments (:class:`KalmanStart`), else zero with the settings'
+    prior sigmas. schedule: "time" (the default: by time on a non-uniform grid) or "index"
+    (every stride-th epoch whatever the steps: the causal online filter's rule,
+    aligner.online). Raises InputError when the records do not overlap or hold less than
+    one measurement interval.
+    """
+    s = settings or KalmanSettings()
+    bridged_full = slave.bridged
+    t_full = np.asarray(slave.t_s, dtype=float)
+    master, slave = common_epochs(master, slave)
+    s = fill_measurement_noise(s, master, slave)       # R left None: measured from the record
+    t = np.asarray(slave.t_s, dtype=float)
+    n = len(t)
+    nav = master.nav
+    dt_med = float(np.median(np.diff(t)))
+    fc = filter_constants(s, dt_med, float(nav.lat_rad[0]), float(nav.h_m[0]))
+
+    bridged = flags_on(bridged_full, t_full, t)
+    stride, q_psd, prior_full, sig_bg = fc.stride, fc.q_psd, fc.prior_full, fc.prior_full[B_G]
+    require_duration(slave, stride * dt_med * (1 - 1e-9), f"Kalman filter's measurement interval ({stride} samples)")
+    keep = state_index(s)
+    ns = len(keep)
+    has_mu, has_r = bool(s.estimate_misalignment), bool(s.estimate_lever_arm)
+    ext = extended(s)
+    flex = flexure_model(s)
+    signal = model_signal(master, slave) if ext else None
+    has_ma = bool(np.any((keep >= M_A.start) & (keep < M_A.stop)))
+    has_mg = bool(np.any((keep >= M_G.start) & (keep < M_G.stop)))
+    prior = prior_full[keep]
+    d = prior                      # scaling: x = d * x_s (reduced state)
+    # entries no feedback removes: the lever arm (nothing in the slave removes it) and the
+    # flexure (the wing's state, not an error of the slave INS)
+    lever_red = np.flatnonzero(((keep >= LEVER.start) & (keep < LEVER.stop)) | (keep >= THETA.start))
+
+    parts = s.measurement_list()
+    sigmas = measurement_sigmas(s)
+    r_parts = {"velocity": sigmas["sigma_velocity_mps"], "attitude": sigmas["sigma_attitude_rad"],
+               "position": sigmas["sigma_position_m"]}
+    r_diag = np.concatenate([np.full(3, r_parts[k] ** 2) for k in parts])
+
+    # epochs: measurements every `stride` samples (on a non-uniform grid: the first epoch
+    # at or after each multiple of the interval); feedback every whole number of them
+    if schedule not in ("time", "index"):
+        raise ValueError(f"schedule must be 'time' or 'index', got {schedule!r}")
+    if schedule == "time":
+        meas, interval_s = measurement_epochs(t, stride, dt_med)
+    else:
+        meas, interval_s = np.zeros(n, dtype=bool), 0.0
+        meas[stride::stride] = True
+    fb = fc.feedback_stride
+    fb_epochs = feedback_epochs(meas, stride, fb)
+    bounds = sorted(set([0] + [int(k) for k in fb_epochs] + [n - 1]))
+    q_scale = bridged_steps(bridged, slave.samples)
+
+    first_interval_s = t[bounds[1]] - t[0]
+    n_passes = s.passes
+    if n_passes is None:
+        if start_prior is not None:
+            # the IMU starts corrected by the prior's mean: what is left before the first
+            # feedback is the prior's spread, not the settings' (a segment after the first)
+            g = np.asarray(start_prior.state_index)
+            sd = np.sqrt(np.abs(np.diag(np.asarray(start_prior.covariance, dtype=float))))
+            known = (g >= B_G.start) & (g < B_G.stop) & np.isfinite(sd)
+            left = sig_bg.copy()
+            left[g[known] - B_G.start] = np.minimum(left[g[known] - B_G.start], sd[known])
+            sig_bg = left
+        n_passes = automatic_passes(s, sig_bg, first_interval_s)
+
+    run_backend = backend_function("kalman", s.backend)     # None: the Python filter below
+    if run_backend is not None:
+        if start_prior is not None:
+            raise ValueError("the C Kalman filter starts from its settings' prior only (backend='c' estimates each "
+                             "segment on its own; aligner.estimators.kalman.method.estimate_segment combines them)")
+        return KalmanOutput(**run_backend(master, slave, s, stride=stride, feedback_stride=fb, q_psd=q_psd,
+                                          prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes,
+                                          measurement_interval_s=interval_s, feedback_epochs=fb_epochs,
+                                          flexure=flex, signal=signal))
+    streaming = s.ins == "streaming"
+    p0, m0 = _initial_covariance(prior_full, keep, nav, slave, has_r, start_prior)
+    p0 = p0 / np.outer(d, d)
+    # (gyro, acc, mu) the IMU is corrected by at the start: the prior's mean (zero by default)
+    corr0 = (np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(6), np.zeros(6)) if start_prior is None else (
+        start_prior.mean_full[B_G].copy(), start_prior.mean_full[B_A].copy(),
+        start_prior.mean_full[MU].copy(), start_prior.mean_full[M_A].copy(), start_prior.mean_full[M_G].copy())
+    for pass_no in range(n_passes):
+        corr_g, corr_a, corr_mu, corr_ma, corr_mg = (c.copy() for c in corr0)
+        x = np.zeros(ns)
+        if start_prior is not None:
+            # the prior's mean stays the prior's whatever the linearisation point (corr0):
+            # the states hold what is not yet in the correction
+            mean = m0.copy()
+            mean[B_G] -= corr_g
+            mean[B_A] -= corr_a
+            mean[MU] -= corr_mu
+            mean[M_A] -= corr_ma
+            mean[M_G] -= corr_mg
+            x = mean[keep] / d
+        p = p0.copy()                  # the prior covariance, scaled
+        start, q_start = nav.at(0), None      # q_start: the restart's attitude quaternion (w, x, y, z)
+        est0 = np.zeros(S.N_STATE)
+        est0[B_G], est0[B_A], est0[MU] = corr_g, corr_a, corr_mu
+        est0[M_A], est0[M_G] = corr_ma, corr_mg
+        sig0 = np.full(S.N_STATE, np.nan)
+        sig0[keep] = prior
+        rows_t, rows_est, rows_sig, rows_nis = [t[0]], [est0], [sig0], [np.nan]
+        feedback_at = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            seg = slice(a, b + 1)
+            rot_mu = Rotation.from_rotvec(corr_mu).as_matrix()        # C_sb_hat^T
+            if ext:
+                # f = C_sb_hat^T (I + M_a_hat)^-1 (f_s - b_a_hat), w likewise (docs/sensor-model.md)
+                ia = np.linalg.inv(np.eye(3) + sym_to_matrix(corr_ma))
+                ig = np.linalg.inv(np.eye(3) + sym_to_matrix(corr_mg))
+                f_c = (slave.f_b_mps2[seg] - corr_a) @ (rot_mu @ ia).T
+                w_c = (slave.w_ib_b_radps[seg] - corr_g) @ (rot_mu @ ig).T
+            else:
+                f_c = (slave.f_b_mps2[seg] - corr_a) @ rot_mu.T
+                w_c = (slave.w_ib_b_radps[seg] - corr_g) @ rot_mu.T
+            w_pt = _at_epochs(w_c, slave.samples, t[seg])
+            if streaming:
+                sol, q_sol = integrate_streaming(t[seg], f_c, w_c, start, imu_samples=slave.samples, gravity=s.gravity,
+                                                 q0_wxyz=q_start, return_quaternions=True)
+            else:
+                sol, q_sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples, q0_wxyz=q_start, gravity=s.gravity,
+                                       return_quaternions=True)
+            mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
+                               nav.lon_rad[seg], nav.h_m[seg])
+            for c0 in range(0, b - a, _BLOCK_STEPS):
+                c1 = min(c0 + _BLOCK_STEPS, b - a)
+                sub = NavSolution(*(arr[c0:c1 + 1] for arr in (mnav.t_s, mnav.rpy_rad, mnav.v_ned_mps,
+                                                               mnav.lat_rad, mnav.lon_rad, mnav.h_m)))
+                sig_blk = None if signal is None else tuple(x[seg][c0:c1 + 1] for x in signal)
+                corr = (rot_mu @ ia, rot_mu @ ig) if ext else None
+                phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd, keep, flex,
+                                         sig_blk, corr)
+                steps = q_scale[a + c0:a + c1]
+                if steps.any():
+                    # a bridged sample's step: its white noise BRIDGED_VARIANCE_FACTOR times as large
+                    # (Qd is linear in the densities; the block is formed again with them scaled)
+                    j_b = np.flatnonzero(steps)
+                    qd[j_b] = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, bridged_psd(q_psd),
+                                             keep, flex, sig_blk, corr)[1][j_b]
+                phi = phi * (1.0 / d)[:, None] * d[None, :]   # D^-1 Phi D
+                qd = qd / np.outer(d, d)                      # D^-1 Qd D^-1
+                for j in range(c1 - c0):
+                    x = phi[j] @ x
+                    p = phi[j] @ p @ phi[j].T + qd[j]
+                    k = a + c0 + j + 1                                         # epoch reached
+                    if not meas[k]:
+                        continue
+                    i = k - a
+                    z, h = measurement(parts, s.attitude_form, nav, k, sol, q_sol, i, w_pt[i])
+                    hs = h[:, keep] * d[None, :]
+                    x, p, nis = joseph_update(x, p, hs, r_diag, z - hs @ x)
+                    rows_t.append(t[k])
+                    tot = np.zeros(S.N_STATE)
+                    tot[keep] = d * x
+                    tot[B_G] += corr_g
+                    tot[B_A] += corr_a
+                    tot[MU] += corr_mu
+                    tot[M_A] += corr_ma
+                    tot[M_G] += corr_mg
+                    rows_est.append(tot)
+                    sig = np.full(S.N_STATE, np.nan)
+                    sig[keep] = d * np.sqrt(np.clip(np.diag(p), 0.0, None))
+                    rows_sig.append(sig)
+                    rows_nis.append(nis)
+            if s.mode == "feedback" and b < n - 1:
+                est = np.zeros(S.N_STATE)
+                est[keep] = d * x
+                # C <- exp(-[eps x]) C, in quaternions (no Euler angles: exact at pitch +-90 deg)
+                q_start = quat_mul(quat_from_rotvec(tuple(-est[EPS])), tuple(q_sol[-1]))
+                dlat, dlon, dh = est[DP]
+                start = NavState(rpy_rad=np.array(euler_from_quat(q_start)), v_ned_mps=sol.v_ned_mps[-1] - est[DV],
+                                 lat_rad=float(sol.lat_rad[-1] - dlat), lon_rad=float(sol.lon_rad[-1] - dlon),
+                                 h_m=float(sol.h_m[-1] - dh))
+                # residual bias of the corrected IMU is C_sb_hat^T (b - b_hat): map it back
+                if ext:
+                    # ... with the axis matrices the states are the raw sensor's additive
+                    # errors b - b_hat, M - M_hat (docs/methods/kalman.md): added
+                    corr_g, corr_a = corr_g + est[B_G], corr_a + est[B_A]
+                    corr_ma, corr_mg = corr_ma + est[M_A], corr_mg + est[M_G]
+                else:
+                    corr_g = corr_g + rot_mu.T @ est[B_G]
+                    corr_a = corr_a + rot_mu.T @ est[B_A]
+                corr_mu = corr_mu + est[MU]
+                # everything is fed back but the lever arm, which no correction of the
+                # slave's IMU or INS removes: it stays a state
+                x_lever = x[lever_red].copy()
+                x = np.zeros(ns)
+                x[lever_red] = x_lever
+                feedback_at.append(t[b])
+
+        # relinearise: the next pass starts from this pass's final estimate (see docs/methods/kalman.md)
+        final = rows_est[-1]
+        corr0 = (final[B_G], final[B_A], final[MU], final[M_A], final[M_G])
+    est = np.array(rows_est)
+    sig = np.array(rows_sig)
+    p_phys = p * np.outer(d, d)
+    return KalmanOutput(
+        t_s=np.array(rows_t), bias_acc_mps2=est[:, B_A], bias_gyro_radps=est[:, B_G],
+        sigma_bias_acc_mps2=sig[:, B_A], sigma_bias_gyro_radps=sig[:, B_G],
+        misalignment_rad=est[:, MU] if has_mu else None,
+        sigma_misalignment_rad=sig[:, MU] if has_mu else None,
+        lever_arm_m=est[:, LEVER] if has_r else None,
+        sigma_lever_arm_m=sig[:, LEVER] if has_r else None,
+        axis_matrix_acc=est[:, M_A] if has_ma else None, sigma_axis_matrix_acc=sig[:, M_A] if has_ma else None,
+        axis_matrix_gyro=est[:, M_G] if has_mg else None, sigma_axis_matrix_gyro=sig[:, M_G] if has_mg else None,
+        flexure_rad=est[:, THETA] if (s.flexure == "gauss-markov") else None,
+        sigma_flexure_rad=sig[:, THETA] if (s.flexure == "gauss-markov") else None,
+        nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
+        state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s)
+
+
+def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_r: bool,
+                        start: KalmanStart | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(P0 (physical units, reduced state), the prior mean (N_STATE,)). The transfer
+    copies the master's point, so the errors relative to the slave's point start at the
+    master's error minus the lever-arm offsets, x0 = n - (what the measurements would
+    show of r): eps0 = n_eps - H_att,r r, dv0 = n_v - H_vel,r r, dp0 = n_p - D^-1 C r (D
+    the dp block of H_position). Without the lever arm, diagonal. start: the unknowns'
+    prior (mean and covariance of the bias, mu and lever-arm states) replacing the
+    settings' (zero mean, prior_full sigmas); the navigation errors keep theirs."""
+    p = np.diag(prior_full**2)
+    mean = np.zeros(S.N_STATE)
+    if start is not None:
+        # entries the earlier segments did not determine (NaN) keep the settings' prior
+        idx = np.asarray(start.state_index)
+        ok = np.isfinite(start.mean) & np.isfinite(np.diag(start.covariance))
+        cov = np.where(np.outer(ok, ok), np.nan_to_num(start.covariance), 0.0)
+        cov[~ok, ~ok] = prior_full[idx[~ok]] ** 2
+        p[np.ix_(idx, idx)] = cov
+        mean[idx] = np.where(ok, start.mean, 0.0)
+    if has_r:
+        w0 = _at_epochs(np.asarray(slave.w_ib_b_radps[:2], dtype=float), slave.samples)[0]
+        hv, ha, _, hp = _gen.kalman_measurement_jacobians(nav.rpy_rad[0], nav.v_ned_mps[0], nav.lat_rad[0],
+                                                          nav.h_m[0], w0)
+        a = np.eye(S.N_STATE)
+        a[EPS, LEVER] = -ha[:, LEVER]
+        a[DV, LEVER] = -hv[:, LEVER]
+        a[DP, LEVER] = -np.linalg.solve(hp[:, DP], hp[:, LEVER])
+        p = a @ p @ a.T
+        mean = a @ mean
+    return p[np.ix_(keep, keep)], mean

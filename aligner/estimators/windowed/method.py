@@ -23,25 +23,25 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..core import columns as C
-from ..core import earth
-from ..core.data import ImuData, MasterData, NavState
-from ..core.errors import InsRunawayError, MisalignmentLimitError
-from ..core.grades import noise_densities
-from ..core.ins import integrate
-from ..core.misalignment import misalignment
-from ..core.rotations import dcm_from_euler, expm_neg_skew_sx, wrap_pi
-from ..core.samples import at_epochs, at_midpoints, derivative, derivative_t, is_uniform
-from ..core.settings import WindowedSettings
-from ..diagnostics.consistency import MAD_EFFICIENCY, check, fitted_residual_blocks_statistic, residual_blocks_statistic
-from ..diagnostics.fisher import analyse
-from ..diagnostics.metrics import robust_std
-from ..generated import bias_solve_casadi as gen
-from ..io.csv_files import resample_master, source_of
-from ..records.gaps import bridged_step_variance
-from ..records.segments import SegmentEstimate, matrix_to_sym, sym_to_matrix
-from ..results.result import EstimateResult, build_result
-from ..runtime.c_backend import cache_dir, compiler
+from ...core import columns as C
+from ...core import earth
+from ...core.data import ImuData, MasterData, NavState
+from ...core.errors import InsRunawayError, MisalignmentLimitError
+from ...core.grades import noise_densities
+from ...core.ins import integrate
+from ...core.misalignment import misalignment
+from ...core.rotations import dcm_from_euler, expm_neg_skew_sx, wrap_pi
+from ...core.samples import at_epochs, at_midpoints, derivative, derivative_t, is_uniform
+from ...core.settings import WindowedSettings
+from ...diagnostics.consistency import MAD_EFFICIENCY, check, fitted_residual_blocks_statistic, residual_blocks_statistic
+from ...diagnostics.fisher import analyse
+from ...diagnostics.metrics import robust_std
+from ...generated import bias_solve_casadi as gen
+from ...io.csv_files import resample_master, source_of
+from ...records.gaps import bridged_step_variance
+from ...records.segments import SegmentEstimate, matrix_to_sym, sym_to_matrix
+from ...results.result import EstimateResult, build_result
+from ...runtime.c_backend import cache_dir, compiler
 
 #: unknowns, in order: name, axes, unit
 #: (the axis matrices M_a, M_g: their six symmetric entries in aligner.records.segments.SYM_ORDER,
@@ -1010,7 +1010,7 @@ def estimate_windowed(master: MasterData, slave: ImuData, **settings) -> Estimat
     which runs :func:`estimate_segment` on each and combines them; a record of one
     segment gives that segment's result.
     """
-    from ..records.segments import estimate
+    from ...records.segments import estimate
 
     return estimate(master, slave, WindowedSettings.from_kwargs(**settings), estimate_segment, method="windowed")
 

@@ -48,11 +48,12 @@ def _run(path: str, segments: int, grade: str, window: str, extra: dict) -> None
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     import aligner
-    from aligner.estimators import windowed as W
+    from aligner.estimators.windowed import solve as WS
+    from aligner.estimators.windowed.solve import active_mask
 
     with open(path, "rb") as fh:
         master, slave = pickle.load(fh)
-    W._compiled_step(tuple(bool(a) for a in W.active_mask()))   # compiled once per machine, not timed
+    WS._compiled_step(tuple(bool(a) for a in active_mask()))   # compiled once per machine, not timed
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     kw = dict(extra) if grade == "none" else dict(extra, grade=grade)
     times, cpu, peaks = [], [], []

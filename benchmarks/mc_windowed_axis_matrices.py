@@ -37,7 +37,10 @@ import numpy as np
 from scipy import stats
 
 from aligner.core.grades import noise_densities
-from aligner.estimators import windowed as W
+from aligner.estimators.windowed.data import prepare
+from aligner.estimators.windowed.method import estimate_windowed
+from aligner.estimators.windowed.model import PARAM_NAMES, SYM_NAMES
+from aligner.estimators.windowed.solve import active_mask, evaluate_steps, gauss_newton
 from aligner.records.segments import matrix_to_sym
 from aligner.sim.simulator import simulate
 
@@ -45,7 +48,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 GRADE = "industrial"
 NAMES = [f"b_a_{a}" for a in "xyz"] + [f"b_g_{a}" for a in "xyz"] + \
-    [f"M_a_{s}" for s in W.SYM_NAMES] + [f"M_g_{s}" for s in W.SYM_NAMES]
+    [f"M_a_{s}" for s in SYM_NAMES] + [f"M_g_{s}" for s in SYM_NAMES]
 #: the simulator's options of every run besides scenario, grade and seed
 SIM_OPTIONS = dict(duration_s=60.0, rate_hz=100.0, draw_axis_matrices=True, gm_sigma_acc_mps2=0.0,
                    gm_sigma_gyro_radps=0.0)
@@ -75,8 +78,8 @@ def run(seed: int, scenario: str, grade: str = GRADE, noise_scale: float = 1.0):
     noise = {} if noise_scale == 1.0 else dict(vrw_mps_rts=list(n_acc * noise_scale),
                                                  arw_rad_rts=list(n_gyro * noise_scale))
     sim = simulate(scenario, grade=grade, seed=seed, **SIM_OPTIONS, **noise)
-    r = W.estimate_windowed(sim.master, sim.slave, window="batch", vrw_mps_rts=n_acc, arw_rad_rts=n_gyro,
-                            estimate_scale_factor=True, estimate_axis_misalignment=True)
+    r = estimate_windowed(sim.master, sim.slave, window="batch", vrw_mps_rts=n_acc, arw_rad_rts=n_gyro,
+                          estimate_scale_factor=True, estimate_axis_misalignment=True)
     est, sig = result_vectors(r)
     return est - truth_vector(sim), sig
 
@@ -86,10 +89,10 @@ def sandwich(seed: int, scenario: str, grade: str = GRADE, lags: int = 5):
     (see the module docstring)."""
     n_acc, n_gyro = noise_densities(grade)
     sim = simulate(scenario, grade=grade, seed=seed, **SIM_OPTIONS)
-    act = W.active_mask(estimate_scale_factor=True, estimate_axis_misalignment=True)
-    data = W.prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=True)
-    theta, obs, _ = W.gauss_newton(data, act)
-    r, jac = W.evaluate_steps(data, theta, 0, len(data.dt_s), act)
+    act = active_mask(estimate_scale_factor=True, estimate_axis_misalignment=True)
+    data = prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=True)
+    theta, obs, _ = gauss_newton(data, act)
+    r, jac = evaluate_steps(data, theta, 0, len(data.dt_s), act)
     jac = jac[:, :, act]
     n = len(r)
     meat = np.zeros((jac.shape[2], jac.shape[2]))
@@ -99,7 +102,7 @@ def sandwich(seed: int, scenario: str, grade: str = GRADE, lags: int = 5):
         meat += a if lag == 0 else a + a.T
     p = obs.pinv
     ratio = np.sqrt(np.diag(p @ meat @ p) / np.diag(p))
-    names = [nm for nm, on in zip(W.PARAM_NAMES, act) if on]
+    names = [nm for nm, on in zip(PARAM_NAMES, act) if on]
     return {nm: float(q) for nm, q, ok in zip(names, ratio, obs.observable) if ok}
 
 

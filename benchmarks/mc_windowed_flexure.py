@@ -23,7 +23,7 @@ import numpy as np
 from scipy import stats
 
 from aligner.core.settings import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, FLEXURE_SIGMA_RAD
-from aligner.estimators.windowed import estimate_windowed
+from aligner.estimators.windowed.method import estimate_windowed
 from aligner.sim.simulator import simulate
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -14,7 +14,7 @@ times, on S3 (wing rock) tactical grade, 60 s at 100 Hz (6001 epochs), best of -
 - imu: the IMU-to-IMU regression (method "imu") from the raw records;
 each for the six biases, and the growing window also with mu estimated.
 
-The compiled CasADi step (aligner.estimators.windowed._compiled_step) is built before timing (it is
+The compiled CasADi step (aligner.estimators.windowed.solve._compiled_step) is built before timing (it is
 compiled once per machine and cached); its build time is printed separately.
 """
 from __future__ import annotations
@@ -51,8 +51,11 @@ def main(argv=None) -> int:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
 
     from aligner.core.grades import noise_densities
-    from aligner.estimators import windowed as W
     from aligner.estimators.estimate import estimate
+    from aligner.estimators.windowed import solve as WS
+    from aligner.estimators.windowed.data import prepare
+    from aligner.estimators.windowed.solve import active_mask, gauss_newton
+    from aligner.estimators.windowed.windows import GrowingWindow, SlidingWindow
     from aligner.sim.simulator import simulate
 
     sim = simulate("S3", grade="tactical", seed=1, duration_s=60.0)
@@ -60,33 +63,33 @@ def main(argv=None) -> int:
     n_acc, n_gyro = noise_densities("tactical", 100.0)
     rows = []
     for label, mu in (("biases", False), ("biases + mu", True)):
-        active = W.active_mask(estimate_misalignment=mu)
+        active = active_mask(estimate_misalignment=mu)
         t0 = time.perf_counter()
-        W._compiled_step(tuple(bool(a) for a in active))
+        WS._compiled_step(tuple(bool(a) for a in active))
         build = time.perf_counter() - t0
 
         def prep():
-            return W.prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=mu)
+            return prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=mu)
 
         t_prep, data = best_of(prep, args.repeat)
         n_steps = len(data.dt_s)
-        W.gauss_newton(data, active)  # warm the mapped functions of these sizes
+        gauss_newton(data, active)  # warm the mapped functions of these sizes
 
         def growing():
-            g = W.GrowingWindow(data, active)
+            g = GrowingWindow(data, active)
             for k in list(range(100, n_steps, 100)) + [n_steps]:
                 g.update(k)
             g.finish()
             return g
 
         def sliding():
-            s = W.SlidingWindow(data, active, 1000)
+            s = SlidingWindow(data, active, 1000)
             for k in list(range(10, n_steps, 10)) + [n_steps]:
                 s.update(k)
             return s
 
         t_grow, g = best_of(growing, args.repeat)
-        t_batch, _ = best_of(lambda: W.gauss_newton(data, active), args.repeat)
+        t_batch, _ = best_of(lambda: gauss_newton(data, active), args.repeat)
         rows.append((f"prepare (slave INS, inputs) [{label}]", t_prep, duration / t_prep, ""))
         rows.append((f"growing window, 60 updates + final pass [{label}]", t_grow, duration / t_grow,
                      f"{g.relinearisations} re-linearisations"))

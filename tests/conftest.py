@@ -1,5 +1,5 @@
 """Test isolation: every compiled library of a test session (the C runtime,
-aligner.runtime.c_backend.build; the windowed method's JIT step, aligner.estimators.windowed) goes to a
+aligner.runtime.c_backend.build; the windowed method's JIT step, aligner.runtime.casadi_jit) goes to a
 folder the tests own, never to the user's ~/.cache/aligner nor to a folder
 $ALIGNER_CACHE_DIR names outside the tests. Both builds read aligner.runtime.c_backend.cache_dir(),
 which takes $ALIGNER_CACHE_DIR first; the variable is set in os.environ, so a CLI or

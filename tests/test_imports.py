@@ -131,4 +131,4 @@ def test_the_checks_see_what_they_must():
              for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
     assert ("aligner.part.reader", ("_read_csv",)) in found and ("aligner", ("kernel",)) in found
     assert _cycles({"a": {"b"}, "b": {"a"}, "c": set()}) == [["a", "b"]]
-    assert "aligner.estimators.windowed" in _graph()["aligner.estimators.imu_to_imu"]
+    assert "aligner.estimators.windowed.solve" in _graph()["aligner.estimators.imu_to_imu"]

@@ -9,8 +9,8 @@ import pytest
 from scipy import stats
 
 from aligner.core.data import MasterData
+from aligner.core.grades import noise_densities
 from aligner.estimators.estimate import estimate
-from aligner.estimators.windowed import noise_densities
 from aligner.sim.simulator import simulate
 
 MU_RAD = [2e-3, -1e-3, 3e-3]

@@ -16,7 +16,8 @@ from scipy import stats
 
 from aligner.cli import main as cli
 from aligner.core.grades import noise_densities
-from aligner.estimators import windowed as W
+from aligner.estimators.windowed.data import prepare
+from aligner.estimators.windowed.solve import active_mask
 from aligner.evaluation.montecarlo import growing_window_monte_carlo
 from aligner.evaluation.observability import CONDITION_INDEX_LIMIT, analyse, bounds_at_times, report
 from aligner.sim.simulator import simulate
@@ -54,7 +55,7 @@ def test_weak_collinearity_below_the_condition_index_limit_is_observable():
 def s1_mu():
     sim = simulate("S1", grade="paper", seed=3, duration_s=60.0, misalignment_rad=MU_RAD)
     n_acc, n_gyro = noise_densities("paper", 100.0)
-    data = W.prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=True)
+    data = prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=True)
     return sim, data, n_acc
 
 
@@ -66,7 +67,7 @@ def test_s1_with_mu_the_accelerometer_biases_across_f_are_unobservable(s1_mu):
     along f_b stays determined, at the white-noise bound N/sqrt(T) (10 %: the weak gyro
     coupling of mu along f through the Earth and transport rates)."""
     sim, data, n_acc = s1_mu
-    active = W.active_mask(estimate_misalignment=True)
+    active = active_mask(estimate_misalignment=True)
     obs = bounds_at_times(data, active, [60.0])[0]
     assert not any(obs.observable[:3])
     assert any(c.startswith("b_a_y") and "mu_x" in c for c in obs.combinations)

@@ -20,9 +20,21 @@ from scipy import stats
 
 from aligner.core import columns as C
 from aligner.core.grades import noise_densities
-from aligner.estimators import windowed as W
 from aligner.estimators.estimate import estimate, t10
+from aligner.estimators.windowed import solve as WS
+from aligner.estimators.windowed.data import prepare
+from aligner.estimators.windowed.method import estimate_segment
+from aligner.estimators.windowed.model import N_THETA, SLICES
+from aligner.estimators.windowed.solve import (
+    active_mask,
+    evaluate_steps,
+    full_vectors,
+    gauss_newton,
+    normal_equations,
+    step_residuals,
+)
 from aligner.evaluation.montecarlo import growing_window_monte_carlo
+from aligner.records.slave_ins import slave_errors
 from aligner.results.result import EstimateResult
 from aligner.sim.simulator import simulate
 
@@ -34,10 +46,10 @@ def _noise_free(scenario, grade, **kw):
 
 
 def _truth(sim, mu=(0, 0, 0)):
-    t = np.zeros(W.N_THETA)
-    t[W.SLICES["b_a"]] = sim.truth.bias_acc_mps2
-    t[W.SLICES["b_g"]] = sim.truth.bias_gyro_radps
-    t[W.SLICES["mu"]] = mu
+    t = np.zeros(N_THETA)
+    t[SLICES["b_a"]] = sim.truth.bias_acc_mps2
+    t[SLICES["b_g"]] = sim.truth.bias_gyro_radps
+    t[SLICES["mu"]] = mu
     return t
 
 
@@ -53,10 +65,10 @@ def test_nonlinear_increment_model_reproduces_the_slave_ins(scenario, grade, mu)
     kw = {} if mu is None else dict(misalignment_rad=mu)
     sim = _noise_free(scenario, grade, **kw)
     n_acc, n_gyro = noise_densities(grade, 100.0)
-    active = W.active_mask(estimate_misalignment=mu is not None)
-    data = W.prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=mu is not None)
-    theta, obs, _ = W.gauss_newton(data, active)
-    val, sig, ok = W.full_vectors(theta, obs, active)
+    active = active_mask(estimate_misalignment=mu is not None)
+    data = prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=mu is not None)
+    theta, obs, _ = gauss_newton(data, active)
+    val, sig, ok = full_vectors(theta, obs, active)
     assert ok[active].all()
     z = ((val - _truth(sim, mu if mu is not None else (0, 0, 0))) / sig)[active]
     assert np.max(np.abs(z)) < 0.01, z
@@ -71,7 +83,7 @@ def test_linearised_error_model_is_not_accurate_enough():
     0.14), where the nonlinear model is within 0.01 sigma (test above)."""
     sim = _noise_free("S1", "paper")
     n_acc, n_gyro = noise_densities("paper", 100.0)
-    m, _, _, eps, dv, dp = W.slave_errors(sim.master, sim.slave)
+    m, _, _, eps, dv, dp = slave_errors(sim.master, sim.slave)
     nav = m.nav
     f, b = error_model_jacobians(nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.h_m, sim.master.imu.f_b_mps2)
     x = np.concatenate([eps, dv, dp], axis=1)
@@ -81,7 +93,7 @@ def test_linearised_error_model_is_not_accurate_enough():
     aug[:, :9, 9:] = 0.5 * (b[:-1] + b[1:]) * dt
     e = scipy.linalg.expm(aug)  # batched over the steps
     r = x[1:] - np.einsum("nij,nj->ni", e[:, :9, :9], x[:-1])
-    data = W.prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro)
+    data = prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro)
     rw = np.einsum("nij,nj->ni", data.wsqrt, r[:, :6])
     jw = np.einsum("nij,njk->nik", data.wsqrt, e[:, :6, 9:])
     h = np.einsum("nia,nib->ab", jw, jw)
@@ -313,11 +325,11 @@ def test_jittered_noise_free_record_is_fitted_to_the_truth():
     dt = np.diff(slave.t_s)
     assert dt.min() < 0.0095 and dt.max() > 0.0105            # the jitter is there
     n_acc, n_gyro = noise_densities("tactical", 100.0)
-    active = W.active_mask(estimate_misalignment=True)
-    data = W.prepare(fine.master, slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=True)
+    active = active_mask(estimate_misalignment=True)
+    data = prepare(fine.master, slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=True)
     np.testing.assert_array_equal(data.dt_s, dt)
-    theta, obs, _ = W.gauss_newton(data, active)
-    val, sig, ok = W.full_vectors(theta, obs, active)
+    theta, obs, _ = gauss_newton(data, active)
+    val, sig, ok = full_vectors(theta, obs, active)
     assert ok[active].all()
     z = ((val - _truth(fine, mu)) / sig)[active]
     assert np.max(np.abs(z)) < 0.01, z
@@ -374,8 +386,8 @@ def test_bridged_dropouts_weigh_less(fine_noisy):
     flags[j] = True
     bridged = dataclasses.replace(clean, f_b_mps2=f, w_ib_b_radps=w, bridged=flags)
     n_acc, n_gyro = noise_densities("tactical", 100.0)
-    dc = W.prepare(fine_noisy.master, clean, n_acc=n_acc, n_gyro=n_gyro)
-    db = W.prepare(fine_noisy.master, bridged, n_acc=n_acc, n_gyro=n_gyro)
+    dc = prepare(fine_noisy.master, clean, n_acc=n_acc, n_gyro=n_gyro)
+    db = prepare(fine_noisy.master, bridged, n_acc=n_acc, n_gyro=n_gyro)
     from aligner.records.gaps import BRIDGED_VARIANCE_FACTOR as factor
     assert factor > 1
     steps = j - 1                                    # mean-prev sample j covers step j-1 -> j
@@ -399,7 +411,7 @@ def test_bridged_dropouts_weigh_less(fine_noisy):
 def _segment(master, slave, **kw):
     from aligner.core.settings import WindowedSettings
 
-    return W.estimate_segment(master, slave, WindowedSettings.from_kwargs(**kw), None)
+    return estimate_segment(master, slave, WindowedSettings.from_kwargs(**kw), None)
 
 
 @pytest.mark.parametrize("scenario,observable", [("S3", True), ("S1", False)])
@@ -454,7 +466,7 @@ def test_segment_prior_and_series_step():
                      observable=np.ones(6, bool), information=np.eye(6))
     from aligner.core.settings import WindowedSettings
 
-    with_prior = W.estimate_segment(sim.master, sim.slave, WindowedSettings.from_kwargs(grade="tactical"), prior)
+    with_prior = estimate_segment(sim.master, sim.slave, WindowedSettings.from_kwargs(grade="tactical"), prior)
     sig = np.sqrt(np.diag(np.linalg.inv(base.information)))
     assert np.all(np.abs(with_prior.x - base.x) < 0.01 * sig), (with_prior.x - base.x) / sig
     np.testing.assert_allclose(np.diag(with_prior.information), np.diag(base.information), rtol=1e-3)
@@ -471,8 +483,8 @@ def test_jit_without_the_compiler_of_cc_falls_back_and_writes_nothing(tmp_path, 
     CasADi's virtual machine, and nothing written to the cache."""
     monkeypatch.setenv("ALIGNER_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    act = tuple(bool(a) for a in W.active_mask())
-    fns, loops = W._compiled.__wrapped__(act)   # past the lru cache: this environment
+    act = tuple(bool(a) for a in active_mask())
+    fns, loops = WS._compiled.__wrapped__(act)   # past the lru cache: this environment
     assert loops is None and [f.name() for f in fns] == ["windowed_step", "windowed_normal", "windowed_residual"]
     assert not (tmp_path / "cache").exists()
 
@@ -493,12 +505,12 @@ def test_jit_builds_with_cc_into_the_cache_dir(tmp_path, monkeypatch):
     cc.chmod(0o755)
     monkeypatch.setenv("ALIGNER_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setenv("CC", str(cc))
-    act = tuple(bool(a) for a in W.active_mask())
-    _, loops = W._compiled.__wrapped__(act)
+    act = tuple(bool(a) for a in active_mask())
+    _, loops = WS._compiled.__wrapped__(act)
     assert loops is not None and len(log.read_text().splitlines()) == 1
     libs = list((tmp_path / "cache").glob("casadi-*/windowed_step_*.so"))
     assert len(libs) == 1
-    W._compiled.__wrapped__(act)
+    WS._compiled.__wrapped__(act)
     assert len(log.read_text().splitlines()) == 1   # the cached library, not a second build
 
 
@@ -509,22 +521,22 @@ def test_compiled_loops_equal_the_casadi_map():
     (its operations ordered differently): to rounding, 1e-12 relative."""
     sim = simulate("S3", grade="tactical", seed=9, duration_s=3.0)
     n_acc, n_gyro = noise_densities("tactical", 100.0)
-    data = W.prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=True)
-    act = tuple(bool(a) for a in W.active_mask(estimate_misalignment=True))   # compiled for the tests above
-    if W._compiled_loops(act) is None:
+    data = prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=True)
+    act = tuple(bool(a) for a in active_mask(estimate_misalignment=True))   # compiled for the tests above
+    if WS._compiled_loops(act) is None:
         pytest.skip("no C compiler: the CasADi map is the only path")
     theta = np.r_[sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps, 1e-3, -2e-3, 3e-3, 0.1, 0.2, -0.3, 1e-3,
-                  np.zeros(W.N_THETA - 13)]   # the axis matrices: not active here
+                  np.zeros(N_THETA - 13)]   # the axis matrices: not active here
     k0, k1 = 7, 250
     n, p = k1 - k0, sum(act)
-    r_map, j_map = W._mapped(n, act)(theta, *data.casadi_inputs(k0, k1))
-    r, j = W.evaluate_steps(data, theta, k0, k1, np.array(act))
+    r_map, j_map = WS._mapped(n, act)(theta, *data.casadi_inputs(k0, k1))
+    r, j = evaluate_steps(data, theta, k0, k1, np.array(act))
     np.testing.assert_array_equal(r, np.asarray(r_map).T)
     idx = np.flatnonzero(act)
     np.testing.assert_array_equal(j[:, :, idx], np.asarray(j_map).reshape(6, n, p).transpose(1, 0, 2))
-    hh, gg, rr = W._mapped_normal(n, act)(theta, *data.casadi_inputs(k0, k1))
-    h, g, rtr = W.normal_equations(data, theta, k0, k1, np.array(act))
+    hh, gg, rr = WS._mapped_normal(n, act)(theta, *data.casadi_inputs(k0, k1))
+    h, g, rtr = normal_equations(data, theta, k0, k1, np.array(act))
     np.testing.assert_array_equal(h[np.ix_(idx, idx)], np.asarray(hh))
     np.testing.assert_array_equal(g[idx], np.asarray(gg).ravel())
     assert rtr == float(rr)
-    np.testing.assert_allclose(W.step_residuals(data, theta, k0, k1, np.array(act)), r, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(step_residuals(data, theta, k0, k1, np.array(act)), r, rtol=1e-12, atol=1e-12)

@@ -12,7 +12,11 @@ import pytest
 from aligner.core import columns as C
 from aligner.core.grades import noise_densities
 from aligner.core.settings import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, FLEXURE_SIGMA_RAD, WindowedSettings
-from aligner.estimators import windowed as W
+from aligner.estimators.windowed.data import prepare
+from aligner.estimators.windowed.flexure import flexure_correlation, flexure_covariance, flexure_loads
+from aligner.estimators.windowed.method import estimate_segment, estimate_windowed
+from aligner.estimators.windowed.model import N_THETA, SYM_NAMES
+from aligner.estimators.windowed.solve import active_mask, gauss_newton
 from aligner.evaluation.observability import bounds_at_times
 from aligner.records.segments import SYM_ORDER, matrix_to_sym
 from aligner.sim.simulator import simulate
@@ -47,8 +51,8 @@ def _flexing(scenario, seed, duration_s=60.0, **kw):
 
 
 def _fit(sim, slave=None, **kw):
-    return W.estimate_windowed(sim.master, sim.slave if slave is None else slave, window="batch", vrw_mps_rts=N_A,
-                               arw_rad_rts=N_G, **kw)
+    return estimate_windowed(sim.master, sim.slave if slave is None else slave, window="batch", vrw_mps_rts=N_A,
+                             arw_rad_rts=N_G, **kw)
 
 
 def _bias_truth(sim):
@@ -89,9 +93,9 @@ def test_axis_matrices_within_3_sigma_and_sigma_is_the_bound(scenario):
     assert ok.sum() >= 10, f"too few entries determined: {ok.sum()}"
     assert np.all(np.abs(z[ok]) < 3.0), np.round(z, 2)
     # the bound of `aligner observability` on the same record (theta at the estimate)
-    active = W.active_mask(**BOTH)
-    data = W.prepare(sim.master, sim.slave, n_acc=N_A, n_gyro=N_G, need_kinematics=True)
-    theta = np.zeros(W.N_THETA)
+    active = active_mask(**BOTH)
+    data = prepare(sim.master, sim.slave, n_acc=N_A, n_gyro=N_G, need_kinematics=True)
+    theta = np.zeros(N_THETA)
     theta[:6] = np.r_[res.bias_acc_mps2, res.bias_gyro_radps]
     obs = bounds_at_times(data, active, [1e9], theta=np.nan_to_num(theta))[-1]
     sig_b = np.r_[res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps]
@@ -99,7 +103,7 @@ def test_axis_matrices_within_3_sigma_and_sigma_is_the_bound(scenario):
     np.testing.assert_allclose(sig_b[both], obs.sigma[:6][both], rtol=1e-6)
     names = obs.names
     for key, mat in (("M_a", res.sigma_axis_matrix_acc), ("M_g", res.sigma_axis_matrix_gyro)):
-        for (i, j), suffix in zip(SYM_ORDER, W.SYM_NAMES):
+        for (i, j), suffix in zip(SYM_ORDER, SYM_NAMES):
             s = obs.sigma[names.index(f"{key}_{suffix}")]
             if np.isfinite(s) and np.isfinite(mat[i, j]):
                 # sigma of the estimate (linearised at the estimate) against the bound
@@ -153,7 +157,7 @@ def test_scale_factor_only_segment_has_zero_information_off_the_diagonal():
     unobservable; the diagonal ones estimated (S4: rates about z and x, f varying)."""
     sim = _sim("S4", seed=6, m_a6=M_A6 * DIAG, m_g6=M_G6 * DIAG)
     st = WindowedSettings.from_kwargs(window="batch", vrw_mps_rts=N_A, arw_rad_rts=N_G, estimate_scale_factor=True)
-    seg = W.estimate_segment(sim.master, sim.slave, st)
+    seg = estimate_segment(sim.master, sim.slave, st)
     assert seg.unknowns == ("bias_acc", "bias_gyro", "axis_matrix_acc", "axis_matrix_gyro")
     off = np.r_[9:12, 15:18]                       # xy, xz, yz of M_a, then of M_g
     assert np.all(seg.information[off] == 0) and np.all(seg.information[:, off] == 0)
@@ -206,12 +210,12 @@ def test_flexure_loads_predict_the_error_the_flexure_causes():
     the vertical accelerometer)."""
     sim = _flexing("S3", seed=0, vrw_mps_rts=N_A * 1e-3, arw_rad_rts=N_G * 1e-3)
     th = sim.flexure_rad              # the angle's interval mean per sample (the simulator's draw)
-    data = W.prepare(sim.master, sim.slave, n_acc=N_A, n_gyro=N_G, need_kinematics=True)
-    act = W.active_mask()
-    theta, obs, _ = W.gauss_newton(data, act)
-    pred = obs.pinv @ np.einsum("jpa,ja->p", W.flexure_loads(data, theta, act), th)
-    cov, _ = W.flexure_covariance(data, theta, act, np.zeros((6, 6)), obs.pinv, FLEXURE_FREQ_HZ,
-                                  FLEXURE_DAMPING, FLEXURE_SIGMA_RAD)
+    data = prepare(sim.master, sim.slave, n_acc=N_A, n_gyro=N_G, need_kinematics=True)
+    act = active_mask()
+    theta, obs, _ = gauss_newton(data, act)
+    pred = obs.pinv @ np.einsum("jpa,ja->p", flexure_loads(data, theta, act), th)
+    cov, _ = flexure_covariance(data, theta, act, np.zeros((6, 6)), obs.pinv, FLEXURE_FREQ_HZ,
+                                FLEXURE_DAMPING, FLEXURE_SIGMA_RAD)
     err = theta[:6] - _bias_truth(sim)
     sig_flex = np.sqrt(np.diag(cov))
     assert np.all(np.abs(err - pred) < 0.3 * sig_flex), np.round((err - pred) / sig_flex, 2)
@@ -236,10 +240,10 @@ def test_flexure_correlation_regimes():
     (their difference is O(sqrt(|zeta - 1|)) in the parametrisation, O(zeta - 1) in rho)."""
     tau = np.linspace(0.0, 2.0, 201)
     for z in (0.05, 0.5, 1.0, 2.0, 8.0):
-        rho = W.flexure_correlation(tau, 2.0, z)
+        rho = flexure_correlation(tau, 2.0, z)
         assert rho[0] == pytest.approx(1.0, abs=1e-15)
         assert abs(rho[1] - 1.0) < 0.02            # flat at 0: 1 - rho(dtau) = O(dtau^2)
-    a, b, c = (W.flexure_correlation(tau, 2.0, z) for z in (1 - 1e-6, 1.0, 1 + 1e-6))
+    a, b, c = (flexure_correlation(tau, 2.0, z) for z in (1 - 1e-6, 1.0, 1 + 1e-6))
     np.testing.assert_allclose(a, b, atol=1e-5)
     np.testing.assert_allclose(c, b, atol=1e-5)
 

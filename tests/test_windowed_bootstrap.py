@@ -1,4 +1,4 @@
-"""Windowed estimator on MEMS-sized biases: the causal bootstrap (aligner.estimators.windowed)."""
+"""Windowed estimator on MEMS-sized biases: the causal bootstrap (aligner.estimators.windowed.method)."""
 from __future__ import annotations
 
 import dataclasses
@@ -9,7 +9,7 @@ import pytest
 import aligner
 from aligner.core import columns as C
 from aligner.core.errors import EstimationError
-from aligner.estimators.windowed import BOOTSTRAP_FIRST_S, estimate_open_loop
+from aligner.estimators.windowed.method import BOOTSTRAP_FIRST_S, estimate_open_loop
 from aligner.sim.simulator import simulate
 
 
@@ -100,7 +100,7 @@ def test_bootstrap_correction_fills_the_biases_a_short_span_leaves_unobservable(
     of a constant over the span (N / sqrt(T), N the grade's density)."""
     from aligner.core.grades import GRADES
     from aligner.core.settings import WindowedSettings
-    from aligner.estimators.windowed import bootstrap_correction
+    from aligner.estimators.windowed.method import bootstrap_correction
 
     sim = consumer_matrices
     t = sim.slave.t_s
@@ -124,7 +124,7 @@ def test_bootstrap_correction_fills_the_biases_a_short_span_leaves_unobservable(
 def test_bootstrap_correction_keeps_an_observable_estimate(consumer):
     """Where the pass's biases are observable, the correction is that estimate, untouched."""
     from aligner.core.settings import WindowedSettings
-    from aligner.estimators.windowed import bootstrap_correction
+    from aligner.estimators.windowed.method import bootstrap_correction
 
     t = consumer.slave.t_s
     n = int(np.searchsorted(t, t[0] + BOOTSTRAP_FIRST_S, side="right"))

@@ -36,14 +36,9 @@ from ..records.gaps import BRIDGED_VARIANCE_FACTOR as factor
 from ..records.segments import SegmentEstimate, sym_to_matrix
 from ..records.timing import cross_correlation
 from ..results.result import EstimateResult, build_result
-from .windowed import (
-    PARAM_NAMES,
-    RESIDUAL_REMEDY,
-    SLICES,
-    active_mask,
-    full_vectors,
-    result_unknowns,
-)
+from .windowed.model import PARAM_NAMES, SLICES
+from .windowed.noise import RESIDUAL_REMEDY
+from .windowed.solve import active_mask, full_vectors, result_unknowns
 
 #: the regression's unknown vector theta: aligner.estimators.windowed's (b_a, b_g, mu, r, tau; 13
 #: entries, its SLICES) followed by the symmetric axis matrices M_a, M_g
@@ -588,7 +583,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
 
 def _matrix_unknowns(val, sg, ok, observable: dict) -> dict:
     """The axis matrices' build_result keywords (3x3 values and sigmas, NaN where
-    unobservable or not estimated) from the full vectors of :func:`aligner.estimators.windowed.full_vectors`; their
+    unobservable or not estimated) from the full vectors of :func:`aligner.estimators.windowed.solve.full_vectors`; their
     3x3 observable flags are added to `observable`."""
     out = {}
     for key, obs_key, name, sigma_key in (

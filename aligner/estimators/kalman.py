@@ -343,8 +343,8 @@ FLEXURE_NOISE_NOTE = ("; the flexure model's share taken out (densities from one
 def flexure_autocovariance(lag_s, flex: dict) -> np.ndarray:
     """R_theta(lag) (L, 3) per body axis, rad^2: the stationary autocovariance of the
     flexure model flex (:func:`flexure_model`) at the lags lag_s (L,) s,
-    sigma^2 aligner.estimators.windowed.flexure_correlation."""
-    from .windowed import flexure_correlation
+    sigma^2 aligner.estimators.windowed.flexure.flexure_correlation."""
+    from .windowed.flexure import flexure_correlation
 
     lag = np.atleast_1d(np.asarray(lag_s, dtype=float))
     om, ze, sig = (np.broadcast_to(np.asarray(flex[k], dtype=float), (3,)) for k in ("omega_radps", "zeta", "sigma_rad"))

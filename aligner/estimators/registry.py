@@ -26,7 +26,7 @@ class Method:
 #: method name -> Method.
 METHODS: dict[str, Any] = {
     "differential": Method("aligner.estimators.backends:estimate_differential", "aligner.core.settings:DifferentialMethodSettings"),
-    "windowed": Method("aligner.estimators.windowed:estimate_windowed", "aligner.core.settings:WindowedSettings"),
+    "windowed": Method("aligner.estimators.windowed.method:estimate_windowed", "aligner.core.settings:WindowedSettings"),
     "imu": Method("aligner.estimators.imu_to_imu:estimate_imu", "aligner.core.settings:ImuSettings"),
     "kalman": Method("aligner.estimators.kalman:estimate_kalman", "aligner.core.settings:KalmanSettings"),
 }

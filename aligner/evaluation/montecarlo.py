@@ -617,12 +617,15 @@ def growing_window_monte_carlo(scenario="S1", grade="paper", seeds=range(20), ti
     err (M, len(times), p) estimate minus truth, sigma (M, len(times), p), observable
     (len(times), p) of the first run). The truth of mu, r, tau is taken from the
     overrides misalignment_rad, lever_arm_m, time_offset_s (default 0)."""
-    from ..estimators import windowed as W
+    from ..estimators.windowed.data import prepare
+    from ..estimators.windowed.model import N_THETA, PARAM_NAMES, SLICES
+    from ..estimators.windowed.solve import active_mask, full_vectors
+    from ..estimators.windowed.windows import GrowingWindow
     from ..sim.simulator import simulate
 
     times_s = tuple(float(T) for T in times_s)
-    active = W.active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
-    names = [n for n, on in zip(W.PARAM_NAMES, active) if on]
+    active = active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
+    names = [n for n, on in zip(PARAM_NAMES, active) if on]
     errs, sigs, obs0 = [], [], None
     for seed in seeds:
         s = simulate(scenario, heading_deg=heading_deg, grade=grade, duration_s=max(times_s), seed=int(seed),
@@ -630,21 +633,21 @@ def growing_window_monte_carlo(scenario="S1", grade="paper", seeds=range(20), ti
         rate = 1.0 / float(np.median(np.diff(s.slave.t_s)))
         n_acc, n_gyro = noise_densities(grade, rate, vrw_mps_rts=overrides.get("vrw_mps_rts"),
                                         arw_rad_rts=overrides.get("arw_rad_rts"))
-        data = W.prepare(s.master, s.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=bool(active[6:].any()))
-        truth = np.zeros(W.N_THETA)
-        truth[W.SLICES["b_a"]] = s.truth.bias_acc_mps2
-        truth[W.SLICES["b_g"]] = s.truth.bias_gyro_radps
-        truth[W.SLICES["mu"]] = np.broadcast_to(overrides.get("misalignment_rad", 0.0), (3,))
-        truth[W.SLICES["r"]] = np.broadcast_to(overrides.get("lever_arm_m", 0.0), (3,))
+        data = prepare(s.master, s.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=bool(active[6:].any()))
+        truth = np.zeros(N_THETA)
+        truth[SLICES["b_a"]] = s.truth.bias_acc_mps2
+        truth[SLICES["b_g"]] = s.truth.bias_gyro_radps
+        truth[SLICES["mu"]] = np.broadcast_to(overrides.get("misalignment_rad", 0.0), (3,))
+        truth[SLICES["r"]] = np.broadcast_to(overrides.get("lever_arm_m", 0.0), (3,))
         truth[12] = overrides.get("time_offset_s", 0.0)
-        est = W.GrowingWindow(data, active)
+        est = GrowingWindow(data, active)
         e_run, s_run, o_run = [], [], []
         for i, T in enumerate(times_s):
             k = int(min(np.searchsorted(data.t_s, data.t_s[0] + T - 1e-9), len(data.t_s) - 1))
             th = est.update(k)
             if i == len(times_s) - 1:
                 th = est.finish()
-            val, sig, ok = W.full_vectors(th, est.obs, active)
+            val, sig, ok = full_vectors(th, est.obs, active)
             e_run.append((val - truth)[active])
             s_run.append(sig[active])
             o_run.append(ok[active])

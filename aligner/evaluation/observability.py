@@ -30,29 +30,31 @@ from ..diagnostics.fisher import (  # noqa: F401  (re-exported: the criterion's 
     analyse,
     unknown_group,
 )
-from ..estimators import windowed as W
 from ..estimators.imu_to_imu import fisher_information, weak_matrix_entries
+from ..estimators.windowed.data import prepare
+from ..estimators.windowed.model import N_THETA, PARAM_NAMES
+from ..estimators.windowed.solve import active_mask, normal_equations
 from ..sim.simulator import simulate
 
 
 def bounds_at_times(data, active, times_s, theta=None, chunk_steps=2000):
     """Observability of the growing window [t_0, t_0 + T] for each T in times_s (s).
 
-    data: an aligner.estimators.windowed.WindowedData; active: bool (aligner.estimators.windowed.N_THETA,) mask
-    of the unknowns (aligner.estimators.windowed.active_mask).
+    data: an aligner.estimators.windowed.WindowedData; active: bool (aligner.estimators.windowed.model.N_THETA,)
+    mask of the unknowns (aligner.estimators.windowed.solve.active_mask).
     The Fisher information is the sum of the step blocks J_k^T J_k at theta (default 0:
     the bound depends on theta only at second order). Returns a list of Observability,
     one per T (T beyond the record is clipped to it)."""
     active = np.asarray(active, dtype=bool)
-    theta = np.zeros(W.N_THETA) if theta is None else np.asarray(theta, dtype=float)
+    theta = np.zeros(N_THETA) if theta is None else np.asarray(theta, dtype=float)
     t = data.t_s
     ends = [int(min(np.searchsorted(t, t[0] + T - 1e-9), len(t) - 1)) for T in times_s]
-    names = [n for n, on in zip(W.PARAM_NAMES, active) if on]
-    out, h, k = [], np.zeros((W.N_THETA, W.N_THETA)), 0
+    names = [n for n, on in zip(PARAM_NAMES, active) if on]
+    out, h, k = [], np.zeros((N_THETA, N_THETA)), 0
     for e in ends:
         while k < e:
             k1 = min(k + chunk_steps, e)
-            h += W.normal_equations(data, theta, k, k1, active)[0]
+            h += normal_equations(data, theta, k, k1, active)[0]
             k = k1
         out.append(analyse(h[np.ix_(active, active)], names))
     return out
@@ -121,9 +123,9 @@ def report(*, scenario: str | None = None, grade: str = "paper", heading_deg: fl
         raise ValueError("give a scenario, or both master and slave")
     rate = 1.0 / float(np.median(np.diff(slave.t_s)))
     n_acc, n_gyro = noise_densities(grade, rate, vrw_mps_rts=vrw_mps_rts, arw_rad_rts=arw_rad_rts)
-    active = W.active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
-    data = W.prepare(master, slave, n_acc=n_acc, n_gyro=n_gyro,
-                     need_kinematics=bool(estimate_misalignment or estimate_lever_arm or estimate_time_offset))
+    active = active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset)
+    data = prepare(master, slave, n_acc=n_acc, n_gyro=n_gyro,
+                   need_kinematics=bool(estimate_misalignment or estimate_lever_arm or estimate_time_offset))
     obs = bounds_at_times(data, active, times_s)
     names = obs[0].names
     units = {"b_a": "m/s^2", "b_g": "rad/s", "mu": "rad", "r": "m", "tau": "s"}

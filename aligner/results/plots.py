@@ -568,7 +568,7 @@ def slave_error_figures(master, slave, label: str = "", time: TimeAxis | None = 
     """{"misalignment.png", "velocity_error.png": Figure} of the slave INS run from the
     master at the first epoch (MasterData, ImuData), as the windowed estimator sees
     them, against time (TimeAxis; default from the slave's first epoch used)."""
-    from ..estimators.windowed import slave_errors
+    from ..records.slave_ins import slave_errors
 
     suffix = f" ({label})" if label else ""
     _, sl, _, eps, dv, _ = slave_errors(master, slave)

@@ -1,0 +1,197 @@
+"""The windowed estimator's CasADi model: the unknowns, the node columns, the whitened step, WindowedData.
+
+The unknowns theta (PARAMS, N_THETA, SLICES), the per-epoch columns each node carries
+(NODE), the slave's sensor errors predicted by theta, Kutta's third-order step of the
+error ODE whitened by the step's noise (step_function) with its residual-only and
+normal-equation forms, and the arrays they read (:class:`WindowedData`, made by
+aligner.estimators.windowed.data.prepare). Design: docs/methods/windowed.md.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ...core.rotations import expm_neg_skew_sx
+from ...generated import bias_solve_casadi as gen
+
+#: unknowns, in order: name, axes, unit
+#: (the axis matrices M_a, M_g: their six symmetric entries in aligner.records.segments.SYM_ORDER,
+#: xx, yy, zz, xy, xz, yz, dimensionless; docs/sensor-model.md)
+PARAMS = (("b_a", 3, "m/s^2"), ("b_g", 3, "rad/s"), ("mu", 3, "rad"), ("r", 3, "m"), ("tau", 1, "s"),
+          ("M_a", 6, "1"), ("M_g", 6, "1"))
+#: the axis-matrix entries' name suffixes, in SYM_ORDER
+SYM_NAMES = ("xx", "yy", "zz", "xy", "xz", "yz")
+PARAM_NAMES = tuple(f"{p}_{a}" for p, n, _ in PARAMS
+                    for a in ("xyz" if n == 3 else SYM_NAMES if n == 6 else [""]))
+PARAM_NAMES = tuple(n.rstrip("_") for n in PARAM_NAMES)
+N_THETA = 25
+SLICES = {"b_a": slice(0, 3), "b_g": slice(3, 6), "mu": slice(6, 9), "r": slice(9, 12), "tau": slice(12, 13),
+          "M_a": slice(13, 19), "M_g": slice(19, 25)}
+
+#: per-epoch data columns fed to the CasADi step (order matters: data.prepare lays them out)
+NODE = (("rpy", 3), ("v", 3), ("lat", 1), ("h", 1), ("fs", 3), ("eps", 3), ("dv", 3), ("dp", 3),
+        ("wm", 3), ("wm1", 3), ("wm2", 3), ("fm", 3), ("fm1", 3), ("fm2", 3))
+NODE_SIZE = sum(n for _, n in NODE)
+
+
+# ------------------------------------------------------------------------ CasADi model
+def _split(col):
+    out, i = {}, 0
+    for name, n in NODE:
+        out[name] = col[i:i + n]
+        i += n
+    return out
+
+
+def _sym(v):
+    """The symmetric 3x3 (CasADi) of six SYM_ORDER entries xx, yy, zz, xy, xz, yz."""
+    return ca.vertcat(ca.horzcat(v[0], v[3], v[4]), ca.horzcat(v[3], v[1], v[5]), ca.horzcat(v[4], v[5], v[2]))
+
+
+def _sensor_errors(theta, d, axis_matrices: bool = False):
+    """(dw, df): the slave's sensor error in slave axes predicted by theta at a node: the
+    slave's measurement minus what an ideal slave (aligned with the master, at the
+    master's position, on time) would read,
+
+        df = (I + M_a) C_sb f_seen + b_a - f,   dw = (I + M_g) C_sb w_seen + b_g - w
+
+    (docs/sensor-model.md section 1). axis_matrices False: M_a = M_g = 0 and they are not
+    in the expression at all (the graph, and so the numbers, of the model without them)."""
+    b_a, b_g, mu, r, tau = (theta[SLICES[k]] for k in ("b_a", "b_g", "mu", "r", "tau"))
+    c_sb = expm_neg_skew_sx(mu)
+    wm, fm = d["wm"], d["fm"]
+    lever = ca.cross(d["wm1"], r) + ca.cross(wm, ca.cross(wm, r)) \
+        - tau * (ca.cross(d["wm2"], r) + ca.cross(d["wm1"], ca.cross(wm, r)) + ca.cross(wm, ca.cross(d["wm1"], r)))
+    f_seen = fm - d["fm1"] * tau + 0.5 * d["fm2"] * tau ** 2 + lever
+    w_seen = wm - d["wm1"] * tau + 0.5 * d["wm2"] * tau ** 2
+    f_sb, w_sb = ca.mtimes(c_sb, f_seen), ca.mtimes(c_sb, w_seen)
+    if axis_matrices:
+        f_sb = f_sb + ca.mtimes(_sym(theta[SLICES["M_a"]]), f_sb)
+        w_sb = w_sb + ca.mtimes(_sym(theta[SLICES["M_g"]]), w_sb)
+    df = f_sb + b_a - fm
+    dw = w_sb + b_g - wm
+    return dw, df
+
+
+@functools.lru_cache(maxsize=None)
+def _rate_function() -> ca.Function:
+    """rates(node[NODE_SIZE], dw[3], df[3]) -> x' (6): eps' rad/s, dv' m/s^2.
+
+    The generated residual r(eps', dv') is affine in the rates: r = A x' + r(0), with A =
+    blockdiag(J(eps), I), so x' = -A^-1 r(0)."""
+    node = ca.SX.sym("node", NODE_SIZE)
+    dw, df = ca.SX.sym("dw", 3), ca.SX.sym("df", 3)
+    xdot = ca.SX.sym("xdot", 6)
+    d = _split(node)
+    res = gen.bias_residual_nonlinear(d["rpy"], d["v"], d["lat"], d["h"], d["fs"], d["eps"], d["dv"],
+                                      d["dp"], xdot[:3], xdot[3:], dw, df)
+    res = ca.vertcat(*[res[i] for i in range(6)]) if not isinstance(res, (ca.SX,)) else res
+    zero = ca.substitute(res, xdot, ca.DM.zeros(6))
+    a_g = ca.jacobian(res[:3], xdot[:3])
+    eps_dot = -ca.solve(a_g, zero[:3])
+    dv_dot = -zero[3:]
+    return ca.Function("error_rates", [node, dw, df], [ca.vertcat(eps_dot, dv_dot)])
+
+
+@functools.lru_cache(maxsize=None)
+def step_function(active: tuple) -> ca.Function:
+    """step(theta[N_THETA], a[NODE_SIZE], m[NODE_SIZE], b[NODE_SIZE], wsqrt[6x6], dt) ->
+    (r (6) whitened residual, J (6 x p) = d pred / d theta[active] whitened).
+
+    Kutta's third-order step of the error ODE from the measured x_a (eps, dv of node a,
+    epoch k) over [t_k, t_k+1], with the master data, slave f and dp of node a, the
+    midpoint node m and node b (epoch k+1); each stage's state replaces the node's
+    eps, dv. Its weights (1, 4, 1)/6 are Simpson's rule, exact for cubic forcing."""
+    rates = _rate_function()
+    theta = ca.SX.sym("theta", N_THETA)
+    a, m, b = ca.SX.sym("a", NODE_SIZE), ca.SX.sym("m", NODE_SIZE), ca.SX.sym("b", NODE_SIZE)
+    wsqrt = ca.SX.sym("wsqrt", 6, 6)
+    dt = ca.SX.sym("dt")
+    da, dm, db = _split(a), _split(m), _split(b)
+    x_a = ca.vertcat(da["eps"], da["dv"])
+    x_b = ca.vertcat(db["eps"], db["dv"])
+    off = {name: sum(s for _, s in NODE[:j]) for j, (name, _) in enumerate(NODE)}
+
+    def with_state(node, x):
+        return ca.vertcat(node[:off["eps"]], x, node[off["dp"]:])
+
+    am = any(active[SLICES["M_a"].start:])     # the axis matrices in the graph only when estimated
+    k1 = rates(a, *_sensor_errors(theta, da, am))
+    k2 = rates(with_state(m, x_a + 0.5 * dt * k1), *_sensor_errors(theta, dm, am))
+    k3 = rates(with_state(b, x_a + dt * (2 * k2 - k1)), *_sensor_errors(theta, db, am))
+    x_pred = x_a + dt / 6.0 * (k1 + 4 * k2 + k3)
+    r = ca.mtimes(wsqrt, x_b - x_pred)
+    idx = [i for i, on in enumerate(active) if on]
+    jac = -ca.jacobian(r, ca.vertcat(*[theta[i] for i in idx]))
+    return ca.Function("windowed_step", [theta, a, m, b, wsqrt, dt], [r, jac])
+
+
+@functools.lru_cache(maxsize=None)
+def residual_function(active: tuple) -> ca.Function:
+    """residual(theta, a, m, b, wsqrt, dt) -> r (6): the step's whitened residual alone
+    (the noise estimate and the consistency check need no Jacobian: a fraction of the
+    step function's cost)."""
+    step = step_function(active)
+    ins = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
+    r, _ = step(*ins)
+    return ca.Function("windowed_residual", ins, [r])
+
+
+@functools.lru_cache(maxsize=None)
+def normal_function(active: tuple) -> ca.Function:
+    """normal(theta, a, m, b, wsqrt, dt) -> (J^T J (p x p), J^T r (p), r^T r) of one step."""
+    step = step_function(active)
+    ins = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
+    r, j = step(*ins)
+    return ca.Function("windowed_normal", ins, [ca.mtimes(j.T, j), ca.mtimes(j.T, r), ca.dot(r, r)])
+
+
+@dataclass
+class WindowedData:
+    """Everything the estimator reads, on common epochs t_s (N,), s.
+
+    nodes: (N, NODE_SIZE) the per-epoch columns of NODE (master attitude rad, NED
+    velocity m/s, lat rad, h m, slave f instant m/s^2, eps rad, dv m/s, dp, master body
+    w, w', w'' rad/s.., f, f', f'' m/s^2..); mids: (N-1, NODE_SIZE) the same at the step
+    midpoints; wsqrt: (N-1, 6, 6) the whitening of each
+    step; dt_s: (N-1,) steps, s (each its own: jitter, bridged drop-outs). noise: (N_a, N_g)
+    densities used. c_bn_start: (N-1, 3, 3) C_b^n at the start of each step (set_noise
+    resolves the noise in body axes with it). step_variance: (N-1,) the variance of each
+    step's noise over that of a step of measured samples (1, or more for a step that
+    integrates a bridged sample: :func:`aligner.records.gaps.bridged_step_variance`); None = all 1.
+    """
+
+    t_s: np.ndarray
+    nodes: np.ndarray
+    mids: np.ndarray
+    wsqrt: np.ndarray
+    dt_s: np.ndarray
+    n_acc: np.ndarray
+    n_gyro: np.ndarray
+    noise_source: str
+    c_bn_start: np.ndarray
+    step_variance: np.ndarray | None = None
+
+    def casadi_inputs(self, k0: int, k1: int) -> tuple:
+        """(a, m, b, w, dt): the CasADi map inputs of steps k0..k1-1 (nodes k0.., midpoints,
+        nodes k0+1.., the whitening stacked [W_k0 W_k0+1 ...], the steps) as numpy arrays."""
+        n = k1 - k0
+        return (self.nodes[k0:k1].T, self.mids[k0:k1].T, self.nodes[k0 + 1:k1 + 1].T,
+                self.wsqrt[k0:k1].transpose(1, 0, 2).reshape(6, 6 * n), self.dt_s[k0:k1][None, :])
+
+    def wsqrt_columns(self) -> np.ndarray:
+        """(N-1, 6, 6) each step's whitening transposed, C-contiguous: the column-major
+        6x6 the compiled loops read in place. Follows wsqrt by identity (set_noise
+        replaces wsqrt; it is never changed in place once evaluated)."""
+        cache = self.__dict__.get("_wsqrt_t")
+        if cache is None or cache[0] is not self.wsqrt:
+            cache = (self.wsqrt, np.ascontiguousarray(np.swapaxes(self.wsqrt, 1, 2)))
+            self.__dict__["_wsqrt_t"] = cache
+        return cache[1]
+
+    def step_weight(self) -> np.ndarray:
+        """(N-1,) dt_k times the step's variance factor: Q_k = N^2 dt_k v_k, s."""
+        return self.dt_s if self.step_variance is None else self.dt_s * self.step_variance

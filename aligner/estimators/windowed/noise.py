@@ -1,0 +1,170 @@
+"""The windowed estimator's noise: whitening, densities from the record, the residuals' consistency.
+
+set_noise whitens the steps by the slave's noise densities; estimate_noise reads them
+from the step residuals (robust block sums), converged_noise iterates fit and noise;
+block_consistency is the fit's consistency entry (its residuals against the noise).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ...core.samples import is_uniform
+from ...diagnostics.consistency import (
+    MAD_EFFICIENCY,
+    check,
+    fitted_residual_blocks_statistic,
+    residual_blocks_statistic,
+)
+from ...diagnostics.metrics import robust_std
+from .model import N_THETA, WindowedData
+from .solve import evaluate_steps, gauss_newton, step_residuals
+
+
+def set_noise(data: WindowedData, n_acc, n_gyro) -> None:
+    """Whitening Q_k^(-1/2) = (dt_k v_k)^(-1/2) blockdiag(diag(1/N_g) C_k^T, diag(1/N_a) C_k^T),
+    dt_k the step's own length and v_k its variance factor (WindowedData.step_variance:
+    a step that integrates a bridged sample weighs less)."""
+    n_acc = np.broadcast_to(np.asarray(n_acc, dtype=float), (3,)).copy()
+    n_gyro = np.broadcast_to(np.asarray(n_gyro, dtype=float), (3,)).copy()
+    ct = np.swapaxes(data.c_bn_start, 1, 2)
+    w = np.zeros((len(data.dt_s), 6, 6))
+    s = 1.0 / np.sqrt(data.step_weight())[:, None, None]
+    w[:, :3, :3] = ct / n_gyro[None, :, None] * s
+    w[:, 3:, 3:] = ct / n_acc[None, :, None] * s
+    data.wsqrt = w
+    data.n_acc, data.n_gyro = n_acc, n_gyro
+
+
+#: steps summed per block of the noise estimate and of the consistency check
+NOISE_BLOCK = 20
+#: relative change of every noise density below which fit and noise have converged
+NOISE_TOLERANCE = 0.01
+#: at most this many fit / noise rounds (each a batch Gauss-Newton solve)
+NOISE_ROUNDS = 6
+
+
+def estimate_noise(data: WindowedData, block: int = NOISE_BLOCK, theta=None, active=None):
+    """Noise densities (N_a, N_g) (3,) each from the record: the unweighted step residuals
+    (resolved in body axes with the master attitude) at theta (N_THETA,) with the unknowns in
+    `active`, summed over blocks of `block` steps (the long-run variance, which is what
+    the bias estimate feels: with "instant" samples the INS's cubic sample model
+    correlates neighbouring steps, and single steps would read N low by ~sqrt(0.59)),
+    N^2 = var(block sum / sqrt(block duration)), per axis. The variance is robust: the median
+    absolute deviation of the block sums about their median, over 0.6745 (outliers and a
+    few bad blocks do not inflate it). Each block's duration is the sum of its own steps
+    (times their variance factors, WindowedData.step_variance). theta None: at theta = 0 with the biases removed
+    by a straight-line fit per axis (the start, before any fit)."""
+    saved = data.wsqrt
+    ct = np.swapaxes(data.c_bn_start, 1, 2)
+    data.wsqrt = np.zeros((len(data.dt_s), 6, 6))
+    data.wsqrt[:, :3, :3] = ct
+    data.wsqrt[:, 3:, 3:] = ct
+    if theta is None:
+        act = np.zeros(N_THETA, bool)
+        act[:6] = True
+        th = np.zeros(N_THETA)
+    else:
+        act, th = np.asarray(active, dtype=bool), np.asarray(theta, dtype=float)
+    try:
+        r = step_residuals(data, th, active=act)
+    finally:
+        data.wsqrt = saved
+    nb = len(r) // block
+    if nb < 4:
+        raise ValueError("record too short to estimate the noise; give the noise densities or a grade")
+    # each block sum over the root of its own duration (times the steps' variance
+    # factors: bridged samples), so that every block has variance N^2
+    # factors: bridged samples), so that every block has variance N^2 (on a uniform grid
+    # the same as the common block duration, block x mean step, which is kept there)
+    uniform = data.step_variance is None and is_uniform(data.t_s)
+    sums = r[:nb * block].reshape(nb, block, 6).sum(axis=1)
+    if not uniform:
+        duration = data.step_weight()[:nb * block].reshape(nb, block).sum(axis=1)
+        sums = sums / np.sqrt(duration)[:, None]
+    if theta is None:
+        tb = np.arange(nb, dtype=float)
+        sums = sums - np.stack([np.polyval(np.polyfit(tb, sums[:, j], 1), tb) for j in range(6)], axis=1)
+    out = robust_std(sums)
+    if uniform:
+        out = out / math.sqrt(block * float(np.mean(data.dt_s)))
+    return out[3:], out[:3]
+
+
+def converged_noise(data: WindowedData, active, max_iter: int = 8):
+    """Fit and noise iterated until both are stable: a batch Gauss-Newton fit with the
+    current noise, the noise re-estimated from the residuals at that fit
+    (:func:`estimate_noise`), until no density moves by more than NOISE_TOLERANCE
+    (at most NOISE_ROUNDS rounds). The unmodelled part of the residuals at theta = 0
+    (a mounting misalignment times the specific force, a lever arm) is then fitted, not
+    taken for noise. Sets data's noise; returns (theta (N_THETA,), rounds)."""
+    theta = None
+    for rounds in range(1, NOISE_ROUNDS + 1):
+        theta, _, _ = gauss_newton(data, active, theta0=theta, max_iter=max_iter)
+        na, ng = estimate_noise(data, theta=theta, active=active)
+        change = max(float(np.max(np.abs(na / data.n_acc - 1))), float(np.max(np.abs(ng / data.n_gyro - 1))))
+        set_noise(data, na, ng)
+        if change <= NOISE_TOLERANCE:
+            break
+    return theta, rounds
+
+
+def block_jacobian(data: WindowedData, theta, active, chunk_steps: int = 2000) -> np.ndarray:
+    """J (n, 6, p): the whitened step Jacobian of the active unknowns at theta over the
+    whole window (evaluate_steps in chunks), for the consistency statistic."""
+    act = np.asarray(active, dtype=bool)
+    n = len(data.dt_s)
+    out = np.empty((n, 6, int(act.sum())))
+    for s0 in range(0, n, chunk_steps):
+        s1 = min(s0 + chunk_steps, n)
+        out[s0:s1] = evaluate_steps(data, theta, s0, s1, act)[1][:, :, act]
+    return out
+
+
+def block_consistency(r_all: np.ndarray, n_unknowns: int, noise_source: str, estimated: bool,
+                      weights=None, fit=None) -> dict:
+    """The consistency entry (aligner.diagnostics.consistency) of a windowed fit from the whitened
+    step residuals r_all (n, 6) at the solution. Noise given: their level, summed over
+    blocks of NOISE_BLOCK steps (the INS's sample model correlates neighbouring
+    steps: a single step's whitened residual has variance ~0.6, a block sum's the long-run
+    variance the densities describe), sum of squares / block over (blocks x 6 - unknowns).
+    weights: (n,) the steps' Q scale dt_k v_k (WindowedData.step_weight) when they differ:
+    the block sum is then of the unwhitened increments, sum sqrt(w_k) r_k, over the root
+    of the block's total sum w_k (its real duration), a unit-variance number again; None
+    = equal steps (the same number as equal weights, up to rounding).
+    Noise estimated from the record: whiteness over the record; fit = (data, theta,
+    active, pinv) of the solution: the fit's own share of the block sums taken out
+    exactly (aligner.diagnostics.consistency.fitted_residual_blocks_statistic: an axis matrix or a
+    misalignment seen through a maneuver faster than a block takes out less than one
+    degree of freedom each; counted as one, 5 of 40 clean S-turn records were flagged),
+    else one degree of freedom per unknown (residual_blocks_statistic)."""
+    what = f"the noise densities ({noise_source})"
+    if estimated:
+        if fit is not None:
+            data, theta, active, pinv = fit
+            stat, dof = fitted_residual_blocks_statistic(r_all, block_jacobian(data, theta, active), pinv)
+        else:
+            stat, dof = residual_blocks_statistic(r_all, n_unknowns)
+        # the densities are MADs of the record's own 20-step block sums (estimate_noise)
+        dof_noise = MAD_EFFICIENCY * 6 * (len(r_all) // NOISE_BLOCK)
+        return check(stat, dof, "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY, dof_noise=dof_noise)
+    nb = len(r_all) // NOISE_BLOCK
+    if weights is None:
+        sums = r_all[:nb * NOISE_BLOCK].reshape(nb, NOISE_BLOCK, -1).sum(axis=1)
+        norm = NOISE_BLOCK
+    else:
+        w = np.asarray(weights, dtype=float)[:nb * NOISE_BLOCK].reshape(nb, NOISE_BLOCK)
+        sums = (r_all[:nb * NOISE_BLOCK].reshape(nb, NOISE_BLOCK, -1) * np.sqrt(w)[:, :, None]).sum(axis=1)
+        sums = sums / np.sqrt(w.sum(axis=1))[:, None]
+        norm = 1
+    dof = sums.size - n_unknowns
+    stat = float(np.sum(sums * sums) / norm / max(dof, 1))
+    return check(stat, dof, "residual_chi2_per_dof", what, RESIDUAL_REMEDY)
+
+
+#: what to change when a regression's residuals disagree with its noise (windowed, imu)
+RESIDUAL_REMEDY = (
+    "give the slave's noise densities (vrw_mps_rts, arw_rad_rts) or its grade as settings, or leave them out to "
+    "have them estimated; a model error (an unestimated misalignment, lever arm or time offset: "
+    "--estimate-misalignment and the like), or biases that are not constant, also show here")

@@ -1,0 +1,189 @@
+"""The windowed estimator's growing and sliding windows over the normal equations, and their update epochs.
+
+GrowingWindow takes in the steps as they arrive (running normal equations,
+re-linearised only when the estimate moves: aligner.estimators.windowed.solve,
+RELINEARISE_SIGMA), SlidingWindow keeps the last window_steps steps; update_ends gives
+the epochs at which they estimate.
+"""
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from ...core.samples import is_uniform
+from .model import N_THETA, WindowedData
+from .solve import Chunk, chunk, evaluate_steps, gauss_newton, moved, solve, span
+
+
+def _rechunk(data, theta, chunks, active):
+    """The chunks re-linearised at theta with one CasADi call over their whole span
+    (per-step Jacobians summed per chunk in numpy), not one call per chunk."""
+    k0, k1 = chunks[0].k0, chunks[-1].k1
+    r, j = evaluate_steps(data, theta, k0, k1, active)
+    starts = np.array([c.k0 - k0 for c in chunks])
+    h = np.add.reduceat(np.einsum("nia,nib->nab", j, j), starts, axis=0)
+    g = np.add.reduceat(np.einsum("nia,ni->na", j, r), starts, axis=0)
+    rtr = np.add.reduceat(np.sum(r * r, axis=1), starts)
+    th = np.asarray(theta, dtype=float).copy()
+    return [Chunk(c.k0, c.k1, th, h[i], g[i], float(rtr[i])) for i, c in enumerate(chunks)]
+
+
+class GrowingWindow:
+    """The estimate as data arrives: feed epochs with update(k_end); warm-started.
+
+    Each update linearises only the new steps at the current estimate and adds them to
+    running sums of the normal equations (cost O(new steps) + O(p^3), independent of the
+    window's length); the window is re-linearised as a whole (one pass, O(window)) only
+    when the estimate has moved by more than RELINEARISE_SIGMA of its sigma from a
+    linearisation point, which happens O(log T) times."""
+
+    def __init__(self, data: WindowedData, active):
+        self.data = data
+        self.active = np.asarray(active, dtype=bool)
+        self.h = np.zeros((N_THETA, N_THETA))
+        self.rhs = np.zeros(N_THETA)
+        self.lin_lo = np.full(N_THETA, np.inf)
+        self.lin_hi = np.full(N_THETA, -np.inf)
+        self.theta = np.zeros(N_THETA)
+        self.k = 0
+        self.obs = None
+        self.relinearisations = 0
+
+    def _add(self, k0, k1):
+        c = chunk(self.data, self.theta, k0, k1, self.active)
+        self.h += c.h
+        self.rhs += c.g + c.h @ c.theta_lin
+        self.lin_lo = np.minimum(self.lin_lo, c.theta_lin)
+        self.lin_hi = np.maximum(self.lin_hi, c.theta_lin)
+
+    def update(self, k_end: int):
+        """Take in the steps up to epoch k_end; returns theta (N_THETA,)."""
+        k_end = min(int(k_end), len(self.data.dt_s))
+        if k_end > self.k:
+            self._add(self.k, k_end)
+            self.k = k_end
+        self.theta, self.obs = solve(self.h, self.rhs, self.active)
+        self._relinearise_if_moved()
+        return self.theta
+
+    def _relinearise_if_moved(self) -> None:
+        """When theta has left the span the normal equations were linearised over, rebuild
+        them at the current theta from all epochs taken in so far, and re-solve."""
+        if not moved(self.lin_lo, self.lin_hi, self.theta, self.obs, self.active):
+            return
+        self.relinearisations += 1
+        self.h[:], self.rhs[:] = 0.0, 0.0
+        self.lin_lo, self.lin_hi = np.full(N_THETA, np.inf), np.full(N_THETA, -np.inf)
+        for s in range(0, self.k, 2000):
+            self._add(s, min(s + 2000, self.k))
+        self.theta, self.obs = solve(self.h, self.rhs, self.active)
+
+    def update_many(self, k_ends, linearise_steps: int = 100):
+        """update() at every epoch of k_ends (increasing), linearising in blocks of at
+        least linearise_steps steps: one CasADi call per block, then a solve at each
+        k_end from cumulative sums of the block's per-step normal equations (all of a
+        block's steps linearised at the estimate at its start). Returns a list of
+        (theta (N_THETA,), Observability), one per k_end."""
+        out = []
+        ks = [min(int(k), len(self.data.dt_s)) for k in k_ends]
+        i = 0
+        while i < len(ks):
+            start = self.k
+            j = i
+            while j < len(ks) and ks[j] - start < linearise_steps:
+                j += 1
+            j = min(j, len(ks) - 1)
+            end = ks[j]
+            if end <= start:
+                self.theta, self.obs = solve(self.h, self.rhs, self.active)
+                out.extend([(self.theta.copy(), self.obs)] * (j - i + 1))
+                i = j + 1
+                continue
+            theta_lin = self.theta.copy()
+            r, jac = evaluate_steps(self.data, theta_lin, start, end, self.active)
+            hk = np.cumsum(np.einsum("nia,nib->nab", jac, jac), axis=0)
+            gk = np.cumsum(np.einsum("nia,ni->na", jac, r), axis=0)
+            for k in ks[i:j + 1]:
+                m = k - start - 1
+                h = self.h + hk[m] if m >= 0 else self.h
+                rhs = self.rhs + (gk[m] + hk[m] @ theta_lin if m >= 0 else 0.0)
+                th, obs = solve(h, rhs, self.active)
+                out.append((th, obs))
+            self.h = self.h + hk[-1]
+            self.rhs = self.rhs + gk[-1] + hk[-1] @ theta_lin
+            self.lin_lo = np.minimum(self.lin_lo, theta_lin)
+            self.lin_hi = np.maximum(self.lin_hi, theta_lin)
+            self.k = end
+            self.theta, self.obs = out[-1]
+            self._relinearise_if_moved()
+            i = j + 1
+        return out
+
+    def finish(self, max_iter=8):
+        """A full Gauss-Newton pass over everything taken in; returns theta."""
+        self.theta, self.obs, chunks = gauss_newton(self.data, self.active, 0, self.k, self.theta, max_iter)
+        self.h = sum(c.h for c in chunks)
+        self.rhs = sum(c.g + c.h @ c.theta_lin for c in chunks)
+        self.lin_lo, self.lin_hi = span(c.theta_lin for c in chunks)
+        return self.theta
+
+
+class SlidingWindow:
+    """The estimate over the last window_steps steps only (bounded cost and memory).
+
+    Chunks older than the window are dropped (the window is chunk-aligned: it spans
+    between window_steps and window_steps + the last update's steps). Running sums,
+    recomputed from the kept chunks every 256 updates against rounding drift."""
+
+    def __init__(self, data: WindowedData, active, window_steps: int):
+        self.data = data
+        self.active = np.asarray(active, dtype=bool)
+        self.window_steps = int(window_steps)
+        self.chunks: deque[Chunk] = deque()
+        self.h = np.zeros((N_THETA, N_THETA))
+        self.rhs = np.zeros(N_THETA)
+        self.theta = np.zeros(N_THETA)
+        self.k = 0
+        self.obs = None
+        self.n_updates = 0
+
+    def _resum(self):
+        self.h = sum((c.h for c in self.chunks), np.zeros((N_THETA, N_THETA)))
+        self.rhs = sum((c.g + c.h @ c.theta_lin for c in self.chunks), np.zeros(N_THETA))
+
+    def update(self, k_end: int):
+        k_end = min(int(k_end), len(self.data.dt_s))
+        if k_end > self.k:
+            c = chunk(self.data, self.theta, self.k, k_end, self.active)
+            self.chunks.append(c)
+            self.h += c.h
+            self.rhs += c.g + c.h @ c.theta_lin
+            self.k = k_end
+        while len(self.chunks) > 1 and self.chunks[1].k0 <= self.k - self.window_steps:
+            c = self.chunks.popleft()
+            self.h -= c.h
+            self.rhs -= c.g + c.h @ c.theta_lin
+        self.n_updates += 1
+        if self.n_updates % 256 == 0:
+            self._resum()
+        self.theta, self.obs = solve(self.h, self.rhs, self.active)
+        if moved(*span(c.theta_lin for c in self.chunks), self.theta, self.obs, self.active):
+            self.chunks = deque(_rechunk(self.data, self.theta, list(self.chunks), self.active))
+            self._resum()
+            self.theta, self.obs = solve(self.h, self.rhs, self.active)
+        return self.theta
+
+
+def update_ends(t_s, interval_s: float, per: int) -> list:
+    """The step counts k (epoch indices, increasing, the last = N-1) at which a growing or
+    sliding window gives an estimate: every `per` steps on a uniform grid, and on a grid
+    that is not (jitter, bridged drop-outs) the first epoch at or after each multiple of
+    interval_s from the start."""
+    t = np.asarray(t_s, dtype=float)
+    n_steps = len(t) - 1
+    if is_uniform(t):
+        return list(range(per, n_steps, per)) + [n_steps]
+    marks = t[0] + interval_s * np.arange(1, int((t[-1] - t[0]) / interval_s) + 1)
+    ks = np.unique(np.clip(np.searchsorted(t, marks - 1e-9 * interval_s, side="left"), 1, n_steps))
+    return [int(k) for k in ks if k < n_steps] + [n_steps]

@@ -1,0 +1,172 @@
+"""The CasADi JIT: CasADi Functions compiled to C with step loops into a cached shared library.
+
+compile_functions(fns, name) generates the C of the Functions (casadi.CodeGenerator),
+appends a C loop per Function that evaluates it over steps k0..k1-1 reading numpy arrays
+in place (LOOP_MACRO), and compiles it with aligner.runtime.c_backend's compiler() ($CC
+or gcc) into its cache_dir()/casadi-VERSION, keyed by the hash of the source, the
+compiler and its flags (once per machine; concurrent processes never see half a
+library). It returns the compiled Functions (casadi.external) and their loops
+(:class:`StepLoop`), or the Functions themselves and None when there is no compiler or
+ALIGNER_NO_JIT is set (then CasADi's virtual machine runs them).
+
+A step Function's inputs are (theta, node a, midpoint, node b, 6x6 whitening, dt): the
+loop feeds step k node k, midpoint k, node k+1, the k-th whitening and dt (aligner's
+windowed estimator: aligner.estimators.windowed.model).
+"""
+from __future__ import annotations
+
+from typing import Protocol
+
+import casadi as ca
+import numpy as np
+
+from .c_backend import cache_dir, compiler
+
+#: C loops appended to the generated source: evaluate one of the generated functions over
+#: the steps k0..k1-1 reading the numpy arrays in place (row k of nodes / mids is node k's
+#: column; wsqrt_columns()[k] the whitening's column-major 6x6), writing each step's
+#: outputs one after the other or, with reduce, summing them in step order (as CasADi's
+#: map with reduced outputs does). No conversion to casadi.DM, which costs ~60 ns a number
+#: (~10 us a step, 2-4x the compiled step itself). loop_source instantiates it per Function.
+LOOP_MACRO = r"""
+#include <stdlib.h>
+#define ALIGNER_LOOP(NAME) \
+CASADI_SYMBOL_EXPORT int NAME##_loop(const casadi_real* theta, const casadi_real* nodes, \
+    const casadi_real* mids, const casadi_real* wt, const casadi_real* dt, long long n_node, \
+    long long k0, long long k1, long long n_out, const long long* size_out, casadi_real** out, \
+    int reduce) { \
+  casadi_int sz_arg, sz_res, sz_iw, sz_w; \
+  long long k, i, j, total = 0, off; \
+  int ret = 0; \
+  NAME##_work(&sz_arg, &sz_res, &sz_iw, &sz_w); \
+  for (i = 0; i < n_out; ++i) total += size_out[i]; \
+  const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 6 ? sz_arg : 6)); \
+  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > n_out ? sz_res : n_out)); \
+  casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1)); \
+  casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1)); \
+  casadi_real* tmp = malloc(sizeof(casadi_real) * (total > 0 ? total : 1)); \
+  if (!arg || !res || !iw || !w || !tmp) { ret = 2; goto done; } \
+  if (reduce) for (i = 0; i < n_out; ++i) for (j = 0; j < size_out[i]; ++j) out[i][j] = 0; \
+  for (k = k0; k < k1; ++k) { \
+    arg[0] = theta; arg[1] = nodes + k * n_node; arg[2] = mids + k * n_node; \
+    arg[3] = nodes + (k + 1) * n_node; arg[4] = wt + 36 * k; arg[5] = dt + k; \
+    for (i = 0, off = 0; i < n_out; off += size_out[i], ++i) \
+      res[i] = reduce ? tmp + off : out[i] + size_out[i] * (k - k0); \
+    if (NAME(arg, res, iw, w, 0)) { ret = 1; break; } \
+    if (reduce) for (i = 0, off = 0; i < n_out; off += size_out[i], ++i) \
+      for (j = 0; j < size_out[i]; ++j) out[i][j] += tmp[off + j]; \
+  } \
+done: \
+  free(arg); free(res); free(iw); free(w); free(tmp); \
+  return ret; \
+}
+"""
+
+#: the JIT's compiler flags (the same as before it took $CC: -O1 keeps gcc's arithmetic)
+JIT_FLAGS = ("-O1", "-fPIC", "-shared")
+
+
+def loop_source(names) -> str:
+    """The C appended to the generated source: LOOP_MACRO and one NAME_loop per Function name."""
+    return LOOP_MACRO + "".join(f"ALIGNER_LOOP({name})\n" for name in names)
+
+
+class StepData(Protocol):
+    """What a step loop reads: nodes (N, n) and mids (N-1, n) C-contiguous float64 rows,
+    dt_s (N-1,) s, and wsqrt_columns() (N-1, 6, 6) each step's whitening, column-major."""
+
+    nodes: np.ndarray
+    mids: np.ndarray
+    dt_s: np.ndarray
+
+    def wsqrt_columns(self) -> np.ndarray: ...
+
+
+class StepLoop:
+    """One generated function evaluated over steps by its C loop (see LOOP_MACRO)."""
+
+    def __init__(self, lib, fn: ca.Function):
+        import ctypes
+
+        self.fn = getattr(lib, fn.name() + "_loop")
+        p = ctypes.c_void_p
+        self.fn.argtypes = [p, p, p, p, p, ctypes.c_longlong, ctypes.c_longlong, ctypes.c_longlong,
+                            ctypes.c_longlong, p, p, ctypes.c_int]
+        self.fn.restype = ctypes.c_int
+        self.name = fn.name()
+        self.sizes = [int(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self.shapes = [fn.size_out(i) for i in range(fn.n_out())]
+        self._sizes = (ctypes.c_longlong * len(self.sizes))(*self.sizes)
+        self._ptrs = ctypes.c_void_p * len(self.sizes)
+
+    def __call__(self, data: StepData, theta, k0: int, k1: int, reduce: bool):
+        """The outputs over steps k0..k1-1: per step, (k1-k0, *column-major shape) arrays
+        (an output of shape (r, c) comes as (n, c, r)), or summed, (shape) arrays."""
+        theta = np.ascontiguousarray(theta, dtype=float)
+        # prepare's arrays are C-contiguous float64 already (no copy then)
+        nodes, mids, dt = (np.ascontiguousarray(x, dtype=float) for x in (data.nodes, data.mids, data.dt_s))
+        wt = data.wsqrt_columns()
+        n = k1 - k0
+        if reduce:
+            outs = [np.zeros(s) for s in self.sizes]
+        else:
+            outs = [np.empty((n, s)) for s in self.sizes]
+        ptrs = self._ptrs(*[o.ctypes.data for o in outs])
+        rc = self.fn(theta.ctypes.data, nodes.ctypes.data, mids.ctypes.data, wt.ctypes.data, dt.ctypes.data,
+                     nodes.shape[1], k0, k1, len(outs), self._sizes, ptrs, int(reduce))
+        if rc:
+            raise RuntimeError(f"the compiled CasADi function {self.name} failed (code {rc})")
+        if reduce:
+            return [o.reshape(c, r).T if r * c == o.size else o for o, (r, c) in zip(outs, self.shapes)]
+        return [o.reshape(n, c, r) for o, (r, c) in zip(outs, self.shapes)]
+
+
+def compile_functions(fns: tuple, name: str) -> tuple:
+    """(compiled, loops): the CasADi Functions fns (SX, each a step function, see the
+    module docstring) compiled to C in one library, cache_dir()/casadi-VERSION/NAME_KEY.so
+    ($CC or gcc, JIT_FLAGS; KEY the hash of the generated source, the compiler and its
+    flags, so it is built once per machine), as casadi.external Functions in fns's order,
+    and their C loops (StepLoop, in the same order; None if an output is sparse or the
+    library does not load). No C compiler, ALIGNER_NO_JIT set, or a failed build: (fns,
+    None), CasADi's virtual machine."""
+    import ctypes
+    import hashlib
+    import os
+    import shutil
+    import subprocess
+    import tempfile
+
+    cc = compiler()
+    exe = shutil.which(cc)
+    if os.environ.get("ALIGNER_NO_JIT") or exe is None:
+        return fns, None
+    try:
+        tmp = tempfile.mkdtemp(prefix="aligner-cg-")
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        for fn in fns:
+            cg.add(fn)
+        cg.generate(tmp + os.sep)
+        src = os.path.join(tmp, f"{name}.c")
+        with open(src, "a") as fh:
+            fh.write(loop_source(fn.name() for fn in fns))
+        with open(src, "rb") as fh:
+            key = hashlib.sha256(fh.read() + " ".join((cc,) + JIT_FLAGS).encode()).hexdigest()[:16]
+        cache = os.path.join(cache_dir(), f"casadi-{ca.__version__}")  # type: ignore[attr-defined]  # casadi's stubs omit it
+        os.makedirs(cache, exist_ok=True)
+        lib = os.path.join(cache, f"{name}_{key}.so")
+        if not os.path.exists(lib):
+            part = lib + f".{os.getpid()}.tmp"
+            subprocess.run([exe, *JIT_FLAGS, src, "-o", part], check=True, capture_output=True)
+            os.replace(part, lib)  # atomic: concurrent processes never see half a library
+        shutil.rmtree(tmp, ignore_errors=True)
+        compiled = tuple(ca.external(fn.name(), lib) for fn in fns)
+    except (OSError, subprocess.CalledProcessError, RuntimeError):
+        return fns, None
+    loops = None
+    if all(fn.sparsity_out(i).is_dense() for fn in fns for i in range(fn.n_out())):
+        try:
+            handle = ctypes.CDLL(lib)
+            loops = tuple(StepLoop(handle, fn) for fn in fns)
+        except (OSError, AttributeError):
+            loops = None
+    return compiled, loops

@@ -159,11 +159,12 @@ static void expm4(const double a[16], double e[16])
         }
         norm = row > norm ? row : norm;
     }
+    scale = 1.0;
     while (norm > 0.5 && s < 64) {
         norm *= 0.5;
+        scale *= 0.5;           /* 2^-s, exact */
         s++;
     }
-    scale = ldexp(1.0, -s);
     for (i = 0; i < 16; i++) {
         b[i] = a[i] * scale;
         e[i] = (i % 5 == 0) ? 1.0 : 0.0;
@@ -307,12 +308,13 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
                       const double w0[3], const double f1[3], const double w1[3], const double *fm0,
                       const double *wm0, const double *fm1, const double *wm1, double *x, double *p)
 {
-    double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fd[ND_MAX * N], gr[N * NW], qc[N * N], qd[N * N];
+    double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fd[ND_MAX * N], qc[N * N], qd[N * N];
     double phi[ND_MAX * N], a[ND_MAX * N], fq[ND_MAX * N], fdt[ND_MAX * N], xn[ND_MAX];
     double rpy[3], v[3], f[3], w[3], lat, h, dt, half_dt2;
-    int dyn_of[N], nz[N * NW], nzc[N], noisy[N], in_q[N], wset[N];
-    const int n = kf->n, nd = kf->n_dyn;
-    int i, j, l, di, u, v2, nq, nw;
+    int dyn_of[N];
+    const int n = kf->n, nd = kf->n_dyn, nq = kf->nq, nw = kf->nw;
+    const int *noisy = kf->noisy, *in_q = kf->in_q, *wset = kf->wset;
+    int i, j, l, di, u, v2;
     for (i = 0; i < 3; i++) {
         rpy[i] = m0->rpy_rad[i] + 0.5 * aligner_wrap_pi(m1->rpy_rad[i] - m0->rpy_rad[i]);
         v[i] = 0.5 * (m0->v_ned_mps[i] + m1->v_ned_mps[i]);
@@ -392,34 +394,20 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
             fd[di * n + j] = fj[kf->keep[kf->dyn[di]] * N + kf->keep[j]];
         }
     }
-    for (i = 0; i < n; i++) {
-        for (l = 0; l < NW; l++) {
-            gr[i * NW + l] = gj[kf->keep[i] * NW + l];
-        }
-    }
     /* Qc = G diag(q) G^T: nonzero only on the rows (and columns) G diag(q) drives, the
-     * noisy states nq (the navigation errors, the biases with a random walk, theta') */
-    nq = 0;
-    for (i = 0; i < n; i++) {
-        nzc[i] = 0;
-        for (l = 0; l < NW; l++) {
-            if (gr[i * NW + l] != 0.0 && kf->cfg.q_psd[l] != 0.0) {
-                nz[i * NW + nzc[i]++] = l;
-            }
-        }
-        if (nzc[i]) {
-            noisy[nq++] = i;
-        }
-    }
+     * noisy states (aligner_kf_init: the navigation errors, the biases with a random
+     * walk, theta'), over each one's noise columns */
     for (u = 0; u < nq; u++) {
-        const int r = noisy[u];
+        const int r = kf->noisy[u];
+        const double *gr_r = gj + kf->keep[r] * NW;
         for (v2 = 0; v2 <= u; v2++) {
-            const int c = noisy[v2];
+            const int c = kf->noisy[v2];
+            const double *gr_c = gj + kf->keep[c] * NW;
             double sq = 0.0;
             int c2;
-            for (c2 = 0; c2 < nzc[r]; c2++) {
-                l = nz[r * NW + c2];
-                sq += gr[r * NW + l] * kf->cfg.q_psd[l] * gr[c * NW + l];
+            for (c2 = 0; c2 < kf->nzc[r]; c2++) {
+                l = kf->nz[r * NW + c2];
+                sq += gr_r[l] * kf->cfg.q_psd[l] * gr_c[l];
             }
             qc[r * n + c] = sq;
             qc[c * n + r] = sq;
@@ -460,18 +448,6 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
                 sf += fd[di * n + noisy[u]] * qc[noisy[u] * n + c];
             }
             fq[di * n + c] = sf;
-        }
-    }
-    nw = 0;
-    for (i = 0; i < n; i++) {
-        in_q[i] = 0;
-    }
-    for (u = 0; u < nq; u++) {
-        in_q[noisy[u]] = 1;
-    }
-    for (i = 0; i < n; i++) {
-        if (dyn_of[i] >= 0 || in_q[i]) {
-            wset[nw++] = i;
         }
     }
     half_dt2 = dt * dt / 2;
@@ -892,6 +868,38 @@ static int config_ok(const aligner_kf_config_t *c)
     return ok;
 }
 
+/* The noise's structure in the configuration (what propagate skips): per kept state the
+ * noise columns of G with a nonzero density (G's nonzero pattern, from the generated G
+ * at a generic point: an entry zero there is zero everywhere; the IMU correction only
+ * mixes the columns of one sensor), the noisy states (rows with any), and the set the
+ * discrete Qd can fill (the dynamic and the noisy states). */
+static void noise_structure(aligner_kf_t *kf)
+{
+    double fj[N * N], gj[N * NW];
+    const double rpy[3] = {0.3, 0.2, 0.7}, v[3] = {10.0, -3.0, 1.0}, f[3] = {0.3, -0.2, -9.7};
+    const double w[3] = {0.01, 0.02, -0.03}, one[3] = {1.0, 1.0, 1.0};
+    int i, l, is_dyn;
+    aligner_kalman_jacobians(rpy, v, 0.6, 100.0, f, w, one, one, fj, gj);
+    kf->nq = 0;
+    kf->nw = 0;
+    for (i = 0; i < kf->n; i++) {
+        kf->nzc[i] = 0;
+        for (l = 0; l < NW; l++) {
+            if (gj[kf->keep[i] * NW + l] != 0.0 && kf->cfg.q_psd[l] != 0.0) {
+                kf->nz[i * NW + kf->nzc[i]++] = l;
+            }
+        }
+        kf->in_q[i] = kf->nzc[i] > 0;
+        if (kf->in_q[i]) {
+            kf->noisy[kf->nq++] = i;
+        }
+        is_dyn = kf->keep[i] < BA_ || kf->keep[i] >= THETA_;
+        if (is_dyn || kf->in_q[i]) {
+            kf->wset[kf->nw++] = i;
+        }
+    }
+}
+
 int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const aligner_nav_t *master0)
 {
     double radii[2];
@@ -956,6 +964,7 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
         kf->d[i] = kf->prior[kf->keep[i]];
         kf->x[i] = 0.0;
     }
+    noise_structure(kf);
     kf->m = 3 * cfg->n_measurements;
     for (part = 0; part < cfg->n_measurements; part++) {
         const int kind = cfg->measurements[part];

@@ -129,6 +129,10 @@ typedef struct {
     int n_dyn;                   /* states whose F rows are not zero (eps, dv, dp, the flexure) */
     int dyn[ALIGNER_KF_N];       /* their indices in the reduced state */
     int theta;                   /* the reduced index of theta_x (theta' at theta + 3), or -1 */
+    int nq, nw;                  /* noisy states (rows G diag(q) drives), states Qd can fill */
+    int noisy[ALIGNER_KF_N], in_q[ALIGNER_KF_N], wset[ALIGNER_KF_N]; /* reduced indices; in_q: 0 | 1 */
+    int nzc[ALIGNER_KF_N];       /* per reduced state: its noise columns with a density, */
+    int nz[ALIGNER_KF_N * ALIGNER_KALMAN_STATE_N_NOISE]; /* listed in nz[i * N_NOISE ..] */
     double d[ALIGNER_KF_N];      /* scaling x = d * x_s (the prior sigmas) */
     double prior[ALIGNER_KF_N];  /* prior sigma, full layout */
     int m;                       /* size of z */

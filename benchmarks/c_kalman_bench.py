@@ -119,6 +119,26 @@ def accuracy():
     return rows, len(py.t_s) - 1, py.passes, p_rel
 
 
+def rounding_floor_s1():
+    """The Python filter against itself with the slave's f scaled by 1 + 1e-15, every
+    option on, on a record that does not determine M (S1 paper grade, level flight at a
+    steady f, 5 s): b_a's largest change relative to its series' largest value, and the
+    C backend's difference on the same record, likewise."""
+    from aligner.data import ImuData
+    from aligner.kalman import KalmanSettings, run
+
+    sim = simulate("S1", heading_deg=45, grade="paper", duration_s=5, rate_hz=100, seed=1)
+    kw = dict(passes=1, grade="paper", **ALL_OPTIONS)
+    sl = sim.slave
+    py = run(sim.master, sl, KalmanSettings(**kw, ins="streaming"))
+    pert = run(sim.master, ImuData(sl.t_s, sl.f_b_mps2 * (1 + 1e-15), sl.w_ib_b_radps, sl.samples),
+               KalmanSettings(**kw, ins="streaming"))
+    c = run(sim.master, sl, KalmanSettings(**kw, backend="c"))
+    scale = np.abs(py.bias_acc_mps2).max()
+    return (float(np.abs(pert.bias_acc_mps2 - py.bias_acc_mps2).max() / scale),
+            float(np.abs(c.bias_acc_mps2 - py.bias_acc_mps2).max() / scale))
+
+
 def print_accuracy():
     rows, n_epochs, passes, p_rel = accuracy()
     print(f"accuracy, 39 states: C backend vs Python (ins=\"streaming\"), S4 consumer grade with axis matrices and "
@@ -129,6 +149,10 @@ def print_accuracy():
     for name, d, r in rows:
         print(f"| {name} | {d:.1e} | {r:.1e} |")
     print(f"| P_final (39 x 39) | | {p_rel:.1e} (of its largest entry) |")
+    print()
+    floor, c_s1 = rounding_floor_s1()
+    print(f"where M is not determined (S1 paper grade, level flight, 5 s, every option): the Python filter against "
+          f"itself with f x (1 + 1e-15) moves b_a by {floor:.1e} of its largest value; C against Python {c_s1:.1e}")
     print()
 
 

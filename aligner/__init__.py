@@ -9,10 +9,11 @@ Package map, bottom layer first; each imports only the layers below it (tests/te
     diagnostics  statistics on estimates: Fisher information, consistency, metrics
     io           every file format, read and written (CSV, time stamps, ULog, ROS bags, QDR)
     records      a raw record made ready for the methods: resampling, gaps, windows of long
-                 files, plausibility, the segments and their combination
+                 files, plausibility, the slave INS errors
     results      the result, its report, plots and provenance
     runtime      the C library (build, bindings) and its Python twin, the streaming pipeline
-    estimators   the methods, their registry and dispatch, the C-backend drivers
+    estimators   the methods, their registry and dispatch, the C-backend drivers, the
+                 segment runner and the combination of segments
     sim          simulated records
     evaluation   Monte Carlo runs and experiments
     online       the sample-by-sample estimator (aligner.online)

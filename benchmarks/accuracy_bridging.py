@@ -32,7 +32,7 @@ DROPPED = 0.05
 
 def run(method: str, master, slave):
     """The method on one record as it is: its estimate_segment when it has one (so that
-    aligner.records.segments does not condition the raw record), else its estimate function."""
+    aligner.estimators.segments does not condition the raw record), else its estimate function."""
     from aligner.estimators.estimate import method_function
     from aligner.estimators.registry import settings_class
 

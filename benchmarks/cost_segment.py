@@ -1,4 +1,4 @@
-"""What one segment costs (aligner.records.segments: long records are cut every segment_s = 300 s
+"""What one segment costs (aligner.estimators.segments: long records are cut every segment_s = 300 s
 and the slave INS restarts from the master at each cut), in a fresh process.
 
     python3 -m benchmarks.cost_segment estimate kalman paper          # one 300-s 100-Hz segment

@@ -5,7 +5,7 @@
 Simulates one 300-s 100-Hz segment (S4, tactical grade) and writes it to a temporary
 pickle; a fresh process then loads it and runs aligner.estimators.imu_to_imu.estimate_segment on it
 `--segments` times (the cost of a 1-h record of 12 segments, 300 s each, combined by
-aligner.records.segments.combine), reporting wall and CPU time and the peak RSS of that process
+aligner.estimators.segments.combine), reporting wall and CPU time and the peak RSS of that process
 (resource.getrusage: the record, the imports and the estimate, not the simulator).
 """
 from __future__ import annotations
@@ -27,7 +27,7 @@ def _child(path: str, segments: int, all_unknowns: bool) -> None:
 
     from aligner.core.settings import ImuSettings
     from aligner.estimators.imu_to_imu import estimate_segment
-    from aligner.records.segments import combine
+    from aligner.estimators.segments import combine
 
     with open(path, "rb") as fh:
         master, slave = pickle.load(fh)

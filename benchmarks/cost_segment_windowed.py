@@ -1,5 +1,5 @@
 """Peak memory and wall time of the windowed method on one segment (a long record is
-processed a segment, segment_s = 300 s by default, at a time: aligner.records.segments).
+processed a segment, segment_s = 300 s by default, at a time: aligner.estimators.segments).
 
     python3 -m benchmarks.cost_segment_windowed [--duration 300] [--rate 100] [--grade tactical|none]
                                            [--segments 12] [--window growing] [--set NAME=VALUE]

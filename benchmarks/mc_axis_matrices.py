@@ -36,10 +36,10 @@ status="failed" and the error, and the campaign goes on.
 
 The NEES: e_o^T I_o e_o over the unknowns o the method flags observable (biases and
 entries of M), I_o their marginal Fisher information (the Schur complement of the
-method's segment information, aligner.records.segments.SegmentEstimate.information, over the
+method's segment information, aligner.estimators.segments.SegmentEstimate.information, over the
 unknowns it does not flag); mean over the runs / k is expected 1, the 95 % band that of
 chi2(sum k) / sum k. The segment information is read by wrapping
-aligner.records.segments.estimate for the call (the estimate itself is untouched); the record is
+aligner.estimators.segments.estimate for the call (the estimate itself is untouched); the record is
 one segment (60 s < segment_s).
 
 The report (printed; --write puts it in benchmarks/results/axis_matrices.md between the
@@ -74,10 +74,10 @@ import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
 import aligner  # noqa: E402
-import aligner.records.segments as segments  # noqa: E402
+import aligner.estimators.segments as segments  # noqa: E402
 from aligner.core.grades import GRADES  # noqa: E402
+from aligner.estimators.segments import layout, matrix_to_sym  # noqa: E402
 from aligner.evaluation.observability import axis_matrix_bounds  # noqa: E402
-from aligner.records.segments import layout, matrix_to_sym  # noqa: E402
 from aligner.sim.simulator import simulate  # noqa: E402
 from benchmarks.harness import REPO as ROOT  # noqa: E402
 from benchmarks.harness import RESULTS, splice  # noqa: E402
@@ -113,7 +113,7 @@ def heading_deg(scenario: str, grade: str, seed: int) -> float:
 @contextlib.contextmanager
 def captured_segments():
     """Yield a list that receives every SegmentEstimate a method's estimate_segment returns
-    inside aligner.records.segments.estimate while the context is open (every method of
+    inside aligner.estimators.segments.estimate while the context is open (every method of
     aligner.estimate imports that function at call time)."""
     parts: list = []
     original = segments.estimate

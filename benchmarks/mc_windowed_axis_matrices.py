@@ -37,11 +37,11 @@ import numpy as np
 from scipy import stats
 
 from aligner.core.grades import noise_densities
+from aligner.estimators.segments import matrix_to_sym
 from aligner.estimators.windowed.data import prepare
 from aligner.estimators.windowed.method import estimate_windowed
 from aligner.estimators.windowed.model import PARAM_NAMES, SYM_NAMES
 from aligner.estimators.windowed.solve import active_mask, evaluate_steps, gauss_newton
-from aligner.records.segments import matrix_to_sym
 from aligner.sim.simulator import simulate
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -13,7 +13,7 @@ everywhere in aligner):
               body and its rate theta' rad/s (FLEXURE)                        + 24
 
 M_a, M_g are symmetric (the gauge of docs/sensor-model.md section 2), six entries each in
-aligner.records.segments.SYM_ORDER (xx, yy, zz, xy, xz, yz). The filter keeps the core and the
+aligner.estimators.segments.SYM_ORDER (xx, yy, zz, xy, xz, yz). The filter keeps the core and the
 options its settings ask for (OPTIONS: each names the blocks it adds); the layout of
 every configuration (offsets of each block in the reduced state, its size) is generated
 from STATE_BLOCKS and OPTIONS into generated/python/kalman_state.py and
@@ -116,7 +116,7 @@ from .symbolic import dcm_from_euler, skew, trig_reduce, vec, vee
 
 MU = vec("mu_rad")
 LEVER = vec("r_lever_m")
-#: the symmetric entries' order (aligner.records.segments.SYM_ORDER): the diagonal first
+#: the symmetric entries' order (aligner.estimators.segments.SYM_ORDER): the diagonal first
 SYM_ORDER = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 M_ACC = vec("m_acc", 6)
 M_GYRO = vec("m_gyro", 6)

@@ -31,7 +31,7 @@ from aligner.estimators.differential import (
     noise_density,
     run,
 )
-from aligner.records.segments import combine
+from aligner.estimators.segments import combine
 from aligner.sim.simulator import simulate
 
 AGREE = 1e-9

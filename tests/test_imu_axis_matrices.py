@@ -16,8 +16,8 @@ from aligner.core.settings import ImuSettings
 from aligner.diagnostics.fisher import analyse
 from aligner.estimators.estimate import estimate
 from aligner.estimators.imu_to_imu import estimate_segment, fisher_information, weak_matrix_entries
+from aligner.estimators.segments import SYM_ORDER, matrix_to_sym, sym_to_matrix
 from aligner.evaluation.observability import axis_matrix_bounds, report
-from aligner.records.segments import SYM_ORDER, matrix_to_sym, sym_to_matrix
 from aligner.results.report import format_result
 from aligner.sim.simulator import simulate
 
@@ -245,7 +245,7 @@ def test_fisher_information_bad_input():
 @pytest.mark.slow  # over a second: the fast tier stays under two minutes
 def test_interval_means_and_segments():
     """Interval-mean samples (mean-prev) and a record cut into two segments (segment_s =
-    30 s of 60): the segments' information adds (aligner.records.segments.combine) with the
+    30 s of 60): the segments' information adds (aligner.estimators.segments.combine) with the
     entries of M in their SYM_ORDER places; every observable estimate within 3 sigma,
     the observable entries S4's, and the combined sigma close to the one-segment
     sigma of the whole record (information adds; 30 s pieces of a 20 s heading period

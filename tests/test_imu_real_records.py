@@ -1,6 +1,6 @@
 """The IMU-to-IMU regression (aligner.estimators.imu_to_imu) on records as they come from a vehicle:
 jittered epochs, master and slave at different, non-integer-ratio rates, bridged samples,
-and its per-segment estimate (aligner.records.segments.SegmentEstimate).
+and its per-segment estimate (aligner.estimators.segments.SegmentEstimate).
 
 The records are built here from the simulator's continuous trajectory: the master IMU
 at ~50 Hz and the slave at ~100 Hz, each epoch moved by up to +-5 % of the step (steps
@@ -20,7 +20,7 @@ from aligner.core.samples import cell_edges
 from aligner.core.settings import ImuSettings
 from aligner.diagnostics.fisher import ABSOLUTE_SCALES
 from aligner.estimators.imu_to_imu import estimate_imu, estimate_segment
-from aligner.records.segments import SegmentEstimate
+from aligner.estimators.segments import SegmentEstimate
 from aligner.sim.simulator import simulate
 
 MU_RAD = np.array([1e-3, -2e-3, 3e-3])
@@ -200,7 +200,7 @@ def test_bridged_master_samples_weigh_less():
 
 
 def test_estimate_segment_is_the_segment_estimate():
-    """estimate_segment: x in aligner.records.segments' order (biases, misalignment, lever arm,
+    """estimate_segment: x in aligner.estimators.segments' order (biases, misalignment, lever arm,
     time offset) equal to the result's values; information the inverse of the result's
     covariance on the observable axes (sigma to 1e-6: the observability analysis' weak
     prior, ~1e-10 of the data's information, and a plain inverse of it); zero rows and

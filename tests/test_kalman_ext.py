@@ -14,7 +14,7 @@ from aligner.core.settings import KalmanSettings
 from aligner.estimators.kalman.filter import run
 from aligner.estimators.kalman.method import kalman_align
 from aligner.estimators.kalman.model import flexure_discrete, flexure_model
-from aligner.records.segments import SYM_ORDER
+from aligner.estimators.segments import SYM_ORDER
 from aligner.sim.simulator import simulate
 
 M_ACC = np.array([2e-3, -1e-3, 1.5e-3, 5e-4, -4e-4, 3e-4])

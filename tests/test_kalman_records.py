@@ -30,7 +30,7 @@ from aligner.core.data import ImuData, MasterData, NavSolution
 from aligner.core.settings import KalmanSettings
 from aligner.estimators.kalman.filter import bridged_psd, bridged_steps, feedback_epochs, measurement_epochs
 from aligner.estimators.kalman.method import estimate_kalman, estimate_segment, kalman_align
-from aligner.records.segments import combine
+from aligner.estimators.segments import combine
 from aligner.sim.simulator import simulate
 
 AGREE = 1e-9
@@ -177,7 +177,7 @@ def test_two_halves_in_sequence_give_the_whole_record(backend):
 
 
 def test_one_segment_is_todays_result():
-    """estimate_kalman goes through aligner.records.segments.estimate: one segment gives
+    """estimate_kalman goes through aligner.estimators.segments.estimate: one segment gives
     kalman_align's result, the same numbers."""
     sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=6.0, seed=3)
     a = estimate_kalman(sim.master, sim.slave, grade="paper")
@@ -195,7 +195,7 @@ def test_one_segment_is_todays_result():
 def test_a_prior_with_undetermined_entries_falls_back_to_the_settings_prior():
     """A Combined with NaN where earlier segments knew nothing: those states start from
     the settings' prior, the others from the given one; the result is finite."""
-    from aligner.records.segments import Combined
+    from aligner.estimators.segments import Combined
 
     sim = simulate("S4", heading_deg=30.0, grade="paper", duration_s=6.0, seed=3)
     s = KalmanSettings.from_kwargs(grade="paper")
@@ -215,9 +215,9 @@ def test_a_prior_with_undetermined_entries_falls_back_to_the_settings_prior():
 
 def test_record_noise_is_measured_on_the_first_segment_only(monkeypatch):
     """With no grade, estimate_kalman measures the noise on the first segment and
-    reuses it (a two-halves driver stands in for aligner.records.segments.estimate's cutting)."""
+    reuses it (a two-halves driver stands in for aligner.estimators.segments.estimate's cutting)."""
     import aligner.estimators.kalman.method as K
-    import aligner.records.segments as SG
+    import aligner.estimators.segments as SG
 
     calls = []
     real = K.noise_from_record

@@ -1,4 +1,4 @@
-"""aligner.records.segments.estimate (the segment runner) and aligner.records.chunks (long CSV records a
+"""aligner.estimators.segments.estimate (the segment runner) and aligner.records.chunks (long CSV records a
 window at a time): segments combined, skipped, reported; the series thinned; the chunked
 reader against aligner.io.csv_files's loaders; the progress bars."""
 from __future__ import annotations
@@ -12,10 +12,11 @@ import pytest
 from aligner.core import columns as C
 from aligner.core.errors import InputError
 from aligner.core.settings import ImuSettings, RecordSettings
+from aligner.estimators import segments
 from aligner.estimators.imu_to_imu import estimate_imu
 from aligner.io.csv_files import load_imu, load_master, require_duration
 from aligner.io.csv_writers import write_imu_csv, write_master_csv
-from aligner.records import chunks, segments
+from aligner.records import chunks
 from aligner.results.report import format_result
 from aligner.results.result import EstimateResult
 from aligner.sim.simulator import simulate
@@ -390,7 +391,7 @@ def test_a_failed_run_ends_the_bar_line_on_a_terminal():
     assert tty.getvalue() == "\restimate [###.......]  30%\n"
 
 
-# --- the CLI, through a method that runs on aligner.records.segments ------------------------------------
+# --- the CLI, through a method that runs on aligner.estimators.segments ------------------------------------
 def estimate_segment(master, slave, settings, prior):
     """This module's method (the imu adapter), so that aligner.estimate reads CSV records a
     window at a time for it (aligner.estimators.estimate.reads_windows)."""

@@ -1,9 +1,9 @@
-"""aligner.records.segments: combining the estimates of gap-free segments."""
+"""aligner.estimators.segments: combining the estimates of gap-free segments."""
 from __future__ import annotations
 
 import numpy as np
 
-from aligner.records.segments import SegmentEstimate, combine, combine_consistency, layout
+from aligner.estimators.segments import SegmentEstimate, combine, combine_consistency, layout
 from aligner.results.result import build_result
 
 

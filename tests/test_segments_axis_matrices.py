@@ -1,5 +1,5 @@
 """The axis matrices M_a, M_g across the segments of a record split at a gap
-(aligner.records.gaps, aligner.records.segments.combine): information adds, flags combine, the result's
+(aligner.records.gaps, aligner.estimators.segments.combine): information adds, flags combine, the result's
 axis_matrix_* fields come from the combination; for windowed and imu (each segment its
 own information) and kalman (sequential: the filter carries the earlier segments)."""
 from __future__ import annotations
@@ -12,8 +12,8 @@ from aligner.core import columns as C
 from aligner.estimators import imu_to_imu, windowed
 from aligner.estimators.kalman import method as kalman
 from aligner.estimators.registry import settings_class
+from aligner.estimators.segments import SegmentEstimate, combine, matrix_to_sym
 from aligner.records import gaps
-from aligner.records.segments import SegmentEstimate, combine, matrix_to_sym
 from aligner.sim.simulator import simulate
 
 GRADE = "tactical"

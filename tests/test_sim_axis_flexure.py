@@ -13,7 +13,7 @@ from scipy.stats import chi2
 
 from aligner.core.grades import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, GRADES
 from aligner.core.rotations import mounting_dcm
-from aligner.records.segments import SYM_ORDER, sym_to_matrix
+from aligner.estimators.segments import SYM_ORDER, sym_to_matrix
 from aligner.sim.sensors import flexure_transition, right_jacobian, sensor_params
 from aligner.sim.simulator import simulate, simulate_stream
 

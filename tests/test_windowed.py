@@ -424,8 +424,8 @@ def test_segment_information_is_the_inverse_of_the_reported_covariance(scenario,
     a-priori range aligner.diagnostics.fisher adds (1e-10 relative) -- rtol 1e-6. S1 with mu:
     b_a_y, b_a_z, mu_x.. unobservable, zero rows and columns there, the rest inverting to
     the reported sigma to rounding (rtol 1e-9). Combining the one segment
-    (aligner.records.segments.combine) gives the same sigma."""
-    from aligner.records.segments import combine
+    (aligner.estimators.segments.combine) gives the same sigma."""
+    from aligner.estimators.segments import combine
 
     sim = simulate(scenario, grade="paper", seed=5, duration_s=10.0, misalignment_rad=MU_RAD)
     part = _segment(sim.master, sim.slave, grade="paper", estimate_misalignment=True, window="batch")
@@ -458,7 +458,7 @@ def test_segment_prior_and_series_step():
     stopping rule (1e-3 sigma steps: 0.01 sigma), the sigma to the eps-dependence of the
     bound (1e-3). series_step_s (the record's) thins the growing window's series to one
     row per series step, the final estimate unchanged (the same final full pass; 0.01 sigma)."""
-    from aligner.records.segments import Combined
+    from aligner.estimators.segments import Combined
 
     sim = simulate("S3", grade="tactical", seed=8, duration_s=10.0)
     base = _segment(sim.master, sim.slave, grade="tactical", update_interval_s=0.1)

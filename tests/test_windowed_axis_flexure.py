@@ -12,13 +12,13 @@ import pytest
 from aligner.core import columns as C
 from aligner.core.grades import noise_densities
 from aligner.core.settings import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, FLEXURE_SIGMA_RAD, WindowedSettings
+from aligner.estimators.segments import SYM_ORDER, matrix_to_sym
 from aligner.estimators.windowed.data import prepare
 from aligner.estimators.windowed.flexure import flexure_correlation, flexure_covariance, flexure_loads
 from aligner.estimators.windowed.method import estimate_segment, estimate_windowed
 from aligner.estimators.windowed.model import N_THETA, SYM_NAMES
 from aligner.estimators.windowed.solve import active_mask, gauss_newton
 from aligner.evaluation.observability import bounds_at_times
-from aligner.records.segments import SYM_ORDER, matrix_to_sym
 from aligner.sim.simulator import simulate
 
 #: the slave's grade: its biases (0.75 mg, 250 deg/h, signs drawn), its white noise

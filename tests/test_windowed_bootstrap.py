@@ -144,7 +144,7 @@ def test_consumer_axis_matrices_bootstrap_and_land_within_their_sigma(consumer_m
     within 4 of its sigmas (a single run: 4 sigma on 18 unknowns fails by chance with
     probability 1e-3). Flagged observable: the biases and all of M_g, and at least M_a's
     zz, xz, yz (what aligner.evaluation.observability.axis_matrix_bounds finds for S4)."""
-    from aligner.records.segments import matrix_to_sym
+    from aligner.estimators.segments import matrix_to_sym
 
     sim = consumer_matrices
     r = aligner.estimate(sim.master, sim.slave, method="windowed", estimate_scale_factor=True,

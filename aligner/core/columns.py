@@ -73,7 +73,7 @@ RESULT_SERIES = "series"
 #: where the result came from: package version, inputs with sha256, settings, time of the run.
 RESULT_PROVENANCE = "provenance"
 #: the record's segments ({start_s, end_s, epochs, used}), the samples bridged across
-#: drop-outs, and the drop-outs and gaps (aligner.records.segments, aligner.records.gaps)
+#: drop-outs, and the drop-outs and gaps (aligner.estimators.segments, aligner.records.gaps)
 RESULT_SEGMENTS = "segments"
 RESULT_SAMPLES_BRIDGED = "samples_bridged"
 RESULT_GAPS = "gaps"

@@ -264,7 +264,7 @@ def _plain(v):
 @dataclasses.dataclass(frozen=True)
 class RecordSettings(Settings):
     """What every method shares about the record: drop-outs and gaps (aligner.records.gaps),
-    segments of long records (aligner.records.segments), the series written, the gravity model."""
+    segments of long records (aligner.estimators.segments), the series written, the gravity model."""
 
     max_gap_s: float = setting(
         0.1, "a step longer than this (or than 2.5 median steps, whichever is longer) is a gap: the record is "

@@ -1,1 +1,1 @@
-"""The estimators: aligner.estimate's entry point and registry, the differential method and its backends, IMU-to-IMU regression, windowed least squares, the Kalman filter."""
+"""The estimators: aligner.estimate's entry point and registry, the segment runner and the combination of segments, the differential method and its backends, IMU-to-IMU regression, windowed least squares, the Kalman filter."""

@@ -53,7 +53,7 @@ def estimate_differential(master: MasterData, slave: ImuData, **settings) -> Est
 
 
 def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
-    """The differential method on one gap-free segment (aligner.records.segments.SegmentEstimate)
+    """The differential method on one gap-free segment (aligner.estimators.segments.SegmentEstimate)
     with the backend settings.backend names (aligner.core.settings.DifferentialMethodSettings;
     plain DifferentialSettings: the Python backend): aligner.estimators.differential.estimate_segment
     or aligner.estimators.differential_c.estimate_segment_c (ins "streaming", as that backend always

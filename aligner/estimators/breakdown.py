@@ -84,7 +84,7 @@ def _hint(method: str, master: MasterData, slave: ImuData, exc: BaseException | 
 def run_checked(method: str, fn, master: MasterData, slave: ImuData, settings: dict) -> EstimateResult:
     """fn(master, slave, **settings) with the checks of the module docstring (for a CSV
     record read a window at a time, aligner.records.chunks, the plausibility checks run on each
-    window in aligner.records.segments.estimate)."""
+    window in aligner.estimators.segments.estimate)."""
     if isinstance(master, MasterData) and isinstance(slave, ImuData):
         check_inputs(master, slave)
     paths = (master.source, slave.source)

@@ -31,10 +31,10 @@ from ..diagnostics.consistency import allan_correction, block_means_statistic, c
 from ..generated import bias_solve as _gen
 from ..io.csv_files import require_duration, source_of
 from ..records.epochs import RESAMPLE_EDGE_STEPS, common_epochs  # noqa: F401  (re-exported: their old home)
-from ..records.segments import SegmentEstimate
 from ..results.result import bias_series, build_result
 from ..runtime.streaming import MEAN_START_EPOCHS
 from ..runtime.streaming import integrate as integrate_streaming
+from .segments import SegmentEstimate
 
 #: the allowed values of the settings (aligner.core.settings, written once there)
 DIFFERENTIATORS = get_args(S.Differentiator)
@@ -645,7 +645,7 @@ def estimate_differential(master: MasterData, slave: ImuData, **settings):
     to JSON). aligner.estimate(method="differential") also offers the C backend
     (aligner.estimators.backends).
     """
-    from ..records.segments import estimate
+    from .segments import estimate
 
     refuse_unknowns(settings)
     backend = settings.pop("backend", "python")
@@ -657,7 +657,7 @@ def estimate_differential(master: MasterData, slave: ImuData, **settings):
 
 
 def segment_estimate(result):
-    """The aligner.records.segments.SegmentEstimate of a differential result (either backend):
+    """The aligner.estimators.segments.SegmentEstimate of a differential result (either backend):
     x the final averaged estimate (6,: acc m/s^2, gyro rad/s), information diag(1 /
     sigma^2) of its final sigma (the averaged estimates of the six axes come from
     separate per-epoch solves whose noise is taken independent per axis: no cross
@@ -672,7 +672,7 @@ def segment_estimate(result):
 
 
 def estimate_segment(master: MasterData, slave: ImuData, settings: DifferentialSettings, prior=None):
-    """The Python differential estimator on one gap-free segment (aligner.records.segments): the
+    """The Python differential estimator on one gap-free segment (aligner.estimators.segments): the
     slave INS starts from the master at the segment's first epoch; prior (the earlier
     segments' Combined estimate) is not used (every segment's average is its own and
     the combination weights them by information). Returns :func:`segment_estimate` of

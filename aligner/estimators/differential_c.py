@@ -10,9 +10,9 @@ import numpy as np
 
 from ..core.errors import refuse
 from ..io.csv_files import require_duration
-from ..records.segments import estimate
 from ..runtime.c_backend import require_wgs84, run
 from . import differential as D
+from .segments import estimate
 
 #: DifferentialSettings fields the C runtime implements (others must keep their defaults)
 _C_SETTINGS = ("filter", "lowpass_tau_s", "lowpass_growth", "lowpass_init", "misalignment_order", "solve",
@@ -48,7 +48,7 @@ def estimate_differential_c(master, slave, **settings):
 
 
 def estimate_segment_c(master, slave, s, prior=None):
-    """The C runtime on one gap-free segment (aligner.records.segments): the slave INS starts
+    """The C runtime on one gap-free segment (aligner.estimators.segments): the slave INS starts
     from the master at its first epoch; prior is not used (as the Python method's,
     aligner.estimators.differential.estimate_segment). s: aligner.core.settings.DifferentialSettings.
     Returns aligner.estimators.differential.segment_estimate of the segment's result."""

@@ -79,7 +79,7 @@ def _in_memory(master, slave, imu_samples, load_master, load_imu):
 
 
 def reads_windows(fn: Callable) -> bool:
-    """Whether a method function runs through aligner.records.segments.estimate, which reads a CSV
+    """Whether a method function runs through aligner.estimators.segments.estimate, which reads a CSV
     record a window at a time: its module has `estimate_segment` (the methods of METHODS
     do); any other gets the record read whole."""
     import sys
@@ -101,7 +101,7 @@ def estimate(master, slave, method: str | None = None, imu_samples: str | None =
     METHODS, or None for :func:`default_method` (imu when the master carries its IMU,
     else differential; the CLI chooses the same way). imu_samples: sample meaning for
     both IMUs, or None. progress: optional callable(fraction 0..1), called after each
-    segment of the record (aligner.records.segments.reporting). settings: passed to the method
+    segment of the record (aligner.estimators.segments.reporting). settings: passed to the method
     (the fields of its settings class, aligner.estimators.registry.settings_class(method)).
 
     Two CSV paths are read a window of segment_s at a time (aligner.records.chunks.CsvRecord),
@@ -131,15 +131,15 @@ def estimate(master, slave, method: str | None = None, imu_samples: str | None =
         # a CSV handle next to in-memory data: read it whole
         master = master.load() if isinstance(master, CsvSource) else master
         slave = slave.load() if isinstance(slave, CsvSource) else slave
-    if not isinstance(master, CsvSource):   # else read by aligner.records.segments, a window at a time
+    if not isinstance(master, CsvSource):   # else read by aligner.estimators.segments, a window at a time
         master, slave = _in_memory(master, slave, imu_samples, load_master, load_imu)
     if method is None:
         method = default_method(master)[0]
     fn = method_function(method)
     if isinstance(master, CsvSource) and not reads_windows(fn):
         master, slave = master.record.load()
-    from ..records.segments import reporting
     from .breakdown import run_checked
+    from .segments import reporting
 
     # plausibility checks first; numerical breakdowns become EstimationError
     with reporting(progress):

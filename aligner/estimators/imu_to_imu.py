@@ -33,16 +33,16 @@ from ..diagnostics.fisher import absolute_scales, analyse, unknown_group
 from ..diagnostics.metrics import robust_std
 from ..records.gaps import BRIDGED_VARIANCE_FACTOR as factor
 from ..records.resample import resample_master
-from ..records.segments import SegmentEstimate, sym_to_matrix
 from ..records.timing import cross_correlation
 from ..results.result import EstimateResult, build_result
+from .segments import SegmentEstimate, sym_to_matrix
 from .windowed.model import PARAM_NAMES, SLICES
 from .windowed.noise import RESIDUAL_REMEDY
 from .windowed.solve import active_mask, full_vectors, result_unknowns
 
 #: the regression's unknown vector theta: aligner.estimators.windowed's (b_a, b_g, mu, r, tau; 13
 #: entries, its SLICES) followed by the symmetric axis matrices M_a, M_g
-#: (docs/sensor-model.md), six entries each in aligner.records.segments.SYM_ORDER (xx, yy, zz,
+#: (docs/sensor-model.md), six entries each in aligner.estimators.segments.SYM_ORDER (xx, yy, zz,
 #: xy, xz, yz), dimensionless
 BASE_KEYS = ("b_a", "b_g", "mu", "r", "tau")
 N_BASE = 13
@@ -399,21 +399,21 @@ def estimate_imu(master: MasterData, slave: ImuData, **settings) -> EstimateResu
     EstimateResult with the Cramer-Rao sigma, observable flags and the growing-window
     series every update_interval_s s. settings: the fields of
     aligner.core.settings.ImuSettings, validated there. The record is cut into gap-free
-    segments and their estimates combined by aligner.records.segments.estimate
+    segments and their estimates combined by aligner.estimators.segments.estimate
     (:func:`estimate_segment` on each). The `gravity` setting does not enter: the
     regression compares the two IMUs in body axes, with no navigation solution.
     """
-    from ..records.segments import estimate
+    from .segments import estimate
 
     cfg = ImuSettings.from_kwargs(**settings)
     return estimate(master, slave, cfg, estimate_segment, method="imu")
 
 
 def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
-    """The regression on one gap-free segment: an aligner.records.segments.SegmentEstimate.
+    """The regression on one gap-free segment: an aligner.estimators.segments.SegmentEstimate.
 
     settings: aligner.core.settings.ImuSettings. prior: the combined estimate of the segments
-    before (unused: each segment's information is its own and aligner.records.segments adds
+    before (unused: each segment's information is its own and aligner.estimators.segments adds
     them). x: bias_acc (3) m/s^2, bias_gyro (3) rad/s, then the optional unknowns
     estimated (misalignment rad, lever_arm m, time_offset s, then axis_matrix_acc and
     axis_matrix_gyro as six SYM_ORDER entries each when estimate_scale_factor or
@@ -560,7 +560,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
         "imu", bias_acc_mps2=val[SLICES["b_a"]], bias_gyro_radps=val[SLICES["b_g"]],
         sigma_bias_acc_mps2=sg[SLICES["b_a"]], sigma_bias_gyro_radps=sg[SLICES["b_g"]],
         observable=observable, settings=settings, series=series, extra=extra, consistency=consistency, **kw)
-    # the unknown vector of aligner.records.segments: theta's order (b_a, b_g, mu, r, tau) is
+    # the unknown vector of aligner.estimators.segments: theta's order (b_a, b_g, mu, r, tau) is
     # UNKNOWNS' order; the time offset with the coarse start added back
     # (b_a, b_g, mu, r, tau, M_a, M_g) is UNKNOWNS' order; the time offset with the coarse
     # start added back; with the axis matrices, all six entries of each (the ones not

@@ -1,1 +1,1 @@
-"""From a raw record to what every method consumes: the master resampled to common epochs, drop-outs bridged and gaps split, long CSV records in windows, gap-free segments combined, plausibility checks, time offset."""
+"""From a raw record to what every method consumes: the master resampled to common epochs, drop-outs bridged and gaps split, long CSV records in windows, plausibility checks, time offset, the slave INS errors against the master."""

@@ -6,7 +6,7 @@ window at a time.
         ...
 
 aligner.estimate(master_csv_path, slave_csv_path, ...) passes `record.master` and
-`record.slave` (handles naming the files) to the method, whose aligner.records.segments.estimate
+`record.slave` (handles naming the files) to the method, whose aligner.estimators.segments.estimate
 reads the windows; a 10-h, 100-Hz record (3.6 M rows) is never in memory whole.
 
 Reading. Each file is read in blocks of whole lines (about READ_BYTES bytes), each block
@@ -19,7 +19,7 @@ block that has one (load_* on the whole file may name another kind first), and t
 check of aligner.io.csv_files (a step longer than twice the median) takes the block's median.
 
 Windows. The slave's span [t_first, t_last] (t_last from the file's last line) is cut into
-n = ceil(span / segment_s) equal windows (piece_edges; aligner.records.segments.cut cuts an
+n = ceil(span / segment_s) equal windows (piece_edges; aligner.estimators.segments.cut cuts an
 in-memory record at the same edges, so a gap-free record gives the same segments either
 way). Window i holds the slave samples in [e_i, e_i+1) (the last one up to t_last) and the
 master over them plus aligner.records.gaps.SUPPORT_STEPS master samples beyond each end, or
@@ -347,7 +347,7 @@ class Chunk:
 class CsvSource:
     """A handle on one file of a CsvRecord, passed where a method takes MasterData /
     ImuData: .source (the path), .record, .role ("master" | "slave");
-    aligner.records.segments.estimate reads the record a window at a time; load() reads it whole
+    aligner.estimators.segments.estimate reads the record a window at a time; load() reads it whole
     (for code that needs the samples in memory)."""
 
     def __init__(self, record: "CsvRecord", role: str, path: str):

@@ -1,6 +1,6 @@
 """A record as it comes from a vehicle: one time origin, drop-outs bridged, split at gaps.
 
-:func:`condition` (called by aligner.records.segments.estimate before any method runs) turns a
+:func:`condition` (called by aligner.estimators.segments.estimate before any method runs) turns a
 master and a slave record into gap-free segments:
 
 1. Time origin. The two records may carry different ``time_origin_s`` (whole seconds,

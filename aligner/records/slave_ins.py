@@ -34,7 +34,7 @@ def slave_errors(master: MasterData, slave: ImuData, gravity: str = "wgs84"):
         # MASTER_END_STEPS master steps of the master's ends are left out (a 50-Hz
         # master's end-step attitude error, ~1e-7 rad, put a paper-grade gyro bias 17
         # sigma off). Inside a long record the master carries margin beyond each
-        # segment (aligner.records.segments), and nothing is lost; a master much faster than the
+        # segment (aligner.estimators.segments), and nothing is lost; a master much faster than the
         # slave (step under half the slave's) has an end error h^2 too small to matter.
         keep &= (t >= tm[MASTER_END_STEPS]) & (t <= tm[-1 - MASTER_END_STEPS])
     if keep.sum() < 3:

@@ -79,7 +79,7 @@ class EstimateResult:
     provenance: where the result came from (aligner.results.provenance.provenance: package
         version, input files with their sha256, every setting, time of the run); written
         under "provenance" when not empty.
-    segments: the record's segments as aligner.records.segments.estimate cut them, a list of
+    segments: the record's segments as aligner.estimators.segments.estimate cut them, a list of
         {"start_s", "end_s" (s, the record's time origin), "epochs" (slave samples),
         "used" (bool), and for an unused one "reason"}; samples_bridged (int): samples
         missing in drop-outs that were bridged; gaps: the drop-outs and gaps, a list of

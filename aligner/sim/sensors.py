@@ -7,7 +7,7 @@ Slave (docs/formulation.md section 1, docs/sensor-model.md), per axis of the sla
 
 M_a, M_g: the axis matrices, 3x3 symmetric (the gauge of docs/sensor-model.md section 2),
 dimensionless: "axis_matrix_acc"/"axis_matrix_gyro" (3x3, or the six entries xx, yy, zz,
-xy, xz, yz of aligner.records.segments.SYM_ORDER; a non-symmetric matrix is refused), or
+xy, xz, yz of aligner.estimators.segments.SYM_ORDER; a non-symmetric matrix is refused), or
 "scale_factor_acc"/"scale_factor_gyro" (their diagonal alone; giving both for one triad
 is refused), or drawn per run ("draw_axis_matrices": each of the six entries of each
 matrix zero-mean normal with the grade's one-sigma sizes, aligner.core.grades
@@ -59,7 +59,7 @@ import numpy as np
 from ..core.columns import INSTANT, MEAN_PREV
 from ..core.grades import FLEXURE_DAMPING, FLEXURE_FREQ_HZ, draw_signed
 from ..core.grades import grade as sensor_grade
-from ..records.segments import SYM_ORDER
+from ..estimators.segments import SYM_ORDER
 from .trajectory import finite, vec3
 
 #: the slave's overrides simulate() accepts, with their defaults (None: from the grade / unused).

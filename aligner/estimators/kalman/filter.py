@@ -27,11 +27,11 @@ from ...generated.kalman_state import B_A, B_G, DP, DV, EPS, LEVER, M_A, M_G, MU
 from ...io.csv_files import require_duration
 from ...records.epochs import common_epochs
 from ...records.gaps import BRIDGED_VARIANCE_FACTOR, bridged_step_variance
-from ...records.segments import sym_to_matrix
 from ...runtime.streaming import euler_from_quat, quat_from_rotvec, quat_mul
 from ...runtime.streaming import integrate as integrate_streaming
 from ..backends import backend_function
 from ..differential import flags_on
+from ..segments import sym_to_matrix
 from .model import (
     discrete_model,
     extended,

@@ -20,8 +20,8 @@ from ...diagnostics.consistency import check
 from ...generated import kalman_state as S
 from ...generated.kalman_state import B_A, B_G, DP, DV, EPS, LEVER, M_A, M_G, MU, THETA
 from ...records.gaps import BRIDGED_VARIANCE_FACTOR
-from ...records.segments import SYM_ORDER, SegmentEstimate, sym_to_matrix
 from ...results.result import build_result
+from ..segments import SYM_ORDER, SegmentEstimate, sym_to_matrix
 from .filter import KalmanStart, run
 from .model import extended, flexure_model
 from .noise import (
@@ -291,13 +291,13 @@ def nis_consistency(nis, nis_dof: int, noise_source: str, dof_noise: float | Non
                  "(--estimate-misalignment, --estimate-lever-arm) also shows here", dof_noise=dof_noise)
 
 
-#: the unknowns (aligner.records.segments.UNKNOWNS names) and their states in the filter's layout
+#: the unknowns (aligner.estimators.segments.UNKNOWNS names) and their states in the filter's layout
 UNKNOWN_STATES = (("bias_acc", B_A), ("bias_gyro", B_G), ("misalignment", MU), ("lever_arm", LEVER),
                   ("axis_matrix_acc", M_A), ("axis_matrix_gyro", M_G))
 
 
 def segment_unknowns(s: KalmanSettings) -> tuple:
-    """The unknowns the filter estimates with settings s (aligner.records.segments names; both axis
+    """The unknowns the filter estimates with settings s (aligner.estimators.segments names; both axis
     matrices, all six entries each, when either estimate_scale_factor or
     estimate_axis_misalignment is on: the entries not estimated get zero information).
     The flexure is a nuisance, not an unknown."""
@@ -307,7 +307,7 @@ def segment_unknowns(s: KalmanSettings) -> tuple:
 
 
 def unknown_state_index(unknowns) -> np.ndarray:
-    """Indices in the full state of the unknown vector's entries (aligner.records.segments order)."""
+    """Indices in the full state of the unknown vector's entries (aligner.estimators.segments order)."""
     sl = dict(UNKNOWN_STATES)
     return np.concatenate([np.arange(sl[u].start, sl[u].stop) for u in unknowns])
 
@@ -325,11 +325,11 @@ def scaled_inverse(m: np.ndarray) -> np.ndarray:
 
 def estimate_segment(master: MasterData, slave: ImuData, settings: KalmanSettings, prior=None,
                      noise_source: str | None = None):
-    """The filter on one gap-free segment as an aligner.records.segments.SegmentEstimate.
+    """The filter on one gap-free segment as an aligner.estimators.segments.SegmentEstimate.
 
     The slave INS starts from the master at the segment's first epoch (the navigation
     error states from their initial prior, as aligner.estimators.kalman.filter.run sets it). prior: the
-    aligner.records.segments.Combined estimate of the segments before (x, covariance over the
+    aligner.estimators.segments.Combined estimate of the segments before (x, covariance over the
     same unknown vector) or None. The Python filter starts its bias (and misalignment,
     lever-arm, axis-matrix) states from it -- from its carried state (carried_x,
     carried_covariance: every unknown the previous segment's filter carried, flagged
@@ -339,7 +339,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings: KalmanSetting
     the inverse of the unknowns' posterior covariance (:func:`scaled_inverse`), both
     carrying the prior. The C filter (backend "c") starts every segment from the
     settings' prior and returns the segment's own information, posterior minus prior
-    information (sequential=False; combined by aligner.records.segments.combine), x the
+    information (sequential=False; combined by aligner.estimators.segments.combine), x the
     segment's estimate (its pull towards the wide prior's zero mean is the prior's
     information, negligible by construction: the prior sigma is PRIOR_FACTOR times what
     one second of data says, or the grade's bias magnitude).
@@ -408,14 +408,14 @@ def estimate_kalman(master: MasterData, slave: ImuData, **settings):
     grade, the noise densities and the bias prior are measured from the record
     (:func:`noise_from_record`); a grade, the densities or the prior override that.
     estimate_time_offset is refused (not modelled). The record goes through
-    aligner.records.segments.estimate (gaps, segments, :func:`estimate_segment` on each).
+    aligner.estimators.segments.estimate (gaps, segments, :func:`estimate_segment` on each).
 
     Noise measured from the record: on the first segment, and reused for the others (the
     slave's noise and the bias prior are the sensor's, not the segment's): the
     differential pass that measures them costs about as much as the filter itself
     (feedback every NOISE_PASS_FEEDBACK_S: one slave INS run a second), so measuring it
     once halves the cost of a long record; the later segments' noise_source says so."""
-    from ...records.segments import estimate
+    from ..segments import estimate
 
     for flag in ("estimate_time_offset",):
         if settings.pop(flag, False):

@@ -1,7 +1,7 @@
 """The windowed method: estimate_windowed, estimate_segment, the open-loop pass and the causal bootstrap.
 
 estimate_windowed (method "windowed", aligner.estimators.registry) conditions the
-record and cuts it into segments (aligner.records.segments), estimate_segment fits one:
+record and cuts it into segments (aligner.estimators.segments), estimate_segment fits one:
 an open-loop pass (prepare, the noise, a batch, growing or sliding window, the flexure
 nuisance, the result), or the causal bootstrap for biases so large that the open-loop
 slave INS runs away. Design: docs/methods/windowed.md.
@@ -19,8 +19,8 @@ from ...core.errors import InsRunawayError
 from ...core.grades import noise_densities
 from ...core.samples import is_uniform
 from ...core.settings import WindowedSettings
-from ...records.segments import SegmentEstimate, matrix_to_sym
 from ...results.result import EstimateResult, build_result
+from ..segments import SegmentEstimate, matrix_to_sym
 from .data import prepare
 from .flexure import flexure_covariance
 from .model import N_THETA, PARAM_NAMES, SLICES
@@ -32,7 +32,7 @@ from .windows import GrowingWindow, SlidingWindow, update_ends
 #: gyro bias) turns less than 1 rad in it, long enough to resolve its biases well.
 BOOTSTRAP_FIRST_S = 2.0
 
-#: the optional unknowns: aligner.records.segments name, windowed SLICES key, settings flag
+#: the optional unknowns: aligner.estimators.segments name, windowed SLICES key, settings flag
 _OPTIONAL = (("misalignment", "mu", "estimate_misalignment"), ("lever_arm", "r", "estimate_lever_arm"),
              ("time_offset", "tau", "estimate_time_offset"))
 #: (the axis matrices, axis_matrix_acc / axis_matrix_gyro, are added by estimate_segment
@@ -62,21 +62,21 @@ def estimate_windowed(master: MasterData, slave: ImuData, **settings) -> Estimat
     """Windowed least-squares estimate of the slave biases (method "windowed").
 
     settings: the fields of aligner.core.settings.WindowedSettings (validated there). The
-    record is conditioned and cut into gap-free segments by aligner.records.segments.estimate,
+    record is conditioned and cut into gap-free segments by aligner.estimators.segments.estimate,
     which runs :func:`estimate_segment` on each and combines them; a record of one
     segment gives that segment's result.
     """
-    from ...records.segments import estimate
+    from ..segments import estimate
 
     return estimate(master, slave, WindowedSettings.from_kwargs(**settings), estimate_segment, method="windowed")
 
 
 def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
-    """The windowed estimate on ONE gap-free segment -> aligner.records.segments.SegmentEstimate.
+    """The windowed estimate on ONE gap-free segment -> aligner.estimators.segments.SegmentEstimate.
 
     master, slave: one segment (steps may differ: jitter, bridged drop-outs; the slave may
     carry bridged flags). settings: an aligner.core.settings.WindowedSettings. prior: the
-    aligner.records.segments.Combined estimate of the segments before, or None. Its biases,
+    aligner.estimators.segments.Combined estimate of the segments before, or None. Its biases,
     where observable, are subtracted from the slave samples before the fit and added
     back after (constant biases subtract exactly: the segment's estimate and information
     are its own data's, the prior only moves the slave INS's linearisation point near
@@ -95,7 +95,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
     with T0 = BOOTSTRAP_FIRST_S when the open-loop misalignment reaches the limit of the
     log map.
 
-    Returns x (n,) the unknowns of aligner.records.segments.UNKNOWNS estimated (biases, then
+    Returns x (n,) the unknowns of aligner.estimators.segments.UNKNOWNS estimated (biases, then
     misalignment, lever arm, time offset when their flags are set; NaN where
     unobservable), information (n, n): the Gauss-Newton normal matrix J^T J of the
     whitened step increments at the solution (the Fisher information, SI units) when
@@ -298,7 +298,7 @@ def _open_loop(master: MasterData, slave: ImuData, s, series_interval_s: float |
     """Windowed least-squares estimate of the slave biases on one segment: (EstimateResult, _Fit).
 
     s: the aligner.core.settings.WindowedSettings (its record settings, gaps and segments, are
-    aligner.records.segments'; bootstrap_s is estimate_segment's). Its fields used here:
+    aligner.estimators.segments'; bootstrap_s is estimate_segment's). Its fields used here:
 
     master, slave: MasterData, ImuData (slave epochs at any steps; the master is resampled
     to them). window: "batch" (one solve over everything), "growing" (estimate every

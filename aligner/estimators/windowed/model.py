@@ -18,7 +18,7 @@ from ...core.rotations import expm_neg_skew_sx
 from ...generated import bias_solve_casadi as gen
 
 #: unknowns, in order: name, axes, unit
-#: (the axis matrices M_a, M_g: their six symmetric entries in aligner.records.segments.SYM_ORDER,
+#: (the axis matrices M_a, M_g: their six symmetric entries in aligner.estimators.segments.SYM_ORDER,
 #: xx, yy, zz, xy, xz, yz, dimensionless; docs/sensor-model.md)
 PARAMS = (("b_a", 3, "m/s^2"), ("b_g", 3, "rad/s"), ("mu", 3, "rad"), ("r", 3, "m"), ("tau", 1, "s"),
           ("M_a", 6, "1"), ("M_g", 6, "1"))

@@ -16,8 +16,8 @@ import numpy as np
 
 from ...core import columns as C
 from ...diagnostics.fisher import analyse
-from ...records.segments import sym_to_matrix
 from ...runtime.casadi_jit import compile_functions
+from ..segments import sym_to_matrix
 from .model import N_THETA, PARAM_NAMES, SLICES, WindowedData, normal_function, residual_function, step_function
 
 #: relinearise a chunk when the estimate has moved this many sigma from its point. The
@@ -242,7 +242,7 @@ def result_unknowns(val, sig, ok, estimate_misalignment=False, estimate_lever_ar
     """(observable, kwargs) for EstimateResult from full parameter vectors (val, sig, ok of
     full_vectors): the bias flags always, the optional unknowns that were estimated with
     their sigmas. time_offset_start_s: an offset already removed from the data (added back).
-    The axis matrices (either flag) come as (3, 3) matrices (aligner.records.segments.sym_to_matrix),
+    The axis matrices (either flag) come as (3, 3) matrices (aligner.estimators.segments.sym_to_matrix),
     the entries not estimated NaN and flagged False."""
     observable = {C.OBSERVABLE_BIAS_ACC: ok[SLICES["b_a"]], C.OBSERVABLE_BIAS_GYRO: ok[SLICES["b_g"]]}
     kw = {}

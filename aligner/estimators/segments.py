@@ -36,9 +36,9 @@ from ..core import columns as C
 from ..core.data import ImuData, MasterData
 from ..core.errors import InputError
 from ..diagnostics.consistency import check
+from ..records.chunks import CsvSource, master_window, piece_edges
+from ..records.gaps import DROPOUT_STEPS, Gap, condition
 from ..results.result import EstimateResult, build_result
-from .chunks import CsvSource, master_window, piece_edges
-from .gaps import DROPOUT_STEPS, Gap, condition
 
 #: unknown name -> number of components, in the order of the unknown vector
 UNKNOWNS = (("bias_acc", 3), ("bias_gyro", 3), ("misalignment", 3), ("lever_arm", 3), ("time_offset", 1),
@@ -455,7 +455,7 @@ class _Run:
         used = len(self.parts)
         extra["combination_note"] = (
             f"{used} of {len(self.entries)} segments used; estimate and sigma from the sum of the segments' "
-            "Fisher information (aligner.records.segments.combine); the series is each segment's combined with the "
+            "Fisher information (aligner.estimators.segments.combine); the series is each segment's combined with the "
             "segments before it, per axis; per-epoch arrays of the segments are not kept")
         entries = [k["consistency"] for k in self.kept]
         remedy = next((e["note"].split("the error; ", 1)[1] for e in entries

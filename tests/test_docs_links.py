@@ -197,3 +197,48 @@ def test_method_page_quotes_the_settings_defaults(method):
         if value != (d if isinstance(d, str) else repr(d)):
             bad.append(f"{name}: the page says {value}, the default is {d!r}")
     assert not bad, f"{rel(page)}:\n" + "\n".join(bad)
+
+
+#: a dotted path into the package as the docs and docstrings name it (aligner.io.ulog,
+#: aligner.estimators.kalman.filter.run)
+DOTTED = re.compile(r"\baligner(?:\.[A-Za-z_][A-Za-z0-9_]*)+")
+#: dotted names that are not paths: prefixes of constant families and dataclass fields
+#: set per instance (hasattr on the class cannot see them)
+NOT_PATHS = ("aligner.core.columns.OBSERVABLE_", "aligner.core.columns.RESULT_", "aligner.core.data.ImuData.names",
+             "aligner.core.data.MasterData.names", "aligner.estimators.segments.SegmentEstimate.information")
+
+
+def dotted_resolves(name: str) -> bool:
+    """True when `name` is a module of the package, or an attribute reached from one."""
+    import importlib
+
+    parts = name.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for attr in parts[i:]:
+            if not hasattr(obj, attr):
+                return False
+            obj = getattr(obj, attr)
+        return True
+    return False
+
+
+def test_every_dotted_path_in_docs_and_docstrings_resolves():
+    """A page or docstring that names aligner.x.y names a module or attribute that exists:
+    the package's layout moves code between modules, and a stale path sends a reader
+    nowhere. (The generated code, which derive/ writes, is checked by regeneration.)"""
+    pages = [*DOCS.rglob("*.md"), ROOT / "README.md", ROOT / "c" / "README.md", ROOT / "benchmarks" / "README.md"]
+    sources = [*(ROOT / "aligner").rglob("*.py"), *(ROOT / "benchmarks").glob("*.py")]
+    stale = {}
+    for path in pages + sources:
+        if "generated" in path.relative_to(ROOT).parts[:2]:
+            continue
+        for m in DOTTED.finditer(path.read_text(encoding="utf-8")):
+            name = m.group(0)
+            if name.startswith("aligner.generated") or name in NOT_PATHS or dotted_resolves(name):
+                continue
+            stale.setdefault(name, str(path.relative_to(ROOT)))
+    assert not stale, f"dotted paths that name nothing (path: first file naming it): {stale}"

@@ -253,12 +253,8 @@ class Differential(_Online):
     def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = INSTANT, backend: str | None = None):
         from .estimators.differential import DifferentialSettings
 
-        if settings is None:
-            s = DifferentialSettings(ins="streaming")
-        elif isinstance(settings, DifferentialSettings):
-            s = settings
-        else:       # ins left out: the streaming INS, as aligner.estimate(..., backend="c") takes it
-            s = DifferentialSettings.from_kwargs(**{"ins": "streaming", **dict(settings)})
+        # ins left out: the streaming INS, as aligner.estimate(..., backend="c") takes it
+        s = DifferentialSettings.of(settings, ins="streaming")
         if s.ins != "streaming":
             refuse(f"ins={s.ins!r}", "to the online differential method (it runs the streaming, causal INS; give "
                    "ins='streaming', or leave it out)")
@@ -479,12 +475,7 @@ class Kalman(_Online):
     def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = INSTANT, backend: str | None = None):
         from .core.settings import KalmanSettings
 
-        if settings is None:
-            s = KalmanSettings()
-        elif isinstance(settings, KalmanSettings):
-            s = settings
-        else:
-            s = KalmanSettings.from_kwargs(**dict(settings))
+        s = KalmanSettings.of(settings)
         if s.passes not in (None, 1):
             refuse(f"passes={s.passes}", "to the online Kalman filter (it makes one pass over the data, passes=1)")
         if s.ins == "batch":

@@ -228,6 +228,16 @@ class Settings:
             raise ValueError(unknown_settings_message(cls.METHOD, unknown, known))
         return cls(**kwargs)
 
+    @classmethod
+    def of(cls, settings=None, **defaults):
+        """The settings a function was given as None (the defaults), an instance of cls
+        (itself) or a mapping of names (from_kwargs, over `defaults`)."""
+        if settings is None:
+            return cls(**defaults)
+        if isinstance(settings, cls):
+            return settings
+        return cls.from_kwargs(**{**defaults, **dict(settings)})
+
     def to_dict(self) -> dict:
         """{name: value} in declaration order (tuples as lists: JSON-native)."""
         return {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}

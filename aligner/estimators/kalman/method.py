@@ -128,12 +128,7 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     (lever_arm_m, m, body axes), each with its sigma. The KalmanOutput is attached as
     `.details` (not written to JSON).
     """
-    if settings is None:
-        s = KalmanSettings()
-    elif isinstance(settings, KalmanSettings):
-        s = settings
-    else:
-        s = KalmanSettings.from_kwargs(**dict(settings))
+    s = KalmanSettings.of(settings)
     if noise_source is None:
         noise_source = "given" if s.grade is None else f"grade {s.grade}"
     rec, dof_noise = None, None
@@ -351,7 +346,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings: KalmanSetting
     whole record's so far). result: the segment's EstimateResult (with a prior: the
     estimate of the record so far).
     """
-    s = settings if isinstance(settings, KalmanSettings) else KalmanSettings.from_kwargs(**dict(settings))
+    s = KalmanSettings.of(settings)
     unknowns = segment_unknowns(s)
     idx = unknown_state_index(unknowns)
     start = None

@@ -1,4 +1,4 @@
-"""The Kalman-filter transfer alignment (aligner/estimators/kalman/, issue 8) on simulated records.
+"""The Kalman-filter transfer alignment (aligner/estimators/kalman/) on simulated records.
 
 The paper's experiment (S1, paper grade, eight headings), consistency (NEES over seeds
 with biases drawn from the filter's prior), observability through the covariance (S2

@@ -1,5 +1,5 @@
 """The generated code, checked three ways: against its symbolic source at random points,
-compiled C against generated Python, and regeneration byte for byte (issue 2)."""
+compiled C against generated Python, and regeneration byte for byte."""
 from __future__ import annotations
 
 import os

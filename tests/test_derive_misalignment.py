@@ -51,7 +51,7 @@ def test_sign_convention_is_slave_minus_master():
 @pytest.mark.parametrize("order,slope", [(1, 2.0), (2, 3.0)])
 def test_truncation_order_is_measured(order, slope):
     """For Euler differences of size d = 1e-2 .. 1e-5, the error of order 1 falls as d^2 and
-    of order 2 as d^3: fitted log-log slopes within 0.2 (issue 2). Attitudes and the
+    of order 2 as d^3: fitted log-log slopes within 0.2. Attitudes and the
     direction of d are random (fixed seed), away from gimbal lock."""
     rng = np.random.default_rng(7 + order)
     sizes = np.logspace(-2, -5, 10)

@@ -58,7 +58,7 @@ SIZES = np.logspace(-2, -4, 6)
 
 def test_verdict_1_leading_lines_agree_at_level_attitude():
     """Level attitude, any heading: the paper's leading lines are first-order exact
-    (error slope 2 against the exact log map, within 0.2 like the orders of issue 2)."""
+    (error slope 2 against the exact log map, within 0.2 like the orders of the misalignment derivation)."""
     rng = np.random.default_rng(1)
     for psi in rng.uniform(-np.pi, np.pi, 4):
         u = rng.normal(size=3)

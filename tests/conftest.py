@@ -12,7 +12,9 @@ again; `pytest --cache-clear` starts it empty, and with the cache provider off
 (`-p no:cacheprovider`) it is a temporary folder of the session. Sharing it between runs
 is sound because every library in it is keyed by the hash of its source, compiler and
 flags: an edited source is a new key, never a stale library. A fresh clone (CI) starts
-empty and compiles everything."""
+empty and compiles everything. The session builds the windowed JIT at -O0
+($ALIGNER_JIT_OPT), a fifth of the default -O1's build time for the same numbers bit for
+bit (tests/test_windowed.py compares the two builds)."""
 from __future__ import annotations
 
 import pytest
@@ -26,6 +28,10 @@ def session_compile_cache(request, tmp_path_factory):
     cache = store.mkdir("aligner-build") if store is not None else tmp_path_factory.mktemp("aligner-cache")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("ALIGNER_CACHE_DIR", str(cache))
+        # the windowed JIT built at -O0: a fifth of -O1's build time (30-50 s per set of
+        # unknowns on a loaded 2-core machine), the same numbers bit for bit
+        # (tests/test_windowed.py compares the two builds; users get -O1)
+        mp.setenv("ALIGNER_JIT_OPT", "-O0")
         yield cache
 
 

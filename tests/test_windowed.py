@@ -36,6 +36,7 @@ from aligner.estimators.windowed.solve import (
 from aligner.evaluation.montecarlo import growing_window_monte_carlo
 from aligner.records.slave_ins import slave_errors
 from aligner.results.result import EstimateResult
+from aligner.runtime.casadi_jit import jit_flags
 from aligner.sim.simulator import simulate
 
 MU_RAD = [2e-3, -1e-3, 3e-3]
@@ -541,3 +542,42 @@ def test_compiled_loops_equal_the_casadi_map():
     np.testing.assert_array_equal(g[idx], np.asarray(gg).ravel())
     assert rtr == float(rr)
     np.testing.assert_allclose(step_residuals(data, theta, k0, k1, np.array(act)), r, rtol=1e-12, atol=1e-12)
+
+
+def _clear_jit_caches():
+    """Forget the compiled functions this process loaded (aligner.estimators.windowed.solve's
+    lru caches), so that the next fit loads the build of the current $ALIGNER_JIT_OPT."""
+    for obj in vars(WS).values():
+        if hasattr(obj, "cache_clear"):
+            obj.cache_clear()
+
+
+@pytest.mark.slow
+def test_every_jit_optimisation_level_gives_the_same_numbers(monkeypatch):
+    """A long test: it builds the windowed step at -O1 (30-50 s on a loaded machine). The
+    test session builds the JIT at -O0 (tests/conftest.py: a fifth of the build time),
+    users get -O1 (aligner.runtime.casadi_jit.JIT_OPT_DEFAULT): the same Gauss-Newton fit
+    (S3 wing rock, mu estimated) through either build is the same bit for bit, since gcc
+    reorders no floating-point operation at any of these levels. An unknown level is
+    refused naming the variable."""
+    sim = simulate("S3", grade="tactical", seed=2, duration_s=5.0, misalignment_rad=[2e-3, -1e-3, 3e-3])
+    n_acc, n_gyro = noise_densities("tactical", 100.0)
+    active = active_mask(estimate_misalignment=True)
+    data = prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=True)
+    fits = {}
+    try:
+        for opt in ("-O0", "-O1"):
+            monkeypatch.setenv("ALIGNER_JIT_OPT", opt)
+            _clear_jit_caches()
+            assert WS._compiled_loops(tuple(bool(a) for a in active)) is not None   # compiled, not the VM
+            fits[opt] = gauss_newton(data, active)
+        (t0, o0, _), (t1, o1, _) = fits["-O0"], fits["-O1"]
+        np.testing.assert_array_equal(t0, t1)
+        np.testing.assert_array_equal(o0.fisher, o1.fisher)
+        np.testing.assert_array_equal(o0.sigma, o1.sigma)
+        monkeypatch.setenv("ALIGNER_JIT_OPT", "-Ofast")
+        with pytest.raises(ValueError, match="ALIGNER_JIT_OPT"):
+            jit_flags()
+    finally:
+        monkeypatch.undo()
+        _clear_jit_caches()

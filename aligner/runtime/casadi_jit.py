@@ -15,6 +15,7 @@ windowed estimator: aligner.estimators.windowed.model).
 """
 from __future__ import annotations
 
+import os
 from typing import Protocol
 
 import casadi as ca
@@ -62,8 +63,26 @@ done: \
 }
 """
 
-#: the JIT's compiler flags (the same as before it took $CC: -O1 keeps gcc's arithmetic)
-JIT_FLAGS = ("-O1", "-fPIC", "-shared")
+#: the JIT's compiler flags besides the optimisation level (jit_flags())
+JIT_FLAGS = ("-fPIC", "-shared")
+#: the optimisation levels $ALIGNER_JIT_OPT may name, and the default. Every level gives
+#: the same numbers bit for bit (x86-64 and AArch64 gcc contract no multiply-adds and
+#: reorder no floating-point operations without -ffast-math; tests/test_windowed.py
+#: compares -O0 with -O1): the level trades the build's time (gcc -O1 takes 30-50 s per
+#: set of unknowns of the generated 1 MB source, -O0 about a fifth of that) against the
+#: fit's speed (-O1 runs the step several times faster).
+JIT_OPT_LEVELS = ("-O0", "-O1", "-O2")
+JIT_OPT_DEFAULT = "-O1"
+
+
+def jit_flags() -> tuple[str, ...]:
+    """The flags the JIT compiles with: $ALIGNER_JIT_OPT (one of JIT_OPT_LEVELS, default
+    JIT_OPT_DEFAULT) and JIT_FLAGS. ValueError naming the variable for another value."""
+    opt = os.environ.get("ALIGNER_JIT_OPT") or JIT_OPT_DEFAULT
+    if opt not in JIT_OPT_LEVELS:
+        raise ValueError(f"$ALIGNER_JIT_OPT={opt!r}: the windowed JIT's optimisation level must be one of "
+                         f"{', '.join(JIT_OPT_LEVELS)} (default {JIT_OPT_DEFAULT})")
+    return (opt, *JIT_FLAGS)
 
 
 def loop_source(names) -> str:
@@ -124,7 +143,7 @@ class StepLoop:
 def compile_functions(fns: tuple, name: str) -> tuple:
     """(compiled, loops): the CasADi Functions fns (SX, each a step function, see the
     module docstring) compiled to C in one library, cache_dir()/casadi-VERSION/NAME_KEY.so
-    ($CC or gcc, JIT_FLAGS; KEY the hash of the generated source, the compiler and its
+    ($CC or gcc, jit_flags(); KEY the hash of the generated source, the compiler and its
     flags, so it is built once per machine), as casadi.external Functions in fns's order,
     and their C loops (StepLoop, in the same order; None if an output is sparse or the
     library does not load). No C compiler, ALIGNER_NO_JIT set, or a failed build: (fns,
@@ -140,6 +159,7 @@ def compile_functions(fns: tuple, name: str) -> tuple:
     exe = shutil.which(cc)
     if os.environ.get("ALIGNER_NO_JIT") or exe is None:
         return fns, None
+    flags = jit_flags()
     try:
         tmp = tempfile.mkdtemp(prefix="aligner-cg-")
         cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
@@ -150,13 +170,13 @@ def compile_functions(fns: tuple, name: str) -> tuple:
         with open(src, "a") as fh:
             fh.write(loop_source(fn.name() for fn in fns))
         with open(src, "rb") as fh:
-            key = hashlib.sha256(fh.read() + " ".join((cc,) + JIT_FLAGS).encode()).hexdigest()[:16]
+            key = hashlib.sha256(fh.read() + " ".join((cc,) + flags).encode()).hexdigest()[:16]
         cache = os.path.join(cache_dir(), f"casadi-{ca.__version__}")  # type: ignore[attr-defined]  # casadi's stubs omit it
         os.makedirs(cache, exist_ok=True)
         lib = os.path.join(cache, f"{name}_{key}.so")
         if not os.path.exists(lib):
             part = lib + f".{os.getpid()}.tmp"
-            subprocess.run([exe, *JIT_FLAGS, src, "-o", part], check=True, capture_output=True)
+            subprocess.run([exe, *flags, src, "-o", part], check=True, capture_output=True)
             os.replace(part, lib)  # atomic: concurrent processes never see half a library
         shutil.rmtree(tmp, ignore_errors=True)
         compiled = tuple(ca.external(fn.name(), lib) for fn in fns)

@@ -135,4 +135,6 @@ def test_wheel_in_a_fresh_venv_runs_the_cli_and_the_c_backend(tmp_path):
     for key, sig in (("bias_acc_mps2", "sigma_bias_acc_mps2"), ("bias_gyro_radps", "sigma_bias_gyro_radps")):
         err = np.abs(np.subtract(win[key], truth[key]))
         assert np.all(err < 5 * np.asarray(win[sig])), (key, err, win[sig])
-    assert list((tmp_path / "xdg" / "aligner").rglob("windowed_step_*.so")), "windowed's step was not compiled"
+    # windowed's compiled step in the same cache as the C library ($ALIGNER_CACHE_DIR), none in $XDG_CACHE_HOME
+    assert list((tmp_path / "cache").rglob("windowed_step_*.so")), "windowed's step was not compiled"
+    assert not list((tmp_path / "xdg").rglob("*.so")), "a build ignored $ALIGNER_CACHE_DIR"

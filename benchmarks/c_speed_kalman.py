@@ -34,8 +34,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import re
 import statistics
 import subprocess
 import sys
@@ -53,6 +51,7 @@ from aligner import online  # noqa: E402
 from aligner.core.settings import KalmanSettings  # noqa: E402
 from aligner.io.csv_writers import write_imu_csv, write_master_csv  # noqa: E402
 from aligner.sim.simulator import simulate  # noqa: E402
+from benchmarks.harness import cpu_model  # noqa: E402
 
 
 def _cpu_time(fn, repeats):
@@ -64,16 +63,6 @@ def _cpu_time(fn, repeats):
         fn()
         best = min(best, time.process_time() - c0)
     return best
-
-
-def _cpu_name():
-    try:
-        m = re.search(r"model name\s*:\s*(.+)", Path("/proc/cpuinfo").read_text())
-        if m:
-            return m.group(1).strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def _feed(est, sim):
@@ -224,7 +213,7 @@ def main(argv=None):
     cc = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
     print(f"command: python3 -m benchmarks.c_speed_kalman --epochs {args.epochs} --repeats {args.repeats}")
     print(f"data: S1 paper grade, heading 45 deg, 60 s at 100 Hz = {n} epochs, updates at 10 Hz, feedback every "
-          f"1 s, one pass; CPU: {_cpu_name()}; {cc[0] if cc else 'gcc ?'}; load average "
+          f"1 s, one pass; CPU: {cpu_model()}; {cc[0] if cc else 'gcc ?'}; load average "
           f"{os.getloadavg()[0]:.2f}; one core")
     print()
     wd = max(len(r[0]) for r in rows)

@@ -13,9 +13,12 @@ again; `pytest --cache-clear` starts it empty, and with the cache provider off
 is sound because every library in it is keyed by the hash of its source, compiler and
 flags: an edited source is a new key, never a stale library. A fresh clone (CI) starts
 empty and compiles everything. The session builds the windowed JIT at -O0
-($ALIGNER_JIT_OPT), a fifth of the default -O1's build time for the same numbers bit for
-bit (tests/test_windowed.py compares the two builds)."""
+($ALIGNER_JIT_OPT, unless set), a fifth of the default -O1's build time for the same
+numbers bit for bit (tests/test_windowed.py compares the two builds); the -O0 step runs
+slower, so a warm cache runs the windowed tests faster with ALIGNER_JIT_OPT=-O1."""
 from __future__ import annotations
+
+import os
 
 import pytest
 
@@ -31,7 +34,8 @@ def session_compile_cache(request, tmp_path_factory):
         # the windowed JIT built at -O0: a fifth of -O1's build time (30-50 s per set of
         # unknowns on a loaded 2-core machine), the same numbers bit for bit
         # (tests/test_windowed.py compares the two builds; users get -O1)
-        mp.setenv("ALIGNER_JIT_OPT", "-O0")
+        # (a level set in the environment is kept: -O1 runs the warm fast tier faster)
+        mp.setenv("ALIGNER_JIT_OPT", os.environ.get("ALIGNER_JIT_OPT") or "-O0")
         yield cache
 
 

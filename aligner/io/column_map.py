@@ -269,6 +269,17 @@ def _names(rename: dict) -> dict:
     return {ours: ("column", theirs) for ours, theirs in rename.items()}
 
 
+def _imu_columns(p: str, table, sec: dict, where: str, cols: dict, rename: dict) -> None:
+    """The accelerometer and gyro columns of section `where` ("slave" or "master") into
+    cols (aligner's names, SI), and each one's name in the user's file into rename."""
+    accel = {c: None for c in C.IMU_ACCEL}
+    gyro = {c: None for c in C.IMU_GYRO}
+    cols.update(zip(C.IMU_ACCEL, _vector(p, table, sec["accel"], "accel", f"{where}.accel", accel)))
+    cols.update(zip(C.IMU_GYRO, _vector(p, table, sec["gyro"], "rate", f"{where}.gyro", gyro)))
+    rename.update(accel)
+    rename.update(gyro)
+
+
 def read_slave(csv_path, map_, *, zero=None, samples: str | None = None) -> ImuData:
     """The slave IMU from a CSV through map_["slave"] (see the module docstring). zero:
     the epoch origin in the map's time units, a number or (whole, fraction) as
@@ -279,12 +290,7 @@ def read_slave(csv_path, map_, *, zero=None, samples: str | None = None) -> ImuD
     rename = {C.TIME: sec["time"]["column"]}
     t_s, origin = _time(p, table, sec["time"], "slave", zero)
     cols = {C.TIME: t_s}
-    accel = {c: None for c in C.IMU_ACCEL}
-    gyro = {c: None for c in C.IMU_GYRO}
-    cols.update(zip(C.IMU_ACCEL, _vector(p, table, sec["accel"], "accel", "slave.accel", accel)))
-    cols.update(zip(C.IMU_GYRO, _vector(p, table, sec["gyro"], "rate", "slave.gyro", gyro)))
-    rename.update(accel)
-    rename.update(gyro)
+    _imu_columns(p, table, sec, "slave", cols, rename)
     try:
         imu = load_imu(cols, samples or sec.get("samples", C.INSTANT), path_hint=p)
     except InputError as exc:
@@ -325,12 +331,7 @@ def read_master(csv_path, map_, *, zero=None, imu_samples: str | None = None) ->
         rename[target] = pos["columns"][name]
     nav_names = _names(rename)
     if "accel" in sec:
-        accel = {c: None for c in C.IMU_ACCEL}
-        gyro = {c: None for c in C.IMU_GYRO}
-        cols.update(zip(C.IMU_ACCEL, _vector(p, table, sec["accel"], "accel", "master.accel", accel)))
-        cols.update(zip(C.IMU_GYRO, _vector(p, table, sec["gyro"], "rate", "master.gyro", gyro)))
-        rename.update(accel)
-        rename.update(gyro)
+        _imu_columns(p, table, sec, "master", cols, rename)
     try:
         master = load_master(cols, path_hint=p, imu_samples=imu_samples or sec.get("samples", C.INSTANT))
     except InputError as exc:

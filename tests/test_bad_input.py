@@ -313,8 +313,9 @@ def test_full_disk_leaves_no_partial_file(rec, capsys):
 
 
 def test_file_size_limit_while_writing_the_series(rec, tmp_path):
-    """EFBIG half-way through the series: exit 2 naming the file, and no truncated
-    series left behind (the temporary file is removed)."""
+    """EFBIG half-way through the series: exit 2 naming the file, no truncated series
+    left behind (the temporary file is removed), and no result JSON either: a run's
+    outputs appear together or not at all."""
     series = tmp_path / "s.csv"
 
     def limit():
@@ -326,7 +327,7 @@ def test_file_size_limit_while_writing_the_series(rec, tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert f"{series}: cannot write: File too large" in _one_line_error(proc.stderr)
     assert not series.exists()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
 def test_closed_pipe_is_no_error(rec):

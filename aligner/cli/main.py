@@ -10,7 +10,7 @@ import importlib
 import os
 import sys
 
-from ..io.output import OutputError
+from ..io.output import OutputError, terminate_as_interrupt
 from . import failures
 
 #: subcommand modules under aligner.cli.commands, in the order `aligner --help` lists them.
@@ -37,12 +37,13 @@ def main(argv: list[str] | None = None) -> int:
     0 done; 2 bad input, a setting or an output that cannot be written (one message on
     stderr naming the file, column and line, or the setting); 1 an internal error (a
     one-line summary on stderr, the traceback in a log file whose path it gives);
-    130 interrupted. Output cut short by a closed pipe (`aligner ... | head`) is no error.
+    130 interrupted (Ctrl-C or SIGTERM: no output of the run is left, finished or not). Output cut short by a closed pipe (`aligner ... | head`) is no error.
     """
     parser = build_parser()
     args = parser.parse_args(argv)
     name = f"aligner {args.command}"
     failures.show_warnings_as(name)
+    terminate_as_interrupt()     # a killed run (SIGTERM) cleans its temporary files as Ctrl-C does
     try:
         return int(args.func(args) or 0)
     except BrokenPipeError:

@@ -13,12 +13,22 @@
   place.
 - `atomic_dir(path)`: the same for a folder of files written by someone else (the
   figures): they are written to a temporary folder beside it and moved in at the end.
+- `staged_outputs()`: every output of one run committed together. Inside the block,
+  `stage.file(path)` and `stage.folder(path)` give temporary names beside each output;
+  only when the whole block completes are they moved into place, so a run that fails
+  (an error, a full disk, Ctrl-C, SIGTERM) leaves none of its outputs, not the ones it
+  wrote first.
+- `check_outputs(..., inputs=...)` also refuses an output that is one of the run's
+  inputs, and a file name written as a folder (`--out newdir/`).
+- `terminate_as_interrupt()`: SIGTERM raises like Ctrl-C, so the temporary files of a
+  killed run are removed on the way out.
 """
 from __future__ import annotations
 
 import contextlib
 import os
 import shutil
+import signal
 import tempfile
 from pathlib import Path
 
@@ -59,6 +69,8 @@ def check_file(path, *, force: bool = False, option: str = "--force") -> Path:
     p = Path(path)
     if p.is_dir():
         raise OutputError(p, "is a folder; expected a file name")
+    if str(path).endswith((os.sep, "/")):   # Path() drops the slash: "newdir/" would write a file "newdir"
+        raise OutputError(path, f"names a folder; expected a file name (e.g. {str(path).rstrip('/' + os.sep)}/result.json)")
     _check_writable_folder(p, p.parent if str(p.parent) else Path("."), create=False)
     if p.is_file() and not force:  # a device or FIFO (/dev/null, /dev/stdout) is no file to keep
         raise OutputError(p, f"exists; give {option} to overwrite it")
@@ -86,21 +98,33 @@ def check_dir(path, names=(), *, force: bool = False, pattern: str | None = None
     return p
 
 
-def check_outputs(files=(), folders=(), *, force: bool = False) -> None:
+def check_outputs(files=(), folders=(), *, force: bool = False, inputs=()) -> None:
     """Check every output of one run before any work: `files` (paths, None skipped) with
     check_file, `folders` ((path, glob pattern of the files it will hold), path None
-    skipped) with check_dir; OutputError also when two outputs name one file."""
+    skipped) with check_dir; OutputError also when two outputs name one file, or an
+    output is one of the run's `inputs` (paths, None skipped; a folder input also
+    refuses an output inside it only when they are the same path), --force or not."""
+    read = {}
+    for path in inputs:
+        if path is not None and Path(path).exists():
+            read[Path(path).resolve()] = str(path)
     seen: dict[Path, str] = {}
     for path in files:
         if path is None:
             continue
         p = check_file(path, force=force)
         key = p.resolve()
+        if key in read and p.is_file():
+            raise OutputError(path, f"is an input of this run ({read[key]!r}); "
+                              "writing it would destroy the data: give another output name")
         if key in seen:
             raise OutputError(path, f"named twice as an output (also as {seen[key]!r})")
         seen[key] = str(path)
     for path, pattern in folders:
         if path is not None:
+            if Path(path).resolve() in read:
+                raise OutputError(path, f"is an input of this run ({read[Path(path).resolve()]!r}); "
+                                  "give another output folder")
             check_dir(path, pattern=pattern, force=force)
 
 
@@ -167,6 +191,112 @@ def atomic_dir(path):
         raise _error(p, exc) from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+class Stage:
+    """The outputs of one run, staged beside their final names (see staged_outputs)."""
+
+    def __init__(self) -> None:
+        self._files: list[tuple[Path, Path]] = []      # (temporary, final)
+        self._folders: list[tuple[Path, Path]] = []
+
+    def file(self, path) -> str:
+        """A temporary file name beside `path` to write the output to; a device or FIFO
+        (/dev/stdout) is given back as it is (written in place, not staged)."""
+        p = Path(path)
+        if p.exists() and not p.is_file() and not p.is_dir():
+            return str(p)
+        folder = p.parent if str(p.parent) else Path(".")
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=folder)
+        except OSError as exc:
+            raise _error(p, exc) from None
+        os.close(fd)
+        self._files.append((Path(tmp), p))
+        return tmp
+
+    def folder(self, path) -> str:
+        """A temporary folder beside `path` whose files are moved into `path` (created if
+        missing) at the end."""
+        p = Path(path)
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent))
+        except OSError as exc:
+            raise _error(p, exc) from None
+        self._folders.append((tmp, p))
+        return str(tmp)
+
+    def final_name(self, path) -> str:
+        """The output name a staged temporary path (or a file inside a staged folder)
+        stands for; any other path as it is."""
+        p = Path(path)
+        for tmp, final in self._files:
+            if p == tmp:
+                return str(final)
+        for tmp, final in self._folders:
+            if p == tmp or tmp in p.parents:
+                return str(final / p.relative_to(tmp))
+        return str(path)
+
+    def commit(self) -> None:
+        """Move every staged output into place (os.replace each: the renames, not the
+        writing, are all that happens here)."""
+        done: list[Path] = []
+        try:
+            for tmp, final in self._files:
+                os.chmod(tmp, 0o666 & ~_umask())
+                os.replace(tmp, final)
+                done.append(final)
+            for tmp, final in self._folders:
+                final.mkdir(exist_ok=True)
+                for f in sorted(tmp.iterdir()):
+                    os.replace(f, final / f.name)
+                    done.append(final / f.name)
+        except OSError as exc:
+            for f in done:              # all or nothing: take back what was moved
+                _unlink(str(f))
+            self.discard()
+            raise _error(final, exc) from None
+        self.discard()
+
+    def discard(self) -> None:
+        """Remove every temporary file and folder still staged."""
+        for tmp, _ in self._files:
+            _unlink(str(tmp))
+        for tmp, _ in self._folders:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def staged_outputs():
+    """Yield a Stage; when the block completes every staged output is moved into place,
+    and on any error (or KeyboardInterrupt, or SIGTERM under terminate_as_interrupt)
+    every staged file is removed and no output of the run appears."""
+    stage = Stage()
+    try:
+        yield stage
+    except OutputError as exc:
+        stage.discard()
+        raise OutputError(stage.final_name(exc.path), exc.detail) from None   # the user's name, not the staging one
+    except BaseException:
+        stage.discard()
+        raise
+    stage.commit()
+
+
+def terminate_as_interrupt() -> None:
+    """Make SIGTERM raise KeyboardInterrupt (as Ctrl-C does), so that the cleanup of
+    atomic_file, atomic_dir and staged_outputs runs when a run is killed. Only in the
+    main thread (signal handlers can be set nowhere else)."""
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise_interrupt)
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def _unlink(tmp: str) -> None:

@@ -34,7 +34,7 @@ from ...core.errors import did_you_mean
 from ...estimators.estimate import known_methods, method_function
 from ...estimators.registry import format_settings, settings_class
 from ...io.logs import is_ulog, read_log
-from ...io.output import atomic_dir, check_outputs
+from ...io.output import check_outputs, staged_outputs
 from ...results.plots import write_figures
 from ...results.provenance import provenance
 from ...results.report import format_result
@@ -256,7 +256,8 @@ def run(args) -> int:
         method_function(args.method)     # an unknown method: refused before any file is read
         settings = method_settings(args.method, config, given)
     _check_sources(args)
-    check_outputs((args.out, args.series), ((args.plot, "*.png"),), force=args.force)
+    check_outputs((args.out, args.series), ((args.plot, "*.png"),), force=args.force,
+                  inputs=(args.master, args.slave, args.log, args.column_map, args.config, args.truth))
     truth = load_truth(args.truth) if args.truth else None
     master, slave, notes, inputs = load_sources(args)
     method = args.method
@@ -293,14 +294,16 @@ def run(args) -> int:
     options = {k: v for k, v in vars(args).items() if k not in ("func", "command", "set")}
     inputs.update(config=args.config, truth=args.truth)
     res.provenance = provenance(inputs, {"options": options, "method_settings": res.settings})
-    if args.out:
-        res.save_json(args.out)
-    if args.series:
-        res.save_series(args.series)
+    with staged_outputs() as stage:      # every output appears, or none does
+        if args.out:
+            res.save_json(stage.file(args.out))
+        if args.series:
+            res.save_series(stage.file(args.series))
+        if args.plot:
+            master, slave = _in_memory_for_plot(master, slave)
+            paths = write_figures(stage.folder(args.plot), res, master, slave, truth,
+                                  label=Path(args.slave or args.log).name)
     if args.plot:
-        master, slave = _in_memory_for_plot(master, slave)
-        with atomic_dir(args.plot) as staging:
-            paths = write_figures(staging, res, master, slave, truth, label=Path(args.slave or args.log).name)
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
     if args.json:
         print(res.to_json())

@@ -117,6 +117,7 @@ def format_report(rep: dict) -> str:
 def run(args) -> int:
     from ...evaluation.observability import report
     from ...io.csv_files import load_imu, load_master
+    from ...io.output import check_outputs, write_text
 
     try:
         times = [float(x) for x in args.times.split(",") if x.strip()]
@@ -124,6 +125,7 @@ def run(args) -> int:
         raise ValueError(f"--times expects comma-separated numbers, got {args.times!r}") from None
     if not times or min(times) <= 0:
         raise ValueError("--times needs positive window lengths")
+    check_outputs((args.json,), force=True, inputs=(args.master, args.slave))   # before the work (replaces a file, as before)
     common = dict(estimate_misalignment=args.estimate_misalignment, estimate_lever_arm=args.estimate_lever_arm,
                   estimate_time_offset=args.estimate_time_offset, estimate_scale_factor=args.estimate_scale_factor,
                   estimate_axis_misalignment=args.estimate_axis_misalignment, times_s=times, imu_samples=args.imu_samples,
@@ -144,8 +146,6 @@ def run(args) -> int:
         rep = report(master=master, slave=slave, grade=args.grade, **common)
     print(format_report(rep))
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(rep, fh, indent=2)
-            fh.write("\n")
+        write_text(args.json, json.dumps(rep, indent=2) + "\n")
         print(f"wrote {args.json}", file=sys.stderr)
     return 0

@@ -45,6 +45,7 @@ def _row(name, value, sigma, unit, scale, obs=None):
 
 def run(args) -> int:
     from ...evaluation.qdr_calibration import dot_vs_drone, drone_result, relative_calibration, relative_result
+    from ...io.output import check_outputs
     from ...io.qdr import flight_dir, load_flight
 
     if args.against_nav and args.master_imu is not None:
@@ -52,6 +53,7 @@ def run(args) -> int:
     master_imu = 1 if args.master_imu is None else args.master_imu
     if not args.against_nav and master_imu == args.slave_imu:
         raise ValueError("--master-imu and --slave-imu must differ")
+    check_outputs((args.out,), force=True, inputs=(args.flight,))   # before the work (--out replaces a file)
     flight = load_flight(flight_dir(args.flight))
     deg = np.rad2deg(1.0)
     if args.against_nav:

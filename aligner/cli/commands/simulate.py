@@ -33,7 +33,7 @@ import numpy as np
 
 from ...core.columns import IMU, IMU_ACCEL, IMU_GYRO, IMU_SAMPLES, INSTANT, MASTER_NAV
 from ...core.grades import GRADES
-from ...io.output import check_dir
+from ...io.output import check_dir, staged_outputs
 from ...io.row_writer import RowWriter
 from ..progress import ProgressBar
 from .options import parse_set
@@ -97,19 +97,20 @@ def run(args) -> int:
                              duration_s=dur, rate_hz=rate, seed=args.seed, imu_samples=args.imu_samples,
                              **overrides)
 
-    os.makedirs(args.out, exist_ok=True)
     origin = stream.time_origin_s
-    with RowWriter(os.path.join(args.out, "master.csv"), MASTER_NAV + IMU_ACCEL + IMU_GYRO, origin) as wm, \
-            RowWriter(os.path.join(args.out, "slave.csv"), IMU, origin) as ws:
-        for j, part in enumerate(stream.chunks()):
-            nav, imu = part.master.nav, part.master.imu
-            wm.write(nav.t_s, np.column_stack([nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.lon_rad, nav.h_m,
-                                               imu.f_b_mps2, imu.w_ib_b_radps]))
-            s = part.slave
-            ws.write(s.t_s, np.column_stack([s.f_b_mps2, s.w_ib_b_radps]))
-            if bar is not None:
-                bar(stream.fraction_done(j))
-    save_truth(os.path.join(args.out, "truth.json"), stream.truth, files={"master": "master.csv", "slave": "slave.csv"})
+    with staged_outputs() as stage:      # the three files appear together, or none does
+        out = stage.folder(args.out)
+        with RowWriter(os.path.join(out, "master.csv"), MASTER_NAV + IMU_ACCEL + IMU_GYRO, origin) as wm, \
+                RowWriter(os.path.join(out, "slave.csv"), IMU, origin) as ws:
+            for j, part in enumerate(stream.chunks()):
+                nav, imu = part.master.nav, part.master.imu
+                wm.write(nav.t_s, np.column_stack([nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.lon_rad, nav.h_m,
+                                                   imu.f_b_mps2, imu.w_ib_b_radps]))
+                s = part.slave
+                ws.write(s.t_s, np.column_stack([s.f_b_mps2, s.w_ib_b_radps]))
+                if bar is not None:
+                    bar(stream.fraction_done(j))
+        save_truth(os.path.join(out, "truth.json"), stream.truth, files={"master": "master.csv", "slave": "slave.csv"})
     if not args.quiet:
         p = stream.truth.params
         what = (f"{wm.rows} epochs" if wm.rows == ws.rows and p.get("master_rate_hz") is None

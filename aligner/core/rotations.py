@@ -9,9 +9,16 @@ is the CasADi (symbolic) twin of :func:`mounting_dcm` for the least-squares mode
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..generated import misalignment as _gen
+
+
+def _rotation():
+    # scipy.spatial takes longer to import than numpy itself: `import aligner` leaves it
+    # until a rotation is first converted
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 
 def wrap_pi(a):
@@ -29,17 +36,17 @@ def dcm_from_euler(rpy_rad) -> np.ndarray:
 def euler_from_dcm(c, degrees: bool = False) -> np.ndarray:
     """Roll, pitch, yaw (ZYX) of C_b^n (..., 3, 3), rad (deg with degrees); inverse of
     :func:`dcm_from_euler` for |pitch| < 90 deg."""
-    return Rotation.from_matrix(c).as_euler("ZYX", degrees=degrees)[..., ::-1]
+    return _rotation().from_matrix(c).as_euler("ZYX", degrees=degrees)[..., ::-1]
 
 
 def dcm_from_rotvec(phi) -> np.ndarray:
     """expm([phi x]) for rotation vectors phi (..., 3), rad; (..., 3, 3)."""
-    return Rotation.from_rotvec(phi).as_matrix()
+    return _rotation().from_rotvec(phi).as_matrix()
 
 
 def rotvec_from_dcm(c) -> np.ndarray:
     """The rotation vector phi (rad) with expm([phi x]) = c; inverse of dcm_from_rotvec."""
-    return Rotation.from_matrix(c).as_rotvec()
+    return _rotation().from_matrix(c).as_rotvec()
 
 
 def skew(v) -> np.ndarray:

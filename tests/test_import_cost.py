@@ -1,0 +1,30 @@
+"""`import aligner` stays light: the heavy libraries (scipy, casadi, matplotlib, the log
+readers' libraries...) are imported by the code that uses them, not at import. The time
+itself is measured in benchmarks/speed_import.py (never by a timed test); this checks the
+cause deterministically: which modules a fresh interpreter holds after the import."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from benchmarks.speed_import import HEAVY
+
+
+@pytest.mark.parametrize("module", ["aligner", "aligner.online", "aligner.cli.main"])
+def test_import_loads_no_heavy_library(module):
+    code = f"import sys, {module}; print(' '.join(sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY!r}))))"
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert loaded == [], f"`import {module}` loads {loaded}: import them where they are used"
+
+
+def test_a_rotation_still_converts_after_the_lazy_import():
+    import numpy as np
+
+    from aligner.core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm
+
+    rpy = np.array([0.1, -0.2, 0.3])
+    np.testing.assert_allclose(euler_from_dcm(dcm_from_euler(rpy)), rpy, rtol=0, atol=1e-15)  # float64 round trip
+    phi = np.array([0.3, 0.2, -0.1])
+    np.testing.assert_allclose(rotvec_from_dcm(dcm_from_rotvec(phi)), phi, rtol=0, atol=1e-15)

@@ -1,0 +1,70 @@
+"""aligner.records.saturation: clipped and crash spans found, left out and listed; clean records untouched."""
+import numpy as np
+import pytest
+
+import aligner
+from aligner.records.saturation import CRASH, SATURATION, detect, leave_out
+from aligner.sim.mishaps import clip_record, crash_record
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return aligner.simulate("S1", grade="tactical", seed=1, duration_s=60)
+
+
+@pytest.mark.parametrize("grade", ["paper", "tactical", "consumer"])
+def test_clean_records_have_nothing_left_out(grade):
+    s = aligner.simulate("S1", grade=grade, seed=2, duration_s=60)
+    assert detect(s.master, s.slave) == []
+
+
+def test_clipping_at_16g_left_out_and_estimate_within_sigma(sim):
+    m, s = clip_record(sim.master, sim.slave, [20.0, 40.0])
+    spans = detect(m, s)
+    assert [sp.kind for sp in spans] == [SATURATION, SATURATION]
+    for sp, t0 in zip(spans, (20.0, 40.0)):
+        assert sp.start_s < t0 < sp.end_s and "accelerometer z" in sp.reason and "+16 g" in sp.reason
+    # used as they are, the clipped shocks spoil the z bias by far more than its sigma
+    bad = aligner.estimate(m, s, method="differential")
+    truth = sim.truth.bias_acc_mps2
+    assert abs(bad.bias_acc_mps2[2] - truth[2]) > 0.05
+    m2, s2 = leave_out(m, s, spans)
+    assert len(s2.t_s) == len(s.t_s) - sum(sp.samples for sp in spans)
+    res = aligner.estimate(m2, s2, method="differential")
+    # 4 sigma: a 1-in-16000 chance per axis for a Gaussian estimate
+    assert np.all(np.abs(res.bias_acc_mps2 - truth) < 4 * res.sigma_bias_acc_mps2)
+    assert np.all(np.abs(res.bias_gyro_radps - sim.truth.bias_gyro_radps) < 4 * res.sigma_bias_gyro_radps)
+
+
+def test_known_range_and_clip_counters(sim):
+    m, s = clip_record(sim.master, sim.slave, [20.0])
+    spans = detect(m, s, accel_range_mps2=16 * 9.80665)
+    assert len(spans) == 1 and "at its range 16 g" in spans[0].reason
+    # a counter that rises between 30 and 31 s marks that whole interval
+    t = np.arange(0.0, 61.0)
+    count = np.where(t >= 31.0, 5.0, 0.0)
+    spans = detect(sim.master, sim.slave, clips={"vehicle_imu_status[0].accel_clipping": (t, count)})
+    assert len(spans) == 1 and spans[0].start_s <= 30.0 and spans[0].end_s >= 31.0
+    assert "vehicle_imu_status[0].accel_clipping rose by 5" in spans[0].reason
+
+
+def test_crash_left_out_to_the_end(sim):
+    m, s = crash_record(sim.master, sim.slave, 50.0)
+    spans = detect(m, s)
+    assert len(spans) == 1 and spans[0].kind == CRASH
+    assert spans[0].start_s < 50.0 and spans[0].end_s == pytest.approx(float(s.t_s[-1]))
+    assert "impact" in spans[0].reason and "flips beyond 90 deg" in spans[0].reason
+    m2, s2 = leave_out(m, s, spans)
+    assert s2.t_s[-1] < 50.0 and m2.nav.t_s[-1] < 50.0
+    res = aligner.estimate(m2, s2, method="differential")
+    assert np.all(np.abs(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) < 4 * res.sigma_bias_acc_mps2)
+    # a window that is not the record's end: no crash rules
+    assert all(sp.kind != CRASH for sp in detect(m, s, final=False))
+
+
+def test_sudden_end_after_an_impact(sim):
+    s = sim.slave
+    f = s.f_b_mps2.copy()
+    f[-30, 0] = 12 * 9.80665            # 0.3 s before the end
+    spans = detect(None, type(s)(s.t_s, f, s.w_ib_b_radps, s.samples))
+    assert len(spans) == 1 and spans[0].kind == CRASH and "record ends" in spans[0].reason

@@ -68,3 +68,39 @@ def test_sudden_end_after_an_impact(sim):
     f[-30, 0] = 12 * 9.80665            # 0.3 s before the end
     spans = detect(None, type(s)(s.t_s, f, s.w_ib_b_radps, s.samples))
     assert len(spans) == 1 and spans[0].kind == CRASH and "record ends" in spans[0].reason
+
+
+def test_stand_out_rule_names_the_odd_imu():
+    from aligner.cli.commands.all_imus import stand_out
+
+    def e(bz, consistent=True):
+        return {"bias_acc_mps2": [0.0, 0.0, bz], "sigma_bias_acc_mps2": [1e-3] * 3,
+                "bias_gyro_radps": [0.0] * 3, "sigma_bias_gyro_radps": [1e-5] * 3, "consistent": consistent}
+
+    odd = stand_out({"a": e(0.0), "b": e(1e-3), "c": e(0.05)})
+    assert [o["imu"] for o in odd] == ["c"] and "acc_z" in odd[0]["reason"]
+    assert stand_out({"a": e(0.0), "b": e(1e-3), "c": e(2e-3)}) == []
+    assert [o["imu"] for o in stand_out({"a": e(0.0), "b": e(0.0, False), "c": e(0.0)})] == ["b"]
+
+
+@pytest.mark.slow
+def test_all_imus_on_a_px4_log_end_to_end(tmp_path, capsys):
+    import json
+    from pathlib import Path
+
+    from aligner.cli.main import main
+
+    log = Path("/work/shared/data/ulog/sample_logging_tagged_and_default_params.ulg")
+    if not log.exists():
+        pytest.skip("the shared PX4 logs are not on this machine")
+    out = tmp_path / "all.json"
+    assert main(["estimate", "--log", str(log), "--all-imus", "--quiet", "--out", str(out)]) == 0
+    table = capsys.readouterr().out
+    d = json.loads(out.read_text())
+    assert [r["label"] for r in d["imus"]] == ["sensor_combined", "vehicle_imu[1]", "vehicle_imu[2]"]
+    assert d["imus"][0]["against_nav"]["source"].startswith("aligner differential")
+    assert d["imus"][1]["against_nav"]["source"].startswith("EKF2") and "2 Hz only" in d["imus"][1]["against_nav"]["note"]
+    assert d["imus"][1]["against_primary"]["source"].startswith("EKF2 difference")
+    assert "combined sigmas" in d["rule"] and d["compared_through"].startswith("EKF2")
+    assert table.count("| vehicle_imu[") == 4 and "no IMU stands out" in table
+    assert all(not r["against_nav"]["left_out"] for r in d["imus"])   # a clean log: nothing left out

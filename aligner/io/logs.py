@@ -22,6 +22,31 @@ def is_ulog(path) -> bool:
     return Path(path).suffix.lower() == ".ulg"
 
 
+def list_imus(path) -> list[dict]:
+    """Every IMU a log holds, for `aligner estimate --all-imus`: [{"instance" (what
+    read_log's slave_imu takes), "label", "device_id", "rate_hz", "full_rate" (read_log
+    can read its samples), "primary" (the autopilot's selected IMU: exactly one)}]. Per
+    reader kind: ULog (aligner.io.ulog.list_imus); a ROS bag names its IMUs by topic,
+    so it is refused."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such log file")
+    if is_ulog(p):
+        from .ulog import list_imus as ulog_imus
+
+        return ulog_imus(p)
+    raise ValueError(f"{p}: --all-imus reads a ULog file (.ulg); a ROS bag's IMUs are topics: give each with "
+                     "--slave-topic and --master-topic")
+
+
+def ekf_bias(path, device_id: int | None) -> dict:
+    """The autopilot's own bias estimate for the IMU with this device id (ULog: EKF2's
+    estimator_sensor_bias, aligner.io.ulog.ekf2_sensor_bias)."""
+    from .ulog import ekf2_sensor_bias
+
+    return ekf2_sensor_bias(path, device_id)
+
+
 def read_log(path, *, imu_samples: str | None = None, option_names: dict | None = None, **options):
     """A UlogRecord or BagRecord (master, slave, notes) from a log file.
 

@@ -84,6 +84,9 @@ class UlogRecord:
     master: MasterData
     slave: ImuData
     notes: dict = field(default_factory=dict)
+    #: the log's clip counters, {"slave": {name: (t_s, cumulative count)}, "master": {...}}
+    #: (:func:`clip_counters`; what aligner.records.saturation.detect takes)
+    clips: dict = field(default_factory=dict)
 
 
 # --- small helpers -------------------------------------------------------------------------
@@ -266,6 +269,75 @@ def read_imu(path, instance: int | None = None, *, gaps: str = "fill", notes: di
                                       instance=instance, gaps=gaps, notes=notes)
 
 
+def clip_counters(path, instance: int | None = None) -> dict:
+    """The clip counters of an IMU in a ULog file, {field: (t_s, cumulative count)}, as
+    aligner.records.saturation.detect takes them: instance None (sensor_combined) -> its
+    per-sample accelerometer_clipping / gyro_clipping bits (a bit per axis), counted
+    cumulatively; N -> vehicle_imu[N]'s delta_velocity_clipping / delta_angle_clipping
+    bits the same way, and vehicle_imu_status[N]'s cumulative accel_clipping[0..2] /
+    gyro_clipping[0..2] (summed over the axes). Fields the log lacks are left out."""
+    u = _open(path)
+    start = int(u.start_timestamp)
+    out: dict = {}
+
+    def add(name, t_us, count):
+        t = seconds(t_us, start)
+        keep = np.concatenate([[True], np.diff(t) > 0])
+        out[name] = (t[keep], np.asarray(count, dtype=float)[keep])
+
+    def bits(topic, inst, fields):
+        for d in u.data_list:
+            if d.name == topic and d.multi_id == inst:
+                for f in fields:
+                    if f in d.data:
+                        add(f"{topic}[{inst}].{f}" if topic != "sensor_combined" else f"{topic}.{f}", _stamp_us(d.data),
+                            np.cumsum(np.asarray(d.data[f]) != 0))
+
+    if instance is None:
+        bits("sensor_combined", 0, ("accelerometer_clipping", "gyro_clipping"))
+        return out
+    bits("vehicle_imu", instance, ("delta_velocity_clipping", "delta_angle_clipping"))
+    for d in u.data_list:
+        if d.name == "vehicle_imu_status" and d.multi_id == instance:
+            for f in ("accel_clipping", "gyro_clipping"):
+                if f"{f}[0]" in d.data:
+                    add(f"vehicle_imu_status[{instance}].{f}", _stamp_us(d.data),
+                        sum(np.asarray(d.data[f"{f}[{i}]"], dtype=float) for i in range(3)))
+    return out
+
+
+def list_imus(path) -> list[dict]:
+    """Every IMU of a ULog file: [{"instance" (None: sensor_combined, the primary; N:
+    vehicle_imu / sensor_gyro instance N), "label", "device_id" (gyro's, or None),
+    "rate_hz", "full_rate" (whether read_imu can read it: the samples cover the record),
+    "primary"}]; an instance whose device is the primary's is not listed again."""
+    u = _open(path)
+    sel = [d.data for d in u.data_list if d.name == "sensor_selection"]
+    primary_dev = int(sel[0]["gyro_device_id"][-1]) if sel else None
+    out = []
+    for d in u.data_list:
+        if d.name == "sensor_combined" and d.multi_id == 0:
+            t = np.asarray(d.data["timestamp"], dtype=np.int64) * 1e-6
+            out.append({"instance": None, "label": "sensor_combined", "device_id": primary_dev,
+                        "rate_hz": float(1.0 / np.median(np.diff(t))), "full_rate": True, "primary": True})
+    topic = "vehicle_imu" if _instances(u, "vehicle_imu") else "sensor_gyro"
+    for inst in _instances(u, topic):
+        d = _dataset(u, path, topic, inst)
+        dev = int(d["gyro_device_id" if topic == "vehicle_imu" else "device_id"][-1])
+        if dev == primary_dev and out:
+            continue
+        t = _stamp_us(d) * 1e-6
+        step = float(np.median(np.diff(t))) if t.size > 1 else float("inf")
+        if topic == "vehicle_imu":
+            span = float(t[-1] - t[0]) if t.size > 1 else 0.0
+            full = t.size > 1 and float(np.sum(np.asarray(d["delta_angle_dt"], dtype=float)[1:]) * 1e-6) >= MIN_COVERAGE * span
+        else:
+            full = step <= MAX_STEP_S
+        out.append({"instance": inst, "label": f"{topic}[{inst}]", "device_id": dev, "rate_hz": 1.0 / step,
+                    "full_rate": bool(full), "primary": not out})
+    return out
+
+
 # --- master navigation ---------------------------------------------------------------------------
 def rpy_from_quaternion(q_wxyz) -> np.ndarray:
     """(N, 4) Hamilton quaternions (w, x, y, z), body to NED -> (N, 3) roll, pitch, yaw, rad."""
@@ -429,7 +501,10 @@ def read_ulog(path, slave_imu: int | None = None, master_imu: int | None = None,
              "stretch": stretch_notes(slave.t_s, sol.t_s, None if mimu is None else mimu.t_s, stretch)}
     if master_notes:
         notes["master_imu"] = master_notes
-    return UlogRecord(master=master, slave=slave, notes=notes)
+    clips = {"slave": clip_counters(path, slave_imu)}
+    if master_imu is not None:
+        clips["master"] = clip_counters(path, master_imu)
+    return UlogRecord(master=master, slave=slave, notes=notes, clips=clips)
 
 
 def stretch_notes(slave_t_s, nav_t_s, master_imu_t_s=None, stretch: str = "longest") -> dict:

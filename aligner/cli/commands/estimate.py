@@ -76,6 +76,12 @@ def register(sub) -> None:
     p.add_argument("--series-step-s", type=float, default=None, metavar="S",
                    help="one row of the estimate series every S seconds (the series_step_s setting; default: "
                         "every row for records of up to 60,000 epochs, else at most 20,000 rows)")
+    p.add_argument("--keep-clipped", action="store_true",
+                   help="use saturated samples and the span after a crash too (by default they are found, left "
+                        "out and listed in the result's extra.left_out: aligner.records.saturation)")
+    p.add_argument("--all-imus", action="store_true",
+                   help="with --log: every IMU of the log against the navigation solution and against the primary, "
+                        "in one table (or one JSON with --json / --out); an IMU that stands out is named")
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar (shown on stderr when an estimate runs longer than a few seconds)")
     p.set_defaults(func=run)
@@ -187,7 +193,10 @@ def load_sources(args):
                        master_odom=args.master_odom, master_pose=args.master_pose,
                        master_twist=args.master_twist, twist_frame=args.twist_frame,
                        origin=_origin(args.origin), option_names=_LOG_OPTION_NAMES)
-        return rec.master, rec.slave, rec.notes, {"log": args.log}
+        notes = dict(rec.notes)
+        if getattr(rec, "clips", None):
+            notes["clips"] = rec.clips       # taken out again by screen(), never written
+        return rec.master, rec.slave, notes, {"log": args.log}
     inputs = {"master": args.master, "slave": args.slave, "column_map": args.column_map}
     if args.column_map:
         from ...io.column_map import read_pair
@@ -243,6 +252,37 @@ def _in_memory_for_plot(master, slave):
     return None, None
 
 
+#: a CSV pair is screened for saturated and crash spans when its slave file is at most
+#: this size (bytes, about 300,000 rows): it is read whole for it; a larger one is not
+SCREEN_MAX_BYTES = PLOT_IMU_MAX_BYTES
+
+
+def screen(args, master, slave, notes):
+    """(master, slave, spans): the record without its saturated and crash spans
+    (aligner.records.saturation), the log's clip counters used where the reader gave
+    them; --keep-clipped: unchanged, no spans."""
+    import os
+
+    from ...records.chunks import CsvSource
+    from ...records.saturation import describe, detect, leave_out
+
+    clips = notes.pop("clips", {}) if isinstance(notes, dict) else {}
+    if args.keep_clipped:
+        return master, slave, []
+    if isinstance(master, CsvSource):
+        if os.path.getsize(slave.source) > SCREEN_MAX_BYTES:
+            print(f"aligner estimate: {slave.source} is over {SCREEN_MAX_BYTES / 1e6:.0f} MB: not screened for "
+                  "saturated or crash spans (they need the record in memory)", file=sys.stderr)
+            return master, slave, []
+        master, slave = master.record.load()
+    spans = detect(master, slave, clips=clips.get("slave"), master_clips=clips.get("master"))
+    if spans:
+        print(f"aligner estimate: {describe(spans)} (the result's extra.left_out; --keep-clipped uses them)",
+              file=sys.stderr)
+        master, slave = leave_out(master, slave, spans)
+    return master, slave, spans
+
+
 def run(args) -> int:
     from ...estimators.estimate import default_method, estimate, method_function
     from ...io.truth import load_truth
@@ -258,7 +298,12 @@ def run(args) -> int:
     _check_sources(args)
     check_outputs((args.out, args.series), ((args.plot, "*.png"),), force=args.force)
     truth = load_truth(args.truth) if args.truth else None
+    if args.all_imus:
+        from .all_imus import run_all_imus
+
+        return run_all_imus(args, config, given)
     master, slave, notes, inputs = load_sources(args)
+    master, slave, left_out = screen(args, master, slave, notes)
     method = args.method
     if method is None:
         method, why = default_method(master)
@@ -277,6 +322,8 @@ def run(args) -> int:
     finally:
         if bar is not None:
             bar.close()
+    if left_out:
+        res.extra["left_out"] = [sp.to_dict() for sp in left_out]
     if args.log is not None and not is_ulog(args.log):
         res.extra["rosbag"] = notes
     elif args.log is not None:

@@ -86,13 +86,14 @@ def stand_out(entries: dict, k: float = STAND_OUT_K) -> list[dict]:
     return out
 
 
-def run_all_imus(args, config, given) -> int:
+def run_all_imus(args, config, given, method_settings, screen) -> int:
+    """The --all-imus run; method_settings(method, config, given) and screen(args, master,
+    slave, notes) are the estimate command's (passed in: no import cycle)."""
     from ...core.data import MasterData
     from ...estimators.estimate import estimate
     from ...io.logs import list_imus, read_log
     from ...io.output import write_text
     from ...io.ulog import apply_reference_flags
-    from .estimate import method_settings, screen
 
     if args.log is None:
         raise ValueError("--all-imus needs --log FILE (a ULog file)")

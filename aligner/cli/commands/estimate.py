@@ -301,7 +301,7 @@ def run(args) -> int:
     if args.all_imus:
         from .all_imus import run_all_imus
 
-        return run_all_imus(args, config, given)
+        return run_all_imus(args, config, given, method_settings, screen)
     master, slave, notes, inputs = load_sources(args)
     master, slave, left_out = screen(args, master, slave, notes)
     method = args.method

@@ -59,7 +59,7 @@ def stand_out(entries: dict, k: float = STAND_OUT_K) -> list[dict]:
     """[{"imu", "reason"}] of the IMUs that stand out (module docstring: the rule).
     entries: {label: an entry with the biases, sigmas and "consistent"}."""
     labels = list(entries)
-    out = []
+    out: list[dict] = []
     if len(labels) < 2:
         return out
     vals = {lab: _vec(entries[lab]) for lab in labels}

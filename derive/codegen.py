@@ -11,7 +11,7 @@ holds; `derive_family` runs it and finds who built what; `emit_family` turns it 
         expressions over CasADi symbols)
 
 Each file starts with a banner naming the derivation function and, for every output, the
-derive function that built it (module:function:line) with the formulation.md section it
+derive function that built it (module:function:line) with the docs/formulation.md section it
 cites: found by running the derivation (derive_family) and read off the code by inspect,
 never typed. Output is deterministic: common subexpressions are eliminated by sympy.cse
 in canonical order, floats are printed as the shortest string that round-trips the
@@ -133,7 +133,7 @@ _SECTION = re.compile(r"formulation\.md\s+section\s+(\d+(?:\.\d+)*)")
 @dataclass(frozen=True)
 class Builder:
     """A derive function as inspect locates it: module, qualified name, the line of its
-    `def`, and the formulation.md section that its docstring cites (else its module's
+    `def`, and the docs/formulation.md section that its docstring cites (else its module's
     docstring; None if neither does)."""
 
     module: str
@@ -153,7 +153,7 @@ class Builder:
 
     def __str__(self) -> str:
         where = f"{self.module}:{self.function}:{self.line}"
-        return where + (f" (formulation.md section {self.section})" if self.section else "")
+        return where + (f" (docs/formulation.md section {self.section})" if self.section else "")
 
 
 def _is_builder(obj) -> bool:

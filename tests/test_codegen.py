@@ -142,4 +142,4 @@ def test_banner_names_the_builder_of_each_output():
     assert g.section == "2" and b[("mechanization_rates", "dcm_dot")][0].section == "3"
     assert (fam.derivation.module, fam.derivation.function) == ("derive.earth", "earth")
     banner = emit_family(fam)["c/aligner_earth.c"].split("*/")[0]
-    assert f"normal_gravity g_mps2: derive.earth:gravity:{g.line} (formulation.md section 2)" in banner
+    assert f"normal_gravity g_mps2: derive.earth:gravity:{g.line} (docs/formulation.md section 2)" in banner

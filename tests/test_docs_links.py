@@ -18,10 +18,6 @@ ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
 FORMULATION = DOCS / "formulation.md"
 
-#: files that write the generated code's banner, which names the page without its
-#: folder ("(formulation.md section N)"; derive/codegen.py emits it, its test checks it):
-#: their sections are checked, their bare page name is not a citation to fix by hand
-BANNER_FILES = {"derive/codegen.py", "tests/test_codegen.py", "docs/generated-code.md"}
 SOURCE_SUFFIXES = {".py", ".md", ".c", ".h"}
 
 NUM = r"\d+(?:\.\d+)*"
@@ -121,16 +117,17 @@ def test_every_formulation_citation_names_a_section_that_exists():
 
 
 def test_citations_point_into_the_repository():
-    """Outside docs/ (where the page is a neighbour) and generated/ (whose banner
-    derive/codegen.py writes), the page is cited by its path in the repository, with a
-    section: "docs/formulation.md section N"."""
+    """Outside docs/ (where the page is a neighbour), the page is cited by its path in
+    the repository, with a section: "docs/formulation.md section N"; generated/ too,
+    whose banners derive/codegen.py writes."""
     bad = []
     for p in repo_files():
         r = rel(p)
         text = p.read_text(encoding="utf-8", errors="replace")
         for m in re.finditer(r"shared/" + "design", text):      # (split: not a hit on itself)
             bad.append(f"{r}:{text.count(chr(10), 0, m.start()) + 1}: cites the design outside the repository")
-        if r.startswith(("docs/", "generated/")) or r in BANNER_FILES or r == "tests/test_docs_links.py":
+        # derive/codegen.py writes the banner's template ("section {n}"), not a citation
+        if r.startswith("docs/") or r in ("tests/test_docs_links.py", "derive/codegen.py"):
             continue
         for m in re.finditer(r"formulation\.md", text):
             line = text.count("\n", 0, m.start()) + 1

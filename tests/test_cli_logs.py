@@ -97,12 +97,12 @@ def test_config_and_option_errors(bag, tmp_path, capsys):
     assert main(["estimate", "--config", str(run)]) == 2
     assert "run.toml: key 'lgo': no option of `aligner estimate` (did you mean 'log'?)" in capsys.readouterr().err
     assert main(["estimate", "--log", str(bag), "--slave-imu", "1"]) == 2
-    assert "--slave-imu apply to ULog files only" in capsys.readouterr().err
+    assert "--slave-imu applies to ULog files and DataFlash logs only" in capsys.readouterr().err
     assert main(["estimate", "--log", "x.ulg", "--master-imu", "1", "--against-nav"]) == 2
     assert "--against-nav does not apply with --master-imu" in capsys.readouterr().err
     assert main(["estimate", "--log", str(bag), "--slave-topic", "/slave/imu", "--master-topic", "/master/imu",
                  "--against-nav"]) == 2
-    assert "--against-nav does not apply without a ULog file" in capsys.readouterr().err
+    assert "--against-nav does not apply without a ULog file or DataFlash log" in capsys.readouterr().err
     assert main(["estimate"]) == 2
     assert "give --master and --slave" in capsys.readouterr().err
 

@@ -1,11 +1,13 @@
-"""One entry for the logs users have: a PX4 ULog file or a ROS 1 / ROS 2 bag.
+"""One entry for the logs users have: a PX4 ULog file, an ArduPilot DataFlash log or a
+ROS 1 / ROS 2 bag.
 
     rec = read_log(path, slave_imu=None, master_imu=None, slave_topic=None, ...)
     rec.master, rec.slave, rec.notes
 
-A path ending in .ulg is read by aligner.io.ulog.read_ulog; anything else (a ROS 1 .bag
-file, a ROS 2 bag directory or its .db3 / .mcap file) by aligner.io.rosbag.read_bag.
-Options that belong to the other kind of log are refused, not ignored.
+A path ending in .ulg is read by aligner.io.ulog.read_ulog; one ending in .bin (any case)
+by aligner.io.dataflash.read_dataflash; anything else (a ROS 1 .bag file, a ROS 2 bag
+directory or its .db3 / .mcap file) by aligner.io.rosbag.read_bag. Options that belong
+to another kind of log are refused, not ignored.
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ from pathlib import Path
 from ..core.columns import INSTANT
 
 ULOG_OPTIONS = ("slave_imu", "master_imu", "nav", "gaps", "stretch")
+DATAFLASH_OPTIONS = ("slave_imu", "master_imu", "gaps", "attitude")
 BAG_OPTIONS = ("slave_topic", "master_topic", "master_odom", "master_pose", "master_twist", "twist_frame",
                "origin")
 
@@ -22,14 +25,31 @@ def is_ulog(path) -> bool:
     return Path(path).suffix.lower() == ".ulg"
 
 
+def is_dataflash(path) -> bool:
+    return Path(path).suffix.lower() == ".bin"
+
+
+def _kinds(option: str) -> str:
+    """The kinds of log an option applies to, in words."""
+    kinds = [k for k, opts in (("ULog files", ULOG_OPTIONS), ("DataFlash logs", DATAFLASH_OPTIONS),
+                               ("ROS bags", BAG_OPTIONS)) if option in opts]
+    return " and ".join(kinds)
+
+
+def _refuse(p, what: str, wrong: list, say) -> None:
+    if wrong:
+        raise ValueError(f"{p} is {what}: " + "; ".join(f"{say(k)} applies to {_kinds(k)} only" for k in wrong))
+
+
 def read_log(path, *, imu_samples: str | None = None, option_names: dict | None = None, **options):
     """A UlogRecord or BagRecord (master, slave, notes) from a log file.
 
     ULog options: slave_imu, master_imu, nav, gaps, stretch (aligner.io.ulog.read_ulog).
+    DataFlash options: slave_imu, master_imu, gaps, attitude (aligner.io.dataflash.read_dataflash).
     Bag options: slave_topic (required), master_topic | master_odom | master_pose +
     master_twist, twist_frame, origin (aligner.io.rosbag.read_bag). imu_samples: for a bag,
-    the IMU sample meaning (ROS does not say; default "instant"); a ULog's topics say
-    their own, so any other value is refused. option_names: {keyword: how the caller's
+    the IMU sample meaning (ROS does not say; default "instant"); a ULog's topics and a
+    DataFlash log's IMU messages say their own, so any other value is refused. option_names: {keyword: how the caller's
     user writes it} for messages (the command line's "--slave-topic"); else the keywords.
     """
     def say(key: str) -> str:
@@ -39,10 +59,17 @@ def read_log(path, *, imu_samples: str | None = None, option_names: dict | None 
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such log file")
+    if is_dataflash(p):
+        _refuse(p, "a DataFlash log (.bin)", sorted(set(given) - set(DATAFLASH_OPTIONS)), say)
+        from .dataflash import read_dataflash
+
+        rec = read_dataflash(p, **given)
+        if imu_samples is not None and imu_samples != rec.slave.samples:
+            raise ValueError(f"{p}: a DataFlash log's IMU samples are {rec.slave.samples!r} (single readings); "
+                             f"{say('imu_samples')} {imu_samples} would misread them")
+        return rec
     if is_ulog(p):
-        wrong = sorted(set(given) - set(ULOG_OPTIONS))
-        if wrong:
-            raise ValueError(f"{p} is a ULog file: {', '.join(map(say, wrong))} apply to ROS bags only")
+        _refuse(p, "a ULog file", sorted(set(given) - set(ULOG_OPTIONS)), say)
         from .ulog import read_ulog
 
         rec = read_ulog(p, **given)
@@ -50,10 +77,8 @@ def read_log(path, *, imu_samples: str | None = None, option_names: dict | None 
             raise ValueError(f"{p}: the ULog topic's samples are {rec.slave.samples!r}; "
                              f"{say('imu_samples')} {imu_samples} would misread them")
         return rec
-    wrong = sorted(set(given) - set(BAG_OPTIONS))
-    if wrong:
-        raise ValueError(f"{p} is not a ULog file (.ulg), so it is read as a ROS bag: "
-                         f"{', '.join(map(say, wrong))} apply to ULog files only")
+    _refuse(p, "neither a ULog file (.ulg) nor a DataFlash log (.bin), so it is read as a ROS bag",
+            sorted(set(given) - set(BAG_OPTIONS)), say)
     if "slave_topic" not in given:
         raise ValueError(f"{p}: a ROS bag needs the slave's sensor_msgs/Imu topic: give {say('slave_topic')}")
     from .rosbag import read_bag

@@ -4,6 +4,7 @@
         [--imu-samples instant|mean-prev|mean-next] [--out result.json] [--json]
         [--series series.csv] [--plot DIR] [--truth truth.json] [--set NAME=VALUE ...]
     aligner estimate --log FILE.ulg [--slave-imu N] [--master-imu N | --against-nav] ...
+    aligner estimate --log FILE.bin [--slave-imu N] [--master-imu N --method imu] [--attitude ATT|AHR2] ...
     aligner estimate --log BAG --slave-topic T (--master-topic T | --master-odom T |
         --master-pose T --master-twist T) [--origin LAT,LON,H] ...
     aligner estimate --config run.toml [any option]
@@ -14,7 +15,7 @@ result JSON (docs/formulation.md section 7), --json prints it on stdout instead 
 table, --series the estimate series CSV, --plot the
 figures (aligner.results.plots), drawn with the truth of --truth (a truth.json as written by
 `aligner simulate`: keys bias_acc_mps2, bias_gyro_radps), which is also compared in the
-printed summary. --log reads a PX4 ULog file or a ROS bag instead of the two CSVs
+printed summary. --log reads a PX4 ULog file, an ArduPilot DataFlash log or a ROS bag instead of the two CSVs
 (aligner.io.logs); --column-map reads CSVs of any layout (aligner.io.column_map); --config
 takes every option and setting from a TOML file (aligner.cli.config). The result JSON
 records its provenance (aligner.results.provenance). --set passes a method setting (VALUE is
@@ -33,7 +34,7 @@ from ...core.columns import IMU_SAMPLES, INSTANT
 from ...core.errors import did_you_mean
 from ...estimators.estimate import known_methods, method_function
 from ...estimators.registry import format_settings, settings_class
-from ...io.logs import is_ulog, read_log
+from ...io.logs import is_dataflash, is_ulog, read_log
 from ...io.output import atomic_dir, check_outputs
 from ...results.plots import write_figures
 from ...results.provenance import provenance
@@ -97,12 +98,14 @@ def _add_log_options(p) -> None:
     p.add_argument("--column-map", metavar="MAP.toml",
                    help="read --master and --slave through a column map: names, units, time, axes")
     p.add_argument("--log", metavar="FILE",
-                   help="a PX4 ULog file (.ulg) or a ROS 1 / ROS 2 bag, instead of --master and --slave")
-    g = p.add_argument_group("ULog (--log FILE.ulg)")
+                   help="a PX4 ULog file (.ulg), an ArduPilot DataFlash log (.bin) or a ROS 1 / ROS 2 bag, "
+                        "instead of --master and --slave")
+    g = p.add_argument_group("ULog (--log FILE.ulg) and DataFlash (--log FILE.bin)")
     g.add_argument("--slave-imu", type=int, metavar="N",
-                   help="slave IMU instance N (vehicle_imu, or sensor_gyro + sensor_accel); default sensor_combined")
+                   help="slave IMU instance N (ULog: vehicle_imu, or sensor_gyro + sensor_accel; default "
+                        "sensor_combined. DataFlash: 0 = IMU, 1 = IMU2 or IMU[1], ...; default 0)")
     g.add_argument("--master-imu", type=int, metavar="N",
-                   help="master carries IMU instance N too (IMU-to-IMU)")
+                   help="master carries IMU instance N too (IMU-to-IMU: with --method imu, slave minus master)")
     g.add_argument("--against-nav", action="store_true",
                    help="master is the autopilot's navigation solution alone (the default without --master-imu)")
     g.add_argument("--nav", choices=("local", "global"), default=None,
@@ -111,6 +114,8 @@ def _add_log_options(p) -> None:
                    help="which valid, reset-free stretch of the log to use (default longest)")
     g.add_argument("--gaps", choices=("fill", "error"), default=None,
                    help="IMU drop-outs: bridge them as every record's are and count them in the result (default) or refuse the log")
+    g.add_argument("--attitude", choices=("ATT", "AHR2"), default=None,
+                   help="DataFlash only: the master's attitude from ATT (the active EKF's, default) or AHR2 (the backup DCM's)")
     g = p.add_argument_group("ROS bag (--log BAG)")
     g.add_argument("--slave-topic", metavar="T", help="slave sensor_msgs/Imu topic")
     g.add_argument("--master-topic", metavar="T", help="master sensor_msgs/Imu topic (IMU-to-IMU)")
@@ -155,8 +160,8 @@ def _check_sources(args) -> None:
         refuse("--column-map", "to --log (it maps CSV columns)")
     if args.against_nav and args.master_imu is not None:
         refuse("--against-nav", "with --master-imu: the master is either the navigation solution or an IMU")
-    if args.against_nav and not (args.log and str(args.log).lower().endswith(".ulg")):
-        refuse("--against-nav", "without a ULog file (--log FILE.ulg)")
+    if args.against_nav and not (args.log and (is_ulog(args.log) or is_dataflash(args.log))):
+        refuse("--against-nav", "without a ULog file or DataFlash log (--log FILE.ulg or FILE.bin)")
 
 
 def _origin(text):
@@ -174,7 +179,7 @@ def _origin(text):
 #: the log readers' keywords as a user of the command line types them
 _LOG_OPTION_NAMES = {k: "--" + k.replace("_", "-") for k in (
     "imu_samples", "slave_imu", "master_imu", "nav", "gaps", "stretch", "slave_topic", "master_topic", "master_odom",
-    "master_pose", "master_twist", "twist_frame", "origin")}
+    "master_pose", "master_twist", "twist_frame", "origin", "attitude")}
 
 
 def load_sources(args):
@@ -186,7 +191,7 @@ def load_sources(args):
                        slave_topic=args.slave_topic, master_topic=args.master_topic,
                        master_odom=args.master_odom, master_pose=args.master_pose,
                        master_twist=args.master_twist, twist_frame=args.twist_frame,
-                       origin=_origin(args.origin), option_names=_LOG_OPTION_NAMES)
+                       origin=_origin(args.origin), attitude=args.attitude, option_names=_LOG_OPTION_NAMES)
         return rec.master, rec.slave, rec.notes, {"log": args.log}
     inputs = {"master": args.master, "slave": args.slave, "column_map": args.column_map}
     if args.column_map:
@@ -277,7 +282,12 @@ def run(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    if args.log is not None and not is_ulog(args.log):
+    if args.log is not None and is_dataflash(args.log):
+        from ...io.dataflash import result_notes
+
+        res.extra["dataflash"] = result_notes(notes)
+        print(f"aligner estimate: {stretch_sentence(notes['stretch'])}", file=sys.stderr)
+    elif args.log is not None and not is_ulog(args.log):
         res.extra["rosbag"] = notes
     elif args.log is not None:
         apply_reference_flags(res, notes)

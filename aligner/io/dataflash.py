@@ -67,6 +67,8 @@ FILTERS = (("EKF3", "XKF"), ("EKF2", "NKF"))
 #: least GPS fix status with a 3-D position and velocity
 GPS_3D_FIX = 3
 MIN_NAV_SAMPLES = 4
+#: IMU instances looked for (ArduPilot has at most three; current logs number them in a field)
+MAX_IMUS = 8
 #: the messages the reader uses (the rest of the log is not decoded)
 MESSAGES = ("IMU", "IMU2", "IMU3", "ATT", "AHR2", "GPS", "ORGN", "VIBE", "PARM",
             *(f"{p}{i}" for p in ("NKF", "XKF") for i in (1, 2, 4, 6, 7, 9)), "EKF1", "EKF2")
@@ -177,7 +179,7 @@ def imu_message(log: Log, instance: int) -> str:
     if log.has(key):
         return key
     old = "IMU" if instance == 0 else f"IMU{instance + 1}"
-    if log.has(old) and "I" not in log.messages[old]:
+    if log.has(old):
         return old
     have = ", ".join(f"{i['instance']} ({i['message']})" for i in imus_of(log)) or "none"
     raise InputError(log.path, f"IMU instance {instance}", None,
@@ -186,11 +188,11 @@ def imu_message(log: Log, instance: int) -> str:
 
 
 def imus_of(log: Log) -> list[dict]:
+    """list_imus of a log read already."""
     out = []
-    for inst in range(8):
+    for inst in range(MAX_IMUS):
         for key in (f"IMU[{inst}]", "IMU" if inst == 0 else f"IMU{inst + 1}"):
-            if log.has(key) and "GyrX" in log.messages[key] and not (key.startswith("IMU") and "[" not in key
-                                                                      and "I" in log.messages[key]):
+            if log.has(key) and "GyrX" in log.messages[key]:
                 t = stamp_us(log.messages[key]) * 1e-6
                 rate = 1.0 / float(np.median(np.diff(t))) if t.size > 1 else float("nan")
                 out.append({"instance": inst, "message": key, "rate_hz": rate, "samples": int(t.size)})
@@ -336,7 +338,11 @@ def ekf_bias(path) -> dict:
     "bias_acc_mps2" (M, 3) (NaN on axes the log does not hold: EKF2 logs z only),
     "acc_field"}}, every sample as logged (body FRD; the EKF subtracts the bias from the
     measurement, aligner's sign), for the active filter (filters_of)."""
-    log = read_messages(path)
+    return ekf_bias_of(read_messages(path))
+
+
+def ekf_bias_of(log: Log) -> dict:
+    """ekf_bias of a log read already (read_messages)."""
     found = filters_of(log)
     if not found:
         raise InputError(log.path, "XKF1 / NKF1 / EKF1", None,
@@ -513,9 +519,15 @@ def read_dataflash(path, slave_imu: int | None = None, master_imu: int | None = 
     out, aligner.io.ulog.stretch_notes), "imu_health" ({instance: clip and error counts
     as arrays}, imu_health) and "master_imu".
     """
+    return record_from_log(read_messages(path), slave_imu, master_imu, attitude=attitude, gaps=gaps)
+
+
+def record_from_log(log: Log, slave_imu: int | None = None, master_imu: int | None = None, *,
+                    attitude: str | None = None, gaps: str | None = None) -> DataflashRecord:
+    """read_dataflash on a log read already (read_messages)."""
+    path = log.path
     attitude = attitude or "ATT"
     gaps = gaps or "fill"
-    log = read_messages(path)
     slave_notes: dict = {}
     nav_notes: dict = {}
     slave = imu_from_log(log, 0 if slave_imu is None else int(slave_imu), gaps=gaps, notes=slave_notes)

@@ -313,3 +313,27 @@ def test_a_bad_value_is_named_by_its_message_and_field(loiter):
     rec = record_from_log(log, slave_imu=1)
     with pytest.raises(InputError, match=r"field 'IMU2.GyrX'"):
         estimate(rec.master, rec.slave, method="differential")
+
+
+# --- the level trim ------------------------------------------------------------------------------
+def test_board_attitude_undoes_the_level_trim():
+    """A level vehicle (ATT all zero) on a board trimmed by (0.01, 0.03) rad: the board is
+    pitched by 0.03 and rolled by 0.01 (to float precision)."""
+    from aligner.io.dataflash import board_attitude
+
+    np.testing.assert_allclose(board_attitude(np.zeros((1, 3)), 0.01, 0.03), [[0.01, 0.03, 0.0]], atol=1e-15)
+
+
+@pytest.mark.slow
+def test_the_trim_left_in_reads_as_accelerometer_bias(loiter):
+    """The loiter log's AHRS_TRIM_Y = 0.0374 rad: the master attitude without it moves the
+    accelerometer x bias by g sin(0.0374) = 0.367 m/s^2 (measured 0.368). 0.02 m/s^2 is
+    the vehicle's tilt (up to 15 deg: cos 0.97) and its horizontal accelerations."""
+    log = copy.deepcopy(loiter)
+    with_trim = record_from_log(log)
+    log.params["AHRS_TRIM_X"] = log.params["AHRS_TRIM_Y"] = 0.0
+    without = record_from_log(log)
+    assert "trim_rad" in with_trim.notes["nav"] and "trim_rad" not in without.notes["nav"]
+    a = estimate(with_trim.master, with_trim.slave, method="differential").bias_acc_mps2[0]
+    b = estimate(without.master, without.slave, method="differential").bias_acc_mps2[0]
+    assert abs((b - a) - 9.81 * np.sin(loiter.params["AHRS_TRIM_Y"])) < 0.02

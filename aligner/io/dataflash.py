@@ -21,7 +21,8 @@ than 1.5 median steps is a drop-out (gaps="fill" leaves it to the estimate's bri
 as for every record; gaps="error" refuses the log).
 
 Master navigation: attitude from `ATT` (the active estimator's; attitude="AHR2" the
-backup DCM's), velocity VN, VE, VD (m/s, NED) and position PN, PE, PD (m, NED from the
+backup DCM's), turned from the vehicle's axes into the board's, in which the IMUs
+measure, by the level trim AHRS_TRIM_X, AHRS_TRIM_Y (parameters; board_attitude), velocity VN, VE, VD (m/s, NED) and position PN, PE, PD (m, NED from the
 EKF origin) from the navigation message of the active EKF's primary core: EKF3 `XKF1`
 (core field `C`, or XKF1 for core 0 and XKF6 for core 1 in older logs), EKF2 `NKF1`
 (likewise NKF6 for core 1), or the legacy single filter's `EKF1`. The origin is `ORGN`
@@ -423,6 +424,22 @@ def _gps(log: Log) -> dict | None:
     return None
 
 
+def board_attitude(rpy_rad, trim_x_rad: float, trim_y_rad: float) -> np.ndarray:
+    """The IMUs' (board's) roll, pitch, yaw from the vehicle's (ATT, AHR2), rad.
+
+    ArduPilot reports the vehicle's attitude: the board's rotated by the level trim
+    AHRS_TRIM_X, AHRS_TRIM_Y (rad), C_vehicle^n = C_board^n R^T with R the ZYX rotation of
+    (roll trim_x, pitch trim_y, yaw 0). The IMUs measure in the board's axes, so the master
+    attitude is C_board^n = C_vehicle^n R. (In the two-IMU loiter log, AHRS_TRIM_Y = 0.037
+    rad: left in, it reads as 0.37 m/s^2 of accelerometer x bias, g sin 0.037.)
+    """
+    from scipy.spatial.transform import Rotation
+
+    rpy = np.asarray(rpy_rad, dtype=float)
+    c = Rotation.from_euler("ZYX", rpy[:, ::-1]) * Rotation.from_euler("ZYX", [0.0, trim_y_rad, trim_x_rad])
+    return c.as_euler("ZYX")[:, ::-1].copy()
+
+
 def nav_from_log(log: Log, *, attitude: str = "ATT", notes: dict | None = None) -> tuple[NavSolution, dict]:
     """(NavSolution, MasterData.names) from the attitude message and the active EKF's
     primary core (or GPS): module docstring."""
@@ -438,6 +455,10 @@ def nav_from_log(log: Log, *, attitude: str = "ATT", notes: dict | None = None) 
     keep = _increasing(log.path, attitude, ta_us)
     ta = ta_us[keep] * 1e-6
     rpy = np.deg2rad(np.column_stack([att[c][keep] for c in ("Roll", "Pitch", "Yaw")]))
+    trim = (log.params.get("AHRS_TRIM_X", 0.0), log.params.get("AHRS_TRIM_Y", 0.0))
+    if any(trim):
+        rpy = board_attitude(rpy, *trim)
+        notes["trim_rad"] = [float(trim[0]), float(trim[1])]
     rpy[:, 2] = np.angle(np.exp(1j * rpy[:, 2]))
     names = {C.TIME: ("field", f"{attitude}.{time_field(att)}")}
     names.update({c: ("field", f"{attitude}.{a}") for c, a in zip(C.MASTER_ATTITUDE, ("Roll", "Pitch", "Yaw"))})

@@ -16,6 +16,9 @@ its command.
 - gravity: docs/gravity.md's table of the three gravity models (aligner.core.earth).
 - px4: docs/real-data.md's PX4 section (`python3 -m benchmarks.real_px4`: the
   three PX4 sample logs of ../shared/data/ulog; also docs/real-data/px4_results.json).
+- ardupilot: docs/real-data.md's ArduPilot section (`python3 -m benchmarks.real_ardupilot`:
+  the three DataFlash logs of ../shared/data/ardupilot; also
+  docs/real-data/ardupilot_results.json).
 """
 from __future__ import annotations
 
@@ -158,6 +161,26 @@ def px4_write() -> None:
         _px4().main(["--logs", str(ULOGS)])
 
 
+# --- ardupilot: docs/real-data.md's ArduPilot section --------------------------------------
+ARDUPILOT_LOGS = REPO / ".." / "shared" / "data" / "ardupilot"
+
+
+def _ardupilot():
+    from benchmarks import real_ardupilot
+
+    return real_ardupilot
+
+
+def ardupilot_section() -> str:
+    m = _ardupilot()
+    return m.markdown(m.compute(ARDUPILOT_LOGS))
+
+
+def ardupilot_write() -> None:
+    with contextlib.redirect_stdout(io.StringIO()):
+        _ardupilot().main(["--logs", str(ARDUPILOT_LOGS)])
+
+
 GENERATORS = {
     "demo": Generator("README.md", DEMO_BEGIN, DEMO_END, "aligner demo --out docs/demo", demo_section, demo_write),
     "bounds": Generator("README.md", BOUNDS_BEGIN, BOUNDS_END, "aligner demo --bounds --markdown", bounds_section,
@@ -168,6 +191,9 @@ GENERATORS = {
     "px4": Generator("docs/real-data.md", "<!-- px4-ekf2: written by benchmarks/real_px4.py; do not edit "
                      "by hand -->", "<!-- /px4-ekf2 -->", "python3 -m benchmarks.real_px4", px4_section,
                      px4_write, needs=ULOGS / "sample.ulg"),
+    "ardupilot": Generator("docs/real-data.md", "<!-- ardupilot-ekf: written by benchmarks/real_ardupilot.py; do not "
+                           "edit by hand -->", "<!-- /ardupilot-ekf -->", "python3 -m benchmarks.real_ardupilot",
+                           ardupilot_section, ardupilot_write, needs=ARDUPILOT_LOGS / "copter_loiter_2imu_ekf2.bin"),
 }
 
 

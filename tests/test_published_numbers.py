@@ -50,6 +50,13 @@ def test_px4_section_of_real_data_is_current():
     assert not d, d
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(not P.GENERATORS["ardupilot"].needs.exists(), reason="ArduPilot logs not found (../shared absent)")
+def test_ardupilot_section_of_real_data_is_current():
+    d = P.difference("ardupilot")
+    assert not d, d
+
+
 def test_a_stale_number_is_caught_with_a_diff(tmp_path, monkeypatch):
     """The check itself: a page whose section has a number two units off in its last digit
     fails, naming the page, the command and the line."""

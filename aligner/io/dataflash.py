@@ -328,7 +328,7 @@ def _core_imu(log: Log, filt: str, core: int) -> tuple[int, str]:
         mask = int(log.params[pname])
         bits = [i for i in range(8) if mask >> i & 1]
         if core < len(bits):
-            return bits[core], f"the {core}th set bit of {pname} = {mask}"
+            return bits[core], f"{pname} = {mask}: the cores take the IMUs of its set bits in order"
     return core, "assumed: core N runs on IMU N (no IMU mask parameter in the log)"
 
 

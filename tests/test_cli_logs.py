@@ -142,7 +142,8 @@ def test_the_csv_readers_do_not_import_the_log_libraries():
 
     code = ("import sys; import aligner.io.csv_files; import aligner.io.column_map; "
             "assert 'pyulog' not in sys.modules and 'rosbags' not in sys.modules; "
-            "import aligner.io.ulog; import aligner.io.rosbag; "
+            "import aligner.io.ulog; import aligner.io.rosbag; import aligner.io.dataflash; "
+            "assert 'pymavlink' not in sys.modules; "
             "assert not hasattr(sys.modules['aligner.io.csv_files'], 'read_ulog'); print('ok')")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.stdout.strip() == "ok", r.stderr

@@ -214,9 +214,9 @@ def imu_from_log(log: Log, instance: int = 0, *, gaps: str = "fill", notes: dict
     notes = {} if notes is None else notes
     key = imu_message(log, instance)
     d = log.get(key)
-    for f in ("GyrX", "GyrY", "GyrZ", "AccX", "AccY", "AccZ"):
-        if f not in d:
-            raise InputError(log.path, f"{key}.{f}", None, f"the {key} message has no field {f}", kind="field")
+    for name in ("GyrX", "GyrY", "GyrZ", "AccX", "AccY", "AccZ"):
+        if name not in d:
+            raise InputError(log.path, f"{key}.{name}", None, f"the {key} message has no field {name}", kind="field")
     t_us = stamp_us(d)
     keep = _increasing(log.path, key, t_us)
     t = t_us[keep] * 1e-6
@@ -499,6 +499,7 @@ def nav_from_log(log: Log, *, attitude: str = "ATT", notes: dict | None = None) 
         v = np.column_stack([g["Spd"][kp] * np.cos(crs), g["Spd"][kp] * np.sin(crs), g["VZ"][kp]])
         lat0, lon0, h0 = 0.0, 0.0, 0.0
         p = None
+        gps_pos = np.column_stack([g["Lat"][kp], g["Lng"][kp], g["Alt"][kp]])
         notes.update({"filter": None, "velocity": f"{gk}.Spd/GCrs/VZ", "position": f"{gk}.Lat/Lng/Alt",
                       "origin": None})
         names.update({c: ("field", f"{gk}.{a}") for c, a in zip(C.MASTER_VELOCITY, ("Spd", "GCrs", "VZ"))})
@@ -519,9 +520,8 @@ def nav_from_log(log: Log, *, attitude: str = "ATT", notes: dict | None = None) 
         lat = np.deg2rad(lat0) + pn / (r_n + h)
         lon = np.deg2rad(lon0) + pe / ((r_e + h) * np.cos(lat))
     else:
-        lat = np.deg2rad(CubicSpline(tp, g["Lat"][kp])(t))
-        lon = np.deg2rad(CubicSpline(tp, g["Lng"][kp])(t))
-        h = CubicSpline(tp, g["Alt"][kp])(t)
+        lat_deg, lon_deg, h = CubicSpline(tp, gps_pos, axis=0)(t).T
+        lat, lon = np.deg2rad(lat_deg), np.deg2rad(lon_deg)
     notes.update({"attitude": f"{attitude}.Roll/Pitch/Yaw", "master_interval_s": [float(t[0]), float(t[-1])],
                   "master_step_s": float(np.median(np.diff(t))), "horizontal_reference_valid": True})
     return NavSolution(t_s=t, rpy_rad=rpy, v_ned_mps=vel, lat_rad=lat, lon_rad=lon, h_m=np.asarray(h, float)), names
@@ -552,7 +552,8 @@ def record_from_log(log: Log, slave_imu: int | None = None, master_imu: int | No
     slave_notes: dict = {}
     nav_notes: dict = {}
     slave = imu_from_log(log, 0 if slave_imu is None else int(slave_imu), gaps=gaps, notes=slave_notes)
-    mimu, master_notes = None, {}
+    mimu = None
+    master_notes: dict = {}
     if master_imu is not None:
         if int(master_imu) == slave_notes["instance"]:
             raise ValueError(f"{path}: the master IMU and the slave IMU are both instance {int(master_imu)}")

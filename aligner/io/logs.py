@@ -63,11 +63,11 @@ def read_log(path, *, imu_samples: str | None = None, option_names: dict | None 
         _refuse(p, "a DataFlash log (.bin)", sorted(set(given) - set(DATAFLASH_OPTIONS)), say)
         from .dataflash import read_dataflash
 
-        rec = read_dataflash(p, **given)
-        if imu_samples is not None and imu_samples != rec.slave.samples:
-            raise ValueError(f"{p}: a DataFlash log's IMU samples are {rec.slave.samples!r} (single readings); "
+        drec = read_dataflash(p, **given)
+        if imu_samples is not None and imu_samples != drec.slave.samples:
+            raise ValueError(f"{p}: a DataFlash log's IMU samples are {drec.slave.samples!r} (single readings); "
                              f"{say('imu_samples')} {imu_samples} would misread them")
-        return rec
+        return drec
     if is_ulog(p):
         _refuse(p, "a ULog file", sorted(set(given) - set(ULOG_OPTIONS)), say)
         from .ulog import read_ulog

@@ -337,3 +337,15 @@ def test_the_trim_left_in_reads_as_accelerometer_bias(loiter):
     a = estimate(with_trim.master, with_trim.slave, method="differential").bias_acc_mps2[0]
     b = estimate(without.master, without.slave, method="differential").bias_acc_mps2[0]
     assert abs((b - a) - 9.81 * np.sin(loiter.params["AHRS_TRIM_Y"])) < 0.02
+
+
+def test_a_time_stamp_that_goes_back_is_refused_naming_the_sample(loiter):
+    log = copy.deepcopy(loiter)
+    log.messages["IMU2"]["TimeUS"][10] = log.messages["IMU2"]["TimeUS"][8]
+    with pytest.raises(InputError, match=r"field 'IMU2.TimeUS': sample 10: time stamp \d+ us goes back"):
+        record_from_log(log, slave_imu=1)
+    with pytest.raises(InputError, match=r"IMU2.TimeUS.*drop-out"):
+        log = copy.deepcopy(loiter)
+        t = log.messages["IMU2"]["TimeUS"]
+        t[100:] += 500_000                  # half a second missing after sample 99
+        record_from_log(log, slave_imu=1, gaps="error")

@@ -105,7 +105,8 @@ class Log:
 
 # --- reading ---------------------------------------------------------------------------------
 def read_messages(path) -> Log:
-    """Every message of a DataFlash log as arrays, in one pass (pymavlink's DFReader)."""
+    """The messages of a DataFlash log the reader uses (MESSAGES) as arrays, and its
+    parameters, in one pass (pymavlink's DFReader)."""
     from pymavlink import DFReader
 
     path = str(path)
@@ -150,25 +151,25 @@ def read_messages(path) -> Log:
     return Log(path=path, messages=messages, params=params)
 
 
-def stamp_us(data: dict) -> np.ndarray:
+def stamp_us(data: dict, key: str = "the message") -> np.ndarray:
     """A message's time stamps, integer microseconds since boot (TimeUS, or TimeMS * 1000)."""
     if "TimeUS" in data:
         return np.asarray(data["TimeUS"], dtype=np.int64)
     if "TimeMS" in data:
         return np.asarray(data["TimeMS"], dtype=np.int64) * 1000
-    raise KeyError("TimeUS")
+    raise ValueError(f"{key} has no time stamp (neither TimeUS nor TimeMS)")
 
 
 def time_field(data: dict) -> str:
     return "TimeUS" if "TimeUS" in data else "TimeMS"
 
 
-def _increasing(path, key, t_us: np.ndarray) -> np.ndarray:
+def _increasing(path, key, t_us: np.ndarray, field: str = "TimeUS") -> np.ndarray:
     """Indices that keep the time stamps strictly increasing (repeated stamps dropped)."""
     back = np.flatnonzero(np.diff(t_us) < 0)
     if back.size:
         k = int(back[0]) + 1
-        raise InputError(str(path), f"{key}.TimeUS", None,
+        raise InputError(str(path), f"{key}.{field}", None,
                          f"sample {k}: time stamp {int(t_us[k])} us goes back from {int(t_us[k - 1])} us", kind="field")
     return np.concatenate([[True], np.diff(t_us) > 0])
 
@@ -217,8 +218,8 @@ def imu_from_log(log: Log, instance: int = 0, *, gaps: str = "fill", notes: dict
     for name in ("GyrX", "GyrY", "GyrZ", "AccX", "AccY", "AccZ"):
         if name not in d:
             raise InputError(log.path, f"{key}.{name}", None, f"the {key} message has no field {name}", kind="field")
-    t_us = stamp_us(d)
-    keep = _increasing(log.path, key, t_us)
+    t_us = stamp_us(d, key)
+    keep = _increasing(log.path, key, t_us, time_field(d))
     t = t_us[keep] * 1e-6
     if t.size < 2:
         raise InputError(log.path, key, None, f"{t.size} sample(s): too few to estimate from", kind="topic")
@@ -451,8 +452,8 @@ def nav_from_log(log: Log, *, attitude: str = "ATT", notes: dict | None = None) 
         raise InputError(log.path, attitude, None, f"the log has no {attitude} messages, so no attitude for the "
                          "master" + (f"; it has {other[0]} (attitude={other[0]!r})" if other else ""), kind="topic")
     att = log.messages[attitude]
-    ta_us = stamp_us(att)
-    keep = _increasing(log.path, attitude, ta_us)
+    ta_us = stamp_us(att, attitude)
+    keep = _increasing(log.path, attitude, ta_us, time_field(att))
     ta = ta_us[keep] * 1e-6
     rpy = np.deg2rad(np.column_stack([att[c][keep] for c in ("Roll", "Pitch", "Yaw")]))
     trim = (log.params.get("AHRS_TRIM_X", 0.0), log.params.get("AHRS_TRIM_Y", 0.0))
@@ -468,8 +469,8 @@ def nav_from_log(log: Log, *, attitude: str = "ATT", notes: dict | None = None) 
         core, why = _primary_core(log, cores)
         key = cores[core][0]
         d = log.messages[key]
-        tp_us = stamp_us(d)
-        kp = _increasing(log.path, key, tp_us)
+        tp_us = stamp_us(d, key)
+        kp = _increasing(log.path, key, tp_us, time_field(d))
         tp = tp_us[kp] * 1e-6
         v = np.column_stack([d[c][kp] for c in ("VN", "VE", "VD")])
         p = np.column_stack([d[c][kp] for c in ("PN", "PE", "PD")])
@@ -493,7 +494,7 @@ def nav_from_log(log: Log, *, attitude: str = "ATT", notes: dict | None = None) 
         i0, i1 = max(runs, key=lambda r: r[1] - r[0])
         kp = np.zeros(fix.size, dtype=bool)
         kp[i0:i1] = True
-        kp &= _increasing(log.path, gk, tg_us)
+        kp &= _increasing(log.path, gk, tg_us, time_field(g))
         tp = tg_us[kp] * 1e-6
         crs = np.deg2rad(g["GCrs"][kp])
         v = np.column_stack([g["Spd"][kp] * np.cos(crs), g["Spd"][kp] * np.sin(crs), g["VZ"][kp]])

@@ -70,7 +70,10 @@ def _motion(rec, log, inst) -> dict:
             "vd_range_mps": [float(nav.v_ned_mps[:, 2].min()), float(nav.v_ned_mps[:, 2].max())],
             "max_abs_f_mps2": float(np.linalg.norm(imu.f_b_mps2, axis=1).max()),
             "clips": int(h["clip"]["count"][-1] - h["clip"]["count"][0]) if "clip" in h else None,
-            "errors": [int(h["errors"]["gyro"][-1]), int(h["errors"]["accel"][-1])] if "errors" in h else None}
+            "errors": [int(h["errors"]["gyro"][-1]), int(h["errors"]["accel"][-1])] if "errors" in h else None,
+            "vibration_mps2": ({"field": h["vibration"]["field"], "max": h["vibration"]["level_mps2"].max(axis=0),
+                                "median": np.median(h["vibration"]["level_mps2"], axis=0)}
+                               if "vibration" in h else None)}
 
 
 def compute(logs: Path) -> dict:
@@ -184,7 +187,10 @@ def markdown(res: dict) -> str:
                  f"{mo['max_tilt_deg']:.1f} deg, horizontal speed up to {mo['max_speed_mps']:.1f} m/s, vd "
                  f"{mo['vd_range_mps'][0]:+.1f} to {mo['vd_range_mps'][1]:+.1f} m/s, |f| up to "
                  f"{mo['max_abs_f_mps2']:.1f} m/s²; clips (VIBE) {mo['clips']}, error counts (EG, EA) "
-                 f"{mo['errors'][0]}, {mo['errors'][1]}: no clipped or failed samples to leave out.")
+                 f"{mo['errors'][0]}, {mo['errors'][1]}: no clipped or failed samples to leave out"
+                 + (f"; vibration ({mo['vibration_mps2']['field']}) median {_v(mo['vibration_mps2']['median'], 1, '{:.1f}')}, "
+                    f"up to {_v(mo['vibration_mps2']['max'], 1, '{:.1f}')} m/s² (x, y, z)" if mo["vibration_mps2"] else "")
+                 + ".")
     L += ["", "The two short logs (parser tests, not calibration data):", ""]
     for r in res["short"]:
         parts = []
@@ -242,8 +248,11 @@ def _reading(res: dict) -> list[str]:
         "x and y: EKF2 does not log them; the IMU-to-IMU method's relative x and y are the raw mean "
         "difference.",
         "- The INS methods' consistency flags: their residuals are larger than white noise around "
-        "constant biases predicts (the aliased vibration and the 10-Hz attitude are not white noise), "
-        "so their sigmas understate the error; the IMU-to-IMU method's flag is the one to trust here.",
+        "constant biases predicts (the frame vibrates at a median "
+        f"{res['imus'][0]['motion']['vibration_mps2']['median'][2]:.0f} m/s² on z by VIBE, which the 25-Hz "
+        "filtered single readings alias, and the attitude comes at 10 Hz: neither is white noise), so "
+        "their sigmas understate the error; the IMU-to-IMU method, which the common vibration does not "
+        "reach, is the one to read the relative biases from.",
     ]
 
 

@@ -73,6 +73,8 @@ def test_each_log_is_read_in_its_format(logs, path, messages, filt, nav):
         assert h["errors"]["t_s"].shape == h["errors"]["gyro"].shape == h["errors"]["accel"].shape
         assert h["clip"]["field"] in (f"VIBE.Clip{inst}", f"VIBE[{inst}].Clip")
         assert h["clip"]["t_s"].shape == h["clip"]["count"].shape and h["clip"]["count"].size > 0
+        assert h["healthy"]["field"] == f"{msg}.GH/AH" and h["healthy"]["gyro"].dtype == bool
+    assert rec.notes["imu_health"][0]["vibration"]["level_mps2"].shape[1] == 3
     cores = ekf_bias_of(log)
     assert sorted(cores) == [0, 1] and {c["filter"] for c in cores.values()} == {filt}
     for c in cores.values():

@@ -247,8 +247,12 @@ def imu_health(log: Log) -> dict:
     "clip": {"t_s": (K,) s since boot, "count": (K,) the accelerometer's clip count since
     boot, "field": e.g. "VIBE.Clip1" or "VIBE[1].Clip"} (absent when the log has no VIBE
     for the IMU); "errors": {"t_s": (N,), "gyro": (N,) and "accel": (N,) error counts
-    since boot (the IMU message's EG and EA), "field": e.g. "IMU2.EG/EA"}. A count that
-    rises between two samples says the IMU clipped (or erred) between them.
+    since boot (the IMU message's EG and EA), "field": e.g. "IMU2.EG/EA"}; "healthy":
+    {"t_s", "gyro" and "accel": (N,) booleans (the IMU message's GH and AH; absent in
+    logs without them), "field"}; "vibration": {"t_s", "level_mps2": (K, 3) VibeX..Z (the
+    accelerometer's vibration level, m/s^2), "field"} (only VIBE[i] in current logs and
+    the instance-0 VIBE of old ones say which IMU). A count that rises between two
+    samples says the IMU clipped (or erred) between them.
     """
     out: dict = {}
     for imu in imus_of(log):
@@ -259,14 +263,22 @@ def imu_health(log: Log) -> dict:
             t = stamp_us(d) * 1e-6
             entry["errors"] = {"t_s": t, "gyro": d["EG"].astype(np.int64), "accel": d["EA"].astype(np.int64),
                                "field": f"{key}.EG/EA"}
+        if "GH" in d and "AH" in d:
+            entry["healthy"] = {"t_s": stamp_us(d) * 1e-6, "gyro": d["GH"] != 0, "accel": d["AH"] != 0,
+                                "field": f"{key}.GH/AH"}
         if log.has(f"VIBE[{inst}]") and "Clip" in log.messages[f"VIBE[{inst}]"]:
             v = log.messages[f"VIBE[{inst}]"]
             entry["clip"] = {"t_s": stamp_us(v) * 1e-6, "count": v["Clip"].astype(np.int64),
                              "field": f"VIBE[{inst}].Clip"}
+            entry["vibration"] = {"t_s": stamp_us(v) * 1e-6, "level_mps2": np.column_stack(
+                [v[f"Vibe{a}"] for a in "XYZ"]), "field": f"VIBE[{inst}].VibeX/Y/Z"}
         elif log.has("VIBE") and f"Clip{inst}" in log.messages["VIBE"]:
             v = log.messages["VIBE"]
             entry["clip"] = {"t_s": stamp_us(v) * 1e-6, "count": v[f"Clip{inst}"].astype(np.int64),
                              "field": f"VIBE.Clip{inst}"}
+            if inst == 0:   # old logs: the vibration levels are the primary accelerometer's
+                entry["vibration"] = {"t_s": stamp_us(v) * 1e-6, "level_mps2": np.column_stack(
+                    [v[f"Vibe{a}"] for a in "XYZ"]), "field": "VIBE.VibeX/Y/Z"}
         out[inst] = entry
     return out
 
@@ -285,6 +297,10 @@ def health_summary(health: dict) -> dict:
             s["gyro_errors"] = int(e["errors"]["gyro"][-1] - e["errors"]["gyro"][0])
             s["accel_errors"] = int(e["errors"]["accel"][-1] - e["errors"]["accel"][0])
             s["error_field"] = e["errors"]["field"]
+        if "healthy" in e:
+            s["unhealthy_samples"] = int(np.count_nonzero(~(e["healthy"]["gyro"] & e["healthy"]["accel"])))
+        if "vibration" in e:
+            s["max_vibration_mps2"] = e["vibration"]["level_mps2"].max(axis=0)
         out[str(inst)] = s
     return out
 

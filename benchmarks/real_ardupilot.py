@@ -251,8 +251,10 @@ def _reading(res: dict) -> list[str]:
         "constant biases predicts (the frame vibrates at a median "
         f"{res['imus'][0]['motion']['vibration_mps2']['median'][2]:.0f} m/s² on z by VIBE, which the 25-Hz "
         "filtered single readings alias, and the attitude comes at 10 Hz: neither is white noise), so "
-        "their sigmas understate the error; the IMU-to-IMU method, which the common vibration does not "
-        "reach, is the one to read the relative biases from.",
+        "their sigmas understate the error. In the IMU-to-IMU method the vibration common to both IMUs "
+        f"cancels; what is left (the lever arm, the two sensors' own filters) puts its statistic at "
+        f"{rel['imu']['statistic']:.2f} against a band up to {rel['imu']['band'][1]:.2f}: the relative "
+        "biases are the ones to read from this log.",
     ]
 
 

@@ -7,7 +7,7 @@ Package map, bottom layer first; each imports only the layers below it (tests/te
 
     core         data contracts, units, rotations, earth, the INS, misalignment, settings
     diagnostics  statistics on estimates: Fisher information, consistency, metrics
-    io           every file format, read and written (CSV, time stamps, ULog, ROS bags, QDR)
+    io           every file format, read and written (CSV, time stamps, ULog, DataFlash, ROS bags, QDR)
     records      a raw record made ready for the methods: resampling, gaps, windows of long
                  files, plausibility, the slave INS errors
     results      the result, its report, plots and provenance

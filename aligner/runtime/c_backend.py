@@ -19,6 +19,7 @@ the default Python method to the accuracy of the two INS algorithms (c/README.md
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import math
@@ -76,6 +77,28 @@ def cache_dir() -> Path:
         return Path(os.environ["ALIGNER_CACHE_DIR"])
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "aligner"
+
+
+@contextlib.contextmanager
+def build_lock(target: Path | str):
+    """Held while one process builds `target` (a library in cache_dir()): an exclusive
+    lock on target + ".lock" (fcntl.flock; released when the process ends, even killed),
+    so that two processes wanting the same library at once (two test workers, two users'
+    runs) compile it once: the second waits, then finds it built. Callers check for the
+    target again inside the lock, and still write it to a temporary name and os.replace
+    it, so a reader outside the lock never sees half a file. Where fcntl is missing
+    (Windows) there is no lock: both build, and the atomic rename keeps that correct."""
+    try:
+        import fcntl
+    except ImportError:   # no flock: correct (atomic rename), only not deduplicated
+        yield
+        return
+    with open(f"{target}.lock", "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def compiler(cc: str | None = None) -> str:
@@ -144,15 +167,21 @@ def build(sources=RUNTIME_SOURCES, name: str = RUNTIME_NAME, cc: str | None = No
     target = out_dir / f"lib{name}-{_digest(cc, units, headers)}.so"
     if target.exists():
         return target
-    fd, tmp = tempfile.mkstemp(suffix=".so.tmp", dir=out_dir)
-    os.close(fd)
-    includes = sorted({f"-I{p.parent}" for p in units + headers})
-    cmd = [exe, *CFLAGS, *includes, *map(str, units), "-o", tmp, "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        os.unlink(tmp)
-        raise RuntimeError(f"building the C library {name} failed ({' '.join(cmd)}):\n{proc.stderr}")
-    os.replace(tmp, target)   # atomic: a concurrent build never sees a half-written file
+    with build_lock(target):
+        if target.exists():   # another process built it while this one waited
+            return target
+        fd, tmp = tempfile.mkstemp(suffix=".so.tmp", dir=out_dir)
+        os.close(fd)
+        try:
+            includes = sorted({f"-I{p.parent}" for p in units + headers})
+            cmd = [exe, *CFLAGS, *includes, *map(str, units), "-o", tmp, "-lm"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise RuntimeError(f"building the C library {name} failed ({' '.join(cmd)}):\n{proc.stderr}")
+            os.replace(tmp, target)   # atomic: a concurrent reader never sees a half-written file
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
     return target
 
 

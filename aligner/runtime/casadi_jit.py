@@ -4,8 +4,8 @@ compile_functions(fns, name) generates the C of the Functions (casadi.CodeGenera
 appends a C loop per Function that evaluates it over steps k0..k1-1 reading numpy arrays
 in place (LOOP_MACRO), and compiles it with aligner.runtime.c_backend's compiler() ($CC
 or gcc) into its cache_dir()/casadi-VERSION, keyed by the hash of the source, the
-compiler and its flags (once per machine; concurrent processes never see half a
-library). It returns the compiled Functions (casadi.external) and their loops
+compiler and its flags (once per machine; concurrent processes build it once, under
+c_backend.build_lock, and never see half a library). It returns the compiled Functions (casadi.external) and their loops
 (:class:`StepLoop`), or the Functions themselves and None when there is no compiler or
 ALIGNER_NO_JIT is set (then CasADi's virtual machine runs them).
 
@@ -21,7 +21,7 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
-from .c_backend import cache_dir, compiler
+from .c_backend import build_lock, cache_dir, compiler
 
 #: C loops appended to the generated source: evaluate one of the generated functions over
 #: the steps k0..k1-1 reading the numpy arrays in place (row k of nodes / mids is node k's
@@ -175,9 +175,18 @@ def compile_functions(fns: tuple, name: str) -> tuple:
         os.makedirs(cache, exist_ok=True)
         lib = os.path.join(cache, f"{name}_{key}.so")
         if not os.path.exists(lib):
-            part = lib + f".{os.getpid()}.tmp"
-            subprocess.run([exe, *flags, src, "-o", part], check=True, capture_output=True)
-            os.replace(part, lib)  # atomic: concurrent processes never see half a library
+            # one build per library however many processes want it (build_lock); the
+            # temporary name and os.replace: a reader never sees half a library
+            with build_lock(lib):
+                if not os.path.exists(lib):
+                    fd, part = tempfile.mkstemp(suffix=".so.tmp", dir=cache)
+                    os.close(fd)
+                    try:
+                        subprocess.run([exe, *flags, src, "-o", part], check=True, capture_output=True)
+                        os.replace(part, lib)
+                    finally:
+                        if os.path.exists(part):
+                            os.unlink(part)
         shutil.rmtree(tmp, ignore_errors=True)
         compiled = tuple(ca.external(fn.name(), lib) for fn in fns)
     except (OSError, subprocess.CalledProcessError, RuntimeError):

@@ -19,7 +19,7 @@ from aligner.core import columns as C
 from aligner.core.settings import KalmanSettings
 from aligner.estimators.estimate import t10
 from aligner.estimators.kalman.method import kalman_align
-from aligner.estimators.kalman.noise import grade_noise
+from aligner.estimators.kalman.noise import MEASUREMENT_NOISE_NAMES, fill_measurement_noise, grade_noise
 from aligner.results.result import EstimateResult
 from aligner.sim.simulator import simulate
 
@@ -115,10 +115,17 @@ def test_covariance_stays_symmetric_positive_definite_over_two_hours():
     prior-scaled coordinates stays positive, and with constant biases (no bias random
     walk, no process noise on them) the bias sigmas never grow: non-increasing to within
     1e-9 relative (the rounding of the Joseph form on a state whose prior-scaled
-    covariance spans ~1e-10 .. 1)."""
+    covariance spans ~1e-10 .. 1). The measurement noise is measured as kalman_align
+    measures it, on the first 10 min of the same scenario (stationary noise: measuring
+    it on the whole two hours took three quarters of the test's time, and the
+    filter's covariance over two hours is what is checked here)."""
+    settings = {"grade": "navigation", "measurement_rate_hz": 2.0, "feedback_interval_s": 60.0}
+    head = simulate("S2", heading_deg=10.0, grade="navigation", duration_s=600.0, rate_hz=20.0, seed=4)
+    measured = fill_measurement_noise(KalmanSettings.of(settings), head.master, head.slave)
+    settings.update({k: getattr(measured, k) for k in MEASUREMENT_NOISE_NAMES})
     sim = simulate("S2", heading_deg=10.0, grade="navigation", duration_s=7200.0, rate_hz=20.0, seed=4)
-    res = kalman_align(sim.master, sim.slave, {"grade": "navigation", "measurement_rate_hz": 2.0,
-                                               "feedback_interval_s": 60.0})
+    res = kalman_align(sim.master, sim.slave, settings)
+    assert res.extra["measurement_noise_source"] == "given"     # not measured again on the two hours
     out = res.details
     p = out.P_final
     np.testing.assert_array_equal(p, p.T)

@@ -41,6 +41,7 @@ Contract:
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import math
 from collections import deque
@@ -49,9 +50,10 @@ from typing import Any
 
 import numpy as np
 
+from .core import validate
 from .core.columns import INSTANT, MEAN_PREV
 from .core.data import ImuData, MasterData, NavSolution
-from .core.errors import refuse
+from .core.errors import EstimationError, InputError, refuse
 from .diagnostics.consistency import CORRELATION_LAGS, correction_factor
 from .generated import kalman_state as S
 from .generated.kalman_state import B_G
@@ -90,6 +92,48 @@ def _vec3(name, v) -> tuple:
     return tuple(float(x) for x in a)
 
 
+#: a stamp further than this from its stream's previous sample or from the other stream's
+#: latest is refused as a wrong stamp (1e9 s in a stream at 10 s), not waited for: longer
+#: than any pause a live alignment goes on over (a sensor's reboot, a link's outage); after
+#: a longer pause, reset() starts a new alignment
+MAX_STREAM_JUMP_S = 600.0
+#: the C runtime's shortest and longest strapdown steps (c/aligner_ins.h ALIGNER_MIN_DT_S,
+#: ALIGNER_MAX_DT_S): a shorter step is refused, a longer one is a gap
+MIN_STEP_S = 1e-6
+#: the times of the latest refused samples kept per stream, to drop the other stream's
+#: sample of the same epoch when it comes (a live stream buffers a few samples, not more)
+REFUSED_KEPT = 256
+MAX_STEP_S = 1.0
+_VECTORS = ("bias_acc_mps2", "bias_gyro_radps", "misalignment_rad", "lever_arm_m")
+_PRIOR_SLICES = {"bias_acc_mps2": S.B_A, "bias_gyro_radps": S.B_G, "misalignment_rad": S.MU, "lever_arm_m": S.LEVER}
+
+
+def _combine(parts) -> OnlineEstimate:
+    """The segments' estimates combined per axis, information adding as in
+    aligner.estimators.segments.combine: information 1/sigma^2, less the prior's 1/prior^2
+    for a filter (what the segment's data added, as the batch C filter's segments give it);
+    x = sum I_i x_i / sum I_i, sigma = (sum I_i)^-1/2. The per-axis (diagonal) form: the
+    online estimators report sigmas, not covariances. An axis no segment informs keeps the
+    latest segment's value and sigma. parts: [(OnlineEstimate, prior sigma (N_STATE,) or None)]."""
+    latest = parts[-1][0]
+    out = {}
+    for name in _VECTORS:
+        if getattr(latest, name) is None:
+            continue
+        xs = np.array([getattr(e, name) for e, _ in parts], dtype=float)
+        sig = np.array([getattr(e, "sigma_" + name) for e, _ in parts], dtype=float)
+        prior = np.array([np.zeros(3) if p is None else 1.0 / p[_PRIOR_SLICES[name]] ** 2 for _, p in parts])
+        ok = np.isfinite(xs) & np.isfinite(sig) & (sig > 0)
+        info = np.where(ok, 1.0 / np.where(ok, sig, 1.0) ** 2 - prior, 0.0)
+        info = np.where(info > 0, info, 0.0)
+        total = info.sum(axis=0)
+        has = total > 0
+        x = np.where(has, np.sum(info * np.where(ok, xs, 0.0), axis=0) / np.where(has, total, 1.0), xs[-1])
+        s = np.where(has, 1.0 / np.sqrt(np.where(has, total, 1.0)), sig[-1])
+        out[name], out["sigma_" + name] = x, s
+    return replace(latest, **out)
+
+
 def _c_available() -> bool:
     try:
         from .runtime import c_kalman
@@ -113,9 +157,6 @@ class _Online:
         raise NotImplementedError
 
     def _c_finish(self) -> None:
-        raise NotImplementedError
-
-    def estimate(self) -> OnlineEstimate | None:
         raise NotImplementedError
 
     def __init__(self, rate_hz: float, imu_samples: str, backend: str | None):
@@ -146,36 +187,84 @@ class _Online:
         self._n = 0                       # epochs stepped
         self._finished = False
         self._records: list = []          # python backend: the (t, f, w, nav) stepped
+        self._last_t = -math.inf          # time of the last epoch stepped
+        self._segments: list = []         # finished segments: (final OnlineEstimate, prior sigma or None)
+        self._epoch0 = 0                  # epochs of the segments before the current one
+        self.gaps: list = []              # (t_from_s, t_to_s) of every gap the alignment restarted at
+        self.refused = {"slave": 0, "master": 0}    # samples refused (InputError) per stream
+        self._refused_t = {"slave": deque(maxlen=REFUSED_KEPT), "master": deque(maxlen=REFUSED_KEPT)}
         self._reset_engine()
+
+    def gap_s(self) -> float:
+        """A step between two epochs longer than this is a gap (aligner.records.gaps's rule:
+        max_gap_s or GAP_STEPS nominal steps, whichever is longer; at most the C runtime's
+        longest strapdown step, 1 s): the alignment restarts there."""
+        from .records.gaps import GAP_STEPS
+
+        return min(max(float(self.settings.max_gap_s), GAP_STEPS / self.rate_hz), MAX_STEP_S)
+
+    def _stream(self, which: str) -> str:
+        """The name of a stream in messages ("online kalman: slave stream")."""
+        return f"{self.method}: {which} stream"
+
+    def _check_time(self, which: str, t: float, last: float, other: float) -> None:
+        """InputError for a stamp that is not finite, not after the stream's previous one, or
+        more than MAX_STREAM_JUMP_S away from the stream's previous sample or the other
+        stream's latest (a stamp of 1e9 s in a stream at 10 s: refused, not waited for)."""
+        stream = self._stream(which)
+        if not math.isfinite(t):
+            raise InputError(stream, "t_s", None, f"time stamp {t!r} is not finite: refused", kind="field")
+        if not t > last:
+            raise InputError(stream, "t_s", None, f"time {t!r} s is not after the previous sample's ({last!r} s): "
+                             "out of order, refused", kind="field", t_s=t)
+        for ref, what in ((last, f"the {which} stream's previous sample"), (other, "the other stream's latest")):
+            if math.isfinite(ref) and abs(t - ref) > MAX_STREAM_JUMP_S:
+                raise InputError(stream, "t_s", None, f"time {t!r} s is {t - ref:+.6g} s from {what} ({ref!r} s), "
+                                 f"more than {MAX_STREAM_JUMP_S:g} s: a wrong stamp, refused (after a pause this "
+                                 "long, reset() starts a new alignment)", kind="field", t_s=t)
 
     def push_slave(self, t_s: float, f_b_mps2, w_ib_b_radps) -> None:
         """One slave IMU sample at t_s (s): specific force f_b_mps2 (m/s^2) and angular rate
-        w_ib_b_radps (rad/s), body axes (x forward, y right, z down)."""
+        w_ib_b_radps (rad/s), body axes (x forward, y right, z down). A refused sample
+        (InputError: a stamp not finite, out of order or far off, a value not finite or out
+        of aligner.core.validate's range) changes nothing."""
         t = float(t_s)
         if self._finished:
             raise ValueError(f"{self.method}: finished; reset() to start again")
-        if not t > self._last_slave_t:
-            raise ValueError(f"{self.method}: slave sample at t = {t!r} s is not after the previous one "
-                             f"(t = {self._last_slave_t!r} s): out of order, refused")
-        sample = (t, _vec3("f_b_mps2", f_b_mps2), _vec3("w_ib_b_radps", w_ib_b_radps))
-        self._slave.append(sample)
+        f, w = _vec3("f_b_mps2", f_b_mps2), _vec3("w_ib_b_radps", w_ib_b_radps)
+        with self._refusing("slave", t):
+            self._check_time("slave", t, self._last_slave_t, self._last_master_t)
+            validate.check_imu_sample(self._stream("slave"), t, f, w)
+        self._slave.append((t, f, w))
         self._last_slave_t = t
         self._drain()
 
     def push_master(self, t_s: float, rpy_rad, v_ned_mps, lat_rad: float, lon_rad: float, h_m: float) -> None:
         """The master's navigation solution at t_s (s): roll, pitch, yaw (rad, ZYX), NED
-        velocity (m/s), geodetic latitude and longitude (rad), height (m, WGS-84)."""
+        velocity (m/s), geodetic latitude and longitude (rad), height (m, WGS-84). Refused
+        as push_slave refuses (a latitude at a pole too)."""
         t = float(t_s)
         if self._finished:
             raise ValueError(f"{self.method}: finished; reset() to start again")
-        if not t > self._last_master_t:
-            raise ValueError(f"{self.method}: master solution at t = {t!r} s is not after the previous one "
-                             f"(t = {self._last_master_t!r} s): out of order, refused")
-        nav = (t, _vec3("rpy_rad", rpy_rad), _vec3("v_ned_mps", v_ned_mps), float(lat_rad), float(lon_rad),
-               float(h_m))
-        self._master.append(nav)
+        rpy, v = _vec3("rpy_rad", rpy_rad), _vec3("v_ned_mps", v_ned_mps)
+        with self._refusing("master", t):
+            self._check_time("master", t, self._last_master_t, self._last_slave_t)
+            validate.check_nav_sample(self._stream("master"), t, rpy, v, float(lat_rad), float(lon_rad), float(h_m))
+        self._master.append((t, rpy, v, float(lat_rad), float(lon_rad), float(h_m)))
         self._last_master_t = t
         self._drain()
+
+    @contextlib.contextmanager
+    def _refusing(self, which: str, t: float):
+        """Counts a refused sample and keeps its time: the other stream's sample of that
+        epoch is then dropped without a word (the pair of a refused sample is dropped)."""
+        try:
+            yield
+        except InputError:
+            self.refused[which] += 1
+            if math.isfinite(t):
+                self._refused_t[which].append(t)
+            raise
 
     def _drain(self) -> None:
         while self._slave and self._master:
@@ -184,39 +273,100 @@ class _Online:
                 self._slave.popleft()
                 self._master.popleft()
                 self._step(s, m)
+            elif m[0] < s[0] and m[0] in self._refused_t["slave"]:
+                self._master.popleft()           # the pair of a refused slave sample
+            elif s[0] < m[0] and s[0] in self._refused_t["master"]:
+                self._slave.popleft()            # the pair of a refused master solution
             elif m[0] < s[0]:
                 self._master.popleft()
-                raise ValueError(f"{self.method}: master solution at t = {m[0]!r} s has no slave sample at its time "
-                                 "(the master is needed at the slave's epochs; resample it upstream): refused")
+                raise InputError(self._stream("master"), "t_s", None, "no slave sample at its time (the master is "
+                                 "needed at the slave's epochs; resample it upstream): refused", kind="field",
+                                 t_s=m[0])
             else:
                 self._slave.popleft()
-                raise ValueError(f"{self.method}: slave sample at t = {s[0]!r} s has no master solution at its time "
-                                 f"(the master's next one is at t = {m[0]!r} s): refused")
+                raise InputError(self._stream("slave"), "t_s", None, "no master solution at its time (the master's "
+                                 f"next one is at t = {m[0]!r} s): refused", kind="field", t_s=s[0])
 
     def _step(self, s, m) -> None:
+        dt = s[0] - self._last_t
+        if self._n and dt < MIN_STEP_S:
+            raise InputError(self._stream("slave"), "t_s", None, f"time step {dt:.3g} s is shorter than "
+                             f"{MIN_STEP_S:g} s (IMU rates up to 1 MHz): refused", kind="field", t_s=s[0])
+        if self._n and dt > self.gap_s():
+            self._restart(s[0])
         if self.backend == "python":
-            self._check_python(s, m)
             self._records.append((s, m))
-            self._n += 1
-            return
-        self._c_step(s, m)
+        else:
+            self._c_step(s, m)
         self._n += 1
+        self._last_t = s[0]
 
-    def _check_python(self, s, m) -> None:
-        """The Python backend's refusals: non-finite values and a time step outside
-        [1e-6 s, 1 s] (the C runtime also checks the physical range of every value)."""
-        vals = [s[0], *s[1], *s[2], m[0], *m[1], *m[2], *m[3:]]
-        if not all(math.isfinite(v) for v in vals):
-            raise ValueError(f"{self.method}: a sample at t = {s[0]!r} s is NaN or infinite: refused")
-        if self._records and not 1e-6 <= s[0] - self._records[-1][0][0] <= 1.0:
-            raise ValueError(f"{self.method}: time step at t = {s[0]!r} s outside [1e-6, 1] s: refused")
+    def _restart(self, t_next: float) -> None:
+        """A gap: the segment so far is finished (its final estimate kept, unless it is
+        shorter than the batch's shortest segment) and the next epoch starts a new one,
+        the slave INS from the master again; estimate() combines the segments."""
+        from .records.gaps import MIN_SEGMENT_SAMPLES
+
+        e = self._segment_final()
+        if e is not None and self._n >= MIN_SEGMENT_SAMPLES:
+            self._segments.append((replace(e, epoch=e.epoch + self._epoch0), self._prior_sigma()))
+        self.gaps.append((self._last_t, t_next))
+        self._epoch0 += self._n
+        self._n = 0
+        self._records = []
+        self._reset_engine()
+
+    def _segment_final(self) -> OnlineEstimate | None:
+        """The current segment's estimate at its end (what finish() gives)."""
+        if self.backend == "c":
+            if self._n:
+                self._guarded(self._c_finish)
+            return self._guarded(self._segment_estimate)
+        self._finished = True
+        try:
+            return self._guarded(self._segment_estimate)
+        finally:
+            self._finished = False
+
+    def _prior_sigma(self) -> np.ndarray | None:
+        """The one-sigma prior of the estimated states (a filter's), for the segments'
+        information (posterior minus prior), else None."""
+        return None
+
+    def _guarded(self, fn):
+        """fn() with a numerical breakdown (a bare ValueError, LinAlgError, a domain error)
+        turned into EstimationError naming the method: never a bare traceback."""
+        try:
+            return fn()
+        except (InputError, EstimationError):
+            raise
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            raise EstimationError(self.method, [f"{self.method} streams"], f"{type(exc).__name__}: {exc}",
+                                  "samples that pass the checks but drive the slave INS away from the master "
+                                  "(a wrong axis, unit or sign in one stream); reset() and check the streams") from None
+
+    def estimate(self) -> OnlineEstimate | None:
+        """The latest estimate: the current segment's, combined with the earlier segments'
+        (information-weighted, as aligner.estimators.segments.combine weighs the batch's
+        segments) after a gap; None before the first."""
+        e = self._guarded(self._segment_estimate)
+        if e is not None and self._epoch0:
+            e = replace(e, epoch=e.epoch + self._epoch0)
+        if not self._segments:
+            return e
+        parts = self._segments + ([(e, self._prior_sigma())] if e is not None else [])
+        return _combine(parts)
+
+    def _segment_estimate(self) -> OnlineEstimate | None:
+        raise NotImplementedError
 
     def finish(self) -> OnlineEstimate | None:
-        """End of the record: estimates the last epoch(s); no sample is taken afterwards."""
+        """End of the record: estimates the last epoch(s); no sample is taken afterwards.
+        A numerical breakdown raises EstimationError (never a bare ValueError)."""
         if self._finished:
             raise ValueError(f"{self.method}: already finished")
         if self.backend == "c" and self._n:
-            self._c_finish()
+            self._guarded(self._c_finish)
         self._finished = True
         return self.estimate()
 
@@ -306,7 +456,7 @@ class Differential(_Online):
             raise ValueError(f"{self.method}: finish: {error_message(rc)}")
         self._collect(rc)
 
-    def estimate(self) -> OnlineEstimate | None:
+    def _segment_estimate(self) -> OnlineEstimate | None:
         """The latest estimate (None before the first: the differential method needs 3 epochs)."""
         if self.backend == "python":
             rows = self._python_rows()
@@ -566,7 +716,10 @@ class Kalman(_Online):
         if rc > 0:
             self._read()
 
-    def estimate(self) -> OnlineEstimate | None:
+    def _prior_sigma(self) -> np.ndarray | None:
+        return None if self._fc is None else np.asarray(self._fc.prior_full, dtype=float)
+
+    def _segment_estimate(self) -> OnlineEstimate | None:
         """The latest estimate: the prior after the first epoch, then each update's."""
         row = self._python_row() if self.backend == "python" else self._latest
         if row is None:

@@ -505,11 +505,14 @@ int aligner_check_nav(const aligner_nav_t *m)
         return ALIGNER_ERR_LATITUDE;
     }
     for (i = 0; i < 3; i++) {
-        if (fabs(m->rpy_rad[i]) > ALIGNER_MAX_ANGLE_RAD || fabs(m->v_ned_mps[i]) > ALIGNER_MAX_SPEED_MPS) {
+        if (fabs(m->v_ned_mps[i]) > ALIGNER_MAX_SPEED_MPS) {
             return ALIGNER_ERR_RANGE;
         }
     }
-    if (fabs(m->lon_rad) > ALIGNER_MAX_ANGLE_RAD || m->h_m < ALIGNER_MIN_HEIGHT_M || m->h_m > ALIGNER_MAX_HEIGHT_M) {
+    if (fabs(m->rpy_rad[0]) > ALIGNER_MAX_ROLL_RAD + ALIGNER_ANGLE_SLACK_RAD
+        || fabs(m->rpy_rad[1]) > ALIGNER_MAX_PITCH_RAD + ALIGNER_ANGLE_SLACK_RAD
+        || fabs(m->rpy_rad[2]) > ALIGNER_MAX_YAW_RAD + ALIGNER_ANGLE_SLACK_RAD
+        || fabs(m->lon_rad) > ALIGNER_MAX_YAW_RAD + ALIGNER_ANGLE_SLACK_RAD || fabs(m->h_m) > ALIGNER_MAX_HEIGHT_M) {
         return ALIGNER_ERR_RANGE;
     }
     return ALIGNER_OK;

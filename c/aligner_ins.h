@@ -28,15 +28,20 @@ extern "C" {
 #define ALIGNER_ERR_RANGE (-9)      /* a finite sample outside the physical range (limits below) */
 #define ALIGNER_ERR_NUMERIC (-10)   /* the update produced a non-finite value (e.g. a covariance lost definiteness) */
 
-/* The physical range of the inputs. A sample outside it is refused (ALIGNER_ERR_RANGE)
- * rather than integrated: one absurd master value (a v or h of 1e300) would otherwise
- * poison every later estimate. The same limits bound the slave INS's own state. */
-#define ALIGNER_MAX_SPECIFIC_FORCE_MPS2 2000.0 /* |f| per axis: 200 g */
-#define ALIGNER_MAX_RATE_RADPS 100.0           /* |w| per axis: ~16 rev/s */
+/* The physical range of the inputs: the limits of aligner's one validation layer
+ * (aligner/core/validate.py LIMITS), so that the C runtime refuses what every reader and
+ * the online API refuse. A sample outside it is refused (ALIGNER_ERR_RANGE) rather than
+ * integrated: one absurd master value (a v or h of 1e300) would otherwise poison every
+ * later estimate. Angles get ALIGNER_ANGLE_SLACK_RAD for values rounded when written. */
+#define ALIGNER_MAX_SPECIFIC_FORCE_MPS2 600.0  /* |f| per axis: 61 g, above tactical (50 g) and MEMS ranges */
+#define ALIGNER_MAX_RATE_RADPS 50.0            /* |w| per axis: 2865 deg/s, above every common gyro */
 #define ALIGNER_MAX_SPEED_MPS 12000.0          /* |v| per axis: above orbital speed */
-#define ALIGNER_MIN_HEIGHT_M (-12000.0)        /* below the deepest ocean */
-#define ALIGNER_MAX_HEIGHT_M 1.0e6             /* low Earth orbit */
-#define ALIGNER_MAX_ANGLE_RAD 100.0            /* |roll|, |pitch|, |yaw|, |lon|: wrapped or not, not garbage */
+#define ALIGNER_MIN_HEIGHT_M (-12000.0)        /* the slave INS's height: below the deepest ocean */
+#define ALIGNER_MAX_HEIGHT_M 1.0e6             /* |h| of an input, the slave INS's height: low Earth orbit */
+#define ALIGNER_MAX_ROLL_RAD 3.14159265358979323846    /* (-pi, pi] */
+#define ALIGNER_MAX_PITCH_RAD 1.57079632679489661923   /* [-pi/2, pi/2] */
+#define ALIGNER_MAX_YAW_RAD 6.28318530717958647692     /* (-pi, pi] or [0, 2 pi): both conventions; longitude too */
+#define ALIGNER_ANGLE_SLACK_RAD 1e-9
 #define ALIGNER_MIN_DT_S 1e-6                  /* IMU rates up to 1 MHz */
 #define ALIGNER_MAX_DT_S 1.0                   /* a gap longer than this is not one strapdown step */
 #define ALIGNER_POLE_MARGIN_RAD 1e-6           /* latitude limit of the NED mechanization */

@@ -15,7 +15,8 @@ const char *const CSV_SLAVE_NAMES[7] = {"t_s", "fx_mps2", "fy_mps2", "fz_mps2",
 const char *const CSV_SLAVE_DEG[7] = {NULL, NULL, NULL, NULL, "wx_degps", "wy_degps", "wz_degps"};
 
 #define PI 3.14159265358979323846
-/* aligner.io.LIMITS (SI units) and its slack on angles for values rounded when written */
+/* aligner.core.validate.LIMITS (SI units; the runtime refuses at the same, aligner_ins.h) and its
+ * slack on angles for values rounded when written */
 #define ANGLE_SLACK_RAD 1e-9
 
 static const struct {

@@ -22,6 +22,7 @@ import pytest
 
 import aligner
 from aligner import online
+from aligner.core.errors import InputError
 from aligner.core.settings import KalmanSettings
 from aligner.io.csv_files import load_imu, load_master
 from aligner.io.csv_writers import write_imu_csv, write_master_csv
@@ -202,7 +203,8 @@ def test_a_bad_sample_is_refused_and_changes_nothing(record, backend):
             f = np.array(slave.f_b_mps2[k])
             if k == 150:
                 f[0] = np.nan
-                with pytest.raises(ValueError, match="NaN or infinite"):
+                with pytest.raises(InputError, match=r"slave stream: field 'f_b_mps2\[0\]', t = .* s: value nan is "
+                                   "not finite"):
                     est.push_slave(slave.t_s[k], f, slave.w_ib_b_radps[k])
                 continue
             est.push_slave(slave.t_s[k], f, slave.w_ib_b_radps[k])

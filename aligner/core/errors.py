@@ -98,7 +98,8 @@ class InputError(ValueError):
     """
 
     def __init__(self, path: str, column: str | None, row: int | None, detail: str, *,
-                 other_path: str | None = None, other_row: int | None = None, kind: str = "column") -> None:
+                 other_path: str | None = None, other_row: int | None = None, kind: str = "column",
+                 t_s: float | None = None) -> None:
         if kind not in KINDS:
             raise ValueError(f"InputError kind must be one of {KINDS}, got {kind!r}")
         self.path = str(path)
@@ -109,6 +110,8 @@ class InputError(ValueError):
         self.detail = detail
         self.other_path = None if other_path is None else str(other_path)
         self.other_row = other_row
+        #: the time of the sample, s, for a live stream (no lines): "t = 12.5 s" in the message
+        self.t_s = None if t_s is None else float(t_s)
         super().__init__(self._message())
 
     def _message(self) -> str:
@@ -116,6 +119,8 @@ class InputError(ValueError):
         if self.column is not None:
             parts.append(f"{self.kind} {self.column!r}")
         pos = where(self.path, self.row)
+        if not pos and self.t_s is not None:
+            pos = f"t = {self.t_s!r} s"
         if pos:
             parts.append(pos)
         head = self.path + (": " + ", ".join(parts) if parts else "")

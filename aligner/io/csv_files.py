@@ -20,7 +20,7 @@ for a dict of arrays, the row) of the first problem found:
 - time not strictly increasing (a repeated stamp, or time going back). Gaps and
   drop-outs are no error: aligner.records.gaps bridges or splits at them before an estimator
   runs, and reports them.
-- a value out of the physically possible range for its unit (see LIMITS): this catches
+- a value out of the physically possible range for its unit (aligner.core.validate.LIMITS): this catches
   degrees written in a `_rad` column, deg/s in a `_radps` column, mg in a `_mps2`.
 - fewer than two records (`require_duration` enforces the estimators' own needs).
 
@@ -55,35 +55,11 @@ import numpy as np
 from ..core import columns as C
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.errors import InputError, where
-from .timestamps import ABSOLUTE_TIME_S, split_seconds, stamp_text
 
-#: Largest magnitude accepted per column, in SI units (rad, rad/s, m/s^2). Beyond these a
-#: value cannot be in the column's unit; typically it is degrees (or deg/s, or mg):
-#: roll in (-pi, pi], pitch in [-pi/2, pi/2], latitude in [-pi/2, pi/2] by definition;
-#: yaw and longitude may use either the (-pi, pi] or the [0, 2 pi) convention, hence 2 pi.
-#: Gyro: 50 rad/s = 2865 deg/s is above the full-scale range of every common IMU gyro
-#: (MEMS parts top out at 2000 deg/s = 34.9 rad/s, navigation gyros far lower), while a
-#: deg/s column on a manoeuvring vehicle soon exceeds it. Accelerometer: 600 m/s^2 =
-#: 61 g is above tactical (+-50 g) and MEMS (+-16 g) ranges, and a column in mg reads
-#: about 1000 at rest. A value within these limits may still be in the wrong unit (5 deg/s
-#: read as rad/s passes); the limits catch what can be caught without a model.
-#: Velocity: 12 km/s is above the Earth's escape velocity (11.2 km/s); height: 1000 km is
-#: above every orbit a strapdown NED navigation serves. Both catch absurd values such as
-#: 1e300 that would poison every estimate downstream.
-LIMITS = {
-    "roll_rad": (math.pi, "pi"),
-    "pitch_rad": (math.pi / 2, "pi/2"),
-    "yaw_rad": (2 * math.pi, "2 pi"),
-    "lat_rad": (math.pi / 2, "pi/2"),
-    "lon_rad": (2 * math.pi, "2 pi"),
-    **{c: (50.0, "50 rad/s") for c in C.IMU_GYRO},
-    **{c: (1.2e4, "12 km/s") for c in C.MASTER_VELOCITY},
-    C.MASTER_POSITION[2]: (1e6, "1000 km"),
-    **{c: (600.0, "600 m/s^2") for c in C.IMU_ACCEL},
-}
-#: slack on the angle limits for values rounded when written (pi to 10 digits is
-#: 3.1415926536 > pi by 1e-11); far below any real attitude.
-_ANGLE_SLACK_RAD = 1e-9
+# the physical range of each column (SI) is the one validation layer's, which every reader and
+# the online API share; LIMITS and DEGREE_HINT are re-exported for the readers built on this one
+from ..core.validate import DEGREE_HINT, LIMITS, limit_of, range_detail  # noqa: F401
+from .timestamps import ABSOLUTE_TIME_S, split_seconds, stamp_text
 
 #: a header name at least this similar (difflib ratio) to a valid name absent from the
 #: header is taken for a misspelling of it: 'ptich_rad' ~ 'pitch_rad' is 0.89,
@@ -445,35 +421,13 @@ def _values(t: _Table, found: dict) -> dict:
     return out
 
 
-#: the remedy for degrees in a radian column (aligner.io.column_map puts its own remedy
-#: in its place: a map declares the unit)
-DEGREE_HINT = "if it is in degrees, name the column "
-
-
 def _check_range(t: _Table, c: str, name: str, raw: np.ndarray, si: np.ndarray) -> None:
-    limit, text = LIMITS[c]
-    slack = _ANGLE_SLACK_RAD if c.endswith("_rad") else 0.0
-    bad = np.flatnonzero(np.abs(si) > limit + slack)
-    if not bad.size:
-        return
-    k = int(bad[0])
-    qty = c.split("_")[0]
-    if name in _DEG_TO_RAD:
-        unit = "deg/s" if name.endswith("_degps") else "deg"
-        detail = (f"value {raw[k]:.6g} {unit} is out of range "
-                  f"(|{qty}| <= {text} = {np.rad2deg(limit):.6g} {unit})")
-    elif c in C.MASTER_VELOCITY or c == C.MASTER_POSITION[2]:
-        unit = "m/s" if c in C.MASTER_VELOCITY else "m"
-        detail = f"value {raw[k]:.6g} {unit} is out of range (|{qty}| <= {text})"
-    elif c in C.IMU_ACCEL:
-        detail = (f"value {raw[k]:.3g} cannot be m/s^2 (|{qty}| > {text}, 61 g); "
-                  "is the column in another unit (mg, ft/s^2)?")
-    else:
-        unit = "rad/s" if c in C.IMU_GYRO else "radians"
-        deg = C.DEGREE_VARIANTS.get(c)
-        detail = (f"value {raw[k]:.3g} cannot be {unit} (|{qty}| > {text}); "
-                  f"{DEGREE_HINT}{deg!r}")
-    raise InputError(t.path, name, t.row0 + k + 1, detail)
+    """InputError at the first value of column c beyond its range (aligner.core.validate:
+    the limit and the message, quoting the value as written)."""
+    bad = np.flatnonzero(np.abs(si) > limit_of(c))
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(t.path, name, t.row0 + k + 1, range_detail(c, float(raw[k]), name))
 
 
 # --- public readers ------------------------------------------------------------------------

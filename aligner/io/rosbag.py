@@ -35,6 +35,7 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from ..core import columns as C
+from ..core import validate
 from ..core.columns import INSTANT
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.earth import radii_m
@@ -135,15 +136,18 @@ def _messages(path, topics: dict[str, str]) -> dict[str, list]:
     finally:
         reader.close()
     for topic, msgs in out.items():
-        msgs.sort(key=lambda m: m[0])
+        # in the bag's order (as recorded): header stamps that go back are refused, as the CSV
+        # reader refuses time going back, not sorted silently
         if len(msgs) < 2:
             raise InputError(str(p), topic, None, f"{len(msgs)} message(s); at least 2 are needed", kind="topic")
         st = np.array([m[0] for m in msgs], dtype=np.int64)
         bad = np.flatnonzero(np.diff(st) <= 0)
         if bad.size:
+            k = int(bad[0]) + 1
+            how = "repeats" if st[k] == st[k - 1] else f"goes back from {int(st[k - 1])} ns, before"
             raise InputError(str(p), topic, None,
-                             f"message {int(bad[0]) + 1} (0-based): header stamp {int(st[bad[0] + 1])} ns "
-                             "repeats the one before", kind="topic")
+                             f"message {k} (0-based): header stamp {int(st[k])} ns {how} the one before: "
+                             "time must increase strictly", kind="topic")
     return out
 
 
@@ -299,7 +303,10 @@ def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_
         notes.update(master_pose=master_pose, master_twist=master_twist, twist_frame=twist_frame)
     src = f"{p}:{master_topic or master_odom or master_pose}"
     nav.source = src  # type: ignore[attr-defined]  # not a field: the label messages read
-    return BagRecord(master=MasterData(nav=nav, imu=mimu, source=src, names=names), slave=slave, notes=notes)
+    master = MasterData(nav=nav, imu=mimu, source=src, names=names)
+    validate.check_master(master)      # the one validation layer's ranges, in the topics' field names
+    validate.check_imu(slave)
+    return BagRecord(master=master, slave=slave, notes=notes)
 
 
 # --- writing ---------------------------------------------------------------------------------

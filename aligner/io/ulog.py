@@ -60,6 +60,7 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from ..core import columns as C
+from ..core import validate
 from ..core.columns import INSTANT, MEAN_PREV, OBSERVABLE_BIAS_ACC
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.earth import radii_m
@@ -425,6 +426,8 @@ def read_ulog(path, slave_imu: int | None = None, master_imu: int | None = None,
     if master_imu is not None:
         mimu = read_imu(path, master_imu, gaps=gaps, notes=master_notes)
     master = MasterData(nav=sol, imu=mimu, source=f"{path}:vehicle_attitude", names=nav_names(nav))
+    validate.check_master(master)      # the one validation layer's ranges, in the log's field names
+    validate.check_imu(slave)
     notes = {"file": str(path), "slave": slave_notes, "nav": nav_notes,
              "stretch": stretch_notes(slave.t_s, sol.t_s, None if mimu is None else mimu.t_s, stretch)}
     if master_notes:

@@ -87,6 +87,7 @@ import numpy as np
 from ..core import columns as C
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.errors import InputError
+from ..core.validate import check_times
 from ..io.csv_files import source_of
 from .epochs import RESAMPLE_EDGE_STEPS, master_subset, run_of
 from .resample import common_interval
@@ -183,14 +184,7 @@ def _check_increasing(t: np.ndarray, path: str) -> None:
     if t.size < 2:
         raise InputError(path, C.TIME, max(t.size, 1), f"record too short: {t.size} record(s); at least 2 "
                          "are needed for a time step")
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
-        raise InputError(path, C.TIME, int(bad[0]) + 1, f"time {t[bad[0]]} is not finite")
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        k = int(bad[0]) + 1
-        raise InputError(path, C.TIME, k + 1, f"time {float(t[k])!r} s is not after {float(t[k - 1])!r} s: "
-                         "time must increase strictly")
+    check_times(path, t)
 
 
 def classify(t_s, max_gap_s: float) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:

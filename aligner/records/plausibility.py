@@ -1,5 +1,5 @@
 """Plausibility of a master/slave pair: evidence of a unit mistake in data the loaders
-accept (every value finite and within its unit's range, aligner.io.csv_files.LIMITS).
+accept (every value finite and within its unit's range, aligner.core.validate.LIMITS).
 
 `check_inputs(master, slave)` runs every check below before an estimator starts. A
 gross mistake raises InputError naming the file, the column and the likely mistake; a
@@ -41,13 +41,11 @@ import warnings
 import numpy as np
 
 from ..core import columns as C
-from ..core import earth
+from ..core import earth, validate
 from ..core.data import ImuData, MasterData
-from ..core.earth import POLE_MARGIN_RAD
 from ..core.errors import InputError, said, user_name
 from ..core.rotations import dcm_from_euler, rotvec_from_dcm
 from ..core.units import G0_MPS2
-from ..io.csv_files import LIMITS
 
 MIN_STEP_S = 1e-5
 MAX_STEP_S = 1.0
@@ -119,42 +117,19 @@ def check_inputs(master: MasterData, slave: ImuData) -> None:
     check_heading(master)
 
 
-def _first_out_of_range(data, columns, values) -> None:
-    for c, a in zip(columns, values):
-        a = np.asarray(a, dtype=float)
-        bad = ~np.isfinite(a)
-        if c in LIMITS:
-            bad |= np.abs(a) > LIMITS[c][0] + (1e-9 if c.endswith("_rad") else 0.0)
-        k = np.flatnonzero(bad)
-        if k.size:
-            lim = f" (|value| <= {LIMITS[c][1]})" if c in LIMITS else ""
-            raise InputError.about(data, c, int(k[0]) + 1, f"value {float(a[k[0]]):.6g} is not finite or out "
-                                   f"of range{lim}")
-
-
 def check_ranges(master: MasterData, slave: ImuData) -> None:
-    """The loaders' finiteness and ranges (aligner.io.csv_files.LIMITS), for containers built in
-    Python (which bypass the loaders)."""
-    nav = master.nav
-    _first_out_of_range(master, C.MASTER_NAV,
-                        [nav.t_s, *np.asarray(nav.rpy_rad).T, *np.asarray(nav.v_ned_mps).T,
-                         nav.lat_rad, nav.lon_rad, nav.h_m])
-    for imu in (slave, master.imu):
-        if imu is not None:
-            _first_out_of_range(imu, C.IMU, [imu.t_s, *np.asarray(imu.f_b_mps2).T,
-                                             *np.asarray(imu.w_ib_b_radps).T])
+    """The loaders' checks (times finite and increasing, values finite and within
+    aligner.core.validate.LIMITS, latitude off the poles), for containers built in Python
+    (which bypass the loaders): the one validation layer's check_master / check_imu."""
+    validate.check_master(master)
+    validate.check_imu(slave)
 
 
 def check_latitude(master: MasterData) -> None:
     """InputError at the first master latitude within POLE_MARGIN_RAD of a pole, where the
-    NED frame (and every method's strapdown) is singular."""
-    lat = np.asarray(master.nav.lat_rad, dtype=float)
-    bad = np.flatnonzero(np.abs(lat) >= math.pi / 2 - POLE_MARGIN_RAD)
-    if bad.size:
-        k = int(bad[0])
-        raise InputError.about(master, C.MASTER_POSITION[0], k + 1,
-                               f"latitude {math.degrees(float(lat[k])):.9g} deg is within {POLE_MARGIN_RAD:g} rad of "
-                               "a pole, where the NED frame is singular; aligner cannot navigate there")
+    NED frame (and every method's strapdown) is singular (aligner.core.validate.check_latitude)."""
+    kind, name = user_name(master, C.MASTER_POSITION[0])
+    validate.check_latitude(str(master.source), master.nav.lat_rad, name=name, kind=kind)
 
 
 def _unit_guess(ratio: float) -> str:

@@ -103,6 +103,9 @@ MIN_STEP_S = 1e-6
 #: the times of the latest refused samples kept per stream, to drop the other stream's
 #: sample of the same epoch when it comes (a live stream buffers a few samples, not more)
 REFUSED_KEPT = 256
+#: the C runtime's return codes for a bad sample (c/aligner_ins.h: ALIGNER_ERR_NONFINITE,
+#: _TIME, _LATITUDE, _DT, _RANGE); the others are breakdowns
+C_INPUT_CODES = (-2, -3, -6, -8, -9)
 MAX_STEP_S = 1.0
 _VECTORS = ("bias_acc_mps2", "bias_gyro_radps", "misalignment_rad", "lever_arm_m")
 _PRIOR_SLICES = {"bias_acc_mps2": S.B_A, "bias_gyro_radps": S.B_G, "misalignment_rad": S.MU, "lever_arm_m": S.LEVER}
@@ -193,6 +196,7 @@ class _Online:
         self.gaps: list = []              # (t_from_s, t_to_s) of every gap the alignment restarted at
         self.refused = {"slave": 0, "master": 0}    # samples refused (InputError) per stream
         self._refused_t = {"slave": deque(maxlen=REFUSED_KEPT), "master": deque(maxlen=REFUSED_KEPT)}
+        self._lost = {"slave": 0, "master": 0}       # samples refused for a corrupt stamp, pair not yet dropped
         self._reset_engine()
 
     def gap_s(self) -> float:
@@ -260,9 +264,11 @@ class _Online:
         epoch is then dropped without a word (the pair of a refused sample is dropped)."""
         try:
             yield
-        except InputError:
+        except InputError as exc:
             self.refused[which] += 1
-            if math.isfinite(t):
+            if exc.column == "t_s" and "out of order" not in exc.detail:
+                self._lost[which] += 1           # a corrupt stamp: its epoch is not known
+            elif math.isfinite(t):
                 self._refused_t[which].append(t)
             raise
 
@@ -273,10 +279,14 @@ class _Online:
                 self._slave.popleft()
                 self._master.popleft()
                 self._step(s, m)
-            elif m[0] < s[0] and m[0] in self._refused_t["slave"]:
+            elif m[0] < s[0] and (m[0] in self._refused_t["slave"] or self._lost["slave"]):
                 self._master.popleft()           # the pair of a refused slave sample
-            elif s[0] < m[0] and s[0] in self._refused_t["master"]:
+                if m[0] not in self._refused_t["slave"]:
+                    self._lost["slave"] -= 1
+            elif s[0] < m[0] and (s[0] in self._refused_t["master"] or self._lost["master"]):
                 self._slave.popleft()            # the pair of a refused master solution
+                if s[0] not in self._refused_t["master"]:
+                    self._lost["master"] -= 1
             elif m[0] < s[0]:
                 self._master.popleft()
                 raise InputError(self._stream("master"), "t_s", None, "no slave sample at its time (the master is "
@@ -383,7 +393,15 @@ class _Online:
         return MasterData(nav), slave
 
     def _raise_c(self, rc: int, s) -> None:
-        raise ValueError(f"{self.method}: sample at t = {s[0]!r} s refused by the C runtime: {error_message(rc)}")
+        """The C runtime's refusal of the pair at s's time: InputError for bad input (the
+        codes of c/aligner_ins.h that concern a sample: not finite, time, step, pole,
+        range), EstimationError for a breakdown (a diverged slave INS, a numerical one)."""
+        text = f"refused by the C runtime: {error_message(rc)}"
+        if rc in C_INPUT_CODES:
+            raise InputError(self._stream("slave"), None, None, text, t_s=s[0])
+        raise EstimationError(self.method, [f"{self.method} streams"], f"at t = {s[0]!r} s {text}",
+                              "samples that pass the checks but drive the slave INS away from the master (a wrong "
+                              "axis, unit or sign in one stream); reset() and check the streams")
 
     @staticmethod
     def _structs(s, m):
@@ -687,8 +705,11 @@ class Kalman(_Online):
         imu, nav = self._structs(s, m)
         if self._kf is None:
             fc = self._constants(m)
+            # updates by time (every stride / rate_hz s from the segment's first epoch), as the
+            # batch filter schedules them on a record with drop-outs: by index, a record
+            # missing samples updated at uneven times and ended many sigma off
             cfg = make_config(self.settings, self.imu_samples, fc.stride, fc.feedback_stride, fc.q_psd, fc.prior_full,
-                              self.settings.measurement_list())
+                              self.settings.measurement_list(), measurement_interval_s=fc.stride / self.rate_hz)
             buf = ctypes.create_string_buffer(lib.aligner_kf_state_size())
             rc = lib.aligner_kf_init(buf, ctypes.byref(cfg), ctypes.byref(nav))
             if rc != 0:
@@ -738,7 +759,7 @@ class Kalman(_Online):
     def _python_row(self):
         """The Python filter (streaming INS, one pass) over the record so far; its latest
         row the C filter would have produced by now."""
-        from .estimators.kalman.filter import run
+        from .estimators.kalman.filter import measurement_epochs, run
         from .estimators.kalman.model import state_index
 
         n = len(self._records)
@@ -754,12 +775,17 @@ class Kalman(_Online):
             sig[keep] = fc.prior_full[keep]
             return (0, m0[0], x, sig)
         master, slave = self._record()
-        out = run(master, slave, s, schedule="index")      # the C filter's causal schedule here
-        rows_epochs = np.r_[0, np.arange(fc.stride, n, fc.stride)]
-        rows_epochs = rows_epochs[:len(out.t_s)]
+        # the C filter's schedule (by time, from the segment's first epoch) and constants
+        # (made for 1 / rate_hz) here
+        out = run(master, slave, s, schedule="time", step_s=1.0 / self.rate_hz)
+        meas, _ = measurement_epochs(slave.t_s, fc.stride, 1.0 / self.rate_hz)
+        updates = np.flatnonzero(meas)
+        rows_epochs = np.r_[0, updates][:len(out.t_s)]
         j = len(out.t_s) - 1
+        every = fc.feedback_stride // fc.stride if fc.feedback_stride else 0
+        last_is_feedback = bool(every) and updates.size > 0 and updates[-1] == n - 1 and updates.size % every == 0
         deferred = (self.imu_samples == MEAN_PREV and s.estimate_lever_arm and not self._finished
-                    and rows_epochs[j] == n - 1 and not (fc.feedback_stride and (n - 1) % fc.feedback_stride == 0))
+                    and rows_epochs[j] == n - 1 and not last_is_feedback)
         if deferred:
             j -= 1
         x = np.zeros(S.N_STATE)

@@ -280,7 +280,7 @@ def bridged_psd(q_psd) -> np.ndarray:
 
 
 def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = None,
-        start_prior: KalmanStart | None = None, schedule: str = "time") -> KalmanOutput:
+        start_prior: KalmanStart | None = None, schedule: str = "time", step_s: float | None = None) -> KalmanOutput:
     """The filter on a master record and a slave IMU record (docs/methods/kalman.md).
 
     master: MasterData (resampled to the slave's epochs if they differ, see
@@ -292,8 +292,10 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     prior from earlier segments (:class:`KalmanStart`), else zero with the settings'
     prior sigmas. schedule: "time" (the default: by time on a non-uniform grid) or "index"
     (every stride-th epoch whatever the steps: the causal online filter's rule,
-    aligner.online). Raises InputError when the records do not overlap or hold less than
-    one measurement interval.
+    aligner.online). step_s: the nominal IMU step, s, the filter's constants are made for
+    (strides, the grade's noise densities), None = the record's median step (the online
+    filter gives 1 / rate_hz, as its C twin does). Raises InputError when the records do not
+    overlap or hold less than one measurement interval.
     """
     s = settings or KalmanSettings()
     bridged_full = slave.bridged
@@ -303,7 +305,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     t = np.asarray(slave.t_s, dtype=float)
     n = len(t)
     nav = master.nav
-    dt_med = float(np.median(np.diff(t)))
+    dt_med = float(np.median(np.diff(t))) if step_s is None else float(step_s)
     fc = filter_constants(s, dt_med, float(nav.lat_rad[0]), float(nav.h_m[0]))
 
     bridged = flags_on(bridged_full, t_full, t)

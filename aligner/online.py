@@ -15,12 +15,16 @@ Contract:
   compare the two there (a navigation system usually outputs at its IMU's epochs;
   resample upstream otherwise). The two streams may arrive in any interleaving: a slave
   sample waits until the master at its time arrives, and the other way round (late
-  samples are buffered). Within each stream times must increase: a sample at or before
-  the stream's previous one is refused (ValueError); so is a master solution at a time no
-  slave sample has, and a slave sample whose master never comes (detected when the other
-  stream has moved past it). A refused or bad sample (NaN, out of range, a bad step)
-  raises ValueError; the pair of that epoch is dropped and the estimator's state is
-  unchanged (as if the epoch had never been pushed): the caller may log it and go on.
+  samples are buffered). Every sample is checked before it is buffered
+  (aligner.core.validate, the ranges every reader and the C runtime share; stamps finite,
+  increasing within the stream and within MAX_STREAM_JUMP_S of both streams' latest): a
+  refused sample raises InputError naming the stream, field and time, its epoch is
+  dropped (its pair in the other stream too) and the estimator's state is unchanged (as
+  if the epoch had never been pushed): the caller may log it and go on. So is a master
+  solution at a time no slave sample has, and a slave sample whose master never comes
+  (detected when the other stream has moved past it). A gap (a step longer than
+  gap_s(), aligner.records.gaps's rule) restarts the alignment, as the batch splits the
+  record there; estimate() combines the segments. A breakdown is EstimationError.
 - Backend: the C runtimes (c/aligner_runtime.c, c/aligner_kf.c, through ctypes) when
   the library is built or can be built; otherwise Python (backend="python"), which
   recomputes the record so far with the batch Python method at each estimate() (the same

@@ -512,7 +512,8 @@ int aligner_check_nav(const aligner_nav_t *m)
     if (fabs(m->rpy_rad[0]) > ALIGNER_MAX_ROLL_RAD + ALIGNER_ANGLE_SLACK_RAD
         || fabs(m->rpy_rad[1]) > ALIGNER_MAX_PITCH_RAD + ALIGNER_ANGLE_SLACK_RAD
         || fabs(m->rpy_rad[2]) > ALIGNER_MAX_YAW_RAD + ALIGNER_ANGLE_SLACK_RAD
-        || fabs(m->lon_rad) > ALIGNER_MAX_YAW_RAD + ALIGNER_ANGLE_SLACK_RAD || fabs(m->h_m) > ALIGNER_MAX_HEIGHT_M) {
+        || fabs(m->lon_rad) > ALIGNER_MAX_YAW_RAD + ALIGNER_ANGLE_SLACK_RAD || m->h_m < ALIGNER_MIN_HEIGHT_M
+        || m->h_m > ALIGNER_MAX_HEIGHT_M) {
         return ALIGNER_ERR_RANGE;
     }
     return ALIGNER_OK;

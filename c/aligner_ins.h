@@ -36,8 +36,8 @@ extern "C" {
 #define ALIGNER_MAX_SPECIFIC_FORCE_MPS2 600.0  /* |f| per axis: 61 g, above tactical (50 g) and MEMS ranges */
 #define ALIGNER_MAX_RATE_RADPS 50.0            /* |w| per axis: 2865 deg/s, above every common gyro */
 #define ALIGNER_MAX_SPEED_MPS 12000.0          /* |v| per axis: above orbital speed */
-#define ALIGNER_MIN_HEIGHT_M (-12000.0)        /* the slave INS's height: below the deepest ocean */
-#define ALIGNER_MAX_HEIGHT_M 1.0e6             /* |h| of an input, the slave INS's height: low Earth orbit */
+#define ALIGNER_MIN_HEIGHT_M (-12000.0)        /* below the deepest ocean */
+#define ALIGNER_MAX_HEIGHT_M 1.0e6             /* low Earth orbit */
 #define ALIGNER_MAX_ROLL_RAD 3.14159265358979323846    /* (-pi, pi] */
 #define ALIGNER_MAX_PITCH_RAD 1.57079632679489661923   /* [-pi/2, pi/2] */
 #define ALIGNER_MAX_YAW_RAD 6.28318530717958647692     /* (-pi, pi] or [0, 2 pi): both conventions; longitude too */

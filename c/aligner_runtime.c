@@ -529,7 +529,8 @@ const char *aligner_runtime_strerror(int code)
         return "time step out of range (shorter than 1e-6 s or longer than 1 s: a time unit error or a gap)";
     case ALIGNER_ERR_RANGE:
         return "a sample is outside the physical range (|f| > 600 m/s^2, |w| > 50 rad/s, |v| > 12 km/s, "
-               "|h| > 1000 km, |roll| > pi, |pitch| > pi/2, |yaw| or |lon| > 2 pi): a unit error or a corrupt value";
+               "h outside [-12 km, 1000 km], |roll| > pi, |pitch| > pi/2, |yaw| or |lon| > 2 pi): a unit error "
+               "or a corrupt value";
     case ALIGNER_ERR_NUMERIC:
         return "the update produced a non-finite value (state unchanged)";
     case ALIGNER_ERR_FINISHED:

@@ -8,7 +8,8 @@ the line (a file) or the time (a stream), the value and the range:
 
 - time: every stamp finite, strictly increasing.
 - each quantity: finite and within LIMITS (|value| <= limit, SI units: rad, rad/s, m/s^2,
-  m/s, m); angles get ANGLE_SLACK_RAD for values rounded when written.
+  m/s, m; and >= LOWER's bound: a height above -12 km); angles get ANGLE_SLACK_RAD for
+  values rounded when written.
 - latitude: off the poles by POLE_MARGIN_RAD (NED is singular there).
 - quaternions (ULog, bags): finite, norm within QUATERNION_NORM_TOL of 1.
 
@@ -53,6 +54,9 @@ LIMITS = {
     C.MASTER_POSITION[2]: (1e6, "1000 km"),
     **{c: (600.0, "600 m/s^2") for c in C.IMU_ACCEL},
 }
+#: lowest value accepted per column, where it is not -limit: a height below the deepest
+#: ocean (11 km) is no height a vehicle navigates at (the C runtime's ALIGNER_MIN_HEIGHT_M)
+LOWER = {C.MASTER_POSITION[2]: (-1.2e4, "-12 km")}
 #: slack on the angle limits for values rounded when written (pi to 10 digits is
 #: 3.1415926536 > pi by 1e-11); far below any real attitude.
 ANGLE_SLACK_RAD = 1e-9
@@ -75,12 +79,19 @@ def limit_of(column: str) -> float:
     return LIMITS[column][0] + (ANGLE_SLACK_RAD if column.endswith("_rad") else 0.0)
 
 
-def first_bad(column: str, values) -> int | None:
-    """Index of the first value of `values` (SI) that is not finite or beyond column's
-    limit, else None."""
+def out_of_range(column: str, values) -> np.ndarray:
+    """Booleans: the values (SI) of aligner column `column` not finite or outside its range."""
     a = np.asarray(values, dtype=float)
     bad = ~np.isfinite(a) | (np.abs(a) > limit_of(column))
-    k = np.flatnonzero(bad)
+    if column in LOWER:
+        bad |= a < LOWER[column][0]
+    return bad
+
+
+def first_bad(column: str, values) -> int | None:
+    """Index of the first value of `values` (SI) that is not finite or outside column's
+    range, else None."""
+    k = np.flatnonzero(out_of_range(column, values))
     return int(k[0]) if k.size else None
 
 
@@ -97,9 +108,10 @@ def range_detail(column: str, value: float, name: str | None = None) -> str:
         unit = "deg/s" if name.endswith("_degps") else "deg"
         return (f"value {raw:.6g} {unit} is out of range "
                 f"(|{qty}| <= {text} = {np.rad2deg(limit):.6g} {unit})")
-    if column in C.MASTER_VELOCITY or column == C.MASTER_POSITION[2]:
-        unit = "m/s" if column in C.MASTER_VELOCITY else "m"
-        return f"value {raw:.6g} {unit} is out of range (|{qty}| <= {text})"
+    if column in LOWER:
+        return f"value {raw:.6g} m is out of range ({LOWER[column][1]} <= {qty} <= {text})"
+    if column in C.MASTER_VELOCITY:
+        return f"value {raw:.6g} m/s is out of range (|{qty}| <= {text})"
     if column in C.IMU_ACCEL:
         return (f"value {raw:.3g} cannot be m/s^2 (|{qty}| > {text}, 61 g); "
                 "is the column in another unit (mg, ft/s^2)?")
@@ -198,7 +210,7 @@ def _check_sample(stream: str, t_s: float, fields) -> None:
         raise InputError(stream, "t_s", None, f"time stamp {t_s!r} is not finite", kind="field")
     for field_name, column, value in fields:
         v = float(value)
-        if not (math.isfinite(v) and abs(v) <= limit_of(column)):
+        if out_of_range(column, [v])[0]:
             raise InputError(stream, field_name, None, range_detail(column, v) if column in LIMITS
                              else f"value {v} is not finite", kind="field", t_s=t_s)
 

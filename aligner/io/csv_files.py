@@ -58,7 +58,7 @@ from ..core.errors import InputError, where
 
 # the physical range of each column (SI) is the one validation layer's, which every reader and
 # the online API share; LIMITS and DEGREE_HINT are re-exported for the readers built on this one
-from ..core.validate import DEGREE_HINT, LIMITS, limit_of, range_detail  # noqa: F401
+from ..core.validate import DEGREE_HINT, LIMITS, out_of_range, range_detail  # noqa: F401
 from .timestamps import ABSOLUTE_TIME_S, split_seconds, stamp_text
 
 #: a header name at least this similar (difflib ratio) to a valid name absent from the
@@ -424,7 +424,7 @@ def _values(t: _Table, found: dict) -> dict:
 def _check_range(t: _Table, c: str, name: str, raw: np.ndarray, si: np.ndarray) -> None:
     """InputError at the first value of column c beyond its range (aligner.core.validate:
     the limit and the message, quoting the value as written)."""
-    bad = np.flatnonzero(np.abs(si) > limit_of(c))
+    bad = np.flatnonzero(out_of_range(c, si))
     if bad.size:
         k = int(bad[0])
         raise InputError(t.path, name, t.row0 + k + 1, range_detail(c, float(raw[k]), name))

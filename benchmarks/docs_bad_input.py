@@ -484,6 +484,73 @@ def _():
     return run_api(lambda: mounting_dcm([1.3e154, 0, 0]))
 
 
+# --- the online API -------------------------------------------------------------------------
+ONLINE_AT = 150          # the epoch whose sample is corrupted
+
+
+def run_online(stream: str, mutate=None, drop=None) -> tuple[str, str]:
+    """Feed B's record to aligner.online.Kalman (C backend when it builds), sample by sample;
+    at epoch ONLINE_AT the `stream` sample is changed by mutate(args) (its refusal is
+    caught, as a live caller would log it, and the feed goes on). drop: epochs left out.
+    Returns what the refused push raised (or "returns") and, after finish(), how many
+    later samples were taken and the final estimate's error against the truth in sigma."""
+    import json
+
+    from aligner import online
+    from aligner.core.settings import KalmanSettings
+
+    master, slave = io.load_master("B/master.csv"), io.load_imu("B/slave.csv")
+    truth = json.loads(Path("B/truth.json").read_text())
+    nav = master.nav
+    est = online.Kalman({"grade": "paper", "passes": 1, **KalmanSettings.MEASUREMENT_NOISE_FALLBACK}, rate_hz=100.0)
+    said, taken = "returns", 0
+    for k in range(len(slave.t_s)):
+        if drop is not None and k in drop:
+            continue
+        m = [nav.t_s[k], np.array(nav.rpy_rad[k]), np.array(nav.v_ned_mps[k]), nav.lat_rad[k], nav.lon_rad[k],
+             nav.h_m[k]]
+        sv = [slave.t_s[k], np.array(slave.f_b_mps2[k]), np.array(slave.w_ib_b_radps[k])]
+        for which, args, push in (("master", m, est.push_master), ("slave", sv, est.push_slave)):
+            if k == ONLINE_AT and which == stream and mutate is not None:
+                mutate(args)
+                try:
+                    push(*args)
+                except ValueError as exc:
+                    said = f"raises {type(exc).__name__}: {exc}"
+                continue
+            push(*args)
+        taken += k > ONLINE_AT
+    e = est.finish()
+    err = np.r_[e.bias_acc_mps2 - truth["bias_acc_mps2"], e.bias_gyro_radps - truth["bias_gyro_radps"]]
+    sig = np.r_[e.sigma_bias_acc_mps2, e.sigma_bias_gyro_radps]
+    rc, _, msg = said.partition(": ")
+    tail = (f"then {taken} later pairs taken; final error/sigma {np.array2string(err / sig, precision=2)}"
+            + (f"; restarted at the gaps {[(round(a, 3), round(b, 3)) for a, b in est.gaps]}" if est.gaps else ""))
+    return rc, (msg + " / " if msg else "") + tail
+
+
+def _setter(i, j=None, value=None):
+    def mutate(args):
+        if j is None:
+            args[i] = value
+        else:
+            args[i][j] = value
+    return mutate
+
+
+for _name, _stream, _mut in (("slave stamp +inf", "slave", _setter(0, value=float("inf"))),
+                             ("slave stamp 1e9", "slave", _setter(0, value=1e9)),
+                             ("master stamp NaN", "master", _setter(0, value=float("nan"))),
+                             ("master roll 100 rad", "master", _setter(1, 0, 100.0)),
+                             ("slave |f| = 1e6 m/s^2", "slave", _setter(1, 2, 1e6)),
+                             ("slave w = 1e300 rad/s", "slave", _setter(2, 1, 1e300)),
+                             ("master at a pole", "master", _setter(3, value=float(np.pi / 2)))):
+    case(f"online: {_name} at epoch {ONLINE_AT}", "aligner.online.Kalman")(
+        lambda _s=_stream, _m=_mut: run_online(_s, _m))
+case("online: a 0.5-s gap in both streams", "aligner.online.Kalman")(
+    lambda: run_online("slave", drop=set(range(600, 650))))
+
+
 # --- the table ------------------------------------------------------------------------------
 def table() -> str:
     rows = ["| case | interface | exit | message on stderr |", "|---|---|---|---|"]

@@ -107,7 +107,7 @@ def test_a_refusal_names_the_stream_field_time_and_value(sim):
     with pytest.raises(InputError) as err:
         est.push_slave(s.t_s[0], [0.0, 0.0, 1e6], s.w_ib_b_radps[0])
     assert str(err.value) == ("online kalman: slave stream: field 'f_b_mps2[2]', t = 0.0 s: value 1e+06 cannot be "
-                              "m/s^2 (|fz| > 600 m/s^2, 61 g); is the column in another unit (mg, ft/s^2)?")
+                              "m/s^2 (|fz| > 600 m/s^2, 61 g); is it in another unit (mg, ft/s^2)?")
     with pytest.raises(InputError, match=r"field 't_s', t = 1000000000.0 s: time 1000000000.0 s is \+1e\+09 s from "
                        "the other stream's latest"):
         est.push_slave(1e9, s.f_b_mps2[0], s.w_ib_b_radps[0])

@@ -75,5 +75,6 @@ def test_one_stream_sample():
     validate.check_imu_sample("s", 1.0, [0, 0, -9.8], [0, 0, 0])
     with pytest.raises(InputError, match=r"^s: field 'w_ib_b_radps\[1\]', t = 1.0 s: value inf is not finite$"):
         validate.check_imu_sample("s", 1.0, [0, 0, -9.8], [0, math.inf, 0])
-    with pytest.raises(InputError, match=r"field 'rpy_rad\[0\]', t = 2.0 s: value 100 cannot be radians"):
+    with pytest.raises(InputError, match=r"field 'rpy_rad\[0\]', t = 2.0 s: value 100 cannot be radians \(\|roll\| > "
+                       r"pi\); is it in degrees\? \(the call takes radians\)$"):
         validate.check_nav_sample("m", 2.0, [100.0, 0, 0], [0, 0, 0], 0.7, 0.0, 0.0)

@@ -95,10 +95,12 @@ def first_bad(column: str, values) -> int | None:
     return int(k[0]) if k.size else None
 
 
-def range_detail(column: str, value: float, name: str | None = None) -> str:
+def range_detail(column: str, value: float, name: str | None = None, *, stream: bool = False) -> str:
     """What is wrong with `value` of aligner column `column` (as written, in the unit the
     user's `name` says: a `_deg` / `_degps` name holds degrees): "value ... is not finite"
-    or out of range with the range and a hint at the likely unit."""
+    or out of range with the range and a hint at the likely unit. stream: the value is an
+    argument of a live stream's call (aligner.online), which takes SI units: the hint
+    says so instead of naming a column."""
     raw = float(value)
     if not math.isfinite(raw):
         return f"value {raw} is not finite"
@@ -114,8 +116,10 @@ def range_detail(column: str, value: float, name: str | None = None) -> str:
         return f"value {raw:.6g} m/s is out of range (|{qty}| <= {text})"
     if column in C.IMU_ACCEL:
         return (f"value {raw:.3g} cannot be m/s^2 (|{qty}| > {text}, 61 g); "
-                "is the column in another unit (mg, ft/s^2)?")
+                + ("is it in another unit (mg, ft/s^2)?" if stream else "is the column in another unit (mg, ft/s^2)?"))
     unit = "rad/s" if column in C.IMU_GYRO else "radians"
+    if stream:
+        return f"value {raw:.3g} cannot be {unit} (|{qty}| > {text}); is it in degrees? (the call takes {unit})"
     deg = C.DEGREE_VARIANTS.get(column)
     return f"value {raw:.3g} cannot be {unit} (|{qty}| > {text}); {DEGREE_HINT}{deg!r}"
 
@@ -211,7 +215,7 @@ def _check_sample(stream: str, t_s: float, fields) -> None:
     for field_name, column, value in fields:
         v = float(value)
         if out_of_range(column, [v])[0]:
-            raise InputError(stream, field_name, None, range_detail(column, v) if column in LIMITS
+            raise InputError(stream, field_name, None, range_detail(column, v, stream=True) if column in LIMITS
                              else f"value {v} is not finite", kind="field", t_s=t_s)
 
 

@@ -184,3 +184,20 @@ def test_a_breakdown_is_an_estimation_error_never_a_bare_value_error(sim, backen
         assert str(exc).startswith(("online kalman", "online kalman streams"))
     else:
         assert e is not None
+
+
+@pytest.mark.slow
+def test_a_gap_in_the_differential_method_as_the_batch():
+    """The differential method across a 0.5-s gap in both streams: both backends end where
+    the batch method (backend c: segments combined by information, per axis as here, since
+    the differential method's information is diagonal) ends; 1e-6 sigma is float rounding."""
+    sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=20.0, seed=1)
+    keep = np.ones(len(sim.slave.t_s), dtype=bool)
+    keep[900:950] = False
+    master, slave = _drop(sim, keep)
+    batch = aligner.estimate(master, slave, method="differential", backend="c")
+    for backend in ("c", "python"):
+        est = online.Differential(None, rate_hz=100.0, backend=backend)
+        e = _feed(est, master, slave)
+        assert est.gaps == [(slave.t_s[899], slave.t_s[900])]
+        assert np.max(np.abs(_in_sigma(e, batch))) < 1e-6

@@ -93,7 +93,9 @@ class InputError(ValueError):
     key, topic or field `kind` says), kind (one of KINDS), row (int or None,
     1-based data row; 0 = the header), line (int or None: the file's line number, header =
     line 1; None for in-memory input), detail (str, what is wrong), and for errors about
-    two inputs other_path / other_row. str(err) names path, column and position, e.g.
+    two inputs other_path / other_row; t_s (float or None: the sample's time in a live
+    stream, aligner.online, which has no lines: "t = 1.5 s" in the message). str(err)
+    names path, column and position, e.g.
     ``master.csv: column 'pitch_rad', line 17: value 1.92e+02 cannot be radians``.
     """
 

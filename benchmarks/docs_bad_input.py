@@ -556,7 +556,8 @@ def table() -> str:
     rows = ["| case | interface | exit | message on stderr |", "|---|---|---|---|"]
     for name, interface, fn in CASES:
         rc, msg = fn()
-        msg = msg.replace("|", "\\|") if msg else "(none)"
+        # one table row: a message of several lines (a subprocess's stderr) joined as run_cli joins
+        msg = " / ".join(ln for ln in msg.splitlines() if ln.strip()).replace("|", "\\|") if msg else "(none)"
         shown = name.replace("|", "\\|")
         rows.append(f"| {shown} | `{interface}` | {rc} | {msg} |")
     return "\n".join(rows)

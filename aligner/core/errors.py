@@ -93,12 +93,15 @@ class InputError(ValueError):
     key, topic or field `kind` says), kind (one of KINDS), row (int or None,
     1-based data row; 0 = the header), line (int or None: the file's line number, header =
     line 1; None for in-memory input), detail (str, what is wrong), and for errors about
-    two inputs other_path / other_row. str(err) names path, column and position, e.g.
+    two inputs other_path / other_row; t_s (float or None: the sample's time in a live
+    stream, aligner.online, which has no lines: "t = 1.5 s" in the message). str(err)
+    names path, column and position, e.g.
     ``master.csv: column 'pitch_rad', line 17: value 1.92e+02 cannot be radians``.
     """
 
     def __init__(self, path: str, column: str | None, row: int | None, detail: str, *,
-                 other_path: str | None = None, other_row: int | None = None, kind: str = "column") -> None:
+                 other_path: str | None = None, other_row: int | None = None, kind: str = "column",
+                 t_s: float | None = None) -> None:
         if kind not in KINDS:
             raise ValueError(f"InputError kind must be one of {KINDS}, got {kind!r}")
         self.path = str(path)
@@ -109,6 +112,8 @@ class InputError(ValueError):
         self.detail = detail
         self.other_path = None if other_path is None else str(other_path)
         self.other_row = other_row
+        #: the time of the sample, s, for a live stream (no lines): "t = 12.5 s" in the message
+        self.t_s = None if t_s is None else float(t_s)
         super().__init__(self._message())
 
     def _message(self) -> str:
@@ -116,6 +121,8 @@ class InputError(ValueError):
         if self.column is not None:
             parts.append(f"{self.kind} {self.column!r}")
         pos = where(self.path, self.row)
+        if not pos and self.t_s is not None:
+            pos = f"t = {self.t_s!r} s"
         if pos:
             parts.append(pos)
         head = self.path + (": " + ", ".join(parts) if parts else "")

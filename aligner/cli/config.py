@@ -100,6 +100,31 @@ def known_settings() -> dict:
     return {m: set(cls.names()) for m, cls in classes.items() if cls is not None}
 
 
+def _check_type(path: str, key: str, value, default, is_path: bool) -> None:
+    """InputError naming the key when `value` cannot be what the command line would give:
+    a path is a string, a flag true or false, an option with a number or text default a
+    value of that kind; any other a string, a number or a list of them, not a table or a
+    date."""
+    if is_path:
+        if not isinstance(value, str) or not value:
+            raise InputError(path, key, None, f"must be a path (a quoted string), got {value!r}", kind="key")
+        return
+    if isinstance(default, bool) or isinstance(value, bool):
+        if not (isinstance(default, bool) and isinstance(value, bool)):
+            want = "true or false" if isinstance(default, bool) else "a value, not true or false"
+            raise InputError(path, key, None, f"must be {want}, got {value!r}", kind="key")
+        return
+    if isinstance(default, (int, float)) and not isinstance(value, (int, float)):
+        raise InputError(path, key, None, f"must be a number, got {value!r}", kind="key")
+    if isinstance(default, str) and not isinstance(value, str):
+        raise InputError(path, key, None, f"must be a quoted string, got {value!r}", kind="key")
+    if isinstance(value, list) and all(isinstance(v, (str, int, float)) and not isinstance(v, bool) for v in value):
+        return                      # a list option (set = ["NAME=VALUE", ...], origin = [lat, lon, h])
+    if not isinstance(value, (str, int, float)):
+        raise InputError(path, key, None, f"must be a string or a number (or a list of them), got {value!r}",
+                         kind="key")
+
+
 def load_config(path, options: dict, path_options=(), methods=None) -> tuple[dict, ConfigSettings]:
     """(options, settings) from a configuration file.
 
@@ -126,9 +151,8 @@ def load_config(path, options: dict, path_options=(), methods=None) -> tuple[dic
             raise InputError(str(p), key, None, f"no option of `aligner estimate`{near}; the options: "
                              f"{', '.join(known)}, and the [{SETTINGS_TABLE}] table", kind="key")
         default = options[name]
-        if isinstance(default, bool) and not isinstance(value, bool):
-            raise InputError(str(p), key, None, f"must be true or false, got {value!r}", kind="key")
-        if name in path_options and isinstance(value, str):
+        _check_type(str(p), key, value, default, name in path_options)
+        if name in path_options:
             value = str((p.parent / value)) if not Path(value).is_absolute() else value
         out[name] = value
     if methods is None:

@@ -40,6 +40,7 @@ import csv
 import dataclasses
 import decimal
 import math
+import re
 import tomllib
 from pathlib import Path
 
@@ -74,9 +75,41 @@ def load_map(path) -> dict:
     return m
 
 
+#: the keys each table of a section may hold (a misspelt or unknown key is refused, not
+#: ignored: `heightunit` left out would read feet as metres)
+TABLE_KEYS = {
+    "time": ("column", "unit", "origin", "zero"),
+    "accel": ("columns", "unit", "axes"),
+    "gyro": ("columns", "unit", "axes"),
+    "attitude": ("columns", "unit"),
+    "velocity": ("columns", "unit"),
+    "position": ("columns", "angle_unit", "height_unit"),
+}
+
+
+def _known_keys(p: str, key: str, table, known) -> None:
+    """InputError naming `key`.k for a key k of `table` not among `known` (near names offered),
+    or for a `table` that is no table."""
+    if not isinstance(table, dict):
+        raise InputError(p, key, None, f"must be a table {{ {', '.join(f'{k} = ...' for k in known)} }}, got "
+                         f"{table!r}", kind="key")
+    for k in table:
+        if k not in known:
+            raise InputError(p, f"{key}.{k}", None, f"unknown key{did_you_mean(k, known)}; the keys of {key}: "
+                             f"{', '.join(known)}", kind="key")
+
+
+def _zero(p: str, key: str, z) -> None:
+    """A time zero must be a finite number (an integer count, or a float)."""
+    if isinstance(z, bool) or not isinstance(z, (int, float)) or not math.isfinite(z):
+        raise InputError(p, key, None, f"must be a finite number in the column's unit, got {z!r}", kind="key")
+
+
 def _check_section(p: str, kind: str, sec: dict) -> None:
     need = ("time", "accel", "gyro") if kind == "slave" else ("time", "attitude", "velocity", "position")
     known = set(need) | {"samples", "accel", "gyro"}
+    if not isinstance(sec, dict):
+        raise InputError(p, kind, None, f"must be a section [{kind}], got {sec!r}", kind="key")
     for key in sec:
         if key not in known:
             raise InputError(p, f"{kind}.{key}", None, f"unknown key{did_you_mean(key, known)}; the keys of "
@@ -84,11 +117,16 @@ def _check_section(p: str, kind: str, sec: dict) -> None:
     for key in need:
         if key not in sec:
             raise InputError(p, f"{kind}.{key}", None, "required key is missing", kind="key")
+    for key, table in sec.items():
+        if key in TABLE_KEYS:
+            _known_keys(p, f"{kind}.{key}", table, TABLE_KEYS[key])
     t = sec["time"]
     if "column" not in t:
         raise InputError(p, f"{kind}.time.column", None, "required key is missing", kind="key")
     if t.get("origin", "relative") not in ORIGINS:
         raise InputError(p, f"{kind}.time.origin", None, f"must be one of {ORIGINS}, got {t['origin']!r}", kind="key")
+    if "zero" in t:
+        _zero(p, f"{kind}.time.zero", t["zero"])
     _unit(p, f"{kind}.time.unit", "time", t.get("unit", "s"))
     for key, qty in (("accel", "accel"), ("gyro", "rate")):
         if key in sec:
@@ -113,6 +151,25 @@ def _check_section(p: str, kind: str, sec: dict) -> None:
         _unit(p, "master.position.angle_unit", "angle", pos.get("angle_unit", "rad"))
         _unit(p, "master.position.height_unit", "length", pos.get("height_unit", "m"))
         _columns(p, "master.position", pos, ("lat", "lon", "h"))
+    _distinct_columns(p, kind, sec)
+
+
+def _distinct_columns(p: str, kind: str, sec: dict) -> None:
+    """InputError when one column of the file is named for two quantities of `kind`'s
+    section (two axes from one column): each quantity has its own column."""
+    seen: dict[str, str] = {}
+    for key, table in sec.items():
+        if not isinstance(table, dict):
+            continue
+        named = [("column", table["column"])] if key == "time" else list((table.get("columns") or {}).items())
+        for sub, col in named:
+            where = f"{kind}.{key}." + ("column" if key == "time" else f"columns.{sub}")
+            if not isinstance(col, str):
+                raise InputError(p, where, None, f"must be a column name (a string), got {col!r}", kind="key")
+            if col in seen:
+                raise InputError(p, where, None, f"column {col!r} is named by {seen[col]} too: each quantity "
+                                 "needs its own column", kind="key")
+            seen[col] = where
 
 
 def _unit(p: str, key: str, qty: str, unit) -> float:
@@ -131,16 +188,27 @@ def _columns(p: str, key: str, sec: dict, names) -> None:
 
 def _axes(p: str, key: str, axes: dict) -> list[tuple[str, float]]:
     """[(file axis, sign) for aligner x, y, z]; identity where not given."""
+    _known_keys(p, key, axes, _AXES)
     out = []
     for a in _AXES:
-        spec = str(axes.get(a, a)).strip().replace(" ", "")
-        sign = -1.0 if spec.startswith("-") else 1.0
-        src = spec.lstrip("+-")
-        if src not in _AXES:
-            raise InputError(p, f"{key}.{a}", None, f"{spec!r} is not an axis: use x, y, z or -x, -y, -z", kind="key")
-        out.append((src, sign))
+        spec = axes.get(a, a)
+        m = re.fullmatch(r"\s*([+-]?)\s*([xyz])\s*", spec) if isinstance(spec, str) else None
+        if m is None:
+            raise InputError(p, f"{key}.{a}", None, f"{spec!r} is not an axis: use x, y, z or -x, -y, -z "
+                             "(one sign at most)", kind="key")
+        out.append((m.group(2), -1.0 if m.group(1) == "-" else 1.0))
     if sorted(s for s, _ in out) != list(_AXES):
         raise InputError(p, key, None, f"the axes {axes!r} do not use each of x, y, z once", kind="key")
+    # the rotation from the file's axes to aligner's must be proper (det +1): a mirror
+    # (one axis flipped, or two swapped without a sign) turns a right-handed sensor into a
+    # left-handed one, which no mounting does; it is an axis or sign mistake
+    rot = np.zeros((3, 3))
+    for i, (src, sign) in enumerate(out):
+        rot[i, _AXES.index(src)] = sign
+    if round(float(np.linalg.det(rot))) != 1:
+        raise InputError(p, key, None, f"the axes {axes!r} are a mirror (determinant -1): aligner's x, y, z "
+                         "(forward, right, down) are right-handed, and so is any sensor's; one sign too many "
+                         "or too few, or two axes swapped without a sign change", kind="key")
     return out
 
 

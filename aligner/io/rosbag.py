@@ -39,6 +39,7 @@ from ..core.columns import INSTANT
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.earth import radii_m
 from ..core.errors import InputError, did_you_mean
+from .csv_files import LIMITS
 
 #: FLU <-> FRD (its own inverse).
 D_FLU_FRD = np.diag([1.0, -1.0, -1.0])
@@ -50,6 +51,8 @@ ODOM_TYPE = "nav_msgs/msg/Odometry"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 TWIST_TYPE = "geometry_msgs/msg/TwistStamped"
 NS_PER_S = 1_000_000_000
+#: largest |height| of a bag's origin, m: what aligner.io.csv_files.LIMITS accepts for h_m
+MAX_ORIGIN_HEIGHT_M = LIMITS[C.MASTER_POSITION[2]][0]
 
 
 @dataclass
@@ -135,15 +138,18 @@ def _messages(path, topics: dict[str, str]) -> dict[str, list]:
     finally:
         reader.close()
     for topic, msgs in out.items():
-        msgs.sort(key=lambda m: m[0])
+        # in the bag's order (as recorded): header stamps that go back are refused, as a CSV
+        # file's times are, not sorted (a sort would pair samples with the wrong stamps)
         if len(msgs) < 2:
             raise InputError(str(p), topic, None, f"{len(msgs)} message(s); at least 2 are needed", kind="topic")
         st = np.array([m[0] for m in msgs], dtype=np.int64)
         bad = np.flatnonzero(np.diff(st) <= 0)
         if bad.size:
-            raise InputError(str(p), topic, None,
-                             f"message {int(bad[0]) + 1} (0-based): header stamp {int(st[bad[0] + 1])} ns "
-                             "repeats the one before", kind="topic")
+            k = int(bad[0]) + 1
+            how = "repeats" if st[k] == st[k - 1] else "goes back from"
+            raise InputError(str(p), f"{topic} header.stamp", None,
+                             f"message {k} (0-based, in the bag's order): header stamp {int(st[k])} ns {how} "
+                             f"the one before ({int(st[k - 1])} ns): stamps must increase strictly", kind="field")
     return out
 
 
@@ -267,6 +273,19 @@ def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_
         origin = ()
     if len(origin) != 3:
         raise ValueError(f"{say('origin')}: expects latitude, longitude deg and height m, got {origin!r}")
+    given = [(k, t) for k, t in (("slave_topic", slave_topic), ("master_topic", master_topic),
+                                 ("master_odom", master_odom), ("master_pose", master_pose),
+                                 ("master_twist", master_twist)) if t is not None]
+    for i, (k, t) in enumerate(given):
+        for k2, t2 in given[:i]:
+            if t == t2:
+                raise InputError(str(path), t, None, f"given as {say(k2)} and as {say(k)}: the slave and the "
+                                 "master (and a pose and its twist) are different topics", kind="topic")
+    lat0, lon0, h0 = origin
+    if not (-90.0 < lat0 < 90.0 and -360.0 <= lon0 <= 360.0 and abs(h0) <= MAX_ORIGIN_HEIGHT_M):
+        raise ValueError(f"{say('origin')}: latitude {lat0:g} deg, longitude {lon0:g} deg, height {h0:g} m is "
+                         f"no place a vehicle is (latitude strictly within +-90 deg, longitude within +-360 deg, "
+                         f"|height| <= {MAX_ORIGIN_HEIGHT_M:g} m); is the order LAT,LON,H?")
     topics = {slave_topic: IMU_TYPE}
     if master_topic is not None:
         topics[master_topic] = IMU_TYPE

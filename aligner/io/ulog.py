@@ -64,6 +64,7 @@ from ..core.columns import INSTANT, MEAN_PREV, OBSERVABLE_BIAS_ACC
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.earth import radii_m
 from ..core.errors import InputError
+from ..core.settings import RecordSettings
 
 #: IMU topics the reader knows.
 IMU_TOPICS = ("sensor_combined", "vehicle_imu", "sensor_gyro")
@@ -75,6 +76,20 @@ MAX_STEP_S = 0.02
 MIN_COVERAGE = 0.95
 GAP_MODES = ("fill", "error")
 STRETCHES = ("longest", "last")
+#: interpolation between two samples of a topic (the accelerometer to the gyro's times, the
+#: local position to the attitude's) only across a step of at most max(MAX_BRIDGE_S,
+#: BRIDGE_STEPS median steps): the rule by which the estimate bridges a drop-out
+#: (aligner.records.gaps.GAP_STEPS and the default max_gap_s); an epoch inside a longer
+#: step is left out, so the gap stays a gap and the estimate splits the record there
+MAX_BRIDGE_S = RecordSettings().max_gap_s
+BRIDGE_STEPS = 2.5
+#: |norm - 1| of an attitude quaternion accepted: PX4 logs float32 unit quaternions
+#: (norm within ~1e-7 of 1); a zero or NaN quaternion, or a scaled one, is no attitude
+QUAT_NORM_TOL = 1e-3
+#: longest span of one topic, s: a ULog's stamps are microseconds since boot, and a stamp
+#: days away from the rest is a corrupt one (a flight log covers hours); refused before
+#: anything is sized by the span
+MAX_SPAN_S = 86_400.0
 
 
 @dataclass
@@ -111,8 +126,10 @@ def _instances(ulog, name: str) -> list[int]:
     return sorted(d.multi_id for d in ulog.data_list if d.name == name)
 
 
-def _stamp_us(data: dict) -> np.ndarray:
-    return np.asarray(data["timestamp_sample"] if "timestamp_sample" in data else data["timestamp"], dtype=np.int64)
+def _stamp_us(data: dict, path="<ulog>", topic: str = "") -> np.ndarray:
+    raw = data["timestamp_sample"] if "timestamp_sample" in data else data["timestamp"]
+    _check_span(path, topic, raw)
+    return np.asarray(raw, dtype=np.int64)
 
 
 def seconds(stamp_us, start_us: int) -> np.ndarray:
@@ -132,6 +149,34 @@ def _increasing(path, topic, t_us: np.ndarray) -> np.ndarray:
         raise InputError(str(path), f"{topic}.timestamp", None,
                          f"sample {k}: time stamp {int(t_us[k])} us goes back from {int(t_us[k - 1])} us", kind="field")
     return keep
+
+
+def bridgeable(t_s, t_src_s) -> np.ndarray:
+    """Which times t_s lie within the span of t_src_s and inside no step of it longer than
+    max(MAX_BRIDGE_S, BRIDGE_STEPS median steps): where interpolating the source is bridging
+    a drop-out, not inventing a gap's samples (bool mask over t_s)."""
+    t, ts = np.asarray(t_s, dtype=float), np.asarray(t_src_s, dtype=float)
+    ok = (t >= ts[0]) & (t <= ts[-1])
+    if ts.size < 2:
+        return ok
+    dt = np.diff(ts)
+    long_step = dt > max(MAX_BRIDGE_S, BRIDGE_STEPS * float(np.median(dt)))
+    k = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, ts.size - 2)
+    return ok & ~(long_step[k] & (t > ts[k]) & (t < ts[k + 1]))
+
+
+def _check_span(path, topic, t_us) -> None:
+    """InputError when a topic's stamps span more than MAX_SPAN_S, or do not fit int64
+    microseconds (a corrupt stamp): before any array is sized by the span."""
+    t = np.asarray(t_us, dtype=float)
+    if t.size > 1:
+        span_s = (float(np.max(t)) - float(np.min(t))) * 1e-6
+        if span_s > MAX_SPAN_S or float(np.max(np.abs(t))) >= 2.0 ** 62:
+            k = int(np.argmax(np.abs(np.diff(t)))) + 1
+            raise InputError(str(path), f"{topic}.timestamp", None,
+                             f"the stamps span {span_s:.6g} s (the largest step ends at sample {k}, "
+                             f"{int(t[k])} us): more than {MAX_SPAN_S:g} s, which no flight log covers; "
+                             "a corrupt time stamp?", kind="field")
 
 
 def find_gaps(t_s: np.ndarray, factor: float = GAP_FACTOR) -> tuple[float, list[tuple[float, float]]]:
@@ -170,6 +215,7 @@ def imu_from_sensor_combined(data: dict, start_us: int, *, path="<ulog>", gaps: 
     """ImuData ("mean-prev") from a sensor_combined dataset (pyulog field arrays)."""
     notes = {} if notes is None else notes
     topic = "sensor_combined"
+    _check_span(path, topic, data["timestamp"])
     t_us = np.asarray(data["timestamp"], dtype=np.int64)
     rel = np.asarray(data.get("accelerometer_timestamp_relative", np.zeros(len(t_us))), dtype=np.int64)
     bad = np.flatnonzero(rel != 0)
@@ -191,7 +237,7 @@ def imu_from_vehicle_imu(data: dict, start_us: int, *, path="<ulog>", instance: 
     """ImuData ("mean-prev") from a vehicle_imu dataset: rate = delta / its own dt."""
     notes = {} if notes is None else notes
     topic = f"vehicle_imu[{instance}]"
-    t_us = _stamp_us(data)
+    t_us = _stamp_us(data, path, topic)
     keep = _increasing(path, topic, t_us)
     dta_s = np.asarray(data["delta_angle_dt"], dtype=float)[keep] * 1e-6
     dtv_s = np.asarray(data["delta_velocity_dt"], dtype=float)[keep] * 1e-6
@@ -220,11 +266,11 @@ def imu_from_sensor_gyro_accel(gyro: dict, accel: dict, start_us: int, *, path="
     """ImuData ("instant") from sensor_gyro and sensor_accel datasets of one instance."""
     notes = {} if notes is None else notes
     topic = f"sensor_gyro[{instance}]"
-    tg_us = _stamp_us(gyro)
+    tg_us = _stamp_us(gyro, path, topic)
     keep = _increasing(path, topic, tg_us)
     t = seconds(tg_us[keep], start_us)
     w = np.column_stack([np.asarray(gyro[c], dtype=float)[keep] for c in "xyz"])
-    ta_us = _stamp_us(accel)
+    ta_us = _stamp_us(accel, path, f"sensor_accel[{instance}]")
     ka = _increasing(path, f"sensor_accel[{instance}]", ta_us)
     ta = seconds(ta_us[ka], start_us)
     fa = np.column_stack([np.asarray(accel[c], dtype=float)[ka] for c in "xyz"])
@@ -233,7 +279,7 @@ def imu_from_sensor_gyro_accel(gyro: dict, accel: dict, start_us: int, *, path="
         raise InputError(str(path), f"{topic}.timestamp", None,
                          f"median step {med:.4g} s is longer than {max_step_s:.4g} s: the topic was logged "
                          "too slowly to integrate; use sensor_combined or a log with the topic at full rate", kind="field")
-    inside = (t >= ta[0]) & (t <= ta[-1])
+    inside = bridgeable(t, ta)        # no accelerometer invented over its own gaps
     t, w = t[inside], w[inside]
     f = np.column_stack([np.interp(t, ta, fa[:, i]) for i in range(3)])
     notes["device_id"] = {"gyro": int(gyro["device_id"][-1]), "accel": int(accel["device_id"][-1])}
@@ -308,65 +354,106 @@ def nav_from_ulog_topics(att: dict, lpos: dict, start_us: int, *, gpos: dict | N
     if stretch not in STRETCHES:
         raise ValueError(f"stretch must be one of {STRETCHES}, got {stretch!r}")
     notes = {} if notes is None else notes
-    tp_us = _stamp_us(lpos)
+    tp_us = _stamp_us(lpos, path, "vehicle_local_position")
+    lkeep = _increasing(path, "vehicle_local_position", tp_us)   # duplicates dropped, none going back
+    tp_us = tp_us[lkeep]
     n = tp_us.size
-    v = np.column_stack([np.asarray(lpos[c], dtype=float) for c in ("vx", "vy", "vz")])
-    hvalid = _flag(lpos, "v_xy_valid", n) & _flag(lpos, "xy_valid", n) & _flag(lpos, "xy_global", n)
-    hvalid &= np.all(np.isfinite(v), axis=1)
-    horizontal = bool(np.any(hvalid))
-    ok = _flag(lpos, "v_z_valid", n) & _flag(lpos, "z_valid", n) & np.all(np.isfinite(v), axis=1)
+
+    def lp(name, default=None):
+        return np.asarray(lpos[name] if name in lpos or default is None else default, dtype=float)[lkeep]
+
+    def flag(name):
+        return np.asarray(lpos[name], dtype=bool)[lkeep] if name in lpos else np.ones(n, dtype=bool)
+
+    v = np.column_stack([lp(c) for c in ("vx", "vy", "vz")])
+    # validity is what the estimator's flags say; a value that is not finite where the flags
+    # say valid is refused below (not skipped: it would move the stretch without a word)
+    hflag = flag("v_xy_valid") & flag("xy_valid") & flag("xy_global")
+    horizontal = bool(np.any(hflag & np.all(np.isfinite(v[:, :2]), axis=1)))
+    ok = flag("v_z_valid") & flag("z_valid")
     if horizontal:
-        ok &= hvalid
+        ok &= hflag
     counters = [lpos[c] for c in ("xy_reset_counter", "z_reset_counter", "vxy_reset_counter", "vz_reset_counter",
                                   "heading_reset_counter") if c in lpos]
-    i0, i1 = _run(ok, counters, stretch)
+    i0, i1 = _run(ok, [np.asarray(c)[lkeep] for c in counters], stretch)
     if i1 - i0 < 4:
         raise InputError(str(path), "vehicle_local_position", None,
                          "no stretch of at least 4 samples with a valid velocity reference and no reset", kind="topic")
+    used = ("vx", "vy", "vz", "x", "y", "z") if horizontal else ("vz", "z")
+    for name in used:
+        vals = lp(name)[i0:i1]
+        bad = np.flatnonzero(~np.isfinite(vals))
+        if bad.size:
+            k = int(np.flatnonzero(lkeep)[i0 + bad[0]])
+            raise InputError(str(path), f"vehicle_local_position.{name}", None,
+                             f"sample {k}: value {vals[bad[0]]} is not finite inside the stretch the estimator's "
+                             "valid flags mark valid (and no reset counter changes)", kind="field")
     # the attitude's own resets (quat_reset_counter) bound the stretch too
-    ta_us = _stamp_us(att)
+    ta_us = _stamp_us(att, path, "vehicle_attitude")
     keep = _increasing(path, "vehicle_attitude", ta_us)
     ta_us = ta_us[keep]
     q = np.column_stack([np.asarray(att[f"q[{i}]"], dtype=float)[keep] for i in range(4)])
-    inside = (ta_us >= tp_us[i0]) & (ta_us <= tp_us[i1 - 1])
-    if gpos is not None:  # and within the global position's own span (no extrapolation)
-        tg_us = _stamp_us(gpos)
-        inside &= (ta_us >= tg_us[0]) & (ta_us <= tg_us[-1])
+    # no spline across a gap of the local position: the master epochs in it are left out
+    inside = bridgeable(ta_us * 1e-6, tp_us[i0:i1] * 1e-6)
+    if gpos is not None:  # and within the global position's own span, none of its gaps bridged
+        tg_us = _stamp_us(gpos, path, "vehicle_global_position")
+        gkeep = _increasing(path, "vehicle_global_position", tg_us)
+        tg_us = tg_us[gkeep]
+        inside &= bridgeable(ta_us * 1e-6, tg_us * 1e-6)
     if "quat_reset_counter" in att:
         qc = np.asarray(att["quat_reset_counter"], dtype=np.int64)[keep]
         j0, j1 = _run(inside, [qc], "longest")
         inside = np.zeros_like(inside)
         inside[j0:j1] = True
+    dropped = int(np.count_nonzero(~inside[int(np.argmax(inside)):len(inside) - int(np.argmax(inside[::-1]))]))
     ta_us, q = ta_us[inside], q[inside]
     if ta_us.size < 4:
         raise InputError(str(path), "vehicle_attitude", None, "fewer than 4 attitude samples in the valid stretch",
                          kind="topic")
+    norm = np.linalg.norm(q, axis=1)
+    bad = np.flatnonzero(~np.isfinite(norm) | (np.abs(norm - 1.0) > QUAT_NORM_TOL))
+    if bad.size:
+        k = int(np.flatnonzero(keep)[np.flatnonzero(inside)[bad[0]]])
+        raise InputError(str(path), "vehicle_attitude.q", None,
+                         f"sample {k}: quaternion {q[bad[0]].tolist()} has norm {norm[bad[0]]:.6g}, not 1 "
+                         f"(within {QUAT_NORM_TOL:g}): no attitude", kind="field")
     tp = seconds(tp_us[i0:i1], start_us)
     t = seconds(ta_us, start_us)
     vel = CubicSpline(tp, v[i0:i1], axis=0)(t)
-    z = CubicSpline(tp, np.asarray(lpos["z"], dtype=float)[i0:i1])(t)
+    z = CubicSpline(tp, lp("z")[i0:i1])(t)
     notes["horizontal_reference_valid"] = horizontal
     notes["master_interval_s"] = [float(t[0]), float(t[-1])]
     notes["master_step_s"] = float(np.median(np.diff(t)))
+    if dropped:
+        notes["master_epochs_in_reference_gaps"] = dropped
     if gpos is not None:
-        tg = seconds(_stamp_us(gpos), start_us)
+        tg = seconds(tg_us, start_us)
         hkey = "alt_ellipsoid" if "alt_ellipsoid" in gpos else "alt"
-        lat = np.deg2rad(np.interp(t, tg, np.asarray(gpos["lat"], dtype=float)))
-        lon = np.deg2rad(np.interp(t, tg, np.asarray(gpos["lon"], dtype=float)))
-        h = np.interp(t, tg, np.asarray(gpos[hkey], dtype=float))
+        lat = np.deg2rad(np.interp(t, tg, np.asarray(gpos["lat"], dtype=float)[gkeep]))
+        lon = np.deg2rad(np.interp(t, tg, np.asarray(gpos["lon"], dtype=float)[gkeep]))
+        h = np.interp(t, tg, np.asarray(gpos[hkey], dtype=float)[gkeep])
         notes["position"] = f"vehicle_global_position (lat, lon, {hkey})"
     else:
-        ref_lat = np.asarray(lpos.get("ref_lat", np.zeros(n)), dtype=float)[i1 - 1]
-        ref_lon = np.asarray(lpos.get("ref_lon", np.zeros(n)), dtype=float)[i1 - 1]
-        ref_alt = np.asarray(lpos.get("ref_alt", np.zeros(n)), dtype=float)[i1 - 1]
-        if not (horizontal and np.isfinite(ref_lat) and np.isfinite(ref_lon)):
+        ref_lat = lp("ref_lat", np.zeros(lkeep.size))[i1 - 1]
+        ref_lon = lp("ref_lon", np.zeros(lkeep.size))[i1 - 1]
+        ref_alt = lp("ref_alt", np.zeros(lkeep.size))[i1 - 1]
+        if horizontal and not (np.isfinite(ref_lat) and np.isfinite(ref_lon)):
+            # a valid horizontal reference without its origin: taking latitude 0 would put
+            # the gravity difference (up to 0.05 m/s^2) into the accelerometer z bias
+            name = "ref_lat" if not np.isfinite(ref_lat) else "ref_lon"
+            raise InputError(str(path), f"vehicle_local_position.{name}", None,
+                             f"sample {int(np.flatnonzero(lkeep)[i1 - 1])}: {name} is {float(lp(name)[i1 - 1])} "
+                             "while the horizontal reference is flagged valid: no latitude for gravity and the "
+                             "Earth's rate; read the position from vehicle_global_position (--nav global)",
+                             kind="field")
+        if not horizontal:
             ref_lat = ref_lon = 0.0
             notes["position_note"] = ("no valid reference position: latitude taken as 0, so the Earth-rate "
                                       "projection is uncertain by up to 7.3e-5 rad/s")
         if not np.isfinite(ref_alt):
             ref_alt = 0.0
-        x = CubicSpline(tp, np.asarray(lpos["x"], dtype=float)[i0:i1])(t) if horizontal else np.zeros_like(t)
-        y = CubicSpline(tp, np.asarray(lpos["y"], dtype=float)[i0:i1])(t) if horizontal else np.zeros_like(t)
+        x = CubicSpline(tp, lp("x")[i0:i1])(t) if horizontal else np.zeros_like(t)
+        y = CubicSpline(tp, lp("y")[i0:i1])(t) if horizontal else np.zeros_like(t)
         h = ref_alt - z
         r_n, r_e = radii_m(np.deg2rad(ref_lat))
         lat = np.deg2rad(ref_lat) + x / (r_n + h)

@@ -82,6 +82,47 @@ FORCE_FIT_RATIO = 0.5
 FORCE_REFUSE_MIN_DEG = 2.0
 HEADING_FIT_DEG = 5.0
 
+#: the master's velocity and height against its positions, fitted as one scale factor k
+#: (position displacement over the velocity integrated, least squares over the record):
+#: a unit mistake is a known factor (knots read as m/s: k = 1/1.944; km/h: 1/3.6; ft/s:
+#: 0.3048; height in ft: k = 3.281 on the vertical). The fit's error is the position
+#: noise over the travel: GNSS noise of a few metres over MIN_UNIT_TRAVEL_M (100 m)
+#: moves k by a few per cent, a navigation solution's own position and velocity agree far
+#: better; so a k within UNIT_FIT_TOL (10 %) of a unit factor and outside the warning band
+#: cannot be noise (the nearest unit factor, 1.944, is 94 % away from 1), and is refused
+MIN_UNIT_TRAVEL_M = 100.0
+#: the vertical needs less: a height in ft on a 30-m climb gives k = 3.28, and noise of
+#: 5 m RMS on h moves k by at most 5 / 30 = 0.17 at the end of the climb, 0.1 over it
+MIN_VERTICAL_TRAVEL_M = 30.0
+UNIT_FIT_TOL = 0.1
+#: k outside this band (and near no unit factor) is only warned: a scale, not a unit
+UNIT_WARN_BAND = (0.8, 1.25)
+#: (k, what the velocity columns hold) for a velocity unit read as m/s
+VELOCITY_UNIT_FACTORS = ((1 / 1.9438444924406046, "knots"), (1 / 3.6, "km/h"), (0.3048, "ft/s"),
+                         (1 / 0.3048, "m/s where ft/s is declared"), (1.9438444924406046, "m/s where knots is declared"),
+                         (3.6, "m/s where km/h is declared"))
+#: (k, what the height column holds) for a height unit read as m
+HEIGHT_UNIT_FACTORS = ((1 / 0.3048, "feet"), (0.3048, "metres where feet are declared"), (1e-3, "kilometres"),
+                       (1e3, "metres where kilometres are declared"))
+
+#: per-axis sign and scale of the slave against the master. Accelerometer: the slave's
+#: specific force on each axis against the one the master's attitude and velocity
+#: predict, fitted uncentred, k_j = sum(f_pred_j f_j) / sum(f_pred_j^2), on an axis whose
+#: predicted force has an RMS of at least MIN_AXIS_FORCE_MPS2. A sound axis gives k_j =
+#: 1 + e with |e| <= b / RMS + theta g / RMS: a consumer bias b <= 80 mg (0.78 m/s^2)
+#: over 2 m/s^2 is 0.39, a 5-deg misalignment coupling gravity (0.86 m/s^2) 0.43, noise
+#: averaged over the record far less: |e| < 0.83 < 1. A flipped axis gives -1 + e. So k_j <
+#: 0 is refused and cannot be a sound axis of any grade; 0 <= k_j < AXIS_WARN_BELOW is
+#: warned. Gyro: the slave's rate on each axis against the master's attitude rates, fitted
+#: centred (a consumer gyro bias of 20 deg/s would swamp an uncentred fit), on an axis
+#: whose rate varies by at least MIN_AXIS_RATE_VARIATION_RADPS RMS and at least
+#: AXIS_SHARE of the largest axis's variation (so the coupling of a 5-deg misalignment
+#: from the other axes stays below 0.087 / AXIS_SHARE = 0.35 of it).
+MIN_AXIS_FORCE_MPS2 = 2.0
+MIN_AXIS_RATE_VARIATION_RADPS = 0.05
+AXIS_SHARE = 0.25
+AXIS_WARN_BELOW = 0.5
+
 
 class PlausibilityWarning(UserWarning):
     """A record that loads but looks doubtful (a unit or axis mistake, maybe)."""
@@ -111,11 +152,14 @@ def check_inputs(master: MasterData, slave: ImuData) -> None:
     check_time_step(slave)
     check_time_step(master, MAX_MASTER_STEP_S)
     check_master_time_unit(master)
+    check_velocity_unit(master)
+    check_height_unit(master)
     check_gravity(slave)
     if master.imu is not None:
         check_gravity(master.imu, master.source)
     check_attitude(master, slave)  # before the gyro scale: the more specific message
     check_gyro_scale(master, slave)
+    check_axes(master, slave)
     check_heading(master)
 
 
@@ -290,6 +334,12 @@ def check_gyro_scale(master: MasterData, slave: ImuData) -> None:
             "where radians are declared" if mapped else
             ": the gyro columns seem to hold rad/s under '_degps' names, or the master's attitude holds "
             "degrees under '_rad' names"), other_path=master.source)
+    if abs(k * 1e3 - 1) < 0.1 or abs(k / 1e3 - 1) < 0.1:
+        small = k < 1
+        raise InputError.about(slave, C.IMU_GYRO[0], None, head + (
+            ": the master's attitude seems to hold mrad where radians are declared (or the gyro rad/s where "
+            "mrad/s)" if small else ": the gyro values seem to be mrad/s where rad/s is declared (or the master's "
+            "attitude radians where mrad)"), other_path=master.source)
     _warn(f"{slave.source}: {head}; a scale factor, a sign or an axis mistake?")
 
 
@@ -304,51 +354,203 @@ def _force_angles_deg(rpy, t, v, lat, h, f_slave) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(num / np.where(den > 0, den, np.inf), -1.0, 1.0)))
 
 
-def check_attitude(master: MasterData, slave: ImuData) -> None:
-    """The slave's specific force against the master's roll and pitch (gravity's
-    direction in body axes); refused when roll or pitch x 180/pi fits and they do not."""
+def _force_epochs(master: MasterData, slave: ImuData):
+    """The master's epochs inside the slave's span (at most MAX_RATE_EPOCHS, by a stride)
+    with what the force checks use: dict t, rpy, v, lat, h and f (the slave's specific
+    force interpolated to them); None when fewer than 10 or the velocity is a placeholder."""
     nav = master.nav
     stride = max(1, len(nav.t_s) // MAX_RATE_EPOCHS)
     t = np.asarray(nav.t_s, dtype=float)[::stride]
     ts = np.asarray(slave.t_s, dtype=float)
     inside = (t >= ts[0]) & (t <= ts[-1])
     if inside.sum() < 10:
-        return
-    rpy = np.asarray(nav.rpy_rad, dtype=float)[::stride][inside]
+        return None
     v = np.asarray(nav.v_ned_mps, dtype=float)[::stride][inside]
     if not np.any(v):
-        return  # a placeholder velocity (an IMU-only master: attitude but no velocity)
-    lat = np.asarray(nav.lat_rad, dtype=float)[::stride][inside]
-    h = np.asarray(nav.h_m, dtype=float)[::stride][inside]
+        return None  # a placeholder velocity (an IMU-only master: attitude but no velocity)
     t = t[inside]
-    f = np.column_stack([np.interp(t, ts, slave.f_b_mps2[:, j]) for j in range(3)])
+    return {"t": t, "rpy": np.asarray(nav.rpy_rad, dtype=float)[::stride][inside], "v": v,
+            "lat": np.asarray(nav.lat_rad, dtype=float)[::stride][inside],
+            "h": np.asarray(nav.h_m, dtype=float)[::stride][inside],
+            "f": np.column_stack([np.interp(t, ts, slave.f_b_mps2[:, j]) for j in range(3)])}
+
+
+#: (factor, unit the columns hold, unit expected, remedy for aligner's own layout): the
+#: attitude scales check_attitude tries on roll and pitch
+ATTITUDE_SCALES = ((180 / math.pi, "radians", "degrees", "name them '_rad'"),
+                   (math.pi / 180, "degrees", "radians", "name them '_deg'"),
+                   (1e-3, "mrad", "radians", "convert them to radians"))
+
+
+def check_attitude(master: MasterData, slave: ImuData) -> None:
+    """The slave's specific force against the master's roll and pitch (gravity's
+    direction in body axes); refused when roll or pitch scaled by a unit factor
+    (ATTITUDE_SCALES: x 180/pi, x pi/180, x 1e-3) fits and they do not."""
+    e = _force_epochs(master, slave)
+    if e is None:
+        return
+    rpy, t, v, lat, h, f = e["rpy"], e["t"], e["v"], e["lat"], e["h"], e["f"]
 
     def rms(a):
         return float(np.sqrt(np.mean(a * a)))
 
     off = rms(_force_angles_deg(rpy, t, v, lat, h, f))
     fits = []
-    for cols in ((0,), (1,), (0, 1)):
-        scaled = rpy.copy()
-        scaled[:, cols] = np.degrees(rpy[:, cols])
-        fits.append((rms(_force_angles_deg(scaled, t, v, lat, h, f)), len(cols), cols))
-    best, _, cols = min(fits)        # on a tie (a zero roll scales to zero) the fewer columns
+    for si, (fac, *_unused) in enumerate(ATTITUDE_SCALES):
+        for cols in ((0,), (1,), (0, 1)):
+            scaled = rpy.copy()
+            scaled[:, cols] = rpy[:, cols] * fac
+            fits.append((rms(_force_angles_deg(scaled, t, v, lat, h, f)), len(cols), si, cols))
+    best, _, si, cols = min(fits)    # on a tie (a zero roll scales to zero) the fewer columns
+    _, held, expected, own = ATTITUDE_SCALES[si]
+    # one slave axis flipped or in g may fit better still: then the attitude is not to blame
+    # (check_axes names that axis)
+    axis_fit = min(rms(_force_angles_deg(rpy, t, v, lat, h, f * np.where(np.arange(3) == j, fac, 1.0)))
+                   for j in range(3) for fac in (-1.0, G0_MPS2))
     text = (f"the slave's specific force points {off:.3g} deg (RMS) away from the direction the master's "
             "roll, pitch and velocity predict")
-    if off > FORCE_REFUSE_MIN_DEG and best < FORCE_FIT_RATIO * off:
+    if off > FORCE_REFUSE_MIN_DEG and best < FORCE_FIT_RATIO * off and best <= axis_fit:
         ours = [C.MASTER_ATTITUDE[i] for i in cols]
         kind, first = user_name(master, ours[0])
+        fac_text = {0: "x 180/pi", 1: "x pi/180", 2: "x 1e-3"}[si]
         if any(_mapped(master, c) for c in ours):
             name = " and ".join(said(master, c) for c in ours)
-            remedy = f"{name} seem to hold radians where degrees are declared"
-        else:
+            remedy = f"{name} seem to hold {held} where {expected} are declared"
+        elif si == 0:
             first = C.DEGREE_VARIANTS[ours[0]]
             name = " and ".join(C.DEGREE_VARIANTS[c] for c in ours)
             remedy = f"the {name} column(s) seem to hold radians (name them '_rad')"
-        raise InputError(master.source, first, None, text + f", but with {name} x 180/pi only {best:.2g} deg: "
+        else:
+            name = " and ".join(ours)
+            remedy = (f"the {' and '.join(c.split('_')[0] for c in ours)} column(s) seem to hold {held} where "
+                      f"{expected} are expected ({own})")
+        raise InputError(master.source, first, None, text + f", but with {name} {fac_text} only {best:.2g} deg: "
                          + remedy, other_path=slave.source, kind=kind)
     if off > FORCE_WARN_DEG:
         _warn(f"{master.source}: {text}; wrong axes, attitude units or a large mounting misalignment?")
+
+
+def _cumulative(v: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Trapezoid integral of v (N, k) over t from t[0], (N, k)."""
+    inc = 0.5 * (v[1:] + v[:-1]) * np.diff(t)[:, None]
+    return np.vstack([np.zeros((1, v.shape[1])), np.cumsum(inc, axis=0)])
+
+
+def _displacement_fit(d: np.ndarray, q: np.ndarray) -> tuple[float, float]:
+    """(k, travel m): the least-squares k of d = k q over the record (displacements (N, k)
+    measured, and from the velocity integrated) and the larger of the two's largest norm."""
+    travel = max(float(np.max(np.linalg.norm(d, axis=1))), float(np.max(np.linalg.norm(q, axis=1))))
+    den = float(np.sum(q * q))
+    return (float(np.sum(d * q)) / den if den > 0 else math.inf), travel
+
+
+def _unit_factor(k: float, factors) -> str | None:
+    """The unit of `factors` ((k, what)) that k is within UNIT_FIT_TOL of, else None."""
+    for fac, what in factors:
+        if math.isfinite(k) and k > 0 and abs(k / fac - 1) < UNIT_FIT_TOL:
+            return what
+    return None
+
+
+def _nav_arrays(master: MasterData):
+    nav = master.nav
+    stride = max(1, len(nav.t_s) // MAX_RATE_EPOCHS)
+    return (np.asarray(nav.t_s, dtype=float)[::stride], np.asarray(nav.v_ned_mps, dtype=float)[::stride],
+            np.asarray(nav.lat_rad, dtype=float)[::stride], np.unwrap(np.asarray(nav.lon_rad, dtype=float)[::stride]),
+            np.asarray(nav.h_m, dtype=float)[::stride])
+
+
+def check_velocity_unit(master: MasterData) -> None:
+    """The master's horizontal velocity integrated against its horizontal positions, one
+    scale factor over the record: refused near a unit factor (VELOCITY_UNIT_FACTORS:
+    knots, km/h, ft/s read as m/s), warned outside UNIT_WARN_BAND."""
+    t, v, lat, lon, h = _nav_arrays(master)
+    if t.size < 3:
+        return
+    rn, re = earth.radii_m(float(np.mean(lat)))
+    hm = float(np.mean(h))
+    d = np.column_stack([(lat - lat[0]) * (rn + hm), (lon - lon[0]) * (re + hm) * math.cos(float(np.mean(lat)))])
+    k, travel = _displacement_fit(d, _cumulative(v[:, :2], t))
+    if travel < MIN_UNIT_TRAVEL_M or not math.isfinite(k) or UNIT_WARN_BAND[0] <= k <= UNIT_WARN_BAND[1]:
+        return
+    col = C.MASTER_VELOCITY[0]
+    kind, _ = user_name(master, col)
+    text = (f"the positions (lat, lon) move {k:.4g} times as far as the horizontal velocities "
+            f"{said(master, col)}, {said(master, C.MASTER_VELOCITY[1])} integrated over t_s say (over "
+            f"{travel:.4g} m)")
+    unit = _unit_factor(k, VELOCITY_UNIT_FACTORS)
+    if unit is not None:
+        expected = "declared m/s" if _mapped(master, col) else "m/s expected"
+        raise InputError.about(master, col, None, text + f": the velocity {kind}s seem to hold {unit} ({expected})")
+    _warn(f"{_head(master, col)}: {text}; a velocity or position unit, or a scale?")
+
+
+def check_height_unit(master: MasterData) -> None:
+    """The master's height against its vertical velocity integrated, -integral(vd dt):
+    refused near a unit factor (HEIGHT_UNIT_FACTORS: feet read as metres, ...), warned
+    outside UNIT_WARN_BAND; both once the vertical travel is MIN_VERTICAL_TRAVEL_M."""
+    t, v, _, _, h = _nav_arrays(master)
+    if t.size < 3:
+        return
+    k, travel = _displacement_fit((h - h[0])[:, None], -_cumulative(v[:, 2:3], t))
+    if travel < MIN_VERTICAL_TRAVEL_M or not math.isfinite(k) or UNIT_WARN_BAND[0] <= k <= UNIT_WARN_BAND[1]:
+        return
+    col = C.MASTER_POSITION[2]
+    kind, _ = user_name(master, col)
+    text = (f"the height {said(master, col)} changes {k:.4g} times as much as the vertical velocity "
+            f"{said(master, C.MASTER_VELOCITY[2])} integrated over t_s says (over {travel:.4g} m)")
+    unit = _unit_factor(k, HEIGHT_UNIT_FACTORS)
+    if unit is not None:
+        expected = "declared m" if _mapped(master, col) else "m expected"
+        raise InputError.about(master, col, None, text + f": the height {kind} seems to hold {unit} ({expected})")
+    _warn(f"{_head(master, col)}: {text}; a height or velocity unit, or a scale?")
+
+
+def _axis_fits(pred: np.ndarray, meas: np.ndarray, centred: bool) -> np.ndarray:
+    """Per axis, k_j of meas_j = k_j pred_j (least squares; centred: of their variations)."""
+    if centred:
+        pred, meas = pred - pred.mean(axis=0), meas - meas.mean(axis=0)
+    den = np.sum(pred * pred, axis=0)
+    return np.sum(pred * meas, axis=0) / np.where(den > 0, den, np.inf)
+
+
+def check_axes(master: MasterData, slave: ImuData) -> None:
+    """Per axis, the sign (and the g unit) of the slave's accelerometer and gyro against
+    the master (constants MIN_AXIS_FORCE_MPS2 .. AXIS_WARN_BELOW: why k_j < 0 cannot be a
+    sound axis): a flipped axis is refused, naming the slave's column."""
+    problems = []
+    e = _force_epochs(master, slave)
+    if e is not None:
+        f_n = np.gradient(e["v"], e["t"], axis=0) - earth.gravity_ned_mps2(e["lat"], e["h"])
+        f_pred = np.einsum("nji,nj->ni", dcm_from_euler(e["rpy"]), f_n)
+        signal = np.sqrt(np.mean(f_pred * f_pred, axis=0))
+        k = _axis_fits(f_pred, e["f"], centred=False)
+        for j in range(3):
+            if signal[j] >= MIN_AXIS_FORCE_MPS2:
+                problems.append((k[j], C.IMU_ACCEL[j], f"specific force (RMS {signal[j]:.3g} m/s^2 predicted)"))
+    tm, wm = _master_rates(master)
+    ts = np.asarray(slave.t_s, dtype=float)
+    inside = (tm >= ts[0]) & (tm <= ts[-1])
+    if inside.sum() >= 10:
+        tm, wm = tm[inside], wm[inside]
+        ws = np.column_stack([np.interp(tm, ts, slave.w_ib_b_radps[:, j]) for j in range(3)])
+        var = np.std(wm, axis=0)
+        k = _axis_fits(wm, ws, centred=True)
+        for j in range(3):
+            if var[j] >= MIN_AXIS_RATE_VARIATION_RADPS and var[j] >= AXIS_SHARE * float(np.max(var)):
+                problems.append((k[j], C.IMU_GYRO[j], f"rate (RMS variation {var[j]:.3g} rad/s)"))
+    for kj, col, what in problems:
+        head = (f"the slave's {what.split(' (')[0]} on this axis is {kj:.3g} times the master's "
+                f"({what.split(' (', 1)[1][:-1]}, fitted over the record)")
+        if kj < 0:
+            raise InputError.about(slave, col, None, head + ": the axis seems flipped (a sign, or an axis of the "
+                                   "wrong handedness in the mounting or the column map)", other_path=master.source)
+        if col in C.IMU_ACCEL and abs(kj * G0_MPS2 - 1) < UNIT_FIT_TOL:
+            expected = "declared m/s^2" if _mapped(slave, col) else "m/s^2 expected"
+            raise InputError.about(slave, col, None, head + f": the axis seems to hold g ({expected})",
+                                   other_path=master.source)
+        if kj < AXIS_WARN_BELOW:
+            _warn(f"{_head(slave, col)}: {head}; a scale, an axis or a unit mistake?")
 
 
 def check_heading(master: MasterData) -> None:

@@ -139,6 +139,9 @@ def load_config(path, options: dict, path_options=(), methods=None) -> tuple[dic
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise InputError(str(p), None, None, f"not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(str(p), None, None, f"not a text file (UTF-8): byte {exc.object[exc.start]:#04x} at "
+                         f"offset {exc.start} cannot be decoded") from None
     settings = data.pop(SETTINGS_TABLE, {})
     if not isinstance(settings, dict):
         raise InputError(str(p), SETTINGS_TABLE, None, "must be a table of NAME = VALUE", kind="key")

@@ -39,6 +39,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import decimal
+import io
 import math
 import re
 import tomllib
@@ -65,6 +66,9 @@ def load_map(path) -> dict:
         m = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise InputError(p, None, None, f"not valid TOML: {exc}", kind="key") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(p, None, None, f"not a text file (UTF-8): byte {exc.object[exc.start]:#04x} at "
+                         f"offset {exc.start} cannot be decoded", kind="key") from None
     for section in m:
         if section not in ("master", "slave"):
             raise InputError(p, section, None, f"unknown section{did_you_mean(section, ('master', 'slave'))}; a "
@@ -228,8 +232,14 @@ def read_csv_columns(path) -> tuple[Columns, int]:
     """{header name: float array} of a CSV file (a :class:`Columns`, which keeps the text
     too) and its row count; InputError at a bad field."""
     p = str(path)
-    with open(path, newline="", encoding="utf-8-sig") as fh:
-        rows = list(csv.reader(fh))
+    raw = Path(path).read_bytes()
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise InputError(p, None, line - 1, f"not a text file (UTF-8): byte {raw[exc.start]:#04x} cannot be "
+                         "decoded") from None
+    rows = list(csv.reader(io.StringIO(text, newline="")))
     while rows and not any(c.strip() for c in rows[-1]):
         rows.pop()
     if len(rows) < 2:
@@ -280,7 +290,10 @@ def time_zero_parts(map_, master_csv) -> tuple[int, float] | None:
     if "zero" in t:
         return _parts(t["zero"])
     table, _ = read_csv_columns(master_csv)
-    _col(str(master_csv), table, t["column"], "master.time.column")
+    first = _col(str(master_csv), table, t["column"], "master.time.column")[0]
+    if not math.isfinite(first):
+        raise InputError(str(master_csv), t["column"], 1, f"time {first} is not finite: the first time of the "
+                         "master file is the epoch origin of both files")
     w, f = split_seconds(table.text(t["column"])[:1])
     return int(w[0]), float(f[0])
 

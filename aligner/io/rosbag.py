@@ -153,6 +153,26 @@ def _messages(path, topics: dict[str, str]) -> dict[str, list]:
     return out
 
 
+#: |norm - 1| of an orientation quaternion accepted (a float32 unit quaternion is within
+#: 1e-7 of 1): a zero or NaN orientation, or a scaled one, is no attitude
+QUAT_NORM_TOL = 1e-3
+
+
+def _quaternions(msgs, get, source: str = "<bag>", field: str = "orientation") -> np.ndarray:
+    """(N, 4) x, y, z, w of get(msg) for [(stamp_ns, msg)]; InputError naming the
+    topic's field and the message for one that is not a unit quaternion."""
+    q = np.array([(o.x, o.y, o.z, o.w) for o in (get(m[1]) for m in msgs)], dtype=float)
+    norm = np.linalg.norm(q, axis=1)
+    bad = np.flatnonzero(~np.isfinite(norm) | (np.abs(norm - 1.0) > QUAT_NORM_TOL))
+    if bad.size:
+        path, _, topic = source.rpartition(":") if ":" in source else (source, "", "")
+        k = int(bad[0])
+        raise InputError(path or source, f"{topic} {field}".strip(), None,
+                         f"message {k} (0-based): quaternion (x, y, z, w) = {q[k].tolist()} has norm "
+                         f"{norm[k]:.6g}, not 1 (within {QUAT_NORM_TOL:g}): no attitude", kind="field")
+    return q
+
+
 def _seconds(stamps_ns, zero_ns: int) -> np.ndarray:
     return (np.asarray(stamps_ns, dtype=np.int64) - np.int64(zero_ns)) * 1e-9
 
@@ -193,10 +213,11 @@ def imu_from_messages(msgs, zero_ns: int, samples: str = INSTANT, source: str = 
     return imu
 
 
-def nav_from_odometry(msgs, zero_ns: int, origin) -> NavSolution:
-    """NavSolution from [(stamp_ns, nav_msgs/Odometry)]: pose ENU world, twist FLU body."""
+def nav_from_odometry(msgs, zero_ns: int, origin, source: str = "<bag>") -> NavSolution:
+    """NavSolution from [(stamp_ns, nav_msgs/Odometry)]: pose ENU world, twist FLU body.
+    source: "BAG:TOPIC", for messages."""
     t = _seconds([m[0] for m in msgs], zero_ns)
-    q = np.array([(o.x, o.y, o.z, o.w) for o in (m[1].pose.pose.orientation for m in msgs)])
+    q = _quaternions(msgs, lambda m: m.pose.pose.orientation, source, "pose.pose.orientation")
     enu = np.array([_xyz(m[1].pose.pose.position) for m in msgs], dtype=float)
     v_flu = np.array([_xyz(m[1].twist.twist.linear) for m in msgs], dtype=float)
     rpy = ros_to_ned_attitude(q)
@@ -206,10 +227,12 @@ def nav_from_odometry(msgs, zero_ns: int, origin) -> NavSolution:
     return NavSolution(t_s=t, rpy_rad=rpy, v_ned_mps=v_ned, lat_rad=lat, lon_rad=lon, h_m=h)
 
 
-def nav_from_pose_twist(poses, twists, zero_ns: int, origin, twist_frame: str = "body") -> NavSolution:
-    """NavSolution at the pose stamps; the twist (body FLU or world ENU) splined to them."""
+def nav_from_pose_twist(poses, twists, zero_ns: int, origin, twist_frame: str = "body",
+                        source: str = "<bag>") -> NavSolution:
+    """NavSolution at the pose stamps; the twist (body FLU or world ENU) splined to them.
+    source: "BAG:POSE_TOPIC", for messages."""
     t = _seconds([m[0] for m in poses], zero_ns)
-    q = np.array([(o.x, o.y, o.z, o.w) for o in (m[1].pose.orientation for m in poses)])
+    q = _quaternions(poses, lambda m: m.pose.orientation, source, "pose.orientation")
     enu = np.array([_xyz(m[1].pose.position) for m in poses], dtype=float)
     tt = _seconds([m[0] for m in twists], zero_ns)
     v = np.array([_xyz(m[1].twist.linear) for m in twists], dtype=float)
@@ -228,11 +251,12 @@ def nav_from_pose_twist(poses, twists, zero_ns: int, origin, twist_frame: str = 
     return NavSolution(t_s=t, rpy_rad=rpy, v_ned_mps=v_ned, lat_rad=lat, lon_rad=lon, h_m=h)
 
 
-def nav_from_imu_orientation(msgs, zero_ns: int, origin) -> NavSolution:
+def nav_from_imu_orientation(msgs, zero_ns: int, origin, source: str = "<bag>") -> NavSolution:
     """A master 'navigation solution' from an IMU's orientation alone (velocity zero,
-    position the origin): enough for the IMU-to-IMU method, which uses the IMUs."""
+    position the origin): enough for the IMU-to-IMU method, which uses the IMUs.
+    source: "BAG:TOPIC", for messages."""
     t = _seconds([m[0] for m in msgs], zero_ns)
-    q = np.array([(o.x, o.y, o.z, o.w) for o in (m[1].orientation for m in msgs)])
+    q = _quaternions(msgs, lambda m: m.orientation, source)
     n = t.size
     lat0, lon0, h0 = np.deg2rad(origin[0]), np.deg2rad(origin[1]), float(origin[2])
     return NavSolution(t_s=t, rpy_rad=ros_to_ned_attitude(q), v_ned_mps=np.zeros((n, 3)),
@@ -303,17 +327,18 @@ def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_
              "frames": "FLU body -> FRD, ENU world -> NED"}
     mimu = None
     if master_topic is not None:
-        nav = nav_from_imu_orientation(msgs[master_topic], zero_ns, origin)
+        nav = nav_from_imu_orientation(msgs[master_topic], zero_ns, origin, f"{p}:{master_topic}")
         mimu = imu_from_messages(msgs[master_topic], zero_ns, samples, f"{p}:{master_topic}", master_topic)
         names = {c: n for c, n in imu_names(master_topic).items() if c == C.TIME}
         names.update({c: ("field", f"{master_topic} orientation") for c in C.MASTER_ATTITUDE})
         notes["master_topic"] = master_topic
     elif master_odom is not None:
-        nav = nav_from_odometry(msgs[master_odom], zero_ns, origin)
+        nav = nav_from_odometry(msgs[master_odom], zero_ns, origin, f"{p}:{master_odom}")
         names = nav_names(master_odom, "pose.pose", master_odom, "twist.twist")
         notes["master_odom"] = master_odom
     else:
-        nav = nav_from_pose_twist(msgs[master_pose], msgs[master_twist], zero_ns, origin, twist_frame)  # type: ignore[index]  # checked above: one master, a pose with its twist
+        nav = nav_from_pose_twist(msgs[master_pose], msgs[master_twist], zero_ns, origin, twist_frame,  # type: ignore[index]  # checked above: one master, a pose with its twist
+                                  f"{p}:{master_pose}")
         names = nav_names(master_pose, "pose", master_twist, "twist")  # type: ignore[arg-type]  # checked above: both given
         notes.update(master_pose=master_pose, master_twist=master_twist, twist_frame=twist_frame)
     src = f"{p}:{master_topic or master_odom or master_pose}"

@@ -53,7 +53,11 @@ accelerometer biases must be reported unobservable (aligner.io.ulog.apply_refere
 """
 from __future__ import annotations
 
+import contextlib
+import io
+import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -102,15 +106,55 @@ class UlogRecord:
 
 
 # --- small helpers -------------------------------------------------------------------------
-def _open(path):
+def truncation(path) -> str | None:
+    """None for a ULog file whose last message is whole; else a sentence saying how it is
+    cut off. A ULog file is a 16-byte header then messages of a 3-byte header (uint16
+    size, uint8 type) and `size` bytes: walking the sizes from the start, a message that
+    runs past the end of the file is the mark of a log cut off while it was written."""
+    data = Path(path).read_bytes()
+    k, n = 16, len(data)
+    while k + 3 <= n:
+        size = int.from_bytes(data[k:k + 2], "little")
+        if k + 3 + size > n:
+            return (f"the file ends inside a message: its last message (type {chr(data[k + 2])!r} at byte {k}) "
+                    f"needs {k + 3 + size - n} more byte(s); the log was cut off, and is read up to its last "
+                    "whole message")
+        k += 3 + size
+    if k != n:
+        return f"the file ends inside a message header ({n - k} byte(s) left): the log was cut off"
+    return None
+
+
+def _open(path, notes: dict | None = None):
+    """The pyulog ULog of `path`; what is wrong with the file (cut off, corrupt) goes to
+    notes["file_warnings"] and is warned (UlogFileWarning), never printed on stdout."""
     from pyulog import ULog
 
+    said = io.StringIO()
     try:
-        return ULog(str(path))
+        with contextlib.redirect_stdout(said):   # pyulog prints its corruption notices
+            u = ULog(str(path))
     except FileNotFoundError:
         raise
     except Exception as exc:  # pyulog raises bare Exceptions on a corrupt file
         raise InputError(str(path), None, None, f"not a readable ULog file: {exc}") from None
+    problems = []
+    cut = truncation(path)
+    if cut:
+        problems.append(cut)
+    if u.file_corruption:
+        printed = " ".join(said.getvalue().split())
+        problems.append("pyulog found a corrupt stretch and skipped it" + (f" ({printed})" if printed else ""))
+    if problems:
+        if notes is not None:
+            notes.setdefault("file_warnings", []).extend(p for p in problems if p not in notes.get("file_warnings", []))
+        for text in problems:
+            warnings.warn(f"{path}: {text}", UlogFileWarning, stacklevel=3)
+    return u
+
+
+class UlogFileWarning(UserWarning):
+    """A ULog file that reads, but not whole: cut off or with a corrupt stretch."""
 
 
 def _dataset(ulog, path, name: str, instance: int = 0) -> dict:
@@ -294,7 +338,7 @@ def read_imu(path, instance: int | None = None, *, gaps: str = "fill", notes: di
     if gaps not in GAP_MODES:
         raise ValueError(f"gaps must be one of {GAP_MODES}, got {gaps!r}")
     notes = {} if notes is None else notes
-    u = _open(path)
+    u = _open(path, notes)
     start = int(u.start_timestamp)
     if instance is None:
         imu = imu_from_sensor_combined(_dataset(u, path, "sensor_combined"), start, path=path, gaps=gaps,
@@ -473,7 +517,9 @@ def read_nav(path, nav: str = "local", *, stretch: str = "longest", notes: dict 
     """The autopilot's navigation solution from a ULog file (nav "local" or "global")."""
     if nav not in ("local", "global"):
         raise ValueError(f"nav must be 'local' or 'global', got {nav!r}")
-    u = _open(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UlogFileWarning)   # read_imu warns of the same file
+        u = _open(path, notes)
     gpos = _dataset(u, path, "vehicle_global_position") if nav == "global" else None
     sol = nav_from_ulog_topics(_dataset(u, path, "vehicle_attitude"), _dataset(u, path, "vehicle_local_position"),
                                int(u.start_timestamp), gpos=gpos, path=path, stretch=stretch, notes=notes)
@@ -510,9 +556,14 @@ def read_ulog(path, slave_imu: int | None = None, master_imu: int | None = None,
     mimu = None
     master_notes: dict = {}
     if master_imu is not None:
-        mimu = read_imu(path, master_imu, gaps=gaps, notes=master_notes)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UlogFileWarning)   # the slave's read warned of the same file
+            mimu = read_imu(path, master_imu, gaps=gaps, notes=master_notes)
+    for sub in (nav_notes, master_notes):
+        sub.pop("file_warnings", None)
     master = MasterData(nav=sol, imu=mimu, source=f"{path}:vehicle_attitude", names=nav_names(nav))
     notes = {"file": str(path), "slave": slave_notes, "nav": nav_notes,
+             **({"file_warnings": slave_notes.pop("file_warnings")} if "file_warnings" in slave_notes else {}),
              "stretch": stretch_notes(slave.t_s, sol.t_s, None if mimu is None else mimu.t_s, stretch)}
     if master_notes:
         notes["master_imu"] = master_notes

@@ -113,7 +113,7 @@ HEIGHT_UNIT_FACTORS = ((1 / 0.3048, "feet"), (0.3048, "metres where feet are dec
 #: over 2 m/s^2 is 0.39, a 5-deg misalignment coupling gravity (0.86 m/s^2) 0.43, noise
 #: averaged over the record far less: |e| < 0.83 < 1. A flipped axis gives -1 + e. So k_j <
 #: 0 is refused and cannot be a sound axis of any grade; 0 <= k_j < AXIS_WARN_BELOW is
-#: warned. Gyro: the slave's rate on each axis against the master's attitude rates, fitted
+#: warned; about 1/g0 (an axis in g) is refused. Gyro: the slave's rate on each axis against the master's attitude rates, fitted
 #: centred (a consumer gyro bias of 20 deg/s would swamp an uncentred fit), on an axis
 #: whose rate varies by at least MIN_AXIS_RATE_VARIATION_RADPS RMS and at least
 #: AXIS_SHARE of the largest axis's variation (so the coupling of a 5-deg misalignment
@@ -121,7 +121,9 @@ HEIGHT_UNIT_FACTORS = ((1 / 0.3048, "feet"), (0.3048, "metres where feet are dec
 MIN_AXIS_FORCE_MPS2 = 2.0
 MIN_AXIS_RATE_VARIATION_RADPS = 0.05
 AXIS_SHARE = 0.25
-AXIS_WARN_BELOW = 0.5
+#: warned below this: under any sound axis (1 - 0.83 = 0.17 at worst, a consumer slave
+#: mounted 5 deg off gives 0.27 on S1's forward axis), above a flip or a unit
+AXIS_WARN_BELOW = 0.15
 
 
 class PlausibilityWarning(UserWarning):

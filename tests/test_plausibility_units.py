@@ -1,0 +1,129 @@
+"""Plausibility of what the data give away (aligner.records.plausibility): velocity and height
+units against the master's own positions, each slave axis's sign (and g) against the
+master, attitude units; clean simulated records of every grade and scenario pass."""
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+from aligner.cli.main import main
+from aligner.core.errors import InputError
+from aligner.core.grades import GRADES
+from aligner.core.units import G0_MPS2, KNOT_MPS
+from aligner.io.csv_writers import write_imu_csv, write_master_csv
+from aligner.records.plausibility import check_inputs
+from aligner.sim.simulator import simulate
+from aligner.sim.trajectory import SCENARIOS
+
+#: a climb of 100 m between two cruises: vertical motion for the height check
+CLIMB = [{"kind": "cruise", "duration_s": 3}, {"kind": "climb", "duration_s": 12, "dh_m": 100},
+         {"kind": "cruise", "duration_s": 3}]
+
+
+def _quiet_check(master, slave):
+    """check_inputs; the warnings it gives (their texts)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_inputs(master, slave)
+    return [str(w.message) for w in caught]
+
+
+def _cli_refuses(tmp_path, master, slave, capsys, *words):
+    """`aligner estimate` on the pair written as CSV: exit 2, no traceback, every word in
+    the message (the user's column, the cause)."""
+    write_master_csv(tmp_path / "master.csv", master)
+    write_imu_csv(tmp_path / "slave.csv", slave)
+    rc = main(["estimate", "--master", str(tmp_path / "master.csv"), "--slave", str(tmp_path / "slave.csv"),
+               "--method", "differential", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "Traceback" not in err
+    for w in words:
+        assert w in err, (w, err)
+    return err
+
+
+def _nav(master, **changes):
+    return dataclasses.replace(master, nav=dataclasses.replace(master.nav, **changes))
+
+
+@pytest.fixture(scope="module")
+def s3():
+    return simulate("S3", heading_deg=30, grade="industrial", duration_s=12, seed=2)
+
+
+@pytest.fixture(scope="module")
+def climb():
+    return simulate(CLIMB, heading_deg=30, grade="consumer", duration_s=18, seed=2)
+
+
+# --- clean records pass --------------------------------------------------------------------
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_clean_records_pass_without_a_warning(scenario):
+    for grade, heading in (("paper", 0.0), ("consumer", 250.0)):
+        sim = simulate(scenario, heading_deg=heading, grade=grade, duration_s=10, seed=3)
+        assert _quiet_check(sim.master, sim.slave) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("grade", sorted(GRADES))
+def test_every_grade_and_scenario_passes_mounted_off_and_away(scenario, grade):
+    # a mounting misalignment of about 5 deg and a 1-m lever arm: what a sound installation
+    # may have; no refusal on any heading (the per-axis bound of plausibility.check_axes)
+    for heading, seed in ((0.0, 1), (135.0, 2), (250.0, 3)):
+        for kw in ({}, {"misalignment_rad": (0.05, -0.08, 0.09), "lever_arm_m": (1.0, -0.5, 0.3)}):
+            sim = simulate(scenario, heading_deg=heading, grade=grade, duration_s=20, seed=seed, **kw)
+            _quiet_check(sim.master, sim.slave)           # raises on a refusal
+
+
+def test_clean_climb_passes(climb):
+    assert _quiet_check(climb.master, climb.slave) == []
+
+
+# --- what the data give away ------------------------------------------------------------------
+def test_height_in_feet_under_h_m_is_refused(climb, tmp_path, capsys):
+    bad = _nav(climb.master, h_m=climb.master.nav.h_m / 0.3048)
+    _cli_refuses(tmp_path, bad, climb.slave, capsys, "'h_m'", "feet")
+
+
+@pytest.mark.parametrize("unit,factor", [("knots", 1 / KNOT_MPS), ("km/h", 3.6)])
+def test_velocity_in_knots_or_kmh_is_refused(s3, tmp_path, capsys, unit, factor):
+    bad = _nav(s3.master, v_ned_mps=s3.master.nav.v_ned_mps * factor)
+    _cli_refuses(tmp_path, bad, s3.slave, capsys, "'vn_mps'", unit)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_a_flipped_slave_axis_is_refused(s3, tmp_path, capsys, axis):
+    # the whole axis flipped (accelerometer and gyro): on S3 the roll rate shows x, gravity
+    # y and z; the message names one of the axis's columns and says flipped
+    f, w = s3.slave.f_b_mps2.copy(), s3.slave.w_ib_b_radps.copy()
+    f[:, axis] *= -1
+    w[:, axis] *= -1
+    err = _cli_refuses(tmp_path, s3.master, dataclasses.replace(s3.slave, f_b_mps2=f, w_ib_b_radps=w), capsys,
+                       "flipped")
+    assert f"'f{'xyz'[axis]}_mps2'" in err or f"'w{'xyz'[axis]}_radps'" in err, err
+
+
+def test_a_flipped_gyro_axis_alone_is_refused(s3):
+    w = s3.slave.w_ib_b_radps.copy()
+    w[:, 0] *= -1
+    with pytest.raises(InputError, match=r"'wx_radps'.*flipped"):
+        check_inputs(s3.master, dataclasses.replace(s3.slave, w_ib_b_radps=w))
+
+
+def test_one_accelerometer_axis_in_g_is_refused(s3, tmp_path, capsys):
+    f = s3.slave.f_b_mps2.copy()
+    f[:, 1] /= G0_MPS2
+    _cli_refuses(tmp_path, s3.master, dataclasses.replace(s3.slave, f_b_mps2=f), capsys, "'fy_mps2'", "g (")
+
+
+def test_master_attitude_in_mrad_is_refused(s3):
+    # mrad under '_rad': the attitude rates a thousand times the gyros' (or beyond pi: the range)
+    rpy = s3.master.nav.rpy_rad * 1e3
+    rpy[:, 2] = s3.master.nav.rpy_rad[:, 2]
+    with pytest.raises(InputError, match=r"roll_rad|pitch_rad"):
+        check_inputs(_nav(s3.master, rpy_rad=rpy), s3.slave)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import warnings
 
-import numpy as np
 import pytest
 
 from aligner.cli.main import main

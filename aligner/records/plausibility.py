@@ -111,13 +111,19 @@ HEIGHT_UNIT_FACTORS = ((1 / 0.3048, "feet"), (0.3048, "metres where feet are dec
 #: predicted force has an RMS of at least MIN_AXIS_FORCE_MPS2. A sound axis gives k_j =
 #: 1 + e with |e| <= b / RMS + theta g / RMS: a consumer bias b <= 80 mg (0.78 m/s^2)
 #: over 2 m/s^2 is 0.39, a 5-deg misalignment coupling gravity (0.86 m/s^2) 0.43, noise
-#: averaged over the record far less: |e| < 0.83 < 1. A flipped axis gives -1 + e. So k_j <
-#: 0 is refused and cannot be a sound axis of any grade; 0 <= k_j < AXIS_WARN_BELOW is
-#: warned; about 1/g0 (an axis in g) is refused. Gyro: the slave's rate on each axis against the master's attitude rates, fitted
-#: centred (a consumer gyro bias of 20 deg/s would swamp an uncentred fit), on an axis
-#: whose rate varies by at least MIN_AXIS_RATE_VARIATION_RADPS RMS and at least
-#: AXIS_SHARE of the largest axis's variation (so the coupling of a 5-deg misalignment
-#: from the other axes stays below 0.087 / AXIS_SHARE = 0.35 of it).
+#: averaged over the record far less: |e| < 0.83. A flipped axis gives -1 + e. Gyro: the
+#: slave's rate on each axis against the master's attitude rates, fitted centred (a
+#: consumer gyro bias of 20 deg/s would swamp an uncentred fit), on an axis whose rate
+#: varies by at least MIN_AXIS_RATE_VARIATION_RADPS RMS and at least AXIS_SHARE of the
+#: largest axis's variation (so the coupling of a 5-deg misalignment from the other axes
+#: stays below 0.087 / AXIS_SHARE = 0.35 of it): |e| < 0.35 plus noise. A sound axis of
+#: any grade has k_j > 0.17; a k_j below AXIS_FLIP_BELOW (-0.5) is a flip and refused.
+#: Not at 0: a slave that does not follow the master at all (a wrong time base, the QDR
+#: DOTs against their drone's 10-Hz attitude) fits k_j = 0 +- 0.2 on real records, and is
+#: the consistency check's and the gyro scale warning's to flag, not a flip. An
+#: accelerometer axis with AXIS_FLIP_BELOW <= k_j < AXIS_WARN_BELOW is warned; about 1/g0
+#: (an axis in g) is refused.
+AXIS_FLIP_BELOW = -0.5
 MIN_AXIS_FORCE_MPS2 = 2.0
 MIN_AXIS_RATE_VARIATION_RADPS = 0.05
 AXIS_SHARE = 0.25
@@ -544,14 +550,14 @@ def check_axes(master: MasterData, slave: ImuData) -> None:
     for kj, col, what in problems:
         head = (f"the slave's {what.split(' (')[0]} on this axis is {kj:.3g} times the master's "
                 f"({what.split(' (', 1)[1][:-1]}, fitted over the record)")
-        if kj < 0:
+        if kj < AXIS_FLIP_BELOW:
             raise InputError.about(slave, col, None, head + ": the axis seems flipped (a sign, or an axis of the "
                                    "wrong handedness in the mounting or the column map)", other_path=master.source)
         if col in C.IMU_ACCEL and abs(kj * G0_MPS2 - 1) < UNIT_FIT_TOL:
             expected = "declared m/s^2" if _mapped(slave, col) else "m/s^2 expected"
             raise InputError.about(slave, col, None, head + f": the axis seems to hold g ({expected})",
                                    other_path=master.source)
-        if kj < AXIS_WARN_BELOW:
+        if kj < AXIS_WARN_BELOW and col in C.IMU_ACCEL:   # (a gyro's: check_gyro_scale warns)
             _warn(f"{_head(slave, col)}: {head}; a scale, an axis or a unit mistake?")
 
 

@@ -45,6 +45,8 @@ def case(name: str, interface: str):
 
 
 def run_cli(*argv) -> tuple[str, str]:
+    if argv and argv[0] == "estimate" and "--quiet" not in argv:
+        argv = (*argv, "--quiet")    # no progress bar: it shows only on a slow (loaded) machine
     err, out = sio.StringIO(), sio.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
         rc = cli([str(a) for a in argv])
@@ -236,6 +238,46 @@ def _():
     return est(m, "s3dps.csv")
 
 
+@case("velocity in knots under vn_mps, ve_mps, vd_mps", "aligner estimate")
+def _():
+    m = io.load_master(M)
+    n = m.nav
+    csv_writers.write_master_csv("knots.csv", MasterData(nav=NavSolution(
+        n.t_s, n.rpy_rad, n.v_ned_mps / 0.514444, n.lat_rad, n.lon_rad, n.h_m), imu=m.imu))
+    return est("knots.csv", S)
+
+
+@case("height in ft under h_m (a 100-m climb, consumer grade)", "aligner estimate")
+def _():
+    from aligner.sim.simulator import simulate
+
+    sim = simulate([{"kind": "cruise", "duration_s": 3}, {"kind": "climb", "duration_s": 12, "dh_m": 100},
+                    {"kind": "cruise", "duration_s": 3}], heading_deg=30, grade="consumer", duration_s=18, seed=2)
+    n = sim.master.nav
+    csv_writers.write_master_csv("ft.csv", MasterData(nav=NavSolution(
+        n.t_s, n.rpy_rad, n.v_ned_mps, n.lat_rad, n.lon_rad, n.h_m / 0.3048), imu=sim.master.imu))
+    csv_writers.write_imu_csv("climb_slave.csv", sim.slave)
+    return est("ft.csv", "climb_slave.csv")
+
+
+@case("slave x axis flipped, accelerometer and gyro (S3 wing rock, industrial grade)", "aligner estimate")
+def _():
+    m, s = s3()
+    sl = io.load_imu(s)
+    flip = np.array([-1.0, 1.0, 1.0])
+    csv_writers.write_imu_csv("xflip.csv", ImuData(sl.t_s, sl.f_b_mps2 * flip, sl.w_ib_b_radps * flip))
+    return est(m, "xflip.csv")
+
+
+@case("fy alone in g under fy_mps2 (S3 wing rock, industrial grade)", "aligner estimate")
+def _():
+    m, s = s3()
+    sl = io.load_imu(s)
+    csv_writers.write_imu_csv("fyg.csv", ImuData(sl.t_s, sl.f_b_mps2 / np.array([1.0, 9.80665, 1.0]),
+                                                 sl.w_ib_b_radps))
+    return est(m, "fyg.csv")
+
+
 @case("fx in mg under fx_mps2", "aligner estimate")
 def _():
     return est(M, slave_with("mg.csv", f=lambda f: f * np.array([1000 / 9.80665, 1, 1])))
@@ -272,6 +314,73 @@ def _():
     for k in range(5, len(r)):
         r = set_field(r, "lat_rad", k, repr(np.pi / 2))
     return est(put("pole.csv", r), S)
+
+
+MAP_TOML = """[slave]
+time  = { column = "t_s" }
+accel = { columns = { x = "fx_mps2", y = "fy_mps2", z = "fz_mps2" }, axes = { x = "x", y = "y", z = "z" } }
+gyro  = { columns = { x = "wx_radps", y = "wy_radps", z = "wz_radps" } }
+[master]
+time     = { column = "t_s" }
+attitude = { columns = { roll = "roll_rad", pitch = "pitch_rad", yaw = "yaw_rad" } }
+velocity = { columns = { north = "vn_mps", east = "ve_mps", down = "vd_mps" } }
+position = { columns = { lat = "lat_rad", lon = "lon_rad", h = "h_m" }, height_unit = "m" }
+"""
+
+
+def mapped(name, old, new):
+    put(name, MAP_TOML.replace(old, new, 1).splitlines())
+    return est(M, S, "--column-map", name)
+
+
+@case("column map: axis x = \"+-y\"", "aligner estimate")
+def _():
+    return mapped("pm.toml", 'x = "x", y = "y"', 'x = "+-y", y = "x"')
+
+
+@case("column map: a mirror (x = y, y = x, z = z)", "aligner estimate")
+def _():
+    return mapped("mirror.toml", 'x = "x", y = "y"', 'x = "y", y = "x"')
+
+
+@case("column map: two axes from one column", "aligner estimate")
+def _():
+    return mapped("twice.toml", 'y = "fy_mps2"', 'y = "fx_mps2"')
+
+
+@case("column map: misspelt key heightunit", "aligner estimate")
+def _():
+    return mapped("hu.toml", "height_unit", "heightunit")
+
+
+@case("column map: time.zero = inf", "aligner estimate")
+def _():
+    return mapped("zinf.toml", 'time     = { column = "t_s" }', 'time     = { column = "t_s", origin = "epoch", zero = inf }')
+
+
+@case("configuration file: out = 5", "aligner estimate")
+def _():
+    put("run5.toml", ["out = 5"])
+    return run_cli("estimate", "--config", "run5.toml", "--master", M, "--slave", S)
+
+
+@case("ROS bag: the same topic as slave and master", "aligner estimate")
+def _():
+    from aligner.io.rosbag import write_bag
+
+    if not Path("B.bag").exists():
+        write_bag("B.bag", io.load_master(M), io.load_imu(S), origin=(40.0, 10.0, 100.0), fmt="ros1")
+    return run_cli("estimate", "--log", "B.bag", "--slave-topic", "/slave/imu", "--master-topic", "/slave/imu")
+
+
+@case("ROS bag: --origin 95,10,100 (no latitude)", "aligner estimate")
+def _():
+    from aligner.io.rosbag import write_bag
+
+    if not Path("B.bag").exists():
+        write_bag("B.bag", io.load_master(M), io.load_imu(S), origin=(40.0, 10.0, 100.0), fmt="ros1")
+    return run_cli("estimate", "--log", "B.bag", "--slave-topic", "/slave/imu", "--master-odom", "/master/odom",
+                   "--origin", "95,10,100")
 
 
 @case("--slave given a directory", "aligner estimate")
@@ -513,12 +622,28 @@ only with `--force`.
 
 The plausibility checks (`aligner/records/plausibility.py`) refuse unit mistakes that pass the
 per-column ranges: a median time step outside 1e-5 .. 1 s, master positions that do not
-move as its velocities say (a time unit), a median specific force far from 1 g, slave
-gyro rates a factor 180/pi from the master's attitude rates (only when the master
-turns), a roll or pitch that explains the gravity the slave feels only after x 180/pi,
+move as its velocities say (a time unit; velocities in knots, km/h or ft/s once the
+master travels 100 m), a height that changes 3.28 times what the vertical velocity says
+(feet, once it climbs 30 m), a median specific force far from 1 g, one accelerometer
+axis in g, a slave axis whose specific force or rate is the master's negated (a flipped
+axis, where that axis's force or rate varies enough to tell), slave gyro rates a factor
+180/pi or 1000 from the master's attitude rates (only when the master turns), a roll or
+pitch that explains the gravity the slave feels only after x 180/pi, x pi/180 or x 1e-3,
 a yaw that fits the track over ground only after x 180/pi. A straight, level
 record shows no rate variation, so deg/s under `_radps` there is seen only by the
-windowed fit's chi-square (a warning).
+windowed fit's chi-square (a warning); a level record shows no climb, so a height in
+feet there is not seen.
+
+The readers refuse what they would otherwise read wrongly: a column map's axis that is
+not one of x, y, z with at most one sign, a mirror mapping (determinant -1), one column
+for two quantities, an unknown or misspelt key in any of its tables (with the near
+names), a `time.zero` that is no finite number; a configuration value of the wrong kind
+(`out = 5`); a ULog file whose stamps span more than a day or do not fit its clock, a
+non-finite velocity or position inside the stretch its flags mark valid, a missing
+`ref_lat` with a valid horizontal reference, a quaternion that is not of unit norm
+(a cut-off ULog file is read to its last whole message and said so, in a warning and
+the result's `extra.ulog.file_warnings`); a bag whose header stamps go back, one topic
+given as two, an `--origin` that is no place, an orientation that is not of unit norm.
 
 """
 

@@ -32,7 +32,12 @@ drop-out, or splits the record at a gap, by the rules every record follows
 (aligner.records.gaps: interval means put back at evenly spaced epochs, interpolated linearly,
 flagged and weighted as bridged): one account of them, in the result's `gaps`,
 `gap_counts` and `samples_bridged`. gaps="error" refuses the log instead, naming the
-first drop-out.
+first drop-out. Nothing is interpolated across a gap (bridgeable): an epoch inside a
+step of the interpolated topic longer than the estimate bridges is left out.
+
+Refused before anything is sized by it: a topic spanning more than MAX_SPAN_S. A file
+cut off while written (truncation) or with a corrupt stretch is read as far as pyulog
+reads it, warned (UlogFileWarning) and noted in notes["file_warnings"].
 
 Master navigation: `vehicle_attitude` (q) with the velocity (vx, vy, vz, NED m/s) and
 position of `vehicle_local_position`. The local position (x, y north/east, z down, m)
@@ -382,10 +387,6 @@ def _run(ok: np.ndarray, counters: list, stretch: str = "longest") -> tuple[int,
         long_enough = [r for r in runs if r[1] - r[0] >= 4]
         return (long_enough or runs)[-1]
     return max(runs, key=lambda r: r[1] - r[0])
-
-
-def _flag(data: dict, name: str, n: int) -> np.ndarray:
-    return np.asarray(data[name], dtype=bool) if name in data else np.ones(n, dtype=bool)
 
 
 def nav_from_ulog_topics(att: dict, lpos: dict, start_us: int, *, gpos: dict | None = None,

@@ -29,6 +29,15 @@ doubtful record gives a PlausibilityWarning (the command line prints it) and goe
 - heading: where the ground speed exceeds MIN_SPEED_MPS, the master's yaw against its
   track over ground atan2(ve, vn); when yaw x 180/pi fits the track and yaw does not,
   the `yaw_deg` column holds radians.
+- velocity and height units: the master's horizontal positions against its horizontal
+  velocity integrated, its height against its vertical velocity integrated, each one
+  scale factor over the record; near a unit factor (knots, km/h, ft/s; feet) refused,
+  else beyond UNIT_WARN_BAND warned (MIN_UNIT_TRAVEL_M, MIN_VERTICAL_TRAVEL_M).
+- axes: per slave axis, its specific force against the master's predicted one and its
+  rate against the master's attitude rate; a flipped axis (k below AXIS_FLIP_BELOW) or
+  an accelerometer axis in g refused (check_axes, the false-alarm bound at its constants).
+- attitude units: roll and pitch x 180/pi, x pi/180 or x 1e-3 (ATTITUDE_SCALES) against
+  gravity's direction; the master's attitude rates 1000 times the gyros' (mrad).
 
 A straight, level record carries no rate variation, so the gyro scale check cannot see
 a deg/s column there; the gravity, step and time-unit checks need no motion.

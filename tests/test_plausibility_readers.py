@@ -129,7 +129,8 @@ def test_a_csv_that_is_no_text_names_the_file_and_line(tmp_path):
 
 # --- the run configuration --------------------------------------------------------------------
 @pytest.mark.parametrize("line,key", [("out = 5", "out"), ("slave = [1, 2]", "slave"), ("quiet = 1", "quiet"),
-                                      ("log = true", "log")])
+                                      ("log = true", "log"), ('series_step_s = "x"', "series_step_s"),
+                                      ('imu_samples = "average"', "imu_samples"), ("slave_imu = 1.5", "slave_imu")])
 def test_config_values_of_the_wrong_kind_name_their_key(tmp_path, capsys, line, key):
     run = tmp_path / "run.toml"
     run.write_text(line + "\n")

@@ -125,13 +125,16 @@ def _check_type(path: str, key: str, value, default, is_path: bool) -> None:
                          kind="key")
 
 
-def load_config(path, options: dict, path_options=(), methods=None) -> tuple[dict, ConfigSettings]:
+def load_config(path, options: dict, path_options=(), methods=None, parse=None) -> tuple[dict, ConfigSettings]:
     """(options, settings) from a configuration file.
 
     options: {option name: its default} of the command (the accepted keys); a key not
     among them is refused naming the file and key (and the near names). path_options:
     the options that are paths, resolved against the file's folder. methods: the method
     names a [settings.METHOD] section may have (default: aligner.estimators.estimate.known_methods()).
+    parse: optional callable(name, value) -> the value as the command line would read it
+    (its type and choices), raising ValueError with the reason; applied to every single
+    value that is no path or flag.
     Returns the file's options (underscored names) and its settings (ConfigSettings).
     """
     p = Path(path)
@@ -157,6 +160,11 @@ def load_config(path, options: dict, path_options=(), methods=None) -> tuple[dic
         _check_type(str(p), key, value, default, name in path_options)
         if name in path_options:
             value = str((p.parent / value)) if not Path(value).is_absolute() else value
+        elif parse is not None and not isinstance(value, (bool, list)):
+            try:
+                value = parse(name, value)
+            except ValueError as exc:
+                raise InputError(str(p), key, None, str(exc), kind="key") from None
         out[name] = value
     if methods is None:
         methods = known_methods()

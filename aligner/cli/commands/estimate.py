@@ -131,6 +131,22 @@ def _option_defaults() -> dict:
     return {k: v for k, v in d.items() if k not in ("func", "command", "config", "list_settings")}
 
 
+def _parse_option(name: str, value):
+    """A configuration file's value of option `name` as the command line reads it (its
+    type and choices): ValueError with argparse's reason when it cannot."""
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err):
+            parsed = build_parser().parse_args(["estimate", "--" + name.replace("_", "-"), str(value)])
+    except SystemExit:
+        reason = (err.getvalue().strip().splitlines() or [""])[-1].partition("error: ")[2]
+        raise ValueError(reason or f"not a value of --{name.replace('_', '-')}: {value!r}") from None
+    return getattr(parsed, name)
+
+
 def _apply_config(args):
     """Fill the options not given on the command line from --config; return its settings
     (an aligner.cli.config.ConfigSettings, empty without --config)."""
@@ -138,7 +154,7 @@ def _apply_config(args):
         return ConfigSettings()
 
     defaults = _option_defaults()
-    options, settings = load_config(args.config, defaults, PATH_OPTIONS)
+    options, settings = load_config(args.config, defaults, PATH_OPTIONS, parse=_parse_option)
     for name, value in options.items():
         if getattr(args, name) == defaults[name]:
             setattr(args, name, value)

@@ -319,3 +319,17 @@ def test_csv_and_bag_agree_on_a_sound_record(bag_record, tmp_path):
     write_master_csv(tmp_path / "m.csv", sim.master)
     write_imu_csv(tmp_path / "s.csv", sim.slave)
     np.testing.assert_allclose(rec.slave.t_s, sim.slave.t_s, atol=1e-9)
+
+
+def test_bag_twist_gap_is_no_spline_the_master_keeps_the_gap():
+    from aligner.io.rosbag import nav_from_pose_twist
+
+    def v3(x, y, z):
+        return SimpleNamespace(x=x, y=y, z=z)
+
+    poses = [(k * 10**8, SimpleNamespace(pose=SimpleNamespace(orientation=SimpleNamespace(x=0.0, y=0.0, z=0.0, w=1.0),
+                                                              position=v3(0.0, 0.0, 0.0)))) for k in range(41)]
+    twists = [(k * 10**8 + 5 * 10**7, SimpleNamespace(twist=SimpleNamespace(linear=v3(1.0, 0.0, 0.0))))
+              for k in range(40) if not 10 <= k < 30]      # 2 s without a twist
+    nav = nav_from_pose_twist(poses, twists, 0, (47.0, 8.0, 0.0))
+    assert np.diff(nav.t_s).max() == pytest.approx(2.1, abs=1e-9)   # the gap stays a gap

@@ -40,6 +40,7 @@ from ..core.data import ImuData, MasterData, NavSolution
 from ..core.earth import radii_m
 from ..core.errors import InputError, did_you_mean
 from .csv_files import LIMITS
+from .ulog import bridgeable
 
 #: FLU <-> FRD (its own inverse).
 D_FLU_FRD = np.diag([1.0, -1.0, -1.0])
@@ -238,7 +239,7 @@ def nav_from_pose_twist(poses, twists, zero_ns: int, origin, twist_frame: str = 
     v = np.array([_xyz(m[1].twist.linear) for m in twists], dtype=float)
     same = tt.shape == t.shape and np.array_equal(tt, t)
     if not same:
-        inside = (t >= tt[0]) & (t <= tt[-1])
+        inside = bridgeable(t, tt)      # the twist splined across no gap of its own
         t, q, enu = t[inside], q[inside], enu[inside]
         v = CubicSpline(tt, v, axis=0)(t)
     rpy = ros_to_ned_attitude(q)

@@ -332,4 +332,5 @@ def test_bag_twist_gap_is_no_spline_the_master_keeps_the_gap():
     twists = [(k * 10**8 + 5 * 10**7, SimpleNamespace(twist=SimpleNamespace(linear=v3(1.0, 0.0, 0.0))))
               for k in range(40) if not 10 <= k < 30]      # 2 s without a twist
     nav = nav_from_pose_twist(poses, twists, 0, (47.0, 8.0, 0.0))
-    assert np.diff(nav.t_s).max() == pytest.approx(2.1, abs=1e-9)   # the gap stays a gap
+    # the twist has none from 0.95 to 3.05 s: the poses at 1.0 .. 3.0 s are left out, 0.9 to 3.1 s stays a gap
+    assert np.diff(nav.t_s).max() == pytest.approx(2.2, abs=1e-9)

@@ -199,7 +199,7 @@ class _Online:
         self._epoch0 = 0                  # epochs of the segments before the current one
         self.gaps: list = []              # (t_from_s, t_to_s) of every gap the alignment restarted at
         self.refused = {"slave": 0, "master": 0}    # samples refused (InputError) per stream
-        self._refused_t = {"slave": deque(maxlen=REFUSED_KEPT), "master": deque(maxlen=REFUSED_KEPT)}
+        self._refused_t: dict[str, deque] = {"slave": deque(maxlen=REFUSED_KEPT), "master": deque(maxlen=REFUSED_KEPT)}
         self._lost = {"slave": 0, "master": 0}       # samples refused for a corrupt stamp, pair not yet dropped
         self._reset_engine()
 

@@ -12,7 +12,7 @@ they carry the second file in `other_path` / `other_row` and name both.
 from __future__ import annotations
 
 import difflib
-from typing import NoReturn
+from typing import NoReturn, overload
 
 #: what InputError's `column` names, as its message says it: a CSV column, a key of a
 #: TOML file (with its section, "settings.kalman.mode"), a log's topic or a topic's field
@@ -69,6 +69,10 @@ def did_you_mean(name: str, known) -> str:
     return f" (did you mean {' or '.join(map(repr, near))}?)" if near else ""
 
 
+@overload
+def user_name(data, column: str) -> tuple[str, str]: ...
+@overload
+def user_name(data, column: None) -> tuple[str, str | None]: ...
 def user_name(data, column: str | None) -> tuple[str, str | None]:
     """(kind, name) by which the user knows aligner's column `column` of `data` (an
     ImuData or MasterData): its `names` entry (a column map's column, a ULog field, a bag

@@ -380,3 +380,29 @@ def test_the_slave_clip_counter_reaches_the_saturation_screen():
     (name, (t_s, count)), = rec.clips["slave"].items()
     assert name == "VIBE.Clip1" and t_s.shape == count.shape
     assert rec.slave.t_s[0] - 1.0 < t_s[0] < rec.slave.t_s[-1]
+
+
+def test_all_imus_goes_on_past_an_estimate_a_method_refuses(tmp_path, capsys):
+    """The 1-s plane log is too short for the differential method against the navigation
+    solution, but long enough for the IMU-to-IMU method: the two refused estimates are rows
+    "not estimated" with the reason, the relative row has numbers, and the run succeeds."""
+    out = tmp_path / "all.json"
+    assert main(["estimate", "--log", str(PLANE), "--all-imus", "--quiet", "--out", str(out)]) == 0
+    table = capsys.readouterr().out
+    res = json.loads(out.read_text())
+    nav = [r["against_nav"] for r in res["imus"]]
+    assert all(e["note"].startswith("not estimated: ") and "error" in e for e in nav)
+    rel = next(r["against_primary"] for r in res["imus"] if not r["primary"])
+    assert "error" not in rel and all(np.isfinite(rel["bias_gyro_radps"]))
+    assert table.count("not estimated") == 2
+    assert res["stand_out"] == []     # refused rows are compared with nothing
+
+
+def test_all_imus_refuses_a_log_of_which_nothing_can_be_estimated(tmp_path, capsys):
+    """copter_4.6's 0.4 s: no estimate at all, so the log is refused with the first reason,
+    placed by sample (a binary log has no lines), and no output is written."""
+    out = tmp_path / "all.json"
+    assert main(["estimate", "--log", str(DATA / "copter_4.6_xkf_0.4s.bin"), "--all-imus", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "copter_4.6_xkf_0.4s.bin" in err and "line " not in err and "Traceback" not in err
+    assert not out.exists()

@@ -298,3 +298,26 @@ def test_column_map_degrees_remedy_is_the_maps_unit(record, tmp_path):
     assert "slave.csv: column 'rate2', line 5" in msg and "declare it in the column map" in msg, msg
     assert "name the column" not in msg
     _no_internal(msg)
+
+
+def test_positions_in_a_binary_log_are_samples_not_lines():
+    """A ULog topic, a DataFlash message or a bag topic has no lines: its position is the
+    sample; a CSV file's is its line (header = line 1), a Windows drive is no topic."""
+    from aligner.core.errors import InputError, is_log_stream, where
+
+    assert where("flight.ulg:sensor_combined", 7) == "sample 7"
+    assert where("log.BIN:IMU2", 0) == "its fields"
+    assert where("run:/imu", 3) == "sample 3"
+    assert where("C:/data/slave.csv", 7) == "line 8"
+    assert not is_log_stream("C:/data/slave.csv") and is_log_stream("a.bag:/imu")
+    err = InputError("log.bin:IMU", "TimeUS", 5, "time stamp goes back", kind="field")
+    assert err.line is None and "sample 5" in str(err) and "line" not in str(err)
+
+
+def test_value_and_sigma_to_the_sigmas_two_digits():
+    from aligner.cli.commands.all_imus import value_sigma
+
+    assert value_sigma(405.3, 412.0) == "405 +- 412"
+    assert value_sigma(21.14, 8.8) == "21.1 +- 8.8"
+    assert value_sigma(-0.312, 0.46) == "-0.31 +- 0.46"
+    assert value_sigma(float("nan"), 1.0) == "n/a"

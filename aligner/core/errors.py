@@ -4,7 +4,9 @@ Positions: `row` is the 1-based data row (the first record after the header is r
 For a CSV file the message quotes the file's *line* number, counting the header as line 1,
 so data row r is line r + 1 and a problem with the header itself is row 0, "line 1".
 For in-memory input (a dict of arrays, shown as "<dict>" or any name in angle brackets)
-there are no lines and the message quotes "row r (index r-1)".
+there are no lines and the message quotes "row r (index r-1)". A stream of a binary log
+(a ULog topic, a DataFlash message, a bag topic: its path is "FILE.ulg:topic" and the like)
+has no lines either: the message quotes its "sample r", the r-th sample of that stream.
 
 A few errors concern two inputs at once (master and slave times that do not overlap);
 they carry the second file in `other_path` / `other_row` and name both.
@@ -12,6 +14,7 @@ they carry the second file in `other_path` / `other_row` and name both.
 from __future__ import annotations
 
 import difflib
+import re
 from typing import NoReturn, overload
 
 #: what InputError's `column` names, as its message says it: a CSV column, a key of a
@@ -37,15 +40,29 @@ def is_in_memory(path: str) -> bool:
     return path.startswith("<") and path.endswith(">")
 
 
+#: a stream of a binary log: "flight.ulg", "log.BIN:IMU[0]", "run.bag:/imu", a ROS 2 bag
+#: folder's "run:/imu" is named by its topic (a ':' followed by '/')
+LOG_STREAM = re.compile(r"\.(ulg|bin|bag|mcap|db3)(:|$)|:/", re.IGNORECASE)
+
+
+def is_log_stream(path: str) -> bool:
+    """True for a stream of a binary log (ULog, DataFlash, ROS bag), which has no lines.
+    A Windows drive ("C:/data/run.csv") is not a topic."""
+    return bool(LOG_STREAM.search(re.sub(r"^[A-Za-z]:[\\/]", "", path)))
+
+
 def where(path: str, row: int | None) -> str:
     """The position of data row `row` (1-based; 0 = header) in `path`, for a message.
 
-    "line r+1" for a file (header = line 1), "row r" for in-memory input, "" if unknown.
+    "line r+1" for a text file (header = line 1), "sample r" for a stream of a binary log,
+    "row r" for in-memory input, "" if unknown.
     """
     if row is None:
         return ""
     if is_in_memory(path):
         return "keys" if row == 0 else f"row {row} (index {row - 1})"
+    if is_log_stream(path):
+        return "its fields" if row == 0 else f"sample {row}"
     return "line 1 (header)" if row == 0 else f"line {row + 1}"
 
 
@@ -96,7 +113,7 @@ class InputError(ValueError):
     Attributes: path (str, the file or "<dict>"), column (str or None: a column, or the
     key, topic or field `kind` says), kind (one of KINDS), row (int or None,
     1-based data row; 0 = the header), line (int or None: the file's line number, header =
-    line 1; None for in-memory input), detail (str, what is wrong), and for errors about
+    line 1; None for in-memory input and a binary log's streams), detail (str, what is wrong), and for errors about
     two inputs other_path / other_row; t_s (float or None: the sample's time in a live
     stream, aligner.online, which has no lines: "t = 1.5 s" in the message). str(err)
     names path, column and position, e.g.
@@ -112,7 +129,7 @@ class InputError(ValueError):
         self.column = column
         self.kind = kind
         self.row = row
-        self.line = None if (row is None or is_in_memory(self.path)) else row + 1
+        self.line = None if (row is None or is_in_memory(self.path) or is_log_stream(self.path)) else row + 1
         self.detail = detail
         self.other_path = None if other_path is None else str(other_path)
         self.other_row = other_row

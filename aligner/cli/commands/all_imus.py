@@ -8,7 +8,9 @@ An IMU the log does not hold at full rate (PX4 logs only the selected one in
 sensor_combined; the others at 1-2 Hz in vehicle_imu) cannot be estimated sample by
 sample: it is compared through the autopilot's own bias estimate for it (EKF2's
 estimator_sensor_bias), its relative biases as the difference of two such estimates, and
-the row says so. When any IMU is compared that way, the standing-out rule compares every
+the row says so. An estimate a method refuses (a log too short for it, say) is a row
+"not estimated" with the reason, and the others go on; only a log of which nothing can
+be estimated is refused, with the first reason. When any IMU is compared that way, the standing-out rule compares every
 IMU through the autopilot's estimate, so that like is set against like.
 
 The standing-out rule (STAND_OUT_K): with three or more IMUs, IMU i stands out on an
@@ -44,6 +46,18 @@ def _from_result(source: str, res, spans) -> dict:
     return _entry(source, res.bias_acc_mps2, res.sigma_bias_acc_mps2, res.bias_gyro_radps, res.sigma_bias_gyro_radps,
                   res.consistency.get("consistent") if res.consistency else None,
                   left_out=[s.to_dict() for s in spans])
+
+
+def _failed(source: str, exc: Exception) -> dict:
+    """The entry of an estimate the method refused: no numbers, the reason in its note."""
+    nan = [float("nan")] * 3
+    entry = _entry(source, nan, nan, nan, nan, note=f"not estimated: {getattr(exc, 'detail', None) or exc}")
+    entry["error"] = str(exc)
+    return entry
+
+
+def _estimated(entry: dict) -> bool:
+    return "error" not in entry
 
 
 def _ekf(path, imu) -> dict:
@@ -90,13 +104,14 @@ def run_all_imus(args, config, given, method_settings, screen) -> int:
     """The --all-imus run; method_settings(method, config, given) and screen(args, master,
     slave, notes) are the estimate command's (passed in: no import cycle)."""
     from ...core.data import MasterData
+    from ...core.errors import InputError
     from ...estimators.estimate import estimate
     from ...io.logs import list_imus, read_log
     from ...io.output import write_text
     from ...io.ulog import apply_reference_flags
 
     if args.log is None:
-        raise ValueError("--all-imus needs --log FILE (a ULog file)")
+        raise ValueError("--all-imus needs --log FILE (a ULog or DataFlash log)")
     for opt in ("slave_imu", "master_imu"):
         if getattr(args, opt) is not None:
             raise ValueError(f"--all-imus takes every IMU of the log: drop --{opt.replace('_', '-')}")
@@ -108,6 +123,15 @@ def run_all_imus(args, config, given, method_settings, screen) -> int:
     primary = next(i for i in imus if i["primary"])
     rows = []
     records = {}
+    refusals: list[Exception] = []
+
+    def attempt(source: str, fn) -> dict:
+        try:
+            return fn()
+        except (InputError, ValueError) as exc:   # this estimate only: the table goes on
+            refusals.append(exc)
+            return _failed(source, exc)
+
     for imu in imus:
         row = {k: imu[k] for k in ("label", "instance", "device_id", "rate_hz", "full_rate", "primary")}
         if imu["full_rate"]:
@@ -115,9 +139,13 @@ def run_all_imus(args, config, given, method_settings, screen) -> int:
             notes = dict(rec.notes, clips=rec.clips)
             master, slave, spans = screen(args, rec.master, rec.slave, notes)
             records[imu["label"]] = (master, slave, spans)
-            res = estimate(master, slave, method=method, **method_settings(method, config, given))
-            apply_reference_flags(res, rec.notes)
-            row["against_nav"] = _from_result(f"aligner {method} against the navigation solution", res, spans)
+            source = f"aligner {method} against the navigation solution"
+
+            def against_nav(master=master, slave=slave, spans=spans, rec=rec, source=source) -> dict:
+                res = estimate(master, slave, method=method, **method_settings(method, config, given))
+                apply_reference_flags(res, rec.notes)
+                return _from_result(source, res, spans)
+            row["against_nav"] = attempt(source, against_nav)
         else:
             row["against_nav"] = _ekf(args.log, imu)
             row["against_nav"]["note"] += (f"; {imu['label']} is logged at {imu['rate_hz']:.3g} Hz only, "
@@ -129,9 +157,13 @@ def run_all_imus(args, config, given, method_settings, screen) -> int:
         if imu["full_rate"] and primary["label"] in records:
             m0, s0, _ = records[primary["label"]]
             m1, s1, spans = records[imu["label"]]
-            res = estimate(MasterData(nav=m1.nav, imu=s0, source=m1.source), s1, method="imu",
-                           **method_settings("imu", config, given))
-            row["against_primary"] = _from_result(f"aligner imu against {primary['label']}", res, spans)
+            source = f"aligner imu against {primary['label']}"
+
+            def against_primary(m1=m1, s0=s0, s1=s1, spans=spans, source=source) -> dict:
+                res = estimate(MasterData(nav=m1.nav, imu=s0, source=m1.source), s1, method="imu",
+                               **method_settings("imu", config, given))
+                return _from_result(source, res, spans)
+            row["against_primary"] = attempt(source, against_primary)
         else:
             a, p = row["against_nav"], next(r for r in rows if r["primary"])
             p_ekf = p["against_nav"] if not p["against_nav"]["source"].startswith("aligner") else _ekf(args.log, primary)
@@ -142,6 +174,8 @@ def run_all_imus(args, config, given, method_settings, screen) -> int:
                                             sig["sigma_bias_gyro_radps"],
                                             note="difference of the autopilot's two estimates (sigmas combined as "
                                                  "if independent)")
+    if refusals and not any(_estimated(r[k]) for r in rows for k in ("against_nav", "against_primary") if k in r):
+        raise refusals[0]
     through_ekf = any(not i["full_rate"] for i in imus)
     if through_ekf and len(imus) > 1:
         compared = {r["label"]: (r["against_nav"] if r["against_nav"]["source"].startswith("EKF2") else _ekf(args.log, i))
@@ -149,7 +183,7 @@ def run_all_imus(args, config, given, method_settings, screen) -> int:
         basis = ("EKF2's estimator_sensor_bias for every IMU (some IMUs are not logged at full rate, so aligner "
                  "cannot estimate them; like is compared with like)")
     else:
-        compared = {r["label"]: r["against_nav"] for r in rows}
+        compared = {r["label"]: r["against_nav"] for r in rows if _estimated(r["against_nav"])}
         basis = f"aligner's {method} estimates against the navigation solution"
     out = {"log": str(args.log), "method": method, "imus": rows, "compared_through": basis,
            "rule": (f"an IMU stands out on an axis when its bias differs from every other IMU's by more than "
@@ -176,10 +210,22 @@ def _no_nan(x):
     return x
 
 
+def value_sigma(v: float, e: float) -> str:
+    """"v +- e" with the sigma to two significant digits (or to the unit, when it is 100 or
+    more) and the value to the same decimal place (405 +- 412, 21.1 +- 8.8, -0.31 +- 0.46);
+    "n/a" for a value not determined."""
+    if not np.isfinite(v):
+        return "n/a"
+    if not (np.isfinite(e) and e > 0):
+        return f"{v:.4g} +- {e:g}"
+    d = max(0, 1 - int(np.floor(np.log10(e))))
+    return f"{v:.{d}f} +- {e:.{d}f}"
+
+
 def _fmt(entry: dict) -> list[str]:
     b = np.concatenate([np.asarray(entry["bias_acc_mps2"]) * 1e3, np.rad2deg(entry["bias_gyro_radps"]) * 3600])
     s = np.concatenate([np.asarray(entry["sigma_bias_acc_mps2"]) * 1e3, np.rad2deg(entry["sigma_bias_gyro_radps"]) * 3600])
-    return [("n/a" if not np.isfinite(v) else f"{v:.4g} +- {e:.2g}") for v, e in zip(b, s)]
+    return [value_sigma(float(v), float(e)) for v, e in zip(b, s)]
 
 
 def format_table(out: dict) -> str:

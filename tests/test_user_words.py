@@ -321,3 +321,4 @@ def test_value_and_sigma_to_the_sigmas_two_digits():
     assert value_sigma(21.14, 8.8) == "21.1 +- 8.8"
     assert value_sigma(-0.312, 0.46) == "-0.31 +- 0.46"
     assert value_sigma(float("nan"), 1.0) == "n/a"
+    assert value_sigma(-0.2, 135.0) == "0 +- 135"

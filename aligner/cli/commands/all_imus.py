@@ -219,7 +219,7 @@ def value_sigma(v: float, e: float) -> str:
     if not (np.isfinite(e) and e > 0):
         return f"{v:.4g} +- {e:g}"
     d = max(0, 1 - int(np.floor(np.log10(e))))
-    return f"{v:.{d}f} +- {e:.{d}f}"
+    return f"{round(v, d) + 0.0:.{d}f} +- {e:.{d}f}"     # + 0.0: no "-0" for a value that rounds to 0
 
 
 def _fmt(entry: dict) -> list[str]:

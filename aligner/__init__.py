@@ -36,6 +36,7 @@ _API = {
     "load_master": "aligner.io.csv_files",
     "load_imu": "aligner.io.csv_files",
     "estimate": "aligner.estimators.estimate",
+    "estimate_log": "aligner.estimators.from_log",
     "simulate": "aligner.sim.simulator",
 }
 

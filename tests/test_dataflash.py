@@ -406,3 +406,23 @@ def test_all_imus_refuses_a_log_of_which_nothing_can_be_estimated(tmp_path, caps
     err = capsys.readouterr().err
     assert "copter_4.6_xkf_0.4s.bin" in err and "line " not in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_estimate_log_is_the_command_lines_answer(tmp_path, capsys):
+    """aligner.estimate_log(path) reads, screens and estimates as `aligner estimate --log`
+    does: the same biases and sigmas to the last bit, the same notes and left-out spans."""
+    import aligner
+
+    out = tmp_path / "r.json"
+    assert main(["estimate", "--log", str(LOITER), "--slave-imu", "1", "--quiet", "--out", str(out)]) == 0
+    capsys.readouterr()
+    cli = json.loads(out.read_text())
+    res = aligner.estimate_log(LOITER, slave_imu=1)
+    res.save_json(tmp_path / "api.json")
+    api = json.loads((tmp_path / "api.json").read_text())
+    for d in (api, cli):
+        d.pop("provenance", None)     # which interface ran it, and when
+    assert api == cli
+    # a setting goes to the method, a reader option to the reader
+    with pytest.raises(ValueError, match="no_such_setting"):
+        aligner.estimate_log(LOITER, no_such_setting=1)

@@ -104,3 +104,19 @@ def test_all_imus_on_a_px4_log_end_to_end(tmp_path, capsys):
     assert "combined sigmas" in d["rule"] and d["compared_through"].startswith("EKF2")
     assert table.count("| vehicle_imu[") == 4 and "no IMU stands out" in table
     assert all(not r["against_nav"]["left_out"] for r in d["imus"])   # a clean log: nothing left out
+
+
+def test_the_python_apis_screen_is_the_command_lines(sim):
+    """aligner.estimate_log screens a log as `aligner estimate --log` does (one function,
+    aligner.estimators.from_log.screen): a crash is left out and listed; keep_clipped keeps it."""
+    from aligner.estimators.from_log import screen
+
+    m, s = crash_record(sim.master, sim.slave, 50.0)
+    m2, s2, spans = screen(m, s)
+    assert [sp.kind for sp in spans] == [CRASH] and s2.t_s[-1] < 50.0 and m2.nav.t_s[-1] < 50.0
+    m3, s3, none = screen(m, s, keep_clipped=True)
+    assert none == [] and s3 is s and m3 is m
+    # a clip counter handed over as a log record's clips reaches the rule
+    t = np.arange(0.0, 61.0)
+    _, _, spans = screen(sim.master, sim.slave, {"slave": {"accel_clipping": (t, np.where(t >= 31.0, 5.0, 0.0))}})
+    assert len(spans) == 1 and spans[0].start_s <= 30.0 and spans[0].end_s >= 31.0

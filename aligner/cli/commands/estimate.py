@@ -284,8 +284,9 @@ def screen(args, master, slave, notes):
     them; --keep-clipped: unchanged, no spans."""
     import os
 
+    from ...estimators.from_log import screen as screen_record
     from ...records.chunks import CsvSource
-    from ...records.saturation import describe, detect, leave_out
+    from ...records.saturation import describe
 
     clips = notes.pop("clips", {}) if isinstance(notes, dict) else {}
     if args.keep_clipped:
@@ -296,18 +297,18 @@ def screen(args, master, slave, notes):
                   "saturated or crash spans (they need the record in memory)", file=sys.stderr)
             return master, slave, []
         master, slave = master.record.load()
-    spans = detect(master, slave, clips=clips.get("slave"), master_clips=clips.get("master"))
+    master, slave, spans = screen_record(master, slave, clips)
     if spans:
         print(f"aligner estimate: {describe(spans)} (the result's extra.left_out; --keep-clipped uses them)",
               file=sys.stderr)
-        master, slave = leave_out(master, slave, spans)
     return master, slave, spans
 
 
 def run(args) -> int:
     from ...estimators.estimate import default_method, estimate, method_function
+    from ...estimators.from_log import add_log_notes
     from ...io.truth import load_truth
-    from ...io.ulog import apply_reference_flags, stretch_sentence
+    from ...io.ulog import stretch_sentence
 
     if args.list_settings is not None:
         return list_settings(args.list_settings)
@@ -346,15 +347,11 @@ def run(args) -> int:
             bar.close()
     if left_out:
         res.extra["left_out"] = [sp.to_dict() for sp in left_out]
+    if args.log is not None:
+        add_log_notes(res, args.log, notes)     # as aligner.estimate_log does
     if args.log is not None and is_dataflash(args.log):
-        from ...io.dataflash import result_notes
-
-        res.extra["dataflash"] = result_notes(notes)
         print(f"aligner estimate: {stretch_sentence(notes['stretch'])}", file=sys.stderr)
-    elif args.log is not None and not is_ulog(args.log):
-        res.extra["rosbag"] = notes
-    elif args.log is not None:
-        apply_reference_flags(res, notes)
+    elif args.log is not None and is_ulog(args.log):
         for key in ("horizontal_reference_note", "position_note"):
             if key in notes["nav"]:
                 print(f"aligner estimate: {notes['nav'][key]}", file=sys.stderr)

@@ -193,6 +193,10 @@ def test_set_names_the_option_as_typed(record, capsys):
     err = _cli_error(["estimate", "--master", str(d / "master.csv"), "--slave", str(d / "slave.csv"),
                       "--method", "differential", "--set", "lowpas_tau_s=1"], capsys)
     assert "--set lowpas_tau_s: no setting of method differential (did you mean 'lowpass_tau_s'?)" in err
+    # a misspelling of a setting the chosen method lacks: the near name and its methods
+    err = _cli_error(["estimate", "--master", str(d / "master.csv"), "--slave", str(d / "slave.csv"),
+                      "--method", "imu", "--set", "backnd=c"], capsys)
+    assert "no setting of method imu (did you mean 'backend', a setting of differential, kalman" in err
     err = _cli_error(["estimate", "--master", str(d / "master.csv"), "--slave", str(d / "slave.csv"),
                       "--method", "differential", "--set", "measurement_rate_hz=20"], capsys)
     assert "--set measurement_rate_hz: no setting of method differential (a setting of kalman)" in err

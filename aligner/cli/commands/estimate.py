@@ -31,7 +31,7 @@ import sys
 from pathlib import Path
 
 from ...core.columns import IMU_SAMPLES, INSTANT
-from ...core.errors import did_you_mean
+from ...core.errors import did_you_mean, near_names
 from ...estimators.estimate import known_methods, method_function
 from ...estimators.registry import format_settings, settings_class
 from ...io.logs import is_dataflash, is_ulog, read_log
@@ -242,8 +242,15 @@ def method_settings(method: str, config, given: dict) -> dict:
         if names is not None and name not in names:
             having = sorted(m for m, n in known.items() if name in n)
             also = f" (a setting of {', '.join(having)})" if having else ""
+            near = did_you_mean(name, names)
+            if not (having or near):      # a misspelling of another method's setting
+                other = {n for m, ns in known.items() if m != method and ns for n in ns}
+                hits = near_names(name, other)
+                if hits:
+                    owners = sorted(m for m, ns in known.items() if ns and hits[0] in ns)
+                    near = f" (did you mean {hits[0]!r}, a setting of {', '.join(owners)}?)"
             raise ValueError(f"--set {name}: no setting of method {method}{also}"
-                             f"{did_you_mean(name, names)}; `aligner estimate --list-settings {method}` lists them")
+                             f"{near}; `aligner estimate --list-settings {method}` lists them")
     settings.update(given)
     return settings
 

@@ -12,8 +12,10 @@ commit it was made at.
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 from benchmarks.harness import made_at, splice
@@ -29,22 +31,45 @@ LOGS = (("ardupilot", "copter_loiter_2imu_ekf2.bin"), ("ardupilot", "plane_1s_2i
         ("ulog", "sample_logging_tagged_and_default_params.ulg"))
 
 
-def run_log(path: Path) -> tuple[int, str, str]:
-    """(exit code, stdout, stderr) of `aligner estimate --log PATH --all-imus` (no progress bar)."""
-    cmd = [sys.executable, "-c", "import sys; from aligner.cli.main import main; sys.exit(main(sys.argv[1:]))",
-           "estimate", "--log", str(path), "--all-imus"]
-    p = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=None)
-    return p.returncode, p.stdout, p.stderr
+def run_log(path: Path) -> tuple[int, str, str, dict | None]:
+    """(exit code, stdout, stderr, the JSON written by --out or None) of
+    `aligner estimate --log PATH --all-imus --out FILE` (no progress bar)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "all.json"
+        cmd = [sys.executable, "-c", "import sys; from aligner.cli.main import main; sys.exit(main(sys.argv[1:]))",
+               "estimate", "--log", str(path), "--all-imus", "--out", str(out)]
+        p = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=None)
+        res = json.loads(out.read_text()) if out.exists() else None
+    return p.returncode, p.stdout, p.stderr, res
 
 
-def log_part(name: str, code: int, out: str, err: str) -> list[str]:
+def left_out_line(res: dict) -> str:
+    """What the run left out as no calibration data (saturated samples, a crash), per IMU
+    it estimated itself (aligner.records.saturation; the log's clip counters where it has them)."""
+    parts = []
+    for row in res["imus"]:
+        e = row["against_nav"]
+        if not e["source"].startswith("aligner"):
+            continue
+        spans = e.get("left_out") or []
+        said = "; ".join(f"{sp['start_s']:.3f}-{sp['end_s']:.3f} s, {sp['samples']} samples, {sp['reason']}"
+                         for sp in spans) or "nothing"
+        parts.append(f"{row['label']}: {said}")
+    return ("left out as no calibration data (saturated samples and the span after a crash, "
+            "from the samples and the log's clip counters): " + ("; ".join(parts) or "no IMU estimated by aligner"))
+
+
+def log_part(name: str, code: int, out: str, err: str, res: dict | None = None) -> list[str]:
     """The page's part for one log: its table and verdicts as printed, or its refusal."""
     lines = [f"### `{name}`", ""]
-    body = [ln for ln in out.splitlines() if ln.strip() and not ln.strip().endswith(name)]
+    body = [ln for ln in out.splitlines() if ln.strip() and not ln.strip().endswith(name)
+            and not ln.startswith("wrote ")]
     if code == 0:
         verdicts = [ln for ln in body if not ln.startswith("|")]
         lines += [ln for ln in body if ln.startswith("|")] + [""]
         lines += [f"- {v}" for v in verdicts]
+        if res is not None:
+            lines.append(f"- {left_out_line(res)}")
     else:
         msg = " ".join(ln.strip() for ln in err.splitlines() if ln.strip() and "warning:" not in ln)
         lines.append(f"Refused (exit code {code}): {msg.replace(str(REPO.parent), '..')}")

@@ -150,6 +150,7 @@ def test_degps_under_radps_refused_when_the_master_turns(tmp_path):
     run_checked("differential", lambda *a, **k: None, sim.master, sim.slave, {})  # the clean one passes
 
 
+@pytest.mark.slow
 def test_windowed_warns_when_the_fit_does_not_fit(loaded):
     """deg/s under _radps in straight flight: no rate variation to see it, but the fit's
     residuals are not white over the record (its consistency check: 14 against a band of
@@ -312,6 +313,7 @@ def test_full_disk_leaves_no_partial_file(rec, capsys):
     assert not Path("/dev/full").is_file()  # written in place, never replaced by a file
 
 
+@pytest.mark.slow
 def test_file_size_limit_while_writing_the_series(rec, tmp_path):
     """EFBIG half-way through the series: exit 2 naming the file, no truncated series
     left behind (the temporary file is removed), and no result JSON either: a run's
@@ -330,6 +332,7 @@ def test_file_size_limit_while_writing_the_series(rec, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_closed_pipe_is_no_error(rec):
     """`aligner estimate ... --json | head`: the JSON on stdout is cut short; no traceback."""
     proc = subprocess.run(f"set -o pipefail; {' '.join(ALIGNER)} estimate --master {rec / 'master.csv'} "

@@ -96,6 +96,7 @@ def s4_consumer():
                     misalignment_rad=mu)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("states", [15, 21])
 def test_c_kalman_agrees_with_python_on_every_epoch_consumer_grade(s4_consumer, states):
     sim = s4_consumer
@@ -116,6 +117,7 @@ def test_c_kalman_agrees_with_python_on_every_epoch_consumer_grade(s4_consumer, 
                                atol=1e-9 * np.abs(py.details.P_final).max())
 
 
+@pytest.mark.slow
 def test_c_kalman_agrees_with_python_paper_experiment():
     """The paper's S1 experiment, paper grade, the default 15-state filter, 20 s."""
     sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=20.0, seed=1)

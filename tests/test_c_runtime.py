@@ -106,6 +106,7 @@ def test_c_agrees_with_python_streaming_on_every_epoch(paper):
         print(f"  {key:15s} {r:.2e}")
 
 
+@pytest.mark.slow
 def test_c_backend_agrees_with_differential_ins_streaming():
     """aligner.estimate(backend="c") against the Python method with ins="streaming"
     (numpy.gradient and the closed-form filter: rounding only), series and sigma."""
@@ -139,6 +140,7 @@ def test_c_sample_meanings_agree_with_python_streaming():
             assert _rel(c["gyro_radps"], py.gyro_radps) <= AGREE, kw
 
 
+@pytest.mark.slow
 def test_non_uniform_steps():
     """Every 7th epoch dropped from an S-turn (steps of 10 and 20 ms, instant samples):
     the general Lagrange weights replace the uniform table; C and Python still agree,

@@ -25,6 +25,7 @@ def test_version(capsys):
     assert capsys.readouterr().out.strip() == f"aligner {aligner.__version__}"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not SAMPLE.exists(), reason="PX4 sample logs not found (../shared absent)")
 def test_ulog_result_has_flags_notes_and_provenance(tmp_path, capsys):
     out = tmp_path / "r.json"

@@ -18,7 +18,17 @@ FAMILIES = family_names()
 
 
 def _functions():
-    return [(f, fn.name) for f in FAMILIES for fn in family(f).functions]
+    """(family, function) of every generated function, read from the generated Python
+    modules' top-level definitions, so that collecting the tests derives nothing (each
+    family's sympy derivation takes seconds; every pytest-xdist worker collects);
+    test_generated_modules_define_exactly_the_familys_functions checks the two lists agree."""
+    import ast
+
+    out = []
+    for f in FAMILIES:
+        tree = ast.parse((ROOT / "generated" / "python" / f"{f}.py").read_text())
+        out += [(f, n.name) for n in tree.body if isinstance(n, ast.FunctionDef) and not n.name.startswith("_")]
+    return out
 
 
 def _fn(fam, name):
@@ -41,6 +51,7 @@ def _py_outputs(fam, fn, values):
     return np.concatenate([o.reshape(len(values[0]), -1) for o in out], axis=1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fam,name", _functions())
 def test_generated_python_equals_sympy_source(fam, name):
     """Generated numpy vs the symbolic expressions evaluated at 30 digits (mpmath), at 200
@@ -62,6 +73,12 @@ def test_generated_python_equals_sympy_source(fam, name):
     rel = np.abs(got - ref) / scale
     assert np.all(np.isfinite(got))
     assert rel.max() < 1e-12, f"{fam}.{name}: worst relative error {rel.max():.2e}"
+
+
+def test_generated_modules_define_exactly_the_familys_functions():
+    """The collected list (_functions, from the generated files) is every function of
+    every symbolic family, in order, and nothing else."""
+    assert _functions() == [(f, fn.name) for f in FAMILIES for fn in family(f).functions]
 
 
 @pytest.fixture(scope="module")

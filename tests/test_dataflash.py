@@ -408,6 +408,7 @@ def test_all_imus_refuses_a_log_of_which_nothing_can_be_estimated(tmp_path, caps
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_estimate_log_is_the_command_lines_answer(tmp_path, capsys):
     """aligner.estimate_log(path) reads, screens and estimates as `aligner estimate --log`
     does: the same biases and sigmas to the last bit, the same notes and left-out spans."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import mpmath
 import numpy as np
+import pytest
 import sympy as sp
 from aligner.generated import earth as gen_earth
 from aligner.generated import error_model as gen_em
@@ -37,6 +38,7 @@ def closed_form_rates() -> sp.Matrix:
     return sp.Matrix([*eps_dot, *dv_dot, dl, dlon, dh])
 
 
+@pytest.mark.slow
 def test_linearisation_equals_closed_forms():
     """F and B from derive/ (linearised, reduced) against the closed forms, in 30-digit
     arithmetic at 100 random states: agreement to 1e-25 relative means the two are the
@@ -120,6 +122,7 @@ def _simulate(b_acc, b_gyro):
     return actual, linear
 
 
+@pytest.mark.slow
 def test_linear_model_predicts_nonlinear_errors_to_second_order():
     """Slave with biases 1e-3 m/s^2 and 1e-5 rad/s against the master over 30 s: the
     linear model's prediction misses the nonlinear errors by a residual that is second

@@ -551,6 +551,7 @@ def test_linear_model_predicts_the_axis_matrices_and_flexure_to_second_order():
         assert 3.6 < e1 / e2 < 4.4, f"{name}: halving the perturbation divided the residual by {e1 / e2:.2f}"
 
 
+@pytest.mark.slow
 def test_slave_rate_and_signs_of_the_new_columns():
     """The symbolic slave rate is w_b - theta x w_b + theta' (+ mu terms); the eps and dv
     columns of M_g, theta' and M_a are those of the biases (C = C_b^n) times w_b, 1, f_b:

@@ -161,6 +161,7 @@ def test_other_scenarios_same_estimator(scenario):
         assert np.all(np.abs(r3) < 0.05) and np.all(np.abs(r60) < 0.01)
 
 
+@pytest.mark.slow
 def test_consumer_grade_acc_fast_gyro_at_the_cramer_rao_bound():
     """Consumer MEMS: 50-80 mg, up to 20 deg/s. Feedback (1 s) keeps the slave INS near
     the master (open loop, such a gyro bias turns it through pi in seconds)."""

@@ -64,6 +64,7 @@ def test_imu_with_small_noise_and_misalignment_sigma_at_the_bound():
     assert r.consistency["consistent"], r.consistency["note"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["windowed", "imu"])
 def test_a_wrong_noise_setting_is_flagged(method):
     sim = simulate("S1", heading_deg=30, grade="consumer", duration_s=20, seed=3)
@@ -77,6 +78,7 @@ def test_a_wrong_noise_setting_is_flagged(method):
     assert aligner.estimate(sim.master, sim.slave, method=method).consistency["consistent"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["differential", "windowed", "imu"])
 def test_an_unmodelled_misalignment_is_flagged(method):
     """Noise estimated, but the model lacks the S-turn's mounting misalignment: the
@@ -119,6 +121,7 @@ def test_cli_warns_on_an_inconsistent_result_and_prints_unobservable_axes(tmp_pa
     assert "not separated by this maneuver" in out and "mu_" in out
 
 
+@pytest.mark.slow
 def test_kalman_on_mems_data_with_default_settings_covers_its_error():
     """The case that used to break: S1, a MEMS slave (VRW 0.1 m/s/sqrt(h), ARW 0.3
     deg/sqrt(h), biases 50-80 mg and 5e-5 to 8e-5 rad/s), no setting given. The filter

@@ -13,6 +13,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
 PKG = Path(__file__).resolve().parent.parent / "aligner"
 
 
@@ -122,6 +124,7 @@ def test_the_intra_package_import_graph_has_no_cycle():
     assert not cycles, f"import cycles: {cycles}"
 
 
+@pytest.mark.slow
 def test_the_checks_see_what_they_must():
     """The scanner itself: a function-level relative import, a private name and a
     two-module cycle are found (guards against a checker that finds nothing)."""

@@ -84,6 +84,7 @@ def _flagged(res, key):
     return {n for n, o in zip(NAMES, ok) if o}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["S3", "S4"])
 def test_full_matrices_within_3_sigma_and_sigma_is_the_bound(scenario):
     """Full symmetric M_a, M_g (consumer sizes, consumer noise): the observable entries
@@ -118,6 +119,7 @@ def test_full_matrices_within_3_sigma_and_sigma_is_the_bound(scenario):
         assert np.all(np.isnan(matrix_to_sym(getattr(res, key))[~flags]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["S1", "S2"])
 def test_s1_s2_flags(scenario):
     """S1 (constant forward acceleration) and S2 (cruise): f and w are constant, so M f
@@ -137,6 +139,7 @@ def test_s1_s2_flags(scenario):
     assert d["axis_matrix_acc"] == [[None] * 3] * 3 and d["sigma_axis_matrix_gyro"] == [[None] * 3] * 3
 
 
+@pytest.mark.slow
 def test_diagonal_only_and_off_diagonal_only():
     """estimate_scale_factor alone: the off-diagonal entries carry zero information and
     are flagged unobservable in the SegmentEstimate and null in the result; the diagonal
@@ -191,6 +194,7 @@ def test_cli_table_rows():
     assert any(line.strip().startswith("M_a off-diag") and "urad" in line for line in lines)
 
 
+@pytest.mark.slow
 def test_observability_report_matches_the_estimate():
     """`aligner observability` with the axis matrices: the bounds and flags of M on S3
     are those of the estimate on a record of the same maneuver and length (the Fisher

@@ -30,6 +30,7 @@ def _z(res, sim, mu=None, lever=None, tau=None):
     return np.concatenate(out)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("samples", ["instant", "mean-prev"])
 def test_noise_free_all_unknowns(samples):
     """Noise-free slave with mu, lever arm and time offset on S3: the regression returns

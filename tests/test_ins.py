@@ -182,6 +182,7 @@ def test_stationary_hour_at_35_7_deg_drifts_less_than_a_metre():
     assert np.ptp(sol.v_ned_mps) < 1e-3
 
 
+@pytest.mark.slow
 def test_sample_meaning_matters_in_the_s_turn():
     """S4 with mean-next samples. Read as mean-next: exact to 1e-11 rad. Read as instant
     (half a step late) or mean-prev (a whole step late): errors as large as the paper's
@@ -224,6 +225,7 @@ def test_non_uniform_steps_keep_fourth_order():
     assert errs[0]["att"] / errs[1]["att"] > 2**3.5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rate_hz", [1, 10, 37, 1000])
 def test_other_rates_work(rate_hz):
     # S1 over 20 s at 1 .. 1000 Hz: the requirement limits hold at every rate (measured

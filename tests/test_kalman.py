@@ -136,6 +136,7 @@ def test_covariance_stays_symmetric_positive_definite_over_two_hours():
     assert growth.max() < 1e-9, growth.max()
 
 
+@pytest.mark.slow
 def test_feedforward_and_feedback_agree_for_small_biases():
     """Paper biases over 30 s keep eps below 3e-4 rad, where the linear model's neglected
     second-order terms are ~eps * b_g ~ 2e-9 rad/s; the two modes then give the same
@@ -149,6 +150,7 @@ def test_feedforward_and_feedback_agree_for_small_biases():
     assert len(fb.details.feedback_at_s) == 29 and len(ff.details.feedback_at_s) == 0
 
 
+@pytest.mark.slow
 def test_euler_attitude_form_agrees_with_the_rotation_vector_form():
     """The Euler-difference measurement (H = M^-1) carries the same information as eps:
     the estimates agree within one sigma, the sigmas within 1 %."""
@@ -269,6 +271,7 @@ def test_cli_estimate_method_kalman(tmp_path, capsys):
     assert set(C.SERIES_SIGMA) <= set(cols) and len(cols[C.TIME]) == 10 * 20 + 1
 
 
+@pytest.mark.slow
 def test_ten_hertz_master_with_a_hundred_hertz_slave():
     """A master at 10 Hz (every tenth epoch of the simulated one, no IMU) is resampled to
     the slave's 100 Hz epochs (aligner.estimators.differential.common_epochs: spline, trimmed by 8
@@ -356,6 +359,7 @@ PAPER_BA = np.array([1e-3, 2e-3, 3e-3])
 PAPER_BG = np.array([1e-6, 5e-6, 8e-6])
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:Gimbal lock detected")   # scipy, for the INS's Euler output at 90 deg
 @pytest.mark.parametrize("kw", [{}, {"ins": "streaming"}, {"backend": "c"}])
 def test_pitch_exactly_ninety_degrees(kw):

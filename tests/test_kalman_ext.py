@@ -77,6 +77,7 @@ def test_axis_matrices_within_three_sigma_on_s3_s4(scenario, seed):
         assert not flags[0, 0] and not flags[1, 1] and not flags[0, 1], flags
 
 
+@pytest.mark.slow
 def test_scale_factor_only_estimates_the_diagonal_and_s2_flags():
     """estimate_scale_factor alone: the off-diagonal entries are not estimated (NaN, sigma
     NaN, unobservable). S2 (straight cruise: f = -g along z, w ~ the Earth rate): M_a xx,

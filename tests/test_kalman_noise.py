@@ -72,6 +72,7 @@ def test_a_white_master_error_is_measured_under_the_slaves_noise_and_a_drift():
     assert K.measurement_sigmas_from_record(rec_nan, np.ones(3), np.ones(3)) == K.MEASUREMENT_NOISE_FALLBACK
 
 
+@pytest.mark.slow
 def test_defaults_measure_the_noise_and_settings_override():
     """A clean simulated record (error-free master): the filter's R comes from the record
     (between its floor and the estimate's 4-sigma scatter about zero: nothing but the

@@ -63,6 +63,7 @@ def test_measurement_schedule_follows_time():
     assert np.array_equal(fb, k[2::3][k[2::3] < len(t) - 1])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("samples", ["instant", "mean-prev"])
 def test_c_agrees_with_python_on_a_jittered_record(samples):
     """The C filter (time schedule, each step's own dt, the lever-arm columns' body rate

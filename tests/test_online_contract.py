@@ -68,6 +68,7 @@ CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["c", "python"])
 @pytest.mark.parametrize("case", list(CASES))
 def test_a_refused_sample_changes_nothing(sim, backend, case):

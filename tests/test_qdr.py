@@ -266,6 +266,7 @@ def test_readme_pitch_statement_is_the_dots_side():
         assert np.corrcoef(ey, nav.rpy_rad[m, 1])[0, 1] < -0.9
 
 
+@pytest.mark.slow
 @needs_data
 def test_relative_calibration_recovers_known_truth_on_real_motion():
     """DOT1's real motion (Horizontal 5, low-passed at 15 Hz), a slave made from it with a

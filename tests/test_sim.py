@@ -134,6 +134,7 @@ def test_scenarios_are_what_formulation_section_6_says():
             assert np.abs(nav.rpy_rad[:, 0]).max() > 2 * DEG   # it does bank
 
 
+@pytest.mark.slow
 def test_segments_do_what_they_say():
     sim = simulate(MIX, heading_deg=10, rate_hz=20, seed=0, **NOISE_OFF)
     traj = sim.trajectory
@@ -231,6 +232,7 @@ def allan_deviation(x, m):
     return np.sqrt(0.5 * np.mean(np.diff(y, axis=0) ** 2, axis=0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("grade", ["paper", "tactical"])
 def test_slave_noise_matches_requested_densities(grade):
     """White noise: per-sample std = N sqrt(rate) and Allan deviation at tau = 1 s = N.

@@ -179,6 +179,7 @@ def _gm2_autocov(tau, sigma, f_hz, zeta):
     return sigma**2 * np.exp(-zeta * w * tau) * (np.cos(wd * tau) + zeta * w / wd * np.sin(wd * tau))
 
 
+@pytest.mark.slow
 def test_flexure_stationary_std_and_frequency():
     """theta's sample autocovariance at lags 0 .. half a period against the closed form,
     within 4.5 standard errors (Bartlett: var R^(tau) ~ (1/T) sum_u [R(u)^2 + R(u+tau)

@@ -165,6 +165,7 @@ def test_time_origin_is_carried_in_memory():
     assert sim.slave.t_s[0] == 0.0 and sim.truth.params["time_origin_s"] == 1.7e9
 
 
+@pytest.mark.slow
 def test_stream_gives_simulates_numbers():
     """Chunks with the ODE in one piece: bit for bit (every stream drawn in order, the
     jitter per seeded block). The ODE in pieces: within a few ulp of the IMU's values

@@ -150,6 +150,7 @@ def test_local_position_to_geodetic_and_stretch_without_resets():
 
 
 # --- the sample logs -------------------------------------------------------------------------
+@pytest.mark.slow
 @needs_logs
 def test_sample_ulg_drop_outs_handled_and_result_written_with_flags(tmp_path):
     rec = read_ulog(SAMPLE)

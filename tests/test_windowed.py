@@ -54,6 +54,7 @@ def _truth(sim, mu=(0, 0, 0)):
     return t
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario,grade,mu", [("S1", "paper", None), ("S3", "paper", None),
                                                ("S3", "tactical", MU_RAD), ("S3", "paper", MU_RAD)])
 def test_nonlinear_increment_model_reproduces_the_slave_ins(scenario, grade, mu):
@@ -174,6 +175,7 @@ def s3_tactical():
     return sim
 
 
+@pytest.mark.slow
 def test_growing_window_ends_at_the_batch_solution(s3_tactical):
     sim = s3_tactical
     g = estimate(sim.master, sim.slave, method="windowed", grade="tactical", window="growing",
@@ -202,6 +204,7 @@ def test_sliding_window_uses_only_its_window(s3_tactical):
     assert np.all(np.abs(z) < 4.5), z
 
 
+@pytest.mark.slow
 def test_sliding_window_tracks_a_bias_that_changes():
     """A random-walk bias: the sliding window's estimate at the end is of the recent
     bias, the growing window's of the record's mean."""
@@ -227,6 +230,7 @@ def test_result_json_with_unobservable_axes_is_null():
     assert back.observable == res.observable
 
 
+@pytest.mark.slow
 def test_noise_is_estimated_from_the_record_when_not_given():
     """Without a grade or densities the noise comes from the record's step residuals.
     300 blocks: the relative std of a density estimate is ~ 1/sqrt(2 * 300) = 4 %;
@@ -314,6 +318,7 @@ def fine_noisy():
     return simulate("S3", grade="tactical", seed=21, duration_s=20.0, rate_hz=FINE_HZ, imu_samples="mean-prev")
 
 
+@pytest.mark.slow
 def test_jittered_noise_free_record_is_fitted_to_the_truth():
     """+-10 % jitter, noise-free slave, mu estimated: every step uses its own dt (the
     increments, the whitening, the conversions and the master's derivatives on the real
@@ -337,6 +342,7 @@ def test_jittered_noise_free_record_is_fitted_to_the_truth():
     assert np.max(np.abs(z)) < 0.01, z
 
 
+@pytest.mark.slow
 def test_jittered_record_estimate_and_sigma(fine_noisy):
     """The same noisy 1-kHz record picked with and without +-10 % jitter over the same
     span: the bound of the biases alone is N / sqrt(T) either way (each step's
@@ -372,6 +378,7 @@ def test_jittered_record_estimate_and_sigma(fine_noisy):
     assert np.mean(est.settings["arw_rad_rts"]) / p["arw_rad_rts"] == pytest.approx(1.0, abs=0.2)
 
 
+@pytest.mark.slow
 def test_bridged_dropouts_weigh_less(fine_noisy):
     """Twenty single drop-outs bridged as aligner.records.gaps does for mean-prev samples (the
     missing interval mean interpolated from its neighbours, flagged in ImuData.bridged):

@@ -78,6 +78,7 @@ def test_the_records_carry_the_matrices_asked_for():
     np.testing.assert_array_equal(matrix_to_sym(sim.truth.params["axis_matrix_gyro"]), M_G6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["S3", "S4"])
 def test_axis_matrices_within_3_sigma_and_sigma_is_the_bound(scenario):
     """S3 (wing rock) and S4 (S-turn) with M_a, M_g of a consumer IMU: every entry the
@@ -127,6 +128,7 @@ def test_wing_rock_flags_follow_the_rotation_axis():
     assert np.isnan(res.axis_matrix_gyro[2, 2]) and np.isfinite(res.axis_matrix_gyro[0, 0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["S1", "S2"])
 def test_steady_signals_leave_the_matrices_unobservable(scenario):
     """S1 (constant forward acceleration) and S2 (level cruise): f and w are constant, so M f
@@ -151,6 +153,7 @@ def test_steady_signals_leave_the_matrices_unobservable(scenario):
     assert np.isnan(res.axis_matrix_acc[2, 2])
 
 
+@pytest.mark.slow
 def test_scale_factor_only_segment_has_zero_information_off_the_diagonal():
     """estimate_scale_factor alone: the segment estimate carries all six entries of each
     matrix, the off-diagonal ones with zero information (rows and columns) and flagged
@@ -176,6 +179,7 @@ def test_axis_matrices_off_change_nothing():
     assert a.axis_matrix_acc is None and "flexure" not in a.extra
 
 
+@pytest.mark.slow
 def test_flexure_sigma_matches_the_analytic_long_run_variance():
     """flexure=gauss-markov on level cruise (S2, f ~ (0, 0, -g), no maneuver): the
     flexure's share of the bias variance has closed forms (module docstring, Flexure):
@@ -200,6 +204,7 @@ def test_flexure_sigma_matches_the_analytic_long_run_variance():
     assert res.extra["flexure"]["model"] == "gauss-markov"
 
 
+@pytest.mark.slow
 def test_flexure_loads_predict_the_error_the_flexure_causes():
     """A flexing S3 slave with (almost) no sensor noise: the estimate's error is the
     flexure's alone, and flexure_loads' first-order map from the angle theta_j (the drawn
@@ -248,6 +253,7 @@ def test_flexure_correlation_regimes():
     np.testing.assert_allclose(c, b, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_flexure_per_axis_settings_equal_the_scalar():
     """flexure_* given as 3 equal numbers per axis give the scalar's sigmas, to rounding."""
     sim = _flexing("S2", seed=9, duration_s=20.0)

@@ -32,6 +32,7 @@ def test_consumer_grade_runs_and_is_within_its_sigma(consumer):
     assert np.all(np.abs(err) < 4 * sig), err / sig
 
 
+@pytest.mark.slow
 def test_series_is_causal(consumer):
     """The series rows up to the first span are those of an open-loop solve on that span
     alone: no later data reaches them (bit for bit: the same computation)."""
@@ -47,6 +48,7 @@ def test_series_is_causal(consumer):
     assert np.all(np.diff(r.series[C.TIME]) > 0)
 
 
+@pytest.mark.slow
 def test_bootstrap_changes_nothing_where_open_loop_works():
     """Paper grade: the corrections subtract exactly from the samples and the model has no
     small-angle truncation, so bootstrapped and open-loop estimates agree to a small

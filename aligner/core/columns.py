@@ -78,8 +78,12 @@ RESULT_SEGMENTS = "segments"
 RESULT_SAMPLES_BRIDGED = "samples_bridged"
 RESULT_GAPS = "gaps"
 RESULT_GAP_COUNTS = "gap_counts"
+#: the glitches left out (aligner.records.glitches) and the samples they hold
+RESULT_GLITCHES = "glitches"
+RESULT_GLITCH_COUNT = "glitch_count"
 #: the keys a result holds about the whole record, not one segment's estimate
-RESULT_RECORD_KEYS = (RESULT_SEGMENTS, RESULT_SAMPLES_BRIDGED, RESULT_GAPS, RESULT_GAP_COUNTS)
+RESULT_RECORD_KEYS = (RESULT_SEGMENTS, RESULT_SAMPLES_BRIDGED, RESULT_GAPS, RESULT_GAP_COUNTS, RESULT_GLITCHES,
+                      RESULT_GLITCH_COUNT)
 
 #: keys of the result's `observable` dict: per-axis booleans for each unknown.
 OBSERVABLE_BIAS_ACC = "bias_acc"

@@ -289,6 +289,16 @@ class RecordSettings(Settings):
     gravity: Gravity = choice_setting(
         "wgs84", "gravity model of the slave INS, to match the master's: WGS-84 Somigliana with the "
         "second-order height term, Somigliana with a linear free-air term, or J2 normal gravity", Gravity)
+    glitch_detection: bool = setting(
+        True, "find single samples or short bursts (up to 3) that disagree with their neighbours and with the "
+        "other sensor, leave them out (bridged as drop-outs) and list them under the result's glitches "
+        "(aligner.records.glitches; docs/formats.md)", check=flag)
+    glitch_false_alarm: float = setting(
+        1e-3, "probability that a clean segment gets one glitch flagged (the threshold in sigma follows from it "
+        "and the number of samples)", check=number(1e-12, 0.5, lo_open=False))
+    glitch_max_fraction: float = setting(
+        1e-3, "largest fraction of a stream's samples that may be glitched (at least 3 samples); a segment with "
+        "more is refused", check=number(0.0, 1.0))
 
 
 # ------------------------------------------------------------------------- flexure

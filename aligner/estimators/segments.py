@@ -38,6 +38,7 @@ from ..core.errors import InputError
 from ..diagnostics.consistency import check
 from ..records.chunks import CsvSource, master_window, piece_edges
 from ..records.gaps import DROPOUT_STEPS, Gap, condition
+from ..records.glitches import screen
 from ..results.result import EstimateResult, build_result
 
 #: unknown name -> number of components, in the order of the unknown vector
@@ -344,6 +345,7 @@ class _Run:
         self.entries: list[dict] = []
         self.gaps: dict = {}
         self.bridging: list[str] = []
+        self.glitches: list = []
         self.errors: list[InputError] = []
         self.series = _Series(settings.series_step_s)
         self.epochs = 0
@@ -374,7 +376,17 @@ class _Run:
             self.gaps.setdefault((g.stream, g.start_s), g)   # a master gap in two windows' margins: once
         if cond.bridging not in self.bridging and any(g.action == "bridged" for g in cond.gaps):
             self.bridging.append(cond.bridging)
-        pieces = [p for m, s in cond.segments for p in cut(m, s, self.settings.segment_s)]
+        segments = cond.segments
+        if getattr(self.settings, "glitch_detection", False):
+            # glitches left out once here, before any method: every method and backend
+            # sees the same record (aligner.records.glitches)
+            segments = []
+            for m, s in cond.segments:
+                found = screen(m, s, false_alarm=self.settings.glitch_false_alarm,
+                               max_fraction=self.settings.glitch_max_fraction)
+                self.glitches += found.glitches
+                segments.append((found.master, found.slave))
+        pieces = [p for m, s in segments for p in cut(m, s, self.settings.segment_s)]
         for k, (m, s) in enumerate(pieces):
             self.piece(m, s)
             if self.progress is not None:
@@ -434,6 +446,7 @@ class _Run:
         res.segments = [dict(e) for e in self.entries]
         res.gaps = [g.to_dict() for g in gaps]
         res.samples_bridged = bridged
+        res.glitches = [g.to_dict() for g in sorted(self.glitches, key=lambda g: (g.start_s, g.stream))]
         res.check()
         return res
 

@@ -85,6 +85,27 @@ def record_line(res) -> str:
     return f"  record: {len(segments)} segment(s), {len(used)} used{span}; {describe_counts(gap_counts(gaps))}"
 
 
+#: glitches listed one per line in the table, the rest counted
+GLITCH_LINES = 10
+
+
+def glitch_lines(res) -> list[str]:
+    """The glitches left out (aligner.records.glitches, the result's glitches): one line with
+    their count, then one per burst (stream, quantity, time, samples, peak in sigma), at
+    most GLITCH_LINES; [] when there is none."""
+    glitches = list(getattr(res, "glitches", None) or [])
+    if not glitches:
+        return []
+    n = sum(int(g["samples"]) for g in glitches)
+    rows = [f"  glitches left out: {len(glitches)} burst(s), {n} sample(s) (bridged; the result's glitches)"]
+    for g in glitches[:GLITCH_LINES]:
+        rows.append(f"    {g['stream']:10s} {g['quantity']:8s} at {g['start_s']:.3f} s, {g['samples']} sample(s), "
+                    f"{g['peak_sigma']:.3g} sigma")
+    if len(glitches) > GLITCH_LINES:
+        rows.append(f"    ... and {len(glitches) - GLITCH_LINES} more")
+    return rows
+
+
 def format_result(res, truth: dict | None = None) -> str:
     """A few lines per unknown: estimate, sigma (and truth, error % with a truth dict as
     truth.json holds it); 'unobservable' on the axes the maneuver did not determine,
@@ -115,6 +136,7 @@ def format_result(res, truth: dict | None = None) -> str:
     line = record_line(res)
     if line:
         rows.append(line)
+    rows += glitch_lines(res)
     c = res.consistency or {}
     if c:
         rows.append(f"  consistency: {'consistent' if c.get('consistent') else 'NOT consistent'} "

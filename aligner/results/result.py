@@ -87,6 +87,10 @@ class EstimateResult:
         segments is not empty (every method's result; not a calibration's), with
         "gap_counts" (aligner.records.gaps.gap_counts of the gaps: per stream, drop-outs bridged,
         samples bridged, gaps split; recomputed from gaps when read).
+    glitches: the glitches left out (aligner.records.glitches.Glitch dicts: stream,
+        quantity, start_s, samples, peak_sigma), in time order. Written under "glitches"
+        with "glitch_count" (the samples left out; recomputed when read) when segments is
+        not empty.
     details: the method's full output for the Python API (e.g. every epoch of the
         differential method's DifferentialOutput); never written to JSON.
     """
@@ -115,6 +119,7 @@ class EstimateResult:
     segments: list = field(default_factory=list)
     samples_bridged: int = 0
     gaps: list = field(default_factory=list)
+    glitches: list = field(default_factory=list)
     details: object = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -140,6 +145,7 @@ class EstimateResult:
         self.segments = [dict(e) for e in (self.segments or [])]
         self.samples_bridged = int(self.samples_bridged or 0)
         self.gaps = [dict(g) for g in (self.gaps or [])]
+        self.glitches = [dict(g) for g in (self.glitches or [])]
         self.check()
 
     def _present(self) -> list[tuple[str, str, str, int | tuple[int, int]]]:
@@ -192,6 +198,8 @@ class EstimateResult:
             from ..records.gaps import gap_counts
 
             out[C.RESULT_GAP_COUNTS] = gap_counts(self.gaps)
+            out[C.RESULT_GLITCHES] = _jsonable(self.glitches, C.RESULT_GLITCHES)
+            out[C.RESULT_GLITCH_COUNT] = int(sum(int(g.get("samples", 0)) for g in self.glitches))
         if self.provenance:
             out[C.RESULT_PROVENANCE] = _jsonable(self.provenance, C.RESULT_PROVENANCE)
         if include_series:
@@ -237,7 +245,7 @@ class EstimateResult:
                    provenance=d.get(C.RESULT_PROVENANCE, {}),
                    consistency=d.get(C.RESULT_CONSISTENCY, {}), series=series,
                    segments=d.get(C.RESULT_SEGMENTS, []), samples_bridged=d.get(C.RESULT_SAMPLES_BRIDGED, 0),
-                   gaps=d.get(C.RESULT_GAPS, []), **kwargs)
+                   gaps=d.get(C.RESULT_GAPS, []), glitches=d.get(C.RESULT_GLITCHES, []), **kwargs)
 
     @classmethod
     def from_json(cls, text: str) -> "EstimateResult":

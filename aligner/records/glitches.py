@@ -1,0 +1,367 @@
+"""Glitches inside the physical range: single samples (or short bursts) that disagree with
+their neighbours and with the other sensor, found by a robust residual test, left out
+(bridged as a drop-out is) and listed.
+
+:func:`screen` (called by aligner.estimators.segments.estimate on every gap-free segment
+aligner.records.gaps.condition gives, before any method runs: every method and backend
+sees the same cleaned record) tests three streams, in this order:
+
+1. the master's navigation solution against its own IMU (or, without one, against its
+   own rates): per step j = [t_j, t_j+1], the attitude rate rotvec(C_j^T C_j+1) / dt_j
+   (body axes) minus the master gyro's mean over the step, and the velocity rate
+   (v_j+1 - v_j) / dt_j (NED) minus C_mid f_b + g (the master accelerometer rotated to
+   NED, plus normal gravity g = (0, 0, G0)); without a master IMU, the two rates
+   themselves. An attitude or velocity glitch at epochs a+1..b gives two outlying steps,
+   a and b (the jump in and the jump out); a cluster of outlying steps at most
+   MAX_BURST_SAMPLES apart marks the epochs between its first and last step. A lone
+   outlying step is a jump the solution keeps (a reset), not a glitch: left alone.
+2. the master IMU (when present) against the master navigation, now cleaned: its
+   samples minus the navigation's rates (1.) interpolated to its epochs.
+3. the slave IMU against the master: its samples minus the master IMU interpolated to
+   the slave's epochs, or, without a master IMU, minus the navigation's body rate and
+   specific force C^T (dv/dt - g) interpolated to the slave's epochs.
+
+The statistic. d: the difference (N, 3) above, per quantity (gyro, accelerometer;
+attitude rate, velocity rate); the motion common to both sensors cancels in it, biases,
+scale factors, misalignment and lever-arm effects leave a smooth part. The residual
+e = d - median_9(d), the running median over MEDIAN_HALF_WINDOW = 4 samples each side
+(mirrored at the ends), removes the smooth part (exactly where d is monotone over the
+window) and is not moved by up to 4 outlying samples in the window: bursts up to
+MAX_BURST_SAMPLES = 3 are found whole. Its scale per axis is the median absolute
+deviation, sigma = 1.4826 MAD(e) (the standard deviation for Gaussian noise; a few
+outliers do not move it), never below FLOORS[quantity] (a noise-free or quantised record
+would give MAD = 0). A sample is an outlier when |e| > z sigma on any axis, z the two-
+sided Gaussian quantile that makes the probability of one false alarm anywhere in the
+segment `false_alarm` (Bonferroni over its n tests: P(|N(0,1)| > z) = false_alarm / n,
+n = samples x 3 axes x 2 quantities summed over the streams): z = 5.5 for 10-s records at
+100 Hz with false_alarm = 1e-3, 6.3 for an hour.
+
+Left out. A glitched IMU sample (slave or master) is replaced as a bridged drop-out
+sample is (aligner.records.gaps.bridge_means: linear interpolation between the two
+measured samples around the burst, flagged in ImuData.bridged, so every method weighs it
+with aligner.records.gaps.BRIDGED_VARIANCE_FACTOR, bridged_step_variance). A glitched
+navigation epoch gets its attitude (slerp) or velocity (linear) interpolated from the
+epochs around the burst; its position is kept.
+
+Listed. Each burst is a :class:`Glitch` (stream, quantity, start_s, samples, peak_sigma:
+the largest |e| / sigma in it). A segment with more than max_fraction of any stream's
+samples glitched is refused (InputError with the count and the remedy): a record that
+disagrees that often is not spiky but mis-modelled (a wrong axis map, a time offset, a
+vibration the master does not see), and bridging would hide it.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import median_filter
+from scipy.stats import norm
+
+from ..core import columns as C
+from ..core.data import ImuData, MasterData
+from ..core.errors import InputError
+from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm
+from ..core.units import G0_MPS2
+
+#: the longest burst (consecutive samples) the test is built to find whole
+MAX_BURST_SAMPLES = 3
+#: half width of the running median: 2 x 4 + 1 = 9 samples, unmoved by 4 outliers
+MEDIAN_HALF_WINDOW = 4
+#: sigma = MAD_TO_SIGMA x the median absolute deviation, for Gaussian noise
+MAD_TO_SIGMA = 1.4826
+#: least sigma per quantity (a noise-free or quantised record has MAD = 0): below the
+#: per-sample noise of the paper grade (1e-7 rad/s, 1e-4 m/s^2, aligner.core.grades), so
+#: they never blunt the test on a real sensor; a glitch below z x floor moves a bias by
+#: less than its size / N over N samples
+FLOORS = {"gyro": 1e-8, "acc": 1e-6, "attitude": 1e-8, "velocity": 1e-6}
+#: the floor of the tests between the master's navigation and an IMU, relative to the
+#: reference's size: rates from differenced attitude and velocity differ from an IMU's
+#: instant samples by O(h^2) terms of the motion (a noise-free simulated master gives MAD
+#: = 0 and |e| up to 2e-4 of the rate at a manoeuvre's start, S3 at 100 Hz)
+RELATIVE_FLOOR = 1e-3
+#: default probability of a false alarm anywhere in a clean segment
+FALSE_ALARM = 1e-3
+#: default largest fraction of a stream's samples that may be glitched
+MAX_FRACTION = 1e-3
+#: streams and the quantities of each
+QUANTITIES = {"master_nav": ("attitude", "velocity"), "master_imu": ("gyro", "acc"), "slave": ("gyro", "acc")}
+
+
+@dataclass
+class Glitch:
+    """One burst of glitched samples left out.
+
+    stream: "slave", "master_imu" or "master_nav". quantity: "gyro" | "acc" (IMU) or
+    "attitude" | "velocity" (navigation). start_s: time of its first sample (the record's
+    time origin), s. samples: how many consecutive samples (epochs). peak_sigma: the largest
+    |residual| / sigma in it (module docstring).
+    """
+
+    stream: str
+    quantity: str
+    start_s: float
+    samples: int
+    peak_sigma: float
+
+    def to_dict(self) -> dict:
+        return {"stream": self.stream, "quantity": self.quantity, "start_s": float(self.start_s),
+                "samples": int(self.samples), "peak_sigma": float(self.peak_sigma)}
+
+
+def threshold_sigma(n_tests: int, false_alarm: float) -> float:
+    """z with P(|N(0,1)| > z) = false_alarm / n_tests: the threshold in sigma that gives a
+    probability false_alarm of one false alarm among n_tests Gaussian residuals
+    (Bonferroni: an upper bound whatever their correlation)."""
+    return float(norm.isf(0.5 * false_alarm / max(int(n_tests), 1)))
+
+
+def residual(d: np.ndarray) -> np.ndarray:
+    """(N, 3) d minus its running median over 2 MEDIAN_HALF_WINDOW + 1 samples (mirrored at
+    the ends)."""
+    d = np.asarray(d, dtype=float)
+    if len(d) < 2 * MEDIAN_HALF_WINDOW + 1:
+        return np.zeros_like(d)
+    return d - median_filter(d, size=(2 * MEDIAN_HALF_WINDOW + 1, 1), mode="mirror")
+
+
+def scores(d: np.ndarray, floor: float) -> np.ndarray:
+    """(N,) the largest |e| / sigma over the three axes (module docstring); 0 on the first
+    and last MEDIAN_HALF_WINDOW samples (their median window is mirrored and the step rates
+    extrapolated there: not tested)."""
+    e = residual(d)
+    if len(e) == 0:
+        return np.zeros(0)
+    sigma = np.maximum(MAD_TO_SIGMA * np.median(np.abs(e), axis=0), floor)
+    out = np.max(np.abs(e) / sigma, axis=1)
+    out[:MEDIAN_HALF_WINDOW] = 0.0
+    out[len(out) - MEDIAN_HALF_WINDOW:] = 0.0
+    return out
+
+
+def master_floor(quantity: str, ref) -> float:
+    """The floor of a test between the master's navigation and its IMU (or the slave and
+    the navigation): FLOORS[quantity] or RELATIVE_FLOOR x the median norm of the reference
+    `ref` (N, 3), whichever is larger."""
+    ref = np.asarray(ref, dtype=float)
+    scale = float(np.median(np.linalg.norm(ref, axis=1))) if ref.ndim == 2 and len(ref) else 0.0
+    return max(FLOORS[quantity], RELATIVE_FLOOR * scale)
+
+
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[(first, last)] of the runs of True in mask, inclusive."""
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def clusters(steps: np.ndarray, span: int) -> list[tuple[int, int]]:
+    """[(a, b)] of flagged step indices (sorted) grouped while at most `span` apart, a < b
+    only (a lone step is left out)."""
+    out: list[tuple[int, int]] = []
+    if steps.size == 0:
+        return out
+    a = b = int(steps[0])
+    for s in steps[1:]:
+        if s - b <= span:
+            b = int(s)
+            continue
+        if b > a:
+            out.append((a, b))
+        a = b = int(s)
+    if b > a:
+        out.append((a, b))
+    return out
+
+
+# --- the master's rates ------------------------------------------------------------------
+def nav_rates(master: MasterData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The navigation's step rates: (t_mid (M-1,) s, attitude rate (M-1, 3) rad/s body axes,
+    velocity rate (M-1, 3) m/s^2 NED, C_mid (M-1, 3, 3) the body-to-NED DCM mid-step)."""
+    nav = master.nav
+    t = np.asarray(nav.t_s, dtype=float)
+    dt = np.diff(t)
+    c = dcm_from_euler(np.asarray(nav.rpy_rad, dtype=float))
+    phi = rotvec_from_dcm(np.einsum("kji,kjl->kil", c[:-1], c[1:]))
+    c_mid = np.einsum("kij,kjl->kil", c[:-1], dcm_from_rotvec(0.5 * phi))
+    v = np.asarray(nav.v_ned_mps, dtype=float)
+    return 0.5 * (t[:-1] + t[1:]), phi / dt[:, None], np.diff(v, axis=0) / dt[:, None], c_mid
+
+
+def interp3(t_to, t_from, x) -> np.ndarray:
+    """(N, 3) x (M, 3) interpolated linearly from t_from to t_to, extrapolated linearly from
+    the two end samples beyond them (the step rates sit mid-step: half a step short of
+    the record's ends)."""
+    t_to, t_from, x = np.asarray(t_to, float), np.asarray(t_from, float), np.asarray(x, float)
+    out = np.column_stack([np.interp(t_to, t_from, x[:, i]) for i in range(3)])
+    if len(t_from) >= 2:
+        for sel, i, j in ((t_to < t_from[0], 0, 1), (t_to > t_from[-1], -2, -1)):
+            if sel.any():
+                slope = (x[j] - x[i]) / (t_from[j] - t_from[i])
+                out[sel] = x[i] + (t_to[sel] - t_from[i])[:, None] * slope
+    return out
+
+
+def centres(imu: ImuData) -> np.ndarray:
+    """(N,) the time each sample stands for, s: its epoch for instant samples, the centre of
+    its interval for interval means (mean-prev: the step before, mean-next: the step after)."""
+    t = np.asarray(imu.t_s, dtype=float)
+    if imu.samples == C.INSTANT or len(t) < 2:
+        return t
+    dt = np.diff(t)
+    if imu.samples == C.MEAN_PREV:
+        return t - 0.5 * np.r_[dt[0], dt]
+    return t + 0.5 * np.r_[dt, dt[-1]]
+
+
+def _gravity():
+    return np.array([0.0, 0.0, G0_MPS2])
+
+
+# --- the test ------------------------------------------------------------------------------
+@dataclass
+class Screened:
+    """screen()'s result: master and slave with their glitches left out, glitches (list
+    of Glitch, in time order)."""
+
+    master: MasterData
+    slave: ImuData
+    glitches: list
+
+
+def _imu_events(stream: str, imu: ImuData, d_gyro, d_acc, z: float, floors: dict) -> tuple[np.ndarray, list]:
+    t = np.asarray(imu.t_s, dtype=float)
+    events = []
+    bad = np.zeros(len(t), bool)
+    for quantity, d in (("gyro", d_gyro), ("acc", d_acc)):
+        s = scores(d, floors[quantity])
+        for a, b in runs(s > z):
+            events.append(Glitch(stream, quantity, float(t[a]), b - a + 1, float(np.max(s[a:b + 1]))))
+            bad[a:b + 1] = True
+    return bad, events
+
+
+def _bridge_imu(imu: ImuData, bad: np.ndarray) -> ImuData:
+    """The samples flagged bad interpolated linearly from the measured samples around each
+    run (held at the record's ends) and flagged bridged."""
+    if not bad.any():
+        return imu
+    t = np.asarray(imu.t_s, dtype=float)
+    good = ~bad
+    f = np.array(imu.f_b_mps2, dtype=float)
+    w = np.array(imu.w_ib_b_radps, dtype=float)
+    f[bad] = interp3(t[bad], t[good], f[good])
+    w[bad] = interp3(t[bad], t[good], w[good])
+    flags = np.zeros(len(t), bool) if imu.bridged is None else np.array(imu.bridged, dtype=bool)
+    return dataclasses.replace(imu, f_b_mps2=f, w_ib_b_radps=w, bridged=flags | bad)
+
+
+def _bridge_nav(master: MasterData, epochs: dict) -> MasterData:
+    """The navigation epochs of each quantity ({quantity: [(first, last)]}) interpolated
+    from the epochs just outside: attitude by slerp, velocity linearly."""
+    if not any(epochs.values()):
+        return master
+    nav = master.nav
+    t = np.asarray(nav.t_s, dtype=float)
+    rpy = np.array(nav.rpy_rad, dtype=float)
+    v = np.array(nav.v_ned_mps, dtype=float)
+    for a, b in epochs.get("velocity", []):
+        lo, hi = max(a - 1, 0), min(b + 1, len(t) - 1)
+        w = (t[a:b + 1] - t[lo]) / (t[hi] - t[lo])
+        v[a:b + 1] = (1 - w)[:, None] * v[lo] + w[:, None] * v[hi]
+    for a, b in epochs.get("attitude", []):
+        lo, hi = max(a - 1, 0), min(b + 1, len(t) - 1)
+        w = (t[a:b + 1] - t[lo]) / (t[hi] - t[lo])
+        c_lo, c_hi = dcm_from_euler(rpy[lo]), dcm_from_euler(rpy[hi])
+        phi = rotvec_from_dcm(c_lo.T @ c_hi)
+        rpy[a:b + 1] = euler_from_dcm(c_lo[None] @ dcm_from_rotvec(w[:, None] * phi[None]))
+    return dataclasses.replace(master, nav=dataclasses.replace(nav, rpy_rad=rpy, v_ned_mps=v))
+
+
+def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALARM,
+           max_fraction: float = MAX_FRACTION) -> Screened:
+    """The segment (master and slave gap-free, on one time origin: aligner.records.gaps.
+    condition) with its glitches found, left out and listed (module docstring).
+    false_alarm: probability of one false alarm in a clean segment; max_fraction: the
+    largest fraction of a stream's samples that may be glitched, InputError beyond it."""
+    n_nav = len(master.nav.t_s)
+    n_imu = 0 if master.imu is None else len(master.imu.t_s)
+    n_tests = 6 * (n_nav + n_imu + len(slave.t_s))
+    z = threshold_sigma(n_tests, false_alarm)
+    glitches: list[Glitch] = []
+    tn = np.asarray(master.nav.t_s, dtype=float)
+
+    # 1. the navigation against its own IMU (or its own rates)
+    if n_nav > 2 * MEDIAN_HALF_WINDOW + 2:
+        t_mid, w_att, a_vel, c_mid = nav_rates(master)
+        if master.imu is not None:
+            ti = centres(master.imu)
+            wi, fi = np.asarray(master.imu.w_ib_b_radps, float), np.asarray(master.imu.f_b_mps2, float)
+            w_ref = interp3(t_mid, ti, wi)
+            a_ref = np.einsum("kij,kj->ki", c_mid, interp3(t_mid, ti, fi)) + _gravity()
+        else:
+            w_ref, a_ref = 0.0, 0.0
+        epochs: dict = {}
+        for quantity, d, ref in (("attitude", w_att - w_ref, w_att), ("velocity", a_vel - a_ref, a_vel)):
+            s = scores(d, master_floor(quantity, ref))
+            for a, b in clusters(np.flatnonzero(s > z), MAX_BURST_SAMPLES):
+                epochs.setdefault(quantity, []).append((a + 1, b))
+                glitches.append(Glitch("master_nav", quantity, float(tn[a + 1]), b - a,
+                                       float(np.max(s[a:b + 1]))))
+        master = _bridge_nav(master, epochs)
+        t_mid, w_att, a_vel, c_mid = nav_rates(master)
+        f_nav = np.einsum("kji,kj->ki", c_mid, a_vel - _gravity())      # C^T (dv/dt - g), body axes
+    else:
+        t_mid = None
+
+    # 2. the master IMU against the navigation
+    if master.imu is not None and t_mid is not None and n_imu > 2 * MEDIAN_HALF_WINDOW + 1:
+        imu = master.imu
+        ti = centres(imu)
+        floors = {"gyro": master_floor("gyro", w_att), "acc": master_floor("acc", f_nav)}
+        bad, events = _imu_events("master_imu", imu,
+                                  np.asarray(imu.w_ib_b_radps, float) - interp3(ti, t_mid, w_att),
+                                  np.asarray(imu.f_b_mps2, float) - interp3(ti, t_mid, f_nav), z, floors)
+        glitches += events
+        master = dataclasses.replace(master, imu=_bridge_imu(imu, bad))
+
+    # 3. the slave against the master
+    ts = centres(slave)
+    if len(ts) > 2 * MEDIAN_HALF_WINDOW + 1 and (master.imu is not None or t_mid is not None):
+        if master.imu is not None:
+            ti = centres(master.imu)
+            w_ref = interp3(ts, ti, np.asarray(master.imu.w_ib_b_radps, float))
+            f_ref = interp3(ts, ti, np.asarray(master.imu.f_b_mps2, float))
+            floors = FLOORS
+        else:
+            w_ref, f_ref = interp3(ts, t_mid, w_att), interp3(ts, t_mid, f_nav)
+            floors = {"gyro": master_floor("gyro", w_ref), "acc": master_floor("acc", f_ref)}
+        bad, events = _imu_events("slave", slave, np.asarray(slave.w_ib_b_radps, float) - w_ref,
+                                  np.asarray(slave.f_b_mps2, float) - f_ref, z, floors)
+        glitches += events
+        slave = _bridge_imu(slave, bad)
+
+    glitches.sort(key=lambda g: (g.start_s, g.stream, g.quantity))
+    _refuse_too_many(glitches, master, slave, max_fraction, false_alarm)
+    return Screened(master, slave, glitches)
+
+
+def _refuse_too_many(glitches, master: MasterData, slave: ImuData, max_fraction: float,
+                     false_alarm: float) -> None:
+    sizes = {"slave": len(slave.t_s), "master_nav": len(master.nav.t_s),
+             "master_imu": 0 if master.imu is None else len(master.imu.t_s)}
+    for stream, n in sizes.items():
+        mine = [g for g in glitches if g.stream == stream]
+        count = sum(g.samples for g in mine)
+        if n and count > max(max_fraction * n, MAX_BURST_SAMPLES):
+            data = slave if stream == "slave" else master
+            t = np.asarray(slave.t_s if stream == "slave" else master.nav.t_s, dtype=float)
+            raise InputError.about(
+                data, C.TIME, None,
+                f"{count} glitched sample(s) in {len(mine)} burst(s) in the {stream.replace('_', ' ')} stream "
+                f"between {t[0]:.3f} and {t[-1]:.3f} s ({count / n:.2%} of its {n} samples; at most "
+                f"glitch_max_fraction = {max_fraction:g} may be left out; first at {mine[0].start_s:.3f} s, "
+                f"{mine[0].quantity}): the record disagrees with the other sensor too often for spikes. Check the "
+                "axis map and the time stamps of both files (a wrong axis, a time offset), or a vibration the "
+                "master does not see; to go on anyway, raise glitch_max_fraction or turn detection off "
+                "(--set glitch_detection=false)")

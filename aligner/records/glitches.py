@@ -80,6 +80,8 @@ FLOORS = {"gyro": 1e-8, "acc": 1e-6, "attitude": 1e-8, "velocity": 1e-6}
 #: instant samples by O(h^2) terms of the motion (a noise-free simulated master gives MAD
 #: = 0 and |e| up to 2e-4 of the rate at a manoeuvre's start, S3 at 100 Hz)
 RELATIVE_FLOOR = 1e-3
+#: a segment is never refused for fewer glitched samples than this
+MIN_REFUSED = 10
 #: default probability of a false alarm anywhere in a clean segment
 FALSE_ALARM = 1e-3
 #: default largest fraction of a stream's samples that may be glitched
@@ -241,17 +243,21 @@ def _imu_events(stream: str, imu: ImuData, d_gyro, d_acc, z: float, floors: dict
     return bad, events
 
 
-def _bridge_imu(imu: ImuData, bad: np.ndarray) -> ImuData:
-    """The samples flagged bad interpolated linearly from the measured samples around each
-    run (held at the record's ends) and flagged bridged."""
+def _bridge_imu(imu: ImuData, bad: np.ndarray, f_ref, w_ref) -> ImuData:
+    """The samples flagged bad replaced by the reference (the other sensor on their epochs)
+    plus the difference to it interpolated linearly from the measured samples around each
+    run, and flagged bridged: the motion comes from the other sensor, the interpolation
+    carries only the smooth difference (biases, misalignment), so a sample bridged in a
+    turn has no O(h^2 w'') error of its own motion."""
     if not bad.any():
         return imu
     t = np.asarray(imu.t_s, dtype=float)
     good = ~bad
     f = np.array(imu.f_b_mps2, dtype=float)
     w = np.array(imu.w_ib_b_radps, dtype=float)
-    f[bad] = interp3(t[bad], t[good], f[good])
-    w[bad] = interp3(t[bad], t[good], w[good])
+    df, dw = f - f_ref, w - w_ref
+    f[bad] = f_ref[bad] + interp3(t[bad], t[good], df[good])
+    w[bad] = w_ref[bad] + interp3(t[bad], t[good], dw[good])
     flags = np.zeros(len(t), bool) if imu.bridged is None else np.array(imu.bridged, dtype=bool)
     return dataclasses.replace(imu, f_b_mps2=f, w_ib_b_radps=w, bridged=flags | bad)
 
@@ -289,6 +295,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
     n_tests = 6 * (n_nav + n_imu + len(slave.t_s))
     z = threshold_sigma(n_tests, false_alarm)
     glitches: list[Glitch] = []
+    counts: dict = {}
     tn = np.asarray(master.nav.t_s, dtype=float)
 
     # 1. the navigation against its own IMU (or its own rates)
@@ -301,14 +308,22 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
             a_ref = np.einsum("kij,kj->ki", c_mid, interp3(t_mid, ti, fi)) + _gravity()
         else:
             w_ref, a_ref = 0.0, 0.0
-        epochs: dict = {}
-        for quantity, d, ref in (("attitude", w_att - w_ref, w_att), ("velocity", a_vel - a_ref, a_vel)):
+        nav_bad = np.zeros(n_nav, bool)
+        for quantity in ("attitude", "velocity"):
+            # the attitude first: a wrong attitude turns the velocity test's reference too
+            if quantity == "velocity" and master.imu is not None:
+                t_mid, w_att, a_vel, c_mid = nav_rates(master)
+                a_ref = np.einsum("kij,kj->ki", c_mid, interp3(t_mid, ti, fi)) + _gravity()
+            d, ref = (w_att - w_ref, w_att) if quantity == "attitude" else (a_vel - a_ref, a_vel)
             s = scores(d, master_floor(quantity, ref))
+            epochs: dict = {}
             for a, b in clusters(np.flatnonzero(s > z), MAX_BURST_SAMPLES):
                 epochs.setdefault(quantity, []).append((a + 1, b))
+                nav_bad[a + 1:b + 1] = True
                 glitches.append(Glitch("master_nav", quantity, float(tn[a + 1]), b - a,
                                        float(np.max(s[a:b + 1]))))
-        master = _bridge_nav(master, epochs)
+            master = _bridge_nav(master, epochs)
+        counts["master_nav"] = int(nav_bad.sum())
         t_mid, w_att, a_vel, c_mid = nav_rates(master)
         f_nav = np.einsum("kji,kj->ki", c_mid, a_vel - _gravity())      # C^T (dv/dt - g), body axes
     else:
@@ -319,11 +334,12 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         imu = master.imu
         ti = centres(imu)
         floors = {"gyro": master_floor("gyro", w_att), "acc": master_floor("acc", f_nav)}
-        bad, events = _imu_events("master_imu", imu,
-                                  np.asarray(imu.w_ib_b_radps, float) - interp3(ti, t_mid, w_att),
-                                  np.asarray(imu.f_b_mps2, float) - interp3(ti, t_mid, f_nav), z, floors)
+        w_ref, f_ref = interp3(ti, t_mid, w_att), interp3(ti, t_mid, f_nav)
+        bad, events = _imu_events("master_imu", imu, np.asarray(imu.w_ib_b_radps, float) - w_ref,
+                                  np.asarray(imu.f_b_mps2, float) - f_ref, z, floors)
         glitches += events
-        master = dataclasses.replace(master, imu=_bridge_imu(imu, bad))
+        counts["master_imu"] = int(bad.sum())
+        master = dataclasses.replace(master, imu=_bridge_imu(imu, bad, f_ref, w_ref))
 
     # 3. the slave against the master
     ts = centres(slave)
@@ -339,21 +355,23 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         bad, events = _imu_events("slave", slave, np.asarray(slave.w_ib_b_radps, float) - w_ref,
                                   np.asarray(slave.f_b_mps2, float) - f_ref, z, floors)
         glitches += events
-        slave = _bridge_imu(slave, bad)
+        counts["slave"] = int(bad.sum())
+        slave = _bridge_imu(slave, bad, f_ref, w_ref)
 
     glitches.sort(key=lambda g: (g.start_s, g.stream, g.quantity))
-    _refuse_too_many(glitches, master, slave, max_fraction, false_alarm)
+    _refuse_too_many(glitches, counts, master, slave, max_fraction)
     return Screened(master, slave, glitches)
 
 
-def _refuse_too_many(glitches, master: MasterData, slave: ImuData, max_fraction: float,
-                     false_alarm: float) -> None:
+def _refuse_too_many(glitches, counts: dict, master: MasterData, slave: ImuData, max_fraction: float) -> None:
+    """InputError when a stream has more than max(max_fraction x its samples, MIN_REFUSED)
+    samples glitched (counts: stream -> samples glitched in any quantity)."""
     sizes = {"slave": len(slave.t_s), "master_nav": len(master.nav.t_s),
              "master_imu": 0 if master.imu is None else len(master.imu.t_s)}
     for stream, n in sizes.items():
         mine = [g for g in glitches if g.stream == stream]
-        count = sum(g.samples for g in mine)
-        if n and count > max(max_fraction * n, MAX_BURST_SAMPLES):
+        count = counts.get(stream, 0)
+        if n and count > max(max_fraction * n, MIN_REFUSED):
             data = slave if stream == "slave" else master
             t = np.asarray(slave.t_s if stream == "slave" else master.nav.t_s, dtype=float)
             raise InputError.about(

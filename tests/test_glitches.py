@@ -1,0 +1,140 @@
+"""Glitches inside the physical range (aligner.records.glitches): found, left out, listed, refused when too many."""
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+import aligner
+from aligner.core.errors import InputError
+from aligner.records.glitches import screen, threshold_sigma
+
+K = 500  # the spike's first sample: mid-record
+
+
+def _sim(grade="paper", scenario="S4", samples="instant", seed=1):
+    return aligner.simulate(scenario=scenario, grade=grade, seed=seed, duration_s=10, imu_samples=samples)
+
+
+def _spiked(sim, kind, n):
+    m, s = sim.master, sim.slave
+    if kind == "slave_gyro":
+        w = s.w_ib_b_radps.copy()
+        w[K:K + n, 2] = 10.0
+        s = dataclasses.replace(s, w_ib_b_radps=w)
+    elif kind == "slave_acc":
+        f = s.f_b_mps2.copy()
+        f[K:K + n, 2] = -500.0
+        s = dataclasses.replace(s, f_b_mps2=f)
+    elif kind == "master_attitude":
+        r = m.nav.rpy_rad.copy()
+        r[K:K + n, 0] += 0.5
+        m = dataclasses.replace(m, nav=dataclasses.replace(m.nav, rpy_rad=r))
+    elif kind == "master_velocity":
+        v = m.nav.v_ned_mps.copy()
+        v[K:K + n, 0] += 1.0
+        m = dataclasses.replace(m, nav=dataclasses.replace(m.nav, v_ned_mps=v))
+    elif kind == "master_imu_gyro":
+        w = m.imu.w_ib_b_radps.copy()
+        w[K:K + n, 1] = 3.0
+        m = dataclasses.replace(m, imu=dataclasses.replace(m.imu, w_ib_b_radps=w))
+    return m, s
+
+
+WHERE = {"slave_gyro": ("slave", "gyro"), "slave_acc": ("slave", "acc"),
+         "master_attitude": ("master_nav", "attitude"), "master_velocity": ("master_nav", "velocity"),
+         "master_imu_gyro": ("master_imu", "gyro")}
+
+
+@pytest.mark.parametrize("n", [1, 3])
+@pytest.mark.parametrize("kind", [k for k in WHERE if k != "master_imu_gyro"])
+def test_each_kind_is_found_once_at_its_time(kind, n):
+    sim = _sim()
+    m, s = _spiked(sim, kind, n)
+    found = screen(m, s)
+    assert [(g.stream, g.quantity, g.start_s, g.samples) for g in found.glitches] == [
+        (*WHERE[kind], float(s.t_s[K]), n)]
+
+
+def test_without_master_imu_the_slave_is_tested_against_the_navigation():
+    sim = _sim()
+    m, s = _spiked(sim, "slave_gyro", 1)
+    found = screen(dataclasses.replace(m, imu=None), s)
+    assert [(g.stream, g.quantity) for g in found.glitches] == [("slave", "gyro")]
+    assert found.slave.bridged[K] and found.slave.bridged.sum() == 1
+
+
+@pytest.mark.parametrize("grade", ["paper", "navigation", "tactical", "industrial", "consumer"])
+def test_no_false_alarm_on_clean_records_of_each_grade(grade):
+    """The threshold makes P(one false alarm in a clean segment) <= 1e-3 for Gaussian
+    residuals (Bonferroni); over the 4 scenarios x 2 sample kinds x 2 masters here, a
+    false alarm anywhere has probability below 16e-3 if the residuals are what the test
+    assumes, so this test fails by chance less than once in 60 runs (measured: none in
+    40 grade x scenario x sample-kind records of 30 s, with and without the master IMU)."""
+    for scenario in ("S1", "S2", "S3", "S4"):
+        for samples in ("instant", "mean-prev"):
+            sim = _sim(grade, scenario, samples, seed=7)
+            assert screen(sim.master, sim.slave).glitches == []
+            assert screen(dataclasses.replace(sim.master, imu=None), sim.slave).glitches == []
+
+
+def test_threshold_follows_the_false_alarm_probability():
+    # P(|N(0,1)| > z) = p / n: 5.6 sigma for 1e-3 over 54,000 tests
+    assert threshold_sigma(54_000, 1e-3) == pytest.approx(5.625, abs=1e-3)
+    assert threshold_sigma(10**8, 1e-3) > threshold_sigma(10**4, 1e-3)
+
+
+def test_too_many_glitches_are_refused_with_the_count_and_the_remedy():
+    sim = _sim()
+    s = sim.slave
+    w = s.w_ib_b_radps.copy()
+    w[100:900:40, 0] += 1.0                            # 20 isolated spikes in 1001 samples
+    with pytest.raises(InputError) as err:
+        screen(sim.master, dataclasses.replace(s, w_ib_b_radps=w))
+    text = str(err.value)
+    assert "20 glitched sample(s)" in text and "glitch_max_fraction" in text and "glitch_detection=false" in text
+
+
+@pytest.mark.parametrize("method", ["differential", "imu"])
+def test_a_spike_moves_no_estimate_beyond_its_sigma_and_is_listed(method):
+    """The spike of the problem report (wz = 10 rad/s, one sample in 10 s): with the
+    detection off the imu method ends millions of sigma off; on, the error is what the
+    clean record gives (within 0.5 sigma of it: one sample of 1001 bridged)."""
+    warnings.simplefilter("ignore")
+    sim = _sim()
+    m, s = _spiked(sim, "slave_gyro", 1)
+
+    def err(res):
+        return np.r_[(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) / res.sigma_bias_acc_mps2,
+                     (res.bias_gyro_radps - sim.truth.bias_gyro_radps) / res.sigma_bias_gyro_radps]
+
+    clean = aligner.estimate(sim.master, sim.slave, method=method)
+    res = aligner.estimate(m, s, method=method)
+    assert np.max(np.abs(err(res) - err(clean))) < 0.5
+    assert res.glitches == [{"stream": "slave", "quantity": "gyro", "start_s": 5.0, "samples": 1,
+                             "peak_sigma": res.glitches[0]["peak_sigma"]}]
+    d = res.to_dict()
+    assert d["glitch_count"] == 1 and d["glitches"] == res.glitches
+    assert type(res).from_dict(d).glitches == res.glitches
+    from aligner.results.report import format_result
+    assert "glitches left out: 1 burst(s), 1 sample(s)" in format_result(res)
+    if method == "imu":
+        off = aligner.estimate(m, s, method=method, glitch_detection=False)
+        assert off.glitches == [] and np.max(np.abs(err(off))) > 1e3
+
+
+@pytest.mark.slow
+def test_python_and_c_backends_see_the_same_cleaned_record():
+    warnings.simplefilter("ignore")
+    sim = _sim()
+    m, s = _spiked(sim, "slave_acc", 3)
+    for method in ("differential", "kalman"):
+        py = aligner.estimate(m, s, method=method)
+        c = aligner.estimate(m, s, method=method, backend="c")
+        assert py.glitches == c.glitches and len(py.glitches) == 1
+        # the two backends agree on a clean record to this level (tests/test_c_*); the
+        # bridged samples are the same input to both
+        sig = py.sigma_bias_gyro_radps
+        assert np.max(np.abs(py.bias_gyro_radps - c.bias_gyro_radps) / sig) < 0.5

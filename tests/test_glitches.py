@@ -49,7 +49,7 @@ WHERE = {"slave_gyro": ("slave", "gyro"), "slave_acc": ("slave", "acc"),
 
 
 @pytest.mark.parametrize("n", [1, 3])
-@pytest.mark.parametrize("kind", [k for k in WHERE if k != "master_imu_gyro"])
+@pytest.mark.parametrize("kind", list(WHERE))
 def test_each_kind_is_found_once_at_its_time(kind, n):
     sim = _sim()
     m, s = _spiked(sim, kind, n)

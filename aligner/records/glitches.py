@@ -55,7 +55,7 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import median_filter
+from scipy.ndimage import median_filter, percentile_filter
 from scipy.stats import norm
 
 from ..core import columns as C
@@ -70,6 +70,15 @@ MAX_BURST_SAMPLES = 3
 MEDIAN_HALF_WINDOW = 4
 #: sigma = MAD_TO_SIGMA x the median absolute deviation, for Gaussian noise
 MAD_TO_SIGMA = 1.4826
+#: half width of the running median of |residual| that gives the local scale: 201
+#: samples (2 s at 100 Hz), enough that the median's own scatter (about 9 % at 201
+#: samples, a MAD's asymptotic efficiency 37 %) does not make Gaussian noise cross the
+#: threshold, short enough to follow a vehicle's vibration as the throttle changes
+SCALE_HALF_WINDOW = 100
+#: the upper percentile of |residual| the local scale also follows (local_sigma), and its
+#: value for Gaussian noise in sigma: P(|N(0,1)| < 1.6449) = 0.90
+UPPER_PERCENTILE = 90
+UPPER_TO_SIGMA = 1.6449
 #: least sigma per quantity (a noise-free or quantised record has MAD = 0): below the
 #: per-sample noise of the paper grade (1e-7 rad/s, 1e-4 m/s^2, aligner.core.grades), so
 #: they never blunt the test on a real sensor; a glitch below z x floor moves a bias by
@@ -80,6 +89,13 @@ FLOORS = {"gyro": 1e-8, "acc": 1e-6, "attitude": 1e-8, "velocity": 1e-6}
 #: instant samples by O(h^2) terms of the motion (a noise-free simulated master gives MAD
 #: = 0 and |e| up to 2e-4 of the rate at a manoeuvre's start, S3 at 100 Hz)
 RELATIVE_FLOOR = 1e-3
+#: the score every neighbour of a glitch stays below (isolated): P(|N(0,1)| > 4) = 6e-5,
+#: so a spike in Gaussian noise is kept for a jolt with probability 8 x 6e-5 = 5e-4
+Z_ISOLATED = 4.0
+#: the tail of the scores fitted above this level, with at least this many scores above it
+#: (tail_threshold)
+TAIL_LEVEL = 3.5
+TAIL_MIN_EXCEEDANCES = 25
 #: a segment is never refused for fewer glitched samples than this
 MIN_REFUSED = 10
 #: default probability of a false alarm anywhere in a clean segment
@@ -127,17 +143,73 @@ def residual(d: np.ndarray) -> np.ndarray:
     return d - median_filter(d, size=(2 * MEDIAN_HALF_WINDOW + 1, 1), mode="mirror")
 
 
-def scores(d: np.ndarray, floor: float) -> np.ndarray:
-    """(N,) the largest |e| / sigma over the three axes (module docstring); 0 on the first
-    and last MEDIAN_HALF_WINDOW samples (their median window is mirrored and the step rates
-    extrapolated there: not tested)."""
-    e = residual(d)
+def local_sigma(e: np.ndarray, floor) -> np.ndarray:
+    """(N, 3) the scale of the residual e (N, 3) around each sample, over the 2
+    SCALE_HALF_WINDOW + 1 samples around it (mirrored at the ends; the whole record when
+    shorter): the larger of MAD_TO_SIGMA x the running median of |e| and its running
+    UPPER_PERCENTILE-th percentile / UPPER_TO_SIGMA (both the standard deviation for
+    Gaussian noise), never below floor (a number or one per axis).
+
+    Local, not one number per record: a real sensor's noise is not stationary (a vehicle
+    at rest, then flying with its motors' vibration: the MAD of the whole record is the
+    quiet part's). The upper percentile: a stream whose values are interpolated or held
+    between updates (a navigation solution logged faster than it is computed) has e = 0
+    on most samples, so its MAD is 0 while its updates scatter; and heavier tails than
+    Gaussian (vibration) make the percentile larger than the MAD says, so the scale
+    follows them. A burst of MAX_BURST_SAMPLES is 1.5 % of the window: it moves neither."""
+    a = np.abs(np.asarray(e, dtype=float))
+    if len(a) > 2 * SCALE_HALF_WINDOW + 1:
+        size = (2 * SCALE_HALF_WINDOW + 1, 1)
+        med = median_filter(a, size=size, mode="mirror")
+        upper = percentile_filter(a, UPPER_PERCENTILE, size=size, mode="mirror")
+    else:
+        med = np.broadcast_to(np.median(a, axis=0), a.shape)
+        upper = np.broadcast_to(np.percentile(a, UPPER_PERCENTILE, axis=0), a.shape)
+    return np.maximum(np.maximum(MAD_TO_SIGMA * med, upper / UPPER_TO_SIGMA), np.asarray(floor, dtype=float))
+
+
+def axis_scores(x: np.ndarray, floor) -> np.ndarray:
+    """(N, 3) |e| / sigma per axis, e = residual(x), sigma = local_sigma(e, floor); 0 on the
+    first and last MEDIAN_HALF_WINDOW samples (their median window is mirrored and the step
+    rates extrapolated there: not tested)."""
+    e = residual(x)
     if len(e) == 0:
-        return np.zeros(0)
-    sigma = np.maximum(MAD_TO_SIGMA * np.median(np.abs(e), axis=0), floor)
-    out = np.max(np.abs(e) / sigma, axis=1)
+        return np.zeros((0, 3))
+    out = np.abs(e) / local_sigma(e, floor)
     out[:MEDIAN_HALF_WINDOW] = 0.0
     out[len(out) - MEDIAN_HALF_WINDOW:] = 0.0
+    return out
+
+
+def scores(own: np.ndarray, own_floor, diff: np.ndarray | None = None, diff_floor=None) -> np.ndarray:
+    """(N,) the evidence of a glitch per sample: on each axis the smaller of the sample's
+    score against its own neighbours (own, the stream's values) and against the other
+    sensor (diff, the stream minus the other sensor), the largest over the axes. A sample
+    is out of line only when it is both: a spike in the other sensor moves diff but not
+    own, a manoeuvre the other sensor sees later or smoother (a time offset, a slower
+    navigation) moves diff but not own. diff None: own alone (no other sensor)."""
+    s = axis_scores(own, own_floor)
+    if diff is not None:
+        s = np.minimum(s, axis_scores(diff, diff_floor))
+    return np.max(s, axis=1) if len(s) else np.zeros(0)
+
+
+def quantum(x: np.ndarray) -> np.ndarray:
+    """(3,) the resolution of each column of x (N, 3): the smallest nonzero step between
+    consecutive values (values closer than 1e-9 of the column's median nonzero step are
+    rounding, not steps); 0 for a column without steps. A quantised stream (an IMU's
+    least significant bit, an attitude logged in hundredths of a degree) changes by one
+    quantum with no glitch; its scale is never taken below it."""
+    x = np.asarray(x, dtype=float)
+    out = np.zeros(x.shape[1] if x.ndim == 2 else 3)
+    if x.ndim != 2 or len(x) < 2:
+        return out
+    steps = np.abs(np.diff(x, axis=0))
+    for i in range(x.shape[1]):
+        nz = steps[:, i][steps[:, i] > 0]
+        if nz.size:
+            nz = nz[nz > 1e-9 * np.median(nz)]
+            out[i] = float(nz.min()) if nz.size else 0.0
     return out
 
 
@@ -174,6 +246,37 @@ def clusters(steps: np.ndarray, span: int) -> list[tuple[int, int]]:
     if b > a:
         out.append((a, b))
     return out
+
+
+def tail_threshold(s: np.ndarray, z: float, per_sample_p: float) -> float:
+    """The threshold for the scores s (N,) of one test: z (the Gaussian one) or, when the
+    scores have a heavier tail than Gaussian noise (vibration, a non-Gaussian sensor), the
+    level an exponential tail fitted to them crosses with probability per_sample_p,
+    whichever is higher.
+
+    The tail: the N_u scores above TAIL_LEVEL (3.5 sigma: 3 x 4.7e-4 per sample for
+    Gaussian noise on three axes) and their excesses x = s - TAIL_LEVEL, modelled as
+    P(s > TAIL_LEVEL + x) = (N_u / N) exp(-x / beta) with beta = median(x) / ln 2 (robust:
+    the glitches, a few, do not move the median of the excesses). Fitted only with at
+    least TAIL_MIN_EXCEEDANCES of them (a Gaussian record has a handful, and a single
+    spike among them must not set its own threshold)."""
+    s = np.asarray(s, dtype=float)
+    x = s[s > TAIL_LEVEL] - TAIL_LEVEL
+    if x.size < TAIL_MIN_EXCEEDANCES or len(s) == 0:
+        return z
+    beta = float(np.median(x)) / np.log(2.0)
+    return max(z, TAIL_LEVEL + beta * float(np.log(x.size / (len(s) * per_sample_p))))
+
+
+def isolated(s: np.ndarray, a: int, b: int) -> bool:
+    """True when the samples (or steps) a..b stand out alone: each of the MEDIAN_HALF_WINDOW
+    on either side scores below Z_ISOLATED (scores). A spike departs from its neighbours
+    and the record goes on as before; a real jolt (a knock, a touch-down, a motor start)
+    is a stretch of large residuals, with its neighbours out of line too, and is motion
+    both sensors saw, not a glitch."""
+    lo, hi = max(a - MEDIAN_HALF_WINDOW, 0), min(b + 1 + MEDIAN_HALF_WINDOW, len(s))
+    around = np.r_[s[lo:a], s[b + 1:hi]]
+    return bool(np.all(around < Z_ISOLATED))
 
 
 # --- the master's rates ------------------------------------------------------------------
@@ -231,13 +334,22 @@ class Screened:
     glitches: list
 
 
-def _imu_events(stream: str, imu: ImuData, d_gyro, d_acc, z: float, floors: dict) -> tuple[np.ndarray, list]:
+def _imu_events(stream: str, imu: ImuData, ref_gyro, ref_acc, z: float, per_sample_p: float,
+                floors: dict) -> tuple[np.ndarray, list]:
+    """The glitches of an IMU stream against the other sensor's rates ref_gyro, ref_acc
+    (N, 3) on its epochs: (bad (N,) bool, [Glitch]). floors: quantity -> the least sigma
+    of the difference; the stream's own test's least sigma is FLOORS[quantity] or its
+    quantum, whichever is larger (both tests: scores)."""
     t = np.asarray(imu.t_s, dtype=float)
     events = []
     bad = np.zeros(len(t), bool)
-    for quantity, d in (("gyro", d_gyro), ("acc", d_acc)):
-        s = scores(d, floors[quantity])
-        for a, b in runs(s > z):
+    for quantity, own, ref in (("gyro", imu.w_ib_b_radps, ref_gyro), ("acc", imu.f_b_mps2, ref_acc)):
+        own = np.asarray(own, dtype=float)
+        q = quantum(own)
+        s = scores(own, np.maximum(FLOORS[quantity], q), own - ref, np.maximum(floors[quantity], q))
+        for a, b in runs(s > tail_threshold(s, z, per_sample_p)):
+            if b - a + 1 > MAX_BURST_SAMPLES or not isolated(s, a, b):
+                continue                            # longer than a burst, or a jolt: motion
             events.append(Glitch(stream, quantity, float(t[a]), b - a + 1, float(np.max(s[a:b + 1]))))
             bad[a:b + 1] = True
     return bad, events
@@ -294,30 +406,40 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
     n_imu = 0 if master.imu is None else len(master.imu.t_s)
     n_tests = 6 * (n_nav + n_imu + len(slave.t_s))
     z = threshold_sigma(n_tests, false_alarm)
+    per_sample_p = 3.0 * false_alarm / n_tests             # three axes per sample
     glitches: list[Glitch] = []
     counts: dict = {}
     tn = np.asarray(master.nav.t_s, dtype=float)
 
-    # 1. the navigation against its own IMU (or its own rates)
+    # the navigation's resolution as rates: one quantum of attitude or velocity over a step
+    dt_nav = float(np.median(np.diff(tn))) if n_nav > 1 else 1.0
+    q_att = float(np.max(quantum(master.nav.rpy_rad))) / dt_nav
+    q_vel = float(np.max(quantum(master.nav.v_ned_mps))) / dt_nav
+
+    # 1. the navigation against its own neighbours and its own IMU (or its neighbours alone)
     if n_nav > 2 * MEDIAN_HALF_WINDOW + 2:
         t_mid, w_att, a_vel, c_mid = nav_rates(master)
         if master.imu is not None:
             ti = centres(master.imu)
             wi, fi = np.asarray(master.imu.w_ib_b_radps, float), np.asarray(master.imu.f_b_mps2, float)
             w_ref = interp3(t_mid, ti, wi)
-            a_ref = np.einsum("kij,kj->ki", c_mid, interp3(t_mid, ti, fi)) + _gravity()
-        else:
-            w_ref, a_ref = 0.0, 0.0
         nav_bad = np.zeros(n_nav, bool)
         for quantity in ("attitude", "velocity"):
             # the attitude first: a wrong attitude turns the velocity test's reference too
-            if quantity == "velocity" and master.imu is not None:
+            if quantity == "velocity":
                 t_mid, w_att, a_vel, c_mid = nav_rates(master)
-                a_ref = np.einsum("kij,kj->ki", c_mid, interp3(t_mid, ti, fi)) + _gravity()
-            d, ref = (w_att - w_ref, w_att) if quantity == "attitude" else (a_vel - a_ref, a_vel)
-            s = scores(d, master_floor(quantity, ref))
+            own, q = (w_att, q_att) if quantity == "attitude" else (a_vel, q_vel)
+            floor = max(master_floor(quantity, own), q)
+            diff = None
+            if master.imu is not None:
+                ref = w_ref if quantity == "attitude" else (
+                    np.einsum("kij,kj->ki", c_mid, interp3(t_mid, ti, fi)) + _gravity())
+                diff = own - ref
+            s = scores(own, floor, diff, floor)
             epochs: dict = {}
-            for a, b in clusters(np.flatnonzero(s > z), MAX_BURST_SAMPLES):
+            for a, b in clusters(np.flatnonzero(s > tail_threshold(s, z, per_sample_p)), MAX_BURST_SAMPLES):
+                if b - a > MAX_BURST_SAMPLES or not isolated(s, a, b):
+                    continue                        # longer than a burst, or a jolt: motion
                 epochs.setdefault(quantity, []).append((a + 1, b))
                 nav_bad[a + 1:b + 1] = True
                 glitches.append(Glitch("master_nav", quantity, float(tn[a + 1]), b - a,
@@ -329,31 +451,30 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
     else:
         t_mid = None
 
-    # 2. the master IMU against the navigation
+    # 2. the master IMU against its own neighbours and the navigation
     if master.imu is not None and t_mid is not None and n_imu > 2 * MEDIAN_HALF_WINDOW + 1:
         imu = master.imu
         ti = centres(imu)
-        floors = {"gyro": master_floor("gyro", w_att), "acc": master_floor("acc", f_nav)}
+        floors = {"gyro": max(master_floor("gyro", w_att), q_att), "acc": max(master_floor("acc", f_nav), q_vel)}
         w_ref, f_ref = interp3(ti, t_mid, w_att), interp3(ti, t_mid, f_nav)
-        bad, events = _imu_events("master_imu", imu, np.asarray(imu.w_ib_b_radps, float) - w_ref,
-                                  np.asarray(imu.f_b_mps2, float) - f_ref, z, floors)
+        bad, events = _imu_events("master_imu", imu, w_ref, f_ref, z, per_sample_p, floors)
         glitches += events
         counts["master_imu"] = int(bad.sum())
         master = dataclasses.replace(master, imu=_bridge_imu(imu, bad, f_ref, w_ref))
 
-    # 3. the slave against the master
+    # 3. the slave against its own neighbours and the master
     ts = centres(slave)
     if len(ts) > 2 * MEDIAN_HALF_WINDOW + 1 and (master.imu is not None or t_mid is not None):
         if master.imu is not None:
             ti = centres(master.imu)
             w_ref = interp3(ts, ti, np.asarray(master.imu.w_ib_b_radps, float))
             f_ref = interp3(ts, ti, np.asarray(master.imu.f_b_mps2, float))
-            floors = FLOORS
+            floors = {k: np.maximum(FLOORS[k], quantum(x)) for k, x in
+                      (("gyro", master.imu.w_ib_b_radps), ("acc", master.imu.f_b_mps2))}
         else:
             w_ref, f_ref = interp3(ts, t_mid, w_att), interp3(ts, t_mid, f_nav)
-            floors = {"gyro": master_floor("gyro", w_ref), "acc": master_floor("acc", f_ref)}
-        bad, events = _imu_events("slave", slave, np.asarray(slave.w_ib_b_radps, float) - w_ref,
-                                  np.asarray(slave.f_b_mps2, float) - f_ref, z, floors)
+            floors = {"gyro": max(master_floor("gyro", w_ref), q_att), "acc": max(master_floor("acc", f_ref), q_vel)}
+        bad, events = _imu_events("slave", slave, w_ref, f_ref, z, per_sample_p, floors)
         glitches += events
         counts["slave"] = int(bad.sum())
         slave = _bridge_imu(slave, bad, f_ref, w_ref)

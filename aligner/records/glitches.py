@@ -6,12 +6,20 @@ their neighbours and with the other sensor, found by a robust residual test, lef
 aligner.records.gaps.condition gives, before any method runs: every method and backend
 sees the same cleaned record) tests three streams, in this order:
 
-1. the master's navigation solution against its own IMU (or, without one, against its
-   own rates): per step j = [t_j, t_j+1], the attitude rate rotvec(C_j^T C_j+1) / dt_j
-   (body axes) minus the master gyro's mean over the step, and the velocity rate
-   (v_j+1 - v_j) / dt_j (NED) minus C_mid f_b + g (the master accelerometer rotated to
-   NED, plus normal gravity g = (0, 0, G0)); without a master IMU, the two rates
-   themselves. An attitude or velocity glitch at epochs a+1..b gives two outlying steps,
+1. the master's navigation solution against the other sensor: its own IMU, or, without
+   one, the slave (whose misalignment and lever arm leave a smooth difference that the
+   running median removes): per step j = [t_j, t_j+1], the attitude rate
+   rotvec(C_j^T C_j+1) / dt_j (body axes) minus the other sensor's gyro mean over the
+   step (step_means: a vibrating IMU averaged as the navigation's differences average
+   it), and the velocity rate (v_j+1 - v_j) / dt_j (NED) minus C_mid f_b + g (that
+   sensor's accelerometer mean over the step rotated to NED, plus normal gravity
+   g = (0, 0, G0)). The steps holding a sample of the other sensor that is out of line
+   with its own neighbours (lone_outliers: short and isolated) are not tested here (their score is held below Z_ISOLATED):
+   a spike of the master IMU or of the slave moves the difference, and is that sensor's,
+   found in 2. or 3.; it is not put on the attitude. The navigation is not tested
+   against its own neighbours alone: a solution logged faster than it is computed holds
+   its values between updates, and its steps are not a smooth motion.
+   An attitude or velocity glitch at epochs a+1..b gives two outlying steps,
    a and b (the jump in and the jump out); a cluster of outlying steps at most
    MAX_BURST_SAMPLES apart marks the epochs between its first and last step. A lone
    outlying step is a jump the solution keeps (a reset), not a glitch: left alone.
@@ -55,7 +63,7 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import median_filter, percentile_filter
+from scipy.ndimage import maximum_filter1d, median_filter, percentile_filter
 from scipy.stats import norm
 
 from ..core import columns as C
@@ -92,6 +100,11 @@ RELATIVE_FLOOR = 1e-3
 #: the score every neighbour of a glitch stays below (isolated): P(|N(0,1)| > 4) = 6e-5,
 #: so a spike in Gaussian noise is kept for a jolt with probability 8 x 6e-5 = 5e-4
 Z_ISOLATED = 4.0
+#: or below this fraction of the burst's peak score: a spike thousands of sigma above a
+#: scale at its floor (a noise-free or finely quantised record) leaks a few sigma into its
+#: neighbours through the other sensor's interpolation and the navigation's step means;
+#: a jolt's neighbours are of the jolt's own order
+ISOLATION_RATIO = 0.1
 #: the tail of the scores fitted above this level, with at least this many scores above it
 #: (tail_threshold)
 TAIL_LEVEL = 3.5
@@ -270,13 +283,30 @@ def tail_threshold(s: np.ndarray, z: float, per_sample_p: float) -> float:
 
 def isolated(s: np.ndarray, a: int, b: int) -> bool:
     """True when the samples (or steps) a..b stand out alone: each of the MEDIAN_HALF_WINDOW
-    on either side scores below Z_ISOLATED (scores). A spike departs from its neighbours
-    and the record goes on as before; a real jolt (a knock, a touch-down, a motor start)
-    is a stretch of large residuals, with its neighbours out of line too, and is motion
-    both sensors saw, not a glitch."""
+    on either side scores below Z_ISOLATED, or below ISOLATION_RATIO of the burst's peak
+    (a spike thousands of sigma above a scale at its floor, in a noise-free record, has
+    neighbours at a few sigma). A spike departs from its neighbours and the record goes
+    on as before; a real jolt (a knock, a touch-down, a motor start) is a stretch of large
+    residuals of the same order, and is motion both sensors saw, not a glitch."""
     lo, hi = max(a - MEDIAN_HALF_WINDOW, 0), min(b + 1 + MEDIAN_HALF_WINDOW, len(s))
     around = np.r_[s[lo:a], s[b + 1:hi]]
-    return bool(np.all(around < Z_ISOLATED))
+    return bool(np.all(around < max(Z_ISOLATED, ISOLATION_RATIO * float(np.max(s[a:b + 1])))))
+
+
+def lone_outliers(s: np.ndarray, z: float) -> np.ndarray:
+    """(N,) bool: the samples in runs of at most MAX_BURST_SAMPLES scores above z (and
+    above ISOLATION_RATIO of the largest score within MAX_BURST_SAMPLES +
+    MEDIAN_HALF_WINDOW of them: a huge spike's neighbours at a few sigma are not part of
+    it) that stand out alone (isolated): the ones that could be a glitch. A longer run, or
+    one whose neighbours are out of line too, is a manoeuvre's kink or a jolt (motion)."""
+    out = np.zeros(len(s), bool)
+    if len(s) == 0:
+        return out
+    near = maximum_filter1d(s, size=2 * (MAX_BURST_SAMPLES + MEDIAN_HALF_WINDOW) + 1, mode="nearest")
+    for a, b in runs(s > np.maximum(z, ISOLATION_RATIO * near)):
+        if b - a + 1 <= MAX_BURST_SAMPLES and isolated(s, a, b):
+            out[a:b + 1] = True
+    return out
 
 
 # --- the master's rates ------------------------------------------------------------------
@@ -304,6 +334,22 @@ def interp3(t_to, t_from, x) -> np.ndarray:
             if sel.any():
                 slope = (x[j] - x[i]) / (t_from[j] - t_from[i])
                 out[sel] = x[i] + (t_to[sel] - t_from[i])[:, None] * slope
+    return out
+
+
+def step_means(t_steps, t_from, x) -> np.ndarray:
+    """(M-1, 3) the mean of x (N, 3), sampled at t_from, over each step [t_j, t_j+1] of
+    t_steps (M,): the difference of its running trapezoid integral (held at the ends), so
+    a vibrating IMU is averaged over a navigation step as the navigation's rates are."""
+    t_steps, t_from, x = np.asarray(t_steps, float), np.asarray(t_from, float), np.asarray(x, float)
+    integral = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t_from)[:, None], axis=0)])
+    at = np.column_stack([np.interp(t_steps, t_from, integral[:, i]) for i in range(3)])
+    dt = np.diff(t_steps)
+    out = np.diff(at, axis=0) / dt[:, None]
+    # steps outside the other sensor's span: its value at the nearest end
+    outside = (t_steps[1:] <= t_from[0]) | (t_steps[:-1] >= t_from[-1])
+    if outside.any():
+        out[outside] = interp3(0.5 * (t_steps[:-1] + t_steps[1:])[outside], t_from, x)
     return out
 
 
@@ -416,26 +462,29 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
     q_att = float(np.max(quantum(master.nav.rpy_rad))) / dt_nav
     q_vel = float(np.max(quantum(master.nav.v_ned_mps))) / dt_nav
 
-    # 1. the navigation against its own neighbours and its own IMU (or its neighbours alone)
+    # 1. the navigation against the other sensor (its own IMU, else the slave), on the
+    #    steps where that sensor is in line with its own neighbours
     if n_nav > 2 * MEDIAN_HALF_WINDOW + 2:
-        t_mid, w_att, a_vel, c_mid = nav_rates(master)
-        if master.imu is not None:
-            ti = centres(master.imu)
-            wi, fi = np.asarray(master.imu.w_ib_b_radps, float), np.asarray(master.imu.f_b_mps2, float)
-            w_ref = interp3(t_mid, ti, wi)
+        other = master.imu if master.imu is not None else slave
+        ti = centres(other)
+        wi, fi = np.asarray(other.w_ib_b_radps, float), np.asarray(other.f_b_mps2, float)
+        w_ref, f_mean = step_means(tn, ti, wi), step_means(tn, ti, fi)
+        # the steps holding a sample of the other sensor out of line with its neighbours:
+        # a spike there moves the difference, and is the other sensor's (tested in 2., 3.)
+        spiky = lone_outliers(np.maximum(np.max(axis_scores(wi, np.maximum(FLOORS["gyro"], quantum(wi))), axis=1),
+                                         np.max(axis_scores(fi, np.maximum(FLOORS["acc"], quantum(fi))), axis=1)), z)
+        k = np.clip(np.searchsorted(tn, ti[spiky]) - 1, 0, n_nav - 2)
+        other_spiky = np.zeros(n_nav - 1, bool)
+        other_spiky[k] = True
+        other_spiky[np.minimum(k + 1, n_nav - 2)] = True       # its interval may end in the next step
         nav_bad = np.zeros(n_nav, bool)
         for quantity in ("attitude", "velocity"):
             # the attitude first: a wrong attitude turns the velocity test's reference too
-            if quantity == "velocity":
-                t_mid, w_att, a_vel, c_mid = nav_rates(master)
+            t_mid, w_att, a_vel, c_mid = nav_rates(master)
             own, q = (w_att, q_att) if quantity == "attitude" else (a_vel, q_vel)
-            floor = max(master_floor(quantity, own), q)
-            diff = None
-            if master.imu is not None:
-                ref = w_ref if quantity == "attitude" else (
-                    np.einsum("kij,kj->ki", c_mid, interp3(t_mid, ti, fi)) + _gravity())
-                diff = own - ref
-            s = scores(own, floor, diff, floor)
+            ref = w_ref if quantity == "attitude" else np.einsum("kij,kj->ki", c_mid, f_mean) + _gravity()
+            s = scores(own - ref, max(master_floor(quantity, own), q))
+            s[other_spiky] = np.minimum(s[other_spiky], Z_ISOLATED - 1e-9)
             epochs: dict = {}
             for a, b in clusters(np.flatnonzero(s > tail_threshold(s, z, per_sample_p)), MAX_BURST_SAMPLES):
                 if b - a > MAX_BURST_SAMPLES or not isolated(s, a, b):

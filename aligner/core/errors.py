@@ -12,7 +12,7 @@ they carry the second file in `other_path` / `other_row` and name both.
 from __future__ import annotations
 
 import difflib
-from typing import NoReturn
+from typing import NoReturn, overload
 
 #: what InputError's `column` names, as its message says it: a CSV column, a key of a
 #: TOML file (with its section, "settings.kalman.mode"), a log's topic or a topic's field
@@ -69,6 +69,10 @@ def did_you_mean(name: str, known) -> str:
     return f" (did you mean {' or '.join(map(repr, near))}?)" if near else ""
 
 
+@overload
+def user_name(data, column: str) -> tuple[str, str]: ...
+@overload
+def user_name(data, column: None) -> tuple[str, str | None]: ...
 def user_name(data, column: str | None) -> tuple[str, str | None]:
     """(kind, name) by which the user knows aligner's column `column` of `data` (an
     ImuData or MasterData): its `names` entry (a column map's column, a ULog field, a bag
@@ -93,12 +97,15 @@ class InputError(ValueError):
     key, topic or field `kind` says), kind (one of KINDS), row (int or None,
     1-based data row; 0 = the header), line (int or None: the file's line number, header =
     line 1; None for in-memory input), detail (str, what is wrong), and for errors about
-    two inputs other_path / other_row. str(err) names path, column and position, e.g.
+    two inputs other_path / other_row; t_s (float or None: the sample's time in a live
+    stream, aligner.online, which has no lines: "t = 1.5 s" in the message). str(err)
+    names path, column and position, e.g.
     ``master.csv: column 'pitch_rad', line 17: value 1.92e+02 cannot be radians``.
     """
 
     def __init__(self, path: str, column: str | None, row: int | None, detail: str, *,
-                 other_path: str | None = None, other_row: int | None = None, kind: str = "column") -> None:
+                 other_path: str | None = None, other_row: int | None = None, kind: str = "column",
+                 t_s: float | None = None) -> None:
         if kind not in KINDS:
             raise ValueError(f"InputError kind must be one of {KINDS}, got {kind!r}")
         self.path = str(path)
@@ -109,6 +116,8 @@ class InputError(ValueError):
         self.detail = detail
         self.other_path = None if other_path is None else str(other_path)
         self.other_row = other_row
+        #: the time of the sample, s, for a live stream (no lines): "t = 12.5 s" in the message
+        self.t_s = None if t_s is None else float(t_s)
         super().__init__(self._message())
 
     def _message(self) -> str:
@@ -116,6 +125,8 @@ class InputError(ValueError):
         if self.column is not None:
             parts.append(f"{self.kind} {self.column!r}")
         pos = where(self.path, self.row)
+        if not pos and self.t_s is not None:
+            pos = f"t = {self.t_s!r} s"
         if pos:
             parts.append(pos)
         head = self.path + (": " + ", ".join(parts) if parts else "")

@@ -297,7 +297,7 @@ class RecordSettings(Settings):
         1e-3, "probability that a clean segment gets one glitch flagged (the threshold in sigma follows from it "
         "and the number of samples)", check=number(1e-12, 0.5, lo_open=False))
     glitch_max_fraction: float = setting(
-        1e-3, "largest fraction of a stream's samples that may be glitched (at least 3 samples); a segment with "
+        1e-3, "largest fraction of a stream's samples that may be glitched (never fewer than 10 samples); a segment with "
         "more is refused", check=number(0.0, 1.0))
 
 

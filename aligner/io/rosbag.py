@@ -35,10 +35,13 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from ..core import columns as C
+from ..core import validate
 from ..core.columns import INSTANT
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.earth import radii_m
 from ..core.errors import InputError, did_you_mean
+from .csv_files import LIMITS
+from .ulog import bridgeable
 
 #: FLU <-> FRD (its own inverse).
 D_FLU_FRD = np.diag([1.0, -1.0, -1.0])
@@ -50,6 +53,8 @@ ODOM_TYPE = "nav_msgs/msg/Odometry"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 TWIST_TYPE = "geometry_msgs/msg/TwistStamped"
 NS_PER_S = 1_000_000_000
+#: largest |height| of a bag's origin, m: what aligner.io.csv_files.LIMITS accepts for h_m
+MAX_ORIGIN_HEIGHT_M = LIMITS[C.MASTER_POSITION[2]][0]
 
 
 @dataclass
@@ -135,16 +140,39 @@ def _messages(path, topics: dict[str, str]) -> dict[str, list]:
     finally:
         reader.close()
     for topic, msgs in out.items():
-        msgs.sort(key=lambda m: m[0])
+        # in the bag's order (as recorded): header stamps that go back are refused, as a CSV
+        # file's times are, not sorted (a sort would pair samples with the wrong stamps)
         if len(msgs) < 2:
             raise InputError(str(p), topic, None, f"{len(msgs)} message(s); at least 2 are needed", kind="topic")
         st = np.array([m[0] for m in msgs], dtype=np.int64)
         bad = np.flatnonzero(np.diff(st) <= 0)
         if bad.size:
-            raise InputError(str(p), topic, None,
-                             f"message {int(bad[0]) + 1} (0-based): header stamp {int(st[bad[0] + 1])} ns "
-                             "repeats the one before", kind="topic")
+            k = int(bad[0]) + 1
+            how = "repeats" if st[k] == st[k - 1] else "goes back from"
+            raise InputError(str(p), f"{topic} header.stamp", None,
+                             f"message {k} (0-based, in the bag's order): header stamp {int(st[k])} ns {how} "
+                             f"the one before ({int(st[k - 1])} ns): stamps must increase strictly", kind="field")
     return out
+
+
+#: |norm - 1| of an orientation quaternion accepted (a float32 unit quaternion is within
+#: 1e-7 of 1): a zero or NaN orientation, or a scaled one, is no attitude
+QUAT_NORM_TOL = 1e-3
+
+
+def _quaternions(msgs, get, source: str = "<bag>", field: str = "orientation") -> np.ndarray:
+    """(N, 4) x, y, z, w of get(msg) for [(stamp_ns, msg)]; InputError naming the
+    topic's field and the message for one that is not a unit quaternion."""
+    q = np.array([(o.x, o.y, o.z, o.w) for o in (get(m[1]) for m in msgs)], dtype=float)
+    norm = np.linalg.norm(q, axis=1)
+    bad = np.flatnonzero(~np.isfinite(norm) | (np.abs(norm - 1.0) > QUAT_NORM_TOL))
+    if bad.size:
+        path, _, topic = source.rpartition(":") if ":" in source else (source, "", "")
+        k = int(bad[0])
+        raise InputError(path or source, f"{topic} {field}".strip(), None,
+                         f"message {k} (0-based): quaternion (x, y, z, w) = {q[k].tolist()} has norm "
+                         f"{norm[k]:.6g}, not 1 (within {QUAT_NORM_TOL:g}): no attitude", kind="field")
+    return q
 
 
 def _seconds(stamps_ns, zero_ns: int) -> np.ndarray:
@@ -187,10 +215,11 @@ def imu_from_messages(msgs, zero_ns: int, samples: str = INSTANT, source: str = 
     return imu
 
 
-def nav_from_odometry(msgs, zero_ns: int, origin) -> NavSolution:
-    """NavSolution from [(stamp_ns, nav_msgs/Odometry)]: pose ENU world, twist FLU body."""
+def nav_from_odometry(msgs, zero_ns: int, origin, source: str = "<bag>") -> NavSolution:
+    """NavSolution from [(stamp_ns, nav_msgs/Odometry)]: pose ENU world, twist FLU body.
+    source: "BAG:TOPIC", for messages."""
     t = _seconds([m[0] for m in msgs], zero_ns)
-    q = np.array([(o.x, o.y, o.z, o.w) for o in (m[1].pose.pose.orientation for m in msgs)])
+    q = _quaternions(msgs, lambda m: m.pose.pose.orientation, source, "pose.pose.orientation")
     enu = np.array([_xyz(m[1].pose.pose.position) for m in msgs], dtype=float)
     v_flu = np.array([_xyz(m[1].twist.twist.linear) for m in msgs], dtype=float)
     rpy = ros_to_ned_attitude(q)
@@ -200,16 +229,18 @@ def nav_from_odometry(msgs, zero_ns: int, origin) -> NavSolution:
     return NavSolution(t_s=t, rpy_rad=rpy, v_ned_mps=v_ned, lat_rad=lat, lon_rad=lon, h_m=h)
 
 
-def nav_from_pose_twist(poses, twists, zero_ns: int, origin, twist_frame: str = "body") -> NavSolution:
-    """NavSolution at the pose stamps; the twist (body FLU or world ENU) splined to them."""
+def nav_from_pose_twist(poses, twists, zero_ns: int, origin, twist_frame: str = "body",
+                        source: str = "<bag>") -> NavSolution:
+    """NavSolution at the pose stamps; the twist (body FLU or world ENU) splined to them.
+    source: "BAG:POSE_TOPIC", for messages."""
     t = _seconds([m[0] for m in poses], zero_ns)
-    q = np.array([(o.x, o.y, o.z, o.w) for o in (m[1].pose.orientation for m in poses)])
+    q = _quaternions(poses, lambda m: m.pose.orientation, source, "pose.orientation")
     enu = np.array([_xyz(m[1].pose.position) for m in poses], dtype=float)
     tt = _seconds([m[0] for m in twists], zero_ns)
     v = np.array([_xyz(m[1].twist.linear) for m in twists], dtype=float)
     same = tt.shape == t.shape and np.array_equal(tt, t)
     if not same:
-        inside = (t >= tt[0]) & (t <= tt[-1])
+        inside = bridgeable(t, tt)      # the twist splined across no gap of its own
         t, q, enu = t[inside], q[inside], enu[inside]
         v = CubicSpline(tt, v, axis=0)(t)
     rpy = ros_to_ned_attitude(q)
@@ -222,11 +253,12 @@ def nav_from_pose_twist(poses, twists, zero_ns: int, origin, twist_frame: str = 
     return NavSolution(t_s=t, rpy_rad=rpy, v_ned_mps=v_ned, lat_rad=lat, lon_rad=lon, h_m=h)
 
 
-def nav_from_imu_orientation(msgs, zero_ns: int, origin) -> NavSolution:
+def nav_from_imu_orientation(msgs, zero_ns: int, origin, source: str = "<bag>") -> NavSolution:
     """A master 'navigation solution' from an IMU's orientation alone (velocity zero,
-    position the origin): enough for the IMU-to-IMU method, which uses the IMUs."""
+    position the origin): enough for the IMU-to-IMU method, which uses the IMUs.
+    source: "BAG:TOPIC", for messages."""
     t = _seconds([m[0] for m in msgs], zero_ns)
-    q = np.array([(o.x, o.y, o.z, o.w) for o in (m[1].orientation for m in msgs)])
+    q = _quaternions(msgs, lambda m: m.orientation, source)
     n = t.size
     lat0, lon0, h0 = np.deg2rad(origin[0]), np.deg2rad(origin[1]), float(origin[2])
     return NavSolution(t_s=t, rpy_rad=ros_to_ned_attitude(q), v_ned_mps=np.zeros((n, 3)),
@@ -267,6 +299,19 @@ def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_
         origin = ()
     if len(origin) != 3:
         raise ValueError(f"{say('origin')}: expects latitude, longitude deg and height m, got {origin!r}")
+    given = [(k, t) for k, t in (("slave_topic", slave_topic), ("master_topic", master_topic),
+                                 ("master_odom", master_odom), ("master_pose", master_pose),
+                                 ("master_twist", master_twist)) if t is not None]
+    for i, (k, t) in enumerate(given):
+        for k2, t2 in given[:i]:
+            if t == t2:
+                raise InputError(str(path), t, None, f"given as {say(k2)} and as {say(k)}: the slave and the "
+                                 "master (and a pose and its twist) are different topics", kind="topic")
+    lat0, lon0, h0 = origin
+    if not (-90.0 < lat0 < 90.0 and -360.0 <= lon0 <= 360.0 and abs(h0) <= MAX_ORIGIN_HEIGHT_M):
+        raise ValueError(f"{say('origin')}: latitude {lat0:g} deg, longitude {lon0:g} deg, height {h0:g} m is "
+                         f"no place a vehicle is (latitude strictly within +-90 deg, longitude within +-360 deg, "
+                         f"|height| <= {MAX_ORIGIN_HEIGHT_M:g} m); is the order LAT,LON,H?")
     topics = {slave_topic: IMU_TYPE}
     if master_topic is not None:
         topics[master_topic] = IMU_TYPE
@@ -284,22 +329,26 @@ def read_bag(path, slave_topic: str, *, master_topic: str | None = None, master_
              "frames": "FLU body -> FRD, ENU world -> NED"}
     mimu = None
     if master_topic is not None:
-        nav = nav_from_imu_orientation(msgs[master_topic], zero_ns, origin)
+        nav = nav_from_imu_orientation(msgs[master_topic], zero_ns, origin, f"{p}:{master_topic}")
         mimu = imu_from_messages(msgs[master_topic], zero_ns, samples, f"{p}:{master_topic}", master_topic)
         names = {c: n for c, n in imu_names(master_topic).items() if c == C.TIME}
         names.update({c: ("field", f"{master_topic} orientation") for c in C.MASTER_ATTITUDE})
         notes["master_topic"] = master_topic
     elif master_odom is not None:
-        nav = nav_from_odometry(msgs[master_odom], zero_ns, origin)
+        nav = nav_from_odometry(msgs[master_odom], zero_ns, origin, f"{p}:{master_odom}")
         names = nav_names(master_odom, "pose.pose", master_odom, "twist.twist")
         notes["master_odom"] = master_odom
     else:
-        nav = nav_from_pose_twist(msgs[master_pose], msgs[master_twist], zero_ns, origin, twist_frame)  # type: ignore[index]  # checked above: one master, a pose with its twist
+        nav = nav_from_pose_twist(msgs[master_pose], msgs[master_twist], zero_ns, origin, twist_frame,  # type: ignore[index]  # checked above: one master, a pose with its twist
+                                  f"{p}:{master_pose}")
         names = nav_names(master_pose, "pose", master_twist, "twist")  # type: ignore[arg-type]  # checked above: both given
         notes.update(master_pose=master_pose, master_twist=master_twist, twist_frame=twist_frame)
     src = f"{p}:{master_topic or master_odom or master_pose}"
     nav.source = src  # type: ignore[attr-defined]  # not a field: the label messages read
-    return BagRecord(master=MasterData(nav=nav, imu=mimu, source=src, names=names), slave=slave, notes=notes)
+    master = MasterData(nav=nav, imu=mimu, source=src, names=names)
+    validate.check_master(master)      # the one validation layer's ranges, in the topics' field names
+    validate.check_imu(slave)
+    return BagRecord(master=master, slave=slave, notes=notes)
 
 
 # --- writing ---------------------------------------------------------------------------------

@@ -32,7 +32,12 @@ drop-out, or splits the record at a gap, by the rules every record follows
 (aligner.records.gaps: interval means put back at evenly spaced epochs, interpolated linearly,
 flagged and weighted as bridged): one account of them, in the result's `gaps`,
 `gap_counts` and `samples_bridged`. gaps="error" refuses the log instead, naming the
-first drop-out.
+first drop-out. Nothing is interpolated across a gap (bridgeable): an epoch inside a
+step of the interpolated topic longer than the estimate bridges is left out.
+
+Refused before anything is sized by it: a topic spanning more than MAX_SPAN_S. A file
+cut off while written (truncation) or with a corrupt stretch is read as far as pyulog
+reads it, warned (UlogFileWarning) and noted in notes["file_warnings"].
 
 Master navigation: `vehicle_attitude` (q) with the velocity (vx, vy, vz, NED m/s) and
 position of `vehicle_local_position`. The local position (x, y north/east, z down, m)
@@ -53,17 +58,23 @@ accelerometer biases must be reported unobservable (aligner.io.ulog.apply_refere
 """
 from __future__ import annotations
 
+import contextlib
+import io
+import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from ..core import columns as C
+from ..core import validate
 from ..core.columns import INSTANT, MEAN_PREV, OBSERVABLE_BIAS_ACC
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.earth import radii_m
 from ..core.errors import InputError
+from ..core.settings import RecordSettings
 
 #: IMU topics the reader knows.
 IMU_TOPICS = ("sensor_combined", "vehicle_imu", "sensor_gyro")
@@ -75,6 +86,20 @@ MAX_STEP_S = 0.02
 MIN_COVERAGE = 0.95
 GAP_MODES = ("fill", "error")
 STRETCHES = ("longest", "last")
+#: interpolation between two samples of a topic (the accelerometer to the gyro's times, the
+#: local position to the attitude's) only across a step of at most max(MAX_BRIDGE_S,
+#: BRIDGE_STEPS median steps): the rule by which the estimate bridges a drop-out
+#: (aligner.records.gaps.GAP_STEPS and the default max_gap_s); an epoch inside a longer
+#: step is left out, so the gap stays a gap and the estimate splits the record there
+MAX_BRIDGE_S = RecordSettings().max_gap_s
+BRIDGE_STEPS = 2.5
+#: |norm - 1| of an attitude quaternion accepted: PX4 logs float32 unit quaternions
+#: (norm within ~1e-7 of 1); a zero or NaN quaternion, or a scaled one, is no attitude
+QUAT_NORM_TOL = 1e-3
+#: longest span of one topic, s: a ULog's stamps are microseconds since boot, and a stamp
+#: days away from the rest is a corrupt one (a flight log covers hours); refused before
+#: anything is sized by the span
+MAX_SPAN_S = 86_400.0
 
 
 @dataclass
@@ -84,18 +109,61 @@ class UlogRecord:
     master: MasterData
     slave: ImuData
     notes: dict = field(default_factory=dict)
+    #: the log's clip counters, {"slave": {name: (t_s, cumulative count)}, "master": {...}}
+    #: (:func:`clip_counters`; what aligner.records.saturation.detect takes)
+    clips: dict = field(default_factory=dict)
 
 
 # --- small helpers -------------------------------------------------------------------------
-def _open(path):
+def truncation(path) -> str | None:
+    """None for a ULog file whose last message is whole; else a sentence saying how it is
+    cut off. A ULog file is a 16-byte header then messages of a 3-byte header (uint16
+    size, uint8 type) and `size` bytes: walking the sizes from the start, a message that
+    runs past the end of the file is the mark of a log cut off while it was written."""
+    data = Path(path).read_bytes()
+    k, n = 16, len(data)
+    while k + 3 <= n:
+        size = int.from_bytes(data[k:k + 2], "little")
+        if k + 3 + size > n:
+            return (f"the file ends inside a message: its last message (type {chr(data[k + 2])!r} at byte {k}) "
+                    f"needs {k + 3 + size - n} more byte(s); the log was cut off, and is read up to its last "
+                    "whole message")
+        k += 3 + size
+    if k != n:
+        return f"the file ends inside a message header ({n - k} byte(s) left): the log was cut off"
+    return None
+
+
+def _open(path, notes: dict | None = None):
+    """The pyulog ULog of `path`; what is wrong with the file (cut off, corrupt) goes to
+    notes["file_warnings"] and is warned (UlogFileWarning), never printed on stdout."""
     from pyulog import ULog
 
+    said = io.StringIO()
     try:
-        return ULog(str(path))
+        with contextlib.redirect_stdout(said):   # pyulog prints its corruption notices
+            u = ULog(str(path))
     except FileNotFoundError:
         raise
     except Exception as exc:  # pyulog raises bare Exceptions on a corrupt file
         raise InputError(str(path), None, None, f"not a readable ULog file: {exc}") from None
+    problems = []
+    cut = truncation(path)
+    if cut:
+        problems.append(cut)
+    if u.file_corruption:
+        printed = " ".join(said.getvalue().split())
+        problems.append("pyulog found a corrupt stretch and skipped it" + (f" ({printed})" if printed else ""))
+    if problems:
+        if notes is not None:
+            notes.setdefault("file_warnings", []).extend(p for p in problems if p not in notes.get("file_warnings", []))
+        for text in problems:
+            warnings.warn(f"{path}: {text}", UlogFileWarning, stacklevel=3)
+    return u
+
+
+class UlogFileWarning(UserWarning):
+    """A ULog file that reads, but not whole: cut off or with a corrupt stretch."""
 
 
 def _dataset(ulog, path, name: str, instance: int = 0) -> dict:
@@ -111,8 +179,10 @@ def _instances(ulog, name: str) -> list[int]:
     return sorted(d.multi_id for d in ulog.data_list if d.name == name)
 
 
-def _stamp_us(data: dict) -> np.ndarray:
-    return np.asarray(data["timestamp_sample"] if "timestamp_sample" in data else data["timestamp"], dtype=np.int64)
+def _stamp_us(data: dict, path="<ulog>", topic: str = "") -> np.ndarray:
+    raw = data["timestamp_sample"] if "timestamp_sample" in data else data["timestamp"]
+    _check_span(path, topic, raw)
+    return np.asarray(raw, dtype=np.int64)
 
 
 def seconds(stamp_us, start_us: int) -> np.ndarray:
@@ -132,6 +202,34 @@ def _increasing(path, topic, t_us: np.ndarray) -> np.ndarray:
         raise InputError(str(path), f"{topic}.timestamp", None,
                          f"sample {k}: time stamp {int(t_us[k])} us goes back from {int(t_us[k - 1])} us", kind="field")
     return keep
+
+
+def bridgeable(t_s, t_src_s) -> np.ndarray:
+    """Which times t_s lie within the span of t_src_s and inside no step of it longer than
+    max(MAX_BRIDGE_S, BRIDGE_STEPS median steps): where interpolating the source is bridging
+    a drop-out, not inventing a gap's samples (bool mask over t_s)."""
+    t, ts = np.asarray(t_s, dtype=float), np.asarray(t_src_s, dtype=float)
+    ok = (t >= ts[0]) & (t <= ts[-1])
+    if ts.size < 2:
+        return ok
+    dt = np.diff(ts)
+    long_step = dt > max(MAX_BRIDGE_S, BRIDGE_STEPS * float(np.median(dt)))
+    k = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, ts.size - 2)
+    return ok & ~(long_step[k] & (t > ts[k]) & (t < ts[k + 1]))
+
+
+def _check_span(path, topic, t_us) -> None:
+    """InputError when a topic's stamps span more than MAX_SPAN_S, or do not fit int64
+    microseconds (a corrupt stamp): before any array is sized by the span."""
+    t = np.asarray(t_us, dtype=float)
+    if t.size > 1:
+        span_s = (float(np.max(t)) - float(np.min(t))) * 1e-6
+        if span_s > MAX_SPAN_S or float(np.max(np.abs(t))) >= 2.0 ** 62:
+            k = int(np.argmax(np.abs(np.diff(t)))) + 1
+            raise InputError(str(path), f"{topic}.timestamp", None,
+                             f"the stamps span {span_s:.6g} s (the largest step ends at sample {k}, "
+                             f"{int(t[k])} us): more than {MAX_SPAN_S:g} s, which no flight log covers; "
+                             "a corrupt time stamp?", kind="field")
 
 
 def find_gaps(t_s: np.ndarray, factor: float = GAP_FACTOR) -> tuple[float, list[tuple[float, float]]]:
@@ -170,6 +268,7 @@ def imu_from_sensor_combined(data: dict, start_us: int, *, path="<ulog>", gaps: 
     """ImuData ("mean-prev") from a sensor_combined dataset (pyulog field arrays)."""
     notes = {} if notes is None else notes
     topic = "sensor_combined"
+    _check_span(path, topic, data["timestamp"])
     t_us = np.asarray(data["timestamp"], dtype=np.int64)
     rel = np.asarray(data.get("accelerometer_timestamp_relative", np.zeros(len(t_us))), dtype=np.int64)
     bad = np.flatnonzero(rel != 0)
@@ -191,7 +290,7 @@ def imu_from_vehicle_imu(data: dict, start_us: int, *, path="<ulog>", instance: 
     """ImuData ("mean-prev") from a vehicle_imu dataset: rate = delta / its own dt."""
     notes = {} if notes is None else notes
     topic = f"vehicle_imu[{instance}]"
-    t_us = _stamp_us(data)
+    t_us = _stamp_us(data, path, topic)
     keep = _increasing(path, topic, t_us)
     dta_s = np.asarray(data["delta_angle_dt"], dtype=float)[keep] * 1e-6
     dtv_s = np.asarray(data["delta_velocity_dt"], dtype=float)[keep] * 1e-6
@@ -220,11 +319,11 @@ def imu_from_sensor_gyro_accel(gyro: dict, accel: dict, start_us: int, *, path="
     """ImuData ("instant") from sensor_gyro and sensor_accel datasets of one instance."""
     notes = {} if notes is None else notes
     topic = f"sensor_gyro[{instance}]"
-    tg_us = _stamp_us(gyro)
+    tg_us = _stamp_us(gyro, path, topic)
     keep = _increasing(path, topic, tg_us)
     t = seconds(tg_us[keep], start_us)
     w = np.column_stack([np.asarray(gyro[c], dtype=float)[keep] for c in "xyz"])
-    ta_us = _stamp_us(accel)
+    ta_us = _stamp_us(accel, path, f"sensor_accel[{instance}]")
     ka = _increasing(path, f"sensor_accel[{instance}]", ta_us)
     ta = seconds(ta_us[ka], start_us)
     fa = np.column_stack([np.asarray(accel[c], dtype=float)[ka] for c in "xyz"])
@@ -233,7 +332,7 @@ def imu_from_sensor_gyro_accel(gyro: dict, accel: dict, start_us: int, *, path="
         raise InputError(str(path), f"{topic}.timestamp", None,
                          f"median step {med:.4g} s is longer than {max_step_s:.4g} s: the topic was logged "
                          "too slowly to integrate; use sensor_combined or a log with the topic at full rate", kind="field")
-    inside = (t >= ta[0]) & (t <= ta[-1])
+    inside = bridgeable(t, ta)        # no accelerometer invented over its own gaps
     t, w = t[inside], w[inside]
     f = np.column_stack([np.interp(t, ta, fa[:, i]) for i in range(3)])
     notes["device_id"] = {"gyro": int(gyro["device_id"][-1]), "accel": int(accel["device_id"][-1])}
@@ -248,7 +347,7 @@ def read_imu(path, instance: int | None = None, *, gaps: str = "fill", notes: di
     if gaps not in GAP_MODES:
         raise ValueError(f"gaps must be one of {GAP_MODES}, got {gaps!r}")
     notes = {} if notes is None else notes
-    u = _open(path)
+    u = _open(path, notes)
     start = int(u.start_timestamp)
     if instance is None:
         imu = imu_from_sensor_combined(_dataset(u, path, "sensor_combined"), start, path=path, gaps=gaps,
@@ -264,6 +363,75 @@ def read_imu(path, instance: int | None = None, *, gaps: str = "fill", notes: di
     return imu_from_sensor_gyro_accel(_dataset(u, path, "sensor_gyro", instance),
                                       _dataset(u, path, "sensor_accel", instance), start, path=path,
                                       instance=instance, gaps=gaps, notes=notes)
+
+
+def clip_counters(path, instance: int | None = None) -> dict:
+    """The clip counters of an IMU in a ULog file, {field: (t_s, cumulative count)}, as
+    aligner.records.saturation.detect takes them: instance None (sensor_combined) -> its
+    per-sample accelerometer_clipping / gyro_clipping bits (a bit per axis), counted
+    cumulatively; N -> vehicle_imu[N]'s delta_velocity_clipping / delta_angle_clipping
+    bits the same way, and vehicle_imu_status[N]'s cumulative accel_clipping[0..2] /
+    gyro_clipping[0..2] (summed over the axes). Fields the log lacks are left out."""
+    u = _open(path)
+    start = int(u.start_timestamp)
+    out: dict = {}
+
+    def add(name, t_us, count):
+        t = seconds(t_us, start)
+        keep = np.concatenate([[True], np.diff(t) > 0])
+        out[name] = (t[keep], np.asarray(count, dtype=float)[keep])
+
+    def bits(topic, inst, fields):
+        for d in u.data_list:
+            if d.name == topic and d.multi_id == inst:
+                for f in fields:
+                    if f in d.data:
+                        add(f"{topic}[{inst}].{f}" if topic != "sensor_combined" else f"{topic}.{f}", _stamp_us(d.data),
+                            np.cumsum(np.asarray(d.data[f]) != 0))
+
+    if instance is None:
+        bits("sensor_combined", 0, ("accelerometer_clipping", "gyro_clipping"))
+        return out
+    bits("vehicle_imu", instance, ("delta_velocity_clipping", "delta_angle_clipping"))
+    for d in u.data_list:
+        if d.name == "vehicle_imu_status" and d.multi_id == instance:
+            for f in ("accel_clipping", "gyro_clipping"):
+                if f"{f}[0]" in d.data:
+                    add(f"vehicle_imu_status[{instance}].{f}", _stamp_us(d.data),
+                        sum(np.asarray(d.data[f"{f}[{i}]"], dtype=float) for i in range(3)))
+    return out
+
+
+def list_imus(path) -> list[dict]:
+    """Every IMU of a ULog file: [{"instance" (None: sensor_combined, the primary; N:
+    vehicle_imu / sensor_gyro instance N), "label", "device_id" (gyro's, or None),
+    "rate_hz", "full_rate" (whether read_imu can read it: the samples cover the record),
+    "primary"}]; an instance whose device is the primary's is not listed again."""
+    u = _open(path)
+    sel = [d.data for d in u.data_list if d.name == "sensor_selection"]
+    primary_dev = int(sel[0]["gyro_device_id"][-1]) if sel else None
+    out = []
+    for d in u.data_list:
+        if d.name == "sensor_combined" and d.multi_id == 0:
+            t = np.asarray(d.data["timestamp"], dtype=np.int64) * 1e-6
+            out.append({"instance": None, "label": "sensor_combined", "device_id": primary_dev,
+                        "rate_hz": float(1.0 / np.median(np.diff(t))), "full_rate": True, "primary": True})
+    topic = "vehicle_imu" if _instances(u, "vehicle_imu") else "sensor_gyro"
+    for inst in _instances(u, topic):
+        d = _dataset(u, path, topic, inst)
+        dev = int(d["gyro_device_id" if topic == "vehicle_imu" else "device_id"][-1])
+        if dev == primary_dev and out:
+            continue
+        t = _stamp_us(d) * 1e-6
+        step = float(np.median(np.diff(t))) if t.size > 1 else float("inf")
+        if topic == "vehicle_imu":
+            span = float(t[-1] - t[0]) if t.size > 1 else 0.0
+            full = t.size > 1 and float(np.sum(np.asarray(d["delta_angle_dt"], dtype=float)[1:]) * 1e-6) >= MIN_COVERAGE * span
+        else:
+            full = step <= MAX_STEP_S
+        out.append({"instance": inst, "label": f"{topic}[{inst}]", "device_id": dev, "rate_hz": 1.0 / step,
+                    "full_rate": bool(full), "primary": not out})
+    return out
 
 
 # --- master navigation ---------------------------------------------------------------------------
@@ -294,10 +462,6 @@ def _run(ok: np.ndarray, counters: list, stretch: str = "longest") -> tuple[int,
     return max(runs, key=lambda r: r[1] - r[0])
 
 
-def _flag(data: dict, name: str, n: int) -> np.ndarray:
-    return np.asarray(data[name], dtype=bool) if name in data else np.ones(n, dtype=bool)
-
-
 def nav_from_ulog_topics(att: dict, lpos: dict, start_us: int, *, gpos: dict | None = None,
                          path="<ulog>", stretch: str = "longest", notes: dict | None = None) -> NavSolution:
     """NavSolution from vehicle_attitude + vehicle_local_position (+ vehicle_global_position).
@@ -308,65 +472,106 @@ def nav_from_ulog_topics(att: dict, lpos: dict, start_us: int, *, gpos: dict | N
     if stretch not in STRETCHES:
         raise ValueError(f"stretch must be one of {STRETCHES}, got {stretch!r}")
     notes = {} if notes is None else notes
-    tp_us = _stamp_us(lpos)
+    tp_us = _stamp_us(lpos, path, "vehicle_local_position")
+    lkeep = _increasing(path, "vehicle_local_position", tp_us)   # duplicates dropped, none going back
+    tp_us = tp_us[lkeep]
     n = tp_us.size
-    v = np.column_stack([np.asarray(lpos[c], dtype=float) for c in ("vx", "vy", "vz")])
-    hvalid = _flag(lpos, "v_xy_valid", n) & _flag(lpos, "xy_valid", n) & _flag(lpos, "xy_global", n)
-    hvalid &= np.all(np.isfinite(v), axis=1)
-    horizontal = bool(np.any(hvalid))
-    ok = _flag(lpos, "v_z_valid", n) & _flag(lpos, "z_valid", n) & np.all(np.isfinite(v), axis=1)
+
+    def lp(name, default=None):
+        return np.asarray(lpos[name] if name in lpos or default is None else default, dtype=float)[lkeep]
+
+    def flag(name):
+        return np.asarray(lpos[name], dtype=bool)[lkeep] if name in lpos else np.ones(n, dtype=bool)
+
+    v = np.column_stack([lp(c) for c in ("vx", "vy", "vz")])
+    # validity is what the estimator's flags say; a value that is not finite where the flags
+    # say valid is refused below (not skipped: it would move the stretch without a word)
+    hflag = flag("v_xy_valid") & flag("xy_valid") & flag("xy_global")
+    horizontal = bool(np.any(hflag & np.all(np.isfinite(v[:, :2]), axis=1)))
+    ok = flag("v_z_valid") & flag("z_valid")
     if horizontal:
-        ok &= hvalid
+        ok &= hflag
     counters = [lpos[c] for c in ("xy_reset_counter", "z_reset_counter", "vxy_reset_counter", "vz_reset_counter",
                                   "heading_reset_counter") if c in lpos]
-    i0, i1 = _run(ok, counters, stretch)
+    i0, i1 = _run(ok, [np.asarray(c)[lkeep] for c in counters], stretch)
     if i1 - i0 < 4:
         raise InputError(str(path), "vehicle_local_position", None,
                          "no stretch of at least 4 samples with a valid velocity reference and no reset", kind="topic")
+    used = ("vx", "vy", "vz", "x", "y", "z") if horizontal else ("vz", "z")
+    for name in used:
+        vals = lp(name)[i0:i1]
+        bad = np.flatnonzero(~np.isfinite(vals))
+        if bad.size:
+            k = int(np.flatnonzero(lkeep)[i0 + bad[0]])
+            raise InputError(str(path), f"vehicle_local_position.{name}", None,
+                             f"sample {k}: value {vals[bad[0]]} is not finite inside the stretch the estimator's "
+                             "valid flags mark valid (and no reset counter changes)", kind="field")
     # the attitude's own resets (quat_reset_counter) bound the stretch too
-    ta_us = _stamp_us(att)
+    ta_us = _stamp_us(att, path, "vehicle_attitude")
     keep = _increasing(path, "vehicle_attitude", ta_us)
     ta_us = ta_us[keep]
     q = np.column_stack([np.asarray(att[f"q[{i}]"], dtype=float)[keep] for i in range(4)])
-    inside = (ta_us >= tp_us[i0]) & (ta_us <= tp_us[i1 - 1])
-    if gpos is not None:  # and within the global position's own span (no extrapolation)
-        tg_us = _stamp_us(gpos)
-        inside &= (ta_us >= tg_us[0]) & (ta_us <= tg_us[-1])
+    # no spline across a gap of the local position: the master epochs in it are left out
+    inside = bridgeable(ta_us * 1e-6, tp_us[i0:i1] * 1e-6)
+    if gpos is not None:  # and within the global position's own span, none of its gaps bridged
+        tg_us = _stamp_us(gpos, path, "vehicle_global_position")
+        gkeep = _increasing(path, "vehicle_global_position", tg_us)
+        tg_us = tg_us[gkeep]
+        inside &= bridgeable(ta_us * 1e-6, tg_us * 1e-6)
     if "quat_reset_counter" in att:
         qc = np.asarray(att["quat_reset_counter"], dtype=np.int64)[keep]
         j0, j1 = _run(inside, [qc], "longest")
         inside = np.zeros_like(inside)
         inside[j0:j1] = True
+    dropped = int(np.count_nonzero(~inside[int(np.argmax(inside)):len(inside) - int(np.argmax(inside[::-1]))]))
     ta_us, q = ta_us[inside], q[inside]
     if ta_us.size < 4:
         raise InputError(str(path), "vehicle_attitude", None, "fewer than 4 attitude samples in the valid stretch",
                          kind="topic")
+    norm = np.linalg.norm(q, axis=1)
+    bad = np.flatnonzero(~np.isfinite(norm) | (np.abs(norm - 1.0) > QUAT_NORM_TOL))
+    if bad.size:
+        k = int(np.flatnonzero(keep)[np.flatnonzero(inside)[bad[0]]])
+        raise InputError(str(path), "vehicle_attitude.q", None,
+                         f"sample {k}: quaternion {q[bad[0]].tolist()} has norm {norm[bad[0]]:.6g}, not 1 "
+                         f"(within {QUAT_NORM_TOL:g}): no attitude", kind="field")
     tp = seconds(tp_us[i0:i1], start_us)
     t = seconds(ta_us, start_us)
     vel = CubicSpline(tp, v[i0:i1], axis=0)(t)
-    z = CubicSpline(tp, np.asarray(lpos["z"], dtype=float)[i0:i1])(t)
+    z = CubicSpline(tp, lp("z")[i0:i1])(t)
     notes["horizontal_reference_valid"] = horizontal
     notes["master_interval_s"] = [float(t[0]), float(t[-1])]
     notes["master_step_s"] = float(np.median(np.diff(t)))
+    if dropped:
+        notes["master_epochs_in_reference_gaps"] = dropped
     if gpos is not None:
-        tg = seconds(_stamp_us(gpos), start_us)
+        tg = seconds(tg_us, start_us)
         hkey = "alt_ellipsoid" if "alt_ellipsoid" in gpos else "alt"
-        lat = np.deg2rad(np.interp(t, tg, np.asarray(gpos["lat"], dtype=float)))
-        lon = np.deg2rad(np.interp(t, tg, np.asarray(gpos["lon"], dtype=float)))
-        h = np.interp(t, tg, np.asarray(gpos[hkey], dtype=float))
+        lat = np.deg2rad(np.interp(t, tg, np.asarray(gpos["lat"], dtype=float)[gkeep]))
+        lon = np.deg2rad(np.interp(t, tg, np.asarray(gpos["lon"], dtype=float)[gkeep]))
+        h = np.interp(t, tg, np.asarray(gpos[hkey], dtype=float)[gkeep])
         notes["position"] = f"vehicle_global_position (lat, lon, {hkey})"
     else:
-        ref_lat = np.asarray(lpos.get("ref_lat", np.zeros(n)), dtype=float)[i1 - 1]
-        ref_lon = np.asarray(lpos.get("ref_lon", np.zeros(n)), dtype=float)[i1 - 1]
-        ref_alt = np.asarray(lpos.get("ref_alt", np.zeros(n)), dtype=float)[i1 - 1]
-        if not (horizontal and np.isfinite(ref_lat) and np.isfinite(ref_lon)):
+        ref_lat = lp("ref_lat", np.zeros(lkeep.size))[i1 - 1]
+        ref_lon = lp("ref_lon", np.zeros(lkeep.size))[i1 - 1]
+        ref_alt = lp("ref_alt", np.zeros(lkeep.size))[i1 - 1]
+        if horizontal and not (np.isfinite(ref_lat) and np.isfinite(ref_lon)):
+            # a valid horizontal reference without its origin: taking latitude 0 would put
+            # the gravity difference (up to 0.05 m/s^2) into the accelerometer z bias
+            name = "ref_lat" if not np.isfinite(ref_lat) else "ref_lon"
+            raise InputError(str(path), f"vehicle_local_position.{name}", None,
+                             f"sample {int(np.flatnonzero(lkeep)[i1 - 1])}: {name} is {float(lp(name)[i1 - 1])} "
+                             "while the horizontal reference is flagged valid: no latitude for gravity and the "
+                             "Earth's rate; read the position from vehicle_global_position (--nav global)",
+                             kind="field")
+        if not horizontal:
             ref_lat = ref_lon = 0.0
             notes["position_note"] = ("no valid reference position: latitude taken as 0, so the Earth-rate "
                                       "projection is uncertain by up to 7.3e-5 rad/s")
         if not np.isfinite(ref_alt):
             ref_alt = 0.0
-        x = CubicSpline(tp, np.asarray(lpos["x"], dtype=float)[i0:i1])(t) if horizontal else np.zeros_like(t)
-        y = CubicSpline(tp, np.asarray(lpos["y"], dtype=float)[i0:i1])(t) if horizontal else np.zeros_like(t)
+        x = CubicSpline(tp, lp("x")[i0:i1])(t) if horizontal else np.zeros_like(t)
+        y = CubicSpline(tp, lp("y")[i0:i1])(t) if horizontal else np.zeros_like(t)
         h = ref_alt - z
         r_n, r_e = radii_m(np.deg2rad(ref_lat))
         lat = np.deg2rad(ref_lat) + x / (r_n + h)
@@ -386,7 +591,9 @@ def read_nav(path, nav: str = "local", *, stretch: str = "longest", notes: dict 
     """The autopilot's navigation solution from a ULog file (nav "local" or "global")."""
     if nav not in ("local", "global"):
         raise ValueError(f"nav must be 'local' or 'global', got {nav!r}")
-    u = _open(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UlogFileWarning)   # read_imu warns of the same file
+        u = _open(path, notes)
     gpos = _dataset(u, path, "vehicle_global_position") if nav == "global" else None
     sol = nav_from_ulog_topics(_dataset(u, path, "vehicle_attitude"), _dataset(u, path, "vehicle_local_position"),
                                int(u.start_timestamp), gpos=gpos, path=path, stretch=stretch, notes=notes)
@@ -423,13 +630,23 @@ def read_ulog(path, slave_imu: int | None = None, master_imu: int | None = None,
     mimu = None
     master_notes: dict = {}
     if master_imu is not None:
-        mimu = read_imu(path, master_imu, gaps=gaps, notes=master_notes)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UlogFileWarning)   # the slave's read warned of the same file
+            mimu = read_imu(path, master_imu, gaps=gaps, notes=master_notes)
+    for sub in (nav_notes, master_notes):
+        sub.pop("file_warnings", None)
     master = MasterData(nav=sol, imu=mimu, source=f"{path}:vehicle_attitude", names=nav_names(nav))
+    validate.check_master(master)      # the one validation layer's ranges, in the log's field names
+    validate.check_imu(slave)
     notes = {"file": str(path), "slave": slave_notes, "nav": nav_notes,
+             **({"file_warnings": slave_notes.pop("file_warnings")} if "file_warnings" in slave_notes else {}),
              "stretch": stretch_notes(slave.t_s, sol.t_s, None if mimu is None else mimu.t_s, stretch)}
     if master_notes:
         notes["master_imu"] = master_notes
-    return UlogRecord(master=master, slave=slave, notes=notes)
+    clips = {"slave": clip_counters(path, slave_imu)}
+    if master_imu is not None:
+        clips["master"] = clip_counters(path, master_imu)
+    return UlogRecord(master=master, slave=slave, notes=notes, clips=clips)
 
 
 def stretch_notes(slave_t_s, nav_t_s, master_imu_t_s=None, stretch: str = "longest") -> dict:

@@ -138,3 +138,38 @@ def test_python_and_c_backends_see_the_same_cleaned_record():
         # bridged samples are the same input to both
         sig = py.sigma_bias_gyro_radps
         assert np.max(np.abs(py.bias_gyro_radps - c.bias_gyro_radps) / sig) < 0.5
+
+
+def test_a_jolt_both_imus_saw_is_motion():
+    """The same one-sample jolt in the master IMU and the slave (a knock both felt, that a
+    slower navigation smooths away) is not a glitch of either: each is in line with the
+    other IMU (a real log: ArduPilot's two IMUs at 25 Hz in a loiter)."""
+    sim = _sim()
+    m, s = sim.master, sim.slave
+    jolt = np.zeros_like(s.w_ib_b_radps)
+    jolt[K, 2] = 10.0                              # rad/s, the spike of the other tests, on both
+    m = dataclasses.replace(m, imu=dataclasses.replace(m.imu, w_ib_b_radps=m.imu.w_ib_b_radps + jolt))
+    s = dataclasses.replace(s, w_ib_b_radps=s.w_ib_b_radps + jolt)
+    assert screen(m, s).glitches == []
+
+
+def test_a_jolt_the_navigation_integrated_is_motion():
+    """A one-sample yaw-rate jolt in the slave that the navigation's attitude integrated
+    (its yaw steps by the jolt's angle): without a master IMU, the slave is out of line
+    with the navigation's interpolated rate sample by sample, but not over the
+    navigation's step, so it is motion, not a glitch; the same jolt with the yaw left
+    alone is one."""
+    sim = _sim()
+    m, s = _spiked(sim, "slave_gyro", 1)
+    m = dataclasses.replace(m, imu=None)
+    assert [(g.stream, g.quantity) for g in screen(m, s).glitches] == [("slave", "gyro")]
+    from aligner.core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm
+
+    # the jolt's angle about body z, A dt; an instant sample stands for the motion around
+    # it, half in the step before, half in the step after (as the test's step means take it)
+    angle_rad = (s.w_ib_b_radps[K, 2] - sim.slave.w_ib_b_radps[K, 2]) * float(s.t_s[K + 1] - s.t_s[K])
+    turned = np.zeros((len(m.nav.t_s), 3))
+    turned[K, 2], turned[K + 1:, 2] = 0.5 * angle_rad, angle_rad
+    r = euler_from_dcm(dcm_from_euler(m.nav.rpy_rad) @ dcm_from_rotvec(turned))
+    jolted = dataclasses.replace(m, nav=dataclasses.replace(m.nav, rpy_rad=r))
+    assert [g for g in screen(jolted, s).glitches if g.stream == "slave"] == []

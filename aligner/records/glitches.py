@@ -381,21 +381,39 @@ class Screened:
 
 
 def _imu_events(stream: str, imu: ImuData, ref_gyro, ref_acc, z: float, per_sample_p: float,
-                floors: dict) -> tuple[np.ndarray, list]:
+                floors: dict, also: tuple | None = None, steps: tuple | None = None) -> tuple[np.ndarray, list]:
     """The glitches of an IMU stream against the other sensor's rates ref_gyro, ref_acc
     (N, 3) on its epochs: (bad (N,) bool, [Glitch]). floors: quantity -> the least sigma
     of the difference; the stream's own test's least sigma is FLOORS[quantity] or its
-    quantum, whichever is larger (both tests: scores)."""
+    quantum, whichever is larger (both tests: scores).
+
+    also: (gyro, acc, floors) of a second sensor on the stream's epochs the sample must
+    disagree with too (the master IMU is tested against the navigation and the slave: a
+    jolt both IMUs saw and the navigation, slower, smoothed is motion). steps: (t_nav (M,),
+    {quantity: (M-1,) scores}) the navigation's steps against this stream's step means
+    (screen, 1.): a burst is kept only when a step holding it scores above Z_ISOLATED as
+    well. A navigation slower than the IMU cannot tell a one-sample jolt from a spike
+    sample by sample (its interpolated rates miss both); over its steps it can: the
+    navigation integrated the jolt (its attitude and velocity moved), not the spike."""
     t = np.asarray(imu.t_s, dtype=float)
+    tc = centres(imu)
     events = []
     bad = np.zeros(len(t), bool)
-    for quantity, own, ref in (("gyro", imu.w_ib_b_radps, ref_gyro), ("acc", imu.f_b_mps2, ref_acc)):
+    for i, (quantity, own, ref) in enumerate((("gyro", imu.w_ib_b_radps, ref_gyro), ("acc", imu.f_b_mps2, ref_acc))):
         own = np.asarray(own, dtype=float)
         q = quantum(own)
         s = scores(own, np.maximum(FLOORS[quantity], q), own - ref, np.maximum(floors[quantity], q))
+        if also is not None:
+            s = np.minimum(s, np.max(axis_scores(own - also[i], np.maximum(also[2][quantity], q)), axis=1))
         for a, b in runs(s > tail_threshold(s, z, per_sample_p)):
             if b - a + 1 > MAX_BURST_SAMPLES or not isolated(s, a, b):
                 continue                            # longer than a burst, or a jolt: motion
+            if steps is not None:
+                t_nav, step_s = steps
+                k = np.clip(np.searchsorted(t_nav, tc[a:b + 1]) - 1, 0, len(t_nav) - 2)
+                held = step_s["attitude" if quantity == "gyro" else "velocity"][np.r_[k, np.minimum(k + 1, len(t_nav) - 2)]]
+                if np.max(held) < Z_ISOLATED:
+                    continue                        # the navigation's steps agree: motion it integrated
             events.append(Glitch(stream, quantity, float(t[a]), b - a + 1, float(np.max(s[a:b + 1]))))
             bad[a:b + 1] = True
     return bad, events
@@ -462,6 +480,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
     q_att = float(np.max(quantum(master.nav.rpy_rad))) / dt_nav
     q_vel = float(np.max(quantum(master.nav.v_ned_mps))) / dt_nav
 
+    step_scores: dict = {}          # quantity -> (n_nav - 1,) the navigation's steps against the other sensor
     # 1. the navigation against the other sensor (its own IMU, else the slave), on the
     #    steps where that sensor is in line with its own neighbours
     if n_nav > 2 * MEDIAN_HALF_WINDOW + 2:
@@ -484,6 +503,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
             own, q = (w_att, q_att) if quantity == "attitude" else (a_vel, q_vel)
             ref = w_ref if quantity == "attitude" else np.einsum("kij,kj->ki", c_mid, f_mean) + _gravity()
             s = scores(own - ref, max(master_floor(quantity, own), q))
+            step_scores[quantity] = s.copy()
             s[other_spiky] = np.minimum(s[other_spiky], Z_ISOLATED - 1e-9)
             epochs: dict = {}
             for a, b in clusters(np.flatnonzero(s > tail_threshold(s, z, per_sample_p)), MAX_BURST_SAMPLES):
@@ -500,30 +520,48 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
     else:
         t_mid = None
 
-    # 2. the master IMU against its own neighbours and the navigation
+    # 2. the master IMU against its own neighbours, the navigation and the slave
+    measured_imu = master.imu
     if master.imu is not None and t_mid is not None and n_imu > 2 * MEDIAN_HALF_WINDOW + 1:
         imu = master.imu
         ti = centres(imu)
         floors = {"gyro": max(master_floor("gyro", w_att), q_att), "acc": max(master_floor("acc", f_nav), q_vel)}
         w_ref, f_ref = interp3(ti, t_mid, w_att), interp3(ti, t_mid, f_nav)
-        bad, events = _imu_events("master_imu", imu, w_ref, f_ref, z, per_sample_p, floors)
+        ts = centres(slave)
+        q_slave = {k: np.maximum(FLOORS[k], quantum(x)) for k, x in (("gyro", slave.w_ib_b_radps), ("acc", slave.f_b_mps2))}
+        also = (interp3(ti, ts, np.asarray(slave.w_ib_b_radps, float)),
+                interp3(ti, ts, np.asarray(slave.f_b_mps2, float)), q_slave)
+        bad, events = _imu_events("master_imu", imu, w_ref, f_ref, z, per_sample_p, floors, also, (tn, step_scores))
         glitches += events
         counts["master_imu"] = int(bad.sum())
         master = dataclasses.replace(master, imu=_bridge_imu(imu, bad, f_ref, w_ref))
 
     # 3. the slave against its own neighbours and the master
+    #    (tested against the master IMU both as measured and as cleaned: a jolt both IMUs
+    #    saw is in line with the first, a spike of the master IMU bridged in 2. with the
+    #    second; bridged against the master IMU as cleaned)
     ts = centres(slave)
     if len(ts) > 2 * MEDIAN_HALF_WINDOW + 1 and (master.imu is not None or t_mid is not None):
+        steps: tuple | None = None
+        also: tuple | None = None
         if master.imu is not None:
             ti = centres(master.imu)
-            w_ref = interp3(ts, ti, np.asarray(master.imu.w_ib_b_radps, float))
-            f_ref = interp3(ts, ti, np.asarray(master.imu.f_b_mps2, float))
+            raw = measured_imu if measured_imu is not None else master.imu
+
+            def on_slave(imu):
+                return (interp3(ts, ti, np.asarray(imu.w_ib_b_radps, float)),
+                        interp3(ts, ti, np.asarray(imu.f_b_mps2, float)))
+
+            (w_test, f_test), (w_ref, f_ref) = on_slave(raw), on_slave(master.imu)
             floors = {k: np.maximum(FLOORS[k], quantum(x)) for k, x in
                       (("gyro", master.imu.w_ib_b_radps), ("acc", master.imu.f_b_mps2))}
+            also = (w_ref, f_ref, floors)
         else:
             w_ref, f_ref = interp3(ts, t_mid, w_att), interp3(ts, t_mid, f_nav)
+            w_test, f_test = w_ref, f_ref
             floors = {"gyro": max(master_floor("gyro", w_ref), q_att), "acc": max(master_floor("acc", f_ref), q_vel)}
-        bad, events = _imu_events("slave", slave, w_ref, f_ref, z, per_sample_p, floors)
+            steps = (tn, step_scores)
+        bad, events = _imu_events("slave", slave, w_test, f_test, z, per_sample_p, floors, also, steps)
         glitches += events
         counts["slave"] = int(bad.sum())
         slave = _bridge_imu(slave, bad, f_ref, w_ref)

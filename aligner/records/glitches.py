@@ -529,9 +529,10 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         w_ref, f_ref = interp3(ti, t_mid, w_att), interp3(ti, t_mid, f_nav)
         ts = centres(slave)
         q_slave = {k: np.maximum(FLOORS[k], quantum(x)) for k, x in (("gyro", slave.w_ib_b_radps), ("acc", slave.f_b_mps2))}
-        also = (interp3(ti, ts, np.asarray(slave.w_ib_b_radps, float)),
-                interp3(ti, ts, np.asarray(slave.f_b_mps2, float)), q_slave)
-        bad, events = _imu_events("master_imu", imu, w_ref, f_ref, z, per_sample_p, floors, also, (tn, step_scores))
+        slave_on_master = (interp3(ti, ts, np.asarray(slave.w_ib_b_radps, float)),
+                           interp3(ti, ts, np.asarray(slave.f_b_mps2, float)), q_slave)
+        bad, events = _imu_events("master_imu", imu, w_ref, f_ref, z, per_sample_p, floors, slave_on_master,
+                                  (tn, step_scores))
         glitches += events
         counts["master_imu"] = int(bad.sum())
         master = dataclasses.replace(master, imu=_bridge_imu(imu, bad, f_ref, w_ref))
@@ -542,8 +543,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
     #    second; bridged against the master IMU as cleaned)
     ts = centres(slave)
     if len(ts) > 2 * MEDIAN_HALF_WINDOW + 1 and (master.imu is not None or t_mid is not None):
-        steps: tuple | None = None
-        also: tuple | None = None
+        steps, also = None, None
         if master.imu is not None:
             ti = centres(master.imu)
             raw = measured_imu if measured_imu is not None else master.imu

@@ -13,6 +13,8 @@ largest |bias on - bias off| / sigma over the six bias axes (sigma: the off run'
 was published), with the axis it is on. "refused" in the on column: the detection
 refused the record (too many glitches), the failure this benchmark exists to catch.
 A method that fails either way (a record too short for it) is listed with its reason.
+A run in which the detection finds nothing is the off run itself (the record is passed
+on unchanged), so the off run is repeated only with --full.
 
 Data credit: QDR: D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with Multiple
 Inertial Sensors", arXiv:2310.13452, 2023 (CC BY 4.0). PX4 ULog samples: PX4/pyulog
@@ -98,10 +100,13 @@ def _run(master, slave, method, options, detection: bool):
         return f"{type(exc).__name__}: {getattr(exc, 'detail', None) or exc}"
 
 
-def compare(master, slave, method, options) -> dict:
-    """One record and method: the on and off results compared (module docstring)."""
-    off = _run(master, slave, method, options, False)
+def compare(master, slave, method, options, full: bool = False) -> dict:
+    """One record and method: the on and off results compared (module docstring). A run
+    with detection on that finds no glitch estimated the record as given (screen passes
+    it on unchanged: aligner.estimators.segments), so its off run is the same computation
+    and is made only with full."""
     on = _run(master, slave, method, options, True)
+    off = on if not full and not isinstance(on, str) and not on.glitches else _run(master, slave, method, options, False)
     row: dict = {"off_error": off if isinstance(off, str) else None, "on_error": on if isinstance(on, str) else None}
     if isinstance(on, str) or isinstance(off, str):
         row["refused"] = isinstance(on, str) and not isinstance(off, str)
@@ -164,13 +169,14 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, default=DATA)
     ap.add_argument("--only", default="qdr,ulog,ardupilot", help="comma list of qdr, ulog, ardupilot")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--full", action="store_true", help="run with detection off even where it found nothing")
     args = ap.parse_args(argv)
     load, t0 = load_average(), time.time()
     rows = []
     for kind in args.only.split(","):
         for record, method, master, slave, options in CASES[kind](args.data / kind):
             t = time.time()
-            row = compare(master, slave, method, options)
+            row = compare(master, slave, method, options, args.full)
             row.update(record=record, method=method)
             rows.append(row)
             print(f"{record:60s} {method:12s} {time.time() - t:6.1f} s  "

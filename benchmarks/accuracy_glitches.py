@@ -4,10 +4,11 @@ error in sigma with the glitch detection off and on.
     python3 -m benchmarks.accuracy_glitches [--grade tactical] [--duration 30] [--seed 1]
         [--methods differential,windowed,imu,kalman] [--out benchmarks/results/accuracy_glitches.md]
 
-Record: scenario S4 (S-turn), --duration s at 100 Hz, the grade's noise and biases, seed
---seed; the master has its navigation and its IMU. Each row puts one glitch (KINDS: its
-stream, quantity, size, samples) at mid-record, inside the physical range, into that
-record; "clean" is the record as simulated. Per method and row: the largest |estimate -
+Record: scenario S4 (S-turn) at 100 Hz with the grade's noise and biases (grade, duration
+and seed below); the master has its navigation and its IMU. Each row puts one glitch
+(KINDS: its stream, quantity, size, samples) at mid-record, inside the physical range,
+into that record (mid-record is where S4 reverses its turn: the spike sits on a kink of
+the motion both IMUs see); "clean" is the record as simulated. Per method and row: the largest |estimate -
 truth| / sigma over the six bias axes (gyro and accelerometer; sigma: the run's own),
 with aligner.estimate(glitch_detection=False) ("off") and with the default detection
 ("on"), and what the detection listed ("found": stream quantity start_s x samples).

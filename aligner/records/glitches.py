@@ -14,9 +14,13 @@ sees the same cleaned record) tests three streams, in this order:
    it), and the velocity rate (v_j+1 - v_j) / dt_j (NED) minus C_mid f_b + g (that
    sensor's accelerometer mean over the step rotated to NED, plus normal gravity
    g = (0, 0, G0)). The steps holding a sample of the other sensor that is out of line
-   with its own neighbours (lone_outliers: short and isolated) are not tested here (their score is held below Z_ISOLATED):
-   a spike of the master IMU or of the slave moves the difference, and is that sensor's,
-   found in 2. or 3.; it is not put on the attitude. The navigation is not tested
+   with its own neighbours (lone_outliers: short and isolated) are tested against that
+   sensor as measured and with those samples bridged (interpolated from the others), and
+   the step's score is the smaller: a spike of the master IMU or of the slave moves only
+   the first difference, and is that sensor's, found in 2. or 3.; it is not put on the
+   attitude. A manoeuvre's kink (a turn reversed) also stands out of an IMU's neighbours,
+   but the navigation saw it: it moves only the second. A navigation glitch there moves
+   both. The navigation is not tested
    against its own neighbours alone: a solution logged faster than it is computed holds
    its values between updates, and its steps are not a smooth motion.
    An attitude or velocity glitch at epochs a+1..b gives two outlying steps,
@@ -488,23 +492,29 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         ti = centres(other)
         wi, fi = np.asarray(other.w_ib_b_radps, float), np.asarray(other.f_b_mps2, float)
         w_ref, f_mean = step_means(tn, ti, wi), step_means(tn, ti, fi)
-        # the steps holding a sample of the other sensor out of line with its neighbours:
-        # a spike there moves the difference, and is the other sensor's (tested in 2., 3.)
+        # the other sensor with its samples out of line with their own neighbours bridged
+        # (interpolated from the rest): a spike there moves the difference and is that
+        # sensor's (tested in 2., 3.), a manoeuvre's kink is motion the navigation saw too;
+        # a step is the navigation's only when it disagrees with the sensor both ways
         spiky = lone_outliers(np.maximum(np.max(axis_scores(wi, np.maximum(FLOORS["gyro"], quantum(wi))), axis=1),
                                          np.max(axis_scores(fi, np.maximum(FLOORS["acc"], quantum(fi))), axis=1)), z)
-        k = np.clip(np.searchsorted(tn, ti[spiky]) - 1, 0, n_nav - 2)
-        other_spiky = np.zeros(n_nav - 1, bool)
-        other_spiky[k] = True
-        other_spiky[np.minimum(k + 1, n_nav - 2)] = True       # its interval may end in the next step
+        if spiky.any():
+            wi_b, fi_b = wi.copy(), fi.copy()
+            wi_b[spiky], fi_b[spiky] = interp3(ti[spiky], ti[~spiky], wi[~spiky]), interp3(ti[spiky], ti[~spiky], fi[~spiky])
+            bridged_refs = (step_means(tn, ti, wi_b), step_means(tn, ti, fi_b))
+        else:
+            bridged_refs = None
         nav_bad = np.zeros(n_nav, bool)
         for quantity in ("attitude", "velocity"):
             # the attitude first: a wrong attitude turns the velocity test's reference too
             t_mid, w_att, a_vel, c_mid = nav_rates(master)
             own, q = (w_att, q_att) if quantity == "attitude" else (a_vel, q_vel)
-            ref = w_ref if quantity == "attitude" else np.einsum("kij,kj->ki", c_mid, f_mean) + _gravity()
-            s = scores(own - ref, max(master_floor(quantity, own), q))
-            step_scores[quantity] = s.copy()
-            s[other_spiky] = np.minimum(s[other_spiky], Z_ISOLATED - 1e-9)
+            floor = max(master_floor(quantity, own), q)
+            refs = [(w_ref, f_mean)] + ([bridged_refs] if bridged_refs is not None else [])
+            per_ref = [scores(own - (w if quantity == "attitude" else np.einsum("kij,kj->ki", c_mid, f) + _gravity()),
+                              floor) for w, f in refs]
+            step_scores[quantity] = per_ref[0]
+            s = np.minimum.reduce(per_ref)
             epochs: dict = {}
             for a, b in clusters(np.flatnonzero(s > tail_threshold(s, z, per_sample_p)), MAX_BURST_SAMPLES):
                 if b - a > MAX_BURST_SAMPLES or not isolated(s, a, b):

@@ -13,7 +13,7 @@ truth| / sigma over the six bias axes (gyro and accelerometer; sigma: the run's 
 with aligner.estimate(glitch_detection=False) ("off") and with the default detection
 ("on"), and what the detection listed ("found": stream quantity start_s x samples).
 A spike moves no estimate beyond its sigma when the "on" column stays at the clean row's
-level. About 3 minutes with the defaults on two shared cores.
+level. About 6 minutes with the defaults on two shared cores (324 and 383 s measured).
 """
 from __future__ import annotations
 

@@ -125,19 +125,52 @@ def test_a_spike_moves_no_estimate_beyond_its_sigma_and_is_listed(method):
         assert off.glitches == [] and np.max(np.abs(err(off))) > 1e3
 
 
+#: C against Python (ins="streaming"), relative, on biases and sigmas: the figure
+#: tests/test_c_kalman.py and tests/test_differential_records.py hold the C runtime to on
+#: clean records (same algorithm, same generated model, the two differ by rounding only;
+#: its module docstring gives the rounding gain). The glitches are found and bridged in
+#: Python before either backend runs (aligner.estimators.segments), so a master glitch
+#: leaves both the same input and the same float-precision bound holds. Measured here
+#: (paper grade, S4, 10 s): 4e-15 differential, 4e-11 Kalman at worst.
+AGREE = 1e-9
+
+
+def _rel(a, b) -> float:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return float(np.max(np.abs(a - b) / np.abs(b)))
+
+
 @pytest.mark.slow
-def test_python_and_c_backends_see_the_same_cleaned_record():
+@pytest.mark.parametrize("kind", ["master_attitude", "master_velocity", "master_imu_gyro"])
+def test_python_and_c_backends_agree_to_float_precision_on_a_master_glitch(kind):
+    warnings.simplefilter("ignore")
+    sim = _sim()
+    m, s = _spiked(sim, kind, 1)
+    for method in ("differential", "kalman"):
+        py = aligner.estimate(m, s, method=method, ins="streaming")
+        c = aligner.estimate(m, s, method=method, backend="c")
+        assert [(g["stream"], g["quantity"]) for g in py.glitches] == [WHERE[kind]] and c.glitches == py.glitches
+        for key in ("bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
+            assert _rel(getattr(c, key), getattr(py, key)) <= AGREE, (method, key)
+
+
+@pytest.mark.slow
+def test_python_and_c_backends_see_the_same_cleaned_slave():
+    """A slave glitch: both backends get the same bridged samples, but weigh them as each
+    weighs a bridged drop-out sample (the Python differential leaves the per-epoch
+    estimates around them out of the mean, the Python Kalman raises their steps' process
+    noise, the C runtime takes them as any other: result.details["bridged_note"] says
+    so), so the results differ by more than rounding (3.5e-3 relative, measured) and
+    agree to a fraction of sigma: 0.5, three samples of 1001 weighed differently."""
     warnings.simplefilter("ignore")
     sim = _sim()
     m, s = _spiked(sim, "slave_acc", 3)
     for method in ("differential", "kalman"):
-        py = aligner.estimate(m, s, method=method)
+        py = aligner.estimate(m, s, method=method, ins="streaming")
         c = aligner.estimate(m, s, method=method, backend="c")
-        assert py.glitches == c.glitches and len(py.glitches) == 1
-        # the two backends agree on a clean record to this level (tests/test_c_*); the
-        # bridged samples are the same input to both
-        sig = py.sigma_bias_gyro_radps
-        assert np.max(np.abs(py.bias_gyro_radps - c.bias_gyro_radps) / sig) < 0.5
+        assert c.glitches == py.glitches and [(g["stream"], g["samples"]) for g in py.glitches] == [("slave", 3)]
+        for key in ("bias_gyro_radps", "bias_acc_mps2"):
+            assert np.max(np.abs(getattr(py, key) - getattr(c, key)) / getattr(py, f"sigma_{key}")) < 0.5, key
 
 
 def test_a_jolt_both_imus_saw_is_motion():
@@ -173,3 +206,26 @@ def test_a_jolt_the_navigation_integrated_is_motion():
     r = euler_from_dcm(dcm_from_euler(m.nav.rpy_rad) @ dcm_from_rotvec(turned))
     jolted = dataclasses.replace(m, nav=dataclasses.replace(m.nav, rpy_rad=r))
     assert [g for g in screen(jolted, s).glitches if g.stream == "slave"] == []
+
+
+@pytest.mark.parametrize("quantity", ["attitude", "velocity"])
+def test_a_navigation_spike_on_a_manoeuvre_kink_is_found(quantity):
+    """S4 (30 s, tactical) reverses its turn at 15 s: the master IMU's sample there stands
+    out of its own neighbours (a kink of the motion the navigation saw too). A roll spike
+    of 0.1 rad or a north velocity spike of 1 m/s on that epoch is the navigation's, and
+    is found; the kink alone is no glitch (the clean record has none)."""
+    from aligner.records.glitches import FLOORS, axis_scores, lone_outliers, quantum
+
+    sim = aligner.simulate(scenario="S4", grade="tactical", seed=1, duration_s=30.0, rate_hz=100.0)
+    m, s = sim.master, sim.slave
+    k = len(s.t_s) // 2
+    w = m.imu.w_ib_b_radps
+    kink = lone_outliers(np.max(axis_scores(w, np.maximum(FLOORS["gyro"], quantum(w))), axis=1), 5.6)
+    assert kink[k - 1:k + 2].any()                     # the case this test is about
+    assert screen(m, s).glitches == []
+    name, axis, size = ("rpy_rad", 0, 0.1) if quantity == "attitude" else ("v_ned_mps", 0, 1.0)
+    x = getattr(m.nav, name).copy()
+    x[k, axis] += size
+    spiked = dataclasses.replace(m, nav=dataclasses.replace(m.nav, **{name: x}))
+    assert [(g.stream, g.quantity, g.start_s, g.samples) for g in screen(spiked, s).glitches] == [
+        ("master_nav", quantity, float(m.nav.t_s[k]), 1)]

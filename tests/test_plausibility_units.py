@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 
+import numpy as np
 import pytest
 
 from aligner.cli.main import main
@@ -126,3 +127,19 @@ def test_master_attitude_in_mrad_is_refused(s3):
     rpy[:, 2] = s3.master.nav.rpy_rad[:, 2]
     with pytest.raises(InputError, match=r"roll_rad|pitch_rad"):
         check_inputs(_nav(s3.master, rpy_rad=rpy), s3.slave)
+
+
+def test_gyros_that_do_not_line_up_with_the_master_are_no_unit_mistake(s3):
+    """Real logs (two IMUs of one vehicle with a time offset between their clocks): the
+    slave's rates have the master's size but the fit between them is poor (slope near 0).
+    No unit is named (a unit scales the size too); the check warns that the two do not line
+    up. A shift of a quarter of the wing rock's 4-s period (1 s, 100 samples) puts the
+    slope at 0.001 with the sizes equal to 1e-3."""
+    from aligner.records.plausibility import PlausibilityWarning, check_gyro_scale
+
+    w = np.roll(s3.slave.w_ib_b_radps, 100, axis=0)
+    with pytest.warns(PlausibilityWarning, match="do not line up"):
+        check_gyro_scale(s3.master, dataclasses.replace(s3.slave, w_ib_b_radps=w))
+    # the real unit mistake is still named: deg/s under '_radps'
+    with pytest.raises(InputError, match="deg/s"):
+        check_gyro_scale(s3.master, dataclasses.replace(s3.slave, w_ib_b_radps=np.rad2deg(s3.slave.w_ib_b_radps)))

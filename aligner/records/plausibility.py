@@ -313,6 +313,14 @@ def check_gyro_scale(master: MasterData, slave: ImuData) -> None:
     deg = 180 / math.pi
     head = (f"the slave's gyro rates vary {k:.4g} times as much as the master's attitude rates "
             f"(fitted over {tm.size} epochs, master RMS rate variation {rms:.3g} rad/s)")
+    # a unit scales the size of the rates as well as the fit: a slope far from 1 with rates
+    # of the same size (RMS ratio inside RATE_SCALE_OK) is no unit but two series that do
+    # not line up (a time offset of a fraction of the motion's period, an axis mistake)
+    size = float(np.sqrt(np.sum(ds * ds) / np.sum(dm * dm)))
+    if RATE_SCALE_OK[0] <= size <= RATE_SCALE_OK[1]:
+        _warn(f"{slave.source}: {head}, though their sizes agree (RMS ratio {size:.3g}): the two do not "
+              "line up (a time offset, an axis or a sign mistake?)")
+        return
     mapped = _mapped(slave, C.IMU_GYRO[0]) or _mapped(master, C.MASTER_ATTITUDE[0])
     if abs(k / deg - 1) < 0.1:
         raise InputError.about(slave, C.IMU_GYRO[0], None, head + (

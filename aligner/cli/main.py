@@ -14,7 +14,7 @@ from ..io.output import OutputError, terminate_as_interrupt
 from . import failures
 
 #: subcommand modules under aligner.cli.commands, in the order `aligner --help` lists them.
-COMMANDS = ("demo", "simulate", "estimate", "observability", "qdr")
+COMMANDS = ("demo", "simulate", "estimate", "observability", "qdr", "batch", "report")
 
 
 def build_parser() -> argparse.ArgumentParser:

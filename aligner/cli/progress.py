@@ -53,3 +53,40 @@ class ProgressBar:
             self.stream.write("\n")
             self.stream.flush()
         self._last = 100
+
+
+class CountProgress:
+    """The progress line of a batch on stderr: "LABEL: D done, F failed, R remaining
+    (S skipped, already done), T logs/min". On a terminal redrawn in place at every
+    call; otherwise a line at most every `every_s` seconds and the last one."""
+
+    def __init__(self, label: str, stream=None, every_s: float = 10.0):
+        self.label, self.every_s = label, float(every_s)
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._last_t = -1e9
+        self._open = False
+
+    def __call__(self, done: int, failed: int, remaining: int, skipped: int, elapsed_s: float) -> None:
+        rate = (done + failed) / elapsed_s * 60 if elapsed_s > 0 else 0.0
+        text = (f"{self.label}: {done} done, {failed} failed, {remaining} remaining"
+                + (f" ({skipped} skipped, already done)" if skipped else "")
+                + (f", {rate:.3g} logs/min" if done + failed else ""))
+        now = time.monotonic()
+        if self.tty:
+            self.stream.write("\r" + text + "\x1b[K")
+            self._open = True
+            if remaining == 0:
+                self.stream.write("\n")
+                self._open = False
+        elif remaining == 0 or now - self._last_t >= self.every_s:
+            self.stream.write(text + "\n")
+            self._last_t = now
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End a line left open on a terminal (the batch stopped)."""
+        if self._open:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._open = False

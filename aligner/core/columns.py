@@ -89,3 +89,29 @@ OBSERVABLE_LEVER_ARM = "lever_arm"
 OBSERVABLE_TIME_OFFSET = "time_offset"
 OBSERVABLE_AXIS_MATRIX_ACC = "axis_matrix_acc"
 OBSERVABLE_AXIS_MATRIX_GYRO = "axis_matrix_gyro"
+
+#: the fleet table (DIR/fleet.csv and DIR/fleet.parquet of `aligner batch`,
+#: aligner.evaluation.fleet): one row per log and IMU, in this column order.
+FLEET_LOG = "log"                          # the log as the user named it (a path, or "runs.csv line 3")
+FLEET_VEHICLE = "vehicle"                  # the manifest's vehicle, else the log's system id
+FLEET_IMU_DEVICE = "imu_device_id"         # the log's IMU device id (empty for a CSV pair)
+FLEET_IMU_LABEL = "imu"                    # the IMU as the log names it ("IMU 0"; empty for a CSV pair)
+FLEET_START = "start_utc"                  # the log's start, ISO 8601 UTC (empty when the log has no clock)
+FLEET_START_UNIX = "start_unix_s"          # the same as Unix seconds
+FLEET_DURATION = "duration_s"              # the record's span, s
+#: motion summary: RMS of the slave's |w_ib^b| (rad/s) and standard deviation of its |f_b| (m/s^2)
+FLEET_MOTION = ("motion_rate_rms_radps", "motion_accel_std_mps2")
+FLEET_METHOD = "method"
+FLEET_BIAS_INSTABILITY = "bias_instability"    # the result's bias instability as JSON text, when it has one
+FLEET_CONSISTENT = "consistent"            # the result's consistency verdict (true, false or empty)
+#: per-axis observability of each bias (true / false)
+FLEET_OBSERVABLE = tuple("observable_" + c.rsplit("_", 1)[0] for c in SERIES_BIAS)
+FLEET_VERSION = "aligner_version"
+FLEET_SETTINGS_HASH = "settings_sha256"    # sha256 of the method, settings and options the batch ran with
+FLEET_INPUTS_HASH = "inputs_sha256"        # sha256 of the log's input files' bytes
+FLEET_STATUS = "status"                    # "ok" or "failed"
+FLEET_ERROR = "error"                      # a failed log's one-line error, as `aligner estimate` gives it
+FLEET_COLUMNS = ((FLEET_LOG, FLEET_VEHICLE, FLEET_IMU_DEVICE, FLEET_IMU_LABEL, FLEET_START, FLEET_START_UNIX,
+                  FLEET_DURATION) + FLEET_MOTION + (FLEET_METHOD,) + SERIES_BIAS + SERIES_SIGMA
+                 + (FLEET_BIAS_INSTABILITY, FLEET_CONSISTENT) + FLEET_OBSERVABLE
+                 + (FLEET_VERSION, FLEET_SETTINGS_HASH, FLEET_INPUTS_HASH, FLEET_STATUS, FLEET_ERROR))

@@ -1,0 +1,159 @@
+"""aligner batch (aligner.evaluation.fleet, aligner.cli.commands.batch): the manifest, the
+fleet table against `aligner estimate` on each log, failures recorded, resumption."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from aligner.cli.commands.batch import build_request, estimate_job
+from aligner.cli.main import build_parser, main
+from aligner.core import columns as C
+from aligner.core.errors import InputError
+from aligner.evaluation import fleet as F
+
+
+def _manifest(tmp_path, text: str) -> Path:
+    p = tmp_path / "runs.csv"
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def _touch(tmp_path, *names):
+    for n in names:
+        (tmp_path / n).write_text("t_s\n", encoding="utf-8")
+
+
+def test_manifest_errors_name_the_manifest_column_and_line(tmp_path):
+    _touch(tmp_path, "m.csv", "s.csv")
+    with pytest.raises(InputError, match=r"runs.csv: column 'vehicle', line 1 \(header\): missing"):
+        F.jobs_from_manifest(_manifest(tmp_path, "master,slave\nm.csv,s.csv\n"))
+    with pytest.raises(InputError, match=r"column 'vehicel'.*did you mean 'vehicle'"):
+        F.jobs_from_manifest(_manifest(tmp_path, "master,slave,vehicle,vehicel\nm.csv,s.csv,V1,x\n"))
+    with pytest.raises(InputError, match=r"column 'slave', line 3: no such file 'nope.csv'"):
+        F.jobs_from_manifest(_manifest(tmp_path, "master,slave,vehicle\nm.csv,s.csv,V1\nm.csv,nope.csv,V1\n"))
+    with pytest.raises(InputError, match=r"column 'imu_samples', line 2: 'mean'.*mean-prev"):
+        F.jobs_from_manifest(_manifest(tmp_path, "master,slave,vehicle,imu_samples\nm.csv,s.csv,V1,mean\n"))
+    with pytest.raises(InputError, match=r"column 'vehicle', line 2: empty"):
+        F.jobs_from_manifest(_manifest(tmp_path, "master,slave,vehicle\nm.csv,s.csv,\n"))
+    # paths are taken from the manifest's folder, whatever the working directory
+    jobs = F.jobs_from_manifest(_manifest(tmp_path, "master,slave,vehicle\nm.csv,s.csv,V1\n"))
+    assert jobs[0].master == str(tmp_path / "m.csv") and jobs[0].label.endswith("runs.csv line 2")
+
+
+def test_a_bad_manifest_is_exit_code_2_naming_the_line(tmp_path, capsys):
+    _touch(tmp_path, "m.csv")
+    man = _manifest(tmp_path, "master,slave,vehicle\nm.csv,gone.csv,V1\n")
+    assert main(["batch", "--manifest", str(man), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "aligner batch: error:" in err and "line 2" in err and "gone.csv" in err
+
+
+def _request(argv):
+    return build_request(build_parser().parse_args(["batch", "--out", "x", *argv]))
+
+
+def test_a_failed_log_carries_the_message_aligner_estimate_gives(tmp_path, capsys):
+    m, s = tmp_path / "m.csv", tmp_path / "s.csv"
+    m.write_text("t_s,roll_rad\n0,0\n", encoding="utf-8")
+    s.write_text("t_s,fx_mps2\n0,0\n", encoding="utf-8")
+    assert main(["estimate", "--master", str(m), "--slave", str(s), "--method", "differential"]) == 2
+    said = capsys.readouterr().err.strip().splitlines()[-1].removeprefix("aligner estimate: error: ")
+    job = F.jobs_from_manifest(_manifest(tmp_path, "master,slave,vehicle\nm.csv,s.csv,V1\n"))[0]
+    rec = estimate_job(F.job_dict(job), _request(["--method", "differential"]))
+    assert rec["status"] == F.STATUS_FAILED
+    assert rec["rows"][0][C.FLEET_ERROR] == said and rec["rows"][0][C.FLEET_VEHICLE] == "V1"
+
+
+def test_a_setting_the_method_does_not_have_is_refused_before_any_log(tmp_path):
+    with pytest.raises(ValueError, match="--set lowpas_tau_s: no setting of method differential"):
+        _request(["--method", "differential", "--set", "lowpas_tau_s=1"])
+
+
+def _fleet(tmp_path, **kw):
+    from aligner.sim.fleet import simulated_fleet
+
+    return simulated_fleet(tmp_path / "fleet", **kw)
+
+
+def _estimate_numbers(tmp_path, master, slave, i) -> dict:
+    out = tmp_path / f"r{i}.json"
+    assert main(["estimate", "--master", master, "--slave", slave, "--method", "differential", "--out", str(out),
+                 "--quiet"]) == 0
+    d = json.loads(out.read_text())
+    vals = d[C.RESULT_BIAS_ACC] + d[C.RESULT_BIAS_GYRO] + d[C.RESULT_SIGMA_ACC] + d[C.RESULT_SIGMA_GYRO]
+    return dict(zip(C.SERIES_BIAS + C.SERIES_SIGMA, vals))
+
+
+@pytest.mark.slow
+def test_batch_on_a_local_cluster_of_two_workers_gives_aligner_estimates_numbers(tmp_path, capsys):
+    distributed = pytest.importorskip("distributed")
+    import pyarrow.parquet as pq
+
+    man = _fleet(tmp_path, vehicles=2, logs_per_vehicle=2, durations_s=(8.0, 12.0))
+    (tmp_path / "fleet" / "bad_slave.csv").write_text("t_s,fx_mps2\n0,0\n", encoding="utf-8")
+    with open(man, "a", encoding="utf-8") as fh:
+        fh.write("V1/log01_master.csv,bad_slave.csv,V3\n")
+    out = tmp_path / "out"
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+        assert main(["batch", "--manifest", str(man), "--out", str(out), "--method", "differential",
+                     "--scheduler", cluster.scheduler_address]) == 0
+    rows = F.read_table(out)
+    assert len(rows) == 5
+    jobs = {j.label: j for j in F.jobs_from_manifest(man)}
+    for i, row in enumerate(rows):
+        job = jobs[row[C.FLEET_LOG]]
+        if row[C.FLEET_VEHICLE] == "V3":
+            assert row[C.FLEET_STATUS] == "failed" and "bad_slave.csv" in row[C.FLEET_ERROR]
+            continue
+        assert row[C.FLEET_STATUS] == "ok" and row[C.FLEET_METHOD] == "differential"
+        want = _estimate_numbers(tmp_path, job.master, job.slave, i)
+        # identical: the same steps on the same bytes, every digit kept in the CSV (repr)
+        assert {c: row[c] for c in want} == want
+    # the parquet holds the same table
+    table = pq.read_table(out / F.FLEET_PARQUET).to_pylist()
+    assert [r[C.SERIES_BIAS[0]] for r in table] == [r[C.SERIES_BIAS[0]] for r in rows]
+    assert list(table[0]) == list(C.FLEET_COLUMNS)
+
+
+def _table_without_paths(out) -> list[dict]:
+    return F.read_table(out)
+
+
+@pytest.mark.slow
+def test_an_interrupted_batch_resumes_to_the_table_of_an_uninterrupted_one(tmp_path):
+    man = _fleet(tmp_path, vehicles=2, logs_per_vehicle=3, durations_s=(6.0, 9.0))
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    assert main(["batch", "--manifest", str(man), "--out", str(whole), "--method", "differential",
+                 "--workers", "1", "--quiet"]) == 0
+    cmd = [sys.executable, "-m", "aligner.cli.main", "batch", "--manifest", str(man), "--out", str(cut),
+           "--method", "differential", "--workers", "1", "--quiet"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    logs = cut / F.LOGS_FOLDER
+    t0 = time.monotonic()
+    while not (logs.is_dir() and len(list(logs.glob("*.json"))) >= 2):
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() - t0 < 600, "no log finished in 10 minutes"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)                 # Ctrl-C
+    err = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    finished = sorted(p.name for p in logs.glob("*.json"))
+    assert 2 <= len(finished) < 6, "the interrupt came before the batch ended"
+    assert not [p for p in cut.rglob("*") if p.name.endswith(".tmp")], "nothing half-written"
+    for p in logs.glob("*.json"):
+        assert json.loads(p.read_text())["status"] == "ok"
+    assert not (cut / F.FLEET_CSV).exists()
+    r = subprocess.run(cmd, stderr=subprocess.PIPE, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    assert f"{len(finished)} skipped" in r.stderr
+    assert _table_without_paths(cut) == _table_without_paths(whole)
+    assert (cut / F.FLEET_CSV).read_bytes() == (whole / F.FLEET_CSV).read_bytes()
+    assert os.path.getsize(cut / F.FLEET_PARQUET) > 0

@@ -8,15 +8,18 @@ page is viewed), and its latest log against the device's own history. The device
 latest biases leave their history are named at the top.
 
 The rule: a device's history is its earlier logs (those estimated, in calendar order);
-with at least MIN_HISTORY of them, the latest log leaves the history on an axis when
+with n >= MIN_HISTORY of them, the latest log's distance from the history on an axis is
 
-    |b_latest - mean(b_history)| > N sqrt(sigma_latest^2 + sd(b_history)^2)
+    t = |b_latest - mean(b_history)| / sqrt(sigma_latest^2 + sd(b_history)^2 (1 + 1/n))
 
 sd the sample standard deviation of the earlier biases (the run-to-run spread, which holds
 their estimation noise and the device's own wander) and sigma_latest the latest estimate's
-1-sigma. N is --sigma (DEFAULT_SIGMA_N = 3: for Gaussian errors 0.27 % per axis, about
-1.6 % of steady devices flagged on one of six axes). An axis the latest log could not
-observe is not judged.
+1-sigma. A steady device's t follows Student's t with n - 1 degrees of freedom (a few
+earlier logs know the spread poorly), so z, the number of sigmas shown, is the Gaussian
+distance of the same two-sided tail probability; the latest log leaves its history when
+z > N. N is --sigma (DEFAULT_SIGMA_N = 3: 0.27 % per axis of a steady device, about
+1.6 % of steady devices named on one of their six axes, whatever the history's length).
+An axis the latest log could not determine is not judged.
 """
 from __future__ import annotations
 
@@ -62,7 +65,9 @@ def judge(history: list[dict], latest: dict, sigma_n: float) -> list[dict]:
     """Per axis {"axis", "latest", "mean", "sd", "sigma", "z", "leaves"} of the latest row
     against the earlier rows (module docstring: the rule); z and leaves None when there
     is too little history or the axis is not determined."""
-    out = []
+    from scipy import stats
+
+    out, t_of = [], {}
     for k, (b, s) in enumerate(zip(C.SERIES_BIAS, C.SERIES_SIGMA)):
         past = np.array([r[b] for r in history if r.get(b) is not None], float)
         x, sx = latest.get(b), latest.get(s)
@@ -71,12 +76,20 @@ def judge(history: list[dict], latest: dict, sigma_n: float) -> list[dict]:
             entry["mean"] = float(past.mean())
         if past.size >= MIN_HISTORY and x is not None and sx is not None:
             sd = float(past.std(ddof=1))
-            scale = math.hypot(sx, sd)
+            scale = math.sqrt(sx ** 2 + sd ** 2 * (1 + 1 / past.size))
             entry["sd"] = sd
             if scale > 0:
-                entry["z"] = abs(x - float(past.mean())) / scale
-                entry["leaves"] = bool(entry["z"] > sigma_n)
+                t_of[k] = (abs(x - float(past.mean())) / scale, past.size - 1)
         out.append(entry)
+    if t_of:
+        ks = list(t_of)
+        t = np.array([t_of[k][0] for k in ks])
+        dof = np.array([t_of[k][1] for k in ks])
+        tail = stats.t.sf(t, dof)                           # one side
+        z = np.where(tail > 0, stats.norm.isf(np.maximum(tail, 1e-300)), np.inf)
+        for k, zk in zip(ks, z):
+            out[k]["z"] = max(float(zk), 0.0)
+            out[k]["leaves"] = bool(out[k]["z"] > sigma_n)
     return out
 
 
@@ -183,9 +196,11 @@ def fleet_report(rows: list[dict], sigma_n: float = DEFAULT_SIGMA_N, title: str 
             "".join(f"<tr><td class=\"name\">{html.escape(str(r.get(C.FLEET_LOG)))}</td><td class=\"name\">"
                     f"{html.escape(str(r.get(C.FLEET_IMU_LABEL) or '-'))}</td><td class=\"name\">"
                     f"{html.escape(str(r.get(C.FLEET_ERROR)))}</td></tr>" for r in failed) + "</table>"
-    rule = (f"The latest log of a device leaves its history on an axis when |latest - history mean| exceeds "
-            f"{sigma_n:g} &times; sqrt(sigma_latest&sup2; + history sd&sup2;), the history being the device's "
-            f"earlier logs (at least {MIN_HISTORY}). Bars: 1 sigma; the square marks the latest log.")
+    rule = ("z: the distance of a device's latest log from its history (its earlier logs, at least "
+            f"{MIN_HISTORY}), |latest - history mean| over sqrt(sigma_latest&sup2; + history sd&sup2; (1 + 1/n)), "
+            "read through Student's t with n - 1 degrees of freedom and given as the Gaussian sigmas of the same "
+            f"tail probability; the log leaves its history when z &gt; {sigma_n:g}. Bars: 1 sigma; the square "
+            "marks the latest log.")
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<title>{html.escape(title)}</title><style>{CSS}</style></head><body>"
             f"<h1>{html.escape(title)}</h1>{alert}<p class=\"note\">{len(rows)} row(s), {len(devices)} device(s), "

@@ -141,8 +141,9 @@ def _estimate_one(job: dict, request: dict, slave_imu, meta: dict):
 def estimate_job(job: dict, request: dict) -> dict:
     """One log of a batch, run in a worker: {"status", "rows" (the fleet table's, one per
     IMU), "results" (each IMU's result dict, or None), "notes" (what `aligner estimate`
-    would have said on stderr)}. A failure is caught and recorded with the message the
-    command line gives for it (aligner.cli.failures); the batch goes on."""
+    would have said on stderr), "worker" (its process id and peak resident memory so
+    far, MB)}. A failure is caught and recorded with the message the command line gives
+    for it (aligner.cli.failures); the batch goes on."""
     import contextlib
     import io
     import warnings
@@ -204,9 +205,13 @@ def estimate_job(job: dict, request: dict) -> dict:
         except Exception as exc:                 # the log cannot be read at all
             rows = [failed_row(base, say(exc))]
             results = [None]
+    import os
+    import resource
+
+    worker = {"pid": os.getpid(), "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
     status = STATUS_OK if all(r[C.FLEET_STATUS] == STATUS_OK for r in rows) else STATUS_FAILED
     notes = buf.getvalue().splitlines() + [f"warning: {w.message}" for w in caught]
-    return {"status": status, "rows": _plain(rows), "results": _plain(results), "notes": notes}
+    return {"status": status, "rows": _plain(rows), "results": _plain(results), "notes": notes, "worker": worker}
 
 
 def _plain(x):

@@ -187,7 +187,7 @@ def _number(x):
 def result_row(res, meta: dict) -> dict:
     """A row of the table from an EstimateResult and the log's meta (the FLEET_* keys
     the result does not hold: log, vehicle, IMU, start, duration, motion, hashes)."""
-    row = {c: None for c in C.FLEET_COLUMNS}
+    row: dict = {c: None for c in C.FLEET_COLUMNS}
     row.update({k: v for k, v in meta.items() if k in row})
     bias = list(res.bias_acc_mps2) + list(res.bias_gyro_radps)
     sigma = list(res.sigma_bias_acc_mps2) + list(res.sigma_bias_gyro_radps)
@@ -207,7 +207,7 @@ def result_row(res, meta: dict) -> dict:
 
 
 def failed_row(meta: dict, error: str) -> dict:
-    row = {c: None for c in C.FLEET_COLUMNS}
+    row: dict = {c: None for c in C.FLEET_COLUMNS}
     row.update({k: v for k, v in meta.items() if k in row})
     row.update({C.FLEET_VERSION: __version__, C.FLEET_STATUS: STATUS_FAILED, C.FLEET_ERROR: error})
     return row

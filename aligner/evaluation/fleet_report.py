@@ -56,6 +56,11 @@ def device_of(row: dict) -> tuple[str, str]:
             str(row.get(C.FLEET_IMU_DEVICE) or row.get(C.FLEET_IMU_LABEL) or "-"))
 
 
+def device_name(dev: tuple[str, str]) -> str:
+    """"V1 / IMU 2490378", or "V1" for a vehicle whose IMU has no id (a CSV pair)."""
+    return dev[0] if dev[1] == "-" else f"{dev[0]} / IMU {dev[1]}"
+
+
 def _order_key(row: dict, i: int):
     t = row.get(C.FLEET_START_UNIX)
     return (0, float(t), i) if t is not None else (1, 0.0, i)
@@ -67,11 +72,12 @@ def judge(history: list[dict], latest: dict, sigma_n: float) -> list[dict]:
     is too little history or the axis is not determined."""
     from scipy import stats
 
-    out, t_of = [], {}
+    out: list[dict] = []
+    t_of: dict[int, tuple[float, int]] = {}
     for k, (b, s) in enumerate(zip(C.SERIES_BIAS, C.SERIES_SIGMA)):
         past = np.array([r[b] for r in history if r.get(b) is not None], float)
         x, sx = latest.get(b), latest.get(s)
-        entry = {"axis": AXES[k], "latest": x, "sigma": sx, "mean": None, "sd": None, "z": None, "leaves": None}
+        entry: dict = {"axis": AXES[k], "latest": x, "sigma": sx, "mean": None, "sd": None, "z": None, "leaves": None}
         if past.size:
             entry["mean"] = float(past.mean())
         if past.size >= MIN_HISTORY and x is not None and sx is not None:
@@ -101,6 +107,7 @@ def _figure_svg(rows: list[dict], dated: bool) -> str:
     import matplotlib.pyplot as plt
 
     fig, axs = plt.subplots(2, 3, figsize=(11, 4.6), sharex=True)
+    x: list
     if dated:
         import datetime as dt
 
@@ -166,7 +173,7 @@ def fleet_report(rows: list[dict], sigma_n: float = DEFAULT_SIGMA_N, title: str 
             f"<td>{_fmt(v['sd'], k)}</td><td>{_z(v['z'])}</td>"
             f"<td>{UNIT[k]}</td></tr>" for k, v in enumerate(verdict))
         sections.append(
-            f"<h2 id=\"{_anchor(dev)}\">{html.escape(dev[0])} / IMU {html.escape(dev[1])}</h2>"
+            f"<h2 id=\"{_anchor(dev)}\">{html.escape(device_name(dev))}</h2>"
             f"<p class=\"note\">{len(ordered)} log(s); latest {html.escape(str(ordered[-1].get(C.FLEET_START) or '-'))}"
             f" ({html.escape(str(ordered[-1].get(C.FLEET_LOG)))}), method {html.escape(str(ordered[-1].get(C.FLEET_METHOD)))}"
             f"</p>{_figure_svg(ordered, dated)}"
@@ -176,8 +183,7 @@ def fleet_report(rows: list[dict], sigma_n: float = DEFAULT_SIGMA_N, title: str 
     if drifting:
         alert = "<div class=\"alert\" id=\"drifting\"><b>Devices whose latest biases leave their history by more " \
                 f"than {sigma_n:g} sigma:</b><ul>" + "".join(
-                    f"<li><a href=\"#{_anchor(s['device'])}\">{html.escape(s['device'][0])} / IMU "
-                    f"{html.escape(s['device'][1])}</a>: "
+                    f"<li><a href=\"#{_anchor(s['device'])}\">{html.escape(device_name(s['device']))}</a>: "
                     + ", ".join(f"{v['axis']} {v['z']:.1f} sigma" for v in s["leaving"]) + "</li>"
                     for s in drifting) + "</ul></div>"
     else:

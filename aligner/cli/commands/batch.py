@@ -161,7 +161,8 @@ def estimate_job(job: dict, request: dict) -> dict:
 
     base = {C.FLEET_LOG: job["label"], C.FLEET_VEHICLE: job["vehicle"], C.FLEET_INPUTS_HASH: job["inputs_sha256"],
             C.FLEET_SETTINGS_HASH: settings_hash(request)}
-    rows, results = [], []
+    rows: list[dict] = []
+    results: list[dict | None] = []
     buf = io.StringIO()
     with warnings.catch_warnings(record=True) as caught, contextlib.redirect_stderr(buf):
         warnings.simplefilter("always")

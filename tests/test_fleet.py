@@ -133,18 +133,21 @@ def test_an_interrupted_batch_resumes_to_the_table_of_an_uninterrupted_one(tmp_p
     assert main(["batch", "--manifest", str(man), "--out", str(whole), "--method", "differential",
                  "--workers", "1", "--quiet"]) == 0
     cmd = [sys.executable, "-m", "aligner.cli.main", "batch", "--manifest", str(man), "--out", str(cut),
-           "--method", "differential", "--workers", "1", "--quiet"]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+           "--method", "differential", "--workers", "2", "--quiet"]
+    # its own process group, as a terminal's job: Ctrl-C reaches the batch and its workers
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True)
     logs = cut / F.LOGS_FOLDER
     t0 = time.monotonic()
     while not (logs.is_dir() and len(list(logs.glob("*.json"))) >= 2):
         assert proc.poll() is None, proc.stderr.read()
         assert time.monotonic() - t0 < 600, "no log finished in 10 minutes"
         time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)                 # Ctrl-C
+    os.killpg(proc.pid, signal.SIGINT)              # Ctrl-C
     err = proc.communicate(timeout=120)[1]
     assert proc.returncode == 130, err
-    assert "interrupted" in err
+    assert "interrupted" in err and "run the same command again" in err
+    # no traceback from the pool's own thread as its workers are ended
+    assert "Traceback" not in err and "Error" not in err, err
     finished = sorted(p.name for p in logs.glob("*.json"))
     assert 2 <= len(finished) < 6, "the interrupt came before the batch ended"
     assert not [p for p in cut.rglob("*") if p.name.endswith(".tmp")], "nothing half-written"

@@ -1,5 +1,5 @@
-"""A tiny progress bar on stderr, shared by the commands that run long (`aligner
-simulate`, `aligner estimate`).
+"""A tiny progress bar and a batch's progress line on stderr, for the commands that run long (`aligner
+simulate`, `aligner estimate`, `aligner batch`).
 
 On a terminal it is redrawn in place; otherwise (a log file, a pipe) it writes one line
 per 10 %, so logs stay short. With delay_s > 0 nothing is shown until that many seconds

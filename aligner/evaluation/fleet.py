@@ -305,12 +305,13 @@ def _run_pool(todo, work, request, workers, keep) -> None:
             for f in done:
                 keep(futures[f], f.result())
     except BaseException:
-        for f in futures:
-            f.cancel()
+        # the pool cancels its pending jobs itself (cancel_futures): a future cancelled here
+        # instead would make the pool's own thread fail with a traceback (InvalidStateError)
+        # when it then marks the jobs of the ended workers broken
+        pool.shutdown(wait=False, cancel_futures=True)
         for proc in mp.active_children():      # the pool's workers: their jobs' records are not written
             if proc.pid not in before:
                 proc.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown()
 

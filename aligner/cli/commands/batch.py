@@ -269,7 +269,7 @@ def run(args) -> int:
             bar.close()
         print(f"aligner batch: interrupted; the finished logs' records are in {args.out}/logs: run the same command "
               "again to go on from there", file=sys.stderr)
-        raise
+        return 130                               # the shell's code for Ctrl-C, as the other commands give
     rows = write_table(args.out)
     failed = [r for r in rows if r["status"] != "ok"]
     for r in failed:

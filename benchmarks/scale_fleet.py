@@ -11,13 +11,15 @@ in its own process (so its imports and its workers' start are counted), timed fr
 to exit. Logs per minute = logs / wall time; CPU s per log from the batch process and its
 workers (resource.RUSAGE_CHILDREN); peak memory per worker = the largest peak resident
 set size a worker reported with its records (each record carries its worker's pid and
-peak RSS). The machine is shared: its load average before and after is stated, and the
-CPU time is the steadier figure.
+peak RSS). The machine is shared: the load average at each run's start and end is in its
+row (2 cores: a load above 2 means other work took some of them), and the CPU time is the
+steadier figure.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -38,9 +40,9 @@ def _children_cpu_s() -> float:
 def run_once(manifest: Path, out: Path, extra: list[str]) -> dict:
     cmd = [sys.executable, "-m", "aligner.cli.main", "batch", "--manifest", str(manifest), "--out", str(out),
            "--method", "differential", "--quiet", *extra]
-    cpu0, t0 = _children_cpu_s(), time.perf_counter()
+    load0, cpu0, t0 = os.getloadavg()[0], _children_cpu_s(), time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
+    wall, load1 = time.perf_counter() - t0, os.getloadavg()[0]
     if r.returncode != 0:
         raise SystemExit(f"batch failed ({r.returncode}): {r.stderr[-2000:]}")
     cpu = _children_cpu_s() - cpu0
@@ -51,7 +53,7 @@ def run_once(manifest: Path, out: Path, extra: list[str]) -> dict:
         failed += rec["status"] != "ok"
         w = rec.get("worker") or {}
         peak[w.get("pid")] = max(peak.get(w.get("pid"), 0.0), float(w.get("peak_rss_mb", 0.0)))
-    return {"wall_s": wall, "cpu_s": cpu, "workers_seen": len(peak), "peak_rss_mb": max(peak.values()),
+    return {"wall_s": wall, "cpu_s": cpu, "load": (load0, load1), "workers_seen": len(peak), "peak_rss_mb": max(peak.values()),
             "failed": failed, "table": (out / "fleet.csv").read_text()}
 
 
@@ -91,19 +93,21 @@ def main(argv=None) -> int:
         same = all(r["table"] == runs[0][1]["table"] for _, r in runs)
         line = machine_line(load0)
     cmd = command("scale_fleet", f"--logs {args.logs}", f"--durations {args.durations}", "--write")
-    rows = ["| run | logs | wall s | logs per minute | CPU s per log | peak memory per worker MB | failed |",
-            "|---|---|---|---|---|---|---|"]
+    rows = ["| run | logs | wall s | logs per minute | CPU s per log | peak memory per worker MB | failed | "
+            "load average (1 min) at start, end |",
+            "|---|---|---|---|---|---|---|---|"]
     for label, r in runs:
         cpu = ("n/a (the cluster's workers)" if "Dask" in label else f"{r['cpu_s'] / args.logs:.2f}")
         rows.append(f"| {label} | {args.logs} | {r['wall_s']:.0f} | {args.logs / r['wall_s'] * 60:.1f} | {cpu} | "
-                    f"{r['peak_rss_mb']:.0f} | {r['failed']} |")
+                    f"{r['peak_rss_mb']:.0f} | {r['failed']} | {r['load'][0]:.2f}, {r['load'][1]:.2f} |")
     text = "\n".join([
         "# aligner batch at scale", "",
         f"{args.logs} simulated CSV records (scenario S1, 100 Hz, lengths {args.durations} s in turn, method "
         "differential), each run a fresh `aligner batch` process timed from start to exit (imports and the "
         "workers' start included). CPU s per log: the batch process and its pool's workers; the Dask "
         "workers belong to the cluster, not the batch process, so their CPU is not counted. Peak memory: "
-        "the largest peak RSS any worker reported.", "",
+        "the largest peak RSS any worker reported. The machine has 2 cores and is shared: a load average "
+        "above the batch's own workers means other work ran beside it.", "",
         *rows, "",
         f"Every run wrote the same fleet table: {'yes' if same else 'NO'}.", "",
         line, "", made_at(cmd), ""])

@@ -46,6 +46,8 @@ def main(argv=None) -> int:
         top = page[page.index('id="drifting"'):page.index('id="fleet-devices"')]
         print("named at the top:", re.sub(r"<[^>]+>", " ", top).split(":", 1)[-1].strip())
         r = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+                            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                            "--no-first-run", f"--user-data-dir={Path(tmp) / 'profile'}",
                             f"--screenshot={Path(args.out).resolve()}", "--window-size=1200,900",
                             (out / "report.html").as_uri()], capture_output=True, text=True, timeout=300)
         if r.returncode != 0:

@@ -3,6 +3,7 @@ names a drifting device, a page that needs no network, and the page in a real br
 from __future__ import annotations
 
 import html.parser
+import os
 import re
 import shutil
 import subprocess
@@ -131,13 +132,19 @@ class _Tables(html.parser.HTMLParser):
 
 @pytest.mark.slow
 def test_chromium_renders_the_report_without_a_console_message(tmp_path):
-    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    browser = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
     if browser is None:
+        # CI installs Debian's chromium (.ci/run): there a missing browser is a failure, not a skip
+        if os.environ.get("CI"):
+            pytest.fail("no chromium on PATH under CI: .ci/run installs Debian's package chromium")
         pytest.skip("no chromium on PATH (Debian: apt-get install chromium)")
     page = tmp_path / "report.html"
     page.write_text(fleet_report(_rows(), sigma_n=3.0), encoding="utf-8")
-    # no name resolves: a page that needed the network would show it missing
+    # no host name resolves and no background traffic: the page is read from the file alone
+    # (the static test above checks it links to nothing); a fresh profile each run
     r = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--enable-logging=stderr", "--v=0",
+                        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                        "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
                         "--host-resolver-rules=MAP * ~NOTFOUND", "--dump-dom", page.as_uri()],
                        capture_output=True, text=True, timeout=180)
     assert r.returncode == 0, r.stderr[-2000:]

@@ -160,3 +160,25 @@ def test_an_interrupted_batch_resumes_to_the_table_of_an_uninterrupted_one(tmp_p
     assert _table_without_paths(cut) == _table_without_paths(whole)
     assert (cut / F.FLEET_CSV).read_bytes() == (whole / F.FLEET_CSV).read_bytes()
     assert os.path.getsize(cut / F.FLEET_PARQUET) > 0
+
+
+ARDUPILOT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ardupilot"
+LOITER = ARDUPILOT / "copter_loiter_2imu_ekf2.bin"
+
+
+@pytest.mark.skipif(not LOITER.exists(), reason=f"the ArduPilot logs are not in {ARDUPILOT}")
+def test_a_dataflash_log_gives_its_vehicle_imu_device_ids_and_start(tmp_path):
+    out = tmp_path / "out"
+    assert main(["batch", str(LOITER), "--all-imus", "--out", str(out), "--method", "differential", "--workers", "1",
+                 "--quiet"]) == 0
+    rows = F.read_table(out)
+    assert [r[C.FLEET_IMU_LABEL] for r in rows] == ["IMU", "IMU2"]
+    assert {r[C.FLEET_STATUS] for r in rows} == {"ok"}
+    # the log's parameters: SYSID_THISMAV = 1, INS_GYR_ID = 2163722, INS_GYR2_ID = 2228490
+    assert {r[C.FLEET_VEHICLE] for r in rows} == {"sysid 1"}
+    assert [r[C.FLEET_IMU_DEVICE] for r in rows] == ["2163722", "2228490"]
+    # its first 3D fix: GPS week 1966 (from Sunday 2017-09-10), 38980800 ms into it =
+    # 10:49:40.8 GPS time, 10:49:22.8 UTC (18 leap seconds), 0.118 s after the log's first
+    # TimeUS: the log starts at 10:49:22.7 UTC
+    assert {r[C.FLEET_START] for r in rows} == {"2017-09-10T10:49:22Z"}
+    assert abs(rows[0][C.FLEET_START_UNIX] - 1505040562.682) < 1e-3   # to the TimeUS microsecond, float-rounded

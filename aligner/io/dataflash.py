@@ -214,10 +214,11 @@ def list_imus(path) -> list[dict]:
 
 def dataflash_imus(path) -> list[dict]:
     """list_imus in the form aligner.io.logs.list_imus gives for every kind of log:
-    [{"instance", "label" (the message), "device_id" (None: the log's IMU messages carry
-    none), "rate_hz", "full_rate" (True: every IMU message is logged at the log's rate),
-    "primary" (the IMU the EKF's primary core runs on; instance 0 when the log has no
-    EKF)}]."""
+    [{"instance", "label" (the message), "device_id" (the gyro's, as for a ULog: the
+    parameter INS_GYR_ID, INS_GYR2_ID, INS_GYR3_ID of instance 0, 1, 2; None where the log
+    has no such parameter or it is 0), "rate_hz", "full_rate" (True: every IMU message is
+    logged at the log's rate), "primary" (the IMU the EKF's primary core runs on;
+    instance 0 when the log has no EKF)}]."""
     log = read_messages(path)
     imus = imus_of(log)
     primary = 0
@@ -227,8 +228,42 @@ def dataflash_imus(path) -> list[dict]:
         primary = _core_imu(log, filt, _primary_core(log, cores)[0])[0]
     if not any(i["instance"] == primary for i in imus):
         primary = imus[0]["instance"] if imus else 0
-    return [{"instance": i["instance"], "label": i["message"], "device_id": None, "rate_hz": i["rate_hz"],
-             "full_rate": True, "primary": i["instance"] == primary} for i in imus]
+    return [{"instance": i["instance"], "label": i["message"], "device_id": gyro_device_id(log, i["instance"]),
+             "rate_hz": i["rate_hz"], "full_rate": True, "primary": i["instance"] == primary} for i in imus]
+
+
+def gyro_device_id(log: Log, instance: int) -> int | None:
+    """The device id ArduPilot gives IMU `instance`'s gyro (INS_GYR_ID, INS_GYR2_ID, ...),
+    or None where the log's parameters hold none (0: no such sensor)."""
+    value = log.params.get("INS_GYR_ID" if instance == 0 else f"INS_GYR{instance + 1}_ID")
+    return int(value) if value else None
+
+
+#: GPS time minus UTC (leap seconds), from the UTC day each value took effect
+GPS_MINUS_UTC_S = ((1136073600, 14), (1230768000, 15), (1341100800, 16), (1435708800, 17), (1483228800, 18))
+#: GPS time's zero, 1980-01-06 00:00 UTC, in Unix seconds
+GPS_EPOCH_UNIX_S = 315964800
+
+
+def log_start_unix_s(log: Log) -> float | None:
+    """When the log starts, UTC Unix seconds: the first GPS message with a 3D fix (Status
+    >= 3) and a week number (GWk, GMS: GPS time), made UTC by the leap seconds
+    (GPS_MINUS_UTC_S) and taken back to the log's first TimeUS; None without such a fix."""
+    for key in ("GPS", "GPS[0]"):
+        if not log.has(key):
+            continue
+        g = log.get(key)
+        if not all(f in g for f in ("GWk", "GMS", "Status", "TimeUS")):
+            continue
+        ok = (np.asarray(g["Status"]) >= 3) & (np.asarray(g["GWk"]) > 0)
+        if not ok.any():
+            continue
+        i = int(ok.argmax())
+        gps_s = GPS_EPOCH_UNIX_S + float(g["GWk"][i]) * 7 * 86400 + float(g["GMS"][i]) * 1e-3
+        leap = next((v for day, v in reversed(GPS_MINUS_UTC_S) if gps_s >= day), 0)
+        first_us = min(float(np.min(d["TimeUS"])) for d in log.messages.values() if len(d.get("TimeUS", ())))
+        return gps_s - leap - (float(g["TimeUS"][i]) - first_us) * 1e-6
+    return None
 
 
 def imu_from_log(log: Log, instance: int = 0, *, gaps: str = "fill", notes: dict | None = None) -> ImuData:

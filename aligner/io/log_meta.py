@@ -6,20 +6,29 @@ fleet table (aligner.evaluation.fleet).
 PX4 ULog: the vehicle is the hardware's UUID (the info field sys_uuid) when the log has
 it, else "sysid N" from the parameter MAV_SYS_ID; the start is the GPS clock
 (vehicle_gps_position or sensor_gps: time_utc_usec) taken back to the log's first
-timestamp. Any other log (a ROS bag, a DataFlash log): both None (a manifest's vehicle
-column names the vehicle).
+timestamp. ArduPilot DataFlash: "sysid N" from the parameter SYSID_THISMAV (the log
+holds no board id); the start from its GPS messages (aligner.io.dataflash.log_start_unix_s).
+A ROS bag: both None (a manifest's vehicle column names the vehicle).
 """
 from __future__ import annotations
 
 from pathlib import Path
 
-from .logs import is_ulog
+from .logs import is_dataflash, is_ulog
 
 GPS_TOPICS = ("vehicle_gps_position", "sensor_gps")
 
 
 def log_meta(path) -> dict:
     out: dict = {"vehicle": None, "start_unix_s": None}
+    if is_dataflash(path):
+        from .dataflash import log_start_unix_s, read_messages
+
+        log = read_messages(path)
+        sysid = log.params.get("SYSID_THISMAV")
+        out["vehicle"] = f"sysid {int(sysid)}" if sysid is not None else None
+        out["start_unix_s"] = log_start_unix_s(log)
+        return out
     if not is_ulog(path):
         return out
     from pyulog import ULog

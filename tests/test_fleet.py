@@ -76,6 +76,32 @@ def test_a_setting_the_method_does_not_have_is_refused_before_any_log(tmp_path):
         _request(["--method", "differential", "--set", "lowpas_tau_s=1"])
 
 
+def test_the_progress_line_counts_done_failed_remaining_and_throughput():
+    import io
+
+    from aligner.cli.progress import CountProgress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    log = io.StringIO()                             # a log file: a line at most every every_s, and the last
+    bar = CountProgress("aligner batch", stream=log, every_s=1e9)
+    bar(0, 0, 4, 2, 0.0)
+    bar(1, 0, 3, 2, 30.0)
+    bar(3, 1, 0, 2, 60.0)
+    assert log.getvalue().splitlines() == [
+        "aligner batch: 0 done, 0 failed, 4 remaining (2 skipped, already done)",
+        "aligner batch: 3 done, 1 failed, 0 remaining (2 skipped, already done), 4 logs/min"]
+    term = Tty()                                    # a terminal: redrawn in place, the line ended when stopped
+    bar = CountProgress("aligner batch", stream=term)
+    bar(1, 0, 5, 0, 20.0)
+    bar(2, 1, 3, 0, 30.0)
+    bar.close()
+    assert term.getvalue() == ("\raligner batch: 1 done, 0 failed, 5 remaining, 3 logs/min\x1b[K"
+                               "\raligner batch: 2 done, 1 failed, 3 remaining, 6 logs/min\x1b[K\n")
+
+
 def _fleet(tmp_path, **kw):
     from aligner.sim.fleet import simulated_fleet
 

@@ -11,6 +11,7 @@ folder, then headless Chromium (Debian's package `chromium`) takes the screensho
 from __future__ import annotations
 
 import argparse
+import contextlib
 import re
 import shutil
 import subprocess
@@ -33,10 +34,12 @@ def main(argv=None) -> int:
     browser = shutil.which("chromium") or shutil.which("chromium-browser")
     if browser is None:
         raise SystemExit("no chromium on PATH (Debian: apt-get install chromium)")
-    with tempfile.TemporaryDirectory(prefix="fleet-report-") as tmp:
-        manifest = simulated_fleet(Path(tmp) / "fleet", vehicles=4, logs_per_vehicle=6, durations_s=(20.0, 40.0),
+    png = Path(args.out).resolve()
+    # in the temporary folder, so that the page names its logs "fleet/runs.csv line N"
+    with tempfile.TemporaryDirectory(prefix="fleet-report-") as tmp, contextlib.chdir(tmp):
+        manifest = simulated_fleet("fleet", vehicles=4, logs_per_vehicle=6, durations_s=(20.0, 40.0),
                                    drifting=("V1",), seed=1)
-        out = Path(tmp) / "batch"
+        out = Path("batch")
         if aligner(["batch", "--manifest", str(manifest), "--out", str(out), "--method", "differential",
                     "--workers", "2"]) != 0:
             return 1
@@ -48,8 +51,8 @@ def main(argv=None) -> int:
         r = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
                             "--disable-background-networking", "--disable-component-update", "--disable-sync",
                             "--no-first-run", f"--user-data-dir={Path(tmp) / 'profile'}",
-                            f"--screenshot={Path(args.out).resolve()}", "--window-size=1200,900",
-                            (out / "report.html").as_uri()], capture_output=True, text=True, timeout=300)
+                            f"--screenshot={png}", "--window-size=1200,900",
+                            (out / "report.html").resolve().as_uri()], capture_output=True, text=True, timeout=300)
         if r.returncode != 0:
             raise SystemExit(f"chromium failed: {r.stderr[-2000:]}")
     print(f"wrote {args.out}", file=sys.stderr)

@@ -76,6 +76,30 @@ def test_a_setting_the_method_does_not_have_is_refused_before_any_log(tmp_path):
         _request(["--method", "differential", "--set", "lowpas_tau_s=1"])
 
 
+def test_a_log_is_skipped_only_with_the_same_bytes_settings_and_success(tmp_path):
+    _touch(tmp_path, "m.csv", "s.csv")
+    man = _manifest(tmp_path, "master,slave,vehicle\nm.csv,s.csv,V1\n")
+    job = F.jobs_from_manifest(man)[0]
+    sha = F.settings_hash(_request(["--method", "differential"]))
+    assert not F.is_done(tmp_path / "out", job, sha)                  # no record yet
+    F.write_record(tmp_path / "out", job, {"status": F.STATUS_OK, "rows": [], "inputs_sha256": job.inputs_sha256,
+                                           "settings_sha256": sha})
+    assert F.is_done(tmp_path / "out", job, sha)
+    # another setting: another hash, the log runs again
+    other = F.settings_hash(_request(["--method", "differential", "--set", "lowpass_tau_s=2"]))
+    assert other != sha and not F.is_done(tmp_path / "out", job, other)
+    # the same file names with other bytes: another input hash
+    (tmp_path / "s.csv").write_text("t_s\n0\n", encoding="utf-8")
+    assert not F.is_done(tmp_path / "out", F.jobs_from_manifest(man)[0], sha)
+    # a failed log is tried again
+    F.write_record(tmp_path / "out", job, {"status": F.STATUS_FAILED, "rows": [], "inputs_sha256": job.inputs_sha256,
+                                           "settings_sha256": sha})
+    assert not F.is_done(tmp_path / "out", job, sha)
+    # a record cut short (not JSON) counts as missing
+    F.record_path(tmp_path / "out", job).write_text('{"status": "ok", "ro', encoding="utf-8")
+    assert not F.is_done(tmp_path / "out", job, sha)
+
+
 def test_the_progress_line_counts_done_failed_remaining_and_throughput():
     import io
 

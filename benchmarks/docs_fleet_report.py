@@ -46,7 +46,8 @@ def main(argv=None) -> int:
         if aligner(["report", str(out), "--title", "Fleet report: four simulated vehicles"]) != 0:
             return 1
         page = (out / "report.html").read_text(encoding="utf-8")
-        top = page[page.index('id="drifting"'):page.index('id="fleet-devices"')]
+        top = page[page.index('id="drifting"'):]
+        top = top[:top.index("</div>")]            # the alert box alone
         print("named at the top:", re.sub(r"<[^>]+>", " ", top).split(":", 1)[-1].strip())
         r = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
                             "--disable-background-networking", "--disable-component-update", "--disable-sync",

@@ -217,7 +217,7 @@ LOITER = ARDUPILOT / "copter_loiter_2imu_ekf2.bin"
 
 
 @pytest.mark.skipif(not LOITER.exists(), reason=f"the ArduPilot logs are not in {ARDUPILOT}")
-def test_a_dataflash_log_gives_its_vehicle_imu_device_ids_and_start(tmp_path):
+def test_a_dataflash_log_gives_its_vehicle_imu_device_ids_and_start(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["batch", str(LOITER), "--all-imus", "--out", str(out), "--method", "differential", "--workers", "1",
                  "--quiet"]) == 0
@@ -232,3 +232,19 @@ def test_a_dataflash_log_gives_its_vehicle_imu_device_ids_and_start(tmp_path):
     # TimeUS: the log starts at 10:49:22.7 UTC
     assert {r[C.FLEET_START] for r in rows} == {"2017-09-10T10:49:22Z"}
     assert abs(rows[0][C.FLEET_START_UNIX] - 1505040562.682) < 1e-3   # to the TimeUS microsecond, float-rounded
+    # the primary IMU's row holds the numbers `aligner estimate --log` gives, and its record
+    # the log's notes as estimate's result JSON has them (extra.dataflash)
+    one = tmp_path / "one"
+    assert main(["batch", str(LOITER), "--out", str(one), "--method", "differential", "--workers", "1",
+                 "--quiet"]) == 0
+    rec = json.loads(next((one / F.LOGS_FOLDER).glob("*.json")).read_text())
+    capsys.readouterr()
+    assert main(["estimate", "--log", str(LOITER), "--method", "differential", "--out", str(tmp_path / "r.json"),
+                 "--quiet"]) == 0
+    said = [line for line in capsys.readouterr().err.splitlines() if line.startswith("aligner estimate: used ")]
+    want = json.loads((tmp_path / "r.json").read_text())
+    assert rec["results"][0]["extra"]["dataflash"] == want["extra"]["dataflash"]
+    row = F.read_table(one)[0]
+    assert [row[c] for c in C.SERIES_BIAS] == want[C.RESULT_BIAS_ACC] + want[C.RESULT_BIAS_GYRO]
+    # the span of the log used, as estimate says it, is in the record's notes
+    assert len(said) == 1 and said[0] in rec["notes"], (said, rec["notes"])

@@ -22,12 +22,9 @@ import sys
 from ...core.errors import refuse
 from .options import parse_set
 
-#: options of `aligner estimate` a batch passes to every log (its own inputs and outputs
-#: are the batch's: a configuration file naming them is refused)
-LOG_OPTIONS = ("imu_samples", "nav", "stretch", "gaps", "slave_topic", "master_topic", "master_odom", "master_pose",
-               "master_twist", "twist_frame", "origin", "keep_clipped", "estimate_misalignment",
-               "estimate_lever_arm", "estimate_time_offset", "series_step_s", "against_nav", "master_imu",
-               "column_map")
+#: options of `aligner estimate` that name one log's input or output: a batch takes its logs
+#: from the command line and --manifest and writes to --out, so a configuration file naming
+#: one of them is refused (every other option of the file applies to every log)
 PER_LOG_OPTIONS = ("master", "slave", "log", "out", "series", "plot", "truth", "slave_imu", "json", "force",
                    "all_imus", "quiet")
 
@@ -104,10 +101,8 @@ def _estimate_one(job: dict, request: dict, slave_imu, meta: dict):
     from ...core.data import ImuData
     from ...estimators.estimate import default_method, estimate
     from ...evaluation.fleet import motion_summary, start_fields
-    from ...io.logs import is_ulog
-    from ...io.ulog import apply_reference_flags
     from ..config import ConfigSettings
-    from .estimate import load_sources, method_settings, screen
+    from .estimate import load_sources, log_notes, method_settings, screen
 
     args = _namespace(job, request, slave_imu)
     config = ConfigSettings(**request["config"])
@@ -123,10 +118,8 @@ def _estimate_one(job: dict, request: dict, slave_imu, meta: dict):
     res = estimate(master, slave, method=method, **settings)
     if left_out:
         res.extra["left_out"] = [sp.to_dict() for sp in left_out]
-    if args.log is not None and not is_ulog(args.log):
-        res.extra["rosbag"] = notes
-    elif args.log is not None:
-        apply_reference_flags(res, notes)
+    for sentence in log_notes(res, args.log, notes):
+        print(f"aligner estimate: {sentence}", file=sys.stderr)   # the record's notes, as estimate says them
     meta = dict(meta)
     if isinstance(slave, ImuData) and slave.t_s.size:
         meta["duration_s"] = float(slave.t_s[-1] - slave.t_s[0])

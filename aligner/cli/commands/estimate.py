@@ -304,10 +304,30 @@ def screen(args, master, slave, notes):
     return master, slave, spans
 
 
+def log_notes(res, log, notes) -> list[str]:
+    """Put what reading the log noted into the result (a DataFlash log's extra.dataflash,
+    a ROS bag's extra.rosbag, a ULog's reference flags) and return the sentences `aligner
+    estimate` says about it on stderr; nothing for CSV inputs (log None)."""
+    from ...io.ulog import apply_reference_flags, stretch_sentence
+
+    if log is None:
+        return []
+    if is_dataflash(log):
+        from ...io.dataflash import result_notes
+
+        res.extra["dataflash"] = result_notes(notes)
+        return [stretch_sentence(notes["stretch"])]
+    if not is_ulog(log):
+        res.extra["rosbag"] = notes
+        return []
+    apply_reference_flags(res, notes)
+    said = [notes["nav"][key] for key in ("horizontal_reference_note", "position_note") if key in notes["nav"]]
+    return said + [stretch_sentence(notes["stretch"])]
+
+
 def run(args) -> int:
     from ...estimators.estimate import default_method, estimate, method_function
     from ...io.truth import load_truth
-    from ...io.ulog import apply_reference_flags, stretch_sentence
 
     if args.list_settings is not None:
         return list_settings(args.list_settings)
@@ -346,19 +366,8 @@ def run(args) -> int:
             bar.close()
     if left_out:
         res.extra["left_out"] = [sp.to_dict() for sp in left_out]
-    if args.log is not None and is_dataflash(args.log):
-        from ...io.dataflash import result_notes
-
-        res.extra["dataflash"] = result_notes(notes)
-        print(f"aligner estimate: {stretch_sentence(notes['stretch'])}", file=sys.stderr)
-    elif args.log is not None and not is_ulog(args.log):
-        res.extra["rosbag"] = notes
-    elif args.log is not None:
-        apply_reference_flags(res, notes)
-        for key in ("horizontal_reference_note", "position_note"):
-            if key in notes["nav"]:
-                print(f"aligner estimate: {notes['nav'][key]}", file=sys.stderr)
-        print(f"aligner estimate: {stretch_sentence(notes['stretch'])}", file=sys.stderr)
+    for sentence in log_notes(res, args.log, notes):
+        print(f"aligner estimate: {sentence}", file=sys.stderr)
     if res.gaps:
         from ...records.gaps import describe_counts, gap_counts
 

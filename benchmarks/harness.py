@@ -68,11 +68,14 @@ def splice(path, section: str, begin: str, end: str, title: str | None = None) -
 
 def commit() -> str:
     """The repository's HEAD (short sha), with "+uncommitted" when the code folders
-    (CODE) have changes not committed; "unknown" outside a git checkout."""
+    (CODE) have changes not committed; "unknown" outside a git checkout. The pages of
+    benchmarks/results are outputs, not code: a page not yet committed (the first run
+    that writes it) does not mark its own run uncommitted."""
     try:
         sha = subprocess.run(["git", "rev-parse", "--short=10", "HEAD"], cwd=REPO, capture_output=True,
                              text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", *CODE], cwd=REPO, capture_output=True,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", *CODE,
+                                f":(exclude){RESULTS.relative_to(REPO)}"], cwd=REPO, capture_output=True,
                                text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"

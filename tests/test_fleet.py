@@ -185,7 +185,10 @@ def test_an_interrupted_batch_resumes_to_the_table_of_an_uninterrupted_one(tmp_p
     cmd = [sys.executable, "-m", "aligner.cli.main", "batch", "--manifest", str(man), "--out", str(cut),
            "--method", "differential", "--workers", "2", "--quiet"]
     # its own process group, as a terminal's job: Ctrl-C reaches the batch and its workers
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    # (with SIGINT's default action: a test run from a shell's background job inherits it
+    # ignored, and Python then leaves Ctrl-C ignored)
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     logs = cut / F.LOGS_FOLDER
     t0 = time.monotonic()
     while not (logs.is_dir() and len(list(logs.glob("*.json"))) >= 2):

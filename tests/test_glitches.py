@@ -1,0 +1,231 @@
+"""Glitches inside the physical range (aligner.records.glitches): found, left out, listed, refused when too many."""
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+import aligner
+from aligner.core.errors import InputError
+from aligner.records.glitches import screen, threshold_sigma
+
+K = 500  # the spike's first sample: mid-record
+
+
+def _sim(grade="paper", scenario="S4", samples="instant", seed=1):
+    return aligner.simulate(scenario=scenario, grade=grade, seed=seed, duration_s=10, imu_samples=samples)
+
+
+def _spiked(sim, kind, n):
+    m, s = sim.master, sim.slave
+    if kind == "slave_gyro":
+        w = s.w_ib_b_radps.copy()
+        w[K:K + n, 2] = 10.0
+        s = dataclasses.replace(s, w_ib_b_radps=w)
+    elif kind == "slave_acc":
+        f = s.f_b_mps2.copy()
+        f[K:K + n, 2] = -500.0
+        s = dataclasses.replace(s, f_b_mps2=f)
+    elif kind == "master_attitude":
+        r = m.nav.rpy_rad.copy()
+        r[K:K + n, 0] += 0.5
+        m = dataclasses.replace(m, nav=dataclasses.replace(m.nav, rpy_rad=r))
+    elif kind == "master_velocity":
+        v = m.nav.v_ned_mps.copy()
+        v[K:K + n, 0] += 1.0
+        m = dataclasses.replace(m, nav=dataclasses.replace(m.nav, v_ned_mps=v))
+    elif kind == "master_imu_gyro":
+        w = m.imu.w_ib_b_radps.copy()
+        w[K:K + n, 1] = 3.0
+        m = dataclasses.replace(m, imu=dataclasses.replace(m.imu, w_ib_b_radps=w))
+    return m, s
+
+
+WHERE = {"slave_gyro": ("slave", "gyro"), "slave_acc": ("slave", "acc"),
+         "master_attitude": ("master_nav", "attitude"), "master_velocity": ("master_nav", "velocity"),
+         "master_imu_gyro": ("master_imu", "gyro")}
+
+
+@pytest.mark.parametrize("n", [1, 3])
+@pytest.mark.parametrize("kind", list(WHERE))
+def test_each_kind_is_found_once_at_its_time(kind, n):
+    sim = _sim()
+    m, s = _spiked(sim, kind, n)
+    found = screen(m, s)
+    assert [(g.stream, g.quantity, g.start_s, g.samples) for g in found.glitches] == [
+        (*WHERE[kind], float(s.t_s[K]), n)]
+
+
+def test_without_master_imu_the_slave_is_tested_against_the_navigation():
+    sim = _sim()
+    m, s = _spiked(sim, "slave_gyro", 1)
+    found = screen(dataclasses.replace(m, imu=None), s)
+    assert [(g.stream, g.quantity) for g in found.glitches] == [("slave", "gyro")]
+    assert found.slave.bridged[K] and found.slave.bridged.sum() == 1
+
+
+@pytest.mark.parametrize("grade", ["paper", "navigation", "tactical", "industrial", "consumer"])
+def test_no_false_alarm_on_clean_records_of_each_grade(grade):
+    """The threshold makes P(one false alarm in a clean segment) <= 1e-3 for Gaussian
+    residuals (Bonferroni); over the 4 scenarios x 2 sample kinds x 2 masters here, a
+    false alarm anywhere has probability below 16e-3 if the residuals are what the test
+    assumes, so this test fails by chance less than once in 60 runs (measured: none in
+    40 grade x scenario x sample-kind records of 30 s, with and without the master IMU)."""
+    for scenario in ("S1", "S2", "S3", "S4"):
+        for samples in ("instant", "mean-prev"):
+            sim = _sim(grade, scenario, samples, seed=7)
+            assert screen(sim.master, sim.slave).glitches == []
+            assert screen(dataclasses.replace(sim.master, imu=None), sim.slave).glitches == []
+
+
+def test_threshold_follows_the_false_alarm_probability():
+    # P(|N(0,1)| > z) = p / n: 5.6 sigma for 1e-3 over 54,000 tests
+    assert threshold_sigma(54_000, 1e-3) == pytest.approx(5.625, abs=1e-3)
+    assert threshold_sigma(10**8, 1e-3) > threshold_sigma(10**4, 1e-3)
+
+
+def test_too_many_glitches_are_refused_with_the_count_and_the_remedy():
+    sim = _sim()
+    s = sim.slave
+    w = s.w_ib_b_radps.copy()
+    w[100:900:40, 0] += 1.0                            # 20 isolated spikes in 1001 samples
+    with pytest.raises(InputError) as err:
+        screen(sim.master, dataclasses.replace(s, w_ib_b_radps=w))
+    text = str(err.value)
+    assert "20 glitched sample(s)" in text and "glitch_max_fraction" in text and "glitch_detection=false" in text
+
+
+@pytest.mark.parametrize("method", ["differential", "imu"])
+def test_a_spike_moves_no_estimate_beyond_its_sigma_and_is_listed(method):
+    """The spike of the problem report (wz = 10 rad/s, one sample in 10 s): with the
+    detection off the imu method ends millions of sigma off; on, the error is what the
+    clean record gives (within 0.5 sigma of it: one sample of 1001 bridged)."""
+    warnings.simplefilter("ignore")
+    sim = _sim()
+    m, s = _spiked(sim, "slave_gyro", 1)
+
+    def err(res):
+        return np.r_[(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) / res.sigma_bias_acc_mps2,
+                     (res.bias_gyro_radps - sim.truth.bias_gyro_radps) / res.sigma_bias_gyro_radps]
+
+    clean = aligner.estimate(sim.master, sim.slave, method=method)
+    res = aligner.estimate(m, s, method=method)
+    assert np.max(np.abs(err(res) - err(clean))) < 0.5
+    assert res.glitches == [{"stream": "slave", "quantity": "gyro", "start_s": 5.0, "samples": 1,
+                             "peak_sigma": res.glitches[0]["peak_sigma"]}]
+    d = res.to_dict()
+    assert d["glitch_count"] == 1 and d["glitches"] == res.glitches
+    assert type(res).from_dict(d).glitches == res.glitches
+    from aligner.results.report import format_result
+    assert "glitches left out: 1 burst(s), 1 sample(s)" in format_result(res)
+    if method == "imu":
+        off = aligner.estimate(m, s, method=method, glitch_detection=False)
+        assert off.glitches == [] and np.max(np.abs(err(off))) > 1e3
+
+
+#: C against Python (ins="streaming"), relative, on biases and sigmas: the figure
+#: tests/test_c_kalman.py and tests/test_differential_records.py hold the C runtime to on
+#: clean records (same algorithm, same generated model, the two differ by rounding only;
+#: its module docstring gives the rounding gain). The glitches are found and bridged in
+#: Python before either backend runs (aligner.estimators.segments), so a master glitch
+#: leaves both the same input and the same float-precision bound holds. Measured here
+#: (paper grade, S4, 10 s): 4e-15 differential, 4e-11 Kalman at worst.
+AGREE = 1e-9
+
+
+def _rel(a, b) -> float:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return float(np.max(np.abs(a - b) / np.abs(b)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["master_attitude", "master_velocity", "master_imu_gyro"])
+def test_python_and_c_backends_agree_to_float_precision_on_a_master_glitch(kind):
+    warnings.simplefilter("ignore")
+    sim = _sim()
+    m, s = _spiked(sim, kind, 1)
+    for method in ("differential", "kalman"):
+        py = aligner.estimate(m, s, method=method, ins="streaming")
+        c = aligner.estimate(m, s, method=method, backend="c")
+        assert [(g["stream"], g["quantity"]) for g in py.glitches] == [WHERE[kind]] and c.glitches == py.glitches
+        for key in ("bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
+            assert _rel(getattr(c, key), getattr(py, key)) <= AGREE, (method, key)
+
+
+@pytest.mark.slow
+def test_python_and_c_backends_see_the_same_cleaned_slave():
+    """A slave glitch: both backends get the same bridged samples, but weigh them as each
+    weighs a bridged drop-out sample (the Python differential leaves the per-epoch
+    estimates around them out of the mean, the Python Kalman raises their steps' process
+    noise, the C runtime takes them as any other: result.details["bridged_note"] says
+    so), so the results differ by more than rounding (3.5e-3 relative, measured) and
+    agree to a fraction of sigma: 0.5, three samples of 1001 weighed differently."""
+    warnings.simplefilter("ignore")
+    sim = _sim()
+    m, s = _spiked(sim, "slave_acc", 3)
+    for method in ("differential", "kalman"):
+        py = aligner.estimate(m, s, method=method, ins="streaming")
+        c = aligner.estimate(m, s, method=method, backend="c")
+        assert c.glitches == py.glitches and [(g["stream"], g["samples"]) for g in py.glitches] == [("slave", 3)]
+        for key in ("bias_gyro_radps", "bias_acc_mps2"):
+            assert np.max(np.abs(getattr(py, key) - getattr(c, key)) / getattr(py, f"sigma_{key}")) < 0.5, key
+
+
+def test_a_jolt_both_imus_saw_is_motion():
+    """The same one-sample jolt in the master IMU and the slave (a knock both felt, that a
+    slower navigation smooths away) is not a glitch of either: each is in line with the
+    other IMU (a real log: ArduPilot's two IMUs at 25 Hz in a loiter)."""
+    sim = _sim()
+    m, s = sim.master, sim.slave
+    jolt = np.zeros_like(s.w_ib_b_radps)
+    jolt[K, 2] = 10.0                              # rad/s, the spike of the other tests, on both
+    m = dataclasses.replace(m, imu=dataclasses.replace(m.imu, w_ib_b_radps=m.imu.w_ib_b_radps + jolt))
+    s = dataclasses.replace(s, w_ib_b_radps=s.w_ib_b_radps + jolt)
+    assert screen(m, s).glitches == []
+
+
+def test_a_jolt_the_navigation_integrated_is_motion():
+    """A one-sample yaw-rate jolt in the slave that the navigation's attitude integrated
+    (its yaw steps by the jolt's angle): without a master IMU, the slave is out of line
+    with the navigation's interpolated rate sample by sample, but not over the
+    navigation's step, so it is motion, not a glitch; the same jolt with the yaw left
+    alone is one."""
+    sim = _sim()
+    m, s = _spiked(sim, "slave_gyro", 1)
+    m = dataclasses.replace(m, imu=None)
+    assert [(g.stream, g.quantity) for g in screen(m, s).glitches] == [("slave", "gyro")]
+    from aligner.core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm
+
+    # the jolt's angle about body z, A dt; an instant sample stands for the motion around
+    # it, half in the step before, half in the step after (as the test's step means take it)
+    angle_rad = (s.w_ib_b_radps[K, 2] - sim.slave.w_ib_b_radps[K, 2]) * float(s.t_s[K + 1] - s.t_s[K])
+    turned = np.zeros((len(m.nav.t_s), 3))
+    turned[K, 2], turned[K + 1:, 2] = 0.5 * angle_rad, angle_rad
+    r = euler_from_dcm(dcm_from_euler(m.nav.rpy_rad) @ dcm_from_rotvec(turned))
+    jolted = dataclasses.replace(m, nav=dataclasses.replace(m.nav, rpy_rad=r))
+    assert [g for g in screen(jolted, s).glitches if g.stream == "slave"] == []
+
+
+@pytest.mark.parametrize("quantity", ["attitude", "velocity"])
+def test_a_navigation_spike_on_a_manoeuvre_kink_is_found(quantity):
+    """S4 (30 s, tactical) reverses its turn at 15 s: the master IMU's sample there stands
+    out of its own neighbours (a kink of the motion the navigation saw too). A roll spike
+    of 0.1 rad or a north velocity spike of 1 m/s on that epoch is the navigation's, and
+    is found; the kink alone is no glitch (the clean record has none)."""
+    from aligner.records.glitches import FLOORS, axis_scores, lone_outliers, quantum
+
+    sim = aligner.simulate(scenario="S4", grade="tactical", seed=1, duration_s=30.0, rate_hz=100.0)
+    m, s = sim.master, sim.slave
+    k = len(s.t_s) // 2
+    w = m.imu.w_ib_b_radps
+    kink = lone_outliers(np.max(axis_scores(w, np.maximum(FLOORS["gyro"], quantum(w))), axis=1), 5.6)
+    assert kink[k - 1:k + 2].any()                     # the case this test is about
+    assert screen(m, s).glitches == []
+    name, axis, size = ("rpy_rad", 0, 0.1) if quantity == "attitude" else ("v_ned_mps", 0, 1.0)
+    x = getattr(m.nav, name).copy()
+    x[k, axis] += size
+    spiked = dataclasses.replace(m, nav=dataclasses.replace(m.nav, **{name: x}))
+    assert [(g.stream, g.quantity, g.start_s, g.samples) for g in screen(spiked, s).glitches] == [
+        ("master_nav", quantity, float(m.nav.t_s[k]), 1)]

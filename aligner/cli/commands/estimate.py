@@ -311,11 +311,27 @@ def screen(args, master, slave, notes):
     return master, slave, spans
 
 
+def log_notes(res, log, notes) -> list[str]:
+    """Put what reading the log noted into the result (aligner.estimators.from_log.
+    add_log_notes, as aligner.estimate_log does) and return the sentences `aligner
+    estimate` says about it on stderr; nothing for CSV inputs (log None)."""
+    from ...estimators.from_log import add_log_notes
+    from ...io.ulog import stretch_sentence
+
+    if log is None:
+        return []
+    add_log_notes(res, log, notes)
+    if is_dataflash(log):
+        return [stretch_sentence(notes["stretch"])]
+    if not is_ulog(log):
+        return []
+    said = [notes["nav"][key] for key in ("horizontal_reference_note", "position_note") if key in notes["nav"]]
+    return said + [stretch_sentence(notes["stretch"])]
+
+
 def run(args) -> int:
     from ...estimators.estimate import default_method, estimate, method_function
-    from ...estimators.from_log import add_log_notes
     from ...io.truth import load_truth
-    from ...io.ulog import stretch_sentence
 
     if args.list_settings is not None:
         return list_settings(args.list_settings)
@@ -354,15 +370,8 @@ def run(args) -> int:
             bar.close()
     if left_out:
         res.extra["left_out"] = [sp.to_dict() for sp in left_out]
-    if args.log is not None:
-        add_log_notes(res, args.log, notes)     # as aligner.estimate_log does
-    if args.log is not None and is_dataflash(args.log):
-        print(f"aligner estimate: {stretch_sentence(notes['stretch'])}", file=sys.stderr)
-    elif args.log is not None and is_ulog(args.log):
-        for key in ("horizontal_reference_note", "position_note"):
-            if key in notes["nav"]:
-                print(f"aligner estimate: {notes['nav'][key]}", file=sys.stderr)
-        print(f"aligner estimate: {stretch_sentence(notes['stretch'])}", file=sys.stderr)
+    for sentence in log_notes(res, args.log, notes):
+        print(f"aligner estimate: {sentence}", file=sys.stderr)
     if res.gaps:
         from ...records.gaps import describe_counts, gap_counts
 

@@ -63,6 +63,14 @@ RESULT_AXIS_MATRIX_ACC = "axis_matrix_acc"
 RESULT_AXIS_MATRIX_GYRO = "axis_matrix_gyro"
 RESULT_SIGMA_AXIS_MATRIX_ACC = "sigma_" + RESULT_AXIS_MATRIX_ACC
 RESULT_SIGMA_AXIS_MATRIX_GYRO = "sigma_" + RESULT_AXIS_MATRIX_GYRO
+#: the bias's mean over the record and its sigma (the values under RESULT_BIAS_* are at its end)
+RESULT_BIAS_ACC_MEAN = "bias_acc_mean_mps2"
+RESULT_BIAS_GYRO_MEAN = "bias_gyro_mean_radps"
+RESULT_SIGMA_ACC_MEAN = "sigma_bias_acc_mean_mps2"
+RESULT_SIGMA_GYRO_MEAN = "sigma_bias_gyro_mean_radps"
+RESULT_BIAS_MEAN_KEYS = (RESULT_BIAS_ACC_MEAN, RESULT_SIGMA_ACC_MEAN, RESULT_BIAS_GYRO_MEAN, RESULT_SIGMA_GYRO_MEAN)
+#: the bias instability found in the record (aligner.diagnostics.instability)
+RESULT_BIAS_INSTABILITY = "bias_instability"
 RESULT_METHOD = "method"
 RESULT_SETTINGS = "settings"
 RESULT_OBSERVABLE = "observable"

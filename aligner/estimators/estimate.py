@@ -142,5 +142,10 @@ def estimate(master, slave, method: str | None = None, imu_samples: str | None =
     from .segments import reporting
 
     # plausibility checks first; numerical breakdowns become EstimationError
+    from .wander import with_bias_history
+
     with reporting(progress):
-        return run_checked(method, fn, master, slave, settings)
+        res = run_checked(method, fn, master, slave, settings)
+    # the biases at the end of the record and their mean, each with a sigma that covers a
+    # bias that wanders (aligner.estimators.wander)
+    return with_bias_history(res)

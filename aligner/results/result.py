@@ -87,6 +87,14 @@ class EstimateResult:
         segments is not empty (every method's result; not a calibration's), with
         "gap_counts" (aligner.records.gaps.gap_counts of the gaps: per stream, drop-outs bridged,
         samples bridged, gaps split; recomputed from gaps when read).
+    bias_mean: the bias's mean over the record with its sigma, keys
+        columns.RESULT_BIAS_MEAN_KEYS ((3,) each, units of their names); the values in
+        bias_acc_mps2 / bias_gyro_radps are the biases at the end of the record, their
+        sigma covering a bias that wanders (aligner.estimators.wander); written as
+        top-level keys when not empty.
+    bias_instability: the random-walk density found in the record per axis, its units
+        and how it was obtained (aligner.estimators.wander); written under
+        "bias_instability" when not empty.
     details: the method's full output for the Python API (e.g. every epoch of the
         differential method's DifferentialOutput); never written to JSON.
     """
@@ -115,6 +123,8 @@ class EstimateResult:
     segments: list = field(default_factory=list)
     samples_bridged: int = 0
     gaps: list = field(default_factory=list)
+    bias_mean: dict = field(default_factory=dict)
+    bias_instability: dict = field(default_factory=dict)
     details: object = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -140,6 +150,11 @@ class EstimateResult:
         self.segments = [dict(e) for e in (self.segments or [])]
         self.samples_bridged = int(self.samples_bridged or 0)
         self.gaps = [dict(g) for g in (self.gaps or [])]
+        self.bias_mean = {k: _vector(v, 3, k) for k, v in (self.bias_mean or {}).items()}
+        unknown = set(self.bias_mean) - set(C.RESULT_BIAS_MEAN_KEYS)
+        if unknown:
+            raise ValueError(f"bias_mean has unknown keys {sorted(unknown)}")
+        self.bias_instability = dict(self.bias_instability or {})
         self.check()
 
     def _present(self) -> list[tuple[str, str, str, int | tuple[int, int]]]:
@@ -192,6 +207,10 @@ class EstimateResult:
             from ..records.gaps import gap_counts
 
             out[C.RESULT_GAP_COUNTS] = gap_counts(self.gaps)
+        for k, v in self.bias_mean.items():
+            out[k] = _json_number_or_list(v)
+        if self.bias_instability:
+            out[C.RESULT_BIAS_INSTABILITY] = _jsonable(self.bias_instability, C.RESULT_BIAS_INSTABILITY)
         if self.provenance:
             out[C.RESULT_PROVENANCE] = _jsonable(self.provenance, C.RESULT_PROVENANCE)
         if include_series:
@@ -218,7 +237,8 @@ class EstimateResult:
     def from_dict(cls, d: dict) -> "EstimateResult":
         """Inverse of to_dict: None -> NaN in the value and sigma fields."""
         known = {C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE, C.RESULT_EXTRA,
-                 C.RESULT_SERIES, C.RESULT_PROVENANCE, C.RESULT_CONSISTENCY, *C.RESULT_RECORD_KEYS}
+                 C.RESULT_SERIES, C.RESULT_PROVENANCE, C.RESULT_CONSISTENCY, *C.RESULT_RECORD_KEYS,
+                 *C.RESULT_BIAS_MEAN_KEYS, C.RESULT_BIAS_INSTABILITY}
         kwargs: dict = {}
         for key, skey, obs, n in _VECTORS + _OPTIONAL:
             known |= {key, skey}
@@ -237,7 +257,9 @@ class EstimateResult:
                    provenance=d.get(C.RESULT_PROVENANCE, {}),
                    consistency=d.get(C.RESULT_CONSISTENCY, {}), series=series,
                    segments=d.get(C.RESULT_SEGMENTS, []), samples_bridged=d.get(C.RESULT_SAMPLES_BRIDGED, 0),
-                   gaps=d.get(C.RESULT_GAPS, []), **kwargs)
+                   gaps=d.get(C.RESULT_GAPS, []),
+                   bias_mean={k: _from_json_number_or_list(d[k]) for k in C.RESULT_BIAS_MEAN_KEYS if k in d},
+                   bias_instability=d.get(C.RESULT_BIAS_INSTABILITY, {}), **kwargs)
 
     @classmethod
     def from_json(cls, text: str) -> "EstimateResult":

@@ -22,6 +22,7 @@ from ..core.data import NavSolution, Truth
 from ..core.rotations import mounting_dcm
 from .sensors import (
     SENSOR_DEFAULTS,
+    SENSOR_EXTRAS,
     chol2,
     flexure_transition,
     right_jacobian,
@@ -32,7 +33,7 @@ from .sensors import (
 from .trajectory import TRAJECTORY_DEFAULTS, build_trajectory, finite, scenario_terms, trajectory_params
 
 #: every override simulate() accepts (the trajectory's and the slave's).
-OVERRIDES = tuple(TRAJECTORY_DEFAULTS) + tuple(SENSOR_DEFAULTS)
+OVERRIDES = tuple(TRAJECTORY_DEFAULTS) + tuple(SENSOR_DEFAULTS) + tuple(SENSOR_EXTRAS)
 
 #: how a real record looks (keyword arguments of simulate and simulate_stream), with
 #: their defaults (a clean record: uniform, gap-free, both streams on one grid).
@@ -188,7 +189,7 @@ class Plan:
         rng_axis, rng_flex = [np.random.default_rng(s) for s in ss.spawn(2)]
 
         traj_keys = {k: overrides[k] for k in overrides if k in TRAJECTORY_DEFAULTS}
-        sens_keys = {k: overrides[k] for k in overrides if k in SENSOR_DEFAULTS}
+        sens_keys = {k: overrides[k] for k in overrides if k in SENSOR_DEFAULTS or k in SENSOR_EXTRAS}
         sp = sensor_params(grade, rate_hz, sens_keys, rng_bias, rng_axis)
 
         step = 1.0 / rate_hz
@@ -233,6 +234,17 @@ class Plan:
         self.last_flexure = None
         self.gm_state = {"acc": np.zeros((1, 3)), "gyro": np.zeros((1, 3))}
         self.rw_state = {"acc": np.zeros(3), "gyro": np.zeros(3)}
+        # the bias's history, for truth.json: its sum over the samples kept and its last value,
+        # when an override makes the bias wander (a grade's own in-run instability alone keeps
+        # the truth file it always had)
+        self.wanders = any(k in sens_keys and sens_keys[k] is not None and np.any(np.asarray(sens_keys[k]) != 0)
+                           for k in ("gm_sigma_acc_mps2", "gm_sigma_gyro_radps", "rw_acc_mps2_rts",
+                                     "rw_gyro_radps_rts", "bias_rw_acc_mps2_rts", "bias_rw_gyro_radps_rts",
+                                     "bias_ramp_acc_mps2", "bias_ramp_gyro_radps"))
+        self.bias_sum = {"acc": np.zeros(3), "gyro": np.zeros(3)}
+        self.bias_last = {"acc": None, "gyro": None}
+        self.bias_count = 0
+        self.generated_to = 0
 
     @staticmethod
     def _after_gm(rng, n, gm_sigma, rw_density):
@@ -302,6 +314,10 @@ class Plan:
                 e[0] = 0.0
             rw = np.cumsum(np.concatenate([self.rw_state[kind][None], e]), axis=0)[1:]
             self.rw_state[kind] = rw[-1].copy()
+        ramp_key = f"bias_ramp_{b_key.split('_', 1)[1]}"
+        if ramp_key in sp:
+            t = np.arange(k0, k0 + n)[:, None] * step
+            rw = rw + sp[ramp_key][None, :] * -np.expm1(-t / sp["bias_ramp_tau_s"])
         return sp[b_key] + gm + rw
 
     def chunk(self, k0, k1, progress=None):
@@ -375,6 +391,12 @@ class Plan:
             t, f_s, w_s, bias_acc, bias_gyro = t[ks], f_s[ks], w_s[ks], bias_acc[ks], bias_gyro[ks]
             theta_s = None if theta_s is None else (theta_s[0][ks], theta_s[1][ks])
         self.last_flexure = theta_s
+        if self.wanders and k0 == self.generated_to and len(t):
+            for kind, b in (("acc", bias_acc), ("gyro", bias_gyro)):
+                self.bias_sum[kind] = self.bias_sum[kind] + b.sum(axis=0)
+                self.bias_last[kind] = b[-1].copy()
+            self.bias_count += len(t)
+        self.generated_to = max(self.generated_to, k1)
         if self.traj.piece_s is not None:
             self.traj.forget_before(k1 / self.rate_hz - self.pad)
         return nav, ideal, t, f_s, w_s, bias_acc, bias_gyro
@@ -472,6 +494,17 @@ class Plan:
                 "t_s in the files is time_origin_s + the sample's true instant (nominal k/rate plus a "
                 "uniform jitter of +-*_jitter_s); gaps remove the samples strictly inside (start_s, "
                 "start_s + length_s); the master runs at master_rate_hz (null: rate_hz)")
+        if self.wanders and self.generated_to >= self.n_ep and self.bias_count:
+            # the wandering bias: its value at the last sample and its mean over the samples
+            # (what an estimate's end value and mean are compared with); bias_acc_mps2 and
+            # bias_gyro_radps stay the turn-on biases (the value at the first sample)
+            for kind, unit in (("acc", "mps2"), ("gyro", "radps")):
+                params[f"bias_{kind}_end_{unit}"] = self.bias_last[kind]
+                params[f"bias_{kind}_mean_{unit}"] = self.bias_sum[kind] / self.bias_count
+            params["bias_history_meaning"] = (
+                "bias_*_mps2 / bias_*_radps: the turn-on bias (first sample); bias_*_end_*: the total bias "
+                "(turn-on + Gauss-Markov + random walk + ramp) at the last slave sample; bias_*_mean_*: its "
+                "mean over the slave samples")
         return Truth(bias_acc_mps2=sp["bias_acc_mps2"].copy(), bias_gyro_radps=sp["bias_gyro_radps"].copy(),
                      params=_jsonable(params))
 

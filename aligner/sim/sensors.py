@@ -73,6 +73,18 @@ SENSOR_DEFAULTS = dict(
     flexure_sigma_rad=0.0, flexure_freq_hz=FLEXURE_FREQ_HZ, flexure_damping=FLEXURE_DAMPING,
     misalignment_rad=0.0, misalignment_form="exp", lever_arm_m=0.0, time_offset_s=0.0,
 )
+#: further slave overrides, absent from truth.json unless given (so that a record without
+#: them, and its truth file, stay what they were): the random-walk densities under the
+#: names of the estimators' settings (bias_rw_*: the same as rw_*; give one of the two),
+#: and a temperature-like warm-up ramp d(t) = A (1 - exp(-t / bias_ramp_tau_s)) of total
+#: change A = bias_ramp_acc_mps2 / bias_ramp_gyro_radps (per axis) reached with time
+#: constant bias_ramp_tau_s (s, default 300).
+SENSOR_EXTRAS = dict(bias_rw_acc_mps2_rts=None, bias_rw_gyro_radps_rts=None,
+                     bias_ramp_acc_mps2=None, bias_ramp_gyro_radps=None, bias_ramp_tau_s=None)
+#: the alias -> the parameter it sets
+_RW_ALIASES = {"bias_rw_acc_mps2_rts": "rw_acc_mps2_rts", "bias_rw_gyro_radps_rts": "rw_gyro_radps_rts"}
+#: the ramp's default time constant, s (a sensor warming up over minutes)
+RAMP_TAU_DEFAULT_S = 300.0
 _VECTOR_KEYS = ("bias_acc_mps2", "bias_gyro_radps", "vrw_mps_rts", "arw_rad_rts",
                 "noise_std_acc_mps2", "noise_std_gyro_radps", "gm_sigma_acc_mps2",
                 "gm_sigma_gyro_radps", "rw_acc_mps2_rts", "rw_gyro_radps_rts",
@@ -135,6 +147,15 @@ def sensor_params(grade, rate_hz, overrides, rng_bias, rng_axis=None):
     preset = sensor_grade(grade).simulator_defaults()
     p = dict(SENSOR_DEFAULTS)
     p.update(preset)
+    overrides = dict(overrides)
+    for alias, key in _RW_ALIASES.items():
+        if overrides.get(alias) is not None:
+            if overrides.get(key) is not None:
+                raise ValueError(f"give {alias} or {key}, not both (the same random-walk density)")
+            overrides[key] = overrides[alias]
+        overrides.pop(alias, None)
+    ramp = {k: overrides.pop(k) for k in ("bias_ramp_acc_mps2", "bias_ramp_gyro_radps", "bias_ramp_tau_s")
+            if overrides.get(k) is not None}
     for key, val in overrides.items():
         p[key] = val
     out = {}
@@ -175,6 +196,7 @@ def sensor_params(grade, rate_hz, overrides, rng_bias, rng_axis=None):
         out[key] = vec3(key, p[key])
     if np.any(np.abs(out["scale_factor_acc"]) >= 1) or np.any(np.abs(out["scale_factor_gyro"]) >= 1):
         raise ValueError("scale factors are fractions (ppm * 1e-6) and must be within (-1, 1)")
+    _ramp_params(ramp, out)
     _axis_matrices(grade, p, overrides, out, rng_axis)
     _flexure_params(p, out)
     if np.linalg.norm(out["misalignment_rad"]) > 0.5:
@@ -186,6 +208,21 @@ def sensor_params(grade, rate_hz, overrides, rng_bias, rng_axis=None):
     if abs(out["time_offset_s"]) > 10.0:
         raise ValueError(f"time_offset_s must be within +-10 s, got {out['time_offset_s']}")
     return out
+
+
+def _ramp_params(ramp, out):
+    """The warm-up ramp's parameters into out, only those given (with the time constant
+    when an amplitude is): a record without a ramp keeps its truth.json as it was."""
+    if not ramp:
+        return
+    if "bias_ramp_acc_mps2" not in ramp and "bias_ramp_gyro_radps" not in ramp:
+        raise ValueError("bias_ramp_tau_s needs bias_ramp_acc_mps2 or bias_ramp_gyro_radps (the ramp's total change)")
+    for key in ("bias_ramp_acc_mps2", "bias_ramp_gyro_radps"):
+        out[key] = vec3(key, ramp.get(key, 0.0))
+    out["bias_ramp_tau_s"] = finite("bias_ramp_tau_s", ramp.get("bias_ramp_tau_s", RAMP_TAU_DEFAULT_S))
+    if out["bias_ramp_tau_s"] <= 0:
+        raise ValueError(f"bias_ramp_tau_s must be > 0, got {out['bias_ramp_tau_s']}")
+    out["bias_ramp_model"] = "d(t) = bias_ramp_* (1 - exp(-t / bias_ramp_tau_s)), t from the first sample"
 
 
 def _axis_matrix(name, val):

@@ -29,7 +29,8 @@ class Simulation:
 
     master: the master's navigation solution at the epochs and its ideal (error-free)
         IMU in the requested sample meaning. slave: the slave IMU (slave axes).
-    truth: the slave's constant biases and every parameter drawn or set (truth.json).
+    truth: the slave's turn-on biases and every parameter drawn or set (truth.json);
+        with bias instability, the bias's end value and mean over the record too.
     trajectory: the continuous motion (evaluate nav, IMU at any time).
     bias_acc_series_mps2, bias_gyro_series_radps: (N, 3) the slave's total bias
         (constant + instability) at each sample, m/s^2 and rad/s.
@@ -73,7 +74,13 @@ _SIMULATE_DOC = """
         (3 or scalar), vrw_mps_rts (m/s/sqrt(s)) or noise_std_acc_mps2 (per sample),
         arw_rad_rts (rad/sqrt(s)) or noise_std_gyro_radps, gm_sigma_acc_mps2,
         gm_sigma_gyro_radps, gm_tau_s (Gauss-Markov bias instability), rw_acc_mps2_rts,
-        rw_gyro_radps_rts (bias random walk densities), scale_factor_acc,
+        rw_gyro_radps_rts (bias random walk densities; bias_rw_acc_mps2_rts,
+        bias_rw_gyro_radps_rts are the same under the estimators' names), bias_ramp_acc_mps2,
+        bias_ramp_gyro_radps, bias_ramp_tau_s (300) (a temperature-like warm-up: the bias
+        moves by the amplitude times 1 - exp(-t / tau)); with any of these truth.json
+        also gives the bias at the last sample and its mean over the record
+        (bias_acc_end_mps2, bias_acc_mean_mps2, bias_gyro_end_radps,
+        bias_gyro_mean_radps), scale_factor_acc,
         scale_factor_gyro (fractions: the diagonal of M), axis_matrix_acc,
         axis_matrix_gyro (M: 3x3 symmetric, 9 numbers by rows, or the 6 entries xx, yy,
         zz, xy, xz, yz; not with a scale factor of the same triad), draw_axis_matrices
@@ -165,6 +172,8 @@ class SimulationStream:
                 master=MasterData(nav=nav, imu=ImuData(nav.t_s.copy(), ideal[:, :3], ideal[:, 3:], p.samples,
                                                        time_origin_s=o), source=p.source(), time_origin_s=o),
                 slave=ImuData(t, f_s, w_s, p.samples, time_origin_s=o))
+        # every chunk generated: the truth now holds a wandering bias's end value and mean
+        self.truth = p.truth()
 
     def fraction_done(self, chunk_index: int) -> float:
         return min(1.0, (chunk_index + 1) * self.chunk_epochs / self._plan.n_ep)

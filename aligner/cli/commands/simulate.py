@@ -21,7 +21,10 @@ matrices and flexure (docs/sensor-model.md): --set axis_matrix_acc=[[1e-3,2e-4,0
 axis_matrix_gyro; --set draw_axis_matrices=true (both drawn from the grade's sizes); --set
 flexure_sigma_rad=1e-3 [flexure_freq_hz=2 flexure_damping=0.1] (a second-order
 Gauss-Markov flexure of the mounting); truth.json records the matrices and the flexure
-parameters. DIR is checked
+parameters. Wandering biases: --set bias_rw_gyro_radps_rts=1e-6 (and bias_rw_acc_mps2_rts;
+random-walk densities), gm_sigma_*/gm_tau_s (Gauss-Markov), bias_ramp_acc_mps2 /
+bias_ramp_gyro_radps / bias_ramp_tau_s (a temperature-like warm-up ramp); truth.json then
+adds bias_*_end_* (at the last sample) and bias_*_mean_* (over the record). DIR is checked
 before the run; files already in it are overwritten only with --force, and each file is
 written atomically (aligner.io.output).
 """
@@ -68,7 +71,11 @@ def register(sub) -> None:
                         "slave_jitter_s, master_jitter_s (s), master_rate_hz, drop_slave, drop_master (counts), "
                         "slave_gaps, master_gaps (e.g. [[20,1.5]]: start_s, length_s); axis matrices: "
                         "axis_matrix_acc=XX,YY,ZZ,XY,XZ,YZ (or a symmetric 3x3 JSON list), axis_matrix_gyro=..., draw_axis_matrices=true (from the grade's sizes); "
-                        "flexure: --set flexure_sigma_rad=1e-3 [flexure_freq_hz=2 flexure_damping=0.1]")
+                        "flexure: --set flexure_sigma_rad=1e-3 [flexure_freq_hz=2 flexure_damping=0.1]; "
+                        "wandering biases: bias_rw_acc_mps2_rts, bias_rw_gyro_radps_rts (random-walk densities), "
+                        "gm_sigma_acc_mps2, gm_sigma_gyro_radps, gm_tau_s (Gauss-Markov), bias_ramp_acc_mps2, "
+                        "bias_ramp_gyro_radps, bias_ramp_tau_s (a warm-up ramp); truth.json then holds the bias at "
+                        "the end of the record and its mean")
     p.add_argument("--out", required=True, help="output directory (created if missing)")
     p.add_argument("--force", action="store_true",
                    help="overwrite master.csv, slave.csv, truth.json if DIR already holds them")

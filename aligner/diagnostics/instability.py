@@ -1,0 +1,173 @@
+"""Bias instability from the record, and the sigma of the bias at the end of the record and of its mean.
+
+Every method reports a cumulative estimate series b^(t_k) with its sigma s_k (the series
+CSV's columns): the estimate from the record's start to t_k. With no process noise in the
+method's model (the defaults of every method), that estimate is an information-weighted
+least-squares one, its information I_k = 1 / s_k^2 adds up over time, and the estimate of
+the stretch (t_j, t_j+1] alone is
+
+    y_j = (I_j+1 b^_j+1 - I_j b^_j) / (I_j+1 - I_j),   var y_j = 1 / (I_j+1 - I_j)
+
+(:func:`block_estimates`). For a bias b(t) = b0 + q W(t) (W a unit Wiener process, q the
+random-walk density, units/sqrt(s)) plus white measurement noise, the stretch estimates
+follow a local-level model: a random walk seen through white noise. Its Allan variance
+is N^2/tau + q^2 tau/3 (white noise falls as tau^-1/2 in Allan deviation, a random walk
+rises as tau^+1/2); :func:`random_walk_density` fits the same model by maximum
+likelihood (a Kalman filter over the stretches, the white part's scale c profiled out so
+that a sigma off by a constant factor is not taken for a walk), which uses every pair of
+stretches rather than the octave windows of an Allan plot. q is reported when the
+likelihood-ratio test against q = 0 passes at about 1 % (LR_THRESHOLD), else 0 (a record
+that shows no random walk), with the upper bound the record cannot exclude. On clean
+records the fraction of axes reported non-zero is measured in tests/test_instability.py
+(below FALSE_RATE_BOUND).
+
+What a record can tell: the Fisher information of q^2 from a record of length T with
+white noise of density N is T^4 / (48 pi^4 N^4) (Whittle's approximation, frequencies
+above 1/T), so a walk of q is seen at about two standard errors when q^2 > 2 * 68 N^2 /
+T^2, i.e. T > 12 N / q: 240 s for q = N / 20. Below that the end value's sigma cannot
+include the walk (it does not show), and `bound` says how large a walk the record leaves
+possible.
+
+End value and mean (:func:`history_variances`). With a random walk of density q over a
+record of length T, the bias at the end b(T) and its mean m = (1/T) int_0^T b dt differ by
+
+    b(T) - m = (q / T) int_0^T (W(T) - W(t)) dt,   var = q^2 T / 3
+
+(W(T) - W(t) is a Wiener process in the reversed time u = T - t, and the variance of
+(1/T) int_0^T W(u) du is T/3). An estimate that weighs the record with weights w_j
+(sum 1, from the information of each stretch) misses the end value by
+q^2 (w - e)^T K (w - e) and the mean by q^2 (w - u)^T K (w - u), with
+K_ij = min(t_i, t_j) the random walk's covariance at the stretches' mid-times, e the
+last stretch and u the stretches' time fractions; with uniform weights these are T/3 and 0.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: blocks the record is cut into for the analysis (at most; fewer on a short series)
+MAX_BLOCKS = 256
+#: the likelihood-ratio statistic above which a random walk is reported (about 1 % of
+#: records without one: P(chi-square(1) > 5.41) / 2)
+LR_THRESHOLD = 5.41
+#: the largest fraction of clean axes reported non-zero that the tests accept
+FALSE_RATE_BOUND = 0.05
+
+
+def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):
+    """Estimates of consecutive stretches of the record from a cumulative estimate series.
+
+    t_s (N,) s; est, sigma (N,) one axis's cumulative estimate and its sigma. Returns
+    (t_mid (M,), dur (M,) s, y (M,), var (M,)): each stretch's mid-time, length, own
+    estimate and its variance; stretches whose information does not grow are merged
+    with the next. Empty arrays when fewer than two usable rows.
+    """
+    t = np.asarray(t_s, dtype=float)
+    b = np.asarray(est, dtype=float)
+    s = np.asarray(sigma, dtype=float)
+    ok = np.isfinite(t) & np.isfinite(b) & np.isfinite(s) & (s > 0)
+    t, b, s = t[ok], b[ok], s[ok]
+    empty = (np.zeros(0),) * 4
+    if len(t) < 3:
+        return empty
+    info = 1.0 / (s * s)
+    edges = np.linspace(t[0], t[-1], n_blocks + 1)
+    idx = np.unique(np.clip(np.searchsorted(t, edges), 0, len(t) - 1))
+    keep = [idx[0]]
+    for i in idx[1:]:
+        if info[i] > info[keep[-1]] * (1 + 1e-9):
+            keep.append(i)
+    k = np.asarray(keep)
+    if len(k) < 3:
+        return empty
+    di = np.diff(info[k])
+    y = np.diff(info[k] * b[k]) / di
+    t0, t1 = t[k[:-1]], t[k[1:]]
+    return 0.5 * (t0 + t1), t1 - t0, y, 1.0 / di
+
+
+def local_level_loglik(y, var, dt, dur, ratios):
+    """The profile log-likelihood of the local-level model over a grid of ratios r = q^2/c.
+
+    y (M,) the stretches' estimates, var (M,) their variances by the sigma, dt (M-1,)
+    the times between their mid-times, dur (M,) their lengths, s; model: x_j+1 = x_j +
+    w_j (var q^2 dt_j), y_j = x_j + e_j (var c var_j + q^2 dur_j / 12, the last term the
+    mean of a random walk over a stretch against its mid-time value). ratios (K,) >= 0.
+    c is profiled out (its maximum-likelihood value for each r). Returns (loglik (K,),
+    c_hat (K,)); the first observation starts the filter (a diffuse prior).
+    """
+    r = np.asarray(ratios, dtype=float)[:, None]
+    m = len(y)
+    x = np.full(r.shape, y[0])
+    p = var[0] + r * dur[0] / 12.0
+    ssq = np.zeros(r.shape)
+    logdet = np.zeros(r.shape)
+    for j in range(1, m):
+        p = p + r * dt[j - 1]
+        s = p + var[j] + r * dur[j] / 12.0
+        nu = y[j] - x
+        ssq += nu * nu / s
+        logdet += np.log(s)
+        gain = p / s
+        x = x + gain * nu
+        p = (1.0 - gain) * p
+    n = m - 1
+    c = ssq / n
+    ll = -0.5 * (n * np.log(c) + logdet + n)
+    return ll[:, 0], c[:, 0]
+
+
+def random_walk_density(t_mid, dur, y, var):
+    """The random-walk density q (units/sqrt(s)) of one axis from its stretch estimates.
+
+    Maximum likelihood of the local-level model (white noise of c times the variances
+    the sigma gives, plus a random walk; :func:`local_level_loglik`) over a grid of
+    q^2 / c, c profiled out. The walk is reported when the likelihood ratio against
+    q = 0 exceeds LR_THRESHOLD (a test at about 1 %: under q = 0 the statistic is half
+    chi-square(0), half chi-square(1)); the bound is the largest q whose profile
+    likelihood ratio stays below 3.84 (a one-sided ~97.5 % upper bound).
+
+    Returns a dict: q (units/sqrt(s), 0 when not significant), q_ml (the maximum-
+    likelihood value), q_bound, lr (the statistic), white_scale (c at the maximum).
+    """
+    y, var, dur, t = (np.asarray(a, dtype=float) for a in (y, var, dur, t_mid))
+    out = dict(q=0.0, q_ml=0.0, q_bound=math.nan, lr=0.0, white_scale=math.nan)
+    if len(y) < 8:
+        return out
+    dt = np.diff(t)
+    # the grid: q^2 / c from far below to far above what the stretches' white noise
+    # lets one see (a random walk of q^2 T equal to one stretch's variance is 1 / T)
+    scale = float(np.median(var)) / max(float(t[-1] - t[0]), 1e-12)
+    ratios = np.concatenate([[0.0], scale * np.logspace(-6, 6, 241)])
+    ll, c = local_level_loglik(y, var, dt, dur, ratios)
+    k = int(np.argmax(ll))
+    lr = float(2.0 * (ll[k] - ll[0]))
+    ok = ll >= ll[k] - 0.5 * 3.84
+    kb = int(np.flatnonzero(ok)[-1])
+    out.update(q_ml=math.sqrt(c[k] * ratios[k]), lr=lr, white_scale=float(c[k]),
+               q_bound=math.sqrt(c[kb] * ratios[kb]))
+    if lr > LR_THRESHOLD:
+        out["q"] = out["q_ml"]
+    return out
+
+
+def history_variances(t_mid, var):
+    """(extra_end, extra_mean): the variances, per unit q^2 (s), that a random walk adds to
+    the error of a record estimate weighted by the stretches' information 1/var, as the
+    bias at the end of the record and as its mean (module docstring). t_mid (M,) s from
+    the record's start, var (M,) the stretches' variances."""
+    t = np.asarray(t_mid, dtype=float)
+    if len(t) == 0:
+        return 0.0, 0.0
+    w = 1.0 / np.asarray(var, dtype=float)
+    w = w / w.sum()
+    edges = np.concatenate([[t[0] - (t[1] - t[0]) / 2 if len(t) > 1 else 0.0],
+                            0.5 * (t[1:] + t[:-1]), [t[-1] + (t[-1] - t[-2]) / 2 if len(t) > 1 else 0.0]])
+    u = np.diff(edges)
+    u = u / u.sum()
+    tt = np.concatenate([t - edges[0], [edges[-1] - edges[0]]])   # times from the start, and the end
+    k = np.minimum(tt[:, None], tt[None, :])
+    we = np.concatenate([w, [-1.0]])
+    wm = np.concatenate([w - u, [0.0]])
+    return float(we @ k @ we), float(wm @ k @ wm)

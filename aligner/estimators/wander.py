@@ -1,0 +1,105 @@
+"""Wandering biases, for every method: the bias instability found in the record, the bias at the end of the record and its mean, each with a sigma that covers it.
+
+Applied by aligner.estimate to every method's result (:func:`with_bias_history`):
+
+- bias_instability: per axis, the random-walk density q of the bias (m/s^2/sqrt(s) for
+  the accelerometers, rad/s/sqrt(s) for the gyros). Route "record": from the method's
+  own cumulative estimate series and its sigma, cut into stretches whose own estimates
+  are compared at octave window lengths (an Allan-variance fit of white noise plus a
+  random walk, aligner.diagnostics.instability); 0 where the record shows none (below
+  a likelihood-ratio test at about 1 %), and `bound` says what it cannot exclude. Route
+  "setting": the Kalman filter given rw_bias_acc_mps2_rts / rw_bias_gyro_radps_rts
+  models the walk itself, and those densities are reported.
+- bias_acc_mps2 / bias_gyro_radps: the biases at the END of the record (what a user
+  applies from then on). The method's estimate is a weighted mean over the record; its
+  sigma becomes sqrt(sigma^2 + q^2 V_end), V_end the variance per unit q^2 by which a
+  random walk moves the end value away from that weighted mean (T/3 for uniform
+  weights over a record of length T: derivation in aligner.diagnostics.instability).
+- bias_*_mean_*: the mean over the record, sigma sqrt(sigma^2 + q^2 V_mean) (V_mean: the
+  difference between the method's weights and uniform ones; 0 for uniform weights).
+  With the Kalman filter's random walk modelled, its estimate is the end value and the
+  mean is taken equal to it, with sigma sqrt(sigma^2 + q^2 T / 3).
+
+With constant biases (q = 0) the end value, the mean and their sigma are the method's
+estimate and sigma, unchanged.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..core import columns as C
+from ..diagnostics.instability import block_estimates, history_variances, random_walk_density
+
+_AXES = (("acc", C.RESULT_BIAS_ACC, C.RESULT_SIGMA_ACC, C.RESULT_BIAS_ACC_MEAN, C.RESULT_SIGMA_ACC_MEAN,
+          "m/s^2/sqrt(s)", "rw_bias_acc_mps2_rts"),
+         ("gyro", C.RESULT_BIAS_GYRO, C.RESULT_SIGMA_GYRO, C.RESULT_BIAS_GYRO_MEAN, C.RESULT_SIGMA_GYRO_MEAN,
+          "rad/s/sqrt(s)", "rw_bias_gyro_radps_rts"))
+
+
+def _given_density(settings: dict, key: str) -> np.ndarray | None:
+    v = settings.get(key)
+    if v is None:
+        return None
+    a = np.broadcast_to(np.asarray(v, dtype=float).reshape(-1), (3,)).astype(float)
+    return a if np.any(a > 0) else None
+
+
+def with_bias_history(res):
+    """Fill res.bias_instability and res.bias_mean and widen the end values' sigma (in
+    place; returns res). A result without a series with sigma is left as it is."""
+    series = res.series
+    if C.TIME not in series or len(series[C.TIME]) < 3:
+        return res
+    t = np.asarray(series[C.TIME], dtype=float)
+    length_s = float(t[-1] - t[0])
+    report: dict = {"route": None, "record_s": length_s}
+    mean: dict = {}
+    routes = set()
+    for kind, key, skey, mkey, smkey, unit, setting in _AXES:
+        value = np.asarray(getattr(res, key), dtype=float).copy()
+        sigma = np.asarray(getattr(res, skey), dtype=float).copy()
+        given = _given_density(res.settings, setting) if res.method == "kalman" else None
+        q = np.zeros(3)
+        entry = {"unit": unit, "q": [0.0] * 3, "bound": [None] * 3, "q_ml": [None] * 3, "lr": [None] * 3}
+        sig_end, sig_mean = sigma.copy(), sigma.copy()
+        for i in range(3):
+            name = C.SERIES_BIAS[(0 if kind == "acc" else 3) + i]
+            sname = "sigma_" + name
+            if given is not None:
+                q[i] = given[i]
+                sig_mean[i] = math.sqrt(sigma[i] ** 2 + q[i] ** 2 * length_s / 3.0)
+                routes.add("setting")
+                continue
+            if name not in series or sname not in series:
+                continue
+            t_mid, dur, y, var = block_estimates(t, series[name], series[sname])
+            if len(y) == 0:
+                continue
+            fit = random_walk_density(t_mid, dur, y, var)
+            routes.add("record")
+            q[i] = fit["q"]
+            entry["bound"][i] = fit["q_bound"] if math.isfinite(fit["q_bound"]) else None
+            entry["q_ml"][i] = fit["q_ml"]
+            entry["lr"][i] = fit["lr"]
+            if q[i] > 0:
+                v_end, v_mean = history_variances(t_mid - t[0], var)
+                sig_end[i] = math.sqrt(sigma[i] ** 2 + q[i] ** 2 * v_end)
+                sig_mean[i] = math.sqrt(sigma[i] ** 2 + q[i] ** 2 * v_mean)
+        entry["q"] = q.tolist()
+        report[kind] = entry
+        mean[mkey], mean[smkey] = value, sig_mean
+        setattr(res, skey, sig_end)
+    if not routes:
+        return res
+    report["route"] = "setting" if routes == {"setting"} else "record" if routes == {"record"} else "setting+record"
+    report["meaning"] = ("q: random-walk density of the bias per axis (0: the record shows none); route record: an "
+                         "Allan-variance fit (white noise + random walk) of the estimates of consecutive stretches "
+                         "of the record, from the cumulative estimate series and its sigma (maximum likelihood of "
+                         "white noise + random walk; lr: the likelihood ratio against none, reported above "
+                         "5.41); bound: the largest q the record cannot exclude (~97.5 %); route setting: the Kalman filter's rw_bias_* settings")
+    res.bias_instability = report
+    res.bias_mean = mean
+    res.check()
+    return res

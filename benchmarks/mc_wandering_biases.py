@@ -61,16 +61,17 @@ def one(method, scenario, grade, seed, duration_s, wander: bool):
     sig_m = np.r_[bm["sigma_bias_acc_mean_mps2"], bm["sigma_bias_gyro_mean_radps"]]
     crb = np.r_[[n_a] * 3, [n_g] * 3] / math.sqrt(duration_s)
     q = np.r_[res.bias_instability["acc"]["q"], res.bias_instability["gyro"]["q"]]
-    return dict(z_end=(est - end) / sig, z_mean=(est_m - mean) / sig_m, err_crb=(est - end) / crb,
+    sig0 = np.r_[res.bias_instability["acc"]["sigma_method"], res.bias_instability["gyro"]["sigma_method"]]
+    return dict(z_end=(est - end) / sig, z_before=(est - end) / sig0, z_mean=(est_m - mean) / sig_m, err_crb=(est - end) / crb,
                 found=q > 0)
 
 
 def table(rows):
-    out = ["| record s | biases | method | scenario | grade | runs | RMS z end | max abs z end | RMS z mean | "
-           "walk found | RMS err/CRB |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = ["| record s | biases | method | scenario | grade | runs | RMS z end before | RMS z end | max abs z end | "
+           "RMS z mean | walk found | RMS err/CRB |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(f"| {r['duration']:g} | {r['biases']} | {r['method']} | {r['scenario']} | {r['grade']} | "
-                   f"{r['runs']} | {r['rms_z']:.2f} | {r['max_z']:.2f} | {r['rms_zm']:.2f} | "
+                   f"{r['runs']} | {r['rms_zb']:.2f} | {r['rms_z']:.2f} | {r['max_z']:.2f} | {r['rms_zm']:.2f} | "
                    f"{100 * r['found']:.0f} % | {r['rms_crb']:.3f} |")
     return "\n".join(out)
 
@@ -91,22 +92,29 @@ def main(argv=None):
             for method in methods:
                 for scenario in SCENARIOS:
                     for grade in GRADES:
-                        zs, zm, ec, fd = [], [], [], []
+                        zs, zm, ec, fd, zb = [], [], [], [], []
                         # each case its own seeds (independent cases; the twin records share them)
                         base = 1000 * (SCENARIOS.index(scenario) * len(GRADES) + GRADES.index(grade))
                         for seed in range(base + 1, base + a.runs + 1):
                             o = one(method, scenario, grade, seed, duration, wander)
                             zs.append(o["z_end"])
+                            zb.append(o["z_before"])
                             zm.append(o["z_mean"])
                             ec.append(o["err_crb"])
                             fd.append(o["found"])
-                        zs, zm, ec, fd = (np.concatenate(x) for x in (zs, zm, ec, fd))
+                        zs, zm, ec, fd, zb = (np.concatenate(x) for x in (zs, zm, ec, fd, zb))
                         rows.append(dict(duration=duration, biases="random walk N/20" if wander else "constant",
                                          method=method, scenario=scenario, grade=grade, runs=a.runs,
+                                         rms_zb=float(np.sqrt(np.mean(zb ** 2))),
                                          rms_z=float(np.sqrt(np.mean(zs ** 2))), max_z=float(np.max(np.abs(zs))),
                                          rms_zm=float(np.sqrt(np.mean(zm ** 2))), found=float(np.mean(fd)),
                                          rms_crb=float(np.sqrt(np.mean(ec ** 2)))))
                         print(table(rows[-1:]).splitlines()[-1], flush=True)
+                        write(a, rows, t0)
+    print(f"wrote {a.out}")
+
+
+def write(a, rows, t0):
     cmd = command("mc_wandering_biases", f"--runs {a.runs}", f"--durations {a.durations}",
                   *([f"--methods {a.methods}"] if a.methods != ",".join(METHODS) else []))
     text = "\n".join([
@@ -118,13 +126,14 @@ def main(argv=None):
         "z end: (estimate - true bias at the last sample) / the result's sigma, over runs x 6 axes; z mean: "
         "the same for bias_*_mean against the true mean over the record; walk found: axes with "
         "bias_instability q > 0; RMS err/CRB: the end value's error over N / sqrt(T) (N the grade's "
-        "white-noise density). Headings 45 deg x seed.",
+        "white-noise density). RMS z end before: the same error over the method's own sigma (of its "
+        "record estimate, without the walk: what the result said before). Headings 45 deg x seed; each "
+        "case its own seeds, the constant-bias records the same seeds without the walk.",
         "",
         table(rows),
         ""])
     with open(a.out, "w", encoding="utf-8") as fh:
         fh.write(text)
-    print(f"wrote {a.out}")
 
 
 if __name__ == "__main__":

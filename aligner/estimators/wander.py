@@ -88,6 +88,7 @@ def with_bias_history(res):
                 sig_end[i] = math.sqrt(sigma[i] ** 2 + q[i] ** 2 * v_end)
                 sig_mean[i] = math.sqrt(sigma[i] ** 2 + q[i] ** 2 * v_mean)
         entry["q"] = q.tolist()
+        entry["sigma_method"] = sigma.tolist()      # the method's own sigma, of its weighted mean
         report[kind] = entry
         mean[mkey], mean[smkey] = value, sig_mean
         setattr(res, skey, sig_end)

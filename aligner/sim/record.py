@@ -33,7 +33,9 @@ from .sensors import (
 from .trajectory import TRAJECTORY_DEFAULTS, build_trajectory, finite, scenario_terms, trajectory_params
 
 #: every override simulate() accepts (the trajectory's and the slave's).
-OVERRIDES = tuple(TRAJECTORY_DEFAULTS) + tuple(SENSOR_DEFAULTS) + tuple(SENSOR_EXTRAS)
+OVERRIDES = tuple(TRAJECTORY_DEFAULTS) + tuple(SENSOR_DEFAULTS)
+#: the further ones, in truth.json only when given (aligner.sim.sensors.SENSOR_EXTRAS)
+EXTRA_OVERRIDES = tuple(SENSOR_EXTRAS)
 
 #: how a real record looks (keyword arguments of simulate and simulate_stream), with
 #: their defaults (a clean record: uniform, gap-free, both streams on one grid).
@@ -163,10 +165,10 @@ class Plan:
     def __init__(self, scenario, heading_deg, grade, duration_s, rate_hz, seed, imu_samples, piece_s,
                  overrides, gravity="wgs84"):
         record = {k: overrides.pop(k) for k in list(overrides) if k in RECORD_DEFAULTS}
-        unknown = set(overrides) - set(OVERRIDES)
+        unknown = set(overrides) - set(OVERRIDES) - set(EXTRA_OVERRIDES)
         if unknown:
             raise ValueError(f"unknown parameter(s) {sorted(unknown)}; known: "
-                             f"{', '.join(OVERRIDES + RECORD_OPTIONS)}")
+                             f"{', '.join(OVERRIDES + EXTRA_OVERRIDES + RECORD_OPTIONS)}")
         if imu_samples not in IMU_SAMPLES:
             raise ValueError(f"imu_samples must be one of {IMU_SAMPLES}, got {imu_samples!r}")
         rate_hz = finite("rate_hz", rate_hz)

@@ -1,0 +1,148 @@
+"""Wandering biases: the simulator's random walk and ramp, truth.json's end value and mean,
+the end-vs-mean variance q^2 T / 3, and the bias instability found (or not) in a record."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+import aligner
+from aligner.diagnostics.instability import (
+    FALSE_RATE_BOUND,
+    block_estimates,
+    history_variances,
+    random_walk_density,
+)
+from aligner.io.truth import truth_dict
+from aligner.sim.simulator import simulate, simulate_stream
+
+NOISE_OFF = dict(vrw_mps_rts=0.0, arw_rad_rts=0.0)
+
+
+def test_random_walk_variance_grows_as_q2_t():
+    """Increments of the simulated walk over lags of 1, 10 and 100 s: their sum of squares
+    over q^2 * lag is chi-square with as many dof as increments (3 axes, non-overlapping);
+    each within its two-sided 99.9 % band (a false failure 1 in 1000 per lag, and the
+    seed is fixed, so the test is deterministic)."""
+    q_a, q_g = 2e-4, 3e-7
+    sim = simulate("S2", grade="paper", rate_hz=10, duration_s=1000, seed=5, bias_rw_acc_mps2_rts=q_a,
+                   bias_rw_gyro_radps_rts=q_g, **NOISE_OFF)
+    for series, q in ((sim.bias_acc_series_mps2, q_a), (sim.bias_gyro_series_radps, q_g)):
+        for lag_s in (1.0, 10.0, 100.0):
+            step = int(round(lag_s * 10))
+            d = np.diff(series[::step], axis=0)
+            n = d.size
+            stat = float(np.sum(d ** 2) / (q * q * lag_s))
+            assert chi2.ppf(0.0005, n) < stat < chi2.ppf(0.9995, n), (lag_s, stat, n)
+
+
+def test_truth_end_and_mean_and_aliases():
+    sim = simulate("S3", grade="paper", duration_s=20, seed=3, bias_rw_acc_mps2_rts=1e-4, bias_ramp_gyro_radps=2e-6,
+                   bias_ramp_tau_s=10.0)
+    p = sim.truth.params
+    np.testing.assert_array_equal(p["bias_acc_end_mps2"], sim.bias_acc_series_mps2[-1])
+    np.testing.assert_allclose(p["bias_gyro_mean_radps"], sim.bias_gyro_series_radps.mean(axis=0), rtol=1e-12)
+    # the ramp: A (1 - exp(-t / tau)) at the last sample, t = 20 s (no walk on the gyro)
+    np.testing.assert_allclose(np.asarray(p["bias_gyro_end_radps"]) - sim.truth.bias_gyro_radps,
+                               2e-6 * (1 - math.exp(-2.0)), rtol=1e-12)
+    assert p["rw_acc_mps2_rts"] == [1e-4] * 3
+    # the stream (what `aligner simulate` writes) gives the same truth once its chunks are read
+    st = simulate_stream("S3", grade="paper", duration_s=20, seed=3, chunk_epochs=700, bias_rw_acc_mps2_rts=1e-4,
+                         bias_ramp_gyro_radps=2e-6, bias_ramp_tau_s=10.0)
+    for _ in st.chunks():
+        pass
+    np.testing.assert_allclose(st.truth.params["bias_acc_mean_mps2"], p["bias_acc_mean_mps2"], rtol=1e-12)
+    with pytest.raises(ValueError, match="bias_rw_acc_mps2_rts or rw_acc_mps2_rts"):
+        simulate("S1", duration_s=1, seed=1, bias_rw_acc_mps2_rts=1e-4, rw_acc_mps2_rts=1e-4)
+    with pytest.raises(ValueError, match="bias_ramp_tau_s"):
+        simulate("S1", duration_s=1, seed=1, bias_ramp_acc_mps2=1e-3, bias_ramp_tau_s=0.0)
+
+
+def test_constant_biases_keep_their_truth_file():
+    """No wander given: none of the new keys, so the truth file is what it always was."""
+    d = truth_dict(simulate("S1", duration_s=1, seed=1).truth)
+    new = {"bias_acc_end_mps2", "bias_acc_mean_mps2", "bias_gyro_end_radps", "bias_gyro_mean_radps",
+           "bias_history_meaning", "bias_ramp_acc_mps2", "bias_ramp_gyro_radps", "bias_ramp_tau_s"}
+    assert not new & set(d)
+    json.dumps(d)
+
+
+def test_end_minus_mean_variance_is_q2_t_over_3():
+    """history_variances with uniform weights: T/3 for the end value, 0 for the mean (the
+    derivation in aligner.diagnostics.instability); and a Monte Carlo of 4000 walks agrees
+    (the sample variance of end - mean over q^2 T / 3 is chi-square(4000) / 4000: its
+    99.9 % band is 1 +- 0.075)."""
+    t_s = 60.0
+    m = 600
+    mid = (np.arange(m) + 0.5) * t_s / m
+    v_end, v_mean = history_variances(mid, np.ones(m))
+    assert v_end == pytest.approx(t_s / 3, rel=2e-3)        # the midpoint sum's error ~ 1 / m
+    assert v_mean == pytest.approx(0.0, abs=1e-3 * t_s)
+    rng = np.random.default_rng(7)
+    q, dt = 3.0, t_s / m
+    paths = np.cumsum(rng.standard_normal((4000, m)) * q * math.sqrt(dt), axis=1)
+    d = paths[:, -1] - paths.mean(axis=1)
+    ratio = float(np.mean(d ** 2) / (q * q * t_s / 3))
+    assert chi2.ppf(0.0005, 4000) / 4000 < ratio < chi2.ppf(0.9995, 4000) / 4000
+
+
+def _blocks(rng, q, n=256, t_s=600.0, white=1.0):
+    """Stretch estimates of a white-noise + random-walk bias: (t_mid, dur, y, var)."""
+    dur = np.full(n, t_s / n)
+    mid = (np.arange(n) + 0.5) * dur
+    walk = np.cumsum(rng.standard_normal(n) * q * np.sqrt(dur))
+    var = np.full(n, white ** 2 / dur[0])
+    return mid, dur, walk + rng.standard_normal(n) * np.sqrt(var), var
+
+
+@pytest.mark.slow
+def test_no_walk_is_found_in_white_noise_beyond_the_stated_rate():
+    """400 clean axes (white noise only, its sigma off by 30 %: the white part's scale is
+    fitted): the fraction reported with a walk stays below FALSE_RATE_BOUND (5 %; the test
+    is at about 1 %, so 400 draws exceed 5 % with probability ~1e-9)."""
+    rng = np.random.default_rng(11)
+    found = 0
+    for _ in range(400):
+        mid, dur, y, var = _blocks(rng, 0.0)
+        found += random_walk_density(mid, dur, y * 1.3, var)["q"] > 0
+    assert found / 400 < FALSE_RATE_BOUND
+
+
+def test_a_walk_well_above_the_detection_limit_is_found_and_measured():
+    """q = N / 5 over 600 s (detectable from T > 12 N / q = 60 s): found on each of 20 axes,
+    the ML estimate within a factor 2 of the truth (its relative scatter ~ 0.2)."""
+    rng = np.random.default_rng(12)
+    for _ in range(20):
+        mid, dur, y, var = _blocks(rng, 0.2)
+        fit = random_walk_density(mid, dur, y, var)
+        assert 0.1 < fit["q"] < 0.4 and fit["q_bound"] >= fit["q"]
+
+
+def test_block_estimates_invert_a_cumulative_mean():
+    """A cumulative mean with sigma 1/sqrt(t) gives back the stretches' own means."""
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal(1000)
+    t = np.arange(1, 1001, dtype=float)
+    cum = np.cumsum(x) / t
+    mid, dur, y, var = block_estimates(t, cum, 1 / np.sqrt(t), n_blocks=10)
+    k = np.searchsorted(t, np.linspace(1, 1000, 11)).clip(0, 999)
+    np.testing.assert_allclose(y[0], x[k[0] + 1:k[1] + 1].mean(), rtol=1e-9)
+    np.testing.assert_allclose(var, 1 / np.diff(t[k]), rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_clean_record_shows_no_instability_and_keeps_its_sigma():
+    """The imu method on a clean 60-s record: q = 0 on every axis, and the end value's
+    sigma, the mean's and the method's own are one number (nothing added without a walk)."""
+    sim = simulate("S3", grade="paper", seed=4)
+    res = aligner.estimate(sim.master, sim.slave, method="imu")
+    bi = res.bias_instability
+    assert bi["route"] == "record" and bi["acc"]["q"] == [0.0] * 3 and bi["gyro"]["q"] == [0.0] * 3
+    np.testing.assert_array_equal(res.sigma_bias_gyro_radps, res.bias_mean["sigma_bias_gyro_mean_radps"])
+    np.testing.assert_array_equal(res.sigma_bias_acc_mps2, bi["acc"]["sigma_method"])
+    back = type(res).from_json(res.to_json())
+    np.testing.assert_array_equal(back.bias_mean["bias_acc_mean_mps2"], res.bias_mean["bias_acc_mean_mps2"])
+    assert back.bias_instability["acc"]["unit"] == "m/s^2/sqrt(s)"

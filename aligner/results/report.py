@@ -100,8 +100,11 @@ def format_result(res, truth: dict | None = None) -> str:
         flags = list(res.observable.get(obs_key, [True] * len(val)))
         rows.append(f"  {label:13s} estimate " + _cells(val, flags, "+.6e") + f"  {unit}")
         rows.append(f"  {'':13s} sigma    " + _cells(sig, [True] * len(sig), ".6e"))
-        if truth is not None and attr in truth and truth[attr] is not None:
-            tv = np.atleast_1d(np.asarray(truth[attr], dtype=float))
+        # a wandering bias's truth: its value at the end of the record (what the estimate is)
+        t_attr = attr.replace("_mps2", "_end_mps2").replace("_radps", "_end_radps") if attr.startswith("bias_") else attr
+        t_attr = t_attr if truth is not None and truth.get(t_attr) is not None else attr
+        if truth is not None and t_attr in truth and truth[t_attr] is not None:
+            tv = np.atleast_1d(np.asarray(truth[t_attr], dtype=float))
             rows.append(f"  {'':13s} truth    " + _cells(tv, [True] * len(tv), "+.6e"))
             with np.errstate(divide="ignore", invalid="ignore"):
                 rel = 100 * (val - tv) / np.where(tv != 0, np.abs(tv), np.nan)

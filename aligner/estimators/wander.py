@@ -20,6 +20,10 @@ Applied by aligner.estimate to every method's result (:func:`with_bias_history`)
   With the Kalman filter's random walk modelled, its estimate is the end value and the
   mean is taken equal to it, with sigma sqrt(sigma^2 + q^2 T / 3).
 
+Not with the differential method's filter=lowpass or the windowed method's
+window=sliding (their series are not cumulative estimates): bias_instability then says
+why, and the result is the method's.
+
 With constant biases (q = 0) the end value, the mean and their sigma are the method's
 estimate and sigma, unchanged.
 """
@@ -51,6 +55,12 @@ def with_bias_history(res):
     place; returns res). A result without a series with sigma is left as it is."""
     series = res.series
     if C.TIME not in series or len(series[C.TIME]) < 3:
+        return res
+    not_cumulative = (res.settings.get("filter") == "lowpass" and "the low-pass filter (filter=lowpass)") or \
+        (res.settings.get("window") == "sliding" and "the sliding window (window=sliding)")
+    if not_cumulative and not (res.method == "kalman"):
+        res.bias_instability = {"route": None, "reason": f"not estimated: the series of {not_cumulative} is not "
+                                "a cumulative estimate of the record"}
         return res
     t = np.asarray(series[C.TIME], dtype=float)
     length_s = float(t[-1] - t[0])

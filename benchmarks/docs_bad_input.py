@@ -45,6 +45,8 @@ def case(name: str, interface: str):
 
 
 def run_cli(*argv) -> tuple[str, str]:
+    if argv and argv[0] == "estimate" and "--quiet" not in argv:
+        argv = (*argv, "--quiet")    # no progress bar: it shows only on a slow (loaded) machine
     err, out = sio.StringIO(), sio.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
         rc = cli([str(a) for a in argv])
@@ -236,6 +238,46 @@ def _():
     return est(m, "s3dps.csv")
 
 
+@case("velocity in knots under vn_mps, ve_mps, vd_mps", "aligner estimate")
+def _():
+    m = io.load_master(M)
+    n = m.nav
+    csv_writers.write_master_csv("knots.csv", MasterData(nav=NavSolution(
+        n.t_s, n.rpy_rad, n.v_ned_mps / 0.514444, n.lat_rad, n.lon_rad, n.h_m), imu=m.imu))
+    return est("knots.csv", S)
+
+
+@case("height in ft under h_m (a 100-m climb, consumer grade)", "aligner estimate")
+def _():
+    from aligner.sim.simulator import simulate
+
+    sim = simulate([{"kind": "cruise", "duration_s": 3}, {"kind": "climb", "duration_s": 12, "dh_m": 100},
+                    {"kind": "cruise", "duration_s": 3}], heading_deg=30, grade="consumer", duration_s=18, seed=2)
+    n = sim.master.nav
+    csv_writers.write_master_csv("ft.csv", MasterData(nav=NavSolution(
+        n.t_s, n.rpy_rad, n.v_ned_mps, n.lat_rad, n.lon_rad, n.h_m / 0.3048), imu=sim.master.imu))
+    csv_writers.write_imu_csv("climb_slave.csv", sim.slave)
+    return est("ft.csv", "climb_slave.csv")
+
+
+@case("slave x axis flipped, accelerometer and gyro (S3 wing rock, industrial grade)", "aligner estimate")
+def _():
+    m, s = s3()
+    sl = io.load_imu(s)
+    flip = np.array([-1.0, 1.0, 1.0])
+    csv_writers.write_imu_csv("xflip.csv", ImuData(sl.t_s, sl.f_b_mps2 * flip, sl.w_ib_b_radps * flip))
+    return est(m, "xflip.csv")
+
+
+@case("fy alone in g under fy_mps2 (S3 wing rock, industrial grade)", "aligner estimate")
+def _():
+    m, s = s3()
+    sl = io.load_imu(s)
+    csv_writers.write_imu_csv("fyg.csv", ImuData(sl.t_s, sl.f_b_mps2 / np.array([1.0, 9.80665, 1.0]),
+                                                 sl.w_ib_b_radps))
+    return est(m, "fyg.csv")
+
+
 @case("fx in mg under fx_mps2", "aligner estimate")
 def _():
     return est(M, slave_with("mg.csv", f=lambda f: f * np.array([1000 / 9.80665, 1, 1])))
@@ -272,6 +314,73 @@ def _():
     for k in range(5, len(r)):
         r = set_field(r, "lat_rad", k, repr(np.pi / 2))
     return est(put("pole.csv", r), S)
+
+
+MAP_TOML = """[slave]
+time  = { column = "t_s" }
+accel = { columns = { x = "fx_mps2", y = "fy_mps2", z = "fz_mps2" }, axes = { x = "x", y = "y", z = "z" } }
+gyro  = { columns = { x = "wx_radps", y = "wy_radps", z = "wz_radps" } }
+[master]
+time     = { column = "t_s" }
+attitude = { columns = { roll = "roll_rad", pitch = "pitch_rad", yaw = "yaw_rad" } }
+velocity = { columns = { north = "vn_mps", east = "ve_mps", down = "vd_mps" } }
+position = { columns = { lat = "lat_rad", lon = "lon_rad", h = "h_m" }, height_unit = "m" }
+"""
+
+
+def mapped(name, old, new):
+    put(name, MAP_TOML.replace(old, new, 1).splitlines())
+    return est(M, S, "--column-map", name)
+
+
+@case("column map: axis x = \"+-y\"", "aligner estimate")
+def _():
+    return mapped("pm.toml", 'x = "x", y = "y"', 'x = "+-y", y = "x"')
+
+
+@case("column map: a mirror (x = y, y = x, z = z)", "aligner estimate")
+def _():
+    return mapped("mirror.toml", 'x = "x", y = "y"', 'x = "y", y = "x"')
+
+
+@case("column map: two axes from one column", "aligner estimate")
+def _():
+    return mapped("twice.toml", 'y = "fy_mps2"', 'y = "fx_mps2"')
+
+
+@case("column map: misspelt key heightunit", "aligner estimate")
+def _():
+    return mapped("hu.toml", "height_unit", "heightunit")
+
+
+@case("column map: time.zero = inf", "aligner estimate")
+def _():
+    return mapped("zinf.toml", 'time     = { column = "t_s" }', 'time     = { column = "t_s", origin = "epoch", zero = inf }')
+
+
+@case("configuration file: out = 5", "aligner estimate")
+def _():
+    put("run5.toml", ["out = 5"])
+    return run_cli("estimate", "--config", "run5.toml", "--master", M, "--slave", S)
+
+
+@case("ROS bag: the same topic as slave and master", "aligner estimate")
+def _():
+    from aligner.io.rosbag import write_bag
+
+    if not Path("B.bag").exists():
+        write_bag("B.bag", io.load_master(M), io.load_imu(S), origin=(40.0, 10.0, 100.0), fmt="ros1")
+    return run_cli("estimate", "--log", "B.bag", "--slave-topic", "/slave/imu", "--master-topic", "/slave/imu")
+
+
+@case("ROS bag: --origin 95,10,100 (no latitude)", "aligner estimate")
+def _():
+    from aligner.io.rosbag import write_bag
+
+    if not Path("B.bag").exists():
+        write_bag("B.bag", io.load_master(M), io.load_imu(S), origin=(40.0, 10.0, 100.0), fmt="ros1")
+    return run_cli("estimate", "--log", "B.bag", "--slave-topic", "/slave/imu", "--master-odom", "/master/odom",
+                   "--origin", "95,10,100")
 
 
 @case("--slave given a directory", "aligner estimate")
@@ -484,12 +593,80 @@ def _():
     return run_api(lambda: mounting_dcm([1.3e154, 0, 0]))
 
 
+# --- the online API -------------------------------------------------------------------------
+ONLINE_AT = 150          # the epoch whose sample is corrupted
+
+
+def run_online(stream: str, mutate=None, drop=None) -> tuple[str, str]:
+    """Feed B's record to aligner.online.Kalman (C backend when it builds), sample by sample;
+    at epoch ONLINE_AT the `stream` sample is changed by mutate(args) (its refusal is
+    caught, as a live caller would log it, and the feed goes on). drop: epochs left out.
+    Returns what the refused push raised (or "returns") and, after finish(), how many
+    later samples were taken and the final estimate's error against the truth in sigma."""
+    import json
+
+    from aligner import online
+    from aligner.core.settings import KalmanSettings
+
+    master, slave = io.load_master("B/master.csv"), io.load_imu("B/slave.csv")
+    truth = json.loads(Path("B/truth.json").read_text())
+    nav = master.nav
+    est = online.Kalman({"grade": "paper", "passes": 1, **KalmanSettings.MEASUREMENT_NOISE_FALLBACK}, rate_hz=100.0)
+    said, taken = "returns", 0
+    for k in range(len(slave.t_s)):
+        if drop is not None and k in drop:
+            continue
+        m = [nav.t_s[k], np.array(nav.rpy_rad[k]), np.array(nav.v_ned_mps[k]), nav.lat_rad[k], nav.lon_rad[k],
+             nav.h_m[k]]
+        sv = [slave.t_s[k], np.array(slave.f_b_mps2[k]), np.array(slave.w_ib_b_radps[k])]
+        for which, args, push in (("master", m, est.push_master), ("slave", sv, est.push_slave)):
+            if k == ONLINE_AT and which == stream and mutate is not None:
+                mutate(args)
+                try:
+                    push(*args)
+                except ValueError as exc:
+                    said = f"raises {type(exc).__name__}: {exc}"
+                continue
+            push(*args)
+        taken += k > ONLINE_AT
+    e = est.finish()
+    err = np.r_[e.bias_acc_mps2 - truth["bias_acc_mps2"], e.bias_gyro_radps - truth["bias_gyro_radps"]]
+    sig = np.r_[e.sigma_bias_acc_mps2, e.sigma_bias_gyro_radps]
+    rc, _, msg = said.partition(": ")
+    tail = (f"then {taken} later pairs taken; final error/sigma {np.array2string(err / sig, precision=2)}"
+            + (f"; restarted at the gaps {[(round(a, 3), round(b, 3)) for a, b in est.gaps]}" if est.gaps else ""))
+    return rc, (msg + " / " if msg else "") + tail
+
+
+def _setter(i, j=None, value=None):
+    def mutate(args):
+        if j is None:
+            args[i] = value
+        else:
+            args[i][j] = value
+    return mutate
+
+
+for _name, _stream, _mut in (("slave stamp +inf", "slave", _setter(0, value=float("inf"))),
+                             ("slave stamp 1e9", "slave", _setter(0, value=1e9)),
+                             ("master stamp NaN", "master", _setter(0, value=float("nan"))),
+                             ("master roll 100 rad", "master", _setter(1, 0, 100.0)),
+                             ("slave |f| = 1e6 m/s^2", "slave", _setter(1, 2, 1e6)),
+                             ("slave w = 1e300 rad/s", "slave", _setter(2, 1, 1e300)),
+                             ("master at a pole", "master", _setter(3, value=float(np.pi / 2)))):
+    case(f"online: {_name} at epoch {ONLINE_AT}", "aligner.online.Kalman")(
+        lambda _s=_stream, _m=_mut: run_online(_s, _m))
+case("online: a 0.5-s gap in both streams", "aligner.online.Kalman")(
+    lambda: run_online("slave", drop=set(range(600, 650))))
+
+
 # --- the table ------------------------------------------------------------------------------
 def table() -> str:
     rows = ["| case | interface | exit | message on stderr |", "|---|---|---|---|"]
     for name, interface, fn in CASES:
         rc, msg = fn()
-        msg = msg.replace("|", "\\|") if msg else "(none)"
+        # one table row: a message of several lines (a subprocess's stderr) joined as run_cli joins
+        msg = " / ".join(ln for ln in msg.splitlines() if ln.strip()).replace("|", "\\|") if msg else "(none)"
         shown = name.replace("|", "\\|")
         rows.append(f"| {shown} | `{interface}` | {rc} | {msg} |")
     return "\n".join(rows)
@@ -513,12 +690,28 @@ only with `--force`.
 
 The plausibility checks (`aligner/records/plausibility.py`) refuse unit mistakes that pass the
 per-column ranges: a median time step outside 1e-5 .. 1 s, master positions that do not
-move as its velocities say (a time unit), a median specific force far from 1 g, slave
-gyro rates a factor 180/pi from the master's attitude rates (only when the master
-turns), a roll or pitch that explains the gravity the slave feels only after x 180/pi,
+move as its velocities say (a time unit; velocities in knots, km/h or ft/s once the
+master travels 100 m), a height that changes 3.28 times what the vertical velocity says
+(feet, once it climbs 30 m), a median specific force far from 1 g, one accelerometer
+axis in g, a slave axis whose specific force or rate is the master's negated (a flipped
+axis, where that axis's force or rate varies enough to tell), slave gyro rates a factor
+180/pi or 1000 from the master's attitude rates (only when the master turns), a roll or
+pitch that explains the gravity the slave feels only after x 180/pi, x pi/180 or x 1e-3,
 a yaw that fits the track over ground only after x 180/pi. A straight, level
 record shows no rate variation, so deg/s under `_radps` there is seen only by the
-windowed fit's chi-square (a warning).
+windowed fit's chi-square (a warning); a level record shows no climb, so a height in
+feet there is not seen.
+
+The readers refuse what they would otherwise read wrongly: a column map's axis that is
+not one of x, y, z with at most one sign, a mirror mapping (determinant -1), one column
+for two quantities, an unknown or misspelt key in any of its tables (with the near
+names), a `time.zero` that is no finite number; a configuration value of the wrong kind
+(`out = 5`); a ULog file whose stamps span more than a day or do not fit its clock, a
+non-finite velocity or position inside the stretch its flags mark valid, a missing
+`ref_lat` with a valid horizontal reference, a quaternion that is not of unit norm
+(a cut-off ULog file is read to its last whole message and said so, in a warning and
+the result's `extra.ulog.file_warnings`); a bag whose header stamps go back, one topic
+given as two, an `--origin` that is no place, an orientation that is not of unit norm.
 
 """
 

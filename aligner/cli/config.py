@@ -100,13 +100,41 @@ def known_settings() -> dict:
     return {m: set(cls.names()) for m, cls in classes.items() if cls is not None}
 
 
-def load_config(path, options: dict, path_options=(), methods=None) -> tuple[dict, ConfigSettings]:
+def _check_type(path: str, key: str, value, default, is_path: bool) -> None:
+    """InputError naming the key when `value` cannot be what the command line would give:
+    a path is a string, a flag true or false, an option with a number or text default a
+    value of that kind; any other a string, a number or a list of them, not a table or a
+    date."""
+    if is_path:
+        if not isinstance(value, str) or not value:
+            raise InputError(path, key, None, f"must be a path (a quoted string), got {value!r}", kind="key")
+        return
+    if isinstance(default, bool) or isinstance(value, bool):
+        if not (isinstance(default, bool) and isinstance(value, bool)):
+            want = "true or false" if isinstance(default, bool) else "a value, not true or false"
+            raise InputError(path, key, None, f"must be {want}, got {value!r}", kind="key")
+        return
+    if isinstance(default, (int, float)) and not isinstance(value, (int, float)):
+        raise InputError(path, key, None, f"must be a number, got {value!r}", kind="key")
+    if isinstance(default, str) and not isinstance(value, str):
+        raise InputError(path, key, None, f"must be a quoted string, got {value!r}", kind="key")
+    if isinstance(value, list) and all(isinstance(v, (str, int, float)) and not isinstance(v, bool) for v in value):
+        return                      # a list option (set = ["NAME=VALUE", ...], origin = [lat, lon, h])
+    if not isinstance(value, (str, int, float)):
+        raise InputError(path, key, None, f"must be a string or a number (or a list of them), got {value!r}",
+                         kind="key")
+
+
+def load_config(path, options: dict, path_options=(), methods=None, parse=None) -> tuple[dict, ConfigSettings]:
     """(options, settings) from a configuration file.
 
     options: {option name: its default} of the command (the accepted keys); a key not
     among them is refused naming the file and key (and the near names). path_options:
     the options that are paths, resolved against the file's folder. methods: the method
     names a [settings.METHOD] section may have (default: aligner.estimators.estimate.known_methods()).
+    parse: optional callable(name, value) -> the value as the command line would read it
+    (its type and choices), raising ValueError with the reason; applied to every single
+    value that is no path or flag.
     Returns the file's options (underscored names) and its settings (ConfigSettings).
     """
     p = Path(path)
@@ -114,6 +142,9 @@ def load_config(path, options: dict, path_options=(), methods=None) -> tuple[dic
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise InputError(str(p), None, None, f"not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(str(p), None, None, f"not a text file (UTF-8): byte {exc.object[exc.start]:#04x} at "
+                         f"offset {exc.start} cannot be decoded") from None
     settings = data.pop(SETTINGS_TABLE, {})
     if not isinstance(settings, dict):
         raise InputError(str(p), SETTINGS_TABLE, None, "must be a table of NAME = VALUE", kind="key")
@@ -126,10 +157,14 @@ def load_config(path, options: dict, path_options=(), methods=None) -> tuple[dic
             raise InputError(str(p), key, None, f"no option of `aligner estimate`{near}; the options: "
                              f"{', '.join(known)}, and the [{SETTINGS_TABLE}] table", kind="key")
         default = options[name]
-        if isinstance(default, bool) and not isinstance(value, bool):
-            raise InputError(str(p), key, None, f"must be true or false, got {value!r}", kind="key")
-        if name in path_options and isinstance(value, str):
+        _check_type(str(p), key, value, default, name in path_options)
+        if name in path_options:
             value = str((p.parent / value)) if not Path(value).is_absolute() else value
+        elif parse is not None and not isinstance(value, (bool, list)):
+            try:
+                value = parse(name, value)
+            except ValueError as exc:
+                raise InputError(str(p), key, None, str(exc), kind="key") from None
         out[name] = value
     if methods is None:
         methods = known_methods()

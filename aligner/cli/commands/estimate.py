@@ -4,6 +4,7 @@
         [--imu-samples instant|mean-prev|mean-next] [--out result.json] [--json]
         [--series series.csv] [--plot DIR] [--truth truth.json] [--set NAME=VALUE ...]
     aligner estimate --log FILE.ulg [--slave-imu N] [--master-imu N | --against-nav] ...
+    aligner estimate --log FILE.bin [--slave-imu N] [--master-imu N --method imu] [--attitude ATT|AHR2] ...
     aligner estimate --log BAG --slave-topic T (--master-topic T | --master-odom T |
         --master-pose T --master-twist T) [--origin LAT,LON,H] ...
     aligner estimate --config run.toml [any option]
@@ -14,7 +15,7 @@ result JSON (docs/formulation.md section 7), --json prints it on stdout instead 
 table, --series the estimate series CSV, --plot the
 figures (aligner.results.plots), drawn with the truth of --truth (a truth.json as written by
 `aligner simulate`: keys bias_acc_mps2, bias_gyro_radps), which is also compared in the
-printed summary. --log reads a PX4 ULog file or a ROS bag instead of the two CSVs
+printed summary. --log reads a PX4 ULog file, an ArduPilot DataFlash log or a ROS bag instead of the two CSVs
 (aligner.io.logs); --column-map reads CSVs of any layout (aligner.io.column_map); --config
 takes every option and setting from a TOML file (aligner.cli.config). The result JSON
 records its provenance (aligner.results.provenance). --set passes a method setting (VALUE is
@@ -33,8 +34,8 @@ from ...core.columns import IMU_SAMPLES, INSTANT
 from ...core.errors import did_you_mean
 from ...estimators.estimate import known_methods, method_function
 from ...estimators.registry import format_settings, settings_class
-from ...io.logs import is_ulog, read_log
-from ...io.output import atomic_dir, check_outputs
+from ...io.logs import is_dataflash, is_ulog, read_log
+from ...io.output import check_outputs, staged_outputs
 from ...results.plots import write_figures
 from ...results.provenance import provenance
 from ...results.report import format_result
@@ -76,6 +77,12 @@ def register(sub) -> None:
     p.add_argument("--series-step-s", type=float, default=None, metavar="S",
                    help="one row of the estimate series every S seconds (the series_step_s setting; default: "
                         "every row for records of up to 60,000 epochs, else at most 20,000 rows)")
+    p.add_argument("--keep-clipped", action="store_true",
+                   help="use saturated samples and the span after a crash too (by default they are found, left "
+                        "out and listed in the result's extra.left_out: aligner.records.saturation)")
+    p.add_argument("--all-imus", action="store_true",
+                   help="with --log: every IMU of the log against the navigation solution and against the primary, "
+                        "in one table (or one JSON with --json / --out); an IMU that stands out is named")
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar (shown on stderr when an estimate runs longer than a few seconds)")
     p.set_defaults(func=run)
@@ -97,12 +104,14 @@ def _add_log_options(p) -> None:
     p.add_argument("--column-map", metavar="MAP.toml",
                    help="read --master and --slave through a column map: names, units, time, axes")
     p.add_argument("--log", metavar="FILE",
-                   help="a PX4 ULog file (.ulg) or a ROS 1 / ROS 2 bag, instead of --master and --slave")
-    g = p.add_argument_group("ULog (--log FILE.ulg)")
+                   help="a PX4 ULog file (.ulg), an ArduPilot DataFlash log (.bin) or a ROS 1 / ROS 2 bag, "
+                        "instead of --master and --slave")
+    g = p.add_argument_group("ULog (--log FILE.ulg) and DataFlash (--log FILE.bin)")
     g.add_argument("--slave-imu", type=int, metavar="N",
-                   help="slave IMU instance N (vehicle_imu, or sensor_gyro + sensor_accel); default sensor_combined")
+                   help="slave IMU instance N (ULog: vehicle_imu, or sensor_gyro + sensor_accel; default "
+                        "sensor_combined. DataFlash: 0 = IMU, 1 = IMU2 or IMU[1], ...; default 0)")
     g.add_argument("--master-imu", type=int, metavar="N",
-                   help="master carries IMU instance N too (IMU-to-IMU)")
+                   help="master carries IMU instance N too (IMU-to-IMU: with --method imu, slave minus master)")
     g.add_argument("--against-nav", action="store_true",
                    help="master is the autopilot's navigation solution alone (the default without --master-imu)")
     g.add_argument("--nav", choices=("local", "global"), default=None,
@@ -111,6 +120,8 @@ def _add_log_options(p) -> None:
                    help="which valid, reset-free stretch of the log to use (default longest)")
     g.add_argument("--gaps", choices=("fill", "error"), default=None,
                    help="IMU drop-outs: bridge them as every record's are and count them in the result (default) or refuse the log")
+    g.add_argument("--attitude", choices=("ATT", "AHR2"), default=None,
+                   help="DataFlash only: the master's attitude from ATT (the active EKF's, default) or AHR2 (the backup DCM's)")
     g = p.add_argument_group("ROS bag (--log BAG)")
     g.add_argument("--slave-topic", metavar="T", help="slave sensor_msgs/Imu topic")
     g.add_argument("--master-topic", metavar="T", help="master sensor_msgs/Imu topic (IMU-to-IMU)")
@@ -131,6 +142,22 @@ def _option_defaults() -> dict:
     return {k: v for k, v in d.items() if k not in ("func", "command", "config", "list_settings")}
 
 
+def _parse_option(name: str, value):
+    """A configuration file's value of option `name` as the command line reads it (its
+    type and choices): ValueError with argparse's reason when it cannot."""
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err):
+            parsed = build_parser().parse_args(["estimate", "--" + name.replace("_", "-"), str(value)])
+    except SystemExit:
+        reason = (err.getvalue().strip().splitlines() or [""])[-1].partition("error: ")[2]
+        raise ValueError(reason or f"not a value of --{name.replace('_', '-')}: {value!r}") from None
+    return getattr(parsed, name)
+
+
 def _apply_config(args):
     """Fill the options not given on the command line from --config; return its settings
     (an aligner.cli.config.ConfigSettings, empty without --config)."""
@@ -138,7 +165,7 @@ def _apply_config(args):
         return ConfigSettings()
 
     defaults = _option_defaults()
-    options, settings = load_config(args.config, defaults, PATH_OPTIONS)
+    options, settings = load_config(args.config, defaults, PATH_OPTIONS, parse=_parse_option)
     for name, value in options.items():
         if getattr(args, name) == defaults[name]:
             setattr(args, name, value)
@@ -155,8 +182,8 @@ def _check_sources(args) -> None:
         refuse("--column-map", "to --log (it maps CSV columns)")
     if args.against_nav and args.master_imu is not None:
         refuse("--against-nav", "with --master-imu: the master is either the navigation solution or an IMU")
-    if args.against_nav and not (args.log and str(args.log).lower().endswith(".ulg")):
-        refuse("--against-nav", "without a ULog file (--log FILE.ulg)")
+    if args.against_nav and not (args.log and (is_ulog(args.log) or is_dataflash(args.log))):
+        refuse("--against-nav", "without a ULog file or DataFlash log (--log FILE.ulg or FILE.bin)")
 
 
 def _origin(text):
@@ -174,7 +201,7 @@ def _origin(text):
 #: the log readers' keywords as a user of the command line types them
 _LOG_OPTION_NAMES = {k: "--" + k.replace("_", "-") for k in (
     "imu_samples", "slave_imu", "master_imu", "nav", "gaps", "stretch", "slave_topic", "master_topic", "master_odom",
-    "master_pose", "master_twist", "twist_frame", "origin")}
+    "master_pose", "master_twist", "twist_frame", "origin", "attitude")}
 
 
 def load_sources(args):
@@ -186,8 +213,11 @@ def load_sources(args):
                        slave_topic=args.slave_topic, master_topic=args.master_topic,
                        master_odom=args.master_odom, master_pose=args.master_pose,
                        master_twist=args.master_twist, twist_frame=args.twist_frame,
-                       origin=_origin(args.origin), option_names=_LOG_OPTION_NAMES)
-        return rec.master, rec.slave, rec.notes, {"log": args.log}
+                       origin=_origin(args.origin), attitude=args.attitude, option_names=_LOG_OPTION_NAMES)
+        notes = dict(rec.notes)
+        if getattr(rec, "clips", None):
+            notes["clips"] = rec.clips       # taken out again by screen(), never written
+        return rec.master, rec.slave, notes, {"log": args.log}
     inputs = {"master": args.master, "slave": args.slave, "column_map": args.column_map}
     if args.column_map:
         from ...io.column_map import read_pair
@@ -243,6 +273,37 @@ def _in_memory_for_plot(master, slave):
     return None, None
 
 
+#: a CSV pair is screened for saturated and crash spans when its slave file is at most
+#: this size (bytes, about 300,000 rows): it is read whole for it; a larger one is not
+SCREEN_MAX_BYTES = PLOT_IMU_MAX_BYTES
+
+
+def screen(args, master, slave, notes):
+    """(master, slave, spans): the record without its saturated and crash spans
+    (aligner.records.saturation), the log's clip counters used where the reader gave
+    them; --keep-clipped: unchanged, no spans."""
+    import os
+
+    from ...records.chunks import CsvSource
+    from ...records.saturation import describe, detect, leave_out
+
+    clips = notes.pop("clips", {}) if isinstance(notes, dict) else {}
+    if args.keep_clipped:
+        return master, slave, []
+    if isinstance(master, CsvSource):
+        if os.path.getsize(slave.source) > SCREEN_MAX_BYTES:
+            print(f"aligner estimate: {slave.source} is over {SCREEN_MAX_BYTES / 1e6:.0f} MB: not screened for "
+                  "saturated or crash spans (they need the record in memory)", file=sys.stderr)
+            return master, slave, []
+        master, slave = master.record.load()
+    spans = detect(master, slave, clips=clips.get("slave"), master_clips=clips.get("master"))
+    if spans:
+        print(f"aligner estimate: {describe(spans)} (the result's extra.left_out; --keep-clipped uses them)",
+              file=sys.stderr)
+        master, slave = leave_out(master, slave, spans)
+    return master, slave, spans
+
+
 def run(args) -> int:
     from ...estimators.estimate import default_method, estimate, method_function
     from ...io.truth import load_truth
@@ -256,9 +317,15 @@ def run(args) -> int:
         method_function(args.method)     # an unknown method: refused before any file is read
         settings = method_settings(args.method, config, given)
     _check_sources(args)
-    check_outputs((args.out, args.series), ((args.plot, "*.png"),), force=args.force)
+    check_outputs((args.out, args.series), ((args.plot, "*.png"),), force=args.force,
+                  inputs=(args.master, args.slave, args.log, args.column_map, args.config, args.truth))
     truth = load_truth(args.truth) if args.truth else None
+    if args.all_imus:
+        from .all_imus import run_all_imus
+
+        return run_all_imus(args, config, given, method_settings, screen)
     master, slave, notes, inputs = load_sources(args)
+    master, slave, left_out = screen(args, master, slave, notes)
     method = args.method
     if method is None:
         method, why = default_method(master)
@@ -277,7 +344,14 @@ def run(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    if args.log is not None and not is_ulog(args.log):
+    if left_out:
+        res.extra["left_out"] = [sp.to_dict() for sp in left_out]
+    if args.log is not None and is_dataflash(args.log):
+        from ...io.dataflash import result_notes
+
+        res.extra["dataflash"] = result_notes(notes)
+        print(f"aligner estimate: {stretch_sentence(notes['stretch'])}", file=sys.stderr)
+    elif args.log is not None and not is_ulog(args.log):
         res.extra["rosbag"] = notes
     elif args.log is not None:
         apply_reference_flags(res, notes)
@@ -293,14 +367,16 @@ def run(args) -> int:
     options = {k: v for k, v in vars(args).items() if k not in ("func", "command", "set")}
     inputs.update(config=args.config, truth=args.truth)
     res.provenance = provenance(inputs, {"options": options, "method_settings": res.settings})
-    if args.out:
-        res.save_json(args.out)
-    if args.series:
-        res.save_series(args.series)
+    with staged_outputs() as stage:      # every output appears, or none does
+        if args.out:
+            res.save_json(stage.file(args.out))
+        if args.series:
+            res.save_series(stage.file(args.series))
+        if args.plot:
+            master, slave = _in_memory_for_plot(master, slave)
+            paths = write_figures(stage.folder(args.plot), res, master, slave, truth,
+                                  label=Path(args.slave or args.log).name)
     if args.plot:
-        master, slave = _in_memory_for_plot(master, slave)
-        with atomic_dir(args.plot) as staging:
-            paths = write_figures(staging, res, master, slave, truth, label=Path(args.slave or args.log).name)
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
     if args.json:
         print(res.to_json())

@@ -89,3 +89,58 @@ def test_allan_correction_removes_the_bias_of_correlated_estimates():
     ramp = 3.0 * np.linspace(-1, 1, len(x))[:, None]
     assert K.allan_correction(t, x + ramp, m * h)[0] == pytest.approx(f[0], rel=0.01)
     assert np.all(K.allan_correction(t[:10], x[:10], m * h) == 1.0)        # too short: no correction
+
+
+def _ma1_estimates(rng, n, m=6):
+    """Per-epoch estimates like the differential method's: white noise through a 2-tap
+    stencil (lag-1 correlation 0.5), so the Allan correction matters."""
+    e = rng.standard_normal((n + 1, m))
+    return e[1:] + e[:-1]
+
+
+def test_block_means_within_statistic_is_chi2_on_short_records():
+    """On 3-s records (300 epochs at 100 Hz: 10 blocks of 30, 3 clusters each) the statistic
+    is chi-square(54) / 54: of 60 records, above its 95 % band at most 8 (binomial, p =
+    2.5 %: a false failure has probability 1.8e-5) and their mean within 4.5 standard
+    errors of 1 (sd sqrt(2 / 54 / 60) = 0.025: false failure 7e-6). The whole record's
+    Allan density (block_means_statistic) is ~1.25 here."""
+    from scipy.stats import binom
+
+    rng = np.random.default_rng(11)
+    lo, hi = K.chi2_per_dof_band(54)
+    stats = []
+    for _ in range(60):
+        s, dof = K.block_means_within_statistic(_ma1_estimates(rng, 300), 0.01, 0.2)
+        assert dof == 54
+        stats.append(s)
+    stats = np.array(stats)
+    assert binom.sf(8, 60, 0.025) < 2e-5
+    assert np.sum(stats > hi) <= 8 and np.sum(stats < lo) <= 8
+    assert abs(stats.mean() - 1.0) < 4.5 * np.sqrt(2 / 54 / 60)
+
+
+def test_block_means_within_statistic_flags_a_drift_and_refuses_short_blocks():
+    """A ramp of 3 long-run sigma of the 3-s mean over the record puts it far above the band;
+    blocks too short for two clusters of more than CORRELATION_LAGS epochs give (nan, 0)."""
+    rng = np.random.default_rng(12)
+    x = _ma1_estimates(rng, 300)
+    x[:, 0] += np.linspace(-1, 1, 300) * 3 * 2 / np.sqrt(300) * 3
+    s, _ = K.block_means_within_statistic(x, 0.01, 0.2)
+    assert s > K.chi2_per_dof_band(54)[1]
+    s, dof = K.block_means_within_statistic(_ma1_estimates(rng, 200), 0.01, 0.2)
+    assert dof == 0 and np.isnan(s)
+
+
+@pytest.mark.slow
+def test_differential_flag_rate_on_short_clean_records():
+    """The differential method on 60 clean 3-s records (every scenario and grade in turn,
+    benchmarks.consistency_flag_rates' records): below and above its band at most 8 each
+    (false failure 1.8e-5 each at the nominal 2.5 %), mean statistic within 4.5 standard
+    errors of 1 (before the density was measured inside the blocks: mean ~1.25)."""
+    from benchmarks.consistency_flag_rates import one
+
+    got = [one("differential", k, 3.0, first_seed=7000) for k in range(60)]
+    s = np.array([g["statistic"] for g in got])
+    assert np.sum(s > np.array([g["hi"] for g in got])) <= 8
+    assert np.sum(s < np.array([g["lo"] for g in got])) <= 8
+    assert abs(s.mean() - 1.0) < 4.5 * np.sqrt(2 / 54 / 60)

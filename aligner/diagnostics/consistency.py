@@ -156,6 +156,63 @@ def block_means_statistic(t_s, x, density, n_blocks: int = N_BLOCKS) -> tuple[fl
     return stat / dof, dof
 
 
+def block_means_within_statistic(x, step_s: float, cluster_s: float, n_blocks: int = N_BLOCKS) -> tuple[float, int]:
+    """(statistic, dof) of the block means of per-epoch estimates x (N, m) on a uniform grid
+    of step step_s, against a white-noise density measured inside the blocks: chi-square(dof)
+    / dof when the model holds, whatever the record's length (dof = (n_blocks - 1) m).
+
+    block_means_statistic divides by the whole record's Allan density, whose scatter (an
+    Allan variance of c clusters has ~2 (c - 1) / 3 degrees of freedom, not c - 1) and
+    whose correlation with the block means (on a short record blocks and clusters are
+    about as long) it ignores: a 5-s record's mean was ~1.15, a 3-s record's ~1.25. Here
+    the density of each axis is the Allan variance of clusters inside each block only
+    (differences of cluster means of one block: contrasts orthogonal to the block means,
+    so independent of them for white noise), clusters of cluster_s or of a third of a
+    block if shorter (at least CORRELATION_LAGS + 1 epochs), times allan_correction at that
+    cluster length (the estimates' epoch-to-epoch correlation). Each axis's ratio of the
+    block means' chi-square / (n_blocks - 1) to it is then F(n_blocks - 1, nu), nu = 4 D^2
+    / sum_b (6 c_b - 8) for D = sum_b (c_b - 1) squared differences of c_b clusters per
+    block (neighbouring differences share a cluster); it is mapped through F's
+    distribution function onto the chi-square(n_blocks - 1) quantile of the same
+    probability, and the axes' quantiles summed. (nan, 0) when a block holds fewer than
+    two clusters."""
+    from scipy.stats import chi2, f
+
+    x = np.asarray(x, dtype=float)
+    x = x.reshape(len(x), -1)
+    n = len(x)
+    edges = np.linspace(0, n, n_blocks + 1).astype(int)
+    shortest = int(np.min(np.diff(edges)))
+    c = min(max(int(round(cluster_s / step_s)), 1), shortest // 3)
+    if c <= CORRELATION_LAGS or not np.all(np.isfinite(x)):
+        return math.nan, 0
+    corr = allan_correction(step_s * np.arange(n), x, c * step_s)
+    k = n_blocks - 1
+    means = np.array([x[a:b].mean(axis=0) for a, b in zip(edges[:-1], edges[1:])])
+    sizes = np.diff(edges).astype(float)
+    overall = (sizes[:, None] * means).sum(axis=0) / sizes.sum()
+    between = (sizes[:, None] * (means - overall) ** 2).sum(axis=0)      # (m,) epochs x variance
+    sq, count, spread = np.zeros(x.shape[1]), 0, 0.0
+    for a, b in zip(edges[:-1], edges[1:]):
+        nc = (b - a) // c
+        cm = x[a:a + nc * c].reshape(nc, c, -1).mean(axis=1)
+        sq += np.sum(np.diff(cm, axis=0) ** 2, axis=0)
+        count += nc - 1
+        spread += 6.0 * nc - 8.0
+    nu = 4.0 * count ** 2 / spread
+    long_run = c * sq / (2.0 * count) * corr                               # per-epoch long-run variance
+    total = 0.0
+    for j in range(x.shape[1]):
+        if not long_run[j] > 0:
+            return math.nan, 0
+        ratio = between[j] / k / long_run[j]
+        lower, upper = float(f.cdf(ratio, k, nu)), float(f.sf(ratio, k, nu))
+        # the tail the ratio is in, so that neither quantile rounds to 0 or 1
+        total += float(chi2.ppf(lower, k)) if lower < 0.5 else float(chi2.isf(max(upper, 1e-300), k))
+    dof = k * x.shape[1]
+    return total / dof, dof
+
+
 def residual_blocks_statistic(r, n_unknowns: int, n_blocks: int = N_BLOCKS) -> tuple[float, int]:
     """(chi-square / dof, dof) of whitened residuals r (n, m) summed over n_blocks equal
     blocks: sum over blocks and axes of S_b^2 / n_b (each S_b^2 / n_b is chi-square(1)

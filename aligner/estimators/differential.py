@@ -27,7 +27,7 @@ from ..core.ins import integrate
 from ..core.misalignment import misalignment
 from ..core.rotations import wrap_pi
 from ..core.samples import at_epochs, is_uniform
-from ..diagnostics.consistency import allan_correction, block_means_statistic, check
+from ..diagnostics.consistency import allan_correction, block_means_statistic, block_means_within_statistic, check
 from ..generated import bias_solve as _gen
 from ..io.csv_files import require_duration, source_of
 from ..records.epochs import RESAMPLE_EDGE_STEPS, common_epochs  # noqa: F401  (re-exported: their old home)
@@ -615,24 +615,34 @@ def raw_estimates(out: DifferentialOutput) -> np.ndarray:
     return np.hstack([out.raw_acc_mps2, out.raw_gyro_radps])
 
 
-def per_epoch_consistency(t_s, raw, density) -> dict:
+def per_epoch_consistency(t_s, raw, density, restarts: bool = False) -> dict:
     """The consistency entry (aligner.diagnostics.consistency) of the differential method: the block
     means of the per-epoch estimates raw (N, 6) against white noise of the measured
-    density (6,) -- the model behind sigma = density / sqrt(window). The density is
-    estimates_density's: the Allan variance's, corrected for the estimates' epoch-to-epoch
-    correlation (uncorrected, it is ~6 % low in variance and the statistic's false-alarm
-    rate ~4 % instead of 2.5 %)."""
+    density (6,) -- the model behind sigma = density / sqrt(window). On a uniform grid
+    without restarts (restarts: the slave INS was restarted within the record, by
+    feedback or segments) the density is measured inside the blocks
+    (aligner.diagnostics.consistency.block_means_within_statistic: independent of the block
+    means, its scatter taken into the statistic, chi-square(54) / 54 on a clean record of
+    any length; divided by the whole record's density, a 5-s record's mean was ~1.15).
+    Otherwise it is `density`, estimates_density's: the Allan variance's, corrected for the
+    estimates' epoch-to-epoch correlation, against an F band."""
     density = np.asarray(density, dtype=float)
+    t = np.asarray(t_s, dtype=float)
+    if not restarts and len(t) > 1 and is_uniform(t):
+        stat, dof = block_means_within_statistic(raw, float(np.median(np.diff(t))), NOISE_CLUSTER_S)
+        if dof:
+            return check(stat, dof, "block_means_chi2_per_dof", PER_EPOCH_WHAT, PER_EPOCH_REMEDY)
     stat, dof = block_means_statistic(t_s, raw, density)
     # the density is the record's own Allan variance: (clusters - 1) differences per axis
-    t = np.asarray(t_s, dtype=float)
     clusters = int((t[-1] - t[0]) // NOISE_CLUSTER_S) if len(t) > 1 else 0
     dof_noise = 6 * max(clusters - 1, 1)
-    return check(stat, dof, "block_means_chi2_per_dof",
-                 "white noise of the measured density around constant biases",
-                 "the biases are not constant over the record, or a mounting misalignment, lever arm or time "
-                 "offset the method does not estimate is present: use a method that estimates them "
-                 "(--method windowed --estimate-misalignment) or a shorter record", dof_noise=dof_noise)
+    return check(stat, dof, "block_means_chi2_per_dof", PER_EPOCH_WHAT, PER_EPOCH_REMEDY, dof_noise=dof_noise)
+
+
+PER_EPOCH_WHAT = "white noise of the measured density around constant biases"
+PER_EPOCH_REMEDY = ("the biases are not constant over the record, or a mounting misalignment, lever arm or time "
+                    "offset the method does not estimate is present: use a method that estimates them "
+                    "(--method windowed --estimate-misalignment) or a shorter record")
 
 
 def estimate_differential(master: MasterData, slave: ImuData, **settings):
@@ -709,7 +719,8 @@ def segment_result(master: MasterData, slave: ImuData, s: DifferentialSettings):
                                  f"{n_bridged} bridged sample(s): the low-pass filter takes the per-epoch estimates "
                                  "around them as they are")
     consistency = per_epoch_consistency(out.t_s, raw_estimates(out), np.r_[out.noise_density_acc_mps2_rts,
-                                                                           out.noise_density_gyro_radps_rts])
+                                                                           out.noise_density_gyro_radps_rts],
+                                        restarts=len(set(int(i) for i in out.segment_starts)) > 1)
     return series_result(out.t_s, est, sig, obs, {**s.to_dict(), "imu_samples": slave.samples}, extra, out,
                          consistency)
 

@@ -93,4 +93,5 @@ def segment_result_c(master, slave, s):
         extra["bridged_note"] = (f"{bridged} bridged sample(s): the C runtime averages the per-epoch estimates "
                                  "around them like any other (the Python backend leaves them out of the mean)")
     settings = {**s.to_dict(), "imu_samples": slave.samples, "backend": "c", "ins": "streaming"}
-    return D.series_result(t, est, sig, obs, settings, extra, out, D.per_epoch_consistency(t, raw, dens))
+    return D.series_result(t, est, sig, obs, settings, extra, out, D.per_epoch_consistency(t, raw, dens,
+                                                                                  restarts=bool(s.feedback_interval_s)))

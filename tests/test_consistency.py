@@ -144,3 +144,29 @@ def test_differential_flag_rate_on_short_clean_records():
     assert np.sum(s > np.array([g["hi"] for g in got])) <= 8
     assert np.sum(s < np.array([g["lo"] for g in got])) <= 8
     assert abs(s.mean() - 1.0) < 4.5 * np.sqrt(2 / 54 / 60)
+
+
+def test_differential_check_on_short_clean_records_is_at_its_nominal_rate():
+    """The differential method's check itself (aligner.estimators.differential.per_epoch_consistency,
+    on a uniform grid without restarts: the path every default run takes) on 200 clean 3-s
+    series of per-epoch estimates, the density passed in as the estimator passes it
+    (estimates_density of the same record). Its statistic is chi-square(54) / 54, so:
+    above the 97.5 % point of chi-square(54) / 54 at most 15 of 200 (binomial at 2.5 %:
+    P(more) = 5.1e-5) and the mean within 4 standard errors of 1 (sd sqrt(2 / 54 / 200):
+    P(beyond) = 3.2e-5); the test's false failure rate is below 1e-4. The statistic
+    divided by the whole record's Allan density (what the check did before) has mean ~1.1
+    and a spread ~1.4 times chi-square's here, ~12 % of records above that point: it fails."""
+    from aligner.estimators import differential as D
+
+    rng = np.random.default_rng(21)
+    t = np.arange(300) * 0.01
+    hi = K.chi2_per_dof_band(54)[1]
+    stats = []
+    for _ in range(200):
+        x = _ma1_estimates(rng, 300)
+        c = D.per_epoch_consistency(t, x, D.estimates_density(t, x))
+        assert c["dof"] == 54
+        stats.append(c["statistic"])
+    stats = np.array(stats)
+    assert np.sum(stats > hi) <= 15
+    assert stats.mean() < 1.0 + 4.0 * np.sqrt(2 / 54 / 200)

@@ -15,6 +15,7 @@ from aligner.diagnostics.instability import (
     block_estimates,
     history_variances,
     random_walk_density,
+    triad_random_walk_density,
 )
 from aligner.io.truth import truth_dict
 from aligner.sim.simulator import simulate, simulate_stream
@@ -146,3 +147,27 @@ def test_clean_record_shows_no_instability_and_keeps_its_sigma():
     back = type(res).from_json(res.to_json())
     np.testing.assert_array_equal(back.bias_mean["bias_acc_mean_mps2"], res.bias_mean["bias_acc_mean_mps2"])
     assert back.bias_instability["acc"]["unit"] == "m/s^2/sqrt(s)"
+
+
+@pytest.mark.slow
+def test_a_triad_shows_a_walk_that_single_axes_miss_and_no_more_false_ones():
+    """q = N / 33 over 600 s, below one axis's detection limit at two standard errors (T >
+    12 N / q = 400 s): over 100 triads the shared-q test finds the walk more often than a
+    single axis does (three times the information on q^2; measured 100 against 78 with
+    this seed), and on 200 clean triads (white
+    noise, sigma off by 30 %) it is significant below FALSE_RATE_BOUND (a test at ~1 %:
+    200 draws exceed 5 % with probability ~1e-4)."""
+    rng = np.random.default_rng(21)
+    single = triad = 0
+    for _ in range(100):
+        axes = [_blocks(rng, 0.03) for _ in range(3)]
+        single += random_walk_density(*axes[0])["q"] > 0
+        triad += triad_random_walk_density(axes)["significant"]
+    assert triad > single
+    assert triad >= 90          # 100 measured; binomial scatter at p ~ 0.97 is ~2 of 100
+    false = 0
+    for _ in range(200):
+        axes = [_blocks(rng, 0.0) for _ in range(3)]
+        axes = [(m, d, y * 1.3, v) for m, d, y, v in axes]
+        false += triad_random_walk_density(axes)["significant"]
+    assert false / 200 < FALSE_RATE_BOUND

@@ -152,6 +152,42 @@ def random_walk_density(t_mid, dur, y, var):
     return out
 
 
+def triad_random_walk_density(axes) -> dict:
+    """One random-walk density shared by the three axes of a sensor triad, from their stretch
+    estimates: axes, a list of (t_mid, dur, y, var) per axis (as block_estimates gives; an
+    axis with fewer than 8 stretches is left out).
+
+    The same local-level model as :func:`random_walk_density`, each axis with its own white
+    scale c_i profiled out, the ratio r = q^2 / c common: the log-likelihoods of the axes
+    summed over one grid of r. With c_i near 1 (a sigma that describes the white noise) that
+    is one q for the triad, as for three axes of one sensor type; a walk that no single
+    axis shows at the test's level can show in the three together (three times the
+    information on q^2). Returns dict(q=[3 floats or 0 where left out], lr (the joint
+    statistic, 1 degree of freedom), significant (lr > LR_THRESHOLD)); q_i = sqrt(c_i r^)
+    at the joint maximum."""
+    used = [i for i, a in enumerate(axes) if a is not None and len(a[2]) >= 8]
+    out: dict = dict(q=[0.0] * len(axes), lr=0.0, significant=False)
+    if not used:
+        return out
+    scales = [float(np.median(axes[i][3])) / max(float(axes[i][0][-1] - axes[i][0][0]), 1e-12) for i in used]
+    scale = float(np.exp(np.mean(np.log(scales))))
+    ratios = np.concatenate([[0.0], scale * np.logspace(-6, 6, 241)])
+    total = np.zeros(len(ratios))
+    cs = {}
+    for i in used:
+        t, dur, y, var = (np.asarray(a, dtype=float) for a in axes[i])
+        ll, c = local_level_loglik(y, var, np.diff(t), dur, ratios)
+        total += ll
+        cs[i] = c
+    k = int(np.argmax(total))
+    lr = float(2.0 * (total[k] - total[0]))
+    out["lr"] = lr
+    out["significant"] = lr > LR_THRESHOLD
+    for i in used:
+        out["q"][i] = math.sqrt(cs[i][k] * ratios[k])
+    return out
+
+
 def history_variances(t_mid, var):
     """(extra_end, extra_mean): the variances, per unit q^2 (s), that a random walk adds to
     the error of a record estimate weighted by the stretches' information 1/var, as the

@@ -7,7 +7,9 @@ Applied by aligner.estimate to every method's result (:func:`with_bias_history`)
   own cumulative estimate series and its sigma, cut into stretches whose own estimates
   are compared at octave window lengths (an Allan-variance fit of white noise plus a
   random walk, aligner.diagnostics.instability); 0 where the record shows none (below
-  a likelihood-ratio test at about 1 %), and `bound` says what it cannot exclude. Route
+  a likelihood-ratio test at about 1 %), and `bound` says what it cannot exclude. An
+  axis that shows no walk of its own takes the density its triad shows when the three
+  axes fitted with one shared q pass the same test (`from_triad`). Route
   "setting": the Kalman filter given rw_bias_acc_mps2_rts / rw_bias_gyro_radps_rts
   models the walk itself, and those densities are reported.
 - bias_acc_mps2 / bias_gyro_radps: the biases at the END of the record (what a user
@@ -34,7 +36,12 @@ import math
 import numpy as np
 
 from ..core import columns as C
-from ..diagnostics.instability import block_estimates, history_variances, random_walk_density
+from ..diagnostics.instability import (
+    block_estimates,
+    history_variances,
+    random_walk_density,
+    triad_random_walk_density,
+)
 
 _AXES = (("acc", C.RESULT_BIAS_ACC, C.RESULT_SIGMA_ACC, C.RESULT_BIAS_ACC_MEAN, C.RESULT_SIGMA_ACC_MEAN,
           "m/s^2/sqrt(s)", "rw_bias_acc_mps2_rts"),
@@ -74,6 +81,7 @@ def with_bias_history(res):
         q = np.zeros(3)
         entry = {"unit": unit, "q": [0.0] * 3, "bound": [None] * 3, "q_ml": [None] * 3, "lr": [None] * 3}
         sig_end, sig_mean = sigma.copy(), sigma.copy()
+        blocks: list = [None] * 3
         for i in range(3):
             name = C.SERIES_BIAS[(0 if kind == "acc" else 3) + i]
             sname = "sigma_" + name
@@ -87,16 +95,30 @@ def with_bias_history(res):
             t_mid, dur, y, var = block_estimates(t, series[name], series[sname])
             if len(y) == 0:
                 continue
+            blocks[i] = (t_mid, dur, y, var)
             fit = random_walk_density(t_mid, dur, y, var)
             routes.add("record")
             q[i] = fit["q"]
             entry["bound"][i] = fit["q_bound"] if math.isfinite(fit["q_bound"]) else None
             entry["q_ml"][i] = fit["q_ml"]
             entry["lr"][i] = fit["lr"]
-            if q[i] > 0:
-                v_end, v_mean = history_variances(t_mid - t[0], var)
-                sig_end[i] = math.sqrt(sigma[i] ** 2 + q[i] ** 2 * v_end)
-                sig_mean[i] = math.sqrt(sigma[i] ** 2 + q[i] ** 2 * v_mean)
+        if given is None and any(b is not None for b in blocks):
+            # an axis that shows no walk of its own while its triad does (one density
+            # shared by the three: aligner.diagnostics.instability.triad_random_walk_density)
+            # takes the triad's: a walk just below one axis's test is then still covered
+            triad = triad_random_walk_density(blocks)
+            entry["triad_lr"] = triad["lr"]
+            entry["from_triad"] = [False] * 3
+            if triad["significant"]:
+                for i in range(3):
+                    if q[i] == 0 and triad["q"][i] > 0:
+                        q[i] = triad["q"][i]
+                        entry["from_triad"][i] = True
+            for i in range(3):
+                if q[i] > 0 and blocks[i] is not None:
+                    v_end, v_mean = history_variances(blocks[i][0] - t[0], blocks[i][3])
+                    sig_end[i] = math.sqrt(sigma[i] ** 2 + q[i] ** 2 * v_end)
+                    sig_mean[i] = math.sqrt(sigma[i] ** 2 + q[i] ** 2 * v_mean)
         entry["q"] = q.tolist()
         entry["sigma_method"] = sigma.tolist()      # the method's own sigma, of its weighted mean
         report[kind] = entry
@@ -109,7 +131,7 @@ def with_bias_history(res):
                          "Allan-variance fit (white noise + random walk) of the estimates of consecutive stretches "
                          "of the record, from the cumulative estimate series and its sigma (maximum likelihood of "
                          "white noise + random walk; lr: the likelihood ratio against none, reported above "
-                         "5.41); bound: the largest q the record cannot exclude (~97.5 %); route setting: the Kalman filter's rw_bias_* settings")
+                         "5.41); from_triad: axes that show no walk of their own given the density the three axes of the sensor show together (one q shared by the triad, triad_lr its statistic, the same test); bound: the largest q the record cannot exclude (~97.5 %); route setting: the Kalman filter's rw_bias_* settings")
     res.bias_instability = report
     res.bias_mean = mean
     res.check()

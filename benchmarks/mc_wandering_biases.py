@@ -12,7 +12,7 @@ sigma, the largest |error| / sigma, the fraction of axes with a random walk foun
 the RMS error / Cramér-Rao-like sigma of today's estimate (the estimate is not changed
 by the wander analysis, only its sigma and the mean's).
 
-    python3 -m benchmarks.mc_wandering_biases [--runs 4] [--durations 60,600] [--methods ...]
+    python3 -m benchmarks.mc_wandering_biases [--runs 4] [--durations 60,600] [--methods ...] [--biases walk]
 
 writes benchmarks/results/mc_wandering_biases.md.
 """
@@ -81,6 +81,8 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=4, help="seeds per case (default 4)")
     ap.add_argument("--durations", default="60,600", help="record lengths, s (default 60,600)")
     ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--biases", default="both", choices=("both", "walk", "constant"),
+                    help="the random-walk records, their constant twins, or both (default)")
     ap.add_argument("--out", default=str(RESULTS / "mc_wandering_biases.md"))
     a = ap.parse_args(argv)
     durations = [float(x) for x in a.durations.split(",")]
@@ -88,7 +90,7 @@ def main(argv=None):
     rows = []
     t0 = time.process_time()
     for duration in durations:
-        for wander in (True, False):
+        for wander in {"both": (True, False), "walk": (True,), "constant": (False,)}[a.biases]:
             for method in methods:
                 for scenario in SCENARIOS:
                     for grade in GRADES:
@@ -116,7 +118,9 @@ def main(argv=None):
 
 def write(a, rows, t0):
     cmd = command("mc_wandering_biases", f"--runs {a.runs}", f"--durations {a.durations}",
-                  *([f"--methods {a.methods}"] if a.methods != ",".join(METHODS) else []))
+                  *([f"--methods {a.methods}"] if a.methods != ",".join(METHODS) else []),
+                  *([f"--biases {a.biases}"] if a.biases != "both" else []),
+                  *([f"--out {a.out}"] if a.out != str(RESULTS / "mc_wandering_biases.md") else []))
     text = "\n".join([
         "# Wandering biases: the end value against its sigma, every method",
         "",

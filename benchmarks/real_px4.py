@@ -13,7 +13,9 @@ mean, over the stretch, of its velocity change minus the integral of its bias-co
 IMU (C_b^n (f - b_EKF2) + g), which is zero when its velocity is the integration of the
 IMU and not zero when its measurement updates move the velocity (what a transfer
 alignment reads as accelerometer bias). For the real-hardware log sample.ulg: its
-drop-outs and the result's flags. Replaces the text between the markers in the page
+drop-outs and the result's flags. For the real-hardware GPS log quadrotor_local_v6c.ulg
+(when present): per stretch, each method's gyro biases with the sigma that includes the
+walk found, its own sigma, the walk and the consistency statistic, beside EKF2's. Replaces the text between the markers in the page
 (appends them the first time) and writes docs/real-data/px4_results.json.
 """
 from __future__ import annotations
@@ -29,7 +31,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from aligner import estimate
 from aligner.core.earth import normal_gravity_mps2
-from aligner.core.errors import InputError
+from aligner.core.errors import EstimationError, InputError
 from aligner.io.ulog import apply_reference_flags, ekf2_sensor_bias, read_imu, read_ulog, seconds
 from aligner.records.gaps import gap_counts
 from benchmarks.harness import splice
@@ -41,6 +43,8 @@ END = "<!-- /px4-ekf2 -->"
 METHODS = ("differential", "windowed")
 SITL = ("sample_px4_events.ulg", "sample_logging_tagged_and_default_params.ulg")
 REAL = "sample.ulg"
+#: the real-hardware log with GPS (PX4_FMU_V6C, Auterion/px4-ulog-rs, MIT)
+HARDWARE = "quadrotor_local_v6c.ulg"
 
 
 def _ekf2_series(path, device_id: int) -> dict:
@@ -136,7 +140,84 @@ def compute(logs: Path) -> dict:
                    "stretch": rec.notes["stretch"], "observable": res.observable, "bias_gyro_radps": res.bias_gyro_radps,
                    "sigma_bias_gyro_radps": res.sigma_bias_gyro_radps, "bias_acc_mps2": res.bias_acc_mps2,
                    "interval_s": rec.notes["nav"]["master_interval_s"], "notes": rec.notes["nav"]}
+    if (logs / HARDWARE).exists():
+        out["hardware"] = hardware_rows(logs / HARDWARE)
     return out
+
+
+def hardware_rows(path: Path) -> list[dict]:
+    """Per stretch and method on the real-hardware GPS log: the gyro biases at the end with the
+    result's sigma (the random walk found in the stretch included), the method's own sigma
+    without it, the walk found (bias_instability), the consistency statistic, and EKF2's
+    bias at the end with its sigma; an error where a method cannot run on the stretch."""
+    rows = []
+    for stretch in ("longest", "last"):
+        rec = read_ulog(path, stretch=stretch)
+        dev = rec.notes["slave"]["device_id"]["gyro"]
+        ekf = ekf2_sensor_bias(path, dev)
+        row: dict = {"log": path.name, "stretch": stretch, "interval_s": rec.notes["nav"]["master_interval_s"],
+                     "horizontal_reference_valid": rec.notes["nav"]["horizontal_reference_valid"],
+                     "horizontal_reference_note": rec.notes["nav"].get("horizontal_reference_note"),
+                     "ekf2_end": {k: ekf[k] for k in ("t_s", "bias_gyro_radps", "sigma_bias_gyro_radps")},
+                     "methods": {}}
+        for method in METHODS:
+            try:
+                res = apply_reference_flags(estimate(rec.master, rec.slave, method=method), rec.notes)
+            except (InputError, EstimationError) as exc:
+                row["methods"][method] = {"error": getattr(exc, "detail", None) or str(exc)}
+                continue
+            gi = (res.bias_instability or {}).get("gyro") or {}
+            d = res.bias_gyro_radps - ekf["bias_gyro_radps"]
+            row["methods"][method] = {
+                "bias_gyro_radps": res.bias_gyro_radps, "sigma_bias_gyro_radps": res.sigma_bias_gyro_radps,
+                "sigma_method_gyro_radps": gi.get("sigma_method", [float("nan")] * 3),
+                "q_gyro_radps_rts": gi.get("q", [float("nan")] * 3),
+                "consistency": {k: res.consistency[k] for k in ("statistic", "band", "consistent")},
+                "z_gyro_radps": d / np.hypot(res.sigma_bias_gyro_radps, ekf["sigma_bias_gyro_radps"])}
+        rows.append(row)
+    return rows
+
+
+def _hardware_section(rows: list[dict]) -> list[str]:
+    L = ["", f"### The real-hardware log with GPS {HARDWARE}", "",
+         "PX4_FMU_V6C, 92.5 s of real flight (Auterion/px4-ulog-rs test fixture, MIT; ../shared/data/ulog/README.md). "
+         "Gyro in mrad/s at the end of the stretch, ± the result's sigma, which includes the random walk the "
+         "stretch shows (`bias_instability`); \"own σ\": the method's sigma without it; q: the walk found "
+         "(mrad/s/√s); consistency: the method's statistic and its 95 % band; z: (aligner − EKF2 at the end) "
+         "/ combined sigma.", "",
+         "| stretch (s) | method | aligner b_g | own σ | q | consistency | EKF2 b_g at end | z gyro |",
+         "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        span = f"{r['stretch']} {r['interval_s'][0]:.1f}-{r['interval_s'][1]:.1f}"
+        e = r["ekf2_end"]
+        for method, a in r["methods"].items():
+            if "error" in a:
+                L.append(f"| {span} | {method} | not estimated: {a['error']} | | | | | |")
+                continue
+            c = a["consistency"]
+            L.append(f"| {span} | {method} | {_pm(a['bias_gyro_radps'], a['sigma_bias_gyro_radps'], 1e3)} | "
+                     f"{_v(a['sigma_method_gyro_radps'], 1e3, '{:.3f}')} | {_v(a['q_gyro_radps_rts'], 1e3, '{:.3f}')} | "
+                     f"{c['statistic']:.1f} [{c['band'][0]:.2f}, {c['band'][1]:.2f}] | "
+                     f"{_pm(e['bias_gyro_radps'], e['sigma_bias_gyro_radps'], 1e3)} | {_v(a['z_gyro_radps'], 1, '{:+.1f}')} |")
+    # the reading is of the longest stretch: the last one (about a second at the log's end) holds
+    # too little motion for either method to say much, its row shows what they give there
+    longest = [r for r in rows if r["stretch"] == "longest"]
+    ok = [a for r in longest for a in r["methods"].values() if "error" not in a]
+    notes = sorted({r["horizontal_reference_note"] for r in longest if not r["horizontal_reference_valid"]
+                    and r["horizontal_reference_note"]})
+    if ok:
+        zmax = max(float(np.nanmax(np.abs(a["z_gyro_radps"]))) for a in ok)
+        ratio = [float(np.nanmin(np.asarray(a["sigma_bias_gyro_radps"]) / np.asarray(rows[0]["ekf2_end"]["sigma_bias_gyro_radps"])))
+                 for a in ok]
+        stat = min(float(a["consistency"]["statistic"]) for a in ok)
+        L += ["", f"Reading it (the longest stretch): aligner and EKF2 agree (|z| <= {zmax:.1f}), but only because aligner's sigma is "
+              f"{min(ratio):.0f} or more times EKF2's: the consistency statistic ({stat:.0f} or more against a band "
+              "near 1) says the residuals are far above white noise, and the walk analysis takes what moves the "
+              "estimate for a bias instability and widens the sigma to cover it. Part of it is the reference: "
+              + (" ".join(notes) if notes else "") + " — on a vehicle that moved about 740 m north and 300 m east (the data's README), a "
+              "horizontal velocity taken as 0 is a model error, not an instability, so this log cannot tell how large the "
+              "gyro's own instability is, only that the sigma covers what the stretch shows."]
+    return L
 
 
 def _v(a, fac=1.0, fmt="{:+.3f}"):
@@ -215,7 +296,8 @@ def markdown(res: dict) -> str:
          "Produced by `python3 -m benchmarks.real_px4` (a few seconds; "
          "tests/test_published_numbers.py re-makes it and fails when this section differs); "
          "every number is in `docs/real-data/px4_results.json`. Logs: the three "
-         "PX4 sample logs of the pyulog repository (BSD 3-Clause, PX4 Pro Drone Autopilot), read by "
+         "PX4 sample logs of the pyulog repository (BSD 3-Clause, PX4 Pro Drone Autopilot) and a real-hardware "
+         "flight with GPS (last subsection), read by "
          "`aligner.io.ulog` (frames, times, drop-outs and stretches in docs/formats.md). Slave: "
          "`sensor_combined` (the selected, calibrated IMU; the same device id as EKF2's "
          "`estimator_sensor_bias`); master: `vehicle_attitude` + `vehicle_local_position`; methods "
@@ -288,7 +370,10 @@ def markdown(res: dict) -> str:
           "come from the attitude alone: "
           f"{_pm(rr['bias_gyro_radps'], rr['sigma_bias_gyro_radps'], 1e3)} mrad/s (latitude unknown: the "
           "Earth-rate term, up to 0.073 mrad/s, is not in that sigma). The same result with the CLI: "
-          "`aligner estimate --log sample.ulg --out result.json`.", "", END]
+          "`aligner estimate --log sample.ulg --out result.json`."]
+    if res.get("hardware"):
+        L += _hardware_section(res["hardware"])
+    L += ["", END]
     return "\n".join(L)
 
 

@@ -1,6 +1,6 @@
 """QDR flights cut into pieces: do the pieces' bias estimates agree within the sigma the method reports?
 
-    python3 -m benchmarks.real_qdr_pieces [--data DIR] [--pieces 2] [--pairs 4-1,2-1] [--flights N,...]
+    python3 -m benchmarks.real_qdr_pieces [--data DIR] [--pieces 2] [--pairs 4-1,2-1] [--flights N,...] [--workers 2]
 
 Data: D. Hurwitz and I. Klein, "Quadrotor Dead Reckoning with Multiple Inertial Sensors",
 arXiv:2310.13452, 2023 (CC BY 4.0); located by aligner.io.qdr.qdr_dir() unless --data.
@@ -31,6 +31,7 @@ import argparse
 import math
 import time
 import warnings
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -138,12 +139,29 @@ def tables(rows: list[dict], pieces: int) -> list[str]:
     return out
 
 
+def _case(args) -> dict:
+    """One (flight, pair) case for main: its record, or the error that stopped it."""
+    root, name, k, pieces = args
+    # the plausibility checks' warnings (the drone's attitude against a DOT, the residual check)
+    # are about the data, which the table shows; they would only bury the progress lines
+    warnings.simplefilter("ignore", category=PlausibilityWarning)
+    rec: dict = {"flight": name, "pair": f"{k}-1"}
+    try:
+        rec.update(flight_case(qdr.load_flight(Path(root) / name), k, pieces))
+    except Exception as exc:  # a flight the method cannot fit is reported, not hidden
+        rec["error"] = f"{type(exc).__name__}: {exc}"
+    print(name, k, {kind: round(_rms(rec[kind]["z"]), 2) for kind in ("gyro", "acc") if kind in rec},
+          rec.get("error", ""), flush=True)
+    return rec
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=None, help="the QDR directory (default aligner.io.qdr.qdr_dir())")
     ap.add_argument("--pieces", type=int, default=2)
     ap.add_argument("--pairs", default="4-1,2-1", help="DOT pairs slave-master (master 1)")
     ap.add_argument("--flights", default=None, help="comma-separated flight names (default: all)")
+    ap.add_argument("--workers", type=int, default=1, help="processes (flights in parallel)")
     ap.add_argument("--out", default=str(RESULTS / "real_qdr_pieces.md"))
     ap.add_argument("--docs", default=str(DOCS / "real-data.md"), help="page whose section is re-made ('' for none)")
     a = ap.parse_args(argv)
@@ -151,21 +169,12 @@ def main(argv=None) -> int:
     names = a.flights.split(",") if a.flights else qdr.flight_names(root)
     pairs = [int(p.split("-")[0]) for p in a.pairs.split(",")]
     t0 = time.time()
-    rows = []
-    # the plausibility checks' warnings (the drone's attitude against a DOT, the residual check)
-    # are about the data, which the table shows; they would only bury the progress lines
-    warnings.simplefilter("ignore", category=PlausibilityWarning)
-    for name in names:
-        flight = qdr.load_flight(root / name)
-        for k in pairs:
-            rec: dict = {"flight": name, "pair": f"{k}-1"}
-            try:
-                rec.update(flight_case(flight, k, a.pieces))
-            except Exception as exc:  # a flight the method cannot fit is reported, not hidden
-                rec["error"] = f"{type(exc).__name__}: {exc}"
-            rows.append(rec)
-            print(name, k, {kind: round(_rms(rec[kind]["z"]), 2) for kind in ("gyro", "acc") if kind in rec},
-                  rec.get("error", ""), flush=True)
+    cases = [(str(root), name, k, a.pieces) for name in names for k in pairs]
+    if a.workers > 1:
+        with ProcessPoolExecutor(a.workers) as pool:
+            rows = list(pool.map(_case, cases))
+    else:
+        rows = [_case(c) for c in cases]
     cmd = command("real_qdr_pieces", *([f"--pieces {a.pieces}"] if a.pieces != 2 else []),
                   *([f"--pairs {a.pairs}"] if a.pairs != "4-1,2-1" else []),
                   *([f"--flights {a.flights}"] if a.flights else []))

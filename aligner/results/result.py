@@ -95,6 +95,10 @@ class EstimateResult:
     bias_instability: the random-walk density found in the record per axis, its units
         and how it was obtained (aligner.estimators.wander); written under
         "bias_instability" when not empty.
+    glitches: the glitches left out (aligner.records.glitches.Glitch dicts: stream,
+        quantity, start_s, samples, peak_sigma), in time order. Written under "glitches"
+        with "glitch_count" (the samples left out; recomputed when read) when segments is
+        not empty.
     details: the method's full output for the Python API (e.g. every epoch of the
         differential method's DifferentialOutput); never written to JSON.
     """
@@ -125,6 +129,7 @@ class EstimateResult:
     gaps: list = field(default_factory=list)
     bias_mean: dict = field(default_factory=dict)
     bias_instability: dict = field(default_factory=dict)
+    glitches: list = field(default_factory=list)
     details: object = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -155,6 +160,7 @@ class EstimateResult:
         if unknown:
             raise ValueError(f"bias_mean has unknown keys {sorted(unknown)}")
         self.bias_instability = dict(self.bias_instability or {})
+        self.glitches = [dict(g) for g in (self.glitches or [])]
         self.check()
 
     def _present(self) -> list[tuple[str, str, str, int | tuple[int, int]]]:
@@ -207,6 +213,8 @@ class EstimateResult:
             from ..records.gaps import gap_counts
 
             out[C.RESULT_GAP_COUNTS] = gap_counts(self.gaps)
+            out[C.RESULT_GLITCHES] = _jsonable(self.glitches, C.RESULT_GLITCHES)
+            out[C.RESULT_GLITCH_COUNT] = int(sum(int(g.get("samples", 0)) for g in self.glitches))
         for k, v in self.bias_mean.items():
             out[k] = _json_number_or_list(v)
         if self.bias_instability:
@@ -257,7 +265,7 @@ class EstimateResult:
                    provenance=d.get(C.RESULT_PROVENANCE, {}),
                    consistency=d.get(C.RESULT_CONSISTENCY, {}), series=series,
                    segments=d.get(C.RESULT_SEGMENTS, []), samples_bridged=d.get(C.RESULT_SAMPLES_BRIDGED, 0),
-                   gaps=d.get(C.RESULT_GAPS, []),
+                   gaps=d.get(C.RESULT_GAPS, []), glitches=d.get(C.RESULT_GLITCHES, []),
                    bias_mean={k: _from_json_number_or_list(d[k]) for k in C.RESULT_BIAS_MEAN_KEYS if k in d},
                    bias_instability=d.get(C.RESULT_BIAS_INSTABILITY, {}), **kwargs)
 

@@ -80,6 +80,16 @@ def test_no_false_alarm_on_clean_records_of_each_grade(grade):
             assert screen(dataclasses.replace(sim.master, imu=None), sim.slave).glitches == []
 
 
+@pytest.mark.parametrize("seed", [1, 2, 5])
+def test_a_mounting_misalignment_is_no_glitch(seed):
+    """A clean paper-grade S3 wing rock with a 3.7-mrad mounting misalignment (what a
+    transfer alignment estimates): the two IMUs differ by the misalignment times the
+    motion, at its kinks too; before the mount floor these seeds gave gyro "glitches" of
+    31-41 sigma (seed 2: refused for 12 of them). Nothing is found now."""
+    sim = aligner.simulate("S3", grade="paper", seed=seed, duration_s=10.0, misalignment_rad=(2e-3, -1e-3, 3e-3))
+    assert screen(sim.master, sim.slave).glitches == []
+
+
 def test_threshold_follows_the_false_alarm_probability():
     # P(|N(0,1)| > z) = p / n: 5.6 sigma for 1e-3 over 54,000 tests
     assert threshold_sigma(54_000, 1e-3) == pytest.approx(5.625, abs=1e-3)

@@ -101,6 +101,15 @@ FLOORS = {"gyro": 1e-8, "acc": 1e-6, "attitude": 1e-8, "velocity": 1e-6}
 #: instant samples by O(h^2) terms of the motion (a noise-free simulated master gives MAD
 #: = 0 and |e| up to 2e-4 of the rate at a manoeuvre's start, S3 at 100 Hz)
 RELATIVE_FLOOR = 1e-3
+#: the floor of the tests between the slave and the master IMU, relative to the median
+#: norm of the reference: two IMUs differ by their mounting misalignment and scale
+#: factors times the motion (the transfer alignment's unknowns, up to ~1e-2: 0.6 deg, 1 %),
+#: so a kink of the motion shows in their difference at that fraction of the kink; a
+#: paper-grade S3 wing rock with a 3.7-mrad misalignment scored up to 41 sigma against the
+#: noise floor alone. A spike below z x this floor (~0.02 rad/s at 0.3 rad/s of motion,
+#: ~0.6 m/s^2 against gravity's 9.8: the norm holds it)
+#: moves a bias by less than its size / N over N samples.
+MOUNT_RELATIVE_FLOOR = 1e-2
 #: the score every neighbour of a glitch stays below (isolated): P(|N(0,1)| > 4) = 6e-5,
 #: so a spike in Gaussian noise is kept for a jolt with probability 8 x 6e-5 = 5e-4
 Z_ISOLATED = 4.0
@@ -237,6 +246,14 @@ def master_floor(quantity: str, ref) -> float:
     ref = np.asarray(ref, dtype=float)
     scale = float(np.median(np.linalg.norm(ref, axis=1))) if ref.ndim == 2 and len(ref) else 0.0
     return max(FLOORS[quantity], RELATIVE_FLOOR * scale)
+
+
+def mount_floor(quantity: str, ref) -> float:
+    """The floor of a test between the slave and the master IMU: FLOORS[quantity] or
+    MOUNT_RELATIVE_FLOOR x the median norm of the reference `ref` (N, 3), whichever is larger."""
+    ref = np.asarray(ref, dtype=float)
+    scale = float(np.median(np.linalg.norm(ref, axis=1))) if ref.ndim == 2 and len(ref) else 0.0
+    return max(FLOORS[quantity], MOUNT_RELATIVE_FLOOR * scale)
 
 
 def runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -538,7 +555,8 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         floors = {"gyro": max(master_floor("gyro", w_att), q_att), "acc": max(master_floor("acc", f_nav), q_vel)}
         w_ref, f_ref = interp3(ti, t_mid, w_att), interp3(ti, t_mid, f_nav)
         ts = centres(slave)
-        q_slave = {k: np.maximum(FLOORS[k], quantum(x)) for k, x in (("gyro", slave.w_ib_b_radps), ("acc", slave.f_b_mps2))}
+        q_slave = {k: np.maximum(mount_floor(k, x), quantum(x)) for k, x in
+                   (("gyro", slave.w_ib_b_radps), ("acc", slave.f_b_mps2))}
         slave_on_master = (interp3(ti, ts, np.asarray(slave.w_ib_b_radps, float)),
                            interp3(ti, ts, np.asarray(slave.f_b_mps2, float)), q_slave)
         bad, events = _imu_events("master_imu", imu, w_ref, f_ref, z, per_sample_p, floors, slave_on_master,
@@ -563,7 +581,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
                         interp3(ts, ti, np.asarray(imu.f_b_mps2, float)))
 
             (w_test, f_test), (w_ref, f_ref) = on_slave(raw), on_slave(master.imu)
-            floors = {k: np.maximum(FLOORS[k], quantum(x)) for k, x in
+            floors = {k: np.maximum(mount_floor(k, x), quantum(x)) for k, x in
                       (("gyro", master.imu.w_ib_b_radps), ("acc", master.imu.f_b_mps2))}
             also = (w_ref, f_ref, floors)
         else:

@@ -276,58 +276,61 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
     const aligner_ins_node_t *prev = &rt->hist[(k - 1) % ALIGNER_INS_HISTORY];
     const aligner_ins_node_t *pp = k >= 2 ? &rt->hist[(k - 2) % ALIGNER_INS_HISTORY] : 0;
     const double dt = cur->t_s - prev->t_s;
-    double a[5][3], nu[5][3], cc[8][3], ax[3];
-    double phi[3], dvb[3], vm[3], latm, hm, radii[2], g, wie[3], wen[3], zeta[3], c[9];
+    double a[5][3], nu[5][3], ph[8][3], fvc[4][3], c12[3], c13[3], c14[3], c23[3], c24[3], c34[3];
+    double phi[3], dvb[3], vm[3], latm, hm, radii[2], g, cos_latm, wie[3], wen[3], zeta[3], c[9];
     double u[3], zu[3], w2[3], cor[3], nz[3], qn[4], qb[4], tmp[4], qn_new[4], nrm;
-    int i, j, d, gq;
+    int i, gq;
 
     /* 1. body part. Rotation vector phi(s) = alpha + 1/2 int_0^s alpha x alpha' (Bortz
      * to the coning term), exactly for the polynomial alpha:
      * sum_{i<j} (j - i) / (2 (i + j)) (a_i x a_j) s^(i+j); cc[p] collects s^p. */
     increment_polys(rt, k, cur, a, nu);
-    for (d = 0; d < 8; d++) {
-        cc[d][0] = cc[d][1] = cc[d][2] = 0.0;
-    }
-    for (i = 1; i <= 4; i++) {
-        for (j = i + 1; j <= 4; j++) {
-            const double fac = (double)(j - i) / (2.0 * (double)(i + j));
-            cross3(a[i], a[j], ax);
-            for (d = 0; d < 3; d++) {
-                cc[i + j][d] = cc[i + j][d] + fac * ax[d];
-            }
-        }
-    }
+    /* ph[d] (d = 1..7): the coefficient of s^d of phi(s), alpha's a[d] plus the coning
+     * terms (pairs i < j of 1..4: s^3 from (1,2), s^4 (1,3), s^5 (1,4) and (2,3), s^6
+     * (2,4), s^7 (3,4)); fv[d] (d = 0..3): of nu'(s) */
+    cross3(a[1], a[2], c12);
+    cross3(a[1], a[3], c13);
+    cross3(a[1], a[4], c14);
+    cross3(a[2], a[3], c23);
+    cross3(a[2], a[4], c24);
+    cross3(a[3], a[4], c34);
     for (i = 0; i < 3; i++) {
+        ph[1][i] = a[1][i];
+        ph[2][i] = a[2][i];
+        ph[3][i] = a[3][i] + (1.0 / 6.0) * c12[i];
+        ph[4][i] = a[4][i] + 0.25 * c13[i];
+        ph[5][i] = 0.3 * c14[i] + 0.1 * c23[i];
+        ph[6][i] = (1.0 / 6.0) * c24[i];
+        ph[7][i] = (1.0 / 14.0) * c34[i];
+        fvc[0][i] = nu[1][i];
+        fvc[1][i] = 2.0 * nu[2][i];
+        fvc[2][i] = 3.0 * nu[3][i];
+        fvc[3][i] = 4.0 * nu[4][i];
         dvb[i] = 0.0;
     }
     /* velocity: int_0^1 exp([phi(s) x]) nu'(s) ds by 3-point Gauss-Legendre (exact for
      * the first-order term up to degree 5; the rest is O(dt^6)); exp by its series to
-     * |phi|^3 (the next term is |phi|^4 / 120 of f); then phi(1) */
-    for (gq = 0; gq <= GL_N; gq++) {
-        const double sq = gq < GL_N ? GL_X[gq] : 1.0;
-        double pw[8], ph[3], fv[3], pf[3], ppf[3], n2, s1, s2;
-        pw[0] = 1.0;
-        for (d = 1; d < 8; d++) {
-            pw[d] = pw[d - 1] * sq;
-        }
+     * |phi|^3 (the next term is |phi|^4 / 120 of f); the polynomials by Horner */
+    for (gq = 0; gq < GL_N; gq++) {
+        const double sq = GL_X[gq];
+        double pv[3], fv[3], pf[3], ppf[3], n2, s1, s2;
         for (i = 0; i < 3; i++) {
-            ph[i] = a[1][i] * pw[1] + a[2][i] * pw[2] + a[3][i] * pw[3] + a[4][i] * pw[4]
-                    + (cc[3][i] * pw[3] + cc[4][i] * pw[4] + cc[5][i] * pw[5] + cc[6][i] * pw[6]
-                       + cc[7][i] * pw[7]);
-            fv[i] = nu[1][i] + 2.0 * nu[2][i] * pw[1] + 3.0 * nu[3][i] * pw[2] + 4.0 * nu[4][i] * pw[3];
+            pv[i] = sq * (ph[1][i] + sq * (ph[2][i] + sq * (ph[3][i] + sq * (ph[4][i] + sq * (ph[5][i]
+                        + sq * (ph[6][i] + sq * ph[7][i]))))));
+            fv[i] = fvc[0][i] + sq * (fvc[1][i] + sq * (fvc[2][i] + sq * fvc[3][i]));
         }
-        if (gq == GL_N) {
-            aligner_copy3(ph, phi);
-            break;
-        }
-        n2 = ph[0] * ph[0] + ph[1] * ph[1] + ph[2] * ph[2];
+        n2 = pv[0] * pv[0] + pv[1] * pv[1] + pv[2] * pv[2];
         s1 = 1.0 - n2 * INV6;
         s2 = 0.5 - n2 * INV24;
-        cross3(ph, fv, pf);
-        cross3(ph, pf, ppf);
+        cross3(pv, fv, pf);
+        cross3(pv, pf, ppf);
         for (i = 0; i < 3; i++) {
             dvb[i] = dvb[i] + GL_W[gq] * (fv[i] + s1 * pf[i] + s2 * ppf[i]);
         }
+    }
+    /* then phi(1) */
+    for (i = 0; i < 3; i++) {
+        phi[i] = ph[1][i] + ph[2][i] + ph[3][i] + ph[4][i] + ph[5][i] + ph[6][i] + ph[7][i];
     }
 
     /* 2. Earth terms at the interval's midpoint, linearly extrapolated from k-2, k-1 */
@@ -343,10 +346,8 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
         latm = rt->lat;
         hm = rt->h;
     }
-    aligner_earth_radii(latm, radii);
-    aligner_normal_gravity(latm, hm, &g);
-    aligner_earth_rate_ned(latm, wie);
-    aligner_transport_rate_ned(latm, hm, vm, wen);
+    /* one sine and cosine of the latitude for all of them */
+    aligner_strapdown_earth(latm, hm, vm, radii, &g, wie, wen, &cos_latm);
     for (i = 0; i < 3; i++) {
         zeta[i] = (wie[i] + wen[i]) * dt;
         w2[i] = 2.0 * wie[i] + wen[i];
@@ -368,7 +369,7 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
     /* 4. position: trapezoid of the velocity, radii at the midpoint */
     pos_out[2] = rt->h - dt * 0.5 * (rt->v[2] + v_out[2]);
     pos_out[0] = rt->lat + dt * 0.5 * (rt->v[0] + v_out[0]) / (radii[0] + hm);
-    pos_out[1] = rt->lon + dt * 0.5 * (rt->v[1] + v_out[1]) / ((radii[1] + hm) * cos(latm));
+    pos_out[1] = rt->lon + dt * 0.5 * (rt->v[1] + v_out[1]) / ((radii[1] + hm) * cos_latm);
 
     /* 5. attitude: q_k = q(-zeta) q_{k-1} q(phi), normalised */
     for (i = 0; i < 3; i++) {

@@ -26,21 +26,49 @@
 
 
 
+/* C_b^n = Rz(yaw) Ry(pitch) Rx(roll) (aligner_dcm_from_euler) from the angles' sines s
+ * and cosines c */
+static void dcm_from_trig(const double s[3], const double c[3], double d[9])
+{
+    /* the products grouped as generated/c/aligner_misalignment.c groups them */
+    d[0] = c[2] * c[1];
+    d[1] = -s[2] * c[0] + s[1] * (c[2] * s[0]);
+    d[2] = s[1] * (c[2] * c[0]) + s[2] * s[0];
+    d[3] = c[1] * s[2];
+    d[4] = s[1] * (s[2] * s[0]) + c[2] * c[0];
+    d[5] = s[2] * c[0] * s[1] - c[2] * s[0];
+    d[6] = -s[1];
+    d[7] = c[1] * s[0];
+    d[8] = c[1] * c[0];
+}
+
 /* errors slave minus master of the INS state (q, v, lat, lon, h) against m */
 static int errors(const aligner_runtime_t *rt, const double q[4], const double v[3], double lat,
                   double lon, double h, const aligner_nav_t *m, aligner_epoch_t *e)
 {
     double rpy[3];
     int i;
-    aligner_euler_from_quat(q, rpy);
+    /* the master's sines and cosines, once: the misalignment and this epoch's bias solve */
+    for (i = 0; i < 3; i++) {
+        e->sin_rpy[i] = sin(m->rpy_rad[i]);
+        e->cos_rpy[i] = cos(m->rpy_rad[i]);
+    }
+    e->sin_lat = sin(m->lat_rad);
+    e->cos_lat = cos(m->lat_rad);
     if (rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_EXACT) {
-        aligner_misalignment_exact(m->rpy_rad, rpy, e->eps);
+        /* from the two DCMs: the slave's Euler angles (three atan2) and their sines are
+         * not needed */
+        double c_m[9], c_s[9];
+        dcm_from_trig(e->sin_rpy, e->cos_rpy, c_m);
+        aligner_dcm_from_quat(q, c_s);
+        aligner_misalignment_exact_dcm(c_m, c_s, e->eps);
         if (!(sqrt(e->eps[0] * e->eps[0] + e->eps[1] * e->eps[1] + e->eps[2] * e->eps[2])
               <= EXACT_LIMIT_RAD)) {
             return ALIGNER_ERR_DIVERGED;
         }
     } else {
         double d[3];
+        aligner_euler_from_quat(q, rpy);
         if (fabs(m->rpy_rad[1]) > PITCH_LIMIT_RAD || fabs(rpy[1]) > PITCH_LIMIT_RAD) {
             return ALIGNER_ERR_DIVERGED;
         }
@@ -143,9 +171,9 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
                                   ej->master.h_m, f_at, ej->eps, ej->dv, ej->dp, eps_dot, dv_dot, x,
                                   x + 3);
     } else {
-        aligner_bias_solve_nonlinear(ej->master.rpy_rad, ej->master.v_ned_mps, ej->master.lat_rad,
-                                     ej->master.h_m, f_at, ej->eps, ej->dv, ej->dp, eps_dot, dv_dot,
-                                     x, x + 3);
+        aligner_bias_solve_nonlinear_trig(ej->sin_rpy, ej->cos_rpy, ej->sin_lat, ej->cos_lat,
+                                          ej->master.v_ned_mps, ej->master.lat_rad, ej->master.h_m, f_at,
+                                          ej->eps, ej->dv, ej->dp, eps_dot, dv_dot, x, x + 3);
     }
     /* the per-epoch estimate of the uncorrected IMU: the residual plus the correction */
     for (i = 0; i < 6; i++) {

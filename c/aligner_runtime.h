@@ -87,6 +87,7 @@ typedef struct {
     double f[3], w[3];        /* the slave sample of this epoch, corrected by the feedback */
     aligner_nav_t master;     /* the master at this epoch */
     double eps[3], dv[3], dp[3]; /* errors, slave minus master (dp: dlat rad, dlon rad, dh m) */
+    double sin_rpy[3], cos_rpy[3], sin_lat, cos_lat; /* of the master's angles, for the bias solve */
 } aligner_epoch_t;
 
 /* The whole state: caller-owned, fixed size. Treat the fields as private. */

@@ -88,6 +88,34 @@ def bias_solve_nonlinear_expr() -> tuple[sp.Matrix, sp.Matrix]:
     return sol[3:, :], sol[:3, :]
 
 
+SIN_RPY, COS_RPY = vec("sin_rpy"), vec("cos_rpy")
+SIN_LAT, COS_LAT = sp.symbols("sin_lat cos_lat", real=True)
+
+
+def with_master_trig(expr: sp.Matrix) -> sp.Matrix:
+    """expr with the sines and cosines of the master's Euler angles and latitude as
+    inputs (tan L = sin L / cos L): a caller that has them (the C runtime computes them
+    once per epoch for the misalignment) computes no trigonometry of them again. The
+    slave's latitude L + dL keeps its own sine and cosine (and its tangent is their ratio)."""
+    lat_hat = LAT + DP[0]
+    subs = {sp.tan(LAT): SIN_LAT / COS_LAT, sp.sin(LAT): SIN_LAT, sp.cos(LAT): COS_LAT,
+            sp.tan(lat_hat): sp.sin(lat_hat) / sp.cos(lat_hat)}
+    for i in range(3):
+        subs[sp.sin(RPY[i])] = SIN_RPY[i]
+        subs[sp.cos(RPY[i])] = COS_RPY[i]
+    out = expr.xreplace(subs)
+    assert not out.has(*RPY), "the master's angles must enter through their sines and cosines only"
+    return out
+
+
+def trig_args() -> list[Arg]:
+    """error_args with the master's angles given by their sines and cosines (with_master_trig)."""
+    return [Arg("sin_rpy", SIN_RPY, "sin of the master's roll, pitch, yaw"),
+            Arg("cos_rpy", COS_RPY, "cos of the master's roll, pitch, yaw"),
+            Arg("sin_lat", SIN_LAT, "sin of the master's latitude"),
+            Arg("cos_lat", COS_LAT, "cos of the master's latitude")] + error_args()[1:]
+
+
 def bias_solve() -> Family:
     acc_l, gyro_l = bias_solve_linear_expr()
     acc_n, gyro_n = bias_solve_nonlinear_expr()
@@ -103,6 +131,9 @@ def bias_solve() -> Family:
                         error_args(), out(acc_l, gyro_l)),
             GenFunction("bias_solve_nonlinear", "Biases from the error equations without small-angle truncation.",
                         error_args(), out(acc_n, gyro_n)),
+            GenFunction("bias_solve_nonlinear_trig",
+                        "bias_solve_nonlinear with the master's angles and latitude given by their sines and cosines.",
+                        trig_args(), out(with_master_trig(acc_n), with_master_trig(gyro_n))),
             GenFunction("bias_residual_nonlinear",
                         "Residual (rotation rate 3, velocity rate 3) of the nonlinear equations at a bias guess.",
                         error_args() + [Arg("b_gyro_guess_radps", B_G, "gyro bias guess, rad/s"),

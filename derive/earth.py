@@ -93,6 +93,17 @@ def earth() -> Family:
             GenFunction("transport_rate_ned", "Transport rate w_en^n, rad/s.",
                         [a_lat, a_h, a_v], [Arg("w_en_n_radps", transport_rate(LAT, H, v), "w_en in NED, rad/s")]),
             GenFunction(
+                "strapdown_earth",
+                "The Earth terms of one strapdown step at one latitude: radii, gravity, Earth and transport "
+                "rates and cos(lat), from one sine and cosine of the latitude (tan = sin / cos).",
+                [a_lat, a_h, a_v],
+                [Arg("radii_m", sp.Matrix([rn, re]), "(R_N, R_E), m"),
+                 Arg("g_mps2", gravity(LAT, H), "normal gravity, m/s^2"),
+                 Arg("w_ie_n_radps", earth_rate(LAT), "w_ie in NED, rad/s"),
+                 Arg("w_en_n_radps", transport_rate(LAT, H, v).xreplace({sp.tan(LAT): sp.sin(LAT) / sp.cos(LAT)}),
+                     "w_en in NED, rad/s"),
+                 Arg("cos_lat", sp.cos(LAT), "cos(lat), for the longitude rate")]),
+            GenFunction(
                 "mechanization_rates", "Time derivatives of C_b^n, NED velocity and (lat, lon, h).",
                 [Arg("dcm_bn", c, "C_b^n"), a_v, a_lat, a_h,
                  Arg("f_b_mps2", f, "specific force, body, m/s^2"),

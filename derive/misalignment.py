@@ -24,6 +24,8 @@ from .symbolic import dcm_from_euler, trig_reduce, vee
 RPY_M = sp.Matrix(sp.symbols("phi theta psi", real=True))
 RPY_S = sp.Matrix(sp.symbols("phi_hat theta_hat psi_hat", real=True))
 D_RPY = sp.Matrix(sp.symbols("d_phi d_theta d_psi", real=True))
+C_M = sp.Matrix(3, 3, sp.symbols("cm0:9", real=True))
+C_S = sp.Matrix(3, 3, sp.symbols("cs0:9", real=True))
 
 _DOC_M = "master (true) roll, pitch, yaw, rad (ZYX)"
 _DOC_S = "slave (computed) roll, pitch, yaw, rad (ZYX)"
@@ -40,7 +42,18 @@ def misalignment_exact_expr() -> sp.Matrix:
     """eps = vee(log(C_hat C^T)) exactly: R = C_hat C^T, s = vee(R - R^T)/2 = sin(t) u,
     cos(t) = (tr R - 1)/2, t = atan2(|s|, cos t), eps = (t / |s|) s; t/|s| = asin(x)/x
     by its series below |s|^2 = 1e-6 (next term 5 x^6/112 < 1e-19). Valid for t < pi."""
-    r = dcm_from_euler(RPY_S) * dcm_from_euler(RPY_M).T
+    return _log_rotation(dcm_from_euler(RPY_S) * dcm_from_euler(RPY_M).T)
+
+
+def misalignment_exact_dcm_expr() -> sp.Matrix:
+    """misalignment_exact from the two DCMs themselves (C_hat C^T of their entries): the
+    same formula, for a caller that has the matrices (the C runtime's slave INS keeps a
+    quaternion, so its Euler angles and their sines need not be computed)."""
+    return _log_rotation(C_S * C_M.T)
+
+
+def _log_rotation(r: sp.Matrix) -> sp.Matrix:
+    """vee(log(r)) of a rotation matrix r below pi (misalignment_exact_expr's formula)."""
     s = vee(r)
     c = (r.trace() - 1) / 2
     x2 = (s.T * s)[0]
@@ -97,6 +110,10 @@ def misalignment() -> Family:
                         [Arg("dcm_bn", dcm_from_euler_expr(), "C_b^n, body to NED")]),
             GenFunction("misalignment_exact", "eps = vee(log(C_hat C^T)), exact for rotations below pi.",
                         inputs, [Arg("eps_rad", misalignment_exact_expr(), _DOC_EPS)]),
+            GenFunction("misalignment_exact_dcm", "misalignment_exact from C_b^n of the master and of the slave.",
+                        [Arg("dcm_master", C_M, "master C_b^n, body to NED (row-major)"),
+                         Arg("dcm_slave", C_S, "slave C_b^n, body to NED (row-major)")],
+                        [Arg("eps_rad", misalignment_exact_dcm_expr(), _DOC_EPS)]),
             GenFunction("misalignment_first_order",
                         "eps linear in the Euler differences at the master's attitude; error O(d^2).",
                         inputs_d, [Arg("eps_rad", misalignment_first_order_expr(), _DOC_EPS)]),

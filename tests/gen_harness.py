@@ -45,11 +45,23 @@ def draw_inputs(fn, n: int, rng) -> list[np.ndarray]:
     """Random values for all inputs of a GenFunction. The slave attitude is the master's
     plus up to 1 rad per angle: misalignments, not arbitrary rotation pairs (the log map
     is defined for rotations below pi and ill-conditioned at pi)."""
-    values = [draw(a, n, rng) for a in fn.inputs]
+    derived = ("dcm_master", "dcm_slave", "sin_rpy", "cos_rpy", "sin_lat", "cos_lat")
+    values = [None if a.name in derived else draw(a, n, rng) for a in fn.inputs]
     names = [a.name for a in fn.inputs]
     if "rpy_slave_rad" in names:
         m = values[names.index("rpy_master_rad")]
         values[names.index("rpy_slave_rad")] = m + rng.uniform(-1.0, 1.0, size=m.shape)
+    if "dcm_master" in names:            # the two DCMs of such a pair of attitudes
+        from scipy.spatial.transform import Rotation
+        m = rng.uniform(RPY_RANGE[:, 0], RPY_RANGE[:, 1], size=(n, 3))
+        for name, rpy in (("dcm_master", m), ("dcm_slave", m + rng.uniform(-1.0, 1.0, size=m.shape))):
+            values[names.index(name)] = Rotation.from_euler("ZYX", rpy[:, ::-1]).as_matrix()
+    if "sin_rpy" in names:               # the sines and cosines of an attitude and of lat_rad
+        rpy = rng.uniform(RPY_RANGE[:, 0], RPY_RANGE[:, 1], size=(n, 3))
+        lat = values[names.index("lat_rad")]
+        for name, v in (("sin_rpy", np.sin(rpy)), ("cos_rpy", np.cos(rpy)), ("sin_lat", np.sin(lat)),
+                        ("cos_lat", np.cos(lat))):
+            values[names.index(name)] = v
     return values
 
 

@@ -24,7 +24,7 @@ from ..core import settings as S
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.errors import InsRunawayError, MisalignmentLimitError, refuse
 from ..core.ins import integrate
-from ..core.misalignment import misalignment
+from ..core.misalignment import misalignment, misalignment_dcm
 from ..core.rotations import wrap_pi
 from ..core.samples import at_epochs, is_uniform
 from ..diagnostics.consistency import allan_correction, block_means_statistic, check
@@ -32,7 +32,7 @@ from ..generated import bias_solve as _gen
 from ..io.csv_files import require_duration, source_of
 from ..records.epochs import RESAMPLE_EDGE_STEPS, common_epochs  # noqa: F401  (re-exported: their old home)
 from ..results.result import bias_series, build_result
-from ..runtime.streaming import MEAN_START_EPOCHS
+from ..runtime.streaming import MEAN_START_EPOCHS, dcm_from_quaternions
 from ..runtime.streaming import integrate as integrate_streaming
 from .segments import SegmentEstimate
 
@@ -137,11 +137,15 @@ def differentiate(t_s: np.ndarray, x: np.ndarray, settings: DifferentialSettings
     return savgol_filter(x, window, settings.savgol_polyorder, deriv=1, delta=h, axis=0, mode="interp")
 
 
-def errors(master_nav: NavSolution, slave_nav: NavSolution, order="exact"):
+def errors(master_nav: NavSolution, slave_nav: NavSolution, order="exact", slave_dcm=None):
     """(eps rad, dv m/s, dp) slave minus master at common epochs: eps (N, 3) NED
-    misalignment (aligner.misalignment of the given order), dv (N, 3) NED velocity error,
-    dp (N, 3) = (dlat rad, dlon rad wrapped to [-pi, pi), dh m)."""
-    eps = misalignment(master_nav.rpy_rad, slave_nav.rpy_rad, order=order)
+    misalignment (aligner.misalignment of the given order; "exact" from slave_dcm (N, 3,
+    3), the slave's C_b^n, when given), dv (N, 3) NED velocity error, dp (N, 3) = (dlat
+    rad, dlon rad wrapped to [-pi, pi), dh m)."""
+    if order == "exact" and slave_dcm is not None:
+        eps = misalignment_dcm(master_nav.rpy_rad, slave_dcm)
+    else:
+        eps = misalignment(master_nav.rpy_rad, slave_nav.rpy_rad, order=order)
     dv = slave_nav.v_ned_mps - master_nav.v_ned_mps
     dp = np.column_stack([
         slave_nav.lat_rad - master_nav.lat_rad,
@@ -431,16 +435,19 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
         f_c = slave.f_b_mps2[seg] - correction[:3]
         w_c = slave.w_ib_b_radps[seg] - correction[3:]
         ts = t[seg]
+        slave_dcm = None
         if k1 - k0 >= 2:
             if s.ins == "streaming":
-                sol = integrate_streaming(ts, f_c, w_c, nav.at(k0), imu_samples=slave.samples, gravity=s.gravity)
+                sol, quats = integrate_streaming(ts, f_c, w_c, nav.at(k0), imu_samples=slave.samples,
+                                                 gravity=s.gravity, return_quaternions=True)
+                slave_dcm = dcm_from_quaternions(quats)   # eps from it, as the C runtime takes it
             else:
                 sol = integrate(ts, f_c, w_c, nav.at(k0), imu_samples=slave.samples, gravity=s.gravity)
         else:
             sol = _sub_nav(nav, seg)
         mseg = _sub_nav(nav, seg)
         try:
-            eps, dv, dp = errors(mseg, sol, s.misalignment_order)
+            eps, dv, dp = errors(mseg, sol, s.misalignment_order, slave_dcm=slave_dcm)
         except MisalignmentLimitError as exc:
             # a runaway: aligner.estimators.breakdown names the remedy, whichever check saw it first
             raise InsRunawayError.misalignment(source_of(slave), exc, ts[0], ts[-1]) from None

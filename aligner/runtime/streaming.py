@@ -53,7 +53,7 @@ from ..core.columns import IMU_SAMPLES, INSTANT, MEAN_PREV
 from ..core.data import ImuData, NavSolution, NavState
 from ..core.earth import GRAVITY_MODELS, POLE_MARGIN_RAD, gravity_ned_mps2
 from ..core.errors import InsRunawayError
-from ..core.misalignment import misalignment
+from ..core.misalignment import misalignment, misalignment_dcm
 from ..core.rotations import wrap_pi
 from ..core.samples import at_epochs
 from ..core.settings import LOWPASS_GROWTH, LOWPASS_TAU_S
@@ -118,6 +118,16 @@ def _dcm_from_quat(q):
             2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
 
 
+def dcm_from_quaternions(quats) -> np.ndarray:
+    """C_b^n (N, 3, 3) of unit quaternions (N, 4) (w, x, y, z): _dcm_from_quat's
+    operations (the C runtime's aligner_dcm_from_quat), vectorised."""
+    w, x, y, z = np.asarray(quats, dtype=float).T
+    c = np.stack([1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+                  2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+                  2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)], axis=-1)
+    return c.reshape(-1, 3, 3)
+
+
 def euler_from_quat(q):
     """(roll, pitch, yaw) rad, ZYX, of a unit quaternion (w, x, y, z) body -> NED."""
     c = _dcm_from_quat(q)
@@ -154,16 +164,19 @@ def _f(x) -> float:
 
 
 def _earth_terms(lat, h, v, gravity="wgs84"):
-    """(radii, g, w_ie, w_en): g the down component of gravity for "wgs84" (the C
-    runtime's generated Somigliana), else the NED vector of aligner.core.earth."""
-    radii = _earth.earth_radii(lat)
+    """(radii, g, w_ie, w_en, cos lat): g the down component of gravity for "wgs84" (the C
+    runtime's generated Somigliana, all from one sine and cosine of lat as the C runtime
+    takes them: generated strapdown_earth), else the NED vector of aligner.core.earth."""
     if gravity == "wgs84":
-        g = _f(_earth.normal_gravity(lat, h))
+        radii, g, wie, wen, cos_lat = _earth.strapdown_earth(lat, h, np.array(v))
+        g = _f(g)
     else:
+        radii = _earth.earth_radii(lat)
         g = tuple(map(_f, gravity_ned_mps2(lat, h, gravity)))
-    wie = _earth.earth_rate_ned(lat)
-    wen = _earth.transport_rate_ned(lat, h, np.array(v))
-    return (_f(radii[0]), _f(radii[1])), g, tuple(map(_f, wie)), tuple(map(_f, wen))
+        wie = _earth.earth_rate_ned(lat)
+        wen = _earth.transport_rate_ned(lat, h, np.array(v))
+        cos_lat = math.cos(lat)
+    return (_f(radii[0]), _f(radii[1])), g, tuple(map(_f, wie)), tuple(map(_f, wen)), _f(cos_lat)
 
 
 # ----------------------------------------------------------------- the INS
@@ -258,35 +271,30 @@ def body_increments(samples, t, f, w, k):
     """(phi rad, dv_b m/s): rotation vector of the body from t_{k-1} to t_k and the
     velocity increment in the body axes of t_{k-1} (c/aligner_runtime.c: strapdown, 1)."""
     a, nu = increment_polys(samples, t, f, w, k)
-    cc = [[0.0, 0.0, 0.0] for _ in range(8)]
-    for i in range(1, 5):
-        for j in range(i + 1, 5):
-            fac = (j - i) / (2.0 * (i + j))
-            ax = _cross(a[i], a[j])
-            for d in range(3):
-                cc[i + j][d] = cc[i + j][d] + fac * ax[d]
+    # ph[d] (d = 1..7): the coefficient of s^d of phi(s), alpha's plus the coning terms
+    # (j - i) / (2 (i + j)) a_i x a_j; fvc[d] (d = 0..3): of nu'(s); the polynomials by
+    # Horner (the C code's operations in its order)
+    c12, c13, c14 = _cross(a[1], a[2]), _cross(a[1], a[3]), _cross(a[1], a[4])
+    c23, c24, c34 = _cross(a[2], a[3]), _cross(a[2], a[4]), _cross(a[3], a[4])
+    ph = [None, a[1], a[2], tuple(a[3][i] + (1.0 / 6.0) * c12[i] for i in range(3)),
+          tuple(a[4][i] + 0.25 * c13[i] for i in range(3)),
+          tuple(0.3 * c14[i] + 0.1 * c23[i] for i in range(3)),
+          tuple((1.0 / 6.0) * c24[i] for i in range(3)), tuple((1.0 / 14.0) * c34[i] for i in range(3))]
+    fvc = [nu[1], tuple(2.0 * x for x in nu[2]), tuple(3.0 * x for x in nu[3]), tuple(4.0 * x for x in nu[4])]
     dvb = [0.0, 0.0, 0.0]
-    phi = None
-    for g in range(GL_N + 1):
-        sq = GL_X[g] if g < GL_N else 1.0
-        pw = [1.0] * 8
-        for d in range(1, 8):
-            pw[d] = pw[d - 1] * sq
-        ph = tuple(a[1][i] * pw[1] + a[2][i] * pw[2] + a[3][i] * pw[3] + a[4][i] * pw[4]
-                   + (cc[3][i] * pw[3] + cc[4][i] * pw[4] + cc[5][i] * pw[5] + cc[6][i] * pw[6]
-                      + cc[7][i] * pw[7]) for i in range(3))
-        fv = tuple(nu[1][i] + 2.0 * nu[2][i] * pw[1] + 3.0 * nu[3][i] * pw[2] + 4.0 * nu[4][i] * pw[3]
-                   for i in range(3))
-        if g == GL_N:
-            phi = ph
-            break
-        n2 = ph[0] * ph[0] + ph[1] * ph[1] + ph[2] * ph[2]
+    for g in range(GL_N):
+        sq = GL_X[g]
+        pv = tuple(sq * (ph[1][i] + sq * (ph[2][i] + sq * (ph[3][i] + sq * (ph[4][i] + sq * (ph[5][i]
+                   + sq * (ph[6][i] + sq * ph[7][i])))))) for i in range(3))
+        fv = tuple(fvc[0][i] + sq * (fvc[1][i] + sq * (fvc[2][i] + sq * fvc[3][i])) for i in range(3))
+        n2 = pv[0] * pv[0] + pv[1] * pv[1] + pv[2] * pv[2]
         s1 = 1.0 - n2 * INV6
         s2 = 0.5 - n2 * INV24
-        pf = _cross(ph, fv)
-        ppf = _cross(ph, pf)
+        pf = _cross(pv, fv)
+        ppf = _cross(pv, pf)
         for i in range(3):
             dvb[i] = dvb[i] + GL_W[g] * (fv[i] + s1 * pf[i] + s2 * ppf[i])
+    phi = tuple(ph[1][i] + ph[2][i] + ph[3][i] + ph[4][i] + ph[5][i] + ph[6][i] + ph[7][i] for i in range(3))
     return phi, tuple(dvb)
 
 
@@ -305,7 +313,7 @@ def _step(samples, t, f, w, k, q, v, lat, lon, h, vp, latp, hp, gravity="wgs84")
         hm = h + r * (h - hp)
     else:
         vm, latm, hm = tuple(v), lat, h
-    radii, g, wie, wen = _earth_terms(latm, hm, vm, gravity)
+    radii, g, wie, wen, cos_latm = _earth_terms(latm, hm, vm, gravity)
     zeta = tuple((wie[i] + wen[i]) * dt for i in range(3))
     w2 = tuple(2.0 * wie[i] + wen[i] for i in range(3))
 
@@ -321,7 +329,7 @@ def _step(samples, t, f, w, k, q, v, lat, lon, h, vp, latp, hp, gravity="wgs84")
 
     h_new = h - dt * 0.5 * (v[2] + vn[2])
     lat_new = lat + dt * 0.5 * (v[0] + vn[0]) / (radii[0] + hm)
-    lon_new = lon + dt * 0.5 * (v[1] + vn[1]) / ((radii[1] + hm) * math.cos(latm))
+    lon_new = lon + dt * 0.5 * (v[1] + vn[1]) / ((radii[1] + hm) * cos_latm)
 
     qn = _quat_from_rotvec(tuple(-z for z in zeta))
     qb = _quat_from_rotvec(phi)
@@ -455,8 +463,11 @@ def run(master: NavSolution, slave: ImuData, lowpass_tau_s: float = LOWPASS_TAU_
     if solve not in ("nonlinear", "linear"):
         raise ValueError(f"solve must be 'nonlinear' or 'linear', got {solve!r}")
     f = np.asarray(slave.f_b_mps2, dtype=float)
-    nav = integrate(t, f, slave.w_ib_b_radps, master.at(0), samples)
-    eps = misalignment(master.rpy_rad, nav.rpy_rad, order=misalignment_order)
+    nav, quats = integrate(t, f, slave.w_ib_b_radps, master.at(0), samples, return_quaternions=True)
+    if misalignment_order == "exact":       # from the DCMs, as the C runtime takes it
+        eps = misalignment_dcm(master.rpy_rad, dcm_from_quaternions(quats))
+    else:
+        eps = misalignment(master.rpy_rad, nav.rpy_rad, order=misalignment_order)
     dv = nav.v_ned_mps - master.v_ned_mps
     dp = np.column_stack([nav.lat_rad - master.lat_rad, wrap_pi(nav.lon_rad - master.lon_rad),
                           nav.h_m - master.h_m])

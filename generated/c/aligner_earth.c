@@ -9,6 +9,11 @@
  *   normal_gravity g_mps2: derive.earth:gravity:33 (docs/formulation.md section 2)
  *   earth_rate_ned w_ie_n_radps: derive.earth:earth_rate:41 (docs/formulation.md section 2)
  *   transport_rate_ned w_en_n_radps: derive.earth:transport_rate:46 (docs/formulation.md section 2)
+ *   strapdown_earth radii_m: derive.earth:radii:25 (docs/formulation.md section 2)
+ *   strapdown_earth g_mps2: derive.earth:gravity:33 (docs/formulation.md section 2)
+ *   strapdown_earth w_ie_n_radps: derive.earth:earth_rate:41 (docs/formulation.md section 2)
+ *   strapdown_earth w_en_n_radps: derive.earth:earth:74 (docs/formulation.md section 2)
+ *   strapdown_earth cos_lat: derive.earth:earth:74 (docs/formulation.md section 2)
  *   mechanization_rates dcm_dot: derive.earth:attitude_rate:56 (docs/formulation.md section 3)
  *   mechanization_rates v_dot_mps2: derive.earth:velocity_rate:62 (docs/formulation.md section 3)
  *   mechanization_rates pos_dot: derive.earth:position_rate:68 (docs/formulation.md section 3)
@@ -45,6 +50,28 @@ void aligner_transport_rate_ned(const double lat_rad, const double h_m, const do
     w_en_n_radps[0] = x1;
     w_en_n_radps[1] = -v_ned_mps[0]/(h_m + 6335439.32729282/(x0*sqrt(x0)));
     w_en_n_radps[2] = -x1*tan(lat_rad);
+}
+
+void aligner_strapdown_earth(const double lat_rad, const double h_m, const double v_ned_mps[3], double radii_m[2], double g_mps2[1], double w_ie_n_radps[3], double w_en_n_radps[3], double cos_lat[1])
+{
+    const double x0 = sin(lat_rad);
+    const double x1 = (x0*x0);
+    const double x2 = 1 - 0.006694379990141317*x1;
+    const double x3 = 6335439.32729282/(x2*sqrt(x2));
+    const double x4 = (1.0/sqrt(x2));
+    const double x5 = 6378137.0*x4;
+    const double x6 = cos(lat_rad);
+    const double x7 = v_ned_mps[1]/(h_m + x5);
+    radii_m[0] = x3;
+    radii_m[1] = x5;
+    g_mps2[0] = 9.7803253359*x4*(0.00193185265241*x1 + 1)*(7.374516772941995e-14*(h_m*h_m) - 3.135711885774796e-07*h_m*(1.0068025971715875 - 0.006705621329494962*x1) + 1);
+    w_ie_n_radps[0] = 7.2921151467e-05*x6;
+    w_ie_n_radps[1] = 0;
+    w_ie_n_radps[2] = -7.2921151467e-05*x0;
+    w_en_n_radps[0] = x7;
+    w_en_n_radps[1] = -v_ned_mps[0]/(h_m + x3);
+    w_en_n_radps[2] = -x0*x7/x6;
+    cos_lat[0] = x6;
 }
 
 void aligner_mechanization_rates(const double dcm_bn[9], const double v_ned_mps[3], const double lat_rad, const double h_m, const double f_b_mps2[3], const double w_ib_b_radps[3], double dcm_dot[9], double v_dot_mps2[3], double pos_dot[3])

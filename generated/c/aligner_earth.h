@@ -9,6 +9,11 @@
  *   normal_gravity g_mps2: derive.earth:gravity:33 (docs/formulation.md section 2)
  *   earth_rate_ned w_ie_n_radps: derive.earth:earth_rate:41 (docs/formulation.md section 2)
  *   transport_rate_ned w_en_n_radps: derive.earth:transport_rate:46 (docs/formulation.md section 2)
+ *   strapdown_earth radii_m: derive.earth:radii:25 (docs/formulation.md section 2)
+ *   strapdown_earth g_mps2: derive.earth:gravity:33 (docs/formulation.md section 2)
+ *   strapdown_earth w_ie_n_radps: derive.earth:earth_rate:41 (docs/formulation.md section 2)
+ *   strapdown_earth w_en_n_radps: derive.earth:earth:74 (docs/formulation.md section 2)
+ *   strapdown_earth cos_lat: derive.earth:earth:74 (docs/formulation.md section 2)
  *   mechanization_rates dcm_dot: derive.earth:attitude_rate:56 (docs/formulation.md section 3)
  *   mechanization_rates v_dot_mps2: derive.earth:velocity_rate:62 (docs/formulation.md section 3)
  *   mechanization_rates pos_dot: derive.earth:position_rate:68 (docs/formulation.md section 3)
@@ -63,6 +68,22 @@ void aligner_earth_rate_ned(const double lat_rad, double w_ie_n_radps[3]);
  *   w_en_n_radps (3): w_en in NED, rad/s
  */
 void aligner_transport_rate_ned(const double lat_rad, const double h_m, const double v_ned_mps[3], double w_en_n_radps[3]);
+
+/*
+ * The Earth terms of one strapdown step at one latitude: radii, gravity, Earth and transport rates and cos(lat), from one sine and cosine of the latitude (tan = sin / cos).
+ *
+ * inputs:
+ *   lat_rad (scalar): geodetic latitude, rad
+ *   h_m (scalar): height above the WGS-84 ellipsoid, m
+ *   v_ned_mps (3): velocity, NED, m/s
+ * outputs:
+ *   radii_m (2): (R_N, R_E), m
+ *   g_mps2 (scalar): normal gravity, m/s^2
+ *   w_ie_n_radps (3): w_ie in NED, rad/s
+ *   w_en_n_radps (3): w_en in NED, rad/s
+ *   cos_lat (scalar): cos(lat), for the longitude rate
+ */
+void aligner_strapdown_earth(const double lat_rad, const double h_m, const double v_ned_mps[3], double radii_m[2], double g_mps2[1], double w_ie_n_radps[3], double w_en_n_radps[3], double cos_lat[1]);
 
 /*
  * Time derivatives of C_b^n, NED velocity and (lat, lon, h).

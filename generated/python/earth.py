@@ -8,6 +8,11 @@
 #   normal_gravity g_mps2: derive.earth:gravity:33 (docs/formulation.md section 2)
 #   earth_rate_ned w_ie_n_radps: derive.earth:earth_rate:41 (docs/formulation.md section 2)
 #   transport_rate_ned w_en_n_radps: derive.earth:transport_rate:46 (docs/formulation.md section 2)
+#   strapdown_earth radii_m: derive.earth:radii:25 (docs/formulation.md section 2)
+#   strapdown_earth g_mps2: derive.earth:gravity:33 (docs/formulation.md section 2)
+#   strapdown_earth w_ie_n_radps: derive.earth:earth_rate:41 (docs/formulation.md section 2)
+#   strapdown_earth w_en_n_radps: derive.earth:earth:74 (docs/formulation.md section 2)
+#   strapdown_earth cos_lat: derive.earth:earth:74 (docs/formulation.md section 2)
 #   mechanization_rates dcm_dot: derive.earth:attitude_rate:56 (docs/formulation.md section 3)
 #   mechanization_rates v_dot_mps2: derive.earth:velocity_rate:62 (docs/formulation.md section 3)
 #   mechanization_rates pos_dot: derive.earth:position_rate:68 (docs/formulation.md section 3)
@@ -96,6 +101,53 @@ def transport_rate_ned(lat_rad, h_m, v_ned_mps):
     out_w_en_n_radps[..., 1] = -v_ned_mps_0/(h_m + 6335439.32729282/(x0*numpy.sqrt(x0)))
     out_w_en_n_radps[..., 2] = -x1*numpy.tan(lat_rad)
     return out_w_en_n_radps
+
+
+def strapdown_earth(lat_rad, h_m, v_ned_mps):
+    """The Earth terms of one strapdown step at one latitude: radii, gravity, Earth and transport rates and cos(lat), from one sine and cosine of the latitude (tan = sin / cos).
+
+    Inputs (leading axes broadcast):
+        lat_rad (scalar): geodetic latitude, rad
+        h_m (scalar): height above the WGS-84 ellipsoid, m
+        v_ned_mps (3): velocity, NED, m/s
+
+    Returns:
+        radii_m (2): (R_N, R_E), m
+        g_mps2 (scalar): normal gravity, m/s^2
+        w_ie_n_radps (3): w_ie in NED, rad/s
+        w_en_n_radps (3): w_en in NED, rad/s
+        cos_lat (scalar): cos(lat), for the longitude rate
+    """
+    lat_rad = numpy.asarray(lat_rad, dtype=numpy.float64)
+    h_m = numpy.asarray(h_m, dtype=numpy.float64)
+    v_ned_mps = numpy.asarray(v_ned_mps, dtype=numpy.float64)
+    lead = numpy.broadcast_shapes(lat_rad.shape, h_m.shape, v_ned_mps.shape[:v_ned_mps.ndim - 1])
+    v_ned_mps_0 = v_ned_mps[..., 0]
+    v_ned_mps_1 = v_ned_mps[..., 1]
+    v_ned_mps_2 = v_ned_mps[..., 2]
+    x0 = numpy.sin(lat_rad)
+    x1 = (x0*x0)
+    x2 = 1 - 0.006694379990141317*x1
+    x3 = 6335439.32729282/(x2*numpy.sqrt(x2))
+    x4 = (1.0/numpy.sqrt(x2))
+    x5 = 6378137.0*x4
+    x6 = numpy.cos(lat_rad)
+    x7 = v_ned_mps_1/(h_m + x5)
+    out_radii_m = numpy.zeros(lead + (2,))
+    out_radii_m[..., 0] = x3
+    out_radii_m[..., 1] = x5
+    out_g_mps2 = numpy.zeros(lead + ())
+    out_g_mps2[...] = 9.7803253359*x4*(0.00193185265241*x1 + 1)*(7.374516772941995e-14*(h_m*h_m) - 3.135711885774796e-07*h_m*(1.0068025971715875 - 0.006705621329494962*x1) + 1)
+    out_w_ie_n_radps = numpy.zeros(lead + (3,))
+    out_w_ie_n_radps[..., 0] = 7.2921151467e-05*x6
+    out_w_ie_n_radps[..., 2] = -7.2921151467e-05*x0
+    out_w_en_n_radps = numpy.zeros(lead + (3,))
+    out_w_en_n_radps[..., 0] = x7
+    out_w_en_n_radps[..., 1] = -v_ned_mps_0/(h_m + x3)
+    out_w_en_n_radps[..., 2] = -x0*x7/x6
+    out_cos_lat = numpy.zeros(lead + ())
+    out_cos_lat[...] = x6
+    return out_radii_m, out_g_mps2, out_w_ie_n_radps, out_w_en_n_radps, out_cos_lat
 
 
 def mechanization_rates(dcm_bn, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps):

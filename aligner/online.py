@@ -7,6 +7,7 @@ example.
                                  "sigma_attitude_rad": 1e-4, "sigma_position_m": 1.0}, rate_hz=100.0)
     est.push_master(t, rpy_rad, v_ned_mps, lat_rad, lon_rad, h_m)   # the master INS's solution
     est.push_slave(t, f_b_mps2, w_ib_b_radps)                       # the slave IMU
+    refused = est.push_slave_many(t_s, f_b_mps2, w_ib_b_radps)      # or arrays of samples in one call
     e = est.estimate()          # OnlineEstimate: the latest biases with sigma, or None
     est.finish()                # end of record (the last epoch); est.reset() starts again
 
@@ -47,53 +48,28 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import itertools
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from .core import validate
-from .core.columns import INSTANT, MEAN_PREV
+from .core.columns import IMU_ACCEL, IMU_GYRO, INSTANT, MASTER_ATTITUDE, MASTER_POSITION, MASTER_VELOCITY, MEAN_PREV
 from .core.data import ImuData, MasterData, NavSolution
+from .core.earth import POLE_MARGIN_RAD
 from .core.errors import EstimationError, InputError, refuse
-from .diagnostics.consistency import CORRELATION_LAGS, correction_factor
 from .generated import kalman_state as S
 from .generated.kalman_state import B_G
+from .online_samples import IMU_BOUNDS, NAV_BOUNDS, OnlineEstimate, combine, sample_rows, vec3, within
+from .online_sigma import SigmaTracker
 from .runtime import c_backend
 from .runtime.c_backend import SAMPLES, require_wgs84
-from .runtime.c_kalman import D3, Estimate, Imu, KfEstimate, Nav, error_message, library, make_config
+from .runtime.c_kalman import D3, IMU_ROW, NAV_ROW, Estimate, Imu, KfEstimate, Nav, error_message, library, make_config
 
 __all__ = ["Differential", "Kalman", "OnlineEstimate"]
-
-
-@dataclass(frozen=True)
-class OnlineEstimate:
-    """The latest estimate. epoch: index of the slave epoch it is for (0 = the first);
-    t_s: its time, s. bias_acc_mps2, bias_gyro_radps (3,): body axes; sigma_* their
-    one-sigma (NaN while the differential method has measured no noise yet: fewer than 3
-    clusters of 0.2 s). misalignment_rad, lever_arm_m and their sigmas (3,): the Kalman
-    filter's when estimated, else None. backend: "c" | "python"."""
-
-    epoch: int
-    t_s: float
-    bias_acc_mps2: np.ndarray
-    bias_gyro_radps: np.ndarray
-    sigma_bias_acc_mps2: np.ndarray
-    sigma_bias_gyro_radps: np.ndarray
-    misalignment_rad: np.ndarray | None
-    sigma_misalignment_rad: np.ndarray | None
-    lever_arm_m: np.ndarray | None
-    sigma_lever_arm_m: np.ndarray | None
-    backend: str
-
-
-def _vec3(name, v) -> tuple:
-    a = np.asarray(v, dtype=float).reshape(-1)
-    if a.shape != (3,):
-        raise ValueError(f"{name} must have 3 components, got {v!r}")
-    return tuple(float(x) for x in a)
 
 
 #: a stamp further than this from its stream's previous sample or from the other stream's
@@ -111,36 +87,6 @@ REFUSED_KEPT = 256
 #: _TIME, _LATITUDE, _DT, _RANGE); the others are breakdowns
 C_INPUT_CODES = (-2, -3, -6, -8, -9)
 MAX_STEP_S = 1.0
-_VECTORS = ("bias_acc_mps2", "bias_gyro_radps", "misalignment_rad", "lever_arm_m")
-_PRIOR_SLICES = {"bias_acc_mps2": S.B_A, "bias_gyro_radps": S.B_G, "misalignment_rad": S.MU, "lever_arm_m": S.LEVER}
-
-
-def _combine(parts) -> OnlineEstimate:
-    """The segments' estimates combined per axis, information adding as in
-    aligner.estimators.segments.combine: information 1/sigma^2, less the prior's 1/prior^2
-    for a filter (what the segment's data added, as the batch C filter's segments give it);
-    x = sum I_i x_i / sum I_i, sigma = (sum I_i)^-1/2. The per-axis (diagonal) form: the
-    online estimators report sigmas, not covariances. An axis no segment informs keeps the
-    latest segment's value and sigma. parts: [(OnlineEstimate, prior sigma (N_STATE,) or None)]."""
-    latest = parts[-1][0]
-    out = {}
-    for name in _VECTORS:
-        if getattr(latest, name) is None:
-            continue
-        xs = np.array([getattr(e, name) for e, _ in parts], dtype=float)
-        sig = np.array([getattr(e, "sigma_" + name) for e, _ in parts], dtype=float)
-        prior = np.array([np.zeros(3) if p is None else 1.0 / p[_PRIOR_SLICES[name]] ** 2 for _, p in parts])
-        ok = np.isfinite(xs) & np.isfinite(sig) & (sig > 0)
-        info = np.where(ok, 1.0 / np.where(ok, sig, 1.0) ** 2 - prior, 0.0)
-        info = np.where(info > 0, info, 0.0)
-        total = info.sum(axis=0)
-        has = total > 0
-        x = np.where(has, np.sum(info * np.where(ok, xs, 0.0), axis=0) / np.where(has, total, 1.0), xs[-1])
-        s = np.where(has, 1.0 / np.sqrt(np.where(has, total, 1.0)), sig[-1])
-        out[name], out["sigma_" + name] = x, s
-    return replace(latest, **out)
-
-
 def _c_available() -> bool:
     try:
         from .runtime import c_kalman
@@ -178,6 +124,7 @@ class _Online:
             raise ValueError(f"backend must be 'c', 'python' or None (C when available), got {backend!r}")
         if backend == "c":
             require_wgs84(self.settings.gravity)
+        self._gap_s: float | None = None
         self.rate_hz = float(rate_hz)
         self.imu_samples = imu_samples
         self.backend = backend
@@ -189,6 +136,7 @@ class _Online:
         """Forget everything: the next matched pair of samples starts a new alignment."""
         self._slave: deque = deque()
         self._master: deque = deque()
+        self._parked: tuple | None = None   # a batch waiting as an array: (stream, rows)
         self._last_slave_t = -math.inf
         self._last_master_t = -math.inf
         self._n = 0                       # epochs stepped
@@ -207,9 +155,11 @@ class _Online:
         """A step between two epochs longer than this is a gap (aligner.records.gaps's rule:
         max_gap_s or GAP_STEPS nominal steps, whichever is longer; at most the C runtime's
         longest strapdown step, 1 s): the alignment restarts there."""
-        from .records.gaps import GAP_STEPS
+        if self._gap_s is None:
+            from .records.gaps import GAP_STEPS
 
-        return min(max(float(self.settings.max_gap_s), GAP_STEPS / self.rate_hz), MAX_STEP_S)
+            self._gap_s = min(max(float(self.settings.max_gap_s), GAP_STEPS / self.rate_hz), MAX_STEP_S)
+        return self._gap_s
 
     def _stream(self, which: str) -> str:
         """The name of a stream in messages ("online kalman: slave stream")."""
@@ -239,11 +189,13 @@ class _Online:
         t = float(t_s)
         if self._finished:
             raise ValueError(f"{self.method}: finished; reset() to start again")
-        f, w = _vec3("f_b_mps2", f_b_mps2), _vec3("w_ib_b_radps", w_ib_b_radps)
+        f, w = vec3("f_b_mps2", f_b_mps2), vec3("w_ib_b_radps", w_ib_b_radps)
         with self._refusing("slave", t):
             self._check_time("slave", t, self._last_slave_t, self._last_master_t)
-            validate.check_imu_sample(self._stream("slave"), t, f, w)
-        self._slave.append((t, f, w))
+            if not within(IMU_BOUNDS, f + w):
+                validate.check_imu_sample(self._stream("slave"), t, f, w)
+        self._unpark()
+        self._slave.append((t, *f, *w))       # a row of aligner_imu_t (IMU_ROW)
         self._last_slave_t = t
         self._drain()
 
@@ -254,13 +206,156 @@ class _Online:
         t = float(t_s)
         if self._finished:
             raise ValueError(f"{self.method}: finished; reset() to start again")
-        rpy, v = _vec3("rpy_rad", rpy_rad), _vec3("v_ned_mps", v_ned_mps)
+        rpy, v = vec3("rpy_rad", rpy_rad), vec3("v_ned_mps", v_ned_mps)
         with self._refusing("master", t):
             self._check_time("master", t, self._last_master_t, self._last_slave_t)
-            validate.check_nav_sample(self._stream("master"), t, rpy, v, float(lat_rad), float(lon_rad), float(h_m))
-        self._master.append((t, rpy, v, float(lat_rad), float(lon_rad), float(h_m)))
+            lat, lon, h = float(lat_rad), float(lon_rad), float(h_m)
+            if not (within(NAV_BOUNDS, rpy + v + (lat, lon, h)) and abs(lat) < math.pi / 2 - POLE_MARGIN_RAD):
+                validate.check_nav_sample(self._stream("master"), t, rpy, v, lat, lon, h)
+        self._unpark()
+        self._master.append((t, *rpy, *v, lat, lon, h))   # aligner_nav_t (NAV_ROW)
         self._last_master_t = t
         self._drain()
+
+    # ---------------------------------------------------------------- many samples at once
+
+    def push_slave_many(self, t_s, f_b_mps2, w_ib_b_radps) -> list[InputError]:
+        """n slave IMU samples in one call: t_s (n,) s, f_b_mps2 (n, 3) m/s^2, w_ib_b_radps
+        (n, 3) rad/s. The same as n push_slave calls in order (the same checks; a refused
+        sample changes nothing and the later ones are taken), the epochs they complete
+        stepped in one call of the C runtime. Returns the refusals (InputError, in order;
+        empty when every sample was taken); a breakdown raises EstimationError."""
+        return self._push_many("slave", sample_rows(IMU_ROW, t_s, (f_b_mps2, 3, "f_b_mps2"),
+                                                    (w_ib_b_radps, 3, "w_ib_b_radps")))
+
+    def push_master_many(self, t_s, rpy_rad, v_ned_mps, lat_rad, lon_rad, h_m) -> list[InputError]:
+        """n master solutions in one call: t_s (n,), rpy_rad (n, 3), v_ned_mps (n, 3),
+        lat_rad, lon_rad, h_m (n,); as n push_master calls (push_slave_many)."""
+        return self._push_many("master", sample_rows(NAV_ROW, t_s, (rpy_rad, 3, "rpy_rad"), (v_ned_mps, 3, "v_ned_mps"),
+                                               (lat_rad, 1, "lat_rad"), (lon_rad, 1, "lon_rad"), (h_m, 1, "h_m")))
+
+    def _push_many(self, which: str, rows: np.ndarray) -> list[InputError]:
+        if self._finished:
+            raise ValueError(f"{self.method}: finished; reset() to start again")
+        if not self._clean(which, rows):     # a sample to refuse: one at a time, push_x's own path
+            return self._one_by_one(which, rows)
+        if which == "slave":
+            self._last_slave_t = float(rows[-1, 0])
+        else:
+            self._last_master_t = float(rows[-1, 0])
+        refusals: list[InputError] = []
+        if not self._slave and not self._master:
+            # nothing buffered one at a time: the batch waits as an array ("parked"), and
+            # the other stream's batch is matched with it array to array
+            parked = self._parked
+            if parked is None or parked[0] == which:
+                self._parked = (which, rows if parked is None else np.concatenate([parked[1], rows]))
+                return refusals
+            self._parked = None
+            other = parked[1]
+            k = min(len(other), len(rows))
+            same = other[:k, 0] == rows[:k, 0]
+            j = k if same.all() else int(np.argmin(same))
+            pairs = (rows[:j], other[:j]) if which == "slave" else (other[:j], rows[:j])
+            if j == k:                       # the rest of one batch waits for the other stream
+                rest = (parked[0], other[j:]) if len(other) > j else (which, rows[j:])
+                self._parked = rest if len(rest[1]) else None
+                return self._step_many(*pairs)
+            refusals = self._step_many(*pairs)
+            self._parked = (parked[0], other[j:])
+            rows = rows[j:]
+        self._unpark()
+        (self._slave if which == "slave" else self._master).extend(map(tuple, rows.tolist()))
+        while self._slave and self._master:
+            k = min(len(self._slave), len(self._master))
+            srows = np.array(list(itertools.islice(self._slave, k)))
+            mrows = np.array(list(itertools.islice(self._master, k)))
+            same = srows[:, 0] == mrows[:, 0]
+            j = k if same.all() else int(np.argmin(same))
+            if j == 0:                       # the streams differ here: _drain's rules
+                try:
+                    self._drain()
+                except InputError as exc:
+                    refusals.append(exc)
+                continue
+            for _ in range(j):
+                self._slave.popleft()
+                self._master.popleft()
+            refusals.extend(self._step_many(srows[:j], mrows[:j]))
+        return refusals
+
+    def _unpark(self) -> None:
+        """A parked batch into its stream's buffer (before a sample pushed after it)."""
+        if self._parked is not None:
+            which, rows = self._parked
+            self._parked = None
+            (self._slave if which == "slave" else self._master).extend(map(tuple, rows.tolist()))
+
+    def _clean(self, which: str, rows: np.ndarray) -> bool:
+        """Whether every row passes push_x's checks (vectorised; False: one at a time)."""
+        t = rows[:, 0]
+        last, other = ((self._last_slave_t, self._last_master_t) if which == "slave"
+                       else (self._last_master_t, self._last_slave_t))
+        if not (np.all(np.isfinite(rows)) and t[0] > last and np.all(np.diff(t) > 0)
+                and np.all(np.abs(np.diff(t)) <= MAX_STREAM_JUMP_S)):
+            return False
+        if (math.isfinite(last) and abs(t[0] - last) > MAX_STREAM_JUMP_S) or (
+                math.isfinite(other) and np.any(np.abs(t - other) > MAX_STREAM_JUMP_S)):
+            return False
+        names = (IMU_ACCEL + IMU_GYRO) if which == "slave" else MASTER_ATTITUDE + MASTER_VELOCITY + MASTER_POSITION
+        if any(validate.out_of_range(c, rows[:, 1 + i]).any() for i, c in enumerate(names)):
+            return False
+        return which == "slave" or bool(np.all(np.abs(rows[:, 7]) < math.pi / 2 - POLE_MARGIN_RAD))
+
+    def _one_by_one(self, which: str, rows: np.ndarray) -> list[InputError]:
+        refusals = []
+        for r in rows.tolist():
+            try:
+                if which == "slave":
+                    self.push_slave(r[0], r[1:4], r[4:7])
+                else:
+                    self.push_master(r[0], r[1:4], r[4:7], r[7], r[8], r[9])
+            except InputError as exc:
+                refusals.append(exc)
+        return refusals
+
+    def _step_many(self, srows: np.ndarray, mrows: np.ndarray) -> list[InputError]:
+        """_step on each matched pair, runs without a gap or a short step in one C call."""
+        refusals = []
+        i, n = 0, len(srows)
+        gap = self.gap_s()
+        while i < n:
+            dt = np.diff(np.r_[self._last_t, srows[i:, 0]])
+            bad = (dt < MIN_STEP_S) | (dt > gap)
+            if not self._n:
+                bad[0] = False
+            j = n if not bad.any() else i + int(np.argmax(bad))
+            if j == i or (self.backend == "c" and self._n == 0) or self.backend == "python":
+                # a gap, a short step or the segment's first epoch (the C init): _step's own path
+                count = 1 if j == i or self.backend == "c" else j - i
+                for r in range(i, i + count):
+                    try:
+                        self._step(tuple(srows[r].tolist()), tuple(mrows[r].tolist()))
+                    except InputError as exc:
+                        refusals.append(exc)
+                i += count
+                continue
+            stepped, rc = self._c_step_many(srows[i:j], mrows[i:j])
+            if stepped:
+                self._n += stepped
+                self._last_t = float(srows[i + stepped - 1, 0])
+            i += stepped
+            if rc < 0:                       # the refused pair changed nothing: as _step
+                try:
+                    self._raise_c(rc, tuple(srows[i].tolist()))
+                except InputError as exc:
+                    refusals.append(exc)
+                i += 1
+        return refusals
+
+    def _c_step_many(self, srows: np.ndarray, mrows: np.ndarray) -> tuple[int, int]:
+        """The C runtime's step_many on the pairs: (epochs stepped, the refused one's code or 0)."""
+        raise NotImplementedError
 
     @contextlib.contextmanager
     def _refusing(self, which: str, t: float):
@@ -369,7 +464,7 @@ class _Online:
         if not self._segments:
             return e
         parts = self._segments + ([(e, self._prior_sigma())] if e is not None else [])
-        return _combine(parts)
+        return combine(parts)
 
     def _segment_estimate(self) -> OnlineEstimate | None:
         raise NotImplementedError
@@ -386,13 +481,11 @@ class _Online:
 
     # python backend: the buffered record as data objects
     def _record(self):
-        t = np.array([s[0] for s, _ in self._records])
-        f = np.array([s[1] for s, _ in self._records])
-        w = np.array([s[2] for s, _ in self._records])
-        nav = NavSolution(t, np.array([m[1] for _, m in self._records]), np.array([m[2] for _, m in self._records]),
-                          np.array([m[3] for _, m in self._records]), np.array([m[4] for _, m in self._records]),
-                          np.array([m[5] for _, m in self._records]))
-        slave = ImuData(t, f, w, self.imu_samples)
+        s = np.array([s for s, _ in self._records])
+        m = np.array([m for _, m in self._records])
+        t = s[:, 0].copy()
+        nav = NavSolution(t, m[:, 1:4].copy(), m[:, 4:7].copy(), m[:, 7].copy(), m[:, 8].copy(), m[:, 9].copy())
+        slave = ImuData(t, s[:, 1:4].copy(), s[:, 4:7].copy(), self.imu_samples)
         slave.source = f"online {self.method}"
         return MasterData(nav), slave
 
@@ -409,7 +502,7 @@ class _Online:
 
     @staticmethod
     def _structs(s, m):
-        return Imu(s[0], D3(*s[1]), D3(*s[2])), Nav(m[0], D3(*m[1]), D3(*m[2]), m[3], m[4], m[5])
+        return Imu(s[0], D3(*s[1:4]), D3(*s[4:7])), Nav(m[0], D3(*m[1:4]), D3(*m[4:7]), m[7], m[8], m[9])
 
 
 class Differential(_Online):
@@ -442,7 +535,7 @@ class Differential(_Online):
     def _reset_engine(self) -> None:
         self._rt: ctypes.Array[ctypes.c_char] | None = None
         self._emitted: list = []            # (epoch, t, y (6,), raw (6,), memory s)
-        self._tracker = _SigmaTracker(self.settings, 1.0 / self.rate_hz)
+        self._tracker = SigmaTracker(self.settings, 1.0 / self.rate_hz)
         self._tracked = 0                   # rows the tracker has seen
 
     def _c_step(self, s, m) -> None:
@@ -469,8 +562,22 @@ class Differential(_Online):
         e = Estimate()
         for back in range(count - 1, -1, -1):
             lib.aligner_runtime_read(self._rt, back, ctypes.byref(e))
-            self._emitted.append((e.epoch, e.t_s, np.r_[e.bias_acc_mps2[:], e.bias_gyro_radps[:]],
-                                  np.r_[e.raw_acc_mps2[:], e.raw_gyro_radps[:]], e.tau_s))
+            self._emitted.append((e.epoch, e.t_s, np.array(e.bias_acc_mps2[:] + e.bias_gyro_radps[:]),
+                                  np.array(e.raw_acc_mps2[:] + e.raw_gyro_radps[:]), e.tau_s))
+
+    def _c_step_many(self, srows: np.ndarray, mrows: np.ndarray) -> tuple[int, int]:
+        k = len(srows)
+        out = (Estimate * (2 * k + 1))()
+        n_out, rc = ctypes.c_long(0), ctypes.c_int(0)
+        srows, mrows = np.ascontiguousarray(srows), np.ascontiguousarray(mrows)
+        stepped = library().aligner_runtime_step_many(self._rt, k, srows.ctypes.data, mrows.ctypes.data,
+                                                      ctypes.addressof(out), ctypes.byref(n_out), ctypes.byref(rc))
+        if n_out.value:                     # the rows _collect makes, from all the estimates at once
+            a = np.ctypeslib.as_array(out)[:n_out.value]
+            y = np.concatenate([a["bias_acc_mps2"], a["bias_gyro_radps"]], axis=1)
+            raw = np.concatenate([a["raw_acc_mps2"], a["raw_gyro_radps"]], axis=1)
+            self._emitted.extend(zip(a["epoch"].tolist(), a["t_s"].tolist(), y, raw, a["tau_s"].tolist()))
+        return int(stepped), rc.value
 
     def _c_finish(self) -> None:
         rc = library().aligner_runtime_finish(self._rt)
@@ -503,15 +610,16 @@ class Differential(_Online):
         return [(k, out.t_s[k], y[k], raw[k], out.tau_s[k]) for k in range(last + 1)]
 
     def _with_sigma(self, rows) -> OnlineEstimate:
-        """The latest row with its sigma (_SigmaTracker), O(1) per new row for the C backend."""
+        """The latest row with its sigma (aligner.online_sigma.SigmaTracker), O(1) per new row for the C backend."""
         if self.backend == "python":
-            tracker = _SigmaTracker(self.settings, 1.0 / self.rate_hz)
-            for r in rows:
-                tracker.add(r[1], r[2], r[3], r[4])
+            tracker = SigmaTracker(self.settings, 1.0 / self.rate_hz)
+            new = rows
         else:
             tracker = self._tracker
-            for r in rows[self._tracked:]:
-                tracker.add(r[1], r[2], r[3], r[4])
+            new = rows[self._tracked:]
+        if new:                             # the rows since the last estimate(), in one go
+            tracker.add_many([r[1] for r in new], [r[3] for r in new])
+        if self.backend == "c":
             del rows[:-1]                   # the tracker holds what the sigma needs: memory stays bounded
             self._tracked = 1
         k, tk, y = rows[-1][0], rows[-1][1], rows[-1][2]
@@ -520,118 +628,6 @@ class Differential(_Online):
                               bias_gyro_radps=y[3:].copy(), sigma_bias_acc_mps2=sig[:3],
                               sigma_bias_gyro_radps=sig[3:], misalignment_rad=None, sigma_misalignment_rad=None,
                               lever_arm_m=None, sigma_lever_arm_m=None, backend=self.backend)
-
-
-class _SigmaTracker:
-    """The differential method's sigma (aligner.estimators.differential: noise_density and
-    filtered_sigma), as running sums over the estimates so far: the Allan variance of the
-    per-epoch estimates at the method's cluster length, corrected for their correlation
-    (estimates_density: aligner.diagnostics.consistency.allan_correction, its autocovariances from
-    running lagged products, shifted by the first estimate so that large biases do not
-    cancel digits); for filter "mean", density /
-    sqrt(window) with the window the estimator reports (its memory); for "lowpass", the
-    filter's gain recursion g_k = a_k^2 g_{k-1} + (1 - a_k)^2 / dt_k (the variance is
-    density^2 g_k) and the zero start's lag |y| P / (1 - P), P = prod a_k."""
-
-    def __init__(self, settings, step_s: float):
-        from .estimators.differential import NOISE_CLUSTER_S
-
-        self.s = settings
-        self.h = step_s
-        self.m = max(int(round(NOISE_CLUSTER_S / step_s)), 1)
-        self.pending: tuple | None = None  # the first row waits for the second (dt_0 = t_1 - t_0)
-        self.t0 = self.t_prev = None
-        self.g = 0.0
-        self.log_p = 0.0
-        self.block = np.zeros(6)
-        self.in_block = 0
-        self.prev_mean: np.ndarray | None = None
-        self.sumsq = np.zeros(6)
-        self.n_diff = 0
-        self.n = 0
-        # allan_correction's autocovariances, lags 1..3 q: sums of z_i z_{i+k}, z = raw - raw_0,
-        # the sum of z, the first and the latest 3 q values of z
-        self.lags = 3 * CORRELATION_LAGS
-        self.ref: np.ndarray | None = None
-        self.prod = np.zeros((self.lags, 6))
-        self.total = np.zeros(6)
-        self.head: list = []
-        self.tail = np.zeros((self.lags, 6))    # tail[-1] the latest
-
-    def add(self, t, y, raw, memory_s: float = 0.0) -> None:
-        if self.n == 0 and self.pending is None:
-            self.pending = (t, raw)
-            return
-        if self.pending is not None:
-            t0, raw0 = self.pending
-            self.pending = None
-            self.t0, self.t_prev = t0, t0 - (t - t0)
-            if self.s.lowpass_init != "zero":
-                self.g = 1.0 / (t - t0)
-            self._row(t0, raw0)
-        self._row(t, raw)
-
-    def _row(self, t, raw) -> None:
-        dt = t - self.t_prev
-        if self.s.filter == "lowpass":       # the mean's sigma needs only its window (sigma())
-            tau = max(self.s.lowpass_tau_s, self.s.lowpass_growth * (t - self.t0))
-            a = math.exp(-dt / tau)
-            self.g = a * a * self.g + (1 - a) ** 2 / dt
-            self.log_p += math.log(a)
-        self.t_prev = t
-        if self.ref is None:
-            self.ref = np.array(raw, dtype=float)
-        z = np.asarray(raw, dtype=float) - self.ref
-        k = min(self.n, self.lags)
-        if k:                               # z_new times the previous 1..k values
-            self.prod[:k] += z[None, :] * self.tail[::-1][:k]
-        self.tail = np.roll(self.tail, -1, axis=0)
-        self.tail[-1] = z
-        if len(self.head) < self.lags:
-            self.head.append(z)
-        self.total += z
-        self.n += 1
-        self.block += raw
-        self.in_block += 1
-        if self.in_block == self.m:
-            mean = self.block / self.m
-            if self.prev_mean is not None:
-                self.sumsq += (mean - self.prev_mean) ** 2
-                self.n_diff += 1
-            self.prev_mean = mean
-            self.block = np.zeros(6)
-            self.in_block = 0
-
-    def sigma(self, y, memory_s: float = 0.0) -> np.ndarray:
-        if self.n_diff < 2:                 # fewer than 3 clusters: no density yet
-            return np.full(6, np.nan)
-        dens2 = 0.5 * self.sumsq / self.n_diff * self.m * self.h * self._correction()
-        if self.s.filter == "mean":
-            return np.sqrt(dens2 / (memory_s if memory_s > 0 else self.h))
-        var = dens2 * self.g
-        if self.s.lowpass_init == "zero":
-            p = math.exp(self.log_p)
-            var = var + (np.abs(y) * p / max(1 - p, 1e-300)) ** 2
-        return np.sqrt(var)
-
-
-    def _correction(self) -> np.ndarray:
-        """allan_correction (aligner.diagnostics.consistency) of the estimates so far, from the sums."""
-        q, n, m = CORRELATION_LAGS, self.n, self.m
-        nb = self.n_diff + 1
-        if n < 4 or nb < 3 or m <= q or n <= 4 * q:
-            return np.ones(6)
-        mu = self.total / n
-        head = np.cumsum(np.array(self.head), axis=0)             # sums of the first k values
-        tail = np.cumsum(self.tail[::-1], axis=0)                 # sums of the last k values
-        k = np.arange(1, self.lags + 1)[:, None]
-        # sum_{i < n-k} (z_i - mu)(z_{i+k} - mu) = prod_k - mu (A_k + B_k) + (n - k) mu^2
-        a_k = self.total - tail
-        b_k = self.total - head
-        g = (self.prod - mu * (a_k + b_k) + (n - k) * mu ** 2) / (n - k)
-        base = g[q:].mean(axis=0)
-        s = np.sum(k[:q] * (g[:q] - base), axis=0)
-        return correction_factor(0.5 * self.sumsq / self.n_diff * m, s, m)
 
 
 class Kalman(_Online):
@@ -701,7 +697,7 @@ class Kalman(_Online):
         from .estimators.kalman.filter import filter_constants
 
         if self._fc is None:
-            self._fc = filter_constants(self.settings, 1.0 / self.rate_hz, m[3], m[5])
+            self._fc = filter_constants(self.settings, 1.0 / self.rate_hz, m[7], m[9])
         return self._fc
 
     def _c_step(self, s, m) -> None:
@@ -728,6 +724,15 @@ class Kalman(_Online):
             self._raise_c(rc, s)
         if rc > 0:
             self._read()
+
+    def _c_step_many(self, srows: np.ndarray, mrows: np.ndarray) -> tuple[int, int]:
+        n_est, rc = ctypes.c_long(0), ctypes.c_int(0)
+        srows, mrows = np.ascontiguousarray(srows), np.ascontiguousarray(mrows)
+        stepped = library().aligner_kf_step_many(self._kf, len(srows), srows.ctypes.data, mrows.ctypes.data,
+                                                 ctypes.byref(n_est), ctypes.byref(rc))
+        if n_est.value:
+            self._read()
+        return int(stepped), rc.value
 
     def _read(self) -> None:
         e = KfEstimate()

@@ -1078,6 +1078,32 @@ int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_na
     return aligner_kf_step_model(kf, imu, master, 0);
 }
 
+long aligner_kf_step_many(aligner_kf_t *kf, long n, const aligner_imu_t *imu, const aligner_nav_t *master,
+                          long *n_estimates, int *rc)
+{
+    long i, got = 0;
+    int r = ALIGNER_OK;
+    if (!kf || !imu || !master || n < 0) {
+        r = ALIGNER_ERR_ARG;
+        n = 0;
+    }
+    for (i = 0; i < n; i++) {
+        r = aligner_kf_step_model(kf, &imu[i], &master[i], 0);
+        if (r < 0) {
+            break;
+        }
+        got += r;
+        r = ALIGNER_OK;
+    }
+    if (n_estimates) {
+        *n_estimates = got;
+    }
+    if (rc) {
+        *rc = r;
+    }
+    return i;
+}
+
 int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master,
                           const aligner_imu_t *model)
 {

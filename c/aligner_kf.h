@@ -174,6 +174,14 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
  * non-finite or indefinite update (NUMERIC). */
 int aligner_kf_step(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master);
 
+/* n epochs in one call (bindings): aligner_kf_step on imu[i], master[i] for i = 0, 1,
+ * ... until one is refused. Returns the number of epochs stepped (n, or the index of the
+ * refused one); *n_estimates (if not NULL) gets how many estimates they produced (the
+ * latest: aligner_kf_read); *rc (if not NULL) ALIGNER_OK or the refused epoch's code
+ * (that epoch changed nothing, as aligner_kf_step). */
+long aligner_kf_step_many(aligner_kf_t *kf, long n, const aligner_imu_t *imu, const aligner_nav_t *master,
+                          long *n_estimates, int *rc);
+
 /* aligner_kf_step with the model IMU's sample at the same t_s (cfg.model_imu: the
  * master's own IMU, body axes, the slave's sample meaning; NULL when cfg.model_imu is 0,
  * and aligner_kf_step is this with NULL). ALIGNER_ERR_ARG when cfg.model_imu and

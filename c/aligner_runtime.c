@@ -410,6 +410,34 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
     return n_new;
 }
 
+long aligner_runtime_step_many(aligner_runtime_t *rt, long n, const aligner_imu_t *imu, const aligner_nav_t *master,
+                               aligner_estimate_t *out, long *n_out, int *rc)
+{
+    long i, got = 0;
+    int r = ALIGNER_OK, j;
+    if (!rt || !imu || !master || !out || !n_out || n < 0) {
+        r = ALIGNER_ERR_ARG;
+        n = 0;
+    }
+    for (i = 0; i < n; i++) {
+        r = aligner_runtime_step(rt, &imu[i], &master[i]);
+        if (r < 0) {
+            break;
+        }
+        for (j = r - 1; j >= 0; j--) {
+            aligner_runtime_read(rt, j, &out[got++]);
+        }
+        r = ALIGNER_OK;
+    }
+    if (n_out) {
+        *n_out = got;
+    }
+    if (rc) {
+        *rc = r;
+    }
+    return i;
+}
+
 int aligner_runtime_finish(aligner_runtime_t *rt)
 {
     aligner_estimate_t outs[2];

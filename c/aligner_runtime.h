@@ -129,6 +129,15 @@ int aligner_runtime_init(aligner_runtime_t *rt, const aligner_config_t *cfg, con
  * or the small-misalignment regime (DIVERGED), a non-finite estimate (NUMERIC). */
 int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const aligner_nav_t *master);
 
+/* n epochs in one call (bindings: one call per batch of samples instead of one per
+ * sample): aligner_runtime_step on imu[i], master[i] for i = 0, 1, ... until one is
+ * refused. The estimates the steps produce go to out[*n_out], in epoch order (room for
+ * 2 n + 1 of them: a step produces at most 2). Returns the number of epochs stepped (n,
+ * or the index of the refused one); *rc (if not NULL) gets ALIGNER_OK, or the refused
+ * epoch's code (that epoch changed nothing, as aligner_runtime_step). */
+long aligner_runtime_step_many(aligner_runtime_t *rt, long n, const aligner_imu_t *imu, const aligner_nav_t *master,
+                               aligner_estimate_t *out, long *n_out, int *rc);
+
 /* End of record: produces the last epoch's estimate (one-sided difference). Returns
  * 1 or a negative error code; no step is accepted afterwards. */
 int aligner_runtime_finish(aligner_runtime_t *rt);

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import aligner
-from aligner import online
+from aligner import online, online_sigma
 from aligner.core.errors import InputError
 from aligner.core.settings import KalmanSettings
 from aligner.io.csv_files import load_imu, load_master
@@ -249,7 +249,7 @@ def test_online_sigma_tracker_makes_the_batch_correlation_correction():
     for n_rows in (200, 1500, 3000):
         batch_dens = noise_density(t[:n_rows], raw[:n_rows]) * np.sqrt(
             allan_correction(t[:n_rows], raw[:n_rows], NOISE_CLUSTER_S))
-        tracker = online._SigmaTracker(DifferentialSettings(), h)
+        tracker = online_sigma.SigmaTracker(DifferentialSettings(), h)
         for k in range(n_rows):
             tracker.add(t[k], raw[k], raw[k], 0.0)
         window = 10.0

@@ -76,6 +76,9 @@ class Estimate(ctypes.Structure):
                 ("dv_mps", D3), ("tau_s", ctypes.c_double)]
 
 
+#: doubles per row of the sample arrays the batch steps take (aligner_imu_t, aligner_nav_t)
+IMU_ROW = ctypes.sizeof(Imu) // 8
+NAV_ROW = ctypes.sizeof(Nav) // 8
 _declared = False
 
 
@@ -109,6 +112,13 @@ def library() -> ctypes.CDLL:
         lib.aligner_runtime_init.restype = ctypes.c_int
         lib.aligner_runtime_step.argtypes = [ctypes.c_void_p, ctypes.POINTER(Imu), ctypes.POINTER(Nav)]
         lib.aligner_runtime_step.restype = ctypes.c_int
+        vp, lp, ip = ctypes.c_void_p, ctypes.POINTER(ctypes.c_long), ctypes.POINTER(ctypes.c_int)
+        # the sample arrays: float64 (n, 7) rows (t, f, w) and (n, 10) rows (t, rpy, v,
+        # lat, lon, h), the layouts of aligner_imu_t and aligner_nav_t (IMU_ROW, NAV_ROW)
+        lib.aligner_runtime_step_many.argtypes = [vp, ctypes.c_long, vp, vp, vp, lp, ip]
+        lib.aligner_runtime_step_many.restype = ctypes.c_long
+        lib.aligner_kf_step_many.argtypes = [vp, ctypes.c_long, vp, vp, lp, ip]
+        lib.aligner_kf_step_many.restype = ctypes.c_long
         lib.aligner_runtime_finish.argtypes = [ctypes.c_void_p]
         lib.aligner_runtime_finish.restype = ctypes.c_int
         lib.aligner_runtime_read.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.POINTER(Estimate)]

@@ -18,6 +18,10 @@ Rows of the table:
 Speed-up = Python API (default) time per record / that row's time per record. Times
 are the best of --repeats calls after one warm-up call (which also builds the
 library on first use).
+
+--instructions prints only the instructions per epoch of c/bench_runtime (valgrind
+--tool=callgrind, 2 records minus 1 record), the differential and the Kalman filter's
+steps: a count the machine's load does not change.
 """
 from __future__ import annotations
 
@@ -51,11 +55,43 @@ def _best(fn, repeats):
     return min(cpu), min(wall)
 
 
+def instructions():
+    """Instructions per epoch of c/bench_runtime (valgrind --tool=callgrind, -O2 as the
+    build makes it): a run over 2 records minus a run over 1 record (init, loading and
+    start-up cancel), divided by the record's epochs; the differential step and the
+    Kalman filter's (15 and 21 states, updates at 10 Hz)."""
+    sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1)
+    n = len(sim.slave.t_s)
+    print("command: python3 -m benchmarks.c_speed_differential --instructions")
+    print(f"data: S1 paper grade, heading 45 deg, 60 s at 100 Hz = {n} epochs; {machine_line(load_average())}")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        mpath, spath = write_record(tmp, sim)
+        build = tmp / "build"
+        subprocess.run(["make", "-s", "-C", str(ROOT / "c"), f"BUILD={build}", "OPT=-O2", f"{build}/bench_runtime"],
+                       capture_output=True, text=True, check=True)
+        for what, extra in (("differential step", []), ("Kalman filter, 15 states", ["--kalman", "15"]),
+                            ("Kalman filter, 21 states", ["--kalman", "21"])):
+            counts = []
+            for records in (1, 2):
+                out = tmp / f"cg.{records}"
+                proc = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
+                                       str(build / "bench_runtime"), str(mpath), str(spath), str(records * n),
+                                       *extra], capture_output=True, text=True, check=True)
+                counts.append(int(proc.stderr.split("Collected :")[1].split()[0]))
+            print(f"{what}: {(counts[1] - counts[0]) / n:.0f} instructions per epoch")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--epochs", type=int, default=1_000_000, help="epochs stepped per C timing run (>= 1e6)")
     ap.add_argument("--repeats", type=int, default=5, help="timing runs per row")
+    ap.add_argument("--instructions", action="store_true",
+                    help="only the instructions per epoch (valgrind --tool=callgrind), load-independent")
     args = ap.parse_args(argv)
+    if args.instructions:
+        instructions()
+        return
     load0 = load_average()
 
     sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1)

@@ -18,6 +18,10 @@ Rows:
   streaming INS (the C runtime's algorithm in Python).
 - online: aligner.online.Kalman / Differential (C backend) fed push_master + push_slave
   per epoch and estimate() after each; overhead = its time per epoch minus the C step's.
+  Then the online table: the whole record pushed by push_master_many + push_slave_many
+  (one call each) and by push_master + push_slave per sample, finish() at the end; the
+  overhead per sample over the C step of c/bench_runtime in the same run (15 states for
+  the Kalman filter, the differential step without --kalman).
 Speed-up = the Python filter's CPU time (default INS) / the row's. CPU time on one core;
 the machine is shared, so the wall clock is longer. The states: 15, 21 (mu and the lever
 arm) and 39 (also M_a, M_g and the flexure; c/bench_runtime --kalman 39 evaluates their
@@ -63,6 +67,25 @@ def _cpu_time(fn, repeats):
         fn()
         best = min(best, time.process_time() - c0)
     return best
+
+
+def _feed_many(est, sim):
+    """The whole record through push_master_many + push_slave_many, then finish()."""
+    nav, sl = sim.master.nav, sim.slave
+    est.push_master_many(nav.t_s, nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.lon_rad, nav.h_m)
+    est.push_slave_many(sl.t_s, sl.f_b_mps2, sl.w_ib_b_radps)
+    est.finish()
+
+
+def _feed_each(est, sim):
+    """One push_master + push_slave per epoch, one estimate() (finish()) at the end."""
+    nav, sl = sim.master.nav, sim.slave
+    t, rpy, v, lat, lon, h = nav.t_s, nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.lon_rad, nav.h_m
+    f, w = sl.f_b_mps2, sl.w_ib_b_radps
+    for k in range(len(t)):
+        est.push_master(t[k], rpy[k], v[k], lat[k], lon[k], h[k])
+        est.push_slave(t[k], f[k], w[k])
+    est.finish()
 
 
 def _feed(est, sim):
@@ -178,6 +201,12 @@ def main(argv=None):
                 runs.append(float(fields["ns_per_epoch"]))
                 stepped = int(fields["epochs"])
             c_ns[states] = runs
+        runs = []
+        for _ in range(args.repeats):          # the differential C step, for the online rows
+            out = subprocess.run([str(build / "bench_runtime"), str(mpath), str(spath), str(args.epochs)],
+                                 capture_output=True, text=True, check=True).stdout
+            runs.append(float(dict(kv.split("=") for kv in out.split())["ns_per_epoch"]))
+        c_ns["differential"] = runs
 
     rows = []
     from aligner.estimators.kalman.filter import run
@@ -207,6 +236,12 @@ def main(argv=None):
     dif = (lambda: _feed(online.Differential(None, rate_hz=100.0, backend="c"), sim))
     t_ok = _cpu_time(kal, args.repeats)
     t_od = _cpu_time(dif, args.repeats)
+    make_k = (lambda: online.Kalman({"passes": 1, "grade": "paper", **r_sim}, rate_hz=100.0, backend="c"))
+    make_d = (lambda: online.Differential(None, rate_hz=100.0, backend="c"))
+    online_rows = [(name, _cpu_time(lambda: feed(make(), sim), args.repeats), step)
+                   for name, make, step in (("Kalman 15 states", make_k, min(c_ns[15]) * 1e-9),
+                                            ("differential", make_d, min(c_ns["differential"]) * 1e-9))
+                   for feed in (_feed_many, _feed_each)]
     t_dc = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="differential", backend="c"),
                       args.repeats)
 
@@ -233,6 +268,17 @@ def main(argv=None):
           f"{t_ok / n * 1e6:.1f} us/epoch (C step {k_step * 1e6:.1f} us: overhead {(t_ok / n - k_step) * 1e6:.1f} us); "
           f"differential {t_od / n * 1e6:.1f} us/epoch (the whole batch C call {d_step * 1e6:.2f} us/epoch: "
           f"overhead {(t_od / n - d_step) * 1e6:.1f} us)")
+
+    print()
+    print("online API (C backend), CPU time per sample (one master solution and one slave sample), whole record; "
+          "overhead = that minus the C step (c/bench_runtime, this run):")
+    print()
+    print("| online | pushes | us/sample | C step us/epoch | overhead us/sample |")
+    print("|---|---|---|---|---|")
+    for i, (name, cpu, step) in enumerate(online_rows):
+        how = ("push_master_many + push_slave_many (the record in one call each), finish()" if i % 2 == 0 else
+               "push_master + push_slave per sample, finish() at the end")
+        print(f"| {name} | {how} | {cpu / n * 1e6:.2f} | {step * 1e6:.2f} | {(cpu / n - step) * 1e6:.2f} |")
 
 
 if __name__ == "__main__":

@@ -536,7 +536,7 @@ class Differential(_Online):
         self._rt: ctypes.Array[ctypes.c_char] | None = None
         self._emitted: list = []            # (epoch, t, y (6,), raw (6,), memory s)
         self._tracker = SigmaTracker(self.settings, 1.0 / self.rate_hz)
-        self._tracked = 0                   # rows the tracker has seen
+        self._pending: list = []            # (t (k,), raw (k, 6)) of the rows the tracker has not seen
 
     def _c_step(self, s, m) -> None:
         lib = library()
@@ -562,8 +562,9 @@ class Differential(_Online):
         e = Estimate()
         for back in range(count - 1, -1, -1):
             lib.aligner_runtime_read(self._rt, back, ctypes.byref(e))
-            self._emitted.append((e.epoch, e.t_s, np.array(e.bias_acc_mps2[:] + e.bias_gyro_radps[:]),
-                                  np.array(e.raw_acc_mps2[:] + e.raw_gyro_radps[:]), e.tau_s))
+            raw = np.array(e.raw_acc_mps2[:] + e.raw_gyro_radps[:])
+            self._emitted.append((e.epoch, e.t_s, np.array(e.bias_acc_mps2[:] + e.bias_gyro_radps[:]), raw, e.tau_s))
+            self._pending.append((np.array([e.t_s]), raw[None, :]))
 
     def _c_step_many(self, srows: np.ndarray, mrows: np.ndarray) -> tuple[int, int]:
         k = len(srows)
@@ -572,11 +573,12 @@ class Differential(_Online):
         srows, mrows = np.ascontiguousarray(srows), np.ascontiguousarray(mrows)
         stepped = library().aligner_runtime_step_many(self._rt, k, srows.ctypes.data, mrows.ctypes.data,
                                                       ctypes.addressof(out), ctypes.byref(n_out), ctypes.byref(rc))
-        if n_out.value:                     # the rows _collect makes, from all the estimates at once
+        if n_out.value:                     # what _collect keeps, from all the estimates at once
             a = np.ctypeslib.as_array(out)[:n_out.value]
             y = np.concatenate([a["bias_acc_mps2"], a["bias_gyro_radps"]], axis=1)
             raw = np.concatenate([a["raw_acc_mps2"], a["raw_gyro_radps"]], axis=1)
-            self._emitted.extend(zip(a["epoch"].tolist(), a["t_s"].tolist(), y, raw, a["tau_s"].tolist()))
+            self._emitted.append((int(a["epoch"][-1]), float(a["t_s"][-1]), y[-1], raw[-1], float(a["tau_s"][-1])))
+            self._pending.append((a["t_s"].copy(), raw))
         return int(stepped), rc.value
 
     def _c_finish(self) -> None:
@@ -613,15 +615,14 @@ class Differential(_Online):
         """The latest row with its sigma (aligner.online_sigma.SigmaTracker), O(1) per new row for the C backend."""
         if self.backend == "python":
             tracker = SigmaTracker(self.settings, 1.0 / self.rate_hz)
-            new = rows
-        else:
+            tracker.add_many([r[1] for r in rows], [r[3] for r in rows])
+        else:                               # the rows since the last estimate(), in one go
             tracker = self._tracker
-            new = rows[self._tracked:]
-        if new:                             # the rows since the last estimate(), in one go
-            tracker.add_many([r[1] for r in new], [r[3] for r in new])
-        if self.backend == "c":
+            if self._pending:
+                tracker.add_many(np.concatenate([b[0] for b in self._pending]),
+                                 np.concatenate([b[1] for b in self._pending]))
+                self._pending.clear()
             del rows[:-1]                   # the tracker holds what the sigma needs: memory stays bounded
-            self._tracked = 1
         k, tk, y = rows[-1][0], rows[-1][1], rows[-1][2]
         sig = tracker.sigma(y, rows[-1][4])
         return OnlineEstimate(epoch=int(k), t_s=float(tk), bias_acc_mps2=y[:3].copy(),

@@ -173,6 +173,7 @@ def main(argv=None):
     ap.add_argument("--epochs", type=int, default=1_000_000, help="epochs stepped per C timing run (>= 1e6)")
     ap.add_argument("--repeats", type=int, default=3, help="timing runs per row")
     ap.add_argument("--accuracy-only", action="store_true", help="only the 39-state accuracy table")
+    ap.add_argument("--online-only", action="store_true", help="only the online table (and the C steps it needs)")
     args = ap.parse_args(argv)
     if args.accuracy_only:
         print("command: python3 -m benchmarks.c_speed_kalman --accuracy-only")
@@ -192,7 +193,7 @@ def main(argv=None):
                                f"{build}/bench_runtime"], capture_output=True, text=True)
         if proc.returncode != 0:
             sys.exit(f"building c/bench_runtime failed:\n{proc.stdout}{proc.stderr}")
-        for states in STATES:
+        for states in ((15,) if args.online_only else STATES):
             runs = []
             for _ in range(args.repeats):
                 out = subprocess.run([str(build / "bench_runtime"), str(mpath), str(spath), str(args.epochs),
@@ -208,6 +209,13 @@ def main(argv=None):
             runs.append(float(dict(kv.split("=") for kv in out.split())["ns_per_epoch"]))
         c_ns["differential"] = runs
 
+    if args.online_only:
+        print(f"command: python3 -m benchmarks.c_speed_kalman --online-only --epochs {args.epochs} --repeats "
+              f"{args.repeats}")
+        print(f"data: S1 paper grade, heading 45 deg, 60 s at 100 Hz = {n} epochs; CPU: {cpu_model()}; load average "
+              f"{os.getloadavg()[0]:.2f}; one core")
+        print_online(online_table(sim, c_ns, args.repeats), n)
+        return
     rows = []
     from aligner.estimators.kalman.filter import run
 
@@ -236,12 +244,7 @@ def main(argv=None):
     dif = (lambda: _feed(online.Differential(None, rate_hz=100.0, backend="c"), sim))
     t_ok = _cpu_time(kal, args.repeats)
     t_od = _cpu_time(dif, args.repeats)
-    make_k = (lambda: online.Kalman({"passes": 1, "grade": "paper", **r_sim}, rate_hz=100.0, backend="c"))
-    make_d = (lambda: online.Differential(None, rate_hz=100.0, backend="c"))
-    online_rows = [(name, _cpu_time(lambda: feed(make(), sim), args.repeats), step)
-                   for name, make, step in (("Kalman 15 states", make_k, min(c_ns[15]) * 1e-9),
-                                            ("differential", make_d, min(c_ns["differential"]) * 1e-9))
-                   for feed in (_feed_many, _feed_each)]
+    online_rows = online_table(sim, c_ns, args.repeats)
     t_dc = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="differential", backend="c"),
                       args.repeats)
 
@@ -268,7 +271,21 @@ def main(argv=None):
           f"{t_ok / n * 1e6:.1f} us/epoch (C step {k_step * 1e6:.1f} us: overhead {(t_ok / n - k_step) * 1e6:.1f} us); "
           f"differential {t_od / n * 1e6:.1f} us/epoch (the whole batch C call {d_step * 1e6:.2f} us/epoch: "
           f"overhead {(t_od / n - d_step) * 1e6:.1f} us)")
+    print_online(online_rows, n)
 
+
+def online_table(sim, c_ns, repeats):
+    """(online estimator, CPU s for the record, its C step s per epoch) per way of pushing."""
+    r_sim = dict(KalmanSettings.MEASUREMENT_NOISE_FALLBACK)
+    make_k = (lambda: online.Kalman({"passes": 1, "grade": "paper", **r_sim}, rate_hz=100.0, backend="c"))
+    make_d = (lambda: online.Differential(None, rate_hz=100.0, backend="c"))
+    return [(name, _cpu_time(lambda: feed(make(), sim), repeats), step)
+            for name, make, step in (("Kalman 15 states", make_k, min(c_ns[15]) * 1e-9),
+                                     ("differential", make_d, min(c_ns["differential"]) * 1e-9))
+            for feed in (_feed_many, _feed_each)]
+
+
+def print_online(online_rows, n):
     print()
     print("online API (C backend), CPU time per sample (one master solution and one slave sample), whole record; "
           "overhead = that minus the C step (c/bench_runtime, this run):")

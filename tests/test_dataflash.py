@@ -317,6 +317,32 @@ def test_a_bad_value_is_named_by_its_message_and_field(loiter):
         estimate(rec.master, rec.slave, method="differential")
 
 
+def test_the_mutation_helper_copies_an_unchanged_log_byte_for_byte(tmp_path):
+    from log_mutations import dataflash_mutate
+
+    for p in (LOITER, PLANE, XKF):
+        assert dataflash_mutate(p, tmp_path / "copy.bin", "IMU").read_bytes() == p.read_bytes()
+
+
+def test_a_bad_value_in_a_log_file_names_the_sample_as_pymavlink_indexes_it_and_its_time(tmp_path, capsys):
+    from log_mutations import dataflash_mutate, dataflash_values
+
+    bad = dataflash_mutate(LOITER, tmp_path / "gnan.bin", "IMU2", set={("GyrZ", 700): np.nan})
+    assert main(["estimate", "--log", str(bad), "--slave-imu", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    t_s = dataflash_values(LOITER, "IMU2", "TimeUS")[700] * 1e-6          # seconds since boot, as the reader
+    assert f"gnan.bin:IMU2: field 'IMU2.GyrZ', sample 700 (t = {t_s:.6g} s): value nan is not finite" in err, err
+
+
+def test_a_log_file_without_att_is_refused_naming_the_file(tmp_path, capsys):
+    from log_mutations import dataflash_mutate
+
+    bad = dataflash_mutate(LOITER, tmp_path / "noatt.bin", "ATT", drop=lambda k, v: True)
+    assert main(["estimate", "--log", str(bad), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "noatt.bin: topic 'ATT': the log has no ATT messages" in err and "AHR2" in err, err
+
+
 # --- the level trim ------------------------------------------------------------------------------
 def test_board_attitude_undoes_the_level_trim():
     """A level vehicle (ATT all zero) on a board trimmed by (0.01, 0.03) rad: the board is

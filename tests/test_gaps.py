@@ -199,8 +199,11 @@ def test_short_stretch_between_gaps_is_dropped_and_listed():
     assert len(dropped) == 1 and dropped[0].missing == 5 and dropped[0].start_s == s.t_s[300]
     assert dropped[0].to_dict() == {"stream": "slave", "start_s": s.t_s[300], "length_s": s.t_s[304] - s.t_s[300],
                                     "missing": 5, "action": "dropped"}
-    with pytest.raises(InputError, match="no stretch of at least 8 slave samples"):
+    with pytest.raises(InputError, match="no stretch of at least 8 slave samples") as exc:
         G.condition(m, s.subset(np.r_[0:5, 100:105]), 0.1)
+    # the spans and the counts that make it so, in the message
+    assert "the slave's 10 samples cover t = " in str(exc.value) and "the longest stretch between gaps holds 5" \
+        in str(exc.value), str(exc.value)
 
 
 def test_non_increasing_time_is_refused():

@@ -40,6 +40,7 @@ position = { columns = { lat = "lat", lon = "lon", h = "h" }, angle_unit = "rad"
 """
 
 ULOG = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ulog" / "sample.ulg"
+EVENTS = ULOG.parent / "sample_px4_events.ulg"        # SITL, 31 s, a valid local position
 needs_logs = pytest.mark.skipif(not ULOG.exists(), reason=f"PX4 sample log not found at {ULOG}")
 
 
@@ -239,6 +240,35 @@ def test_ulog_cut_off_is_said_in_the_notes_and_warned(tmp_path):
     assert any("cut off" in w for w in rec.notes["file_warnings"])
 
 
+def _estimate_err(capsys, *argv) -> tuple[int, str]:
+    rc = main(["estimate", *map(str, argv), "--quiet"])
+    err = capsys.readouterr().err
+    assert "Traceback" not in err, err
+    return rc, err
+
+
+@needs_logs
+def test_ulog_file_with_a_nan_gyro_names_the_sample_as_pyulog_indexes_it_and_its_time(tmp_path, capsys):
+    from log_mutations import ulog_mutate
+    from pyulog import ULog
+
+    bad = ulog_mutate(EVENTS, tmp_path / "gnan.ulg", "sensor_combined", set={("gyro_rad[2]", 3000): math.nan})
+    rc, err = _estimate_err(capsys, "--log", bad)
+    u = ULog(str(EVENTS), message_name_filter_list=["sensor_combined"])
+    t_s = (int(u.get_dataset("sensor_combined").data["timestamp"][3000]) - u.start_timestamp) * 1e-6
+    assert rc == 2 and (f"gnan.ulg:sensor_combined: field 'sensor_combined.gyro_rad[2]', sample 3000 "
+                        f"(t = {t_s:.6g} s): value nan is not finite") in err, err
+
+
+@needs_logs
+def test_ulog_cut_off_is_warned_once_on_the_command_line(tmp_path, capsys):
+    data = EVENTS.read_bytes()
+    cut = tmp_path / "cut.ulg"
+    cut.write_bytes(data[: int(0.6 * len(data)) + 5])
+    rc, err = _estimate_err(capsys, "--log", cut)
+    assert rc == 0 and err.count("cut.ulg: the file ends inside a message") == 1, err
+
+
 # --- ROS bags ---------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def bag_record(tmp_path_factory):
@@ -280,6 +310,18 @@ def test_bag_header_stamps_going_back_are_refused(tmp_path):
     _imu_bag(tmp_path / "back.bag", stamps)
     with pytest.raises(InputError, match=r"back.bag: field '/a header.stamp'.*message 8.*goes back"):
         read_bag(tmp_path / "back.bag", "/a", master_topic="/b")
+
+
+def test_bag_file_stamped_out_of_order_is_refused_on_the_command_line(bag_record, tmp_path, capsys):
+    # recorded in order (the bag's record times), two header stamps swapped
+    from log_mutations import bag_restamp
+
+    d, sim, origin = bag_record
+    t_ns = np.round(sim.slave.t_s * 1e9).astype(np.int64)
+    back = bag_restamp(d / "rec.bag", tmp_path / "back.bag", "/slave/imu", {100: t_ns[101], 101: t_ns[100]})
+    rc, err = _estimate_err(capsys, "--log", back, "--slave-topic", "/slave/imu", "--master-odom", "/master/odom",
+                            "--origin", ",".join(map(repr, origin)))
+    assert rc == 2 and "back.bag: field '/slave/imu header.stamp': message 101" in err and "goes back" in err, err
 
 
 def test_bag_same_topic_for_slave_and_master_is_refused(bag_record, capsys):

@@ -302,16 +302,22 @@ def test_column_map_degrees_remedy_is_the_maps_unit(record, tmp_path):
 
 def test_positions_in_a_binary_log_are_samples_not_lines():
     """A ULog topic, a DataFlash message or a bag topic has no lines: its position is the
-    sample; a CSV file's is its line (header = line 1), a Windows drive is no topic."""
+    sample, by its index from 0 as pyulog, pymavlink and rosbags (and the readers' own
+    messages) count it, with its time when the error has it; a CSV file's is its line
+    (header = line 1), a Windows drive is no topic."""
     from aligner.core.errors import InputError, is_log_stream, where
 
-    assert where("flight.ulg:sensor_combined", 7) == "sample 7"
+    assert where("flight.ulg:sensor_combined", 7) == "sample 6"       # data row 7 = index 6
     assert where("log.BIN:IMU2", 0) == "its fields"
-    assert where("run:/imu", 3) == "sample 3"
+    assert where("run:/imu", 3) == "sample 2"
     assert where("C:/data/slave.csv", 7) == "line 8"
     assert not is_log_stream("C:/data/slave.csv") and is_log_stream("a.bag:/imu")
     err = InputError("log.bin:IMU", "TimeUS", 5, "time stamp goes back", kind="field")
-    assert err.line is None and "sample 5" in str(err) and "line" not in str(err)
+    assert err.line is None and "sample 4:" in str(err) and "line" not in str(err)
+    err = InputError("log.bin:IMU", "GyrX", 5, "value nan is not finite", kind="field", t_s=12.5)
+    assert "field 'GyrX', sample 4 (t = 12.5 s): value nan" in str(err), str(err)
+    # a CSV file's line is its position; the time is not repeated there
+    assert str(InputError("s.csv", "wx_radps", 5, "bad", t_s=0.04)) == "s.csv: column 'wx_radps', line 6: bad"
 
 
 def test_value_and_sigma_to_the_sigmas_two_digits():

@@ -6,7 +6,9 @@ so data row r is line r + 1 and a problem with the header itself is row 0, "line
 For in-memory input (a dict of arrays, shown as "<dict>" or any name in angle brackets)
 there are no lines and the message quotes "row r (index r-1)". A stream of a binary log
 (a ULog topic, a DataFlash message, a bag topic: its path is "FILE.ulg:topic" and the like)
-has no lines either: the message quotes its "sample r", the r-th sample of that stream.
+has no lines either: the message quotes its sample by index from 0, as pyulog, pymavlink
+and rosbags index a stream's messages ("sample r-1" for data row r, and the reader's own
+"sample k" for the k-th message of a topic), and the sample's time when the error has it.
 
 A few errors concern two inputs at once (master and slave times that do not overlap);
 they carry the second file in `other_path` / `other_row` and name both.
@@ -54,15 +56,16 @@ def is_log_stream(path: str) -> bool:
 def where(path: str, row: int | None) -> str:
     """The position of data row `row` (1-based; 0 = header) in `path`, for a message.
 
-    "line r+1" for a text file (header = line 1), "sample r" for a stream of a binary log,
-    "row r" for in-memory input, "" if unknown.
+    "line r+1" for a text file (header = line 1), "sample r-1" for a stream of a binary log
+    (its index from 0, as the log libraries index it), "row r" for in-memory input, "" if
+    unknown.
     """
     if row is None:
         return ""
     if is_in_memory(path):
         return "keys" if row == 0 else f"row {row} (index {row - 1})"
     if is_log_stream(path):
-        return "its fields" if row == 0 else f"sample {row}"
+        return "its fields" if row == 0 else f"sample {row - 1}"
     return "line 1 (header)" if row == 0 else f"line {row + 1}"
 
 
@@ -115,7 +118,8 @@ class InputError(ValueError):
     1-based data row; 0 = the header), line (int or None: the file's line number, header =
     line 1; None for in-memory input and a binary log's streams), detail (str, what is wrong), and for errors about
     two inputs other_path / other_row; t_s (float or None: the sample's time in a live
-    stream, aligner.online, which has no lines: "t = 1.5 s" in the message). str(err)
+    stream, aligner.online, which has no lines: "t = 1.5 s" in the message; beside the
+    sample of a binary log's stream: "sample 3000 (t = 12.004 s)"). str(err)
     names path, column and position, e.g.
     ``master.csv: column 'pitch_rad', line 17: value 1.92e+02 cannot be radians``.
     """
@@ -144,6 +148,8 @@ class InputError(ValueError):
         pos = where(self.path, self.row)
         if not pos and self.t_s is not None:
             pos = f"t = {self.t_s!r} s"
+        elif pos.startswith("sample") and self.t_s is not None:
+            pos += f" (t = {self.t_s:.6g} s)"
         if pos:
             parts.append(pos)
         head = self.path + (": " + ", ".join(parts) if parts else "")

@@ -125,19 +125,21 @@ def range_detail(column: str, value: float, name: str | None = None, *, stream: 
 
 
 def check_column(source: str, column: str, values, *, name: str | None = None, kind: str = "column",
-                 row0: int = 0, raw=None, detail=range_detail) -> None:
+                 row0: int = 0, raw=None, detail=range_detail, t_s=None) -> None:
     """InputError at the first value of aligner column `column` that is not finite or out
     of range. values: SI; raw: the values as written (default: values), quoted in the
     message; name/kind: the user's name for the column (default: aligner's); row0: data
     rows before values[0] (the message quotes row row0 + k + 1); detail: the message
-    text of (column, raw value, name)."""
+    text of (column, raw value, name); t_s: the samples' times, for the message of a binary
+    log's stream (which has no lines)."""
     k = first_bad(column, values)
     if k is None:
         return
     shown = np.asarray(values if raw is None else raw, dtype=float)[k]
     name = column if name is None else name
     text = detail(column, float(shown), name) if column in LIMITS else f"value {float(shown)} is not finite"
-    raise InputError(source, name, row0 + k + 1, text, kind=kind)
+    at = None if t_s is None or not math.isfinite(float(t_s[k])) else float(t_s[k])
+    raise InputError(source, name, row0 + k + 1, text, kind=kind, t_s=at)
 
 
 def check_times(source: str, t_s, *, name: str = C.TIME, kind: str = "column", row0: int = 0,
@@ -174,7 +176,7 @@ def _check_data(data, columns, arrays) -> None:
     check_times(source, arrays[0], name=name, kind=kind)
     for c, a in zip(columns[1:], arrays[1:]):
         kind, name = user_name(data, c)
-        check_column(source, c, a, name=name, kind=kind)
+        check_column(source, c, a, name=name, kind=kind, t_s=arrays[0])
 
 
 def check_imu(imu) -> None:

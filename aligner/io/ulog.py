@@ -643,9 +643,11 @@ def read_ulog(path, slave_imu: int | None = None, master_imu: int | None = None,
              "stretch": stretch_notes(slave.t_s, sol.t_s, None if mimu is None else mimu.t_s, stretch)}
     if master_notes:
         notes["master_imu"] = master_notes
-    clips = {"slave": clip_counters(path, slave_imu)}
-    if master_imu is not None:
-        clips["master"] = clip_counters(path, master_imu)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UlogFileWarning)       # the slave's read warned of the same file
+        clips = {"slave": clip_counters(path, slave_imu)}
+        if master_imu is not None:
+            clips["master"] = clip_counters(path, master_imu)
     return UlogRecord(master=master, slave=slave, notes=notes, clips=clips)
 
 

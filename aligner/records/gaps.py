@@ -356,10 +356,15 @@ def condition(master: MasterData, slave: ImuData, max_gap_s: float) -> Condition
             run = None
         segments.append((_master_window(master, t0, t1, m_lo, m_hi, run), s_seg))
     if not segments:
-        raise InputError.about(slave, C.TIME, 1,
+        n_in = int(((ts >= lo_all) & (ts <= hi_all)).sum())
+        longest = max((g.missing for g in gaps if g.action == "dropped"), default=0)
+        raise InputError.about(slave, C.TIME, None,
                          f"no stretch of at least {MIN_SEGMENT_SAMPLES} slave samples between the gaps "
                          f"(longer than max_gap_s = {max_gap_s:g} s or 2.5 median steps) inside the "
-                         "master's span", other_path=source_of(master), other_row=1)
+                         f"master's span: the slave's {ts.size} samples cover t = {ts[0]:.6g} .. {ts[-1]:.6g} s, "
+                         f"the master's t = {lo_all:.6g} .. {hi_all:.6g} s; {n_in} slave samples lie inside it"
+                         + (f", the longest stretch between gaps holds {longest}" if longest else ""),
+                         other_path=source_of(master))
     gaps.sort(key=lambda g: (g.start_s, g.stream))
     return Conditioned(segments, gaps, samples_bridged, bridging)
 

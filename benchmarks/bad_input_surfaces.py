@@ -105,6 +105,10 @@ for _name, _file, _old, _new in (
          'accel = { columns', 'accel = { unit = "g", columns'),
         ('a unit declared wrong: velocity unit = "knots" on m/s data', "vkn.toml",
          'velocity = { columns', 'velocity = { unit = "knots", columns'),
+        ('samples = "mean" (none of instant, mean-prev, mean-next)', "samples.toml",
+         "[slave]\ntime", '[slave]\nsamples = "mean"\ntime'),
+        ("velocity columns = 5 (no table)", "vcol5.toml",
+         'velocity = { columns = { north = "vn_mps", east = "ve_mps", down = "vd_mps" } }', "velocity = { columns = 5 }"),
         ('a unit no one knows: gyro unit = "radian/min"', "radmin.toml",
          'gyro  = { columns', 'gyro  = { unit = "radian/min", columns')):
     case(f"column map: {_name}", MAP, "column maps")(lambda _f=_file, _o=_old, _n=_new: mapped(_f, _o, _n))

@@ -3,18 +3,21 @@
     python3 -m benchmarks.docs_bad_input [--write docs/bad-input.md]
 
 Builds every case from one simulated record (S1, heading 45 deg, seed 1, 10 s at
-100 Hz; two cases need a turning master: S3, industrial grade, 20 s) in a scratch folder, runs it through its interface (`aligner estimate`,
-`aligner simulate`, the C example program aligner_stream, or the Python API) and
-prints the table: case, interface, exit code (or the exception for the Python API), and
-the message on stderr (file names relative to the scratch folder). --write also writes
-it as the Markdown page. About 40 s, most of it the open-loop 10-hour record.
+100 Hz; two cases need a turning master: S3, industrial grade, 20 s) or from a copy of a
+real log in ../shared/data mutated byte by byte (the cases of column maps, run
+configurations, ULog, ROS bags, DataFlash and outputs are in
+benchmarks/bad_input_surfaces.py) in a scratch folder, runs it through its interface
+(`aligner estimate`, `aligner simulate`, the C example program aligner_stream, or the
+Python API) and prints the counts per surface and outcome, computed from the case list,
+then the table: case, surface, interface, exit code (or the exception for the Python
+API), and the message on stderr (file names relative to the scratch folder, real logs
+relative to ../shared/data). --write also writes it as the Markdown page. About two
+minutes, most of it the open-loop 10-hour record and the real logs.
 """
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib
-import io as sio
 import os
 import subprocess
 import sys
@@ -28,30 +31,19 @@ from aligner.cli.main import main as cli
 from aligner.core.data import ImuData, MasterData, NavSolution
 from aligner.io import csv_files as io
 from aligner.io import csv_writers
+from benchmarks.bad_input_surfaces import CASES, SURFACES, M, S, est, lines, put, run_cli
+from benchmarks.bad_input_surfaces import case as surface_case
 from benchmarks.harness import REPO as ROOT
 from benchmarks.harness import made_at, tests_module
 
 stream_helpers = tests_module("stream_helpers")   # the C example's build and run, as the tests use them
 
 
-CASES: list[tuple[str, str, object]] = []
-
-
-def case(name: str, interface: str):
-    def deco(fn):
-        CASES.append((name, interface, fn))
-        return fn
-    return deco
-
-
-def run_cli(*argv) -> tuple[str, str]:
-    if argv and argv[0] == "estimate" and "--quiet" not in argv:
-        argv = (*argv, "--quiet")    # no progress bar: it shows only on a slow (loaded) machine
-    err, out = sio.StringIO(), sio.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
-        rc = cli([str(a) for a in argv])
-    lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
-    return str(rc), " / ".join(lines)
+def case(name: str, interface: str, surface: str | None = None):
+    """Register a case of this module; its surface from its interface unless given."""
+    return surface_case(name, interface, surface or {
+        "aligner estimate": "CSV files", "aligner simulate": "simulate", "aligner_stream": "C stream reader",
+        "aligner.online.Kalman": "online API"}.get(interface, "Python API"))
 
 
 def run_stream(master, slave) -> tuple[str, str]:
@@ -69,16 +61,6 @@ def run_api(fn) -> tuple[str, str]:
     return "returns", " / ".join(f"{type(x.message).__name__}: {x.message}" for x in w)
 
 
-# --- the files ------------------------------------------------------------------------------
-def lines(p) -> list[str]:
-    return Path(p).read_text().split("\n")[:-1]
-
-
-def put(name, rows, prefix=b"") -> str:
-    Path(name).write_bytes(prefix + ("\n".join(rows) + "\n").encode())
-    return name
-
-
 def set_field(rows, col, row, value):
     rows = list(rows)
     j = rows[0].split(",").index(col)
@@ -88,12 +70,7 @@ def set_field(rows, col, row, value):
     return rows
 
 
-M, S = "B/master.csv", "B/slave.csv"
 EST = ["estimate", "--method", "differential"]
-
-
-def est(master=M, slave=S, *extra, method="differential"):
-    return run_cli("estimate", "--master", master, "--slave", slave, "--method", method, *extra)
 
 
 def scaled_time(name, scale, which="both"):
@@ -316,106 +293,39 @@ def _():
     return est(put("pole.csv", r), S)
 
 
-MAP_TOML = """[slave]
-time  = { column = "t_s" }
-accel = { columns = { x = "fx_mps2", y = "fy_mps2", z = "fz_mps2" }, axes = { x = "x", y = "y", z = "z" } }
-gyro  = { columns = { x = "wx_radps", y = "wy_radps", z = "wz_radps" } }
-[master]
-time     = { column = "t_s" }
-attitude = { columns = { roll = "roll_rad", pitch = "pitch_rad", yaw = "yaw_rad" } }
-velocity = { columns = { north = "vn_mps", east = "ve_mps", down = "vd_mps" } }
-position = { columns = { lat = "lat_rad", lon = "lon_rad", h = "h_m" }, height_unit = "m" }
-"""
-
-
-def mapped(name, old, new):
-    put(name, MAP_TOML.replace(old, new, 1).splitlines())
-    return est(M, S, "--column-map", name)
-
-
-@case("column map: axis x = \"+-y\"", "aligner estimate")
-def _():
-    return mapped("pm.toml", 'x = "x", y = "y"', 'x = "+-y", y = "x"')
-
-
-@case("column map: a mirror (x = y, y = x, z = z)", "aligner estimate")
-def _():
-    return mapped("mirror.toml", 'x = "x", y = "y"', 'x = "y", y = "x"')
-
-
-@case("column map: two axes from one column", "aligner estimate")
-def _():
-    return mapped("twice.toml", 'y = "fy_mps2"', 'y = "fx_mps2"')
-
-
-@case("column map: misspelt key heightunit", "aligner estimate")
-def _():
-    return mapped("hu.toml", "height_unit", "heightunit")
-
-
-@case("column map: time.zero = inf", "aligner estimate")
-def _():
-    return mapped("zinf.toml", 'time     = { column = "t_s" }', 'time     = { column = "t_s", origin = "epoch", zero = inf }')
-
-
-@case("configuration file: out = 5", "aligner estimate")
-def _():
-    put("run5.toml", ["out = 5"])
-    return run_cli("estimate", "--config", "run5.toml", "--master", M, "--slave", S)
-
-
-@case("ROS bag: the same topic as slave and master", "aligner estimate")
-def _():
-    from aligner.io.rosbag import write_bag
-
-    if not Path("B.bag").exists():
-        write_bag("B.bag", io.load_master(M), io.load_imu(S), origin=(40.0, 10.0, 100.0), fmt="ros1")
-    return run_cli("estimate", "--log", "B.bag", "--slave-topic", "/slave/imu", "--master-topic", "/slave/imu")
-
-
-@case("ROS bag: --origin 95,10,100 (no latitude)", "aligner estimate")
-def _():
-    from aligner.io.rosbag import write_bag
-
-    if not Path("B.bag").exists():
-        write_bag("B.bag", io.load_master(M), io.load_imu(S), origin=(40.0, 10.0, 100.0), fmt="ros1")
-    return run_cli("estimate", "--log", "B.bag", "--slave-topic", "/slave/imu", "--master-odom", "/master/odom",
-                   "--origin", "95,10,100")
-
-
 @case("--slave given a directory", "aligner estimate")
 def _():
     return est(M, "B")
 
 
-@case("--out a directory", "aligner estimate")
+@case("--out a directory", "aligner estimate", "outputs")
 def _():
     return est(M, S, "--out", "B")
 
 
-@case("--out inside a file (afile/r.json)", "aligner estimate")
+@case("--out inside a file (afile/r.json)", "aligner estimate", "outputs")
 def _():
     return est(M, S, "--out", "B/slave.csv/r.json")
 
 
-@case("--series in a missing folder (with --out)", "aligner estimate")
+@case("--series in a missing folder (with --out)", "aligner estimate", "outputs")
 def _():
     rc, msg = est(M, S, "--out", "r_series.json", "--series", "nodir/s.csv")
     return rc, msg + f" (r_series.json written: {Path('r_series.json').exists()})"
 
 
-@case("--out an existing file, no --force", "aligner estimate")
+@case("--out an existing file, no --force", "aligner estimate", "outputs")
 def _():
     Path("exists.json").write_text("{}")
     return est(M, S, "--out", "exists.json")
 
 
-@case("--out /dev/full (disk full)", "aligner estimate")
+@case("--out /dev/full (disk full)", "aligner estimate", "outputs")
 def _():
     return est(M, S, "--out", "/dev/full")
 
 
-@case("file-size limit while the series is written", "aligner estimate")
+@case("file-size limit while the series is written", "aligner estimate", "outputs")
 def _():
     import resource
 
@@ -425,7 +335,7 @@ def _():
     return str(proc.returncode), proc.stderr.strip() + f" (big_series.csv left: {Path('big_series.csv').exists()})"
 
 
-@case("`aligner estimate ... --json | head -c 10`", "aligner estimate")
+@case("`aligner estimate ... --json | head -c 10`", "aligner estimate", "outputs")
 def _():
     proc = subprocess.run(f"set -o pipefail; {sys.executable} -m aligner.cli.main estimate --method differential "
                           f"--master {M} --slave {S} --json | head -c 10 > /dev/null", shell=True,
@@ -661,25 +571,64 @@ case("online: a 0.5-s gap in both streams", "aligner.online.Kalman")(
 
 
 # --- the table ------------------------------------------------------------------------------
+OUTCOMES = ("refused (exit 2, or the API raises)", "accepted with a warning", "accepted", "internal error (exit 1)")
+
+
+def outcome(rc: str, msg: str) -> str:
+    """The class of a case's answer: refused, accepted with a warning, accepted, or an
+    internal error (a traceback log; the table's one such case is a simulated bug)."""
+    if rc == "2" or rc.startswith("raises"):
+        return OUTCOMES[0]
+    if rc == "1":
+        return OUTCOMES[3]
+    if rc not in ("0", "returns"):
+        raise ValueError(f"exit {rc}: neither 0, 1 nor 2")
+    return OUTCOMES[1] if "warning" in msg.lower() else OUTCOMES[2]
+
+
+def summary(results) -> str:
+    """The counts of cases per surface and outcome, from the case list just run."""
+    counts = {s: dict.fromkeys(OUTCOMES, 0) for s in SURFACES}
+    for (_, _, surface, _), (rc, msg) in results:
+        counts[surface][outcome(rc, msg)] += 1
+    rows = ["| surface | cases | " + " | ".join(OUTCOMES) + " |", "|---|" + "---:|" * (len(OUTCOMES) + 1)]
+    for surface, c in counts.items():
+        if any(c.values()):
+            rows.append(f"| {surface} | {sum(c.values())} | " + " | ".join(str(c[o]) for o in OUTCOMES) + " |")
+    total = {o: sum(c[o] for c in counts.values()) for o in OUTCOMES}
+    rows.append(f"| **all** | **{sum(total.values())}** | " + " | ".join(f"**{total[o]}**" for o in OUTCOMES) + " |")
+    return "\n".join(rows)
+
+
 def table() -> str:
-    rows = ["| case | interface | exit | message on stderr |", "|---|---|---|---|"]
-    for name, interface, fn in CASES:
-        rc, msg = fn()
+    """The summary, then every case grouped by surface (in SURFACES order)."""
+    order = sorted(CASES, key=lambda c: SURFACES.index(c[2]))
+    results = [(c, c[3]()) for c in order]
+    rows = ["| case | surface | interface | exit | message on stderr |", "|---|---|---|---|---|"]
+    for (name, interface, surface, _), (rc, msg) in results:
         # one table row: a message of several lines (a subprocess's stderr) joined as run_cli joins
         msg = " / ".join(ln for ln in msg.splitlines() if ln.strip()).replace("|", "\\|") if msg else "(none)"
         shown = name.replace("|", "\\|")
-        rows.append(f"| {shown} | `{interface}` | {rc} | {msg} |")
-    return "\n".join(rows)
+        rows.append(f"| {shown} | {surface} | `{interface}` | {rc} | {msg} |")
+    return "## Counts\n\n" + summary(results) + "\n\n## Every case\n\n" + "\n".join(rows)
 
 
 HEAD = """# Bad input: what each interface answers
 
 Every case below is built from one simulated record (`aligner simulate --scenario S1
 --heading-deg 45 --seed 1 --duration-s 10 --out B`; the two S3 cases from `aligner
-simulate --scenario S3 --grade industrial --heading-deg 30 --seed 2 --duration-s 20`)
-and run through its interface; the table is written by
+simulate --scenario S3 --grade industrial --heading-deg 30 --seed 2 --duration-s 20`),
+or from a copy of a real log of `../shared/data` (`ulog/sample_px4_events.ulg`,
+`ardupilot/copter_loiter_2imu_ekf2.bin`) with chosen fields of chosen samples
+overwritten or chosen messages left out, every other byte as it was
+(`tests/log_mutations.py`), and run through its interface as a user runs it; the counts
+and the table are written by
 
     python3 -m benchmarks.docs_bad_input --write docs/bad-input.md
+
+The counts are computed from the cases as they ran: "refused" is exit 2 (or, for the
+Python and online API, an exception), "accepted with a warning" exit 0 with a message
+that says "warning", "accepted" exit 0 with notes only or none.
 
 Exit codes of `aligner` and `aligner_stream`: 0 done; 2 bad input, a setting or an output
 that cannot be written (one message naming the file, column and line, or the setting);
@@ -711,7 +660,15 @@ non-finite velocity or position inside the stretch its flags mark valid, a missi
 `ref_lat` with a valid horizontal reference, a quaternion that is not of unit norm
 (a cut-off ULog file is read to its last whole message and said so, in a warning and
 the result's `extra.ulog.file_warnings`); a bag whose header stamps go back, one topic
-given as two, an `--origin` that is no place, an orientation that is not of unit norm.
+given as two, a topic the bag lacks, an `--origin` that is no place, an orientation that
+is not of unit norm; a DataFlash log whose time stamps go back, that lacks a message the
+run needs (ATT, an IMU instance) or is too short for one stretch, and an option that
+does not apply to it (`--imu-samples`: its samples are single readings). A position in
+a binary log is its sample's index from 0, as pyulog, pymavlink and rosbags index a
+topic's messages, with the sample's time where the check has it. A gap in a log's IMU
+is no error: the record is split there and the gap listed in the result's `gaps`. An
+output that names a folder (`--out DIR/`) or an input of the run is refused, `--force`
+or not.
 
 """
 
@@ -734,7 +691,7 @@ def main(argv=None) -> int:
         os.chdir(ROOT)
     print(text)
     if out is not None:
-        out.write_text(HEAD + stamp + " Expensive (about 40 s), so no test re-makes it.\n\n" + text + "\n",
+        out.write_text(HEAD + stamp + " Expensive (about two minutes), so no test re-makes it.\n\n" + text + "\n",
                        encoding="utf-8")
         print(f"wrote {out}", file=sys.stderr)
     return 0

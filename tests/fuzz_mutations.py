@@ -1,6 +1,6 @@
 """File mutations for the input fuzz suite (tests/test_fuzz_inputs.py) and its longer run
 (benchmarks/inputs_fuzz.py): hypothesis strategies that damage, or harmlessly reformat,
-a clean master/slave CSV pair.
+a clean master/slave CSV pair, and (map_mutations, at the end) a clean column map.
 
 A mutation is `Mutation(kind, benign, apply)`: apply(files) takes {"master": bytes,
 "slave": bytes} and returns the mutated pair plus which file(s) a refusal may name. A
@@ -195,3 +195,137 @@ def mutations(draw, benign: bool | None = None) -> Mutation:
     if benign is None:
         benign = draw(st.booleans())
     return _benign(draw) if benign else _damaging(draw)
+
+
+# --- column maps ----------------------------------------------------------------------------------
+#: a clean column map, as nested dicts: {section: {table: {key: value or {key: value}}}}
+CLEAN_MAP: dict = {
+    "slave": {
+        "samples": "instant",
+        "time": {"column": "t", "unit": "s"},
+        "accel": {"columns": {"x": "ax", "y": "ay", "z": "az"}, "unit": "m/s^2", "axes": {"x": "-y", "y": "x", "z": "z"}},
+        "gyro": {"columns": {"x": "gx", "y": "gy", "z": "gz"}, "unit": "rad/s", "axes": {"x": "-y", "y": "x", "z": "z"}},
+    },
+    "master": {
+        "time": {"column": "t", "unit": "s", "origin": "epoch", "zero": 0},
+        "attitude": {"columns": {"roll": "r", "pitch": "p", "yaw": "y"}, "unit": "rad"},
+        "velocity": {"columns": {"north": "vn", "east": "ve", "down": "vd"}, "unit": "m/s"},
+        "position": {"columns": {"lat": "lat", "lon": "lon", "h": "h"}, "angle_unit": "rad", "height_unit": "m"},
+    },
+}
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float) and v != v:
+        return "nan"
+    if isinstance(v, float) and v in (float("inf"), float("-inf")):
+        return "inf" if v > 0 else "-inf"
+    return repr(v)
+
+
+def map_text(m: dict, comments: bool = False, pad: str = " ") -> str:
+    """The TOML text of a map of CLEAN_MAP's shape (inline tables, one line each)."""
+    out = []
+    for section, tables in m.items():
+        out += (["# the " + section + " file"] if comments else []) + [f"[{section}]"]
+        for key, v in tables.items():
+            out.append(f"{key}{pad}={pad}{_toml_value(v)}" + ("   # " + key if comments else ""))
+        out.append("")
+    return "\n".join(out) + "\n"
+
+
+def _paths(m: dict, depth: int) -> list[tuple]:
+    """Every key path of the given depth (1: section, 2: table, 3: a key of a table, 4:
+    a key of columns / axes)."""
+    found: list[tuple] = []
+
+    def walk(d, path):
+        for k, v in d.items():
+            if len(path) + 1 == depth:
+                found.append((*path, k))
+            elif isinstance(v, dict):
+                walk(v, (*path, k))
+    walk(m, ())
+    return found
+
+
+def _get(m, path):
+    for k in path:
+        m = m[k]
+    return m
+
+
+#: what a misspelling of a key may not be: a key the same table accepts
+_VALID_KEYS = {"column", "unit", "origin", "zero", "columns", "axes", "angle_unit", "height_unit", "samples",
+               "time", "accel", "gyro", "attitude", "velocity", "position", "master", "slave",
+               "x", "y", "z", "roll", "pitch", "yaw", "north", "east", "down", "up", "lat", "lon", "h"}
+
+
+@st.composite
+def map_mutations(draw, benign: bool | None = None):
+    """(kind, benign, TOML text) of CLEAN_MAP mutated: benign ones (comments, spacing) load
+    as the clean map; damaging ones (a misspelt or unknown key at any depth, an axis that is
+    none, a mirror, one column for two quantities, an unknown unit, a time zero that is no
+    finite number, a value of the wrong kind, a required key missing) are refused."""
+    import copy
+
+    if benign is None:
+        benign = draw(st.booleans())
+    m = copy.deepcopy(CLEAN_MAP)
+    if benign:
+        kind = draw(st.sampled_from(("comments", "spacing")))
+        return kind, True, map_text(m, comments=kind == "comments", pad="   " if kind == "spacing" else " ")
+    kind = draw(st.sampled_from(("misspelt", "unknown_key", "bad_axis", "mirror", "same_column", "bad_unit",
+                                 "bad_zero", "wrong_kind", "missing")))
+    if kind == "misspelt":
+        depth = draw(st.integers(1, 4))
+        path = draw(st.sampled_from(_paths(m, depth)))
+        key = path[-1]
+        how = draw(st.sampled_from(("drop", "double", "swap", "case")))
+        i = draw(st.integers(0, len(key) - 1))
+        new = {"drop": key[:i] + key[i + 1:], "double": key[:i] + key[i] + key[i:],
+               "swap": key[:i] + key[i + 1:i + 2] + key[i:i + 1] + key[i + 2:], "case": key.upper()}[how]
+        if new in _VALID_KEYS or new == key or not new:
+            new = key + "_x"
+        parent = _get(m, path[:-1])
+        parent[new] = parent.pop(key)
+    elif kind == "unknown_key":
+        path = draw(st.sampled_from([p for p in _paths(m, 2) + _paths(m, 1) if isinstance(_get(m, p), dict)]))
+        name = draw(st.sampled_from(("scale", "offset", "sign", "units", "bias", "frame")))
+        _get(m, path)[name] = draw(st.sampled_from((2, "x", 1.5)))
+    elif kind == "bad_axis":
+        sec = draw(st.sampled_from(("accel", "gyro")))
+        ax = draw(st.sampled_from(("x", "y", "z")))
+        m["slave"][sec]["axes"][ax] = draw(st.sampled_from(("+-y", "xx", "w", "", "-", "x y", "--x", "1")))
+    elif kind == "mirror":
+        sec = draw(st.sampled_from(("accel", "gyro")))
+        ax = draw(st.sampled_from(("x", "y", "z")))
+        a = m["slave"][sec]["axes"]
+        a[ax] = a[ax][1:] if a[ax].startswith("-") else "-" + a[ax]
+    elif kind == "same_column":
+        path = draw(st.sampled_from([p for p in _paths(m, 3) if p[2] == "columns"]))
+        cols = _get(m, path)
+        a, b = draw(st.permutations(list(cols)))[:2]
+        cols[b] = cols[a]
+    elif kind == "bad_unit":
+        path = draw(st.sampled_from([p for p in _paths(m, 3) if p[2].endswith("unit")]))
+        _get(m, path[:-1])[path[-1]] = draw(st.sampled_from(("furlong", "", "m/s/s/s", "rad/min", "degrees/sec/s")))
+    elif kind == "bad_zero":
+        m["master"]["time"]["zero"] = draw(st.sampled_from((float("inf"), float("-inf"), float("nan"), "0", True)))
+    elif kind == "wrong_kind":
+        path = draw(st.sampled_from([p for p in _paths(m, 3) + _paths(m, 4) + _paths(m, 2)
+                                     if p[-1] != "zero"]))      # zero = 5 is a zero
+        _get(m, path[:-1])[path[-1]] = draw(st.sampled_from((5, [1, 2], {"a": 1}, True)))
+    elif kind == "missing":
+        path = draw(st.sampled_from([p for p in _paths(m, 2) if p[1] != "samples"]
+                                    + [p for p in _paths(m, 3) if p[2] in ("columns", "column")]))
+        del _get(m, path[:-1])[path[-1]]
+    return kind, False, map_text(m)

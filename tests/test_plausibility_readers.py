@@ -99,6 +99,22 @@ def test_unknown_keys_inside_map_tables_are_refused(tmp_path):
     assert exc.column == "master.attitude.scale"
 
 
+@pytest.mark.parametrize("samples", ['"mean"', "5", '["instant"]'])
+def test_a_samples_value_that_is_none_of_the_three_is_refused_naming_the_key(tmp_path, samples):
+    # found by the column-map fuzzer: it was refused only when the CSV was read, without the map or the key
+    err = _map_error(tmp_path, MAP.replace("[slave]\n", f"[slave]\nsamples = {samples}\n", 1))
+    assert err.column == "slave.samples" and "instant, mean-prev, mean-next" in str(err), err
+
+
+@pytest.mark.parametrize("columns", ["5", '"vn"', "[1, 2]"])
+def test_velocity_columns_that_are_no_table_are_refused_naming_the_key(tmp_path, columns):
+    # found by the column-map fuzzer: `columns = 5` gave TypeError: 'int' object is not iterable
+    text = MAP.replace('velocity = { columns = { north = "vn", east = "ve", down = "vd" }',
+                       f"velocity = {{ columns = {columns}")
+    err = _map_error(tmp_path, text)
+    assert err.column == "master.velocity.columns" and "needs a table of north, east and down" in str(err), err
+
+
 @pytest.mark.parametrize("zero", ["inf", "nan", '"12"', "true"])
 def test_a_time_zero_that_is_no_finite_number_is_refused(tmp_path, zero):
     text = MAP.replace('time     = { column = "t", unit = "s" }',

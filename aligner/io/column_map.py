@@ -121,6 +121,9 @@ def _check_section(p: str, kind: str, sec: dict) -> None:
     for key in need:
         if key not in sec:
             raise InputError(p, f"{kind}.{key}", None, "required key is missing", kind="key")
+    if "samples" in sec and (not isinstance(sec["samples"], str) or sec["samples"] not in C.IMU_SAMPLES):
+        raise InputError(p, f"{kind}.samples", None, f"must be one of {', '.join(C.IMU_SAMPLES)} (what an IMU "
+                         f"sample means: docs/formats.md), got {sec['samples']!r}", kind="key")
     for key, table in sec.items():
         if key in TABLE_KEYS:
             _known_keys(p, f"{kind}.{key}", table, TABLE_KEYS[key])
@@ -148,9 +151,10 @@ def _check_section(p: str, kind: str, sec: dict) -> None:
         vel = sec["velocity"]
         _unit(p, "master.velocity.unit", "velocity", vel.get("unit", "m/s"))
         cols = vel.get("columns", {})
-        if set(cols) not in ({"north", "east", "down"}, {"east", "north", "up"}):
+        if not isinstance(cols, dict) or set(cols) not in ({"north", "east", "down"}, {"east", "north", "up"}):
+            got = sorted(cols) if isinstance(cols, dict) else repr(cols)
             raise InputError(p, "master.velocity.columns", None,
-                             f"needs north, east and down (or up) columns, got {sorted(cols)}", kind="key")
+                             f"needs a table of north, east and down (or up) columns, got {got}", kind="key")
         pos = sec["position"]
         _unit(p, "master.position.angle_unit", "angle", pos.get("angle_unit", "rad"))
         _unit(p, "master.position.height_unit", "length", pos.get("height_unit", "m"))

@@ -11,7 +11,7 @@ benchmarks/bad_input_surfaces.py) in a scratch folder, runs it through its inter
 Python API) and prints the counts per surface and outcome, computed from the case list,
 then the table: case, surface, interface, exit code (or the exception for the Python
 API), and the message on stderr (file names relative to the scratch folder, real logs
-relative to ../shared/data). --write also writes it as the Markdown page. About two
+relative to ../shared/data). --write also writes it as the Markdown page. A few
 minutes, most of it the open-loop 10-hour record and the real logs.
 """
 from __future__ import annotations
@@ -691,7 +691,7 @@ def main(argv=None) -> int:
         os.chdir(ROOT)
     print(text)
     if out is not None:
-        out.write_text(HEAD + stamp + " Expensive (about two minutes), so no test re-makes it.\n\n" + text + "\n",
+        out.write_text(HEAD + stamp + " Expensive (a few minutes), so no test re-makes it.\n\n" + text + "\n",
                        encoding="utf-8")
         print(f"wrote {out}", file=sys.stderr)
     return 0

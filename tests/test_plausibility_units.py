@@ -92,7 +92,10 @@ def test_height_in_feet_under_h_m_is_refused(climb, tmp_path, capsys):
 @pytest.mark.parametrize("unit,factor", [("knots", 1 / KNOT_MPS), ("km/h", 3.6)])
 def test_velocity_in_knots_or_kmh_is_refused(s3, tmp_path, capsys, unit, factor):
     bad = _nav(s3.master, v_ned_mps=s3.master.nav.v_ned_mps * factor)
-    _cli_refuses(tmp_path, bad, s3.slave, capsys, "'vn_mps'", unit)
+    err = _cli_refuses(tmp_path, bad, s3.slave, capsys, "'vn_mps'", unit)
+    # the velocities also travel other than the positions over t_s: no warning about t_s
+    # before the refusal that names the cause
+    assert "is t_s in seconds" not in err and "warning" not in err, err
 
 
 @pytest.mark.parametrize("axis", [0, 1, 2])

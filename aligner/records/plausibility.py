@@ -166,9 +166,15 @@ def check_inputs(master: MasterData, slave: ImuData) -> None:
     check_latitude(master)
     check_time_step(slave)
     check_time_step(master, MAX_MASTER_STEP_S)
-    check_master_time_unit(master)
+    # the time unit's warning (not its refusal) waits for the velocity and height units: a
+    # velocity in knots also makes the velocities travel other than the positions, and
+    # is refused by name; the time warning before it would point at t_s
+    deferred: list[str] = []
+    check_master_time_unit(master, deferred)
     check_velocity_unit(master)
     check_height_unit(master)
+    for text in deferred:
+        _warn(text)
     check_gravity(slave)
     if master.imu is not None:
         check_gravity(master.imu, master.source)
@@ -218,8 +224,10 @@ def check_time_step(data, max_step_s: float = MAX_STEP_S) -> float:
     return step
 
 
-def check_master_time_unit(master: MasterData) -> None:
-    """The master's positions against its velocities integrated over t_s."""
+def check_master_time_unit(master: MasterData, deferred: list | None = None) -> None:
+    """The master's positions against its velocities integrated over t_s: InputError for a
+    time unit's factor, else a warning outside TIME_RATIO (appended to `deferred`
+    instead, when given, for the caller to warn later)."""
     nav = master.nav
     t = np.asarray(nav.t_s, dtype=float)
     v = np.asarray(nav.v_ned_mps, dtype=float)
@@ -246,6 +254,9 @@ def check_master_time_unit(master: MasterData) -> None:
             f"move {a:.4g} m (ratio {ratio:.3g}); " + guess)
     if max(a, b) >= MIN_REFUSE_TRAVEL_M and not (1 / TIME_RATIO_REFUSE <= ratio <= TIME_RATIO_REFUSE):
         raise InputError.about(master, C.TIME, None, text)
+    if deferred is not None:
+        deferred.append(f"{_head(master, C.TIME)}: {text}")
+        return
     _warn(f"{_head(master, C.TIME)}: {text}")
 
 

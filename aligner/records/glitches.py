@@ -1,0 +1,603 @@
+"""Glitches inside the physical range: single samples (or short bursts) that disagree with
+their neighbours and with the other sensor, found by a robust residual test, left out
+(bridged as a drop-out is) and listed.
+
+:func:`screen` (called by aligner.estimators.segments.estimate on every gap-free segment
+aligner.records.gaps.condition gives, before any method runs: every method and backend
+sees the same cleaned record) tests three streams, in this order:
+
+1. the master's navigation solution against the other sensor: its own IMU, or, without
+   one, the slave (whose misalignment and lever arm leave a smooth difference that the
+   running median removes): per step j = [t_j, t_j+1], the attitude rate
+   rotvec(C_j^T C_j+1) / dt_j (body axes) minus the other sensor's gyro mean over the
+   step (step_means: a vibrating IMU averaged as the navigation's differences average
+   it), and the velocity rate (v_j+1 - v_j) / dt_j (NED) minus C_mid f_b + g (that
+   sensor's accelerometer mean over the step rotated to NED, plus normal gravity
+   g = (0, 0, G0)). The steps holding a sample of the other sensor that is out of line
+   with its own neighbours (lone_outliers: short and isolated) are tested against that
+   sensor as measured and with those samples bridged (interpolated from the others), and
+   the step's score is the smaller: a spike of the master IMU or of the slave moves only
+   the first difference, and is that sensor's, found in 2. or 3.; it is not put on the
+   attitude. A manoeuvre's kink (a turn reversed) also stands out of an IMU's neighbours,
+   but the navigation saw it: it moves only the second. A navigation glitch there moves
+   both. The navigation is not tested
+   against its own neighbours alone: a solution logged faster than it is computed holds
+   its values between updates, and its steps are not a smooth motion.
+   An attitude or velocity glitch at epochs a+1..b gives two outlying steps,
+   a and b (the jump in and the jump out); a cluster of outlying steps at most
+   MAX_BURST_SAMPLES apart marks the epochs between its first and last step. A lone
+   outlying step is a jump the solution keeps (a reset), not a glitch: left alone.
+2. the master IMU (when present) against the master navigation, now cleaned: its
+   samples minus the navigation's rates (1.) interpolated to its epochs.
+3. the slave IMU against the master: its samples minus the master IMU interpolated to
+   the slave's epochs, or, without a master IMU, minus the navigation's body rate and
+   specific force C^T (dv/dt - g) interpolated to the slave's epochs.
+
+The statistic. d: the difference (N, 3) above, per quantity (gyro, accelerometer;
+attitude rate, velocity rate); the motion common to both sensors cancels in it, biases,
+scale factors, misalignment and lever-arm effects leave a smooth part. The residual
+e = d - median_9(d), the running median over MEDIAN_HALF_WINDOW = 4 samples each side
+(mirrored at the ends), removes the smooth part (exactly where d is monotone over the
+window) and is not moved by up to 4 outlying samples in the window: bursts up to
+MAX_BURST_SAMPLES = 3 are found whole. Its scale per axis is the median absolute
+deviation, sigma = 1.4826 MAD(e) (the standard deviation for Gaussian noise; a few
+outliers do not move it), never below FLOORS[quantity] (a noise-free or quantised record
+would give MAD = 0). A sample is an outlier when |e| > z sigma on any axis, z the two-
+sided Gaussian quantile that makes the probability of one false alarm anywhere in the
+segment `false_alarm` (Bonferroni over its n tests: P(|N(0,1)| > z) = false_alarm / n,
+n = samples x 3 axes x 2 quantities summed over the streams): z = 5.5 for 10-s records at
+100 Hz with false_alarm = 1e-3, 6.3 for an hour.
+
+Left out. A glitched IMU sample (slave or master) is replaced as a bridged drop-out
+sample is (aligner.records.gaps.bridge_means: linear interpolation between the two
+measured samples around the burst, flagged in ImuData.bridged, so every method weighs it
+with aligner.records.gaps.BRIDGED_VARIANCE_FACTOR, bridged_step_variance). A glitched
+navigation epoch gets its attitude (slerp) or velocity (linear) interpolated from the
+epochs around the burst; its position is kept.
+
+Listed. Each burst is a :class:`Glitch` (stream, quantity, start_s, samples, peak_sigma:
+the largest |e| / sigma in it). A segment with more than max_fraction of any stream's
+samples glitched is refused (InputError with the count and the remedy): a record that
+disagrees that often is not spiky but mis-modelled (a wrong axis map, a time offset, a
+vibration the master does not see), and bridging would hide it.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import maximum_filter1d, median_filter, percentile_filter
+from scipy.stats import norm
+
+from ..core import columns as C
+from ..core.data import ImuData, MasterData
+from ..core.errors import InputError
+from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm
+from ..core.units import G0_MPS2
+
+#: the longest burst (consecutive samples) the test is built to find whole
+MAX_BURST_SAMPLES = 3
+#: half width of the running median: 2 x 4 + 1 = 9 samples, unmoved by 4 outliers
+MEDIAN_HALF_WINDOW = 4
+#: sigma = MAD_TO_SIGMA x the median absolute deviation, for Gaussian noise
+MAD_TO_SIGMA = 1.4826
+#: half width of the running median of |residual| that gives the local scale: 201
+#: samples (2 s at 100 Hz), enough that the median's own scatter (about 9 % at 201
+#: samples, a MAD's asymptotic efficiency 37 %) does not make Gaussian noise cross the
+#: threshold, short enough to follow a vehicle's vibration as the throttle changes
+SCALE_HALF_WINDOW = 100
+#: the upper percentile of |residual| the local scale also follows (local_sigma), and its
+#: value for Gaussian noise in sigma: P(|N(0,1)| < 1.6449) = 0.90
+UPPER_PERCENTILE = 90
+UPPER_TO_SIGMA = 1.6449
+#: least sigma per quantity (a noise-free or quantised record has MAD = 0): below the
+#: per-sample noise of the paper grade (1e-7 rad/s, 1e-4 m/s^2, aligner.core.grades), so
+#: they never blunt the test on a real sensor; a glitch below z x floor moves a bias by
+#: less than its size / N over N samples
+FLOORS = {"gyro": 1e-8, "acc": 1e-6, "attitude": 1e-8, "velocity": 1e-6}
+#: the floor of the tests between the master's navigation and an IMU, relative to the
+#: reference's size: rates from differenced attitude and velocity differ from an IMU's
+#: instant samples by O(h^2) terms of the motion (a noise-free simulated master gives MAD
+#: = 0 and |e| up to 2e-4 of the rate at a manoeuvre's start, S3 at 100 Hz)
+RELATIVE_FLOOR = 1e-3
+#: the score every neighbour of a glitch stays below (isolated): P(|N(0,1)| > 4) = 6e-5,
+#: so a spike in Gaussian noise is kept for a jolt with probability 8 x 6e-5 = 5e-4
+Z_ISOLATED = 4.0
+#: or below this fraction of the burst's peak score: a spike thousands of sigma above a
+#: scale at its floor (a noise-free or finely quantised record) leaks a few sigma into its
+#: neighbours through the other sensor's interpolation and the navigation's step means;
+#: a jolt's neighbours are of the jolt's own order
+ISOLATION_RATIO = 0.1
+#: the tail of the scores fitted above this level, with at least this many scores above it
+#: (tail_threshold)
+TAIL_LEVEL = 3.5
+TAIL_MIN_EXCEEDANCES = 25
+#: a segment is never refused for fewer glitched samples than this
+MIN_REFUSED = 10
+#: default probability of a false alarm anywhere in a clean segment
+FALSE_ALARM = 1e-3
+#: default largest fraction of a stream's samples that may be glitched
+MAX_FRACTION = 1e-3
+#: streams and the quantities of each
+QUANTITIES = {"master_nav": ("attitude", "velocity"), "master_imu": ("gyro", "acc"), "slave": ("gyro", "acc")}
+
+
+@dataclass
+class Glitch:
+    """One burst of glitched samples left out.
+
+    stream: "slave", "master_imu" or "master_nav". quantity: "gyro" | "acc" (IMU) or
+    "attitude" | "velocity" (navigation). start_s: time of its first sample (the record's
+    time origin), s. samples: how many consecutive samples (epochs). peak_sigma: the largest
+    |residual| / sigma in it (module docstring).
+    """
+
+    stream: str
+    quantity: str
+    start_s: float
+    samples: int
+    peak_sigma: float
+
+    def to_dict(self) -> dict:
+        return {"stream": self.stream, "quantity": self.quantity, "start_s": float(self.start_s),
+                "samples": int(self.samples), "peak_sigma": float(self.peak_sigma)}
+
+
+def threshold_sigma(n_tests: int, false_alarm: float) -> float:
+    """z with P(|N(0,1)| > z) = false_alarm / n_tests: the threshold in sigma that gives a
+    probability false_alarm of one false alarm among n_tests Gaussian residuals
+    (Bonferroni: an upper bound whatever their correlation)."""
+    return float(norm.isf(0.5 * false_alarm / max(int(n_tests), 1)))
+
+
+def residual(d: np.ndarray) -> np.ndarray:
+    """(N, 3) d minus its running median over 2 MEDIAN_HALF_WINDOW + 1 samples (mirrored at
+    the ends)."""
+    d = np.asarray(d, dtype=float)
+    if len(d) < 2 * MEDIAN_HALF_WINDOW + 1:
+        return np.zeros_like(d)
+    return d - median_filter(d, size=(2 * MEDIAN_HALF_WINDOW + 1, 1), mode="mirror")
+
+
+def local_sigma(e: np.ndarray, floor) -> np.ndarray:
+    """(N, 3) the scale of the residual e (N, 3) around each sample, over the 2
+    SCALE_HALF_WINDOW + 1 samples around it (mirrored at the ends; the whole record when
+    shorter): the larger of MAD_TO_SIGMA x the running median of |e| and its running
+    UPPER_PERCENTILE-th percentile / UPPER_TO_SIGMA (both the standard deviation for
+    Gaussian noise), never below floor (a number or one per axis).
+
+    Local, not one number per record: a real sensor's noise is not stationary (a vehicle
+    at rest, then flying with its motors' vibration: the MAD of the whole record is the
+    quiet part's). The upper percentile: a stream whose values are interpolated or held
+    between updates (a navigation solution logged faster than it is computed) has e = 0
+    on most samples, so its MAD is 0 while its updates scatter; and heavier tails than
+    Gaussian (vibration) make the percentile larger than the MAD says, so the scale
+    follows them. A burst of MAX_BURST_SAMPLES is 1.5 % of the window: it moves neither."""
+    a = np.abs(np.asarray(e, dtype=float))
+    if len(a) > 2 * SCALE_HALF_WINDOW + 1:
+        size = (2 * SCALE_HALF_WINDOW + 1, 1)
+        med = median_filter(a, size=size, mode="mirror")
+        upper = percentile_filter(a, UPPER_PERCENTILE, size=size, mode="mirror")
+    else:
+        med = np.broadcast_to(np.median(a, axis=0), a.shape)
+        upper = np.broadcast_to(np.percentile(a, UPPER_PERCENTILE, axis=0), a.shape)
+    return np.maximum(np.maximum(MAD_TO_SIGMA * med, upper / UPPER_TO_SIGMA), np.asarray(floor, dtype=float))
+
+
+def axis_scores(x: np.ndarray, floor) -> np.ndarray:
+    """(N, 3) |e| / sigma per axis, e = residual(x), sigma = local_sigma(e, floor); 0 on the
+    first and last MEDIAN_HALF_WINDOW samples (their median window is mirrored and the step
+    rates extrapolated there: not tested)."""
+    e = residual(x)
+    if len(e) == 0:
+        return np.zeros((0, 3))
+    out = np.abs(e) / local_sigma(e, floor)
+    out[:MEDIAN_HALF_WINDOW] = 0.0
+    out[len(out) - MEDIAN_HALF_WINDOW:] = 0.0
+    return out
+
+
+def scores(own: np.ndarray, own_floor, diff: np.ndarray | None = None, diff_floor=None) -> np.ndarray:
+    """(N,) the evidence of a glitch per sample: on each axis the smaller of the sample's
+    score against its own neighbours (own, the stream's values) and against the other
+    sensor (diff, the stream minus the other sensor), the largest over the axes. A sample
+    is out of line only when it is both: a spike in the other sensor moves diff but not
+    own, a manoeuvre the other sensor sees later or smoother (a time offset, a slower
+    navigation) moves diff but not own. diff None: own alone (no other sensor)."""
+    s = axis_scores(own, own_floor)
+    if diff is not None:
+        s = np.minimum(s, axis_scores(diff, diff_floor))
+    return np.max(s, axis=1) if len(s) else np.zeros(0)
+
+
+def quantum(x: np.ndarray) -> np.ndarray:
+    """(3,) the resolution of each column of x (N, 3): the smallest nonzero step between
+    consecutive values (values closer than 1e-9 of the column's median nonzero step are
+    rounding, not steps); 0 for a column without steps. A quantised stream (an IMU's
+    least significant bit, an attitude logged in hundredths of a degree) changes by one
+    quantum with no glitch; its scale is never taken below it."""
+    x = np.asarray(x, dtype=float)
+    out = np.zeros(x.shape[1] if x.ndim == 2 else 3)
+    if x.ndim != 2 or len(x) < 2:
+        return out
+    steps = np.abs(np.diff(x, axis=0))
+    for i in range(x.shape[1]):
+        nz = steps[:, i][steps[:, i] > 0]
+        if nz.size:
+            nz = nz[nz > 1e-9 * np.median(nz)]
+            out[i] = float(nz.min()) if nz.size else 0.0
+    return out
+
+
+def master_floor(quantity: str, ref) -> float:
+    """The floor of a test between the master's navigation and its IMU (or the slave and
+    the navigation): FLOORS[quantity] or RELATIVE_FLOOR x the median norm of the reference
+    `ref` (N, 3), whichever is larger."""
+    ref = np.asarray(ref, dtype=float)
+    scale = float(np.median(np.linalg.norm(ref, axis=1))) if ref.ndim == 2 and len(ref) else 0.0
+    return max(FLOORS[quantity], RELATIVE_FLOOR * scale)
+
+
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[(first, last)] of the runs of True in mask, inclusive."""
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def clusters(steps: np.ndarray, span: int) -> list[tuple[int, int]]:
+    """[(a, b)] of flagged step indices (sorted) grouped while at most `span` apart, a < b
+    only (a lone step is left out)."""
+    out: list[tuple[int, int]] = []
+    if steps.size == 0:
+        return out
+    a = b = int(steps[0])
+    for s in steps[1:]:
+        if s - b <= span:
+            b = int(s)
+            continue
+        if b > a:
+            out.append((a, b))
+        a = b = int(s)
+    if b > a:
+        out.append((a, b))
+    return out
+
+
+def tail_threshold(s: np.ndarray, z: float, per_sample_p: float) -> float:
+    """The threshold for the scores s (N,) of one test: z (the Gaussian one) or, when the
+    scores have a heavier tail than Gaussian noise (vibration, a non-Gaussian sensor), the
+    level an exponential tail fitted to them crosses with probability per_sample_p,
+    whichever is higher.
+
+    The tail: the N_u scores above TAIL_LEVEL (3.5 sigma: 3 x 4.7e-4 per sample for
+    Gaussian noise on three axes) and their excesses x = s - TAIL_LEVEL, modelled as
+    P(s > TAIL_LEVEL + x) = (N_u / N) exp(-x / beta) with beta = median(x) / ln 2 (robust:
+    the glitches, a few, do not move the median of the excesses). Fitted only with at
+    least TAIL_MIN_EXCEEDANCES of them (a Gaussian record has a handful, and a single
+    spike among them must not set its own threshold)."""
+    s = np.asarray(s, dtype=float)
+    x = s[s > TAIL_LEVEL] - TAIL_LEVEL
+    if x.size < TAIL_MIN_EXCEEDANCES or len(s) == 0:
+        return z
+    beta = float(np.median(x)) / np.log(2.0)
+    return max(z, TAIL_LEVEL + beta * float(np.log(x.size / (len(s) * per_sample_p))))
+
+
+def isolated(s: np.ndarray, a: int, b: int) -> bool:
+    """True when the samples (or steps) a..b stand out alone: each of the MEDIAN_HALF_WINDOW
+    on either side scores below Z_ISOLATED, or below ISOLATION_RATIO of the burst's peak
+    (a spike thousands of sigma above a scale at its floor, in a noise-free record, has
+    neighbours at a few sigma). A spike departs from its neighbours and the record goes
+    on as before; a real jolt (a knock, a touch-down, a motor start) is a stretch of large
+    residuals of the same order, and is motion both sensors saw, not a glitch."""
+    lo, hi = max(a - MEDIAN_HALF_WINDOW, 0), min(b + 1 + MEDIAN_HALF_WINDOW, len(s))
+    around = np.r_[s[lo:a], s[b + 1:hi]]
+    return bool(np.all(around < max(Z_ISOLATED, ISOLATION_RATIO * float(np.max(s[a:b + 1])))))
+
+
+def lone_outliers(s: np.ndarray, z: float) -> np.ndarray:
+    """(N,) bool: the samples in runs of at most MAX_BURST_SAMPLES scores above z (and
+    above ISOLATION_RATIO of the largest score within MAX_BURST_SAMPLES +
+    MEDIAN_HALF_WINDOW of them: a huge spike's neighbours at a few sigma are not part of
+    it) that stand out alone (isolated): the ones that could be a glitch. A longer run, or
+    one whose neighbours are out of line too, is a manoeuvre's kink or a jolt (motion)."""
+    out = np.zeros(len(s), bool)
+    if len(s) == 0:
+        return out
+    near = maximum_filter1d(s, size=2 * (MAX_BURST_SAMPLES + MEDIAN_HALF_WINDOW) + 1, mode="nearest")
+    for a, b in runs(s > np.maximum(z, ISOLATION_RATIO * near)):
+        if b - a + 1 <= MAX_BURST_SAMPLES and isolated(s, a, b):
+            out[a:b + 1] = True
+    return out
+
+
+# --- the master's rates ------------------------------------------------------------------
+def nav_rates(master: MasterData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The navigation's step rates: (t_mid (M-1,) s, attitude rate (M-1, 3) rad/s body axes,
+    velocity rate (M-1, 3) m/s^2 NED, C_mid (M-1, 3, 3) the body-to-NED DCM mid-step)."""
+    nav = master.nav
+    t = np.asarray(nav.t_s, dtype=float)
+    dt = np.diff(t)
+    c = dcm_from_euler(np.asarray(nav.rpy_rad, dtype=float))
+    phi = rotvec_from_dcm(np.einsum("kji,kjl->kil", c[:-1], c[1:]))
+    c_mid = np.einsum("kij,kjl->kil", c[:-1], dcm_from_rotvec(0.5 * phi))
+    v = np.asarray(nav.v_ned_mps, dtype=float)
+    return 0.5 * (t[:-1] + t[1:]), phi / dt[:, None], np.diff(v, axis=0) / dt[:, None], c_mid
+
+
+def interp3(t_to, t_from, x) -> np.ndarray:
+    """(N, 3) x (M, 3) interpolated linearly from t_from to t_to, extrapolated linearly from
+    the two end samples beyond them (the step rates sit mid-step: half a step short of
+    the record's ends)."""
+    t_to, t_from, x = np.asarray(t_to, float), np.asarray(t_from, float), np.asarray(x, float)
+    out = np.column_stack([np.interp(t_to, t_from, x[:, i]) for i in range(3)])
+    if len(t_from) >= 2:
+        for sel, i, j in ((t_to < t_from[0], 0, 1), (t_to > t_from[-1], -2, -1)):
+            if sel.any():
+                slope = (x[j] - x[i]) / (t_from[j] - t_from[i])
+                out[sel] = x[i] + (t_to[sel] - t_from[i])[:, None] * slope
+    return out
+
+
+def step_means(t_steps, t_from, x) -> np.ndarray:
+    """(M-1, 3) the mean of x (N, 3), sampled at t_from, over each step [t_j, t_j+1] of
+    t_steps (M,): the difference of its running trapezoid integral (held at the ends), so
+    a vibrating IMU is averaged over a navigation step as the navigation's rates are."""
+    t_steps, t_from, x = np.asarray(t_steps, float), np.asarray(t_from, float), np.asarray(x, float)
+    integral = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t_from)[:, None], axis=0)])
+    at = np.column_stack([np.interp(t_steps, t_from, integral[:, i]) for i in range(3)])
+    dt = np.diff(t_steps)
+    out = np.diff(at, axis=0) / dt[:, None]
+    # steps outside the other sensor's span: its value at the nearest end
+    outside = (t_steps[1:] <= t_from[0]) | (t_steps[:-1] >= t_from[-1])
+    if outside.any():
+        out[outside] = interp3(0.5 * (t_steps[:-1] + t_steps[1:])[outside], t_from, x)
+    return out
+
+
+def centres(imu: ImuData) -> np.ndarray:
+    """(N,) the time each sample stands for, s: its epoch for instant samples, the centre of
+    its interval for interval means (mean-prev: the step before, mean-next: the step after)."""
+    t = np.asarray(imu.t_s, dtype=float)
+    if imu.samples == C.INSTANT or len(t) < 2:
+        return t
+    dt = np.diff(t)
+    if imu.samples == C.MEAN_PREV:
+        return t - 0.5 * np.r_[dt[0], dt]
+    return t + 0.5 * np.r_[dt, dt[-1]]
+
+
+def _gravity():
+    return np.array([0.0, 0.0, G0_MPS2])
+
+
+# --- the test ------------------------------------------------------------------------------
+@dataclass
+class Screened:
+    """screen()'s result: master and slave with their glitches left out, glitches (list
+    of Glitch, in time order)."""
+
+    master: MasterData
+    slave: ImuData
+    glitches: list
+
+
+def _imu_events(stream: str, imu: ImuData, ref_gyro, ref_acc, z: float, per_sample_p: float,
+                floors: dict, also: tuple | None = None, steps: tuple | None = None) -> tuple[np.ndarray, list]:
+    """The glitches of an IMU stream against the other sensor's rates ref_gyro, ref_acc
+    (N, 3) on its epochs: (bad (N,) bool, [Glitch]). floors: quantity -> the least sigma
+    of the difference; the stream's own test's least sigma is FLOORS[quantity] or its
+    quantum, whichever is larger (both tests: scores).
+
+    also: (gyro, acc, floors) of a second sensor on the stream's epochs the sample must
+    disagree with too (the master IMU is tested against the navigation and the slave: a
+    jolt both IMUs saw and the navigation, slower, smoothed is motion). steps: (t_nav (M,),
+    {quantity: (M-1,) scores}) the navigation's steps against this stream's step means
+    (screen, 1.): a burst is kept only when a step holding it scores above Z_ISOLATED as
+    well. A navigation slower than the IMU cannot tell a one-sample jolt from a spike
+    sample by sample (its interpolated rates miss both); over its steps it can: the
+    navigation integrated the jolt (its attitude and velocity moved), not the spike."""
+    t = np.asarray(imu.t_s, dtype=float)
+    tc = centres(imu)
+    events = []
+    bad = np.zeros(len(t), bool)
+    for i, (quantity, own, ref) in enumerate((("gyro", imu.w_ib_b_radps, ref_gyro), ("acc", imu.f_b_mps2, ref_acc))):
+        own = np.asarray(own, dtype=float)
+        q = quantum(own)
+        s = scores(own, np.maximum(FLOORS[quantity], q), own - ref, np.maximum(floors[quantity], q))
+        if also is not None:
+            s = np.minimum(s, np.max(axis_scores(own - also[i], np.maximum(also[2][quantity], q)), axis=1))
+        for a, b in runs(s > tail_threshold(s, z, per_sample_p)):
+            if b - a + 1 > MAX_BURST_SAMPLES or not isolated(s, a, b):
+                continue                            # longer than a burst, or a jolt: motion
+            if steps is not None:
+                t_nav, step_s = steps
+                k = np.clip(np.searchsorted(t_nav, tc[a:b + 1]) - 1, 0, len(t_nav) - 2)
+                held = step_s["attitude" if quantity == "gyro" else "velocity"][np.r_[k, np.minimum(k + 1, len(t_nav) - 2)]]
+                if np.max(held) < Z_ISOLATED:
+                    continue                        # the navigation's steps agree: motion it integrated
+            events.append(Glitch(stream, quantity, float(t[a]), b - a + 1, float(np.max(s[a:b + 1]))))
+            bad[a:b + 1] = True
+    return bad, events
+
+
+def _bridge_imu(imu: ImuData, bad: np.ndarray, f_ref, w_ref) -> ImuData:
+    """The samples flagged bad replaced by the reference (the other sensor on their epochs)
+    plus the difference to it interpolated linearly from the measured samples around each
+    run, and flagged bridged: the motion comes from the other sensor, the interpolation
+    carries only the smooth difference (biases, misalignment), so a sample bridged in a
+    turn has no O(h^2 w'') error of its own motion."""
+    if not bad.any():
+        return imu
+    t = np.asarray(imu.t_s, dtype=float)
+    good = ~bad
+    f = np.array(imu.f_b_mps2, dtype=float)
+    w = np.array(imu.w_ib_b_radps, dtype=float)
+    df, dw = f - f_ref, w - w_ref
+    f[bad] = f_ref[bad] + interp3(t[bad], t[good], df[good])
+    w[bad] = w_ref[bad] + interp3(t[bad], t[good], dw[good])
+    flags = np.zeros(len(t), bool) if imu.bridged is None else np.array(imu.bridged, dtype=bool)
+    return dataclasses.replace(imu, f_b_mps2=f, w_ib_b_radps=w, bridged=flags | bad)
+
+
+def _bridge_nav(master: MasterData, epochs: dict) -> MasterData:
+    """The navigation epochs of each quantity ({quantity: [(first, last)]}) interpolated
+    from the epochs just outside: attitude by slerp, velocity linearly."""
+    if not any(epochs.values()):
+        return master
+    nav = master.nav
+    t = np.asarray(nav.t_s, dtype=float)
+    rpy = np.array(nav.rpy_rad, dtype=float)
+    v = np.array(nav.v_ned_mps, dtype=float)
+    for a, b in epochs.get("velocity", []):
+        lo, hi = max(a - 1, 0), min(b + 1, len(t) - 1)
+        w = (t[a:b + 1] - t[lo]) / (t[hi] - t[lo])
+        v[a:b + 1] = (1 - w)[:, None] * v[lo] + w[:, None] * v[hi]
+    for a, b in epochs.get("attitude", []):
+        lo, hi = max(a - 1, 0), min(b + 1, len(t) - 1)
+        w = (t[a:b + 1] - t[lo]) / (t[hi] - t[lo])
+        c_lo, c_hi = dcm_from_euler(rpy[lo]), dcm_from_euler(rpy[hi])
+        phi = rotvec_from_dcm(c_lo.T @ c_hi)
+        rpy[a:b + 1] = euler_from_dcm(c_lo[None] @ dcm_from_rotvec(w[:, None] * phi[None]))
+    return dataclasses.replace(master, nav=dataclasses.replace(nav, rpy_rad=rpy, v_ned_mps=v))
+
+
+def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALARM,
+           max_fraction: float = MAX_FRACTION) -> Screened:
+    """The segment (master and slave gap-free, on one time origin: aligner.records.gaps.
+    condition) with its glitches found, left out and listed (module docstring).
+    false_alarm: probability of one false alarm in a clean segment; max_fraction: the
+    largest fraction of a stream's samples that may be glitched, InputError beyond it."""
+    n_nav = len(master.nav.t_s)
+    n_imu = 0 if master.imu is None else len(master.imu.t_s)
+    n_tests = 6 * (n_nav + n_imu + len(slave.t_s))
+    z = threshold_sigma(n_tests, false_alarm)
+    per_sample_p = 3.0 * false_alarm / n_tests             # three axes per sample
+    glitches: list[Glitch] = []
+    counts: dict = {}
+    tn = np.asarray(master.nav.t_s, dtype=float)
+
+    # the navigation's resolution as rates: one quantum of attitude or velocity over a step
+    dt_nav = float(np.median(np.diff(tn))) if n_nav > 1 else 1.0
+    q_att = float(np.max(quantum(master.nav.rpy_rad))) / dt_nav
+    q_vel = float(np.max(quantum(master.nav.v_ned_mps))) / dt_nav
+
+    step_scores: dict = {}          # quantity -> (n_nav - 1,) the navigation's steps against the other sensor
+    # 1. the navigation against the other sensor (its own IMU, else the slave), on the
+    #    steps where that sensor is in line with its own neighbours
+    if n_nav > 2 * MEDIAN_HALF_WINDOW + 2:
+        other = master.imu if master.imu is not None else slave
+        ti = centres(other)
+        wi, fi = np.asarray(other.w_ib_b_radps, float), np.asarray(other.f_b_mps2, float)
+        w_ref, f_mean = step_means(tn, ti, wi), step_means(tn, ti, fi)
+        # the other sensor with its samples out of line with their own neighbours bridged
+        # (interpolated from the rest): a spike there moves the difference and is that
+        # sensor's (tested in 2., 3.), a manoeuvre's kink is motion the navigation saw too;
+        # a step is the navigation's only when it disagrees with the sensor both ways
+        spiky = lone_outliers(np.maximum(np.max(axis_scores(wi, np.maximum(FLOORS["gyro"], quantum(wi))), axis=1),
+                                         np.max(axis_scores(fi, np.maximum(FLOORS["acc"], quantum(fi))), axis=1)), z)
+        if spiky.any():
+            wi_b, fi_b = wi.copy(), fi.copy()
+            wi_b[spiky], fi_b[spiky] = interp3(ti[spiky], ti[~spiky], wi[~spiky]), interp3(ti[spiky], ti[~spiky], fi[~spiky])
+            bridged_refs = (step_means(tn, ti, wi_b), step_means(tn, ti, fi_b))
+        else:
+            bridged_refs = None
+        nav_bad = np.zeros(n_nav, bool)
+        for quantity in ("attitude", "velocity"):
+            # the attitude first: a wrong attitude turns the velocity test's reference too
+            t_mid, w_att, a_vel, c_mid = nav_rates(master)
+            own, q = (w_att, q_att) if quantity == "attitude" else (a_vel, q_vel)
+            floor = max(master_floor(quantity, own), q)
+            refs = [(w_ref, f_mean)] + ([bridged_refs] if bridged_refs is not None else [])
+            per_ref = [scores(own - (w if quantity == "attitude" else np.einsum("kij,kj->ki", c_mid, f) + _gravity()),
+                              floor) for w, f in refs]
+            step_scores[quantity] = per_ref[0]
+            s = np.minimum.reduce(per_ref)
+            epochs: dict = {}
+            for a, b in clusters(np.flatnonzero(s > tail_threshold(s, z, per_sample_p)), MAX_BURST_SAMPLES):
+                if b - a > MAX_BURST_SAMPLES or not isolated(s, a, b):
+                    continue                        # longer than a burst, or a jolt: motion
+                epochs.setdefault(quantity, []).append((a + 1, b))
+                nav_bad[a + 1:b + 1] = True
+                glitches.append(Glitch("master_nav", quantity, float(tn[a + 1]), b - a,
+                                       float(np.max(s[a:b + 1]))))
+            master = _bridge_nav(master, epochs)
+        counts["master_nav"] = int(nav_bad.sum())
+        t_mid, w_att, a_vel, c_mid = nav_rates(master)
+        f_nav = np.einsum("kji,kj->ki", c_mid, a_vel - _gravity())      # C^T (dv/dt - g), body axes
+    else:
+        t_mid = None
+
+    # 2. the master IMU against its own neighbours, the navigation and the slave
+    measured_imu = master.imu
+    if master.imu is not None and t_mid is not None and n_imu > 2 * MEDIAN_HALF_WINDOW + 1:
+        imu = master.imu
+        ti = centres(imu)
+        floors = {"gyro": max(master_floor("gyro", w_att), q_att), "acc": max(master_floor("acc", f_nav), q_vel)}
+        w_ref, f_ref = interp3(ti, t_mid, w_att), interp3(ti, t_mid, f_nav)
+        ts = centres(slave)
+        q_slave = {k: np.maximum(FLOORS[k], quantum(x)) for k, x in (("gyro", slave.w_ib_b_radps), ("acc", slave.f_b_mps2))}
+        slave_on_master = (interp3(ti, ts, np.asarray(slave.w_ib_b_radps, float)),
+                           interp3(ti, ts, np.asarray(slave.f_b_mps2, float)), q_slave)
+        bad, events = _imu_events("master_imu", imu, w_ref, f_ref, z, per_sample_p, floors, slave_on_master,
+                                  (tn, step_scores))
+        glitches += events
+        counts["master_imu"] = int(bad.sum())
+        master = dataclasses.replace(master, imu=_bridge_imu(imu, bad, f_ref, w_ref))
+
+    # 3. the slave against its own neighbours and the master
+    #    (tested against the master IMU both as measured and as cleaned: a jolt both IMUs
+    #    saw is in line with the first, a spike of the master IMU bridged in 2. with the
+    #    second; bridged against the master IMU as cleaned)
+    ts = centres(slave)
+    if len(ts) > 2 * MEDIAN_HALF_WINDOW + 1 and (master.imu is not None or t_mid is not None):
+        steps, also = None, None
+        if master.imu is not None:
+            ti = centres(master.imu)
+            raw = measured_imu if measured_imu is not None else master.imu
+
+            def on_slave(imu):
+                return (interp3(ts, ti, np.asarray(imu.w_ib_b_radps, float)),
+                        interp3(ts, ti, np.asarray(imu.f_b_mps2, float)))
+
+            (w_test, f_test), (w_ref, f_ref) = on_slave(raw), on_slave(master.imu)
+            floors = {k: np.maximum(FLOORS[k], quantum(x)) for k, x in
+                      (("gyro", master.imu.w_ib_b_radps), ("acc", master.imu.f_b_mps2))}
+            also = (w_ref, f_ref, floors)
+        else:
+            w_ref, f_ref = interp3(ts, t_mid, w_att), interp3(ts, t_mid, f_nav)
+            w_test, f_test = w_ref, f_ref
+            floors = {"gyro": max(master_floor("gyro", w_ref), q_att), "acc": max(master_floor("acc", f_ref), q_vel)}
+            steps = (tn, step_scores)
+        bad, events = _imu_events("slave", slave, w_test, f_test, z, per_sample_p, floors, also, steps)
+        glitches += events
+        counts["slave"] = int(bad.sum())
+        slave = _bridge_imu(slave, bad, f_ref, w_ref)
+
+    glitches.sort(key=lambda g: (g.start_s, g.stream, g.quantity))
+    _refuse_too_many(glitches, counts, master, slave, max_fraction)
+    return Screened(master, slave, glitches)
+
+
+def _refuse_too_many(glitches, counts: dict, master: MasterData, slave: ImuData, max_fraction: float) -> None:
+    """InputError when a stream has more than max(max_fraction x its samples, MIN_REFUSED)
+    samples glitched (counts: stream -> samples glitched in any quantity)."""
+    sizes = {"slave": len(slave.t_s), "master_nav": len(master.nav.t_s),
+             "master_imu": 0 if master.imu is None else len(master.imu.t_s)}
+    for stream, n in sizes.items():
+        mine = [g for g in glitches if g.stream == stream]
+        count = counts.get(stream, 0)
+        if n and count > max(max_fraction * n, MIN_REFUSED):
+            data = slave if stream == "slave" else master
+            t = np.asarray(slave.t_s if stream == "slave" else master.nav.t_s, dtype=float)
+            raise InputError.about(
+                data, C.TIME, None,
+                f"{count} glitched sample(s) in {len(mine)} burst(s) in the {stream.replace('_', ' ')} stream "
+                f"between {t[0]:.3f} and {t[-1]:.3f} s ({count / n:.2%} of its {n} samples; at most "
+                f"glitch_max_fraction = {max_fraction:g} may be left out; first at {mine[0].start_s:.3f} s, "
+                f"{mine[0].quantity}): the record disagrees with the other sensor too often for spikes. Check the "
+                "axis map and the time stamps of both files (a wrong axis, a time offset), or a vibration the "
+                "master does not see; to go on anyway, raise glitch_max_fraction or turn detection off "
+                "(--set glitch_detection=false)")

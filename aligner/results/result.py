@@ -87,6 +87,14 @@ class EstimateResult:
         segments is not empty (every method's result; not a calibration's), with
         "gap_counts" (aligner.records.gaps.gap_counts of the gaps: per stream, drop-outs bridged,
         samples bridged, gaps split; recomputed from gaps when read).
+    bias_mean: the bias's mean over the record with its sigma, keys
+        columns.RESULT_BIAS_MEAN_KEYS ((3,) each, units of their names); the values in
+        bias_acc_mps2 / bias_gyro_radps are the biases at the end of the record, their
+        sigma covering a bias that wanders (aligner.estimators.wander); written as
+        top-level keys when not empty.
+    bias_instability: the random-walk density found in the record per axis, its units
+        and how it was obtained (aligner.estimators.wander); written under
+        "bias_instability" when not empty.
     glitches: the glitches left out (aligner.records.glitches.Glitch dicts: stream,
         quantity, start_s, samples, peak_sigma), in time order. Written under "glitches"
         with "glitch_count" (the samples left out; recomputed when read) when segments is
@@ -119,6 +127,8 @@ class EstimateResult:
     segments: list = field(default_factory=list)
     samples_bridged: int = 0
     gaps: list = field(default_factory=list)
+    bias_mean: dict = field(default_factory=dict)
+    bias_instability: dict = field(default_factory=dict)
     glitches: list = field(default_factory=list)
     details: object = field(default=None, repr=False)
 
@@ -145,6 +155,11 @@ class EstimateResult:
         self.segments = [dict(e) for e in (self.segments or [])]
         self.samples_bridged = int(self.samples_bridged or 0)
         self.gaps = [dict(g) for g in (self.gaps or [])]
+        self.bias_mean = {k: _vector(v, 3, k) for k, v in (self.bias_mean or {}).items()}
+        unknown = set(self.bias_mean) - set(C.RESULT_BIAS_MEAN_KEYS)
+        if unknown:
+            raise ValueError(f"bias_mean has unknown keys {sorted(unknown)}")
+        self.bias_instability = dict(self.bias_instability or {})
         self.glitches = [dict(g) for g in (self.glitches or [])]
         self.check()
 
@@ -200,6 +215,10 @@ class EstimateResult:
             out[C.RESULT_GAP_COUNTS] = gap_counts(self.gaps)
             out[C.RESULT_GLITCHES] = _jsonable(self.glitches, C.RESULT_GLITCHES)
             out[C.RESULT_GLITCH_COUNT] = int(sum(int(g.get("samples", 0)) for g in self.glitches))
+        for k, v in self.bias_mean.items():
+            out[k] = _json_number_or_list(v)
+        if self.bias_instability:
+            out[C.RESULT_BIAS_INSTABILITY] = _jsonable(self.bias_instability, C.RESULT_BIAS_INSTABILITY)
         if self.provenance:
             out[C.RESULT_PROVENANCE] = _jsonable(self.provenance, C.RESULT_PROVENANCE)
         if include_series:
@@ -226,7 +245,8 @@ class EstimateResult:
     def from_dict(cls, d: dict) -> "EstimateResult":
         """Inverse of to_dict: None -> NaN in the value and sigma fields."""
         known = {C.RESULT_METHOD, C.RESULT_SETTINGS, C.RESULT_OBSERVABLE, C.RESULT_EXTRA,
-                 C.RESULT_SERIES, C.RESULT_PROVENANCE, C.RESULT_CONSISTENCY, *C.RESULT_RECORD_KEYS}
+                 C.RESULT_SERIES, C.RESULT_PROVENANCE, C.RESULT_CONSISTENCY, *C.RESULT_RECORD_KEYS,
+                 *C.RESULT_BIAS_MEAN_KEYS, C.RESULT_BIAS_INSTABILITY}
         kwargs: dict = {}
         for key, skey, obs, n in _VECTORS + _OPTIONAL:
             known |= {key, skey}
@@ -245,7 +265,9 @@ class EstimateResult:
                    provenance=d.get(C.RESULT_PROVENANCE, {}),
                    consistency=d.get(C.RESULT_CONSISTENCY, {}), series=series,
                    segments=d.get(C.RESULT_SEGMENTS, []), samples_bridged=d.get(C.RESULT_SAMPLES_BRIDGED, 0),
-                   gaps=d.get(C.RESULT_GAPS, []), glitches=d.get(C.RESULT_GLITCHES, []), **kwargs)
+                   gaps=d.get(C.RESULT_GAPS, []), glitches=d.get(C.RESULT_GLITCHES, []),
+                   bias_mean={k: _from_json_number_or_list(d[k]) for k in C.RESULT_BIAS_MEAN_KEYS if k in d},
+                   bias_instability=d.get(C.RESULT_BIAS_INSTABILITY, {}), **kwargs)
 
     @classmethod
     def from_json(cls, text: str) -> "EstimateResult":

@@ -14,7 +14,7 @@ LAYERS, bottom first (the package map of aligner/__init__.py):
 - runtime: the C library (build, bindings) and its Python twin, the streaming pipeline.
 - estimators: the methods and their registry, dispatch and C-backend drivers.
 - sim: simulated records; evaluation: Monte Carlo and experiments on methods and records.
-- online: the sample-by-sample estimator (aligner/online.py); cli: the command line.
+- online: the sample-by-sample estimator (aligner/online/); cli: the command line.
 
 An import of a layer above is refused whether it is at module level or inside a function
 (or under `if TYPE_CHECKING:`): a function-level import hides a dependency, it does not
@@ -31,7 +31,7 @@ from pathlib import Path
 
 PKG = Path(__file__).resolve().parent.parent / "aligner"
 
-#: first-level subpackages (and aligner/online.py), bottom layer first
+#: first-level subpackages, bottom layer first
 LAYERS = ("core", "diagnostics", "io", "records", "results", "runtime", "estimators", "sim", "evaluation",
           "online", "cli")
 

@@ -21,11 +21,12 @@ import numpy as np
 import pytest
 
 import aligner
-from aligner import online, online_sigma
+from aligner import online
 from aligner.core.errors import InputError
 from aligner.core.settings import KalmanSettings
 from aligner.io.csv_files import load_imu, load_master
 from aligner.io.csv_writers import write_imu_csv, write_master_csv
+from aligner.online import sigma as online_sigma
 from aligner.sim.simulator import simulate
 
 AGREE = 1e-9

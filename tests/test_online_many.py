@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aligner import online, online_sigma
+from aligner import online
 from aligner.core.errors import InputError
 from aligner.core.settings import KalmanSettings
 from aligner.estimators.differential import DifferentialSettings
+from aligner.online import sigma as online_sigma
 from aligner.sim.simulator import simulate
 
 ONLINE_R = dict(KalmanSettings.MEASUREMENT_NOISE_FALLBACK)

@@ -56,18 +56,18 @@ from typing import Any
 
 import numpy as np
 
-from .core import validate
-from .core.columns import IMU_ACCEL, IMU_GYRO, INSTANT, MASTER_ATTITUDE, MASTER_POSITION, MASTER_VELOCITY, MEAN_PREV
-from .core.data import ImuData, MasterData, NavSolution
-from .core.earth import POLE_MARGIN_RAD
-from .core.errors import EstimationError, InputError, refuse
-from .generated import kalman_state as S
-from .generated.kalman_state import B_G
-from .online_samples import IMU_BOUNDS, NAV_BOUNDS, OnlineEstimate, combine, sample_rows, vec3, within
-from .online_sigma import SigmaTracker
-from .runtime import c_backend
-from .runtime.c_backend import SAMPLES, require_wgs84
-from .runtime.c_kalman import D3, IMU_ROW, NAV_ROW, Estimate, Imu, KfEstimate, Nav, error_message, library, make_config
+from ..core import validate
+from ..core.columns import IMU_ACCEL, IMU_GYRO, INSTANT, MASTER_ATTITUDE, MASTER_POSITION, MASTER_VELOCITY, MEAN_PREV
+from ..core.data import ImuData, MasterData, NavSolution
+from ..core.earth import POLE_MARGIN_RAD
+from ..core.errors import EstimationError, InputError, refuse
+from ..generated import kalman_state as S
+from ..generated.kalman_state import B_G
+from ..runtime import c_backend
+from ..runtime.c_backend import SAMPLES, require_wgs84
+from ..runtime.c_kalman import D3, IMU_ROW, NAV_ROW, Estimate, Imu, KfEstimate, Nav, error_message, library, make_config
+from .samples import IMU_BOUNDS, NAV_BOUNDS, OnlineEstimate, combine, sample_rows, vec3, within
+from .sigma import SigmaTracker
 
 __all__ = ["Differential", "Kalman", "OnlineEstimate"]
 
@@ -89,7 +89,7 @@ C_INPUT_CODES = (-2, -3, -6, -8, -9)
 MAX_STEP_S = 1.0
 def _c_available() -> bool:
     try:
-        from .runtime import c_kalman
+        from ..runtime import c_kalman
         c_kalman.library()
         return True
     except (OSError, RuntimeError):
@@ -156,7 +156,7 @@ class _Online:
         max_gap_s or GAP_STEPS nominal steps, whichever is longer; at most the C runtime's
         longest strapdown step, 1 s): the alignment restarts there."""
         if self._gap_s is None:
-            from .records.gaps import GAP_STEPS
+            from ..records.gaps import GAP_STEPS
 
             self._gap_s = min(max(float(self.settings.max_gap_s), GAP_STEPS / self.rate_hz), MAX_STEP_S)
         return self._gap_s
@@ -414,7 +414,7 @@ class _Online:
         """A gap: the segment so far is finished (its final estimate kept, unless it is
         shorter than the batch's shortest segment) and the next epoch starts a new one,
         the slave INS from the master again; estimate() combines the segments."""
-        from .records.gaps import MIN_SEGMENT_SAMPLES
+        from ..records.gaps import MIN_SEGMENT_SAMPLES
 
         e = self._segment_final()
         if e is not None and self._n >= MIN_SEGMENT_SAMPLES:
@@ -516,7 +516,7 @@ class Differential(_Online):
     method = "online differential"
 
     def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = INSTANT, backend: str | None = None):
-        from .estimators.differential import DifferentialSettings
+        from ..estimators.differential import DifferentialSettings
 
         # ins left out: the streaming INS, as aligner.estimate(..., backend="c") takes it
         s = DifferentialSettings.of(settings, ins="streaming")
@@ -598,7 +598,7 @@ class Differential(_Online):
         return self._with_sigma(rows)
 
     def _python_rows(self):
-        from .estimators.differential import minimum_duration_s, run
+        from ..estimators.differential import minimum_duration_s, run
 
         n = len(self._records)
         s = self.settings
@@ -612,7 +612,7 @@ class Differential(_Online):
         return [(k, out.t_s[k], y[k], raw[k], out.tau_s[k]) for k in range(last + 1)]
 
     def _with_sigma(self, rows) -> OnlineEstimate:
-        """The latest row with its sigma (aligner.online_sigma.SigmaTracker), O(1) per new row for the C backend."""
+        """The latest row with its sigma (aligner.online.sigma.SigmaTracker), O(1) per new row for the C backend."""
         if self.backend == "python":
             tracker = SigmaTracker(self.settings, 1.0 / self.rate_hz)
             tracker.add_many([r[1] for r in rows], [r[3] for r in rows])
@@ -642,7 +642,7 @@ class Kalman(_Online):
     method = "online kalman"
 
     def __init__(self, settings=None, *, rate_hz: float, imu_samples: str = INSTANT, backend: str | None = None):
-        from .core.settings import KalmanSettings
+        from ..core.settings import KalmanSettings
 
         s = KalmanSettings.of(settings)
         if s.passes not in (None, 1):
@@ -650,7 +650,7 @@ class Kalman(_Online):
         if s.ins == "batch":
             refuse("ins='batch'", "to the online Kalman filter (it runs the streaming, causal INS; the batch INS "
                    "needs the whole record)")
-        from .estimators.kalman.noise import MEASUREMENT_NOISE_NAMES, NO_GRADE_NEEDS
+        from ..estimators.kalman.noise import MEASUREMENT_NOISE_NAMES, NO_GRADE_NEEDS
 
         missing = [k for k in NO_GRADE_NEEDS if getattr(s, k) is None]
         if s.grade is None and missing:
@@ -672,7 +672,7 @@ class Kalman(_Online):
         """passes=None: the batch filter's automatic choice (aligner.estimators.kalman.filter.automatic_passes,
         with the first feedback one feedback interval in) must be one pass; where it is
         two, the online filter (one pass) would not give the batch's answer: refused."""
-        from .estimators.kalman.filter import automatic_passes, filter_constants
+        from ..estimators.kalman.filter import automatic_passes, filter_constants
 
         s = self.settings
         if s.passes is not None:
@@ -695,7 +695,7 @@ class Kalman(_Online):
         self._fc = None
 
     def _constants(self, m):
-        from .estimators.kalman.filter import filter_constants
+        from ..estimators.kalman.filter import filter_constants
 
         if self._fc is None:
             self._fc = filter_constants(self.settings, 1.0 / self.rate_hz, m[7], m[9])
@@ -769,8 +769,8 @@ class Kalman(_Online):
     def _python_row(self):
         """The Python filter (streaming INS, one pass) over the record so far; its latest
         row the C filter would have produced by now."""
-        from .estimators.kalman.filter import measurement_epochs, run
-        from .estimators.kalman.model import state_index
+        from ..estimators.kalman.filter import measurement_epochs, run
+        from ..estimators.kalman.model import state_index
 
         n = len(self._records)
         if n == 0:

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .diagnostics.consistency import CORRELATION_LAGS, correction_factor
+from ..diagnostics.consistency import CORRELATION_LAGS, correction_factor
 
 
 class SigmaTracker:
@@ -21,7 +21,7 @@ class SigmaTracker:
     density^2 g_k) and the zero start's lag |y| P / (1 - P), P = prod a_k."""
 
     def __init__(self, settings, step_s: float):
-        from .estimators.differential import NOISE_CLUSTER_S
+        from ..estimators.differential import NOISE_CLUSTER_S
 
         self.s = settings
         self.h = step_s

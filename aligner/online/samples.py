@@ -9,9 +9,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .core import validate
-from .core.columns import IMU_ACCEL, IMU_GYRO, MASTER_ATTITUDE, MASTER_POSITION, MASTER_VELOCITY
-from .generated import kalman_state as S
+from ..core import validate
+from ..core.columns import IMU_ACCEL, IMU_GYRO, MASTER_ATTITUDE, MASTER_POSITION, MASTER_VELOCITY
+from ..generated import kalman_state as S
 
 
 @dataclass(frozen=True)

@@ -75,8 +75,11 @@ def online_vectors(e):
 def batch_vectors(method: str, res):
     """The batch result's final values and sigmas in online_vectors' order."""
     if method == "differential":
-        return (np.r_[res.bias_acc_mps2, res.bias_gyro_radps],
-                np.r_[res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps])
+        # the method's own sigma: the batch widens the end value's by the walk the whole
+        # record shows, which the online method cannot know (docs/online.md)
+        from aligner.estimators.wander import method_sigmas
+
+        return np.r_[res.bias_acc_mps2, res.bias_gyro_radps], np.r_[method_sigmas(res)]
     d = res.details
     vals = [d.bias_acc_mps2[-1], d.bias_gyro_radps[-1]]
     sigs = [d.sigma_bias_acc_mps2[-1], d.sigma_bias_gyro_radps[-1]]

@@ -24,6 +24,7 @@ import aligner
 from aligner import online
 from aligner.core.errors import InputError
 from aligner.core.settings import KalmanSettings
+from aligner.estimators.wander import method_sigmas
 from aligner.io.csv_files import load_imu, load_master
 from aligner.io.csv_writers import write_imu_csv, write_master_csv
 from aligner.online import sigma as online_sigma
@@ -86,7 +87,7 @@ def test_online_kalman_gives_the_batch_estimates(record):
     want = np.hstack([d.bias_acc_mps2, d.bias_gyro_radps])[1:]
     assert _rel(got, want) < AGREE
     final = seen[epochs[-1]]
-    assert _rel(final.sigma_bias_gyro_radps, batch.sigma_bias_gyro_radps) < AGREE
+    assert _rel(final.sigma_bias_gyro_radps, method_sigmas(batch)[1]) < AGREE     # as below
     assert _rel(final.lever_arm_m, d.lever_arm_m[-1]) < AGREE
     assert final.backend == "c"
 
@@ -135,8 +136,11 @@ def test_online_differential_gives_the_batch_estimates(record):
     np.testing.assert_array_equal([seen[k].t_s for k in epochs], o["t_s"][epochs])
     final = seen[len(slave.t_s) - 1]
     assert _rel(final.bias_acc_mps2, batch.bias_acc_mps2) < AGREE
-    assert _rel(final.sigma_bias_acc_mps2, batch.sigma_bias_acc_mps2) < AGREE
-    assert _rel(final.sigma_bias_gyro_radps, batch.sigma_bias_gyro_radps) < AGREE
+    # the batch widens the end value's sigma by the walk the whole record shows; the online
+    # estimate's sigma is the method's own (docs/online.md)
+    s_acc, s_gyro = method_sigmas(batch)
+    assert _rel(final.sigma_bias_acc_mps2, s_acc) < AGREE
+    assert _rel(final.sigma_bias_gyro_radps, s_gyro) < AGREE
 
 
 def test_python_backend_gives_the_c_backend_estimates(record):
@@ -313,8 +317,7 @@ def test_online_differential_with_default_settings_is_the_batch_method(paper_rec
     e = _final(online.Differential(None, rate_hz=100.0, backend=backend), master, slave)
     tol = SAME if backend == "c" else AGREE
     assert _rel(np.r_[e.bias_acc_mps2, e.bias_gyro_radps], np.r_[batch.bias_acc_mps2, batch.bias_gyro_radps]) < tol
-    assert _rel(np.r_[e.sigma_bias_acc_mps2, e.sigma_bias_gyro_radps],
-                np.r_[batch.sigma_bias_acc_mps2, batch.sigma_bias_gyro_radps]) < tol
+    assert _rel(np.r_[e.sigma_bias_acc_mps2, e.sigma_bias_gyro_radps], np.r_[method_sigmas(batch)]) < tol
 
 
 def test_passes_none_is_refused_where_the_batch_makes_two():

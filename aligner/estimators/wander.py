@@ -136,3 +136,17 @@ def with_bias_history(res):
     res.bias_mean = mean
     res.check()
     return res
+
+
+def method_sigmas(res) -> tuple[np.ndarray, np.ndarray]:
+    """(acc m/s^2, gyro rad/s) sigmas of the method's own estimate, before the end value's
+    sigma was widened by the walk the record shows (res.bias_instability's "sigma_method"
+    where the analysis ran, else the result's sigmas): what aligner.online reports, which
+    sees the record only up to now."""
+    inst = res.bias_instability if isinstance(res.bias_instability, dict) else {}
+    out = []
+    for kind, skey in (("acc", "sigma_bias_acc_mps2"), ("gyro", "sigma_bias_gyro_radps")):
+        entry = inst.get(kind)
+        out.append(np.asarray(entry["sigma_method"] if isinstance(entry, dict) and "sigma_method" in entry
+                              else getattr(res, skey), dtype=float))
+    return out[0], out[1]

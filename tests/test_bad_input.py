@@ -327,7 +327,9 @@ def test_file_size_limit_while_writing_the_series(rec, tmp_path):
                            str(rec / "slave.csv"), "--method", "differential", "--series", str(series),
                            "--out", str(tmp_path / "r.json")], capture_output=True, text=True, preexec_fn=limit)
     assert proc.returncode == 2, proc.stderr
-    assert f"{series}: cannot write: File too large" in _one_line_error(proc.stderr)
+    # whichever output reaches the limit first is named (the result JSON, some 20 kB, may)
+    said = _one_line_error(proc.stderr)
+    assert any(f"{p}: cannot write: File too large" in said for p in (series, tmp_path / "r.json")), said
     assert not series.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 

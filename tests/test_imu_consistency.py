@@ -11,6 +11,7 @@ import pytest
 
 from aligner.diagnostics import consistency as K
 from aligner.estimators.estimate import estimate
+from aligner.estimators.wander import method_sigmas
 from aligner.sim.simulator import simulate
 
 
@@ -131,8 +132,10 @@ def test_instant_drop_outs_keep_the_per_sample_noise():
         out.append((len(sim.slave.t_s), res))
     (n0, clean), (n1, dropped) = out
     assert (n0, n1) == (3001, 2851)
-    for key in ("sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
-        np.testing.assert_allclose(getattr(dropped, key) / getattr(clean, key), np.sqrt(n0 / n1), rtol=1e-6)
+    # the method's own sigmas (before the end value's widening by a walk the record may
+    # seem to show: that is the instability analysis's, aligner.estimators.wander)
+    for a, b in zip(method_sigmas(dropped), method_sigmas(clean)):
+        np.testing.assert_allclose(a / b, np.sqrt(n0 / n1), rtol=1e-6)
     assert abs(dropped.consistency["statistic"] - clean.consistency["statistic"]) < 0.01
     assert dropped.consistency["consistent"]
 

@@ -64,6 +64,7 @@ def _truth():
             "sg": _s_of_m(M_G, MU), "sa": _s_of_m(M_A, MU)}
 
 
+@pytest.mark.slow
 def test_recovers_known_axis_matrices_within_3_sigma():
     """A slave with known M_g, M_a (and rotation, biases, lever arm, 20 ms offset), white
     noise of 0.01 rad/s and 0.05 m/s^2 per 120-Hz sample. With white noise the HAC sigma
@@ -84,6 +85,7 @@ def test_recovers_known_axis_matrices_within_3_sigma():
         assert np.all(sig < 1e-3), (key, sig)
 
 
+@pytest.mark.slow
 def test_level_motion_drops_the_accelerometer_z_scale():
     """Roll and pitch within 5 deg: f stays within 0.4 % of (0, 0, -g) in direction and
     its z component varies by 0.4 %, so the z scale M_a_zz is the z bias times -g, and
@@ -158,6 +160,7 @@ def test_axis_matrix_shape_and_observable_checks():
         _result(bad, np.full((3, 3), 2e-4), np.ones((3, 3), bool))
 
 
+@pytest.mark.slow
 def test_nothing_kept_is_the_model_without_the_matrix_to_the_bit(monkeypatch):
     """When every M_a entry is dropped the result is the 19-unknown fit without S_a, bit for
     bit (that fit is the first pass, and is kept). The criterion is forced here (a VIF

@@ -285,6 +285,7 @@ def test_output_paths_are_checked_before_the_work(rec, tmp_path, capsys):
         assert not out.exists()  # nothing written before the check failed
 
 
+@pytest.mark.slow
 def test_existing_output_overwritten_only_with_force(rec, tmp_path, capsys):
     base = ["--master", rec / "master.csv", "--slave", rec / "slave.csv", "--method", "differential"]
     out = tmp_path / "r.json"

@@ -27,6 +27,7 @@ def _logging_cc(tmp_path, seconds: float):
     return cc, log
 
 
+@pytest.mark.slow
 def test_two_builds_of_one_library_at_once_compile_it_once(tmp_path, monkeypatch):
     """Two builds of the same library start together (two threads: flock's lock belongs to
     the open file, so two opens conflict as two processes' do): the compiler runs once

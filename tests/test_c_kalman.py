@@ -133,6 +133,7 @@ def test_c_kalman_agrees_with_python_paper_experiment():
     {"estimate_lever_arm": True, "samples": "mean-prev"},    # the update that waits for the next sample
     {"estimate_lever_arm": True, "samples": "mean-next", "measurement_rate_hz": 25.0, "feedback_interval_s": 0.4},
 ])
+@pytest.mark.slow
 def test_c_kalman_variants(kw):
     """Modes, measurement sets and orders, the Euler attitude form, sample meanings (with
     the lever arm, whose H takes the body rate at the epoch), other rates."""
@@ -261,6 +262,7 @@ def test_c_stream_api_state_unchanged_on_bad_samples():
 
 # ------------------------------------------------------------------ differential with feedback
 
+@pytest.mark.slow
 @pytest.mark.parametrize("samples", ["instant", "mean-prev", "mean-next"])
 def test_c_differential_feedback_agrees_with_python(samples):
     """Consumer grade (50-80 mg, up to 20 deg/s: needs feedback), feedback every second

@@ -194,6 +194,7 @@ def test_c_meets_the_paper_targets_in_manoeuvres():
             assert np.all(np.abs(y[-1] - b) < 0.01 * np.abs(b)), (scenario, samples, (y[-1] - b) / b)
 
 
+@pytest.mark.slow
 def test_c_backend_close_to_the_batch_python_method():
     sim = simulate("S1", heading_deg=135, grade="paper", duration_s=60, seed=31)
     rc = aligner.estimate(sim.master, sim.slave, method="differential", backend="c")
@@ -373,6 +374,7 @@ def test_binding_refuses_what_it_cannot_do():
         CB.run(sim.master.nav, runaway)
 
 
+@pytest.mark.slow
 def test_master_on_other_epochs_is_resampled():
     """estimate(backend="c") resamples a master on its own epochs, as the Python method does."""
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=10, seed=12)
@@ -383,6 +385,7 @@ def test_master_on_other_epochs_is_resampled():
     assert _rel(_series(rc), _series(rp)) <= AGREE
 
 
+@pytest.mark.slow
 def test_cli_backend_c(tmp_path):
     """`aligner estimate --set backend=c`: the CLI reaches the C backend; the result JSON
     and series CSV carry its estimates."""

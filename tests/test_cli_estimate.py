@@ -69,6 +69,7 @@ def test_simulate_then_estimate_end_to_end_subprocess(simdir, tmp_path):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_estimate_prints_json_with_json_and_takes_settings(simdir, capsys):
     argv = ["estimate", "--master", str(simdir / "master.csv"), "--slave", str(simdir / "slave.csv"),
             "--method", "differential",
@@ -81,6 +82,7 @@ def test_estimate_prints_json_with_json_and_takes_settings(simdir, capsys):
     assert "estimates, body axes" not in cap.err
 
 
+@pytest.mark.slow
 def test_estimate_prints_the_table_without_out(simdir, tmp_path, capsys):
     """Without --out or --json: the summary table on stdout, and where the JSON would go;
     with --out: the same table, the JSON in the file."""
@@ -95,6 +97,7 @@ def test_estimate_prints_the_table_without_out(simdir, tmp_path, capsys):
     assert "--out FILE" in cap.err and "--json" in cap.err and "--out FILE" not in cap_out.err
 
 
+@pytest.mark.slow
 def test_method_defaults_to_imu_when_master_has_imu_columns(simdir, tmp_path, capsys):
     """Issue 5: the CLI picks the IMU-to-IMU regression when the master file carries its
     IMU, and the differential method when it does not (columns dropped here)."""

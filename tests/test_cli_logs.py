@@ -65,6 +65,7 @@ def bag(tmp_path_factory):
     return p
 
 
+@pytest.mark.slow
 def test_bag_cli_equals_api(bag, tmp_path):
     out = tmp_path / "r.json"
     assert main(["estimate", "--log", str(bag), "--slave-topic", "/slave/imu", "--master-topic", "/master/imu",
@@ -79,6 +80,7 @@ def test_bag_cli_equals_api(bag, tmp_path):
     assert {Path(i["path"]).name for i in d["provenance"]["inputs"]} >= {"metadata.yaml"}
 
 
+@pytest.mark.slow
 def test_config_file_takes_options_and_settings(bag, tmp_path):
     run = tmp_path / "run.toml"
     run.write_text(f'log = "{bag}"\nslave-topic = "/slave/imu"\nmaster_odom = "/master/odom"\n'
@@ -108,6 +110,7 @@ def test_config_and_option_errors(bag, tmp_path, capsys):
     assert "give --master and --slave" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_column_map_cli_equals_api(tmp_path):
     from aligner.io.column_map import read_pair
     from aligner.io.csv_writers import write_imu_csv, write_master_csv
@@ -135,6 +138,7 @@ def test_column_map_cli_equals_api(tmp_path):
     assert roles == {"master", "slave", "column_map"}
 
 
+@pytest.mark.slow
 def test_the_csv_readers_do_not_import_the_log_libraries():
     """The CSV readers and the column map load without pyulog or rosbags, and the log
     readers live in their own modules only (no lazy re-export through the CSV reader)."""

@@ -14,6 +14,7 @@ pytestmark = pytest.mark.skipif(not (qdr_dir() / "StraightLine" / "path_1").is_d
                                 reason=f"QDR data not found at {qdr_dir()} (set ALIGNER_QDR_DIR)")
 
 
+@pytest.mark.slow
 def test_imu_to_imu_json(tmp_path, capsys):
     out = tmp_path / "r.json"
     assert main(["qdr", "--flight", "StraightLine/path_1", "--master-imu", "1", "--slave-imu", "2",

@@ -75,6 +75,7 @@ def test_generated_python_equals_sympy_source(fam, name):
     assert rel.max() < 1e-12, f"{fam}.{name}: worst relative error {rel.max():.2e}"
 
 
+@pytest.mark.slow
 def test_generated_modules_define_exactly_the_familys_functions():
     """The collected list (_functions, from the generated files) is every function of
     every symbolic family, in order, and nothing else."""

@@ -91,6 +91,7 @@ def test_mapped_record_equals_si_record(record):
     np.testing.assert_allclose(master.nav.h_m, sim.master.nav.h_m, rtol=4 * EPS, atol=0)
 
 
+@pytest.mark.slow
 def test_mapped_estimates_equal_si_estimates(record):
     d, sim = record
     master, slave = read_pair(d / "master_user.csv", d / "slave_user.csv", d / "map.toml")

@@ -146,6 +146,7 @@ def test_differential_flag_rate_on_short_clean_records():
     assert abs(s.mean() - 1.0) < 4.5 * np.sqrt(2 / 54 / 60)
 
 
+@pytest.mark.slow
 def test_differential_check_on_short_clean_records_is_at_its_nominal_rate():
     """The differential method's check itself (aligner.estimators.differential.per_epoch_consistency,
     on a uniform grid without restarts: the path every default run takes) on 200 clean 3-s

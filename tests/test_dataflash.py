@@ -324,6 +324,7 @@ def test_the_mutation_helper_copies_an_unchanged_log_byte_for_byte(tmp_path):
         assert dataflash_mutate(p, tmp_path / "copy.bin", "IMU").read_bytes() == p.read_bytes()
 
 
+@pytest.mark.slow
 def test_a_bad_value_in_a_log_file_names_the_sample_as_pymavlink_indexes_it_and_its_time(tmp_path, capsys):
     from log_mutations import dataflash_mutate, dataflash_values
 
@@ -334,6 +335,7 @@ def test_a_bad_value_in_a_log_file_names_the_sample_as_pymavlink_indexes_it_and_
     assert f"gnan.bin:IMU2: field 'IMU2.GyrZ', sample 700 (t = {t_s:.6g} s): value nan is not finite" in err, err
 
 
+@pytest.mark.slow
 def test_a_log_file_without_att_is_refused_naming_the_file(tmp_path, capsys):
     from log_mutations import dataflash_mutate
 
@@ -399,6 +401,7 @@ def test_all_imus_on_a_dataflash_log(tmp_path, capsys):
     assert other["against_primary"]["source"].startswith("aligner imu")
 
 
+@pytest.mark.slow
 def test_the_slave_clip_counter_reaches_the_saturation_screen():
     """The record carries VIBE's clip counter of the slave IMU, on the IMU's time base
     (s since boot), as aligner.records.saturation.detect takes it."""

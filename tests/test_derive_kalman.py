@@ -222,6 +222,7 @@ def _check_deleted_blocks(options):
         np.testing.assert_allclose(f_red, f_full[np.ix_(idx, idx)], rtol=0, atol=1e-12 * scale)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("options", [(), ("MISALIGNMENT", "LEVER_ARM")], ids=["15", "21"])
 def test_the_15_and_21_state_models_are_the_one_models_upper_left_blocks(options):
     """Derived on their own, with the optional blocks deleted, the 15- and 21-state models

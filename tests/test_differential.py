@@ -108,6 +108,7 @@ def test_papers_lowpass_filter_t10_is_its_lag():
     assert np.all((t10 > 1.49) & (t10 < 1.97)), t10
 
 
+@pytest.mark.slow
 def test_noise_free_nonlinear_solve_is_exact_linear_truncates():
     sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, seed=3,
                    noise_std_acc_mps2=0.0, noise_std_gyro_radps=0.0)
@@ -127,6 +128,7 @@ def test_noise_free_nonlinear_solve_is_exact_linear_truncates():
     assert err_l[-100:, :3].max() > 10 * err_l[:500, :3].max()
 
 
+@pytest.mark.slow
 def test_rootfinder_agrees_with_closed_form_all_epochs(paper_runs):
     hd, sim, ref = paper_runs[1]  # heading 45 deg, all 6001 epochs
     out = D.run(sim.master, sim.slave, D.DifferentialSettings(solve="rootfinder"))
@@ -145,6 +147,7 @@ def test_kinsol_rootfinder_agrees_on_a_short_record():
     assert (np.abs(b - a) / np.abs(a)).max() < 1e-9
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["S2", "S3", "S4"])
 def test_other_scenarios_same_estimator(scenario):
     """No tuning per scenario: the per-epoch solve needs no excitation (its Jacobian is
@@ -188,6 +191,7 @@ def test_consumer_grade_acc_fast_gyro_at_the_cramer_rao_bound():
         assert np.all(np.abs(sig / crb - 1) < 0.2), sig / crb
 
 
+@pytest.mark.slow
 def test_consumer_grade_open_loop_says_to_use_feedback():
     sim = simulate("S1", heading_deg=0, grade="consumer", duration_s=30, seed=1,
                    bias_gyro_radps=[0.3, -0.2, 0.25])
@@ -306,6 +310,7 @@ def test_estimate_api_result():
     assert np.array_equal(back.bias_gyro_radps, res.bias_gyro_radps)
 
 
+@pytest.mark.slow
 def test_estimate_api_errors_and_registry():
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=10, seed=2)
     with pytest.raises(ValueError, match="known methods: .*differential"):
@@ -339,6 +344,7 @@ def test_estimate_api_errors_and_registry():
         del METHODS["fake-for-test"]
 
 
+@pytest.mark.slow
 def test_estimate_without_a_method_chooses_as_the_cli_does():
     """method=None: imu when the master carries its IMU, else differential
     (aligner.estimators.estimate.default_method, which `aligner estimate` also reports)."""

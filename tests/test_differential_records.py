@@ -42,6 +42,7 @@ def _rel(a, b):
     return float(np.max(np.abs(a - b) / np.abs(b)))
 
 
+@pytest.mark.slow
 def test_c_agrees_with_python_on_a_jittered_record():
     """backend="c" and the Python method with the same (streaming) INS on a record
     jittered by +-10 % of its step: series and sigma (C uses each sample's own dt in
@@ -114,6 +115,7 @@ def _sub(master, slave, sl):
                                                      nav.h_m)))), slave.subset(sl))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["python", "c"])
 def test_segments_combine_by_information(backend):
     """One segment: x the final estimate, information diag(1 / sigma^2), not

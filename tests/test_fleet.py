@@ -219,6 +219,7 @@ ARDUPILOT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ar
 LOITER = ARDUPILOT / "copter_loiter_2imu_ekf2.bin"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not LOITER.exists(), reason=f"the ArduPilot logs are not in {ARDUPILOT}")
 def test_a_dataflash_log_gives_its_vehicle_imu_device_ids_and_start(tmp_path, capsys):
     out = tmp_path / "out"
@@ -251,3 +252,23 @@ def test_a_dataflash_log_gives_its_vehicle_imu_device_ids_and_start(tmp_path, ca
     assert [row[c] for c in C.SERIES_BIAS] == want[C.RESULT_BIAS_ACC] + want[C.RESULT_BIAS_GYRO]
     # the span of the log used, as estimate says it, is in the record's notes
     assert len(said) == 1 and said[0] in rec["notes"], (said, rec["notes"])
+
+
+@pytest.mark.skipif(not LOITER.exists(), reason=f"the ArduPilot logs are not in {ARDUPILOT}")
+def test_log_meta_names_the_vehicle_and_the_start():
+    """Who and when, for the fleet table: a DataFlash log's SYSID_THISMAV and its first
+    GPS fix taken back to the log's start (the loiter log was flown on 2017-09-10, as its
+    GPS week and milliseconds say); a PX4 log's hardware UUID (quadrotor_local_v6c.ulg has
+    no GPS time: no start); a bag names neither (the manifest's vehicle column does)."""
+    import datetime
+
+    from aligner.io.log_meta import log_meta
+
+    m = log_meta(LOITER)
+    assert m["vehicle"] == "sysid 1"
+    assert datetime.datetime.fromtimestamp(m["start_unix_s"], datetime.timezone.utc).date() == datetime.date(2017, 9, 10)
+    v6c = ARDUPILOT.parent / "ulog" / "quadrotor_local_v6c.ulg"
+    if v6c.exists():
+        u = log_meta(v6c)
+        assert u["vehicle"] and not u["vehicle"].startswith("sysid") and u["start_unix_s"] is None
+    assert log_meta(ARDUPILOT / "no.bag") == {"vehicle": None, "start_unix_s": None}

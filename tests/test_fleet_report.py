@@ -56,6 +56,7 @@ def test_the_rule_names_the_device_whose_latest_log_leaves_its_history():
     assert all(v["z"] is None for v in judge(v2[:1], v2[-1], 3.0))
 
 
+@pytest.mark.slow
 def test_a_steady_device_is_named_at_the_rate_n_sigma_means():
     # steady devices with three earlier logs each: at N = 2 an axis is named with the
     # Gaussian two-sided probability 4.55 %; 1000 devices x 6 axes, expected 273 with a

@@ -66,6 +66,7 @@ def test_without_master_imu_the_slave_is_tested_against_the_navigation():
     assert found.slave.bridged[K] and found.slave.bridged.sum() == 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("grade", ["paper", "navigation", "tactical", "industrial", "consumer"])
 def test_no_false_alarm_on_clean_records_of_each_grade(grade):
     """The threshold makes P(one false alarm in a clean segment) <= 1e-3 for Gaussian
@@ -107,6 +108,7 @@ def test_too_many_glitches_are_refused_with_the_count_and_the_remedy():
     assert "20 glitched sample(s)" in text and "glitch_max_fraction" in text and "glitch_detection=false" in text
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["differential", "imu"])
 def test_a_spike_moves_no_estimate_beyond_its_sigma_and_is_listed(method):
     """The spike of the problem report (wz = 10 rad/s, one sample in 10 s): with the
@@ -218,6 +220,7 @@ def test_a_jolt_the_navigation_integrated_is_motion():
     assert [g for g in screen(jolted, s).glitches if g.stream == "slave"] == []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("quantity", ["attitude", "velocity"])
 def test_a_navigation_spike_on_a_manoeuvre_kink_is_found(quantity):
     """S4 (30 s, tactical) reverses its turn at 15 s: the master IMU's sample there stands

@@ -104,6 +104,7 @@ def _check_master_in_another_gravity(model, **kw):
     np.testing.assert_array_less(np.abs(default.bias_acc_mps2 - matched.bias_acc_mps2 - predicted), 0.1 * sigma)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["j2", "somigliana-linear"])
 def test_master_in_another_gravity(model):
     """S4 at 10 km simulated with gravity `model`: the differential method with

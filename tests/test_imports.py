@@ -69,6 +69,7 @@ def _graph() -> dict[str, set[str]]:
     return graph
 
 
+@pytest.mark.slow
 def test_no_private_name_is_imported_from_another_module():
     mods = _modules()
     crossings = []
@@ -114,6 +115,7 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
+@pytest.mark.slow
 def test_the_intra_package_import_graph_has_no_cycle():
     graph = _graph()
     print("\nimport graph of aligner (module -> the aligner modules it imports, any depth):")

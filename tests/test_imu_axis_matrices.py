@@ -168,6 +168,7 @@ def test_diagonal_only_and_off_diagonal_only():
             assert ok[3:].all() and np.all(np.abs(zz) < 3.0), zz
 
 
+@pytest.mark.slow
 def test_options_off_carry_no_matrix():
     sim, slave, *_ = record("S3", seed=2, sf=0.0, am=0.0)
     res = estimate(sim.master, slave, method="imu", grade="consumer")
@@ -176,6 +177,7 @@ def test_options_off_carry_no_matrix():
     assert "M_a" not in format_result(res)
 
 
+@pytest.mark.slow
 def test_cli_table_rows():
     """The CLI table: ppm rows for the diagonals, urad rows for the off-diagonals,
     'unobservable' where the entry is null, the sigma beside it."""
@@ -223,6 +225,7 @@ def test_observability_report_matches_the_estimate():
     json.dumps(rep)
 
 
+@pytest.mark.slow
 def test_observability_cli(capsys):
     from aligner.cli.main import main
 

@@ -40,6 +40,7 @@ def _columns(n, m, cycles):
     return np.stack(cols, axis=2)
 
 
+@pytest.mark.slow
 def test_fitted_block_statistic_counts_what_the_fit_takes_from_the_blocks():
     """Synthetic regression, 2 axes, 600 rows, a bias and a sinusoid pair per axis (p = 6),
     30 cycles (3 per block: zero block sums): the fit takes 2 degrees of freedom out of the
@@ -114,6 +115,7 @@ def _clean_s_turn_checks(method: str, n: int):
     return stat, flagged
 
 
+@pytest.mark.slow
 def test_instant_drop_outs_keep_the_per_sample_noise():
     """Instant samples, 5 % of them dropped (150 single drop-outs, bridged: the longer
     steps used as they are), noise given (the tactical grade, the simulator's): each

@@ -97,6 +97,7 @@ def _sigma_bias(res):
     return np.r_[res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("samples, master_hz", [("instant", 37.3), ("mean-prev", 50.0), ("mean-next", 73.1)])
 def test_jittered_different_rates_noise_free_all_unknowns(samples, master_hz):
     """Noise-free slave at ~100 Hz, master IMU at ~37, 50 or 73 Hz, both jittered, with mu,
@@ -118,6 +119,7 @@ def test_jittered_different_rates_noise_free_all_unknowns(samples, master_hz):
     assert np.all(np.abs(z[ok]) < 0.01), z
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("samples", ["instant", "mean-prev"])
 def test_jittered_within_3_sigma_and_sigma_as_clean(samples):
     """Noisy biases on the jittered 50 / 100 Hz record: within 3 sigma of the truth, and
@@ -161,6 +163,7 @@ def _bridge(slave: ImuData, every: int) -> tuple[ImuData, np.ndarray]:
     return ImuData(t, f, w, slave.samples, source=slave.source, bridged=flags), idx
 
 
+@pytest.mark.slow
 def test_bridged_slave_samples_weigh_less():
     """Interval means with 2 % of the slave samples bridged: the bias information is
     sum_k h_k / (N^2 F_k), F_k = BRIDGED_VARIANCE_FACTOR on a bridged sample, 1 on the
@@ -179,6 +182,7 @@ def test_bridged_slave_samples_weigh_less():
     assert np.all(np.abs(_z_bias(res, truth)) < 3.0), _z_bias(res, truth)
 
 
+@pytest.mark.slow
 def test_bridged_master_samples_weigh_less():
     """Master IMU samples flagged bridged (50 Hz, every 25th): each slave row whose cell
     overlaps a flagged master cell or its neighbours (the resampling spline spreads a
@@ -199,6 +203,7 @@ def test_bridged_master_samples_weigh_less():
     assert np.all(np.abs(_z_bias(res, truth)) < 3.0), _z_bias(res, truth)
 
 
+@pytest.mark.slow
 def test_estimate_segment_is_the_segment_estimate():
     """estimate_segment: x in aligner.estimators.segments' order (biases, misalignment, lever arm,
     time offset) equal to the result's values; information the inverse of the result's

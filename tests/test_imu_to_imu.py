@@ -71,6 +71,7 @@ def test_biases_only_monte_carlo_efficient_and_consistent():
     np.testing.assert_allclose(s[0], np.r_[n_acc, n_gyro] / math.sqrt(t), rtol=0.01)  # N+1 samples vs T
 
 
+@pytest.mark.slow
 def test_noise_estimated_from_residuals():
     """6001 samples per axis: the std of a std estimate is 1/sqrt(2 * 6001) = 0.9 %;
     tolerance 5 %."""

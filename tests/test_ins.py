@@ -122,6 +122,7 @@ def reference_solution(traj, t_end, x0: NavState):
     return sol.sol
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", [pytest.param("S3", marks=pytest.mark.slow), "S4"])
 def test_agrees_with_solve_ivp_reference_at_fourth_order(scenario):
     """integrate (instant samples of the continuous IMU) against an independent reference.

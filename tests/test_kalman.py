@@ -31,6 +31,7 @@ def _series(res):
 
 
 # heading 0 in the fast tier, the other seven (the paper's full experiment) in the slow one
+@pytest.mark.slow
 @pytest.mark.parametrize("heading_deg", [0] + [pytest.param(h, marks=pytest.mark.slow)
                                               for h in (45, 90, 135, 180, 225, 270, 315)])
 def test_paper_experiment_every_bias_within_ten_percent_by_one_second(heading_deg):
@@ -219,6 +220,7 @@ def test_time_offset_is_refused_and_too_fast_measurements_are_an_error():
         kalman_align(sim.master, sim.slave, {"measurement_rate_hz": 200.0})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["mrad_misalignment_wing_rock", pytest.param("consumer_mems", marks=pytest.mark.slow)])
 def test_relinearisation_keeps_large_errors_consistent(case):
     """Where the linear model's neglected terms before the first feedback are tens of
@@ -248,6 +250,7 @@ def test_relinearisation_keeps_large_errors_consistent(case):
     assert np.abs(z1).max() > 4, z1
 
 
+@pytest.mark.slow
 def test_cli_estimate_method_kalman(tmp_path, capsys):
     """`aligner simulate` then `aligner estimate --method kalman --estimate-misalignment
     --estimate-lever-arm`: exit 0, the result JSON names the method and carries mu and the

@@ -165,6 +165,7 @@ def test_estimate_runs_the_axis_matrices_through_segments():
         assert np.allclose(a[~np.isnan(a)], b[~np.isnan(b)], rtol=1e-9, atol=0)
 
 
+@pytest.mark.slow
 def test_result_json_carries_the_matrices_and_the_flexure_parameters():
     """estimate_scale_factor + flexure on 10 s of S4: the JSON has axis_matrix_acc
     and axis_matrix_gyro as 3x3 nested lists with null off the diagonal (not estimated),

@@ -99,6 +99,7 @@ def test_c_agrees_with_python_on_a_jittered_record(samples):
         assert float(np.max(np.abs(a - b) / scale)) < AGREE, name
 
 
+@pytest.mark.slow
 def test_jittered_record_estimate_is_consistent():
     """Paper grade S4 on jittered epochs: the biases within 4 sigma of the truth (the
     instants picked from the fine grid carry the grade's per-sample noise, which is what
@@ -177,6 +178,7 @@ def test_two_halves_in_sequence_give_the_whole_record(backend):
     assert np.all(np.isfinite(p2.information)) and np.allclose(p2.information, p2.information.T)
 
 
+@pytest.mark.slow
 def test_one_segment_is_todays_result():
     """estimate_kalman goes through aligner.estimators.segments.estimate: one segment gives
     kalman_align's result, the same numbers."""
@@ -193,6 +195,7 @@ def test_one_segment_is_todays_result():
                                rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_a_prior_with_undetermined_entries_falls_back_to_the_settings_prior():
     """A Combined with NaN where earlier segments knew nothing: those states start from
     the settings' prior, the others from the given one; the result is finite."""

@@ -29,6 +29,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
 PKG = Path(__file__).resolve().parent.parent / "aligner"
 
 #: first-level subpackages, bottom layer first
@@ -80,11 +82,13 @@ def upward_imports(pkg: Path, layers=LAYERS) -> tuple[list[str], set[str]]:
     return bad, found
 
 
+@pytest.mark.slow
 def test_every_import_goes_down_the_layers():
     bad, _ = upward_imports(PKG)
     assert not bad, ("imports that go up a layer (order: " + " < ".join(LAYERS) + "):\n  " + "\n  ".join(bad))
 
 
+@pytest.mark.slow
 def test_every_first_level_subpackage_has_a_layer():
     _, found = upward_imports(PKG)
     assert found == set(LAYERS), (f"not in LAYERS: {sorted(found - set(LAYERS))}; "

@@ -92,6 +92,7 @@ def test_online_kalman_gives_the_batch_estimates(record):
     assert final.backend == "c"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("imu_samples", ["mean-prev", "mean-next"])
 def test_online_kalman_sample_meanings(record, imu_samples):
     """Interval-mean samples with the lever arm: with mean-prev the update of epoch k
@@ -120,6 +121,7 @@ def test_online_kalman_sample_meanings(record, imu_samples):
     assert _rel(p.bias_gyro_radps, c.bias_gyro_radps) < AGREE and _rel(p.lever_arm_m, c.lever_arm_m) < AGREE
 
 
+@pytest.mark.slow
 def test_online_differential_gives_the_batch_estimates(record):
     master, slave = record
     settings = {"feedback_interval_s": 1.0}
@@ -143,6 +145,7 @@ def test_online_differential_gives_the_batch_estimates(record):
     assert _rel(final.sigma_bias_gyro_radps, s_gyro) < AGREE
 
 
+@pytest.mark.slow
 def test_python_backend_gives_the_c_backend_estimates(record):
     """The fallback without a compiler: the Python methods (streaming INS) over the record
     so far; at the end the same numbers as the C backend to 1e-9. (It recomputes at each

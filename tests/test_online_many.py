@@ -64,6 +64,7 @@ def _same(a, b):
             np.testing.assert_array_equal(x, y, err_msg=name)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["differential", "kalman"])
 @pytest.mark.parametrize("backend", ["c", "python"])
 def test_pushing_many_is_pushing_one_at_a_time(record, method, backend):

@@ -276,6 +276,7 @@ def test_ulog_file_with_a_nan_gyro_names_the_sample_as_pyulog_indexes_it_and_its
                         f"(t = {t_s:.6g} s): value nan is not finite") in err, err
 
 
+@pytest.mark.slow
 @needs_logs
 def test_ulog_cut_off_is_warned_once_on_the_command_line(tmp_path, capsys):
     data = EVENTS.read_bytes()

@@ -200,6 +200,7 @@ def test_time_offset_recovers_applied_shift_and_reduces_residual(name):
     assert abs(c2.time_offset_s - (c0.time_offset_s + 0.0031)) < c2.sigma_time_offset_s
 
 
+@pytest.mark.slow
 @needs_data
 def test_relative_calibration_one_flight_finite_with_flags():
     f = _flight("Horizontal/path_5")
@@ -229,6 +230,7 @@ def test_relative_calibration_one_flight_finite_with_flags():
     assert np.all(c.sigma_bias_gyro_radps > 0.1 * white)
 
 
+@pytest.mark.slow
 @needs_data
 def test_dot_vs_drone_agrees_with_dot_to_dot_calibration():
     """Two independent routes to DOT4 - DOT1: each DOT against the drone's attitude rate

@@ -78,6 +78,7 @@ def record(tmp_path_factory):
     return d, sim, origin, bags
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_imu_to_imu_round_trip_equals_csv(record, fmt):
     d, sim, origin, bags = record
@@ -94,6 +95,7 @@ def test_imu_to_imu_round_trip_equals_csv(record, fmt):
     np.testing.assert_allclose(got.bias_acc_mps2, ref.bias_acc_mps2, rtol=1e-12, atol=0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_odometry_round_trip_equals_csv(record, fmt):
     d, sim, origin, bags = record
@@ -113,6 +115,7 @@ def test_odometry_round_trip_equals_csv(record, fmt):
     np.testing.assert_allclose(ref.bias_gyro_radps, sim.truth.bias_gyro_radps, rtol=0.05)
 
 
+@pytest.mark.slow
 def test_ros2_storage_file_stands_for_its_bag(record):
     d, sim, origin, bags = record
     (mcap,) = bags["ros2-mcap"].glob("*.mcap")

@@ -51,6 +51,7 @@ def _both(res):
     return np.r_[res.bias_acc_mps2, res.bias_gyro_radps], np.r_[res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps]
 
 
+@pytest.mark.slow
 def test_one_segment_record_is_that_segments_result(record):
     """30 s under segment_s = 300 s: the adapter's own result, every number and the series
     bit for bit, its details kept, plus the new keys."""
@@ -71,6 +72,7 @@ def test_one_segment_record_is_that_segments_result(record):
     assert format_result(got).find("record:") < 0            # one segment, no gap: no record line
 
 
+@pytest.mark.slow
 def test_segments_give_the_one_segment_estimate(record):
     """The 30-s record cut into 3 segments of 10 s: the combined estimate agrees with the
     one-segment estimate within its sigma, and the sigma within 10 %. Why: the biases
@@ -106,6 +108,7 @@ def test_segments_give_the_one_segment_estimate(record):
     assert np.all(three.series[C.SERIES_SIGMA[0]][late] < three.series[C.SERIES_SIGMA[0]][t < 10.0][-1])
 
 
+@pytest.mark.slow
 def test_a_segment_too_short_is_skipped_and_listed(record):
     """A slave gap of 1.5 s at 19.5 s splits the record into 0..19.5 s and 21..30 s; an
     adapter needing 10 s uses the first and skips the second (listed, used false)."""
@@ -124,6 +127,7 @@ def test_a_segment_too_short_is_skipped_and_listed(record):
         segments.estimate(record.master, slave, cfg, lambda *a: imu_segment(*a, min_s=25.0), method="imu")
 
 
+@pytest.mark.slow
 def test_progress_reaches_one(record):
     seen = []
     cfg = ImuSettings.from_kwargs(grade="paper", segment_s=10.0)
@@ -131,6 +135,7 @@ def test_progress_reaches_one(record):
     assert seen == sorted(seen) and len(seen) == 3 and seen[-1] == 1.0
 
 
+@pytest.mark.slow
 def test_series_step(record):
     """series_step_s = 1 s: the first row of every second of the series, and the last."""
     res = _run(record, segment_s=10.0, series_step_s=1.0)
@@ -221,6 +226,7 @@ def test_a_master_on_its_own_clock_gets_a_margin(record, tmp_path, monkeypatch):
         np.testing.assert_array_equal(c.master.nav.rpy_rad, m.nav.rpy_rad[i:i + n])
 
 
+@pytest.mark.slow
 def test_chunked_estimate_is_the_in_memory_estimate(csv_pair, monkeypatch):
     """Same windows, same bits: the chunked record and the loaded one give one result."""
     monkeypatch.setattr(chunks, "READ_BYTES", 50_000)
@@ -342,6 +348,7 @@ def test_a_time_step_across_a_block_boundary_is_checked(csv_pair, tmp_path, monk
     assert str(got.value) == str(ref.value) and ref.value.line == row + 1
 
 
+@pytest.mark.slow
 def test_a_window_without_master_is_listed_not_fatal(csv_pair, tmp_path):
     """The master file ends at 20 s, the slave at 30 s: the last window has no master, so
     it is listed unused; the other two are estimated."""
@@ -355,6 +362,7 @@ def test_a_window_without_master_is_listed_not_fatal(csv_pair, tmp_path):
     assert res.segments[2]["reason"] == "no master samples over this window"
 
 
+@pytest.mark.slow
 def test_a_gap_across_a_window_cut_is_listed_as_in_memory(record, tmp_path):
     """A 1.5-s slave gap over the 10-s cut between two windows: the chunked record lists
     it as the in-memory one does (one slave split at 9.49 s), and both estimate."""
@@ -403,6 +411,7 @@ def estimate_runner_test(master, slave, **settings):
                              method="runner-test")
 
 
+@pytest.mark.slow
 def test_cli_estimate_reads_windows_and_thins_the_series(csv_pair, tmp_path, monkeypatch, capsys):
     import importlib
 

@@ -18,6 +18,7 @@ def test_clean_records_have_nothing_left_out(grade):
     assert detect(s.master, s.slave) == []
 
 
+@pytest.mark.slow
 def test_clipping_at_16g_left_out_and_estimate_within_sigma(sim):
     m, s = clip_record(sim.master, sim.slave, [20.0, 40.0])
     spans = detect(m, s)
@@ -48,6 +49,7 @@ def test_known_range_and_clip_counters(sim):
     assert "vehicle_imu_status[0].accel_clipping rose by 5" in spans[0].reason
 
 
+@pytest.mark.slow
 def test_crash_left_out_to_the_end(sim):
     m, s = crash_record(sim.master, sim.slave, 50.0)
     spans = detect(m, s)

@@ -41,6 +41,7 @@ def central_diff(fn, t, step):
 # ------------------------------------------------------------------- trajectory
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["S1", "S3", "S4", "MIX"])
 def test_inverse_mechanization_is_consistent_with_the_forward_one(scenario):
     """The ideal IMU put through the generated forward mechanization gives back the
@@ -73,6 +74,7 @@ def test_inverse_mechanization_is_consistent_with_the_forward_one(scenario):
     np.testing.assert_allclose(p_dot[:, 2], fd_pos[:, 2], rtol=0, atol=1e-9 * 10)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["S4", "MIX"])
 def test_position_satisfies_the_position_ode(scenario):
     """Position increments over every 0.5 s equal the 16-point Gauss-Legendre integral of
@@ -96,6 +98,7 @@ def test_position_satisfies_the_position_ode(scenario):
     np.testing.assert_allclose(integral[:, 2], inc[:, 2], rtol=0, atol=1e-8)
 
 
+@pytest.mark.slow
 def test_scenarios_are_what_formulation_section_6_says():
     # Defaults: 35.7 N, 51.4 E, 1000 m, 50 m/s, level; 100 Hz, 60 s.
     t = np.linspace(0, 60, 601)

@@ -74,6 +74,7 @@ def test_bad_axis_and_flexure_options(kwargs, match):
         simulate("S2", seed=1, rate_hz=5, duration_s=2, **kwargs)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", [g for g in GRADES if g != "paper"])
 def test_draws_have_the_grade_sizes(name):
     """Each of the 12 entries over n draws: the sample variance in its chi-square band
@@ -244,6 +245,7 @@ def test_flexure_matches_the_reference_formulas(samples):
     assert np.abs(flex.slave.f_b_mps2 - f @ (np.eye(3) + M_A).T).max() > 1e-3
 
 
+@pytest.mark.slow
 def test_flexure_nodes_are_the_motions_quadrature():
     """With a vanishing flexure the flexure path (its own nodes and weights) gives the
     plain path's record to rounding, breakpoints, jitter, lever arm and time offset too."""

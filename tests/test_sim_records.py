@@ -83,6 +83,7 @@ def test_interval_means_cover_the_real_jittered_intervals(samples):
     assert np.abs(clean.slave.w_ib_b_radps - sim.slave.w_ib_b_radps).max() > 1e-7
 
 
+@pytest.mark.slow
 def test_white_noise_of_jittered_interval_means_scales_with_the_interval():
     """Mean over h of white noise of density N: std N / sqrt(h). With no motion error
     (slave - master ideal IMU on the same intervals is the noise alone), the noise
@@ -105,6 +106,7 @@ def test_white_noise_of_jittered_interval_means_scales_with_the_interval():
     assert noise.std() > 1.05 * n_acc * 10      # the scaling is there: short intervals are noisier
 
 
+@pytest.mark.slow
 def test_drop_outs_and_gaps_are_counted_and_placed():
     sim = simulate("S4", seed=5, duration_s=60, drop_slave=25, slave_gaps=[[20.0, 1.5], [40.0, 0.3]],
                    drop_master=4, master_gaps=[[30.0, 0.5]])
@@ -129,6 +131,7 @@ def test_drop_outs_and_gaps_are_counted_and_placed():
     np.testing.assert_array_equal(again.slave.t_s, sim.slave.t_s)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("m_rate", [50.0, 37.3])
 def test_master_at_its_own_rate(m_rate):
     sim = simulate("S4", seed=6, duration_s=30, imu_samples="mean-prev", master_rate_hz=m_rate, **QUIET)

@@ -140,6 +140,7 @@ def test_trailing_comma_and_unknown_text_column_are_accepted(exe, files, tmp_pat
     assert np.array_equal(series(a.stdout), series(b.stdout))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["missing", "directory", "empty", "dup", "semicolon", "comment", "nocol"])
 def test_open_error_paths_close_the_file(exe, files, tmp_path, case):
     """Every csv_open failure exits 2 with the file named, and (under valgrind) leaves

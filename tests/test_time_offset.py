@@ -4,6 +4,7 @@ samples (the QDR DOTs are 8 to 12 samples apart)."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import aligner
 from aligner.records.timing import cross_correlation
@@ -23,6 +24,7 @@ def test_cross_correlation_recovers_a_known_shift():
     assert abs(dt - 0.0473) < 2e-4 and peak > 0.99
 
 
+@pytest.mark.slow
 def test_imu_regression_recovers_a_large_time_offset():
     """Wing rock (S3), paper grade, slave 80 ms late (8 samples at 100 Hz): the offset
     comes back within 4 sigma of the regression's own Cramer-Rao sigma (a linearised start

@@ -188,6 +188,7 @@ def test_low_rate_instances_refused_with_the_reason():
         read_imu(TAGGED, 1)
 
 
+@pytest.mark.slow
 @needs_logs
 def test_gyro_biases_agree_with_ekf2_on_the_sitl_log():
     rec = read_ulog(EVENTS, stretch="last")
@@ -199,6 +200,7 @@ def test_gyro_biases_agree_with_ekf2_on_the_sitl_log():
     assert np.all(np.abs(res.bias_gyro_radps - ekf["bias_gyro_radps"]) < 3 * comb)
 
 
+@pytest.mark.slow
 @needs_logs
 def test_events_log_segment_is_the_stretch_and_the_rest_is_said_left_out():
     rec = read_ulog(EVENTS)                   # the longest stretch: GPS fusion resets bound it

@@ -105,6 +105,7 @@ def test_linearised_error_model_is_not_accurate_enough():
     assert np.max(np.abs(z[3:])) > 0.05, z
 
 
+@pytest.mark.slow
 def test_sigma_is_the_white_noise_bound_without_nuisance_unknowns():
     """With only the six biases unknown the bound on each is N / sqrt(T) (docs/formulation.md
     section 5): the increments measure C b dt + C n dt directly. Tolerance 1e-3
@@ -191,6 +192,7 @@ def test_growing_window_ends_at_the_batch_solution(s3_tactical):
     np.testing.assert_allclose(s * np.sqrt(t - sim.slave.t_s[0]), s[-1] * math.sqrt(60.0), rtol=2e-3)
 
 
+@pytest.mark.slow
 def test_sliding_window_uses_only_its_window(s3_tactical):
     sim = s3_tactical
     res = estimate(sim.master, sim.slave, method="windowed", grade="tactical", window="sliding", window_s=10.0,
@@ -216,6 +218,7 @@ def test_sliding_window_tracks_a_bias_that_changes():
 
 
 # --- the result --------------------------------------------------------------------------
+@pytest.mark.slow
 def test_result_json_with_unobservable_axes_is_null():
     """S1 with mu estimated: the accelerometer biases perpendicular to f are confused with
     mu; the result says so (flags False, NaN -> null), and keeps the JSON contract."""
@@ -423,6 +426,7 @@ def _segment(master, slave, **kw):
     return estimate_segment(master, slave, WindowedSettings.from_kwargs(**kw), None)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario,observable", [("S3", True), ("S1", False)])
 def test_segment_information_is_the_inverse_of_the_reported_covariance(scenario, observable):
     """estimate_segment on one segment: x, observable and the result are the method's own

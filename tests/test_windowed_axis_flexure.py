@@ -112,6 +112,7 @@ def test_axis_matrices_within_3_sigma_and_sigma_is_the_bound(scenario):
                 assert mat[i, j] == pytest.approx(s, rel=1e-2)
 
 
+@pytest.mark.slow
 def test_wing_rock_flags_follow_the_rotation_axis():
     """docs/sensor-model.md section 3: under wing rock (roll about x only) the gyro's M_g_xx,
     M_g_xy, M_g_xz (rates about x) are determined, M_g_yy, M_g_zz, M_g_yz (no rate about y,
@@ -168,6 +169,7 @@ def test_scale_factor_only_segment_has_zero_information_off_the_diagonal():
     assert seg.observable[[8, 14]].all()           # M_a_zz, M_g_zz: the S-turn's yaw rate and bank
 
 
+@pytest.mark.slow
 def test_axis_matrices_off_change_nothing():
     """With both flags off the settings are the old model's and the step is compiled
     without the matrices: the estimate is that of the model without them, bit for bit

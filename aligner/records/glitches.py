@@ -239,21 +239,13 @@ def quantum(x: np.ndarray) -> np.ndarray:
     return out
 
 
-def master_floor(quantity: str, ref) -> float:
-    """The floor of a test between the master's navigation and its IMU (or the slave and
-    the navigation): FLOORS[quantity] or RELATIVE_FLOOR x the median norm of the reference
-    `ref` (N, 3), whichever is larger."""
+def master_floor(quantity: str, ref, relative: float = RELATIVE_FLOOR) -> float:
+    """The floor of a test between two sensors: FLOORS[quantity] or `relative` x the median
+    norm of the reference `ref` (N, 3), whichever is larger (RELATIVE_FLOOR between the
+    master's navigation and an IMU, MOUNT_RELATIVE_FLOOR between the slave and the master IMU)."""
     ref = np.asarray(ref, dtype=float)
     scale = float(np.median(np.linalg.norm(ref, axis=1))) if ref.ndim == 2 and len(ref) else 0.0
-    return max(FLOORS[quantity], RELATIVE_FLOOR * scale)
-
-
-def mount_floor(quantity: str, ref) -> float:
-    """The floor of a test between the slave and the master IMU: FLOORS[quantity] or
-    MOUNT_RELATIVE_FLOOR x the median norm of the reference `ref` (N, 3), whichever is larger."""
-    ref = np.asarray(ref, dtype=float)
-    scale = float(np.median(np.linalg.norm(ref, axis=1))) if ref.ndim == 2 and len(ref) else 0.0
-    return max(FLOORS[quantity], MOUNT_RELATIVE_FLOOR * scale)
+    return max(FLOORS[quantity], relative * scale)
 
 
 def runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -555,7 +547,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         floors = {"gyro": max(master_floor("gyro", w_att), q_att), "acc": max(master_floor("acc", f_nav), q_vel)}
         w_ref, f_ref = interp3(ti, t_mid, w_att), interp3(ti, t_mid, f_nav)
         ts = centres(slave)
-        q_slave = {k: np.maximum(mount_floor(k, x), quantum(x)) for k, x in
+        q_slave = {k: np.maximum(master_floor(k, x, MOUNT_RELATIVE_FLOOR), quantum(x)) for k, x in
                    (("gyro", slave.w_ib_b_radps), ("acc", slave.f_b_mps2))}
         slave_on_master = (interp3(ti, ts, np.asarray(slave.w_ib_b_radps, float)),
                            interp3(ti, ts, np.asarray(slave.f_b_mps2, float)), q_slave)
@@ -581,7 +573,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
                         interp3(ts, ti, np.asarray(imu.f_b_mps2, float)))
 
             (w_test, f_test), (w_ref, f_ref) = on_slave(raw), on_slave(master.imu)
-            floors = {k: np.maximum(mount_floor(k, x), quantum(x)) for k, x in
+            floors = {k: np.maximum(master_floor(k, x, MOUNT_RELATIVE_FLOOR), quantum(x)) for k, x in
                       (("gyro", master.imu.w_ib_b_radps), ("acc", master.imu.f_b_mps2))}
             also = (w_ref, f_ref, floors)
         else:

@@ -21,14 +21,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..io.logs import is_dataflash, is_ulog, read_log
+from ..io.logs import BAG_OPTIONS, DATAFLASH_OPTIONS, ULOG_OPTIONS, is_dataflash, is_ulog, read_log
 from ..records.saturation import LeftOut, detect, leave_out
 from .estimate import default_method, estimate
 
 #: read_log's keywords (the rest of estimate_log's keywords are the method's settings)
-READER_OPTIONS = ("imu_samples", "slave_imu", "master_imu", "nav", "gaps", "stretch", "attitude",
-                  "slave_topic", "master_topic", "master_odom", "master_pose", "master_twist",
-                  "twist_frame", "origin")
+READER_OPTIONS = tuple(dict.fromkeys(("imu_samples", *ULOG_OPTIONS, *DATAFLASH_OPTIONS, *BAG_OPTIONS)))
 
 
 def screen(master, slave, clips: dict | None = None, *, keep_clipped: bool = False) -> tuple:

@@ -171,3 +171,77 @@ def test_differential_check_on_short_clean_records_is_at_its_nominal_rate():
     stats = np.array(stats)
     assert np.sum(stats > hi) <= 15
     assert stats.mean() < 1.0 + 4.0 * np.sqrt(2 / 54 / 200)
+
+
+def _fitted_whitened_residuals(rng, n: int = 500, block: int = 20):
+    """Whitened residuals like the windowed method's on a 5-s record with the noise
+    estimated from them: white steps through a 2-tap stencil (neighbouring steps
+    correlated, as the INS's sample model makes them), a bias fitted per axis (the mean
+    taken out), each axis divided by the MAD scale of its own 20-step block sums
+    (estimate_noise's 25 values per axis). Returns (r, jacobian, covariance)."""
+    e = rng.standard_normal((n + 1, 6))
+    x = (e[1:] + e[:-1]) / 2.0
+    x -= x.mean(axis=0)
+    nb = n // block
+    sums = x[:nb * block].reshape(nb, block, 6).sum(axis=1)
+    x /= np.median(np.abs(sums - np.median(sums, axis=0)), axis=0) / 0.6745 / np.sqrt(block)
+    jac = np.zeros((n, 6, 6))
+    jac[:, np.arange(6), np.arange(6)] = 1.0
+    return x, jac, np.eye(6) / n
+
+
+@pytest.mark.slow
+def test_fitted_residual_blocks_within_statistic_is_chi2_with_the_noise_read_from_the_residuals():
+    """With each axis whitened by a density read from the same residuals (the windowed
+    method's estimated noise), the block sums over those densities
+    (fitted_residual_blocks_statistic) have a mean ~1.2 on 5-s records (E[1 / (chi2(nu) /
+    nu)] for nu ~ 9 per axis, the MAD's small-sample bias, the fitted bias); against the
+    variance measured inside the blocks the statistic is chi-square(54) / 54. Of 300 draws,
+    the mean within 4 standard errors of 1 (sd sqrt(2 / 54 / 300) = 0.011: false failure
+    6e-5), above and below the band at most 19 each (binomial at 2.5 %: P(more) = 8.5e-5); the old
+    statistic's mean is more than 0.1 above 1 (9 of its standard errors)."""
+    from scipy.stats import binom
+
+    rng = np.random.default_rng(31)
+    lo, hi = K.chi2_per_dof_band(54)
+    new, old = [], []
+    for _ in range(300):
+        r, jac, cov = _fitted_whitened_residuals(rng)
+        s, dof = K.fitted_residual_blocks_within_statistic(r, jac, cov, cluster=20)
+        assert dof == 54
+        new.append(s)
+        old.append(K.fitted_residual_blocks_statistic(r, jac, cov)[0])
+    new_a = np.array(new)
+    assert binom.sf(19, 300, 0.025) < 1e-4
+    assert abs(new_a.mean() - 1.0) < 4.0 * np.sqrt(2 / 54 / 300)
+    assert np.sum(new_a > hi) <= 19 and np.sum(new_a < lo) <= 19
+    assert np.mean(old) > 1.1
+
+
+def test_fitted_residual_blocks_within_statistic_flags_a_drift_and_refuses_short_blocks():
+    """A ramp of 3 long-run sigma of a block sum across the record on one axis puts the
+    statistic far above its band (54 degrees of freedom); blocks too short for three
+    clusters of more than CORRELATION_LAGS steps give (nan, 0)."""
+    rng = np.random.default_rng(32)
+    r, jac, cov = _fitted_whitened_residuals(rng)
+    r[:, 2] += np.linspace(-1.0, 1.0, len(r)) * 3.0 / np.sqrt(50)
+    s, _ = K.fitted_residual_blocks_within_statistic(r, jac, cov, cluster=20)
+    assert s > K.chi2_per_dof_band(54)[1]
+    s, dof = K.fitted_residual_blocks_within_statistic(r[:200], jac[:200], cov, cluster=20)
+    assert dof == 0 and np.isnan(s)
+
+
+@pytest.mark.slow
+def test_windowed_statistic_on_short_clean_records_has_mean_one():
+    """The windowed method (noise estimated from the record, its default) on 40 clean 5-s
+    records (benchmarks.consistency_flag_rates' records, every scenario and grade in turn):
+    the mean statistic within 4 standard errors of 1 (chi-square(54) / 54: sd
+    sqrt(2 / 54 / 40) = 0.030; false failure 6e-5), at most 6 above the band (binomial at
+    2.5 %: P(more) = 5.5e-5). Before the within-block variance it was ~1.2 (0.23 on these
+    records: 7 standard errors)."""
+    from benchmarks.consistency_flag_rates import one
+
+    got = [one("windowed", k, 5.0, first_seed=9000) for k in range(40)]
+    s = np.array([g["statistic"] for g in got])
+    assert abs(s.mean() - 1.0) < 4.0 * np.sqrt(2 / 54 / 40)
+    assert np.sum(s > np.array([g["hi"] for g in got])) <= 6

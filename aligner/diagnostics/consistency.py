@@ -21,7 +21,11 @@ What s is depends on the method (`kind`):
   lever arm or time offset in a maneuver make the block sums too large. The imu method
   takes the fit's share out of the block sums exactly
   (:func:`fitted_residual_blocks_statistic`): an unknown seen through a signal that
-  varies within a block removes less than one degree of freedom from them.
+  varies within a block removes less than one degree of freedom from them. The windowed
+  method does too, and divides each axis's block sums by a long-run variance measured
+  inside the blocks rather than by the density estimated from the same residuals
+  (:func:`fitted_residual_blocks_within_statistic`: chi-square(dof) / dof exactly for
+  white residuals; over the estimated densities its mean on clean 5-s records was 1.20).
 - "nis_per_dof" (kalman): the normalised innovations squared, summed over the updates,
   over the measurements' dimension times the number of updates. Only a value above the
   band is inconsistent (below it, the measurement noise the filter assumed is larger than
@@ -274,6 +278,102 @@ def fitted_residual_blocks_statistic(r, jacobian, covariance, n_blocks: int = N_
     if not (expected > 0 and spread > 0):
         return math.nan, 0
     return stat / expected, max(int(round(expected ** 2 / spread)), 1)
+
+
+def fitted_residual_blocks_within_statistic(r, jacobian, covariance, cluster: int,
+                                            n_blocks: int = N_BLOCKS) -> tuple[float, int]:
+    """(statistic, dof) of the whitened residuals' block sums against a long-run variance
+    measured inside the blocks, per axis: chi-square(dof) / dof when the residuals are white
+    with a constant level on every axis, whatever level the whitening assumed (a noise
+    estimated from the same residuals included).
+
+    r (n, m), jacobian (n, m, p), covariance (p, p) as in
+    :func:`fitted_residual_blocks_statistic`; cluster: steps of the within-block clusters
+    (fewer when a block holds less than three; at least CORRELATION_LAGS + 1).
+
+    Why not Q / tr(M) against F(dof, dof_noise): with the noise estimated from the record
+    (the windowed method: MADs of its own 20-step block sums, a density per axis), each
+    axis's block sums are divided by a variance of its own known to ~0.37 x 25 = 9 degrees
+    of freedom on a 5-s record, not by one pooled over 0.37 x 150, and E[1 / chi2(nu) / nu]
+    = nu / (nu - 2) ~ 1.3 per axis; the MAD of a few values also reads the standard
+    deviation low (by ~0.8 / n in its scale) and the fit takes a degree of freedom out of
+    each axis's blocks that the MAD does not know of. On clean 5-s records the mean was 1.20,
+    6.5 % of them above the band (2.5 % nominal).
+
+    Here, per axis j: the numerator is the block sums' Q_j = sum_b S_bj^2 / n_b with the
+    fit's share taken out as in :func:`fitted_residual_blocks_statistic` but axis by axis:
+    for e white with unit variance, E[Q_j] = e_j = n_blocks - sum_b s_bj cov s_bj^T
+    (s_bj = the axis-j row of block b's Jacobian sum over sqrt(n_b)) and var Q_j =
+    2 tr(M_j^2), M_j = I - G_j, G_j[b, b'] = s_bj cov s_b'j^T; Q_j / e_j is then
+    ~ chi-square(k_j) / k_j with Satterthwaite's k_j = e_j^2 / tr(M_j^2). The denominator is
+    the axis's long-run variance from differences of neighbouring c-step cluster means
+    inside each block (contrasts orthogonal to the block sums, so independent of them for
+    white residuals, and blind to the level the whitening assumed: it cancels in the ratio),
+    m AVAR times allan_correction (neighbouring steps are correlated by the sample model),
+    times 1 - 2 S / (L n_b), the share of the long-run variance L a block sum of n_b steps
+    of a process with sum_k k g_k = S loses at its edges (S / L = c (1 - 1 / f) / 3 from
+    allan_correction's factor f = L / (L - 3 S / c)), so that numerator and denominator
+    have the same expectation; the squared differences are divided by what the fit leaves of
+    them, 2 D / c - tr(P H_w,j) (H_w,j = the normal matrix of the Jacobian's cluster-mean
+    differences on axis j, P = covariance; exact for white residuals) rather than by 2 D / c.
+    Its degrees of freedom nu = 4 D^2 / sum_b (6 c_b - 8) as in
+    :func:`block_means_within_statistic`. The ratio (Q_j / e_j) / var_j is then
+    F(k_j, nu); it is mapped through F's distribution function onto the chi-square(k_j)
+    quantile of the same probability and the axes' quantiles summed, over sum_j k_j.
+    (nan, 0) when a block holds fewer than two clusters or an axis has no variance."""
+    from scipy.stats import chi2, f
+
+    r = np.asarray(r, dtype=float)
+    r = r.reshape(len(r), -1)
+    m = r.shape[1]
+    j = np.asarray(jacobian, dtype=float).reshape(len(r), m, -1)
+    cov = np.asarray(covariance, dtype=float)
+    n = len(r)
+    edges = np.linspace(0, n, n_blocks + 1).astype(int)
+    sizes = np.diff(edges)
+    c = min(int(cluster), int(np.min(sizes)) // 3)
+    if c <= CORRELATION_LAGS or not np.all(np.isfinite(r)):
+        return math.nan, 0
+    q = np.zeros(m)
+    s_b = np.zeros((n_blocks, m, j.shape[2]))
+    sq, count, spread = np.zeros(m), 0, 0.0
+    h_w = np.zeros((m, j.shape[2], j.shape[2]))
+    for i, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        q += r[a:b].sum(axis=0) ** 2 / (b - a)
+        s_b[i] = j[a:b].sum(axis=0) / math.sqrt(b - a)
+        nc = (b - a) // c
+        cm = r[a:a + nc * c].reshape(nc, c, m).mean(axis=1)
+        sq += np.sum(np.diff(cm, axis=0) ** 2, axis=0)
+        dj = np.diff(j[a:a + nc * c].reshape(nc, c, m, -1).mean(axis=1), axis=0)     # (nc - 1, m, p)
+        h_w += np.einsum("kap,kaq->apq", dj, dj)
+        count += nc - 1
+        spread += 6.0 * nc - 8.0
+    nu = 4.0 * count ** 2 / spread
+    # the fit's share of the within-block differences (an unknown seen through a maneuver
+    # faster than a cluster takes some out of them too): for white unit residuals the
+    # squared differences sum to 2 D / c less tr(P H_w,j), H_w,j the differences' own
+    # normal matrix on axis j
+    unit = 2.0 * count / c
+    kept = unit - np.einsum("pq,aqp->a", cov, h_w)
+    if not np.all(kept > 0):
+        return math.nan, 0
+    corr = allan_correction(np.arange(n, dtype=float), r, float(c))
+    s_over_l = c * (1.0 - 1.0 / corr) / 3.0
+    var = sq / kept * corr * (1.0 - 2.0 * s_over_l / float(np.mean(sizes)))
+    total, dof = 0.0, 0.0
+    for ax in range(m):
+        g = s_b[:, ax, :] @ cov @ s_b[:, ax, :].T                             # (blocks, blocks)
+        mj = np.eye(n_blocks) - g
+        e_j, t2 = float(np.trace(mj)), float(np.sum(mj * mj.T))
+        if not (e_j > 0 and t2 > 0 and var[ax] > 0):
+            return math.nan, 0
+        k_j = e_j ** 2 / t2
+        ratio = q[ax] / e_j / var[ax]
+        lower, upper = float(f.cdf(ratio, k_j, nu)), float(f.sf(ratio, k_j, nu))
+        # the tail the ratio is in, so that neither quantile rounds to 0 or 1
+        total += float(chi2.ppf(lower, k_j)) if lower < 0.5 else float(chi2.isf(max(upper, 1e-300), k_j))
+        dof += k_j
+    return total / dof, max(int(round(dof)), 1)
 
 
 def allan_correction(t_s, x, cluster_s: float) -> np.ndarray:

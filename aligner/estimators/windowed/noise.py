@@ -14,7 +14,7 @@ from ...core.samples import is_uniform
 from ...diagnostics.consistency import (
     MAD_EFFICIENCY,
     check,
-    fitted_residual_blocks_statistic,
+    fitted_residual_blocks_within_statistic,
     residual_blocks_statistic,
 )
 from ...diagnostics.metrics import robust_std
@@ -134,18 +134,27 @@ def block_consistency(r_all: np.ndarray, n_unknowns: int, noise_source: str, est
     of the block's total sum w_k (its real duration), a unit-variance number again; None
     = equal steps (the same number as equal weights, up to rounding).
     Noise estimated from the record: whiteness over the record; fit = (data, theta,
-    active, pinv) of the solution: the fit's own share of the block sums taken out
-    exactly (aligner.diagnostics.consistency.fitted_residual_blocks_statistic: an axis matrix or a
-    misalignment seen through a maneuver faster than a block takes out less than one
-    degree of freedom each; counted as one, 5 of 40 clean S-turn records were flagged),
-    else one degree of freedom per unknown (residual_blocks_statistic)."""
+    active, pinv) of the solution: the block sums, with the fit's own share of them taken
+    out exactly (an axis matrix or a misalignment seen through a maneuver faster than a
+    block takes out less than one degree of freedom each; counted as one, 5 of 40 clean
+    S-turn records were flagged), against a long-run variance measured inside the blocks,
+    axis by axis (aligner.diagnostics.consistency.fitted_residual_blocks_within_statistic:
+    chi-square's band, no dof_noise); without fit, one degree of freedom per unknown
+    against the estimated densities (residual_blocks_statistic, F's band)."""
     what = f"the noise densities ({noise_source})"
     if estimated:
         if fit is not None:
+            # the block sums against a variance measured inside the blocks, axis by axis
+            # (fitted_residual_blocks_within_statistic): independent of the densities the
+            # whitening used, which were read from these residuals (MADs of their 20-step
+            # block sums, ~9 degrees of freedom per axis on 5 s); divided by those
+            # densities, with an F band of the six axes' pooled degrees of freedom, the
+            # statistic's mean on clean 5-s records was 1.20 and 6.5 % were flagged
             data, theta, active, pinv = fit
-            stat, dof = fitted_residual_blocks_statistic(r_all, block_jacobian(data, theta, active), pinv)
-        else:
-            stat, dof = residual_blocks_statistic(r_all, n_unknowns)
+            stat, dof = fitted_residual_blocks_within_statistic(
+                r_all, block_jacobian(data, theta, active), pinv, cluster=NOISE_BLOCK)
+            return check(stat, dof, "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY)
+        stat, dof = residual_blocks_statistic(r_all, n_unknowns)
         # the densities are MADs of the record's own 20-step block sums (estimate_noise)
         dof_noise = MAD_EFFICIENCY * 6 * (len(r_all) // NOISE_BLOCK)
         return check(stat, dof, "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY, dof_noise=dof_noise)

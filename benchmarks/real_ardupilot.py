@@ -210,6 +210,12 @@ def markdown(res: dict) -> str:
 def _reading(res: dict) -> list[str]:
     """The findings, in words, from the numbers of this run."""
     d = 180 / np.pi
+    flags = {m: [a.get("consistent") for r in res["imus"] for mm, a in r["methods"].items() if mm == m]
+             for m in METHODS}
+    flagged = ", ".join(f"{m} on {sum(v is False for v in f)} of {len(f)} IMUs" for m, f in flags.items()
+                        if any(v is False for v in f)) or "none"
+    ok = [m for m, f in flags.items() if f and all(v is True for v in f)]
+    passed = " and ".join(ok) + (" is" if len(ok) == 1 else " are") if ok else ""
     rel = res["relative"]
     gap = np.abs(rel["imu"]["bias_gyro_radps"] - rel["cores_gyro_radps"]["median"]) * d
     raw = np.abs(rel["imu"]["bias_gyro_radps"] - rel["raw_mean_gyro_radps"]) * d
@@ -247,11 +253,15 @@ def _reading(res: dict) -> list[str]:
         f"- Accelerometer z: within {max(az):.3f} m/s² of the core's AZbias (logged in steps of 0.01 m/s²). "
         "x and y: EKF2 does not log them; the IMU-to-IMU method's relative x and y are the raw mean "
         "difference.",
-        "- The INS methods' consistency flags: their residuals are larger than white noise around "
-        "constant biases predicts (the frame vibrates at a median "
+        f"- The INS methods' consistency flags ({flagged}): their residuals are larger than white noise "
+        "around constant biases predicts (the frame vibrates at a median "
         f"{res['imus'][0]['motion']['vibration_mps2']['median'][2]:.0f} m/s² on z by VIBE, which the 25-Hz "
         "filtered single readings alias, and the attitude comes at 10 Hz: neither is white noise), so "
-        "their sigmas understate the error. In the IMU-to-IMU method the vibration common to both IMUs "
+        "their sigmas understate the error" + (f"; {passed} inside the band on both (its check compares the "
+                                               "block sums with the residuals' own variance inside the "
+                                               "blocks: noise that is white beyond a 20-step cluster, "
+                                               "however large, does not show in it)" if passed else "")
+        + ". In the IMU-to-IMU method the vibration common to both IMUs "
         f"cancels; what is left (the lever arm, the two sensors' own filters) puts its statistic at "
         f"{rel['imu']['statistic']:.2f} against a band up to {rel['imu']['band'][1]:.2f}: the relative "
         "biases are the ones to read from this log.",

@@ -148,7 +148,10 @@ def test_windowed_block_statistic_takes_out_the_fits_own_share():
     record): 20 of the records above. Counting one degree of freedom per unknown its
     mean was 1.26 (5 of 40 flagged, benchmarks/consistency_imu_false_alarms.py --method windowed
     --matrices on --heading-freq-hz 0.3); with the fit's share taken out 1.05 (1 of 40;
-    1.04 without the matrices, where both counts agree). Tolerance: 3 standard errors of
+    1.04 without the matrices, where both counts agree; those over the densities estimated
+    from the residuals: the statistic now divides by a variance measured inside the blocks,
+    with the fit's share of it taken out too, fitted_residual_blocks_within_statistic,
+    and holds the same tolerance). Tolerance: 3 standard errors of
     the mean of 20 statistics of ~54 degrees of freedom, 3 sqrt(2 / 54 / 20) = 0.13."""
     stat, _ = _clean_s_turn_checks("windowed", 20)
     assert abs(np.mean(stat) - 1.0) < 0.13, np.mean(stat)

@@ -19,6 +19,20 @@
 #include "aligner_bias_solve.h"
 #include "aligner_misalignment.h"
 
+/* aligner_copy3 and aligner_finite3 of aligner_ins.c, here where the compiler can inline them
+ * (a call into another translation unit for each 3-vector was 3 % of the step's instructions) */
+static void copy3(const double a[3], double out[3])
+{
+    out[0] = a[0];
+    out[1] = a[1];
+    out[2] = a[2];
+}
+
+static int finite3(const double a[3])
+{
+    return isfinite(a[0]) && isfinite(a[1]) && isfinite(a[2]);
+}
+
 /* |eps| beyond which the misalignment is refused (aligner.misalignment.EXACT_LIMIT_RAD) */
 #define EXACT_LIMIT_RAD 3.0
 /* |pitch| beyond which the Euler-difference forms are refused (PITCH_LIMIT_RAD, 89 deg) */
@@ -87,7 +101,7 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
     e->dp[0] = lat - m->lat_rad;
     e->dp[1] = aligner_wrap_pi(lon - m->lon_rad);
     e->dp[2] = h - m->h_m;
-    return aligner_finite3(e->eps) && aligner_finite3(e->dv) && aligner_finite3(e->dp) ? ALIGNER_OK : ALIGNER_ERR_DIVERGED;
+    return finite3(e->eps) && finite3(e->dv) && finite3(e->dp) ? ALIGNER_OK : ALIGNER_ERR_DIVERGED;
 }
 
 /* How the rates of an epoch are differenced (numpy.gradient over the epochs of its
@@ -172,7 +186,7 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
                                   x + 3);
     } else {
         aligner_bias_solve_nonlinear_trig(ej->sin_rpy, ej->cos_rpy, ej->sin_lat, ej->cos_lat,
-                                          ej->master.v_ned_mps, ej->master.lat_rad, ej->master.h_m, f_at,
+                                          ej->master.v_ned_mps, ej->master.h_m, f_at,
                                           ej->eps, ej->dv, ej->dp, eps_dot, dv_dot, x, x + 3);
     }
     /* the per-epoch estimate of the uncorrected IMU: the residual plus the correction */
@@ -210,18 +224,18 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
         y[i] = a * y[i] + (1.0 - a) * x[i];
     }
 
-    /* element-wise copies (aligner_copy3), not loops: a copy loop may be compiled into a call
+    /* element-wise copies (copy3), not loops: a copy loop may be compiled into a call
      * of libc's memmove, and the library uses nothing from libc but <math.h> */
     o->epoch = j;
     o->t_s = ej->t_s;
     o->tau_s = tau;
-    aligner_copy3(y, o->bias_acc_mps2);
-    aligner_copy3(y + 3, o->bias_gyro_radps);
-    aligner_copy3(x, o->raw_acc_mps2);
-    aligner_copy3(x + 3, o->raw_gyro_radps);
-    aligner_copy3(ej->eps, o->eps_rad);
-    aligner_copy3(ej->dv, o->dv_mps);
-    return aligner_finite3(y) && aligner_finite3(y + 3) && aligner_finite3(x) && aligner_finite3(x + 3) && isfinite(tau) ? ALIGNER_OK
+    copy3(y, o->bias_acc_mps2);
+    copy3(y + 3, o->bias_gyro_radps);
+    copy3(x, o->raw_acc_mps2);
+    copy3(x + 3, o->raw_gyro_radps);
+    copy3(ej->eps, o->eps_rad);
+    copy3(ej->dv, o->dv_mps);
+    return finite3(y) && finite3(y + 3) && finite3(x) && finite3(x + 3) && isfinite(tau) ? ALIGNER_OK
                                                                                           : ALIGNER_ERR_NUMERIC;
 }
 
@@ -340,8 +354,8 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
             return rc;
         }
         /* the correction is the filtered estimate at the segment's last epoch */
-        aligner_copy3(outs[n_new - 1].bias_acc_mps2, corr);
-        aligner_copy3(outs[n_new - 1].bias_gyro_radps, corr + 3);
+        copy3(outs[n_new - 1].bias_acc_mps2, corr);
+        copy3(outs[n_new - 1].bias_gyro_radps, corr + 3);
         s0 = k;
     }
     cur.t_s = imu->t_s;
@@ -355,7 +369,7 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
         for (i = 0; i < 4; i++) {
             q[i] = ins_new.q[i];
         }
-        aligner_copy3(ins_new.v, v);
+        copy3(ins_new.v, v);
         pos[0] = ins_new.lat;
         pos[1] = ins_new.lon;
         pos[2] = ins_new.h;
@@ -367,8 +381,8 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
         }
     }
     e.t_s = imu->t_s;
-    aligner_copy3(cur.f_b_mps2, e.f);
-    aligner_copy3(cur.w_ib_b_radps, e.w);
+    copy3(cur.f_b_mps2, e.f);
+    copy3(cur.w_ib_b_radps, e.w);
     e.master = *master;
     rc = errors(rt, q, v, pos[0], pos[1], pos[2], master, &e);
     if (rc != ALIGNER_OK) {

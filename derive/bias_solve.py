@@ -88,6 +88,83 @@ def bias_solve_nonlinear_expr() -> tuple[sp.Matrix, sp.Matrix]:
     return sol[3:, :], sol[:3, :]
 
 
+#: t^2 = |eps|^2 below which the rotation's coefficients take their Taylor series through
+#: t^8: the first omitted term is below 3e-18 of its coefficient there (t^10 / 11! of
+#: sin t / t, t^10 / 13! of (1 - sin t / t) / t^2), under double rounding
+SERIES_T2 = sp.Float("1e-2")
+#: |dL| below which sin and cos of the slave's latitude offset take their series through
+#: dL^5 (first omitted term dL^7 / 7!: below 2e-25 relative); a latitude error of 1e-3 rad
+#: is 6 km, far beyond any alignment the runtime accepts
+SERIES_DLAT = sp.Float("1e-3")
+
+
+def _series_coefficients(t2) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
+    """(sin t / t, (1 - cos t) / t^2, (1 - sin t / t) / t^2) of t^2 = |eps|^2, each with its
+    Taylor series below SERIES_T2 (no cancellation, no libm call for the usual small eps)."""
+    t = sp.sqrt(t2)
+    small = sp.StrictLessThan(t2, SERIES_T2)
+
+    def series(first: int) -> sp.Expr:
+        """sum_j (-t2)^j / (first + 2 j)!, j = 0..4, nested (Horner: no powers of t2)."""
+        out = sp.Integer(1)
+        for j in range(4, 1, -1):
+            k = first + 2 * j
+            out = 1 - t2 * out / (k * (k - 1))
+        c0 = sp.Rational(1, sp.factorial(first))
+        return c0 - c0 / ((first + 1) * (first + 2)) * t2 * out
+
+    a = sp.Piecewise((series(1), small), (sp.sin(t) / t, True))
+    b = sp.Piecewise((series(2), small), (2 * sp.sin(t / 2) ** 2 / t2, True))
+    # (1 - a) / t2 through a itself: the exact branch's sine is then evaluated only in a's
+    # branch (a common sin(t) would be computed by every call, small eps or not)
+    c = sp.Piecewise((series(3), small), ((1 - a) / t2, True))
+    return a, b, c
+
+
+def _offset_trig(lat, d) -> tuple[sp.Expr, sp.Expr]:
+    """(sin, cos) of lat + d by the angle sum, d's own with their series below SERIES_DLAT."""
+    small = sp.StrictLessThan(sp.Abs(d), SERIES_DLAT)
+    d2 = d**2
+    sd = sp.Piecewise((d - d * d2 * (1 - d2 / 20) / 6, small), (sp.sin(d), True))
+    cd = sp.Piecewise((1 - d2 * (1 - d2 / 12) / 2, small), (sp.cos(d), True))
+    return sp.sin(lat) * cd + sp.cos(lat) * sd, sp.cos(lat) * cd - sp.sin(lat) * sd
+
+
+def bias_solve_nonlinear_closed_expr() -> tuple[sp.Matrix, sp.Matrix]:
+    """(b_acc, b_gyro): the root of bias_residual_nonlinear_expr in closed form, its terms
+    kept apart (no derivative of Rodrigues' formula is expanded). With E = [eps x],
+    R = I + a E + b E^2 (Rodrigues), the right Jacobian J_r = R^T J_l = I - b E + c E^2
+    (R^T vee(R' R^T) = J_r eps'), w_in = w_ie + w_en and ^ at the slave's position,
+    r_g(b) = 0 and r_a(b) = 0 are
+
+        b_g = C^T (J_r eps' - w_in + R^T w_in^)
+        b_a = C^T (dv' - (R - I) C f + (2 w_ie^ + w_en^) x v^ - (2 w_ie + w_en) x v - g^ + g)
+
+    (the residual's R' R^T = [R C b_g x] + [R w_in x] - [w_in^ x]; its dv' is affine in b_a
+    through C b_a). tests/test_derive_bias_solve.py checks it against the residual."""
+    c = dcm_from_euler(RPY)
+    a, b, cj = _series_coefficients((EPS.T * EPS)[0])
+    e = skew(EPS)
+    e2 = e * e
+    lat_hat, h_hat, v_hat = LAT + DP[0], H + DP[2], V + DV
+    s_hat, c_hat = _offset_trig(LAT, DP[0])
+    hat_trig = {sp.sin(lat_hat): s_hat, sp.cos(lat_hat): c_hat, sp.tan(lat_hat): s_hat / c_hat,
+                sp.tan(LAT): sp.sin(LAT) / sp.cos(LAT)}
+    w_ie, w_en = E.earth_rate(LAT), E.transport_rate(LAT, H, V).xreplace(hat_trig)
+    w_ie_h = E.earth_rate(lat_hat).xreplace(hat_trig)
+    w_en_h = E.transport_rate(lat_hat, h_hat, v_hat).xreplace(hat_trig)
+    g, g_h = E.gravity(LAT, H), E.gravity(lat_hat, h_hat).xreplace(hat_trig)
+    rt_w = (w_ie_h + w_en_h) - a * (e * (w_ie_h + w_en_h)) + b * (e2 * (w_ie_h + w_en_h))
+    jr_eps_dot = EPS_DOT - b * (e * EPS_DOT) + cj * (e2 * EPS_DOT)
+    b_g = c.T * (jr_eps_dot - (w_ie + w_en) + rt_w)
+    f_n = c * F_B
+    r_f = a * (e * f_n) + b * (e2 * f_n)
+    cor_h = (2 * w_ie_h + w_en_h).cross(v_hat)
+    cor = (2 * w_ie + w_en).cross(V)
+    b_a = c.T * (DV_DOT - r_f + cor_h - cor - sp.Matrix([0, 0, g_h - g]))
+    return b_a, b_g
+
+
 SIN_RPY, COS_RPY = vec("sin_rpy"), vec("cos_rpy")
 SIN_LAT, COS_LAT = sp.symbols("sin_lat cos_lat", real=True)
 
@@ -96,7 +173,8 @@ def with_master_trig(expr: sp.Matrix) -> sp.Matrix:
     """expr with the sines and cosines of the master's Euler angles and latitude as
     inputs (tan L = sin L / cos L): a caller that has them (the C runtime computes them
     once per epoch for the misalignment) computes no trigonometry of them again. The
-    slave's latitude L + dL keeps its own sine and cosine (and its tangent is their ratio)."""
+    slave's latitude L + dL keeps its own sine and cosine (and its tangent is their ratio);
+    in the closed form it is the angle sum of L and dL, so L itself is not an input."""
     lat_hat = LAT + DP[0]
     subs = {sp.tan(LAT): SIN_LAT / COS_LAT, sp.sin(LAT): SIN_LAT, sp.cos(LAT): COS_LAT,
             sp.tan(lat_hat): sp.sin(lat_hat) / sp.cos(lat_hat)}
@@ -104,7 +182,7 @@ def with_master_trig(expr: sp.Matrix) -> sp.Matrix:
         subs[sp.sin(RPY[i])] = SIN_RPY[i]
         subs[sp.cos(RPY[i])] = COS_RPY[i]
     out = expr.xreplace(subs)
-    assert not out.has(*RPY), "the master's angles must enter through their sines and cosines only"
+    assert not out.has(*RPY, LAT), "the master's angles must enter through their sines and cosines only"
     return out
 
 
@@ -113,12 +191,13 @@ def trig_args() -> list[Arg]:
     return [Arg("sin_rpy", SIN_RPY, "sin of the master's roll, pitch, yaw"),
             Arg("cos_rpy", COS_RPY, "cos of the master's roll, pitch, yaw"),
             Arg("sin_lat", SIN_LAT, "sin of the master's latitude"),
-            Arg("cos_lat", COS_LAT, "cos of the master's latitude")] + error_args()[1:]
+            Arg("cos_lat", COS_LAT, "cos of the master's latitude")] + [
+                a for a in error_args()[1:] if a.name != "lat_rad"]
 
 
 def bias_solve() -> Family:
     acc_l, gyro_l = bias_solve_linear_expr()
-    acc_n, gyro_n = bias_solve_nonlinear_expr()
+    acc_n, gyro_n = bias_solve_nonlinear_closed_expr()
     out = lambda a, g: [Arg("b_acc_mps2", a, "accelerometer bias, body, m/s^2"),
                         Arg("b_gyro_radps", g, "gyro bias, body, rad/s")]
     return Family(

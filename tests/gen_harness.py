@@ -58,7 +58,8 @@ def draw_inputs(fn, n: int, rng) -> list[np.ndarray]:
             values[names.index(name)] = Rotation.from_euler("ZYX", rpy[:, ::-1]).as_matrix()
     if "sin_rpy" in names:               # the sines and cosines of an attitude and of lat_rad
         rpy = rng.uniform(RPY_RANGE[:, 0], RPY_RANGE[:, 1], size=(n, 3))
-        lat = values[names.index("lat_rad")]
+        lo, hi = RANGES["lat_rad"]    # the latitude itself need not be an input
+        lat = values[names.index("lat_rad")] if "lat_rad" in names else rng.uniform(lo, hi, n)
         for name, v in (("sin_rpy", np.sin(rpy)), ("cos_rpy", np.cos(rpy)), ("sin_lat", np.sin(lat)),
                         ("cos_lat", np.cos(lat))):
             values[names.index(name)] = v

@@ -17,6 +17,8 @@
 #include "aligner_earth.h"
 
 #define PI 3.14159265358979323846
+/* history indices are never negative: they are taken unsigned in hist[...], where the modulo
+ * by the power of two ALIGNER_INS_HISTORY is a mask */
 /* |v|^2 below which the rotation-vector quaternion uses its series (error ~|v|^6/1e5) */
 #define QUAT_SERIES_N2 1e-8
 
@@ -39,7 +41,8 @@ static void copy3(const double a[3], double out[3])
 
 static int finite3(const double a[3])
 {
-    return isfinite(a[0]) && isfinite(a[1]) && isfinite(a[2]);
+    /* x * 0 is 0 for every finite x and NaN for an infinity or NaN: one test for the three */
+    return a[0] * 0.0 + a[1] * 0.0 + a[2] * 0.0 == 0.0;
 }
 
 void aligner_copy3(const double a[3], double out[3])
@@ -196,9 +199,13 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
                             double n[5][3])
 {
     double sn[4] = {0.0, 0.0, 0.0, 0.0}, t_end[4] = {0.0, 0.0, 0.0, 0.0};
-    double yw[4][3] = {{0.0}}, yf[4][3] = {{0.0}}, Tr[4][5];
+    static const double zero3[3] = {0.0, 0.0, 0.0};
+    /* the nodes' values: pointers to the samples (instant) or to the running integrals
+     * (means) in yw, yf; nodes j >= m are zeros */
+    const double *pw[4] = {zero3, zero3, zero3, zero3}, *pf[4] = {zero3, zero3, zero3, zero3};
+    double yw[4][3], yf[4][3], Tr[4][5];
     const double (*T)[5] = (const double (*)[5])rt->tab4;
-    const double t_prev = rt->hist[(k - 1) % ALIGNER_INS_HISTORY].t_s;
+    const double t_prev = rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY].t_s;
     const double dt = cur->t_s - t_prev;
     const int instant = rt->imu_samples == ALIGNER_SAMPLES_INSTANT;
     const int mean_prev = rt->imu_samples == ALIGNER_SAMPLES_MEAN_PREV;
@@ -214,7 +221,7 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
         if (e == k) {
             t_end[j] = cur->t_s;
         } else if (e >= 0) {
-            t_end[j] = rt->hist[e % ALIGNER_INS_HISTORY].t_s;
+            t_end[j] = rt->hist[(unsigned long)e % ALIGNER_INS_HISTORY].t_s;
         } else {
             const double t1 = k >= 2 ? rt->hist[1].t_s : cur->t_s;
             t_end[j] = rt->hist[0].t_s - (t1 - rt->hist[0].t_s);
@@ -233,26 +240,34 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
         for (j = 0; j < m; j++) {
             e = k - m + 1 + j;
             if (e == k) {
-                copy3(cur->w_ib_b_radps, yw[j]);
-                copy3(cur->f_b_mps2, yf[j]);
+                pw[j] = cur->w_ib_b_radps;
+                pf[j] = cur->f_b_mps2;
             } else {
-                copy3(rt->hist[e % ALIGNER_INS_HISTORY].w, yw[j]);
-                copy3(rt->hist[e % ALIGNER_INS_HISTORY].f, yf[j]);
+                pw[j] = rt->hist[(unsigned long)e % ALIGNER_INS_HISTORY].w;
+                pf[j] = rt->hist[(unsigned long)e % ALIGNER_INS_HISTORY].f;
             }
         }
     } else {
         /* running integral, 0 at t_{k-1} (node m-2): forwards over [t_{k-1}, t_k], then
          * backwards interval by interval; for mean-prev sample e covers [t_{e-1}, t_e],
          * for mean-next [t_e, t_{e+1}] */
-        const double *w_s = mean_prev ? cur->w_ib_b_radps : rt->hist[(k - 1) % ALIGNER_INS_HISTORY].w;
-        const double *f_s = mean_prev ? cur->f_b_mps2 : rt->hist[(k - 1) % ALIGNER_INS_HISTORY].f;
+        const double *w_s = mean_prev ? cur->w_ib_b_radps : rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY].w;
+        const double *f_s = mean_prev ? cur->f_b_mps2 : rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY].f;
+        for (j = 0; j < m; j++) {
+            pw[j] = yw[j];
+            pf[j] = yf[j];
+            for (q = 0; q < 3; q++) {
+                yw[j][q] = 0.0;
+                yf[j][q] = 0.0;
+            }
+        }
         for (q = 0; q < 3; q++) {
             yw[m - 1][q] = w_s[q] * dt;
             yf[m - 1][q] = f_s[q] * dt;
         }
         for (j = m - 3; j >= 0; j--) {
             const long cover = mean_prev ? k - m + 2 + j : k - m + 1 + j;
-            const aligner_ins_node_t *h = &rt->hist[cover % ALIGNER_INS_HISTORY];
+            const aligner_ins_node_t *h = &rt->hist[(unsigned long)cover % ALIGNER_INS_HISTORY];
             const double di = t_end[j + 1] - t_end[j];
             for (q = 0; q < 3; q++) {
                 yw[j][q] = yw[j + 1][q] - h->w[q] * di;
@@ -270,10 +285,10 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
         }
         for (d = 1; d <= 4; d++) {
             for (q = 0; q < 3; q++) {
-                a[d][q] = scale * (T[0][d] * yw[0][q] + T[1][d] * yw[1][q] + T[2][d] * yw[2][q]
-                                   + T[3][d] * yw[3][q]);
-                n[d][q] = scale * (T[0][d] * yf[0][q] + T[1][d] * yf[1][q] + T[2][d] * yf[2][q]
-                                   + T[3][d] * yf[3][q]);
+                a[d][q] = scale * (T[0][d] * pw[0][q] + T[1][d] * pw[1][q] + T[2][d] * pw[2][q]
+                                   + T[3][d] * pw[3][q]);
+                n[d][q] = scale * (T[0][d] * pf[0][q] + T[1][d] * pf[1][q] + T[2][d] * pf[2][q]
+                                   + T[3][d] * pf[3][q]);
             }
         }
     }
@@ -284,8 +299,8 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
 static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur, double q_out[4],
                       double v_out[3], double pos_out[3])
 {
-    const aligner_ins_node_t *prev = &rt->hist[(k - 1) % ALIGNER_INS_HISTORY];
-    const aligner_ins_node_t *pp = k >= 2 ? &rt->hist[(k - 2) % ALIGNER_INS_HISTORY] : 0;
+    const aligner_ins_node_t *prev = &rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY];
+    const aligner_ins_node_t *pp = k >= 2 ? &rt->hist[(unsigned long)(k - 2) % ALIGNER_INS_HISTORY] : 0;
     const double dt = cur->t_s - prev->t_s;
     double a[5][3], nu[5][3], ph[8][3], fvc[4][3], c12[3], c13[3], c14[3], c23[3], c24[3], c34[3];
     double phi[3], dvb[3], vm[3], latm, hm, radii[2], g, cos_latm, wie[3], wen[3], zeta[3], c[9];
@@ -481,7 +496,7 @@ void aligner_ins_propose(const aligner_ins_t *ins, const aligner_imu_t *cur, dou
 void aligner_ins_commit(aligner_ins_t *ins, const aligner_imu_t *cur, const double q[4], const double v[3],
                         const double pos[3])
 {
-    aligner_ins_node_t *e = &ins->hist[ins->n % ALIGNER_INS_HISTORY];
+    aligner_ins_node_t *e = &ins->hist[(unsigned long)(ins->n) % ALIGNER_INS_HISTORY];
     int i;
     for (i = 0; i < 4; i++) {
         ins->q[i] = q[i];
@@ -501,7 +516,7 @@ void aligner_ins_commit(aligner_ins_t *ins, const aligner_imu_t *cur, const doub
 
 double aligner_ins_last_time(const aligner_ins_t *ins)
 {
-    return ins->hist[(ins->n - 1) % ALIGNER_INS_HISTORY].t_s;
+    return ins->hist[(unsigned long)(ins->n - 1) % ALIGNER_INS_HISTORY].t_s;
 }
 
 /* ------------------------------------------------------------------ input checks */
@@ -509,6 +524,19 @@ double aligner_ins_last_time(const aligner_ins_t *ins)
 int aligner_check_nav(const aligner_nav_t *m)
 {
     int i;
+    /* the usual case in one pass: every comparison is false for NaN, and infinities are
+     * out of range, so only t_s needs its own finiteness test; otherwise the checks below
+     * find which code */
+    if (isfinite(m->t_s) && fabs(m->lat_rad) < PI / 2.0 - ALIGNER_POLE_MARGIN_RAD
+        && fabs(m->v_ned_mps[0]) <= ALIGNER_MAX_SPEED_MPS && fabs(m->v_ned_mps[1]) <= ALIGNER_MAX_SPEED_MPS
+        && fabs(m->v_ned_mps[2]) <= ALIGNER_MAX_SPEED_MPS
+        && fabs(m->rpy_rad[0]) <= ALIGNER_MAX_ROLL_RAD + ALIGNER_ANGLE_SLACK_RAD
+        && fabs(m->rpy_rad[1]) <= ALIGNER_MAX_PITCH_RAD + ALIGNER_ANGLE_SLACK_RAD
+        && fabs(m->rpy_rad[2]) <= ALIGNER_MAX_YAW_RAD + ALIGNER_ANGLE_SLACK_RAD
+        && fabs(m->lon_rad) <= ALIGNER_MAX_YAW_RAD + ALIGNER_ANGLE_SLACK_RAD && m->h_m >= ALIGNER_MIN_HEIGHT_M
+        && m->h_m <= ALIGNER_MAX_HEIGHT_M) {
+        return ALIGNER_OK;
+    }
     if (!(isfinite(m->t_s) && finite3(m->rpy_rad) && finite3(m->v_ned_mps) && isfinite(m->lat_rad)
           && isfinite(m->lon_rad) && isfinite(m->h_m))) {
         return ALIGNER_ERR_NONFINITE;
@@ -534,6 +562,13 @@ int aligner_check_nav(const aligner_nav_t *m)
 int aligner_check_imu(const aligner_imu_t *s)
 {
     int i;
+    /* the usual case in one pass (as aligner_check_nav) */
+    if (isfinite(s->t_s) && fabs(s->f_b_mps2[0]) <= ALIGNER_MAX_SPECIFIC_FORCE_MPS2
+        && fabs(s->f_b_mps2[1]) <= ALIGNER_MAX_SPECIFIC_FORCE_MPS2
+        && fabs(s->f_b_mps2[2]) <= ALIGNER_MAX_SPECIFIC_FORCE_MPS2 && fabs(s->w_ib_b_radps[0]) <= ALIGNER_MAX_RATE_RADPS
+        && fabs(s->w_ib_b_radps[1]) <= ALIGNER_MAX_RATE_RADPS && fabs(s->w_ib_b_radps[2]) <= ALIGNER_MAX_RATE_RADPS) {
+        return ALIGNER_OK;
+    }
     if (!(isfinite(s->t_s) && finite3(s->f_b_mps2) && finite3(s->w_ib_b_radps))) {
         return ALIGNER_ERR_NONFINITE;
     }
@@ -559,20 +594,14 @@ int aligner_check_step(double t_prev_s, double t_s)
 
 int aligner_check_ins(const double q[4], const double v[3], const double pos[3])
 {
-    int i;
-    if (!(isfinite(q[0]) && isfinite(q[1]) && isfinite(q[2]) && isfinite(q[3]) && finite3(v) && finite3(pos))) {
-        return ALIGNER_ERR_DIVERGED;
-    }
-    for (i = 0; i < 3; i++) {
-        if (fabs(v[i]) > ALIGNER_MAX_SPEED_MPS) {
-            return ALIGNER_ERR_DIVERGED;
-        }
-    }
-    if (fabs(pos[0]) >= PI / 2.0 - ALIGNER_POLE_MARGIN_RAD || pos[2] < ALIGNER_MIN_HEIGHT_M
-        || pos[2] > ALIGNER_MAX_HEIGHT_M) {
-        return ALIGNER_ERR_DIVERGED;
-    }
-    return ALIGNER_OK;
+    /* every comparison is false for NaN and the infinities are out of range, so only the
+     * quaternion and the longitude (no range) need their own finiteness tests */
+    return isfinite(q[0]) && isfinite(q[1]) && isfinite(q[2]) && isfinite(q[3]) && isfinite(pos[1])
+                   && fabs(v[0]) <= ALIGNER_MAX_SPEED_MPS && fabs(v[1]) <= ALIGNER_MAX_SPEED_MPS
+                   && fabs(v[2]) <= ALIGNER_MAX_SPEED_MPS && fabs(pos[0]) < PI / 2.0 - ALIGNER_POLE_MARGIN_RAD
+                   && pos[2] >= ALIGNER_MIN_HEIGHT_M && pos[2] <= ALIGNER_MAX_HEIGHT_M
+               ? ALIGNER_OK
+               : ALIGNER_ERR_DIVERGED;
 }
 
 int aligner_check_pair(const aligner_imu_t *imu, const aligner_nav_t *master)

@@ -30,7 +30,8 @@ static void copy3(const double a[3], double out[3])
 
 static int finite3(const double a[3])
 {
-    return isfinite(a[0]) && isfinite(a[1]) && isfinite(a[2]);
+    /* x * 0 is 0 for every finite x and NaN for an infinity or NaN: one test for the three */
+    return a[0] * 0.0 + a[1] * 0.0 + a[2] * 0.0 == 0.0;
 }
 
 /* |eps| beyond which the misalignment is refused (aligner.misalignment.EXACT_LIMIT_RAD) */
@@ -114,16 +115,27 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
 #define RATE_TWO_POINT 3
 #define RATE_NONE 4
 
+/* Epoch i of the history, or *cur when i is the epoch k being stepped (not yet in the
+ * history: it is stored only once its estimates succeeded, so a refused step needs no
+ * copy of the slot it would overwrite) */
+/* (History indices are never negative: taken unsigned, the modulo by the power of two
+ * ALIGNER_HISTORY is a mask, where a signed one needs a correction for negatives.) */
+static const aligner_epoch_t *epoch_at(const aligner_runtime_t *rt, long i, long k, const aligner_epoch_t *cur)
+{
+    return i == k ? cur : &rt->hist[(unsigned long)i % ALIGNER_HISTORY];
+}
+
 /* The estimate of epoch j (segment [s0, s1], s1 the last epoch received in it) into
- * *o, filtering with y (updated). Returns ALIGNER_OK or ALIGNER_ERR_NUMERIC. */
+ * *o, filtering with y (updated); epoch k is *cur (epoch_at; k = -1: all in the history).
+ * Returns ALIGNER_OK or ALIGNER_ERR_NUMERIC. */
 static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind, double y[7],
-                aligner_estimate_t *o)
+                aligner_estimate_t *o, long k, const aligner_epoch_t *cur)
 {
     const long base = kind == RATE_CENTRAL ? j - 1 : (kind == RATE_FIRST ? j : (kind == RATE_LAST ? j - 2 : s0));
-    const aligner_epoch_t *e0 = &rt->hist[base % ALIGNER_HISTORY];
-    const aligner_epoch_t *e1 = &rt->hist[(base + 1) % ALIGNER_HISTORY];
-    const aligner_epoch_t *e2 = &rt->hist[(base + 2) % ALIGNER_HISTORY];
-    const aligner_epoch_t *ej = &rt->hist[j % ALIGNER_HISTORY];
+    const aligner_epoch_t *e0 = epoch_at(rt, base, k, cur);
+    const aligner_epoch_t *e1 = epoch_at(rt, base + 1, k, cur);
+    const aligner_epoch_t *e2 = epoch_at(rt, base + 2, k, cur);
+    const aligner_epoch_t *ej = epoch_at(rt, j, k, cur);
     double ca = 0.0, cb = 0.0, cc = 0.0, eps_dot[3], dv_dot[3], f_at[3], x[6], dt, tau, a;
     int i;
 
@@ -167,15 +179,15 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
             f_at[i] = ej->f[i];
         } else if (rt->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV) {
             if (j == s1) {
-                f_at[i] = 1.5 * ej->f[i] - 0.5 * rt->hist[(j - 1) % ALIGNER_HISTORY].f[i];
+                f_at[i] = 1.5 * ej->f[i] - 0.5 * epoch_at(rt, j - 1, k, cur)->f[i];
             } else {
-                f_at[i] = 0.5 * (ej->f[i] + rt->hist[(j + 1) % ALIGNER_HISTORY].f[i]);
+                f_at[i] = 0.5 * (ej->f[i] + epoch_at(rt, j + 1, k, cur)->f[i]);
             }
         } else {
             if (j == s0) {
-                f_at[i] = 1.5 * ej->f[i] - 0.5 * rt->hist[(j + 1) % ALIGNER_HISTORY].f[i];
+                f_at[i] = 1.5 * ej->f[i] - 0.5 * epoch_at(rt, j + 1, k, cur)->f[i];
             } else {
-                f_at[i] = 0.5 * (rt->hist[(j - 1) % ALIGNER_HISTORY].f[i] + ej->f[i]);
+                f_at[i] = 0.5 * (epoch_at(rt, j - 1, k, cur)->f[i] + ej->f[i]);
             }
         }
     }
@@ -194,7 +206,7 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
         x[i] = x[i] + rt->correction[i];
     }
 
-    dt = j == 0 ? rt->hist[1].t_s - rt->hist[0].t_s : ej->t_s - rt->hist[(j - 1) % ALIGNER_HISTORY].t_s;
+    dt = j == 0 ? epoch_at(rt, 1, k, cur)->t_s - rt->hist[0].t_s : ej->t_s - epoch_at(rt, j - 1, k, cur)->t_s;
     if (rt->cfg.filter == ALIGNER_FILTER_MEAN) {
         /* expanding-window mean: y_k = y_{k-1} + (dt_k / W_k) (x_k - y_{k-1}), W_k = y[6]
          * the window; the first epochs of each INS run are left out (y kept, or y = x
@@ -247,14 +259,14 @@ static int close_segment(const aligner_runtime_t *rt, long s0, long s1, double y
     const long len = s1 - s0 + 1;
     int rc = ALIGNER_OK;
     if (len >= 3) {
-        rc = emit(rt, s1, s0, s1, RATE_LAST, y, &out[(*n_out)++]);
+        rc = emit(rt, s1, s0, s1, RATE_LAST, y, &out[(*n_out)++], -1, 0);
     } else if (len == 2) {
-        rc = emit(rt, s0, s0, s1, RATE_TWO_POINT, y, &out[(*n_out)++]);
+        rc = emit(rt, s0, s0, s1, RATE_TWO_POINT, y, &out[(*n_out)++], -1, 0);
         if (rc == ALIGNER_OK) {
-            rc = emit(rt, s1, s0, s1, RATE_TWO_POINT, y, &out[(*n_out)++]);
+            rc = emit(rt, s1, s0, s1, RATE_TWO_POINT, y, &out[(*n_out)++], -1, 0);
         }
     } else {
-        rc = emit(rt, s0, s0, s1, RATE_NONE, y, &out[(*n_out)++]);
+        rc = emit(rt, s0, s0, s1, RATE_NONE, y, &out[(*n_out)++], -1, 0);
     }
     return rc;
 }
@@ -315,7 +327,7 @@ int aligner_runtime_init(aligner_runtime_t *rt, const aligner_config_t *cfg, con
 int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const aligner_nav_t *master)
 {
     long k, s0, next_edge;
-    aligner_epoch_t e, saved;
+    aligner_epoch_t e;
     aligner_imu_t cur;
     aligner_ins_t ins_new;
     aligner_estimate_t outs[2];
@@ -332,7 +344,7 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
     if (rc != ALIGNER_OK) {
         return rc;
     }
-    if (k == 0 ? imu->t_s != rt->init.t_s : (rc = aligner_check_step(rt->hist[(k - 1) % ALIGNER_HISTORY].t_s, imu->t_s)) != ALIGNER_OK) {
+    if (k == 0 ? imu->t_s != rt->init.t_s : (rc = aligner_check_step(rt->hist[(unsigned long)(k - 1) % ALIGNER_HISTORY].t_s, imu->t_s)) != ALIGNER_OK) {
         return k == 0 ? ALIGNER_ERR_TIME : rc;
     }
     y[6] = rt->y[6];
@@ -388,22 +400,20 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
     if (rc != ALIGNER_OK) {
         return rc;
     }
-    /* the estimates this epoch completes; hist[k] is needed by them (saved for a rollback) */
-    saved = rt->hist[k % ALIGNER_HISTORY];
-    rt->hist[k % ALIGNER_HISTORY] = e;
+    /* the estimates this epoch completes (epoch k is e, stored in the history on success) */
     if (!restart && k - s0 == 2) {
-        rc = emit(rt, s0, s0, k, RATE_FIRST, y, &outs[n_new++]);
+        rc = emit(rt, s0, s0, k, RATE_FIRST, y, &outs[n_new++], k, &e);
         if (rc == ALIGNER_OK) {
-            rc = emit(rt, s0 + 1, s0, k, RATE_CENTRAL, y, &outs[n_new++]);
+            rc = emit(rt, s0 + 1, s0, k, RATE_CENTRAL, y, &outs[n_new++], k, &e);
         }
     } else if (!restart && k - s0 > 2) {
-        rc = emit(rt, k - 1, s0, k, RATE_CENTRAL, y, &outs[n_new++]);
+        rc = emit(rt, k - 1, s0, k, RATE_CENTRAL, y, &outs[n_new++], k, &e);
     }
     if (rc != ALIGNER_OK) {
-        rt->hist[k % ALIGNER_HISTORY] = saved;
         return rc;
     }
     /* commit */
+    rt->hist[(unsigned long)k % ALIGNER_HISTORY] = e;
     if (k == 0 || restart) {
         rt->ins = ins_new;
     } else {
@@ -418,7 +428,7 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
         rt->correction[i] = corr[i];
     }
     for (i = 0; i < n_new; i++) {
-        rt->out[rt->n_out % 2] = outs[i];
+        rt->out[(unsigned long)(rt->n_out) % 2] = outs[i];
         rt->n_out++;
     }
     return n_new;
@@ -477,7 +487,7 @@ int aligner_runtime_finish(aligner_runtime_t *rt)
         rt->y[i] = y[i];
     }
     for (i = 0; i < n_new; i++) {
-        rt->out[rt->n_out % 2] = outs[i];
+        rt->out[(unsigned long)(rt->n_out) % 2] = outs[i];
         rt->n_out++;
     }
     rt->finished = 1;
@@ -489,7 +499,7 @@ int aligner_runtime_read(const aligner_runtime_t *rt, int back, aligner_estimate
     if (!rt || !est || back < 0 || back > 1 || rt->n_out <= back) {
         return ALIGNER_ERR_ARG;
     }
-    *est = rt->out[(rt->n_out - 1 - back) % 2];
+    *est = rt->out[(unsigned long)(rt->n_out - 1 - back) % 2];
     return ALIGNER_OK;
 }
 

@@ -15,9 +15,11 @@ master the true ones (w_s - b_g, f_s - b_a), the mechanization of derive/earth.p
 
 and the residual r(b) = [vee((R'_meas - R'(b)) R^T); dv'_meas - dv'(b)], where
 R'_meas = sum_i dR/deps_i eps'_i. The body rate cancels exactly; r is affine in b with
-an orthogonal Jacobian A (blockdiag(-C_hat, -C) up to rounding), so the closed form is
-b = -A^T r(0) and CasADi's rootfinder on r (generated/python/bias_solve_casadi.py)
-converges to the same b.
+an orthogonal Jacobian A (blockdiag(-C_hat, -C) up to rounding), so b = -A^T r(0), and
+CasADi's rootfinder on r (generated/python/bias_solve_casadi.py) converges to the same b.
+The generated solve is that root written with its terms kept apart
+(bias_solve_nonlinear_closed_expr: R, the right Jacobian of SO(3), the two Earth-rate
+sets), a few hundred operations where the expanded -A^T r(0) was several times more.
 """
 from __future__ import annotations
 

@@ -168,3 +168,55 @@ def analyse(fisher: np.ndarray, names, prior: bool = True) -> Observability:
     return Observability(names=names, fisher=h, pinv=pinv, sigma=sigma, observable=observable,
                          condition_index=cond, combinations=combos,
                          directions=np.array(dirs) if dirs else np.zeros((0, p)))
+
+
+@dataclass
+class Solutions:
+    """:func:`analyse` of a stack of K Fisher matrices, the parts a series of estimates
+    needs: pinv (K, p, p), sigma (K, p) (NaN where unobservable), observable (K, p)."""
+
+    pinv: np.ndarray
+    sigma: np.ndarray
+    observable: np.ndarray
+
+
+def analyse_many(fishers: np.ndarray, names, prior: bool = True) -> Solutions:
+    """:func:`analyse` of each of the Fisher matrices (K, p, p) at once: its pinv, sigma and
+    observable flags, by the same operations on the stack (one batched eigendecomposition
+    instead of K calls: a growing window's series solves every update_interval_s). A
+    matrix with an unknown of no information at all goes through analyse itself."""
+    hh = np.asarray(fishers, dtype=float)
+    k_n, p = hh.shape[0], hh.shape[-1]
+    names = list(names)
+    scales = _scales(tuple(names))
+    h = 0.5 * (hh + np.swapaxes(hh, 1, 2))
+    if prior:
+        h = h + np.diag(1.0 / scales ** 2)
+    d = np.diagonal(h, axis1=1, axis2=2)
+    pinv = np.zeros((k_n, p, p))
+    sigma = np.full((k_n, p), np.nan)
+    observable = np.zeros((k_n, p), dtype=bool)
+    full = np.all(d > 0, axis=1)
+    for i in np.flatnonzero(~full):
+        o = analyse(hh[i], names, prior=prior)
+        pinv[i], sigma[i], observable[i] = o.pinv, o.sigma, o.observable
+    if not full.any():
+        return Solutions(pinv, sigma, observable)
+    h, d = h[full], d[full]
+    s = 1.0 / np.sqrt(d)
+    hs = h * s[:, :, None] * s[:, None, :]
+    lam, vec = np.linalg.eigh(hs)
+    lam_max = lam[:, -1:]
+    lam_c = np.maximum(lam, lam_max * np.finfo(float).eps * max(p, 1))
+    ci = np.sqrt(lam_max / lam_c)
+    bad = ci > CONDITION_INDEX_LIMIT
+    keep = ci <= SINGULAR_CONDITION_INDEX
+    ps = np.where(keep[:, None, :], vec / lam_c[:, None, :], 0.0) @ np.swapaxes(vec, 1, 2)
+    pv = ps * s[:, :, None] * s[:, None, :]
+    contrib = vec ** 2 / lam_c[:, None, :]
+    prop_bad = np.where(bad[:, None, :], contrib, 0.0).sum(axis=2) / contrib.sum(axis=2)
+    obs = prop_bad <= PROPORTION_LIMIT
+    sg = np.sqrt(np.maximum(np.diagonal(pv, axis1=1, axis2=2), 0.0))
+    obs &= ~(sg > 0.5 * scales)
+    pinv[full], observable[full], sigma[full] = pv, obs, np.where(obs, sg, np.nan)
+    return Solutions(pinv, sigma, observable)

@@ -29,7 +29,7 @@ from ..core.rotations import expm_neg_skew_sx
 from ..core.samples import cell_edges, derivative, derivative_t, is_uniform
 from ..core.settings import ImuSettings
 from ..diagnostics.consistency import MAD_EFFICIENCY, check, fitted_residual_blocks_statistic
-from ..diagnostics.fisher import absolute_scales, analyse, unknown_group
+from ..diagnostics.fisher import absolute_scales, analyse, analyse_many, unknown_group
 from ..diagnostics.metrics import robust_std
 from ..records.gaps import BRIDGED_VARIANCE_FACTOR as factor
 from ..records.resample import resample_master
@@ -321,6 +321,21 @@ def _shifted(master: MasterData, tau_s: float) -> MasterData:
 SERIES_BLOCK = 4096
 
 
+def _series_rows(hk: np.ndarray, gk: np.ndarray, names, active) -> tuple[np.ndarray, np.ndarray]:
+    """(values (K, N_THETA), sigmas (K, N_THETA)) of the growing window's solves, one per
+    normal matrix hk (K, p, p) and right-hand side gk (K, p): each
+    aligner.estimators.windowed.solve.full_vectors of theta = pinv g (NaN where unobservable or
+    inactive), the K solves at once (aligner.diagnostics.fisher.analyse_many)."""
+    sol = analyse_many(hk, names)
+    idx = np.flatnonzero(active)
+    v_rows = np.full((len(hk), len(active)), np.nan)
+    s_rows = np.full((len(hk), len(active)), np.nan)
+    th = np.einsum("kab,kb->ka", sol.pinv, gk)
+    v_rows[:, idx] = np.where(sol.observable, th, np.nan)
+    s_rows[:, idx] = np.where(sol.observable, sol.sigma, np.nan)
+    return v_rows, s_rows
+
+
 def _growing_sums(j: np.ndarray, r: np.ndarray, theta_a: np.ndarray, ends) -> tuple[np.ndarray, np.ndarray]:
     """(H_k (K, p, p), g_k (K, p)): the normal matrix sum_{n < e_k} J_n^T J_n and the
     right-hand side sum J_n^T (r_n + J_n theta) of the samples before each end e_k (the
@@ -515,16 +530,8 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
     if not ends or ends[-1] != len(t):
         ends.append(len(t))
     hk, gk = _growing_sums(j, r, theta[active], ends)
-    rows_v, rows_s = [], []
-    for k, e in enumerate(ends):
-        o = analyse(hk[k], names)
-        th = np.zeros(N_THETA)
-        th[active] = o.pinv @ gk[k]
-        v, s, _ = full_vectors(th, o, active)
-        rows_v.append(v)
-        rows_s.append(s)
-    rows_v[-1], rows_s[-1] = val, sg
-    v_rows, s_rows = np.array(rows_v), np.array(rows_s)
+    v_rows, s_rows = _series_rows(hk, gk, names, active)
+    v_rows[-1], s_rows[-1] = val, sg
     series = {C.TIME: t[np.array(ends) - 1]}
     for i, name in enumerate(C.SERIES_BIAS):
         series[name] = v_rows[:, i]

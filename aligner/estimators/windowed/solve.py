@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from ...core import columns as C
-from ...diagnostics.fisher import analyse
+from ...diagnostics.fisher import analyse, analyse_many
 from ...runtime.casadi_jit import compile_functions
 from ..segments import sym_to_matrix
 from .model import N_THETA, PARAM_NAMES, SLICES, WindowedData, normal_function, residual_function, step_function
@@ -160,6 +160,29 @@ def solve(h_full, rhs_full, active):
     theta = np.zeros(N_THETA)
     theta[a] = obs.pinv @ rhs_full[a]
     return theta, obs
+
+
+def solve_many(h_stack, rhs_stack, active) -> list:
+    """:func:`solve` of each of K normal equations (h_stack (K, N_THETA, N_THETA),
+    rhs_stack (K, N_THETA)) at once (aligner.diagnostics.fisher.analyse_many): a list of
+    (theta (N_THETA,), Solution), the Solution holding the observable flags, sigma and
+    pinv of the active unknowns, as the Observability of solve does."""
+    a = np.asarray(active, dtype=bool)
+    idx = np.flatnonzero(a)
+    sol = analyse_many(np.asarray(h_stack)[:, idx[:, None], idx[None, :]],
+                       [n for n, on in zip(PARAM_NAMES, a) if on])
+    theta = np.zeros((len(sol.pinv), N_THETA))
+    theta[:, idx] = (sol.pinv @ np.asarray(rhs_stack)[:, idx, None])[:, :, 0]
+    return [(theta[i], Solution(sol.observable[i], sol.sigma[i], sol.pinv[i])) for i in range(len(theta))]
+
+
+@dataclass
+class Solution:
+    """One of solve_many's solutions: what full_vectors and moved read of an Observability."""
+
+    observable: np.ndarray
+    sigma: np.ndarray
+    pinv: np.ndarray
 
 
 def _solve_chunks(chunks, active):

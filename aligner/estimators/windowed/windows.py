@@ -13,7 +13,7 @@ import numpy as np
 
 from ...core.samples import is_uniform
 from .model import N_THETA, WindowedData
-from .solve import Chunk, chunk, evaluate_steps, gauss_newton, moved, solve, span
+from .solve import Chunk, chunk, evaluate_steps, gauss_newton, moved, solve, solve_many, span
 
 
 def _rechunk(data, theta, chunks, active):
@@ -104,12 +104,15 @@ class GrowingWindow:
             r, jac = evaluate_steps(self.data, theta_lin, start, end, self.active)
             hk = np.cumsum(np.einsum("nia,nib->nab", jac, jac), axis=0)
             gk = np.cumsum(np.einsum("nia,ni->na", jac, r), axis=0)
-            for k in ks[i:j + 1]:
-                m = k - start - 1
-                h = self.h + hk[m] if m >= 0 else self.h
-                rhs = self.rhs + (gk[m] + hk[m] @ theta_lin if m >= 0 else 0.0)
-                th, obs = solve(h, rhs, self.active)
-                out.append((th, obs))
+            # every solve of the block but its last at once (solve_many); the last by
+            # solve, whose Observability the window keeps
+            ms = np.array([k - start - 1 for k in ks[i:j + 1]])
+            h_all = np.where((ms >= 0)[:, None, None], self.h + hk[np.maximum(ms, 0)], self.h)
+            rhs_all = np.where((ms >= 0)[:, None], self.rhs + (gk[np.maximum(ms, 0)] + hk[np.maximum(ms, 0)] @ theta_lin),
+                               self.rhs)
+            if len(ms) > 1:
+                out.extend(solve_many(h_all[:-1], rhs_all[:-1], self.active))
+            out.append(solve(h_all[-1], rhs_all[-1], self.active))
             self.h = self.h + hk[-1]
             self.rhs = self.rhs + gk[-1] + hk[-1] @ theta_lin
             self.lin_lo = np.minimum(self.lin_lo, theta_lin)

@@ -230,13 +230,13 @@ def jacobian_min_singular_value(nav: NavSolution, f_b_mps2, eps_rad, dv_mps, dp,
     args = (nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.h_m, f_b_mps2, eps_rad, dv_mps, dp,
             eps_dot_radps, dv_dot_mps2)
     n = len(nav.t_s)
-    z = np.zeros((n, 3))
-    r0 = _gen.bias_residual_nonlinear(*args, z, z)
-    jac = np.empty((n, 6, 6))
+    # the residual at zero and at the six unit guesses in one call (elementwise: the same
+    # numbers as seven calls), the guesses along a leading axis the arguments broadcast to
+    e = np.zeros((7, n, 6))
     for i in range(6):
-        e = np.zeros((n, 6))
-        e[:, i] = 1.0
-        jac[:, :, i] = _gen.bias_residual_nonlinear(*args, e[:, :3], e[:, 3:]) - r0
+        e[i + 1, :, i] = 1.0
+    r = _gen.bias_residual_nonlinear(*args, e[..., :3], e[..., 3:])
+    jac = np.moveaxis(r[1:] - r[0], 0, -1)
     return np.linalg.svd(jac, compute_uv=False)[:, -1]
 
 

@@ -22,11 +22,14 @@ too: on a shared machine the wall time also counts the other processes. The gene
 wall time per hour of record, peak RSS, and the estimate's error over its sigma per
 bias axis (acc x y z, gyro x y z) against truth.json.
 
-Floors checked and reported (the last lines, and the exit code 1 if one fails):
+Floors checked and reported (the last lines, and the exit code 1 if one fails), in CPU
+time (the child's user + system: on a machine shared with other jobs the wall time
+counts them too):
   - peak RSS <= 500 MB for every method on the longest record given (10 h is the target);
-  - wall time < 60 s for every method on the 1-h record;
-  - wall time linear in length: between the two longest lengths of at least 1 h, the
-    time per hour may grow by at most 1.5x (shorter records are startup-dominated).
+  - CPU time <= 60 s for every method on the 10-h record (when 10 h is among the lengths);
+  - CPU time linear in length: between the two longest lengths of at least 1 h, the
+    longer within its length ratio times 1.05 of the shorter (10 h within 10.5x of 1 h;
+    shorter records are startup-dominated).
 A run that fails or passes --timeout is reported as such (its row says why).
 """
 from __future__ import annotations
@@ -51,8 +54,10 @@ METHODS = ("differential", "windowed", "imu", "kalman")
 ALIGNER = [sys.executable, "-c", "import sys; from aligner.cli.main import main; sys.exit(main())"]
 UNITS_S = {"s": 1.0, "m": 60.0, "h": 3600.0}
 RSS_FLOOR_MB = 500.0
-HOUR_FLOOR_S = 60.0
-LINEAR_GROWTH = 1.5
+#: CPU time allowed on the 10-h record, s
+TEN_HOUR_FLOOR_S = 60.0
+#: the longer record's CPU time over the shorter's, divided by their length ratio, at most
+LINEAR_GROWTH = 1.05
 #: the --real options (aligner simulate --set NAME=VALUE)
 REAL_ORIGIN_S = 1_700_000_000
 REAL_JITTER_S = 3e-4
@@ -205,7 +210,7 @@ def main(argv=None) -> int:
                 status = "ok"
             else:
                 status = f"{'timeout' if rc == 'timeout' else f'exit {rc}'}: {err.splitlines()[-1] if err else ''}"
-            rows[(method, length)] = (rc, wall, rss)
+            rows[(method, length)] = (rc, cpu, rss)
             zs = " ".join(f"{v:+.2f}" for v in z[:3]) + "; " + " ".join(f"{v:+.2f}" for v in z[3:])
             print(f"| {method} | {fmt_len(length)} | {wall:.1f} | {cpu:.1f} | {wall / (length / 3600):.1f} | {rss:.0f} | "
                   f"{zs} | {status} |", flush=True)
@@ -214,26 +219,26 @@ def main(argv=None) -> int:
     failed = False
     longest = lengths[-1]
     for method in methods:
-        rc, wall, rss = rows[(method, longest)]
+        rc, cpu, rss = rows[(method, longest)]
         ok = rc == 0 and rss <= RSS_FLOOR_MB
         failed |= not ok
         print(f"- {method}: peak RSS {rss:.0f} MB on {fmt_len(longest)} "
               f"{'<=' if ok else 'NOT <='} {RSS_FLOOR_MB:.0f} MB{'' if rc == 0 else f' (run failed: {rc})'}"
               f"{'' if longest >= 36000 else ' (the floor is for 10 h; run --lengths ...,10h)'}")
-        if 3600.0 in lengths:
-            rc, wall, _ = rows[(method, 3600.0)]
-            ok = rc == 0 and wall < HOUR_FLOOR_S
+        if 36000.0 in lengths:
+            rc, cpu, _ = rows[(method, 36000.0)]
+            ok = rc == 0 and cpu <= TEN_HOUR_FLOOR_S
             failed |= not ok
-            print(f"- {method}: 1 h in {wall:.1f} s {'<' if ok else 'NOT <'} {HOUR_FLOOR_S:.0f} s")
+            print(f"- {method}: 10 h in {cpu:.1f} s CPU {'<=' if ok else 'NOT <='} {TEN_HOUR_FLOOR_S:.0f} s")
         long_ = [x for x in lengths if x >= 3600.0]
         if len(long_) >= 2:
             a, b = long_[-2], long_[-1]
-            (ra, wa, _), (rb, wb, _) = rows[(method, a)], rows[(method, b)]
-            growth = (wb / b) / (wa / a)
+            (ra, ca, _), (rb, cb, _) = rows[(method, a)], rows[(method, b)]
+            growth = (cb / b) / (ca / a)
             ok = ra == 0 and rb == 0 and growth <= LINEAR_GROWTH
             failed |= not ok
-            print(f"- {method}: time per hour {wa / a * 3600:.1f} s ({fmt_len(a)}) -> {wb / b * 3600:.1f} s "
-                  f"({fmt_len(b)}): x{growth:.2f} {'<=' if ok else 'NOT <='} {LINEAR_GROWTH} (linear)")
+            print(f"- {method}: CPU time {ca:.1f} s ({fmt_len(a)}) -> {cb:.1f} s ({fmt_len(b)}): x{cb / ca:.2f}, "
+                  f"{growth:.2f} of the length ratio {'<=' if ok else 'NOT <='} {LINEAR_GROWTH} (linear)")
     print(f"\n{'some floor fails' if failed else 'every floor holds'}")
     return 1 if failed else 0
 

@@ -141,3 +141,28 @@ def test_cli_observability_from_files(capsys, tmp_path):
                    "--grade", "tactical", "--times", "1,5"])
     assert rc == 0
     assert "none" in capsys.readouterr().out
+
+
+def test_analyse_many_is_analyse_of_each():
+    """analyse_many (the growing windows' series) gives each matrix's analyse: the same
+    flags, and pinv and sigma to rounding (1e-10 relative: the batched and the single
+    products may add in another order; the matrices' condition reaches 1e6, so rounding
+    of 1e-16 grows to ~1e-10 at most), including a collinear pair (unobservable), an
+    unknown with no information (analyse's own path) and the prior left out."""
+    from aligner.diagnostics.fisher import analyse_many
+
+    rng = np.random.default_rng(7)
+    names = ["b_a_x", "b_a_y", "b_a_z", "b_g_x", "b_g_y", "b_g_z", "mu_x", "mu_y", "mu_z"]
+    a = rng.normal(size=(12, 40, 9))
+    a[:4, :, 8] = a[:4, :, 0] * 1e-3 + a[:4, :, 1] * 1e-9    # mu_z collinear with b_a_x, b_a_y
+    h = np.einsum("kni,knj->kij", a, a)
+    h[5, :, 2] = h[5, 2, :] = 0.0                            # b_a_z: no information
+    for prior in (True, False):
+        many = analyse_many(h, names, prior=prior)
+        for i in range(len(h)):
+            one = analyse(h[i], names, prior=prior)
+            assert np.array_equal(one.observable, many.observable[i]), (prior, i)
+            np.testing.assert_allclose(many.pinv[i], one.pinv, rtol=1e-10, atol=1e-10 * np.abs(one.pinv).max())
+            assert np.array_equal(np.isnan(one.sigma), np.isnan(many.sigma[i]))
+            np.testing.assert_allclose(many.sigma[i], one.sigma, rtol=1e-10)
+    assert not many.observable[:4].all() and many.observable[6:].all()

@@ -37,7 +37,7 @@ from .model import (
     extended,
     flexure_model,
     joseph_update,
-    measurement,
+    measurements,
     model_signal,
     state_index,
 )
@@ -418,6 +418,12 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                                        return_quaternions=True)
             mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
                                nav.lon_rad[seg], nav.h_m[seg])
+            # the measurements of the feedback segment, all formed before its updates
+            upd_k = a + 1 + np.flatnonzero(meas[a + 1:b + 1])
+            z_all, h_all = measurements(parts, s.attitude_form, nav, upd_k, sol, q_sol, upd_k - a, w_pt[upd_k - a])
+            h_all = h_all[:, :, keep] * d[None, None, :]
+            upd = 0
+            seg_x, seg_p = [], []
             for c0 in range(0, b - a, _BLOCK_STEPS):
                 c1 = min(c0 + _BLOCK_STEPS, b - a)
                 sub = NavSolution(*(arr[c0:c1 + 1] for arr in (mnav.t_s, mnav.rpy_rad, mnav.v_ned_mps,
@@ -441,23 +447,26 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                     k = a + c0 + j + 1                                         # epoch reached
                     if not meas[k]:
                         continue
-                    i = k - a
-                    z, h = measurement(parts, s.attitude_form, nav, k, sol, q_sol, i, w_pt[i])
-                    hs = h[:, keep] * d[None, :]
-                    x, p, nis = joseph_update(x, p, hs, r_diag, z - hs @ x)
+                    hs = h_all[upd]
+                    x, p, nis = joseph_update(x, p, hs, r_diag, z_all[upd] - hs @ x)
+                    upd += 1
                     rows_t.append(t[k])
-                    tot = np.zeros(S.N_STATE)
-                    tot[keep] = d * x
-                    tot[B_G] += corr_g
-                    tot[B_A] += corr_a
-                    tot[MU] += corr_mu
-                    tot[M_A] += corr_ma
-                    tot[M_G] += corr_mg
-                    rows_est.append(tot)
-                    sig = np.full(S.N_STATE, np.nan)
-                    sig[keep] = d * np.sqrt(np.clip(np.diag(p), 0.0, None))
-                    rows_sig.append(sig)
+                    seg_x.append(x)
+                    seg_p.append(np.diag(p))
                     rows_nis.append(nis)
+            if seg_x:
+                # the rows of the segment's updates: the totals (fed-back part plus state) and sigmas
+                tot = np.zeros((len(seg_x), S.N_STATE))
+                tot[:, keep] = d * np.array(seg_x)
+                tot[:, B_G] += corr_g
+                tot[:, B_A] += corr_a
+                tot[:, MU] += corr_mu
+                tot[:, M_A] += corr_ma
+                tot[:, M_G] += corr_mg
+                rows_est.extend(tot)
+                sig = np.full((len(seg_p), S.N_STATE), np.nan)
+                sig[:, keep] = d * np.sqrt(np.clip(np.array(seg_p), 0.0, None))
+                rows_sig.extend(sig)
             if s.mode == "feedback" and b < n - 1:
                 est = np.zeros(S.N_STATE)
                 est[keep] = d * x

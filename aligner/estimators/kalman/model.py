@@ -192,30 +192,35 @@ def state_index(s: KalmanSettings) -> np.ndarray:
     return np.concatenate([np.arange(sl.start, sl.stop) for sl, at in zip(S.BLOCKS.values(), offsets) if at >= 0])
 
 
-def measurement(parts, attitude_form, nav: NavSolution, k: int, sol: NavSolution, q_sol, i: int, w_ib_b_radps):
-    """z (m,) and H (m, N_STATE) at master epoch k / slave-INS epoch i (slave minus master);
-    q_sol: the slave INS's attitude quaternions (w, x, y, z); w_ib_b_radps: the (corrected)
-    slave rate there, for the lever-arm columns. The rotation-vector attitude measurement
-    is formed from the quaternions, not from the slave's Euler angles, which lose digits
-    near pitch +-90 deg (roll and yaw are then each the angle of two tiny numbers)."""
-    rpy_m = nav.rpy_rad[k]
-    hv, ha, he, hp = _gen.kalman_measurement_jacobians(rpy_m, nav.v_ned_mps[k], nav.lat_rad[k], nav.h_m[k],
-                                                       w_ib_b_radps)
+def measurements(parts, attitude_form, nav: NavSolution, ks, sol: NavSolution, q_sol, iis, w_ib_b_radps):
+    """z (M, m) and H (M, m, N_STATE) at master epochs ks (M,) / slave-INS epochs iis (M,)
+    (slave minus master), the M updates of a feedback segment at once (the Jacobians in
+    one call of the generated function). q_sol: the slave INS's attitude quaternions
+    (w, x, y, z); w_ib_b_radps (M, 3): the (corrected) slave rate there, for the
+    lever-arm columns. The rotation-vector attitude measurement is formed from the
+    quaternions, not from the slave's Euler angles, which lose digits near pitch +-90 deg
+    (roll and yaw are then each the angle of two tiny numbers)."""
+    ks, iis = np.asarray(ks, dtype=int), np.asarray(iis, dtype=int)
+    if not ks.size:
+        return np.zeros((0, 3 * len(parts))), np.zeros((0, 3 * len(parts), S.N_STATE))
+    hv, ha, he, hp = _gen.kalman_measurement_jacobians(nav.rpy_rad[ks], nav.v_ned_mps[ks], nav.lat_rad[ks],
+                                                       nav.h_m[ks], np.asarray(w_ib_b_radps, dtype=float))
     zs, hs = [], []
     for part in parts:
         if part == "velocity":
-            zs.append(sol.v_ned_mps[i] - nav.v_ned_mps[k])
+            zs.append(sol.v_ned_mps[iis] - nav.v_ned_mps[ks])
             hs.append(hv)
         elif part == "attitude":
             if attitude_form == "rotvec":
-                zs.append(np.array(rotvec_between(quat_from_euler(rpy_m), q_sol[i])))
+                zs.append(np.array([rotvec_between(quat_from_euler(nav.rpy_rad[k]), q_sol[i])
+                                    for k, i in zip(ks, iis)]).reshape(len(ks), 3))
                 hs.append(ha)
             else:
-                zs.append(wrap_pi(sol.rpy_rad[i] - rpy_m))
+                zs.append(wrap_pi(sol.rpy_rad[iis] - nav.rpy_rad[ks]))
                 hs.append(he)
         else:
-            dp = np.array([sol.lat_rad[i] - nav.lat_rad[k], wrap_pi(sol.lon_rad[i] - nav.lon_rad[k]),
-                           sol.h_m[i] - nav.h_m[k]])
-            zs.append(position_ned_m(float(nav.lat_rad[k]), float(nav.h_m[k]), dp))
+            zs.append(np.array([position_ned_m(float(nav.lat_rad[k]), float(nav.h_m[k]), np.array(
+                [sol.lat_rad[i] - nav.lat_rad[k], wrap_pi(sol.lon_rad[i] - nav.lon_rad[k]), sol.h_m[i] - nav.h_m[k]]))
+                for k, i in zip(ks, iis)]).reshape(len(ks), 3))
             hs.append(hp)
-    return np.concatenate(zs), np.vstack(hs)
+    return np.concatenate(zs, axis=1), np.concatenate(hs, axis=1)

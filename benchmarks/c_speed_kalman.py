@@ -77,25 +77,17 @@ def _feed_many(est, sim):
     est.finish()
 
 
-def _feed_each(est, sim):
-    """One push_master + push_slave per epoch, one estimate() (finish()) at the end."""
+def _feed_each(est, sim, estimate_each: bool = False):
+    """One push_master + push_slave per epoch (and estimate() after each if estimate_each),
+    finish() at the end."""
     nav, sl = sim.master.nav, sim.slave
     t, rpy, v, lat, lon, h = nav.t_s, nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.lon_rad, nav.h_m
     f, w = sl.f_b_mps2, sl.w_ib_b_radps
     for k in range(len(t)):
         est.push_master(t[k], rpy[k], v[k], lat[k], lon[k], h[k])
         est.push_slave(t[k], f[k], w[k])
-    est.finish()
-
-
-def _feed(est, sim):
-    nav, sl = sim.master.nav, sim.slave
-    t, rpy, v, lat, lon, h = nav.t_s, nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.lon_rad, nav.h_m
-    f, w = sl.f_b_mps2, sl.w_ib_b_radps
-    for k in range(len(t)):
-        est.push_master(t[k], rpy[k], v[k], lat[k], lon[k], h[k])
-        est.push_slave(t[k], f[k], w[k])
-        est.estimate()
+        if estimate_each:
+            est.estimate()
     est.finish()
 
 
@@ -240,8 +232,9 @@ def main(argv=None):
         ]
     # the online filter needs the master's errors: the small ones of a simulated, error-free master
     r_sim = dict(KalmanSettings.MEASUREMENT_NOISE_FALLBACK)
-    kal = (lambda: _feed(online.Kalman({"passes": 1, "grade": "paper", **r_sim}, rate_hz=100.0, backend="c"), sim))
-    dif = (lambda: _feed(online.Differential(None, rate_hz=100.0, backend="c"), sim))
+    kal = (lambda: _feed_each(online.Kalman({"passes": 1, "grade": "paper", **r_sim}, rate_hz=100.0, backend="c"), sim,
+                               estimate_each=True))
+    dif = (lambda: _feed_each(online.Differential(None, rate_hz=100.0, backend="c"), sim, estimate_each=True))
     t_ok = _cpu_time(kal, args.repeats)
     t_od = _cpu_time(dif, args.repeats)
     online_rows = online_table(sim, c_ns, args.repeats)

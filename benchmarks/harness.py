@@ -16,6 +16,7 @@ Every benchmark is a module of the package `benchmarks`, run from the repository
     write_record(folder, sim, ...)         # a simulated record as master/slave CSV files
     machine() / machine_line(load_before)  # CPU model, cores, load average, numpy and its BLAS threads
     tests_module(name)                     # a helper module of tests/ (tests/NAME.py), imported as pytest does
+    real_log_page(argv, ...)               # the main() of a real-log section: compute, splice, JSON beside
 
 docs/published-numbers.md lists what each generator writes.
 """
@@ -206,3 +207,35 @@ def tests_module(name: str):
     sys.modules[name] = mod
     spec.loader.exec_module(mod)
     return mod
+
+
+def real_log_page(argv, *, description: str, logs: Path, needed: str, what: str, compute, markdown,
+                  begin: str, end: str, json_name: str) -> int:
+    """The command line of a real-log section (benchmarks.real_px4, real_ardupilot):
+    --logs (default `logs`) and --out (default docs/real-data.md); compute(logs) -> a
+    dict, markdown(dict) -> the section spliced between begin and end, the dict written
+    to docs/real-data/<json_name>. Exit 2 with a message when `needed` is not in --logs
+    (`what` names those logs)."""
+    import argparse
+    import json
+    import time
+
+    import numpy as np
+
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--logs", type=Path, default=logs)
+    ap.add_argument("--out", type=Path, default=DOCS / "real-data.md")
+    args = ap.parse_args(argv)
+    if not (args.logs / needed).exists():
+        print(f"{what} not found in {args.logs}; pass --logs", file=sys.stderr)
+        return 2
+    t0 = time.time()
+    res = compute(args.logs)
+    text = markdown(res)
+    splice(args.out, text, begin, end)
+    js = args.out.parent / "real-data" / json_name
+    js.parent.mkdir(parents=True, exist_ok=True)
+    js.write_text(json.dumps(res, indent=1, default=lambda x: np.asarray(x).tolist()))
+    print(text)
+    print(f"wrote {args.out} and {js} in {time.time() - t0:.1f} s", file=sys.stderr)
+    return 0

@@ -15,10 +15,7 @@ writes docs/real-data/ardupilot_results.json.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import sys
-import time
 import warnings
 from pathlib import Path
 
@@ -27,7 +24,7 @@ import numpy as np
 from aligner import estimate
 from aligner.core.errors import InputError
 from aligner.io.dataflash import ekf_bias_of, imu_health, read_messages, record_from_log, result_notes
-from benchmarks.harness import splice
+from benchmarks.harness import real_log_page
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -259,23 +256,9 @@ def _reading(res: dict) -> list[str]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--logs", type=Path, default=REPO / ".." / "shared" / "data" / "ardupilot")
-    ap.add_argument("--out", type=Path, default=REPO / "docs" / "real-data.md")
-    args = ap.parse_args(argv)
-    if not (args.logs / LOITER).exists():
-        print(f"ArduPilot logs not found in {args.logs}; pass --logs", file=sys.stderr)
-        return 2
-    t0 = time.time()
-    res = compute(args.logs)
-    text = markdown(res)
-    splice(args.out, text, BEGIN, END)
-    js = args.out.parent / "real-data" / "ardupilot_results.json"
-    js.parent.mkdir(parents=True, exist_ok=True)
-    js.write_text(json.dumps(res, indent=1, default=lambda x: np.asarray(x).tolist()))
-    print(text)
-    print(f"wrote {args.out} and {js} in {time.time() - t0:.1f} s", file=sys.stderr)
-    return 0
+    return real_log_page(argv, description=__doc__.splitlines()[0], logs=REPO / ".." / "shared" / "data" / "ardupilot",
+                         needed=LOITER, what="ArduPilot logs", compute=compute, markdown=markdown, begin=BEGIN, end=END,
+                         json_name="ardupilot_results.json")
 
 
 if __name__ == "__main__":

@@ -20,10 +20,7 @@ walk found, its own sigma, the walk and the consistency statistic, beside EKF2's
 """
 from __future__ import annotations
 
-import argparse
-import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +31,7 @@ from aligner.core.earth import normal_gravity_mps2
 from aligner.core.errors import EstimationError, InputError
 from aligner.io.ulog import apply_reference_flags, ekf2_sensor_bias, read_imu, read_ulog, seconds
 from aligner.records.gaps import gap_counts
-from benchmarks.harness import splice
+from benchmarks.harness import real_log_page
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -378,23 +375,9 @@ def markdown(res: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--logs", type=Path, default=REPO / ".." / "shared" / "data" / "ulog")
-    ap.add_argument("--out", type=Path, default=REPO / "docs" / "real-data.md")
-    args = ap.parse_args(argv)
-    if not (args.logs / REAL).exists():
-        print(f"PX4 sample logs not found in {args.logs}; pass --logs", file=sys.stderr)
-        return 2
-    t0 = time.time()
-    res = compute(args.logs)
-    text = markdown(res)
-    splice(args.out, text, BEGIN, END)
-    js = args.out.parent / "real-data" / "px4_results.json"
-    js.parent.mkdir(parents=True, exist_ok=True)
-    js.write_text(json.dumps(res, indent=1, default=lambda x: np.asarray(x).tolist()))
-    print(text)
-    print(f"wrote {args.out} and {js} in {time.time() - t0:.1f} s", file=sys.stderr)
-    return 0
+    return real_log_page(argv, description=__doc__.splitlines()[0], logs=REPO / ".." / "shared" / "data" / "ulog",
+                         needed=REAL, what="PX4 sample logs", compute=compute, markdown=markdown, begin=BEGIN, end=END,
+                         json_name="px4_results.json")
 
 
 if __name__ == "__main__":

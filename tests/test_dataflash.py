@@ -270,7 +270,8 @@ def test_a_missing_imu_instance_is_refused_naming_what_the_log_has(capsys):
     assert main(["estimate", "--log", str(PLANE), "--slave-imu", "2"]) == 2
     err = capsys.readouterr().err
     assert "no IMU instance 2 (message IMU3)" in err and "0 (IMU), 1 (IMU2)" in err
-    with pytest.raises(InputError, match=r"no IMU instance 3 \(message IMU\[3\]\)"):
+    assert "option '--slave-imu'" in err          # the option as typed, not a topic the log lacks
+    with pytest.raises(InputError, match=r"option 'master_imu': the log has no IMU instance 3 \(message IMU\[3\]\)"):
         read_dataflash(XKF, master_imu=3)
     with pytest.raises(ValueError, match="both instance 0"):
         read_dataflash(PLANE, slave_imu=0, master_imu=0)

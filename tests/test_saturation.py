@@ -122,3 +122,22 @@ def test_the_python_apis_screen_is_the_command_lines(sim):
     t = np.arange(0.0, 61.0)
     _, _, spans = screen(sim.master, sim.slave, {"slave": {"accel_clipping": (t, np.where(t >= 31.0, 5.0, 0.0))}})
     assert len(spans) == 1 and spans[0].start_s <= 30.0 and spans[0].end_s >= 31.0
+
+
+def test_a_refused_run_prints_its_refusal_alone(sim, tmp_path, capsys):
+    """The crash span found in the record is said once the estimate is made: a run refused
+    after the screen (here --method imu on a master without its IMU) prints one message."""
+    import dataclasses
+
+    from aligner.cli.main import main
+    from aligner.io.csv_writers import write_imu_csv, write_master_csv
+
+    m, s = crash_record(sim.master, sim.slave, 50.0)
+    write_master_csv(tmp_path / "master.csv", dataclasses.replace(m, imu=None))
+    write_imu_csv(tmp_path / "slave.csv", s)
+    args = ["estimate", "--master", str(tmp_path / "master.csv"), "--slave", str(tmp_path / "slave.csv"), "--quiet"]
+    assert main(args + ["--method", "imu"]) == 2
+    err = capsys.readouterr().err
+    assert "needs the master's IMU" in err and "left out" not in err and len(err.strip().splitlines()) == 1
+    assert main(args + ["--out", str(tmp_path / "r.json")]) == 0       # the same record, run: the span is said
+    assert "left out 1 span(s)" in capsys.readouterr().err

@@ -21,7 +21,9 @@ from typing import NoReturn, overload
 
 #: what InputError's `column` names, as its message says it: a CSV column, a key of a
 #: TOML file (with its section, "settings.kalman.mode"), a log's topic or a topic's field
-KINDS = ("column", "key", "topic", "field")
+#: what InputError.column names: a CSV column, a config key, a log topic, a log field, or
+#: a reader's option (its keyword, or the command-line option the caller names it by)
+KINDS = ("column", "key", "topic", "field", "option")
 #: a name at least this similar (difflib ratio) to a known one is offered as the near name
 #: ("lgo" to "log": 0.67), and only the names within NEAR_MARGIN of the closest: a clear
 #: closest name ("/slave/imux" to "/slave/imu": 0.95) is offered alone, not with
@@ -167,6 +169,16 @@ class InputError(ValueError):
         naming the source and the user's name for it (user_name)."""
         kind, name = user_name(data, column)
         return cls(str(getattr(data, "source", "<memory>")), name, row, detail, kind=kind, **kw)
+
+    def renamed(self, say) -> "InputError":
+        """The same error with an option's keyword as the caller's user writes it
+        (say: keyword -> name, e.g. "slave_imu" -> "--slave-imu"); other kinds unchanged."""
+        if self.kind != "option" or self.column is None:
+            return self
+        out = InputError(self.path, say(self.column), self.row, self.detail, other_path=self.other_path,
+                         other_row=self.other_row, kind=self.kind, t_s=self.t_s)
+        out.line = self.line
+        return out
 
 
 class EstimationError(ValueError):

@@ -179,8 +179,9 @@ def _increasing(path, key, t_us: np.ndarray, field: str = "TimeUS") -> np.ndarra
 
 
 # --- IMUs ------------------------------------------------------------------------------------
-def imu_message(log: Log, instance: int) -> str:
-    """The key of IMU instance `instance`: "IMU[i]" (current logs), "IMU" / "IMU2" / "IMU3"."""
+def imu_message(log: Log, instance: int, option: str = "instance") -> str:
+    """The key of IMU instance `instance`: "IMU[i]" (current logs), "IMU" / "IMU2" / "IMU3".
+    option: the reader's keyword that asked for it, named by the error if the log has none."""
     key = f"IMU[{instance}]"
     if log.has(key):
         return key
@@ -188,9 +189,9 @@ def imu_message(log: Log, instance: int) -> str:
     if log.has(old):
         return old
     have = ", ".join(f"{i['instance']} ({i['message']})" for i in imus_of(log)) or "none"
-    raise InputError(log.path, f"IMU instance {instance}", None,
+    raise InputError(log.path, option, None,
                      f"the log has no IMU instance {instance} (message {key if log.has('IMU[0]') else old}); "
-                     f"its IMU instances: {have}", kind="topic")
+                     f"its IMU instances: {have}", kind="option")
 
 
 def imus_of(log: Log) -> list[dict]:
@@ -266,12 +267,14 @@ def log_start_unix_s(log: Log) -> float | None:
     return None
 
 
-def imu_from_log(log: Log, instance: int = 0, *, gaps: str = "fill", notes: dict | None = None) -> ImuData:
-    """ImuData ("instant") of IMU instance `instance`: GyrX..Z rad/s, AccX..Z m/s^2, FRD."""
+def imu_from_log(log: Log, instance: int = 0, *, gaps: str = "fill", notes: dict | None = None,
+                 option: str = "instance") -> ImuData:
+    """ImuData ("instant") of IMU instance `instance`: GyrX..Z rad/s, AccX..Z m/s^2, FRD.
+    option: the keyword that asked for the instance (named if the log has none)."""
     if gaps not in GAP_MODES:
         raise ValueError(f"gaps must be one of {GAP_MODES}, got {gaps!r}")
     notes = {} if notes is None else notes
-    key = imu_message(log, instance)
+    key = imu_message(log, instance, option)
     d = log.get(key)
     for name in ("GyrX", "GyrY", "GyrZ", "AccX", "AccY", "AccZ"):
         if name not in d:
@@ -626,13 +629,14 @@ def record_from_log(log: Log, slave_imu: int | None = None, master_imu: int | No
     gaps = gaps or "fill"
     slave_notes: dict = {}
     nav_notes: dict = {}
-    slave = imu_from_log(log, 0 if slave_imu is None else int(slave_imu), gaps=gaps, notes=slave_notes)
+    slave = imu_from_log(log, 0 if slave_imu is None else int(slave_imu), gaps=gaps, notes=slave_notes,
+                         option="slave_imu")
     mimu = None
     master_notes: dict = {}
     if master_imu is not None:
         if int(master_imu) == slave_notes["instance"]:
             raise ValueError(f"{path}: the master IMU and the slave IMU are both instance {int(master_imu)}")
-        mimu = imu_from_log(log, int(master_imu), gaps=gaps, notes=master_notes)
+        mimu = imu_from_log(log, int(master_imu), gaps=gaps, notes=master_notes, option="master_imu")
     sol, names = nav_from_log(log, attitude=attitude, notes=nav_notes)
     master = MasterData(nav=sol, imu=mimu, source=f"{path}:{attitude}", names=names)
     stretch = stretch_notes(slave.t_s, sol.t_s, None if mimu is None else mimu.t_s)

@@ -14,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..core.columns import INSTANT
+from ..core.errors import InputError
 
 ULOG_OPTIONS = ("slave_imu", "master_imu", "nav", "gaps", "stretch")
 DATAFLASH_OPTIONS = ("slave_imu", "master_imu", "gaps", "attitude")
@@ -86,8 +87,17 @@ def read_log(path, *, imu_samples: str | None = None, option_names: dict | None 
     def say(key: str) -> str:
         return (option_names or {}).get(key, key)
 
-    given = {k: v for k, v in options.items() if v is not None}
-    p = Path(path)
+    try:
+        return _read_log(Path(path), imu_samples, option_names, say,
+                         {k: v for k, v in options.items() if v is not None})
+    except InputError as err:
+        if err.kind != "option":
+            raise
+        raise err.renamed(say) from None      # the reader's keyword as the caller's user typed it
+
+
+def _read_log(p: Path, imu_samples, option_names, say, given: dict):
+    """read_log's work: the reader of the file's format, with the options given."""
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such log file")
     if is_dataflash(p):

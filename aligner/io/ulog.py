@@ -341,9 +341,11 @@ def imu_from_sensor_gyro_accel(gyro: dict, accel: dict, start_us: int, *, path="
     return _finish_imu(path, topic, t, f, w, INSTANT, gaps, notes, names)
 
 
-def read_imu(path, instance: int | None = None, *, gaps: str = "fill", notes: dict | None = None) -> ImuData:
+def read_imu(path, instance: int | None = None, *, gaps: str = "fill", notes: dict | None = None,
+             option: str = "instance") -> ImuData:
     """An IMU from a ULog file: instance None -> sensor_combined; N -> vehicle_imu[N] (or,
-    if the log has no vehicle_imu, sensor_gyro[N] + sensor_accel[N])."""
+    if the log has no vehicle_imu, sensor_gyro[N] + sensor_accel[N]). option: the keyword
+    that asked for the instance, named (kind "option") if the log has no such IMU."""
     if gaps not in GAP_MODES:
         raise ValueError(f"gaps must be one of {GAP_MODES}, got {gaps!r}")
     notes = {} if notes is None else notes
@@ -357,7 +359,13 @@ def read_imu(path, instance: int | None = None, *, gaps: str = "fill", notes: di
             notes["device_id"] = {"gyro": int(sel[0]["gyro_device_id"][-1]),
                                   "accel": int(sel[0]["accel_device_id"][-1])}
         return imu
-    if _instances(u, "vehicle_imu"):
+    topic = "vehicle_imu" if _instances(u, "vehicle_imu") else "sensor_gyro"
+    have = _instances(u, topic)
+    if instance not in have:
+        raise InputError(str(path), option, None,
+                         f"the log has no IMU instance {instance} (topic {topic}[{instance}]); its IMU instances: "
+                         + (", ".join(f"{i} ({topic}[{i}])" for i in have) or "none"), kind="option")
+    if topic == "vehicle_imu":
         return imu_from_vehicle_imu(_dataset(u, path, "vehicle_imu", instance), start, path=path,
                                     instance=instance, gaps=gaps, notes=notes)
     return imu_from_sensor_gyro_accel(_dataset(u, path, "sensor_gyro", instance),
@@ -625,14 +633,14 @@ def read_ulog(path, slave_imu: int | None = None, master_imu: int | None = None,
     """
     slave_notes: dict = {}
     nav_notes: dict = {}
-    slave = read_imu(path, slave_imu, gaps=gaps, notes=slave_notes)
+    slave = read_imu(path, slave_imu, gaps=gaps, notes=slave_notes, option="slave_imu")
     sol = read_nav(path, nav, stretch=stretch, notes=nav_notes)
     mimu = None
     master_notes: dict = {}
     if master_imu is not None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UlogFileWarning)   # the slave's read warned of the same file
-            mimu = read_imu(path, master_imu, gaps=gaps, notes=master_notes)
+            mimu = read_imu(path, master_imu, gaps=gaps, notes=master_notes, option="master_imu")
     for sub in (nav_notes, master_notes):
         sub.pop("file_warnings", None)
     master = MasterData(nav=sol, imu=mimu, source=f"{path}:vehicle_attitude", names=nav_names(nav))

@@ -285,15 +285,16 @@ def _in_memory_for_plot(master, slave):
 SCREEN_MAX_BYTES = PLOT_IMU_MAX_BYTES
 
 
-def screen(args, master, slave, notes):
+def screen(args, master, slave, notes, *, say_now: bool = True):
     """(master, slave, spans): the record without its saturated and crash spans
     (aligner.records.saturation), the log's clip counters used where the reader gave
-    them; --keep-clipped: unchanged, no spans."""
+    them; --keep-clipped: unchanged, no spans. say_now: print what was left out at once
+    (else the caller says it with left_out_sentence, once the estimate is made: a run
+    refused later prints its refusal alone)."""
     import os
 
     from ...estimators.from_log import screen as screen_record
     from ...records.chunks import CsvSource
-    from ...records.saturation import describe
 
     clips = notes.pop("clips", {}) if isinstance(notes, dict) else {}
     if args.keep_clipped:
@@ -305,10 +306,16 @@ def screen(args, master, slave, notes):
             return master, slave, []
         master, slave = master.record.load()
     master, slave, spans = screen_record(master, slave, clips)
-    if spans:
-        print(f"aligner estimate: {describe(spans)} (the result's extra.left_out; --keep-clipped uses them)",
-              file=sys.stderr)
+    if spans and say_now:
+        print(f"aligner estimate: {left_out_sentence(spans)}", file=sys.stderr)
     return master, slave, spans
+
+
+def left_out_sentence(spans) -> str:
+    """What `aligner estimate` says of the saturated and crash spans it left out."""
+    from ...records.saturation import describe
+
+    return f"{describe(spans)} (the result's extra.left_out; --keep-clipped uses them)"
 
 
 def log_notes(res, log, notes) -> list[str]:
@@ -349,12 +356,15 @@ def run(args) -> int:
 
         return run_all_imus(args, config, given, method_settings, screen)
     master, slave, notes, inputs = load_sources(args)
-    master, slave, left_out = screen(args, master, slave, notes)
+    master, slave, left_out = screen(args, master, slave, notes, say_now=False)
     method = args.method
+    said = []      # what the run says of its input, printed once the estimate is made
     if method is None:
         method, why = default_method(master)
-        print(f"aligner estimate: method {method} ({why}; --method to choose)", file=sys.stderr)
+        said.append(f"method {method} ({why}; --method to choose)")
         settings = method_settings(method, config, given)
+    if left_out:
+        said.append(left_out_sentence(left_out))
     for flag in ("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset"):
         if getattr(args, flag):
             settings[flag] = True
@@ -370,7 +380,7 @@ def run(args) -> int:
             bar.close()
     if left_out:
         res.extra["left_out"] = [sp.to_dict() for sp in left_out]
-    for sentence in log_notes(res, args.log, notes):
+    for sentence in said + log_notes(res, args.log, notes):
         print(f"aligner estimate: {sentence}", file=sys.stderr)
     if res.gaps:
         from ...records.gaps import describe_counts, gap_counts

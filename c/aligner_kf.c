@@ -384,14 +384,22 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
             }
         }
     }
-    /* the configuration's rows and columns: F's dynamic rows, G's rows */
+    /* the configuration's rows and columns: F's dynamic rows (zero off their structure,
+     * model_structure) */
     for (i = 0; i < n; i++) {
         dyn_of[i] = -1;
     }
     for (di = 0; di < nd; di++) {
+        const double *frow = fj + kf->keep[kf->dyn[di]] * N;
+        const int *nzr = kf->fnz + di * N;
         dyn_of[kf->dyn[di]] = di;
         for (j = 0; j < n; j++) {
-            fd[di * n + j] = fj[kf->keep[kf->dyn[di]] * N + kf->keep[j]];
+            fdt[di * n + j] = 0.0;
+        }
+        for (u = 0; u < kf->fnzc[di]; u++) {
+            j = nzr[u];
+            fd[di * n + j] = frow[kf->keep[j]];
+            fdt[di * n + j] = fd[di * n + j] * dt;
         }
     }
     /* Qc = G diag(q) G^T: nonzero only on the rows (and columns) G diag(q) drives, the
@@ -413,39 +421,43 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
             qc[c * n + r] = sq;
         }
     }
-    /* Phi's dynamic rows: I + F dt + (F dt)^2 / 2 (F is zero off the dynamic rows) */
-    for (i = 0; i < nd * n; i++) {
-        fdt[i] = fd[i] * dt;
-    }
+    /* Phi's dynamic rows: I + F dt + (F dt)^2 / 2 (F is zero off the dynamic rows), on
+     * their structure (pnz; the rest of a row is zero and never read) */
     for (di = 0; di < nd; di++) {
         double s2[N];
-        int dl;
+        const int *nzr = kf->fnz + di * N, *pr = kf->pnz + di * N;
         for (j = 0; j < n; j++) {
             s2[j] = 0.0;
         }
-        for (dl = 0; dl < nd; dl++) {
-            const double e = fdt[di * n + kf->dyn[dl]];
-            if (e == 0.0) {
+        for (u = 0; u < kf->fnzc[di]; u++) {
+            const int dl = dyn_of[nzr[u]];
+            const double e = fdt[di * n + nzr[u]];
+            int t;
+            if (dl < 0) {
                 continue;
             }
-            for (j = 0; j < n; j++) {
+            for (t = 0; t < kf->fnzc[dl]; t++) {
+                j = kf->fnz[dl * N + t];
                 s2[j] += e * fdt[dl * n + j];
             }
         }
-        for (j = 0; j < n; j++) {
+        for (u = 0; u < kf->pnzc[di]; u++) {
+            j = pr[u];
             phi[di * n + j] = fdt[di * n + j] + s2[j] / 2;
         }
         /* (I + F dt) + (F dt)^2 / 2 on the diagonal, as aligner.kalman.series_discretise */
         phi[di * n + kf->dyn[di]] = (1.0 + fdt[di * n + kf->dyn[di]]) + s2[kf->dyn[di]] / 2;
     }
     /* Qd = Qc dt + (F Qc + Qc F^T) dt^2 / 2: F Qc on its dynamic rows and the noisy
-     * columns; Qd nonzero on the dynamic and the noisy states only (the set w) */
+     * columns (over F's noisy nonzero columns, fqz); Qd nonzero on the dynamic and the
+     * noisy states only (the set w), symmetric (its lower triangle mirrored) */
     for (di = 0; di < nd; di++) {
+        const int *qr = kf->fqz + di * N;
         for (v2 = 0; v2 < nq; v2++) {
             const int c = noisy[v2];
             double sf = 0.0;
-            for (u = 0; u < nq; u++) {
-                sf += fd[di * n + noisy[u]] * qc[noisy[u] * n + c];
+            for (u = 0; u < kf->fqc[di]; u++) {
+                sf += fd[di * n + qr[u]] * qc[qr[u] * n + c];
             }
             fq[di * n + c] = sf;
         }
@@ -453,12 +465,13 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
     half_dt2 = dt * dt / 2;
     for (u = 0; u < nw; u++) {
         const int r = wset[u];
-        for (v2 = 0; v2 < nw; v2++) {
+        for (v2 = 0; v2 <= u; v2++) {
             const int c = wset[v2];
             const double a_rc = dyn_of[r] >= 0 && in_q[c] ? fq[dyn_of[r] * n + c] : 0.0;
             const double a_cr = dyn_of[c] >= 0 && in_q[r] ? fq[dyn_of[c] * n + r] : 0.0;
             const double q_rc = in_q[r] && in_q[c] ? qc[r * n + c] : 0.0;
             qd[r * n + c] = q_rc * dt + (a_rc + a_cr) * half_dt2;
+            qd[c * n + r] = qd[r * n + c];
         }
     }
     if (kf->theta >= 0) {
@@ -476,16 +489,14 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
             }
         }
     }
-    /* scaled: D^-1 Phi D */
+    /* scaled: D^-1 Phi D; x <- Phi x on the dynamic rows */
     for (di = 0; di < nd; di++) {
         const double inv_d = 1.0 / kf->d[kf->dyn[di]];
-        for (j = 0; j < n; j++) {
-            phi[di * n + j] = phi[di * n + j] * inv_d * kf->d[j];
-        }
-    }
-    for (di = 0; di < nd; di++) {
+        const int *pr = kf->pnz + di * N;
         double sx = 0.0;
-        for (j = 0; j < n; j++) {
+        for (u = 0; u < kf->pnzc[di]; u++) {
+            j = pr[u];
+            phi[di * n + j] = phi[di * n + j] * inv_d * kf->d[j];
             sx += phi[di * n + j] * x[j];
         }
         xn[di] = sx;
@@ -493,18 +504,18 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
     for (di = 0; di < nd; di++) {
         x[kf->dyn[di]] = xn[di];
     }
-    /* a = Phi_d. P */
+    /* a = Phi_d. P over Phi's structure */
     for (di = 0; di < nd; di++) {
+        const int *pr = kf->pnz + di * N;
+        double *ar = a + di * n;
         for (j = 0; j < n; j++) {
-            a[di * n + j] = 0.0;
+            ar[j] = 0.0;
         }
-        for (l = 0; l < n; l++) {
-            const double e = phi[di * n + l];
-            if (e == 0.0) {
-                continue;
-            }
+        for (u = 0; u < kf->pnzc[di]; u++) {
+            const double e = phi[di * n + pr[u]];
+            const double *pl = p + pr[u] * N;
             for (j = 0; j < n; j++) {
-                a[di * n + j] += e * p[l * N + j];
+                ar[j] += e * pl[j];
             }
         }
     }
@@ -513,9 +524,10 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
         const int i1 = kf->dyn[di];
         int dj;
         for (dj = 0; dj <= di; dj++) {
+            const int *pr = kf->pnz + dj * N;
             double sp = 0.0;
-            for (l = 0; l < n; l++) {
-                sp += a[di * n + l] * phi[dj * n + l];
+            for (u = 0; u < kf->pnzc[dj]; u++) {
+                sp += a[di * n + pr[u]] * phi[dj * n + pr[u]];
             }
             p[i1 * N + kf->dyn[dj]] = sp;
             p[kf->dyn[dj] * N + i1] = sp;
@@ -592,10 +604,16 @@ static int update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q
 {
     double hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N], z[ALIGNER_KF_MAX_Z], hs[ALIGNER_KF_MAX_Z * N];
     double ph[N * ALIGNER_KF_MAX_Z], s[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z], l[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z];
-    double kg[N * ALIGNER_KF_MAX_Z], innov[ALIGNER_KF_MAX_Z], u[ALIGNER_KF_MAX_Z], ikh[N * N], a[N * N], b[N * N];
-    double rpy_s[3], radii[2];
-    const int n = kf->n, mz = kf->m;
-    int i, j, c, part;
+    double kg[N * ALIGNER_KF_MAX_Z], kgr[N * ALIGNER_KF_MAX_Z], innov[ALIGNER_KF_MAX_Z], u[ALIGNER_KF_MAX_Z];
+    double ikh[N * N], a[N * N], b[N * N], rpy_s[3], radii[2];
+    const int n = kf->n, mz = kf->m, nh = kf->nh, *hc = kf->hcols;
+    int i, j, c, part, in_h[N];
+    for (i = 0; i < n; i++) {
+        in_h[i] = 0;
+    }
+    for (c = 0; c < nh; c++) {
+        in_h[hc[c]] = 1;
+    }
     aligner_euler_from_quat(q, rpy_s);
     aligner_kalman_measurement_jacobians(m->rpy_rad, m->v_ned_mps, m->lat_rad, m->h_m, w_pt, hv, ha, he, hp);
     for (part = 0; part < kf->cfg.n_measurements; part++) {
@@ -633,19 +651,20 @@ static int update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q
             }
         }
     }
-    /* innovation z - H x; PH = P H^T; S = H P H^T + R, symmetrised */
+    /* innovation z - H x; PH = P H^T; S = H P H^T + R, symmetrised (the sums over H's
+     * columns, hcols: its other entries are zero) */
     for (i = 0; i < mz; i++) {
         double sx = 0.0;
-        for (j = 0; j < n; j++) {
-            sx += hs[i * N + j] * x[j];
+        for (c = 0; c < nh; c++) {
+            sx += hs[i * N + hc[c]] * x[hc[c]];
         }
         innov[i] = z[i] - sx;
     }
     for (i = 0; i < n; i++) {
         for (j = 0; j < mz; j++) {
             double sp = 0.0;
-            for (c = 0; c < n; c++) {
-                sp += p[i * N + c] * hs[j * N + c];
+            for (c = 0; c < nh; c++) {
+                sp += p[i * N + hc[c]] * hs[j * N + hc[c]];
             }
             ph[i * ALIGNER_KF_MAX_Z + j] = sp;
         }
@@ -653,8 +672,8 @@ static int update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q
     for (i = 0; i < mz; i++) {
         for (j = 0; j < mz; j++) {
             double ss = 0.0;
-            for (c = 0; c < n; c++) {
-                ss += hs[i * N + c] * ph[c * ALIGNER_KF_MAX_Z + j];
+            for (c = 0; c < nh; c++) {
+                ss += hs[i * N + hc[c]] * ph[hc[c] * ALIGNER_KF_MAX_Z + j];
             }
             s[i * mz + j] = ss;
         }
@@ -696,40 +715,75 @@ static int update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q
         }
         x[i] += dx;
     }
-    /* Joseph form: P = (I - K H) P (I - K H)^T + K R K^T, symmetrised */
+    /* Joseph form: P = (I - K H) P (I - K H)^T + K R K^T, symmetrised. I - K H differs
+     * from I only in H's columns: ikh holds those (row i, column hc[c] at i * N + hc[c]),
+     * and the products run over them and the diagonal, in ascending column order (the
+     * dense products' sums without their zero terms) */
     for (i = 0; i < n; i++) {
-        for (j = 0; j < n; j++) {
+        for (c = 0; c < nh; c++) {
             double kh = 0.0;
-            for (c = 0; c < mz; c++) {
-                kh += kg[i * ALIGNER_KF_MAX_Z + c] * hs[c * N + j];
+            int t;
+            j = hc[c];
+            for (t = 0; t < mz; t++) {
+                kh += kg[i * ALIGNER_KF_MAX_Z + t] * hs[t * N + j];
             }
             ikh[i * N + j] = (i == j ? 1.0 : 0.0) - kh;
         }
+        ikh[i * N + i] = in_h[i] ? ikh[i * N + i] : 1.0;
     }
     for (i = 0; i < n; i++) {
+        /* the columns of row i of I - K H: H's and i, ascending */
+        double *ar = a + i * N;
+        int cols[N + 1], nc = 0;
+        for (c = 0; c < nh && hc[c] < i; c++) {
+            cols[nc++] = hc[c];
+        }
+        if (!in_h[i]) {
+            cols[nc++] = i;
+        }
+        for (; c < nh; c++) {
+            cols[nc++] = hc[c];
+        }
         for (j = 0; j < n; j++) {
-            double sa = 0.0;
-            for (c = 0; c < n; c++) {
-                sa += ikh[i * N + c] * p[c * N + j];
+            ar[j] = 0.0;
+        }
+        for (c = 0; c < nc; c++) {
+            const double e = ikh[i * N + cols[c]];
+            const double *pc = p + cols[c] * N;
+            for (j = 0; j < n; j++) {
+                ar[j] += e * pc[j];
             }
-            a[i * N + j] = sa;
+        }
+        for (c = 0; c < mz; c++) {
+            kgr[i * ALIGNER_KF_MAX_Z + c] = kg[i * ALIGNER_KF_MAX_Z + c] * kf->r_diag[c];
         }
     }
-    for (i = 0; i < n; i++) {
-        for (j = 0; j < n; j++) {
+    for (j = 0; j < n; j++) {
+        int cols[N + 1], nc = 0;
+        for (c = 0; c < nh && hc[c] < j; c++) {
+            cols[nc++] = hc[c];
+        }
+        if (!in_h[j]) {
+            cols[nc++] = j;
+        }
+        for (; c < nh; c++) {
+            cols[nc++] = hc[c];
+        }
+        for (i = 0; i < n; i++) {
             double sp = 0.0, kr = 0.0;
-            for (c = 0; c < n; c++) {
-                sp += a[i * N + c] * ikh[j * N + c];
+            for (c = 0; c < nc; c++) {
+                sp += a[i * N + cols[c]] * ikh[j * N + cols[c]];
             }
             for (c = 0; c < mz; c++) {
-                kr += kg[i * ALIGNER_KF_MAX_Z + c] * kf->r_diag[c] * kg[j * ALIGNER_KF_MAX_Z + c];
+                kr += kgr[i * ALIGNER_KF_MAX_Z + c] * kg[j * ALIGNER_KF_MAX_Z + c];
             }
             b[i * N + j] = sp + kr;
         }
     }
     for (i = 0; i < n; i++) {
-        for (j = 0; j < n; j++) {
+        for (j = 0; j <= i; j++) {
             p[i * N + j] = 0.5 * (b[i * N + j] + b[j * N + i]);
+            p[j * N + i] = p[i * N + j];
         }
     }
     return finite_n(x, n) && isfinite(*nis) ? ALIGNER_OK : ALIGNER_ERR_NUMERIC;
@@ -900,6 +954,101 @@ static void noise_structure(aligner_kf_t *kf)
     }
 }
 
+/* The model's structure in the configuration (what propagate and update skip): an
+ * entry of F or H is structurally nonzero if the generated model gives it a nonzero
+ * value at either of two generic points (an entry zero at both is zero everywhere: the
+ * entries are products of trigonometric and rational functions of the inputs). With
+ * additive states the feedback turns the bias and axis-matrix columns of the eps and dv
+ * rows by a 3x3 matrix (propagate), so there a column nonzero in one row of the block
+ * is counted in all three. F's rows per dynamic state; Phi's rows from F's (I + F +
+ * F^2, plus the flexure's exact 2x2 blocks); H's columns over the measurements kept. */
+static void model_structure(aligner_kf_t *kf)
+{
+    static const double rpy[2][3] = {{0.3, 0.2, 0.7}, {-1.1, 0.45, -2.3}};
+    static const double v[2][3] = {{10.0, -3.0, 1.0}, {-7.5, 22.0, -0.4}};
+    static const double f[2][3] = {{0.3, -0.2, -9.7}, {-1.2, 0.8, -9.1}};
+    static const double w[2][3] = {{0.01, 0.02, -0.03}, {-0.2, 0.07, 0.11}};
+    static const double lat[2] = {0.6, -0.9}, h[2] = {100.0, 2500.0};
+    static const double om[2][3] = {{1.0, 1.0, 1.0}, {12.0, 9.0, 14.0}}, ze[2][3] = {{1.0, 1.0, 1.0}, {0.1, 0.2, 0.3}};
+    double fj[N * N], gj[N * NW], hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N];
+    unsigned char fnz[N * N], hnz[N];
+    const int n = kf->n, nd = kf->n_dyn;
+    int pt, i, j, l, di, part;
+    for (i = 0; i < N * N; i++) {
+        fnz[i] = 0;
+    }
+    for (i = 0; i < N; i++) {
+        hnz[i] = 0;
+    }
+    for (pt = 0; pt < 2; pt++) {
+        aligner_kalman_jacobians(rpy[pt], v[pt], lat[pt], h[pt], f[pt], w[pt], om[pt], ze[pt], fj, gj);
+        for (i = 0; i < N * N; i++) {
+            fnz[i] |= fj[i] != 0.0;
+        }
+        aligner_kalman_measurement_jacobians(rpy[pt], v[pt], lat[pt], h[pt], w[pt], hv, ha, he, hp);
+        for (part = 0; part < kf->cfg.n_measurements; part++) {
+            const int kind = kf->cfg.measurements[part];
+            const double *hf = kind == ALIGNER_KF_VELOCITY ? hv
+                               : kind == ALIGNER_KF_POSITION ? hp
+                               : kf->cfg.attitude_form == ALIGNER_KF_ROTVEC ? ha : he;
+            for (i = 0; i < 3; i++) {
+                for (j = 0; j < N; j++) {
+                    hnz[j] |= hf[i * N + j] != 0.0;
+                }
+            }
+        }
+    }
+    if (kf->additive) {
+        int s, r, c;
+        for (s = 0; s < 2; s++) {
+            const int row = s == 0 ? DV_ : EPS_, bias = s == 0 ? BA_ : BG_, mm = s == 0 ? MA_ : MG_;
+            for (c = 0; c < 9; c++) {
+                const int col = c < 3 ? bias + c : mm + c - 3;
+                const int any = fnz[row * N + col] | fnz[(row + 1) * N + col] | fnz[(row + 2) * N + col];
+                for (r = 0; r < 3; r++) {
+                    fnz[(row + r) * N + col] = (unsigned char)any;
+                }
+            }
+        }
+    }
+    kf->nh = 0;
+    for (j = 0; j < n; j++) {
+        if (hnz[kf->keep[j]]) {
+            kf->hcols[kf->nh++] = j;
+        }
+    }
+    for (di = 0; di < nd; di++) {
+        const int row = kf->keep[kf->dyn[di]];
+        kf->fnzc[di] = 0;
+        kf->fqc[di] = 0;
+        for (j = 0; j < n; j++) {
+            if (fnz[row * N + kf->keep[j]]) {
+                kf->fnz[di * N + kf->fnzc[di]++] = j;
+                if (kf->in_q[j]) {
+                    kf->fqz[di * N + kf->fqc[di]++] = j;
+                }
+            }
+        }
+    }
+    for (di = 0; di < nd; di++) {
+        const int row = kf->keep[kf->dyn[di]];
+        kf->pnzc[di] = 0;
+        for (j = 0; j < n; j++) {
+            int on = j == kf->dyn[di] || fnz[row * N + kf->keep[j]];
+            for (l = 0; !on && l < nd; l++) {
+                const int mid = kf->keep[kf->dyn[l]];
+                on = fnz[row * N + mid] && fnz[mid * N + kf->keep[j]];
+            }
+            if (kf->theta >= 0 && row >= THETA_) {   /* the flexure's exact 2x2 block */
+                on = on || j == kf->dyn[di] + (row >= ALIGNER_KALMAN_STATE_THETA_DOT ? -3 : 3);
+            }
+            if (on) {
+                kf->pnz[di * N + kf->pnzc[di]++] = j;
+            }
+        }
+    }
+}
+
 int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const aligner_nav_t *master0)
 {
     double radii[2];
@@ -965,6 +1114,7 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
         kf->x[i] = 0.0;
     }
     noise_structure(kf);
+    model_structure(kf);
     kf->m = 3 * cfg->n_measurements;
     for (part = 0; part < cfg->n_measurements; part++) {
         const int kind = cfg->measurements[part];

@@ -133,6 +133,16 @@ typedef struct {
     int noisy[ALIGNER_KF_N], in_q[ALIGNER_KF_N], wset[ALIGNER_KF_N]; /* reduced indices; in_q: 0 | 1 */
     int nzc[ALIGNER_KF_N];       /* per reduced state: its noise columns with a density, */
     int nz[ALIGNER_KF_N * ALIGNER_KALMAN_STATE_N_NOISE]; /* listed in nz[i * N_NOISE ..] */
+    /* the model's structural zeros in the configuration (aligner_kf_init, from the generated
+     * F and H at generic points: what propagate and update skip), reduced indices, ascending */
+    int fnzc[ALIGNER_KF_N];      /* per dynamic state (dyn order): its F row's nonzero columns, */
+    int fnz[ALIGNER_KF_N * ALIGNER_KF_N]; /* listed in fnz[di * N ..] */
+    int fqc[ALIGNER_KF_N];       /* per dynamic state: the noisy states among them, */
+    int fqz[ALIGNER_KF_N * ALIGNER_KF_N]; /* in fqz[di * N ..] */
+    int pnzc[ALIGNER_KF_N];      /* per dynamic state: the nonzero columns of its row of Phi */
+    int pnz[ALIGNER_KF_N * ALIGNER_KF_N]; /* (I + F dt + (F dt)^2 / 2), in pnz[di * N ..] */
+    int nh;                      /* the states the measurements' H has columns for, */
+    int hcols[ALIGNER_KF_N];     /* listed */
     double d[ALIGNER_KF_N];      /* scaling x = d * x_s (the prior sigmas) */
     double prior[ALIGNER_KF_N];  /* prior sigma, full layout */
     int m;                       /* size of z */

@@ -310,8 +310,8 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
 {
     double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fd[ND_MAX * N], qc[N * N], qd[N * N];
     double phi[ND_MAX * N], a[ND_MAX * N], fq[ND_MAX * N], fdt[ND_MAX * N], xn[ND_MAX];
-    double rpy[3], v[3], f[3], w[3], lat, h, dt, half_dt2;
-    int dyn_of[N];
+    double sink[N], rpy[3], v[3], f[3], w[3], lat, h, dt, half_dt2;
+    int dyn_of[N], in_row[N];
     const int n = kf->n, nd = kf->n_dyn, nq = kf->nq, nw = kf->nw;
     const int *noisy = kf->noisy, *in_q = kf->in_q, *wset = kf->wset;
     int i, j, l, di, u, v2;
@@ -422,7 +422,7 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
         }
     }
     /* Phi's dynamic rows: I + F dt + (F dt)^2 / 2 (F is zero off the dynamic rows), on
-     * their structure (pnz; the rest of a row is zero and never read) */
+     * their structure (pnz; the rest of a row is zero) */
     for (di = 0; di < nd; di++) {
         double s2[N];
         const int *nzr = kf->fnz + di * N, *pr = kf->pnz + di * N;
@@ -440,6 +440,9 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
                 j = kf->fnz[dl * N + t];
                 s2[j] += e * fdt[dl * n + j];
             }
+        }
+        for (j = 0; j < n; j++) {
+            phi[di * n + j] = 0.0;
         }
         for (u = 0; u < kf->pnzc[di]; u++) {
             j = pr[u];
@@ -504,18 +507,37 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
     for (di = 0; di < nd; di++) {
         x[kf->dyn[di]] = xn[di];
     }
-    /* a = Phi_d. P over Phi's structure */
-    for (di = 0; di < nd; di++) {
-        const int *pr = kf->pnz + di * N;
-        double *ar = a + di * n;
+    /* a = Phi_d. P over Phi's structure, three rows at a time (each p row read once for
+     * the three, over the union of their structures: a zero of one row adds 0) */
+    for (di = 0; di < nd; di += 3) {
+        const int rows = nd - di < 3 ? nd - di : 3;
+        const double *e0 = phi + di * n, *e1 = rows > 1 ? e0 + n : e0, *e2 = rows > 2 ? e0 + 2 * n : e1;
+        double *a0 = a + di * n, *a1 = rows > 1 ? a0 + n : sink, *a2 = rows > 2 ? a0 + 2 * n : sink;
+        int cols[N], nc = 0, t;
         for (j = 0; j < n; j++) {
-            ar[j] = 0.0;
+            in_row[j] = 0;
+            a0[j] = 0.0;
+            a1[j] = 0.0;
+            a2[j] = 0.0;
         }
-        for (u = 0; u < kf->pnzc[di]; u++) {
-            const double e = phi[di * n + pr[u]];
-            const double *pl = p + pr[u] * N;
+        for (t = 0; t < rows; t++) {
+            for (u = 0; u < kf->pnzc[di + t]; u++) {
+                in_row[kf->pnz[(di + t) * N + u]] = 1;
+            }
+        }
+        for (j = 0; j < n; j++) {
+            if (in_row[j]) {
+                cols[nc++] = j;
+            }
+        }
+        for (u = 0; u < nc; u++) {
+            const double f0 = e0[cols[u]], f1 = e1[cols[u]], f2 = e2[cols[u]];
+            const double *pl = p + cols[u] * N;
             for (j = 0; j < n; j++) {
-                ar[j] += e * pl[j];
+                const double pv = pl[j];
+                a0[j] += f0 * pv;
+                a1[j] += f1 * pv;
+                a2[j] += f2 * pv;
             }
         }
     }
@@ -524,10 +546,9 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
         const int i1 = kf->dyn[di];
         int dj;
         for (dj = 0; dj <= di; dj++) {
-            const int *pr = kf->pnz + dj * N;
             double sp = 0.0;
-            for (u = 0; u < kf->pnzc[dj]; u++) {
-                sp += a[di * n + pr[u]] * phi[dj * n + pr[u]];
+            for (j = 0; j < n; j++) {
+                sp += a[di * n + j] * phi[dj * n + j];
             }
             p[i1 * N + kf->dyn[dj]] = sp;
             p[kf->dyn[dj] * N + i1] = sp;

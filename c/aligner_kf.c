@@ -311,7 +311,7 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
     double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fd[ND_MAX * N], qc[N * N], qd[N * N];
     double phi[ND_MAX * N], a[ND_MAX * N], fq[ND_MAX * N], fdt[ND_MAX * N], xn[ND_MAX];
     double sink[N], rpy[3], v[3], f[3], w[3], lat, h, dt, half_dt2;
-    int dyn_of[N], in_row[N];
+    int dyn_of[N], in_row[N], consts[N], nconst = 0;
     const int n = kf->n, nd = kf->n_dyn, nq = kf->nq, nw = kf->nw;
     const int *noisy = kf->noisy, *in_q = kf->in_q, *wset = kf->wset;
     int i, j, l, di, u, v2;
@@ -436,9 +436,8 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
             if (dl < 0) {
                 continue;
             }
-            for (t = 0; t < kf->fnzc[dl]; t++) {
-                j = kf->fnz[dl * N + t];
-                s2[j] += e * fdt[dl * n + j];
+            for (t = 0; t < n; t++) {
+                s2[t] += e * fdt[dl * n + t];
             }
         }
         for (j = 0; j < n; j++) {
@@ -542,6 +541,11 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
         }
     }
     /* P'_dd = a Phi_d.^T, P'_dc = a_.c (and P'_cd its transpose), P'_cc unchanged */
+    for (j = 0; j < n; j++) {
+        if (dyn_of[j] < 0) {
+            consts[nconst++] = j;
+        }
+    }
     for (di = 0; di < nd; di++) {
         const int i1 = kf->dyn[di];
         int dj;
@@ -553,11 +557,10 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
             p[i1 * N + kf->dyn[dj]] = sp;
             p[kf->dyn[dj] * N + i1] = sp;
         }
-        for (j = 0; j < n; j++) {
-            if (dyn_of[j] < 0) {
-                p[i1 * N + j] = a[di * n + j];
-                p[j * N + i1] = a[di * n + j];
-            }
+        for (u = 0; u < nconst; u++) {
+            j = consts[u];
+            p[i1 * N + j] = a[di * n + j];
+            p[j * N + i1] = a[di * n + j];
         }
     }
     /* + Qd, scaled: D^-1 Qd D^-1 (its nonzero entries, on the set w) */
@@ -626,7 +629,7 @@ static int update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q
     double hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N], z[ALIGNER_KF_MAX_Z], hs[ALIGNER_KF_MAX_Z * N];
     double ph[N * ALIGNER_KF_MAX_Z], s[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z], l[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z];
     double kg[N * ALIGNER_KF_MAX_Z], kgr[N * ALIGNER_KF_MAX_Z], innov[ALIGNER_KF_MAX_Z], u[ALIGNER_KF_MAX_Z];
-    double ikh[N * N], a[N * N], b[N * N], rpy_s[3], radii[2];
+    double ikh[N * N], ikt[N * N], kgt[ALIGNER_KF_MAX_Z * N], a[N * N], b[N * N], rpy_s[3], radii[2];
     const int n = kf->n, mz = kf->m, nh = kf->nh, *hc = kf->hcols;
     int i, j, c, part, in_h[N];
     for (i = 0; i < n; i++) {
@@ -779,26 +782,46 @@ static int update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q
             kgr[i * ALIGNER_KF_MAX_Z + c] = kg[i * ALIGNER_KF_MAX_Z + c] * kf->r_diag[c];
         }
     }
-    for (j = 0; j < n; j++) {
-        int cols[N + 1], nc = 0;
-        for (c = 0; c < nh && hc[c] < j; c++) {
-            cols[nc++] = hc[c];
+    /* b = a (I - K H)^T + K R K^T row by row: row i of a (I - K H)^T is the sum over c
+     * ascending of a_ic times column c of I - K H (H's columns: ikt, its transpose; any
+     * other column is e_c: a_ic added to entry c alone), K R K^T's likewise over z */
+    for (c = 0; c < nh; c++) {
+        for (j = 0; j < n; j++) {
+            ikt[c * N + j] = ikh[j * N + hc[c]];
         }
-        if (!in_h[j]) {
-            cols[nc++] = j;
+    }
+    for (c = 0; c < mz; c++) {
+        for (j = 0; j < n; j++) {
+            kgt[c * N + j] = kg[j * ALIGNER_KF_MAX_Z + c];
         }
-        for (; c < nh; c++) {
-            cols[nc++] = hc[c];
+    }
+    for (i = 0; i < n; i++) {
+        double *br = b + i * N, kr[N];
+        const double *ar = a + i * N;
+        int t = 0;
+        for (j = 0; j < n; j++) {
+            br[j] = 0.0;
+            kr[j] = 0.0;
         }
-        for (i = 0; i < n; i++) {
-            double sp = 0.0, kr = 0.0;
-            for (c = 0; c < nc; c++) {
-                sp += a[i * N + cols[c]] * ikh[j * N + cols[c]];
+        for (c = 0; c < n; c++) {
+            if (t < nh && hc[t] == c) {
+                const double e = ar[c], *col = ikt + t * N;
+                for (j = 0; j < n; j++) {
+                    br[j] += e * col[j];
+                }
+                t++;
+            } else {
+                br[c] += ar[c] * 1.0;
             }
-            for (c = 0; c < mz; c++) {
-                kr += kgr[i * ALIGNER_KF_MAX_Z + c] * kg[j * ALIGNER_KF_MAX_Z + c];
+        }
+        for (c = 0; c < mz; c++) {
+            const double e = kgr[i * ALIGNER_KF_MAX_Z + c], *col = kgt + c * N;
+            for (j = 0; j < n; j++) {
+                kr[j] += e * col[j];
             }
-            b[i * N + j] = sp + kr;
+        }
+        for (j = 0; j < n; j++) {
+            br[j] += kr[j];
         }
     }
     for (i = 0; i < n; i++) {

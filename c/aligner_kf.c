@@ -18,6 +18,9 @@
  * GCC's -O2 vectorises only loops whose trip count needs no remainder; with the dynamic
  * cost model it vectorises these too (about 1.5x faster on x86-64) */
 #pragma GCC optimize("vect-cost-model=dynamic")
+/* and unrolled: the loops are short (a row of 15..39), their control a third of the
+ * instructions otherwise (c/bench_runtime --kalman 21 under callgrind: 8 % fewer) */
+#pragma GCC optimize("unroll-loops")
 #endif
 
 #include "aligner_earth.h"

@@ -59,7 +59,7 @@ def instructions():
     """Instructions per epoch of c/bench_runtime (valgrind --tool=callgrind, -O2 as the
     build makes it): a run over 2 records minus a run over 1 record (init, loading and
     start-up cancel), divided by the record's epochs; the differential step and the
-    Kalman filter's (15 and 21 states, updates at 10 Hz)."""
+    Kalman filter's (15, 21 and 39 states, updates at 10 Hz)."""
     sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1)
     n = len(sim.slave.t_s)
     print("command: python3 -m benchmarks.c_speed_differential --instructions")
@@ -71,7 +71,8 @@ def instructions():
         subprocess.run(["make", "-s", "-C", str(ROOT / "c"), f"BUILD={build}", "OPT=-O2", f"{build}/bench_runtime"],
                        capture_output=True, text=True, check=True)
         for what, extra in (("differential step", []), ("Kalman filter, 15 states", ["--kalman", "15"]),
-                            ("Kalman filter, 21 states", ["--kalman", "21"])):
+                            ("Kalman filter, 21 states", ["--kalman", "21"]),
+                            ("Kalman filter, 39 states", ["--kalman", "39"])):
             counts = []
             for records in (1, 2):
                 out = tmp / f"cg.{records}"

@@ -41,6 +41,9 @@ from benchmarks.harness import load_average, machine_line, write_record
 ROOT = Path(__file__).resolve().parent.parent
 
 
+#: the users' floor for the differential C step, ns of CPU time per epoch
+STEP_FLOOR_NS = 300.0
+
 def _best(fn, repeats):
     """(CPU s, wall s) of one call: the least of `repeats` calls after a warm-up call
     (which also builds the library on first use). CPU = process time, which counts
@@ -143,8 +146,9 @@ def main(argv=None):
     for what, (cpu, wall) in rows:
         print(f"| {what:{wd}s} | {cpu / n * 1e9:9.0f} | {cpu * 1e3:9.2f} | {t_py[0] / cpu:7.1f}x | {wall * 1e3:8.2f} |")
     print()
-    verdict = "meets" if min(ns) < 1000 else "MISSES"
-    print(f"C step: {min(ns):.0f} ns/epoch of CPU time, {verdict} the 1 us/epoch target; {1e9 / min(ns):.3g} "
+    verdict = "meets" if min(ns) <= STEP_FLOOR_NS else "MISSES"
+    print(f"C step: {min(ns):.0f} ns/epoch of CPU time, {verdict} the users' {STEP_FLOOR_NS:.0f} ns/epoch floor; "
+          f"{1e9 / min(ns):.3g} "
           f"epochs/s on one core ({t_step[0] * 1e3:.2f} ms for the 60 s record; wall clock "
           f"{min(wall_ns):.0f} ns/epoch at this load)")
 

@@ -57,6 +57,8 @@ from aligner.io.csv_writers import write_imu_csv, write_master_csv  # noqa: E402
 from aligner.sim.simulator import simulate  # noqa: E402
 from benchmarks.harness import cpu_model  # noqa: E402
 
+#: the users' floor for the 21-state C Kalman step, ns of CPU time per IMU epoch
+KALMAN_21_FLOOR_NS = 2000.0
 
 def _cpu_time(fn, repeats):
     """The least CPU time (process time) of `repeats` calls after a warm-up call."""
@@ -255,9 +257,9 @@ def main(argv=None):
     print()
     print_accuracy()
     best21 = min(c_ns[21])
-    verdict = "meets" if best21 < 5000 else "MISSES"
+    verdict = "meets" if best21 <= KALMAN_21_FLOOR_NS else "MISSES"
     print(f"C Kalman filter, 21 states, 10 Hz updates: {best21 / 1e3:.2f} us per IMU epoch of CPU time, {verdict} "
-          f"the 5 us/epoch floor")
+          f"the users' {KALMAN_21_FLOOR_NS / 1e3:g} us/epoch floor")
     k_step = min(c_ns[15]) * 1e-9
     d_step = t_dc / n
     print(f"online API (C backend), push_master + push_slave + estimate() per epoch: Kalman 15 states "

@@ -19,6 +19,21 @@
 #include "aligner_bias_solve.h"
 #include "aligner_misalignment.h"
 
+/* aligner_copy3 and aligner_finite3 of aligner_ins.c, here where the compiler can inline them
+ * (a call into another translation unit for each 3-vector was 3 % of the step's instructions) */
+static void copy3(const double a[3], double out[3])
+{
+    out[0] = a[0];
+    out[1] = a[1];
+    out[2] = a[2];
+}
+
+static int finite3(const double a[3])
+{
+    /* x * 0 is 0 for every finite x and NaN for an infinity or NaN: one test for the three */
+    return a[0] * 0.0 + a[1] * 0.0 + a[2] * 0.0 == 0.0;
+}
+
 /* |eps| beyond which the misalignment is refused (aligner.misalignment.EXACT_LIMIT_RAD) */
 #define EXACT_LIMIT_RAD 3.0
 /* |pitch| beyond which the Euler-difference forms are refused (PITCH_LIMIT_RAD, 89 deg) */
@@ -87,7 +102,7 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
     e->dp[0] = lat - m->lat_rad;
     e->dp[1] = aligner_wrap_pi(lon - m->lon_rad);
     e->dp[2] = h - m->h_m;
-    return aligner_finite3(e->eps) && aligner_finite3(e->dv) && aligner_finite3(e->dp) ? ALIGNER_OK : ALIGNER_ERR_DIVERGED;
+    return finite3(e->eps) && finite3(e->dv) && finite3(e->dp) ? ALIGNER_OK : ALIGNER_ERR_DIVERGED;
 }
 
 /* How the rates of an epoch are differenced (numpy.gradient over the epochs of its
@@ -100,16 +115,27 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
 #define RATE_TWO_POINT 3
 #define RATE_NONE 4
 
+/* Epoch i of the history, or *cur when i is the epoch k being stepped (not yet in the
+ * history: it is stored only once its estimates succeeded, so a refused step needs no
+ * copy of the slot it would overwrite) */
+/* (History indices are never negative: taken unsigned, the modulo by the power of two
+ * ALIGNER_HISTORY is a mask, where a signed one needs a correction for negatives.) */
+static const aligner_epoch_t *epoch_at(const aligner_runtime_t *rt, long i, long k, const aligner_epoch_t *cur)
+{
+    return i == k ? cur : &rt->hist[(unsigned long)i % ALIGNER_HISTORY];
+}
+
 /* The estimate of epoch j (segment [s0, s1], s1 the last epoch received in it) into
- * *o, filtering with y (updated). Returns ALIGNER_OK or ALIGNER_ERR_NUMERIC. */
+ * *o, filtering with y (updated); epoch k is *cur (epoch_at; k = -1: all in the history).
+ * Returns ALIGNER_OK or ALIGNER_ERR_NUMERIC. */
 static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind, double y[7],
-                aligner_estimate_t *o)
+                aligner_estimate_t *o, long k, const aligner_epoch_t *cur)
 {
     const long base = kind == RATE_CENTRAL ? j - 1 : (kind == RATE_FIRST ? j : (kind == RATE_LAST ? j - 2 : s0));
-    const aligner_epoch_t *e0 = &rt->hist[base % ALIGNER_HISTORY];
-    const aligner_epoch_t *e1 = &rt->hist[(base + 1) % ALIGNER_HISTORY];
-    const aligner_epoch_t *e2 = &rt->hist[(base + 2) % ALIGNER_HISTORY];
-    const aligner_epoch_t *ej = &rt->hist[j % ALIGNER_HISTORY];
+    const aligner_epoch_t *e0 = epoch_at(rt, base, k, cur);
+    const aligner_epoch_t *e1 = epoch_at(rt, base + 1, k, cur);
+    const aligner_epoch_t *e2 = epoch_at(rt, base + 2, k, cur);
+    const aligner_epoch_t *ej = epoch_at(rt, j, k, cur);
     double ca = 0.0, cb = 0.0, cc = 0.0, eps_dot[3], dv_dot[3], f_at[3], x[6], dt, tau, a;
     int i;
 
@@ -153,15 +179,15 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
             f_at[i] = ej->f[i];
         } else if (rt->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV) {
             if (j == s1) {
-                f_at[i] = 1.5 * ej->f[i] - 0.5 * rt->hist[(j - 1) % ALIGNER_HISTORY].f[i];
+                f_at[i] = 1.5 * ej->f[i] - 0.5 * epoch_at(rt, j - 1, k, cur)->f[i];
             } else {
-                f_at[i] = 0.5 * (ej->f[i] + rt->hist[(j + 1) % ALIGNER_HISTORY].f[i]);
+                f_at[i] = 0.5 * (ej->f[i] + epoch_at(rt, j + 1, k, cur)->f[i]);
             }
         } else {
             if (j == s0) {
-                f_at[i] = 1.5 * ej->f[i] - 0.5 * rt->hist[(j + 1) % ALIGNER_HISTORY].f[i];
+                f_at[i] = 1.5 * ej->f[i] - 0.5 * epoch_at(rt, j + 1, k, cur)->f[i];
             } else {
-                f_at[i] = 0.5 * (rt->hist[(j - 1) % ALIGNER_HISTORY].f[i] + ej->f[i]);
+                f_at[i] = 0.5 * (epoch_at(rt, j - 1, k, cur)->f[i] + ej->f[i]);
             }
         }
     }
@@ -172,7 +198,7 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
                                   x + 3);
     } else {
         aligner_bias_solve_nonlinear_trig(ej->sin_rpy, ej->cos_rpy, ej->sin_lat, ej->cos_lat,
-                                          ej->master.v_ned_mps, ej->master.lat_rad, ej->master.h_m, f_at,
+                                          ej->master.v_ned_mps, ej->master.h_m, f_at,
                                           ej->eps, ej->dv, ej->dp, eps_dot, dv_dot, x, x + 3);
     }
     /* the per-epoch estimate of the uncorrected IMU: the residual plus the correction */
@@ -180,7 +206,7 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
         x[i] = x[i] + rt->correction[i];
     }
 
-    dt = j == 0 ? rt->hist[1].t_s - rt->hist[0].t_s : ej->t_s - rt->hist[(j - 1) % ALIGNER_HISTORY].t_s;
+    dt = j == 0 ? epoch_at(rt, 1, k, cur)->t_s - rt->hist[0].t_s : ej->t_s - epoch_at(rt, j - 1, k, cur)->t_s;
     if (rt->cfg.filter == ALIGNER_FILTER_MEAN) {
         /* expanding-window mean: y_k = y_{k-1} + (dt_k / W_k) (x_k - y_{k-1}), W_k = y[6]
          * the window; the first epochs of each INS run are left out (y kept, or y = x
@@ -210,18 +236,18 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
         y[i] = a * y[i] + (1.0 - a) * x[i];
     }
 
-    /* element-wise copies (aligner_copy3), not loops: a copy loop may be compiled into a call
+    /* element-wise copies (copy3), not loops: a copy loop may be compiled into a call
      * of libc's memmove, and the library uses nothing from libc but <math.h> */
     o->epoch = j;
     o->t_s = ej->t_s;
     o->tau_s = tau;
-    aligner_copy3(y, o->bias_acc_mps2);
-    aligner_copy3(y + 3, o->bias_gyro_radps);
-    aligner_copy3(x, o->raw_acc_mps2);
-    aligner_copy3(x + 3, o->raw_gyro_radps);
-    aligner_copy3(ej->eps, o->eps_rad);
-    aligner_copy3(ej->dv, o->dv_mps);
-    return aligner_finite3(y) && aligner_finite3(y + 3) && aligner_finite3(x) && aligner_finite3(x + 3) && isfinite(tau) ? ALIGNER_OK
+    copy3(y, o->bias_acc_mps2);
+    copy3(y + 3, o->bias_gyro_radps);
+    copy3(x, o->raw_acc_mps2);
+    copy3(x + 3, o->raw_gyro_radps);
+    copy3(ej->eps, o->eps_rad);
+    copy3(ej->dv, o->dv_mps);
+    return finite3(y) && finite3(y + 3) && finite3(x) && finite3(x + 3) && isfinite(tau) ? ALIGNER_OK
                                                                                           : ALIGNER_ERR_NUMERIC;
 }
 
@@ -233,14 +259,14 @@ static int close_segment(const aligner_runtime_t *rt, long s0, long s1, double y
     const long len = s1 - s0 + 1;
     int rc = ALIGNER_OK;
     if (len >= 3) {
-        rc = emit(rt, s1, s0, s1, RATE_LAST, y, &out[(*n_out)++]);
+        rc = emit(rt, s1, s0, s1, RATE_LAST, y, &out[(*n_out)++], -1, 0);
     } else if (len == 2) {
-        rc = emit(rt, s0, s0, s1, RATE_TWO_POINT, y, &out[(*n_out)++]);
+        rc = emit(rt, s0, s0, s1, RATE_TWO_POINT, y, &out[(*n_out)++], -1, 0);
         if (rc == ALIGNER_OK) {
-            rc = emit(rt, s1, s0, s1, RATE_TWO_POINT, y, &out[(*n_out)++]);
+            rc = emit(rt, s1, s0, s1, RATE_TWO_POINT, y, &out[(*n_out)++], -1, 0);
         }
     } else {
-        rc = emit(rt, s0, s0, s1, RATE_NONE, y, &out[(*n_out)++]);
+        rc = emit(rt, s0, s0, s1, RATE_NONE, y, &out[(*n_out)++], -1, 0);
     }
     return rc;
 }
@@ -301,7 +327,7 @@ int aligner_runtime_init(aligner_runtime_t *rt, const aligner_config_t *cfg, con
 int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const aligner_nav_t *master)
 {
     long k, s0, next_edge;
-    aligner_epoch_t e, saved;
+    aligner_epoch_t e;
     aligner_imu_t cur;
     aligner_ins_t ins_new;
     aligner_estimate_t outs[2];
@@ -318,7 +344,7 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
     if (rc != ALIGNER_OK) {
         return rc;
     }
-    if (k == 0 ? imu->t_s != rt->init.t_s : (rc = aligner_check_step(rt->hist[(k - 1) % ALIGNER_HISTORY].t_s, imu->t_s)) != ALIGNER_OK) {
+    if (k == 0 ? imu->t_s != rt->init.t_s : (rc = aligner_check_step(rt->hist[(unsigned long)(k - 1) % ALIGNER_HISTORY].t_s, imu->t_s)) != ALIGNER_OK) {
         return k == 0 ? ALIGNER_ERR_TIME : rc;
     }
     y[6] = rt->y[6];
@@ -340,8 +366,8 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
             return rc;
         }
         /* the correction is the filtered estimate at the segment's last epoch */
-        aligner_copy3(outs[n_new - 1].bias_acc_mps2, corr);
-        aligner_copy3(outs[n_new - 1].bias_gyro_radps, corr + 3);
+        copy3(outs[n_new - 1].bias_acc_mps2, corr);
+        copy3(outs[n_new - 1].bias_gyro_radps, corr + 3);
         s0 = k;
     }
     cur.t_s = imu->t_s;
@@ -355,7 +381,7 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
         for (i = 0; i < 4; i++) {
             q[i] = ins_new.q[i];
         }
-        aligner_copy3(ins_new.v, v);
+        copy3(ins_new.v, v);
         pos[0] = ins_new.lat;
         pos[1] = ins_new.lon;
         pos[2] = ins_new.h;
@@ -367,29 +393,27 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
         }
     }
     e.t_s = imu->t_s;
-    aligner_copy3(cur.f_b_mps2, e.f);
-    aligner_copy3(cur.w_ib_b_radps, e.w);
+    copy3(cur.f_b_mps2, e.f);
+    copy3(cur.w_ib_b_radps, e.w);
     e.master = *master;
     rc = errors(rt, q, v, pos[0], pos[1], pos[2], master, &e);
     if (rc != ALIGNER_OK) {
         return rc;
     }
-    /* the estimates this epoch completes; hist[k] is needed by them (saved for a rollback) */
-    saved = rt->hist[k % ALIGNER_HISTORY];
-    rt->hist[k % ALIGNER_HISTORY] = e;
+    /* the estimates this epoch completes (epoch k is e, stored in the history on success) */
     if (!restart && k - s0 == 2) {
-        rc = emit(rt, s0, s0, k, RATE_FIRST, y, &outs[n_new++]);
+        rc = emit(rt, s0, s0, k, RATE_FIRST, y, &outs[n_new++], k, &e);
         if (rc == ALIGNER_OK) {
-            rc = emit(rt, s0 + 1, s0, k, RATE_CENTRAL, y, &outs[n_new++]);
+            rc = emit(rt, s0 + 1, s0, k, RATE_CENTRAL, y, &outs[n_new++], k, &e);
         }
     } else if (!restart && k - s0 > 2) {
-        rc = emit(rt, k - 1, s0, k, RATE_CENTRAL, y, &outs[n_new++]);
+        rc = emit(rt, k - 1, s0, k, RATE_CENTRAL, y, &outs[n_new++], k, &e);
     }
     if (rc != ALIGNER_OK) {
-        rt->hist[k % ALIGNER_HISTORY] = saved;
         return rc;
     }
     /* commit */
+    rt->hist[(unsigned long)k % ALIGNER_HISTORY] = e;
     if (k == 0 || restart) {
         rt->ins = ins_new;
     } else {
@@ -404,7 +428,7 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
         rt->correction[i] = corr[i];
     }
     for (i = 0; i < n_new; i++) {
-        rt->out[rt->n_out % 2] = outs[i];
+        rt->out[(unsigned long)(rt->n_out) % 2] = outs[i];
         rt->n_out++;
     }
     return n_new;
@@ -463,7 +487,7 @@ int aligner_runtime_finish(aligner_runtime_t *rt)
         rt->y[i] = y[i];
     }
     for (i = 0; i < n_new; i++) {
-        rt->out[rt->n_out % 2] = outs[i];
+        rt->out[(unsigned long)(rt->n_out) % 2] = outs[i];
         rt->n_out++;
     }
     rt->finished = 1;
@@ -475,7 +499,7 @@ int aligner_runtime_read(const aligner_runtime_t *rt, int back, aligner_estimate
     if (!rt || !est || back < 0 || back > 1 || rt->n_out <= back) {
         return ALIGNER_ERR_ARG;
     }
-    *est = rt->out[(rt->n_out - 1 - back) % 2];
+    *est = rt->out[(unsigned long)(rt->n_out - 1 - back) % 2];
     return ALIGNER_OK;
 }
 

@@ -96,10 +96,17 @@ def local_level_loglik(y, var, dt, dur, ratios):
     mean of a random walk over a stretch against its mid-time value). ratios (K,) >= 0.
     c is profiled out (its maximum-likelihood value for each r). Returns (loglik (K,),
     c_hat (K,)); the first observation starts the filter (a diffuse prior).
-    """
-    r = np.asarray(ratios, dtype=float)[:, None]
+
+    Several series of one length at once: y, var, dur (M, A), dt (M-1, A) and ratios
+    (K, A) (a grid per series) give loglik and c_hat (K, A), each column the same
+    operations as its series alone (one recursion instead of A)."""
+    y, var, dt, dur = (np.asarray(a, dtype=float) for a in (y, var, dt, dur))
+    one = y.ndim == 1
+    r = np.asarray(ratios, dtype=float)
+    if one:
+        y, var, dt, dur, r = y[:, None], var[:, None], dt[:, None], dur[:, None], r[:, None]
     m = len(y)
-    x = np.full(r.shape, y[0])
+    x = np.broadcast_to(y[0], r.shape).copy()
     p = var[0] + r * dur[0] / 12.0
     ssq = np.zeros(r.shape)
     logdet = np.zeros(r.shape)
@@ -115,7 +122,31 @@ def local_level_loglik(y, var, dt, dur, ratios):
     n = m - 1
     c = ssq / n
     ll = -0.5 * (n * np.log(c) + logdet + n)
-    return ll[:, 0], c[:, 0]
+    return (ll[:, 0], c[:, 0]) if one else (ll, c)
+
+
+def _grid(scale: float) -> np.ndarray:
+    """The ratios q^2 / c searched: 0, then from far below to far above `scale`."""
+    return np.concatenate([[0.0], scale * np.logspace(-6, 6, 241)])
+
+
+def _axis_scale(t, var) -> float:
+    """A random walk of q^2 T equal to one stretch's variance: its ratio q^2 / c, 1 / T."""
+    return float(np.median(var)) / max(float(t[-1] - t[0]), 1e-12)
+
+
+def _fit(ll, c, ratios) -> dict:
+    """random_walk_density's result from one axis's profile log-likelihood over `ratios`."""
+    out = dict(q=0.0, q_ml=0.0, q_bound=math.nan, lr=0.0, white_scale=math.nan)
+    k = int(np.argmax(ll))
+    lr = float(2.0 * (ll[k] - ll[0]))
+    ok = ll >= ll[k] - 0.5 * 3.84
+    kb = int(np.flatnonzero(ok)[-1])
+    out.update(q_ml=math.sqrt(c[k] * ratios[k]), lr=lr, white_scale=float(c[k]),
+               q_bound=math.sqrt(c[kb] * ratios[kb]))
+    if lr > LR_THRESHOLD:
+        out["q"] = out["q_ml"]
+    return out
 
 
 def random_walk_density(t_mid, dur, y, var):
@@ -132,24 +163,13 @@ def random_walk_density(t_mid, dur, y, var):
     likelihood value), q_bound, lr (the statistic), white_scale (c at the maximum).
     """
     y, var, dur, t = (np.asarray(a, dtype=float) for a in (y, var, dur, t_mid))
-    out = dict(q=0.0, q_ml=0.0, q_bound=math.nan, lr=0.0, white_scale=math.nan)
     if len(y) < 8:
-        return out
-    dt = np.diff(t)
+        return dict(q=0.0, q_ml=0.0, q_bound=math.nan, lr=0.0, white_scale=math.nan)
     # the grid: q^2 / c from far below to far above what the stretches' white noise
     # lets one see (a random walk of q^2 T equal to one stretch's variance is 1 / T)
-    scale = float(np.median(var)) / max(float(t[-1] - t[0]), 1e-12)
-    ratios = np.concatenate([[0.0], scale * np.logspace(-6, 6, 241)])
-    ll, c = local_level_loglik(y, var, dt, dur, ratios)
-    k = int(np.argmax(ll))
-    lr = float(2.0 * (ll[k] - ll[0]))
-    ok = ll >= ll[k] - 0.5 * 3.84
-    kb = int(np.flatnonzero(ok)[-1])
-    out.update(q_ml=math.sqrt(c[k] * ratios[k]), lr=lr, white_scale=float(c[k]),
-               q_bound=math.sqrt(c[kb] * ratios[kb]))
-    if lr > LR_THRESHOLD:
-        out["q"] = out["q_ml"]
-    return out
+    ratios = _grid(_axis_scale(t, var))
+    ll, c = local_level_loglik(y, var, np.diff(t), dur, ratios)
+    return _fit(ll, c, ratios)
 
 
 def triad_random_walk_density(axes) -> dict:
@@ -165,27 +185,51 @@ def triad_random_walk_density(axes) -> dict:
     information on q^2). Returns dict(q=[3 floats or 0 where left out], lr (the joint
     statistic, 1 degree of freedom), significant (lr > LR_THRESHOLD)); q_i = sqrt(c_i r^)
     at the joint maximum."""
+    return triad_fits(axes)[1]
+
+
+def triad_fits(axes) -> tuple[list, dict]:
+    """([random_walk_density of each axis, None where axes[i] is None], the
+    triad_random_walk_density of the three) from axes, a list of (t_mid, dur, y, var) or
+    None per axis: the same numbers as those functions, the local-level recursions of the
+    axes and of the triad run as one (:func:`local_level_loglik` over columns) when the
+    axes have as many stretches (else one per axis and grid)."""
     used = [i for i, a in enumerate(axes) if a is not None and len(a[2]) >= 8]
-    out: dict = dict(q=[0.0] * len(axes), lr=0.0, significant=False)
+    triad: dict = dict(q=[0.0] * len(axes), lr=0.0, significant=False)
+    fits: list = [None if a is None else random_walk_density(*a) if i not in used else None
+                  for i, a in enumerate(axes)]
     if not used:
-        return out
-    scales = [float(np.median(axes[i][3])) / max(float(axes[i][0][-1] - axes[i][0][0]), 1e-12) for i in used]
-    scale = float(np.exp(np.mean(np.log(scales))))
-    ratios = np.concatenate([[0.0], scale * np.logspace(-6, 6, 241)])
-    total = np.zeros(len(ratios))
-    cs = {}
+        return fits, triad
+    data = {i: tuple(np.asarray(a, dtype=float) for a in axes[i]) for i in used}
+    own = {i: _grid(_axis_scale(data[i][0], data[i][3])) for i in used}
+    scales = [_axis_scale(data[i][0], data[i][3]) for i in used]
+    shared = _grid(float(np.exp(np.mean(np.log(scales)))))
+    if len({len(data[i][2]) for i in used}) == 1:
+        # columns: each axis on its own grid, then each on the shared one
+        cols = used + used
+        stack = [np.column_stack([data[i][j] for i in cols]) for j in range(4)]
+        grids = np.column_stack([own[i] for i in used] + [shared] * len(used))
+        ll, c = local_level_loglik(stack[2], stack[3], np.diff(stack[0], axis=0), stack[1], grids)
+        per = {i: (ll[:, n], c[:, n]) for n, i in enumerate(used)}
+        joint = {i: (ll[:, len(used) + n], c[:, len(used) + n]) for n, i in enumerate(used)}
+    else:
+        per, joint = {}, {}
+        for i in used:
+            t, dur, y, var = data[i]
+            per[i] = local_level_loglik(y, var, np.diff(t), dur, own[i])
+            joint[i] = local_level_loglik(y, var, np.diff(t), dur, shared)
     for i in used:
-        t, dur, y, var = (np.asarray(a, dtype=float) for a in axes[i])
-        ll, c = local_level_loglik(y, var, np.diff(t), dur, ratios)
-        total += ll
-        cs[i] = c
+        fits[i] = _fit(*per[i], own[i])
+    total = np.zeros(len(shared))
+    for i in used:
+        total += joint[i][0]
     k = int(np.argmax(total))
     lr = float(2.0 * (total[k] - total[0]))
-    out["lr"] = lr
-    out["significant"] = lr > LR_THRESHOLD
+    triad["lr"] = lr
+    triad["significant"] = lr > LR_THRESHOLD
     for i in used:
-        out["q"][i] = math.sqrt(cs[i][k] * ratios[k])
-    return out
+        triad["q"][i] = math.sqrt(joint[i][1][k] * shared[k])
+    return fits, triad
 
 
 def history_variances(t_mid, var):

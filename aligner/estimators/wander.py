@@ -39,8 +39,7 @@ from ..core import columns as C
 from ..diagnostics.instability import (
     block_estimates,
     history_variances,
-    random_walk_density,
-    triad_random_walk_density,
+    triad_fits,
 )
 
 _AXES = (("acc", C.RESULT_BIAS_ACC, C.RESULT_SIGMA_ACC, C.RESULT_BIAS_ACC_MEAN, C.RESULT_SIGMA_ACC_MEAN,
@@ -96,17 +95,20 @@ def with_bias_history(res):
             if len(y) == 0:
                 continue
             blocks[i] = (t_mid, dur, y, var)
-            fit = random_walk_density(t_mid, dur, y, var)
-            routes.add("record")
-            q[i] = fit["q"]
-            entry["bound"][i] = fit["q_bound"] if math.isfinite(fit["q_bound"]) else None
-            entry["q_ml"][i] = fit["q_ml"]
-            entry["lr"][i] = fit["lr"]
         if given is None and any(b is not None for b in blocks):
+            # each axis's own fit (random_walk_density) and the triad's, in one recursion
+            fits, triad = triad_fits(blocks)
+            for i, fit in enumerate(fits):
+                if fit is None:
+                    continue
+                routes.add("record")
+                q[i] = fit["q"]
+                entry["bound"][i] = fit["q_bound"] if math.isfinite(fit["q_bound"]) else None
+                entry["q_ml"][i] = fit["q_ml"]
+                entry["lr"][i] = fit["lr"]
             # an axis that shows no walk of its own while its triad does (one density
             # shared by the three: aligner.diagnostics.instability.triad_random_walk_density)
             # takes the triad's: a walk just below one axis's test is then still covered
-            triad = triad_random_walk_density(blocks)
             entry["triad_lr"] = triad["lr"]
             entry["from_triad"] = [False] * 3
             if triad["significant"]:

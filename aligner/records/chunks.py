@@ -160,6 +160,12 @@ class _Lines:
         """(row of the first line, lines) of the next block, None at the end. Blank lines at
         the end of the file are dropped (as aligner.io.csv_files does)."""
         while not self.eof:
+            if self.fh.closed:                  # closed between reads (CsvRecord keeps its first blocks)
+                try:
+                    self.fh = open(self.path, "rb")     # noqa: SIM115 (closed by close() / at the end)
+                except OSError as exc:
+                    raise os_error(self.path, exc) from None
+                self.fh.seek(self.offset + len(self._rest))
             try:
                 data = self.fh.read(self.read_bytes)
             except OSError as exc:
@@ -384,6 +390,9 @@ class CsvRecord:
         self.master_has_imu = m.data.imu is not None
         m.lines.close()
         s.lines.close()
+        # kept for the first windows(): its first blocks are these (a record shorter than a
+        # block is then parsed once, not twice); the files reopen where they were left
+        self._first: tuple[_Stream, _Stream] | None = (m, s)
 
     def load(self) -> tuple[MasterData, ImuData]:
         """Both files read whole (aligner.io.csv_files.load_master, load_imu; not in bounded
@@ -403,7 +412,8 @@ class CsvRecord:
     def windows(self, segment_s: float):
         """The record's Chunks in time order (module docstring: windows of at most
         segment_s seconds of slave samples)."""
-        m, s = self._open()
+        first, self._first = self._first, None
+        m, s = first if first is not None else self._open()
         try:
             yield from self._windows(m, s, float(segment_s))
         finally:

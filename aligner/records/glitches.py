@@ -166,7 +166,18 @@ def residual(d: np.ndarray) -> np.ndarray:
     d = np.asarray(d, dtype=float)
     if len(d) < 2 * MEDIAN_HALF_WINDOW + 1:
         return np.zeros_like(d)
-    return d - median_filter(d, size=(2 * MEDIAN_HALF_WINDOW + 1, 1), mode="mirror")
+    return d - by_column(median_filter, d, 2 * MEDIAN_HALF_WINDOW + 1)
+
+
+def by_column(rank_filter, x: np.ndarray, size: int, *args) -> np.ndarray:
+    """(N, k) scipy's rank filter `rank_filter` (median_filter, percentile_filter with its
+    percentile in args) over `size` samples along each column of x (N, k), mirrored at the
+    ends: the same order statistics as one call with size (size, 1), column by column as
+    contiguous 1-D arrays, which scipy filters with its running (heap) rank filter instead
+    of a selection per sample and window (30 times faster at 201 samples)."""
+    x = np.asarray(x, dtype=float)
+    return np.column_stack([rank_filter(np.ascontiguousarray(x[:, i]), *args, size=size, mode="mirror")
+                            for i in range(x.shape[1])]) if x.shape[1] else x.copy()
 
 
 def local_sigma(e: np.ndarray, floor) -> np.ndarray:
@@ -185,9 +196,9 @@ def local_sigma(e: np.ndarray, floor) -> np.ndarray:
     follows them. A burst of MAX_BURST_SAMPLES is 1.5 % of the window: it moves neither."""
     a = np.abs(np.asarray(e, dtype=float))
     if len(a) > 2 * SCALE_HALF_WINDOW + 1:
-        size = (2 * SCALE_HALF_WINDOW + 1, 1)
-        med = median_filter(a, size=size, mode="mirror")
-        upper = percentile_filter(a, UPPER_PERCENTILE, size=size, mode="mirror")
+        size = 2 * SCALE_HALF_WINDOW + 1
+        med = by_column(median_filter, a, size)
+        upper = by_column(percentile_filter, a, size, UPPER_PERCENTILE)
     else:
         med = np.broadcast_to(np.median(a, axis=0), a.shape)
         upper = np.broadcast_to(np.percentile(a, UPPER_PERCENTILE, axis=0), a.shape)

@@ -186,8 +186,11 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
          * the window; the first epochs of each INS run are left out (y kept, or y = x
          * while the window is still empty) */
         if (j - s0 >= ALIGNER_MEAN_START_EPOCHS) {
-            y[6] += dt;
-            a = 1.0 - dt / y[6];
+            /* epoch j weighted by its step times its weight (aligner_runtime_step_weighted;
+             * 0: left out, y kept, or y = x while the window is still empty) */
+            const double wdt = dt * ej->weight;
+            y[6] += wdt;
+            a = y[6] > 0.0 ? 1.0 - wdt / y[6] : 0.0;
         } else {
             a = y[6] > 0.0 ? 1.0 : 0.0;
         }
@@ -300,6 +303,12 @@ int aligner_runtime_init(aligner_runtime_t *rt, const aligner_config_t *cfg, con
 
 int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const aligner_nav_t *master)
 {
+    return aligner_runtime_step_weighted(rt, imu, master, 1.0);
+}
+
+int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *imu, const aligner_nav_t *master,
+                                  double weight)
+{
     long k, s0, next_edge;
     aligner_epoch_t e, saved;
     aligner_imu_t cur;
@@ -314,6 +323,9 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
         return ALIGNER_ERR_FINISHED;
     }
     k = rt->n_epochs;
+    if (!(weight >= 0.0 && weight <= 1.0)) {
+        return weight == weight ? ALIGNER_ERR_RANGE : ALIGNER_ERR_NONFINITE;
+    }
     rc = aligner_check_pair(imu, master);
     if (rc != ALIGNER_OK) {
         return rc;
@@ -367,6 +379,7 @@ int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const 
         }
     }
     e.t_s = imu->t_s;
+    e.weight = weight;
     aligner_copy3(cur.f_b_mps2, e.f);
     aligner_copy3(cur.w_ib_b_radps, e.w);
     e.master = *master;
@@ -506,6 +519,13 @@ int aligner_runtime_run(const aligner_config_t *cfg, long n, const double *t_s, 
                         const double *nav, double *est, double *raw, double *err, double *tau,
                         long *bad_epoch)
 {
+    return aligner_runtime_run_weighted(cfg, n, t_s, imu, nav, (const double *)0, est, raw, err, tau, bad_epoch);
+}
+
+int aligner_runtime_run_weighted(const aligner_config_t *cfg, long n, const double *t_s, const double *imu,
+                                 const double *nav, const double *weight, double *est, double *raw, double *err,
+                                 double *tau, long *bad_epoch)
+{
     aligner_runtime_t rt;
     aligner_estimate_t o = {0};
     aligner_nav_t m;
@@ -533,7 +553,7 @@ int aligner_runtime_run(const aligner_config_t *cfg, long n, const double *t_s, 
         s.t_s = t_s[k];
         rc = k == 0 ? aligner_runtime_init(&rt, cfg, &m) : ALIGNER_OK;
         if (rc == ALIGNER_OK) {
-            rc = aligner_runtime_step(&rt, &s, &m);
+            rc = aligner_runtime_step_weighted(&rt, &s, &m, weight ? weight[k] : 1.0);
         }
         if (rc < 0) {
             if (bad_epoch) {

@@ -88,6 +88,7 @@ typedef struct {
     aligner_nav_t master;     /* the master at this epoch */
     double eps[3], dv[3], dp[3]; /* errors, slave minus master (dp: dlat rad, dlon rad, dh m) */
     double sin_rpy[3], cos_rpy[3], sin_lat, cos_lat; /* of the master's angles, for the bias solve */
+    double weight;            /* this epoch's weight in the mean (aligner_runtime_step_weighted) */
 } aligner_epoch_t;
 
 /* The whole state: caller-owned, fixed size. Treat the fields as private. */
@@ -129,6 +130,24 @@ int aligner_runtime_init(aligner_runtime_t *rt, const aligner_config_t *cfg, con
  * or the small-misalignment regime (DIVERGED), a non-finite estimate (NUMERIC). */
 int aligner_runtime_step(aligner_runtime_t *rt, const aligner_imu_t *imu, const aligner_nav_t *master);
 
+/* aligner_runtime_step with a weight in [0, 1] for this epoch's per-epoch estimate in the
+ * mean (filter ALIGNER_FILTER_MEAN: the epoch's step times the weight enters the window;
+ * the low-pass filter does not use it); aligner_runtime_step is weight 1. A sample that is
+ * not measured but bridged (interpolated across a drop-out or a glitch) enters the
+ * per-epoch estimates around it: aligner gives weight 0 to the estimates of the epochs
+ * within ALIGNER_BRIDGED_EXCLUDE_EPOCHS of a bridged sample (its Python method's
+ * aligner.estimators.differential.bridged_weights), so C and Python average the same
+ * epochs. The weight of epoch k is given with sample k, before its estimate is produced
+ * (at sample k + 1): a caller decides it from the samples up to k + 2, i.e. with the
+ * bridge's flags known two samples ahead. A weight outside [0, 1] is ALIGNER_ERR_RANGE
+ * (NaN: ALIGNER_ERR_NONFINITE), and the state is unchanged. */
+int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *imu, const aligner_nav_t *master,
+                                  double weight);
+
+/* the epochs on either side of a bridged sample whose per-epoch estimates it enters
+ * (aligner_runtime_step_weighted) */
+#define ALIGNER_BRIDGED_EXCLUDE_EPOCHS 2
+
 /* n epochs in one call (bindings: one call per batch of samples instead of one per
  * sample): aligner_runtime_step on imu[i], master[i] for i = 0, 1, ... until one is
  * refused. The estimates the steps produce go to out[*n_out], in epoch order (room for
@@ -156,6 +175,12 @@ int aligner_runtime_read(const aligner_runtime_t *rt, int back, aligner_estimate
 int aligner_runtime_run(const aligner_config_t *cfg, long n, const double *t_s, const double *imu,
                         const double *nav, double *est, double *raw, double *err, double *tau,
                         long *bad_epoch);
+
+/* aligner_runtime_run with weight[n] (NULL: all 1) for the epochs' per-epoch estimates in
+ * the mean (aligner_runtime_step_weighted). */
+int aligner_runtime_run_weighted(const aligner_config_t *cfg, long n, const double *t_s, const double *imu,
+                                 const double *nav, const double *weight, double *est, double *raw, double *err,
+                                 double *tau, long *bad_epoch);
 
 /* sizeof(aligner_runtime_t), for callers that allocate the state themselves (bindings). */
 long aligner_runtime_state_size(void);

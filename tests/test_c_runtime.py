@@ -123,6 +123,42 @@ def test_c_backend_agrees_with_differential_ins_streaming():
 
 
 @pytest.mark.slow
+def test_c_weighs_bridged_samples_as_python_does():
+    """Bridged samples (a drop-out's or a glitch's, ImuData.bridged): the C runtime leaves
+    the per-epoch estimates within BRIDGED_EXCLUDE_EPOCHS of them out of its mean
+    (aligner_runtime_run_weighted), as the Python method does, so the two agree to AGREE
+    on the series and the sigma; with every epoch at full weight they differed by 3.5e-3
+    relative on a glitched record. Three runs of flagged samples, the first one long."""
+    import dataclasses
+
+    sim = simulate("S1", heading_deg=45, grade="paper", duration_s=20, rate_hz=100, seed=7)
+    flags = np.zeros(len(sim.slave.t_s), bool)
+    flags[[400, 401, 402, 403, 1000, 1501]] = True
+    slave = dataclasses.replace(sim.slave, bridged=flags)
+    rc = aligner.estimate(sim.master, slave, method="differential", backend="c")
+    rp = aligner.estimate(sim.master, slave, method="differential", ins="streaming")
+    assert _rel(_series(rc), _series(rp)) <= AGREE
+    assert _rel(np.r_[rc.sigma_bias_acc_mps2, rc.sigma_bias_gyro_radps],
+                np.r_[rp.sigma_bias_acc_mps2, rp.sigma_bias_gyro_radps]) <= AGREE
+    # the flags change the mean (the test is not vacuous): the clean record's differs
+    clean = aligner.estimate(sim.master, sim.slave, method="differential", backend="c")
+    assert _rel(_series(clean), _series(rc)) > 1e3 * AGREE
+
+
+def test_c_refuses_a_weight_outside_zero_to_one():
+    """aligner_runtime_run_weighted: a weight below 0, above 1 or NaN is refused at its
+    epoch (ALIGNER_ERR_RANGE / NONFINITE), as a bad sample is."""
+    sim = simulate("S1", heading_deg=45, grade="paper", duration_s=2, rate_hz=100, seed=1)
+    n = len(sim.slave.t_s)
+    CB.run(sim.master.nav, sim.slave, np.ones(n))
+    for bad in (-0.5, 1.5, np.nan):
+        w = np.ones(n)
+        w[50] = bad
+        with pytest.raises(ValueError, match="at epoch 50"):
+            CB.run(sim.master.nav, sim.slave, w)
+
+
+@pytest.mark.slow
 def test_c_sample_meanings_agree_with_python_streaming():
     """mean-prev / mean-next use other increments and coning terms: the S-turn (S4)
     exercises them; 10 s."""

@@ -292,6 +292,19 @@ def bridged_weights(bridged, n: int) -> np.ndarray:
     return w
 
 
+def bridged_note(bridged, filter_name: str) -> str:
+    """The result's note on the bridged samples (bridged (n,) booleans, some set): which
+    per-epoch estimates the mean leaves out (bridged_weights), or that the low-pass filter
+    takes them as they are; the same for both backends."""
+    n_bridged = int(np.count_nonzero(bridged))
+    if filter_name != "mean":
+        return (f"{n_bridged} bridged sample(s): the low-pass filter takes the per-epoch estimates around them as "
+                "they are")
+    left_out = int(np.count_nonzero(bridged_weights(bridged, len(bridged)) == 0))
+    return (f"{n_bridged} bridged sample(s): the {left_out} per-epoch estimates within {BRIDGED_EXCLUDE_EPOCHS} "
+            "epochs of them are left out of the mean")
+
+
 def flags_on(flags, t_from, t_to):
     """Per-sample flags (e.g. ImuData.bridged) of epochs t_from carried to the epochs
     t_to, a subset of them (aligner.records.epochs.common_epochs trims the slave's ends and
@@ -719,12 +732,7 @@ def segment_result(master: MasterData, slave: ImuData, s: DifferentialSettings):
     }
     n_bridged = 0 if slave.bridged is None else int(np.count_nonzero(slave.bridged))
     if n_bridged:
-        left_out = int(np.count_nonzero(bridged_weights(slave.bridged, len(slave.bridged)) == 0))  # type: ignore[arg-type]  # n_bridged > 0: set
-        extra["bridged_note"] = (f"{n_bridged} bridged sample(s): the {left_out} per-epoch estimates within "
-                                 f"{BRIDGED_EXCLUDE_EPOCHS} epochs of them are left out of the mean"
-                                 if s.filter == "mean" else
-                                 f"{n_bridged} bridged sample(s): the low-pass filter takes the per-epoch estimates "
-                                 "around them as they are")
+        extra["bridged_note"] = bridged_note(slave.bridged, s.filter)
     consistency = per_epoch_consistency(out.t_s, raw_estimates(out), np.r_[out.noise_density_acc_mps2_rts,
                                                                            out.noise_density_gyro_radps_rts],
                                         restarts=len(set(int(i) for i in out.segment_starts)) > 1)

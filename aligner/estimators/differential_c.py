@@ -58,6 +58,7 @@ def estimate_segment_c(master, slave, s, prior=None):
 def segment_result_c(master, slave, s):
     """The C runtime's EstimateResult on one segment (estimate_differential_c)."""
     bridged = 0 if slave.bridged is None else int(np.count_nonzero(slave.bridged))
+    bridged_full, t_full = slave.bridged, np.asarray(slave.t_s, dtype=float)
     if s.feedback_interval_s is not None:
         step = float(np.median(np.diff(np.asarray(slave.t_s, dtype=float))))
         if s.feedback_interval_s < 3 * step:
@@ -65,7 +66,11 @@ def segment_result_c(master, slave, s):
                              f"({3 * step:g} s): each segment must be long enough to differentiate")
     master, slave = D.common_epochs(master, slave)
     require_duration(slave, *D.minimum_duration_s(s, float(np.median(np.diff(slave.t_s)))))
-    out = run(master.nav, slave, **{k: getattr(s, k) for k in _C_SETTINGS})
+    # the per-epoch estimates a bridged sample enters are left out of the mean, as the Python
+    # method leaves them (aligner.estimators.differential.run)
+    weight = (D.bridged_weights(D.flags_on(bridged_full, t_full, np.asarray(slave.t_s, dtype=float)), len(slave.t_s))
+              if bridged else None)
+    out = run(master.nav, slave, weight, **{k: getattr(s, k) for k in _C_SETTINGS})
     t = out["t_s"]
     est = np.hstack([out["acc_mps2"], out["gyro_radps"]])
     raw = np.hstack([out["raw_acc_mps2"], out["raw_gyro_radps"]])
@@ -90,8 +95,7 @@ def segment_result_c(master, slave, s):
         **D.misalignment_series(t, out["eps_rad"], "result.details['eps_rad']"),
     }
     if bridged:
-        extra["bridged_note"] = (f"{bridged} bridged sample(s): the C runtime averages the per-epoch estimates "
-                                 "around them like any other (the Python backend leaves them out of the mean)")
+        extra["bridged_note"] = D.bridged_note(bridged_full, s.filter)
     settings = {**s.to_dict(), "imu_samples": slave.samples, "backend": "c", "ins": "streaming"}
     return D.series_result(t, est, sig, obs, settings, extra, out, D.per_epoch_consistency(t, raw, dens,
                                                                                   restarts=bool(s.feedback_interval_s)))

@@ -211,6 +211,9 @@ def library() -> ctypes.CDLL:
             lib.aligner_runtime_run.argtypes = [ctypes.POINTER(Config), ctypes.c_long, dp, dp, dp, dp, dp, dp,
                                                 dp, ctypes.POINTER(ctypes.c_long)]
             lib.aligner_runtime_run.restype = ctypes.c_int
+            lib.aligner_runtime_run_weighted.argtypes = [ctypes.POINTER(Config), ctypes.c_long, dp, dp, dp, dp, dp,
+                                                         dp, dp, dp, ctypes.POINTER(ctypes.c_long)]
+            lib.aligner_runtime_run_weighted.restype = ctypes.c_int
             lib.aligner_runtime_strerror.argtypes = [ctypes.c_int]
             lib.aligner_runtime_strerror.restype = ctypes.c_char_p
             _lib = lib
@@ -242,11 +245,14 @@ def _ptr(a: np.ndarray):
     return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
 
-def run(master_nav, slave, **settings) -> dict:
+def run(master_nav, slave, weight=None, **settings) -> dict:
     """The C runtime over one record, every epoch.
 
     master_nav: aligner.core.data.NavSolution on the slave's epochs (same t_s); slave: ImuData
-    (its .samples unless settings has imu_samples). settings: make_config's. Returns
+    (its .samples unless settings has imu_samples). weight: None (every epoch 1) or (N,)
+    the per-epoch estimates' weights in the mean, in [0, 1] (aligner_runtime_run_weighted;
+    aligner.estimators.differential.bridged_weights of the slave's bridged flags gives the
+    Python method's). settings: make_config's. Returns
     arrays: t_s (N,); acc_mps2, gyro_radps (N, 3) filtered biases (body); raw_acc_mps2,
     raw_gyro_radps (N, 3) per-epoch; eps_rad (N, 3) NED rad; dv_mps (N, 3) NED m/s;
     tau_s (N,). Raises ValueError on bad data with the C runtime's message and epoch.
@@ -263,8 +269,15 @@ def run(master_nav, slave, **settings) -> dict:
     est, raw, err = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
     tau = np.empty(n)
     bad = ctypes.c_long(-1)
-    rc = library().aligner_runtime_run(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), _ptr(nav), _ptr(est), _ptr(raw),
-                                       _ptr(err), _ptr(tau), ctypes.byref(bad))
+    if weight is None:
+        rc = library().aligner_runtime_run(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), _ptr(nav), _ptr(est),
+                                           _ptr(raw), _ptr(err), _ptr(tau), ctypes.byref(bad))
+    else:
+        w = np.ascontiguousarray(weight, dtype=float)
+        if w.shape != (n,):
+            raise ValueError(f"backend 'c': weight must have one value per epoch ({n}), got shape {w.shape}")
+        rc = library().aligner_runtime_run_weighted(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), _ptr(nav), _ptr(w),
+                                                    _ptr(est), _ptr(raw), _ptr(err), _ptr(tau), ctypes.byref(bad))
     if rc != 0:
         msg = library().aligner_runtime_strerror(rc).decode()
         where = f" at epoch {bad.value} (t = {t[bad.value]:g} s)" if 0 <= bad.value < n else ""

@@ -400,12 +400,15 @@ def _noise_density_t(t: np.ndarray, x: np.ndarray, tau_s: float, weights=None) -
 # ---------------------------------------------------------------------------- estimator
 
 def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | None = None,
-        imu_samples: str | None = None) -> DifferentialOutput:
+        imu_samples: str | None = None, singular_values: bool = True) -> DifferentialOutput:
     """The differential estimator on a master and a slave record (docs/methods/differential.md).
 
     master: MasterData (navigation solution; its epochs may differ from the slave's,
     it is then resampled to them). slave: ImuData (body axes; f m/s^2, w rad/s).
     imu_samples: overrides slave.samples ("instant" | "mean-prev" | "mean-next").
+    singular_values: False leaves min_singular_value NaN (the per-epoch Jacobian's
+    smallest singular value, a numerical Jacobian per epoch: a third of the run's cost),
+    for a caller that uses the estimates only (the Kalman filter's noise pass).
     Raises InputError (naming the file) when the records do not overlap or are shorter
     than 4 filter time constants.
     """
@@ -479,7 +482,8 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
                 y_prev = raw[0] if s.lowpass_init == "first" else np.zeros(6)
             y[seg] = linear_recursion(a_lp[seg], (1 - a_lp[seg])[:, None] * raw, y_prev)
         y_prev = y[k1 - 1]
-        min_sv[seg] = jacobian_min_singular_value(mseg, f_at, eps, dv, dp, eps_dot, dv_dot)
+        min_sv[seg] = (jacobian_min_singular_value(mseg, f_at, eps, dv, dp, eps_dot, dv_dot) if singular_values
+                       else np.nan)
         for key, val in (("eps", eps), ("eps_dot", eps_dot), ("dv", dv), ("dv_dot", dv_dot),
                          ("dp", dp), ("raw_a", raw[:, :3]), ("raw_g", raw[:, 3:]), ("f_at", f_at)):
             out[key][seg] = val

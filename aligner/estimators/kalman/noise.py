@@ -201,7 +201,7 @@ def noise_from_record(master: MasterData, slave: ImuData, measurement_rate_hz: f
     on a 1e-6 rad/s bias leaves a posterior/prior variance ratio below double precision).
     """
     dset = DifferentialSettings(feedback_interval_s=NOISE_PASS_FEEDBACK_S)
-    out = differential_run(master, slave, dset)
+    out = differential_run(master, slave, dset, singular_values=False)     # the estimates only
     # the Allan densities corrected for the per-epoch estimates' correlation, inside the
     # feedback segments (aligner.estimators.differential.segments_density: the segments' ends are
     # one-sided differences, ~6 % high in variance over the whole run)
@@ -359,7 +359,7 @@ def flexure_white_density(master: MasterData, slave: ImuData, first_pass, flex: 
     noisy = replace(slave, f_b_mps2=f_s + std[:3] * rng.standard_normal(f_s.shape),
                     w_ib_b_radps=w_s + std[3:] * rng.standard_normal(w_s.shape))
     try:
-        n2p, _ = one_epoch_density2(differential_run(master, noisy, settings))
+        n2p, _ = one_epoch_density2(differential_run(master, noisy, settings, singular_values=False))
     except (ValueError, ArithmeticError, np.linalg.LinAlgError):
         return None
     resp = (n2p - n2) / probe2

@@ -306,9 +306,10 @@ static void initial_covariance(const aligner_kf_t *kf, const double w0[3], doubl
  * product is, to rounding). */
 static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const aligner_nav_t *m1, const double f0[3],
                       const double w0[3], const double f1[3], const double w1[3], const double *fm0,
-                      const double *wm0, const double *fm1, const double *wm1, double *x, double *p)
+                      const double *wm0, const double *fm1, const double *wm1, double white_scale, double *x,
+                      double *p)
 {
-    double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fd[ND_MAX * N], qc[N * N], qd[N * N];
+    double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fd[ND_MAX * N], qc[N * N], qd[N * N], q_psd[NW];
     double phi[ND_MAX * N], a[ND_MAX * N], fq[ND_MAX * N], fdt[ND_MAX * N], xn[ND_MAX];
     double rpy[3], v[3], f[3], w[3], lat, h, dt, half_dt2;
     int dyn_of[N];
@@ -394,6 +395,17 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
             fd[di * n + j] = fj[kf->keep[kf->dyn[di]] * N + kf->keep[j]];
         }
     }
+    /* the step's densities: the white noises (VRW, ARW) times white_scale on a step a bridged
+     * sample enters (aligner.estimators.kalman.filter.bridged_psd), the walks as configured */
+    for (l = 0; l < NW; l++) {
+        q_psd[l] = kf->cfg.q_psd[l];
+    }
+    if (white_scale != 1.0) {
+        for (l = 0; l < 3; l++) {
+            q_psd[ALIGNER_KALMAN_STATE_N_ACC + l] *= white_scale;
+            q_psd[ALIGNER_KALMAN_STATE_N_GYRO + l] *= white_scale;
+        }
+    }
     /* Qc = G diag(q) G^T: nonzero only on the rows (and columns) G diag(q) drives, the
      * noisy states (aligner_kf_init: the navigation errors, the biases with a random
      * walk, theta'), over each one's noise columns */
@@ -407,7 +419,7 @@ static void propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const ali
             int c2;
             for (c2 = 0; c2 < kf->nzc[r]; c2++) {
                 l = kf->nz[r * NW + c2];
-                sq += gr_r[l] * kf->cfg.q_psd[l] * gr_c[l];
+                sq += gr_r[l] * q_psd[l] * gr_c[l];
             }
             qc[r * n + c] = sq;
             qc[c * n + r] = sq;
@@ -1107,6 +1119,12 @@ long aligner_kf_step_many(aligner_kf_t *kf, long n, const aligner_imu_t *imu, co
 int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master,
                           const aligner_imu_t *model)
 {
+    return aligner_kf_step_bridged(kf, imu, master, model, 0);
+}
+
+int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master,
+                            const aligner_imu_t *model, int bridged)
+{
     double x[N], p[N * N], q[4], v[3], pos[3], w_pt[3], nis = NAN, corr_a[3], corr_g[3], corr_mu[3], rot_mu[9];
     double corr_ma[6], corr_mg[6], a_acc[9], a_gyro[9];
     aligner_imu_t cur;
@@ -1114,8 +1132,8 @@ int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const alig
     aligner_kf_estimate_t est;
     long k;
     int rc, i, j, n_new = 0, restart = 0, pending = 0, is_meas, is_fb;
-    double count;
-    if (!kf || !imu || !master) {
+    double count, white_scale;
+    if (!kf || !imu || !master || (bridged != 0 && bridged != 1)) {
         return ALIGNER_ERR_ARG;
     }
     if (kf->finished) {
@@ -1153,6 +1171,7 @@ int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const alig
             aligner_copy3(model->f_b_mps2, kf->fm_prev);
             aligner_copy3(model->w_ib_b_radps, kf->wm_prev);
         }
+        kf->bridged_prev = bridged;
         kf->k = 1;
         return 0;
     }
@@ -1196,12 +1215,18 @@ int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const alig
     if (rc != ALIGNER_OK) {
         return rc;
     }
+    /* a step a bridged sample enters (aligner.records.gaps.bridged_step_variance: instant
+     * samples the steps either side, mean-prev sample k the step to it, mean-next sample
+     * k - 1 the step from it): its white noise ALIGNER_BRIDGED_VARIANCE_FACTOR times */
+    white_scale = (kf->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV ? bridged
+                   : kf->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_NEXT ? kf->bridged_prev
+                   : (bridged || kf->bridged_prev)) ? ALIGNER_BRIDGED_VARIANCE_FACTOR : 1.0;
     if (kf->cfg.model_imu) {
         propagate(kf, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2, cur.w_ib_b_radps, kf->fm_prev,
-                  kf->wm_prev, model->f_b_mps2, model->w_ib_b_radps, x, p);
+                  kf->wm_prev, model->f_b_mps2, model->w_ib_b_radps, white_scale, x, p);
     } else {
         propagate(kf, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2, cur.w_ib_b_radps, 0, 0, 0, 0,
-                  x, p);
+                  white_scale, x, p);
     }
     schedule(kf, k, imu->t_s, &is_meas, &is_fb, &count);
     if (is_meas) {
@@ -1336,6 +1361,7 @@ int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const alig
     kf->master_prev = *master;
     aligner_copy3(cur.f_b_mps2, kf->f_prev);
     aligner_copy3(cur.w_ib_b_radps, kf->w_prev);
+    kf->bridged_prev = bridged;
     kf->pending = pending;
     kf->sched_count = count;
     kf->n_updates += is_meas;
@@ -1431,6 +1457,15 @@ int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, co
                    const double *model_imu, const double *nav, long max_rows, double *t_out, double *x_out,
                    double *sigma_out, double *nis_out, long *rows, double *p_final, long *bad_epoch)
 {
+    return aligner_kf_run_bridged(cfg, n, t_s, imu, model_imu, nav, 0, max_rows, t_out, x_out, sigma_out, nis_out,
+                                  rows, p_final, bad_epoch);
+}
+
+int aligner_kf_run_bridged(const aligner_kf_config_t *cfg, long n, const double *t_s, const double *imu,
+                           const double *model_imu, const double *nav, const unsigned char *bridged, long max_rows,
+                           double *t_out, double *x_out, double *sigma_out, double *nis_out, long *rows,
+                           double *p_final, long *bad_epoch)
+{
     aligner_kf_t kf;
     aligner_kf_estimate_t o = {0};
     aligner_nav_t m;
@@ -1478,7 +1513,7 @@ int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, co
             rc = ALIGNER_OK;
         }
         if (rc == ALIGNER_OK) {
-            rc = aligner_kf_step_model(&kf, &s, &m, cfg->model_imu ? &sm : 0);
+            rc = aligner_kf_step_bridged(&kf, &s, &m, cfg->model_imu ? &sm : 0, bridged && bridged[k] ? 1 : 0);
         }
         if (rc > 0) {
             if (r >= max_rows) {

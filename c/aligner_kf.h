@@ -156,6 +156,7 @@ typedef struct {
     double sched_count;          /* the time schedule's count at epoch k-1 */
     double t_prev2;              /* the time of epoch k-2 (cell widths of a deferred update) */
     long n_updates;              /* update epochs so far */
+    long bridged_prev;           /* sample k-1 was bridged (aligner_kf_step_bridged) */
 } aligner_kf_t;
 
 /* Defaults (KalmanSettings' with the paper grade's noise at 100 Hz, 10 Hz updates,
@@ -189,6 +190,21 @@ long aligner_kf_step_many(aligner_kf_t *kf, long n, const aligner_imu_t *imu, co
 int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master,
                           const aligner_imu_t *model);
 
+/* the noise variance of a bridged sample over a measured one's (aligner.records.gaps.
+ * BRIDGED_VARIANCE_FACTOR: linear interpolation across one missing sample) */
+#define ALIGNER_BRIDGED_VARIANCE_FACTOR 1.5
+
+/* aligner_kf_step_model with the sample's bridged flag (0: measured; 1: not measured but
+ * bridged, interpolated across a drop-out or a glitch: ImuData.bridged in aligner). A
+ * step a bridged sample enters (instant samples: the steps on either side of it;
+ * mean-prev sample k: the step from k - 1 to k; mean-next sample k: the step from k to
+ * k + 1) is propagated with the white noises' densities (VRW, ARW) times
+ * ALIGNER_BRIDGED_VARIANCE_FACTOR, as the Python filter does
+ * (aligner.estimators.kalman.filter.bridged_psd); aligner_kf_step_model is bridged = 0.
+ * A flag other than 0 or 1 is ALIGNER_ERR_ARG. */
+int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master,
+                            const aligner_imu_t *model, int bridged);
+
 /* End of record: makes a pending update (latency note). Returns 0 or 1 (estimates
  * produced) or an error code; no step is accepted afterwards. */
 int aligner_kf_finish(aligner_kf_t *kf);
@@ -214,6 +230,13 @@ long aligner_kf_state_size(void);
 int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, const double *imu,
                    const double *model_imu, const double *nav, long max_rows, double *t_out, double *x_out,
                    double *sigma_out, double *nis_out, long *rows, double *p_final, long *bad_epoch);
+
+/* aligner_kf_run with bridged[n] (NULL: none), each sample's flag as aligner_kf_step_bridged
+ * takes it (nonzero: bridged). */
+int aligner_kf_run_bridged(const aligner_kf_config_t *cfg, long n, const double *t_s, const double *imu,
+                           const double *model_imu, const double *nav, const unsigned char *bridged, long max_rows,
+                           double *t_out, double *x_out, double *sigma_out, double *nis_out, long *rows,
+                           double *p_final, long *bad_epoch);
 
 #ifdef __cplusplus
 }

@@ -127,6 +127,29 @@ def test_c_kalman_agrees_with_python_paper_experiment():
     assert max(worst.values()) < AGREE, worst
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("samples", ["instant", "mean-prev", "mean-next"])
+def test_c_kalman_weighs_bridged_samples_as_python_does(samples):
+    """Bridged slave samples (ImuData.bridged: a drop-out's or a glitch's): the steps they
+    enter get the white noises times BRIDGED_VARIANCE_FACTOR in C too
+    (aligner_kf_run_bridged; which steps depends on the sample meaning), so C and Python
+    agree on every epoch to AGREE; with the flags dropped in C they differed by 9e-4 on the
+    sigmas. Paper grade, S1, 10 s, three runs of flagged samples."""
+    import dataclasses
+
+    sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=10.0, seed=1, imu_samples=samples)
+    flags = np.zeros(len(sim.slave.t_s), bool)
+    flags[[200, 201, 202, 500, 777]] = True
+    slave = dataclasses.replace(sim.slave, bridged=flags)
+    py = kalman_align(sim.master, slave, {"ins": "streaming", "grade": "paper"}).details
+    c = kalman_align(sim.master, slave, {"backend": "c", "grade": "paper"}).details
+    worst = _compare(py, c)
+    assert max(worst.values()) < AGREE, worst
+    # the flags change the filter (the comparison is not vacuous)
+    clean = kalman_align(sim.master, sim.slave, {"backend": "c", "grade": "paper"}).details
+    assert _rel_per_epoch(clean.sigma_bias_gyro_radps[1:], c.sigma_bias_gyro_radps[1:]) > 1e3 * AGREE
+
+
 @pytest.mark.parametrize("kw", [
     {"mode": "feedforward"},
     {"measurements": "attitude+velocity+position", "attitude_form": "euler"},

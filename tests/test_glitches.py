@@ -168,14 +168,12 @@ def test_python_and_c_backends_agree_to_float_precision_on_a_master_glitch(kind)
 
 @pytest.mark.slow
 def test_python_and_c_backends_see_the_same_cleaned_slave():
-    """A slave glitch: both backends get the same bridged samples. The differential
-    method's backends weigh them alike (the per-epoch estimates around them left out of
-    the mean: aligner_runtime_run_weighted in C), so they agree to float precision
-    (AGREE). The Kalman filter's do not yet (the Python filter raises the process noise
-    of the steps they enter, the C filter takes them as any other: result.details
-    ["bridged_note"] says so), so they differ by more than rounding (9e-4 relative on the
-    sigmas, measured) and agree to a fraction of sigma: 0.5, three samples of 1001 weighed
-    differently."""
+    """A slave glitch: both backends get the same bridged samples and weigh them alike (the
+    differential method leaves the per-epoch estimates around them out of the mean:
+    aligner_runtime_run_weighted in C; the Kalman filter raises the white process noise of
+    the steps they enter: aligner_kf_run_bridged), so they agree to float precision
+    (AGREE) as on a master glitch. With the C runtime taking them as any other sample they
+    differed by 3.5e-3 relative."""
     warnings.simplefilter("ignore")
     sim = _sim()
     m, s = _spiked(sim, "slave_acc", 3)
@@ -183,11 +181,8 @@ def test_python_and_c_backends_see_the_same_cleaned_slave():
         py = aligner.estimate(m, s, method=method, ins="streaming")
         c = aligner.estimate(m, s, method=method, backend="c")
         assert c.glitches == py.glitches and [(g["stream"], g["samples"]) for g in py.glitches] == [("slave", 3)]
-        for key in ("bias_gyro_radps", "bias_acc_mps2"):
-            assert np.max(np.abs(getattr(py, key) - getattr(c, key)) / getattr(py, f"sigma_{key}")) < 0.5, key
-        if method == "differential":
-            for key in ("bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
-                assert _rel(getattr(c, key), getattr(py, key)) <= AGREE, key
+        for key in ("bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
+            assert _rel(getattr(c, key), getattr(py, key)) <= AGREE, (method, key)
 
 
 def test_a_jolt_both_imus_saw_is_motion():

@@ -91,6 +91,10 @@ def library() -> ctypes.CDLL:
         lib.aligner_kf_run.argtypes = [ctypes.POINTER(KfConfig), ctypes.c_long, dp, dp, dp, dp, ctypes.c_long, dp,
                                        dp, dp, dp, ctypes.POINTER(ctypes.c_long), dp, ctypes.POINTER(ctypes.c_long)]
         lib.aligner_kf_run.restype = ctypes.c_int
+        lib.aligner_kf_run_bridged.argtypes = [ctypes.POINTER(KfConfig), ctypes.c_long, dp, dp, dp, dp,
+                                               ctypes.POINTER(ctypes.c_ubyte), ctypes.c_long, dp, dp, dp, dp,
+                                               ctypes.POINTER(ctypes.c_long), dp, ctypes.POINTER(ctypes.c_long)]
+        lib.aligner_kf_run_bridged.restype = ctypes.c_int
         lib.aligner_kf_init.argtypes = [ctypes.c_void_p, ctypes.POINTER(KfConfig), ctypes.POINTER(Nav)]
         lib.aligner_kf_init.restype = ctypes.c_int
         lib.aligner_kf_step.argtypes = [ctypes.c_void_p, ctypes.POINTER(Imu), ctypes.POINTER(Nav)]
@@ -206,9 +210,12 @@ def _ptr(a: np.ndarray):
     return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
 
-def run_record(cfg: KfConfig, t_s, imu, nav, source: str = "C Kalman filter", model_imu=None) -> dict:
+def run_record(cfg: KfConfig, t_s, imu, nav, source: str = "C Kalman filter", model_imu=None,
+               bridged=None) -> dict:
     """One aligner_kf_run over row-major arrays t_s (N,), imu (N, 6), nav (N, 9) and, with
-    cfg.model_imu, model_imu (N, 6). Returns t_s (M,), x (M, N_STATE), sigma (M, N_STATE),
+    cfg.model_imu, model_imu (N, 6); bridged: None or (N,) the samples' bridged flags
+    (aligner_kf_run_bridged: the steps they enter get the white noises times
+    ALIGNER_BRIDGED_VARIANCE_FACTOR, as the Python filter's). Returns t_s (M,), x (M, N_STATE), sigma (M, N_STATE),
     nis (M,), p_final (N_STATE, N_STATE) (the full layout). Raises ValueError with the C
     runtime's message and the epoch on bad data."""
     t = np.ascontiguousarray(t_s, dtype=float)
@@ -223,9 +230,14 @@ def run_record(cfg: KfConfig, t_s, imu, nav, source: str = "C Kalman filter", mo
     x, sig = np.empty((max_rows, N)), np.empty((max_rows, N))
     p = np.zeros((N, N))
     rows, bad = ctypes.c_long(0), ctypes.c_long(-1)
-    rc = library().aligner_kf_run(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), None if model is None else _ptr(model),
-                                  _ptr(nav), max_rows, _ptr(t_out),
-                                  _ptr(x), _ptr(sig), _ptr(nis), ctypes.byref(rows), _ptr(p), ctypes.byref(bad))
+    flags = None if bridged is None or not np.any(bridged) else np.ascontiguousarray(bridged, dtype=np.uint8)
+    if flags is not None and flags.shape != (n,):
+        raise ValueError(f"{source}: bridged must have one flag per epoch ({n}), got shape {flags.shape}")
+    rc = library().aligner_kf_run_bridged(ctypes.byref(cfg), n, _ptr(t), _ptr(imu),
+                                          None if model is None else _ptr(model), _ptr(nav),
+                                          None if flags is None else flags.ctypes.data_as(ctypes.POINTER(ctypes.c_ubyte)),
+                                          max_rows, _ptr(t_out), _ptr(x), _ptr(sig), _ptr(nis), ctypes.byref(rows),
+                                          _ptr(p), ctypes.byref(bad))
     if rc != 0:
         where = f" at epoch {bad.value} (t = {t[bad.value]:g} s)" if 0 <= bad.value < n else ""
         raise ValueError(f"{source}: C runtime: {error_message(rc)}{where}")
@@ -243,14 +255,15 @@ def record_arrays(master_nav, slave):
 
 
 def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep, parts, n_passes,
-          measurement_interval_s: float = 0.0, feedback_epochs=None, flexure=None, signal=None):
+          measurement_interval_s: float = 0.0, feedback_epochs=None, flexure=None, signal=None, bridged=None):
     """aligner.estimators.kalman.filter.run's filter in C (called by it for backend="c", after the common
     set-up): every pass one aligner_kf_run; returns the fields of aligner.estimators.kalman.filter.KalmanOutput
     as a dict (aligner.estimators.kalman.filter.run builds it: this module does not import that one).
     measurement_interval_s: make_config's; feedback_epochs: the feedback epochs of that
     schedule (aligner.estimators.kalman.filter.feedback_epochs), else every feedback_stride-th; flexure:
     aligner.estimators.kalman.model.flexure_model(s); signal: None or (f, w) (N, 3) the model IMU
-    (aligner.estimators.kalman.model.model_signal)."""
+    (aligner.estimators.kalman.model.model_signal); bridged: None or (N,) the slave's bridged
+    flags on its epochs (run_record)."""
     from ..io.csv_files import source_of
 
     c_backend.require_wgs84(s.gravity)
@@ -260,7 +273,7 @@ def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep,
     for _ in range(n_passes):
         cfg = make_config(s, slave.samples, stride, feedback_stride, q_psd, prior_full, parts, start,
                           measurement_interval_s, flexure=flexure, model_imu=model is not None)
-        out = run_record(cfg, t, imu, nav, source_of(slave), model_imu=model)
+        out = run_record(cfg, t, imu, nav, source_of(slave), model_imu=model, bridged=bridged)
         final = out["x"][-1]
         start = (final[S.B_G].copy(), final[S.B_A].copy(), final[S.MU].copy(), final[S.M_A].copy(),
                  final[S.M_G].copy())

@@ -367,7 +367,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         return KalmanOutput(**run_backend(master, slave, s, stride=stride, feedback_stride=fb, q_psd=q_psd,
                                           prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes,
                                           measurement_interval_s=interval_s, feedback_epochs=fb_epochs,
-                                          flexure=flex, signal=signal))
+                                          flexure=flex, signal=signal, bridged=bridged))
     streaming = s.ins == "streaming"
     p0, m0 = _initial_covariance(prior_full, keep, nav, slave, has_r, start_prior)
     p0 = p0 / np.outer(d, d)

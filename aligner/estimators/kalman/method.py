@@ -198,10 +198,8 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     }
     n_bridged = 0 if slave.bridged is None else int(np.count_nonzero(slave.bridged))
     if n_bridged:
-        extra["bridged_note"] = (
-            f"{n_bridged} bridged sample(s): the C filter propagates their steps like any other" if s.backend == "c"
-            else f"{n_bridged} bridged sample(s): the white process noise of the steps they enter is "
-                 f"{BRIDGED_VARIANCE_FACTOR:g} times the measured samples'")
+        extra["bridged_note"] = (f"{n_bridged} bridged sample(s): the white process noise of the steps they enter "
+                                 f"is {BRIDGED_VARIANCE_FACTOR:g} times the measured samples'")
     kw: dict = {}
     observable = {C.OBSERVABLE_BIAS_ACC: obs_a.tolist(), C.OBSERVABLE_BIAS_GYRO: obs_g.tolist()}
     for key, val, sig, lo, obs_key, skey in (

@@ -525,9 +525,12 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         else:
             bridged_refs = None
         nav_bad = np.zeros(n_nav, bool)
+        rates, rates_of = nav_rates(master), master      # again only when a bridge changed the master
         for quantity in ("attitude", "velocity"):
             # the attitude first: a wrong attitude turns the velocity test's reference too
-            t_mid, w_att, a_vel, c_mid = nav_rates(master)
+            if rates_of is not master:
+                rates, rates_of = nav_rates(master), master
+            t_mid, w_att, a_vel, c_mid = rates
             own, q = (w_att, q_att) if quantity == "attitude" else (a_vel, q_vel)
             floor = max(master_floor(quantity, own), q)
             refs = [(w_ref, f_mean)] + ([bridged_refs] if bridged_refs is not None else [])
@@ -545,7 +548,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
                                        float(np.max(s[a:b + 1]))))
             master = _bridge_nav(master, epochs)
         counts["master_nav"] = int(nav_bad.sum())
-        t_mid, w_att, a_vel, c_mid = nav_rates(master)
+        t_mid, w_att, a_vel, c_mid = rates if rates_of is master else nav_rates(master)
         f_nav = np.einsum("kji,kj->ki", c_mid, a_vel - _gravity())      # C^T (dv/dt - g), body axes
     else:
         t_mid = None

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 import warnings
+import weakref
 
 import numpy as np
 
@@ -290,7 +291,28 @@ def check_gravity(imu: ImuData, path: str | None = None) -> None:
     raise InputError(path, name, None, text, kind=kind)
 
 
+#: the last (master, slave) the checks derived their shared series from, and those series:
+#: check_inputs runs several checks on one pair, each wanting the same master rates and
+#: force epochs (weak references: the cache keeps no record alive)
+_LAST: dict = {}
+
+
+def _shared(kind: str, make, *data):
+    """make(*data), computed once per kind for the same objects `data` in a row (identity)."""
+    hit = _LAST.get(kind)
+    if hit is not None and len(hit[0]) == len(data) and all(r() is d for r, d in zip(hit[0], data)):
+        return hit[1]
+    value = make(*data)
+    _LAST[kind] = (tuple(weakref.ref(d) for d in data), value)
+    return value
+
+
 def _master_rates(master: MasterData):
+    """_shared_master_rates(master), once per master object in a row (callers do not change it)."""
+    return _shared("rates", _shared_master_rates, master)
+
+
+def _shared_master_rates(master: MasterData):
     """The master's angular rate w_ib^b (attitude rotations between its epochs plus the
     Earth's rate in body axes) at the midpoints of its epochs; times, rates."""
     nav = master.nav
@@ -366,6 +388,11 @@ def _force_angles_deg(rpy, t, v, lat, h, f_slave) -> np.ndarray:
 
 
 def _force_epochs(master: MasterData, slave: ImuData):
+    """_shared_force_epochs(master, slave), once per pair in a row (callers do not change it)."""
+    return _shared("force", _shared_force_epochs, master, slave)
+
+
+def _shared_force_epochs(master: MasterData, slave: ImuData):
     """The master's epochs inside the slave's span (at most MAX_RATE_EPOCHS, by a stride)
     with what the force checks use: dict t, rpy, v, lat, h and f (the slave's specific
     force interpolated to them); None when fewer than 10 or the velocity is a placeholder."""
@@ -406,6 +433,12 @@ def check_attitude(master: MasterData, slave: ImuData) -> None:
         return float(np.sqrt(np.mean(a * a)))
 
     off = rms(_force_angles_deg(rpy, t, v, lat, h, f))
+    text = (f"the slave's specific force points {off:.3g} deg (RMS) away from the direction the master's "
+            "roll, pitch and velocity predict")
+    if not off > FORCE_REFUSE_MIN_DEG:      # in line (or NaN): no unit factor to look for
+        if off > FORCE_WARN_DEG:
+            _warn(f"{master.source}: {text}; wrong axes, attitude units or a large mounting misalignment?")
+        return
     fits = []
     for si, (fac, *_unused) in enumerate(ATTITUDE_SCALES):
         for cols in ((0,), (1,), (0, 1)):
@@ -418,8 +451,6 @@ def check_attitude(master: MasterData, slave: ImuData) -> None:
     # (check_axes names that axis)
     axis_fit = min(rms(_force_angles_deg(rpy, t, v, lat, h, f * np.where(np.arange(3) == j, fac, 1.0)))
                    for j in range(3) for fac in (-1.0, G0_MPS2))
-    text = (f"the slave's specific force points {off:.3g} deg (RMS) away from the direction the master's "
-            "roll, pitch and velocity predict")
     if off > FORCE_REFUSE_MIN_DEG and best < FORCE_FIT_RATIO * off and best <= axis_fit:
         ours = [C.MASTER_ATTITUDE[i] for i in cols]
         kind, first = user_name(master, ours[0])

@@ -212,7 +212,7 @@ def _body_increments(t, f, w, samples):
         u = (np.asarray(s_end)[:, None] * _S_IN[None, :]).ravel()
         a = _poly_eval(alpha[..., rot], u)
         da = _poly_eval(dalpha[..., rot], u)
-        integrand = np.cross(a, da).reshape(len(i), len(s_end), len(_S_IN), 3)
+        integrand = _cross(a, da).reshape(len(i), len(s_end), len(_S_IN), 3)
         return np.einsum("nsrc,r->nsc", integrand, _W_IN) * np.asarray(s_end)[None, :, None]
 
     k_end = coning(np.array([1.0]))[:, 0]
@@ -227,13 +227,22 @@ def _body_increments(t, f, w, samples):
 
 # ---------------------------------------------------------------------- rotation tools
 
+def _cross(a, b):
+    """a x b over the last axis (3), broadcast: numpy.cross's products and differences in its
+    order (the same bits) without its axis moves, which cost more than the products on the
+    short blocks the INS works in."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack(np.broadcast_arrays(a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
 def _rot_apply(phi, x):
     """exp([phi x]) x (Rodrigues), vectorised; accurate at any angle including 0."""
     th = np.sqrt(np.einsum("...i,...i->...", phi, phi))
     a = np.sinc(th / np.pi)                       # sin(th)/th
     b = 0.5 * np.sinc(th / (2.0 * np.pi)) ** 2    # (1 - cos th)/th^2, without cancellation
-    c1 = np.cross(phi, x)
-    return x + a[..., None] * c1 + b[..., None] * np.cross(phi, c1)
+    c1 = _cross(phi, x)
+    return x + a[..., None] * c1 + b[..., None] * _cross(phi, c1)
 
 
 def _qmul(p, q):
@@ -324,7 +333,7 @@ def _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0, gravity="wgs84"):
         w_ie = earth.earth_rate_ned_radps(lat)
         w_en = earth.transport_rate_ned_radps(lat, hgt, v_w)
         w_in = w_ie + w_en
-        acc = earth.gravity_ned_mps2(lat, hgt, gravity) - np.cross(2.0 * w_ie + w_en, v_w)
+        acc = earth.gravity_ned_mps2(lat, hgt, gravity) - _cross(2.0 * w_ie + w_en, v_w)
         prate = earth.position_rate(lat, hgt, v_w)
 
         zeta = h[:, None, None] * np.matmul(jw, w_in[idx_rel])  # (n, 6, 3): at s_q and s = 1

@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -36,7 +35,7 @@ from pathlib import Path
 import aligner
 from aligner.runtime import c_backend
 from aligner.sim.simulator import simulate
-from benchmarks.harness import load_average, machine_line, write_record
+from benchmarks.harness import build_bench_runtime, c_step_ns, load_average, machine_line, write_record
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -99,19 +98,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         mpath, spath = write_record(tmp, sim)
-        build = tmp / "build"
-        proc = subprocess.run(["make", "-s", "-C", str(ROOT / "c"), f"BUILD={build}", "OPT=-O2",
-                               f"{build}/bench_runtime"], capture_output=True, text=True)
-        if proc.returncode != 0:
-            sys.exit(f"building c/bench_runtime failed:\n{proc.stdout}{proc.stderr}")
-        ns, wall_ns = [], []
-        for _ in range(args.repeats):
-            out = subprocess.run([str(build / "bench_runtime"), str(mpath), str(spath), str(args.epochs)],
-                                 capture_output=True, text=True, check=True).stdout
-            fields = dict(kv.split("=") for kv in out.split())
-            ns.append(float(fields["ns_per_epoch"]))
-            wall_ns.append(float(fields["wall_ns_per_epoch"]))
-            stepped = int(fields["epochs"])
+        ns, wall_ns, stepped = c_step_ns(build_bench_runtime(tmp / "build"), mpath, spath, args.epochs, args.repeats)
 
     t_py = _best(lambda: aligner.estimate(sim.master, sim.slave, method="differential"), args.repeats)
     t_pys = _best(lambda: aligner.estimate(sim.master, sim.slave, method="differential", ins="streaming"), args.repeats)

@@ -40,7 +40,6 @@ import argparse
 import os
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -55,7 +54,7 @@ from aligner import online  # noqa: E402
 from aligner.core.settings import KalmanSettings  # noqa: E402
 from aligner.io.csv_writers import write_imu_csv, write_master_csv  # noqa: E402
 from aligner.sim.simulator import simulate  # noqa: E402
-from benchmarks.harness import cpu_model  # noqa: E402
+from benchmarks.harness import build_bench_runtime, c_step_ns, cpu_model  # noqa: E402
 
 
 def _cpu_time(fn, repeats):
@@ -188,26 +187,12 @@ def main(argv=None):
         mpath, spath = tmp / "master.csv", tmp / "slave.csv"
         write_master_csv(mpath, sim.master)
         write_imu_csv(spath, sim.slave)
-        build = tmp / "build"
-        proc = subprocess.run(["make", "-s", "-C", str(ROOT / "c"), f"BUILD={build}", "OPT=-O2",
-                               f"{build}/bench_runtime"], capture_output=True, text=True)
-        if proc.returncode != 0:
-            sys.exit(f"building c/bench_runtime failed:\n{proc.stdout}{proc.stderr}")
+        bench = build_bench_runtime(tmp / "build")
         for states in ((15,) if args.online_only else STATES):
-            runs = []
-            for _ in range(args.repeats):
-                out = subprocess.run([str(build / "bench_runtime"), str(mpath), str(spath), str(args.epochs),
-                                      "--kalman", str(states)], capture_output=True, text=True, check=True).stdout
-                fields = dict(kv.split("=") for kv in out.split())
-                runs.append(float(fields["ns_per_epoch"]))
-                stepped = int(fields["epochs"])
-            c_ns[states] = runs
-        runs = []
-        for _ in range(args.repeats):          # the differential C step, for the online rows
-            out = subprocess.run([str(build / "bench_runtime"), str(mpath), str(spath), str(args.epochs)],
-                                 capture_output=True, text=True, check=True).stdout
-            runs.append(float(dict(kv.split("=") for kv in out.split())["ns_per_epoch"]))
-        c_ns["differential"] = runs
+            c_ns[states], _, stepped = c_step_ns(bench, mpath, spath, args.epochs, args.repeats, "--kalman",
+                                                 str(states))
+        # the differential C step, for the online rows
+        c_ns["differential"] = c_step_ns(bench, mpath, spath, args.epochs, args.repeats)[0]
 
     if args.online_only:
         print(f"command: python3 -m benchmarks.c_speed_kalman --online-only --epochs {args.epochs} --repeats "

@@ -14,6 +14,8 @@ Every benchmark is a module of the package `benchmarks`, run from the repository
                                            # sections that no test re-makes
     same_but_last_digit(have, made)        # the published-numbers comparison: '' or what differs
     write_record(folder, sim, ...)         # a simulated record as master/slave CSV files
+    build_bench_runtime(build) / c_step_ns(bench, mpath, spath, epochs, repeats, *options)
+                                           # c/bench_runtime built, and the C step's ns per epoch
     machine() / machine_line(load_before)  # CPU model, cores, load average, numpy and its BLAS threads
     tests_module(name)                     # a helper module of tests/ (tests/NAME.py), imported as pytest does
 
@@ -144,6 +146,36 @@ def write_record(folder, sim, master: str = "master.csv", slave: str = "slave.cs
     write_master_csv(mpath, sim.master)
     write_imu_csv(spath, sim.slave)
     return mpath, spath
+
+
+# ------------------------------------------------------------------ the C step's timing
+def build_bench_runtime(build) -> Path:
+    """c/bench_runtime built by c/Makefile into the folder `build` (-std=c99 -O2, the flags
+    the Python binding compiles with); its path. SystemExit with the compiler's output
+    when the build fails."""
+    build = Path(build)
+    proc = subprocess.run(["make", "-s", "-C", str(REPO / "c"), f"BUILD={build}", "OPT=-O2",
+                           f"{build}/bench_runtime"], capture_output=True, text=True)
+    if proc.returncode != 0:
+        sys.exit(f"building c/bench_runtime failed:\n{proc.stdout}{proc.stderr}")
+    return build / "bench_runtime"
+
+
+def c_step_ns(bench, mpath, spath, epochs: int, repeats: int, *extra: str) -> tuple[list, list, int]:
+    """The C step's time per epoch: c/bench_runtime (`bench`, build_bench_runtime) streaming
+    the record mpath / spath from memory until >= `epochs` epochs are stepped, `repeats`
+    runs; extra: its options (e.g. "--kalman", "15"). Returns (CPU ns per epoch of each run,
+    wall-clock ns per epoch of each run, epochs stepped per run)."""
+    ns, wall = [], []
+    stepped = 0
+    for _ in range(repeats):
+        out = subprocess.run([str(bench), str(mpath), str(spath), str(epochs), *extra],
+                             capture_output=True, text=True, check=True).stdout
+        fields = dict(kv.split("=") for kv in out.split())
+        ns.append(float(fields["ns_per_epoch"]))
+        wall.append(float(fields.get("wall_ns_per_epoch", "nan")))
+        stepped = int(fields["epochs"])
+    return ns, wall, stepped
 
 
 # --------------------------------------------------------------------- the machine

@@ -174,7 +174,7 @@ def by_column(rank_filter, x: np.ndarray, size: int, *args) -> np.ndarray:
     percentile in args) over `size` samples along each column of x (N, k), mirrored at the
     ends: the same order statistics as one call with size (size, 1), column by column as
     contiguous 1-D arrays, which scipy filters with its running (heap) rank filter instead
-    of a selection per sample and window (30 times faster at 201 samples)."""
+    of a selection per sample and window."""
     x = np.asarray(x, dtype=float)
     return np.column_stack([rank_filter(np.ascontiguousarray(x[:, i]), *args, size=size, mode="mirror")
                             for i in range(x.shape[1])]) if x.shape[1] else x.copy()

@@ -228,12 +228,16 @@ def _body_increments(t, f, w, samples):
 # ---------------------------------------------------------------------- rotation tools
 
 def _cross(a, b):
-    """a x b over the last axis (3), broadcast: numpy.cross's products and differences in its
-    order (the same bits) without its axis moves, which cost more than the products on the
-    short blocks the INS works in."""
+    """a x b over the last axis (3): numpy.cross's products and differences in its order
+    (the same bits), without its per-call reshaping, which cost more than the arithmetic
+    on the INS's blocks."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack(np.broadcast_arrays(a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
 
 
 def _rot_apply(phi, x):

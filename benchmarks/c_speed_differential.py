@@ -40,6 +40,9 @@ from benchmarks.harness import build_bench_runtime, c_step_ns, load_average, mac
 ROOT = Path(__file__).resolve().parent.parent
 
 
+#: the users' floor for the differential C step, ns of CPU time per epoch
+STEP_FLOOR_NS = 300.0
+
 def _best(fn, repeats):
     """(CPU s, wall s) of one call: the least of `repeats` calls after a warm-up call
     (which also builds the library on first use). CPU = process time, which counts
@@ -58,7 +61,7 @@ def instructions():
     """Instructions per epoch of c/bench_runtime (valgrind --tool=callgrind, -O2 as the
     build makes it): a run over 2 records minus a run over 1 record (init, loading and
     start-up cancel), divided by the record's epochs; the differential step and the
-    Kalman filter's (15 and 21 states, updates at 10 Hz)."""
+    Kalman filter's (15, 21 and 39 states, updates at 10 Hz)."""
     sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1)
     n = len(sim.slave.t_s)
     print("command: python3 -m benchmarks.c_speed_differential --instructions")
@@ -70,7 +73,8 @@ def instructions():
         subprocess.run(["make", "-s", "-C", str(ROOT / "c"), f"BUILD={build}", "OPT=-O2", f"{build}/bench_runtime"],
                        capture_output=True, text=True, check=True)
         for what, extra in (("differential step", []), ("Kalman filter, 15 states", ["--kalman", "15"]),
-                            ("Kalman filter, 21 states", ["--kalman", "21"])):
+                            ("Kalman filter, 21 states", ["--kalman", "21"]),
+                            ("Kalman filter, 39 states", ["--kalman", "39"])):
             counts = []
             for records in (1, 2):
                 out = tmp / f"cg.{records}"
@@ -129,8 +133,9 @@ def main(argv=None):
     for what, (cpu, wall) in rows:
         print(f"| {what:{wd}s} | {cpu / n * 1e9:9.0f} | {cpu * 1e3:9.2f} | {t_py[0] / cpu:7.1f}x | {wall * 1e3:8.2f} |")
     print()
-    verdict = "meets" if min(ns) < 1000 else "MISSES"
-    print(f"C step: {min(ns):.0f} ns/epoch of CPU time, {verdict} the 1 us/epoch target; {1e9 / min(ns):.3g} "
+    verdict = "meets" if min(ns) <= STEP_FLOOR_NS else "MISSES"
+    print(f"C step: {min(ns):.0f} ns/epoch of CPU time, {verdict} the users' {STEP_FLOOR_NS:.0f} ns/epoch floor; "
+          f"{1e9 / min(ns):.3g} "
           f"epochs/s on one core ({t_step[0] * 1e3:.2f} ms for the 60 s record; wall clock "
           f"{min(wall_ns):.0f} ns/epoch at this load)")
 

@@ -233,7 +233,7 @@ def _cross(a, b):
     on the INS's blocks."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
     np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
     np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
     np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
@@ -253,7 +253,7 @@ def _qmul(p, q):
     """Hamilton product p q of scalar-last quaternions (scipy's convention), (n, 4)."""
     x1, y1, z1, w1 = p[:, 0], p[:, 1], p[:, 2], p[:, 3]
     x2, y2, z2, w2 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    out = np.empty(p.shape if p.shape == q.shape else np.broadcast_shapes(p.shape, q.shape))
     out[:, 0] = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
     out[:, 1] = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
     out[:, 2] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
@@ -269,10 +269,11 @@ def _prefix_products(q, later_on_left):
     p = q.copy()
     d = 1
     while d < len(p):
+        # _qmul reads both views into a new array before p[d:] is written: no copies needed
         if later_on_left:
-            p[d:] = _qmul(p[d:], p[:-d].copy())
+            p[d:] = _qmul(p[d:], p[:-d])
         else:
-            p[d:] = _qmul(p[:-d].copy(), p[d:])
+            p[d:] = _qmul(p[:-d], p[d:])
         d *= 2
     return p / np.linalg.norm(p, axis=1, keepdims=True)
 

@@ -22,7 +22,9 @@ with C = C_b^n, NED velocity v, WGS-84 Earth from aligner.core.earth. The public
    epochs. They depend on the unknown state, so the epochs are solved in blocks (at
    most 512 epochs or 10 s) by fixed-point iteration of the whole block at once (the
    coupling is weak: contraction about 2 W T_block ~ 1e-3 per sweep); each sweep is
-   vectorised, no per-epoch Python loop. The attitude is C_k = exp(-[zeta_k x]) C_{k-1}
+   vectorised, no per-epoch Python loop, and takes the position rates from its own new
+   velocities (Gauss-Seidel: four sweeps to the tolerance on a 512-epoch block where
+   rates from the previous sweep's velocities took six). The attitude is C_k = exp(-[zeta_k x]) C_{k-1}
    exp([phi_k x]), formed by prefix products of quaternions.
 
 Both parts are fourth order in the step (global error O(dt^4), measured in
@@ -339,11 +341,9 @@ def _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0, gravity="wgs84"):
         w_en = earth.transport_rate_ned_radps(lat, hgt, v_w)
         w_in = w_ie + w_en
         acc = earth.gravity_ned_mps2(lat, hgt, gravity) - _cross(2.0 * w_ie + w_en, v_w)
-        prate = earth.position_rate(lat, hgt, v_w)
 
         zeta = h[:, None, None] * np.matmul(jw, w_in[idx_rel])  # (n, 6, 3): at s_q and s = 1
         g_int = h[:, None] * np.matmul(jw_end, acc[idx_rel])[:, 0]
-        p_int = h[:, None] * np.matmul(jw_end, prate[idx_rel])[:, 0]
 
         q_nav = _prefix_products(Rotation.from_rotvec(-zeta[:, -1]).as_quat(), later_on_left=True)
         q_new = _qmul(_qmul(q_nav, q_a[None, :]), r_blk)
@@ -354,13 +354,18 @@ def _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0, gravity="wgs84"):
         dv = _rot_apply(-zeta[:, :-1], x_n).sum(axis=1) + g_int
 
         v_new = v[a] + np.cumsum(dv, axis=0)
-        p_new = dpos[a] + np.cumsum(p_int, axis=0)
         blk = slice(a - lo + 1, None)
         dv_change = np.abs(v_new - v_w[blk]).max()
+        # the position rates from this sweep's velocities (Gauss-Seidel): a first guess
+        # that holds the block at epoch a's velocity is metres off in position after one
+        # sweep, which costs about two sweeps more when the position waits for the next
+        v_w[blk] = v_new
+        prate = earth.position_rate(lat, hgt, v_w)
+        p_int = h[:, None] * np.matmul(jw_end, prate[idx_rel])[:, 0]
+        p_new = dpos[a] + np.cumsum(p_int, axis=0)
         rn, re = earth.radii_m(p0[0] + p_new[:, 0])
         dp = p_new - p_w[blk]
         dp_change = max(np.abs(dp[:, 0] * rn).max(), np.abs(dp[:, 1] * re).max(), np.abs(dp[:, 2]).max())
-        v_w[blk] = v_new
         p_w[blk] = p_new
         if sweep > 0 and dv_change < _TOL_V_MPS + 1e-13 * np.abs(v_new).max() and dp_change < _TOL_POS_M:
             break

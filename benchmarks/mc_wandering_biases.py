@@ -63,16 +63,17 @@ def one(method, scenario, grade, seed, duration_s, wander: bool):
     q = np.r_[res.bias_instability["acc"]["q"], res.bias_instability["gyro"]["q"]]
     sig0 = np.r_[res.bias_instability["acc"]["sigma_method"], res.bias_instability["gyro"]["sigma_method"]]
     return dict(z_end=(est - end) / sig, z_before=(est - end) / sig0, z_mean=(est_m - mean) / sig_m, err_crb=(est - end) / crb,
-                found=q > 0)
+                found=q > 0, growth=sig / sig0)
 
 
 def table(rows):
     out = ["| record s | biases | method | scenario | grade | runs | RMS z end before | RMS z end | max abs z end | "
-           "RMS z mean | walk found | RMS err/CRB |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "RMS z mean | walk found | RMS err/CRB | sigma growth median | sigma growth max |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(f"| {r['duration']:g} | {r['biases']} | {r['method']} | {r['scenario']} | {r['grade']} | "
                    f"{r['runs']} | {r['rms_zb']:.2f} | {r['rms_z']:.2f} | {r['max_z']:.2f} | {r['rms_zm']:.2f} | "
-                   f"{100 * r['found']:.0f} % | {r['rms_crb']:.3f} |")
+                   f"{100 * r['found']:.0f} % | {r['rms_crb']:.3f} | {r['growth_med']:.2f} | {r['growth_max']:.2f} |")
     return "\n".join(out)
 
 
@@ -94,7 +95,7 @@ def main(argv=None):
             for method in methods:
                 for scenario in SCENARIOS:
                     for grade in GRADES:
-                        zs, zm, ec, fd, zb = [], [], [], [], []
+                        zs, zm, ec, fd, zb, gr = [], [], [], [], [], []
                         # each case its own seeds (independent cases; the twin records share them)
                         base = 1000 * (SCENARIOS.index(scenario) * len(GRADES) + GRADES.index(grade))
                         for seed in range(base + 1, base + a.runs + 1):
@@ -104,13 +105,15 @@ def main(argv=None):
                             zm.append(o["z_mean"])
                             ec.append(o["err_crb"])
                             fd.append(o["found"])
-                        zs, zm, ec, fd, zb = (np.concatenate(x) for x in (zs, zm, ec, fd, zb))
+                            gr.append(o["growth"])
+                        zs, zm, ec, fd, zb, gr = (np.concatenate(x) for x in (zs, zm, ec, fd, zb, gr))
                         rows.append(dict(duration=duration, biases="random walk N/20" if wander else "constant",
                                          method=method, scenario=scenario, grade=grade, runs=a.runs,
                                          rms_zb=float(np.sqrt(np.mean(zb ** 2))),
                                          rms_z=float(np.sqrt(np.mean(zs ** 2))), max_z=float(np.max(np.abs(zs))),
                                          rms_zm=float(np.sqrt(np.mean(zm ** 2))), found=float(np.mean(fd)),
-                                         rms_crb=float(np.sqrt(np.mean(ec ** 2)))))
+                                         rms_crb=float(np.sqrt(np.mean(ec ** 2))),
+                                         growth_med=float(np.median(gr)), growth_max=float(np.max(gr))))
                         print(table(rows[-1:]).splitlines()[-1], flush=True)
                         write(a, rows, t0)
     print(f"wrote {a.out}")
@@ -130,7 +133,7 @@ def write(a, rows, t0):
         "z end: (estimate - true bias at the last sample) / the result's sigma, over runs x 6 axes; z mean: "
         "the same for bias_*_mean against the true mean over the record; walk found: axes with "
         "bias_instability q > 0; RMS err/CRB: the end value's error over N / sqrt(T) (N the grade's "
-        "white-noise density). RMS z end before: the same error over the method's own sigma (of its "
+        "white-noise density). Sigma growth: the result's sigma of the end value over the method's own (median and largest over runs x 6 axes; the walk the record cannot exclude, bias_instability q_cover). RMS z end before: the same error over the method's own sigma (of its "
         "record estimate, without the walk: what the result said before). Headings 45 deg x seed; each "
         "case its own seeds, the constant-bias records the same seeds without the walk.",
         "",

@@ -24,9 +24,22 @@ records the fraction of axes reported non-zero is measured in tests/test_instabi
 What a record can tell: the Fisher information of q^2 from a record of length T with
 white noise of density N is T^4 / (48 pi^4 N^4) (Whittle's approximation, frequencies
 above 1/T), so a walk of q is seen at about two standard errors when q^2 > 2 * 68 N^2 /
-T^2, i.e. T > 12 N / q: 240 s for q = N / 20. Below that the end value's sigma cannot
-include the walk (it does not show), and `bound` says how large a walk the record leaves
-possible.
+T^2, i.e. T > 12 N / q: 240 s for q = N / 20. Below that the walk does not show (q is 0), yet the
+end value moves with it: q^2 T / 3 against the estimate's N^2 / T, three times as much
+for q = N / 20 over 60 s.
+
+What the end value's sigma covers (q_cover of :func:`triad_random_walk_density`): not the
+point estimate, which is often 0 on such a record, but an upper limit of the density the
+record cannot exclude: one q shared by the three axes of the sensor (as for the triad
+test), the largest whose joint profile likelihood ratio stays within COVER_CHI2 = 0.455
+(the median of chi-square(1): a one-sided 75 % upper limit), or the axis's own q where
+that is larger. A limit of q^2 at a fixed level is of the order of its standard error
+68 N^2 / T^2 / sqrt(3), so the variance it adds to the end value, q^2 T / 3, is of the
+order of N^2 / T at every record length: a constant bias's sigma grows by a factor that
+does not depend on T (measured in benchmarks/results/mc_wandering_biases.md: the sigma
+growth column), and a walk just below detection is covered. A higher level (3.84, the
+`bound` reported) would widen the sigma several times over; a lower one leaves walks of
+N / 20 over 60 s under-covered (the same page).
 
 End value and mean (:func:`history_variances`). With a random walk of density q over a
 record of length T, the bias at the end b(T) and its mean m = (1/T) int_0^T b dt differ by
@@ -53,6 +66,11 @@ MAX_BLOCKS = 256
 LR_THRESHOLD = 5.41
 #: the largest fraction of clean axes reported non-zero that the tests accept
 FALSE_RATE_BOUND = 0.05
+#: the profile-likelihood-ratio drop that sets the density the end value's sigma covers
+#: (:func:`triad_random_walk_density` q_cover): the median of chi-square(1), i.e. the
+#: one-sided 75 % upper limit of the triad's shared q. The level trades coverage of a walk
+#: too small to be detected against sigma growth on constant biases (module docstring)
+COVER_CHI2 = 0.455
 
 
 def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):
@@ -163,10 +181,12 @@ def triad_random_walk_density(axes) -> dict:
     is one q for the triad, as for three axes of one sensor type; a walk that no single
     axis shows at the test's level can show in the three together (three times the
     information on q^2). Returns dict(q=[3 floats or 0 where left out], lr (the joint
-    statistic, 1 degree of freedom), significant (lr > LR_THRESHOLD)); q_i = sqrt(c_i r^)
-    at the joint maximum."""
+    statistic, 1 degree of freedom), significant (lr > LR_THRESHOLD), q_cover=[3 floats]);
+    q_i = sqrt(c_i r^) at the joint maximum; q_cover_i = sqrt(c_i r_u) at the upper limit
+    r_u: the largest r whose joint profile likelihood ratio stays within COVER_CHI2 (0 where
+    left out)."""
     used = [i for i, a in enumerate(axes) if a is not None and len(a[2]) >= 8]
-    out: dict = dict(q=[0.0] * len(axes), lr=0.0, significant=False)
+    out: dict = dict(q=[0.0] * len(axes), lr=0.0, significant=False, q_cover=[0.0] * len(axes))
     if not used:
         return out
     scales = [float(np.median(axes[i][3])) / max(float(axes[i][0][-1] - axes[i][0][0]), 1e-12) for i in used]
@@ -183,8 +203,10 @@ def triad_random_walk_density(axes) -> dict:
     lr = float(2.0 * (total[k] - total[0]))
     out["lr"] = lr
     out["significant"] = lr > LR_THRESHOLD
+    ku = int(np.flatnonzero(total >= total[k] - 0.5 * COVER_CHI2)[-1])
     for i in used:
         out["q"][i] = math.sqrt(cs[i][k] * ratios[k])
+        out["q_cover"][i] = math.sqrt(cs[i][ku] * ratios[ku])
     return out
 
 

@@ -16,8 +16,13 @@ Applied by aligner.estimate to every method's result (:func:`with_bias_history`)
   applies from then on). The method's estimate is a weighted mean over the record; its
   sigma becomes sqrt(sigma^2 + q^2 V_end), V_end the variance per unit q^2 by which a
   random walk moves the end value away from that weighted mean (T/3 for uniform
-  weights over a record of length T: derivation in aligner.diagnostics.instability).
-- bias_*_mean_*: the mean over the record, sigma sqrt(sigma^2 + q^2 V_mean) (V_mean: the
+  weights over a record of length T: derivation in aligner.diagnostics.instability),
+  and q the density the record cannot exclude (`q_cover`: the triad's one-sided 75 %
+  upper limit of its shared q, or the axis's own q where larger), not only the one it
+  shows: a walk too small to be detected still moves the end value. On constant biases
+  this widens the sigma by a factor of the order of 1.5 at any record length (measured:
+  benchmarks/results/mc_wandering_biases.md).
+- bias_*_mean_*: the mean over the record, sigma sqrt(sigma^2 + q_cover^2 V_mean) (V_mean: the
   difference between the method's weights and uniform ones; 0 for uniform weights).
   With the Kalman filter's random walk modelled, its estimate is the end value and the
   mean is taken equal to it, with sigma sqrt(sigma^2 + q^2 T / 3).
@@ -26,8 +31,8 @@ Not with the differential method's filter=lowpass or the windowed method's
 window=sliding (their series are not cumulative estimates): bias_instability then says
 why, and the result is the method's.
 
-With constant biases (q = 0) the end value, the mean and their sigma are the method's
-estimate and sigma, unchanged.
+The end value and the mean are the method's estimate, unchanged; with constant biases
+only their sigma grows (by the walk the record cannot exclude, q_cover).
 """
 from __future__ import annotations
 
@@ -102,6 +107,7 @@ def with_bias_history(res):
             entry["bound"][i] = fit["q_bound"] if math.isfinite(fit["q_bound"]) else None
             entry["q_ml"][i] = fit["q_ml"]
             entry["lr"][i] = fit["lr"]
+        q_cover = q.copy()
         if given is None and any(b is not None for b in blocks):
             # an axis that shows no walk of its own while its triad does (one density
             # shared by the three: aligner.diagnostics.instability.triad_random_walk_density)
@@ -114,12 +120,18 @@ def with_bias_history(res):
                     if q[i] == 0 and triad["q"][i] > 0:
                         q[i] = triad["q"][i]
                         entry["from_triad"][i] = True
+            # the sigmas cover the triad's upper limit of q (COVER_CHI2), or the axis's own q
+            # where larger: a walk the record cannot exclude, not only one it shows
+            q_cover = np.maximum(q, np.asarray(triad["q_cover"], dtype=float))
             for i in range(3):
-                if q[i] > 0 and blocks[i] is not None:
+                if q_cover[i] > 0 and blocks[i] is not None:
                     v_end, v_mean = history_variances(blocks[i][0] - t[0], blocks[i][3])
-                    sig_end[i] = math.sqrt(sigma[i] ** 2 + q[i] ** 2 * v_end)
-                    sig_mean[i] = math.sqrt(sigma[i] ** 2 + q[i] ** 2 * v_mean)
+                    sig_end[i] = math.sqrt(sigma[i] ** 2 + q_cover[i] ** 2 * v_end)
+                    sig_mean[i] = math.sqrt(sigma[i] ** 2 + q_cover[i] ** 2 * v_mean)
+                else:
+                    q_cover[i] = 0.0
         entry["q"] = q.tolist()
+        entry["q_cover"] = q_cover.tolist()     # the density the end value's and the mean's sigma include
         entry["sigma_method"] = sigma.tolist()      # the method's own sigma, of its weighted mean
         report[kind] = entry
         mean[mkey], mean[smkey] = value, sig_mean
@@ -131,7 +143,7 @@ def with_bias_history(res):
                          "Allan-variance fit (white noise + random walk) of the estimates of consecutive stretches "
                          "of the record, from the cumulative estimate series and its sigma (maximum likelihood of "
                          "white noise + random walk; lr: the likelihood ratio against none, reported above "
-                         "5.41); from_triad: axes that show no walk of their own given the density the three axes of the sensor show together (one q shared by the triad, triad_lr its statistic, the same test); bound: the largest q the record cannot exclude (~97.5 %); route setting: the Kalman filter's rw_bias_* settings")
+                         "5.41); from_triad: axes that show no walk of their own given the density the three axes of the sensor show together (one q shared by the triad, triad_lr its statistic, the same test); bound: the largest q the record cannot exclude (~97.5 %); q_cover: the density the sigmas of the end value and the mean include, the triad's one-sided 75 % upper limit of its shared q (profile likelihood ratio 0.455) or the axis's q where larger, so that a walk too small to show is covered; route setting: the Kalman filter's rw_bias_* settings (q_cover = q)")
     res.bias_instability = report
     res.bias_mean = mean
     res.check()

@@ -31,15 +31,16 @@ for q = N / 20 over 60 s.
 What the end value's sigma covers (q_cover of :func:`triad_random_walk_density`): not the
 point estimate, which is often 0 on such a record, but an upper limit of the density the
 record cannot exclude: one q shared by the three axes of the sensor (as for the triad
-test), the largest whose joint profile likelihood ratio stays within COVER_CHI2 = 0.455
-(the median of chi-square(1): a one-sided 75 % upper limit), or the axis's own q where
-that is larger. A limit of q^2 at a fixed level is of the order of its standard error
-68 N^2 / T^2 / sqrt(3), so the variance it adds to the end value, q^2 T / 3, is of the
-order of N^2 / T at every record length: a constant bias's sigma grows by a factor that
-does not depend on T (measured in benchmarks/results/mc_wandering_biases.md: the sigma
-growth column), and a walk just below detection is covered. A higher level (3.84, the
-`bound` reported) would widen the sigma several times over; a lower one leaves walks of
-N / 20 over 60 s under-covered (the same page).
+test), the largest whose joint profile likelihood ratio stays within COVER_CHI2 = 1 (one
+sigma: a one-sided 84 % upper limit), or the axis's own q where that is larger. A limit
+of q^2 at a fixed level is of the order of its standard error 68 N^2 / T^2 / sqrt(3),
+so the variance it adds to the end value, q^2 T / 3, is of the order of N^2 / T at every
+record length: a constant bias's sigma grows by a factor that does not depend on T
+(benchmarks/results/mc_wandering_biases.md, the sigma growth columns), and a walk just
+below detection is covered. A higher level (3.84, the `bound` reported) would widen the
+sigma several times over; the median level (0.455, a 75 % limit; commit 9155ca7) left
+walks of N / 20 over 60 s at an RMS z of 1.56 to 1.61 and a largest |z| of 4.02 to 4.15
+on the MEMS grade in scenario S4 (that page's command).
 
 End value and mean (:func:`history_variances`). With a random walk of density q over a
 record of length T, the bias at the end b(T) and its mean m = (1/T) int_0^T b dt differ by
@@ -67,10 +68,10 @@ LR_THRESHOLD = 5.41
 #: the largest fraction of clean axes reported non-zero that the tests accept
 FALSE_RATE_BOUND = 0.05
 #: the profile-likelihood-ratio drop that sets the density the end value's sigma covers
-#: (:func:`triad_random_walk_density` q_cover): the median of chi-square(1), i.e. the
-#: one-sided 75 % upper limit of the triad's shared q. The level trades coverage of a walk
+#: (:func:`triad_random_walk_density` q_cover): chi-square(1) at one sigma, i.e. the
+#: one-sided 84 % upper limit of the triad's shared q. The level trades coverage of a walk
 #: too small to be detected against sigma growth on constant biases (module docstring)
-COVER_CHI2 = 0.455
+COVER_CHI2 = 1.0
 
 
 def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):

@@ -17,10 +17,10 @@ Applied by aligner.estimate to every method's result (:func:`with_bias_history`)
   sigma becomes sqrt(sigma^2 + q^2 V_end), V_end the variance per unit q^2 by which a
   random walk moves the end value away from that weighted mean (T/3 for uniform
   weights over a record of length T: derivation in aligner.diagnostics.instability),
-  and q the density the record cannot exclude (`q_cover`: the triad's one-sided 75 %
+  and q the density the record cannot exclude (`q_cover`: the triad's one-sided 84 %
   upper limit of its shared q, or the axis's own q where larger), not only the one it
   shows: a walk too small to be detected still moves the end value. On constant biases
-  this widens the sigma by a factor of the order of 1.5 at any record length (measured:
+  this widens the sigma by a factor of about 2 at any record length (measured:
   benchmarks/results/mc_wandering_biases.md).
 - bias_*_mean_*: the mean over the record, sigma sqrt(sigma^2 + q_cover^2 V_mean) (V_mean: the
   difference between the method's weights and uniform ones; 0 for uniform weights).
@@ -143,7 +143,7 @@ def with_bias_history(res):
                          "Allan-variance fit (white noise + random walk) of the estimates of consecutive stretches "
                          "of the record, from the cumulative estimate series and its sigma (maximum likelihood of "
                          "white noise + random walk; lr: the likelihood ratio against none, reported above "
-                         "5.41); from_triad: axes that show no walk of their own given the density the three axes of the sensor show together (one q shared by the triad, triad_lr its statistic, the same test); bound: the largest q the record cannot exclude (~97.5 %); q_cover: the density the sigmas of the end value and the mean include, the triad's one-sided 75 % upper limit of its shared q (profile likelihood ratio 0.455) or the axis's q where larger, so that a walk too small to show is covered; route setting: the Kalman filter's rw_bias_* settings (q_cover = q)")
+                         "5.41); from_triad: axes that show no walk of their own given the density the three axes of the sensor show together (one q shared by the triad, triad_lr its statistic, the same test); bound: the largest q the record cannot exclude (~97.5 %); q_cover: the density the sigmas of the end value and the mean include, the triad's one-sided 84 % upper limit of its shared q (profile likelihood ratio 1) or the axis's q where larger, so that a walk too small to show is covered; route setting: the Kalman filter's rw_bias_* settings (q_cover = q)")
     res.bias_instability = report
     res.bias_mean = mean
     res.check()

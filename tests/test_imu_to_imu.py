@@ -11,6 +11,7 @@ from scipy import stats
 from aligner.core.data import MasterData
 from aligner.core.grades import noise_densities
 from aligner.estimators.estimate import estimate
+from aligner.estimators.wander import method_sigmas
 from aligner.sim.simulator import simulate
 
 MU_RAD = [2e-3, -1e-3, 3e-3]
@@ -59,7 +60,7 @@ def test_biases_only_monte_carlo_efficient_and_consistent():
         sim = simulate("S1", grade="paper", seed=200 + seed)
         res = estimate(sim.master, sim.slave, method="imu", grade="paper")
         errs.append(np.r_[res.bias_acc_mps2 - sim.truth.bias_acc_mps2, res.bias_gyro_radps - sim.truth.bias_gyro_radps])
-        sigs.append(np.r_[res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps])
+        sigs.append(np.r_[method_sigmas(res)])      # the method's own, before the walk it cannot exclude
     e, s = np.array(errs), np.array(sigs)
     nees = np.mean(np.sum((e / s) ** 2, axis=1))
     assert stats.chi2.ppf(0.005, 6 * n) / n <= nees <= stats.chi2.ppf(0.995, 6 * n) / n

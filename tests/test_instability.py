@@ -135,15 +135,20 @@ def test_block_estimates_invert_a_cumulative_mean():
 
 
 @pytest.mark.slow
-def test_clean_record_shows_no_instability_and_keeps_its_sigma():
-    """The imu method on a clean 60-s record: q = 0 on every axis, and the end value's
-    sigma, the mean's and the method's own are one number (nothing added without a walk)."""
+def test_clean_record_shows_no_instability_and_its_sigma_covers_the_limit():
+    """The imu method on a clean 60-s record: q = 0 on every axis, the estimate is the
+    series' last value, and the end value's sigma is the method's own widened by the upper
+    limit q_cover only: sqrt(sigma^2 + q_cover^2 V_end) (V_end = T / 3 for the near-uniform
+    weights of a constant-information record, within 10 %: the weights follow the motion)."""
     sim = simulate("S3", grade="paper", seed=4)
     res = aligner.estimate(sim.master, sim.slave, method="imu")
     bi = res.bias_instability
     assert bi["route"] == "record" and bi["acc"]["q"] == [0.0] * 3 and bi["gyro"]["q"] == [0.0] * 3
-    np.testing.assert_array_equal(res.sigma_bias_gyro_radps, res.bias_mean["sigma_bias_gyro_mean_radps"])
-    np.testing.assert_array_equal(res.sigma_bias_acc_mps2, bi["acc"]["sigma_method"])
+    t_s = float(res.series["t_s"][-1] - res.series["t_s"][0])
+    for kind, skey in (("acc", "sigma_bias_acc_mps2"), ("gyro", "sigma_bias_gyro_radps")):
+        own, qc = np.asarray(bi[kind]["sigma_method"]), np.asarray(bi[kind]["q_cover"])
+        assert np.all(qc > 0) and np.all(qc <= np.asarray(bi[kind]["bound"]))
+        np.testing.assert_allclose(getattr(res, skey) ** 2, own ** 2 + qc ** 2 * t_s / 3, rtol=0.1)
     back = type(res).from_json(res.to_json())
     np.testing.assert_array_equal(back.bias_mean["bias_acc_mean_mps2"], res.bias_mean["bias_acc_mean_mps2"])
     assert back.bias_instability["acc"]["unit"] == "m/s^2/sqrt(s)"
@@ -171,3 +176,79 @@ def test_a_triad_shows_a_walk_that_single_axes_miss_and_no_more_false_ones():
         axes = [(m, d, y * 1.3, v) for m, d, y, v in axes]
         false += triad_random_walk_density(axes)["significant"]
     assert false / 200 < FALSE_RATE_BOUND
+
+
+def _cumulative_result(rng, q_frac, t_s=60.0, rate_hz=10.0, n_acc=1e-3, n_gyro=1e-5):
+    """A result whose six biases are random walks of q_frac times their white-noise density
+    N, seen through that white noise and estimated by the cumulative mean (sigma N /
+    sqrt(t)): the series every method reports, in miniature. Returns (result, true end
+    values (6,))."""
+    from aligner.core import columns as C
+    from aligner.results.result import build_result
+
+    n = int(t_s * rate_hz)
+    dt = 1.0 / rate_hz
+    t = (np.arange(n) + 1) * dt
+    dens = np.r_[[n_acc] * 3, [n_gyro] * 3]
+    walk = np.cumsum(rng.standard_normal((n, 6)), axis=0) * math.sqrt(dt) * q_frac * dens
+    meas = walk + rng.standard_normal((n, 6)) * dens / math.sqrt(dt)
+    est = np.cumsum(meas, axis=0) / np.arange(1, n + 1)[:, None]
+    sig = dens[None, :] / np.sqrt(t)[:, None]
+    series = {C.TIME: t, **{c: est[:, j] for j, c in enumerate(C.SERIES_BIAS)},
+              **{c: sig[:, j] for j, c in enumerate(C.SERIES_SIGMA)}}
+    res = build_result("imu", bias_acc_mps2=est[-1, :3], bias_gyro_radps=est[-1, 3:], sigma_bias_acc_mps2=sig[-1, :3],
+                       sigma_bias_gyro_radps=sig[-1, 3:], series=series)
+    return res, walk[-1]
+
+
+def _end_z(res, end):
+    from aligner.estimators.wander import with_bias_history
+
+    with_bias_history(res)
+    est = np.r_[res.bias_acc_mps2, res.bias_gyro_radps]
+    sig = np.r_[res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps]
+    own = np.r_[res.bias_instability["acc"]["sigma_method"], res.bias_instability["gyro"]["sigma_method"]]
+    return (est - end) / sig, sig / own
+
+
+@pytest.mark.slow
+def test_the_end_value_sigma_covers_a_walk_too_small_to_be_detected():
+    """q = N / 20 over 60 s: the end value moves from the record's mean by q^2 T / 3, three
+    times the estimate's N^2 / T, yet the walk is seldom detected (T < 12 N / q). Over 60
+    results (360 axes) the end value's z has an RMS at most 1.5 and |z| at most 4 (the
+    users' floor; measured RMS 0.67, largest |z| 2.1 with this seed). Without the upper limit of q in the
+    sigma the RMS is ~2 (sqrt(1 + 3); 1.92 and a largest |z| of 6.0 with this seed): the mean of 360 z^2 has a relative spread of about
+    sqrt(2 / 360) = 7.5 % for Gaussian z (more with the walk's heavier tails), far from
+    both 1.5^2 and 2^2."""
+    rng = np.random.default_rng(31)
+    zs = np.concatenate([_end_z(*_cumulative_result(rng, 1.0 / 20))[0] for _ in range(60)])
+    assert math.sqrt(float(np.mean(zs ** 2))) <= 1.5
+    assert float(np.max(np.abs(zs))) <= 4.0
+
+
+@pytest.mark.slow
+def test_constant_biases_keep_their_estimate_and_their_sigma_grows_modestly():
+    """Constant biases over 60 s, 60 results (360 axes): the estimate is the method's (the
+    series' last value, unchanged), no walk is reported on more than FALSE_RATE_BOUND of
+    the axes, the end value's sigma covers the error (RMS z below 1: the sigma includes a
+    walk the record cannot exclude; measured 0.51) and grows over the method's own by a
+    median factor between 1.5 and 2.4 (measured 1.88 with this seed; the growth is a property of the level
+    COVER_CHI2: the limit of q^2 is of the order of its standard error, so the added
+    variance is of the order of N^2 / T; a median of 360 draws moves by a few percent)."""
+    from aligner.core import columns as C
+
+    rng = np.random.default_rng(32)
+    zs, growth, found = [], [], 0
+    for _ in range(60):
+        res, end = _cumulative_result(rng, 0.0)
+        last = np.r_[[res.series[c][-1] for c in C.SERIES_BIAS]]
+        z, g = _end_z(res, end)
+        np.testing.assert_array_equal(np.r_[res.bias_acc_mps2, res.bias_gyro_radps], last)
+        found += sum(x > 0 for x in res.bias_instability["acc"]["q"] + res.bias_instability["gyro"]["q"])
+        zs.append(z)
+        growth.append(g)
+    zs, growth = np.concatenate(zs), np.concatenate(growth)
+    assert found / 360 < FALSE_RATE_BOUND
+    assert math.sqrt(float(np.mean(zs ** 2))) < 1.0
+    assert 1.5 < float(np.median(growth)) < 2.4
+    assert np.all(growth >= 1.0)

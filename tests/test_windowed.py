@@ -21,6 +21,7 @@ from scipy import stats
 from aligner.core import columns as C
 from aligner.core.grades import noise_densities
 from aligner.estimators.estimate import estimate, t10
+from aligner.estimators.wander import method_sigmas
 from aligner.estimators.windowed import solve as WS
 from aligner.estimators.windowed.data import prepare
 from aligner.estimators.windowed.method import estimate_segment
@@ -115,8 +116,9 @@ def test_sigma_is_the_white_noise_bound_without_nuisance_unknowns():
     res = estimate(sim.master, sim.slave, method="windowed", grade="tactical", window="batch")
     n_acc, n_gyro = noise_densities("tactical", 100.0)
     t = sim.slave.t_s[-1] - sim.slave.t_s[0]
-    np.testing.assert_allclose(res.sigma_bias_acc_mps2, n_acc / math.sqrt(t), rtol=1e-3)
-    np.testing.assert_allclose(res.sigma_bias_gyro_radps, n_gyro / math.sqrt(t), rtol=1e-3)
+    s_acc, s_gyro = method_sigmas(res)     # the method's own (the end value's adds the walk the record cannot exclude)
+    np.testing.assert_allclose(s_acc, n_acc / math.sqrt(t), rtol=1e-3)
+    np.testing.assert_allclose(s_gyro, n_gyro / math.sqrt(t), rtol=1e-3)
 
 
 # --- Monte Carlo ----------------------------------------------------------------------

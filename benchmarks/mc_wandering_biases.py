@@ -10,7 +10,9 @@ Per method and case: the RMS over runs and axes of (end estimate - true end valu
 sigma, the largest |error| / sigma, the fraction of axes with a random walk found
 (bias_instability q > 0), and on the constant-bias twin records (same seeds, no walk)
 the RMS error / Cramér-Rao-like sigma of today's estimate (the estimate is not changed
-by the wander analysis, only its sigma and the mean's).
+by the wander analysis, only its sigma and the mean's), and the sigma growth: the end
+value's sigma over the method's own (median and largest), the price of covering the walk
+the record cannot exclude (bias_instability q_cover).
 
     python3 -m benchmarks.mc_wandering_biases [--runs 4] [--durations 60,600] [--methods ...] [--biases walk]
 

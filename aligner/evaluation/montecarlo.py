@@ -49,6 +49,7 @@ from ..core.grades import noise_densities
 from ..diagnostics.metrics import nees, nees_band, t10  # noqa: F401  (the figures of merit, re-exported for the harness)
 from ..estimators.estimate import known_methods, method_function
 from ..estimators.registry import settings_class
+from ..estimators.wander import method_sigmas
 
 #: S1 at the paper's eight headings, then S2-S4 at heading 0 (docs/formulation.md section 6)
 DEFAULT_SCENARIOS = tuple(("S1", float(h)) for h in range(0, 360, 45)) + (("S2", 0.0), ("S3", 0.0), ("S4", 0.0))
@@ -222,7 +223,10 @@ def _estimate_record(case: Case, seed: int, sim, wall_sim: float, s_sim: int) ->
         res = estimate(sim.master, sim.slave, method=case.method,
                        **method_settings(case.method, case.grade, case.grade_given))
         est = np.concatenate([res.bias_acc_mps2, res.bias_gyro_radps])
-        sig = np.concatenate([res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps])
+        # the method's own sigma (the campaign's biases are constant): the end value's adds
+        # the walk the record cannot exclude, conservative on constant biases by design
+        # (aligner.estimators.wander; benchmarks/results/mc_wandering_biases.md)
+        sig = np.concatenate(method_sigmas(res))
         consistent = (res.consistency or {}).get("consistent")
         cons_stat = float((res.consistency or {}).get("statistic", math.nan))
         cons_band = tuple(float(v) for v in (res.consistency or {}).get("band", (math.nan, math.nan)))

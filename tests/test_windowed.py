@@ -594,3 +594,18 @@ def test_every_jit_optimisation_level_gives_the_same_numbers(monkeypatch):
     finally:
         monkeypatch.undo()
         _clear_jit_caches()
+
+
+def test_a_record_too_short_for_the_within_block_check_still_gets_one():
+    """1.2 s at 100 Hz: six 20-step blocks, each too short for the within-block variance
+    the fit's statistic compares with; the check falls back to the block sums against the
+    estimated densities with F's band (dof_noise given), not a statistic of nan."""
+    import warnings
+
+    import aligner
+
+    s = aligner.simulate("S3", grade="industrial", seed=3, duration_s=1.2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        c = aligner.estimate(s.master, s.slave, method="windowed").consistency
+    assert np.isfinite(c["statistic"]) and c["dof"] > 0 and c.get("dof_noise", 0) > 0

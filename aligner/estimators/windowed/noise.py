@@ -153,7 +153,10 @@ def block_consistency(r_all: np.ndarray, n_unknowns: int, noise_source: str, est
             data, theta, active, pinv = fit
             stat, dof = fitted_residual_blocks_within_statistic(
                 r_all, block_jacobian(data, theta, active), pinv, cluster=NOISE_BLOCK)
-            return check(stat, dof, "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY)
+            if math.isfinite(stat) and dof > 0:
+                return check(stat, dof, "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY)
+            # a record too short for it (a block of fewer than two clusters): the block
+            # sums against the estimated densities, with F's band, as without a fit
         stat, dof = residual_blocks_statistic(r_all, n_unknowns)
         # the densities are MADs of the record's own 20-step block sums (estimate_noise)
         dof_noise = MAD_EFFICIENCY * 6 * (len(r_all) // NOISE_BLOCK)

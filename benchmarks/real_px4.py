@@ -179,7 +179,8 @@ def _hardware_section(rows: list[dict]) -> list[str]:
     L = ["", f"### The real-hardware log with GPS {HARDWARE}", "",
          "PX4_FMU_V6C, 92.5 s of real flight (Auterion/px4-ulog-rs test fixture, MIT; ../shared/data/ulog/README.md). "
          "Gyro in mrad/s at the end of the stretch, ± the result's sigma, which includes the random walk the "
-         "stretch shows (`bias_instability`); \"own σ\": the method's sigma without it; q: the walk found "
+         "stretch cannot exclude (`bias_instability`: the walk found, q, or its upper limit q_cover where larger); "
+         "\"own σ\": the method's sigma without it; q: the walk found "
          "(mrad/s/√s); consistency: the method's statistic and its 95 % band; z: (aligner − EKF2 at the end) "
          "/ combined sigma.", "",
          "| stretch (s) | method | aligner b_g | own σ | q | consistency | EKF2 b_g at end | z gyro |",

@@ -625,9 +625,10 @@ static void chol_solve(const double *l, int m, double *b)
 
 /* The measurement update at master epoch `m` with the slave INS at (q, v, pos) and the
  * slave's (corrected) body rate w_pt there (aligner.kalman._measurement and
- * joseph_update): x, p updated, *nis. ALIGNER_OK or ALIGNER_ERR_NUMERIC. */
+ * joseph_update): x, p updated, *nis, white[kf->m] the whitened innovation L^-1 innov.
+ * ALIGNER_OK or ALIGNER_ERR_NUMERIC. */
 static int update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q[4], const double v[3],
-                  const double pos[3], const double w_pt[3], double *x, double *p, double *nis)
+                  const double pos[3], const double w_pt[3], double *x, double *p, double *nis, double *white)
 {
     double hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N], z[ALIGNER_KF_MAX_Z], hs[ALIGNER_KF_MAX_Z * N];
     double ph[N * ALIGNER_KF_MAX_Z], s[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z], l[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z];
@@ -731,6 +732,14 @@ static int update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q
         u[i] = innov[i];
     }
     chol_solve(l, mz, u);
+    /* white = L^-1 innov (forward substitution) */
+    for (i = 0; i < mz; i++) {
+        double w = innov[i];
+        for (c = 0; c < i; c++) {
+            w -= l[i * mz + c] * white[c];
+        }
+        white[i] = w / l[i * mz + i];
+    }
     *nis = 0.0;
     for (i = 0; i < mz; i++) {
         *nis += innov[i] * u[i];
@@ -838,13 +847,16 @@ static int update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q
 
 /* the estimate of epoch k (total biases, mu and axis matrices: fed back plus state) */
 static void make_estimate(const aligner_kf_t *kf, long k, double t_s, const double *x, const double *p, double nis,
-                          aligner_kf_estimate_t *o)
+                          const double *white, aligner_kf_estimate_t *o)
 {
     int i;
     o->epoch = k;
     o->t_s = t_s;
     o->nis = nis;
     o->nis_dof = kf->m;
+    for (i = 0; i < ALIGNER_KF_MAX_Z; i++) {
+        o->innov_white[i] = (white && i < kf->m) ? white[i] : NAN;
+    }
     for (i = 0; i < N; i++) {
         o->x[i] = 0.0;
         o->sigma[i] = NAN;
@@ -1190,6 +1202,9 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
     kf->out.t_s = master0->t_s;
     kf->out.nis = NAN;
     kf->out.nis_dof = kf->m;
+    for (i = 0; i < ALIGNER_KF_MAX_Z; i++) {
+        kf->out.innov_white[i] = NAN;
+    }
     for (i = 0; i < N; i++) {
         kf->out.x[i] = 0.0;
         kf->out.sigma[i] = NAN;
@@ -1304,7 +1319,7 @@ long aligner_kf_step_many(aligner_kf_t *kf, long n, const aligner_imu_t *imu, co
 int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master,
                           const aligner_imu_t *model)
 {
-    double x[N], p[N * N], q[4], v[3], pos[3], w_pt[3], nis = NAN, corr_a[3], corr_g[3], corr_mu[3], rot_mu[9];
+    double x[N], p[N * N], q[4], v[3], pos[3], w_pt[3], nis = NAN, white[ALIGNER_KF_MAX_Z], corr_a[3], corr_g[3], corr_mu[3], rot_mu[9];
     double corr_ma[6], corr_mg[6], a_acc[9], a_gyro[9];
     aligner_imu_t cur;
     aligner_ins_t ins_new;
@@ -1380,11 +1395,11 @@ int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const alig
         /* the deferred update of epoch k-1: the INS is still there */
         rate_at(kf, kf->w_prev, kf->w_prev, cur.w_ib_b_radps, kf->t_prev2, kf->master_prev.t_s, imu->t_s, w_pt);
         rc = update(kf, &kf->master_prev, kf->ins.q, kf->ins.v, (const double[3]){kf->ins.lat, kf->ins.lon, kf->ins.h},
-                    w_pt, x, p, &nis);
+                    w_pt, x, p, &nis, white);
         if (rc != ALIGNER_OK) {
             return rc;
         }
-        make_estimate(kf, k - 1, kf->master_prev.t_s, x, p, nis, &est);
+        make_estimate(kf, k - 1, kf->master_prev.t_s, x, p, nis, white, &est);
         n_new = 1;
     }
     /* propagate the slave INS and the covariance to epoch k */
@@ -1406,11 +1421,11 @@ int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const alig
             pending = 1;
         } else {
             rate_at(kf, kf->w_prev, cur.w_ib_b_radps, 0, 0.0, 0.0, 0.0, w_pt);
-            rc = update(kf, master, q, v, pos, w_pt, x, p, &nis);
+            rc = update(kf, master, q, v, pos, w_pt, x, p, &nis, white);
             if (rc != ALIGNER_OK) {
                 return rc;
             }
-            make_estimate(kf, k, imu->t_s, x, p, nis, &est);
+            make_estimate(kf, k, imu->t_s, x, p, nis, white, &est);
             n_new = 1;
         }
     }
@@ -1546,7 +1561,7 @@ int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const alig
 
 int aligner_kf_finish(aligner_kf_t *kf)
 {
-    double x[N], p[N * N], w_pt[3], nis = NAN;
+    double x[N], p[N * N], w_pt[3], nis = NAN, white[ALIGNER_KF_MAX_Z];
     int i, j, rc;
     if (!kf) {
         return ALIGNER_ERR_ARG;
@@ -1569,7 +1584,7 @@ int aligner_kf_finish(aligner_kf_t *kf)
     }
     rate_at(kf, kf->w_prev, kf->w_prev, 0, 0.0, 0.0, 0.0, w_pt);
     rc = update(kf, &kf->master_prev, kf->ins.q, kf->ins.v, (const double[3]){kf->ins.lat, kf->ins.lon, kf->ins.h},
-                w_pt, x, p, &nis);
+                w_pt, x, p, &nis, white);
     if (rc != ALIGNER_OK) {
         return rc;
     }
@@ -1579,7 +1594,7 @@ int aligner_kf_finish(aligner_kf_t *kf)
             kf->p[i * N + j] = p[i * N + j];
         }
     }
-    make_estimate(kf, kf->k - 1, kf->master_prev.t_s, x, p, nis, &kf->out);
+    make_estimate(kf, kf->k - 1, kf->master_prev.t_s, x, p, nis, white, &kf->out);
     kf->n_out++;
     kf->pending = 0;
     kf->finished = 1;
@@ -1613,11 +1628,16 @@ int aligner_kf_covariance(const aligner_kf_t *kf, double p[N * N])
 }
 
 static void put_row(const aligner_kf_estimate_t *o, long r, double *t_out, double *x_out, double *sigma_out,
-                    double *nis_out)
+                    double *nis_out, double *white_out)
 {
     int i;
     t_out[r] = o->t_s;
     nis_out[r] = o->nis;
+    if (white_out) {
+        for (i = 0; i < ALIGNER_KF_MAX_Z; i++) {
+            white_out[r * ALIGNER_KF_MAX_Z + i] = o->innov_white[i];
+        }
+    }
     for (i = 0; i < N; i++) {
         x_out[r * N + i] = o->x[i];
         sigma_out[r * N + i] = o->sigma[i];
@@ -1626,7 +1646,8 @@ static void put_row(const aligner_kf_estimate_t *o, long r, double *t_out, doubl
 
 int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, const double *imu,
                    const double *model_imu, const double *nav, long max_rows, double *t_out, double *x_out,
-                   double *sigma_out, double *nis_out, long *rows, double *p_final, long *bad_epoch)
+                   double *sigma_out, double *nis_out, double *white_out, long *rows, double *p_final,
+                   long *bad_epoch)
 {
     aligner_kf_t kf;
     aligner_kf_estimate_t o = {0};
@@ -1669,7 +1690,7 @@ int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, co
             rc = aligner_kf_init(&kf, cfg, &m);
             if (rc == ALIGNER_OK) {
                 aligner_kf_read(&kf, &o);
-                put_row(&o, r++, t_out, x_out, sigma_out, nis_out);
+                put_row(&o, r++, t_out, x_out, sigma_out, nis_out, white_out);
             }
         } else {
             rc = ALIGNER_OK;
@@ -1682,7 +1703,7 @@ int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, co
                 rc = ALIGNER_ERR_TOO_FEW;
             } else {
                 aligner_kf_read(&kf, &o);
-                put_row(&o, r++, t_out, x_out, sigma_out, nis_out);
+                put_row(&o, r++, t_out, x_out, sigma_out, nis_out, white_out);
             }
         }
         if (rc < 0) {
@@ -1696,7 +1717,7 @@ int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, co
     rc = aligner_kf_finish(&kf);
     if (rc > 0 && r < max_rows) {
         aligner_kf_read(&kf, &o);
-        put_row(&o, r++, t_out, x_out, sigma_out, nis_out);
+        put_row(&o, r++, t_out, x_out, sigma_out, nis_out, white_out);
     } else if (rc > 0) {
         rc = ALIGNER_ERR_TOO_FEW;
     }

@@ -117,6 +117,8 @@ typedef struct {
     double sigma[ALIGNER_KF_N];  /* one-sigma (sqrt of the diagonal of P); NaN if not estimated */
     double nis;                  /* normalised innovation squared of the update (NaN for the prior) */
     long nis_dof;                /* its degrees of freedom (the size of z; a long: no padding) */
+    double innov_white[ALIGNER_KF_MAX_Z]; /* the whitened innovation L^-1 (z - H x), S = L L^T (lower
+                                  * Cholesky): its squares sum to nis; NaN for the prior and past nis_dof */
 } aligner_kf_estimate_t;
 
 /* The whole state: caller-owned, fixed size (aligner_kf_state_size()). Treat the fields as private. */
@@ -217,13 +219,15 @@ long aligner_kf_state_size(void);
  * row-major arrays t_s[n], imu[n*6] (f m/s^2, w rad/s), model_imu[n*6] (the model IMU,
  * cfg.model_imu; else NULL), nav[n*9] (roll, pitch, yaw rad, vn, ve, vd m/s, lat, lon rad,
  * h m). Writes up to max_rows estimates (the prior first): t_out[rows],
- * x_out[rows*ALIGNER_KF_N], sigma_out[rows*ALIGNER_KF_N], nis_out[rows], *rows;
+ * x_out[rows*ALIGNER_KF_N], sigma_out[rows*ALIGNER_KF_N], nis_out[rows],
+ * white_out[rows*ALIGNER_KF_MAX_Z] (may be NULL: the rows' innov_white), *rows;
  * p_final[ALIGNER_KF_N*ALIGNER_KF_N] (may be NULL) the final covariance. Returns
  * ALIGNER_OK or an error code (*bad_epoch, if not NULL, the failing epoch;
  * ALIGNER_ERR_TOO_FEW when max_rows is too small). */
 int aligner_kf_run(const aligner_kf_config_t *cfg, long n, const double *t_s, const double *imu,
                    const double *model_imu, const double *nav, long max_rows, double *t_out, double *x_out,
-                   double *sigma_out, double *nis_out, long *rows, double *p_final, long *bad_epoch);
+                   double *sigma_out, double *nis_out, double *white_out, long *rows, double *p_final,
+                   long *bad_epoch);
 
 #ifdef __cplusplus
 }

@@ -366,7 +366,7 @@ static void kf_configs(void)
     CHECK(aligner_kf_init(&kf, &cfg, NULL) == ALIGNER_ERR_ARG, "kf init NULL master");
     m.lat_rad = NAN;
     CHECK(aligner_kf_init(&kf, &cfg, &m) == ALIGNER_ERR_NONFINITE, "kf init at lat NaN");
-    CHECK(aligner_kf_run(NULL, 10, NULL, NULL, NULL, NULL, 0, NULL, NULL, NULL, NULL, NULL, NULL, NULL)
+    CHECK(aligner_kf_run(NULL, 10, NULL, NULL, NULL, NULL, 0, NULL, NULL, NULL, NULL, NULL, NULL, NULL, NULL)
           == ALIGNER_ERR_ARG, "kf run NULL");
     record(0, &m, &s);
     kf_config(&cfg);

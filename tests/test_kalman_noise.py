@@ -76,8 +76,9 @@ def test_a_white_master_error_is_measured_under_the_slaves_noise_and_a_drift():
 def test_defaults_measure_the_noise_and_settings_override():
     """A clean simulated record (error-free master): the filter's R comes from the record
     (between its floor and the estimate's 4-sigma scatter about zero: nothing but the
-    slave's noise is there), the NIS per dof is not above its F band (the noise itself
-    estimated from the record with RecordNoise.dof_noise dof), the biases are within 4
+    slave's noise is there), the consistency check is the innovations' block test (the noise
+    estimated from the record: aligner.diagnostics.consistency.innovation_blocks_statistic)
+    and not above its band, the biases are within 4
     sigma (6e-5 two-sided per axis), and a given sigma wins."""
     from aligner.sim.simulator import simulate
 
@@ -92,7 +93,7 @@ def test_defaults_measure_the_noise_and_settings_override():
     bound = math.sqrt(4 * (70 / 252) * math.sqrt(2 * 2.91 / 342) * n2t)
     assert math.sqrt(1e-3 * n2t) * (1 - 1e-9) <= s["sigma_velocity_mps"] <= bound
     c = res.consistency
-    assert c["kind"] == "nis_per_dof" and c["dof_noise"] > 0 and c["consistent"] and c["statistic"] <= c["band"][1]
+    assert c["kind"] == "innovation_block_chi2_per_dof" and c["consistent"] and c["statistic"] <= c["band"][1]
     assert "measured from the record" in res.extra["measurement_noise_source"]
     z = np.r_[(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) / res.sigma_bias_acc_mps2,
               (res.bias_gyro_radps - sim.truth.bias_gyro_radps) / res.sigma_bias_gyro_radps]

@@ -58,6 +58,9 @@ LEVEL = 0.95
 #: blocks of the differential method's check: 10 blocks give 9 degrees of freedom per
 #: axis (54 for the six biases), a band of about [0.67, 1.40]
 N_BLOCKS = 10
+#: blocks of the Kalman filter's innovation check (:func:`innovation_blocks_statistic`):
+#: 5 per axis, 30 degrees of freedom for six measured axes, a band of about [0.56, 1.57]
+INNOVATION_BLOCKS = 5
 #: asymptotic efficiency of the median absolute deviation against the standard deviation
 #: for normal data: a MAD noise estimate over n values is worth ~0.37 n degrees of freedom
 MAD_EFFICIENCY = 0.37
@@ -67,7 +70,8 @@ MAD_EFFICIENCY = 0.37
 #: after them whose mean is taken as the zero line (slow content, a settling transient)
 CORRELATION_LAGS = 8
 
-KINDS = ("residual_chi2_per_dof", "residual_block_chi2_per_dof", "nis_per_dof", "block_means_chi2_per_dof")
+KINDS = ("residual_chi2_per_dof", "residual_block_chi2_per_dof", "nis_per_dof", "block_means_chi2_per_dof",
+         "innovation_block_chi2_per_dof")
 
 
 def chi2_per_dof_band(dof: int, level: float = LEVEL, dof_noise: float | None = None) -> tuple[float, float]:
@@ -374,6 +378,73 @@ def fitted_residual_blocks_within_statistic(r, jacobian, covariance, cluster: in
         total += float(chi2.ppf(lower, k_j)) if lower < 0.5 else float(chi2.isf(max(upper, 1e-300), k_j))
         dof += k_j
     return total / dof, max(int(round(dof)), 1)
+
+
+def innovation_blocks_statistic(white, n_blocks: int = INNOVATION_BLOCKS) -> tuple[float, int]:
+    """(statistic, dof) of a Kalman filter's whitened innovations
+    (aligner.estimators.kalman.filter.KalmanOutput.innovations_white) over n_blocks equal
+    blocks of its updates, per axis against the axis's own level read from the same blocks:
+    chi-square(dof) / dof exactly when the innovations are white with a constant level on
+    every axis, whatever that level is (a process noise measured from the same record
+    included: it scales numerator and denominator alike).
+
+    white (M, m): e_k = L_k^-1 (z_k - H_k x_k-), S_k = L_k L_k^T, one row per update (rows
+    with a NaN left out). When the filter's model holds, the e_k are independent N(0, I)
+    (the innovations of a Kalman filter are a white sequence); with its noise densities off
+    by a constant factor per axis, as those measured from the record are, e_kj has a variance
+    c_j of its own on axis j but stays white when the measurement noise is small against the
+    process noise between updates (the gain is then ~1 whatever the densities: the
+    innovations are the error's increments between updates). Per axis j and block b, split
+    into halves of m1 and m2 = n_b - m1 updates with sums s1, s2: the block sum s1 + s2 and
+    the contrast m2 s1 - m1 s2 are uncorrelated (cov = c_j (m2 m1 - m1 m2) = 0), so for
+    Gaussian e independent, and B_j = sum_b (s1 + s2)^2 / n_b, D_j = sum_b (m2 s1 - m1
+    s2)^2 / (m1 m2 n_b) are each c_j chi-square(n_blocks): F_j = B_j / D_j ~ F(n_blocks,
+    n_blocks) exactly, c_j cancelling. Each F_j is mapped through F's distribution function
+    onto the chi-square(n_blocks) quantile of the same probability; the axes' quantiles
+    (independent: the whitening decorrelates them) are summed, over m n_blocks. A drift, a
+    bias that wanders, an unmodelled misalignment or lever arm in a maneuver or a sensor
+    whose units are wrong make the innovations correlated over the record, the block sums
+    larger than the halves' contrasts.
+
+    Why the halves' contrast rather than the spread of the updates about their block mean
+    (W_j, chi-square(M - n_blocks), a sharper denominator): the filter's innovations on
+    clean records are not quite white from one update to the next (a positive lag-1
+    correlation rho, whatever noise the filter is given, the true one included), and a block
+    sum carries it, 1 + 2 rho (n_b - 1) / n_b in variance, while the spread about the mean
+    does not: that ratio's mean was ~1.09 on clean 5-s records. The halves' contrast carries
+    it as the block sum does but for the one pair of updates across the halves' junction:
+    the ratio is 1 + 2 rho / m high at halves of m updates, which N_BLOCKS = 5 keeps small
+    on a 5-s record at 10 Hz (halves of 5 updates). Why not the NIS per dof against
+    F(dof, dof_noise): the densities the filter uses are the Allan variance of the same
+    record's noise increments that make the innovations, positively correlated with them,
+    so the NIS per dof is narrower than F's band and not centred where a model of the
+    correction says. (nan, 0) when a block holds fewer than two updates or an axis has no
+    contrast."""
+    from scipy.stats import chi2, f
+
+    e = np.asarray(white, dtype=float)
+    e = e.reshape(len(e), -1)
+    e = e[np.all(np.isfinite(e), axis=1)]
+    n, m = e.shape
+    if n < 2 * n_blocks or m == 0:
+        return math.nan, 0
+    edges = np.linspace(0, n, n_blocks + 1).astype(int)
+    sums, contrasts = np.zeros(m), np.zeros(m)
+    for a, b in zip(edges[:-1], edges[1:]):
+        mid = (a + b) // 2
+        m1, m2 = mid - a, b - mid
+        s1, s2 = e[a:mid].sum(axis=0), e[mid:b].sum(axis=0)
+        sums += (s1 + s2) ** 2 / (b - a)
+        contrasts += (m2 * s1 - m1 * s2) ** 2 / (m1 * m2 * (b - a))
+    if not np.all(contrasts > 0):
+        return math.nan, 0
+    d = float(n_blocks)
+    total = 0.0
+    for ratio in sums / contrasts:
+        lower, upper = float(f.cdf(ratio, d, d)), float(f.sf(ratio, d, d))
+        # the tail the ratio is in, so that neither quantile rounds to 0 or 1
+        total += float(chi2.ppf(lower, d)) if lower < 0.5 else float(chi2.isf(max(upper, 1e-300), d))
+    return total / (m * n_blocks), m * n_blocks
 
 
 def allan_correction(t_s, x, cluster_s: float) -> np.ndarray:

@@ -22,6 +22,8 @@ from ..generated import kalman_state as S
 from . import c_backend
 
 N = S.N_STATE
+#: ALIGNER_KF_MAX_Z (c/aligner_kf.h): the largest measurement, the rows of innov_white
+MAX_Z = 9
 MEASUREMENT_CODES = {"velocity": 0, "attitude": 1, "position": 2}
 ATTITUDE_CODES = {"rotvec": 0, "euler": 1}
 
@@ -55,7 +57,8 @@ class KfConfig(ctypes.Structure):
 class KfEstimate(ctypes.Structure):
     """aligner_kf_estimate_t."""
     _fields_ = [("epoch", ctypes.c_long), ("t_s", ctypes.c_double), ("x", ctypes.c_double * N),
-                ("sigma", ctypes.c_double * N), ("nis", ctypes.c_double), ("nis_dof", ctypes.c_long)]
+                ("sigma", ctypes.c_double * N), ("nis", ctypes.c_double), ("nis_dof", ctypes.c_long),
+                ("innov_white", ctypes.c_double * MAX_Z)]
 
 
 class Nav(ctypes.Structure):
@@ -89,7 +92,7 @@ def library() -> ctypes.CDLL:
     if not _declared:
         dp = ctypes.POINTER(ctypes.c_double)
         lib.aligner_kf_run.argtypes = [ctypes.POINTER(KfConfig), ctypes.c_long, dp, dp, dp, dp, ctypes.c_long, dp,
-                                       dp, dp, dp, ctypes.POINTER(ctypes.c_long), dp, ctypes.POINTER(ctypes.c_long)]
+                                       dp, dp, dp, dp, ctypes.POINTER(ctypes.c_long), dp, ctypes.POINTER(ctypes.c_long)]
         lib.aligner_kf_run.restype = ctypes.c_int
         lib.aligner_kf_init.argtypes = [ctypes.c_void_p, ctypes.POINTER(KfConfig), ctypes.POINTER(Nav)]
         lib.aligner_kf_init.restype = ctypes.c_int
@@ -209,7 +212,8 @@ def _ptr(a: np.ndarray):
 def run_record(cfg: KfConfig, t_s, imu, nav, source: str = "C Kalman filter", model_imu=None) -> dict:
     """One aligner_kf_run over row-major arrays t_s (N,), imu (N, 6), nav (N, 9) and, with
     cfg.model_imu, model_imu (N, 6). Returns t_s (M,), x (M, N_STATE), sigma (M, N_STATE),
-    nis (M,), p_final (N_STATE, N_STATE) (the full layout). Raises ValueError with the C
+    nis (M,), white (M, MAX_Z) the whitened innovations (NaN past nis_dof and at the prior),
+    p_final (N_STATE, N_STATE) (the full layout). Raises ValueError with the C
     runtime's message and the epoch on bad data."""
     t = np.ascontiguousarray(t_s, dtype=float)
     n = len(t)
@@ -221,16 +225,19 @@ def run_record(cfg: KfConfig, t_s, imu, nav, source: str = "C Kalman filter", mo
         max_rows = int((t[-1] - t[0]) / cfg.measurement_interval_s) + 3
     t_out, nis = np.empty(max_rows), np.empty(max_rows)
     x, sig = np.empty((max_rows, N)), np.empty((max_rows, N))
+    white = np.empty((max_rows, MAX_Z))
     p = np.zeros((N, N))
     rows, bad = ctypes.c_long(0), ctypes.c_long(-1)
     rc = library().aligner_kf_run(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), None if model is None else _ptr(model),
                                   _ptr(nav), max_rows, _ptr(t_out),
-                                  _ptr(x), _ptr(sig), _ptr(nis), ctypes.byref(rows), _ptr(p), ctypes.byref(bad))
+                                  _ptr(x), _ptr(sig), _ptr(nis), _ptr(white), ctypes.byref(rows), _ptr(p),
+                                  ctypes.byref(bad))
     if rc != 0:
         where = f" at epoch {bad.value} (t = {t[bad.value]:g} s)" if 0 <= bad.value < n else ""
         raise ValueError(f"{source}: C runtime: {error_message(rc)}{where}")
     r = rows.value
-    return {"t_s": t_out[:r].copy(), "x": x[:r].copy(), "sigma": sig[:r].copy(), "nis": nis[:r].copy(), "p_final": p}
+    return {"t_s": t_out[:r].copy(), "x": x[:r].copy(), "sigma": sig[:r].copy(), "nis": nis[:r].copy(),
+            "white": white[:r].copy(), "p_final": p}
 
 
 def record_arrays(master_nav, slave):
@@ -287,5 +294,6 @@ def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep,
         axis_matrix_gyro=est[:, S.M_G] if has_mg else None,
         sigma_axis_matrix_gyro=sig[:, S.M_G] if has_mg else None,
         flexure_rad=est[:, S.THETA] if has_flex else None, sigma_flexure_rad=sig[:, S.THETA] if has_flex else None,
-        nis=out["nis"], nis_dof=3 * len(parts), P_final=p_phys, prior_sigma=prior_full[keep],
+        nis=out["nis"], nis_dof=3 * len(parts), innovations_white=out["white"][:, :3 * len(parts)],
+        P_final=p_phys, prior_sigma=prior_full[keep],
         state_index=keep, feedback_at_s=t[fb_epochs], passes=n_passes, settings=s)

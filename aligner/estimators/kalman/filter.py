@@ -107,7 +107,8 @@ class KalmanOutput:
     sigma_* (M, 3); misalignment_rad, sigma_misalignment_rad (M, 3) rad and lever_arm_m,
     sigma_lever_arm_m (M, 3) m, body axes, or None when not estimated;
     nis (M,) normalised innovation squared at each update (NaN at t0), its dimension
-    nis_dof; P_final (n, n) the final covariance (physical units) of the states kept,
+    nis_dof; innovations_white (M, nis_dof) the whitened innovations L^-1 (z - H x), S = L L^T
+    (their squares sum to nis; NaN at t0); P_final (n, n) the final covariance (physical units) of the states kept,
     state_index (n,) their indices in the full state (aligner.generated.kalman_state: the
     N_BASE first always, then MU, LEVER when estimated); prior_sigma (n,); feedback_at_s: feedback epochs (last pass);
     passes: how many passes ran; settings. All of the last pass."""
@@ -137,6 +138,7 @@ class KalmanOutput:
     sigma_axis_matrix_gyro: np.ndarray | None = None
     flexure_rad: np.ndarray | None = None
     sigma_flexure_rad: np.ndarray | None = None
+    innovations_white: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -396,6 +398,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         sig0 = np.full(S.N_STATE, np.nan)
         sig0[keep] = prior
         rows_t, rows_est, rows_sig, rows_nis = [t[0]], [est0], [sig0], [np.nan]
+        rows_white = [np.full(len(r_diag), np.nan)]
         feedback_at = []
         for a, b in zip(bounds[:-1], bounds[1:]):
             seg = slice(a, b + 1)
@@ -448,12 +451,13 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                     if not meas[k]:
                         continue
                     hs = h_all[upd]
-                    x, p, nis = joseph_update(x, p, hs, r_diag, z_all[upd] - hs @ x)
+                    x, p, nis, white = joseph_update(x, p, hs, r_diag, z_all[upd] - hs @ x)
                     upd += 1
                     rows_t.append(t[k])
                     seg_x.append(x)
                     seg_p.append(np.diag(p))
                     rows_nis.append(nis)
+                    rows_white.append(white)
             if seg_x:
                 # the rows of the segment's updates: the totals (fed-back part plus state) and sigmas
                 tot = np.zeros((len(seg_x), S.N_STATE))
@@ -511,6 +515,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         flexure_rad=est[:, THETA] if (s.flexure == "gauss-markov") else None,
         sigma_flexure_rad=sig[:, THETA] if (s.flexure == "gauss-markov") else None,
         nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
+        innovations_white=np.array(rows_white),
         state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s)
 
 

@@ -16,7 +16,7 @@ import numpy as np
 from ...core import columns as C
 from ...core.data import ImuData, MasterData
 from ...core.settings import KalmanSettings
-from ...diagnostics.consistency import check
+from ...diagnostics.consistency import check, innovation_blocks_statistic
 from ...generated import kalman_state as S
 from ...generated.kalman_state import B_A, B_G, DP, DV, EPS, LEVER, M_A, M_G, MU, THETA
 from ...records.gaps import BRIDGED_VARIANCE_FACTOR
@@ -264,20 +264,37 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         "kalman", bias_acc_mps2=final_a, bias_gyro_radps=final_g,
         sigma_bias_acc_mps2=fsig_a, sigma_bias_gyro_radps=fsig_g, observable=observable,
         settings={**s.to_dict(), "imu_samples": slave.samples}, series=series, extra=extra, details=out,
-        consistency=nis_consistency(nis_ok, out.nis_dof, noise_source, dof_noise), **kw)
+        consistency=nis_consistency(nis_ok, out.nis_dof, noise_source, dof_noise, out.innovations_white), **kw)
 
 
-def nis_consistency(nis, nis_dof: int, noise_source: str, dof_noise: float | None = None) -> dict:
-    """The consistency entry (aligner.diagnostics.consistency) of a filter run: the normalised
-    innovations squared of its updates, summed, over nis_dof times their number
-    (chi-square / dof when the filter's noise and model are right); noise_source says
-    where the process noise came from, for the note. dof_noise: the degrees of freedom
-    of a process noise measured from the same record (RecordNoise.dof_noise): the
-    innovations' predicted variance then carries that estimate's scatter, and the band
-    is F's (aligner.diagnostics.consistency.chi2_per_dof_band)."""
+def nis_consistency(nis, nis_dof: int, noise_source: str, dof_noise: float | None = None,
+                    white=None) -> dict:
+    """The consistency entry (aligner.diagnostics.consistency) of a filter run; noise_source
+    says where the process noise came from, for the note.
+
+    With the noise given (a grade, the densities; dof_noise None): kind "nis_per_dof", the
+    normalised innovations squared of its updates, summed, over nis_dof times their number
+    (chi-square / dof when the filter's noise and model are right): it tests the noise level
+    given. With the process noise measured from the same record (dof_noise, the Allan
+    variance's degrees of freedom, RecordNoise.dof_noise) and the whitened innovations white
+    (M, nis_dof): kind "innovation_block_chi2_per_dof",
+    aligner.diagnostics.consistency.innovation_blocks_statistic, whether the innovations are
+    white over the record against their own level (chi-square / dof exactly, the plain
+    chi-square band). The NIS per dof against F(dof, dof_noise) is not that: the Allan
+    densities and the innovations see the same noise increments, so the NIS per dof was
+    narrower than F's band (sd 0.126 against 0.145 on clean 5-s records) and flagged 0.5 %
+    of them above it, 3.5 % below. Without white (dof_noise given), that F band is kept."""
     nis = np.asarray(nis, dtype=float)
-    dof = int(nis_dof) * int(nis.size)
     noise = noise_source
+    if dof_noise is not None and white is not None:
+        stat, dof = innovation_blocks_statistic(white)
+        return check(stat, dof, "innovation_block_chi2_per_dof",
+                     f"white innovations over the record at the filter's own level (noise {noise})",
+                     "the innovations are not white over the record: a bias that wanders (give "
+                     "rw_bias_acc_mps2_rts, rw_bias_gyro_radps_rts), an unmodelled misalignment or lever arm "
+                     "(--estimate-misalignment, --estimate-lever-arm) or a sensor's units (deg/s under _radps) "
+                     "show here")
+    dof = int(nis_dof) * int(nis.size)
     return check(float(nis.sum() / dof) if dof else float("nan"), dof, "nis_per_dof",
                  f"the filter's noise ({noise}) and measurement noise",
                  "give the slave's noise (arw_rad_rts, vrw_mps_rts) or grade, or leave them out to have them "

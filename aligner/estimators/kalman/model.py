@@ -140,7 +140,9 @@ def position_ned_m(lat_m, h_m, dp) -> np.ndarray:
 
 def joseph_update(x, p, h, r_diag, innov):
     """One measurement update (Joseph form, symmetrised). x (n,), p (n, n), h (m, n),
-    r_diag (m,), innov (m,) = z - h x. Returns x, p, nis (innov^T S^-1 innov)."""
+    r_diag (m,), innov (m,) = z - h x. Returns x, p, nis (innov^T S^-1 innov), white (m,):
+    the whitened innovation L^-1 innov, S = L L^T (Cholesky, lower), so nis = |white|^2
+    (the C filter's aligner_kf.c whitens with the same factor)."""
     s = h @ p @ h.T + np.diag(r_diag)
     s = 0.5 * (s + s.T)
     ph = p @ h.T
@@ -149,8 +151,9 @@ def joseph_update(x, p, h, r_diag, innov):
     ikh = np.eye(len(x)) - k @ h
     p = ikh @ p @ ikh.T + (k * r_diag) @ k.T
     p = 0.5 * (p + p.T)
+    white = np.linalg.solve(np.linalg.cholesky(s), innov)
     nis = float(innov @ np.linalg.solve(s, innov))
-    return x, p, nis
+    return x, p, nis, white
 
 
 def flexure_model(s: KalmanSettings) -> dict:

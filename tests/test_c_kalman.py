@@ -312,3 +312,23 @@ def test_one_absurd_master_value_is_refused_not_poisoning(method):
             CB.run(bad.nav, sim.slave)
         else:
             kalman_align(bad, sim.slave, {"backend": "c", "grade": "paper"})
+
+
+@pytest.mark.slow
+def test_c_kalman_whitened_innovations_and_consistency_agree_with_python():
+    """The noise measured from the record (no grade: the consistency check is the whitened
+    innovations' block test): the C filter's whitened innovations L^-1 (z - H x) agree with
+    Python's (streaming INS, the C filter's) to AGREE on their unit scale (measured 3e-12:
+    the same Cholesky factor, the innovations formed in the same order), their squares sum
+    to its NIS, and the consistency statistic is the same to AGREE (its F and chi-square
+    maps are smooth, of slope ~1 in the ratios: measured 3e-13)."""
+    sim = simulate("S2", heading_deg=90.0, grade="tactical", duration_s=5.0, seed=7)
+    py = kalman_align(sim.master, sim.slave, {"ins": "streaming"})
+    c = kalman_align(sim.master, sim.slave, {"backend": "c"})
+    wp, wc = py.details.innovations_white, c.details.innovations_white
+    assert wp.shape == wc.shape == (len(py.details.t_s), py.details.nis_dof)
+    assert np.all(np.isnan(wc[0])) and np.all(np.isfinite(wc[1:]))
+    np.testing.assert_allclose(wc[1:], wp[1:], rtol=0, atol=AGREE)
+    np.testing.assert_allclose(np.sum(wc[1:] ** 2, axis=1), c.details.nis[1:], rtol=1e-12)
+    assert py.consistency["kind"] == c.consistency["kind"] == "innovation_block_chi2_per_dof"
+    assert abs(py.consistency["statistic"] - c.consistency["statistic"]) < AGREE

@@ -245,3 +245,72 @@ def test_windowed_statistic_on_short_clean_records_has_mean_one():
     s = np.array([g["statistic"] for g in got])
     assert abs(s.mean() - 1.0) < 4.0 * np.sqrt(2 / 54 / 40)
     assert np.sum(s > np.array([g["hi"] for g in got])) <= 6
+
+
+@pytest.mark.slow
+def test_innovation_blocks_statistic_is_chi2_at_any_level():
+    """White innovations (50 updates x 6 axes, a 5-s record at 10 Hz) of a different level
+    on every axis (0.5 to 2 in variance: the filter's densities off as a measured noise may
+    be): the statistic is chi-square(30) / 30 whatever the level. Of 400 draws the mean
+    within 4 standard errors of 1 (sd sqrt(2 / 30 / 400) = 0.013: false failure 6e-5),
+    above and below the band at most 23 each (binomial at 2.5 %: P(more) = 9e-5)."""
+    from scipy.stats import binom
+
+    rng = np.random.default_rng(41)
+    level = np.sqrt(np.array([0.5, 0.8, 1.0, 1.3, 1.6, 2.0]))
+    lo, hi = K.chi2_per_dof_band(30)
+    got = []
+    for _ in range(400):
+        s, dof = K.innovation_blocks_statistic(rng.standard_normal((50, 6)) * level)
+        assert dof == 30
+        got.append(s)
+    s_a = np.array(got)
+    assert binom.sf(23, 400, 0.025) < 1e-4
+    assert abs(s_a.mean() - 1.0) < 4.0 * np.sqrt(2 / 30 / 400)
+    assert np.sum(s_a > hi) <= 23 and np.sum(s_a < lo) <= 23
+
+
+def test_innovation_blocks_statistic_ignores_the_level_and_flags_a_walk():
+    """The statistic is the same with every axis's level scaled (float rounding: the
+    ratios are scale-free); a random walk of each update's own sigma on one axis (the
+    innovations of a bias that wanders: its block sums grow with the block) puts it far
+    above its band; fewer than two updates per block give (nan, 0)."""
+    rng = np.random.default_rng(42)
+    e = rng.standard_normal((50, 6))
+    s, _ = K.innovation_blocks_statistic(e)
+    assert abs(K.innovation_blocks_statistic(e * np.array([0.5, 1, 2, 3, 1.7, 0.1]))[0] - s) < 1e-9
+    e[:, 1] += np.cumsum(rng.standard_normal(50))
+    assert K.innovation_blocks_statistic(e)[0] > K.chi2_per_dof_band(30)[1]
+    s, dof = K.innovation_blocks_statistic(e[:9])
+    assert dof == 0 and np.isnan(s)
+
+
+@pytest.mark.slow
+def test_kalman_statistic_on_short_clean_records_has_mean_one_and_ignores_the_level():
+    """The Kalman filter (noise measured from the record, its default) on 40 clean 5-s
+    records (benchmarks.consistency_flag_rates' records): the mean statistic within 4
+    standard errors of 1 (chi-square(30) / 30: sd sqrt(2 / 30 / 40) = 0.041; false failure
+    6e-5; the innovations' small lag-1 correlation adds ~1 + 2 rho / 5, ~2 %), at most 6 above
+    the band (binomial at 2.5 %: P(more) = 5.5e-5). And on one of them the entry does not
+    move when the whitened innovations are scaled, as a filter's densities off by a factor
+    scale them (the NIS per dof against F, before, moved by the factor squared)."""
+    from aligner.estimators.kalman.method import nis_consistency
+    from benchmarks.consistency_flag_rates import one, record_case
+    from aligner import estimate
+    from aligner.sim.simulator import simulate
+
+    got = [one("kalman", k, 5.0, first_seed=9000) for k in range(40)]
+    s = np.array([g["statistic"] for g in got])
+    assert abs(s.mean() - 1.0) < 4.0 * np.sqrt(2 / 30 / 40)
+    assert np.sum(s > np.array([g["hi"] for g in got])) <= 6
+    sc, gr, hd = record_case(1)
+    sim = simulate(sc, heading_deg=hd, grade=gr, seed=9001, duration_s=5.0, gm_sigma_acc_mps2=0.0,
+                   gm_sigma_gyro_radps=0.0)
+    res = estimate(sim.master, sim.slave, method="kalman")
+    d = res.details
+    nis = d.nis[np.isfinite(d.nis)]
+    dof_noise = 138.0
+    a = nis_consistency(nis, d.nis_dof, "estimated", dof_noise, d.innovations_white)
+    b = nis_consistency(nis * 1.21, d.nis_dof, "estimated", dof_noise, d.innovations_white * 1.1)
+    assert a["kind"] == "innovation_block_chi2_per_dof" and res.consistency["statistic"] == a["statistic"]
+    assert abs(a["statistic"] - b["statistic"]) < 1e-9

@@ -26,11 +26,16 @@ What s is depends on the method (`kind`):
   inside the blocks rather than by the density estimated from the same residuals
   (:func:`fitted_residual_blocks_within_statistic`: chi-square(dof) / dof exactly for
   white residuals; over the estimated densities its mean on clean 5-s records was 1.20).
-- "nis_per_dof" (kalman): the normalised innovations squared, summed over the updates,
-  over the measurements' dimension times the number of updates. Only a value above the
-  band is inconsistent (below it, the measurement noise the filter assumed is larger than
-  the innovations show, and its sigma is conservative). With the process noise measured
-  from the record the band is F's, with the Allan variance's degrees of freedom.
+- "nis_per_dof" (kalman, with the noise given): the normalised innovations squared,
+  summed over the updates, over the measurements' dimension times the number of updates.
+  Only a value above the band is inconsistent (below it, the measurement noise the filter
+  assumed is larger than the innovations show, and its sigma is conservative).
+- "innovation_block_chi2_per_dof" (kalman, with the noise measured from the record): the
+  whitened innovations summed over INNOVATION_BLOCKS blocks of the updates against the
+  contrasts of each block's halves, per axis (:func:`innovation_blocks_statistic`):
+  chi-square / dof exactly for white innovations whatever their level. The NIS per dof
+  against F(dof, Allan dof) was narrower than F's band (the Allan densities see the same
+  noise increments as the innovations): on clean 5-s records 3.5 % below it, 0.5 % above.
 - "block_means_chi2_per_dof" (differential): the per-epoch estimates averaged over
   equal blocks of the record; the spread of the block means about the overall mean
   against what white noise of the measured density gives (chi-square with blocks - 1

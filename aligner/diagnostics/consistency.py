@@ -416,7 +416,8 @@ def innovation_blocks_statistic(white, n_blocks: int = INNOVATION_BLOCKS) -> tup
     clean records are not quite white from one update to the next (a positive lag-1
     correlation rho, whatever noise the filter is given, the true one included), and a block
     sum carries it, 1 + 2 rho (n_b - 1) / n_b in variance, while the spread about the mean
-    does not: that ratio's mean was ~1.09 on clean 5-s records. The halves' contrast carries
+    does not: that ratio's mean sat several standard errors above 1 on clean 5-s records.
+    The halves' contrast carries
     it as the block sum does but for the one pair of updates across the halves' junction:
     the ratio is 1 + 2 rho / m high at halves of m updates, which N_BLOCKS = 5 keeps small
     on a 5-s record at 10 Hz (halves of 5 updates). Why not the NIS per dof against

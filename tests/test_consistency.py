@@ -294,10 +294,10 @@ def test_kalman_statistic_on_short_clean_records_has_mean_one_and_ignores_the_le
     the band (binomial at 2.5 %: P(more) = 5.5e-5). And on one of them the entry does not
     move when the whitened innovations are scaled, as a filter's densities off by a factor
     scale them (the NIS per dof against F, before, moved by the factor squared)."""
-    from aligner.estimators.kalman.method import nis_consistency
-    from benchmarks.consistency_flag_rates import one, record_case
     from aligner import estimate
+    from aligner.estimators.kalman.method import nis_consistency
     from aligner.sim.simulator import simulate
+    from benchmarks.consistency_flag_rates import one, record_case
 
     got = [one("kalman", k, 5.0, first_seed=9000) for k in range(40)]
     s = np.array([g["statistic"] for g in got])

@@ -21,6 +21,7 @@ from scipy import stats
 from aligner.core import columns as C
 from aligner.core.grades import noise_densities
 from aligner.estimators.estimate import estimate, t10
+from aligner.estimators.wander import method_sigmas
 from aligner.estimators.windowed import solve as WS
 from aligner.estimators.windowed.data import prepare
 from aligner.estimators.windowed.method import estimate_segment
@@ -115,8 +116,9 @@ def test_sigma_is_the_white_noise_bound_without_nuisance_unknowns():
     res = estimate(sim.master, sim.slave, method="windowed", grade="tactical", window="batch")
     n_acc, n_gyro = noise_densities("tactical", 100.0)
     t = sim.slave.t_s[-1] - sim.slave.t_s[0]
-    np.testing.assert_allclose(res.sigma_bias_acc_mps2, n_acc / math.sqrt(t), rtol=1e-3)
-    np.testing.assert_allclose(res.sigma_bias_gyro_radps, n_gyro / math.sqrt(t), rtol=1e-3)
+    s_acc, s_gyro = method_sigmas(res)     # the method's own (the end value's adds the walk the record cannot exclude)
+    np.testing.assert_allclose(s_acc, n_acc / math.sqrt(t), rtol=1e-3)
+    np.testing.assert_allclose(s_gyro, n_gyro / math.sqrt(t), rtol=1e-3)
 
 
 # --- Monte Carlo ----------------------------------------------------------------------
@@ -592,3 +594,18 @@ def test_every_jit_optimisation_level_gives_the_same_numbers(monkeypatch):
     finally:
         monkeypatch.undo()
         _clear_jit_caches()
+
+
+def test_a_record_too_short_for_the_within_block_check_still_gets_one():
+    """1.2 s at 100 Hz: six 20-step blocks, each too short for the within-block variance
+    the fit's statistic compares with; the check falls back to the block sums against the
+    estimated densities with F's band (dof_noise given), not a statistic of nan."""
+    import warnings
+
+    import aligner
+
+    s = aligner.simulate("S3", grade="industrial", seed=3, duration_s=1.2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        c = aligner.estimate(s.master, s.slave, method="windowed").consistency
+    assert np.isfinite(c["statistic"]) and c["dof"] > 0 and c.get("dof_noise", 0) > 0

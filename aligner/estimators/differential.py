@@ -292,6 +292,19 @@ def bridged_weights(bridged, n: int) -> np.ndarray:
     return w
 
 
+def bridged_note(bridged, filter_name: str) -> str:
+    """The result's note on the bridged samples (bridged (n,) booleans, some set): which
+    per-epoch estimates the mean leaves out (bridged_weights), or that the low-pass filter
+    takes them as they are; the same for both backends."""
+    n_bridged = int(np.count_nonzero(bridged))
+    if filter_name != "mean":
+        return (f"{n_bridged} bridged sample(s): the low-pass filter takes the per-epoch estimates around them as "
+                "they are")
+    left_out = int(np.count_nonzero(bridged_weights(bridged, len(bridged)) == 0))
+    return (f"{n_bridged} bridged sample(s): the {left_out} per-epoch estimates within {BRIDGED_EXCLUDE_EPOCHS} "
+            "epochs of them are left out of the mean")
+
+
 def flags_on(flags, t_from, t_to):
     """Per-sample flags (e.g. ImuData.bridged) of epochs t_from carried to the epochs
     t_to, a subset of them (aligner.records.epochs.common_epochs trims the slave's ends and
@@ -387,12 +400,15 @@ def _noise_density_t(t: np.ndarray, x: np.ndarray, tau_s: float, weights=None) -
 # ---------------------------------------------------------------------------- estimator
 
 def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | None = None,
-        imu_samples: str | None = None) -> DifferentialOutput:
+        imu_samples: str | None = None, singular_values: bool = True) -> DifferentialOutput:
     """The differential estimator on a master and a slave record (docs/methods/differential.md).
 
     master: MasterData (navigation solution; its epochs may differ from the slave's,
     it is then resampled to them). slave: ImuData (body axes; f m/s^2, w rad/s).
     imu_samples: overrides slave.samples ("instant" | "mean-prev" | "mean-next").
+    singular_values: False leaves min_singular_value NaN (the per-epoch Jacobian's
+    smallest singular value, a numerical Jacobian per epoch: a third of the run's cost),
+    for a caller that uses the estimates only (the Kalman filter's noise pass).
     Raises InputError (naming the file) when the records do not overlap or are shorter
     than 4 filter time constants.
     """
@@ -466,7 +482,8 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
                 y_prev = raw[0] if s.lowpass_init == "first" else np.zeros(6)
             y[seg] = linear_recursion(a_lp[seg], (1 - a_lp[seg])[:, None] * raw, y_prev)
         y_prev = y[k1 - 1]
-        min_sv[seg] = jacobian_min_singular_value(mseg, f_at, eps, dv, dp, eps_dot, dv_dot)
+        min_sv[seg] = (jacobian_min_singular_value(mseg, f_at, eps, dv, dp, eps_dot, dv_dot) if singular_values
+                       else np.nan)
         for key, val in (("eps", eps), ("eps_dot", eps_dot), ("dv", dv), ("dv_dot", dv_dot),
                          ("dp", dp), ("raw_a", raw[:, :3]), ("raw_g", raw[:, 3:]), ("f_at", f_at)):
             out[key][seg] = val
@@ -719,12 +736,7 @@ def segment_result(master: MasterData, slave: ImuData, s: DifferentialSettings):
     }
     n_bridged = 0 if slave.bridged is None else int(np.count_nonzero(slave.bridged))
     if n_bridged:
-        left_out = int(np.count_nonzero(bridged_weights(slave.bridged, len(slave.bridged)) == 0))  # type: ignore[arg-type]  # n_bridged > 0: set
-        extra["bridged_note"] = (f"{n_bridged} bridged sample(s): the {left_out} per-epoch estimates within "
-                                 f"{BRIDGED_EXCLUDE_EPOCHS} epochs of them are left out of the mean"
-                                 if s.filter == "mean" else
-                                 f"{n_bridged} bridged sample(s): the low-pass filter takes the per-epoch estimates "
-                                 "around them as they are")
+        extra["bridged_note"] = bridged_note(slave.bridged, s.filter)
     consistency = per_epoch_consistency(out.t_s, raw_estimates(out), np.r_[out.noise_density_acc_mps2_rts,
                                                                            out.noise_density_gyro_radps_rts],
                                         restarts=len(set(int(i) for i in out.segment_starts)) > 1)

@@ -330,7 +330,8 @@ def _():
     import resource
 
     proc = subprocess.run([sys.executable, "-m", "aligner.cli.main", *EST, "--master", M, "--slave", S,
-                           "--series", "big_series.csv"], capture_output=True, text=True,
+                           "--series", "big_series.csv", "--quiet"],    # --quiet: no progress bar (a loaded machine's)
+                          capture_output=True, text=True,
                           preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000)))
     return str(proc.returncode), proc.stderr.strip() + f" (big_series.csv left: {Path('big_series.csv').exists()})"
 
@@ -338,7 +339,7 @@ def _():
 @case("`aligner estimate ... --json | head -c 10`", "aligner estimate", "outputs")
 def _():
     proc = subprocess.run(f"set -o pipefail; {sys.executable} -m aligner.cli.main estimate --method differential "
-                          f"--master {M} --slave {S} --json | head -c 10 > /dev/null", shell=True,
+                          f"--master {M} --slave {S} --quiet --json | head -c 10 > /dev/null", shell=True,
                           capture_output=True, text=True, executable="/bin/bash")
     return str(proc.returncode), proc.stderr.strip()
 

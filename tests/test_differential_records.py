@@ -32,6 +32,7 @@ from aligner.estimators.differential import (
     run,
 )
 from aligner.estimators.segments import combine
+from aligner.estimators.wander import method_sigmas
 from aligner.sim.simulator import simulate
 
 AGREE = 1e-9
@@ -126,7 +127,7 @@ def test_segments_combine_by_information(backend):
     whole = estimate_segment(sim.master, sim.slave, s, None)
     res = aligner.estimate(sim.master, sim.slave, method="differential", backend=backend)
     x = np.r_[res.bias_acc_mps2, res.bias_gyro_radps]
-    sig = np.r_[res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps]
+    sig = np.concatenate(method_sigmas(res))     # the method's own (the result's end value adds the walk)
     np.testing.assert_array_equal(whole.x, x)
     np.testing.assert_array_equal(whole.information, np.diag(1 / sig ** 2))
     assert not whole.sequential and whole.observable.all()

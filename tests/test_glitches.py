@@ -9,6 +9,7 @@ import pytest
 
 import aligner
 from aligner.core.errors import InputError
+from aligner.estimators.wander import method_sigmas
 from aligner.records.glitches import screen, threshold_sigma
 
 K = 500  # the spike's first sample: mid-record
@@ -112,8 +113,10 @@ def test_too_many_glitches_are_refused_with_the_count_and_the_remedy():
 @pytest.mark.parametrize("method", ["differential", "imu"])
 def test_a_spike_moves_no_estimate_beyond_its_sigma_and_is_listed(method):
     """The spike of the problem report (wz = 10 rad/s, one sample in 10 s): with the
-    detection off the imu method ends millions of sigma off; on, the error is what the
-    clean record gives (within 0.5 sigma of it: one sample of 1001 bridged)."""
+    detection off the imu method ends millions of its own sigmas off (the walk analysis
+    then takes the jump for an instability and widens the reported sigma to cover it); on,
+    the error is what the clean record gives (within 0.5 sigma of it: one sample of 1001
+    bridged)."""
     warnings.simplefilter("ignore")
     sim = _sim()
     m, s = _spiked(sim, "slave_gyro", 1)
@@ -134,7 +137,10 @@ def test_a_spike_moves_no_estimate_beyond_its_sigma_and_is_listed(method):
     assert "glitches left out: 1 burst(s), 1 sample(s)" in format_result(res)
     if method == "imu":
         off = aligner.estimate(m, s, method=method, glitch_detection=False)
-        assert off.glitches == [] and np.max(np.abs(err(off))) > 1e3
+        s_acc, s_gyro = method_sigmas(off)
+        own = np.r_[(off.bias_acc_mps2 - sim.truth.bias_acc_mps2) / s_acc,
+                    (off.bias_gyro_radps - sim.truth.bias_gyro_radps) / s_gyro]
+        assert off.glitches == [] and np.max(np.abs(own)) > 1e3
 
 
 #: C against Python (ins="streaming"), relative, on biases and sigmas: the figure
@@ -145,6 +151,24 @@ def test_a_spike_moves_no_estimate_beyond_its_sigma_and_is_listed(method):
 #: leaves both the same input and the same float-precision bound holds. Measured here
 #: (paper grade, S4, 10 s): 4e-15 differential, 4e-11 Kalman at worst.
 AGREE = 1e-9
+#: the reported sigmas: the method's own (AGREE) widened by the walk the record cannot
+#: exclude (aligner.diagnostics.instability: q_cover from the scatter of block means less
+#: their noise, a difference of near-equal numbers that multiplies the backends' 1e-12 to
+#: 1e-11 agreement on the per-epoch estimates by up to ~1e3: 1.1e-9 measured on the Kalman
+#: gyro of a slave acc glitch); 1e-7 is 100x what was measured and 1e-3 of a sigma's own
+#: Monte Carlo spread
+AGREE_WALK = 1e-7
+
+
+def _backends_agree(c, py, method: str) -> None:
+    """C and Python results of `method` agree: estimates and the method's own sigmas to
+    AGREE, the reported (walk-widened) sigmas to AGREE_WALK."""
+    for key in ("bias_acc_mps2", "bias_gyro_radps"):
+        assert _rel(getattr(c, key), getattr(py, key)) <= AGREE, (method, key)
+    for kind, a, b in zip(("acc", "gyro"), method_sigmas(c), method_sigmas(py)):
+        assert _rel(a, b) <= AGREE, (method, kind, "the method's own sigma")
+    for key in ("sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
+        assert _rel(getattr(c, key), getattr(py, key)) <= AGREE_WALK, (method, key)
 
 
 def _rel(a, b) -> float:
@@ -162,8 +186,7 @@ def test_python_and_c_backends_agree_to_float_precision_on_a_master_glitch(kind)
         py = aligner.estimate(m, s, method=method, ins="streaming")
         c = aligner.estimate(m, s, method=method, backend="c")
         assert [(g["stream"], g["quantity"]) for g in py.glitches] == [WHERE[kind]] and c.glitches == py.glitches
-        for key in ("bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
-            assert _rel(getattr(c, key), getattr(py, key)) <= AGREE, (method, key)
+        _backends_agree(c, py, method)
 
 
 @pytest.mark.slow
@@ -181,8 +204,7 @@ def test_python_and_c_backends_see_the_same_cleaned_slave():
         py = aligner.estimate(m, s, method=method, ins="streaming")
         c = aligner.estimate(m, s, method=method, backend="c")
         assert c.glitches == py.glitches and [(g["stream"], g["samples"]) for g in py.glitches] == [("slave", 3)]
-        for key in ("bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
-            assert _rel(getattr(c, key), getattr(py, key)) <= AGREE, (method, key)
+        _backends_agree(c, py, method)
 
 
 def test_a_jolt_both_imus_saw_is_motion():

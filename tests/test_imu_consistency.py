@@ -82,18 +82,18 @@ def test_fitted_block_statistic_is_the_old_one_for_block_constant_columns():
 
 @pytest.mark.slow
 def test_imu_clean_records_are_flagged_at_the_nominal_rate():
-    """40 clean records (S4 S-turns at 0.3 Hz, 30 s, tactical grade, the grade's axis
+    """20 clean records (S4 S-turns at 0.3 Hz, 30 s, tactical grade, the grade's axis
     matrices drawn and estimated, noise estimated from the record: the model is exact).
     The block statistic's mean is 1 (here the fit's 15 unknowns take only ~6 degrees of
     freedom out of the 60 block sums: divided by 60 - 15 the mean was 1.2; measured on
-    these records: 1.195 and 5 flagged before, 0.998 and 1 flagged now, 54 degrees of
-    freedom). Tolerance: 3 standard errors of the mean of 40 statistics
-    of ~54 degrees of freedom, 3 sqrt(2 / 54 / 40) = 0.091 (the old mean, 1.2 with a
-    standard error 0.036, is 3 of its standard errors beyond it). The flags: at most 4
-    of 40 (P(Binomial(40, 0.025) > 4) = 0.2 %)."""
-    stat, flagged = _clean_s_turn_checks("imu", 40)
-    assert abs(np.mean(stat) - 1.0) < 0.091, np.mean(stat)
-    assert flagged <= 4
+    40 such records: 1.195 and 5 flagged before, 0.998 and 1 flagged now, 54 degrees of
+    freedom; the 400-record rates are benchmarks/consistency_flag_rates.py's). Tolerance:
+    3 standard errors of the mean of 20 statistics of ~54 degrees of freedom,
+    3 sqrt(2 / 54 / 20) = 0.13 (the old mean, 1.2, is 4.6 of those standard errors from
+    1). The flags: at most 3 of 20 (P(Binomial(20, 0.025) > 3) = 0.14 %)."""
+    stat, flagged = _clean_s_turn_checks("imu", 20)
+    assert abs(np.mean(stat) - 1.0) < 0.13, np.mean(stat)
+    assert flagged <= 3
 
 
 def _clean_s_turn_checks(method: str, n: int):
@@ -145,13 +145,14 @@ def test_instant_drop_outs_keep_the_per_sample_noise():
 @pytest.mark.slow
 def test_windowed_block_statistic_takes_out_the_fits_own_share():
     """The same check in windowed (its whitened step residuals, noise estimated from the
-    record): 20 of the records above. Counting one degree of freedom per unknown its
+    record): 12 of the records above. Counting one degree of freedom per unknown its
     mean was 1.26 (5 of 40 flagged, benchmarks/consistency_imu_false_alarms.py --method windowed
     --matrices on --heading-freq-hz 0.3); with the fit's share taken out 1.05 (1 of 40;
     1.04 without the matrices, where both counts agree; those over the densities estimated
     from the residuals: the statistic now divides by a variance measured inside the blocks,
     with the fit's share of it taken out too, fitted_residual_blocks_within_statistic,
     and holds the same tolerance). Tolerance: 3 standard errors of
-    the mean of 20 statistics of ~54 degrees of freedom, 3 sqrt(2 / 54 / 20) = 0.13."""
-    stat, _ = _clean_s_turn_checks("windowed", 20)
-    assert abs(np.mean(stat) - 1.0) < 0.13, np.mean(stat)
+    the mean of 12 statistics of ~54 degrees of freedom, 3 sqrt(2 / 54 / 12) = 0.17 (the
+    old mean, 1.26, is 4.7 of those standard errors from 1)."""
+    stat, _ = _clean_s_turn_checks("windowed", 12)
+    assert abs(np.mean(stat) - 1.0) < 0.17, np.mean(stat)

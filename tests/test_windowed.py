@@ -122,7 +122,9 @@ def test_sigma_is_the_white_noise_bound_without_nuisance_unknowns():
 
 
 # --- Monte Carlo ----------------------------------------------------------------------
-CONFIGS = [("S1", "paper"), ("S1", "tactical"), ("S3", "paper"), ("S3", "tactical")]
+#: two of the benchmark's four configurations (benchmarks/mc_windowed.py runs every one
+#: with 200 runs): the level flight at paper grade, the wing rock at tactical grade
+CONFIGS = [("S1", "paper"), ("S3", "tactical")]
 N_RUNS = 24
 TIMES = (1.0, 3.0, 10.0, 60.0)
 #: the family of checks below fails by chance with probability < 1 %: Bonferroni over

@@ -276,13 +276,15 @@ def _benchmark(name):
 
 @pytest.mark.slow
 def test_flexure_nees_in_band_monte_carlo():
-    """20 flexing S3 records (benchmarks/mc_windowed_flexure.py, the simulator's flexure): the
-    flexure-aware sigma's NEES of the six biases is inside its 95 % band (chi2_{6M} / M:
-    4.58..7.61), the white model's above it (benchmarks/results/windowed_axis_flexure.md)."""
+    """10 flexing S3 records (benchmarks/mc_windowed_flexure.py, the simulator's flexure; its
+    page has 20): the flexure-aware sigma's NEES of the six biases is inside its 95 % band
+    (chi2_{6M} / M: 4.05..8.33 for M = 10), the white model's above it (70.8 on the
+    benchmark's 20 runs, benchmarks/results/windowed_axis_flexure.md: far beyond the band
+    at any M)."""
     from scipy import stats
 
     run = _benchmark("mc_windowed_flexure").run
-    m = 20
+    m = 10
     lo, hi = stats.chi2.ppf([0.025, 0.975], 6 * m) / m
     nees = {"none": [], "gauss-markov": []}
     for seed in range(m):

@@ -90,7 +90,7 @@ eps (over a short interval with the body steady, eps follows +C theta); M_a, M_g
 through the sensors.
 
 Discretisation over one step dt with F, Qc = G diag(q) G^T held constant (the filters,
-aligner.estimators.kalman.model.series_discretise and c/aligner_kf.c, evaluate it on the states kept): the
+aligner.estimators.kalman.model.series_discretise and c/aligner_kf_cov.c, evaluate it on the states kept): the
 truncated series (the Van Loan integrals expanded in dt)
 
     Phi = I + F dt + (F dt)^2 / 2                             local error O(dt^3)

@@ -365,7 +365,7 @@ def _van_loan(f, qc, dt):
 
 def test_discretisation_is_second_order_against_van_loan():
     """Phi and Qd of the runtime's series (aligner.estimators.kalman.model.series_discretise, which
-    c/aligner_kf.c evaluates the same way) against expm and Van Loan, over the whole
+    c/aligner_kf_cov.c evaluates the same way) against expm and Van Loan, over the whole
     39-state F: the local error must be third order in dt, so halving dt divides it by
     8; we accept 6..10 (the next term's coefficient changes slightly with dt). Also Phi
     equals I + F dt + F^2 dt^2/2 built from the generated F to 1e-14 (rounding of

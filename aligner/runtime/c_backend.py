@@ -41,10 +41,11 @@ from ..core.settings import LOWPASS_GROWTH, LOWPASS_TAU_S
 #: aligner.generated_c (setup.py), so they are found the same way in a wheel and a checkout
 SOURCE_PACKAGES = ("aligner.csrc", "aligner.generated_c")
 #: every translation unit of the shared library (file names in SOURCE_PACKAGES): the
-#: differential runtime, the Kalman filter, the streaming INS they share and the
-#: generated code they call
-RUNTIME_SOURCES = ("aligner_runtime.c", "aligner_ins.c", "aligner_kf.c", "aligner_misalignment.c",
-                   "aligner_earth.c", "aligner_bias_solve.c", "aligner_kalman.c")
+#: differential runtime, the Kalman filter (its driver, covariance, IMU corrections and
+#: whole-record entry points), the streaming INS they share and the generated code they call
+RUNTIME_SOURCES = ("aligner_runtime.c", "aligner_ins.c", "aligner_kf.c", "aligner_kf_cov.c", "aligner_kf_corr.c",
+                   "aligner_kf_run.c", "aligner_misalignment.c", "aligner_earth.c", "aligner_bias_solve.c",
+                   "aligner_kalman.c")
 RUNTIME_NAME = "aligner_runtime"
 #: c/Makefile's language and optimisation flags plus -fPIC -shared. Not -Werror: a newer
 #: compiler's new warning must not stop a user's first run (`make -C c check` and

@@ -148,7 +148,7 @@ def quat_from_rotvec(v):
 def rotvec_between(q_master, q_slave):
     """eps (rad, NED) with C_slave = exp([eps x]) C_master, from the two attitude
     quaternions (w, x, y, z): the rotation vector of q_slave conj(q_master). Unlike the
-    log map of Euler angles it has no singularity at pitch +-90 deg (c/aligner_kf.c
+    log map of Euler angles it has no singularity at pitch +-90 deg (c/aligner_ins.c
     computes it statement for statement)."""
     m = (q_master[0], -q_master[1], -q_master[2], -q_master[3])
     r = _quat_mul(q_slave, m)

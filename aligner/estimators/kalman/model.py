@@ -26,7 +26,7 @@ def series_discretise(f, g, q_psd, dt_s) -> tuple[np.ndarray, np.ndarray]:
     """Phi, Qd (M, n, n) of F (M, n, n), G (M, n, w) held constant over steps dt_s (M,),
     w white of PSD q_psd (w,): derive/kalman.py's truncated series, Phi = I + F dt +
     (F dt)^2/2, Qd = Qc dt + (F Qc + Qc F^T) dt^2/2 with Qc = G diag(q) G^T (local error
-    O(dt^3)). The C filter (c/aligner_kf.c) evaluates the same series."""
+    O(dt^3)). The C filter (c/aligner_kf_cov.c) evaluates the same series."""
     dt = np.asarray(dt_s, dtype=float)
     qc = np.einsum("kij,j,klj->kil", g, np.asarray(q_psd, dtype=float), g)
     fdt = f * dt[:, None, None]

@@ -1,0 +1,86 @@
+/*
+ * aligner_kf_internal: what the Kalman filter's translation units share (aligner_kf.c,
+ * aligner_kf_cov.c, aligner_kf_corr.c, aligner_kf_run.c); not part of the public API
+ * (that is aligner_kf.h), not installed for users, and free to change between versions.
+ * Every unit of the filter includes this header first: its GCC pragmas then apply to
+ * every function of every unit, as they did when the filter was one file.
+ */
+#ifndef ALIGNER_KF_INTERNAL_H
+#define ALIGNER_KF_INTERNAL_H
+
+#include "aligner_kf.h"
+
+#include <math.h>
+
+/* The library uses nothing from libc but <math.h>: GCC would turn the copy and zeroing
+ * loops into calls of memcpy / memset (tests/test_c_runtime.py checks with nm). */
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC optimize("no-tree-loop-distribute-patterns")
+/* the matrix loops run over the number of states kept (15..21, not known when compiling):
+ * GCC's -O2 vectorises only loops whose trip count needs no remainder; with the dynamic
+ * cost model it vectorises these too (about 1.5x faster on x86-64) */
+#pragma GCC optimize("vect-cost-model=dynamic")
+/* and unrolled: the loops are short (a row of 15..39), their control a third of the
+ * instructions otherwise (c/bench_runtime --kalman 21 under callgrind: 8 % fewer) */
+#pragma GCC optimize("unroll-loops")
+#endif
+
+#include "aligner_earth.h"
+#include "aligner_kalman.h"
+#include "aligner_misalignment.h"
+
+/* the full state, the noise inputs and the blocks' offsets in it (aligner_kalman_state.h) */
+#define N ALIGNER_KF_N
+#define NW ALIGNER_KALMAN_STATE_N_NOISE
+#define MA_ ALIGNER_KALMAN_STATE_M_A
+#define MG_ ALIGNER_KALMAN_STATE_M_G
+#define THETA_ ALIGNER_KALMAN_STATE_THETA
+#define ND_MAX (ALIGNER_KALMAN_STATE_B_A + ALIGNER_KALMAN_STATE_THETA_SIZE + ALIGNER_KALMAN_STATE_THETA_DOT_SIZE)
+#define EPS_ ALIGNER_KALMAN_STATE_EPS
+#define DV_ ALIGNER_KALMAN_STATE_DV
+#define DP_ ALIGNER_KALMAN_STATE_DP
+#define BA_ ALIGNER_KALMAN_STATE_B_A
+#define BG_ ALIGNER_KALMAN_STATE_B_G
+#define MU_ ALIGNER_KALMAN_STATE_MU
+#define LEVER_ ALIGNER_KALMAN_STATE_LEVER
+
+/* ------------------------------------------------------------------ aligner_kf.c */
+
+/* all of a[0..n-1] finite */
+int aligner_kf_finite_n(const double *a, int n);
+
+/* ------------------------------------------------------------------ aligner_kf_corr.c */
+
+/* out = a b (row-major 3x3) */
+void aligner_kf_mat3_mul(const double a[9], const double b[9], double out[9]);
+/* out = c^T x (c row-major 3x3) */
+void aligner_kf_mat3t_vec(const double c[9], const double x[3], double out[3]);
+/* the IMU correction matrices from the running estimate of mu and the axis matrices */
+void aligner_kf_correction(int additive, const double mu[3], const double ma[6], const double mg[6],
+                           double rot_mu[9], double a_acc[9], double a_gyro[9]);
+/* the IMU sample corrected by the given corrections */
+void aligner_kf_correct_with(const double corr_a[3], const double corr_g[3], const double a_acc[9],
+                             const double a_gyro[9], const aligner_imu_t *raw, aligner_imu_t *out);
+/* the IMU sample corrected by the filter's running corrections */
+void aligner_kf_correct(const aligner_kf_t *kf, const aligner_imu_t *raw, aligner_imu_t *out);
+/* the flexure's exact (Phi, Qd) of one axis over dt */
+void aligner_kf_flexure_discrete(double omega, double zeta, double q, double dt, double phi[4], double qd[4]);
+
+/* ------------------------------------------------------------------ aligner_kf_cov.c */
+
+/* the noise's and the model's structure in the configuration (aligner_kf_init) */
+void aligner_kf_noise_structure(aligner_kf_t *kf);
+void aligner_kf_model_structure(aligner_kf_t *kf);
+/* P0 (scaled, reduced); w0: the slave's rate at t_0 as a point value */
+void aligner_kf_initial_covariance(const aligner_kf_t *kf, const double w0[3], double *p);
+/* x <- Phi x, P <- Phi P Phi^T + Qd over [k-1, k] (scaled, reduced) */
+void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const aligner_nav_t *m1,
+                          const double f0[3], const double w0[3], const double f1[3], const double w1[3],
+                          const double *fm0, const double *wm0, const double *fm1, const double *wm1,
+                          double white_scale, double *x, double *p);
+/* the measurement update at master epoch m (Joseph form), white[kf->m] the whitened
+ * innovation; ALIGNER_OK or ALIGNER_ERR_NUMERIC */
+int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q[4], const double v[3],
+                      const double pos[3], const double w_pt[3], double *x, double *p, double *nis, double *white);
+
+#endif

@@ -61,6 +61,7 @@ import numpy as np
 
 import aligner
 from aligner.core.data import MasterData, NavSolution
+from aligner.estimators.wander import method_sigmas
 from aligner.sim.simulator import simulate
 
 METHODS = ("differential", "windowed", "imu", "kalman")
@@ -90,8 +91,10 @@ def _cut(sim, lo, hi):
 
 
 def _bias(res):
-    return (np.concatenate([res.bias_acc_mps2, res.bias_gyro_radps]),
-            np.concatenate([res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps]))
+    """(estimates, the method's own sigmas) of the six biases: the sigma ratios compare the
+    information of the records (the end value's sigma adds the walk each record cannot
+    exclude, aligner.estimators.wander)."""
+    return (np.concatenate([res.bias_acc_mps2, res.bias_gyro_radps]), np.concatenate(method_sigmas(res)))
 
 
 def _per_axis(value, weights) -> np.ndarray | None:

@@ -13,6 +13,7 @@ from aligner.core.ins import integrate
 from aligner.core.rotations import dcm_from_euler
 from aligner.core.settings import Gravity
 from aligner.estimators.estimate import estimate
+from aligner.estimators.wander import method_sigmas
 from aligner.runtime.streaming import integrate as integrate_streaming
 from aligner.sim.simulator import simulate
 
@@ -98,7 +99,10 @@ def _check_master_in_another_gravity(model, **kw):
     predicted = np.einsum("nji,nj->ni", dcm_from_euler(nav.rpy_rad), dg).mean(0)
     matched = estimate(sim.master, sim.slave, method="differential", gravity=model, **kw)
     default = estimate(sim.master, sim.slave, method="differential", **kw)
-    sigma = matched.sigma_bias_acc_mps2
+    # the method's own sigma: the claims are of the estimate against the noise (the end
+    # value's sigma adds the walk the record cannot exclude, which would hide the model's
+    # offset the test measures)
+    sigma = method_sigmas(matched)[0]
     assert np.all(np.abs(matched.bias_acc_mps2 - sim.truth.bias_acc_mps2) < 3 * sigma)
     assert np.max(np.abs(predicted) / sigma) > 20          # the test can tell
     np.testing.assert_array_less(np.abs(default.bias_acc_mps2 - matched.bias_acc_mps2 - predicted), 0.1 * sigma)

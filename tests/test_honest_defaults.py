@@ -140,4 +140,6 @@ def test_kalman_on_mems_data_with_default_settings_covers_its_error():
     assert "estimated from the record" in r.extra["noise_source"]
     np.testing.assert_allclose(r.settings["vrw_mps_rts"], vrw, rtol=0.1)
     np.testing.assert_allclose(r.settings["arw_rad_rts"], arw, rtol=0.1)
-    assert r.consistency["kind"] == "nis_per_dof"
+    # the noise measured from the record: the innovations' whiteness against their own
+    # level (aligner.estimators.kalman.method.nis_consistency), not the NIS against it
+    assert r.consistency["kind"] == "innovation_block_chi2_per_dof"

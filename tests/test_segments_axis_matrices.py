@@ -13,6 +13,7 @@ from aligner.estimators import imu_to_imu, windowed
 from aligner.estimators.kalman import method as kalman
 from aligner.estimators.registry import settings_class
 from aligner.estimators.segments import SegmentEstimate, combine, matrix_to_sym
+from aligner.estimators.wander import method_sigmas
 from aligner.records import gaps
 from aligner.sim.simulator import simulate
 
@@ -36,11 +37,15 @@ def _segments(sim, method):
 
 
 def _vectors(res):
-    """(value, sigma, flag) (18,) of a result: biases, then M_a, M_g as SYM_ORDER entries."""
+    """(value, sigma, flag) (18,) of a result: biases, then M_a, M_g as SYM_ORDER entries;
+    the biases' sigma the method's own (the information the segments combine; the end
+    value's sigma adds the walk the record cannot exclude, aligner.estimators.wander)."""
     val = np.r_[res.bias_acc_mps2, res.bias_gyro_radps, matrix_to_sym(res.axis_matrix_acc),
                 matrix_to_sym(res.axis_matrix_gyro)]
-    sig = np.r_[res.sigma_bias_acc_mps2, res.sigma_bias_gyro_radps, matrix_to_sym(res.sigma_axis_matrix_acc),
-                matrix_to_sym(res.sigma_axis_matrix_gyro)]
+    s_acc, s_gyro = method_sigmas(res)
+    s_acc = np.where(np.isfinite(res.sigma_bias_acc_mps2), s_acc, np.nan)      # NaN where not observable
+    s_gyro = np.where(np.isfinite(res.sigma_bias_gyro_radps), s_gyro, np.nan)
+    sig = np.r_[s_acc, s_gyro, matrix_to_sym(res.sigma_axis_matrix_acc), matrix_to_sym(res.sigma_axis_matrix_gyro)]
     ok = np.r_[res.observable[C.OBSERVABLE_BIAS_ACC], res.observable[C.OBSERVABLE_BIAS_GYRO],
                matrix_to_sym(res.observable[C.OBSERVABLE_AXIS_MATRIX_ACC]),
                matrix_to_sym(res.observable[C.OBSERVABLE_AXIS_MATRIX_GYRO])].astype(bool)

@@ -9,6 +9,7 @@ import pytest
 import aligner
 from aligner.core import columns as C
 from aligner.core.errors import EstimationError
+from aligner.estimators.wander import method_sigmas
 from aligner.estimators.windowed.method import BOOTSTRAP_FIRST_S, estimate_open_loop
 from aligner.sim.simulator import simulate
 
@@ -82,7 +83,8 @@ def test_bootstrap_keeps_the_bridged_flags(consumer):
     v = 0.5 * (np.where(flags[:-1], f, 1.0) + np.where(flags[1:], f, 1.0))   # instant samples: both ends
     ratio = np.sqrt(dt.sum() / np.sum(dt / v))
     assert ratio - 1 > 5e-3
-    np.testing.assert_allclose(b.sigma_bias_gyro_radps / a.sigma_bias_gyro_radps, ratio, rtol=1e-3)
+    # the method's own sigmas (the information; the end value's adds the walk each record cannot exclude)
+    np.testing.assert_allclose(method_sigmas(b)[1] / method_sigmas(a)[1], ratio, rtol=1e-3)
 
 
 @pytest.fixture(scope="module")

@@ -114,7 +114,8 @@ def _unobservable_directions(p_bias_scaled: np.ndarray, ratio: float, names) -> 
 
 
 def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | dict | None = None,
-                 noise_source: str | None = None, start_prior: KalmanStart | None = None):
+                 noise_source: str | None = None, start_prior: KalmanStart | None = None,
+                 noise_dof: float | None = None):
     """The Kalman filter as an aligner.results.result.EstimateResult (method "kalman").
 
     settings: KalmanSettings, a dict of its fields, or None (defaults). With no grade, the
@@ -131,7 +132,10 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     s = KalmanSettings.of(settings)
     if noise_source is None:
         noise_source = "given" if s.grade is None else f"grade {s.grade}"
-    rec, dof_noise = None, None
+    # noise_dof: the degrees of freedom of process noise the settings carry from another
+    # part of the same record (the first segment's, estimate_kalman): it was measured from
+    # the record, so the check is the one of a measured noise (nis_consistency)
+    rec, dof_noise = None, noise_dof
     need_q = s.grade is None and any(getattr(s, k) is None for k in NO_GRADE_NEEDS)
     if need_q:
         rec = noise_from_record(master, slave, s.measurement_rate_hz, flexure=record_flexure(s))
@@ -188,6 +192,8 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         "feedback_at_s": out.feedback_at_s,
         "passes": out.passes,
         "noise_source": noise_source,
+        # the degrees of freedom of the process noise when measured from the record (None: given)
+        "noise_dof": dof_noise,
         "measurement_noise_source": measurement_source,
         "state": "eps rad NED, dv m/s NED, dL rad, dlon rad, dh m, b_acc m/s^2, b_gyro rad/s"
                  + (", mu rad" if out.misalignment_rad is not None else "")
@@ -334,7 +340,7 @@ def scaled_inverse(m: np.ndarray) -> np.ndarray:
 
 
 def estimate_segment(master: MasterData, slave: ImuData, settings: KalmanSettings, prior=None,
-                     noise_source: str | None = None):
+                     noise_source: str | None = None, noise_dof: float | None = None):
     """The filter on one gap-free segment as an aligner.estimators.segments.SegmentEstimate.
 
     The slave INS starts from the master at the segment's first epoch (the navigation
@@ -356,7 +362,8 @@ def estimate_segment(master: MasterData, slave: ImuData, settings: KalmanSetting
 
     With no grade the noise comes from the segment's own record (:func:`noise_from_record`)
     unless the settings carry it (:func:`estimate_kalman` fills them in from the first
-    segment's; noise_source then says so). observable: the result's flags (final sigma at
+    segment's; noise_source then says so, and noise_dof gives that noise's degrees of
+    freedom, so the segment's check is the one of a measured noise, as the first's). observable: the result's flags (final sigma at
     most observable_ratio of the settings' prior sigma; with a prior carried that is the
     whole record's so far). result: the segment's EstimateResult (with a prior: the
     estimate of the record so far).
@@ -374,7 +381,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings: KalmanSetting
         x0 = prior.carried_x if carried else prior.x
         p0 = prior.carried_covariance if carried else prior.covariance
         start = KalmanStart(idx, np.asarray(x0, dtype=float), np.asarray(p0, dtype=float))
-    res = kalman_align(master, slave, s, noise_source=noise_source, start_prior=start)
+    res = kalman_align(master, slave, s, noise_source=noise_source, start_prior=start, noise_dof=noise_dof)
     out = res.details
     # the unknowns the filter kept (all but the axis-matrix entries not estimated): their
     # information from the covariance, zero for the others
@@ -436,7 +443,8 @@ def estimate_kalman(master: MasterData, slave: ImuData, **settings):
 
     def segment(m, sl, st, prior):
         if first:
-            return estimate_segment(m, sl, first["settings"], prior, noise_source=first["source"])
+            return estimate_segment(m, sl, first["settings"], prior, noise_source=first["source"],
+                                    noise_dof=first["noise_dof"])
         part = estimate_segment(m, sl, st, prior)
         # what the first segment measured from the record: the process noise and bias
         # prior (no grade) and the measurement noise (not given)
@@ -447,6 +455,7 @@ def estimate_kalman(master: MasterData, slave: ImuData, **settings):
             measured = {k: part.result.settings[k] for k in needs}
             first["settings"] = replace(st, **measured)
             first["source"] = part.result.extra["noise_source"] + " (of the record's first segment)"
+            first["noise_dof"] = part.result.extra["noise_dof"]
         return part
 
     return estimate(master, slave, s, segment, method="kalman")

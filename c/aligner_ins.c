@@ -31,30 +31,6 @@ static void cross3(const double a[3], const double b[3], double out[3])
     out[2] = a[0] * b[1] - a[1] * b[0];
 }
 
-/* the file's own copies of the exported aligner_copy3 / aligner_finite3, so that they inline */
-static void copy3(const double a[3], double out[3])
-{
-    out[0] = a[0];
-    out[1] = a[1];
-    out[2] = a[2];
-}
-
-static int finite3(const double a[3])
-{
-    /* x * 0 is 0 for every finite x and NaN for an infinity or NaN: one test for the three */
-    return a[0] * 0.0 + a[1] * 0.0 + a[2] * 0.0 == 0.0;
-}
-
-void aligner_copy3(const double a[3], double out[3])
-{
-    copy3(a, out);
-}
-
-int aligner_finite3(const double a[3])
-{
-    return finite3(a);
-}
-
 /* angle wrapped to [-pi, pi]; inside values untouched (aligner.misalignment.wrap_pi) */
 double aligner_wrap_pi(double a)
 {
@@ -368,7 +344,7 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
         latm = rt->lat + r * (rt->lat - pp->lat);
         hm = rt->h + r * (rt->h - pp->h);
     } else {
-        copy3(rt->v, vm);
+        aligner_copy3(rt->v, vm);
         latm = rt->lat;
         hm = rt->h;
     }
@@ -474,14 +450,14 @@ void aligner_ins_start(aligner_ins_t *ins, int imu_samples, const aligner_nav_t 
         e->f[0] = e->f[1] = e->f[2] = e->w[0] = e->w[1] = e->w[2] = e->v[0] = e->v[1] = e->v[2] = 0.0;
     }
     aligner_quat_from_euler(start->rpy_rad, ins->q);
-    copy3(start->v_ned_mps, ins->v);
+    aligner_copy3(start->v_ned_mps, ins->v);
     ins->lat = start->lat_rad;
     ins->lon = start->lon_rad;
     ins->h = start->h_m;
     n0->t_s = imu0->t_s;
-    copy3(imu0->f_b_mps2, n0->f);
-    copy3(imu0->w_ib_b_radps, n0->w);
-    copy3(ins->v, n0->v);
+    aligner_copy3(imu0->f_b_mps2, n0->f);
+    aligner_copy3(imu0->w_ib_b_radps, n0->w);
+    aligner_copy3(ins->v, n0->v);
     n0->lat = ins->lat;
     n0->h = ins->h;
     ins->n = 1;
@@ -501,14 +477,14 @@ void aligner_ins_commit(aligner_ins_t *ins, const aligner_imu_t *cur, const doub
     for (i = 0; i < 4; i++) {
         ins->q[i] = q[i];
     }
-    copy3(v, ins->v);
+    aligner_copy3(v, ins->v);
     ins->lat = pos[0];
     ins->lon = pos[1];
     ins->h = pos[2];
     e->t_s = cur->t_s;
-    copy3(cur->f_b_mps2, e->f);
-    copy3(cur->w_ib_b_radps, e->w);
-    copy3(v, e->v);
+    aligner_copy3(cur->f_b_mps2, e->f);
+    aligner_copy3(cur->w_ib_b_radps, e->w);
+    aligner_copy3(v, e->v);
     e->lat = pos[0];
     e->h = pos[2];
     ins->n++;
@@ -537,7 +513,7 @@ int aligner_check_nav(const aligner_nav_t *m)
         && m->h_m <= ALIGNER_MAX_HEIGHT_M) {
         return ALIGNER_OK;
     }
-    if (!(isfinite(m->t_s) && finite3(m->rpy_rad) && finite3(m->v_ned_mps) && isfinite(m->lat_rad)
+    if (!(isfinite(m->t_s) && aligner_finite3(m->rpy_rad) && aligner_finite3(m->v_ned_mps) && isfinite(m->lat_rad)
           && isfinite(m->lon_rad) && isfinite(m->h_m))) {
         return ALIGNER_ERR_NONFINITE;
     }
@@ -569,7 +545,7 @@ int aligner_check_imu(const aligner_imu_t *s)
         && fabs(s->w_ib_b_radps[1]) <= ALIGNER_MAX_RATE_RADPS && fabs(s->w_ib_b_radps[2]) <= ALIGNER_MAX_RATE_RADPS) {
         return ALIGNER_OK;
     }
-    if (!(isfinite(s->t_s) && finite3(s->f_b_mps2) && finite3(s->w_ib_b_radps))) {
+    if (!(isfinite(s->t_s) && aligner_finite3(s->f_b_mps2) && aligner_finite3(s->w_ib_b_radps))) {
         return ALIGNER_ERR_NONFINITE;
     }
     for (i = 0; i < 3; i++) {

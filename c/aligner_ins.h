@@ -121,10 +121,43 @@ void aligner_quat_mul(const double a[4], const double b[4], double out[4]); /* C
  * (no singularity at pitch +-90 deg, unlike a log map of Euler angles; aligner.streaming.rotvec_between) */
 void aligner_rotvec_between(const double q_master[4], const double q_slave[4], double eps[3]);
 
-/* 3-vector helpers shared by the runtimes: an element-wise copy (not a loop, which a
- * compiler may turn into a libc memmove call) and whether all three are finite. */
-void aligner_copy3(const double a[3], double out[3]);
-int aligner_finite3(const double a[3]);
+/* 3-vector helpers shared by the runtimes, defined here (static inline) so that every file
+ * inlines them: a call into another translation unit for each 3-vector was 3 % of the
+ * differential step's instructions. An element-wise copy (not a loop, which a compiler may
+ * turn into a libc memmove call) and whether all three are finite. */
+static inline void aligner_copy3(const double a[3], double out[3])
+{
+    out[0] = a[0];
+    out[1] = a[1];
+    out[2] = a[2];
+}
+
+static inline int aligner_finite3(const double a[3])
+{
+    /* x * 0 is 0 for every finite x and NaN for an infinity or NaN: one test for the three */
+    return a[0] * 0.0 + a[1] * 0.0 + a[2] * 0.0 == 0.0;
+}
+/* epoch k of a whole record in the packed arrays of the run functions (aligner_runtime_run,
+ * aligner_kf_run): t_s[k] s; imu row k (6: f_b m/s^2, w_ib_b rad/s); nav row k (9: roll,
+ * pitch, yaw rad, v_NED m/s, lat, lon rad, h m) into the slave sample s and the master m */
+static inline void aligner_unpack_epoch(const double *t_s, const double *imu, const double *nav, long k,
+                                        aligner_imu_t *s, aligner_nav_t *m)
+{
+    const double *p = nav + 9 * k, *u = imu + 6 * k;
+    int i;
+    for (i = 0; i < 3; i++) {
+        m->rpy_rad[i] = p[i];
+        m->v_ned_mps[i] = p[3 + i];
+        s->f_b_mps2[i] = u[i];
+        s->w_ib_b_radps[i] = u[3 + i];
+    }
+    m->t_s = t_s[k];
+    m->lat_rad = p[6];
+    m->lon_rad = p[7];
+    m->h_m = p[8];
+    s->t_s = t_s[k];
+}
+
 /* aligner_check_imu and aligner_check_nav of one step's sample pair, and their common
  * time (ALIGNER_ERR_TIME when the master's t_s is not the slave's). */
 int aligner_check_pair(const aligner_imu_t *imu, const aligner_nav_t *master);

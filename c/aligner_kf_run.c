@@ -55,23 +55,12 @@ int aligner_kf_run_bridged(const aligner_kf_config_t *cfg, long n, const double 
         return ALIGNER_ERR_TOO_FEW;
     }
     for (k = 0; k < n; k++) {
-        const double *pn = nav + 9 * k, *u = imu + 6 * k;
-        m.t_s = t_s[k];
-        for (i = 0; i < 3; i++) {
-            m.rpy_rad[i] = pn[i];
-            m.v_ned_mps[i] = pn[3 + i];
-            s.f_b_mps2[i] = u[i];
-            s.w_ib_b_radps[i] = u[3 + i];
-            if (model_imu) {
-                sm.f_b_mps2[i] = model_imu[6 * k + i];
-                sm.w_ib_b_radps[i] = model_imu[6 * k + 3 + i];
-            }
+        aligner_unpack_epoch(t_s, imu, nav, k, &s, &m);
+        for (i = 0; model_imu && i < 3; i++) {
+            sm.f_b_mps2[i] = model_imu[6 * k + i];
+            sm.w_ib_b_radps[i] = model_imu[6 * k + 3 + i];
         }
         sm.t_s = t_s[k];
-        m.lat_rad = pn[6];
-        m.lon_rad = pn[7];
-        m.h_m = pn[8];
-        s.t_s = t_s[k];
         if (k == 0) {
             rc = aligner_kf_init(&kf, cfg, &m);
             if (rc == ALIGNER_OK) {

@@ -19,21 +19,6 @@
 #include "aligner_bias_solve.h"
 #include "aligner_misalignment.h"
 
-/* aligner_copy3 and aligner_finite3 of aligner_ins.c, here where the compiler can inline them
- * (a call into another translation unit for each 3-vector was 3 % of the step's instructions) */
-static void copy3(const double a[3], double out[3])
-{
-    out[0] = a[0];
-    out[1] = a[1];
-    out[2] = a[2];
-}
-
-static int finite3(const double a[3])
-{
-    /* x * 0 is 0 for every finite x and NaN for an infinity or NaN: one test for the three */
-    return a[0] * 0.0 + a[1] * 0.0 + a[2] * 0.0 == 0.0;
-}
-
 /* |eps| beyond which the misalignment is refused (aligner.misalignment.EXACT_LIMIT_RAD) */
 #define EXACT_LIMIT_RAD 3.0
 /* |pitch| beyond which the Euler-difference forms are refused (PITCH_LIMIT_RAD, 89 deg) */
@@ -102,7 +87,7 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
     e->dp[0] = lat - m->lat_rad;
     e->dp[1] = aligner_wrap_pi(lon - m->lon_rad);
     e->dp[2] = h - m->h_m;
-    return finite3(e->eps) && finite3(e->dv) && finite3(e->dp) ? ALIGNER_OK : ALIGNER_ERR_DIVERGED;
+    return aligner_finite3(e->eps) && aligner_finite3(e->dv) && aligner_finite3(e->dp) ? ALIGNER_OK : ALIGNER_ERR_DIVERGED;
 }
 
 /* How the rates of an epoch are differenced (numpy.gradient over the epochs of its
@@ -239,18 +224,18 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
         y[i] = a * y[i] + (1.0 - a) * x[i];
     }
 
-    /* element-wise copies (copy3), not loops: a copy loop may be compiled into a call
+    /* element-wise copies (aligner_copy3), not loops: a copy loop may be compiled into a call
      * of libc's memmove, and the library uses nothing from libc but <math.h> */
     o->epoch = j;
     o->t_s = ej->t_s;
     o->tau_s = tau;
-    copy3(y, o->bias_acc_mps2);
-    copy3(y + 3, o->bias_gyro_radps);
-    copy3(x, o->raw_acc_mps2);
-    copy3(x + 3, o->raw_gyro_radps);
-    copy3(ej->eps, o->eps_rad);
-    copy3(ej->dv, o->dv_mps);
-    return finite3(y) && finite3(y + 3) && finite3(x) && finite3(x + 3) && isfinite(tau) ? ALIGNER_OK
+    aligner_copy3(y, o->bias_acc_mps2);
+    aligner_copy3(y + 3, o->bias_gyro_radps);
+    aligner_copy3(x, o->raw_acc_mps2);
+    aligner_copy3(x + 3, o->raw_gyro_radps);
+    aligner_copy3(ej->eps, o->eps_rad);
+    aligner_copy3(ej->dv, o->dv_mps);
+    return aligner_finite3(y) && aligner_finite3(y + 3) && aligner_finite3(x) && aligner_finite3(x + 3) && isfinite(tau) ? ALIGNER_OK
                                                                                           : ALIGNER_ERR_NUMERIC;
 }
 
@@ -378,8 +363,8 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
             return rc;
         }
         /* the correction is the filtered estimate at the segment's last epoch */
-        copy3(outs[n_new - 1].bias_acc_mps2, corr);
-        copy3(outs[n_new - 1].bias_gyro_radps, corr + 3);
+        aligner_copy3(outs[n_new - 1].bias_acc_mps2, corr);
+        aligner_copy3(outs[n_new - 1].bias_gyro_radps, corr + 3);
         s0 = k;
     }
     cur.t_s = imu->t_s;
@@ -393,7 +378,7 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
         for (i = 0; i < 4; i++) {
             q[i] = ins_new.q[i];
         }
-        copy3(ins_new.v, v);
+        aligner_copy3(ins_new.v, v);
         pos[0] = ins_new.lat;
         pos[1] = ins_new.lon;
         pos[2] = ins_new.h;
@@ -406,8 +391,8 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
     }
     e.t_s = imu->t_s;
     e.weight = weight;
-    copy3(cur.f_b_mps2, e.f);
-    copy3(cur.w_ib_b_radps, e.w);
+    aligner_copy3(cur.f_b_mps2, e.f);
+    aligner_copy3(cur.w_ib_b_radps, e.w);
     e.master = *master;
     rc = errors(rt, q, v, pos[0], pos[1], pos[2], master, &e);
     if (rc != ALIGNER_OK) {
@@ -555,7 +540,7 @@ int aligner_runtime_run_weighted(const aligner_config_t *cfg, long n, const doub
     aligner_nav_t m;
     aligner_imu_t s;
     long k;
-    int rc, j, i;
+    int rc, j;
     if (bad_epoch) {
         *bad_epoch = -1;
     }
@@ -563,18 +548,7 @@ int aligner_runtime_run_weighted(const aligner_config_t *cfg, long n, const doub
         return n < 3 ? ALIGNER_ERR_TOO_FEW : ALIGNER_ERR_ARG;
     }
     for (k = 0; k < n; k++) {
-        const double *p = nav + 9 * k, *u = imu + 6 * k;
-        m.t_s = t_s[k];
-        for (i = 0; i < 3; i++) {
-            m.rpy_rad[i] = p[i];
-            m.v_ned_mps[i] = p[3 + i];
-            s.f_b_mps2[i] = u[i];
-            s.w_ib_b_radps[i] = u[3 + i];
-        }
-        m.lat_rad = p[6];
-        m.lon_rad = p[7];
-        m.h_m = p[8];
-        s.t_s = t_s[k];
+        aligner_unpack_epoch(t_s, imu, nav, k, &s, &m);
         rc = k == 0 ? aligner_runtime_init(&rt, cfg, &m) : ALIGNER_OK;
         if (rc == ALIGNER_OK) {
             rc = aligner_runtime_step_weighted(&rt, &s, &m, weight ? weight[k] : 1.0);

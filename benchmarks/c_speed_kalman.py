@@ -41,7 +41,6 @@ import os
 import statistics
 import subprocess
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -54,21 +53,10 @@ from aligner import online  # noqa: E402
 from aligner.core.settings import KalmanSettings  # noqa: E402
 from aligner.io.csv_writers import write_imu_csv, write_master_csv  # noqa: E402
 from aligner.sim.simulator import simulate  # noqa: E402
-from benchmarks.harness import build_bench_runtime, c_step_ns, cpu_model  # noqa: E402
+from benchmarks.harness import build_bench_runtime, c_step_ns, cpu_best, cpu_model  # noqa: E402
 
 #: the users' floor for the 21-state C Kalman step, ns of CPU time per IMU epoch
 KALMAN_21_FLOOR_NS = 2000.0
-
-def _cpu_time(fn, repeats):
-    """The least CPU time (process time) of `repeats` calls after a warm-up call."""
-    fn()
-    best = float("inf")
-    for _ in range(repeats):
-        c0 = time.process_time()
-        fn()
-        best = min(best, time.process_time() - c0)
-    return best
-
 
 def _feed_many(est, sim):
     """The whole record through push_master_many + push_slave_many, then finish()."""
@@ -206,9 +194,9 @@ def main(argv=None):
         else:   # on S1's level flight M and the biases are one unknown: estimate()'s result flags them all
             call, what = (lambda **k: run(sim.master, sim.slave, KalmanSettings(**kw, **k))), \
                 "aligner.estimators.kalman.filter.run(...{}) (the filter; S1 determines no M)"
-        t_py = _cpu_time(call, args.repeats)
-        t_pys = _cpu_time(lambda: call(ins="streaming"), 1)
-        t_cb = _cpu_time(lambda: call(backend="c"), args.repeats)
+        t_py = cpu_best(call, args.repeats)
+        t_pys = cpu_best(lambda: call(ins="streaming"), 1)
+        t_cb = cpu_best(lambda: call(backend="c"), args.repeats)
         best = min(c_ns[states])
         rows += [
             (f"C step, {states} states: c/bench_runtime --kalman {states}, {stepped} epochs, best of "
@@ -222,10 +210,10 @@ def main(argv=None):
     kal = (lambda: _feed_each(online.Kalman({"passes": 1, "grade": "paper", **r_sim}, rate_hz=100.0, backend="c"), sim,
                                estimate_each=True))
     dif = (lambda: _feed_each(online.Differential(None, rate_hz=100.0, backend="c"), sim, estimate_each=True))
-    t_ok = _cpu_time(kal, args.repeats)
-    t_od = _cpu_time(dif, args.repeats)
+    t_ok = cpu_best(kal, args.repeats)
+    t_od = cpu_best(dif, args.repeats)
     online_rows = online_table(sim, c_ns, args.repeats)
-    t_dc = _cpu_time(lambda: aligner.estimate(sim.master, sim.slave, method="differential", backend="c"),
+    t_dc = cpu_best(lambda: aligner.estimate(sim.master, sim.slave, method="differential", backend="c"),
                       args.repeats)
 
     cc = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
@@ -259,7 +247,7 @@ def online_table(sim, c_ns, repeats):
     r_sim = dict(KalmanSettings.MEASUREMENT_NOISE_FALLBACK)
     make_k = (lambda: online.Kalman({"passes": 1, "grade": "paper", **r_sim}, rate_hz=100.0, backend="c"))
     make_d = (lambda: online.Differential(None, rate_hz=100.0, backend="c"))
-    return [(name, _cpu_time(lambda: feed(make(), sim), repeats), step)
+    return [(name, cpu_best(lambda: feed(make(), sim), repeats), step)
             for name, make, step in (("Kalman 15 states", make_k, min(c_ns[15]) * 1e-9),
                                      ("differential", make_d, min(c_ns["differential"]) * 1e-9))
             for feed in (_feed_many, _feed_each)]

@@ -19,6 +19,7 @@ Every benchmark is a module of the package `benchmarks`, run from the repository
     machine() / machine_line(load_before)  # CPU model, cores, load average, numpy and its BLAS threads
     tests_module(name)                     # a helper module of tests/ (tests/NAME.py), imported as pytest does
     real_log_page(argv, ...)               # the main() of a real-log section: compute, splice, JSON beside
+    cpu_best(fn, repeats)                  # the least process CPU time of `repeats` calls after a warm-up
 
 docs/published-numbers.md lists what each generator writes.
 """
@@ -271,3 +272,17 @@ def real_log_page(argv, *, description: str, logs: Path, needed: str, what: str,
     print(text)
     print(f"wrote {args.out} and {js} in {time.time() - t0:.1f} s", file=sys.stderr)
     return 0
+
+
+def cpu_best(fn, repeats: int) -> float:
+    """The least CPU time (process time, s) of `repeats` calls of fn after a warm-up call
+    (which also builds a C library on first use)."""
+    import time
+
+    fn()
+    best = float("inf")
+    for _ in range(repeats):
+        c0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - c0)
+    return best

@@ -33,7 +33,6 @@ import contextlib
 import io
 import statistics
 import tempfile
-import time
 import warnings
 from pathlib import Path
 
@@ -42,6 +41,7 @@ from benchmarks.harness import (
     build_bench_runtime,
     c_step_ns,
     command,
+    cpu_best,
     load_average,
     machine_line,
     made_at,
@@ -55,18 +55,6 @@ BEGIN, END = "<!-- c_backend_whole_run:begin -->", "<!-- c_backend_whole_run:end
 METHODS = (("differential", {"method": "differential", "backend": "c"}, ["backend=c"], ()),
            ("Kalman filter, 15 states", {"method": "kalman", "backend": "c", "passes": 1},
             ["backend=c", "passes=1"], ("--kalman", "15")))
-
-
-def cpu_best(fn, repeats: int) -> float:
-    """The least CPU time (process time) of `repeats` calls of fn after a warm-up call
-    (which also builds the C library on first use)."""
-    fn()
-    best = float("inf")
-    for _ in range(repeats):
-        c0 = time.process_time()
-        fn()
-        best = min(best, time.process_time() - c0)
-    return best
 
 
 def measure(epochs: int, repeats: int) -> tuple[list, int, float]:

@@ -22,6 +22,17 @@ int aligner_kf_finite_n(const double *a, int n)
     return s == 0.0;
 }
 
+/* dst = src on the first n rows and columns (row stride N) */
+static void copy_p(int n, const double *src, double *dst)
+{
+    int i, j;
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) {
+            dst[i * N + j] = src[i * N + j];
+        }
+    }
+}
+
 /* the estimate of epoch k (total biases, mu and axis matrices: fed back plus state) */
 static void make_estimate(const aligner_kf_t *kf, long k, double t_s, const double *x, const double *p, double nis,
                           const double *white, aligner_kf_estimate_t *o)
@@ -242,6 +253,7 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
     }
     aligner_kf_correction(kf->additive, kf->corr_mu, kf->corr_ma, kf->corr_mg, kf->rot_mu, kf->a_acc, kf->a_gyro);
     kf->k = 0;
+    kf->p_cur = 0;
     kf->pending = 0;
     kf->finished = 0;
     kf->sched_count = 0.0;
@@ -375,14 +387,16 @@ int aligner_kf_step_model(aligner_kf_t *kf, const aligner_imu_t *imu, const alig
 int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const aligner_nav_t *master,
                             const aligner_imu_t *model, int bridged)
 {
-    double x[N], p[N * N], q[4], v[3], pos[3], w_pt[3], nis = NAN, white[ALIGNER_KF_MAX_Z];
+    double x[N], q[4], v[3], pos[3], w_pt[3], nis = NAN, white[ALIGNER_KF_MAX_Z];
     double corr_a[3], corr_g[3], corr_mu[3], rot_mu[9];
+    const double *p_src;
+    double *p;
     double corr_ma[6], corr_mg[6], a_acc[9], a_gyro[9];
     aligner_imu_t cur;
     aligner_ins_t ins_new;
     aligner_kf_estimate_t est;
     long k;
-    int rc, i, j, n_new = 0, restart = 0, pending = 0, is_meas, is_fb;
+    int rc, i, n_new = 0, restart = 0, pending = 0, is_meas, is_fb;
     double count, white_scale;
     if (!kf || !imu || !master || (bridged != 0 && bridged != 1)) {
         return ALIGNER_ERR_ARG;
@@ -433,6 +447,9 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     for (i = 0; i < kf->n; i++) {
         x[i] = kf->x[i];
     }
+    /* the step works in the other covariance buffer (the state's is kept until the commit) */
+    p_src = kf->p[kf->p_cur];
+    p = kf->p[1 - kf->p_cur];
     if (k == 1) {
         /* P0: the rate at t_0 as a point value of the raw samples */
         double w0[3];
@@ -441,15 +458,14 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
                                                                      : kf->w0_raw[i];
         }
         aligner_kf_initial_covariance(kf, w0, p);
-    } else {
-        for (i = 0; i < kf->n; i++) {
-            for (j = 0; j < kf->n; j++) {
-                p[i * N + j] = kf->p[i * N + j];
-            }
-        }
+        p_src = p;
     }
     aligner_kf_correct(kf, imu, &cur);
     if (kf->pending) {
+        if (p_src != p) {
+            copy_p(kf->n, p_src, p);
+            p_src = p;
+        }
         /* the deferred update of epoch k-1: the INS is still there */
         rate_at(kf, kf->w_prev, kf->w_prev, cur.w_ib_b_radps, kf->t_prev2, kf->master_prev.t_s, imu->t_s, w_pt);
         rc = aligner_kf_update(kf, &kf->master_prev, kf->ins.q, kf->ins.v,
@@ -474,10 +490,11 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
                    : (bridged || kf->bridged_prev)) ? ALIGNER_BRIDGED_VARIANCE_FACTOR : 1.0;
     if (kf->cfg.model_imu) {
         aligner_kf_propagate(kf, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2, cur.w_ib_b_radps,
-                             kf->fm_prev, kf->wm_prev, model->f_b_mps2, model->w_ib_b_radps, white_scale, x, p);
+                             kf->fm_prev, kf->wm_prev, model->f_b_mps2, model->w_ib_b_radps, white_scale, x, p_src,
+                             p);
     } else {
         aligner_kf_propagate(kf, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2, cur.w_ib_b_radps,
-                             0, 0, 0, 0, white_scale, x, p);
+                             0, 0, 0, 0, white_scale, x, p_src, p);
     }
     schedule(kf, k, imu->t_s, &is_meas, &is_fb, &count);
     if (is_meas) {
@@ -496,8 +513,9 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     if (!aligner_kf_finite_n(x, kf->n)) {
         return ALIGNER_ERR_NUMERIC;
     }
+    /* P is symmetric (its upper triangle a copy of the lower): the lower triangle checked */
     for (i = 0; i < kf->n; i++) {
-        if (!aligner_kf_finite_n(p + i * N, kf->n) || !(p[i * N + i] >= 0.0)) {
+        if (!aligner_kf_finite_n(p + i * N, i + 1) || !(p[i * N + i] >= 0.0)) {
             return ALIGNER_ERR_NUMERIC;
         }
     }
@@ -588,10 +606,8 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     }
     for (i = 0; i < kf->n; i++) {
         kf->x[i] = x[i];
-        for (j = 0; j < kf->n; j++) {
-            kf->p[i * N + j] = p[i * N + j];
-        }
     }
+    kf->p_cur = 1 - kf->p_cur;
     aligner_copy3(corr_a, kf->corr_a);
     aligner_copy3(corr_g, kf->corr_g);
     aligner_copy3(corr_mu, kf->corr_mu);
@@ -626,8 +642,8 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
 
 int aligner_kf_finish(aligner_kf_t *kf)
 {
-    double x[N], p[N * N], w_pt[3], nis = NAN, white[ALIGNER_KF_MAX_Z];
-    int i, j, rc;
+    double x[N], *p, w_pt[3], nis = NAN, white[ALIGNER_KF_MAX_Z];
+    int i, rc;
     if (!kf) {
         return ALIGNER_ERR_ARG;
     }
@@ -643,10 +659,9 @@ int aligner_kf_finish(aligner_kf_t *kf)
     }
     for (i = 0; i < kf->n; i++) {
         x[i] = kf->x[i];
-        for (j = 0; j < kf->n; j++) {
-            p[i * N + j] = kf->p[i * N + j];
-        }
     }
+    p = kf->p[1 - kf->p_cur];
+    copy_p(kf->n, kf->p[kf->p_cur], p);
     rate_at(kf, kf->w_prev, kf->w_prev, 0, 0.0, 0.0, 0.0, w_pt);
     rc = aligner_kf_update(kf, &kf->master_prev, kf->ins.q, kf->ins.v,
                            (const double[3]){kf->ins.lat, kf->ins.lon, kf->ins.h}, w_pt, x, p, &nis, white);
@@ -655,10 +670,8 @@ int aligner_kf_finish(aligner_kf_t *kf)
     }
     for (i = 0; i < kf->n; i++) {
         kf->x[i] = x[i];
-        for (j = 0; j < kf->n; j++) {
-            kf->p[i * N + j] = p[i * N + j];
-        }
     }
+    kf->p_cur = 1 - kf->p_cur;
     make_estimate(kf, kf->k - 1, kf->master_prev.t_s, x, p, nis, white, &kf->out);
     kf->n_out++;
     kf->pending = 0;
@@ -686,7 +699,7 @@ int aligner_kf_covariance(const aligner_kf_t *kf, double p[N * N])
     }
     for (i = 0; i < kf->n; i++) {
         for (j = 0; j < kf->n; j++) {
-            p[kf->keep[i] * N + kf->keep[j]] = kf->p[i * N + j] * (kf->d[i] * kf->d[j]);
+            p[kf->keep[i] * N + kf->keep[j]] = kf->p[kf->p_cur][i * N + j] * (kf->d[i] * kf->d[j]);
         }
     }
     return ALIGNER_OK;

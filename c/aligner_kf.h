@@ -145,6 +145,22 @@ typedef struct {
     int pnz[ALIGNER_KF_N * ALIGNER_KF_N]; /* (I + F dt + (F dt)^2 / 2), in pnz[di * N ..] */
     int nh;                      /* the states the measurements' H has columns for, */
     int hcols[ALIGNER_KF_N];     /* listed */
+    /* the propagation's sparse form (aligner_kf_model_structure): Phi = I + A, A nonzero on
+     * the dynamic rows over pnz; Qc = G diag(q) G^T as a sum over the noise inputs */
+    int dyn_of[ALIGNER_KF_N];    /* per reduced state: its index in dyn, or -1 (a constant) */
+    int n_const;                 /* the constant states (not dyn), */
+    int consts[ALIGNER_KF_N];    /* ascending */
+    int gnc[ALIGNER_KALMAN_STATE_N_NOISE]; /* per noise input: the states it drives (G's nonzeros */
+    int gn[ALIGNER_KALMAN_STATE_N_NOISE * ALIGNER_KF_N]; /* with a density), in gn[l * N ..] */
+    int qnc[ALIGNER_KF_N];       /* per noisy state: the noisy states Qc couples it to, */
+    int qn[ALIGNER_KF_N * ALIGNER_KF_N]; /* ascending, in qn[i * N ..] */
+    int nqd;                     /* the entries (r, c), r >= c, of Qd's lower triangle that can be
+                                  * nonzero: qd[3 u], qd[3 u + 1], and qd[3 u + 2] the terms there (1:
+                                  * Qc, 2: (F Qc)_rc, 4: (F Qc)_cr) */
+    int qd[3 * ALIGNER_KF_N * (ALIGNER_KF_N + 1) / 2];
+    int flex_a[12];              /* the flexure's 2x2 blocks: their entries' places in A (row */
+    int flex_q[9];               /* di * N + place in pnz) and in the Qd list, per axis */
+    double fsc[ALIGNER_KF_N * ALIGNER_KF_N]; /* per F nonzero (fnz): d[j] / d[i] (D^-1 F D) */
     double d[ALIGNER_KF_N];      /* scaling x = d * x_s (the prior sigmas) */
     double prior[ALIGNER_KF_N];  /* prior sigma, full layout */
     int m;                       /* size of z */
@@ -152,7 +168,8 @@ typedef struct {
     aligner_nav_t init;
     aligner_ins_t ins;
     double x[ALIGNER_KF_N];      /* scaled state, reduced */
-    double p[ALIGNER_KF_N * ALIGNER_KF_N]; /* scaled covariance, reduced, row stride ALIGNER_KF_N */
+    double p[2][ALIGNER_KF_N * ALIGNER_KF_N]; /* scaled covariance, reduced, row stride ALIGNER_KF_N: */
+    int p_cur;                   /* p[p_cur] is the state's, a step works in the other and swaps */
     double corr_a[3], corr_g[3], corr_mu[3], corr_ma[6], corr_mg[6]; /* the IMU correction */
     double rot_mu[9];            /* C_sb_hat^T */
     double a_acc[9], a_gyro[9];  /* f_c = a_acc (f - corr_a), w_c = a_gyro (w - corr_g) */

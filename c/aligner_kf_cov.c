@@ -49,6 +49,117 @@ void aligner_kf_noise_structure(aligner_kf_t *kf)
     }
 }
 
+/* the place of column j in row di of A (pnz), or -1 */
+static int a_place(const aligner_kf_t *kf, int di, int j)
+{
+    int u;
+    for (u = 0; u < kf->pnzc[di]; u++) {
+        if (kf->pnz[di * N + u] == j) {
+            return u;
+        }
+    }
+    return -1;
+}
+
+/* The propagation's sparse form from the structure (aligner_kf_model_structure): the
+ * dynamic index of each state and the constant states; per noise input the states it
+ * drives and per noisy state the noisy states Qc couples it to (a shared input); the
+ * entries of Qd's lower triangle that can be nonzero, with the terms of the series there
+ * (Qc, F Qc or its transpose: F's noisy columns coupled by Qc), the flexure's blocks
+ * always; the places of the flexure's exact 2x2 blocks in A and in that list; per F
+ * nonzero the scaling d[j] / d[i]. */
+static void sparse_structure(aligner_kf_t *kf)
+{
+    unsigned char share[N * N], fqs[N * N];
+    const int n = kf->n, nd = kf->n_dyn;
+    int i, j, l, u, v, di;
+    kf->n_const = 0;
+    for (i = 0; i < n; i++) {
+        kf->dyn_of[i] = -1;
+    }
+    for (di = 0; di < nd; di++) {
+        kf->dyn_of[kf->dyn[di]] = di;
+    }
+    for (i = 0; i < n; i++) {
+        if (kf->dyn_of[i] < 0) {
+            kf->consts[kf->n_const++] = i;
+        }
+    }
+    for (l = 0; l < NW; l++) {
+        kf->gnc[l] = 0;
+    }
+    for (i = 0; i < n; i++) {
+        for (u = 0; u < kf->nzc[i]; u++) {
+            l = kf->nz[i * NW + u];
+            kf->gn[l * N + kf->gnc[l]++] = i;
+        }
+    }
+    for (i = 0; i < n * n; i++) {
+        share[i] = 0;
+        fqs[i] = 0;
+    }
+    for (l = 0; l < NW; l++) {
+        for (u = 0; u < kf->gnc[l]; u++) {
+            for (v = 0; v < kf->gnc[l]; v++) {
+                share[kf->gn[l * N + u] * n + kf->gn[l * N + v]] = 1;
+            }
+        }
+    }
+    for (i = 0; i < n; i++) {
+        kf->qnc[i] = 0;
+        for (j = 0; j < n; j++) {
+            if (share[i * n + j]) {
+                kf->qn[i * N + kf->qnc[i]++] = j;
+            }
+        }
+    }
+    /* (F Qc)_ij can be nonzero: row i dynamic, F_i,c nonzero for a noisy c that Qc couples to j */
+    for (di = 0; di < nd; di++) {
+        const int i1 = kf->dyn[di];
+        for (u = 0; u < kf->fqc[di]; u++) {
+            const int c = kf->fqz[di * N + u];
+            for (v = 0; v < kf->qnc[c]; v++) {
+                fqs[i1 * n + kf->qn[c * N + v]] = 1;
+            }
+        }
+        for (u = 0; u < kf->fnzc[di]; u++) {
+            j = kf->fnz[di * N + u];
+            kf->fsc[di * N + u] = kf->d[j] / kf->d[i1];
+        }
+    }
+    kf->nqd = 0;
+    for (u = 0; u < kf->nw; u++) {
+        const int r = kf->wset[u];
+        for (v = 0; v <= u; v++) {
+            const int c = kf->wset[v];
+            int kind = (share[r * n + c] ? 1 : 0) | (fqs[r * n + c] ? 2 : 0) | (fqs[c * n + r] ? 4 : 0);
+            const int flex = kf->theta >= 0 && c >= kf->theta && r < kf->theta + 6 && (r - c == 0 || r - c == 3);
+            if (kind || flex) {
+                int *q = kf->qd + 3 * kf->nqd;
+                if (flex) {
+                    const int ax = (c - kf->theta) % 3, which = r == c ? (r < kf->theta + 3 ? 0 : 2) : 1;
+                    kf->flex_q[3 * ax + which] = kf->nqd;
+                }
+                q[0] = r;
+                q[1] = c;
+                q[2] = kind;
+                kf->nqd++;
+            }
+        }
+    }
+    if (kf->theta >= 0) {
+        for (i = 0; i < 3; i++) {
+            const int r[2] = {kf->theta + i, kf->theta + 3 + i};
+            for (u = 0; u < 2; u++) {
+                for (v = 0; v < 2; v++) {
+                    const int da = kf->dyn_of[r[u]];
+                    kf->flex_a[4 * i + 2 * u + v] = da * N + a_place(kf, da, r[v]);
+                }
+            }
+        }
+    }
+}
+
 /* The model's structure in the configuration (what aligner_kf_propagate and
  * aligner_kf_update skip): an entry of F or H is structurally nonzero if the generated
  * model gives it a nonzero value at either of two generic points (an entry zero at both
@@ -143,6 +254,7 @@ void aligner_kf_model_structure(aligner_kf_t *kf)
             }
         }
     }
+    sparse_structure(kf);
 }
 
 /* P0 (scaled, reduced) from the prior and the lever-arm correlation of the transfer
@@ -196,22 +308,23 @@ void aligner_kf_initial_covariance(const aligner_kf_t *kf, const double w0[3], d
  * diag(q) G^T (aligner.kalman.series_discretise), the flexure's 2x2 blocks exact. Only
  * the rows of the navigation errors and the flexure (the dyn states) are dynamic; the
  * biases, mu, the lever arm and the axis matrices are constants, so their rows of Phi
- * are unit rows (F's rows are zero there: tests/test_derive_kalman.py checks it). In
- * blocks, d = dynamic and c = constant states, with A = Phi_d. P:
- *     P'_dd = A Phi_d.^T,   P'_dc = A_.c,   P'_cc = P_cc,   plus Qd,
- * instead of the 2 n^3 of the dense product. P' is symmetric by construction (the dense
- * product is, to rounding). */
+ * are unit rows (F's rows are zero there: tests/test_derive_kalman.py checks it). So
+ * Phi = I + A with A = F dt + (F dt)^2 / 2 nonzero on the dynamic rows only, over their
+ * structure (pnz), and with B = A P (the dynamic rows)
+ *     Phi P Phi^T = P + B + B^T + B A^T,
+ * nnz(A) n multiply-adds for B and about nnz(A) (n_dyn + 1) / 2 for B A^T's lower
+ * triangle, instead of the 2 n^3 of the dense product: the constant block is P's, the rest formed on the lower triangle and
+ * mirrored (P' is symmetric by construction; the dense product is, to rounding); Qd is
+ * added on its possible nonzeros. Everything is formed scaled (D^-1 F D, D^-1 G). */
 void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const aligner_nav_t *m1,
                           const double f0[3], const double w0[3], const double f1[3], const double w1[3],
                           const double *fm0, const double *wm0, const double *fm1, const double *wm1,
-                          double white_scale, double *x, double *p)
+                          double white_scale, double *x, const double *p_src, double *p_dst)
 {
-    double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fd[ND_MAX * N], qc[N * N], qd[N * N], q_psd[NW];
-    double phi[ND_MAX * N], a[ND_MAX * N], fq[ND_MAX * N], fdt[ND_MAX * N], xn[ND_MAX];
-    double sink[N], rpy[3], v[3], f[3], w[3], lat, h, dt, half_dt2;
-    int dyn_of[N], in_row[N], consts[N], nconst = 0;
-    const int n = kf->n, nd = kf->n_dyn, nq = kf->nq, nw = kf->nw;
-    const int *noisy = kf->noisy, *in_q = kf->in_q, *wset = kf->wset;
+    double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fs[ND_MAX * N], fdt[ND_MAX * N], qc[N * N], q_psd[NW];
+    double qd[N * (N + 1) / 2], a[ND_MAX * N], b[ND_MAX * N], fq[ND_MAX * N], xn[ND_MAX];
+    double rpy[3], v[3], f[3], w[3], lat, h, dt, half_dt2;
+    const int n = kf->n, nd = kf->n_dyn, nq = kf->nq;
     int i, j, l, di, u, v2;
     for (i = 0; i < 3; i++) {
         rpy[i] = m0->rpy_rad[i] + 0.5 * aligner_wrap_pi(m1->rpy_rad[i] - m0->rpy_rad[i]);
@@ -282,22 +395,19 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
             }
         }
     }
-    /* the configuration's rows and columns: F's dynamic rows (zero off their structure,
-     * aligner_kf_model_structure) */
-    for (i = 0; i < n; i++) {
-        dyn_of[i] = -1;
-    }
+    /* the configuration's rows and columns, scaled (D^-1 F D, D^-1 G): F's dynamic rows
+     * (zero off their structure, aligner_kf_model_structure), times dt */
     for (di = 0; di < nd; di++) {
         const double *frow = fj + kf->keep[kf->dyn[di]] * N;
         const int *nzr = kf->fnz + di * N;
-        dyn_of[kf->dyn[di]] = di;
         for (j = 0; j < n; j++) {
-            fdt[di * n + j] = 0.0;
+            fs[di * N + j] = 0.0;
+            fdt[di * N + j] = 0.0;
         }
         for (u = 0; u < kf->fnzc[di]; u++) {
             j = nzr[u];
-            fd[di * n + j] = frow[kf->keep[j]];
-            fdt[di * n + j] = fd[di * n + j] * dt;
+            fs[di * N + j] = frow[kf->keep[j]] * kf->fsc[di * N + u];
+            fdt[di * N + j] = fs[di * N + j] * dt;
         }
     }
     /* the step's densities: the white noises (VRW, ARW) times white_scale on a step a bridged
@@ -311,176 +421,179 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
             q_psd[ALIGNER_KALMAN_STATE_N_GYRO + l] *= white_scale;
         }
     }
-    /* Qc = G diag(q) G^T: nonzero only on the rows (and columns) G diag(q) drives, the
-     * noisy states (aligner_kf_init: the navigation errors, the biases with a random
-     * walk, theta'), over each one's noise columns */
+    /* Qc = G diag(q) G^T (scaled) on the noisy states, as the sum over the noise inputs
+     * (ascending) of q_l g_l g_l^T over the states each drives; lower triangle, mirrored */
     for (u = 0; u < nq; u++) {
         const int r = kf->noisy[u];
-        const double *gr_r = gj + kf->keep[r] * NW;
-        for (v2 = 0; v2 <= u; v2++) {
-            const int c = kf->noisy[v2];
-            const double *gr_c = gj + kf->keep[c] * NW;
-            double sq = 0.0;
-            int c2;
-            for (c2 = 0; c2 < kf->nzc[r]; c2++) {
-                l = kf->nz[r * NW + c2];
-                sq += gr_r[l] * q_psd[l] * gr_c[l];
-            }
-            qc[r * n + c] = sq;
-            qc[c * n + r] = sq;
+        for (v2 = 0; v2 < nq; v2++) {
+            qc[r * N + kf->noisy[v2]] = 0.0;
         }
     }
-    /* Phi's dynamic rows: I + F dt + (F dt)^2 / 2 (F is zero off the dynamic rows), on
-     * their structure (pnz; the rest of a row is zero) */
+    for (l = 0; l < NW; l++) {
+        const int *gl = kf->gn + l * N, m = kf->gnc[l];
+        double gq[N];
+        for (u = 0; u < m; u++) {
+            gq[u] = gj[kf->keep[gl[u]] * NW + l] / kf->d[gl[u]];
+        }
+        for (u = 0; u < m; u++) {
+            const double e = gq[u] * q_psd[l];
+            for (v2 = 0; v2 <= u; v2++) {
+                qc[gl[u] * N + gl[v2]] += e * gq[v2];
+            }
+        }
+    }
+    for (u = 0; u < nq; u++) {
+        const int r = kf->noisy[u];
+        for (v2 = 0; v2 < u; v2++) {
+            qc[kf->noisy[v2] * N + r] = qc[r * N + kf->noisy[v2]];
+        }
+    }
+    /* A = Phi - I = F dt + (F dt)^2 / 2 on the dynamic rows, over their structure (pnz):
+     * a[di * N + u] the entry at column pnz[di * N + u] */
     for (di = 0; di < nd; di++) {
         double s2[N];
         const int *nzr = kf->fnz + di * N, *pr = kf->pnz + di * N;
-        for (j = 0; j < n; j++) {
-            s2[j] = 0.0;
+        for (u = 0; u < kf->pnzc[di]; u++) {
+            s2[pr[u]] = 0.0;
         }
         for (u = 0; u < kf->fnzc[di]; u++) {
-            const int dl = dyn_of[nzr[u]];
-            const double e = fdt[di * n + nzr[u]];
-            int t;
-            if (dl < 0) {
-                continue;
+            const int dl = kf->dyn_of[nzr[u]];
+            if (dl >= 0) {
+                const double e = fdt[di * N + nzr[u]], *fl = fdt + dl * N;
+                const int *nzl = kf->fnz + dl * N, ml = kf->fnzc[dl];
+                int t;
+                for (t = 0; t < ml; t++) {
+                    s2[nzl[t]] += e * fl[nzl[t]];
+                }
             }
-            for (t = 0; t < n; t++) {
-                s2[t] += e * fdt[dl * n + t];
-            }
-        }
-        for (j = 0; j < n; j++) {
-            phi[di * n + j] = 0.0;
         }
         for (u = 0; u < kf->pnzc[di]; u++) {
             j = pr[u];
-            phi[di * n + j] = fdt[di * n + j] + s2[j] / 2;
+            a[di * N + u] = fdt[di * N + j] + s2[j] / 2;
         }
-        /* (I + F dt) + (F dt)^2 / 2 on the diagonal, as aligner.kalman.series_discretise */
-        phi[di * n + kf->dyn[di]] = (1.0 + fdt[di * n + kf->dyn[di]]) + s2[kf->dyn[di]] / 2;
     }
-    /* Qd = Qc dt + (F Qc + Qc F^T) dt^2 / 2: F Qc on its dynamic rows and the noisy
-     * columns (over F's noisy nonzero columns, fqz); Qd nonzero on the dynamic and the
-     * noisy states only (the set w), symmetric (its lower triangle mirrored) */
+    /* (F Qc)_rc on the dynamic rows: over F's noisy columns and the states Qc couples them to */
     for (di = 0; di < nd; di++) {
         const int *qr = kf->fqz + di * N;
         for (v2 = 0; v2 < nq; v2++) {
-            const int c = noisy[v2];
-            double sf = 0.0;
-            for (u = 0; u < kf->fqc[di]; u++) {
-                sf += fd[di * n + qr[u]] * qc[qr[u] * n + c];
+            fq[di * N + kf->noisy[v2]] = 0.0;
+        }
+        for (u = 0; u < kf->fqc[di]; u++) {
+            const int c = qr[u], *qn = kf->qn + c * N;
+            const double e = fs[di * N + c];
+            int t;
+            for (t = 0; t < kf->qnc[c]; t++) {
+                fq[di * N + qn[t]] += e * qc[c * N + qn[t]];
             }
-            fq[di * n + c] = sf;
         }
     }
+    /* Qd = Qc dt + (F Qc + Qc F^T) dt^2 / 2 on its lower triangle's possible nonzeros */
     half_dt2 = dt * dt / 2;
-    for (u = 0; u < nw; u++) {
-        const int r = wset[u];
-        for (v2 = 0; v2 <= u; v2++) {
-            const int c = wset[v2];
-            const double a_rc = dyn_of[r] >= 0 && in_q[c] ? fq[dyn_of[r] * n + c] : 0.0;
-            const double a_cr = dyn_of[c] >= 0 && in_q[r] ? fq[dyn_of[c] * n + r] : 0.0;
-            const double q_rc = in_q[r] && in_q[c] ? qc[r * n + c] : 0.0;
-            qd[r * n + c] = q_rc * dt + (a_rc + a_cr) * half_dt2;
-            qd[c * n + r] = qd[r * n + c];
-        }
+    for (u = 0; u < kf->nqd; u++) {
+        const int *q = kf->qd + 3 * u, r = q[0], c = q[1], kind = q[2];
+        const double q_rc = kind & 1 ? qc[r * N + c] : 0.0;
+        const double a_rc = kind & 2 ? fq[kf->dyn_of[r] * N + c] : 0.0;
+        const double a_cr = kind & 4 ? fq[kf->dyn_of[c] * N + r] : 0.0;
+        qd[u] = q_rc * dt + (a_rc + a_cr) * half_dt2;
     }
     if (kf->theta >= 0) {
-        /* the flexure's blocks (theta_i, theta'_i) exact */
+        /* the flexure's blocks (theta_i, theta'_i) exact, scaled */
         for (i = 0; i < 3; i++) {
             double pf[4], qf[4];
             const int r[2] = {kf->theta + i, kf->theta + 3 + i};
             aligner_kf_flexure_discrete(kf->cfg.flexure_omega_radps[i], kf->cfg.flexure_zeta[i],
-                             kf->cfg.q_psd[ALIGNER_KALMAN_STATE_U_FLEX + i], dt, pf, qf);
+                                        kf->cfg.q_psd[ALIGNER_KALMAN_STATE_U_FLEX + i], dt, pf, qf);
             for (u = 0; u < 2; u++) {
                 for (v2 = 0; v2 < 2; v2++) {
-                    phi[dyn_of[r[u]] * n + r[v2]] = pf[2 * u + v2];
-                    qd[r[u] * n + r[v2]] = qf[2 * u + v2];
+                    a[kf->flex_a[4 * i + 2 * u + v2]] = u == v2 ? pf[3 * u] - 1.0
+                                                        : pf[2 * u + v2] / kf->d[r[u]] * kf->d[r[v2]];
                 }
             }
+            qd[kf->flex_q[3 * i]] = qf[0] / (kf->d[r[0]] * kf->d[r[0]]);
+            qd[kf->flex_q[3 * i + 1]] = qf[2] / (kf->d[r[1]] * kf->d[r[0]]);
+            qd[kf->flex_q[3 * i + 2]] = qf[3] / (kf->d[r[1]] * kf->d[r[1]]);
         }
     }
-    /* scaled: D^-1 Phi D; x <- Phi x on the dynamic rows */
+    /* x <- (I + A) x on the dynamic rows */
     for (di = 0; di < nd; di++) {
-        const double inv_d = 1.0 / kf->d[kf->dyn[di]];
         const int *pr = kf->pnz + di * N;
         double sx = 0.0;
         for (u = 0; u < kf->pnzc[di]; u++) {
-            j = pr[u];
-            phi[di * n + j] = phi[di * n + j] * inv_d * kf->d[j];
-            sx += phi[di * n + j] * x[j];
+            sx += a[di * N + u] * x[pr[u]];
         }
-        xn[di] = sx;
+        xn[di] = x[kf->dyn[di]] + sx;
     }
     for (di = 0; di < nd; di++) {
         x[kf->dyn[di]] = xn[di];
     }
-    /* a = Phi_d. P over Phi's structure, three rows at a time (each p row read once for
-     * the three, over the union of their structures: a zero of one row adds 0) */
-    for (di = 0; di < nd; di += 3) {
-        const int rows = nd - di < 3 ? nd - di : 3;
-        const double *e0 = phi + di * n, *e1 = rows > 1 ? e0 + n : e0, *e2 = rows > 2 ? e0 + 2 * n : e1;
-        double *a0 = a + di * n, *a1 = rows > 1 ? a0 + n : sink, *a2 = rows > 2 ? a0 + 2 * n : sink;
-        int cols[N], nc = 0, t;
-        for (j = 0; j < n; j++) {
-            in_row[j] = 0;
-            a0[j] = 0.0;
-            a1[j] = 0.0;
-            a2[j] = 0.0;
+    /* (I + A) P (I + A)^T = P + B + B^T + B A^T, B = A P (the dynamic rows; a constant
+     * row of A is zero): B over A's nonzeros, then the lower triangle of the dynamic rows,
+     * mirrored; the constant block is P's */
+    for (di = 0; di < nd; di++) {
+        const int *pr = kf->pnz + di * N, m = kf->pnzc[di];
+        const double *ar = a + di * N, *rows[N];
+        double *br = b + di * N;
+        for (u = 0; u < m; u++) {
+            rows[u] = p_src + pr[u] * N;
         }
-        for (t = 0; t < rows; t++) {
-            for (u = 0; u < kf->pnzc[di + t]; u++) {
-                in_row[kf->pnz[(di + t) * N + u]] = 1;
+        /* four entries of the row at a time, each summed over u ascending in a register */
+        for (j = 0; j + 4 <= n; j += 4) {
+            double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+            for (u = 0; u < m; u++) {
+                const double e = ar[u], *pl = rows[u] + j;
+                s0 += e * pl[0];
+                s1 += e * pl[1];
+                s2 += e * pl[2];
+                s3 += e * pl[3];
             }
+            br[j] = s0;
+            br[j + 1] = s1;
+            br[j + 2] = s2;
+            br[j + 3] = s3;
         }
-        for (j = 0; j < n; j++) {
-            if (in_row[j]) {
-                cols[nc++] = j;
+        for (; j < n; j++) {
+            double s0 = 0.0;
+            for (u = 0; u < m; u++) {
+                s0 += ar[u] * rows[u][j];
             }
-        }
-        for (u = 0; u < nc; u++) {
-            const double f0 = e0[cols[u]], f1 = e1[cols[u]], f2 = e2[cols[u]];
-            const double *pl = p + cols[u] * N;
-            for (j = 0; j < n; j++) {
-                const double pv = pl[j];
-                a0[j] += f0 * pv;
-                a1[j] += f1 * pv;
-                a2[j] += f2 * pv;
-            }
-        }
-    }
-    /* P'_dd = a Phi_d.^T, P'_dc = a_.c (and P'_cd its transpose), P'_cc unchanged */
-    for (j = 0; j < n; j++) {
-        if (dyn_of[j] < 0) {
-            consts[nconst++] = j;
+            br[j] = s0;
         }
     }
     for (di = 0; di < nd; di++) {
         const int i1 = kf->dyn[di];
+        const double *br = b + di * N;
         int dj;
         for (dj = 0; dj <= di; dj++) {
-            double sp = 0.0;
-            for (j = 0; j < n; j++) {
-                sp += a[di * n + j] * phi[dj * n + j];
+            const int j1 = kf->dyn[dj], *pr = kf->pnz + dj * N;
+            double sp = 0.0, e;
+            for (u = 0; u < kf->pnzc[dj]; u++) {
+                sp += br[pr[u]] * a[dj * N + u];
             }
-            p[i1 * N + kf->dyn[dj]] = sp;
-            p[kf->dyn[dj] * N + i1] = sp;
+            e = ((p_src[i1 * N + j1] + br[j1]) + b[dj * N + i1]) + sp;
+            p_dst[i1 * N + j1] = e;
+            p_dst[j1 * N + i1] = e;
         }
-        for (u = 0; u < nconst; u++) {
-            j = consts[u];
-            p[i1 * N + j] = a[di * n + j];
-            p[j * N + i1] = a[di * n + j];
+        for (u = 0; u < kf->n_const; u++) {
+            const int c = kf->consts[u];
+            const double e = p_src[i1 * N + c] + br[c];
+            p_dst[i1 * N + c] = e;
+            p_dst[c * N + i1] = e;
         }
     }
-    /* + Qd, scaled: D^-1 Qd D^-1 (its nonzero entries, on the set w) */
-    for (u = 0; u < nw; u++) {
-        const int r = wset[u];
-        for (v2 = 0; v2 < nw; v2++) {
-            const int c = wset[v2];
-            const double q = qd[r * n + c];
-            if (q != 0.0) {
-                p[r * N + c] += q / (kf->d[r] * kf->d[c]);
+    if (p_dst != p_src) {
+        for (u = 0; u < kf->n_const; u++) {
+            const int r = kf->consts[u];
+            for (v2 = 0; v2 < kf->n_const; v2++) {
+                p_dst[r * N + kf->consts[v2]] = p_src[r * N + kf->consts[v2]];
             }
+        }
+    }
+    /* + Qd (scaled), kept symmetric */
+    for (u = 0; u < kf->nqd; u++) {
+        const int r = kf->qd[3 * u], c = kf->qd[3 * u + 1];
+        p_dst[r * N + c] += qd[u];
+        if (r != c) {
+            p_dst[c * N + r] += qd[u];
         }
     }
 }
@@ -537,17 +650,11 @@ int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const doub
                       const double pos[3], const double w_pt[3], double *x, double *p, double *nis, double *white)
 {
     double hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N], z[ALIGNER_KF_MAX_Z], hs[ALIGNER_KF_MAX_Z * N];
-    double ph[N * ALIGNER_KF_MAX_Z], s[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z], l[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z];
-    double kg[N * ALIGNER_KF_MAX_Z], kgr[N * ALIGNER_KF_MAX_Z], innov[ALIGNER_KF_MAX_Z], u[ALIGNER_KF_MAX_Z];
-    double ikh[N * N], ikt[N * N], kgt[ALIGNER_KF_MAX_Z * N], a[N * N], b[N * N], rpy_s[3], radii[2];
+    double s[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z], l[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z];
+    double wt[ALIGNER_KF_MAX_Z * N], kt[ALIGNER_KF_MAX_Z * N], zt[ALIGNER_KF_MAX_Z * N];
+    double innov[ALIGNER_KF_MAX_Z], u[ALIGNER_KF_MAX_Z], rpy_s[3], radii[2];
     const int n = kf->n, mz = kf->m, nh = kf->nh, *hc = kf->hcols;
-    int i, j, c, part, in_h[N];
-    for (i = 0; i < n; i++) {
-        in_h[i] = 0;
-    }
-    for (c = 0; c < nh; c++) {
-        in_h[hc[c]] = 1;
-    }
+    int i, j, c, t, part;
     aligner_euler_from_quat(q, rpy_s);
     aligner_kalman_measurement_jacobians(m->rpy_rad, m->v_ned_mps, m->lat_rad, m->h_m, w_pt, hv, ha, he, hp);
     for (part = 0; part < kf->cfg.n_measurements; part++) {
@@ -580,34 +687,37 @@ int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const doub
             zp[2] = -dp2;
         }
         for (i = 0; i < 3; i++) {
-            for (j = 0; j < n; j++) {
-                hs[(3 * part + i) * N + j] = hfull[i * N + kf->keep[j]] * kf->d[j];
+            for (c = 0; c < nh; c++) {
+                hs[(3 * part + i) * N + c] = hfull[i * N + kf->keep[hc[c]]] * kf->d[hc[c]];
             }
         }
     }
-    /* innovation z - H x; PH = P H^T; S = H P H^T + R, symmetrised (the sums over H's
-     * columns, hcols: its other entries are zero) */
+    /* innovation z - H x; W = P H^T (its transpose wt: row t of H P, P symmetric); S = H W
+     * + R, symmetrised (the sums over H's columns, hcols: its other entries are zero) */
     for (i = 0; i < mz; i++) {
         double sx = 0.0;
         for (c = 0; c < nh; c++) {
-            sx += hs[i * N + hc[c]] * x[hc[c]];
+            sx += hs[i * N + c] * x[hc[c]];
         }
         innov[i] = z[i] - sx;
     }
-    for (i = 0; i < n; i++) {
-        for (j = 0; j < mz; j++) {
-            double sp = 0.0;
-            for (c = 0; c < nh; c++) {
-                sp += p[i * N + hc[c]] * hs[j * N + hc[c]];
+    for (t = 0; t < mz; t++) {
+        double *wr = wt + t * N;
+        for (j = 0; j < n; j++) {
+            wr[j] = 0.0;
+        }
+        for (c = 0; c < nh; c++) {
+            const double e = hs[t * N + c], *pr = p + hc[c] * N;
+            for (j = 0; j < n; j++) {
+                wr[j] += pr[j] * e;
             }
-            ph[i * ALIGNER_KF_MAX_Z + j] = sp;
         }
     }
     for (i = 0; i < mz; i++) {
         for (j = 0; j < mz; j++) {
             double ss = 0.0;
             for (c = 0; c < nh; c++) {
-                ss += hs[i * N + hc[c]] * ph[hc[c] * ALIGNER_KF_MAX_Z + j];
+                ss += hs[i * N + c] * wt[j * N + hc[c]];
             }
             s[i * mz + j] = ss;
         }
@@ -626,13 +736,16 @@ int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const doub
     if (!cholesky(s, mz, l)) {
         return ALIGNER_ERR_NUMERIC;
     }
-    /* K = PH S^-1 (row i of K solves S k = row i of PH) */
+    /* K = W S^-1 (row i of K solves S k = row i of W); kt its transpose */
     for (i = 0; i < n; i++) {
-        double *kr = kg + i * ALIGNER_KF_MAX_Z;
+        double kr[ALIGNER_KF_MAX_Z];
         for (j = 0; j < mz; j++) {
-            kr[j] = ph[i * ALIGNER_KF_MAX_Z + j];
+            kr[j] = wt[j * N + i];
         }
         chol_solve(l, mz, kr);
+        for (j = 0; j < mz; j++) {
+            kt[j * N + i] = kr[j];
+        }
     }
     for (i = 0; i < mz; i++) {
         u[i] = innov[i];
@@ -653,99 +766,49 @@ int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const doub
     for (i = 0; i < n; i++) {
         double dx = 0.0;
         for (j = 0; j < mz; j++) {
-            dx += kg[i * ALIGNER_KF_MAX_Z + j] * innov[j];
+            dx += kt[j * N + i] * innov[j];
         }
         x[i] += dx;
     }
-    /* Joseph form: P = (I - K H) P (I - K H)^T + K R K^T, symmetrised. I - K H differs
-     * from I only in H's columns: ikh holds those (row i, column hc[c] at i * N + hc[c]),
-     * and the products run over them and the diagonal, in ascending column order (the
-     * dense products' sums without their zero terms) */
+    /* Joseph form, P = (I - K H) P (I - K H)^T + K R K^T, as its products regrouped (the
+     * same for any K, not only the optimal one): M = (I - K H) P = P - K W^T, then
+     * P = M + (K R - M H^T) K^T, symmetrised. M is symmetric only for the optimal K: it
+     * is formed whole (in place), so that the form keeps the Joseph form's insensitivity
+     * to K's rounding */
     for (i = 0; i < n; i++) {
-        for (c = 0; c < nh; c++) {
-            double kh = 0.0;
-            int t;
-            j = hc[c];
-            for (t = 0; t < mz; t++) {
-                kh += kg[i * ALIGNER_KF_MAX_Z + t] * hs[t * N + j];
-            }
-            ikh[i * N + j] = (i == j ? 1.0 : 0.0) - kh;
-        }
-        ikh[i * N + i] = in_h[i] ? ikh[i * N + i] : 1.0;
-    }
-    for (i = 0; i < n; i++) {
-        /* the columns of row i of I - K H: H's and i, ascending */
-        double *ar = a + i * N;
-        int cols[N + 1], nc = 0;
-        for (c = 0; c < nh && hc[c] < i; c++) {
-            cols[nc++] = hc[c];
-        }
-        if (!in_h[i]) {
-            cols[nc++] = i;
-        }
-        for (; c < nh; c++) {
-            cols[nc++] = hc[c];
-        }
-        for (j = 0; j < n; j++) {
-            ar[j] = 0.0;
-        }
-        for (c = 0; c < nc; c++) {
-            const double e = ikh[i * N + cols[c]];
-            const double *pc = p + cols[c] * N;
+        double *pr = p + i * N;
+        for (t = 0; t < mz; t++) {
+            const double e = kt[t * N + i], *wr = wt + t * N;
             for (j = 0; j < n; j++) {
-                ar[j] += e * pc[j];
+                pr[j] -= e * wr[j];
             }
         }
-        for (c = 0; c < mz; c++) {
-            kgr[i * ALIGNER_KF_MAX_Z + c] = kg[i * ALIGNER_KF_MAX_Z + c] * kf->r_diag[c];
-        }
     }
-    /* b = a (I - K H)^T + K R K^T row by row: row i of a (I - K H)^T is the sum over c
-     * ascending of a_ic times column c of I - K H (H's columns: ikt, its transpose; any
-     * other column is e_c: a_ic added to entry c alone), K R K^T's likewise over z */
-    for (c = 0; c < nh; c++) {
-        for (j = 0; j < n; j++) {
-            ikt[c * N + j] = ikh[j * N + hc[c]];
-        }
-    }
-    for (c = 0; c < mz; c++) {
-        for (j = 0; j < n; j++) {
-            kgt[c * N + j] = kg[j * ALIGNER_KF_MAX_Z + c];
+    /* zt = (K R - M H^T)^T */
+    for (i = 0; i < n; i++) {
+        const double *pr = p + i * N;
+        for (t = 0; t < mz; t++) {
+            double sm = 0.0;
+            for (c = 0; c < nh; c++) {
+                sm += pr[hc[c]] * hs[t * N + c];
+            }
+            zt[t * N + i] = kt[t * N + i] * kf->r_diag[t] - sm;
         }
     }
     for (i = 0; i < n; i++) {
-        double *br = b + i * N, kr[N];
-        const double *ar = a + i * N;
-        int t = 0;
-        for (j = 0; j < n; j++) {
-            br[j] = 0.0;
-            kr[j] = 0.0;
-        }
-        for (c = 0; c < n; c++) {
-            if (t < nh && hc[t] == c) {
-                const double e = ar[c], *col = ikt + t * N;
-                for (j = 0; j < n; j++) {
-                    br[j] += e * col[j];
-                }
-                t++;
-            } else {
-                br[c] += ar[c] * 1.0;
-            }
-        }
-        for (c = 0; c < mz; c++) {
-            const double e = kgr[i * ALIGNER_KF_MAX_Z + c], *col = kgt + c * N;
+        double *pr = p + i * N;
+        for (t = 0; t < mz; t++) {
+            const double e = zt[t * N + i], *kr = kt + t * N;
             for (j = 0; j < n; j++) {
-                kr[j] += e * col[j];
+                pr[j] += e * kr[j];
             }
-        }
-        for (j = 0; j < n; j++) {
-            br[j] += kr[j];
         }
     }
     for (i = 0; i < n; i++) {
-        for (j = 0; j <= i; j++) {
-            p[i * N + j] = 0.5 * (b[i * N + j] + b[j * N + i]);
-            p[j * N + i] = p[i * N + j];
+        for (j = 0; j < i; j++) {
+            const double e = 0.5 * (p[i * N + j] + p[j * N + i]);
+            p[i * N + j] = e;
+            p[j * N + i] = e;
         }
     }
     return aligner_kf_finite_n(x, n) && isfinite(*nis) ? ALIGNER_OK : ALIGNER_ERR_NUMERIC;

@@ -73,13 +73,14 @@ void aligner_kf_noise_structure(aligner_kf_t *kf);
 void aligner_kf_model_structure(aligner_kf_t *kf);
 /* P0 (scaled, reduced); w0: the slave's rate at t_0 as a point value */
 void aligner_kf_initial_covariance(const aligner_kf_t *kf, const double w0[3], double *p);
-/* x <- Phi x, P <- Phi P Phi^T + Qd over [k-1, k] (scaled, reduced) */
+/* x <- Phi x, P <- Phi P Phi^T + Qd over [k-1, k] (scaled, reduced): from p_src into
+ * p_dst (the same array or another: each entry is written from its own old value) */
 void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const aligner_nav_t *m1,
                           const double f0[3], const double w0[3], const double f1[3], const double w1[3],
                           const double *fm0, const double *wm0, const double *fm1, const double *wm1,
-                          double white_scale, double *x, double *p);
-/* the measurement update at master epoch m (Joseph form), white[kf->m] the whitened
- * innovation; ALIGNER_OK or ALIGNER_ERR_NUMERIC */
+                          double white_scale, double *x, const double *p_src, double *p_dst);
+/* the measurement update at master epoch m (Joseph form, on p in place), white[kf->m]
+ * the whitened innovation; ALIGNER_OK or ALIGNER_ERR_NUMERIC */
 int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q[4], const double v[3],
                       const double pos[3], const double w_pt[3], double *x, double *p, double *nis, double *white);
 

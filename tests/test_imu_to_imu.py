@@ -103,3 +103,26 @@ def test_series_and_json():
     np.testing.assert_allclose(s * np.sqrt(counts), s[-1] * math.sqrt(1001), rtol=1e-6)
     d = json.loads(res.to_json())
     assert d["method"] == "imu" and d["observable"]["bias_acc"] == [True, True, True]
+
+
+def test_first_noise_guess_is_the_white_noise_under_biases_and_slow_signals():
+    """first_noise_guess on residuals a constant bias, a slowly varying misalignment term and
+    white noise make: the noise std per axis (differences take the bias and the slow term
+    out). 20000 samples: the MAD's relative standard error is 1.65 / sqrt(2 N) ~ 0.8 %;
+    the slow term's share of a difference is 1e-2 * 2 pi / 2000 ~ 3e-5 of the noise: 4 %
+    is 5 standard errors. An axis whose noise is given, or whose scatter is zero, keeps
+    the guess it had."""
+    from aligner.estimators.imu_to_imu import first_noise_guess
+
+    rng = np.random.default_rng(3)
+    n = 20000
+    std = np.array([1e-3, 2e-3, 3e-3, 0.02, 0.03, 0.05])
+    slow = np.sin(2 * np.pi * np.arange(n) / 2000.0)[:, None] * np.array([1e-2, 0, 0, 0.5, 0.2, 0])
+    raw = np.array([0.01, -0.02, 0.0, 0.3, -0.4, 0.5]) + slow + rng.standard_normal((n, 6)) * std
+    unit = np.full(6, 7.0)
+    got = first_noise_guess(raw, unit, gyro=True, acc=True)
+    assert np.allclose(got, std, rtol=0.04), got / std
+    only_gyro = first_noise_guess(raw, unit, gyro=True, acc=False)
+    assert np.allclose(only_gyro[:3], std[:3], rtol=0.04) and np.all(only_gyro[3:] == 7.0)
+    raw[:, 5] = 0.25    # a constant column: no scatter to go by
+    assert first_noise_guess(raw, unit, gyro=True, acc=True)[5] == 7.0

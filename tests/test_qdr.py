@@ -7,6 +7,7 @@ arXiv:2310.13452, 2023 (CC BY 4.0). Located by aligner.io.qdr.qdr_dir(): $ALIGNE
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -298,3 +299,36 @@ def test_relative_calibration_recovers_known_truth_on_real_motion():
     assert np.all(np.abs(z) < stats.norm.isf(1e-3 / (2 * n))), z
     lo, hi = np.sqrt(stats.chi2.ppf([5e-4, 1 - 5e-4], n) / n)
     assert lo < np.sqrt(np.mean(z ** 2)) < hi, (np.sqrt(np.mean(z ** 2)), lo, hi)
+
+
+@needs_data
+def test_imu_method_keeps_the_mounting_on_a_hover_half():
+    """DOT4 against DOT1 on the first half of Horizontal 13 (0 to 25.9 s): the imu method
+    with misalignment and time offset estimated. With a unit first weighting (a gyro
+    residual in rad/s weighed as an accelerometer one in m/s^2) its first fit slid along
+    the hover's valley of accelerometer bias x and tilt y to a mounting 169 deg off and an
+    accelerometer z bias of -20.6 m/s^2. The DOTs are mounted within a few degrees of one
+    another (test_dot_mounting_is_near_identity_after_mapping), and the whole flight and its
+    second half give a z bias of +0.45 and +0.46 m/s^2 (sigma 0.1)."""
+    import aligner
+    from aligner.core.data import MasterData, NavSolution
+
+    f = _flight("Horizontal/path_13")
+    t0 = float(f.nav.t_s[0])
+    t1 = 0.5 * (t0 + float(f.nav.t_s[-1]))
+    m = (f.nav.t_s >= t0) & (f.nav.t_s <= t1)
+    nav = NavSolution(f.nav.t_s[m], f.nav.rpy_rad[m], f.nav.v_ned_mps[m], f.nav.lat_rad[m],
+                      f.nav.lon_rad[m], f.nav.h_m[m])
+    a, b = float(nav.t_s[0]), float(nav.t_s[-1])
+
+    def cut(imu):
+        return imu.subset((imu.t_s >= a) & (imu.t_s <= b))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = aligner.estimate(MasterData(nav=nav, imu=cut(f.imus[1])), cut(f.imus[4]), method="imu",
+                             estimate_misalignment=True, estimate_time_offset=True)
+    # a few degrees: the mounting the whole flight gives is 1.3 deg about x and z
+    assert np.degrees(np.max(np.abs(r.misalignment_rad))) < 5.0
+    # the whole flight's z bias, +0.45 m/s^2, within 4 of this half's sigmas (0.14)
+    assert abs(r.bias_acc_mps2[2] - 0.45) < 4 * r.sigma_bias_acc_mps2[2]

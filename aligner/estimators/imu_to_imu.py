@@ -222,6 +222,27 @@ def _data(master: MasterData, slave: ImuData):
     return t, np.ascontiguousarray(d), weight
 
 
+def first_noise_guess(raw: np.ndarray, sig: np.ndarray, *, gyro: bool, acc: bool) -> np.ndarray:
+    """The per-sample noise std (6,: gyro rad/s, acc m/s^2) that weights the first fit when
+    the noise is estimated: the robust scatter of the residuals at theta = 0 from sample to
+    sample (raw (N, 6), unwhitened), over sqrt(2); sig (6,) the unit guess it replaces,
+    kept on an axis whose scatter is zero or not finite, or whose noise is given.
+
+    Differences take out what the unknowns put in the residuals (a constant bias, a
+    misalignment times the slowly varying signals), so this is near the white noise the
+    fit ends with. With the unit guess instead, a gyro residual (rad/s) weighs as much as
+    an accelerometer one (m/s^2): the first fit then barely sees the gyros that fix the
+    misalignment, and on a hover, where an accelerometer bias x, y and a tilt are nearly
+    one direction, it could slide along that valley to a flipped mounting."""
+    out = sig.copy()
+    if len(raw) < 3:
+        return out
+    est = robust_std(np.diff(raw, axis=0)) / math.sqrt(2.0)
+    use = np.isfinite(est) & (est > 0) & np.r_[np.full(3, gyro), np.full(3, acc)]
+    out[use] = est[use]
+    return out
+
+
 def _noise_rate_hz(t_s: np.ndarray, samples: str) -> float:
     """The rate (Hz) whose per-sample noise standard deviation N sqrt(rate) the rows of
     :func:`_data` are whitened by, N the density.
@@ -462,6 +483,9 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
     sig = np.r_[n_gyro if n_gyro is not None else np.ones(3), n_acc if n_acc is not None else np.ones(3)]
     sig = sig * math.sqrt(rate)
     theta = np.zeros(N_THETA)
+    if estimated:
+        sig = first_noise_guess(_evaluate(d, theta, 1.0 / sig, active, weight)[0] * sig, sig,
+                                gyro=n_gyro is None, acc=n_acc is None)
     noise_rounds = 0
     # with the axis matrices: an entry of M whose own information could not halve its
     # a-priori range even were it the only unknown (weak_matrix_entries: e.g. a gyro

@@ -418,13 +418,20 @@ def _imu_method_section(res: dict, w) -> None:
     ok = [r for r in rows if "error" not in r]
     lo = min(min(r["s_bg_degps"]) for r in ok) if ok else float("nan")
     hi = max(max(r["s_bg_degps"]) for r in ok) if ok else float("nan")
-    w("On these data the regression as it stands does not fit: its time offset enters through a "
-      "second-order Taylor expansion started at 0, which cannot reach the DOTs' 65-98 ms (8-12 "
-      "samples; its estimate stays at a few ms with a σ of 0.1 ms), it has no gyro scale term, and "
-      f"it weights the raw 120 Hz samples as white noise, whose vibration makes its bias σ {lo:.2f}-{hi:.2f} "
-      "deg/s here. That is why the QDR work uses its own `relative_calibration` (common low-pass, "
-      "cross-correlation start, exact shift by spline, S, HAC). A cross-correlation start for τ "
-      "would be the first fix for method \"imu\".")
+    pairs = [(r, fl.get(r["flight"], {}).get("pairs", {}).get(r["pair"])) for r in ok]
+    pairs = [(r, m) for r, m in pairs if m]
+    if pairs:
+        dbg = max(max(abs(a - b) for a, b in zip(r["bg_degps"], m["bg_degps"])) for r, m in pairs)
+        dbz = max(max(abs(a - b) / s for a, b, s in zip(r["bg_degps"], m["bg_degps"], r["s_bg_degps"]))
+                  for r, m in pairs)
+        ddt = max(abs(r["dt_s"] - m["dt_s"]) for r, m in pairs)
+        w(f"On these pairs the two routes differ by at most {dbg:.3f} deg/s in a gyro bias (at most "
+          f"{dbz:.2f} of the imu method's σ) and by {1e3 * ddt:.1f} ms in the time offset (the imu "
+          "method starts its offset from the gyros' cross-correlation and refines it with a "
+          "second-order model; `relative_calibration` shifts by spline). The imu method weights "
+          f"the raw 120 Hz samples as white noise, whose vibration makes its bias σ {lo:.2f}-{hi:.2f} "
+          "deg/s here, and has no gyro scale term; the QDR work uses `relative_calibration` "
+          "(common low-pass, exact shift by spline, S, HAC) for its tables.")
     w("")
 
 

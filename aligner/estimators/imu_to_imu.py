@@ -299,10 +299,16 @@ def _evaluate(d, theta, inv_sigma, active, weight=None):
 #: the regression's time-offset model is a second-order Taylor series in tau, good for a
 #: fraction of the motion's time scale only; a cross-correlation of the two gyro records
 #: gives the start (searched over +-COARSE_MAX_OFFSET_S) when it is trustworthy: its peak
-#: correlation above COARSE_MIN_CORRELATION (a record with no rate variation, such as a
-#: straight line in simulation, correlates its noise only and starts from zero instead).
+#: correlation above COARSE_MIN_CORRELATION. A record with no rate variation, such as a
+#: straight line in simulation, correlates its noise only: over N samples of two
+#: independent series the sample correlation has a standard deviation of 1 / sqrt(N), so its
+#: largest value over the 2 * 0.3 s / step lags searched stays below 0.1 for N >= 1000
+#: (4.5 standard deviations at N = 2000); 0.5 is far above that. A peak of 0.5 or more
+#: is shared motion, whose lag the regression then refines. (0.9, the level before, sent
+#: the QDR straight line 1 back to a zero start at its 0.897, and its fit stopped at 3.7 ms
+#: where the DOTs are 98 ms apart.)
 COARSE_MAX_OFFSET_S = 0.3
-COARSE_MIN_CORRELATION = 0.9
+COARSE_MIN_CORRELATION = 0.5
 
 
 def _centres(t: np.ndarray, samples: str) -> np.ndarray:

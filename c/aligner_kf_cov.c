@@ -650,11 +650,17 @@ int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const doub
                       const double pos[3], const double w_pt[3], double *x, double *p, double *nis, double *white)
 {
     double hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N], z[ALIGNER_KF_MAX_Z], hs[ALIGNER_KF_MAX_Z * N];
-    double s[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z], l[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z];
-    double wt[ALIGNER_KF_MAX_Z * N], kt[ALIGNER_KF_MAX_Z * N], zt[ALIGNER_KF_MAX_Z * N];
-    double innov[ALIGNER_KF_MAX_Z], u[ALIGNER_KF_MAX_Z], rpy_s[3], radii[2];
+    double ph[N * ALIGNER_KF_MAX_Z], s[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z], l[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z];
+    double kg[N * ALIGNER_KF_MAX_Z], kgr[N * ALIGNER_KF_MAX_Z], innov[ALIGNER_KF_MAX_Z], u[ALIGNER_KF_MAX_Z];
+    double ikh[N * N], ikt[N * N], kgt[ALIGNER_KF_MAX_Z * N], a[N * N], b[N * N], rpy_s[3], radii[2];
     const int n = kf->n, mz = kf->m, nh = kf->nh, *hc = kf->hcols;
-    int i, j, c, t, part;
+    int i, j, c, part, in_h[N];
+    for (i = 0; i < n; i++) {
+        in_h[i] = 0;
+    }
+    for (c = 0; c < nh; c++) {
+        in_h[hc[c]] = 1;
+    }
     aligner_euler_from_quat(q, rpy_s);
     aligner_kalman_measurement_jacobians(m->rpy_rad, m->v_ned_mps, m->lat_rad, m->h_m, w_pt, hv, ha, he, hp);
     for (part = 0; part < kf->cfg.n_measurements; part++) {
@@ -687,37 +693,34 @@ int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const doub
             zp[2] = -dp2;
         }
         for (i = 0; i < 3; i++) {
-            for (c = 0; c < nh; c++) {
-                hs[(3 * part + i) * N + c] = hfull[i * N + kf->keep[hc[c]]] * kf->d[hc[c]];
+            for (j = 0; j < n; j++) {
+                hs[(3 * part + i) * N + j] = hfull[i * N + kf->keep[j]] * kf->d[j];
             }
         }
     }
-    /* innovation z - H x; W = P H^T (its transpose wt: row t of H P, P symmetric); S = H W
-     * + R, symmetrised (the sums over H's columns, hcols: its other entries are zero) */
+    /* innovation z - H x; PH = P H^T; S = H P H^T + R, symmetrised (the sums over H's
+     * columns, hcols: its other entries are zero) */
     for (i = 0; i < mz; i++) {
         double sx = 0.0;
         for (c = 0; c < nh; c++) {
-            sx += hs[i * N + c] * x[hc[c]];
+            sx += hs[i * N + hc[c]] * x[hc[c]];
         }
         innov[i] = z[i] - sx;
     }
-    for (t = 0; t < mz; t++) {
-        double *wr = wt + t * N;
-        for (j = 0; j < n; j++) {
-            wr[j] = 0.0;
-        }
-        for (c = 0; c < nh; c++) {
-            const double e = hs[t * N + c], *pr = p + hc[c] * N;
-            for (j = 0; j < n; j++) {
-                wr[j] += pr[j] * e;
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < mz; j++) {
+            double sp = 0.0;
+            for (c = 0; c < nh; c++) {
+                sp += p[i * N + hc[c]] * hs[j * N + hc[c]];
             }
+            ph[i * ALIGNER_KF_MAX_Z + j] = sp;
         }
     }
     for (i = 0; i < mz; i++) {
         for (j = 0; j < mz; j++) {
             double ss = 0.0;
             for (c = 0; c < nh; c++) {
-                ss += hs[i * N + c] * wt[j * N + hc[c]];
+                ss += hs[i * N + hc[c]] * ph[hc[c] * ALIGNER_KF_MAX_Z + j];
             }
             s[i * mz + j] = ss;
         }
@@ -736,16 +739,13 @@ int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const doub
     if (!cholesky(s, mz, l)) {
         return ALIGNER_ERR_NUMERIC;
     }
-    /* K = W S^-1 (row i of K solves S k = row i of W); kt its transpose */
+    /* K = PH S^-1 (row i of K solves S k = row i of PH) */
     for (i = 0; i < n; i++) {
-        double kr[ALIGNER_KF_MAX_Z];
+        double *kr = kg + i * ALIGNER_KF_MAX_Z;
         for (j = 0; j < mz; j++) {
-            kr[j] = wt[j * N + i];
+            kr[j] = ph[i * ALIGNER_KF_MAX_Z + j];
         }
         chol_solve(l, mz, kr);
-        for (j = 0; j < mz; j++) {
-            kt[j * N + i] = kr[j];
-        }
     }
     for (i = 0; i < mz; i++) {
         u[i] = innov[i];
@@ -766,49 +766,99 @@ int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const doub
     for (i = 0; i < n; i++) {
         double dx = 0.0;
         for (j = 0; j < mz; j++) {
-            dx += kt[j * N + i] * innov[j];
+            dx += kg[i * ALIGNER_KF_MAX_Z + j] * innov[j];
         }
         x[i] += dx;
     }
-    /* Joseph form, P = (I - K H) P (I - K H)^T + K R K^T, as its products regrouped (the
-     * same for any K, not only the optimal one): M = (I - K H) P = P - K W^T, then
-     * P = M + (K R - M H^T) K^T, symmetrised. M is symmetric only for the optimal K: it
-     * is formed whole (in place), so that the form keeps the Joseph form's insensitivity
-     * to K's rounding */
+    /* Joseph form: P = (I - K H) P (I - K H)^T + K R K^T, symmetrised. I - K H differs
+     * from I only in H's columns: ikh holds those (row i, column hc[c] at i * N + hc[c]),
+     * and the products run over them and the diagonal, in ascending column order (the
+     * dense products' sums without their zero terms) */
     for (i = 0; i < n; i++) {
-        double *pr = p + i * N;
-        for (t = 0; t < mz; t++) {
-            const double e = kt[t * N + i], *wr = wt + t * N;
+        for (c = 0; c < nh; c++) {
+            double kh = 0.0;
+            int t;
+            j = hc[c];
+            for (t = 0; t < mz; t++) {
+                kh += kg[i * ALIGNER_KF_MAX_Z + t] * hs[t * N + j];
+            }
+            ikh[i * N + j] = (i == j ? 1.0 : 0.0) - kh;
+        }
+        ikh[i * N + i] = in_h[i] ? ikh[i * N + i] : 1.0;
+    }
+    for (i = 0; i < n; i++) {
+        /* the columns of row i of I - K H: H's and i, ascending */
+        double *ar = a + i * N;
+        int cols[N + 1], nc = 0;
+        for (c = 0; c < nh && hc[c] < i; c++) {
+            cols[nc++] = hc[c];
+        }
+        if (!in_h[i]) {
+            cols[nc++] = i;
+        }
+        for (; c < nh; c++) {
+            cols[nc++] = hc[c];
+        }
+        for (j = 0; j < n; j++) {
+            ar[j] = 0.0;
+        }
+        for (c = 0; c < nc; c++) {
+            const double e = ikh[i * N + cols[c]];
+            const double *pc = p + cols[c] * N;
             for (j = 0; j < n; j++) {
-                pr[j] -= e * wr[j];
+                ar[j] += e * pc[j];
             }
         }
+        for (c = 0; c < mz; c++) {
+            kgr[i * ALIGNER_KF_MAX_Z + c] = kg[i * ALIGNER_KF_MAX_Z + c] * kf->r_diag[c];
+        }
     }
-    /* zt = (K R - M H^T)^T */
-    for (i = 0; i < n; i++) {
-        const double *pr = p + i * N;
-        for (t = 0; t < mz; t++) {
-            double sm = 0.0;
-            for (c = 0; c < nh; c++) {
-                sm += pr[hc[c]] * hs[t * N + c];
-            }
-            zt[t * N + i] = kt[t * N + i] * kf->r_diag[t] - sm;
+    /* b = a (I - K H)^T + K R K^T row by row: row i of a (I - K H)^T is the sum over c
+     * ascending of a_ic times column c of I - K H (H's columns: ikt, its transpose; any
+     * other column is e_c: a_ic added to entry c alone), K R K^T's likewise over z */
+    for (c = 0; c < nh; c++) {
+        for (j = 0; j < n; j++) {
+            ikt[c * N + j] = ikh[j * N + hc[c]];
+        }
+    }
+    for (c = 0; c < mz; c++) {
+        for (j = 0; j < n; j++) {
+            kgt[c * N + j] = kg[j * ALIGNER_KF_MAX_Z + c];
         }
     }
     for (i = 0; i < n; i++) {
-        double *pr = p + i * N;
-        for (t = 0; t < mz; t++) {
-            const double e = zt[t * N + i], *kr = kt + t * N;
+        double *br = b + i * N, kr[N];
+        const double *ar = a + i * N;
+        int t = 0;
+        for (j = 0; j < n; j++) {
+            br[j] = 0.0;
+            kr[j] = 0.0;
+        }
+        for (c = 0; c < n; c++) {
+            if (t < nh && hc[t] == c) {
+                const double e = ar[c], *col = ikt + t * N;
+                for (j = 0; j < n; j++) {
+                    br[j] += e * col[j];
+                }
+                t++;
+            } else {
+                br[c] += ar[c] * 1.0;
+            }
+        }
+        for (c = 0; c < mz; c++) {
+            const double e = kgr[i * ALIGNER_KF_MAX_Z + c], *col = kgt + c * N;
             for (j = 0; j < n; j++) {
-                pr[j] += e * kr[j];
+                kr[j] += e * col[j];
             }
+        }
+        for (j = 0; j < n; j++) {
+            br[j] += kr[j];
         }
     }
     for (i = 0; i < n; i++) {
-        for (j = 0; j < i; j++) {
-            const double e = 0.5 * (p[i * N + j] + p[j * N + i]);
-            p[i * N + j] = e;
-            p[j * N + i] = e;
+        for (j = 0; j <= i; j++) {
+            p[i * N + j] = 0.5 * (b[i * N + j] + b[j * N + i]);
+            p[j * N + i] = p[i * N + j];
         }
     }
     return aligner_kf_finite_n(x, n) && isfinite(*nis) ? ALIGNER_OK : ALIGNER_ERR_NUMERIC;

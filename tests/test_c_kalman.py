@@ -15,20 +15,32 @@ Tolerances and where they come from:
   estimated (measured; a double cannot say more about a bias 1e-7 of the signal). The
   cases below are the ones where that floor is far under 1e-9: the consumer grade with
   15 and 21 states (S4 S-turn, everything observable), and the paper grade's 15-state
-  filter in the paper's S1 experiment. Measured on the biases: 7e-13 (consumer, 15),
-  2e-12 (consumer, 21; mu 6e-11, the lever arm 4e-12, both relative to the largest value
-  of their series, as they pass near zero early), 3e-13 (paper, 15).
+  filter in the paper's S1 experiment. Measured on the biases (the tests print them under
+  pytest -s): 9e-13 (consumer, 15), 3e-11 (consumer, 21; mu 3.1e-10, the lever arm 8e-12,
+  both relative to the largest value of their series, as they pass near zero early;
+  against the long-double reference below Python is 3.8e-10 off on mu, C 1.5e-10),
+  2e-13 (paper, 15).
 - Sigma: the square root of the covariance's diagonal; same rounding argument: 1e-9
   (measured 2e-10 at worst, consumer 15 states, gyro).
 - The axis matrices and the flexure (up to 39 states, consumer grade, S4 with M and the
-  flexure): the same argument, the same 1e-9, relative to the largest value of each
-  series rather than to each epoch's: the poorly determined axis-matrix entries raise the
-  rounding gain, and the consumer gyro biases (up to 0.2 rad/s) pass near zero. Measured
-  (axis misalignment and mu, 10 s): the Python filter against itself with the slave's
-  specific force scaled by 1 + 1e-15 moves by 2e-10 of the scale (1.4e-9 of one epoch's
-  gyro bias, 4e-7 of mu's where it crosses zero); C against Python 4e-10 of the scale.
-  benchmarks/c_kalman_bench.py --accuracy prints the worst difference of every quantity
-  on the 39-state model.
+  flexure): the same argument, relative to the largest value of each series rather than
+  to each epoch's: the poorly determined axis-matrix entries raise the rounding gain, and
+  the consumer gyro biases (up to 0.2 rad/s) pass near zero. There the gain can bring a
+  double's own rounding to the size of 1e-9: with the axis misalignment and mu (10 s) the
+  Python filter against itself with the slave's specific force scaled by 1 +- 2^-52 (one
+  ulp or less of every sample) moves by 6.5e-10 of the scale, and against the same filter
+  with its covariance, gain and discretisation in 80-bit long double by 9.7e-10; the C
+  backend is 1.9e-10 from that reference and 7.8e-10 from Python. So C minus Python is
+  there mostly Python's own rounding, and the bound 1e-9 alone would sit at what a double
+  allows. _agree holds C to AGREE plus ROUNDING_GAIN times that one-ulp sensitivity of the
+  Python filter on the same record (computed only when the difference reaches AGREE).
+  The perturbation rounds the input once, the arithmetic rounds at every step: Python's
+  distance from the reference is 1.5 times the sensitivity on cross+mu and 9.5 times on
+  the 21-state case (3.8e-10 against 4.0e-11 of mu; C 1.5e-10 from the reference there);
+  ROUNDING_GAIN = 10 covers that, and a real defect (a wrong term, a skipped entry) moves
+  the estimates by 1e-6 or more. benchmarks/c_kalman_reference.py prints these figures;
+  benchmarks/c_speed_kalman.py --accuracy-only the worst difference of every quantity on
+  the 39-state model.
 - Differential with feedback, consumer grade: measured 1e-14 (filtered), 2e-12
   (per-epoch); the bound is 1e-9.
 """
@@ -45,6 +57,9 @@ from aligner.runtime import c_kalman as CK
 from aligner.sim.simulator import simulate
 
 AGREE = 1e-9
+#: _agree: how many times the Python filter's own one-ulp sensitivity C may differ by beyond AGREE
+#: (the module docstring: Python's own rounding error measured up to 9.5 times that sensitivity)
+ROUNDING_GAIN = 10.0
 
 
 def _rel_per_epoch(a, b):
@@ -124,6 +139,7 @@ def test_c_kalman_agrees_with_python_paper_experiment():
     py = kalman_align(sim.master, sim.slave, {"ins": "streaming", "grade": "paper"}).details
     c = kalman_align(sim.master, sim.slave, {"backend": "c", "grade": "paper"}).details
     worst = _compare(py, c)
+    print("\nC vs Python, paper, S1, 15 states: " + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()))
     assert max(worst.values()) < AGREE, worst
 
 
@@ -186,14 +202,33 @@ def _s4_axis_flexure(duration_s):
                     axis_matrix_gyro=M_GYRO, flexure_sigma_rad=1e-3, flexure_freq_hz=2.0, flexure_damping=0.1)
 
 
+def _rounding_sensitivity(master, slave, kw) -> float:
+    """The Python filter against itself with the slave's specific force scaled by 1 + 2^-52
+    and 1 - 2^-52 (one ulp or less of each sample): the larger worst difference (_compare,
+    relative to each series' largest value), what a double's rounding alone moves the
+    estimates by on this record."""
+    py = kalman_align(master, slave, {"ins": "streaming", **kw}).details
+    out = 0.0
+    for eps in (2.0**-52, -(2.0**-52)):
+        pert = ImuData(slave.t_s, slave.f_b_mps2 * (1.0 + eps), slave.w_ib_b_radps, slave.samples)
+        moved = _compare(py, kalman_align(master, pert, {"ins": "streaming", **kw}).details, per_epoch=False)
+        out = max(out, max(moved.values()))
+    return out
+
+
 def _agree(master, slave, kw):
     """Python and C on one record, every epoch to AGREE relative to each series' largest
-    value (see the module docstring for why not per epoch here)."""
+    value (see the module docstring for why not per epoch here), plus ROUNDING_GAIN times
+    the Python filter's own one-ulp sensitivity on the record (measured only when the
+    difference reaches AGREE: below it the sum holds whatever the sensitivity)."""
     py = kalman_align(master, slave, {"ins": "streaming", **kw}).details
     c = kalman_align(master, slave, {"backend": "c", **kw}).details
     assert np.array_equal(py.state_index, c.state_index) and py.passes == c.passes
     worst = _compare(py, c, per_epoch=False)
-    assert max(worst.values()) < AGREE, worst
+    bound = AGREE
+    if max(worst.values()) >= AGREE:
+        bound = AGREE + ROUNDING_GAIN * _rounding_sensitivity(master, slave, kw)
+    assert max(worst.values()) < bound, (worst, bound)
     np.testing.assert_allclose(c.P_final, py.P_final, rtol=1e-9, atol=1e-9 * np.abs(py.P_final).max())
     return py, c, worst
 

@@ -61,6 +61,21 @@ static int a_place(const aligner_kf_t *kf, int di, int j)
     return -1;
 }
 
+/* whether dynamic rows d0 and d1 of A have the same structure (pnz) */
+static int same_row_structure(const aligner_kf_t *kf, int d0, int d1)
+{
+    int u;
+    if (kf->pnzc[d0] != kf->pnzc[d1]) {
+        return 0;
+    }
+    for (u = 0; u < kf->pnzc[d0]; u++) {
+        if (kf->pnz[d0 * N + u] != kf->pnz[d1 * N + u]) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
 /* The propagation's sparse form from the structure (aligner_kf_model_structure): the
  * dynamic index of each state and the constant states; per noise input the states it
  * drives and per noisy state the noisy states Qc couples it to (a shared input); the
@@ -529,12 +544,51 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
     /* (I + A) P (I + A)^T = P + B + B^T + B A^T, B = A P (the dynamic rows; a constant
      * row of A is zero): B over A's nonzeros, then the lower triangle of the dynamic rows,
      * mirrored; the constant block is P's */
-    for (di = 0; di < nd; di++) {
+    for (di = 0; di < nd;) {
         const int *pr = kf->pnz + di * N, m = kf->pnzc[di];
         const double *ar = a + di * N, *rows[N];
         double *br = b + di * N;
         for (u = 0; u < m; u++) {
             rows[u] = p_src + pr[u] * N;
+        }
+        if (di + 2 < nd && same_row_structure(kf, di, di + 1) && same_row_structure(kf, di, di + 2)) {
+            /* three rows of one structure (a navigation error's three axes): each row of
+             * P read once for the three, two entries at a time, each summed over u
+             * ascending in a register */
+            const double *a1 = ar + N, *a2 = ar + 2 * N;
+            double *b1 = br + N, *b2 = br + 2 * N;
+            for (j = 0; j + 2 <= n; j += 2) {
+                double s00 = 0.0, s01 = 0.0, s10 = 0.0, s11 = 0.0, s20 = 0.0, s21 = 0.0;
+                for (u = 0; u < m; u++) {
+                    const double *pl = rows[u] + j, p0 = pl[0], p1 = pl[1], e0 = ar[u], e1 = a1[u], e2 = a2[u];
+                    s00 += e0 * p0;
+                    s01 += e0 * p1;
+                    s10 += e1 * p0;
+                    s11 += e1 * p1;
+                    s20 += e2 * p0;
+                    s21 += e2 * p1;
+                }
+                br[j] = s00;
+                br[j + 1] = s01;
+                b1[j] = s10;
+                b1[j + 1] = s11;
+                b2[j] = s20;
+                b2[j + 1] = s21;
+            }
+            for (; j < n; j++) {
+                double s0 = 0.0, s1 = 0.0, s2 = 0.0;
+                for (u = 0; u < m; u++) {
+                    const double pv = rows[u][j];
+                    s0 += ar[u] * pv;
+                    s1 += a1[u] * pv;
+                    s2 += a2[u] * pv;
+                }
+                br[j] = s0;
+                b1[j] = s1;
+                b2[j] = s2;
+            }
+            di += 3;
+            continue;
         }
         /* four entries of the row at a time, each summed over u ascending in a register */
         for (j = 0; j + 4 <= n; j += 4) {
@@ -558,6 +612,7 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
             }
             br[j] = s0;
         }
+        di++;
     }
     for (di = 0; di < nd; di++) {
         const int i1 = kf->dyn[di];

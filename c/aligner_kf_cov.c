@@ -1,10 +1,12 @@
 /*
  * aligner_kf_cov: the Kalman filter's covariance: the structure of the noise and the
  * model in a configuration, the initial covariance, the propagation over that structure,
- * and the measurement update in Joseph form (with its Cholesky solve). C99, <math.h>
- * only, no allocation, no global state.
+ * and the measurement update in Joseph form (with its Cholesky solve). C99, <math.h> and
+ * <string.h> (memcpy) only, no allocation, no global state.
  */
 #include "aligner_kf_internal.h"
+
+#include <string.h>
 
 /* the IMU value over a step [k-1, k] (aligner.kalman._midpoint_imu): the mean of two
  * instant samples, else the interval mean itself */
@@ -636,10 +638,20 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
         }
     }
     if (p_dst != p_src) {
+        /* the constant block copied by runs of consecutive constant states */
+        int run0[N], runn[N], nrun = 0;
+        for (u = 0; u < kf->n_const; u++) {
+            if (nrun > 0 && kf->consts[u] == run0[nrun - 1] + runn[nrun - 1]) {
+                runn[nrun - 1]++;
+            } else {
+                run0[nrun] = kf->consts[u];
+                runn[nrun++] = 1;
+            }
+        }
         for (u = 0; u < kf->n_const; u++) {
             const int r = kf->consts[u];
-            for (v2 = 0; v2 < kf->n_const; v2++) {
-                p_dst[r * N + kf->consts[v2]] = p_src[r * N + kf->consts[v2]];
+            for (v2 = 0; v2 < nrun; v2++) {
+                memcpy(p_dst + r * N + run0[v2], p_src + r * N + run0[v2], sizeof(double) * (size_t)runn[v2]);
             }
         }
     }

@@ -535,6 +535,13 @@ int aligner_runtime_run_weighted(const aligner_config_t *cfg, long n, const doub
                                  const double *nav, const double *weight, double *est, double *raw, double *err,
                                  double *tau, long *bad_epoch)
 {
+    return aligner_runtime_run_errors(cfg, n, t_s, imu, nav, weight, est, raw, err, (double *)0, tau, bad_epoch);
+}
+
+int aligner_runtime_run_errors(const aligner_config_t *cfg, long n, const double *t_s, const double *imu,
+                               const double *nav, const double *weight, double *est, double *raw, double *err,
+                               double *dp, double *tau, long *bad_epoch)
+{
     aligner_runtime_t rt;
     aligner_estimate_t o = {0};
     aligner_nav_t m;
@@ -558,6 +565,10 @@ int aligner_runtime_run_weighted(const aligner_config_t *cfg, long n, const doub
                 *bad_epoch = k;
             }
             return rc;
+        }
+        if (dp) {
+            /* epoch k, stored in the history by its successful step */
+            aligner_copy3(rt.hist[(unsigned long)k % ALIGNER_HISTORY].dp, dp + 3 * k);
         }
         for (j = rc - 1; j >= 0; j--) {
             if (aligner_runtime_read(&rt, j, &o) == ALIGNER_OK) {

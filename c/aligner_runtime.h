@@ -182,6 +182,13 @@ int aligner_runtime_run_weighted(const aligner_config_t *cfg, long n, const doub
                                  const double *nav, const double *weight, double *est, double *raw, double *err,
                                  double *tau, long *bad_epoch);
 
+/* aligner_runtime_run_weighted with dp[n*3] (NULL: not written) too: the position error of
+ * each epoch's slave INS, slave minus master (dlat rad, dlon rad, dh m), as the bias solve
+ * takes it (the Kalman filter's noise pass measures the master's position noise from it). */
+int aligner_runtime_run_errors(const aligner_config_t *cfg, long n, const double *t_s, const double *imu,
+                               const double *nav, const double *weight, double *est, double *raw, double *err,
+                               double *dp, double *tau, long *bad_epoch);
+
 /* sizeof(aligner_runtime_t), for callers that allocate the state themselves (bindings). */
 long aligner_runtime_state_size(void);
 

@@ -15,7 +15,7 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass
-from typing import get_args
+from typing import Protocol, get_args
 
 import numpy as np
 
@@ -609,7 +609,18 @@ def spread_last_1s(t_s, est) -> np.ndarray:
 SEGMENT_END_EPOCHS = 2
 
 
-def segments_density(out: DifferentialOutput) -> np.ndarray:
+class PerEpochRun(Protocol):
+    """What segments_density and raw_estimates read of a run: DifferentialOutput, or another
+    differential pass's arrays with the same names (the Kalman filter's noise pass on the C
+    runtime, aligner.estimators.kalman.noise.FirstPass)."""
+
+    t_s: np.ndarray
+    raw_acc_mps2: np.ndarray
+    raw_gyro_radps: np.ndarray
+    segment_starts: list
+
+
+def segments_density(out: PerEpochRun) -> np.ndarray:
     """estimates_density (6,) of a run with feedback segments, from whole NOISE_CLUSTER_S
     clusters inside each segment less SEGMENT_END_EPOCHS at either end, the clusters of
     all segments put end to end (independent white noise: their differences are the
@@ -634,7 +645,7 @@ def segments_density(out: DifferentialOutput) -> np.ndarray:
     return estimates_density(h * np.arange(len(x)), x)
 
 
-def raw_estimates(out: DifferentialOutput) -> np.ndarray:
+def raw_estimates(out: PerEpochRun) -> np.ndarray:
     """The per-epoch estimates (N, 6), acc then gyro."""
     return np.hstack([out.raw_acc_mps2, out.raw_gyro_radps])
 

@@ -55,8 +55,11 @@ def estimate_segment_c(master, slave, s, prior=None):
     return D.segment_estimate(segment_result_c(master, slave, s))
 
 
-def segment_result_c(master, slave, s):
-    """The C runtime's EstimateResult on one segment (estimate_differential_c)."""
+def run_on_epochs_c(master, slave, s, position: bool = False):
+    """(master, slave on their common epochs, the C runtime's arrays there: aligner.runtime.c_backend.run)
+    with settings s (aligner.core.settings.DifferentialSettings), checked as the Python method checks them
+    (feedback at least 3 IMU steps, the record long enough), bridged samples weighted 0 in the mean as
+    aligner.estimators.differential.run weighs them. position: the position errors dp too."""
     bridged = 0 if slave.bridged is None else int(np.count_nonzero(slave.bridged))
     bridged_full, t_full = slave.bridged, np.asarray(slave.t_s, dtype=float)
     if s.feedback_interval_s is not None:
@@ -70,7 +73,14 @@ def segment_result_c(master, slave, s):
     # method leaves them (aligner.estimators.differential.run)
     weight = (D.bridged_weights(D.flags_on(bridged_full, t_full, np.asarray(slave.t_s, dtype=float)), len(slave.t_s))
               if bridged else None)
-    out = run(master.nav, slave, weight, **{k: getattr(s, k) for k in _C_SETTINGS})
+    return master, slave, run(master.nav, slave, weight, position=position, **{k: getattr(s, k) for k in _C_SETTINGS})
+
+
+def segment_result_c(master, slave, s):
+    """The C runtime's EstimateResult on one segment (estimate_differential_c)."""
+    bridged_full = slave.bridged
+    bridged = 0 if bridged_full is None else int(np.count_nonzero(bridged_full))
+    master, slave, out = run_on_epochs_c(master, slave, s)
     t = out["t_s"]
     est = np.hstack([out["acc_mps2"], out["gyro_radps"]])
     raw = np.hstack([out["raw_acc_mps2"], out["raw_gyro_radps"]])

@@ -215,6 +215,9 @@ def library() -> ctypes.CDLL:
             lib.aligner_runtime_run_weighted.argtypes = [ctypes.POINTER(Config), ctypes.c_long, dp, dp, dp, dp, dp,
                                                          dp, dp, dp, ctypes.POINTER(ctypes.c_long)]
             lib.aligner_runtime_run_weighted.restype = ctypes.c_int
+            lib.aligner_runtime_run_errors.argtypes = [ctypes.POINTER(Config), ctypes.c_long, dp, dp, dp, dp, dp,
+                                                       dp, dp, dp, dp, ctypes.POINTER(ctypes.c_long)]
+            lib.aligner_runtime_run_errors.restype = ctypes.c_int
             lib.aligner_runtime_strerror.argtypes = [ctypes.c_int]
             lib.aligner_runtime_strerror.restype = ctypes.c_char_p
             _lib = lib
@@ -246,7 +249,7 @@ def _ptr(a: np.ndarray):
     return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
 
-def run(master_nav, slave, weight=None, **settings) -> dict:
+def run(master_nav, slave, weight=None, position: bool = False, **settings) -> dict:
     """The C runtime over one record, every epoch.
 
     master_nav: aligner.core.data.NavSolution on the slave's epochs (same t_s); slave: ImuData
@@ -256,7 +259,9 @@ def run(master_nav, slave, weight=None, **settings) -> dict:
     Python method's). settings: make_config's. Returns
     arrays: t_s (N,); acc_mps2, gyro_radps (N, 3) filtered biases (body); raw_acc_mps2,
     raw_gyro_radps (N, 3) per-epoch; eps_rad (N, 3) NED rad; dv_mps (N, 3) NED m/s;
-    tau_s (N,). Raises ValueError on bad data with the C runtime's message and epoch.
+    tau_s (N,); with position=True also dp (N, 3), the position error slave minus master
+    (dlat rad, dlon rad, dh m; aligner_runtime_run_errors). Raises ValueError on bad data
+    with the C runtime's message and epoch.
     """
     settings.setdefault("imu_samples", slave.samples)
     cfg = make_config(**settings)
@@ -270,21 +275,31 @@ def run(master_nav, slave, weight=None, **settings) -> dict:
     est, raw, err = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
     tau = np.empty(n)
     bad = ctypes.c_long(-1)
-    if weight is None:
+    dp = np.empty((n, 3)) if position else None
+    if weight is None and dp is None:
         rc = library().aligner_runtime_run(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), _ptr(nav), _ptr(est),
                                            _ptr(raw), _ptr(err), _ptr(tau), ctypes.byref(bad))
     else:
-        w = np.ascontiguousarray(weight, dtype=float)
+        w = np.ones(n) if weight is None else np.ascontiguousarray(weight, dtype=float)
         if w.shape != (n,):
             raise ValueError(f"backend 'c': weight must have one value per epoch ({n}), got shape {w.shape}")
-        rc = library().aligner_runtime_run_weighted(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), _ptr(nav), _ptr(w),
-                                                    _ptr(est), _ptr(raw), _ptr(err), _ptr(tau), ctypes.byref(bad))
+        if dp is None:
+            rc = library().aligner_runtime_run_weighted(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), _ptr(nav),
+                                                        _ptr(w), _ptr(est), _ptr(raw), _ptr(err), _ptr(tau),
+                                                        ctypes.byref(bad))
+        else:
+            rc = library().aligner_runtime_run_errors(ctypes.byref(cfg), n, _ptr(t), _ptr(imu), _ptr(nav), _ptr(w),
+                                                      _ptr(est), _ptr(raw), _ptr(err), _ptr(dp), _ptr(tau),
+                                                      ctypes.byref(bad))
     if rc != 0:
         msg = library().aligner_runtime_strerror(rc).decode()
         where = f" at epoch {bad.value} (t = {t[bad.value]:g} s)" if 0 <= bad.value < n else ""
         raise ValueError(f"C runtime: {msg}{where}")
-    return {"t_s": t, "acc_mps2": est[:, :3], "gyro_radps": est[:, 3:], "raw_acc_mps2": raw[:, :3],
-            "raw_gyro_radps": raw[:, 3:], "eps_rad": err[:, :3], "dv_mps": err[:, 3:], "tau_s": tau}
+    out = {"t_s": t, "acc_mps2": est[:, :3], "gyro_radps": est[:, 3:], "raw_acc_mps2": raw[:, :3],
+           "raw_gyro_radps": raw[:, 3:], "eps_rad": err[:, :3], "dv_mps": err[:, 3:], "tau_s": tau}
+    if dp is not None:
+        out["dp"] = dp
+    return out
 
 
 def require_wgs84(gravity: str) -> None:

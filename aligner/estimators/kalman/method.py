@@ -138,7 +138,8 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
     rec, dof_noise = None, noise_dof
     need_q = s.grade is None and any(getattr(s, k) is None for k in NO_GRADE_NEEDS)
     if need_q:
-        rec = noise_from_record(master, slave, s.measurement_rate_hz, flexure=record_flexure(s))
+        rec = noise_from_record(master, slave, s.measurement_rate_hz, flexure=record_flexure(s), ins=s.ins,
+                                backend=s.backend)
     if need_q:
         assert rec is not None      # need_q: read from the record above
         unset = [k for k in NO_GRADE_NEEDS if getattr(s, k) is None]

@@ -14,11 +14,13 @@ import numpy as np
 
 from ...core.data import ImuData, MasterData
 from ...core.grades import grade as sensor_grade
-from ...core.settings import KalmanSettings
+from ...core.settings import Ins, KalmanSettings
 from ..differential import (
     NOISE_CLUSTER_S,
     SEGMENT_END_EPOCHS,
     DifferentialSettings,
+    estimates_density,
+    feedback_starts,
     raw_estimates,
     segments_density,
 )
@@ -93,6 +95,64 @@ class RecordNoise:
     flexure_removed: bool = False
 
 
+@dataclass
+class FirstPass:
+    """The differential first pass's arrays the noise is measured from (:func:`first_pass`),
+    at its N epochs (the master's and the slave's common ones): t_s (N,) s; raw_acc_mps2,
+    raw_gyro_radps (N, 3) the per-epoch bias estimates, acc_mps2, gyro_radps (N, 3) the
+    averaged ones (body); eps_rad (N, 3) rad, dv_mps (N, 3) m/s NED, dp (N, 3) (dlat rad,
+    dlon rad, dh m): the slave INS's errors, slave minus master, restarting at each
+    feedback; segment_starts: the epochs where the slave INS (re)started; master: the
+    master on these epochs; slave_f_b_mps2 (N, 3): the slave's specific force (uncorrected);
+    noise_density_acc_mps2_rts, noise_density_gyro_radps_rts (3,): the per-epoch estimates'
+    density inside the feedback segments (aligner.estimators.differential.segments_density),
+    the whole run's (estimates_density) where the segments leave too few clusters."""
+
+    t_s: np.ndarray
+    raw_acc_mps2: np.ndarray
+    raw_gyro_radps: np.ndarray
+    acc_mps2: np.ndarray
+    gyro_radps: np.ndarray
+    eps_rad: np.ndarray
+    dv_mps: np.ndarray
+    dp: np.ndarray
+    segment_starts: list
+    master: MasterData
+    slave_f_b_mps2: np.ndarray
+    noise_density_acc_mps2_rts: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    noise_density_gyro_radps_rts: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+
+
+def first_pass(master: MasterData, slave: ImuData, ins: Ins | None = None, backend: str = "python") -> FirstPass:
+    """The differential first pass of :func:`noise_from_record` (feedback every
+    NOISE_PASS_FEEDBACK_S) with the slave INS the filter runs: backend "c", the C runtime
+    (c/aligner_runtime.c, its streaming INS: aligner.estimators.differential_c.run_on_epochs_c);
+    else the Python method with ins "streaming" (the C runtime's twin statement for
+    statement: the two agree to rounding) or, ins None or "batch", its 4th-order batch INS."""
+    if backend == "c":
+        from ..differential_c import run_on_epochs_c
+
+        dset = DifferentialSettings(feedback_interval_s=NOISE_PASS_FEEDBACK_S, ins="streaming")
+        m, sl, c = run_on_epochs_c(master, slave, dset, position=True)
+        t = c["t_s"]
+        fp = FirstPass(t, c["raw_acc_mps2"], c["raw_gyro_radps"], c["acc_mps2"], c["gyro_radps"], c["eps_rad"],
+                       c["dv_mps"], c["dp"], feedback_starts(t, NOISE_PASS_FEEDBACK_S), m,
+                       np.asarray(sl.f_b_mps2, dtype=float))
+    else:
+        dset = DifferentialSettings(feedback_interval_s=NOISE_PASS_FEEDBACK_S, ins=ins or "batch")
+        out = differential_run(master, slave, dset, singular_values=False)     # the estimates only
+        fp = FirstPass(out.t_s, out.raw_acc_mps2, out.raw_gyro_radps, out.acc_mps2, out.gyro_radps, out.eps_rad,
+                       out.dv_mps, out.dp, out.segment_starts, out.master, out.slave_f_b_mps2)
+    # the Allan densities corrected for the per-epoch estimates' correlation, inside the
+    # feedback segments (aligner.estimators.differential.segments_density: the segments' ends are
+    # one-sided differences, ~6 % high in variance over the whole run)
+    dens = segments_density(fp)
+    if not np.all(np.isfinite(dens)):
+        dens = estimates_density(fp.t_s, raw_estimates(fp))
+    fp.noise_density_acc_mps2_rts, fp.noise_density_gyro_radps_rts = dens[:3], dens[3:]
+    return fp
+
+
 def difference_gains(order: int, power: int) -> float:
     """Variance of the order-th difference z_{k+n} - n z_{k+n-1} + ... (unit spacing) of
     the power-th integral of unit white noise (power 0: a random walk; 1: an integrated
@@ -115,7 +175,7 @@ def difference_gains(order: int, power: int) -> float:
 MEASUREMENT_DIFFERENCE_ORDER = 5
 
 
-def measurement_noise_from_record(first_pass, stride: int, order: int = MEASUREMENT_DIFFERENCE_ORDER,
+def measurement_noise_from_record(first, stride: int, order: int = MEASUREMENT_DIFFERENCE_ORDER,
                                  densities=None, flexure: dict | None = None) -> dict:
     """The measurement noise (the master's error) seen in the slave-minus-master errors of
     a differential pass (aligner.estimators.differential.DifferentialOutput), at the filter's
@@ -135,18 +195,18 @@ def measurement_noise_from_record(first_pass, stride: int, order: int = MEASUREM
     Returns {sigma_velocity_mps, sigma_attitude_rad, sigma_position_m}: r each (a
     variance, m^2/s^2, rad^2, m^2; negative when the slave's noise explains all of d), NaN
     where no segment holds order + 1 measurement epochs."""
-    t = np.asarray(first_pass.t_s, dtype=float)
+    t = np.asarray(first.t_s, dtype=float)
     h = float(np.median(np.diff(t)))
     big_t = stride * h
-    nav = first_pass.master.nav
+    nav = first.master.nav
     lat, hgt = float(nav.lat_rad[0]), float(nav.h_m[0])
-    pos_m = position_ned_m(lat, hgt, np.asarray(first_pass.dp, dtype=float).T).T
-    starts = sorted(set(int(i) for i in first_pass.segment_starts)) + [len(t)]
+    pos_m = position_ned_m(lat, hgt, np.asarray(first.dp, dtype=float).T).T
+    starts = sorted(set(int(i) for i in first.segment_starts)) + [len(t)]
     segs = list(zip(starts[:-1], starts[1:]))
     if len(segs) > 1:
         segs = segs[1:]
     if densities is None:
-        densities = np.r_[first_pass.noise_density_acc_mps2_rts, first_pass.noise_density_gyro_radps_rts]
+        densities = np.r_[first.noise_density_acc_mps2_rts, first.noise_density_gyro_radps_rts]
     densities = np.asarray(densities, dtype=float)
     vrw2, arw2 = float(np.mean(densities[:3] ** 2)), float(np.mean(densities[3:] ** 2))
     white = float(math.comb(2 * order, order))
@@ -157,8 +217,8 @@ def measurement_noise_from_record(first_pass, stride: int, order: int = MEASUREM
                                                                                 flexure)))
     out = {}
     for name, z, slave_var in (
-            ("sigma_velocity_mps", first_pass.dv_mps, vrw2 * big_t * difference_gains(order, 0)),
-            ("sigma_attitude_rad", first_pass.eps_rad, arw2 * big_t * difference_gains(order, 0) + flex_att),
+            ("sigma_velocity_mps", first.dv_mps, vrw2 * big_t * difference_gains(order, 0)),
+            ("sigma_attitude_rad", first.eps_rad, arw2 * big_t * difference_gains(order, 0) + flex_att),
             ("sigma_position_m", pos_m, vrw2 * big_t ** 3 * difference_gains(order, 1))):
         z = np.asarray(z, dtype=float)
         d = [np.diff(z[a:b:stride], n=order, axis=0) for a, b in segs if len(z[a:b:stride]) > order]
@@ -186,10 +246,11 @@ def measurement_sigmas_from_record(rec: RecordNoise, vrw_mps_rts, arw_rad_rts) -
 
 
 def noise_from_record(master: MasterData, slave: ImuData, measurement_rate_hz: float | None = None,
-                      flexure: dict | None = None) -> RecordNoise:
+                      flexure: dict | None = None, ins: Ins | None = None, backend: str = "python") -> RecordNoise:
     """The slave's noise and a prior for its biases, measured from the record by the
     differential method with feedback every NOISE_PASS_FEEDBACK_S (so that it holds for
-    every grade, a 20 deg/s gyro bias included).
+    every grade, a 20 deg/s gyro bias included), on the filter's slave INS and backend
+    (ins, backend: the KalmanSettings ones; :func:`first_pass`).
 
     Densities: the Allan variance of the per-epoch estimates
     (aligner.estimators.differential.segments_density: the Allan densities inside the feedback
@@ -200,14 +261,7 @@ def noise_from_record(master: MasterData, slave: ImuData, measurement_rate_hz: f
     is negligible against the record's (a prior as wide as the widest grade's, 0.35 rad/s,
     on a 1e-6 rad/s bias leaves a posterior/prior variance ratio below double precision).
     """
-    dset = DifferentialSettings(feedback_interval_s=NOISE_PASS_FEEDBACK_S)
-    out = differential_run(master, slave, dset, singular_values=False)     # the estimates only
-    # the Allan densities corrected for the per-epoch estimates' correlation, inside the
-    # feedback segments (aligner.estimators.differential.segments_density: the segments' ends are
-    # one-sided differences, ~6 % high in variance over the whole run)
-    dens = segments_density(out)
-    if np.all(np.isfinite(dens)):
-        out = replace(out, noise_density_acc_mps2_rts=dens[:3], noise_density_gyro_radps_rts=dens[3:])
+    out = first_pass(master, slave, ins, backend)
     vrw, arw = out.noise_density_acc_mps2_rts, out.noise_density_gyro_radps_rts
     b_a, b_g = out.acc_mps2[-1], out.gyro_radps[-1]
     scale = 1.0 / math.sqrt(PRIOR_SPAN_S)
@@ -217,7 +271,7 @@ def noise_from_record(master: MasterData, slave: ImuData, measurement_rate_hz: f
     stride = max(1, int(round(1.0 / (rate * h))))
     clusters = int((t[-1] - t[0]) // NOISE_CLUSTER_S)
     prior_a, prior_g = PRIOR_FACTOR * np.hypot(b_a, vrw * scale), PRIOR_FACTOR * np.hypot(b_g, arw * scale)
-    found = flexure_white_density(master, slave, out, flexure, dset) if flexure is not None else None
+    found = flexure_white_density(master, slave, out, flexure, ins, backend) if flexure is not None else None
     if found is None:
         return RecordNoise(vrw, arw, prior_a, prior_g, measurement_variance=measurement_noise_from_record(out, stride),
                            measurement_interval_s=stride * h, dof_noise=float(6 * max(clusters - 1, 1)))
@@ -314,11 +368,11 @@ def one_epoch_density2(out) -> tuple[np.ndarray, int]:
     return 0.5 * h * np.mean(steps ** 2, axis=0), len(steps)
 
 
-def flexure_white_density(master: MasterData, slave: ImuData, first_pass, flex: dict,
-                          settings=None) -> tuple[np.ndarray, dict] | None:
+def flexure_white_density(master: MasterData, slave: ImuData, first: FirstPass, flex: dict,
+                          ins: Ins | None = None, backend: str = "python") -> tuple[np.ndarray, dict] | None:
     """(white, flex_used): white (6,) the slave's white-noise densities (acc m/s/sqrt(s),
     gyro rad/sqrt(s)) under the modelled flexure flex (:func:`flexure_model`), from the
-    differential pass first_pass (run with settings) on master, slave, and flex_used the
+    differential pass first (:func:`first_pass` with ins, backend) on master, slave, and flex_used the
     model as taken out (sigma 0 on the axes found not to flex, below); None where the
     record cannot give them (the caller keeps the plain Allan densities).
 
@@ -338,20 +392,20 @@ def flexure_white_density(master: MasterData, slave: ImuData, first_pass, flex: 
     gyro axis holds less than FLEXURE_ABSENT_FRACTION of the model's flexure rate share, the record does not flex as the model says on that axis (or at all): that axis's
     angle is taken out of nothing (gyro and acc alike), so a flexure model set on a rigid
     mount leaves the plain one-epoch densities, not a density taken out twice."""
-    n2, n = one_epoch_density2(first_pass)
+    n2, n = one_epoch_density2(first)
     if n < 10 or not np.all(np.isfinite(n2)) or np.any(n2 <= 0):
         return None
-    t = np.asarray(first_pass.t_s, dtype=float)
+    t = np.asarray(first.t_s, dtype=float)
     h = float(np.median(np.diff(t)))
     floor = n2 * math.sqrt(2.0 / n)             # the one-epoch statistic's standard error
-    share = flexure_density_share(flex, h, first_pass.slave_f_b_mps2)
+    share = flexure_density_share(flex, h, first.slave_f_b_mps2)
     # an axis whose gyro holds significantly less than the model's flexure rate (the
     # record flexes less than the model says, or not at all): its flexure is taken out of
     # nothing (the plain one-epoch densities there: conservative, exact without flexure)
     absent = n2[3:] < FLEXURE_ABSENT_FRACTION * share[3:]
     if np.any(absent):
         flex = {**flex, "sigma_rad": np.where(absent, 0.0, flex["sigma_rad"])}
-        share = flexure_density_share(flex, h, first_pass.slave_f_b_mps2)
+        share = flexure_density_share(flex, h, first.slave_f_b_mps2)
     probe2 = PROBE_FACTOR ** 2 * n2
     rng = np.random.default_rng(PROBE_SEED)
     f_s, w_s = np.asarray(slave.f_b_mps2, dtype=float), np.asarray(slave.w_ib_b_radps, dtype=float)
@@ -359,7 +413,7 @@ def flexure_white_density(master: MasterData, slave: ImuData, first_pass, flex: 
     noisy = replace(slave, f_b_mps2=f_s + std[:3] * rng.standard_normal(f_s.shape),
                     w_ib_b_radps=w_s + std[3:] * rng.standard_normal(w_s.shape))
     try:
-        n2p, _ = one_epoch_density2(differential_run(master, noisy, settings, singular_values=False))
+        n2p, _ = one_epoch_density2(first_pass(master, noisy, ins, backend))
     except (ValueError, ArithmeticError, np.linalg.LinAlgError):
         return None
     resp = (n2p - n2) / probe2
@@ -387,7 +441,8 @@ def fill_measurement_noise(s: KalmanSettings, master: MasterData, slave: ImuData
         return s
     if rec is None:
         try:
-            rec = noise_from_record(master, slave, s.measurement_rate_hz, flexure=record_flexure(s))
+            rec = noise_from_record(master, slave, s.measurement_rate_hz, flexure=record_flexure(s), ins=s.ins,
+                                    backend=s.backend)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError):
             rec = None
     if rec is None:

@@ -355,3 +355,31 @@ def test_c_kalman_whitened_innovations_and_consistency_agree_with_python():
     np.testing.assert_allclose(np.sum(wc[1:] ** 2, axis=1), c.details.nis[1:], rtol=1e-12)
     assert py.consistency["kind"] == c.consistency["kind"] == "innovation_block_chi2_per_dof"
     assert abs(py.consistency["statistic"] - c.consistency["statistic"]) < AGREE
+
+
+def test_noise_pass_on_the_c_runtime_agrees_with_the_python_streaming_pass():
+    """The Kalman filter's noise pass (no grade) runs the filter's own slave INS: backend
+    "c" the C differential runtime, ins="streaming" the Python twin. The two run the same
+    statements (the rounding of numpy against plain loops, ~1e-16 relative per step), and
+    the Allan densities, the prior and the measurement noise (order-5 differences of the
+    errors, the position ones from aligner_runtime_run_errors) carry it to ~5e-13
+    (measured, S1 paper and S4 consumer); 1e-9 as the other agreements here. The batch
+    INS's pass is a different algorithm: its densities differ by ~0.5 %, well inside the
+    Allan variance's own scatter on 20 s (~6 % per axis), and are not compared."""
+    from aligner.estimators.kalman import noise as K
+
+    sim = simulate("S4", heading_deg=30.0, grade="consumer", duration_s=20.0, seed=5)
+    py = K.first_pass(sim.master, sim.slave, ins="streaming")
+    c = K.first_pass(sim.master, sim.slave, backend="c")
+    assert list(py.segment_starts) == list(c.segment_starts)
+    for name in ("raw_acc_mps2", "raw_gyro_radps", "acc_mps2", "gyro_radps", "eps_rad", "dv_mps", "dp",
+                 "noise_density_acc_mps2_rts", "noise_density_gyro_radps_rts"):
+        a, b = np.asarray(getattr(py, name)), np.asarray(getattr(c, name))
+        scale = np.abs(a).max(axis=0)
+        assert np.all(np.abs(a - b) <= AGREE * scale), name
+    rp = K.noise_from_record(sim.master, sim.slave, ins="streaming")
+    rc = K.noise_from_record(sim.master, sim.slave, backend="c")
+    for name in ("vrw_mps_rts", "arw_rad_rts", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
+        np.testing.assert_allclose(getattr(rc, name), getattr(rp, name), rtol=AGREE, atol=0)
+    for name, var in rp.measurement_variance.items():
+        assert abs(rc.measurement_variance[name] - var) <= AGREE * abs(var), name

@@ -12,8 +12,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ...core.columns import INSTANT
 from ...core.data import ImuData, MasterData
 from ...core.grades import grade as sensor_grade
+from ...core.samples import is_uniform
 from ...core.settings import Ins, KalmanSettings
 from ..differential import (
     NOISE_CLUSTER_S,
@@ -128,8 +130,15 @@ def first_pass(master: MasterData, slave: ImuData, ins: Ins | None = None, backe
     NOISE_PASS_FEEDBACK_S) with the slave INS the filter runs: backend "c", the C runtime
     (c/aligner_runtime.c, its streaming INS: aligner.estimators.differential_c.run_on_epochs_c);
     else the Python method with ins "streaming" (the C runtime's twin statement for
-    statement: the two agree to rounding) or, ins None or "batch", its 4th-order batch INS."""
-    if backend == "c":
+    statement: the two agree to rounding) or, ins None or "batch", its 4th-order batch INS.
+
+    The C runtime takes an interval-mean sample's point value at an epoch as the plain
+    mean of the two cells (order 2 on a uniform grid), the Python method by the cells'
+    real widths on a non-uniform one (aligner.core.samples.at_epochs): with mean samples
+    on a jittered grid the two passes differ (by ~1 % in the measured velocity noise on a
+    consumer-grade S4 with 10 % jitter), so there backend "c" runs the Python streaming
+    pass, which the Python filter with ins="streaming" runs too."""
+    if backend == "c" and (slave.samples == INSTANT or is_uniform(slave.t_s)):
         from ..differential_c import run_on_epochs_c
 
         dset = DifferentialSettings(feedback_interval_s=NOISE_PASS_FEEDBACK_S, ins="streaming")
@@ -139,7 +148,8 @@ def first_pass(master: MasterData, slave: ImuData, ins: Ins | None = None, backe
                        c["dv_mps"], c["dp"], feedback_starts(t, NOISE_PASS_FEEDBACK_S), m,
                        np.asarray(sl.f_b_mps2, dtype=float))
     else:
-        dset = DifferentialSettings(feedback_interval_s=NOISE_PASS_FEEDBACK_S, ins=ins or "batch")
+        dset = DifferentialSettings(feedback_interval_s=NOISE_PASS_FEEDBACK_S,
+                                    ins="streaming" if backend == "c" else (ins or "batch"))
         out = differential_run(master, slave, dset, singular_values=False)     # the estimates only
         fp = FirstPass(out.t_s, out.raw_acc_mps2, out.raw_gyro_radps, out.acc_mps2, out.gyro_radps, out.eps_rad,
                        out.dv_mps, out.dp, out.segment_starts, out.master, out.slave_f_b_mps2)

@@ -442,11 +442,15 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                     j_b = np.flatnonzero(steps)
                     qd[j_b] = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, bridged_psd(q_psd),
                                              keep, flex, sig_blk, corr)[1][j_b]
-                phi = phi * (1.0 / d)[:, None] * d[None, :]   # D^-1 Phi D
-                qd = qd / np.outer(d, d)                      # D^-1 Qd D^-1
-                for j in range(c1 - c0):
-                    x = phi[j] @ x
-                    p = phi[j] @ p @ phi[j].T + qd[j]
+                phi *= (1.0 / d)[:, None]                     # D^-1 Phi D (in place: the same bits)
+                phi *= d[None, :]
+                qd /= np.outer(d, d)                          # D^-1 Qd D^-1
+                # one IMU step at a time, as the C filter steps (ndarray.dot and an in-place
+                # add: the products and sums of phi @ p @ phi.T + qd, in fewer calls)
+                for j, (ph, q) in enumerate(zip(phi, qd)):
+                    x = ph.dot(x)
+                    p = ph.dot(p).dot(ph.T)
+                    p += q
                     k = a + c0 + j + 1                                         # epoch reached
                     if not meas[k]:
                         continue

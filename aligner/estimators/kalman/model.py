@@ -27,12 +27,21 @@ def series_discretise(f, g, q_psd, dt_s) -> tuple[np.ndarray, np.ndarray]:
     w white of PSD q_psd (w,): derive/kalman.py's truncated series, Phi = I + F dt +
     (F dt)^2/2, Qd = Qc dt + (F Qc + Qc F^T) dt^2/2 with Qc = G diag(q) G^T (local error
     O(dt^3)). The C filter (c/aligner_kf_cov.c) evaluates the same series."""
+    # formed in place (the same operations in the same order as the expressions in the
+    # docstring, so the same bits): the temporaries of a block are large enough that
+    # allocating each anew costs more than the arithmetic on them
     dt = np.asarray(dt_s, dtype=float)
-    qc = np.einsum("kij,j,klj->kil", g, np.asarray(q_psd, dtype=float), g)
+    qc = (g * np.asarray(q_psd, dtype=float)) @ np.swapaxes(g, 1, 2)
     fdt = f * dt[:, None, None]
-    phi = np.eye(f.shape[-1]) + fdt + fdt @ fdt / 2
-    fq = f @ qc
-    qd = qc * dt[:, None, None] + (fq + np.swapaxes(fq, 1, 2)) * (dt**2 / 2)[:, None, None]
+    sq = fdt @ fdt
+    sq *= 0.5                                          # (F dt)^2 / 2, exactly
+    phi = fdt.copy()
+    phi.reshape(len(phi), -1)[:, ::f.shape[-1] + 1] += 1.0     # I + F dt
+    phi += sq
+    qd = f @ qc
+    qd += np.swapaxes(qd, 1, 2).copy()
+    qd *= (dt**2 / 2)[:, None, None]
+    qd += qc * dt[:, None, None]
     return phi, qd
 
 
@@ -142,18 +151,22 @@ def joseph_update(x, p, h, r_diag, innov):
     """One measurement update (Joseph form, symmetrised). x (n,), p (n, n), h (m, n),
     r_diag (m,), innov (m,) = z - h x. Returns x, p, nis (innov^T S^-1 innov), white (m,):
     the whitened innovation L^-1 innov, S = L L^T (Cholesky, lower), so nis = |white|^2
-    (the C filter's aligner_kf.c whitens with the same factor)."""
-    s = h @ p @ h.T + np.diag(r_diag)
-    s = 0.5 * (s + s.T)
+    (the C filter's aligner_kf.c whitens with the same factor). One factorisation serves
+    the gain, the whitening and the NIS: S^-1 = L^-T L^-1, L^-1 of the m x m factor."""
     ph = p @ h.T
-    k = np.linalg.solve(s, ph.T).T
-    x = x + k @ innov
-    ikh = np.eye(len(x)) - k @ h
-    p = ikh @ p @ ikh.T + (k * r_diag) @ k.T
+    s = h @ ph
+    s.flat[::len(s) + 1] += r_diag
+    s = 0.5 * (s + s.T)
+    li = np.linalg.inv(np.linalg.cholesky(s))
+    white = li @ innov
+    lhp = li @ ph.T                         # L^-1 H P
+    kt = li.T @ lhp                         # K^T = S^-1 H P
+    x = x + white @ lhp                     # K innov = (L^-1 H P)^T L^-1 innov
+    ikh = -(kt.T @ h)
+    ikh.flat[::len(ikh) + 1] += 1.0
+    p = ikh @ p @ ikh.T + (kt.T * r_diag) @ kt
     p = 0.5 * (p + p.T)
-    white = np.linalg.solve(np.linalg.cholesky(s), innov)
-    nis = float(innov @ np.linalg.solve(s, innov))
-    return x, p, nis, white
+    return x, p, float(white @ white), white
 
 
 def flexure_model(s: KalmanSettings) -> dict:

@@ -45,6 +45,64 @@ double aligner_wrap_pi(double a)
     return m - PI;
 }
 
+/* sin and cos of x (rad) together, for the runtimes' per-epoch angles (the master's
+ * attitude and latitude, the strapdown's latitude): 79 instructions a call against glibc
+ * sincos's 85 on this machine's angles (callgrind), and the same arithmetic as its Python
+ * twin, so that C and Python agree bit for bit without relying on numpy's sin being
+ * libm's. fdlibm's method (k_sin.c, k_cos.c, e_rem_pio2.c) without
+ * its extra-precision tail: n = nearest integer to x 2/pi; r = x - n pi/2 in two parts (the
+ * first part, 33 bits of pi/2, times n and subtracted from x exactly for |n| < 2^20); sin
+ * and cos of r in [-pi/4, pi/4] by fdlibm's polynomials (|error| <= 2^-58 relative); the
+ * quadrant n mod 4 swaps and negates. Error at most 3e-16 absolute for |x| <= 1e3 (r is
+ * off by at most half an ulp of r plus |n| 2e-21 for the dropped third part of pi/2;
+ * tests/test_streaming_trig.py measures 1.1e-16 against mpmath); libm beyond (and for
+ * NaN). aligner.runtime.streaming.sincos is the same arithmetic in numpy. */
+#define SC_LIMIT 1e3
+#define SC_INVPIO2 0.6366197723675814
+#define SC_PIO2_1 1.5707963267341256
+#define SC_PIO2_1T 6.077100506506192e-11
+#define SC_ROUND 6755399441055744.0 /* 1.5 2^52: (y + SC_ROUND) - SC_ROUND rounds y to an integer */
+void aligner_sincos(double x, double *s, double *c)
+{
+    double fn, r, z, w, sr, cr, hz, ww;
+    unsigned int quad;
+    if (!(fabs(x) <= SC_LIMIT)) {
+        *s = sin(x);
+        *c = cos(x);
+        return;
+    }
+    fn = (x * SC_INVPIO2 + SC_ROUND) - SC_ROUND;
+    quad = (unsigned int)((long)fn + 1024L) & 3u;
+    r = (x - fn * SC_PIO2_1) - fn * SC_PIO2_1T;
+    z = r * r;
+    sr = r + z * r * (-0.16666666666666632 + z * (0.00833333333332249 + z * (-0.0001984126982985795
+            + z * (2.7557313707070068e-06 + z * (-2.5050760253406863e-08 + z * 1.58969099521155e-10)))));
+    w = z * z;
+    hz = 0.5 * z;
+    ww = 1.0 - hz;
+    cr = ww + (((1.0 - ww) - hz) + z * (z * (0.0416666666666666 + z * (-0.001388888888887411
+            + z * 2.480158728947673e-05)) + w * w * (-2.7557314351390663e-07 + z * (2.087572321298175e-09
+            + z * -1.1359647557788195e-11))));
+    switch (quad) {
+    case 0:
+        *s = sr;
+        *c = cr;
+        break;
+    case 1:
+        *s = cr;
+        *c = -sr;
+        break;
+    case 2:
+        *s = -sr;
+        *c = -cr;
+        break;
+    default:
+        *s = -cr;
+        *c = sr;
+        break;
+    }
+}
+
 /* quaternion (w, x, y, z) of the rotation vector v (rad) */
 static void quat_from_rotvec(const double v[3], double q[4])
 {
@@ -108,10 +166,12 @@ void aligner_euler_from_quat(const double q[4], double rpy[3])
     aligner_euler_from_dcm(c, rpy);
 }
 
-/* Gauss-Legendre nodes and weights on [0, 1], 3 points (exact to degree 5) */
-#define GL_N 3
-static const double GL_X[GL_N] = {0.1127016653792583, 0.5, 0.8872983346207417};
-static const double GL_W[GL_N] = {0.27777777777777785, 0.4444444444444444, 0.27777777777777785};
+/* Gauss-Legendre nodes and weights on [0, 1], 3 points (exact to degree 5), as 4 lanes: the
+ * 4th a copy of the middle node that is never summed, so that the loop over the nodes runs
+ * as two SIMD pairs (SSE2 holds 2 doubles) */
+#define GL_LANES 4
+static const double GL_X4[GL_LANES] = {0.1127016653792583, 0.5, 0.8872983346207417, 0.5};
+static const double GL_W4[GL_LANES] = {0.27777777777777785, 0.4444444444444444, 0.27777777777777785, 0.0};
 /* 1/6 and 1/24 of the rotation series */
 #define INV6 (1.0 / 6.0)
 #define INV24 (1.0 / 24.0)
@@ -171,8 +231,8 @@ static void increment_table(int instant, int m, const double s[4], double T[4][5
  * the interpolant of the running integral through the last m <= 4 interval ends. For
  * m = 4 and steps equal to 1e-9 the nodes are taken as -2, -1, 0, 1 exactly and the
  * basis from the table computed at init. */
-static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t *cur, double a[5][3],
-                            double n[5][3])
+static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t *cur, double a[3][5],
+                            double n[3][5])
 {
     double sn[4] = {0.0, 0.0, 0.0, 0.0}, t_end[4] = {0.0, 0.0, 0.0, 0.0};
     static const double zero3[3] = {0.0, 0.0, 0.0};
@@ -255,19 +315,28 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
     /* nodes j >= m hold zeros (and T has zero rows there) */
     {
         const double scale = instant ? dt : 1.0;
+        /* a[q][d]: component q of the coefficient of s^d; the loop over d (rows of T are
+         * contiguous in d) runs two coefficients at a time in SIMD registers */
         for (q = 0; q < 3; q++) {
-            a[0][q] = 0.0;
-            n[0][q] = 0.0;
-        }
-        for (d = 1; d <= 4; d++) {
-            for (q = 0; q < 3; q++) {
-                a[d][q] = scale * (T[0][d] * pw[0][q] + T[1][d] * pw[1][q] + T[2][d] * pw[2][q]
-                                   + T[3][d] * pw[3][q]);
-                n[d][q] = scale * (T[0][d] * pf[0][q] + T[1][d] * pf[1][q] + T[2][d] * pf[2][q]
-                                   + T[3][d] * pf[3][q]);
+            const double w0 = pw[0][q], w1 = pw[1][q], w2 = pw[2][q], w3 = pw[3][q];
+            const double f0 = pf[0][q], f1 = pf[1][q], f2 = pf[2][q], f3 = pf[3][q];
+            a[q][0] = 0.0;
+            n[q][0] = 0.0;
+            for (d = 1; d <= 4; d++) {
+                a[q][d] = scale * (T[0][d] * w0 + T[1][d] * w1 + T[2][d] * w2 + T[3][d] * w3);
+                n[q][d] = scale * (T[0][d] * f0 + T[1][d] * f1 + T[2][d] * f2 + T[3][d] * f3);
             }
         }
     }
+}
+
+/* a_i x a_j of the coefficients i, j of increment_polys' layout (a[q][d], component q of s^d);
+ * a not const: C99 does not convert double (*)[5] to const double (*)[5] */
+static void cross_coef(double a[3][5], int i, int j, double out[3])
+{
+    out[0] = a[1][i] * a[2][j] - a[2][i] * a[1][j];
+    out[1] = a[2][i] * a[0][j] - a[0][i] * a[2][j];
+    out[2] = a[0][i] * a[1][j] - a[1][i] * a[0][j];
 }
 
 /* The strapdown step from epoch k-1 (rt's INS state, hist[k-1]) to epoch k (sample
@@ -278,9 +347,10 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
     const aligner_ins_node_t *prev = &rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY];
     const aligner_ins_node_t *pp = k >= 2 ? &rt->hist[(unsigned long)(k - 2) % ALIGNER_INS_HISTORY] : 0;
     const double dt = cur->t_s - prev->t_s;
-    double a[5][3], nu[5][3], ph[8][3], fvc[4][3], c12[3], c13[3], c14[3], c23[3], c24[3], c34[3];
-    double phi[3], dvb[3], vm[3], latm, hm, radii[2], g, cos_latm, wie[3], wen[3], zeta[3], c[9];
+    double a[3][5], nu[3][5], ph[8][3], fvc[4][3], c12[3], c13[3], c14[3], c23[3], c24[3], c34[3];
+    double phi[3], dvb[3], vm[3], latm, hm, radii[2], g, sin_latm, cos_latm, wie[3], wen[3], zeta[3], c[9];
     double u[3], zu[3], w2[3], cor[3], nz[3], qn[4], qb[4], tmp[4], qn_new[4], nrm;
+    double gx[GL_LANES], gy[GL_LANES], gz[GL_LANES]; /* the nodes' weighted terms of dv_b */
     int i, gq;
 
     /* 1. body part. Rotation vector phi(s) = alpha + 1/2 int_0^s alpha x alpha' (Bortz
@@ -290,46 +360,54 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
     /* ph[d] (d = 1..7): the coefficient of s^d of phi(s), alpha's a[d] plus the coning
      * terms (pairs i < j of 1..4: s^3 from (1,2), s^4 (1,3), s^5 (1,4) and (2,3), s^6
      * (2,4), s^7 (3,4)); fv[d] (d = 0..3): of nu'(s) */
-    cross3(a[1], a[2], c12);
-    cross3(a[1], a[3], c13);
-    cross3(a[1], a[4], c14);
-    cross3(a[2], a[3], c23);
-    cross3(a[2], a[4], c24);
-    cross3(a[3], a[4], c34);
+    cross_coef(a, 1, 2, c12);
+    cross_coef(a, 1, 3, c13);
+    cross_coef(a, 1, 4, c14);
+    cross_coef(a, 2, 3, c23);
+    cross_coef(a, 2, 4, c24);
+    cross_coef(a, 3, 4, c34);
     for (i = 0; i < 3; i++) {
-        ph[1][i] = a[1][i];
-        ph[2][i] = a[2][i];
-        ph[3][i] = a[3][i] + (1.0 / 6.0) * c12[i];
-        ph[4][i] = a[4][i] + 0.25 * c13[i];
+        ph[1][i] = a[i][1];
+        ph[2][i] = a[i][2];
+        ph[3][i] = a[i][3] + (1.0 / 6.0) * c12[i];
+        ph[4][i] = a[i][4] + 0.25 * c13[i];
         ph[5][i] = 0.3 * c14[i] + 0.1 * c23[i];
         ph[6][i] = (1.0 / 6.0) * c24[i];
         ph[7][i] = (1.0 / 14.0) * c34[i];
-        fvc[0][i] = nu[1][i];
-        fvc[1][i] = 2.0 * nu[2][i];
-        fvc[2][i] = 3.0 * nu[3][i];
-        fvc[3][i] = 4.0 * nu[4][i];
-        dvb[i] = 0.0;
+        fvc[0][i] = nu[i][1];
+        fvc[1][i] = 2.0 * nu[i][2];
+        fvc[2][i] = 3.0 * nu[i][3];
+        fvc[3][i] = 4.0 * nu[i][4];
     }
     /* velocity: int_0^1 exp([phi(s) x]) nu'(s) ds by 3-point Gauss-Legendre (exact for
      * the first-order term up to degree 5; the rest is O(dt^6)); exp by its series to
      * |phi|^3 (the next term is |phi|^4 / 120 of f); the polynomials by Horner */
-    for (gq = 0; gq < GL_N; gq++) {
-        const double sq = GL_X[gq];
-        double pv[3], fv[3], pf[3], ppf[3], n2, s1, s2;
-        for (i = 0; i < 3; i++) {
-            pv[i] = sq * (ph[1][i] + sq * (ph[2][i] + sq * (ph[3][i] + sq * (ph[4][i] + sq * (ph[5][i]
-                        + sq * (ph[6][i] + sq * ph[7][i]))))));
-            fv[i] = fvc[0][i] + sq * (fvc[1][i] + sq * (fvc[2][i] + sq * fvc[3][i]));
-        }
-        n2 = pv[0] * pv[0] + pv[1] * pv[1] + pv[2] * pv[2];
-        s1 = 1.0 - n2 * INV6;
-        s2 = 0.5 - n2 * INV24;
-        cross3(pv, fv, pf);
-        cross3(pv, pf, ppf);
-        for (i = 0; i < 3; i++) {
-            dvb[i] = dvb[i] + GL_W[gq] * (fv[i] + s1 * pf[i] + s2 * ppf[i]);
-        }
+    for (gq = 0; gq < GL_LANES; gq++) {
+        /* one node per iteration, each value a scalar of that node: a loop the compiler
+         * runs two nodes at a time in SIMD registers (SSE2 at -O2) */
+        const double sq = GL_X4[gq];
+        const double p0 = sq * (ph[1][0] + sq * (ph[2][0] + sq * (ph[3][0] + sq * (ph[4][0] + sq * (ph[5][0]
+                              + sq * (ph[6][0] + sq * ph[7][0]))))));
+        const double p1 = sq * (ph[1][1] + sq * (ph[2][1] + sq * (ph[3][1] + sq * (ph[4][1] + sq * (ph[5][1]
+                              + sq * (ph[6][1] + sq * ph[7][1]))))));
+        const double p2 = sq * (ph[1][2] + sq * (ph[2][2] + sq * (ph[3][2] + sq * (ph[4][2] + sq * (ph[5][2]
+                              + sq * (ph[6][2] + sq * ph[7][2]))))));
+        const double f0 = fvc[0][0] + sq * (fvc[1][0] + sq * (fvc[2][0] + sq * fvc[3][0]));
+        const double f1 = fvc[0][1] + sq * (fvc[1][1] + sq * (fvc[2][1] + sq * fvc[3][1]));
+        const double f2 = fvc[0][2] + sq * (fvc[1][2] + sq * (fvc[2][2] + sq * fvc[3][2]));
+        const double n2 = p0 * p0 + p1 * p1 + p2 * p2;
+        const double s1 = 1.0 - n2 * INV6, s2 = 0.5 - n2 * INV24;
+        /* pf = pv x fv, ppf = pv x pf */
+        const double pf0 = p1 * f2 - p2 * f1, pf1 = p2 * f0 - p0 * f2, pf2 = p0 * f1 - p1 * f0;
+        const double ppf0 = p1 * pf2 - p2 * pf1, ppf1 = p2 * pf0 - p0 * pf2, ppf2 = p0 * pf1 - p1 * pf0;
+        gx[gq] = GL_W4[gq] * (f0 + s1 * pf0 + s2 * ppf0);
+        gy[gq] = GL_W4[gq] * (f1 + s1 * pf1 + s2 * ppf1);
+        gz[gq] = GL_W4[gq] * (f2 + s1 * pf2 + s2 * ppf2);
     }
+    /* the sum over the nodes in their order (0.0 first, as a running sum from zero) */
+    dvb[0] = ((0.0 + gx[0]) + gx[1]) + gx[2];
+    dvb[1] = ((0.0 + gy[0]) + gy[1]) + gy[2];
+    dvb[2] = ((0.0 + gz[0]) + gz[1]) + gz[2];
     /* then phi(1) */
     for (i = 0; i < 3; i++) {
         phi[i] = ph[1][i] + ph[2][i] + ph[3][i] + ph[4][i] + ph[5][i] + ph[6][i] + ph[7][i];
@@ -349,7 +427,8 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
         hm = rt->h;
     }
     /* one sine and cosine of the latitude for all of them */
-    aligner_strapdown_earth(latm, hm, vm, radii, &g, wie, wen, &cos_latm);
+    aligner_sincos(latm, &sin_latm, &cos_latm);
+    aligner_strapdown_earth_trig(sin_latm, cos_latm, hm, vm, radii, &g, wie, wen);
     for (i = 0; i < 3; i++) {
         zeta[i] = (wie[i] + wen[i]) * dt;
         w2[i] = 2.0 * wie[i] + wen[i];

@@ -111,6 +111,9 @@ int aligner_check_ins(const double q[4], const double v[3], const double pos[3])
 /* Rotations (ZYX Euler, C_b^n row-major, quaternion (w, x, y, z)); C from Euler angles is the
  * generated aligner_dcm_from_euler (aligner_misalignment.h). */
 double aligner_wrap_pi(double a);
+/* sin and cos of x (rad), within 3e-16 of the exact values for |x| <= 1e3 (libm's beyond);
+ * aligner.runtime.streaming.sincos is its twin, bit for bit */
+void aligner_sincos(double x, double *s, double *c);
 void aligner_quat_from_euler(const double rpy[3], double q[4]);
 void aligner_euler_from_quat(const double q[4], double rpy[3]);
 void aligner_dcm_from_quat(const double q[4], double c[9]);

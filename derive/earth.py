@@ -71,6 +71,18 @@ def position_rate(lat, h, v) -> sp.Matrix:
     return sp.Matrix([v[0] / (rn + h), v[1] / ((re + h) * sp.cos(lat)), -v[2]])
 
 
+SIN_LAT, COS_LAT = sp.symbols("sin_lat cos_lat", real=True)
+
+
+def with_lat_trig(expr):
+    """expr with sin(lat), cos(lat) as the inputs SIN_LAT, COS_LAT (tan = sin / cos), lat
+    itself not an input."""
+    out = sp.sympify(expr).xreplace({sp.tan(LAT): SIN_LAT / COS_LAT}).xreplace(
+        {sp.sin(LAT): SIN_LAT, sp.cos(LAT): COS_LAT})
+    assert not out.has(LAT), "the latitude must enter through its sine and cosine only"
+    return out
+
+
 def earth() -> Family:
     v = vec("v_ned_mps")
     c = sp.Matrix(3, 3, list(vec("dcm_bn", 9)))
@@ -103,6 +115,16 @@ def earth() -> Family:
                  Arg("w_en_n_radps", transport_rate(LAT, H, v).xreplace({sp.tan(LAT): sp.sin(LAT) / sp.cos(LAT)}),
                      "w_en in NED, rad/s"),
                  Arg("cos_lat", sp.cos(LAT), "cos(lat), for the longitude rate")]),
+            GenFunction(
+                "strapdown_earth_trig",
+                "strapdown_earth with the latitude given by its sine and cosine (the C runtimes' strapdown "
+                "takes them from aligner_sincos, which its Python twin reproduces bit for bit).",
+                [Arg("sin_lat", SIN_LAT, "sin of the latitude"), Arg("cos_lat", COS_LAT, "cos of the latitude"),
+                 a_h, a_v],
+                [Arg("radii_m", with_lat_trig(sp.Matrix([rn, re])), "(R_N, R_E), m"),
+                 Arg("g_mps2", with_lat_trig(gravity(LAT, H)), "normal gravity, m/s^2"),
+                 Arg("w_ie_n_radps", with_lat_trig(earth_rate(LAT)), "w_ie in NED, rad/s"),
+                 Arg("w_en_n_radps", with_lat_trig(transport_rate(LAT, H, v)), "w_en in NED, rad/s")]),
             GenFunction(
                 "mechanization_rates", "Time derivatives of C_b^n, NED velocity and (lat, lon, h).",
                 [Arg("dcm_bn", c, "C_b^n"), a_v, a_lat, a_h,

@@ -60,17 +60,19 @@ def misalignment(master_rpy_rad, slave_rpy_rad, order="exact") -> np.ndarray:
     raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
 
 
-def misalignment_dcm(master_rpy_rad, slave_dcm) -> np.ndarray:
+def misalignment_dcm(master_rpy_rad, slave_dcm, master_dcm=None) -> np.ndarray:
     """misalignment(order="exact") with the slave's attitude as its C_b^n (..., 3, 3)
     instead of its Euler angles (the C runtime's form: its slave INS keeps a quaternion);
-    raises as misalignment does where the rotation reaches 3 rad."""
+    raises as misalignment does where the rotation reaches 3 rad. master_dcm: the
+    master's C_b^n if the caller has it (the C runtime's twin makes it from its own sines
+    and cosines), else made from master_rpy_rad."""
     m = np.asarray(master_rpy_rad, dtype=float)
     c = np.asarray(slave_dcm, dtype=float)
     if m.shape[-1:] != (3,) or c.shape[-2:] != (3, 3):
         raise ValueError(f"attitudes must have shapes (..., 3) and (..., 3, 3); got {m.shape} and {c.shape}")
     if not (np.all(np.isfinite(m)) and np.all(np.isfinite(c))):
         raise ValueError("attitudes contain NaN or infinite values")
-    eps = _gen.misalignment_exact_dcm(_gen.dcm_from_euler(m), c)
+    eps = _gen.misalignment_exact_dcm(_gen.dcm_from_euler(m) if master_dcm is None else master_dcm, c)
     big = np.linalg.norm(eps, axis=-1) > EXACT_LIMIT_RAD
     if np.any(big):
         raise MisalignmentLimitError(np.max(np.linalg.norm(eps, axis=-1)), EXACT_LIMIT_RAD)

@@ -79,6 +79,39 @@ INV24 = 1.0 / 24.0
 
 # ----------------------------------------------------------------- small algebra
 
+#: aligner_sincos (c/aligner_ins.c): its limit, pi/2 in two parts, the rounding constant
+#: and fdlibm's polynomial coefficients of sin and cos on [-pi/4, pi/4]
+SC_LIMIT = 1e3
+SC_INVPIO2 = 0.6366197723675814
+SC_PIO2_1 = 1.5707963267341256
+SC_PIO2_1T = 6.077100506506192e-11
+SC_ROUND = 6755399441055744.0
+
+
+def sincos(x):
+    """(sin x, cos x) of the C runtime's aligner_sincos (c/aligner_ins.c has the method and
+    its error, at most 3e-16 absolute for |x| <= 1e3), the same IEEE-754 operations in the
+    same order, element-wise over an array: bit for bit what the C code returns."""
+    x = np.asarray(x, dtype=float)
+    fn = (x * SC_INVPIO2 + SC_ROUND) - SC_ROUND
+    inside = np.abs(x) <= SC_LIMIT
+    quad = (np.where(inside, fn, 0.0).astype(np.int64) + 1024) & 3
+    r = (x - fn * SC_PIO2_1) - fn * SC_PIO2_1T
+    z = r * r
+    sr = r + z * r * (-0.16666666666666632 + z * (0.00833333333332249 + z * (-0.0001984126982985795
+                      + z * (2.7557313707070068e-06 + z * (-2.5050760253406863e-08 + z * 1.58969099521155e-10)))))
+    w = z * z
+    hz = 0.5 * z
+    ww = 1.0 - hz
+    cr = ww + (((1.0 - ww) - hz) + z * (z * (0.0416666666666666 + z * (-0.001388888888887411
+                                        + z * 2.480158728947673e-05)) + w * w * (-2.7557314351390663e-07
+                                        + z * (2.087572321298175e-09 + z * -1.1359647557788195e-11))))
+    s = np.choose(quad, (sr, cr, -sr, -cr))
+    c = np.choose(quad, (cr, -sr, -cr, sr))
+    with np.errstate(invalid="ignore"):
+        return np.where(inside, s, np.sin(x)), np.where(inside, c, np.cos(x))
+
+
 def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
@@ -100,6 +133,18 @@ def _quat_mul(a, b):
             a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
             a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
             a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0])
+
+
+def dcm_from_trig(s, c):
+    """C_b^n (..., 3, 3) from the sines s and cosines c (..., 3) of roll, pitch, yaw: the C
+    runtime's dcm_from_trig (the products grouped as generated dcm_from_euler groups them)."""
+    s, c = np.asarray(s, dtype=float), np.asarray(c, dtype=float)
+    s0, s1, s2 = s[..., 0], s[..., 1], s[..., 2]
+    c0, c1, c2 = c[..., 0], c[..., 1], c[..., 2]
+    d = np.stack([c2 * c1, -s2 * c0 + s1 * (c2 * s0), s1 * (c2 * c0) + s2 * s0,
+                  c1 * s2, s1 * (s2 * s0) + c2 * c0, s2 * c0 * s1 - c2 * s0,
+                  -s1, c1 * s0, c1 * c0], axis=-1)
+    return d.reshape(s.shape[:-1] + (3, 3))
 
 
 def quat_from_euler(rpy):
@@ -166,9 +211,11 @@ def _f(x) -> float:
 def _earth_terms(lat, h, v, gravity="wgs84"):
     """(radii, g, w_ie, w_en, cos lat): g the down component of gravity for "wgs84" (the C
     runtime's generated Somigliana, all from one sine and cosine of lat as the C runtime
-    takes them: generated strapdown_earth), else the NED vector of aligner.core.earth."""
+    takes them: sincos and generated strapdown_earth_trig), else the NED vector of
+    aligner.core.earth."""
     if gravity == "wgs84":
-        radii, g, wie, wen, cos_lat = _earth.strapdown_earth(lat, h, np.array(v))
+        sin_lat, cos_lat = sincos(lat)
+        radii, g, wie, wen = _earth.strapdown_earth_trig(sin_lat, cos_lat, h, np.array(v))
         g = _f(g)
     else:
         radii = _earth.earth_radii(lat)
@@ -464,16 +511,23 @@ def run(master: NavSolution, slave: ImuData, lowpass_tau_s: float = LOWPASS_TAU_
         raise ValueError(f"solve must be 'nonlinear' or 'linear', got {solve!r}")
     f = np.asarray(slave.f_b_mps2, dtype=float)
     nav, quats = integrate(t, f, slave.w_ib_b_radps, master.at(0), samples, return_quaternions=True)
+    # the master's sines and cosines as the C runtime takes them (sincos, once per epoch)
+    sin_rpy, cos_rpy = sincos(master.rpy_rad)
+    sin_lat, cos_lat = sincos(master.lat_rad)
     if misalignment_order == "exact":       # from the DCMs, as the C runtime takes it
-        eps = misalignment_dcm(master.rpy_rad, dcm_from_quaternions(quats))
+        eps = misalignment_dcm(master.rpy_rad, dcm_from_quaternions(quats), master_dcm=dcm_from_trig(sin_rpy, cos_rpy))
     else:
         eps = misalignment(master.rpy_rad, nav.rpy_rad, order=misalignment_order)
     dv = nav.v_ned_mps - master.v_ned_mps
     dp = np.column_stack([nav.lat_rad - master.lat_rad, wrap_pi(nav.lon_rad - master.lon_rad),
                           nav.h_m - master.h_m])
-    fn = _bias.bias_solve_linear if solve == "linear" else _bias.bias_solve_nonlinear
-    b_a, b_g = fn(master.rpy_rad, master.v_ned_mps, master.lat_rad, master.h_m, at_epochs(f, samples), eps, dv,
-                  dp, _rates(t, eps), _rates(t, dv))
+    rates = (_rates(t, eps), _rates(t, dv))
+    if solve == "linear":
+        b_a, b_g = _bias.bias_solve_linear(master.rpy_rad, master.v_ned_mps, master.lat_rad, master.h_m,
+                                           at_epochs(f, samples), eps, dv, dp, *rates)
+    else:
+        b_a, b_g = _bias.bias_solve_nonlinear_trig(sin_rpy, cos_rpy, sin_lat, cos_lat, master.v_ned_mps, master.h_m,
+                                                   at_epochs(f, samples), eps, dv, dp, *rates)
     x = np.hstack([b_a, b_g])
     y = np.empty_like(x)
     tau = np.empty(len(t))

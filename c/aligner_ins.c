@@ -315,13 +315,12 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
     /* nodes j >= m hold zeros (and T has zero rows there) */
     {
         const double scale = instant ? dt : 1.0;
-        /* a[q][d]: component q of the coefficient of s^d; the loop over d (rows of T are
-         * contiguous in d) runs two coefficients at a time in SIMD registers */
+        /* a[q][d]: component q of the coefficient of s^d (d = 1..4; a[q][0], the zero
+         * constant term, is never read); the loop over d (rows of T are contiguous in d)
+         * runs two coefficients at a time in SIMD registers */
         for (q = 0; q < 3; q++) {
             const double w0 = pw[0][q], w1 = pw[1][q], w2 = pw[2][q], w3 = pw[3][q];
             const double f0 = pf[0][q], f1 = pf[1][q], f2 = pf[2][q], f3 = pf[3][q];
-            a[q][0] = 0.0;
-            n[q][0] = 0.0;
             for (d = 1; d <= 4; d++) {
                 a[q][d] = scale * (T[0][d] * w0 + T[1][d] * w1 + T[2][d] * w2 + T[3][d] * w3);
                 n[q][d] = scale * (T[0][d] * f0 + T[1][d] * f1 + T[2][d] * f2 + T[3][d] * f3);

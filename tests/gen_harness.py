@@ -63,6 +63,10 @@ def draw_inputs(fn, n: int, rng) -> list[np.ndarray]:
         for name, v in (("sin_rpy", np.sin(rpy)), ("cos_rpy", np.cos(rpy)), ("sin_lat", np.sin(lat)),
                         ("cos_lat", np.cos(lat))):
             values[names.index(name)] = v
+    elif "sin_lat" in names:             # a latitude's sine and cosine alone (strapdown_earth_trig)
+        lo, hi = RANGES["lat_rad"]
+        lat = rng.uniform(lo, hi, n)
+        values[names.index("sin_lat")], values[names.index("cos_lat")] = np.sin(lat), np.cos(lat)
     return values
 
 

@@ -45,62 +45,15 @@ double aligner_wrap_pi(double a)
     return m - PI;
 }
 
-/* sin and cos of x (rad) together, for the runtimes' per-epoch angles (the master's
- * attitude and latitude, the strapdown's latitude): 79 instructions a call against glibc
- * sincos's 85 on this machine's angles (callgrind), and the same arithmetic as its Python
- * twin, so that C and Python agree bit for bit without relying on numpy's sin being
- * libm's. fdlibm's method (k_sin.c, k_cos.c, e_rem_pio2.c) without
- * its extra-precision tail: n = nearest integer to x 2/pi; r = x - n pi/2 in two parts (the
- * first part, 33 bits of pi/2, times n and subtracted from x exactly for |n| < 2^20); sin
- * and cos of r in [-pi/4, pi/4] by fdlibm's polynomials (|error| <= 2^-58 relative); the
- * quadrant n mod 4 swaps and negates. Error at most 3e-16 absolute for |x| <= 1e3 (r is
- * off by at most half an ulp of r plus |n| 2e-21 for the dropped third part of pi/2;
- * tests/test_streaming_trig.py measures 1.1e-16 against mpmath); libm beyond (and for
- * NaN). aligner.runtime.streaming.sincos is the same arithmetic in numpy. */
-#define SC_LIMIT 1e3
-#define SC_INVPIO2 0.6366197723675814
-#define SC_PIO2_1 1.5707963267341256
-#define SC_PIO2_1T 6.077100506506192e-11
-#define SC_ROUND 6755399441055744.0 /* 1.5 2^52: (y + SC_ROUND) - SC_ROUND rounds y to an integer */
+/* sin and cos together (aligner_ins.h: aligner_sincos_kernel has the method and its error) */
 void aligner_sincos(double x, double *s, double *c)
 {
-    double fn, r, z, w, sr, cr, hz, ww;
-    unsigned int quad;
-    if (!(fabs(x) <= SC_LIMIT)) {
+    if (!(fabs(x) <= ALIGNER_SINCOS_LIMIT)) {
         *s = sin(x);
         *c = cos(x);
         return;
     }
-    fn = (x * SC_INVPIO2 + SC_ROUND) - SC_ROUND;
-    quad = (unsigned int)((long)fn + 1024L) & 3u;
-    r = (x - fn * SC_PIO2_1) - fn * SC_PIO2_1T;
-    z = r * r;
-    sr = r + z * r * (-0.16666666666666632 + z * (0.00833333333332249 + z * (-0.0001984126982985795
-            + z * (2.7557313707070068e-06 + z * (-2.5050760253406863e-08 + z * 1.58969099521155e-10)))));
-    w = z * z;
-    hz = 0.5 * z;
-    ww = 1.0 - hz;
-    cr = ww + (((1.0 - ww) - hz) + z * (z * (0.0416666666666666 + z * (-0.001388888888887411
-            + z * 2.480158728947673e-05)) + w * w * (-2.7557314351390663e-07 + z * (2.087572321298175e-09
-            + z * -1.1359647557788195e-11))));
-    switch (quad) {
-    case 0:
-        *s = sr;
-        *c = cr;
-        break;
-    case 1:
-        *s = cr;
-        *c = -sr;
-        break;
-    case 2:
-        *s = -sr;
-        *c = -cr;
-        break;
-    default:
-        *s = -cr;
-        *c = sr;
-        break;
-    }
+    aligner_sincos_kernel(x, s, c);
 }
 
 /* quaternion (w, x, y, z) of the rotation vector v (rad) */
@@ -426,7 +379,7 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
         hm = rt->h;
     }
     /* one sine and cosine of the latitude for all of them */
-    aligner_sincos(latm, &sin_latm, &cos_latm);
+    aligner_sincos_fast(latm, &sin_latm, &cos_latm);
     aligner_strapdown_earth_trig(sin_latm, cos_latm, hm, vm, radii, &g, wie, wen);
     for (i = 0; i < 3; i++) {
         zeta[i] = (wie[i] + wen[i]) * dt;

@@ -111,8 +111,8 @@ int aligner_check_ins(const double q[4], const double v[3], const double pos[3])
 /* Rotations (ZYX Euler, C_b^n row-major, quaternion (w, x, y, z)); C from Euler angles is the
  * generated aligner_dcm_from_euler (aligner_misalignment.h). */
 double aligner_wrap_pi(double a);
-/* sin and cos of x (rad), within 3e-16 of the exact values for |x| <= 1e3 (libm's beyond);
- * aligner.runtime.streaming.sincos is its twin, bit for bit */
+/* sin and cos of x (rad): aligner_sincos_kernel's for |x| <= ALIGNER_SINCOS_LIMIT, libm's beyond
+ * and for NaN; aligner.runtime.streaming.sincos is its twin, bit for bit */
 void aligner_sincos(double x, double *s, double *c);
 void aligner_quat_from_euler(const double rpy[3], double q[4]);
 void aligner_euler_from_quat(const double q[4], double rpy[3]);
@@ -123,6 +123,45 @@ void aligner_quat_mul(const double a[4], const double b[4], double out[4]); /* C
 /* eps (rad) with C_slave = exp([eps x]) C_master: the rotation vector of q_slave conj(q_master)
  * (no singularity at pitch +-90 deg, unlike a log map of Euler angles; aligner.streaming.rotvec_between) */
 void aligner_rotvec_between(const double q_master[4], const double q_slave[4], double eps[3]);
+
+/* sin and cos of x (rad) together, |x| <= ALIGNER_SINCOS_LIMIT, for the runtimes' per-epoch
+ * angles (the master's attitude and latitude, the strapdown's latitude); inline, so that the
+ * four of the master's angles run without calls and interleave. fdlibm's method (k_sin.c,
+ * k_cos.c, e_rem_pio2.c) without its extra-precision tail: n = nearest integer to x 2/pi;
+ * r = x - n pi/2 in two parts (the first part, 33 bits of pi/2, times n and subtracted from
+ * x exactly for |n| < 2^20); sin and cos of r in [-pi/4, pi/4] by fdlibm's polynomials
+ * (|error| <= 2^-58 relative); the quadrant n mod 4 swaps and negates. Error at most 3e-16
+ * absolute (r is off by at most half an ulp of r plus |n| 2e-21 for the dropped third part
+ * of pi/2; tests/test_streaming_trig.py measures 1.1e-16 against mpmath). The same
+ * arithmetic as its Python twin, so that C and Python agree bit for bit without relying on
+ * numpy's sin being libm's. */
+#define ALIGNER_SINCOS_LIMIT 1e3
+static inline void aligner_sincos_kernel(double x, double *s, double *c)
+{
+    /* (y + 1.5 2^52) - 1.5 2^52 rounds y to an integer; 2/pi; pi/2 in two parts */
+    const double fn = (x * 0.6366197723675814 + 6755399441055744.0) - 6755399441055744.0;
+    const unsigned int quad = (unsigned int)((long)fn + 1024L) & 3u;
+    const double r = (x - fn * 1.5707963267341256) - fn * 6.077100506506192e-11;
+    const double z = r * r;
+    const double sr = r + z * r * (-0.16666666666666632 + z * (0.00833333333332249 + z * (-0.0001984126982985795
+            + z * (2.7557313707070068e-06 + z * (-2.5050760253406863e-08 + z * 1.58969099521155e-10)))));
+    const double w = z * z, hz = 0.5 * z, ww = 1.0 - hz;
+    const double cr = ww + (((1.0 - ww) - hz) + z * (z * (0.0416666666666666 + z * (-0.001388888888887411
+            + z * 2.480158728947673e-05)) + w * w * (-2.7557314351390663e-07 + z * (2.087572321298175e-09
+            + z * -1.1359647557788195e-11))));
+    *s = quad == 0u ? sr : (quad == 1u ? cr : (quad == 2u ? -sr : -cr));
+    *c = quad == 0u ? cr : (quad == 1u ? -sr : (quad == 2u ? -cr : sr));
+}
+
+/* aligner_sincos, inline where |x| <= ALIGNER_SINCOS_LIMIT */
+static inline void aligner_sincos_fast(double x, double *s, double *c)
+{
+    if (x >= -ALIGNER_SINCOS_LIMIT && x <= ALIGNER_SINCOS_LIMIT) {
+        aligner_sincos_kernel(x, s, c);
+    } else {
+        aligner_sincos(x, s, c);
+    }
+}
 
 /* 3-vector helpers shared by the runtimes, defined here (static inline) so that every file
  * inlines them: a call into another translation unit for each 3-vector was 3 % of the

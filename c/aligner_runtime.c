@@ -50,9 +50,9 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
     int i;
     /* the master's sines and cosines, once: the misalignment and this epoch's bias solve */
     for (i = 0; i < 3; i++) {
-        aligner_sincos(m->rpy_rad[i], &e->sin_rpy[i], &e->cos_rpy[i]);
+        aligner_sincos_fast(m->rpy_rad[i], &e->sin_rpy[i], &e->cos_rpy[i]);
     }
-    aligner_sincos(m->lat_rad, &e->sin_lat, &e->cos_lat);
+    aligner_sincos_fast(m->lat_rad, &e->sin_lat, &e->cos_lat);
     if (rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_EXACT) {
         /* from the two DCMs: the slave's Euler angles (three atan2) and their sines are
          * not needed */

@@ -22,7 +22,8 @@ t_{k-1}) / dt in [0, 1]:
    once. Rotation vector phi(s) = alpha + 1/2 int_0^s alpha x alpha' (Bortz to the
    coning term), exactly for the polynomial; body velocity increment int_0^1
    exp([phi(s) x]) nu'(s) ds by 3-point Gauss-Legendre with exp to third order.
-2. Earth terms (radii, Somigliana gravity, w_ie, w_en; generated/ code) at the
+2. Earth terms (radii, Somigliana gravity, w_ie, w_en; generated/ code, the latitude's
+   sine and cosine from :func:`sincos`, the C runtime's aligner_sincos) at the
    interval's midpoint, the velocity, latitude and height linearly extrapolated from
    epochs k-2 and k-1 (at the first step: the values at k-1).
 3. Velocity: v_k = v_{k-1} + (u - 1/2 zeta x u) - (2 w_ie + w_en) x v_mid dt + g dt,
@@ -34,7 +35,8 @@ The body part is fourth order in steady state; the first steps (2-3 nodes) are l
 order and the Earth-term extrapolation is second order with a tiny constant, so
 halving the step divides the error by 4 to 16 (tests/test_c_runtime.py).
 
-Errors and rates: eps by aligner.misalignment (generated), dv, dp slave minus master;
+Errors and rates: eps by aligner.misalignment (generated; the master's C_b^n from the
+sines and cosines of :func:`sincos`, which the nonlinear bias solve takes too), dv, dp slave minus master;
 eps' and dv' at epoch k by numpy.gradient's second-order formula on epochs k-1, k, k+1
 (one-sided second order at the first and last epochs), so the C runtime produces epoch
 k's estimate at step k+1. The per-epoch pieces after the INS are pure functions of each

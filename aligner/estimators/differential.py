@@ -32,7 +32,7 @@ from ..generated import bias_solve as _gen
 from ..io.csv_files import require_duration, source_of
 from ..records.epochs import RESAMPLE_EDGE_STEPS, common_epochs  # noqa: F401  (re-exported: their old home)
 from ..results.result import bias_series, build_result
-from ..runtime.streaming import MEAN_START_EPOCHS, dcm_from_quaternions
+from ..runtime.streaming import MEAN_START_EPOCHS, dcm_from_quaternions, dcm_from_trig, sincos
 from ..runtime.streaming import integrate as integrate_streaming
 from .segments import SegmentEstimate
 
@@ -141,9 +141,10 @@ def errors(master_nav: NavSolution, slave_nav: NavSolution, order="exact", slave
     """(eps rad, dv m/s, dp) slave minus master at common epochs: eps (N, 3) NED
     misalignment (aligner.misalignment of the given order; "exact" from slave_dcm (N, 3,
     3), the slave's C_b^n, when given), dv (N, 3) NED velocity error, dp (N, 3) = (dlat
-    rad, dlon rad wrapped to [-pi, pi), dh m)."""
+    rad, dlon rad wrapped to [-pi, pi), dh m). With slave_dcm (the streaming INS) the
+    master's C_b^n is made as the C runtime makes it, from aligner.runtime.streaming.sincos."""
     if order == "exact" and slave_dcm is not None:
-        eps = misalignment_dcm(master_nav.rpy_rad, slave_dcm)
+        eps = misalignment_dcm(master_nav.rpy_rad, slave_dcm, master_dcm=dcm_from_trig(*sincos(master_nav.rpy_rad)))
     else:
         eps = misalignment(master_nav.rpy_rad, slave_nav.rpy_rad, order=order)
     dv = slave_nav.v_ned_mps - master_nav.v_ned_mps
@@ -156,18 +157,23 @@ def errors(master_nav: NavSolution, slave_nav: NavSolution, order="exact", slave
 
 
 def solve_biases(nav: NavSolution, f_b_mps2, eps_rad, dv_mps, dp, eps_dot_radps, dv_dot_mps2,
-                 solve: str = "nonlinear", rootfinder_plugin: str = "newton"):
+                 solve: str = "nonlinear", rootfinder_plugin: str = "newton", c_trig: bool = False):
     """Per-epoch six-equation bias solve, vectorised over N epochs.
 
     nav: the master at the N epochs. f_b_mps2 (N, 3): the slave's measured specific force
     (body, m/s^2) at the epochs. eps_rad, dv_mps, dp, eps_dot_radps, dv_dot_mps2 (N, 3):
     errors and their rates, slave minus master (see :func:`errors`). Returns
-    (b_acc_mps2 (N, 3), b_gyro_radps (N, 3)), body axes.
+    (b_acc_mps2 (N, 3), b_gyro_radps (N, 3)), body axes. c_trig: the nonlinear solve from
+    the master's sines and cosines by aligner.runtime.streaming.sincos, as the C runtime
+    takes them (ins="streaming", which the C backend is checked against).
     """
     args = (nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.h_m, f_b_mps2, eps_rad, dv_mps, dp,
             eps_dot_radps, dv_dot_mps2)
     if solve == "linear":
         return _gen.bias_solve_linear(*args)
+    if solve == "nonlinear" and c_trig:
+        (sin_rpy, cos_rpy), (sin_lat, cos_lat) = sincos(nav.rpy_rad), sincos(nav.lat_rad)
+        return _gen.bias_solve_nonlinear_trig(sin_rpy, cos_rpy, sin_lat, cos_lat, nav.v_ned_mps, nav.h_m, *args[4:])
     if solve == "nonlinear":
         return _gen.bias_solve_nonlinear(*args)
     if solve == "rootfinder":
@@ -472,7 +478,8 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
         eps_dot = differentiate(ts, eps, s)
         dv_dot = differentiate(ts, dv, s)
         f_at = at_epochs(f_c, slave.samples, t_s=ts)
-        b_a, b_g = solve_biases(mseg, f_at, eps, dv, dp, eps_dot, dv_dot, s.solve, s.rootfinder_plugin)
+        b_a, b_g = solve_biases(mseg, f_at, eps, dv, dp, eps_dot, dv_dot, s.solve, s.rootfinder_plugin,
+                                c_trig=s.ins == "streaming")
         raw = np.hstack([b_a, b_g]) + correction
         if s.filter == "mean":
             y[seg], tau[seg], mean_sum, mean_window = expanding_mean(raw, dt_all[seg] * weight[seg],

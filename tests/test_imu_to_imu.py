@@ -103,3 +103,40 @@ def test_series_and_json():
     np.testing.assert_allclose(s * np.sqrt(counts), s[-1] * math.sqrt(1001), rtol=1e-6)
     d = json.loads(res.to_json())
     assert d["method"] == "imu" and d["observable"]["bias_acc"] == [True, True, True]
+
+
+@pytest.mark.filterwarnings("ignore::aligner.records.plausibility.PlausibilityWarning")
+@pytest.mark.parametrize("flags", [(), (True, True, True), (True, True, True, True, True), (False,) * 3 + (True,)])
+def test_compiled_sample_loop_equals_the_virtual_machine(flags, monkeypatch):
+    """The sample function compiled to C and run over the samples by its loop
+    (aligner.runtime.casadi_jit.RowLoop) gives CasADi's virtual machine's numbers bit for
+    bit (the same operations in the same order, gcc reordering none of them), residuals
+    and Jacobians in the same memory layout (the sums over samples add in the same
+    order), for the biases alone and with every option, at a theta away from zero; the
+    whole fit (noise estimated, the series) is then the same too."""
+    from aligner.estimators import imu_to_imu as I
+
+    act = I.imu_active_mask(*flags)
+    if I._compiled_rows(tuple(bool(a) for a in act)) is None:
+        pytest.skip("no C compiler: the virtual machine is the only path")
+    sim = simulate("S3", grade="tactical", seed=2, duration_s=20.0, misalignment_rad=MU_RAD)
+    _, d, _ = I._data(sim.master, sim.slave)
+    rng = np.random.default_rng(1)
+    theta = np.where(act, rng.normal(size=I.N_THETA) * 1e-3, 0.0)
+    inv_sigma = 1.0 / (rng.uniform(0.5, 2.0, 6) * 1e-3)
+    weight = rng.uniform(0.5, 1.0, len(d))
+    r_c, j_c = I._evaluate(d, theta, inv_sigma, act, weight)
+    options = dict(zip(("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset",
+                        "estimate_scale_factor", "estimate_axis_misalignment"), flags))
+    fit_c = estimate(sim.master, sim.slave, method="imu", **options)
+    monkeypatch.setattr(I, "_compiled_rows", lambda active: None)
+    r_v, j_v = I._evaluate(d, theta, inv_sigma, act, weight)
+    np.testing.assert_array_equal(r_c, r_v)
+    np.testing.assert_array_equal(j_c, j_v)
+    assert j_c.strides == j_v.strides
+    fit_v = estimate(sim.master, sim.slave, method="imu", **options)
+    for key in ("bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps"):
+        np.testing.assert_array_equal(getattr(fit_c, key), getattr(fit_v, key))
+    assert fit_c.consistency == fit_v.consistency
+    for key, col in fit_c.series.items():
+        np.testing.assert_array_equal(col, fit_v.series[key])

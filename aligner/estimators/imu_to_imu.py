@@ -35,6 +35,7 @@ from ..records.gaps import BRIDGED_VARIANCE_FACTOR as factor
 from ..records.resample import resample_master
 from ..records.timing import cross_correlation
 from ..results.result import EstimateResult, build_result
+from ..runtime.casadi_jit import compile_functions
 from .segments import SegmentEstimate, sym_to_matrix
 from .windowed.model import PARAM_NAMES, SLICES
 from .windowed.noise import RESIDUAL_REMEDY
@@ -124,6 +125,17 @@ EVAL_CHUNK = 4096
 
 def _chunk_size(n: int) -> int:
     return EVAL_CHUNK if n >= EVAL_CHUNK else max(64, 1 << (int(n) - 1).bit_length())
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled_rows(active: tuple):
+    """The sample function's C loop over the samples (aligner.runtime.casadi_jit.RowLoop,
+    compiled into imu_sample_KEY.so once per machine, as the windowed step is), or None
+    when there is no C compiler or ALIGNER_NO_JIT is set (then CasADi's virtual machine
+    maps it: the same operations in the same order, the same numbers bit for bit,
+    tests/test_imu_to_imu.py). Several times faster than the virtual machine."""
+    loops = compile_functions((_sample_function(active),), "imu_sample", kind="rows")[1]
+    return None if loops is None else loops[0]
 
 
 @functools.lru_cache(maxsize=32)
@@ -245,12 +257,20 @@ def _evaluate(d, theta, inv_sigma, active, weight=None):
     act = tuple(bool(x) for x in active)
     n = len(d)
     p = sum(act)
+    th, isg = np.ascontiguousarray(theta, dtype=float), np.ascontiguousarray(inv_sigma, dtype=float)
+    loop = _compiled_rows(act)
+    if loop is not None:
+        rr, jj = loop(th, d, isg)                   # (n, 6), (n, p * 6): J's columns in turn
+        # the layout of the mapped path below (rows of the whitened residual outermost)
+        r_all, j_all = np.empty((6, n)), np.empty((6, n, p))
+        r_all[:] = rr.T
+        j_all[:] = jj.reshape(n, p, 6).transpose(2, 0, 1)
+        return _weighted(r_all.T, j_all.transpose(1, 0, 2), weight)
     # evaluated into numpy buffers (CasADi's column-major layout is numpy's C order of the
     # transposed shape): no conversion through DM, which costs as much as the evaluation
     # (samples are independent: a chunk's values are those of one call over the segment)
     m = _chunk_size(n)
     buf, run = _mapped(m, act).buffer()
-    th, isg = np.ascontiguousarray(theta, dtype=float), np.ascontiguousarray(inv_sigma, dtype=float)
     chunk = np.empty((m, d.shape[1]))
     r_buf, j_buf = np.empty((m, 6)), np.empty((m * p, 6))          # (6, m) and (6, m p)
     buf.set_arg(0, memoryview(th))
@@ -268,7 +288,11 @@ def _evaluate(d, theta, inv_sigma, active, weight=None):
         run()
         r_all[:, c0:c0 + k] = r_buf[:k].T
         j_all[:, c0:c0 + k] = j_buf.reshape(m, p, 6)[:k].transpose(2, 0, 1)
-    r, j = r_all.T, j_all.transpose(1, 0, 2)
+    return _weighted(r_all.T, j_all.transpose(1, 0, 2), weight)
+
+
+def _weighted(r, j, weight):
+    """(r, j) with each row scaled by weight (N,) (None: as they are)."""
     if weight is not None:
         r = r * weight[:, None]
         j = j * weight[:, None, None]

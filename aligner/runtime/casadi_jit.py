@@ -11,7 +11,10 @@ ALIGNER_NO_JIT is set (then CasADi's virtual machine runs them).
 
 A step Function's inputs are (theta, node a, midpoint, node b, 6x6 whitening, dt): the
 loop feeds step k node k, midpoint k, node k+1, the k-th whitening and dt (aligner's
-windowed estimator: aligner.estimators.windowed.model).
+windowed estimator: aligner.estimators.windowed.model). A row Function's (kind "rows",
+:class:`RowLoop`) are (a, row, b): the loop feeds row k of a (N, n) array between two
+inputs shared by every row (the imu regression's sample function: theta, the sample's
+columns, the whitening; aligner.estimators.imu_to_imu).
 """
 from __future__ import annotations
 
@@ -63,6 +66,34 @@ done: \
 }
 """
 
+#: the C loop of a row Function (a, row, b) (kind "rows"): row k of `rows` (n_col numbers
+#: each) between the shared a and b, each row's outputs written one after the other
+ROW_LOOP_MACRO = r"""
+#include <stdlib.h>
+#define ALIGNER_ROWS(NAME) \
+CASADI_SYMBOL_EXPORT int NAME##_rows(const casadi_real* a, const casadi_real* rows, const casadi_real* b, \
+    long long n_col, long long k0, long long k1, long long n_out, const long long* size_out, \
+    casadi_real** out) { \
+  casadi_int sz_arg, sz_res, sz_iw, sz_w; \
+  long long k, i; \
+  int ret = 0; \
+  NAME##_work(&sz_arg, &sz_res, &sz_iw, &sz_w); \
+  const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 3 ? sz_arg : 3)); \
+  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > n_out ? sz_res : n_out)); \
+  casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1)); \
+  casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1)); \
+  if (!arg || !res || !iw || !w) { ret = 2; goto done; } \
+  for (k = k0; k < k1; ++k) { \
+    arg[0] = a; arg[1] = rows + k * n_col; arg[2] = b; \
+    for (i = 0; i < n_out; ++i) res[i] = out[i] + size_out[i] * (k - k0); \
+    if (NAME(arg, res, iw, w, 0)) { ret = 1; break; } \
+  } \
+done: \
+  free(arg); free(res); free(iw); free(w); \
+  return ret; \
+}
+"""
+
 #: the JIT's compiler flags besides the optimisation level (jit_flags())
 JIT_FLAGS = ("-fPIC", "-shared")
 #: the optimisation levels $ALIGNER_JIT_OPT may name, and the default. Every level gives
@@ -85,8 +116,11 @@ def jit_flags() -> tuple[str, ...]:
     return (opt, *JIT_FLAGS)
 
 
-def loop_source(names) -> str:
-    """The C appended to the generated source: LOOP_MACRO and one NAME_loop per Function name."""
+def loop_source(names, kind: str = "step") -> str:
+    """The C appended to the generated source: LOOP_MACRO and one NAME_loop per Function
+    name (kind "step"), or ROW_LOOP_MACRO and one NAME_rows (kind "rows")."""
+    if kind == "rows":
+        return ROW_LOOP_MACRO + "".join(f"ALIGNER_ROWS({name})\n" for name in names)
     return LOOP_MACRO + "".join(f"ALIGNER_LOOP({name})\n" for name in names)
 
 
@@ -140,13 +174,45 @@ class StepLoop:
         return [o.reshape(n, c, r) for o, (r, c) in zip(outs, self.shapes)]
 
 
-def compile_functions(fns: tuple, name: str) -> tuple:
-    """(compiled, loops): the CasADi Functions fns (SX, each a step function, see the
-    module docstring) compiled to C in one library, cache_dir()/casadi-VERSION/NAME_KEY.so
+class RowLoop:
+    """One generated row Function (a, row, b) evaluated over the rows of an array by its
+    C loop (see ROW_LOOP_MACRO)."""
+
+    def __init__(self, lib, fn: ca.Function):
+        import ctypes
+
+        self.fn = getattr(lib, fn.name() + "_rows")
+        p = ctypes.c_void_p
+        self.fn.argtypes = [p, p, p, ctypes.c_longlong, ctypes.c_longlong, ctypes.c_longlong,
+                            ctypes.c_longlong, p, p]
+        self.fn.restype = ctypes.c_int
+        self.name = fn.name()
+        self.sizes = [int(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self._sizes = (ctypes.c_longlong * len(self.sizes))(*self.sizes)
+        self._ptrs = ctypes.c_void_p * len(self.sizes)
+
+    def __call__(self, a, rows, b) -> list:
+        """The outputs of every row of rows (n, n_col): (n, nnz) arrays, each row's output
+        column-major (an output of shape (r, c) is row k's (c, r) in C order)."""
+        a, b = (np.ascontiguousarray(x, dtype=float) for x in (a, b))
+        rows = np.ascontiguousarray(rows, dtype=float)
+        n = len(rows)
+        outs = [np.empty((n, s)) for s in self.sizes]
+        ptrs = self._ptrs(*[o.ctypes.data for o in outs])
+        rc = self.fn(a.ctypes.data, rows.ctypes.data, b.ctypes.data, rows.shape[1], 0, n, len(outs),
+                     self._sizes, ptrs)
+        if rc:
+            raise RuntimeError(f"the compiled CasADi function {self.name} failed (code {rc})")
+        return outs
+
+
+def compile_functions(fns: tuple, name: str, kind: str = "step") -> tuple:
+    """(compiled, loops): the CasADi Functions fns (SX, each a step function, or with kind
+    "rows" a row function, see the module docstring) compiled to C in one library, cache_dir()/casadi-VERSION/NAME_KEY.so
     ($CC or gcc, jit_flags(); KEY the hash of the generated source, the compiler and its
     flags, so it is built once per machine), as casadi.external Functions in fns's order,
-    and their C loops (StepLoop, in the same order; None if an output is sparse or the
-    library does not load). No C compiler, ALIGNER_NO_JIT set, or a failed build: (fns,
+    and their C loops (StepLoop, or RowLoop for kind "rows", in the same order; None if an
+    output is sparse or the library does not load). No C compiler, ALIGNER_NO_JIT set, or a failed build: (fns,
     None), CasADi's virtual machine."""
     import ctypes
     import hashlib
@@ -168,7 +234,7 @@ def compile_functions(fns: tuple, name: str) -> tuple:
         cg.generate(tmp + os.sep)
         src = os.path.join(tmp, f"{name}.c")
         with open(src, "a") as fh:
-            fh.write(loop_source(fn.name() for fn in fns))
+            fh.write(loop_source((fn.name() for fn in fns), kind))
         with open(src, "rb") as fh:
             key = hashlib.sha256(fh.read() + " ".join((cc,) + flags).encode()).hexdigest()[:16]
         cache = os.path.join(cache_dir(), f"casadi-{ca.__version__}")  # type: ignore[attr-defined]  # casadi's stubs omit it
@@ -195,7 +261,8 @@ def compile_functions(fns: tuple, name: str) -> tuple:
     if all(fn.sparsity_out(i).is_dense() for fn in fns for i in range(fn.n_out())):
         try:
             handle = ctypes.CDLL(lib)
-            loops = tuple(StepLoop(handle, fn) for fn in fns)
+            loop = RowLoop if kind == "rows" else StepLoop
+            loops = tuple(loop(handle, fn) for fn in fns)
         except (OSError, AttributeError):
             loops = None
     return compiled, loops

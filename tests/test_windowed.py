@@ -30,6 +30,7 @@ from aligner.estimators.windowed.solve import (
     active_mask,
     evaluate_steps,
     full_vectors,
+    full_vectors_many,
     gauss_newton,
     normal_equations,
     step_residuals,
@@ -194,6 +195,39 @@ def test_growing_window_ends_at_the_batch_solution(s3_tactical):
     # the series' sigma shrinks like 1/sqrt(T) (nuisance-free bound)
     s = g.series["sigma_bias_acc_x_mps2"]
     np.testing.assert_allclose(s * np.sqrt(t - sim.slave.t_s[0]), s[-1] * math.sqrt(60.0), rtol=2e-3)
+
+
+@pytest.mark.parametrize("misalignment", [False, True])
+def test_growing_window_sums_over_the_active_unknowns_only(misalignment, monkeypatch):
+    """GrowingWindow.update_many keeps its per-step products and running sums over the
+    active unknowns (p x p) and lays them into N_THETA only at its solves: the same
+    numbers, bit for bit, as sums over the zero-padded N_THETA x N_THETA products
+    (each entry's products and sums are the same operations in the same order), for
+    every estimate and sigma of the series, relinearisations included."""
+    from aligner.estimators.windowed import windows as W
+
+    sim = simulate("S3", grade="tactical", seed=9, duration_s=12.0, misalignment_rad=MU_RAD)
+    n_acc, n_gyro = noise_densities("tactical", 100.0)
+    active = active_mask(estimate_misalignment=misalignment)
+    data = prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=misalignment)
+    ends = W.update_ends(data.t_s, 0.1, 10)
+
+    def series():
+        est = W.GrowingWindow(data, active)
+        fits = est.update_many(ends, 100)
+        return full_vectors_many(fits, active), est.relinearisations
+
+    (val, sig, ok), relin = series()
+    assert relin >= 1                                    # the relinearisation path is exercised too
+    # the padded reference: the Jacobian with its zero columns, the products N_THETA wide
+    monkeypatch.setattr(W, "evaluate_active_steps", evaluate_steps)
+    monkeypatch.setattr(W, "padded_matrices", lambda x, active: x)
+    monkeypatch.setattr(W, "padded_vectors", lambda x, active: x)
+    (val_ref, sig_ref, ok_ref), relin_ref = series()
+    assert relin_ref == relin
+    np.testing.assert_array_equal(val, val_ref)
+    np.testing.assert_array_equal(sig, sig_ref)
+    np.testing.assert_array_equal(ok, ok_ref)
 
 
 @pytest.mark.slow

@@ -25,7 +25,15 @@ from .data import prepare
 from .flexure import flexure_covariance
 from .model import N_THETA, PARAM_NAMES, SLICES
 from .noise import NOISE_TOLERANCE, block_consistency, converged_noise
-from .solve import active_mask, full_vectors, gauss_newton, need_kinematics, result_unknowns, step_residuals
+from .solve import (
+    active_mask,
+    full_vectors,
+    full_vectors_many,
+    gauss_newton,
+    need_kinematics,
+    result_unknowns,
+    step_residuals,
+)
 from .windows import GrowingWindow, SlidingWindow, update_ends
 
 #: first span of the bootstrap (s): short enough that an open-loop MEMS slave (20 deg/s
@@ -356,8 +364,8 @@ def _open_loop(master: MasterData, slave: ImuData, s, series_interval_s: float |
     else:
         if window == "growing":
             est = GrowingWindow(data, active)
-            for k, (th, ob) in zip(ends, est.update_many(ends, max(per, int(round(rate))))):
-                rows.append((data.t_s[k],) + full_vectors(th, ob, active))
+            vals_k, sigs_k, oks_k = full_vectors_many(est.update_many(ends, max(per, int(round(rate)))), active)
+            rows = list(zip(data.t_s[ends], vals_k, sigs_k, oks_k))
         else:
             est = SlidingWindow(data, active, max(1, int(round(window_s * rate))))  # type: ignore[assignment]  # both windows give theta, obs, h
             for k in ends:

@@ -73,25 +73,47 @@ def evaluate_steps(data: WindowedData, theta: np.ndarray, k0: int, k1: int, acti
     """Whitened residuals r (k1-k0, 6) and Jacobians J = d pred / d theta (k1-k0, 6, N_THETA)
     of steps k0..k1-1 (step k from epoch k to k+1), at theta (N_THETA,); columns of unknowns
     not in `active` (bool (N_THETA,), default all) are zero."""
-    n = k1 - k0
-    if n <= 0:
-        return np.zeros((0, 6)), np.zeros((0, 6, N_THETA))
+    act = tuple(bool(x) for x in (np.ones(N_THETA, bool) if active is None else active))
+    r, jj = evaluate_active_steps(data, theta, k0, k1, act)
+    if sum(act) == N_THETA:
+        return r, jj
+    j = np.zeros((len(r), 6, N_THETA))
+    j[:, :, list(np.flatnonzero(act))] = jj
+    return r, j
+
+
+def evaluate_active_steps(data: WindowedData, theta: np.ndarray, k0: int, k1: int, active=None):
+    """:func:`evaluate_steps` with the Jacobian's columns of the active unknowns alone:
+    r (k1-k0, 6), J (k1-k0, 6, p), p = active.sum() (the same numbers: products and sums
+    of them over J's columns need not carry the zero columns of the other unknowns)."""
     act = tuple(bool(x) for x in (np.ones(N_THETA, bool) if active is None else active))
     p = sum(act)
+    n = k1 - k0
+    if n <= 0:
+        return np.zeros((0, 6)), np.zeros((0, 6, p))
     loops = _compiled_loops(act)
     if loops is not None:
         r, j = loops[0](data, theta, k0, k1, reduce=False)      # (n, 1, 6), (n, p, 6)
-        r, jj = r[:, 0, :], j.transpose(0, 2, 1)
-    else:
-        # CasADi stacks mapped matrix inputs horizontally: [W_0 W_1 ...], each 6x6
-        r, j = _mapped(n, act)(theta, *data.casadi_inputs(k0, k1))
-        r = np.asarray(r).T
-        jj = np.asarray(j).reshape(6, n, p).transpose(1, 0, 2)
-    if p == N_THETA:
-        return r, jj
-    j = np.zeros((n, 6, N_THETA))
-    j[:, :, list(np.flatnonzero(act))] = jj
-    return r, j
+        return r[:, 0, :], j.transpose(0, 2, 1)
+    # CasADi stacks mapped matrix inputs horizontally: [W_0 W_1 ...], each 6x6
+    r, j = _mapped(n, act)(theta, *data.casadi_inputs(k0, k1))
+    return np.asarray(r).T, np.asarray(j).reshape(6, n, p).transpose(1, 0, 2)
+
+
+def padded_matrices(x: np.ndarray, active) -> np.ndarray:
+    """x (..., p, p) over the active unknowns (bool (N_THETA,), p of them) laid into
+    (..., N_THETA, N_THETA), zero in the rows and columns of the others."""
+    idx = np.flatnonzero(np.asarray(active, dtype=bool))
+    out = np.zeros(x.shape[:-2] + (N_THETA, N_THETA))
+    out[..., idx[:, None], idx[None, :]] = x
+    return out
+
+
+def padded_vectors(x: np.ndarray, active) -> np.ndarray:
+    """x (..., p) over the active unknowns laid into (..., N_THETA), zero for the others."""
+    out = np.zeros(x.shape[:-1] + (N_THETA,))
+    out[..., np.flatnonzero(np.asarray(active, dtype=bool))] = x
+    return out
 
 
 def step_residuals(data: WindowedData, theta: np.ndarray, k0: int = 0, k1: int | None = None, active=None,
@@ -256,6 +278,24 @@ def full_vectors(theta, obs, active):
     ok[idx] = obs.observable
     val[idx] = np.where(obs.observable, theta[idx], np.nan)
     sig[idx] = np.where(obs.observable, obs.sigma, np.nan)
+    return val, sig, ok
+
+
+def full_vectors_many(fits, active):
+    """:func:`full_vectors` of each (theta (n,), Observability or Solution) of fits at
+    once: (values (K, n), sigmas (K, n), observable (K, n) bool), the same numbers."""
+    n = len(active)
+    idx = np.flatnonzero(active)
+    k_n = len(fits)
+    theta = np.array([f[0] for f in fits]).reshape(k_n, n)
+    observable = np.array([f[1].observable for f in fits], dtype=bool).reshape(k_n, len(idx))
+    sigma = np.array([f[1].sigma for f in fits], dtype=float).reshape(k_n, len(idx))
+    val = np.full((k_n, n), np.nan)
+    sig = np.full((k_n, n), np.nan)
+    ok = np.zeros((k_n, n), dtype=bool)
+    ok[:, idx] = observable
+    val[:, idx] = np.where(observable, theta[:, idx], np.nan)
+    sig[:, idx] = np.where(observable, sigma, np.nan)
     return val, sig, ok
 
 

@@ -13,7 +13,19 @@ import numpy as np
 
 from ...core.samples import is_uniform
 from .model import N_THETA, WindowedData
-from .solve import Chunk, chunk, evaluate_steps, gauss_newton, moved, solve, solve_many, span
+from .solve import (
+    Chunk,
+    chunk,
+    evaluate_active_steps,
+    evaluate_steps,
+    gauss_newton,
+    moved,
+    padded_matrices,
+    padded_vectors,
+    solve,
+    solve_many,
+    span,
+)
 
 
 def _rechunk(data, theta, chunks, active):
@@ -101,20 +113,26 @@ class GrowingWindow:
                 i = j + 1
                 continue
             theta_lin = self.theta.copy()
-            r, jac = evaluate_steps(self.data, theta_lin, start, end, self.active)
+            # the per-step products and their running sums over the active unknowns only
+            # (p x p, not N_THETA x N_THETA: the same numbers, each entry's sums in the
+            # same order), laid into N_THETA at the solves' epochs alone
+            r, jac = evaluate_active_steps(self.data, theta_lin, start, end, self.active)
+            jac = np.ascontiguousarray(jac)     # einsum's summation order follows the layout
             hk = np.cumsum(np.einsum("nia,nib->nab", jac, jac), axis=0)
             gk = np.cumsum(np.einsum("nia,ni->na", jac, r), axis=0)
             # every solve of the block but its last at once (solve_many); the last by
             # solve, whose Observability the window keeps
             ms = np.array([k - start - 1 for k in ks[i:j + 1]])
-            h_all = np.where((ms >= 0)[:, None, None], self.h + hk[np.maximum(ms, 0)], self.h)
-            rhs_all = np.where((ms >= 0)[:, None], self.rhs + (gk[np.maximum(ms, 0)] + hk[np.maximum(ms, 0)] @ theta_lin),
-                               self.rhs)
+            h_sel = padded_matrices(hk[np.maximum(ms, 0)], self.active)
+            g_sel = padded_vectors(gk[np.maximum(ms, 0)], self.active)
+            h_all = np.where((ms >= 0)[:, None, None], self.h + h_sel, self.h)
+            rhs_all = np.where((ms >= 0)[:, None], self.rhs + (g_sel + h_sel @ theta_lin), self.rhs)
             if len(ms) > 1:
                 out.extend(solve_many(h_all[:-1], rhs_all[:-1], self.active))
             out.append(solve(h_all[-1], rhs_all[-1], self.active))
-            self.h = self.h + hk[-1]
-            self.rhs = self.rhs + gk[-1] + hk[-1] @ theta_lin
+            h_end = padded_matrices(hk[-1], self.active)
+            self.h = self.h + h_end
+            self.rhs = self.rhs + padded_vectors(gk[-1], self.active) + h_end @ theta_lin
             self.lin_lo = np.minimum(self.lin_lo, theta_lin)
             self.lin_hi = np.maximum(self.lin_hi, theta_lin)
             self.k = end

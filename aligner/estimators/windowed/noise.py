@@ -19,7 +19,7 @@ from ...diagnostics.consistency import (
 )
 from ...diagnostics.metrics import robust_std
 from .model import N_THETA, WindowedData
-from .solve import evaluate_steps, gauss_newton, step_residuals
+from .solve import evaluate_active_steps, gauss_newton, step_residuals
 
 
 def set_noise(data: WindowedData, n_acc, n_gyro) -> None:
@@ -112,13 +112,13 @@ def converged_noise(data: WindowedData, active, max_iter: int = 8):
 
 def block_jacobian(data: WindowedData, theta, active, chunk_steps: int = 2000) -> np.ndarray:
     """J (n, 6, p): the whitened step Jacobian of the active unknowns at theta over the
-    whole window (evaluate_steps in chunks), for the consistency statistic."""
+    whole window (evaluate_active_steps in chunks), for the consistency statistic."""
     act = np.asarray(active, dtype=bool)
     n = len(data.dt_s)
     out = np.empty((n, 6, int(act.sum())))
     for s0 in range(0, n, chunk_steps):
         s1 = min(s0 + chunk_steps, n)
-        out[s0:s1] = evaluate_steps(data, theta, s0, s1, act)[1][:, :, act]
+        out[s0:s1] = evaluate_active_steps(data, theta, s0, s1, act)[1]
     return out
 
 

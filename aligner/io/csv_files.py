@@ -81,8 +81,10 @@ class _Table:
 
     def __init__(self, path: str, names: list[str], n: int | None, *, body: list[str] | None = None,
                  values: dict | None = None, bad: dict | None = None, row0: int = 0,
-                 origin: float | None = None):
+                 origin: float | None = None, text: str | None = None):
         self.path = path
+        #: the data lines joined by '\n' (csv_block made it for its field counts), for the fast parser
+        self._text = text
         #: the time origin to use (a block of a longer file: the file's), None = the rule of
         #: the module docstring on this table's first stamp
         self.origin = origin
@@ -109,11 +111,13 @@ class _Table:
             return
         idx = [self.names.index(n) for n in todo]
         idx_sorted = sorted(idx)
-        try:
-            data = np.loadtxt(self._body, delimiter=",", comments=None, dtype=float, ndmin=2,
-                              usecols=idx_sorted)
-        except ValueError:
-            data = _slow_parse(self.path, self.names, self._body, idx_sorted, self.row0)
+        data = fast_parse(self._text, len(self._body), idx_sorted)
+        if data is None:
+            try:
+                data = np.loadtxt(self._body, delimiter=",", comments=None, dtype=float, ndmin=2,
+                                  usecols=idx_sorted)
+            except ValueError:
+                data = _slow_parse(self.path, self.names, self._body, idx_sorted, self.row0)
         for k, j in enumerate(idx_sorted):
             self.values[self.names[j]] = data[:, k]
 
@@ -198,7 +202,9 @@ def _read_csv(path) -> _Table:
         raise nul_byte(p, text.count("\n", 0, nul))
     # lines end at '\n' (an '\r' before it is dropped); str.splitlines would also split
     # at '\v', '\f', '\x1c'.., which no CSV writer means as a line end
-    lines = [ln[:-1] if ln.endswith("\r") else ln for ln in text.split("\n")]
+    lines = text.split("\n")
+    if "\r" in text:
+        lines = [ln[:-1] if ln.endswith("\r") else ln for ln in lines]
     while lines and not lines[-1].strip():
         lines.pop()
     if not lines:
@@ -248,7 +254,10 @@ def csv_block(p: str, names: list[str], trailing: bool, body: list[str], row0: i
     docstring). aligner.records.chunks reads a long file as such blocks and gives them to
     master_from_table / imu_from_table."""
     nf = len(names)
-    for i, line in enumerate(body):
+    text = "\n".join(body)
+    counts = field_counts(text)
+    for i in np.flatnonzero(counts != nf).tolist() if len(counts) == len(body) else range(len(body)):
+        line = body[i]
         count = line.count(",") + 1
         if count == nf:
             continue
@@ -261,7 +270,73 @@ def csv_block(p: str, names: list[str], trailing: bool, body: list[str], row0: i
             continue  # a trailing comma: the empty last field is no value
         raise InputError(p, None, row0 + i + 1, f"{count} fields, but the header names {nf} columns"
                          + (" (and ends in a comma)" if trailing else ""))
-    return _Table(p, names, len(body), body=body, row0=row0, origin=origin)
+    return _Table(p, names, len(body), body=body, row0=row0, origin=origin, text=text)
+
+
+def field_counts(text: str) -> np.ndarray:
+    """The number of comma-separated fields of each '\\n'-separated line of `text` (the
+    commas of a line plus one), counted on its UTF-8 bytes (no multi-byte character holds
+    the byte of ',' or '\\n')."""
+    b = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
+    ends = np.append(np.flatnonzero(b == 10), len(b))
+    before = np.searchsorted(np.flatnonzero(b == 44), ends)      # commas before each line's end
+    return np.diff(before, prepend=0) + 1
+
+
+#: the fields to convert a table must have to be parsed by pyarrow when pyarrow is not yet
+#: imported: its import costs about 40 ms of CPU time, which ~0.28 us saved per field against
+#: numpy.loadtxt (0.33 against 0.05 us) wins back over a master file of 16 columns and a slave
+#: of 7 from about 5,000 rows (50 s at 100 Hz) on
+FAST_PARSE_MIN_FIELDS = 80_000
+
+
+def fast_parse(text: str | None, n: int, idx: list[int], min_fields: int | None = None) -> np.ndarray | None:
+    """(n, len(idx)) the columns idx of the data lines `text` (joined by '\\n') parsed by
+    pyarrow.csv on one thread, or None whenever the careful path must decide: no text, a
+    '\\r' or a '"' in it (pyarrow would end a line or a field there), a parse error of any
+    kind (a field that is not a number, a field count differing between lines), a row
+    count other than n (pyarrow skips blank lines), a value that is not finite, or a table
+    too small to win pyarrow's import back (fewer than min_fields, default
+    FAST_PARSE_MIN_FIELDS, while pyarrow is not imported). Both parsers round each decimal correctly, so
+    the floats are numpy.loadtxt's bit for bit (tests/test_csv_fast_parse.py); where the
+    fast path gives up, loadtxt and the line-by-line parser give the values or the
+    message naming the file, column and line."""
+    import sys
+
+    if text is None or n == 0 or "\r" in text or '"' in text:
+        return None
+    least = FAST_PARSE_MIN_FIELDS if min_fields is None else min_fields
+    if "pyarrow" not in sys.modules and n * len(idx) < least:
+        return None
+    try:
+        import pyarrow as pa
+        import pyarrow.csv as pc
+    except ImportError:         # pragma: no cover - a declared dependency; loadtxt still reads
+        return None
+    width = text[:text.find("\n") if "\n" in text else len(text)].count(",") + 1
+    names = [str(j) for j in range(width)]
+    wanted = [names[j] for j in idx]
+    try:
+        table = pc.read_csv(
+            pa.py_buffer(text.encode("utf-8")),
+            read_options=pc.ReadOptions(column_names=names, use_threads=False),
+            parse_options=pc.ParseOptions(quote_char=False, escape_char=False, newlines_in_values=False),
+            convert_options=pc.ConvertOptions(column_types={c: pa.float64() for c in wanted}, include_columns=wanted,
+                                              null_values=[], strings_can_be_null=False,
+                                              quoted_strings_can_be_null=False))
+    except (pa.ArrowException, ValueError):
+        return None
+    if table.num_rows != n:
+        return None
+    out = np.empty((n, len(idx)))
+    for k, c in enumerate(wanted):
+        col = table.column(c)
+        if col.null_count:
+            return None
+        out[:, k] = col.to_numpy()
+    if not np.all(np.isfinite(out)):
+        return None
+    return out
 
 
 def _slow_parse(p: str, names: list[str], body: list[str], idx: list[int], row0: int = 0) -> np.ndarray:

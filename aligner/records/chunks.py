@@ -195,7 +195,9 @@ class _Lines:
             if self.eof and not text:
                 lines = []
             else:
-                lines = [ln[:-1] if ln.endswith("\r") else ln for ln in text.split("\n")]
+                lines = text.split("\n")
+                if "\r" in text:
+                    lines = [ln[:-1] if ln.endswith("\r") else ln for ln in lines]
             row = self.row - len(self._held)
             lines = self._held + lines
             self.row += len(lines) - len(self._held)

@@ -405,7 +405,8 @@ class Screened:
 
 
 def _imu_events(stream: str, imu: ImuData, ref_gyro, ref_acc, z: float, per_sample_p: float,
-                floors: dict, also: tuple | None = None, steps: tuple | None = None) -> tuple[np.ndarray, list]:
+                floors: dict, also: tuple | None = None, steps: tuple | None = None,
+                own_scores: dict | None = None) -> tuple[np.ndarray, list]:
     """The glitches of an IMU stream against the other sensor's rates ref_gyro, ref_acc
     (N, 3) on its epochs: (bad (N,) bool, [Glitch]). floors: quantity -> the least sigma
     of the difference; the stream's own test's least sigma is FLOORS[quantity] or its
@@ -418,7 +419,12 @@ def _imu_events(stream: str, imu: ImuData, ref_gyro, ref_acc, z: float, per_samp
     (screen, 1.): a burst is kept only when a step holding it scores above Z_ISOLATED as
     well. A navigation slower than the IMU cannot tell a one-sample jolt from a spike
     sample by sample (its interpolated rates miss both); over its steps it can: the
-    navigation integrated the jolt (its attitude and velocity moved), not the spike."""
+    navigation integrated the jolt (its attitude and velocity moved), not the spike.
+
+    own_scores: {quantity: (N, 3) axis_scores of the stream's own samples with the floor
+    above}, when screen has them already (the same numbers, not computed twice). An `also`
+    holding the very arrays ref_gyro, ref_acc and floors gives the difference test's scores
+    again: they are taken from it."""
     t = np.asarray(imu.t_s, dtype=float)
     tc = centres(imu)
     events = []
@@ -426,9 +432,13 @@ def _imu_events(stream: str, imu: ImuData, ref_gyro, ref_acc, z: float, per_samp
     for i, (quantity, own, ref) in enumerate((("gyro", imu.w_ib_b_radps, ref_gyro), ("acc", imu.f_b_mps2, ref_acc))):
         own = np.asarray(own, dtype=float)
         q = quantum(own)
-        s = scores(own, np.maximum(FLOORS[quantity], q), own - ref, np.maximum(floors[quantity], q))
+        mine = own_scores[quantity] if own_scores is not None else axis_scores(own, np.maximum(FLOORS[quantity], q))
+        diff = axis_scores(own - ref, np.maximum(floors[quantity], q))
+        s = np.max(np.minimum(mine, diff), axis=1) if len(mine) else np.zeros(0)       # scores()
         if also is not None:
-            s = np.minimum(s, np.max(axis_scores(own - also[i], np.maximum(also[2][quantity], q)), axis=1))
+            same = also[i] is ref and also[2] is floors
+            s = np.minimum(s, np.max(diff if same else axis_scores(own - also[i], np.maximum(also[2][quantity], q)),
+                                     axis=1))
         for a, b in runs(s > tail_threshold(s, z, per_sample_p)):
             if b - a + 1 > MAX_BURST_SAMPLES or not isolated(s, a, b):
                 continue                            # longer than a burst, or a jolt: motion
@@ -516,8 +526,10 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         # (interpolated from the rest): a spike there moves the difference and is that
         # sensor's (tested in 2., 3.), a manoeuvre's kink is motion the navigation saw too;
         # a step is the navigation's only when it disagrees with the sensor both ways
-        spiky = lone_outliers(np.maximum(np.max(axis_scores(wi, np.maximum(FLOORS["gyro"], quantum(wi))), axis=1),
-                                         np.max(axis_scores(fi, np.maximum(FLOORS["acc"], quantum(fi))), axis=1)), z)
+        # (its own scores are the ones its own test, 2. or 3., takes: kept for it)
+        other_own = {"gyro": axis_scores(wi, np.maximum(FLOORS["gyro"], quantum(wi))),
+                     "acc": axis_scores(fi, np.maximum(FLOORS["acc"], quantum(fi)))}
+        spiky = lone_outliers(np.maximum(np.max(other_own["gyro"], axis=1), np.max(other_own["acc"], axis=1)), z)
         if spiky.any():
             wi_b, fi_b = wi.copy(), fi.copy()
             wi_b[spiky], fi_b[spiky] = interp3(ti[spiky], ti[~spiky], wi[~spiky]), interp3(ti[spiky], ti[~spiky], fi[~spiky])
@@ -551,7 +563,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         t_mid, w_att, a_vel, c_mid = rates if rates_of is master else nav_rates(master)
         f_nav = np.einsum("kji,kj->ki", c_mid, a_vel - _gravity())      # C^T (dv/dt - g), body axes
     else:
-        t_mid = None
+        t_mid, other, other_own = None, None, None
 
     # 2. the master IMU against its own neighbours, the navigation and the slave
     measured_imu = master.imu
@@ -566,7 +578,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         slave_on_master = (interp3(ti, ts, np.asarray(slave.w_ib_b_radps, float)),
                            interp3(ti, ts, np.asarray(slave.f_b_mps2, float)), q_slave)
         bad, events = _imu_events("master_imu", imu, w_ref, f_ref, z, per_sample_p, floors, slave_on_master,
-                                  (tn, step_scores))
+                                  (tn, step_scores), other_own if other is imu else None)
         glitches += events
         counts["master_imu"] = int(bad.sum())
         master = dataclasses.replace(master, imu=_bridge_imu(imu, bad, f_ref, w_ref))
@@ -586,7 +598,9 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
                 return (interp3(ts, ti, np.asarray(imu.w_ib_b_radps, float)),
                         interp3(ts, ti, np.asarray(imu.f_b_mps2, float)))
 
-            (w_test, f_test), (w_ref, f_ref) = on_slave(raw), on_slave(master.imu)
+            w_test, f_test = on_slave(raw)
+            # nothing bridged in 2.: the cleaned master IMU is the measured one (the same arrays)
+            w_ref, f_ref = (w_test, f_test) if raw is master.imu else on_slave(master.imu)
             floors = {k: np.maximum(master_floor(k, x, MOUNT_RELATIVE_FLOOR), quantum(x)) for k, x in
                       (("gyro", master.imu.w_ib_b_radps), ("acc", master.imu.f_b_mps2))}
             also = (w_ref, f_ref, floors)
@@ -595,7 +609,8 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
             w_test, f_test = w_ref, f_ref
             floors = {"gyro": max(master_floor("gyro", w_ref), q_att), "acc": max(master_floor("acc", f_ref), q_vel)}
             steps = (tn, step_scores)
-        bad, events = _imu_events("slave", slave, w_test, f_test, z, per_sample_p, floors, also, steps)
+        bad, events = _imu_events("slave", slave, w_test, f_test, z, per_sample_p, floors, also, steps,
+                                  other_own if other is slave else None)
         glitches += events
         counts["slave"] = int(bad.sum())
         slave = _bridge_imu(slave, bad, f_ref, w_ref)

@@ -57,6 +57,7 @@ import math
 import numpy as np
 
 from .metrics import nees_band
+from .quantiles import chi2_isf, chi2_ppf, f_cdf, f_ppf, f_sf
 
 #: the band's two-sided probability
 LEVEL = 0.95
@@ -85,13 +86,11 @@ def chi2_per_dof_band(dof: int, level: float = LEVEL, dof_noise: float | None = 
     with that many degrees of freedom: the statistic is then F(dof, dof_noise)
     distributed, whose band is wider (a 10-s record's Allan variance knows the density to
     ~20 %)."""
-    from scipy.stats import f
-
     if dof <= 0:
         return (math.nan, math.nan)
     if dof_noise is not None and dof_noise > 0:
         a = (1.0 - level) / 2.0
-        return float(f.ppf(a, dof, dof_noise)), float(f.ppf(1.0 - a, dof, dof_noise))
+        return f_ppf(a, dof, dof_noise), f_ppf(1.0 - a, dof, dof_noise)
     return nees_band(int(dof), int(dof), level)        # chi-square(dof) / dof
 
 
@@ -189,8 +188,6 @@ def block_means_within_statistic(x, step_s: float, cluster_s: float, n_blocks: i
     distribution function onto the chi-square(n_blocks - 1) quantile of the same
     probability, and the axes' quantiles summed. (nan, 0) when a block holds fewer than
     two clusters."""
-    from scipy.stats import chi2, f
-
     x = np.asarray(x, dtype=float)
     x = x.reshape(len(x), -1)
     n = len(x)
@@ -219,9 +216,9 @@ def block_means_within_statistic(x, step_s: float, cluster_s: float, n_blocks: i
         if not long_run[j] > 0:
             return math.nan, 0
         ratio = between[j] / k / long_run[j]
-        lower, upper = float(f.cdf(ratio, k, nu)), float(f.sf(ratio, k, nu))
+        lower, upper = f_cdf(ratio, k, nu), f_sf(ratio, k, nu)
         # the tail the ratio is in, so that neither quantile rounds to 0 or 1
-        total += float(chi2.ppf(lower, k)) if lower < 0.5 else float(chi2.isf(max(upper, 1e-300), k))
+        total += chi2_ppf(lower, k) if lower < 0.5 else chi2_isf(max(upper, 1e-300), k)
     dof = k * x.shape[1]
     return total / dof, dof
 
@@ -330,8 +327,6 @@ def fitted_residual_blocks_within_statistic(r, jacobian, covariance, cluster: in
     F(k_j, nu); it is mapped through F's distribution function onto the chi-square(k_j)
     quantile of the same probability and the axes' quantiles summed, over sum_j k_j.
     (nan, 0) when a block holds fewer than two clusters or an axis has no variance."""
-    from scipy.stats import chi2, f
-
     r = np.asarray(r, dtype=float)
     r = r.reshape(len(r), -1)
     m = r.shape[1]
@@ -378,9 +373,9 @@ def fitted_residual_blocks_within_statistic(r, jacobian, covariance, cluster: in
             return math.nan, 0
         k_j = e_j ** 2 / t2
         ratio = q[ax] / e_j / var[ax]
-        lower, upper = float(f.cdf(ratio, k_j, nu)), float(f.sf(ratio, k_j, nu))
+        lower, upper = f_cdf(ratio, k_j, nu), f_sf(ratio, k_j, nu)
         # the tail the ratio is in, so that neither quantile rounds to 0 or 1
-        total += float(chi2.ppf(lower, k_j)) if lower < 0.5 else float(chi2.isf(max(upper, 1e-300), k_j))
+        total += chi2_ppf(lower, k_j) if lower < 0.5 else chi2_isf(max(upper, 1e-300), k_j)
         dof += k_j
     return total / dof, max(int(round(dof)), 1)
 
@@ -426,8 +421,6 @@ def innovation_blocks_statistic(white, n_blocks: int = INNOVATION_BLOCKS) -> tup
     so the NIS per dof is narrower than F's band and not centred where a model of the
     correction says. (nan, 0) when a block holds fewer than two updates or an axis has no
     contrast."""
-    from scipy.stats import chi2, f
-
     e = np.asarray(white, dtype=float)
     e = e.reshape(len(e), -1)
     e = e[np.all(np.isfinite(e), axis=1)]
@@ -447,9 +440,9 @@ def innovation_blocks_statistic(white, n_blocks: int = INNOVATION_BLOCKS) -> tup
     d = float(n_blocks)
     total = 0.0
     for ratio in sums / contrasts:
-        lower, upper = float(f.cdf(ratio, d, d)), float(f.sf(ratio, d, d))
+        lower, upper = f_cdf(ratio, d, d), f_sf(ratio, d, d)
         # the tail the ratio is in, so that neither quantile rounds to 0 or 1
-        total += float(chi2.ppf(lower, d)) if lower < 0.5 else float(chi2.isf(max(upper, 1e-300), d))
+        total += chi2_ppf(lower, d) if lower < 0.5 else chi2_isf(max(upper, 1e-300), d)
     return total / (m * n_blocks), m * n_blocks
 
 

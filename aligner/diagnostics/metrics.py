@@ -73,12 +73,12 @@ def nees_band(dof_total: int, n_runs: int, level: float = 0.95) -> tuple[float, 
     """Two-sided `level` band of the mean NEES over n_runs runs whose NEES are
     independent chi-square variables with dof_total degrees of freedom in all: n_runs
     times the mean is chi-square(dof_total) when the reported sigmas are right."""
-    from scipy.stats import chi2
+    from .quantiles import chi2_ppf
 
     if n_runs <= 0 or dof_total <= 0:
         return (math.nan, math.nan)
     a = (1.0 - level) / 2.0
-    return (float(chi2.ppf(a, dof_total) / n_runs), float(chi2.ppf(1.0 - a, dof_total) / n_runs))
+    return (chi2_ppf(a, dof_total) / n_runs, chi2_ppf(1.0 - a, dof_total) / n_runs)
 
 
 #: the median absolute deviation of a normal sample over its standard deviation

@@ -68,13 +68,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d, median_filter, percentile_filter
-from scipy.stats import norm
 
 from ..core import columns as C
 from ..core.data import ImuData, MasterData
 from ..core.errors import InputError
 from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm
 from ..core.units import G0_MPS2
+from ..diagnostics.quantiles import norm_isf
 
 #: the longest burst (consecutive samples) the test is built to find whole
 MAX_BURST_SAMPLES = 3
@@ -157,7 +157,7 @@ def threshold_sigma(n_tests: int, false_alarm: float) -> float:
     """z with P(|N(0,1)| > z) = false_alarm / n_tests: the threshold in sigma that gives a
     probability false_alarm of one false alarm among n_tests Gaussian residuals
     (Bonferroni: an upper bound whatever their correlation)."""
-    return float(norm.isf(0.5 * false_alarm / max(int(n_tests), 1)))
+    return norm_isf(0.5 * false_alarm / max(int(n_tests), 1))
 
 
 def residual(d: np.ndarray) -> np.ndarray:

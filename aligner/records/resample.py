@@ -10,8 +10,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 
 from ..core import columns as C
 from ..core.data import ImuData, MasterData, NavSolution
@@ -89,6 +87,11 @@ def resample_master(master: MasterData, t_s, *, attitude: str = "slerp") -> Mast
     knot = np.minimum(knot, tm.size - 1)
     exact = tm[knot] == t  # requested epochs that are master epochs
 
+    # scipy.interpolate (and the scipy.optimize it loads) costs about half a second to import:
+    # here, where a master is resampled, not in every command that imports this module
+    from scipy.interpolate import CubicSpline
+    from scipy.spatial.transform import Rotation, RotationSpline, Slerp
+
     # attitude on SO(3)
     rpy = np.asarray(nav.rpy_rad, dtype=float)
     rot = Rotation.from_euler("ZYX", rpy[:, ::-1])
@@ -144,6 +147,8 @@ def _check_span(path: str, tm: np.ndarray, t: np.ndarray, req: str) -> None:
 
 def _resample_imu_signal(tm, x, t, samples: str) -> np.ndarray:
     """IMU samples x (N, 3) at tm, meaning `samples`, resampled to the epochs t."""
+    from scipy.interpolate import CubicSpline
+
     tm = np.asarray(tm, dtype=float)
     x = np.asarray(x, dtype=float)
     if samples == C.INSTANT:

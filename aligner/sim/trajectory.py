@@ -37,8 +37,8 @@ from ..core import earth
 from ..core.data import NavSolution
 from ..core.grades import DEG
 from ..records.plausibility import PlausibilityWarning
+from .scenarios import SCENARIOS
 
-SCENARIOS = ("S1", "S2", "S3", "S4")
 #: a motion faster than this (m/s, about Mach 3 at altitude) gives a PlausibilityWarning
 #: before the run: S1 (2 m/s^2 from 50 m/s) passes it after 475 s.
 MAX_PLAUSIBLE_SPEED_MPS = 1000.0

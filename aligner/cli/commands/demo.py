@@ -28,7 +28,7 @@ from .options import parse_set, refuse
 
 
 def register(sub) -> None:
-    from ...sim.trajectory import SCENARIOS
+    from ...sim.scenarios import SCENARIOS
 
     p = sub.add_parser("demo", help="simulate the paper's experiment and estimate the biases")
     # None: not given (--bounds refuses the experiment's options); run() fills EXPERIMENT_DEFAULTS

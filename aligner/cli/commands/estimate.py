@@ -322,11 +322,12 @@ def log_notes(res, log, notes) -> list[str]:
     """Put what reading the log noted into the result (aligner.estimators.from_log.
     add_log_notes, as aligner.estimate_log does) and return the sentences `aligner
     estimate` says about it on stderr; nothing for CSV inputs (log None)."""
+    if log is None:
+        return []
+    # the log readers (and the scipy.interpolate they load) only for a log
     from ...estimators.from_log import add_log_notes
     from ...io.ulog import stretch_sentence
 
-    if log is None:
-        return []
     add_log_notes(res, log, notes)
     if is_dataflash(log):
         return [stretch_sentence(notes["stretch"])]

@@ -31,7 +31,7 @@ _DISPLAY = {"b_a": (1e3 / 9.80665, "mg"), "b_g": (180 / math.pi * 3600, "deg/h")
 
 
 def register(sub) -> None:
-    from ...sim.trajectory import SCENARIOS
+    from ...sim.scenarios import SCENARIOS
 
     p = sub.add_parser("observability", help="Cramer-Rao bounds and unobservable directions of a maneuver")
     src = p.add_mutually_exclusive_group(required=True)

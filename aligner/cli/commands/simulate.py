@@ -48,7 +48,7 @@ PROGRESS_MIN_EPOCHS = 100_000
 
 
 def register(sub) -> None:
-    from ...sim.trajectory import SCENARIOS
+    from ...sim.scenarios import SCENARIOS
 
     p = sub.add_parser("simulate", help="simulate a master INS and a slave IMU and write master.csv, slave.csv, truth.json")
     p.add_argument("--scenario", default="S1",

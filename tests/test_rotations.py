@@ -31,3 +31,18 @@ def test_mounting_dcm_forms_and_the_casadi_twin():
     x = ca.SX.sym("mu", 3)
     f = ca.Function("c", [x], [R.expm_neg_skew_sx(x)])
     np.testing.assert_allclose(np.array(f(mu)), R.mounting_dcm(mu), atol=1e-15)
+
+
+def test_step_rotations_are_the_direct_ones_and_follow_a_changed_series():
+    rng = np.random.default_rng(3)
+    rpy = np.cumsum(rng.normal(0, 0.01, (200, 3)), axis=0)
+    for series in (rpy, rpy.copy(), rpy + 1e-3):        # the same, an equal copy (kept), another
+        c, phi = R.step_rotations(series)
+        c0 = R.dcm_from_euler(series)
+        phi0 = R.rotvec_from_dcm(np.einsum("kji,kjl->kil", c0[:-1], c0[1:]))
+        assert np.array_equal(c, c0) and np.array_equal(phi, phi0)     # the same operations: bit for bit
+    series = rpy.copy()
+    R.step_rotations(series)
+    series[5, 2] += 0.1                                   # changed in place after the call: not stale
+    c, _ = R.step_rotations(series)
+    assert np.array_equal(c, R.dcm_from_euler(series)) and not c.flags.writeable

@@ -49,6 +49,27 @@ def rotvec_from_dcm(c) -> np.ndarray:
     return _rotation().from_matrix(c).as_rotvec()
 
 
+#: step_rotations' last attitude series (a copy) and its result
+_LAST_STEPS: list = []
+
+
+def step_rotations(rpy_rad) -> tuple[np.ndarray, np.ndarray]:
+    """(C (M, 3, 3), phi (M-1, 3)) of an attitude series rpy_rad (M, 3): its DCMs
+    (dcm_from_euler) and the rotation vectors rotvec_from_dcm(C_k^T C_k+1) between
+    neighbouring epochs, rad. The last series' result is kept and given again for a series
+    equal to it bit for bit (the plausibility checks and the glitch screen take both from
+    one master); the arrays are read-only, being shared."""
+    rpy = np.asarray(rpy_rad, dtype=float)
+    if _LAST_STEPS and _LAST_STEPS[0].shape == rpy.shape and np.array_equal(_LAST_STEPS[0], rpy):
+        return _LAST_STEPS[1], _LAST_STEPS[2]
+    c = dcm_from_euler(rpy)
+    phi = rotvec_from_dcm(np.einsum("kji,kjl->kil", c[:-1], c[1:]))
+    for a in (c, phi):
+        a.flags.writeable = False
+    _LAST_STEPS[:] = [rpy.copy(), c, phi]
+    return c, phi
+
+
 def skew(v) -> np.ndarray:
     """[v x] for v (3,): skew(v) @ w = cross(v, w)."""
     x, y, z = np.asarray(v, dtype=float)

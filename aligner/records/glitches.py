@@ -72,7 +72,7 @@ from scipy.ndimage import maximum_filter1d, median_filter, percentile_filter
 from ..core import columns as C
 from ..core.data import ImuData, MasterData
 from ..core.errors import InputError
-from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm
+from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm, step_rotations
 from ..core.units import G0_MPS2
 from ..diagnostics.quantiles import norm_isf
 
@@ -340,8 +340,7 @@ def nav_rates(master: MasterData) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     nav = master.nav
     t = np.asarray(nav.t_s, dtype=float)
     dt = np.diff(t)
-    c = dcm_from_euler(np.asarray(nav.rpy_rad, dtype=float))
-    phi = rotvec_from_dcm(np.einsum("kji,kjl->kil", c[:-1], c[1:]))
+    c, phi = step_rotations(nav.rpy_rad)
     c_mid = np.einsum("kij,kjl->kil", c[:-1], dcm_from_rotvec(0.5 * phi))
     v = np.asarray(nav.v_ned_mps, dtype=float)
     return 0.5 * (t[:-1] + t[1:]), phi / dt[:, None], np.diff(v, axis=0) / dt[:, None], c_mid

@@ -54,7 +54,7 @@ from ..core import columns as C
 from ..core import earth, validate
 from ..core.data import ImuData, MasterData
 from ..core.errors import InputError, said, user_name
-from ..core.rotations import dcm_from_euler, rotvec_from_dcm
+from ..core.rotations import dcm_from_euler, step_rotations
 from ..core.units import G0_MPS2
 
 MIN_STEP_S = 1e-5
@@ -318,9 +318,9 @@ def _shared_master_rates(master: MasterData):
     nav = master.nav
     stride = max(1, len(nav.t_s) // MAX_RATE_EPOCHS)
     t = np.asarray(nav.t_s, dtype=float)[::stride]
-    c_bn = dcm_from_euler(np.asarray(nav.rpy_rad, dtype=float)[::stride])
     # body axes, rad/s: the rotation C_b^n(k)^T C_b^n(k+1) between neighbouring epochs
-    rel = rotvec_from_dcm(np.einsum("nji,njk->nik", c_bn[:-1], c_bn[1:])) / np.diff(t)[:, None]
+    c_bn, phi = step_rotations(np.asarray(nav.rpy_rad, dtype=float)[::stride])
+    rel = phi / np.diff(t)[:, None]
     lat = np.asarray(nav.lat_rad, dtype=float)[::stride]
     w_ie_n = np.column_stack([earth.OMEGA_IE_RADPS * np.cos(lat), 0 * lat, -earth.OMEGA_IE_RADPS * np.sin(lat)])
     w_ie_b = np.einsum("nji,nj->ni", c_bn, w_ie_n)

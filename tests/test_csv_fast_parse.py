@@ -23,7 +23,7 @@ def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
 
 def _both(lines: list[str]) -> tuple[np.ndarray | None, np.ndarray]:
     idx = list(range(lines[0].count(",") + 1))
-    return io.fast_parse("\n".join(lines), len(lines), idx, min_fields=0), _loadtxt(lines, idx)
+    return io.fast_parse("\n".join(lines).encode(), len(lines), idx, min_fields=0), _loadtxt(lines, idx)
 
 
 def _body(path) -> list[str]:
@@ -91,12 +91,12 @@ GOOD = ["0.0,1.5,2", "0.01,1.25,3", "0.02,1.0,4"]
 ])
 def test_the_fast_path_gives_up_where_the_careful_one_must_judge(bad):
     lines = GOOD + [bad] + GOOD
-    assert io.fast_parse("\n".join(lines), len(lines), [0, 1, 2], min_fields=0) is None
+    assert io.fast_parse("\n".join(lines).encode(), len(lines), [0, 1, 2], min_fields=0) is None
 
 
 def test_unused_columns_may_hold_anything_and_stay_unconverted():
     lines = [f"{0.01 * k!r},status {k % 3},{k}.5" for k in range(50)]
-    fast = io.fast_parse("\n".join(lines), len(lines), [0, 2], min_fields=0)
+    fast = io.fast_parse("\n".join(lines).encode(), len(lines), [0, 2], min_fields=0)
     assert fast is not None and _same_bits(fast, _loadtxt(lines, [0, 2]))
 
 
@@ -105,8 +105,8 @@ def test_small_tables_wait_for_pyarrow_unless_it_is_imported(monkeypatch):
 
     lines = GOOD
     monkeypatch.delitem(sys.modules, "pyarrow", raising=False)
-    assert io.fast_parse("\n".join(lines), 3, [0, 1, 2]) is None            # 9 fields: loadtxt's
-    assert io.fast_parse("\n".join(lines), 3, [0, 1, 2], min_fields=9) is not None
+    assert io.fast_parse("\n".join(lines).encode(), 3, [0, 1, 2]) is None            # 9 fields: loadtxt's
+    assert io.fast_parse("\n".join(lines).encode(), 3, [0, 1, 2], min_fields=9) is not None
 
 
 def test_readers_give_the_same_record_either_way(tmp_path, monkeypatch):

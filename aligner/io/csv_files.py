@@ -81,9 +81,9 @@ class _Table:
 
     def __init__(self, path: str, names: list[str], n: int | None, *, body: list[str] | None = None,
                  values: dict | None = None, bad: dict | None = None, row0: int = 0,
-                 origin: float | None = None, text: str | None = None):
+                 origin: float | None = None, text: bytes | None = None):
         self.path = path
-        #: the data lines joined by '\n' (csv_block made it for its field counts), for the fast parser
+        #: the data lines joined by '\n', UTF-8 (csv_block made it for its field counts), for the fast parser
         self._text = text
         #: the time origin to use (a block of a longer file: the file's), None = the rule of
         #: the module docstring on this table's first stamp
@@ -254,7 +254,7 @@ def csv_block(p: str, names: list[str], trailing: bool, body: list[str], row0: i
     docstring). aligner.records.chunks reads a long file as such blocks and gives them to
     master_from_table / imu_from_table."""
     nf = len(names)
-    text = "\n".join(body)
+    text = "\n".join(body).encode("utf-8")
     counts = field_counts(text)
     for i in np.flatnonzero(counts != nf).tolist() if len(counts) == len(body) else range(len(body)):
         line = body[i]
@@ -273,11 +273,11 @@ def csv_block(p: str, names: list[str], trailing: bool, body: list[str], row0: i
     return _Table(p, names, len(body), body=body, row0=row0, origin=origin, text=text)
 
 
-def field_counts(text: str) -> np.ndarray:
-    """The number of comma-separated fields of each '\\n'-separated line of `text` (the
-    commas of a line plus one), counted on its UTF-8 bytes (no multi-byte character holds
-    the byte of ',' or '\\n')."""
-    b = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
+def field_counts(text: bytes) -> np.ndarray:
+    """The number of comma-separated fields of each '\\n'-separated line of the UTF-8 text
+    `text` (the commas of a line plus one; no multi-byte character holds the byte of ','
+    or '\\n')."""
+    b = np.frombuffer(text, dtype=np.uint8)
     ends = np.append(np.flatnonzero(b == 10), len(b))
     before = np.searchsorted(np.flatnonzero(b == 44), ends)      # commas before each line's end
     return np.diff(before, prepend=0) + 1
@@ -290,8 +290,8 @@ def field_counts(text: str) -> np.ndarray:
 FAST_PARSE_MIN_FIELDS = 80_000
 
 
-def fast_parse(text: str | None, n: int, idx: list[int], min_fields: int | None = None) -> np.ndarray | None:
-    """(n, len(idx)) the columns idx of the data lines `text` (joined by '\\n') parsed by
+def fast_parse(text: bytes | None, n: int, idx: list[int], min_fields: int | None = None) -> np.ndarray | None:
+    """(n, len(idx)) the columns idx of the data lines `text` (joined by '\\n', UTF-8) parsed by
     pyarrow.csv on one thread, or None whenever the careful path must decide: no text, a
     '\\r' or a '"' in it (pyarrow would end a line or a field there), a parse error of any
     kind (a field that is not a number, a field count differing between lines), a row
@@ -303,7 +303,7 @@ def fast_parse(text: str | None, n: int, idx: list[int], min_fields: int | None 
     message naming the file, column and line."""
     import sys
 
-    if text is None or n == 0 or "\r" in text or '"' in text:
+    if text is None or n == 0 or b"\r" in text or b'"' in text:
         return None
     least = FAST_PARSE_MIN_FIELDS if min_fields is None else min_fields
     if "pyarrow" not in sys.modules and n * len(idx) < least:
@@ -313,12 +313,12 @@ def fast_parse(text: str | None, n: int, idx: list[int], min_fields: int | None 
         import pyarrow.csv as pc
     except ImportError:         # pragma: no cover - a declared dependency; loadtxt still reads
         return None
-    width = text[:text.find("\n") if "\n" in text else len(text)].count(",") + 1
+    width = text[:text.find(b"\n") if b"\n" in text else len(text)].count(b",") + 1
     names = [str(j) for j in range(width)]
     wanted = [names[j] for j in idx]
     try:
         table = pc.read_csv(
-            pa.py_buffer(text.encode("utf-8")),
+            pa.py_buffer(text),
             read_options=pc.ReadOptions(column_names=names, use_threads=False),
             parse_options=pc.ParseOptions(quote_char=False, escape_char=False, newlines_in_values=False),
             convert_options=pc.ConvertOptions(column_types={c: pa.float64() for c in wanted}, include_columns=wanted,

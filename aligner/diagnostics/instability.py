@@ -124,15 +124,20 @@ def local_level_loglik(y, var, dt, dur, ratios):
     r = np.asarray(ratios, dtype=float)
     if one:
         y, var, dt, dur, r = y[:, None], var[:, None], dt[:, None], dur[:, None], r[:, None]
-    m = len(y)
-    x = np.broadcast_to(y[0], r.shape).copy()
-    p = var[0] + r * dur[0] / 12.0
+    # the recursion's state as (A, K), a series' grid contiguous and its stretch values
+    # broadcast along it as scalars (numpy's inner loops run over the grid, not over the
+    # few series); the same operations on each element, so the same numbers
+    r = np.ascontiguousarray(r.T)
+    y, var, dt, dur = (np.ascontiguousarray(a.T)[:, :, None] for a in (y, var, dt, dur))
+    m = y.shape[1]
+    x = np.broadcast_to(y[:, 0], r.shape).copy()
+    p = var[:, 0] + r * dur[:, 0] / 12.0
     ssq = np.zeros(r.shape)
     logdet = np.zeros(r.shape)
     for j in range(1, m):
-        p = p + r * dt[j - 1]
-        s = p + var[j] + r * dur[j] / 12.0
-        nu = y[j] - x
+        p = p + r * dt[:, j - 1]
+        s = p + var[:, j] + r * dur[:, j] / 12.0
+        nu = y[:, j] - x
         ssq += nu * nu / s
         logdet += np.log(s)
         gain = p / s
@@ -140,7 +145,8 @@ def local_level_loglik(y, var, dt, dur, ratios):
         p = (1.0 - gain) * p
     n = m - 1
     c = ssq / n
-    ll = -0.5 * (n * np.log(c) + logdet + n)
+    ll = (-0.5 * (n * np.log(c) + logdet + n)).T
+    c = c.T
     return (ll[:, 0], c[:, 0]) if one else (ll, c)
 
 

@@ -3,8 +3,8 @@
 The functions scipy.stats's distributions call for these (chi2: 2 gammaincinv(k/2, p),
 chdtri; f: fdtr, fdtrc, fdtri; norm: ndtri), with the same handling of the ends of
 [0, 1] and of the support, so the numbers are scipy.stats's bit for bit
-(tests/test_quantiles.py) without importing scipy.stats, which costs most of a second of
-every command's start (benchmarks/results/c_backend_whole_run.md) and a Python-level
+(tests/test_quantiles.py) without importing scipy.stats, which was most of every
+command's start (`python -X importtime -c "import scipy.stats"`), nor its Python-level
 wrapper per call. Scalars in, floats out; the degrees of freedom must be positive (NaN
 otherwise, as scipy.stats gives).
 """

@@ -284,9 +284,9 @@ def field_counts(text: bytes) -> np.ndarray:
 
 
 #: the fields to convert a table must have to be parsed by pyarrow when pyarrow is not yet
-#: imported: its import costs about 40 ms of CPU time, which ~0.28 us saved per field against
-#: numpy.loadtxt (0.33 against 0.05 us) wins back over a master file of 16 columns and a slave
-#: of 7 from about 5,000 rows (50 s at 100 Hz) on
+#: imported: its import (`python -X importtime -c "import pyarrow.csv"`) is won back by its
+#: parse, several times numpy.loadtxt's speed, over a master file of 16 columns and a slave of
+#: 7 from a few thousand rows on (tests/test_csv_fast_parse.py makes both parse the same)
 FAST_PARSE_MIN_FIELDS = 80_000
 
 

@@ -487,3 +487,50 @@ def test_a_long_record_warns_once_per_kind():
             chunks.Chunk(m, s, k, len(pieces), 1, 1).check(warned)
     mine = [w for w in caught if issubclass(w.category, PlausibilityWarning)]
     assert len(pieces) == 3 and len(mine) == 1, [str(w.message) for w in mine]
+
+
+def _same_data(a, b) -> bool:
+    """Two MasterData / ImuData with the same fields, arrays bit for bit."""
+    import dataclasses
+
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if dataclasses.is_dataclass(x):
+            if not _same_data(x, y):
+                return False
+        elif isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if not (np.shape(x) == np.shape(y) and np.array_equal(np.asarray(x).view(np.uint8), np.asarray(y).view(np.uint8))):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+@pytest.mark.parametrize("layout", ["plain", "crlf", "bom", "trailing blank lines", "no final line end", "blocks"])
+def test_a_record_loaded_whole_is_the_loaders_record_however_it_was_read(tmp_path, monkeypatch, layout):
+    # CsvRecord.load takes the first blocks when they hold the files whole (no second
+    # parse), else the loaders: either way the loaders' data, bit for bit
+    sim = simulate("S2", grade="tactical", duration_s=8, rate_hz=100, seed=3)
+    write_master_csv(tmp_path / "m.csv", sim.master)
+    write_imu_csv(tmp_path / "s.csv", sim.slave)
+    for name in ("m.csv", "s.csv"):
+        p = tmp_path / name
+        text = p.read_bytes()
+        if layout == "crlf":
+            text = text.replace(b"\n", b"\r\n")
+        elif layout == "bom":
+            text = b"\xef\xbb\xbf" + text
+        elif layout == "trailing blank lines":
+            text = text + b"\n \n\n"
+        elif layout == "no final line end":
+            text = text.rstrip(b"\n")
+        p.write_bytes(text)
+    if layout == "blocks":
+        monkeypatch.setattr(chunks, "READ_BYTES", 20_000)         # several blocks per file
+    parsed = []
+    monkeypatch.setattr(chunks, "load_master", lambda *a, **k: parsed.append("master") or load_master(*a, **k))
+    monkeypatch.setattr(chunks, "load_imu", lambda *a, **k: parsed.append("slave") or load_imu(*a, **k))
+    master, slave = chunks.CsvRecord(tmp_path / "m.csv", tmp_path / "s.csv").load()
+    assert _same_data(master, load_master(tmp_path / "m.csv")) and _same_data(slave, load_imu(tmp_path / "s.csv"))
+    again = layout in ("no final line end", "blocks")         # the first blocks do not hold the files whole
+    assert parsed == (["master", "slave"] if again else []), parsed

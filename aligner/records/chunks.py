@@ -268,6 +268,15 @@ class _Stream:
     def times(self) -> np.ndarray:
         return np.zeros(0) if self.data is None else _times(self.data)
 
+    def whole_file(self) -> bool:
+        """Whether the one block read so far holds every data line of the file: it ended
+        at the file's last byte, a line end (nothing left over, nothing pending, only
+        blank lines held, which the file's end drops), and nothing was dropped from it."""
+        lines = self.lines
+        return (self._pending is None and self._last is not None and self.data is not None
+                and self.rows_read == self._last[0] and lines.offset == lines.size and not lines._rest
+                and all(not ln.strip() for ln in lines._held) and _length(self.data) == self.rows_read)
+
     def read_until(self, t: float, after: int = 0) -> None:
         """Read blocks until `after` samples beyond the first sample at or after t are held,
         or the file ends."""
@@ -398,8 +407,14 @@ class CsvRecord:
 
     def load(self) -> tuple[MasterData, ImuData]:
         """Both files read whole (aligner.io.csv_files.load_master, load_imu; not in bounded
-        memory), kept for the next call."""
+        memory), kept for the next call. Files that the first blocks (read on construction)
+        hold whole are not parsed again: those blocks are the same lines through the same
+        checks (csv_block, master_from_table, imu_from_table), so the same data."""
         if self._whole is None:
+            first = self._first
+            if first is not None and all(st.whole_file() for st in first):
+                self._whole = (first[0].data, first[1].data)
+                return self._whole
             master = load_master(self.master_path, imu_samples=self.imu_samples)
             self._whole = (master, load_imu(self.slave_path, self.imu_samples))
         return self._whole

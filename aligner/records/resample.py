@@ -87,7 +87,7 @@ def resample_master(master: MasterData, t_s, *, attitude: str = "slerp") -> Mast
     knot = np.minimum(knot, tm.size - 1)
     exact = tm[knot] == t  # requested epochs that are master epochs
 
-    # scipy.interpolate (and the scipy.optimize it loads) costs about half a second to import:
+    # scipy.interpolate (and the scipy.optimize it loads) is among scipy's slowest imports:
     # here, where a master is resampled, not in every command that imports this module
     from scipy.interpolate import CubicSpline
     from scipy.spatial.transform import Rotation, RotationSpline, Slerp

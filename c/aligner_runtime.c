@@ -50,11 +50,9 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
     int i;
     /* the master's sines and cosines, once: the misalignment and this epoch's bias solve */
     for (i = 0; i < 3; i++) {
-        e->sin_rpy[i] = sin(m->rpy_rad[i]);
-        e->cos_rpy[i] = cos(m->rpy_rad[i]);
+        aligner_sincos_fast(m->rpy_rad[i], &e->sin_rpy[i], &e->cos_rpy[i]);
     }
-    e->sin_lat = sin(m->lat_rad);
-    e->cos_lat = cos(m->lat_rad);
+    aligner_sincos_fast(m->lat_rad, &e->sin_lat, &e->cos_lat);
     if (rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_EXACT) {
         /* from the two DCMs: the slave's Euler angles (three atan2) and their sines are
          * not needed */
@@ -535,6 +533,13 @@ int aligner_runtime_run_weighted(const aligner_config_t *cfg, long n, const doub
                                  const double *nav, const double *weight, double *est, double *raw, double *err,
                                  double *tau, long *bad_epoch)
 {
+    return aligner_runtime_run_errors(cfg, n, t_s, imu, nav, weight, est, raw, err, (double *)0, tau, bad_epoch);
+}
+
+int aligner_runtime_run_errors(const aligner_config_t *cfg, long n, const double *t_s, const double *imu,
+                               const double *nav, const double *weight, double *est, double *raw, double *err,
+                               double *dp, double *tau, long *bad_epoch)
+{
     aligner_runtime_t rt;
     aligner_estimate_t o = {0};
     aligner_nav_t m;
@@ -558,6 +563,10 @@ int aligner_runtime_run_weighted(const aligner_config_t *cfg, long n, const doub
                 *bad_epoch = k;
             }
             return rc;
+        }
+        if (dp) {
+            /* epoch k, stored in the history by its successful step */
+            aligner_copy3(rt.hist[(unsigned long)k % ALIGNER_HISTORY].dp, dp + 3 * k);
         }
         for (j = rc - 1; j >= 0; j--) {
             if (aligner_runtime_read(&rt, j, &o) == ALIGNER_OK) {

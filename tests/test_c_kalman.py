@@ -16,27 +16,28 @@ Tolerances and where they come from:
   cases below are the ones where that floor is far under 1e-9: the consumer grade with
   15 and 21 states (S4 S-turn, everything observable), and the paper grade's 15-state
   filter in the paper's S1 experiment. Measured on the biases (the tests print them under
-  pytest -s): 9e-13 (consumer, 15), 3e-11 (consumer, 21; mu 3.1e-10, the lever arm 8e-12,
+  pytest -s): 7e-13 (consumer, 15), 3e-11 (consumer, 21; mu 2.9e-10, the lever arm 9e-12,
   both relative to the largest value of their series, as they pass near zero early;
-  against the long-double reference below Python is 3.8e-10 off on mu, C 1.5e-10),
-  2e-13 (paper, 15).
+  against the long-double reference below Python is 3.3e-10 off, C 1.5e-10),
+  1e-13 (paper, 15).
 - Sigma: the square root of the covariance's diagonal; same rounding argument: 1e-9
-  (measured 2e-10 at worst, consumer 15 states, gyro).
+  (measured 1.7e-10 at worst, consumer 15 states, gyro).
 - The axis matrices and the flexure (up to 39 states, consumer grade, S4 with M and the
   flexure): the same argument, relative to the largest value of each series rather than
   to each epoch's: the poorly determined axis-matrix entries raise the rounding gain, and
   the consumer gyro biases (up to 0.2 rad/s) pass near zero. There the gain can bring a
   double's own rounding to the size of 1e-9: with the axis misalignment and mu (10 s) the
   Python filter against itself with the slave's specific force scaled by 1 +- 2^-52 (one
-  ulp or less of every sample) moves by 6.5e-10 of the scale, and against the same filter
-  with its covariance, gain and discretisation in 80-bit long double by 9.7e-10; the C
-  backend is 1.9e-10 from that reference and 7.8e-10 from Python. So C minus Python is
+  ulp or less of every sample) moves by 2.7e-10 of the scale, and against the same filter
+  with its covariance, gain and discretisation in 80-bit long double by 5.4e-10; the C
+  backend is 1.9e-10 from that reference and 4.8e-10 from Python (the regrouped update
+  of an earlier commit had it at 9.8e-10 from Python). So C minus Python is
   there mostly Python's own rounding, and the bound 1e-9 alone would sit at what a double
   allows. _agree holds C to AGREE plus ROUNDING_GAIN times that one-ulp sensitivity of the
   Python filter on the same record (computed only when the difference reaches AGREE).
   The perturbation rounds the input once, the arithmetic rounds at every step: Python's
-  distance from the reference is 1.5 times the sensitivity on cross+mu and 9.5 times on
-  the 21-state case (3.8e-10 against 4.0e-11 of mu; C 1.5e-10 from the reference there);
+  distance from the reference is 2.0 times the sensitivity on cross+mu and 7 times on
+  the 21-state case (3.3e-10 against 4.7e-11; C 1.5e-10 from the reference there);
   ROUNDING_GAIN = 10 covers that, and a real defect (a wrong term, a skipped entry) moves
   the estimates by 1e-6 or more. benchmarks/c_kalman_reference.py prints these figures;
   benchmarks/c_speed_kalman.py --accuracy-only the worst difference of every quantity on
@@ -58,7 +59,7 @@ from aligner.sim.simulator import simulate
 
 AGREE = 1e-9
 #: _agree: how many times the Python filter's own one-ulp sensitivity C may differ by beyond AGREE
-#: (the module docstring: Python's own rounding error measured up to 9.5 times that sensitivity)
+#: (the module docstring: Python's own rounding error measured up to 7 times that sensitivity)
 ROUNDING_GAIN = 10.0
 
 

@@ -1,12 +1,10 @@
 /*
  * aligner_kf_cov: the Kalman filter's covariance: the structure of the noise and the
  * model in a configuration, the initial covariance, the propagation over that structure,
- * and the measurement update in Joseph form (with its Cholesky solve). C99, <math.h> and
- * <string.h> (memcpy) only, no allocation, no global state.
+ * and the measurement update in Joseph form (with its Cholesky solve). C99, <math.h>
+ * only, no allocation, no global state.
  */
 #include "aligner_kf_internal.h"
-
-#include <string.h>
 
 /* the IMU value over a step [k-1, k] (aligner.kalman._midpoint_imu): the mean of two
  * instant samples, else the interval mean itself */
@@ -651,7 +649,14 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
         for (u = 0; u < kf->n_const; u++) {
             const int r = kf->consts[u];
             for (v2 = 0; v2 < nrun; v2++) {
-                memcpy(p_dst + r * N + run0[v2], p_src + r * N + run0[v2], sizeof(double) * (size_t)runn[v2]);
+                /* a plain loop: the library calls nothing from libc but <math.h> (the
+                 * pragma of aligner_kf_internal.h keeps gcc from making it a memcpy) */
+                const double *src = p_src + r * N + run0[v2];
+                double *dst = p_dst + r * N + run0[v2];
+                int k;
+                for (k = 0; k < runn[v2]; k++) {
+                    dst[k] = src[k];
+                }
             }
         }
     }

@@ -22,7 +22,7 @@ def harness(tmp_path_factory):
     if shutil.which("gcc") is None:
         pytest.skip("gcc is needed to build the attack harness")
     exe = tmp_path_factory.mktemp("attack") / "c_api_attack"
-    units, _ = CB._source_files(CB.RUNTIME_SOURCES)
+    units, _ = CB.source_files(CB.RUNTIME_SOURCES)
     includes = [f"-I{CB.source_dir(p)}" for p in CB.SOURCE_PACKAGES]
     cmd = ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", *includes,
            str(HARNESS), *map(str, units), "-lm", "-o", str(exe)]

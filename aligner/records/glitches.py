@@ -67,7 +67,7 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d, median_filter, percentile_filter
+from scipy.ndimage import maximum_filter1d
 
 from ..core import columns as C
 from ..core.data import ImuData, MasterData
@@ -75,6 +75,7 @@ from ..core.errors import InputError
 from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm, step_rotations
 from ..core.units import G0_MPS2
 from ..diagnostics.quantiles import norm_isf
+from .running_ranks import median_rank, percentile_rank, running_ranks
 
 #: the longest burst (consecutive samples) the test is built to find whole
 MAX_BURST_SAMPLES = 3
@@ -166,18 +167,8 @@ def residual(d: np.ndarray) -> np.ndarray:
     d = np.asarray(d, dtype=float)
     if len(d) < 2 * MEDIAN_HALF_WINDOW + 1:
         return np.zeros_like(d)
-    return d - by_column(median_filter, d, 2 * MEDIAN_HALF_WINDOW + 1)
-
-
-def by_column(rank_filter, x: np.ndarray, size: int, *args) -> np.ndarray:
-    """(N, k) scipy's rank filter `rank_filter` (median_filter, percentile_filter with its
-    percentile in args) over `size` samples along each column of x (N, k), mirrored at the
-    ends: the same order statistics as one call with size (size, 1), column by column as
-    contiguous 1-D arrays, which scipy filters with its running (heap) rank filter instead
-    of a selection per sample and window."""
-    x = np.asarray(x, dtype=float)
-    return np.column_stack([rank_filter(np.ascontiguousarray(x[:, i]), *args, size=size, mode="mirror")
-                            for i in range(x.shape[1])]) if x.shape[1] else x.copy()
+    size = 2 * MEDIAN_HALF_WINDOW + 1
+    return d - running_ranks(d, size, [median_rank(size)])[0]
 
 
 def local_sigma(e: np.ndarray, floor) -> np.ndarray:
@@ -197,8 +188,9 @@ def local_sigma(e: np.ndarray, floor) -> np.ndarray:
     a = np.abs(np.asarray(e, dtype=float))
     if len(a) > 2 * SCALE_HALF_WINDOW + 1:
         size = 2 * SCALE_HALF_WINDOW + 1
-        med = by_column(median_filter, a, size)
-        upper = by_column(percentile_filter, a, size, UPPER_PERCENTILE)
+        # both in one pass (aligner.records.running_ranks: scipy's median_filter and
+        # percentile_filter, mode="mirror", compiled)
+        med, upper = running_ranks(a, size, [median_rank(size), percentile_rank(size, UPPER_PERCENTILE)])
     else:
         med = np.broadcast_to(np.median(a, axis=0), a.shape)
         upper = np.broadcast_to(np.percentile(a, UPPER_PERCENTILE, axis=0), a.shape)

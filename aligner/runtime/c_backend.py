@@ -19,27 +19,25 @@ the default Python method to the accuracy of the two INS algorithms (c/README.md
 """
 from __future__ import annotations
 
-import contextlib
 import ctypes
-import hashlib
 import math
-import os
-import shutil
-import subprocess
-import tempfile
 import threading
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from ..core import cbuild
+from ..core.cbuild import CFLAGS as CFLAGS
+from ..core.cbuild import SOURCE_PACKAGES as SOURCE_PACKAGES
+from ..core.cbuild import build_lock as build_lock
+from ..core.cbuild import cache_dir as cache_dir
+from ..core.cbuild import compiler as compiler
+from ..core.cbuild import source_dir as source_dir
+from ..core.cbuild import source_files as source_files
 from ..core.columns import INSTANT, MEAN_NEXT, MEAN_PREV
 from ..core.errors import refuse
 from ..core.settings import LOWPASS_GROWTH, LOWPASS_TAU_S
 
-#: the packages holding the C sources: c/ and generated/c, installed as aligner.csrc and
-#: aligner.generated_c (setup.py), so they are found the same way in a wheel and a checkout
-SOURCE_PACKAGES = ("aligner.csrc", "aligner.generated_c")
 #: every translation unit of the shared library (file names in SOURCE_PACKAGES): the
 #: differential runtime, the Kalman filter (its driver, covariance, IMU corrections and
 #: whole-record entry points), the streaming INS they share and the generated code they call
@@ -47,10 +45,6 @@ RUNTIME_SOURCES = ("aligner_runtime.c", "aligner_ins.c", "aligner_kf.c", "aligne
                    "aligner_kf_run.c", "aligner_misalignment.c", "aligner_earth.c", "aligner_bias_solve.c",
                    "aligner_kalman.c")
 RUNTIME_NAME = "aligner_runtime"
-#: c/Makefile's language and optimisation flags plus -fPIC -shared. Not -Werror: a newer
-#: compiler's new warning must not stop a user's first run (`make -C c check` and
-#: tests/test_c_runtime.py build with -Werror -pedantic).
-CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-O2", "-fPIC", "-shared")
 
 SAMPLES = {INSTANT: 0, MEAN_PREV: 1, MEAN_NEXT: 2}
 ORDERS = {"exact": 0, 1: 1, 2: 2}
@@ -71,133 +65,16 @@ _lock = threading.Lock()
 _lib = None
 
 
-def cache_dir() -> Path:
-    """Where compiled libraries are cached: $ALIGNER_CACHE_DIR, else
-    $XDG_CACHE_HOME/aligner, else ~/.cache/aligner."""
-    if os.environ.get("ALIGNER_CACHE_DIR"):
-        return Path(os.environ["ALIGNER_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "aligner"
-
-
-@contextlib.contextmanager
-def build_lock(target: Path | str):
-    """Held while one process builds `target` (a library in cache_dir()): an exclusive
-    lock on target + ".lock" (fcntl.flock; released when the process ends, even killed),
-    so that two processes wanting the same library at once (two test workers, two users'
-    runs) compile it once: the second waits, then finds it built. Callers check for the
-    target again inside the lock, and still write it to a temporary name and os.replace
-    it, so a reader outside the lock never sees half a file. Where fcntl is missing
-    (Windows) there is no lock: both build, and the atomic rename keeps that correct."""
-    try:
-        import fcntl
-    except ImportError:   # no flock: correct (atomic rename), only not deduplicated
-        yield
-        return
-    with open(f"{target}.lock", "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
-def compiler(cc: str | None = None) -> str:
-    """The C compiler every build uses (the C runtime here, the windowed method's JIT):
-    cc if given, else $CC, else gcc."""
-    return cc or os.environ.get("CC") or "gcc"
-
-
-def source_dir(package: str) -> Path:
-    """The folder of one of SOURCE_PACKAGES (c/ or generated/c in a checkout,
-    site-packages/aligner/csrc or .../generated_c in a wheel).
-
-    RuntimeError if the installed package does not have it (an editable install made
-    before the C sources became package data: reinstall)."""
-    try:
-        return Path(str(resources.files(package)))
-    except ModuleNotFoundError as exc:
-        raise RuntimeError(f"the installed aligner has no {package} (the C sources): reinstall it "
-                           "(pip install -e . in a checkout, or pip install of a current wheel)") from exc
-
-
-def _source_files(sources) -> tuple[list[Path], list[Path]]:
-    """(the translation units named in sources, every header of SOURCE_PACKAGES).
-
-    Raises RuntimeError naming a source found in none of the packages."""
-    dirs = [source_dir(p) for p in SOURCE_PACKAGES]
-    units = []
-    for name in sources:
-        found = [d / name for d in dirs if (d / name).is_file()]
-        if not found:
-            raise RuntimeError(f"C source {name!r} is in none of {SOURCE_PACKAGES} ({', '.join(map(str, dirs))}); "
-                               "an install without the C sources cannot build the C backend")
-        units.append(found[0])
-    headers = sorted((h for d in dirs for h in d.glob("*.h")), key=lambda p: p.name)
-    return units, headers
-
-
-def _digest(cc: str, units, headers) -> str:
-    h = hashlib.sha256()
-    for p in list(units) + list(headers):
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    h.update(" ".join((cc,) + CFLAGS).encode())
-    return h.hexdigest()[:16]
-
-
 def build(sources=RUNTIME_SOURCES, name: str = RUNTIME_NAME, cc: str | None = None,
           out_dir: Path | None = None) -> Path:
-    """Compile the C files `sources` (names in SOURCE_PACKAGES; every header of those
-    packages is on the include path) into out_dir/lib<name>-<hash>.so and return its
-    path. The hash covers the sources, all the headers, the compiler and CFLAGS, so an
-    edited file is rebuilt and an unchanged one is loaded from the cache (cache_dir()).
-
-    Raises RuntimeError when no C compiler is found or the compilation fails.
-    """
-    units, headers = _source_files(sources)
-    cc = compiler(cc)
-    exe = shutil.which(cc)
-    if exe is None:
-        raise RuntimeError(
-            f"the C backend needs a C compiler to build lib{name}.so on first use, and {cc!r} "
-            "was not found: install gcc (e.g. apt-get install gcc), set CC to a C99 compiler, or "
-            "point ALIGNER_C_LIBRARY at a prebuilt libaligner_runtime.so (`make c` in a checkout)")
-    out_dir = Path(out_dir) if out_dir is not None else cache_dir()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    target = out_dir / f"lib{name}-{_digest(cc, units, headers)}.so"
-    if target.exists():
-        return target
-    with build_lock(target):
-        if target.exists():   # another process built it while this one waited
-            return target
-        fd, tmp = tempfile.mkstemp(suffix=".so.tmp", dir=out_dir)
-        os.close(fd)
-        try:
-            includes = sorted({f"-I{p.parent}" for p in units + headers})
-            cmd = [exe, *CFLAGS, *includes, *map(str, units), "-o", tmp, "-lm"]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise RuntimeError(f"building the C library {name} failed ({' '.join(cmd)}):\n{proc.stderr}")
-            os.replace(tmp, target)   # atomic: a concurrent reader never sees a half-written file
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-    return target
+    """aligner.core.cbuild.build, by default of the C runtime's sources into lib<RUNTIME_NAME>."""
+    return cbuild.build(sources, name, cc, out_dir)
 
 
 def library_path(sources=RUNTIME_SOURCES, name: str = RUNTIME_NAME, env: str = "ALIGNER_C_LIBRARY") -> Path:
-    """The shared library to load: the path in $<env> if set; else the one `make c` builds
-    (c/build/lib<name>.so, checkouts only) if it is newer than every source and header;
-    else build(sources, name)."""
-    if os.environ.get(env):
-        return Path(os.environ[env])
-    prebuilt = source_dir(SOURCE_PACKAGES[0]) / "build" / f"lib{name}.so"
-    if prebuilt.exists():
-        units, headers = _source_files(sources)
-        if prebuilt.stat().st_mtime >= max(p.stat().st_mtime for p in units + headers):
-            return prebuilt
-    return build(sources, name)
+    """aligner.core.cbuild.library_path, by default of the C runtime ($ALIGNER_C_LIBRARY,
+    c/build/libaligner_runtime.so, or build())."""
+    return cbuild.library_path(sources, name, env)
 
 
 def library() -> ctypes.CDLL:

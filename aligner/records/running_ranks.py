@@ -1,0 +1,121 @@
+"""Running medians and percentiles along the columns of an array, scipy.ndimage's
+median_filter / percentile_filter with mode="mirror" (origin 0), all of one window size
+in one pass: the compiled aligner_running_ranks (c/aligner_rank.c, built and cached by
+aligner.core.cbuild on first use), or scipy's filters column by column when it cannot be
+built (no C compiler) or the values hold a NaN (not ordered).
+
+Order statistics pick one of the values, so both paths give the same numbers bit for bit
+(tests/test_running_ranks.py); 0.0 and -0.0 compare equal, so either may be the one
+picked where both are in a window.
+"""
+from __future__ import annotations
+
+import ctypes
+import threading
+
+import numpy as np
+
+from ..core import cbuild
+
+SOURCES = ("aligner_rank.c",)
+NAME = "aligner_rank"
+
+_lock = threading.Lock()
+#: the loaded library once tried: a CDLL, or None when it could not be built
+_state: dict = {}
+
+
+def percentile_rank(size: int, percentile: float) -> int:
+    """The 0-based rank among `size` values that scipy.ndimage.percentile_filter returns
+    for `percentile` (its rule: a negative percentile counts from 100, 100 is the
+    largest, else int(size x percentile / 100))."""
+    p = float(percentile)
+    if p < 0.0:
+        p += 100.0
+    if not 0.0 <= p <= 100.0:
+        raise ValueError(f"percentile must be in [-100, 100], got {percentile!r}")
+    return size - 1 if p == 100.0 else int(float(size) * p / 100.0)
+
+
+def median_rank(size: int) -> int:
+    """The rank scipy.ndimage.median_filter returns among `size` values: size // 2 (the
+    upper of the two middle values for an even size)."""
+    return size // 2
+
+
+def library() -> ctypes.CDLL | None:
+    """The compiled routine (built once per process, cached across processes), or None
+    when it cannot be built (no C compiler, a failed build)."""
+    with _lock:
+        if "lib" not in _state:
+            try:
+                lib = ctypes.CDLL(str(cbuild.build(SOURCES, NAME)))
+            except (RuntimeError, OSError):
+                lib = None
+            if lib is not None:
+                dp = ctypes.POINTER(ctypes.c_double)
+                lib.aligner_running_ranks.argtypes = [ctypes.c_long, ctypes.c_long, dp, ctypes.c_long, ctypes.c_long,
+                                                      ctypes.POINTER(ctypes.c_long), dp, dp]
+                lib.aligner_running_ranks.restype = ctypes.c_int
+            _state["lib"] = lib
+        return _state["lib"]
+
+
+def forget_library() -> None:
+    """Drop the loaded (or failed) library, so that the next call tries to build it again
+    (a changed $CC)."""
+    with _lock:
+        _state.clear()
+
+
+def scipy_ranks(x: np.ndarray, size: int, ranks) -> list[np.ndarray]:
+    """running_ranks by scipy.ndimage.rank_filter, column by column (contiguous 1-D
+    arrays: scipy's running 1-D filter, faster than one 2-D call)."""
+    from scipy.ndimage import rank_filter
+
+    x = np.asarray(x, dtype=float)
+    return [np.column_stack([rank_filter(np.ascontiguousarray(x[:, i]), int(r), size=size, mode="mirror")
+                             for i in range(x.shape[1])]) if x.shape[1] else x.copy() for r in ranks]
+
+
+def compiled_ranks(lib: ctypes.CDLL, x: np.ndarray, size: int, ranks) -> list[np.ndarray]:
+    """running_ranks by the compiled aligner_running_ranks of `lib` (library()), for any
+    size, also one larger than the record (the window folded as scipy.ndimage's N-d
+    filters fold it)."""
+    x = np.asarray(x, dtype=float)
+    ranks = [int(r) for r in ranks]
+    n, k = x.shape
+    cols = np.ascontiguousarray(x.T)
+    out = np.empty((len(ranks), k, n))
+    window = np.empty(size)
+    rank_arr = (ctypes.c_long * max(len(ranks), 1))(*ranks)
+    dp = ctypes.POINTER(ctypes.c_double)
+    rc = lib.aligner_running_ranks(n, k, cols.ctypes.data_as(dp), size, len(ranks), rank_arr,
+                                   out.ctypes.data_as(dp), window.ctypes.data_as(dp))
+    if rc != 0:
+        raise ValueError(f"aligner_running_ranks refused n={n}, k={k}, size={size}, ranks={ranks}")
+    return [out[r].T for r in range(len(ranks))]
+
+
+def running_ranks(x: np.ndarray, size: int, ranks) -> list[np.ndarray]:
+    """One (N, k) array per rank in `ranks` (0-based, among `size` values): along each
+    column of x (N, k), the ranks[r]-th smallest of the `size` values around each sample
+    (x[i - size//2 .. i - size//2 + size - 1], mirrored at the ends as scipy's
+    mode="mirror": median_rank(size) gives median_filter, percentile_rank(size, p)
+    percentile_filter). Compiled (compiled_ranks), or scipy_ranks without a compiler or
+    with a NaN in x.
+
+    ValueError for a window longer than the record (size > N): scipy's 1-D filter, the
+    fallback, reads outside the record there (scipy 1.17 returns unset memory), so the two
+    paths would differ; the glitch screen never filters a record shorter than its window."""
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 2:
+        raise ValueError(f"x must be (N, k), got shape {x.shape}")
+    ranks = [int(r) for r in ranks]
+    if not 1 <= size <= max(len(x), 1) or any(not 0 <= r < size for r in ranks):
+        raise ValueError(f"window of {size} samples over {len(x)} with ranks {ranks}: "
+                         "need 1 <= size <= N and ranks in 0..size-1")
+    lib = library() if x.size and ranks else None
+    if lib is None or np.isnan(x).any():
+        return scipy_ranks(x, size, ranks)
+    return compiled_ranks(lib, x, size, ranks)

@@ -1,0 +1,18 @@
+/* Running order statistics over a sliding window, with scipy.ndimage's "mirror" ends:
+ * the glitch screen's running medians and percentiles (aligner/records/running_ranks.py). */
+#ifndef ALIGNER_RANK_H
+#define ALIGNER_RANK_H
+
+/* For each of the k columns of x (column c is x[c*n .. c*n+n-1], n samples) and each
+ * sample i, the ranks[r]-th smallest (0-based) of the `size` values
+ * x[i - size/2 .. i - size/2 + size - 1] (scipy.ndimage's window for origin 0), an index
+ * j outside 0..n-1 reflected about the end samples without repeating them
+ * (scipy's mode="mirror": x[-j], x[2(n-1) - j], folded again while outside; every j is
+ * x[0] when n == 1). Written to out[(r*k + c)*n + i].
+ * window: `size` doubles of scratch (the sorted window; no allocation here).
+ * Returns 0, or -1 for n < 1, k < 0, size < 1, nranks < 0 or a rank outside 0..size-1
+ * (nothing written). The values must not be NaN (they are ordered by <). */
+int aligner_running_ranks(long n, long k, const double *x, long size, long nranks, const long *ranks,
+                          double *out, double *window);
+
+#endif

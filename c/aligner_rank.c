@@ -1,14 +1,21 @@
 /* Running order statistics over a sliding window (aligner_rank.h): the window kept sorted,
  * one value out and one in per sample by binary search and memmove (O(size) per sample,
- * a few hundred bytes moved for the glitch screen's 201-sample windows). */
+ * a few hundred bytes moved for the glitch screen's 201-sample windows), or for a short
+ * window by sliding the new value into place. */
 #include "aligner_rank.h"
 
 #include <string.h>
+
+/* up to this size the new value is slid into place one value at a time (a few moves: no
+ * second search, no memmove call); above it, found by binary search and memmoved */
+#define SHORT_WINDOW 32
 
 /* index j reflected into 0..n-1 as scipy.ndimage's mode="mirror" does (period 2(n-1)) */
 static long mirror_index(long j, long n)
 {
     long period;
+    if (j >= 0 && j < n)  /* inside: no division */
+        return j;
     if (n == 1)
         return 0;
     period = 2 * (n - 1);
@@ -18,32 +25,30 @@ static long mirror_index(long j, long n)
     return j < n ? j : period - j;
 }
 
-/* first position in w[0..m-1] (sorted) whose value is not below v */
+/* first position in w[0..m-1] (sorted, m >= 1) whose value is not below v; the
+ * halving written without a branch on the data (a conditional move), as the values
+ * are noise and a branch on them would be mispredicted half the time */
 static long lower_bound(const double *w, long m, double v)
 {
-    long lo = 0, hi = m;
-    while (lo < hi) {
-        long mid = lo + (hi - lo) / 2;
-        if (w[mid] < v)
-            lo = mid + 1;
-        else
-            hi = mid;
+    const double *base = w;
+    while (m > 1) {
+        long half = m / 2;
+        base = (base[half - 1] < v) ? base + half : base;
+        m -= half;
     }
-    return lo;
+    return (base - w) + (*base < v);
 }
 
-/* first position in w[0..m-1] (sorted) whose value is above v */
+/* first position in w[0..m-1] (sorted, m >= 1) whose value is above v (as lower_bound) */
 static long upper_bound(const double *w, long m, double v)
 {
-    long lo = 0, hi = m;
-    while (lo < hi) {
-        long mid = lo + (hi - lo) / 2;
-        if (w[mid] <= v)
-            lo = mid + 1;
-        else
-            hi = mid;
+    const double *base = w;
+    while (m > 1) {
+        long half = m / 2;
+        base = (base[half - 1] <= v) ? base + half : base;
+        m -= half;
     }
-    return lo;
+    return (base - w) + (*base <= v);
 }
 
 int aligner_running_ranks(long n, long k, const double *x, long size, long nranks, const long *ranks,
@@ -79,7 +84,17 @@ int aligner_running_ranks(long n, long k, const double *x, long size, long nrank
             in = col[mirror_index(i + 1 - left + size - 1, n)];
             /* gone is in the window: lower_bound finds it (or a value equal to it) */
             pout = lower_bound(window, size, gone);
-            if (in >= gone) {
+            if (size <= SHORT_WINDOW) {
+                /* slide `in` from gone's place to its own, shifting the values passed */
+                long p = pout;
+                if (in >= gone)
+                    for (; p + 1 < size && window[p + 1] < in; p++)
+                        window[p] = window[p + 1];
+                else
+                    for (; p > 0 && window[p - 1] > in; p--)
+                        window[p] = window[p - 1];
+                window[p] = in;
+            } else if (in >= gone) {
                 /* shift the values in (pout, pin) down one and put `in` at pin - 1 */
                 pin = upper_bound(window, size, in);
                 memmove(window + pout, window + pout + 1, (size_t)(pin - pout - 1) * sizeof(double));

@@ -51,6 +51,49 @@ static long upper_bound(const double *w, long m, double v)
     return (base - w) + (*base <= v);
 }
 
+/* the median of p[0..8], by the 19-exchange selection network (Paeth; Devillard's
+ * opt_med9): minima and maxima written as SSE2's minsd / maxsd read them (a < b ? a : b,
+ * a > b ? a : b), so compiled without a branch and exact (one of the values; two equal
+ * values both come out as b: the same number), several times faster than a sorted window
+ * of 9 moved one value at a time */
+#define SORT2(a, b)                       \
+    do {                                  \
+        double lo_ = a < b ? a : b;       \
+        double hi_ = a > b ? a : b;       \
+        a = lo_;                          \
+        b = hi_;                          \
+    } while (0)
+static double median9(double p0, double p1, double p2, double p3, double p4, double p5, double p6, double p7,
+                      double p8)
+{
+    SORT2(p1, p2); SORT2(p4, p5); SORT2(p7, p8);
+    SORT2(p0, p1); SORT2(p3, p4); SORT2(p6, p7);
+    SORT2(p1, p2); SORT2(p4, p5); SORT2(p7, p8);
+    SORT2(p0, p3); SORT2(p5, p8); SORT2(p4, p7);
+    SORT2(p3, p6); SORT2(p1, p4); SORT2(p2, p5);
+    SORT2(p4, p7); SORT2(p4, p2); SORT2(p6, p4);
+    SORT2(p4, p2);
+    (void)p0; (void)p1; (void)p3; (void)p5; (void)p6; (void)p7; (void)p8;
+    return p4;
+}
+
+/* running median of 9 (every rank asked for is 4): median9 per sample */
+static void running_median9(long n, const double *col, double *out)
+{
+    long i;
+    for (i = 0; i < n; i++) {
+        const long a = i - 4;
+        if (a >= 0 && a + 8 < n) {
+            const double *q = col + a;
+            out[i] = median9(q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8]);
+        } else {
+            out[i] = median9(col[mirror_index(a, n)], col[mirror_index(a + 1, n)], col[mirror_index(a + 2, n)],
+                             col[mirror_index(a + 3, n)], col[mirror_index(a + 4, n)], col[mirror_index(a + 5, n)],
+                             col[mirror_index(a + 6, n)], col[mirror_index(a + 7, n)], col[mirror_index(a + 8, n)]);
+        }
+    }
+}
+
 int aligner_running_ranks(long n, long k, const double *x, long size, long nranks, const long *ranks,
                           double *out, double *window)
 {
@@ -61,6 +104,16 @@ int aligner_running_ranks(long n, long k, const double *x, long size, long nrank
         if (ranks[r] < 0 || ranks[r] >= size)
             return -1;
     left = size / 2;
+    if (size == 9 && nranks > 0) {
+        for (r = 0; r < nranks && ranks[r] == 4; r++)
+            ;
+        if (r == nranks) {   /* medians of 9 only (the residual's) */
+            for (c = 0; c < k; c++)
+                for (r = 0; r < nranks; r++)
+                    running_median9(n, x + c * n, out + (r * k + c) * n);
+            return 0;
+        }
+    }
     for (c = 0; c < k; c++) {
         const double *col = x + c * n;
         /* the first window, sorted by insertion */

@@ -52,7 +52,8 @@ def _data(kind, n, rng):
 @pytest.mark.parametrize("size", [2 * G.MEDIAN_HALF_WINDOW + 1, 2 * G.SCALE_HALF_WINDOW + 1, 8, 200])
 def test_compiled_ranks_are_scipys_bit_for_bit(lib, kind, size):
     """Random values, ties, constant stretches, the screen's two window sizes (9, 201) and
-    two even ones, at record lengths from the window's own (n == size) up."""
+    two even ones, at record lengths from the window's own (n == size) up; the two ranks in
+    one pass, and the median alone."""
     rng = np.random.default_rng(size)
     ranks = [R.median_rank(size), R.percentile_rank(size, G.UPPER_PERCENTILE)]
     for n in (size, size + 1, size + 2, 2 * size + 3, 1000):
@@ -61,6 +62,8 @@ def test_compiled_ranks_are_scipys_bit_for_bit(lib, kind, size):
         ref_med, ref_up = _scipy(x, size)
         assert np.array_equal(med, ref_med), (kind, size, n)
         assert np.array_equal(up, ref_up), (kind, size, n)
+        # the median alone: for size 9 the selection network's path (aligner_rank.c median9)
+        assert np.array_equal(R.compiled_ranks(lib, x, size, [ranks[0]])[0], ref_med), (kind, size, n)
 
 
 def test_the_rank_rules_are_scipys():

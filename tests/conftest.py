@@ -1,7 +1,7 @@
 """Test isolation: every compiled library of a test session (the C runtime,
 aligner.runtime.c_backend.build; the windowed method's JIT step, aligner.runtime.casadi_jit) goes to a
 folder the tests own, never to the user's ~/.cache/aligner nor to a folder
-$ALIGNER_CACHE_DIR names outside the tests. Both builds read aligner.runtime.c_backend.cache_dir(),
+$ALIGNER_CACHE_DIR names outside the tests. Both builds read aligner.core.cbuild.cache_dir(),
 which takes $ALIGNER_CACHE_DIR first; the variable is set in os.environ, so a CLI or
 make run in a subprocess by a test inherits it.
 
@@ -20,7 +20,7 @@ slower, so a warm cache runs the windowed tests faster with ALIGNER_JIT_OPT=-O1.
 Under pytest-xdist (pyproject.toml's addopts: `--numprocesses=auto`) every worker is a process
 with its own session: the folder is the same for all of them (pytest's cache, or the
 run's shared temporary root), and two workers wanting the same library build it once
-(aligner.runtime.c_backend.build_lock: the second waits, then loads it; the library is
+(aligner.core.cbuild.build_lock: the second waits, then loads it; the library is
 written to a temporary name and renamed, so nobody reads half of one). aligner_stream is
 built once a run the same way. Each worker keeps BLAS to one thread (one process per
 core already; two OpenBLAS threads per worker on two cores spin against each other)."""
@@ -89,7 +89,7 @@ def aligner_stream_exe(tmp_path_factory):
     module that runs it; None without make or gcc."""
     from stream_helpers import build
 
-    from aligner.runtime.c_backend import build_lock
+    from aligner.core.cbuild import build_lock
 
     folder = run_root(tmp_path_factory) / "aligner-stream"
     with build_lock(folder):

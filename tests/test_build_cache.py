@@ -1,6 +1,6 @@
 """The compile cache ($ALIGNER_CACHE_DIR) shared by processes: two processes that want the
 same library at once (two pytest-xdist workers, two users' runs) compile it once
-(aligner.runtime.c_backend.build_lock), and the library appears whole or not at all."""
+(aligner.core.cbuild.build_lock), and the library appears whole or not at all."""
 from __future__ import annotations
 
 import ctypes

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from aligner.core import cbuild
 from aligner.runtime import c_backend as CB
 
 HARNESS = Path(__file__).with_name("c_api_attack.c")
@@ -22,8 +23,8 @@ def harness(tmp_path_factory):
     if shutil.which("gcc") is None:
         pytest.skip("gcc is needed to build the attack harness")
     exe = tmp_path_factory.mktemp("attack") / "c_api_attack"
-    units, _ = CB.source_files(CB.RUNTIME_SOURCES)
-    includes = [f"-I{CB.source_dir(p)}" for p in CB.SOURCE_PACKAGES]
+    units, _ = cbuild.source_files(CB.RUNTIME_SOURCES)
+    includes = [f"-I{cbuild.source_dir(p)}" for p in cbuild.SOURCE_PACKAGES]
     cmd = ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", *includes,
            str(HARNESS), *map(str, units), "-lm", "-o", str(exe)]
     proc = subprocess.run(cmd, capture_output=True, text=True)

@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 
 import aligner
+from aligner.core import cbuild
 from aligner.core.columns import SERIES, SERIES_BIAS
 from aligner.core.data import ImuData, MasterData, NavSolution
 from aligner.core.misalignment import misalignment
@@ -79,7 +80,7 @@ def build_dir(tmp_path_factory):
     if shutil.which("make") is None or shutil.which("gcc") is None:
         pytest.skip("make and gcc are needed to build the example program")
     d = tmp_path_factory.mktemp("cbuild")
-    proc = subprocess.run(["make", "-C", str(CB.source_dir("aligner.csrc")), f"BUILD={d}", "CC=gcc", "check"],
+    proc = subprocess.run(["make", "-C", str(cbuild.source_dir("aligner.csrc")), f"BUILD={d}", "CC=gcc", "check"],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return d / "check-O2"

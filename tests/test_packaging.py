@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from aligner.core import cbuild
 from aligner.runtime import c_backend as CB
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -23,13 +24,13 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def test_tests_compile_into_their_own_folder(session_compile_cache):
     """tests/conftest.py points $ALIGNER_CACHE_DIR, and with it every compile cache
-    (c_backend.cache_dir(): the C runtime and the windowed JIT), at the tests' own folder
+    (aligner.core.cbuild.cache_dir(): the C runtime and the windowed JIT), at the tests' own folder
     (pytest's cache of this checkout, or the session's temporary folder): nothing a test
     builds lands in the user's ~/.cache/aligner."""
     assert os.environ["ALIGNER_CACHE_DIR"] == str(session_compile_cache)
-    assert CB.cache_dir() == session_compile_cache
+    assert cbuild.cache_dir() == session_compile_cache
     home = Path(os.path.expanduser("~")) / ".cache" / "aligner"
-    assert home not in CB.cache_dir().parents and CB.cache_dir() != home
+    assert home not in cbuild.cache_dir().parents and cbuild.cache_dir() != home
 
 
 def test_every_folder_of_the_package_is_a_package():
@@ -42,7 +43,7 @@ def test_every_folder_of_the_package_is_a_package():
 
 def test_c_sources_are_found_through_the_package():
     """The runtime's translation units are in the folders shipped as package data."""
-    dirs = {CB.source_dir(p) for p in CB.SOURCE_PACKAGES}
+    dirs = {cbuild.source_dir(p) for p in cbuild.SOURCE_PACKAGES}
     assert dirs == {ROOT / "c", ROOT / "generated" / "c"}
     for name in CB.RUNTIME_SOURCES:
         assert any((d / name).is_file() for d in dirs), name

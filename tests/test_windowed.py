@@ -529,8 +529,8 @@ def test_segment_prior_and_series_step():
 
 
 def test_jit_without_the_compiler_of_cc_falls_back_and_writes_nothing(tmp_path, monkeypatch):
-    """The windowed JIT takes its compiler from $CC (aligner.runtime.c_backend.compiler) and its
-    folder from $ALIGNER_CACHE_DIR (c_backend.cache_dir): a $CC that does not exist means
+    """The windowed JIT takes its compiler from $CC (aligner.core.cbuild.compiler) and its
+    folder from $ALIGNER_CACHE_DIR (cbuild.cache_dir): a $CC that does not exist means
     CasADi's virtual machine, and nothing written to the cache."""
     monkeypatch.setenv("ALIGNER_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))

@@ -27,13 +27,6 @@ from pathlib import Path
 import numpy as np
 
 from ..core import cbuild
-from ..core.cbuild import CFLAGS as CFLAGS
-from ..core.cbuild import SOURCE_PACKAGES as SOURCE_PACKAGES
-from ..core.cbuild import build_lock as build_lock
-from ..core.cbuild import cache_dir as cache_dir
-from ..core.cbuild import compiler as compiler
-from ..core.cbuild import source_dir as source_dir
-from ..core.cbuild import source_files as source_files
 from ..core.columns import INSTANT, MEAN_NEXT, MEAN_PREV
 from ..core.errors import refuse
 from ..core.settings import LOWPASS_GROWTH, LOWPASS_TAU_S

@@ -5,7 +5,7 @@ appends a C loop per Function that evaluates it over steps k0..k1-1 reading nump
 in place (LOOP_MACRO), and compiles it with aligner.runtime.c_backend's compiler() ($CC
 or gcc) into its cache_dir()/casadi-VERSION, keyed by the hash of the source, the
 compiler and its flags (once per machine; concurrent processes build it once, under
-c_backend.build_lock, and never see half a library). It returns the compiled Functions (casadi.external) and their loops
+aligner.core.cbuild.build_lock, and never see half a library). It returns the compiled Functions (casadi.external) and their loops
 (:class:`StepLoop`), or the Functions themselves and None when there is no compiler or
 ALIGNER_NO_JIT is set (then CasADi's virtual machine runs them).
 
@@ -24,7 +24,7 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
-from .c_backend import build_lock, cache_dir, compiler
+from ..core.cbuild import build_lock, cache_dir, compiler
 
 #: C loops appended to the generated source: evaluate one of the generated functions over
 #: the steps k0..k1-1 reading the numpy arrays in place (row k of nodes / mids is node k's

@@ -30,7 +30,7 @@ RELINEARISE_SIGMA = 3.0
 @functools.lru_cache(maxsize=None)
 def _compiled_step(active: tuple) -> tuple:
     """The step, normal-equation and residual functions compiled to C ($CC or gcc, -O1,
-    once per machine, cached in aligner.runtime.c_backend.cache_dir()/casadi-VERSION keyed by the
+    once per machine, cached in aligner.core.cbuild.cache_dir()/casadi-VERSION keyed by the
     hash of the generated source, the compiler and its flags):
     4-5x faster than CasADi's virtual machine, as casadi.external Functions. Falls back
     to the virtual machine if there is no C compiler or ALIGNER_NO_JIT is set."""

@@ -1,13 +1,14 @@
-/* Running order statistics over a sliding window (aligner_rank.h): the window kept sorted,
- * one value out and one in per sample by binary search and memmove (O(size) per sample,
- * a few hundred bytes moved for the glitch screen's 201-sample windows), or for a short
- * window by sliding the new value into place. */
+/* Running order statistics over a sliding window (aligner_rank.h). A window of up to
+ * SHORT_WINDOW values is kept sorted, one value out and one in per sample by sliding the
+ * new value into place (the median of 9 by a selection network); a longer one (the glitch
+ * screen's 201) by the block algorithm below: a sort per block of `size` values and O(1)
+ * linked-list steps per sample, not O(size) moves. */
 #include "aligner_rank.h"
 
-#include <string.h>
+#include <limits.h>
 
-/* up to this size the new value is slid into place one value at a time (a few moves: no
- * second search, no memmove call); above it, found by binary search and memmoved */
+/* up to this size the window is kept sorted and the new value slid into place one value
+ * at a time (a few moves); above it, the block algorithm (block_ranks) */
 #define SHORT_WINDOW 32
 
 /* index j reflected into 0..n-1 as scipy.ndimage's mode="mirror" does (period 2(n-1)) */
@@ -37,18 +38,6 @@ static long lower_bound(const double *w, long m, double v)
         m -= half;
     }
     return (base - w) + (*base < v);
-}
-
-/* first position in w[0..m-1] (sorted, m >= 1) whose value is above v (as lower_bound) */
-static long upper_bound(const double *w, long m, double v)
-{
-    const double *base = w;
-    while (m > 1) {
-        long half = m / 2;
-        base = (base[half - 1] <= v) ? base + half : base;
-        m -= half;
-    }
-    return (base - w) + (*base <= v);
 }
 
 /* the median of p[0..8], by the 19-exchange selection network (Paeth; Devillard's
@@ -94,11 +83,227 @@ static void running_median9(long n, const double *col, double *out)
     }
 }
 
-int aligner_running_ranks(long n, long k, const double *x, long size, long nranks, const long *ranks,
-                          double *out, double *window)
+/* --- windows longer than SHORT_WINDOW: the block algorithm -----------------------------
+ * Suomela's sort-based running median ("Median filtering is equivalent to sorting",
+ * 2014), for any ranks: the mirrored column is cut into blocks of `size` values; each
+ * block is sorted once (a merge sort) into a doubly linked list in value order, and the
+ * window, the last values of one block (A) and the first of the next (B), slides by
+ * deleting A's oldest value from A's list and putting B's next value back into B's list
+ * (B's list built whole, then emptied in reverse, so each value goes back in O(1)). Per
+ * rank r, two pointers a (in A's list) and b (in B's list) mark the s smallest values of
+ * the window (those before a and before b), s kept at r by moving the pointers one value
+ * at a time: the r-th smallest is the smaller of a and b. O(log size) per sample for the
+ * sort, O(1) for the rest, against O(size) for a sorted window.
+ *
+ * Order: by value, ties by block (A before B) and within a block by the sorted position,
+ * a total order; the value picked is the r-th smallest, as a sorted window gives it. */
+
+/* one block's list: rank = sorted position of each of its values (the sentinel, index
+ * size, ranks last), next / prev = links in value order through the sentinel */
+struct rank_block {
+    int *rank;
+    int *next;
+    int *prev;
+};
+
+/* values sv[p], sv[q] (p < q) and their indices si put in order: the minimum and maximum
+ * as minsd / maxsd read them (median9's SORT2), the indices swapped by a mask */
+static void exchange(double *sv, int *si, long p, long q)
 {
+    const double x = sv[p], y = sv[q];
+    const int ix = si[p], iy = si[q];
+    const int swap = -(y < x);
+    sv[p] = y < x ? y : x;
+    sv[q] = x > y ? x : y;
+    si[p] = ix ^ ((ix ^ iy) & swap);
+    si[q] = iy ^ ((ix ^ iy) & swap);
+}
+
+/* v[0..m-1] sorted by a bottom-up merge sort (branchless merge: the noise's comparisons
+ * would mispredict a branch half the time) into the list of `blk`; sentinel index `sent`
+ * (>= m). Returns the sorted indices (one of si, ti). */
+static int *sort_block(const double *v, long m, long sent, struct rank_block *blk, double *sv, double *tv, int *si,
+                       int *ti)
+{
+    long width, p;
+    for (p = 0; p < m; p++) {
+        sv[p] = v[p];
+        si[p] = (int)p;
+    }
+    /* runs of 4 sorted by a 5-exchange network, the tail's 1 to 3 by 0 to 3 exchanges */
+    for (p = 0; p + 4 <= m; p += 4) {
+        exchange(sv, si, p, p + 1);
+        exchange(sv, si, p + 2, p + 3);
+        exchange(sv, si, p, p + 2);
+        exchange(sv, si, p + 1, p + 3);
+        exchange(sv, si, p + 1, p + 2);
+    }
+    if (m - p >= 2)
+        exchange(sv, si, p, p + 1);
+    if (m - p == 3) {
+        exchange(sv, si, p + 1, p + 2);
+        exchange(sv, si, p, p + 1);
+    }
+    for (width = 4; width < m; width *= 2) {
+        long lo;
+        double *dv;
+        int *di;
+        for (lo = 0; lo < m; lo += 2 * width) {
+            const long mid = lo + width < m ? lo + width : m;
+            const long hi = lo + 2 * width < m ? lo + 2 * width : m;
+            long i = lo, j = mid, o = lo;
+            while (i < mid && j < hi) {
+                /* the source chosen by a mask, not a select the compiler might branch on */
+                const long take_j = sv[j] < sv[i];
+                const long src = i ^ ((i ^ j) & -take_j);
+                tv[o] = sv[src];
+                ti[o] = si[src];
+                j += take_j;
+                i += 1 - take_j;
+                o++;
+            }
+            for (; i < mid; i++, o++) {
+                tv[o] = sv[i];
+                ti[o] = si[i];
+            }
+            for (; j < hi; j++, o++) {
+                tv[o] = sv[j];
+                ti[o] = si[j];
+            }
+        }
+        dv = sv; sv = tv; tv = dv;
+        di = si; si = ti; ti = di;
+    }
+    for (p = 0; p < m; p++) {
+        const int e = si[p];
+        blk->rank[e] = (int)p;
+        blk->next[e] = p + 1 < m ? si[p + 1] : (int)sent;
+        blk->prev[e] = p > 0 ? si[p - 1] : (int)sent;
+    }
+    blk->rank[sent] = (int)sent;
+    blk->next[sent] = m > 0 ? si[0] : (int)sent;
+    blk->prev[sent] = m > 0 ? si[m - 1] : (int)sent;
+    return si;
+}
+
+static void unlink_value(struct rank_block *blk, int e)
+{
+    blk->next[blk->prev[e]] = blk->next[e];
+    blk->prev[blk->next[e]] = blk->prev[e];
+}
+
+static void relink_value(struct rank_block *blk, int e)
+{
+    blk->next[blk->prev[e]] = e;
+    blk->prev[blk->next[e]] = e;
+}
+
+/* value x of A (values va) comes before value y of B (vb) in the order; the sentinel
+ * `sent` after every value (va[sent], vb[sent] are read but not used: the column's copy
+ * is padded for them). Bitwise, not short-circuit: no branch on the noise. */
+static int a_before_b(const double *va, const double *vb, int x, int y, int sent)
+{
+    return (x != sent) & ((y == sent) | (va[x] <= vb[y]));
+}
+
+/* the ranks of one column col (n values, mirrored) by the block algorithm, written to
+ * out[r * ostride + i]; scratch as aligner_running_ranks_scratch says */
+static void block_ranks(long n, const double *col, long size, long nranks, const long *ranks, double *out,
+                        long ostride, double *dw, int *iw)
+{
+    const int sent = (int)size;
+    const long left = size / 2, total = n + size - 1;
+    double *ext = dw, *sv = dw + total + size, *tv = sv + size;
+    struct rank_block blk_a, blk_b, tmp;
+    int *si = iw + 6 * (size + 1), *ti = si + size;
+    int *pa = ti + size, *pb = pa + nranks, *ps = pb + nranks;
+    const int *sorted;
+    long oa, i, j, r;
+
+    blk_a.rank = iw;
+    blk_a.next = iw + (size + 1);
+    blk_a.prev = iw + 2 * (size + 1);
+    blk_b.rank = iw + 3 * (size + 1);
+    blk_b.next = iw + 4 * (size + 1);
+    blk_b.prev = iw + 5 * (size + 1);
+    for (j = 0; j < total; j++)
+        ext[j] = col[mirror_index(j - left, n)];
+    for (; j < total + size; j++)     /* read as a sentinel's value, never used */
+        ext[j] = 0.0;
+    /* the first window: the first block whole */
+    sorted = sort_block(ext, size, sent, &blk_a, sv, tv, si, ti);
+    for (r = 0; r < nranks; r++) {
+        pa[r] = sorted[ranks[r]];
+        pb[r] = sent;
+        ps[r] = (int)ranks[r];
+        out[r * ostride] = ext[pa[r]];
+    }
+    for (oa = 0, i = 1; i < n; oa += size) {
+        const long ob = oa + size;
+        const long m = total - ob < size ? total - ob : size;
+        const double *va = ext + oa, *vb = ext + ob;
+        sort_block(vb, m, sent, &blk_b, sv, tv, si, ti);
+        for (j = m - 1; j >= 0; j--)
+            unlink_value(&blk_b, (int)j);
+        for (r = 0; r < nranks; r++)
+            pb[r] = sent;
+        for (j = 0; j < m && i < n; j++, i++) {
+            const int x = (int)j, y = (int)j;
+            unlink_value(&blk_a, x);
+            relink_value(&blk_b, y);
+            for (r = 0; r < nranks; r++) {
+                int a = pa[r], b = pb[r], s = ps[r];
+                const int want = (int)ranks[r];
+                int below, before;
+                /* A's oldest value out: one fewer below the pointers if it was below, the
+                 * next value a if it was a (selects, not branches: the noise decides them) */
+                s -= (a != x) & (blk_a.rank[x] < blk_a.rank[a]);
+                a = a == x ? blk_a.next[x] : a;
+                /* B's next value in: below both pointers, one more below; between them
+                 * (after a, before b: then just before b), the new b */
+                below = blk_b.rank[y] < blk_b.rank[b];
+                before = a_before_b(va, vb, a, y, sent);
+                b = below & before ? y : b;
+                s += below & !before;
+                while (s < want) {          /* the smaller of a, b goes below */
+                    const int step_a = a_before_b(va, vb, a, b, sent);
+                    const int na = blk_a.next[a], nb = blk_b.next[b];
+                    a = step_a ? na : a;
+                    b = step_a ? b : nb;
+                    s++;
+                }
+                while (s > want) {          /* the larger of the values before a, b goes above */
+                    const int pa_ = blk_a.prev[a], pb_ = blk_b.prev[b];
+                    const int step_b = (pa_ == sent) | ((pb_ != sent) & a_before_b(va, vb, pa_, pb_, sent));
+                    b = step_b ? pb_ : b;
+                    a = step_b ? a : pa_;
+                    s--;
+                }
+                out[r * ostride + i] = a_before_b(va, vb, a, b, sent) ? va[a] : vb[b];
+                pa[r] = a;
+                pb[r] = b;
+                ps[r] = s;
+            }
+        }
+        /* A is empty now (or the column done): B is the next A */
+        tmp = blk_a; blk_a = blk_b; blk_b = tmp;
+        for (r = 0; r < nranks; r++)
+            pa[r] = pb[r];
+    }
+}
+
+void aligner_running_ranks_scratch(long n, long size, long nranks, long *doubles, long *ints)
+{
+    *doubles = n + 4 * size;
+    *ints = 8 * size + 6 + 3 * nranks;
+}
+
+int aligner_running_ranks(long n, long k, const double *x, long size, long nranks, const long *ranks,
+                          double *out, double *work, int *iwork)
+{
+    double *window = work;
     long c, i, r, left;
-    if (n < 1 || k < 0 || size < 1 || nranks < 0)
+    if (n < 1 || k < 0 || size < 1 || nranks < 0 || size > INT_MAX / 2 - 8)
         return -1;
     for (r = 0; r < nranks; r++)
         if (ranks[r] < 0 || ranks[r] >= size)
@@ -114,6 +319,11 @@ int aligner_running_ranks(long n, long k, const double *x, long size, long nrank
             return 0;
         }
     }
+    if (size > SHORT_WINDOW) {
+        for (c = 0; c < k; c++)
+            block_ranks(n, x + c * n, size, nranks, ranks, out + c * n, k * n, work, iwork);
+        return 0;
+    }
     for (c = 0; c < k; c++) {
         const double *col = x + c * n;
         /* the first window, sorted by insertion */
@@ -128,36 +338,23 @@ int aligner_running_ranks(long n, long k, const double *x, long size, long nrank
         }
         for (i = 0;; i++) {
             double in, gone;
-            long pout, pin;
+            long p;
             for (r = 0; r < nranks; r++)
                 out[(r * k + c) * n + i] = window[ranks[r]];
             if (i + 1 >= n)
                 break;
             gone = col[mirror_index(i - left, n)];
             in = col[mirror_index(i + 1 - left + size - 1, n)];
-            /* gone is in the window: lower_bound finds it (or a value equal to it) */
-            pout = lower_bound(window, size, gone);
-            if (size <= SHORT_WINDOW) {
-                /* slide `in` from gone's place to its own, shifting the values passed */
-                long p = pout;
-                if (in >= gone)
-                    for (; p + 1 < size && window[p + 1] < in; p++)
-                        window[p] = window[p + 1];
-                else
-                    for (; p > 0 && window[p - 1] > in; p--)
-                        window[p] = window[p - 1];
-                window[p] = in;
-            } else if (in >= gone) {
-                /* shift the values in (pout, pin) down one and put `in` at pin - 1 */
-                pin = upper_bound(window, size, in);
-                memmove(window + pout, window + pout + 1, (size_t)(pin - pout - 1) * sizeof(double));
-                window[pin - 1] = in;
-            } else {
-                /* shift the values in [pin, pout) up one and put `in` at pin */
-                pin = lower_bound(window, size, in);
-                memmove(window + pin + 1, window + pin, (size_t)(pout - pin) * sizeof(double));
-                window[pin] = in;
-            }
+            /* gone is in the window: lower_bound finds it (or a value equal to it); slide
+             * `in` from gone's place to its own, shifting the values passed */
+            p = lower_bound(window, size, gone);
+            if (in >= gone)
+                for (; p + 1 < size && window[p + 1] < in; p++)
+                    window[p] = window[p + 1];
+            else
+                for (; p > 0 && window[p - 1] > in; p--)
+                    window[p] = window[p - 1];
+            window[p] = in;
         }
     }
     return 0;

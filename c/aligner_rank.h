@@ -9,10 +9,16 @@
  * j outside 0..n-1 reflected about the end samples without repeating them
  * (scipy's mode="mirror": x[-j], x[2(n-1) - j], folded again while outside; every j is
  * x[0] when n == 1). Written to out[(r*k + c)*n + i].
- * window: `size` doubles of scratch (the sorted window; no allocation here).
- * Returns 0, or -1 for n < 1, k < 0, size < 1, nranks < 0 or a rank outside 0..size-1
- * (nothing written). The values must not be NaN (they are ordered by <). */
+ * work, iwork: scratch of the doubles and ints aligner_running_ranks_scratch gives (no
+ * allocation here).
+ * Returns 0, or -1 for n < 1, k < 0, size < 1, nranks < 0, size > INT_MAX / 2 - 8 or a
+ * rank outside 0..size-1 (nothing written). The values must not be NaN (they are ordered
+ * by <). */
 int aligner_running_ranks(long n, long k, const double *x, long size, long nranks, const long *ranks,
-                          double *out, double *window);
+                          double *out, double *work, int *iwork);
+
+/* The scratch aligner_running_ranks needs for n samples, a window of `size` and nranks
+ * ranks: *doubles doubles (work) and *ints ints (iwork). */
+void aligner_running_ranks_scratch(long n, long size, long nranks, long *doubles, long *ints);
 
 #endif

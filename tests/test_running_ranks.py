@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.ndimage import generic_filter, median_filter, percentile_filter
+from scipy.ndimage import generic_filter, median_filter, percentile_filter, rank_filter
 
 from aligner.records import glitches as G
 from aligner.records import running_ranks as R
@@ -66,6 +66,22 @@ def test_compiled_ranks_are_scipys_bit_for_bit(lib, kind, size):
         assert np.array_equal(R.compiled_ranks(lib, x, size, [ranks[0]])[0], ref_med), (kind, size, n)
 
 
+@pytest.mark.parametrize("size", [33, 34, 64, 97, 255])
+def test_long_windows_give_scipys_ranks_at_every_rank(lib, size):
+    """Windows longer than the sorted window's (aligner_rank.c SHORT_WINDOW = 32: the
+    block algorithm), five ranks in one pass (the ends 0 and size - 1 among them), record
+    lengths that end on, just after and inside a block, on noise, ties and |e|-like data."""
+    rng = np.random.default_rng(1000 + size)
+    ranks = [0, 1, size // 3, size - 2, size - 1]
+    for n in (size, size + 1, 2 * size, 2 * size + 1, 3 * size - 1, 777):
+        for kind in ("random", "ties", "abs"):
+            x = _data(kind, n, rng)
+            got = R.compiled_ranks(lib, x, size, ranks)
+            for r, g in zip(ranks, got):
+                ref = np.column_stack([rank_filter(x[:, i], r, size=size, mode="mirror") for i in range(3)])
+                assert np.array_equal(g, ref), (size, n, kind, r)
+
+
 def test_the_rank_rules_are_scipys():
     """percentile_rank and median_rank against scipy on a window of distinct values: the
     value at the window's centre is the rank-th smallest."""
@@ -99,13 +115,13 @@ def test_a_window_longer_than_the_record_folds_as_scipys_nd_filter(lib, n):
 
 def test_bad_arguments_are_refused_by_the_c_routine(lib):
     import ctypes
-    dp = ctypes.POINTER(ctypes.c_double)
-    x, out, w = np.zeros(5), np.zeros(5), np.zeros(3)
+    dp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+    x, out, w, iw = np.zeros(5), np.zeros(5), np.zeros(64), np.zeros(64, dtype=np.intc)
     ranks = (ctypes.c_long * 1)(3)       # rank 3 of a 3-sample window
     assert lib.aligner_running_ranks(5, 1, x.ctypes.data_as(dp), 3, 1, ranks, out.ctypes.data_as(dp),
-                                     w.ctypes.data_as(dp)) == -1
+                                     w.ctypes.data_as(dp), iw.ctypes.data_as(ip)) == -1
     assert lib.aligner_running_ranks(0, 1, x.ctypes.data_as(dp), 3, 0, ranks, out.ctypes.data_as(dp),
-                                     w.ctypes.data_as(dp)) == -1
+                                     w.ctypes.data_as(dp), iw.ctypes.data_as(ip)) == -1
 
 
 def test_without_a_compiler_the_scipy_path_gives_the_same_answer(monkeypatch, tmp_path, lib):

@@ -53,10 +53,12 @@ def library() -> ctypes.CDLL | None:
             except (RuntimeError, OSError):
                 lib = None
             if lib is not None:
-                dp = ctypes.POINTER(ctypes.c_double)
+                dp, lp = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_long)
                 lib.aligner_running_ranks.argtypes = [ctypes.c_long, ctypes.c_long, dp, ctypes.c_long, ctypes.c_long,
-                                                      ctypes.POINTER(ctypes.c_long), dp, dp]
+                                                      lp, dp, dp, ctypes.POINTER(ctypes.c_int)]
                 lib.aligner_running_ranks.restype = ctypes.c_int
+                lib.aligner_running_ranks_scratch.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long, lp, lp]
+                lib.aligner_running_ranks_scratch.restype = None
             _state["lib"] = lib
         return _state["lib"]
 
@@ -87,11 +89,14 @@ def compiled_ranks(lib: ctypes.CDLL, x: np.ndarray, size: int, ranks) -> list[np
     n, k = x.shape
     cols = np.ascontiguousarray(x.T)
     out = np.empty((len(ranks), k, n))
-    window = np.empty(size)
+    doubles, ints = ctypes.c_long(), ctypes.c_long()
+    lib.aligner_running_ranks_scratch(n, size, len(ranks), ctypes.byref(doubles), ctypes.byref(ints))
+    work, iwork = np.empty(max(doubles.value, 1)), np.empty(max(ints.value, 1), dtype=np.intc)
     rank_arr = (ctypes.c_long * max(len(ranks), 1))(*ranks)
     dp = ctypes.POINTER(ctypes.c_double)
     rc = lib.aligner_running_ranks(n, k, cols.ctypes.data_as(dp), size, len(ranks), rank_arr,
-                                   out.ctypes.data_as(dp), window.ctypes.data_as(dp))
+                                   out.ctypes.data_as(dp), work.ctypes.data_as(dp),
+                                   iwork.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
     if rc != 0:
         raise ValueError(f"aligner_running_ranks refused n={n}, k={k}, size={size}, ranks={ranks}")
     return [out[r].T for r in range(len(ranks))]

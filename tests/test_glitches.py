@@ -264,3 +264,55 @@ def test_a_navigation_spike_on_a_manoeuvre_kink_is_found(quantity):
     spiked = dataclasses.replace(m, nav=dataclasses.replace(m.nav, **{name: x}))
     assert [(g.stream, g.quantity, g.start_s, g.samples) for g in screen(spiked, s).glitches] == [
         ("master_nav", quantity, float(m.nav.t_s[k]), 1)]
+
+
+def _quantum_by_median(x):
+    """The quantum's definition step by step (each column's nonzero steps, those above 1e-9
+    of their median, the least), without the shortcut quantum takes."""
+    steps = np.abs(np.diff(x, axis=0))
+    out = np.zeros(x.shape[1])
+    for i in range(x.shape[1]):
+        nz = steps[:, i][steps[:, i] > 0]
+        nz = nz[nz > 1e-9 * np.median(nz)] if nz.size else nz
+        out[i] = nz.min() if nz.size else 0.0
+    return out
+
+
+def test_the_quantum_is_its_definitions_bit_for_bit():
+    """Noise, a quantised column, a constant one, and rounding-sized steps (1e-12 of the
+    others: below 1e-9 of the median, so not the quantum) that the shortcut must leave to
+    the median: the same numbers exactly."""
+    from aligner.records.glitches import quantum
+
+    rng = np.random.default_rng(5)
+    noise = rng.normal(size=(500, 3))
+    quantised = np.round(noise * 100) / 100
+    constant = noise.copy()
+    constant[:, 1] = 2.5
+    rounding = np.round(noise * 100) / 100
+    rounding[::7, 2] += 1e-12
+    for x in (noise, quantised, constant, rounding, noise[:2]):
+        assert np.array_equal(quantum(x), _quantum_by_median(x))
+    assert quantum(rounding)[2] == pytest.approx(0.01)       # the rounding steps left out
+
+
+def test_the_screens_memo_gives_back_only_the_same_bits():
+    """ScreenMemo.scale_ranks: the ranks of an |e| seen before (a new array, equal bits) are
+    the ones computed for it; an array that differs in one value, or in a zero's sign only
+    (0.0 == -0.0, but the memo compares bits), is computed afresh."""
+    from aligner.records.glitches import ScreenMemo, scale_ranks
+
+    rng = np.random.default_rng(6)
+    a = np.abs(rng.normal(size=(600, 3)))
+    memo = ScreenMemo()
+    first = memo.scale_ranks(a)
+    assert memo.scale_ranks(a.copy()) is first
+    b = a.copy()
+    b[300, 1] *= 1.5
+    again = memo.scale_ranks(b)
+    assert again is not first and all(np.array_equal(x, y) for x, y in zip(again, scale_ranks(b)))
+    z = a.copy()
+    z[10, 0] = 0.0
+    z_neg = z.copy()
+    z_neg[10, 0] = -0.0
+    assert memo.scale_ranks(z_neg) is not memo.scale_ranks(z)

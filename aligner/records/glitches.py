@@ -171,7 +171,7 @@ def residual(d: np.ndarray) -> np.ndarray:
     return d - running_ranks(d, size, [median_rank(size)])[0]
 
 
-def local_sigma(e: np.ndarray, floor) -> np.ndarray:
+def local_sigma(e: np.ndarray, floor, memo: ScreenMemo | None = None) -> np.ndarray:
     """(N, 3) the scale of the residual e (N, 3) around each sample, over the 2
     SCALE_HALF_WINDOW + 1 samples around it (mirrored at the ends; the whole record when
     shorter): the larger of MAD_TO_SIGMA x the running median of |e| and its running
@@ -184,42 +184,89 @@ def local_sigma(e: np.ndarray, floor) -> np.ndarray:
     between updates (a navigation solution logged faster than it is computed) has e = 0
     on most samples, so its MAD is 0 while its updates scatter; and heavier tails than
     Gaussian (vibration) make the percentile larger than the MAD says, so the scale
-    follows them. A burst of MAX_BURST_SAMPLES is 1.5 % of the window: it moves neither."""
+    follows them. A burst of MAX_BURST_SAMPLES is 1.5 % of the window: it moves neither.
+    memo: screen's ScreenMemo (the ranks of an |e| met before in the segment taken from it)."""
     a = np.abs(np.asarray(e, dtype=float))
     if len(a) > 2 * SCALE_HALF_WINDOW + 1:
-        size = 2 * SCALE_HALF_WINDOW + 1
         # both in one pass (aligner.records.running_ranks: scipy's median_filter and
         # percentile_filter, mode="mirror", compiled)
-        med, upper = running_ranks(a, size, [median_rank(size), percentile_rank(size, UPPER_PERCENTILE)])
+        med, upper = scale_ranks(a) if memo is None else memo.scale_ranks(a)
     else:
         med = np.broadcast_to(np.median(a, axis=0), a.shape)
         upper = np.broadcast_to(np.percentile(a, UPPER_PERCENTILE, axis=0), a.shape)
     return np.maximum(np.maximum(MAD_TO_SIGMA * med, upper / UPPER_TO_SIGMA), np.asarray(floor, dtype=float))
 
 
-def axis_scores(x: np.ndarray, floor) -> np.ndarray:
+def scale_ranks(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(running median, running UPPER_PERCENTILE-th percentile) of a (N, 3) over 2
+    SCALE_HALF_WINDOW + 1 samples (local_sigma's)."""
+    size = 2 * SCALE_HALF_WINDOW + 1
+    med, upper = running_ranks(a, size, [median_rank(size), percentile_rank(size, UPPER_PERCENTILE)])
+    return med, upper
+
+
+class ScreenMemo:
+    """What screen asks for more than once in a segment, computed once: the quantum of an
+    array (by identity: the same stream's columns are tested in two steps), the median norm
+    of a reference (master_floor), and the running ranks of an |e| (by content, bit for bit:
+    with the master IMU and the slave on the same epochs, the master IMU minus the slave in
+    step 2 and the slave minus the master IMU in step 3 have the same |e|; a stream whose
+    reference is exactly zero, a master that does not turn, gives its own |e| again)."""
+
+    def __init__(self) -> None:
+        self._by_id: dict = {}
+        self._ranks: list = []
+
+    def _once(self, kind: str, x, make):
+        hit = self._by_id.get((kind, id(x)))
+        if hit is not None and hit[0] is x:
+            return hit[1]
+        value = make(x)
+        self._by_id[(kind, id(x))] = (x, value)     # x held: its id stays its own
+        return value
+
+    def quantum(self, x) -> np.ndarray:
+        return self._once("quantum", x, quantum)
+
+    def median_norm(self, ref) -> float:
+        return self._once("median_norm", ref, median_norm)
+
+    def scale_ranks(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = np.ascontiguousarray(a)
+        bits = a.view(np.int64)
+        mark = (a.shape, bits[len(a) // 2].tobytes(), bits[len(a) // 3].tobytes())
+        for mark_seen, bits_seen, value in self._ranks:
+            if mark_seen == mark and np.array_equal(bits_seen, bits):
+                return value
+        value = scale_ranks(a)
+        self._ranks.append((mark, bits, value))
+        return value
+
+
+def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None) -> np.ndarray:
     """(N, 3) |e| / sigma per axis, e = residual(x), sigma = local_sigma(e, floor); 0 on the
     first and last MEDIAN_HALF_WINDOW samples (their median window is mirrored and the step
     rates extrapolated there: not tested)."""
     e = residual(x)
     if len(e) == 0:
         return np.zeros((0, 3))
-    out = np.abs(e) / local_sigma(e, floor)
+    out = np.abs(e) / local_sigma(e, floor, memo)
     out[:MEDIAN_HALF_WINDOW] = 0.0
     out[len(out) - MEDIAN_HALF_WINDOW:] = 0.0
     return out
 
 
-def scores(own: np.ndarray, own_floor, diff: np.ndarray | None = None, diff_floor=None) -> np.ndarray:
+def scores(own: np.ndarray, own_floor, diff: np.ndarray | None = None, diff_floor=None,
+           memo: ScreenMemo | None = None) -> np.ndarray:
     """(N,) the evidence of a glitch per sample: on each axis the smaller of the sample's
     score against its own neighbours (own, the stream's values) and against the other
     sensor (diff, the stream minus the other sensor), the largest over the axes. A sample
     is out of line only when it is both: a spike in the other sensor moves diff but not
     own, a manoeuvre the other sensor sees later or smoother (a time offset, a slower
     navigation) moves diff but not own. diff None: own alone (no other sensor)."""
-    s = axis_scores(own, own_floor)
+    s = axis_scores(own, own_floor, memo)
     if diff is not None:
-        s = np.minimum(s, axis_scores(diff, diff_floor))
+        s = np.minimum(s, axis_scores(diff, diff_floor, memo))
     return np.max(s, axis=1) if len(s) else np.zeros(0)
 
 
@@ -234,6 +281,13 @@ def quantum(x: np.ndarray) -> np.ndarray:
     if x.ndim != 2 or len(x) < 2:
         return out
     steps = np.abs(np.diff(x, axis=0))
+    # the usual case without the median: when 1e-9 x the largest step is below the
+    # smallest nonzero one, 1e-9 x the median is too (the median of the nonzero steps is
+    # at most their largest, and rounding a product is monotone), so the smallest nonzero
+    # step is kept and is the answer, as below
+    least = np.min(np.where(steps > 0, steps, np.inf), axis=0)
+    if np.all(np.isfinite(least) & (1e-9 * np.max(steps, axis=0) < least)):
+        return least
     for i in range(x.shape[1]):
         nz = steps[:, i][steps[:, i] > 0]
         if nz.size:
@@ -242,13 +296,17 @@ def quantum(x: np.ndarray) -> np.ndarray:
     return out
 
 
-def master_floor(quantity: str, ref, relative: float = RELATIVE_FLOOR) -> float:
+def median_norm(ref) -> float:
+    """The median of the row norms of ref (N, 3); 0 for none."""
+    ref = np.asarray(ref, dtype=float)
+    return float(np.median(np.linalg.norm(ref, axis=1))) if ref.ndim == 2 and len(ref) else 0.0
+
+
+def master_floor(quantity: str, ref, relative: float = RELATIVE_FLOOR, memo: ScreenMemo | None = None) -> float:
     """The floor of a test between two sensors: FLOORS[quantity] or `relative` x the median
     norm of the reference `ref` (N, 3), whichever is larger (RELATIVE_FLOOR between the
     master's navigation and an IMU, MOUNT_RELATIVE_FLOOR between the slave and the master IMU)."""
-    ref = np.asarray(ref, dtype=float)
-    scale = float(np.median(np.linalg.norm(ref, axis=1))) if ref.ndim == 2 and len(ref) else 0.0
-    return max(FLOORS[quantity], relative * scale)
+    return max(FLOORS[quantity], relative * (median_norm(ref) if memo is None else memo.median_norm(ref)))
 
 
 def runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -397,7 +455,7 @@ class Screened:
 
 def _imu_events(stream: str, imu: ImuData, ref_gyro, ref_acc, z: float, per_sample_p: float,
                 floors: dict, also: tuple | None = None, steps: tuple | None = None,
-                own_scores: dict | None = None) -> tuple[np.ndarray, list]:
+                own_scores: dict | None = None, memo: ScreenMemo | None = None) -> tuple[np.ndarray, list]:
     """The glitches of an IMU stream against the other sensor's rates ref_gyro, ref_acc
     (N, 3) on its epochs: (bad (N,) bool, [Glitch]). floors: quantity -> the least sigma
     of the difference; the stream's own test's least sigma is FLOORS[quantity] or its
@@ -415,21 +473,23 @@ def _imu_events(stream: str, imu: ImuData, ref_gyro, ref_acc, z: float, per_samp
     own_scores: {quantity: (N, 3) axis_scores of the stream's own samples with the floor
     above}, when screen has them already (the same numbers, not computed twice). An `also`
     holding the very arrays ref_gyro, ref_acc and floors gives the difference test's scores
-    again: they are taken from it."""
+    again: they are taken from it. memo: screen's ScreenMemo."""
+    memo = ScreenMemo() if memo is None else memo
     t = np.asarray(imu.t_s, dtype=float)
     tc = centres(imu)
     events = []
     bad = np.zeros(len(t), bool)
     for i, (quantity, own, ref) in enumerate((("gyro", imu.w_ib_b_radps, ref_gyro), ("acc", imu.f_b_mps2, ref_acc))):
         own = np.asarray(own, dtype=float)
-        q = quantum(own)
-        mine = own_scores[quantity] if own_scores is not None else axis_scores(own, np.maximum(FLOORS[quantity], q))
-        diff = axis_scores(own - ref, np.maximum(floors[quantity], q))
+        q = memo.quantum(own)
+        mine = (own_scores[quantity] if own_scores is not None else
+                axis_scores(own, np.maximum(FLOORS[quantity], q), memo))
+        diff = axis_scores(own - ref, np.maximum(floors[quantity], q), memo)
         s = np.max(np.minimum(mine, diff), axis=1) if len(mine) else np.zeros(0)       # scores()
         if also is not None:
             same = also[i] is ref and also[2] is floors
-            s = np.minimum(s, np.max(diff if same else axis_scores(own - also[i], np.maximum(also[2][quantity], q)),
-                                     axis=1))
+            s = np.minimum(s, np.max(diff if same else axis_scores(own - also[i], np.maximum(also[2][quantity], q),
+                                                                   memo), axis=1))
         for a, b in runs(s > tail_threshold(s, z, per_sample_p)):
             if b - a + 1 > MAX_BURST_SAMPLES or not isolated(s, a, b):
                 continue                            # longer than a burst, or a jolt: motion
@@ -498,12 +558,13 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
     per_sample_p = 3.0 * false_alarm / n_tests             # three axes per sample
     glitches: list[Glitch] = []
     counts: dict = {}
+    memo = ScreenMemo()
     tn = np.asarray(master.nav.t_s, dtype=float)
 
     # the navigation's resolution as rates: one quantum of attitude or velocity over a step
     dt_nav = float(np.median(np.diff(tn))) if n_nav > 1 else 1.0
-    q_att = float(np.max(quantum(master.nav.rpy_rad))) / dt_nav
-    q_vel = float(np.max(quantum(master.nav.v_ned_mps))) / dt_nav
+    q_att = float(np.max(memo.quantum(master.nav.rpy_rad))) / dt_nav
+    q_vel = float(np.max(memo.quantum(master.nav.v_ned_mps))) / dt_nav
 
     step_scores: dict = {}          # quantity -> (n_nav - 1,) the navigation's steps against the other sensor
     # 1. the navigation against the other sensor (its own IMU, else the slave), on the
@@ -518,8 +579,8 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         # sensor's (tested in 2., 3.), a manoeuvre's kink is motion the navigation saw too;
         # a step is the navigation's only when it disagrees with the sensor both ways
         # (its own scores are the ones its own test, 2. or 3., takes: kept for it)
-        other_own = {"gyro": axis_scores(wi, np.maximum(FLOORS["gyro"], quantum(wi))),
-                     "acc": axis_scores(fi, np.maximum(FLOORS["acc"], quantum(fi)))}
+        other_own = {"gyro": axis_scores(wi, np.maximum(FLOORS["gyro"], memo.quantum(wi)), memo),
+                     "acc": axis_scores(fi, np.maximum(FLOORS["acc"], memo.quantum(fi)), memo)}
         spiky = lone_outliers(np.maximum(np.max(other_own["gyro"], axis=1), np.max(other_own["acc"], axis=1)), z)
         if spiky.any():
             wi_b, fi_b = wi.copy(), fi.copy()
@@ -535,10 +596,10 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
                 rates, rates_of = nav_rates(master), master
             t_mid, w_att, a_vel, c_mid = rates
             own, q = (w_att, q_att) if quantity == "attitude" else (a_vel, q_vel)
-            floor = max(master_floor(quantity, own), q)
+            floor = max(master_floor(quantity, own, memo=memo), q)
             refs = [(w_ref, f_mean)] + ([bridged_refs] if bridged_refs is not None else [])
             per_ref = [scores(own - (w if quantity == "attitude" else np.einsum("kij,kj->ki", c_mid, f) + _gravity()),
-                              floor) for w, f in refs]
+                              floor, memo=memo) for w, f in refs]
             step_scores[quantity] = per_ref[0]
             s = np.minimum.reduce(per_ref)
             epochs: dict = {}
@@ -561,15 +622,16 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
     if master.imu is not None and t_mid is not None and n_imu > 2 * MEDIAN_HALF_WINDOW + 1:
         imu = master.imu
         ti = centres(imu)
-        floors = {"gyro": max(master_floor("gyro", w_att), q_att), "acc": max(master_floor("acc", f_nav), q_vel)}
+        floors = {"gyro": max(master_floor("gyro", w_att, memo=memo), q_att),
+                  "acc": max(master_floor("acc", f_nav, memo=memo), q_vel)}
         w_ref, f_ref = interp3(ti, t_mid, w_att), interp3(ti, t_mid, f_nav)
         ts = centres(slave)
-        q_slave = {k: np.maximum(master_floor(k, x, MOUNT_RELATIVE_FLOOR), quantum(x)) for k, x in
+        q_slave = {k: np.maximum(master_floor(k, x, MOUNT_RELATIVE_FLOOR, memo), memo.quantum(x)) for k, x in
                    (("gyro", slave.w_ib_b_radps), ("acc", slave.f_b_mps2))}
         slave_on_master = (interp3(ti, ts, np.asarray(slave.w_ib_b_radps, float)),
                            interp3(ti, ts, np.asarray(slave.f_b_mps2, float)), q_slave)
         bad, events = _imu_events("master_imu", imu, w_ref, f_ref, z, per_sample_p, floors, slave_on_master,
-                                  (tn, step_scores), other_own if other is imu else None)
+                                  (tn, step_scores), other_own if other is imu else None, memo)
         glitches += events
         counts["master_imu"] = int(bad.sum())
         master = dataclasses.replace(master, imu=_bridge_imu(imu, bad, f_ref, w_ref))
@@ -592,16 +654,17 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
             w_test, f_test = on_slave(raw)
             # nothing bridged in 2.: the cleaned master IMU is the measured one (the same arrays)
             w_ref, f_ref = (w_test, f_test) if raw is master.imu else on_slave(master.imu)
-            floors = {k: np.maximum(master_floor(k, x, MOUNT_RELATIVE_FLOOR), quantum(x)) for k, x in
+            floors = {k: np.maximum(master_floor(k, x, MOUNT_RELATIVE_FLOOR, memo), memo.quantum(x)) for k, x in
                       (("gyro", master.imu.w_ib_b_radps), ("acc", master.imu.f_b_mps2))}
             also = (w_ref, f_ref, floors)
         else:
             w_ref, f_ref = interp3(ts, t_mid, w_att), interp3(ts, t_mid, f_nav)
             w_test, f_test = w_ref, f_ref
-            floors = {"gyro": max(master_floor("gyro", w_ref), q_att), "acc": max(master_floor("acc", f_ref), q_vel)}
+            floors = {"gyro": max(master_floor("gyro", w_ref, memo=memo), q_att),
+                      "acc": max(master_floor("acc", f_ref, memo=memo), q_vel)}
             steps = (tn, step_scores)
         bad, events = _imu_events("slave", slave, w_test, f_test, z, per_sample_p, floors, also, steps,
-                                  other_own if other is slave else None)
+                                  other_own if other is slave else None, memo)
         glitches += events
         counts["slave"] = int(bad.sum())
         slave = _bridge_imu(slave, bad, f_ref, w_ref)

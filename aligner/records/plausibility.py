@@ -376,12 +376,25 @@ def check_gyro_scale(master: MasterData, slave: ImuData) -> None:
     _warn(f"{slave.source}: {head}; a scale factor, a sign or an axis mistake?")
 
 
-def _force_angles_deg(rpy, t, v, lat, h, f_slave) -> np.ndarray:
+def _force_angles_deg(rpy, t, v, lat, h, f_slave, f_n=None) -> np.ndarray:
     """Angle, deg, between the slave's specific force and the one the master's attitude
     and velocity predict, C_b^n^T (dv/dt - g), at each master epoch (Coriolis and
-    transport terms, ~0.01 m/s^2, neglected)."""
-    f_n = np.gradient(v, t, axis=0) - earth.gravity_ned_mps2(lat, h)
-    f_pred = np.einsum("nji,nj->ni", dcm_from_euler(rpy), f_n)      # C_b^n^T f_n
+    transport terms, ~0.01 m/s^2, neglected). f_n: dv/dt - g when known (_force_epochs)."""
+    return _angles_deg(_predicted_force(rpy, _ned_force(t, v, lat, h) if f_n is None else f_n), f_slave)
+
+
+def _ned_force(t, v, lat, h) -> np.ndarray:
+    """dv/dt - g (NED, m/s^2) at the master's epochs."""
+    return np.gradient(v, t, axis=0) - earth.gravity_ned_mps2(lat, h)
+
+
+def _predicted_force(rpy, f_n) -> np.ndarray:
+    """C_b^n^T f_n: the specific force in body axes the attitude rpy predicts."""
+    return np.einsum("nji,nj->ni", dcm_from_euler(rpy), f_n)
+
+
+def _angles_deg(f_pred, f_slave) -> np.ndarray:
+    """Angle, deg, between f_pred and f_slave (N, 3) per row."""
     num = np.sum(f_pred * f_slave, axis=1)
     den = np.linalg.norm(f_pred, axis=1) * np.linalg.norm(f_slave, axis=1)
     return np.degrees(np.arccos(np.clip(num / np.where(den > 0, den, np.inf), -1.0, 1.0)))
@@ -394,8 +407,10 @@ def _force_epochs(master: MasterData, slave: ImuData):
 
 def _shared_force_epochs(master: MasterData, slave: ImuData):
     """The master's epochs inside the slave's span (at most MAX_RATE_EPOCHS, by a stride)
-    with what the force checks use: dict t, rpy, v, lat, h and f (the slave's specific
-    force interpolated to them); None when fewer than 10 or the velocity is a placeholder."""
+    with what the force checks use: dict t, rpy, v, lat, h, f (the slave's specific force
+    interpolated to them), f_n (dv/dt - g) and f_pred (the specific force the attitude
+    predicts, body axes; check_attitude and check_axes both start from it); None when
+    fewer than 10 or the velocity is a placeholder."""
     nav = master.nav
     stride = max(1, len(nav.t_s) // MAX_RATE_EPOCHS)
     t = np.asarray(nav.t_s, dtype=float)[::stride]
@@ -407,10 +422,13 @@ def _shared_force_epochs(master: MasterData, slave: ImuData):
     if not np.any(v):
         return None  # a placeholder velocity (an IMU-only master: attitude but no velocity)
     t = t[inside]
-    return {"t": t, "rpy": np.asarray(nav.rpy_rad, dtype=float)[::stride][inside], "v": v,
-            "lat": np.asarray(nav.lat_rad, dtype=float)[::stride][inside],
-            "h": np.asarray(nav.h_m, dtype=float)[::stride][inside],
-            "f": np.column_stack([np.interp(t, ts, slave.f_b_mps2[:, j]) for j in range(3)])}
+    out = {"t": t, "rpy": np.asarray(nav.rpy_rad, dtype=float)[::stride][inside], "v": v,
+           "lat": np.asarray(nav.lat_rad, dtype=float)[::stride][inside],
+           "h": np.asarray(nav.h_m, dtype=float)[::stride][inside],
+           "f": np.column_stack([np.interp(t, ts, slave.f_b_mps2[:, j]) for j in range(3)])}
+    out["f_n"] = _ned_force(t, v, out["lat"], out["h"])
+    out["f_pred"] = _predicted_force(out["rpy"], out["f_n"])
+    return out
 
 
 #: (factor, unit the columns hold, unit expected, remedy for aligner's own layout): the
@@ -432,7 +450,8 @@ def check_attitude(master: MasterData, slave: ImuData) -> None:
     def rms(a):
         return float(np.sqrt(np.mean(a * a)))
 
-    off = rms(_force_angles_deg(rpy, t, v, lat, h, f))
+    f_n = e["f_n"]
+    off = rms(_angles_deg(e["f_pred"], f))
     text = (f"the slave's specific force points {off:.3g} deg (RMS) away from the direction the master's "
             "roll, pitch and velocity predict")
     if not off > FORCE_REFUSE_MIN_DEG:      # in line (or NaN): no unit factor to look for
@@ -444,12 +463,12 @@ def check_attitude(master: MasterData, slave: ImuData) -> None:
         for cols in ((0,), (1,), (0, 1)):
             scaled = rpy.copy()
             scaled[:, cols] = rpy[:, cols] * fac
-            fits.append((rms(_force_angles_deg(scaled, t, v, lat, h, f)), len(cols), si, cols))
+            fits.append((rms(_force_angles_deg(scaled, t, v, lat, h, f, f_n)), len(cols), si, cols))
     best, _, si, cols = min(fits)    # on a tie (a zero roll scales to zero) the fewer columns
     _, held, expected, own = ATTITUDE_SCALES[si]
     # one slave axis flipped or in g may fit better still: then the attitude is not to blame
     # (check_axes names that axis)
-    axis_fit = min(rms(_force_angles_deg(rpy, t, v, lat, h, f * np.where(np.arange(3) == j, fac, 1.0)))
+    axis_fit = min(rms(_angles_deg(e["f_pred"], f * np.where(np.arange(3) == j, fac, 1.0)))
                    for j in range(3) for fac in (-1.0, G0_MPS2))
     if off > FORCE_REFUSE_MIN_DEG and best < FORCE_FIT_RATIO * off and best <= axis_fit:
         ours = [C.MASTER_ATTITUDE[i] for i in cols]
@@ -563,8 +582,7 @@ def check_axes(master: MasterData, slave: ImuData) -> None:
     problems = []
     e = _force_epochs(master, slave)
     if e is not None:
-        f_n = np.gradient(e["v"], e["t"], axis=0) - earth.gravity_ned_mps2(e["lat"], e["h"])
-        f_pred = np.einsum("nji,nj->ni", dcm_from_euler(e["rpy"]), f_n)
+        f_pred = e["f_pred"]
         signal = np.sqrt(np.mean(f_pred * f_pred, axis=0))
         k = _axis_fits(f_pred, e["f"], centred=False)
         for j in range(3):

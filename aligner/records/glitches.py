@@ -284,10 +284,11 @@ def quantum(x: np.ndarray) -> np.ndarray:
     # the usual case without the median: when 1e-9 x the largest step is below the
     # smallest nonzero one, 1e-9 x the median is too (the median of the nonzero steps is
     # at most their largest, and rounding a product is monotone), so the smallest nonzero
-    # step is kept and is the answer, as below
+    # step is kept and is the answer, as below; a column without steps is 0, as below
     least = np.min(np.where(steps > 0, steps, np.inf), axis=0)
-    if np.all(np.isfinite(least) & (1e-9 * np.max(steps, axis=0) < least)):
-        return least
+    steady = np.isinf(least)
+    if np.all(steady | (1e-9 * np.max(steps, axis=0) < least)):
+        return np.where(steady, 0.0, least)
     for i in range(x.shape[1]):
         nz = steps[:, i][steps[:, i] > 0]
         if nz.size:

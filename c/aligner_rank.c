@@ -106,17 +106,36 @@ struct rank_block {
     int *prev;
 };
 
-/* values sv[p], sv[q] (p < q) and their indices si put in order: the minimum and maximum
- * as minsd / maxsd read them (median9's SORT2), the indices swapped by a mask */
+/* c ? x : y for c in {0, 1}, by masks: no branch the compiler could make of a select on
+ * the noise (a mispredicted branch costs more than the few integer operations) */
+static int pick(int c, int x, int y)
+{
+    return y ^ ((x ^ y) & -c);
+}
+
+static double pick_value(int c, double x, double y)
+{
+    union {
+        double d;
+        unsigned long long u;
+    } a, b;
+    a.d = x;
+    b.d = y;
+    b.u ^= (a.u ^ b.u) & (0ULL - (unsigned long long)c);
+    return b.d;
+}
+
+/* values sv[p], sv[q] (p < q) and their indices si put in order, by pick: the values
+ * moved whole (bit for bit) */
 static void exchange(double *sv, int *si, long p, long q)
 {
     const double x = sv[p], y = sv[q];
     const int ix = si[p], iy = si[q];
-    const int swap = -(y < x);
-    sv[p] = y < x ? y : x;
-    sv[q] = x > y ? x : y;
-    si[p] = ix ^ ((ix ^ iy) & swap);
-    si[q] = iy ^ ((ix ^ iy) & swap);
+    const int swap = y < x;
+    sv[p] = pick_value(swap, y, x);
+    sv[q] = pick_value(swap, x, y);
+    si[p] = pick(swap, iy, ix);
+    si[q] = pick(swap, ix, iy);
 }
 
 /* v[0..m-1] sorted by a bottom-up merge sort (branchless merge: the noise's comparisons
@@ -254,32 +273,34 @@ static void block_ranks(long n, const double *col, long size, long nranks, const
             for (r = 0; r < nranks; r++) {
                 int a = pa[r], b = pb[r], s = ps[r];
                 const int want = (int)ranks[r];
-                int below, before;
+                int below, before, more, fewer, step_a, step_b;
+                int na, nb, pa_, pb_;
                 /* A's oldest value out: one fewer below the pointers if it was below, the
-                 * next value a if it was a (selects, not branches: the noise decides them) */
+                 * next value a if it was a */
                 s -= (a != x) & (blk_a.rank[x] < blk_a.rank[a]);
-                a = a == x ? blk_a.next[x] : a;
+                a = pick(a == x, blk_a.next[x], a);
                 /* B's next value in: below both pointers, one more below; between them
                  * (after a, before b: then just before b), the new b */
                 below = blk_b.rank[y] < blk_b.rank[b];
                 before = a_before_b(va, vb, a, y, sent);
-                b = below & before ? y : b;
+                b = pick(below & before, y, b);
                 s += below & !before;
-                while (s < want) {          /* the smaller of a, b goes below */
-                    const int step_a = a_before_b(va, vb, a, b, sent);
-                    const int na = blk_a.next[a], nb = blk_b.next[b];
-                    a = step_a ? na : a;
-                    b = step_a ? b : nb;
-                    s++;
-                }
-                while (s > want) {          /* the larger of the values before a, b goes above */
-                    const int pa_ = blk_a.prev[a], pb_ = blk_b.prev[b];
-                    const int step_b = (pa_ == sent) | ((pb_ != sent) & a_before_b(va, vb, pa_, pb_, sent));
-                    b = step_b ? pb_ : b;
-                    a = step_b ? a : pa_;
-                    s--;
-                }
-                out[r * ostride + i] = a_before_b(va, vb, a, b, sent) ? va[a] : vb[b];
+                /* s is want - 1, want or want + 1 now: one step back to want, both
+                 * candidates worked out and one picked (every select by pick: the noise
+                 * decides them). Too few below: the smaller of a, b goes below; too many:
+                 * the larger of the values before a and before b goes above. */
+                more = s < want;
+                fewer = s > want;
+                step_a = a_before_b(va, vb, a, b, sent);
+                na = blk_a.next[a];
+                nb = blk_b.next[b];
+                pa_ = blk_a.prev[a];
+                pb_ = blk_b.prev[b];
+                step_b = (pa_ == sent) | ((pb_ != sent) & a_before_b(va, vb, pa_, pb_, sent));
+                a = pick(more & step_a, na, pick(fewer & !step_b, pa_, a));
+                b = pick(more & !step_a, nb, pick(fewer & step_b, pb_, b));
+                s += more - fewer;
+                out[r * ostride + i] = pick_value(a_before_b(va, vb, a, b, sent), va[a], vb[b]);
                 pa[r] = a;
                 pb[r] = b;
                 ps[r] = s;

@@ -316,3 +316,18 @@ def test_the_screens_memo_gives_back_only_the_same_bits():
     z_neg = z.copy()
     z_neg[10, 0] = -0.0
     assert memo.scale_ranks(z_neg) is not memo.scale_ranks(z)
+
+
+def test_the_median_norm_is_numpys_norm_bit_for_bit():
+    """median_norm sums the three squares itself: the same bits as numpy.linalg.norm's rows
+    (C and Fortran order, a strided view, magnitudes from 1e-12 to 1e5)."""
+    from aligner.records.glitches import median_norm
+
+    rng = np.random.default_rng(8)
+    for k in range(30):
+        x = rng.normal(size=(int(rng.integers(1, 3000)), 3)) * 10.0 ** rng.integers(-12, 6)
+        x = (x, np.asfortranarray(x), np.repeat(x, 2, axis=0)[::2])[k % 3]
+        norms = np.linalg.norm(x, axis=1)
+        x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
+        assert np.array_equal(np.sqrt(x0 * x0 + x1 * x1 + x2 * x2).view(np.int64), norms.view(np.int64))
+        assert median_norm(x) == float(np.median(norms))

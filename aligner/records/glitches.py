@@ -280,17 +280,18 @@ def quantum(x: np.ndarray) -> np.ndarray:
     out = np.zeros(x.shape[1] if x.ndim == 2 else 3)
     if x.ndim != 2 or len(x) < 2:
         return out
-    steps = np.abs(np.diff(x, axis=0))
+    cols = np.ascontiguousarray(x.T)                # one row per column: contiguous passes
+    steps = np.abs(cols[:, 1:] - cols[:, :-1])
     # the usual case without the median: when 1e-9 x the largest step is below the
     # smallest nonzero one, 1e-9 x the median is too (the median of the nonzero steps is
     # at most their largest, and rounding a product is monotone), so the smallest nonzero
     # step is kept and is the answer, as below; a column without steps is 0, as below
-    least = np.min(np.where(steps > 0, steps, np.inf), axis=0)
+    least = np.min(np.where(steps > 0, steps, np.inf), axis=1)
     steady = np.isinf(least)
-    if np.all(steady | (1e-9 * np.max(steps, axis=0) < least)):
+    if np.all(steady | (1e-9 * np.max(steps, axis=1) < least)):
         return np.where(steady, 0.0, least)
     for i in range(x.shape[1]):
-        nz = steps[:, i][steps[:, i] > 0]
+        nz = steps[i][steps[i] > 0]
         if nz.size:
             nz = nz[nz > 1e-9 * np.median(nz)]
             out[i] = float(nz.min()) if nz.size else 0.0
@@ -298,9 +299,16 @@ def quantum(x: np.ndarray) -> np.ndarray:
 
 
 def median_norm(ref) -> float:
-    """The median of the row norms of ref (N, 3); 0 for none."""
+    """The median of the row norms of ref (N, 3); 0 for none. The norms as numpy.linalg.norm
+    gives them, bit for bit (the same squares summed in the same order, one correctly
+    rounded square root; tests/test_glitches.py), without its temporaries."""
     ref = np.asarray(ref, dtype=float)
-    return float(np.median(np.linalg.norm(ref, axis=1))) if ref.ndim == 2 and len(ref) else 0.0
+    if ref.ndim != 2 or not len(ref):
+        return 0.0
+    if ref.shape[1] != 3:
+        return float(np.median(np.linalg.norm(ref, axis=1)))
+    x, y, z = ref[:, 0], ref[:, 1], ref[:, 2]
+    return float(np.median(np.sqrt(x * x + y * y + z * z)))
 
 
 def master_floor(quantity: str, ref, relative: float = RELATIVE_FLOOR, memo: ScreenMemo | None = None) -> float:

@@ -331,3 +331,13 @@ def test_the_median_norm_is_numpys_norm_bit_for_bit():
         x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
         assert np.array_equal(np.sqrt(x0 * x0 + x1 * x1 + x2 * x2).view(np.int64), norms.view(np.int64))
         assert median_norm(x) == float(np.median(norms))
+
+
+def test_row_max_is_numpys_max_along_rows():
+    """row_max against numpy.max(axis=1): noise, no rows, a NaN, one column."""
+    from aligner.records.glitches import row_max
+
+    rng = np.random.default_rng(9)
+    for a in (rng.normal(size=(500, 3)), np.zeros((0, 3)), np.array([[1.0, np.nan, 0.0], [2.0, 1.0, 3.0]]),
+              rng.normal(size=(7, 1))):
+        assert np.array_equal(row_max(a), np.max(a, axis=1), equal_nan=True)

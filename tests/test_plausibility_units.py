@@ -146,3 +146,19 @@ def test_gyros_that_do_not_line_up_with_the_master_are_no_unit_mistake(s3):
     # the real unit mistake is still named: deg/s under '_radps'
     with pytest.raises(InputError, match="deg/s"):
         check_gyro_scale(s3.master, dataclasses.replace(s3.slave, w_ib_b_radps=np.rad2deg(s3.slave.w_ib_b_radps)))
+
+
+def test_row_dots_and_norms_are_numpys_bit_for_bit():
+    """plausibility.row_dots / row_norms against numpy.sum(a * b, axis=1) and
+    numpy.linalg.norm(axis=1): 1 to 7 columns (numpy sums such short rows in order), C and
+    Fortran order, a strided view, magnitudes from 1e-10 to 1e7, no rows."""
+    from aligner.records.plausibility import row_dots, row_norms
+
+    rng = np.random.default_rng(11)
+    for t in range(60):
+        k, n = 1 + t % 7, int(rng.integers(0, 2000))
+        a = rng.normal(size=(n, k)) * 10.0 ** rng.integers(-10, 8)
+        b = rng.normal(size=(n, k)) * 10.0 ** rng.integers(-10, 8)
+        a = (a, np.asfortranarray(a), np.repeat(a, 2, axis=0)[::2])[t % 3]
+        assert np.array_equal(row_dots(a, b).view(np.int64), np.sum(a * b, axis=1).view(np.int64))
+        assert np.array_equal(row_norms(a).view(np.int64), np.linalg.norm(a, axis=1).view(np.int64))

@@ -261,12 +261,32 @@ def check_master_time_unit(master: MasterData, deferred: list | None = None) -> 
     _warn(f"{_head(master, C.TIME)}: {text}")
 
 
+def row_dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) the dot product of each row of a and b (N, k): numpy.sum(a * b, axis=1) bit for
+    bit (the products summed from the first column on, as numpy sums a row this short;
+    tests/test_plausibility_units.py), by k elementwise passes over the columns instead of
+    a reduction along rows of k, which costs about 20 times as much."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.ndim != 2 or a.shape != b.shape or not 1 <= a.shape[1] <= 7:
+        return np.sum(a * b, axis=1)
+    out = a[:, 0] * b[:, 0]
+    for j in range(1, a.shape[1]):
+        out += a[:, j] * b[:, j]
+    return out
+
+
+def row_norms(x: np.ndarray) -> np.ndarray:
+    """(N,) the Euclidean norm of each row of x (N, k): numpy.linalg.norm(x, axis=1) bit for
+    bit (the square root of row_dots(x, x), as numpy.linalg.norm computes it)."""
+    return np.sqrt(row_dots(x, x))
+
+
 def check_gravity(imu: ImuData, path: str | None = None) -> None:
     """The median specific-force magnitude against 1 g. path: the file to name, if not
     imu.source."""
     path = str(path or getattr(imu, "source", "<memory>"))
     f = np.asarray(imu.f_b_mps2, dtype=float)
-    mag = float(np.median(np.linalg.norm(f, axis=1))) / G0_MPS2
+    mag = float(np.median(row_norms(f))) / G0_MPS2
     if G_WARN_LOW <= mag <= G_WARN_HIGH:
         return
     axis = int(np.argmax(np.median(np.abs(f), axis=0)))
@@ -337,7 +357,7 @@ def check_gyro_scale(master: MasterData, slave: ImuData) -> None:
     tm, wm = tm[inside], wm[inside]
     ws = np.column_stack([np.interp(tm, ts, slave.w_ib_b_radps[:, j]) for j in range(3)])
     dm, ds = wm - wm.mean(axis=0), ws - ws.mean(axis=0)
-    rms = float(np.sqrt(np.mean(np.sum(dm * dm, axis=1))))
+    rms = float(np.sqrt(np.mean(row_dots(dm, dm))))
     if rms < MIN_RATE_VARIATION_RADPS:
         return
     k = float(np.sum(dm * ds) / np.sum(dm * dm))
@@ -395,8 +415,8 @@ def _predicted_force(rpy, f_n) -> np.ndarray:
 
 def _angles_deg(f_pred, f_slave) -> np.ndarray:
     """Angle, deg, between f_pred and f_slave (N, 3) per row."""
-    num = np.sum(f_pred * f_slave, axis=1)
-    den = np.linalg.norm(f_pred, axis=1) * np.linalg.norm(f_slave, axis=1)
+    num = row_dots(f_pred, f_slave)
+    den = row_norms(f_pred) * row_norms(f_slave)
     return np.degrees(np.arccos(np.clip(num / np.where(den > 0, den, np.inf), -1.0, 1.0)))
 
 
@@ -500,7 +520,7 @@ def _cumulative(v: np.ndarray, t: np.ndarray) -> np.ndarray:
 def _displacement_fit(d: np.ndarray, q: np.ndarray) -> tuple[float, float]:
     """(k, travel m): the least-squares k of d = k q over the record (displacements (N, k)
     measured, and from the velocity integrated) and the larger of the two's largest norm."""
-    travel = max(float(np.max(np.linalg.norm(d, axis=1))), float(np.max(np.linalg.norm(q, axis=1))))
+    travel = max(float(np.max(row_norms(d))), float(np.max(row_norms(q))))
     den = float(np.sum(q * q))
     return (float(np.sum(d * q)) / den if den > 0 else math.inf), travel
 

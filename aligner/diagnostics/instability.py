@@ -60,6 +60,8 @@ import math
 
 import numpy as np
 
+from . import level_c
+
 #: blocks the record is cut into for the analysis (at most; fewer on a short series)
 MAX_BLOCKS = 256
 #: the likelihood-ratio statistic above which a random walk is reported (about 1 % of
@@ -106,7 +108,7 @@ def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):
     return 0.5 * (t0 + t1), t1 - t0, y, 1.0 / di
 
 
-def local_level_loglik(y, var, dt, dur, ratios):
+def local_level_loglik(y, var, dt, dur, ratios, compiled: bool = True):
     """The profile log-likelihood of the local-level model over a grid of ratios r = q^2/c.
 
     y (M,) the stretches' estimates, var (M,) their variances by the sigma, dt (M-1,)
@@ -118,12 +120,32 @@ def local_level_loglik(y, var, dt, dur, ratios):
 
     Several series of one length at once: y, var, dur (M, A), dt (M-1, A) and ratios
     (K, A) (a grid per series) give loglik and c_hat (K, A), each column the same
-    operations as its series alone (one recursion instead of A)."""
+    operations as its series alone (one recursion instead of A).
+
+    The recursion runs compiled (aligner.diagnostics.level_c: the same operations in the
+    same order, the same numbers) unless compiled=False or it cannot be built; else in
+    numpy (:func:`numpy_recursion_sums`)."""
     y, var, dt, dur = (np.asarray(a, dtype=float) for a in (y, var, dt, dur))
     one = y.ndim == 1
     r = np.asarray(ratios, dtype=float)
     if one:
         y, var, dt, dur, r = y[:, None], var[:, None], dt[:, None], dur[:, None], r[:, None]
+    lib = level_c.library() if compiled else None
+    if lib is not None:
+        ssq, logdet = level_c.recursion_sums(lib, y.T, var.T, dt.T, dur.T, r.T)
+    else:
+        ssq, logdet = numpy_recursion_sums(y, var, dt, dur, r)
+    n = y.shape[0] - 1
+    c = ssq / n
+    ll = (-0.5 * (n * np.log(c) + logdet + n)).T
+    c = c.T
+    return (ll[:, 0], c[:, 0]) if one else (ll, c)
+
+
+def numpy_recursion_sums(y, var, dt, dur, r) -> tuple[np.ndarray, np.ndarray]:
+    """(ssq (A, K), logdet (A, K)): :func:`local_level_loglik`'s recursion in numpy, the
+    sums of nu^2 / s and of log s over the stretches 1 .. M-1, from y, var, dur (M, A), dt
+    (M-1, A) and ratios r (K, A)."""
     # the recursion's state as (A, K), a series' grid contiguous and its stretch values
     # broadcast along it as scalars (numpy's inner loops run over the grid, not over the
     # few series); the same operations on each element, so the same numbers
@@ -143,11 +165,7 @@ def local_level_loglik(y, var, dt, dur, ratios):
         gain = p / s
         x = x + gain * nu
         p = (1.0 - gain) * p
-    n = m - 1
-    c = ssq / n
-    ll = (-0.5 * (n * np.log(c) + logdet + n)).T
-    c = c.T
-    return (ll[:, 0], c[:, 0]) if one else (ll, c)
+    return ssq, logdet
 
 
 def _grid(scale: float) -> np.ndarray:

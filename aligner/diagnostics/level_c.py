@@ -1,0 +1,69 @@
+"""The local-level model's Kalman recursion compiled (c/aligner_level.c, built and cached by
+aligner.core.cbuild on first use): the bias-instability pass's likelihood over a grid of
+ratios (aligner.diagnostics.instability.local_level_loglik), which falls back to its numpy
+recursion when the routine cannot be built (no C compiler).
+
+The routine does the numpy recursion's operations in its order, element by element, and
+calls the C library's log, as numpy's float64 log does where it has no SIMD kernel of its
+own (x86-64 below AVX-512): the two paths give the same numbers bit for bit there
+(tests/test_instability.py)."""
+from __future__ import annotations
+
+import ctypes
+import threading
+
+import numpy as np
+
+from ..core import cbuild
+
+SOURCES = ("aligner_level.c",)
+NAME = "aligner_level"
+
+_lock = threading.Lock()
+#: the loaded library once tried: a CDLL, or None when it could not be built
+_state: dict = {}
+
+
+def library() -> ctypes.CDLL | None:
+    """The compiled routine (built once per process, cached across processes), or None
+    when it cannot be built (no C compiler, a failed build)."""
+    with _lock:
+        if "lib" not in _state:
+            try:
+                lib = ctypes.CDLL(str(cbuild.build(SOURCES, NAME)))
+            except (RuntimeError, OSError):
+                lib = None
+            if lib is not None:
+                dp = ctypes.POINTER(ctypes.c_double)
+                lib.aligner_local_level.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [dp] * 9
+                lib.aligner_local_level.restype = ctypes.c_int
+            _state["lib"] = lib
+        return _state["lib"]
+
+
+def forget_library() -> None:
+    """Drop the loaded (or failed) library, so that the next call tries to build it again
+    (a changed $CC)."""
+    with _lock:
+        _state.clear()
+
+
+def recursion_sums(lib: ctypes.CDLL, y, var, dt, dur, ratios) -> tuple[np.ndarray, np.ndarray]:
+    """(ssq (A, K), logdet (A, K)): the local-level recursion's sums of nu^2 / s and of
+    log s over the stretches 1 .. M-1 by aligner_local_level of `lib` (library()).
+
+    y, var, dur (A, M), dt (A, M-1): each series' stretch estimates, their variances, their
+    lengths and the times between them; ratios (A, K): each series' grid of q^2 / c."""
+    dp = ctypes.POINTER(ctypes.c_double)
+    y, var, dt, dur, r = (np.ascontiguousarray(v, dtype=float) for v in (y, var, dt, dur, ratios))
+    a, m = y.shape
+    k = r.shape[1]
+    if var.shape != (a, m) or dur.shape != (a, m) or dt.shape != (a, max(m - 1, 0)) or r.shape != (a, k):
+        raise ValueError(f"recursion_sums: shapes y {y.shape}, var {var.shape}, dt {dt.shape}, dur {dur.shape}, "
+                         f"ratios {r.shape} do not match")
+    ssq, logdet = np.empty((a, k)), np.empty((a, k))
+    x, p = np.empty(k), np.empty(k)
+    rc = lib.aligner_local_level(m, a, k, *(v.ctypes.data_as(dp) for v in (y, var, dt, dur, r, ssq, logdet, x, p)))
+    if rc != 0:
+        raise ValueError(f"aligner_local_level refused m={m}, a={a}, k={k}")
+    return ssq, logdet

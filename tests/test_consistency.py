@@ -98,6 +98,27 @@ def _ma1_estimates(rng, n, m=6):
     return e[1:] + e[:-1]
 
 
+@pytest.mark.parametrize("n", [K.CORRELATION_LAGS * 3 + 1, 100, K.LAG_CHUNK_ROWS, K.LAG_CHUNK_ROWS + 1,
+                               2 * K.LAG_CHUNK_ROWS + 25, 6001])
+def test_lagged_means_are_the_per_lag_means_bit_for_bit(n):
+    """allan_correction's autocovariances in one product and one sum per chunk of rows: the
+    per-lag np.mean(d[:-k] * d[k:], axis=0) exactly (the same additions in the same order),
+    at lengths around the chunk boundaries and for columns of very different scales; a
+    non-finite column stays non-finite, the others are untouched."""
+    rng = np.random.default_rng(n)
+    lags = 3 * K.CORRELATION_LAGS
+    x = rng.normal(size=(n, 6)) * np.array([1e-9, 1e-3, 1.0, 1e3, 1e7, 1.0]) + rng.normal(size=6)
+    x[:, 5] = np.cumsum(x[:, 5])                       # correlated, as the per-epoch estimates are
+    d = x - np.mean(x, axis=0)
+    ref = np.array([np.mean(d[:-k] * d[k:], axis=0) for k in range(1, lags + 1)])
+    assert np.array_equal(K.lagged_means(d, lags), ref)
+    d[n // 2, 2] = np.nan
+    got = K.lagged_means(d, lags)
+    assert np.all(np.isnan(got[:, 2])) and np.array_equal(np.delete(got, 2, axis=1), np.delete(ref, 2, axis=1))
+    with pytest.raises(ValueError, match="more than"):
+        K.lagged_means(d[:lags], lags)
+
+
 def test_block_means_within_statistic_is_chi2_on_short_records():
     """On 3-s records (300 epochs at 100 Hz: 10 blocks of 30, 3 clusters each) the statistic
     is chi-square(54) / 54: of 60 records, above its 95 % band at most 8 (binomial, p =

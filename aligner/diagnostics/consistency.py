@@ -475,10 +475,45 @@ def allan_correction(t_s, x, cluster_s: float) -> np.ndarray:
     means = x[: nb * m].reshape(nb, m, -1).mean(axis=1)
     m_avar = m * 0.5 * np.mean(np.diff(means, axis=0) ** 2, axis=0)
     d = x - np.mean(x, axis=0)
-    g = np.array([np.mean(d[:-k] * d[k:], axis=0) for k in range(1, 3 * q + 1)])
+    g = lagged_means(d, 3 * q)
     base = g[q:].mean(axis=0)
     s = np.sum(np.arange(1, q + 1)[:, None] * (g[:q] - base), axis=0)
     return correction_factor(m_avar, s, m)
+
+
+#: rows of the lagged products lagged_means forms at once (1024 rows x 24 lags x 6 axes: 1.2 MB)
+LAG_CHUNK_ROWS = 1024
+
+
+def lagged_means(d, lags: int) -> np.ndarray:
+    """(lags, m): row k-1 the mean over i of d[i] * d[i + k] (N - k products) for the
+    columns of d (N, m), k = 1 .. lags: [np.mean(d[:-k] * d[k:], axis=0) for k ...] to the
+    bit, without that sum's inner loops of m elements (one per row and lag): the products
+    of every lag of a chunk of rows are formed as one (rows, lags x m) array and summed
+    along its first axis at once.
+
+    The same numbers: numpy sums a C-ordered array along its first axis row after row (not
+    pairwise), so each lag's sum is the same sequence of additions, continued from chunk to
+    chunk by putting the running sums in as the first row; the rows past N - k, paired with
+    the zeros d is padded with, add a zero, which leaves a sum as it is (a zero sum's sign
+    aside; a column with a NaN or an infinity is not finite either way). Each sum is divided by
+    N - k as np.mean does."""
+    d = np.ascontiguousarray(d, dtype=float)
+    n, m = d.shape
+    if n <= lags:
+        raise ValueError(f"lagged_means needs more than {lags} rows, got {n}")
+    padded = np.concatenate([d, np.zeros((lags, m))])
+    step = padded.strides[0]
+    sums = None
+    for a in range(0, n, LAG_CHUNK_ROWS):
+        b = min(a + LAG_CHUNK_ROWS, n)
+        # later[i, (k - 1) m + j] = d[a + i + k, j], k = 1 .. lags (zero past the end)
+        later = np.lib.stride_tricks.as_strided(padded[a + 1:], shape=(b - a, lags * m), strides=(step, padded.strides[1]),
+                                                writeable=False)
+        prod = np.tile(d[a:b], (1, lags)) * later
+        sums = np.add.reduce(prod if sums is None else np.concatenate([sums[None], prod]), axis=0)
+    assert sums is not None
+    return sums.reshape(lags, m) / (n - np.arange(1, lags + 1))[:, None]
 
 
 def correction_factor(m_avar, s, m: int) -> np.ndarray:

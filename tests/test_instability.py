@@ -134,6 +134,37 @@ def test_block_estimates_invert_a_cumulative_mean():
     np.testing.assert_allclose(var, 1 / np.diff(t[k]), rtol=1e-12)
 
 
+def _kept_edges(t, sigma, n_blocks):
+    """block_estimates's edges as its one-by-one rule picks them: an edge is kept when its
+    information exceeds the last kept one's by more than 1e-9 of it."""
+    info = 1.0 / np.asarray(sigma, dtype=float) ** 2
+    idx = np.unique(np.clip(np.searchsorted(t, np.linspace(t[0], t[-1], n_blocks + 1)), 0, len(t) - 1))
+    keep = [idx[0]]
+    for i in idx[1:]:
+        if info[i] > info[keep[-1]] * (1 + 1e-9):
+            keep.append(i)
+    return np.asarray(keep)
+
+
+@pytest.mark.parametrize("stall", [False, True])
+def test_block_estimates_keep_the_edges_of_the_one_by_one_rule(stall):
+    """The stretches are those of the rule applied edge by edge, whether every edge's
+    information grows (taken at once) or some stall (a stretch the sigma does not shrink
+    over, merged with the next; the rule then runs edge by edge)."""
+    rng = np.random.default_rng(8)
+    t = np.arange(1, 3001, dtype=float)
+    sigma = 1 / np.sqrt(t)
+    if stall:
+        sigma[1000:1400] = sigma[999]                 # no information over 400 samples
+    est = rng.standard_normal(3000) * sigma
+    mid, dur, y, var = block_estimates(t, est, sigma, n_blocks=64)
+    k = _kept_edges(t, sigma, 64)
+    assert len(k) < 65 if stall else len(k) == 65
+    info = 1.0 / sigma ** 2
+    assert np.array_equal(mid, 0.5 * (t[k[:-1]] + t[k[1:]])) and np.array_equal(var, 1.0 / np.diff(info[k]))
+    assert np.array_equal(y, np.diff(info[k] * est[k]) / np.diff(info[k]))
+
+
 @pytest.mark.slow
 def test_clean_record_shows_no_instability_and_its_sigma_covers_the_limit():
     """The imu method on a clean 60-s record: q = 0 on every axis, the estimate is the

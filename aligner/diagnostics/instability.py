@@ -95,11 +95,16 @@ def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):
     info = 1.0 / (s * s)
     edges = np.linspace(t[0], t[-1], n_blocks + 1)
     idx = np.unique(np.clip(np.searchsorted(t, edges), 0, len(t) - 1))
-    keep = [idx[0]]
-    for i in idx[1:]:
-        if info[i] > info[keep[-1]] * (1 + 1e-9):
-            keep.append(i)
-    k = np.asarray(keep)
+    grows = info[idx[1:]] > info[idx[:-1]] * (1 + 1e-9)
+    if np.all(grows):
+        # every edge's information above the one before it: the loop below would keep each
+        k = idx
+    else:
+        keep = [idx[0]]
+        for i in idx[1:]:
+            if info[i] > info[keep[-1]] * (1 + 1e-9):
+                keep.append(i)
+        k = np.asarray(keep)
     if len(k) < 3:
         return empty
     di = np.diff(info[k])

@@ -21,7 +21,7 @@ HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN
 .PHONY: all check clean test
 
 all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime \
-     $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_level.o
+     $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_diagnostics.o
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -47,9 +47,9 @@ $(BUILD)/libaligner_runtime.so: $(PIC_OBJ)
 $(BUILD)/aligner_rank.o: aligner_rank.c aligner_rank.h | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
-# the bias-instability pass's local-level recursion (not part of the runtime library either:
-# aligner/diagnostics/level_c.py builds it alone); compiled here for the strict check
-$(BUILD)/aligner_level.o: aligner_level.c aligner_level.h | $(BUILD)
+# the result's diagnostics' loops (not part of the runtime library either:
+# aligner/diagnostics/compiled.py builds it alone); compiled here for the strict check
+$(BUILD)/aligner_diagnostics.o: aligner_diagnostics.c aligner_diagnostics.h | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 $(BUILD)/csv_io.o: csv_io.c csv_io.h | $(BUILD)

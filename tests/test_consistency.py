@@ -100,21 +100,23 @@ def _ma1_estimates(rng, n, m=6):
 
 @pytest.mark.parametrize("n", [K.CORRELATION_LAGS * 3 + 1, 100, K.LAG_CHUNK_ROWS, K.LAG_CHUNK_ROWS + 1,
                                2 * K.LAG_CHUNK_ROWS + 25, 6001])
-def test_lagged_means_are_the_per_lag_means_bit_for_bit(n):
-    """allan_correction's autocovariances in one product and one sum per chunk of rows: the
+@pytest.mark.parametrize("compiled", [True, False])
+def test_lagged_means_are_the_per_lag_means_bit_for_bit(n, compiled):
+    """allan_correction's autocovariances without a mean per lag: the
     per-lag np.mean(d[:-k] * d[k:], axis=0) exactly (the same additions in the same order),
-    at lengths around the chunk boundaries and for columns of very different scales; a
-    non-finite column stays non-finite, the others are untouched."""
+    at lengths around the chunk boundaries and for columns of very different scales, with a
+    NaN too; by the compiled loop (aligner.diagnostics.compiled, where it can be built) and
+    by numpy's chunks."""
     rng = np.random.default_rng(n)
     lags = 3 * K.CORRELATION_LAGS
     x = rng.normal(size=(n, 6)) * np.array([1e-9, 1e-3, 1.0, 1e3, 1e7, 1.0]) + rng.normal(size=6)
     x[:, 5] = np.cumsum(x[:, 5])                       # correlated, as the per-epoch estimates are
     d = x - np.mean(x, axis=0)
     ref = np.array([np.mean(d[:-k] * d[k:], axis=0) for k in range(1, lags + 1)])
-    assert np.array_equal(K.lagged_means(d, lags), ref)
-    d[n // 2, 2] = np.nan
-    got = K.lagged_means(d, lags)
-    assert np.all(np.isnan(got[:, 2])) and np.array_equal(np.delete(got, 2, axis=1), np.delete(ref, 2, axis=1))
+    assert np.array_equal(K.lagged_means(d, lags, compiled=compiled), ref)
+    d[n // 2, 2] = np.nan                              # in the lags that pair it with a row, and no other
+    ref = np.array([np.mean(d[:-k] * d[k:], axis=0) for k in range(1, lags + 1)])
+    assert np.array_equal(K.lagged_means(d, lags, compiled=compiled), ref, equal_nan=True)
     with pytest.raises(ValueError, match="more than"):
         K.lagged_means(d[:lags], lags)
 

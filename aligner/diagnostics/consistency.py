@@ -56,6 +56,7 @@ import math
 
 import numpy as np
 
+from . import compiled as compiled_loops
 from .metrics import nees_band
 from .quantiles import chi2_isf, chi2_ppf, f_cdf, f_ppf, f_sf
 
@@ -485,23 +486,27 @@ def allan_correction(t_s, x, cluster_s: float) -> np.ndarray:
 LAG_CHUNK_ROWS = 1024
 
 
-def lagged_means(d, lags: int) -> np.ndarray:
+def lagged_means(d, lags: int, compiled: bool = True) -> np.ndarray:
     """(lags, m): row k-1 the mean over i of d[i] * d[i + k] (N - k products) for the
     columns of d (N, m), k = 1 .. lags: [np.mean(d[:-k] * d[k:], axis=0) for k ...] to the
-    bit, without that sum's inner loops of m elements (one per row and lag): the products
-    of every lag of a chunk of rows are formed as one (rows, lags x m) array and summed
-    along its first axis at once.
+    bit, without that sum's inner loops of m elements (one per row and lag). Compiled
+    (aligner.diagnostics.compiled: every lag and column's running sum row by row) unless
+    compiled=False or it cannot be built; else in numpy: the products of every lag of a
+    chunk of rows formed as one (rows, lags x m) array and summed along its first axis at
+    once.
 
     The same numbers: numpy sums a C-ordered array along its first axis row after row (not
     pairwise), so each lag's sum is the same sequence of additions, continued from chunk to
-    chunk by putting the running sums in as the first row; the rows past N - k, paired with
-    the zeros d is padded with, add a zero, which leaves a sum as it is (a zero sum's sign
-    aside; a column with a NaN or an infinity is not finite either way). Each sum is divided by
+    chunk by putting the running sums in as the first row; the rows past N - k add a zero
+    there, which leaves a sum as it is (a zero sum's sign aside). Each sum is divided by
     N - k as np.mean does."""
     d = np.ascontiguousarray(d, dtype=float)
     n, m = d.shape
     if n <= lags:
         raise ValueError(f"lagged_means needs more than {lags} rows, got {n}")
+    lib = compiled_loops.library() if compiled else None
+    if lib is not None:
+        return compiled_loops.lagged_sums(lib, d, lags) / (n - np.arange(1, lags + 1))[:, None]
     padded = np.concatenate([d, np.zeros((lags, m))])
     step = padded.strides[0]
     sums = None
@@ -511,6 +516,8 @@ def lagged_means(d, lags: int) -> np.ndarray:
         later = np.lib.stride_tricks.as_strided(padded[a + 1:], shape=(b - a, lags * m), strides=(step, padded.strides[1]),
                                                 writeable=False)
         prod = np.tile(d[a:b], (1, lags)) * later
+        for i in range(max(a, n - lags), b):
+            prod[i - a, (n - 1 - i) * m:] = 0.0          # past the end: no product (a zero added)
         sums = np.add.reduce(prod if sums is None else np.concatenate([sums[None], prod]), axis=0)
     assert sums is not None
     return sums.reshape(lags, m) / (n - np.arange(1, lags + 1))[:, None]

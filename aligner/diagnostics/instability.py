@@ -60,7 +60,7 @@ import math
 
 import numpy as np
 
-from . import level_c
+from . import compiled as compiled_loops
 
 #: blocks the record is cut into for the analysis (at most; fewer on a short series)
 MAX_BLOCKS = 256
@@ -127,7 +127,7 @@ def local_level_loglik(y, var, dt, dur, ratios, compiled: bool = True):
     (K, A) (a grid per series) give loglik and c_hat (K, A), each column the same
     operations as its series alone (one recursion instead of A).
 
-    The recursion runs compiled (aligner.diagnostics.level_c: the same operations in the
+    The recursion runs compiled (aligner.diagnostics.compiled: the same operations in the
     same order, the same numbers) unless compiled=False or it cannot be built; else in
     numpy (:func:`numpy_recursion_sums`)."""
     y, var, dt, dur = (np.asarray(a, dtype=float) for a in (y, var, dt, dur))
@@ -135,9 +135,9 @@ def local_level_loglik(y, var, dt, dur, ratios, compiled: bool = True):
     r = np.asarray(ratios, dtype=float)
     if one:
         y, var, dt, dur, r = y[:, None], var[:, None], dt[:, None], dur[:, None], r[:, None]
-    lib = level_c.library() if compiled else None
+    lib = compiled_loops.library() if compiled else None
     if lib is not None:
-        ssq, logdet = level_c.recursion_sums(lib, y.T, var.T, dt.T, dur.T, r.T)
+        ssq, logdet = compiled_loops.recursion_sums(lib, y.T, var.T, dt.T, dur.T, r.T)
     else:
         ssq, logdet = numpy_recursion_sums(y, var, dt, dur, r)
     n = y.shape[0] - 1

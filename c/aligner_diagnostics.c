@@ -1,10 +1,14 @@
-/* The local-level model's Kalman recursion (aligner_level.h): stretch by stretch, the grid's
- * ratios of one series in the inner loop (independent of each other, so the divisions and
- * logarithms of neighbouring ratios overlap). */
-#include "aligner_level.h"
+/* Compiled loops of the result's diagnostics (aligner_diagnostics.h). */
+#include "aligner_diagnostics.h"
 
 #include <math.h>
 
+#ifdef __clang__
+#pragma STDC FP_CONTRACT OFF
+#endif
+
+/* stretch by stretch, the grid's ratios of one series in the inner loop (independent of
+ * each other, so the divisions and logarithms of neighbouring ratios overlap) */
 int aligner_local_level(long m, long a, long k, const double *y, const double *var, const double *dt,
                         const double *dur, const double *r, double *ssq, double *logdet, double *x, double *p)
 {
@@ -33,6 +37,29 @@ int aligner_local_level(long m, long a, long k, const double *y, const double *v
                 x[i] = x[i] + g * nu;
                 p[i] = (1.0 - g) * pj;
             }
+        }
+    }
+    return 0;
+}
+
+/* row by row, every lag and column's running sum in the inner loops (lags x m independent
+ * additions per row); the rows whose partner d[i + l] is past the end leave lag l */
+int aligner_lagged_sums(long n, long m, long lags, const double *d, double *sums)
+{
+    long i, l, j;
+    if (m < 0 || lags < 1 || n <= lags)
+        return -1;
+    for (l = 1; l <= lags; l++)
+        for (j = 0; j < m; j++)
+            sums[(l - 1) * m + j] = d[j] * d[l * m + j];
+    for (i = 1; i < n - 1; i++) {
+        const double *di = d + i * m;
+        const long top = (n - 1 - i < lags) ? n - 1 - i : lags;
+        for (l = 1; l <= top; l++) {
+            const double *dl = di + l * m;
+            double *sl = sums + (l - 1) * m;
+            for (j = 0; j < m; j++)
+                sl[j] = sl[j] + di[j] * dl[j];
         }
     }
     return 0;

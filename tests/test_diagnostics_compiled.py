@@ -1,8 +1,10 @@
-"""The bias-instability pass's local-level recursion compiled (aligner.diagnostics.level_c,
-c/aligner_level.c) against its numpy recursion (aligner.diagnostics.instability): the same
-operations in the same order, so the same numbers bit for bit where numpy's float64 log is
-the C library's (x86-64 below AVX-512; checked on the values themselves), and without a
-compiler the numpy path with the same answer."""
+"""The result's diagnostics' compiled loops (aligner.diagnostics.compiled,
+c/aligner_diagnostics.c) against their numpy paths: the bias-instability pass's local-level
+recursion (aligner.diagnostics.instability) and the Allan correction's lagged products
+(aligner.diagnostics.consistency). The same operations in the same order, so the same
+numbers bit for bit (the recursion's logarithms where numpy's float64 log is the C
+library's: x86-64 below AVX-512, checked on the values themselves), and without a compiler
+the numpy paths with the same answer."""
 from __future__ import annotations
 
 import math
@@ -10,8 +12,9 @@ import math
 import numpy as np
 import pytest
 
+from aligner.diagnostics import compiled as L
+from aligner.diagnostics import consistency as K
 from aligner.diagnostics import instability as I
-from aligner.diagnostics import level_c as L
 
 
 @pytest.fixture
@@ -91,22 +94,43 @@ def test_bad_arguments_are_refused_by_the_c_routine(lib):
     z = np.zeros(4)
     assert lib.aligner_local_level(0, 1, 1, *([z.ctypes.data_as(dp)] * 9)) == -1
     assert lib.aligner_local_level(2, -1, 1, *([z.ctypes.data_as(dp)] * 9)) == -1
+    assert lib.aligner_lagged_sums(4, 1, 4, z.ctypes.data_as(dp), z.ctypes.data_as(dp)) == -1      # n <= lags
+    assert lib.aligner_lagged_sums(4, 1, 0, z.ctypes.data_as(dp), z.ctypes.data_as(dp)) == -1
     with pytest.raises(ValueError, match="do not match"):
         L.recursion_sums(lib, np.zeros((2, 5)), np.ones((2, 5)), np.ones((2, 3)), np.ones((2, 5)), np.ones((2, 4)))
 
 
+@pytest.mark.parametrize("n", [25, 26, 1000, 6001])
+def test_compiled_lagged_sums_are_numpys(lib, n):
+    """The Allan correction's 24 lagged means, compiled and in numpy's chunks, are the
+    per-lag np.mean(d[:-k] * d[k:], axis=0) bit for bit (sums of products only, no
+    function of the library's), from the shortest record allowed up."""
+    rng = np.random.default_rng(n)
+    lags = 3 * K.CORRELATION_LAGS
+    d = rng.normal(size=(n, 6)) * np.array([1e-9, 1e-3, 1.0, 1e3, 1e7, 1.0])
+    d[:, 5] = np.cumsum(d[:, 5])
+    d -= d.mean(axis=0)
+    ref = np.array([np.mean(d[:-k] * d[k:], axis=0) for k in range(1, lags + 1)])
+    assert np.array_equal(K.lagged_means(d, lags), ref)
+    assert np.array_equal(K.lagged_means(d, lags, compiled=False), ref)
+    assert np.array_equal(L.lagged_sums(lib, d, lags) / (n - np.arange(1, lags + 1))[:, None], ref)
+
+
 def test_without_a_compiler_the_numpy_path_gives_the_same_answer(monkeypatch, tmp_path, lib):
-    """$CC that does not exist (and an empty cache): library() is None and
-    local_level_loglik runs its numpy recursion, with the compiled numbers."""
+    """$CC that does not exist (and an empty cache): library() is None, local_level_loglik
+    runs its numpy recursion and lagged_means its numpy chunks, with the compiled numbers."""
     rng = np.random.default_rng(5)
     y, var, dt, dur, grids = _series(rng, 64, 2, 1e-3)
     compiled = I.local_level_loglik(y, var, dt, dur, grids)
+    d = rng.normal(size=(500, 3))
+    lagged = K.lagged_means(d, 24)
     monkeypatch.setenv("CC", "no-such-compiler-for-aligner")
     monkeypatch.setenv("ALIGNER_CACHE_DIR", str(tmp_path))
     L.forget_library()
     try:
         assert L.library() is None
         fallback = I.local_level_loglik(y, var, dt, dur, grids)
+        assert np.array_equal(K.lagged_means(d, 24), lagged)
         assert np.array_equal(fallback[1], compiled[1])
         if _log_is_libm(var.ravel()):
             assert np.array_equal(fallback[0], compiled[0])

@@ -1,12 +1,13 @@
-"""The local-level model's Kalman recursion compiled (c/aligner_level.c, built and cached by
-aligner.core.cbuild on first use): the bias-instability pass's likelihood over a grid of
-ratios (aligner.diagnostics.instability.local_level_loglik), which falls back to its numpy
-recursion when the routine cannot be built (no C compiler).
+"""Compiled loops of the result's diagnostics (c/aligner_diagnostics.c, built and cached by
+aligner.core.cbuild on first use): the bias-instability pass's local-level recursion over a
+grid of ratios (aligner.diagnostics.instability.local_level_loglik) and the Allan
+correction's lagged products (aligner.diagnostics.consistency.lagged_means). Each caller
+falls back to its numpy path when the routines cannot be built (no C compiler).
 
-The routine does the numpy recursion's operations in its order, element by element, and
-calls the C library's log, as numpy's float64 log does where it has no SIMD kernel of its
-own (x86-64 below AVX-512): the two paths give the same numbers bit for bit there
-(tests/test_instability.py)."""
+The routines do the numpy paths' operations in their order, element by element, and the
+recursion calls the C library's log, as numpy's float64 log does where it has no SIMD
+kernel of its own (x86-64 below AVX-512): the paths give the same numbers bit for bit there
+(tests/test_diagnostics_compiled.py)."""
 from __future__ import annotations
 
 import ctypes
@@ -16,8 +17,8 @@ import numpy as np
 
 from ..core import cbuild
 
-SOURCES = ("aligner_level.c",)
-NAME = "aligner_level"
+SOURCES = ("aligner_diagnostics.c",)
+NAME = "aligner_diagnostics"
 
 _lock = threading.Lock()
 #: the loaded library once tried: a CDLL, or None when it could not be built
@@ -25,8 +26,8 @@ _state: dict = {}
 
 
 def library() -> ctypes.CDLL | None:
-    """The compiled routine (built once per process, cached across processes), or None
-    when it cannot be built (no C compiler, a failed build)."""
+    """The compiled routines (built once per process, cached across processes), or None
+    when they cannot be built (no C compiler, a failed build)."""
     with _lock:
         if "lib" not in _state:
             try:
@@ -35,8 +36,10 @@ def library() -> ctypes.CDLL | None:
                 lib = None
             if lib is not None:
                 dp = ctypes.POINTER(ctypes.c_double)
-                lib.aligner_local_level.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [dp] * 9
+                lib.aligner_local_level.argtypes = [ctypes.c_long] * 3 + [dp] * 9
                 lib.aligner_local_level.restype = ctypes.c_int
+                lib.aligner_lagged_sums.argtypes = [ctypes.c_long] * 3 + [dp] * 2
+                lib.aligner_lagged_sums.restype = ctypes.c_int
             _state["lib"] = lib
         return _state["lib"]
 
@@ -67,3 +70,15 @@ def recursion_sums(lib: ctypes.CDLL, y, var, dt, dur, ratios) -> tuple[np.ndarra
     if rc != 0:
         raise ValueError(f"aligner_local_level refused m={m}, a={a}, k={k}")
     return ssq, logdet
+
+
+def lagged_sums(lib: ctypes.CDLL, d, lags: int) -> np.ndarray:
+    """(lags, m): row l-1 the sum over i of d[i] * d[i + l] (N - l products, added in order
+    of i) for the columns of d (N, m), by aligner_lagged_sums of `lib` (library())."""
+    dp = ctypes.POINTER(ctypes.c_double)
+    d = np.ascontiguousarray(d, dtype=float)
+    n, m = d.shape
+    sums = np.empty((int(lags), m))
+    if lib.aligner_lagged_sums(n, m, int(lags), d.ctypes.data_as(dp), sums.ctypes.data_as(dp)) != 0:
+        raise ValueError(f"aligner_lagged_sums needs more than {lags} rows, got {n}")
+    return sums

@@ -24,6 +24,21 @@ def test_difference_gains_are_the_closed_forms():
     assert K.difference_gains(3, 1) == pytest.approx(1.0, rel=1e-12)
 
 
+def test_strided_differences_are_the_per_segment_differences_bit_for_bit():
+    """Runs of equal segments differenced as one array, segments of other lengths between
+    them, some too short for the order (left out): the per-segment np.diff's, concatenated
+    in order, exactly; none long enough gives no rows."""
+    rng = np.random.default_rng(4)
+    z = np.cumsum(rng.normal(size=(2000, 3)), axis=0) * 1e-3
+    edges = [0, 100, 200, 300, 337, 437, 537, 540, 640, 1100, 1200, 2000]
+    segs = list(zip(edges[:-1], edges[1:]))
+    for stride, order in ((10, 5), (1, 5), (7, 3)):
+        ref = np.concatenate([np.diff(z[a:b:stride], n=order, axis=0) for a, b in segs
+                              if len(z[a:b:stride]) > order])
+        assert np.array_equal(K.strided_differences(z, segs, stride, order), ref)
+    assert K.strided_differences(z, [(0, 30), (30, 45)], 10, 5).shape == (0, 3)
+
+
 def _pass(rng, n_seg, seg, h, vrw, r_vel, drift=0.0):
     """A differential pass's outputs, synthetic: per feedback segment (seg epochs) the
     velocity error is a random walk of density vrw plus a quadratic drift plus a white

@@ -7,6 +7,7 @@ None). The design: docs/methods/kalman.md.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 
@@ -163,11 +164,13 @@ def first_pass(master: MasterData, slave: ImuData, ins: Ins | None = None, backe
     return fp
 
 
+@functools.lru_cache(maxsize=None)
 def difference_gains(order: int, power: int) -> float:
     """Variance of the order-th difference z_{k+n} - n z_{k+n-1} + ... (unit spacing) of
     the power-th integral of unit white noise (power 0: a random walk; 1: an integrated
     random walk): the integral over x of (sum_j c_j (j - x)_+^power / power!)^2, c_j the
-    binomial difference coefficients. Exact (Gauss-Legendre per unit interval)."""
+    binomial difference coefficients. Exact (Gauss-Legendre per unit interval). Kept per
+    (order, power) once computed (a constant: ~0.7 ms each, three per noise pass)."""
     c = np.array([(-1.0) ** (order - j) * math.comb(order, j) for j in range(order + 1)])
     nodes, weights = np.polynomial.legendre.leggauss(power + 2)
     total = 0.0
@@ -230,10 +233,30 @@ def measurement_noise_from_record(first, stride: int, order: int = MEASUREMENT_D
             ("sigma_velocity_mps", first.dv_mps, vrw2 * big_t * difference_gains(order, 0)),
             ("sigma_attitude_rad", first.eps_rad, arw2 * big_t * difference_gains(order, 0) + flex_att),
             ("sigma_position_m", pos_m, vrw2 * big_t ** 3 * difference_gains(order, 1))):
-        z = np.asarray(z, dtype=float)
-        d = [np.diff(z[a:b:stride], n=order, axis=0) for a, b in segs if len(z[a:b:stride]) > order]
-        out[name] = (float(np.mean(np.concatenate(d) ** 2)) - slave_var) / white if d else math.nan
+        d = strided_differences(z, segs, stride, order)
+        out[name] = (float(np.mean(d ** 2)) - slave_var) / white if len(d) else math.nan
     return out
+
+
+def strided_differences(z, segs, stride: int, order: int) -> np.ndarray:
+    """The order-th differences of every stride-th row of z (N, m) within each segment
+    (a, b) of segs, one after the other: np.concatenate([np.diff(z[a:b:stride], n=order,
+    axis=0) for (a, b) with more than `order` such rows]) to the bit, (0, m) when none. The
+    segments' runs of one length are differenced as one (segments, rows, m) array (the
+    same subtractions), not one np.diff per segment (a noise pass has a segment per
+    second)."""
+    z = np.asarray(z, dtype=float)
+    sizes = [len(range(a, b, stride)) for a, b in segs]
+    pieces, i = [], 0
+    while i < len(segs):
+        j = i
+        while j < len(segs) and sizes[j] == sizes[i]:
+            j += 1
+        if sizes[i] > order:
+            rows = np.asarray([a for a, _ in segs[i:j]])[:, None] + stride * np.arange(sizes[i])
+            pieces.append(np.diff(z[rows], n=order, axis=1).reshape(-1, *z.shape[1:]))
+        i = j
+    return np.concatenate(pieces) if pieces else np.zeros((0,) + z.shape[1:])
 
 
 def measurement_sigmas_from_record(rec: RecordNoise, vrw_mps_rts, arw_rad_rts) -> dict:

@@ -37,7 +37,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import earth
+from . import earth, ins_kernel
 from .columns import IMU_SAMPLES, INSTANT, MEAN_PREV
 from .data import NavSolution, NavState
 from .errors import StrapdownDivergedError
@@ -49,6 +49,8 @@ _X5, _W5 = np.polynomial.legendre.leggauss(5)
 _S_OUT, _W_OUT = (_X5 + 1.0) / 2.0, _W5 / 2.0
 _X4, _W4 = np.polynomial.legendre.leggauss(4)
 _S_IN, _W_IN = (_X4 + 1.0) / 2.0, _W4 / 2.0
+#: the same nodes and weights for the compiled kernels (c/aligner_batch_ins.h's order)
+_GAUSS = np.concatenate([_S_OUT, _W_OUT, _S_IN, _W_IN])
 
 #: block limits of the navigation-part fixed-point iteration.
 _BLOCK_EPOCHS = 512
@@ -108,8 +110,16 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
     # position as offsets from the start keeps the increments' relative precision.
     dpos = np.zeros((n_ep, 3))
     if n_ep > 1:
-        phi, u_b = _body_increments(t, f, w, imu_samples)
-        _navigate(t, phi, u_b, q_att, v, dpos, p0, gravity)
+        # the compiled kernels when they can be built (ins_kernel), else the numpy path
+        lib = ins_kernel.library()
+        if lib is not None and imu_samples == INSTANT:
+            phi, u_b = ins_kernel.body_instant(lib, t, f, w, _GAUSS)
+        else:
+            phi, u_b = _body_increments(t, f, w, imu_samples)
+        if lib is not None:
+            _navigate_compiled(lib, t, phi, u_b, q_att, v, dpos, p0, gravity)
+        else:
+            _navigate(t, phi, u_b, q_att, v, dpos, p0, gravity)
 
     rot = Rotation.from_quat(q_att)
     rpy = rot.as_euler("ZYX")[:, ::-1]
@@ -312,6 +322,18 @@ def _navigate(t, phi, u_b, q_att, v, dpos, p0, gravity="wgs84"):
         b = min(max(b, a + 1), n_ep - 1, a + _BLOCK_EPOCHS)
         _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0, gravity)
         a = b
+
+
+def _navigate_compiled(lib, t, phi, u_b, q_att, v, dpos, p0, gravity):
+    """_navigate by the compiled aligner_batch_navigate (the same blocks, sweeps and
+    stopping rule)."""
+    rc, diag = ins_kernel.navigate(lib, t, phi, u_b, p0, earth.GRAVITY_MODELS.index(gravity), _GAUSS,
+                                   _BLOCK_SECONDS, _TOL_V_MPS, _TOL_POS_M, _MAX_SWEEPS, q_att, v, dpos)
+    if rc == ins_kernel.ERR_DIVERGED:
+        a, b = int(diag[0]), int(diag[1])
+        raise StrapdownDivergedError(
+            f"strapdown fixed point did not converge in block t = {t[a]:.3f}..{t[b]:.3f} s "
+            f"(last change {diag[2]:.3g} m/s, {diag[3]:.3g} m)", t[0], t[b])
 
 
 def _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0, gravity="wgs84"):

@@ -1,0 +1,103 @@
+"""The batch strapdown's compiled kernels (c/aligner_batch_ins.c, built and cached by
+aligner.core.cbuild on first use) for aligner.core.ins: the body part of instant samples
+and the navigation part's block fixed point, the same algorithm as ins.py's numpy path
+with its per-epoch loops written out. library() is None when they cannot be built (no C
+compiler, a failed build); ins.py then takes its numpy path.
+
+The two paths round in a different order (Lagrange bases for the 4x4 Vandermonde solves,
+sequential quaternion products for the prefix products, series for small angles), so
+they agree to float precision, not bit for bit (tests/test_ins_kernel.py states how far).
+"""
+from __future__ import annotations
+
+import ctypes
+import threading
+
+import numpy as np
+
+from . import cbuild
+
+SOURCES = ("aligner_batch_ins.c", "aligner_earth.c")
+NAME = "aligner_batch_ins"
+#: return codes of c/aligner_batch_ins.h
+OK = 0
+ERR_DIVERGED = -4
+
+_lock = threading.Lock()
+#: the loaded library once tried: a CDLL, or None when it could not be built
+_state: dict = {}
+_DP = ctypes.POINTER(ctypes.c_double)
+
+
+def library() -> ctypes.CDLL | None:
+    """The compiled kernels (built once per process, cached across processes), or None
+    when they cannot be built."""
+    with _lock:
+        if "lib" not in _state:
+            try:
+                lib = ctypes.CDLL(str(cbuild.build(SOURCES, NAME)))
+            except (RuntimeError, OSError):
+                lib = None
+            if lib is not None:
+                lib.aligner_batch_body_instant.argtypes = [ctypes.c_long, _DP, _DP, _DP, _DP, _DP, _DP]
+                lib.aligner_batch_body_instant.restype = ctypes.c_int
+                lib.aligner_batch_work_doubles.argtypes = []
+                lib.aligner_batch_work_doubles.restype = ctypes.c_long
+                lib.aligner_batch_navigate.argtypes = [ctypes.c_long, _DP, _DP, _DP, _DP, ctypes.c_int, _DP,
+                                                       ctypes.c_double, ctypes.c_double, ctypes.c_double,
+                                                       ctypes.c_int, _DP, _DP, _DP, _DP, _DP]
+                lib.aligner_batch_navigate.restype = ctypes.c_int
+                _state["work_doubles"] = int(lib.aligner_batch_work_doubles())
+            _state["lib"] = lib
+        return _state["lib"]
+
+
+def forget_library() -> None:
+    """Drop the loaded (or failed) library, so that the next call tries to build it again
+    (a changed $CC)."""
+    with _lock:
+        _state.clear()
+
+
+def _ptr(a: np.ndarray):
+    return a.ctypes.data_as(_DP)
+
+
+def _c_array(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=float)
+
+
+def body_instant(lib: ctypes.CDLL, t_s, f_b_mps2, w_ib_b_radps, gauss) -> tuple[np.ndarray, np.ndarray]:
+    """(phi (N-1, 3) rad, u_b (N-1, 5, 3) m/s) of instant samples: aligner.core.ins's body
+    part, by aligner_batch_body_instant of `lib` (library()). gauss: the 18 Gauss nodes
+    and weights of c/aligner_batch_ins.h."""
+    t, f, w, g = (_c_array(x) for x in (t_s, f_b_mps2, w_ib_b_radps, gauss))
+    n = len(t)
+    phi = np.empty((n - 1, 3))
+    u_b = np.empty((n - 1, 5, 3))
+    rc = lib.aligner_batch_body_instant(n, _ptr(t), _ptr(f), _ptr(w), _ptr(g), _ptr(phi), _ptr(u_b))
+    if rc != OK:
+        raise ValueError(f"aligner_batch_body_instant refused n={n}")
+    return phi, u_b
+
+
+def navigate(lib: ctypes.CDLL, t_s, phi_rad, u_b_mps, p0, gravity_index: int, gauss, block_seconds: float,
+             tol_v_mps: float, tol_pos_m: float, max_sweeps: int, q_att: np.ndarray, v_ned_mps: np.ndarray,
+             dpos: np.ndarray) -> tuple[int, np.ndarray]:
+    """aligner.core.ins's navigation part by aligner_batch_navigate of `lib`: fills
+    q_att (N, 4) scalar-last, v_ned_mps (N, 3), dpos (N, 3) (C-contiguous float arrays,
+    row 0 set) at epochs 1..N-1. Returns (the return code, diag (4,)): OK with diag[0]
+    the most sweeps a block took, or ERR_DIVERGED with diag = (first epoch, last epoch
+    of the block, its last velocity change m/s, position change m)."""
+    for a in (q_att, v_ned_mps, dpos):
+        if not (a.flags.c_contiguous and a.dtype == np.float64):
+            raise ValueError("q_att, v_ned_mps and dpos must be C-contiguous float64 arrays")
+    t, phi, u, pos0, g = (_c_array(x) for x in (t_s, phi_rad, u_b_mps, p0, gauss))
+    work = np.empty(_state["work_doubles"])
+    diag = np.zeros(4)
+    rc = lib.aligner_batch_navigate(len(t), _ptr(t), _ptr(phi), _ptr(u), _ptr(pos0), int(gravity_index), _ptr(g),
+                                    float(block_seconds), float(tol_v_mps), float(tol_pos_m), int(max_sweeps),
+                                    _ptr(q_att), _ptr(v_ned_mps), _ptr(dpos), _ptr(work), _ptr(diag))
+    if rc not in (OK, ERR_DIVERGED):
+        raise ValueError(f"aligner_batch_navigate refused its arguments (code {rc})")
+    return int(rc), diag

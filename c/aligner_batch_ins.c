@@ -1,0 +1,571 @@
+/*
+ * aligner_batch_ins: the batch (4th-order) strapdown's compiled kernels, the loops of
+ * aligner/core/ins.py's numpy path written out per epoch (the algorithm is in that
+ * module's docstring; the names below follow its functions). C99, <math.h> only, no
+ * allocation, no global state. Same arithmetic up to the order of rounding: the 4x4
+ * Vandermonde solves are Lagrange bases here, the quaternion prefix products are
+ * sequential, the small-angle rotations use their series (exact to double precision).
+ */
+#include "aligner_batch_ins.h"
+
+#include <math.h>
+
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC optimize("no-tree-loop-distribute-patterns")
+#endif
+
+#include "aligner_earth.h"
+
+/* WGS-84 and gravity constants of aligner/core/earth.py */
+#define A_M 6378137.0
+#define E2 0.0066943799901413165
+#define OMEGA_IE_RADPS 7.2921151467e-5
+#define GM_M3PS2 3.986004418e14
+#define GAMMA_EQUATOR_MPS2 9.7803253359
+#define K_SOMIGLIANA 0.00193185265241
+#define J2 1.082626683e-3
+#define FREE_AIR_GRADIENT_PS2 3.086e-6
+/* |x|^2 below which sin(x)/x and (1 - cos x)/x^2 are their series to x^6 (error < x^8/9! ~ 3e-22) */
+#define SERIES_TH2 1e-4
+/* the rotation-vector quaternion's series below this angle (scipy's rule; error ~ angle^6/5e4) */
+#define QUAT_SERIES_RAD 1e-3
+
+#define MAX_NODES 4
+#define N_OUT 5
+#define N_IN 4
+#define BLOCK ALIGNER_BATCH_BLOCK_EPOCHS
+/* window epochs of a block: its intervals' epochs plus two before it (ins.py lo = a - 2) and epoch a */
+#define WINDOW (BLOCK + 3)
+
+/* ------------------------------------------------------------------ small algebra */
+
+static void cross3(const double a[3], const double b[3], double out[3])
+{
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* exp([phi x]) x (ins.py _rot_apply) */
+static void rot_apply(const double phi[3], const double x[3], double out[3])
+{
+    const double th2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2];
+    double a, b, c1[3], c2[3];
+    int i;
+    if (th2 < SERIES_TH2) {
+        a = 1.0 - th2 / 6.0 * (1.0 - th2 / 20.0 * (1.0 - th2 / 42.0));
+        b = 0.5 - th2 / 24.0 * (1.0 - th2 / 30.0 * (1.0 - th2 / 56.0));
+    } else {
+        const double th = sqrt(th2);
+        const double s = sin(0.5 * th);
+        a = sin(th) / th;
+        b = 2.0 * s * s / th2;
+    }
+    cross3(phi, x, c1);
+    cross3(phi, c1, c2);
+    for (i = 0; i < 3; i++) {
+        out[i] = x[i] + a * c1[i] + b * c2[i];
+    }
+}
+
+/* scalar-last quaternion of a rotation vector (scipy's Rotation.from_rotvec) */
+static void quat_from_rotvec(const double v[3], double q[4])
+{
+    const double a2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    const double angle = sqrt(a2);
+    double scale, w;
+    if (angle <= QUAT_SERIES_RAD) {
+        scale = 0.5 - a2 / 48.0 + a2 * a2 / 3840.0;
+        w = 1.0 - a2 / 8.0 + a2 * a2 / 384.0;
+    } else {
+        scale = sin(0.5 * angle) / angle;
+        w = cos(0.5 * angle);
+    }
+    q[0] = scale * v[0];
+    q[1] = scale * v[1];
+    q[2] = scale * v[2];
+    q[3] = w;
+}
+
+/* Hamilton product p q, scalar-last (ins.py _qmul) */
+static void qmul(const double p[4], const double q[4], double out[4])
+{
+    const double x1 = p[0], y1 = p[1], z1 = p[2], w1 = p[3];
+    const double x2 = q[0], y2 = q[1], z2 = q[2], w2 = q[3];
+    out[0] = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2;
+    out[1] = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2;
+    out[2] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2;
+    out[3] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2;
+}
+
+static void qnormalize(const double q[4], double out[4])
+{
+    const double n = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    int i;
+    for (i = 0; i < 4; i++) {
+        out[i] = q[i] / n;
+    }
+}
+
+/* row-major C_b^n of a scalar-last quaternion, normalised first (scipy's from_quat) */
+static void dcm_from_quat(const double q_in[4], double c[9])
+{
+    double q[4];
+    double x, y, z, w;
+    qnormalize(q_in, q);
+    x = q[0];
+    y = q[1];
+    z = q[2];
+    w = q[3];
+    c[0] = 1.0 - 2.0 * (y * y + z * z);
+    c[1] = 2.0 * (x * y - z * w);
+    c[2] = 2.0 * (x * z + y * w);
+    c[3] = 2.0 * (x * y + z * w);
+    c[4] = 1.0 - 2.0 * (x * x + z * z);
+    c[5] = 2.0 * (y * z - x * w);
+    c[6] = 2.0 * (x * z - y * w);
+    c[7] = 2.0 * (y * z + x * w);
+    c[8] = 1.0 - 2.0 * (x * x + y * y);
+}
+
+/* The Lagrange basis of the nodes x[0..m-1] as polynomial coefficients:
+ * L_j(s) = sum_p vinv[p * m + j] s^p (ins.py's inverse Vandermonde matrix). */
+static void lagrange_basis(const double *x, int m, double *vinv)
+{
+    int i, j, p;
+    for (j = 0; j < m; j++) {
+        double poly[MAX_NODES] = {1.0, 0.0, 0.0, 0.0};
+        double denom = 1.0;
+        int deg = 0;
+        for (i = 0; i < m; i++) {
+            if (i == j) {
+                continue;
+            }
+            /* poly *= (s - x_i) */
+            poly[deg + 1] = poly[deg];
+            for (p = deg; p > 0; p--) {
+                poly[p] = poly[p - 1] - x[i] * poly[p];
+            }
+            poly[0] = -x[i] * poly[0];
+            deg++;
+            denom *= x[j] - x[i];
+        }
+        for (p = 0; p < m; p++) {
+            vinv[p * m + j] = poly[p] / denom;
+        }
+    }
+}
+
+/* the first node of the m-node stencil around node interval i within [lo, hi] (ins.py
+ * _stencil_start and _lagrange_integrals) */
+static long stencil_start(long i, int m, long lo, long hi)
+{
+    long s = i - (m - 2) / 2;
+    if (s > hi - m + 1) {
+        s = hi - m + 1;
+    }
+    if (s < lo) {
+        s = lo;
+    }
+    return s;
+}
+
+/* ---------------------------------------------------------------------- body part */
+
+/* sum_p c[p][ch] s^p for channels ch0..ch0+2 of a (deg+1, 6) coefficient array */
+static void poly_eval3(const double c[][6], int n_coef, int ch0, double s, double out[3])
+{
+    double sp = 1.0;
+    int p, k;
+    for (k = 0; k < 3; k++) {
+        out[k] = c[0][ch0 + k];
+    }
+    for (p = 1; p < n_coef; p++) {
+        sp *= s;
+        for (k = 0; k < 3; k++) {
+            out[k] += sp * c[p][ch0 + k];
+        }
+    }
+}
+
+/* K(s) = int_0^s alpha x alpha' du by the inner Gauss rule (ins.py coning) */
+static void coning(const double alpha[][6], const double dalpha[][6], int m, double s,
+                   const double *s_in, const double *w_in, double out[3])
+{
+    double acc[3] = {0.0, 0.0, 0.0};
+    int r, k;
+    for (r = 0; r < N_IN; r++) {
+        double a[3], da[3], c[3];
+        poly_eval3(alpha, m + 1, 0, s * s_in[r], a);
+        poly_eval3(dalpha, m, 0, s * s_in[r], da);
+        cross3(a, da, c);
+        for (k = 0; k < 3; k++) {
+            acc[k] += c[k] * w_in[r];
+        }
+    }
+    for (k = 0; k < 3; k++) {
+        out[k] = acc[k] * s;
+    }
+}
+
+int aligner_batch_body_instant(long n, const double *t_s, const double *f_b_mps2, const double *w_ib_b_radps,
+                               const double gauss[ALIGNER_BATCH_GAUSS], double *phi_rad, double *u_b_mps)
+{
+    const double *s_out = gauss, *w_out = gauss + 5, *s_in = gauss + 10, *w_in = gauss + 14;
+    const int m = n < MAX_NODES ? (int)n : MAX_NODES;
+    long i;
+    if (n < 2 || !t_s || !f_b_mps2 || !w_ib_b_radps || !gauss || !phi_rad || !u_b_mps) {
+        return ALIGNER_BATCH_ERR_ARG;
+    }
+    for (i = 0; i < n - 1; i++) {
+        const long start = stencil_start(i, m, 0, n - 1);
+        const double h = t_s[i + 1] - t_s[i];
+        double x[MAX_NODES], vinv[MAX_NODES * MAX_NODES];
+        double alpha[MAX_NODES + 1][6], dalpha[MAX_NODES][6], k_end[3], theta[3];
+        int j, p, ch, q, k;
+        for (j = 0; j < m; j++) {
+            x[j] = (t_s[start + j] - t_s[i]) / h;
+        }
+        lagrange_basis(x, m, vinv);
+        /* alpha(s) = h int_0^s rate: the rate polynomial's coefficients shifted up and scaled */
+        for (ch = 0; ch < 6; ch++) {
+            alpha[0][ch] = 0.0;
+        }
+        for (p = 0; p < m; p++) {
+            const double scale = h / (double)(p + 1);
+            for (ch = 0; ch < 6; ch++) {
+                const double *y = ch < 3 ? w_ib_b_radps : f_b_mps2;
+                const int col = ch < 3 ? ch : ch - 3;
+                double c = 0.0;
+                for (j = 0; j < m; j++) {
+                    c += vinv[p * m + j] * y[3 * (start + j) + col];
+                }
+                alpha[p + 1][ch] = c * scale;
+            }
+        }
+        for (p = 0; p < m; p++) {
+            for (ch = 0; ch < 6; ch++) {
+                dalpha[p][ch] = alpha[p + 1][ch] * (double)(p + 1);
+            }
+        }
+        coning((const double (*)[6])alpha, (const double (*)[6])dalpha, m, 1.0, s_in, w_in, k_end);
+        poly_eval3((const double (*)[6])alpha, m + 1, 0, 1.0, theta);
+        for (k = 0; k < 3; k++) {
+            phi_rad[3 * i + k] = theta[k] + 0.5 * k_end[k];
+        }
+        for (q = 0; q < N_OUT; q++) {
+            double a[3], kq[3], phi_q[3], dnu[3], u[3];
+            poly_eval3((const double (*)[6])alpha, m + 1, 0, s_out[q], a);
+            coning((const double (*)[6])alpha, (const double (*)[6])dalpha, m, s_out[q], s_in, w_in, kq);
+            for (k = 0; k < 3; k++) {
+                phi_q[k] = a[k] + 0.5 * kq[k];
+            }
+            poly_eval3((const double (*)[6])dalpha, m, 3, s_out[q], dnu);
+            rot_apply(phi_q, dnu, u);
+            for (k = 0; k < 3; k++) {
+                u_b_mps[(i * N_OUT + q) * 3 + k] = u[k] * w_out[q];
+            }
+        }
+    }
+    return ALIGNER_BATCH_OK;
+}
+
+/* -------------------------------------------------------------------- navigation part */
+
+/* normal gravity vector in NED of the model (aligner.core.earth.gravity_ned_mps2); g_wgs84
+ * is the generated WGS-84 value at this latitude and height */
+static void gravity_ned(int model, double sl, double cl, double h, double g_wgs84, double g[3])
+{
+    if (model == ALIGNER_GRAVITY_WGS84) {
+        g[0] = 0.0;
+        g[1] = 0.0;
+        g[2] = g_wgs84;
+    } else if (model == ALIGNER_GRAVITY_SOMIGLIANA_LINEAR) {
+        const double s2 = sl * sl;
+        g[0] = 0.0;
+        g[1] = 0.0;
+        g[2] = GAMMA_EQUATOR_MPS2 * (1.0 + K_SOMIGLIANA * s2) / sqrt(1.0 - E2 * s2) - FREE_AIR_GRADIENT_PS2 * h;
+    } else {
+        const double r_e = A_M / sqrt(1.0 - E2 * sl * sl);
+        const double x = (r_e + h) * cl;
+        const double z = (r_e * (1.0 - E2) + h) * sl;
+        const double r2 = x * x + z * z;
+        const double r = sqrt(r2);
+        const double k = 1.5 * J2 * A_M * A_M / r2;
+        const double u = 5.0 * z * z / r2;
+        const double gx = -GM_M3PS2 / (r2 * r) * x * (1.0 + k * (1.0 - u)) + OMEGA_IE_RADPS * OMEGA_IE_RADPS * x;
+        const double gz = -GM_M3PS2 / (r2 * r) * z * (1.0 + k * (3.0 - u));
+        g[0] = -sl * gx + cl * gz;
+        g[1] = 0.0;
+        g[2] = -cl * gx - sl * gz;
+    }
+}
+
+/* the work buffer's parts */
+#define W_JW 0                                   /* (BLOCK, 6, 4) quadrature weights */
+#define W_RBLK (W_JW + BLOCK * 6 * MAX_NODES)    /* (BLOCK, 4) body attitude change since epoch a */
+#define W_VW (W_RBLK + BLOCK * 4)                /* (WINDOW, 3) window velocity */
+#define W_PW (W_VW + WINDOW * 3)                 /* (WINDOW, 3) window position offsets */
+#define W_WIN (W_PW + WINDOW * 3)                /* (WINDOW, 3) w_in */
+#define W_ACC (W_WIN + WINDOW * 3)               /* (WINDOW, 3) gravity less Coriolis */
+#define W_EARTH (W_ACC + WINDOW * 3)             /* (WINDOW, 3) R_N + h, (R_E + h) cos lat, unused */
+#define W_QNEW (W_EARTH + WINDOW * 3)            /* (BLOCK, 4) the block's attitudes */
+#define W_TOTAL (W_QNEW + BLOCK * 4)
+
+long aligner_batch_work_doubles(void)
+{
+    return W_TOTAL;
+}
+
+/* the block's epochs a+1..b by fixed-point sweeps (ins.py _solve_block); returns the
+ * sweeps taken, or -1 with the last changes in change[2] */
+static int solve_block(const double *t, long a, long b, const double *phi, const double *u_b, const double p0[3],
+                       int model, const double *gauss, double tol_v, double tol_pos, int max_sweeps,
+                       double *q_att, double *v, double *dpos, double *work, double change[2])
+{
+    const double *s_out = gauss;
+    const long nb = b - a;
+    const long lo = a >= 2 ? a - 2 : 0;
+    const long nw = b - lo + 1;
+    const int m = (b - lo + 1) < MAX_NODES ? (int)(b - lo + 1) : MAX_NODES;
+    double *jw = work + W_JW, *r_blk = work + W_RBLK, *v_w = work + W_VW, *p_w = work + W_PW;
+    double *w_inw = work + W_WIN, *acc = work + W_ACC, *earth = work + W_EARTH, *q_new = work + W_QNEW;
+    int start_rel[BLOCK];
+    const double *q_a = q_att + 4 * a;
+    double dv_change = 0.0, dp_change = 0.0;
+    long r, e;
+    int sweep, k, q, j, p;
+
+    /* quadrature weights: int_{t_{k-1}}^{t_{k-1} + s dt} F ~ dt sum_j jw[q][j] F[idx_j] at s = (outer nodes, 1) */
+    for (r = 0; r < nb; r++) {
+        const long i = a + r;
+        const long start = stencil_start(i, m, lo, b);
+        const double h = t[i + 1] - t[i];
+        double x[MAX_NODES], vinv[MAX_NODES * MAX_NODES];
+        start_rel[r] = (int)(start - lo);
+        for (j = 0; j < m; j++) {
+            x[j] = (t[start + j] - t[i]) / h;
+        }
+        lagrange_basis(x, m, vinv);
+        for (q = 0; q < N_OUT + 1; q++) {
+            const double s = q < N_OUT ? s_out[q] : 1.0;
+            for (j = 0; j < m; j++) {
+                double acc_j = 0.0, sp = 1.0;
+                for (p = 0; p < m; p++) {
+                    sp *= s;
+                    acc_j += sp / (double)(p + 1) * vinv[p * m + j];
+                }
+                jw[(r * 6 + q) * MAX_NODES + j] = acc_j;
+            }
+        }
+    }
+    /* body attitude change since epoch a: R_r = q_body_{a} ... q_body_{a+r}, normalised */
+    {
+        double prod[4] = {0.0, 0.0, 0.0, 1.0};
+        for (r = 0; r < nb; r++) {
+            double qb[4], tmp[4];
+            quat_from_rotvec(phi + 3 * (a + r), qb);
+            qmul(prod, qb, tmp);
+            for (k = 0; k < 4; k++) {
+                prod[k] = tmp[k];
+            }
+            qnormalize(prod, r_blk + 4 * r);
+        }
+    }
+    /* the window's first guess holds the block at epoch a's state */
+    for (e = 0; e < nw; e++) {
+        const long src = lo + e <= a ? lo + e : a;
+        for (k = 0; k < 3; k++) {
+            v_w[3 * e + k] = v[3 * src + k];
+            p_w[3 * e + k] = dpos[3 * src + k];
+        }
+    }
+    for (sweep = 0; sweep < max_sweeps; sweep++) {
+        double vmax = 0.0, sum_v[3] = {0.0, 0.0, 0.0}, sum_p[3] = {0.0, 0.0, 0.0}, nav[4] = {0.0, 0.0, 0.0, 1.0};
+        dv_change = 0.0;
+        dp_change = 0.0;
+        for (e = 0; e < nw; e++) {
+            const double lat = p0[0] + p_w[3 * e], hgt = p0[2] + p_w[3 * e + 2];
+            const double sl = sin(lat), cl = cos(lat);
+            double radii[2], g0, w_ie[3], w_en[3], g[3], w2[3], cor[3];
+            aligner_strapdown_earth_trig(sl, cl, hgt, v_w + 3 * e, radii, &g0, w_ie, w_en);
+            gravity_ned(model, sl, cl, hgt, g0, g);
+            for (k = 0; k < 3; k++) {
+                w_inw[3 * e + k] = w_ie[k] + w_en[k];
+                w2[k] = 2.0 * w_ie[k] + w_en[k];
+            }
+            cross3(w2, v_w + 3 * e, cor);
+            for (k = 0; k < 3; k++) {
+                acc[3 * e + k] = g[k] - cor[k];
+            }
+            earth[3 * e] = radii[0] + hgt;
+            earth[3 * e + 1] = (radii[1] + hgt) * cl;
+        }
+        for (r = 0; r < nb; r++) {
+            const long kk = a + 1 + r;
+            const double h = t[kk] - t[kk - 1];
+            const double *wq = jw + r * 6 * MAX_NODES;
+            const int s0 = start_rel[r];
+            double zeta[N_OUT + 1][3], g_int[3], qz[4], tmp[4], q_prev[4], c[9], dv[3], mz[3];
+            for (q = 0; q < N_OUT + 1; q++) {
+                for (k = 0; k < 3; k++) {
+                    double s = 0.0;
+                    for (j = 0; j < m; j++) {
+                        s += wq[q * MAX_NODES + j] * w_inw[3 * (s0 + j) + k];
+                    }
+                    zeta[q][k] = h * s;
+                }
+            }
+            for (k = 0; k < 3; k++) {
+                double s = 0.0;
+                for (j = 0; j < m; j++) {
+                    s += wq[N_OUT * MAX_NODES + j] * acc[3 * (s0 + j) + k];
+                }
+                g_int[k] = h * s;
+                mz[k] = -zeta[N_OUT][k];
+            }
+            /* L_k = exp(-[zeta_k x]) ... exp(-[zeta_{a+1} x]), then C_k = L_k C_a R_k */
+            quat_from_rotvec(mz, qz);
+            qmul(qz, nav, tmp);
+            for (k = 0; k < 4; k++) {
+                nav[k] = tmp[k];
+            }
+            qnormalize(nav, tmp);
+            {
+                double t2[4];
+                qmul(tmp, q_a, t2);
+                qmul(t2, r_blk + 4 * r, q_new + 4 * r);
+            }
+            for (k = 0; k < 4; k++) {
+                q_prev[k] = r == 0 ? q_a[k] : q_new[4 * (r - 1) + k];
+            }
+            dcm_from_quat(q_prev, c);
+            /* velocity increment: int exp(-[zeta(tau) x]) C_{k-1} (body integrand) dtau */
+            dv[0] = dv[1] = dv[2] = 0.0;
+            for (q = 0; q < N_OUT; q++) {
+                const double *u = u_b + ((kk - 1) * N_OUT + q) * 3;
+                double xn[3], nz[3], out[3];
+                for (k = 0; k < 3; k++) {
+                    xn[k] = c[3 * k] * u[0] + c[3 * k + 1] * u[1] + c[3 * k + 2] * u[2];
+                    nz[k] = -zeta[q][k];
+                }
+                rot_apply(nz, xn, out);
+                for (k = 0; k < 3; k++) {
+                    dv[k] += out[k];
+                }
+            }
+            for (k = 0; k < 3; k++) {
+                const long w_idx = kk - lo;
+                double vn;
+                sum_v[k] += dv[k] + g_int[k];
+                vn = v[3 * a + k] + sum_v[k];
+                if (fabs(vn - v_w[3 * w_idx + k]) > dv_change) {
+                    dv_change = fabs(vn - v_w[3 * w_idx + k]);
+                }
+                if (fabs(vn) > vmax) {
+                    vmax = fabs(vn);
+                }
+                v_w[3 * w_idx + k] = vn;
+            }
+        }
+        /* the position rates from this sweep's velocities (Gauss-Seidel), the latitude and
+         * height of the sweep's start; reuse acc as their buffer */
+        for (e = 0; e < nw; e++) {
+            acc[3 * e] = v_w[3 * e] / earth[3 * e];
+            acc[3 * e + 1] = v_w[3 * e + 1] / earth[3 * e + 1];
+            acc[3 * e + 2] = -v_w[3 * e + 2];
+        }
+        for (r = 0; r < nb; r++) {
+            const long kk = a + 1 + r, w_idx = kk - lo;
+            const double h = t[kk] - t[kk - 1];
+            const double *wq = jw + (r * 6 + N_OUT) * MAX_NODES;
+            const int s0 = start_rel[r];
+            double pn[3], radii[2], dp;
+            for (k = 0; k < 3; k++) {
+                double s = 0.0;
+                for (j = 0; j < m; j++) {
+                    s += wq[j] * acc[3 * (s0 + j) + k];
+                }
+                sum_p[k] += h * s;
+                pn[k] = dpos[3 * a + k] + sum_p[k];
+            }
+            aligner_earth_radii(p0[0] + pn[0], radii);
+            dp = fabs((pn[0] - p_w[3 * w_idx]) * radii[0]);
+            if (dp > dp_change) {
+                dp_change = dp;
+            }
+            dp = fabs((pn[1] - p_w[3 * w_idx + 1]) * radii[1]);
+            if (dp > dp_change) {
+                dp_change = dp;
+            }
+            dp = fabs(pn[2] - p_w[3 * w_idx + 2]);
+            if (dp > dp_change) {
+                dp_change = dp;
+            }
+            for (k = 0; k < 3; k++) {
+                p_w[3 * w_idx + k] = pn[k];
+            }
+        }
+        if (sweep > 0 && dv_change < tol_v + 1e-13 * vmax && dp_change < tol_pos) {
+            break;
+        }
+    }
+    change[0] = dv_change;
+    change[1] = dp_change;
+    if (sweep == max_sweeps) {
+        return -1;
+    }
+    for (r = 0; r < nb; r++) {
+        const long kk = a + 1 + r, w_idx = kk - lo;
+        for (k = 0; k < 4; k++) {
+            q_att[4 * kk + k] = q_new[4 * r + k];
+        }
+        for (k = 0; k < 3; k++) {
+            v[3 * kk + k] = v_w[3 * w_idx + k];
+            dpos[3 * kk + k] = p_w[3 * w_idx + k];
+        }
+    }
+    return sweep + 1;
+}
+
+int aligner_batch_navigate(long n, const double *t_s, const double *phi_rad, const double *u_b_mps,
+                           const double p0[3], int gravity_model, const double gauss[ALIGNER_BATCH_GAUSS],
+                           double block_seconds, double tol_v_mps, double tol_pos_m, int max_sweeps,
+                           double *q_att, double *v_ned_mps, double *dpos, double *work, double diag[4])
+{
+    long a = 0;
+    int most = 0;
+    if (n < 1 || !t_s || !phi_rad || !u_b_mps || !p0 || !gauss || !q_att || !v_ned_mps || !dpos || !work || !diag
+        || gravity_model < ALIGNER_GRAVITY_WGS84 || gravity_model > ALIGNER_GRAVITY_J2 || max_sweeps < 1) {
+        return ALIGNER_BATCH_ERR_ARG;
+    }
+    diag[0] = diag[1] = diag[2] = diag[3] = 0.0;
+    while (a < n - 1) {
+        /* at most BLOCK epochs and block_seconds, at least one interval (ins.py _navigate):
+         * b = the last epoch with t <= t_a + block_seconds */
+        const double t_end = t_s[a] + block_seconds;
+        long b = a, sweeps;
+        double change[2];
+        while (b + 1 < n && t_s[b + 1] <= t_end && b + 1 <= a + BLOCK) {
+            b++;
+        }
+        if (b < a + 1) {
+            b = a + 1;
+        }
+        sweeps = solve_block(t_s, a, b, phi_rad, u_b_mps, p0, gravity_model, gauss, tol_v_mps, tol_pos_m,
+                             max_sweeps, q_att, v_ned_mps, dpos, work, change);
+        if (sweeps < 0) {
+            diag[0] = (double)a;
+            diag[1] = (double)b;
+            diag[2] = change[0];
+            diag[3] = change[1];
+            return ALIGNER_BATCH_ERR_DIVERGED;
+        }
+        if (sweeps > most) {
+            most = (int)sweeps;
+        }
+        a = b;
+    }
+    diag[0] = (double)most;
+    return ALIGNER_BATCH_OK;
+}

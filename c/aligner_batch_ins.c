@@ -172,46 +172,62 @@ static long stencil_start(long i, int m, long lo, long hi)
 
 /* ---------------------------------------------------------------------- body part */
 
-/* sum_p c[p][ch] s^p for channels ch0..ch0+2 of a (deg+1, 6) coefficient array */
+/* sum_p c[p][ch] s^p for channels ch0..ch0+2 of an (n_coef, 6) coefficient array (Horner) */
 static void poly_eval3(const double c[][6], int n_coef, int ch0, double s, double out[3])
 {
-    double sp = 1.0;
     int p, k;
     for (k = 0; k < 3; k++) {
-        out[k] = c[0][ch0 + k];
+        out[k] = c[n_coef - 1][ch0 + k];
     }
-    for (p = 1; p < n_coef; p++) {
-        sp *= s;
+    for (p = n_coef - 2; p >= 0; p--) {
         for (k = 0; k < 3; k++) {
-            out[k] += sp * c[p][ch0 + k];
+            out[k] = out[k] * s + c[p][ch0 + k];
         }
     }
 }
 
-/* K(s) = int_0^s alpha x alpha' du by the inner Gauss rule (ins.py coning) */
-static void coning(const double alpha[][6], const double dalpha[][6], int m, double s,
-                   const double *s_in, const double *w_in, double out[3])
+/* The coning integral K(s) = int_0^s alpha x alpha' du as a polynomial in s (ins.py's
+ * coning evaluates it by the inner Gauss rule, exact for its degree <= 7): with
+ * alpha = sum_{p=1..4} a_p s^p, alpha' = sum_p p a_p s^(p-1),
+ *     K(s) = sum_{p<r} (r - p) / (p + r) (a_p x a_r) s^(p+r),
+ * coefficients kc[d][k] of s^d, d = 0..7. */
+static void coning_poly(const double alpha[][6], double kc[8][3])
 {
-    double acc[3] = {0.0, 0.0, 0.0};
-    int r, k;
-    for (r = 0; r < N_IN; r++) {
-        double a[3], da[3], c[3];
-        poly_eval3(alpha, m + 1, 0, s * s_in[r], a);
-        poly_eval3(dalpha, m, 0, s * s_in[r], da);
-        cross3(a, da, c);
+    int p, r, k, d;
+    for (d = 0; d < 8; d++) {
         for (k = 0; k < 3; k++) {
-            acc[k] += c[k] * w_in[r];
+            kc[d][k] = 0.0;
         }
     }
+    for (p = 1; p <= MAX_NODES; p++) {
+        for (r = p + 1; r <= MAX_NODES; r++) {
+            double c[3];
+            const double scale = (double)(r - p) / (double)(p + r);
+            cross3(alpha[p], alpha[r], c);
+            for (k = 0; k < 3; k++) {
+                kc[p + r][k] += scale * c[k];
+            }
+        }
+    }
+}
+
+static void coning_eval(const double kc[8][3], double s, double out[3])
+{
+    int d, k;
     for (k = 0; k < 3; k++) {
-        out[k] = acc[k] * s;
+        out[k] = kc[7][k];
+    }
+    for (d = 6; d >= 0; d--) {
+        for (k = 0; k < 3; k++) {
+            out[k] = out[k] * s + kc[d][k];
+        }
     }
 }
 
 int aligner_batch_body_instant(long n, const double *t_s, const double *f_b_mps2, const double *w_ib_b_radps,
                                const double gauss[ALIGNER_BATCH_GAUSS], double *phi_rad, double *u_b_mps)
 {
-    const double *s_out = gauss, *w_out = gauss + 5, *s_in = gauss + 10, *w_in = gauss + 14;
+    const double *s_out = gauss, *w_out = gauss + 5;
     const int m = n < MAX_NODES ? (int)n : MAX_NODES;
     long i;
     if (n < 2 || !t_s || !f_b_mps2 || !w_ib_b_radps || !gauss || !phi_rad || !u_b_mps) {
@@ -221,15 +237,17 @@ int aligner_batch_body_instant(long n, const double *t_s, const double *f_b_mps2
         const long start = stencil_start(i, m, 0, n - 1);
         const double h = t_s[i + 1] - t_s[i];
         double x[MAX_NODES], vinv[MAX_NODES * MAX_NODES];
-        double alpha[MAX_NODES + 1][6], dalpha[MAX_NODES][6], k_end[3], theta[3];
+        double alpha[MAX_NODES + 1][6], dalpha[MAX_NODES][6], kc[8][3], k_end[3], theta[3];
         int j, p, ch, q, k;
         for (j = 0; j < m; j++) {
             x[j] = (t_s[start + j] - t_s[i]) / h;
         }
         lagrange_basis(x, m, vinv);
         /* alpha(s) = h int_0^s rate: the rate polynomial's coefficients shifted up and scaled */
-        for (ch = 0; ch < 6; ch++) {
-            alpha[0][ch] = 0.0;
+        for (p = 0; p <= MAX_NODES; p++) {
+            for (ch = 0; ch < 6; ch++) {
+                alpha[p][ch] = 0.0;
+            }
         }
         for (p = 0; p < m; p++) {
             const double scale = h / (double)(p + 1);
@@ -248,7 +266,8 @@ int aligner_batch_body_instant(long n, const double *t_s, const double *f_b_mps2
                 dalpha[p][ch] = alpha[p + 1][ch] * (double)(p + 1);
             }
         }
-        coning((const double (*)[6])alpha, (const double (*)[6])dalpha, m, 1.0, s_in, w_in, k_end);
+        coning_poly((const double (*)[6])alpha, kc);
+        coning_eval((const double (*)[3])kc, 1.0, k_end);
         poly_eval3((const double (*)[6])alpha, m + 1, 0, 1.0, theta);
         for (k = 0; k < 3; k++) {
             phi_rad[3 * i + k] = theta[k] + 0.5 * k_end[k];
@@ -256,7 +275,7 @@ int aligner_batch_body_instant(long n, const double *t_s, const double *f_b_mps2
         for (q = 0; q < N_OUT; q++) {
             double a[3], kq[3], phi_q[3], dnu[3], u[3];
             poly_eval3((const double (*)[6])alpha, m + 1, 0, s_out[q], a);
-            coning((const double (*)[6])alpha, (const double (*)[6])dalpha, m, s_out[q], s_in, w_in, kq);
+            coning_eval((const double (*)[3])kc, s_out[q], kq);
             for (k = 0; k < 3; k++) {
                 phi_q[k] = a[k] + 0.5 * kq[k];
             }

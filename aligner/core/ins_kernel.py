@@ -26,7 +26,8 @@ ERR_DIVERGED = -4
 _lock = threading.Lock()
 #: the loaded library once tried: a CDLL, or None when it could not be built
 _state: dict = {}
-_DP = ctypes.POINTER(ctypes.c_double)
+#: arrays are passed by address (void *): ctypes' data_as costs more than a short segment's kernels
+_VP = ctypes.c_void_p
 
 
 def library() -> ctypes.CDLL | None:
@@ -39,13 +40,13 @@ def library() -> ctypes.CDLL | None:
             except (RuntimeError, OSError):
                 lib = None
             if lib is not None:
-                lib.aligner_batch_body_instant.argtypes = [ctypes.c_long, _DP, _DP, _DP, _DP, _DP, _DP]
+                lib.aligner_batch_body_instant.argtypes = [ctypes.c_long, _VP, _VP, _VP, _VP, _VP, _VP]
                 lib.aligner_batch_body_instant.restype = ctypes.c_int
                 lib.aligner_batch_work_doubles.argtypes = []
                 lib.aligner_batch_work_doubles.restype = ctypes.c_long
-                lib.aligner_batch_navigate.argtypes = [ctypes.c_long, _DP, _DP, _DP, _DP, ctypes.c_int, _DP,
+                lib.aligner_batch_navigate.argtypes = [ctypes.c_long, _VP, _VP, _VP, _VP, ctypes.c_int, _VP,
                                                        ctypes.c_double, ctypes.c_double, ctypes.c_double,
-                                                       ctypes.c_int, _DP, _DP, _DP, _DP, _DP]
+                                                       ctypes.c_int, _VP, _VP, _VP, _VP, _VP]
                 lib.aligner_batch_navigate.restype = ctypes.c_int
                 _state["work_doubles"] = int(lib.aligner_batch_work_doubles())
             _state["lib"] = lib
@@ -59,8 +60,9 @@ def forget_library() -> None:
         _state.clear()
 
 
-def _ptr(a: np.ndarray):
-    return a.ctypes.data_as(_DP)
+def _ptr(a: np.ndarray) -> int:
+    """The address of a C-contiguous float64 array's data."""
+    return a.ctypes.data
 
 
 def _c_array(a) -> np.ndarray:

@@ -30,6 +30,13 @@
 /* the rotation-vector quaternion's series below this angle (scipy's rule; error ~ angle^6/5e4) */
 #define QUAT_SERIES_RAD 1e-3
 
+/* small helpers the hot loops call: inlined where the compiler allows it */
+#if defined(__GNUC__)
+#define HOT static inline __attribute__((always_inline))
+#else
+#define HOT static inline
+#endif
+
 #define MAX_NODES 4
 #define N_OUT 5
 #define N_IN 4
@@ -39,7 +46,7 @@
 
 /* ------------------------------------------------------------------ small algebra */
 
-static void cross3(const double a[3], const double b[3], double out[3])
+HOT void cross3(const double a[3], const double b[3], double out[3])
 {
     out[0] = a[1] * b[2] - a[2] * b[1];
     out[1] = a[2] * b[0] - a[0] * b[2];
@@ -47,14 +54,14 @@ static void cross3(const double a[3], const double b[3], double out[3])
 }
 
 /* exp([phi x]) x (ins.py _rot_apply) */
-static void rot_apply(const double phi[3], const double x[3], double out[3])
+HOT void rot_apply(const double phi[3], const double x[3], double out[3])
 {
     const double th2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2];
     double a, b, c1[3], c2[3];
     int i;
     if (th2 < SERIES_TH2) {
-        a = 1.0 - th2 / 6.0 * (1.0 - th2 / 20.0 * (1.0 - th2 / 42.0));
-        b = 0.5 - th2 / 24.0 * (1.0 - th2 / 30.0 * (1.0 - th2 / 56.0));
+        a = 1.0 - th2 * (1.0 / 6.0) * (1.0 - th2 * (1.0 / 20.0) * (1.0 - th2 * (1.0 / 42.0)));
+        b = 0.5 - th2 * (1.0 / 24.0) * (1.0 - th2 * (1.0 / 30.0) * (1.0 - th2 * (1.0 / 56.0)));
     } else {
         const double th = sqrt(th2);
         const double s = sin(0.5 * th);
@@ -88,7 +95,7 @@ static void quat_from_rotvec(const double v[3], double q[4])
 }
 
 /* Hamilton product p q, scalar-last (ins.py _qmul) */
-static void qmul(const double p[4], const double q[4], double out[4])
+HOT void qmul(const double p[4], const double q[4], double out[4])
 {
     const double x1 = p[0], y1 = p[1], z1 = p[2], w1 = p[3];
     const double x2 = q[0], y2 = q[1], z2 = q[2], w2 = q[3];
@@ -168,6 +175,26 @@ static long stencil_start(long i, int m, long lo, long hi)
         s = lo;
     }
     return s;
+}
+
+/* out = sum_j wts[j] rows[s0 + j] over m rows of 3: the stencil sums of both parts, written
+ * out for the usual m = 4 (the compiler unrolls the constant loop) */
+HOT void stencil_sum(const double *wts, const double *rows, long s0, int m, double out[3])
+{
+    const double *r = rows + 3 * s0;
+    int j;
+    if (m == MAX_NODES) {
+        for (j = 0; j < 3; j++) {
+            out[j] = wts[0] * r[j] + wts[1] * r[3 + j] + wts[2] * r[6 + j] + wts[3] * r[9 + j];
+        }
+        return;
+    }
+    out[0] = out[1] = out[2] = 0.0;
+    for (j = 0; j < m; j++) {
+        out[0] += wts[j] * r[3 * j];
+        out[1] += wts[j] * r[3 * j + 1];
+        out[2] += wts[j] * r[3 * j + 2];
+    }
 }
 
 /* ---------------------------------------------------------------------- body part */
@@ -251,14 +278,12 @@ int aligner_batch_body_instant(long n, const double *t_s, const double *f_b_mps2
         }
         for (p = 0; p < m; p++) {
             const double scale = h / (double)(p + 1);
-            for (ch = 0; ch < 6; ch++) {
-                const double *y = ch < 3 ? w_ib_b_radps : f_b_mps2;
-                const int col = ch < 3 ? ch : ch - 3;
-                double c = 0.0;
-                for (j = 0; j < m; j++) {
-                    c += vinv[p * m + j] * y[3 * (start + j) + col];
-                }
-                alpha[p + 1][ch] = c * scale;
+            double cw[3], cf[3];
+            stencil_sum(vinv + p * m, w_ib_b_radps, start, m, cw);
+            stencil_sum(vinv + p * m, f_b_mps2, start, m, cf);
+            for (k = 0; k < 3; k++) {
+                alpha[p + 1][k] = cw[k] * scale;
+                alpha[p + 1][3 + k] = cf[k] * scale;
             }
         }
         for (p = 0; p < m; p++) {
@@ -354,7 +379,16 @@ static int solve_block(const double *t, long a, long b, const double *phi, const
     double dv_change = 0.0, dp_change = 0.0;
     long r, e;
     int sweep, k, q, j, p;
+    double spow[N_OUT + 1][MAX_NODES];   /* int_0^s u^p du = s^(p+1) / (p+1) at s = (outer nodes, 1) */
 
+    for (q = 0; q < N_OUT + 1; q++) {
+        const double s = q < N_OUT ? s_out[q] : 1.0;
+        double sp = 1.0;
+        for (p = 0; p < MAX_NODES; p++) {
+            sp *= s;
+            spow[q][p] = sp / (double)(p + 1);
+        }
+    }
     /* quadrature weights: int_{t_{k-1}}^{t_{k-1} + s dt} F ~ dt sum_j jw[q][j] F[idx_j] at s = (outer nodes, 1) */
     for (r = 0; r < nb; r++) {
         const long i = a + r;
@@ -367,12 +401,10 @@ static int solve_block(const double *t, long a, long b, const double *phi, const
         }
         lagrange_basis(x, m, vinv);
         for (q = 0; q < N_OUT + 1; q++) {
-            const double s = q < N_OUT ? s_out[q] : 1.0;
             for (j = 0; j < m; j++) {
-                double acc_j = 0.0, sp = 1.0;
+                double acc_j = 0.0;
                 for (p = 0; p < m; p++) {
-                    sp *= s;
-                    acc_j += sp / (double)(p + 1) * vinv[p * m + j];
+                    acc_j += spow[q][p] * vinv[p * m + j];
                 }
                 jw[(r * 6 + q) * MAX_NODES + j] = acc_j;
             }
@@ -427,20 +459,14 @@ static int solve_block(const double *t, long a, long b, const double *phi, const
             const int s0 = start_rel[r];
             double zeta[N_OUT + 1][3], g_int[3], qz[4], tmp[4], q_prev[4], c[9], dv[3], mz[3];
             for (q = 0; q < N_OUT + 1; q++) {
+                stencil_sum(wq + q * MAX_NODES, w_inw, s0, m, zeta[q]);
                 for (k = 0; k < 3; k++) {
-                    double s = 0.0;
-                    for (j = 0; j < m; j++) {
-                        s += wq[q * MAX_NODES + j] * w_inw[3 * (s0 + j) + k];
-                    }
-                    zeta[q][k] = h * s;
+                    zeta[q][k] *= h;
                 }
             }
+            stencil_sum(wq + N_OUT * MAX_NODES, acc, s0, m, g_int);
             for (k = 0; k < 3; k++) {
-                double s = 0.0;
-                for (j = 0; j < m; j++) {
-                    s += wq[N_OUT * MAX_NODES + j] * acc[3 * (s0 + j) + k];
-                }
-                g_int[k] = h * s;
+                g_int[k] *= h;
                 mz[k] = -zeta[N_OUT][k];
             }
             /* L_k = exp(-[zeta_k x]) ... exp(-[zeta_{a+1} x]), then C_k = L_k C_a R_k */
@@ -500,12 +526,9 @@ static int solve_block(const double *t, long a, long b, const double *phi, const
             const double *wq = jw + (r * 6 + N_OUT) * MAX_NODES;
             const int s0 = start_rel[r];
             double pn[3], radii[2], dp;
+            stencil_sum(wq, acc, s0, m, pn);
             for (k = 0; k < 3; k++) {
-                double s = 0.0;
-                for (j = 0; j < m; j++) {
-                    s += wq[j] * acc[3 * (s0 + j) + k];
-                }
-                sum_p[k] += h * s;
+                sum_p[k] += h * pn[k];
                 pn[k] = dpos[3 * a + k] + sum_p[k];
             }
             aligner_earth_radii(p0[0] + pn[0], radii);

@@ -251,10 +251,43 @@ static void coning_eval(const double kc[8][3], double s, double out[3])
     }
 }
 
+/* One interval's body increments from its alpha polynomial (n_alpha coefficients, alpha(0)
+ * = 0, rows beyond n_alpha zero) and its rotation increment theta (ins.py after the
+ * polynomial: phi = theta + K(1) / 2, u_b at the outer nodes). */
+static void body_interval(const double alpha[][6], int n_alpha, const double theta[3], const double *gauss,
+                          double phi_rad[3], double *u_b_mps)
+{
+    const double *s_out = gauss, *w_out = gauss + 5;
+    double dalpha[MAX_NODES][6], kc[8][3], k_end[3];
+    int p, ch, q, k;
+    for (p = 0; p + 1 < n_alpha; p++) {
+        for (ch = 0; ch < 6; ch++) {
+            dalpha[p][ch] = alpha[p + 1][ch] * (double)(p + 1);
+        }
+    }
+    coning_poly(alpha, kc);
+    coning_eval((const double (*)[3])kc, 1.0, k_end);
+    for (k = 0; k < 3; k++) {
+        phi_rad[k] = theta[k] + 0.5 * k_end[k];
+    }
+    for (q = 0; q < N_OUT; q++) {
+        double a[3], kq[3], phi_q[3], dnu[3], u[3];
+        poly_eval3(alpha, n_alpha, 0, s_out[q], a);
+        coning_eval((const double (*)[3])kc, s_out[q], kq);
+        for (k = 0; k < 3; k++) {
+            phi_q[k] = a[k] + 0.5 * kq[k];
+        }
+        poly_eval3((const double (*)[6])dalpha, n_alpha - 1, 3, s_out[q], dnu);
+        rot_apply(phi_q, dnu, u);
+        for (k = 0; k < 3; k++) {
+            u_b_mps[q * 3 + k] = u[k] * w_out[q];
+        }
+    }
+}
+
 int aligner_batch_body_instant(long n, const double *t_s, const double *f_b_mps2, const double *w_ib_b_radps,
                                const double gauss[ALIGNER_BATCH_GAUSS], double *phi_rad, double *u_b_mps)
 {
-    const double *s_out = gauss, *w_out = gauss + 5;
     const int m = n < MAX_NODES ? (int)n : MAX_NODES;
     long i;
     if (n < 2 || !t_s || !f_b_mps2 || !w_ib_b_radps || !gauss || !phi_rad || !u_b_mps) {
@@ -263,9 +296,8 @@ int aligner_batch_body_instant(long n, const double *t_s, const double *f_b_mps2
     for (i = 0; i < n - 1; i++) {
         const long start = stencil_start(i, m, 0, n - 1);
         const double h = t_s[i + 1] - t_s[i];
-        double x[MAX_NODES], vinv[MAX_NODES * MAX_NODES];
-        double alpha[MAX_NODES + 1][6], dalpha[MAX_NODES][6], kc[8][3], k_end[3], theta[3];
-        int j, p, ch, q, k;
+        double x[MAX_NODES], vinv[MAX_NODES * MAX_NODES], alpha[MAX_NODES + 1][6], theta[3];
+        int j, p, ch, k;
         for (j = 0; j < m; j++) {
             x[j] = (t_s[start + j] - t_s[i]) / h;
         }
@@ -286,30 +318,73 @@ int aligner_batch_body_instant(long n, const double *t_s, const double *f_b_mps2
                 alpha[p + 1][3 + k] = cf[k] * scale;
             }
         }
-        for (p = 0; p < m; p++) {
-            for (ch = 0; ch < 6; ch++) {
-                dalpha[p][ch] = alpha[p + 1][ch] * (double)(p + 1);
-            }
-        }
-        coning_poly((const double (*)[6])alpha, kc);
-        coning_eval((const double (*)[3])kc, 1.0, k_end);
         poly_eval3((const double (*)[6])alpha, m + 1, 0, 1.0, theta);
+        body_interval((const double (*)[6])alpha, m + 1, theta, gauss, phi_rad + 3 * i, u_b_mps + 15 * i);
+    }
+    return ALIGNER_BATCH_OK;
+}
+
+int aligner_batch_body_means(long n, const double *nodes_s, const double *f_b_mps2, const double *w_ib_b_radps,
+                             int first_interval, const double gauss[ALIGNER_BATCH_GAUSS], double *phi_rad,
+                             double *u_b_mps)
+{
+    const long n_nodes = n + 1;
+    const int m = n_nodes < MAX_NODES ? (int)n_nodes : MAX_NODES;
+    long r;
+    if (n < 2 || !nodes_s || !f_b_mps2 || !w_ib_b_radps || !gauss || !phi_rad || !u_b_mps
+        || (first_interval != 0 && first_interval != 1)) {
+        return ALIGNER_BATCH_ERR_ARG;
+    }
+    for (r = 0; r < n - 1; r++) {
+        const long i = r + first_interval;
+        const long start = stencil_start(i, m, 0, n_nodes - 1);
+        const double h = nodes_s[i + 1] - nodes_s[i];
+        double x[MAX_NODES], vinv[MAX_NODES * MAX_NODES], alpha[MAX_NODES + 1][6], local[MAX_NODES][6];
+        double inc[MAX_NODES - 1][6], theta[3];
+        int j, p, ch, k;
+        for (j = 0; j < m; j++) {
+            x[j] = (nodes_s[start + j] - nodes_s[i]) / h;
+        }
+        for (j = 0; j + 1 < m; j++) {   /* the exact increments of the stencil's node intervals */
+            const double width = nodes_s[start + j + 1] - nodes_s[start + j];
+            for (k = 0; k < 3; k++) {
+                inc[j][k] = w_ib_b_radps[3 * (start + j) + k] * width;
+                inc[j][3 + k] = f_b_mps2[3 * (start + j) + k] * width;
+            }
+        }
+        lagrange_basis(x, m, vinv);
+        /* the running integral at the stencil's nodes relative to node i, from <= 3 increments */
+        for (ch = 0; ch < 6; ch++) {
+            local[0][ch] = 0.0;
+            for (j = 1; j < m; j++) {
+                local[j][ch] = local[j - 1][ch] + inc[j - 1][ch];
+            }
+        }
+        for (ch = 0; ch < 6; ch++) {
+            const double origin = local[i - start][ch];
+            for (j = 0; j < m; j++) {
+                local[j][ch] -= origin;
+            }
+        }
+        for (p = 0; p <= MAX_NODES; p++) {
+            for (ch = 0; ch < 6; ch++) {
+                alpha[p][ch] = 0.0;
+            }
+        }
+        /* alpha(s): the running integral's interpolating polynomial, alpha(0) = 0 */
+        for (p = 1; p < m; p++) {
+            for (ch = 0; ch < 6; ch++) {
+                double c = 0.0;
+                for (j = 0; j < m; j++) {
+                    c += vinv[p * m + j] * local[j][ch];
+                }
+                alpha[p][ch] = c;
+            }
+        }
         for (k = 0; k < 3; k++) {
-            phi_rad[3 * i + k] = theta[k] + 0.5 * k_end[k];
+            theta[k] = inc[i - start][k];
         }
-        for (q = 0; q < N_OUT; q++) {
-            double a[3], kq[3], phi_q[3], dnu[3], u[3];
-            poly_eval3((const double (*)[6])alpha, m + 1, 0, s_out[q], a);
-            coning_eval((const double (*)[3])kc, s_out[q], kq);
-            for (k = 0; k < 3; k++) {
-                phi_q[k] = a[k] + 0.5 * kq[k];
-            }
-            poly_eval3((const double (*)[6])dalpha, m, 3, s_out[q], dnu);
-            rot_apply(phi_q, dnu, u);
-            for (k = 0; k < 3; k++) {
-                u_b_mps[(i * N_OUT + q) * 3 + k] = u[k] * w_out[q];
-            }
-        }
+        body_interval((const double (*)[6])alpha, m, theta, gauss, phi_rad + 3 * r, u_b_mps + 15 * r);
     }
     return ALIGNER_BATCH_OK;
 }

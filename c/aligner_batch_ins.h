@@ -35,6 +35,14 @@ extern "C" {
 int aligner_batch_body_instant(long n, const double *t_s, const double *f_b_mps2, const double *w_ib_b_radps,
                                const double gauss[ALIGNER_BATCH_GAUSS], double *phi_rad, double *u_b_mps);
 
+/* Body part for interval means (imu_samples "mean-prev" / "mean-next"): nodes_s (n+1) the
+ * edges of the cells the n samples cover (aligner.core.samples.cell_edges), first_interval
+ * the node interval of the first epoch interval (1 for mean-prev, 0 for mean-next); the
+ * rest as aligner_batch_body_instant. */
+int aligner_batch_body_means(long n, const double *nodes_s, const double *f_b_mps2, const double *w_ib_b_radps,
+                             int first_interval, const double gauss[ALIGNER_BATCH_GAUSS], double *phi_rad,
+                             double *u_b_mps);
+
 /* Doubles of work buffer aligner_batch_navigate needs. */
 long aligner_batch_work_doubles(void);
 

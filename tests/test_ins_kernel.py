@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from aligner.core import earth, ins, ins_kernel
 from aligner.core.errors import StrapdownDivergedError
+from aligner.core.samples import cell_edges
 from aligner.sim.simulator import simulate
 
 #: the paths round in a different order (Lagrange bases for the Vandermonde solves,
@@ -58,6 +59,7 @@ def _differences(a, b, qa, qb):
     ("S1", "instant", "wgs84", 4),
     ("S1", "mean-prev", "wgs84", 3),
     ("S1", "instant", "somigliana-linear", 2),
+    ("S1", "mean-next", "j2", 2),
 ])
 def test_compiled_and_numpy_paths_agree(lib, monkeypatch, scenario, samples, gravity, n_epochs):
     sim = simulate(scenario, heading_deg=45, rate_hz=100, duration_s=max(3, n_epochs // 100), seed=1,
@@ -73,6 +75,26 @@ def test_compiled_and_numpy_paths_agree(lib, monkeypatch, scenario, samples, gra
     assert np.array_equal(a.t_s, b.t_s)
     # the same quaternion, not only the same rotation (the Kalman filter takes it as it is)
     assert np.abs(qa - qb).max() < TOL_ATT_RAD
+
+
+@pytest.mark.parametrize("samples", ["instant", "mean-prev", "mean-next"])
+def test_body_parts_agree_to_ulps(lib, samples):
+    """The body increments alone (phi, u_b) of both paths, 2 to 1001 epochs: each is a sum
+    of a few dozen products, rounded in another order, so they agree to a few ulps of the
+    largest value (bound 8 ulps = 1.8e-15 relative; measured 5.7e-16)."""
+    sim = simulate("S4", heading_deg=45, rate_hz=100, duration_s=10, seed=1, imu_samples=samples)
+    m = sim.master.imu
+    for n in (2, 3, 4, 5, 1001):
+        t, f, w = m.t_s[:n], m.f_b_mps2[:n], m.w_ib_b_radps[:n]
+        ref = ins._body_increments(t, f, w, samples)
+        if samples == "instant":
+            got = ins_kernel.body_instant(lib, t, f, w, ins._GAUSS)
+        else:
+            got = ins_kernel.body_means(lib, cell_edges(t, samples), f, w, 1 if samples == "mean-prev" else 0,
+                                        ins._GAUSS)
+        for a, b in zip(ref, got):
+            assert a.shape == b.shape
+            assert np.abs(a - b).max() <= 8 * np.finfo(float).eps * np.abs(a).max(), (samples, n)
 
 
 def test_non_uniform_steps_and_a_gap_agree(lib, monkeypatch):
@@ -109,6 +131,10 @@ def test_bad_arguments_are_refused_by_the_c_routines(lib):
     rc = lib.aligner_batch_body_instant(1, one.ctypes.data, one.ctypes.data, one.ctypes.data,
                                         ins._GAUSS.ctypes.data, one.ctypes.data, one.ctypes.data)
     assert rc == -1
+    with pytest.raises(ValueError, match="refused"):
+        ins_kernel.body_means(lib, np.arange(4.0), np.zeros((3, 3)), np.zeros((3, 3)), 2, ins._GAUSS)
+    with pytest.raises(ValueError, match="cell edges"):
+        ins_kernel.body_means(lib, np.arange(3.0), np.zeros((3, 3)), np.zeros((3, 3)), 1, ins._GAUSS)
     t = np.array([0.0, 0.01])
     with pytest.raises(ValueError, match="refused"):
         ins_kernel.navigate(lib, t, np.zeros((1, 3)), np.zeros((1, 5, 3)), [0.6, 0.1, 0.0], 3, ins._GAUSS,

@@ -114,6 +114,9 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
         lib = ins_kernel.library()
         if lib is not None and imu_samples == INSTANT:
             phi, u_b = ins_kernel.body_instant(lib, t, f, w, _GAUSS)
+        elif lib is not None:
+            phi, u_b = ins_kernel.body_means(lib, cell_edges(t, imu_samples), f, w,
+                                             1 if imu_samples == MEAN_PREV else 0, _GAUSS)
         else:
             phi, u_b = _body_increments(t, f, w, imu_samples)
         if lib is not None:

@@ -1,6 +1,6 @@
 """The batch strapdown's compiled kernels (c/aligner_batch_ins.c, built and cached by
-aligner.core.cbuild on first use) for aligner.core.ins: the body part of instant samples
-and the navigation part's block fixed point, the same algorithm as ins.py's numpy path
+aligner.core.cbuild on first use) for aligner.core.ins: the body part (instant samples and
+interval means) and the navigation part's block fixed point, the same algorithm as ins.py's numpy path
 with its per-epoch loops written out. library() is None when they cannot be built (no C
 compiler, a failed build); ins.py then takes its numpy path.
 
@@ -42,6 +42,8 @@ def library() -> ctypes.CDLL | None:
             if lib is not None:
                 lib.aligner_batch_body_instant.argtypes = [ctypes.c_long, _VP, _VP, _VP, _VP, _VP, _VP]
                 lib.aligner_batch_body_instant.restype = ctypes.c_int
+                lib.aligner_batch_body_means.argtypes = [ctypes.c_long, _VP, _VP, _VP, ctypes.c_int, _VP, _VP, _VP]
+                lib.aligner_batch_body_means.restype = ctypes.c_int
                 lib.aligner_batch_work_doubles.argtypes = []
                 lib.aligner_batch_work_doubles.restype = ctypes.c_long
                 lib.aligner_batch_navigate.argtypes = [ctypes.c_long, _VP, _VP, _VP, _VP, ctypes.c_int, _VP,
@@ -80,6 +82,24 @@ def body_instant(lib: ctypes.CDLL, t_s, f_b_mps2, w_ib_b_radps, gauss) -> tuple[
     rc = lib.aligner_batch_body_instant(n, _ptr(t), _ptr(f), _ptr(w), _ptr(g), _ptr(phi), _ptr(u_b))
     if rc != OK:
         raise ValueError(f"aligner_batch_body_instant refused n={n}")
+    return phi, u_b
+
+
+def body_means(lib: ctypes.CDLL, nodes_s, f_b_mps2, w_ib_b_radps, first_interval: int,
+               gauss) -> tuple[np.ndarray, np.ndarray]:
+    """body_instant for interval-mean samples, by aligner_batch_body_means: nodes_s (N+1,)
+    the edges of the cells the N samples cover (aligner.core.samples.cell_edges),
+    first_interval 1 for mean-prev (the first epoch interval is cell 1), 0 for mean-next."""
+    nodes, f, w, g = (_c_array(x) for x in (nodes_s, f_b_mps2, w_ib_b_radps, gauss))
+    n = len(f)
+    if len(nodes) != n + 1:
+        raise ValueError(f"{len(nodes)} cell edges for {n} samples: need N + 1")
+    phi = np.empty((n - 1, 3))
+    u_b = np.empty((n - 1, 5, 3))
+    rc = lib.aligner_batch_body_means(n, _ptr(nodes), _ptr(f), _ptr(w), int(first_interval), _ptr(g), _ptr(phi),
+                                      _ptr(u_b))
+    if rc != OK:
+        raise ValueError(f"aligner_batch_body_means refused n={n}, first_interval={first_interval}")
     return phi, u_b
 
 

@@ -421,34 +421,56 @@ static void gravity_ned(int model, double sl, double cl, double h, double g_wgs8
 }
 
 /* the work buffer's parts */
-#define W_JW 0                                   /* (BLOCK, 6, 4) quadrature weights */
-#define W_RBLK (W_JW + BLOCK * 6 * MAX_NODES)    /* (BLOCK, 4) body attitude change since epoch a */
-#define W_VW (W_RBLK + BLOCK * 4)                /* (WINDOW, 3) window velocity */
-#define W_PW (W_VW + WINDOW * 3)                 /* (WINDOW, 3) window position offsets */
-#define W_WIN (W_PW + WINDOW * 3)                /* (WINDOW, 3) w_in */
-#define W_ACC (W_WIN + WINDOW * 3)               /* (WINDOW, 3) gravity less Coriolis */
-#define W_EARTH (W_ACC + WINDOW * 3)             /* (WINDOW, 3) R_N + h, (R_E + h) cos lat, unused */
-#define W_QNEW (W_EARTH + WINDOW * 3)            /* (BLOCK, 4) the block's attitudes */
-#define W_TOTAL (W_QNEW + BLOCK * 4)
+/* The work buffer's parts for blocks of at most cap intervals (a window of cap + 3 epochs):
+ * quadrature weights (cap, 6, 4); the body attitude change since epoch a (cap, 4); the
+ * window's velocity, position offsets, w_in, gravity less Coriolis, and (R_N + h,
+ * (R_E + h) cos lat, unused) (cap + 3, 3) each; the block's attitudes (cap, 4). */
+typedef struct {
+    double *jw, *r_blk, *v_w, *p_w, *w_in, *acc, *earth, *q_new;
+} work_t;
 
-long aligner_batch_work_doubles(void)
+static long block_capacity(long n)
 {
-    return W_TOTAL;
+    return n - 1 < BLOCK ? (n - 1 > 1 ? n - 1 : 1) : BLOCK;
+}
+
+static long work_size(long cap)
+{
+    return cap * 6 * MAX_NODES + cap * 4 + 5 * (cap + 3) * 3 + cap * 4;
+}
+
+static work_t work_parts(double *work, long cap)
+{
+    work_t w;
+    w.jw = work;
+    w.r_blk = w.jw + cap * 6 * MAX_NODES;
+    w.v_w = w.r_blk + cap * 4;
+    w.p_w = w.v_w + (cap + 3) * 3;
+    w.w_in = w.p_w + (cap + 3) * 3;
+    w.acc = w.w_in + (cap + 3) * 3;
+    w.earth = w.acc + (cap + 3) * 3;
+    w.q_new = w.earth + (cap + 3) * 3;
+    return w;
+}
+
+long aligner_batch_work_doubles(long n)
+{
+    return n < 1 ? 0 : work_size(block_capacity(n));
 }
 
 /* the block's epochs a+1..b by fixed-point sweeps (ins.py _solve_block); returns the
  * sweeps taken, or -1 with the last changes in change[2] */
 static int solve_block(const double *t, long a, long b, const double *phi, const double *u_b, const double p0[3],
                        int model, const double *gauss, double tol_v, double tol_pos, int max_sweeps,
-                       double *q_att, double *v, double *dpos, double *work, double change[2])
+                       double *q_att, double *v, double *dpos, const work_t *wk, double change[2])
 {
     const double *s_out = gauss;
     const long nb = b - a;
     const long lo = a >= 2 ? a - 2 : 0;
     const long nw = b - lo + 1;
     const int m = (b - lo + 1) < MAX_NODES ? (int)(b - lo + 1) : MAX_NODES;
-    double *jw = work + W_JW, *r_blk = work + W_RBLK, *v_w = work + W_VW, *p_w = work + W_PW;
-    double *w_inw = work + W_WIN, *acc = work + W_ACC, *earth = work + W_EARTH, *q_new = work + W_QNEW;
+    double *jw = wk->jw, *r_blk = wk->r_blk, *v_w = wk->v_w, *p_w = wk->p_w;
+    double *w_inw = wk->w_in, *acc = wk->acc, *earth = wk->earth, *q_new = wk->q_new;
     int start_rel[BLOCK];
     const double *q_a = q_att + 4 * a;
     double dv_change = 0.0, dp_change = 0.0;
@@ -652,11 +674,13 @@ int aligner_batch_navigate(long n, const double *t_s, const double *phi_rad, con
 {
     long a = 0;
     int most = 0;
+    work_t wk;
     if (n < 1 || !t_s || !phi_rad || !u_b_mps || !p0 || !gauss || !q_att || !v_ned_mps || !dpos || !work || !diag
         || gravity_model < ALIGNER_GRAVITY_WGS84 || gravity_model > ALIGNER_GRAVITY_J2 || max_sweeps < 1) {
         return ALIGNER_BATCH_ERR_ARG;
     }
     diag[0] = diag[1] = diag[2] = diag[3] = 0.0;
+    wk = work_parts(work, block_capacity(n));
     while (a < n - 1) {
         /* at most BLOCK epochs and block_seconds, at least one interval (ins.py _navigate):
          * b = the last epoch with t <= t_a + block_seconds */
@@ -670,7 +694,7 @@ int aligner_batch_navigate(long n, const double *t_s, const double *phi_rad, con
             b = a + 1;
         }
         sweeps = solve_block(t_s, a, b, phi_rad, u_b_mps, p0, gravity_model, gauss, tol_v_mps, tol_pos_m,
-                             max_sweeps, q_att, v_ned_mps, dpos, work, change);
+                             max_sweeps, q_att, v_ned_mps, dpos, &wk, change);
         if (sweeps < 0) {
             diag[0] = (double)a;
             diag[1] = (double)b;

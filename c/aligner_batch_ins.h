@@ -43,14 +43,15 @@ int aligner_batch_body_means(long n, const double *nodes_s, const double *f_b_mp
                              int first_interval, const double gauss[ALIGNER_BATCH_GAUSS], double *phi_rad,
                              double *u_b_mps);
 
-/* Doubles of work buffer aligner_batch_navigate needs. */
-long aligner_batch_work_doubles(void);
+/* Doubles of work buffer aligner_batch_navigate needs for n epochs (its blocks hold at most
+ * min(n - 1, ALIGNER_BATCH_BLOCK_EPOCHS) intervals: a short record needs a small buffer). */
+long aligner_batch_work_doubles(long n);
 
 /* Navigation part (ins.py _navigate): fill q_att (n, 4), v (n, 3), dpos (n, 3) at epochs
  * 1..n-1 from their rows 0 (set by the caller), the body increments phi (n-1, 3) and
  * u_b (n-1, 5, 3), the start position p0 (lat rad, lon rad, h m) and the gravity model.
  * gauss as above; block_seconds, tol_v_mps, tol_pos_m, max_sweeps: ins.py's block and
- * stopping rule. work: aligner_batch_work_doubles() doubles. diag[4] on return: for
+ * stopping rule. work: aligner_batch_work_doubles(n) doubles. diag[4] on return: for
  * ALIGNER_BATCH_ERR_DIVERGED the block's first and last epoch and the last sweep's changes
  * (m/s, m); else the largest number of sweeps a block took, and zeros. */
 int aligner_batch_navigate(long n, const double *t_s, const double *phi_rad, const double *u_b_mps,

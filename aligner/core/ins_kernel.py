@@ -44,13 +44,12 @@ def library() -> ctypes.CDLL | None:
                 lib.aligner_batch_body_instant.restype = ctypes.c_int
                 lib.aligner_batch_body_means.argtypes = [ctypes.c_long, _VP, _VP, _VP, ctypes.c_int, _VP, _VP, _VP]
                 lib.aligner_batch_body_means.restype = ctypes.c_int
-                lib.aligner_batch_work_doubles.argtypes = []
+                lib.aligner_batch_work_doubles.argtypes = [ctypes.c_long]
                 lib.aligner_batch_work_doubles.restype = ctypes.c_long
                 lib.aligner_batch_navigate.argtypes = [ctypes.c_long, _VP, _VP, _VP, _VP, ctypes.c_int, _VP,
                                                        ctypes.c_double, ctypes.c_double, ctypes.c_double,
                                                        ctypes.c_int, _VP, _VP, _VP, _VP, _VP]
                 lib.aligner_batch_navigate.restype = ctypes.c_int
-                _state["work_doubles"] = int(lib.aligner_batch_work_doubles())
             _state["lib"] = lib
         return _state["lib"]
 
@@ -115,7 +114,7 @@ def navigate(lib: ctypes.CDLL, t_s, phi_rad, u_b_mps, p0, gravity_index: int, ga
         if not (a.flags.c_contiguous and a.dtype == np.float64):
             raise ValueError("q_att, v_ned_mps and dpos must be C-contiguous float64 arrays")
     t, phi, u, pos0, g = (_c_array(x) for x in (t_s, phi_rad, u_b_mps, p0, gauss))
-    work = np.empty(_state["work_doubles"])
+    work = np.empty(lib.aligner_batch_work_doubles(len(t)))
     diag = np.zeros(4)
     rc = lib.aligner_batch_navigate(len(t), _ptr(t), _ptr(phi), _ptr(u), _ptr(pos0), int(gravity_index), _ptr(g),
                                     float(block_seconds), float(tol_v_mps), float(tol_pos_m), int(max_sweeps),

@@ -170,9 +170,8 @@ def test_the_methods_estimates_agree(lib, monkeypatch, method):
     bias moves the velocity error by about sigma x T = 2e-6 m/s^2 x 60 s = 1e-4 m/s (a gyro
     sigma likewise through the attitude): the estimates may move by ~3e-8 sigma, and the
     estimator's own solve rounds at ~1e-12 of the estimate. Bound: 1e-6 sigma on the
-    estimates and 1e-6 relative on the sigmas. Measured on the 10-min record
-    (/tmp/aligner-long, both paths through the CLI): differential 2.3e-8 sigma (gyro),
-    sigmas 3.9e-9 relative; Kalman 5.2e-9 sigma, sigmas 1.8e-10."""
+    estimates and 1e-6 relative on the sigmas. Measured (gyro, the larger): differential
+    1.1e-8 sigma, sigmas 4.0e-9 relative; Kalman 9.3e-9 sigma, sigmas 1.2e-9."""
     import aligner
 
     sim = simulate("S4", heading_deg=45, grade="paper", rate_hz=100, duration_s=60, seed=1)

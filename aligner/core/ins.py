@@ -27,6 +27,10 @@ with C = C_b^n, NED velocity v, WGS-84 Earth from aligner.core.earth. The public
    rates from the previous sweep's velocities took six). The attitude is C_k = exp(-[zeta_k x]) C_{k-1}
    exp([phi_k x]), formed by prefix products of quaternions.
 
+Both parts run as compiled kernels (aligner.core.ins_kernel, c/aligner_batch_ins.c: the
+same steps written out per epoch, to float precision the same solution) when a C compiler
+builds them, else as the vectorised numpy code below.
+
 Both parts are fourth order in the step (global error O(dt^4), measured in
 tests/test_ins.py), for uniform or non-uniform steps; at the first and last two
 intervals, and next to any kink in the motion, the cubic is one-sided or sees the kink and

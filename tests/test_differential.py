@@ -262,6 +262,68 @@ def test_fixed_filter_noise_is_n_over_sqrt_2tau():
     assert np.all(np.abs(sig / predicted - 1) < 0.2), sig / predicted
 
 
+def test_jacobian_singular_value_by_blocks_is_the_full_svd():
+    """The per-epoch solve's Jacobian is block diagonal (gyro rows on gyro biases, velocity
+    rows on accelerometer biases), so the four-evaluation, two-block form gives the six
+    evaluations' columns to the bit and the 6x6 SVD's smallest value within 16 eps: J is
+    orthogonal (||J|| = 1), LAPACK's SVD is backward stable to about n eps (n = 6) and the
+    closed form (aligner.diagnostics.fisher) sums about ten terms of size 1 in J^T J. Random epochs with large misalignments and errors, so every term counts."""
+    from aligner.generated import bias_solve as gen
+
+    rng = np.random.default_rng(7)
+    n = 500
+    nav = NavSolution(t_s=np.arange(n) * 0.01, rpy_rad=rng.uniform(-3, 3, (n, 3)) * [0.5, 0.5, 1],
+                      v_ned_mps=rng.normal(0, 50, (n, 3)), lat_rad=rng.uniform(-1.4, 1.4, n),
+                      lon_rad=np.zeros(n), h_m=rng.uniform(-100, 5000, n))
+    f_b = rng.normal(0, 10, (n, 3))
+    eps, dv, dp = rng.normal(0, 0.3, (n, 3)), rng.normal(0, 5, (n, 3)), rng.normal(0, 1e-4, (n, 3))
+    dp[:, 2] *= 1e5
+    eps_dot, dv_dot = rng.normal(0, 0.1, (n, 3)), rng.normal(0, 1, (n, 3))
+    args = (nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.h_m, f_b, eps, dv, dp, eps_dot, dv_dot)
+    zero = np.zeros((n, 3))
+    r0 = gen.bias_residual_nonlinear(*args, zero, zero)
+    full = np.empty((n, 6, 6))
+    for i in range(6):
+        unit = np.zeros((n, 6))
+        unit[:, i] = 1.0
+        full[:, :, i] = gen.bias_residual_nonlinear(*args, unit[:, :3], unit[:, 3:]) - r0
+    assert np.all(full[:, :3, 3:] == 0.0) and np.all(full[:, 3:, :3] == 0.0)
+    for i in range(3):
+        unit = np.zeros((n, 3))
+        unit[:, i] = 1.0
+        both = gen.bias_residual_nonlinear(*args, unit, unit) - r0
+        assert np.array_equal(both[:, :3], full[:, :3, i]) and np.array_equal(both[:, 3:], full[:, 3:, 3 + i])
+    got = D.jacobian_min_singular_value(nav, f_b, eps, dv, dp, eps_dot, dv_dot)
+    want = np.linalg.svd(full, compute_uv=False)[:, -1]
+    assert np.max(np.abs(got - want)) <= 16 * np.finfo(float).eps
+
+
+def test_smallest_singular_values_3x3_match_the_svd_on_any_matrix():
+    """The closed form near orthogonal matrices (scaled rotations with rounding-size
+    perturbations) within 16 eps of LAPACK's relative to the scale (its bound, 9 eps q in
+    sigma^2, plus LAPACK's own few eps), and LAPACK's own values on every other matrix:
+    general, rank-deficient, zero, non-finite."""
+    from scipy.spatial.transform import Rotation
+
+    from aligner.diagnostics.fisher import smallest_singular_values_3x3
+
+    rng = np.random.default_rng(3)
+    scale = rng.uniform(1e-3, 1e3, (3000, 1, 1))
+    rot = Rotation.random(3000, random_state=4).as_matrix() * scale
+    rot += rng.normal(0, 4e-16, rot.shape) * scale
+    got = smallest_singular_values_3x3(rot)
+    sv = np.linalg.svd(rot, compute_uv=False)
+    assert np.all(np.abs(got - sv[:, -1]) <= 16 * np.finfo(float).eps * scale[:, 0, 0])
+    j = rng.normal(size=(3000, 3, 3)) * scale
+    j[:1000, 2] = j[:1000, 0] * 2.0 - j[:1000, 1]          # rank 2
+    j[1000:1100] = 0.0
+    j[1100, 1, 1] = np.nan
+    got = smallest_singular_values_3x3(j)
+    want = np.array([np.linalg.svd(m, compute_uv=False)[-1] if np.all(np.isfinite(m)) else np.nan for m in j])
+    ok = np.isfinite(want)
+    assert np.array_equal(got[ok], want[ok]) and np.isnan(got[1100])
+
+
 def test_linear_recursion_matches_the_loop_across_chunks():
     rng = np.random.default_rng(0)
     n = 5000

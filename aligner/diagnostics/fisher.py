@@ -220,3 +220,43 @@ def analyse_many(fishers: np.ndarray, names, prior: bool = True) -> Solutions:
     obs &= ~(sg > 0.5 * scales)
     pinv[full], observable[full], sigma[full] = pv, obs, np.where(obs, sg, np.nan)
     return Solutions(pinv, sigma, observable)
+
+
+def smallest_singular_values_3x3(j: np.ndarray) -> np.ndarray:
+    """Smallest singular value (M,) of each of M 3x3 matrices j (M, 3, 3), vectorised.
+
+    Near a multiple of an orthogonal matrix (a rotation's Jacobian) by a closed form:
+    sqrt of the smallest eigenvalue of G = j^T j by the trigonometric form of a symmetric
+    3x3 matrix's eigenvalues (O. K. Smith, Comm. ACM 4(4), 1961), G = qI + pB with
+    q = tr G / 3, p = ||G - qI||_F / sqrt 6, l_min = q + 2p cos(acos(det B / 2) / 3 +
+    2 pi / 3). B's entries carry errors of eps q / p, which the arccos can raise to their
+    square root near a double eigenvalue, so l_min's error is at most about eps q +
+    sqrt(eps q p): used where p <= NEAR_ORTHOGONAL_P q, that is within 9 eps q, a few ulps
+    of sigma. Every other matrix takes LAPACK's SVD (numpy.linalg.svd), about 1.7 us a
+    matrix on small matrices where the closed form costs a tenth. A matrix with a NaN or an
+    infinity gives NaN.
+    """
+    g = np.einsum("mki,mkj->mij", j, j)
+    q = (g[:, 0, 0] + g[:, 1, 1] + g[:, 2, 2]) / 3.0
+    off = g[:, 0, 1] ** 2 + g[:, 0, 2] ** 2 + g[:, 1, 2] ** 2
+    d0, d1, d2 = g[:, 0, 0] - q, g[:, 1, 1] - q, g[:, 2, 2] - q
+    p = np.sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * off) / 6.0)
+    safe = np.where(p > 0.0, p, 1.0)
+    b00, b11, b22 = d0 / safe, d1 / safe, d2 / safe
+    b01, b02, b12 = g[:, 0, 1] / safe, g[:, 0, 2] / safe, g[:, 1, 2] / safe
+    det_b = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+             + b02 * (b01 * b12 - b11 * b02))
+    phi = np.arccos(np.clip(det_b / 2.0, -1.0, 1.0)) / 3.0
+    l_min = np.where(p > 0.0, q + 2.0 * p * np.cos(phi + 2.0 * math.pi / 3.0), q)
+    out = np.sqrt(np.maximum(l_min, 0.0))
+    finite = np.all(np.isfinite(j), axis=(1, 2))
+    far = finite & ~(p <= NEAR_ORTHOGONAL_P * q)
+    if np.any(far):
+        out[far] = np.linalg.svd(j[far], compute_uv=False)[:, -1]
+    out[~finite] = np.nan                        # LAPACK would refuse them
+    return out
+
+
+#: p / q below which smallest_singular_values_3x3 uses its closed form (64 eps: an error
+#: of at most eps q + sqrt(64) eps q)
+NEAR_ORTHOGONAL_P = 64.0 * float(np.finfo(float).eps)

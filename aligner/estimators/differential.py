@@ -28,6 +28,7 @@ from ..core.misalignment import misalignment, misalignment_dcm
 from ..core.rotations import wrap_pi
 from ..core.samples import at_epochs, is_uniform
 from ..diagnostics.consistency import allan_correction, block_means_statistic, block_means_within_statistic, check
+from ..diagnostics.fisher import smallest_singular_values_3x3
 from ..generated import bias_solve as _gen
 from ..io.csv_files import require_duration, source_of
 from ..records.epochs import RESAMPLE_EDGE_STEPS, common_epochs  # noqa: F401  (re-exported: their old home)
@@ -231,19 +232,28 @@ def jacobian_min_singular_value(nav: NavSolution, f_b_mps2, eps_rad, dv_mps, dp,
     """Smallest singular value (N,) of the per-epoch solve's 6x6 Jacobian d r / d b.
 
     The nonlinear residual is affine in the biases, so its Jacobian is exactly the
-    difference of the residual at unit guesses and at zero (up to rounding).
+    difference of the residual at unit guesses and at zero (up to rounding). It is block
+    diagonal: the rotation-rate rows depend on the gyro biases only and the velocity-rate
+    rows on the accelerometer biases only (derive/bias_solve.py; the generated residual's
+    rows do not read the other block's guess, so a guess with a unit in both blocks gives
+    both blocks' columns to the bit, tests/test_differential.py). So four evaluations (zero
+    and three double units) give it, and its smallest singular value is the smaller of the
+    two 3x3 blocks' (aligner.diagnostics.fisher.smallest_singular_values_3x3, a closed form:
+    within a few ulps of the 6x6 SVD's for these orthogonal blocks).
     """
     args = (nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.h_m, f_b_mps2, eps_rad, dv_mps, dp,
             eps_dot_radps, dv_dot_mps2)
     n = len(nav.t_s)
-    # the residual at zero and at the six unit guesses in one call (elementwise: the same
-    # numbers as seven calls), the guesses along a leading axis the arguments broadcast to
-    e = np.zeros((7, n, 6))
-    for i in range(6):
+    # the residual at zero and at three guesses with a unit on axis i of both blocks, in one
+    # call (elementwise: the same numbers as four calls), along a leading axis
+    e = np.zeros((4, n, 3))
+    for i in range(3):
         e[i + 1, :, i] = 1.0
-    r = _gen.bias_residual_nonlinear(*args, e[..., :3], e[..., 3:])
-    jac = np.moveaxis(r[1:] - r[0], 0, -1)
-    return np.linalg.svd(jac, compute_uv=False)[:, -1]
+    r = _gen.bias_residual_nonlinear(*args, e, e)
+    cols = np.moveaxis(r[1:] - r[0], 0, -1)               # (N, 6, 3): row j, axis i
+    blocks = np.concatenate([cols[:, :3], cols[:, 3:]])    # (2N, 3, 3): gyro, then acc
+    s_min = smallest_singular_values_3x3(blocks)
+    return np.minimum(s_min[:n], s_min[n:])
 
 
 def linear_recursion(a: np.ndarray, u: np.ndarray, y_init) -> np.ndarray:

@@ -21,7 +21,7 @@ HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN
 .PHONY: all check clean test
 
 all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime \
-     $(BUILD)/test_runtime $(BUILD)/aligner_rank.o
+     $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_filter_steps.o
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -45,6 +45,11 @@ $(BUILD)/libaligner_runtime.so: $(PIC_OBJ)
 # the glitch screen's running order statistics (not part of the runtime library:
 # aligner/records/running_ranks.py builds it alone); compiled here for the strict check
 $(BUILD)/aligner_rank.o: aligner_rank.c aligner_rank.h | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+
+# the Python Kalman filter's compiled step loop (aligner/estimators/kalman/steps.py builds
+# it alone); compiled here for the strict check
+$(BUILD)/aligner_filter_steps.o: aligner_filter_steps.c aligner_filter_steps.h | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 $(BUILD)/csv_io.o: csv_io.c csv_io.h | $(BUILD)

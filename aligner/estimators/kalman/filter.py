@@ -36,12 +36,12 @@ from .model import (
     discrete_model,
     extended,
     flexure_model,
-    joseph_update,
     measurements,
     model_signal,
     state_index,
 )
 from .noise import NO_GRADE_NEEDS, fill_measurement_noise, grade_noise, measurement_sigmas
+from .steps import NUMPY, filter_steps
 
 
 def _at_epochs(x, samples: str, t_s=None):
@@ -139,6 +139,9 @@ class KalmanOutput:
     flexure_rad: np.ndarray | None = None
     sigma_flexure_rad: np.ndarray | None = None
     innovations_white: np.ndarray | None = None
+    #: what made the filter's steps: the Python filter's loop "compiled" or "numpy"
+    #: (aligner.estimators.kalman.steps: the two agree to rounding), or "c" (backend "c": the C filter)
+    arithmetic: str | None = None
 
 
 @dataclass(frozen=True)
@@ -282,7 +285,8 @@ def bridged_psd(q_psd) -> np.ndarray:
 
 
 def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = None,
-        start_prior: KalmanStart | None = None, schedule: str = "time", step_s: float | None = None) -> KalmanOutput:
+        start_prior: KalmanStart | None = None, schedule: str = "time", step_s: float | None = None,
+        compiled: bool = True) -> KalmanOutput:
     """The filter on a master record and a slave IMU record (docs/methods/kalman.md).
 
     master: MasterData (resampled to the slave's epochs if they differ, see
@@ -296,8 +300,10 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     (every stride-th epoch whatever the steps: the causal online filter's rule,
     aligner.online). step_s: the nominal IMU step, s, the filter's constants are made for
     (strides, the grade's noise densities), None = the record's median step (the online
-    filter gives 1 / rate_hz, as its C twin does). Raises InputError when the records do not
-    overlap or hold less than one measurement interval.
+    filter gives 1 / rate_hz, as its C twin does). compiled: the Python filter's steps
+    (propagation and updates) by the compiled loop where it builds (aligner.estimators.kalman.steps;
+    False: numpy's; KalmanOutput.arithmetic says which ran). Raises InputError when the
+    records do not overlap or hold less than one measurement interval.
     """
     s = settings or KalmanSettings()
     bridged_full = slave.bridged
@@ -369,7 +375,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         return KalmanOutput(**run_backend(master, slave, s, stride=stride, feedback_stride=fb, q_psd=q_psd,
                                           prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes,
                                           measurement_interval_s=interval_s, feedback_epochs=fb_epochs,
-                                          flexure=flex, signal=signal, bridged=bridged))
+                                          flexure=flex, signal=signal, bridged=bridged), arithmetic="c")
     streaming = s.ins == "streaming"
     p0, m0 = _initial_covariance(prior_full, keep, nav, slave, has_r, start_prior)
     p0 = p0 / np.outer(d, d)
@@ -377,6 +383,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     corr0 = (np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(6), np.zeros(6)) if start_prior is None else (
         start_prior.mean_full[B_G].copy(), start_prior.mean_full[B_A].copy(),
         start_prior.mean_full[MU].copy(), start_prior.mean_full[M_A].copy(), start_prior.mean_full[M_G].copy())
+    arithmetic = NUMPY
     for pass_no in range(n_passes):
         corr_g, corr_a, corr_mu, corr_ma, corr_mg = (c.copy() for c in corr0)
         x = np.zeros(ns)
@@ -445,23 +452,18 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 phi *= (1.0 / d)[:, None]                     # D^-1 Phi D (in place: the same bits)
                 phi *= d[None, :]
                 qd /= np.outer(d, d)                          # D^-1 Qd D^-1
-                # one IMU step at a time, as the C filter steps (ndarray.dot and an in-place
-                # add: the products and sums of phi @ p @ phi.T + qd, in fewer calls)
-                for j, (ph, q) in enumerate(zip(phi, qd)):
-                    x = ph.dot(x)
-                    p = ph.dot(p).dot(ph.T)
-                    p += q
-                    k = a + c0 + j + 1                                         # epoch reached
-                    if not meas[k]:
-                        continue
-                    hs = h_all[upd]
-                    x, p, nis, white = joseph_update(x, p, hs, r_diag, z_all[upd] - hs @ x)
-                    upd += 1
-                    rows_t.append(t[k])
-                    seg_x.append(x)
-                    seg_p.append(np.diag(p))
-                    rows_nis.append(nis)
-                    rows_white.append(white)
+                # the steps of the block one at a time, compiled or in numpy (aligner.estimators.kalman.steps)
+                upd_blk = meas[a + c0 + 1:a + c1 + 1]                          # an update after step j
+                n_blk = int(np.count_nonzero(upd_blk))
+                arithmetic, (x, p, bx, bp, bnis, bwhite) = filter_steps(
+                    x, p, phi, qd, upd_blk, h_all[upd:upd + n_blk], z_all[upd:upd + n_blk], r_diag,
+                    compiled=compiled)
+                upd += n_blk
+                rows_t.extend(t[a + c0 + 1 + np.flatnonzero(upd_blk)])
+                seg_x.extend(bx)
+                seg_p.extend(bp)
+                rows_nis.extend(bnis.tolist())
+                rows_white.extend(bwhite)
             if seg_x:
                 # the rows of the segment's updates: the totals (fed-back part plus state) and sigmas
                 tot = np.zeros((len(seg_x), S.N_STATE))
@@ -520,7 +522,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         sigma_flexure_rad=sig[:, THETA] if (s.flexure == "gauss-markov") else None,
         nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
         innovations_white=np.array(rows_white),
-        state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s)
+        state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s, arithmetic=arithmetic)
 
 
 def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_r: bool,

@@ -192,6 +192,9 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         "mean_nis": float(nis_ok.mean()) if nis_ok.size else None, "nis_dof": out.nis_dof,
         "feedback_at_s": out.feedback_at_s,
         "passes": out.passes,
+        # what made the filter's steps: "compiled" or "numpy" (the Python filter's loop,
+        # aligner.estimators.kalman.steps), "c" (the C filter, backend "c")
+        "filter_arithmetic": out.arithmetic,
         "noise_source": noise_source,
         # the degrees of freedom of the process noise when measured from the record (None: given)
         "noise_dof": dof_noise,

@@ -1,0 +1,121 @@
+"""The Python Kalman filter's per-step arithmetic over a block of IMU steps: propagation by the block's Phi, Qd and the Joseph-form updates by its H, z, compiled (c/aligner_filter_steps.c, built and cached by aligner.core.cbuild on first use) or in numpy (numpy_steps) where it cannot be built.
+
+The filter (aligner.estimators.kalman.filter.run) forms Phi, Qd, H and z in numpy either
+way; only the loop over the steps (three small matrix products a step, a Joseph update a
+measurement, each a numpy call whose overhead outweighs its arithmetic at 15 states) is
+compiled. The compiled loop makes the statements of the numpy one in the same order, but
+its sums are not BLAS's (whose blocking and fused multiply-adds are its own), and L^-1 is
+a triangular solve where numpy inverts by LU: the two agree to rounding, not to the bit,
+within what moving every slave sample by one ulp does to the numpy filter
+(tests/test_kalman_steps.py).
+"""
+from __future__ import annotations
+
+import ctypes
+import threading
+
+import numpy as np
+
+from ...core import cbuild
+from .model import joseph_update
+
+SOURCES = ("aligner_filter_steps.c",)
+NAME = "aligner_filter_steps"
+#: ALIGNER_FILTER_STEPS_MAX_STATE, _MAX_Z (c/aligner_filter_steps.h)
+MAX_STATE, MAX_Z = 39, 9
+#: what KalmanOutput.arithmetic says of each path
+COMPILED, NUMPY = "compiled", "numpy"
+
+_lock = threading.Lock()
+#: the loaded library once tried: a CDLL, or None when it could not be built
+_state: dict = {}
+
+
+def library() -> ctypes.CDLL | None:
+    """The compiled loop (built once per process, cached across processes), or None when
+    it cannot be built (no C compiler, a failed build)."""
+    with _lock:
+        if "lib" not in _state:
+            try:
+                lib = ctypes.CDLL(str(cbuild.build(SOURCES, NAME)))
+            except (RuntimeError, OSError):
+                lib = None
+            if lib is not None:
+                vp = ctypes.c_void_p
+                lib.aligner_filter_steps.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 12
+                lib.aligner_filter_steps.restype = ctypes.c_long
+            _state["lib"] = lib
+        return _state["lib"]
+
+
+def forget_library() -> None:
+    """Drop the loaded (or failed) library, so that the next call tries to build it again."""
+    with _lock:
+        _state.clear()
+
+
+def numpy_steps(x, p, phi, qd, update, h, z, r_diag):
+    """The loop in numpy: for each step j, x <- Phi_j x, P <- Phi_j P Phi_j^T + Qd_j, then,
+    where update[j], the next update's Joseph form (aligner.estimators.kalman.model.joseph_update)
+    with H = h[u], innovation z[u] - H x. x (n,), p (n, n) (not changed); phi, qd (K, n, n);
+    update (K,) booleans; h (U, m, n), z (U, m), U = update.sum(); r_diag (m,).
+    Returns (x, p, x_rows (U, n), p_diag_rows (U, n), nis (U,), white (U, m))."""
+    n, m = len(x), len(r_diag)
+    rows_x, rows_p, rows_nis, rows_white = [], [], [], []
+    u = 0
+    # one IMU step at a time, as the C filter steps (ndarray.dot and an in-place add: the
+    # products and sums of phi @ p @ phi.T + qd, in fewer calls)
+    for j, (ph, q) in enumerate(zip(phi, qd)):
+        x = ph.dot(x)
+        p = ph.dot(p).dot(ph.T)
+        p += q
+        if not update[j]:
+            continue
+        hs = h[u]
+        x, p, nis, white = joseph_update(x, p, hs, r_diag, z[u] - hs @ x)
+        u += 1
+        rows_x.append(x)
+        rows_p.append(np.diag(p))
+        rows_nis.append(nis)
+        rows_white.append(white)
+    if not u:
+        return x, p, np.zeros((0, n)), np.zeros((0, n)), np.zeros(0), np.zeros((0, m))
+    return x, p, np.array(rows_x), np.array(rows_p), np.array(rows_nis), np.array(rows_white)
+
+
+def compiled_steps(lib: ctypes.CDLL, x, p, phi, qd, update, h, z, r_diag):
+    """numpy_steps by the compiled aligner_filter_steps of `lib` (library()); where an S
+    is not positive definite the block is made again by numpy_steps from its start, so
+    the error (numpy.linalg.LinAlgError) is numpy's own."""
+    n, m, k = len(x), len(r_diag), len(phi)
+    flags = np.ascontiguousarray(update, dtype=np.uint8)
+    n_upd = int(np.count_nonzero(flags))
+    phi_c, qd_c = np.ascontiguousarray(phi, dtype=float), np.ascontiguousarray(qd, dtype=float)
+    h_c, z_c = np.ascontiguousarray(h, dtype=float), np.ascontiguousarray(z, dtype=float)
+    r_c = np.ascontiguousarray(r_diag, dtype=float)
+    if phi_c.shape != (k, n, n) or qd_c.shape != (k, n, n) or flags.shape != (k,) or h_c.shape[0] < n_upd:
+        raise ValueError(f"filter steps: phi {phi_c.shape}, qd {qd_c.shape}, update {flags.shape}, h {h_c.shape} "
+                         f"for {n} states and {k} steps")
+    x_out = np.array(x, dtype=float)
+    p_out = np.array(p, dtype=float, order="C")
+    x_rows, p_rows = np.empty((n_upd, n)), np.empty((n_upd, n))
+    nis, white = np.empty(n_upd), np.empty((n_upd, m))
+    rc = lib.aligner_filter_steps(n, m, k, phi_c.ctypes.data, qd_c.ctypes.data, flags.ctypes.data,
+                                  h_c.ctypes.data, z_c.ctypes.data, r_c.ctypes.data, x_out.ctypes.data,
+                                  p_out.ctypes.data, x_rows.ctypes.data, p_rows.ctypes.data, nis.ctypes.data,
+                                  white.ctypes.data)
+    if rc == -2:
+        return numpy_steps(x, p, phi, qd, update, h, z, r_diag)
+    if rc != n_upd:
+        raise ValueError(f"aligner_filter_steps refused {n} states, {m} measurement rows (returned {rc})")
+    return x_out, p_out, x_rows, p_rows, nis, white
+
+
+def filter_steps(x, p, phi, qd, update, h, z, r_diag, compiled: bool = True):
+    """(the arithmetic that ran, COMPILED or NUMPY, then numpy_steps' tuple): compiled_steps
+    when compiled and the library builds and the sizes fit it (at most MAX_STATE states,
+    MAX_Z measurement rows), else numpy_steps."""
+    lib = library() if compiled and len(x) <= MAX_STATE and 0 < len(r_diag) <= MAX_Z else None
+    if lib is None:
+        return NUMPY, numpy_steps(x, p, phi, qd, update, h, z, r_diag)
+    return COMPILED, compiled_steps(lib, x, p, phi, qd, update, h, z, r_diag)

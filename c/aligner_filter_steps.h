@@ -1,0 +1,29 @@
+/* The Python Kalman filter's per-step arithmetic in one call: covariance propagation by
+ * given Phi, Qd and Joseph-form updates by given H, z (aligner/estimators/kalman/steps.py;
+ * the numpy loop it replaces is aligner.estimators.kalman.steps.numpy_steps). */
+#ifndef ALIGNER_FILTER_STEPS_H
+#define ALIGNER_FILTER_STEPS_H
+
+/* the largest state and measurement (aligner.generated.kalman_state: 39 states; three
+ * measurements of three rows) */
+#define ALIGNER_FILTER_STEPS_MAX_STATE 39
+#define ALIGNER_FILTER_STEPS_MAX_Z 9
+
+/* For each step j = 0 .. n_steps-1: x <- Phi_j x, P <- Phi_j P Phi_j^T + Qd_j (Phi_j, Qd_j
+ * the ns x ns row-major blocks phi + j ns ns, qd + j ns ns); then, when update[j] is
+ * nonzero, the next of the updates u = 0, 1, ...: H_u (m x ns at h + u m ns), z_u (m at
+ * z + u m), innovation z_u - H_u x, S = H P H^T + diag(r_diag) (symmetrised), its
+ * Cholesky factor L, the whitened innovation w = L^-1 (z_u - H_u x), K^T = L^-T L^-1 H P,
+ * x <- x + (L^-1 H P)^T w, P <- (I - K H) P (I - K H)^T + K diag(r) K^T (symmetrised).
+ * Written per update u: x_rows[u ns ..] the state after it, p_diag_rows[u ns ..] the
+ * diagonal of P after it, nis_rows[u] = w^T w, white_rows[u m ..] = w.
+ * x (ns) and p (ns x ns, row-major) are updated in place.
+ * Returns the number of updates made, or -1 for sizes outside 1..MAX (nothing done), or
+ * -2 when an S is not positive definite (a Cholesky pivot not > 0, NaN included): x, p
+ * and the rows are then as far as the steps before went. No allocation. */
+long aligner_filter_steps(long ns, long m, long n_steps, const double *phi, const double *qd,
+                          const unsigned char *update, const double *h, const double *z, const double *r_diag,
+                          double *x, double *p, double *x_rows, double *p_diag_rows, double *nis_rows,
+                          double *white_rows);
+
+#endif

@@ -1,0 +1,144 @@
+"""The Python Kalman filter's step loop (aligner.estimators.kalman.steps): the compiled loop
+(c/aligner_filter_steps.c) against the numpy one, block by block and through the whole
+filter, and the numpy path taken (and said) where the library cannot be built.
+
+The compiled sums are not BLAS's and L^-1 is a triangular solve where numpy inverts by LU,
+so the two agree to rounding, not to the bit; each tolerance below says why it is what it is."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import aligner
+from aligner.estimators.kalman import steps as K
+from aligner.estimators.kalman.method import kalman_align
+from aligner.sim.simulator import simulate
+
+
+@pytest.fixture
+def lib():
+    K.forget_library()
+    out = K.library()
+    if out is None:
+        pytest.skip("the compiled loop could not be built (no C compiler)")
+    return out
+
+
+def _block(rng, n, m, k, every):
+    """A block of k steps of a well-conditioned filter: Phi near the identity, Qd and P
+    symmetric positive definite, an update every `every` steps."""
+    phi = np.eye(n) + 0.05 * rng.normal(size=(k, n, n))
+    g = 0.01 * rng.normal(size=(k, n, n))
+    qd = g @ np.swapaxes(g, 1, 2)
+    a = rng.normal(size=(n, n))
+    p = a @ a.T / n + np.eye(n)
+    update = np.zeros(k, dtype=bool)
+    update[every - 1::every] = True
+    u = int(update.sum())
+    h = rng.normal(size=(u, m, n))
+    z = rng.normal(size=(u, m))
+    r = rng.uniform(0.1, 1.0, size=m)
+    return rng.normal(size=n), p, phi, qd, update, h, z, r
+
+
+@pytest.mark.parametrize("n, m", [(15, 3), (15, 6), (21, 9), (39, 6), (1, 1)])
+def test_compiled_steps_agree_with_numpy_to_rounding(lib, n, m):
+    """Every output of a block of 100 steps, 10 updates: the state, P, the rows after
+    each update, the NIS and the whitened innovations. These blocks are well conditioned
+    (P's eigenvalues within ~1e2 of each other, S's too), so the rounding of the two
+    orders of summation, ~n eps per product, grows over the 100 steps to at most ~1e-13
+    relative; 1e-11 leaves a hundredfold margin and still fails on any wrong term."""
+    rng = np.random.default_rng(1000 * n + m)
+    args = _block(rng, n, m, 100, 10)
+    got = K.compiled_steps(lib, *args)
+    want = K.numpy_steps(*args)
+    for g, w in zip(got, want):
+        assert g.shape == w.shape
+        np.testing.assert_allclose(g, w, rtol=1e-11, atol=1e-11 * float(np.max(np.abs(w))))
+    # the inputs are not changed
+    x0, p0 = _block(np.random.default_rng(1000 * n + m), n, m, 100, 10)[:2]
+    np.testing.assert_array_equal(args[0], x0)
+    np.testing.assert_array_equal(args[1], p0)
+
+
+def test_a_block_without_updates_and_an_empty_block(lib):
+    rng = np.random.default_rng(3)
+    x, p, phi, qd, _, _, _, r = _block(rng, 15, 6, 7, 1)
+    none = np.zeros(7, dtype=bool)
+    h, z = np.zeros((0, 6, 15)), np.zeros((0, 6))
+    got, want = K.compiled_steps(lib, x, p, phi, qd, none, h, z, r), K.numpy_steps(x, p, phi, qd, none, h, z, r)
+    for g, w in zip(got, want):
+        assert g.shape == w.shape
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-14)   # 7 steps, no update: a few eps
+    got = K.compiled_steps(lib, x, p, phi[:0], qd[:0], none[:0], h, z, r)
+    np.testing.assert_array_equal(got[0], x)
+    np.testing.assert_array_equal(got[1], p)
+
+
+def test_a_covariance_not_positive_definite_is_numpys_error(lib):
+    """An S that is not positive definite (here R negative and H zero): the compiled loop
+    stops, and the block is made again by numpy, which raises its own LinAlgError."""
+    rng = np.random.default_rng(4)
+    x, p, phi, qd, update, h, z, r = _block(rng, 15, 3, 20, 10)
+    with pytest.raises(np.linalg.LinAlgError):
+        K.compiled_steps(lib, x, p, phi, qd, update, np.zeros_like(h), z, -r)
+    assert lib.aligner_filter_steps(40, 3, 0, *([None] * 12)) == -1       # sizes outside the compiled one's
+
+
+def test_filter_steps_falls_back_to_numpy_without_the_library(monkeypatch):
+    rng = np.random.default_rng(5)
+    args = _block(rng, 15, 6, 30, 10)
+    monkeypatch.setattr(K, "library", lambda: None)
+    kind, out = K.filter_steps(*args)
+    assert kind == K.NUMPY
+    for g, w in zip(out, K.numpy_steps(*args)):
+        np.testing.assert_array_equal(g, w)
+    assert K.filter_steps(*args, compiled=False)[0] == K.NUMPY
+
+
+def _differences(res, ref) -> np.ndarray:
+    """(largest |estimate difference| / sigma, largest relative sigma difference, largest
+    NIS difference) of two filter results on one record."""
+    out = [0.0, 0.0, float(np.max(np.abs(res.details.nis[1:] - ref.details.nis[1:])))]
+    for est, sig in (("bias_acc_mps2", "sigma_bias_acc_mps2"), ("bias_gyro_radps", "sigma_bias_gyro_radps")):
+        s = np.asarray(getattr(ref, sig))
+        out[0] = max(out[0], float(np.max(np.abs(np.asarray(getattr(res, est)) - getattr(ref, est)) / s)))
+        out[1] = max(out[1], float(np.max(np.abs(np.asarray(getattr(res, sig)) / s - 1.0))))
+    return np.array(out)
+
+
+def test_the_filter_compiled_and_in_numpy_agree_to_rounding_and_say_which_ran(lib, monkeypatch):
+    """The whole filter on a 30-s record with its noise measured from it (300 updates,
+    feedback every second): the compiled loop against numpy's. The problem's own
+    sensitivity to rounding is large (S's condition number reaches ~1e7, and the gyro
+    bias's scaled variance falls to ~1e-10 of its prior while the updates subtract terms
+    of order one), so the yardstick is measured on the same record: the numpy filter on
+    it and on it with every slave sample moved by one ulp. The compiled loop must stay
+    within ten times that (when written: 4.9e-9 of a sigma on the estimates, 1.0e-11
+    relative on the sigmas, 2.3e-7 on the NIS, against 5.3e-9, 3.8e-11, 2.3e-7 for the
+    ulp), plus 1e-12 for a yardstick that happens to be ~0; and both far below what is
+    reported (three digits)."""
+    sim = simulate("S1", heading_deg=30.0, grade="paper", duration_s=30.0, seed=21)
+    compiled = kalman_align(sim.master, sim.slave)
+    monkeypatch.setattr(K, "library", lambda: None)           # as without a compiler
+    numpy_run = kalman_align(sim.master, sim.slave)
+    sl = sim.slave
+    moved = replace(sl, f_b_mps2=np.nextafter(sl.f_b_mps2, np.inf),
+                    w_ib_b_radps=np.nextafter(sl.w_ib_b_radps, np.inf))
+    ulp = kalman_align(sim.master, moved)
+    assert compiled.extra["filter_arithmetic"] == K.COMPILED
+    assert numpy_run.extra["filter_arithmetic"] == ulp.extra["filter_arithmetic"] == K.NUMPY
+    got, yardstick = _differences(compiled, numpy_run), _differences(ulp, numpy_run)
+    assert np.all(got <= 10.0 * yardstick + 1e-12), (got, yardstick)
+    assert got[0] < 1e-6 and got[1] < 1e-6
+
+
+def test_the_c_backend_says_so():
+    sim = simulate("S1", heading_deg=30.0, grade="paper", duration_s=10.0, seed=22)
+    try:
+        res = aligner.estimate(sim.master, sim.slave, method="kalman", backend="c")
+    except RuntimeError as exc:            # no compiler: the C backend cannot be built
+        pytest.skip(str(exc))
+    assert res.extra["filter_arithmetic"] == "c"

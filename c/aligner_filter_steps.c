@@ -9,33 +9,70 @@
 #define NMAX ALIGNER_FILTER_STEPS_MAX_STATE
 #define ZMAX ALIGNER_FILTER_STEPS_MAX_Z
 
-/* x <- Phi x, P <- (Phi P) Phi^T + Qd */
+/* Every sum below is formed term by term in ascending order of its index from 0.0, as
+ * a dot product would, but row by row (c[i][.] += a[i][k] b[k][.]): the terms of one row
+ * are independent, so the compiler vectorises them and no sum waits on the one before. */
+
+/* x <- Phi x, P <- (Phi P) Phi^T + Qd, the sums over the nonzero entries of Phi only
+ * (about half of them at 15 states: the bias rows are the identity's), in the same
+ * ascending order: a product 0 x v adds a zero, which changes no sum of finite terms,
+ * so the result is the dense loop's to the bit while P and x are finite. */
 static void propagate(long n, const double *phi, const double *qd, double *x, double *p)
 {
-    double xt[NMAX], t[NMAX * NMAX];
-    long i, j, k;
+    double xt[NMAX], t[NMAX * NMAX], tt[NMAX * NMAX], u[NMAX * NMAX];
+    long nz[NMAX * NMAX], cnt[NMAX];
+    long i, j, k, c;
     for (i = 0; i < n; i++) {
-        double acc = 0.0;
+        long m = 0;     /* counted here, stored after: a zeroing loop is compiled to libc's memset */
         for (k = 0; k < n; k++)
-            acc += phi[i * n + k] * x[k];
-        xt[i] = acc;
+            if (phi[i * n + k] != 0.0)
+                nz[i * n + m++] = k;
+        cnt[i] = m;
     }
     for (i = 0; i < n; i++) {
+        const long *ki = nz + i * n;
+        double acc = 0.0;
+        for (c = 0; c < cnt[i]; c++)
+            acc += phi[i * n + ki[c]] * x[ki[c]];
+        xt[i] = acc;
+    }
+    for (i = 0; i < n; i++) {                   /* t = Phi P, row i */
+        const long *ki = nz + i * n;
+        double *ti = t + i * n;
+        /* the first term (k = 0 when the row is all zeros: its product is a zero too) added
+         * to 0.0 as a dot product adds it: a loop storing 0.0 is compiled to libc's memset */
+        long k0 = cnt[i] ? ki[0] : 0;
+        double a0 = phi[i * n + k0];
         x[i] = xt[i];   /* inside the row loop: a copy loop of its own is compiled to libc's memcpy */
-        for (j = 0; j < n; j++) {
-            double acc = 0.0;
-            for (k = 0; k < n; k++)
-                acc += phi[i * n + k] * p[k * n + j];
-            t[i * n + j] = acc;
+        for (j = 0; j < n; j++)
+            ti[j] = 0.0 + a0 * p[k0 * n + j];
+        for (c = 1; c < cnt[i]; c++) {
+            double a = phi[i * n + ki[c]];
+            const double *pk = p + ki[c] * n;
+            for (j = 0; j < n; j++)
+                ti[j] += a * pk[j];
+        }
+    }
+    for (i = 0; i < n; i++)                     /* t^T, so that t Phi^T is made by rows too */
+        for (j = 0; j < n; j++)
+            tt[j * n + i] = t[i * n + j];
+    for (j = 0; j < n; j++) {                   /* u = (t Phi^T)^T, row j: sum over k of phi[j][k] t^T[k][.] */
+        const long *kj = nz + j * n;
+        double *uj = u + j * n;
+        long k0 = cnt[j] ? kj[0] : 0;           /* the first term, as for t */
+        double b0 = phi[j * n + k0];
+        for (i = 0; i < n; i++)
+            uj[i] = 0.0 + tt[k0 * n + i] * b0;
+        for (c = 1; c < cnt[j]; c++) {
+            double b = phi[j * n + kj[c]];
+            const double *tk = tt + kj[c] * n;
+            for (i = 0; i < n; i++)
+                uj[i] += tk[i] * b;
         }
     }
     for (i = 0; i < n; i++)
-        for (j = 0; j < n; j++) {
-            double acc = 0.0;
-            for (k = 0; k < n; k++)
-                acc += t[i * n + k] * phi[j * n + k];
-            p[i * n + j] = acc + qd[i * n + j];
-        }
+        for (j = 0; j < n; j++)
+            p[i * n + j] = u[j * n + i] + qd[i * n + j];
 }
 
 /* One Joseph-form update (aligner.estimators.kalman.model.joseph_update); white (m) and

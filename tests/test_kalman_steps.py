@@ -6,12 +6,15 @@ The compiled sums are not BLAS's and L^-1 is a triangular solve where numpy inve
 so the two agree to rounding, not to the bit; each tolerance below says why it is what it is."""
 from __future__ import annotations
 
+import shutil
+import subprocess
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
 import aligner
+from aligner.core import cbuild
 from aligner.estimators.kalman import steps as K
 from aligner.estimators.kalman.method import kalman_align
 from aligner.sim.simulator import simulate
@@ -142,3 +145,18 @@ def test_the_c_backend_says_so():
     except RuntimeError as exc:            # no compiler: the C backend cannot be built
         pytest.skip(str(exc))
     assert res.extra["filter_arithmetic"] == "c"
+
+
+@pytest.mark.parametrize("opt", ["-O0", "-O2", "-O3"])
+def test_the_loop_needs_only_libm(tmp_path, opt):
+    """Compiled with the strict flags, the loop calls nothing but sqrt: no allocation, and
+    no copy or zeroing loop turned into libc's memcpy / memset by the optimiser."""
+    cc = shutil.which(cbuild.compiler())
+    if cc is None or shutil.which("nm") is None:
+        pytest.skip("no C compiler or no nm (binutils)")
+    src = cbuild.source_dir(cbuild.SOURCE_PACKAGES[0])
+    obj = tmp_path / "steps.o"
+    subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", opt, f"-I{src}", "-c",
+                    str(src / K.SOURCES[0]), "-o", str(obj)], check=True, capture_output=True, text=True)
+    out = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True).stdout
+    assert {ln.split()[-1] for ln in out.splitlines() if ln.strip()} <= {"sqrt"}

@@ -27,8 +27,8 @@ import sys
 
 import numpy as np
 
-import aligner.estimators.kalman.filter as kfilter
 import aligner.estimators.kalman.model as kmodel
+import aligner.estimators.kalman.steps as ksteps
 from aligner.core.data import ImuData
 from aligner.estimators.kalman.method import kalman_align
 from aligner.sim.simulator import simulate
@@ -90,25 +90,30 @@ def series_discretise_ld(f, g, q_psd, dt_s):
     return phi, qd
 
 
+def _none():
+    return None
+
+
 @contextlib.contextmanager
 def long_double_filter():
     """The Python filter's covariance, gain and discretisation in long double while inside;
     numpy.linalg (which has no long double) handed doubles of what the filter's summary
     steps decompose after the run."""
-    saved = kfilter.joseph_update, kmodel.series_discretise
+    saved = ksteps.joseph_update, kmodel.series_discretise, ksteps.library
     names = ("inv", "eigh", "eigvalsh", "pinv", "svd", "solve", "cholesky")
     linalg = {name: getattr(np.linalg, name) for name in names}
 
     def as_double(fn):
         return lambda a, *args, **kw: fn(np.asarray(a, float) if np.asarray(a).dtype == LD else a, *args, **kw)
 
-    kfilter.joseph_update, kmodel.series_discretise = joseph_update_ld, series_discretise_ld
+    # the numpy step loop (aligner.estimators.kalman.steps: the compiled one is double only)
+    ksteps.joseph_update, kmodel.series_discretise, ksteps.library = joseph_update_ld, series_discretise_ld, _none
     for name, fn in linalg.items():
         setattr(np.linalg, name, as_double(fn))
     try:
         yield
     finally:
-        kfilter.joseph_update, kmodel.series_discretise = saved
+        ksteps.joseph_update, kmodel.series_discretise, ksteps.library = saved
         for name, fn in linalg.items():
             setattr(np.linalg, name, fn)
 

@@ -218,3 +218,74 @@ long aligner_filter_steps(long ns, long m, long n_steps, const double *phi, cons
     }
     return u;
 }
+
+/* c = a b (n x n times n x n, row-major) by rows over a's nonzero entries, each sum from
+ * 0.0 in ascending order (the first term, k = 0 for a row of zeros, added to 0.0) */
+static void product(long n, const double *a, const double *b, double *c)
+{
+    long i, j, k, c0;
+    for (i = 0; i < n; i++) {
+        const double *ai = a + i * n;
+        double *ci = c + i * n;
+        for (c0 = 0; c0 < n - 1 && ai[c0] == 0.0; c0++)
+            ;
+        for (j = 0; j < n; j++)
+            ci[j] = 0.0 + ai[c0] * b[c0 * n + j];
+        for (k = c0 + 1; k < n; k++) {
+            double v = ai[k];
+            const double *bk = b + k * n;
+            if (v == 0.0)
+                continue;
+            for (j = 0; j < n; j++)
+                ci[j] += v * bk[j];
+        }
+    }
+}
+
+long aligner_filter_series(long n, long w, long n_steps, const double *f, const double *g, const double *q_psd,
+                           const double *dt_s, double *phi, double *qd)
+{
+    double fdt[NMAX * NMAX], sq[NMAX * NMAX], qc[NMAX * NMAX], fqc[NMAX * NMAX];
+    double gq[NMAX * NMAX], gt[NMAX * NMAX];
+    long s, i, j, a;
+    if (n < 1 || n > NMAX || w < 1 || w > NMAX || n_steps < 0)
+        return -1;
+    for (s = 0; s < n_steps; s++) {
+        const double *fs = f + s * n * n, *gs = g + s * n * w;
+        double *ph = phi + s * n * n, *qs = qd + s * n * n;
+        double dt = dt_s[s], h2 = dt * dt / 2.0;
+        for (i = 0; i < n * n; i++)
+            fdt[i] = fs[i] * dt;
+        product(n, fdt, fdt, sq);
+        for (i = 0; i < n; i++)               /* I + F dt, then + (F dt)^2 / 2 */
+            for (j = 0; j < n; j++)
+                ph[i * n + j] = (i == j ? fdt[i * n + j] + 1.0 : fdt[i * n + j]) + sq[i * n + j] * 0.5;
+        for (i = 0; i < n; i++)               /* G diag(q), and G^T */
+            for (a = 0; a < w; a++) {
+                gq[i * w + a] = gs[i * w + a] * q_psd[a];
+                gt[a * n + i] = gs[i * w + a];
+            }
+        for (i = 0; i < n; i++) {             /* Qc = (G diag(q)) G^T, by rows */
+            const double *gi = gq + i * w;
+            double *ci = qc + i * n;
+            long a0;
+            for (a0 = 0; a0 < w - 1 && gi[a0] == 0.0; a0++)
+                ;
+            for (j = 0; j < n; j++)
+                ci[j] = 0.0 + gi[a0] * gt[a0 * n + j];
+            for (a = a0 + 1; a < w; a++) {
+                double v = gi[a];
+                const double *ga = gt + a * n;
+                if (v == 0.0)
+                    continue;
+                for (j = 0; j < n; j++)
+                    ci[j] += v * ga[j];
+            }
+        }
+        product(n, fs, qc, fqc);
+        for (i = 0; i < n; i++)
+            for (j = 0; j < n; j++)
+                qs[i * n + j] = (fqc[i * n + j] + fqc[j * n + i]) * h2 + qc[i * n + j] * dt;
+    }
+    return 0;
+}

@@ -1,6 +1,7 @@
 /* The Python Kalman filter's per-step arithmetic in one call: covariance propagation by
- * given Phi, Qd and Joseph-form updates by given H, z (aligner/estimators/kalman/steps.py;
- * the numpy loop it replaces is aligner.estimators.kalman.steps.numpy_steps). */
+ * given Phi, Qd and Joseph-form updates by given H, z, and the series that makes Phi, Qd
+ * from F, G (aligner/estimators/kalman/steps.py; the numpy code they replace is
+ * aligner.estimators.kalman.steps.numpy_steps and aligner.estimators.kalman.model.series_discretise). */
 #ifndef ALIGNER_FILTER_STEPS_H
 #define ALIGNER_FILTER_STEPS_H
 
@@ -25,5 +26,14 @@ long aligner_filter_steps(long ns, long m, long n_steps, const double *phi, cons
                           const unsigned char *update, const double *h, const double *z, const double *r_diag,
                           double *x, double *p, double *x_rows, double *p_diag_rows, double *nis_rows,
                           double *white_rows);
+
+/* Phi, Qd (each n_steps blocks of n x n, row-major) of F (n_steps blocks n x n), G
+ * (n_steps blocks n x w), held over steps dt_s (n_steps), w white inputs of PSD q_psd (w):
+ * aligner.estimators.kalman.model.series_discretise's series, Phi = I + F dt + (F dt)^2 / 2,
+ * Qd = (F Qc + (F Qc)^T) dt^2 / 2 + Qc dt with Qc = G diag(q) G^T, in its order of
+ * operations, each sum over the nonzero terms only, in ascending order.
+ * Returns 0, or -1 for n or w outside 1..MAX_STATE or n_steps < 0 (nothing written). */
+long aligner_filter_series(long n, long w, long n_steps, const double *f, const double *g, const double *q_psd,
+                           const double *dt_s, double *phi, double *qd);
 
 #endif

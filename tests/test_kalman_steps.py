@@ -17,6 +17,7 @@ import aligner
 from aligner.core import cbuild
 from aligner.estimators.kalman import steps as K
 from aligner.estimators.kalman.method import kalman_align
+from aligner.estimators.kalman.model import series_discretise
 from aligner.sim.simulator import simulate
 
 
@@ -64,6 +65,24 @@ def test_compiled_steps_agree_with_numpy_to_rounding(lib, n, m):
     x0, p0 = _block(np.random.default_rng(1000 * n + m), n, m, 100, 10)[:2]
     np.testing.assert_array_equal(args[0], x0)
     np.testing.assert_array_equal(args[1], p0)
+
+
+@pytest.mark.parametrize("n, w", [(15, 15), (21, 15), (39, 15), (1, 1)])
+def test_compiled_series_agrees_with_numpy_to_rounding(lib, n, w):
+    """Phi, Qd of 50 steps of a sparse F (half its entries zero, as the model's) and G:
+    each entry a sum of at most n products of numbers of one magnitude, so the two
+    orders of summation differ by a few eps of the largest term; 1e-13 of each array's
+    largest entry (the zeros of F must stay zeros in Phi's sums: absolute, not relative)."""
+    rng = np.random.default_rng(n + 100 * w)
+    f = rng.normal(size=(50, n, n)) * (rng.random((50, n, n)) < 0.5)
+    g = rng.normal(size=(50, n, w)) * (rng.random((50, n, w)) < 0.3)
+    q = rng.uniform(0.0, 2.0, size=w)
+    dt = rng.uniform(0.005, 0.02, size=50)
+    got, want = K.compiled_series(lib, f, g, q, dt), series_discretise(f, g, q, dt)
+    for a, b in zip(got, want):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * float(np.max(np.abs(b))))
+    assert K.series_function(compiled=False) is None
+    assert lib.aligner_filter_series(40, 3, 0, *([None] * 6)) == -1       # sizes outside the compiled one's
 
 
 def test_a_block_without_updates_and_an_empty_block(lib):

@@ -41,7 +41,7 @@ from .model import (
     state_index,
 )
 from .noise import NO_GRADE_NEEDS, fill_measurement_noise, grade_noise, measurement_sigmas
-from .steps import NUMPY, filter_steps
+from .steps import NUMPY, filter_steps, series_function
 
 
 def _at_epochs(x, samples: str, t_s=None):
@@ -301,8 +301,9 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     aligner.online). step_s: the nominal IMU step, s, the filter's constants are made for
     (strides, the grade's noise densities), None = the record's median step (the online
     filter gives 1 / rate_hz, as its C twin does). compiled: the Python filter's steps
-    (propagation and updates) by the compiled loop where it builds (aligner.estimators.kalman.steps;
-    False: numpy's; KalmanOutput.arithmetic says which ran). Raises InputError when the
+    (the series that makes Phi, Qd, the propagation and the updates) compiled where the
+    library builds (aligner.estimators.kalman.steps; False: numpy's; KalmanOutput.arithmetic
+    says which ran). Raises InputError when the
     records do not overlap or hold less than one measurement interval.
     """
     s = settings or KalmanSettings()
@@ -383,6 +384,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     corr0 = (np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(6), np.zeros(6)) if start_prior is None else (
         start_prior.mean_full[B_G].copy(), start_prior.mean_full[B_A].copy(),
         start_prior.mean_full[MU].copy(), start_prior.mean_full[M_A].copy(), start_prior.mean_full[M_G].copy())
+    series = series_function(compiled)       # None: numpy's series_discretise
     arithmetic = NUMPY
     for pass_no in range(n_passes):
         corr_g, corr_a, corr_mu, corr_ma, corr_mg = (c.copy() for c in corr0)
@@ -441,14 +443,14 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 sig_blk = None if signal is None else tuple(x[seg][c0:c1 + 1] for x in signal)
                 corr = (rot_mu @ ia, rot_mu @ ig) if ext else None
                 phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd, keep, flex,
-                                         sig_blk, corr)
+                                         sig_blk, corr, series)
                 steps = q_scale[a + c0:a + c1]
                 if steps.any():
                     # a bridged sample's step: its white noise BRIDGED_VARIANCE_FACTOR times as large
                     # (Qd is linear in the densities; the block is formed again with them scaled)
                     j_b = np.flatnonzero(steps)
                     qd[j_b] = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, bridged_psd(q_psd),
-                                             keep, flex, sig_blk, corr)[1][j_b]
+                                             keep, flex, sig_blk, corr, series)[1][j_b]
                 phi *= (1.0 / d)[:, None]                     # D^-1 Phi D (in place: the same bits)
                 phi *= d[None, :]
                 qd /= np.outer(d, d)                          # D^-1 Qd D^-1

@@ -66,7 +66,7 @@ def configuration(s: KalmanSettings) -> int:
 
 
 def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd, keep,
-                   flex: dict, signal=None, correction=None) -> tuple[np.ndarray, np.ndarray]:
+                   flex: dict, signal=None, correction=None, series=None) -> tuple[np.ndarray, np.ndarray]:
     """Phi, Qd (N-1, n, n) over the kept states `keep` (indices in the layout
     aligner.generated.kalman_state) of every step [t_k, t_k+1] of `nav`'s epochs: F, G
     from the generated kalman_jacobians at the step's midpoint (master attitude halfway
@@ -87,7 +87,9 @@ def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd
     reads a spurious correlation into M (on S4, whose f_x is ~0, M_a xx ran to 0.07
     with zero truth).
     States not kept are held at zero (their F rows and columns dropped: exact, as they
-    are constants or, for the flexure, kept or dropped together; derive/kalman.py)."""
+    are constants or, for the flexure, kept or dropped together; derive/kalman.py).
+    series: None (series_discretise) or a function of the same arguments and results
+    (aligner.estimators.kalman.steps.series_function: the compiled series)."""
     t = np.asarray(nav.t_s, dtype=float)
     dt = np.diff(t)
     rpy = np.asarray(nav.rpy_rad, dtype=float)
@@ -113,7 +115,7 @@ def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd
             f[:, rows, mm] = t_n @ f[:, rows, mm]
             g[:, rows, n] = t_n @ g[:, rows, n]
     q = np.asarray(q_psd, dtype=float)
-    phi, qd = series_discretise(f[:, keep[:, None], keep[None, :]], g[:, keep, :], q, dt)
+    phi, qd = (series or series_discretise)(f[:, keep[:, None], keep[None, :]], g[:, keep, :], q, dt)
     th = np.flatnonzero((keep >= THETA.start) & (keep < THETA.stop))
     if th.size:
         thd = np.flatnonzero((keep >= THETA_DOT.start) & (keep < THETA_DOT.stop))

@@ -1,13 +1,13 @@
-"""The Python Kalman filter's per-step arithmetic over a block of IMU steps: propagation by the block's Phi, Qd and the Joseph-form updates by its H, z, compiled (c/aligner_filter_steps.c, built and cached by aligner.core.cbuild on first use) or in numpy (numpy_steps) where it cannot be built.
+"""The Python Kalman filter's per-step arithmetic over a block of IMU steps: Phi, Qd from F, G (the series), the propagation by them and the Joseph-form updates by the block's H, z, compiled (c/aligner_filter_steps.c, built and cached by aligner.core.cbuild on first use) or in numpy (numpy_steps, aligner.estimators.kalman.model.series_discretise) where it cannot be built.
 
-The filter (aligner.estimators.kalman.filter.run) forms Phi, Qd, H and z in numpy either
-way; only the loop over the steps (three small matrix products a step, a Joseph update a
-measurement, each a numpy call whose overhead outweighs its arithmetic at 15 states) is
-compiled. The compiled loop makes the statements of the numpy one in the same order, but
-its sums are not BLAS's (whose blocking and fused multiply-adds are its own), and L^-1 is
-a triangular solve where numpy inverts by LU: the two agree to rounding, not to the bit,
-within what moving every slave sample by one ulp does to the numpy filter
-(tests/test_kalman_steps.py).
+The filter (aligner.estimators.kalman.filter.run) forms F, G, H and z in numpy either way;
+the series (three small matrix products a step) and the loop over the steps (three more
+a step, a Joseph update a measurement: each a numpy call whose overhead outweighs its
+arithmetic at 15 states) are compiled. The compiled code makes the statements of the
+numpy one in the same order, but its sums are not BLAS's (whose blocking and fused
+multiply-adds are its own), and L^-1 is a triangular solve where numpy inverts by LU: the
+two agree to rounding, not to the bit, within what moving every slave sample by one ulp
+does to the numpy filter (tests/test_kalman_steps.py).
 """
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ import threading
 import numpy as np
 
 from ...core import cbuild
+from . import model
 from .model import joseph_update
 
 SOURCES = ("aligner_filter_steps.c",)
@@ -44,6 +45,8 @@ def library() -> ctypes.CDLL | None:
                 vp = ctypes.c_void_p
                 lib.aligner_filter_steps.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 12
                 lib.aligner_filter_steps.restype = ctypes.c_long
+                lib.aligner_filter_series.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 6
+                lib.aligner_filter_series.restype = ctypes.c_long
             _state["lib"] = lib
         return _state["lib"]
 
@@ -119,3 +122,37 @@ def filter_steps(x, p, phi, qd, update, h, z, r_diag, compiled: bool = True):
     if lib is None:
         return NUMPY, numpy_steps(x, p, phi, qd, update, h, z, r_diag)
     return COMPILED, compiled_steps(lib, x, p, phi, qd, update, h, z, r_diag)
+
+
+def compiled_series(lib: ctypes.CDLL, f, g, q_psd, dt_s) -> tuple[np.ndarray, np.ndarray]:
+    """aligner.estimators.kalman.model.series_discretise by the compiled aligner_filter_series of
+    `lib` (library()): Phi, Qd (M, n, n) of F (M, n, n), G (M, n, w), q_psd (w,), dt_s (M,)."""
+    f_c, g_c = np.ascontiguousarray(f, dtype=float), np.ascontiguousarray(g, dtype=float)
+    q_c, dt_c = np.ascontiguousarray(q_psd, dtype=float), np.ascontiguousarray(dt_s, dtype=float)
+    k, n = f_c.shape[:2]
+    w = g_c.shape[-1]
+    if f_c.shape != (k, n, n) or g_c.shape != (k, n, w) or q_c.shape != (w,) or dt_c.shape != (k,):
+        raise ValueError(f"filter series: F {f_c.shape}, G {g_c.shape}, q {q_c.shape}, dt {dt_c.shape}")
+    phi, qd = np.empty((k, n, n)), np.empty((k, n, n))
+    rc = lib.aligner_filter_series(n, w, k, f_c.ctypes.data, g_c.ctypes.data, q_c.ctypes.data, dt_c.ctypes.data,
+                                   phi.ctypes.data, qd.ctypes.data)
+    if rc != 0:
+        raise ValueError(f"aligner_filter_series refused {n} states, {w} noise inputs")
+    return phi, qd
+
+
+def series_function(compiled: bool = True):
+    """The series aligner.estimators.kalman.model.discrete_model discretises with (its series=):
+    compiled_series on library() when compiled and the library builds, else None (the
+    model's own numpy series_discretise). Sizes the compiled one cannot take (more than
+    MAX_STATE states or noise inputs) go to numpy too."""
+    lib = library() if compiled else None
+    if lib is None:
+        return None
+
+    def series(f, g, q_psd, dt_s):
+        if not (0 < f.shape[-1] <= MAX_STATE and 0 < g.shape[-1] <= MAX_STATE):
+            return model.series_discretise(f, g, q_psd, dt_s)
+        return compiled_series(lib, f, g, q_psd, dt_s)
+
+    return series

@@ -49,7 +49,7 @@ $(BUILD)/aligner_rank.o: aligner_rank.c aligner_rank.h | $(BUILD)
 
 # the Python Kalman filter's compiled step loop (aligner/estimators/kalman/steps.py builds
 # it alone); compiled here for the strict check
-$(BUILD)/aligner_filter_steps.o: aligner_filter_steps.c aligner_filter_steps.h | $(BUILD)
+$(BUILD)/aligner_filter_steps.o: aligner_filter_steps.c aligner_filter_steps.h $(HDRS) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 $(BUILD)/csv_io.o: csv_io.c csv_io.h | $(BUILD)

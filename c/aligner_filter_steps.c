@@ -5,6 +5,8 @@
 #include <math.h>
 
 #include "aligner_filter_steps.h"
+#include "aligner_kalman.h"
+#include "aligner_kalman_state.h"
 
 #define NMAX ALIGNER_FILTER_STEPS_MAX_STATE
 #define ZMAX ALIGNER_FILTER_STEPS_MAX_Z
@@ -242,50 +244,84 @@ static void product(long n, const double *a, const double *b, double *c)
     }
 }
 
-long aligner_filter_series(long n, long w, long n_steps, const double *f, const double *g, const double *q_psd,
-                           const double *dt_s, double *phi, double *qd)
+/* Phi, Qd (n x n) of one step: F (n x n), G (n x w), q (w), dt */
+static void series_step(long n, long w, const double *fs, const double *gs, const double *q_psd, double dt,
+                        double *ph, double *qs)
 {
     double fdt[NMAX * NMAX], sq[NMAX * NMAX], qc[NMAX * NMAX], fqc[NMAX * NMAX];
     double gq[NMAX * NMAX], gt[NMAX * NMAX];
-    long s, i, j, a;
+    double h2 = dt * dt / 2.0;
+    long i, j, a;
+    if (n < 1 || w < 1)       /* refused by the callers; said here so that the compiler knows every row is set */
+        return;
+    for (i = 0; i < n * n; i++)
+        fdt[i] = fs[i] * dt;
+    product(n, fdt, fdt, sq);
+    for (i = 0; i < n; i++)                   /* I + F dt, then + (F dt)^2 / 2 */
+        for (j = 0; j < n; j++)
+            ph[i * n + j] = (i == j ? fdt[i * n + j] + 1.0 : fdt[i * n + j]) + sq[i * n + j] * 0.5;
+    for (i = 0; i < n; i++)                   /* G diag(q), and G^T */
+        for (a = 0; a < w; a++) {
+            gq[i * w + a] = gs[i * w + a] * q_psd[a];
+            gt[a * n + i] = gs[i * w + a];
+        }
+    for (i = 0; i < n; i++) {                 /* Qc = (G diag(q)) G^T, by rows */
+        const double *gi = gq + i * w;
+        double *ci = qc + i * n;
+        long a0;
+        for (a0 = 0; a0 < w - 1 && gi[a0] == 0.0; a0++)
+            ;
+        for (j = 0; j < n; j++)
+            ci[j] = 0.0 + gi[a0] * gt[a0 * n + j];
+        for (a = a0 + 1; a < w; a++) {
+            double v = gi[a];
+            const double *ga = gt + a * n;
+            if (v == 0.0)
+                continue;
+            for (j = 0; j < n; j++)
+                ci[j] += v * ga[j];
+        }
+    }
+    product(n, fs, qc, fqc);
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++)
+            qs[i * n + j] = (fqc[i * n + j] + fqc[j * n + i]) * h2 + qc[i * n + j] * dt;
+}
+
+long aligner_filter_series(long n, long w, long n_steps, const double *f, const double *g, const double *q_psd,
+                           const double *dt_s, double *phi, double *qd)
+{
+    long s;
     if (n < 1 || n > NMAX || w < 1 || w > NMAX || n_steps < 0)
         return -1;
+    for (s = 0; s < n_steps; s++)
+        series_step(n, w, f + s * n * n, g + s * n * w, q_psd, dt_s[s], phi + s * n * n, qd + s * n * n);
+    return 0;
+}
+
+long aligner_filter_model(long n, const long *keep, long n_steps, const double *rpy_rad, const double *v_ned_mps,
+                          const double *lat_rad, const double *h_m, const double *f_b_mps2,
+                          const double *w_ib_b_radps, const double *flex_omega_radps, const double *flex_zeta,
+                          const double *q_psd, const double *dt_s, double *phi, double *qd)
+{
+    double ff[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N], gg[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N_NOISE];
+    double fr[NMAX * NMAX], gr[NMAX * ALIGNER_KALMAN_STATE_N_NOISE];
+    long s, i, j;
+    if (n < 1 || n > NMAX || n_steps < 0)
+        return -1;
+    for (i = 0; i < n; i++)
+        if (keep[i] < 0 || keep[i] >= ALIGNER_KALMAN_STATE_N)
+            return -1;
     for (s = 0; s < n_steps; s++) {
-        const double *fs = f + s * n * n, *gs = g + s * n * w;
-        double *ph = phi + s * n * n, *qs = qd + s * n * n;
-        double dt = dt_s[s], h2 = dt * dt / 2.0;
-        for (i = 0; i < n * n; i++)
-            fdt[i] = fs[i] * dt;
-        product(n, fdt, fdt, sq);
-        for (i = 0; i < n; i++)               /* I + F dt, then + (F dt)^2 / 2 */
+        aligner_kalman_jacobians(rpy_rad + 3 * s, v_ned_mps + 3 * s, lat_rad[s], h_m[s], f_b_mps2 + 3 * s,
+                                 w_ib_b_radps + 3 * s, flex_omega_radps, flex_zeta, ff, gg);
+        for (i = 0; i < n; i++) {
             for (j = 0; j < n; j++)
-                ph[i * n + j] = (i == j ? fdt[i * n + j] + 1.0 : fdt[i * n + j]) + sq[i * n + j] * 0.5;
-        for (i = 0; i < n; i++)               /* G diag(q), and G^T */
-            for (a = 0; a < w; a++) {
-                gq[i * w + a] = gs[i * w + a] * q_psd[a];
-                gt[a * n + i] = gs[i * w + a];
-            }
-        for (i = 0; i < n; i++) {             /* Qc = (G diag(q)) G^T, by rows */
-            const double *gi = gq + i * w;
-            double *ci = qc + i * n;
-            long a0;
-            for (a0 = 0; a0 < w - 1 && gi[a0] == 0.0; a0++)
-                ;
-            for (j = 0; j < n; j++)
-                ci[j] = 0.0 + gi[a0] * gt[a0 * n + j];
-            for (a = a0 + 1; a < w; a++) {
-                double v = gi[a];
-                const double *ga = gt + a * n;
-                if (v == 0.0)
-                    continue;
-                for (j = 0; j < n; j++)
-                    ci[j] += v * ga[j];
-            }
+                fr[i * n + j] = ff[keep[i] * ALIGNER_KALMAN_STATE_N + keep[j]];
+            for (j = 0; j < ALIGNER_KALMAN_STATE_N_NOISE; j++)
+                gr[i * ALIGNER_KALMAN_STATE_N_NOISE + j] = gg[keep[i] * ALIGNER_KALMAN_STATE_N_NOISE + j];
         }
-        product(n, fs, qc, fqc);
-        for (i = 0; i < n; i++)
-            for (j = 0; j < n; j++)
-                qs[i * n + j] = (fqc[i * n + j] + fqc[j * n + i]) * h2 + qc[i * n + j] * dt;
+        series_step(n, ALIGNER_KALMAN_STATE_N_NOISE, fr, gr, q_psd, dt_s[s], phi + s * n * n, qd + s * n * n);
     }
     return 0;
 }

@@ -36,4 +36,16 @@ long aligner_filter_steps(long ns, long m, long n_steps, const double *phi, cons
 long aligner_filter_series(long n, long w, long n_steps, const double *f, const double *g, const double *q_psd,
                            const double *dt_s, double *phi, double *qd);
 
+/* Phi, Qd (n_steps blocks of n x n) of the generated model (aligner_kalman_jacobians,
+ * generated/c/aligner_kalman.c) at each step's midpoint, rpy_rad, v_ned_mps, f_b_mps2,
+ * w_ib_b_radps (n_steps x 3), lat_rad, h_m (n_steps), flexure omega and zeta (3), over the
+ * kept states keep (n indices into the 39-state layout): F[keep][keep], G[keep] discretised
+ * as aligner_filter_series does (aligner.estimators.kalman.model.discrete_model without the
+ * model IMU's columns and the IMU correction; the flexure's exact blocks are the caller's).
+ * Returns 0, or -1 for n outside 1..MAX_STATE, a keep outside the layout or n_steps < 0. */
+long aligner_filter_model(long n, const long *keep, long n_steps, const double *rpy_rad, const double *v_ned_mps,
+                          const double *lat_rad, const double *h_m, const double *f_b_mps2,
+                          const double *w_ib_b_radps, const double *flex_omega_radps, const double *flex_zeta,
+                          const double *q_psd, const double *dt_s, double *phi, double *qd);
+
 #endif

@@ -81,8 +81,35 @@ def test_compiled_series_agrees_with_numpy_to_rounding(lib, n, w):
     got, want = K.compiled_series(lib, f, g, q, dt), series_discretise(f, g, q, dt)
     for a, b in zip(got, want):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * float(np.max(np.abs(b))))
-    assert K.series_function(compiled=False) is None
+    assert K.compiled_arithmetic(compiled=False) is None
     assert lib.aligner_filter_series(40, 3, 0, *([None] * 6)) == -1       # sizes outside the compiled one's
+
+
+@pytest.mark.parametrize("options", [{}, {"estimate_misalignment": True, "estimate_lever_arm": True},
+                                     {"estimate_scale_factor": True, "estimate_axis_misalignment": True,
+                                      "flexure": "gauss-markov"}])
+def test_compiled_model_agrees_with_numpy_to_rounding(lib, options):
+    """discrete_model's Phi, Qd over 200 steps of an S-turn record, numpy's generated F, G
+    and series against the compiled ones (the generated C F, G: the same expressions,
+    with libm's sin, cos, tan and pow where numpy has its own), for 15, 21 and 39 kept
+    states (the flexure's exact blocks set after either). The entries are sums of a few
+    products of F's entries (|F dt| <~ 1e-2), so the two differ by a few eps of each
+    array's largest entry: 1e-13 of it."""
+    from aligner.core.settings import KalmanSettings
+    from aligner.estimators.kalman.filter import filter_constants
+    from aligner.estimators.kalman.model import discrete_model, flexure_model, state_index
+
+    sim = simulate("S4", heading_deg=30.0, grade="paper", duration_s=2.0, seed=23)
+    s = KalmanSettings.of({"grade": "paper", **options})
+    nav, sl = sim.master.nav, sim.slave
+    fc = filter_constants(s, 0.01, float(nav.lat_rad[0]), float(nav.h_m[0]))
+    keep, flex = state_index(s), flexure_model(s)
+    arith = K.compiled_arithmetic()
+    assert arith is not None
+    args = (nav, sl.f_b_mps2, sl.w_ib_b_radps, sl.samples, fc.q_psd, keep, flex)
+    for got, want in zip(discrete_model(*args, compiled=arith), discrete_model(*args)):
+        assert got.shape == want.shape == (len(nav.t_s) - 1, len(keep), len(keep))
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * float(np.max(np.abs(want))))
 
 
 def test_a_block_without_updates_and_an_empty_block(lib):
@@ -168,14 +195,16 @@ def test_the_c_backend_says_so():
 
 @pytest.mark.parametrize("opt", ["-O0", "-O2", "-O3"])
 def test_the_loop_needs_only_libm(tmp_path, opt):
-    """Compiled with the strict flags, the loop calls nothing but sqrt: no allocation, and
-    no copy or zeroing loop turned into libc's memcpy / memset by the optimiser."""
+    """Compiled with the strict flags, the loop calls nothing but sqrt and the generated
+    model (generated/c/aligner_kalman.c, whose own calls are libm's: tests/test_c_runtime.py):
+    no allocation, and no copy or zeroing loop turned into libc's memcpy / memset by the
+    optimiser."""
     cc = shutil.which(cbuild.compiler())
     if cc is None or shutil.which("nm") is None:
         pytest.skip("no C compiler or no nm (binutils)")
-    src = cbuild.source_dir(cbuild.SOURCE_PACKAGES[0])
+    src, gen = (cbuild.source_dir(p) for p in cbuild.SOURCE_PACKAGES)
     obj = tmp_path / "steps.o"
-    subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", opt, f"-I{src}", "-c",
+    subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", opt, f"-I{src}", f"-I{gen}", "-c",
                     str(src / K.SOURCES[0]), "-o", str(obj)], check=True, capture_output=True, text=True)
     out = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True).stdout
-    assert {ln.split()[-1] for ln in out.splitlines() if ln.strip()} <= {"sqrt"}
+    assert {ln.split()[-1] for ln in out.splitlines() if ln.strip()} <= {"sqrt", "aligner_kalman_jacobians"}

@@ -41,7 +41,7 @@ from .model import (
     state_index,
 )
 from .noise import NO_GRADE_NEEDS, fill_measurement_noise, grade_noise, measurement_sigmas
-from .steps import NUMPY, filter_steps, series_function
+from .steps import NUMPY, compiled_arithmetic, filter_steps
 
 
 def _at_epochs(x, samples: str, t_s=None):
@@ -384,7 +384,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     corr0 = (np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(6), np.zeros(6)) if start_prior is None else (
         start_prior.mean_full[B_G].copy(), start_prior.mean_full[B_A].copy(),
         start_prior.mean_full[MU].copy(), start_prior.mean_full[M_A].copy(), start_prior.mean_full[M_G].copy())
-    series = series_function(compiled)       # None: numpy's series_discretise
+    arith = compiled_arithmetic(compiled)       # None: numpy's model and series
     arithmetic = NUMPY
     for pass_no in range(n_passes):
         corr_g, corr_a, corr_mu, corr_ma, corr_mg = (c.copy() for c in corr0)
@@ -443,14 +443,14 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 sig_blk = None if signal is None else tuple(x[seg][c0:c1 + 1] for x in signal)
                 corr = (rot_mu @ ia, rot_mu @ ig) if ext else None
                 phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd, keep, flex,
-                                         sig_blk, corr, series)
+                                         sig_blk, corr, arith)
                 steps = q_scale[a + c0:a + c1]
                 if steps.any():
                     # a bridged sample's step: its white noise BRIDGED_VARIANCE_FACTOR times as large
                     # (Qd is linear in the densities; the block is formed again with them scaled)
                     j_b = np.flatnonzero(steps)
                     qd[j_b] = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, bridged_psd(q_psd),
-                                             keep, flex, sig_blk, corr, series)[1][j_b]
+                                             keep, flex, sig_blk, corr, arith)[1][j_b]
                 phi *= (1.0 / d)[:, None]                     # D^-1 Phi D (in place: the same bits)
                 phi *= d[None, :]
                 qd /= np.outer(d, d)                          # D^-1 Qd D^-1

@@ -66,7 +66,7 @@ def configuration(s: KalmanSettings) -> int:
 
 
 def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd, keep,
-                   flex: dict, signal=None, correction=None, series=None) -> tuple[np.ndarray, np.ndarray]:
+                   flex: dict, signal=None, correction=None, compiled=None) -> tuple[np.ndarray, np.ndarray]:
     """Phi, Qd (N-1, n, n) over the kept states `keep` (indices in the layout
     aligner.generated.kalman_state) of every step [t_k, t_k+1] of `nav`'s epochs: F, G
     from the generated kalman_jacobians at the step's midpoint (master attitude halfway
@@ -88,8 +88,9 @@ def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd
     with zero truth).
     States not kept are held at zero (their F rows and columns dropped: exact, as they
     are constants or, for the flexure, kept or dropped together; derive/kalman.py).
-    series: None (series_discretise) or a function of the same arguments and results
-    (aligner.estimators.kalman.steps.series_function: the compiled series)."""
+    compiled: None (numpy: the generated kalman_jacobians and series_discretise) or
+    aligner.estimators.kalman.steps.Compiled: its model (the generated C F, G and the
+    series) without signal and correction, else its series after numpy's F, G."""
     t = np.asarray(nav.t_s, dtype=float)
     dt = np.diff(t)
     rpy = np.asarray(nav.rpy_rad, dtype=float)
@@ -100,6 +101,12 @@ def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd
     f_mid = _midpoint_imu(np.asarray(f_b_mps2, dtype=float), samples)
     w_mid = _midpoint_imu(np.asarray(w_ib_b_radps, dtype=float), samples)
     m = len(dt)
+    q = np.asarray(q_psd, dtype=float)
+    if compiled is not None and signal is None and correction is None:
+        phi, qd = compiled.model(keep, rpy_mid, v_mid, lat_mid, h_mid, f_mid, w_mid,
+                                 np.broadcast_to(np.asarray(flex["omega_radps"], dtype=float), (3,)),
+                                 np.broadcast_to(np.asarray(flex["zeta"], dtype=float), (3,)), q, dt)
+        return _flexure_blocks(phi, qd, keep, flex, q, dt)
     om, ze = np.broadcast_to(flex["omega_radps"], (m, 3)), np.broadcast_to(flex["zeta"], (m, 3))
     f, g = _gen.kalman_jacobians(rpy_mid, v_mid, lat_mid, h_mid, f_mid, w_mid, om, ze)
     if signal is not None:
@@ -114,8 +121,14 @@ def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd
             f[:, rows, b] = t_n @ f[:, rows, b]
             f[:, rows, mm] = t_n @ f[:, rows, mm]
             g[:, rows, n] = t_n @ g[:, rows, n]
-    q = np.asarray(q_psd, dtype=float)
-    phi, qd = (series or series_discretise)(f[:, keep[:, None], keep[None, :]], g[:, keep, :], q, dt)
+    series = series_discretise if compiled is None else compiled.series
+    phi, qd = series(f[:, keep[:, None], keep[None, :]], g[:, keep, :], q, dt)
+    return _flexure_blocks(phi, qd, keep, flex, q, dt)
+
+
+def _flexure_blocks(phi, qd, keep, flex: dict, q, dt):
+    """phi, qd with the kept flexure states' blocks (theta_i, theta'_i) replaced by their
+    exact discretisation (flexure_discrete), in place."""
     th = np.flatnonzero((keep >= THETA.start) & (keep < THETA.stop))
     if th.size:
         thd = np.flatnonzero((keep >= THETA_DOT.start) & (keep < THETA_DOT.stop))

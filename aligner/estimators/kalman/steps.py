@@ -20,7 +20,8 @@ from ...core import cbuild
 from . import model
 from .model import joseph_update
 
-SOURCES = ("aligner_filter_steps.c",)
+#: the loop and the generated model's F, G (generated/c/aligner_kalman.c, derive/kalman.py)
+SOURCES = ("aligner_filter_steps.c", "aligner_kalman.c")
 NAME = "aligner_filter_steps"
 #: ALIGNER_FILTER_STEPS_MAX_STATE, _MAX_Z (c/aligner_filter_steps.h)
 MAX_STATE, MAX_Z = 39, 9
@@ -47,6 +48,8 @@ def library() -> ctypes.CDLL | None:
                 lib.aligner_filter_steps.restype = ctypes.c_long
                 lib.aligner_filter_series.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 6
                 lib.aligner_filter_series.restype = ctypes.c_long
+                lib.aligner_filter_model.argtypes = [ctypes.c_long, vp, ctypes.c_long] + [vp] * 12  # type: ignore[assignment]  # c_long and c_void_p, as above
+                lib.aligner_filter_model.restype = ctypes.c_long
             _state["lib"] = lib
         return _state["lib"]
 
@@ -141,18 +144,49 @@ def compiled_series(lib: ctypes.CDLL, f, g, q_psd, dt_s) -> tuple[np.ndarray, np
     return phi, qd
 
 
-def series_function(compiled: bool = True):
-    """The series aligner.estimators.kalman.model.discrete_model discretises with (its series=):
-    compiled_series on library() when compiled and the library builds, else None (the
-    model's own numpy series_discretise). Sizes the compiled one cannot take (more than
-    MAX_STATE states or noise inputs) go to numpy too."""
-    lib = library() if compiled else None
-    if lib is None:
-        return None
+def compiled_model(lib: ctypes.CDLL, keep, rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps, omega_radps,
+                   zeta, q_psd, dt_s) -> tuple[np.ndarray, np.ndarray]:
+    """Phi, Qd (M, n, n) over the kept states keep (n,) of the generated model at the M
+    steps' midpoints (rpy_rad, v_ned_mps, f_b_mps2, w_ib_b_radps (M, 3), lat_rad, h_m (M,))
+    by the compiled aligner_filter_model of `lib`: aligner.estimators.kalman.model.discrete_model's
+    F, G (without the model IMU's columns and the IMU correction) and series, the flexure
+    (omega_radps, zeta (3,)) in F but its exact blocks left to the caller."""
+    kp = np.ascontiguousarray(keep, dtype=np.int64)
+    if ctypes.sizeof(ctypes.c_long) != 8:
+        kp = kp.astype(np.int32)
+    arrays = [np.ascontiguousarray(a, dtype=float) for a in (rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps,
+                                                               omega_radps, zeta, q_psd, dt_s)]
+    k, n = len(arrays[-1]), len(kp)
+    if any(len(a) != k for a in arrays[:6]):
+        raise ValueError(f"filter model: {k} steps but inputs of lengths {[len(a) for a in arrays[:6]]}")
+    phi, qd = np.empty((k, n, n)), np.empty((k, n, n))
+    rc = lib.aligner_filter_model(n, kp.ctypes.data, k, *(a.ctypes.data for a in arrays), phi.ctypes.data,
+                                  qd.ctypes.data)
+    if rc != 0:
+        raise ValueError(f"aligner_filter_model refused {n} states {kp.tolist()}")
+    return phi, qd
 
-    def series(f, g, q_psd, dt_s):
+
+class Compiled:
+    """The compiled series and model of one library (library()), as
+    aligner.estimators.kalman.model.discrete_model takes them (its compiled=)."""
+
+    def __init__(self, lib: ctypes.CDLL):
+        self.lib = lib
+
+    def series(self, f, g, q_psd, dt_s):
+        """compiled_series; model.series_discretise for sizes the compiled one cannot take."""
         if not (0 < f.shape[-1] <= MAX_STATE and 0 < g.shape[-1] <= MAX_STATE):
             return model.series_discretise(f, g, q_psd, dt_s)
-        return compiled_series(lib, f, g, q_psd, dt_s)
+        return compiled_series(self.lib, f, g, q_psd, dt_s)
 
-    return series
+    def model(self, keep, *args):
+        """compiled_model (at most MAX_STATE kept states: the layout's 39)."""
+        return compiled_model(self.lib, keep, *args)
+
+
+def compiled_arithmetic(compiled: bool = True) -> Compiled | None:
+    """The compiled series and model (Compiled) when compiled and the library builds,
+    else None (aligner.estimators.kalman.model's own numpy)."""
+    lib = library() if compiled else None
+    return None if lib is None else Compiled(lib)

@@ -1,13 +1,16 @@
 """The Python Kalman filter's per-step arithmetic over a block of IMU steps: Phi, Qd from F, G (the series), the propagation by them and the Joseph-form updates by the block's H, z, compiled (c/aligner_filter_steps.c, built and cached by aligner.core.cbuild on first use) or in numpy (numpy_steps, aligner.estimators.kalman.model.series_discretise) where it cannot be built.
 
-The filter (aligner.estimators.kalman.filter.run) forms F, G, H and z in numpy either way;
-the series (three small matrix products a step) and the loop over the steps (three more
-a step, a Joseph update a measurement: each a numpy call whose overhead outweighs its
-arithmetic at 15 states) are compiled. The compiled code makes the statements of the
-numpy one in the same order, but its sums are not BLAS's (whose blocking and fused
-multiply-adds are its own), and L^-1 is a triangular solve where numpy inverts by LU: the
-two agree to rounding, not to the bit, within what moving every slave sample by one ulp
-does to the numpy filter (tests/test_kalman_steps.py).
+The filter (aligner.estimators.kalman.filter.run) forms H and z in numpy either way, and
+F, G too where the model IMU's columns or the IMU correction enter them (discrete_model);
+else F, G come from the generated C model (generated/c/aligner_kalman.c, derive/kalman.py's
+expressions, as the generated Python). The series (three small matrix products a step)
+and the loop over the steps (three more a step, a Joseph update a measurement: each a
+numpy call whose overhead outweighs its arithmetic at 15 states) are compiled. The
+compiled code makes the statements of the numpy one in the same order, but its sums are
+not BLAS's (whose blocking and fused multiply-adds are its own), its sin, cos and tan are
+libm's, and L^-1 is a triangular solve where numpy inverts by LU: the two agree to
+rounding, not to the bit, within what moving every slave sample by one ulp does to the
+numpy filter (tests/test_kalman_steps.py).
 """
 from __future__ import annotations
 

@@ -21,7 +21,8 @@ HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN
 .PHONY: all check clean test
 
 all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime \
-     $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_diagnostics.o $(BUILD)/aligner_batch_ins.o
+     $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_diagnostics.o $(BUILD)/aligner_batch_ins.o \
+     $(BUILD)/aligner_filter_steps.o
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -55,6 +56,11 @@ $(BUILD)/aligner_diagnostics.o: aligner_diagnostics.c aligner_diagnostics.h | $(
 # the batch strapdown's kernels (not part of the runtime library: aligner/core/ins_kernel.py
 # builds them alone); compiled here for the strict check
 $(BUILD)/aligner_batch_ins.o: aligner_batch_ins.c aligner_batch_ins.h $(GEN)/aligner_earth.h | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+
+# the Python Kalman filter's compiled step loop (aligner/estimators/kalman/steps.py builds
+# it alone, with the generated model); compiled here for the strict check
+$(BUILD)/aligner_filter_steps.o: aligner_filter_steps.c aligner_filter_steps.h $(HDRS) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 $(BUILD)/csv_io.o: csv_io.c csv_io.h | $(BUILD)

@@ -230,6 +230,29 @@ def test_growing_window_sums_over_the_active_unknowns_only(misalignment, monkeyp
     np.testing.assert_array_equal(ok, ok_ref)
 
 
+def test_growing_window_deferred_solves_do_not_depend_on_their_batching(monkeypatch):
+    """update_many gathers the solves at a block's epochs but its last and makes them
+    SOLVE_BATCH at a time (aligner.diagnostics.fisher.analyse_many on the stack): the
+    series is the same bit for bit whether they are made one block's at a time (as
+    before they were gathered), several blocks' at a time, or all at once."""
+    from aligner.estimators.windowed import windows as W
+
+    sim = simulate("S3", grade="tactical", seed=9, duration_s=12.0)
+    n_acc, n_gyro = noise_densities("tactical", 100.0)
+    active = active_mask()
+    data = prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro)
+    ends = W.update_ends(data.t_s, 0.1, 10)
+
+    def series(batch):
+        monkeypatch.setattr(W, "SOLVE_BATCH", batch)
+        return full_vectors_many(W.GrowingWindow(data, active).update_many(ends, 100), active)
+
+    ref = series(10**9)                                   # all at once
+    for batch in (1, 50):                                 # after every block, after several
+        for got, want in zip(series(batch), ref):
+            np.testing.assert_array_equal(got, want)
+
+
 @pytest.mark.slow
 def test_sliding_window_uses_only_its_window(s3_tactical):
     sim = s3_tactical

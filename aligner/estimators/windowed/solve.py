@@ -184,15 +184,15 @@ def solve(h_full, rhs_full, active):
     return theta, obs
 
 
-def solve_many(h_stack, rhs_stack, active) -> list:
-    """:func:`solve` of each of K normal equations (h_stack (K, N_THETA, N_THETA),
-    rhs_stack (K, N_THETA)) at once (aligner.diagnostics.fisher.analyse_many): a list of
-    (theta (N_THETA,), Solution), the Solution holding the observable flags, sigma and
-    pinv of the active unknowns, as the Observability of solve does."""
+def solve_many(h_active, rhs_stack, active) -> list:
+    """:func:`solve` of each of K normal equations at once (aligner.diagnostics.fisher.analyse_many),
+    given the active unknowns' rows and columns of the normal matrices alone, h_active
+    (K, p, p) (p = active.sum()), and rhs_stack (K, N_THETA): a list of (theta (N_THETA,),
+    Solution), the Solution holding the observable flags, sigma and pinv of the active
+    unknowns, as the Observability of solve does."""
     a = np.asarray(active, dtype=bool)
     idx = np.flatnonzero(a)
-    sol = analyse_many(np.asarray(h_stack)[:, idx[:, None], idx[None, :]],
-                       [n for n, on in zip(PARAM_NAMES, a) if on])
+    sol = analyse_many(np.asarray(h_active), [n for n, on in zip(PARAM_NAMES, a) if on])
     theta = np.zeros((len(sol.pinv), N_THETA))
     theta[:, idx] = (sol.pinv @ np.asarray(rhs_stack)[:, idx, None])[:, :, 0]
     return [(theta[i], Solution(sol.observable[i], sol.sigma[i], sol.pinv[i])) for i in range(len(theta))]

@@ -27,6 +27,10 @@ from .solve import (
     span,
 )
 
+#: at most this many of update_many's deferred solves are held before they are made
+#: (their active normal matrices: p x p each, a few MB however long the segment)
+SOLVE_BATCH = 4096
+
 
 def _rechunk(data, theta, chunks, active):
     """The chunks re-linearised at theta with one CasADi call over their whole span
@@ -96,9 +100,29 @@ class GrowingWindow:
         least linearise_steps steps: one CasADi call per block, then a solve at each
         k_end from cumulative sums of the block's per-step normal equations (all of a
         block's steps linearised at the estimate at its start). Returns a list of
-        (theta (N_THETA,), Observability), one per k_end."""
-        out = []
+        (theta (N_THETA,), Observability), one per k_end.
+
+        The solves at a block's epochs but its last feed nothing back (the next block
+        is linearised at its last solve): they are gathered, their active rows and
+        columns only, and made by one solve_many per SOLVE_BATCH of them (batching the
+        same operations on each matrix: the same numbers as a solve_many per block)."""
+        out: list = []
         ks = [min(int(k), len(self.data.dt_s)) for k in k_ends]
+        idx = np.flatnonzero(self.active)
+        # the deferred solves: their places in out and their normal equations
+        slots: list[int] = []
+        h_parts: list[np.ndarray] = []
+        rhs_parts: list[np.ndarray] = []
+
+        def flush():
+            if slots:
+                sols = solve_many(np.concatenate(h_parts), np.concatenate(rhs_parts), self.active)
+                for at, sol in zip(slots, sols):
+                    out[at] = sol
+                slots.clear()
+                h_parts.clear()
+                rhs_parts.clear()
+
         i = 0
         while i < len(ks):
             start = self.k
@@ -120,15 +144,20 @@ class GrowingWindow:
             jac = np.ascontiguousarray(jac)     # einsum's summation order follows the layout
             hk = np.cumsum(np.einsum("nia,nib->nab", jac, jac), axis=0)
             gk = np.cumsum(np.einsum("nia,ni->na", jac, r), axis=0)
-            # every solve of the block but its last at once (solve_many); the last by
-            # solve, whose Observability the window keeps
+            # every solve of the block but its last deferred (solve_many, below); the
+            # last by solve, whose Observability the window keeps
             ms = np.array([k - start - 1 for k in ks[i:j + 1]])
             h_sel = padded_matrices(hk[np.maximum(ms, 0)], self.active)
             g_sel = padded_vectors(gk[np.maximum(ms, 0)], self.active)
             h_all = np.where((ms >= 0)[:, None, None], self.h + h_sel, self.h)
             rhs_all = np.where((ms >= 0)[:, None], self.rhs + (g_sel + h_sel @ theta_lin), self.rhs)
             if len(ms) > 1:
-                out.extend(solve_many(h_all[:-1], rhs_all[:-1], self.active))
+                slots.extend(range(len(out), len(out) + len(ms) - 1))
+                out.extend([None] * (len(ms) - 1))
+                h_parts.append(h_all[:-1][:, idx[:, None], idx[None, :]])
+                rhs_parts.append(rhs_all[:-1])
+                if len(slots) >= SOLVE_BATCH:
+                    flush()
             out.append(solve(h_all[-1], rhs_all[-1], self.active))
             h_end = padded_matrices(hk[-1], self.active)
             self.h = self.h + h_end
@@ -139,6 +168,7 @@ class GrowingWindow:
             self.theta, self.obs = out[-1]
             self._relinearise_if_moved()
             i = j + 1
+        flush()
         return out
 
     def finish(self, max_iter=8):

@@ -24,7 +24,7 @@ from ..segments import SegmentEstimate, matrix_to_sym
 from .data import prepare
 from .flexure import flexure_covariance
 from .model import N_THETA, PARAM_NAMES, SLICES
-from .noise import NOISE_TOLERANCE, block_consistency, converged_noise
+from .noise import NOISE_TOLERANCE, block_consistency, converged_noise, residuals_and_jacobian
 from .solve import (
     active_mask,
     full_vectors,
@@ -407,16 +407,20 @@ def _open_loop(master: MasterData, slave: ImuData, s, series_interval_s: float |
     for j, name in enumerate(C.SERIES_BIAS):
         series[name] = vals[:, j]
         series["sigma_" + name] = sigs[:, j]
-    # chi-square of the final fit
-    r_all = step_residuals(data, theta, active=active)
+    # chi-square of the final fit; with the noise estimated, the consistency statistic
+    # takes the fit's share out with its Jacobian, evaluated in the same pass
+    estimated = noise_rounds > 0
+    if estimated:
+        r_all, j_all = residuals_and_jacobian(data, theta, active)
+    else:
+        r_all = step_residuals(data, theta, active=active)
     dof = r_all.size - int(obs.observable.sum())
     names = [n for n, on in zip(PARAM_NAMES, active) if on]
-    estimated = noise_rounds > 0
     consistency = block_consistency(r_all, int(obs.observable.sum()), data.noise_source,
                                     estimated=estimated,
                                     weights=None if is_uniform(data.t_s) and data.step_variance is None
                                     else data.step_weight(),
-                                    fit=(data, theta, active, obs.pinv) if estimated else None)
+                                    fit=(j_all, obs.pinv) if estimated else None)
     settings = dict(window=window, window_s=window_s, update_interval_s=update_interval_s, grade=grade,
                     vrw_mps_rts=data.n_acc, arw_rad_rts=data.n_gyro,
                     estimate_misalignment=bool(estimate_misalignment), estimate_lever_arm=bool(estimate_lever_arm),

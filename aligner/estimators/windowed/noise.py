@@ -110,16 +110,17 @@ def converged_noise(data: WindowedData, active, max_iter: int = 8):
     return theta, rounds
 
 
-def block_jacobian(data: WindowedData, theta, active, chunk_steps: int = 2000) -> np.ndarray:
-    """J (n, 6, p): the whitened step Jacobian of the active unknowns at theta over the
-    whole window (evaluate_active_steps in chunks), for the consistency statistic."""
+def residuals_and_jacobian(data: WindowedData, theta, active, chunk_steps: int = 2000):
+    """(r (n, 6), J (n, 6, p)): the whitened step residuals and Jacobian of the active
+    unknowns at theta over the whole window (evaluate_active_steps in chunks; r the same
+    numbers as step_residuals'), for the chi-square and the consistency statistic of a fit."""
     act = np.asarray(active, dtype=bool)
     n = len(data.dt_s)
-    out = np.empty((n, 6, int(act.sum())))
+    r_out, j_out = np.empty((n, 6)), np.empty((n, 6, int(act.sum())))
     for s0 in range(0, n, chunk_steps):
         s1 = min(s0 + chunk_steps, n)
-        out[s0:s1] = evaluate_active_steps(data, theta, s0, s1, act)[1]
-    return out
+        r_out[s0:s1], j_out[s0:s1] = evaluate_active_steps(data, theta, s0, s1, act)
+    return r_out, j_out
 
 
 def block_consistency(r_all: np.ndarray, n_unknowns: int, noise_source: str, estimated: bool,
@@ -133,8 +134,9 @@ def block_consistency(r_all: np.ndarray, n_unknowns: int, noise_source: str, est
     the block sum is then of the unwhitened increments, sum sqrt(w_k) r_k, over the root
     of the block's total sum w_k (its real duration), a unit-variance number again; None
     = equal steps (the same number as equal weights, up to rounding).
-    Noise estimated from the record: whiteness over the record; fit = (data, theta,
-    active, pinv) of the solution: the block sums, with the fit's own share of them taken
+    Noise estimated from the record: whiteness over the record; fit = (J, pinv) of the
+    solution (J (n, 6, p) the whitened step Jacobian of its active unknowns, pinv their
+    (p, p) covariance): the block sums, with the fit's own share of them taken
     out exactly (an axis matrix or a misalignment seen through a maneuver faster than a
     block takes out less than one degree of freedom each; counted as one, 5 of 40 clean
     S-turn records were flagged), against a long-run variance measured inside the blocks,
@@ -150,9 +152,8 @@ def block_consistency(r_all: np.ndarray, n_unknowns: int, noise_source: str, est
             # block sums, ~9 degrees of freedom per axis on 5 s); divided by those
             # densities, with an F band of the six axes' pooled degrees of freedom, the
             # statistic's mean on clean 5-s records was 1.20 and 6.5 % were flagged
-            data, theta, active, pinv = fit
-            stat, dof = fitted_residual_blocks_within_statistic(
-                r_all, block_jacobian(data, theta, active), pinv, cluster=NOISE_BLOCK)
+            jac, pinv = fit
+            stat, dof = fitted_residual_blocks_within_statistic(r_all, jac, pinv, cluster=NOISE_BLOCK)
             if math.isfinite(stat) and dof > 0:
                 return check(stat, dof, "residual_block_chi2_per_dof", what, RESIDUAL_REMEDY)
             # a record too short for it (a block of fewer than two clusters): the block

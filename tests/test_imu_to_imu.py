@@ -113,7 +113,9 @@ def test_compiled_sample_loop_equals_the_virtual_machine(flags, monkeypatch):
     bit (the same operations in the same order, gcc reordering none of them), residuals
     and Jacobians in the same memory layout (the sums over samples add in the same
     order), for the biases alone and with every option, at a theta away from zero; the
-    whole fit (noise estimated, the series) is then the same too."""
+    whole fit (noise estimated, the series) is then the same too. The residual function
+    (the noise estimates' residuals without the Jacobian) gives the sample function's
+    residuals bit for bit, in the same layout, on either path."""
     from aligner.estimators import imu_to_imu as I
 
     act = I.imu_active_mask(*flags)
@@ -126,11 +128,15 @@ def test_compiled_sample_loop_equals_the_virtual_machine(flags, monkeypatch):
     inv_sigma = 1.0 / (rng.uniform(0.5, 2.0, 6) * 1e-3)
     weight = rng.uniform(0.5, 1.0, len(d))
     r_c, j_c = I._evaluate(d, theta, inv_sigma, act, weight)
+    res_c = I._residuals(d, theta, inv_sigma, act, weight)
+    np.testing.assert_array_equal(res_c, r_c)
+    assert res_c.strides == r_c.strides
     options = dict(zip(("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset",
                         "estimate_scale_factor", "estimate_axis_misalignment"), flags))
     fit_c = estimate(sim.master, sim.slave, method="imu", **options)
     monkeypatch.setattr(I, "_compiled_rows", lambda active: None)
     r_v, j_v = I._evaluate(d, theta, inv_sigma, act, weight)
+    np.testing.assert_array_equal(I._residuals(d, theta, inv_sigma, act, weight), r_v)
     np.testing.assert_array_equal(r_c, r_v)
     np.testing.assert_array_equal(j_c, j_v)
     assert j_c.strides == j_v.strides

@@ -117,6 +117,17 @@ def _sample_function(active: tuple) -> ca.Function:
     return ca.Function("imu_sample", [theta, d, inv_sigma], [ca.densify(res), ca.densify(jac)])
 
 
+@functools.lru_cache(maxsize=None)
+def _residual_function(active: tuple) -> ca.Function:
+    """residual(theta, d, inv_sigma) -> r (6): the sample function's whitened residual
+    alone (the same operations, so the same numbers; the noise estimates need no
+    Jacobian, a large part of the sample function's cost)."""
+    sample = _sample_function(active)
+    ins = [ca.SX.sym(sample.name_in(i), sample.sparsity_in(i)) for i in range(sample.n_in())]
+    res, _ = sample(*ins)
+    return ca.Function("imu_residual", ins, [ca.densify(res)])
+
+
 #: most samples per call of the mapped sample function: a segment is evaluated in chunks
 #: of EVAL_CHUNK, the last (and a short segment) padded to a power of two, so that few
 #: sizes are ever built (a mapped Function costs ~2 kB per sample to build)
@@ -129,19 +140,22 @@ def _chunk_size(n: int) -> int:
 
 @functools.lru_cache(maxsize=None)
 def _compiled_rows(active: tuple):
-    """The sample function's C loop over the samples (aligner.runtime.casadi_jit.RowLoop,
-    compiled into imu_sample_KEY.so once per machine, as the windowed step is), or None
-    when there is no C compiler or ALIGNER_NO_JIT is set (then CasADi's virtual machine
-    maps it: the same operations in the same order, the same numbers bit for bit,
+    """The C loops over the samples (aligner.runtime.casadi_jit.RowLoop) of the sample
+    function and of the residual function, (sample, residual), compiled into
+    imu_sample_KEY.so once per machine, as the windowed step is; or None when there is
+    no C compiler or ALIGNER_NO_JIT is set (then CasADi's virtual machine maps them: the
+    same operations in the same order, the same numbers bit for bit,
     tests/test_imu_to_imu.py). Several times faster than the virtual machine."""
-    loops = compile_functions((_sample_function(active),), "imu_sample", kind="rows")[1]
-    return None if loops is None else loops[0]
+    return compile_functions((_sample_function(active), _residual_function(active)), "imu_sample",
+                             kind="rows")[1]
 
 
 @functools.lru_cache(maxsize=32)
-def _mapped(n: int, active: tuple) -> ca.Function:
-    """The sample function over n samples (theta and inv_sigma shared by all)."""
-    return _sample_function(active).map("imu_sample_map", "serial", n, [0, 2], [])
+def _mapped(n: int, active: tuple, residual_only: bool = False) -> ca.Function:
+    """The sample function (or the residual function) over n samples (theta and
+    inv_sigma shared by all)."""
+    fn = _residual_function(active) if residual_only else _sample_function(active)
+    return fn.map(fn.name() + "_map", "serial", n, [0, 2], [])
 
 
 def _bridged_on(imu: ImuData, t: np.ndarray, samples: str) -> np.ndarray | None:
@@ -275,41 +289,58 @@ def _noise_rate_hz(t_s: np.ndarray, samples: str) -> float:
 def _evaluate(d, theta, inv_sigma, active, weight=None):
     """Per-sample whitened residuals (N, 6) and Jacobians (N, 6, p); weight (N,) or None:
     each row's 1 / sqrt(relative variance) (see :func:`_data`)."""
+    r_all, j_all = _rows(d, theta, inv_sigma, active, residual_only=False)
+    return _weighted(r_all.T, j_all.transpose(1, 0, 2), weight)
+
+
+def _residuals(d, theta, inv_sigma, active, weight=None):
+    """:func:`_evaluate`'s residuals (N, 6) alone, by the residual function: the same
+    numbers in the same memory layout, without the Jacobian's cost (the noise estimates)."""
+    r_all, _ = _rows(d, theta, inv_sigma, active, residual_only=True)
+    return r_all.T if weight is None else r_all.T * weight[:, None]
+
+
+def _rows(d, theta, inv_sigma, active, residual_only):
+    """(r (6, N), J (6, N, p) or None with residual_only): the sample function's (or the
+    residual function's) outputs over the rows of d, unweighted, rows of the whitened
+    residual outermost (the layout the sums over samples add in)."""
     act = tuple(bool(x) for x in active)
     n = len(d)
     p = sum(act)
     th, isg = np.ascontiguousarray(theta, dtype=float), np.ascontiguousarray(inv_sigma, dtype=float)
-    loop = _compiled_rows(act)
-    if loop is not None:
-        rr, jj = loop(th, d, isg)                   # (n, 6), (n, p * 6): J's columns in turn
-        # the layout of the mapped path below (rows of the whitened residual outermost)
-        r_all, j_all = np.empty((6, n)), np.empty((6, n, p))
-        r_all[:] = rr.T
-        j_all[:] = jj.reshape(n, p, 6).transpose(2, 0, 1)
-        return _weighted(r_all.T, j_all.transpose(1, 0, 2), weight)
+    loops = _compiled_rows(act)
+    if loops is not None:
+        # written by the loop in that layout: (6, n, 1) and (6, n, p)
+        if residual_only:
+            return loops[1](th, d, isg)[0][:, :, 0], None
+        r3, j_all = loops[0](th, d, isg)
+        return r3[:, :, 0], j_all
     # evaluated into numpy buffers (CasADi's column-major layout is numpy's C order of the
     # transposed shape): no conversion through DM, which costs as much as the evaluation
     # (samples are independent: a chunk's values are those of one call over the segment)
     m = _chunk_size(n)
-    buf, run = _mapped(m, act).buffer()
+    buf, run = _mapped(m, act, residual_only).buffer()
     chunk = np.empty((m, d.shape[1]))
     r_buf, j_buf = np.empty((m, 6)), np.empty((m * p, 6))          # (6, m) and (6, m p)
     buf.set_arg(0, memoryview(th))
     buf.set_arg(1, memoryview(chunk))
     buf.set_arg(2, memoryview(isg))
     buf.set_res(0, memoryview(r_buf))
-    buf.set_res(1, memoryview(j_buf))
+    if not residual_only:
+        buf.set_res(1, memoryview(j_buf))
     # the layout the DM conversion gave (rows of the whitened residual outermost): the
-    # sums over samples below then add in the same order
-    r_all, j_all = np.empty((6, n)), np.empty((6, n, p))
+    # sums over samples then add in the same order
+    r_all = np.empty((6, n))
+    j_all = None if residual_only else np.empty((6, n, p))
     for c0 in range(0, n, m):
         k = min(m, n - c0)
         chunk[:k] = d[c0:c0 + k]
         chunk[k:] = d[c0 + k - 1]                 # padding: a copy of the last sample
         run()
         r_all[:, c0:c0 + k] = r_buf[:k].T
-        j_all[:, c0:c0 + k] = j_buf.reshape(m, p, 6)[:k].transpose(2, 0, 1)
-    return _weighted(r_all.T, j_all.transpose(1, 0, 2), weight)
+        if j_all is not None:
+            j_all[:, c0:c0 + k] = j_buf.reshape(m, p, 6)[:k].transpose(2, 0, 1)
+    return r_all, j_all
 
 
 def _weighted(r, j, weight):
@@ -514,7 +545,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
     sig = sig * math.sqrt(rate)
     theta = np.zeros(N_THETA)
     if estimated:
-        sig = first_noise_guess(_evaluate(d, theta, 1.0 / sig, active, weight)[0] * sig, sig,
+        sig = first_noise_guess(_residuals(d, theta, 1.0 / sig, active, weight) * sig, sig,
                                 gyro=n_gyro is None, acc=n_acc is None)
     noise_rounds = 0
     # with the axis matrices: an entry of M whose own information could not halve its
@@ -538,7 +569,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
             # the noise from the residuals at this fit, robust (median absolute deviation)
             # and per axis; fit and noise iterate until no density moves by NOISE_TOLERANCE
             # (the first fit, weighted by a unit guess, may stop short of convergence)
-            r, _ = _evaluate(d, theta, 1.0 / sig, active, weight)
+            r = _residuals(d, theta, 1.0 / sig, active, weight)
             raw = r * sig
             est = robust_std(raw)
             new = sig.copy()

@@ -13,8 +13,9 @@ A step Function's inputs are (theta, node a, midpoint, node b, 6x6 whitening, dt
 loop feeds step k node k, midpoint k, node k+1, the k-th whitening and dt (aligner's
 windowed estimator: aligner.estimators.windowed.model). A row Function's (kind "rows",
 :class:`RowLoop`) are (a, row, b): the loop feeds row k of a (N, n) array between two
-inputs shared by every row (the imu regression's sample function: theta, the sample's
-columns, the whitening; aligner.estimators.imu_to_imu).
+inputs shared by every row (the imu regression's sample and residual functions: theta,
+the sample's columns, the whitening; aligner.estimators.imu_to_imu), and writes each
+output of shape (R, C) into an (R, n, C) array.
 """
 from __future__ import annotations
 
@@ -67,29 +68,37 @@ done: \
 """
 
 #: the C loop of a row Function (a, row, b) (kind "rows"): row k of `rows` (n_col numbers
-#: each) between the shared a and b, each row's outputs written one after the other
+#: each) between the shared a and b, each output of shape (R, C) scattered into an
+#: (R, n, C) array, entry (i, c) of row k at i n C + k C + c: the layout of the rows'
+#: outputs stacked along a middle axis, with no strided copy in numpy afterwards
 ROW_LOOP_MACRO = r"""
 #include <stdlib.h>
 #define ALIGNER_ROWS(NAME) \
 CASADI_SYMBOL_EXPORT int NAME##_rows(const casadi_real* a, const casadi_real* rows, const casadi_real* b, \
-    long long n_col, long long k0, long long k1, long long n_out, const long long* size_out, \
+    long long n_col, long long n, long long n_out, const long long* n_row_out, const long long* n_col_out, \
     casadi_real** out) { \
   casadi_int sz_arg, sz_res, sz_iw, sz_w; \
-  long long k, i; \
+  long long k, i, e, total = 0, off; \
   int ret = 0; \
   NAME##_work(&sz_arg, &sz_res, &sz_iw, &sz_w); \
+  for (i = 0; i < n_out; ++i) total += n_row_out[i] * n_col_out[i]; \
   const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 3 ? sz_arg : 3)); \
   casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > n_out ? sz_res : n_out)); \
   casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1)); \
   casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1)); \
-  if (!arg || !res || !iw || !w) { ret = 2; goto done; } \
-  for (k = k0; k < k1; ++k) { \
+  casadi_real* tmp = malloc(sizeof(casadi_real) * (total > 0 ? total : 1)); \
+  if (!arg || !res || !iw || !w || !tmp) { ret = 2; goto done; } \
+  for (i = 0, off = 0; i < n_out; off += n_row_out[i] * n_col_out[i], ++i) res[i] = tmp + off; \
+  for (k = 0; k < n; ++k) { \
     arg[0] = a; arg[1] = rows + k * n_col; arg[2] = b; \
-    for (i = 0; i < n_out; ++i) res[i] = out[i] + size_out[i] * (k - k0); \
     if (NAME(arg, res, iw, w, 0)) { ret = 1; break; } \
+    for (i = 0, off = 0; i < n_out; off += n_row_out[i] * n_col_out[i], ++i) { \
+      long long nr = n_row_out[i], nc = n_col_out[i]; \
+      for (e = 0; e < nr * nc; ++e) out[i][(e % nr) * n * nc + k * nc + e / nr] = tmp[off + e]; \
+    } \
   } \
 done: \
-  free(arg); free(res); free(iw); free(w); \
+  free(arg); free(res); free(iw); free(w); free(tmp); \
   return ret; \
 }
 """
@@ -183,24 +192,24 @@ class RowLoop:
 
         self.fn = getattr(lib, fn.name() + "_rows")
         p = ctypes.c_void_p
-        self.fn.argtypes = [p, p, p, ctypes.c_longlong, ctypes.c_longlong, ctypes.c_longlong,
-                            ctypes.c_longlong, p, p]
+        self.fn.argtypes = [p, p, p, ctypes.c_longlong, ctypes.c_longlong, ctypes.c_longlong, p, p, p]
         self.fn.restype = ctypes.c_int
         self.name = fn.name()
-        self.sizes = [int(fn.nnz_out(i)) for i in range(fn.n_out())]
-        self._sizes = (ctypes.c_longlong * len(self.sizes))(*self.sizes)
-        self._ptrs = ctypes.c_void_p * len(self.sizes)
+        self.shapes = [fn.size_out(i) for i in range(fn.n_out())]
+        self._rows_out = (ctypes.c_longlong * len(self.shapes))(*[r for r, _ in self.shapes])
+        self._cols_out = (ctypes.c_longlong * len(self.shapes))(*[c for _, c in self.shapes])
+        self._ptrs = ctypes.c_void_p * len(self.shapes)
 
     def __call__(self, a, rows, b) -> list:
-        """The outputs of every row of rows (n, n_col): (n, nnz) arrays, each row's output
-        column-major (an output of shape (r, c) is row k's (c, r) in C order)."""
+        """The outputs of every row of rows (n, n_col), each output of shape (R, C) as an
+        (R, n, C) array: entry [i, k, c] is the (i, c) entry of row k's output."""
         a, b = (np.ascontiguousarray(x, dtype=float) for x in (a, b))
         rows = np.ascontiguousarray(rows, dtype=float)
         n = len(rows)
-        outs = [np.empty((n, s)) for s in self.sizes]
+        outs = [np.empty((r, n, c)) for r, c in self.shapes]
         ptrs = self._ptrs(*[o.ctypes.data for o in outs])
-        rc = self.fn(a.ctypes.data, rows.ctypes.data, b.ctypes.data, rows.shape[1], 0, n, len(outs),
-                     self._sizes, ptrs)
+        rc = self.fn(a.ctypes.data, rows.ctypes.data, b.ctypes.data, rows.shape[1], n, len(outs),
+                     self._rows_out, self._cols_out, ptrs)
         if rc:
             raise RuntimeError(f"the compiled CasADi function {self.name} failed (code {rc})")
         return outs

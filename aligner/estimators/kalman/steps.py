@@ -1,0 +1,195 @@
+"""The Python Kalman filter's per-step arithmetic over a block of IMU steps: Phi, Qd from F, G (the series), the propagation by them and the Joseph-form updates by the block's H, z, compiled (c/aligner_filter_steps.c, built and cached by aligner.core.cbuild on first use) or in numpy (numpy_steps, aligner.estimators.kalman.model.series_discretise) where it cannot be built.
+
+The filter (aligner.estimators.kalman.filter.run) forms H and z in numpy either way, and
+F, G too where the model IMU's columns or the IMU correction enter them (discrete_model);
+else F, G come from the generated C model (generated/c/aligner_kalman.c, derive/kalman.py's
+expressions, as the generated Python). The series (three small matrix products a step)
+and the loop over the steps (three more a step, a Joseph update a measurement: each a
+numpy call whose overhead outweighs its arithmetic at 15 states) are compiled. The
+compiled code makes the statements of the numpy one in the same order, but its sums are
+not BLAS's (whose blocking and fused multiply-adds are its own), its sin, cos and tan are
+libm's, and L^-1 is a triangular solve where numpy inverts by LU: the two agree to
+rounding, not to the bit, within what moving every slave sample by one ulp does to the
+numpy filter (tests/test_kalman_steps.py).
+"""
+from __future__ import annotations
+
+import ctypes
+import threading
+
+import numpy as np
+
+from ...core import cbuild
+from . import model
+from .model import joseph_update
+
+#: the loop and the generated model's F, G (generated/c/aligner_kalman.c, derive/kalman.py)
+SOURCES = ("aligner_filter_steps.c", "aligner_kalman.c")
+NAME = "aligner_filter_steps"
+#: ALIGNER_FILTER_STEPS_MAX_STATE, _MAX_Z (c/aligner_filter_steps.h)
+MAX_STATE, MAX_Z = 39, 9
+#: what KalmanOutput.arithmetic says of each path
+COMPILED, NUMPY = "compiled", "numpy"
+
+_lock = threading.Lock()
+#: the loaded library once tried: a CDLL, or None when it could not be built
+_state: dict = {}
+
+
+def library() -> ctypes.CDLL | None:
+    """The compiled loop (built once per process, cached across processes), or None when
+    it cannot be built (no C compiler, a failed build)."""
+    with _lock:
+        if "lib" not in _state:
+            try:
+                lib = ctypes.CDLL(str(cbuild.build(SOURCES, NAME)))
+            except (RuntimeError, OSError):
+                lib = None
+            if lib is not None:
+                vp = ctypes.c_void_p
+                lib.aligner_filter_steps.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 12
+                lib.aligner_filter_steps.restype = ctypes.c_long
+                lib.aligner_filter_series.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 6
+                lib.aligner_filter_series.restype = ctypes.c_long
+                lib.aligner_filter_model.argtypes = [ctypes.c_long, vp, ctypes.c_long] + [vp] * 12  # type: ignore[assignment]  # c_long and c_void_p, as above
+                lib.aligner_filter_model.restype = ctypes.c_long
+            _state["lib"] = lib
+        return _state["lib"]
+
+
+def forget_library() -> None:
+    """Drop the loaded (or failed) library, so that the next call tries to build it again."""
+    with _lock:
+        _state.clear()
+
+
+def numpy_steps(x, p, phi, qd, update, h, z, r_diag):
+    """The loop in numpy: for each step j, x <- Phi_j x, P <- Phi_j P Phi_j^T + Qd_j, then,
+    where update[j], the next update's Joseph form (aligner.estimators.kalman.model.joseph_update)
+    with H = h[u], innovation z[u] - H x. x (n,), p (n, n) (not changed); phi, qd (K, n, n);
+    update (K,) booleans; h (U, m, n), z (U, m), U = update.sum(); r_diag (m,).
+    Returns (x, p, x_rows (U, n), p_diag_rows (U, n), nis (U,), white (U, m))."""
+    n, m = len(x), len(r_diag)
+    rows_x, rows_p, rows_nis, rows_white = [], [], [], []
+    u = 0
+    # one IMU step at a time, as the C filter steps (ndarray.dot and an in-place add: the
+    # products and sums of phi @ p @ phi.T + qd, in fewer calls)
+    for j, (ph, q) in enumerate(zip(phi, qd)):
+        x = ph.dot(x)
+        p = ph.dot(p).dot(ph.T)
+        p += q
+        if not update[j]:
+            continue
+        hs = h[u]
+        x, p, nis, white = joseph_update(x, p, hs, r_diag, z[u] - hs @ x)
+        u += 1
+        rows_x.append(x)
+        rows_p.append(np.diag(p))
+        rows_nis.append(nis)
+        rows_white.append(white)
+    if not u:
+        return x, p, np.zeros((0, n)), np.zeros((0, n)), np.zeros(0), np.zeros((0, m))
+    return x, p, np.array(rows_x), np.array(rows_p), np.array(rows_nis), np.array(rows_white)
+
+
+def compiled_steps(lib: ctypes.CDLL, x, p, phi, qd, update, h, z, r_diag):
+    """numpy_steps by the compiled aligner_filter_steps of `lib` (library()); where an S
+    is not positive definite the block is made again by numpy_steps from its start, so
+    the error (numpy.linalg.LinAlgError) is numpy's own."""
+    n, m, k = len(x), len(r_diag), len(phi)
+    flags = np.ascontiguousarray(update, dtype=np.uint8)
+    n_upd = int(np.count_nonzero(flags))
+    phi_c, qd_c = np.ascontiguousarray(phi, dtype=float), np.ascontiguousarray(qd, dtype=float)
+    h_c, z_c = np.ascontiguousarray(h, dtype=float), np.ascontiguousarray(z, dtype=float)
+    r_c = np.ascontiguousarray(r_diag, dtype=float)
+    if phi_c.shape != (k, n, n) or qd_c.shape != (k, n, n) or flags.shape != (k,) or h_c.shape[0] < n_upd:
+        raise ValueError(f"filter steps: phi {phi_c.shape}, qd {qd_c.shape}, update {flags.shape}, h {h_c.shape} "
+                         f"for {n} states and {k} steps")
+    x_out = np.array(x, dtype=float)
+    p_out = np.array(p, dtype=float, order="C")
+    x_rows, p_rows = np.empty((n_upd, n)), np.empty((n_upd, n))
+    nis, white = np.empty(n_upd), np.empty((n_upd, m))
+    rc = lib.aligner_filter_steps(n, m, k, phi_c.ctypes.data, qd_c.ctypes.data, flags.ctypes.data,
+                                  h_c.ctypes.data, z_c.ctypes.data, r_c.ctypes.data, x_out.ctypes.data,
+                                  p_out.ctypes.data, x_rows.ctypes.data, p_rows.ctypes.data, nis.ctypes.data,
+                                  white.ctypes.data)
+    if rc == -2:
+        return numpy_steps(x, p, phi, qd, update, h, z, r_diag)
+    if rc != n_upd:
+        raise ValueError(f"aligner_filter_steps refused {n} states, {m} measurement rows (returned {rc})")
+    return x_out, p_out, x_rows, p_rows, nis, white
+
+
+def filter_steps(x, p, phi, qd, update, h, z, r_diag, compiled: bool = True):
+    """(the arithmetic that ran, COMPILED or NUMPY, then numpy_steps' tuple): compiled_steps
+    when compiled and the library builds and the sizes fit it (at most MAX_STATE states,
+    MAX_Z measurement rows), else numpy_steps."""
+    lib = library() if compiled and len(x) <= MAX_STATE and 0 < len(r_diag) <= MAX_Z else None
+    if lib is None:
+        return NUMPY, numpy_steps(x, p, phi, qd, update, h, z, r_diag)
+    return COMPILED, compiled_steps(lib, x, p, phi, qd, update, h, z, r_diag)
+
+
+def compiled_series(lib: ctypes.CDLL, f, g, q_psd, dt_s) -> tuple[np.ndarray, np.ndarray]:
+    """aligner.estimators.kalman.model.series_discretise by the compiled aligner_filter_series of
+    `lib` (library()): Phi, Qd (M, n, n) of F (M, n, n), G (M, n, w), q_psd (w,), dt_s (M,)."""
+    f_c, g_c = np.ascontiguousarray(f, dtype=float), np.ascontiguousarray(g, dtype=float)
+    q_c, dt_c = np.ascontiguousarray(q_psd, dtype=float), np.ascontiguousarray(dt_s, dtype=float)
+    k, n = f_c.shape[:2]
+    w = g_c.shape[-1]
+    if f_c.shape != (k, n, n) or g_c.shape != (k, n, w) or q_c.shape != (w,) or dt_c.shape != (k,):
+        raise ValueError(f"filter series: F {f_c.shape}, G {g_c.shape}, q {q_c.shape}, dt {dt_c.shape}")
+    phi, qd = np.empty((k, n, n)), np.empty((k, n, n))
+    rc = lib.aligner_filter_series(n, w, k, f_c.ctypes.data, g_c.ctypes.data, q_c.ctypes.data, dt_c.ctypes.data,
+                                   phi.ctypes.data, qd.ctypes.data)
+    if rc != 0:
+        raise ValueError(f"aligner_filter_series refused {n} states, {w} noise inputs")
+    return phi, qd
+
+
+def compiled_model(lib: ctypes.CDLL, keep, rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps, omega_radps,
+                   zeta, q_psd, dt_s) -> tuple[np.ndarray, np.ndarray]:
+    """Phi, Qd (M, n, n) over the kept states keep (n,) of the generated model at the M
+    steps' midpoints (rpy_rad, v_ned_mps, f_b_mps2, w_ib_b_radps (M, 3), lat_rad, h_m (M,))
+    by the compiled aligner_filter_model of `lib`: aligner.estimators.kalman.model.discrete_model's
+    F, G (without the model IMU's columns and the IMU correction) and series, the flexure
+    (omega_radps, zeta (3,)) in F but its exact blocks left to the caller."""
+    kp = np.ascontiguousarray(keep, dtype=np.int64)
+    if ctypes.sizeof(ctypes.c_long) != 8:
+        kp = kp.astype(np.int32)
+    arrays = [np.ascontiguousarray(a, dtype=float) for a in (rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps,
+                                                               omega_radps, zeta, q_psd, dt_s)]
+    k, n = len(arrays[-1]), len(kp)
+    if any(len(a) != k for a in arrays[:6]):
+        raise ValueError(f"filter model: {k} steps but inputs of lengths {[len(a) for a in arrays[:6]]}")
+    phi, qd = np.empty((k, n, n)), np.empty((k, n, n))
+    rc = lib.aligner_filter_model(n, kp.ctypes.data, k, *(a.ctypes.data for a in arrays), phi.ctypes.data,
+                                  qd.ctypes.data)
+    if rc != 0:
+        raise ValueError(f"aligner_filter_model refused {n} states {kp.tolist()}")
+    return phi, qd
+
+
+class Compiled:
+    """The compiled series and model of one library (library()), as
+    aligner.estimators.kalman.model.discrete_model takes them (its compiled=)."""
+
+    def __init__(self, lib: ctypes.CDLL):
+        self.lib = lib
+
+    def series(self, f, g, q_psd, dt_s):
+        """compiled_series; model.series_discretise for sizes the compiled one cannot take."""
+        if not (0 < f.shape[-1] <= MAX_STATE and 0 < g.shape[-1] <= MAX_STATE):
+            return model.series_discretise(f, g, q_psd, dt_s)
+        return compiled_series(self.lib, f, g, q_psd, dt_s)
+
+    def model(self, keep, *args):
+        """compiled_model (at most MAX_STATE kept states: the layout's 39)."""
+        return compiled_model(self.lib, keep, *args)
+
+
+def compiled_arithmetic(compiled: bool = True) -> Compiled | None:
+    """The compiled series and model (Compiled) when compiled and the library builds,
+    else None (aligner.estimators.kalman.model's own numpy)."""
+    lib = library() if compiled else None
+    return None if lib is None else Compiled(lib)

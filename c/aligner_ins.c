@@ -292,9 +292,10 @@ static void cross_coef(double a[3][5], int i, int j, double out[3])
 }
 
 /* The strapdown step from epoch k-1 (rt's INS state, hist[k-1]) to epoch k (sample
- * cur). Writes the new state to q, v, pos = (lat, lon, h). */
-static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur, double q_out[4],
-                      double v_out[3], double pos_out[3])
+ * cur). Writes the new state to q, v, pos = (lat, lon, h). c_prev: C_b^n of rt->q
+ * (aligner_dcm_from_quat), when the caller has it; NULL: computed here. */
+static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur, const double *c_prev,
+                      double q_out[4], double v_out[3], double pos_out[3])
 {
     const aligner_ins_node_t *prev = &rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY];
     const aligner_ins_node_t *pp = k >= 2 ? &rt->hist[(unsigned long)(k - 2) % ALIGNER_INS_HISTORY] : 0;
@@ -388,9 +389,12 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
 
     /* 3. velocity: specific force rotated by C_{k-1} and half the n-frame turn, then
      * gravity and Coriolis at the midpoint */
-    aligner_dcm_from_quat(rt->q, c);
+    if (!c_prev) {
+        aligner_dcm_from_quat(rt->q, c);
+        c_prev = c;
+    }
     for (i = 0; i < 3; i++) {
-        u[i] = c[3 * i] * dvb[0] + c[3 * i + 1] * dvb[1] + c[3 * i + 2] * dvb[2];
+        u[i] = c_prev[3 * i] * dvb[0] + c_prev[3 * i + 1] * dvb[1] + c_prev[3 * i + 2] * dvb[2];
     }
     cross3(zeta, u, zu);
     cross3(w2, vm, cor);
@@ -497,7 +501,13 @@ void aligner_ins_start(aligner_ins_t *ins, int imu_samples, const aligner_nav_t 
 void aligner_ins_propose(const aligner_ins_t *ins, const aligner_imu_t *cur, double q[4], double v[3],
                          double pos[3])
 {
-    strapdown(ins, ins->n, cur, q, v, pos);
+    strapdown(ins, ins->n, cur, 0, q, v, pos);
+}
+
+void aligner_ins_propose_dcm(const aligner_ins_t *ins, const aligner_imu_t *cur, const double c_prev[9], double q[4],
+                             double v[3], double pos[3])
+{
+    strapdown(ins, ins->n, cur, c_prev, q, v, pos);
 }
 
 void aligner_ins_commit(aligner_ins_t *ins, const aligner_imu_t *cur, const double q[4], const double v[3],

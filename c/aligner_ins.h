@@ -93,6 +93,10 @@ typedef struct {
 void aligner_ins_start(aligner_ins_t *ins, int imu_samples, const aligner_nav_t *start, const aligner_imu_t *imu0);
 /* The state at cur->t_s (one strapdown step from the latest epoch), not committed. */
 void aligner_ins_propose(const aligner_ins_t *ins, const aligner_imu_t *cur, double q[4], double v[3], double pos[3]);
+/* aligner_ins_propose with c_prev = aligner_dcm_from_quat of the latest attitude (ins->q), which
+ * the caller has computed already (the same numbers, without computing it again). */
+void aligner_ins_propose_dcm(const aligner_ins_t *ins, const aligner_imu_t *cur, const double c_prev[9], double q[4],
+                             double v[3], double pos[3]);
 /* Commit a proposed step (q, v, pos = lat rad, lon rad, h m). */
 void aligner_ins_commit(aligner_ins_t *ins, const aligner_imu_t *cur, const double q[4], const double v[3],
                         const double pos[3]);
@@ -160,6 +164,66 @@ static inline void aligner_sincos_fast(double x, double *s, double *c)
         aligner_sincos_kernel(x, s, c);
     } else {
         aligner_sincos(x, s, c);
+    }
+}
+
+/* sin and cos of four angles x[0..3] (rad), each the bit-for-bit value of aligner_sincos_fast
+ * (the master's three Euler angles and latitude, once per epoch). With GCC or clang two angles at
+ * a time in SIMD registers (vector extensions): the kernel's operations in the same order on
+ * each lane, the quadrant n mod 4 read from the low bits of x 2/pi + 1.5 2^52 (= 1.5 2^52 + n
+ * exactly, and 1.5 2^52 is a multiple of 4), the swap and the negations as bit masks, which
+ * are exactly the kernel's choices and unary minus. Any angle beyond ALIGNER_SINCOS_LIMIT or
+ * NaN: all four by aligner_sincos_fast. */
+#if defined(__GNUC__) || defined(__clang__)
+typedef double aligner_v2d_t __attribute__((vector_size(16)));
+typedef long long aligner_v2i_t __attribute__((vector_size(16)));
+static inline void aligner_sincos2_kernel(aligner_v2d_t x, aligner_v2d_t *s, aligner_v2d_t *c)
+{
+    const aligner_v2d_t big = {6755399441055744.0, 6755399441055744.0};
+    const aligner_v2d_t t = x * 0.6366197723675814 + big;
+    const aligner_v2d_t fn = t - big;
+    const aligner_v2i_t quad = (aligner_v2i_t)t & 3;
+    const aligner_v2d_t r = (x - fn * 1.5707963267341256) - fn * 6.077100506506192e-11;
+    const aligner_v2d_t z = r * r;
+    const aligner_v2d_t sr = r + z * r * (-0.16666666666666632 + z * (0.00833333333332249 + z * (-0.0001984126982985795
+            + z * (2.7557313707070068e-06 + z * (-2.5050760253406863e-08 + z * 1.58969099521155e-10)))));
+    const aligner_v2d_t w = z * z, hz = 0.5 * z, ww = 1.0 - hz;
+    const aligner_v2d_t cr = ww + (((1.0 - ww) - hz) + z * (z * (0.0416666666666666 + z * (-0.001388888888887411
+            + z * 2.480158728947673e-05)) + w * w * (-2.7557314351390663e-07 + z * (2.087572321298175e-09
+            + z * -1.1359647557788195e-11))));
+    /* odd quadrants swap sin and cos; quadrants 2, 3 negate sin, 1, 2 negate cos */
+    const aligner_v2i_t swap = (quad & 1) == 1;
+    const aligner_v2i_t sri = (aligner_v2i_t)sr, cri = (aligner_v2i_t)cr;
+    const aligner_v2i_t neg_s = (quad & 2) << 62, neg_c = ((quad + 1) & 2) << 62;
+    *s = (aligner_v2d_t)(((swap & cri) | (~swap & sri)) ^ neg_s);
+    *c = (aligner_v2d_t)(((swap & sri) | (~swap & cri)) ^ neg_c);
+}
+#endif
+
+static inline void aligner_sincos4(const double x[4], double s[4], double c[4])
+{
+    int i;
+#if defined(__GNUC__) || defined(__clang__)
+    if (x[0] >= -ALIGNER_SINCOS_LIMIT && x[0] <= ALIGNER_SINCOS_LIMIT && x[1] >= -ALIGNER_SINCOS_LIMIT
+        && x[1] <= ALIGNER_SINCOS_LIMIT && x[2] >= -ALIGNER_SINCOS_LIMIT && x[2] <= ALIGNER_SINCOS_LIMIT
+        && x[3] >= -ALIGNER_SINCOS_LIMIT && x[3] <= ALIGNER_SINCOS_LIMIT) {
+        const aligner_v2d_t x01 = {x[0], x[1]}, x23 = {x[2], x[3]};
+        aligner_v2d_t s01, c01, s23, c23;
+        aligner_sincos2_kernel(x01, &s01, &c01);
+        aligner_sincos2_kernel(x23, &s23, &c23);
+        s[0] = s01[0];
+        s[1] = s01[1];
+        s[2] = s23[0];
+        s[3] = s23[1];
+        c[0] = c01[0];
+        c[1] = c01[1];
+        c[2] = c23[0];
+        c[3] = c23[1];
+        return;
+    }
+#endif
+    for (i = 0; i < 4; i++) {
+        aligner_sincos_fast(x[i], &s[i], &c[i]);
     }
 }
 

@@ -49,24 +49,25 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
     double rpy[3];
     int i;
     /* the master's sines and cosines, once: the misalignment and this epoch's bias solve */
-    for (i = 0; i < 3; i++) {
-        aligner_sincos_fast(m->rpy_rad[i], &e->sin_rpy[i], &e->cos_rpy[i]);
+    {
+        const double ang[4] = {m->rpy_rad[0], m->rpy_rad[1], m->rpy_rad[2], m->lat_rad};
+        aligner_sincos4(ang, e->sin4, e->cos4);
     }
-    aligner_sincos_fast(m->lat_rad, &e->sin_lat, &e->cos_lat);
+    /* the slave's DCM, kept with the epoch for the next strapdown step */
+    aligner_dcm_from_quat(q, e->c_slave);
     if (rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_EXACT) {
         /* from the two DCMs: the slave's Euler angles (three atan2) and their sines are
          * not needed */
-        double c_m[9], c_s[9];
-        dcm_from_trig(e->sin_rpy, e->cos_rpy, c_m);
-        aligner_dcm_from_quat(q, c_s);
-        aligner_misalignment_exact_dcm(c_m, c_s, e->eps);
+        double c_m[9];
+        dcm_from_trig(e->sin4, e->cos4, c_m);
+        aligner_misalignment_exact_dcm(c_m, e->c_slave, e->eps);
         if (!(sqrt(e->eps[0] * e->eps[0] + e->eps[1] * e->eps[1] + e->eps[2] * e->eps[2])
               <= EXACT_LIMIT_RAD)) {
             return ALIGNER_ERR_DIVERGED;
         }
     } else {
         double d[3];
-        aligner_euler_from_quat(q, rpy);
+        aligner_euler_from_dcm(e->c_slave, rpy); /* = aligner_euler_from_quat(q, rpy) */
         if (fabs(m->rpy_rad[1]) > PITCH_LIMIT_RAD || fabs(rpy[1]) > PITCH_LIMIT_RAD) {
             return ALIGNER_ERR_DIVERGED;
         }
@@ -180,7 +181,7 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
                                   ej->master.h_m, f_at, ej->eps, ej->dv, ej->dp, eps_dot, dv_dot, x,
                                   x + 3);
     } else {
-        aligner_bias_solve_nonlinear_trig(ej->sin_rpy, ej->cos_rpy, ej->sin_lat, ej->cos_lat,
+        aligner_bias_solve_nonlinear_trig(ej->sin4, ej->cos4, ej->sin4[3], ej->cos4[3],
                                           ej->master.v_ned_mps, ej->master.h_m, f_at,
                                           ej->eps, ej->dv, ej->dp, eps_dot, dv_dot, x, x + 3);
     }
@@ -381,7 +382,8 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
         pos[1] = ins_new.lon;
         pos[2] = ins_new.h;
     } else {
-        aligner_ins_propose(&rt->ins, &cur, q, v, pos);
+        /* the previous epoch's slave DCM is that of the INS's attitude, rt->ins.q */
+        aligner_ins_propose_dcm(&rt->ins, &cur, rt->hist[(unsigned long)(k - 1) % ALIGNER_HISTORY].c_slave, q, v, pos);
         rc = aligner_check_ins(q, v, pos);
         if (rc != ALIGNER_OK) {
             return rc;

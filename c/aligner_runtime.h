@@ -87,8 +87,10 @@ typedef struct {
     double f[3], w[3];        /* the slave sample of this epoch, corrected by the feedback */
     aligner_nav_t master;     /* the master at this epoch */
     double eps[3], dv[3], dp[3]; /* errors, slave minus master (dp: dlat rad, dlon rad, dh m) */
-    double sin_rpy[3], cos_rpy[3], sin_lat, cos_lat; /* of the master's angles, for the bias solve */
+    double sin4[4], cos4[4];  /* of the master's roll, pitch, yaw and latitude, for the bias solve */
     double weight;            /* this epoch's weight in the mean (aligner_runtime_step_weighted) */
+    double c_slave[9];        /* the slave INS's C_b^n at this epoch (row-major): the misalignment's,
+                               * and the next strapdown step's C_{k-1} */
 } aligner_epoch_t;
 
 /* The whole state: caller-owned, fixed size. Treat the fields as private. */

@@ -205,7 +205,21 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
 
     /* nodes: epochs k-m+1 .. k (samples for instant data, interval ends for means); for
      * mean-prev, the virtual t_{-1} = t_0 - (t_1 - t_0) */
-    for (j = 0; j < m; j++) {
+    if (m == 4 && k >= 3) {
+        /* the usual case, the four nodes in the history and cur: nodes 2 and 3 are t_{k-1}
+         * and t_k, whose s are 0 / dt = 0 and dt / dt = 1 exactly, so only nodes 0 and 1 can
+         * make the steps non-uniform (the same values and decision as the loop below) */
+        t_end[0] = rt->hist[(unsigned long)(k - 3) % ALIGNER_INS_HISTORY].t_s;
+        t_end[1] = rt->hist[(unsigned long)(k - 2) % ALIGNER_INS_HISTORY].t_s;
+        t_end[2] = t_prev;
+        t_end[3] = cur->t_s;
+        sn[0] = (t_end[0] - t_prev) / dt;
+        sn[1] = (t_end[1] - t_prev) / dt;
+        sn[2] = 0.0;
+        sn[3] = 1.0;
+        uniform = !(fabs(sn[0] - (-2.0)) > 1e-9) && !(fabs(sn[1] - (-1.0)) > 1e-9);
+    }
+    for (j = m == 4 && k >= 3 ? m : 0; j < m; j++) {
         e = k - m + 1 + j;
         if (e == k) {
             t_end[j] = cur->t_s;

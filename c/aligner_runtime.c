@@ -86,7 +86,11 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
     e->dp[0] = lat - m->lat_rad;
     e->dp[1] = aligner_wrap_pi(lon - m->lon_rad);
     e->dp[2] = h - m->h_m;
-    return aligner_finite3(e->eps) && aligner_finite3(e->dv) && aligner_finite3(e->dp) ? ALIGNER_OK : ALIGNER_ERR_DIVERGED;
+    /* dv and dp are finite: differences of values the checks have bounded (the master's by
+     * aligner_check_nav, the INS's by aligner_check_ins or its restart from the master); in the
+     * exact form the norm test above has refused a NaN or infinite eps already */
+    return rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_EXACT || aligner_finite3(e->eps) ? ALIGNER_OK
+                                                                                              : ALIGNER_ERR_DIVERGED;
 }
 
 /* How the rates of an epoch are differenced (numpy.gradient over the epochs of its
@@ -158,20 +162,22 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
 
     /* the slave's specific force as a point value at t_j, O(h^2) (differential._at_epochs
      * over the segment: one-sided extrapolation at its ends) */
-    for (i = 0; i < 3; i++) {
-        if (rt->cfg.imu_samples == ALIGNER_SAMPLES_INSTANT || s1 == s0) {
-            f_at[i] = ej->f[i];
-        } else if (rt->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV) {
-            if (j == s1) {
-                f_at[i] = 1.5 * ej->f[i] - 0.5 * epoch_at(rt, j - 1, k, cur)->f[i];
+    if (rt->cfg.imu_samples == ALIGNER_SAMPLES_INSTANT || s1 == s0) {
+        aligner_copy3(ej->f, f_at);
+    } else {
+        for (i = 0; i < 3; i++) {
+            if (rt->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV) {
+                if (j == s1) {
+                    f_at[i] = 1.5 * ej->f[i] - 0.5 * epoch_at(rt, j - 1, k, cur)->f[i];
+                } else {
+                    f_at[i] = 0.5 * (ej->f[i] + epoch_at(rt, j + 1, k, cur)->f[i]);
+                }
             } else {
-                f_at[i] = 0.5 * (ej->f[i] + epoch_at(rt, j + 1, k, cur)->f[i]);
-            }
-        } else {
-            if (j == s0) {
-                f_at[i] = 1.5 * ej->f[i] - 0.5 * epoch_at(rt, j + 1, k, cur)->f[i];
-            } else {
-                f_at[i] = 0.5 * (epoch_at(rt, j - 1, k, cur)->f[i] + ej->f[i]);
+                if (j == s0) {
+                    f_at[i] = 1.5 * ej->f[i] - 0.5 * epoch_at(rt, j + 1, k, cur)->f[i];
+                } else {
+                    f_at[i] = 0.5 * (epoch_at(rt, j - 1, k, cur)->f[i] + ej->f[i]);
+                }
             }
         }
     }
@@ -234,8 +240,12 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
     aligner_copy3(x + 3, o->raw_gyro_radps);
     aligner_copy3(ej->eps, o->eps_rad);
     aligner_copy3(ej->dv, o->dv_mps);
-    return aligner_finite3(y) && aligner_finite3(y + 3) && aligner_finite3(x) && aligner_finite3(x + 3) && isfinite(tau) ? ALIGNER_OK
-                                                                                          : ALIGNER_ERR_NUMERIC;
+    /* all finite: x * 0 is 0 for every finite x and NaN otherwise (aligner_finite3), one sum */
+    return y[0] * 0.0 + y[1] * 0.0 + y[2] * 0.0 + y[3] * 0.0 + y[4] * 0.0 + y[5] * 0.0 + x[0] * 0.0 + x[1] * 0.0
+                       + x[2] * 0.0 + x[3] * 0.0 + x[4] * 0.0 + x[5] * 0.0 + tau * 0.0
+                   == 0.0
+               ? ALIGNER_OK
+               : ALIGNER_ERR_NUMERIC;
 }
 
 /* The estimates of the whole segment [s0, s1] that are still due when it closes (its

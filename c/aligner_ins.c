@@ -16,6 +16,14 @@
 
 #include "aligner_earth.h"
 
+/* a loop unrolled n times (GCC's pragma; other compilers decide for themselves) */
+#if defined(__GNUC__) && !defined(__clang__)
+#define ALIGNER_PRAGMA(x) _Pragma(#x)
+#define ALIGNER_UNROLL(n) ALIGNER_PRAGMA(GCC unroll n)
+#else
+#define ALIGNER_UNROLL(n)
+#endif
+
 #define PI 3.14159265358979323846
 /* history indices are never negative: they are taken unsigned in hist[...], where the modulo
  * by the power of two ALIGNER_INS_HISTORY is a mask */
@@ -285,6 +293,7 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
         /* a[q][d]: component q of the coefficient of s^d (d = 1..4; a[q][0], the zero
          * constant term, is never read); the loop over d (rows of T are contiguous in d)
          * runs two coefficients at a time in SIMD registers */
+        ALIGNER_UNROLL(3)
         for (q = 0; q < 3; q++) {
             const double w0 = pw[0][q], w1 = pw[1][q], w2 = pw[2][q], w3 = pw[3][q];
             const double f0 = pf[0][q], f1 = pf[1][q], f2 = pf[2][q], f3 = pf[3][q];

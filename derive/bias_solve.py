@@ -24,6 +24,7 @@ sets), a few hundred operations where the expanded -A^T r(0) was several times m
 from __future__ import annotations
 
 import sympy as sp
+from sympy.core.parameters import distribute
 
 from . import earth as E
 from .codegen import Arg, Family, GenFunction
@@ -107,13 +108,16 @@ def _series_coefficients(t2) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
     small = sp.StrictLessThan(t2, SERIES_T2)
 
     def series(first: int) -> sp.Expr:
-        """sum_j (-t2)^j / (first + 2 j)!, j = 0..4, nested (Horner: no powers of t2)."""
-        out = sp.Integer(1)
-        for j in range(4, 1, -1):
-            k = first + 2 * j
-            out = 1 - t2 * out / (k * (k - 1))
-        c0 = sp.Rational(1, sp.factorial(first))
-        return c0 - c0 / ((first + 1) * (first + 2)) * t2 * out
+        """sum_j (-t2)^j / (first + 2 j)!, j = 0..4, nested (Horner: no powers of t2). Built
+        without sympy's distribution of a number over a sum, so that t2 stays one term (the
+        generated code's one |eps|^2, not each rational times each square)."""
+        with distribute(False):
+            out = sp.Integer(1)
+            for j in range(4, 1, -1):
+                k = first + 2 * j
+                out = 1 - t2 * out / (k * (k - 1))
+            c0 = sp.Rational(1, sp.factorial(first))
+            return c0 - c0 / ((first + 1) * (first + 2)) * t2 * out
 
     a = sp.Piecewise((series(1), small), (sp.sin(t) / t, True))
     b = sp.Piecewise((series(2), small), (2 * sp.sin(t / 2) ** 2 / t2, True))

@@ -32,6 +32,13 @@
 
 /* ------------------------------------------------------------------ small algebra */
 
+/* inlined into the strapdown (GCC and clang; elsewhere the compiler decides) */
+#if defined(__GNUC__) || defined(__clang__)
+#define ALIGNER_INLINE __attribute__((always_inline)) inline
+#else
+#define ALIGNER_INLINE inline
+#endif
+
 static void cross3(const double a[3], const double b[3], double out[3])
 {
     out[0] = a[1] * b[2] - a[2] * b[1];
@@ -65,7 +72,7 @@ void aligner_sincos(double x, double *s, double *c)
 }
 
 /* quaternion (w, x, y, z) of the rotation vector v (rad) */
-static void quat_from_rotvec(const double v[3], double q[4])
+static ALIGNER_INLINE void quat_from_rotvec(const double v[3], double q[4])
 {
     const double n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
     double c, s;
@@ -84,7 +91,7 @@ static void quat_from_rotvec(const double v[3], double q[4])
 }
 
 /* out = a * b (Hamilton product) */
-static void quat_mul(const double a[4], const double b[4], double out[4])
+static ALIGNER_INLINE void quat_mul(const double a[4], const double b[4], double out[4])
 {
     out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
     out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];

@@ -229,6 +229,13 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
         y[i] = a * y[i] + (1.0 - a) * x[i];
     }
 
+    /* all finite: x * 0 is 0 for every finite x and NaN otherwise (aligner_finite3), one sum;
+     * *o is written only when the estimate is good (the step may write it into the state) */
+    if (!(y[0] * 0.0 + y[1] * 0.0 + y[2] * 0.0 + y[3] * 0.0 + y[4] * 0.0 + y[5] * 0.0 + x[0] * 0.0 + x[1] * 0.0
+              + x[2] * 0.0 + x[3] * 0.0 + x[4] * 0.0 + x[5] * 0.0 + tau * 0.0
+          == 0.0)) {
+        return ALIGNER_ERR_NUMERIC;
+    }
     /* element-wise copies (aligner_copy3), not loops: a copy loop may be compiled into a call
      * of libc's memmove, and the library uses nothing from libc but <math.h> */
     o->epoch = j;
@@ -240,12 +247,7 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
     aligner_copy3(x + 3, o->raw_gyro_radps);
     aligner_copy3(ej->eps, o->eps_rad);
     aligner_copy3(ej->dv, o->dv_mps);
-    /* all finite: x * 0 is 0 for every finite x and NaN otherwise (aligner_finite3), one sum */
-    return y[0] * 0.0 + y[1] * 0.0 + y[2] * 0.0 + y[3] * 0.0 + y[4] * 0.0 + y[5] * 0.0 + x[0] * 0.0 + x[1] * 0.0
-                       + x[2] * 0.0 + x[3] * 0.0 + x[4] * 0.0 + x[5] * 0.0 + tau * 0.0
-                   == 0.0
-               ? ALIGNER_OK
-               : ALIGNER_ERR_NUMERIC;
+    return ALIGNER_OK;
 }
 
 /* The estimates of the whole segment [s0, s1] that are still due when it closes (its
@@ -334,8 +336,9 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
     aligner_imu_t cur;
     aligner_ins_t ins_new;
     aligner_estimate_t outs[2];
-    double q[4], v[3], pos[3], y[7], corr[6];
-    int rc, i, n_new = 0, restart = 0;
+    double q[4], v[3], pos[3], y[7], corr_new[6];
+    const double *corr = rt ? rt->correction : 0; /* the IMU correction (corr_new from a restart on) */
+    int rc, i, n_new = 0, restart = 0, in_ring = 0;
     if (!rt || !imu || !master) {
         return ALIGNER_ERR_ARG;
     }
@@ -353,11 +356,10 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
     if (k == 0 ? imu->t_s != rt->init.t_s : (rc = aligner_check_step(rt->hist[(unsigned long)(k - 1) % ALIGNER_HISTORY].t_s, imu->t_s)) != ALIGNER_OK) {
         return k == 0 ? ALIGNER_ERR_TIME : rc;
     }
+    /* the filter works on a copy (a refused step leaves the state as it was) */
+    aligner_copy3(rt->y, y);
+    aligner_copy3(rt->y + 3, y + 3);
     y[6] = rt->y[6];
-    for (i = 0; i < 6; i++) {
-        y[i] = rt->y[i];
-        corr[i] = rt->correction[i];
-    }
     s0 = rt->seg_start;
     next_edge = rt->next_edge;
     /* feedback: a new segment starts at the first sample at or after the next edge
@@ -372,8 +374,9 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
             return rc;
         }
         /* the correction is the filtered estimate at the segment's last epoch */
-        aligner_copy3(outs[n_new - 1].bias_acc_mps2, corr);
-        aligner_copy3(outs[n_new - 1].bias_gyro_radps, corr + 3);
+        aligner_copy3(outs[n_new - 1].bias_acc_mps2, corr_new);
+        aligner_copy3(outs[n_new - 1].bias_gyro_radps, corr_new + 3);
+        corr = corr_new;
         s0 = k;
     }
     cur.t_s = imu->t_s;
@@ -415,7 +418,10 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
             rc = emit(rt, s0 + 1, s0, k, RATE_CENTRAL, y, &outs[n_new++], k, &e);
         }
     } else if (!restart && k - s0 > 2) {
-        rc = emit(rt, k - 1, s0, k, RATE_CENTRAL, y, &outs[n_new++], k, &e);
+        /* the usual step's one estimate straight into the output ring: emit writes it only when
+         * it succeeds, and nothing after it refuses the step */
+        rc = emit(rt, k - 1, s0, k, RATE_CENTRAL, y, &rt->out[(unsigned long)(rt->n_out) % 2], k, &e);
+        in_ring = 1;
     }
     if (rc != ALIGNER_OK) {
         return rc;
@@ -430,10 +436,16 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
     rt->n_epochs = k + 1;
     rt->seg_start = s0;
     rt->next_edge = next_edge;
+    aligner_copy3(y, rt->y);
+    aligner_copy3(y + 3, rt->y + 3);
     rt->y[6] = y[6];
-    for (i = 0; i < 6; i++) {
-        rt->y[i] = y[i];
-        rt->correction[i] = corr[i];
+    if (restart) {
+        aligner_copy3(corr_new, rt->correction);
+        aligner_copy3(corr_new + 3, rt->correction + 3);
+    }
+    if (in_ring) {
+        rt->n_out++;
+        return 1;
     }
     for (i = 0; i < n_new; i++) {
         rt->out[(unsigned long)(rt->n_out) % 2] = outs[i];

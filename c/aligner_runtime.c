@@ -60,8 +60,8 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
          * not needed */
         double c_m[9];
         dcm_from_trig(e->sin4, e->cos4, c_m);
-        aligner_misalignment_exact_dcm(c_m, e->c_slave, e->eps);
-        if (!(sqrt(e->eps[0] * e->eps[0] + e->eps[1] * e->eps[1] + e->eps[2] * e->eps[2])
+        aligner_misalignment_exact_dcm(c_m, e->c_slave, e->err);
+        if (!(sqrt(e->err[0] * e->err[0] + e->err[1] * e->err[1] + e->err[2] * e->err[2])
               <= EXACT_LIMIT_RAD)) {
             return ALIGNER_ERR_DIVERGED;
         }
@@ -75,21 +75,21 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
             d[i] = aligner_wrap_pi(rpy[i] - m->rpy_rad[i]);
         }
         if (rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_FIRST) {
-            aligner_misalignment_first_order(m->rpy_rad, d, e->eps);
+            aligner_misalignment_first_order(m->rpy_rad, d, e->err);
         } else {
-            aligner_misalignment_second_order(m->rpy_rad, d, e->eps);
+            aligner_misalignment_second_order(m->rpy_rad, d, e->err);
         }
     }
     for (i = 0; i < 3; i++) {
-        e->dv[i] = v[i] - m->v_ned_mps[i];
+        e->err[3 + i] = v[i] - m->v_ned_mps[i];
     }
-    e->dp[0] = lat - m->lat_rad;
-    e->dp[1] = aligner_wrap_pi(lon - m->lon_rad);
-    e->dp[2] = h - m->h_m;
+    e->err[6] = lat - m->lat_rad;
+    e->err[7] = aligner_wrap_pi(lon - m->lon_rad);
+    e->err[8] = h - m->h_m;
     /* dv and dp are finite: differences of values the checks have bounded (the master's by
      * aligner_check_nav, the INS's by aligner_check_ins or its restart from the master); in the
      * exact form the norm test above has refused a NaN or infinite eps already */
-    return rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_EXACT || aligner_finite3(e->eps) ? ALIGNER_OK
+    return rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_EXACT || aligner_finite3(e->err) ? ALIGNER_OK
                                                                                               : ALIGNER_ERR_DIVERGED;
 }
 
@@ -124,7 +124,7 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
     const aligner_epoch_t *e1 = epoch_at(rt, base + 1, k, cur);
     const aligner_epoch_t *e2 = epoch_at(rt, base + 2, k, cur);
     const aligner_epoch_t *ej = epoch_at(rt, j, k, cur);
-    double ca = 0.0, cb = 0.0, cc = 0.0, eps_dot[3], dv_dot[3], f_at[3], x[6], dt, tau, a;
+    double ca = 0.0, cb = 0.0, cc = 0.0, rate[6], f_at[3], x[6], dt, tau, a;
     int i;
 
     /* numpy.gradient's second-order coefficients (edge_order=2 at the ends) */
@@ -143,20 +143,18 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
             cb = -(dx2 + dx1) / (dx1 * dx2);
             cc = (2.0 * dx2 + dx1) / (dx2 * (dx1 + dx2));
         }
-        for (i = 0; i < 3; i++) {
-            eps_dot[i] = ca * e0->eps[i] + cb * e1->eps[i] + cc * e2->eps[i];
-            dv_dot[i] = ca * e0->dv[i] + cb * e1->dv[i] + cc * e2->dv[i];
+        /* eps' (0..2) and dv' (3..5) */
+        for (i = 0; i < 6; i++) {
+            rate[i] = ca * e0->err[i] + cb * e1->err[i] + cc * e2->err[i];
         }
     } else if (kind == RATE_TWO_POINT) {
         const double h = e1->t_s - e0->t_s;
-        for (i = 0; i < 3; i++) {
-            eps_dot[i] = (e1->eps[i] - e0->eps[i]) / h;
-            dv_dot[i] = (e1->dv[i] - e0->dv[i]) / h;
+        for (i = 0; i < 6; i++) {
+            rate[i] = (e1->err[i] - e0->err[i]) / h;
         }
     } else {
-        for (i = 0; i < 3; i++) {
-            eps_dot[i] = 0.0;
-            dv_dot[i] = 0.0;
+        for (i = 0; i < 6; i++) {
+            rate[i] = 0.0;
         }
     }
 
@@ -184,12 +182,12 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
 
     if (rt->cfg.solve == ALIGNER_SOLVE_LINEAR) {
         aligner_bias_solve_linear(ej->master.rpy_rad, ej->master.v_ned_mps, ej->master.lat_rad,
-                                  ej->master.h_m, f_at, ej->eps, ej->dv, ej->dp, eps_dot, dv_dot, x,
+                                  ej->master.h_m, f_at, ej->err, ej->err + 3, ej->err + 6, rate, rate + 3, x,
                                   x + 3);
     } else {
         aligner_bias_solve_nonlinear_trig(ej->sin4, ej->cos4, ej->sin4[3], ej->cos4[3],
                                           ej->master.v_ned_mps, ej->master.h_m, f_at,
-                                          ej->eps, ej->dv, ej->dp, eps_dot, dv_dot, x, x + 3);
+                                          ej->err, ej->err + 3, ej->err + 6, rate, rate + 3, x, x + 3);
     }
     /* the per-epoch estimate of the uncorrected IMU: the residual plus the correction */
     for (i = 0; i < 6; i++) {
@@ -245,8 +243,8 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
     aligner_copy3(y + 3, o->bias_gyro_radps);
     aligner_copy3(x, o->raw_acc_mps2);
     aligner_copy3(x + 3, o->raw_gyro_radps);
-    aligner_copy3(ej->eps, o->eps_rad);
-    aligner_copy3(ej->dv, o->dv_mps);
+    aligner_copy3(ej->err, o->eps_rad);
+    aligner_copy3(ej->err + 3, o->dv_mps);
     return ALIGNER_OK;
 }
 
@@ -590,7 +588,7 @@ int aligner_runtime_run_errors(const aligner_config_t *cfg, long n, const double
         }
         if (dp) {
             /* epoch k, stored in the history by its successful step */
-            aligner_copy3(rt.hist[(unsigned long)k % ALIGNER_HISTORY].dp, dp + 3 * k);
+            aligner_copy3(rt.hist[(unsigned long)k % ALIGNER_HISTORY].err + 6, dp + 3 * k);
         }
         for (j = rc - 1; j >= 0; j--) {
             if (aligner_runtime_read(&rt, j, &o) == ALIGNER_OK) {

@@ -86,7 +86,8 @@ typedef struct {
     double t_s;
     double f[3], w[3];        /* the slave sample of this epoch, corrected by the feedback */
     aligner_nav_t master;     /* the master at this epoch */
-    double eps[3], dv[3], dp[3]; /* errors, slave minus master (dp: dlat rad, dlon rad, dh m) */
+    double err[9];            /* errors, slave minus master: eps rad (0..2), dv m/s (3..5), dp (6..8:
+                               * dlat rad, dlon rad, dh m), one row so that the rates run as SIMD pairs */
     double sin4[4], cos4[4];  /* of the master's roll, pitch, yaw and latitude, for the bias solve */
     double weight;            /* this epoch's weight in the mean (aligner_runtime_step_weighted) */
     double c_slave[9];        /* the slave INS's C_b^n at this epoch (row-major): the misalignment's,

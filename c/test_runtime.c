@@ -56,6 +56,44 @@ static void record(long k, aligner_nav_t *m, aligner_imu_t *s)
     }
 }
 
+/* aligner_sincos4 against aligner_sincos_fast bit for bit (its SIMD lanes must be the scalar
+ * kernel's operations): a grid over [-1000, 1000] (the kernel's range) with steps that are not
+ * a fraction of pi, the multiples of pi/2 there and their neighbours, tiny and signed zeros,
+ * and a set with one angle beyond the kernel's range and one NaN (the scalar fallback).
+ * Returns the number of values that differ. */
+static long sincos4_differences(void)
+{
+    double x[4], s[4], c[4], s1, c1;
+    long n, bad = 0;
+    int i;
+    for (n = 0; n < 400000; n++) {
+        for (i = 0; i < 4; i++) {
+            const long m = 4 * n + i;
+            switch (m % 4) {
+            case 0: x[i] = -1000.0 + 0.00125000037 * (double)(m / 4); break;
+            case 1: x[i] = (double)(m / 4 % 1273 - 636) * 1.5707963267948966; break;
+            case 2: x[i] = nextafter((double)(m / 4 % 1273 - 636) * 1.5707963267948966, m % 8 < 4 ? 1e9 : -1e9); break;
+            default: x[i] = (m / 4 % 2 ? -1.0 : 1.0) * ldexp(1.0, -(int)(m / 4 % 1100)); break;
+            }
+        }
+        if (n == 0) {
+            x[0] = 0.0;
+            x[1] = -0.0;
+            x[2] = 1000.0;
+            x[3] = -1000.0;
+        } else if (n == 1) {
+            x[1] = 1e4;
+            x[3] = NAN;
+        }
+        aligner_sincos4(x, s, c);
+        for (i = 0; i < 4; i++) {
+            aligner_sincos_fast(x[i], &s1, &c1);
+            bad += memcmp(&s1, &s[i], sizeof s1) != 0 || memcmp(&c1, &c[i], sizeof c1) != 0;
+        }
+    }
+    return bad;
+}
+
 int main(void)
 {
     aligner_config_t cfg;
@@ -157,6 +195,8 @@ int main(void)
     /* the mean's window: the steps of epochs 2.. (ALIGNER_MEAN_START_EPOCHS = 2 left out), t_end - t_1 */
     CHECK(fabs(e.tau_s - (20.0 - 0.01)) < 1e-9, "tau %.15g", e.tau_s);
     CHECK(aligner_runtime_strerror(-4)[0] != '\0' && aligner_runtime_strerror(12345)[0] == 'u', "strerror");
+    /* the master's four sines and cosines in SIMD lanes are the scalar kernel's, bit for bit */
+    CHECK(sincos4_differences() == 0, "aligner_sincos4 differs from aligner_sincos_fast in %ld values", sincos4_differences());
 
     if (failures) {
         printf("%d failure(s)\n", failures);

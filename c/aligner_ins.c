@@ -16,6 +16,14 @@
 
 #include "aligner_earth.h"
 
+/* a loop unrolled n times (GCC's pragma; other compilers decide for themselves) */
+#if defined(__GNUC__) && !defined(__clang__)
+#define ALIGNER_PRAGMA(x) _Pragma(#x)
+#define ALIGNER_UNROLL(n) ALIGNER_PRAGMA(GCC unroll n)
+#else
+#define ALIGNER_UNROLL(n)
+#endif
+
 #define PI 3.14159265358979323846
 /* history indices are never negative: they are taken unsigned in hist[...], where the modulo
  * by the power of two ALIGNER_INS_HISTORY is a mask */
@@ -23,6 +31,13 @@
 #define QUAT_SERIES_N2 1e-8
 
 /* ------------------------------------------------------------------ small algebra */
+
+/* inlined into the strapdown (GCC and clang; elsewhere the compiler decides) */
+#if defined(__GNUC__) || defined(__clang__)
+#define ALIGNER_INLINE __attribute__((always_inline)) inline
+#else
+#define ALIGNER_INLINE inline
+#endif
 
 static void cross3(const double a[3], const double b[3], double out[3])
 {
@@ -57,7 +72,7 @@ void aligner_sincos(double x, double *s, double *c)
 }
 
 /* quaternion (w, x, y, z) of the rotation vector v (rad) */
-static void quat_from_rotvec(const double v[3], double q[4])
+static ALIGNER_INLINE void quat_from_rotvec(const double v[3], double q[4])
 {
     const double n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
     double c, s;
@@ -76,7 +91,7 @@ static void quat_from_rotvec(const double v[3], double q[4])
 }
 
 /* out = a * b (Hamilton product) */
-static void quat_mul(const double a[4], const double b[4], double out[4])
+static ALIGNER_INLINE void quat_mul(const double a[4], const double b[4], double out[4])
 {
     out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
     out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];
@@ -205,7 +220,21 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
 
     /* nodes: epochs k-m+1 .. k (samples for instant data, interval ends for means); for
      * mean-prev, the virtual t_{-1} = t_0 - (t_1 - t_0) */
-    for (j = 0; j < m; j++) {
+    if (m == 4 && k >= 3) {
+        /* the usual case, the four nodes in the history and cur: nodes 2 and 3 are t_{k-1}
+         * and t_k, whose s are 0 / dt = 0 and dt / dt = 1 exactly, so only nodes 0 and 1 can
+         * make the steps non-uniform (the same values and decision as the loop below) */
+        t_end[0] = rt->hist[(unsigned long)(k - 3) % ALIGNER_INS_HISTORY].t_s;
+        t_end[1] = rt->hist[(unsigned long)(k - 2) % ALIGNER_INS_HISTORY].t_s;
+        t_end[2] = t_prev;
+        t_end[3] = cur->t_s;
+        sn[0] = (t_end[0] - t_prev) / dt;
+        sn[1] = (t_end[1] - t_prev) / dt;
+        sn[2] = 0.0;
+        sn[3] = 1.0;
+        uniform = !(fabs(sn[0] - (-2.0)) > 1e-9) && !(fabs(sn[1] - (-1.0)) > 1e-9);
+    }
+    for (j = m == 4 && k >= 3 ? m : 0; j < m; j++) {
         e = k - m + 1 + j;
         if (e == k) {
             t_end[j] = cur->t_s;
@@ -271,6 +300,7 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
         /* a[q][d]: component q of the coefficient of s^d (d = 1..4; a[q][0], the zero
          * constant term, is never read); the loop over d (rows of T are contiguous in d)
          * runs two coefficients at a time in SIMD registers */
+        ALIGNER_UNROLL(3)
         for (q = 0; q < 3; q++) {
             const double w0 = pw[0][q], w1 = pw[1][q], w2 = pw[2][q], w3 = pw[3][q];
             const double f0 = pf[0][q], f1 = pf[1][q], f2 = pf[2][q], f3 = pf[3][q];
@@ -292,9 +322,10 @@ static void cross_coef(double a[3][5], int i, int j, double out[3])
 }
 
 /* The strapdown step from epoch k-1 (rt's INS state, hist[k-1]) to epoch k (sample
- * cur). Writes the new state to q, v, pos = (lat, lon, h). */
-static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur, double q_out[4],
-                      double v_out[3], double pos_out[3])
+ * cur). Writes the new state to q, v, pos = (lat, lon, h). c_prev: C_b^n of rt->q
+ * (aligner_dcm_from_quat), when the caller has it; NULL: computed here. */
+static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur, const double *c_prev,
+                      double q_out[4], double v_out[3], double pos_out[3])
 {
     const aligner_ins_node_t *prev = &rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY];
     const aligner_ins_node_t *pp = k >= 2 ? &rt->hist[(unsigned long)(k - 2) % ALIGNER_INS_HISTORY] : 0;
@@ -388,9 +419,12 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
 
     /* 3. velocity: specific force rotated by C_{k-1} and half the n-frame turn, then
      * gravity and Coriolis at the midpoint */
-    aligner_dcm_from_quat(rt->q, c);
+    if (!c_prev) {
+        aligner_dcm_from_quat(rt->q, c);
+        c_prev = c;
+    }
     for (i = 0; i < 3; i++) {
-        u[i] = c[3 * i] * dvb[0] + c[3 * i + 1] * dvb[1] + c[3 * i + 2] * dvb[2];
+        u[i] = c_prev[3 * i] * dvb[0] + c_prev[3 * i + 1] * dvb[1] + c_prev[3 * i + 2] * dvb[2];
     }
     cross3(zeta, u, zu);
     cross3(w2, vm, cor);
@@ -497,7 +531,13 @@ void aligner_ins_start(aligner_ins_t *ins, int imu_samples, const aligner_nav_t 
 void aligner_ins_propose(const aligner_ins_t *ins, const aligner_imu_t *cur, double q[4], double v[3],
                          double pos[3])
 {
-    strapdown(ins, ins->n, cur, q, v, pos);
+    strapdown(ins, ins->n, cur, 0, q, v, pos);
+}
+
+void aligner_ins_propose_dcm(const aligner_ins_t *ins, const aligner_imu_t *cur, const double c_prev[9], double q[4],
+                             double v[3], double pos[3])
+{
+    strapdown(ins, ins->n, cur, c_prev, q, v, pos);
 }
 
 void aligner_ins_commit(aligner_ins_t *ins, const aligner_imu_t *cur, const double q[4], const double v[3],

@@ -49,24 +49,25 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
     double rpy[3];
     int i;
     /* the master's sines and cosines, once: the misalignment and this epoch's bias solve */
-    for (i = 0; i < 3; i++) {
-        aligner_sincos_fast(m->rpy_rad[i], &e->sin_rpy[i], &e->cos_rpy[i]);
+    {
+        const double ang[4] = {m->rpy_rad[0], m->rpy_rad[1], m->rpy_rad[2], m->lat_rad};
+        aligner_sincos4(ang, e->sin4, e->cos4);
     }
-    aligner_sincos_fast(m->lat_rad, &e->sin_lat, &e->cos_lat);
+    /* the slave's DCM, kept with the epoch for the next strapdown step */
+    aligner_dcm_from_quat(q, e->c_slave);
     if (rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_EXACT) {
         /* from the two DCMs: the slave's Euler angles (three atan2) and their sines are
          * not needed */
-        double c_m[9], c_s[9];
-        dcm_from_trig(e->sin_rpy, e->cos_rpy, c_m);
-        aligner_dcm_from_quat(q, c_s);
-        aligner_misalignment_exact_dcm(c_m, c_s, e->eps);
-        if (!(sqrt(e->eps[0] * e->eps[0] + e->eps[1] * e->eps[1] + e->eps[2] * e->eps[2])
+        double c_m[9];
+        dcm_from_trig(e->sin4, e->cos4, c_m);
+        aligner_misalignment_exact_dcm(c_m, e->c_slave, e->err);
+        if (!(sqrt(e->err[0] * e->err[0] + e->err[1] * e->err[1] + e->err[2] * e->err[2])
               <= EXACT_LIMIT_RAD)) {
             return ALIGNER_ERR_DIVERGED;
         }
     } else {
         double d[3];
-        aligner_euler_from_quat(q, rpy);
+        aligner_euler_from_dcm(e->c_slave, rpy); /* = aligner_euler_from_quat(q, rpy) */
         if (fabs(m->rpy_rad[1]) > PITCH_LIMIT_RAD || fabs(rpy[1]) > PITCH_LIMIT_RAD) {
             return ALIGNER_ERR_DIVERGED;
         }
@@ -74,18 +75,22 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
             d[i] = aligner_wrap_pi(rpy[i] - m->rpy_rad[i]);
         }
         if (rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_FIRST) {
-            aligner_misalignment_first_order(m->rpy_rad, d, e->eps);
+            aligner_misalignment_first_order(m->rpy_rad, d, e->err);
         } else {
-            aligner_misalignment_second_order(m->rpy_rad, d, e->eps);
+            aligner_misalignment_second_order(m->rpy_rad, d, e->err);
         }
     }
     for (i = 0; i < 3; i++) {
-        e->dv[i] = v[i] - m->v_ned_mps[i];
+        e->err[3 + i] = v[i] - m->v_ned_mps[i];
     }
-    e->dp[0] = lat - m->lat_rad;
-    e->dp[1] = aligner_wrap_pi(lon - m->lon_rad);
-    e->dp[2] = h - m->h_m;
-    return aligner_finite3(e->eps) && aligner_finite3(e->dv) && aligner_finite3(e->dp) ? ALIGNER_OK : ALIGNER_ERR_DIVERGED;
+    e->err[6] = lat - m->lat_rad;
+    e->err[7] = aligner_wrap_pi(lon - m->lon_rad);
+    e->err[8] = h - m->h_m;
+    /* dv and dp are finite: differences of values the checks have bounded (the master's by
+     * aligner_check_nav, the INS's by aligner_check_ins or its restart from the master); in the
+     * exact form the norm test above has refused a NaN or infinite eps already */
+    return rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_EXACT || aligner_finite3(e->err) ? ALIGNER_OK
+                                                                                              : ALIGNER_ERR_DIVERGED;
 }
 
 /* How the rates of an epoch are differenced (numpy.gradient over the epochs of its
@@ -119,7 +124,7 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
     const aligner_epoch_t *e1 = epoch_at(rt, base + 1, k, cur);
     const aligner_epoch_t *e2 = epoch_at(rt, base + 2, k, cur);
     const aligner_epoch_t *ej = epoch_at(rt, j, k, cur);
-    double ca = 0.0, cb = 0.0, cc = 0.0, eps_dot[3], dv_dot[3], f_at[3], x[6], dt, tau, a;
+    double ca = 0.0, cb = 0.0, cc = 0.0, rate[6], f_at[3], x[6], dt, tau, a;
     int i;
 
     /* numpy.gradient's second-order coefficients (edge_order=2 at the ends) */
@@ -138,51 +143,51 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
             cb = -(dx2 + dx1) / (dx1 * dx2);
             cc = (2.0 * dx2 + dx1) / (dx2 * (dx1 + dx2));
         }
-        for (i = 0; i < 3; i++) {
-            eps_dot[i] = ca * e0->eps[i] + cb * e1->eps[i] + cc * e2->eps[i];
-            dv_dot[i] = ca * e0->dv[i] + cb * e1->dv[i] + cc * e2->dv[i];
+        /* eps' (0..2) and dv' (3..5) */
+        for (i = 0; i < 6; i++) {
+            rate[i] = ca * e0->err[i] + cb * e1->err[i] + cc * e2->err[i];
         }
     } else if (kind == RATE_TWO_POINT) {
         const double h = e1->t_s - e0->t_s;
-        for (i = 0; i < 3; i++) {
-            eps_dot[i] = (e1->eps[i] - e0->eps[i]) / h;
-            dv_dot[i] = (e1->dv[i] - e0->dv[i]) / h;
+        for (i = 0; i < 6; i++) {
+            rate[i] = (e1->err[i] - e0->err[i]) / h;
         }
     } else {
-        for (i = 0; i < 3; i++) {
-            eps_dot[i] = 0.0;
-            dv_dot[i] = 0.0;
+        for (i = 0; i < 6; i++) {
+            rate[i] = 0.0;
         }
     }
 
     /* the slave's specific force as a point value at t_j, O(h^2) (differential._at_epochs
      * over the segment: one-sided extrapolation at its ends) */
-    for (i = 0; i < 3; i++) {
-        if (rt->cfg.imu_samples == ALIGNER_SAMPLES_INSTANT || s1 == s0) {
-            f_at[i] = ej->f[i];
-        } else if (rt->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV) {
-            if (j == s1) {
-                f_at[i] = 1.5 * ej->f[i] - 0.5 * epoch_at(rt, j - 1, k, cur)->f[i];
+    if (rt->cfg.imu_samples == ALIGNER_SAMPLES_INSTANT || s1 == s0) {
+        aligner_copy3(ej->f, f_at);
+    } else {
+        for (i = 0; i < 3; i++) {
+            if (rt->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV) {
+                if (j == s1) {
+                    f_at[i] = 1.5 * ej->f[i] - 0.5 * epoch_at(rt, j - 1, k, cur)->f[i];
+                } else {
+                    f_at[i] = 0.5 * (ej->f[i] + epoch_at(rt, j + 1, k, cur)->f[i]);
+                }
             } else {
-                f_at[i] = 0.5 * (ej->f[i] + epoch_at(rt, j + 1, k, cur)->f[i]);
-            }
-        } else {
-            if (j == s0) {
-                f_at[i] = 1.5 * ej->f[i] - 0.5 * epoch_at(rt, j + 1, k, cur)->f[i];
-            } else {
-                f_at[i] = 0.5 * (epoch_at(rt, j - 1, k, cur)->f[i] + ej->f[i]);
+                if (j == s0) {
+                    f_at[i] = 1.5 * ej->f[i] - 0.5 * epoch_at(rt, j + 1, k, cur)->f[i];
+                } else {
+                    f_at[i] = 0.5 * (epoch_at(rt, j - 1, k, cur)->f[i] + ej->f[i]);
+                }
             }
         }
     }
 
     if (rt->cfg.solve == ALIGNER_SOLVE_LINEAR) {
         aligner_bias_solve_linear(ej->master.rpy_rad, ej->master.v_ned_mps, ej->master.lat_rad,
-                                  ej->master.h_m, f_at, ej->eps, ej->dv, ej->dp, eps_dot, dv_dot, x,
+                                  ej->master.h_m, f_at, ej->err, ej->err + 3, ej->err + 6, rate, rate + 3, x,
                                   x + 3);
     } else {
-        aligner_bias_solve_nonlinear_trig(ej->sin_rpy, ej->cos_rpy, ej->sin_lat, ej->cos_lat,
+        aligner_bias_solve_nonlinear_trig(ej->sin4, ej->cos4, ej->sin4[3], ej->cos4[3],
                                           ej->master.v_ned_mps, ej->master.h_m, f_at,
-                                          ej->eps, ej->dv, ej->dp, eps_dot, dv_dot, x, x + 3);
+                                          ej->err, ej->err + 3, ej->err + 6, rate, rate + 3, x, x + 3);
     }
     /* the per-epoch estimate of the uncorrected IMU: the residual plus the correction */
     for (i = 0; i < 6; i++) {
@@ -222,6 +227,13 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
         y[i] = a * y[i] + (1.0 - a) * x[i];
     }
 
+    /* all finite: x * 0 is 0 for every finite x and NaN otherwise (aligner_finite3), one sum;
+     * *o is written only when the estimate is good (the step may write it into the state) */
+    if (!(y[0] * 0.0 + y[1] * 0.0 + y[2] * 0.0 + y[3] * 0.0 + y[4] * 0.0 + y[5] * 0.0 + x[0] * 0.0 + x[1] * 0.0
+              + x[2] * 0.0 + x[3] * 0.0 + x[4] * 0.0 + x[5] * 0.0 + tau * 0.0
+          == 0.0)) {
+        return ALIGNER_ERR_NUMERIC;
+    }
     /* element-wise copies (aligner_copy3), not loops: a copy loop may be compiled into a call
      * of libc's memmove, and the library uses nothing from libc but <math.h> */
     o->epoch = j;
@@ -231,10 +243,9 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
     aligner_copy3(y + 3, o->bias_gyro_radps);
     aligner_copy3(x, o->raw_acc_mps2);
     aligner_copy3(x + 3, o->raw_gyro_radps);
-    aligner_copy3(ej->eps, o->eps_rad);
-    aligner_copy3(ej->dv, o->dv_mps);
-    return aligner_finite3(y) && aligner_finite3(y + 3) && aligner_finite3(x) && aligner_finite3(x + 3) && isfinite(tau) ? ALIGNER_OK
-                                                                                          : ALIGNER_ERR_NUMERIC;
+    aligner_copy3(ej->err, o->eps_rad);
+    aligner_copy3(ej->err + 3, o->dv_mps);
+    return ALIGNER_OK;
 }
 
 /* The estimates of the whole segment [s0, s1] that are still due when it closes (its
@@ -323,8 +334,9 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
     aligner_imu_t cur;
     aligner_ins_t ins_new;
     aligner_estimate_t outs[2];
-    double q[4], v[3], pos[3], y[7], corr[6];
-    int rc, i, n_new = 0, restart = 0;
+    double q[4], v[3], pos[3], y[7], corr_new[6];
+    const double *corr = rt ? rt->correction : 0; /* the IMU correction (corr_new from a restart on) */
+    int rc, i, n_new = 0, restart = 0, in_ring = 0;
     if (!rt || !imu || !master) {
         return ALIGNER_ERR_ARG;
     }
@@ -342,11 +354,10 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
     if (k == 0 ? imu->t_s != rt->init.t_s : (rc = aligner_check_step(rt->hist[(unsigned long)(k - 1) % ALIGNER_HISTORY].t_s, imu->t_s)) != ALIGNER_OK) {
         return k == 0 ? ALIGNER_ERR_TIME : rc;
     }
+    /* the filter works on a copy (a refused step leaves the state as it was) */
+    aligner_copy3(rt->y, y);
+    aligner_copy3(rt->y + 3, y + 3);
     y[6] = rt->y[6];
-    for (i = 0; i < 6; i++) {
-        y[i] = rt->y[i];
-        corr[i] = rt->correction[i];
-    }
     s0 = rt->seg_start;
     next_edge = rt->next_edge;
     /* feedback: a new segment starts at the first sample at or after the next edge
@@ -361,8 +372,9 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
             return rc;
         }
         /* the correction is the filtered estimate at the segment's last epoch */
-        aligner_copy3(outs[n_new - 1].bias_acc_mps2, corr);
-        aligner_copy3(outs[n_new - 1].bias_gyro_radps, corr + 3);
+        aligner_copy3(outs[n_new - 1].bias_acc_mps2, corr_new);
+        aligner_copy3(outs[n_new - 1].bias_gyro_radps, corr_new + 3);
+        corr = corr_new;
         s0 = k;
     }
     cur.t_s = imu->t_s;
@@ -381,7 +393,8 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
         pos[1] = ins_new.lon;
         pos[2] = ins_new.h;
     } else {
-        aligner_ins_propose(&rt->ins, &cur, q, v, pos);
+        /* the previous epoch's slave DCM is that of the INS's attitude, rt->ins.q */
+        aligner_ins_propose_dcm(&rt->ins, &cur, rt->hist[(unsigned long)(k - 1) % ALIGNER_HISTORY].c_slave, q, v, pos);
         rc = aligner_check_ins(q, v, pos);
         if (rc != ALIGNER_OK) {
             return rc;
@@ -403,7 +416,10 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
             rc = emit(rt, s0 + 1, s0, k, RATE_CENTRAL, y, &outs[n_new++], k, &e);
         }
     } else if (!restart && k - s0 > 2) {
-        rc = emit(rt, k - 1, s0, k, RATE_CENTRAL, y, &outs[n_new++], k, &e);
+        /* the usual step's one estimate straight into the output ring: emit writes it only when
+         * it succeeds, and nothing after it refuses the step */
+        rc = emit(rt, k - 1, s0, k, RATE_CENTRAL, y, &rt->out[(unsigned long)(rt->n_out) % 2], k, &e);
+        in_ring = 1;
     }
     if (rc != ALIGNER_OK) {
         return rc;
@@ -418,10 +434,16 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
     rt->n_epochs = k + 1;
     rt->seg_start = s0;
     rt->next_edge = next_edge;
+    aligner_copy3(y, rt->y);
+    aligner_copy3(y + 3, rt->y + 3);
     rt->y[6] = y[6];
-    for (i = 0; i < 6; i++) {
-        rt->y[i] = y[i];
-        rt->correction[i] = corr[i];
+    if (restart) {
+        aligner_copy3(corr_new, rt->correction);
+        aligner_copy3(corr_new + 3, rt->correction + 3);
+    }
+    if (in_ring) {
+        rt->n_out++;
+        return 1;
     }
     for (i = 0; i < n_new; i++) {
         rt->out[(unsigned long)(rt->n_out) % 2] = outs[i];
@@ -566,7 +588,7 @@ int aligner_runtime_run_errors(const aligner_config_t *cfg, long n, const double
         }
         if (dp) {
             /* epoch k, stored in the history by its successful step */
-            aligner_copy3(rt.hist[(unsigned long)k % ALIGNER_HISTORY].dp, dp + 3 * k);
+            aligner_copy3(rt.hist[(unsigned long)k % ALIGNER_HISTORY].err + 6, dp + 3 * k);
         }
         for (j = rc - 1; j >= 0; j--) {
             if (aligner_runtime_read(&rt, j, &o) == ALIGNER_OK) {

@@ -142,7 +142,9 @@ typedef struct {
     int fqc[ALIGNER_KF_N];       /* per dynamic state: the noisy states among them, */
     int fqz[ALIGNER_KF_N * ALIGNER_KF_N]; /* in fqz[di * N ..] */
     int pnzc[ALIGNER_KF_N];      /* per dynamic state: the nonzero columns of its row of Phi */
-    int pnz[ALIGNER_KF_N * ALIGNER_KF_N]; /* (I + F dt + (F dt)^2 / 2), in pnz[di * N ..] */
+    int pnz[ALIGNER_KF_N * ALIGNER_KF_N]; /* (I + F dt + (F dt)^2 / 2), in pnz[di * N ..]; a group's union */
+    int dgrp[ALIGNER_KF_N];      /* per dynamic state: 3 if it starts a group of three rows of one
+                                  * structure (pnz: the rows' union), 0 inside one, else 1 */
     int nh;                      /* the states the measurements' H has columns for, */
     int hcols[ALIGNER_KF_N];     /* listed */
     /* the propagation's sparse form (aligner_kf_model_structure): Phi = I + A, A nonzero on

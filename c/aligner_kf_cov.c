@@ -1,10 +1,73 @@
 /*
- * aligner_kf_cov: the Kalman filter's covariance: the structure of the noise and the
- * model in a configuration, the initial covariance, the propagation over that structure,
- * and the measurement update in Joseph form (with its Cholesky solve). C99, <math.h>
- * only, no allocation, no global state.
+ * aligner_kf_cov: the Kalman filter's covariance propagation: the structure of the noise
+ * and the model in a configuration, the initial covariance, the propagation over that
+ * structure, and the blocked product both it and the update (aligner_kf_update.c) use.
+ * C99, <math.h> only, no allocation, no global state.
  */
 #include "aligner_kf_internal.h"
+
+/* out[r * ostride + j] = the sum over u = 0, 1, .. m - 1 (ascending, from +0.0) of
+ * coef[r * cstride + u] src[u][j], for r < nr (1 or 3) and j < ncol: the product of a few
+ * rows with a list of rows, three output rows and four columns at a time in registers
+ * (pairs of columns: SSE2's vectors), each entry's sum in the plain loop's order, so the
+ * bits of the entry do not depend on the blocking */
+void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const double *const *src, int ncol,
+                           double *out, int ostride)
+{
+    int j, u, q;
+    if (nr == 3) {
+        const double *c0 = coef, *c1 = coef + cstride, *c2 = coef + 2 * cstride;
+        double *o0 = out, *o1 = out + ostride, *o2 = out + 2 * ostride;
+        for (j = 0; j + 4 <= ncol; j += 4) {
+            double s0[4] = {0.0, 0.0, 0.0, 0.0}, s1[4] = {0.0, 0.0, 0.0, 0.0}, s2[4] = {0.0, 0.0, 0.0, 0.0};
+            for (u = 0; u < m; u++) {
+                const double *pl = src[u] + j, e0 = c0[u], e1 = c1[u], e2 = c2[u];
+                for (q = 0; q < 4; q++) {
+                    s0[q] += e0 * pl[q];
+                    s1[q] += e1 * pl[q];
+                    s2[q] += e2 * pl[q];
+                }
+            }
+            for (q = 0; q < 4; q++) {
+                o0[j + q] = s0[q];
+                o1[j + q] = s1[q];
+                o2[j + q] = s2[q];
+            }
+        }
+        for (; j < ncol; j++) {
+            double s0 = 0.0, s1 = 0.0, s2 = 0.0;
+            for (u = 0; u < m; u++) {
+                const double pv = src[u][j];
+                s0 += c0[u] * pv;
+                s1 += c1[u] * pv;
+                s2 += c2[u] * pv;
+            }
+            o0[j] = s0;
+            o1[j] = s1;
+            o2[j] = s2;
+        }
+        return;
+    }
+    for (j = 0; j + 4 <= ncol; j += 4) {
+        double s0[4] = {0.0, 0.0, 0.0, 0.0};
+        for (u = 0; u < m; u++) {
+            const double *pl = src[u] + j, e = coef[u];
+            for (q = 0; q < 4; q++) {
+                s0[q] += e * pl[q];
+            }
+        }
+        for (q = 0; q < 4; q++) {
+            out[j + q] = s0[q];
+        }
+    }
+    for (; j < ncol; j++) {
+        double s0 = 0.0;
+        for (u = 0; u < m; u++) {
+            s0 += coef[u] * src[u][j];
+        }
+        out[j] = s0;
+    }
+}
 
 /* the IMU value over a step [k-1, k] (aligner.kalman._midpoint_imu): the mean of two
  * instant samples, else the interval mean itself */
@@ -59,21 +122,6 @@ static int a_place(const aligner_kf_t *kf, int di, int j)
         }
     }
     return -1;
-}
-
-/* whether dynamic rows d0 and d1 of A have the same structure (pnz) */
-static int same_row_structure(const aligner_kf_t *kf, int d0, int d1)
-{
-    int u;
-    if (kf->pnzc[d0] != kf->pnzc[d1]) {
-        return 0;
-    }
-    for (u = 0; u < kf->pnzc[d0]; u++) {
-        if (kf->pnz[d0 * N + u] != kf->pnz[d1 * N + u]) {
-            return 0;
-        }
-    }
-    return 1;
 }
 
 /* The propagation's sparse form from the structure (aligner_kf_model_structure): the
@@ -269,6 +317,42 @@ void aligner_kf_model_structure(aligner_kf_t *kf)
             }
         }
     }
+    /* groups of three dynamic rows (a navigation error's three axes): on the union of
+     * their structures when that adds at most a quarter more entries, so that B = A P
+     * and B A^T take the three rows together (aligner_kf_propagate); the entries added
+     * are zeros of A, which change no bit of the sums (a finite sum begun at +0.0 is
+     * never -0.0, and adding +-0.0 to it is exact) */
+    for (di = 0; di < nd; di++) {
+        kf->dgrp[di] = 1;
+    }
+    for (di = 0; di + 2 < nd; di += 3) {
+        unsigned char on[N];
+        int cnt = 0, tot = kf->pnzc[di] + kf->pnzc[di + 1] + kf->pnzc[di + 2], g;
+        for (j = 0; j < n; j++) {
+            on[j] = 0;
+        }
+        for (g = 0; g < 3; g++) {
+            for (l = 0; l < kf->pnzc[di + g]; l++) {
+                on[kf->pnz[(di + g) * N + l]] = 1;
+            }
+        }
+        for (j = 0; j < n; j++) {
+            cnt += on[j];
+        }
+        if (4 * 3 * cnt <= 5 * tot) {
+            for (g = 0; g < 3; g++) {
+                kf->pnzc[di + g] = 0;
+                for (j = 0; j < n; j++) {
+                    if (on[j]) {
+                        kf->pnz[(di + g) * N + kf->pnzc[di + g]++] = j;
+                    }
+                }
+            }
+            kf->dgrp[di] = 3;
+            kf->dgrp[di + 1] = 0;
+            kf->dgrp[di + 2] = 0;
+        }
+    }
     sparse_structure(kf);
 }
 
@@ -337,7 +421,7 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
                           double white_scale, double *x, const double *p_src, double *p_dst)
 {
     double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fs[ND_MAX * N], fdt[ND_MAX * N], qc[N * N], q_psd[NW];
-    double qd[N * (N + 1) / 2], a[ND_MAX * N], b[ND_MAX * N], fq[ND_MAX * N], xn[ND_MAX];
+    double qd[N * (N + 1) / 2], a[ND_MAX * N], b[ND_MAX * N], bat[ND_MAX * ND_MAX], fq[ND_MAX * N], xn[ND_MAX];
     double rpy[3], v[3], f[3], w[3], lat, h, dt, half_dt2;
     const int n = kf->n, nd = kf->n_dyn, nq = kf->nq;
     int i, j, l, di, u, v2;
@@ -468,17 +552,20 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
     for (di = 0; di < nd; di++) {
         double s2[N];
         const int *nzr = kf->fnz + di * N, *pr = kf->pnz + di * N;
-        for (u = 0; u < kf->pnzc[di]; u++) {
-            s2[pr[u]] = 0.0;
+        for (j = 0; j < n; j++) {
+            s2[j] = 0.0;
         }
+        /* row dl of F dt over the span of its structure, zeros included: each entry's sum
+         * is the sparse one's, in the same order, with exact zeros between its terms
+         * (a finite sum begun at +0.0 is never -0.0, so adding +-0.0 changes no bit) */
         for (u = 0; u < kf->fnzc[di]; u++) {
             const int dl = kf->dyn_of[nzr[u]];
-            if (dl >= 0) {
+            if (dl >= 0 && kf->fnzc[dl] > 0) {
                 const double e = fdt[di * N + nzr[u]], *fl = fdt + dl * N;
-                const int *nzl = kf->fnz + dl * N, ml = kf->fnzc[dl];
+                const int j0 = kf->fnz[dl * N], j1 = kf->fnz[dl * N + kf->fnzc[dl] - 1];
                 int t;
-                for (t = 0; t < ml; t++) {
-                    s2[nzl[t]] += e * fl[nzl[t]];
+                for (t = j0; t <= j1; t++) {
+                    s2[t] += e * fl[t];
                 }
             }
         }
@@ -544,87 +631,71 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
     /* (I + A) P (I + A)^T = P + B + B^T + B A^T, B = A P (the dynamic rows; a constant
      * row of A is zero): B over A's nonzeros, then the lower triangle of the dynamic rows,
      * mirrored; the constant block is P's */
-    for (di = 0; di < nd;) {
+    for (di = 0; di < nd; di += kf->dgrp[di]) {
         const int *pr = kf->pnz + di * N, m = kf->pnzc[di];
-        const double *ar = a + di * N, *rows[N];
-        double *br = b + di * N;
+        const double *rows[N];
         for (u = 0; u < m; u++) {
             rows[u] = p_src + pr[u] * N;
         }
-        if (di + 2 < nd && same_row_structure(kf, di, di + 1) && same_row_structure(kf, di, di + 2)) {
-            /* three rows of one structure (a navigation error's three axes): each row of
-             * P read once for the three, two entries at a time, each summed over u
-             * ascending in a register */
-            const double *a1 = ar + N, *a2 = ar + 2 * N;
-            double *b1 = br + N, *b2 = br + 2 * N;
-            for (j = 0; j + 2 <= n; j += 2) {
-                double s00 = 0.0, s01 = 0.0, s10 = 0.0, s11 = 0.0, s20 = 0.0, s21 = 0.0;
+        /* a group's three rows together: each row of P read once for the three */
+        aligner_kf_rows_times(kf->dgrp[di] == 3 ? 3 : 1, a + di * N, N, m, rows, n, b + di * N, N);
+    }
+    /* B A^T on the lower triangle of the dynamic rows, a group of rows (aligner_kf_model_structure)
+     * against a group at a time: entry (di, dj) the sum over u ascending of B_di,pnz(dj,u) A_dj,u */
+    for (di = 0; di < nd; di += kf->dgrp[di]) {
+        int dj;
+        for (dj = 0; dj <= di; dj += kf->dgrp[dj]) {
+            const int *pr = kf->pnz + dj * N, m = kf->pnzc[dj];
+            if (kf->dgrp[di] == 3 && kf->dgrp[dj] == 3) {
+                const double *b0 = b + di * N, *b1 = b0 + N, *b2 = b1 + N;
+                const double *a0 = a + dj * N, *a1 = a0 + N, *a2 = a1 + N;
+                double s00 = 0.0, s01 = 0.0, s02 = 0.0, s10 = 0.0, s11 = 0.0, s12 = 0.0;
+                double s20 = 0.0, s21 = 0.0, s22 = 0.0;
+                int r, c;
                 for (u = 0; u < m; u++) {
-                    const double *pl = rows[u] + j, p0 = pl[0], p1 = pl[1], e0 = ar[u], e1 = a1[u], e2 = a2[u];
-                    s00 += e0 * p0;
-                    s01 += e0 * p1;
-                    s10 += e1 * p0;
-                    s11 += e1 * p1;
-                    s20 += e2 * p0;
-                    s21 += e2 * p1;
+                    const int t = pr[u];
+                    const double x0 = b0[t], x1 = b1[t], x2 = b2[t], y0 = a0[u], y1 = a1[u], y2 = a2[u];
+                    s00 += x0 * y0;
+                    s01 += x0 * y1;
+                    s02 += x0 * y2;
+                    s10 += x1 * y0;
+                    s11 += x1 * y1;
+                    s12 += x1 * y2;
+                    s20 += x2 * y0;
+                    s21 += x2 * y1;
+                    s22 += x2 * y2;
                 }
-                br[j] = s00;
-                br[j + 1] = s01;
-                b1[j] = s10;
-                b1[j + 1] = s11;
-                b2[j] = s20;
-                b2[j + 1] = s21;
-            }
-            for (; j < n; j++) {
-                double s0 = 0.0, s1 = 0.0, s2 = 0.0;
-                for (u = 0; u < m; u++) {
-                    const double pv = rows[u][j];
-                    s0 += ar[u] * pv;
-                    s1 += a1[u] * pv;
-                    s2 += a2[u] * pv;
+                {
+                    const double blk[9] = {s00, s01, s02, s10, s11, s12, s20, s21, s22};
+                    for (r = 0; r < 3; r++) {
+                        for (c = 0; c < 3 && dj + c <= di + r; c++) {
+                            bat[(di + r) * ND_MAX + dj + c] = blk[3 * r + c];
+                        }
+                    }
                 }
-                br[j] = s0;
-                b1[j] = s1;
-                b2[j] = s2;
+            } else {
+                int r, c;
+                for (r = 0; r < (kf->dgrp[di] == 3 ? 3 : 1); r++) {
+                    const double *br = b + (di + r) * N;
+                    for (c = 0; c < (kf->dgrp[dj] == 3 ? 3 : 1) && dj + c <= di + r; c++) {
+                        const double *ac = a + (dj + c) * N;
+                        double sp = 0.0;
+                        for (u = 0; u < m; u++) {
+                            sp += br[pr[u]] * ac[u];
+                        }
+                        bat[(di + r) * ND_MAX + dj + c] = sp;
+                    }
+                }
             }
-            di += 3;
-            continue;
         }
-        /* four entries of the row at a time, each summed over u ascending in a register */
-        for (j = 0; j + 4 <= n; j += 4) {
-            double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-            for (u = 0; u < m; u++) {
-                const double e = ar[u], *pl = rows[u] + j;
-                s0 += e * pl[0];
-                s1 += e * pl[1];
-                s2 += e * pl[2];
-                s3 += e * pl[3];
-            }
-            br[j] = s0;
-            br[j + 1] = s1;
-            br[j + 2] = s2;
-            br[j + 3] = s3;
-        }
-        for (; j < n; j++) {
-            double s0 = 0.0;
-            for (u = 0; u < m; u++) {
-                s0 += ar[u] * rows[u][j];
-            }
-            br[j] = s0;
-        }
-        di++;
     }
     for (di = 0; di < nd; di++) {
         const int i1 = kf->dyn[di];
         const double *br = b + di * N;
         int dj;
         for (dj = 0; dj <= di; dj++) {
-            const int j1 = kf->dyn[dj], *pr = kf->pnz + dj * N;
-            double sp = 0.0, e;
-            for (u = 0; u < kf->pnzc[dj]; u++) {
-                sp += br[pr[u]] * a[dj * N + u];
-            }
-            e = ((p_src[i1 * N + j1] + br[j1]) + b[dj * N + i1]) + sp;
+            const int j1 = kf->dyn[dj];
+            const double e = ((p_src[i1 * N + j1] + br[j1]) + b[dj * N + i1]) + bat[di * ND_MAX + dj];
             p_dst[i1 * N + j1] = e;
             p_dst[j1 * N + i1] = e;
         }
@@ -668,270 +739,4 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
             p_dst[c * N + r] += qd[u];
         }
     }
-}
-
-/* Cholesky factor L (lower, row-major m x m) of s; 0 if s is not positive definite */
-static int cholesky(const double *s, int m, double *l)
-{
-    int i, j, c;
-    for (i = 0; i < m; i++) {
-        for (j = 0; j <= i; j++) {
-            double v = s[i * m + j];
-            for (c = 0; c < j; c++) {
-                v -= l[i * m + c] * l[j * m + c];
-            }
-            if (i == j) {
-                if (!(v > 0.0)) {
-                    return 0;
-                }
-                l[i * m + i] = sqrt(v);
-            } else {
-                l[i * m + j] = v / l[j * m + j];
-            }
-        }
-        for (j = i + 1; j < m; j++) {
-            l[i * m + j] = 0.0;
-        }
-    }
-    return 1;
-}
-
-/* solve L L^T u = b in place */
-static void chol_solve(const double *l, int m, double *b)
-{
-    int i, c;
-    for (i = 0; i < m; i++) {
-        for (c = 0; c < i; c++) {
-            b[i] -= l[i * m + c] * b[c];
-        }
-        b[i] /= l[i * m + i];
-    }
-    for (i = m - 1; i >= 0; i--) {
-        for (c = i + 1; c < m; c++) {
-            b[i] -= l[c * m + i] * b[c];
-        }
-        b[i] /= l[i * m + i];
-    }
-}
-
-/* The measurement update at master epoch `m` with the slave INS at (q, v, pos) and the
- * slave's (corrected) body rate w_pt there (aligner.kalman._measurement and
- * joseph_update): x, p updated, *nis, white[kf->m] the whitened innovation L^-1 innov.
- * ALIGNER_OK or ALIGNER_ERR_NUMERIC. */
-int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q[4], const double v[3],
-                      const double pos[3], const double w_pt[3], double *x, double *p, double *nis, double *white)
-{
-    double hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N], z[ALIGNER_KF_MAX_Z], hs[ALIGNER_KF_MAX_Z * N];
-    double ph[N * ALIGNER_KF_MAX_Z], s[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z], l[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z];
-    double kg[N * ALIGNER_KF_MAX_Z], kgr[N * ALIGNER_KF_MAX_Z], innov[ALIGNER_KF_MAX_Z], u[ALIGNER_KF_MAX_Z];
-    double ikh[N * N], ikt[N * N], kgt[ALIGNER_KF_MAX_Z * N], a[N * N], b[N * N], rpy_s[3], radii[2];
-    const int n = kf->n, mz = kf->m, nh = kf->nh, *hc = kf->hcols;
-    int i, j, c, part, in_h[N];
-    for (i = 0; i < n; i++) {
-        in_h[i] = 0;
-    }
-    for (c = 0; c < nh; c++) {
-        in_h[hc[c]] = 1;
-    }
-    aligner_euler_from_quat(q, rpy_s);
-    aligner_kalman_measurement_jacobians(m->rpy_rad, m->v_ned_mps, m->lat_rad, m->h_m, w_pt, hv, ha, he, hp);
-    for (part = 0; part < kf->cfg.n_measurements; part++) {
-        const int kind = kf->cfg.measurements[part];
-        const double *hfull = kind == ALIGNER_KF_VELOCITY ? hv
-                              : kind == ALIGNER_KF_POSITION ? hp
-                              : kf->cfg.attitude_form == ALIGNER_KF_ROTVEC ? ha : he;
-        double *zp = z + 3 * part;
-        if (kind == ALIGNER_KF_VELOCITY) {
-            for (i = 0; i < 3; i++) {
-                zp[i] = v[i] - m->v_ned_mps[i];
-            }
-        } else if (kind == ALIGNER_KF_ATTITUDE) {
-            if (kf->cfg.attitude_form == ALIGNER_KF_ROTVEC) {
-                /* from the quaternions, not the slave's Euler angles (they lose digits
-                 * near pitch +-90 deg) */
-                double q_m[4];
-                aligner_quat_from_euler(m->rpy_rad, q_m);
-                aligner_rotvec_between(q_m, q, zp);
-            } else {
-                for (i = 0; i < 3; i++) {
-                    zp[i] = aligner_wrap_pi(rpy_s[i] - m->rpy_rad[i]);
-                }
-            }
-        } else {
-            const double dp0 = pos[0] - m->lat_rad, dp1 = aligner_wrap_pi(pos[1] - m->lon_rad), dp2 = pos[2] - m->h_m;
-            aligner_earth_radii(m->lat_rad, radii);
-            zp[0] = (radii[0] + m->h_m) * dp0;
-            zp[1] = (radii[1] + m->h_m) * cos(m->lat_rad) * dp1;
-            zp[2] = -dp2;
-        }
-        for (i = 0; i < 3; i++) {
-            for (j = 0; j < n; j++) {
-                hs[(3 * part + i) * N + j] = hfull[i * N + kf->keep[j]] * kf->d[j];
-            }
-        }
-    }
-    /* innovation z - H x; PH = P H^T; S = H P H^T + R, symmetrised (the sums over H's
-     * columns, hcols: its other entries are zero) */
-    for (i = 0; i < mz; i++) {
-        double sx = 0.0;
-        for (c = 0; c < nh; c++) {
-            sx += hs[i * N + hc[c]] * x[hc[c]];
-        }
-        innov[i] = z[i] - sx;
-    }
-    for (i = 0; i < n; i++) {
-        for (j = 0; j < mz; j++) {
-            double sp = 0.0;
-            for (c = 0; c < nh; c++) {
-                sp += p[i * N + hc[c]] * hs[j * N + hc[c]];
-            }
-            ph[i * ALIGNER_KF_MAX_Z + j] = sp;
-        }
-    }
-    for (i = 0; i < mz; i++) {
-        for (j = 0; j < mz; j++) {
-            double ss = 0.0;
-            for (c = 0; c < nh; c++) {
-                ss += hs[i * N + hc[c]] * ph[hc[c] * ALIGNER_KF_MAX_Z + j];
-            }
-            s[i * mz + j] = ss;
-        }
-        s[i * mz + i] += kf->r_diag[i];
-    }
-    for (i = 0; i < mz; i++) {
-        for (j = 0; j < i; j++) {
-            const double e = 0.5 * (s[i * mz + j] + s[j * mz + i]);
-            s[i * mz + j] = e;
-            s[j * mz + i] = e;
-        }
-    }
-    for (i = 0; i < ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z; i++) {
-        l[i] = 0.0;
-    }
-    if (!cholesky(s, mz, l)) {
-        return ALIGNER_ERR_NUMERIC;
-    }
-    /* K = PH S^-1 (row i of K solves S k = row i of PH) */
-    for (i = 0; i < n; i++) {
-        double *kr = kg + i * ALIGNER_KF_MAX_Z;
-        for (j = 0; j < mz; j++) {
-            kr[j] = ph[i * ALIGNER_KF_MAX_Z + j];
-        }
-        chol_solve(l, mz, kr);
-    }
-    for (i = 0; i < mz; i++) {
-        u[i] = innov[i];
-    }
-    chol_solve(l, mz, u);
-    /* white = L^-1 innov (forward substitution) */
-    for (i = 0; i < mz; i++) {
-        double w = innov[i];
-        for (c = 0; c < i; c++) {
-            w -= l[i * mz + c] * white[c];
-        }
-        white[i] = w / l[i * mz + i];
-    }
-    *nis = 0.0;
-    for (i = 0; i < mz; i++) {
-        *nis += innov[i] * u[i];
-    }
-    for (i = 0; i < n; i++) {
-        double dx = 0.0;
-        for (j = 0; j < mz; j++) {
-            dx += kg[i * ALIGNER_KF_MAX_Z + j] * innov[j];
-        }
-        x[i] += dx;
-    }
-    /* Joseph form: P = (I - K H) P (I - K H)^T + K R K^T, symmetrised. I - K H differs
-     * from I only in H's columns: ikh holds those (row i, column hc[c] at i * N + hc[c]),
-     * and the products run over them and the diagonal, in ascending column order (the
-     * dense products' sums without their zero terms) */
-    for (i = 0; i < n; i++) {
-        for (c = 0; c < nh; c++) {
-            double kh = 0.0;
-            int t;
-            j = hc[c];
-            for (t = 0; t < mz; t++) {
-                kh += kg[i * ALIGNER_KF_MAX_Z + t] * hs[t * N + j];
-            }
-            ikh[i * N + j] = (i == j ? 1.0 : 0.0) - kh;
-        }
-        ikh[i * N + i] = in_h[i] ? ikh[i * N + i] : 1.0;
-    }
-    for (i = 0; i < n; i++) {
-        /* the columns of row i of I - K H: H's and i, ascending */
-        double *ar = a + i * N;
-        int cols[N + 1], nc = 0;
-        for (c = 0; c < nh && hc[c] < i; c++) {
-            cols[nc++] = hc[c];
-        }
-        if (!in_h[i]) {
-            cols[nc++] = i;
-        }
-        for (; c < nh; c++) {
-            cols[nc++] = hc[c];
-        }
-        for (j = 0; j < n; j++) {
-            ar[j] = 0.0;
-        }
-        for (c = 0; c < nc; c++) {
-            const double e = ikh[i * N + cols[c]];
-            const double *pc = p + cols[c] * N;
-            for (j = 0; j < n; j++) {
-                ar[j] += e * pc[j];
-            }
-        }
-        for (c = 0; c < mz; c++) {
-            kgr[i * ALIGNER_KF_MAX_Z + c] = kg[i * ALIGNER_KF_MAX_Z + c] * kf->r_diag[c];
-        }
-    }
-    /* b = a (I - K H)^T + K R K^T row by row: row i of a (I - K H)^T is the sum over c
-     * ascending of a_ic times column c of I - K H (H's columns: ikt, its transpose; any
-     * other column is e_c: a_ic added to entry c alone), K R K^T's likewise over z */
-    for (c = 0; c < nh; c++) {
-        for (j = 0; j < n; j++) {
-            ikt[c * N + j] = ikh[j * N + hc[c]];
-        }
-    }
-    for (c = 0; c < mz; c++) {
-        for (j = 0; j < n; j++) {
-            kgt[c * N + j] = kg[j * ALIGNER_KF_MAX_Z + c];
-        }
-    }
-    for (i = 0; i < n; i++) {
-        double *br = b + i * N, kr[N];
-        const double *ar = a + i * N;
-        int t = 0;
-        for (j = 0; j < n; j++) {
-            br[j] = 0.0;
-            kr[j] = 0.0;
-        }
-        for (c = 0; c < n; c++) {
-            if (t < nh && hc[t] == c) {
-                const double e = ar[c], *col = ikt + t * N;
-                for (j = 0; j < n; j++) {
-                    br[j] += e * col[j];
-                }
-                t++;
-            } else {
-                br[c] += ar[c] * 1.0;
-            }
-        }
-        for (c = 0; c < mz; c++) {
-            const double e = kgr[i * ALIGNER_KF_MAX_Z + c], *col = kgt + c * N;
-            for (j = 0; j < n; j++) {
-                kr[j] += e * col[j];
-            }
-        }
-        for (j = 0; j < n; j++) {
-            br[j] += kr[j];
-        }
-    }
-    for (i = 0; i < n; i++) {
-        for (j = 0; j <= i; j++) {
-            p[i * N + j] = 0.5 * (b[i * N + j] + b[j * N + i]);
-            p[j * N + i] = p[i * N + j];
-        }
-    }
-    return aligner_kf_finite_n(x, n) && isfinite(*nis) ? ALIGNER_OK : ALIGNER_ERR_NUMERIC;
 }

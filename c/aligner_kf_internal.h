@@ -1,6 +1,6 @@
 /*
  * aligner_kf_internal: what the Kalman filter's translation units share (aligner_kf.c,
- * aligner_kf_cov.c, aligner_kf_corr.c, aligner_kf_run.c); not part of the public API
+ * aligner_kf_cov.c, aligner_kf_update.c, aligner_kf_corr.c, aligner_kf_run.c); not part of the public API
  * (that is aligner_kf.h), not installed for users, and free to change between versions.
  * Every unit of the filter includes this header first: its GCC pragmas then apply to
  * every function of every unit, as they did when the filter was one file.
@@ -68,6 +68,10 @@ void aligner_kf_flexure_discrete(double omega, double zeta, double q, double dt,
 
 /* ------------------------------------------------------------------ aligner_kf_cov.c */
 
+/* out[r * ostride + j] = sum over u ascending (from +0.0) of coef[r * cstride + u] src[u][j],
+ * r < nr (1 or 3), j < ncol, each entry's sum in that order whatever the blocking */
+void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const double *const *src, int ncol,
+                           double *out, int ostride);
 /* the noise's and the model's structure in the configuration (aligner_kf_init) */
 void aligner_kf_noise_structure(aligner_kf_t *kf);
 void aligner_kf_model_structure(aligner_kf_t *kf);
@@ -79,6 +83,8 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
                           const double f0[3], const double w0[3], const double f1[3], const double w1[3],
                           const double *fm0, const double *wm0, const double *fm1, const double *wm1,
                           double white_scale, double *x, const double *p_src, double *p_dst);
+/* ------------------------------------------------------------------ aligner_kf_update.c */
+
 /* the measurement update at master epoch m (Joseph form, on p in place), white[kf->m]
  * the whitened innovation; ALIGNER_OK or ALIGNER_ERR_NUMERIC */
 int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q[4], const double v[3],

@@ -8,8 +8,8 @@
 
 /* out[r * ostride + j] = the sum over u = 0, 1, .. m - 1 (ascending, from +0.0) of
  * coef[r * cstride + u] src[u][j], for r < nr (1 or 3) and j < ncol: the product of a few
- * rows with a list of rows, three output rows and four columns at a time in registers
- * (pairs of columns: SSE2's vectors), each entry's sum in the plain loop's order, so the
+ * rows with a list of rows, three output rows and six (then four) columns at a time in
+ * registers (pairs of columns: SSE2's vectors), each entry's sum in the plain loop's order, so the
  * bits of the entry do not depend on the blocking */
 void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const double *const *src, int ncol,
                            double *out, int ostride)
@@ -18,7 +18,24 @@ void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const
     if (nr == 3) {
         const double *c0 = coef, *c1 = coef + cstride, *c2 = coef + 2 * cstride;
         double *o0 = out, *o1 = out + ostride, *o2 = out + 2 * ostride;
-        for (j = 0; j + 4 <= ncol; j += 4) {
+        for (j = 0; j + 6 <= ncol; j += 6) {
+            double s0[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0}, s1[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+            double s2[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+            for (u = 0; u < m; u++) {
+                const double *pl = src[u] + j, e0 = c0[u], e1 = c1[u], e2 = c2[u];
+                for (q = 0; q < 6; q++) {
+                    s0[q] += e0 * pl[q];
+                    s1[q] += e1 * pl[q];
+                    s2[q] += e2 * pl[q];
+                }
+            }
+            for (q = 0; q < 6; q++) {
+                o0[j + q] = s0[q];
+                o1[j + q] = s1[q];
+                o2[j + q] = s2[q];
+            }
+        }
+        for (; j + 4 <= ncol; j += 4) {
             double s0[4] = {0.0, 0.0, 0.0, 0.0}, s1[4] = {0.0, 0.0, 0.0, 0.0}, s2[4] = {0.0, 0.0, 0.0, 0.0};
             for (u = 0; u < m; u++) {
                 const double *pl = src[u] + j, e0 = c0[u], e1 = c1[u], e2 = c2[u];
@@ -689,6 +706,18 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
             }
         }
     }
+    if (p_dst != p_src) {
+        /* the constant states' rows copied whole (their dynamic columns are written below):
+         * the constant block is P's. A plain loop: the library calls nothing from libc but
+         * <math.h> (the pragma of aligner_kf_internal.h keeps gcc from making it a memcpy) */
+        for (u = 0; u < kf->n_const; u++) {
+            const double *src = p_src + kf->consts[u] * N;
+            double *dst = p_dst + kf->consts[u] * N;
+            for (j = 0; j < n; j++) {
+                dst[j] = src[j];
+            }
+        }
+    }
     for (di = 0; di < nd; di++) {
         const int i1 = kf->dyn[di];
         const double *br = b + di * N;
@@ -704,31 +733,6 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
             const double e = p_src[i1 * N + c] + br[c];
             p_dst[i1 * N + c] = e;
             p_dst[c * N + i1] = e;
-        }
-    }
-    if (p_dst != p_src) {
-        /* the constant block copied by runs of consecutive constant states */
-        int run0[N], runn[N], nrun = 0;
-        for (u = 0; u < kf->n_const; u++) {
-            if (nrun > 0 && kf->consts[u] == run0[nrun - 1] + runn[nrun - 1]) {
-                runn[nrun - 1]++;
-            } else {
-                run0[nrun] = kf->consts[u];
-                runn[nrun++] = 1;
-            }
-        }
-        for (u = 0; u < kf->n_const; u++) {
-            const int r = kf->consts[u];
-            for (v2 = 0; v2 < nrun; v2++) {
-                /* a plain loop: the library calls nothing from libc but <math.h> (the
-                 * pragma of aligner_kf_internal.h keeps gcc from making it a memcpy) */
-                const double *src = p_src + r * N + run0[v2];
-                double *dst = p_dst + r * N + run0[v2];
-                int k;
-                for (k = 0; k < runn[v2]; k++) {
-                    dst[k] = src[k];
-                }
-            }
         }
     }
     /* + Qd (scaled), kept symmetric */

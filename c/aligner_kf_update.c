@@ -49,6 +49,36 @@ static void chol_solve(const double *l, int m, double *b)
     }
 }
 
+/* The columns of rows i .. i + nr - 1 of I - K H (H's and the rows' own, merged
+ * ascending) into cols, and the rows' entries there into cf (row r at r * (N + 3)): the
+ * entry of column hc[c] from ikt (H's columns of I - K H as rows), 1 at a row's own column
+ * outside H, an exact zero at another row's own column. Returns the number of columns. */
+static int joseph_columns(const int *hc, int nh, int i, int nr, const double *ikt, int *cols, double *cf)
+{
+    int nc = 0, c, w, r, t;
+    for (c = 0, w = 0; c < nh || w < nr;) {
+        const int next_h = c < nh ? hc[c] : N + 1, next_w = w < nr ? i + w : N + 1;
+        if (next_h <= next_w) {
+            cols[nc++] = next_h;
+            c++;
+            w += next_h == next_w;
+        } else {
+            cols[nc++] = next_w;
+            w++;
+        }
+    }
+    for (r = 0; r < nr; r++) {
+        const int row = i + r;
+        for (t = 0, c = 0; t < nc; t++) {
+            while (c < nh && hc[c] < cols[t]) {
+                c++;
+            }
+            cf[r * (N + 3) + t] = c < nh && hc[c] == cols[t] ? ikt[c * N + row] : cols[t] == row ? 1.0 : 0.0;
+        }
+    }
+    return nc;
+}
+
 /* The measurement update at master epoch `m` with the slave INS at (q, v, pos) and the
  * slave's (corrected) body rate w_pt there (aligner.kalman._measurement and
  * joseph_update): x, p updated, *nis, white[kf->m] the whitened innovation L^-1 innov.
@@ -60,11 +90,11 @@ int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const doub
     double ph[N * ALIGNER_KF_MAX_Z], s[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z], l[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z];
     double kt[ALIGNER_KF_MAX_Z * N], kg[N * ALIGNER_KF_MAX_Z], kgrt[ALIGNER_KF_MAX_Z * N], innov[ALIGNER_KF_MAX_Z];
     double u[ALIGNER_KF_MAX_Z], dx[N], hst[N * ALIGNER_KF_MAX_Z], ikt[N * N], a[N * N], at[N * N], krt[N * N];
-    double cf[3 * (N + 3)], rpy_s[3], radii[2];
+    double cfg[N * (N + 3)], rpy_s[3], radii[2];
     double *const pc = a, *const bt = a; /* P on H's columns, then (I - K H) P, then b^T */
     const double *src[N + 3];
     const int n = kf->n, mz = kf->m, nh = kf->nh, *hc = kf->hcols;
-    int i, j, c, t, part, cols[N + 3];
+    int i, j, c, t, part, colg[N * (N + 3)], ncg[N];
     aligner_euler_from_quat(q, rpy_s);
     aligner_kalman_measurement_jacobians(m->rpy_rad, m->v_ned_mps, m->lat_rad, m->h_m, w_pt, hv, ha, he, hp);
     for (part = 0; part < kf->cfg.n_measurements; part++) {
@@ -231,39 +261,19 @@ int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const doub
     /* a = (I - K H) P, three rows at a time over the union of their columns (H's and the
      * rows' own, ascending: the coefficient of another row's own column is an exact zero,
      * which changes no bit of a sum begun at +0.0) */
-    for (i = 0; i < n;) {
+    for (i = 0; i < n; i += i + 3 <= n ? 3 : 1) {
         const int nr = i + 3 <= n ? 3 : 1;
-        int nc = 0, r, w;
-        for (c = 0, w = 0; c < nh || w < nr;) {
-            /* merge H's columns with the rows' own i .. i + nr - 1 */
-            const int next_h = c < nh ? hc[c] : N + 1, next_w = w < nr ? i + w : N + 1;
-            if (next_h <= next_w) {
-                cols[nc++] = next_h;
-                c++;
-                w += next_h == next_w;
-            } else {
-                cols[nc++] = next_w;
-                w++;
-            }
-        }
-        for (r = 0; r < nr; r++) {
-            const int row = i + r;
-            for (t = 0, c = 0; t < nc; t++) {
-                while (c < nh && hc[c] < cols[t]) {
-                    c++;
-                }
-                cf[r * (N + 3) + t] = c < nh && hc[c] == cols[t] ? ikt[c * N + row] : cols[t] == row ? 1.0 : 0.0;
-            }
-        }
+        const int nc = joseph_columns(hc, nh, i, nr, ikt, colg + i * (N + 3), cfg + i * (N + 3));
+        ncg[i] = nc;
         for (t = 0; t < nc; t++) {
-            src[t] = p + cols[t] * N;
+            src[t] = p + colg[i * (N + 3) + t] * N;
         }
-        aligner_kf_rows_times(nr, cf, N + 3, nc, src, n, a + i * N, N);
-        i += nr;
+        aligner_kf_rows_times(nr, cfg + i * (N + 3), N + 3, nc, src, n, a + i * N, N);
     }
     /* b = a (I - K H)^T + K R K^T, as its transpose bt: row j of a (I - K H)^T's transpose
      * is the sum over the columns c of row j of I - K H (H's and j, ascending) of its entry
-     * times row c of a^T, three rows j at a time as above; K R K^T's likewise over z of
+     * times row c of a^T, three rows j at a time with the columns and entries found for the
+     * product above (the same rows of I - K H); K R K^T's likewise over z of
      * K_jz times row z of (K R)^T. Entry (i, j) is the row-by-row form's: the same terms in
      * the same order (products commute bit for bit) */
     for (i = 0; i < n; i++) {
@@ -278,32 +288,11 @@ int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const doub
         }
     }
     for (i = 0; i < n;) {
-        const int nr = i + 3 <= n ? 3 : 1;
-        int nc = 0, r, w;
-        for (c = 0, w = 0; c < nh || w < nr;) {
-            const int next_h = c < nh ? hc[c] : N + 1, next_w = w < nr ? i + w : N + 1;
-            if (next_h <= next_w) {
-                cols[nc++] = next_h;
-                c++;
-                w += next_h == next_w;
-            } else {
-                cols[nc++] = next_w;
-                w++;
-            }
-        }
-        for (r = 0; r < nr; r++) {
-            const int row = i + r;
-            for (t = 0, c = 0; t < nc; t++) {
-                while (c < nh && hc[c] < cols[t]) {
-                    c++;
-                }
-                cf[r * (N + 3) + t] = c < nh && hc[c] == cols[t] ? ikt[c * N + row] : cols[t] == row ? 1.0 : 0.0;
-            }
-        }
+        const int nr = i + 3 <= n ? 3 : 1, nc = ncg[i];
         for (t = 0; t < nc; t++) {
-            src[t] = at + cols[t] * N;
+            src[t] = at + colg[i * (N + 3) + t] * N;
         }
-        aligner_kf_rows_times(nr, cf, N + 3, nc, src, n, bt + i * N, N);
+        aligner_kf_rows_times(nr, cfg + i * (N + 3), N + 3, nc, src, n, bt + i * N, N);
         for (t = 0; t < mz; t++) {
             src[t] = kgrt + t * N;
         }

@@ -39,10 +39,29 @@ def test_step_rotations_are_the_direct_ones_and_follow_a_changed_series():
     for series in (rpy, rpy.copy(), rpy + 1e-3):        # the same, an equal copy (kept), another
         c, phi = R.step_rotations(series)
         c0 = R.dcm_from_euler(series)
-        phi0 = R.rotvec_from_dcm(np.einsum("kji,kjl->kil", c0[:-1], c0[1:]))
+        phi0 = R.rotvec_from_step_dcm(np.einsum("kji,kjl->kil", c0[:-1], c0[1:]))
         assert np.array_equal(c, c0) and np.array_equal(phi, phi0)     # the same operations: bit for bit
     series = rpy.copy()
     R.step_rotations(series)
     series[5, 2] += 0.1                                   # changed in place after the call: not stale
     c, _ = R.step_rotations(series)
     assert np.array_equal(c, R.dcm_from_euler(series)) and not c.flags.writeable
+
+
+def test_rotvec_from_step_dcm_is_scipys_to_a_few_eps():
+    """The closed form against scipy (rotvec_from_dcm) on steps from 0 to 179 deg, rounded
+    DCMs as the attitude series gives them: within 8 eps rad (both a few eps: the DCM's
+    entries round to eps, and v, s and the arctangent each add about one), scipy's own
+    values beyond 90 deg, 0 for an identity step."""
+    rng = np.random.default_rng(11)
+    axis = rng.normal(size=(4000, 3))
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    angle = np.concatenate([10.0 ** rng.uniform(-12, 0, 2000), rng.uniform(0, np.radians(179), 2000)])
+    phi = axis * angle[:, None]
+    c = R.dcm_from_rotvec(phi)
+    got = R.rotvec_from_step_dcm(c)
+    want = R.rotvec_from_dcm(c)
+    assert np.max(np.abs(got - want)) <= 8 * np.finfo(float).eps
+    big = angle > np.pi / 2
+    assert np.array_equal(got[big], want[big])
+    assert np.array_equal(R.rotvec_from_step_dcm(np.eye(3)[None]), np.zeros((1, 3)))

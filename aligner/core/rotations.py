@@ -49,6 +49,25 @@ def rotvec_from_dcm(c) -> np.ndarray:
     return _rotation().from_matrix(c).as_rotvec()
 
 
+def rotvec_from_step_dcm(c) -> np.ndarray:
+    """rotvec_from_dcm for DCMs c (M, 3, 3) that are mostly small rotations (the steps of
+    an attitude series), vectorised: phi = atan2(s, (tr c - 1) / 2) / s * v with v the
+    vector of (c - c^T) / 2 and s = |v| = sin |phi|. Its error is a few eps rad, as
+    scipy's, up to 90 deg (there s >= |phi| 2 / pi, so v's rounding of an eps or so does
+    not grow; a step of exactly zero gives 0); larger rotations go through
+    rotvec_from_dcm (scipy), a rotation near 180 deg being ill-posed in v."""
+    c = np.asarray(c, dtype=float)
+    v = 0.5 * np.stack([c[:, 2, 1] - c[:, 1, 2], c[:, 0, 2] - c[:, 2, 0], c[:, 1, 0] - c[:, 0, 1]], axis=-1)
+    cos_t = 0.5 * (c[:, 0, 0] + c[:, 1, 1] + c[:, 2, 2] - 1.0)
+    s = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2])
+    ratio = np.where(s > 0.0, np.arctan2(s, cos_t) / np.where(s > 0.0, s, 1.0), 1.0)
+    phi = v * ratio[:, None]
+    rest = ~(cos_t > 0.0)                       # NaN as well
+    if np.any(rest):
+        phi[rest] = rotvec_from_dcm(c[rest])
+    return phi
+
+
 #: step_rotations' last attitude series (a copy) and its result
 _LAST_STEPS: list = []
 
@@ -63,7 +82,7 @@ def step_rotations(rpy_rad) -> tuple[np.ndarray, np.ndarray]:
     if _LAST_STEPS and _LAST_STEPS[0].shape == rpy.shape and np.array_equal(_LAST_STEPS[0], rpy):
         return _LAST_STEPS[1], _LAST_STEPS[2]
     c = dcm_from_euler(rpy)
-    phi = rotvec_from_dcm(np.einsum("kji,kjl->kil", c[:-1], c[1:]))
+    phi = rotvec_from_step_dcm(np.einsum("kji,kjl->kil", c[:-1], c[1:]))
     for a in (c, phi):
         a.flags.writeable = False
     _LAST_STEPS[:] = [rpy.copy(), c, phi]

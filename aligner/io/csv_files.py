@@ -81,10 +81,12 @@ class _Table:
 
     def __init__(self, path: str, names: list[str], n: int | None, *, body: list[str] | None = None,
                  values: dict | None = None, bad: dict | None = None, row0: int = 0,
-                 origin: float | None = None, text: bytes | None = None):
+                 origin: float | None = None, text: bytes | None = None, parsed: np.ndarray | None = None):
         self.path = path
         #: the data lines joined by '\n', UTF-8 (csv_block made it for its field counts), for the fast parser
         self._text = text
+        #: every column parsed already (parse_block: (nf, n), row j = column j), or None
+        self._parsed = parsed
         #: the time origin to use (a block of a longer file: the file's), None = the rule of
         #: the module docstring on this table's first stamp
         self.origin = origin
@@ -94,8 +96,16 @@ class _Table:
         self.names = names  # in file order
         self.values: dict[str, np.ndarray] = dict(values or {})  # name as in the file -> (n,)
         self.n = n
-        self._body = body  # CSV data lines (None for a dict)
+        self._csv = body is not None or text is not None  # False for a dict
+        self._lines = body  # CSV data lines, or None until _body() splits them from the text
         self._bad = dict(bad or {})  # name -> InputError raised when the column is required
+
+    def _body(self) -> list[str]:
+        """The CSV data lines (no line ends), split from the text when not given."""
+        if self._lines is None:
+            assert self._text is not None, "a CSV table holds its lines or its text"
+            self._lines = self._text.decode("utf-8").split("\n")
+        return self._lines
 
     def require(self, names) -> None:
         """Convert the columns `names` (as in the file) to float64 arrays in self.values;
@@ -104,23 +114,27 @@ class _Table:
         todo = [n for n in dict.fromkeys(names) if n not in self.values]
         if not todo:
             return
-        if self._body is None:
+        if not self._csv:
             for name in todo:
                 if name in self._bad:
                     raise self._bad[name]
             return
-        idx = [self.names.index(n) for n in todo]
-        idx_sorted = sorted(idx)
-        data = fast_parse(self._text, len(self._body), idx_sorted)
+        idx_sorted = sorted(self.names.index(n) for n in todo)
+        if self._parsed is not None:
+            for j in idx_sorted:
+                self.values[self.names[j]] = self._parsed[j]
+            return
+        assert self.n is not None, "a CSV table counts its lines"
+        data = fast_parse(self._text, self.n, idx_sorted)
         if data is None:
+            body = self._body()
             try:
-                data = np.loadtxt(self._body, delimiter=",", comments=None, dtype=float, ndmin=2,
+                data = np.loadtxt(body, delimiter=",", comments=None, dtype=float, ndmin=2,
                                   usecols=idx_sorted)
             except ValueError:
-                data = _slow_parse(self.path, self.names, self._body, idx_sorted, self.row0)
+                data = _slow_parse(self.path, self.names, body, idx_sorted, self.row0)
         for k, j in enumerate(idx_sorted):
             self.values[self.names[j]] = data[:, k]
-
 
     def time(self, name: str) -> tuple[float, np.ndarray]:
         """(time_origin_s, t_s relative to it) of the time column `name` (already
@@ -129,11 +143,11 @@ class _Table:
         fixed = self.origin
         if fixed == 0 or (fixed is None and (not v.size or abs(float(v[0])) < ABSOLUTE_TIME_S)):
             return 0.0, v.copy()
-        if self._body is None:
+        if not self._csv:
             origin = math.floor(float(v[0])) if fixed is None else fixed
             return float(origin), v - origin
         j = self.names.index(name)
-        whole, frac = split_seconds([line.split(",")[j] for line in self._body])
+        whole, frac = split_seconds([line.split(",")[j] for line in self._body()])
         origin = int(whole[0]) if fixed is None else int(fixed)
         return float(origin), (whole - origin).astype(float) + frac
 
@@ -196,7 +210,14 @@ def _read_csv(path) -> _Table:
     p = str(path)
     if os.path.isdir(p):
         raise InputError(p, None, None, "is a directory; expected a CSV file")
-    text = read_text(path)
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise os_error(p, exc) from None
+    quick = _plain_csv(p, raw)
+    if quick is not None:
+        return quick
+    text = _decoded(p, raw)
     nul = text.find("\0")
     if nul >= 0:
         raise nul_byte(p, text.count("\n", 0, nul))
@@ -214,6 +235,37 @@ def _read_csv(path) -> _Table:
     if not body:
         raise InputError(p, None, 0, "no data lines after the header")
     return csv_block(p, names, trailing, body)
+
+
+def _decoded(p: str, raw: bytes) -> str:
+    """read_text's decoding of the bytes `raw` of file p (its messages)."""
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise not_utf8(p, raw.count(b"\n", 0, exc.start), exc.reason, exc.start) from None
+
+
+#: the bytes str.strip() strips from an ASCII text
+_ASCII_SPACE = frozenset(b" \t\n\r\x0b\x0c\x1c\x1d\x1e\x1f")
+
+
+def _plain_csv(p: str, raw: bytes) -> _Table | None:
+    """The table of a file's bytes `raw` straight from the bytes, when that gives what the
+    line-by-line path of _read_csv gives: ASCII (so UTF-8 with no BOM), no '\r' and no NUL,
+    a header line, and a last data line that is not blank (no blank lines to drop at
+    the end); else None (that path then reads and judges the file)."""
+    if not raw.isascii() or b"\r" in raw or b"\0" in raw:
+        return None
+    end = raw.find(b"\n")
+    if end < 0:
+        return None
+    body = raw[end + 1:]
+    if body.endswith(b"\n"):
+        body = body[:-1]
+    if not body or body[-1] in _ASCII_SPACE:
+        return None
+    names, trailing = csv_header(p, raw[:end].decode("ascii"))
+    return _block(p, names, trailing, body, None, 0, None)
 
 
 def csv_header(p: str, header: str) -> tuple[list[str], bool]:
@@ -253,8 +305,26 @@ def csv_block(p: str, names: list[str], trailing: bool, body: list[str], row0: i
     (s, whole) of the file when the block is not its first, else None (module
     docstring). aligner.records.chunks reads a long file as such blocks and gives them to
     master_from_table / imu_from_table."""
+    return _block(p, names, trailing, "\n".join(body).encode("utf-8"), body, row0, origin)
+
+
+def _block(p: str, names: list[str], trailing: bool, text: bytes, body: list[str] | None, row0: int,
+           origin: float | None) -> _Table:
+    """csv_block of the lines `body` joined by '\n' into the UTF-8 `text` (body None: split
+    from the text if a message needs them)."""
     nf = len(names)
-    text = "\n".join(body).encode("utf-8")
+    n = text.count(b"\n") + 1 if body is None else len(body)
+    parsed = parse_block(text, n, nf)
+    if parsed is None:
+        lines = text.decode("utf-8").split("\n") if body is None else body
+        _check_fields(p, nf, trailing, text, lines, row0)
+        body = lines
+    return _Table(p, names, n, body=body, row0=row0, origin=origin, text=text, parsed=parsed)
+
+
+def _check_fields(p: str, nf: int, trailing: bool, text: bytes, body: list[str], row0: int) -> None:
+    """InputError at the first of the lines `body` (`text` joined) with a field count other than
+    the header's nf (a trailing comma's empty field aside), a blank or a comment line."""
     counts = field_counts(text)
     for i in np.flatnonzero(counts != nf).tolist() if len(counts) == len(body) else range(len(body)):
         line = body[i]
@@ -270,7 +340,20 @@ def csv_block(p: str, names: list[str], trailing: bool, body: list[str], row0: i
             continue  # a trailing comma: the empty last field is no value
         raise InputError(p, None, row0 + i + 1, f"{count} fields, but the header names {nf} columns"
                          + (" (and ends in a comma)" if trailing else ""))
-    return _Table(p, names, len(body), body=body, row0=row0, origin=origin, text=text)
+
+
+def parse_block(text: bytes, n: int, nf: int) -> np.ndarray | None:
+    """Every column of the n '\n'-separated lines `text` under a header of nf names, parsed
+    at once by fast_parse ((nf, n) float64, row j = column j), when that also shows the
+    lines well formed: nf >= 2 and the first line has nf fields (pyarrow refuses a line
+    whose field count differs from the first's and skips blank lines, which fast_parse's
+    row count check catches). None when csv_block's checks must judge the lines (or any
+    case fast_parse leaves to the careful path: a column that is not all finite numbers,
+    a text column, a trailing comma); the fields are parsed again column by column then."""
+    if nf < 2 or text[:text.find(b"\n") if b"\n" in text else len(text)].count(b",") + 1 != nf:
+        return None
+    data = fast_parse(text, n, list(range(nf)))
+    return None if data is None else data.T
 
 
 def field_counts(text: bytes) -> np.ndarray:
@@ -328,15 +411,18 @@ def fast_parse(text: bytes | None, n: int, idx: list[int], min_fields: int | Non
         return None
     if table.num_rows != n:
         return None
-    out = np.empty((n, len(idx)))
+    out = np.empty((len(idx), n))       # columns contiguous: each is one array, no strided copy
     for k, c in enumerate(wanted):
         col = table.column(c)
         if col.null_count:
             return None
-        out[:, k] = col.to_numpy()
+        at = 0
+        for chunk in col.chunks:          # no nulls: each chunk is a view of its buffer, copied once
+            out[k, at:at + len(chunk)] = chunk.to_numpy(zero_copy_only=True)
+            at += len(chunk)
     if not np.all(np.isfinite(out)):
         return None
-    return out
+    return out.T
 
 
 def _slow_parse(p: str, names: list[str], body: list[str], idx: list[int], row0: int = 0) -> np.ndarray:

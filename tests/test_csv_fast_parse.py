@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from aligner.core.errors import InputError
 from aligner.io import csv_files as io
 from aligner.io import qdr
 from aligner.io.csv_writers import write_imu_csv, write_master_csv
@@ -122,3 +123,68 @@ def test_readers_give_the_same_record_either_way(tmp_path, monkeypatch):
                       s.t_s, s.f_b_mps2, s.w_ib_b_radps]
     for a, b in zip(got[0], got[10 ** 12]):
         assert _same_bits(np.ascontiguousarray(a), np.ascontiguousarray(b))
+
+
+_HEADER = "t_s,fx_mps2,fy_mps2,fz_mps2,wx_radps,wy_radps,wz_radps"
+_ROWS = [f"{0.01 * k:.2f},0.1,0.2,-9.8,0.001,0.002,0.003" for k in range(60)]
+
+
+def _layout(rows: list[str], at: int, line: str | None, header: str = _HEADER, end: str = "\n") -> str:
+    body = rows[:at] + ([] if line is None else [line]) + rows[at:]
+    return header + "\n" + "\n".join(body) + end
+
+
+@pytest.mark.parametrize("text", [
+    _layout(_ROWS, 0, None),                                           # plain
+    _layout(_ROWS, 0, None, end=""),                                   # no line end at the end
+    _layout(_ROWS, 0, None, end="\n\n  \n"),                           # blank lines at the end
+    _layout(_ROWS, 0, None, end="  \n"),                               # spaces ending the last line
+    _layout(_ROWS, 0, None).replace("\n", "\r\n"),                     # CRLF
+    "\ufeff" + _layout(_ROWS, 0, None),                                # a BOM
+    _layout([r + "," for r in _ROWS], 0, None, header=_HEADER + ","),  # trailing commas
+    _layout(_ROWS, 30, _ROWS[0] + ","),                                # one trailing comma
+    _layout([r + ",OK" for r in _ROWS], 0, None, header=_HEADER + ",status"),  # a text column
+    _layout([r + ",é" for r in _ROWS], 0, None, header=_HEADER + ",note"),     # non-ASCII text
+    _layout(_ROWS, 30, "0.295,0.1,0.2,-9.8,0.001,0.002"),             # a field missing
+    _layout(_ROWS, 30, "0.295,0.1,0.2,-9.8,0.001,0.002,1,2"),         # a field too many
+    _layout(_ROWS, 0, "0.0,0.1,0.2"),                                  # the first line short
+    _layout(_ROWS, 30, ""),                                            # a blank line
+    _layout(_ROWS, 30, "   "),                                         # a line of spaces
+    _layout(_ROWS, 30, "# a comment"),                                 # a comment line
+    _layout(_ROWS, 30, "#0.295,0.1,0.2,-9.8,0.001,0.002,0.003"),      # a comment with the fields
+    _layout(_ROWS, 30, "0.295,nan,0.2,-9.8,0.001,0.002,0.003"),       # not finite
+    _layout(_ROWS, 30, "0.295,0x1,0.2,-9.8,0.001,0.002,0.003"),       # not a number
+    _layout(_ROWS, 30, "0.295,,0.2,-9.8,0.001,0.002,0.003"),          # an empty field
+    _layout(_ROWS, 30, '"0.295",0.1,0.2,-9.8,0.001,0.002,0.003'),     # a quoted field
+    _layout(_ROWS, 30, _ROWS[28]),                                     # time going back
+    _layout([r.replace(",", ", ") for r in _ROWS], 0, None),          # padded fields
+    _layout(_ROWS, 30, "0.295,0.1,0.2,-9.8,0.001,0.002,0.003").replace(_HEADER, _HEADER.replace("fx", "fz")),
+    _layout(_ROWS, 30, "1,2").replace("fx_mps2", "fx_mpss"),          # a misspelt name and a short line
+    _layout([f"{1_700_000_000 + 0.01 * k:.2f}" + r[r.index(","):] for k, r in enumerate(_ROWS)], 0, None),
+])
+def test_the_block_short_cut_reads_and_refuses_as_the_careful_checks(tmp_path, monkeypatch, text):
+    """parse_block (every column by pyarrow at once, no per-line field counts) and the bytes
+    read straight (no lines split) against the line-by-line checks they skip: the same
+    bits, or the same message."""
+    import pyarrow.csv  # noqa: F401  (imported: small tables take the fast path too)
+
+    path = tmp_path / "slave.csv"
+    path.write_bytes(text.encode("utf-8"))
+
+    def read():
+        try:
+            imu = io.load_imu(path)
+        except InputError as exc:
+            return str(exc)
+        return [imu.time_origin_s, imu.t_s.tobytes(), imu.f_b_mps2.tobytes(), imu.w_ib_b_radps.tobytes()]
+
+    def read_table():
+        try:
+            return {k: v.tobytes() for k, v in io.read_table(path).values.items()}
+        except InputError as exc:
+            return str(exc)
+
+    quick = read(), read_table()
+    monkeypatch.setattr(io, "parse_block", lambda text, n, nf: None)
+    monkeypatch.setattr(io, "plain_csv_table", lambda p, raw: None)
+    assert (read(), read_table()) == quick

@@ -214,7 +214,7 @@ def _read_csv(path) -> _Table:
         raw = Path(path).read_bytes()
     except OSError as exc:
         raise os_error(p, exc) from None
-    quick = _plain_csv(p, raw)
+    quick = plain_csv_table(p, raw)
     if quick is not None:
         return quick
     text = _decoded(p, raw)
@@ -249,7 +249,7 @@ def _decoded(p: str, raw: bytes) -> str:
 _ASCII_SPACE = frozenset(b" \t\n\r\x0b\x0c\x1c\x1d\x1e\x1f")
 
 
-def _plain_csv(p: str, raw: bytes) -> _Table | None:
+def plain_csv_table(p: str, raw: bytes) -> _Table | None:
     """The table of a file's bytes `raw` straight from the bytes, when that gives what the
     line-by-line path of _read_csv gives: ASCII (so UTF-8 with no BOM), no '\r' and no NUL,
     a header line, and a last data line that is not blank (no blank lines to drop at

@@ -259,11 +259,10 @@ def plain_csv_table(p: str, raw: bytes) -> _Table | None:
     end = raw.find(b"\n")
     if end < 0:
         return None
-    body = raw[end + 1:]
-    if body.endswith(b"\n"):
-        body = body[:-1]
-    if not body or body[-1] in _ASCII_SPACE:
+    stop = len(raw) - 1 if raw.endswith(b"\n") else len(raw)   # one copy of the data lines
+    if stop <= end + 1 or raw[stop - 1] in _ASCII_SPACE:
         return None
+    body = raw[end + 1:stop]
     names, trailing = csv_header(p, raw[:end].decode("ascii"))
     return _block(p, names, trailing, body, None, 0, None)
 

@@ -76,7 +76,9 @@ class _Table:
 
     Values are converted to numbers only for the columns a reader asks for
     (`require`), so a column the reader does not use (a status word in text, an empty
-    column) is ignored however it is filled.
+    column) is ignored however it is filled. (A block whose every field is a finite number
+    is parsed whole at once, parse_block, which also stands in for its field count checks;
+    any other is parsed column by column as asked.)
     """
 
     def __init__(self, path: str, names: list[str], n: int | None, *, body: list[str] | None = None,

@@ -372,6 +372,23 @@ def test_estimate_api_result():
     assert np.array_equal(back.bias_gyro_radps, res.bias_gyro_radps)
 
 
+def test_jacobian_singular_value_at_every_stride_th_epoch_of_each_segment():
+    """The smallest singular value is evaluated at epochs 0, 10, 20, ... of each feedback
+    segment (+inf between), and is 1 there to rounding (the Jacobian is orthogonal; 1e-13
+    is some hundred eps, the residual's terms of size g cancelling in the difference)."""
+    sim = simulate("S3", grade="consumer", duration_s=6, seed=4)
+    out = D.run(sim.master, sim.slave, D.DifferentialSettings(feedback_interval_s=1.0))
+    sv = out.min_singular_value
+    picked = np.zeros(len(sv), dtype=bool)
+    bounds = list(out.segment_starts) + [len(sv)]
+    assert len(bounds) > 3
+    for k0, k1 in zip(bounds[:-1], bounds[1:]):
+        picked[k0:k1:D.JACOBIAN_STRIDE] = True
+    assert np.all(np.isinf(sv[~picked])) and np.all(np.abs(sv[picked] - 1.0) < 1e-13)
+    res = aligner.estimate(sim.master, sim.slave, method="differential", feedback_interval_s=1.0)
+    assert res.extra["min_jacobian_singular_value"] == float(np.min(sv[picked]))
+
+
 @pytest.mark.slow
 def test_estimate_api_errors_and_registry():
     sim = simulate("S1", heading_deg=0, grade="paper", duration_s=10, seed=2)

@@ -59,6 +59,11 @@ NOISE_CLUSTER_S = 0.2
 #: singular values are 1 up to rounding; 1e-6 flags only a broken (non-finite or
 #: degenerate) epoch.
 SINGULAR_SV = 1e-6
+#: the smallest singular value is evaluated at every JACOBIAN_STRIDE-th epoch of each
+#: feedback segment (its first included): being 1 up to rounding at every finite epoch, it
+#: tells the rounding, and a non-finite input at any epoch makes the estimates from it on
+#: non-finite, which the observable flag sees; per epoch it cost a fifth of a long run
+JACOBIAN_STRIDE = 10
 
 
 #: the estimator's settings: aligner.core.settings.DifferentialSettings (re-exported here)
@@ -79,7 +84,8 @@ class DifferentialOutput:
     noise_density_acc_mps2_rts, noise_density_gyro_radps_rts (3,): measured density of
     the per-epoch estimates (m/s^2/sqrt(Hz) = m/s/sqrt(s); rad/s/sqrt(Hz) = rad/sqrt(s)).
     tau_s (N,): the filter's time constant at each epoch. min_singular_value (N,): of the
-    per-epoch solve's Jacobian. segment_starts: epoch indices where the slave INS was
+    per-epoch solve's Jacobian, at every JACOBIAN_STRIDE-th epoch of each feedback segment
+    (+inf at the others). segment_starts: epoch indices where the slave INS was
     (re-)initialised. master: the master on these epochs; slave_f_b_mps2 and
     slave_w_ib_b_radps: the slave IMU samples used (uncorrected).
     """
@@ -423,8 +429,8 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
     it is then resampled to them). slave: ImuData (body axes; f m/s^2, w rad/s).
     imu_samples: overrides slave.samples ("instant" | "mean-prev" | "mean-next").
     singular_values: False leaves min_singular_value NaN (the per-epoch Jacobian's
-    smallest singular value, a numerical Jacobian per epoch: a third of the run's cost),
-    for a caller that uses the estimates only (the Kalman filter's noise pass).
+    smallest singular value, a numerical Jacobian at every JACOBIAN_STRIDE-th epoch), for a
+    caller that uses the estimates only (the Kalman filter's noise pass).
     Raises InputError (naming the file) when the records do not overlap or are shorter
     than 4 filter time constants.
     """
@@ -499,8 +505,13 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
                 y_prev = raw[0] if s.lowpass_init == "first" else np.zeros(6)
             y[seg] = linear_recursion(a_lp[seg], (1 - a_lp[seg])[:, None] * raw, y_prev)
         y_prev = y[k1 - 1]
-        min_sv[seg] = (jacobian_min_singular_value(mseg, f_at, eps, dv, dp, eps_dot, dv_dot) if singular_values
-                       else np.nan)
+        if singular_values:
+            pick = slice(None, None, JACOBIAN_STRIDE)
+            min_sv[seg] = np.inf
+            min_sv[k0:k1:JACOBIAN_STRIDE] = jacobian_min_singular_value(
+                _sub_nav(mseg, pick), f_at[pick], eps[pick], dv[pick], dp[pick], eps_dot[pick], dv_dot[pick])
+        else:
+            min_sv[seg] = np.nan
         for key, val in (("eps", eps), ("eps_dot", eps_dot), ("dv", dv), ("dv_dot", dv_dot),
                          ("dp", dp), ("raw_a", raw[:, :3]), ("raw_g", raw[:, 3:]), ("f_at", f_at)):
             out[key][seg] = val
@@ -583,8 +594,9 @@ SIGMA_NOTE = (
 OBSERVABLE_NOTE = (
     "observable: the per-epoch solve's 6x6 Jacobian d(residual)/d(bias) is blockdiag(-C_hat, "
     "-C), orthogonal, so the six biases are determined at every epoch whatever the maneuver; "
-    f"all axes are flagged False only if some epoch's smallest singular value falls below "
-    f"{SINGULAR_SV:g} or is not finite (a broken input), and an axis whose final estimate is "
+    f"all axes are flagged False only if its smallest singular value (at every "
+    f"{JACOBIAN_STRIDE}th epoch) falls below {SINGULAR_SV:g} or is not finite (a broken input), "
+    "and an axis whose final estimate is "
     "not finite is flagged False. The method assumes no mounting misalignment, lever arm or "
     "time offset: with those present the estimates are biased, not flagged.")
 
@@ -747,7 +759,7 @@ def segment_result(master: MasterData, slave: ImuData, s: DifferentialSettings):
     out = run(master, slave, s)
     est = np.hstack([out.acc_mps2, out.gyro_radps])
     sig = np.hstack([out.sigma_acc_mps2, out.sigma_gyro_radps])
-    singular = not np.all(np.isfinite(out.min_singular_value)) or float(np.nanmin(out.min_singular_value)) < SINGULAR_SV
+    singular = bool(np.isnan(out.min_singular_value).any()) or float(np.min(out.min_singular_value)) < SINGULAR_SV
     obs = np.isfinite(est[-1]) & np.isfinite(sig[-1]) & (not singular)
     spread = spread_last_1s(out.t_s, est)
     extra = {
@@ -757,7 +769,7 @@ def segment_result(master: MasterData, slave: ImuData, s: DifferentialSettings):
         "noise_density_gyro_radps_rts": out.noise_density_gyro_radps_rts,
         "spread_last_1s_acc_mps2": spread[:3],
         "spread_last_1s_gyro_radps": spread[3:],
-        "min_jacobian_singular_value": float(np.nanmin(out.min_singular_value)),
+        "min_jacobian_singular_value": float(np.min(out.min_singular_value)),
         ("averaging_window_s" if s.filter == "mean" else "lowpass_tau_final_s"): float(out.tau_s[-1]),
         "reinitialised_at_s": out.t_s[out.segment_starts],
         **misalignment_series(out.t_s, out.eps_rad, "the Python API's result.details"),

@@ -303,18 +303,18 @@ def test_the_screens_memo_gives_back_only_the_same_bits():
     from aligner.records.glitches import ScreenMemo, scale_ranks
 
     rng = np.random.default_rng(6)
-    a = np.abs(rng.normal(size=(600, 3)))
+    a = np.abs(rng.normal(size=(3, 600)))            # one axis per row, as the screen keeps |e|
     memo = ScreenMemo()
     first = memo.scale_ranks(a)
     assert memo.scale_ranks(a.copy()) is first
     b = a.copy()
-    b[300, 1] *= 1.5
+    b[1, 300] *= 1.5
     again = memo.scale_ranks(b)
-    assert again is not first and all(np.array_equal(x, y) for x, y in zip(again, scale_ranks(b)))
+    assert again is not first and all(np.array_equal(x, y.T) for x, y in zip(again, scale_ranks(b.T)))
     z = a.copy()
-    z[10, 0] = 0.0
+    z[0, 10] = 0.0
     z_neg = z.copy()
-    z_neg[10, 0] = -0.0
+    z_neg[0, 10] = -0.0
     assert memo.scale_ranks(z_neg) is not memo.scale_ranks(z)
 
 
@@ -341,3 +341,34 @@ def test_row_max_is_numpys_max_along_rows():
     for a in (rng.normal(size=(500, 3)), np.zeros((0, 3)), np.array([[1.0, np.nan, 0.0], [2.0, 1.0, 3.0]]),
               rng.normal(size=(7, 1))):
         assert np.array_equal(row_max(a), np.max(a, axis=1), equal_nan=True)
+
+
+def test_axis_scores_are_the_filters_formula_bit_for_bit():
+    """axis_scores (kept one axis per row inside) gives |e| / sigma as the module docstring
+    writes it with scipy's filters on (N, 3) arrays: e = x - median_9(x), sigma = max(1.4826
+    median_201|e|, percentile_90,201|e| / 1.6449, floor), 0 on the first and last 4 samples;
+    a per-axis floor and a scalar one, a record longer than the scale window and a shorter
+    one (whole-record median and percentile). Elementwise operations on the same order
+    statistics: exact."""
+    from scipy.ndimage import median_filter, percentile_filter
+
+    from aligner.records import glitches as G
+
+    rng = np.random.default_rng(11)
+    for n, floor in ((1500, np.array([1e-8, 0.3, 2.0])), (1500, 1e-8), (150, np.array([0.5, 1e-8, 1e-8]))):
+        x = np.cumsum(rng.normal(size=(n, 3)), axis=0) * 0.01 + rng.normal(size=(n, 3))
+        x[n // 2, 1] += 30.0
+        e = x - np.column_stack([median_filter(x[:, i], size=9, mode="mirror") for i in range(3)])
+        a = np.abs(e)
+        if n > 201:
+            med = np.column_stack([median_filter(a[:, i], size=201, mode="mirror") for i in range(3)])
+            up = np.column_stack([percentile_filter(a[:, i], 90, size=201, mode="mirror") for i in range(3)])
+        else:
+            med, up = np.median(a, axis=0), np.percentile(a, 90, axis=0)
+        ref = a / np.maximum(np.maximum(1.4826 * med, up / 1.6449), floor)
+        ref[:4] = ref[-4:] = 0.0
+        got = G.axis_scores(x, floor)
+        assert got.shape == (n, 3) and np.array_equal(got, ref)
+        assert np.array_equal(G.local_sigma(e, floor), np.maximum(np.maximum(1.4826 * med, up / 1.6449), floor)
+                              * np.ones((n, 3)))
+        assert np.array_equal(G.residual(x), e)

@@ -170,3 +170,17 @@ def test_a_real_logs_columns_give_scipys_ranks(lib):
         med, up = R.running_ranks(a, 201, [R.median_rank(201), R.percentile_rank(201, G.UPPER_PERCENTILE)])
         ref_med, ref_up = _scipy(a, 201)
         assert np.array_equal(med, ref_med) and np.array_equal(up, ref_up)
+
+
+@pytest.mark.parametrize("nan", [False, True])
+def test_column_ranks_are_running_ranks_of_the_transpose(lib, nan):
+    """column_ranks reads one series per row (the screen's layout): the numbers
+    running_ranks gives on the transpose, compiled and (with a NaN) by scipy's path."""
+    x = _data("abs", 1000, np.random.default_rng(5))
+    if nan:
+        x[500, 1] = np.nan
+    for size, ranks in ((9, [4]), (201, [100, 180])):
+        got = R.column_ranks(np.ascontiguousarray(x.T), size, ranks)
+        ref = R.running_ranks(x, size, ranks)
+        assert got.shape == (len(ranks), 3, 1000)
+        assert all(np.array_equal(g, r.T, equal_nan=True) for g, r in zip(got, ref))

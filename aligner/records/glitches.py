@@ -75,7 +75,7 @@ from ..core.errors import InputError
 from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm, step_rotations
 from ..core.units import G0_MPS2
 from ..diagnostics.quantiles import norm_isf
-from .running_ranks import median_rank, percentile_rank, running_ranks
+from .running_ranks import column_ranks, median_rank, percentile_rank
 
 #: the longest burst (consecutive samples) the test is built to find whole
 MAX_BURST_SAMPLES = 3
@@ -167,8 +167,16 @@ def residual(d: np.ndarray) -> np.ndarray:
     d = np.asarray(d, dtype=float)
     if len(d) < 2 * MEDIAN_HALF_WINDOW + 1:
         return np.zeros_like(d)
+    return _residual_columns(np.ascontiguousarray(d.T)).T
+
+
+def _residual_columns(cols: np.ndarray) -> np.ndarray:
+    """residual of cols (k, N) C-contiguous, one axis per row (the layout the compiled
+    ranks read): (k, N)."""
     size = 2 * MEDIAN_HALF_WINDOW + 1
-    return d - running_ranks(d, size, [median_rank(size)])[0]
+    if cols.shape[1] < size:
+        return np.zeros_like(cols)
+    return cols - column_ranks(cols, size, [median_rank(size)])[0]
 
 
 def local_sigma(e: np.ndarray, floor, memo: ScreenMemo | None = None) -> np.ndarray:
@@ -187,21 +195,37 @@ def local_sigma(e: np.ndarray, floor, memo: ScreenMemo | None = None) -> np.ndar
     follows them. A burst of MAX_BURST_SAMPLES is 1.5 % of the window: it moves neither.
     memo: screen's ScreenMemo (the ranks of an |e| met before in the segment taken from it)."""
     a = np.abs(np.asarray(e, dtype=float))
-    if len(a) > 2 * SCALE_HALF_WINDOW + 1:
+    return _sigma_columns(np.ascontiguousarray(a.T), floor, memo).T
+
+
+def _sigma_columns(a: np.ndarray, floor, memo: ScreenMemo | None) -> np.ndarray:
+    """local_sigma of |e| given as a (k, N) C-contiguous, one axis per row: (k, N) (the
+    same numbers: elementwise operations on the same ranks)."""
+    if a.shape[1] > 2 * SCALE_HALF_WINDOW + 1:
         # both in one pass (aligner.records.running_ranks: scipy's median_filter and
         # percentile_filter, mode="mirror", compiled)
-        med, upper = scale_ranks(a) if memo is None else memo.scale_ranks(a)
+        med, upper = _scale_ranks_columns(a) if memo is None else memo.scale_ranks(a)
+        sigma = MAD_TO_SIGMA * med
+        np.maximum(sigma, upper / UPPER_TO_SIGMA, out=sigma)
     else:
-        med = np.broadcast_to(np.median(a, axis=0), a.shape)
-        upper = np.broadcast_to(np.percentile(a, UPPER_PERCENTILE, axis=0), a.shape)
-    return np.maximum(np.maximum(MAD_TO_SIGMA * med, upper / UPPER_TO_SIGMA), np.asarray(floor, dtype=float))
+        med = np.median(a.T, axis=0)[:, None]
+        upper = np.percentile(a.T, UPPER_PERCENTILE, axis=0)[:, None]
+        sigma = np.broadcast_to(np.maximum(MAD_TO_SIGMA * med, upper / UPPER_TO_SIGMA), a.shape)
+    floor = np.asarray(floor, dtype=float)
+    return np.maximum(sigma, floor[:, None] if floor.ndim == 1 else floor)
 
 
 def scale_ranks(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(running median, running UPPER_PERCENTILE-th percentile) of a (N, 3) over 2
     SCALE_HALF_WINDOW + 1 samples (local_sigma's)."""
+    med, upper = _scale_ranks_columns(np.ascontiguousarray(np.asarray(a, dtype=float).T))
+    return med.T, upper.T
+
+
+def _scale_ranks_columns(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """scale_ranks of a (k, N) C-contiguous, one axis per row: two (k, N)."""
     size = 2 * SCALE_HALF_WINDOW + 1
-    med, upper = running_ranks(a, size, [median_rank(size), percentile_rank(size, UPPER_PERCENTILE)])
+    med, upper = column_ranks(a, size, [median_rank(size), percentile_rank(size, UPPER_PERCENTILE)])
     return med, upper
 
 
@@ -232,13 +256,15 @@ class ScreenMemo:
         return self._once("median_norm", ref, median_norm)
 
     def scale_ranks(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """_scale_ranks_columns of a (k, N), one axis per row."""
         a = np.ascontiguousarray(a)
         bits = a.view(np.int64)
-        mark = (a.shape, bits[len(a) // 2].tobytes(), bits[len(a) // 3].tobytes())
+        n = a.shape[1]
+        mark = (a.shape, bits[:, n // 2].tobytes(), bits[:, n // 3].tobytes())
         for mark_seen, bits_seen, value in self._ranks:
             if mark_seen == mark and np.array_equal(bits_seen, bits):
                 return value
-        value = scale_ranks(a)
+        value = _scale_ranks_columns(a)
         self._ranks.append((mark, bits, value))
         return value
 
@@ -247,13 +273,16 @@ def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None) -> np.ndar
     """(N, 3) |e| / sigma per axis, e = residual(x), sigma = local_sigma(e, floor); 0 on the
     first and last MEDIAN_HALF_WINDOW samples (their median window is mirrored and the step
     rates extrapolated there: not tested)."""
-    e = residual(x)
-    if len(e) == 0:
+    x = np.asarray(x, dtype=float)
+    if len(x) == 0:
         return np.zeros((0, 3))
-    out = np.abs(e) / local_sigma(e, floor, memo)
-    out[:MEDIAN_HALF_WINDOW] = 0.0
-    out[len(out) - MEDIAN_HALF_WINDOW:] = 0.0
-    return out
+    # one axis per row throughout (the compiled ranks' layout): the same elementwise
+    # operations on the same numbers, without transposed copies; returned as its (N, 3) view
+    a = np.abs(_residual_columns(np.ascontiguousarray(x.T)))
+    out = a / _sigma_columns(a, floor, memo)
+    out[:, :MEDIAN_HALF_WINDOW] = 0.0
+    out[:, out.shape[1] - MEDIAN_HALF_WINDOW:] = 0.0
+    return out.T
 
 
 def scores(own: np.ndarray, own_floor, diff: np.ndarray | None = None, diff_floor=None,

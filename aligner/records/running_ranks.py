@@ -85,9 +85,14 @@ def compiled_ranks(lib: ctypes.CDLL, x: np.ndarray, size: int, ranks) -> list[np
     size, also one larger than the record (the window folded as scipy.ndimage's N-d
     filters fold it)."""
     x = np.asarray(x, dtype=float)
+    out = compiled_column_ranks(lib, np.ascontiguousarray(x.T), size, ranks)
+    return [out[r].T for r in range(len(out))]
+
+
+def compiled_column_ranks(lib: ctypes.CDLL, cols: np.ndarray, size: int, ranks) -> np.ndarray:
+    """compiled_ranks of cols (k, N) C-contiguous, one series per row: (len(ranks), k, N)."""
     ranks = [int(r) for r in ranks]
-    n, k = x.shape
-    cols = np.ascontiguousarray(x.T)
+    k, n = cols.shape
     out = np.empty((len(ranks), k, n))
     doubles, ints = ctypes.c_long(), ctypes.c_long()
     lib.aligner_running_ranks_scratch(n, size, len(ranks), ctypes.byref(doubles), ctypes.byref(ints))
@@ -99,7 +104,15 @@ def compiled_ranks(lib: ctypes.CDLL, x: np.ndarray, size: int, ranks) -> list[np
                                    iwork.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
     if rc != 0:
         raise ValueError(f"aligner_running_ranks refused n={n}, k={k}, size={size}, ranks={ranks}")
-    return [out[r].T for r in range(len(ranks))]
+    return out
+
+
+def _checked(n: int, size: int, ranks) -> list[int]:
+    ranks = [int(r) for r in ranks]
+    if not 1 <= size <= max(n, 1) or any(not 0 <= r < size for r in ranks):
+        raise ValueError(f"window of {size} samples over {n} with ranks {ranks}: "
+                         "need 1 <= size <= N and ranks in 0..size-1")
+    return ranks
 
 
 def running_ranks(x: np.ndarray, size: int, ranks) -> list[np.ndarray]:
@@ -116,11 +129,21 @@ def running_ranks(x: np.ndarray, size: int, ranks) -> list[np.ndarray]:
     x = np.asarray(x, dtype=float)
     if x.ndim != 2:
         raise ValueError(f"x must be (N, k), got shape {x.shape}")
-    ranks = [int(r) for r in ranks]
-    if not 1 <= size <= max(len(x), 1) or any(not 0 <= r < size for r in ranks):
-        raise ValueError(f"window of {size} samples over {len(x)} with ranks {ranks}: "
-                         "need 1 <= size <= N and ranks in 0..size-1")
+    ranks = _checked(len(x), size, ranks)
     lib = library() if x.size and ranks else None
     if lib is None or np.isnan(x).any():
         return scipy_ranks(x, size, ranks)
     return compiled_ranks(lib, x, size, ranks)
+
+
+def column_ranks(cols: np.ndarray, size: int, ranks) -> np.ndarray:
+    """running_ranks along the rows of cols (k, N) (one series per row, the transposed
+    layout, without the copies to and from it): (len(ranks), k, N), the same numbers."""
+    cols = np.ascontiguousarray(cols, dtype=float)
+    if cols.ndim != 2:
+        raise ValueError(f"cols must be (k, N), got shape {cols.shape}")
+    ranks = _checked(cols.shape[1], size, ranks)
+    lib = library() if cols.size and ranks else None
+    if lib is None or np.isnan(cols).any():
+        return np.stack([r.T for r in scipy_ranks(cols.T, size, ranks)]) if ranks else np.empty((0,) + cols.shape)
+    return compiled_column_ranks(lib, cols, size, ranks)

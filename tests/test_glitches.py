@@ -372,3 +372,23 @@ def test_axis_scores_are_the_filters_formula_bit_for_bit():
         assert np.array_equal(G.local_sigma(e, floor), np.maximum(np.maximum(1.4826 * med, up / 1.6449), floor)
                               * np.ones((n, 3)))
         assert np.array_equal(G.residual(x), e)
+
+
+def test_rescored_is_axis_scores_bit_for_bit():
+    """rescored (the screen's bridged navigation reference) gives axis_scores of the new
+    record exactly: rows changed in the interior, within a window of either end (the
+    mirror), in clusters closer than the reach and far apart, a per-axis floor; and no
+    change gives the old scores back."""
+    from aligner.records import glitches as G
+
+    rng = np.random.default_rng(12)
+    n = 6000
+    x_old = np.cumsum(rng.normal(size=(n, 3)), axis=0) * 0.01 + rng.normal(size=(n, 3))
+    floor = np.array([1e-8, 0.05, 1e-8])
+    old = G.axis_scores(x_old, floor)
+    assert G.rescored(x_old.copy(), x_old, old, floor) is old
+    for rows in ([3000], [0, 1], [n - 1], [5, 150, 3000, 3100, 3290, n - 60], [2, 5990], [199, 202, 420]):
+        x = x_old.copy()
+        x[rows, 1] += rng.normal(size=len(rows)) * 5.0
+        x[rows[0], 0] = -x[rows[0], 0]
+        assert np.array_equal(G.rescored(x, x_old, old, floor), G.axis_scores(x, floor)), rows

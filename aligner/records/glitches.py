@@ -285,6 +285,35 @@ def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None) -> np.ndar
     return out.T
 
 
+def rescored(x: np.ndarray, x_old: np.ndarray, scores_old: np.ndarray, floor) -> np.ndarray:
+    """axis_scores(x, floor), given scores_old = axis_scores(x_old, floor) of an x_old
+    (N, 3) that differs from x in a few rows: the same numbers, recomputed only within
+    MEDIAN_HALF_WINDOW + SCALE_HALF_WINDOW rows of the rows that differ (bit for bit: the
+    residual at a row reads the values within MEDIAN_HALF_WINDOW of it, its scale the
+    residuals within SCALE_HALF_WINDOW; the mirror at an end reflects within the same
+    reach), each stretch from a slice of x that holds every value those rows read, or
+    reaches the record's end and mirrors there as the whole record does."""
+    x, x_old = np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(x_old, dtype=float)
+    n, size = len(x), 2 * SCALE_HALF_WINDOW + 1
+    reach = MEDIAN_HALF_WINDOW + SCALE_HALF_WINDOW
+    changed = np.flatnonzero((x.view(np.int64) != x_old.view(np.int64)).any(axis=1)) if x.shape == x_old.shape \
+        else None
+    if changed is not None and changed.size == 0:
+        return scores_old
+    if changed is None or n <= 4 * (size + 2 * reach) or changed.size * 4 * reach > n:
+        return axis_scores(x, floor)
+    out = np.array(scores_old, dtype=float)
+    breaks = np.flatnonzero(np.diff(changed) > 2 * reach)
+    for a, b in zip(changed[np.r_[0, breaks + 1]], changed[np.r_[breaks, changed.size - 1]]):
+        lo, hi = max(int(a) - reach, 0), min(int(b) + reach, n - 1)         # the rows that may change
+        s0, s1 = max(lo - reach, 0), min(hi + reach + 1, n)                # the values they read
+        if s1 - s0 <= size:              # a slice as long as a window at least: its ranks run, not its median
+            s1 = min(n, s0 + size + 1)
+            s0 = max(0, s1 - size - 1)
+        out[lo:hi + 1] = axis_scores(x[s0:s1], floor)[lo - s0:hi + 1 - s0]
+    return out
+
+
 def scores(own: np.ndarray, own_floor, diff: np.ndarray | None = None, diff_floor=None,
            memo: ScreenMemo | None = None) -> np.ndarray:
     """(N,) the evidence of a glitch per sample: on each axis the smaller of the sample's
@@ -649,8 +678,12 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
             own, q = (w_att, q_att) if quantity == "attitude" else (a_vel, q_vel)
             floor = max(master_floor(quantity, own, memo=memo), q)
             refs = [(w_ref, f_mean)] + ([bridged_refs] if bridged_refs is not None else [])
-            per_ref = [scores(own - (w if quantity == "attitude" else np.einsum("kij,kj->ki", c_mid, f) + _gravity()),
-                              floor, memo=memo) for w, f in refs]
+            diffs = [own - (w if quantity == "attitude" else np.einsum("kij,kj->ki", c_mid, f) + _gravity())
+                     for w, f in refs]
+            axes = axis_scores(diffs[0], floor, memo)
+            # the bridged reference differs from the measured one on the steps around the
+            # bridged samples only: its scores are recomputed there (rescored), the same numbers
+            per_ref = [row_max(axes)] + [row_max(rescored(d, diffs[0], axes, floor)) for d in diffs[1:]]
             step_scores[quantity] = per_ref[0]
             s = np.minimum.reduce(per_ref)
             epochs: dict = {}

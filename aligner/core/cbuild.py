@@ -8,11 +8,13 @@ the bottom layer, so that any layer can build its C."""
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
+import threading
 from importlib import resources
 from pathlib import Path
 
@@ -153,3 +155,38 @@ def library_path(sources, name: str, env: str) -> Path:
         if prebuilt.stat().st_mtime >= max(p.stat().st_mtime for p in units + headers):
             return prebuilt
     return build(sources, name)
+
+
+class CompiledLibrary:
+    """One compiled helper of the package (the glitch screen's running ranks, the batch
+    strapdown, the diagnostics' loops, the Python Kalman filter's steps): `sources` built
+    by build() as lib<name> on first use, loaded once per process, with `declare(lib)`
+    setting its functions' argtypes and restypes. get() is None when it cannot be built
+    (no C compiler, a failed build), and the caller takes its numpy path."""
+
+    def __init__(self, sources, name: str, declare):
+        self.sources = tuple(sources)
+        self.name = name
+        self.declare = declare
+        self.lock = threading.Lock()
+        self.tried = False
+        self.lib: ctypes.CDLL | None = None
+
+    def get(self) -> ctypes.CDLL | None:
+        """The loaded library (built or taken from the cache the first time), or None."""
+        with self.lock:
+            if not self.tried:
+                try:
+                    lib: ctypes.CDLL | None = ctypes.CDLL(str(build(self.sources, self.name)))
+                except (RuntimeError, OSError):
+                    lib = None
+                if lib is not None:
+                    self.declare(lib)
+                self.lib, self.tried = lib, True
+            return self.lib
+
+    def forget(self) -> None:
+        """Drop the loaded (or failed) library, so that the next get() tries to build it
+        again (a changed $CC)."""
+        with self.lock:
+            self.lib, self.tried = None, False

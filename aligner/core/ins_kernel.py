@@ -11,7 +11,6 @@ they agree to float precision, not bit for bit (tests/test_ins_kernel.py states 
 from __future__ import annotations
 
 import ctypes
-import threading
 
 import numpy as np
 
@@ -23,42 +22,37 @@ NAME = "aligner_batch_ins"
 OK = 0
 ERR_DIVERGED = -4
 
-_lock = threading.Lock()
-#: the loaded library once tried: a CDLL, or None when it could not be built
-_state: dict = {}
 #: arrays are passed by address (void *): ctypes' data_as costs more than a short segment's kernels
 _VP = ctypes.c_void_p
+
+
+def declare(lib: ctypes.CDLL) -> None:
+    """The argtypes and restypes of the library's functions."""
+    lib.aligner_batch_body_instant.argtypes = [ctypes.c_long, _VP, _VP, _VP, _VP, _VP, _VP]
+    lib.aligner_batch_body_instant.restype = ctypes.c_int
+    lib.aligner_batch_body_means.argtypes = [ctypes.c_long, _VP, _VP, _VP, ctypes.c_int, _VP, _VP, _VP]
+    lib.aligner_batch_body_means.restype = ctypes.c_int
+    lib.aligner_batch_work_doubles.argtypes = [ctypes.c_long]
+    lib.aligner_batch_work_doubles.restype = ctypes.c_long
+    lib.aligner_batch_navigate.argtypes = [ctypes.c_long, _VP, _VP, _VP, _VP, ctypes.c_int, _VP,
+                                           ctypes.c_double, ctypes.c_double, ctypes.c_double,
+                                           ctypes.c_int, _VP, _VP, _VP, _VP, _VP]
+    lib.aligner_batch_navigate.restype = ctypes.c_int
+
+
+_LIBRARY = cbuild.CompiledLibrary(SOURCES, NAME, declare)
 
 
 def library() -> ctypes.CDLL | None:
     """The compiled kernels (built once per process, cached across processes), or None
     when they cannot be built."""
-    with _lock:
-        if "lib" not in _state:
-            try:
-                lib = ctypes.CDLL(str(cbuild.build(SOURCES, NAME)))
-            except (RuntimeError, OSError):
-                lib = None
-            if lib is not None:
-                lib.aligner_batch_body_instant.argtypes = [ctypes.c_long, _VP, _VP, _VP, _VP, _VP, _VP]
-                lib.aligner_batch_body_instant.restype = ctypes.c_int
-                lib.aligner_batch_body_means.argtypes = [ctypes.c_long, _VP, _VP, _VP, ctypes.c_int, _VP, _VP, _VP]
-                lib.aligner_batch_body_means.restype = ctypes.c_int
-                lib.aligner_batch_work_doubles.argtypes = [ctypes.c_long]
-                lib.aligner_batch_work_doubles.restype = ctypes.c_long
-                lib.aligner_batch_navigate.argtypes = [ctypes.c_long, _VP, _VP, _VP, _VP, ctypes.c_int, _VP,
-                                                       ctypes.c_double, ctypes.c_double, ctypes.c_double,
-                                                       ctypes.c_int, _VP, _VP, _VP, _VP, _VP]
-                lib.aligner_batch_navigate.restype = ctypes.c_int
-            _state["lib"] = lib
-        return _state["lib"]
+    return _LIBRARY.get()
 
 
 def forget_library() -> None:
     """Drop the loaded (or failed) library, so that the next call tries to build it again
     (a changed $CC)."""
-    with _lock:
-        _state.clear()
+    _LIBRARY.forget()
 
 
 def _ptr(a: np.ndarray) -> int:

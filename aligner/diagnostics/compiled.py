@@ -11,7 +11,6 @@ kernel of its own (x86-64 below AVX-512): the paths give the same numbers bit fo
 from __future__ import annotations
 
 import ctypes
-import threading
 
 import numpy as np
 
@@ -20,35 +19,29 @@ from ..core import cbuild
 SOURCES = ("aligner_diagnostics.c",)
 NAME = "aligner_diagnostics"
 
-_lock = threading.Lock()
-#: the loaded library once tried: a CDLL, or None when it could not be built
-_state: dict = {}
+
+def declare(lib: ctypes.CDLL) -> None:
+    """The argtypes and restypes of the library's functions."""
+    dp = ctypes.POINTER(ctypes.c_double)
+    lib.aligner_local_level.argtypes = [ctypes.c_long] * 3 + [dp] * 9
+    lib.aligner_local_level.restype = ctypes.c_int
+    lib.aligner_lagged_sums.argtypes = [ctypes.c_long] * 3 + [dp] * 2
+    lib.aligner_lagged_sums.restype = ctypes.c_int
+
+
+_LIBRARY = cbuild.CompiledLibrary(SOURCES, NAME, declare)
 
 
 def library() -> ctypes.CDLL | None:
     """The compiled routines (built once per process, cached across processes), or None
     when they cannot be built (no C compiler, a failed build)."""
-    with _lock:
-        if "lib" not in _state:
-            try:
-                lib = ctypes.CDLL(str(cbuild.build(SOURCES, NAME)))
-            except (RuntimeError, OSError):
-                lib = None
-            if lib is not None:
-                dp = ctypes.POINTER(ctypes.c_double)
-                lib.aligner_local_level.argtypes = [ctypes.c_long] * 3 + [dp] * 9
-                lib.aligner_local_level.restype = ctypes.c_int
-                lib.aligner_lagged_sums.argtypes = [ctypes.c_long] * 3 + [dp] * 2
-                lib.aligner_lagged_sums.restype = ctypes.c_int
-            _state["lib"] = lib
-        return _state["lib"]
+    return _LIBRARY.get()
 
 
 def forget_library() -> None:
     """Drop the loaded (or failed) library, so that the next call tries to build it again
     (a changed $CC)."""
-    with _lock:
-        _state.clear()
+    _LIBRARY.forget()
 
 
 def recursion_sums(lib: ctypes.CDLL, y, var, dt, dur, ratios) -> tuple[np.ndarray, np.ndarray]:

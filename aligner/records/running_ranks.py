@@ -11,7 +11,6 @@ picked where both are in a window.
 from __future__ import annotations
 
 import ctypes
-import threading
 
 import numpy as np
 
@@ -19,10 +18,6 @@ from ..core import cbuild
 
 SOURCES = ("aligner_rank.c",)
 NAME = "aligner_rank"
-
-_lock = threading.Lock()
-#: the loaded library once tried: a CDLL, or None when it could not be built
-_state: dict = {}
 
 
 def percentile_rank(size: int, percentile: float) -> int:
@@ -43,31 +38,29 @@ def median_rank(size: int) -> int:
     return size // 2
 
 
+def declare(lib: ctypes.CDLL) -> None:
+    """The argtypes and restypes of the library's functions."""
+    dp, lp = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_long)
+    lib.aligner_running_ranks.argtypes = [ctypes.c_long, ctypes.c_long, dp, ctypes.c_long, ctypes.c_long,
+                                          lp, dp, dp, ctypes.POINTER(ctypes.c_int)]
+    lib.aligner_running_ranks.restype = ctypes.c_int
+    lib.aligner_running_ranks_scratch.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long, lp, lp]
+    lib.aligner_running_ranks_scratch.restype = None
+
+
+_LIBRARY = cbuild.CompiledLibrary(SOURCES, NAME, declare)
+
+
 def library() -> ctypes.CDLL | None:
     """The compiled routine (built once per process, cached across processes), or None
     when it cannot be built (no C compiler, a failed build)."""
-    with _lock:
-        if "lib" not in _state:
-            try:
-                lib = ctypes.CDLL(str(cbuild.build(SOURCES, NAME)))
-            except (RuntimeError, OSError):
-                lib = None
-            if lib is not None:
-                dp, lp = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_long)
-                lib.aligner_running_ranks.argtypes = [ctypes.c_long, ctypes.c_long, dp, ctypes.c_long, ctypes.c_long,
-                                                      lp, dp, dp, ctypes.POINTER(ctypes.c_int)]
-                lib.aligner_running_ranks.restype = ctypes.c_int
-                lib.aligner_running_ranks_scratch.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long, lp, lp]
-                lib.aligner_running_ranks_scratch.restype = None
-            _state["lib"] = lib
-        return _state["lib"]
+    return _LIBRARY.get()
 
 
 def forget_library() -> None:
     """Drop the loaded (or failed) library, so that the next call tries to build it again
     (a changed $CC)."""
-    with _lock:
-        _state.clear()
+    _LIBRARY.forget()
 
 
 def scipy_ranks(x: np.ndarray, size: int, ranks) -> list[np.ndarray]:

@@ -15,7 +15,6 @@ numpy filter (tests/test_kalman_steps.py).
 from __future__ import annotations
 
 import ctypes
-import threading
 
 import numpy as np
 
@@ -31,36 +30,31 @@ MAX_STATE, MAX_Z = 39, 9
 #: what KalmanOutput.arithmetic says of each path
 COMPILED, NUMPY = "compiled", "numpy"
 
-_lock = threading.Lock()
-#: the loaded library once tried: a CDLL, or None when it could not be built
-_state: dict = {}
+
+def declare(lib: ctypes.CDLL) -> None:
+    """The argtypes and restypes of the library's functions."""
+    vp = ctypes.c_void_p
+    lib.aligner_filter_steps.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 12
+    lib.aligner_filter_steps.restype = ctypes.c_long
+    lib.aligner_filter_series.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 6
+    lib.aligner_filter_series.restype = ctypes.c_long
+    lib.aligner_filter_model.argtypes = [ctypes.c_long, vp, ctypes.c_long] + [vp] * 12  # type: ignore[assignment]  # c_long and c_void_p, as above
+    lib.aligner_filter_model.restype = ctypes.c_long
+
+
+_LIBRARY = cbuild.CompiledLibrary(SOURCES, NAME, declare)
 
 
 def library() -> ctypes.CDLL | None:
     """The compiled loop (built once per process, cached across processes), or None when
     it cannot be built (no C compiler, a failed build)."""
-    with _lock:
-        if "lib" not in _state:
-            try:
-                lib = ctypes.CDLL(str(cbuild.build(SOURCES, NAME)))
-            except (RuntimeError, OSError):
-                lib = None
-            if lib is not None:
-                vp = ctypes.c_void_p
-                lib.aligner_filter_steps.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 12
-                lib.aligner_filter_steps.restype = ctypes.c_long
-                lib.aligner_filter_series.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 6
-                lib.aligner_filter_series.restype = ctypes.c_long
-                lib.aligner_filter_model.argtypes = [ctypes.c_long, vp, ctypes.c_long] + [vp] * 12  # type: ignore[assignment]  # c_long and c_void_p, as above
-                lib.aligner_filter_model.restype = ctypes.c_long
-            _state["lib"] = lib
-        return _state["lib"]
+    return _LIBRARY.get()
 
 
 def forget_library() -> None:
-    """Drop the loaded (or failed) library, so that the next call tries to build it again."""
-    with _lock:
-        _state.clear()
+    """Drop the loaded (or failed) library, so that the next call tries to build it again
+    (a changed $CC)."""
+    _LIBRARY.forget()
 
 
 def numpy_steps(x, p, phi, qd, update, h, z, r_diag):

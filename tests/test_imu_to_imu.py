@@ -128,7 +128,7 @@ def test_compiled_sample_loop_equals_the_virtual_machine(flags, monkeypatch):
     inv_sigma = 1.0 / (rng.uniform(0.5, 2.0, 6) * 1e-3)
     weight = rng.uniform(0.5, 1.0, len(d))
     r_c, j_c = I._evaluate(d, theta, inv_sigma, act, weight)
-    res_c = I._residuals(d, theta, inv_sigma, act, weight)
+    res_c = I.residuals(d, theta, inv_sigma, act, weight)
     np.testing.assert_array_equal(res_c, r_c)
     assert res_c.strides == r_c.strides
     options = dict(zip(("estimate_misalignment", "estimate_lever_arm", "estimate_time_offset",
@@ -136,7 +136,7 @@ def test_compiled_sample_loop_equals_the_virtual_machine(flags, monkeypatch):
     fit_c = estimate(sim.master, sim.slave, method="imu", **options)
     monkeypatch.setattr(I, "_compiled_rows", lambda active: None)
     r_v, j_v = I._evaluate(d, theta, inv_sigma, act, weight)
-    np.testing.assert_array_equal(I._residuals(d, theta, inv_sigma, act, weight), r_v)
+    np.testing.assert_array_equal(I.residuals(d, theta, inv_sigma, act, weight), r_v)
     np.testing.assert_array_equal(r_c, r_v)
     np.testing.assert_array_equal(j_c, j_v)
     assert j_c.strides == j_v.strides

@@ -86,7 +86,7 @@ def test_body_parts_agree_to_ulps(lib, samples):
     m = sim.master.imu
     for n in (2, 3, 4, 5, 1001):
         t, f, w = m.t_s[:n], m.f_b_mps2[:n], m.w_ib_b_radps[:n]
-        ref = ins._body_increments(t, f, w, samples)
+        ref = ins.body_increments(t, f, w, samples)
         if samples == "instant":
             got = ins_kernel.body_instant(lib, t, f, w, ins._GAUSS)
         else:

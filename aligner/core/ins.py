@@ -122,7 +122,7 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
             phi, u_b = ins_kernel.body_means(lib, cell_edges(t, imu_samples), f, w,
                                              1 if imu_samples == MEAN_PREV else 0, _GAUSS)
         else:
-            phi, u_b = _body_increments(t, f, w, imu_samples)
+            phi, u_b = body_increments(t, f, w, imu_samples)
         if lib is not None:
             _navigate_compiled(lib, t, phi, u_b, q_att, v, dpos, p0, gravity)
         else:
@@ -185,7 +185,7 @@ def _poly_der(c):
     return c[:, 1:] * p[None, :, None]
 
 
-def _body_increments(t, f, w, samples):
+def body_increments(t, f, w, samples):
     """Per interval [t_{k-1}, t_k], k = 1..N-1: the body rotation vector phi (N-1, 3),
     rad, and the body-frame velocity integrand at the outer Gauss nodes,
     u_b (N-1, 5, 3) = W_q exp([phi(s_q) x]) f(s_q) dt, m/s, resolved in the body axes of

@@ -293,7 +293,7 @@ def _evaluate(d, theta, inv_sigma, active, weight=None):
     return _weighted(r_all.T, j_all.transpose(1, 0, 2), weight)
 
 
-def _residuals(d, theta, inv_sigma, active, weight=None):
+def residuals(d, theta, inv_sigma, active, weight=None):
     """:func:`_evaluate`'s residuals (N, 6) alone, by the residual function: the same
     numbers in the same memory layout, without the Jacobian's cost (the noise estimates)."""
     r_all, _ = _rows(d, theta, inv_sigma, active, residual_only=True)
@@ -545,7 +545,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
     sig = sig * math.sqrt(rate)
     theta = np.zeros(N_THETA)
     if estimated:
-        sig = first_noise_guess(_residuals(d, theta, 1.0 / sig, active, weight) * sig, sig,
+        sig = first_noise_guess(residuals(d, theta, 1.0 / sig, active, weight) * sig, sig,
                                 gyro=n_gyro is None, acc=n_acc is None)
     noise_rounds = 0
     # with the axis matrices: an entry of M whose own information could not halve its
@@ -569,7 +569,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
             # the noise from the residuals at this fit, robust (median absolute deviation)
             # and per axis; fit and noise iterate until no density moves by NOISE_TOLERANCE
             # (the first fit, weighted by a unit guess, may stop short of convergence)
-            r = _residuals(d, theta, 1.0 / sig, active, weight)
+            r = residuals(d, theta, 1.0 / sig, active, weight)
             raw = r * sig
             est = robust_std(raw)
             new = sig.copy()

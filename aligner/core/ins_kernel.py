@@ -41,18 +41,11 @@ def declare(lib: ctypes.CDLL) -> None:
 
 
 _LIBRARY = cbuild.CompiledLibrary(SOURCES, NAME, declare)
-
-
-def library() -> ctypes.CDLL | None:
-    """The compiled kernels (built once per process, cached across processes), or None
-    when they cannot be built."""
-    return _LIBRARY.get()
-
-
-def forget_library() -> None:
-    """Drop the loaded (or failed) library, so that the next call tries to build it again
-    (a changed $CC)."""
-    _LIBRARY.forget()
+#: the loaded library (built or taken from the cache on first use), or None when it
+#: cannot be built (no C compiler, a failed build)
+library = _LIBRARY.get
+#: drop the loaded (or failed) library, so that the next call tries to build it again
+forget_library = _LIBRARY.forget
 
 
 def _ptr(a: np.ndarray) -> int:

@@ -33,8 +33,24 @@ from ..core.cbuild import build_lock, cache_dir, compiler
 #: outputs one after the other or, with reduce, summing them in step order (as CasADi's
 #: map with reduced outputs does). No conversion to casadi.DM, which costs ~60 ns a number
 #: (~10 us a step, 2-4x the compiled step itself). loop_source instantiates it per Function.
-LOOP_MACRO = r"""
+#: what both loops share: the generated function's work buffers (at least N_ARG inputs
+#: and n_out outputs) and `total` numbers of output scratch, freed at `done`
+BUFFER_MACROS = r"""
 #include <stdlib.h>
+#define ALIGNER_BUFFERS(N_ARG) \
+  const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > N_ARG ? sz_arg : N_ARG)); \
+  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > n_out ? sz_res : n_out)); \
+  casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1)); \
+  casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1)); \
+  casadi_real* tmp = malloc(sizeof(casadi_real) * (total > 0 ? total : 1)); \
+  if (!arg || !res || !iw || !w || !tmp) { ret = 2; goto done; }
+#define ALIGNER_FREE \
+done: \
+  free(arg); free(res); free(iw); free(w); free(tmp); \
+  return ret;
+"""
+
+LOOP_MACRO = BUFFER_MACROS + r"""
 #define ALIGNER_LOOP(NAME) \
 CASADI_SYMBOL_EXPORT int NAME##_loop(const casadi_real* theta, const casadi_real* nodes, \
     const casadi_real* mids, const casadi_real* wt, const casadi_real* dt, long long n_node, \
@@ -45,12 +61,7 @@ CASADI_SYMBOL_EXPORT int NAME##_loop(const casadi_real* theta, const casadi_real
   int ret = 0; \
   NAME##_work(&sz_arg, &sz_res, &sz_iw, &sz_w); \
   for (i = 0; i < n_out; ++i) total += size_out[i]; \
-  const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 6 ? sz_arg : 6)); \
-  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > n_out ? sz_res : n_out)); \
-  casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1)); \
-  casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1)); \
-  casadi_real* tmp = malloc(sizeof(casadi_real) * (total > 0 ? total : 1)); \
-  if (!arg || !res || !iw || !w || !tmp) { ret = 2; goto done; } \
+  ALIGNER_BUFFERS(6) \
   if (reduce) for (i = 0; i < n_out; ++i) for (j = 0; j < size_out[i]; ++j) out[i][j] = 0; \
   for (k = k0; k < k1; ++k) { \
     arg[0] = theta; arg[1] = nodes + k * n_node; arg[2] = mids + k * n_node; \
@@ -61,9 +72,7 @@ CASADI_SYMBOL_EXPORT int NAME##_loop(const casadi_real* theta, const casadi_real
     if (reduce) for (i = 0, off = 0; i < n_out; off += size_out[i], ++i) \
       for (j = 0; j < size_out[i]; ++j) out[i][j] += tmp[off + j]; \
   } \
-done: \
-  free(arg); free(res); free(iw); free(w); free(tmp); \
-  return ret; \
+  ALIGNER_FREE \
 }
 """
 
@@ -71,8 +80,7 @@ done: \
 #: each) between the shared a and b, each output of shape (R, C) scattered into an
 #: (R, n, C) array, entry (i, c) of row k at i n C + k C + c: the layout of the rows'
 #: outputs stacked along a middle axis, with no strided copy in numpy afterwards
-ROW_LOOP_MACRO = r"""
-#include <stdlib.h>
+ROW_LOOP_MACRO = BUFFER_MACROS + r"""
 #define ALIGNER_ROWS(NAME) \
 CASADI_SYMBOL_EXPORT int NAME##_rows(const casadi_real* a, const casadi_real* rows, const casadi_real* b, \
     long long n_col, long long n, long long n_out, const long long* n_row_out, const long long* n_col_out, \
@@ -82,12 +90,7 @@ CASADI_SYMBOL_EXPORT int NAME##_rows(const casadi_real* a, const casadi_real* ro
   int ret = 0; \
   NAME##_work(&sz_arg, &sz_res, &sz_iw, &sz_w); \
   for (i = 0; i < n_out; ++i) total += n_row_out[i] * n_col_out[i]; \
-  const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 3 ? sz_arg : 3)); \
-  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > n_out ? sz_res : n_out)); \
-  casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1)); \
-  casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1)); \
-  casadi_real* tmp = malloc(sizeof(casadi_real) * (total > 0 ? total : 1)); \
-  if (!arg || !res || !iw || !w || !tmp) { ret = 2; goto done; } \
+  ALIGNER_BUFFERS(3) \
   for (i = 0, off = 0; i < n_out; off += n_row_out[i] * n_col_out[i], ++i) res[i] = tmp + off; \
   for (k = 0; k < n; ++k) { \
     arg[0] = a; arg[1] = rows + k * n_col; arg[2] = b; \
@@ -97,9 +100,7 @@ CASADI_SYMBOL_EXPORT int NAME##_rows(const casadi_real* a, const casadi_real* ro
       for (e = 0; e < nr * nc; ++e) out[i][(e % nr) * n * nc + k * nc + e / nr] = tmp[off + e]; \
     } \
   } \
-done: \
-  free(arg); free(res); free(iw); free(w); free(tmp); \
-  return ret; \
+  ALIGNER_FREE \
 }
 """
 

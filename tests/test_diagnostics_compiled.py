@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from compiled_helpers import built_library
 
 from aligner.diagnostics import compiled as L
 from aligner.diagnostics import consistency as K
@@ -19,11 +20,7 @@ from aligner.diagnostics import instability as I
 
 @pytest.fixture
 def lib():
-    L.forget_library()
-    out = L.library()
-    if out is None:
-        pytest.skip("the compiled routine could not be built (no C compiler)")
-    return out
+    return built_library(L)
 
 
 def _series(rng, m: int, a: int, walk: float):

@@ -12,6 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from compiled_helpers import built_library
 
 import aligner
 from aligner.core import cbuild
@@ -23,11 +24,7 @@ from aligner.sim.simulator import simulate
 
 @pytest.fixture
 def lib():
-    K.forget_library()
-    out = K.library()
-    if out is None:
-        pytest.skip("the compiled loop could not be built (no C compiler)")
-    return out
+    return built_library(K)
 
 
 def _block(rng, n, m, k, every):

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from compiled_helpers import built_library
 from scipy.ndimage import generic_filter, median_filter, percentile_filter, rank_filter
 
 from aligner.records import glitches as G
@@ -21,11 +22,7 @@ needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="no gcc")
 
 @pytest.fixture
 def lib():
-    R.forget_library()
-    out = R.library()
-    if out is None:
-        pytest.skip("the compiled routine could not be built (no C compiler)")
-    return out
+    return built_library(R)
 
 
 def _scipy(x, size):

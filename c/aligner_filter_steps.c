@@ -221,30 +221,30 @@ long aligner_filter_steps(long ns, long m, long n_steps, const double *phi, cons
     return u;
 }
 
-/* c = a b (n x n times n x n, row-major) by rows over a's nonzero entries, each sum from
- * 0.0 in ascending order (the first term, k = 0 for a row of zeros, added to 0.0) */
-static void product(long n, const double *a, const double *b, double *c)
+/* c = a b (a: rows x inner, b: inner x cols, row-major) by rows over a's nonzero entries,
+ * each sum from 0.0 in ascending order (the first term, k = 0 for a row of zeros, added to
+ * 0.0) */
+static void product(long rows, long inner, long cols, const double *a, const double *b, double *c)
 {
     long i, j, k, c0;
-    for (i = 0; i < n; i++) {
-        const double *ai = a + i * n;
-        double *ci = c + i * n;
-        for (c0 = 0; c0 < n - 1 && ai[c0] == 0.0; c0++)
+    for (i = 0; i < rows; i++) {
+        const double *ai = a + i * inner;
+        double *ci = c + i * cols;
+        for (c0 = 0; c0 < inner - 1 && ai[c0] == 0.0; c0++)
             ;
-        for (j = 0; j < n; j++)
-            ci[j] = 0.0 + ai[c0] * b[c0 * n + j];
-        for (k = c0 + 1; k < n; k++) {
+        for (j = 0; j < cols; j++)
+            ci[j] = 0.0 + ai[c0] * b[c0 * cols + j];
+        for (k = c0 + 1; k < inner; k++) {
             double v = ai[k];
-            const double *bk = b + k * n;
+            const double *bk = b + k * cols;
             if (v == 0.0)
                 continue;
-            for (j = 0; j < n; j++)
+            for (j = 0; j < cols; j++)
                 ci[j] += v * bk[j];
         }
     }
 }
 
-/* Phi, Qd (n x n) of one step: F (n x n), G (n x w), q (w), dt */
 static void series_step(long n, long w, const double *fs, const double *gs, const double *q_psd, double dt,
                         double *ph, double *qs)
 {
@@ -256,7 +256,7 @@ static void series_step(long n, long w, const double *fs, const double *gs, cons
         return;
     for (i = 0; i < n * n; i++)
         fdt[i] = fs[i] * dt;
-    product(n, fdt, fdt, sq);
+    product(n, n, n, fdt, fdt, sq);
     for (i = 0; i < n; i++)                   /* I + F dt, then + (F dt)^2 / 2 */
         for (j = 0; j < n; j++)
             ph[i * n + j] = (i == j ? fdt[i * n + j] + 1.0 : fdt[i * n + j]) + sq[i * n + j] * 0.5;
@@ -265,24 +265,8 @@ static void series_step(long n, long w, const double *fs, const double *gs, cons
             gq[i * w + a] = gs[i * w + a] * q_psd[a];
             gt[a * n + i] = gs[i * w + a];
         }
-    for (i = 0; i < n; i++) {                 /* Qc = (G diag(q)) G^T, by rows */
-        const double *gi = gq + i * w;
-        double *ci = qc + i * n;
-        long a0;
-        for (a0 = 0; a0 < w - 1 && gi[a0] == 0.0; a0++)
-            ;
-        for (j = 0; j < n; j++)
-            ci[j] = 0.0 + gi[a0] * gt[a0 * n + j];
-        for (a = a0 + 1; a < w; a++) {
-            double v = gi[a];
-            const double *ga = gt + a * n;
-            if (v == 0.0)
-                continue;
-            for (j = 0; j < n; j++)
-                ci[j] += v * ga[j];
-        }
-    }
-    product(n, fs, qc, fqc);
+    product(n, w, n, gq, gt, qc);             /* Qc = (G diag(q)) G^T, by rows */
+    product(n, n, n, fs, qc, fqc);
     for (i = 0; i < n; i++)
         for (j = 0; j < n; j++)
             qs[i * n + j] = (fqc[i * n + j] + fqc[j * n + i]) * h2 + qc[i * n + j] * dt;

@@ -134,12 +134,12 @@ void aligner_euler_from_quat(const double q[4], double rpy[3])
     aligner_euler_from_dcm(c, rpy);
 }
 
-/* Gauss-Legendre nodes and weights on [0, 1], 3 points (exact to degree 5), as 4 lanes: the
- * 4th a copy of the middle node that is never summed, so that the loop over the nodes runs
- * as two SIMD pairs (SSE2 holds 2 doubles) */
-#define GL_LANES 4
-static const double GL_X4[GL_LANES] = {0.1127016653792583, 0.5, 0.8872983346207417, 0.5};
-static const double GL_W4[GL_LANES] = {0.27777777777777785, 0.4444444444444444, 0.27777777777777785, 0.0};
+/* Gauss-Legendre nodes and weights on [0, 1], 2 points (exact to degree 3, the degree of
+ * nu'(s): the velocity integral's leading term exactly; c/README.md has the order): one
+ * SIMD pair (SSE2 holds 2 doubles), no idle lane as a third node would need */
+#define GL_LANES 2
+static const double GL_X[GL_LANES] = {0.21132486540518713, 0.7886751345948129};
+static const double GL_W[GL_LANES] = {0.5, 0.5};
 /* 1/6 and 1/24 of the rotation series */
 #define INV6 (1.0 / 6.0)
 #define INV24 (1.0 / 24.0)
@@ -362,13 +362,14 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
         fvc[2][i] = 3.0 * nu[i][3];
         fvc[3][i] = 4.0 * nu[i][4];
     }
-    /* velocity: int_0^1 exp([phi(s) x]) nu'(s) ds by 3-point Gauss-Legendre (exact for
-     * the first-order term up to degree 5; the rest is O(dt^6)); exp by its series to
-     * |phi|^3 (the next term is |phi|^4 / 120 of f); the polynomials by Horner */
+    /* velocity: int_0^1 exp([phi(s) x]) nu'(s) ds by 2-point Gauss-Legendre (exact for
+     * the leading term nu'(s), a cubic; the first-order term's parts of degree >= 4 in s are
+     * O(dt^5) per step, the body part's order); exp by its series to |phi|^3 (the next term
+     * is |phi|^4 / 120 of f); the polynomials by Horner */
     for (gq = 0; gq < GL_LANES; gq++) {
         /* one node per iteration, each value a scalar of that node: a loop the compiler
          * runs two nodes at a time in SIMD registers (SSE2 at -O2) */
-        const double sq = GL_X4[gq];
+        const double sq = GL_X[gq];
         const double p0 = sq * (ph[1][0] + sq * (ph[2][0] + sq * (ph[3][0] + sq * (ph[4][0] + sq * (ph[5][0]
                               + sq * (ph[6][0] + sq * ph[7][0]))))));
         const double p1 = sq * (ph[1][1] + sq * (ph[2][1] + sq * (ph[3][1] + sq * (ph[4][1] + sq * (ph[5][1]
@@ -383,14 +384,14 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
         /* pf = pv x fv, ppf = pv x pf */
         const double pf0 = p1 * f2 - p2 * f1, pf1 = p2 * f0 - p0 * f2, pf2 = p0 * f1 - p1 * f0;
         const double ppf0 = p1 * pf2 - p2 * pf1, ppf1 = p2 * pf0 - p0 * pf2, ppf2 = p0 * pf1 - p1 * pf0;
-        gx[gq] = GL_W4[gq] * (f0 + s1 * pf0 + s2 * ppf0);
-        gy[gq] = GL_W4[gq] * (f1 + s1 * pf1 + s2 * ppf1);
-        gz[gq] = GL_W4[gq] * (f2 + s1 * pf2 + s2 * ppf2);
+        gx[gq] = GL_W[gq] * (f0 + s1 * pf0 + s2 * ppf0);
+        gy[gq] = GL_W[gq] * (f1 + s1 * pf1 + s2 * ppf1);
+        gz[gq] = GL_W[gq] * (f2 + s1 * pf2 + s2 * ppf2);
     }
     /* the sum over the nodes in their order (0.0 first, as a running sum from zero) */
-    dvb[0] = ((0.0 + gx[0]) + gx[1]) + gx[2];
-    dvb[1] = ((0.0 + gy[0]) + gy[1]) + gy[2];
-    dvb[2] = ((0.0 + gz[0]) + gz[1]) + gz[2];
+    dvb[0] = (0.0 + gx[0]) + gx[1];
+    dvb[1] = (0.0 + gy[0]) + gy[1];
+    dvb[2] = (0.0 + gz[0]) + gz[1];
     /* then phi(1) */
     for (i = 0; i < 3; i++) {
         phi[i] = ph[1][i] + ph[2][i] + ph[3][i] + ph[4][i] + ph[5][i] + ph[6][i] + ph[7][i];

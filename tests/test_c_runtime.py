@@ -269,6 +269,45 @@ def test_streaming_ins_order_and_accuracy():
         print(f"  {sc} {sm:9s} {e:.2e} m/s  {r[0]:5.1f} {r[1]:5.1f}")
 
 
+#: the Gauss-Legendre rule on [0, 1] of 5 points (exact to degree 9), the reference for the
+#: streaming INS's 2-point velocity quadrature
+GL5 = ((0.04691007703066802, 0.23076534494715845, 0.5, 0.7692346550528415, 0.9530899229693319),
+       (0.11846344252809454, 0.23931433524968324, 0.28444444444444444, 0.23931433524968324, 0.11846344252809454))
+
+
+@pytest.mark.slow
+def test_streaming_velocity_quadrature_is_fourth_order(monkeypatch):
+    """The body velocity increment's 2-point Gauss-Legendre rule (S.GL_X, the C strapdown's)
+    against a 5-point rule, noise-free S3 and S4, 10 s: exact for nu'(s), a cubic; the rest
+    of the integrand (degree >= 4 in s) is O(dt^5) per step, so the difference falls 16-fold
+    at each halving of the step (measured 14.5-17.5) and is at most 2.8e-10 m/s at 100 Hz
+    (S3 wing rock with interval means), 1/37 of the INS's own error there
+    (test_streaming_ins_order_and_accuracy: 1e-8 to 1e-5 m/s): bounds 12 and 5e-10 m/s."""
+    rows = []
+    for scenario in ("S3", "S4"):
+        for samples in ("instant", "mean-prev", "mean-next"):
+            diffs = []
+            for rate in (50, 100, 200):
+                sim = simulate(scenario, heading_deg=10, grade="paper", duration_s=10, rate_hz=rate, seed=1,
+                               imu_samples=samples, bias_acc_mps2=0.0, bias_gyro_radps=0.0,
+                               noise_std_acc_mps2=0.0, noise_std_gyro_radps=0.0)
+                m = sim.master.nav
+                two = S.integrate(m.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, m.at(0), samples)
+                with monkeypatch.context() as mp:
+                    mp.setattr(S, "GL_N", 5)
+                    mp.setattr(S, "GL_X", GL5[0])
+                    mp.setattr(S, "GL_W", GL5[1])
+                    five = S.integrate(m.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, m.at(0), samples)
+                diffs.append(np.abs(two.v_ned_mps - five.v_ned_mps).max())
+            ratios = diffs[0] / diffs[1], diffs[1] / diffs[2]
+            rows.append((scenario, samples, diffs[1], ratios))
+            assert all(r > 12 for r in ratios), (scenario, samples, diffs)
+            assert diffs[1] < 5e-10, (scenario, samples, diffs)
+    print("\nstreaming INS, 2-point against 5-point velocity quadrature, max |dv| at 100 Hz, ratios 50->100->200 Hz")
+    for sc, sm, d, r in rows:
+        print(f"  {sc} {sm:9s} {d:.2e} m/s  {r[0]:5.1f} {r[1]:5.1f}")
+
+
 # ------------------------------------------------------------------ example program
 
 def _write(tmp_path, sim, name):

@@ -21,7 +21,8 @@ t_{k-1}) / dt in [0, 1]:
    Equal steps (to 1e-9) use the interpolation weights of nodes -2, -1, 0, 1 computed
    once. Rotation vector phi(s) = alpha + 1/2 int_0^s alpha x alpha' (Bortz to the
    coning term), exactly for the polynomial; body velocity increment int_0^1
-   exp([phi(s) x]) nu'(s) ds by 3-point Gauss-Legendre with exp to third order.
+   exp([phi(s) x]) nu'(s) ds by 2-point Gauss-Legendre (exact for nu'(s), a cubic; the
+   rest of degree >= 4 in s is O(dt^5) per step) with exp to third order.
 2. Earth terms (radii, Somigliana gravity, w_ie, w_en; generated/ code, the latitude's
    sine and cosine from :func:`sincos`, the C runtime's aligner_sincos) at the
    interval's midpoint, the velocity, latitude and height linearly extrapolated from
@@ -71,10 +72,10 @@ SAMPLES = IMU_SAMPLES
 MEAN_START_EPOCHS = 2
 #: |v|^2 below which the rotation-vector quaternion uses its series (c/aligner_runtime.c)
 QUAT_SERIES_N2 = 1e-8
-#: Gauss-Legendre nodes and weights on [0, 1], 3 points (c/aligner_runtime.c)
-GL_N = 3
-GL_X = (0.1127016653792583, 0.5, 0.8872983346207417)
-GL_W = (0.27777777777777785, 0.4444444444444444, 0.27777777777777785)
+#: Gauss-Legendre nodes and weights on [0, 1], 2 points (c/aligner_ins.c)
+GL_N = 2
+GL_X = (0.21132486540518713, 0.7886751345948129)
+GL_W = (0.5, 0.5)
 INV6 = 1.0 / 6.0
 INV24 = 1.0 / 24.0
 

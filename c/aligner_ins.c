@@ -29,6 +29,10 @@
  * by the power of two ALIGNER_INS_HISTORY is a mask */
 /* |v|^2 below which the rotation-vector quaternion uses its series (error ~|v|^6/1e5) */
 #define QUAT_SERIES_N2 1e-8
+/* |v|^2 below which it uses the Taylor series of cos(|v|/2) and sin(|v|/2)/|v| through |v|^8
+ * instead of libm's cos and sin (a manoeuvre's rotation per step, up to 0.1 rad): the first
+ * omitted terms, |v|^10 / (4^5 10!) and |v|^10 / (2 4^5 11!), are below 3e-20 of the values */
+#define QUAT_TAYLOR_N2 1e-2
 
 /* ------------------------------------------------------------------ small algebra */
 
@@ -79,6 +83,9 @@ static ALIGNER_INLINE void quat_from_rotvec(const double v[3], double q[4])
     if (n2 < QUAT_SERIES_N2) {
         c = 1.0 - n2 / 8.0 + n2 * n2 / 384.0;
         s = 0.5 - n2 / 48.0 + n2 * n2 / 3840.0;
+    } else if (n2 < QUAT_TAYLOR_N2) {
+        c = 1.0 - n2 * (0.125 - n2 * (1.0 / 384.0 - n2 * (1.0 / 46080.0 - n2 * (1.0 / 10321920.0))));
+        s = 0.5 - n2 * (1.0 / 48.0 - n2 * (1.0 / 3840.0 - n2 * (1.0 / 645120.0 - n2 * (1.0 / 185794560.0))));
     } else {
         const double n = sqrt(n2);
         c = cos(0.5 * n);

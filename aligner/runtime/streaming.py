@@ -72,6 +72,9 @@ SAMPLES = IMU_SAMPLES
 MEAN_START_EPOCHS = 2
 #: |v|^2 below which the rotation-vector quaternion uses its series (c/aligner_runtime.c)
 QUAT_SERIES_N2 = 1e-8
+#: |v|^2 below which it uses the Taylor series through |v|^8 instead of math.cos and math.sin
+#: (c/aligner_ins.c QUAT_TAYLOR_N2: the first omitted terms are below 3e-20 of the values)
+QUAT_TAYLOR_N2 = 1e-2
 #: Gauss-Legendre nodes and weights on [0, 1], 2 points (c/aligner_ins.c)
 GL_N = 2
 GL_X = (0.21132486540518713, 0.7886751345948129)
@@ -124,6 +127,9 @@ def _quat_from_rotvec(v):
     if n2 < QUAT_SERIES_N2:
         c = 1.0 - n2 / 8.0 + n2 * n2 / 384.0
         s = 0.5 - n2 / 48.0 + n2 * n2 / 3840.0
+    elif n2 < QUAT_TAYLOR_N2:
+        c = 1.0 - n2 * (0.125 - n2 * (1.0 / 384.0 - n2 * (1.0 / 46080.0 - n2 * (1.0 / 10321920.0))))
+        s = 0.5 - n2 * (1.0 / 48.0 - n2 * (1.0 / 3840.0 - n2 * (1.0 / 645120.0 - n2 * (1.0 / 185794560.0))))
     else:
         n = math.sqrt(n2)
         c = math.cos(0.5 * n)

@@ -27,7 +27,10 @@
 #define PI 3.14159265358979323846
 /* history indices are never negative: they are taken unsigned in hist[...], where the modulo
  * by the power of two ALIGNER_INS_HISTORY is a mask */
-/* |v|^2 below which the rotation-vector quaternion uses its series (error ~|v|^6/1e5) */
+/* |v|^2 below which the rotation-vector quaternion uses its series 1 - |v|^2 / 8 and
+ * 1/2 - |v|^2 / 48 (error ~|v|^4/400 < 3e-19). The series' next terms, |v|^4 / 384 and
+ * |v|^4 / 3840, are below 2.7e-19, under a quarter of the half ulp of the sums they would
+ * join (near 1 and 1/2): added, they leave both unchanged to the bit, so they are not added. */
 #define QUAT_SERIES_N2 1e-8
 /* |v|^2 below which it uses the Taylor series of cos(|v|/2) and sin(|v|/2)/|v| through |v|^8
  * instead of libm's cos and sin (a manoeuvre's rotation per step, up to 0.1 rad): the first
@@ -81,8 +84,8 @@ static ALIGNER_INLINE void quat_from_rotvec(const double v[3], double q[4])
     const double n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
     double c, s;
     if (n2 < QUAT_SERIES_N2) {
-        c = 1.0 - n2 / 8.0 + n2 * n2 / 384.0;
-        s = 0.5 - n2 / 48.0 + n2 * n2 / 3840.0;
+        c = 1.0 - n2 / 8.0;
+        s = 0.5 - n2 / 48.0;
     } else if (n2 < QUAT_TAYLOR_N2) {
         c = 1.0 - n2 * (0.125 - n2 * (1.0 / 384.0 - n2 * (1.0 / 46080.0 - n2 * (1.0 / 10321920.0))));
         s = 0.5 - n2 * (1.0 / 48.0 - n2 * (1.0 / 3840.0 - n2 * (1.0 / 645120.0 - n2 * (1.0 / 185794560.0))));

@@ -70,7 +70,8 @@ SAMPLES = IMU_SAMPLES
 #: (c/aligner_runtime.h ALIGNER_MEAN_START_EPOCHS): the one-sided difference at the start
 #: and this causal INS's shortest rate models, whose errors an average would keep.
 MEAN_START_EPOCHS = 2
-#: |v|^2 below which the rotation-vector quaternion uses its series (c/aligner_runtime.c)
+#: |v|^2 below which the rotation-vector quaternion uses its series 1 - n2 / 8, 1/2 - n2 / 48
+#: (c/aligner_ins.c: the next terms would not change either value by a bit there)
 QUAT_SERIES_N2 = 1e-8
 #: |v|^2 below which it uses the Taylor series through |v|^8 instead of math.cos and math.sin
 #: (c/aligner_ins.c QUAT_TAYLOR_N2: the first omitted terms are below 3e-20 of the values)
@@ -125,8 +126,8 @@ def _cross(a, b):
 def _quat_from_rotvec(v):
     n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
     if n2 < QUAT_SERIES_N2:
-        c = 1.0 - n2 / 8.0 + n2 * n2 / 384.0
-        s = 0.5 - n2 / 48.0 + n2 * n2 / 3840.0
+        c = 1.0 - n2 / 8.0
+        s = 0.5 - n2 / 48.0
     elif n2 < QUAT_TAYLOR_N2:
         c = 1.0 - n2 * (0.125 - n2 * (1.0 / 384.0 - n2 * (1.0 / 46080.0 - n2 * (1.0 / 10321920.0))))
         s = 0.5 - n2 * (1.0 / 48.0 - n2 * (1.0 / 3840.0 - n2 * (1.0 / 645120.0 - n2 * (1.0 / 185794560.0))))

@@ -21,7 +21,8 @@ library on first use).
 
 --instructions prints only the instructions per epoch of c/bench_runtime (valgrind
 --tool=callgrind, 2 records minus 1 record), the differential and the Kalman filter's
-steps: a count the machine's load does not change.
+steps: a count the machine's load does not change. --scenario S3 (or S2, S4) counts them
+on that manoeuvre instead of S1 (the same grade, heading, length and rate).
 """
 from __future__ import annotations
 
@@ -57,15 +58,16 @@ def _best(fn, repeats):
     return min(cpu), min(wall)
 
 
-def instructions():
+def instructions(scenario: str = "S1"):
     """Instructions per epoch of c/bench_runtime (valgrind --tool=callgrind, -O2 as the
     build makes it): a run over 2 records minus a run over 1 record (init, loading and
     start-up cancel), divided by the record's epochs; the differential step and the
-    Kalman filter's (15, 21 and 39 states, updates at 10 Hz)."""
-    sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1)
+    Kalman filter's (15, 21 and 39 states, updates at 10 Hz); on the scenario's record."""
+    sim = simulate(scenario, heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1)
     n = len(sim.slave.t_s)
-    print("command: python3 -m benchmarks.c_speed_differential --instructions")
-    print(f"data: S1 paper grade, heading 45 deg, 60 s at 100 Hz = {n} epochs; {machine_line(load_average())}")
+    extra = "" if scenario == "S1" else f" --scenario {scenario}"
+    print(f"command: python3 -m benchmarks.c_speed_differential --instructions{extra}")
+    print(f"data: {scenario} paper grade, heading 45 deg, 60 s at 100 Hz = {n} epochs; {machine_line(load_average())}")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         mpath, spath = write_record(tmp, sim)
@@ -91,9 +93,11 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5, help="timing runs per row")
     ap.add_argument("--instructions", action="store_true",
                     help="only the instructions per epoch (valgrind --tool=callgrind), load-independent")
+    ap.add_argument("--scenario", default="S1", choices=("S1", "S2", "S3", "S4"),
+                    help="the record of --instructions (default S1, the paper's level flight)")
     args = ap.parse_args(argv)
     if args.instructions:
-        instructions()
+        instructions(args.scenario)
         return
     load0 = load_average()
 

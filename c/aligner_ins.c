@@ -264,7 +264,21 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
         T = (const double (*)[5])Tr;
     }
 
-    if (instant) {
+    if (instant && m == 4) {
+        /* the usual case: samples k-3 .. k-1 from the history, k is cur (the loop below's
+         * pointers, without its tests) */
+        const aligner_ins_node_t *h3 = &rt->hist[(unsigned long)(k - 3) % ALIGNER_INS_HISTORY];
+        const aligner_ins_node_t *h2 = &rt->hist[(unsigned long)(k - 2) % ALIGNER_INS_HISTORY];
+        const aligner_ins_node_t *h1 = &rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY];
+        pw[0] = h3->w;
+        pw[1] = h2->w;
+        pw[2] = h1->w;
+        pw[3] = cur->w_ib_b_radps;
+        pf[0] = h3->f;
+        pf[1] = h2->f;
+        pf[2] = h1->f;
+        pf[3] = cur->f_b_mps2;
+    } else if (instant) {
         for (j = 0; j < m; j++) {
             e = k - m + 1 + j;
             if (e == k) {

@@ -120,10 +120,13 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
                 aligner_estimate_t *o, long k, const aligner_epoch_t *cur)
 {
     const long base = kind == RATE_CENTRAL ? j - 1 : (kind == RATE_FIRST ? j : (kind == RATE_LAST ? j - 2 : s0));
-    const aligner_epoch_t *e0 = epoch_at(rt, base, k, cur);
-    const aligner_epoch_t *e1 = epoch_at(rt, base + 1, k, cur);
-    const aligner_epoch_t *e2 = epoch_at(rt, base + 2, k, cur);
-    const aligner_epoch_t *ej = epoch_at(rt, j, k, cur);
+    /* the usual step's epochs (central rate of j = k - 1: j - 1 and j in the history, k is
+     * *cur) without epoch_at's tests */
+    const int usual = kind == RATE_CENTRAL && j == k - 1;
+    const aligner_epoch_t *e0 = usual ? &rt->hist[(unsigned long)base % ALIGNER_HISTORY] : epoch_at(rt, base, k, cur);
+    const aligner_epoch_t *e1 = usual ? &rt->hist[(unsigned long)j % ALIGNER_HISTORY] : epoch_at(rt, base + 1, k, cur);
+    const aligner_epoch_t *e2 = usual ? cur : epoch_at(rt, base + 2, k, cur);
+    const aligner_epoch_t *ej = usual ? e1 : epoch_at(rt, j, k, cur);
     double ca = 0.0, cb = 0.0, cc = 0.0, rate[6], f_at[3], x[6], dt, tau, a;
     int i;
 
@@ -194,7 +197,9 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
         x[i] = x[i] + rt->correction[i];
     }
 
-    dt = j == 0 ? epoch_at(rt, 1, k, cur)->t_s - rt->hist[0].t_s : ej->t_s - epoch_at(rt, j - 1, k, cur)->t_s;
+    /* (in the usual step epoch j - 1 is e0) */
+    dt = j == 0 ? epoch_at(rt, 1, k, cur)->t_s - rt->hist[0].t_s
+                : ej->t_s - (usual ? e0 : epoch_at(rt, j - 1, k, cur))->t_s;
     if (rt->cfg.filter == ALIGNER_FILTER_MEAN) {
         /* expanding-window mean: y_k = y_{k-1} + (dt_k / W_k) (x_k - y_{k-1}), W_k = y[6]
          * the window; the first epochs of each INS run are left out (y kept, or y = x

@@ -10,7 +10,8 @@ biases, and the compiled step.
 
 The modules: model (the unknowns, the node columns, the CasADi step, WindowedData),
 data (prepare: the slave INS errors as the model's nodes), noise (whitening, the
-densities from the record, the consistency check), solve (the compiled steps, normal
+densities from the record, the consistency check), fit (the batch fit every window
+starts from, fit and noise iterated together), solve (the compiled steps, normal
 equations, Gauss-Newton, the result vectors), windows (growing and sliding windows),
 flexure (the flexure nuisance), method (estimate_windowed, estimate_segment, the
 bootstrap); the JIT is aligner.runtime.casadi_jit.

@@ -22,19 +22,12 @@ from ...core.settings import WindowedSettings
 from ...results.result import EstimateResult, build_result
 from ..segments import SegmentEstimate, matrix_to_sym
 from .data import prepare
+from .fit import fit
 from .flexure import flexure_covariance
 from .model import N_THETA, PARAM_NAMES, SLICES
-from .noise import NOISE_TOLERANCE, block_consistency, converged_noise, residuals_and_jacobian
-from .solve import (
-    active_mask,
-    full_vectors,
-    full_vectors_many,
-    gauss_newton,
-    need_kinematics,
-    result_unknowns,
-    step_residuals,
-)
-from .windows import GrowingWindow, SlidingWindow, update_ends
+from .noise import NOISE_TOLERANCE, block_consistency, residuals_and_jacobian
+from .solve import active_mask, full_vectors, full_vectors_many, need_kinematics, result_unknowns
+from .windows import GrowingWindow, SlidingWindow, series_at_point, update_ends
 
 #: first span of the bootstrap (s): short enough that an open-loop MEMS slave (20 deg/s
 #: gyro bias) turns less than 1 rad in it, long enough to resolve its biases well.
@@ -309,9 +302,11 @@ def _open_loop(master: MasterData, slave: ImuData, s, series_interval_s: float |
     aligner.estimators.segments'; bootstrap_s is estimate_segment's). Its fields used here:
 
     master, slave: MasterData, ImuData (slave epochs at any steps; the master is resampled
-    to them). window: "batch" (one solve over everything), "growing" (estimate every
-    update_interval_s s as data arrives, warm-started, then a final full solve) or
-    "sliding" (the last window_s s; the final estimate is the last window's).
+    to them). window: "batch" (the fit over everything: aligner.estimators.windowed.fit),
+    "growing" (an estimate every update_interval_s s from the data up to it, linearised
+    at that fit's last point: aligner.estimators.windowed.windows.series_at_point; the
+    final estimate is the fit's) or "sliding" (the last window_s s; the final estimate
+    is the last window's).
     Noise: vrw_mps_rts (m/s/sqrt(s)), arw_rad_rts (rad/sqrt(s)) or per-sample stds
     noise_std_acc_mps2, noise_std_gyro_radps, or a grade of aligner.core.grades.GRADES; with none,
     the densities are estimated from the record. estimate_misalignment (mu, rad),
@@ -347,37 +342,48 @@ def _open_loop(master: MasterData, slave: ImuData, s, series_interval_s: float |
     data = prepare(master, slave, n_acc=n_acc, n_gyro=n_gyro,
                    need_kinematics=need_kinematics(active) or flexure != "none",
                    noise_source="grade " + grade if grade and vrw_mps_rts is None else "given", gravity=gravity)
-    noise_rounds = 0
-    if n_acc is None and n_gyro is None:
-        # the noise from the residuals at the converged fit, not at theta = 0
-        _, noise_rounds = converged_noise(data, active, max_iter)
-        data.noise_source = (f"estimated from the record: robust block sums of the step residuals at the "
-                             f"fit, fit and noise iterated to {NOISE_TOLERANCE:.0%} ({noise_rounds} rounds)")
+    estimated = n_acc is None and n_gyro is None
     n_steps = len(data.dt_s)
     interval = max(update_interval_s, series_interval_s or 0.0)
     per = max(1, int(round(interval * rate)))
     ends = update_ends(data.t_s, interval, per)
     rows = []
-    if window == "batch":
-        theta, obs, chunks = gauss_newton(data, active, max_iter=max_iter)
-        h_fit: np.ndarray = sum(c.h for c in chunks)  # type: ignore[assignment]  # at least one chunk: an array
-    else:
-        if window == "growing":
-            est = GrowingWindow(data, active)
-            vals_k, sigs_k, oks_k = full_vectors_many(est.update_many(ends, max(per, int(round(rate)))), active)
-            rows = list(zip(data.t_s[ends], vals_k, sigs_k, oks_k))
+    # the batch fit every window starts from (with the noise estimated: fit and noise
+    # iterated together); the growing window's series is made from its last pass
+    fitted = fit(data, active, max_iter, estimate_noise=estimated, keep_steps=window != "sliding")
+    noise_rounds = fitted.rounds
+    if estimated:
+        # the noise from the residuals at the converged fit, not at theta = 0
+        data.noise_source = (f"estimated from the record: robust block sums of the step residuals at the "
+                             f"fit, fit and noise iterated to {NOISE_TOLERANCE:.0%} ({noise_rounds} rounds)")
+    theta, obs, h_fit = fitted.theta, fitted.obs, fitted.h
+    # the final fit's whitened residuals and (noise estimated) Jacobian: the consistency's
+    r_all, j_all = fitted.residuals, fitted.j_lin
+    if window == "growing":
+        assert fitted.r_lin is not None and fitted.j_lin is not None, "fit keeps the steps for the growing window"
+        fits = series_at_point(fitted.r_lin, fitted.j_lin, fitted.theta_lin, active, ends)
+        if fits is not None:
+            fits[-1] = (theta, obs)     # the same normal equations, the fit's own sums
         else:
-            est = SlidingWindow(data, active, max(1, int(round(window_s * rate))))  # type: ignore[assignment]  # both windows give theta, obs, h
-            for k in ends:
-                th = est.update(k)
-                rows.append((data.t_s[k],) + full_vectors(th, est.obs, active))
-        if window == "growing":
+            # a solution far (RELINEARISE_SIGMA) from the fit's point: the window grown
+            # from the fit, re-linearised as it moves, then a Gauss-Newton run to the end
+            est = GrowingWindow(data, active, theta0=fitted.theta)
+            fits = est.update_many(ends, max(per, int(round(rate))))
             theta = est.finish(max_iter)
-            rows[-1] = (data.t_s[n_steps],) + full_vectors(theta, est.obs, active)
-        else:
-            theta = est.theta
-        obs = est.obs
-        h_fit = est.h.copy()
+            assert est.obs is not None, "finish solves"
+            obs, h_fit = est.obs, est.h.copy()
+            r_all, j_all = residuals_and_jacobian(data, theta, active)
+            fits[-1] = (theta, obs)
+        vals_k, sigs_k, oks_k = full_vectors_many(fits, active)
+        rows = list(zip(data.t_s[ends], vals_k, sigs_k, oks_k))
+    elif window == "sliding":
+        est = SlidingWindow(data, active, max(1, int(round(window_s * rate))))  # type: ignore[assignment]  # both windows give theta, obs, h
+        for k in ends:
+            th = est.update(k)
+            rows.append((data.t_s[k],) + full_vectors(th, est.obs, active))
+        assert est.obs is not None, "update_ends gives at least one epoch"
+        theta, obs, h_fit = est.theta, est.obs, est.h.copy()
+        r_all, j_all = residuals_and_jacobian(data, theta, active)
     val, sig, ok = full_vectors(theta, obs, active)
     cov_fit = obs.pinv
     flex = {}
@@ -409,11 +415,6 @@ def _open_loop(master: MasterData, slave: ImuData, s, series_interval_s: float |
         series["sigma_" + name] = sigs[:, j]
     # chi-square of the final fit; with the noise estimated, the consistency statistic
     # takes the fit's share out with its Jacobian, evaluated in the same pass
-    estimated = noise_rounds > 0
-    if estimated:
-        r_all, j_all = residuals_and_jacobian(data, theta, active)
-    else:
-        r_all = step_residuals(data, theta, active=active)
     dof = r_all.size - int(obs.observable.sum())
     names = [n for n, on in zip(PARAM_NAMES, active) if on]
     consistency = block_consistency(r_all, int(obs.observable.sum()), data.noise_source,

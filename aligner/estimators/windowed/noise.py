@@ -1,8 +1,8 @@
 """The windowed estimator's noise: whitening, densities from the record, the residuals' consistency.
 
 set_noise whitens the steps by the slave's noise densities; estimate_noise reads them
-from the step residuals (robust block sums), converged_noise iterates fit and noise;
-block_consistency is the fit's consistency entry (its residuals against the noise).
+from the step residuals (robust block sums; aligner.estimators.windowed.fit iterates fit
+and noise); block_consistency is the fit's consistency entry (its residuals against the noise).
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from ...diagnostics.consistency import (
 )
 from ...diagnostics.metrics import robust_std
 from .model import N_THETA, WindowedData
-from .solve import evaluate_active_steps, gauss_newton, step_residuals
+from .solve import evaluate_active_steps, step_residuals
 
 
 def set_noise(data: WindowedData, n_acc, n_gyro) -> None:
@@ -41,21 +41,17 @@ def set_noise(data: WindowedData, n_acc, n_gyro) -> None:
 NOISE_BLOCK = 20
 #: relative change of every noise density below which fit and noise have converged
 NOISE_TOLERANCE = 0.01
-#: at most this many fit / noise rounds (each a batch Gauss-Newton solve)
+#: at most this many noise estimates beyond the Gauss-Newton iterations of a fit
+#: (aligner.estimators.windowed.fit: each pass one iteration and one noise estimate)
 NOISE_ROUNDS = 6
 
 
-def estimate_noise(data: WindowedData, block: int = NOISE_BLOCK, theta=None, active=None):
-    """Noise densities (N_a, N_g) (3,) each from the record: the unweighted step residuals
-    (resolved in body axes with the master attitude) at theta (N_THETA,) with the unknowns in
-    `active`, summed over blocks of `block` steps (the long-run variance, which is what
-    the bias estimate feels: with "instant" samples the INS's cubic sample model
-    correlates neighbouring steps, and single steps would read N low by ~sqrt(0.59)),
-    N^2 = var(block sum / sqrt(block duration)), per axis. The variance is robust: the median
-    absolute deviation of the block sums about their median, over 0.6745 (outliers and a
-    few bad blocks do not inflate it). Each block's duration is the sum of its own steps
-    (times their variance factors, WindowedData.step_variance). theta None: at theta = 0 with the biases removed
-    by a straight-line fit per axis (the start, before any fit)."""
+def unweighted_residuals(data: WindowedData, theta=None, active=None) -> np.ndarray:
+    """(n, 6) the unweighted step residuals resolved in body axes with the master
+    attitude (C_k^T e_k: the whitening without the noise densities and the steps'
+    lengths) at theta (N_THETA,) with the unknowns in `active`; theta None: at theta = 0
+    with the biases alone. :func:`estimate_noise` reads the densities from them, and
+    :func:`whitened` makes them the whitened residuals of any densities."""
     saved = data.wsqrt
     ct = np.swapaxes(data.c_bn_start, 1, 2)
     data.wsqrt = np.zeros((len(data.dt_s), 6, 6))
@@ -68,14 +64,42 @@ def estimate_noise(data: WindowedData, block: int = NOISE_BLOCK, theta=None, act
     else:
         act, th = np.asarray(active, dtype=bool), np.asarray(theta, dtype=float)
     try:
-        r = step_residuals(data, th, active=act)
+        return step_residuals(data, th, active=act)
     finally:
         data.wsqrt = saved
+
+
+def whitened(data: WindowedData, r_unweighted: np.ndarray) -> np.ndarray:
+    """The whitened residuals (n, 6) of data's noise densities from the unweighted ones
+    of :func:`unweighted_residuals` (row-wise the same whitening as set_noise's,
+    Q_k^(-1/2) applied to C_k^T e_k: the same numbers up to rounding, ~1e-16 relative)."""
+    scale = np.concatenate([1.0 / data.n_gyro, 1.0 / data.n_acc])
+    return r_unweighted * scale[None, :] / np.sqrt(data.step_weight())[:, None]
+
+
+def estimate_noise(data: WindowedData, block: int = NOISE_BLOCK, theta=None, active=None):
+    """Noise densities (N_a, N_g) (3,) each from the record: :func:`noise_from_residuals`
+    of the unweighted step residuals at theta (:func:`unweighted_residuals`; theta
+    None: at theta = 0, the biases removed by a straight-line fit per axis)."""
+    return noise_from_residuals(data, unweighted_residuals(data, theta, active), block, detrend=theta is None)
+
+
+def noise_from_residuals(data: WindowedData, r: np.ndarray, block: int = NOISE_BLOCK, detrend: bool = False):
+    """Noise densities (N_a, N_g) (3,) each from the unweighted step residuals r (n, 6)
+    (:func:`unweighted_residuals`),
+    summed over blocks of `block` steps (the long-run variance, which is what
+    the bias estimate feels: with "instant" samples the INS's cubic sample model
+    correlates neighbouring steps, and single steps would read N low by ~sqrt(0.59)),
+    N^2 = var(block sum / sqrt(block duration)), per axis. The variance is robust: the median
+    absolute deviation of the block sums about their median, over 0.6745 (outliers and a
+    few bad blocks do not inflate it). Each block's duration is the sum of its own steps
+    (times their variance factors, WindowedData.step_variance). detrend: the block sums
+    less a straight-line fit per axis (the residuals at theta = 0, before any fit: the
+    biases removed)."""
     nb = len(r) // block
     if nb < 4:
         raise ValueError("record too short to estimate the noise; give the noise densities or a grade")
     # each block sum over the root of its own duration (times the steps' variance
-    # factors: bridged samples), so that every block has variance N^2
     # factors: bridged samples), so that every block has variance N^2 (on a uniform grid
     # the same as the common block duration, block x mean step, which is kept there)
     uniform = data.step_variance is None and is_uniform(data.t_s)
@@ -83,31 +107,13 @@ def estimate_noise(data: WindowedData, block: int = NOISE_BLOCK, theta=None, act
     if not uniform:
         duration = data.step_weight()[:nb * block].reshape(nb, block).sum(axis=1)
         sums = sums / np.sqrt(duration)[:, None]
-    if theta is None:
+    if detrend:
         tb = np.arange(nb, dtype=float)
         sums = sums - np.stack([np.polyval(np.polyfit(tb, sums[:, j], 1), tb) for j in range(6)], axis=1)
     out = robust_std(sums)
     if uniform:
         out = out / math.sqrt(block * float(np.mean(data.dt_s)))
     return out[3:], out[:3]
-
-
-def converged_noise(data: WindowedData, active, max_iter: int = 8):
-    """Fit and noise iterated until both are stable: a batch Gauss-Newton fit with the
-    current noise, the noise re-estimated from the residuals at that fit
-    (:func:`estimate_noise`), until no density moves by more than NOISE_TOLERANCE
-    (at most NOISE_ROUNDS rounds). The unmodelled part of the residuals at theta = 0
-    (a mounting misalignment times the specific force, a lever arm) is then fitted, not
-    taken for noise. Sets data's noise; returns (theta (N_THETA,), rounds)."""
-    theta = None
-    for rounds in range(1, NOISE_ROUNDS + 1):
-        theta, _, _ = gauss_newton(data, active, theta0=theta, max_iter=max_iter)
-        na, ng = estimate_noise(data, theta=theta, active=active)
-        change = max(float(np.max(np.abs(na / data.n_acc - 1))), float(np.max(np.abs(ng / data.n_gyro - 1))))
-        set_noise(data, na, ng)
-        if change <= NOISE_TOLERANCE:
-            break
-    return theta, rounds
 
 
 def residuals_and_jacobian(data: WindowedData, theta, active, chunk_steps: int = 2000):

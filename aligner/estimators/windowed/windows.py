@@ -1,8 +1,9 @@
 """The windowed estimator's growing and sliding windows over the normal equations, and their update epochs.
 
-GrowingWindow takes in the steps as they arrive (running normal equations,
-re-linearised only when the estimate moves: aligner.estimators.windowed.solve,
-RELINEARISE_SIGMA), SlidingWindow keeps the last window_steps steps; update_ends gives
+series_at_point gives the growing window's series from one linearisation point (a
+batch fit's last pass: aligner.estimators.windowed.fit); GrowingWindow takes in the
+steps as they arrive (running normal equations, re-linearised only when the estimate
+moves: aligner.estimators.windowed.solve, RELINEARISE_SIGMA), SlidingWindow keeps the last window_steps steps; update_ends gives
 the epochs at which they estimate.
 """
 from __future__ import annotations
@@ -12,6 +13,7 @@ from collections import deque
 import numpy as np
 
 from ...core.samples import is_uniform
+from ...diagnostics.fisher import Observability
 from .model import N_THETA, WindowedData
 from .solve import (
     Chunk,
@@ -30,6 +32,13 @@ from .solve import (
 #: at most this many of update_many's deferred solves are held before they are made
 #: (their active normal matrices: p x p each, a few MB however long the segment)
 SOLVE_BATCH = 4096
+#: series_at_point's limit on a solution's distance from the one linearisation point, in
+#: its sigma. The distance is statistical here (the window's estimate at t against the
+#: whole segment's: about sigma(t) per unknown, so the 3 of RELINEARISE_SIGMA is passed
+#: somewhere in most 300-s segments: 3.2 and 3.5 on the two of the 10-min S4 record);
+#: with the model affine to < 1e-2 of the distance (RELINEARISE_SIGMA's comment), 5 sigma
+#: costs < 0.05 sigma, and a segment that passes it is grown the old way.
+SERIES_POINT_SIGMA = 5.0
 
 
 def _rechunk(data, theta, chunks, active):
@@ -54,16 +63,17 @@ class GrowingWindow:
     when the estimate has moved by more than RELINEARISE_SIGMA of its sigma from a
     linearisation point, which happens O(log T) times."""
 
-    def __init__(self, data: WindowedData, active):
+    def __init__(self, data: WindowedData, active, theta0=None):
         self.data = data
         self.active = np.asarray(active, dtype=bool)
         self.h = np.zeros((N_THETA, N_THETA))
         self.rhs = np.zeros(N_THETA)
         self.lin_lo = np.full(N_THETA, np.inf)
         self.lin_hi = np.full(N_THETA, -np.inf)
-        self.theta = np.zeros(N_THETA)
+        # theta0: the first linearisation point (default 0)
+        self.theta = np.zeros(N_THETA) if theta0 is None else np.asarray(theta0, dtype=float).copy()
         self.k = 0
-        self.obs = None
+        self.obs: Observability | None = None
         self.relinearisations = 0
 
     def _add(self, k0, k1):
@@ -180,6 +190,52 @@ class GrowingWindow:
         return self.theta
 
 
+def series_at_point(r_lin: np.ndarray, j_lin: np.ndarray, theta_lin, active, k_ends, block_steps: int = 8192):
+    """The growing window's solves at every epoch of k_ends (increasing step counts) with
+    every step linearised at one point theta_lin (N_THETA,): the solves of the running
+    sums of the per-step normal equations of r_lin (n, 6), j_lin (n, 6, p) (the whitened
+    residuals and Jacobians of the active unknowns at theta_lin: a batch fit's last pass,
+    aligner.estimators.windowed.fit). Returns a list of (theta (N_THETA,), Solution), one
+    per k_end; or None when a solution is more than SERIES_POINT_SIGMA of its sigma
+    from theta_lin (the window must then be re-linearised as it grows:
+    GrowingWindow.update_many).
+
+    With theta_lin the whole segment's fit, the window at the last epoch is that fit's
+    last Gauss-Newton iteration, and an earlier one is off its own fit's point by its
+    distance to theta_lin, which is its own error less the segment's: about its own
+    sigma, statistically (see SERIES_POINT_SIGMA).
+    The sums run over block_steps steps at a time (memory: block_steps p^2 floats)."""
+    a = np.asarray(active, dtype=bool)
+    idx = np.flatnonzero(a)
+    th = np.asarray(theta_lin, dtype=float)
+    ks = np.asarray([int(k) for k in k_ends], dtype=np.int64)
+    n, p = len(r_lin), len(idx)
+    h_sel, g_sel = np.empty((len(ks), p, p)), np.empty((len(ks), p))
+    h_run, g_run = np.zeros((p, p)), np.zeros(p)
+    for s in range(0, n, block_steps):
+        e = min(s + block_steps, n)
+        jac = np.ascontiguousarray(j_lin[s:e])
+        hk = np.cumsum(np.einsum("nia,nib->nab", jac, jac), axis=0) + h_run
+        gk = np.cumsum(np.einsum("nia,ni->na", jac, r_lin[s:e]), axis=0) + g_run
+        at = np.flatnonzero((ks > s) & (ks <= e))
+        h_sel[at] = hk[ks[at] - s - 1]
+        g_sel[at] = gk[ks[at] - s - 1]
+        h_run, g_run = hk[-1], gk[-1]
+    out: list = []
+    for b0 in range(0, len(ks), SOLVE_BATCH):
+        hb = h_sel[b0:b0 + SOLVE_BATCH]
+        rhs = padded_vectors(g_sel[b0:b0 + SOLVE_BATCH] + hb @ th[idx], a)
+        sols = solve_many(hb, rhs, a)
+        theta_k = np.array([t for t, _ in sols])
+        pinv = np.array([sol.pinv for _, sol in sols])
+        sig = np.sqrt(np.maximum(np.diagonal(pinv, axis1=1, axis2=2), 0.0))
+        sig = np.where(sig > 0, sig, np.inf)
+        if np.any(np.abs(theta_k[:, idx] - th[idx]) / sig > SERIES_POINT_SIGMA):
+            return None
+        out.extend(sols)
+    return out
+
+
 class SlidingWindow:
     """The estimate over the last window_steps steps only (bounded cost and memory).
 
@@ -196,7 +252,7 @@ class SlidingWindow:
         self.rhs = np.zeros(N_THETA)
         self.theta = np.zeros(N_THETA)
         self.k = 0
-        self.obs = None
+        self.obs: Observability | None = None
         self.n_updates = 0
 
     def _resum(self):

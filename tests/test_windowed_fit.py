@@ -11,7 +11,7 @@ from aligner.estimators.windowed import windows as W
 from aligner.estimators.windowed.data import prepare
 from aligner.estimators.windowed.fit import STEP_SIGMA, fit
 from aligner.estimators.windowed.noise import NOISE_TOLERANCE, estimate_noise
-from aligner.estimators.windowed.solve import active_mask, full_vectors_many, gauss_newton
+from aligner.estimators.windowed.solve import active_mask, full_vectors_many, gauss_newton, step_residuals
 from aligner.sim.simulator import simulate
 
 MU_RAD = [2e-3, -1e-3, 3e-3]
@@ -40,15 +40,16 @@ def test_fit_ends_at_a_gauss_newton_fixed_point(misalignment, noise_given):
     np.testing.assert_array_less(np.abs((theta - got.theta)[active]) / sig, 1e-6)
     np.testing.assert_array_less(np.abs((got.theta - got.theta_lin)[active]) / sig, STEP_SIGMA)
     if not noise_given:
-        assert got.rounds == got.passes
+        assert got.rounds >= got.passes                  # at least one noise estimate per pass
         na, ng = estimate_noise(data, theta=got.theta, active=active)
         assert np.max(np.abs(na / data.n_acc - 1)) <= NOISE_TOLERANCE
         assert np.max(np.abs(ng / data.n_gyro - 1)) <= NOISE_TOLERANCE
-    # the kept whitened residuals at the solution: the compiled residual's, to rounding
-    from aligner.estimators.windowed.solve import step_residuals
-
-    np.testing.assert_allclose(got.residuals, step_residuals(data, got.theta, active=active), rtol=1e-9,
-                               atol=1e-12)
+    # the kept whitened residuals at the solution against the compiled residual's there:
+    # noise given, the same; estimated, the linear prediction from the last point, off by
+    # the curvature (< 1e-2 of the change) of a change the step (< 1e-3 sigma, a share
+    # ~1/sqrt(steps) of one step's unit residual) makes: < 1e-5 / 30 here, 3e-7 (measured 2e-12)
+    exact = step_residuals(data, got.theta, active=active)
+    np.testing.assert_allclose(got.residuals, exact, rtol=0, atol=1e-12 if noise_given else 3e-7)
 
 
 @pytest.mark.parametrize("misalignment", [False, True])

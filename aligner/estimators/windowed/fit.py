@@ -25,15 +25,7 @@ import numpy as np
 
 from ...diagnostics.fisher import Observability
 from .model import N_THETA, WindowedData
-from .noise import (
-    NOISE_ROUNDS,
-    NOISE_TOLERANCE,
-    noise_from_residuals,
-    residuals_and_jacobian,
-    set_noise,
-    unweighted_residuals,
-    whitened,
-)
+from .noise import NOISE_ROUNDS, NOISE_TOLERANCE, noise_from_residuals, residuals_and_jacobian, set_noise
 from .solve import normal_equations, solve, step_residuals
 
 #: steps per call of the compiled normal-equation loop (gauss_newton's chunks)
@@ -91,22 +83,20 @@ def step_sums(r: np.ndarray, jac: np.ndarray, theta, active):
 
 def fit(data: WindowedData, active, max_iter: int = 8, estimate_noise: bool = False,
         keep_steps: bool = True) -> Fit:
-    """Gauss-Newton from theta = 0 over the whole segment, one iteration per pass; with
-    estimate_noise, data's densities re-estimated after each pass from the residuals at
-    its solution (set for the next pass: the last pass's densities, the ones its normal
-    equations were whitened with, are what data keeps). Stops at the first pass whose
-    step is at most STEP_SIGMA sigma on every active unknown and (estimate_noise) whose
-    densities moved by at most NOISE_TOLERANCE; at most max_iter passes, and
-    NOISE_ROUNDS more when the noise is estimated. keep_steps: every pass but the first
-    evaluates the per-step residuals and Jacobians (kept in the Fit for the growing
-    window and the consistency statistic; the first, from theta = 0, sums them in the
-    compiled loop, and is evaluated again per step only if it is also the last)."""
+    """Gauss-Newton from theta = 0 over the whole segment, one iteration per pass (the
+    normal equations at the current theta, one solve), with data's densities, or with
+    estimate_noise densities read from the record (:func:`fit_with_noise`; data's
+    densities on entry are not used, and on return are the last pass's). Stops at the
+    first pass whose step is at most STEP_SIGMA sigma on every active unknown, at most
+    max_iter passes. keep_steps (densities given): every pass but the first evaluates
+    the per-step residuals and Jacobians (kept in the Fit for the growing window; the
+    first, from theta = 0, sums them in the compiled loop, and is evaluated again per
+    step only if it is also the last)."""
+    if estimate_noise:
+        return fit_with_noise(data, active, max_iter)
     active = np.asarray(active, dtype=bool)
     theta = np.zeros(N_THETA)
-    limit = int(max_iter) + (NOISE_ROUNDS if estimate_noise else 0)
-    rounds = 0
-    r_u = None
-    for p in range(1, limit + 1):
+    for p in range(1, int(max_iter) + 1):
         r_lin = j_lin = None
         if keep_steps and p > 1:
             r_lin, j_lin = residuals_and_jacobian(data, theta, active)
@@ -114,22 +104,84 @@ def fit(data: WindowedData, active, max_iter: int = 8, estimate_noise: bool = Fa
         else:
             h, rhs = normal_sums(data, theta, active)
         new, obs = solve(h, rhs, active)
-        sig = np.sqrt(np.maximum(np.diag(obs.pinv), 0))
-        step_ok = bool(np.all(np.abs((new - theta)[active]) <= STEP_SIGMA * np.where(sig > 0, sig, np.inf)))
+        step_ok = _step_ok(new, theta, obs, active)
         theta_lin, theta = theta, new
-        noise_ok = True
-        if estimate_noise:
-            r_u = unweighted_residuals(data, theta, active)
-            rounds += 1
-            na, ng = noise_from_residuals(data, r_u)
-            change = max(float(np.max(np.abs(na / data.n_acc - 1))), float(np.max(np.abs(ng / data.n_gyro - 1))))
-            noise_ok = change <= NOISE_TOLERANCE
-            if not (step_ok and noise_ok) and p < limit:
-                set_noise(data, na, ng)
-        if step_ok and noise_ok:
+        if step_ok:
             break
     if keep_steps and r_lin is None:
         r_lin, j_lin = residuals_and_jacobian(data, theta_lin, active)
-    residuals = whitened(data, r_u) if r_u is not None else step_residuals(data, theta, active=active)
     return Fit(theta=theta, obs=obs, theta_lin=theta_lin, h=h, rhs=rhs, r_lin=r_lin, j_lin=j_lin,
-               residuals=residuals, rounds=rounds, passes=p, converged=step_ok and noise_ok)
+               residuals=step_residuals(data, theta, active=active), rounds=0, passes=p, converged=step_ok)
+
+
+def _step_ok(new, theta, obs, active) -> bool:
+    """The Gauss-Newton stopping rule: every active unknown's step within STEP_SIGMA sigma."""
+    sig = np.sqrt(np.maximum(np.diag(obs.pinv), 0))
+    return bool(np.all(np.abs((new - theta)[active]) <= STEP_SIGMA * np.where(sig > 0, sig, np.inf)))
+
+
+def fit_with_noise(data: WindowedData, active, max_iter: int = 8) -> Fit:
+    """:func:`fit` with the densities read from the record, fit and noise iterated together.
+
+    Each pass evaluates the per-step residuals and Jacobians at theta once, whitened by
+    unit densities (the step's Q_k^(-1/2) with N = 1: C_k^T / sqrt(dt_k v_k)): any
+    densities' whitened rows are those rows over the axis's density (set_noise's
+    whitening is diag(1/N) times it), so the normal equations of any densities are
+    sums of per-axis ones, J_i^T J_i / N_i^2, made once per pass. At the pass's point,
+    densities and solution are iterated: the solution with the current densities, the
+    residuals there predicted linearly (r - J (theta' - theta), the model affine to
+    < 1e-2 of the step: RELINEARISE_SIGMA's comment), the densities from them
+    (aligner.estimators.windowed.noise.noise_from_residuals), until no density moves by
+    more than NOISE_TOLERANCE (at most NOISE_ROUNDS times). The first pass's densities
+    start from its residuals at theta = 0, biases removed by a straight line per axis
+    (what prepare reads). Stops at the first pass whose step meets the rule (the
+    densities met theirs at its last solve); at most max_iter passes. Every noise
+    estimate is a round (Fit.rounds).
+
+    What this saves against a compiled pass per noise round and per Gauss-Newton
+    iteration: the passes are the Gauss-Newton iterations alone (2 on a segment whose
+    biases the first iteration from 0 finds to the rule), and no residual pass of
+    their own. The residuals at the solution (for the noise and the consistency
+    statistic) are the linear prediction from the last point: off the exact ones by
+    the model's curvature times a step within the rule."""
+    active = np.asarray(active, dtype=bool)
+    idx = np.flatnonzero(active)
+    set_noise(data, np.ones(3), np.ones(3))
+    root_w = np.sqrt(data.step_weight())[:, None]
+    theta = np.zeros(N_THETA)
+    dens = None
+    rounds = 0
+    for p in range(1, int(max_iter) + 1):
+        r1, j1 = residuals_and_jacobian(data, theta, active)
+        if dens is None:
+            na, ng = noise_from_residuals(data, r1 * root_w, detrend=True)
+            dens = np.concatenate([ng, na])
+        # the per-axis normal equations: J_i^T J_i (6, p, p), J_i^T r_i (6, p)
+        h_axes = np.stack([j1[:, i, :].T @ j1[:, i, :] for i in range(6)])
+        g_axes = np.stack([j1[:, i, :].T @ r1[:, i] for i in range(6)])
+        for i in range(NOISE_ROUNDS):
+            w2 = 1.0 / dens ** 2
+            h = np.zeros((N_THETA, N_THETA))
+            h[np.ix_(idx, idx)] = np.tensordot(w2, h_axes, axes=1)
+            g = np.zeros(N_THETA)
+            g[idx] = w2 @ g_axes
+            rhs = g + h @ theta
+            new, obs = solve(h, rhs, active)
+            r_new = r1 - j1 @ (new - theta)[idx]
+            rounds += 1
+            na, ng = noise_from_residuals(data, r_new * root_w)
+            moved = np.concatenate([ng, na])
+            noise_ok = float(np.max(np.abs(moved / dens - 1))) <= NOISE_TOLERANCE
+            if noise_ok or i == NOISE_ROUNDS - 1:
+                break       # (the densities the solution used are kept)
+            dens = moved
+        step_ok = _step_ok(new, theta, obs, active)
+        theta_lin, theta = theta, new
+        if step_ok and noise_ok:
+            break
+    assert dens is not None, "max_iter >= 1: at least one pass"
+    set_noise(data, dens[3:], dens[:3])
+    scale = (1.0 / dens)[None, :]
+    return Fit(theta=theta, obs=obs, theta_lin=theta_lin, h=h, rhs=rhs, r_lin=r1 * scale,
+               j_lin=j1 * scale[:, :, None], residuals=r_new * scale, rounds=rounds, passes=p,
+               converged=step_ok and noise_ok)

@@ -339,10 +339,11 @@ def _open_loop(master: MasterData, slave: ImuData, s, series_interval_s: float |
                                     noise_std_gyro_radps=noise_std_gyro_radps)
     active = active_mask(estimate_misalignment, estimate_lever_arm, estimate_time_offset,
                          estimate_scale_factor, estimate_axis_misalignment)
-    data = prepare(master, slave, n_acc=n_acc, n_gyro=n_gyro,
+    # densities estimated: by fit, from its own first pass (prepare's unit ones unused)
+    estimated = n_acc is None and n_gyro is None
+    data = prepare(master, slave, n_acc=np.ones(3) if estimated else n_acc, n_gyro=np.ones(3) if estimated else n_gyro,
                    need_kinematics=need_kinematics(active) or flexure != "none",
                    noise_source="grade " + grade if grade and vrw_mps_rts is None else "given", gravity=gravity)
-    estimated = n_acc is None and n_gyro is None
     n_steps = len(data.dt_s)
     interval = max(update_interval_s, series_interval_s or 0.0)
     per = max(1, int(round(interval * rate)))

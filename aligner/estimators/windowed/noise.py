@@ -50,8 +50,7 @@ def unweighted_residuals(data: WindowedData, theta=None, active=None) -> np.ndar
     """(n, 6) the unweighted step residuals resolved in body axes with the master
     attitude (C_k^T e_k: the whitening without the noise densities and the steps'
     lengths) at theta (N_THETA,) with the unknowns in `active`; theta None: at theta = 0
-    with the biases alone. :func:`estimate_noise` reads the densities from them, and
-    :func:`whitened` makes them the whitened residuals of any densities."""
+    with the biases alone. :func:`estimate_noise` reads the densities from them."""
     saved = data.wsqrt
     ct = np.swapaxes(data.c_bn_start, 1, 2)
     data.wsqrt = np.zeros((len(data.dt_s), 6, 6))
@@ -67,14 +66,6 @@ def unweighted_residuals(data: WindowedData, theta=None, active=None) -> np.ndar
         return step_residuals(data, th, active=act)
     finally:
         data.wsqrt = saved
-
-
-def whitened(data: WindowedData, r_unweighted: np.ndarray) -> np.ndarray:
-    """The whitened residuals (n, 6) of data's noise densities from the unweighted ones
-    of :func:`unweighted_residuals` (row-wise the same whitening as set_noise's,
-    Q_k^(-1/2) applied to C_k^T e_k: the same numbers up to rounding, ~1e-16 relative)."""
-    scale = np.concatenate([1.0 / data.n_gyro, 1.0 / data.n_acc])
-    return r_unweighted * scale[None, :] / np.sqrt(data.step_weight())[:, None]
 
 
 def estimate_noise(data: WindowedData, block: int = NOISE_BLOCK, theta=None, active=None):

@@ -1,11 +1,12 @@
-"""The windowed estimator's batch fit: Gauss-Newton passes over a segment, the noise re-estimated between them.
+"""The windowed estimator's batch fit: Gauss-Newton passes over a segment, the noise re-estimated at each.
 
 fit() is the fit every window starts from: each pass is one Gauss-Newton iteration
-(the normal equations of every step at the current theta, one solve) followed, when
-the noise is estimated from the record, by a new estimate of the densities from the
-residuals at the new theta (aligner.estimators.windowed.noise). It stops when the step
-is below the Gauss-Newton rule (1e-3 sigma on every unknown) and the densities moved by
-at most NOISE_TOLERANCE, both at the same pass. The last pass's per-step residuals and
+(the normal equations of every step at the current theta, one solve); when the noise
+is estimated from the record (fit_with_noise), the densities and the solution are
+iterated at each pass's point, from one evaluation of the steps whitened by unit
+densities (aligner.estimators.windowed.noise). It stops when the step is below the
+Gauss-Newton rule (1e-3 sigma on every unknown) and the densities moved by at most
+NOISE_TOLERANCE, both at the same pass. The last pass's per-step residuals and
 Jacobians are kept (:class:`Fit`): the growing window's series is made from them
 (aligner.estimators.windowed.windows.series_at_point), and the consistency statistic
 takes the fit's share out with them.
@@ -15,7 +16,7 @@ growing window from theta = 0 and a final Gauss-Newton run: each of those ends i
 iteration whose only result is that the step was below the rule, and the window's
 relinearisations repeat the fit's first iterations. The fixed point is the same (a
 theta where the step is below the rule at the densities its residuals give); the
-passes to it are about 2 (10-min S4 record: 2 per 300-s segment) instead of ~7.
+compiled passes to it are 2 per 300-s segment of the 10-min S4 record instead of ~7.
 """
 from __future__ import annotations
 

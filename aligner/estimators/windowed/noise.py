@@ -41,8 +41,8 @@ def set_noise(data: WindowedData, n_acc, n_gyro) -> None:
 NOISE_BLOCK = 20
 #: relative change of every noise density below which fit and noise have converged
 NOISE_TOLERANCE = 0.01
-#: at most this many noise estimates beyond the Gauss-Newton iterations of a fit
-#: (aligner.estimators.windowed.fit: each pass one iteration and one noise estimate)
+#: at most this many noise estimates at each Gauss-Newton pass of a fit
+#: (aligner.estimators.windowed.fit.fit_with_noise: solution and densities iterated at its point)
 NOISE_ROUNDS = 6
 
 

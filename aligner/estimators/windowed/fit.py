@@ -135,8 +135,10 @@ def fit_with_noise(data: WindowedData, active, max_iter: int = 8) -> Fit:
     (aligner.estimators.windowed.noise.noise_from_residuals), until no density moves by
     more than NOISE_TOLERANCE (at most NOISE_ROUNDS times). The first pass's densities
     start from its residuals at theta = 0, biases removed by a straight line per axis
-    (what prepare reads). Stops at the first pass whose step meets the rule (the
-    densities met theirs at its last solve); at most max_iter passes. Every noise
+    (what prepare reads). The solution kept at a pass is the one with the newest
+    densities, those estimated at the solution before it (what a round of fit and noise
+    made). Stops at the first pass whose step meets the rule and whose last estimate
+    moved the densities by at most NOISE_TOLERANCE; at most max_iter passes. Every noise
     estimate is a round (Fit.rounds).
 
     What this saves against a compiled pass per noise round and per Gauss-Newton
@@ -160,7 +162,7 @@ def fit_with_noise(data: WindowedData, active, max_iter: int = 8) -> Fit:
         # the per-axis normal equations: J_i^T J_i (6, p, p), J_i^T r_i (6, p)
         h_axes = np.stack([j1[:, i, :].T @ j1[:, i, :] for i in range(6)])
         g_axes = np.stack([j1[:, i, :].T @ r1[:, i] for i in range(6)])
-        for i in range(NOISE_ROUNDS):
+        def solve_at(dens):
             w2 = 1.0 / dens ** 2
             h = np.zeros((N_THETA, N_THETA))
             h[np.ix_(idx, idx)] = np.tensordot(w2, h_axes, axes=1)
@@ -168,14 +170,19 @@ def fit_with_noise(data: WindowedData, active, max_iter: int = 8) -> Fit:
             g[idx] = w2 @ g_axes
             rhs = g + h @ theta
             new, obs = solve(h, rhs, active)
-            r_new = r1 - j1 @ (new - theta)[idx]
+            return new, obs, h, rhs, r1 - j1 @ (new - theta)[idx]
+
+        new, obs, h, rhs, r_new = solve_at(dens)
+        for _ in range(NOISE_ROUNDS):
             rounds += 1
             na, ng = noise_from_residuals(data, r_new * root_w)
             moved = np.concatenate([ng, na])
             noise_ok = float(np.max(np.abs(moved / dens - 1))) <= NOISE_TOLERANCE
-            if noise_ok or i == NOISE_ROUNDS - 1:
-                break       # (the densities the solution used are kept)
+            # the newest densities, and the solution with them (as a round's fit would)
             dens = moved
+            new, obs, h, rhs, r_new = solve_at(dens)
+            if noise_ok:
+                break
         step_ok = _step_ok(new, theta, obs, active)
         theta_lin, theta = theta, new
         if step_ok and noise_ok:

@@ -268,3 +268,16 @@ def test_bad_input_raises_value_error(bad):
     args.update(bad)
     with pytest.raises(ValueError):
         integrate(args["t_s"], args["f"], args["w"], args["initial"], imu_samples=args["imu_samples"])
+
+
+def test_without_euler_angles_the_rest_of_the_solution_is_the_same_bits():
+    """euler=False (for callers that read the attitude from the quaternions) changes nothing
+    but the Euler angles, which it leaves unformed (NaN)."""
+    m = simulate("S1", heading_deg=30, duration_s=5.0, rate_hz=100, seed=2).master
+    sol, q = integrate(m.imu.t_s, m.imu.f_b_mps2, m.imu.w_ib_b_radps, m.nav.at(0), return_quaternions=True)
+    sol_q, q_q = integrate(m.imu.t_s, m.imu.f_b_mps2, m.imu.w_ib_b_radps, m.nav.at(0), return_quaternions=True,
+                           euler=False)
+    assert np.array_equal(q, q_q)
+    for name in ("t_s", "v_ned_mps", "lat_rad", "lon_rad", "h_m"):
+        assert np.array_equal(getattr(sol, name), getattr(sol_q, name)), name
+    assert np.all(np.isfinite(sol.rpy_rad)) and np.all(np.isnan(sol_q.rpy_rad))

@@ -68,7 +68,7 @@ _MAX_SWEEPS = 40
 
 
 def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = INSTANT, *,
-              q0_wxyz=None, return_quaternions: bool = False, gravity: str = "wgs84"):
+              q0_wxyz=None, return_quaternions: bool = False, gravity: str = "wgs84", euler: bool = True):
     """Integrate IMU samples into a navigation solution at every epoch.
 
     t_s: (N,) strictly increasing sample times, s. Steps may vary; the cubic sample model
@@ -90,6 +90,8 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
     return_quaternions: also return the attitude quaternions (N, 4), (w, x, y, z).
     gravity: the gravity model, one of aligner.core.earth.GRAVITY_MODELS (the master's;
     aligner.core.earth.gravity_ned_mps2).
+    euler: False leaves the Euler angles unformed (the solution's rpy_rad NaN), for a caller
+    that takes the attitude from the quaternions (return_quaternions) only.
     """
     t, f, w = _check_inputs(t_s, f_b_mps2, w_ib_b_radps, imu_samples)
     if gravity not in earth.GRAVITY_MODELS:
@@ -128,8 +130,7 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
         else:
             _navigate(t, phi, u_b, q_att, v, dpos, p0, gravity)
 
-    rot = Rotation.from_quat(q_att)
-    rpy = rot.as_euler("ZYX")[:, ::-1]
+    rpy = Rotation.from_quat(q_att).as_euler("ZYX")[:, ::-1] if euler else np.full((n_ep, 3), np.nan)
     sol = NavSolution(
         t_s=t.copy(), rpy_rad=rpy, v_ned_mps=v,
         lat_rad=p0[0] + dpos[:, 0], lon_rad=p0[1] + dpos[:, 1], h_m=p0[2] + dpos[:, 2],

@@ -36,7 +36,9 @@ from .model import (
     discrete_model,
     extended,
     flexure_model,
-    measurements,
+    master_quaternions,
+    measurement_jacobians,
+    measurement_values,
     model_signal,
     state_index,
 )
@@ -98,6 +100,38 @@ def automatic_passes(s, sigma_bias_gyro_radps, first_interval_s: float) -> int:
     return 2 if float(np.max(sigma_bias_gyro_radps)) * float(first_interval_s) > LINEAR_LIMIT_RAD else 1
 #: at most this many IMU steps of F (39x39), G and Phi, Qd (n x n) are formed at once (~25 MB per 39x39 array)
 _BLOCK_STEPS = 2000
+#: the H of at least this many updates are formed at once where they do not depend on the
+#: slave's corrections (UpdateMatrices: 4 x 3 x 39 doubles each from the generated function)
+_BLOCK_UPDATES = 2000
+
+
+class UpdateMatrices:
+    """The scaled H (m, n) of the updates at epochs upd (U,) (every update of a run, in
+    order) and the master's attitude quaternions there, formed _BLOCK_UPDATES at a time
+    when asked for (:meth:`rows`): one call of the generated Jacobians for many feedback
+    segments instead of one each. Only where the lever arm is not kept, as then the
+    corrected slave rate (which enters its columns only) is not needed
+    (aligner.estimators.kalman.model.measurement_jacobians); the entries are the same bits
+    as the per-segment call's."""
+
+    def __init__(self, parts, attitude_form: str, nav: NavSolution, upd, keep, d):
+        self.parts, self.form, self.nav, self.upd = parts, attitude_form, nav, np.asarray(upd, dtype=int)
+        self.keep, self.d = keep, d
+        self.quaternions = "attitude" in parts and attitude_form == "rotvec"
+        self.lo = self.hi = 0
+        self.h: np.ndarray = np.zeros((0, 3 * len(parts), len(keep)))
+        self.q: list = []
+
+    def rows(self, u0: int, u1: int) -> tuple[np.ndarray, list | None]:
+        """(H (u1 - u0, m, n) scaled by d, the master quaternions or None) of updates u0..u1-1."""
+        if not (self.lo <= u0 and u1 <= self.hi):
+            self.lo, self.hi = u0, min(len(self.upd), max(u1, u0 + _BLOCK_UPDATES))
+            ks = self.upd[self.lo:self.hi]
+            h = measurement_jacobians(self.parts, self.form, self.nav, ks, np.zeros((len(ks), 3)))
+            self.h = h[:, :, self.keep] * self.d[None, None, :]
+            self.q = master_quaternions(self.nav, ks) if self.quaternions else []
+        q = self.q[u0 - self.lo:u1 - self.lo] if self.quaternions else None
+        return self.h[u0 - self.lo:u1 - self.lo], q
 
 
 @dataclass
@@ -333,8 +367,12 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     # entries no feedback removes: the lever arm (nothing in the slave removes it) and the
     # flexure (the wing's state, not an error of the slave INS)
     lever_red = np.flatnonzero(((keep >= LEVER.start) & (keep < LEVER.stop)) | (keep >= THETA.start))
+    lever_kept = bool(np.any((keep >= LEVER.start) & (keep < LEVER.stop)))
 
     parts = s.measurement_list()
+    # the slave INS's Euler angles enter the Euler-angle attitude measurement only (the
+    # rotation-vector one and the feedback take its quaternions)
+    euler_measured = "attitude" in parts and s.attitude_form != "rotvec"
     sigmas = measurement_sigmas(s)
     r_parts = {"velocity": sigmas["sigma_velocity_mps"], "attitude": sigmas["sigma_attitude_rad"],
                "position": sigmas["sigma_position_m"]}
@@ -409,9 +447,17 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         rows_t, rows_est, rows_sig, rows_nis = [t[0]], [est0], [sig0], [np.nan]
         rows_white = [np.full(len(r_diag), np.nan)]
         feedback_at = []
+        # the H of the updates: all at once where the lever arm is not kept, else per segment
+        # (its columns need the corrected slave rate); u_run: the updates made so far
+        pre = None if lever_kept else UpdateMatrices(parts, s.attitude_form, nav, np.flatnonzero(meas), keep, d)
+        u_run = 0
+        rot_mu: np.ndarray | None = None
+        mu_of_rot = b""
         for a, b in zip(bounds[:-1], bounds[1:]):
             seg = slice(a, b + 1)
-            rot_mu = Rotation.from_rotvec(corr_mu).as_matrix()        # C_sb_hat^T
+            if rot_mu is None or corr_mu.tobytes() != mu_of_rot:
+                # C_sb_hat^T, formed again only when the fed-back misalignment changed (to the bit)
+                rot_mu, mu_of_rot = Rotation.from_rotvec(corr_mu).as_matrix(), corr_mu.tobytes()
             if ext:
                 # f = C_sb_hat^T (I + M_a_hat)^-1 (f_s - b_a_hat), w likewise (docs/sensor-model.md)
                 ia = np.linalg.inv(np.eye(3) + sym_to_matrix(corr_ma))
@@ -427,13 +473,18 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                                                  q0_wxyz=q_start, return_quaternions=True)
             else:
                 sol, q_sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples, q0_wxyz=q_start, gravity=s.gravity,
-                                       return_quaternions=True)
+                                       return_quaternions=True, euler=euler_measured)
             mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
                                nav.lon_rad[seg], nav.h_m[seg])
             # the measurements of the feedback segment, all formed before its updates
             upd_k = a + 1 + np.flatnonzero(meas[a + 1:b + 1])
-            z_all, h_all = measurements(parts, s.attitude_form, nav, upd_k, sol, q_sol, upd_k - a, w_pt[upd_k - a])
-            h_all = h_all[:, :, keep] * d[None, None, :]
+            if pre is None:
+                h_all = measurement_jacobians(parts, s.attitude_form, nav, upd_k, w_pt[upd_k - a])
+                h_all, q_master = h_all[:, :, keep] * d[None, None, :], None
+            else:
+                h_all, q_master = pre.rows(u_run, u_run + len(upd_k))
+            u_run += len(upd_k)
+            z_all = measurement_values(parts, s.attitude_form, nav, upd_k, sol, q_sol, upd_k - a, q_master)
             upd = 0
             seg_x, seg_p = [], []
             for c0 in range(0, b - a, _BLOCK_STEPS):

@@ -223,35 +223,61 @@ def state_index(s: KalmanSettings) -> np.ndarray:
     return np.concatenate([np.arange(sl.start, sl.stop) for sl, at in zip(S.BLOCKS.values(), offsets) if at >= 0])
 
 
-def measurements(parts, attitude_form, nav: NavSolution, ks, sol: NavSolution, q_sol, iis, w_ib_b_radps):
-    """z (M, m) and H (M, m, N_STATE) at master epochs ks (M,) / slave-INS epochs iis (M,)
-    (slave minus master), the M updates of a feedback segment at once (the Jacobians in
-    one call of the generated function). q_sol: the slave INS's attitude quaternions
-    (w, x, y, z); w_ib_b_radps (M, 3): the (corrected) slave rate there, for the
-    lever-arm columns. The rotation-vector attitude measurement is formed from the
-    quaternions, not from the slave's Euler angles, which lose digits near pitch +-90 deg
-    (roll and yaw are then each the angle of two tiny numbers)."""
-    ks, iis = np.asarray(ks, dtype=int), np.asarray(iis, dtype=int)
+def measurement_jacobians(parts, attitude_form, nav: NavSolution, ks, w_ib_b_radps) -> np.ndarray:
+    """H (M, m, N_STATE) of the measurements `parts` at master epochs ks (M,), the M
+    updates' Jacobians in one call of the generated function. w_ib_b_radps (M, 3): the
+    (corrected) slave rate there, which enters the lever-arm columns (LEVER) only: where
+    the lever arm is not kept, the filter forms the H of all its updates at once, before
+    the slave's corrections are known (every entry an elementwise expression of its own
+    epoch's inputs: the same bits in one call as in one call per feedback segment)."""
+    ks = np.asarray(ks, dtype=int)
     if not ks.size:
-        return np.zeros((0, 3 * len(parts))), np.zeros((0, 3 * len(parts), S.N_STATE))
+        return np.zeros((0, 3 * len(parts), S.N_STATE))
     hv, ha, he, hp = _gen.kalman_measurement_jacobians(nav.rpy_rad[ks], nav.v_ned_mps[ks], nav.lat_rad[ks],
                                                        nav.h_m[ks], np.asarray(w_ib_b_radps, dtype=float))
-    zs, hs = [], []
+    by_part = {"velocity": hv, "attitude": ha if attitude_form == "rotvec" else he, "position": hp}
+    return np.concatenate([by_part[part] for part in parts], axis=1)
+
+
+def master_quaternions(nav: NavSolution, ks) -> list:
+    """The master's attitude quaternions (w, x, y, z) at epochs ks, as the rotation-vector
+    attitude measurement takes them (measurement_values' q_master)."""
+    return [quat_from_euler(nav.rpy_rad[k]) for k in np.asarray(ks, dtype=int)]
+
+
+def measurement_values(parts, attitude_form, nav: NavSolution, ks, sol: NavSolution, q_sol, iis,
+                       q_master=None) -> np.ndarray:
+    """z (M, m) at master epochs ks (M,) / slave-INS epochs iis (M,) (slave minus
+    master). q_sol: the slave INS's attitude quaternions (w, x, y, z); q_master: the
+    master's at ks (master_quaternions), formed here when None. The rotation-vector
+    attitude measurement is formed from the quaternions, not from the slave's Euler
+    angles, which lose digits near pitch +-90 deg (roll and yaw are then each the angle
+    of two tiny numbers)."""
+    ks, iis = np.asarray(ks, dtype=int), np.asarray(iis, dtype=int)
+    if not ks.size:
+        return np.zeros((0, 3 * len(parts)))
+    zs = []
     for part in parts:
         if part == "velocity":
             zs.append(sol.v_ned_mps[iis] - nav.v_ned_mps[ks])
-            hs.append(hv)
         elif part == "attitude":
             if attitude_form == "rotvec":
-                zs.append(np.array([rotvec_between(quat_from_euler(nav.rpy_rad[k]), q_sol[i])
-                                    for k, i in zip(ks, iis)]).reshape(len(ks), 3))
-                hs.append(ha)
+                qm = master_quaternions(nav, ks) if q_master is None else q_master
+                # the slave's as Python floats: the same arithmetic, without numpy's per-scalar cost
+                qs = np.asarray(q_sol, dtype=float)[iis].tolist()
+                zs.append(np.array([rotvec_between(q, q_s) for q, q_s in zip(qm, qs)]).reshape(len(ks), 3))
             else:
                 zs.append(wrap_pi(sol.rpy_rad[iis] - nav.rpy_rad[ks]))
-                hs.append(he)
         else:
             zs.append(np.array([position_ned_m(float(nav.lat_rad[k]), float(nav.h_m[k]), np.array(
                 [sol.lat_rad[i] - nav.lat_rad[k], wrap_pi(sol.lon_rad[i] - nav.lon_rad[k]), sol.h_m[i] - nav.h_m[k]]))
                 for k, i in zip(ks, iis)]).reshape(len(ks), 3))
-            hs.append(hp)
-    return np.concatenate(zs, axis=1), np.concatenate(hs, axis=1)
+    return np.concatenate(zs, axis=1)
+
+
+def measurements(parts, attitude_form, nav: NavSolution, ks, sol: NavSolution, q_sol, iis, w_ib_b_radps):
+    """(z (M, m), H (M, m, N_STATE)) at master epochs ks (M,) / slave-INS epochs iis (M,):
+    measurement_values and measurement_jacobians of the M updates of a feedback segment;
+    w_ib_b_radps (M, 3): the (corrected) slave rate there, for the lever-arm columns."""
+    return (measurement_values(parts, attitude_form, nav, ks, sol, q_sol, iis),
+            measurement_jacobians(parts, attitude_form, nav, ks, w_ib_b_radps))

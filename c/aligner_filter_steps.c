@@ -283,29 +283,81 @@ long aligner_filter_series(long n, long w, long n_steps, const double *f, const 
     return 0;
 }
 
+/* Phi, Qd (n x n) of step s of the generated model over the kept states (aligner_filter_model's step) */
+static void model_step(long n, const long *keep, long s, const double *rpy_rad, const double *v_ned_mps,
+                       const double *lat_rad, const double *h_m, const double *f_b_mps2, const double *w_ib_b_radps,
+                       const double *flex_omega_radps, const double *flex_zeta, const double *q_psd, const double *dt_s,
+                       double *ph, double *qs)
+{
+    double ff[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N], gg[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N_NOISE];
+    double fr[NMAX * NMAX], gr[NMAX * ALIGNER_KALMAN_STATE_N_NOISE];
+    long i, j;
+    aligner_kalman_jacobians(rpy_rad + 3 * s, v_ned_mps + 3 * s, lat_rad[s], h_m[s], f_b_mps2 + 3 * s,
+                             w_ib_b_radps + 3 * s, flex_omega_radps, flex_zeta, ff, gg);
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++)
+            fr[i * n + j] = ff[keep[i] * ALIGNER_KALMAN_STATE_N + keep[j]];
+        for (j = 0; j < ALIGNER_KALMAN_STATE_N_NOISE; j++)
+            gr[i * ALIGNER_KALMAN_STATE_N_NOISE + j] = gg[keep[i] * ALIGNER_KALMAN_STATE_N_NOISE + j];
+    }
+    series_step(n, ALIGNER_KALMAN_STATE_N_NOISE, fr, gr, q_psd, dt_s[s], ph, qs);
+}
+
+static int keep_in_layout(long n, const long *keep)
+{
+    long i;
+    for (i = 0; i < n; i++)
+        if (keep[i] < 0 || keep[i] >= ALIGNER_KALMAN_STATE_N)
+            return 0;
+    return 1;
+}
+
 long aligner_filter_model(long n, const long *keep, long n_steps, const double *rpy_rad, const double *v_ned_mps,
                           const double *lat_rad, const double *h_m, const double *f_b_mps2,
                           const double *w_ib_b_radps, const double *flex_omega_radps, const double *flex_zeta,
                           const double *q_psd, const double *dt_s, double *phi, double *qd)
 {
-    double ff[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N], gg[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N_NOISE];
-    double fr[NMAX * NMAX], gr[NMAX * ALIGNER_KALMAN_STATE_N_NOISE];
-    long s, i, j;
-    if (n < 1 || n > NMAX || n_steps < 0)
+    long s;
+    if (n < 1 || n > NMAX || n_steps < 0 || !keep_in_layout(n, keep))
+        return -1;
+    for (s = 0; s < n_steps; s++)
+        model_step(n, keep, s, rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps, flex_omega_radps, flex_zeta,
+                   q_psd, dt_s, phi + s * n * n, qd + s * n * n);
+    return 0;
+}
+
+long aligner_filter_model_steps(long n, const long *keep, long n_steps, const double *rpy_rad,
+                                const double *v_ned_mps, const double *lat_rad, const double *h_m,
+                                const double *f_b_mps2, const double *w_ib_b_radps, const double *flex_omega_radps,
+                                const double *flex_zeta, const double *q_psd, const double *dt_s, const double *d,
+                                long m, const unsigned char *update, const double *h, const double *z,
+                                const double *r_diag, double *x, double *p, double *x_rows, double *p_diag_rows,
+                                double *nis_rows, double *white_rows)
+{
+    double ph[NMAX * NMAX], qs[NMAX * NMAX], inv_d[NMAX];
+    long s, i, j, u = 0;
+    if (n < 1 || n > NMAX || m < 1 || m > ZMAX || n_steps < 0 || !keep_in_layout(n, keep))
         return -1;
     for (i = 0; i < n; i++)
-        if (keep[i] < 0 || keep[i] >= ALIGNER_KALMAN_STATE_N)
-            return -1;
+        inv_d[i] = 1.0 / d[i];
     for (s = 0; s < n_steps; s++) {
-        aligner_kalman_jacobians(rpy_rad + 3 * s, v_ned_mps + 3 * s, lat_rad[s], h_m[s], f_b_mps2 + 3 * s,
-                                 w_ib_b_radps + 3 * s, flex_omega_radps, flex_zeta, ff, gg);
+        model_step(n, keep, s, rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps, flex_omega_radps, flex_zeta,
+                   q_psd, dt_s, ph, qs);
+        for (i = 0; i < n; i++)                 /* D^-1 Phi D and D^-1 Qd D^-1, as the filter scales them */
+            for (j = 0; j < n; j++) {
+                ph[i * n + j] = ph[i * n + j] * inv_d[i] * d[j];
+                qs[i * n + j] = qs[i * n + j] / (d[i] * d[j]);
+            }
+        propagate(n, ph, qs, x, p);
+        if (!update[s])
+            continue;
+        if (joseph(n, m, h + u * m * n, z + u * m, r_diag, x, p, white_rows + u * m, nis_rows + u) != 0)
+            return -2;
         for (i = 0; i < n; i++) {
-            for (j = 0; j < n; j++)
-                fr[i * n + j] = ff[keep[i] * ALIGNER_KALMAN_STATE_N + keep[j]];
-            for (j = 0; j < ALIGNER_KALMAN_STATE_N_NOISE; j++)
-                gr[i * ALIGNER_KALMAN_STATE_N_NOISE + j] = gg[keep[i] * ALIGNER_KALMAN_STATE_N_NOISE + j];
+            x_rows[u * n + i] = x[i];
+            p_diag_rows[u * n + i] = p[i * n + i];
         }
-        series_step(n, ALIGNER_KALMAN_STATE_N_NOISE, fr, gr, q_psd, dt_s[s], phi + s * n * n, qd + s * n * n);
+        u++;
     }
-    return 0;
+    return u;
 }

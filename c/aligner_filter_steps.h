@@ -48,4 +48,17 @@ long aligner_filter_model(long n, const long *keep, long n_steps, const double *
                           const double *w_ib_b_radps, const double *flex_omega_radps, const double *flex_zeta,
                           const double *q_psd, const double *dt_s, double *phi, double *qd);
 
+/* aligner_filter_model's Phi, Qd of each step, scaled as the filter scales its state
+ * (x = D x_s, D = diag(d), d (n) nonzero: Phi_s = D^-1 Phi D formed as (Phi_ij (1 / d_i)) d_j,
+ * Qd_s = D^-1 Qd D^-1 as Qd_ij / (d_i d_j)), then aligner_filter_steps' propagation and
+ * updates by them, one step at a time (no Phi, Qd arrays): the two calls' results to the
+ * bit. Returns as aligner_filter_steps (-1 also for a keep outside the layout). */
+long aligner_filter_model_steps(long n, const long *keep, long n_steps, const double *rpy_rad,
+                                const double *v_ned_mps, const double *lat_rad, const double *h_m,
+                                const double *f_b_mps2, const double *w_ib_b_radps, const double *flex_omega_radps,
+                                const double *flex_zeta, const double *q_psd, const double *dt_s, const double *d,
+                                long m, const unsigned char *update, const double *h, const double *z,
+                                const double *r_diag, double *x, double *p, double *x_rows, double *p_diag_rows,
+                                double *nis_rows, double *white_rows);
+
 #endif

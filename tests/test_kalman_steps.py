@@ -109,6 +109,45 @@ def test_compiled_model_agrees_with_numpy_to_rounding(lib, options):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * float(np.max(np.abs(want))))
 
 
+@pytest.mark.parametrize("options", [{}, {"estimate_misalignment": True, "estimate_lever_arm": True}])
+def test_the_model_and_the_steps_in_one_call_are_the_two_calls_to_the_bit(lib, options):
+    """compiled_model_steps (the model's Phi, Qd scaled and stepped by without arrays of
+    them) against compiled_model, the filter's scaling in numpy and compiled_steps: 200
+    steps of an S-turn record, 20 updates, 15 and 21 states. The same operations in the
+    same order: equal to the bit. An S not positive definite: None (the caller's two-call
+    path then raises numpy's error)."""
+    from aligner.core.settings import KalmanSettings
+    from aligner.estimators.kalman.filter import filter_constants
+    from aligner.estimators.kalman.model import flexure_model, model_inputs, state_index
+
+    sim = simulate("S4", heading_deg=30.0, grade="paper", duration_s=2.0, seed=23)
+    s = KalmanSettings.of({"grade": "paper", **options})
+    nav, sl = sim.master.nav, sim.slave
+    fc = filter_constants(s, 0.01, float(nav.lat_rad[0]), float(nav.h_m[0]))
+    keep, flex = state_index(s), flexure_model(s)
+    d = fc.prior_full[keep]
+    inputs = model_inputs(nav, sl.f_b_mps2, sl.w_ib_b_radps, sl.samples)
+    k, n, m = len(inputs[0]), len(keep), 6
+    rng = np.random.default_rng(5)
+    update = np.zeros(k, dtype=bool)
+    update[9::10] = True
+    h, z, r = rng.normal(size=(20, m, n)), rng.normal(size=(20, m)), rng.uniform(0.1, 1.0, size=m)
+    a = rng.normal(size=(n, n))
+    x, p = rng.normal(size=n), a @ a.T / n + np.eye(n)
+    omega, zeta = flex["omega_radps"], flex["zeta"]
+    phi, qd = K.compiled_model(lib, keep, *inputs[1:], omega, zeta, fc.q_psd, inputs[0])
+    phi *= (1.0 / d)[:, None]                     # as aligner.estimators.kalman.filter.run scales them
+    phi *= d[None, :]
+    qd /= np.outer(d, d)
+    want = K.compiled_steps(lib, x, p, phi, qd, update, h, z, r)
+    got = K.compiled_model_steps(lib, keep, inputs, omega, zeta, fc.q_psd, d, x, p, update, h, z, r)
+    assert got is not None
+    for g, w in zip(got, want):
+        assert g.shape == w.shape
+        np.testing.assert_array_equal(g, w)
+    assert K.compiled_model_steps(lib, keep, inputs, omega, zeta, fc.q_psd, d, x, p, update, 0 * h, z, -r) is None
+
+
 def test_a_block_without_updates_and_an_empty_block(lib):
     rng = np.random.default_rng(3)
     x, p, phi, qd, _, _, _, r = _block(rng, 15, 6, 7, 1)

@@ -39,11 +39,12 @@ from .model import (
     master_quaternions,
     measurement_jacobians,
     measurement_values,
+    model_inputs,
     model_signal,
     state_index,
 )
 from .noise import NO_GRADE_NEEDS, fill_measurement_noise, grade_noise, measurement_sigmas
-from .steps import NUMPY, compiled_arithmetic, filter_steps
+from .steps import COMPILED, NUMPY, compiled_arithmetic, filter_steps
 
 
 def _at_epochs(x, samples: str, t_s=None):
@@ -368,6 +369,8 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     # flexure (the wing's state, not an error of the slave INS)
     lever_red = np.flatnonzero(((keep >= LEVER.start) & (keep < LEVER.stop)) | (keep >= THETA.start))
     lever_kept = bool(np.any((keep >= LEVER.start) & (keep < LEVER.stop)))
+    flex_omega = np.broadcast_to(np.asarray(flex["omega_radps"], dtype=float), (3,))
+    flex_zeta = np.broadcast_to(np.asarray(flex["zeta"], dtype=float), (3,))
 
     parts = s.measurement_list()
     # the slave INS's Euler angles enter the Euler-angle attitude measurement only (the
@@ -491,26 +494,36 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 c1 = min(c0 + _BLOCK_STEPS, b - a)
                 sub = NavSolution(*(arr[c0:c1 + 1] for arr in (mnav.t_s, mnav.rpy_rad, mnav.v_ned_mps,
                                                                mnav.lat_rad, mnav.lon_rad, mnav.h_m)))
-                sig_blk = None if signal is None else tuple(x[seg][c0:c1 + 1] for x in signal)
-                corr = (rot_mu @ ia, rot_mu @ ig) if ext else None
-                phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd, keep, flex,
-                                         sig_blk, corr, arith)
                 steps = q_scale[a + c0:a + c1]
-                if steps.any():
-                    # a bridged sample's step: its white noise BRIDGED_VARIANCE_FACTOR times as large
-                    # (Qd is linear in the densities; the block is formed again with them scaled)
-                    j_b = np.flatnonzero(steps)
-                    qd[j_b] = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, bridged_psd(q_psd),
-                                             keep, flex, sig_blk, corr, arith)[1][j_b]
-                phi *= (1.0 / d)[:, None]                     # D^-1 Phi D (in place: the same bits)
-                phi *= d[None, :]
-                qd /= np.outer(d, d)                          # D^-1 Qd D^-1
-                # the steps of the block one at a time, compiled or in numpy (aligner.estimators.kalman.steps)
                 upd_blk = meas[a + c0 + 1:a + c1 + 1]                          # an update after step j
                 n_blk = int(np.count_nonzero(upd_blk))
-                arithmetic, (x, p, bx, bp, bnis, bwhite) = filter_steps(
-                    x, p, phi, qd, upd_blk, h_all[upd:upd + n_blk], z_all[upd:upd + n_blk], r_diag,
-                    compiled=compiled)
+                h_blk, z_blk = h_all[upd:upd + n_blk], z_all[upd:upd + n_blk]
+                done = None
+                if arith is not None and not ext and not steps.any():
+                    # the generated model's Phi, Qd, scaled, and the steps by them in one compiled
+                    # call (aligner.estimators.kalman.steps.compiled_model_steps: the bits of the
+                    # path below; None where an S is not positive definite: the path below then)
+                    done = arith.model_steps(keep, model_inputs(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples),
+                                             flex_omega, flex_zeta, q_psd, d, x, p, upd_blk, h_blk, z_blk, r_diag)
+                if done is not None:
+                    arithmetic, (x, p, bx, bp, bnis, bwhite) = COMPILED, done
+                else:
+                    sig_blk = None if signal is None else tuple(x[seg][c0:c1 + 1] for x in signal)
+                    corr = (rot_mu @ ia, rot_mu @ ig) if ext else None
+                    phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd, keep, flex,
+                                             sig_blk, corr, arith)
+                    if steps.any():
+                        # a bridged sample's step: its white noise BRIDGED_VARIANCE_FACTOR times as large
+                        # (Qd is linear in the densities; the block is formed again with them scaled)
+                        j_b = np.flatnonzero(steps)
+                        qd[j_b] = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples,
+                                                 bridged_psd(q_psd), keep, flex, sig_blk, corr, arith)[1][j_b]
+                    phi *= (1.0 / d)[:, None]                     # D^-1 Phi D (in place: the same bits)
+                    phi *= d[None, :]
+                    qd /= np.outer(d, d)                          # D^-1 Qd D^-1
+                    # the steps of the block one at a time, compiled or in numpy (aligner.estimators.kalman.steps)
+                    arithmetic, (x, p, bx, bp, bnis, bwhite) = filter_steps(x, p, phi, qd, upd_blk, h_blk, z_blk,
+                                                                            r_diag, compiled=compiled)
                 upd += n_blk
                 rows_t.extend(t[a + c0 + 1 + np.flatnonzero(upd_blk)])
                 seg_x.extend(bx)

@@ -65,6 +65,19 @@ def configuration(s: KalmanSettings) -> int:
     return sum(bit for name, (bit, _, _) in S.OPTIONS.items() if OPTION_SETTINGS[name](s))
 
 
+def model_inputs(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str) -> tuple[np.ndarray, ...]:
+    """What discrete_model evaluates F, G at for every step [t_k, t_k+1] of nav's epochs:
+    (dt_s (N-1,), the master's attitude halfway along the wrapped Euler difference (N-1, 3),
+    velocity (N-1, 3), latitude, height (N-1,) averaged, the IMU's f, w at the midpoints
+    (N-1, 3) (aligner.core.samples.at_midpoints))."""
+    t = np.asarray(nav.t_s, dtype=float)
+    rpy = np.asarray(nav.rpy_rad, dtype=float)
+    return (np.diff(t), rpy[:-1] + 0.5 * wrap_pi(rpy[1:] - rpy[:-1]), 0.5 * (nav.v_ned_mps[:-1] + nav.v_ned_mps[1:]),
+            0.5 * (nav.lat_rad[:-1] + nav.lat_rad[1:]), 0.5 * (nav.h_m[:-1] + nav.h_m[1:]),
+            _midpoint_imu(np.asarray(f_b_mps2, dtype=float), samples),
+            _midpoint_imu(np.asarray(w_ib_b_radps, dtype=float), samples))
+
+
 def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd, keep,
                    flex: dict, signal=None, correction=None, compiled=None) -> tuple[np.ndarray, np.ndarray]:
     """Phi, Qd (N-1, n, n) over the kept states `keep` (indices in the layout
@@ -91,15 +104,7 @@ def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd
     compiled: None (numpy: the generated kalman_jacobians and series_discretise) or
     aligner.estimators.kalman.steps.Compiled: its model (the generated C F, G and the
     series) without signal and correction, else its series after numpy's F, G."""
-    t = np.asarray(nav.t_s, dtype=float)
-    dt = np.diff(t)
-    rpy = np.asarray(nav.rpy_rad, dtype=float)
-    rpy_mid = rpy[:-1] + 0.5 * wrap_pi(rpy[1:] - rpy[:-1])
-    v_mid = 0.5 * (nav.v_ned_mps[:-1] + nav.v_ned_mps[1:])
-    lat_mid = 0.5 * (nav.lat_rad[:-1] + nav.lat_rad[1:])
-    h_mid = 0.5 * (nav.h_m[:-1] + nav.h_m[1:])
-    f_mid = _midpoint_imu(np.asarray(f_b_mps2, dtype=float), samples)
-    w_mid = _midpoint_imu(np.asarray(w_ib_b_radps, dtype=float), samples)
+    dt, rpy_mid, v_mid, lat_mid, h_mid, f_mid, w_mid = model_inputs(nav, f_b_mps2, w_ib_b_radps, samples)
     m = len(dt)
     q = np.asarray(q_psd, dtype=float)
     if compiled is not None and signal is None and correction is None:

@@ -40,6 +40,9 @@ def declare(lib: ctypes.CDLL) -> None:
     lib.aligner_filter_series.restype = ctypes.c_long
     lib.aligner_filter_model.argtypes = [ctypes.c_long, vp, ctypes.c_long] + [vp] * 12  # type: ignore[assignment]  # c_long and c_void_p, as above
     lib.aligner_filter_model.restype = ctypes.c_long
+    lib.aligner_filter_model_steps.argtypes = [ctypes.c_long, vp, ctypes.c_long] + [vp] * 11 + [  # type: ignore[assignment]  # as above
+        ctypes.c_long] + [vp] * 10
+    lib.aligner_filter_model_steps.restype = ctypes.c_long
 
 
 _LIBRARY = cbuild.CompiledLibrary(SOURCES, NAME, declare)
@@ -141,9 +144,7 @@ def compiled_model(lib: ctypes.CDLL, keep, rpy_rad, v_ned_mps, lat_rad, h_m, f_b
     by the compiled aligner_filter_model of `lib`: aligner.estimators.kalman.model.discrete_model's
     F, G (without the model IMU's columns and the IMU correction) and series, the flexure
     (omega_radps, zeta (3,)) in F but its exact blocks left to the caller."""
-    kp = np.ascontiguousarray(keep, dtype=np.int64)
-    if ctypes.sizeof(ctypes.c_long) != 8:
-        kp = kp.astype(np.int32)
+    kp = _keep_array(keep)
     arrays = [np.ascontiguousarray(a, dtype=float) for a in (rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps,
                                                                omega_radps, zeta, q_psd, dt_s)]
     k, n = len(arrays[-1]), len(kp)
@@ -155,6 +156,47 @@ def compiled_model(lib: ctypes.CDLL, keep, rpy_rad, v_ned_mps, lat_rad, h_m, f_b
     if rc != 0:
         raise ValueError(f"aligner_filter_model refused {n} states {kp.tolist()}")
     return phi, qd
+
+
+def _keep_array(keep) -> np.ndarray:
+    """keep as the C long array the library takes."""
+    kp = np.ascontiguousarray(keep, dtype=np.int64)
+    return kp.astype(np.int32) if ctypes.sizeof(ctypes.c_long) != 8 else kp
+
+
+def compiled_model_steps(lib: ctypes.CDLL, keep, inputs, omega_radps, zeta, q_psd, d, x, p, update, h, z, r_diag):
+    """compiled_model's Phi, Qd of the steps, scaled to the filter's state x = d x_s
+    (D^-1 Phi D, D^-1 Qd D^-1, as aligner.estimators.kalman.filter.run scales them), then
+    compiled_steps by them, in one call of aligner_filter_model_steps (no Phi, Qd arrays;
+    the two calls' results to the bit). inputs: aligner.estimators.kalman.model.model_inputs
+    (dt_s first). Returns compiled_steps' tuple, or None where an S is not positive
+    definite (the caller then takes the two-call path, whose numpy fallback raises numpy's
+    error)."""
+    kp = _keep_array(keep)
+    dt, rpy, v, lat, hgt, f, w = (np.ascontiguousarray(a, dtype=float) for a in inputs)
+    extra = [np.ascontiguousarray(a, dtype=float) for a in (omega_radps, zeta, q_psd, d)]
+    n, m, k = len(kp), len(r_diag), len(dt)
+    flags = np.ascontiguousarray(update, dtype=np.uint8)
+    n_upd = int(np.count_nonzero(flags))
+    h_c, z_c = np.ascontiguousarray(h, dtype=float), np.ascontiguousarray(z, dtype=float)
+    r_c = np.ascontiguousarray(r_diag, dtype=float)
+    if any(len(a) != k for a in (rpy, v, lat, hgt, f, w)) or flags.shape != (k,) or h_c.shape[0] < n_upd \
+            or len(x) != n or len(extra[3]) != n:
+        raise ValueError(f"filter model steps: {k} steps, update {flags.shape}, h {h_c.shape}, {n} states")
+    x_out = np.array(x, dtype=float)
+    p_out = np.array(p, dtype=float, order="C")
+    x_rows, p_rows = np.empty((n_upd, n)), np.empty((n_upd, n))
+    nis, white = np.empty(n_upd), np.empty((n_upd, m))
+    rc = lib.aligner_filter_model_steps(n, kp.ctypes.data, k, rpy.ctypes.data, v.ctypes.data, lat.ctypes.data,
+                                        hgt.ctypes.data, f.ctypes.data, w.ctypes.data,
+                                        *(a.ctypes.data for a in extra[:3]), dt.ctypes.data, extra[3].ctypes.data, m, flags.ctypes.data, h_c.ctypes.data, z_c.ctypes.data, r_c.ctypes.data,
+                                        x_out.ctypes.data, p_out.ctypes.data, x_rows.ctypes.data, p_rows.ctypes.data,
+                                        nis.ctypes.data, white.ctypes.data)
+    if rc == -2:
+        return None
+    if rc != n_upd:
+        raise ValueError(f"aligner_filter_model_steps refused {n} states {kp.tolist()}, {m} rows (returned {rc})")
+    return x_out, p_out, x_rows, p_rows, nis, white
 
 
 class Compiled:
@@ -173,6 +215,13 @@ class Compiled:
     def model(self, keep, *args):
         """compiled_model (at most MAX_STATE kept states: the layout's 39)."""
         return compiled_model(self.lib, keep, *args)
+
+    def model_steps(self, keep, *args):
+        """compiled_model_steps, or None where it cannot take the sizes (more than MAX_Z
+        measurement rows: args[-1] is r_diag) or an S is not positive definite."""
+        if not 0 < len(args[-1]) <= MAX_Z:
+            return None
+        return compiled_model_steps(self.lib, keep, *args)
 
 
 def compiled_arithmetic(compiled: bool = True) -> Compiled | None:

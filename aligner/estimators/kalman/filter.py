@@ -447,7 +447,10 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         est0[M_A], est0[M_G] = corr_ma, corr_mg
         sig0 = np.full(S.N_STATE, np.nan)
         sig0[keep] = prior
-        rows_t, rows_est, rows_sig, rows_nis = [t[0]], [est0], [sig0], [np.nan]
+        rows_t, rows_nis = [t[0]], [np.nan]
+        # per block: the states and P's diagonals after its updates, and the corrections then
+        # (fed back, to be added to the states: the totals), made into rows after the pass
+        blk_x, blk_p, blk_corr = [], [], []
         rows_white = [np.full(len(r_diag), np.nan)]
         feedback_at = []
         # the H of the updates: all at once where the lever arm is not kept, else per segment
@@ -489,7 +492,6 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             u_run += len(upd_k)
             z_all = measurement_values(parts, s.attitude_form, nav, upd_k, sol, q_sol, upd_k - a, q_master)
             upd = 0
-            seg_x, seg_p = [], []
             for c0 in range(0, b - a, _BLOCK_STEPS):
                 c1 = min(c0 + _BLOCK_STEPS, b - a)
                 sub = NavSolution(*(arr[c0:c1 + 1] for arr in (mnav.t_s, mnav.rpy_rad, mnav.v_ned_mps,
@@ -526,23 +528,11 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                                                                             r_diag, compiled=compiled)
                 upd += n_blk
                 rows_t.extend(t[a + c0 + 1 + np.flatnonzero(upd_blk)])
-                seg_x.extend(bx)
-                seg_p.extend(bp)
+                blk_x.append(bx)
+                blk_p.append(bp)
+                blk_corr.append(np.concatenate([corr_g, corr_a, corr_mu, corr_ma, corr_mg]))
                 rows_nis.extend(bnis.tolist())
                 rows_white.extend(bwhite)
-            if seg_x:
-                # the rows of the segment's updates: the totals (fed-back part plus state) and sigmas
-                tot = np.zeros((len(seg_x), S.N_STATE))
-                tot[:, keep] = d * np.array(seg_x)
-                tot[:, B_G] += corr_g
-                tot[:, B_A] += corr_a
-                tot[:, MU] += corr_mu
-                tot[:, M_A] += corr_ma
-                tot[:, M_G] += corr_mg
-                rows_est.extend(tot)
-                sig = np.full((len(seg_p), S.N_STATE), np.nan)
-                sig[:, keep] = d * np.sqrt(np.clip(np.array(seg_p), 0.0, None))
-                rows_sig.extend(sig)
             if s.mode == "feedback" and b < n - 1:
                 est = np.zeros(S.N_STATE)
                 est[keep] = d * x
@@ -569,11 +559,10 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 x[lever_red] = x_lever
                 feedback_at.append(t[b])
 
+        est, sig = _update_rows(blk_x, blk_p, blk_corr, keep, d, est0, sig0)
         # relinearise: the next pass starts from this pass's final estimate (see docs/methods/kalman.md)
-        final = rows_est[-1]
+        final = est[-1]
         corr0 = (final[B_G], final[B_A], final[MU], final[M_A], final[M_G])
-    est = np.array(rows_est)
-    sig = np.array(rows_sig)
     p_phys = p * np.outer(d, d)
     return KalmanOutput(
         t_s=np.array(rows_t), bias_acc_mps2=est[:, B_A], bias_gyro_radps=est[:, B_G],
@@ -589,6 +578,28 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
         innovations_white=np.array(rows_white),
         state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s, arithmetic=arithmetic)
+
+
+def _update_rows(blk_x, blk_p, blk_corr, keep, d, est0, sig0) -> tuple[np.ndarray, np.ndarray]:
+    """(estimates, sigmas) (1 + U, N_STATE) of a pass: est0, sig0 (the prior's) then one row
+    per update, the totals (the fed-back corrections, blk_corr (B, 21): gyro, acc, mu,
+    M_a, M_g, plus the state) and the sigmas of the blocks' states blk_x and P diagonals
+    blk_p (B lists of (U_b, n), scaled: x = d x_s), NaN where a state is not kept. Formed
+    once for the pass, elementwise: the same bits as a block's rows formed after it."""
+    counts = [len(b) for b in blk_x]
+    if not sum(counts):
+        return est0[None].copy(), sig0[None].copy()
+    xs, ps = np.concatenate(blk_x), np.concatenate(blk_p)
+    corr = np.repeat(np.array(blk_corr), counts, axis=0)
+    tot = np.zeros((len(xs), S.N_STATE))
+    tot[:, keep] = d * xs
+    for j, block in enumerate((B_G, B_A, MU)):
+        tot[:, block] += corr[:, 3 * j:3 * j + 3]
+    tot[:, M_A] += corr[:, 9:15]
+    tot[:, M_G] += corr[:, 15:21]
+    sig = np.full((len(ps), S.N_STATE), np.nan)
+    sig[:, keep] = d * np.sqrt(np.clip(ps, 0.0, None))
+    return np.vstack([est0, tot]), np.vstack([sig0, sig])
 
 
 def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_r: bool,

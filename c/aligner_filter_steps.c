@@ -15,63 +15,78 @@
  * a dot product would, but row by row (c[i][.] += a[i][k] b[k][.]): the terms of one row
  * are independent, so the compiler vectorises them and no sum waits on the one before. */
 
+/* out[j] = sum over c < cnt of coef[c] b[ks[c]][j] (b row-major, rows of ldb), j < cols:
+ * each sum 0.0 + its first term, then the others in ascending c, as a dot product adds
+ * them. Four columns at a time with their sums in registers (each column's sum still
+ * its own, term by term in the same order: the same bits as a sum kept in out[j]). */
+static void combine_rows(long cols, long cnt, const long *ks, const double *coef, const double *b, long ldb,
+                         double *out)
+{
+    long j, c;
+    for (j = 0; j + 4 <= cols; j += 4) {
+        const double *b0 = b + ks[0] * ldb + j;
+        double a = coef[0];
+        double s0 = 0.0 + a * b0[0], s1 = 0.0 + a * b0[1], s2 = 0.0 + a * b0[2], s3 = 0.0 + a * b0[3];
+        for (c = 1; c < cnt; c++) {
+            const double *bc = b + ks[c] * ldb + j;
+            a = coef[c];
+            s0 += a * bc[0];
+            s1 += a * bc[1];
+            s2 += a * bc[2];
+            s3 += a * bc[3];
+        }
+        out[j] = s0;
+        out[j + 1] = s1;
+        out[j + 2] = s2;
+        out[j + 3] = s3;
+    }
+    for (; j < cols; j++) {
+        double acc = 0.0 + coef[0] * b[ks[0] * ldb + j];
+        for (c = 1; c < cnt; c++)
+            acc += coef[c] * b[ks[c] * ldb + j];
+        out[j] = acc;
+    }
+}
+
 /* x <- Phi x, P <- (Phi P) Phi^T + Qd, the sums over the nonzero entries of Phi only
  * (about half of them at 15 states: the bias rows are the identity's), in the same
  * ascending order: a product 0 x v adds a zero, which changes no sum of finite terms,
- * so the result is the dense loop's to the bit while P and x are finite. */
+ * so the result is the dense loop's to the bit while P and x are finite. A row of
+ * zeros keeps its first term (k = 0, a zero product) added to 0.0, as a dot product. */
 static void propagate(long n, const double *phi, const double *qd, double *x, double *p)
 {
-    double xt[NMAX], t[NMAX * NMAX], tt[NMAX * NMAX], u[NMAX * NMAX];
+    double xt[NMAX], t[NMAX * NMAX], tt[NMAX * NMAX], u[NMAX * NMAX], coef[NMAX * NMAX];
     long nz[NMAX * NMAX], cnt[NMAX];
     long i, j, k, c;
     for (i = 0; i < n; i++) {
-        long m = 0;     /* counted here, stored after: a zeroing loop is compiled to libc's memset */
+        long m = 0;
         for (k = 0; k < n; k++)
-            if (phi[i * n + k] != 0.0)
-                nz[i * n + m++] = k;
+            if (phi[i * n + k] != 0.0) {
+                nz[i * n + m] = k;
+                coef[i * n + m++] = phi[i * n + k];
+            }
+        if (!m) {
+            nz[i * n] = 0;
+            coef[i * n] = phi[i * n];
+            m = 1;
+        }
         cnt[i] = m;
     }
     for (i = 0; i < n; i++) {
-        const long *ki = nz + i * n;
         double acc = 0.0;
         for (c = 0; c < cnt[i]; c++)
-            acc += phi[i * n + ki[c]] * x[ki[c]];
+            acc += coef[i * n + c] * x[nz[i * n + c]];
         xt[i] = acc;
     }
     for (i = 0; i < n; i++) {                   /* t = Phi P, row i */
-        const long *ki = nz + i * n;
-        double *ti = t + i * n;
-        /* the first term (k = 0 when the row is all zeros: its product is a zero too) added
-         * to 0.0 as a dot product adds it: a loop storing 0.0 is compiled to libc's memset */
-        long k0 = cnt[i] ? ki[0] : 0;
-        double a0 = phi[i * n + k0];
-        x[i] = xt[i];   /* inside the row loop: a copy loop of its own is compiled to libc's memcpy */
-        for (j = 0; j < n; j++)
-            ti[j] = 0.0 + a0 * p[k0 * n + j];
-        for (c = 1; c < cnt[i]; c++) {
-            double a = phi[i * n + ki[c]];
-            const double *pk = p + ki[c] * n;
-            for (j = 0; j < n; j++)
-                ti[j] += a * pk[j];
-        }
+        x[i] = xt[i];
+        combine_rows(n, cnt[i], nz + i * n, coef + i * n, p, n, t + i * n);
     }
     for (i = 0; i < n; i++)                     /* t^T, so that t Phi^T is made by rows too */
         for (j = 0; j < n; j++)
             tt[j * n + i] = t[i * n + j];
-    for (j = 0; j < n; j++) {                   /* u = (t Phi^T)^T, row j: sum over k of phi[j][k] t^T[k][.] */
-        const long *kj = nz + j * n;
-        double *uj = u + j * n;
-        long k0 = cnt[j] ? kj[0] : 0;           /* the first term, as for t */
-        double b0 = phi[j * n + k0];
-        for (i = 0; i < n; i++)
-            uj[i] = 0.0 + tt[k0 * n + i] * b0;
-        for (c = 1; c < cnt[j]; c++) {
-            double b = phi[j * n + kj[c]];
-            const double *tk = tt + kj[c] * n;
-            for (i = 0; i < n; i++)
-                uj[i] += tk[i] * b;
-        }
-    }
+    for (j = 0; j < n; j++)                     /* u = (t Phi^T)^T, row j: sum over k of phi[j][k] t^T[k][.] */
+        combine_rows(n, cnt[j], nz + j * n, coef + j * n, tt, n, u + j * n);
     for (i = 0; i < n; i++)
         for (j = 0; j < n; j++)
             p[i * n + j] = u[j * n + i] + qd[i * n + j];
@@ -222,26 +237,26 @@ long aligner_filter_steps(long ns, long m, long n_steps, const double *phi, cons
 }
 
 /* c = a b (a: rows x inner, b: inner x cols, row-major) by rows over a's nonzero entries,
- * each sum from 0.0 in ascending order (the first term, k = 0 for a row of zeros, added to
- * 0.0) */
+ * each sum from 0.0 in ascending order (the first term: the first nonzero one, or the
+ * last of a row of zeros, added to 0.0), by combine_rows */
 static void product(long rows, long inner, long cols, const double *a, const double *b, double *c)
 {
-    long i, j, k, c0;
+    long ks[NMAX];
+    double coef[NMAX];
+    long i, k, c0, m;
     for (i = 0; i < rows; i++) {
         const double *ai = a + i * inner;
-        double *ci = c + i * cols;
         for (c0 = 0; c0 < inner - 1 && ai[c0] == 0.0; c0++)
             ;
-        for (j = 0; j < cols; j++)
-            ci[j] = 0.0 + ai[c0] * b[c0 * cols + j];
-        for (k = c0 + 1; k < inner; k++) {
-            double v = ai[k];
-            const double *bk = b + k * cols;
-            if (v == 0.0)
-                continue;
-            for (j = 0; j < cols; j++)
-                ci[j] += v * bk[j];
-        }
+        ks[0] = c0;
+        coef[0] = ai[c0];
+        m = 1;
+        for (k = c0 + 1; k < inner; k++)
+            if (ai[k] != 0.0) {
+                ks[m] = k;
+                coef[m++] = ai[k];
+            }
+        combine_rows(cols, m, ks, coef, b, cols, c + i * cols);
     }
 }
 

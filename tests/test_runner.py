@@ -204,6 +204,32 @@ def test_chunks_give_the_loaders_arrays_bit_for_bit(csv_pair, monkeypatch):
         np.testing.assert_array_equal(c.master.nav.t_s, c.slave.t_s)
 
 
+def test_blocks_kept_as_bytes_and_blocks_decoded_give_the_same_record(csv_pair, tmp_path, monkeypatch):
+    """A block of ASCII lines stays bytes to the parser, one holding another character
+    (an unused text column's 'é' here) or ending in blank lines is decoded line by line:
+    a file whose blocks take both ways, the absolute time stamps split from either, reads
+    as the loader reads it, and each block's lines are the file's lines."""
+    monkeypatch.setattr(chunks, "READ_BYTES", 3_000)
+    _, sp = csv_pair
+    lines = open(sp, encoding="utf-8").read().rstrip("\n").split("\n")
+    mixed = [lines[0] + ",note"] + [ln + ("," + ("é" if i % 97 == 0 else "x")) for i, ln in enumerate(lines[1:])]
+    bad = tmp_path / "slave.csv"
+    bad.write_text("\n".join(mixed) + "\n\n", encoding="utf-8")
+    got_lines, kinds = [], set()
+    reader = chunks._Lines(str(bad))
+    while (got := reader.block()) is not None:
+        row, block = got
+        kinds.add(type(block).__name__)
+        assert row == len(got_lines)
+        got_lines += block.text.decode("utf-8").split("\n") if isinstance(block, chunks._Text) else block
+    assert got_lines == mixed and kinds == {"_Text", "list"}
+    ref = load_imu(str(bad))
+    got = [c.slave for c in chunks.CsvRecord(csv_pair[0], str(bad)).windows(10.0)]
+    for a in ("t_s", "f_b_mps2", "w_ib_b_radps"):
+        np.testing.assert_array_equal(np.concatenate([getattr(s, a) for s in got]), getattr(ref, a))
+    assert all(s.time_origin_s == ref.time_origin_s for s in got)
+
+
 def test_a_master_on_its_own_clock_gets_a_margin(record, tmp_path, monkeypatch):
     """A master at 40 Hz beside the 100-Hz slave: each window's master spans the slave
     with SUPPORT_STEPS master samples beyond each end (where the file has them), the rows

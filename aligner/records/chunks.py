@@ -41,12 +41,15 @@ from ..core import columns as C
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.errors import InputError
 from ..io.csv_files import (
+    ASCII_SPACE,
     csv_block,
     csv_header,
+    csv_text_block,
     imu_from_table,
     load_imu,
     load_master,
     master_from_table,
+    newlines,
     not_utf8,
     nul_byte,
     os_error,
@@ -135,6 +138,36 @@ def _subset(data, index):
     return master_subset(data, index) if isinstance(data, MasterData) else data.subset(index)
 
 
+class _Text:
+    """A block's lines as their UTF-8 bytes joined by '\n' (text, n lines, none holding a
+    '\r'; ASCII as _Lines.block makes them): what _Lines.block gives as a list of str,
+    without decoding, splitting and joining it again for the parser (csv_text_block takes
+    the bytes)."""
+
+    __slots__ = ("text", "n")
+
+    def __init__(self, text: bytes, n: int):
+        self.text, self.n = text, n
+
+    def __len__(self) -> int:
+        return self.n
+
+    def first(self) -> str:
+        end = self.text.find(b"\n")
+        return self.text[:end if end >= 0 else len(self.text)].decode("utf-8")
+
+    def after_first(self) -> _Text:
+        """The lines after the first (n > 1)."""
+        return _Text(self.text[self.text.find(b"\n") + 1:], self.n - 1)
+
+    def last(self) -> str:
+        return self.text[self.text.rfind(b"\n") + 1:].decode("utf-8")
+
+    def after(self, line: str) -> _Text:
+        """`line` (no line end, no '\r') followed by these lines."""
+        return _Text(b"\n".join((line.encode("utf-8"), self.text)), self.n + 1)
+
+
 class _Lines:
     """The lines of a file, read in blocks of whole lines; the header is row 0, data
     line k row k (aligner.core.errors). A BOM is dropped; '\\r' before '\\n' too."""
@@ -156,9 +189,10 @@ class _Lines:
     def close(self) -> None:
         self.fh.close()
 
-    def block(self) -> tuple[int, list[str]] | None:
-        """(row of the first line, lines) of the next block, None at the end. Blank lines at
-        the end of the file are dropped (as aligner.io.csv_files does)."""
+    def block(self) -> tuple[int, list[str] | _Text] | None:
+        """(row of the first line, lines) of the next block, None at the end: a list of str,
+        or a _Text for a block of ASCII lines. Blank lines at the end of the file are
+        dropped (as aligner.io.csv_files does)."""
         while not self.eof:
             if self.fh.closed:                  # closed between reads (CsvRecord keeps its first blocks)
                 try:
@@ -183,6 +217,15 @@ class _Lines:
                 raw, self._rest = buf[:cut], buf[cut + 1:]
             start = self.offset
             self.offset += len(raw) + (0 if self.eof else 1)
+            if not self._held and raw and raw[-1] not in ASCII_SPACE and raw.isascii() and b"\r" not in raw \
+                    and b"\0" not in raw:
+                # the usual block, ASCII (valid UTF-8, no BOM), without '\r' or NUL, its last
+                # line not blank: its lines are the bytes split at '\n', none to hold
+                # back, so they stay the bytes (the same lines, decoded only if needed)
+                block = _Text(raw, newlines(raw) + 1)
+                row = self.row
+                self.row += block.n
+                return row, block
             bom = start == 0 and raw.startswith(b"\xef\xbb\xbf")
             try:
                 text = raw[3:].decode("utf-8") if bom else raw.decode("utf-8")
@@ -222,8 +265,13 @@ class _Stream:
         if got is None:
             raise InputError(self.path, None, 0, "the file is empty; expected a header line of column names")
         row, lines = got
-        self.names, self.trailing = csv_header(self.path, lines[0])
-        self._pending = (row + 1, lines[1:]) if len(lines) > 1 else None
+        self._pending: tuple[int, list[str] | _Text] | None
+        if isinstance(lines, _Text):
+            self.names, self.trailing = csv_header(self.path, lines.first())
+            self._pending = (row + 1, lines.after_first()) if len(lines) > 1 else None
+        else:
+            self.names, self.trailing = csv_header(self.path, lines[0])
+            self._pending = (row + 1, lines[1:]) if len(lines) > 1 else None
         self._last: tuple[int, str] | None = None     # (row, line) ending the previous block
         self.data: Any = None     # MasterData or ImuData (by kind) once a block is read
         self.origin: float | None = None
@@ -248,17 +296,26 @@ class _Stream:
             return False
         row, lines = got
         overlap = self._last is not None
-        if self._last is not None:
+        if isinstance(lines, _Text):
+            if self._last is not None:
+                row, lines = self._last[0], lines.after(self._last[1])
+        elif self._last is not None:
             row, lines = self._last[0], [self._last[1]] + lines
         # rows before the block: the block's first line is data row `row`
-        table = csv_block(self.path, self.names, self.trailing, lines, row - 1, origin=self.origin)
+        if isinstance(lines, _Text):
+            table = csv_text_block(self.path, self.names, self.trailing, lines.text, row - 1, origin=self.origin,
+                                   n=lines.n)
+            last = lines.last()
+        else:
+            table = csv_block(self.path, self.names, self.trailing, lines, row - 1, origin=self.origin)
+            last = lines[-1]
         block = (master_from_table(table, self.samples) if self.kind == "master"
                  else imu_from_table(table, self.samples))
         if self.origin is None:
             self.origin = float(block.time_origin_s)       # the file's: every later block's too
         if overlap:
             block = _subset(block, slice(1, None))
-        self._last = (row + len(lines) - 1, lines[-1])
+        self._last = (row + len(lines) - 1, last)
         self.rows_read = self._last[0]
         if _length(block):
             self.data = block if self.data is None or not _length(self.data) else \

@@ -127,7 +127,7 @@ static double pick_value(int c, double x, double y)
 
 /* values sv[p], sv[q] (p < q) and their indices si put in order, by pick: the values
  * moved whole (bit for bit) */
-static void exchange(double *sv, int *si, long p, long q)
+static inline void exchange(double *sv, int *si, long p, long q)
 {
     const double x = sv[p], y = sv[q];
     const int ix = si[p], iy = si[q];
@@ -170,24 +170,50 @@ static int *sort_block(const double *v, long m, long sent, struct rank_block *bl
         for (lo = 0; lo < m; lo += 2 * width) {
             const long mid = lo + width < m ? lo + width : m;
             const long hi = lo + 2 * width < m ? lo + 2 * width : m;
-            long i = lo, j = mid, o = lo;
-            while (i < mid && j < hi) {
-                /* the source chosen by a mask, not a select the compiler might branch on */
-                const long take_j = sv[j] < sv[i];
-                const long src = i ^ ((i ^ j) & -take_j);
-                tv[o] = sv[src];
-                ti[o] = si[src];
-                j += take_j;
-                i += 1 - take_j;
-                o++;
-            }
-            for (; i < mid; i++, o++) {
-                tv[o] = sv[i];
-                ti[o] = si[i];
-            }
-            for (; j < hi; j++, o++) {
-                tv[o] = sv[j];
-                ti[o] = si[j];
+            if (mid < hi) {
+                /* the stable merge of sv[lo..mid-1] and sv[mid..hi-1] (ties: the first run's
+                 * value first), written from both ends at once: its first half taking the
+                 * smaller front value (the second run's only when strictly smaller), its
+                 * second half the larger back value (the first run's only when strictly
+                 * larger), two independent chains of loads and compares where one merge
+                 * from the front is one chain, and the same output (a stable merge is one
+                 * sequence). Each half stops at its own count, so neither passes a run's end:
+                 * the front takes at most hi - lo - back values, the back the rest. */
+                const long total_o = hi - lo, front = total_o / 2;
+                long i = lo, j = mid, o = lo, ib = mid - 1, jb = hi - 1, ob = hi - 1, t;
+                for (t = 0; t < front; t++) {
+                    /* the sources chosen by masks, not selects the compiler might branch on;
+                     * a run used up (i at mid, j at hi) is never chosen again: front +
+                     * back values are all there are, so each side stays within its run
+                     * while it has values left, and an exhausted run's index points at
+                     * the other run's first value or past the end (guarded below) */
+                    const long take_j = (j < hi) & ((i >= mid) | (sv[j] < sv[i < mid ? i : lo]));
+                    const long src = i ^ ((i ^ j) & -take_j);
+                    const long take_ib = (ib >= lo) & ((jb < mid) | (sv[ib] > sv[jb >= mid ? jb : hi - 1]));
+                    const long srcb = jb ^ ((jb ^ ib) & -take_ib);
+                    tv[o] = sv[src];
+                    ti[o] = si[src];
+                    tv[ob] = sv[srcb];
+                    ti[ob] = si[srcb];
+                    j += take_j;
+                    i += 1 - take_j;
+                    ib -= take_ib;
+                    jb -= 1 - take_ib;
+                    o++;
+                    ob--;
+                }
+                if (o == ob) {         /* an odd count: the middle value, by the front's rule */
+                    const long take_j = (j < hi) & ((i >= mid) | (sv[j] < sv[i < mid ? i : lo]));
+                    const long src = i ^ ((i ^ j) & -take_j);
+                    tv[o] = sv[src];
+                    ti[o] = si[src];
+                }
+            } else {
+                long o;
+                for (o = lo; o < hi; o++) {
+                    tv[o] = sv[o];
+                    ti[o] = si[o];
+                }
             }
         }
         dv = sv; sv = tv; tv = dv;

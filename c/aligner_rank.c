@@ -106,6 +106,14 @@ struct rank_block {
     int *prev;
 };
 
+/* the per-sample step inlined into its loop (GCC and clang; elsewhere the compiler
+ * decides), so the two ranks' pointers stay in registers */
+#if defined(__GNUC__)
+#define RANK_INLINE inline __attribute__((always_inline))
+#else
+#define RANK_INLINE inline
+#endif
+
 /* c ? x : y for c in {0, 1}, by masks: no branch the compiler could make of a select on
  * the noise (a mispredicted branch costs more than the few integer operations) */
 static int pick(int c, int x, int y)
@@ -251,6 +259,48 @@ static int a_before_b(const double *va, const double *vb, int x, int y, int sent
     return (x != sent) & ((y == sent) | (va[x] <= vb[y]));
 }
 
+/* one sample's step of one rank (block_ranks): x is both A's oldest value, going out,
+ * and B's next value, coming in (the same position in their blocks); *pa_a, *pb_b, *ps_s
+ * the rank's pointers and count, updated; the rank's value written to *outp */
+static RANK_INLINE void rank_step(const struct rank_block *blk_a, const struct rank_block *blk_b,
+                                  const double *va, const double *vb, int sent, int x, int want, int *pa_a,
+                                  int *pb_b, int *ps_s, double *outp)
+{
+    int a = *pa_a, b = *pb_b, s = *ps_s;
+    const int y = x;
+    int below, before, more, fewer, step_a, step_b;
+    int na, nb, pa_, pb_;
+    /* A's oldest value out: one fewer below the pointers if it was below, the
+     * next value a if it was a */
+    s -= (a != x) & (blk_a->rank[x] < blk_a->rank[a]);
+    a = pick(a == x, blk_a->next[x], a);
+    /* B's next value in: below both pointers, one more below; between them
+     * (after a, before b: then just before b), the new b */
+    below = blk_b->rank[y] < blk_b->rank[b];
+    before = a_before_b(va, vb, a, y, sent);
+    b = pick(below & before, y, b);
+    s += below & !before;
+    /* s is want - 1, want or want + 1 now: one step back to want, both
+     * candidates worked out and one picked (every select by pick: the noise
+     * decides them). Too few below: the smaller of a, b goes below; too many:
+     * the larger of the values before a and before b goes above. */
+    more = s < want;
+    fewer = s > want;
+    step_a = a_before_b(va, vb, a, b, sent);
+    na = blk_a->next[a];
+    nb = blk_b->next[b];
+    pa_ = blk_a->prev[a];
+    pb_ = blk_b->prev[b];
+    step_b = (pa_ == sent) | ((pb_ != sent) & a_before_b(va, vb, pa_, pb_, sent));
+    a = pick(more & step_a, na, pick(fewer & !step_b, pa_, a));
+    b = pick(more & !step_a, nb, pick(fewer & step_b, pb_, b));
+    s += more - fewer;
+    *outp = pick_value(a_before_b(va, vb, a, b, sent), va[a], vb[b]);
+    *pa_a = a;
+    *pb_b = b;
+    *ps_s = s;
+}
+
 /* the ranks of one column col (n values, mirrored) by the block algorithm, written to
  * out[r * ostride + i]; scratch as aligner_running_ranks_scratch says */
 static void block_ranks(long n, const double *col, long size, long nranks, const long *ranks, double *out,
@@ -263,6 +313,8 @@ static void block_ranks(long n, const double *col, long size, long nranks, const
     int *si = iw + 6 * (size + 1), *ti = si + size;
     int *pa = ti + size, *pb = pa + nranks, *ps = pb + nranks;
     const int *sorted;
+    const int want0 = nranks == 2 ? (int)ranks[0] : 0, want1 = nranks == 2 ? (int)ranks[1] : 0;
+    int a0 = 0, b0 = 0, s0 = 0, a1 = 0, b1 = 0, s1 = 0;
     long oa, i, j, r;
 
     blk_a.rank = iw;
@@ -292,45 +344,26 @@ static void block_ranks(long n, const double *col, long size, long nranks, const
             unlink_value(&blk_b, (int)j);
         for (r = 0; r < nranks; r++)
             pb[r] = sent;
+        if (nranks == 2) {
+            a0 = pa[0]; b0 = pb[0]; s0 = ps[0];
+            a1 = pa[1]; b1 = pb[1]; s1 = ps[1];
+        }
         for (j = 0; j < m && i < n; j++, i++) {
-            const int x = (int)j, y = (int)j;
+            const int x = (int)j;
             unlink_value(&blk_a, x);
-            relink_value(&blk_b, y);
-            for (r = 0; r < nranks; r++) {
-                int a = pa[r], b = pb[r], s = ps[r];
-                const int want = (int)ranks[r];
-                int below, before, more, fewer, step_a, step_b;
-                int na, nb, pa_, pb_;
-                /* A's oldest value out: one fewer below the pointers if it was below, the
-                 * next value a if it was a */
-                s -= (a != x) & (blk_a.rank[x] < blk_a.rank[a]);
-                a = pick(a == x, blk_a.next[x], a);
-                /* B's next value in: below both pointers, one more below; between them
-                 * (after a, before b: then just before b), the new b */
-                below = blk_b.rank[y] < blk_b.rank[b];
-                before = a_before_b(va, vb, a, y, sent);
-                b = pick(below & before, y, b);
-                s += below & !before;
-                /* s is want - 1, want or want + 1 now: one step back to want, both
-                 * candidates worked out and one picked (every select by pick: the noise
-                 * decides them). Too few below: the smaller of a, b goes below; too many:
-                 * the larger of the values before a and before b goes above. */
-                more = s < want;
-                fewer = s > want;
-                step_a = a_before_b(va, vb, a, b, sent);
-                na = blk_a.next[a];
-                nb = blk_b.next[b];
-                pa_ = blk_a.prev[a];
-                pb_ = blk_b.prev[b];
-                step_b = (pa_ == sent) | ((pb_ != sent) & a_before_b(va, vb, pa_, pb_, sent));
-                a = pick(more & step_a, na, pick(fewer & !step_b, pa_, a));
-                b = pick(more & !step_a, nb, pick(fewer & step_b, pb_, b));
-                s += more - fewer;
-                out[r * ostride + i] = pick_value(a_before_b(va, vb, a, b, sent), va[a], vb[b]);
-                pa[r] = a;
-                pb[r] = b;
-                ps[r] = s;
+            relink_value(&blk_b, x);
+            if (nranks == 2) {      /* the screen's two ranks: their state in registers */
+                rank_step(&blk_a, &blk_b, va, vb, sent, x, want0, &a0, &b0, &s0, out + i);
+                rank_step(&blk_a, &blk_b, va, vb, sent, x, want1, &a1, &b1, &s1, out + ostride + i);
+                continue;
             }
+            for (r = 0; r < nranks; r++)
+                rank_step(&blk_a, &blk_b, va, vb, sent, x, (int)ranks[r], pa + r, pb + r, ps + r,
+                          out + r * ostride + i);
+        }
+        if (nranks == 2) {
+            pa[0] = a0; pb[0] = b0; ps[0] = s0;
+            pa[1] = a1; pb[1] = b1; ps[1] = s1;
         }
         /* A is empty now (or the column done): B is the next A */
         tmp = blk_a; blk_a = blk_b; blk_b = tmp;

@@ -204,17 +204,18 @@ class _Lines:
                 data = self.fh.read(self.read_bytes)
             except OSError as exc:
                 raise os_error(self.path, exc) from None
-            buf = self._rest + data
             if not data:
                 self.eof = True
                 self.close()
-                raw, self._rest = buf, b""
+                raw, self._rest = self._rest, b""
             else:
-                cut = buf.rfind(b"\n")
+                # the lines up to the last line end: the rest before them and the block's
+                # bytes up to it copied once (a view of the block, joined)
+                cut = data.rfind(b"\n")
                 if cut < 0:
-                    self._rest = buf
+                    self._rest += data
                     continue
-                raw, self._rest = buf[:cut], buf[cut + 1:]
+                raw, self._rest = b"".join((self._rest, memoryview(data)[:cut])), data[cut + 1:]
             start = self.offset
             self.offset += len(raw) + (0 if self.eof else 1)
             if not self._held and raw and raw[-1] not in ASCII_SPACE and raw.isascii() and b"\r" not in raw \

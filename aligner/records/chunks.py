@@ -10,10 +10,10 @@ aligner.estimate(master_csv_path, slave_csv_path, ...) passes `record.master` an
 reads the windows; a 10-h, 100-Hz record (3.6 M rows) is never in memory whole.
 
 Reading. Each file is read in blocks of whole lines (about READ_BYTES bytes), each block
-checked by aligner.io.csv_files's own functions (csv_header, csv_block, master_from_table,
-imu_from_table): the same checks and messages as aligner.io.csv_files.load_master / load_imu,
-naming the file, the column and the file's line (a block knows the data row it starts
-at). Consecutive blocks share one line, so the time checks see every step. As the checks
+checked by aligner.io.csv_files's own functions (csv_header, csv_block or, for a block of
+ASCII lines kept as bytes, csv_text_block, master_from_table, imu_from_table): the same
+checks and messages as aligner.io.csv_files.load_master / load_imu, naming the file, the
+column and the file's line (a block knows the data row it starts at). Consecutive blocks share one line, so the time checks see every step. As the checks
 run block by block, a file with several problems reports the first problem of the first
 block that has one (load_* on the whole file may name another kind first), and the step
 check of aligner.io.csv_files (a step longer than twice the median) takes the block's median.

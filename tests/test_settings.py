@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 from aligner.cli.main import main
@@ -105,3 +106,30 @@ def test_docs_settings_md_is_what_list_settings_prints(capsys):
     doc = (Path(__file__).resolve().parent.parent / "docs" / "settings.md").read_text(encoding="utf-8")
     block = doc.split("```text\n", 1)[1].split("```", 1)[0].strip()
     assert block == out
+
+
+@pytest.mark.parametrize("strict", [True, False])
+def test_vector3_plain_float_check_decides_as_the_numpy_check(strict):
+    # float_components' Python comparisons against the numpy path on the same float64
+    # values: an object array carries them to the numpy path unchanged
+    hi = 10.0
+    check = S.vector3(strict=strict, hi=hi)
+    edges = [0.0, -0.0, 5e-324, 1e-300, 1.0, hi, math.nextafter(hi, math.inf), -1e-300, math.nan, math.inf, -math.inf]
+
+    def outcome(value):
+        """"ok", or the refusal's message up to the value it quotes"""
+        try:
+            check("x", value)
+        except ValueError as exc:
+            return str(exc).split(", got")[0]
+        return "ok"
+
+    for v in edges:
+        assert S.float_components(v) == [v] or math.isnan(v)
+        assert outcome(v) == outcome(np.array([v], dtype=object)), v
+        for triple in ([1.0, v, 2.0], [v, v, v]):
+            fast = np.array(triple)
+            assert S.float_components(fast) is not None and S.float_components(np.array(triple, dtype=object)) is None
+            assert outcome(fast) == outcome(np.array(triple, dtype=object)), triple
+            assert outcome(list(triple)) == outcome(tuple(triple)) == outcome(fast)
+    assert check("x", (1.0, 2.0, 3.0)) == [1.0, 2.0, 3.0]       # a tuple is kept as a list, as before

@@ -125,19 +125,43 @@ def flag(name, value):
 flag.allowed = "true or false"  # type: ignore[attr-defined]  # a function attribute: the text describe() shows
 
 
+def float_components(value) -> list | None:
+    """The components of a vector3 value as Python floats when it is plainly floats: a
+    float, or a list, tuple or float64 array of 1 or 3 floats (the values the settings
+    hold after a noise pass, arrays included); None for anything else (vector3's numpy
+    check decides). The same float64 values numpy compares: the check's outcome is the
+    same, without its half-dozen array calls per setting."""
+    if isinstance(value, float):
+        return [value]
+    if isinstance(value, np.ndarray):
+        return value.tolist() if value.dtype == np.float64 and value.shape in ((1,), (3,)) else None
+    if type(value) in (list, tuple) and len(value) in (1, 3) and all(isinstance(v, float) for v in value):
+        return list(value)
+    return None
+
+
 def vector3(*, strict: bool, hi: float = MAGNITUDE_MAX, unit: str = "") -> Check:
     """A number or 3 numbers (per axis x, y, z), finite, >= 0 (> 0 with strict), <= hi.
     The value is kept as given (a list stays a list), the check is on its 3 components."""
+    def in_range(v: float) -> bool:
+        return math.isfinite(v) and v >= 0 and not (strict and v == 0) and v <= hi
+
     def check(name, value):
-        bad = isinstance(value, (bool, np.bool_, str)) or (
-            isinstance(value, (list, tuple, np.ndarray)) and any(isinstance(v, (bool, np.bool_, str)) for v in value))
-        try:
-            a = np.broadcast_to(np.asarray(value, dtype=float), (3,))
-        except (TypeError, ValueError):
-            bad = True
-        if bad:
-            raise ValueError(f"{name} must be a number or 3 numbers, got {value!r}")
-        if not np.all(np.isfinite(a)) or np.any(a < 0) or (strict and np.any(a == 0)) or np.any(a > hi):
+        plain = float_components(value)
+        if plain is not None:
+            ok = all(in_range(v) for v in plain)
+        else:
+            bad = isinstance(value, (bool, np.bool_, str)) or (
+                isinstance(value, (list, tuple, np.ndarray)) and any(isinstance(v, (bool, np.bool_, str)) for v in value))
+            try:
+                a = np.broadcast_to(np.asarray(value, dtype=float), (3,))
+            except (TypeError, ValueError):
+                bad = True
+            if bad:
+                raise ValueError(f"{name} must be a number or 3 numbers, got {value!r}")
+            ok = bool(np.all(np.isfinite(a)) and not np.any(a < 0) and not (strict and np.any(a == 0))
+                      and not np.any(a > hi))
+        if not ok:
             raise ValueError(f"{name} must be {'positive' if strict else 'non-negative'}, finite and at most "
                              f"{hi:g}{' ' + unit if unit else ''}, got {value!r}")
         return list(value) if isinstance(value, tuple) else value

@@ -205,3 +205,17 @@ def test_provenance_round_trips_through_json():
     # an empty provenance is not written (results built in memory)
     res.provenance = {}
     assert "provenance" not in json.loads(res.to_json())
+
+
+def test_input_files_sha256_is_the_hash_of_their_bytes(tmp_path):
+    # a file of several read buffers and an odd tail, an empty one: the provenance's hash
+    # (aligner.results.provenance.sha256_file) is hashlib's of the whole bytes
+    import hashlib
+
+    from aligner.results.provenance import input_record
+
+    data = np.random.default_rng(1).integers(0, 256, (1 << 20) + 12345, dtype=np.uint8).tobytes()
+    for name, payload in (("big.bin", data), ("empty.csv", b"")):
+        (tmp_path / name).write_bytes(payload)
+        rec, = input_record("master", tmp_path / name)
+        assert rec["sha256"] == hashlib.sha256(payload).hexdigest() and rec["bytes"] == len(payload)

@@ -14,16 +14,12 @@ import hashlib
 import platform
 from pathlib import Path
 
-_CHUNK = 1 << 20
-
 
 def sha256_file(path) -> str:
-    """The hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
+    """The hex sha256 of a file's bytes: hashlib.file_digest, which reads into one reused
+    buffer (a new 1 MB bytes object per chunk costs fresh pages every read)."""
     with open(path, "rb") as fh:
-        while chunk := fh.read(_CHUNK):
-            h.update(chunk)
-    return h.hexdigest()
+        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def input_record(role: str, path) -> list[dict]:

@@ -219,3 +219,36 @@ def test_input_files_sha256_is_the_hash_of_their_bytes(tmp_path):
         (tmp_path / name).write_bytes(payload)
         rec, = input_record("master", tmp_path / name)
         assert rec["sha256"] == hashlib.sha256(payload).hexdigest() and rec["bytes"] == len(payload)
+
+
+def test_result_text_is_json_dumps_byte_for_byte():
+    # aligner.results.json_text writes what json.dumps(indent=2, allow_nan=False) writes:
+    # the edge values of every JSON type, empty and nested containers, rows of numbers
+    import json
+
+    from aligner.results import json_text
+
+    rows = [[0.1 * 3, -0.0, 1e-300], [1e16, 5e-324, 2.5], [1, 2, 3], [], [True, 1, 1.0], [None, "a"]]
+    cases = [
+        {"a": rows, "b": {}, "c": [[], {}], "d": "é\n\"x\"", "e": (1.0, 2), "f": {"g": [{"h": None}]}},
+        [1.7976931348623157e308, -2**70, False, {"": ""}], {}, [], "text", 3, 2.0, None, True,
+        {"series": np.linspace(0, 1, 7).tolist(), "rows": np.arange(12.0).reshape(4, 3).tolist()},
+        [np.float64(0.1), np.float64(1e-5)], {1: "int key"}, {"x": (1, [2.0, (3,)])},
+    ]
+    for obj in cases:
+        for indent in (2, 4):
+            assert json_text.dumps(obj, indent) == json.dumps(obj, indent=indent, allow_nan=False), obj
+    for bad in ([1.0, float("nan")], {"x": [[float("inf")]]}, -float("inf")):
+        with pytest.raises(ValueError):
+            json_text.dumps(bad)
+    with pytest.raises(TypeError):
+        json_text.dumps({"x": object()})
+    res = EstimateResult(bias_acc_mps2=[1e-3, 2e-3, np.nan], sigma_bias_acc_mps2=[1e-4, 1e-4, np.nan],
+                         bias_gyro_radps=[1e-6, 2e-6, 3e-6], sigma_bias_gyro_radps=[1e-7, 1e-7, 1e-7],
+                         observable={"bias_acc": [True, True, False], "bias_gyro": [True] * 3}, method="x",
+                         extra={"rows": np.arange(30.0).reshape(10, 3), "t": np.linspace(0, 1, 10), "nan": np.nan,
+                                "gap": np.array([[1.0, np.nan]]), "empty": np.zeros((0, 3))})
+    d = res.to_dict()
+    assert d["extra"]["rows"] == np.arange(30.0).reshape(10, 3).tolist() and d["extra"]["nan"] is None
+    assert d["extra"]["gap"] == [[1.0, None]] and d["extra"]["empty"] == []
+    assert res.to_json() == json.dumps(d, indent=2, allow_nan=False)

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..core import columns as C
 from ..io.output import write_text
+from . import json_text
 
 #: the observable-dict key and number of axes of each unknown, and its JSON value /
 #: sigma keys, in the order the JSON lists them.
@@ -227,9 +228,10 @@ class EstimateResult:
 
     def to_json(self, *, include_series: bool = False, indent: int | None = 2) -> str:
         """The result JSON (docs/formulation.md section 7) as a string; floats exact (repr)."""
-        # allow_nan=False: a NaN that slipped past the conversion fails loudly
-        return json.dumps(self.to_dict(include_series=include_series), indent=indent,
-                          allow_nan=False)
+        # allow_nan=False: a NaN that slipped past the conversion fails loudly; with an indent
+        # the same text by aligner.results.json_text (json's indenting encoder is pure Python)
+        d = self.to_dict(include_series=include_series)
+        return json.dumps(d, allow_nan=False) if indent is None else json_text.dumps(d, indent)
 
     def save_json(self, path, *, include_series: bool = False) -> None:
         """Write to_json() to path (UTF-8, trailing newline), atomically (aligner.io.output)."""
@@ -405,6 +407,8 @@ def _jsonable(x, where: str):
     if isinstance(x, (list, tuple)):
         return [_jsonable(v, where) for v in x]
     if isinstance(x, np.ndarray):
+        if x.dtype == np.float64 and x.size and np.isfinite(x).all():
+            return x.tolist()       # Python floats already, none to make None: what the recursion gives
         return _jsonable(x.tolist(), where)
     if isinstance(x, (bool, np.bool_)):
         return bool(x)

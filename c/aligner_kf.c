@@ -107,6 +107,7 @@ void aligner_kf_config_default(aligner_kf_config_t *cfg)
     cfg->estimate_axis_misalignment = 0;
     cfg->flexure = 0;
     cfg->model_imu = 0;
+    cfg->propagate_per_update = 0;
     for (i = 0; i < 6; i++) {
         cfg->sigma_axis_matrix_acc[i] = 0.03;
         cfg->sigma_axis_matrix_gyro[i] = 0.03;
@@ -160,7 +161,11 @@ static int config_ok(const aligner_kf_config_t *c)
             ok = ok && positive3(c->sigma_axis_matrix_acc + 3 * i) && positive3(c->sigma_axis_matrix_gyro + 3 * i);
         }
     }
-    ok = ok && c->flexure >= 0 && c->flexure <= 1 && c->model_imu >= 0 && c->model_imu <= 1;
+    ok = ok && c->flexure >= 0 && c->flexure <= 1 && c->model_imu >= 0 && c->model_imu <= 1
+         && c->propagate_per_update >= 0 && c->propagate_per_update <= 1
+         /* the flexure's time scale (1 / omega) is shorter than a measurement interval: the
+          * series' terms coupling it to eps are not small over one (P loses its definiteness) */
+         && !(c->propagate_per_update && c->flexure);
     if (c->flexure) {
         ok = ok && positive3(c->sigma_flexure_rad) && positive3(c->sigma_flexure_rate_radps)
              && positive3(c->flexure_omega_radps) && positive3(c->flexure_zeta);
@@ -258,6 +263,7 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
     kf->finished = 0;
     kf->sched_count = 0.0;
     kf->n_updates = 0;
+    kf->acc.n = 0;
     /* the prior as the first estimate (P0 itself is formed at the first step, which
      * brings the rate it needs) */
     kf->out.epoch = 0;
@@ -395,8 +401,9 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     aligner_imu_t cur;
     aligner_ins_t ins_new;
     aligner_kf_estimate_t est;
+    aligner_kf_interval_t acc;
     long k;
-    int rc, i, n_new = 0, restart = 0, pending = 0, is_meas, is_fb;
+    int rc, i, n_new = 0, restart = 0, pending = 0, is_meas, is_fb, p_new = 0;
     double count, white_scale;
     if (!kf || !imu || !master || (bridged != 0 && bridged != 1)) {
         return ALIGNER_ERR_ARG;
@@ -450,6 +457,7 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     /* the step works in the other covariance buffer (the state's is kept until the commit) */
     p_src = kf->p[kf->p_cur];
     p = kf->p[1 - kf->p_cur];
+    acc = kf->acc;
     if (k == 1) {
         /* P0: the rate at t_0 as a point value of the raw samples */
         double w0[3];
@@ -459,12 +467,14 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
         }
         aligner_kf_initial_covariance(kf, w0, p);
         p_src = p;
+        p_new = 1;
     }
     aligner_kf_correct(kf, imu, &cur);
     if (kf->pending) {
         if (p_src != p) {
             copy_p(kf->n, p_src, p);
             p_src = p;
+            p_new = 1;
         }
         /* the deferred update of epoch k-1: the INS is still there */
         rate_at(kf, kf->w_prev, kf->w_prev, cur.w_ib_b_radps, kf->t_prev2, kf->master_prev.t_s, imu->t_s, w_pt);
@@ -488,15 +498,29 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     white_scale = (kf->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV ? bridged
                    : kf->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_NEXT ? kf->bridged_prev
                    : (bridged || kf->bridged_prev)) ? ALIGNER_BRIDGED_VARIANCE_FACTOR : 1.0;
-    if (kf->cfg.model_imu) {
+    schedule(kf, k, imu->t_s, &is_meas, &is_fb, &count);
+    if (kf->cfg.propagate_per_update) {
+        /* the step summed into its interval; x and P propagated over the interval at its end
+         * (an update epoch: feedback epochs are among them) */
+        const int mi = kf->cfg.model_imu;
+        aligner_kf_interval_add(kf, &acc, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2,
+                                cur.w_ib_b_radps, mi ? kf->fm_prev : 0, mi ? kf->wm_prev : 0,
+                                mi ? model->f_b_mps2 : 0, mi ? model->w_ib_b_radps : 0, white_scale);
+        if (is_meas) {
+            aligner_kf_interval_propagate(kf, &acc, master, x, p_src, p);
+            p_src = p;
+            p_new = 1;
+        }
+    } else if (kf->cfg.model_imu) {
         aligner_kf_propagate(kf, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2, cur.w_ib_b_radps,
                              kf->fm_prev, kf->wm_prev, model->f_b_mps2, model->w_ib_b_radps, white_scale, x, p_src,
                              p);
+        p_new = 1;
     } else {
         aligner_kf_propagate(kf, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2, cur.w_ib_b_radps,
                              0, 0, 0, 0, white_scale, x, p_src, p);
+        p_new = 1;
     }
-    schedule(kf, k, imu->t_s, &is_meas, &is_fb, &count);
     if (is_meas) {
         if (defers(kf, is_fb)) {
             pending = 1;
@@ -513,8 +537,9 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     if (!aligner_kf_finite_n(x, kf->n)) {
         return ALIGNER_ERR_NUMERIC;
     }
-    /* P is symmetric (its upper triangle a copy of the lower): the lower triangle checked */
-    for (i = 0; i < kf->n; i++) {
+    /* P is symmetric (its upper triangle a copy of the lower): the lower triangle checked,
+     * where the step made one (not on a step summed into its interval) */
+    for (i = 0; p_new && i < kf->n; i++) {
         if (!aligner_kf_finite_n(p + i * N, i + 1) || !(p[i * N + i] >= 0.0)) {
             return ALIGNER_ERR_NUMERIC;
         }
@@ -607,7 +632,10 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     for (i = 0; i < kf->n; i++) {
         kf->x[i] = x[i];
     }
-    kf->p_cur = 1 - kf->p_cur;
+    if (p_new) {
+        kf->p_cur = 1 - kf->p_cur;
+    }
+    kf->acc = acc;
     aligner_copy3(corr_a, kf->corr_a);
     aligner_copy3(corr_g, kf->corr_g);
     aligner_copy3(corr_mu, kf->corr_mu);
@@ -654,6 +682,26 @@ int aligner_kf_finish(aligner_kf_t *kf)
         return ALIGNER_ERR_TOO_FEW;
     }
     if (!kf->pending) {
+        /* the steps since the last update into x and P (propagate_per_update): P at the last epoch */
+        if (kf->acc.n > 0) {
+            aligner_kf_interval_t acc = kf->acc;
+            for (i = 0; i < kf->n; i++) {
+                x[i] = kf->x[i];
+            }
+            p = kf->p[1 - kf->p_cur];
+            aligner_kf_interval_propagate(kf, &acc, &kf->master_prev, x, kf->p[kf->p_cur], p);
+            if (!aligner_kf_finite_n(x, kf->n)) {
+                return ALIGNER_ERR_NUMERIC;
+            }
+            for (i = 0; i < kf->n; i++) {
+                if (!aligner_kf_finite_n(p + i * N, i + 1) || !(p[i * N + i] >= 0.0)) {
+                    return ALIGNER_ERR_NUMERIC;
+                }
+                kf->x[i] = x[i];
+            }
+            kf->p_cur = 1 - kf->p_cur;
+            kf->acc = acc;
+        }
         kf->finished = 1;
         return 0;
     }

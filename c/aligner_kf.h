@@ -102,6 +102,13 @@ typedef struct {
     double flexure_zeta[3];            /* damping ratio per body axis (> 0 with the flexure) */
     double start_axis_matrix_acc[6];   /* the IMU correction's M_a, M_g at the start (a relinearisation */
     double start_axis_matrix_gyro[6];  /* pass starts at the previous pass's estimate); 0 */
+    int propagate_per_update;          /* 0: P (and x) propagated every IMU step (the Python filter's model);
+                                        * 1: once per measurement interval, by one step of the interval's
+                                        * length with F, G at its mean point (the masters' midpoint, the
+                                        * time-weighted mean of the steps' IMU values and white-noise
+                                        * scales): fewer operations, another discrete model (its accuracy:
+                                        * benchmarks/c_kalman_interval.py); not with the flexure, whose
+                                        * time scale is shorter than an interval (ALIGNER_ERR_ARG) */
 } aligner_kf_config_t;
 
 /* an epoch counts as at an update edge within this fraction of measurement_interval_s */
@@ -120,6 +127,16 @@ typedef struct {
     double innov_white[ALIGNER_KF_MAX_Z]; /* the whitened innovation L^-1 (z - H x), S = L L^T (lower
                                   * Cholesky): its squares sum to nis; NaN for the prior and past nis_dof */
 } aligner_kf_estimate_t;
+
+/* The sums of a measurement interval's steps (propagate_per_update; treat as private). */
+typedef struct {
+    long n;                      /* steps in the interval so far (0: empty) */
+    aligner_nav_t m0;            /* the master at the interval's start */
+    double t_s;                  /* its length so far, s */
+    double f_dt[3], w_dt[3], fm_dt[3], wm_dt[3]; /* the steps' IMU values (midpoints) times their dt */
+    double white_dt;             /* the steps' white-noise scales times their dt */
+    double f[3], w[3], fm[3], wm[3], white; /* the last step's own (an interval of one step is that step) */
+} aligner_kf_interval_t;
 
 /* The whole state: caller-owned, fixed size (aligner_kf_state_size()). Treat the fields as private. */
 typedef struct {
@@ -158,7 +175,8 @@ typedef struct {
     int qn[ALIGNER_KF_N * ALIGNER_KF_N]; /* ascending, in qn[i * N ..] */
     int nqd;                     /* the entries (r, c), r >= c, of Qd's lower triangle that can be
                                   * nonzero: qd[3 u], qd[3 u + 1], and qd[3 u + 2] the terms there (1:
-                                  * Qc, 2: (F Qc)_rc, 4: (F Qc)_cr) */
+                                  * Qc, 2: (F Qc)_rc, 4: (F Qc)_cr, 8: (F Qc F^T)_rc) */
+    int nqd3;                    /* with those only (F Qc F^T)_rc fills after them (propagate_per_update) */
     int qd[3 * ALIGNER_KF_N * (ALIGNER_KF_N + 1) / 2];
     int flex_a[12];              /* the flexure's 2x2 blocks: their entries' places in A (row */
     int flex_q[9];               /* di * N + place in pnz) and in the Qd list, per axis */
@@ -188,6 +206,7 @@ typedef struct {
     double t_prev2;              /* the time of epoch k-2 (cell widths of a deferred update) */
     long n_updates;              /* update epochs so far */
     long bridged_prev;           /* sample k-1 was bridged (aligner_kf_step_bridged) */
+    aligner_kf_interval_t acc;   /* the steps not yet propagated (propagate_per_update) */
 } aligner_kf_t;
 
 /* Defaults (KalmanSettings' with the paper grade's noise at 100 Hz, 10 Hz updates,

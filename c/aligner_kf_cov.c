@@ -88,7 +88,7 @@ void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const
 
 /* the IMU value over a step [k-1, k] (aligner.kalman._midpoint_imu): the mean of two
  * instant samples, else the interval mean itself */
-static void midpoint_imu(int samples, const double a0[3], const double a1[3], double out[3])
+void aligner_kf_midpoint_imu(int samples, const double a0[3], const double a1[3], double out[3])
 {
     int i;
     for (i = 0; i < 3; i++) {
@@ -150,9 +150,9 @@ static int a_place(const aligner_kf_t *kf, int di, int j)
  * nonzero the scaling d[j] / d[i]. */
 static void sparse_structure(aligner_kf_t *kf)
 {
-    unsigned char share[N * N], fqs[N * N];
+    unsigned char share[N * N], fqs[N * N], fon[N * N];
     const int n = kf->n, nd = kf->n_dyn;
-    int i, j, l, u, v, di;
+    int i, j, l, u, v, di, pass, n_series = 0;
     kf->n_const = 0;
     for (i = 0; i < n; i++) {
         kf->dyn_of[i] = -1;
@@ -177,6 +177,7 @@ static void sparse_structure(aligner_kf_t *kf)
     for (i = 0; i < n * n; i++) {
         share[i] = 0;
         fqs[i] = 0;
+        fon[i] = 0;
     }
     for (l = 0; l < NW; l++) {
         for (u = 0; u < kf->gnc[l]; u++) {
@@ -205,28 +206,47 @@ static void sparse_structure(aligner_kf_t *kf)
         for (u = 0; u < kf->fnzc[di]; u++) {
             j = kf->fnz[di * N + u];
             kf->fsc[di * N + u] = kf->d[j] / kf->d[i1];
+            fon[i1 * n + j] = 1;
         }
     }
+    /* the series' entries first (nqd of them), then those only the third-order term of the
+     * per-interval propagation fills (up to nqd3) */
     kf->nqd = 0;
-    for (u = 0; u < kf->nw; u++) {
-        const int r = kf->wset[u];
-        for (v = 0; v <= u; v++) {
-            const int c = kf->wset[v];
-            int kind = (share[r * n + c] ? 1 : 0) | (fqs[r * n + c] ? 2 : 0) | (fqs[c * n + r] ? 4 : 0);
-            const int flex = kf->theta >= 0 && c >= kf->theta && r < kf->theta + 6 && (r - c == 0 || r - c == 3);
-            if (kind || flex) {
-                int *q = kf->qd + 3 * kf->nqd;
-                if (flex) {
-                    const int ax = (c - kf->theta) % 3, which = r == c ? (r < kf->theta + 3 ? 0 : 2) : 1;
-                    kf->flex_q[3 * ax + which] = kf->nqd;
+    for (pass = 0; pass < 2; pass++) {
+        for (u = 0; u < kf->nw; u++) {
+            const int r = kf->wset[u];
+            for (v = 0; v <= u; v++) {
+                const int c = kf->wset[v];
+                const int flex = kf->theta >= 0 && c >= kf->theta && r < kf->theta + 6 && (r - c == 0 || r - c == 3);
+                int kind = (share[r * n + c] ? 1 : 0) | (fqs[r * n + c] ? 2 : 0) | (fqs[c * n + r] ? 4 : 0);
+                /* 8: (F Qc F^T)_rc can be nonzero (the interval's third-order term): r, c
+                 * dynamic, F Qc's row r and F's row c share a noisy column */
+                for (l = 0; l < kf->nq && kf->dyn_of[r] >= 0 && kf->dyn_of[c] >= 0; l++) {
+                    const int jn = kf->noisy[l];
+                    if (fqs[r * n + jn] && fon[c * n + jn]) {
+                        kind |= 8;
+                        break;
+                    }
                 }
-                q[0] = r;
-                q[1] = c;
-                q[2] = kind;
-                kf->nqd++;
+                if (pass == 0 ? (kind & 7) || flex : kind == 8 && !flex) {
+                    int *q = kf->qd + 3 * kf->nqd;
+                    if (flex) {
+                        const int ax = (c - kf->theta) % 3, which = r == c ? (r < kf->theta + 3 ? 0 : 2) : 1;
+                        kf->flex_q[3 * ax + which] = kf->nqd;
+                    }
+                    q[0] = r;
+                    q[1] = c;
+                    q[2] = kind;
+                    kf->nqd++;
+                }
             }
         }
+        if (pass == 0) {
+            n_series = kf->nqd;
+        }
     }
+    kf->nqd3 = kf->nqd;
+    kf->nqd = n_series;
     if (kf->theta >= 0) {
         for (i = 0; i < 3; i++) {
             const int r[2] = {kf->theta + i, kf->theta + 3 + i};
@@ -437,32 +457,44 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
                           const double *fm0, const double *wm0, const double *fm1, const double *wm1,
                           double white_scale, double *x, const double *p_src, double *p_dst)
 {
-    double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fs[ND_MAX * N], fdt[ND_MAX * N], qc[N * N], q_psd[NW];
-    double qd[N * (N + 1) / 2], a[ND_MAX * N], b[ND_MAX * N], bat[ND_MAX * ND_MAX], fq[ND_MAX * N], xn[ND_MAX];
-    double rpy[3], v[3], f[3], w[3], lat, h, dt, half_dt2;
-    const int n = kf->n, nd = kf->n_dyn, nq = kf->nq;
-    int i, j, l, di, u, v2;
+    double rpy[3], v[3], f[3], w[3], fm[3], wm[3];
+    int i;
     for (i = 0; i < 3; i++) {
         rpy[i] = m0->rpy_rad[i] + 0.5 * aligner_wrap_pi(m1->rpy_rad[i] - m0->rpy_rad[i]);
         v[i] = 0.5 * (m0->v_ned_mps[i] + m1->v_ned_mps[i]);
     }
-    lat = 0.5 * (m0->lat_rad + m1->lat_rad);
-    h = 0.5 * (m0->h_m + m1->h_m);
-    dt = m1->t_s - m0->t_s;
     if (fm0) {
-        midpoint_imu(kf->cfg.imu_samples, fm0, fm1, f);
-        midpoint_imu(kf->cfg.imu_samples, wm0, wm1, w);
-        aligner_kalman_jacobians(rpy, v, lat, h, f, w, kf->cfg.flexure_omega_radps, kf->cfg.flexure_zeta, fj, gj);
+        aligner_kf_midpoint_imu(kf->cfg.imu_samples, fm0, fm1, fm);
+        aligner_kf_midpoint_imu(kf->cfg.imu_samples, wm0, wm1, wm);
+    }
+    aligner_kf_midpoint_imu(kf->cfg.imu_samples, f0, f1, f);
+    aligner_kf_midpoint_imu(kf->cfg.imu_samples, w0, w1, w);
+    aligner_kf_propagate_at(kf, rpy, v, 0.5 * (m0->lat_rad + m1->lat_rad), 0.5 * (m0->h_m + m1->h_m),
+                            m1->t_s - m0->t_s, f, w, fm0 ? fm : 0, fm0 ? wm : 0, white_scale, 0, x, p_src, p_dst);
+}
+
+/* aligner_kf_propagate over a step of dt at the point (rpy, v, lat, h; the IMU f, w, the
+ * model IMU's fm, wm or NULL) its F and G are evaluated at; third: Qd with the term
+ * F Qc F^T dt^3 / 3 too (aligner_kf_internal.h) */
+void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const double v[3], double lat, double h,
+                             double dt, const double f[3], const double w[3], const double *fm, const double *wm,
+                             double white_scale, int third, double *x, const double *p_src, double *p_dst)
+{
+    double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fs[ND_MAX * N], fdt[ND_MAX * N], qc[N * N], q_psd[NW];
+    double qd[N * (N + 1) / 2], a[ND_MAX * N], b[ND_MAX * N], bat[ND_MAX * ND_MAX], fq[ND_MAX * N], xn[ND_MAX];
+    double half_dt2, third_dt3;
+    const int n = kf->n, nd = kf->n_dyn, nq = kf->nq;
+    int i, j, l, di, u, v2;
+    if (fm) {
+        aligner_kalman_jacobians(rpy, v, lat, h, fm, wm, kf->cfg.flexure_omega_radps, kf->cfg.flexure_zeta, fj, gj);
         for (i = 0; i < N; i++) {
             for (j = MA_; j < N; j++) {
                 cols[i * (N - MA_) + j - MA_] = fj[i * N + j];
             }
         }
     }
-    midpoint_imu(kf->cfg.imu_samples, f0, f1, f);
-    midpoint_imu(kf->cfg.imu_samples, w0, w1, w);
     aligner_kalman_jacobians(rpy, v, lat, h, f, w, kf->cfg.flexure_omega_radps, kf->cfg.flexure_zeta, fj, gj);
-    if (fm0) {
+    if (fm) {
         for (i = 0; i < N; i++) {
             for (j = MA_; j < N; j++) {
                 fj[i * N + j] = cols[i * (N - MA_) + j - MA_];
@@ -608,12 +640,25 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
     }
     /* Qd = Qc dt + (F Qc + Qc F^T) dt^2 / 2 on its lower triangle's possible nonzeros */
     half_dt2 = dt * dt / 2;
+    third_dt3 = dt * dt * dt / 3;
     for (u = 0; u < kf->nqd; u++) {
         const int *q = kf->qd + 3 * u, r = q[0], c = q[1], kind = q[2];
         const double q_rc = kind & 1 ? qc[r * N + c] : 0.0;
         const double a_rc = kind & 2 ? fq[kf->dyn_of[r] * N + c] : 0.0;
         const double a_cr = kind & 4 ? fq[kf->dyn_of[c] * N + r] : 0.0;
         qd[u] = q_rc * dt + (a_rc + a_cr) * half_dt2;
+    }
+    for (u = 0; third && u < kf->nqd3; u++) {
+        /* + (F Qc F^T)_rc dt^3 / 3: F Qc's row r times F's row c over the noisy states */
+        const int *q = kf->qd + 3 * u, r = q[0], c = q[1];
+        if (q[2] & 8) {
+            const double *fqr = fq + kf->dyn_of[r] * N, *fsc = fs + kf->dyn_of[c] * N;
+            double s3 = 0.0;
+            for (v2 = 0; v2 < nq; v2++) {
+                s3 += fqr[kf->noisy[v2]] * fsc[kf->noisy[v2]];
+            }
+            qd[u] = (u < kf->nqd ? qd[u] : 0.0) + s3 * third_dt3;
+        }
     }
     if (kf->theta >= 0) {
         /* the flexure's blocks (theta_i, theta'_i) exact, scaled */
@@ -736,7 +781,7 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
         }
     }
     /* + Qd (scaled), kept symmetric */
-    for (u = 0; u < kf->nqd; u++) {
+    for (u = 0; u < (third ? kf->nqd3 : kf->nqd); u++) {
         const int r = kf->qd[3 * u], c = kf->qd[3 * u + 1];
         p_dst[r * N + c] += qd[u];
         if (r != c) {

@@ -83,6 +83,32 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
                           const double f0[3], const double w0[3], const double f1[3], const double w1[3],
                           const double *fm0, const double *wm0, const double *fm1, const double *wm1,
                           double white_scale, double *x, const double *p_src, double *p_dst);
+/* aligner_kf_propagate at the point its F and G are evaluated at (rpy, v, lat, h, the
+ * IMU f, w and the model IMU's fm, wm or NULL), over a step of dt. third: Qd with the
+ * term F Qc F^T dt^3 / 3 of the exact integral (the per-interval propagation: over an
+ * interval the second-order series Qc dt + (F Qc + Qc F^T) dt^2 / 2 is not positive
+ * semi-definite where P is tight, e.g. the position driven through the velocity; with the
+ * term it is dt (I + F dt / 2) Qc (I + F dt / 2)^T + F Qc F^T dt^3 / 12, a sum of two) */
+void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const double v[3], double lat, double h,
+                             double dt, const double f[3], const double w[3], const double *fm, const double *wm,
+                             double white_scale, int third, double *x, const double *p_src, double *p_dst);
+/* the IMU value over a step [k-1, k] from its samples a0, a1 (ALIGNER_SAMPLES_*) */
+void aligner_kf_midpoint_imu(int samples, const double a0[3], const double a1[3], double out[3]);
+
+/* ------------------------------------------------------------------ aligner_kf_interval.c */
+
+/* the covariance propagated once per measurement interval (cfg.propagate_per_update):
+ * add the step [k-1, k] (masters m0, m1, the corrected samples, the model IMU's or NULL)
+ * to the interval's sums acc */
+void aligner_kf_interval_add(const aligner_kf_t *kf, aligner_kf_interval_t *acc, const aligner_nav_t *m0,
+                             const aligner_nav_t *m1, const double f0[3], const double w0[3], const double f1[3],
+                             const double w1[3], const double *fm0, const double *wm0, const double *fm1,
+                             const double *wm1, double white_scale);
+/* x, P from the interval's start to m1 (its last master) by one step at the interval's
+ * mean point; acc emptied. Nothing when acc holds no step (returns 0, else 1). */
+int aligner_kf_interval_propagate(const aligner_kf_t *kf, aligner_kf_interval_t *acc, const aligner_nav_t *m1,
+                                  double *x, const double *p_src, double *p_dst);
+
 /* ------------------------------------------------------------------ aligner_kf_update.c */
 
 /* the measurement update at master epoch m (Joseph form, on p in place), white[kf->m]

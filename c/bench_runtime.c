@@ -3,12 +3,13 @@
  * for the Kalman filter aligner_kf (benchmarks/c_kalman_bench.py).
  *
  *   bench_runtime MASTER.csv SLAVE.csv [MIN_EPOCHS] [--imu-samples S] [--kalman STATES]
- *                 [--stride K] [--feedback-stride F]
+ *                 [--stride K] [--feedback-stride F] [--per-update]
  *
  * --kalman 15|18|21|33|39 times the Kalman filter (18: with the misalignment, 21: and the
  * lever arm, 33: and the axis matrices M_a, M_g, 39: and the flexure; the axis matrices'
  * and the flexure's columns from the slave's own corrected samples, no model IMU) with
- * updates every K epochs (default 10: 10 Hz at 100 Hz) and feedback every F (default 100).
+ * updates every K epochs (default 10: 10 Hz at 100 Hz) and feedback every F (default 100);
+ * --per-update: its covariance propagated once per measurement interval (propagate_per_update).
  *
  * Loads both files (same epochs) into memory, then streams the record through init,
  * one step per epoch, finish and a read of each estimate, again and again until at
@@ -98,6 +99,8 @@ int main(int argc, char **argv)
             kcfg.flexure = kalman >= 39;
         } else if (strcmp(argv[i], "--stride") == 0 && i + 1 < argc) {
             kcfg.measurement_stride = atol(argv[++i]);
+        } else if (strcmp(argv[i], "--per-update") == 0) {
+            kcfg.propagate_per_update = 1;
         } else if (strcmp(argv[i], "--feedback-stride") == 0 && i + 1 < argc) {
             kcfg.feedback_stride = atol(argv[++i]);
         } else {

@@ -51,7 +51,8 @@ class KfConfig(ctypes.Structure):
                 ("sigma_axis_matrix_acc", D6), ("sigma_axis_matrix_gyro", D6),
                 ("sigma_flexure_rad", D3), ("sigma_flexure_rate_radps", D3),
                 ("flexure_omega_radps", D3), ("flexure_zeta", D3),
-                ("start_axis_matrix_acc", D6), ("start_axis_matrix_gyro", D6)]
+                ("start_axis_matrix_acc", D6), ("start_axis_matrix_gyro", D6),
+                ("propagate_per_update", ctypes.c_int)]
 
 
 class KfEstimate(ctypes.Structure):

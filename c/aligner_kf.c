@@ -457,7 +457,9 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     /* the step works in the other covariance buffer (the state's is kept until the commit) */
     p_src = kf->p[kf->p_cur];
     p = kf->p[1 - kf->p_cur];
-    acc = kf->acc;
+    if (kf->cfg.propagate_per_update) {
+        acc = kf->acc;
+    }
     if (k == 1) {
         /* P0: the rate at t_0 as a point value of the raw samples */
         double w0[3];
@@ -635,7 +637,9 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     if (p_new) {
         kf->p_cur = 1 - kf->p_cur;
     }
-    kf->acc = acc;
+    if (kf->cfg.propagate_per_update) {
+        kf->acc = acc;
+    }
     aligner_copy3(corr_a, kf->corr_a);
     aligner_copy3(corr_g, kf->corr_g);
     aligner_copy3(corr_mu, kf->corr_mu);

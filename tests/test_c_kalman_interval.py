@@ -73,11 +73,14 @@ def test_per_interval_estimates_stay_within_a_small_part_of_sigma(s4_run):
     shift = np.abs(b["x"][-1, cols] - a["x"][-1, cols]) / a["sigma"][-1, cols]
     ratio = b["sigma"][-1, cols] / a["sigma"][-1, cols]
     # the models differ by the interval's truncation (F's change over 0.1 s, the terms of
-    # third order in F dt): benchmarks/c_kalman_interval.py measures the final biases'
-    # change at most 2.7e-2 sigma over 50 records of this grade with 21 states and the
-    # sigmas within 2e-4 of each other; here 1e-1 sigma and 1e-3, the measured spread times ~4
+    # third order in F dt): on this record 3.1e-4 sigma and the sigmas within 3e-5 of each
+    # other (pytest -s prints them); benchmarks/c_kalman_interval.py, 50 records of this grade
+    # with 21 states: median 1.3e-4 sigma, the sigmas within 1.8e-4; at most 3.5e-3 sigma
+    # on the records where the per-step filter's error is within 3.5 sigma (the largest,
+    # 0.30 sigma, on S2 seed 2, which the per-step filter misses by 414 sigma on one axis).
+    # Bounds: 30 times this record's shift, the benchmark's sigma spread times ~5
     print("shift / sigma", shift.max(), "sigma ratio", ratio.min(), ratio.max())
-    assert shift.max() < 1e-1
+    assert shift.max() < 1e-2
     assert np.all(np.abs(ratio - 1.0) < 1e-3)
 
 

@@ -61,7 +61,9 @@ def instructions():
     """Instructions per epoch of c/bench_runtime (valgrind --tool=callgrind, -O2 as the
     build makes it): a run over 2 records minus a run over 1 record (init, loading and
     start-up cancel), divided by the record's epochs; the differential step and the
-    Kalman filter's (15, 21 and 39 states, updates at 10 Hz)."""
+    Kalman filter's (15, 21 and 39 states, updates at 10 Hz; 15 and 21 with the covariance
+    propagated once per update, aligner_kf_config_t.propagate_per_update: not with the
+    flexure's 39)."""
     sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1)
     n = len(sim.slave.t_s)
     print("command: python3 -m benchmarks.c_speed_differential --instructions")
@@ -74,7 +76,9 @@ def instructions():
                        capture_output=True, text=True, check=True)
         for what, extra in (("differential step", []), ("Kalman filter, 15 states", ["--kalman", "15"]),
                             ("Kalman filter, 21 states", ["--kalman", "21"]),
-                            ("Kalman filter, 39 states", ["--kalman", "39"])):
+                            ("Kalman filter, 39 states", ["--kalman", "39"]),
+                            ("Kalman filter, 15 states, P once per update", ["--kalman", "15", "--per-update"]),
+                            ("Kalman filter, 21 states, P once per update", ["--kalman", "21", "--per-update"])):
             counts = []
             for records in (1, 2):
                 out = tmp / f"cg.{records}"

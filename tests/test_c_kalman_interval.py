@@ -50,11 +50,15 @@ def _run(case, per_update: int, n=None, **fields):
     return CK.run_record(c, t[:n], imu[:n], nav[:n], *args, **kwargs)
 
 
-def test_an_interval_of_one_step_is_the_per_step_filter_bit_for_bit(s4_run):
-    a = _run(s4_run, 0, measurement_stride=1)
-    b = _run(s4_run, 1, measurement_stride=1)
+@pytest.mark.parametrize("samples", [0, 1, 2])      # instant, mean-prev (its deferred updates), mean-next
+def test_an_interval_of_one_step_is_the_per_step_filter_bit_for_bit(s4_run, samples):
+    a = _run(s4_run, 0, measurement_stride=1, imu_samples=samples)
+    b = _run(s4_run, 1, measurement_stride=1, imu_samples=samples)
     for key in ("x", "sigma", "nis", "white", "p_final"):
         assert np.array_equal(a[key], b[key], equal_nan=True), key
+    # with updates every 10 steps the two differ (the per-interval model is another one)
+    c, d = _run(s4_run, 0, imu_samples=samples), _run(s4_run, 1, imu_samples=samples)
+    assert not np.array_equal(c["x"], d["x"])
 
 
 def test_per_interval_propagation_refuses_the_flexure(s4_run):

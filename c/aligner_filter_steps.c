@@ -15,63 +15,78 @@
  * a dot product would, but row by row (c[i][.] += a[i][k] b[k][.]): the terms of one row
  * are independent, so the compiler vectorises them and no sum waits on the one before. */
 
+/* out[j] = sum over c < cnt of coef[c] b[ks[c]][j] (b row-major, rows of ldb), j < cols:
+ * each sum 0.0 + its first term, then the others in ascending c, as a dot product adds
+ * them. Four columns at a time with their sums in registers (each column's sum still
+ * its own, term by term in the same order: the same bits as a sum kept in out[j]). */
+static void combine_rows(long cols, long cnt, const long *ks, const double *coef, const double *b, long ldb,
+                         double *out)
+{
+    long j, c;
+    for (j = 0; j + 4 <= cols; j += 4) {
+        const double *b0 = b + ks[0] * ldb + j;
+        double a = coef[0];
+        double s0 = 0.0 + a * b0[0], s1 = 0.0 + a * b0[1], s2 = 0.0 + a * b0[2], s3 = 0.0 + a * b0[3];
+        for (c = 1; c < cnt; c++) {
+            const double *bc = b + ks[c] * ldb + j;
+            a = coef[c];
+            s0 += a * bc[0];
+            s1 += a * bc[1];
+            s2 += a * bc[2];
+            s3 += a * bc[3];
+        }
+        out[j] = s0;
+        out[j + 1] = s1;
+        out[j + 2] = s2;
+        out[j + 3] = s3;
+    }
+    for (; j < cols; j++) {
+        double acc = 0.0 + coef[0] * b[ks[0] * ldb + j];
+        for (c = 1; c < cnt; c++)
+            acc += coef[c] * b[ks[c] * ldb + j];
+        out[j] = acc;
+    }
+}
+
 /* x <- Phi x, P <- (Phi P) Phi^T + Qd, the sums over the nonzero entries of Phi only
  * (about half of them at 15 states: the bias rows are the identity's), in the same
  * ascending order: a product 0 x v adds a zero, which changes no sum of finite terms,
- * so the result is the dense loop's to the bit while P and x are finite. */
+ * so the result is the dense loop's to the bit while P and x are finite. A row of
+ * zeros keeps its first term (k = 0, a zero product) added to 0.0, as a dot product. */
 static void propagate(long n, const double *phi, const double *qd, double *x, double *p)
 {
-    double xt[NMAX], t[NMAX * NMAX], tt[NMAX * NMAX], u[NMAX * NMAX];
+    double xt[NMAX], t[NMAX * NMAX], tt[NMAX * NMAX], u[NMAX * NMAX], coef[NMAX * NMAX];
     long nz[NMAX * NMAX], cnt[NMAX];
     long i, j, k, c;
     for (i = 0; i < n; i++) {
-        long m = 0;     /* counted here, stored after: a zeroing loop is compiled to libc's memset */
+        long m = 0;
         for (k = 0; k < n; k++)
-            if (phi[i * n + k] != 0.0)
-                nz[i * n + m++] = k;
+            if (phi[i * n + k] != 0.0) {
+                nz[i * n + m] = k;
+                coef[i * n + m++] = phi[i * n + k];
+            }
+        if (!m) {
+            nz[i * n] = 0;
+            coef[i * n] = phi[i * n];
+            m = 1;
+        }
         cnt[i] = m;
     }
     for (i = 0; i < n; i++) {
-        const long *ki = nz + i * n;
         double acc = 0.0;
         for (c = 0; c < cnt[i]; c++)
-            acc += phi[i * n + ki[c]] * x[ki[c]];
+            acc += coef[i * n + c] * x[nz[i * n + c]];
         xt[i] = acc;
     }
     for (i = 0; i < n; i++) {                   /* t = Phi P, row i */
-        const long *ki = nz + i * n;
-        double *ti = t + i * n;
-        /* the first term (k = 0 when the row is all zeros: its product is a zero too) added
-         * to 0.0 as a dot product adds it: a loop storing 0.0 is compiled to libc's memset */
-        long k0 = cnt[i] ? ki[0] : 0;
-        double a0 = phi[i * n + k0];
-        x[i] = xt[i];   /* inside the row loop: a copy loop of its own is compiled to libc's memcpy */
-        for (j = 0; j < n; j++)
-            ti[j] = 0.0 + a0 * p[k0 * n + j];
-        for (c = 1; c < cnt[i]; c++) {
-            double a = phi[i * n + ki[c]];
-            const double *pk = p + ki[c] * n;
-            for (j = 0; j < n; j++)
-                ti[j] += a * pk[j];
-        }
+        x[i] = xt[i];
+        combine_rows(n, cnt[i], nz + i * n, coef + i * n, p, n, t + i * n);
     }
     for (i = 0; i < n; i++)                     /* t^T, so that t Phi^T is made by rows too */
         for (j = 0; j < n; j++)
             tt[j * n + i] = t[i * n + j];
-    for (j = 0; j < n; j++) {                   /* u = (t Phi^T)^T, row j: sum over k of phi[j][k] t^T[k][.] */
-        const long *kj = nz + j * n;
-        double *uj = u + j * n;
-        long k0 = cnt[j] ? kj[0] : 0;           /* the first term, as for t */
-        double b0 = phi[j * n + k0];
-        for (i = 0; i < n; i++)
-            uj[i] = 0.0 + tt[k0 * n + i] * b0;
-        for (c = 1; c < cnt[j]; c++) {
-            double b = phi[j * n + kj[c]];
-            const double *tk = tt + kj[c] * n;
-            for (i = 0; i < n; i++)
-                uj[i] += tk[i] * b;
-        }
-    }
+    for (j = 0; j < n; j++)                     /* u = (t Phi^T)^T, row j: sum over k of phi[j][k] t^T[k][.] */
+        combine_rows(n, cnt[j], nz + j * n, coef + j * n, tt, n, u + j * n);
     for (i = 0; i < n; i++)
         for (j = 0; j < n; j++)
             p[i * n + j] = u[j * n + i] + qd[i * n + j];
@@ -222,26 +237,26 @@ long aligner_filter_steps(long ns, long m, long n_steps, const double *phi, cons
 }
 
 /* c = a b (a: rows x inner, b: inner x cols, row-major) by rows over a's nonzero entries,
- * each sum from 0.0 in ascending order (the first term, k = 0 for a row of zeros, added to
- * 0.0) */
+ * each sum from 0.0 in ascending order (the first term: the first nonzero one, or the
+ * last of a row of zeros, added to 0.0), by combine_rows */
 static void product(long rows, long inner, long cols, const double *a, const double *b, double *c)
 {
-    long i, j, k, c0;
+    long ks[NMAX];
+    double coef[NMAX];
+    long i, k, c0, m;
     for (i = 0; i < rows; i++) {
         const double *ai = a + i * inner;
-        double *ci = c + i * cols;
         for (c0 = 0; c0 < inner - 1 && ai[c0] == 0.0; c0++)
             ;
-        for (j = 0; j < cols; j++)
-            ci[j] = 0.0 + ai[c0] * b[c0 * cols + j];
-        for (k = c0 + 1; k < inner; k++) {
-            double v = ai[k];
-            const double *bk = b + k * cols;
-            if (v == 0.0)
-                continue;
-            for (j = 0; j < cols; j++)
-                ci[j] += v * bk[j];
-        }
+        ks[0] = c0;
+        coef[0] = ai[c0];
+        m = 1;
+        for (k = c0 + 1; k < inner; k++)
+            if (ai[k] != 0.0) {
+                ks[m] = k;
+                coef[m++] = ai[k];
+            }
+        combine_rows(cols, m, ks, coef, b, cols, c + i * cols);
     }
 }
 
@@ -283,29 +298,81 @@ long aligner_filter_series(long n, long w, long n_steps, const double *f, const 
     return 0;
 }
 
+/* Phi, Qd (n x n) of step s of the generated model over the kept states (aligner_filter_model's step) */
+static void model_step(long n, const long *keep, long s, const double *rpy_rad, const double *v_ned_mps,
+                       const double *lat_rad, const double *h_m, const double *f_b_mps2, const double *w_ib_b_radps,
+                       const double *flex_omega_radps, const double *flex_zeta, const double *q_psd, const double *dt_s,
+                       double *ph, double *qs)
+{
+    double ff[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N], gg[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N_NOISE];
+    double fr[NMAX * NMAX], gr[NMAX * ALIGNER_KALMAN_STATE_N_NOISE];
+    long i, j;
+    aligner_kalman_jacobians(rpy_rad + 3 * s, v_ned_mps + 3 * s, lat_rad[s], h_m[s], f_b_mps2 + 3 * s,
+                             w_ib_b_radps + 3 * s, flex_omega_radps, flex_zeta, ff, gg);
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++)
+            fr[i * n + j] = ff[keep[i] * ALIGNER_KALMAN_STATE_N + keep[j]];
+        for (j = 0; j < ALIGNER_KALMAN_STATE_N_NOISE; j++)
+            gr[i * ALIGNER_KALMAN_STATE_N_NOISE + j] = gg[keep[i] * ALIGNER_KALMAN_STATE_N_NOISE + j];
+    }
+    series_step(n, ALIGNER_KALMAN_STATE_N_NOISE, fr, gr, q_psd, dt_s[s], ph, qs);
+}
+
+static int keep_in_layout(long n, const long *keep)
+{
+    long i;
+    for (i = 0; i < n; i++)
+        if (keep[i] < 0 || keep[i] >= ALIGNER_KALMAN_STATE_N)
+            return 0;
+    return 1;
+}
+
 long aligner_filter_model(long n, const long *keep, long n_steps, const double *rpy_rad, const double *v_ned_mps,
                           const double *lat_rad, const double *h_m, const double *f_b_mps2,
                           const double *w_ib_b_radps, const double *flex_omega_radps, const double *flex_zeta,
                           const double *q_psd, const double *dt_s, double *phi, double *qd)
 {
-    double ff[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N], gg[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N_NOISE];
-    double fr[NMAX * NMAX], gr[NMAX * ALIGNER_KALMAN_STATE_N_NOISE];
-    long s, i, j;
-    if (n < 1 || n > NMAX || n_steps < 0)
+    long s;
+    if (n < 1 || n > NMAX || n_steps < 0 || !keep_in_layout(n, keep))
+        return -1;
+    for (s = 0; s < n_steps; s++)
+        model_step(n, keep, s, rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps, flex_omega_radps, flex_zeta,
+                   q_psd, dt_s, phi + s * n * n, qd + s * n * n);
+    return 0;
+}
+
+long aligner_filter_model_steps(long n, const long *keep, long n_steps, const double *rpy_rad,
+                                const double *v_ned_mps, const double *lat_rad, const double *h_m,
+                                const double *f_b_mps2, const double *w_ib_b_radps, const double *flex_omega_radps,
+                                const double *flex_zeta, const double *q_psd, const double *dt_s, const double *d,
+                                long m, const unsigned char *update, const double *h, const double *z,
+                                const double *r_diag, double *x, double *p, double *x_rows, double *p_diag_rows,
+                                double *nis_rows, double *white_rows)
+{
+    double ph[NMAX * NMAX], qs[NMAX * NMAX], inv_d[NMAX];
+    long s, i, j, u = 0;
+    if (n < 1 || n > NMAX || m < 1 || m > ZMAX || n_steps < 0 || !keep_in_layout(n, keep))
         return -1;
     for (i = 0; i < n; i++)
-        if (keep[i] < 0 || keep[i] >= ALIGNER_KALMAN_STATE_N)
-            return -1;
+        inv_d[i] = 1.0 / d[i];
     for (s = 0; s < n_steps; s++) {
-        aligner_kalman_jacobians(rpy_rad + 3 * s, v_ned_mps + 3 * s, lat_rad[s], h_m[s], f_b_mps2 + 3 * s,
-                                 w_ib_b_radps + 3 * s, flex_omega_radps, flex_zeta, ff, gg);
+        model_step(n, keep, s, rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps, flex_omega_radps, flex_zeta,
+                   q_psd, dt_s, ph, qs);
+        for (i = 0; i < n; i++)                 /* D^-1 Phi D and D^-1 Qd D^-1, as the filter scales them */
+            for (j = 0; j < n; j++) {
+                ph[i * n + j] = ph[i * n + j] * inv_d[i] * d[j];
+                qs[i * n + j] = qs[i * n + j] / (d[i] * d[j]);
+            }
+        propagate(n, ph, qs, x, p);
+        if (!update[s])
+            continue;
+        if (joseph(n, m, h + u * m * n, z + u * m, r_diag, x, p, white_rows + u * m, nis_rows + u) != 0)
+            return -2;
         for (i = 0; i < n; i++) {
-            for (j = 0; j < n; j++)
-                fr[i * n + j] = ff[keep[i] * ALIGNER_KALMAN_STATE_N + keep[j]];
-            for (j = 0; j < ALIGNER_KALMAN_STATE_N_NOISE; j++)
-                gr[i * ALIGNER_KALMAN_STATE_N_NOISE + j] = gg[keep[i] * ALIGNER_KALMAN_STATE_N_NOISE + j];
+            x_rows[u * n + i] = x[i];
+            p_diag_rows[u * n + i] = p[i * n + i];
         }
-        series_step(n, ALIGNER_KALMAN_STATE_N_NOISE, fr, gr, q_psd, dt_s[s], phi + s * n * n, qd + s * n * n);
+        u++;
     }
-    return 0;
+    return u;
 }

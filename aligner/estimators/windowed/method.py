@@ -91,7 +91,8 @@ def estimate_segment(master: MasterData, slave: ImuData, settings, prior=None):
     a bias unobservable, as the axis matrices or mu do on a short span, by a biases-only
     fit of the same span: :func:`bootstrap_correction`); the estimate series takes
     each pass's rows on its new span only, so every series value uses data up to its own
-    time alone. The corrections are exact (constant biases subtract from the samples), so
+    time alone (in its normal equations; their linearisation point and the estimated
+    noise densities are the pass's, from its span: windows.series_at_point). The corrections are exact (constant biases subtract from the samples), so
     the final sigma is the last pass's. "auto" (default): open loop, and the bootstrap
     with T0 = BOOTSTRAP_FIRST_S when the open-loop misalignment reaches the limit of the
     log map.

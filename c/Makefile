@@ -22,7 +22,7 @@ HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN
 
 all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime \
      $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_diagnostics.o $(BUILD)/aligner_batch_ins.o \
-     $(BUILD)/aligner_filter_steps.o
+     $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_batch_solve.o
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -56,6 +56,12 @@ $(BUILD)/aligner_diagnostics.o: aligner_diagnostics.c aligner_diagnostics.h | $(
 # the batch strapdown's kernels (not part of the runtime library: aligner/core/ins_kernel.py
 # builds them alone); compiled here for the strict check
 $(BUILD)/aligner_batch_ins.o: aligner_batch_ins.c aligner_batch_ins.h $(GEN)/aligner_earth.h | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+
+# the differential method's generated per-epoch functions over arrays (not part of the
+# runtime library: aligner/core/generated_kernels.py builds them alone, with the generated
+# bias solve and misalignment); compiled here for the strict check
+$(BUILD)/aligner_batch_solve.o: aligner_batch_solve.c aligner_batch_solve.h $(HDRS) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 # the Python Kalman filter's compiled step loop (aligner/estimators/kalman/steps.py builds

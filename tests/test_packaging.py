@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aligner.core import cbuild, ins_kernel
+from aligner.core import cbuild, generated_kernels, ins_kernel
 from aligner.diagnostics import compiled as diagnostics_compiled
 from aligner.estimators.kalman import steps as kalman_steps
 from aligner.records import running_ranks
@@ -46,11 +46,12 @@ def test_every_folder_of_the_package_is_a_package():
 
 def test_c_sources_are_found_through_the_package():
     """The translation units of the runtime and of every compiled helper (the batch
-    strapdown, the diagnostics' loops, the Kalman filter's steps, the running ranks) are in
-    the folders shipped as package data."""
+    strapdown, the generated per-epoch functions, the diagnostics' loops, the Kalman
+    filter's steps, the running ranks) are in the folders shipped as package data."""
     dirs = {cbuild.source_dir(p) for p in cbuild.SOURCE_PACKAGES}
     assert dirs == {ROOT / "c", ROOT / "generated" / "c"}
-    helpers = ins_kernel.SOURCES + diagnostics_compiled.SOURCES + kalman_steps.SOURCES + running_ranks.SOURCES
+    helpers = (ins_kernel.SOURCES + generated_kernels.SOURCES + diagnostics_compiled.SOURCES + kalman_steps.SOURCES
+               + running_ranks.SOURCES)
     for name in CB.RUNTIME_SOURCES + helpers:
         assert any((d / name).is_file() for d in dirs), name
     with pytest.raises(RuntimeError, match="no_such_source.c"):

@@ -1,6 +1,7 @@
 """The C compile cache every compiled piece of the package shares (the C runtime,
 aligner.runtime.c_backend; the glitch screen's running order statistics,
-aligner.records.running_ranks; the batch strapdown, aligner.core.ins_kernel; the
+aligner.records.running_ranks; the batch strapdown, aligner.core.ins_kernel; the differential method's generated
+per-epoch functions, aligner.core.generated_kernels; the
 diagnostics' loops, aligner.diagnostics.compiled; the Python Kalman filter's steps,
 aligner.estimators.kalman.steps; the windowed method's JIT, aligner.runtime.casadi_jit):
 the compiler, the cache folder, the lock that makes concurrent processes build a library

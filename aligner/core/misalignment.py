@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..generated import misalignment as _gen
+from . import generated_kernels
 from .errors import MisalignmentLimitError
 from .rotations import wrap_pi
 
@@ -42,7 +43,7 @@ def misalignment(master_rpy_rad, slave_rpy_rad, order="exact") -> np.ndarray:
     if not (np.all(np.isfinite(m)) and np.all(np.isfinite(s))):
         raise ValueError("attitudes contain NaN or infinite values")
     if order == "exact":
-        eps = _gen.misalignment_exact(m, s)
+        eps = generated_kernels.misalignment_exact(m, s)
         big = np.linalg.norm(eps, axis=-1) > EXACT_LIMIT_RAD
         if np.any(big):
             raise MisalignmentLimitError(np.max(np.linalg.norm(eps, axis=-1)), EXACT_LIMIT_RAD)

@@ -20,6 +20,7 @@ from typing import Protocol, get_args
 import numpy as np
 
 from ..core import columns as C
+from ..core import generated_kernels
 from ..core import settings as S
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.errors import InsRunawayError, MisalignmentLimitError, refuse
@@ -182,7 +183,7 @@ def solve_biases(nav: NavSolution, f_b_mps2, eps_rad, dv_mps, dp, eps_dot_radps,
         (sin_rpy, cos_rpy), (sin_lat, cos_lat) = sincos(nav.rpy_rad), sincos(nav.lat_rad)
         return _gen.bias_solve_nonlinear_trig(sin_rpy, cos_rpy, sin_lat, cos_lat, nav.v_ned_mps, nav.h_m, *args[4:])
     if solve == "nonlinear":
-        return _gen.bias_solve_nonlinear(*args)
+        return generated_kernels.bias_solve_nonlinear(*args)
     if solve == "rootfinder":
         return rootfinder_solve(*args, plugin=rootfinder_plugin)
     raise ValueError(f"solve must be one of {SOLVES}, got {solve!r}")

@@ -12,9 +12,9 @@ CFLAGS ?=
 ALL_CFLAGS := $(CFLAGS_STRICT) $(OPT) -I. -I$(GEN) $(CFLAGS)
 LDLIBS := -lm
 
-LIB_SRC := aligner_runtime.c aligner_ins.c aligner_kf.c aligner_kf_cov.c aligner_kf_update.c aligner_kf_corr.c aligner_kf_run.c $(GEN)/aligner_misalignment.c $(GEN)/aligner_earth.c $(GEN)/aligner_bias_solve.c $(GEN)/aligner_kalman.c
+LIB_SRC := aligner_runtime.c aligner_ins.c aligner_kf.c aligner_kf_cov.c aligner_kf_update.c aligner_kf_corr.c aligner_kf_interval.c aligner_kf_run.c $(GEN)/aligner_misalignment.c $(GEN)/aligner_earth.c $(GEN)/aligner_bias_solve.c $(GEN)/aligner_kalman.c
 LIB_OBJ := $(BUILD)/aligner_runtime.o $(BUILD)/aligner_ins.o $(BUILD)/aligner_kf.o $(BUILD)/aligner_kf_cov.o \
-           $(BUILD)/aligner_kf_update.o $(BUILD)/aligner_kf_corr.o $(BUILD)/aligner_kf_run.o $(BUILD)/aligner_misalignment.o $(BUILD)/aligner_earth.o $(BUILD)/aligner_bias_solve.o $(BUILD)/aligner_kalman.o
+           $(BUILD)/aligner_kf_update.o $(BUILD)/aligner_kf_corr.o $(BUILD)/aligner_kf_interval.o $(BUILD)/aligner_kf_run.o $(BUILD)/aligner_misalignment.o $(BUILD)/aligner_earth.o $(BUILD)/aligner_bias_solve.o $(BUILD)/aligner_kalman.o
 PIC_OBJ := $(LIB_OBJ:.o=.pic.o)
 HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN)/aligner_misalignment.h $(GEN)/aligner_earth.h $(GEN)/aligner_bias_solve.h $(GEN)/aligner_kalman.h $(GEN)/aligner_kalman_state.h
 
@@ -22,7 +22,7 @@ HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN
 
 all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime \
      $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_diagnostics.o $(BUILD)/aligner_batch_ins.o \
-     $(BUILD)/aligner_filter_steps.o
+     $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_batch_solve.o
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -56,6 +56,12 @@ $(BUILD)/aligner_diagnostics.o: aligner_diagnostics.c aligner_diagnostics.h | $(
 # the batch strapdown's kernels (not part of the runtime library: aligner/core/ins_kernel.py
 # builds them alone); compiled here for the strict check
 $(BUILD)/aligner_batch_ins.o: aligner_batch_ins.c aligner_batch_ins.h $(GEN)/aligner_earth.h | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+
+# the differential method's generated per-epoch functions over arrays (not part of the
+# runtime library: aligner/core/generated_kernels.py builds them alone, with the generated
+# bias solve and misalignment); compiled here for the strict check
+$(BUILD)/aligner_batch_solve.o: aligner_batch_solve.c aligner_batch_solve.h $(HDRS) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 # the Python Kalman filter's compiled step loop (aligner/estimators/kalman/steps.py builds

@@ -36,12 +36,15 @@ from .model import (
     discrete_model,
     extended,
     flexure_model,
-    measurements,
+    master_quaternions,
+    measurement_jacobians,
+    measurement_values,
+    model_inputs,
     model_signal,
     state_index,
 )
 from .noise import NO_GRADE_NEEDS, fill_measurement_noise, grade_noise, measurement_sigmas
-from .steps import NUMPY, compiled_arithmetic, filter_steps
+from .steps import COMPILED, NUMPY, compiled_arithmetic, filter_steps
 
 
 def _at_epochs(x, samples: str, t_s=None):
@@ -98,6 +101,38 @@ def automatic_passes(s, sigma_bias_gyro_radps, first_interval_s: float) -> int:
     return 2 if float(np.max(sigma_bias_gyro_radps)) * float(first_interval_s) > LINEAR_LIMIT_RAD else 1
 #: at most this many IMU steps of F (39x39), G and Phi, Qd (n x n) are formed at once (~25 MB per 39x39 array)
 _BLOCK_STEPS = 2000
+#: the H of at least this many updates are formed at once where they do not depend on the
+#: slave's corrections (UpdateMatrices: 4 x 3 x 39 doubles each from the generated function)
+_BLOCK_UPDATES = 2000
+
+
+class UpdateMatrices:
+    """The scaled H (m, n) of the updates at epochs upd (U,) (every update of a run, in
+    order) and the master's attitude quaternions there, formed _BLOCK_UPDATES at a time
+    when asked for (:meth:`rows`): one call of the generated Jacobians for many feedback
+    segments instead of one each. Only where the lever arm is not kept, as then the
+    corrected slave rate (which enters its columns only) is not needed
+    (aligner.estimators.kalman.model.measurement_jacobians); the entries are the same bits
+    as the per-segment call's."""
+
+    def __init__(self, parts, attitude_form: str, nav: NavSolution, upd, keep, d):
+        self.parts, self.form, self.nav, self.upd = parts, attitude_form, nav, np.asarray(upd, dtype=int)
+        self.keep, self.d = keep, d
+        self.quaternions = "attitude" in parts and attitude_form == "rotvec"
+        self.lo = self.hi = 0
+        self.h: np.ndarray = np.zeros((0, 3 * len(parts), len(keep)))
+        self.q: list = []
+
+    def rows(self, u0: int, u1: int) -> tuple[np.ndarray, list | None]:
+        """(H (u1 - u0, m, n) scaled by d, the master quaternions or None) of updates u0..u1-1."""
+        if not (self.lo <= u0 and u1 <= self.hi):
+            self.lo, self.hi = u0, min(len(self.upd), max(u1, u0 + _BLOCK_UPDATES))
+            ks = self.upd[self.lo:self.hi]
+            h = measurement_jacobians(self.parts, self.form, self.nav, ks, np.zeros((len(ks), 3)))
+            self.h = h[:, :, self.keep] * self.d[None, None, :]
+            self.q = master_quaternions(self.nav, ks) if self.quaternions else []
+        q = self.q[u0 - self.lo:u1 - self.lo] if self.quaternions else None
+        return self.h[u0 - self.lo:u1 - self.lo], q
 
 
 @dataclass
@@ -333,8 +368,14 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     # entries no feedback removes: the lever arm (nothing in the slave removes it) and the
     # flexure (the wing's state, not an error of the slave INS)
     lever_red = np.flatnonzero(((keep >= LEVER.start) & (keep < LEVER.stop)) | (keep >= THETA.start))
+    lever_kept = bool(np.any((keep >= LEVER.start) & (keep < LEVER.stop)))
+    flex_omega = np.broadcast_to(np.asarray(flex["omega_radps"], dtype=float), (3,))
+    flex_zeta = np.broadcast_to(np.asarray(flex["zeta"], dtype=float), (3,))
 
     parts = s.measurement_list()
+    # the slave INS's Euler angles enter the Euler-angle attitude measurement only (the
+    # rotation-vector one and the feedback take its quaternions)
+    euler_measured = "attitude" in parts and s.attitude_form != "rotvec"
     sigmas = measurement_sigmas(s)
     r_parts = {"velocity": sigmas["sigma_velocity_mps"], "attitude": sigmas["sigma_attitude_rad"],
                "position": sigmas["sigma_position_m"]}
@@ -406,12 +447,23 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         est0[M_A], est0[M_G] = corr_ma, corr_mg
         sig0 = np.full(S.N_STATE, np.nan)
         sig0[keep] = prior
-        rows_t, rows_est, rows_sig, rows_nis = [t[0]], [est0], [sig0], [np.nan]
+        rows_t, rows_nis = [t[0]], [np.nan]
+        # per block: the states and P's diagonals after its updates, and the corrections then
+        # (fed back, to be added to the states: the totals), made into rows after the pass
+        blk_x, blk_p, blk_corr = [], [], []
         rows_white = [np.full(len(r_diag), np.nan)]
         feedback_at = []
+        # the H of the updates: all at once where the lever arm is not kept, else per segment
+        # (its columns need the corrected slave rate); u_run: the updates made so far
+        pre = None if lever_kept else UpdateMatrices(parts, s.attitude_form, nav, np.flatnonzero(meas), keep, d)
+        u_run = 0
+        rot_mu: np.ndarray | None = None
+        mu_of_rot = b""
         for a, b in zip(bounds[:-1], bounds[1:]):
             seg = slice(a, b + 1)
-            rot_mu = Rotation.from_rotvec(corr_mu).as_matrix()        # C_sb_hat^T
+            if rot_mu is None or corr_mu.tobytes() != mu_of_rot:
+                # C_sb_hat^T, formed again only when the fed-back misalignment changed (to the bit)
+                rot_mu, mu_of_rot = Rotation.from_rotvec(corr_mu).as_matrix(), corr_mu.tobytes()
             if ext:
                 # f = C_sb_hat^T (I + M_a_hat)^-1 (f_s - b_a_hat), w likewise (docs/sensor-model.md)
                 ia = np.linalg.inv(np.eye(3) + sym_to_matrix(corr_ma))
@@ -427,58 +479,60 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                                                  q0_wxyz=q_start, return_quaternions=True)
             else:
                 sol, q_sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples, q0_wxyz=q_start, gravity=s.gravity,
-                                       return_quaternions=True)
+                                       return_quaternions=True, euler=euler_measured)
             mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
                                nav.lon_rad[seg], nav.h_m[seg])
             # the measurements of the feedback segment, all formed before its updates
             upd_k = a + 1 + np.flatnonzero(meas[a + 1:b + 1])
-            z_all, h_all = measurements(parts, s.attitude_form, nav, upd_k, sol, q_sol, upd_k - a, w_pt[upd_k - a])
-            h_all = h_all[:, :, keep] * d[None, None, :]
+            if pre is None:
+                h_all = measurement_jacobians(parts, s.attitude_form, nav, upd_k, w_pt[upd_k - a])
+                h_all, q_master = h_all[:, :, keep] * d[None, None, :], None
+            else:
+                h_all, q_master = pre.rows(u_run, u_run + len(upd_k))
+            u_run += len(upd_k)
+            z_all = measurement_values(parts, s.attitude_form, nav, upd_k, sol, q_sol, upd_k - a, q_master)
             upd = 0
-            seg_x, seg_p = [], []
             for c0 in range(0, b - a, _BLOCK_STEPS):
                 c1 = min(c0 + _BLOCK_STEPS, b - a)
                 sub = NavSolution(*(arr[c0:c1 + 1] for arr in (mnav.t_s, mnav.rpy_rad, mnav.v_ned_mps,
                                                                mnav.lat_rad, mnav.lon_rad, mnav.h_m)))
-                sig_blk = None if signal is None else tuple(x[seg][c0:c1 + 1] for x in signal)
-                corr = (rot_mu @ ia, rot_mu @ ig) if ext else None
-                phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd, keep, flex,
-                                         sig_blk, corr, arith)
                 steps = q_scale[a + c0:a + c1]
-                if steps.any():
-                    # a bridged sample's step: its white noise BRIDGED_VARIANCE_FACTOR times as large
-                    # (Qd is linear in the densities; the block is formed again with them scaled)
-                    j_b = np.flatnonzero(steps)
-                    qd[j_b] = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, bridged_psd(q_psd),
-                                             keep, flex, sig_blk, corr, arith)[1][j_b]
-                phi *= (1.0 / d)[:, None]                     # D^-1 Phi D (in place: the same bits)
-                phi *= d[None, :]
-                qd /= np.outer(d, d)                          # D^-1 Qd D^-1
-                # the steps of the block one at a time, compiled or in numpy (aligner.estimators.kalman.steps)
                 upd_blk = meas[a + c0 + 1:a + c1 + 1]                          # an update after step j
                 n_blk = int(np.count_nonzero(upd_blk))
-                arithmetic, (x, p, bx, bp, bnis, bwhite) = filter_steps(
-                    x, p, phi, qd, upd_blk, h_all[upd:upd + n_blk], z_all[upd:upd + n_blk], r_diag,
-                    compiled=compiled)
+                h_blk, z_blk = h_all[upd:upd + n_blk], z_all[upd:upd + n_blk]
+                done = None
+                if arith is not None and not ext and not steps.any():
+                    # the generated model's Phi, Qd, scaled, and the steps by them in one compiled
+                    # call (aligner.estimators.kalman.steps.compiled_model_steps: the bits of the
+                    # path below; None where an S is not positive definite: the path below then)
+                    done = arith.model_steps(keep, model_inputs(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples),
+                                             flex_omega, flex_zeta, q_psd, d, x, p, upd_blk, h_blk, z_blk, r_diag)
+                if done is not None:
+                    arithmetic, (x, p, bx, bp, bnis, bwhite) = COMPILED, done
+                else:
+                    sig_blk = None if signal is None else tuple(x[seg][c0:c1 + 1] for x in signal)
+                    corr = (rot_mu @ ia, rot_mu @ ig) if ext else None
+                    phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd, keep, flex,
+                                             sig_blk, corr, arith)
+                    if steps.any():
+                        # a bridged sample's step: its white noise BRIDGED_VARIANCE_FACTOR times as large
+                        # (Qd is linear in the densities; the block is formed again with them scaled)
+                        j_b = np.flatnonzero(steps)
+                        qd[j_b] = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples,
+                                                 bridged_psd(q_psd), keep, flex, sig_blk, corr, arith)[1][j_b]
+                    phi *= (1.0 / d)[:, None]                     # D^-1 Phi D (in place: the same bits)
+                    phi *= d[None, :]
+                    qd /= np.outer(d, d)                          # D^-1 Qd D^-1
+                    # the steps of the block one at a time, compiled or in numpy (aligner.estimators.kalman.steps)
+                    arithmetic, (x, p, bx, bp, bnis, bwhite) = filter_steps(x, p, phi, qd, upd_blk, h_blk, z_blk,
+                                                                            r_diag, compiled=compiled)
                 upd += n_blk
                 rows_t.extend(t[a + c0 + 1 + np.flatnonzero(upd_blk)])
-                seg_x.extend(bx)
-                seg_p.extend(bp)
+                blk_x.append(bx)
+                blk_p.append(bp)
+                blk_corr.append(np.concatenate([corr_g, corr_a, corr_mu, corr_ma, corr_mg]))
                 rows_nis.extend(bnis.tolist())
                 rows_white.extend(bwhite)
-            if seg_x:
-                # the rows of the segment's updates: the totals (fed-back part plus state) and sigmas
-                tot = np.zeros((len(seg_x), S.N_STATE))
-                tot[:, keep] = d * np.array(seg_x)
-                tot[:, B_G] += corr_g
-                tot[:, B_A] += corr_a
-                tot[:, MU] += corr_mu
-                tot[:, M_A] += corr_ma
-                tot[:, M_G] += corr_mg
-                rows_est.extend(tot)
-                sig = np.full((len(seg_p), S.N_STATE), np.nan)
-                sig[:, keep] = d * np.sqrt(np.clip(np.array(seg_p), 0.0, None))
-                rows_sig.extend(sig)
             if s.mode == "feedback" and b < n - 1:
                 est = np.zeros(S.N_STATE)
                 est[keep] = d * x
@@ -505,11 +559,10 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 x[lever_red] = x_lever
                 feedback_at.append(t[b])
 
+        est, sig = _update_rows(blk_x, blk_p, blk_corr, keep, d, est0, sig0)
         # relinearise: the next pass starts from this pass's final estimate (see docs/methods/kalman.md)
-        final = rows_est[-1]
+        final = est[-1]
         corr0 = (final[B_G], final[B_A], final[MU], final[M_A], final[M_G])
-    est = np.array(rows_est)
-    sig = np.array(rows_sig)
     p_phys = p * np.outer(d, d)
     return KalmanOutput(
         t_s=np.array(rows_t), bias_acc_mps2=est[:, B_A], bias_gyro_radps=est[:, B_G],
@@ -525,6 +578,28 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
         innovations_white=np.array(rows_white),
         state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s, arithmetic=arithmetic)
+
+
+def _update_rows(blk_x, blk_p, blk_corr, keep, d, est0, sig0) -> tuple[np.ndarray, np.ndarray]:
+    """(estimates, sigmas) (1 + U, N_STATE) of a pass: est0, sig0 (the prior's) then one row
+    per update, the totals (the fed-back corrections, blk_corr (B, 21): gyro, acc, mu,
+    M_a, M_g, plus the state) and the sigmas of the blocks' states blk_x and P diagonals
+    blk_p (B lists of (U_b, n), scaled: x = d x_s), NaN where a state is not kept. Formed
+    once for the pass, elementwise: the same bits as a block's rows formed after it."""
+    counts = [len(b) for b in blk_x]
+    if not sum(counts):
+        return est0[None].copy(), sig0[None].copy()
+    xs, ps = np.concatenate(blk_x), np.concatenate(blk_p)
+    corr = np.repeat(np.array(blk_corr), counts, axis=0)
+    tot = np.zeros((len(xs), S.N_STATE))
+    tot[:, keep] = d * xs
+    for j, block in enumerate((B_G, B_A, MU)):
+        tot[:, block] += corr[:, 3 * j:3 * j + 3]
+    tot[:, M_A] += corr[:, 9:15]
+    tot[:, M_G] += corr[:, 15:21]
+    sig = np.full((len(ps), S.N_STATE), np.nan)
+    sig[:, keep] = d * np.sqrt(np.clip(ps, 0.0, None))
+    return np.vstack([est0, tot]), np.vstack([sig0, sig])
 
 
 def _initial_covariance(prior_full, keep, nav: NavSolution, slave: ImuData, has_r: bool,

@@ -260,8 +260,10 @@ static void product(long rows, long inner, long cols, const double *a, const dou
     }
 }
 
+/* third: Qd with the term F Qc F^T dt^3 / 3 too (an interval's one step, settings.propagation
+ * "update": aligner.estimators.kalman.model.series_discretise) */
 static void series_step(long n, long w, const double *fs, const double *gs, const double *q_psd, double dt,
-                        double *ph, double *qs)
+                        int third, double *ph, double *qs)
 {
     double fdt[NMAX * NMAX], sq[NMAX * NMAX], qc[NMAX * NMAX], fqc[NMAX * NMAX];
     double gq[NMAX * NMAX], gt[NMAX * NMAX];
@@ -285,16 +287,26 @@ static void series_step(long n, long w, const double *fs, const double *gs, cons
     for (i = 0; i < n; i++)
         for (j = 0; j < n; j++)
             qs[i * n + j] = (fqc[i * n + j] + fqc[j * n + i]) * h2 + qc[i * n + j] * dt;
+    if (third) {
+        const double h3 = dt * dt * dt / 3.0;
+        for (i = 0; i < n; i++)               /* F^T, into gt (its n x w no longer needed) */
+            for (j = 0; j < n; j++)
+                gt[j * n + i] = fs[i * n + j];
+        product(n, n, n, fqc, gt, sq);        /* (F Qc) F^T */
+        for (i = 0; i < n * n; i++)
+            qs[i] += sq[i] * h3;
+    }
 }
 
 long aligner_filter_series(long n, long w, long n_steps, const double *f, const double *g, const double *q_psd,
-                           const double *dt_s, double *phi, double *qd)
+                           const double *dt_s, const unsigned char *third, double *phi, double *qd)
 {
     long s;
     if (n < 1 || n > NMAX || w < 1 || w > NMAX || n_steps < 0)
         return -1;
     for (s = 0; s < n_steps; s++)
-        series_step(n, w, f + s * n * n, g + s * n * w, q_psd, dt_s[s], phi + s * n * n, qd + s * n * n);
+        series_step(n, w, f + s * n * n, g + s * n * w, q_psd, dt_s[s], third && third[s], phi + s * n * n,
+                    qd + s * n * n);
     return 0;
 }
 
@@ -302,7 +314,7 @@ long aligner_filter_series(long n, long w, long n_steps, const double *f, const 
 static void model_step(long n, const long *keep, long s, const double *rpy_rad, const double *v_ned_mps,
                        const double *lat_rad, const double *h_m, const double *f_b_mps2, const double *w_ib_b_radps,
                        const double *flex_omega_radps, const double *flex_zeta, const double *q_psd, const double *dt_s,
-                       double *ph, double *qs)
+                       const unsigned char *third, double *ph, double *qs)
 {
     double ff[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N], gg[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N_NOISE];
     double fr[NMAX * NMAX], gr[NMAX * ALIGNER_KALMAN_STATE_N_NOISE];
@@ -315,7 +327,7 @@ static void model_step(long n, const long *keep, long s, const double *rpy_rad, 
         for (j = 0; j < ALIGNER_KALMAN_STATE_N_NOISE; j++)
             gr[i * ALIGNER_KALMAN_STATE_N_NOISE + j] = gg[keep[i] * ALIGNER_KALMAN_STATE_N_NOISE + j];
     }
-    series_step(n, ALIGNER_KALMAN_STATE_N_NOISE, fr, gr, q_psd, dt_s[s], ph, qs);
+    series_step(n, ALIGNER_KALMAN_STATE_N_NOISE, fr, gr, q_psd, dt_s[s], third && third[s], ph, qs);
 }
 
 static int keep_in_layout(long n, const long *keep)
@@ -330,21 +342,23 @@ static int keep_in_layout(long n, const long *keep)
 long aligner_filter_model(long n, const long *keep, long n_steps, const double *rpy_rad, const double *v_ned_mps,
                           const double *lat_rad, const double *h_m, const double *f_b_mps2,
                           const double *w_ib_b_radps, const double *flex_omega_radps, const double *flex_zeta,
-                          const double *q_psd, const double *dt_s, double *phi, double *qd)
+                          const double *q_psd, const double *dt_s, const unsigned char *third, double *phi,
+                          double *qd)
 {
     long s;
     if (n < 1 || n > NMAX || n_steps < 0 || !keep_in_layout(n, keep))
         return -1;
     for (s = 0; s < n_steps; s++)
         model_step(n, keep, s, rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps, flex_omega_radps, flex_zeta,
-                   q_psd, dt_s, phi + s * n * n, qd + s * n * n);
+                   q_psd, dt_s, third, phi + s * n * n, qd + s * n * n);
     return 0;
 }
 
 long aligner_filter_model_steps(long n, const long *keep, long n_steps, const double *rpy_rad,
                                 const double *v_ned_mps, const double *lat_rad, const double *h_m,
                                 const double *f_b_mps2, const double *w_ib_b_radps, const double *flex_omega_radps,
-                                const double *flex_zeta, const double *q_psd, const double *dt_s, const double *d,
+                                const double *flex_zeta, const double *q_psd, const double *dt_s,
+                                const unsigned char *third, const double *d,
                                 long m, const unsigned char *update, const double *h, const double *z,
                                 const double *r_diag, double *x, double *p, double *x_rows, double *p_diag_rows,
                                 double *nis_rows, double *white_rows)
@@ -357,7 +371,7 @@ long aligner_filter_model_steps(long n, const long *keep, long n_steps, const do
         inv_d[i] = 1.0 / d[i];
     for (s = 0; s < n_steps; s++) {
         model_step(n, keep, s, rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps, flex_omega_radps, flex_zeta,
-                   q_psd, dt_s, ph, qs);
+                   q_psd, dt_s, third, ph, qs);
         for (i = 0; i < n; i++)                 /* D^-1 Phi D and D^-1 Qd D^-1, as the filter scales them */
             for (j = 0; j < n; j++) {
                 ph[i * n + j] = ph[i * n + j] * inv_d[i] * d[j];

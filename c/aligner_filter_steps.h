@@ -31,22 +31,26 @@ long aligner_filter_steps(long ns, long m, long n_steps, const double *phi, cons
  * (n_steps blocks n x w), held over steps dt_s (n_steps), w white inputs of PSD q_psd (w):
  * aligner.estimators.kalman.model.series_discretise's series, Phi = I + F dt + (F dt)^2 / 2,
  * Qd = (F Qc + (F Qc)^T) dt^2 / 2 + Qc dt with Qc = G diag(q) G^T, in its order of
- * operations, each sum over the nonzero terms only, in ascending order.
+ * operations, each sum over the nonzero terms only, in ascending order; where third is
+ * not NULL and third[s] nonzero, step s's Qd with + ((F Qc) F^T) dt^3 / 3 after (the
+ * one step of a measurement interval's length, settings.propagation "update").
  * Returns 0, or -1 for n or w outside 1..MAX_STATE or n_steps < 0 (nothing written). */
 long aligner_filter_series(long n, long w, long n_steps, const double *f, const double *g, const double *q_psd,
-                           const double *dt_s, double *phi, double *qd);
+                           const double *dt_s, const unsigned char *third, double *phi, double *qd);
 
 /* Phi, Qd (n_steps blocks of n x n) of the generated model (aligner_kalman_jacobians,
  * generated/c/aligner_kalman.c) at each step's midpoint, rpy_rad, v_ned_mps, f_b_mps2,
  * w_ib_b_radps (n_steps x 3), lat_rad, h_m (n_steps), flexure omega and zeta (3), over the
  * kept states keep (n indices into the 39-state layout): F[keep][keep], G[keep] discretised
  * as aligner_filter_series does (aligner.estimators.kalman.model.discrete_model without the
- * model IMU's columns and the IMU correction; the flexure's exact blocks are the caller's).
+ * model IMU's columns and the IMU correction; the flexure's exact blocks are the caller's),
+ * third as aligner_filter_series'.
  * Returns 0, or -1 for n outside 1..MAX_STATE, a keep outside the layout or n_steps < 0. */
 long aligner_filter_model(long n, const long *keep, long n_steps, const double *rpy_rad, const double *v_ned_mps,
                           const double *lat_rad, const double *h_m, const double *f_b_mps2,
                           const double *w_ib_b_radps, const double *flex_omega_radps, const double *flex_zeta,
-                          const double *q_psd, const double *dt_s, double *phi, double *qd);
+                          const double *q_psd, const double *dt_s, const unsigned char *third, double *phi,
+                          double *qd);
 
 /* aligner_filter_model's Phi, Qd of each step, scaled as the filter scales its state
  * (x = D x_s, D = diag(d), d (n) nonzero: Phi_s = D^-1 Phi D formed as (Phi_ij (1 / d_i)) d_j,
@@ -56,7 +60,8 @@ long aligner_filter_model(long n, const long *keep, long n_steps, const double *
 long aligner_filter_model_steps(long n, const long *keep, long n_steps, const double *rpy_rad,
                                 const double *v_ned_mps, const double *lat_rad, const double *h_m,
                                 const double *f_b_mps2, const double *w_ib_b_radps, const double *flex_omega_radps,
-                                const double *flex_zeta, const double *q_psd, const double *dt_s, const double *d,
+                                const double *flex_zeta, const double *q_psd, const double *dt_s,
+                                const unsigned char *third, const double *d,
                                 long m, const unsigned char *update, const double *h, const double *z,
                                 const double *r_diag, double *x, double *p, double *x_rows, double *p_diag_rows,
                                 double *nis_rows, double *white_rows);

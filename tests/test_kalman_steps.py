@@ -79,7 +79,7 @@ def test_compiled_series_agrees_with_numpy_to_rounding(lib, n, w):
     for a, b in zip(got, want):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * float(np.max(np.abs(b))))
     assert K.compiled_arithmetic(compiled=False) is None
-    assert lib.aligner_filter_series(40, 3, 0, *([None] * 6)) == -1       # sizes outside the compiled one's
+    assert lib.aligner_filter_series(40, 3, 0, *([None] * 7)) == -1       # sizes outside the compiled one's
 
 
 @pytest.mark.parametrize("options", [{}, {"estimate_misalignment": True, "estimate_lever_arm": True},

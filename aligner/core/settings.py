@@ -43,6 +43,9 @@ Flexure = Literal["none", "gauss-markov"]
 #: normal gravity from the J2 expansion
 Gravity = Literal["wgs84", "somigliana-linear", "j2"]
 KalmanMode = Literal["feedforward", "feedback"]
+#: the Kalman filter's covariance propagation: every IMU step, or once per measurement
+#: interval (the interval's steps summed: docs/methods/kalman.md)
+KalmanPropagation = Literal["step", "update"]
 AttitudeForm = Literal["rotvec", "euler"]
 KalmanMeasurement = Literal["velocity", "attitude", "position"]
 
@@ -567,6 +570,10 @@ class KalmanSettings(RecordSettings):
     passes: int | None = setting(None, "passes (more relinearise), None = automatic", check=optional(integer(1, 10)))
     backend: Backend = choice_setting("python", "python, or the C runtime (c/aligner_kf.c; the streaming INS)",
                                       Backend)
+    propagation: KalmanPropagation = choice_setting(
+        "step", "covariance propagation: every IMU step, or once per measurement interval by one step of its "
+        "length at its mean point (fewer operations, another discrete model; not with the flexure; "
+        "docs/methods/kalman.md)", KalmanPropagation)
     ins: Ins | None = setting(None, "slave INS: batch (aligner.core.ins) or the C runtime's causal streaming one; None = "
                               "batch for the Python backend, streaming for the C one", check=optional(choice(
                                   get_args(Ins))), choices=get_args(Ins))
@@ -575,6 +582,11 @@ class KalmanSettings(RecordSettings):
         super().validate()
         if self.backend == "c" and self.ins == "batch":
             refuse("ins='batch'", "with backend='c' (it always runs the streaming INS)")
+        if self.propagation == "update" and self.flexure != "none":
+            # the flexure's time scale (1 / omega) is shorter than a measurement interval: one
+            # step over the interval does not hold its coupling to the attitude (c/aligner_kf.c)
+            refuse("propagation='update'", "with the flexure states (flexure='gauss-markov': its time scale is "
+                   "shorter than a measurement interval; use propagation='step')")
 
     def measurement_list(self) -> list[str]:
         return [p.strip() for p in str(self.measurements).split("+") if p.strip()]

@@ -182,14 +182,16 @@ def make_config(s, imu_samples: str, stride: int, feedback_stride: int, q_psd, p
 
 def set_optional_blocks(cfg: KfConfig, s, prior_full, start_axis_matrices=(), flexure=None,
                         model_imu: bool = False) -> None:
-    """The config's fields of the axis matrices and the flexure (c/aligner_kf.h) from
-    KalmanSettings s: their flags, prior sigmas (prior_full, the full layout), the
+    """The config's fields of the axis matrices, the flexure and the propagation
+    (c/aligner_kf.h) from KalmanSettings s: their flags, prior sigmas (prior_full, the full layout), the
     flexure's omega and zeta (flexure, as make_config), the start correction of M_a,
     M_g (start_axis_matrices: () or their six entries each)."""
     cfg.estimate_scale_factor = int(bool(s.estimate_scale_factor))
     cfg.estimate_axis_misalignment = int(bool(s.estimate_axis_misalignment))
     cfg.flexure = int(s.flexure == "gauss-markov")
     cfg.model_imu = int(bool(model_imu))
+    # once per measurement interval (settings.propagation "update"; the config refuses it with the flexure)
+    cfg.propagate_per_update = int(getattr(s, "propagation", "step") == "update")
     cfg.sigma_axis_matrix_acc[:] = [float(v) for v in prior_full[S.M_A]]
     cfg.sigma_axis_matrix_gyro[:] = [float(v) for v in prior_full[S.M_G]]
     cfg.sigma_flexure_rad[:] = [float(v) for v in prior_full[S.THETA]]

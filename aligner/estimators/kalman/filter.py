@@ -1,7 +1,8 @@
 """The Kalman filter's run on a record: its constants and start, the measurement and feedback schedule, the passes over the record (numpy, or the C filter for backend="c"), and what it computed (KalmanOutput).
 
 The 15 to 21-state error state (39 with the axis matrices and flexure: one model, optional
-blocks; aligner.estimators.kalman.model), propagated per IMU step, updated by the velocity /
+blocks; aligner.estimators.kalman.model), propagated per IMU step (or, with propagation
+"update", once per measurement interval), updated by the velocity /
 attitude / position measurements on a scaled state, in feedforward or feedback mode, with
 relinearisation passes and the initial covariance from the transfer (docs/methods/kalman.md).
 """
@@ -36,12 +37,16 @@ from .model import (
     discrete_model,
     extended,
     flexure_model,
+    interval_ends,
+    interval_inputs,
+    interval_means,
     master_quaternions,
     measurement_jacobians,
     measurement_values,
     model_inputs,
     model_signal,
     state_index,
+    third_order,
 )
 from .noise import NO_GRADE_NEEDS, fill_measurement_noise, grade_noise, measurement_sigmas
 from .steps import COMPILED, NUMPY, compiled_arithmetic, filter_steps
@@ -419,6 +424,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                                           measurement_interval_s=interval_s, feedback_epochs=fb_epochs,
                                           flexure=flex, signal=signal, bridged=bridged), arithmetic="c")
     streaming = s.ins == "streaming"
+    per_update = s.propagation == "update"
     p0, m0 = _initial_covariance(prior_full, keep, nav, slave, has_r, start_prior)
     p0 = p0 / np.outer(d, d)
     # (gyro, acc, mu) the IMU is corrected by at the start: the prior's mean (zero by default)
@@ -492,39 +498,53 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             u_run += len(upd_k)
             z_all = measurement_values(parts, s.attitude_form, nav, upd_k, sol, q_sol, upd_k - a, q_master)
             upd = 0
-            for c0 in range(0, b - a, _BLOCK_STEPS):
-                c1 = min(c0 + _BLOCK_STEPS, b - a)
+            for c0, c1 in _blocks(meas[a + 1:b + 1], per_update):
                 sub = NavSolution(*(arr[c0:c1 + 1] for arr in (mnav.t_s, mnav.rpy_rad, mnav.v_ned_mps,
                                                                mnav.lat_rad, mnav.lon_rad, mnav.h_m)))
                 steps = q_scale[a + c0:a + c1]
                 upd_blk = meas[a + c0 + 1:a + c1 + 1]                          # an update after step j
                 n_blk = int(np.count_nonzero(upd_blk))
                 h_blk, z_blk = h_all[upd:upd + n_blk], z_all[upd:upd + n_blk]
+                # propagation "update": one step per measurement interval (model.interval_inputs),
+                # an update after each interval that ends at one
+                ends = interval_ends(upd_blk) if per_update else None
+                upd_prop = upd_blk if ends is None else upd_blk[ends - 1]
                 done = None
                 if arith is not None and not ext and not steps.any():
                     # the generated model's Phi, Qd, scaled, and the steps by them in one compiled
                     # call (aligner.estimators.kalman.steps.compiled_model_steps: the bits of the
                     # path below; None where an S is not positive definite: the path below then)
-                    done = arith.model_steps(keep, model_inputs(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples),
-                                             flex_omega, flex_zeta, q_psd, d, x, p, upd_blk, h_blk, z_blk, r_diag)
+                    inputs = (model_inputs(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples) if ends is None else
+                              interval_inputs(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, ends))
+                    done = arith.model_steps(keep, inputs, flex_omega, flex_zeta, q_psd, d, x, p, upd_prop, h_blk,
+                                             z_blk, r_diag, third=None if ends is None else third_order(ends))
                 if done is not None:
                     arithmetic, (x, p, bx, bp, bnis, bwhite) = COMPILED, done
                 else:
                     sig_blk = None if signal is None else tuple(x[seg][c0:c1 + 1] for x in signal)
                     corr = (rot_mu @ ia, rot_mu @ ig) if ext else None
                     phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd, keep, flex,
-                                             sig_blk, corr, arith)
+                                             sig_blk, corr, arith, ends)
                     if steps.any():
                         # a bridged sample's step: its white noise BRIDGED_VARIANCE_FACTOR times as large
                         # (Qd is linear in the densities; the block is formed again with them scaled)
-                        j_b = np.flatnonzero(steps)
-                        qd[j_b] = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples,
-                                                 bridged_psd(q_psd), keep, flex, sig_blk, corr, arith)[1][j_b]
+                        qd_b = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples,
+                                              bridged_psd(q_psd), keep, flex, sig_blk, corr, arith, ends)[1]
+                        if ends is None:
+                            j_b = np.flatnonzero(steps)
+                            qd[j_b] = qd_b[j_b]
+                        else:
+                            # an interval's white-noise scale is its steps' dt-weighted mean (as the
+                            # C filter's): Qd between the two, linear in the scale
+                            share = interval_means(steps.astype(float), np.diff(sub.t_s), ends)
+                            whole, part = share == 1.0, (share > 0.0) & (share < 1.0)
+                            qd[whole] = qd_b[whole]
+                            qd[part] += share[part, None, None] * (qd_b[part] - qd[part])
                     phi *= (1.0 / d)[:, None]                     # D^-1 Phi D (in place: the same bits)
                     phi *= d[None, :]
                     qd /= np.outer(d, d)                          # D^-1 Qd D^-1
                     # the steps of the block one at a time, compiled or in numpy (aligner.estimators.kalman.steps)
-                    arithmetic, (x, p, bx, bp, bnis, bwhite) = filter_steps(x, p, phi, qd, upd_blk, h_blk, z_blk,
+                    arithmetic, (x, p, bx, bp, bnis, bwhite) = filter_steps(x, p, phi, qd, upd_prop, h_blk, z_blk,
                                                                             r_diag, compiled=compiled)
                 upd += n_blk
                 rows_t.extend(t[a + c0 + 1 + np.flatnonzero(upd_blk)])
@@ -578,6 +598,24 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
         innovations_white=np.array(rows_white),
         state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s, arithmetic=arithmetic)
+
+
+def _blocks(update, per_update: bool) -> list[tuple[int, int]]:
+    """The blocks (c0, c1) of a feedback segment's steps (update (K,): an update after step
+    j) the filter forms Phi, Qd of at once: _BLOCK_STEPS steps each; with the propagation
+    per measurement interval each ends at an interval's end (the first update at or after
+    c0 + _BLOCK_STEPS, else the segment's end), so that no interval is split."""
+    k = len(update)
+    if not per_update:
+        return [(c0, min(c0 + _BLOCK_STEPS, k)) for c0 in range(0, k, _BLOCK_STEPS)]
+    ends = np.flatnonzero(update) + 1
+    out, c0 = [], 0
+    while c0 < k:
+        later = ends[ends >= c0 + _BLOCK_STEPS]
+        c1 = int(later[0]) if len(later) else k
+        out.append((c0, c1))
+        c0 = c1
+    return out
 
 
 def _update_rows(blk_x, blk_p, blk_corr, keep, d, est0, sig0) -> tuple[np.ndarray, np.ndarray]:

@@ -22,11 +22,15 @@ from ...generated.kalman_state import B_A, B_G, DV, EPS, M_A, M_G, THETA, THETA_
 from ...runtime.streaming import quat_from_euler, rotvec_between
 
 
-def series_discretise(f, g, q_psd, dt_s) -> tuple[np.ndarray, np.ndarray]:
+def series_discretise(f, g, q_psd, dt_s, third=None) -> tuple[np.ndarray, np.ndarray]:
     """Phi, Qd (M, n, n) of F (M, n, n), G (M, n, w) held constant over steps dt_s (M,),
     w white of PSD q_psd (w,): derive/kalman.py's truncated series, Phi = I + F dt +
     (F dt)^2/2, Qd = Qc dt + (F Qc + Qc F^T) dt^2/2 with Qc = G diag(q) G^T (local error
-    O(dt^3)). The C filter (c/aligner_kf_cov.c) evaluates the same series."""
+    O(dt^3)). The C filter (c/aligner_kf_cov.c) evaluates the same series.
+    third: None, or (M,) booleans: those steps' Qd with + (F Qc) F^T dt^3/3 after, the
+    exact integral's next term (one step over a measurement interval, propagation
+    "update": without it that Qd is indefinite where P is tight, the position driven
+    through the velocity; with it, dt (I + F dt/2) Qc (I + F dt/2)^T + F Qc F^T dt^3/12)."""
     # formed in place (the same operations in the same order as the expressions in the
     # docstring, so the same bits): the temporaries of a block are large enough that
     # allocating each anew costs more than the arithmetic on them
@@ -38,10 +42,15 @@ def series_discretise(f, g, q_psd, dt_s) -> tuple[np.ndarray, np.ndarray]:
     phi = fdt.copy()
     phi.reshape(len(phi), -1)[:, ::f.shape[-1] + 1] += 1.0     # I + F dt
     phi += sq
-    qd = f @ qc
+    fq = f @ qc
+    qd = fq.copy() if third is not None else fq
     qd += np.swapaxes(qd, 1, 2).copy()
     qd *= (dt**2 / 2)[:, None, None]
     qd += qc * dt[:, None, None]
+    if third is not None:
+        j = np.flatnonzero(third)
+        if j.size:
+            qd[j] += (fq[j] @ np.swapaxes(f[j], 1, 2)) * (dt[j]**3 / 3)[:, None, None]
     return phi, qd
 
 
@@ -78,8 +87,56 @@ def model_inputs(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str) -> tupl
             _midpoint_imu(np.asarray(w_ib_b_radps, dtype=float), samples))
 
 
+def interval_ends(update) -> np.ndarray:
+    """(I,) the exclusive ends (step indices) of the measurement intervals of a run of steps
+    (update (K,) booleans: an update after step j): each interval ends after an update
+    step, the steps after the last update form the last one (propagation "update")."""
+    upd = np.asarray(update, dtype=bool)
+    ends = np.flatnonzero(upd) + 1
+    if len(upd) and (not len(ends) or ends[-1] != len(upd)):
+        ends = np.r_[ends, len(upd)]
+    return ends
+
+
+def interval_means(values, dt_s, ends) -> np.ndarray:
+    """The time-weighted means (I, ...) of per-step values (K, ...) over the intervals
+    ending at `ends` (interval_ends), sum(value dt) / sum(dt) in step order; an interval of
+    one step takes that step's value itself (as the C filter, c/aligner_kf_interval.c)."""
+    v = np.asarray(values, dtype=float)
+    dt = np.asarray(dt_s, dtype=float)
+    starts = np.r_[0, ends[:-1]]
+    w = dt.reshape((-1,) + (1,) * (v.ndim - 1))
+    out = np.add.reduceat(v * w, starts, axis=0) / np.add.reduceat(dt, starts).reshape((-1,) + (1,) * (v.ndim - 1))
+    one = (ends - starts) == 1
+    out[one] = v[starts[one]]
+    return out
+
+
+def interval_inputs(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, ends):
+    """model_inputs' tuple for one step per measurement interval (the steps of nav's epochs
+    grouped at `ends`, interval_ends; propagation "update", c/aligner_kf_interval.c): dt_s
+    the interval's length, the master's attitude halfway along the wrapped Euler
+    difference between its first and last epochs and velocity, latitude, height their
+    means there (as a step's midpoint), the IMU's f, w the time-weighted means of the
+    steps' midpoint values (interval_means)."""
+    steps = model_inputs(nav, f_b_mps2, w_ib_b_radps, samples)
+    t = np.asarray(nav.t_s, dtype=float)
+    rpy = np.asarray(nav.rpy_rad, dtype=float)
+    i0, i1 = np.r_[0, ends[:-1]], np.asarray(ends)
+    return (t[i1] - t[i0], rpy[i0] + 0.5 * wrap_pi(rpy[i1] - rpy[i0]), 0.5 * (nav.v_ned_mps[i0] + nav.v_ned_mps[i1]),
+            0.5 * (nav.lat_rad[i0] + nav.lat_rad[i1]), 0.5 * (nav.h_m[i0] + nav.h_m[i1]),
+            interval_means(steps[5], steps[0], ends), interval_means(steps[6], steps[0], ends))
+
+
+def third_order(ends) -> np.ndarray:
+    """(I,) booleans: the intervals (ending at `ends`) of more than one step, whose Qd takes
+    series_discretise's third-order term (an interval of one step is that step's own model)."""
+    return np.diff(np.r_[0, ends]) > 1
+
+
 def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd, keep,
-                   flex: dict, signal=None, correction=None, compiled=None) -> tuple[np.ndarray, np.ndarray]:
+                   flex: dict, signal=None, correction=None, compiled=None,
+                   intervals=None) -> tuple[np.ndarray, np.ndarray]:
     """Phi, Qd (N-1, n, n) over the kept states `keep` (indices in the layout
     aligner.generated.kalman_state) of every step [t_k, t_k+1] of `nav`'s epochs: F, G
     from the generated kalman_jacobians at the step's midpoint (master attitude halfway
@@ -103,20 +160,34 @@ def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd
     are constants or, for the flexure, kept or dropped together; derive/kalman.py).
     compiled: None (numpy: the generated kalman_jacobians and series_discretise) or
     aligner.estimators.kalman.steps.Compiled: its model (the generated C F, G and the
-    series) without signal and correction, else its series after numpy's F, G."""
-    dt, rpy_mid, v_mid, lat_mid, h_mid, f_mid, w_mid = model_inputs(nav, f_b_mps2, w_ib_b_radps, samples)
+    series) without signal and correction, else its series after numpy's F, G.
+    intervals: None (one Phi, Qd per step), or the ends (interval_ends) of the measurement
+    intervals the steps are grouped in (propagation "update"): one Phi, Qd (I, n, n) per
+    interval at interval_inputs' point (signal's midpoint values averaged alike), with the
+    third-order Qd term where it holds more than one step (third_order); not with the
+    flexure states."""
+    if intervals is None:
+        inputs, third = model_inputs(nav, f_b_mps2, w_ib_b_radps, samples), None
+    else:
+        inputs, third = interval_inputs(nav, f_b_mps2, w_ib_b_radps, samples, intervals), third_order(intervals)
+        if np.any(keep >= THETA.start):
+            raise ValueError("one step per measurement interval does not apply with the flexure states")
+    dt, rpy_mid, v_mid, lat_mid, h_mid, f_mid, w_mid = inputs
     m = len(dt)
     q = np.asarray(q_psd, dtype=float)
     if compiled is not None and signal is None and correction is None:
         phi, qd = compiled.model(keep, rpy_mid, v_mid, lat_mid, h_mid, f_mid, w_mid,
                                  np.broadcast_to(np.asarray(flex["omega_radps"], dtype=float), (3,)),
-                                 np.broadcast_to(np.asarray(flex["zeta"], dtype=float), (3,)), q, dt)
+                                 np.broadcast_to(np.asarray(flex["zeta"], dtype=float), (3,)), q, dt, third=third)
         return _flexure_blocks(phi, qd, keep, flex, q, dt)
     om, ze = np.broadcast_to(flex["omega_radps"], (m, 3)), np.broadcast_to(flex["zeta"], (m, 3))
     f, g = _gen.kalman_jacobians(rpy_mid, v_mid, lat_mid, h_mid, f_mid, w_mid, om, ze)
     if signal is not None:
         fs = _midpoint_imu(np.asarray(signal[0], dtype=float), samples)
         ws = _midpoint_imu(np.asarray(signal[1], dtype=float), samples)
+        if intervals is not None:
+            step_dt = np.diff(np.asarray(nav.t_s, dtype=float))
+            fs, ws = interval_means(fs, step_dt, intervals), interval_means(ws, step_dt, intervals)
         f_sig, _ = _gen.kalman_jacobians(rpy_mid, v_mid, lat_mid, h_mid, fs, ws, om, ze)
         f[:, :, M_A.start:] = f_sig[:, :, M_A.start:]
     if correction is not None:
@@ -127,7 +198,7 @@ def discrete_model(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, q_psd
             f[:, rows, mm] = t_n @ f[:, rows, mm]
             g[:, rows, n] = t_n @ g[:, rows, n]
     series = series_discretise if compiled is None else compiled.series
-    phi, qd = series(f[:, keep[:, None], keep[None, :]], g[:, keep, :], q, dt)
+    phi, qd = series(f[:, keep[:, None], keep[None, :]], g[:, keep, :], q, dt, third)
     return _flexure_blocks(phi, qd, keep, flex, q, dt)
 
 

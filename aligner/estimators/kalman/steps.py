@@ -36,11 +36,11 @@ def declare(lib: ctypes.CDLL) -> None:
     vp = ctypes.c_void_p
     lib.aligner_filter_steps.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 12
     lib.aligner_filter_steps.restype = ctypes.c_long
-    lib.aligner_filter_series.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 6
+    lib.aligner_filter_series.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [vp] * 7
     lib.aligner_filter_series.restype = ctypes.c_long
-    lib.aligner_filter_model.argtypes = [ctypes.c_long, vp, ctypes.c_long] + [vp] * 12  # type: ignore[assignment]  # c_long and c_void_p, as above
+    lib.aligner_filter_model.argtypes = [ctypes.c_long, vp, ctypes.c_long] + [vp] * 13  # type: ignore[assignment]  # c_long and c_void_p, as above
     lib.aligner_filter_model.restype = ctypes.c_long
-    lib.aligner_filter_model_steps.argtypes = [ctypes.c_long, vp, ctypes.c_long] + [vp] * 11 + [  # type: ignore[assignment]  # as above
+    lib.aligner_filter_model_steps.argtypes = [ctypes.c_long, vp, ctypes.c_long] + [vp] * 12 + [  # type: ignore[assignment]  # as above
         ctypes.c_long] + [vp] * 10
     lib.aligner_filter_model_steps.restype = ctypes.c_long
 
@@ -120,9 +120,21 @@ def filter_steps(x, p, phi, qd, update, h, z, r_diag, compiled: bool = True):
     return COMPILED, compiled_steps(lib, x, p, phi, qd, update, h, z, r_diag)
 
 
-def compiled_series(lib: ctypes.CDLL, f, g, q_psd, dt_s) -> tuple[np.ndarray, np.ndarray]:
+def _third_flags(third, k: int):
+    """(the C argument: NULL or the address of the flags, the array kept alive) of the
+    steps whose Qd takes the third-order term (series_discretise's third: None or (k,))."""
+    if third is None:
+        return None, None
+    flags = np.ascontiguousarray(third, dtype=np.uint8)
+    if flags.shape != (k,):
+        raise ValueError(f"third-order flags {flags.shape} for {k} steps")
+    return flags.ctypes.data, flags
+
+
+def compiled_series(lib: ctypes.CDLL, f, g, q_psd, dt_s, third=None) -> tuple[np.ndarray, np.ndarray]:
     """aligner.estimators.kalman.model.series_discretise by the compiled aligner_filter_series of
-    `lib` (library()): Phi, Qd (M, n, n) of F (M, n, n), G (M, n, w), q_psd (w,), dt_s (M,)."""
+    `lib` (library()): Phi, Qd (M, n, n) of F (M, n, n), G (M, n, w), q_psd (w,), dt_s (M,),
+    third None or (M,) booleans (series_discretise's)."""
     f_c, g_c = np.ascontiguousarray(f, dtype=float), np.ascontiguousarray(g, dtype=float)
     q_c, dt_c = np.ascontiguousarray(q_psd, dtype=float), np.ascontiguousarray(dt_s, dtype=float)
     k, n = f_c.shape[:2]
@@ -130,20 +142,22 @@ def compiled_series(lib: ctypes.CDLL, f, g, q_psd, dt_s) -> tuple[np.ndarray, np
     if f_c.shape != (k, n, n) or g_c.shape != (k, n, w) or q_c.shape != (w,) or dt_c.shape != (k,):
         raise ValueError(f"filter series: F {f_c.shape}, G {g_c.shape}, q {q_c.shape}, dt {dt_c.shape}")
     phi, qd = np.empty((k, n, n)), np.empty((k, n, n))
+    third_p, _flags = _third_flags(third, k)
     rc = lib.aligner_filter_series(n, w, k, f_c.ctypes.data, g_c.ctypes.data, q_c.ctypes.data, dt_c.ctypes.data,
-                                   phi.ctypes.data, qd.ctypes.data)
+                                   third_p, phi.ctypes.data, qd.ctypes.data)
     if rc != 0:
         raise ValueError(f"aligner_filter_series refused {n} states, {w} noise inputs")
     return phi, qd
 
 
 def compiled_model(lib: ctypes.CDLL, keep, rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps, omega_radps,
-                   zeta, q_psd, dt_s) -> tuple[np.ndarray, np.ndarray]:
+                   zeta, q_psd, dt_s, third=None) -> tuple[np.ndarray, np.ndarray]:
     """Phi, Qd (M, n, n) over the kept states keep (n,) of the generated model at the M
     steps' midpoints (rpy_rad, v_ned_mps, f_b_mps2, w_ib_b_radps (M, 3), lat_rad, h_m (M,))
     by the compiled aligner_filter_model of `lib`: aligner.estimators.kalman.model.discrete_model's
     F, G (without the model IMU's columns and the IMU correction) and series, the flexure
-    (omega_radps, zeta (3,)) in F but its exact blocks left to the caller."""
+    (omega_radps, zeta (3,)) in F but its exact blocks left to the caller; third: None or
+    (M,) booleans, the steps whose Qd takes the third-order term (series_discretise's)."""
     kp = _keep_array(keep)
     arrays = [np.ascontiguousarray(a, dtype=float) for a in (rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps,
                                                                omega_radps, zeta, q_psd, dt_s)]
@@ -151,7 +165,8 @@ def compiled_model(lib: ctypes.CDLL, keep, rpy_rad, v_ned_mps, lat_rad, h_m, f_b
     if any(len(a) != k for a in arrays[:6]):
         raise ValueError(f"filter model: {k} steps but inputs of lengths {[len(a) for a in arrays[:6]]}")
     phi, qd = np.empty((k, n, n)), np.empty((k, n, n))
-    rc = lib.aligner_filter_model(n, kp.ctypes.data, k, *(a.ctypes.data for a in arrays), phi.ctypes.data,
+    third_p, _flags = _third_flags(third, k)
+    rc = lib.aligner_filter_model(n, kp.ctypes.data, k, *(a.ctypes.data for a in arrays), third_p, phi.ctypes.data,
                                   qd.ctypes.data)
     if rc != 0:
         raise ValueError(f"aligner_filter_model refused {n} states {kp.tolist()}")
@@ -164,12 +179,14 @@ def _keep_array(keep) -> np.ndarray:
     return kp.astype(np.int32) if ctypes.sizeof(ctypes.c_long) != 8 else kp
 
 
-def compiled_model_steps(lib: ctypes.CDLL, keep, inputs, omega_radps, zeta, q_psd, d, x, p, update, h, z, r_diag):
+def compiled_model_steps(lib: ctypes.CDLL, keep, inputs, omega_radps, zeta, q_psd, d, x, p, update, h, z, r_diag,
+                         third=None):
     """compiled_model's Phi, Qd of the steps, scaled to the filter's state x = d x_s
     (D^-1 Phi D, D^-1 Qd D^-1, as aligner.estimators.kalman.filter.run scales them), then
     compiled_steps by them, in one call of aligner_filter_model_steps (no Phi, Qd arrays;
     the two calls' results to the bit). inputs: aligner.estimators.kalman.model.model_inputs
-    (dt_s first). Returns compiled_steps' tuple, or None where an S is not positive
+    (dt_s first), or aligner.estimators.kalman.model.interval_inputs' (one step an interval: third
+    its flags). Returns compiled_steps' tuple, or None where an S is not positive
     definite (the caller then takes the two-call path, whose numpy fallback raises numpy's
     error)."""
     kp = _keep_array(keep)
@@ -187,9 +204,11 @@ def compiled_model_steps(lib: ctypes.CDLL, keep, inputs, omega_radps, zeta, q_ps
     p_out = np.array(p, dtype=float, order="C")
     x_rows, p_rows = np.empty((n_upd, n)), np.empty((n_upd, n))
     nis, white = np.empty(n_upd), np.empty((n_upd, m))
+    third_p, _flags = _third_flags(third, k)
     rc = lib.aligner_filter_model_steps(n, kp.ctypes.data, k, rpy.ctypes.data, v.ctypes.data, lat.ctypes.data,
                                         hgt.ctypes.data, f.ctypes.data, w.ctypes.data,
-                                        *(a.ctypes.data for a in extra[:3]), dt.ctypes.data, extra[3].ctypes.data, m, flags.ctypes.data, h_c.ctypes.data, z_c.ctypes.data, r_c.ctypes.data,
+                                        *(a.ctypes.data for a in extra[:3]), dt.ctypes.data, third_p,
+                                        extra[3].ctypes.data, m, flags.ctypes.data, h_c.ctypes.data, z_c.ctypes.data, r_c.ctypes.data,
                                         x_out.ctypes.data, p_out.ctypes.data, x_rows.ctypes.data, p_rows.ctypes.data,
                                         nis.ctypes.data, white.ctypes.data)
     if rc == -2:
@@ -206,22 +225,22 @@ class Compiled:
     def __init__(self, lib: ctypes.CDLL):
         self.lib = lib
 
-    def series(self, f, g, q_psd, dt_s):
+    def series(self, f, g, q_psd, dt_s, third=None):
         """compiled_series; model.series_discretise for sizes the compiled one cannot take."""
         if not (0 < f.shape[-1] <= MAX_STATE and 0 < g.shape[-1] <= MAX_STATE):
-            return model.series_discretise(f, g, q_psd, dt_s)
-        return compiled_series(self.lib, f, g, q_psd, dt_s)
+            return model.series_discretise(f, g, q_psd, dt_s, third)
+        return compiled_series(self.lib, f, g, q_psd, dt_s, third)
 
-    def model(self, keep, *args):
+    def model(self, keep, *args, third=None):
         """compiled_model (at most MAX_STATE kept states: the layout's 39)."""
-        return compiled_model(self.lib, keep, *args)
+        return compiled_model(self.lib, keep, *args, third=third)
 
-    def model_steps(self, keep, *args):
+    def model_steps(self, keep, *args, third=None):
         """compiled_model_steps, or None where it cannot take the sizes (more than MAX_Z
         measurement rows: args[-1] is r_diag) or an S is not positive definite."""
         if not 0 < len(args[-1]) <= MAX_Z:
             return None
-        return compiled_model_steps(self.lib, keep, *args)
+        return compiled_model_steps(self.lib, keep, *args, third=third)
 
 
 def compiled_arithmetic(compiled: bool = True) -> Compiled | None:

@@ -47,6 +47,8 @@ Tolerances and where they come from:
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -419,3 +421,94 @@ def test_noise_pass_on_the_c_runtime_agrees_with_the_python_streaming_pass():
         np.testing.assert_allclose(getattr(rc, name), getattr(rp, name), rtol=AGREE, atol=0)
     for name, var in rp.measurement_variance.items():
         assert abs(rc.measurement_variance[name] - var) <= AGREE * abs(var), name
+
+
+# ------------------------------------------------------------------ one propagation per measurement interval
+#: KalmanSettings.propagation "update" (the C config's propagate_per_update): the two
+#: filters make the same model (the interval's mean point, its dt-weighted means and the
+#: third-order Qd term) with their own sums, so they agree to AGREE for the reasons above
+#: (measured 4e-15 to 1e-10, the axis matrices 1.3e-9 under _agree's bound: printed under
+#: pytest -s); each case also checks that the
+#: option moves the estimates from the per-step model's by more than 1e3 times what
+#: separates the two filters (_moved)
+UPDATE = {"propagation": "update"}
+
+
+def _py_c(master, slave, kw):
+    """(Python, C, Python per-step) filter outputs of one record with settings kw."""
+    py = kalman_align(master, slave, {"ins": "streaming", **UPDATE, **kw}).details
+    c = kalman_align(master, slave, {"backend": "c", **UPDATE, **kw}).details
+    step = kalman_align(master, slave, {"ins": "streaming", **kw}).details
+    return py, c, step
+
+
+def _moved(step, other) -> float:
+    """The largest difference of the bias estimates over their sigmas (step's) between two
+    runs: what the option moves them by from the per-step model (7e-8 to 8e-4 sigma on
+    these records) against what separates Python and C."""
+    return max(float(np.max(np.abs(getattr(step, est)[1:] - getattr(other, est)[1:]) / getattr(step, sig)[1:]))
+               for est, sig in (("bias_acc_mps2", "sigma_bias_acc_mps2"), ("bias_gyro_radps", "sigma_bias_gyro_radps")))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["paper-S1", "consumer-21", "mean-prev-lever", "mean-next-25Hz", "feedforward"])
+def test_python_and_c_agree_with_one_propagation_per_interval(case):
+    """The default 15 states (paper, S1), 21 states (consumer, S4 with mu and the lever arm),
+    the deferred update of mean-prev samples, mean-next at 25 Hz updates with 0.4-s
+    feedbacks, and feedforward over 25 s (one segment of 2500 steps: the blocks end at
+    interval ends). Every epoch to AGREE."""
+    samples = "instant"
+    if case == "paper-S1":
+        sim, kw = simulate("S1", heading_deg=45.0, grade="paper", duration_s=20.0, seed=1), {"grade": "paper"}
+    elif case == "consumer-21":
+        sim = simulate("S4", heading_deg=30.0, grade="consumer", duration_s=20.0, seed=5,
+                       lever_arm_m=[1.0, -0.5, 0.3], misalignment_rad=[1e-3, -2e-3, 1.5e-3])
+        kw = {"grade": "consumer", "estimate_misalignment": True, "estimate_lever_arm": True}
+    else:
+        sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=25.0 if case == "feedforward" else 8.0,
+                       seed=3, lever_arm_m=[0.5, 0.2, -0.1])
+        kw = {"grade": "paper", "estimate_lever_arm": True}
+        if case == "mean-prev-lever":
+            samples = "mean-prev"
+        elif case == "mean-next-25Hz":
+            samples, kw = "mean-next", {**kw, "measurement_rate_hz": 25.0, "feedback_interval_s": 0.4}
+        else:
+            kw = {"grade": "paper", "mode": "feedforward"}
+    slave = ImuData(sim.slave.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, samples)
+    py, c, step = _py_c(sim.master, slave, kw)
+    worst = _compare(py, c)
+    print(f"\nC vs Python, propagation update, {case}: " + ", ".join(f"{k} {v:.1e}" for k, v in worst.items())
+          + f"; moved from per-step {_moved(step, py):.1e} sigma, C from Python {_moved(c, py):.1e}")
+    assert max(worst.values()) < AGREE, worst
+    np.testing.assert_array_equal(py.feedback_at_s, c.feedback_at_s)
+    np.testing.assert_allclose(c.P_final, py.P_final, rtol=1e-9, atol=1e-9 * np.abs(py.P_final).max())
+    assert _moved(step, py) > 1e3 * _moved(c, py)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("samples", ["instant", "mean-prev"])
+def test_bridged_samples_weigh_an_interval_by_their_share_of_it(samples):
+    """Bridged samples (the white noises BRIDGED_VARIANCE_FACTOR times larger on the steps
+    they enter): an interval's scale is its steps' dt-weighted mean in both filters."""
+    sim = simulate("S1", heading_deg=45.0, grade="paper", duration_s=10.0, seed=1, imu_samples=samples)
+    flags = np.zeros(len(sim.slave.t_s), bool)
+    flags[[200, 201, 202, 500, 777]] = True
+    slave = dataclasses.replace(sim.slave, bridged=flags)
+    py, c, step = _py_c(sim.master, slave, {"grade": "paper"})
+    worst = _compare(py, c)
+    assert max(worst.values()) < AGREE, worst
+    clean = kalman_align(sim.master, sim.slave, {"backend": "c", "grade": "paper", **UPDATE}).details
+    assert _rel_per_epoch(clean.sigma_bias_gyro_radps[1:], c.sigma_bias_gyro_radps[1:]) > 1e3 * AGREE
+
+
+@pytest.mark.slow
+def test_the_axis_matrices_with_one_propagation_per_interval():
+    """Scale factors and axis misalignments (33 states, the master's IMU as the model
+    signal, the IMU correction in F and G), the flexure off (it is refused): Python and C
+    by test_c_kalman's _agree rule."""
+    sim = _s4_axis_flexure(4.0)
+    kw = {"grade": "consumer", "estimate_misalignment": True, "estimate_lever_arm": True,
+          "estimate_scale_factor": True, "estimate_axis_misalignment": True, **UPDATE}
+    py, c, worst = _agree(sim.master, sim.slave, kw)
+    print("\nC vs Python, propagation update, axis matrices: " + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()))
+    assert len(py.state_index) == 33

@@ -105,8 +105,9 @@ def interval_means(values, dt_s, ends) -> np.ndarray:
     v = np.asarray(values, dtype=float)
     dt = np.asarray(dt_s, dtype=float)
     starts = np.r_[0, ends[:-1]]
-    w = dt.reshape((-1,) + (1,) * (v.ndim - 1))
-    out = np.add.reduceat(v * w, starts, axis=0) / np.add.reduceat(dt, starts).reshape((-1,) + (1,) * (v.ndim - 1))
+    shape = (-1,) + (1,) * (v.ndim - 1)
+    out = np.add.reduceat(v * dt.reshape(shape), starts, axis=0)
+    out /= np.add.reduceat(dt, starts).reshape(shape)
     one = (ends - starts) == 1
     out[one] = v[starts[one]]
     return out
@@ -119,13 +120,15 @@ def interval_inputs(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str, ends
     difference between its first and last epochs and velocity, latitude, height their
     means there (as a step's midpoint), the IMU's f, w the time-weighted means of the
     steps' midpoint values (interval_means)."""
-    steps = model_inputs(nav, f_b_mps2, w_ib_b_radps, samples)
     t = np.asarray(nav.t_s, dtype=float)
     rpy = np.asarray(nav.rpy_rad, dtype=float)
+    # f and w side by side: one pass of sums for both (each column its own sums, the same bits)
+    imu = interval_means(np.concatenate([_midpoint_imu(np.asarray(f_b_mps2, dtype=float), samples),
+                                         _midpoint_imu(np.asarray(w_ib_b_radps, dtype=float), samples)], axis=1),
+                         np.diff(t), ends)
     i0, i1 = np.r_[0, ends[:-1]], np.asarray(ends)
     return (t[i1] - t[i0], rpy[i0] + 0.5 * wrap_pi(rpy[i1] - rpy[i0]), 0.5 * (nav.v_ned_mps[i0] + nav.v_ned_mps[i1]),
-            0.5 * (nav.lat_rad[i0] + nav.lat_rad[i1]), 0.5 * (nav.h_m[i0] + nav.h_m[i1]),
-            interval_means(steps[5], steps[0], ends), interval_means(steps[6], steps[0], ends))
+            0.5 * (nav.lat_rad[i0] + nav.lat_rad[i1]), 0.5 * (nav.h_m[i0] + nav.h_m[i1]), imu[:, :3], imu[:, 3:])
 
 
 def third_order(ends) -> np.ndarray:

@@ -64,11 +64,11 @@ def bias_solve_nonlinear(rpy_master_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, eps_
     lib = library() if lib is None else lib
     n = np.shape(rpy_master_rad)[0] if np.ndim(rpy_master_rad) == 2 else -1
     rows = [_rows(a, n, w) for a, w in zip(args, _SOLVE_WIDTHS)] if lib is not None and n >= 0 else [None]
-    if any(r is None for r in rows):
+    addresses = [r.ctypes.data for r in rows if r is not None]
+    if lib is None or len(addresses) != len(args):
         return _bias.bias_solve_nonlinear(*args)
     b_acc, b_gyro = np.empty((n, 3)), np.empty((n, 3))
-    rc = lib.aligner_batch_bias_solve_nonlinear(n, *(r.ctypes.data for r in rows), b_acc.ctypes.data,
-                                                b_gyro.ctypes.data)
+    rc = lib.aligner_batch_bias_solve_nonlinear(n, *addresses, b_acc.ctypes.data, b_gyro.ctypes.data)
     if rc != 0:
         raise ValueError(f"aligner_batch_bias_solve_nonlinear refused n={n}")
     return b_acc, b_gyro
@@ -83,7 +83,7 @@ def misalignment_exact(master_rpy_rad, slave_rpy_rad, lib: ctypes.CDLL | None = 
     n = np.shape(master_rpy_rad)[0] if np.ndim(master_rpy_rad) == 2 else -1
     m = _rows(master_rpy_rad, n, 3) if lib is not None and n >= 0 else None
     s = _rows(slave_rpy_rad, n, 3) if m is not None else None
-    if m is None or s is None:
+    if lib is None or m is None or s is None:
         return _mis.misalignment_exact(master_rpy_rad, slave_rpy_rad)
     eps = np.empty((n, 3))
     rc = lib.aligner_batch_misalignment_exact(n, m.ctypes.data, s.ctypes.data, eps.ctypes.data)

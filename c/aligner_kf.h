@@ -102,7 +102,8 @@ typedef struct {
     double flexure_zeta[3];            /* damping ratio per body axis (> 0 with the flexure) */
     double start_axis_matrix_acc[6];   /* the IMU correction's M_a, M_g at the start (a relinearisation */
     double start_axis_matrix_gyro[6];  /* pass starts at the previous pass's estimate); 0 */
-    int propagate_per_update;          /* 0: P (and x) propagated every IMU step (the Python filter's model);
+    long propagate_per_update;         /* (a long: no padding bytes in the struct, which callers may memcmp)
+                                        * 0 (default): P (and x) propagated every IMU step;
                                         * 1: once per measurement interval, by one step of the interval's
                                         * length with F, G at its mean point (the masters' midpoint, the
                                         * time-weighted mean of the steps' IMU values and white-noise

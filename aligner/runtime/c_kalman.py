@@ -52,7 +52,7 @@ class KfConfig(ctypes.Structure):
                 ("sigma_flexure_rad", D3), ("sigma_flexure_rate_radps", D3),
                 ("flexure_omega_radps", D3), ("flexure_zeta", D3),
                 ("start_axis_matrix_acc", D6), ("start_axis_matrix_gyro", D6),
-                ("propagate_per_update", ctypes.c_int)]
+                ("propagate_per_update", ctypes.c_long)]
 
 
 class KfEstimate(ctypes.Structure):

@@ -181,3 +181,27 @@ def test_column_ranks_are_running_ranks_of_the_transpose(lib, nan):
         ref = R.running_ranks(x, size, ranks)
         assert got.shape == (len(ranks), 3, 1000)
         assert all(np.array_equal(g, r.T, equal_nan=True) for g, r in zip(got, ref))
+
+
+@pytest.mark.parametrize("kind", ["random", "ties", "constant", "abs", "inf"])
+def test_the_compiled_scores_are_numpys_bit_for_bit(lib, kind):
+    """axis_scores by the compiled residual and scale (running_ranks.compiled_abs_residual,
+    compiled_scale_scores) gives the numpy operations' numbers on the same ranks exactly,
+    with a scalar and a per-axis floor, and from the screen's memo (the scale of an |e|
+    met before, another floor); a burst of infinities (the running median infinite there:
+    inf - inf, a NaN in |e|) takes the numpy path."""
+    rng = np.random.default_rng(11)
+    x = _data("random" if kind == "inf" else kind, 1500, rng) * 1e-3
+    if kind == "inf":
+        x[700:706, 1] = np.inf
+    cols = np.ascontiguousarray(x.T)
+    a = np.abs(cols - R.column_ranks(cols, 9, [4])[0])
+    med, up = R.column_ranks(a, 201, [100, R.percentile_rank(201, G.UPPER_PERCENTILE)])
+    assert (R.compiled_abs_residual(lib, cols, 9, 4) is None) == (kind == "inf")
+    memo = G.ScreenMemo()
+    for floor in (1e-6, np.array([1e-9, 2e-3, 1e-6])):
+        fl = floor if np.ndim(floor) == 0 else floor[:, None]
+        ref = a / np.maximum(np.maximum(1.4826 * med, up / 1.6449), fl)
+        ref[:, :4] = ref[:, -4:] = 0.0
+        for got in (G.axis_scores(x, floor), G.axis_scores(x.copy(), floor, memo)):
+            assert np.array_equal(got, ref.T, equal_nan=True)

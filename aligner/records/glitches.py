@@ -75,6 +75,7 @@ from ..core.errors import InputError
 from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm, step_rotations
 from ..core.units import G0_MPS2
 from ..diagnostics.quantiles import norm_isf
+from . import running_ranks
 from .running_ranks import column_ranks, median_rank, percentile_rank
 
 #: the longest burst (consecutive samples) the test is built to find whole
@@ -258,15 +259,28 @@ class ScreenMemo:
     def scale_ranks(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """_scale_ranks_columns of a (k, N), one axis per row."""
         a = np.ascontiguousarray(a)
-        bits = a.view(np.int64)
+        value = self.content("ranks", a)
+        if value is None:
+            value = _scale_ranks_columns(a)
+            self.keep("ranks", a, value)
+        return value
+
+    @staticmethod
+    def _mark(kind: str, a: np.ndarray):
+        bits = np.ascontiguousarray(a).view(np.int64)
         n = a.shape[1]
-        mark = (a.shape, bits[:, n // 2].tobytes(), bits[:, n // 3].tobytes())
+        return (kind, a.shape, bits[:, n // 2].tobytes(), bits[:, n // 3].tobytes()), bits
+
+    def content(self, kind: str, a: np.ndarray):
+        """What keep(kind, ...) kept for an array of a's bits (k, N), or None."""
+        mark, bits = self._mark(kind, a)
         for mark_seen, bits_seen, value in self._ranks:
             if mark_seen == mark and np.array_equal(bits_seen, bits):
                 return value
-        value = _scale_ranks_columns(a)
-        self._ranks.append((mark, bits, value))
-        return value
+        return None
+
+    def keep(self, kind: str, a: np.ndarray, value) -> None:
+        self._ranks.append((*self._mark(kind, a), value))
 
 
 def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None) -> np.ndarray:
@@ -278,11 +292,45 @@ def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None) -> np.ndar
         return np.zeros((0, 3))
     # one axis per row throughout (the compiled ranks' layout): the same elementwise
     # operations on the same numbers, without transposed copies; returned as its (N, 3) view
-    a = np.abs(_residual_columns(np.ascontiguousarray(x.T)))
+    cols = np.ascontiguousarray(x.T)
+    out = _compiled_scores(cols, floor, memo)
+    if out is not None:
+        return out.T
+    a = np.abs(_residual_columns(cols))
     out = a / _sigma_columns(a, floor, memo)
     out[:, :MEDIAN_HALF_WINDOW] = 0.0
     out[:, out.shape[1] - MEDIAN_HALF_WINDOW:] = 0.0
     return out.T
+
+
+def _compiled_scores(cols: np.ndarray, floor, memo: ScreenMemo | None) -> np.ndarray | None:
+    """axis_scores of cols (k, N) C-contiguous by the compiled residual and scale
+    (running_ranks.compiled_abs_residual, compiled_scale_scores: numpy's operations below
+    in one pass each, the same numbers), or None where the numpy path is the one: no
+    compiler, a NaN, a record no longer than the scale's window, a floor not one number or
+    one per axis."""
+    k, n = cols.shape
+    floor = np.asarray(floor, dtype=float)
+    lib = running_ranks.library() if n > 2 * SCALE_HALF_WINDOW + 1 and floor.shape in ((), (k,)) else None
+    if lib is None or np.isnan(cols).any():
+        return None
+    size = 2 * MEDIAN_HALF_WINDOW + 1
+    a = running_ranks.compiled_abs_residual(lib, cols, size, median_rank(size))
+    if a is None:
+        return None
+    scale = memo.content("scale", a) if memo is not None else None
+    if scale is None:
+        size = 2 * SCALE_HALF_WINDOW + 1
+        scale, out = running_ranks.compiled_scale_scores(
+            lib, a, size, median_rank(size), percentile_rank(size, UPPER_PERCENTILE), MAD_TO_SIGMA, UPPER_TO_SIGMA,
+            np.broadcast_to(floor, (k,)), MEDIAN_HALF_WINDOW)
+        if memo is not None:
+            memo.keep("scale", a, scale)
+        return out
+    out = a / np.maximum(scale, floor[:, None] if floor.ndim == 1 else floor)
+    out[:, :MEDIAN_HALF_WINDOW] = 0.0
+    out[:, n - MEDIAN_HALF_WINDOW:] = 0.0
+    return out
 
 
 def rescored(x: np.ndarray, x_old: np.ndarray, scores_old: np.ndarray, floor) -> np.ndarray:

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..core import cbuild
 
-SOURCES = ("aligner_rank.c",)
+SOURCES = ("aligner_rank.c", "aligner_glitch_scores.c")
 NAME = "aligner_rank"
 
 
@@ -46,6 +46,13 @@ def declare(lib: ctypes.CDLL) -> None:
     lib.aligner_running_ranks.restype = ctypes.c_int
     lib.aligner_running_ranks_scratch.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long, lp, lp]
     lib.aligner_running_ranks_scratch.restype = None
+    lib.aligner_glitch_abs_residual.argtypes = [ctypes.c_long, ctypes.c_long, dp, ctypes.c_long, ctypes.c_long, dp, dp,
+                                                ctypes.POINTER(ctypes.c_int)]
+    lib.aligner_glitch_abs_residual.restype = ctypes.c_int
+    lib.aligner_glitch_scale_scores.argtypes = [ctypes.c_long, ctypes.c_long, dp, ctypes.c_long, ctypes.c_long,
+                                                ctypes.c_long, ctypes.c_double, ctypes.c_double, dp, ctypes.c_long,
+                                                dp, dp, dp, dp, ctypes.POINTER(ctypes.c_int)]
+    lib.aligner_glitch_scale_scores.restype = ctypes.c_int
 
 
 _LIBRARY = cbuild.CompiledLibrary(SOURCES, NAME, declare)
@@ -73,6 +80,58 @@ def compiled_ranks(lib: ctypes.CDLL, x: np.ndarray, size: int, ranks) -> list[np
     x = np.asarray(x, dtype=float)
     out = compiled_column_ranks(lib, np.ascontiguousarray(x.T), size, ranks)
     return [out[r].T for r in range(len(out))]
+
+
+def _scratch(lib: ctypes.CDLL, n: int, k: int, size: int, nranks: int):
+    doubles, ints = ctypes.c_long(), ctypes.c_long()
+    lib.aligner_running_ranks_scratch(n, size, nranks, ctypes.byref(doubles), ctypes.byref(ints))
+    work, iwork = np.empty(max(doubles.value, 1)), np.empty(max(ints.value, 1), dtype=np.intc)
+    return work.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), iwork.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), \
+        (work, iwork)
+
+
+def compiled_abs_residual(lib: ctypes.CDLL, cols: np.ndarray, size: int, rank: int) -> np.ndarray | None:
+    """|cols - its running rank `rank` among `size` values| of cols (k, N) C-contiguous
+    without a NaN, by the compiled aligner_glitch_abs_residual of `lib` (library()): the
+    numbers of cols - column_ranks(cols, size, [rank])[0] and numpy.abs, bit for bit; None
+    when the result holds a NaN (an infinity in cols: the caller's ranks of it take scipy's
+    path)."""
+    k, n = cols.shape
+    _checked(n, size, [rank])
+    a = np.empty((k, n))
+    work, iwork, _keep = _scratch(lib, n, k, size, 1)
+    dp = ctypes.POINTER(ctypes.c_double)
+    rc = lib.aligner_glitch_abs_residual(n, k, cols.ctypes.data_as(dp), size, int(rank), a.ctypes.data_as(dp),
+                                         work, iwork)
+    if rc < 0:
+        raise ValueError(f"aligner_glitch_abs_residual refused n={n}, k={k}, size={size}, rank={rank}")
+    return None if rc else a
+
+
+def compiled_scale_scores(lib: ctypes.CDLL, a: np.ndarray, size: int, med_rank: int, upper_rank: int,
+                          mad_to_sigma: float, upper_to_sigma: float, floor: np.ndarray,
+                          edge: int) -> tuple[np.ndarray, np.ndarray]:
+    """(scale, scores) of a (k, N) C-contiguous, values >= 0 without a NaN, by the compiled
+    aligner_glitch_scale_scores (c/aligner_glitch_scores.h): scale = numpy.maximum(
+    mad_to_sigma x med, upper / upper_to_sigma) of the running ranks med_rank and upper_rank
+    among `size` values, scores = a / numpy.maximum(scale, floor[:, None]), 0 on the first
+    and last `edge` samples; the numpy operations' numbers bit for bit. floor: (k,)."""
+    k, n = a.shape
+    _checked(n, size, [med_rank, upper_rank])
+    ranks = np.empty((2, k, n))     # the ranks, then scale and scores in their place
+    scale, scores = ranks[0], ranks[1]
+    floor = np.ascontiguousarray(floor, dtype=float)
+    if floor.shape != (k,):
+        raise ValueError(f"floor must be one per column ({k},), got shape {floor.shape}")
+    work, iwork, _keep = _scratch(lib, n, k, size, 2)
+    dp = ctypes.POINTER(ctypes.c_double)
+    rc = lib.aligner_glitch_scale_scores(n, k, a.ctypes.data_as(dp), size, int(med_rank), int(upper_rank),
+                                         float(mad_to_sigma), float(upper_to_sigma), floor.ctypes.data_as(dp),
+                                         int(edge), scale.ctypes.data_as(dp), scores.ctypes.data_as(dp),
+                                         ranks.ctypes.data_as(dp), work, iwork)
+    if rc != 0:
+        raise ValueError(f"aligner_glitch_scale_scores refused n={n}, k={k}, size={size}, edge={edge}")
+    return scale, scores
 
 
 def compiled_column_ranks(lib: ctypes.CDLL, cols: np.ndarray, size: int, ranks) -> np.ndarray:

@@ -72,10 +72,10 @@ from scipy.ndimage import maximum_filter1d
 from ..core import columns as C
 from ..core.data import ImuData, MasterData
 from ..core.errors import InputError
-from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm, step_rotations
-from ..core.units import G0_MPS2
+from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm
 from ..diagnostics.quantiles import norm_isf
 from . import running_ranks
+from .glitch_rates import centres, gravity_ned_mps2, interp3, nav_rates, step_means
 from .running_ranks import column_ranks, median_rank, percentile_rank
 
 #: the longest burst (consecutive samples) the test is built to find whole
@@ -511,65 +511,6 @@ def lone_outliers(s: np.ndarray, z: float) -> np.ndarray:
     return out
 
 
-# --- the master's rates ------------------------------------------------------------------
-def nav_rates(master: MasterData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The navigation's step rates: (t_mid (M-1,) s, attitude rate (M-1, 3) rad/s body axes,
-    velocity rate (M-1, 3) m/s^2 NED, C_mid (M-1, 3, 3) the body-to-NED DCM mid-step)."""
-    nav = master.nav
-    t = np.asarray(nav.t_s, dtype=float)
-    dt = np.diff(t)
-    c, phi = step_rotations(nav.rpy_rad)
-    c_mid = np.einsum("kij,kjl->kil", c[:-1], dcm_from_rotvec(0.5 * phi))
-    v = np.asarray(nav.v_ned_mps, dtype=float)
-    return 0.5 * (t[:-1] + t[1:]), phi / dt[:, None], np.diff(v, axis=0) / dt[:, None], c_mid
-
-
-def interp3(t_to, t_from, x) -> np.ndarray:
-    """(N, 3) x (M, 3) interpolated linearly from t_from to t_to, extrapolated linearly from
-    the two end samples beyond them (the step rates sit mid-step: half a step short of
-    the record's ends)."""
-    t_to, t_from, x = np.asarray(t_to, float), np.asarray(t_from, float), np.asarray(x, float)
-    out = np.column_stack([np.interp(t_to, t_from, x[:, i]) for i in range(3)])
-    if len(t_from) >= 2:
-        for sel, i, j in ((t_to < t_from[0], 0, 1), (t_to > t_from[-1], -2, -1)):
-            if sel.any():
-                slope = (x[j] - x[i]) / (t_from[j] - t_from[i])
-                out[sel] = x[i] + (t_to[sel] - t_from[i])[:, None] * slope
-    return out
-
-
-def step_means(t_steps, t_from, x) -> np.ndarray:
-    """(M-1, 3) the mean of x (N, 3), sampled at t_from, over each step [t_j, t_j+1] of
-    t_steps (M,): the difference of its running trapezoid integral (held at the ends), so
-    a vibrating IMU is averaged over a navigation step as the navigation's rates are."""
-    t_steps, t_from, x = np.asarray(t_steps, float), np.asarray(t_from, float), np.asarray(x, float)
-    integral = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t_from)[:, None], axis=0)])
-    at = np.column_stack([np.interp(t_steps, t_from, integral[:, i]) for i in range(3)])
-    dt = np.diff(t_steps)
-    out = np.diff(at, axis=0) / dt[:, None]
-    # steps outside the other sensor's span: its value at the nearest end
-    outside = (t_steps[1:] <= t_from[0]) | (t_steps[:-1] >= t_from[-1])
-    if outside.any():
-        out[outside] = interp3(0.5 * (t_steps[:-1] + t_steps[1:])[outside], t_from, x)
-    return out
-
-
-def centres(imu: ImuData) -> np.ndarray:
-    """(N,) the time each sample stands for, s: its epoch for instant samples, the centre of
-    its interval for interval means (mean-prev: the step before, mean-next: the step after)."""
-    t = np.asarray(imu.t_s, dtype=float)
-    if imu.samples == C.INSTANT or len(t) < 2:
-        return t
-    dt = np.diff(t)
-    if imu.samples == C.MEAN_PREV:
-        return t - 0.5 * np.r_[dt[0], dt]
-    return t + 0.5 * np.r_[dt, dt[-1]]
-
-
-def _gravity():
-    return np.array([0.0, 0.0, G0_MPS2])
-
-
 # --- the test ------------------------------------------------------------------------------
 @dataclass
 class Screened:
@@ -726,7 +667,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
             own, q = (w_att, q_att) if quantity == "attitude" else (a_vel, q_vel)
             floor = max(master_floor(quantity, own, memo=memo), q)
             refs = [(w_ref, f_mean)] + ([bridged_refs] if bridged_refs is not None else [])
-            diffs = [own - (w if quantity == "attitude" else np.einsum("kij,kj->ki", c_mid, f) + _gravity())
+            diffs = [own - (w if quantity == "attitude" else np.einsum("kij,kj->ki", c_mid, f) + gravity_ned_mps2())
                      for w, f in refs]
             axes = axis_scores(diffs[0], floor, memo)
             # the bridged reference differs from the measured one on the steps around the
@@ -745,7 +686,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
             master = _bridge_nav(master, epochs)
         counts["master_nav"] = int(nav_bad.sum())
         t_mid, w_att, a_vel, c_mid = rates if rates_of is master else nav_rates(master)
-        f_nav = np.einsum("kji,kj->ki", c_mid, a_vel - _gravity())      # C^T (dv/dt - g), body axes
+        f_nav = np.einsum("kji,kj->ki", c_mid, a_vel - gravity_ned_mps2())      # C^T (dv/dt - g), body axes
     else:
         t_mid, other, other_own = None, None, None
 

@@ -1,0 +1,71 @@
+"""The master's rates and the resampling the glitch screen (aligner.records.glitches)
+tests the streams with: the navigation's step rates, linear interpolation with
+extrapolation, step means of an IMU over the navigation's steps, the time each IMU sample
+stands for."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..core import columns as C
+from ..core.data import ImuData, MasterData
+from ..core.rotations import dcm_from_rotvec, step_rotations
+from ..core.units import G0_MPS2
+
+
+def nav_rates(master: MasterData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The navigation's step rates: (t_mid (M-1,) s, attitude rate (M-1, 3) rad/s body axes,
+    velocity rate (M-1, 3) m/s^2 NED, C_mid (M-1, 3, 3) the body-to-NED DCM mid-step)."""
+    nav = master.nav
+    t = np.asarray(nav.t_s, dtype=float)
+    dt = np.diff(t)
+    c, phi = step_rotations(nav.rpy_rad)
+    c_mid = np.einsum("kij,kjl->kil", c[:-1], dcm_from_rotvec(0.5 * phi))
+    v = np.asarray(nav.v_ned_mps, dtype=float)
+    return 0.5 * (t[:-1] + t[1:]), phi / dt[:, None], np.diff(v, axis=0) / dt[:, None], c_mid
+
+
+def interp3(t_to, t_from, x) -> np.ndarray:
+    """(N, 3) x (M, 3) interpolated linearly from t_from to t_to, extrapolated linearly from
+    the two end samples beyond them (the step rates sit mid-step: half a step short of
+    the record's ends)."""
+    t_to, t_from, x = np.asarray(t_to, float), np.asarray(t_from, float), np.asarray(x, float)
+    out = np.column_stack([np.interp(t_to, t_from, x[:, i]) for i in range(3)])
+    if len(t_from) >= 2:
+        for sel, i, j in ((t_to < t_from[0], 0, 1), (t_to > t_from[-1], -2, -1)):
+            if sel.any():
+                slope = (x[j] - x[i]) / (t_from[j] - t_from[i])
+                out[sel] = x[i] + (t_to[sel] - t_from[i])[:, None] * slope
+    return out
+
+
+def step_means(t_steps, t_from, x) -> np.ndarray:
+    """(M-1, 3) the mean of x (N, 3), sampled at t_from, over each step [t_j, t_j+1] of
+    t_steps (M,): the difference of its running trapezoid integral (held at the ends), so
+    a vibrating IMU is averaged over a navigation step as the navigation's rates are."""
+    t_steps, t_from, x = np.asarray(t_steps, float), np.asarray(t_from, float), np.asarray(x, float)
+    integral = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t_from)[:, None], axis=0)])
+    at = np.column_stack([np.interp(t_steps, t_from, integral[:, i]) for i in range(3)])
+    dt = np.diff(t_steps)
+    out = np.diff(at, axis=0) / dt[:, None]
+    # steps outside the other sensor's span: its value at the nearest end
+    outside = (t_steps[1:] <= t_from[0]) | (t_steps[:-1] >= t_from[-1])
+    if outside.any():
+        out[outside] = interp3(0.5 * (t_steps[:-1] + t_steps[1:])[outside], t_from, x)
+    return out
+
+
+def centres(imu: ImuData) -> np.ndarray:
+    """(N,) the time each sample stands for, s: its epoch for instant samples, the centre of
+    its interval for interval means (mean-prev: the step before, mean-next: the step after)."""
+    t = np.asarray(imu.t_s, dtype=float)
+    if imu.samples == C.INSTANT or len(t) < 2:
+        return t
+    dt = np.diff(t)
+    if imu.samples == C.MEAN_PREV:
+        return t - 0.5 * np.r_[dt[0], dt]
+    return t + 0.5 * np.r_[dt, dt[-1]]
+
+
+def gravity_ned_mps2() -> np.ndarray:
+    """Normal gravity in NED, (0, 0, G0), m/s^2."""
+    return np.array([0.0, 0.0, G0_MPS2])

@@ -392,3 +392,22 @@ def test_rescored_is_axis_scores_bit_for_bit():
         x[rows, 1] += rng.normal(size=len(rows)) * 5.0
         x[rows[0], 0] = -x[rows[0], 0]
         assert np.array_equal(G.rescored(x, x_old, old, floor), G.axis_scores(x, floor)), rows
+
+
+def test_the_mid_step_rotations_are_einsums_bit_for_bit():
+    """glitch_rates.matmul3 (nav_rates' C_mid) gives numpy.einsum("kij,kjl->kil") to the
+    bit: rotations, random products over six decades and signed zeros (0.0 + (-0.0) is
+    +0.0 as einsum's sum from zero makes it)."""
+    from aligner.core.rotations import dcm_from_rotvec
+    from aligner.records.glitch_rates import matmul3
+
+    rng = np.random.default_rng(12)
+    n = 20000
+    rot = dcm_from_rotvec(rng.normal(size=(n, 3)))
+    a = rng.normal(size=(n, 3, 3)) * 10 ** rng.uniform(-3, 3, (n, 3, 3))
+    b = rng.normal(size=(n, 3, 3)) * 10 ** rng.uniform(-3, 3, (n, 3, 3))
+    a[rng.random(a.shape) < 0.2] = 0.0
+    b[rng.random(b.shape) < 0.2] = -0.0
+    for x, y in ((rot, rot[::-1].copy()), (a, b), (np.zeros((4, 3, 3)), -np.ones((4, 3, 3)))):
+        got, ref = matmul3(x, y), np.einsum("kij,kjl->kil", x, y)
+        assert got.flags.c_contiguous and np.array_equal(got.view(np.int64), ref.view(np.int64))

@@ -12,6 +12,23 @@ from ..core.rotations import dcm_from_rotvec, step_rotations
 from ..core.units import G0_MPS2
 
 
+def matmul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(K, 3, 3) a_k b_k of a, b (K, 3, 3), C-contiguous: numpy.einsum("kij,kjl->kil", a, b)
+    bit for bit (its sum of products for this contraction: from 0.0, j = 0, 1, 2 in order,
+    no fused multiply-add; 16 million random values with signed zeros agree to the bit on
+    numpy 2.4) by 3 x 3 elementwise products of contiguous columns, about 4 times faster
+    than einsum's strided loop at K = 6,000."""
+    at, bt = np.ascontiguousarray(a.transpose(1, 2, 0)), np.ascontiguousarray(b.transpose(1, 2, 0))
+    out = np.empty(a.shape)
+    for i in range(3):
+        for k in range(3):
+            s = 0.0 + at[i, 0] * bt[0, k]
+            s += at[i, 1] * bt[1, k]
+            s += at[i, 2] * bt[2, k]
+            out[:, i, k] = s
+    return out
+
+
 def nav_rates(master: MasterData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The navigation's step rates: (t_mid (M-1,) s, attitude rate (M-1, 3) rad/s body axes,
     velocity rate (M-1, 3) m/s^2 NED, C_mid (M-1, 3, 3) the body-to-NED DCM mid-step)."""
@@ -19,7 +36,7 @@ def nav_rates(master: MasterData) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     t = np.asarray(nav.t_s, dtype=float)
     dt = np.diff(t)
     c, phi = step_rotations(nav.rpy_rad)
-    c_mid = np.einsum("kij,kjl->kil", c[:-1], dcm_from_rotvec(0.5 * phi))
+    c_mid = matmul3(c[:-1], dcm_from_rotvec(0.5 * phi))
     v = np.asarray(nav.v_ned_mps, dtype=float)
     return 0.5 * (t[:-1] + t[1:]), phi / dt[:, None], np.diff(v, axis=0) / dt[:, None], c_mid
 

@@ -710,3 +710,30 @@ int aligner_batch_navigate(long n, const double *t_s, const double *phi_rad, con
     diag[0] = (double)most;
     return ALIGNER_BATCH_OK;
 }
+
+long aligner_batch_integrate_work_doubles(long n)
+{
+    return n < 2 ? 0 : (n - 1) * 18 + aligner_batch_work_doubles(n);
+}
+
+int aligner_batch_integrate_instant(long n, const double *t_s, const double *f_b_mps2, const double *w_ib_b_radps,
+                                    const double p0[3], int gravity_model, const double gauss[ALIGNER_BATCH_GAUSS],
+                                    double block_seconds, double tol_v_mps, double tol_pos_m, int max_sweeps,
+                                    double *q_att, double *v_ned_mps, double *dpos, double *work, double diag[4])
+{
+    /* the body part's phi (n-1, 3) and u_b (n-1, 5, 3) at the work buffer's start, the
+     * navigation part's work after them */
+    double *phi, *u_b;
+    int rc;
+    if (n < 2 || !work) {
+        return ALIGNER_BATCH_ERR_ARG;
+    }
+    phi = work;
+    u_b = work + (n - 1) * 3;
+    rc = aligner_batch_body_instant(n, t_s, f_b_mps2, w_ib_b_radps, gauss, phi, u_b);
+    if (rc != ALIGNER_BATCH_OK) {
+        return rc;
+    }
+    return aligner_batch_navigate(n, t_s, phi, u_b, p0, gravity_model, gauss, block_seconds, tol_v_mps, tol_pos_m,
+                                  max_sweeps, q_att, v_ned_mps, dpos, work + (n - 1) * 18, diag);
+}

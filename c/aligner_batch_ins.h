@@ -59,6 +59,18 @@ int aligner_batch_navigate(long n, const double *t_s, const double *phi_rad, con
                            double block_seconds, double tol_v_mps, double tol_pos_m, int max_sweeps,
                            double *q_att, double *v_ned_mps, double *dpos, double *work, double diag[4]);
 
+/* Doubles of work buffer aligner_batch_integrate_instant needs for n epochs (n >= 2). */
+long aligner_batch_integrate_work_doubles(long n);
+
+/* The body part for instant samples then the navigation part in one call, the two calls'
+ * results to the bit: aligner_batch_body_instant's phi and u_b in the work buffer
+ * (aligner_batch_integrate_work_doubles(n) doubles), then aligner_batch_navigate (its
+ * arguments and return codes) by them. */
+int aligner_batch_integrate_instant(long n, const double *t_s, const double *f_b_mps2, const double *w_ib_b_radps,
+                                    const double p0[3], int gravity_model, const double gauss[ALIGNER_BATCH_GAUSS],
+                                    double block_seconds, double tol_v_mps, double tol_pos_m, int max_sweeps,
+                                    double *q_att, double *v_ned_mps, double *dpos, double *work, double diag[4]);
+
 #ifdef __cplusplus
 }
 #endif

@@ -193,3 +193,15 @@ class CompiledLibrary:
         again (a changed $CC)."""
         with self.lock:
             self.lib, self.tried = None, False
+
+
+def address(a) -> int:
+    """The address of a C-contiguous numpy array's data, for a ctypes c_void_p argument:
+    a ctypes view of its buffer (about 1 us), half the cost of ndarray.ctypes.data, which
+    the per-call argument building of short compiled calls (one filter segment, one
+    second of INS) is dominated by; ndarray.ctypes.data where no writable buffer is there
+    (a read-only or empty array)."""
+    try:
+        return ctypes.addressof(ctypes.c_char.from_buffer(a))
+    except (TypeError, ValueError, BufferError):
+        return a.ctypes.data

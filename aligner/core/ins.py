@@ -68,7 +68,8 @@ _MAX_SWEEPS = 40
 
 
 def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = INSTANT, *,
-              q0_wxyz=None, return_quaternions: bool = False, gravity: str = "wgs84", euler: bool = True):
+              q0_wxyz=None, return_quaternions: bool = False, gravity: str = "wgs84", euler: bool = True,
+              checked: bool = False):
     """Integrate IMU samples into a navigation solution at every epoch.
 
     t_s: (N,) strictly increasing sample times, s. Steps may vary; the cubic sample model
@@ -92,8 +93,12 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
     aligner.core.earth.gravity_ned_mps2).
     euler: False leaves the Euler angles unformed (the solution's rpy_rad NaN), for a caller
     that takes the attitude from the quaternions (return_quaternions) only.
+    checked: the caller has passed t_s, f_b_mps2, w_ib_b_radps through :func:`check_inputs`
+    (float64 arrays of the right shapes, finite, t_s strictly increasing) and imu_samples
+    is valid: they are used as they are, unchecked (the Kalman filter integrates one
+    second of a checked record at a time, where the checks cost as much as the kernels).
     """
-    t, f, w = _check_inputs(t_s, f_b_mps2, w_ib_b_radps, imu_samples)
+    t, f, w = (t_s, f_b_mps2, w_ib_b_radps) if checked else check_inputs(t_s, f_b_mps2, w_ib_b_radps, imu_samples)
     if gravity not in earth.GRAVITY_MODELS:
         raise ValueError(f"gravity must be one of {earth.GRAVITY_MODELS}, got {gravity!r}")
     rpy0 = np.asarray(initial.rpy_rad, dtype=float).reshape(3)
@@ -119,15 +124,18 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
         # the compiled kernels when they can be built (ins_kernel), else the numpy path
         lib = ins_kernel.library()
         if lib is not None and imu_samples == INSTANT:
-            phi, u_b = ins_kernel.body_instant(lib, t, f, w, _GAUSS)
+            # both parts in one compiled call (the same bits as body_instant, then navigate)
+            rc, diag = ins_kernel.integrate_instant(lib, t, f, w, p0, earth.GRAVITY_MODELS.index(gravity), _GAUSS,
+                                                    _BLOCK_SECONDS, _TOL_V_MPS, _TOL_POS_M, _MAX_SWEEPS, q_att, v, dpos)
+            _diverged(rc, diag, t)
         elif lib is not None:
             phi, u_b = ins_kernel.body_means(lib, cell_edges(t, imu_samples), f, w,
                                              1 if imu_samples == MEAN_PREV else 0, _GAUSS)
         else:
             phi, u_b = body_increments(t, f, w, imu_samples)
-        if lib is not None:
+        if lib is not None and imu_samples != INSTANT:
             _navigate_compiled(lib, t, phi, u_b, q_att, v, dpos, p0, gravity)
-        else:
+        elif lib is None:
             _navigate(t, phi, u_b, q_att, v, dpos, p0, gravity)
 
     rpy = Rotation.from_quat(q_att).as_euler("ZYX")[:, ::-1] if euler else np.full((n_ep, 3), np.nan)
@@ -140,7 +148,9 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
 
 # ----------------------------------------------------------------------------- inputs
 
-def _check_inputs(t_s, f_b, w_b, samples):
+def check_inputs(t_s, f_b, w_b, samples):
+    """(t, f, w) as float arrays after the checks :func:`integrate` makes of its inputs:
+    ValueError for an unknown imu_samples, wrong shapes, NaN or inf, t_s not strictly increasing."""
     if samples not in IMU_SAMPLES:
         raise ValueError(f"imu_samples must be one of {IMU_SAMPLES}, got {samples!r}")
     t = np.asarray(t_s, dtype=float)
@@ -337,6 +347,11 @@ def _navigate_compiled(lib, t, phi, u_b, q_att, v, dpos, p0, gravity):
     stopping rule)."""
     rc, diag = ins_kernel.navigate(lib, t, phi, u_b, p0, earth.GRAVITY_MODELS.index(gravity), _GAUSS,
                                    _BLOCK_SECONDS, _TOL_V_MPS, _TOL_POS_M, _MAX_SWEEPS, q_att, v, dpos)
+    _diverged(rc, diag, t)
+
+
+def _diverged(rc: int, diag, t) -> None:
+    """StrapdownDivergedError where a compiled navigation returned ERR_DIVERGED (diag: its block)."""
     if rc == ins_kernel.ERR_DIVERGED:
         a, b = int(diag[0]), int(diag[1])
         raise StrapdownDivergedError(

@@ -38,6 +38,12 @@ def declare(lib: ctypes.CDLL) -> None:
                                            ctypes.c_double, ctypes.c_double, ctypes.c_double,
                                            ctypes.c_int, _VP, _VP, _VP, _VP, _VP]
     lib.aligner_batch_navigate.restype = ctypes.c_int
+    lib.aligner_batch_integrate_work_doubles.argtypes = [ctypes.c_long]
+    lib.aligner_batch_integrate_work_doubles.restype = ctypes.c_long
+    lib.aligner_batch_integrate_instant.argtypes = [ctypes.c_long, _VP, _VP, _VP, _VP, ctypes.c_int, _VP,
+                                                    ctypes.c_double, ctypes.c_double, ctypes.c_double,
+                                                    ctypes.c_int, _VP, _VP, _VP, _VP, _VP]
+    lib.aligner_batch_integrate_instant.restype = ctypes.c_int
 
 
 _LIBRARY = cbuild.CompiledLibrary(SOURCES, NAME, declare)
@@ -48,9 +54,8 @@ library = _LIBRARY.get
 forget_library = _LIBRARY.forget
 
 
-def _ptr(a: np.ndarray) -> int:
-    """The address of a C-contiguous float64 array's data."""
-    return a.ctypes.data
+#: the address of a C-contiguous float64 array's data
+_ptr = cbuild.address
 
 
 def _c_array(a) -> np.ndarray:
@@ -108,4 +113,29 @@ def navigate(lib: ctypes.CDLL, t_s, phi_rad, u_b_mps, p0, gravity_index: int, ga
                                     _ptr(q_att), _ptr(v_ned_mps), _ptr(dpos), _ptr(work), _ptr(diag))
     if rc not in (OK, ERR_DIVERGED):
         raise ValueError(f"aligner_batch_navigate refused its arguments (code {rc})")
+    return int(rc), diag
+
+
+def integrate_instant(lib: ctypes.CDLL, t_s, f_b_mps2, w_ib_b_radps, p0, gravity_index: int, gauss,
+                      block_seconds: float, tol_v_mps: float, tol_pos_m: float, max_sweeps: int, q_att: np.ndarray,
+                      v_ned_mps: np.ndarray, dpos: np.ndarray) -> tuple[int, np.ndarray]:
+    """body_instant then navigate in one call of aligner_batch_integrate_instant (the two
+    calls' results to the bit, without their arrays phi, u_b and their second call's
+    argument building: what costs most on a short segment). N >= 2 epochs; q_att, v_ned_mps,
+    dpos and the return value as navigate's."""
+    for a in (q_att, v_ned_mps, dpos):
+        if not (a.flags.c_contiguous and a.dtype == np.float64):
+            raise ValueError("q_att, v_ned_mps and dpos must be C-contiguous float64 arrays")
+    t, f, w, pos0, g = (_c_array(x) for x in (t_s, f_b_mps2, w_ib_b_radps, p0, gauss))
+    n = len(t)
+    if f.shape != (n, 3) or w.shape != (n, 3) or n < 2:
+        raise ValueError(f"integrate_instant: t {t.shape}, f {f.shape}, w {w.shape}: need N >= 2 epochs and (N, 3)")
+    work = np.empty(lib.aligner_batch_integrate_work_doubles(n))
+    diag = np.zeros(4)
+    rc = lib.aligner_batch_integrate_instant(n, _ptr(t), _ptr(f), _ptr(w), _ptr(pos0), int(gravity_index), _ptr(g),
+                                             float(block_seconds), float(tol_v_mps), float(tol_pos_m),
+                                             int(max_sweeps), _ptr(q_att), _ptr(v_ned_mps), _ptr(dpos), _ptr(work),
+                                             _ptr(diag))
+    if rc not in (OK, ERR_DIVERGED):
+        raise ValueError(f"aligner_batch_integrate_instant refused its arguments (code {rc})")
     return int(rc), diag

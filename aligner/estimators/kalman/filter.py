@@ -19,7 +19,7 @@ from ...core import settings as KS
 from ...core.columns import INSTANT, MEAN_PREV
 from ...core.data import ImuData, MasterData, NavSolution, NavState
 from ...core.earth import radii_m
-from ...core.ins import integrate
+from ...core.ins import check_inputs, integrate
 from ...core.samples import at_epochs, is_uniform
 from ...core.settings import KalmanSettings
 from ...generated import kalman as _gen
@@ -37,13 +37,14 @@ from .model import (
     discrete_model,
     extended,
     flexure_model,
+    imu_inputs,
     interval_ends,
     interval_inputs,
     interval_means,
+    master_inputs,
     master_quaternions,
     measurement_jacobians,
     measurement_values,
-    model_inputs,
     model_signal,
     state_index,
     third_order,
@@ -109,6 +110,24 @@ _BLOCK_STEPS = 2000
 #: the H of at least this many updates are formed at once where they do not depend on the
 #: slave's corrections (UpdateMatrices: 4 x 3 x 39 doubles each from the generated function)
 _BLOCK_UPDATES = 2000
+
+
+class MasterInputs:
+    """aligner.estimators.kalman.model.master_inputs of a run's steps, formed _BLOCK_UPDATES *
+    10 steps at a time when asked for (:meth:`rows`): one set of numpy calls for many feedback
+    segments instead of one each (the same bits: elementwise in each step's epochs)."""
+
+    def __init__(self, nav: NavSolution):
+        self.nav = nav
+        self.lo = self.hi = 0
+        self.parts: tuple[np.ndarray, ...] = ()
+
+    def rows(self, k0: int, k1: int) -> tuple[np.ndarray, ...]:
+        """master_inputs of steps k0..k1-1 (step k: epochs k, k + 1)."""
+        if not (self.lo <= k0 and k1 <= self.hi):
+            self.lo, self.hi = k0, min(len(self.nav.t_s) - 1, max(k1, k0 + 10 * _BLOCK_UPDATES))
+            self.parts = master_inputs(self.nav, self.lo, self.hi)
+        return tuple(x[k0 - self.lo:k1 - self.lo] for x in self.parts)
 
 
 class UpdateMatrices:
@@ -433,8 +452,17 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         start_prior.mean_full[MU].copy(), start_prior.mean_full[M_A].copy(), start_prior.mean_full[M_G].copy())
     arith = compiled_arithmetic(compiled)       # None: numpy's model and series
     arithmetic = NUMPY
+    # the generated model's Phi, Qd and the steps by them in one compiled call, its constant
+    # arguments prepared once (None: numpy's model, the extended model's, or too many rows)
+    model_steps = None if arith is None or ext else arith.prepared_model_steps(keep, flex_omega, flex_zeta, q_psd, d,
+                                                                                r_diag)
+    if not streaming:
+        # the slave INS's checks once for the record: each segment's corrected samples are
+        # then finite where the corrections are (_require_finite), and integrated unchecked
+        check_inputs(t, slave.f_b_mps2, slave.w_ib_b_radps, slave.samples)
     for pass_no in range(n_passes):
         corr_g, corr_a, corr_mu, corr_ma, corr_mg = (c.copy() for c in corr0)
+        _require_finite(corr_g, corr_a, corr_mu, corr_ma, corr_mg)
         x = np.zeros(ns)
         if start_prior is not None:
             # the prior's mean stays the prior's whatever the linearisation point (corr0):
@@ -463,6 +491,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         # (its columns need the corrected slave rate); u_run: the updates made so far
         pre = None if lever_kept else UpdateMatrices(parts, s.attitude_form, nav, np.flatnonzero(meas), keep, d)
         u_run = 0
+        master_in = MasterInputs(nav)
         rot_mu: np.ndarray | None = None
         mu_of_rot = b""
         for a, b in zip(bounds[:-1], bounds[1:]):
@@ -479,18 +508,20 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             else:
                 f_c = (slave.f_b_mps2[seg] - corr_a) @ rot_mu.T
                 w_c = (slave.w_ib_b_radps[seg] - corr_g) @ rot_mu.T
-            w_pt = _at_epochs(w_c, slave.samples, t[seg])
+            # the corrected rate at the epochs enters the lever-arm columns of H only (pre None)
+            w_pt = _at_epochs(w_c, slave.samples, t[seg]) if pre is None else None
             if streaming:
                 sol, q_sol = integrate_streaming(t[seg], f_c, w_c, start, imu_samples=slave.samples, gravity=s.gravity,
                                                  q0_wxyz=q_start, return_quaternions=True)
             else:
                 sol, q_sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples, q0_wxyz=q_start, gravity=s.gravity,
-                                       return_quaternions=True, euler=euler_measured)
+                                       return_quaternions=True, euler=euler_measured, checked=True)
             mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
                                nav.lon_rad[seg], nav.h_m[seg])
             # the measurements of the feedback segment, all formed before its updates
             upd_k = a + 1 + np.flatnonzero(meas[a + 1:b + 1])
             if pre is None:
+                assert w_pt is not None
                 h_all = measurement_jacobians(parts, s.attitude_form, nav, upd_k, w_pt[upd_k - a])
                 h_all, q_master = h_all[:, :, keep] * d[None, None, :], None
             else:
@@ -499,8 +530,6 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             z_all = measurement_values(parts, s.attitude_form, nav, upd_k, sol, q_sol, upd_k - a, q_master)
             upd = 0
             for c0, c1 in _blocks(meas[a + 1:b + 1], per_update):
-                sub = NavSolution(*(arr[c0:c1 + 1] for arr in (mnav.t_s, mnav.rpy_rad, mnav.v_ned_mps,
-                                                               mnav.lat_rad, mnav.lon_rad, mnav.h_m)))
                 steps = q_scale[a + c0:a + c1]
                 upd_blk = meas[a + c0 + 1:a + c1 + 1]                          # an update after step j
                 n_blk = int(np.count_nonzero(upd_blk))
@@ -510,17 +539,18 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 ends = interval_ends(upd_blk) if per_update else None
                 upd_prop = upd_blk if ends is None else upd_blk[ends - 1]
                 done = None
-                if arith is not None and not ext and not steps.any():
+                if model_steps is not None and not steps.any():
                     # the generated model's Phi, Qd, scaled, and the steps by them in one compiled
                     # call (aligner.estimators.kalman.steps.compiled_model_steps: the bits of the
                     # path below; None where an S is not positive definite: the path below then)
-                    inputs = (model_inputs(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples) if ends is None else
-                              interval_inputs(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, ends))
-                    done = arith.model_steps(keep, inputs, flex_omega, flex_zeta, q_psd, d, x, p, upd_prop, h_blk,
-                                             z_blk, r_diag, third=None if ends is None else third_order(ends))
+                    inputs = (master_in.rows(a + c0, a + c1) + imu_inputs(f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples)
+                              if ends is None else
+                              interval_inputs(_sub_nav(mnav, c0, c1), f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, ends))
+                    done = model_steps(inputs, x, p, upd_prop, h_blk, z_blk, third=None if ends is None else third_order(ends))
                 if done is not None:
                     arithmetic, (x, p, bx, bp, bnis, bwhite) = COMPILED, done
                 else:
+                    sub = _sub_nav(mnav, c0, c1)
                     sig_blk = None if signal is None else tuple(x[seg][c0:c1 + 1] for x in signal)
                     corr = (rot_mu @ ia, rot_mu @ ig) if ext else None
                     phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd, keep, flex,
@@ -572,6 +602,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                     corr_g = corr_g + rot_mu.T @ est[B_G]
                     corr_a = corr_a + rot_mu.T @ est[B_A]
                 corr_mu = corr_mu + est[MU]
+                _require_finite(corr_g, corr_a, corr_mu, corr_ma, corr_mg)
                 # everything is fed back but the lever arm, which no correction of the
                 # slave's IMU or INS removes: it stays a state
                 x_lever = x[lever_red].copy()
@@ -598,6 +629,19 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
         innovations_white=np.array(rows_white),
         state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s, arithmetic=arithmetic)
+
+
+def _sub_nav(nav: NavSolution, c0: int, c1: int) -> NavSolution:
+    """nav's epochs c0..c1 (a block's steps c0..c1-1)."""
+    return NavSolution(*(arr[c0:c1 + 1] for arr in (nav.t_s, nav.rpy_rad, nav.v_ned_mps, nav.lat_rad, nav.lon_rad,
+                                                    nav.h_m)))
+
+
+def _require_finite(*corrections) -> None:
+    """ValueError where a correction of the slave's IMU is NaN or inf (the corrected
+    samples would be: what the slave INS's own checks, skipped per segment, would say)."""
+    if not np.isfinite(np.concatenate(corrections)).all():
+        raise ValueError("the slave IMU's corrections (f_b_mps2, w_ib_b_radps) contain NaN or inf")
 
 
 def _blocks(update, per_update: bool) -> list[tuple[int, int]]:

@@ -79,11 +79,24 @@ def model_inputs(nav: NavSolution, f_b_mps2, w_ib_b_radps, samples: str) -> tupl
     (dt_s (N-1,), the master's attitude halfway along the wrapped Euler difference (N-1, 3),
     velocity (N-1, 3), latitude, height (N-1,) averaged, the IMU's f, w at the midpoints
     (N-1, 3) (aligner.core.samples.at_midpoints))."""
-    t = np.asarray(nav.t_s, dtype=float)
-    rpy = np.asarray(nav.rpy_rad, dtype=float)
-    return (np.diff(t), rpy[:-1] + 0.5 * wrap_pi(rpy[1:] - rpy[:-1]), 0.5 * (nav.v_ned_mps[:-1] + nav.v_ned_mps[1:]),
-            0.5 * (nav.lat_rad[:-1] + nav.lat_rad[1:]), 0.5 * (nav.h_m[:-1] + nav.h_m[1:]),
-            _midpoint_imu(np.asarray(f_b_mps2, dtype=float), samples),
+    return master_inputs(nav) + imu_inputs(f_b_mps2, w_ib_b_radps, samples)
+
+
+def master_inputs(nav: NavSolution, k0: int = 0, k1: int | None = None) -> tuple[np.ndarray, ...]:
+    """model_inputs' master part (dt_s, attitude, velocity, latitude, height) of nav's steps
+    k0..k1-1 (k1 None: to the last), each entry an elementwise expression of the step's
+    two epochs: the same bits formed for many steps at once as for a block's."""
+    stop = len(nav.t_s) if k1 is None else k1 + 1
+    t = np.asarray(nav.t_s[k0:stop], dtype=float)
+    rpy = np.asarray(nav.rpy_rad[k0:stop], dtype=float)
+    v, lat, h = nav.v_ned_mps[k0:stop], nav.lat_rad[k0:stop], nav.h_m[k0:stop]
+    return (np.diff(t), rpy[:-1] + 0.5 * wrap_pi(rpy[1:] - rpy[:-1]), 0.5 * (v[:-1] + v[1:]),
+            0.5 * (lat[:-1] + lat[1:]), 0.5 * (h[:-1] + h[1:]))
+
+
+def imu_inputs(f_b_mps2, w_ib_b_radps, samples: str) -> tuple[np.ndarray, np.ndarray]:
+    """model_inputs' IMU part: f, w at the steps' midpoints (aligner.core.samples.at_midpoints)."""
+    return (_midpoint_imu(np.asarray(f_b_mps2, dtype=float), samples),
             _midpoint_imu(np.asarray(w_ib_b_radps, dtype=float), samples))
 
 

@@ -19,6 +19,7 @@ import ctypes
 import numpy as np
 
 from ...core import cbuild
+from ...core.cbuild import address
 from . import model
 from .model import joseph_update
 
@@ -99,10 +100,10 @@ def compiled_steps(lib: ctypes.CDLL, x, p, phi, qd, update, h, z, r_diag):
     p_out = np.array(p, dtype=float, order="C")
     x_rows, p_rows = np.empty((n_upd, n)), np.empty((n_upd, n))
     nis, white = np.empty(n_upd), np.empty((n_upd, m))
-    rc = lib.aligner_filter_steps(n, m, k, phi_c.ctypes.data, qd_c.ctypes.data, flags.ctypes.data,
-                                  h_c.ctypes.data, z_c.ctypes.data, r_c.ctypes.data, x_out.ctypes.data,
-                                  p_out.ctypes.data, x_rows.ctypes.data, p_rows.ctypes.data, nis.ctypes.data,
-                                  white.ctypes.data)
+    rc = lib.aligner_filter_steps(n, m, k, address(phi_c), address(qd_c), address(flags),
+                                  address(h_c), address(z_c), address(r_c), address(x_out),
+                                  address(p_out), address(x_rows), address(p_rows), address(nis),
+                                  address(white))
     if rc == -2:
         return numpy_steps(x, p, phi, qd, update, h, z, r_diag)
     if rc != n_upd:
@@ -128,7 +129,7 @@ def _third_flags(third, k: int):
     flags = np.ascontiguousarray(third, dtype=np.uint8)
     if flags.shape != (k,):
         raise ValueError(f"third-order flags {flags.shape} for {k} steps")
-    return flags.ctypes.data, flags
+    return address(flags), flags
 
 
 def compiled_series(lib: ctypes.CDLL, f, g, q_psd, dt_s, third=None) -> tuple[np.ndarray, np.ndarray]:
@@ -143,8 +144,8 @@ def compiled_series(lib: ctypes.CDLL, f, g, q_psd, dt_s, third=None) -> tuple[np
         raise ValueError(f"filter series: F {f_c.shape}, G {g_c.shape}, q {q_c.shape}, dt {dt_c.shape}")
     phi, qd = np.empty((k, n, n)), np.empty((k, n, n))
     third_p, _flags = _third_flags(third, k)
-    rc = lib.aligner_filter_series(n, w, k, f_c.ctypes.data, g_c.ctypes.data, q_c.ctypes.data, dt_c.ctypes.data,
-                                   third_p, phi.ctypes.data, qd.ctypes.data)
+    rc = lib.aligner_filter_series(n, w, k, address(f_c), address(g_c), address(q_c), address(dt_c),
+                                   third_p, address(phi), address(qd))
     if rc != 0:
         raise ValueError(f"aligner_filter_series refused {n} states, {w} noise inputs")
     return phi, qd
@@ -166,8 +167,8 @@ def compiled_model(lib: ctypes.CDLL, keep, rpy_rad, v_ned_mps, lat_rad, h_m, f_b
         raise ValueError(f"filter model: {k} steps but inputs of lengths {[len(a) for a in arrays[:6]]}")
     phi, qd = np.empty((k, n, n)), np.empty((k, n, n))
     third_p, _flags = _third_flags(third, k)
-    rc = lib.aligner_filter_model(n, kp.ctypes.data, k, *(a.ctypes.data for a in arrays), third_p, phi.ctypes.data,
-                                  qd.ctypes.data)
+    rc = lib.aligner_filter_model(n, address(kp), k, *(address(a) for a in arrays), third_p, address(phi),
+                                  address(qd))
     if rc != 0:
         raise ValueError(f"aligner_filter_model refused {n} states {kp.tolist()}")
     return phi, qd
@@ -188,34 +189,54 @@ def compiled_model_steps(lib: ctypes.CDLL, keep, inputs, omega_radps, zeta, q_ps
     (dt_s first), or aligner.estimators.kalman.model.interval_inputs' (one step an interval: third
     its flags). Returns compiled_steps' tuple, or None where an S is not positive
     definite (the caller then takes the two-call path, whose numpy fallback raises numpy's
-    error)."""
-    kp = _keep_array(keep)
-    dt, rpy, v, lat, hgt, f, w = (np.ascontiguousarray(a, dtype=float) for a in inputs)
-    extra = [np.ascontiguousarray(a, dtype=float) for a in (omega_radps, zeta, q_psd, d)]
-    n, m, k = len(kp), len(r_diag), len(dt)
-    flags = np.ascontiguousarray(update, dtype=np.uint8)
-    n_upd = int(np.count_nonzero(flags))
-    h_c, z_c = np.ascontiguousarray(h, dtype=float), np.ascontiguousarray(z, dtype=float)
-    r_c = np.ascontiguousarray(r_diag, dtype=float)
-    if any(len(a) != k for a in (rpy, v, lat, hgt, f, w)) or flags.shape != (k,) or h_c.shape[0] < n_upd \
-            or len(x) != n or len(extra[3]) != n:
-        raise ValueError(f"filter model steps: {k} steps, update {flags.shape}, h {h_c.shape}, {n} states")
-    x_out = np.array(x, dtype=float)
-    p_out = np.array(p, dtype=float, order="C")
-    x_rows, p_rows = np.empty((n_upd, n)), np.empty((n_upd, n))
-    nis, white = np.empty(n_upd), np.empty((n_upd, m))
-    third_p, _flags = _third_flags(third, k)
-    rc = lib.aligner_filter_model_steps(n, kp.ctypes.data, k, rpy.ctypes.data, v.ctypes.data, lat.ctypes.data,
-                                        hgt.ctypes.data, f.ctypes.data, w.ctypes.data,
-                                        *(a.ctypes.data for a in extra[:3]), dt.ctypes.data, third_p,
-                                        extra[3].ctypes.data, m, flags.ctypes.data, h_c.ctypes.data, z_c.ctypes.data, r_c.ctypes.data,
-                                        x_out.ctypes.data, p_out.ctypes.data, x_rows.ctypes.data, p_rows.ctypes.data,
-                                        nis.ctypes.data, white.ctypes.data)
-    if rc == -2:
-        return None
-    if rc != n_upd:
-        raise ValueError(f"aligner_filter_model_steps refused {n} states {kp.tolist()}, {m} rows (returned {rc})")
-    return x_out, p_out, x_rows, p_rows, nis, white
+    error). ModelSteps makes the same call with the run's constant arguments prepared once."""
+    return ModelSteps(lib, keep, omega_radps, zeta, q_psd, d, r_diag)(inputs, x, p, update, h, z, third)
+
+
+class ModelSteps:
+    """compiled_model_steps with the arguments that stay the same over a filter run (the
+    kept states keep, the flexure's omega_radps and zeta, q_psd, the scaling d, r_diag)
+    converted and their addresses taken once: the same call, without the per-block argument
+    building that costs as much as a one-second segment's arithmetic outside the C."""
+
+    def __init__(self, lib: ctypes.CDLL, keep, omega_radps, zeta, q_psd, d, r_diag):
+        self.lib = lib
+        self.kp = _keep_array(keep)
+        self.extra = [np.ascontiguousarray(a, dtype=float) for a in (omega_radps, zeta, q_psd, d)]
+        self.r_c = np.ascontiguousarray(r_diag, dtype=float)
+        self.n, self.m = len(self.kp), len(self.r_c)
+        if len(self.extra[3]) != self.n:
+            raise ValueError(f"filter model steps: {len(self.extra[3])} scales for {self.n} states")
+        self.const = (address(self.kp), *(address(a) for a in self.extra), address(self.r_c))
+
+    def __call__(self, inputs, x, p, update, h, z, third=None):
+        """compiled_model_steps(lib, keep, inputs, omega_radps, zeta, q_psd, d, x, p, update, h, z, r_diag, third)."""
+        a_kp, a_om, a_ze, a_q, a_d, a_r = self.const
+        n, m = self.n, self.m
+        dt, rpy, v, lat, hgt, f, w = (np.ascontiguousarray(a, dtype=float) for a in inputs)
+        k = len(dt)
+        flags = np.ascontiguousarray(update, dtype=np.uint8)
+        n_upd = int(np.count_nonzero(flags))
+        h_c, z_c = np.ascontiguousarray(h, dtype=float), np.ascontiguousarray(z, dtype=float)
+        if not (len(rpy) == len(v) == len(lat) == len(hgt) == len(f) == len(w) == k) or flags.shape != (k,) \
+                or h_c.shape[0] < n_upd or len(x) != n:
+            raise ValueError(f"filter model steps: {k} steps, update {flags.shape}, h {h_c.shape}, {n} states")
+        x_out = np.array(x, dtype=float)
+        p_out = np.array(p, dtype=float, order="C")
+        x_rows, p_rows = np.empty((n_upd, n)), np.empty((n_upd, n))
+        nis, white = np.empty(n_upd), np.empty((n_upd, m))
+        third_p, _flags = _third_flags(third, k)
+        rc = self.lib.aligner_filter_model_steps(n, a_kp, k, address(rpy), address(v), address(lat), address(hgt),
+                                                 address(f), address(w), a_om, a_ze, a_q, address(dt), third_p,
+                                                 a_d, m, address(flags), address(h_c), address(z_c), a_r,
+                                                 address(x_out), address(p_out), address(x_rows), address(p_rows),
+                                                 address(nis), address(white))
+        if rc == -2:
+            return None
+        if rc != n_upd:
+            raise ValueError(f"aligner_filter_model_steps refused {n} states {self.kp.tolist()}, {m} rows "
+                             f"(returned {rc})")
+        return x_out, p_out, x_rows, p_rows, nis, white
 
 
 class Compiled:
@@ -241,6 +262,14 @@ class Compiled:
         if not 0 < len(args[-1]) <= MAX_Z:
             return None
         return compiled_model_steps(self.lib, keep, *args, third=third)
+
+    def prepared_model_steps(self, keep, omega_radps, zeta, q_psd, d, r_diag) -> ModelSteps | None:
+        """ModelSteps of a run's constant arguments, or None where it cannot take the sizes
+        (more than MAX_Z measurement rows); a call returns None where an S is not
+        positive definite, as model_steps."""
+        if not 0 < len(r_diag) <= MAX_Z:
+            return None
+        return ModelSteps(self.lib, keep, omega_radps, zeta, q_psd, d, r_diag)
 
 
 def compiled_arithmetic(compiled: bool = True) -> Compiled | None:

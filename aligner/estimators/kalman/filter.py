@@ -587,7 +587,8 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 est = np.zeros(S.N_STATE)
                 est[keep] = d * x
                 # C <- exp(-[eps x]) C, in quaternions (no Euler angles: exact at pitch +-90 deg)
-                q_start = quat_mul(quat_from_rotvec(tuple(-est[EPS])), tuple(q_sol[-1]))
+                # (as Python floats: the same arithmetic, without numpy's per-scalar cost)
+                q_start = quat_mul(quat_from_rotvec(tuple((-est[EPS]).tolist())), tuple(q_sol[-1].tolist()))
                 dlat, dlon, dh = est[DP]
                 start = NavState(rpy_rad=np.array(euler_from_quat(q_start)), v_ned_mps=sol.v_ned_mps[-1] - est[DV],
                                  lat_rad=float(sol.lat_rad[-1] - dlat), lon_rad=float(sol.lon_rad[-1] - dlon),

@@ -344,7 +344,7 @@ def scaled_inverse(m: np.ndarray) -> np.ndarray:
 
 
 def estimate_segment(master: MasterData, slave: ImuData, settings: KalmanSettings, prior=None,
-                     noise_source: str | None = None, noise_dof: float | None = None):
+                     noise_source: str | None = None, noise_dof: float | None = None, carry: bool | None = None):
     """The filter on one gap-free segment as an aligner.estimators.segments.SegmentEstimate.
 
     The slave INS starts from the master at the segment's first epoch (the navigation
@@ -362,7 +362,10 @@ def estimate_segment(master: MasterData, slave: ImuData, settings: KalmanSetting
     information (sequential=False; combined by aligner.estimators.segments.combine), x the
     segment's estimate (its pull towards the wide prior's zero mean is the prior's
     information, negligible by construction: the prior sigma is PRIOR_FACTOR times what
-    one second of data says, or the grade's bias magnitude).
+    one second of data says, or the grade's bias magnitude). carry: None (the backend's way,
+    above), or False: the Python filter joins the segments as the C filter does (every
+    segment from the settings' prior, its own information; the two backends then agree on
+    records of several segments as on one: tests/test_c_kalman_segments.py).
 
     With no grade the noise comes from the segment's own record (:func:`noise_from_record`)
     unless the settings carry it (:func:`estimate_kalman` fills them in from the first
@@ -375,8 +378,12 @@ def estimate_segment(master: MasterData, slave: ImuData, settings: KalmanSetting
     s = KalmanSettings.of(settings)
     unknowns = segment_unknowns(s)
     idx = unknown_state_index(unknowns)
+    if carry is None:
+        carry = s.backend != "c"
+    elif carry and s.backend == "c":
+        raise ValueError("the C Kalman filter does not carry a prior between segments (carry=False or None)")
     start = None
-    if prior is not None and s.backend != "c":
+    if prior is not None and carry:
         if tuple(prior.unknowns) != unknowns:
             raise ValueError(f"the prior's unknowns {tuple(prior.unknowns)} are not the filter's {unknowns}")
         # the filter's own carried state when the prior is one (every unknown it carried,
@@ -393,7 +400,7 @@ def estimate_segment(master: MasterData, slave: ImuData, settings: KalmanSetting
     red = np.searchsorted(out.state_index, idx[kept])      # the kept unknowns in the reduced state
     cov = out.P_final[np.ix_(red, red)]
     info_k = scaled_inverse(cov)
-    sequential = s.backend != "c"
+    sequential = carry
     if not sequential:
         # the segment's own information: what the data added to the settings' prior
         # (the unknowns' prior block is diagonal: the lever arm's rows of the transfer's
@@ -436,20 +443,26 @@ def estimate_kalman(master: MasterData, slave: ImuData, **settings):
     differential pass that measures them costs about as much as the filter itself
     (feedback every NOISE_PASS_FEEDBACK_S: one slave INS run a second), so measuring it
     once halves the cost of a long record; the later segments' noise_source says so."""
-    from ..segments import estimate
-
     for flag in ("estimate_time_offset",):
         if settings.pop(flag, False):
             raise ValueError(f"the kalman method cannot {flag.replace('_', ' ')} (not in its state); "
                              "use --method windowed")
-    s = KalmanSettings.from_kwargs(**settings)
+    return estimate_record(master, slave, KalmanSettings.from_kwargs(**settings))
+
+
+def estimate_record(master: MasterData, slave: ImuData, s: KalmanSettings, carry: bool | None = None):
+    """:func:`estimate_kalman`'s run of a whole record with settings s, the segments joined
+    as carry says (:func:`estimate_segment`: None the backend's way, False every segment
+    from the settings' prior, combined by information, as the C filter does)."""
+    from ..segments import estimate
+
     first: dict = {}
 
     def segment(m, sl, st, prior):
         if first:
             return estimate_segment(m, sl, first["settings"], prior, noise_source=first["source"],
-                                    noise_dof=first["noise_dof"])
-        part = estimate_segment(m, sl, st, prior)
+                                    noise_dof=first["noise_dof"], carry=carry)
+        part = estimate_segment(m, sl, st, prior, carry=carry)
         # what the first segment measured from the record: the process noise and bias
         # prior (no grade) and the measurement noise (not given)
         needs = [k for k in MEASUREMENT_NOISE_NAMES if getattr(st, k) is None]

@@ -8,6 +8,10 @@ The runs are aligner.estimate's (the CLI's: `aligner estimate --method kalman --
 ins=streaming` or `--set backend=c`, `--set propagation=...`); carry=False goes through
 aligner.estimators.kalman.method.estimate_record. Printed per propagation model: the
 largest difference of the final biases over their sigma and relative to their value.
+Then why the join matters under the interval model: on simulated 60-s S4 paper-grade
+records (one segment, C filter), the model change (update against step) with the IMU
+starting uncorrected (passes=1, as every C segment) and corrected by a first pass's
+estimate (passes=2, as a carried segment). --linearisation-only: that part alone.
 """
 from __future__ import annotations
 
@@ -20,6 +24,7 @@ import numpy as np
 import aligner
 from aligner.core.settings import KalmanSettings
 from aligner.estimators.kalman import method as kalman_method
+from aligner.sim.simulator import simulate
 from benchmarks.harness import machine_line
 
 RECORD = "/tmp/aligner-long/S4-paper-100Hz-600s"
@@ -50,14 +55,38 @@ def gap(a, b) -> tuple[float, float]:
     return pull, rel
 
 
+def final_gap(a, b) -> float:
+    """Largest |a - b| / a's sigma of the final biases of two filter outputs (KalmanOutput)."""
+    return max(float(np.max(np.abs(getattr(a, k)[-1] - getattr(b, k)[-1]) / getattr(a, "sigma_" + k)[-1]))
+               for k in ("bias_acc_mps2", "bias_gyro_radps"))
+
+
+def linearisation(seeds=(2, 3)) -> None:
+    """The interval model's change from the per-step one against where the IMU starts."""
+    for seed in seeds:
+        sim = simulate("S4", heading_deg=30.0, grade="paper", duration_s=60.0, seed=seed)
+        moved = []
+        for passes in (1, 2):
+            out = {p: kalman_method.kalman_align(sim.master, sim.slave, {"backend": "c", "grade": "paper",
+                                                                         "passes": passes, "propagation": p}).details
+                   for p in ("step", "update")}
+            moved.append(final_gap(out["step"], out["update"]))
+        print(f"S4 paper 60 s seed {seed}: update against step {moved[0]:.2g} sigma with the IMU starting "
+              f"uncorrected (passes=1), {moved[1]:.2g} corrected by the first pass (passes=2)")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--record", default=RECORD)
     ap.add_argument("--segment-s", type=float, default=None, help="segment_s (default: the settings')")
+    ap.add_argument("--linearisation-only", action="store_true")
     a = ap.parse_args(argv)
+    print(machine_line())
+    if a.linearisation_only:
+        linearisation()
+        return
     master, slave = str(Path(a.record) / "master.csv"), str(Path(a.record) / "slave.csv")
     extra = {} if a.segment_s is None else {"segment_s": a.segment_s}
-    print(machine_line())
     runs = {}
     for prop in ("step", "update"):
         kw = {"method": "kalman", "propagation": prop, **extra}
@@ -72,6 +101,7 @@ def main(argv=None) -> None:
                                                                   gap(carried, joined)[0]))
     print("the model change (update against step): Python carrying {:.2g} sigma, joined as C {:.2g}, "
           "C {:.2g}".format(*(gap(runs["step"][i], runs["update"][i])[0] for i in range(3))))
+    linearisation()
 
 
 if __name__ == "__main__":

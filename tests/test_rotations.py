@@ -65,3 +65,45 @@ def test_rotvec_from_step_dcm_is_scipys_to_a_few_eps():
     big = angle > np.pi / 2
     assert np.array_equal(got[big], want[big])
     assert np.array_equal(R.rotvec_from_step_dcm(np.eye(3)[None]), np.zeros((1, 3)))
+
+
+def _smooth_rpy(t):
+    """A known smooth attitude history: roll and pitch oscillating, yaw turning through
+    the +-pi wrap (kept in [0, 2 pi), the other convention)."""
+    yaw = np.mod(3.0 + t / 3.0 + 0.5 * np.sin(0.3 * t), 2 * np.pi)
+    return np.stack([0.3 * np.sin(0.7 * t) + 0.1 * np.cos(1.9 * t), 0.2 * np.cos(0.5 * t), yaw], axis=1)
+
+
+def _angle_rad(a, b):
+    rel = np.swapaxes(R.dcm_from_euler(a), 1, 2) @ R.dcm_from_euler(b)
+    return np.linalg.norm(R.rotvec_from_dcm(rel), axis=1)
+
+
+def test_dcm_from_small_rotvec_is_scipys():
+    phi = np.array([[0.0, 0.0, 0.0], [1e-9, -2e-9, 0.0], [0.01, -0.02, 0.03], [0.5, 1.0, -0.7]])
+    np.testing.assert_allclose(R.dcm_from_small_rotvec(phi), R.dcm_from_rotvec(phi), rtol=0, atol=1e-15)
+
+
+def test_attitude_at_midpoints_is_fourth_order_to_the_ends():
+    """The local SO(3) formula's error falls 16x per halving of the step, the end steps
+    (one-sided stencils) included: measured orders 4.01 uniform, 4.3-4.4 on steps jittered
+    by +-30 % (each grid's largest error sits at its own longest steps); 3.7-5 allows that
+    spread. Yaw keeps the series'
+    [0, 2 pi) convention."""
+    rng = np.random.default_rng(3)
+    for jitter in (0.0, 0.3):
+        err = []
+        for h in (0.1, 0.05, 0.025):
+            n = int(round(20.0 / h))
+            t = np.cumsum(np.r_[0.0, h * (1 + jitter * rng.uniform(-1, 1, n))])
+            rpy = _smooth_rpy(t)
+            mid = R.attitude_at_midpoints(rpy, t)
+            assert np.all((mid[:, 2] >= 0) & (mid[:, 2] < 2 * np.pi))
+            err.append(_angle_rad(mid, _smooth_rpy(0.5 * (t[:-1] + t[1:]))).max())
+        orders = np.log2(np.array(err[:-1]) / np.array(err[1:]))
+        assert np.all(orders > 3.7) and np.all(orders < 5.0), (jitter, err)
+    # 100 Hz: the end steps' error is of the interior's size (measured 1.6x, 5.7e-10 rad;
+    # a rotation spline's natural end conditions are O(h^2) there)
+    t = np.arange(2001) * 0.01
+    e = _angle_rad(R.attitude_at_midpoints(_smooth_rpy(t), t), _smooth_rpy(0.5 * (t[:-1] + t[1:])))
+    assert e.max() < 3 * e[5:-5].max() and e.max() < 1e-9

@@ -131,3 +131,56 @@ def expm_neg_skew_sx(mu):
         term_c *= -a2 / ((2 * k + 3) * (2 * k + 4))
     k_ = ca.skew(-mu)
     return ca.SX.eye(3) + s * k_ + c * ca.mtimes(k_, k_)
+
+
+def dcm_from_small_rotvec(phi) -> np.ndarray:
+    """dcm_from_rotvec, vectorised in numpy for rotation vectors phi (M, 3) rad: Rodrigues,
+    I + s [phi x] + c [phi x]^2 with s = sin(a)/a and c = (1 - cos a)/a^2 = sin^2(a/2)/(a^2/2)
+    written through numpy's sinc (no cancellation near a = |phi| = 0, exact at 0)."""
+    phi = np.asarray(phi, dtype=float)
+    a = np.sqrt(phi[:, 0] * phi[:, 0] + phi[:, 1] * phi[:, 1] + phi[:, 2] * phi[:, 2])
+    s = np.sinc(a / np.pi)
+    c = 0.5 * np.sinc(a / (2 * np.pi)) ** 2
+    x, y, z = phi[:, 0], phi[:, 1], phi[:, 2]
+    k = np.zeros((len(phi), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -z, y, -x
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = z, -y, x
+    out = s[:, None, None] * k + c[:, None, None] * (k @ k)
+    out[:, [0, 1, 2], [0, 1, 2]] += 1.0
+    return out
+
+
+def attitude_at_midpoints(rpy_rad, t_s) -> np.ndarray:
+    """Roll, pitch, yaw (rad, (M-1, 3)) at the step midpoints (t_k + t_k+1) / 2 of the
+    attitude series rpy_rad (M, 3) at the epochs t_s (M,), M >= 4: a local fourth-order
+    formula on SO(3). With C_j = dcm_from_euler(rpy_j) and the four epochs j nearest the
+    step (k-1..k+2, shifted inward at the record's ends), the rotation vectors
+    phi_j = log(C_k^T C_j) are interpolated by the cubic through them at the midpoint
+    (Lagrange, on the real steps) and C_mid = C_k exp(phi_mid). phi(t) = log(C_k^T C(t)) is
+    smooth, so the error is O(h^4) for step h at the ends as well (a rotation spline's
+    natural end conditions give O(h^2) there); tests/test_rotations.py measures it. Yaw
+    comes back in the series' convention ([0, 2 pi) if any yaw exceeds pi, else
+    (-pi, pi]); pitch within +-90 deg. Every rotation phi_j must be below 90 deg."""
+    from .samples import lagrange_weights
+
+    rpy = np.asarray(rpy_rad, dtype=float)
+    t = np.asarray(t_s, dtype=float)
+    m = len(t)
+    if m < 4 or rpy.shape != (m, 3):
+        raise ValueError(f"need (M, 3) angles at M >= 4 epochs, got {rpy.shape} and {t.shape}")
+    c = dcm_from_euler(rpy)
+    k = np.arange(m - 1)
+    idx = np.clip(k - 1, 0, m - 4)[:, None] + np.arange(4)[None, :]      # (M-1, 4) epochs
+    rel = np.swapaxes(c[:-1], 1, 2)[:, None] @ c[idx]                     # C_k^T C_j
+    phi = rotvec_from_step_dcm(rel.reshape(-1, 3, 3)).reshape(m - 1, 4, 3)
+    t_mid = 0.5 * (t[:-1] + t[1:])
+    w = lagrange_weights(t[idx] - t[:-1, None], t_mid - t[:-1])          # steps from t_k
+    phi_mid = w[:, 0, None] * phi[:, 0] + w[:, 1, None] * phi[:, 1] + w[:, 2, None] * phi[:, 2] + w[:, 3, None] * phi[:, 3]
+    c_mid = c[:-1] @ dcm_from_small_rotvec(phi_mid)
+    out = np.empty((m - 1, 3))
+    out[:, 0] = np.arctan2(c_mid[:, 2, 1], c_mid[:, 2, 2])
+    out[:, 1] = np.arctan2(-c_mid[:, 2, 0], np.hypot(c_mid[:, 2, 1], c_mid[:, 2, 2]))
+    out[:, 2] = np.arctan2(c_mid[:, 1, 0], c_mid[:, 0, 0])
+    if np.any(rpy[:, 2] > np.pi):
+        out[:, 2] = np.mod(out[:, 2], 2 * np.pi)
+    return out

@@ -11,10 +11,9 @@ import numpy as np
 from ...core import columns as C
 from ...core import earth
 from ...core.data import ImuData, MasterData
-from ...core.rotations import dcm_from_euler
+from ...core.rotations import attitude_at_midpoints, dcm_from_euler
 from ...core.samples import at_epochs, at_midpoints, derivative, derivative_t, is_uniform
 from ...records.gaps import bridged_step_variance
-from ...records.resample import resample_master
 from ...records.slave_ins import slave_errors
 from .model import NODE_SIZE, WindowedData
 from .noise import estimate_noise, set_noise
@@ -84,11 +83,10 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
     nodes = np.concatenate([nav.rpy_rad, nav.v_ned_mps, nav.lat_rad[:, None], nav.h_m[:, None], fs, eps, dv, dp,
                             kin["w"], kin["w1"], kin["w2"], kin["f"], kin["f1"], kin["f2"]], axis=1)
     assert nodes.shape[1] == NODE_SIZE
-    # midpoints: attitude by RotationSpline (O(h^4) inside), the rest by the 4-point
-    # midpoint formula; eps, dv there are placeholders (the step uses its stage state)
-
-    t_mid = 0.5 * (t[:-1] + t[1:])
-    rpy_mid = resample_master(MasterData(nav=nav, imu=None, source=m.source), t_mid, attitude="spline").nav.rpy_rad
+    # midpoints: attitude by the local fourth-order formula on SO(3) (O(h^4) to the ends),
+    # the rest by the 4-point midpoint formula; eps, dv there are placeholders (the step
+    # uses its stage state)
+    rpy_mid = attitude_at_midpoints(nav.rpy_rad, t)
     inst = lambda x: at_midpoints(x, C.INSTANT, order=4, t_s=t)  # noqa: E731
     mids = np.concatenate([rpy_mid, inst(nav.v_ned_mps), inst(nav.lat_rad[:, None]), inst(nav.h_m[:, None]),
                            at_midpoints(slave.f_b_mps2, slave.samples, order=4, t_s=t), inst(eps), inst(dv),

@@ -101,3 +101,27 @@ def test_series_at_point_gives_way_beyond_its_limit(monkeypatch):
         if name.startswith("bias_"):
             s = point.series["sigma_" + name]
             np.testing.assert_array_less(np.abs(grown.series[name] - point.series[name]) / s, 0.05)
+
+
+def test_biases_alone_keep_the_first_jacobian_within_its_measured_effect():
+    """With the biases alone (the defaults) the passes after the first keep the first
+    pass's Jacobian (fit_with_noise's chord step): against a Jacobian per pass the
+    estimate moves by < 1e-6 sigma (measured 8e-11 here, at most 4e-11 over 42 records:
+    the same fixed point up to the chord's linearisation error) and the sigmas by < 5e-3
+    relative (measured 3e-12 here, at most 1.3e-3 over the 42, a consumer-grade record
+    with 0.6 m/s^2 biases: the Jacobian at theta = 0 against the one at the solution). With the misalignment estimated, the rule keeps a Jacobian per pass:
+    the same numbers bit for bit."""
+    from aligner.estimators.windowed.fit import fit_with_noise
+
+    sim = simulate("S3", grade="tactical", seed=1001, duration_s=60.0)
+    data = prepare(sim.master, sim.slave, n_acc=np.ones(3), n_gyro=np.ones(3))
+    active = active_mask()
+    got = fit_with_noise(data, active)
+    ref = fit_with_noise(data, active, keep_first_jacobian=False)
+    assert got.passes >= 2
+    np.testing.assert_array_less(np.abs((got.theta - ref.theta)[active]) / ref.obs.sigma, 1e-6)
+    np.testing.assert_array_less(np.abs(got.obs.sigma / ref.obs.sigma - 1), 5e-3)
+    data = _data(True, False)
+    active = active_mask(estimate_misalignment=True)
+    a, b = fit_with_noise(data, active), fit_with_noise(data, active, keep_first_jacobian=False)
+    assert np.array_equal(a.theta, b.theta) and np.array_equal(a.obs.sigma, b.obs.sigma)

@@ -22,7 +22,7 @@ HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN
 
 all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime \
      $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_diagnostics.o $(BUILD)/aligner_batch_ins.o \
-     $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_batch_solve.o
+     $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_batch_solve.o $(BUILD)/aligner_glitch_scores.o
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -46,6 +46,11 @@ $(BUILD)/libaligner_runtime.so: $(PIC_OBJ)
 # the glitch screen's running order statistics (not part of the runtime library:
 # aligner/records/running_ranks.py builds it alone); compiled here for the strict check
 $(BUILD)/aligner_rank.o: aligner_rank.c aligner_rank.h | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+
+# the glitch screen's arithmetic around its ranks (built with aligner_rank.c into the same
+# library by aligner/records/running_ranks.py); compiled here for the strict check
+$(BUILD)/aligner_glitch_scores.o: aligner_glitch_scores.c aligner_glitch_scores.h | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 # the result's diagnostics' loops (not part of the runtime library either:

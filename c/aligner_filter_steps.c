@@ -213,26 +213,40 @@ static int joseph(long n, long m, const double *h, const double *z, const double
     return 0;
 }
 
+/* One step of the filter: x, P propagated by phi, qd (ns x ns), then, where `update`, the
+ * Joseph update by the next update's rows of h, z (the *u-th) and its estimate and P's
+ * diagonal written to the *u-th rows of x_rows, p_diag_rows (and *u advanced). Returns 0,
+ * or -1 where S is not positive definite. */
+static int step(long ns, long m, const double *phi, const double *qd, unsigned char update, const double *h,
+                const double *z, const double *r_diag, double *x, double *p, double *x_rows, double *p_diag_rows,
+                double *nis_rows, double *white_rows, long *u)
+{
+    long i, k = *u;
+    propagate(ns, phi, qd, x, p);
+    if (!update)
+        return 0;
+    if (joseph(ns, m, h + k * m * ns, z + k * m, r_diag, x, p, white_rows + k * m, nis_rows + k) != 0)
+        return -1;
+    for (i = 0; i < ns; i++) {
+        x_rows[k * ns + i] = x[i];
+        p_diag_rows[k * ns + i] = p[i * ns + i];
+    }
+    *u = k + 1;
+    return 0;
+}
+
 long aligner_filter_steps(long ns, long m, long n_steps, const double *phi, const double *qd,
                           const unsigned char *update, const double *h, const double *z, const double *r_diag,
                           double *x, double *p, double *x_rows, double *p_diag_rows, double *nis_rows,
                           double *white_rows)
 {
-    long j, i, u = 0;
+    long j, u = 0;
     if (ns < 1 || ns > NMAX || m < 1 || m > ZMAX || n_steps < 0)
         return -1;
-    for (j = 0; j < n_steps; j++) {
-        propagate(ns, phi + j * ns * ns, qd + j * ns * ns, x, p);
-        if (!update[j])
-            continue;
-        if (joseph(ns, m, h + u * m * ns, z + u * m, r_diag, x, p, white_rows + u * m, nis_rows + u) != 0)
+    for (j = 0; j < n_steps; j++)
+        if (step(ns, m, phi + j * ns * ns, qd + j * ns * ns, update[j], h, z, r_diag, x, p, x_rows, p_diag_rows,
+                 nis_rows, white_rows, &u) != 0)
             return -2;
-        for (i = 0; i < ns; i++) {
-            x_rows[u * ns + i] = x[i];
-            p_diag_rows[u * ns + i] = p[i * ns + i];
-        }
-        u++;
-    }
     return u;
 }
 
@@ -377,16 +391,8 @@ long aligner_filter_model_steps(long n, const long *keep, long n_steps, const do
                 ph[i * n + j] = ph[i * n + j] * inv_d[i] * d[j];
                 qs[i * n + j] = qs[i * n + j] / (d[i] * d[j]);
             }
-        propagate(n, ph, qs, x, p);
-        if (!update[s])
-            continue;
-        if (joseph(n, m, h + u * m * n, z + u * m, r_diag, x, p, white_rows + u * m, nis_rows + u) != 0)
+        if (step(n, m, ph, qs, update[s], h, z, r_diag, x, p, x_rows, p_diag_rows, nis_rows, white_rows, &u) != 0)
             return -2;
-        for (i = 0; i < n; i++) {
-            x_rows[u * n + i] = x[i];
-            p_diag_rows[u * n + i] = p[i * n + i];
-        }
-        u++;
     }
     return u;
 }

@@ -239,6 +239,14 @@ def test_c_backend_close_to_the_batch_python_method():
     assert _rel(np.r_[rc.bias_acc_mps2, rc.bias_gyro_radps], np.r_[rb.bias_acc_mps2, rb.bias_gyro_radps]) < 1e-4
 
 
+def noise_free_record(scenario: str, samples: str, rate_hz: float):
+    """10 s of `scenario` (heading 10 deg, paper grade, seed 1) with a bias- and
+    noise-free slave: what the streaming INS's order tests integrate."""
+    return simulate(scenario, heading_deg=10, grade="paper", duration_s=10, rate_hz=rate_hz, seed=1,
+                    imu_samples=samples, bias_acc_mps2=0.0, bias_gyro_radps=0.0,
+                    noise_std_acc_mps2=0.0, noise_std_gyro_radps=0.0)
+
+
 @pytest.mark.slow
 def test_streaming_ins_order_and_accuracy():
     """Noise- and bias-free slave: the streaming INS against the exact master, 10 s of
@@ -253,9 +261,7 @@ def test_streaming_ins_order_and_accuracy():
         for samples in ("instant", "mean-prev", "mean-next"):
             errs = []
             for rate in (50, 100, 200):
-                sim = simulate(scenario, heading_deg=10, grade="paper", duration_s=10, rate_hz=rate, seed=1,
-                               imu_samples=samples, bias_acc_mps2=0.0, bias_gyro_radps=0.0,
-                               noise_std_acc_mps2=0.0, noise_std_gyro_radps=0.0)
+                sim = noise_free_record(scenario, samples, rate)
                 m = sim.master.nav
                 nav = S.integrate(m.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, m.at(0), samples)
                 errs.append(np.abs(nav.v_ned_mps - m.v_ned_mps).max())
@@ -288,9 +294,7 @@ def test_streaming_velocity_quadrature_is_fourth_order(monkeypatch):
         for samples in ("instant", "mean-prev", "mean-next"):
             diffs = []
             for rate in (50, 100, 200):
-                sim = simulate(scenario, heading_deg=10, grade="paper", duration_s=10, rate_hz=rate, seed=1,
-                               imu_samples=samples, bias_acc_mps2=0.0, bias_gyro_radps=0.0,
-                               noise_std_acc_mps2=0.0, noise_std_gyro_radps=0.0)
+                sim = noise_free_record(scenario, samples, rate)
                 m = sim.master.nav
                 two = S.integrate(m.t_s, sim.slave.f_b_mps2, sim.slave.w_ib_b_radps, m.at(0), samples)
                 with monkeypatch.context() as mp:

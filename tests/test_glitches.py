@@ -395,9 +395,12 @@ def test_rescored_is_axis_scores_bit_for_bit():
 
 
 def test_the_mid_step_rotations_are_einsums_bit_for_bit():
-    """glitch_rates.matmul3 (nav_rates' C_mid) gives numpy.einsum("kij,kjl->kil") to the
-    bit: rotations, random products over six decades and signed zeros (0.0 + (-0.0) is
-    +0.0 as einsum's sum from zero makes it)."""
+    """glitch_rates.matmul3 (nav_rates' C_mid) is the sum of products from 0.0 with j = 0, 1, 2
+    in order, to the bit (rotations, random products over six decades and signed zeros:
+    0.0 + (-0.0) is +0.0), which is numpy.einsum("kij,kjl->kil")'s order on numpy 2.4 (the
+    same bits there); against einsum itself the bound is what any order of a 3-term sum
+    may round differently, 2 ulp of the sum of |terms|, so that a numpy that orders its
+    sums otherwise does not fail the test."""
     from aligner.core.rotations import dcm_from_rotvec
     from aligner.records.glitch_rates import matmul3
 
@@ -409,5 +412,12 @@ def test_the_mid_step_rotations_are_einsums_bit_for_bit():
     a[rng.random(a.shape) < 0.2] = 0.0
     b[rng.random(b.shape) < 0.2] = -0.0
     for x, y in ((rot, rot[::-1].copy()), (a, b), (np.zeros((4, 3, 3)), -np.ones((4, 3, 3)))):
-        got, ref = matmul3(x, y), np.einsum("kij,kjl->kil", x, y)
-        assert got.flags.c_contiguous and np.array_equal(got.view(np.int64), ref.view(np.int64))
+        got = matmul3(x, y)
+        want = np.empty_like(got)
+        for i in range(3):
+            for k in range(3):
+                t = [x[:, i, j] * y[:, j, k] for j in range(3)]
+                want[:, i, k] = ((0.0 + t[0]) + t[1]) + t[2]
+        assert got.flags.c_contiguous and np.array_equal(got.view(np.int64), want.view(np.int64))
+        scale = np.einsum("kij,kjl->kil", np.abs(x), np.abs(y))
+        assert np.all(np.abs(got - np.einsum("kij,kjl->kil", x, y)) <= 2 * np.spacing(scale))

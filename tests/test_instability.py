@@ -165,6 +165,47 @@ def test_block_estimates_keep_the_edges_of_the_one_by_one_rule(stall):
     assert np.array_equal(y, np.diff(info[k] * est[k]) / np.diff(info[k]))
 
 
+def test_block_estimates_put_a_restated_sigma_on_one_scale():
+    """A series whose method restates its sigma mid-record (noise of sd 2 taken for 1 over
+    the first 999 samples, then for 2, as the windowed method's noise rounds do): no
+    stretch spans the step, the stretches on each side are their samples' own means, and
+    those before it carry the variance of the scale after it, 4 / n (the factor is read from
+    the information just before and after the step, 999 against 1000 / 4: it is short of 4 by
+    one sample's gain, 1/1000 of it). Without the runs, every edge after the step is merged
+    away (the information passes its level before the step only at sample 3996, after the
+    record's end): 9 stretches are left, all before it."""
+    rng = np.random.default_rng(5)
+    x = 2.0 * rng.standard_normal(3000)
+    t = np.arange(1, 3001, dtype=float)
+    cum = np.cumsum(x) / t
+    sigma = np.where(t < 1000, 1.0, 2.0) / np.sqrt(t)
+    mid, dur, y, var = block_estimates(t, cum, sigma, n_blocks=30)
+    assert not np.any((mid - dur / 2 < 999.5) & (mid + dur / 2 > 999.5))       # none spans the step
+    assert len(y) >= 28
+    for m, d, yy, v in zip(mid, dur, y, var):
+        lo, hi = int(round(m - d / 2)), int(round(m + d / 2))   # samples lo+1 .. hi (t = sample number)
+        np.testing.assert_allclose(yy, x[lo:hi].mean(), rtol=1e-9, atol=1e-12)   # float cancellation
+        np.testing.assert_allclose(v, 4.0 / (hi - lo), rtol=1.5e-3)               # one sample's gain, above
+    fit = random_walk_density(mid, dur, y, var)
+    assert fit["q"] == 0.0
+
+
+@pytest.mark.slow
+def test_windowed_noise_rounds_show_no_walk_on_constant_biases():
+    """The windowed method on a consumer-grade record of constant biases: its noise rounds
+    restate the sigma as the window grows (the information falls at 2, 8 and 32 s), which
+    read as one series had shown a walk on three axes and a sigma 110 to 180 times the
+    method's. No axis shows one, and the end value's sigma stays within the growth the
+    walk the record cannot exclude gives (measured at most 5.0 times the method's on S1 to
+    S4 with seeds 0 to 2; 8 leaves room for the draw)."""
+    sim = simulate("S1", grade="consumer", seed=1)
+    res = aligner.estimate(sim.master, sim.slave, method="windowed")
+    bi = res.bias_instability
+    assert bi["acc"]["q"] == [0.0] * 3 and bi["gyro"]["q"] == [0.0] * 3
+    for kind, skey in (("acc", "sigma_bias_acc_mps2"), ("gyro", "sigma_bias_gyro_radps")):
+        assert np.all(getattr(res, skey) <= 8.0 * np.asarray(bi[kind]["sigma_method"]))
+
+
 @pytest.mark.slow
 def test_clean_record_shows_no_instability_and_its_sigma_covers_the_limit():
     """The imu method on a clean 60-s record: q = 0 on every axis, the estimate is the

@@ -82,7 +82,17 @@ def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):
     t_s (N,) s; est, sigma (N,) one axis's cumulative estimate and its sigma. Returns
     (t_mid (M,), dur (M,) s, y (M,), var (M,)): each stretch's mid-time, length, own
     estimate and its variance; stretches whose information does not grow are merged
-    with the next. Empty arrays when fewer than two usable rows.
+    with the next. Empty arrays when fewer than two usable stretches.
+
+    Where the information falls from one row to the next, the method restated its sigma:
+    the windowed method's noise rounds re-estimate the noise as its window grows, and a
+    sigma that steps up is not information lost but the same information on a new noise
+    scale. No stretch spans such a step: the stretches are those of each run of rows
+    between steps (:func:`runs_of_growing_information`), the stretch across the step is
+    left out, and the variances of the stretches before it are put on the scale after it,
+    times the ratio of the information just before the step to just after (one row's
+    gain in information, a fraction of about 1/N of it, is taken for rescaling). Without
+    a step that is the whole series, as it is.
     """
     t = np.asarray(t_s, dtype=float)
     b = np.asarray(est, dtype=float)
@@ -95,22 +105,60 @@ def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):
     info = 1.0 / (s * s)
     edges = np.linspace(t[0], t[-1], n_blocks + 1)
     idx = np.unique(np.clip(np.searchsorted(t, edges), 0, len(t) - 1))
+    runs = runs_of_growing_information(info)
+    if len(runs) == 1:
+        k = _kept_edges(info, idx)
+        if len(k) < 3:
+            return empty
+        parts, scales = [k], [1.0]
+    else:
+        parts, scales = [], []
+        # each run's variances on the last run's scale: the product of the steps after it
+        steps = [info[last] / info[nxt] for (_, last), (nxt, _) in zip(runs[:-1], runs[1:])]
+        after = np.concatenate([np.cumprod(steps[::-1])[::-1], [1.0]])
+        for (first, last), scale in zip(runs, after):
+            inside = idx[(idx > first) & (idx < last)]
+            k = _kept_edges(info, np.concatenate([[first], inside, [last]]))
+            if len(k) >= 2:
+                parts.append(k)
+                scales.append(scale)
+        if sum(len(k) - 1 for k in parts) < 2:
+            return empty
+    cols = []
+    for k, scale in zip(parts, scales):
+        di = np.diff(info[k])
+        y = np.diff(info[k] * b[k]) / di
+        t0, t1 = t[k[:-1]], t[k[1:]]
+        cols.append((0.5 * (t0 + t1), t1 - t0, y, (1.0 / di) * scale if scale != 1.0 else 1.0 / di))
+    if len(cols) == 1:
+        return cols[0]
+    return tuple(np.concatenate([c[j] for c in cols]) for j in range(4))
+
+
+def runs_of_growing_information(info) -> list[tuple[int, int]]:
+    """[(first, last) row of each run] of an information series (N,) cut where it falls
+    by more than 1e-9 of itself from one row to the next (a restated sigma); one run,
+    (0, N - 1), when it never falls."""
+    info = np.asarray(info, dtype=float)
+    falls = np.flatnonzero(info[1:] < info[:-1] * (1 - 1e-9))
+    starts = np.concatenate([[0], falls + 1])
+    ends = np.concatenate([falls, [len(info) - 1]])
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+def _kept_edges(info, idx) -> np.ndarray:
+    """The edges idx (increasing rows) whose information exceeds the last kept one's by
+    more than 1e-9 of it (the first always kept): a stretch the sigma does not shrink
+    over is merged with the next."""
     grows = info[idx[1:]] > info[idx[:-1]] * (1 + 1e-9)
     if np.all(grows):
         # every edge's information above the one before it: the loop below would keep each
-        k = idx
-    else:
-        keep = [idx[0]]
-        for i in idx[1:]:
-            if info[i] > info[keep[-1]] * (1 + 1e-9):
-                keep.append(i)
-        k = np.asarray(keep)
-    if len(k) < 3:
-        return empty
-    di = np.diff(info[k])
-    y = np.diff(info[k] * b[k]) / di
-    t0, t1 = t[k[:-1]], t[k[1:]]
-    return 0.5 * (t0 + t1), t1 - t0, y, 1.0 / di
+        return idx
+    keep = [idx[0]]
+    for i in idx[1:]:
+        if info[i] > info[keep[-1]] * (1 + 1e-9):
+            keep.append(i)
+    return np.asarray(keep)
 
 
 def local_level_loglik(y, var, dt, dur, ratios, compiled: bool = True):

@@ -667,8 +667,9 @@ int aligner_check_step(double t_prev_s, double t_s)
 int aligner_check_ins(const double q[4], const double v[3], const double pos[3])
 {
     /* every comparison is false for NaN and the infinities are out of range, so only the
-     * quaternion and the longitude (no range) need their own finiteness tests */
-    return isfinite(q[0]) && isfinite(q[1]) && isfinite(q[2]) && isfinite(q[3]) && isfinite(pos[1])
+     * quaternion and the longitude (no range) need their own finiteness test: one sum of
+     * x * 0 (aligner_finite3) */
+    return q[0] * 0.0 + q[1] * 0.0 + q[2] * 0.0 + q[3] * 0.0 + pos[1] * 0.0 == 0.0
                    && fabs(v[0]) <= ALIGNER_MAX_SPEED_MPS && fabs(v[1]) <= ALIGNER_MAX_SPEED_MPS
                    && fabs(v[2]) <= ALIGNER_MAX_SPEED_MPS && fabs(pos[0]) < PI / 2.0 - ALIGNER_POLE_MARGIN_RAD
                    && pos[2] >= ALIGNER_MIN_HEIGHT_M && pos[2] <= ALIGNER_MAX_HEIGHT_M

@@ -192,7 +192,7 @@ static inline void aligner_sincos2_kernel(aligner_v2d_t x, aligner_v2d_t *s, ali
             + z * 2.480158728947673e-05)) + w * w * (-2.7557314351390663e-07 + z * (2.087572321298175e-09
             + z * -1.1359647557788195e-11))));
     /* odd quadrants swap sin and cos; quadrants 2, 3 negate sin, 1, 2 negate cos */
-    const aligner_v2i_t swap = (quad & 1) == 1;
+    const aligner_v2i_t zero = {0, 0}, swap = zero - (quad & 1); /* all ones where odd (SSE2 has no 64-bit ==) */
     const aligner_v2i_t sri = (aligner_v2i_t)sr, cri = (aligner_v2i_t)cr;
     const aligner_v2i_t neg_s = (quad & 2) << 62, neg_c = ((quad + 1) & 2) << 62;
     *s = (aligner_v2d_t)(((swap & cri) | (~swap & sri)) ^ neg_s);

@@ -113,6 +113,25 @@ static const aligner_epoch_t *epoch_at(const aligner_runtime_t *rt, long i, long
     return i == k ? cur : &rt->hist[(unsigned long)i % ALIGNER_HISTORY];
 }
 
+/* whether y[0..5], x[0..5] and tau are all finite: x * 0 is 0 for every finite x and NaN
+ * otherwise (aligner_finite3), and a sum of such terms is 0 in any order exactly when every
+ * term is; with GCC or clang the terms run as SIMD pairs (the test's answer does not depend
+ * on the order of the sum) */
+static int finite13(const double y[6], const double x[6], double tau)
+{
+#if defined(__GNUC__) || defined(__clang__)
+    const aligner_v2d_t y01 = {y[0], y[1]}, y23 = {y[2], y[3]}, y45 = {y[4], y[5]};
+    const aligner_v2d_t x01 = {x[0], x[1]}, x23 = {x[2], x[3]}, x45 = {x[4], x[5]};
+    const aligner_v2d_t t = {tau, 0.0};
+    const aligner_v2d_t s = (((y01 * 0.0 + y23 * 0.0) + (y45 * 0.0 + x01 * 0.0)) + ((x23 * 0.0 + x45 * 0.0) + t * 0.0));
+    return s[0] + s[1] == 0.0;
+#else
+    return y[0] * 0.0 + y[1] * 0.0 + y[2] * 0.0 + y[3] * 0.0 + y[4] * 0.0 + y[5] * 0.0 + x[0] * 0.0 + x[1] * 0.0
+               + x[2] * 0.0 + x[3] * 0.0 + x[4] * 0.0 + x[5] * 0.0 + tau * 0.0
+           == 0.0;
+#endif
+}
+
 /* The estimate of epoch j (segment [s0, s1], s1 the last epoch received in it) into
  * *o, filtering with y (updated); epoch k is *cur (epoch_at; k = -1: all in the history).
  * Returns ALIGNER_OK or ALIGNER_ERR_NUMERIC. */
@@ -232,11 +251,9 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
         y[i] = a * y[i] + (1.0 - a) * x[i];
     }
 
-    /* all finite: x * 0 is 0 for every finite x and NaN otherwise (aligner_finite3), one sum;
-     * *o is written only when the estimate is good (the step may write it into the state) */
-    if (!(y[0] * 0.0 + y[1] * 0.0 + y[2] * 0.0 + y[3] * 0.0 + y[4] * 0.0 + y[5] * 0.0 + x[0] * 0.0 + x[1] * 0.0
-              + x[2] * 0.0 + x[3] * 0.0 + x[4] * 0.0 + x[5] * 0.0 + tau * 0.0
-          == 0.0)) {
+    /* all finite (finite13); *o is written only when the estimate is good (the step may
+     * write it into the state) */
+    if (!finite13(y, x, tau)) {
         return ALIGNER_ERR_NUMERIC;
     }
     /* element-wise copies (aligner_copy3), not loops: a copy loop may be compiled into a call

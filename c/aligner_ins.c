@@ -124,16 +124,7 @@ void aligner_quat_from_euler(const double rpy[3], double q[4])
 /* C_b^n (row-major) of a unit quaternion */
 void aligner_dcm_from_quat(const double q[4], double c[9])
 {
-    const double w = q[0], x = q[1], y = q[2], z = q[3];
-    c[0] = 1.0 - 2.0 * (y * y + z * z);
-    c[1] = 2.0 * (x * y - w * z);
-    c[2] = 2.0 * (x * z + w * y);
-    c[3] = 2.0 * (x * y + w * z);
-    c[4] = 1.0 - 2.0 * (x * x + z * z);
-    c[5] = 2.0 * (y * z - w * x);
-    c[6] = 2.0 * (x * z - w * y);
-    c[7] = 2.0 * (y * z + w * x);
-    c[8] = 1.0 - 2.0 * (x * x + y * y);
+    aligner_dcm_of_quat(q, c);
 }
 
 /* roll, pitch, yaw (ZYX) of a unit quaternion */
@@ -596,17 +587,8 @@ double aligner_ins_last_time(const aligner_ins_t *ins)
 int aligner_check_nav(const aligner_nav_t *m)
 {
     int i;
-    /* the usual case in one pass: every comparison is false for NaN, and infinities are
-     * out of range, so only t_s needs its own finiteness test; otherwise the checks below
-     * find which code */
-    if (isfinite(m->t_s) && fabs(m->lat_rad) < PI / 2.0 - ALIGNER_POLE_MARGIN_RAD
-        && fabs(m->v_ned_mps[0]) <= ALIGNER_MAX_SPEED_MPS && fabs(m->v_ned_mps[1]) <= ALIGNER_MAX_SPEED_MPS
-        && fabs(m->v_ned_mps[2]) <= ALIGNER_MAX_SPEED_MPS
-        && fabs(m->rpy_rad[0]) <= ALIGNER_MAX_ROLL_RAD + ALIGNER_ANGLE_SLACK_RAD
-        && fabs(m->rpy_rad[1]) <= ALIGNER_MAX_PITCH_RAD + ALIGNER_ANGLE_SLACK_RAD
-        && fabs(m->rpy_rad[2]) <= ALIGNER_MAX_YAW_RAD + ALIGNER_ANGLE_SLACK_RAD
-        && fabs(m->lon_rad) <= ALIGNER_MAX_YAW_RAD + ALIGNER_ANGLE_SLACK_RAD && m->h_m >= ALIGNER_MIN_HEIGHT_M
-        && m->h_m <= ALIGNER_MAX_HEIGHT_M) {
+    /* the usual case in one pass (aligner_nav_good); otherwise the checks below find which code */
+    if (aligner_nav_good(m)) {
         return ALIGNER_OK;
     }
     if (!(isfinite(m->t_s) && aligner_finite3(m->rpy_rad) && aligner_finite3(m->v_ned_mps) && isfinite(m->lat_rad)
@@ -634,11 +616,8 @@ int aligner_check_nav(const aligner_nav_t *m)
 int aligner_check_imu(const aligner_imu_t *s)
 {
     int i;
-    /* the usual case in one pass (as aligner_check_nav) */
-    if (isfinite(s->t_s) && fabs(s->f_b_mps2[0]) <= ALIGNER_MAX_SPECIFIC_FORCE_MPS2
-        && fabs(s->f_b_mps2[1]) <= ALIGNER_MAX_SPECIFIC_FORCE_MPS2
-        && fabs(s->f_b_mps2[2]) <= ALIGNER_MAX_SPECIFIC_FORCE_MPS2 && fabs(s->w_ib_b_radps[0]) <= ALIGNER_MAX_RATE_RADPS
-        && fabs(s->w_ib_b_radps[1]) <= ALIGNER_MAX_RATE_RADPS && fabs(s->w_ib_b_radps[2]) <= ALIGNER_MAX_RATE_RADPS) {
+    /* the usual case in one pass (aligner_imu_good) */
+    if (aligner_imu_good(s)) {
         return ALIGNER_OK;
     }
     if (!(isfinite(s->t_s) && aligner_finite3(s->f_b_mps2) && aligner_finite3(s->w_ib_b_radps))) {
@@ -666,15 +645,7 @@ int aligner_check_step(double t_prev_s, double t_s)
 
 int aligner_check_ins(const double q[4], const double v[3], const double pos[3])
 {
-    /* every comparison is false for NaN and the infinities are out of range, so only the
-     * quaternion and the longitude (no range) need their own finiteness test: one sum of
-     * x * 0 (aligner_finite3) */
-    return q[0] * 0.0 + q[1] * 0.0 + q[2] * 0.0 + q[3] * 0.0 + pos[1] * 0.0 == 0.0
-                   && fabs(v[0]) <= ALIGNER_MAX_SPEED_MPS && fabs(v[1]) <= ALIGNER_MAX_SPEED_MPS
-                   && fabs(v[2]) <= ALIGNER_MAX_SPEED_MPS && fabs(pos[0]) < PI / 2.0 - ALIGNER_POLE_MARGIN_RAD
-                   && pos[2] >= ALIGNER_MIN_HEIGHT_M && pos[2] <= ALIGNER_MAX_HEIGHT_M
-               ? ALIGNER_OK
-               : ALIGNER_ERR_DIVERGED;
+    return aligner_ins_good(q, v, pos) ? ALIGNER_OK : ALIGNER_ERR_DIVERGED;
 }
 
 int aligner_check_pair(const aligner_imu_t *imu, const aligner_nav_t *master)

@@ -11,6 +11,8 @@
 #ifndef ALIGNER_INS_H
 #define ALIGNER_INS_H
 
+#include <math.h>
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -111,6 +113,56 @@ int aligner_check_nav(const aligner_nav_t *m);              /* finite, off the p
 int aligner_check_imu(const aligner_imu_t *s);              /* finite, in range */
 int aligner_check_step(double t_prev_s, double t_s);        /* increasing, dt in [MIN_DT, MAX_DT] */
 int aligner_check_ins(const double q[4], const double v[3], const double pos[3]); /* the INS output in range */
+/* aligner_check_imu and aligner_check_nav of one step's sample pair, and their common
+ * time (ALIGNER_ERR_TIME when the master's t_s is not the slave's). */
+int aligner_check_pair(const aligner_imu_t *imu, const aligner_nav_t *master);
+
+/* The checks' usual case (everything good) as inline predicates, so that a runtime's step tests
+ * its inputs without calls; the functions above find the code when one is false. Every
+ * comparison is false for NaN and the infinities are out of range, so only the values without a
+ * range (times, the quaternion, the longitude of the INS) need their own finiteness tests. */
+static inline int aligner_nav_good(const aligner_nav_t *m)
+{
+    return isfinite(m->t_s) && fabs(m->lat_rad) < 1.57079632679489661923 - ALIGNER_POLE_MARGIN_RAD
+           && fabs(m->v_ned_mps[0]) <= ALIGNER_MAX_SPEED_MPS && fabs(m->v_ned_mps[1]) <= ALIGNER_MAX_SPEED_MPS
+           && fabs(m->v_ned_mps[2]) <= ALIGNER_MAX_SPEED_MPS
+           && fabs(m->rpy_rad[0]) <= ALIGNER_MAX_ROLL_RAD + ALIGNER_ANGLE_SLACK_RAD
+           && fabs(m->rpy_rad[1]) <= ALIGNER_MAX_PITCH_RAD + ALIGNER_ANGLE_SLACK_RAD
+           && fabs(m->rpy_rad[2]) <= ALIGNER_MAX_YAW_RAD + ALIGNER_ANGLE_SLACK_RAD
+           && fabs(m->lon_rad) <= ALIGNER_MAX_YAW_RAD + ALIGNER_ANGLE_SLACK_RAD && m->h_m >= ALIGNER_MIN_HEIGHT_M
+           && m->h_m <= ALIGNER_MAX_HEIGHT_M;
+}
+
+static inline int aligner_imu_good(const aligner_imu_t *s)
+{
+    return isfinite(s->t_s) && fabs(s->f_b_mps2[0]) <= ALIGNER_MAX_SPECIFIC_FORCE_MPS2
+           && fabs(s->f_b_mps2[1]) <= ALIGNER_MAX_SPECIFIC_FORCE_MPS2
+           && fabs(s->f_b_mps2[2]) <= ALIGNER_MAX_SPECIFIC_FORCE_MPS2 && fabs(s->w_ib_b_radps[0]) <= ALIGNER_MAX_RATE_RADPS
+           && fabs(s->w_ib_b_radps[1]) <= ALIGNER_MAX_RATE_RADPS && fabs(s->w_ib_b_radps[2]) <= ALIGNER_MAX_RATE_RADPS;
+}
+
+/* the INS output (q, v, pos = lat, lon, h) in range: x * 0 is 0 for every finite x and NaN
+ * otherwise, one sum for the values without a range */
+static inline int aligner_ins_good(const double q[4], const double v[3], const double pos[3])
+{
+    return q[0] * 0.0 + q[1] * 0.0 + q[2] * 0.0 + q[3] * 0.0 + pos[1] * 0.0 == 0.0
+           && fabs(v[0]) <= ALIGNER_MAX_SPEED_MPS && fabs(v[1]) <= ALIGNER_MAX_SPEED_MPS
+           && fabs(v[2]) <= ALIGNER_MAX_SPEED_MPS && fabs(pos[0]) < 1.57079632679489661923 - ALIGNER_POLE_MARGIN_RAD
+           && pos[2] >= ALIGNER_MIN_HEIGHT_M && pos[2] <= ALIGNER_MAX_HEIGHT_M;
+}
+
+/* aligner_check_pair's and aligner_check_step's answers, their usual case inline */
+static inline int aligner_check_pair_inline(const aligner_imu_t *imu, const aligner_nav_t *master)
+{
+    return aligner_imu_good(imu) && aligner_nav_good(master) && master->t_s == imu->t_s
+               ? ALIGNER_OK : aligner_check_pair(imu, master);
+}
+
+static inline int aligner_check_step_inline(double t_prev_s, double t_s)
+{
+    const double dt = t_s - t_prev_s;
+    return dt >= ALIGNER_MIN_DT_S && dt <= ALIGNER_MAX_DT_S ? ALIGNER_OK : aligner_check_step(t_prev_s, t_s);
+}
 
 /* Rotations (ZYX Euler, C_b^n row-major, quaternion (w, x, y, z)); C from Euler angles is the
  * generated aligner_dcm_from_euler (aligner_misalignment.h). */
@@ -227,6 +279,21 @@ static inline void aligner_sincos4(const double x[4], double s[4], double c[4])
     }
 }
 
+/* aligner_dcm_from_quat inline (C_b^n, row-major, of a unit quaternion), for the runtimes' step */
+static inline void aligner_dcm_of_quat(const double q[4], double c[9])
+{
+    const double w = q[0], x = q[1], y = q[2], z = q[3];
+    c[0] = 1.0 - 2.0 * (y * y + z * z);
+    c[1] = 2.0 * (x * y - w * z);
+    c[2] = 2.0 * (x * z + w * y);
+    c[3] = 2.0 * (x * y + w * z);
+    c[4] = 1.0 - 2.0 * (x * x + z * z);
+    c[5] = 2.0 * (y * z - w * x);
+    c[6] = 2.0 * (x * z - w * y);
+    c[7] = 2.0 * (y * z + w * x);
+    c[8] = 1.0 - 2.0 * (x * x + y * y);
+}
+
 /* 3-vector helpers shared by the runtimes, defined here (static inline) so that every file
  * inlines them: a call into another translation unit for each 3-vector was 3 % of the
  * differential step's instructions. An element-wise copy (not a loop, which a compiler may
@@ -263,10 +330,6 @@ static inline void aligner_unpack_epoch(const double *t_s, const double *imu, co
     m->h_m = p[8];
     s->t_s = t_s[k];
 }
-
-/* aligner_check_imu and aligner_check_nav of one step's sample pair, and their common
- * time (ALIGNER_ERR_TIME when the master's t_s is not the slave's). */
-int aligner_check_pair(const aligner_imu_t *imu, const aligner_nav_t *master);
 
 #ifdef __cplusplus
 }

@@ -54,7 +54,7 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
         aligner_sincos4(ang, e->sin4, e->cos4);
     }
     /* the slave's DCM, kept with the epoch for the next strapdown step */
-    aligner_dcm_from_quat(q, e->c_slave);
+    aligner_dcm_of_quat(q, e->c_slave);
     if (rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_EXACT) {
         /* from the two DCMs: the slave's Euler angles (three atan2) and their sines are
          * not needed */
@@ -369,11 +369,11 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
     if (!(weight >= 0.0 && weight <= 1.0)) {
         return weight == weight ? ALIGNER_ERR_RANGE : ALIGNER_ERR_NONFINITE;
     }
-    rc = aligner_check_pair(imu, master);
+    rc = aligner_check_pair_inline(imu, master);
     if (rc != ALIGNER_OK) {
         return rc;
     }
-    if (k == 0 ? imu->t_s != rt->init.t_s : (rc = aligner_check_step(rt->hist[(unsigned long)(k - 1) % ALIGNER_HISTORY].t_s, imu->t_s)) != ALIGNER_OK) {
+    if (k == 0 ? imu->t_s != rt->init.t_s : (rc = aligner_check_step_inline(rt->hist[(unsigned long)(k - 1) % ALIGNER_HISTORY].t_s, imu->t_s)) != ALIGNER_OK) {
         return k == 0 ? ALIGNER_ERR_TIME : rc;
     }
     /* the filter works on a copy (a refused step leaves the state as it was) */
@@ -417,9 +417,8 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
     } else {
         /* the previous epoch's slave DCM is that of the INS's attitude, rt->ins.q */
         aligner_ins_propose_dcm(&rt->ins, &cur, rt->hist[(unsigned long)(k - 1) % ALIGNER_HISTORY].c_slave, q, v, pos);
-        rc = aligner_check_ins(q, v, pos);
-        if (rc != ALIGNER_OK) {
-            return rc;
+        if (!aligner_ins_good(q, v, pos)) {
+            return ALIGNER_ERR_DIVERGED; /* aligner_check_ins */
         }
     }
     e.t_s = imu->t_s;

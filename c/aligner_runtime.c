@@ -26,6 +26,12 @@
 
 
 
+/* aligner_wrap_pi with its usual case (|a| <= pi, returned untouched) inline */
+static double wrap_pi(double a)
+{
+    return fabs(a) <= 3.14159265358979323846 ? a : aligner_wrap_pi(a);
+}
+
 /* C_b^n = Rz(yaw) Ry(pitch) Rx(roll) (aligner_dcm_from_euler) from the angles' sines s
  * and cosines c */
 static void dcm_from_trig(const double s[3], const double c[3], double d[9])
@@ -72,7 +78,7 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
             return ALIGNER_ERR_DIVERGED;
         }
         for (i = 0; i < 3; i++) {
-            d[i] = aligner_wrap_pi(rpy[i] - m->rpy_rad[i]);
+            d[i] = wrap_pi(rpy[i] - m->rpy_rad[i]);
         }
         if (rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_FIRST) {
             aligner_misalignment_first_order(m->rpy_rad, d, e->err);
@@ -84,7 +90,7 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
         e->err[3 + i] = v[i] - m->v_ned_mps[i];
     }
     e->err[6] = lat - m->lat_rad;
-    e->err[7] = aligner_wrap_pi(lon - m->lon_rad);
+    e->err[7] = wrap_pi(lon - m->lon_rad);
     e->err[8] = h - m->h_m;
     /* dv and dp are finite: differences of values the checks have bounded (the master's by
      * aligner_check_nav, the INS's by aligner_check_ins or its restart from the master); in the
@@ -424,7 +430,6 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
     e.t_s = imu->t_s;
     e.weight = weight;
     aligner_copy3(cur.f_b_mps2, e.f);
-    aligner_copy3(cur.w_ib_b_radps, e.w);
     e.master = *master;
     rc = errors(rt, q, v, pos[0], pos[1], pos[2], master, &e);
     if (rc != ALIGNER_OK) {

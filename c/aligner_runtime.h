@@ -84,7 +84,7 @@ typedef struct {
 /* One epoch of history (internal; exposed only so that the state has a fixed size). */
 typedef struct {
     double t_s;
-    double f[3], w[3];        /* the slave sample of this epoch, corrected by the feedback */
+    double f[3];              /* the slave's specific force of this epoch, corrected by the feedback */
     aligner_nav_t master;     /* the master at this epoch */
     double err[9];            /* errors, slave minus master: eps rad (0..2), dv m/s (3..5), dp (6..8:
                                * dlat rad, dlon rad, dh m), one row so that the rates run as SIMD pairs */

@@ -2,6 +2,7 @@
  * covariance propagation by given Phi, Qd and Joseph-form updates, the statements of
  * aligner.estimators.kalman.steps.numpy_steps and aligner.estimators.kalman.model.joseph_update
  * in the same order, on the stack (no allocation). */
+#include <float.h>
 #include <math.h>
 
 #include "aligner_filter_steps.h"
@@ -15,15 +16,52 @@
  * a dot product would, but row by row (c[i][.] += a[i][k] b[k][.]): the terms of one row
  * are independent, so the compiler vectorises them and no sum waits on the one before. */
 
-/* out[j] = sum over c < cnt of coef[c] b[ks[c]][j] (b row-major, rows of ldb), j < cols:
- * each sum 0.0 + its first term, then the others in ascending c, as a dot product adds
- * them. Four columns at a time with their sums in registers (each column's sum still
- * its own, term by term in the same order: the same bits as a sum kept in out[j]). */
+/* Rows of the products are held padded to PAD(n) columns (a multiple of 8), so that
+ * combine_rows makes whole chunks of 8 sums in registers with no tail of single columns;
+ * the pad columns' sums are made and never read. A pad column holds a copy of the last
+ * real one (not zeros: a loop of zeros, or one split from a copy, is what -O3 makes a
+ * call of libc's memset, which the loop must not need; a copy is finite where the
+ * matrix is, so no pad sum is slower than a real one or raises anything). */
+#define PAD(n) (((n) + 7) / 8 * 8)
+#define NPAD PAD(NMAX)
+
+/* out[j] = sum over c < cnt of coef[c] b[ks[c]][j] (b row-major, rows of ldb), j < cols
+ * (a multiple of 4): each sum 0.0 + its first term, then the others in ascending c, as a
+ * dot product adds them. Eight (then four) columns at a time with their sums in
+ * registers: eight independent sums a term, where one column's sum waits on its last
+ * add (each column's sum still its own, term by term in the same order: the same bits
+ * as a sum kept in out[j]). */
 static void combine_rows(long cols, long cnt, const long *ks, const double *coef, const double *b, long ldb,
                          double *out)
 {
     long j, c;
-    for (j = 0; j + 4 <= cols; j += 4) {
+    for (j = 0; j + 8 <= cols; j += 8) {
+        const double *b0 = b + ks[0] * ldb + j;
+        double a = coef[0];
+        double s0 = 0.0 + a * b0[0], s1 = 0.0 + a * b0[1], s2 = 0.0 + a * b0[2], s3 = 0.0 + a * b0[3];
+        double s4 = 0.0 + a * b0[4], s5 = 0.0 + a * b0[5], s6 = 0.0 + a * b0[6], s7 = 0.0 + a * b0[7];
+        for (c = 1; c < cnt; c++) {
+            const double *bc = b + ks[c] * ldb + j;
+            a = coef[c];
+            s0 += a * bc[0];
+            s1 += a * bc[1];
+            s2 += a * bc[2];
+            s3 += a * bc[3];
+            s4 += a * bc[4];
+            s5 += a * bc[5];
+            s6 += a * bc[6];
+            s7 += a * bc[7];
+        }
+        out[j] = s0;
+        out[j + 1] = s1;
+        out[j + 2] = s2;
+        out[j + 3] = s3;
+        out[j + 4] = s4;
+        out[j + 5] = s5;
+        out[j + 6] = s6;
+        out[j + 7] = s7;
+    }
+    for (; j + 4 <= cols; j += 4) {
         const double *b0 = b + ks[0] * ldb + j;
         double a = coef[0];
         double s0 = 0.0 + a * b0[0], s1 = 0.0 + a * b0[1], s2 = 0.0 + a * b0[2], s3 = 0.0 + a * b0[3];
@@ -40,56 +78,76 @@ static void combine_rows(long cols, long cnt, const long *ks, const double *coef
         out[j + 2] = s2;
         out[j + 3] = s3;
     }
-    for (; j < cols; j++) {
-        double acc = 0.0 + coef[0] * b[ks[0] * ldb + j];
-        for (c = 1; c < cnt; c++)
-            acc += coef[c] * b[ks[c] * ldb + j];
-        out[j] = acc;
+}
+
+/* dst (rows x ld) = src (rows x cols, rows of lds), the pad columns cols..ld-1 copies of
+ * the last (one loop a row: no copy loop of its own that the optimiser would make a call
+ * of libc's memcpy) */
+static void pad_rows(long rows, long cols, const double *src, long lds, double *dst, long ld)
+{
+    long i, j;
+    for (i = 0; i < rows; i++)
+        for (j = 0; j < ld; j++)
+            dst[i * ld + j] = src[i * lds + (j < cols ? j : cols - 1)];
+}
+
+/* dst (cols x ld) = src^T (src: rows x cols, rows of lds), the pad columns rows..ld-1 copies of the last */
+static void pad_transpose(long rows, long cols, const double *src, long lds, double *dst, long ld)
+{
+    long i, j;
+    for (j = 0; j < cols; j++)
+        for (i = 0; i < ld; i++)
+            dst[j * ld + i] = src[(i < rows ? i : rows - 1) * lds + j];
+}
+
+/* The nonzero entries of the row a (length inner) in ascending order: their columns ks
+ * and values coef, their count returned; a row of zeros keeps its entry zero_k (a zero
+ * product added to 0.0, as a dot product's first term), so that the count is >= 1. */
+static long row_terms(long inner, const double *a, long zero_k, long *ks, double *coef)
+{
+    long k, m = 0;
+    for (k = 0; k < inner; k++)
+        if (a[k] != 0.0) {
+            ks[m] = k;
+            coef[m++] = a[k];
+        }
+    if (!m) {
+        ks[0] = zero_k;
+        coef[0] = a[zero_k];
+        m = 1;
     }
+    return m;
 }
 
 /* x <- Phi x, P <- (Phi P) Phi^T + Qd, the sums over the nonzero entries of Phi only
  * (about half of them at 15 states: the bias rows are the identity's), in the same
  * ascending order: a product 0 x v adds a zero, which changes no sum of finite terms,
  * so the result is the dense loop's to the bit while P and x are finite. A row of
- * zeros keeps its first term (k = 0, a zero product) added to 0.0, as a dot product. */
+ * zeros keeps one term (a zero product) added to 0.0, as a dot product. */
 static void propagate(long n, const double *phi, const double *qd, double *x, double *p)
 {
-    double xt[NMAX], t[NMAX * NMAX], tt[NMAX * NMAX], u[NMAX * NMAX], coef[NMAX * NMAX];
+    double xt[NMAX], pp[NMAX * NPAD], t[NMAX * NPAD], tt[NMAX * NPAD], u[NMAX * NPAD], coef[NMAX * NMAX];
     long nz[NMAX * NMAX], cnt[NMAX];
-    long i, j, k, c;
-    for (i = 0; i < n; i++) {
-        long m = 0;
-        for (k = 0; k < n; k++)
-            if (phi[i * n + k] != 0.0) {
-                nz[i * n + m] = k;
-                coef[i * n + m++] = phi[i * n + k];
-            }
-        if (!m) {
-            nz[i * n] = 0;
-            coef[i * n] = phi[i * n];
-            m = 1;
-        }
-        cnt[i] = m;
-    }
+    long i, j, c, ld = PAD(n);
+    for (i = 0; i < n; i++)
+        cnt[i] = row_terms(n, phi + i * n, 0, nz + i * n, coef + i * n);
     for (i = 0; i < n; i++) {
         double acc = 0.0;
         for (c = 0; c < cnt[i]; c++)
             acc += coef[i * n + c] * x[nz[i * n + c]];
         xt[i] = acc;
     }
-    for (i = 0; i < n; i++) {                   /* t = Phi P, row i */
+    pad_rows(n, n, p, n, pp, ld);               /* P, padded */
+    for (i = 0; i < n; i++) {                   /* t = Phi P, row i (x set here: a loop of its own would be memcpy) */
         x[i] = xt[i];
-        combine_rows(n, cnt[i], nz + i * n, coef + i * n, p, n, t + i * n);
+        combine_rows(ld, cnt[i], nz + i * n, coef + i * n, pp, ld, t + i * ld);
     }
-    for (i = 0; i < n; i++)                     /* t^T, so that t Phi^T is made by rows too */
-        for (j = 0; j < n; j++)
-            tt[j * n + i] = t[i * n + j];
+    pad_transpose(n, n, t, ld, tt, ld);         /* t^T, so that t Phi^T is made by rows too */
     for (j = 0; j < n; j++)                     /* u = (t Phi^T)^T, row j: sum over k of phi[j][k] t^T[k][.] */
-        combine_rows(n, cnt[j], nz + j * n, coef + j * n, tt, n, u + j * n);
+        combine_rows(ld, cnt[j], nz + j * n, coef + j * n, tt, ld, u + j * ld);
     for (i = 0; i < n; i++)
         for (j = 0; j < n; j++)
-            p[i * n + j] = u[j * n + i] + qd[i * n + j];
+            p[i * n + j] = u[j * ld + i] + qd[i * n + j];
 }
 
 /* One Joseph-form update (aligner.estimators.kalman.model.joseph_update); white (m) and
@@ -98,26 +156,43 @@ static int joseph(long n, long m, const double *h, const double *z, const double
                   double *white, double *nis)
 {
     double ph[NMAX * ZMAX], s[ZMAX * ZMAX], l[ZMAX * ZMAX], li[ZMAX * ZMAX], innov[ZMAX];
-    double lhp[ZMAX * NMAX], kt[ZMAX * NMAX], ikh[NMAX * NMAX], t[NMAX * NMAX];
-    long i, j, k, a, b;
+    double lhp[ZMAX * NMAX], kt[ZMAX * NPAD], ktr[ZMAX * NMAX], ikh[NMAX * NMAX];
+    double pp[NMAX * NPAD], t[NMAX * NPAD], tt[NMAX * NPAD], v[NMAX * NPAD], kr[NMAX * NPAD];
+    double hcoef[ZMAX * NMAX], coef[NMAX];
+    long hk[ZMAX * NMAX], hcnt[ZMAX], ks[NMAX], ak[ZMAX];
+    unsigned char hcol[NMAX];
+    long i, j, k, a, b, c, ld = PAD(n);
+    /* H's nonzero entries by rows (a few a row: the sums below over them only, in the
+     * same ascending order, the dense loop's bits while x and P are finite), and the
+     * columns where H has one (elsewhere K H is a sum of zeros, 0.0) */
+    for (a = 0; a < m; a++) {
+        hcnt[a] = row_terms(n, h + a * n, 0, hk + a * n, hcoef + a * n);
+        ak[a] = a;
+    }
+    for (j = 0; j < n; j++) {
+        unsigned char any = 0;
+        for (a = 0; a < m; a++)
+            any |= h[a * n + j] != 0.0;
+        hcol[j] = any;
+    }
     for (a = 0; a < m; a++) {                   /* z - H x */
         double acc = 0.0;
-        for (k = 0; k < n; k++)
-            acc += h[a * n + k] * x[k];
+        for (c = 0; c < hcnt[a]; c++)
+            acc += hcoef[a * n + c] * x[hk[a * n + c]];
         innov[a] = z[a] - acc;
     }
     for (i = 0; i < n; i++)                     /* P H^T (n x m) */
         for (a = 0; a < m; a++) {
             double acc = 0.0;
-            for (k = 0; k < n; k++)
-                acc += p[i * n + k] * h[a * n + k];
+            for (c = 0; c < hcnt[a]; c++)
+                acc += p[i * n + hk[a * n + c]] * hcoef[a * n + c];
             ph[i * m + a] = acc;
         }
     for (a = 0; a < m; a++)                     /* S = H P H^T + R */
         for (b = 0; b < m; b++) {
             double acc = 0.0;
-            for (i = 0; i < n; i++)
-                acc += h[a * n + i] * ph[i * m + b];
+            for (c = 0; c < hcnt[a]; c++)
+                acc += hcoef[a * n + c] * ph[hk[a * n + c] * m + b];
             s[a * m + b] = acc;
         }
     for (a = 0; a < m; a++)
@@ -168,12 +243,13 @@ static int joseph(long n, long m, const double *h, const double *z, const double
                 acc += li[a * m + b] * ph[i * m + b];
             lhp[a * n + i] = acc;
         }
-    for (a = 0; a < m; a++)                     /* K^T = L^-T L^-1 H P */
-        for (i = 0; i < n; i++) {
+    for (a = 0; a < m; a++)                     /* K^T = L^-T L^-1 H P (rows of ld, the pad the last column's) */
+        for (i = 0; i < ld; i++) {
+            long ic = i < n ? i : n - 1;
             double acc = 0.0;
             for (b = a; b < m; b++)
-                acc += li[b * m + a] * lhp[b * n + i];
-            kt[a * n + i] = acc;
+                acc += li[b * m + a] * lhp[b * n + ic];
+            kt[a * ld + i] = acc;
         }
     for (i = 0; i < n; i++) {                   /* x + (L^-1 H P)^T w */
         double acc = 0.0;
@@ -184,26 +260,32 @@ static int joseph(long n, long m, const double *h, const double *z, const double
     for (i = 0; i < n; i++)                     /* I - K H */
         for (j = 0; j < n; j++) {
             double acc = 0.0;
-            for (a = 0; a < m; a++)
-                acc += kt[a * n + i] * h[a * n + j];
+            if (hcol[j])
+                for (a = 0; a < m; a++)
+                    acc += kt[a * ld + i] * h[a * n + j];
             ikh[i * n + j] = (i == j ? 1.0 : 0.0) - acc;
         }
-    for (i = 0; i < n; i++)                     /* (I - K H) P */
-        for (j = 0; j < n; j++) {
-            double acc = 0.0;
-            for (k = 0; k < n; k++)
-                acc += ikh[i * n + k] * p[k * n + j];
-            t[i * n + j] = acc;
-        }
-    for (i = 0; i < n; i++)                     /* ... (I - K H)^T + K R K^T */
-        for (j = 0; j < n; j++) {
-            double acc = 0.0, kr = 0.0;
-            for (k = 0; k < n; k++)
-                acc += t[i * n + k] * ikh[j * n + k];
-            for (a = 0; a < m; a++)
-                kr += kt[a * n + i] * r[a] * kt[a * n + j];
-            p[i * n + j] = acc + kr;
-        }
+    pad_rows(n, n, p, n, pp, ld);               /* P, padded */
+    for (i = 0; i < n; i++) {                   /* t = (I - K H) P, over the row's nonzero entries */
+        long cnt = row_terms(n, ikh + i * n, 0, ks, coef);
+        combine_rows(ld, cnt, ks, coef, pp, ld, t + i * ld);
+    }
+    pad_transpose(n, n, t, ld, tt, ld);         /* t^T, padded */
+    for (j = 0; j < n; j++) {                   /* v = (t (I - K H)^T)^T, row j: sum over k of ikh[j][k] t^T[k][.] */
+        long cnt = row_terms(n, ikh + j * n, 0, ks, coef);
+        combine_rows(ld, cnt, ks, coef, tt, ld, v + j * ld);
+    }
+    for (a = 0; a < m; a++)                     /* K^T diag(r): K R K^T as (kt r) kt */
+        for (i = 0; i < n; i++)
+            ktr[a * n + i] = kt[a * ld + i] * r[a];
+    for (i = 0; i < n; i++) {                   /* K R K^T, row i: sum over a of (kt[a][i] r[a]) kt[a][.] */
+        for (a = 0; a < m; a++)
+            coef[a] = ktr[a * n + i];
+        combine_rows(ld, m, ak, coef, kt, ld, kr + i * ld);
+    }
+    for (i = 0; i < n; i++)                     /* (I - K H) P (I - K H)^T + K R K^T */
+        for (j = 0; j < n; j++)
+            p[i * n + j] = v[j * ld + i] + kr[i * ld + j];
     for (i = 0; i < n; i++)                     /* symmetrised */
         for (j = 0; j < i; j++) {
             double v = 0.5 * (p[i * n + j] + p[j * n + i]);
@@ -250,65 +332,57 @@ long aligner_filter_steps(long ns, long m, long n_steps, const double *phi, cons
     return u;
 }
 
-/* c = a b (a: rows x inner, b: inner x cols, row-major) by rows over a's nonzero entries,
- * each sum from 0.0 in ascending order (the first term: the first nonzero one, or the
- * last of a row of zeros, added to 0.0), by combine_rows */
-static void product(long rows, long inner, long cols, const double *a, const double *b, double *c)
+/* c = a b (a: rows x inner, rows of lda; b: inner x cols, rows of ldb; c: rows of ldc;
+ * cols a multiple of 4, ldb and ldc >= cols) by rows over a's nonzero entries, each sum
+ * from 0.0 in ascending order (the first term: the first nonzero one, or the last of a
+ * row of zeros, added to 0.0), by combine_rows */
+static void product(long rows, long inner, long lda, long cols, const double *a, const double *b, long ldb,
+                    double *c, long ldc)
 {
     long ks[NMAX];
     double coef[NMAX];
-    long i, k, c0, m;
+    long i;
     for (i = 0; i < rows; i++) {
-        const double *ai = a + i * inner;
-        for (c0 = 0; c0 < inner - 1 && ai[c0] == 0.0; c0++)
-            ;
-        ks[0] = c0;
-        coef[0] = ai[c0];
-        m = 1;
-        for (k = c0 + 1; k < inner; k++)
-            if (ai[k] != 0.0) {
-                ks[m] = k;
-                coef[m++] = ai[k];
-            }
-        combine_rows(cols, m, ks, coef, b, cols, c + i * cols);
+        long m = row_terms(inner, a + i * lda, inner - 1, ks, coef);
+        combine_rows(cols, m, ks, coef, b, ldb, c + i * ldc);
     }
 }
 
 /* third: Qd with the term F Qc F^T dt^3 / 3 too (an interval's one step, settings.propagation
- * "update": aligner.estimators.kalman.model.series_discretise) */
+ * "update": aligner.estimators.kalman.model.series_discretise). The products' right
+ * factors and results are held with rows of PAD(n) (the pad as PAD says). */
 static void series_step(long n, long w, const double *fs, const double *gs, const double *q_psd, double dt,
                         int third, double *ph, double *qs)
 {
-    double fdt[NMAX * NMAX], sq[NMAX * NMAX], qc[NMAX * NMAX], fqc[NMAX * NMAX];
-    double gq[NMAX * NMAX], gt[NMAX * NMAX];
+    double fdt[NMAX * NPAD], sq[NMAX * NPAD], qc[NMAX * NPAD], fqc[NMAX * NPAD];
+    double gq[NMAX * NMAX], gt[NMAX * NPAD];
     double h2 = dt * dt / 2.0;
-    long i, j, a;
+    long i, j, a, ld = PAD(n);
     if (n < 1 || w < 1)       /* refused by the callers; said here so that the compiler knows every row is set */
         return;
-    for (i = 0; i < n * n; i++)
-        fdt[i] = fs[i] * dt;
-    product(n, n, n, fdt, fdt, sq);
+    for (i = 0; i < n; i++)
+        for (j = 0; j < ld; j++)
+            fdt[i * ld + j] = fs[i * n + (j < n ? j : n - 1)] * dt;
+    product(n, n, ld, ld, fdt, fdt, ld, sq, ld);
     for (i = 0; i < n; i++)                   /* I + F dt, then + (F dt)^2 / 2 */
         for (j = 0; j < n; j++)
-            ph[i * n + j] = (i == j ? fdt[i * n + j] + 1.0 : fdt[i * n + j]) + sq[i * n + j] * 0.5;
-    for (i = 0; i < n; i++)                   /* G diag(q), and G^T */
-        for (a = 0; a < w; a++) {
+            ph[i * n + j] = (i == j ? fdt[i * ld + j] + 1.0 : fdt[i * ld + j]) + sq[i * ld + j] * 0.5;
+    for (i = 0; i < n; i++)                   /* G diag(q) */
+        for (a = 0; a < w; a++)
             gq[i * w + a] = gs[i * w + a] * q_psd[a];
-            gt[a * n + i] = gs[i * w + a];
-        }
-    product(n, w, n, gq, gt, qc);             /* Qc = (G diag(q)) G^T, by rows */
-    product(n, n, n, fs, qc, fqc);
+    pad_transpose(n, w, gs, w, gt, ld);       /* G^T, padded */
+    product(n, w, w, ld, gq, gt, ld, qc, ld);  /* Qc = (G diag(q)) G^T, by rows */
+    product(n, n, n, ld, fs, qc, ld, fqc, ld);
     for (i = 0; i < n; i++)
         for (j = 0; j < n; j++)
-            qs[i * n + j] = (fqc[i * n + j] + fqc[j * n + i]) * h2 + qc[i * n + j] * dt;
+            qs[i * n + j] = (fqc[i * ld + j] + fqc[j * ld + i]) * h2 + qc[i * ld + j] * dt;
     if (third) {
         const double h3 = dt * dt * dt / 3.0;
-        for (i = 0; i < n; i++)               /* F^T, into gt (its n x w no longer needed) */
+        pad_transpose(n, n, fs, n, gt, ld);   /* F^T, padded, into gt (its G^T no longer needed) */
+        product(n, n, ld, ld, fqc, gt, ld, sq, ld);   /* (F Qc) F^T */
+        for (i = 0; i < n; i++)
             for (j = 0; j < n; j++)
-                gt[j * n + i] = fs[i * n + j];
-        product(n, n, n, fqc, gt, sq);        /* (F Qc) F^T */
-        for (i = 0; i < n * n; i++)
-            qs[i] += sq[i] * h3;
+                qs[i * n + j] += sq[i * ld + j] * h3;
     }
 }
 
@@ -377,19 +451,29 @@ long aligner_filter_model_steps(long n, const long *keep, long n_steps, const do
                                 const double *r_diag, double *x, double *p, double *x_rows, double *p_diag_rows,
                                 double *nis_rows, double *white_rows)
 {
-    double ph[NMAX * NMAX], qs[NMAX * NMAX], inv_d[NMAX];
+    double ph[NMAX * NMAX], qs[NMAX * NMAX], inv_d[NMAX], dd[NMAX * NMAX];
+    unsigned char dd_pos[NMAX * NMAX];
     long s, i, j, u = 0;
     if (n < 1 || n > NMAX || m < 1 || m > ZMAX || n_steps < 0 || !keep_in_layout(n, keep))
         return -1;
     for (i = 0; i < n; i++)
         inv_d[i] = 1.0 / d[i];
+    /* d_i d_j, the same product every step, formed once; where it is positive and finite
+     * a zero Qd entry divided by it is that zero (its sign too): not divided (most of Qd's
+     * entries are zeros, and a division costs as much as a dozen products) */
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) {
+            dd[i * n + j] = d[i] * d[j];
+            dd_pos[i * n + j] = dd[i * n + j] > 0.0 && dd[i * n + j] <= DBL_MAX;
+        }
     for (s = 0; s < n_steps; s++) {
         model_step(n, keep, s, rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps, flex_omega_radps, flex_zeta,
                    q_psd, dt_s, third, ph, qs);
         for (i = 0; i < n; i++)                 /* D^-1 Phi D and D^-1 Qd D^-1, as the filter scales them */
             for (j = 0; j < n; j++) {
                 ph[i * n + j] = ph[i * n + j] * inv_d[i] * d[j];
-                qs[i * n + j] = qs[i * n + j] / (d[i] * d[j]);
+                if (qs[i * n + j] != 0.0 || !dd_pos[i * n + j])
+                    qs[i * n + j] = qs[i * n + j] / dd[i * n + j];
             }
         if (step(n, m, ph, qs, update[s], h, z, r_diag, x, p, x_rows, p_diag_rows, nis_rows, white_rows, &u) != 0)
             return -2;

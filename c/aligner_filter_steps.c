@@ -80,6 +80,17 @@ static void combine_rows(long cols, long cnt, const long *ks, const double *coef
     }
 }
 
+/* combine_rows' sums written as a column: out[j os] (os the rows' length of a transpose) */
+static void combine_column(long cols, long cnt, const long *ks, const double *coef, const double *b, long ldb,
+                           double *out, long os)
+{
+    double row[NPAD];
+    long j;
+    combine_rows(cols, cnt, ks, coef, b, ldb, row);
+    for (j = 0; j < cols; j++)
+        out[j * os] = row[j];
+}
+
 /* dst (rows x ld) = src (rows x cols, rows of lds), the pad columns cols..ld-1 copies of
  * the last (one loop a row: no copy loop of its own that the optimiser would make a call
  * of libc's memcpy) */
@@ -95,9 +106,21 @@ static void pad_rows(long rows, long cols, const double *src, long lds, double *
 static void pad_transpose(long rows, long cols, const double *src, long lds, double *dst, long ld)
 {
     long i, j;
-    for (j = 0; j < cols; j++)
-        for (i = 0; i < ld; i++)
-            dst[j * ld + i] = src[(i < rows ? i : rows - 1) * lds + j];
+    for (j = 0; j < cols; j++) {
+        for (i = 0; i < rows; i++)
+            dst[j * ld + i] = src[i * lds + j];
+        for (; i < ld; i++)
+            dst[j * ld + i] = dst[j * ld + rows - 1];
+    }
+}
+
+/* a (rows x ld): the pad columns cols..ld-1 of each row copies of its last */
+static void pad_columns(long rows, long cols, double *a, long ld)
+{
+    long i, j;
+    for (i = 0; i < rows; i++)
+        for (j = cols; j < ld; j++)
+            a[i * ld + j] = a[i * ld + cols - 1];
 }
 
 /* The nonzero entries of the row a (length inner) in ascending order: their columns ks
@@ -126,7 +149,7 @@ static long row_terms(long inner, const double *a, long zero_k, long *ks, double
  * zeros keeps one term (a zero product) added to 0.0, as a dot product. */
 static void propagate(long n, const double *phi, const double *qd, double *x, double *p)
 {
-    double xt[NMAX], pp[NMAX * NPAD], t[NMAX * NPAD], tt[NMAX * NPAD], u[NMAX * NPAD], coef[NMAX * NMAX];
+    double xt[NMAX], pp[NMAX * NPAD], tt[NPAD * NPAD], u[NPAD * NPAD], coef[NMAX * NMAX];
     long nz[NMAX * NMAX], cnt[NMAX];
     long i, j, c, ld = PAD(n);
     for (i = 0; i < n; i++)
@@ -138,16 +161,17 @@ static void propagate(long n, const double *phi, const double *qd, double *x, do
         xt[i] = acc;
     }
     pad_rows(n, n, p, n, pp, ld);               /* P, padded */
-    for (i = 0; i < n; i++) {                   /* t = Phi P, row i (x set here: a loop of its own would be memcpy) */
+    for (i = 0; i < n; i++) {                   /* t = Phi P, row i, written as column i of t^T (so that t Phi^T is
+                                                 * made by rows too; x set here: a loop of its own would be memcpy) */
         x[i] = xt[i];
-        combine_rows(ld, cnt[i], nz + i * n, coef + i * n, pp, ld, t + i * ld);
+        combine_column(ld, cnt[i], nz + i * n, coef + i * n, pp, ld, tt + i, ld);
     }
-    pad_transpose(n, n, t, ld, tt, ld);         /* t^T, so that t Phi^T is made by rows too */
-    for (j = 0; j < n; j++)                     /* u = (t Phi^T)^T, row j: sum over k of phi[j][k] t^T[k][.] */
-        combine_rows(ld, cnt[j], nz + j * n, coef + j * n, tt, ld, u + j * ld);
+    pad_columns(n, n, tt, ld);
+    for (j = 0; j < n; j++)                     /* u = t Phi^T, column j: sum over k of phi[j][k] t^T[k][.] */
+        combine_column(ld, cnt[j], nz + j * n, coef + j * n, tt, ld, u + j, ld);
     for (i = 0; i < n; i++)
         for (j = 0; j < n; j++)
-            p[i * n + j] = u[j * ld + i] + qd[i * n + j];
+            p[i * n + j] = u[i * ld + j] + qd[i * n + j];
 }
 
 /* One Joseph-form update (aligner.estimators.kalman.model.joseph_update); white (m) and
@@ -157,7 +181,7 @@ static int joseph(long n, long m, const double *h, const double *z, const double
 {
     double ph[NMAX * ZMAX], s[ZMAX * ZMAX], l[ZMAX * ZMAX], li[ZMAX * ZMAX], innov[ZMAX];
     double lhp[ZMAX * NMAX], kt[ZMAX * NPAD], ktr[ZMAX * NMAX], ikh[NMAX * NMAX];
-    double pp[NMAX * NPAD], t[NMAX * NPAD], tt[NMAX * NPAD], v[NMAX * NPAD], kr[NMAX * NPAD];
+    double pp[NMAX * NPAD], tt[NPAD * NPAD], v[NPAD * NPAD], kr[NMAX * NPAD];
     double hcoef[ZMAX * NMAX], coef[NMAX];
     long hk[ZMAX * NMAX], hcnt[ZMAX], ks[NMAX], ak[ZMAX];
     unsigned char hcol[NMAX];
@@ -243,14 +267,16 @@ static int joseph(long n, long m, const double *h, const double *z, const double
                 acc += li[a * m + b] * ph[i * m + b];
             lhp[a * n + i] = acc;
         }
-    for (a = 0; a < m; a++)                     /* K^T = L^-T L^-1 H P (rows of ld, the pad the last column's) */
-        for (i = 0; i < ld; i++) {
-            long ic = i < n ? i : n - 1;
+    for (a = 0; a < m; a++) {                   /* K^T = L^-T L^-1 H P (rows of ld, the pad the last column's) */
+        for (i = 0; i < n; i++) {
             double acc = 0.0;
             for (b = a; b < m; b++)
-                acc += li[b * m + a] * lhp[b * n + ic];
+                acc += li[b * m + a] * lhp[b * n + i];
             kt[a * ld + i] = acc;
         }
+        for (; i < ld; i++)
+            kt[a * ld + i] = kt[a * ld + n - 1];
+    }
     for (i = 0; i < n; i++) {                   /* x + (L^-1 H P)^T w */
         double acc = 0.0;
         for (a = 0; a < m; a++)
@@ -266,14 +292,14 @@ static int joseph(long n, long m, const double *h, const double *z, const double
             ikh[i * n + j] = (i == j ? 1.0 : 0.0) - acc;
         }
     pad_rows(n, n, p, n, pp, ld);               /* P, padded */
-    for (i = 0; i < n; i++) {                   /* t = (I - K H) P, over the row's nonzero entries */
+    for (i = 0; i < n; i++) {                   /* t = (I - K H) P over the row's nonzero entries, as t^T */
         long cnt = row_terms(n, ikh + i * n, 0, ks, coef);
-        combine_rows(ld, cnt, ks, coef, pp, ld, t + i * ld);
+        combine_column(ld, cnt, ks, coef, pp, ld, tt + i, ld);
     }
-    pad_transpose(n, n, t, ld, tt, ld);         /* t^T, padded */
-    for (j = 0; j < n; j++) {                   /* v = (t (I - K H)^T)^T, row j: sum over k of ikh[j][k] t^T[k][.] */
+    pad_columns(n, n, tt, ld);
+    for (j = 0; j < n; j++) {                   /* v = t (I - K H)^T, column j: sum over k of ikh[j][k] t^T[k][.] */
         long cnt = row_terms(n, ikh + j * n, 0, ks, coef);
-        combine_rows(ld, cnt, ks, coef, tt, ld, v + j * ld);
+        combine_column(ld, cnt, ks, coef, tt, ld, v + j, ld);
     }
     for (a = 0; a < m; a++)                     /* K^T diag(r): K R K^T as (kt r) kt */
         for (i = 0; i < n; i++)
@@ -285,7 +311,7 @@ static int joseph(long n, long m, const double *h, const double *z, const double
     }
     for (i = 0; i < n; i++)                     /* (I - K H) P (I - K H)^T + K R K^T */
         for (j = 0; j < n; j++)
-            p[i * n + j] = v[j * ld + i] + kr[i * ld + j];
+            p[i * n + j] = v[i * ld + j] + kr[i * ld + j];
     for (i = 0; i < n; i++)                     /* symmetrised */
         for (j = 0; j < i; j++) {
             double v = 0.5 * (p[i * n + j] + p[j * n + i]);
@@ -360,9 +386,12 @@ static void series_step(long n, long w, const double *fs, const double *gs, cons
     long i, j, a, ld = PAD(n);
     if (n < 1 || w < 1)       /* refused by the callers; said here so that the compiler knows every row is set */
         return;
-    for (i = 0; i < n; i++)
-        for (j = 0; j < ld; j++)
-            fdt[i * ld + j] = fs[i * n + (j < n ? j : n - 1)] * dt;
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++)
+            fdt[i * ld + j] = fs[i * n + j] * dt;
+        for (; j < ld; j++)
+            fdt[i * ld + j] = fdt[i * ld + n - 1];
+    }
     product(n, n, ld, ld, fdt, fdt, ld, sq, ld);
     for (i = 0; i < n; i++)                   /* I + F dt, then + (F dt)^2 / 2 */
         for (j = 0; j < n; j++)

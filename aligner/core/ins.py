@@ -38,6 +38,8 @@ the local error there is larger, without changing the global order for smooth re
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -104,7 +106,8 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
     rpy0 = np.asarray(initial.rpy_rad, dtype=float).reshape(3)
     v0 = np.asarray(initial.v_ned_mps, dtype=float).reshape(3)
     p0 = np.array([initial.lat_rad, initial.lon_rad, initial.h_m], dtype=float)
-    if not (np.all(np.isfinite(rpy0)) and np.all(np.isfinite(v0)) and np.all(np.isfinite(p0))):
+    # (as Python floats: the same test, without numpy's per-call cost on three 3-vectors)
+    if not all(map(math.isfinite, rpy0.tolist() + v0.tolist() + p0.tolist())):
         raise ValueError("initial state must be finite")
     if abs(p0[0]) >= np.pi / 2 - earth.POLE_MARGIN_RAD:
         raise ValueError("initial latitude must be off the poles (NED is singular there)")
@@ -143,7 +146,7 @@ def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str =
         t_s=t.copy(), rpy_rad=rpy, v_ned_mps=v,
         lat_rad=p0[0] + dpos[:, 0], lon_rad=p0[1] + dpos[:, 1], h_m=p0[2] + dpos[:, 2],
     )
-    return (sol, q_att[:, [3, 0, 1, 2]].copy()) if return_quaternions else sol
+    return (sol, np.concatenate((q_att[:, 3:], q_att[:, :3]), axis=1)) if return_quaternions else sol
 
 
 # ----------------------------------------------------------------------------- inputs

@@ -577,7 +577,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                     arithmetic, (x, p, bx, bp, bnis, bwhite) = filter_steps(x, p, phi, qd, upd_prop, h_blk, z_blk,
                                                                             r_diag, compiled=compiled)
                 upd += n_blk
-                rows_t.extend(t[a + c0 + 1 + np.flatnonzero(upd_blk)])
+                rows_t.extend(t[a + c0 + 1 + np.flatnonzero(upd_blk)].tolist())
                 blk_x.append(bx)
                 blk_p.append(bp)
                 blk_corr.append(np.concatenate([corr_g, corr_a, corr_mu, corr_ma, corr_mg]))
@@ -641,7 +641,8 @@ def _sub_nav(nav: NavSolution, c0: int, c1: int) -> NavSolution:
 def _require_finite(*corrections) -> None:
     """ValueError where a correction of the slave's IMU is NaN or inf (the corrected
     samples would be: what the slave INS's own checks, skipped per segment, would say)."""
-    if not np.isfinite(np.concatenate(corrections)).all():
+    # (as Python floats: the same test, without numpy's per-call cost on 21 numbers a segment)
+    if not all(map(math.isfinite, np.concatenate(corrections).tolist())):
         raise ValueError("the slave IMU's corrections (f_b_mps2, w_ib_b_radps) contain NaN or inf")
 
 

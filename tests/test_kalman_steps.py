@@ -6,6 +6,7 @@ The compiled sums are not BLAS's and L^-1 is a triangular solve where numpy inve
 so the two agree to rounding, not to the bit; each tolerance below says why it is what it is."""
 from __future__ import annotations
 
+import math
 import shutil
 import subprocess
 from dataclasses import replace
@@ -244,3 +245,101 @@ def test_the_loop_needs_only_libm(tmp_path, opt):
                     str(src / K.SOURCES[0]), "-o", str(obj)], check=True, capture_output=True, text=True)
     out = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True).stdout
     assert {ln.split()[-1] for ln in out.splitlines() if ln.strip()} <= {"sqrt", "aligner_kalman_jacobians"}
+
+
+def _dense_steps(x, p, phi, qd, update, h, z, r):
+    """aligner_filter_steps' statements as dense loops on Python floats (IEEE doubles, the
+    C's operations without fused multiply-adds): every sum from 0.0 over all its terms in
+    ascending order, zeros included, as c/aligner_filter_steps.c says its sparse and padded
+    loops add them. Returns (x, P, the rows after each update, NIS, whitened innovations)."""
+    n, m = len(x), len(r)
+    x, p = [float(v) for v in x], [[float(v) for v in row] for row in p]
+    rows_x, rows_p, rows_nis, rows_w = [], [], [], []
+
+    def dot(a, b):
+        acc = 0.0
+        for u, v in zip(a, b):
+            acc += u * v
+        return acc
+
+    u = 0
+    for j in range(len(phi)):
+        f, q = phi[j].tolist(), qd[j].tolist()
+        x = [dot(f[i], x) for i in range(n)]
+        t = [[dot(f[i], [p[k][c] for k in range(n)]) for c in range(n)] for i in range(n)]
+        p = [[dot(t[i], f[c]) + q[i][c] for c in range(n)] for i in range(n)]
+        if not update[j]:
+            continue
+        hs, zs = h[u].tolist(), z[u].tolist()
+        innov = [zs[a] - dot(hs[a], x) for a in range(m)]
+        ph = [[dot(p[i], hs[a]) for a in range(m)] for i in range(n)]
+        s = [[dot(hs[a], [ph[i][b] for i in range(n)]) for b in range(m)] for a in range(m)]
+        for a in range(m):
+            s[a][a] += float(r[a])
+        for a in range(m):
+            for b in range(a):
+                s[a][b] = s[b][a] = 0.5 * (s[a][b] + s[b][a])
+        l_ = [[0.0] * m for _ in range(m)]
+        for c in range(m):
+            d = s[c][c]
+            for k in range(c):
+                d -= l_[c][k] * l_[c][k]
+            l_[c][c] = math.sqrt(d)
+            for i in range(c + 1, m):
+                v = s[i][c]
+                for k in range(c):
+                    v -= l_[i][k] * l_[c][k]
+                l_[i][c] = v / l_[c][c]
+        li = [[0.0] * m for _ in range(m)]
+        for c in range(m):
+            li[c][c] = 1.0 / l_[c][c]
+            for i in range(c + 1, m):
+                acc = 0.0
+                for k in range(c, i):
+                    acc += l_[i][k] * li[k][c]
+                li[i][c] = -acc / l_[i][i]
+        white = [dot(li[a][:a + 1], innov[:a + 1]) for a in range(m)]
+        nis = 0.0
+        for w in white:
+            nis += w * w
+        lhp = [[dot(li[a][:a + 1], ph[i][:a + 1]) for i in range(n)] for a in range(m)]
+        kt = [[dot([li[b][a] for b in range(a, m)], [lhp[b][i] for b in range(a, m)]) for i in range(n)]
+              for a in range(m)]
+        x = [x[i] + dot(white, [lhp[a][i] for a in range(m)]) for i in range(n)]
+        ikh = [[(1.0 if i == c else 0.0) - dot([kt[a][i] for a in range(m)], [hs[a][c] for a in range(m)])
+                for c in range(n)] for i in range(n)]
+        t = [[dot(ikh[i], [p[k][c] for k in range(n)]) for c in range(n)] for i in range(n)]
+        p = [[dot(t[i], ikh[c]) + dot([kt[a][i] * float(r[a]) for a in range(m)], [kt[a][c] for a in range(m)])
+              for c in range(n)] for i in range(n)]
+        for i in range(n):
+            for c in range(i):
+                p[i][c] = p[c][i] = 0.5 * (p[i][c] + p[c][i])
+        u += 1
+        rows_x.append(list(x))
+        rows_p.append([p[i][i] for i in range(n)])
+        rows_nis.append(nis)
+        rows_w.append(white)
+    return tuple(np.array(v) for v in (x, p, rows_x, rows_p, rows_nis, rows_w))
+
+
+@pytest.mark.parametrize("n, m", [(15, 6), (21, 9), (1, 1)])
+def test_the_sparse_and_padded_loops_are_the_dense_loops_bits(lib, n, m):
+    """The compiled loop skips Phi's, H's and I - K H's zero entries and pads its rows to
+    a multiple of 8 columns: with zeros where the filter has them (Phi's bias rows the
+    identity's, half its other entries zero, H one entry a row) its results are those
+    of the dense loops in the order the C documents, to the bit (a zero product adds a
+    zero to a sum of finite terms: nothing)."""
+    rng = np.random.default_rng(7 * n + m)
+    x, p, phi, qd, update, h, z, r = _block(rng, n, m, 12, 4)
+    phi = np.where(rng.uniform(size=phi.shape) < 0.5, 0.0, phi)
+    phi[:, n // 2:, :] = np.eye(n)[n // 2:]
+    qd = np.where(np.abs(qd) < np.median(np.abs(qd)), 0.0, qd)
+    qd = 0.5 * (qd + np.swapaxes(qd, 1, 2)) + 1e-3 * np.eye(n)
+    h = np.zeros_like(h)
+    for a in range(m):
+        h[:, a, (3 * a) % n] = rng.uniform(0.5, 2.0, size=len(h))
+    got = K.compiled_steps(lib, x, p, phi, qd, update, h, z, r)
+    want = _dense_steps(x, p, phi, qd, update, h, z, r)
+    for g, w in zip(got, want):
+        assert g.shape == w.shape
+        assert g.tobytes() == w.tobytes()

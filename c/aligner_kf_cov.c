@@ -8,9 +8,9 @@
 
 /* out[r * ostride + j] = the sum over u = 0, 1, .. m - 1 (ascending, from +0.0) of
  * coef[r * cstride + u] src[u][j], for r < nr (1 or 3) and j < ncol: the product of a few
- * rows with a list of rows, three output rows and six (then four) columns at a time in
- * registers (pairs of columns: SSE2's vectors), each entry's sum in the plain loop's order, so the
- * bits of the entry do not depend on the blocking */
+ * rows with a list of rows, three output rows and six (then four, two, one) columns at a
+ * time in registers (pairs of columns: SSE2's vectors), each entry's sum in the plain
+ * loop's order, so the bits of the entry do not depend on the blocking */
 void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const double *const *src, int ncol,
                            double *out, int ostride)
 {
@@ -51,6 +51,22 @@ void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const
                 o2[j + q] = s2[q];
             }
         }
+        for (; j + 2 <= ncol; j += 2) {
+            double s0[2] = {0.0, 0.0}, s1[2] = {0.0, 0.0}, s2[2] = {0.0, 0.0};
+            for (u = 0; u < m; u++) {
+                const double *pl = src[u] + j, e0 = c0[u], e1 = c1[u], e2 = c2[u];
+                for (q = 0; q < 2; q++) {
+                    s0[q] += e0 * pl[q];
+                    s1[q] += e1 * pl[q];
+                    s2[q] += e2 * pl[q];
+                }
+            }
+            for (q = 0; q < 2; q++) {
+                o0[j + q] = s0[q];
+                o1[j + q] = s1[q];
+                o2[j + q] = s2[q];
+            }
+        }
         for (; j < ncol; j++) {
             double s0 = 0.0, s1 = 0.0, s2 = 0.0;
             for (u = 0; u < m; u++) {
@@ -74,6 +90,18 @@ void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const
             }
         }
         for (q = 0; q < 4; q++) {
+            out[j + q] = s0[q];
+        }
+    }
+    for (; j + 2 <= ncol; j += 2) {
+        double s0[2] = {0.0, 0.0};
+        for (u = 0; u < m; u++) {
+            const double *pl = src[u] + j, e = coef[u];
+            for (q = 0; q < 2; q++) {
+                s0[q] += e * pl[q];
+            }
+        }
+        for (q = 0; q < 2; q++) {
             out[j + q] = s0[q];
         }
     }

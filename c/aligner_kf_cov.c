@@ -157,18 +157,6 @@ void aligner_kf_noise_structure(aligner_kf_t *kf)
     }
 }
 
-/* the place of column j in row di of A (pnz), or -1 */
-static int a_place(const aligner_kf_t *kf, int di, int j)
-{
-    int u;
-    for (u = 0; u < kf->pnzc[di]; u++) {
-        if (kf->pnz[di * N + u] == j) {
-            return u;
-        }
-    }
-    return -1;
-}
-
 /* The propagation's sparse form from the structure (aligner_kf_model_structure): the
  * dynamic index of each state and the constant states; per noise input the states it
  * drives and per noisy state the noisy states Qc couples it to (a shared input); the
@@ -281,7 +269,7 @@ static void sparse_structure(aligner_kf_t *kf)
             for (u = 0; u < 2; u++) {
                 for (v = 0; v < 2; v++) {
                     const int da = kf->dyn_of[r[u]];
-                    kf->flex_a[4 * i + 2 * u + v] = da * N + a_place(kf, da, r[v]);
+                    kf->flex_a[4 * i + 2 * u + v] = da * N + r[v];
                 }
             }
         }
@@ -463,6 +451,14 @@ void aligner_kf_initial_covariance(const aligner_kf_t *kf, const double w0[3], d
     }
 }
 
+/* dynamic row di's products over the span of its structure (A's exact zeros included)
+ * rather than over the structure: the span at most an eighth longer */
+static int dense_span(const aligner_kf_t *kf, int di)
+{
+    const int m = kf->pnzc[di], span = kf->pnz[di * N + m - 1] + 1 - kf->pnz[di * N];
+    return 8 * span <= 9 * m;
+}
+
 /* x <- Phi x, P <- Phi P Phi^T + Qd over [k-1, k] (scaled, reduced), from F, G of the
  * generated model at the step's midpoint (aligner.kalman.discrete_model): the columns
  * of the axis matrices and the flexure from the model IMU (cfg.model_imu: fm, wm, else
@@ -624,31 +620,32 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
             qc[kf->noisy[v2] * N + r] = qc[r * N + kf->noisy[v2]];
         }
     }
-    /* A = Phi - I = F dt + (F dt)^2 / 2 on the dynamic rows, over their structure (pnz):
-     * a[di * N + u] the entry at column pnz[di * N + u] */
+    /* A = Phi - I = F dt + (F dt)^2 / 2 on the dynamic rows, each row dense over the span
+     * of its structure (pnz[di * N] to its last; a group's rows share it): a[di * N + j]
+     * the entry at column j, exact zeros off the structure */
     for (di = 0; di < nd; di++) {
-        double s2[N];
-        const int *nzr = kf->fnz + di * N, *pr = kf->pnz + di * N;
-        for (j = 0; j < n; j++) {
-            s2[j] = 0.0;
+        double *ar = a + di * N;
+        const int *nzr = kf->fnz + di * N, j0 = kf->pnz[di * N], j1 = kf->pnz[di * N + kf->pnzc[di] - 1];
+        int t;
+        for (t = j0; t <= j1; t++) {
+            ar[t] = 0.0;
         }
-        /* row dl of F dt over the span of its structure, zeros included: each entry's sum
-         * is the sparse one's, in the same order, with exact zeros between its terms
-         * (a finite sum begun at +0.0 is never -0.0, so adding +-0.0 changes no bit) */
+        /* (F dt)^2 into ar: row dl of F dt over the span of its structure, zeros included:
+         * each entry's sum is the sparse one's, in the same order, with exact zeros between
+         * its terms (a finite sum begun at +0.0 is never -0.0, so adding +-0.0 changes no
+         * bit); that span lies in the row's own */
         for (u = 0; u < kf->fnzc[di]; u++) {
             const int dl = kf->dyn_of[nzr[u]];
             if (dl >= 0 && kf->fnzc[dl] > 0) {
                 const double e = fdt[di * N + nzr[u]], *fl = fdt + dl * N;
-                const int j0 = kf->fnz[dl * N], j1 = kf->fnz[dl * N + kf->fnzc[dl] - 1];
-                int t;
-                for (t = j0; t <= j1; t++) {
-                    s2[t] += e * fl[t];
+                const int l0 = kf->fnz[dl * N], l1 = kf->fnz[dl * N + kf->fnzc[dl] - 1];
+                for (t = l0; t <= l1; t++) {
+                    ar[t] += e * fl[t];
                 }
             }
         }
-        for (u = 0; u < kf->pnzc[di]; u++) {
-            j = pr[u];
-            a[di * N + u] = fdt[di * N + j] + s2[j] / 2;
+        for (t = j0; t <= j1; t++) {
+            ar[t] = fdt[di * N + t] + ar[t] / 2;
         }
     }
     /* (F Qc)_rc on the dynamic rows: over F's noisy columns and the states Qc couples them to */
@@ -706,12 +703,13 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
             qd[kf->flex_q[3 * i + 2]] = qf[3] / (kf->d[r[1]] * kf->d[r[1]]);
         }
     }
-    /* x <- (I + A) x on the dynamic rows */
+    /* x <- (I + A) x on the dynamic rows (over each row's span: the exact zeros of A
+     * there change no bit of the sum) */
     for (di = 0; di < nd; di++) {
-        const int *pr = kf->pnz + di * N;
+        const int j0 = kf->pnz[di * N], j1 = kf->pnz[di * N + kf->pnzc[di] - 1];
         double sx = 0.0;
-        for (u = 0; u < kf->pnzc[di]; u++) {
-            sx += a[di * N + u] * x[pr[u]];
+        for (j = j0; j <= j1; j++) {
+            sx += a[di * N + j] * x[j];
         }
         xn[di] = x[kf->dyn[di]] + sx;
     }
@@ -722,21 +720,38 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
      * row of A is zero): B over A's nonzeros, then the lower triangle of the dynamic rows,
      * mirrored; the constant block is P's */
     for (di = 0; di < nd; di += kf->dgrp[di]) {
-        const int *pr = kf->pnz + di * N, m = kf->pnzc[di];
+        const int nr = kf->dgrp[di] == 3 ? 3 : 1, j0 = kf->pnz[di * N], m = kf->pnzc[di];
         const double *rows[N];
-        for (u = 0; u < m; u++) {
-            rows[u] = p_src + pr[u] * N;
+        /* a group's three rows together: each row of P read once for the three; over their
+         * span (A's exact zeros there change no bit) where it is at most an eighth more than
+         * the structure, else over the structure (coefficients gathered) */
+        if (dense_span(kf, di)) {
+            for (u = 0; u < kf->pnz[di * N + m - 1] + 1 - j0; u++) {
+                rows[u] = p_src + (j0 + u) * N;
+            }
+            aligner_kf_rows_times(nr, a + di * N + j0, N, u, rows, n, b + di * N, N);
+        } else {
+            double ac[3 * N];
+            int r;
+            for (u = 0; u < m; u++) {
+                rows[u] = p_src + kf->pnz[di * N + u] * N;
+                for (r = 0; r < nr; r++) {
+                    ac[r * N + u] = a[(di + r) * N + kf->pnz[di * N + u]];
+                }
+            }
+            aligner_kf_rows_times(nr, ac, N, m, rows, n, b + di * N, N);
         }
-        /* a group's three rows together: each row of P read once for the three */
-        aligner_kf_rows_times(kf->dgrp[di] == 3 ? 3 : 1, a + di * N, N, m, rows, n, b + di * N, N);
     }
     /* B A^T on the lower triangle of the dynamic rows, a group of rows (aligner_kf_model_structure)
-     * against a group at a time: entry (di, dj) the sum over u ascending of B_di,pnz(dj,u) A_dj,u */
+     * against a group at a time: entry (di, dj) the sum over the span of row dj of A ascending
+     * of B_di,t A_dj,t (A's exact zeros there change no bit) */
     for (di = 0; di < nd; di += kf->dgrp[di]) {
         int dj;
         for (dj = 0; dj <= di; dj += kf->dgrp[dj]) {
-            const int *pr = kf->pnz + dj * N, m = kf->pnzc[dj];
-            if (kf->dgrp[di] == 3 && kf->dgrp[dj] == 3) {
+            const int j0 = kf->pnz[dj * N], j1 = kf->pnz[dj * N + kf->pnzc[dj] - 1];
+            if (kf->dgrp[di] == 3 && kf->dgrp[dj] == 3 && !dense_span(kf, dj)) {
+                /* over the structure */
+                const int *pr = kf->pnz + dj * N, m = kf->pnzc[dj];
                 const double *b0 = b + di * N, *b1 = b0 + N, *b2 = b1 + N;
                 const double *a0 = a + dj * N, *a1 = a0 + N, *a2 = a1 + N;
                 double s00 = 0.0, s01 = 0.0, s02 = 0.0, s10 = 0.0, s11 = 0.0, s12 = 0.0;
@@ -744,7 +759,33 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
                 int r, c;
                 for (u = 0; u < m; u++) {
                     const int t = pr[u];
-                    const double x0 = b0[t], x1 = b1[t], x2 = b2[t], y0 = a0[u], y1 = a1[u], y2 = a2[u];
+                    const double x0 = b0[t], x1 = b1[t], x2 = b2[t], y0 = a0[t], y1 = a1[t], y2 = a2[t];
+                    s00 += x0 * y0;
+                    s01 += x0 * y1;
+                    s02 += x0 * y2;
+                    s10 += x1 * y0;
+                    s11 += x1 * y1;
+                    s12 += x1 * y2;
+                    s20 += x2 * y0;
+                    s21 += x2 * y1;
+                    s22 += x2 * y2;
+                }
+                {
+                    const double blk[9] = {s00, s01, s02, s10, s11, s12, s20, s21, s22};
+                    for (r = 0; r < 3; r++) {
+                        for (c = 0; c < 3 && dj + c <= di + r; c++) {
+                            bat[(di + r) * ND_MAX + dj + c] = blk[3 * r + c];
+                        }
+                    }
+                }
+            } else if (kf->dgrp[di] == 3 && kf->dgrp[dj] == 3) {
+                const double *b0 = b + di * N, *b1 = b0 + N, *b2 = b1 + N;
+                const double *a0 = a + dj * N, *a1 = a0 + N, *a2 = a1 + N;
+                double s00 = 0.0, s01 = 0.0, s02 = 0.0, s10 = 0.0, s11 = 0.0, s12 = 0.0;
+                double s20 = 0.0, s21 = 0.0, s22 = 0.0;
+                int r, c, t;
+                for (t = j0; t <= j1; t++) {
+                    const double x0 = b0[t], x1 = b1[t], x2 = b2[t], y0 = a0[t], y1 = a1[t], y2 = a2[t];
                     s00 += x0 * y0;
                     s01 += x0 * y1;
                     s02 += x0 * y2;
@@ -764,14 +805,14 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
                     }
                 }
             } else {
-                int r, c;
+                int r, c, t;
                 for (r = 0; r < (kf->dgrp[di] == 3 ? 3 : 1); r++) {
                     const double *br = b + (di + r) * N;
                     for (c = 0; c < (kf->dgrp[dj] == 3 ? 3 : 1) && dj + c <= di + r; c++) {
                         const double *ac = a + (dj + c) * N;
                         double sp = 0.0;
-                        for (u = 0; u < m; u++) {
-                            sp += br[pr[u]] * ac[u];
+                        for (t = j0; t <= j1; t++) {
+                            sp += br[t] * ac[t];
                         }
                         bat[(di + r) * ND_MAX + dj + c] = sp;
                     }

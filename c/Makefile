@@ -12,9 +12,9 @@ CFLAGS ?=
 ALL_CFLAGS := $(CFLAGS_STRICT) $(OPT) -I. -I$(GEN) $(CFLAGS)
 LDLIBS := -lm
 
-LIB_SRC := aligner_runtime.c aligner_ins.c aligner_kf.c aligner_kf_cov.c aligner_kf_update.c aligner_kf_corr.c aligner_kf_interval.c aligner_kf_run.c $(GEN)/aligner_misalignment.c $(GEN)/aligner_earth.c $(GEN)/aligner_bias_solve.c $(GEN)/aligner_kalman.c
+LIB_SRC := aligner_runtime.c aligner_ins.c aligner_kf.c aligner_kf_cov.c aligner_kf_structure.c aligner_kf_update.c aligner_kf_corr.c aligner_kf_interval.c aligner_kf_run.c $(GEN)/aligner_misalignment.c $(GEN)/aligner_earth.c $(GEN)/aligner_bias_solve.c $(GEN)/aligner_kalman.c
 LIB_OBJ := $(BUILD)/aligner_runtime.o $(BUILD)/aligner_ins.o $(BUILD)/aligner_kf.o $(BUILD)/aligner_kf_cov.o \
-           $(BUILD)/aligner_kf_update.o $(BUILD)/aligner_kf_corr.o $(BUILD)/aligner_kf_interval.o $(BUILD)/aligner_kf_run.o $(BUILD)/aligner_misalignment.o $(BUILD)/aligner_earth.o $(BUILD)/aligner_bias_solve.o $(BUILD)/aligner_kalman.o
+           $(BUILD)/aligner_kf_structure.o $(BUILD)/aligner_kf_update.o $(BUILD)/aligner_kf_corr.o $(BUILD)/aligner_kf_interval.o $(BUILD)/aligner_kf_run.o $(BUILD)/aligner_misalignment.o $(BUILD)/aligner_earth.o $(BUILD)/aligner_bias_solve.o $(BUILD)/aligner_kalman.o
 PIC_OBJ := $(LIB_OBJ:.o=.pic.o)
 HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN)/aligner_misalignment.h $(GEN)/aligner_earth.h $(GEN)/aligner_bias_solve.h $(GEN)/aligner_kalman.h $(GEN)/aligner_kalman_state.h
 

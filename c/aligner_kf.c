@@ -1,7 +1,8 @@
 /*
  * aligner_kf: the error-state Kalman filter's driver: its configuration, init (the
  * states picked), step (schedule, feedback), finish and read (see aligner_kf.h,
- * c/README.md); the covariance is in aligner_kf_cov.c, the IMU corrections in
+ * c/README.md); the covariance is in aligner_kf_cov.c (the structure it runs over in
+ * aligner_kf_structure.c), the IMU corrections in
  * aligner_kf_corr.c, the whole-record entry points in aligner_kf_run.c. C99, <math.h>
  * only, no allocation, no global state. The model is generated (aligner_kalman.c from
  * derive/kalman.py: F, G, H over the one 39-state layout); the configuration's states

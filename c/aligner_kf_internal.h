@@ -1,6 +1,6 @@
 /*
  * aligner_kf_internal: what the Kalman filter's translation units share (aligner_kf.c,
- * aligner_kf_cov.c, aligner_kf_update.c, aligner_kf_corr.c, aligner_kf_run.c); not part of the public API
+ * aligner_kf_cov.c, aligner_kf_structure.c, aligner_kf_update.c, aligner_kf_corr.c, aligner_kf_run.c); not part of the public API
  * (that is aligner_kf.h), not installed for users, and free to change between versions.
  * Every unit of the filter includes this header first: its GCC pragmas then apply to
  * every function of every unit, as they did when the filter was one file.
@@ -66,15 +66,18 @@ void aligner_kf_correct(const aligner_kf_t *kf, const aligner_imu_t *raw, aligne
 /* the flexure's exact (Phi, Qd) of one axis over dt */
 void aligner_kf_flexure_discrete(double omega, double zeta, double q, double dt, double phi[4], double qd[4]);
 
+/* ------------------------------------------------------------------ aligner_kf_structure.c */
+
+/* the noise's and the model's structure in the configuration (aligner_kf_init) */
+void aligner_kf_noise_structure(aligner_kf_t *kf);
+void aligner_kf_model_structure(aligner_kf_t *kf);
+
 /* ------------------------------------------------------------------ aligner_kf_cov.c */
 
 /* out[r * ostride + j] = sum over u ascending (from +0.0) of coef[r * cstride + u] src[u][j],
  * r < nr (1 or 3), j < ncol, each entry's sum in that order whatever the blocking */
 void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const double *const *src, int ncol,
                            double *out, int ostride);
-/* the noise's and the model's structure in the configuration (aligner_kf_init) */
-void aligner_kf_noise_structure(aligner_kf_t *kf);
-void aligner_kf_model_structure(aligner_kf_t *kf);
 /* P0 (scaled, reduced); w0: the slave's rate at t_0 as a point value */
 void aligner_kf_initial_covariance(const aligner_kf_t *kf, const double w0[3], double *p);
 /* x <- Phi x, P <- Phi P Phi^T + Qd over [k-1, k] (scaled, reduced): from p_src into

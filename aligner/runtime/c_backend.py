@@ -35,7 +35,7 @@ from ..core.settings import LOWPASS_GROWTH, LOWPASS_TAU_S
 #: differential runtime, the Kalman filter (its driver, covariance propagation, measurement
 #: update, IMU corrections, propagation per measurement interval and whole-record entry
 #: points), the streaming INS they share and the generated code they call
-RUNTIME_SOURCES = ("aligner_runtime.c", "aligner_ins.c", "aligner_kf.c", "aligner_kf_cov.c", "aligner_kf_update.c",
+RUNTIME_SOURCES = ("aligner_runtime.c", "aligner_ins.c", "aligner_kf.c", "aligner_kf_cov.c", "aligner_kf_structure.c", "aligner_kf_update.c",
                    "aligner_kf_corr.c", "aligner_kf_interval.c", "aligner_kf_run.c", "aligner_misalignment.c",
                    "aligner_earth.c", "aligner_bias_solve.c", "aligner_kalman.c")
 RUNTIME_NAME = "aligner_runtime"

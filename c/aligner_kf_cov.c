@@ -224,6 +224,7 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
     double qd[N * (N + 1) / 2], a[ND_MAX * N], b[ND_MAX * N], bat[ND_MAX * ND_MAX], fq[ND_MAX * N], xn[ND_MAX];
     double half_dt2, third_dt3;
     const int n = kf->n, nd = kf->n_dyn, nq = kf->nq;
+    const int q0 = nq > 0 ? kf->noisy[0] : 0, q1 = nq > 0 ? kf->noisy[nq - 1] : -1, q_dense = q1 - q0 + 1 == nq;
     int i, j, l, di, u, v2;
     if (fm) {
         aligner_kalman_jacobians(rpy, v, lat, h, fm, wm, kf->cfg.flexure_omega_radps, kf->cfg.flexure_zeta, fj, gj);
@@ -312,9 +313,17 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
     /* Qc = G diag(q) G^T (scaled) on the noisy states, as the sum over the noise inputs
      * (ascending) of q_l g_l g_l^T over the states each drives; lower triangle, mirrored */
     for (u = 0; u < nq; u++) {
-        const int r = kf->noisy[u];
-        for (v2 = 0; v2 < nq; v2++) {
-            qc[r * N + kf->noisy[v2]] = 0.0;
+        /* the noisy rows zero on the noisy states, over their span where it is them (F Qc
+         * then takes the rows dense there) */
+        double *restrict qr = qc + kf->noisy[u] * N;
+        if (q_dense) {
+            for (j = q0; j <= q1; j++) {
+                qr[j] = 0.0;
+            }
+        } else {
+            for (v2 = 0; v2 < nq; v2++) {
+                qr[kf->noisy[v2]] = 0.0;
+            }
         }
     }
     for (l = 0; l < NW; l++) {
@@ -364,8 +373,11 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
             ar[t] = fdt[di * N + t] + ar[t] / 2;
         }
     }
-    /* (F Qc)_rc on the dynamic rows: over F's noisy columns and the states Qc couples them to */
-    for (di = 0; di < nd; di++) {
+    /* (F Qc)_rc on the dynamic rows: over F's noisy columns, each times its row of Qc over
+     * the noisy states' span where they are all of it (the zeros there, off the states Qc
+     * couples it to, exact zero terms: no bit of a sum begun at +0.0 changes), else over
+     * the states Qc couples it to */
+    for (di = 0; !q_dense && di < nd; di++) {
         const int *qr = kf->fqz + di * N;
         for (v2 = 0; v2 < nq; v2++) {
             fq[di * N + kf->noisy[v2]] = 0.0;
@@ -376,6 +388,20 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
             int t;
             for (t = 0; t < kf->qnc[c]; t++) {
                 fq[di * N + qn[t]] += e * qc[c * N + qn[t]];
+            }
+        }
+    }
+    for (di = 0; q_dense && di < nd; di++) {
+        const int *qr = kf->fqz + di * N;
+        double *restrict fr = fq + di * N;
+        for (j = q0; j <= q1; j++) {
+            fr[j] = 0.0;
+        }
+        for (u = 0; u < kf->fqc[di]; u++) {
+            const int c = qr[u];
+            const double e = fs[di * N + c], *restrict qcr = qc + c * N;
+            for (j = q0; j <= q1; j++) {
+                fr[j] += e * qcr[j];
             }
         }
     }

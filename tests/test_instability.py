@@ -190,6 +190,32 @@ def test_block_estimates_put_a_restated_sigma_on_one_scale():
     assert fit["q"] == 0.0
 
 
+def test_block_estimates_keep_the_scale_across_a_restart():
+    """A series of two segments, the second a filter started again from its prior (mean
+    the first's estimate, information 1 against the first segment's 1500 / 4), as the
+    Kalman filter's segments of a long record are: the fall is a restart, not a restated
+    sigma, so the stretches before it keep their variances, 4 / n, as those after it do
+    (rescaled by the information before over after the fall, they would be 375 times too
+    large), and no walk shows."""
+    rng = np.random.default_rng(6)
+    x = 2.0 * rng.standard_normal(3000)
+    t = np.arange(1, 3001, dtype=float)
+    info = np.empty(3000)
+    est = np.empty(3000)
+    info[:1500] = 1.0 + t[:1500] / 4.0                    # prior information 1, mean 0
+    est[:1500] = np.cumsum(x[:1500]) / 4.0 / info[:1500]
+    n2 = t[1500:] - 1500.0
+    info[1500:] = 1.0 + n2 / 4.0                          # restarted: prior 1, mean est[1499]
+    est[1500:] = (est[1499] + np.cumsum(x[1500:]) / 4.0) / info[1500:]
+    mid, dur, y, var = block_estimates(t, est, 1.0 / np.sqrt(info), n_blocks=30)
+    assert not np.any((mid - dur / 2 < 1500.5) & (mid + dur / 2 > 1500.5))       # none spans the restart
+    for m, d, yy, v in zip(mid, dur, y, var):
+        lo, hi = int(round(m - d / 2)), int(round(m + d / 2))
+        np.testing.assert_allclose(yy, x[lo:hi].mean(), rtol=1e-9, atol=1e-12)   # float cancellation
+        np.testing.assert_allclose(v, 4.0 / (hi - lo), rtol=1e-12)               # exact: the prior cancels
+    assert random_walk_density(mid, dur, y, var)["q"] == 0.0
+
+
 @pytest.mark.slow
 def test_windowed_noise_rounds_show_no_walk_on_constant_biases():
     """The windowed method on a consumer-grade record of constant biases: its noise rounds

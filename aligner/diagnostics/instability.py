@@ -84,15 +84,21 @@ def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):
     estimate and its variance; stretches whose information does not grow are merged
     with the next. Empty arrays when fewer than two usable stretches.
 
-    Where the information falls from one row to the next, the method restated its sigma:
-    the windowed method's noise rounds re-estimate the noise as its window grows, and a
-    sigma that steps up is not information lost but the same information on a new noise
-    scale. No stretch spans such a step: the stretches are those of each run of rows
-    between steps (:func:`runs_of_growing_information`), the stretch across the step is
-    left out, and the variances of the stretches before it are put on the scale after it,
-    times the ratio of the information just before the step to just after (one row's
-    gain in information, a fraction of about 1/N of it, is taken for rescaling). Without
-    a step that is the whole series, as it is.
+    Where the information falls from one row to the next, no stretch spans the fall: the
+    stretches are those of each run of rows between falls
+    (:func:`runs_of_growing_information`), and the stretch across a fall is left out. A
+    fall is one of two things (:func:`restated_scales`):
+
+    - a restated sigma: the windowed method's noise rounds re-estimate the noise as its
+      window grows, and a sigma that steps up is the same information on a new noise
+      scale. The variances of the stretches before it are put on the scale after it,
+      times the ratio of the information just before the step to just after (one row's
+      gain in information, a fraction of about 1/N of it, is taken for rescaling);
+    - a restart: a new segment's filter starting from its prior (the Kalman filter's
+      segments of a long record), whose information is that of a start, not of the
+      record so far. Its stretches are on the same scale as those before it, as they are.
+
+    Without a fall that is the whole series, as it is.
     """
     t = np.asarray(t_s, dtype=float)
     b = np.asarray(est, dtype=float)
@@ -114,7 +120,7 @@ def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):
     else:
         parts, scales = [], []
         # each run's variances on the last run's scale: the product of the steps after it
-        steps = [info[last] / info[nxt] for (_, last), (nxt, _) in zip(runs[:-1], runs[1:])]
+        steps = restated_scales(t, info, runs)
         after = np.concatenate([np.cumprod(steps[::-1])[::-1], [1.0]])
         for (first, last), scale in zip(runs, after):
             inside = idx[(idx > first) & (idx < last)]
@@ -137,13 +143,36 @@ def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):
 
 def runs_of_growing_information(info) -> list[tuple[int, int]]:
     """[(first, last) row of each run] of an information series (N,) cut where it falls
-    by more than 1e-9 of itself from one row to the next (a restated sigma); one run,
-    (0, N - 1), when it never falls."""
+    by more than 1e-9 of itself from one row to the next (a restated sigma or a restart:
+    :func:`restated_scales`); one run, (0, N - 1), when it never falls."""
     info = np.asarray(info, dtype=float)
     falls = np.flatnonzero(info[1:] < info[:-1] * (1 - 1e-9))
     starts = np.concatenate([[0], falls + 1])
     ends = np.concatenate([falls, [len(info) - 1]])
     return list(zip(starts.tolist(), ends.tolist()))
+
+
+#: a run whose information at its start, per second of the record so far, is at least this
+#: fraction of the next run's at its end (per second to there) continues the record's
+#: information on a new scale (a restated sigma); below, it starts over (a restart). The
+#: information of a cumulative estimate grows about in proportion to the time (within the
+#: motion's few-fold changes of observability); a restart's starts from its prior, orders
+#: of magnitude below (3.6e-9 of the record's on the Kalman filter's 300-s segments)
+RESTATED_RATE_FRACTION = 0.1
+
+
+def restated_scales(t, info, runs) -> list[float]:
+    """Per fall between consecutive runs (:func:`runs_of_growing_information`) of an
+    information series info (N,) at times t (N,) s: the factor that puts the variances
+    before the fall on the scale after it, info just before over just after where the run
+    after it is a restated sigma (its information at its start per second since t[0] is at
+    least RESTATED_RATE_FRACTION of that at its end), 1.0 where it is a restart."""
+    out = []
+    for (_, last), (first, end) in zip(runs[:-1], runs[1:]):
+        rate_start = info[first] / max(t[first] - t[0], 1e-300)
+        rate_end = info[end] / max(t[end] - t[0], 1e-300)
+        out.append(float(info[last] / info[first]) if rate_start >= RESTATED_RATE_FRACTION * rate_end else 1.0)
+    return out
 
 
 def _kept_edges(info, idx) -> np.ndarray:

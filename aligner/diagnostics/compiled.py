@@ -4,9 +4,11 @@ grid of ratios (aligner.diagnostics.instability.local_level_loglik) and the Alla
 correction's lagged products (aligner.diagnostics.consistency.lagged_means). Each caller
 falls back to its numpy path when the routines cannot be built (no C compiler).
 
-The routines do the numpy paths' operations in their order, element by element, and the
-recursion calls the C library's log, as numpy's float64 log does where it has no SIMD
-kernel of its own (x86-64 below AVX-512): the paths give the same numbers bit for bit there
+The routines do the numpy paths' operations in their order, element by element. The
+recursion's sum of log s is one logarithm per ratio of the product of s's fractions plus
+the sum of its exponents times ln 2 (c/aligner_diagnostics.h; no log in its loops), that
+log the C library's, as numpy's float64 log is where it has no SIMD kernel of its own
+(x86-64 below AVX-512): the paths give the same numbers bit for bit there
 (tests/test_diagnostics_compiled.py)."""
 from __future__ import annotations
 
@@ -23,7 +25,8 @@ NAME = "aligner_diagnostics"
 def declare(lib: ctypes.CDLL) -> None:
     """The argtypes and restypes of the library's functions."""
     dp = ctypes.POINTER(ctypes.c_double)
-    lib.aligner_local_level.argtypes = [ctypes.c_long] * 3 + [dp] * 9
+    up = ctypes.POINTER(ctypes.c_uint64)
+    lib.aligner_local_level.argtypes = [ctypes.c_long] * 3 + [dp] * 11 + [up] * 2
     lib.aligner_local_level.restype = ctypes.c_int
     lib.aligner_lagged_sums.argtypes = [ctypes.c_long] * 3 + [dp] * 2
     lib.aligner_lagged_sums.restype = ctypes.c_int
@@ -51,8 +54,11 @@ def recursion_sums(lib: ctypes.CDLL, y, var, dt, dur, ratios) -> tuple[np.ndarra
         raise ValueError(f"recursion_sums: shapes y {y.shape}, var {var.shape}, dt {dt.shape}, dur {dur.shape}, "
                          f"ratios {r.shape} do not match")
     ssq, logdet = np.empty((a, k)), np.empty((a, k))
-    x, p = np.empty(k), np.empty(k)
-    rc = lib.aligner_local_level(m, a, k, *(v.ctypes.data_as(dp) for v in (y, var, dt, dur, r, ssq, logdet, x, p)))
+    up = ctypes.POINTER(ctypes.c_uint64)
+    scratch = [np.empty(k) for _ in range(4)]                    # x, p, prod, sb
+    bits = [np.empty(k, dtype=np.uint64) for _ in range(2)]      # ebits, fbits
+    rc = lib.aligner_local_level(m, a, k, *(v.ctypes.data_as(dp) for v in (y, var, dt, dur, r, ssq, logdet, *scratch)),
+                                 *(b.ctypes.data_as(up) for b in bits))
     if rc != 0:
         raise ValueError(f"aligner_local_level refused m={m}, a={a}, k={k}")
     return ssq, logdet

@@ -147,10 +147,25 @@ def local_level_loglik(y, var, dt, dur, ratios, compiled: bool = True):
     return (ll[:, 0], c[:, 0]) if one else (ll, c)
 
 
+#: stretches between renormalisations of the product of fractions in the recursion's sum of
+#: log s (c/aligner_diagnostics.h ALIGNER_LOCAL_LEVEL_RENORM: each fraction >= 1/2, so the
+#: product stays above 2^-512)
+RENORM_STRETCHES = 512
+#: ln 2 in two parts (fdlibm's, as c/aligner_diagnostics.c): the high one with 32 significant
+#: bits, exact times an exponent sum below 2^21
+LN2_HI = float.fromhex("0x1.62e42feep-1")
+LN2_LO = float.fromhex("0x1.a39ef35793c76p-33")
+
+
 def numpy_recursion_sums(y, var, dt, dur, r) -> tuple[np.ndarray, np.ndarray]:
     """(ssq (A, K), logdet (A, K)): :func:`local_level_loglik`'s recursion in numpy, the
     sums of nu^2 / s and of log s over the stretches 1 .. M-1, from y, var, dur (M, A), dt
-    (M-1, A) and ratios r (K, A)."""
+    (M-1, A) and ratios r (K, A).
+
+    The sum of log s as one logarithm of a product: s = f 2^e (np.frexp, f in [1/2, 1)),
+    the fractions multiplied and the exponents added, log s summed = e ln 2 + log(prod f)
+    (the C routine's operations, c/aligner_diagnostics.h, so the same numbers). It differs
+    from adding M logarithms by their roundings: a few ulps of the sum."""
     # the recursion's state as (A, K), a series' grid contiguous and its stretch values
     # broadcast along it as scalars (numpy's inner loops run over the grid, not over the
     # few series); the same operations on each element, so the same numbers
@@ -160,17 +175,23 @@ def numpy_recursion_sums(y, var, dt, dur, r) -> tuple[np.ndarray, np.ndarray]:
     x = np.broadcast_to(y[:, 0], r.shape).copy()
     p = var[:, 0] + r * dur[:, 0] / 12.0
     ssq = np.zeros(r.shape)
-    logdet = np.zeros(r.shape)
+    expo = np.zeros(r.shape)
+    prod = np.ones(r.shape)
     for j in range(1, m):
         p = p + r * dt[:, j - 1]
         s = p + var[:, j] + r * dur[:, j] / 12.0
         nu = y[:, j] - x
         ssq += nu * nu / s
-        logdet += np.log(s)
+        frac, e = np.frexp(s)
+        prod *= frac
+        expo += e
         gain = p / s
         x = x + gain * nu
         p = (1.0 - gain) * p
-    return ssq, logdet
+        if j % RENORM_STRETCHES == 0:
+            prod, e = np.frexp(prod)
+            expo += e
+    return ssq, expo * LN2_HI + (np.log(prod) + expo * LN2_LO)
 
 
 def _grid(scale: float) -> np.ndarray:

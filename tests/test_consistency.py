@@ -337,3 +337,26 @@ def test_kalman_statistic_on_short_clean_records_has_mean_one_and_ignores_the_le
     b = nis_consistency(nis * 1.21, d.nis_dof, "estimated", dof_noise, d.innovations_white * 1.1)
     assert a["kind"] == "innovation_block_chi2_per_dof" and res.consistency["statistic"] == a["statistic"]
     assert abs(a["statistic"] - b["statistic"]) < 1e-9
+
+
+def test_autocovariances_are_kept_for_the_same_series_only():
+    """allan_correction's autocovariances: lagged_means of the series less its mean, given
+    again (the same array) for a series equal to the last bit for bit, even as another
+    object, and made afresh for one that differs in one element or in the lags asked."""
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(3000, 6))
+    g = K.autocovariances(x, 24)
+    assert np.array_equal(g, K.lagged_means(x - np.mean(x, axis=0), 24))
+    assert K.autocovariances(x.copy(), 24) is g
+    assert not g.flags.writeable
+    y = x.copy()
+    y[1500, 2] += 1e-9
+    h = K.autocovariances(y, 24)
+    assert h is not g and np.array_equal(h, K.lagged_means(y - np.mean(y, axis=0), 24))
+    assert K.autocovariances(y, 12).shape == (12, 6)
+    # the two callers of one series (the density at NOISE_CLUSTER_S, the block check at its
+    # own cluster) get the numbers a fresh computation gives
+    t = np.arange(3000) * 0.01
+    fresh = K.allan_correction(t, x, 0.3)
+    K.autocovariances(y, 24)                         # another series kept: x made afresh
+    assert np.array_equal(K.allan_correction(t, x, 0.3), fresh)

@@ -475,11 +475,35 @@ def allan_correction(t_s, x, cluster_s: float) -> np.ndarray:
         return ones
     means = x[: nb * m].reshape(nb, m, -1).mean(axis=1)
     m_avar = m * 0.5 * np.mean(np.diff(means, axis=0) ** 2, axis=0)
-    d = x - np.mean(x, axis=0)
-    g = lagged_means(d, 3 * q)
+    g = autocovariances(x, 3 * q)
     base = g[q:].mean(axis=0)
     s = np.sum(np.arange(1, q + 1)[:, None] * (g[:q] - base), axis=0)
     return correction_factor(m_avar, s, m)
+
+
+#: autocovariances' last series (a copy), its lags and its result (read-only, being shared)
+_LAST_AUTOCOVARIANCES: list = []
+#: the largest series (elements) autocovariances keeps a copy of: 8 MB
+AUTOCOVARIANCES_KEPT_ELEMENTS = 1 << 20
+
+
+def autocovariances(x, lags: int) -> np.ndarray:
+    """(lags, m): lagged_means of the columns of x (N, m) less their means, row k-1 the
+    mean product at lag k. The last series' result is kept (for a series of up to
+    AUTOCOVARIANCES_KEPT_ELEMENTS) and given again for a series equal to it bit for bit:
+    the differential method's density and its per-epoch consistency check both take
+    allan_correction of one series of estimates, at different cluster lengths."""
+    x = np.asarray(x, dtype=float)
+    last = _LAST_AUTOCOVARIANCES
+    if last and last[0] == lags and last[1].shape == x.shape and np.array_equal(last[1], x):
+        return last[2]
+    g = lagged_means(x - np.mean(x, axis=0), lags)
+    g.flags.writeable = False
+    if x.size <= AUTOCOVARIANCES_KEPT_ELEMENTS:
+        last[:] = [lags, x.copy(), g]
+    else:
+        last.clear()
+    return g
 
 
 #: rows of the lagged products lagged_means forms at once (1024 rows x 24 lags x 6 axes: 1.2 MB)

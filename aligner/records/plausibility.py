@@ -275,6 +275,31 @@ def row_dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def column_sums(a: np.ndarray) -> np.ndarray:
+    """(k,) the sum of each column of a (N, k): numpy.sum(a, axis=0), which adds the rows of
+    a C-ordered array one after the other; for a C-ordered float array of 2 to 7 columns by
+    numpy.einsum, whose loop makes the same additions in the same order (on numpy 2.4 the
+    same bits: tests/test_plausibility_units.py) at about a fifth of the cost."""
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 2 and 2 <= a.shape[1] <= 7 and a.flags.c_contiguous:
+        return np.einsum("ij->j", a)
+    return np.sum(a, axis=0)
+
+
+def column_means(a: np.ndarray) -> np.ndarray:
+    """(k,) numpy.mean(a, axis=0): column_sums(a) over the rows' number, as numpy divides."""
+    a = np.asarray(a, dtype=float)
+    return column_sums(a) / a.shape[0]
+
+
+def column_stds(a: np.ndarray) -> np.ndarray:
+    """(k,) numpy.std(a, axis=0): the root mean square of a less its column_means, by numpy.std's
+    operations in its order."""
+    a = np.asarray(a, dtype=float)
+    d = a - column_means(a)
+    return np.sqrt(column_sums(d * d) / a.shape[0])
+
+
 def row_norms(x: np.ndarray) -> np.ndarray:
     """(N,) the Euclidean norm of each row of x (N, k): numpy.linalg.norm(x, axis=1) bit for
     bit (the square root of row_dots(x, x), as numpy.linalg.norm computes it)."""
@@ -347,16 +372,30 @@ def _shared_master_rates(master: MasterData):
     return 0.5 * (t[:-1] + t[1:]), rel + 0.5 * (w_ie_b[:-1] + w_ie_b[1:])
 
 
-def check_gyro_scale(master: MasterData, slave: ImuData) -> None:
-    """One scale factor between the slave's gyro and the master's attitude rates."""
+def _rates_pair(master: MasterData, slave: ImuData):
+    """_shared_rates_pair(master, slave), once per pair in a row (callers do not change it)."""
+    return _shared("rates pair", _shared_rates_pair, master, slave)
+
+
+def _shared_rates_pair(master: MasterData, slave: ImuData):
+    """(tm, wm, ws): the master's rate epochs inside the slave's span, its rates there
+    (_master_rates) and the slave's gyro interpolated to them; None when fewer than 10."""
     tm, wm = _master_rates(master)
     ts = np.asarray(slave.t_s, dtype=float)
     inside = (tm >= ts[0]) & (tm <= ts[-1])
     if inside.sum() < 10:
-        return
+        return None
     tm, wm = tm[inside], wm[inside]
-    ws = np.column_stack([np.interp(tm, ts, slave.w_ib_b_radps[:, j]) for j in range(3)])
-    dm, ds = wm - wm.mean(axis=0), ws - ws.mean(axis=0)
+    return tm, wm, np.column_stack([np.interp(tm, ts, slave.w_ib_b_radps[:, j]) for j in range(3)])
+
+
+def check_gyro_scale(master: MasterData, slave: ImuData) -> None:
+    """One scale factor between the slave's gyro and the master's attitude rates."""
+    pair = _rates_pair(master, slave)
+    if pair is None:
+        return
+    tm, wm, ws = pair
+    dm, ds = wm - column_means(wm), ws - column_means(ws)
     rms = float(np.sqrt(np.mean(row_dots(dm, dm))))
     if rms < MIN_RATE_VARIATION_RADPS:
         return
@@ -447,7 +486,10 @@ def _shared_force_epochs(master: MasterData, slave: ImuData):
            "h": np.asarray(nav.h_m, dtype=float)[::stride][inside],
            "f": np.column_stack([np.interp(t, ts, slave.f_b_mps2[:, j]) for j in range(3)])}
     out["f_n"] = _ned_force(t, v, out["lat"], out["h"])
-    out["f_pred"] = _predicted_force(out["rpy"], out["f_n"])
+    # the attitude's DCMs: step_rotations' of the strided series (the master rates' too,
+    # and the glitch screen's), the same numbers as dcm_from_euler of these epochs
+    c_bn = step_rotations(np.asarray(nav.rpy_rad, dtype=float)[::stride])[0][inside]
+    out["f_pred"] = np.einsum("nji,nj->ni", c_bn, out["f_n"])
     return out
 
 
@@ -590,9 +632,9 @@ def check_height_unit(master: MasterData) -> None:
 def _axis_fits(pred: np.ndarray, meas: np.ndarray, centred: bool) -> np.ndarray:
     """Per axis, k_j of meas_j = k_j pred_j (least squares; centred: of their variations)."""
     if centred:
-        pred, meas = pred - pred.mean(axis=0), meas - meas.mean(axis=0)
-    den = np.sum(pred * pred, axis=0)
-    return np.sum(pred * meas, axis=0) / np.where(den > 0, den, np.inf)
+        pred, meas = pred - column_means(pred), meas - column_means(meas)
+    den = column_sums(pred * pred)
+    return column_sums(pred * meas) / np.where(den > 0, den, np.inf)
 
 
 def check_axes(master: MasterData, slave: ImuData) -> None:
@@ -603,18 +645,15 @@ def check_axes(master: MasterData, slave: ImuData) -> None:
     e = _force_epochs(master, slave)
     if e is not None:
         f_pred = e["f_pred"]
-        signal = np.sqrt(np.mean(f_pred * f_pred, axis=0))
+        signal = np.sqrt(column_means(f_pred * f_pred))
         k = _axis_fits(f_pred, e["f"], centred=False)
         for j in range(3):
             if signal[j] >= MIN_AXIS_FORCE_MPS2:
                 problems.append((k[j], C.IMU_ACCEL[j], f"specific force (RMS {signal[j]:.3g} m/s^2 predicted)"))
-    tm, wm = _master_rates(master)
-    ts = np.asarray(slave.t_s, dtype=float)
-    inside = (tm >= ts[0]) & (tm <= ts[-1])
-    if inside.sum() >= 10:
-        tm, wm = tm[inside], wm[inside]
-        ws = np.column_stack([np.interp(tm, ts, slave.w_ib_b_radps[:, j]) for j in range(3)])
-        var = np.std(wm, axis=0)
+    pair = _rates_pair(master, slave)
+    if pair is not None:
+        tm, wm, ws = pair
+        var = column_stds(wm)
         k = _axis_fits(wm, ws, centred=True)
         for j in range(3):
             if var[j] >= MIN_AXIS_RATE_VARIATION_RADPS and var[j] >= AXIS_SHARE * float(np.max(var)):

@@ -88,7 +88,8 @@ def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):
     b = np.asarray(est, dtype=float)
     s = np.asarray(sigma, dtype=float)
     ok = np.isfinite(t) & np.isfinite(b) & np.isfinite(s) & (s > 0)
-    t, b, s = t[ok], b[ok], s[ok]
+    if not ok.all():
+        t, b, s = t[ok], b[ok], s[ok]
     empty = (np.zeros(0),) * 4
     if len(t) < 3:
         return empty
@@ -194,9 +195,14 @@ def numpy_recursion_sums(y, var, dt, dur, r) -> tuple[np.ndarray, np.ndarray]:
     return ssq, expo * LN2_HI + (np.log(prod) + expo * LN2_LO)
 
 
+#: the grid's factors of the scale (_grid), made once
+_GRID_FACTORS = np.logspace(-6, 6, 241)
+_GRID_FACTORS.flags.writeable = False
+
+
 def _grid(scale: float) -> np.ndarray:
     """The ratios q^2 / c searched: 0, then from far below to far above `scale`."""
-    return np.concatenate([[0.0], scale * np.logspace(-6, 6, 241)])
+    return np.concatenate([[0.0], scale * _GRID_FACTORS])
 
 
 def _axis_scale(t, var) -> float:
@@ -272,8 +278,8 @@ def triad_fits(axes) -> tuple[list, dict]:
     if not used:
         return fits, triad
     data = {i: tuple(np.asarray(a, dtype=float) for a in axes[i]) for i in used}
-    own = {i: _grid(_axis_scale(data[i][0], data[i][3])) for i in used}
     scales = [_axis_scale(data[i][0], data[i][3]) for i in used]
+    own = {i: _grid(scale) for i, scale in zip(used, scales)}
     shared = _grid(float(np.exp(np.mean(np.log(scales)))))
     if len({len(data[i][2]) for i in used}) == 1:
         # columns: each axis on its own grid, then each on the shared one

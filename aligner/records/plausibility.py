@@ -576,6 +576,12 @@ def _unit_factor(k: float, factors) -> str | None:
 
 
 def _nav_arrays(master: MasterData):
+    """_shared_nav_arrays(master), once per master object in a row (callers do not change it)."""
+    return _shared("nav arrays", _shared_nav_arrays, master)
+
+
+def _shared_nav_arrays(master: MasterData):
+    """(t, v, lat, lon unwrapped, h) of the master at most MAX_RATE_EPOCHS epochs (by a stride)."""
     nav = master.nav
     stride = max(1, len(nav.t_s) // MAX_RATE_EPOCHS)
     return (np.asarray(nav.t_s, dtype=float)[::stride], np.asarray(nav.v_ned_mps, dtype=float)[::stride],

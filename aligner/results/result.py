@@ -184,8 +184,9 @@ class EstimateResult:
             if np.any(sigma < 0):
                 raise ValueError(f"{skey} has a negative sigma: {sigma}")
         for k, a in self.series.items():
-            bad = np.flatnonzero(np.isinf(a))
-            if bad.size:
+            inf = np.isinf(a)
+            if inf.any():
+                bad = np.flatnonzero(inf)
                 raise ValueError(f"series column {k!r} is {float(a[bad[0]])} at index {int(bad[0])}: an "
                                  "estimate is finite or NaN (not yet available), never infinite")
 

@@ -163,27 +163,3 @@ def test_row_dots_and_norms_are_numpys_bit_for_bit():
         assert np.array_equal(row_dots(a, b).view(np.int64), np.sum(a * b, axis=1).view(np.int64))
         assert np.array_equal(row_norms(a).view(np.int64), np.linalg.norm(a, axis=1).view(np.int64))
 
-
-def test_column_sums_means_and_stds_are_numpys():
-    """plausibility.column_sums / column_means / column_stds against numpy.sum / mean / std
-    along axis 0: 1 to 8 columns, C and Fortran order, a strided view, magnitudes from 1e-10
-    to 1e7 and an offset, from one row up. Within 2 ulps of the sum of |terms| (the bound of
-    a sum in another order of additions), so that a numpy whose einsum orders its additions
-    otherwise does not fail the suite; the same bits where it orders them as numpy.sum does
-    (numpy 2.4: every case here)."""
-    from aligner.records.plausibility import column_means, column_stds, column_sums
-
-    rng = np.random.default_rng(12)
-    eps = np.finfo(float).eps
-    for t in range(90):
-        k, n = 1 + t % 8, int(rng.integers(1, 5000))
-        a = rng.normal(size=(n, k)) * 10.0 ** rng.integers(-10, 8) + rng.normal(size=k) * 10.0 ** rng.integers(-3, 4)
-        a = (a, np.asfortranarray(a), np.repeat(a, 2, axis=0)[::2])[t % 3]
-        bound = 2 * n * eps * np.sum(np.abs(a), axis=0)
-        for got, ref, scale in ((column_sums(a), np.sum(a, axis=0), bound), (column_means(a), np.mean(a, axis=0), bound / n),
-                                (column_stds(a) ** 2, np.std(a, axis=0) ** 2, 4 * n * eps * np.mean(a * a, axis=0))):
-            assert np.all(np.abs(got - ref) <= scale)
-        if np.__version__.startswith("2.4."):
-            assert np.array_equal(column_sums(a), np.sum(a, axis=0))
-            assert np.array_equal(column_means(a), np.mean(a, axis=0))
-            assert np.array_equal(column_stds(a), np.std(a, axis=0))

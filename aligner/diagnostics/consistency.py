@@ -56,6 +56,7 @@ import math
 
 import numpy as np
 
+from ..core.reductions import cluster_means, column_means, column_sums
 from . import compiled as compiled_loops
 from .metrics import nees_band
 from .quantiles import chi2_isf, chi2_ppf, f_cdf, f_ppf, f_sf
@@ -199,15 +200,15 @@ def block_means_within_statistic(x, step_s: float, cluster_s: float, n_blocks: i
         return math.nan, 0
     corr = allan_correction(step_s * np.arange(n), x, c * step_s)
     k = n_blocks - 1
-    means = np.array([x[a:b].mean(axis=0) for a, b in zip(edges[:-1], edges[1:])])
+    means = np.array([column_means(x[a:b]) for a, b in zip(edges[:-1], edges[1:])])
     sizes = np.diff(edges).astype(float)
     overall = (sizes[:, None] * means).sum(axis=0) / sizes.sum()
     between = (sizes[:, None] * (means - overall) ** 2).sum(axis=0)      # (m,) epochs x variance
     sq, count, spread = np.zeros(x.shape[1]), 0, 0.0
     for a, b in zip(edges[:-1], edges[1:]):
         nc = (b - a) // c
-        cm = x[a:a + nc * c].reshape(nc, c, -1).mean(axis=1)
-        sq += np.sum(np.diff(cm, axis=0) ** 2, axis=0)
+        cm = cluster_means(x[a:], nc, c)
+        sq += column_sums(np.diff(cm, axis=0) ** 2)
         count += nc - 1
         spread += 6.0 * nc - 8.0
     nu = 4.0 * count ** 2 / spread
@@ -473,8 +474,8 @@ def allan_correction(t_s, x, cluster_s: float) -> np.ndarray:
     q = CORRELATION_LAGS
     if nb < 3 or m <= q or len(t) <= 4 * q:
         return ones
-    means = x[: nb * m].reshape(nb, m, -1).mean(axis=1)
-    m_avar = m * 0.5 * np.mean(np.diff(means, axis=0) ** 2, axis=0)
+    means = cluster_means(x, nb, m)
+    m_avar = m * 0.5 * column_means(np.diff(means, axis=0) ** 2)
     g = autocovariances(x, 3 * q)
     base = g[q:].mean(axis=0)
     s = np.sum(np.arange(1, q + 1)[:, None] * (g[:q] - base), axis=0)
@@ -497,7 +498,7 @@ def autocovariances(x, lags: int) -> np.ndarray:
     last = _LAST_AUTOCOVARIANCES
     if last and last[0] == lags and last[1].shape == x.shape and np.array_equal(last[1], x):
         return last[2]
-    g = lagged_means(x - np.mean(x, axis=0), lags)
+    g = lagged_means(x - column_means(x), lags)
     g.flags.writeable = False
     if x.size <= AUTOCOVARIANCES_KEPT_ELEMENTS:
         last[:] = [lags, x.copy(), g]

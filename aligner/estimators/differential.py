@@ -26,6 +26,7 @@ from ..core.data import ImuData, MasterData, NavSolution
 from ..core.errors import InsRunawayError, MisalignmentLimitError, refuse
 from ..core.ins import integrate
 from ..core.misalignment import misalignment, misalignment_dcm
+from ..core.reductions import cluster_means, column_means
 from ..core.rotations import wrap_pi
 from ..core.samples import at_epochs, is_uniform
 from ..diagnostics.consistency import allan_correction, block_means_statistic, block_means_within_statistic, check
@@ -385,8 +386,8 @@ def noise_density(t_s: np.ndarray, x: np.ndarray, cluster_s: float = NOISE_CLUST
     nb = len(t) // m
     if nb < 3:
         return np.full(x.shape[1], np.nan)
-    means = x[: nb * m].reshape(nb, m, -1).mean(axis=1)
-    avar = 0.5 * np.mean(np.diff(means, axis=0) ** 2, axis=0)
+    means = cluster_means(x, nb, m)
+    avar = 0.5 * column_means(np.diff(means, axis=0) ** 2)
     return np.sqrt(avar * m * h)
 
 

@@ -54,6 +54,7 @@ from ..core import columns as C
 from ..core import earth, validate
 from ..core.data import ImuData, MasterData
 from ..core.errors import InputError, said, user_name
+from ..core.reductions import column_means, column_stds, column_sums
 from ..core.rotations import dcm_from_euler, step_rotations
 from ..core.units import G0_MPS2
 
@@ -273,31 +274,6 @@ def row_dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     for j in range(1, a.shape[1]):
         out += a[:, j] * b[:, j]
     return out
-
-
-def column_sums(a: np.ndarray) -> np.ndarray:
-    """(k,) the sum of each column of a (N, k): numpy.sum(a, axis=0), which adds the rows of
-    a C-ordered array one after the other; for a C-ordered float array of 2 to 7 columns by
-    numpy.einsum, whose loop makes the same additions in the same order (on numpy 2.4 the
-    same bits: tests/test_plausibility_units.py) at about a fifth of the cost."""
-    a = np.asarray(a, dtype=float)
-    if a.ndim == 2 and 2 <= a.shape[1] <= 7 and a.flags.c_contiguous:
-        return np.einsum("ij->j", a)
-    return np.sum(a, axis=0)
-
-
-def column_means(a: np.ndarray) -> np.ndarray:
-    """(k,) numpy.mean(a, axis=0): column_sums(a) over the rows' number, as numpy divides."""
-    a = np.asarray(a, dtype=float)
-    return column_sums(a) / a.shape[0]
-
-
-def column_stds(a: np.ndarray) -> np.ndarray:
-    """(k,) numpy.std(a, axis=0): the root mean square of a less its column_means, by numpy.std's
-    operations in its order."""
-    a = np.asarray(a, dtype=float)
-    d = a - column_means(a)
-    return np.sqrt(column_sums(d * d) / a.shape[0])
 
 
 def row_norms(x: np.ndarray) -> np.ndarray:

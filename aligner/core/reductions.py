@@ -1,0 +1,48 @@
+"""Sums and means along the first axes of arrays of a few columns, the same numbers as numpy's at a fraction of the cost.
+
+numpy reduces a C-ordered (N, k) array along axis 0 (and an (n, c, k) one along axis 1)
+by adding its rows one after the other, with an inner loop over the k columns: for the
+2 to 7 columns of the package's triads and bias vectors that loop is most of the cost
+(about 5 to 15 times the arithmetic). numpy.einsum's loop over the same arrays makes the
+same additions in the same order: the results below are numpy's bit for bit on numpy 2.4
+(tests/test_reductions.py checks them against numpy to the bound of a sum in another
+order, and to the bit on 2.4). Other shapes and layouts go to numpy itself.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+#: the column counts taken through numpy.einsum (more columns: numpy's own loop is fine)
+FEW_COLUMNS = range(2, 8)
+
+
+def column_sums(a) -> np.ndarray:
+    """(k,) numpy.sum(a, axis=0) of a (N, k)."""
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 2 and a.shape[1] in FEW_COLUMNS and a.flags.c_contiguous:
+        return np.einsum("ij->j", a)
+    return np.sum(a, axis=0)
+
+
+def column_means(a) -> np.ndarray:
+    """(k,) numpy.mean(a, axis=0) of a (N, k): column_sums(a) over N, as numpy divides."""
+    a = np.asarray(a, dtype=float)
+    return column_sums(a) / a.shape[0]
+
+
+def column_stds(a) -> np.ndarray:
+    """(k,) numpy.std(a, axis=0) of a (N, k): the root mean square of a less its column_means,
+    by numpy.std's operations in its order."""
+    a = np.asarray(a, dtype=float)
+    d = a - column_means(a)
+    return np.sqrt(column_sums(d * d) / a.shape[0])
+
+
+def cluster_means(x, n_clusters: int, size: int) -> np.ndarray:
+    """(n_clusters, k) numpy.mean(x[:n_clusters * size].reshape(n_clusters, size, -1), axis=1):
+    the means of consecutive clusters of `size` rows of x (N, k)."""
+    x = np.asarray(x, dtype=float)
+    r = x[: n_clusters * size].reshape(n_clusters, size, -1)
+    if x.ndim == 2 and r.shape[2] in FEW_COLUMNS and r.flags.c_contiguous:
+        return np.einsum("bij->bj", r) / size
+    return r.mean(axis=1)

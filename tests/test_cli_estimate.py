@@ -206,3 +206,19 @@ def test_options_that_do_not_apply_are_refused(capsys, argv, option):
     """An option the command would ignore is refused (exit 2, naming it) before any work."""
     rc, err = _bad(capsys, argv)
     assert rc == 2 and f"{option} does not apply" in err
+
+
+def test_a_named_command_builds_its_own_parser_with_the_same_options(capsys):
+    """main builds only the parser of the command a command line names first: its help and
+    its defaults are those of the parser of every command."""
+    from aligner.cli.main import COMMANDS, build_parser
+
+    def help_text(parser, name):
+        with pytest.raises(SystemExit):
+            parser.parse_args([name, "--help"])
+        return capsys.readouterr().out
+
+    for name in COMMANDS:
+        text = help_text(build_parser(name), name)
+        assert text and text == help_text(build_parser(), name)
+    assert vars(build_parser("estimate").parse_args(["estimate"])) == vars(build_parser().parse_args(["estimate"]))

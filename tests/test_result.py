@@ -234,11 +234,14 @@ def test_result_text_is_json_dumps_byte_for_byte():
         [1.7976931348623157e308, -2**70, False, {"": ""}], {}, [], "text", 3, 2.0, None, True,
         {"series": np.linspace(0, 1, 7).tolist(), "rows": np.arange(12.0).reshape(4, 3).tolist()},
         [np.float64(0.1), np.float64(1e-5)], {1: "int key"}, {"x": (1, [2.0, (3,)])},
+        # lists of rows (the series of vectors, written in one pass) and what is not one
+        [[0.5], [1.5]], [[1.0, 2.0], [3.0]], [[1.0, 2], [3.0, 4.0]], [[1.0, 2.0], (3.0, 4.0)], [[], []],
+        [[1.0, np.float64(2.0)]], {"m": [[1e-20, -3.0, 7.25]] * 5, "n": [[True, 1.0]]},
     ]
     for obj in cases:
         for indent in (2, 4):
             assert json_text.dumps(obj, indent) == json.dumps(obj, indent=indent, allow_nan=False), obj
-    for bad in ([1.0, float("nan")], {"x": [[float("inf")]]}, -float("inf")):
+    for bad in ([1.0, float("nan")], {"x": [[float("inf")]]}, -float("inf"), [[1.0, 2.0], [float("nan"), 3.0]]):
         with pytest.raises(ValueError):
             json_text.dumps(bad)
     with pytest.raises(TypeError):

@@ -17,7 +17,9 @@ from . import failures
 COMMANDS = ("demo", "simulate", "estimate", "observability", "qdr", "batch", "report")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand, or of the one named `only` (main's, for a command
+    line that names one first: the others' parsers are then not built, a few ms each)."""
     parser = argparse.ArgumentParser(
         prog="aligner",
         description="In-motion transfer alignment: slave IMU biases from a master INS.",
@@ -26,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser.add_argument("--version", action="version", version=f"aligner {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMANDS:
+    for name in COMMANDS if only is None else (only,):
         importlib.import_module(f"aligner.cli.commands.{name}").register(sub)
     return parser
 
@@ -39,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     one-line summary on stderr, the traceback in a log file whose path it gives);
     130 interrupted (Ctrl-C or SIGTERM: no output of the run is left, finished or not). Output cut short by a closed pipe (`aligner ... | head`) is no error.
     """
-    parser = build_parser()
+    words = sys.argv[1:] if argv is None else argv
+    parser = build_parser(words[0] if words and words[0] in COMMANDS else None)
     args = parser.parse_args(argv)
     name = f"aligner {args.command}"
     failures.show_warnings_as(name)

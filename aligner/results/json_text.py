@@ -11,8 +11,10 @@ is not JSON-native) goes to json.dumps itself, so the text, or the error, is jso
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
+import operator
 from json.encoder import encode_basestring_ascii
 
 #: the one indent the result files use (aligner.results.result.EstimateResult.to_json)
@@ -60,6 +62,30 @@ def _list_text(x: list, indent: int, level: int) -> str:
     return "[" + inner + ("," + inner).join(parts) + "\n" + " " * (indent * level) + "]"
 
 
+def _rows_text(x: list, indent: int, level: int) -> str | None:
+    """_encode of a list of rows (lists) of floats, all of one length (a series of vectors:
+    the misalignment series), every number's text and separator made in one pass each;
+    None when x is not that (another shape takes the general path)."""
+    if set(map(type, x)) != {list}:
+        return None
+    lengths = set(map(len, x))
+    n = len(x[0])
+    if n == 0 or len(lengths) != 1:
+        return None
+    flat = list(itertools.chain.from_iterable(x))
+    if set(map(type, flat)) != {float}:
+        return None
+    if not math.isfinite(sum(flat)):            # a finite sum: every item finite (NaN, inf propagate)
+        for v in flat:
+            _float(v)                           # the first non-finite one refused, as json does
+    outer = "\n" + " " * (indent * (level + 1))
+    inner = "\n" + " " * (indent * (level + 2))
+    # after each number: the next in its row, or the row's end and the next row's start
+    seps = (["," + inner] * (n - 1) + ["\n" + " " * (indent * (level + 1)) + "]," + outer + "[" + inner]) * len(x)
+    seps[-1] = "\n" + " " * (indent * (level + 1)) + "]" + "\n" + " " * (indent * level) + "]"
+    return "[" + outer + "[" + inner + "".join(map(operator.add, map(float.__repr__, flat), seps))
+
+
 def _encode(x, indent: int, level: int) -> str:
     if isinstance(x, str):
         return encode_basestring_ascii(x)
@@ -79,6 +105,9 @@ def _encode(x, indent: int, level: int) -> str:
             return "[]"
         parts = _leaf_list(x)
         if parts is None:
+            rows = _rows_text(x, indent, level) if type(x[0]) is list else None
+            if rows is not None:
+                return rows
             parts = [_list_text(v, indent, level + 1) if type(v) is list else _encode(v, indent, level + 1)
                      for v in x]
         return "[" + inner + ("," + inner).join(parts) + "\n" + " " * (indent * level) + "]"

@@ -59,7 +59,7 @@ def build_request(args) -> dict:
     from ..main import build_parser
     from .estimate import PATH_OPTIONS, method_settings
 
-    defaults = {k: v for k, v in vars(build_parser().parse_args(["estimate"])).items()
+    defaults = {k: v for k, v in vars(build_parser("estimate").parse_args(["estimate"])).items()
                 if k not in ("func", "command", "config", "list_settings")}
     options: dict = {}
     config = ConfigSettings()
@@ -83,7 +83,7 @@ def build_request(args) -> dict:
 def _namespace(job: dict, request: dict, slave_imu=None):
     from ..main import build_parser
 
-    args = build_parser().parse_args(["estimate"])
+    args = build_parser("estimate").parse_args(["estimate"])
     for name, value in request["options"].items():
         setattr(args, name, value)
     args.method = request["method"]

@@ -138,7 +138,7 @@ def _add_log_options(p) -> None:
 
 def _option_defaults() -> dict:
     """Every option of the command and its default (the keys a configuration file may use)."""
-    d = vars(build_parser().parse_args(["estimate"]))
+    d = vars(build_parser("estimate").parse_args(["estimate"]))
     return {k: v for k, v in d.items() if k not in ("func", "command", "config", "list_settings")}
 
 
@@ -151,7 +151,7 @@ def _parse_option(name: str, value):
     err = io.StringIO()
     try:
         with contextlib.redirect_stderr(err):
-            parsed = build_parser().parse_args(["estimate", "--" + name.replace("_", "-"), str(value)])
+            parsed = build_parser("estimate").parse_args(["estimate", "--" + name.replace("_", "-"), str(value)])
     except SystemExit:
         reason = (err.getvalue().strip().splitlines() or [""])[-1].partition("error: ")[2]
         raise ValueError(reason or f"not a value of --{name.replace('_', '-')}: {value!r}") from None

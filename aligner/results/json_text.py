@@ -62,7 +62,7 @@ def _list_text(x: list, indent: int, level: int) -> str:
     return "[" + inner + ("," + inner).join(parts) + "\n" + " " * (indent * level) + "]"
 
 
-def _rows_text(x: list, indent: int, level: int) -> str | None:
+def _rows_text(x: list | tuple, indent: int, level: int) -> str | None:
     """_encode of a list of rows (lists) of floats, all of one length (a series of vectors:
     the misalignment series), every number's text and separator made in one pass each;
     None when x is not that (another shape takes the general path)."""

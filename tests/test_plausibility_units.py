@@ -162,3 +162,4 @@ def test_row_dots_and_norms_are_numpys_bit_for_bit():
         a = (a, np.asfortranarray(a), np.repeat(a, 2, axis=0)[::2])[t % 3]
         assert np.array_equal(row_dots(a, b).view(np.int64), np.sum(a * b, axis=1).view(np.int64))
         assert np.array_equal(row_norms(a).view(np.int64), np.linalg.norm(a, axis=1).view(np.int64))
+

@@ -56,6 +56,7 @@ import math
 
 import numpy as np
 
+from ..core.reductions import cluster_means, column_means, column_sums
 from . import compiled as compiled_loops
 from .metrics import nees_band
 from .quantiles import chi2_isf, chi2_ppf, f_cdf, f_ppf, f_sf
@@ -199,15 +200,15 @@ def block_means_within_statistic(x, step_s: float, cluster_s: float, n_blocks: i
         return math.nan, 0
     corr = allan_correction(step_s * np.arange(n), x, c * step_s)
     k = n_blocks - 1
-    means = np.array([x[a:b].mean(axis=0) for a, b in zip(edges[:-1], edges[1:])])
+    means = np.array([column_means(x[a:b]) for a, b in zip(edges[:-1], edges[1:])])
     sizes = np.diff(edges).astype(float)
     overall = (sizes[:, None] * means).sum(axis=0) / sizes.sum()
     between = (sizes[:, None] * (means - overall) ** 2).sum(axis=0)      # (m,) epochs x variance
     sq, count, spread = np.zeros(x.shape[1]), 0, 0.0
     for a, b in zip(edges[:-1], edges[1:]):
         nc = (b - a) // c
-        cm = x[a:a + nc * c].reshape(nc, c, -1).mean(axis=1)
-        sq += np.sum(np.diff(cm, axis=0) ** 2, axis=0)
+        cm = cluster_means(x[a:], nc, c)
+        sq += column_sums(np.diff(cm, axis=0) ** 2)
         count += nc - 1
         spread += 6.0 * nc - 8.0
     nu = 4.0 * count ** 2 / spread
@@ -473,13 +474,37 @@ def allan_correction(t_s, x, cluster_s: float) -> np.ndarray:
     q = CORRELATION_LAGS
     if nb < 3 or m <= q or len(t) <= 4 * q:
         return ones
-    means = x[: nb * m].reshape(nb, m, -1).mean(axis=1)
-    m_avar = m * 0.5 * np.mean(np.diff(means, axis=0) ** 2, axis=0)
-    d = x - np.mean(x, axis=0)
-    g = lagged_means(d, 3 * q)
+    means = cluster_means(x, nb, m)
+    m_avar = m * 0.5 * column_means(np.diff(means, axis=0) ** 2)
+    g = autocovariances(x, 3 * q)
     base = g[q:].mean(axis=0)
     s = np.sum(np.arange(1, q + 1)[:, None] * (g[:q] - base), axis=0)
     return correction_factor(m_avar, s, m)
+
+
+#: autocovariances' last series (a copy), its lags and its result (read-only, being shared)
+_LAST_AUTOCOVARIANCES: list = []
+#: the largest series (elements) autocovariances keeps a copy of: 8 MB
+AUTOCOVARIANCES_KEPT_ELEMENTS = 1 << 20
+
+
+def autocovariances(x, lags: int) -> np.ndarray:
+    """(lags, m): lagged_means of the columns of x (N, m) less their means, row k-1 the
+    mean product at lag k. The last series' result is kept (for a series of up to
+    AUTOCOVARIANCES_KEPT_ELEMENTS) and given again for a series equal to it bit for bit:
+    the differential method's density and its per-epoch consistency check both take
+    allan_correction of one series of estimates, at different cluster lengths."""
+    x = np.asarray(x, dtype=float)
+    last = _LAST_AUTOCOVARIANCES
+    if last and last[0] == lags and last[1].shape == x.shape and np.array_equal(last[1], x):
+        return last[2]
+    g = lagged_means(x - column_means(x), lags)
+    g.flags.writeable = False
+    if x.size <= AUTOCOVARIANCES_KEPT_ELEMENTS:
+        last[:] = [lags, x.copy(), g]
+    else:
+        last.clear()
+    return g
 
 
 #: rows of the lagged products lagged_means forms at once (1024 rows x 24 lags x 6 axes: 1.2 MB)

@@ -180,18 +180,6 @@ def c_step_ns(bench, mpath, spath, epochs: int, repeats: int, *extra: str) -> tu
     return ns, wall, stepped
 
 
-def c_parse_ns(bench, mpath, spath, repeats: int) -> list:
-    """The CPU time, ns per epoch of the record, of the C library's strtod over every number
-    of mpath and spath (c/bench_runtime, `bench`: the files in memory, no checks), one value
-    per run of `repeats`: the least a whole run from these CSV files pays for its numbers."""
-    out = []
-    for _ in range(repeats):
-        text = subprocess.run([str(bench), str(mpath), str(spath), "1"],
-                              capture_output=True, text=True, check=True).stdout
-        out.append(float(dict(kv.split("=") for kv in text.split())["parse_ns_per_epoch"]))
-    return out
-
-
 # --------------------------------------------------------------------- the machine
 def cpu_model() -> str:
     """The CPU's model name (/proc/cpuinfo), else what platform knows."""

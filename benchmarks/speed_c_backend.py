@@ -19,9 +19,6 @@ one run on one machine:
 - whole run, CLI: `aligner estimate --master M --slave S --method ... --set backend=c
   --out result.json` in this process (aligner.cli.main.main): the API call plus the
   result's JSON written.
-- the CSV numbers alone: the C library's strtod over every number of the two files, the
-  files in memory, no checks (c/bench_runtime's parse_ns_per_epoch), best of --repeats: the
-  least a whole run from these CSV files pays for its numbers, against the same C step.
 CPU time of this process (time.process_time: the time on a core, not the time the
 scheduler gave to other processes), the least of --repeats calls after a warm-up call.
 Ratio = the row's CPU time per epoch / the C step's.
@@ -42,7 +39,6 @@ from pathlib import Path
 from benchmarks.harness import (
     RESULTS,
     build_bench_runtime,
-    c_parse_ns,
     c_step_ns,
     command,
     cpu_best,
@@ -95,10 +91,8 @@ def measure(epochs: int, repeats: int) -> tuple[list, int, float]:
                 if rc != 0:
                     raise SystemExit(f"aligner {' '.join(argv)} failed with exit code {rc}")
 
-            parse = min(c_parse_ns(bench, mpath, spath, repeats)) * 1e-9 * n
             rows += [(f"{name}: C step, c/bench_runtime {' '.join(extra)}".rstrip() +
                       f" ({stepped} epochs, best of {len(ns)}, median {statistics.median(ns):.0f} ns)", step, step),
-                     (f"{name}: the CSV files' numbers alone, C strtod (c/bench_runtime)", parse, step),
                      (f'{name}: aligner.estimate(master.csv, slave.csv, {", ".join(f"{k}={v!r}" for k, v in kw.items())})',
                       cpu_best(api, repeats), step),
                      (f"{name}: aligner estimate ... --set {' --set '.join(sets)} --out result.json", cpu_best(run_cli, repeats),

@@ -18,10 +18,7 @@
  * time the scheduler gave to other processes) and by the wall clock (CLOCK_MONOTONIC).
  * Prints one line: epochs=.. repeats=.. seconds=.. ns_per_epoch=.. (CPU) wall_seconds=..
  * wall_ns_per_epoch=.. checksum=.. (a sum of estimates, so the work cannot be
- * optimised away) parse_ns_per_epoch=.. parse_checksum=.. (the CPU time of the C library's strtod over every
- * number of the two files after their header lines, the files already in memory, per
- * epoch of the record: the least a program reading the record from these CSV files pays
- * for its numbers, with no check of names, units or order).
+ * optimised away).
  */
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
@@ -67,48 +64,9 @@ static int load(const char *path, const char *const *names, const char *const *d
     return 0;
 }
 
-/* CPU seconds of strtod over every comma- or newline-separated field of `path` after its
- * first line (the file read into memory first, not timed); *sum collects the numbers so
- * the pass cannot be optimised away. -1.0 when the file cannot be read. */
-static double strtod_pass(const char *path, double *sum)
-{
-    FILE *f = fopen(path, "rb");
-    long size;
-    char *buf, *p;
-    struct timespec t0, t1;
-    if (!f || fseek(f, 0, SEEK_END) != 0 || (size = ftell(f)) < 0 || fseek(f, 0, SEEK_SET) != 0) {
-        if (f) {
-            fclose(f);
-        }
-        return -1.0;
-    }
-    buf = malloc((size_t)size + 1);
-    if (!buf || fread(buf, 1, (size_t)size, f) != (size_t)size) {
-        free(buf);
-        fclose(f);
-        return -1.0;
-    }
-    fclose(f);
-    buf[size] = '\0';
-    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0);
-    p = strchr(buf, '\n');
-    while (p && *p) {
-        char *end;
-        if (*p == '\n' || *p == ',' || *p == '\r') {
-            p++;
-            continue;
-        }
-        *sum += strtod(p, &end);
-        p = end == p ? p + 1 : end;
-    }
-    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t1);
-    free(buf);
-    return (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
-}
-
 int main(int argc, char **argv)
 {
-    double *m = NULL, *s = NULL, checksum = 0.0, secs, wall, parse_m, parse_s, parse_sum = 0.0;
+    double *m = NULL, *s = NULL, checksum = 0.0, secs, wall;
     long nm, ns, min_epochs = 1000000L, repeats, r, k, stepped = 0;
     aligner_config_t cfg;
     aligner_runtime_t rt;
@@ -155,12 +113,6 @@ int main(int argc, char **argv)
     }
     if (nm != ns || nm < 3) {
         fprintf(stderr, "bench_runtime: the files must hold the same (>= 3) epochs\n");
-        return 1;
-    }
-    parse_m = strtod_pass(argv[1], &parse_sum);
-    parse_s = strtod_pass(argv[2], &parse_sum);
-    if (parse_m < 0.0 || parse_s < 0.0) {
-        fprintf(stderr, "bench_runtime: cannot read the files into memory\n");
         return 1;
     }
     nav = malloc(sizeof *nav * (size_t)nm);
@@ -232,8 +184,8 @@ int main(int argc, char **argv)
     secs = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
     wall = (double)(w1.tv_sec - w0.tv_sec) + 1e-9 * (double)(w1.tv_nsec - w0.tv_nsec);
     printf("epochs=%ld repeats=%ld seconds=%.6f ns_per_epoch=%.1f wall_seconds=%.6f wall_ns_per_epoch=%.1f "
-           "checksum=%.17g parse_ns_per_epoch=%.1f parse_checksum=%.17g\n", stepped, repeats, secs, 1e9 * secs / (double)stepped,
-           wall, 1e9 * wall / (double)stepped, checksum, 1e9 * (parse_m + parse_s) / (double)nm, parse_sum);
+           "checksum=%.17g\n", stepped, repeats, secs, 1e9 * secs / (double)stepped, wall,
+           1e9 * wall / (double)stepped, checksum);
     free(m);
     free(s);
     free(nav);

@@ -6,6 +6,7 @@
 #include "aligner_rank.h"
 
 #include <limits.h>
+#include <math.h>
 
 /* up to this size the window is kept sorted and the new value slid into place one value
  * at a time (a few moves); above it, the block algorithm (block_ranks) */
@@ -301,14 +302,15 @@ static RANK_INLINE void rank_step(const struct rank_block *blk_a, const struct r
     *ps_s = s;
 }
 
-/* the ranks of one column col (n values, mirrored) by the block algorithm, written to
- * out[r * ostride + i]; scratch as aligner_running_ranks_scratch says */
-static void block_ranks(long n, const double *col, long size, long nranks, const long *ranks, double *out,
-                        long ostride, double *dw, int *iw)
+/* the ranks of n windows by the block algorithm: window i is ext[i .. i + size - 1]
+ * (ext already mirrored, readable up to ext[n + 2 size - 2]: a sentinel's value is read
+ * there, never used), written to out[r * ostride + i]; sv, tv: 2 size doubles of scratch,
+ * iw: the ints aligner_running_ranks_scratch says */
+static void block_core(long n, const double *ext, long size, long nranks, const long *ranks, double *out,
+                       long ostride, double *sv, double *tv, int *iw)
 {
     const int sent = (int)size;
-    const long left = size / 2, total = n + size - 1;
-    double *ext = dw, *sv = dw + total + size, *tv = sv + size;
+    const long total = n + size - 1;
     struct rank_block blk_a, blk_b, tmp;
     int *si = iw + 6 * (size + 1), *ti = si + size;
     int *pa = ti + size, *pb = pa + nranks, *ps = pb + nranks;
@@ -323,10 +325,6 @@ static void block_ranks(long n, const double *col, long size, long nranks, const
     blk_b.rank = iw + 3 * (size + 1);
     blk_b.next = iw + 4 * (size + 1);
     blk_b.prev = iw + 5 * (size + 1);
-    for (j = 0; j < total; j++)
-        ext[j] = col[mirror_index(j - left, n)];
-    for (; j < total + size; j++)     /* read as a sentinel's value, never used */
-        ext[j] = 0.0;
     /* the first window: the first block whole */
     sorted = sort_block(ext, size, sent, &blk_a, sv, tv, si, ti);
     for (r = 0; r < nranks; r++) {
@@ -370,6 +368,59 @@ static void block_ranks(long n, const double *col, long size, long nranks, const
         for (r = 0; r < nranks; r++)
             pa[r] = pb[r];
     }
+}
+
+/* the ranks of one column col (n values, mirrored) by the block algorithm, written to
+ * out[r * ostride + i]; scratch as aligner_running_ranks_scratch says.
+ * A column of values > 0 or +0.0 (no negative value, no -0.0: the glitch screen's
+ * |residual|, zero where a stream holds its value between updates) has a smallest value
+ * +0.0, so every rank asked for is +0.0 in a window holding more zeros than the highest
+ * rank: a stretch of such windows as long as a window at least is written as +0.0 and
+ * the block algorithm run on the windows between (each stretch its own first block
+ * sorted: a stretch skipped saves at least that sort), the same numbers bit for bit. */
+static void block_ranks(long n, const double *col, long size, long nranks, const long *ranks, double *out,
+                        long ostride, double *dw, int *iw)
+{
+    const long left = size / 2, total = n + size - 1;
+    double *ext = dw, *sv = dw + total + size, *tv = sv + size;
+    long j, r, top = -1, zeros = 0, start = 0, held = 0, i;
+    int plain = 0;
+    for (j = 0; j < total; j++)
+        ext[j] = col[mirror_index(j - left, n)];
+    for (; j < total + size; j++)     /* read as a sentinel's value, never used */
+        ext[j] = 0.0;
+    for (r = 0; r < nranks; r++)
+        top = ranks[r] > top ? ranks[r] : top;
+    for (j = 0; j < n; j++)           /* no negative value, no -0.0 (a NaN is refused before) */
+        plain |= !(col[j] > 0.0) & (col[j] != 0.0 || signbit(col[j]));
+    if (plain || nranks == 0) {
+        block_core(n, ext, size, nranks, ranks, out, ostride, sv, tv, iw);
+        return;
+    }
+    for (j = 0; j < size; j++)
+        zeros += ext[j] == 0.0;
+    /* held: how many windows up to i - 1 in a row hold more than `top` zeros */
+    for (i = 0; i <= n; i++) {
+        const int decided = i < n && zeros > top;
+        if (decided) {
+            held++;
+        } else {
+            if (held >= size) {       /* windows i - held .. i - 1: +0.0; those before them by the block algorithm */
+                const long d0 = i - held;
+                if (d0 > start)
+                    block_core(d0 - start, ext + start, size, nranks, ranks, out + start, ostride, sv, tv, iw);
+                for (r = 0; r < nranks; r++)
+                    for (j = d0; j < i; j++)
+                        out[r * ostride + j] = 0.0;
+                start = i;
+            }
+            held = 0;
+        }
+        if (i + 1 < n)
+            zeros += (ext[i + size] == 0.0) - (ext[i] == 0.0);
+    }
+    if (start < n)
+        block_core(n - start, ext + start, size, nranks, ranks, out + start, ostride, sv, tv, iw);
 }
 
 void aligner_running_ranks_scratch(long n, long size, long nranks, long *doubles, long *ints)

@@ -79,6 +79,37 @@ def test_long_windows_give_scipys_ranks_at_every_rank(lib, size):
                 assert np.array_equal(g, ref), (size, n, kind, r)
 
 
+@pytest.mark.parametrize("size", [33, 2 * G.SCALE_HALF_WINDOW + 1, 255])
+def test_zero_stretches_give_scipys_ranks_to_the_bit(lib, size):
+    """|e| of a stream held between updates: zero stretches shorter than, as long as and
+    longer than a window, at the ends and inside, with zeros scattered between them
+    (aligner_rank.c block_ranks writes +0.0 where a window holds more zeros than the
+    highest rank and runs the block algorithm between); the bits compared, as no value is
+    -0.0. A column with a -0.0 or a negative value takes the block algorithm whole: the
+    values compared (0.0 == -0.0, either may be picked)."""
+    rng = np.random.default_rng(2000 + size)
+    ranks = [0, R.median_rank(size), R.percentile_rank(size, G.UPPER_PERCENTILE), size - 1]
+    for n in (size, size + 1, 3 * size, 2000):
+        for trial in range(6):
+            x = np.abs(rng.normal(size=(n, 3)))
+            x[rng.random((n, 3)) < 0.2 * trial] = 0.0
+            for _ in range(4):
+                a, length = int(rng.integers(0, n)), int(rng.choice([size - 1, size, size + 1, 3 * size]))
+                x[a:a + length, int(rng.integers(0, 3))] = 0.0
+            x[: size + 5, 0] = 0.0             # at the start, mirrored
+            x[n - size - 5:, 1] = 0.0          # at the end
+            for marked in (None, -0.0, -1.0):
+                y = x.copy()
+                if marked is not None:
+                    y[int(rng.integers(0, n)), 2] = marked
+                got = R.compiled_ranks(lib, y, size, ranks)
+                for r, g in zip(ranks, got):
+                    ref = np.column_stack([rank_filter(y[:, i], r, size=size, mode="mirror") for i in range(3)])
+                    assert np.array_equal(g, ref), (size, n, trial, marked, r)
+                    if marked is None:
+                        assert np.array_equal(g.view(np.int64), ref.view(np.int64)), (size, n, trial, r)
+
+
 def test_the_rank_rules_are_scipys():
     """percentile_rank and median_rank against scipy on a window of distinct values: the
     value at the window's centre is the rank-th smallest."""

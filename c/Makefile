@@ -22,7 +22,8 @@ HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN
 
 all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime \
      $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_diagnostics.o $(BUILD)/aligner_batch_ins.o \
-     $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_batch_solve.o $(BUILD)/aligner_glitch_scores.o
+     $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_batch_solve.o $(BUILD)/aligner_glitch_scores.o \
+     $(BUILD)/aligner_csv_floats.o
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -51,6 +52,11 @@ $(BUILD)/aligner_rank.o: aligner_rank.c aligner_rank.h | $(BUILD)
 # the glitch screen's arithmetic around its ranks (built with aligner_rank.c into the same
 # library by aligner/records/running_ranks.py); compiled here for the strict check
 $(BUILD)/aligner_glitch_scores.o: aligner_glitch_scores.c aligner_glitch_scores.h | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+
+# the CSV reader's numbers in one pass (not part of the runtime library:
+# aligner/io/csv_floats.py builds it alone); compiled here for the strict check
+$(BUILD)/aligner_csv_floats.o: aligner_csv_floats.c aligner_csv_floats.h | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 # the result's diagnostics' loops (not part of the runtime library either:

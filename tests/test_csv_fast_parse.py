@@ -104,7 +104,10 @@ def test_unused_columns_may_hold_anything_and_stay_unconverted():
 def test_small_tables_wait_for_pyarrow_unless_it_is_imported(monkeypatch):
     import sys
 
+    from aligner.io import csv_floats
+
     lines = GOOD
+    monkeypatch.setattr(csv_floats, "library", lambda: None)     # pyarrow's stage alone (no compiled pass)
     monkeypatch.delitem(sys.modules, "pyarrow", raising=False)
     assert io.fast_parse("\n".join(lines).encode(), 3, [0, 1, 2]) is None            # 9 fields: loadtxt's
     assert io.fast_parse("\n".join(lines).encode(), 3, [0, 1, 2], min_fields=9) is not None

@@ -59,6 +59,7 @@ from ..core.errors import InputError, where
 # the physical range of each column (SI) is the one validation layer's, which every reader and
 # the online API share; LIMITS and DEGREE_HINT are re-exported for the readers built on this one
 from ..core.validate import DEGREE_HINT, LIMITS, out_of_range, range_detail  # noqa: F401
+from . import csv_floats
 from .timestamps import ABSOLUTE_TIME_S, split_seconds, stamp_text
 
 #: a header name at least this similar (difflib ratio) to a valid name absent from the
@@ -392,7 +393,8 @@ FAST_PARSE_MIN_FIELDS = 80_000
 
 def fast_parse(text: bytes | None, n: int, idx: list[int], min_fields: int | None = None) -> np.ndarray | None:
     """(n, len(idx)) the columns idx of the data lines `text` (joined by '\\n', UTF-8) parsed by
-    pyarrow.csv on one thread, or None whenever the careful path must decide: no text, a
+    the compiled pass of aligner.io.csv_floats when every line and wanted field is plain
+    (the same doubles: both correctly rounded), else by pyarrow.csv on one thread, or None whenever the careful path must decide: no text, a
     '\\r' or a '"' in it (pyarrow would end a line or a field there), a parse error of any
     kind (a field that is not a number, a field count differing between lines), a row
     count other than n (pyarrow skips blank lines), a value that is not finite, or a table
@@ -405,6 +407,10 @@ def fast_parse(text: bytes | None, n: int, idx: list[int], min_fields: int | Non
 
     if text is None or n == 0 or b"\r" in text or b'"' in text:
         return None
+    width = text[:text.find(b"\n") if b"\n" in text else len(text)].count(b",") + 1
+    compiled = csv_floats.parse(text, n, width, sorted(idx)) if list(idx) == sorted(set(idx)) else None
+    if compiled is not None:            # every field plain: the same doubles, without pyarrow
+        return compiled.T
     least = FAST_PARSE_MIN_FIELDS if min_fields is None else min_fields
     if "pyarrow" not in sys.modules and n * len(idx) < least:
         return None
@@ -413,7 +419,6 @@ def fast_parse(text: bytes | None, n: int, idx: list[int], min_fields: int | Non
         import pyarrow.csv as pc
     except ImportError:         # pragma: no cover - a declared dependency; loadtxt still reads
         return None
-    width = text[:text.find(b"\n") if b"\n" in text else len(text)].count(b",") + 1
     names = [str(j) for j in range(width)]
     wanted = [names[j] for j in idx]
     try:

@@ -76,6 +76,7 @@ from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, ro
 from ..diagnostics.quantiles import norm_isf
 from . import running_ranks
 from .glitch_rates import centres, gravity_ned_mps2, interp3, nav_rates, step_means
+from .glitch_stats import clusters, median_norm, quantum, row_max, runs
 from .running_ranks import column_ranks, median_rank, percentile_rank
 
 #: the longest burst (consecutive samples) the test is built to find whole
@@ -124,6 +125,9 @@ ISOLATION_RATIO = 0.1
 #: (tail_threshold)
 TAIL_LEVEL = 3.5
 TAIL_MIN_EXCEEDANCES = 25
+#: the fixed cost of scoring a slice of a record (axis_scores_at) in samples of the record
+#: scored whole: a 210-sample slice takes 0.14 ms, the 6,001 samples of a 60-s record 1.6 ms
+SLICE_CALL_SAMPLES = 400
 #: a segment is never refused for fewer glitched samples than this
 MIN_REFUSED = 10
 #: default probability of a false alarm anywhere in a clean segment
@@ -362,6 +366,65 @@ def rescored(x: np.ndarray, x_old: np.ndarray, scores_old: np.ndarray, floor) ->
     return out
 
 
+def axis_scores_at(x: np.ndarray, floor, rows: np.ndarray) -> np.ndarray:
+    """(len(rows), 3) axis_scores(x, floor)[rows] for rows (sorted, distinct) of x (N, 3),
+    the same numbers bit for bit, computed from slices of x around them (as rescored: a
+    row's score reads the values within MEDIAN_HALF_WINDOW + SCALE_HALF_WINDOW of it, or
+    to the record's end, mirrored there as the whole record is), or from the whole record
+    when the rows are many or the record short."""
+    x = np.ascontiguousarray(x, dtype=float)
+    rows = np.asarray(rows, dtype=np.intp)
+    n, size = len(x), 2 * SCALE_HALF_WINDOW + 1
+    reach = MEDIAN_HALF_WINDOW + SCALE_HALF_WINDOW
+    if rows.size == 0:
+        return np.zeros((0, x.shape[1] if x.ndim == 2 else 3))
+    if n <= 4 * (size + 2 * reach) or rows.size * reach > n:
+        return axis_scores(x, floor)[rows]
+    breaks = np.flatnonzero(np.diff(rows) > 2 * reach)
+    pieces = []
+    for i0, i1 in zip(np.r_[0, breaks + 1].tolist(), np.r_[breaks, rows.size - 1].tolist()):
+        s0, s1 = max(int(rows[i0]) - reach, 0), min(int(rows[i1]) + reach + 1, n)   # the values they read
+        if s1 - s0 <= size:              # a slice as long as a window at least: its ranks run, not its median
+            s1 = min(n, s0 + size + 1)
+            s0 = max(0, s1 - size - 1)
+        pieces.append((i0, i1, s0, s1))
+    # a slice's call costs about as much as SLICE_CALL_SAMPLES more samples of the record
+    if sum(s1 - s0 for _, _, s0, s1 in pieces) + SLICE_CALL_SAMPLES * len(pieces) >= n:
+        return axis_scores(x, floor)[rows]
+    out = np.empty((rows.size, x.shape[1]))
+    for i0, i1, s0, s1 in pieces:
+        out[i0:i1 + 1] = axis_scores(x[s0:s1], floor)[rows[i0:i1 + 1] - s0]
+    return out
+
+
+def combined_scores(mine: np.ndarray, x: np.ndarray, floor, also=None, level: float | None = None,
+                    memo: ScreenMemo | None = None) -> np.ndarray:
+    """(N,) s = row_max(min(mine, axis_scores(x, floor))) (scores(): mine the stream's own
+    scores (N, 3), x its difference to the other sensor), then min(s, row_max(axis_scores(
+    x_also, floor_also))) with also = (x_also, floor_also), or with the difference's scores
+    again for also = "diff" (None: no third test).
+
+    level None: every row. A level: s exact where it is above level and at or below level
+    elsewhere (a row whose own scores are all at or below it is so whatever the others
+    say), the other tests scored (axis_scores_at, the same numbers) only on the rows that
+    can be above it: for a caller that reads s only above level."""
+    if level is None:
+        diff = axis_scores(x, floor, memo)
+        s = row_max(np.minimum(mine, diff))
+        if also is not None:
+            s = np.minimum(s, row_max(diff if isinstance(also, str) else axis_scores(also[0], also[1], memo)))
+        return s
+    s = row_max(mine)
+    rows = np.flatnonzero(s > level)
+    diff = axis_scores_at(x, floor, rows)
+    s[rows] = row_max(np.minimum(mine[rows], diff))
+    if also is not None:
+        keep = s[rows] > level
+        more = diff[keep] if isinstance(also, str) else axis_scores_at(also[0], also[1], rows[keep])
+        s[rows[keep]] = np.minimum(s[rows[keep]], row_max(more))
+    return s
+
+
 def scores(own: np.ndarray, own_floor, diff: np.ndarray | None = None, diff_floor=None,
            memo: ScreenMemo | None = None) -> np.ndarray:
     """(N,) the evidence of a glitch per sample: on each axis the smaller of the sample's
@@ -376,91 +439,11 @@ def scores(own: np.ndarray, own_floor, diff: np.ndarray | None = None, diff_floo
     return row_max(s)
 
 
-def row_max(s: np.ndarray) -> np.ndarray:
-    """(N,) the largest of each row of s (N, k): numpy.max(s, axis=1) (exact, NaN kept), by
-    k - 1 elementwise maxima of the columns instead of a reduction along the short rows
-    (about 20 times faster for k = 3)."""
-    s = np.asarray(s, dtype=float)
-    if s.ndim != 2 or s.shape[1] == 0:
-        return np.max(s, axis=1)
-    out = s[:, 0].copy()
-    for j in range(1, s.shape[1]):
-        np.maximum(out, s[:, j], out=out)
-    return out
-
-
-def quantum(x: np.ndarray) -> np.ndarray:
-    """(3,) the resolution of each column of x (N, 3): the smallest nonzero step between
-    consecutive values (values closer than 1e-9 of the column's median nonzero step are
-    rounding, not steps); 0 for a column without steps. A quantised stream (an IMU's
-    least significant bit, an attitude logged in hundredths of a degree) changes by one
-    quantum with no glitch; its scale is never taken below it."""
-    x = np.asarray(x, dtype=float)
-    out = np.zeros(x.shape[1] if x.ndim == 2 else 3)
-    if x.ndim != 2 or len(x) < 2:
-        return out
-    cols = np.ascontiguousarray(x.T)                # one row per column: contiguous passes
-    steps = np.abs(cols[:, 1:] - cols[:, :-1])
-    # the usual case without the median: when 1e-9 x the largest step is below the
-    # smallest nonzero one, 1e-9 x the median is too (the median of the nonzero steps is
-    # at most their largest, and rounding a product is monotone), so the smallest nonzero
-    # step is kept and is the answer, as below; a column without steps is 0, as below
-    least = np.min(np.where(steps > 0, steps, np.inf), axis=1)
-    steady = np.isinf(least)
-    if np.all(steady | (1e-9 * np.max(steps, axis=1) < least)):
-        return np.where(steady, 0.0, least)
-    for i in range(x.shape[1]):
-        nz = steps[i][steps[i] > 0]
-        if nz.size:
-            nz = nz[nz > 1e-9 * np.median(nz)]
-            out[i] = float(nz.min()) if nz.size else 0.0
-    return out
-
-
-def median_norm(ref) -> float:
-    """The median of the row norms of ref (N, 3); 0 for none. The norms as numpy.linalg.norm
-    gives them, bit for bit (the same squares summed in the same order, one correctly
-    rounded square root; tests/test_glitches.py), without its temporaries."""
-    ref = np.asarray(ref, dtype=float)
-    if ref.ndim != 2 or not len(ref):
-        return 0.0
-    if ref.shape[1] != 3:
-        return float(np.median(np.linalg.norm(ref, axis=1)))
-    x, y, z = ref[:, 0], ref[:, 1], ref[:, 2]
-    return float(np.median(np.sqrt(x * x + y * y + z * z)))
-
-
 def master_floor(quantity: str, ref, relative: float = RELATIVE_FLOOR, memo: ScreenMemo | None = None) -> float:
     """The floor of a test between two sensors: FLOORS[quantity] or `relative` x the median
     norm of the reference `ref` (N, 3), whichever is larger (RELATIVE_FLOOR between the
     master's navigation and an IMU, MOUNT_RELATIVE_FLOOR between the slave and the master IMU)."""
     return max(FLOORS[quantity], relative * (median_norm(ref) if memo is None else memo.median_norm(ref)))
-
-
-def runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """[(first, last)] of the runs of True in mask, inclusive."""
-    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
-    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
-    return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2])]
-
-
-def clusters(steps: np.ndarray, span: int) -> list[tuple[int, int]]:
-    """[(a, b)] of flagged step indices (sorted) grouped while at most `span` apart, a < b
-    only (a lone step is left out)."""
-    out: list[tuple[int, int]] = []
-    if steps.size == 0:
-        return out
-    a = b = int(steps[0])
-    for s in steps[1:]:
-        if s - b <= span:
-            b = int(s)
-            continue
-        if b > a:
-            out.append((a, b))
-        a = b = int(s)
-    if b > a:
-        out.append((a, b))
-    return out
 
 
 def tail_threshold(s: np.ndarray, z: float, per_sample_p: float) -> float:
@@ -553,12 +536,13 @@ def _imu_events(stream: str, imu: ImuData, ref_gyro, ref_acc, z: float, per_samp
         q = memo.quantum(own)
         mine = (own_scores[quantity] if own_scores is not None else
                 axis_scores(own, np.maximum(FLOORS[quantity], q), memo))
-        diff = axis_scores(own - ref, np.maximum(floors[quantity], q), memo)
-        s = row_max(np.minimum(mine, diff))       # scores()
-        if also is not None:
-            same = also[i] is ref and also[2] is floors
-            s = np.minimum(s, row_max(diff if same else axis_scores(own - also[i], np.maximum(also[2][quantity], q),
-                                                                    memo)))
+        # s is read only above TAIL_LEVEL when z is above it (tail_threshold's excesses, runs
+        # above z, isolated's Z_ISOLATED > TAIL_LEVEL): combined_scores scores the other tests
+        # only where it can be
+        same = also is not None and also[i] is ref and also[2] is floors
+        third = None if also is None else "diff" if same else (own - also[i], np.maximum(also[2][quantity], q))
+        s = combined_scores(mine, own - ref, np.maximum(floors[quantity], q), third,
+                            TAIL_LEVEL if z > TAIL_LEVEL else None, memo)
         for a, b in runs(s > tail_threshold(s, z, per_sample_p)):
             if b - a + 1 > MAX_BURST_SAMPLES or not isolated(s, a, b):
                 continue                            # longer than a burst, or a jolt: motion

@@ -7,8 +7,9 @@
  * two doubles lies between the exact value and L; a midpoint has 54 significant bits, so it
  * is itself a 64-bit value, and the nearest 64-bit value to the exact one (L) could then
  * only be that midpoint: L exactly a midpoint (its 11 bits below the double's last
- * one 10000000000). Those fields (about 2 in 10,000 of a written record's) are given to the
- * C library's strtod, correctly rounded in glibc (and taken only when it reads the whole
+ * one 10000000000). Those fields (about 2 in 10,000 of a written record's), and those
+ * with more digits or a decade beyond 27 (rounding residues, 1e-16 and below), are given
+ * to the C library's strtod, correctly rounded in glibc (and taken only when it reads the whole
  * field: a locale whose decimal point is not '.' makes it stop short, and the field is
  * refused); every other one is correctly rounded here, the sign applied after (rounding
  * is symmetric). */
@@ -129,8 +130,6 @@ static const char *parse_field(const char *p, const char *stop, double *value)
             frac += 8;
             any = 1;
             p += 8;
-            if (digits > MAX_DIGITS)
-                return NULL;
         }
         for (; p < stop && is_digit(*p); p++) {
             any = 1;
@@ -139,7 +138,7 @@ static const char *parse_field(const char *p, const char *stop, double *value)
             w = 10 * w + (unsigned long long)(*p - '0');
         }
     }
-    if (!any || digits > MAX_DIGITS)
+    if (!any)
         return NULL;
     if (p < stop && (*p == 'e' || *p == 'E')) {
         int eneg = 0, edigits = 0;
@@ -149,10 +148,9 @@ static const char *parse_field(const char *p, const char *stop, double *value)
             p++;
         }
         for (; p < stop && is_digit(*p); p++) {
-            if (exp10 > 10000)
+            if (++edigits > 5)
                 return NULL;
             exp10 = 10 * exp10 + (long)(*p - '0');
-            edigits++;
         }
         if (!edigits)
             return NULL;
@@ -162,13 +160,13 @@ static const char *parse_field(const char *p, const char *stop, double *value)
     last = p;
     while (p < stop && (*p == ' ' || *p == '\t'))
         p++;
+    q = exp10 - frac;
+    if (digits > MAX_DIGITS || (digits > 0 && (q < -MAX_POW10 || q > MAX_POW10)))
+        return by_strtod(first, last, value) == 0 ? p : NULL;   /* more digits, a far decade: strtod's */
     if (w == 0) {
         *value = negative ? -0.0 : 0.0;
         return p;
     }
-    q = exp10 - frac;
-    if (q < -MAX_POW10 || q > MAX_POW10)
-        return NULL;
     x = (long double)w;
     x = q >= 0 ? x * pow10_exact(q) : x / pow10_exact(-q);
     if ((significand(x) & 0x7FFULL) == 0x400ULL)       /* a midpoint: rounded twice it could be wrong */

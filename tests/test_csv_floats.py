@@ -30,7 +30,7 @@ def _same(a: float, b: float) -> bool:
 
 
 def _fields(rng) -> list[str]:
-    x = rng.standard_normal(4000) * 10.0 ** rng.integers(-30, 30, 4000)
+    x = rng.standard_normal(4000) * 10.0 ** rng.integers(-40, 40, 4000)
     out = [repr(float(v)) for v in x]                                 # shortest round trip (to 17 digits)
     out += [f"{v:.18e}" for v in x[:1000]] + [f"{v:.3e}" for v in x[1000:2000]] + [f"{v:.12f}" for v in x[2000:3000]]
     digits = rng.integers(0, 10, (3000, 19))
@@ -45,7 +45,9 @@ def _fields(rng) -> list[str]:
             out += [str(mid), str(mid - 1), str(mid + 1), f"-{mid}", f"{mid}e-10"]
     out += ["0", "-0", "+0", "0.0", "-0.0", "0e5", "-0e-99", "+1.5", "-1.5", ".5", "-.5", "5.", "0001.5", "1e0001",
             " 1.5", "1.5 ", "\t2.5\t", "  -3e-3  ", "1E5", "1e+5", "1e-5", "9999999999999999999", "1e27", "1e-27",
-            "123456789012345678.9e-10", "0.000000000000000000000000000001234"]
+            "123456789012345678.9e-10", "0.000000000000000000000000000001234", "1e28", "1e-28", "1e-400",
+            "12345678901234567890", "3.4694469519536142e-18", "-2.2204460492503131e-16", "4.9e-324",
+            "2.2250738585072011e-308", "1.7976931348623157e308", "0." + "0" * 40 + "1"]
     return out
 
 
@@ -53,14 +55,12 @@ FORM = re.compile(r"[ \t]*[+-]?(?P<int>\d*)(?:\.(?P<frac>\d*))?(?:[eE](?P<exp>[+
 
 
 def _in_form(field: str) -> bool:
-    """The form aligner_csv_floats.h accepts: at most 19 significant digits and the last
-    digit's decade within -27..27, or a zero."""
+    """The form aligner_csv_floats.h accepts: a decimal of at most 5 exponent digits and
+    127 characters whose value is a finite double."""
     m = FORM.fullmatch(field)
-    if m is None or not (m["int"] or m["frac"]):
+    if m is None or not (m["int"] or m["frac"]) or len((m["exp"] or "").lstrip("+-")) > 5 or len(field.strip()) > 127:
         return False
-    digits = (m["int"] + (m["frac"] or "")).lstrip("0")
-    q = int(m["exp"] or 0) - len(m["frac"] or "")
-    return not digits or (len(digits) <= 19 and -27 <= q <= 27)
+    return np.isfinite(float(field))
 
 
 def test_accepted_fields_are_floats_bits(lib):
@@ -73,15 +73,15 @@ def test_accepted_fields_are_floats_bits(lib):
         if got is not None:
             accepted += 1
             assert _same(got, float(f)), f
-    # the written records' forms are all taken (a repr of a double within -8..8 decades),
-    # the midpoints among them by strtod
-    assert all(_one(repr(float(v))) is not None for v in rng.standard_normal(20000) * 10.0 ** rng.integers(-8, 8, 20000))
-    assert accepted > 0.7 * len(fields)       # a quarter made outside the form (30 decades, 20 digits)
+    # the written records' forms are all taken (a repr of a double, rounding residues of
+    # 1e-18 among them), the midpoints and far decades by strtod
+    assert all(_one(repr(float(v))) is not None for v in rng.standard_normal(20000) * 10.0 ** rng.integers(-20, 8, 20000))
+    assert accepted > 0.99 * len(fields)
 
 
 @pytest.mark.parametrize("field", ["nan", "NaN", "inf", "-inf", "infinity", "", " ", "1_000", "0x10", "1e", "e5", ".",
-                                   "-", "+", "1.5.2", "1e400", "1e-400", "1.5e5e5", "--1", "1 5", "1,5", "12345678901234567890",
-                                   "1e28", "1e-28", "1.5\r", '"1.5"', "1.5x", "\x00"])
+                                   "-", "+", "1.5.2", "1e400", "-2e308", "1.5e5e5", "--1", "1 5", "1,5", "1e123456",
+                                   "1.5\r", '"1.5"', "1.5x", "\x00", "1" * 130])
 def test_other_fields_are_refused(lib, field):
     assert _one(field) is None
 

@@ -1,12 +1,13 @@
 """The CSV reader's numbers parsed by one compiled pass over a block of data lines
 (c/aligner_csv_floats.c, built and cached by aligner.core.cbuild on first use): every
-field of the plain form a written record holds (sign, up to 19 digits, a point, an
-exponent within 27 decades; spaces around), correctly rounded as Python's float() rounds
-it (one x87 extended operation, or glibc's strtod for the few it cannot settle). Anything
-else (a field count that differs, 'nan', 'inf', an empty field, more digits, a far
-exponent), or no compiler, or a build whose long double is not the x87 format: None, and
-aligner.io.csv_files parses the block as before (pyarrow, loadtxt, the line-by-line parser
-that names the file, column and line of a bad field)."""
+field of the plain decimal form (sign, digits, a point, an exponent; spaces around),
+correctly rounded as Python's float() rounds it: up to 19 digits within 27 decades (a
+written record's fields) by one x87 extended operation, the rest and the few midpoints
+that operation cannot settle by glibc's strtod. Anything else (a field count that
+differs, 'nan', 'inf', an empty field, a value beyond the doubles), or no compiler, or a
+build whose long double is not the x87 format: None, and aligner.io.csv_files parses the
+block as before (pyarrow, loadtxt, the line-by-line parser that names the file, column
+and line of a bad field)."""
 from __future__ import annotations
 
 import ctypes

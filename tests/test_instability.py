@@ -146,20 +146,27 @@ def _kept_edges(t, sigma, n_blocks):
     return np.asarray(keep)
 
 
-@pytest.mark.parametrize("stall", [False, True])
+@pytest.mark.parametrize("stall", [False, True, "dip"])
 def test_block_estimates_keep_the_edges_of_the_one_by_one_rule(stall):
     """The stretches are those of the rule applied edge by edge, whether every edge's
     information grows (taken at once) or some stall (a stretch the sigma does not shrink
-    over, merged with the next; the rule then runs edge by edge)."""
+    over, merged with the next; the rule then runs edge by edge), or one row, an edge, falls
+    to a prior's information alone (as the first row of a Kalman segment that carries the
+    segments before: passed over by the rule, not a fall that cuts the series)."""
     rng = np.random.default_rng(8)
     t = np.arange(1, 3001, dtype=float)
     sigma = 1 / np.sqrt(t)
-    if stall:
+    if stall == "dip":
+        row = int(np.searchsorted(t, np.linspace(t[0], t[-1], 65)[32]))
+        sigma[row] = 1.0                              # information 1 against about 1500
+    elif stall:
         sigma[1000:1400] = sigma[999]                 # no information over 400 samples
     est = rng.standard_normal(3000) * sigma
     mid, dur, y, var = block_estimates(t, est, sigma, n_blocks=64)
     k = _kept_edges(t, sigma, 64)
     assert len(k) < 65 if stall else len(k) == 65
+    if stall == "dip":
+        assert len(k) == 64 and row not in k
     info = 1.0 / sigma ** 2
     assert np.array_equal(mid, 0.5 * (t[k[:-1]] + t[k[1:]])) and np.array_equal(var, 1.0 / np.diff(info[k]))
     assert np.array_equal(y, np.diff(info[k] * est[k]) / np.diff(info[k]))

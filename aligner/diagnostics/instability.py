@@ -145,9 +145,18 @@ def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):
 def runs_of_growing_information(info) -> list[tuple[int, int]]:
     """[(first, last) row of each run] of an information series (N,) cut where it falls
     by more than 1e-9 of itself from one row to the next (a restated sigma or a restart:
-    :func:`restated_scales`); one run, (0, N - 1), when it never falls."""
+    :func:`restated_scales`) and stays below the row before the fall on the row after
+    (a single row below both its neighbours is passed over, as the merge rule of
+    :func:`block_estimates` passes over any row that does not add information); one
+    run, (0, N - 1), when it never falls."""
     info = np.asarray(info, dtype=float)
     falls = np.flatnonzero(info[1:] < info[:-1] * (1 - 1e-9))
+    # a row alone below the rows on both sides (the next back at or above the one before:
+    # the Kalman filter's first row of a segment that carries the segments before reports
+    # the settings' prior) is not a fall: the edges' merge rule passes over it
+    dip = falls + 2 < len(info)
+    dip[dip] = info[falls[dip] + 2] >= info[falls[dip]] * (1 - 1e-9)
+    falls = falls[~dip]
     starts = np.concatenate([[0], falls + 1])
     ends = np.concatenate([falls, [len(info) - 1]])
     return list(zip(starts.tolist(), ends.tolist()))

@@ -159,7 +159,8 @@ def fit_with_noise(data: WindowedData, active, max_iter: int = 8, keep_first_jac
     None that rule, True / False the chord step or a Jacobian per pass always."""
     active = np.asarray(active, dtype=bool)
     idx = np.flatnonzero(active)
-    set_noise(data, np.ones(3), np.ones(3))
+    if not (np.all(data.n_acc == 1.0) and np.all(data.n_gyro == 1.0)):    # prepare's unit densities kept
+        set_noise(data, np.ones(3), np.ones(3))
     root_w = np.sqrt(data.step_weight())[:, None]
     theta = np.zeros(N_THETA)
     dens = None

@@ -28,12 +28,15 @@ def set_noise(data: WindowedData, n_acc, n_gyro) -> None:
     a step that integrates a bridged sample weighs less)."""
     n_acc = np.broadcast_to(np.asarray(n_acc, dtype=float), (3,)).copy()
     n_gyro = np.broadcast_to(np.asarray(n_gyro, dtype=float), (3,)).copy()
-    ct = np.swapaxes(data.c_bn_start, 1, 2)
-    w = np.zeros((len(data.dt_s), 6, 6))
+    # laid out column-major (wt[k] = W_k^T, C-contiguous), the order the compiled loops
+    # read (WindowedData.wsqrt_columns then needs no copy); wsqrt is its transposed view.
+    # W_k[i, j] = C_k[j, i] / N[i] * s_k = wt[k, j, i]: the same divisions and products.
+    c = data.c_bn_start
+    wt = np.zeros((len(data.dt_s), 6, 6))
     s = 1.0 / np.sqrt(data.step_weight())[:, None, None]
-    w[:, :3, :3] = ct / n_gyro[None, :, None] * s
-    w[:, 3:, 3:] = ct / n_acc[None, :, None] * s
-    data.wsqrt = w
+    wt[:, :3, :3] = c / n_gyro[None, None, :] * s
+    wt[:, 3:, 3:] = c / n_acc[None, None, :] * s
+    data.wsqrt = np.swapaxes(wt, 1, 2)
     data.n_acc, data.n_gyro = n_acc, n_gyro
 
 
@@ -52,10 +55,10 @@ def unweighted_residuals(data: WindowedData, theta=None, active=None) -> np.ndar
     lengths) at theta (N_THETA,) with the unknowns in `active`; theta None: at theta = 0
     with the biases alone. :func:`estimate_noise` reads the densities from them."""
     saved = data.wsqrt
-    ct = np.swapaxes(data.c_bn_start, 1, 2)
-    data.wsqrt = np.zeros((len(data.dt_s), 6, 6))
-    data.wsqrt[:, :3, :3] = ct
-    data.wsqrt[:, 3:, 3:] = ct
+    wt = np.zeros((len(data.dt_s), 6, 6))       # column-major, as set_noise lays it
+    wt[:, :3, :3] = data.c_bn_start
+    wt[:, 3:, 3:] = data.c_bn_start
+    data.wsqrt = np.swapaxes(wt, 1, 2)
     if theta is None:
         act = np.zeros(N_THETA, bool)
         act[:6] = True

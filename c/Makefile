@@ -22,7 +22,8 @@ HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN
 
 all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime \
      $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_diagnostics.o $(BUILD)/aligner_batch_ins.o \
-     $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_batch_solve.o $(BUILD)/aligner_glitch_scores.o
+     $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_batch_solve.o $(BUILD)/aligner_glitch_scores.o \
+     $(BUILD)/aligner_midpoints.o
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -61,6 +62,11 @@ $(BUILD)/aligner_diagnostics.o: aligner_diagnostics.c aligner_diagnostics.h | $(
 # the batch strapdown's kernels (not part of the runtime library: aligner/core/ins_kernel.py
 # builds them alone); compiled here for the strict check
 $(BUILD)/aligner_batch_ins.o: aligner_batch_ins.c aligner_batch_ins.h $(GEN)/aligner_earth.h | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+
+# the master attitude at the step midpoints (built with aligner_batch_ins.c into the same
+# library by aligner/core/ins_kernel.py); compiled here for the strict check
+$(BUILD)/aligner_midpoints.o: aligner_midpoints.c aligner_midpoints.h | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 # the differential method's generated per-epoch functions over arrays (not part of the

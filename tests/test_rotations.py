@@ -107,3 +107,31 @@ def test_attitude_at_midpoints_is_fourth_order_to_the_ends():
     t = np.arange(2001) * 0.01
     e = _angle_rad(R.attitude_at_midpoints(_smooth_rpy(t), t), _smooth_rpy(0.5 * (t[:-1] + t[1:])))
     assert e.max() < 3 * e[5:-5].max() and e.max() < 1e-9
+
+
+def test_compiled_attitude_at_midpoints_agrees_with_numpy():
+    """c/aligner_midpoints.c does the numpy path's operations in its order, except the 3x3
+    products, summed in index order where numpy's matmul may take BLAS's: each product's
+    entry (|terms| summing to ~1 for DCMs) is then an ulp or so apart, and the log, the
+    exponential and the angles (condition ~1) carry that through; measured at most 1 ulp
+    of the angles (2.2e-16 rad) on a 300-s S4 record, 8 ulp of pi (1.8e-15 rad) allowed
+    for the ends' stencils and jitter. Yaw in [0, 2 pi) and in (-pi, pi]; a step of 100
+    deg in the stencil takes the numpy path's general log map: the same numbers."""
+    from compiled_helpers import built_library
+
+    from aligner.core import ins_kernel
+
+    built_library(ins_kernel)
+    rng = np.random.default_rng(11)
+    t = np.cumsum(np.r_[0.0, 0.01 * (1 + 0.3 * rng.uniform(-1, 1, 3000))])
+    for shift in (0.0, 2.0):            # yaw (-pi, pi] and [0, 2 pi)
+        rpy = _smooth_rpy(t) + np.array([0.0, 0.0, shift])
+        rpy[:, 2] = np.where(shift > 0, np.mod(rpy[:, 2], 2 * np.pi), R.wrap_pi(rpy[:, 2]))
+        c, n = R.attitude_at_midpoints(rpy, t), R.attitude_at_midpoints(rpy, t, compiled=False)
+        d = np.abs(c - n)
+        d[:, 2] = np.minimum(d[:, 2], 2 * np.pi - d[:, 2])
+        assert d.max() <= 8 * np.pi * np.finfo(float).eps, d.max()
+        assert (shift > 0) == bool(np.all(c[:, 2] >= 0))
+    rpy = _smooth_rpy(t[:10])
+    rpy[5, 2] += np.radians(100.0)
+    np.testing.assert_array_equal(R.attitude_at_midpoints(rpy, t[:10]), R.attitude_at_midpoints(rpy, t[:10], compiled=False))

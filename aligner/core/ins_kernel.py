@@ -16,7 +16,7 @@ import numpy as np
 
 from . import cbuild
 
-SOURCES = ("aligner_batch_ins.c", "aligner_earth.c")
+SOURCES = ("aligner_batch_ins.c", "aligner_earth.c", "aligner_midpoints.c")
 NAME = "aligner_batch_ins"
 #: return codes of c/aligner_batch_ins.h
 OK = 0
@@ -44,6 +44,8 @@ def declare(lib: ctypes.CDLL) -> None:
                                                     ctypes.c_double, ctypes.c_double, ctypes.c_double,
                                                     ctypes.c_int, _VP, _VP, _VP, _VP, _VP]
     lib.aligner_batch_integrate_instant.restype = ctypes.c_int
+    lib.aligner_attitude_midpoints.argtypes = [ctypes.c_long, _VP, _VP, ctypes.c_int, _VP, _VP]
+    lib.aligner_attitude_midpoints.restype = ctypes.c_int
 
 
 _LIBRARY = cbuild.CompiledLibrary(SOURCES, NAME, declare)
@@ -114,6 +116,22 @@ def navigate(lib: ctypes.CDLL, t_s, phi_rad, u_b_mps, p0, gravity_index: int, ga
     if rc not in (OK, ERR_DIVERGED):
         raise ValueError(f"aligner_batch_navigate refused its arguments (code {rc})")
     return int(rc), diag
+
+
+def attitude_midpoints(lib: ctypes.CDLL, t_s, rpy_rad, yaw_2pi: bool) -> np.ndarray | None:
+    """aligner.core.rotations.attitude_at_midpoints by aligner_attitude_midpoints of `lib`
+    (c/aligner_midpoints.c): (M-1, 3) rad, or None when a rotation of a step's stencil
+    is at or beyond 90 deg (the numpy path's general log map then)."""
+    t, rpy = (_c_array(x) for x in (t_s, rpy_rad))
+    m = len(t)
+    out = np.empty((m - 1, 3))
+    work = np.empty(9 * m)
+    rc = lib.aligner_attitude_midpoints(m, _ptr(t), _ptr(rpy), int(bool(yaw_2pi)), _ptr(work), _ptr(out))
+    if rc == -2:
+        return None
+    if rc != 0:
+        raise ValueError(f"aligner_attitude_midpoints refused its arguments (code {rc})")
+    return out
 
 
 def integrate_instant(lib: ctypes.CDLL, t_s, f_b_mps2, w_ib_b_radps, p0, gravity_index: int, gauss,

@@ -150,7 +150,7 @@ def dcm_from_small_rotvec(phi) -> np.ndarray:
     return out
 
 
-def attitude_at_midpoints(rpy_rad, t_s) -> np.ndarray:
+def attitude_at_midpoints(rpy_rad, t_s, compiled: bool = True) -> np.ndarray:
     """Roll, pitch, yaw (rad, (M-1, 3)) at the step midpoints (t_k + t_k+1) / 2 of the
     attitude series rpy_rad (M, 3) at the epochs t_s (M,), M >= 4: a local fourth-order
     formula on SO(3). With C_j = dcm_from_euler(rpy_j) and the four epochs j nearest the
@@ -160,7 +160,12 @@ def attitude_at_midpoints(rpy_rad, t_s) -> np.ndarray:
     smooth, so the error is O(h^4) for step h at the ends as well (a rotation spline's
     natural end conditions give O(h^2) there); tests/test_rotations.py measures it. Yaw
     comes back in the series' convention ([0, 2 pi) if any yaw exceeds pi, else
-    (-pi, pi]); pitch within +-90 deg. Every rotation phi_j must be below 90 deg."""
+    (-pi, pi]); pitch within +-90 deg. Every rotation phi_j must be below 90 deg.
+
+    compiled: by c/aligner_midpoints.c (aligner.core.ins_kernel.attitude_midpoints) when
+    it can be built, the numpy path's operations step by step (its 3x3 products summed in
+    index order, numpy's may take BLAS's: a few ulp apart, tests/test_rotations.py); the
+    numpy path below when not, or when a rotation phi_j reaches 90 deg."""
     from .samples import lagrange_weights
 
     rpy = np.asarray(rpy_rad, dtype=float)
@@ -168,6 +173,15 @@ def attitude_at_midpoints(rpy_rad, t_s) -> np.ndarray:
     m = len(t)
     if m < 4 or rpy.shape != (m, 3):
         raise ValueError(f"need (M, 3) angles at M >= 4 epochs, got {rpy.shape} and {t.shape}")
+    yaw_2pi = bool(np.any(rpy[:, 2] > np.pi))
+    if compiled:
+        from . import ins_kernel
+
+        lib = ins_kernel.library()
+        if lib is not None:
+            out = ins_kernel.attitude_midpoints(lib, t, rpy, yaw_2pi)
+            if out is not None:
+                return out
     c = dcm_from_euler(rpy)
     k = np.arange(m - 1)
     idx = np.clip(k - 1, 0, m - 4)[:, None] + np.arange(4)[None, :]      # (M-1, 4) epochs
@@ -181,6 +195,6 @@ def attitude_at_midpoints(rpy_rad, t_s) -> np.ndarray:
     out[:, 0] = np.arctan2(c_mid[:, 2, 1], c_mid[:, 2, 2])
     out[:, 1] = np.arctan2(-c_mid[:, 2, 0], np.hypot(c_mid[:, 2, 1], c_mid[:, 2, 2]))
     out[:, 2] = np.arctan2(c_mid[:, 1, 0], c_mid[:, 0, 0])
-    if np.any(rpy[:, 2] > np.pi):
+    if yaw_2pi:
         out[:, 2] = np.mod(out[:, 2], 2 * np.pi)
     return out

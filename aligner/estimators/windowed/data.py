@@ -77,21 +77,20 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
     fs = at_epochs(slave.f_b_mps2, slave.samples, order=4, t_s=t)
     if need_kinematics:
         kin = master_kinematics(m, t, m.imu.samples if m.imu is not None else C.INSTANT, gravity)
-    else:
-        z = np.zeros((n, 3))
-        kin = dict(f=z, f1=z, f2=z, w=z, w1=z, w2=z)
-    nodes = np.concatenate([nav.rpy_rad, nav.v_ned_mps, nav.lat_rad[:, None], nav.h_m[:, None], fs, eps, dv, dp,
-                            kin["w"], kin["w1"], kin["w2"], kin["f"], kin["f1"], kin["f2"]], axis=1)
+    nodes = np.concatenate([nav.rpy_rad, nav.v_ned_mps, nav.lat_rad[:, None], nav.h_m[:, None], fs, eps, dv, dp]
+                           + ([kin["w"], kin["w1"], kin["w2"], kin["f"], kin["f1"], kin["f2"]] if need_kinematics
+                              else [np.zeros((n, 18))]), axis=1)
     assert nodes.shape[1] == NODE_SIZE
     # midpoints: attitude by the local fourth-order formula on SO(3) (O(h^4) to the ends),
     # the rest by the 4-point midpoint formula; eps, dv there are placeholders (the step
     # uses its stage state)
     rpy_mid = attitude_at_midpoints(nav.rpy_rad, t)
     inst = lambda x: at_midpoints(x, C.INSTANT, order=4, t_s=t)  # noqa: E731
+    # (without the kinematics, their zeros at the midpoints are zeros: not interpolated)
+    kin_mid = [inst(kin[k]) for k in ("w", "w1", "w2", "f", "f1", "f2")] if need_kinematics else [np.zeros((n - 1, 18))]
     mids = np.concatenate([rpy_mid, inst(nav.v_ned_mps), inst(nav.lat_rad[:, None]), inst(nav.h_m[:, None]),
                            at_midpoints(slave.f_b_mps2, slave.samples, order=4, t_s=t), inst(eps), inst(dv),
-                           0.5 * (dp[:-1] + dp[1:])] + [inst(kin[k]) for k in ("w", "w1", "w2", "f", "f1", "f2")],
-                          axis=1)
+                           0.5 * (dp[:-1] + dp[1:])] + kin_mid, axis=1)
     c = dcm_from_euler(nav.rpy_rad[:-1])
     data = WindowedData(t_s=t, nodes=np.ascontiguousarray(nodes), mids=np.ascontiguousarray(mids),
                         wsqrt=np.zeros((n - 1, 6, 6)), dt_s=dt, n_acc=None, n_gyro=None, noise_source=noise_source,  # type: ignore[arg-type]  # set_noise sets them below

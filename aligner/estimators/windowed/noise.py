@@ -34,9 +34,8 @@ def set_noise(data: WindowedData, n_acc, n_gyro) -> None:
     c = data.c_bn_start
     wt = np.zeros((len(data.dt_s), 6, 6))
     s = 1.0 / np.sqrt(data.step_weight())[:, None, None]
-    for block, dens in ((wt[:, :3, :3], n_gyro), (wt[:, 3:, 3:], n_acc)):
-        np.divide(c, dens[None, None, :], out=block)
-        np.multiply(block, s, out=block)
+    wt[:, :3, :3] = c / n_gyro[None, None, :] * s
+    wt[:, 3:, 3:] = c / n_acc[None, None, :] * s
     data.wsqrt = np.swapaxes(wt, 1, 2)
     data.n_acc, data.n_gyro = n_acc, n_gyro
 

@@ -1,16 +1,16 @@
 /*
- * aligner_kf_cov: the Kalman filter's covariance propagation: the structure of the noise
- * and the model in a configuration, the initial covariance, the propagation over that
- * structure, and the blocked product both it and the update (aligner_kf_update.c) use.
+ * aligner_kf_cov: the Kalman filter's covariance propagation: the initial covariance, the
+ * propagation over the structure aligner_kf_structure.c finds, and the blocked product
+ * both it and the update (aligner_kf_update.c) use.
  * C99, <math.h> only, no allocation, no global state.
  */
 #include "aligner_kf_internal.h"
 
 /* out[r * ostride + j] = the sum over u = 0, 1, .. m - 1 (ascending, from +0.0) of
  * coef[r * cstride + u] src[u][j], for r < nr (1 or 3) and j < ncol: the product of a few
- * rows with a list of rows, three output rows and six (then four) columns at a time in
- * registers (pairs of columns: SSE2's vectors), each entry's sum in the plain loop's order, so the
- * bits of the entry do not depend on the blocking */
+ * rows with a list of rows, three output rows and six (then four, two, one) columns at a
+ * time in registers (pairs of columns: SSE2's vectors), each entry's sum in the plain
+ * loop's order, so the bits of the entry do not depend on the blocking */
 void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const double *const *src, int ncol,
                            double *out, int ostride)
 {
@@ -51,6 +51,22 @@ void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const
                 o2[j + q] = s2[q];
             }
         }
+        for (; j + 2 <= ncol; j += 2) {
+            double s0[2] = {0.0, 0.0}, s1[2] = {0.0, 0.0}, s2[2] = {0.0, 0.0};
+            for (u = 0; u < m; u++) {
+                const double *pl = src[u] + j, e0 = c0[u], e1 = c1[u], e2 = c2[u];
+                for (q = 0; q < 2; q++) {
+                    s0[q] += e0 * pl[q];
+                    s1[q] += e1 * pl[q];
+                    s2[q] += e2 * pl[q];
+                }
+            }
+            for (q = 0; q < 2; q++) {
+                o0[j + q] = s0[q];
+                o1[j + q] = s1[q];
+                o2[j + q] = s2[q];
+            }
+        }
         for (; j < ncol; j++) {
             double s0 = 0.0, s1 = 0.0, s2 = 0.0;
             for (u = 0; u < m; u++) {
@@ -77,6 +93,18 @@ void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const
             out[j + q] = s0[q];
         }
     }
+    for (; j + 2 <= ncol; j += 2) {
+        double s0[2] = {0.0, 0.0};
+        for (u = 0; u < m; u++) {
+            const double *pl = src[u] + j, e = coef[u];
+            for (q = 0; q < 2; q++) {
+                s0[q] += e * pl[q];
+            }
+        }
+        for (q = 0; q < 2; q++) {
+            out[j + q] = s0[q];
+        }
+    }
     for (; j < ncol; j++) {
         double s0 = 0.0;
         for (u = 0; u < m; u++) {
@@ -95,302 +123,6 @@ void aligner_kf_midpoint_imu(int samples, const double a0[3], const double a1[3]
         out[i] = samples == ALIGNER_SAMPLES_INSTANT ? 0.5 * (a0[i] + a1[i])
                  : samples == ALIGNER_SAMPLES_MEAN_PREV ? a1[i] : a0[i];
     }
-}
-
-/* The noise's structure in the configuration (what aligner_kf_propagate skips): per
- * kept state the noise columns of G with a nonzero density (G's nonzero pattern, from
- * the generated G at a generic point: an entry zero there is zero everywhere; the IMU
- * correction only mixes the columns of one sensor), the noisy states (rows with any),
- * and the set the discrete Qd can fill (the dynamic and the noisy states). */
-void aligner_kf_noise_structure(aligner_kf_t *kf)
-{
-    double fj[N * N], gj[N * NW];
-    const double rpy[3] = {0.3, 0.2, 0.7}, v[3] = {10.0, -3.0, 1.0}, f[3] = {0.3, -0.2, -9.7};
-    const double w[3] = {0.01, 0.02, -0.03}, one[3] = {1.0, 1.0, 1.0};
-    int i, l, is_dyn;
-    aligner_kalman_jacobians(rpy, v, 0.6, 100.0, f, w, one, one, fj, gj);
-    kf->nq = 0;
-    kf->nw = 0;
-    for (i = 0; i < kf->n; i++) {
-        kf->nzc[i] = 0;
-        for (l = 0; l < NW; l++) {
-            if (gj[kf->keep[i] * NW + l] != 0.0 && kf->cfg.q_psd[l] != 0.0) {
-                kf->nz[i * NW + kf->nzc[i]++] = l;
-            }
-        }
-        kf->in_q[i] = kf->nzc[i] > 0;
-        if (kf->in_q[i]) {
-            kf->noisy[kf->nq++] = i;
-        }
-        is_dyn = kf->keep[i] < BA_ || kf->keep[i] >= THETA_;
-        if (is_dyn || kf->in_q[i]) {
-            kf->wset[kf->nw++] = i;
-        }
-    }
-}
-
-/* the place of column j in row di of A (pnz), or -1 */
-static int a_place(const aligner_kf_t *kf, int di, int j)
-{
-    int u;
-    for (u = 0; u < kf->pnzc[di]; u++) {
-        if (kf->pnz[di * N + u] == j) {
-            return u;
-        }
-    }
-    return -1;
-}
-
-/* The propagation's sparse form from the structure (aligner_kf_model_structure): the
- * dynamic index of each state and the constant states; per noise input the states it
- * drives and per noisy state the noisy states Qc couples it to (a shared input); the
- * entries of Qd's lower triangle that can be nonzero, with the terms of the series there
- * (Qc, F Qc or its transpose: F's noisy columns coupled by Qc), the flexure's blocks
- * always; the places of the flexure's exact 2x2 blocks in A and in that list; per F
- * nonzero the scaling d[j] / d[i]. */
-static void sparse_structure(aligner_kf_t *kf)
-{
-    unsigned char share[N * N], fqs[N * N], fon[N * N];
-    const int n = kf->n, nd = kf->n_dyn;
-    int i, j, l, u, v, di, pass, n_series = 0;
-    kf->n_const = 0;
-    for (i = 0; i < n; i++) {
-        kf->dyn_of[i] = -1;
-    }
-    for (di = 0; di < nd; di++) {
-        kf->dyn_of[kf->dyn[di]] = di;
-    }
-    for (i = 0; i < n; i++) {
-        if (kf->dyn_of[i] < 0) {
-            kf->consts[kf->n_const++] = i;
-        }
-    }
-    for (l = 0; l < NW; l++) {
-        kf->gnc[l] = 0;
-    }
-    for (i = 0; i < n; i++) {
-        for (u = 0; u < kf->nzc[i]; u++) {
-            l = kf->nz[i * NW + u];
-            kf->gn[l * N + kf->gnc[l]++] = i;
-        }
-    }
-    for (i = 0; i < n * n; i++) {
-        share[i] = 0;
-        fqs[i] = 0;
-        fon[i] = 0;
-    }
-    for (l = 0; l < NW; l++) {
-        for (u = 0; u < kf->gnc[l]; u++) {
-            for (v = 0; v < kf->gnc[l]; v++) {
-                share[kf->gn[l * N + u] * n + kf->gn[l * N + v]] = 1;
-            }
-        }
-    }
-    for (i = 0; i < n; i++) {
-        kf->qnc[i] = 0;
-        for (j = 0; j < n; j++) {
-            if (share[i * n + j]) {
-                kf->qn[i * N + kf->qnc[i]++] = j;
-            }
-        }
-    }
-    /* (F Qc)_ij can be nonzero: row i dynamic, F_i,c nonzero for a noisy c that Qc couples to j */
-    for (di = 0; di < nd; di++) {
-        const int i1 = kf->dyn[di];
-        for (u = 0; u < kf->fqc[di]; u++) {
-            const int c = kf->fqz[di * N + u];
-            for (v = 0; v < kf->qnc[c]; v++) {
-                fqs[i1 * n + kf->qn[c * N + v]] = 1;
-            }
-        }
-        for (u = 0; u < kf->fnzc[di]; u++) {
-            j = kf->fnz[di * N + u];
-            kf->fsc[di * N + u] = kf->d[j] / kf->d[i1];
-            fon[i1 * n + j] = 1;
-        }
-    }
-    /* the series' entries first (nqd of them), then those only the third-order term of the
-     * per-interval propagation fills (up to nqd3) */
-    kf->nqd = 0;
-    for (pass = 0; pass < 2; pass++) {
-        for (u = 0; u < kf->nw; u++) {
-            const int r = kf->wset[u];
-            for (v = 0; v <= u; v++) {
-                const int c = kf->wset[v];
-                const int flex = kf->theta >= 0 && c >= kf->theta && r < kf->theta + 6 && (r - c == 0 || r - c == 3);
-                int kind = (share[r * n + c] ? 1 : 0) | (fqs[r * n + c] ? 2 : 0) | (fqs[c * n + r] ? 4 : 0);
-                /* 8: (F Qc F^T)_rc can be nonzero (the interval's third-order term): r, c
-                 * dynamic, F Qc's row r and F's row c share a noisy column */
-                for (l = 0; l < kf->nq && kf->dyn_of[r] >= 0 && kf->dyn_of[c] >= 0; l++) {
-                    const int jn = kf->noisy[l];
-                    if (fqs[r * n + jn] && fon[c * n + jn]) {
-                        kind |= 8;
-                        break;
-                    }
-                }
-                if (pass == 0 ? (kind & 7) || flex : kind == 8 && !flex) {
-                    int *q = kf->qd + 3 * kf->nqd;
-                    if (flex) {
-                        const int ax = (c - kf->theta) % 3, which = r == c ? (r < kf->theta + 3 ? 0 : 2) : 1;
-                        kf->flex_q[3 * ax + which] = kf->nqd;
-                    }
-                    q[0] = r;
-                    q[1] = c;
-                    q[2] = kind;
-                    kf->nqd++;
-                }
-            }
-        }
-        if (pass == 0) {
-            n_series = kf->nqd;
-        }
-    }
-    kf->nqd3 = kf->nqd;
-    kf->nqd = n_series;
-    if (kf->theta >= 0) {
-        for (i = 0; i < 3; i++) {
-            const int r[2] = {kf->theta + i, kf->theta + 3 + i};
-            for (u = 0; u < 2; u++) {
-                for (v = 0; v < 2; v++) {
-                    const int da = kf->dyn_of[r[u]];
-                    kf->flex_a[4 * i + 2 * u + v] = da * N + a_place(kf, da, r[v]);
-                }
-            }
-        }
-    }
-}
-
-/* The model's structure in the configuration (what aligner_kf_propagate and
- * aligner_kf_update skip): an entry of F or H is structurally nonzero if the generated
- * model gives it a nonzero value at either of two generic points (an entry zero at both
- * is zero everywhere: the entries are products of trigonometric and rational functions
- * of the inputs). With additive states the feedback turns the bias and axis-matrix
- * columns of the eps and dv rows by a 3x3 matrix (aligner_kf_propagate), so there a
- * column nonzero in one row of the block is counted in all three. F's rows per dynamic
- * state; Phi's rows from F's (I + F + F^2, plus the flexure's exact 2x2 blocks); H's
- * columns over the measurements kept. */
-void aligner_kf_model_structure(aligner_kf_t *kf)
-{
-    static const double rpy[2][3] = {{0.3, 0.2, 0.7}, {-1.1, 0.45, -2.3}};
-    static const double v[2][3] = {{10.0, -3.0, 1.0}, {-7.5, 22.0, -0.4}};
-    static const double f[2][3] = {{0.3, -0.2, -9.7}, {-1.2, 0.8, -9.1}};
-    static const double w[2][3] = {{0.01, 0.02, -0.03}, {-0.2, 0.07, 0.11}};
-    static const double lat[2] = {0.6, -0.9}, h[2] = {100.0, 2500.0};
-    static const double om[2][3] = {{1.0, 1.0, 1.0}, {12.0, 9.0, 14.0}}, ze[2][3] = {{1.0, 1.0, 1.0}, {0.1, 0.2, 0.3}};
-    double fj[N * N], gj[N * NW], hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N];
-    unsigned char fnz[N * N], hnz[N];
-    const int n = kf->n, nd = kf->n_dyn;
-    int pt, i, j, l, di, part;
-    for (i = 0; i < N * N; i++) {
-        fnz[i] = 0;
-    }
-    for (i = 0; i < N; i++) {
-        hnz[i] = 0;
-    }
-    for (pt = 0; pt < 2; pt++) {
-        aligner_kalman_jacobians(rpy[pt], v[pt], lat[pt], h[pt], f[pt], w[pt], om[pt], ze[pt], fj, gj);
-        for (i = 0; i < N * N; i++) {
-            fnz[i] |= fj[i] != 0.0;
-        }
-        aligner_kalman_measurement_jacobians(rpy[pt], v[pt], lat[pt], h[pt], w[pt], hv, ha, he, hp);
-        for (part = 0; part < kf->cfg.n_measurements; part++) {
-            const int kind = kf->cfg.measurements[part];
-            const double *hf = kind == ALIGNER_KF_VELOCITY ? hv
-                               : kind == ALIGNER_KF_POSITION ? hp
-                               : kf->cfg.attitude_form == ALIGNER_KF_ROTVEC ? ha : he;
-            for (i = 0; i < 3; i++) {
-                for (j = 0; j < N; j++) {
-                    hnz[j] |= hf[i * N + j] != 0.0;
-                }
-            }
-        }
-    }
-    if (kf->additive) {
-        int s, r, c;
-        for (s = 0; s < 2; s++) {
-            const int row = s == 0 ? DV_ : EPS_, bias = s == 0 ? BA_ : BG_, mm = s == 0 ? MA_ : MG_;
-            for (c = 0; c < 9; c++) {
-                const int col = c < 3 ? bias + c : mm + c - 3;
-                const int any = fnz[row * N + col] | fnz[(row + 1) * N + col] | fnz[(row + 2) * N + col];
-                for (r = 0; r < 3; r++) {
-                    fnz[(row + r) * N + col] = (unsigned char)any;
-                }
-            }
-        }
-    }
-    kf->nh = 0;
-    for (j = 0; j < n; j++) {
-        if (hnz[kf->keep[j]]) {
-            kf->hcols[kf->nh++] = j;
-        }
-    }
-    for (di = 0; di < nd; di++) {
-        const int row = kf->keep[kf->dyn[di]];
-        kf->fnzc[di] = 0;
-        kf->fqc[di] = 0;
-        for (j = 0; j < n; j++) {
-            if (fnz[row * N + kf->keep[j]]) {
-                kf->fnz[di * N + kf->fnzc[di]++] = j;
-                if (kf->in_q[j]) {
-                    kf->fqz[di * N + kf->fqc[di]++] = j;
-                }
-            }
-        }
-    }
-    for (di = 0; di < nd; di++) {
-        const int row = kf->keep[kf->dyn[di]];
-        kf->pnzc[di] = 0;
-        for (j = 0; j < n; j++) {
-            int on = j == kf->dyn[di] || fnz[row * N + kf->keep[j]];
-            for (l = 0; !on && l < nd; l++) {
-                const int mid = kf->keep[kf->dyn[l]];
-                on = fnz[row * N + mid] && fnz[mid * N + kf->keep[j]];
-            }
-            if (kf->theta >= 0 && row >= THETA_) {   /* the flexure's exact 2x2 block */
-                on = on || j == kf->dyn[di] + (row >= ALIGNER_KALMAN_STATE_THETA_DOT ? -3 : 3);
-            }
-            if (on) {
-                kf->pnz[di * N + kf->pnzc[di]++] = j;
-            }
-        }
-    }
-    /* groups of three dynamic rows (a navigation error's three axes): on the union of
-     * their structures when that adds at most a quarter more entries, so that B = A P
-     * and B A^T take the three rows together (aligner_kf_propagate); the entries added
-     * are zeros of A, which change no bit of the sums (a finite sum begun at +0.0 is
-     * never -0.0, and adding +-0.0 to it is exact) */
-    for (di = 0; di < nd; di++) {
-        kf->dgrp[di] = 1;
-    }
-    for (di = 0; di + 2 < nd; di += 3) {
-        unsigned char on[N];
-        int cnt = 0, tot = kf->pnzc[di] + kf->pnzc[di + 1] + kf->pnzc[di + 2], g;
-        for (j = 0; j < n; j++) {
-            on[j] = 0;
-        }
-        for (g = 0; g < 3; g++) {
-            for (l = 0; l < kf->pnzc[di + g]; l++) {
-                on[kf->pnz[(di + g) * N + l]] = 1;
-            }
-        }
-        for (j = 0; j < n; j++) {
-            cnt += on[j];
-        }
-        if (4 * 3 * cnt <= 5 * tot) {
-            for (g = 0; g < 3; g++) {
-                kf->pnzc[di + g] = 0;
-                for (j = 0; j < n; j++) {
-                    if (on[j]) {
-                        kf->pnz[(di + g) * N + kf->pnzc[di + g]++] = j;
-                    }
-                }
-            }
-            kf->dgrp[di] = 3;
-            kf->dgrp[di + 1] = 0;
-            kf->dgrp[di + 2] = 0;
-        }
-    }
-    sparse_structure(kf);
 }
 
 /* P0 (scaled, reduced) from the prior and the lever-arm correlation of the transfer
@@ -433,6 +165,14 @@ void aligner_kf_initial_covariance(const aligner_kf_t *kf, const double w0[3], d
             p[i * N + j] = pf[kf->keep[i] * N + kf->keep[j]] / (kf->d[i] * kf->d[j]);
         }
     }
+}
+
+/* dynamic row di's products over the span of its structure (A's exact zeros included)
+ * rather than over the structure: the span at most an eighth longer */
+static int dense_span(const aligner_kf_t *kf, int di)
+{
+    const int m = kf->pnzc[di], span = kf->pnz[di * N + m - 1] + 1 - kf->pnz[di * N];
+    return 8 * span <= 9 * m;
 }
 
 /* x <- Phi x, P <- Phi P Phi^T + Qd over [k-1, k] (scaled, reduced), from F, G of the
@@ -484,6 +224,7 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
     double qd[N * (N + 1) / 2], a[ND_MAX * N], b[ND_MAX * N], bat[ND_MAX * ND_MAX], fq[ND_MAX * N], xn[ND_MAX];
     double half_dt2, third_dt3;
     const int n = kf->n, nd = kf->n_dyn, nq = kf->nq;
+    const int q0 = nq > 0 ? kf->noisy[0] : 0, q1 = nq > 0 ? kf->noisy[nq - 1] : -1, q_dense = q1 - q0 + 1 == nq;
     int i, j, l, di, u, v2;
     if (fm) {
         aligner_kalman_jacobians(rpy, v, lat, h, fm, wm, kf->cfg.flexure_omega_radps, kf->cfg.flexure_zeta, fj, gj);
@@ -572,9 +313,17 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
     /* Qc = G diag(q) G^T (scaled) on the noisy states, as the sum over the noise inputs
      * (ascending) of q_l g_l g_l^T over the states each drives; lower triangle, mirrored */
     for (u = 0; u < nq; u++) {
-        const int r = kf->noisy[u];
-        for (v2 = 0; v2 < nq; v2++) {
-            qc[r * N + kf->noisy[v2]] = 0.0;
+        /* the noisy rows zero on the noisy states, over their span where it is them (F Qc
+         * then takes the rows dense there) */
+        double *restrict qr = qc + kf->noisy[u] * N;
+        if (q_dense) {
+            for (j = q0; j <= q1; j++) {
+                qr[j] = 0.0;
+            }
+        } else {
+            for (v2 = 0; v2 < nq; v2++) {
+                qr[kf->noisy[v2]] = 0.0;
+            }
         }
     }
     for (l = 0; l < NW; l++) {
@@ -596,35 +345,39 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
             qc[kf->noisy[v2] * N + r] = qc[r * N + kf->noisy[v2]];
         }
     }
-    /* A = Phi - I = F dt + (F dt)^2 / 2 on the dynamic rows, over their structure (pnz):
-     * a[di * N + u] the entry at column pnz[di * N + u] */
+    /* A = Phi - I = F dt + (F dt)^2 / 2 on the dynamic rows, each row dense over the span
+     * of its structure (pnz[di * N] to its last; a group's rows share it): a[di * N + j]
+     * the entry at column j, exact zeros off the structure */
     for (di = 0; di < nd; di++) {
-        double s2[N];
-        const int *nzr = kf->fnz + di * N, *pr = kf->pnz + di * N;
-        for (j = 0; j < n; j++) {
-            s2[j] = 0.0;
+        double *ar = a + di * N;
+        const int *nzr = kf->fnz + di * N, j0 = kf->pnz[di * N], j1 = kf->pnz[di * N + kf->pnzc[di] - 1];
+        int t;
+        for (t = j0; t <= j1; t++) {
+            ar[t] = 0.0;
         }
-        /* row dl of F dt over the span of its structure, zeros included: each entry's sum
-         * is the sparse one's, in the same order, with exact zeros between its terms
-         * (a finite sum begun at +0.0 is never -0.0, so adding +-0.0 changes no bit) */
+        /* (F dt)^2 into ar: row dl of F dt over the span of its structure, zeros included:
+         * each entry's sum is the sparse one's, in the same order, with exact zeros between
+         * its terms (a finite sum begun at +0.0 is never -0.0, so adding +-0.0 changes no
+         * bit); that span lies in the row's own */
         for (u = 0; u < kf->fnzc[di]; u++) {
             const int dl = kf->dyn_of[nzr[u]];
             if (dl >= 0 && kf->fnzc[dl] > 0) {
                 const double e = fdt[di * N + nzr[u]], *fl = fdt + dl * N;
-                const int j0 = kf->fnz[dl * N], j1 = kf->fnz[dl * N + kf->fnzc[dl] - 1];
-                int t;
-                for (t = j0; t <= j1; t++) {
-                    s2[t] += e * fl[t];
+                const int l0 = kf->fnz[dl * N], l1 = kf->fnz[dl * N + kf->fnzc[dl] - 1];
+                for (t = l0; t <= l1; t++) {
+                    ar[t] += e * fl[t];
                 }
             }
         }
-        for (u = 0; u < kf->pnzc[di]; u++) {
-            j = pr[u];
-            a[di * N + u] = fdt[di * N + j] + s2[j] / 2;
+        for (t = j0; t <= j1; t++) {
+            ar[t] = fdt[di * N + t] + ar[t] / 2;
         }
     }
-    /* (F Qc)_rc on the dynamic rows: over F's noisy columns and the states Qc couples them to */
-    for (di = 0; di < nd; di++) {
+    /* (F Qc)_rc on the dynamic rows: over F's noisy columns, each times its row of Qc over
+     * the noisy states' span where they are all of it (the zeros there, off the states Qc
+     * couples it to, exact zero terms: no bit of a sum begun at +0.0 changes), else over
+     * the states Qc couples it to */
+    for (di = 0; !q_dense && di < nd; di++) {
         const int *qr = kf->fqz + di * N;
         for (v2 = 0; v2 < nq; v2++) {
             fq[di * N + kf->noisy[v2]] = 0.0;
@@ -635,6 +388,20 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
             int t;
             for (t = 0; t < kf->qnc[c]; t++) {
                 fq[di * N + qn[t]] += e * qc[c * N + qn[t]];
+            }
+        }
+    }
+    for (di = 0; q_dense && di < nd; di++) {
+        const int *qr = kf->fqz + di * N;
+        double *restrict fr = fq + di * N;
+        for (j = q0; j <= q1; j++) {
+            fr[j] = 0.0;
+        }
+        for (u = 0; u < kf->fqc[di]; u++) {
+            const int c = qr[u];
+            const double e = fs[di * N + c], *restrict qcr = qc + c * N;
+            for (j = q0; j <= q1; j++) {
+                fr[j] += e * qcr[j];
             }
         }
     }
@@ -678,12 +445,13 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
             qd[kf->flex_q[3 * i + 2]] = qf[3] / (kf->d[r[1]] * kf->d[r[1]]);
         }
     }
-    /* x <- (I + A) x on the dynamic rows */
+    /* x <- (I + A) x on the dynamic rows (over each row's span: the exact zeros of A
+     * there change no bit of the sum) */
     for (di = 0; di < nd; di++) {
-        const int *pr = kf->pnz + di * N;
+        const int j0 = kf->pnz[di * N], j1 = kf->pnz[di * N + kf->pnzc[di] - 1];
         double sx = 0.0;
-        for (u = 0; u < kf->pnzc[di]; u++) {
-            sx += a[di * N + u] * x[pr[u]];
+        for (j = j0; j <= j1; j++) {
+            sx += a[di * N + j] * x[j];
         }
         xn[di] = x[kf->dyn[di]] + sx;
     }
@@ -694,21 +462,38 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
      * row of A is zero): B over A's nonzeros, then the lower triangle of the dynamic rows,
      * mirrored; the constant block is P's */
     for (di = 0; di < nd; di += kf->dgrp[di]) {
-        const int *pr = kf->pnz + di * N, m = kf->pnzc[di];
+        const int nr = kf->dgrp[di] == 3 ? 3 : 1, j0 = kf->pnz[di * N], m = kf->pnzc[di];
         const double *rows[N];
-        for (u = 0; u < m; u++) {
-            rows[u] = p_src + pr[u] * N;
+        /* a group's three rows together: each row of P read once for the three; over their
+         * span (A's exact zeros there change no bit) where it is at most an eighth more than
+         * the structure, else over the structure (coefficients gathered) */
+        if (dense_span(kf, di)) {
+            for (u = 0; u < kf->pnz[di * N + m - 1] + 1 - j0; u++) {
+                rows[u] = p_src + (j0 + u) * N;
+            }
+            aligner_kf_rows_times(nr, a + di * N + j0, N, u, rows, n, b + di * N, N);
+        } else {
+            double ac[3 * N];
+            int r;
+            for (u = 0; u < m; u++) {
+                rows[u] = p_src + kf->pnz[di * N + u] * N;
+                for (r = 0; r < nr; r++) {
+                    ac[r * N + u] = a[(di + r) * N + kf->pnz[di * N + u]];
+                }
+            }
+            aligner_kf_rows_times(nr, ac, N, m, rows, n, b + di * N, N);
         }
-        /* a group's three rows together: each row of P read once for the three */
-        aligner_kf_rows_times(kf->dgrp[di] == 3 ? 3 : 1, a + di * N, N, m, rows, n, b + di * N, N);
     }
     /* B A^T on the lower triangle of the dynamic rows, a group of rows (aligner_kf_model_structure)
-     * against a group at a time: entry (di, dj) the sum over u ascending of B_di,pnz(dj,u) A_dj,u */
+     * against a group at a time: entry (di, dj) the sum over the span of row dj of A ascending
+     * of B_di,t A_dj,t (A's exact zeros there change no bit) */
     for (di = 0; di < nd; di += kf->dgrp[di]) {
         int dj;
         for (dj = 0; dj <= di; dj += kf->dgrp[dj]) {
-            const int *pr = kf->pnz + dj * N, m = kf->pnzc[dj];
-            if (kf->dgrp[di] == 3 && kf->dgrp[dj] == 3) {
+            const int j0 = kf->pnz[dj * N], j1 = kf->pnz[dj * N + kf->pnzc[dj] - 1];
+            if (kf->dgrp[di] == 3 && kf->dgrp[dj] == 3 && !dense_span(kf, dj)) {
+                /* over the structure */
+                const int *pr = kf->pnz + dj * N, m = kf->pnzc[dj];
                 const double *b0 = b + di * N, *b1 = b0 + N, *b2 = b1 + N;
                 const double *a0 = a + dj * N, *a1 = a0 + N, *a2 = a1 + N;
                 double s00 = 0.0, s01 = 0.0, s02 = 0.0, s10 = 0.0, s11 = 0.0, s12 = 0.0;
@@ -716,7 +501,33 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
                 int r, c;
                 for (u = 0; u < m; u++) {
                     const int t = pr[u];
-                    const double x0 = b0[t], x1 = b1[t], x2 = b2[t], y0 = a0[u], y1 = a1[u], y2 = a2[u];
+                    const double x0 = b0[t], x1 = b1[t], x2 = b2[t], y0 = a0[t], y1 = a1[t], y2 = a2[t];
+                    s00 += x0 * y0;
+                    s01 += x0 * y1;
+                    s02 += x0 * y2;
+                    s10 += x1 * y0;
+                    s11 += x1 * y1;
+                    s12 += x1 * y2;
+                    s20 += x2 * y0;
+                    s21 += x2 * y1;
+                    s22 += x2 * y2;
+                }
+                {
+                    const double blk[9] = {s00, s01, s02, s10, s11, s12, s20, s21, s22};
+                    for (r = 0; r < 3; r++) {
+                        for (c = 0; c < 3 && dj + c <= di + r; c++) {
+                            bat[(di + r) * ND_MAX + dj + c] = blk[3 * r + c];
+                        }
+                    }
+                }
+            } else if (kf->dgrp[di] == 3 && kf->dgrp[dj] == 3) {
+                const double *b0 = b + di * N, *b1 = b0 + N, *b2 = b1 + N;
+                const double *a0 = a + dj * N, *a1 = a0 + N, *a2 = a1 + N;
+                double s00 = 0.0, s01 = 0.0, s02 = 0.0, s10 = 0.0, s11 = 0.0, s12 = 0.0;
+                double s20 = 0.0, s21 = 0.0, s22 = 0.0;
+                int r, c, t;
+                for (t = j0; t <= j1; t++) {
+                    const double x0 = b0[t], x1 = b1[t], x2 = b2[t], y0 = a0[t], y1 = a1[t], y2 = a2[t];
                     s00 += x0 * y0;
                     s01 += x0 * y1;
                     s02 += x0 * y2;
@@ -736,14 +547,14 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
                     }
                 }
             } else {
-                int r, c;
+                int r, c, t;
                 for (r = 0; r < (kf->dgrp[di] == 3 ? 3 : 1); r++) {
                     const double *br = b + (di + r) * N;
                     for (c = 0; c < (kf->dgrp[dj] == 3 ? 3 : 1) && dj + c <= di + r; c++) {
                         const double *ac = a + (dj + c) * N;
                         double sp = 0.0;
-                        for (u = 0; u < m; u++) {
-                            sp += br[pr[u]] * ac[u];
+                        for (t = j0; t <= j1; t++) {
+                            sp += br[t] * ac[t];
                         }
                         bat[(di + r) * ND_MAX + dj + c] = sp;
                     }

@@ -26,6 +26,12 @@
 
 
 
+/* aligner_wrap_pi with its usual case (|a| <= pi, returned untouched) inline */
+static double wrap_pi(double a)
+{
+    return fabs(a) <= 3.14159265358979323846 ? a : aligner_wrap_pi(a);
+}
+
 /* C_b^n = Rz(yaw) Ry(pitch) Rx(roll) (aligner_dcm_from_euler) from the angles' sines s
  * and cosines c */
 static void dcm_from_trig(const double s[3], const double c[3], double d[9])
@@ -54,7 +60,7 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
         aligner_sincos4(ang, e->sin4, e->cos4);
     }
     /* the slave's DCM, kept with the epoch for the next strapdown step */
-    aligner_dcm_from_quat(q, e->c_slave);
+    aligner_dcm_of_quat(q, e->c_slave);
     if (rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_EXACT) {
         /* from the two DCMs: the slave's Euler angles (three atan2) and their sines are
          * not needed */
@@ -72,7 +78,7 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
             return ALIGNER_ERR_DIVERGED;
         }
         for (i = 0; i < 3; i++) {
-            d[i] = aligner_wrap_pi(rpy[i] - m->rpy_rad[i]);
+            d[i] = wrap_pi(rpy[i] - m->rpy_rad[i]);
         }
         if (rt->cfg.misalignment_order == ALIGNER_MISALIGNMENT_FIRST) {
             aligner_misalignment_first_order(m->rpy_rad, d, e->err);
@@ -84,7 +90,7 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
         e->err[3 + i] = v[i] - m->v_ned_mps[i];
     }
     e->err[6] = lat - m->lat_rad;
-    e->err[7] = aligner_wrap_pi(lon - m->lon_rad);
+    e->err[7] = wrap_pi(lon - m->lon_rad);
     e->err[8] = h - m->h_m;
     /* dv and dp are finite: differences of values the checks have bounded (the master's by
      * aligner_check_nav, the INS's by aligner_check_ins or its restart from the master); in the
@@ -111,6 +117,25 @@ static int errors(const aligner_runtime_t *rt, const double q[4], const double v
 static const aligner_epoch_t *epoch_at(const aligner_runtime_t *rt, long i, long k, const aligner_epoch_t *cur)
 {
     return i == k ? cur : &rt->hist[(unsigned long)i % ALIGNER_HISTORY];
+}
+
+/* whether y[0..5], x[0..5] and tau are all finite: x * 0 is 0 for every finite x and NaN
+ * otherwise (aligner_finite3), and a sum of such terms is 0 in any order exactly when every
+ * term is; with GCC or clang the terms run as SIMD pairs (the test's answer does not depend
+ * on the order of the sum) */
+static int finite13(const double y[6], const double x[6], double tau)
+{
+#if defined(__GNUC__) || defined(__clang__)
+    const aligner_v2d_t y01 = {y[0], y[1]}, y23 = {y[2], y[3]}, y45 = {y[4], y[5]};
+    const aligner_v2d_t x01 = {x[0], x[1]}, x23 = {x[2], x[3]}, x45 = {x[4], x[5]};
+    const aligner_v2d_t t = {tau, 0.0};
+    const aligner_v2d_t s = (((y01 * 0.0 + y23 * 0.0) + (y45 * 0.0 + x01 * 0.0)) + ((x23 * 0.0 + x45 * 0.0) + t * 0.0));
+    return s[0] + s[1] == 0.0;
+#else
+    return y[0] * 0.0 + y[1] * 0.0 + y[2] * 0.0 + y[3] * 0.0 + y[4] * 0.0 + y[5] * 0.0 + x[0] * 0.0 + x[1] * 0.0
+               + x[2] * 0.0 + x[3] * 0.0 + x[4] * 0.0 + x[5] * 0.0 + tau * 0.0
+           == 0.0;
+#endif
 }
 
 /* The estimate of epoch j (segment [s0, s1], s1 the last epoch received in it) into
@@ -232,11 +257,9 @@ static int emit(const aligner_runtime_t *rt, long j, long s0, long s1, int kind,
         y[i] = a * y[i] + (1.0 - a) * x[i];
     }
 
-    /* all finite: x * 0 is 0 for every finite x and NaN otherwise (aligner_finite3), one sum;
-     * *o is written only when the estimate is good (the step may write it into the state) */
-    if (!(y[0] * 0.0 + y[1] * 0.0 + y[2] * 0.0 + y[3] * 0.0 + y[4] * 0.0 + y[5] * 0.0 + x[0] * 0.0 + x[1] * 0.0
-              + x[2] * 0.0 + x[3] * 0.0 + x[4] * 0.0 + x[5] * 0.0 + tau * 0.0
-          == 0.0)) {
+    /* all finite (finite13); *o is written only when the estimate is good (the step may
+     * write it into the state) */
+    if (!finite13(y, x, tau)) {
         return ALIGNER_ERR_NUMERIC;
     }
     /* element-wise copies (aligner_copy3), not loops: a copy loop may be compiled into a call
@@ -352,11 +375,11 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
     if (!(weight >= 0.0 && weight <= 1.0)) {
         return weight == weight ? ALIGNER_ERR_RANGE : ALIGNER_ERR_NONFINITE;
     }
-    rc = aligner_check_pair(imu, master);
+    rc = aligner_check_pair_inline(imu, master);
     if (rc != ALIGNER_OK) {
         return rc;
     }
-    if (k == 0 ? imu->t_s != rt->init.t_s : (rc = aligner_check_step(rt->hist[(unsigned long)(k - 1) % ALIGNER_HISTORY].t_s, imu->t_s)) != ALIGNER_OK) {
+    if (k == 0 ? imu->t_s != rt->init.t_s : (rc = aligner_check_step_inline(rt->hist[(unsigned long)(k - 1) % ALIGNER_HISTORY].t_s, imu->t_s)) != ALIGNER_OK) {
         return k == 0 ? ALIGNER_ERR_TIME : rc;
     }
     /* the filter works on a copy (a refused step leaves the state as it was) */
@@ -400,15 +423,13 @@ int aligner_runtime_step_weighted(aligner_runtime_t *rt, const aligner_imu_t *im
     } else {
         /* the previous epoch's slave DCM is that of the INS's attitude, rt->ins.q */
         aligner_ins_propose_dcm(&rt->ins, &cur, rt->hist[(unsigned long)(k - 1) % ALIGNER_HISTORY].c_slave, q, v, pos);
-        rc = aligner_check_ins(q, v, pos);
-        if (rc != ALIGNER_OK) {
-            return rc;
+        if (!aligner_ins_good(q, v, pos)) {
+            return ALIGNER_ERR_DIVERGED; /* aligner_check_ins */
         }
     }
     e.t_s = imu->t_s;
     e.weight = weight;
     aligner_copy3(cur.f_b_mps2, e.f);
-    aligner_copy3(cur.w_ib_b_radps, e.w);
     e.master = *master;
     rc = errors(rt, q, v, pos[0], pos[1], pos[2], master, &e);
     if (rc != ALIGNER_OK) {

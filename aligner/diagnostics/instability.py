@@ -82,35 +82,113 @@ def block_estimates(t_s, est, sigma, n_blocks: int = MAX_BLOCKS):
     t_s (N,) s; est, sigma (N,) one axis's cumulative estimate and its sigma. Returns
     (t_mid (M,), dur (M,) s, y (M,), var (M,)): each stretch's mid-time, length, own
     estimate and its variance; stretches whose information does not grow are merged
-    with the next. Empty arrays when fewer than two usable rows.
+    with the next. Empty arrays when fewer than two usable stretches.
+
+    Where the information falls from one row to the next, no stretch spans the fall: the
+    stretches are those of each run of rows between falls
+    (:func:`runs_of_growing_information`), and the stretch across a fall is left out. A
+    fall is one of two things (:func:`restated_scales`):
+
+    - a restated sigma: the windowed method's noise rounds re-estimate the noise as its
+      window grows, and a sigma that steps up is the same information on a new noise
+      scale. The variances of the stretches before it are put on the scale after it,
+      times the ratio of the information just before the step to just after (one row's
+      gain in information, a fraction of about 1/N of it, is taken for rescaling);
+    - a restart: a new segment's filter starting from its prior (the Kalman filter's
+      segments of a long record), whose information is that of a start, not of the
+      record so far. Its stretches are on the same scale as those before it, as they are.
+
+    Without a fall that is the whole series, as it is.
     """
     t = np.asarray(t_s, dtype=float)
     b = np.asarray(est, dtype=float)
     s = np.asarray(sigma, dtype=float)
     ok = np.isfinite(t) & np.isfinite(b) & np.isfinite(s) & (s > 0)
-    t, b, s = t[ok], b[ok], s[ok]
+    if not ok.all():
+        t, b, s = t[ok], b[ok], s[ok]
     empty = (np.zeros(0),) * 4
     if len(t) < 3:
         return empty
     info = 1.0 / (s * s)
     edges = np.linspace(t[0], t[-1], n_blocks + 1)
     idx = np.unique(np.clip(np.searchsorted(t, edges), 0, len(t) - 1))
+    runs = runs_of_growing_information(info)
+    if len(runs) == 1:
+        k = _kept_edges(info, idx)
+        if len(k) < 3:
+            return empty
+        parts, scales = [k], [1.0]
+    else:
+        parts, scales = [], []
+        # each run's variances on the last run's scale: the product of the steps after it
+        steps = restated_scales(t, info, runs)
+        after = np.concatenate([np.cumprod(steps[::-1])[::-1], [1.0]])
+        for (first, last), scale in zip(runs, after):
+            inside = idx[(idx > first) & (idx < last)]
+            k = _kept_edges(info, np.concatenate([[first], inside, [last]]))
+            if len(k) >= 2:
+                parts.append(k)
+                scales.append(scale)
+        if sum(len(k) - 1 for k in parts) < 2:
+            return empty
+    cols = []
+    for k, scale in zip(parts, scales):
+        di = np.diff(info[k])
+        y = np.diff(info[k] * b[k]) / di
+        t0, t1 = t[k[:-1]], t[k[1:]]
+        cols.append((0.5 * (t0 + t1), t1 - t0, y, (1.0 / di) * scale if scale != 1.0 else 1.0 / di))
+    if len(cols) == 1:
+        return cols[0]
+    return tuple(np.concatenate([c[j] for c in cols]) for j in range(4))
+
+
+def runs_of_growing_information(info) -> list[tuple[int, int]]:
+    """[(first, last) row of each run] of an information series (N,) cut where it falls
+    by more than 1e-9 of itself from one row to the next (a restated sigma or a restart:
+    :func:`restated_scales`); one run, (0, N - 1), when it never falls."""
+    info = np.asarray(info, dtype=float)
+    falls = np.flatnonzero(info[1:] < info[:-1] * (1 - 1e-9))
+    starts = np.concatenate([[0], falls + 1])
+    ends = np.concatenate([falls, [len(info) - 1]])
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+#: a run whose information at its start, per second of the record so far, is at least this
+#: fraction of the next run's at its end (per second to there) continues the record's
+#: information on a new scale (a restated sigma); below, it starts over (a restart). The
+#: information of a cumulative estimate grows about in proportion to the time (within the
+#: motion's few-fold changes of observability); a restart's starts from its prior, orders
+#: of magnitude below (3.6e-9 of the record's on the Kalman filter's 300-s segments)
+RESTATED_RATE_FRACTION = 0.1
+
+
+def restated_scales(t, info, runs) -> list[float]:
+    """Per fall between consecutive runs (:func:`runs_of_growing_information`) of an
+    information series info (N,) at times t (N,) s: the factor that puts the variances
+    before the fall on the scale after it, info just before over just after where the run
+    after it is a restated sigma (its information at its start per second since t[0] is at
+    least RESTATED_RATE_FRACTION of that at its end), 1.0 where it is a restart."""
+    out = []
+    for (_, last), (first, end) in zip(runs[:-1], runs[1:]):
+        rate_start = info[first] / max(t[first] - t[0], 1e-300)
+        rate_end = info[end] / max(t[end] - t[0], 1e-300)
+        out.append(float(info[last] / info[first]) if rate_start >= RESTATED_RATE_FRACTION * rate_end else 1.0)
+    return out
+
+
+def _kept_edges(info, idx) -> np.ndarray:
+    """The edges idx (increasing rows) whose information exceeds the last kept one's by
+    more than 1e-9 of it (the first always kept): a stretch the sigma does not shrink
+    over is merged with the next."""
     grows = info[idx[1:]] > info[idx[:-1]] * (1 + 1e-9)
     if np.all(grows):
         # every edge's information above the one before it: the loop below would keep each
-        k = idx
-    else:
-        keep = [idx[0]]
-        for i in idx[1:]:
-            if info[i] > info[keep[-1]] * (1 + 1e-9):
-                keep.append(i)
-        k = np.asarray(keep)
-    if len(k) < 3:
-        return empty
-    di = np.diff(info[k])
-    y = np.diff(info[k] * b[k]) / di
-    t0, t1 = t[k[:-1]], t[k[1:]]
-    return 0.5 * (t0 + t1), t1 - t0, y, 1.0 / di
+        return idx
+    keep = [idx[0]]
+    for i in idx[1:]:
+        if info[i] > info[keep[-1]] * (1 + 1e-9):
+            keep.append(i)
+    return np.asarray(keep)
 
 
 def local_level_loglik(y, var, dt, dur, ratios, compiled: bool = True):
@@ -147,10 +225,25 @@ def local_level_loglik(y, var, dt, dur, ratios, compiled: bool = True):
     return (ll[:, 0], c[:, 0]) if one else (ll, c)
 
 
+#: stretches between renormalisations of the product of fractions in the recursion's sum of
+#: log s (c/aligner_diagnostics.h ALIGNER_LOCAL_LEVEL_RENORM: each fraction >= 1/2, so the
+#: product stays above 2^-512)
+RENORM_STRETCHES = 512
+#: ln 2 in two parts (fdlibm's, as c/aligner_diagnostics.c): the high one with 32 significant
+#: bits, exact times an exponent sum below 2^21
+LN2_HI = float.fromhex("0x1.62e42feep-1")
+LN2_LO = float.fromhex("0x1.a39ef35793c76p-33")
+
+
 def numpy_recursion_sums(y, var, dt, dur, r) -> tuple[np.ndarray, np.ndarray]:
     """(ssq (A, K), logdet (A, K)): :func:`local_level_loglik`'s recursion in numpy, the
     sums of nu^2 / s and of log s over the stretches 1 .. M-1, from y, var, dur (M, A), dt
-    (M-1, A) and ratios r (K, A)."""
+    (M-1, A) and ratios r (K, A).
+
+    The sum of log s as one logarithm of a product: s = f 2^e (np.frexp, f in [1/2, 1)),
+    the fractions multiplied and the exponents added, log s summed = e ln 2 + log(prod f)
+    (the C routine's operations, c/aligner_diagnostics.h, so the same numbers). It differs
+    from adding M logarithms by their roundings: a few ulps of the sum."""
     # the recursion's state as (A, K), a series' grid contiguous and its stretch values
     # broadcast along it as scalars (numpy's inner loops run over the grid, not over the
     # few series); the same operations on each element, so the same numbers
@@ -160,22 +253,33 @@ def numpy_recursion_sums(y, var, dt, dur, r) -> tuple[np.ndarray, np.ndarray]:
     x = np.broadcast_to(y[:, 0], r.shape).copy()
     p = var[:, 0] + r * dur[:, 0] / 12.0
     ssq = np.zeros(r.shape)
-    logdet = np.zeros(r.shape)
+    expo = np.zeros(r.shape)
+    prod = np.ones(r.shape)
     for j in range(1, m):
         p = p + r * dt[:, j - 1]
         s = p + var[:, j] + r * dur[:, j] / 12.0
         nu = y[:, j] - x
         ssq += nu * nu / s
-        logdet += np.log(s)
+        frac, e = np.frexp(s)
+        prod *= frac
+        expo += e
         gain = p / s
         x = x + gain * nu
         p = (1.0 - gain) * p
-    return ssq, logdet
+        if j % RENORM_STRETCHES == 0:
+            prod, e = np.frexp(prod)
+            expo += e
+    return ssq, expo * LN2_HI + (np.log(prod) + expo * LN2_LO)
+
+
+#: the grid's factors of the scale (_grid), made once
+_GRID_FACTORS = np.logspace(-6, 6, 241)
+_GRID_FACTORS.flags.writeable = False
 
 
 def _grid(scale: float) -> np.ndarray:
     """The ratios q^2 / c searched: 0, then from far below to far above `scale`."""
-    return np.concatenate([[0.0], scale * np.logspace(-6, 6, 241)])
+    return np.concatenate([[0.0], scale * _GRID_FACTORS])
 
 
 def _axis_scale(t, var) -> float:
@@ -251,8 +355,8 @@ def triad_fits(axes) -> tuple[list, dict]:
     if not used:
         return fits, triad
     data = {i: tuple(np.asarray(a, dtype=float) for a in axes[i]) for i in used}
-    own = {i: _grid(_axis_scale(data[i][0], data[i][3])) for i in used}
     scales = [_axis_scale(data[i][0], data[i][3]) for i in used]
+    own = {i: _grid(scale) for i, scale in zip(used, scales)}
     shared = _grid(float(np.exp(np.mean(np.log(scales)))))
     if len({len(data[i][2]) for i in used}) == 1:
         # columns: each axis on its own grid, then each on the shared one

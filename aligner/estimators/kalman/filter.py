@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ...core import settings as KS
+from ...core.cbuild import address
 from ...core.columns import INSTANT, MEAN_PREV
 from ...core.data import ImuData, MasterData, NavSolution, NavState
 from ...core.earth import radii_m
@@ -50,7 +51,7 @@ from .model import (
     third_order,
 )
 from .noise import NO_GRADE_NEEDS, fill_measurement_noise, grade_noise, measurement_sigmas
-from .steps import COMPILED, NUMPY, compiled_arithmetic, filter_steps
+from .steps import COMPILED, NUMPY, UpdateRows, compiled_arithmetic, filter_steps
 
 
 def _at_epochs(x, samples: str, t_s=None):
@@ -108,8 +109,9 @@ def automatic_passes(s, sigma_bias_gyro_radps, first_interval_s: float) -> int:
 #: at most this many IMU steps of F (39x39), G and Phi, Qd (n x n) are formed at once (~25 MB per 39x39 array)
 _BLOCK_STEPS = 2000
 #: the H of at least this many updates are formed at once where they do not depend on the
-#: slave's corrections (UpdateMatrices: 4 x 3 x 39 doubles each from the generated function)
-_BLOCK_UPDATES = 2000
+#: slave's corrections (UpdateMatrices: 4 x 3 x 39 doubles each from the generated function;
+#: 500 keep a block's ~2 MB of them near the cache, which 2000 did not: ~40 % less time per H)
+_BLOCK_UPDATES = 500
 
 
 class MasterInputs:
@@ -121,13 +123,26 @@ class MasterInputs:
         self.nav = nav
         self.lo = self.hi = 0
         self.parts: tuple[np.ndarray, ...] = ()
+        self.base: tuple[int, ...] = ()
+        self.row_bytes: tuple[int, ...] = ()
 
     def rows(self, k0: int, k1: int) -> tuple[np.ndarray, ...]:
         """master_inputs of steps k0..k1-1 (step k: epochs k, k + 1)."""
+        self._cover(k0, k1)
+        return tuple(x[k0 - self.lo:k1 - self.lo] for x in self.parts)
+
+    def addresses(self, k0: int, k1: int) -> tuple[int, ...]:
+        """The addresses of step k0's rows of :meth:`rows`' arrays (C-contiguous float64),
+        which hold steps k0..k1-1: what the compiled model steps take (ModelSteps.into)."""
+        self._cover(k0, k1)
+        return tuple(b + (k0 - self.lo) * r for b, r in zip(self.base, self.row_bytes))
+
+    def _cover(self, k0: int, k1: int) -> None:
         if not (self.lo <= k0 and k1 <= self.hi):
             self.lo, self.hi = k0, min(len(self.nav.t_s) - 1, max(k1, k0 + 10 * _BLOCK_UPDATES))
-            self.parts = master_inputs(self.nav, self.lo, self.hi)
-        return tuple(x[k0 - self.lo:k1 - self.lo] for x in self.parts)
+            self.parts = tuple(np.ascontiguousarray(x, dtype=float) for x in master_inputs(self.nav, self.lo, self.hi))
+            self.base = tuple(address(x) for x in self.parts)
+            self.row_bytes = tuple(x.strides[0] for x in self.parts)
 
 
 class UpdateMatrices:
@@ -460,6 +475,14 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         # the slave INS's checks once for the record: each segment's corrected samples are
         # then finite where the corrections are (_require_finite), and integrated unchecked
         check_inputs(t, slave.f_b_mps2, slave.w_ib_b_radps, slave.samples)
+    # the updates (every epoch of meas but the first, which is none), each feedback segment's
+    # first, their times (the rows' times, the same every pass) and the flags as the C takes them
+    upd_all = np.flatnonzero(meas)
+    seg_first = np.searchsorted(upd_all, bounds, side="right").tolist()
+    rows_t = np.array([t[0]] + t[upd_all].tolist())
+    meas_u8 = np.ascontiguousarray(meas, dtype=np.uint8)
+    meas_at = address(meas_u8)
+    bridged_any = bool(q_scale.any())
     for pass_no in range(n_passes):
         corr_g, corr_a, corr_mu, corr_ma, corr_mg = (c.copy() for c in corr0)
         _require_finite(corr_g, corr_a, corr_mu, corr_ma, corr_mg)
@@ -481,11 +504,11 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         est0[M_A], est0[M_G] = corr_ma, corr_mg
         sig0 = np.full(S.N_STATE, np.nan)
         sig0[keep] = prior
-        rows_t, rows_nis = [t[0]], [np.nan]
-        # per block: the states and P's diagonals after its updates, and the corrections then
-        # (fed back, to be added to the states: the totals), made into rows after the pass
-        blk_x, blk_p, blk_corr = [], [], []
-        rows_white = [np.full(len(r_diag), np.nan)]
+        # the states, P's diagonals, NIS and whitened innovations after each update (the
+        # pass's rows, written in place), and per block the corrections then (fed back, to be
+        # added to the states: the totals) and its number of updates, made into rows after the pass
+        rows = UpdateRows(len(upd_all), ns, len(r_diag))
+        blk_corr, blk_counts = [], []
         feedback_at = []
         # the H of the updates: all at once where the lever arm is not kept, else per segment
         # (its columns need the corrected slave rate); u_run: the updates made so far
@@ -494,7 +517,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         master_in = MasterInputs(nav)
         rot_mu: np.ndarray | None = None
         mu_of_rot = b""
-        for a, b in zip(bounds[:-1], bounds[1:]):
+        for i_seg, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
             seg = slice(a, b + 1)
             if rot_mu is None or corr_mu.tobytes() != mu_of_rot:
                 # C_sb_hat^T, formed again only when the fed-back misalignment changed (to the bit)
@@ -516,41 +539,60 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             else:
                 sol, q_sol = integrate(t[seg], f_c, w_c, start, imu_samples=slave.samples, q0_wxyz=q_start, gravity=s.gravity,
                                        return_quaternions=True, euler=euler_measured, checked=True)
-            mnav = NavSolution(nav.t_s[seg], nav.rpy_rad[seg], nav.v_ned_mps[seg], nav.lat_rad[seg],
-                               nav.lon_rad[seg], nav.h_m[seg])
-            # the measurements of the feedback segment, all formed before its updates
-            upd_k = a + 1 + np.flatnonzero(meas[a + 1:b + 1])
+            # the measurements of the feedback segment (its updates: epochs a+1..b), all formed before its updates
+            upd_k = upd_all[seg_first[i_seg]:seg_first[i_seg + 1]]
             if pre is None:
                 assert w_pt is not None
                 h_all = measurement_jacobians(parts, s.attitude_form, nav, upd_k, w_pt[upd_k - a])
                 h_all, q_master = h_all[:, :, keep] * d[None, None, :], None
             else:
                 h_all, q_master = pre.rows(u_run, u_run + len(upd_k))
+            u_seg = u_run
             u_run += len(upd_k)
-            z_all = measurement_values(parts, s.attitude_form, nav, upd_k, sol, q_sol, upd_k - a, q_master)
+            z_all = np.ascontiguousarray(measurement_values(parts, s.attitude_form, nav, upd_k, sol, q_sol, upd_k - a,
+                                                            q_master), dtype=float)
+            h_all = np.ascontiguousarray(h_all, dtype=float)
+            h_at, z_at = address(h_all), address(z_all)
             upd = 0
-            for c0, c1 in _blocks(meas[a + 1:b + 1], per_update):
+            blocks = ((0, b - a),) if not per_update and b - a <= _BLOCK_STEPS else _blocks(meas[a + 1:b + 1], per_update)
+            for c0, c1 in blocks:
                 steps = q_scale[a + c0:a + c1]
+                bridged_blk = bridged_any and bool(steps.any())
                 upd_blk = meas[a + c0 + 1:a + c1 + 1]                          # an update after step j
-                n_blk = int(np.count_nonzero(upd_blk))
-                h_blk, z_blk = h_all[upd:upd + n_blk], z_all[upd:upd + n_blk]
+                n_blk = len(upd_k) if len(blocks) == 1 else int(np.count_nonzero(upd_blk))
                 # propagation "update": one step per measurement interval (model.interval_inputs),
                 # an update after each interval that ends at one
                 ends = interval_ends(upd_blk) if per_update else None
+                if model_steps is not None and not bridged_blk and ends is None:
+                    # the generated model's Phi, Qd, scaled, and the steps by them in one compiled
+                    # call on the inputs where they lie, the rows written in place
+                    # (aligner.estimators.kalman.steps.ModelSteps.into: the bits of the path below;
+                    # None where an S is not positive definite: the path below then)
+                    moved = model_steps.into(c1 - c0, master_in.addresses(a + c0, a + c1),
+                                             *imu_inputs(f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples), x, p,
+                                             meas_at + a + c0 + 1, n_blk, h_at + upd * h_all.strides[0],
+                                             z_at + upd * z_all.strides[0], rows, u_seg + upd)
+                    if moved is not None:
+                        arithmetic, (x, p) = COMPILED, moved
+                        upd += n_blk
+                        blk_corr.append(np.concatenate([corr_g, corr_a, corr_mu, corr_ma, corr_mg]))
+                        blk_counts.append(n_blk)
+                        continue
+                h_blk, z_blk = h_all[upd:upd + n_blk], z_all[upd:upd + n_blk]
                 upd_prop = upd_blk if ends is None else upd_blk[ends - 1]
                 done = None
-                if model_steps is not None and not steps.any():
-                    # the generated model's Phi, Qd, scaled, and the steps by them in one compiled
-                    # call (aligner.estimators.kalman.steps.compiled_model_steps: the bits of the
-                    # path below; None where an S is not positive definite: the path below then)
-                    inputs = (master_in.rows(a + c0, a + c1) + imu_inputs(f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples)
-                              if ends is None else
-                              interval_inputs(_sub_nav(mnav, c0, c1), f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, ends))
-                    done = model_steps(inputs, x, p, upd_prop, h_blk, z_blk, third=None if ends is None else third_order(ends))
+                if model_steps is not None and not bridged_blk and ends is not None:
+                    # the generated model's Phi, Qd of the intervals, scaled, and the steps by
+                    # them in one compiled call (aligner.estimators.kalman.steps.compiled_model_steps:
+                    # the bits of the path below; None where an S is not positive definite:
+                    # the path below then)
+                    inputs = interval_inputs(_sub_nav(nav, a + c0, a + c1), f_c[c0:c1 + 1], w_c[c0:c1 + 1],
+                                             slave.samples, ends)
+                    done = model_steps(inputs, x, p, upd_prop, h_blk, z_blk, third=third_order(ends))
                 if done is not None:
                     arithmetic, (x, p, bx, bp, bnis, bwhite) = COMPILED, done
                 else:
-                    sub = _sub_nav(mnav, c0, c1)
+                    sub = _sub_nav(nav, a + c0, a + c1)
                     sig_blk = None if signal is None else tuple(x[seg][c0:c1 + 1] for x in signal)
                     corr = (rot_mu @ ia, rot_mu @ ig) if ext else None
                     phi, qd = discrete_model(sub, f_c[c0:c1 + 1], w_c[c0:c1 + 1], slave.samples, q_psd, keep, flex,
@@ -576,13 +618,10 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                     # the steps of the block one at a time, compiled or in numpy (aligner.estimators.kalman.steps)
                     arithmetic, (x, p, bx, bp, bnis, bwhite) = filter_steps(x, p, phi, qd, upd_prop, h_blk, z_blk,
                                                                             r_diag, compiled=compiled)
+                rows.put(u_seg + upd, bx, bp, bnis, bwhite)
                 upd += n_blk
-                rows_t.extend(t[a + c0 + 1 + np.flatnonzero(upd_blk)].tolist())
-                blk_x.append(bx)
-                blk_p.append(bp)
                 blk_corr.append(np.concatenate([corr_g, corr_a, corr_mu, corr_ma, corr_mg]))
-                rows_nis.extend(bnis.tolist())
-                rows_white.extend(bwhite)
+                blk_counts.append(n_blk)
             if s.mode == "feedback" and b < n - 1:
                 est = np.zeros(S.N_STATE)
                 est[keep] = d * x
@@ -611,13 +650,13 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 x[lever_red] = x_lever
                 feedback_at.append(t[b])
 
-        est, sig = _update_rows(blk_x, blk_p, blk_corr, keep, d, est0, sig0)
+        est, sig = _update_rows(rows.x, rows.p_diag, blk_corr, blk_counts, keep, d, est0, sig0)
         # relinearise: the next pass starts from this pass's final estimate (see docs/methods/kalman.md)
         final = est[-1]
         corr0 = (final[B_G], final[B_A], final[MU], final[M_A], final[M_G])
     p_phys = p * np.outer(d, d)
     return KalmanOutput(
-        t_s=np.array(rows_t), bias_acc_mps2=est[:, B_A], bias_gyro_radps=est[:, B_G],
+        t_s=rows_t, bias_acc_mps2=est[:, B_A], bias_gyro_radps=est[:, B_G],
         sigma_bias_acc_mps2=sig[:, B_A], sigma_bias_gyro_radps=sig[:, B_G],
         misalignment_rad=est[:, MU] if has_mu else None,
         sigma_misalignment_rad=sig[:, MU] if has_mu else None,
@@ -627,8 +666,8 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         axis_matrix_gyro=est[:, M_G] if has_mg else None, sigma_axis_matrix_gyro=sig[:, M_G] if has_mg else None,
         flexure_rad=est[:, THETA] if (s.flexure == "gauss-markov") else None,
         sigma_flexure_rad=sig[:, THETA] if (s.flexure == "gauss-markov") else None,
-        nis=np.array(rows_nis), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
-        innovations_white=np.array(rows_white),
+        nis=np.concatenate([[np.nan], rows.nis]), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
+        innovations_white=np.vstack([np.full(len(r_diag), np.nan), rows.white]),
         state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s, arithmetic=arithmetic)
 
 
@@ -664,16 +703,15 @@ def _blocks(update, per_update: bool) -> list[tuple[int, int]]:
     return out
 
 
-def _update_rows(blk_x, blk_p, blk_corr, keep, d, est0, sig0) -> tuple[np.ndarray, np.ndarray]:
+def _update_rows(xs, ps, blk_corr, counts, keep, d, est0, sig0) -> tuple[np.ndarray, np.ndarray]:
     """(estimates, sigmas) (1 + U, N_STATE) of a pass: est0, sig0 (the prior's) then one row
-    per update, the totals (the fed-back corrections, blk_corr (B, 21): gyro, acc, mu,
-    M_a, M_g, plus the state) and the sigmas of the blocks' states blk_x and P diagonals
-    blk_p (B lists of (U_b, n), scaled: x = d x_s), NaN where a state is not kept. Formed
-    once for the pass, elementwise: the same bits as a block's rows formed after it."""
-    counts = [len(b) for b in blk_x]
-    if not sum(counts):
+    per update, the totals (the fed-back corrections of each block, blk_corr (B, 21):
+    gyro, acc, mu, M_a, M_g, held over its counts (B,) updates, plus the state) and the
+    sigmas of the states xs and P diagonals ps after each update ((U, n), scaled: x = d
+    x_s), NaN where a state is not kept. Formed once for the pass, elementwise: the same
+    bits as a block's rows formed after it."""
+    if not len(xs):
         return est0[None].copy(), sig0[None].copy()
-    xs, ps = np.concatenate(blk_x), np.concatenate(blk_p)
     corr = np.repeat(np.array(blk_corr), counts, axis=0)
     tot = np.zeros((len(xs), S.N_STATE))
     tot[:, keep] = d * xs

@@ -334,7 +334,8 @@ def measurement_jacobians(parts, attitude_form, nav: NavSolution, ks, w_ib_b_rad
 def master_quaternions(nav: NavSolution, ks) -> list:
     """The master's attitude quaternions (w, x, y, z) at epochs ks, as the rotation-vector
     attitude measurement takes them (measurement_values' q_master)."""
-    return [quat_from_euler(nav.rpy_rad[k]) for k in np.asarray(ks, dtype=int)]
+    # (the angles as Python floats: the same arithmetic, without numpy's per-scalar cost)
+    return [quat_from_euler(rpy) for rpy in np.asarray(nav.rpy_rad, dtype=float)[np.asarray(ks, dtype=int)].tolist()]
 
 
 def measurement_values(parts, attitude_form, nav: NavSolution, ks, sol: NavSolution, q_sol, iis,

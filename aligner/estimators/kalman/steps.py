@@ -238,6 +238,57 @@ class ModelSteps:
                              f"(returned {rc})")
         return x_out, p_out, x_rows, p_rows, nis, white
 
+    def into(self, k: int, master: tuple[int, ...], f_mid, w_mid, x, p, update_at: int, n_upd: int, h_at: int,
+             z_at: int, rows: UpdateRows, u0: int):
+        """__call__ (without the third-order flags) on arguments the caller has laid out:
+        master the addresses of the k steps' dt_s, attitude, velocity, latitude, height
+        (C-contiguous float64, model_inputs' order), f_mid, w_mid (k, 3) the IMU's, update_at
+        the address of the k update flags (uint8), h_at, z_at of the n_upd updates' H
+        (n_upd, m, n) and z (n_upd, m) (C-contiguous float64); the rows go to rows from row
+        u0. Returns (x, p), or None where an S is not positive definite (rows may then be
+        part written). The same call as __call__, without its per-call checks and arrays."""
+        a_kp, a_om, a_ze, a_q, a_d, a_r = self.const
+        a_dt, a_rpy, a_v, a_lat, a_h = master
+        f_c, w_c = np.ascontiguousarray(f_mid, dtype=float), np.ascontiguousarray(w_mid, dtype=float)
+        if f_c.shape != (k, 3) or w_c.shape != (k, 3) or len(x) != self.n or u0 + n_upd > len(rows.nis):
+            raise ValueError(f"filter model steps: {k} steps, f {f_c.shape}, w {w_c.shape}, {len(x)} states, "
+                             f"rows {u0}+{n_upd} of {len(rows.nis)}")
+        x_out = np.array(x, dtype=float)
+        p_out = np.array(p, dtype=float, order="C")
+        a_xr, a_pr, a_nis, a_wh = rows.at(u0)
+        rc = self.lib.aligner_filter_model_steps(self.n, a_kp, k, a_rpy, a_v, a_lat, a_h, address(f_c), address(w_c),
+                                                 a_om, a_ze, a_q, a_dt, None, a_d, self.m, update_at, h_at, z_at,
+                                                 a_r, address(x_out), address(p_out), a_xr, a_pr, a_nis, a_wh)
+        if rc == -2:
+            return None
+        if rc != n_upd:
+            raise ValueError(f"aligner_filter_model_steps refused {self.n} states {self.kp.tolist()}, {self.m} rows "
+                             f"(returned {rc})")
+        return x_out, p_out
+
+
+class UpdateRows:
+    """A filter pass's per-update outputs, allocated once for its U updates: x (U, n),
+    p_diag (U, n) (the states and P's diagonal after each update), nis (U,), white (U, m),
+    which ModelSteps.into writes in place from a row on (no per-block arrays or addresses;
+    :meth:`put` copies another path's rows in)."""
+
+    def __init__(self, n_updates: int, n: int, m: int):
+        self.x, self.p_diag = np.empty((n_updates, n)), np.empty((n_updates, n))
+        self.nis, self.white = np.empty(n_updates), np.empty((n_updates, m))
+        arrays = (self.x, self.p_diag, self.nis, self.white)
+        self.base = tuple(address(a) for a in arrays)
+        self.row_bytes = tuple(a.strides[0] for a in arrays)
+
+    def at(self, u0: int) -> tuple[int, int, int, int]:
+        """The addresses of row u0 of x, p_diag, nis, white."""
+        return tuple(b + u0 * r for b, r in zip(self.base, self.row_bytes))  # type: ignore[return-value]  # four
+
+    def put(self, u0: int, x_rows, p_rows, nis, white) -> None:
+        """Rows u0.. from a block's (x_rows, p_rows, nis, white) (numpy_steps' rows)."""
+        u1 = u0 + len(nis)
+        self.x[u0:u1], self.p_diag[u0:u1], self.nis[u0:u1], self.white[u0:u1] = x_rows, p_rows, nis, white
+
 
 class Compiled:
     """The compiled series and model of one library (library()), as

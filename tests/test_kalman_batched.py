@@ -1,12 +1,16 @@
 """The Python Kalman filter's work formed for many feedback segments at once
-(aligner.estimators.kalman.filter.UpdateMatrices): the same bits as per segment."""
+(aligner.estimators.kalman.filter.UpdateMatrices) and its steps on inputs in place
+(aligner.estimators.kalman.steps.ModelSteps.into): the same bits as per segment and as the
+two-call path."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from aligner.generated.kalman_state import LEVER, N_STATE
 
 from aligner.core.settings import KalmanSettings
 from aligner.estimators.kalman import filter as KF
+from aligner.estimators.kalman import steps as KS
 from aligner.estimators.kalman.model import measurement_jacobians
 from aligner.sim.simulator import simulate
 
@@ -40,3 +44,21 @@ def test_the_filter_is_the_same_to_the_bit_whatever_the_updates_formed_at_once(m
     for name in ("bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps", "nis",
                  "P_final", "innovations_white"):
         assert np.array_equal(getattr(at_once, name), getattr(per_segment, name), equal_nan=True), name
+
+
+def test_the_steps_on_inputs_in_place_are_the_two_call_path_to_the_bit(monkeypatch):
+    """ModelSteps.into (the compiled model steps on the master inputs where they lie, the
+    rows written into the pass's arrays) against the path it stands for where it is not
+    taken (Phi, Qd formed, then the steps by them; rows copied in): the same filter to the
+    bit, as the one compiled call's results are the two calls' (c/aligner_filter_steps.h)."""
+    if KS.library() is None:
+        pytest.skip("no C compiler: the filter steps cannot be built")
+    sim = simulate("S1", heading_deg=30.0, grade="paper", duration_s=30.0, seed=5)
+    in_place = KF.run(sim.master, sim.slave, KalmanSettings(grade="paper"))
+    monkeypatch.setattr(KS.ModelSteps, "into", lambda self, *args: None)
+    two_calls = KF.run(sim.master, sim.slave, KalmanSettings(grade="paper"))
+    assert in_place.arithmetic == two_calls.arithmetic == "compiled"
+    assert len(in_place.t_s) == 301
+    for name in ("t_s", "bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps", "nis",
+                 "P_final", "innovations_white", "feedback_at_s"):
+        assert np.array_equal(getattr(in_place, name), getattr(two_calls, name), equal_nan=True), name

@@ -625,10 +625,11 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             if s.mode == "feedback" and b < n - 1:
                 est = np.zeros(S.N_STATE)
                 est[keep] = d * x
+                est_f = est.tolist()
                 # C <- exp(-[eps x]) C, in quaternions (no Euler angles: exact at pitch +-90 deg)
                 # (as Python floats: the same arithmetic, without numpy's per-scalar cost)
-                q_start = quat_mul(quat_from_rotvec(tuple((-est[EPS]).tolist())), tuple(q_sol[-1].tolist()))
-                dlat, dlon, dh = est[DP]
+                q_start = quat_mul(quat_from_rotvec(tuple(-e for e in est_f[EPS])), tuple(q_sol[-1].tolist()))
+                dlat, dlon, dh = est_f[DP]
                 start = NavState(rpy_rad=np.array(euler_from_quat(q_start)), v_ned_mps=sol.v_ned_mps[-1] - est[DV],
                                  lat_rad=float(sol.lat_rad[-1] - dlat), lon_rad=float(sol.lon_rad[-1] - dlon),
                                  h_m=float(sol.h_m[-1] - dh))
@@ -645,9 +646,12 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 _require_finite(corr_g, corr_a, corr_mu, corr_ma, corr_mg)
                 # everything is fed back but the lever arm, which no correction of the
                 # slave's IMU or INS removes: it stays a state
-                x_lever = x[lever_red].copy()
-                x = np.zeros(ns)
-                x[lever_red] = x_lever
+                if lever_red.size:
+                    x_lever = x[lever_red].copy()
+                    x = np.zeros(ns)
+                    x[lever_red] = x_lever
+                else:
+                    x = np.zeros(ns)
                 feedback_at.append(t[b])
 
         est, sig = _update_rows(rows.x, rows.p_diag, blk_corr, blk_counts, keep, d, est0, sig0)

@@ -151,8 +151,8 @@ def test_block_estimates_keep_the_edges_of_the_one_by_one_rule(stall):
     """The stretches are those of the rule applied edge by edge, whether every edge's
     information grows (taken at once) or some stall (a stretch the sigma does not shrink
     over, merged with the next; the rule then runs edge by edge), or one row, an edge, falls
-    to a prior's information alone (as the first row of a Kalman segment that carries the
-    segments before: passed over by the rule, not a fall that cuts the series)."""
+    to a prior's information alone (one row reported from a wider prior, as a segment's
+    first row can be: passed over by the rule, not a fall that cuts the series)."""
     rng = np.random.default_rng(8)
     t = np.arange(1, 3001, dtype=float)
     sigma = 1 / np.sqrt(t)

@@ -178,6 +178,22 @@ def test_two_halves_in_sequence_give_the_whole_record(backend):
     assert np.all(np.isfinite(p2.information)) and np.allclose(p2.information, p2.information.T)
 
 
+def test_a_carried_segment_series_starts_from_its_prior():
+    """The second half of a 10-s record with the first's Combined as its prior (the Python
+    filter carries it): its series' first row is that prior, the estimate and sigma the
+    first half ended with (the carried covariance's diagonal: the same numbers to float
+    rounding, the covariance scaled into the filter's units and back, 1e-12), not the
+    settings' prior sigma, which drew a spike in the sigma series at every join of a
+    long record's segments."""
+    sim = simulate("S1", heading_deg=30.0, grade="paper", duration_s=10.0, seed=12)
+    s = KalmanSettings.from_kwargs(grade="paper", backend="python")
+    _, p1, p2 = _halves(sim, s)
+    first, second = p1.result.series, p2.result.series
+    for name in ("bias_acc_x_mps2", "bias_gyro_z_radps"):
+        np.testing.assert_array_equal(second[name][0], first[name][-1])
+        np.testing.assert_allclose(second["sigma_" + name][0], first["sigma_" + name][-1], rtol=1e-12)
+
+
 @pytest.mark.slow
 def test_one_segment_is_todays_result():
     """estimate_kalman goes through aligner.estimators.segments.estimate: one segment gives

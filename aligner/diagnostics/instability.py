@@ -152,8 +152,8 @@ def runs_of_growing_information(info) -> list[tuple[int, int]]:
     info = np.asarray(info, dtype=float)
     falls = np.flatnonzero(info[1:] < info[:-1] * (1 - 1e-9))
     # a row alone below the rows on both sides (the next back at or above the one before:
-    # the Kalman filter's first row of a segment that carries the segments before reports
-    # the settings' prior) is not a fall: the edges' merge rule passes over it
+    # one row reported from a wider prior, as a segment's first row can be) is not a fall:
+    # the edges' merge rule passes over it
     dip = falls + 2 < len(info)
     dip[dip] = info[falls[dip] + 2] >= info[falls[dip]] * (1 - 1e-9)
     falls = falls[~dip]

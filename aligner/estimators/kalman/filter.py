@@ -481,6 +481,15 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         est0[M_A], est0[M_G] = corr_ma, corr_mg
         sig0 = np.full(S.N_STATE, np.nan)
         sig0[keep] = prior
+        if start_prior is not None:
+            # the first row is what the segment starts from: the earlier segments' estimate
+            # and sigma of the unknowns they carried (the settings' prior where they did not
+            # determine one), not the settings' prior
+            carried = np.intersect1d(np.asarray(start_prior.state_index), keep)
+            sig_start = np.full(S.N_STATE, np.nan)
+            sig_start[keep] = np.sqrt(np.diag(p0)) * d
+            sig0[carried] = sig_start[carried]
+            est0[carried] = m0[carried]
         rows_t, rows_nis = [t[0]], [np.nan]
         # per block: the states and P's diagonals after its updates, and the corrections then
         # (fed back, to be added to the states: the totals), made into rows after the pass

@@ -9,11 +9,14 @@ and seed below); the master has its navigation and its IMU. Each row puts one gl
 (KINDS: its stream, quantity, size, samples) at mid-record, inside the physical range,
 into that record (mid-record is where S4 reverses its turn: the spike sits on a kink of
 the motion both IMUs see); "clean" is the record as simulated. Per method and row: the largest |estimate -
-truth| / sigma over the six bias axes (gyro and accelerometer; sigma: the run's own),
+truth| / sigma over the six bias axes (gyro and accelerometer; sigma: the method's own, of its
+record estimate, aligner.estimators.wander.method_sigmas, not the end value's: with the
+detection off, a spike left in the record widens the end value's sigma by the walk the
+record then cannot exclude, up to 250 times, which would hide what the spike did),
 with aligner.estimate(glitch_detection=False) ("off") and with the default detection
 ("on"), and what the detection listed ("found": stream quantity start_s x samples).
 A spike moves no estimate beyond its sigma when the "on" column stays at the clean row's
-level. About 6 minutes with the defaults on two shared cores (324 and 383 s measured).
+level. About 20 s with the defaults on two shared cores (17 s measured at load 8; 324 and 383 s before the record pipeline's speed-ups).
 """
 from __future__ import annotations
 
@@ -28,6 +31,7 @@ import numpy as np
 
 import aligner
 from aligner.core.errors import InputError
+from aligner.estimators.wander import method_sigmas
 from benchmarks.harness import load_average, machine_line, made_at
 
 REPO = Path(__file__).resolve().parents[1]
@@ -75,9 +79,11 @@ def spiked(sim, kind: str):
 
 
 def error_sigma(res, truth) -> float:
-    """The largest |estimate - truth| / sigma over the six bias axes."""
-    z = np.r_[(res.bias_gyro_radps - truth.bias_gyro_radps) / res.sigma_bias_gyro_radps,
-              (res.bias_acc_mps2 - truth.bias_acc_mps2) / res.sigma_bias_acc_mps2]
+    """The largest |estimate - truth| / sigma over the six bias axes, sigma the method's own
+    (aligner.estimators.wander.method_sigmas)."""
+    sigma_acc, sigma_gyro = method_sigmas(res)
+    z = np.r_[(res.bias_gyro_radps - truth.bias_gyro_radps) / sigma_gyro,
+              (res.bias_acc_mps2 - truth.bias_acc_mps2) / sigma_acc]
     return float(np.nanmax(np.abs(z)))
 
 

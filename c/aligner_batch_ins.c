@@ -163,6 +163,52 @@ static void lagrange_basis(const double *x, int m, double *vinv)
     }
 }
 
+/* The last few stencils' node sets and what was derived from them: on a (nearly) uniform
+ * record the scaled nodes take a handful of bitwise values (rounding of the time stamps), so
+ * a lookup replaces recomputing the same Lagrange basis (the values stored are the ones
+ * computed, so the results are the same bits). */
+#define CACHE_SLOTS 4
+#define CACHE_VALUES (6 * MAX_NODES)
+typedef struct {
+    int used, next;
+    int m[CACHE_SLOTS];
+    double x[CACHE_SLOTS][MAX_NODES];
+    double val[CACHE_SLOTS][CACHE_VALUES];
+} basis_cache_t;
+
+/* the slot holding nodes x[0..m-1], or -1 */
+static int cache_find(const basis_cache_t *c, const double *x, int m)
+{
+    int s, j;
+    for (s = 0; s < c->used; s++) {
+        if (c->m[s] != m) {
+            continue;
+        }
+        for (j = 0; j < m && c->x[s][j] == x[j]; j++) {
+        }
+        if (j == m) {
+            return s;
+        }
+    }
+    return -1;
+}
+
+/* a slot for nodes x[0..m-1] (the oldest one once all are used); the caller fills its values */
+static double *cache_put(basis_cache_t *c, const double *x, int m)
+{
+    const int s = c->next;
+    int j;
+    c->m[s] = m;
+    for (j = 0; j < m; j++) {
+        c->x[s][j] = x[j];
+    }
+    c->next = (s + 1) % CACHE_SLOTS;
+    if (c->used < CACHE_SLOTS) {
+        c->used++;
+    }
+    return c->val[s];
+}
+
 /* the first node of the m-node stencil around node interval i within [lo, hi] (ins.py
  * _stencil_start and _lagrange_integrals) */
 static long stencil_start(long i, int m, long lo, long hi)
@@ -289,19 +335,29 @@ int aligner_batch_body_instant(long n, const double *t_s, const double *f_b_mps2
                                const double gauss[ALIGNER_BATCH_GAUSS], double *phi_rad, double *u_b_mps)
 {
     const int m = n < MAX_NODES ? (int)n : MAX_NODES;
+    basis_cache_t cache;
     long i;
+    cache.used = cache.next = 0;
     if (n < 2 || !t_s || !f_b_mps2 || !w_ib_b_radps || !gauss || !phi_rad || !u_b_mps) {
         return ALIGNER_BATCH_ERR_ARG;
     }
     for (i = 0; i < n - 1; i++) {
         const long start = stencil_start(i, m, 0, n - 1);
         const double h = t_s[i + 1] - t_s[i];
-        double x[MAX_NODES], vinv[MAX_NODES * MAX_NODES], alpha[MAX_NODES + 1][6], theta[3];
-        int j, p, ch, k;
+        double x[MAX_NODES], alpha[MAX_NODES + 1][6], theta[3];
+        const double *vinv;
+        int j, p, ch, k, slot;
         for (j = 0; j < m; j++) {
             x[j] = (t_s[start + j] - t_s[i]) / h;
         }
-        lagrange_basis(x, m, vinv);
+        slot = cache_find(&cache, x, m);
+        if (slot >= 0) {
+            vinv = cache.val[slot];
+        } else {
+            double *fresh = cache_put(&cache, x, m);
+            lagrange_basis(x, m, fresh);
+            vinv = fresh;
+        }
         /* alpha(s) = h int_0^s rate: the rate polynomial's coefficients shifted up and scaled */
         for (p = 0; p <= MAX_NODES; p++) {
             for (ch = 0; ch < 6; ch++) {
@@ -420,11 +476,10 @@ static void gravity_ned(int model, double sl, double cl, double h, double g_wgs8
     }
 }
 
-/* the work buffer's parts */
 /* The work buffer's parts for blocks of at most cap intervals (a window of cap + 3 epochs):
  * quadrature weights (cap, 6, 4); the body attitude change since epoch a (cap, 4); the
- * window's velocity, position offsets, w_in, gravity less Coriolis, and (R_N + h,
- * (R_E + h) cos lat, unused) (cap + 3, 3) each; the block's attitudes (cap, 4). */
+ * window's velocity, position offsets, w_in, gravity less Coriolis (cap + 3, 3) each, and
+ * (R_N + h, (R_E + h) cos lat, R_N, R_E) (cap + 3, 4); the block's attitudes (cap, 4). */
 typedef struct {
     double *jw, *r_blk, *v_w, *p_w, *w_in, *acc, *earth, *q_new;
 } work_t;
@@ -436,7 +491,7 @@ static long block_capacity(long n)
 
 static long work_size(long cap)
 {
-    return cap * 6 * MAX_NODES + cap * 4 + 5 * (cap + 3) * 3 + cap * 4;
+    return cap * 6 * MAX_NODES + cap * 4 + 4 * (cap + 3) * 3 + (cap + 3) * 4 + cap * 4;
 }
 
 static work_t work_parts(double *work, long cap)
@@ -449,7 +504,7 @@ static work_t work_parts(double *work, long cap)
     w.w_in = w.p_w + (cap + 3) * 3;
     w.acc = w.w_in + (cap + 3) * 3;
     w.earth = w.acc + (cap + 3) * 3;
-    w.q_new = w.earth + (cap + 3) * 3;
+    w.q_new = w.earth + (cap + 3) * 4;
     return w;
 }
 
@@ -472,6 +527,7 @@ static int solve_block(const double *t, long a, long b, const double *phi, const
     double *jw = wk->jw, *r_blk = wk->r_blk, *v_w = wk->v_w, *p_w = wk->p_w;
     double *w_inw = wk->w_in, *acc = wk->acc, *earth = wk->earth, *q_new = wk->q_new;
     int start_rel[BLOCK];
+    basis_cache_t cache;
     const double *q_a = q_att + 4 * a;
     double dv_change = 0.0, dp_change = 0.0;
     long r, e;
@@ -487,23 +543,40 @@ static int solve_block(const double *t, long a, long b, const double *phi, const
         }
     }
     /* quadrature weights: int_{t_{k-1}}^{t_{k-1} + s dt} F ~ dt sum_j jw[q][j] F[idx_j] at s = (outer nodes, 1) */
+    cache.used = cache.next = 0;
     for (r = 0; r < nb; r++) {
         const long i = a + r;
         const long start = stencil_start(i, m, lo, b);
         const double h = t[i + 1] - t[i];
-        double x[MAX_NODES], vinv[MAX_NODES * MAX_NODES];
+        double x[MAX_NODES], vinv[MAX_NODES * MAX_NODES], *w_r = jw + r * 6 * MAX_NODES;
+        const double *known;
+        int slot;
         start_rel[r] = (int)(start - lo);
         for (j = 0; j < m; j++) {
             x[j] = (t[start + j] - t[i]) / h;
         }
+        slot = cache_find(&cache, x, m);
+        if (slot >= 0) {
+            known = cache.val[slot];
+            for (j = 0; j < 6 * MAX_NODES; j++) {
+                w_r[j] = known[j];
+            }
+            continue;
+        }
         lagrange_basis(x, m, vinv);
         for (q = 0; q < N_OUT + 1; q++) {
-            for (j = 0; j < m; j++) {
+            for (j = 0; j < MAX_NODES; j++) {
                 double acc_j = 0.0;
-                for (p = 0; p < m; p++) {
+                for (p = 0; j < m && p < m; p++) {
                     acc_j += spow[q][p] * vinv[p * m + j];
                 }
-                jw[(r * 6 + q) * MAX_NODES + j] = acc_j;
+                w_r[q * MAX_NODES + j] = acc_j;
+            }
+        }
+        {
+            double *fresh = cache_put(&cache, x, m);
+            for (j = 0; j < 6 * MAX_NODES; j++) {
+                fresh[j] = w_r[j];
             }
         }
     }
@@ -546,8 +619,10 @@ static int solve_block(const double *t, long a, long b, const double *phi, const
             for (k = 0; k < 3; k++) {
                 acc[3 * e + k] = g[k] - cor[k];
             }
-            earth[3 * e] = radii[0] + hgt;
-            earth[3 * e + 1] = (radii[1] + hgt) * cl;
+            earth[4 * e] = radii[0] + hgt;
+            earth[4 * e + 1] = (radii[1] + hgt) * cl;
+            earth[4 * e + 2] = radii[0];
+            earth[4 * e + 3] = radii[1];
         }
         for (r = 0; r < nb; r++) {
             const long kk = a + 1 + r;
@@ -611,10 +686,12 @@ static int solve_block(const double *t, long a, long b, const double *phi, const
             }
         }
         /* the position rates from this sweep's velocities (Gauss-Seidel), the latitude and
-         * height of the sweep's start; reuse acc as their buffer */
+         * height of the sweep's start; reuse acc as their buffer. The stopping rule's change
+         * in metres takes the radii at the sweep's start too (ins.py: a relative difference
+         * ~1e-7 from the new latitude's, for the rule's sake nothing) */
         for (e = 0; e < nw; e++) {
-            acc[3 * e] = v_w[3 * e] / earth[3 * e];
-            acc[3 * e + 1] = v_w[3 * e + 1] / earth[3 * e + 1];
+            acc[3 * e] = v_w[3 * e] / earth[4 * e];
+            acc[3 * e + 1] = v_w[3 * e + 1] / earth[4 * e + 1];
             acc[3 * e + 2] = -v_w[3 * e + 2];
         }
         for (r = 0; r < nb; r++) {
@@ -622,13 +699,13 @@ static int solve_block(const double *t, long a, long b, const double *phi, const
             const double h = t[kk] - t[kk - 1];
             const double *wq = jw + (r * 6 + N_OUT) * MAX_NODES;
             const int s0 = start_rel[r];
-            double pn[3], radii[2], dp;
+            const double *radii = earth + 4 * w_idx + 2;
+            double pn[3], dp;
             stencil_sum(wq, acc, s0, m, pn);
             for (k = 0; k < 3; k++) {
                 sum_p[k] += h * pn[k];
                 pn[k] = dpos[3 * a + k] + sum_p[k];
             }
-            aligner_earth_radii(p0[0] + pn[0], radii);
             dp = fabs((pn[0] - p_w[3 * w_idx]) * radii[0]);
             if (dp > dp_change) {
                 dp_change = dp;

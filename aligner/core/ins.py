@@ -411,7 +411,9 @@ def _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0, gravity="wgs84"):
         prate = earth.position_rate(lat, hgt, v_w)
         p_int = h[:, None] * np.matmul(jw_end, prate[idx_rel])[:, 0]
         p_new = dpos[a] + np.cumsum(p_int, axis=0)
-        rn, re = earth.radii_m(p0[0] + p_new[:, 0])
+        # the change in metres by the radii at the sweep's start (a relative difference ~1e-7
+        # from the new latitude's; the compiled kernel has them from the sweep's Earth terms)
+        rn, re = earth.radii_m(lat[blk])
         dp = p_new - p_w[blk]
         dp_change = max(np.abs(dp[:, 0] * rn).max(), np.abs(dp[:, 1] * re).max(), np.abs(dp[:, 2]).max())
         p_w[blk] = p_new

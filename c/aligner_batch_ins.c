@@ -513,6 +513,73 @@ long aligner_batch_work_doubles(long n)
     return n < 1 ? 0 : work_size(block_capacity(n));
 }
 
+/* The sweeps' first guess of velocity and position offset at the block's epochs a+1..b
+ * (ins.py _guess_block): the Earth terms (w_in, gravity less Coriolis, position rates)
+ * held at epoch a's, the nav frame turned at the constant w_in and the body increments
+ * to first order. About 1e-2 m/s from the fixed point over a 5-s block where holding
+ * epoch a's state is metres per second off, so one sweep fewer reaches the tolerance;
+ * the sweeps converge to the same fixed point (to their tolerance) from either guess. */
+static void guess_block(const double *t, long a, long b, const double *u_b, const double p0[3], int model,
+                        const double q_a[4], const double *r_blk, const double v_a[3], const double p_a[3],
+                        double *v_g, double *p_g)
+{
+    const double lat = p0[0] + p_a[0], hgt = p0[2] + p_a[2];
+    const double sl = sin(lat), cl = cos(lat);
+    double radii[2], g0, w_ie[3], w_en[3], g[3], w_in[3], w2[3], cor[3], acc[3], rn_h, re_h;
+    double v_prev[3], p_prev[3];
+    long r;
+    int k, q;
+    aligner_strapdown_earth_trig(sl, cl, hgt, v_a, radii, &g0, w_ie, w_en);
+    gravity_ned(model, sl, cl, hgt, g0, g);
+    for (k = 0; k < 3; k++) {
+        w_in[k] = w_ie[k] + w_en[k];
+        w2[k] = 2.0 * w_ie[k] + w_en[k];
+    }
+    cross3(w2, v_a, cor);
+    for (k = 0; k < 3; k++) {
+        acc[k] = g[k] - cor[k];
+        v_prev[k] = v_a[k];
+        p_prev[k] = p_a[k];
+    }
+    rn_h = radii[0] + hgt;
+    re_h = (radii[1] + hgt) * cl;
+    for (r = 0; r < b - a; r++) {
+        const long kk = a + 1 + r;
+        const double h = t[kk] - t[kk - 1], tau = t[kk - 1] + 0.5 * h - t[a];
+        double qc[4], c[9], du[3] = {0.0, 0.0, 0.0}, dv[3], th[3], turn[3], vm[3];
+        if (r == 0) {
+            for (k = 0; k < 4; k++) {
+                qc[k] = q_a[k];
+            }
+        } else {
+            qmul(q_a, r_blk + 4 * (r - 1), qc);
+        }
+        dcm_from_quat(qc, c);
+        for (q = 0; q < N_OUT; q++) {
+            const double *u = u_b + ((kk - 1) * N_OUT + q) * 3;
+            for (k = 0; k < 3; k++) {
+                du[k] += u[k];
+            }
+        }
+        for (k = 0; k < 3; k++) {
+            dv[k] = c[3 * k] * du[0] + c[3 * k + 1] * du[1] + c[3 * k + 2] * du[2];
+            th[k] = w_in[k] * tau;
+        }
+        cross3(th, dv, turn);
+        for (k = 0; k < 3; k++) {
+            v_g[3 * r + k] = v_prev[k] + dv[k] - turn[k] + acc[k] * h;
+            vm[k] = 0.5 * (v_prev[k] + v_g[3 * r + k]);
+            v_prev[k] = v_g[3 * r + k];
+        }
+        p_g[3 * r] = p_prev[0] + h * vm[0] / rn_h;
+        p_g[3 * r + 1] = p_prev[1] + h * vm[1] / re_h;
+        p_g[3 * r + 2] = p_prev[2] - h * vm[2];
+        for (k = 0; k < 3; k++) {
+            p_prev[k] = p_g[3 * r + k];
+        }
+    }
+}
+
 /* the block's epochs a+1..b by fixed-point sweeps (ins.py _solve_block); returns the
  * sweeps taken, or -1 with the last changes in change[2] */
 static int solve_block(const double *t, long a, long b, const double *phi, const double *u_b, const double p0[3],
@@ -593,14 +660,15 @@ static int solve_block(const double *t, long a, long b, const double *phi, const
             qnormalize(prod, r_blk + 4 * r);
         }
     }
-    /* the window's first guess holds the block at epoch a's state */
-    for (e = 0; e < nw; e++) {
-        const long src = lo + e <= a ? lo + e : a;
+    /* the window's epochs up to a are final; the block's first guess by guess_block */
+    for (e = 0; e + lo <= a; e++) {
         for (k = 0; k < 3; k++) {
-            v_w[3 * e + k] = v[3 * src + k];
-            p_w[3 * e + k] = dpos[3 * src + k];
+            v_w[3 * e + k] = v[3 * (lo + e) + k];
+            p_w[3 * e + k] = dpos[3 * (lo + e) + k];
         }
     }
+    guess_block(t, a, b, u_b, p0, model, q_a, r_blk, v + 3 * a, dpos + 3 * a, v_w + 3 * (a + 1 - lo),
+                p_w + 3 * (a + 1 - lo));
     for (sweep = 0; sweep < max_sweeps; sweep++) {
         double vmax = 0.0, sum_v[3] = {0.0, 0.0, 0.0}, sum_p[3] = {0.0, 0.0, 0.0}, nav[4] = {0.0, 0.0, 0.0, 1.0};
         dv_change = 0.0;

@@ -24,7 +24,9 @@ with C = C_b^n, NED velocity v, WGS-84 Earth from aligner.core.earth. The public
    coupling is weak: contraction about 2 W T_block ~ 1e-3 per sweep); each sweep is
    vectorised, no per-epoch Python loop, and takes the position rates from its own new
    velocities (Gauss-Seidel: four sweeps to the tolerance on a 512-epoch block where
-   rates from the previous sweep's velocities took six). The attitude is C_k = exp(-[zeta_k x]) C_{k-1}
+   rates from the previous sweep's velocities took six), from a first guess that holds
+   the Earth terms at the block's first epoch (three sweeps where holding its state took
+   four). The attitude is C_k = exp(-[zeta_k x]) C_{k-1}
    exp([phi_k x]), formed by prefix products of quaternions.
 
 Both parts run as compiled kernels (aligner.core.ins_kernel, c/aligner_batch_ins.c: the
@@ -362,6 +364,27 @@ def _diverged(rc: int, diag, t) -> None:
             f"(last change {diag[2]:.3g} m/s, {diag[3]:.3g} m)", t[0], t[b])
 
 
+def _guess_block(tau_s, h, u_blk, r_blk, q_a, v_a, p_a, p0, gravity):
+    """The sweeps' first guess of velocity and position offset at a block's epochs: the
+    Earth terms (w_in, gravity less Coriolis, position rates) held at epoch a's, the nav
+    frame turned at the constant w_in (tau_s: the intervals' mid-times from epoch a) and the
+    body increments to first order. About 1e-2 m/s from the fixed point over a 5-s block
+    where holding epoch a's state is metres per second off, so one sweep fewer reaches the
+    tolerance; the sweeps converge to the same fixed point (to their tolerance) from either
+    guess."""
+    lat, hgt = p0[0] + p_a[0], p0[2] + p_a[2]
+    w_ie = earth.earth_rate_ned_radps(lat)
+    w_en = earth.transport_rate_ned_radps(lat, hgt, v_a)
+    acc = earth.gravity_ned_mps2(lat, hgt, gravity) - _cross(2.0 * w_ie + w_en, v_a)
+    q_prev = _qmul(q_a[None, :], np.concatenate([[[0.0, 0.0, 0.0, 1.0]], r_blk[:-1]]))
+    dv = np.einsum("nij,nj->ni", Rotation.from_quat(q_prev).as_matrix(), u_blk.sum(axis=1))
+    dv -= _cross((w_ie + w_en)[None, :] * tau_s[:, None], dv)
+    v_g = v_a + np.cumsum(dv + acc * h[:, None], axis=0)
+    v_mid = 0.5 * (np.concatenate([v_a[None], v_g[:-1]]) + v_g)
+    p_g = p_a + np.cumsum(h[:, None] * earth.position_rate(lat, hgt, v_mid), axis=0)
+    return v_g, p_g
+
+
 def _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0, gravity="wgs84"):
     """Epochs a+1..b by fixed-point sweeps; epochs <= a are final."""
     k = np.arange(a + 1, b + 1)                  # intervals of the block
@@ -376,12 +399,12 @@ def _solve_block(t, dt, a, b, q_body, u_b, q_att, v, dpos, p0, gravity="wgs84"):
     q_a = q_att[a]
     u_blk = u_b[rows]
 
-    # window state (epochs lo..b); the first guess holds the block at the state of epoch a.
+    # window state (epochs lo..b); the block's first guess by _guess_block.
     win = slice(lo, b + 1)
     v_w = v[win].copy()
     p_w = dpos[win].copy()
-    v_w[a - lo + 1:] = v[a]
-    p_w[a - lo + 1:] = dpos[a]
+    v_w[a - lo + 1:], p_w[a - lo + 1:] = _guess_block(t[rows] + 0.5 * h - t[a], h, u_blk, r_blk, q_a, v[a], dpos[a],
+                                                      p0, gravity)
     for sweep in range(_MAX_SWEEPS):
         lat = p0[0] + p_w[:, 0]
         hgt = p0[2] + p_w[:, 2]

@@ -46,11 +46,14 @@
 
 /* ------------------------------------------------------------------ small algebra */
 
+/* (the small helpers load their inputs into locals before they store: out may alias an
+ * input as far as the compiler knows, which would reload after every store) */
 HOT void cross3(const double a[3], const double b[3], double out[3])
 {
-    out[0] = a[1] * b[2] - a[2] * b[1];
-    out[1] = a[2] * b[0] - a[0] * b[2];
-    out[2] = a[0] * b[1] - a[1] * b[0];
+    const double a0 = a[0], a1 = a[1], a2 = a[2], b0 = b[0], b1 = b[1], b2 = b[2];
+    out[0] = a1 * b2 - a2 * b1;
+    out[1] = a2 * b0 - a0 * b2;
+    out[2] = a0 * b1 - a1 * b0;
 }
 
 /* exp([phi x]) x (ins.py _rot_apply) */
@@ -71,7 +74,10 @@ HOT void rot_apply(const double phi[3], const double x[3], double out[3])
     cross3(phi, x, c1);
     cross3(phi, c1, c2);
     for (i = 0; i < 3; i++) {
-        out[i] = x[i] + a * c1[i] + b * c2[i];
+        c1[i] = x[i] + a * c1[i] + b * c2[i];
+    }
+    for (i = 0; i < 3; i++) {
+        out[i] = c1[i];
     }
 }
 
@@ -230,9 +236,13 @@ HOT void stencil_sum(const double *wts, const double *rows, long s0, int m, doub
     const double *r = rows + 3 * s0;
     int j;
     if (m == MAX_NODES) {
-        for (j = 0; j < 3; j++) {
-            out[j] = wts[0] * r[j] + wts[1] * r[3 + j] + wts[2] * r[6 + j] + wts[3] * r[9 + j];
-        }
+        const double w0 = wts[0], w1 = wts[1], w2 = wts[2], w3 = wts[3];
+        const double o0 = w0 * r[0] + w1 * r[3] + w2 * r[6] + w3 * r[9];
+        const double o1 = w0 * r[1] + w1 * r[4] + w2 * r[7] + w3 * r[10];
+        const double o2 = w0 * r[2] + w1 * r[5] + w2 * r[8] + w3 * r[11];
+        out[0] = o0;
+        out[1] = o1;
+        out[2] = o2;
         return;
     }
     out[0] = out[1] = out[2] = 0.0;
@@ -243,20 +253,48 @@ HOT void stencil_sum(const double *wts, const double *rows, long s0, int m, doub
     }
 }
 
+/* out[q] = h * (sum_j wts[q][j] rows[s0 + j]) for q < n_q (wts rows of MAX_NODES): stencil_sum
+ * then the scaling, the same operations, with the stencil's rows loaded once */
+HOT void stencil_sums_scaled(const double *wts, int n_q, const double *rows, long s0, int m, double h,
+                             double out[][3])
+{
+    const double *r = rows + 3 * s0;
+    int q, j;
+    if (m == MAX_NODES) {
+        const double r00 = r[0], r01 = r[1], r02 = r[2], r10 = r[3], r11 = r[4], r12 = r[5];
+        const double r20 = r[6], r21 = r[7], r22 = r[8], r30 = r[9], r31 = r[10], r32 = r[11];
+        for (q = 0; q < n_q; q++) {
+            const double *w = wts + q * MAX_NODES;
+            out[q][0] = (w[0] * r00 + w[1] * r10 + w[2] * r20 + w[3] * r30) * h;
+            out[q][1] = (w[0] * r01 + w[1] * r11 + w[2] * r21 + w[3] * r31) * h;
+            out[q][2] = (w[0] * r02 + w[1] * r12 + w[2] * r22 + w[3] * r32) * h;
+        }
+        return;
+    }
+    for (q = 0; q < n_q; q++) {
+        stencil_sum(wts + q * MAX_NODES, rows, s0, m, out[q]);
+        for (j = 0; j < 3; j++) {
+            out[q][j] *= h;
+        }
+    }
+}
+
 /* ---------------------------------------------------------------------- body part */
 
 /* sum_p c[p][ch] s^p for channels ch0..ch0+2 of an (n_coef, 6) coefficient array (Horner) */
 static void poly_eval3(const double c[][6], int n_coef, int ch0, double s, double out[3])
 {
-    int p, k;
-    for (k = 0; k < 3; k++) {
-        out[k] = c[n_coef - 1][ch0 + k];
-    }
+    /* the sums in locals: out may alias nothing the compiler can see, so no reload per step */
+    double o0 = c[n_coef - 1][ch0], o1 = c[n_coef - 1][ch0 + 1], o2 = c[n_coef - 1][ch0 + 2];
+    int p;
     for (p = n_coef - 2; p >= 0; p--) {
-        for (k = 0; k < 3; k++) {
-            out[k] = out[k] * s + c[p][ch0 + k];
-        }
+        o0 = o0 * s + c[p][ch0];
+        o1 = o1 * s + c[p][ch0 + 1];
+        o2 = o2 * s + c[p][ch0 + 2];
     }
+    out[0] = o0;
+    out[1] = o1;
+    out[2] = o2;
 }
 
 /* The coning integral K(s) = int_0^s alpha x alpha' du as a polynomial in s (ins.py's
@@ -286,15 +324,16 @@ static void coning_poly(const double alpha[][6], double kc[8][3])
 
 static void coning_eval(const double kc[8][3], double s, double out[3])
 {
-    int d, k;
-    for (k = 0; k < 3; k++) {
-        out[k] = kc[7][k];
-    }
+    double o0 = kc[7][0], o1 = kc[7][1], o2 = kc[7][2];
+    int d;
     for (d = 6; d >= 0; d--) {
-        for (k = 0; k < 3; k++) {
-            out[k] = out[k] * s + kc[d][k];
-        }
+        o0 = o0 * s + kc[d][0];
+        o1 = o1 * s + kc[d][1];
+        o2 = o2 * s + kc[d][2];
     }
+    out[0] = o0;
+    out[1] = o1;
+    out[2] = o2;
 }
 
 /* One interval's body increments from its alpha polynomial (n_alpha coefficients, alpha(0)
@@ -698,12 +737,7 @@ static int solve_block(const double *t, long a, long b, const double *phi, const
             const double *wq = jw + r * 6 * MAX_NODES;
             const int s0 = start_rel[r];
             double zeta[N_OUT + 1][3], g_int[3], qz[4], tmp[4], q_prev[4], c[9], dv[3], mz[3];
-            for (q = 0; q < N_OUT + 1; q++) {
-                stencil_sum(wq + q * MAX_NODES, w_inw, s0, m, zeta[q]);
-                for (k = 0; k < 3; k++) {
-                    zeta[q][k] *= h;
-                }
-            }
+            stencil_sums_scaled(wq, N_OUT + 1, w_inw, s0, m, h, zeta);
             stencil_sum(wq + N_OUT * MAX_NODES, acc, s0, m, g_int);
             for (k = 0; k < 3; k++) {
                 g_int[k] *= h;

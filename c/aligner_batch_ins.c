@@ -763,11 +763,14 @@ static int solve_block(const double *t, long a, long b, const double *phi, const
             dv[0] = dv[1] = dv[2] = 0.0;
             for (q = 0; q < N_OUT; q++) {
                 const double *u = u_b + ((kk - 1) * N_OUT + q) * 3;
+                const double u0 = u[0], u1 = u[1], u2 = u[2];
                 double xn[3], nz[3], out[3];
-                for (k = 0; k < 3; k++) {
-                    xn[k] = c[3 * k] * u[0] + c[3 * k + 1] * u[1] + c[3 * k + 2] * u[2];
-                    nz[k] = -zeta[q][k];
-                }
+                xn[0] = c[0] * u0 + c[1] * u1 + c[2] * u2;
+                xn[1] = c[3] * u0 + c[4] * u1 + c[5] * u2;
+                xn[2] = c[6] * u0 + c[7] * u1 + c[8] * u2;
+                nz[0] = -zeta[q][0];
+                nz[1] = -zeta[q][1];
+                nz[2] = -zeta[q][2];
                 rot_apply(nz, xn, out);
                 for (k = 0; k < 3; k++) {
                     dv[k] += out[k];

@@ -21,7 +21,7 @@ HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN
 .PHONY: all check clean test
 
 all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime \
-     $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_diagnostics.o $(BUILD)/aligner_batch_ins.o \
+     $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_diagnostics.o $(BUILD)/aligner_batch_ins.o $(BUILD)/aligner_batch_body.o \
      $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_batch_solve.o $(BUILD)/aligner_glitch_scores.o \
      $(BUILD)/aligner_midpoints.o $(BUILD)/aligner_csv_floats.o
 
@@ -66,7 +66,9 @@ $(BUILD)/aligner_diagnostics.o: aligner_diagnostics.c aligner_diagnostics.h | $(
 
 # the batch strapdown's kernels (not part of the runtime library: aligner/core/ins_kernel.py
 # builds them alone); compiled here for the strict check
-$(BUILD)/aligner_batch_ins.o: aligner_batch_ins.c aligner_batch_ins.h $(GEN)/aligner_earth.h | $(BUILD)
+$(BUILD)/aligner_batch_ins.o: aligner_batch_ins.c aligner_batch_ins.h aligner_batch_internal.h $(GEN)/aligner_earth.h | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+$(BUILD)/aligner_batch_body.o: aligner_batch_body.c aligner_batch_ins.h aligner_batch_internal.h | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 # the master attitude at the step midpoints (built with aligner_batch_ins.c into the same

@@ -29,7 +29,7 @@ with C = C_b^n, NED velocity v, WGS-84 Earth from aligner.core.earth. The public
    four). The attitude is C_k = exp(-[zeta_k x]) C_{k-1}
    exp([phi_k x]), formed by prefix products of quaternions.
 
-Both parts run as compiled kernels (aligner.core.ins_kernel, c/aligner_batch_ins.c: the
+Both parts run as compiled kernels (aligner.core.ins_kernel, c/aligner_batch_ins.c and aligner_batch_body.c: the
 same steps written out per epoch, to float precision the same solution) when a C compiler
 builds them, else as the vectorised numpy code below.
 

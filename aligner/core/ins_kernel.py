@@ -1,4 +1,4 @@
-"""The batch strapdown's compiled kernels (c/aligner_batch_ins.c, built and cached by
+"""The batch strapdown's compiled kernels (c/aligner_batch_ins.c and aligner_batch_body.c, built and cached by
 aligner.core.cbuild on first use) for aligner.core.ins: the body part (instant samples and
 interval means) and the navigation part's block fixed point, the same algorithm as ins.py's numpy path
 with its per-epoch loops written out. library() is None when they cannot be built (no C
@@ -16,7 +16,7 @@ import numpy as np
 
 from . import cbuild
 
-SOURCES = ("aligner_batch_ins.c", "aligner_earth.c", "aligner_midpoints.c")
+SOURCES = ("aligner_batch_ins.c", "aligner_batch_body.c", "aligner_earth.c", "aligner_midpoints.c")
 NAME = "aligner_batch_ins"
 #: return codes of c/aligner_batch_ins.h
 OK = 0

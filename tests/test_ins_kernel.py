@@ -185,3 +185,27 @@ def test_the_methods_estimates_agree(lib, monkeypatch, method):
         print(f"\n{method} {est}: {np.max(np.abs(ea - eb) / sb):.1e} sigma, sigma {np.max(np.abs(sa / sb - 1)):.1e}")
         assert np.all(np.abs(ea - eb) < 1e-6 * sb)
         assert np.all(np.abs(sa / sb - 1.0) < 1e-6)
+
+
+def test_the_first_guess_leaves_three_sweeps_a_block(lib, monkeypatch):
+    """The sweeps' first guess (ins.py _guess_block, the Earth terms held at the block's
+    first epoch: ~1e-2 m/s from the fixed point on a 5-s block of S4's S-turns) leaves
+    three sweeps a block to the stopping rule, where holding the first epoch's state took
+    four: the compiled kernel reports the most sweeps a block took; the numpy path forms
+    the position rates once for its guess and once a sweep."""
+    m = simulate("S4", heading_deg=45, rate_hz=100, duration_s=20, seed=1).master
+    t, f, w, nav0 = m.imu.t_s, m.imu.f_b_mps2, m.imu.w_ib_b_radps, m.nav.at(0)
+    n = len(t)
+    phi, u_b = ins_kernel.body_instant(lib, t, f, w, ins._GAUSS)
+    q_att, v, dpos = np.zeros((n, 4)), np.zeros((n, 3)), np.zeros((n, 3))
+    q_att[0] = Rotation.from_euler("ZYX", np.asarray(nav0.rpy_rad)[::-1]).as_quat()
+    v[0] = nav0.v_ned_mps
+    rc, diag = ins_kernel.navigate(lib, t, phi, u_b, [nav0.lat_rad, nav0.lon_rad, nav0.h_m], 0, ins._GAUSS,
+                                   ins._BLOCK_SECONDS, ins._TOL_V_MPS, ins._TOL_POS_M, ins._MAX_SWEEPS, q_att, v, dpos)
+    assert rc == ins_kernel.OK and diag[0] == 3
+    calls = []
+    position_rate = earth.position_rate
+    monkeypatch.setattr(earth, "position_rate", lambda *a: calls.append(1) or position_rate(*a))
+    _numpy_path(monkeypatch, t, f, w, nav0)
+    blocks = -(-(n - 1) // ins._BLOCK_EPOCHS)
+    assert len(calls) == 4 * blocks

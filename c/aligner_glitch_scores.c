@@ -1,6 +1,7 @@
 /* The glitch screen's arithmetic around its running ranks (aligner_glitch_scores.h): the
  * residual's magnitude, the local scale and the scores, each one loop over the values
- * where numpy makes one pass (and one temporary) per operation. */
+ * where numpy makes one pass (and one temporary) per operation; the linear interpolation
+ * and step means of the screen's streams, the columns of a row-major array in one pass. */
 #include "aligner_glitch_scores.h"
 
 #include <math.h>
@@ -48,6 +49,114 @@ int aligner_glitch_scale_scores(long n, long k, const double *a, long size, long
             out[i] = 0.0;
             out[n - 1 - i] = 0.0;
         }
+    }
+    return 0;
+}
+
+
+/* the j with t[j] <= v < t[j+1] (0 <= j < n-1), -1 below t[0], n - 1 at t[n-1], n above it
+ * (numpy.interp's binary_search_with_guess), starting from the guess g */
+static long interval(double v, const double *t, long n, long g)
+{
+    long lo = 0, hi = n - 1;
+    if (v > t[n - 1])
+        return n;
+    if (v < t[0])
+        return -1;
+    if (g >= 0 && g < n - 1 && t[g] <= v) {
+        if (v < t[g + 1])
+            return g;
+        if (g + 2 < n && v < t[g + 2])
+            return g + 1;
+        lo = g + 1;
+    }
+    /* t[lo] <= v, and v < t[hi] or hi == n - 1 with v <= t[hi] */
+    if (v >= t[n - 1])
+        return n - 1;
+    while (hi - lo > 1) {
+        const long mid = lo + (hi - lo) / 2;
+        if (t[mid] <= v)
+            lo = mid;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+int aligner_glitch_interp(long n_to, const double *t_to, long n_from, const double *t_from, long k, const double *x,
+                          int extrapolate, double *out)
+{
+    long i, c, j = 0;
+    if (n_from < 2)
+        return -1;
+    for (i = 0; i < n_to; i++) {
+        const double v = t_to[i];
+        double *o = out + i * k;
+        if (v != v) {
+            for (c = 0; c < k; c++)
+                o[c] = v;
+            continue;
+        }
+        j = interval(v, t_from, n_from, j);
+        if (j < 0 || j >= n_from) {
+            const long a = j < 0 ? 0 : n_from - 2, end = j < 0 ? 0 : n_from - 1;
+            for (c = 0; c < k; c++) {
+                if (extrapolate) {
+                    /* interp3: slope = (x[j] - x[i]) / (t[j] - t[i]); x[i] + (t - t[i]) slope */
+                    const double slope = (x[(a + 1) * k + c] - x[a * k + c]) / (t_from[a + 1] - t_from[a]);
+                    o[c] = x[a * k + c] + (v - t_from[a]) * slope;
+                } else {
+                    o[c] = x[end * k + c];
+                }
+            }
+            j = j < 0 ? 0 : n_from - 2;
+            continue;
+        }
+        if (j == n_from - 1 || t_from[j] == v) {
+            for (c = 0; c < k; c++)
+                o[c] = x[j * k + c];
+            if (j == n_from - 1)
+                j = n_from - 2;
+            continue;
+        }
+        for (c = 0; c < k; c++) {
+            const double y0 = x[j * k + c], y1 = x[(j + 1) * k + c];
+            const double slope = (y1 - y0) / (t_from[j + 1] - t_from[j]);
+            double r = slope * (v - t_from[j]) + y0;
+            if (r != r) {
+                r = slope * (v - t_from[j + 1]) + y1;
+                if (r != r && y0 == y1)
+                    r = y0;
+            }
+            o[c] = r;
+        }
+    }
+    return 0;
+}
+
+int aligner_glitch_step_means(long m, const double *t_steps, long n, const double *t_from, long k, const double *x,
+                              double *out, double *work)
+{
+    double *integral = work, *at = work + n * k;
+    long i, j, c;
+    if (n < 2 || m < 2)
+        return -1;
+    for (c = 0; c < k; c++)
+        integral[c] = 0.0;
+    for (i = 1; i < n; i++) {
+        const double dt = t_from[i] - t_from[i - 1];
+        for (c = 0; c < k; c++) {
+            const double term = 0.5 * (x[i * k + c] + x[(i - 1) * k + c]) * dt;
+            /* numpy.cumsum: its first value is the first term itself (-0.0 kept) */
+            integral[i * k + c] = i == 1 ? term : integral[(i - 1) * k + c] + term;
+        }
+    }
+    if (aligner_glitch_interp(m, t_steps, n, t_from, k, integral, 0, at) != 0)
+        return -1;
+    for (j = 0; j + 1 < m; j++) {
+        const double dt = t_steps[j + 1] - t_steps[j];
+        for (c = 0; c < k; c++)
+            out[j * k + c] = (at[(j + 1) * k + c] - at[j * k + c]) / dt;
     }
     return 0;
 }

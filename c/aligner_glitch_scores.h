@@ -24,4 +24,24 @@ int aligner_glitch_scale_scores(long n, long k, const double *a, long size, long
                                 double mad_to_sigma, double upper_to_sigma, const double *floor, long edge,
                                 double *scale, double *scores, double *ranks, double *work, int *iwork);
 
+/* out (n_to, k) = x (n_from, k), sampled at the increasing t_from, interpolated linearly to
+ * t_to (n_to,), row-major: numpy.interp's arithmetic per column (the interval with
+ * t_from[j] <= t < t_from[j+1], slope (x[j+1] - x[j]) / (t_from[j+1] - t_from[j]),
+ * slope (t - t_from[j]) + x[j], the other end tried when that is NaN; x[j] at a t_from[j]).
+ * Beyond the ends: extrapolate != 0, the line through the two end samples
+ * (x[0] + (t - t_from[0]) slope, x[n-2] + (t - t_from[n-2]) slope: the screen's interp3);
+ * else the end value (numpy.interp's default). A NaN t gives NaN. Returns 0, or -1 for
+ * n_from < 2. */
+int aligner_glitch_interp(long n_to, const double *t_to, long n_from, const double *t_from, long k, const double *x,
+                          int extrapolate, double *out);
+
+/* out (m-1, k): the mean of x (n, k), sampled at the increasing t_from, over each step
+ * [t_steps[j], t_steps[j+1]] of t_steps (m,): the difference of x's running trapezoid
+ * integral (numpy.cumsum of 0.5 (x[i+1] + x[i]) (t_from[i+1] - t_from[i]) from 0, held at
+ * the ends as numpy.interp holds it) over the step's length, row-major; numpy's operations
+ * in their order (aligner/records/glitch_rates.py step_means; the steps outside t_from's
+ * span are the caller's). work: n*k + m*k doubles. Returns 0, or -1 for n < 2 or m < 2. */
+int aligner_glitch_step_means(long m, const double *t_steps, long n, const double *t_from, long k, const double *x,
+                              double *out, double *work);
+
 #endif

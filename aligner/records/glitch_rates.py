@@ -1,8 +1,12 @@
 """The master's rates and the resampling the glitch screen (aligner.records.glitches)
 tests the streams with: the navigation's step rates, linear interpolation with
 extrapolation, step means of an IMU over the navigation's steps, the time each IMU sample
-stands for."""
+stands for. interp3 and step_means run compiled (c/aligner_glitch_scores.c, the library of
+aligner.records.running_ranks) when it is built, numpy's operations otherwise: the same
+numbers bit for bit (tests/test_glitch_rates.py)."""
 from __future__ import annotations
+
+import ctypes
 
 import numpy as np
 
@@ -10,6 +14,9 @@ from ..core import columns as C
 from ..core.data import ImuData, MasterData
 from ..core.rotations import dcm_from_rotvec, step_rotations
 from ..core.units import G0_MPS2
+from . import running_ranks
+
+_DP = ctypes.POINTER(ctypes.c_double)
 
 
 def matmul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -41,11 +48,18 @@ def nav_rates(master: MasterData) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return 0.5 * (t[:-1] + t[1:]), phi / dt[:, None], np.diff(v, axis=0) / dt[:, None], c_mid
 
 
-def interp3(t_to, t_from, x) -> np.ndarray:
+def interp3(t_to, t_from, x, compiled: bool = True) -> np.ndarray:
     """(N, 3) x (M, 3) interpolated linearly from t_from to t_to, extrapolated linearly from
     the two end samples beyond them (the step rates sit mid-step: half a step short of
-    the record's ends)."""
+    the record's ends). compiled=False: numpy's path (the compiled one's reference)."""
     t_to, t_from, x = np.asarray(t_to, float), np.asarray(t_from, float), np.asarray(x, float)
+    lib = running_ranks.library() if compiled and len(t_from) >= 2 and x.ndim == 2 else None
+    if lib is not None:
+        t_to, t_from, x = np.ascontiguousarray(t_to), np.ascontiguousarray(t_from), np.ascontiguousarray(x)
+        out = np.empty((len(t_to), x.shape[1]))
+        if lib.aligner_glitch_interp(len(t_to), t_to.ctypes.data_as(_DP), len(t_from), t_from.ctypes.data_as(_DP),
+                                     x.shape[1], x.ctypes.data_as(_DP), 1, out.ctypes.data_as(_DP)) == 0:
+            return out
     out = np.column_stack([np.interp(t_to, t_from, x[:, i]) for i in range(3)])
     if len(t_from) >= 2:
         for sel, i, j in ((t_to < t_from[0], 0, 1), (t_to > t_from[-1], -2, -1)):
@@ -55,19 +69,34 @@ def interp3(t_to, t_from, x) -> np.ndarray:
     return out
 
 
-def step_means(t_steps, t_from, x) -> np.ndarray:
+def step_means(t_steps, t_from, x, compiled: bool = True) -> np.ndarray:
     """(M-1, 3) the mean of x (N, 3), sampled at t_from, over each step [t_j, t_j+1] of
     t_steps (M,): the difference of its running trapezoid integral (held at the ends), so
-    a vibrating IMU is averaged over a navigation step as the navigation's rates are."""
+    a vibrating IMU is averaged over a navigation step as the navigation's rates are.
+    compiled=False: numpy's path (the compiled one's reference)."""
     t_steps, t_from, x = np.asarray(t_steps, float), np.asarray(t_from, float), np.asarray(x, float)
-    integral = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t_from)[:, None], axis=0)])
-    at = np.column_stack([np.interp(t_steps, t_from, integral[:, i]) for i in range(3)])
-    dt = np.diff(t_steps)
-    out = np.diff(at, axis=0) / dt[:, None]
+    lib = (running_ranks.library() if compiled and len(t_from) >= 2 and len(t_steps) >= 2 and x.ndim == 2
+           else None)
+    out = None
+    if lib is not None:
+        t_steps, t_from, x = np.ascontiguousarray(t_steps), np.ascontiguousarray(t_from), np.ascontiguousarray(x)
+        k = x.shape[1]
+        out = np.empty((len(t_steps) - 1, k))
+        work = np.empty((len(t_from) + len(t_steps)) * k)
+        if lib.aligner_glitch_step_means(len(t_steps), t_steps.ctypes.data_as(_DP), len(t_from),
+                                         t_from.ctypes.data_as(_DP), k, x.ctypes.data_as(_DP),
+                                         out.ctypes.data_as(_DP), work.ctypes.data_as(_DP)) != 0:
+            out = None
+    if out is None:
+        integral = np.concatenate([np.zeros((1, 3)),
+                                   np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t_from)[:, None], axis=0)])
+        at = np.column_stack([np.interp(t_steps, t_from, integral[:, i]) for i in range(3)])
+        dt = np.diff(t_steps)
+        out = np.diff(at, axis=0) / dt[:, None]
     # steps outside the other sensor's span: its value at the nearest end
     outside = (t_steps[1:] <= t_from[0]) | (t_steps[:-1] >= t_from[-1])
     if outside.any():
-        out[outside] = interp3(0.5 * (t_steps[:-1] + t_steps[1:])[outside], t_from, x)
+        out[outside] = interp3(0.5 * (t_steps[:-1] + t_steps[1:])[outside], t_from, x, compiled)
     return out
 
 

@@ -53,6 +53,10 @@ def declare(lib: ctypes.CDLL) -> None:
                                                 ctypes.c_long, ctypes.c_double, ctypes.c_double, dp, ctypes.c_long,
                                                 dp, dp, dp, dp, ctypes.POINTER(ctypes.c_int)]
     lib.aligner_glitch_scale_scores.restype = ctypes.c_int
+    lib.aligner_glitch_interp.argtypes = [ctypes.c_long, dp, ctypes.c_long, dp, ctypes.c_long, dp, ctypes.c_int, dp]
+    lib.aligner_glitch_interp.restype = ctypes.c_int
+    lib.aligner_glitch_step_means.argtypes = [ctypes.c_long, dp, ctypes.c_long, dp, ctypes.c_long, dp, dp, dp]
+    lib.aligner_glitch_step_means.restype = ctypes.c_int
 
 
 _LIBRARY = cbuild.CompiledLibrary(SOURCES, NAME, declare)

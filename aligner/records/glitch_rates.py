@@ -6,8 +6,6 @@ aligner.records.running_ranks) when it is built, numpy's operations otherwise: t
 numbers bit for bit (tests/test_glitch_rates.py)."""
 from __future__ import annotations
 
-import ctypes
-
 import numpy as np
 
 from ..core import columns as C
@@ -15,8 +13,6 @@ from ..core.data import ImuData, MasterData
 from ..core.rotations import dcm_from_rotvec, step_rotations
 from ..core.units import G0_MPS2
 from . import running_ranks
-
-_DP = ctypes.POINTER(ctypes.c_double)
 
 
 def matmul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -57,8 +53,8 @@ def interp3(t_to, t_from, x, compiled: bool = True) -> np.ndarray:
     if lib is not None:
         t_to, t_from, x = np.ascontiguousarray(t_to), np.ascontiguousarray(t_from), np.ascontiguousarray(x)
         out = np.empty((len(t_to), x.shape[1]))
-        if lib.aligner_glitch_interp(len(t_to), t_to.ctypes.data_as(_DP), len(t_from), t_from.ctypes.data_as(_DP),
-                                     x.shape[1], x.ctypes.data_as(_DP), 1, out.ctypes.data_as(_DP)) == 0:
+        if lib.aligner_glitch_interp(len(t_to), t_to.ctypes.data, len(t_from), t_from.ctypes.data,
+                                     x.shape[1], x.ctypes.data, 1, out.ctypes.data) == 0:
             return out
     out = np.column_stack([np.interp(t_to, t_from, x[:, i]) for i in range(3)])
     if len(t_from) >= 2:
@@ -83,9 +79,9 @@ def step_means(t_steps, t_from, x, compiled: bool = True) -> np.ndarray:
         k = x.shape[1]
         out = np.empty((len(t_steps) - 1, k))
         work = np.empty((len(t_from) + len(t_steps)) * k)
-        if lib.aligner_glitch_step_means(len(t_steps), t_steps.ctypes.data_as(_DP), len(t_from),
-                                         t_from.ctypes.data_as(_DP), k, x.ctypes.data_as(_DP),
-                                         out.ctypes.data_as(_DP), work.ctypes.data_as(_DP)) != 0:
+        if lib.aligner_glitch_step_means(len(t_steps), t_steps.ctypes.data, len(t_from),
+                                         t_from.ctypes.data, k, x.ctypes.data,
+                                         out.ctypes.data, work.ctypes.data) != 0:
             out = None
     if out is None:
         integral = np.concatenate([np.zeros((1, 3)),

@@ -46,16 +46,16 @@ def declare(lib: ctypes.CDLL) -> None:
     lib.aligner_running_ranks.restype = ctypes.c_int
     lib.aligner_running_ranks_scratch.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long, lp, lp]
     lib.aligner_running_ranks_scratch.restype = None
-    lib.aligner_glitch_abs_residual.argtypes = [ctypes.c_long, ctypes.c_long, dp, ctypes.c_long, ctypes.c_long, dp, dp,
-                                                ctypes.POINTER(ctypes.c_int)]
+    # the glitch screen's: the arrays' addresses passed as integers (numpy's .ctypes.data),
+    # a few microseconds less per call than a typed pointer (data_as)
+    vp, lg, db = ctypes.c_void_p, ctypes.c_long, ctypes.c_double
+    lib.aligner_glitch_abs_residual.argtypes = [lg, lg, vp, lg, lg, vp, vp, vp]
     lib.aligner_glitch_abs_residual.restype = ctypes.c_int
-    lib.aligner_glitch_scale_scores.argtypes = [ctypes.c_long, ctypes.c_long, dp, ctypes.c_long, ctypes.c_long,
-                                                ctypes.c_long, ctypes.c_double, ctypes.c_double, dp, ctypes.c_long,
-                                                dp, dp, dp, dp, ctypes.POINTER(ctypes.c_int)]
+    lib.aligner_glitch_scale_scores.argtypes = [lg, lg, vp, lg, lg, lg, db, db, vp, lg, vp, vp, vp, vp, vp]
     lib.aligner_glitch_scale_scores.restype = ctypes.c_int
-    lib.aligner_glitch_interp.argtypes = [ctypes.c_long, dp, ctypes.c_long, dp, ctypes.c_long, dp, ctypes.c_int, dp]
+    lib.aligner_glitch_interp.argtypes = [lg, vp, lg, vp, lg, vp, ctypes.c_int, vp]
     lib.aligner_glitch_interp.restype = ctypes.c_int
-    lib.aligner_glitch_step_means.argtypes = [ctypes.c_long, dp, ctypes.c_long, dp, ctypes.c_long, dp, dp, dp]
+    lib.aligner_glitch_step_means.argtypes = [lg, vp, lg, vp, lg, vp, vp, vp]
     lib.aligner_glitch_step_means.restype = ctypes.c_int
 
 
@@ -86,12 +86,11 @@ def compiled_ranks(lib: ctypes.CDLL, x: np.ndarray, size: int, ranks) -> list[np
     return [out[r].T for r in range(len(out))]
 
 
-def _scratch(lib: ctypes.CDLL, n: int, k: int, size: int, nranks: int):
+def _scratch(lib: ctypes.CDLL, n: int, k: int, size: int, nranks: int) -> tuple[np.ndarray, np.ndarray]:
+    """(work, iwork) of aligner_running_ranks_scratch's sizes."""
     doubles, ints = ctypes.c_long(), ctypes.c_long()
     lib.aligner_running_ranks_scratch(n, size, nranks, ctypes.byref(doubles), ctypes.byref(ints))
-    work, iwork = np.empty(max(doubles.value, 1)), np.empty(max(ints.value, 1), dtype=np.intc)
-    return work.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), iwork.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), \
-        (work, iwork)
+    return np.empty(max(doubles.value, 1)), np.empty(max(ints.value, 1), dtype=np.intc)
 
 
 def compiled_abs_residual(lib: ctypes.CDLL, cols: np.ndarray, size: int, rank: int) -> np.ndarray | None:
@@ -103,10 +102,9 @@ def compiled_abs_residual(lib: ctypes.CDLL, cols: np.ndarray, size: int, rank: i
     k, n = cols.shape
     _checked(n, size, [rank])
     a = np.empty((k, n))
-    work, iwork, _keep = _scratch(lib, n, k, size, 1)
-    dp = ctypes.POINTER(ctypes.c_double)
-    rc = lib.aligner_glitch_abs_residual(n, k, cols.ctypes.data_as(dp), size, int(rank), a.ctypes.data_as(dp),
-                                         work, iwork)
+    work, iwork = _scratch(lib, n, k, size, 1)
+    rc = lib.aligner_glitch_abs_residual(n, k, cols.ctypes.data, size, int(rank), a.ctypes.data, work.ctypes.data,
+                                         iwork.ctypes.data)
     if rc < 0:
         raise ValueError(f"aligner_glitch_abs_residual refused n={n}, k={k}, size={size}, rank={rank}")
     return None if rc else a
@@ -127,12 +125,11 @@ def compiled_scale_scores(lib: ctypes.CDLL, a: np.ndarray, size: int, med_rank: 
     floor = np.ascontiguousarray(floor, dtype=float)
     if floor.shape != (k,):
         raise ValueError(f"floor must be one per column ({k},), got shape {floor.shape}")
-    work, iwork, _keep = _scratch(lib, n, k, size, 2)
-    dp = ctypes.POINTER(ctypes.c_double)
-    rc = lib.aligner_glitch_scale_scores(n, k, a.ctypes.data_as(dp), size, int(med_rank), int(upper_rank),
-                                         float(mad_to_sigma), float(upper_to_sigma), floor.ctypes.data_as(dp),
-                                         int(edge), scale.ctypes.data_as(dp), scores.ctypes.data_as(dp),
-                                         ranks.ctypes.data_as(dp), work, iwork)
+    work, iwork = _scratch(lib, n, k, size, 2)
+    rc = lib.aligner_glitch_scale_scores(n, k, a.ctypes.data, size, int(med_rank), int(upper_rank),
+                                         float(mad_to_sigma), float(upper_to_sigma), floor.ctypes.data,
+                                         int(edge), scale.ctypes.data, scores.ctypes.data,
+                                         ranks.ctypes.data, work.ctypes.data, iwork.ctypes.data)
     if rc != 0:
         raise ValueError(f"aligner_glitch_scale_scores refused n={n}, k={k}, size={size}, edge={edge}")
     return scale, scores

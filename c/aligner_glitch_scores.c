@@ -160,3 +160,96 @@ int aligner_glitch_step_means(long m, const double *t_steps, long n, const doubl
     }
     return 0;
 }
+
+int aligner_glitch_quantum(long n, long k, const double *x, double *out)
+{
+    long i, c;
+    for (c = 0; c < k; c++) {
+        double least = HUGE_VAL, most = 0.0;
+        for (i = 1; i < n; i++) {
+            const double s = fabs(x[i * k + c] - x[(i - 1) * k + c]);
+            if (s != s)
+                return 1;
+            if (s > 0.0 && s < least)
+                least = s;
+            if (s > most)
+                most = s;
+        }
+        if (least == HUGE_VAL) {
+            out[c] = 0.0;
+        } else if (1e-9 * most < least) {
+            out[c] = least;
+        } else {
+            return 1;
+        }
+    }
+    return 0;
+}
+
+void aligner_glitch_matmul3(long m, const double *a, const double *b, double *out)
+{
+    long j;
+    int i, c;
+    for (j = 0; j < m; j++) {
+        const double *aj = a + 9 * j, *bj = b + 9 * j;
+        double *o = out + 9 * j;
+        for (i = 0; i < 3; i++)
+            for (c = 0; c < 3; c++) {
+                double s = 0.0 + aj[3 * i] * bj[c];
+                s += aj[3 * i + 1] * bj[3 + c];
+                s += aj[3 * i + 2] * bj[6 + c];
+                o[3 * i + c] = s;
+            }
+    }
+}
+
+/* the kth smallest of v[0..n-1] (no NaN), v reordered: every value before k is <= it */
+static double select_kth(double *v, long n, long k)
+{
+    long lo = 0, hi = n - 1;
+    while (hi > lo) {
+        const double pivot = v[lo + (hi - lo) / 2];
+        long i = lo, j = hi;
+        while (i <= j) {
+            while (v[i] < pivot)
+                i++;
+            while (v[j] > pivot)
+                j--;
+            if (i <= j) {
+                const double t = v[i];
+                v[i] = v[j];
+                v[j] = t;
+                i++;
+                j--;
+            }
+        }
+        if (k <= j)
+            hi = j;
+        else if (k >= i)
+            lo = i;
+        else
+            break;
+    }
+    return v[k];
+}
+
+double aligner_glitch_median_norm(long n, const double *ref, double *work)
+{
+    long i;
+    double hi, lo;
+    for (i = 0; i < n; i++) {
+        const double x = ref[3 * i], y = ref[3 * i + 1], z = ref[3 * i + 2];
+        work[i] = sqrt(x * x + y * y + z * z);
+        if (work[i] != work[i])
+            return work[i];
+    }
+    hi = select_kth(work, n, n / 2);
+    if (n % 2)
+        return hi;
+    /* the largest of the values before n / 2 (all <= hi) */
+    lo = work[0];
+    for (i = 1; i < n / 2; i++)
+        if (work[i] > lo)
+            lo = work[i];
+    return (lo + hi) / 2.0;
+}

@@ -44,4 +44,19 @@ int aligner_glitch_interp(long n_to, const double *t_to, long n_from, const doub
 int aligner_glitch_step_means(long m, const double *t_steps, long n, const double *t_from, long k, const double *x,
                               double *out, double *work);
 
+/* out (k,): per column of x (n, k) row-major, n >= 2, the least nonzero |x[i+1] - x[i]|, 0
+ * for a column without one, when 1e-9 x its largest step is below it on every column with
+ * steps (glitch_stats.quantum's usual case, its numbers). Returns 0, or 1 when that does
+ * not hold or a step is NaN (the caller takes the median path). */
+int aligner_glitch_quantum(long n, long k, const double *x, double *out);
+
+/* out (m, 3, 3) = a_j b_j of a, b (m, 3, 3) row-major: per element 0.0 + a_i0 b_0k, then
+ * + a_i1 b_1k, then + a_i2 b_2k (numpy.einsum("kij,kjl->kil")'s order). */
+void aligner_glitch_matmul3(long m, const double *a, const double *b, double *out);
+
+/* The median of the row norms sqrt(x^2 + y^2 + z^2) of ref (n, 3) row-major, n >= 1
+ * (numpy.median: the middle value, or the mean of the two middle ones, (lo + hi) / 2);
+ * work: n doubles. Returns NaN when a norm is NaN (numpy.median's answer). */
+double aligner_glitch_median_norm(long n, const double *ref, double *work);
+
 #endif

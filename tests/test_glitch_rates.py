@@ -1,11 +1,12 @@
-"""The glitch screen's compiled resampling (aligner.records.glitch_rates interp3, step_means
-through c/aligner_glitch_scores.c) against its numpy path, bit for bit."""
+"""The glitch screen's compiled resampling (aligner.records.glitch_rates interp3, step_means,
+matmul3 and glitch_stats quantum, median_norm through c/aligner_glitch_scores.c)
+against their numpy paths, bit for bit."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from aligner.records import glitch_rates, running_ranks
+from aligner.records import glitch_rates, glitch_stats, running_ranks
 from tests.compiled_helpers import built_library
 
 
@@ -59,3 +60,41 @@ def test_step_means_compiled_is_numpy(seed):
     _same(glitch_rates.step_means(t_steps, t_from, x), glitch_rates.step_means(t_steps, t_from, x, compiled=False))
     # the same epochs (the usual record: navigation and IMU at one rate)
     _same(glitch_rates.step_means(t_from, t_from, x), glitch_rates.step_means(t_from, t_from, x, compiled=False))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_matmul3_compiled_is_numpy(seed):
+    built_library(running_ranks)
+    rng = np.random.default_rng(seed)
+    a, b = rng.normal(size=(2, 3000, 3, 3)) * 10.0 ** rng.integers(-5, 5, size=(2, 3000, 1, 1))
+    a[::17, 1], b[::13, :, 2] = -0.0, 0.0
+    got = glitch_rates.matmul3(a, b)
+    _same(got, glitch_rates.matmul3(a, b, compiled=False))
+    _same(got, np.einsum("kij,kjl->kil", a, b))
+
+
+def _quantised(rng, n):
+    """Columns: noise in a quantum of 1e-3; a value held, with steps of 1 and rounding-level
+    ones (below 1e-9 of the largest: quantum's median path); a ramp of rounding-level jitter."""
+    q = np.round(rng.normal(size=n) * 20) * 1e-3
+    held = 2.5 + np.cumsum(np.arange(n) % 50 == 0) + (np.arange(n) % 30 == 0) * 1e-13
+    ramp = np.cumsum(np.full(n, 0.1)) + rng.normal(size=n) * 1e-14
+    return np.column_stack([q, held, ramp])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_quantum_and_median_norm_compiled_are_numpy(seed):
+    built_library(running_ranks)
+    rng = np.random.default_rng(seed)
+    for x in (rng.normal(size=(1001, 3)), rng.normal(size=(1000, 3)) * 1e-6, _quantised(rng, 777),
+              np.zeros((5, 3)), rng.normal(size=(2, 3)), rng.normal(size=(1, 3))):
+        _same(glitch_stats.quantum(x), glitch_stats.quantum(x, compiled=False))
+        _same(glitch_stats.median_norm(x), glitch_stats.median_norm(x, compiled=False))
+    x = rng.normal(size=(50, 3))
+    x[7, 1] = np.nan                        # NaN: numpy's answers (the compiled quantum hands it over)
+    _same(glitch_stats.quantum(x), glitch_stats.quantum(x, compiled=False))
+    assert np.isnan(glitch_stats.median_norm(x)) and np.isnan(glitch_stats.median_norm(x, compiled=False))
+    # ties: many equal norms around the middle
+    x = np.repeat(rng.normal(size=(5, 3)), 40, axis=0)
+    rng.shuffle(x)
+    _same(glitch_stats.median_norm(x), glitch_stats.median_norm(x, compiled=False))

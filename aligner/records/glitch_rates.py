@@ -1,7 +1,7 @@
 """The master's rates and the resampling the glitch screen (aligner.records.glitches)
 tests the streams with: the navigation's step rates, linear interpolation with
 extrapolation, step means of an IMU over the navigation's steps, the time each IMU sample
-stands for. interp3 and step_means run compiled (c/aligner_glitch_scores.c, the library of
+stands for. matmul3, interp3 and step_means run compiled (c/aligner_glitch_scores.c, the library of
 aligner.records.running_ranks) when it is built, numpy's operations otherwise: the same
 numbers bit for bit (tests/test_glitch_rates.py)."""
 from __future__ import annotations
@@ -15,12 +15,19 @@ from ..core.units import G0_MPS2
 from . import running_ranks
 
 
-def matmul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def matmul3(a: np.ndarray, b: np.ndarray, compiled: bool = True) -> np.ndarray:
     """(K, 3, 3) a_k b_k of a, b (K, 3, 3), C-contiguous: numpy.einsum("kij,kjl->kil", a, b)
     bit for bit (its sum of products for this contraction: from 0.0, j = 0, 1, 2 in order,
     no fused multiply-add; 16 million random values with signed zeros agree to the bit on
-    numpy 2.4) by 3 x 3 elementwise products of contiguous columns, about 4 times faster
-    than einsum's strided loop at K = 6,000."""
+    numpy 2.4): compiled (aligner_glitch_matmul3), or by 3 x 3 elementwise products of
+    contiguous columns (compiled=False or no compiler), about 4 times faster than einsum's
+    strided loop at K = 6,000."""
+    lib = running_ranks.library() if compiled and a.ndim == 3 and a.shape[1:] == (3, 3) == b.shape[1:] else None
+    if lib is not None and len(a) == len(b):
+        a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
+        out = np.empty(a.shape)
+        lib.aligner_glitch_matmul3(len(a), a.ctypes.data, b.ctypes.data, out.ctypes.data)
+        return out
     at, bt = np.ascontiguousarray(a.transpose(1, 2, 0)), np.ascontiguousarray(b.transpose(1, 2, 0))
     out = np.empty(a.shape)
     for i in range(3):

@@ -1,9 +1,13 @@
 """Statistics of the glitch screen's streams and scores (aligner.records.glitches): the
 largest of each row, a stream's quantum (its resolution), the median norm of a reference,
-and the runs and clusters of flagged samples."""
+and the runs and clusters of flagged samples. quantum and median_norm run compiled
+(c/aligner_glitch_scores.c, the library of aligner.records.running_ranks) when it is built,
+by numpy otherwise: the same numbers bit for bit (tests/test_glitch_rates.py)."""
 from __future__ import annotations
 
 import numpy as np
+
+from . import running_ranks
 
 
 def row_max(s: np.ndarray) -> np.ndarray:
@@ -19,7 +23,7 @@ def row_max(s: np.ndarray) -> np.ndarray:
     return out
 
 
-def quantum(x: np.ndarray) -> np.ndarray:
+def quantum(x: np.ndarray, compiled: bool = True) -> np.ndarray:
     """(3,) the resolution of each column of x (N, 3): the smallest nonzero step between
     consecutive values (values closer than 1e-9 of the column's median nonzero step are
     rounding, not steps); 0 for a column without steps. A quantised stream (an IMU's
@@ -47,15 +51,20 @@ def quantum(x: np.ndarray) -> np.ndarray:
     return out
 
 
-def median_norm(ref) -> float:
+def median_norm(ref, compiled: bool = True) -> float:
     """The median of the row norms of ref (N, 3); 0 for none. The norms as numpy.linalg.norm
     gives them, bit for bit (the same squares summed in the same order, one correctly
-    rounded square root; tests/test_glitches.py), without its temporaries."""
+    rounded square root; tests/test_glitches.py), without its temporaries.
+    compiled=False: numpy's path (the reference)."""
     ref = np.asarray(ref, dtype=float)
     if ref.ndim != 2 or not len(ref):
         return 0.0
     if ref.shape[1] != 3:
         return float(np.median(np.linalg.norm(ref, axis=1)))
+    lib = running_ranks.library() if compiled else None
+    if lib is not None:
+        ref, work = np.ascontiguousarray(ref), np.empty(len(ref))     # work held through the call
+        return float(lib.aligner_glitch_median_norm(len(ref), ref.ctypes.data, work.ctypes.data))
     x, y, z = ref[:, 0], ref[:, 1], ref[:, 2]
     return float(np.median(np.sqrt(x * x + y * y + z * z)))
 

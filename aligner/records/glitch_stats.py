@@ -28,11 +28,18 @@ def quantum(x: np.ndarray, compiled: bool = True) -> np.ndarray:
     consecutive values (values closer than 1e-9 of the column's median nonzero step are
     rounding, not steps); 0 for a column without steps. A quantised stream (an IMU's
     least significant bit, an attitude logged in hundredths of a degree) changes by one
-    quantum with no glitch; its scale is never taken below it."""
+    quantum with no glitch; its scale is never taken below it. compiled=False: numpy's
+    path (the reference; the compiled one hands it the median's case and NaN steps)."""
     x = np.asarray(x, dtype=float)
     out = np.zeros(x.shape[1] if x.ndim == 2 else 3)
     if x.ndim != 2 or len(x) < 2:
         return out
+    lib = running_ranks.library() if compiled else None
+    if lib is not None:
+        xc = np.ascontiguousarray(x)
+        if lib.aligner_glitch_quantum(len(xc), xc.shape[1], xc.ctypes.data, out.ctypes.data) == 0:
+            return out
+        out[:] = 0.0                                # the columns it filled before it handed over
     cols = np.ascontiguousarray(x.T)                # one row per column: contiguous passes
     steps = np.abs(cols[:, 1:] - cols[:, :-1])
     # the usual case without the median: when 1e-9 x the largest step is below the

@@ -1,7 +1,9 @@
 """The master's rates and the resampling the glitch screen (aligner.records.glitches)
 tests the streams with: the navigation's step rates, linear interpolation with
 extrapolation, step means of an IMU over the navigation's steps, the time each IMU sample
-stands for."""
+stands for. matmul3, interp3 and step_means run compiled (c/aligner_glitch_scores.c, the library of
+aligner.records.running_ranks) when it is built, numpy's operations otherwise: the same
+numbers bit for bit (tests/test_glitch_rates.py)."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,14 +12,22 @@ from ..core import columns as C
 from ..core.data import ImuData, MasterData
 from ..core.rotations import dcm_from_rotvec, step_rotations
 from ..core.units import G0_MPS2
+from . import running_ranks
 
 
-def matmul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def matmul3(a: np.ndarray, b: np.ndarray, compiled: bool = True) -> np.ndarray:
     """(K, 3, 3) a_k b_k of a, b (K, 3, 3), C-contiguous: numpy.einsum("kij,kjl->kil", a, b)
     bit for bit (its sum of products for this contraction: from 0.0, j = 0, 1, 2 in order,
     no fused multiply-add; 16 million random values with signed zeros agree to the bit on
-    numpy 2.4) by 3 x 3 elementwise products of contiguous columns, about 4 times faster
-    than einsum's strided loop at K = 6,000."""
+    numpy 2.4): compiled (aligner_glitch_matmul3), or by 3 x 3 elementwise products of
+    contiguous columns (compiled=False or no compiler), about 4 times faster than einsum's
+    strided loop at K = 6,000."""
+    lib = running_ranks.library() if compiled and a.ndim == 3 and a.shape[1:] == (3, 3) == b.shape[1:] else None
+    if lib is not None and len(a) == len(b):
+        a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
+        out = np.empty(a.shape)
+        lib.aligner_glitch_matmul3(len(a), a.ctypes.data, b.ctypes.data, out.ctypes.data)
+        return out
     at, bt = np.ascontiguousarray(a.transpose(1, 2, 0)), np.ascontiguousarray(b.transpose(1, 2, 0))
     out = np.empty(a.shape)
     for i in range(3):
@@ -41,11 +51,18 @@ def nav_rates(master: MasterData) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return 0.5 * (t[:-1] + t[1:]), phi / dt[:, None], np.diff(v, axis=0) / dt[:, None], c_mid
 
 
-def interp3(t_to, t_from, x) -> np.ndarray:
+def interp3(t_to, t_from, x, compiled: bool = True) -> np.ndarray:
     """(N, 3) x (M, 3) interpolated linearly from t_from to t_to, extrapolated linearly from
     the two end samples beyond them (the step rates sit mid-step: half a step short of
-    the record's ends)."""
+    the record's ends). compiled=False: numpy's path (the compiled one's reference)."""
     t_to, t_from, x = np.asarray(t_to, float), np.asarray(t_from, float), np.asarray(x, float)
+    lib = running_ranks.library() if compiled and len(t_from) >= 2 and x.ndim == 2 else None
+    if lib is not None:
+        t_to, t_from, x = np.ascontiguousarray(t_to), np.ascontiguousarray(t_from), np.ascontiguousarray(x)
+        out = np.empty((len(t_to), x.shape[1]))
+        if lib.aligner_glitch_interp(len(t_to), t_to.ctypes.data, len(t_from), t_from.ctypes.data,
+                                     x.shape[1], x.ctypes.data, 1, out.ctypes.data) == 0:
+            return out
     out = np.column_stack([np.interp(t_to, t_from, x[:, i]) for i in range(3)])
     if len(t_from) >= 2:
         for sel, i, j in ((t_to < t_from[0], 0, 1), (t_to > t_from[-1], -2, -1)):
@@ -55,19 +72,34 @@ def interp3(t_to, t_from, x) -> np.ndarray:
     return out
 
 
-def step_means(t_steps, t_from, x) -> np.ndarray:
+def step_means(t_steps, t_from, x, compiled: bool = True) -> np.ndarray:
     """(M-1, 3) the mean of x (N, 3), sampled at t_from, over each step [t_j, t_j+1] of
     t_steps (M,): the difference of its running trapezoid integral (held at the ends), so
-    a vibrating IMU is averaged over a navigation step as the navigation's rates are."""
+    a vibrating IMU is averaged over a navigation step as the navigation's rates are.
+    compiled=False: numpy's path (the compiled one's reference)."""
     t_steps, t_from, x = np.asarray(t_steps, float), np.asarray(t_from, float), np.asarray(x, float)
-    integral = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t_from)[:, None], axis=0)])
-    at = np.column_stack([np.interp(t_steps, t_from, integral[:, i]) for i in range(3)])
-    dt = np.diff(t_steps)
-    out = np.diff(at, axis=0) / dt[:, None]
+    lib = (running_ranks.library() if compiled and len(t_from) >= 2 and len(t_steps) >= 2 and x.ndim == 2
+           else None)
+    out = None
+    if lib is not None:
+        t_steps, t_from, x = np.ascontiguousarray(t_steps), np.ascontiguousarray(t_from), np.ascontiguousarray(x)
+        k = x.shape[1]
+        out = np.empty((len(t_steps) - 1, k))
+        work = np.empty((len(t_from) + len(t_steps)) * k)
+        if lib.aligner_glitch_step_means(len(t_steps), t_steps.ctypes.data, len(t_from),
+                                         t_from.ctypes.data, k, x.ctypes.data,
+                                         out.ctypes.data, work.ctypes.data) != 0:
+            out = None
+    if out is None:
+        integral = np.concatenate([np.zeros((1, 3)),
+                                   np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t_from)[:, None], axis=0)])
+        at = np.column_stack([np.interp(t_steps, t_from, integral[:, i]) for i in range(3)])
+        dt = np.diff(t_steps)
+        out = np.diff(at, axis=0) / dt[:, None]
     # steps outside the other sensor's span: its value at the nearest end
     outside = (t_steps[1:] <= t_from[0]) | (t_steps[:-1] >= t_from[-1])
     if outside.any():
-        out[outside] = interp3(0.5 * (t_steps[:-1] + t_steps[1:])[outside], t_from, x)
+        out[outside] = interp3(0.5 * (t_steps[:-1] + t_steps[1:])[outside], t_from, x, compiled)
     return out
 
 

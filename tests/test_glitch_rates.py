@@ -1,0 +1,100 @@
+"""The glitch screen's compiled resampling (aligner.records.glitch_rates interp3, step_means,
+matmul3 and glitch_stats quantum, median_norm through c/aligner_glitch_scores.c)
+against their numpy paths, bit for bit."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aligner.records import glitch_rates, glitch_stats, running_ranks
+from tests.compiled_helpers import built_library
+
+
+def _same(a, b):
+    """Equal to the bit, signed zeros and NaNs included."""
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape
+    assert np.array_equal(a.view(np.int64), b.view(np.int64))
+
+
+def _times(rng, n, jitter=0.3):
+    return np.cumsum(0.01 * (1.0 + jitter * rng.uniform(-1, 1, n))) + rng.uniform(-1, 1)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_interp3_compiled_is_numpy(seed):
+    built_library(running_ranks)
+    rng = np.random.default_rng(seed)
+    t_from = _times(rng, 500)
+    x = rng.normal(size=(500, 3)) * 10.0 ** rng.integers(-8, 3, size=3)
+    x[rng.integers(0, 500, 20)] = 0.0
+    x[rng.integers(0, 500, 20)] = -0.0
+    # sorted and unsorted targets, beyond both ends, on the samples themselves, repeated
+    t_to = np.concatenate([np.sort(rng.uniform(t_from[0] - 0.2, t_from[-1] + 0.2, 700)), t_from[::7],
+                           rng.uniform(t_from[0] - 0.2, t_from[-1] + 0.2, 300), [t_from[0], t_from[-1], t_from[-1]]])
+    _same(glitch_rates.interp3(t_to, t_from, x), glitch_rates.interp3(t_to, t_from, x, compiled=False))
+    two = slice(0, 2)
+    _same(glitch_rates.interp3(t_to, t_from[two], x[two]),
+          glitch_rates.interp3(t_to, t_from[two], x[two], compiled=False))
+
+
+def test_interp3_nonfinite_values_are_numpy():
+    built_library(running_ranks)
+    t_from = np.arange(10.0)
+    x = np.arange(30.0).reshape(10, 3)
+    x[3, 0], x[5, 1], x[6, 1], x[8, 2] = np.inf, np.nan, np.nan, -np.inf
+    t_to = np.linspace(-1.0, 10.0, 45)
+    with np.errstate(invalid="ignore"):     # inf - inf in numpy's extrapolation
+        _same(glitch_rates.interp3(t_to, t_from, x), glitch_rates.interp3(t_to, t_from, x, compiled=False))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_step_means_compiled_is_numpy(seed):
+    built_library(running_ranks)
+    rng = np.random.default_rng(seed)
+    t_from = _times(rng, 800)
+    x = rng.normal(size=(800, 3)) * 10.0 ** rng.integers(-8, 3, size=3)
+    x[:5] = -0.0                          # the integral's first terms -0.0: numpy.cumsum keeps them
+    # navigation steps slower than the IMU, starting before and ending after its span
+    t_steps = np.sort(rng.uniform(t_from[0] - 0.1, t_from[-1] + 0.1, 150))
+    _same(glitch_rates.step_means(t_steps, t_from, x), glitch_rates.step_means(t_steps, t_from, x, compiled=False))
+    # the same epochs (the usual record: navigation and IMU at one rate)
+    _same(glitch_rates.step_means(t_from, t_from, x), glitch_rates.step_means(t_from, t_from, x, compiled=False))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_matmul3_compiled_is_numpy(seed):
+    built_library(running_ranks)
+    rng = np.random.default_rng(seed)
+    a, b = rng.normal(size=(2, 3000, 3, 3)) * 10.0 ** rng.integers(-5, 5, size=(2, 3000, 1, 1))
+    a[::17, 1], b[::13, :, 2] = -0.0, 0.0
+    got = glitch_rates.matmul3(a, b)
+    _same(got, glitch_rates.matmul3(a, b, compiled=False))
+    _same(got, np.einsum("kij,kjl->kil", a, b))
+
+
+def _quantised(rng, n):
+    """Columns: noise in a quantum of 1e-3; a value held, with steps of 1 and rounding-level
+    ones (below 1e-9 of the largest: quantum's median path); a ramp of rounding-level jitter."""
+    q = np.round(rng.normal(size=n) * 20) * 1e-3
+    held = 2.5 + np.cumsum(np.arange(n) % 50 == 0) + (np.arange(n) % 30 == 0) * 1e-13
+    ramp = np.cumsum(np.full(n, 0.1)) + rng.normal(size=n) * 1e-14
+    return np.column_stack([q, held, ramp])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_quantum_and_median_norm_compiled_are_numpy(seed):
+    built_library(running_ranks)
+    rng = np.random.default_rng(seed)
+    for x in (rng.normal(size=(1001, 3)), rng.normal(size=(1000, 3)) * 1e-6, _quantised(rng, 777),
+              np.zeros((5, 3)), rng.normal(size=(2, 3)), rng.normal(size=(1, 3))):
+        _same(glitch_stats.quantum(x), glitch_stats.quantum(x, compiled=False))
+        _same(glitch_stats.median_norm(x), glitch_stats.median_norm(x, compiled=False))
+    x = rng.normal(size=(50, 3))
+    x[7, 1] = np.nan                        # NaN: numpy's answers (the compiled quantum hands it over)
+    _same(glitch_stats.quantum(x), glitch_stats.quantum(x, compiled=False))
+    assert np.isnan(glitch_stats.median_norm(x)) and np.isnan(glitch_stats.median_norm(x, compiled=False))
+    # ties: many equal norms around the middle
+    x = np.repeat(rng.normal(size=(5, 3)), 40, axis=0)
+    rng.shuffle(x)
+    _same(glitch_stats.median_norm(x), glitch_stats.median_norm(x, compiled=False))

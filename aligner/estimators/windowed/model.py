@@ -139,9 +139,19 @@ def step_function(active: tuple) -> ca.Function:
         return ca.vertcat(node[:off["eps"]], x, node[off["dp"]:])
 
     am = any(active[SLICES["M_a"].start:])     # the axis matrices in the graph only when estimated
-    k1 = rates(a, *_sensor_errors(theta, da, am))
-    k2 = rates(with_state(m, x_a + 0.5 * dt * k1), *_sensor_errors(theta, dm, am))
-    k3 = rates(with_state(b, x_a + dt * (2 * k2 - k1)), *_sensor_errors(theta, db, am))
+    if any(active[SLICES["mu"].start:]):
+        errors = lambda d: _sensor_errors(theta, d, am)  # noqa: E731
+    else:
+        # the biases alone: the other unknowns are held at zero (C_sb = I, no lever arm,
+        # no time offset) and the nodes carry no master kinematics (zeros: prepare's
+        # need_kinematics), so the errors are the biases, exactly the numbers
+        # _sensor_errors computes from those zeros (781 of the step's 16,243 operations;
+        # with a flexure model's kinematics they are (f + b) - f there, b here: within
+        # an ulp of f)
+        errors = lambda d: (theta[SLICES["b_g"]], theta[SLICES["b_a"]])  # noqa: E731
+    k1 = rates(a, *errors(da))
+    k2 = rates(with_state(m, x_a + 0.5 * dt * k1), *errors(dm))
+    k3 = rates(with_state(b, x_a + dt * (2 * k2 - k1)), *errors(db))
     x_pred = x_a + dt / 6.0 * (k1 + 4 * k2 + k3)
     r = ca.mtimes(wsqrt, x_b - x_pred)
     idx = [i for i, on in enumerate(active) if on]

@@ -215,12 +215,20 @@ def series_at_point(r_lin: np.ndarray, j_lin: np.ndarray, theta_lin, active, k_e
     for s in range(0, n, block_steps):
         e = min(s + block_steps, n)
         jac = np.ascontiguousarray(j_lin[s:e])
-        hk = np.cumsum(np.einsum("nia,nib->nab", jac, jac), axis=0) + h_run
-        gk = np.cumsum(np.einsum("nia,ni->na", jac, r_lin[s:e]), axis=0) + g_run
+        # per step J^T J and J^T r (matmul: a third of einsum's time), summed between
+        # the selected ends (reduceat), those sums accumulated: the running sums at the
+        # ends alone, not at every step (rounding order aside, the same sums)
+        hs = np.matmul(np.swapaxes(jac, 1, 2), jac)
+        gs = np.matmul(np.swapaxes(jac, 1, 2), r_lin[s:e, :, None])[:, :, 0]
         at = np.flatnonzero((ks > s) & (ks <= e))
-        h_sel[at] = hk[ks[at] - s - 1]
-        g_sel[at] = gk[ks[at] - s - 1]
-        h_run, g_run = hk[-1], gk[-1]
+        if len(at):
+            cut = ks[at] - s
+            starts = np.concatenate([[0], cut[:-1]])
+            h_sel[at] = np.cumsum(np.add.reduceat(hs[:cut[-1]], starts, axis=0), axis=0) + h_run
+            g_sel[at] = np.cumsum(np.add.reduceat(gs[:cut[-1]], starts, axis=0), axis=0) + g_run
+            h_run, g_run = h_sel[at[-1]] + hs[cut[-1]:].sum(axis=0), g_sel[at[-1]] + gs[cut[-1]:].sum(axis=0)
+        else:
+            h_run, g_run = h_run + hs.sum(axis=0), g_run + gs.sum(axis=0)
     out: list = []
     for b0 in range(0, len(ks), SOLVE_BATCH):
         hb = h_sel[b0:b0 + SOLVE_BATCH]

@@ -26,7 +26,15 @@ import numpy as np
 
 from ...diagnostics.fisher import Observability
 from .model import N_THETA, WindowedData
-from .noise import NOISE_ROUNDS, NOISE_TOLERANCE, noise_from_residuals, residuals_and_jacobian, set_noise
+from .noise import (
+    NOISE_ROUNDS,
+    NOISE_TOLERANCE,
+    block_sums,
+    noise_from_block_sums,
+    noise_from_residuals,
+    residuals_and_jacobian,
+    set_noise,
+)
 from .solve import normal_equations, solve, step_residuals
 
 #: steps per call of the compiled normal-equation loop (gauss_newton's chunks)
@@ -167,7 +175,7 @@ def fit_with_noise(data: WindowedData, active, max_iter: int = 8, keep_first_jac
     rounds = 0
     chord = (bool(np.all(active[:6])) and not np.any(active[6:])) if keep_first_jacobian is None \
         else bool(keep_first_jacobian)
-    j1 = h_axes = None
+    j1 = h_axes = j_sums = None
     for p in range(1, int(max_iter) + 1):
         if chord and j1 is not None:
             r1 = step_residuals(data, theta, active=active)     # the first pass's J kept
@@ -175,11 +183,17 @@ def fit_with_noise(data: WindowedData, active, max_iter: int = 8, keep_first_jac
             r1, j1 = residuals_and_jacobian(data, theta, active)
             # the per-axis normal equations: J_i^T J_i (6, p, p), J_i^T r_i (6, p)
             h_axes = np.stack([j1[:, i, :].T @ j1[:, i, :] for i in range(6)])
-        assert j1 is not None and h_axes is not None
+            # the noise rounds read the predicted residuals' block sums alone: those of
+            # r1 less those of J1 times the step (linear; rounding order aside the same
+            # numbers as the sums of r1 - J1 d, without a pass over every step per round)
+            j_sums = block_sums(j1 * root_w[:, :, None])
+        assert j1 is not None and h_axes is not None and j_sums is not None
         if dens is None:
             na, ng = noise_from_residuals(data, r1 * root_w, detrend=True)
             dens = np.concatenate([ng, na])
         g_axes = np.stack([j1[:, i, :].T @ r1[:, i] for i in range(6)])
+        r_sums = block_sums(r1 * root_w)
+
         def solve_at(dens):
             w2 = 1.0 / dens ** 2
             h = np.zeros((N_THETA, N_THETA))
@@ -188,24 +202,25 @@ def fit_with_noise(data: WindowedData, active, max_iter: int = 8, keep_first_jac
             g[idx] = w2 @ g_axes
             rhs = g + h @ theta
             new, obs = solve(h, rhs, active)
-            return new, obs, h, rhs, r1 - j1 @ (new - theta)[idx]
+            return new, obs, h, rhs
 
-        new, obs, h, rhs, r_new = solve_at(dens)
+        new, obs, h, rhs = solve_at(dens)
         for _ in range(NOISE_ROUNDS):
             rounds += 1
-            na, ng = noise_from_residuals(data, r_new * root_w)
+            na, ng = noise_from_block_sums(data, r_sums - j_sums @ (new - theta)[idx])
             moved = np.concatenate([ng, na])
             noise_ok = float(np.max(np.abs(moved / dens - 1))) <= NOISE_TOLERANCE
             # the newest densities, and the solution with them (as a round's fit would)
             dens = moved
-            new, obs, h, rhs, r_new = solve_at(dens)
+            new, obs, h, rhs = solve_at(dens)
             if noise_ok:
                 break
         step_ok = _step_ok(new, theta, obs, active)
         theta_lin, theta = theta, new
         if step_ok and noise_ok:
             break
-    assert dens is not None, "max_iter >= 1: at least one pass"
+    assert dens is not None and j1 is not None, "max_iter >= 1: at least one pass"
+    r_new = r1 - j1 @ (theta - theta_lin)[idx]      # the residuals predicted at the solution kept
     set_noise(data, dens[3:], dens[:3])
     scale = (1.0 / dens)[None, :]
     return Fit(theta=theta, obs=obs, theta_lin=theta_lin, h=h, rhs=rhs, r_lin=r1 * scale,

@@ -90,14 +90,26 @@ def noise_from_residuals(data: WindowedData, r: np.ndarray, block: int = NOISE_B
     (times their variance factors, WindowedData.step_variance). detrend: the block sums
     less a straight-line fit per axis (the residuals at theta = 0, before any fit: the
     biases removed)."""
+    return noise_from_block_sums(data, block_sums(r, block), block, detrend)
+
+
+def block_sums(r: np.ndarray, block: int = NOISE_BLOCK) -> np.ndarray:
+    """(nb, ...) the sums of r (n, ...) over its whole blocks of `block` steps (what
+    noise_from_block_sums reads; linear in r: the sums of r - J d are those of r less
+    those of J times d). ValueError for fewer than 4 blocks."""
     nb = len(r) // block
     if nb < 4:
         raise ValueError("record too short to estimate the noise; give the noise densities or a grade")
+    return r[:nb * block].reshape(nb, block, *r.shape[1:]).sum(axis=1)
+
+
+def noise_from_block_sums(data: WindowedData, sums: np.ndarray, block: int = NOISE_BLOCK, detrend: bool = False):
+    """:func:`noise_from_residuals` from the residuals' block sums (nb, 6) (:func:`block_sums`)."""
+    nb = len(sums)
     # each block sum over the root of its own duration (times the steps' variance
     # factors: bridged samples), so that every block has variance N^2 (on a uniform grid
     # the same as the common block duration, block x mean step, which is kept there)
     uniform = data.step_variance is None and is_uniform(data.t_s)
-    sums = r[:nb * block].reshape(nb, block, 6).sum(axis=1)
     if not uniform:
         duration = data.step_weight()[:nb * block].reshape(nb, block).sum(axis=1)
         sums = sums / np.sqrt(duration)[:, None]

@@ -201,42 +201,6 @@ def trig_args() -> list[Arg]:
                 a for a in error_args()[1:] if a.name != "lat_rad"]
 
 
-SIN_LAT_S, COS_LAT_S, TAN_LAT_S = sp.symbols("sin_lat_s cos_lat_s tan_lat_s", real=True)
-TAN_LAT = sp.Symbol("tan_lat", real=True)
-
-
-def with_node_trig(expr: sp.Matrix) -> sp.Matrix:
-    """expr with the sines, cosines and tangents of the master's Euler angles, its latitude
-    L and the slave's latitude L + dL as inputs (the same functions of the same numbers:
-    a caller that evaluates them once per epoch with the same libm gets the same bits, and
-    the windowed step, which evaluates the residual three times per step, computes no
-    trigonometry of its data)."""
-    lat_s = LAT + DP[0]
-    subs = {sp.sin(LAT): SIN_LAT, sp.cos(LAT): COS_LAT, sp.tan(LAT): TAN_LAT,
-            sp.sin(lat_s): SIN_LAT_S, sp.cos(lat_s): COS_LAT_S, sp.tan(lat_s): TAN_LAT_S}
-    for i in range(3):
-        subs[sp.sin(RPY[i])] = SIN_RPY[i]
-        subs[sp.cos(RPY[i])] = COS_RPY[i]
-    out = expr.xreplace(subs)
-    assert not out.has(*RPY, LAT), "the master's angles must enter through their trigonometry only"
-    return out
-
-
-def node_trig_args() -> list[Arg]:
-    """The residual's arguments with its trigonometry given (with_node_trig)."""
-    return [Arg("sin_rpy", SIN_RPY, "sin of the master's roll, pitch, yaw"),
-            Arg("cos_rpy", COS_RPY, "cos of the master's roll, pitch, yaw"),
-            Arg("sin_lat", SIN_LAT, "sin of the master's latitude L"),
-            Arg("cos_lat", COS_LAT, "cos of the master's latitude L"),
-            Arg("tan_lat", TAN_LAT, "tan of the master's latitude L"),
-            Arg("sin_lat_s", SIN_LAT_S, "sin of the slave's latitude L + dL"),
-            Arg("cos_lat_s", COS_LAT_S, "cos of the slave's latitude L + dL"),
-            Arg("tan_lat_s", TAN_LAT_S, "tan of the slave's latitude L + dL")] + [
-                a for a in error_args()[1:] if a.name != "lat_rad"] + [
-                Arg("b_gyro_guess_radps", B_G, "gyro bias guess, rad/s"),
-                Arg("b_acc_guess_mps2", B_A, "accelerometer bias guess, m/s^2")]
-
-
 def bias_solve() -> Family:
     acc_l, gyro_l = bias_solve_linear_expr()
     acc_n, gyro_n = bias_solve_nonlinear_closed_expr()
@@ -260,9 +224,5 @@ def bias_solve() -> Family:
                         error_args() + [Arg("b_gyro_guess_radps", B_G, "gyro bias guess, rad/s"),
                                         Arg("b_acc_guess_mps2", B_A, "accelerometer bias guess, m/s^2")],
                         [Arg("residual", bias_residual_nonlinear_expr(), "r(b): 3 rad/s, 3 m/s^2")]),
-            GenFunction("bias_residual_nonlinear_trig",
-                        "bias_residual_nonlinear with the trigonometry of the master's angles and of both latitudes given.",
-                        node_trig_args(),
-                        [Arg("residual", with_node_trig(bias_residual_nonlinear_expr()), "r(b): 3 rad/s, 3 m/s^2")]),
         ],
     )

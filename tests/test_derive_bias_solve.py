@@ -132,22 +132,3 @@ def test_residual_is_affine_with_orthogonal_jacobian():
         assert np.max(np.abs(a.T @ a - np.eye(6))) < 1e-12
         r_half = gen_bs.bias_residual_nonlinear(*args, np.full(3, 0.5), np.full(3, 0.5))
         assert np.allclose(r_half, r0 + a @ np.full(6, 0.5), rtol=0, atol=1e-12)
-
-
-def test_residual_with_trig_given_is_the_residual():
-    """bias_residual_nonlinear_trig (the windowed step's form: the master's angles and both
-    latitudes through their sines, cosines and tangents) against bias_residual_nonlinear
-    at the same point and bias guess. The same expression up to the order of its
-    operations: residual terms of rates up to ~30 m/s^2 and 0.5 rad/s cancelling to
-    biases, so rounding ~1e-14 absolute (1e-12 allowed)."""
-    rng = np.random.default_rng(10)
-    for s in list(_states(rng))[:20]:
-        eps_dot, dv_dot = _forward_nonlinear(s)
-        args = _args(s, eps_dot, dv_dot)
-        guess = (rng.uniform(-1e-3, 1e-3, 3), rng.uniform(-0.5, 0.5, 3))
-        r = gen_bs.bias_residual_nonlinear(*args, *guess)
-        lat, lat_s = s["lat"], s["lat"] + s["dp"][0]
-        trig = (np.sin(s["rpy"]), np.cos(s["rpy"]), np.sin(lat), np.cos(lat), np.tan(lat),
-                np.sin(lat_s), np.cos(lat_s), np.tan(lat_s))
-        r_t = gen_bs.bias_residual_nonlinear_trig(*trig, args[1], *args[3:], *guess)
-        assert np.max(np.abs(np.ravel(r_t) - np.ravel(r))) < 1e-12

@@ -15,7 +15,7 @@ from ...core.rotations import attitude_at_midpoints, dcm_from_euler
 from ...core.samples import at_epochs, at_midpoints, derivative, derivative_t, is_uniform
 from ...records.gaps import bridged_step_variance
 from ...records.slave_ins import slave_errors
-from .model import NODE_SIZE, WindowedData, node_trig
+from .model import NODE_SIZE, WindowedData
 from .noise import estimate_noise, set_noise
 
 
@@ -79,8 +79,7 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
         kin = master_kinematics(m, t, m.imu.samples if m.imu is not None else C.INSTANT, gravity)
     nodes = np.concatenate([nav.rpy_rad, nav.v_ned_mps, nav.lat_rad[:, None], nav.h_m[:, None], fs, eps, dv, dp]
                            + ([kin["w"], kin["w1"], kin["w2"], kin["f"], kin["f1"], kin["f2"]] if need_kinematics
-                              else [np.zeros((n, 18))]) + [np.zeros((n, 12))], axis=1)
-    nodes[:, -12:] = node_trig(nodes)
+                              else [np.zeros((n, 18))]), axis=1)
     assert nodes.shape[1] == NODE_SIZE
     # midpoints: attitude by the local fourth-order formula on SO(3) (O(h^4) to the ends),
     # the rest by the 4-point midpoint formula; eps, dv there are placeholders (the step
@@ -91,8 +90,7 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
     kin_mid = [inst(kin[k]) for k in ("w", "w1", "w2", "f", "f1", "f2")] if need_kinematics else [np.zeros((n - 1, 18))]
     mids = np.concatenate([rpy_mid, inst(nav.v_ned_mps), inst(nav.lat_rad[:, None]), inst(nav.h_m[:, None]),
                            at_midpoints(slave.f_b_mps2, slave.samples, order=4, t_s=t), inst(eps), inst(dv),
-                           0.5 * (dp[:-1] + dp[1:])] + kin_mid + [np.zeros((n - 1, 12))], axis=1)
-    mids[:, -12:] = node_trig(mids)
+                           0.5 * (dp[:-1] + dp[1:])] + kin_mid, axis=1)
     c = dcm_from_euler(nav.rpy_rad[:-1])
     data = WindowedData(t_s=t, nodes=np.ascontiguousarray(nodes), mids=np.ascontiguousarray(mids),
                         wsqrt=np.zeros((n - 1, 6, 6)), dt_s=dt, n_acc=None, n_gyro=None, noise_source=noise_source,  # type: ignore[arg-type]  # set_noise sets them below

@@ -32,27 +32,9 @@ SLICES = {"b_a": slice(0, 3), "b_g": slice(3, 6), "mu": slice(6, 9), "r": slice(
           "M_a": slice(13, 19), "M_g": slice(19, 25)}
 
 #: per-epoch data columns fed to the CasADi step (order matters: data.prepare lays them out)
-#: (the last, "trig": sin and cos of rpy, sin, cos, tan of the master's latitude and of the
-#: slave's, lat + dp[0], numpy's of the columns before them: node_trig; the step reads them
-#: instead of evaluating that trigonometry three times per step)
 NODE = (("rpy", 3), ("v", 3), ("lat", 1), ("h", 1), ("fs", 3), ("eps", 3), ("dv", 3), ("dp", 3),
-        ("wm", 3), ("wm1", 3), ("wm2", 3), ("fm", 3), ("fm1", 3), ("fm2", 3), ("trig", 12))
+        ("wm", 3), ("wm1", 3), ("wm2", 3), ("fm", 3), ("fm1", 3), ("fm2", 3))
 NODE_SIZE = sum(n for _, n in NODE)
-
-
-def node_trig(rows: np.ndarray) -> np.ndarray:
-    """(n, 12) the "trig" columns of node rows (n, NODE_SIZE) from their rpy, lat and dp:
-    sin rpy, cos rpy, sin, cos, tan of lat and of lat + dp[0] (the generated residual's own
-    sum; numpy's sin, cos and tan of float64 are libm's, the numbers the compiled step
-    computed from the same inputs before they were columns; the residual's other
-    operations come in the order sympy gives the new names, so its last bits may differ
-    from bias_residual_nonlinear's)."""
-    off = {name: sum(s for _, s in NODE[:j]) for j, (name, _) in enumerate(NODE)}
-    rpy = rows[:, off["rpy"]:off["rpy"] + 3]
-    lat = rows[:, off["lat"]]
-    lat_s = lat + rows[:, off["dp"]]
-    return np.column_stack([np.sin(rpy), np.cos(rpy), np.sin(lat), np.cos(lat), np.tan(lat),
-                            np.sin(lat_s), np.cos(lat_s), np.tan(lat_s)])
 
 
 # ------------------------------------------------------------------------ CasADi model
@@ -104,10 +86,8 @@ def _rate_function() -> ca.Function:
     dw, df = ca.SX.sym("dw", 3), ca.SX.sym("df", 3)
     xdot = ca.SX.sym("xdot", 6)
     d = _split(node)
-    tr = d["trig"]
-    res = gen.bias_residual_nonlinear_trig(tr[0:3], tr[3:6], tr[6], tr[7], tr[8], tr[9], tr[10], tr[11],
-                                           d["v"], d["h"], d["fs"], d["eps"], d["dv"], d["dp"], xdot[:3],
-                                           xdot[3:], dw, df)
+    res = gen.bias_residual_nonlinear(d["rpy"], d["v"], d["lat"], d["h"], d["fs"], d["eps"], d["dv"],
+                                      d["dp"], xdot[:3], xdot[3:], dw, df)
     res = ca.vertcat(*[res[i] for i in range(6)]) if not isinstance(res, (ca.SX,)) else res
     zero = ca.substitute(res, xdot, ca.DM.zeros(6))
     a_g = ca.jacobian(res[:3], xdot[:3])

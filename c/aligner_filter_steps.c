@@ -26,9 +26,9 @@
 #define NPAD PAD(NMAX)
 
 /* out[j] = sum over c < cnt of coef[c] b[ks[c]][j] (b row-major, rows of ldb), j < cols
- * (a multiple of 4): each sum 0.0 + its first term, then the others in ascending c, as a
- * dot product adds them. Eight (then four) columns at a time with their sums in
- * registers: eight independent sums a term, where one column's sum waits on its last
+ * (a multiple of 8: every caller passes a padded row length, PAD(n)): each sum 0.0 + its
+ * first term, then the others in ascending c, as a dot product adds them. Eight columns
+ * at a time with their sums in registers: eight independent sums a term, where one column's sum waits on its last
  * add (each column's sum still its own, term by term in the same order: the same bits
  * as a sum kept in out[j]). */
 static void combine_rows(long cols, long cnt, const long *ks, const double *coef, const double *b, long ldb,
@@ -60,23 +60,6 @@ static void combine_rows(long cols, long cnt, const long *ks, const double *coef
         out[j + 5] = s5;
         out[j + 6] = s6;
         out[j + 7] = s7;
-    }
-    for (; j + 4 <= cols; j += 4) {
-        const double *b0 = b + ks[0] * ldb + j;
-        double a = coef[0];
-        double s0 = 0.0 + a * b0[0], s1 = 0.0 + a * b0[1], s2 = 0.0 + a * b0[2], s3 = 0.0 + a * b0[3];
-        for (c = 1; c < cnt; c++) {
-            const double *bc = b + ks[c] * ldb + j;
-            a = coef[c];
-            s0 += a * bc[0];
-            s1 += a * bc[1];
-            s2 += a * bc[2];
-            s3 += a * bc[3];
-        }
-        out[j] = s0;
-        out[j + 1] = s1;
-        out[j + 2] = s2;
-        out[j + 3] = s3;
     }
 }
 
@@ -359,7 +342,7 @@ long aligner_filter_steps(long ns, long m, long n_steps, const double *phi, cons
 }
 
 /* c = a b (a: rows x inner, rows of lda; b: inner x cols, rows of ldb; c: rows of ldc;
- * cols a multiple of 4, ldb and ldc >= cols) by rows over a's nonzero entries, each sum
+ * cols a multiple of 8, ldb and ldc >= cols) by rows over a's nonzero entries, each sum
  * from 0.0 in ascending order (the first term: the first nonzero one, or the last of a
  * row of zeros, added to 0.0), by combine_rows */
 static void product(long rows, long inner, long lda, long cols, const double *a, const double *b, long ldb,

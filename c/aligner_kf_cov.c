@@ -4,6 +4,8 @@
  * both it and the update (aligner_kf_update.c) use.
  * C99, <math.h> only, no allocation, no global state.
  */
+#include <stddef.h>
+
 #include "aligner_kf_internal.h"
 
 /* out[r * ostride + j] = the sum over u = 0, 1, .. m - 1 (ascending, from +0.0) of
@@ -163,6 +165,44 @@ void aligner_kf_initial_covariance(const aligner_kf_t *kf, const double w0[3], d
     for (i = 0; i < kf->n; i++) {
         for (j = 0; j < kf->n; j++) {
             p[i * N + j] = pf[kf->keep[i] * N + kf->keep[j]] / (kf->d[i] * kf->d[j]);
+        }
+    }
+}
+
+/* A 3 x 3 block of B A^T: rows b0 (3 rows of B, N apart) against rows a0 (3 rows of A): the
+ * sums over the columns t = pr[0..m-1] (A's structure) or, pr NULL, t = j0 .. j0 + m - 1
+ * (its span), each ascending from 0.0, nine sums in registers; written to the block's
+ * lower triangle in out (rows ND_MAX apart; entry (r, c) where c <= r + off, off the
+ * block's row offset minus its column offset). Inlined, so the two kinds of columns are
+ * two loops without a test in them. */
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
+static inline void bat_block3(const double *b0, const double *a0, const int *pr, int m, int j0, double *out, int off)
+{
+    const double *b1 = b0 + N, *b2 = b1 + N, *a1 = a0 + N, *a2 = a1 + N;
+    double s00 = 0.0, s01 = 0.0, s02 = 0.0, s10 = 0.0, s11 = 0.0, s12 = 0.0;
+    double s20 = 0.0, s21 = 0.0, s22 = 0.0;
+    int u, r, c;
+    for (u = 0; u < m; u++) {
+        const int t = pr ? pr[u] : j0 + u;
+        const double x0 = b0[t], x1 = b1[t], x2 = b2[t], y0 = a0[t], y1 = a1[t], y2 = a2[t];
+        s00 += x0 * y0;
+        s01 += x0 * y1;
+        s02 += x0 * y2;
+        s10 += x1 * y0;
+        s11 += x1 * y1;
+        s12 += x1 * y2;
+        s20 += x2 * y0;
+        s21 += x2 * y1;
+        s22 += x2 * y2;
+    }
+    {
+        const double blk[9] = {s00, s01, s02, s10, s11, s12, s20, s21, s22};
+        for (r = 0; r < 3; r++) {
+            for (c = 0; c < 3 && c <= r + off; c++) {
+                out[r * ND_MAX + c] = blk[3 * r + c];
+            }
         }
     }
 }
@@ -493,59 +533,10 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
             const int j0 = kf->pnz[dj * N], j1 = kf->pnz[dj * N + kf->pnzc[dj] - 1];
             if (kf->dgrp[di] == 3 && kf->dgrp[dj] == 3 && !dense_span(kf, dj)) {
                 /* over the structure */
-                const int *pr = kf->pnz + dj * N, m = kf->pnzc[dj];
-                const double *b0 = b + di * N, *b1 = b0 + N, *b2 = b1 + N;
-                const double *a0 = a + dj * N, *a1 = a0 + N, *a2 = a1 + N;
-                double s00 = 0.0, s01 = 0.0, s02 = 0.0, s10 = 0.0, s11 = 0.0, s12 = 0.0;
-                double s20 = 0.0, s21 = 0.0, s22 = 0.0;
-                int r, c;
-                for (u = 0; u < m; u++) {
-                    const int t = pr[u];
-                    const double x0 = b0[t], x1 = b1[t], x2 = b2[t], y0 = a0[t], y1 = a1[t], y2 = a2[t];
-                    s00 += x0 * y0;
-                    s01 += x0 * y1;
-                    s02 += x0 * y2;
-                    s10 += x1 * y0;
-                    s11 += x1 * y1;
-                    s12 += x1 * y2;
-                    s20 += x2 * y0;
-                    s21 += x2 * y1;
-                    s22 += x2 * y2;
-                }
-                {
-                    const double blk[9] = {s00, s01, s02, s10, s11, s12, s20, s21, s22};
-                    for (r = 0; r < 3; r++) {
-                        for (c = 0; c < 3 && dj + c <= di + r; c++) {
-                            bat[(di + r) * ND_MAX + dj + c] = blk[3 * r + c];
-                        }
-                    }
-                }
+                bat_block3(b + di * N, a + dj * N, kf->pnz + dj * N, kf->pnzc[dj], 0, bat + di * ND_MAX + dj,
+                           di - dj);
             } else if (kf->dgrp[di] == 3 && kf->dgrp[dj] == 3) {
-                const double *b0 = b + di * N, *b1 = b0 + N, *b2 = b1 + N;
-                const double *a0 = a + dj * N, *a1 = a0 + N, *a2 = a1 + N;
-                double s00 = 0.0, s01 = 0.0, s02 = 0.0, s10 = 0.0, s11 = 0.0, s12 = 0.0;
-                double s20 = 0.0, s21 = 0.0, s22 = 0.0;
-                int r, c, t;
-                for (t = j0; t <= j1; t++) {
-                    const double x0 = b0[t], x1 = b1[t], x2 = b2[t], y0 = a0[t], y1 = a1[t], y2 = a2[t];
-                    s00 += x0 * y0;
-                    s01 += x0 * y1;
-                    s02 += x0 * y2;
-                    s10 += x1 * y0;
-                    s11 += x1 * y1;
-                    s12 += x1 * y2;
-                    s20 += x2 * y0;
-                    s21 += x2 * y1;
-                    s22 += x2 * y2;
-                }
-                {
-                    const double blk[9] = {s00, s01, s02, s10, s11, s12, s20, s21, s22};
-                    for (r = 0; r < 3; r++) {
-                        for (c = 0; c < 3 && dj + c <= di + r; c++) {
-                            bat[(di + r) * ND_MAX + dj + c] = blk[3 * r + c];
-                        }
-                    }
-                }
+                bat_block3(b + di * N, a + dj * N, NULL, j1 - j0 + 1, j0, bat + di * ND_MAX + dj, di - dj);
             } else {
                 int r, c, t;
                 for (r = 0; r < (kf->dgrp[di] == 3 ? 3 : 1); r++) {

@@ -1,6 +1,7 @@
 """The glitch screen's compiled resampling (aligner.records.glitch_rates interp3, step_means,
 matmul3 and glitch_stats quantum, median_norm through c/aligner_glitch_scores.c)
-against their numpy paths, bit for bit."""
+against their numpy paths, bit for bit (the interpolation on numpy 2.4, whose numpy.interp
+it copies: SAME_INTERP)."""
 from __future__ import annotations
 
 import numpy as np
@@ -15,6 +16,23 @@ def _same(a, b):
     a, b = np.asarray(a), np.asarray(b)
     assert a.shape == b.shape
     assert np.array_equal(a.view(np.int64), b.view(np.int64))
+
+
+#: numpy.interp's arithmetic, which the compiled interpolation copies (slope * (x - xp[j]) +
+#: fp[j] with its special cases), checked to the bit on numpy 2.4; numpy does not promise
+#: it, so on another numpy the two are held to 4 ulp of their size (the rounding of a
+#: product and a sum, twice over), NaNs and infinities in the same places
+SAME_INTERP = np.__version__.startswith("2.4.")
+
+
+def _same_interp(a, b):
+    """_same on numpy 2.4, else within 4 ulp (SAME_INTERP)."""
+    if SAME_INTERP:
+        _same(a, b)
+        return
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape
+    np.testing.assert_allclose(a, b, rtol=4 * np.finfo(float).eps, atol=0.0, equal_nan=True)
 
 
 def _times(rng, n, jitter=0.3):
@@ -32,9 +50,9 @@ def test_interp3_compiled_is_numpy(seed):
     # sorted and unsorted targets, beyond both ends, on the samples themselves, repeated
     t_to = np.concatenate([np.sort(rng.uniform(t_from[0] - 0.2, t_from[-1] + 0.2, 700)), t_from[::7],
                            rng.uniform(t_from[0] - 0.2, t_from[-1] + 0.2, 300), [t_from[0], t_from[-1], t_from[-1]]])
-    _same(glitch_rates.interp3(t_to, t_from, x), glitch_rates.interp3(t_to, t_from, x, compiled=False))
+    _same_interp(glitch_rates.interp3(t_to, t_from, x), glitch_rates.interp3(t_to, t_from, x, compiled=False))
     two = slice(0, 2)
-    _same(glitch_rates.interp3(t_to, t_from[two], x[two]),
+    _same_interp(glitch_rates.interp3(t_to, t_from[two], x[two]),
           glitch_rates.interp3(t_to, t_from[two], x[two], compiled=False))
 
 
@@ -45,7 +63,7 @@ def test_interp3_nonfinite_values_are_numpy():
     x[3, 0], x[5, 1], x[6, 1], x[8, 2] = np.inf, np.nan, np.nan, -np.inf
     t_to = np.linspace(-1.0, 10.0, 45)
     with np.errstate(invalid="ignore"):     # inf - inf in numpy's extrapolation
-        _same(glitch_rates.interp3(t_to, t_from, x), glitch_rates.interp3(t_to, t_from, x, compiled=False))
+        _same_interp(glitch_rates.interp3(t_to, t_from, x), glitch_rates.interp3(t_to, t_from, x, compiled=False))
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -365,7 +365,7 @@ def _open_loop(master: MasterData, slave: ImuData, s, series_interval_s: float |
         assert fitted.r_lin is not None and fitted.j_lin is not None, "fit keeps the steps for the growing window"
         fits = series_at_point(fitted.r_lin, fitted.j_lin, fitted.theta_lin, active, ends)
         if fits is not None:
-            fits[-1] = (theta, obs)     # the same normal equations, the fit's own sums
+            fits = fits.with_last(theta, obs)     # the same normal equations, the fit's own sums
         else:
             # a solution far (RELINEARISE_SIGMA) from the fit's point: the window grown
             # from the fit, re-linearised as it moves, then a Gauss-Newton run to the end

@@ -96,18 +96,81 @@ def _rate_function() -> ca.Function:
     return ca.Function("error_rates", [node, dw, df], [ca.vertcat(eps_dot, dv_dot)])
 
 
+def _state_slice() -> slice:
+    """The node columns the step replaces by its stage state (eps, dv)."""
+    off = {name: sum(s for _, s in NODE[:j]) for j, (name, _) in enumerate(NODE)}
+    return slice(off["eps"], off["dp"])
+
+
+@functools.lru_cache(maxsize=None)
+def _rate_parts() -> tuple:
+    """(pre, core): the error rates cut at their node-only part (casadi.extract_parametric
+    with the node's columns but its state eps, dv as the parameters).
+
+    pre(node[NODE_SIZE]) -> the rates' largest subexpressions that read the node's data
+    alone (its attitude's, latitude's and the slave's latitude's sines, cosines, tangents,
+    the radii and gravity: ~170 operations and 14 libm calls of the rates' ~1,000);
+    core(pre, node, dw, df) -> x' as _rate_function's, the rest of its graph on pre's
+    values. The same operations on the same numbers (the graph cut, not rewritten): the
+    same bits. A node's pre is made once per record (prepare; :func:`node_width`'s
+    columns), where the step evaluated it at each of its stages at every pass, twice per
+    node (as a step's start and the step before's end)."""
+    rates = _rate_function()
+    node = ca.SX.sym("node", NODE_SIZE)
+    dw, df = ca.SX.sym("dw", 3), ca.SX.sym("df", 3)
+    state = _state_slice()
+    par = ca.vertcat(*[node[i] for i in range(NODE_SIZE) if not state.start <= i < state.stop])
+    expr, sym_list, pexpr_list = ca.extract_parametric(rates(node, dw, df), par)
+    syms, pexprs = ca.vertcat(*sym_list), ca.vertcat(*pexpr_list)     # (each a list of scalars)
+    # the row loop's signature (a, row, b): no shared inputs
+    none_a, none_b = ca.SX.sym("none_a", 0), ca.SX.sym("none_b", 0)
+    # (a row vector: the row loop then lays the rows' values out as an (n, P) array)
+    pre = ca.Function("windowed_node_pre", [none_a, node, none_b], [pexprs.T])
+    core = ca.Function("error_rates_core", [syms, node, dw, df], [expr])
+    return pre, core
+
+
+@functools.lru_cache(maxsize=None)
+def _stage_function() -> ca.Function:
+    """stage(pre, node[NODE_SIZE], x (6), dw (3), df (3)) -> (x' (6), d x'/d x (6 x 6),
+    d x'/d (dw, df) (6 x 6)): the error rates at a node with state x (its eps, dv replaced),
+    from the node-only part pre (_rate_parts), and their derivatives (CasADi's, of the
+    rates alone: the step's chain rule is step_function's)."""
+    pre, core = _rate_parts()
+    p = ca.SX.sym("pre", pre.nnz_out(0))
+    node = ca.SX.sym("node", NODE_SIZE)
+    x, dw, df = ca.SX.sym("x", 6), ca.SX.sym("dw", 3), ca.SX.sym("df", 3)
+    state = _state_slice()
+    out = core(p, ca.vertcat(node[:state.start], x, node[state.stop:]), dw, df)
+    return ca.Function("error_rates_stage", [p, node, x, dw, df],
+                       [out, ca.jacobian(out, x), ca.jacobian(out, ca.vertcat(dw, df))])
+
+
+def node_pre_function() -> ca.Function:
+    """pre(none[0], node[NODE_SIZE], none[0]) -> (1, P): the rates' node-only part (see
+    _rate_parts), the columns prepare appends to every node and midpoint row."""
+    return _rate_parts()[0]
+
+
+def node_width() -> int:
+    """The width of prepare's node and midpoint rows: NODE's columns, then the node-only
+    part of the error rates (node_pre_function)."""
+    return NODE_SIZE + int(_rate_parts()[0].nnz_out(0))
+
+
 @functools.lru_cache(maxsize=None)
 def step_function(active: tuple) -> ca.Function:
-    """step(theta[N_THETA], a[NODE_SIZE], m[NODE_SIZE], b[NODE_SIZE], wsqrt[6x6], dt) ->
-    (r (6) whitened residual, J (6 x p) = d pred / d theta[active] whitened).
+    """step(theta[N_THETA], a[W], m[W], b[W], wsqrt[6x6], dt) -> (r (6) whitened
+    residual, J (6 x p) = d pred / d theta[active] whitened); W = node_width(): each row
+    NODE's columns and the rates' node-only part (_rate_parts).
 
     Kutta's third-order step of the error ODE from the measured x_a (eps, dv of node a,
     epoch k) over [t_k, t_k+1], with the master data, slave f and dp of node a, the
     midpoint node m and node b (epoch k+1); each stage's state replaces the node's
     eps, dv. Its weights (1, 4, 1)/6 are Simpson's rule, exact for cubic forcing."""
-    rates = _rate_function()
+    width = node_width()
     theta = ca.SX.sym("theta", N_THETA)
-    a, m, b = ca.SX.sym("a", NODE_SIZE), ca.SX.sym("m", NODE_SIZE), ca.SX.sym("b", NODE_SIZE)
+    a, m, b = ca.SX.sym("a", width), ca.SX.sym("m", width), ca.SX.sym("b", width)
     wsqrt = ca.SX.sym("wsqrt", 6, 6)
     dt = ca.SX.sym("dt")
     da, dm, db = _split(a), _split(m), _split(b)
@@ -117,6 +180,17 @@ def step_function(active: tuple) -> ca.Function:
 
     def with_state(node, x):
         return ca.vertcat(node[:off["eps"]], x, node[off["dp"]:])
+
+    idx = [i for i, on in enumerate(active) if on]
+    unknowns = ca.vertcat(*[theta[i] for i in idx])
+    stage = _stage_function()
+
+    def rates(row, x, d):
+        """(x' (6), d x'/d x (6 x 6), d x'/d theta[active] at fixed x (6 x p)) of a stage at
+        row (its node-only part precomputed: _rate_parts) with state x"""
+        dw, df = errors(d)
+        k, jx, ju = stage(row[NODE_SIZE:], row[:NODE_SIZE], x, dw, df)
+        return k, jx, ca.mtimes(ju, ca.jacobian(ca.vertcat(dw, df), unknowns))
 
     am = any(active[SLICES["M_a"].start:])     # the axis matrices in the graph only when estimated
     if any(active[SLICES["mu"].start:]):
@@ -129,13 +203,19 @@ def step_function(active: tuple) -> ca.Function:
         # with a flexure model's kinematics they are (f + b) - f there, b here: within
         # an ulp of f)
         errors = lambda d: (theta[SLICES["b_g"]], theta[SLICES["b_a"]])  # noqa: E731
-    k1 = rates(a, *errors(da))
-    k2 = rates(with_state(m, x_a + 0.5 * dt * k1), *errors(dm))
-    k3 = rates(with_state(b, x_a + dt * (2 * k2 - k1)), *errors(db))
+    # the stages and, by the chain rule over them, their derivatives in theta (K_i =
+    # d k_i / d theta: the stage's own at fixed state plus its state Jacobian times the
+    # state's): the same numbers as CasADi's derivative of the whole step (to rounding,
+    # 2e-16 relative) in 25 % fewer operations with the biases alone, 46 % with mu
+    k1, _, e1 = rates(a, x_a, da)
+    k2, jx2, e2 = rates(m, x_a + 0.5 * dt * k1, dm)
+    k3, jx3, e3 = rates(b, x_a + dt * (2 * k2 - k1), db)
+    d1 = e1
+    d2 = ca.mtimes(jx2, 0.5 * dt * d1) + e2
+    d3 = ca.mtimes(jx3, dt * (2 * d2 - d1)) + e3
     x_pred = x_a + dt / 6.0 * (k1 + 4 * k2 + k3)
     r = ca.mtimes(wsqrt, x_b - x_pred)
-    idx = [i for i, on in enumerate(active) if on]
-    jac = -ca.jacobian(r, ca.vertcat(*[theta[i] for i in idx]))
+    jac = ca.mtimes(wsqrt, dt / 6.0 * (d1 + 4 * d2 + d3))      # -d r / d theta = W d x_pred / d theta
     return ca.Function("windowed_step", [theta, a, m, b, wsqrt, dt], [r, jac])
 
 
@@ -163,10 +243,10 @@ def normal_function(active: tuple) -> ca.Function:
 class WindowedData:
     """Everything the estimator reads, on common epochs t_s (N,), s.
 
-    nodes: (N, NODE_SIZE) the per-epoch columns of NODE (master attitude rad, NED
+    nodes: (N, node_width()) the per-epoch columns of NODE (master attitude rad, NED
     velocity m/s, lat rad, h m, slave f instant m/s^2, eps rad, dv m/s, dp, master body
-    w, w', w'' rad/s.., f, f', f'' m/s^2..); mids: (N-1, NODE_SIZE) the same at the step
-    midpoints; wsqrt: (N-1, 6, 6) the whitening of each
+    w, w', w'' rad/s.., f, f', f'' m/s^2..), then the error rates' node-only part
+    (node_pre_function); mids: (N-1, node_width()) the same at the step midpoints; wsqrt: (N-1, 6, 6) the whitening of each
     step; dt_s: (N-1,) steps, s (each its own: jitter, bridged drop-outs). noise: (N_a, N_g)
     densities used. c_bn_start: (N-1, 3, 3) C_b^n at the start of each step (set_noise
     resolves the noise in body axes with it). step_variance: (N-1,) the variance of each

@@ -18,7 +18,16 @@ from ...core import columns as C
 from ...diagnostics.fisher import analyse, analyse_many
 from ...runtime.casadi_jit import compile_functions
 from ..segments import sym_to_matrix
-from .model import N_THETA, PARAM_NAMES, SLICES, WindowedData, normal_function, residual_function, step_function
+from .model import (
+    N_THETA,
+    PARAM_NAMES,
+    SLICES,
+    WindowedData,
+    node_pre_function,
+    normal_function,
+    residual_function,
+    step_function,
+)
 
 #: relinearise a chunk when the estimate has moved this many sigma from its point. The
 #: model is affine in theta up to O(|mu|) (the expm of C_sb) and O(dt |F|) (the stage
@@ -51,6 +60,33 @@ def _compiled(active: tuple):
     (aligner.runtime.casadi_jit.compile_functions, into windowed_step_KEY.so)."""
     fns = (step_function(active), normal_function(active), residual_function(active))
     return compile_functions(fns, "windowed_step")
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled_pre():
+    """The node-only part of the error rates (aligner.estimators.windowed.model.node_pre_function)
+    compiled with its row loop (aligner.runtime.casadi_jit.RowLoop, into windowed_pre_KEY.so),
+    or None (no compiler: CasADi's map)."""
+    loops = compile_functions((node_pre_function(),), "windowed_pre", kind="rows")[1]
+    return None if loops is None else loops[0]
+
+
+def with_node_pre(rows: np.ndarray) -> np.ndarray:
+    """rows (n, NODE_SIZE) of node columns with the error rates' node-only part appended:
+    (n, node_width()), C-contiguous (the step functions' rows; prepare makes them once).
+    Compiled, or by CasADi's map (the same generated operations)."""
+    rows = np.ascontiguousarray(rows, dtype=float)
+    loop = _compiled_pre()
+    none = np.zeros(0)
+    if loop is not None:
+        pre = loop(none, rows, none)[0][0]         # (1, n, P): the rows' values, row-major
+    else:
+        # the map stacks the (1, P) outputs side by side: (1, n P)
+        pre = np.asarray(node_pre_function().map(len(rows), "serial")(none, rows.T, none)).reshape(len(rows), -1)
+    out = np.empty((len(rows), rows.shape[1] + pre.shape[1]))
+    out[:, :rows.shape[1]] = rows
+    out[:, rows.shape[1]:] = pre
+    return out
 
 
 @functools.lru_cache(maxsize=256)
@@ -190,12 +226,43 @@ def solve_many(h_active, rhs_stack, active) -> list:
     (K, p, p) (p = active.sum()), and rhs_stack (K, N_THETA): a list of (theta (N_THETA,),
     Solution), the Solution holding the observable flags, sigma and pinv of the active
     unknowns, as the Observability of solve does."""
+    stack = solve_stack(h_active, rhs_stack, active)
+    return [stack[i] for i in range(len(stack))]
+
+
+@dataclass
+class SolutionStack:
+    """K solutions as arrays (:func:`solve_stack`): theta (K, N_THETA), and of the active
+    unknowns observable (K, p) bool, sigma (K, p), pinv (K, p, p); full_vectors_many reads
+    them as it reads a list of (theta, Solution) pairs (no K objects made and taken apart)."""
+
+    theta: np.ndarray
+    observable: np.ndarray
+    sigma: np.ndarray
+    pinv: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.theta)
+
+    def __getitem__(self, i: int):
+        """The i-th solution as solve_many gives it: (theta (N_THETA,), Solution)."""
+        return self.theta[i], Solution(self.observable[i], self.sigma[i], self.pinv[i])
+
+    def with_last(self, theta, obs) -> SolutionStack:
+        """A copy with the last solution replaced by (theta (N_THETA,), Observability)."""
+        out = SolutionStack(self.theta.copy(), self.observable.copy(), self.sigma.copy(), self.pinv.copy())
+        out.theta[-1], out.observable[-1], out.sigma[-1], out.pinv[-1] = theta, obs.observable, obs.sigma, obs.pinv
+        return out
+
+
+def solve_stack(h_active, rhs_stack, active) -> SolutionStack:
+    """:func:`solve_many`'s solutions as one SolutionStack (the same numbers)."""
     a = np.asarray(active, dtype=bool)
     idx = np.flatnonzero(a)
     sol = analyse_many(np.asarray(h_active), [n for n, on in zip(PARAM_NAMES, a) if on])
     theta = np.zeros((len(sol.pinv), N_THETA))
     theta[:, idx] = (sol.pinv @ np.asarray(rhs_stack)[:, idx, None])[:, :, 0]
-    return [(theta[i], Solution(sol.observable[i], sol.sigma[i], sol.pinv[i])) for i in range(len(theta))]
+    return SolutionStack(theta, sol.observable, sol.sigma, sol.pinv)
 
 
 @dataclass
@@ -282,14 +349,17 @@ def full_vectors(theta, obs, active):
 
 
 def full_vectors_many(fits, active):
-    """:func:`full_vectors` of each (theta (n,), Observability or Solution) of fits at
-    once: (values (K, n), sigmas (K, n), observable (K, n) bool), the same numbers."""
+    """:func:`full_vectors` of each (theta (n,), Observability or Solution) of fits (or
+    of a SolutionStack) at once: (values (K, n), sigmas (K, n), observable (K, n) bool), the same numbers."""
     n = len(active)
     idx = np.flatnonzero(active)
     k_n = len(fits)
-    theta = np.array([f[0] for f in fits]).reshape(k_n, n)
-    observable = np.array([f[1].observable for f in fits], dtype=bool).reshape(k_n, len(idx))
-    sigma = np.array([f[1].sigma for f in fits], dtype=float).reshape(k_n, len(idx))
+    if isinstance(fits, SolutionStack):
+        theta, observable, sigma = fits.theta, fits.observable.astype(bool), fits.sigma
+    else:
+        theta = np.array([f[0] for f in fits]).reshape(k_n, n)
+        observable = np.array([f[1].observable for f in fits], dtype=bool).reshape(k_n, len(idx))
+        sigma = np.array([f[1].sigma for f in fits], dtype=float).reshape(k_n, len(idx))
     val = np.full((k_n, n), np.nan)
     sig = np.full((k_n, n), np.nan)
     ok = np.zeros((k_n, n), dtype=bool)

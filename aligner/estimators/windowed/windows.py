@@ -17,6 +17,7 @@ from ...diagnostics.fisher import Observability
 from .model import N_THETA, WindowedData
 from .solve import (
     Chunk,
+    SolutionStack,
     chunk,
     evaluate_active_steps,
     evaluate_steps,
@@ -26,6 +27,7 @@ from .solve import (
     padded_vectors,
     solve,
     solve_many,
+    solve_stack,
     span,
 )
 
@@ -195,8 +197,8 @@ def series_at_point(r_lin: np.ndarray, j_lin: np.ndarray, theta_lin, active, k_e
     every step linearised at one point theta_lin (N_THETA,): the solves of the running
     sums of the per-step normal equations of r_lin (n, 6), j_lin (n, 6, p) (the whitened
     residuals and Jacobians of the active unknowns at theta_lin: a batch fit's last pass,
-    aligner.estimators.windowed.fit). Returns a list of (theta (N_THETA,), Solution), one
-    per k_end; or None when a solution is more than SERIES_POINT_SIGMA of its sigma
+    aligner.estimators.windowed.fit). Returns a SolutionStack (aligner.estimators.windowed.solve),
+    one solution per k_end; or None when a solution is more than SERIES_POINT_SIGMA of its sigma
     from theta_lin (the window must then be re-linearised as it grows:
     GrowingWindow.update_many).
 
@@ -229,19 +231,20 @@ def series_at_point(r_lin: np.ndarray, j_lin: np.ndarray, theta_lin, active, k_e
             h_run, g_run = h_sel[at[-1]] + hs[cut[-1]:].sum(axis=0), g_sel[at[-1]] + gs[cut[-1]:].sum(axis=0)
         else:
             h_run, g_run = h_run + hs.sum(axis=0), g_run + gs.sum(axis=0)
-    out: list = []
+    out = []
     for b0 in range(0, len(ks), SOLVE_BATCH):
         hb = h_sel[b0:b0 + SOLVE_BATCH]
         rhs = padded_vectors(g_sel[b0:b0 + SOLVE_BATCH] + hb @ th[idx], a)
-        sols = solve_many(hb, rhs, a)
-        theta_k = np.array([t for t, _ in sols])
-        pinv = np.array([sol.pinv for _, sol in sols])
-        sig = np.sqrt(np.maximum(np.diagonal(pinv, axis1=1, axis2=2), 0.0))
+        sols = solve_stack(hb, rhs, a)
+        sig = np.sqrt(np.maximum(np.diagonal(sols.pinv, axis1=1, axis2=2), 0.0))
         sig = np.where(sig > 0, sig, np.inf)
-        if np.any(np.abs(theta_k[:, idx] - th[idx]) / sig > SERIES_POINT_SIGMA):
+        if np.any(np.abs(sols.theta[:, idx] - th[idx]) / sig > SERIES_POINT_SIGMA):
             return None
-        out.extend(sols)
-    return out
+        out.append(sols)
+    if len(out) == 1:
+        return out[0]
+    return SolutionStack(*(np.concatenate([getattr(o, f) for o in out])
+                           for f in ("theta", "observable", "sigma", "pinv")))
 
 
 class SlidingWindow:

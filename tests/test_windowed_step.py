@@ -19,33 +19,49 @@ def _data(misalignment: bool):
     return prepare(sim.master, sim.slave, n_acc=n_acc, n_gyro=n_gyro, need_kinematics=misalignment)
 
 
-def test_node_pre_compiled_equals_the_casadi_map_and_the_uncut_rates():
-    """with_node_pre's columns: the compiled row loop gives the CasADi map's numbers bit
-    for bit (the same generated operations), and the rates through core on them are the
-    uncut rate function's, bit for bit (the graph cut, not rewritten)."""
+def test_node_columns_compiled_equal_the_casadi_map_and_the_uncut_rates():
+    """with_node_pre's columns: the compiled row loops give the CasADi map's numbers bit
+    for bit (the same generated operations); the rates through core on the node-only
+    part are the uncut rate function's, bit for bit (the graph cut, not rewritten); the
+    first stage from a node's start columns, x'_0 + D (dw, df), is the rates at the
+    node's own state to rounding (the sensor error's terms added after the rest instead
+    of among them: a few ulps of the terms summed, the specific force's size, ~10 m/s^2,
+    in the velocity rows, the Earth rate's and the gyro error's, ~1e-4 rad/s here, in
+    the angle rows; held to 1e-14 of those, measured 4e-16 m/s^2), and the midpoints'
+    start columns are zeros."""
     data = _data(False)
     rows = np.ascontiguousarray(data.nodes[:, :M.NODE_SIZE])
-    assert data.nodes.shape[1] == M.node_width() > M.NODE_SIZE
+    n_pre = M.node_pre_function().nnz_out(0)
+    assert data.nodes.shape[1] == M.node_width() == M.NODE_SIZE + n_pre + M.node_start_function().nnz_out(0)
     none = np.zeros(0)
     mapped = np.asarray(M.node_pre_function().map(len(rows), "serial")(none, rows.T, none)).reshape(len(rows), -1)
-    np.testing.assert_array_equal(data.nodes[:, M.NODE_SIZE:], mapped)
-    if WS._compiled_pre() is None:
-        pytest.skip("no C compiler: the CasADi map is the only path")
-    np.testing.assert_array_equal(WS.with_node_pre(rows), data.nodes)
+    pre = data.nodes[:, M.NODE_SIZE:M.NODE_SIZE + n_pre]
+    np.testing.assert_array_equal(pre, mapped)
+    starts = np.asarray(M.node_start_function().map(len(rows), "serial")(none, data.nodes.T, none))
+    np.testing.assert_array_equal(data.nodes[:, M.NODE_SIZE + n_pre:], starts.reshape(len(rows), -1))
+    assert not np.any(data.mids[:, M.NODE_SIZE + n_pre:])
     _, core = M._rate_parts()
     rates = M._rate_function()
+    ju_sparsity = M._stage_function().sparsity_out(2)
     rng = np.random.default_rng(1)
     for k in (0, 57, len(rows) - 1):
         dw, df = rng.normal(size=3) * 1e-4, rng.normal(size=3) * 1e-2
-        want = np.asarray(rates(rows[k], dw, df))
-        got = np.asarray(core(data.nodes[k, M.NODE_SIZE:], rows[k], dw, df))
-        np.testing.assert_array_equal(got, want)
+        want = np.asarray(rates(rows[k], dw, df)).ravel()
+        np.testing.assert_array_equal(np.asarray(core(pre[k], rows[k], dw, df)).ravel(), want)
+        start = data.nodes[k, M.NODE_SIZE + n_pre:]
+        first = start[:6] + np.asarray(ca.DM(ju_sparsity, start[6:])) @ np.r_[dw, df]
+        size = np.r_[np.full(3, max(1e-4, np.max(np.abs(want[:3])))), np.full(3, np.linalg.norm(data.nodes[k, 8:11]))]
+        np.testing.assert_array_less(np.abs(first - want), 1e-14 * size)
+    if WS._compiled_pre() is None:
+        pytest.skip("no C compiler: the CasADi map is the only path")
+    np.testing.assert_array_equal(WS.with_node_pre(rows), data.nodes)
 
 
 @pytest.mark.parametrize("misalignment", [False, True])
 def test_chain_rule_jacobian_equals_the_derivative_of_the_whole_step(misalignment):
     """The step's Jacobian by the chain rule over its three stages (step_function) against
-    CasADi's derivative of its residual graph (the same residual, bit for bit): the same
+    CasADi's derivative of its residual graph (the same residual, bit for bit; with the
+    first stage from its node's columns, node_start_function, a constant there): the same
     derivative, each entry's products summed in another order. Held to 1e-13 of each
     column's largest entry: an entry is a sum of a few hundred rounded products, each
     within 1.1e-16 relative, so the two orders differ by at most ~1e-14 of the terms'

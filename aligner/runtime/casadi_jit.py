@@ -79,7 +79,8 @@ CASADI_SYMBOL_EXPORT int NAME##_loop(const casadi_real* theta, const casadi_real
 #: the C loop of a row Function (a, row, b) (kind "rows"): row k of `rows` (n_col numbers
 #: each) between the shared a and b, each output of shape (R, C) scattered into an
 #: (R, n, C) array, entry (i, c) of row k at i n C + k C + c: the layout of the rows'
-#: outputs stacked along a middle axis, with no strided copy in numpy afterwards
+#: outputs stacked along a middle axis, with no strided copy in numpy afterwards (the
+#: column-major entries walked by column and row: no integer division per number)
 ROW_LOOP_MACRO = BUFFER_MACROS + r"""
 #define ALIGNER_ROWS(NAME) \
 CASADI_SYMBOL_EXPORT int NAME##_rows(const casadi_real* a, const casadi_real* rows, const casadi_real* b, \
@@ -96,8 +97,8 @@ CASADI_SYMBOL_EXPORT int NAME##_rows(const casadi_real* a, const casadi_real* ro
     arg[0] = a; arg[1] = rows + k * n_col; arg[2] = b; \
     if (NAME(arg, res, iw, w, 0)) { ret = 1; break; } \
     for (i = 0, off = 0; i < n_out; off += n_row_out[i] * n_col_out[i], ++i) { \
-      long long nr = n_row_out[i], nc = n_col_out[i]; \
-      for (e = 0; e < nr * nc; ++e) out[i][(e % nr) * n * nc + k * nc + e / nr] = tmp[off + e]; \
+      long long nr = n_row_out[i], nc = n_col_out[i], r, c; \
+      for (c = 0, e = off; c < nc; ++c) for (r = 0; r < nr; ++r, ++e) out[i][r * n * nc + k * nc + c] = tmp[e]; \
     } \
   } \
   ALIGNER_FREE \

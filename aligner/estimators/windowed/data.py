@@ -93,7 +93,7 @@ def prepare(master: MasterData, slave: ImuData, *, n_acc=None, n_gyro=None, need
                            at_midpoints(slave.f_b_mps2, slave.samples, order=4, t_s=t), inst(eps), inst(dv),
                            0.5 * (dp[:-1] + dp[1:])] + kin_mid, axis=1)
     c = dcm_from_euler(nav.rpy_rad[:-1])
-    data = WindowedData(t_s=t, nodes=with_node_pre(nodes), mids=with_node_pre(mids),
+    data = WindowedData(t_s=t, nodes=with_node_pre(nodes), mids=with_node_pre(mids, starts=False),
                         wsqrt=np.zeros((n - 1, 6, 6)), dt_s=dt, n_acc=None, n_gyro=None, noise_source=noise_source,  # type: ignore[arg-type]  # set_noise sets them below
                         c_bn_start=c, step_variance=bridged_step_variance(slave.bridged, slave.samples))
     if n_acc is None or n_gyro is None:

@@ -152,10 +152,37 @@ def node_pre_function() -> ca.Function:
     return _rate_parts()[0]
 
 
+@functools.lru_cache(maxsize=None)
+def node_start_function() -> ca.Function:
+    """start(none[0], row[node_width()], none[0]) -> (1, 6 + S): a step's first stage,
+    which reads its start node alone (the node's own eps, dv as the state): the error
+    rates there with no sensor error, x'_0 (6), and their derivative in the sensor error,
+    d x'/d (dw, df) (6 x 6, its S structural nonzeros: _stage_function's sparsity). The
+    rates are affine in the sensor error (aligner.generated.bias_solve_casadi's residual
+    is), so the stage is x'_0 + D (dw, df): made once per node (prepare's last columns)
+    instead of at every pass; the same rates to rounding (the sensor error's terms added
+    after the rest, not among them)."""
+    stage = _stage_function()
+    p = int(_rate_parts()[0].nnz_out(0))
+    # the whole row (its own start columns unread): prepare passes its rows in place
+    row = ca.SX.sym("row", NODE_SIZE + p + _start_size())
+    state = _state_slice()
+    k, _, ju = stage(row[NODE_SIZE:NODE_SIZE + p], row[:NODE_SIZE], row[state], ca.DM.zeros(3), ca.DM.zeros(3))
+    none_a, none_b = ca.SX.sym("none_a", 0), ca.SX.sym("none_b", 0)
+    nz = ca.vertcat(*ju.nonzeros())
+    return ca.Function("windowed_node_start", [none_a, row, none_b], [ca.vertcat(k, nz).T])
+
+
+def _start_size() -> int:
+    """node_start_function's columns: x'_0 (6) and the structural nonzeros of D."""
+    return 6 + int(_stage_function().sparsity_out(2).nnz())
+
+
 def node_width() -> int:
-    """The width of prepare's node and midpoint rows: NODE's columns, then the node-only
-    part of the error rates (node_pre_function)."""
-    return NODE_SIZE + int(_rate_parts()[0].nnz_out(0))
+    """The width of prepare's node and midpoint rows: NODE's columns, the node-only part
+    of the error rates (node_pre_function), then a node's first stage (node_start_function;
+    zeros in the midpoints' rows, which start no step)."""
+    return NODE_SIZE + int(_rate_parts()[0].nnz_out(0)) + _start_size()
 
 
 @functools.lru_cache(maxsize=None)
@@ -185,12 +212,24 @@ def step_function(active: tuple) -> ca.Function:
     unknowns = ca.vertcat(*[theta[i] for i in idx])
     stage = _stage_function()
 
+    n_pre = int(_rate_parts()[0].nnz_out(0))
+    ju_sparsity = stage.sparsity_out(2)
+
     def rates(row, x, d):
         """(x' (6), d x'/d x (6 x 6), d x'/d theta[active] at fixed x (6 x p)) of a stage at
         row (its node-only part precomputed: _rate_parts) with state x"""
         dw, df = errors(d)
-        k, jx, ju = stage(row[NODE_SIZE:], row[:NODE_SIZE], x, dw, df)
+        k, jx, ju = stage(row[NODE_SIZE:NODE_SIZE + n_pre], row[:NODE_SIZE], x, dw, df)
         return k, jx, ca.mtimes(ju, ca.jacobian(ca.vertcat(dw, df), unknowns))
+
+    def first(row, d):
+        """(x' (6), d x'/d theta[active] (6 x p)) of the first stage, from its start node's
+        columns (node_start_function: x'_0 + D (dw, df))"""
+        dw, df = errors(d)
+        start = row[NODE_SIZE + n_pre:]
+        ju = ca.SX(ju_sparsity, start[6:])
+        u = ca.vertcat(dw, df)
+        return start[:6] + ca.mtimes(ju, u), ca.mtimes(ju, ca.jacobian(u, unknowns))
 
     am = any(active[SLICES["M_a"].start:])     # the axis matrices in the graph only when estimated
     if any(active[SLICES["mu"].start:]):
@@ -199,15 +238,18 @@ def step_function(active: tuple) -> ca.Function:
         # the biases alone: the other unknowns are held at zero (C_sb = I, no lever arm,
         # no time offset) and the nodes carry no master kinematics (zeros: prepare's
         # need_kinematics), so the errors are the biases, exactly the numbers
-        # _sensor_errors computes from those zeros (781 of the step's 16,243 operations;
+        # _sensor_errors computes from those zeros (781 of the step's 16,243 operations before its node-only parts and chain rule;
         # with a flexure model's kinematics they are (f + b) - f there, b here: within
         # an ulp of f)
         errors = lambda d: (theta[SLICES["b_g"]], theta[SLICES["b_a"]])  # noqa: E731
     # the stages and, by the chain rule over them, their derivatives in theta (K_i =
     # d k_i / d theta: the stage's own at fixed state plus its state Jacobian times the
     # state's): the same numbers as CasADi's derivative of the whole step (to rounding,
-    # 2e-16 relative) in 25 % fewer operations with the biases alone, 46 % with mu
-    k1, _, e1 = rates(a, x_a, da)
+    # 2e-16 relative). With the node-only parts made once per row (node_pre_function,
+    # node_start_function: 169 and 1,056 operations a row) the step is 10,267 operations
+    # with the biases alone (15,462 as CasADi's derivative of the whole step; its
+    # residual alone 2,059, was 3,107) and 13,057 with mu (26,720; 2,840, was 3,888)
+    k1, e1 = first(a, da)
     k2, jx2, e2 = rates(m, x_a + 0.5 * dt * k1, dm)
     k3, jx3, e3 = rates(b, x_a + dt * (2 * k2 - k1), db)
     d1 = e1

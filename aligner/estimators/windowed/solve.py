@@ -24,6 +24,8 @@ from .model import (
     SLICES,
     WindowedData,
     node_pre_function,
+    node_start_function,
+    node_width,
     normal_function,
     residual_function,
     step_function,
@@ -64,28 +66,37 @@ def _compiled(active: tuple):
 
 @functools.lru_cache(maxsize=None)
 def _compiled_pre():
-    """The node-only part of the error rates (aligner.estimators.windowed.model.node_pre_function)
-    compiled with its row loop (aligner.runtime.casadi_jit.RowLoop, into windowed_pre_KEY.so),
-    or None (no compiler: CasADi's map)."""
-    loops = compile_functions((node_pre_function(),), "windowed_pre", kind="rows")[1]
-    return None if loops is None else loops[0]
+    """The row functions of prepare's columns (aligner.estimators.windowed.model:
+    node_pre_function, node_start_function) compiled with their row loops
+    (aligner.runtime.casadi_jit.RowLoop, into windowed_pre_KEY.so), or None (no compiler:
+    CasADi's map)."""
+    return compile_functions((node_pre_function(), node_start_function()), "windowed_pre", kind="rows")[1]
 
 
-def with_node_pre(rows: np.ndarray) -> np.ndarray:
-    """rows (n, NODE_SIZE) of node columns with the error rates' node-only part appended:
-    (n, node_width()), C-contiguous (the step functions' rows; prepare makes them once).
-    Compiled, or by CasADi's map (the same generated operations)."""
-    rows = np.ascontiguousarray(rows, dtype=float)
-    loop = _compiled_pre()
+def _rows_of(index: int, fn: ca.Function, rows: np.ndarray) -> np.ndarray:
+    """(n, m): the row function fn (outputs (1, m)) over rows, compiled (_compiled_pre's
+    index-th loop) or by CasADi's map (the same generated operations)."""
+    loops = _compiled_pre()
     none = np.zeros(0)
-    if loop is not None:
-        pre = loop(none, rows, none)[0][0]         # (1, n, P): the rows' values, row-major
-    else:
-        # the map stacks the (1, P) outputs side by side: (1, n P)
-        pre = np.asarray(node_pre_function().map(len(rows), "serial")(none, rows.T, none)).reshape(len(rows), -1)
-    out = np.empty((len(rows), rows.shape[1] + pre.shape[1]))
-    out[:, :rows.shape[1]] = rows
-    out[:, rows.shape[1]:] = pre
+    if loops is not None:
+        return loops[index](none, rows, none)[0][0]     # (1, n, m): row-major
+    # the map stacks the (1, m) outputs side by side: (1, n m)
+    return np.asarray(fn.map(len(rows), "serial")(none, rows.T, none)).reshape(len(rows), -1)
+
+
+def with_node_pre(rows: np.ndarray, starts: bool = True) -> np.ndarray:
+    """rows (n, NODE_SIZE) of node columns with the error rates' node-only part
+    (node_pre_function) and a step's first stage from the row (node_start_function)
+    appended: (n, node_width()), C-contiguous (the step functions' rows; prepare makes
+    them once). starts False (the midpoints: no step starts there): zeros in the last."""
+    rows = np.ascontiguousarray(rows, dtype=float)
+    n, m = rows.shape
+    out = np.zeros((n, node_width()))
+    out[:, :m] = rows
+    pre = _rows_of(0, node_pre_function(), rows)
+    out[:, m:m + pre.shape[1]] = pre
+    if starts:
+        out[:, m + pre.shape[1]:] = _rows_of(1, node_start_function(), out)
     return out
 
 

@@ -169,7 +169,7 @@ def node_start_function() -> ca.Function:
     state = _state_slice()
     k, _, ju = stage(row[NODE_SIZE:NODE_SIZE + p], row[:NODE_SIZE], row[state], ca.DM.zeros(3), ca.DM.zeros(3))
     none_a, none_b = ca.SX.sym("none_a", 0), ca.SX.sym("none_b", 0)
-    nz = ca.vertcat(*ju.nonzeros())
+    nz = ju.nz[:]                        # its structural nonzeros, in column order (CCS)
     return ca.Function("windowed_node_start", [none_a, row, none_b], [ca.vertcat(k, nz).T])
 
 

@@ -102,48 +102,70 @@ def _state_slice() -> slice:
     return slice(off["eps"], off["dp"])
 
 
+def _rates_and_derivative(node, dw, df):
+    """(x' (6), d x'/d (eps, dv, dw, df) (6 x 12, sparse)) at node (its eps, dv the state):
+    the rates as _rate_function makes them (the same operations), and their derivative by
+    the implicit function theorem on the generated residual r(x', .) = A x' + r(0), zero
+    at x': d x' = -A^-1 (d r at fixed x', evaluated at x'), A = blockdiag(J(eps), I)
+    (the residual's derivative, a 3 x 3 solve with 12 columns, where CasADi's derivative
+    of the solved rates was a sixth more operations)."""
+    xdot = ca.SX.sym("xdot", 6)
+    d = _split(node)
+    res = gen.bias_residual_nonlinear(d["rpy"], d["v"], d["lat"], d["h"], d["fs"], d["eps"], d["dv"],
+                                      d["dp"], xdot[:3], xdot[3:], dw, df)
+    res = ca.vertcat(*[res[i] for i in range(6)]) if not isinstance(res, (ca.SX,)) else res
+    zero = ca.substitute(res, xdot, ca.DM.zeros(6))
+    a_g = ca.jacobian(res[:3], xdot[:3])
+    rates = ca.vertcat(-ca.solve(a_g, zero[:3]), -zero[3:])
+    state = _state_slice()
+    d_res = ca.substitute(ca.jacobian(res, ca.vertcat(node[state], dw, df)), xdot, rates)
+    return rates, ca.vertcat(-ca.solve(a_g, d_res[:3, :]), -d_res[3:, :])
+
+
 @functools.lru_cache(maxsize=None)
 def _rate_parts() -> tuple:
-    """(pre, core): the error rates cut at their node-only part (casadi.extract_parametric
-    with the node's columns but its state eps, dv as the parameters).
+    """(pre, core, sparsity): the error rates and their derivative (_rates_and_derivative)
+    cut at their node-only part (casadi.extract_parametric with the node's columns but
+    its state eps, dv as the parameters).
 
-    pre(node[NODE_SIZE]) -> the rates' largest subexpressions that read the node's data
-    alone (its attitude's, latitude's and the slave's latitude's sines, cosines, tangents,
-    the radii and gravity: ~170 operations and 14 libm calls of the rates' ~1,000);
-    core(pre, node, dw, df) -> x' as _rate_function's, the rest of its graph on pre's
-    values. The same operations on the same numbers (the graph cut, not rewritten): the
-    same bits. A node's pre is made once per record (prepare; :func:`node_width`'s
-    columns), where the step evaluated it at each of its stages at every pass, twice per
-    node (as a step's start and the step before's end)."""
-    rates = _rate_function()
+    pre(node[NODE_SIZE]) -> the largest subexpressions that read the node's data alone
+    (its attitude's, latitude's and the slave's latitude's sines, cosines, tangents, the
+    radii and gravity: ~200 operations and 14 libm calls); core(pre, node, dw, df) -> (x'
+    (6), then the derivative's nonzeros, d x'/d (eps, dv, dw, df) of that sparsity), the
+    rest of the graph on pre's values. The same operations on the same numbers (the
+    graph cut, not rewritten): x' the same bits as _rate_function's. A node's pre is
+    made once per record (prepare; :func:`node_width`'s columns), where the step
+    evaluated it at each of its stages at every pass, twice per node (as a step's start
+    and the step before's end)."""
     node = ca.SX.sym("node", NODE_SIZE)
     dw, df = ca.SX.sym("dw", 3), ca.SX.sym("df", 3)
     state = _state_slice()
+    rates, deriv = _rates_and_derivative(node, dw, df)
     par = ca.vertcat(*[node[i] for i in range(NODE_SIZE) if not state.start <= i < state.stop])
-    expr, sym_list, pexpr_list = ca.extract_parametric(rates(node, dw, df), par)
+    expr, sym_list, pexpr_list = ca.extract_parametric(ca.vertcat(rates, deriv.nz[:]), par)
     syms, pexprs = ca.vertcat(*sym_list), ca.vertcat(*pexpr_list)     # (each a list of scalars)
     # the row loop's signature (a, row, b): no shared inputs
     none_a, none_b = ca.SX.sym("none_a", 0), ca.SX.sym("none_b", 0)
     # (a row vector: the row loop then lays the rows' values out as an (n, P) array)
     pre = ca.Function("windowed_node_pre", [none_a, node, none_b], [pexprs.T])
     core = ca.Function("error_rates_core", [syms, node, dw, df], [expr])
-    return pre, core
+    return pre, core, deriv.sparsity()
 
 
 @functools.lru_cache(maxsize=None)
 def _stage_function() -> ca.Function:
     """stage(pre, node[NODE_SIZE], x (6), dw (3), df (3)) -> (x' (6), d x'/d x (6 x 6),
     d x'/d (dw, df) (6 x 6)): the error rates at a node with state x (its eps, dv replaced),
-    from the node-only part pre (_rate_parts), and their derivatives (CasADi's, of the
-    rates alone: the step's chain rule is step_function's)."""
-    pre, core = _rate_parts()
+    from the node-only part pre, and their derivatives (_rate_parts: the step's chain
+    rule over its stages is step_function's)."""
+    pre, core, sparsity = _rate_parts()
     p = ca.SX.sym("pre", pre.nnz_out(0))
     node = ca.SX.sym("node", NODE_SIZE)
     x, dw, df = ca.SX.sym("x", 6), ca.SX.sym("dw", 3), ca.SX.sym("df", 3)
     state = _state_slice()
     out = core(p, ca.vertcat(node[:state.start], x, node[state.stop:]), dw, df)
-    return ca.Function("error_rates_stage", [p, node, x, dw, df],
-                       [out, ca.jacobian(out, x), ca.jacobian(out, ca.vertcat(dw, df))])
+    deriv = ca.SX(sparsity, out[6:])
+    return ca.Function("error_rates_stage", [p, node, x, dw, df], [out[:6], deriv[:, :6], deriv[:, 6:]])
 
 
 def node_pre_function() -> ca.Function:
@@ -246,9 +268,10 @@ def step_function(active: tuple) -> ca.Function:
     # d k_i / d theta: the stage's own at fixed state plus its state Jacobian times the
     # state's): the same numbers as CasADi's derivative of the whole step (to rounding,
     # 2e-16 relative). With the node-only parts made once per row (node_pre_function,
-    # node_start_function: 169 and 1,056 operations a row) the step is 10,267 operations
-    # with the biases alone (15,462 as CasADi's derivative of the whole step; its
-    # residual alone 2,059, was 3,107) and 13,057 with mu (26,720; 2,840, was 3,888)
+    # node_start_function: 207 and 1,106 operations a row) and each stage's derivative
+    # by the implicit function theorem (_rates_and_derivative) the step is 8,810
+    # operations with the biases alone (15,462 as CasADi's derivative of the whole step;
+    # its residual alone 2,059, was 3,107) and 11,600 with mu (26,720; 2,840, was 3,888)
     k1, e1 = first(a, da)
     k2, jx2, e2 = rates(m, x_a + 0.5 * dt * k1, dm)
     k3, jx3, e3 = rates(b, x_a + dt * (2 * k2 - k1), db)

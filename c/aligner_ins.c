@@ -193,30 +193,48 @@ static void increment_table(int instant, int m, const double s[4], double T[4][5
     }
 }
 
+/* V[g][j]: the weight of node j's value in nu'(s) at the Gauss-Legendre node s = GL_X[g]
+ * (before the scale of increment_polys), from the increment table T: nu'(s) = sum_d d n[d]
+ * s^(d-1) and n[d] = sum_j T[j][d] y_j, so V[g][j] = sum_d d T[j][d] GL_X[g]^(d-1), by Horner.
+ * The velocity integrand then needs no coefficients of nu(s) at all: two weighted sums of
+ * the four nodes' values per axis instead of four, and no polynomial to evaluate. */
+static void node_weights(const double T[4][5], double V[GL_LANES][4])
+{
+    int g, j;
+    for (g = 0; g < GL_LANES; g++) {
+        const double sq = GL_X[g];
+        for (j = 0; j < 4; j++) {
+            V[g][j] = T[j][1] + sq * (2.0 * T[j][2] + sq * (3.0 * T[j][3] + sq * (4.0 * T[j][4])));
+        }
+    }
+}
+
 /* The body increments since t_{k-1} as polynomials in s = (tau - t_{k-1}) / dt in
- * [0, 1]: alpha(s) = sum_d a[d] s^d (angle, rad) and nu(s) = sum_d n[d] s^d (velocity,
- * m/s), d = 1..4, from the samples up to k (c/README.md): instant -- the rates'
+ * [0, 1]: alpha(s) = sum_d a[d] s^d (angle, rad), d = 1..4, and of nu(s) = sum_d n[d] s^d
+ * (velocity, m/s) only its derivative at the two Gauss-Legendre nodes, fv[g] = nu'(GL_X[g])
+ * (node_weights), from the samples up to k (c/README.md): instant -- the rates'
  * interpolant through the last m <= 4 samples, integrated; mean-prev / mean-next --
  * the interpolant of the running integral through the last m <= 4 interval ends. For
  * m = 4 and steps equal to 1e-9 the nodes are taken as -2, -1, 0, 1 exactly and the
  * basis from the table computed at init. */
 static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t *cur, double a[3][5],
-                            double n[3][5])
+                            double fv[GL_LANES][3])
 {
     double sn[4] = {0.0, 0.0, 0.0, 0.0}, t_end[4] = {0.0, 0.0, 0.0, 0.0};
     static const double zero3[3] = {0.0, 0.0, 0.0};
     /* the nodes' values: pointers to the samples (instant) or to the running integrals
      * (means) in yw, yf; nodes j >= m are zeros */
     const double *pw[4] = {zero3, zero3, zero3, zero3}, *pf[4] = {zero3, zero3, zero3, zero3};
-    double yw[4][3], yf[4][3], Tr[4][5];
+    double yw[4][3], yf[4][3], Tr[4][5], Vr[GL_LANES][4];
     const double (*T)[5] = (const double (*)[5])rt->tab4;
+    const double (*V)[4] = (const double (*)[4])rt->fnode4;
     const double t_prev = rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY].t_s;
     const double dt = cur->t_s - t_prev;
     const int instant = rt->imu_samples == ALIGNER_SAMPLES_INSTANT;
     const int mean_prev = rt->imu_samples == ALIGNER_SAMPLES_MEAN_PREV;
     const long avail = instant ? k + 1 : (mean_prev ? k + 2 : k + 1); /* nodes known */
     const int m = avail < 4 ? (int)avail : 4;
-    int j, q, d, uniform = m == 4;
+    int j, q, d, g, uniform = m == 4;
     long e;
 
     /* nodes: epochs k-m+1 .. k (samples for instant data, interval ends for means); for
@@ -252,7 +270,9 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
     }
     if (!uniform) {
         increment_table(instant, m, sn, Tr);
+        node_weights((const double (*)[5])Tr, Vr);
         T = (const double (*)[5])Tr;
+        V = (const double (*)[4])Vr;
     }
 
     if (instant && m == 4) {
@@ -314,14 +334,17 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
         const double scale = instant ? dt : 1.0;
         /* a[q][d]: component q of the coefficient of s^d (d = 1..4; a[q][0], the zero
          * constant term, is never read); the loop over d (rows of T are contiguous in d)
-         * runs two coefficients at a time in SIMD registers */
+         * runs two coefficients at a time in SIMD registers; fv[g][q]: component q of
+         * nu' at node g */
         ALIGNER_UNROLL(3)
         for (q = 0; q < 3; q++) {
             const double w0 = pw[0][q], w1 = pw[1][q], w2 = pw[2][q], w3 = pw[3][q];
             const double f0 = pf[0][q], f1 = pf[1][q], f2 = pf[2][q], f3 = pf[3][q];
             for (d = 1; d <= 4; d++) {
                 a[q][d] = scale * (T[0][d] * w0 + T[1][d] * w1 + T[2][d] * w2 + T[3][d] * w3);
-                n[q][d] = scale * (T[0][d] * f0 + T[1][d] * f1 + T[2][d] * f2 + T[3][d] * f3);
+            }
+            for (g = 0; g < GL_LANES; g++) {
+                fv[g][q] = scale * (V[g][0] * f0 + V[g][1] * f1 + V[g][2] * f2 + V[g][3] * f3);
             }
         }
     }
@@ -345,7 +368,7 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
     const aligner_ins_node_t *prev = &rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY];
     const aligner_ins_node_t *pp = k >= 2 ? &rt->hist[(unsigned long)(k - 2) % ALIGNER_INS_HISTORY] : 0;
     const double dt = cur->t_s - prev->t_s;
-    double a[3][5], nu[3][5], ph[8][3], fvc[4][3], c12[3], c13[3], c14[3], c23[3], c24[3], c34[3];
+    double a[3][5], fvn[GL_LANES][3], ph[8][3], c12[3], c13[3], c14[3], c23[3], c24[3], c34[3];
     double phi[3], dvb[3], vm[3], latm, hm, radii[2], g, sin_latm, cos_latm, wie[3], wen[3], zeta[3], c[9];
     double u[3], zu[3], w2[3], cor[3], nz[3], qn[4], qb[4], tmp[4], qn_new[4], nrm;
     double gx[GL_LANES], gy[GL_LANES], gz[GL_LANES]; /* the nodes' weighted terms of dv_b */
@@ -354,10 +377,10 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
     /* 1. body part. Rotation vector phi(s) = alpha + 1/2 int_0^s alpha x alpha' (Bortz
      * to the coning term), exactly for the polynomial alpha:
      * sum_{i<j} (j - i) / (2 (i + j)) (a_i x a_j) s^(i+j); cc[p] collects s^p. */
-    increment_polys(rt, k, cur, a, nu);
+    increment_polys(rt, k, cur, a, fvn);
     /* ph[d] (d = 1..7): the coefficient of s^d of phi(s), alpha's a[d] plus the coning
      * terms (pairs i < j of 1..4: s^3 from (1,2), s^4 (1,3), s^5 (1,4) and (2,3), s^6
-     * (2,4), s^7 (3,4)); fv[d] (d = 0..3): of nu'(s) */
+     * (2,4), s^7 (3,4)); fvn[g]: nu' at the Gauss-Legendre node g (increment_polys) */
     cross_coef(a, 1, 2, c12);
     cross_coef(a, 1, 3, c13);
     cross_coef(a, 1, 4, c14);
@@ -372,15 +395,11 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
         ph[5][i] = 0.3 * c14[i] + 0.1 * c23[i];
         ph[6][i] = (1.0 / 6.0) * c24[i];
         ph[7][i] = (1.0 / 14.0) * c34[i];
-        fvc[0][i] = nu[i][1];
-        fvc[1][i] = 2.0 * nu[i][2];
-        fvc[2][i] = 3.0 * nu[i][3];
-        fvc[3][i] = 4.0 * nu[i][4];
     }
     /* velocity: int_0^1 exp([phi(s) x]) nu'(s) ds by 2-point Gauss-Legendre (exact for
      * the leading term nu'(s), a cubic; the first-order term's parts of degree >= 4 in s are
      * O(dt^5) per step, the body part's order); exp by its series to |phi|^3 (the next term
-     * is |phi|^4 / 120 of f); the polynomials by Horner */
+     * is |phi|^4 / 120 of f); phi's polynomial by Horner */
     for (gq = 0; gq < GL_LANES; gq++) {
         /* one node per iteration, each value a scalar of that node: a loop the compiler
          * runs two nodes at a time in SIMD registers (SSE2 at -O2) */
@@ -391,9 +410,7 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
                               + sq * (ph[6][1] + sq * ph[7][1]))))));
         const double p2 = sq * (ph[1][2] + sq * (ph[2][2] + sq * (ph[3][2] + sq * (ph[4][2] + sq * (ph[5][2]
                               + sq * (ph[6][2] + sq * ph[7][2]))))));
-        const double f0 = fvc[0][0] + sq * (fvc[1][0] + sq * (fvc[2][0] + sq * fvc[3][0]));
-        const double f1 = fvc[0][1] + sq * (fvc[1][1] + sq * (fvc[2][1] + sq * fvc[3][1]));
-        const double f2 = fvc[0][2] + sq * (fvc[1][2] + sq * (fvc[2][2] + sq * fvc[3][2]));
+        const double f0 = fvn[gq][0], f1 = fvn[gq][1], f2 = fvn[gq][2];
         const double n2 = p0 * p0 + p1 * p1 + p2 * p2;
         const double s1 = 1.0 - n2 * INV6, s2 = 0.5 - n2 * INV24;
         /* pf = pv x fv, ppf = pv x pf */
@@ -522,6 +539,7 @@ void aligner_ins_start(aligner_ins_t *ins, int imu_samples, const aligner_nav_t 
     int i;
     /* the increment table of the uniform nodes -2, -1, 0, 1 (increment_polys) */
     increment_table(imu_samples == ALIGNER_SAMPLES_INSTANT, 4, s4, ins->tab4);
+    node_weights((const double (*)[5])ins->tab4, ins->fnode4);
     ins->imu_samples = imu_samples;
     /* the whole history is defined (only hist[0] is read before it is written): the
      * state is then a deterministic function of its inputs, byte for byte */

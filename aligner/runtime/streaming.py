@@ -22,7 +22,8 @@ t_{k-1}) / dt in [0, 1]:
    once. Rotation vector phi(s) = alpha + 1/2 int_0^s alpha x alpha' (Bortz to the
    coning term), exactly for the polynomial; body velocity increment int_0^1
    exp([phi(s) x]) nu'(s) ds by 2-point Gauss-Legendre (exact for nu'(s), a cubic; the
-   rest of degree >= 4 in s is O(dt^5) per step) with exp to third order.
+   rest of degree >= 4 in s is O(dt^5) per step) with exp to third order; nu'(s) at the
+   two nodes straight from the nodes' values by weights computed with the table.
 2. Earth terms (radii, Somigliana gravity, w_ie, w_en; generated/ code, the latitude's
    sine and cosine from :func:`sincos`, the C runtime's aligner_sincos) at the
    interval's midpoint, the velocity, latitude and height linearly extrapolated from
@@ -270,15 +271,32 @@ def increment_table(instant: bool, m: int, s):
     return T
 
 
+def node_weights(T):
+    """V[g][j]: weight of node j's value in nu'(s) at the Gauss-Legendre node s = GL_X[g]
+    (before the scale), sum_d d T[j][d] GL_X[g]^(d-1) by Horner (c/aligner_ins.c node_weights):
+    the velocity integrand needs no coefficients of nu(s)."""
+    return [[T[j][1] + sq * (2.0 * T[j][2] + sq * (3.0 * T[j][3] + sq * (4.0 * T[j][4]))) for j in range(4)]
+            for sq in GL_X]
+
+
 #: the increment tables of the uniform nodes -2, -1, 0, 1
 UNIFORM_TABLES = {True: increment_table(True, 4, [-2.0, -1.0, 0.0, 1.0]),
                   False: increment_table(False, 4, [-2.0, -1.0, 0.0, 1.0])}
+#: their node weights of nu', by (instant, GL_X) (a test swaps in other nodes)
+_UNIFORM_NODE_WEIGHTS: dict = {}
+
+
+def _uniform_node_weights(instant: bool):
+    key = (instant, tuple(GL_X))
+    if key not in _UNIFORM_NODE_WEIGHTS:
+        _UNIFORM_NODE_WEIGHTS[key] = node_weights(UNIFORM_TABLES[instant])
+    return _UNIFORM_NODE_WEIGHTS[key]
 
 
 def increment_polys(samples, t, f, w, k):
-    """Coefficients a[d], n[d] (d = 0..4, 3-vectors) of the angle and velocity increments
-    since t_{k-1} as polynomials in s = (tau - t_{k-1}) / dt (c/aligner_runtime.c:
-    increment_polys)."""
+    """(a, fv): the coefficients a[d] (d = 0..4, 3-vectors) of the angle increment since
+    t_{k-1} as a polynomial in s = (tau - t_{k-1}) / dt, and the velocity increment's
+    derivative nu'(s) at the Gauss-Legendre nodes, fv[g] (c/aligner_ins.c: increment_polys)."""
     t_prev = t[k - 1]
     dt = t[k] - t_prev
     instant = samples == INSTANT
@@ -295,6 +313,7 @@ def increment_polys(samples, t, f, w, k):
         if abs(sn[j] - float(j - 2)) > 1e-9:
             uniform = False
     T = UNIFORM_TABLES[instant] if uniform else increment_table(instant, m, sn)
+    V = _uniform_node_weights(instant) if uniform else node_weights(T)
     yw = [[0.0] * 3 for _ in range(4)]
     yf = [[0.0] * 3 for _ in range(4)]
     if instant:
@@ -315,35 +334,33 @@ def increment_polys(samples, t, f, w, k):
                 yf[j][q] = yf[j + 1][q] - f[cover][q] * di
     scale = dt if instant else 1.0
     a = [(0.0, 0.0, 0.0)]
-    n = [(0.0, 0.0, 0.0)]
     for d in range(1, 5):
         a.append(tuple(scale * (T[0][d] * yw[0][q] + T[1][d] * yw[1][q] + T[2][d] * yw[2][q]
                                 + T[3][d] * yw[3][q]) for q in range(3)))
-        n.append(tuple(scale * (T[0][d] * yf[0][q] + T[1][d] * yf[1][q] + T[2][d] * yf[2][q]
-                                + T[3][d] * yf[3][q]) for q in range(3)))
-    return a, n
+    fv = [tuple(scale * (Vg[0] * yf[0][q] + Vg[1] * yf[1][q] + Vg[2] * yf[2][q] + Vg[3] * yf[3][q])
+                for q in range(3)) for Vg in V]
+    return a, fv
 
 
 def body_increments(samples, t, f, w, k):
     """(phi rad, dv_b m/s): rotation vector of the body from t_{k-1} to t_k and the
     velocity increment in the body axes of t_{k-1} (c/aligner_runtime.c: strapdown, 1)."""
-    a, nu = increment_polys(samples, t, f, w, k)
+    a, fvn = increment_polys(samples, t, f, w, k)
     # ph[d] (d = 1..7): the coefficient of s^d of phi(s), alpha's plus the coning terms
-    # (j - i) / (2 (i + j)) a_i x a_j; fvc[d] (d = 0..3): of nu'(s); the polynomials by
-    # Horner (the C code's operations in its order)
+    # (j - i) / (2 (i + j)) a_i x a_j, by Horner; fvn[g]: nu' at the Gauss-Legendre node g
+    # (the C code's operations in its order)
     c12, c13, c14 = _cross(a[1], a[2]), _cross(a[1], a[3]), _cross(a[1], a[4])
     c23, c24, c34 = _cross(a[2], a[3]), _cross(a[2], a[4]), _cross(a[3], a[4])
     ph = [None, a[1], a[2], tuple(a[3][i] + (1.0 / 6.0) * c12[i] for i in range(3)),
           tuple(a[4][i] + 0.25 * c13[i] for i in range(3)),
           tuple(0.3 * c14[i] + 0.1 * c23[i] for i in range(3)),
           tuple((1.0 / 6.0) * c24[i] for i in range(3)), tuple((1.0 / 14.0) * c34[i] for i in range(3))]
-    fvc = [nu[1], tuple(2.0 * x for x in nu[2]), tuple(3.0 * x for x in nu[3]), tuple(4.0 * x for x in nu[4])]
     dvb = [0.0, 0.0, 0.0]
     for g in range(GL_N):
         sq = GL_X[g]
         pv = tuple(sq * (ph[1][i] + sq * (ph[2][i] + sq * (ph[3][i] + sq * (ph[4][i] + sq * (ph[5][i]
                    + sq * (ph[6][i] + sq * ph[7][i])))))) for i in range(3))
-        fv = tuple(fvc[0][i] + sq * (fvc[1][i] + sq * (fvc[2][i] + sq * fvc[3][i])) for i in range(3))
+        fv = fvn[g]
         n2 = pv[0] * pv[0] + pv[1] * pv[1] + pv[2] * pv[2]
         s1 = 1.0 - n2 * INV6
         s2 = 0.5 - n2 * INV24

@@ -151,7 +151,6 @@ def bias_solve_nonlinear_closed_expr() -> tuple[sp.Matrix, sp.Matrix]:
     c = dcm_from_euler(RPY)
     a, b, cj = _series_coefficients((EPS.T * EPS)[0])
     e = skew(EPS)
-    e2 = e * e
     lat_hat, h_hat, v_hat = LAT + DP[0], H + DP[2], V + DV
     s_hat, c_hat = _offset_trig(LAT, DP[0])
     hat_trig = {sp.sin(lat_hat): s_hat, sp.cos(lat_hat): c_hat, sp.tan(lat_hat): s_hat / c_hat,
@@ -160,11 +159,15 @@ def bias_solve_nonlinear_closed_expr() -> tuple[sp.Matrix, sp.Matrix]:
     w_ie_h = E.earth_rate(lat_hat).xreplace(hat_trig)
     w_en_h = E.transport_rate(lat_hat, h_hat, v_hat).xreplace(hat_trig)
     g, g_h = E.gravity(LAT, H), E.gravity(lat_hat, h_hat).xreplace(hat_trig)
-    rt_w = (w_ie_h + w_en_h) - a * (e * (w_ie_h + w_en_h)) + b * (e2 * (w_ie_h + w_en_h))
-    jr_eps_dot = EPS_DOT - b * (e * EPS_DOT) + cj * (e2 * EPS_DOT)
-    b_g = c.T * (jr_eps_dot - (w_ie + w_en) + rt_w)
+    # E^2 x as E (E x) (a cross product of a cross product, its inner one shared with the
+    # first-order term) and R^T w_in^'s and J_r eps''s terms in b together:
+    # J_r eps' + R^T w_in^ = eps' + w_in^ - a E w_in^ + b E (E w_in^ - eps') + c E (E eps')
+    w_in_h = w_ie_h + w_en_h
+    e_w, e_eps_dot = e * w_in_h, e * EPS_DOT
+    b_g = c.T * (EPS_DOT - (w_ie + w_en) + w_in_h - a * e_w + b * (e * e_w - e_eps_dot) + cj * (e * e_eps_dot))
     f_n = c * F_B
-    r_f = a * (e * f_n) + b * (e2 * f_n)
+    e_f = e * f_n
+    r_f = a * e_f + b * (e * e_f)
     cor_h = (2 * w_ie_h + w_en_h).cross(v_hat)
     cor = (2 * w_ie + w_en).cross(V)
     b_a = c.T * (DV_DOT - r_f + cor_h - cor - sp.Matrix([0, 0, g_h - g]))

@@ -20,7 +20,8 @@ t_{k-1}) / dt in [0, 1]:
    t_{k-3}..t_k (so the increment over the step stays the sample times dt exactly).
    Equal steps (to 1e-9) use the interpolation weights of nodes -2, -1, 0, 1 computed
    once. Rotation vector phi(s) = alpha + 1/2 int_0^s alpha x alpha' (Bortz to the
-   coning term), exactly for the polynomial; body velocity increment int_0^1
+   coning term) for the polynomial, through s^5 (the s^6 and s^7 terms are O(dt^6),
+   below the third Bortz term, O(dt^5), left out too); body velocity increment int_0^1
    exp([phi(s) x]) nu'(s) ds by 2-point Gauss-Legendre (exact for nu'(s), a cubic; the
    rest of degree >= 4 in s is O(dt^5) per step) with exp to third order; nu'(s) at the
    two nodes straight from the nodes' values by weights computed with the table.
@@ -346,20 +347,20 @@ def body_increments(samples, t, f, w, k):
     """(phi rad, dv_b m/s): rotation vector of the body from t_{k-1} to t_k and the
     velocity increment in the body axes of t_{k-1} (c/aligner_runtime.c: strapdown, 1)."""
     a, fvn = increment_polys(samples, t, f, w, k)
-    # ph[d] (d = 1..7): the coefficient of s^d of phi(s), alpha's plus the coning terms
-    # (j - i) / (2 (i + j)) a_i x a_j, by Horner; fvn[g]: nu' at the Gauss-Legendre node g
-    # (the C code's operations in its order)
+    # ph[d] (d = 1..5): the coefficient of s^d of phi(s), alpha's plus the coning terms
+    # (j - i) / (2 (i + j)) a_i x a_j through s^5 (the pairs of s^6 and s^7 are O(dt^6),
+    # below the third Bortz term: c/aligner_ins.c), by Horner; fvn[g]: nu' at the
+    # Gauss-Legendre node g (the C code's operations in its order)
     c12, c13, c14 = _cross(a[1], a[2]), _cross(a[1], a[3]), _cross(a[1], a[4])
-    c23, c24, c34 = _cross(a[2], a[3]), _cross(a[2], a[4]), _cross(a[3], a[4])
+    c23 = _cross(a[2], a[3])
     ph = [None, a[1], a[2], tuple(a[3][i] + (1.0 / 6.0) * c12[i] for i in range(3)),
           tuple(a[4][i] + 0.25 * c13[i] for i in range(3)),
-          tuple(0.3 * c14[i] + 0.1 * c23[i] for i in range(3)),
-          tuple((1.0 / 6.0) * c24[i] for i in range(3)), tuple((1.0 / 14.0) * c34[i] for i in range(3))]
+          tuple(0.3 * c14[i] + 0.1 * c23[i] for i in range(3))]
     dvb = [0.0, 0.0, 0.0]
     for g in range(GL_N):
         sq = GL_X[g]
-        pv = tuple(sq * (ph[1][i] + sq * (ph[2][i] + sq * (ph[3][i] + sq * (ph[4][i] + sq * (ph[5][i]
-                   + sq * (ph[6][i] + sq * ph[7][i])))))) for i in range(3))
+        pv = tuple(sq * (ph[1][i] + sq * (ph[2][i] + sq * (ph[3][i] + sq * (ph[4][i] + sq * ph[5][i]))))
+                   for i in range(3))
         fv = fvn[g]
         n2 = pv[0] * pv[0] + pv[1] * pv[1] + pv[2] * pv[2]
         s1 = 1.0 - n2 * INV6
@@ -368,7 +369,7 @@ def body_increments(samples, t, f, w, k):
         ppf = _cross(pv, pf)
         for i in range(3):
             dvb[i] = dvb[i] + GL_W[g] * (fv[i] + s1 * pf[i] + s2 * ppf[i])
-    phi = tuple(ph[1][i] + ph[2][i] + ph[3][i] + ph[4][i] + ph[5][i] + ph[6][i] + ph[7][i] for i in range(3))
+    phi = tuple(ph[1][i] + ph[2][i] + ph[3][i] + ph[4][i] + ph[5][i] for i in range(3))
     return phi, tuple(dvb)
 
 

@@ -193,18 +193,19 @@ static void increment_table(int instant, int m, const double s[4], double T[4][5
     }
 }
 
-/* V[g][j]: the weight of node j's value in nu'(s) at the Gauss-Legendre node s = GL_X[g]
+/* V[j][g]: the weight of node j's value in nu'(s) at the Gauss-Legendre node s = GL_X[g]
  * (before the scale of increment_polys), from the increment table T: nu'(s) = sum_d d n[d]
- * s^(d-1) and n[d] = sum_j T[j][d] y_j, so V[g][j] = sum_d d T[j][d] GL_X[g]^(d-1), by Horner.
+ * s^(d-1) and n[d] = sum_j T[j][d] y_j, so V[j][g] = sum_d d T[j][d] GL_X[g]^(d-1), by Horner.
  * The velocity integrand then needs no coefficients of nu(s) at all: two weighted sums of
- * the four nodes' values per axis instead of four, and no polynomial to evaluate. */
-static void node_weights(const double T[4][5], double V[GL_LANES][4])
+ * the four nodes' values per axis instead of four, and no polynomial to evaluate. (The
+ * Gauss-Legendre nodes contiguous: increment_polys runs them as one SIMD pair.) */
+static void node_weights(const double T[4][5], double V[4][GL_LANES])
 {
     int g, j;
     for (g = 0; g < GL_LANES; g++) {
         const double sq = GL_X[g];
         for (j = 0; j < 4; j++) {
-            V[g][j] = T[j][1] + sq * (2.0 * T[j][2] + sq * (3.0 * T[j][3] + sq * (4.0 * T[j][4])));
+            V[j][g] = T[j][1] + sq * (2.0 * T[j][2] + sq * (3.0 * T[j][3] + sq * (4.0 * T[j][4])));
         }
     }
 }
@@ -217,17 +218,17 @@ static void node_weights(const double T[4][5], double V[GL_LANES][4])
  * the interpolant of the running integral through the last m <= 4 interval ends. For
  * m = 4 and steps equal to 1e-9 the nodes are taken as -2, -1, 0, 1 exactly and the
  * basis from the table computed at init. */
-static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t *cur, double a[3][5],
-                            double fv[GL_LANES][3])
+static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t *cur, double a[restrict 3][5],
+                            double fv[restrict 3][GL_LANES])
 {
     double sn[4] = {0.0, 0.0, 0.0, 0.0}, t_end[4] = {0.0, 0.0, 0.0, 0.0};
     static const double zero3[3] = {0.0, 0.0, 0.0};
     /* the nodes' values: pointers to the samples (instant) or to the running integrals
      * (means) in yw, yf; nodes j >= m are zeros */
     const double *pw[4] = {zero3, zero3, zero3, zero3}, *pf[4] = {zero3, zero3, zero3, zero3};
-    double yw[4][3], yf[4][3], Tr[4][5], Vr[GL_LANES][4];
+    double yw[4][3], yf[4][3], Tr[4][5], Vr[4][GL_LANES];
     const double (*T)[5] = (const double (*)[5])rt->tab4;
-    const double (*V)[4] = (const double (*)[4])rt->fnode4;
+    const double (*V)[GL_LANES] = (const double (*)[GL_LANES])rt->fnode4;
     const double t_prev = rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY].t_s;
     const double dt = cur->t_s - t_prev;
     const int instant = rt->imu_samples == ALIGNER_SAMPLES_INSTANT;
@@ -272,7 +273,7 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
         increment_table(instant, m, sn, Tr);
         node_weights((const double (*)[5])Tr, Vr);
         T = (const double (*)[5])Tr;
-        V = (const double (*)[4])Vr;
+        V = (const double (*)[GL_LANES])Vr;
     }
 
     if (instant && m == 4) {
@@ -334,8 +335,8 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
         const double scale = instant ? dt : 1.0;
         /* a[q][d]: component q of the coefficient of s^d (d = 1..4; a[q][0], the zero
          * constant term, is never read); the loop over d (rows of T are contiguous in d)
-         * runs two coefficients at a time in SIMD registers; fv[g][q]: component q of
-         * nu' at node g */
+         * runs two coefficients at a time in SIMD registers; fv[q][g]: component q of
+         * nu' at node g, the two nodes likewise */
         ALIGNER_UNROLL(3)
         for (q = 0; q < 3; q++) {
             const double w0 = pw[0][q], w1 = pw[1][q], w2 = pw[2][q], w3 = pw[3][q];
@@ -344,7 +345,7 @@ static void increment_polys(const aligner_ins_t *rt, long k, const aligner_imu_t
                 a[q][d] = scale * (T[0][d] * w0 + T[1][d] * w1 + T[2][d] * w2 + T[3][d] * w3);
             }
             for (g = 0; g < GL_LANES; g++) {
-                fv[g][q] = scale * (V[g][0] * f0 + V[g][1] * f1 + V[g][2] * f2 + V[g][3] * f3);
+                fv[q][g] = scale * (V[0][g] * f0 + V[1][g] * f1 + V[2][g] * f2 + V[3][g] * f3);
             }
         }
     }
@@ -368,7 +369,7 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
     const aligner_ins_node_t *prev = &rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY];
     const aligner_ins_node_t *pp = k >= 2 ? &rt->hist[(unsigned long)(k - 2) % ALIGNER_INS_HISTORY] : 0;
     const double dt = cur->t_s - prev->t_s;
-    double a[3][5], fvn[GL_LANES][3], ph[6][3], c12[3], c13[3], c14[3], c23[3];
+    double a[3][5], fvn[3][GL_LANES], ph[6][3], c12[3], c13[3], c14[3], c23[3];
     double phi[3], dvb[3], vm[3], latm, hm, radii[2], g, sin_latm, cos_latm, wie[3], wen[3], zeta[3], c[9];
     double u[3], zu[3], w2[3], cor[3], nz[3], qn[4], qb[4], tmp[4], qn_new[4], nrm;
     double gx[GL_LANES], gy[GL_LANES], gz[GL_LANES]; /* the nodes' weighted terms of dv_b */
@@ -384,7 +385,7 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
     increment_polys(rt, k, cur, a, fvn);
     /* ph[d] (d = 1..5): the coefficient of s^d of phi(s), alpha's a[d] plus the coning
      * terms (pairs i < j of 1..4: s^3 from (1,2), s^4 (1,3), s^5 (1,4) and (2,3));
-     * fvn[g]: nu' at the Gauss-Legendre node g (increment_polys) */
+     * fvn[q][g]: component q of nu' at the Gauss-Legendre node g (increment_polys) */
     cross_coef(a, 1, 2, c12);
     cross_coef(a, 1, 3, c13);
     cross_coef(a, 1, 4, c14);
@@ -407,7 +408,7 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
         const double p0 = sq * (ph[1][0] + sq * (ph[2][0] + sq * (ph[3][0] + sq * (ph[4][0] + sq * ph[5][0]))));
         const double p1 = sq * (ph[1][1] + sq * (ph[2][1] + sq * (ph[3][1] + sq * (ph[4][1] + sq * ph[5][1]))));
         const double p2 = sq * (ph[1][2] + sq * (ph[2][2] + sq * (ph[3][2] + sq * (ph[4][2] + sq * ph[5][2]))));
-        const double f0 = fvn[gq][0], f1 = fvn[gq][1], f2 = fvn[gq][2];
+        const double f0 = fvn[0][gq], f1 = fvn[1][gq], f2 = fvn[2][gq];
         const double n2 = p0 * p0 + p1 * p1 + p2 * p2;
         const double s1 = 1.0 - n2 * INV6, s2 = 0.5 - n2 * INV24;
         /* pf = pv x fv, ppf = pv x pf */

@@ -84,7 +84,7 @@ typedef struct {
 typedef struct {
     long imu_samples;         /* ALIGNER_SAMPLES_* (a long: the struct has no padding, so copies are defined byte for byte) */
     double tab4[4][5];        /* increment weights of the uniform rate-model nodes */
-    double fnode4[2][4];      /* their weights of nu'(s) at the 2 Gauss-Legendre nodes (aligner_ins.c node_weights) */
+    double fnode4[4][2];      /* their weights of nu'(s) at the 2 Gauss-Legendre nodes (aligner_ins.c node_weights) */
     double q[4];              /* attitude quaternion body -> NED, (w, x, y, z), at the latest epoch */
     double v[3], lat, lon, h; /* velocity m/s NED, lat rad, lon rad, h m at the latest epoch */
     aligner_ins_node_t hist[ALIGNER_INS_HISTORY]; /* epoch j (since the start) is hist[j % 4] */

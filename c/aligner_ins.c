@@ -369,7 +369,7 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
     const aligner_ins_node_t *prev = &rt->hist[(unsigned long)(k - 1) % ALIGNER_INS_HISTORY];
     const aligner_ins_node_t *pp = k >= 2 ? &rt->hist[(unsigned long)(k - 2) % ALIGNER_INS_HISTORY] : 0;
     const double dt = cur->t_s - prev->t_s;
-    double a[3][5], fvn[3][GL_LANES], ph[6][3], c12[3], c13[3], c14[3], c23[3];
+    double a[3][5], fvn[3][GL_LANES], ph5[3], c12[3], c13[3], c14[3], c23[3];
     double phi[3], dvb[3], vm[3], latm, hm, radii[2], g, sin_latm, cos_latm, wie[3], wen[3], zeta[3], c[9];
     double u[3], zu[3], w2[3], cor[3], nz[3], qn[4], qb[4], tmp[4], qn_new[4], nrm;
     double gx[GL_LANES], gy[GL_LANES], gz[GL_LANES]; /* the nodes' weighted terms of dv_b */
@@ -383,19 +383,18 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
      * vector leaves out already (measured at 100 Hz: at most 4e-15 rad per step in S3's wing
      * rock, 1e-12 of phi, and 1e-16 rad summed over 10 s). */
     increment_polys(rt, k, cur, a, fvn);
-    /* ph[d] (d = 1..5): the coefficient of s^d of phi(s), alpha's a[d] plus the coning
-     * terms (pairs i < j of 1..4: s^3 from (1,2), s^4 (1,3), s^5 (1,4) and (2,3));
+    /* phi(s)'s coefficients of s^d (d = 1..5): alpha's a[d] plus the coning terms (pairs
+     * i < j of 1..4: s^3 from (1,2), s^4 (1,3), s^5 (1,4) and (2,3)), in a itself once the
+     * cross products have read it (a[q][3] and a[q][4] then hold phi's, ph5 its s^5);
      * fvn[q][g]: component q of nu' at the Gauss-Legendre node g (increment_polys) */
     cross_coef(a, 1, 2, c12);
     cross_coef(a, 1, 3, c13);
     cross_coef(a, 1, 4, c14);
     cross_coef(a, 2, 3, c23);
     for (i = 0; i < 3; i++) {
-        ph[1][i] = a[i][1];
-        ph[2][i] = a[i][2];
-        ph[3][i] = a[i][3] + (1.0 / 6.0) * c12[i];
-        ph[4][i] = a[i][4] + 0.25 * c13[i];
-        ph[5][i] = 0.3 * c14[i] + 0.1 * c23[i];
+        a[i][3] = a[i][3] + (1.0 / 6.0) * c12[i];
+        a[i][4] = a[i][4] + 0.25 * c13[i];
+        ph5[i] = 0.3 * c14[i] + 0.1 * c23[i];
     }
     /* velocity: int_0^1 exp([phi(s) x]) nu'(s) ds by 2-point Gauss-Legendre (exact for
      * the leading term nu'(s), a cubic; the first-order term's parts of degree >= 4 in s are
@@ -405,9 +404,9 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
         /* one node per iteration, each value a scalar of that node: a loop the compiler
          * runs two nodes at a time in SIMD registers (SSE2 at -O2) */
         const double sq = GL_X[gq];
-        const double p0 = sq * (ph[1][0] + sq * (ph[2][0] + sq * (ph[3][0] + sq * (ph[4][0] + sq * ph[5][0]))));
-        const double p1 = sq * (ph[1][1] + sq * (ph[2][1] + sq * (ph[3][1] + sq * (ph[4][1] + sq * ph[5][1]))));
-        const double p2 = sq * (ph[1][2] + sq * (ph[2][2] + sq * (ph[3][2] + sq * (ph[4][2] + sq * ph[5][2]))));
+        const double p0 = sq * (a[0][1] + sq * (a[0][2] + sq * (a[0][3] + sq * (a[0][4] + sq * ph5[0]))));
+        const double p1 = sq * (a[1][1] + sq * (a[1][2] + sq * (a[1][3] + sq * (a[1][4] + sq * ph5[1]))));
+        const double p2 = sq * (a[2][1] + sq * (a[2][2] + sq * (a[2][3] + sq * (a[2][4] + sq * ph5[2]))));
         const double f0 = fvn[0][gq], f1 = fvn[1][gq], f2 = fvn[2][gq];
         const double n2 = p0 * p0 + p1 * p1 + p2 * p2;
         const double s1 = 1.0 - n2 * INV6, s2 = 0.5 - n2 * INV24;
@@ -424,7 +423,7 @@ static void strapdown(const aligner_ins_t *rt, long k, const aligner_imu_t *cur,
     dvb[2] = (0.0 + gz[0]) + gz[1];
     /* then phi(1) */
     for (i = 0; i < 3; i++) {
-        phi[i] = ph[1][i] + ph[2][i] + ph[3][i] + ph[4][i] + ph[5][i];
+        phi[i] = a[i][1] + a[i][2] + a[i][3] + a[i][4] + ph5[i];
     }
 
     /* 2. Earth terms at the interval's midpoint, linearly extrapolated from k-2, k-1 */

@@ -299,12 +299,25 @@ static inline void aligner_dcm_of_quat(const double q[4], double c[9])
  * inlines them: a call into another translation unit for each 3-vector was 3 % of the
  * differential step's instructions. An element-wise copy (not a loop, which a compiler may
  * turn into a libc memmove call) and whether all three are finite. */
+#if defined(__GNUC__) || defined(__clang__)
+/* two doubles at any 8-byte alignment, aliasing doubles (as SSE2's unaligned loads and stores:
+ * one instruction for the first two elements) */
+typedef double aligner_v2du_t __attribute__((vector_size(16), aligned(8), may_alias));
+static inline void aligner_copy3(const double a[3], double out[3])
+{
+    const aligner_v2du_t a01 = *(const aligner_v2du_t *)a;
+    const double a2 = a[2];
+    *(aligner_v2du_t *)out = a01;
+    out[2] = a2;
+}
+#else
 static inline void aligner_copy3(const double a[3], double out[3])
 {
     out[0] = a[0];
     out[1] = a[1];
     out[2] = a[2];
 }
+#endif
 
 static inline int aligner_finite3(const double a[3])
 {

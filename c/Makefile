@@ -7,7 +7,9 @@ CC ?= cc
 GEN := ../generated/c
 BUILD ?= build
 OPT ?= -O2
-CFLAGS_STRICT := -std=c99 -Wall -Wextra -Werror -pedantic
+# -ffp-contract=off: a * b + c is two roundings, never fused, on every compiler (GCC's
+# default in -std=c99 already, not clang's): the Python binding's numbers (aligner.core.cbuild)
+CFLAGS_STRICT := -std=c99 -Wall -Wextra -Werror -pedantic -ffp-contract=off
 CFLAGS ?=
 ALL_CFLAGS := $(CFLAGS_STRICT) $(OPT) -I. -I$(GEN) $(CFLAGS)
 LDLIBS := -lm

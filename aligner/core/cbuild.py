@@ -26,8 +26,11 @@ from pathlib import Path
 SOURCE_PACKAGES = ("aligner.csrc", "aligner.generated_c")
 #: c/Makefile's language and optimisation flags plus -fPIC -shared. Not -Werror: a newer
 #: compiler's new warning must not stop a user's first run (`make -C c check` and
-#: tests/test_c_runtime.py build with -Werror -pedantic).
-CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-O2", "-fPIC", "-shared")
+#: tests/test_c_runtime.py build with -Werror -pedantic). -ffp-contract=off: a * b + c is
+#: two roundings, never one fused multiply-add, on every compiler (GCC's default in
+#: -std=c99 already; clang's is to fuse within an expression), as the numpy paths the
+#: compiled ones are held to the bit against round twice.
+CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-O2", "-ffp-contract=off", "-fPIC", "-shared")
 
 
 def cache_dir() -> Path:

@@ -104,12 +104,15 @@ CASADI_SYMBOL_EXPORT int NAME##_rows(const casadi_real* a, const casadi_real* ro
 }
 """
 
-#: the JIT's compiler flags besides the optimisation level (jit_flags())
-JIT_FLAGS = ("-fPIC", "-shared")
+#: the JIT's compiler flags besides the optimisation level (jit_flags()). -ffp-contract=off:
+#: no multiply-add fused into one rounding, which GCC does by default outside ISO C mode
+#: on targets that have the instruction (AArch64, x86 with -mfma) and clang within an
+#: expression, and which would make the levels' numbers differ
+JIT_FLAGS = ("-ffp-contract=off", "-fPIC", "-shared")
 #: the optimisation levels $ALIGNER_JIT_OPT may name, and the default. Every level gives
-#: the same numbers bit for bit (x86-64 and AArch64 gcc contract no multiply-adds and
-#: reorder no floating-point operations without -ffast-math; tests/test_windowed.py
-#: compares -O0 with -O1): the level trades the build's time (gcc -O1 takes 30-50 s per
+#: the same numbers bit for bit (no multiply-add fused: JIT_FLAGS; no floating-point
+#: operation reordered without -ffast-math; tests/test_windowed.py compares -O0 with
+#: -O1): the level trades the build's time (gcc -O1 takes 30-50 s per
 #: set of unknowns of the generated 1 MB source, -O0 about a fifth of that) against the
 #: fit's speed (-O1 runs the step several times faster).
 JIT_OPT_LEVELS = ("-O0", "-O1", "-O2")

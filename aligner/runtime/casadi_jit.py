@@ -80,7 +80,8 @@ CASADI_SYMBOL_EXPORT int NAME##_loop(const casadi_real* theta, const casadi_real
 #: each) between the shared a and b, each output of shape (R, C) scattered into an
 #: (R, n, C) array, entry (i, c) of row k at i n C + k C + c: the layout of the rows'
 #: outputs stacked along a middle axis, with no strided copy in numpy afterwards (the
-#: column-major entries walked by column and row: no integer division per number)
+#: column-major entries walked by column and row: no integer division per number; a row
+#: vector output, (1, C), is written in its place directly: no copy)
 ROW_LOOP_MACRO = BUFFER_MACROS + r"""
 #define ALIGNER_ROWS(NAME) \
 CASADI_SYMBOL_EXPORT int NAME##_rows(const casadi_real* a, const casadi_real* rows, const casadi_real* b, \
@@ -92,12 +93,14 @@ CASADI_SYMBOL_EXPORT int NAME##_rows(const casadi_real* a, const casadi_real* ro
   NAME##_work(&sz_arg, &sz_res, &sz_iw, &sz_w); \
   for (i = 0; i < n_out; ++i) total += n_row_out[i] * n_col_out[i]; \
   ALIGNER_BUFFERS(3) \
-  for (i = 0, off = 0; i < n_out; off += n_row_out[i] * n_col_out[i], ++i) res[i] = tmp + off; \
   for (k = 0; k < n; ++k) { \
     arg[0] = a; arg[1] = rows + k * n_col; arg[2] = b; \
+    for (i = 0, off = 0; i < n_out; off += n_row_out[i] * n_col_out[i], ++i) \
+      res[i] = n_row_out[i] == 1 ? out[i] + k * n_col_out[i] : tmp + off; \
     if (NAME(arg, res, iw, w, 0)) { ret = 1; break; } \
     for (i = 0, off = 0; i < n_out; off += n_row_out[i] * n_col_out[i], ++i) { \
       long long nr = n_row_out[i], nc = n_col_out[i], r, c; \
+      if (nr == 1) continue; \
       for (c = 0, e = off; c < nc; ++c) for (r = 0; r < nr; ++r, ++e) out[i][r * n * nc + k * nc + c] = tmp[e]; \
     } \
   } \

@@ -22,7 +22,7 @@ HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN
 
 all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime \
      $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_diagnostics.o $(BUILD)/aligner_batch_ins.o $(BUILD)/aligner_batch_body.o \
-     $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_batch_solve.o $(BUILD)/aligner_glitch_scores.o \
+     $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_batch_solve.o $(BUILD)/aligner_glitch_scores.o $(BUILD)/aligner_glitch_level.o \
      $(BUILD)/aligner_midpoints.o $(BUILD)/aligner_csv_floats.o
 
 $(BUILD):
@@ -52,6 +52,8 @@ $(BUILD)/aligner_rank.o: aligner_rank.c aligner_rank.h | $(BUILD)
 # the glitch screen's arithmetic around its ranks (built with aligner_rank.c into the same
 # library by aligner/records/running_ranks.py); compiled here for the strict check
 $(BUILD)/aligner_glitch_scores.o: aligner_glitch_scores.c aligner_glitch_scores.h | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+$(BUILD)/aligner_glitch_level.o: aligner_glitch_level.c aligner_glitch_level.h aligner_rank.h | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 # the CSV reader's numbers in one pass (not part of the runtime library:

@@ -287,17 +287,24 @@ class ScreenMemo:
         self._ranks.append((*self._mark(kind, a), value))
 
 
-def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None) -> np.ndarray:
+def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None, level: float | None = None) -> np.ndarray:
     """(N, 3) |e| / sigma per axis, e = residual(x), sigma = local_sigma(e, floor); 0 on the
     first and last MEDIAN_HALF_WINDOW samples (their median window is mirrored and the step
-    rates extrapolated there: not tested)."""
+    rates extrapolated there: not tested).
+
+    level: for a caller that reads a score only where it is above level (screen's, with
+    TAIL_LEVEL: level_of): the scores above it bit for bit, and on every other sample a
+    number at or below it (the compiled path bounds the scale from below and finds its
+    running ranks only where that bound leaves the score above level:
+    running_ranks.compiled_level_scores; the numpy path gives every score). None: every
+    score exact."""
     x = np.asarray(x, dtype=float)
     if len(x) == 0:
         return np.zeros((0, 3))
     # one axis per row throughout (the compiled ranks' layout): the same elementwise
     # operations on the same numbers, without transposed copies; returned as its (N, 3) view
     cols = np.ascontiguousarray(x.T)
-    out = _compiled_scores(cols, floor, memo)
+    out = _compiled_scores(cols, floor, memo, level)
     if out is not None:
         return out.T
     a = np.abs(_residual_columns(cols))
@@ -307,12 +314,12 @@ def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None) -> np.ndar
     return out.T
 
 
-def _compiled_scores(cols: np.ndarray, floor, memo: ScreenMemo | None) -> np.ndarray | None:
+def _compiled_scores(cols: np.ndarray, floor, memo: ScreenMemo | None, level: float | None = None) -> np.ndarray | None:
     """axis_scores of cols (k, N) C-contiguous by the compiled residual and scale
     (running_ranks.compiled_abs_residual, compiled_scale_scores: numpy's operations below
-    in one pass each, the same numbers), or None where the numpy path is the one: no
-    compiler, a NaN, a record no longer than the scale's window, a floor not one number or
-    one per axis."""
+    in one pass each, the same numbers; with a level and floors > 0, compiled_level_scores),
+    or None where the numpy path is the one: no compiler, a NaN, a record no longer than
+    the scale's window, a floor not one number or one per axis."""
     k, n = cols.shape
     floor = np.asarray(floor, dtype=float)
     lib = running_ranks.library() if n > 2 * SCALE_HALF_WINDOW + 1 and floor.shape in ((), (k,)) else None
@@ -322,6 +329,11 @@ def _compiled_scores(cols: np.ndarray, floor, memo: ScreenMemo | None) -> np.nda
     a = running_ranks.compiled_abs_residual(lib, cols, size, median_rank(size))
     if a is None:
         return None
+    if level is not None and bool(np.all(floor > 0.0)) and level >= 0.0:
+        size = 2 * SCALE_HALF_WINDOW + 1
+        return running_ranks.compiled_level_scores(
+            lib, a, size, median_rank(size), percentile_rank(size, UPPER_PERCENTILE), MAD_TO_SIGMA, UPPER_TO_SIGMA,
+            np.broadcast_to(floor, (k,)), MEDIAN_HALF_WINDOW, level)
     scale = memo.content("scale", a) if memo is not None else None
     if scale is None:
         size = 2 * SCALE_HALF_WINDOW + 1
@@ -466,6 +478,19 @@ def tail_threshold(s: np.ndarray, z: float, per_sample_p: float) -> float:
     return max(z, TAIL_LEVEL + beta * float(np.log(x.size / (len(s) * per_sample_p))))
 
 
+def level_of(z: float) -> float | None:
+    """The level at or below which screen never reads a score's value, for the threshold z:
+    TAIL_LEVEL when z is above it (None: every score read). Every test of a score is
+    against a threshold above it: tail_threshold takes the scores above TAIL_LEVEL and
+    returns at least z, runs and clusters compare with that threshold, isolated and the
+    navigation's steps with Z_ISOLATED > TAIL_LEVEL, lone_outliers with z and with
+    ISOLATION_RATIO of a score above z; and the minima and maxima the screen takes of
+    scores are exact where they are above the level and at or below it elsewhere when
+    their operands are. So scores exact above it and at or below it elsewhere (axis_scores
+    with a level) give every glitch, count and peak the same bit for bit."""
+    return TAIL_LEVEL if z > TAIL_LEVEL else None
+
+
 def isolated(s: np.ndarray, a: int, b: int) -> bool:
     """True when the samples (or steps) a..b stand out alone: each of the MEDIAN_HALF_WINDOW
     on either side scores below Z_ISOLATED, or below ISOLATION_RATIO of the burst's peak
@@ -534,15 +559,14 @@ def _imu_events(stream: str, imu: ImuData, ref_gyro, ref_acc, z: float, per_samp
     for i, (quantity, own, ref) in enumerate((("gyro", imu.w_ib_b_radps, ref_gyro), ("acc", imu.f_b_mps2, ref_acc))):
         own = np.asarray(own, dtype=float)
         q = memo.quantum(own)
-        mine = (own_scores[quantity] if own_scores is not None else
-                axis_scores(own, np.maximum(FLOORS[quantity], q), memo))
         # s is read only above TAIL_LEVEL when z is above it (tail_threshold's excesses, runs
-        # above z, isolated's Z_ISOLATED > TAIL_LEVEL): combined_scores scores the other tests
-        # only where it can be
+        # above z, isolated's Z_ISOLATED > TAIL_LEVEL): the stream's own scores are exact only
+        # above it (level_of), and combined_scores scores the other tests only where s can be
+        mine = (own_scores[quantity] if own_scores is not None else
+                axis_scores(own, np.maximum(FLOORS[quantity], q), memo, level_of(z)))
         same = also is not None and also[i] is ref and also[2] is floors
         third = None if also is None else "diff" if same else (own - also[i], np.maximum(also[2][quantity], q))
-        s = combined_scores(mine, own - ref, np.maximum(floors[quantity], q), third,
-                            TAIL_LEVEL if z > TAIL_LEVEL else None, memo)
+        s = combined_scores(mine, own - ref, np.maximum(floors[quantity], q), third, level_of(z), memo)
         for a, b in runs(s > tail_threshold(s, z, per_sample_p)):
             if b - a + 1 > MAX_BURST_SAMPLES or not isolated(s, a, b):
                 continue                            # longer than a burst, or a jolt: motion
@@ -632,8 +656,8 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         # sensor's (tested in 2., 3.), a manoeuvre's kink is motion the navigation saw too;
         # a step is the navigation's only when it disagrees with the sensor both ways
         # (its own scores are the ones its own test, 2. or 3., takes: kept for it)
-        other_own = {"gyro": axis_scores(wi, np.maximum(FLOORS["gyro"], memo.quantum(wi)), memo),
-                     "acc": axis_scores(fi, np.maximum(FLOORS["acc"], memo.quantum(fi)), memo)}
+        other_own = {"gyro": axis_scores(wi, np.maximum(FLOORS["gyro"], memo.quantum(wi)), memo, level_of(z)),
+                     "acc": axis_scores(fi, np.maximum(FLOORS["acc"], memo.quantum(fi)), memo, level_of(z))}
         spiky = lone_outliers(np.maximum(row_max(other_own["gyro"]), row_max(other_own["acc"])), z)
         if spiky.any():
             wi_b, fi_b = wi.copy(), fi.copy()
@@ -653,7 +677,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
             refs = [(w_ref, f_mean)] + ([bridged_refs] if bridged_refs is not None else [])
             diffs = [own - (w if quantity == "attitude" else np.einsum("kij,kj->ki", c_mid, f) + gravity_ned_mps2())
                      for w, f in refs]
-            axes = axis_scores(diffs[0], floor, memo)
+            axes = axis_scores(diffs[0], floor, memo, level_of(z))
             # the bridged reference differs from the measured one on the steps around the
             # bridged samples only: its scores are recomputed there (rescored), the same numbers
             per_ref = [row_max(axes)] + [row_max(rescored(d, diffs[0], axes, floor)) for d in diffs[1:]]

@@ -54,9 +54,9 @@ def test_combined_scores_are_exact_above_the_level(kind, third, level, monkeypat
     lengths = []
     scored = G.axis_scores
 
-    def spy(x, floor, memo=None):
+    def spy(x, floor, memo=None, level=None):
         lengths.append(len(x))
-        return scored(x, floor, memo)
+        return scored(x, floor, memo, level)
 
     monkeypatch.setattr(G, "axis_scores", spy)
     sparse = G.combined_scores(mine, own - ref, 1e-6, also, level)

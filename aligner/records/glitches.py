@@ -378,12 +378,13 @@ def rescored(x: np.ndarray, x_old: np.ndarray, scores_old: np.ndarray, floor) ->
     return out
 
 
-def axis_scores_at(x: np.ndarray, floor, rows: np.ndarray) -> np.ndarray:
-    """(len(rows), 3) axis_scores(x, floor)[rows] for rows (sorted, distinct) of x (N, 3),
-    the same numbers bit for bit, computed from slices of x around them (as rescored: a
-    row's score reads the values within MEDIAN_HALF_WINDOW + SCALE_HALF_WINDOW of it, or
-    to the record's end, mirrored there as the whole record is), or from the whole record
-    when the rows are many or the record short."""
+def axis_scores_at(x: np.ndarray, floor, rows: np.ndarray, level: float | None = None) -> np.ndarray:
+    """(len(rows), 3) axis_scores(x, floor, level=level)[rows] for rows (sorted, distinct)
+    of x (N, 3), the same numbers bit for bit (every one exact for level None), computed
+    from slices of x around them (as rescored: a row's score reads the values within
+    MEDIAN_HALF_WINDOW + SCALE_HALF_WINDOW of it, or to the record's end, mirrored there as
+    the whole record is), or from the whole record when the rows are many or the record
+    short. With a level, a score at or below it may be another number at or below it."""
     x = np.ascontiguousarray(x, dtype=float)
     rows = np.asarray(rows, dtype=np.intp)
     n, size = len(x), 2 * SCALE_HALF_WINDOW + 1
@@ -391,7 +392,7 @@ def axis_scores_at(x: np.ndarray, floor, rows: np.ndarray) -> np.ndarray:
     if rows.size == 0:
         return np.zeros((0, x.shape[1] if x.ndim == 2 else 3))
     if n <= 4 * (size + 2 * reach) or rows.size * reach > n:
-        return axis_scores(x, floor)[rows]
+        return axis_scores(x, floor, level=level)[rows]
     breaks = np.flatnonzero(np.diff(rows) > 2 * reach)
     pieces = []
     for i0, i1 in zip(np.r_[0, breaks + 1].tolist(), np.r_[breaks, rows.size - 1].tolist()):
@@ -402,10 +403,10 @@ def axis_scores_at(x: np.ndarray, floor, rows: np.ndarray) -> np.ndarray:
         pieces.append((i0, i1, s0, s1))
     # a slice's call costs about as much as SLICE_CALL_SAMPLES more samples of the record
     if sum(s1 - s0 for _, _, s0, s1 in pieces) + SLICE_CALL_SAMPLES * len(pieces) >= n:
-        return axis_scores(x, floor)[rows]
+        return axis_scores(x, floor, level=level)[rows]
     out = np.empty((rows.size, x.shape[1]))
     for i0, i1, s0, s1 in pieces:
-        out[i0:i1 + 1] = axis_scores(x[s0:s1], floor)[rows[i0:i1 + 1] - s0]
+        out[i0:i1 + 1] = axis_scores(x[s0:s1], floor, level=level)[rows[i0:i1 + 1] - s0]
     return out
 
 
@@ -418,8 +419,9 @@ def combined_scores(mine: np.ndarray, x: np.ndarray, floor, also=None, level: fl
 
     level None: every row. A level: s exact where it is above level and at or below level
     elsewhere (a row whose own scores are all at or below it is so whatever the others
-    say), the other tests scored (axis_scores_at, the same numbers) only on the rows that
-    can be above it: for a caller that reads s only above level."""
+    say), the other tests scored (axis_scores_at, exact above the level too) only on the
+    rows that can be above it: for a caller that reads s only above level (the minima and
+    maxima of scores exact above it and at or below it elsewhere are so too)."""
     if level is None:
         diff = axis_scores(x, floor, memo)
         s = row_max(np.minimum(mine, diff))
@@ -428,11 +430,11 @@ def combined_scores(mine: np.ndarray, x: np.ndarray, floor, also=None, level: fl
         return s
     s = row_max(mine)
     rows = np.flatnonzero(s > level)
-    diff = axis_scores_at(x, floor, rows)
+    diff = axis_scores_at(x, floor, rows, level)
     s[rows] = row_max(np.minimum(mine[rows], diff))
     if also is not None:
         keep = s[rows] > level
-        more = diff[keep] if isinstance(also, str) else axis_scores_at(also[0], also[1], rows[keep])
+        more = diff[keep] if isinstance(also, str) else axis_scores_at(also[0], also[1], rows[keep], level)
         s[rows[keep]] = np.minimum(s[rows[keep]], row_max(more))
     return s
 

@@ -54,3 +54,17 @@ def test_cluster_means_are_numpys():
         assert np.all(np.abs(got - ref) <= 2 * size * EPS * r.mean(axis=1))
         if SAME_ORDER:
             assert np.array_equal(got, ref)
+
+
+def test_median_step_is_numpys_median_of_the_steps_and_kept_only_for_the_same_bits():
+    """median_step_s: numpy.median(numpy.diff(t)) for the series given, again for a copy of
+    it (taken from the kept ones), and each other series' own."""
+    from aligner.core.reductions import median_step_s
+    rng = np.random.default_rng(4)
+    t = np.cumsum(rng.uniform(0.009, 0.011, 5001))
+    assert median_step_s(t) == float(np.median(np.diff(t)))
+    assert median_step_s(t.copy()) == float(np.median(np.diff(t)))
+    u = t + 1e-7 * np.arange(t.size)     # every step 1e-7 s longer: the median too
+    assert median_step_s(u) == float(np.median(np.diff(u))) != float(np.median(np.diff(t)))
+    assert median_step_s(t[::2]) == float(np.median(np.diff(t[::2])))
+    assert median_step_s(t) == float(np.median(np.diff(t)))

@@ -1,4 +1,4 @@
-"""Sums and means along the first axes of arrays of a few columns, the same numbers as numpy's at a fraction of the cost.
+"""Sums and means along the first axes of arrays of a few columns, the same numbers as numpy's at a fraction of the cost; the median step of a time series, kept for the series asked again.
 
 numpy reduces a C-ordered (N, k) array along axis 0 (and an (n, c, k) one along axis 1)
 by adding its rows one after the other, with an inner loop over the k columns: for the
@@ -46,3 +46,23 @@ def cluster_means(x, n_clusters: int, size: int) -> np.ndarray:
     if x.ndim == 2 and r.shape[2] in FEW_COLUMNS and r.flags.c_contiguous:
         return np.einsum("bij->bj", r) / size
     return r.mean(axis=1)
+
+
+#: the last few time series median_step_s was given (a copy of each) and their medians:
+#: the record's checks, gaps, glitch screen and estimators all ask for the median step of
+#: the same slave or master stamps (14 times in one differential run of a 60-s record)
+_STEPS: list = []
+_STEPS_KEPT = 4
+
+
+def median_step_s(t_s) -> float:
+    """float(numpy.median(numpy.diff(t_s))) of a time series t_s (N,) with N >= 2, s: that
+    number, kept for the last few series given and taken again for one of the same bits."""
+    t = np.asarray(t_s, dtype=float)
+    for seen, step in _STEPS:
+        if seen.shape == t.shape and np.array_equal(seen.view(np.int64), t.view(np.int64)):
+            return step
+    step = float(np.median(np.diff(t)))
+    _STEPS.insert(0, (t.copy(), step))
+    del _STEPS[_STEPS_KEPT:]
+    return step

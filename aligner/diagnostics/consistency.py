@@ -56,7 +56,7 @@ import math
 
 import numpy as np
 
-from ..core.reductions import cluster_means, column_means, column_sums
+from ..core.reductions import cluster_means, column_means, column_sums, median_step_s
 from . import compiled as compiled_loops
 from .metrics import nees_band
 from .quantiles import chi2_isf, chi2_ppf, f_cdf, f_ppf, f_sf
@@ -468,7 +468,7 @@ def allan_correction(t_s, x, cluster_s: float) -> np.ndarray:
     ones = np.ones(x.shape[1])
     if len(t) < 4:
         return ones
-    h = float(np.median(np.diff(t)))
+    h = median_step_s(t)
     m = max(int(round(cluster_s / h)), 1)
     nb = len(t) // m
     q = CORRELATION_LAGS

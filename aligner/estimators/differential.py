@@ -26,7 +26,7 @@ from ..core.data import ImuData, MasterData, NavSolution
 from ..core.errors import InsRunawayError, MisalignmentLimitError, refuse
 from ..core.ins import integrate
 from ..core.misalignment import misalignment, misalignment_dcm
-from ..core.reductions import cluster_means, column_means
+from ..core.reductions import cluster_means, column_means, median_step_s
 from ..core.rotations import wrap_pi
 from ..core.samples import at_epochs, is_uniform
 from ..diagnostics.consistency import allan_correction, block_means_statistic, block_means_within_statistic, check
@@ -379,7 +379,7 @@ def noise_density(t_s: np.ndarray, x: np.ndarray, cluster_s: float = NOISE_CLUST
     sqrt(s): from the Allan variance at cluster time cluster_s (N^2 = AVAR tau), which a
     constant or a slow drift does not bias. NaN if the record holds fewer than 3 clusters."""
     t = np.asarray(t_s, dtype=float)
-    h = float(np.median(np.diff(t)))
+    h = median_step_s(t)
     m = max(int(round(cluster_s / h)), 1)
     if not is_uniform(t):
         return _noise_density_t(t, x, m * h)
@@ -441,7 +441,7 @@ def run(master: MasterData, slave: ImuData, settings: DifferentialSettings | Non
         slave = dataclasses.replace(slave, samples=imu_samples)
     bridged_full, t_full = slave.bridged, np.asarray(slave.t_s, dtype=float)
     master, slave = common_epochs(master, slave)
-    require_duration(slave, *minimum_duration_s(s, float(np.median(np.diff(slave.t_s)))))
+    require_duration(slave, *minimum_duration_s(s, median_step_s(slave.t_s)))
     t = np.asarray(slave.t_s, dtype=float)
     n = len(t)
     nav = master.nav
@@ -616,7 +616,7 @@ def misalignment_series(t_s, eps_rad, where: str) -> dict:
     """The misalignment series the result JSON keeps (extra): eps (rad, NED, slave minus
     master) of each feedback segment's INS run at most MISALIGNMENT_SERIES_HZ, with its
     note; `where` says where every epoch is (e.g. "the Python API's result.details")."""
-    step = float(np.median(np.diff(t_s)))
+    step = median_step_s(t_s)
     stride = max(1, int(math.ceil(1.0 / (MISALIGNMENT_SERIES_HZ * step) - 1e-9)))
     return {
         "misalignment_series_note": "eps, rad, NED, slave minus master (C_hat = exp([eps x]) C), "
@@ -695,7 +695,7 @@ def per_epoch_consistency(t_s, raw, density, restarts: bool = False) -> dict:
     density = np.asarray(density, dtype=float)
     t = np.asarray(t_s, dtype=float)
     if not restarts and len(t) > 1 and is_uniform(t):
-        stat, dof = block_means_within_statistic(raw, float(np.median(np.diff(t))), NOISE_CLUSTER_S)
+        stat, dof = block_means_within_statistic(raw, median_step_s(t), NOISE_CLUSTER_S)
         if dof:
             return check(stat, dof, "block_means_chi2_per_dof", PER_EPOCH_WHAT, PER_EPOCH_REMEDY)
     stat, dof = block_means_statistic(t_s, raw, density)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.errors import refuse
+from ..core.reductions import median_step_s
 from ..io.csv_files import require_duration
 from ..runtime.c_backend import require_wgs84, run
 from . import differential as D
@@ -63,12 +64,12 @@ def run_on_epochs_c(master, slave, s, position: bool = False):
     bridged = 0 if slave.bridged is None else int(np.count_nonzero(slave.bridged))
     bridged_full, t_full = slave.bridged, np.asarray(slave.t_s, dtype=float)
     if s.feedback_interval_s is not None:
-        step = float(np.median(np.diff(np.asarray(slave.t_s, dtype=float))))
+        step = median_step_s(slave.t_s)
         if s.feedback_interval_s < 3 * step:
             raise ValueError(f"feedback_interval_s = {s.feedback_interval_s:g} s is shorter than 3 IMU steps "
                              f"({3 * step:g} s): each segment must be long enough to differentiate")
     master, slave = D.common_epochs(master, slave)
-    require_duration(slave, *D.minimum_duration_s(s, float(np.median(np.diff(slave.t_s)))))
+    require_duration(slave, *D.minimum_duration_s(s, median_step_s(slave.t_s)))
     # the per-epoch estimates a bridged sample enters are left out of the mean, as the Python
     # method leaves them (aligner.estimators.differential.run)
     weight = (D.bridged_weights(D.flags_on(bridged_full, t_full, np.asarray(slave.t_s, dtype=float)), len(slave.t_s))

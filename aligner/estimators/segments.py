@@ -35,6 +35,7 @@ import numpy as np
 from ..core import columns as C
 from ..core.data import ImuData, MasterData
 from ..core.errors import InputError
+from ..core.reductions import median_step_s
 from ..diagnostics.consistency import check
 from ..records.chunks import CsvSource, master_window, piece_edges
 from ..records.gaps import DROPOUT_STEPS, Gap, condition
@@ -362,7 +363,7 @@ class _Run:
                 gap = Gap("slave", t_prev, dt, max(int(round(dt / h)) - 1, 1), "split")
                 self.gaps[(gap.stream, gap.start_s)] = gap
         if ts.size >= 2:
-            self.last_slave = (float(ts[-1]), float(np.median(np.diff(ts))))
+            self.last_slave = (float(ts[-1]), median_step_s(ts))
         try:
             cond = condition(master, slave, self.settings.max_gap_s)
         except InputError as exc:

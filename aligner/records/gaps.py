@@ -87,6 +87,7 @@ import numpy as np
 from ..core import columns as C
 from ..core.data import ImuData, MasterData, NavSolution
 from ..core.errors import InputError
+from ..core.reductions import median_step_s
 from ..core.validate import check_times
 from ..io.csv_files import source_of
 from .epochs import RESAMPLE_EDGE_STEPS, master_subset, run_of
@@ -192,7 +193,7 @@ def classify(t_s, max_gap_s: float) -> tuple[float, np.ndarray, np.ndarray, np.n
     missing samples per step (N-1,)). Step k is t[k+1] - t[k]."""
     t = np.asarray(t_s, dtype=float)
     dt = np.diff(t)
-    h = float(np.median(dt))
+    h = median_step_s(t)
     threshold = max(float(max_gap_s), GAP_STEPS * h)
     missing = np.maximum(np.rint(dt / h).astype(np.int64) - 1, 1)
     drop = np.flatnonzero((dt > DROPOUT_STEPS * h) & (dt <= threshold))

@@ -72,6 +72,7 @@ from scipy.ndimage import maximum_filter1d
 from ..core import columns as C
 from ..core.data import ImuData, MasterData
 from ..core.errors import InputError
+from ..core.reductions import median_step_s
 from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm
 from ..diagnostics.quantiles import norm_isf
 from . import running_ranks
@@ -641,7 +642,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
     tn = np.asarray(master.nav.t_s, dtype=float)
 
     # the navigation's resolution as rates: one quantum of attitude or velocity over a step
-    dt_nav = float(np.median(np.diff(tn))) if n_nav > 1 else 1.0
+    dt_nav = median_step_s(tn) if n_nav > 1 else 1.0
     q_att = float(np.max(memo.quantum(master.nav.rpy_rad))) / dt_nav
     q_vel = float(np.max(memo.quantum(master.nav.v_ned_mps))) / dt_nav
 

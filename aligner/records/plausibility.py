@@ -54,7 +54,7 @@ from ..core import columns as C
 from ..core import earth, validate
 from ..core.data import ImuData, MasterData
 from ..core.errors import InputError, said, user_name
-from ..core.reductions import column_means, column_stds, column_sums
+from ..core.reductions import column_means, column_stds, column_sums, median_step_s
 from ..core.rotations import dcm_from_euler, step_rotations
 from ..core.units import G0_MPS2
 
@@ -216,7 +216,7 @@ def check_time_step(data, max_step_s: float = MAX_STEP_S) -> float:
     t = np.asarray(data.nav.t_s if isinstance(data, MasterData) else data.t_s, dtype=float)
     if t.size < 2:
         return math.nan
-    step = float(np.median(np.diff(t)))
+    step = median_step_s(t)
     if not (MIN_STEP_S <= step <= max_step_s):
         ratio = step / 0.01  # against a 100-Hz record
         raise InputError.about(data, C.TIME, None,

@@ -53,7 +53,7 @@ $(BUILD)/aligner_rank.o: aligner_rank.c aligner_rank.h | $(BUILD)
 # library by aligner/records/running_ranks.py); compiled here for the strict check
 $(BUILD)/aligner_glitch_scores.o: aligner_glitch_scores.c aligner_glitch_scores.h | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
-$(BUILD)/aligner_glitch_level.o: aligner_glitch_level.c aligner_glitch_level.h aligner_rank.h | $(BUILD)
+$(BUILD)/aligner_glitch_level.o: aligner_glitch_level.c aligner_glitch_level.h aligner_glitch_scores.h aligner_rank.h | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 # the CSV reader's numbers in one pass (not part of the runtime library:

@@ -12,6 +12,7 @@
  * per sample. */
 #include "aligner_glitch_level.h"
 
+#include "aligner_glitch_scores.h"
 #include "aligner_rank.h"
 
 /* the levels a window's values are counted against: the values of the column at these
@@ -211,4 +212,29 @@ int aligner_glitch_level_scores(long n, long k, const double *a, long size, long
         }
     }
     return 0;
+}
+
+void aligner_glitch_level_axis_scores_scratch(long n, long k, long res_size, long size, long *doubles, long *ints)
+{
+    long rd, ri, ld, li;
+    aligner_running_ranks_scratch(n, res_size, 1, &rd, &ri);
+    aligner_glitch_level_scores_scratch(n, size, &ld, &li);
+    *doubles = k * n + (rd > ld ? rd : ld);
+    *ints = ri > li ? ri : li;
+}
+
+int aligner_glitch_level_axis_scores(long n, long k, const double *x, long res_size, long res_rank, long size,
+                                     long med_rank, long upper_rank, double mad_to_sigma, double upper_to_sigma,
+                                     const double *floor, long edge, double level, double *scores, double *work,
+                                     int *iwork)
+{
+    double *a = work;
+    int rc;
+    if (n < 1 || k < 0)
+        return -1;
+    rc = aligner_glitch_abs_residual(n, k, x, res_size, res_rank, a, work + k * n, iwork);
+    if (rc != 0)
+        return rc;
+    return aligner_glitch_level_scores(n, k, a, size, med_rank, upper_rank, mad_to_sigma, upper_to_sigma, floor,
+                                       edge, level, scores, work + k * n, iwork);
 }

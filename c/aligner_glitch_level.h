@@ -23,4 +23,18 @@ int aligner_glitch_level_scores(long n, long k, const double *a, long size, long
 /* The scratch aligner_glitch_level_scores needs for n samples and a window of `size`. */
 void aligner_glitch_level_scores_scratch(long n, long size, long *doubles, long *ints);
 
+/* aligner_glitch_level_scores of a = |x - m| (aligner_glitch_abs_residual: m the running
+ * rank res_rank among res_size values) of the k columns of x (column c at x + c*n), in
+ * one call: a kept in work. work, iwork: aligner_glitch_level_axis_scores_scratch's.
+ * Returns 0, 1 when some a is NaN (an infinity in x: nothing else done, the caller's
+ * numpy path takes it), or -1 for arguments either function refuses. */
+int aligner_glitch_level_axis_scores(long n, long k, const double *x, long res_size, long res_rank, long size,
+                                     long med_rank, long upper_rank, double mad_to_sigma, double upper_to_sigma,
+                                     const double *floor, long edge, double level, double *scores, double *work,
+                                     int *iwork);
+
+/* The scratch aligner_glitch_level_axis_scores needs for k columns of n samples, a
+ * residual's window of res_size and a scale's of `size`. */
+void aligner_glitch_level_axis_scores_scratch(long n, long k, long res_size, long size, long *doubles, long *ints);
+
 #endif

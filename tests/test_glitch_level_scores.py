@@ -109,3 +109,14 @@ def test_the_screen_is_the_same_bits_with_every_score_exact(monkeypatch, seed, m
             va, vb = getattr(a, field.name), getattr(b, field.name)
             if isinstance(va, np.ndarray):
                 assert va.tobytes() == vb.tobytes(), field.name
+
+
+def test_an_infinity_takes_the_numpy_path_with_a_level():
+    """An infinity in x makes a residual NaN (inf - inf): the compiled call says so and the
+    numpy path gives the scores, every one as without a level."""
+    built_library(R)
+    x = np.random.default_rng(5).normal(size=(900, 3))
+    x[400:405, 1] = np.inf
+    assert R.compiled_level_axis_scores(R.library(), np.ascontiguousarray(x.T), 9, 4, 201, 100, 180, G.MAD_TO_SIGMA,
+                                        G.UPPER_TO_SIGMA, np.full(3, 1e-6), 4, G.TAIL_LEVEL) is None
+    assert np.array_equal(G.axis_scores(x, 1e-6, level=G.TAIL_LEVEL), G.axis_scores(x, 1e-6), equal_nan=True)

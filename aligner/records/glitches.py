@@ -327,14 +327,16 @@ def _compiled_scores(cols: np.ndarray, floor, memo: ScreenMemo | None, level: fl
     if lib is None or np.isnan(cols).any():
         return None
     size = 2 * MEDIAN_HALF_WINDOW + 1
+    if level is not None and bool(np.all(floor > 0.0)) and level >= 0.0:
+        # the residual and the scores in one compiled call (compiled_level_scores of
+        # compiled_abs_residual's a)
+        big = 2 * SCALE_HALF_WINDOW + 1
+        return running_ranks.compiled_level_axis_scores(
+            lib, cols, size, median_rank(size), big, median_rank(big), percentile_rank(big, UPPER_PERCENTILE),
+            MAD_TO_SIGMA, UPPER_TO_SIGMA, np.broadcast_to(floor, (k,)), MEDIAN_HALF_WINDOW, level)
     a = running_ranks.compiled_abs_residual(lib, cols, size, median_rank(size))
     if a is None:
         return None
-    if level is not None and bool(np.all(floor > 0.0)) and level >= 0.0:
-        size = 2 * SCALE_HALF_WINDOW + 1
-        return running_ranks.compiled_level_scores(
-            lib, a, size, median_rank(size), percentile_rank(size, UPPER_PERCENTILE), MAD_TO_SIGMA, UPPER_TO_SIGMA,
-            np.broadcast_to(floor, (k,)), MEDIAN_HALF_WINDOW, level)
     scale = memo.content("scale", a) if memo is not None else None
     if scale is None:
         size = 2 * SCALE_HALF_WINDOW + 1

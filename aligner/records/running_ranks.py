@@ -57,6 +57,10 @@ def declare(lib: ctypes.CDLL) -> None:
     lib.aligner_glitch_level_scores.restype = ctypes.c_int
     lib.aligner_glitch_level_scores_scratch.argtypes = [lg, lg, vp, vp]
     lib.aligner_glitch_level_scores_scratch.restype = None
+    lib.aligner_glitch_level_axis_scores.argtypes = [lg, lg, vp, lg, lg, lg, lg, lg, db, db, vp, lg, db, vp, vp, vp]
+    lib.aligner_glitch_level_axis_scores.restype = ctypes.c_int
+    lib.aligner_glitch_level_axis_scores_scratch.argtypes = [lg, lg, lg, lg, vp, vp]
+    lib.aligner_glitch_level_axis_scores_scratch.restype = None
     lib.aligner_glitch_interp.argtypes = [lg, vp, lg, vp, lg, vp, ctypes.c_int, vp]
     lib.aligner_glitch_interp.restype = ctypes.c_int
     lib.aligner_glitch_step_means.argtypes = [lg, vp, lg, vp, lg, vp, vp, vp]
@@ -169,6 +173,32 @@ def compiled_level_scores(lib: ctypes.CDLL, a: np.ndarray, size: int, med_rank: 
         raise ValueError(f"aligner_glitch_level_scores refused n={n}, k={k}, size={size}, edge={edge}, "
                          f"level={level}, floor={floor}")
     return out
+
+
+def compiled_level_axis_scores(lib: ctypes.CDLL, cols: np.ndarray, res_size: int, res_rank: int, size: int,
+                               med_rank: int, upper_rank: int, mad_to_sigma: float, upper_to_sigma: float,
+                               floor: np.ndarray, edge: int, level: float) -> np.ndarray | None:
+    """compiled_level_scores of a = compiled_abs_residual(lib, cols, res_size, res_rank) in
+    one compiled call (aligner_glitch_level_axis_scores: a kept in its scratch), the same
+    numbers; None when a holds a NaN (an infinity in cols: the caller's numpy path)."""
+    k, n = cols.shape
+    _checked(n, res_size, [res_rank])
+    _checked(n, size, [med_rank, upper_rank])
+    floor = np.ascontiguousarray(floor, dtype=float)
+    if floor.shape != (k,):
+        raise ValueError(f"floor must be one per column ({k},), got shape {floor.shape}")
+    out = np.empty((k, n))
+    doubles, ints = ctypes.c_long(), ctypes.c_long()
+    lib.aligner_glitch_level_axis_scores_scratch(n, k, res_size, size, ctypes.addressof(doubles),
+                                                 ctypes.addressof(ints))
+    work, iwork = np.empty(max(doubles.value, 1)), np.empty(max(ints.value, 1), dtype=np.intc)
+    rc = lib.aligner_glitch_level_axis_scores(n, k, cols.ctypes.data, res_size, res_rank, size, med_rank, upper_rank,
+                                              mad_to_sigma, upper_to_sigma, floor.ctypes.data, edge, level,
+                                              out.ctypes.data, work.ctypes.data, iwork.ctypes.data)
+    if rc < 0:
+        raise ValueError(f"aligner_glitch_level_axis_scores refused n={n}, k={k}, size={size}, edge={edge}, "
+                         f"level={level}, floor={floor}")
+    return None if rc else out
 
 
 def compiled_column_ranks(lib: ctypes.CDLL, cols: np.ndarray, size: int, ranks) -> np.ndarray:

@@ -129,6 +129,9 @@ TAIL_MIN_EXCEEDANCES = 25
 #: the fixed cost of scoring a slice of a record (axis_scores_at) in samples of the record
 #: scored whole: a 210-sample slice takes 0.14 ms, the 6,001 samples of a 60-s record 1.6 ms
 SLICE_CALL_SAMPLES = 400
+#: the same with a level (axis_scores(level=...), cheaper per sample): a 209-sample slice
+#: takes about 0.08 ms, the 6,001 samples of a 60-s record 0.53 ms
+SLICE_CALL_SAMPLES_LEVEL = 700
 #: a segment is never refused for fewer glitched samples than this
 MIN_REFUSED = 10
 #: default probability of a false alarm anywhere in a clean segment
@@ -404,8 +407,9 @@ def axis_scores_at(x: np.ndarray, floor, rows: np.ndarray, level: float | None =
             s1 = min(n, s0 + size + 1)
             s0 = max(0, s1 - size - 1)
         pieces.append((i0, i1, s0, s1))
-    # a slice's call costs about as much as SLICE_CALL_SAMPLES more samples of the record
-    if sum(s1 - s0 for _, _, s0, s1 in pieces) + SLICE_CALL_SAMPLES * len(pieces) >= n:
+    # a slice's call costs about as much as SLICE_CALL_SAMPLES(_LEVEL) more samples of the record
+    call = SLICE_CALL_SAMPLES if level is None else SLICE_CALL_SAMPLES_LEVEL
+    if sum(s1 - s0 for _, _, s0, s1 in pieces) + call * len(pieces) >= n:
         return axis_scores(x, floor, level=level)[rows]
     out = np.empty((rows.size, x.shape[1]))
     for i0, i1, s0, s1 in pieces:

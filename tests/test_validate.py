@@ -78,3 +78,26 @@ def test_one_stream_sample():
     with pytest.raises(InputError, match=r"field 'rpy_rad\[0\]', t = 2.0 s: value 100 cannot be radians \(\|roll\| > "
                        r"pi\); is it in degrees\? \(the call takes radians\)$"):
         validate.check_nav_sample("m", 2.0, [100.0, 0, 0], [0, 0, 0], 0.7, 0.0, 0.0)
+
+
+def test_out_of_range_is_not_finite_or_beyond_the_limit_for_every_column():
+    """out_of_range's one comparison gives the booleans of its definition (not finite, or
+    |value| beyond the column's limit, or below its lower bound) at and around every
+    column's limits, and first_bad the first of them."""
+    import math
+
+    import numpy as np
+
+    from aligner.core import validate as V
+    for column in list(V.LIMITS) + ["t_s"]:
+        limit = V.limit_of(column)
+        edge = [limit, -limit, np.nextafter(limit, np.inf), np.nextafter(-limit, -np.inf)] if math.isfinite(limit) \
+            else [1e300, -1e300]
+        values = np.array(edge + [0.0, -0.0, np.nan, np.inf, -np.inf, 1.0, -1.0, 1e9, -1e9])
+        want = ~np.isfinite(values) | (np.abs(values) > limit)
+        if column in V.LOWER:
+            want |= values < V.LOWER[column][0]
+        assert np.array_equal(V.out_of_range(column, values), want), column
+        first = np.flatnonzero(want)
+        assert V.first_bad(column, values) == (int(first[0]) if first.size else None)
+        assert V.first_bad(column, values[:0]) is None and V.first_bad(column, np.zeros(3)) is None

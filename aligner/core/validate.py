@@ -82,7 +82,10 @@ def limit_of(column: str) -> float:
 def out_of_range(column: str, values) -> np.ndarray:
     """Booleans: the values (SI) of aligner column `column` not finite or outside its range."""
     a = np.asarray(values, dtype=float)
-    bad = ~np.isfinite(a) | (np.abs(a) > limit_of(column))
+    limit = limit_of(column)
+    # |a| <= a finite limit is False for a NaN or an infinity too: one comparison, the
+    # same booleans as not finite or beyond the limit
+    bad = ~(np.abs(a) <= limit) if math.isfinite(limit) else ~np.isfinite(a)
     if column in LOWER:
         bad |= a < LOWER[column][0]
     return bad
@@ -91,8 +94,11 @@ def out_of_range(column: str, values) -> np.ndarray:
 def first_bad(column: str, values) -> int | None:
     """Index of the first value of `values` (SI) that is not finite or outside column's
     range, else None."""
-    k = np.flatnonzero(out_of_range(column, values))
-    return int(k[0]) if k.size else None
+    bad = out_of_range(column, values)
+    if bad.size == 0:
+        return None
+    k = int(np.argmax(bad))          # the first True, or 0 when there is none
+    return k if bad.flat[k] else None
 
 
 def range_detail(column: str, value: float, name: str | None = None, *, stream: bool = False) -> str:

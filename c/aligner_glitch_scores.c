@@ -203,6 +203,22 @@ void aligner_glitch_matmul3(long m, const double *a, const double *b, double *ou
     }
 }
 
+void aligner_glitch_matvec3t(long m, const double *a, const double *b, double *out)
+{
+    long j;
+    int i;
+    for (j = 0; j < m; j++) {
+        const double *aj = a + 9 * j, *bj = b + 3 * j;
+        double *o = out + 3 * j;
+        for (i = 0; i < 3; i++) {       /* column i of a_j */
+            double s = 0.0 + aj[i] * bj[0];
+            s += aj[3 + i] * bj[1];
+            s += aj[6 + i] * bj[2];
+            o[i] = s;
+        }
+    }
+}
+
 /* the kth smallest of v[0..n-1] (no NaN), v reordered: every value before k is <= it */
 static double select_kth(double *v, long n, long k)
 {

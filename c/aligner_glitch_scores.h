@@ -54,6 +54,11 @@ int aligner_glitch_quantum(long n, long k, const double *x, double *out);
  * + a_i1 b_1k, then + a_i2 b_2k (numpy.einsum("kij,kjl->kil")'s order). */
 void aligner_glitch_matmul3(long m, const double *a, const double *b, double *out);
 
+/* out (m, 3) = a_j^T b_j of a (m, 3, 3) and b (m, 3) row-major: per element 0.0 + a_0i b_0,
+ * then + a_1i b_1, then + a_2i b_2 (numpy.einsum("kji,kj->ki")'s order; its untransposed
+ * "kij,kj->ki" sums in another, SIMD, order, and is not done here). */
+void aligner_glitch_matvec3t(long m, const double *a, const double *b, double *out);
+
 /* The median of the row norms sqrt(x^2 + y^2 + z^2) of ref (n, 3) row-major, n >= 1
  * (numpy.median: the middle value, or the mean of the two middle ones, (lo + hi) / 2);
  * work: n doubles. Returns NaN when a norm is NaN (numpy.median's answer). */

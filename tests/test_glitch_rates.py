@@ -91,6 +91,23 @@ def test_matmul3_compiled_is_numpy(seed):
     _same(got, np.einsum("kij,kjl->kil", a, b))
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_transposed_matvec3_compiled_is_numpys_einsum(seed):
+    """transposed_matvec3 against einsum on a million products of every scale, with signed
+    zeros (0.0 + a product: a -0.0 sum comes out +0.0 as einsum's does)."""
+    built_library(running_ranks)
+    rng = np.random.default_rng(seed)
+    n = 120_000
+    a = rng.normal(size=(n, 3, 3)) * 10.0 ** rng.integers(-5, 5, size=(n, 1, 1))
+    b = rng.normal(size=(n, 3)) * 10.0 ** rng.integers(-5, 5, size=(n, 1))
+    a[::17, 1], b[::13, 2] = -0.0, 0.0
+    a[::11] *= -1.0
+    b[::29] = -0.0
+    got = glitch_rates.transposed_matvec3(a, b)
+    _same(got, np.einsum("kji,kj->ki", a, b))
+    _same(got, glitch_rates.transposed_matvec3(a, b, compiled=False))
+
+
 def _quantised(rng, n):
     """Columns: noise in a quantum of 1e-3; a value held, with steps of 1 and rounding-level
     ones (below 1e-9 of the largest: quantum's median path); a ramp of rounding-level jitter."""

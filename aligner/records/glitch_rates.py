@@ -1,7 +1,7 @@
 """The master's rates and the resampling the glitch screen (aligner.records.glitches)
 tests the streams with: the navigation's step rates, linear interpolation with
 extrapolation, step means of an IMU over the navigation's steps, the time each IMU sample
-stands for. matmul3, interp3 and step_means run compiled (c/aligner_glitch_scores.c, the library of
+stands for. matmul3, transposed_matvec3, interp3 and step_means run compiled (c/aligner_glitch_scores.c, the library of
 aligner.records.running_ranks) when it is built, numpy's operations otherwise: the same
 numbers bit for bit (tests/test_glitch_rates.py)."""
 from __future__ import annotations
@@ -36,6 +36,22 @@ def matmul3(a: np.ndarray, b: np.ndarray, compiled: bool = True) -> np.ndarray:
             s += at[i, 1] * bt[1, k]
             s += at[i, 2] * bt[2, k]
             out[:, i, k] = s
+    return out
+
+
+def transposed_matvec3(a: np.ndarray, b: np.ndarray, compiled: bool = True) -> np.ndarray:
+    """(K, 3) a_k^T b_k of a (K, 3, 3) and b (K, 3): numpy.einsum("kji,kj->ki", a, b) bit for
+    bit (its sum of products over the strided axis: from 0.0, j = 0, 1, 2 in order, no fused
+    multiply-add; tests/test_glitch_rates.py holds them to the bit): compiled
+    (aligner_glitch_matvec3t), or einsum itself (compiled=False or no compiler), about ten
+    times faster than einsum's strided loop at K = 6,000."""
+    lib = (running_ranks.library() if compiled and a.ndim == 3 and a.shape[1:] == (3, 3) and b.ndim == 2
+           and b.shape[1] == 3 and len(a) == len(b) else None)
+    if lib is None:
+        return np.einsum("kji,kj->ki", a, b)
+    a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
+    out = np.empty(b.shape)
+    lib.aligner_glitch_matvec3t(len(a), a.ctypes.data, b.ctypes.data, out.ctypes.data)
     return out
 
 

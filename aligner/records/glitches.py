@@ -76,7 +76,7 @@ from ..core.reductions import median_step_s
 from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm
 from ..diagnostics.quantiles import norm_isf
 from . import running_ranks
-from .glitch_rates import centres, gravity_ned_mps2, interp3, nav_rates, step_means
+from .glitch_rates import centres, gravity_ned_mps2, interp3, nav_rates, step_means, transposed_matvec3
 from .glitch_stats import clusters, median_norm, quantum, row_max, runs
 from .running_ranks import column_ranks, median_rank, percentile_rank
 
@@ -703,7 +703,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
             master = _bridge_nav(master, epochs)
         counts["master_nav"] = int(nav_bad.sum())
         t_mid, w_att, a_vel, c_mid = rates if rates_of is master else nav_rates(master)
-        f_nav = np.einsum("kji,kj->ki", c_mid, a_vel - gravity_ned_mps2())      # C^T (dv/dt - g), body axes
+        f_nav = transposed_matvec3(c_mid, a_vel - gravity_ned_mps2())      # C^T (dv/dt - g), body axes
     else:
         t_mid, other, other_own = None, None, None
 

@@ -57,6 +57,7 @@ from ..core.errors import InputError, said, user_name
 from ..core.reductions import column_means, column_stds, column_sums, median_step_s
 from ..core.rotations import dcm_from_euler, step_rotations
 from ..core.units import G0_MPS2
+from .glitch_rates import transposed_matvec3
 
 MIN_STEP_S = 1e-5
 MAX_STEP_S = 1.0
@@ -344,7 +345,7 @@ def _shared_master_rates(master: MasterData):
     rel = phi / np.diff(t)[:, None]
     lat = np.asarray(nav.lat_rad, dtype=float)[::stride]
     w_ie_n = np.column_stack([earth.OMEGA_IE_RADPS * np.cos(lat), 0 * lat, -earth.OMEGA_IE_RADPS * np.sin(lat)])
-    w_ie_b = np.einsum("nji,nj->ni", c_bn, w_ie_n)
+    w_ie_b = transposed_matvec3(c_bn, w_ie_n)
     return 0.5 * (t[:-1] + t[1:]), rel + 0.5 * (w_ie_b[:-1] + w_ie_b[1:])
 
 
@@ -465,7 +466,7 @@ def _shared_force_epochs(master: MasterData, slave: ImuData):
     # the attitude's DCMs: step_rotations' of the strided series (the master rates' too,
     # and the glitch screen's), the same numbers as dcm_from_euler of these epochs
     c_bn = step_rotations(np.asarray(nav.rpy_rad, dtype=float)[::stride])[0][inside]
-    out["f_pred"] = np.einsum("nji,nj->ni", c_bn, out["f_n"])
+    out["f_pred"] = transposed_matvec3(c_bn, out["f_n"])
     return out
 
 

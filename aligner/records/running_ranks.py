@@ -69,6 +69,8 @@ def declare(lib: ctypes.CDLL) -> None:
     lib.aligner_glitch_quantum.restype = ctypes.c_int
     lib.aligner_glitch_matmul3.argtypes = [lg, vp, vp, vp]
     lib.aligner_glitch_matmul3.restype = None
+    lib.aligner_glitch_matvec3t.argtypes = [lg, vp, vp, vp]
+    lib.aligner_glitch_matvec3t.restype = None
     lib.aligner_glitch_median_norm.argtypes = [lg, vp, vp]
     lib.aligner_glitch_median_norm.restype = ctypes.c_double
 

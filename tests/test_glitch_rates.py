@@ -133,3 +133,24 @@ def test_quantum_and_median_norm_compiled_are_numpy(seed):
     x = np.repeat(rng.normal(size=(5, 3)), 40, axis=0)
     rng.shuffle(x)
     _same(glitch_stats.median_norm(x), glitch_stats.median_norm(x, compiled=False))
+
+
+def test_interpolation_onto_the_same_times_is_the_values_themselves():
+    """interp3 and interp_columns onto the very times they interpolate from give x bit for
+    bit (numpy.interp's and the compiled rule at a knot: infinities, NaNs and signed zeros
+    in x kept), the fast path's answer being what both paths give; repeated times or a NaN
+    time take the paths as before."""
+    built_library(running_ranks)
+    rng = np.random.default_rng(9)
+    t = np.cumsum(rng.uniform(0.001, 0.02, 3000))
+    x = rng.normal(size=(3000, 3)) * 10.0 ** rng.integers(-200, 200, size=(3000, 1))
+    x[::7, 0], x[::11, 1], x[5, 2], x[9, 1] = -0.0, 0.0, np.inf, np.nan
+    for got in (glitch_rates.interp3(t, t.copy(), x), glitch_rates.interp_columns(t, t.copy(), x)):
+        _same(got, x)
+    slow = np.column_stack([np.interp(t, t, x[:, j]) for j in range(3)])
+    _same(slow, x)
+    _same(glitch_rates.interp3(t, t.copy(), x, compiled=False), glitch_rates.interp3(t, t.copy(), x))
+    r = t.copy()
+    r[100] = r[99]                      # a repeated time: not the fast path
+    assert not glitch_rates.same_times(r, r.copy())
+    _same(glitch_rates.interp_columns(r, r.copy(), x), np.column_stack([np.interp(r, r, x[:, j]) for j in range(3)]))

@@ -67,11 +67,31 @@ def nav_rates(master: MasterData) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return 0.5 * (t[:-1] + t[1:]), phi / dt[:, None], np.diff(v, axis=0) / dt[:, None], c_mid
 
 
+def same_times(t_to, t_from) -> bool:
+    """t_to and t_from (1-D float arrays) hold the same bits, strictly increasing (no NaN,
+    no repeated time): a linear interpolation from one to the other (numpy.interp,
+    interp3) gives the values at the knots themselves, x[j] at t_from[j] bit for bit (their
+    rule at a knot)."""
+    return (t_to.shape == t_from.shape and t_to.ndim == 1 and t_to.dtype == t_from.dtype == np.float64
+            and np.array_equal(t_to.view(np.int64), t_from.view(np.int64)) and bool(np.all(np.diff(t_to) > 0)))
+
+
+def interp_columns(t_to, t_from, x) -> np.ndarray:
+    """(N, k) numpy.interp(t_to, t_from, x[:, j]) per column j of x (M, k), side by side
+    (numpy.column_stack); a copy of x when t_to is t_from (same_times), the same numbers."""
+    t_to, t_from, x = np.asarray(t_to, float), np.asarray(t_from, float), np.asarray(x, float)
+    if same_times(t_to, t_from) and x.ndim == 2:
+        return np.array(x)
+    return np.column_stack([np.interp(t_to, t_from, x[:, j]) for j in range(x.shape[1])])
+
+
 def interp3(t_to, t_from, x, compiled: bool = True) -> np.ndarray:
     """(N, 3) x (M, 3) interpolated linearly from t_from to t_to, extrapolated linearly from
     the two end samples beyond them (the step rates sit mid-step: half a step short of
     the record's ends). compiled=False: numpy's path (the compiled one's reference)."""
     t_to, t_from, x = np.asarray(t_to, float), np.asarray(t_from, float), np.asarray(x, float)
+    if same_times(t_to, t_from) and x.ndim == 2 and len(t_from) >= 2:
+        return np.array(x)          # every t a knot: x[j] there, as both paths give it
     lib = running_ranks.library() if compiled and len(t_from) >= 2 and x.ndim == 2 else None
     if lib is not None:
         t_to, t_from, x = np.ascontiguousarray(t_to), np.ascontiguousarray(t_from), np.ascontiguousarray(x)

@@ -57,7 +57,7 @@ from ..core.errors import InputError, said, user_name
 from ..core.reductions import column_means, column_stds, column_sums, median_step_s
 from ..core.rotations import dcm_from_euler, step_rotations
 from ..core.units import G0_MPS2
-from .glitch_rates import transposed_matvec3
+from .glitch_rates import interp_columns, transposed_matvec3
 
 MIN_STEP_S = 1e-5
 MAX_STEP_S = 1.0
@@ -363,7 +363,7 @@ def _shared_rates_pair(master: MasterData, slave: ImuData):
     if inside.sum() < 10:
         return None
     tm, wm = tm[inside], wm[inside]
-    return tm, wm, np.column_stack([np.interp(tm, ts, slave.w_ib_b_radps[:, j]) for j in range(3)])
+    return tm, wm, interp_columns(tm, ts, slave.w_ib_b_radps)
 
 
 def check_gyro_scale(master: MasterData, slave: ImuData) -> None:
@@ -461,7 +461,7 @@ def _shared_force_epochs(master: MasterData, slave: ImuData):
     out = {"t": t, "rpy": np.asarray(nav.rpy_rad, dtype=float)[::stride][inside], "v": v,
            "lat": np.asarray(nav.lat_rad, dtype=float)[::stride][inside],
            "h": np.asarray(nav.h_m, dtype=float)[::stride][inside],
-           "f": np.column_stack([np.interp(t, ts, slave.f_b_mps2[:, j]) for j in range(3)])}
+           "f": interp_columns(t, ts, slave.f_b_mps2)}
     out["f_n"] = _ned_force(t, v, out["lat"], out["h"])
     # the attitude's DCMs: step_rotations' of the strided series (the master rates' too,
     # and the glitch screen's), the same numbers as dcm_from_euler of these epochs

@@ -163,3 +163,17 @@ def test_row_dots_and_norms_are_numpys_bit_for_bit():
         assert np.array_equal(row_dots(a, b).view(np.int64), np.sum(a * b, axis=1).view(np.int64))
         assert np.array_equal(row_norms(a).view(np.int64), np.linalg.norm(a, axis=1).view(np.int64))
 
+
+
+def test_unwrapped_is_numpys_unwrap_bit_for_bit():
+    """plausibility.unwrapped (no modulo where no step reaches pi) against numpy.unwrap:
+    longitudes with and without a wrap at 180 deg, signed zeros, a NaN."""
+    from aligner.records.plausibility import unwrapped
+    rng = np.random.default_rng(2)
+    lon = np.cumsum(rng.normal(size=5000) * 1e-3)
+    lon[::9] = -0.0
+    wrapped = np.angle(np.exp(1j * (3.1 + np.cumsum(np.full(5000, 1e-4)))))
+    nan = lon.copy()
+    nan[77] = np.nan
+    for p in (lon, -lon, wrapped, nan, lon[:1], lon[:2]):
+        assert np.array_equal(unwrapped(p).view(np.int64), np.unwrap(p).view(np.int64))

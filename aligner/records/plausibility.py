@@ -235,7 +235,7 @@ def check_master_time_unit(master: MasterData, deferred: list | None = None) -> 
     t = np.asarray(nav.t_s, dtype=float)
     v = np.asarray(nav.v_ned_mps, dtype=float)
     lat = np.asarray(nav.lat_rad, dtype=float)
-    lon = np.unwrap(np.asarray(nav.lon_rad, dtype=float))
+    lon = unwrapped(np.asarray(nav.lon_rad, dtype=float))
     h = np.asarray(nav.h_m, dtype=float)
     rn, re = earth.radii_m(float(np.mean(lat)))
     hm = float(np.mean(h))
@@ -552,6 +552,17 @@ def _unit_factor(k: float, factors) -> str | None:
     return None
 
 
+def unwrapped(p: np.ndarray) -> np.ndarray:
+    """numpy.unwrap(p) of a 1-D float series, bit for bit: where no step reaches pi (the
+    usual longitude) its corrections are all 0, and unwrap gives p[0] and p[1:] + 0.0 (its
+    cumulative sum of them added), made here without the modulo and the sum."""
+    if p.ndim == 1 and p.size > 1 and bool(np.all(np.abs(np.diff(p)) < np.pi)):
+        out = p.copy()
+        out[1:] += 0.0
+        return out
+    return np.unwrap(p)
+
+
 def _nav_arrays(master: MasterData):
     """_shared_nav_arrays(master), once per master object in a row (callers do not change it)."""
     return _shared("nav arrays", _shared_nav_arrays, master)
@@ -562,7 +573,7 @@ def _shared_nav_arrays(master: MasterData):
     nav = master.nav
     stride = max(1, len(nav.t_s) // MAX_RATE_EPOCHS)
     return (np.asarray(nav.t_s, dtype=float)[::stride], np.asarray(nav.v_ned_mps, dtype=float)[::stride],
-            np.asarray(nav.lat_rad, dtype=float)[::stride], np.unwrap(np.asarray(nav.lon_rad, dtype=float)[::stride]),
+            np.asarray(nav.lat_rad, dtype=float)[::stride], unwrapped(np.asarray(nav.lon_rad, dtype=float)[::stride]),
             np.asarray(nav.h_m, dtype=float)[::stride])
 
 

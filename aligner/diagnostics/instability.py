@@ -397,6 +397,23 @@ def triad_fits(axes) -> tuple[list, dict]:
     return fits, triad
 
 
+#: the last times _min_matrix was given and its matrix (the axes of a triad share their
+#: stretches' times: with_bias_history asks for the same one three times)
+_LAST_MIN: list = []
+
+
+def _min_matrix(tt: np.ndarray) -> np.ndarray:
+    """numpy.minimum(tt[:, None], tt[None, :]) of times tt (M,), kept for the next call
+    with the same bits (read-only)."""
+    if _LAST_MIN and _LAST_MIN[0].shape == tt.shape and np.array_equal(_LAST_MIN[0].view(np.int64),
+                                                                       tt.view(np.int64)):
+        return _LAST_MIN[1]
+    k = np.minimum(tt[:, None], tt[None, :])
+    k.flags.writeable = False
+    _LAST_MIN[:] = [tt.copy(), k]
+    return k
+
+
 def history_variances(t_mid, var):
     """(extra_end, extra_mean): the variances, per unit q^2 (s), that a random walk adds to
     the error of a record estimate weighted by the stretches' information 1/var, as the
@@ -412,7 +429,7 @@ def history_variances(t_mid, var):
     u = np.diff(edges)
     u = u / u.sum()
     tt = np.concatenate([t - edges[0], [edges[-1] - edges[0]]])   # times from the start, and the end
-    k = np.minimum(tt[:, None], tt[None, :])
+    k = _min_matrix(tt)
     we = np.concatenate([w, [-1.0]])
     wm = np.concatenate([w - u, [0.0]])
     return float(we @ k @ we), float(wm @ k @ wm)

@@ -161,11 +161,42 @@ int aligner_glitch_step_means(long m, const double *t_steps, long n, const doubl
     return 0;
 }
 
-int aligner_glitch_quantum(long n, long k, const double *x, double *out)
+/* the kth smallest of v[0..n-1] (no NaN), v reordered: every value before k is <= it */
+static double select_kth(double *v, long n, long k)
+{
+    long lo = 0, hi = n - 1;
+    while (hi > lo) {
+        const double pivot = v[lo + (hi - lo) / 2];
+        long i = lo, j = hi;
+        while (i <= j) {
+            while (v[i] < pivot)
+                i++;
+            while (v[j] > pivot)
+                j--;
+            if (i <= j) {
+                const double t = v[i];
+                v[i] = v[j];
+                v[j] = t;
+                i++;
+                j--;
+            }
+        }
+        if (k <= j)
+            hi = j;
+        else if (k >= i)
+            lo = i;
+        else
+            break;
+    }
+    return v[k];
+}
+
+int aligner_glitch_quantum(long n, long k, const double *x, double *out, double *work)
 {
     long i, c;
     for (c = 0; c < k; c++) {
-        double least = HUGE_VAL, most = 0.0;
+        double least = HUGE_VAL, most = 0.0, med, floor_step, kept;
+        long m = 0;
         for (i = 1; i < n; i++) {
             const double s = fabs(x[i * k + c] - x[(i - 1) * k + c]);
             if (s != s)
@@ -177,11 +208,33 @@ int aligner_glitch_quantum(long n, long k, const double *x, double *out)
         }
         if (least == HUGE_VAL) {
             out[c] = 0.0;
-        } else if (1e-9 * most < least) {
-            out[c] = least;
-        } else {
-            return 1;
+            continue;
         }
+        if (1e-9 * most < least) {
+            out[c] = least;
+            continue;
+        }
+        /* the median's case: the nonzero steps' median (numpy.median: the middle one, or
+         * the mean of the two, (lo + hi) / 2), then the least step above 1e-9 x it */
+        for (i = 1; i < n; i++) {
+            const double s = fabs(x[i * k + c] - x[(i - 1) * k + c]);
+            if (s > 0.0)
+                work[m++] = s;
+        }
+        med = select_kth(work, m, m / 2);
+        if (m % 2 == 0) {
+            double lo = work[0];
+            for (i = 1; i < m / 2; i++)
+                if (work[i] > lo)
+                    lo = work[i];
+            med = (lo + med) / 2.0;
+        }
+        floor_step = 1e-9 * med;
+        kept = HUGE_VAL;
+        for (i = 0; i < m; i++)
+            if (work[i] > floor_step && work[i] < kept)
+                kept = work[i];
+        out[c] = kept == HUGE_VAL ? 0.0 : kept;
     }
     return 0;
 }
@@ -219,35 +272,6 @@ void aligner_glitch_matvec3t(long m, const double *a, const double *b, double *o
     }
 }
 
-/* the kth smallest of v[0..n-1] (no NaN), v reordered: every value before k is <= it */
-static double select_kth(double *v, long n, long k)
-{
-    long lo = 0, hi = n - 1;
-    while (hi > lo) {
-        const double pivot = v[lo + (hi - lo) / 2];
-        long i = lo, j = hi;
-        while (i <= j) {
-            while (v[i] < pivot)
-                i++;
-            while (v[j] > pivot)
-                j--;
-            if (i <= j) {
-                const double t = v[i];
-                v[i] = v[j];
-                v[j] = t;
-                i++;
-                j--;
-            }
-        }
-        if (k <= j)
-            hi = j;
-        else if (k >= i)
-            lo = i;
-        else
-            break;
-    }
-    return v[k];
-}
 
 double aligner_glitch_median_norm(long n, const double *ref, double *work)
 {

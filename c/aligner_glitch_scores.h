@@ -44,11 +44,12 @@ int aligner_glitch_interp(long n_to, const double *t_to, long n_from, const doub
 int aligner_glitch_step_means(long m, const double *t_steps, long n, const double *t_from, long k, const double *x,
                               double *out, double *work);
 
-/* out (k,): per column of x (n, k) row-major, n >= 2, the least nonzero |x[i+1] - x[i]|, 0
- * for a column without one, when 1e-9 x its largest step is below it on every column with
- * steps (glitch_stats.quantum's usual case, its numbers). Returns 0, or 1 when that does
- * not hold or a step is NaN (the caller takes the median path). */
-int aligner_glitch_quantum(long n, long k, const double *x, double *out);
+/* out (k,): per column of x (n, k) row-major, n >= 2, glitch_stats.quantum's numbers: the
+ * least nonzero |x[i+1] - x[i]| above 1e-9 x the median of the nonzero ones (numpy.median:
+ * the middle one, or (lo + hi) / 2), 0 for a column without one; the median not needed
+ * when 1e-9 x the largest step is below the least nonzero one (that one is the answer).
+ * work: n doubles. Returns 0, or 1 when a step is NaN (the caller takes numpy's path). */
+int aligner_glitch_quantum(long n, long k, const double *x, double *out, double *work);
 
 /* out (m, 3, 3) = a_j b_j of a, b (m, 3, 3) row-major: per element 0.0 + a_i0 b_0k, then
  * + a_i1 b_1k, then + a_i2 b_2k (numpy.einsum("kij,kjl->kil")'s order). */

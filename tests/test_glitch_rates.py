@@ -154,3 +154,16 @@ def test_interpolation_onto_the_same_times_is_the_values_themselves():
     r[100] = r[99]                      # a repeated time: not the fast path
     assert not glitch_rates.same_times(r, r.copy())
     _same(glitch_rates.interp_columns(r, r.copy(), x), np.column_stack([np.interp(r, r, x[:, j]) for j in range(3)]))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_quantum_median_case_compiled_is_numpy(seed):
+    """The compiled quantum's median case (rounding-level steps below 1e-9 of the largest)
+    against numpy's path on held series of odd and even counts of nonzero steps."""
+    built_library(running_ranks)
+    rng = np.random.default_rng(seed)
+    for n in (50, 51, 400, 1001):
+        x = np.repeat(rng.normal(size=(n // 4 + 1, 3)) * 10.0, 4, axis=0)[:n]
+        x += (rng.uniform(size=(n, 3)) < 0.1) * 1e-13 * rng.normal(size=(n, 3))
+        x[rng.integers(0, n, 3), 1] += rng.normal(size=3) * 1e-16
+        _same(glitch_stats.quantum(x), glitch_stats.quantum(x, compiled=False))

@@ -29,7 +29,7 @@ def quantum(x: np.ndarray, compiled: bool = True) -> np.ndarray:
     rounding, not steps); 0 for a column without steps. A quantised stream (an IMU's
     least significant bit, an attitude logged in hundredths of a degree) changes by one
     quantum with no glitch; its scale is never taken below it. compiled=False: numpy's
-    path (the reference; the compiled one hands it the median's case and NaN steps)."""
+    path (the reference; the compiled one, its median's case included, hands it NaN steps)."""
     x = np.asarray(x, dtype=float)
     out = np.zeros(x.shape[1] if x.ndim == 2 else 3)
     if x.ndim != 2 or len(x) < 2:
@@ -37,7 +37,8 @@ def quantum(x: np.ndarray, compiled: bool = True) -> np.ndarray:
     lib = running_ranks.library() if compiled else None
     if lib is not None:
         xc = np.ascontiguousarray(x)
-        if lib.aligner_glitch_quantum(len(xc), xc.shape[1], xc.ctypes.data, out.ctypes.data) == 0:
+        work = np.empty(len(xc))
+        if lib.aligner_glitch_quantum(len(xc), xc.shape[1], xc.ctypes.data, out.ctypes.data, work.ctypes.data) == 0:
             return out
         out[:] = 0.0                                # the columns it filled before it handed over
     cols = np.ascontiguousarray(x.T)                # one row per column: contiguous passes

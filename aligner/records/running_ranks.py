@@ -65,7 +65,7 @@ def declare(lib: ctypes.CDLL) -> None:
     lib.aligner_glitch_interp.restype = ctypes.c_int
     lib.aligner_glitch_step_means.argtypes = [lg, vp, lg, vp, lg, vp, vp, vp]
     lib.aligner_glitch_step_means.restype = ctypes.c_int
-    lib.aligner_glitch_quantum.argtypes = [lg, lg, vp, vp]
+    lib.aligner_glitch_quantum.argtypes = [lg, lg, vp, vp, vp]
     lib.aligner_glitch_quantum.restype = ctypes.c_int
     lib.aligner_glitch_matmul3.argtypes = [lg, vp, vp, vp]
     lib.aligner_glitch_matmul3.restype = None

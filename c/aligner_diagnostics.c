@@ -103,7 +103,7 @@ static int local_level_bits_two(long m, long k, const double *ys, const double *
 /* local_level_bits_two four ratios at a time, compiled for AVX2 (256-bit vectors: four
  * divisions an instruction where SSE2 does two) and run where the processor has it
  * (local_level_bits asks): the same IEEE operations on each element in the same order
- * (AVX2 brings no fused multiply-add; -std=c99 contracts none), so the same numbers */
+ * (AVX2 brings no fused multiply-add, and the builds pass -ffp-contract=off), so the same numbers */
 #define ALIGNER_DIAGNOSTICS_AVX2 1
 __attribute__((target("avx2")))
 static int local_level_bits_four(long m, long k, const double *ys, const double *vs, const double *ts,

@@ -68,3 +68,6 @@ def test_median_step_is_numpys_median_of_the_steps_and_kept_only_for_the_same_bi
     assert median_step_s(u) == float(np.median(np.diff(u))) != float(np.median(np.diff(t)))
     assert median_step_s(t[::2]) == float(np.median(np.diff(t[::2])))
     assert median_step_s(t) == float(np.median(np.diff(t)))
+    from aligner.core import reductions
+    long = np.cumsum(rng.uniform(0.009, 0.011, reductions.STEPS_MAX_SAMPLES + 1))     # longer than those kept
+    assert median_step_s(long) == float(np.median(np.diff(long)))

@@ -53,16 +53,21 @@ def cluster_means(x, n_clusters: int, size: int) -> np.ndarray:
 #: the same slave or master stamps (14 times in one differential run of a 60-s record)
 _STEPS: list = []
 _STEPS_KEPT = 4
+#: the longest series kept (a copy each: at most _STEPS_KEPT x 1.6 MB held); a longer one's
+#: median is worked out each time, its own cost dwarfing a lookup's saving anyway
+STEPS_MAX_SAMPLES = 200_000
 
 
 def median_step_s(t_s) -> float:
     """float(numpy.median(numpy.diff(t_s))) of a time series t_s (N,) with N >= 2, s: that
-    number, kept for the last few series given and taken again for one of the same bits."""
+    number, kept for the last few series given (up to STEPS_MAX_SAMPLES samples) and taken
+    again for one of the same bits."""
     t = np.asarray(t_s, dtype=float)
     for seen, step in _STEPS:
         if seen.shape == t.shape and np.array_equal(seen.view(np.int64), t.view(np.int64)):
             return step
     step = float(np.median(np.diff(t)))
-    _STEPS.insert(0, (t.copy(), step))
-    del _STEPS[_STEPS_KEPT:]
+    if t.size <= STEPS_MAX_SAMPLES:
+        _STEPS.insert(0, (t.copy(), step))
+        del _STEPS[_STEPS_KEPT:]
     return step

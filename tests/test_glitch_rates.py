@@ -91,6 +91,23 @@ def test_matmul3_compiled_is_numpy(seed):
     _same(got, np.einsum("kij,kjl->kil", a, b))
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_transposed_matvec3_compiled_is_numpys_einsum(seed):
+    """transposed_matvec3 against einsum on a million products of every scale, with signed
+    zeros (0.0 + a product: a -0.0 sum comes out +0.0 as einsum's does)."""
+    built_library(running_ranks)
+    rng = np.random.default_rng(seed)
+    n = 120_000
+    a = rng.normal(size=(n, 3, 3)) * 10.0 ** rng.integers(-5, 5, size=(n, 1, 1))
+    b = rng.normal(size=(n, 3)) * 10.0 ** rng.integers(-5, 5, size=(n, 1))
+    a[::17, 1], b[::13, 2] = -0.0, 0.0
+    a[::11] *= -1.0
+    b[::29] = -0.0
+    got = glitch_rates.transposed_matvec3(a, b)
+    _same(got, np.einsum("kji,kj->ki", a, b))
+    _same(got, glitch_rates.transposed_matvec3(a, b, compiled=False))
+
+
 def _quantised(rng, n):
     """Columns: noise in a quantum of 1e-3; a value held, with steps of 1 and rounding-level
     ones (below 1e-9 of the largest: quantum's median path); a ramp of rounding-level jitter."""
@@ -116,3 +133,37 @@ def test_quantum_and_median_norm_compiled_are_numpy(seed):
     x = np.repeat(rng.normal(size=(5, 3)), 40, axis=0)
     rng.shuffle(x)
     _same(glitch_stats.median_norm(x), glitch_stats.median_norm(x, compiled=False))
+
+
+def test_interpolation_onto_the_same_times_is_the_values_themselves():
+    """interp3 and interp_columns onto the very times they interpolate from give x bit for
+    bit (numpy.interp's and the compiled rule at a knot: infinities, NaNs and signed zeros
+    in x kept), the fast path's answer being what both paths give; repeated times or a NaN
+    time take the paths as before."""
+    built_library(running_ranks)
+    rng = np.random.default_rng(9)
+    t = np.cumsum(rng.uniform(0.001, 0.02, 3000))
+    x = rng.normal(size=(3000, 3)) * 10.0 ** rng.integers(-200, 200, size=(3000, 1))
+    x[::7, 0], x[::11, 1], x[5, 2], x[9, 1] = -0.0, 0.0, np.inf, np.nan
+    for got in (glitch_rates.interp3(t, t.copy(), x), glitch_rates.interp_columns(t, t.copy(), x)):
+        _same(got, x)
+    slow = np.column_stack([np.interp(t, t, x[:, j]) for j in range(3)])
+    _same(slow, x)
+    _same(glitch_rates.interp3(t, t.copy(), x, compiled=False), glitch_rates.interp3(t, t.copy(), x))
+    r = t.copy()
+    r[100] = r[99]                      # a repeated time: not the fast path
+    assert not glitch_rates.same_times(r, r.copy())
+    _same(glitch_rates.interp_columns(r, r.copy(), x), np.column_stack([np.interp(r, r, x[:, j]) for j in range(3)]))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_quantum_median_case_compiled_is_numpy(seed):
+    """The compiled quantum's median case (rounding-level steps below 1e-9 of the largest)
+    against numpy's path on held series of odd and even counts of nonzero steps."""
+    built_library(running_ranks)
+    rng = np.random.default_rng(seed)
+    for n in (50, 51, 400, 1001):
+        x = np.repeat(rng.normal(size=(n // 4 + 1, 3)) * 10.0, 4, axis=0)[:n]
+        x += (rng.uniform(size=(n, 3)) < 0.1) * 1e-13 * rng.normal(size=(n, 3))
+        x[rng.integers(0, n, 3), 1] += rng.normal(size=3) * 1e-16
+        _same(glitch_stats.quantum(x), glitch_stats.quantum(x, compiled=False))

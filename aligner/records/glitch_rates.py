@@ -1,7 +1,7 @@
 """The master's rates and the resampling the glitch screen (aligner.records.glitches)
 tests the streams with: the navigation's step rates, linear interpolation with
 extrapolation, step means of an IMU over the navigation's steps, the time each IMU sample
-stands for. matmul3, interp3 and step_means run compiled (c/aligner_glitch_scores.c, the library of
+stands for. matmul3, transposed_matvec3, interp3 and step_means run compiled (c/aligner_glitch_scores.c, the library of
 aligner.records.running_ranks) when it is built, numpy's operations otherwise: the same
 numbers bit for bit (tests/test_glitch_rates.py)."""
 from __future__ import annotations
@@ -39,6 +39,22 @@ def matmul3(a: np.ndarray, b: np.ndarray, compiled: bool = True) -> np.ndarray:
     return out
 
 
+def transposed_matvec3(a: np.ndarray, b: np.ndarray, compiled: bool = True) -> np.ndarray:
+    """(K, 3) a_k^T b_k of a (K, 3, 3) and b (K, 3): numpy.einsum("kji,kj->ki", a, b) bit for
+    bit (its sum of products over the strided axis: from 0.0, j = 0, 1, 2 in order, no fused
+    multiply-add; tests/test_glitch_rates.py holds them to the bit): compiled
+    (aligner_glitch_matvec3t), or einsum itself (compiled=False or no compiler), about ten
+    times faster than einsum's strided loop at K = 6,000."""
+    lib = (running_ranks.library() if compiled and a.ndim == 3 and a.shape[1:] == (3, 3) and b.ndim == 2
+           and b.shape[1] == 3 and len(a) == len(b) else None)
+    if lib is None:
+        return np.einsum("kji,kj->ki", a, b)
+    a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
+    out = np.empty(b.shape)
+    lib.aligner_glitch_matvec3t(len(a), a.ctypes.data, b.ctypes.data, out.ctypes.data)
+    return out
+
+
 def nav_rates(master: MasterData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The navigation's step rates: (t_mid (M-1,) s, attitude rate (M-1, 3) rad/s body axes,
     velocity rate (M-1, 3) m/s^2 NED, C_mid (M-1, 3, 3) the body-to-NED DCM mid-step)."""
@@ -51,11 +67,31 @@ def nav_rates(master: MasterData) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return 0.5 * (t[:-1] + t[1:]), phi / dt[:, None], np.diff(v, axis=0) / dt[:, None], c_mid
 
 
+def same_times(t_to, t_from) -> bool:
+    """t_to and t_from (1-D float arrays) hold the same bits, strictly increasing (no NaN,
+    no repeated time): a linear interpolation from one to the other (numpy.interp,
+    interp3) gives the values at the knots themselves, x[j] at t_from[j] bit for bit (their
+    rule at a knot)."""
+    return (t_to.shape == t_from.shape and t_to.ndim == 1 and t_to.dtype == t_from.dtype == np.float64
+            and np.array_equal(t_to.view(np.int64), t_from.view(np.int64)) and bool(np.all(np.diff(t_to) > 0)))
+
+
+def interp_columns(t_to, t_from, x) -> np.ndarray:
+    """(N, k) numpy.interp(t_to, t_from, x[:, j]) per column j of x (M, k), side by side
+    (numpy.column_stack); a copy of x when t_to is t_from (same_times), the same numbers."""
+    t_to, t_from, x = np.asarray(t_to, float), np.asarray(t_from, float), np.asarray(x, float)
+    if same_times(t_to, t_from) and x.ndim == 2:
+        return np.array(x)
+    return np.column_stack([np.interp(t_to, t_from, x[:, j]) for j in range(x.shape[1])])
+
+
 def interp3(t_to, t_from, x, compiled: bool = True) -> np.ndarray:
     """(N, 3) x (M, 3) interpolated linearly from t_from to t_to, extrapolated linearly from
     the two end samples beyond them (the step rates sit mid-step: half a step short of
     the record's ends). compiled=False: numpy's path (the compiled one's reference)."""
     t_to, t_from, x = np.asarray(t_to, float), np.asarray(t_from, float), np.asarray(x, float)
+    if same_times(t_to, t_from) and x.ndim == 2 and len(t_from) >= 2:
+        return np.array(x)          # every t a knot: x[j] there, as both paths give it
     lib = running_ranks.library() if compiled and len(t_from) >= 2 and x.ndim == 2 else None
     if lib is not None:
         t_to, t_from, x = np.ascontiguousarray(t_to), np.ascontiguousarray(t_from), np.ascontiguousarray(x)

@@ -72,10 +72,11 @@ from scipy.ndimage import maximum_filter1d
 from ..core import columns as C
 from ..core.data import ImuData, MasterData
 from ..core.errors import InputError
+from ..core.reductions import median_step_s
 from ..core.rotations import dcm_from_euler, dcm_from_rotvec, euler_from_dcm, rotvec_from_dcm
 from ..diagnostics.quantiles import norm_isf
 from . import running_ranks
-from .glitch_rates import centres, gravity_ned_mps2, interp3, nav_rates, step_means
+from .glitch_rates import centres, gravity_ned_mps2, interp3, nav_rates, step_means, transposed_matvec3
 from .glitch_stats import clusters, median_norm, quantum, row_max, runs
 from .running_ranks import column_ranks, median_rank, percentile_rank
 
@@ -128,6 +129,9 @@ TAIL_MIN_EXCEEDANCES = 25
 #: the fixed cost of scoring a slice of a record (axis_scores_at) in samples of the record
 #: scored whole: a 210-sample slice takes 0.14 ms, the 6,001 samples of a 60-s record 1.6 ms
 SLICE_CALL_SAMPLES = 400
+#: the same with a level (axis_scores(level=...), cheaper per sample): a 209-sample slice
+#: takes about 0.08 ms, the 6,001 samples of a 60-s record 0.53 ms
+SLICE_CALL_SAMPLES_LEVEL = 700
 #: a segment is never refused for fewer glitched samples than this
 MIN_REFUSED = 10
 #: default probability of a false alarm anywhere in a clean segment
@@ -287,17 +291,24 @@ class ScreenMemo:
         self._ranks.append((*self._mark(kind, a), value))
 
 
-def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None) -> np.ndarray:
+def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None, level: float | None = None) -> np.ndarray:
     """(N, 3) |e| / sigma per axis, e = residual(x), sigma = local_sigma(e, floor); 0 on the
     first and last MEDIAN_HALF_WINDOW samples (their median window is mirrored and the step
-    rates extrapolated there: not tested)."""
+    rates extrapolated there: not tested).
+
+    level: for a caller that reads a score only where it is above level (screen's, with
+    TAIL_LEVEL: level_of): the scores above it bit for bit, and on every other sample a
+    number at or below it (the compiled path bounds the scale from below and finds its
+    running ranks only where that bound leaves the score above level:
+    running_ranks.compiled_level_scores; the numpy path gives every score). None: every
+    score exact."""
     x = np.asarray(x, dtype=float)
     if len(x) == 0:
         return np.zeros((0, 3))
     # one axis per row throughout (the compiled ranks' layout): the same elementwise
     # operations on the same numbers, without transposed copies; returned as its (N, 3) view
     cols = np.ascontiguousarray(x.T)
-    out = _compiled_scores(cols, floor, memo)
+    out = _compiled_scores(cols, floor, memo, level)
     if out is not None:
         return out.T
     a = np.abs(_residual_columns(cols))
@@ -307,18 +318,25 @@ def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None) -> np.ndar
     return out.T
 
 
-def _compiled_scores(cols: np.ndarray, floor, memo: ScreenMemo | None) -> np.ndarray | None:
+def _compiled_scores(cols: np.ndarray, floor, memo: ScreenMemo | None, level: float | None = None) -> np.ndarray | None:
     """axis_scores of cols (k, N) C-contiguous by the compiled residual and scale
     (running_ranks.compiled_abs_residual, compiled_scale_scores: numpy's operations below
-    in one pass each, the same numbers), or None where the numpy path is the one: no
-    compiler, a NaN, a record no longer than the scale's window, a floor not one number or
-    one per axis."""
+    in one pass each, the same numbers; with a level and floors > 0, compiled_level_scores),
+    or None where the numpy path is the one: no compiler, a NaN, a record no longer than
+    the scale's window, a floor not one number or one per axis."""
     k, n = cols.shape
     floor = np.asarray(floor, dtype=float)
     lib = running_ranks.library() if n > 2 * SCALE_HALF_WINDOW + 1 and floor.shape in ((), (k,)) else None
     if lib is None or np.isnan(cols).any():
         return None
     size = 2 * MEDIAN_HALF_WINDOW + 1
+    if level is not None and bool(np.all(floor > 0.0)) and level >= 0.0:
+        # the residual and the scores in one compiled call (compiled_level_scores of
+        # compiled_abs_residual's a)
+        big = 2 * SCALE_HALF_WINDOW + 1
+        return running_ranks.compiled_level_axis_scores(
+            lib, cols, size, median_rank(size), big, median_rank(big), percentile_rank(big, UPPER_PERCENTILE),
+            MAD_TO_SIGMA, UPPER_TO_SIGMA, np.broadcast_to(floor, (k,)), MEDIAN_HALF_WINDOW, level)
     a = running_ranks.compiled_abs_residual(lib, cols, size, median_rank(size))
     if a is None:
         return None
@@ -366,12 +384,13 @@ def rescored(x: np.ndarray, x_old: np.ndarray, scores_old: np.ndarray, floor) ->
     return out
 
 
-def axis_scores_at(x: np.ndarray, floor, rows: np.ndarray) -> np.ndarray:
-    """(len(rows), 3) axis_scores(x, floor)[rows] for rows (sorted, distinct) of x (N, 3),
-    the same numbers bit for bit, computed from slices of x around them (as rescored: a
-    row's score reads the values within MEDIAN_HALF_WINDOW + SCALE_HALF_WINDOW of it, or
-    to the record's end, mirrored there as the whole record is), or from the whole record
-    when the rows are many or the record short."""
+def axis_scores_at(x: np.ndarray, floor, rows: np.ndarray, level: float | None = None) -> np.ndarray:
+    """(len(rows), 3) axis_scores(x, floor, level=level)[rows] for rows (sorted, distinct)
+    of x (N, 3), the same numbers bit for bit (every one exact for level None), computed
+    from slices of x around them (as rescored: a row's score reads the values within
+    MEDIAN_HALF_WINDOW + SCALE_HALF_WINDOW of it, or to the record's end, mirrored there as
+    the whole record is), or from the whole record when the rows are many or the record
+    short. With a level, a score at or below it may be another number at or below it."""
     x = np.ascontiguousarray(x, dtype=float)
     rows = np.asarray(rows, dtype=np.intp)
     n, size = len(x), 2 * SCALE_HALF_WINDOW + 1
@@ -379,7 +398,7 @@ def axis_scores_at(x: np.ndarray, floor, rows: np.ndarray) -> np.ndarray:
     if rows.size == 0:
         return np.zeros((0, x.shape[1] if x.ndim == 2 else 3))
     if n <= 4 * (size + 2 * reach) or rows.size * reach > n:
-        return axis_scores(x, floor)[rows]
+        return axis_scores(x, floor, level=level)[rows]
     breaks = np.flatnonzero(np.diff(rows) > 2 * reach)
     pieces = []
     for i0, i1 in zip(np.r_[0, breaks + 1].tolist(), np.r_[breaks, rows.size - 1].tolist()):
@@ -388,12 +407,13 @@ def axis_scores_at(x: np.ndarray, floor, rows: np.ndarray) -> np.ndarray:
             s1 = min(n, s0 + size + 1)
             s0 = max(0, s1 - size - 1)
         pieces.append((i0, i1, s0, s1))
-    # a slice's call costs about as much as SLICE_CALL_SAMPLES more samples of the record
-    if sum(s1 - s0 for _, _, s0, s1 in pieces) + SLICE_CALL_SAMPLES * len(pieces) >= n:
-        return axis_scores(x, floor)[rows]
+    # a slice's call costs about as much as SLICE_CALL_SAMPLES(_LEVEL) more samples of the record
+    call = SLICE_CALL_SAMPLES if level is None else SLICE_CALL_SAMPLES_LEVEL
+    if sum(s1 - s0 for _, _, s0, s1 in pieces) + call * len(pieces) >= n:
+        return axis_scores(x, floor, level=level)[rows]
     out = np.empty((rows.size, x.shape[1]))
     for i0, i1, s0, s1 in pieces:
-        out[i0:i1 + 1] = axis_scores(x[s0:s1], floor)[rows[i0:i1 + 1] - s0]
+        out[i0:i1 + 1] = axis_scores(x[s0:s1], floor, level=level)[rows[i0:i1 + 1] - s0]
     return out
 
 
@@ -406,8 +426,9 @@ def combined_scores(mine: np.ndarray, x: np.ndarray, floor, also=None, level: fl
 
     level None: every row. A level: s exact where it is above level and at or below level
     elsewhere (a row whose own scores are all at or below it is so whatever the others
-    say), the other tests scored (axis_scores_at, the same numbers) only on the rows that
-    can be above it: for a caller that reads s only above level."""
+    say), the other tests scored (axis_scores_at, exact above the level too) only on the
+    rows that can be above it: for a caller that reads s only above level (the minima and
+    maxima of scores exact above it and at or below it elsewhere are so too)."""
     if level is None:
         diff = axis_scores(x, floor, memo)
         s = row_max(np.minimum(mine, diff))
@@ -416,11 +437,11 @@ def combined_scores(mine: np.ndarray, x: np.ndarray, floor, also=None, level: fl
         return s
     s = row_max(mine)
     rows = np.flatnonzero(s > level)
-    diff = axis_scores_at(x, floor, rows)
+    diff = axis_scores_at(x, floor, rows, level)
     s[rows] = row_max(np.minimum(mine[rows], diff))
     if also is not None:
         keep = s[rows] > level
-        more = diff[keep] if isinstance(also, str) else axis_scores_at(also[0], also[1], rows[keep])
+        more = diff[keep] if isinstance(also, str) else axis_scores_at(also[0], also[1], rows[keep], level)
         s[rows[keep]] = np.minimum(s[rows[keep]], row_max(more))
     return s
 
@@ -464,6 +485,19 @@ def tail_threshold(s: np.ndarray, z: float, per_sample_p: float) -> float:
         return z
     beta = float(np.median(x)) / np.log(2.0)
     return max(z, TAIL_LEVEL + beta * float(np.log(x.size / (len(s) * per_sample_p))))
+
+
+def level_of(z: float) -> float | None:
+    """The level at or below which screen never reads a score's value, for the threshold z:
+    TAIL_LEVEL when z is above it (None: every score read). Every test of a score is
+    against a threshold above it: tail_threshold takes the scores above TAIL_LEVEL and
+    returns at least z, runs and clusters compare with that threshold, isolated and the
+    navigation's steps with Z_ISOLATED > TAIL_LEVEL, lone_outliers with z and with
+    ISOLATION_RATIO of a score above z; and the minima and maxima the screen takes of
+    scores are exact where they are above the level and at or below it elsewhere when
+    their operands are. So scores exact above it and at or below it elsewhere (axis_scores
+    with a level) give every glitch, count and peak the same bit for bit."""
+    return TAIL_LEVEL if z > TAIL_LEVEL else None
 
 
 def isolated(s: np.ndarray, a: int, b: int) -> bool:
@@ -534,15 +568,14 @@ def _imu_events(stream: str, imu: ImuData, ref_gyro, ref_acc, z: float, per_samp
     for i, (quantity, own, ref) in enumerate((("gyro", imu.w_ib_b_radps, ref_gyro), ("acc", imu.f_b_mps2, ref_acc))):
         own = np.asarray(own, dtype=float)
         q = memo.quantum(own)
-        mine = (own_scores[quantity] if own_scores is not None else
-                axis_scores(own, np.maximum(FLOORS[quantity], q), memo))
         # s is read only above TAIL_LEVEL when z is above it (tail_threshold's excesses, runs
-        # above z, isolated's Z_ISOLATED > TAIL_LEVEL): combined_scores scores the other tests
-        # only where it can be
+        # above z, isolated's Z_ISOLATED > TAIL_LEVEL): the stream's own scores are exact only
+        # above it (level_of), and combined_scores scores the other tests only where s can be
+        mine = (own_scores[quantity] if own_scores is not None else
+                axis_scores(own, np.maximum(FLOORS[quantity], q), memo, level_of(z)))
         same = also is not None and also[i] is ref and also[2] is floors
         third = None if also is None else "diff" if same else (own - also[i], np.maximum(also[2][quantity], q))
-        s = combined_scores(mine, own - ref, np.maximum(floors[quantity], q), third,
-                            TAIL_LEVEL if z > TAIL_LEVEL else None, memo)
+        s = combined_scores(mine, own - ref, np.maximum(floors[quantity], q), third, level_of(z), memo)
         for a, b in runs(s > tail_threshold(s, z, per_sample_p)):
             if b - a + 1 > MAX_BURST_SAMPLES or not isolated(s, a, b):
                 continue                            # longer than a burst, or a jolt: motion
@@ -615,7 +648,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
     tn = np.asarray(master.nav.t_s, dtype=float)
 
     # the navigation's resolution as rates: one quantum of attitude or velocity over a step
-    dt_nav = float(np.median(np.diff(tn))) if n_nav > 1 else 1.0
+    dt_nav = median_step_s(tn) if n_nav > 1 else 1.0
     q_att = float(np.max(memo.quantum(master.nav.rpy_rad))) / dt_nav
     q_vel = float(np.max(memo.quantum(master.nav.v_ned_mps))) / dt_nav
 
@@ -632,8 +665,8 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
         # sensor's (tested in 2., 3.), a manoeuvre's kink is motion the navigation saw too;
         # a step is the navigation's only when it disagrees with the sensor both ways
         # (its own scores are the ones its own test, 2. or 3., takes: kept for it)
-        other_own = {"gyro": axis_scores(wi, np.maximum(FLOORS["gyro"], memo.quantum(wi)), memo),
-                     "acc": axis_scores(fi, np.maximum(FLOORS["acc"], memo.quantum(fi)), memo)}
+        other_own = {"gyro": axis_scores(wi, np.maximum(FLOORS["gyro"], memo.quantum(wi)), memo, level_of(z)),
+                     "acc": axis_scores(fi, np.maximum(FLOORS["acc"], memo.quantum(fi)), memo, level_of(z))}
         spiky = lone_outliers(np.maximum(row_max(other_own["gyro"]), row_max(other_own["acc"])), z)
         if spiky.any():
             wi_b, fi_b = wi.copy(), fi.copy()
@@ -653,7 +686,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
             refs = [(w_ref, f_mean)] + ([bridged_refs] if bridged_refs is not None else [])
             diffs = [own - (w if quantity == "attitude" else np.einsum("kij,kj->ki", c_mid, f) + gravity_ned_mps2())
                      for w, f in refs]
-            axes = axis_scores(diffs[0], floor, memo)
+            axes = axis_scores(diffs[0], floor, memo, level_of(z))
             # the bridged reference differs from the measured one on the steps around the
             # bridged samples only: its scores are recomputed there (rescored), the same numbers
             per_ref = [row_max(axes)] + [row_max(rescored(d, diffs[0], axes, floor)) for d in diffs[1:]]
@@ -670,7 +703,7 @@ def screen(master: MasterData, slave: ImuData, *, false_alarm: float = FALSE_ALA
             master = _bridge_nav(master, epochs)
         counts["master_nav"] = int(nav_bad.sum())
         t_mid, w_att, a_vel, c_mid = rates if rates_of is master else nav_rates(master)
-        f_nav = np.einsum("kji,kj->ki", c_mid, a_vel - gravity_ned_mps2())      # C^T (dv/dt - g), body axes
+        f_nav = transposed_matvec3(c_mid, a_vel - gravity_ned_mps2())      # C^T (dv/dt - g), body axes
     else:
         t_mid, other, other_own = None, None, None
 

@@ -10,7 +10,7 @@ import pytest
 
 from aligner.core import cbuild, ins, ins_kernel
 from aligner.core.data import NavSolution
-from aligner.estimators.kalman.filter import MasterInputs
+from aligner.estimators.kalman.blocks import MasterInputs
 from aligner.estimators.kalman.model import imu_inputs, master_inputs, model_inputs
 from aligner.sim.simulator import simulate
 

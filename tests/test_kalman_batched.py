@@ -1,5 +1,5 @@
 """The Python Kalman filter's work formed for many feedback segments at once
-(aligner.estimators.kalman.filter.UpdateMatrices) and its steps on inputs in place
+(aligner.estimators.kalman.blocks.UpdateMatrices) and its steps on inputs in place
 (aligner.estimators.kalman.steps.ModelSteps.into): the same bits as per segment and as the
 two-call path."""
 from __future__ import annotations
@@ -9,6 +9,7 @@ import pytest
 from aligner.generated.kalman_state import LEVER, N_STATE
 
 from aligner.core.settings import KalmanSettings
+from aligner.estimators.kalman import blocks as KB
 from aligner.estimators.kalman import filter as KF
 from aligner.estimators.kalman import steps as KS
 from aligner.estimators.kalman.model import measurement_jacobians
@@ -38,7 +39,7 @@ def test_the_filter_is_the_same_to_the_bit_whatever_the_updates_formed_at_once(m
     entry of H is an elementwise expression of its own epoch's inputs)."""
     sim = simulate("S1", heading_deg=30.0, grade="paper", duration_s=60.0, seed=21)
     at_once = KF.run(sim.master, sim.slave, KalmanSettings(grade="paper"))
-    monkeypatch.setattr(KF, "_BLOCK_UPDATES", 1)
+    monkeypatch.setattr(KB, "BLOCK_UPDATES", 1)
     per_segment = KF.run(sim.master, sim.slave, KalmanSettings(grade="paper"))
     assert len(at_once.t_s) == 601
     for name in ("bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps", "nis",

@@ -22,7 +22,7 @@ HDRS := aligner_runtime.h aligner_ins.h aligner_kf.h aligner_kf_internal.h $(GEN
 
 all: $(BUILD)/libaligner_runtime.a $(BUILD)/libaligner_runtime.so $(BUILD)/aligner_stream $(BUILD)/bench_runtime \
      $(BUILD)/test_runtime $(BUILD)/aligner_rank.o $(BUILD)/aligner_diagnostics.o $(BUILD)/aligner_batch_ins.o $(BUILD)/aligner_batch_body.o \
-     $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_batch_solve.o $(BUILD)/aligner_glitch_scores.o \
+     $(BUILD)/aligner_filter_steps.o $(BUILD)/aligner_kalman_segments.o $(BUILD)/aligner_batch_solve.o $(BUILD)/aligner_glitch_scores.o \
      $(BUILD)/aligner_midpoints.o $(BUILD)/aligner_csv_floats.o
 
 $(BUILD):
@@ -85,6 +85,13 @@ $(BUILD)/aligner_batch_solve.o: aligner_batch_solve.c aligner_batch_solve.h $(HD
 # the Python Kalman filter's compiled step loop (aligner/estimators/kalman/steps.py builds
 # it alone, with the generated model); compiled here for the strict check
 $(BUILD)/aligner_filter_steps.o: aligner_filter_steps.c aligner_filter_steps.h $(HDRS) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+
+# the Python Kalman filter's feedback segments in one call (aligner/estimators/kalman/segment_runs.py
+# builds it with the step loop, the generated model and the batch strapdown); compiled here
+# for the strict check
+$(BUILD)/aligner_kalman_segments.o: aligner_kalman_segments.c aligner_kalman_segments.h aligner_filter_steps.h \
+                                    aligner_batch_ins.h $(HDRS) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
 $(BUILD)/csv_io.o: csv_io.c csv_io.h | $(BUILD)

@@ -18,6 +18,7 @@ import pytest
 
 from aligner.core import cbuild, generated_kernels, ins_kernel
 from aligner.diagnostics import compiled as diagnostics_compiled
+from aligner.estimators.kalman import segment_runs as kalman_segment_runs
 from aligner.estimators.kalman import steps as kalman_steps
 from aligner.records import running_ranks
 from aligner.runtime import c_backend as CB
@@ -47,11 +48,11 @@ def test_every_folder_of_the_package_is_a_package():
 def test_c_sources_are_found_through_the_package():
     """The translation units of the runtime and of every compiled helper (the batch
     strapdown, the generated per-epoch functions, the diagnostics' loops, the Kalman
-    filter's steps, the running ranks) are in the folders shipped as package data."""
+    filter's steps and its segments, the running ranks) are in the folders shipped as package data."""
     dirs = {cbuild.source_dir(p) for p in cbuild.SOURCE_PACKAGES}
     assert dirs == {ROOT / "c", ROOT / "generated" / "c"}
     helpers = (ins_kernel.SOURCES + generated_kernels.SOURCES + diagnostics_compiled.SOURCES + kalman_steps.SOURCES
-               + running_ranks.SOURCES)
+               + kalman_segment_runs.SOURCES + running_ranks.SOURCES)
     for name in CB.RUNTIME_SOURCES + helpers:
         assert any((d / name).is_file() for d in dirs), name
     with pytest.raises(RuntimeError, match="no_such_source.c"):

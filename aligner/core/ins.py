@@ -71,6 +71,14 @@ _TOL_POS_M = 1e-8
 _MAX_SWEEPS = 40
 
 
+def instant_kernel_constants() -> tuple[np.ndarray, float, float, float, int]:
+    """(gauss, block_seconds, tol_v_mps, tol_pos_m, max_sweeps): what :func:`integrate` gives
+    the compiled strapdown for instant samples (c/aligner_batch_ins.h
+    aligner_batch_integrate_instant), for a compiled caller that runs that kernel itself
+    (aligner.estimators.kalman.segment_runs: the same call, the same bits)."""
+    return _GAUSS.copy(), _BLOCK_SECONDS, _TOL_V_MPS, _TOL_POS_M, _MAX_SWEEPS
+
+
 def integrate(t_s, f_b_mps2, w_ib_b_radps, initial: NavState, imu_samples: str = INSTANT, *,
               q0_wxyz=None, return_quaternions: bool = False, gravity: str = "wgs84", euler: bool = True,
               checked: bool = False):

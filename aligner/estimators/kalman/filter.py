@@ -34,6 +34,7 @@ from ...runtime.streaming import integrate as integrate_streaming
 from ..backends import backend_function
 from ..differential import flags_on
 from ..segments import sym_to_matrix
+from . import segment_runs
 from .blocks import MasterInputs, UpdateMatrices
 from .model import (
     discrete_model,
@@ -416,6 +417,15 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     meas_u8 = np.ascontiguousarray(meas, dtype=np.uint8)
     meas_at = address(meas_u8)
     bridged_any = bool(q_scale.any())
+    # the feedback segments many at a time in one compiled call where it makes them as the
+    # loop below does (None: the loop makes every one)
+    runs = segment_runs.prepare(compiled=compiled, model_steps_ready=model_steps is not None, streaming=streaming,
+                                samples=slave.samples, per_update=per_update, bridged_any=bridged_any, keep=keep,
+                                parts=parts, attitude_form=s.attitude_form, gravity=s.gravity, t_s=t,
+                                f_b_mps2=slave.f_b_mps2, w_ib_b_radps=slave.w_ib_b_radps, meas_u8=meas_u8,
+                                upd=upd_all, nav=nav, bounds=bounds, seg_first=seg_first,
+                                flex_omega_radps=flex_omega, flex_zeta=flex_zeta, q_psd=q_psd, d=d, r_diag=r_diag,
+                                feedback=s.mode == "feedback")
     for pass_no in range(n_passes):
         corr_g, corr_a, corr_mu, corr_ma, corr_mg = (c.copy() for c in corr0)
         _require_finite(corr_g, corr_a, corr_mu, corr_ma, corr_mg)
@@ -459,7 +469,27 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         master_in = MasterInputs(nav)
         rot_mu: np.ndarray | None = None
         mu_of_rot = b""
-        for i_seg, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+        # the compiled segments (aligner.estimators.kalman.segment_runs) keep the corrections'
+        # rotation at the identity, as there is no misalignment state: only where it starts so
+        rot_identity = runs is not None and bool(np.array_equal(Rotation.from_rotvec(corr_mu).as_matrix(), np.eye(3)))
+        i_seg = 0
+        while i_seg < len(bounds) - 1:
+            if rot_identity and q_start is not None:
+                # the segments from here on by one compiled call as far as it makes them (the
+                # loop's statements, the same bits); the next one, if any, is the loop's below
+                assert runs is not None and pre is not None
+                made, x, p, (corr_g, corr_a, corr_mu, corr_ma, corr_mg), q_start, start, seg_corr, fed = runs.run(
+                    i_seg, x, p, (corr_g, corr_a, corr_mu, corr_ma, corr_mg), q_start, start, pre, master_in, rows)
+                if made:
+                    arithmetic = COMPILED
+                    blk_corr.extend(seg_corr)
+                    blk_counts.extend(seg_first[k + 1] - seg_first[k] for k in range(i_seg, i_seg + made))
+                    feedback_at.extend(fed)
+                    i_seg += made
+                    u_run = seg_first[i_seg]
+                    if i_seg == len(bounds) - 1:
+                        break
+            a, b = bounds[i_seg], bounds[i_seg + 1]
             seg = slice(a, b + 1)
             if rot_mu is None or corr_mu.tobytes() != mu_of_rot:
                 # C_sb_hat^T, formed again only when the fed-back misalignment changed (to the bit)
@@ -595,6 +625,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 else:
                     x = np.zeros(ns)
                 feedback_at.append(t[b])
+            i_seg += 1
 
         est, sig = _update_rows(rows.x, rows.p_diag, blk_corr, blk_counts, keep, d, est0, sig0)
         # relinearise: the next pass starts from this pass's final estimate (see docs/methods/kalman.md)

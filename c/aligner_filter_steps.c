@@ -25,6 +25,57 @@
 #define PAD(n) (((n) + 7) / 8 * 8)
 #define NPAD PAD(NMAX)
 
+/* combine_rows for rows of 16 columns (9 to 16 states padded): the two chunks of 8 in one
+ * pass over the terms, sixteen sums in registers (each column's sum still its own, term
+ * by term in the same order: the same bits as the chunks one after the other), so that
+ * each term's column and coefficient are read once, not once a chunk */
+static void combine_rows16(long cnt, const long *ks, const double *coef, const double *b, long ldb, double *out)
+{
+    const double *b0 = b + ks[0] * ldb;
+    double a = coef[0];
+    double s0 = 0.0 + a * b0[0], s1 = 0.0 + a * b0[1], s2 = 0.0 + a * b0[2], s3 = 0.0 + a * b0[3];
+    double s4 = 0.0 + a * b0[4], s5 = 0.0 + a * b0[5], s6 = 0.0 + a * b0[6], s7 = 0.0 + a * b0[7];
+    double s8 = 0.0 + a * b0[8], s9 = 0.0 + a * b0[9], s10 = 0.0 + a * b0[10], s11 = 0.0 + a * b0[11];
+    double s12 = 0.0 + a * b0[12], s13 = 0.0 + a * b0[13], s14 = 0.0 + a * b0[14], s15 = 0.0 + a * b0[15];
+    long c;
+    for (c = 1; c < cnt; c++) {
+        const double *bc = b + ks[c] * ldb;
+        a = coef[c];
+        s0 += a * bc[0];
+        s1 += a * bc[1];
+        s2 += a * bc[2];
+        s3 += a * bc[3];
+        s4 += a * bc[4];
+        s5 += a * bc[5];
+        s6 += a * bc[6];
+        s7 += a * bc[7];
+        s8 += a * bc[8];
+        s9 += a * bc[9];
+        s10 += a * bc[10];
+        s11 += a * bc[11];
+        s12 += a * bc[12];
+        s13 += a * bc[13];
+        s14 += a * bc[14];
+        s15 += a * bc[15];
+    }
+    out[0] = s0;
+    out[1] = s1;
+    out[2] = s2;
+    out[3] = s3;
+    out[4] = s4;
+    out[5] = s5;
+    out[6] = s6;
+    out[7] = s7;
+    out[8] = s8;
+    out[9] = s9;
+    out[10] = s10;
+    out[11] = s11;
+    out[12] = s12;
+    out[13] = s13;
+    out[14] = s14;
+    out[15] = s15;
+}
+
 /* out[j] = sum over c < cnt of coef[c] b[ks[c]][j] (b row-major, rows of ldb), j < cols
  * (a multiple of 8: every caller passes a padded row length, PAD(n)): each sum 0.0 + its
  * first term, then the others in ascending c, as a dot product adds them. Eight columns
@@ -35,6 +86,10 @@ static void combine_rows(long cols, long cnt, const long *ks, const double *coef
                          double *out)
 {
     long j, c;
+    if (cols == 16) {
+        combine_rows16(cnt, ks, coef, b, ldb, out);
+        return;
+    }
     for (j = 0; j + 8 <= cols; j += 8) {
         const double *b0 = b + ks[0] * ldb + j;
         double a = coef[0];

@@ -51,6 +51,18 @@ static void quat_from_rotvec(const double *v, double *q)
     q[3] = s * v[2];
 }
 
+/* aligner.runtime.streaming.quat_from_euler: (w, x, y, z) of C_b^n = Rz(yaw) Ry(pitch) Rx(roll) */
+static void quat_from_euler(const double *rpy, double *q)
+{
+    double cr = cos(0.5 * rpy[0]), sr = sin(0.5 * rpy[0]);
+    double cp = cos(0.5 * rpy[1]), sp = sin(0.5 * rpy[1]);
+    double cy = cos(0.5 * rpy[2]), sy = sin(0.5 * rpy[2]);
+    q[0] = cr * cp * cy + sr * sp * sy;
+    q[1] = sr * cp * cy - cr * sp * sy;
+    q[2] = cr * sp * cy + sr * cp * sy;
+    q[3] = cr * cp * sy - sr * sp * cy;
+}
+
 /* aligner.runtime.streaming.rotvec_between(q_master, q_slave) */
 static void rotvec_between(const double *qm, const double *qs, double *eps)
 {
@@ -100,9 +112,10 @@ long aligner_kalman_segments_work_doubles(long max_epochs, long m)
 
 long aligner_kalman_segments(long n_seg, const long *bounds, const long *seg_first, long n_epochs, const double *t_s,
                              const double *f_b_mps2, const double *w_ib_b_radps, const unsigned char *meas,
-                             const long *upd, const double *nav_v_ned_mps, long k0, const double *dt_s,
+                             const long *upd, const double *nav_rpy_rad, const double *nav_v_ned_mps, long k0,
+                             const double *dt_s,
                              const double *rpy_mid, const double *v_mid, const double *lat_mid, const double *h_mid,
-                             long u0, const double *h, const double *q_master, long n_parts, const long *parts, long n,
+                             long u0, const double *h, long n_parts, const long *parts, long n,
                              const long *keep, const double *flex_omega_radps, const double *flex_zeta,
                              const double *q_psd, const double *d, const double *r_diag, int gravity_model,
                              const double *gauss, double block_seconds, double tol_v_mps, double tol_pos_m,
@@ -176,12 +189,13 @@ long aligner_kalman_segments(long n_seg, const long *bounds, const long *seg_fir
                     zr[1] = v[3 * ii + 1] - nav_v_ned_mps[3 * k + 1];
                     zr[2] = v[3 * ii + 2] - nav_v_ned_mps[3 * k + 2];
                 } else {
-                    double qs[4];
+                    double qs[4], qm[4];
+                    quat_from_euler(nav_rpy_rad + 3 * k, qm);   /* the master's (measurement_values' q_master) */
                     qs[0] = q_att[4 * ii + 3];
                     qs[1] = q_att[4 * ii];
                     qs[2] = q_att[4 * ii + 1];
                     qs[3] = q_att[4 * ii + 2];
-                    rotvec_between(q_master + 4 * (u - u0), qs, zr);
+                    rotvec_between(qm, qs, zr);
                 }
             }
         }
@@ -195,10 +209,11 @@ long aligner_kalman_segments(long n_seg, const long *bounds, const long *seg_fir
             xn[j] = x[j];
         for (j = 0; j < n * n; j++)
             pn[j] = p[j];
-        rc = aligner_filter_model_steps(n, keep, b - a, rpy_mid + 3 * (a - k0), v_mid + 3 * (a - k0), lat_mid + (a - k0),
-                                        h_mid + (a - k0), fm, wm, flex_omega_radps, flex_zeta, q_psd, dt_s + (a - k0),
-                                        0, d, m, meas + a + 1, h + (us - u0) * m * n, z, r_diag, xn, pn,
-                                        x_rows + us * n, p_diag_rows + us * n, nis_rows + us, white_rows + us * m);
+        rc = aligner_filter_model_steps(n, keep, b - a, rpy_mid + 3 * (a - k0), v_mid + 3 * (a - k0),
+                                        lat_mid + (a - k0), h_mid + (a - k0), fm, wm, flex_omega_radps, flex_zeta,
+                                        q_psd, dt_s + (a - k0), 0, d, m, meas + a + 1, h + (us - u0) * m * n, z,
+                                        r_diag, xn, pn, x_rows + us * n, p_diag_rows + us * n, nis_rows + us,
+                                        white_rows + us * m);
         if (rc != n_upd)
             return i;
         for (c = 0; c < NCORR; c++)

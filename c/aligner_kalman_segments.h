@@ -30,13 +30,14 @@ long aligner_kalman_segments_work_doubles(long max_epochs, long m);
 
 /* Segments 0..n_seg-1 of a filter pass, segment i the epochs bounds[i]..bounds[i+1] of the
  * record (n_epochs epochs: t_s, the slave's f_b_mps2, w_ib_b_radps (n_epochs x 3), the
- * update flags meas (n_epochs), the master's velocity nav_v_ned_mps (n_epochs x 3)), its
- * updates upd[seg_first[i]..seg_first[i+1]-1] (the update epochs of the pass; the rows'
- * indices).
+ * update flags meas (n_epochs), the master's attitude nav_rpy_rad and velocity nav_v_ned_mps
+ * (n_epochs x 3)), its updates upd[seg_first[i]..seg_first[i+1]-1] (the update epochs of
+ * the pass; the rows' indices).
  * The model inputs of the master (aligner.estimators.kalman.model.master_inputs: dt_s,
  * rpy_mid (x 3), v_mid (x 3), lat_mid, h_mid) from step k0 on; the updates' scaled H
- * (m x n each) and the master's attitude quaternions q_master (w, x, y, z) from update u0
- * on; the n_parts measurement parts (ALIGNER_SEGMENTS_*; m = 3 n_parts).
+ * (m x n each) from update u0 on; the n_parts measurement parts (ALIGNER_SEGMENTS_*;
+ * m = 3 n_parts; the attitude's master quaternion formed from nav_rpy_rad as
+ * aligner.runtime.streaming.quat_from_euler forms it).
  * The model: the n kept states keep, flexure omega and zeta (3), q_psd, the scales d (n),
  * r_diag (m): aligner_filter_model_steps'. The INS: the gravity model, gauss
  * (ALIGNER_BATCH_GAUSS), block_seconds, tol_v_mps, tol_pos_m, max_sweeps:
@@ -58,9 +59,10 @@ long aligner_kalman_segments_work_doubles(long max_epochs, long m);
  * that one; -1 for arguments outside the sizes. */
 long aligner_kalman_segments(long n_seg, const long *bounds, const long *seg_first, long n_epochs, const double *t_s,
                              const double *f_b_mps2, const double *w_ib_b_radps, const unsigned char *meas,
-                             const long *upd, const double *nav_v_ned_mps, long k0, const double *dt_s,
+                             const long *upd, const double *nav_rpy_rad, const double *nav_v_ned_mps, long k0,
+                             const double *dt_s,
                              const double *rpy_mid, const double *v_mid, const double *lat_mid, const double *h_mid,
-                             long u0, const double *h, const double *q_master, long n_parts, const long *parts, long n,
+                             long u0, const double *h, long n_parts, const long *parts, long n,
                              const long *keep, const double *flex_omega_radps, const double *flex_zeta,
                              const double *q_psd, const double *d, const double *r_diag, int gravity_model,
                              const double *gauss, double block_seconds, double tol_v_mps, double tol_pos_m,

@@ -63,30 +63,30 @@ class UpdateMatrices:
         self.quaternions = "attitude" in parts and attitude_form == "rotvec"
         self.lo = self.hi = 0
         self.h: np.ndarray = np.zeros((0, 3 * len(parts), len(keep)))
-        self.q: list = []
-        self.q_array: np.ndarray | None = None
+        self.q: list | None = None
 
     def rows(self, u0: int, u1: int) -> tuple[np.ndarray, list | None]:
         """(H (u1 - u0, m, n) scaled by d, the master quaternions or None) of updates u0..u1-1."""
         self._cover(u0, u1)
-        q = self.q[u0 - self.lo:u1 - self.lo] if self.quaternions else None
-        return self.h[u0 - self.lo:u1 - self.lo], q
+        if not self.quaternions:
+            return self.h[u0 - self.lo:u1 - self.lo], None
+        if self.q is None:
+            self.q = master_quaternions(self.nav, self.upd[self.lo:self.hi])
+        return self.h[u0 - self.lo:u1 - self.lo], self.q[u0 - self.lo:u1 - self.lo]
 
-    def block(self, u0: int) -> tuple[int, int, np.ndarray, np.ndarray | None]:
-        """(lo, hi, H (hi - lo, m, n) C-contiguous, the master quaternions (hi - lo, 4) (w,
-        x, y, z) or None) of the block of updates lo..hi-1 that holds update u0 (formed
-        from u0 when none does): what the compiled segments take
-        (aligner.estimators.kalman.segment_runs)."""
+    def block(self, u0: int) -> tuple[int, int, np.ndarray]:
+        """(lo, hi, H (hi - lo, m, n) C-contiguous) of the block of updates lo..hi-1 that
+        holds update u0 (formed from u0 when none does): what the compiled segments take
+        (aligner.estimators.kalman.segment_runs), which form the master's quaternions themselves."""
         self._cover(u0, u0 + 1)
-        if self.quaternions and self.q_array is None:
-            self.q_array = np.array(self.q, dtype=float).reshape(-1, 4)
-        return self.lo, self.hi, self.h, self.q_array if self.quaternions else None
+        return self.lo, self.hi, self.h
 
     def _cover(self, u0: int, u1: int) -> None:
+        """H of a block of updates from u0 holding u1 - 1, unless the block formed holds u0..u1-1
+        (its quaternions formed when first asked for)."""
         if not (self.lo <= u0 and u1 <= self.hi):
             self.lo, self.hi = u0, min(len(self.upd), max(u1, u0 + BLOCK_UPDATES))
             ks = self.upd[self.lo:self.hi]
             h = measurement_jacobians(self.parts, self.form, self.nav, ks, np.zeros((len(ks), 3)))
             self.h = np.ascontiguousarray(h[:, :, self.keep] * self.d[None, None, :])
-            self.q = master_quaternions(self.nav, ks) if self.quaternions else []
-            self.q_array = None
+            self.q = None

@@ -45,7 +45,7 @@ def declare(lib: ctypes.CDLL) -> None:
     vp, lg, it, db = ctypes.c_void_p, ctypes.c_long, ctypes.c_int, ctypes.c_double
     lib.aligner_kalman_segments_work_doubles.argtypes = [lg, lg]
     lib.aligner_kalman_segments_work_doubles.restype = lg
-    args = ([lg, vp, vp, lg] + [vp] * 6 + [lg] + [vp] * 5 + [lg, vp, vp, lg, vp, lg] + [vp] * 6
+    args = ([lg, vp, vp, lg] + [vp] * 7 + [lg] + [vp] * 5 + [lg, vp, lg, vp, lg] + [vp] * 6
             + [it, vp, db, db, db, it, db, it] + [vp] * 11 + [lg])
     lib.aligner_kalman_segments.argtypes = args  # type: ignore[assignment]  # c_long, c_int, c_double and c_void_p
     lib.aligner_kalman_segments.restype = lg
@@ -72,7 +72,8 @@ class SegmentRuns:
                  seg_first, parts, keep, flex_omega_radps, flex_zeta, q_psd, d, r_diag, gravity: str,
                  feedback: bool):
         self.lib = lib
-        self.arrays = [np.ascontiguousarray(a, dtype=float) for a in (t_s, f_b_mps2, w_ib_b_radps, nav.v_ned_mps)]
+        self.arrays = [np.ascontiguousarray(a, dtype=float) for a in (t_s, f_b_mps2, w_ib_b_radps, nav.rpy_rad,
+                                                                       nav.v_ned_mps)]
         self.meas = np.ascontiguousarray(meas_u8, dtype=np.uint8)
         self.upd, self.bounds, self.seg_first = _longs(upd), _longs(bounds), _longs(seg_first)
         self.first_list = [int(u) for u in seg_first]
@@ -91,7 +92,7 @@ class SegmentRuns:
         self.work = np.empty(max(self.work_doubles, 1))
         self.fixed = (address(self.bounds), address(self.seg_first), len(self.arrays[0]),
                       *(address(a) for a in self.arrays[:3]), address(self.meas), address(self.upd),
-                      address(self.arrays[3]))
+                      address(self.arrays[3]), address(self.arrays[4]))
         self.model_at = (len(self.parts), address(self.parts), self.n, address(self.keep),
                          *(address(a) for a in self.model))
         self.t = self.arrays[0]
@@ -116,17 +117,16 @@ class SegmentRuns:
             u = self.first_list[i]
             if u >= len(pre.upd):
                 break
-            lo, hi, h, q = pre.block(u)
+            lo, hi, h = pre.block(u)
             # the segments whose updates all lie in the block
             j = bisect.bisect_right(self.first_list, hi, lo=i + 1) - 1
             if j <= i:
                 break
             k0 = int(self.bounds[i])
             a_dt, a_rpy, a_v, a_lat, a_h = master_in.addresses(k0, int(self.bounds[j]))
-            q_at = address(q) if q is not None else None
             done = int(self.lib.aligner_kalman_segments(
                 j - i, self.fixed[0] + 8 * i, self.fixed[1] + 8 * i, *self.fixed[2:], k0, a_dt, a_rpy, a_v, a_lat,
-                a_h, lo, address(h), q_at, *self.model_at, *self.ins_args, int(self.feedback), *state,
+                a_h, lo, address(h), *self.model_at, *self.ins_args, int(self.feedback), *state,
                 address(seg_corr) + (i - i0) * N_CORR * 8, address(self.work), self.work_doubles))
             if done < 0:
                 raise ValueError(f"aligner_kalman_segments refused its arguments ({self.n} states, {self.m} rows)")

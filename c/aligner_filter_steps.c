@@ -187,7 +187,7 @@ static long row_terms(long inner, const double *a, long zero_k, long *ks, double
  * zeros keeps one term (a zero product) added to 0.0, as a dot product. */
 static void propagate(long n, const double *phi, const double *qd, double *x, double *p)
 {
-    double xt[NMAX], pp[NMAX * NPAD], tt[NPAD * NPAD], u[NPAD * NPAD], coef[NMAX * NMAX];
+    double xt[NMAX], pp[NMAX * NPAD], tt[NPAD * NPAD], ut[NPAD * NPAD], coef[NMAX * NMAX];
     long nz[NMAX * NMAX], cnt[NMAX];
     long i, j, c, ld = PAD(n);
     for (i = 0; i < n; i++)
@@ -205,11 +205,12 @@ static void propagate(long n, const double *phi, const double *qd, double *x, do
         combine_column(ld, cnt[i], nz + i * n, coef + i * n, pp, ld, tt + i, ld);
     }
     pad_columns(n, n, tt, ld);
-    for (j = 0; j < n; j++)                     /* u = t Phi^T, column j: sum over k of phi[j][k] t^T[k][.] */
-        combine_column(ld, cnt[j], nz + j * n, coef + j * n, tt, ld, u + j, ld);
-    for (i = 0; i < n; i++)
+    for (j = 0; j < n; j++)                     /* u = t Phi^T, column j as row j of u^T: the sum over k of
+                                                 * phi[j][k] t^T[k][.] */
+        combine_rows(ld, cnt[j], nz + j * n, coef + j * n, tt, ld, ut + j * ld);
+    for (i = 0; i < n; i++)                     /* u^T read by columns: no column of u written apart */
         for (j = 0; j < n; j++)
-            p[i * n + j] = u[i * ld + j] + qd[i * n + j];
+            p[i * n + j] = ut[j * ld + i] + qd[i * n + j];
 }
 
 /* One Joseph-form update (aligner.estimators.kalman.model.joseph_update); white (m) and
@@ -419,9 +420,10 @@ static void series_step(long n, long w, const double *fs, const double *gs, cons
                         int third, double *ph, double *qs)
 {
     double fdt[NMAX * NPAD], sq[NMAX * NPAD], qc[NMAX * NPAD], fqc[NMAX * NPAD];
-    double gq[NMAX * NMAX], gt[NMAX * NPAD];
+    double gq[NMAX * NMAX], gt[NMAX * NPAD], fc[NMAX * NMAX], fdc[NMAX * NMAX];
     double h2 = dt * dt / 2.0;
-    long i, j, a, ld = PAD(n);
+    long fk[NMAX * NMAX], fcnt[NMAX];
+    long i, j, a, c, ld = PAD(n);
     if (n < 1 || w < 1)       /* refused by the callers; said here so that the compiler knows every row is set */
         return;
     for (i = 0; i < n; i++) {
@@ -430,7 +432,16 @@ static void series_step(long n, long w, const double *fs, const double *gs, cons
         for (; j < ld; j++)
             fdt[i * ld + j] = fdt[i * ld + n - 1];
     }
-    product(n, n, ld, ld, fdt, fdt, ld, sq, ld);
+    /* F's nonzero entries by rows, once for both products by F (product's terms of F's rows
+     * and of F dt's: an entry of F dt is zero where F's is, so F's terms hold F dt's, and
+     * one that underflowed to zero adds a zero product: the same sums while finite) */
+    for (i = 0; i < n; i++) {
+        fcnt[i] = row_terms(n, fs + i * n, n - 1, fk + i * n, fc + i * n);
+        for (c = 0; c < fcnt[i]; c++)
+            fdc[i * n + c] = fc[i * n + c] * dt;
+    }
+    for (i = 0; i < n; i++)                   /* (F dt)^2 */
+        combine_rows(ld, fcnt[i], fk + i * n, fdc + i * n, fdt, ld, sq + i * ld);
     for (i = 0; i < n; i++)                   /* I + F dt, then + (F dt)^2 / 2 */
         for (j = 0; j < n; j++)
             ph[i * n + j] = (i == j ? fdt[i * ld + j] + 1.0 : fdt[i * ld + j]) + sq[i * ld + j] * 0.5;
@@ -439,7 +450,8 @@ static void series_step(long n, long w, const double *fs, const double *gs, cons
             gq[i * w + a] = gs[i * w + a] * q_psd[a];
     pad_transpose(n, w, gs, w, gt, ld);       /* G^T, padded */
     product(n, w, w, ld, gq, gt, ld, qc, ld);  /* Qc = (G diag(q)) G^T, by rows */
-    product(n, n, n, ld, fs, qc, ld, fqc, ld);
+    for (i = 0; i < n; i++)                   /* F Qc */
+        combine_rows(ld, fcnt[i], fk + i * n, fc + i * n, qc, ld, fqc + i * ld);
     for (i = 0; i < n; i++)
         for (j = 0; j < n; j++)
             qs[i * n + j] = (fqc[i * ld + j] + fqc[j * ld + i]) * h2 + qc[i * ld + j] * dt;

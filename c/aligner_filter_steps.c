@@ -220,9 +220,9 @@ static int joseph(long n, long m, const double *h, const double *z, const double
 {
     double ph[NMAX * ZMAX], s[ZMAX * ZMAX], l[ZMAX * ZMAX], li[ZMAX * ZMAX], innov[ZMAX];
     double lhp[ZMAX * NMAX], kt[ZMAX * NPAD], ktr[ZMAX * NMAX], ikh[NMAX * NMAX];
-    double pp[NMAX * NPAD], tt[NPAD * NPAD], v[NPAD * NPAD], kr[NMAX * NPAD];
-    double hcoef[ZMAX * NMAX], coef[NMAX];
-    long hk[ZMAX * NMAX], hcnt[ZMAX], ks[NMAX], ak[ZMAX];
+    double pp[NMAX * NPAD], tt[NPAD * NPAD], vt[NPAD * NPAD], kr[NMAX * NPAD];
+    double hcoef[ZMAX * NMAX], coef[NMAX], icoef[NMAX * NMAX];
+    long hk[ZMAX * NMAX], hcnt[ZMAX], iks[NMAX * NMAX], icnt[NMAX], ak[ZMAX];
     unsigned char hcol[NMAX];
     long i, j, k, a, b, c, ld = PAD(n);
     /* H's nonzero entries by rows (a few a row: the sums below over them only, in the
@@ -332,14 +332,13 @@ static int joseph(long n, long m, const double *h, const double *z, const double
         }
     pad_rows(n, n, p, n, pp, ld);               /* P, padded */
     for (i = 0; i < n; i++) {                   /* t = (I - K H) P over the row's nonzero entries, as t^T */
-        long cnt = row_terms(n, ikh + i * n, 0, ks, coef);
-        combine_column(ld, cnt, ks, coef, pp, ld, tt + i, ld);
+        icnt[i] = row_terms(n, ikh + i * n, 0, iks + i * n, icoef + i * n);
+        combine_column(ld, icnt[i], iks + i * n, icoef + i * n, pp, ld, tt + i, ld);
     }
     pad_columns(n, n, tt, ld);
-    for (j = 0; j < n; j++) {                   /* v = t (I - K H)^T, column j: sum over k of ikh[j][k] t^T[k][.] */
-        long cnt = row_terms(n, ikh + j * n, 0, ks, coef);
-        combine_column(ld, cnt, ks, coef, tt, ld, v + j, ld);
-    }
+    for (j = 0; j < n; j++)                     /* v = t (I - K H)^T, column j as row j of v^T: the sum over k
+                                                 * of ikh[j][k] t^T[k][.] (the row's terms found above) */
+        combine_rows(ld, icnt[j], iks + j * n, icoef + j * n, tt, ld, vt + j * ld);
     for (a = 0; a < m; a++)                     /* K^T diag(r): K R K^T as (kt r) kt */
         for (i = 0; i < n; i++)
             ktr[a * n + i] = kt[a * ld + i] * r[a];
@@ -348,9 +347,9 @@ static int joseph(long n, long m, const double *h, const double *z, const double
             coef[a] = ktr[a * n + i];
         combine_rows(ld, m, ak, coef, kt, ld, kr + i * ld);
     }
-    for (i = 0; i < n; i++)                     /* (I - K H) P (I - K H)^T + K R K^T */
+    for (i = 0; i < n; i++)                     /* (I - K H) P (I - K H)^T + K R K^T, v^T read by columns */
         for (j = 0; j < n; j++)
-            p[i * n + j] = v[i * ld + j] + kr[i * ld + j];
+            p[i * n + j] = vt[j * ld + i] + kr[i * ld + j];
     for (i = 0; i < n; i++)                     /* symmetrised */
         for (j = 0; j < i; j++) {
             double v = 0.5 * (p[i * n + j] + p[j * n + i]);
@@ -413,17 +412,39 @@ static void product(long rows, long inner, long lda, long cols, const double *a,
     }
 }
 
-/* third: Qd with the term F Qc F^T dt^3 / 3 too (an interval's one step, settings.propagation
+/* sc: NULL, or Phi and Qd scaled as the filter scales them (struct scaling), each entry
+ * as it is made (the same operations as a pass after: the same bits).
+ * third: Qd with the term F Qc F^T dt^3 / 3 too (an interval's one step, settings.propagation
  * "update": aligner.estimators.kalman.model.series_discretise). The products' right
  * factors and results are held with rows of PAD(n) (the pad as PAD says). */
+/* the filter's scaling of Phi and Qd to its state x = D x_s (aligner_filter_model_steps):
+ * d, 1 / d, d_i d_j and where that product is positive and finite (a zero entry of Qd
+ * divided by it is that zero, its sign too: not divided) */
+struct scaling {
+    const double *d, *inv_d, *dd;
+    const unsigned char *dd_pos;
+};
+
+/* Phi_ij scaled: (Phi_ij (1 / d_i)) d_j */
+static double scale_phi(const struct scaling *sc, long i, long j, double v)
+{
+    return v * sc->inv_d[i] * sc->d[j];
+}
+
+/* Qd_ij scaled: Qd_ij / (d_i d_j), a zero left as it is where that product is positive and finite */
+static double scale_qd(const struct scaling *sc, long n, long i, long j, double v)
+{
+    return (v != 0.0 || !sc->dd_pos[i * n + j]) ? v / sc->dd[i * n + j] : v;
+}
+
 static void series_step(long n, long w, const double *fs, const double *gs, const double *q_psd, double dt,
-                        int third, double *ph, double *qs)
+                        int third, const struct scaling *sc, double *ph, double *qs)
 {
     double fdt[NMAX * NPAD], sq[NMAX * NPAD], qc[NMAX * NPAD], fqc[NMAX * NPAD];
     double gq[NMAX * NMAX], gt[NMAX * NPAD], fc[NMAX * NMAX], fdc[NMAX * NMAX];
     double h2 = dt * dt / 2.0;
-    long fk[NMAX * NMAX], fcnt[NMAX];
-    long i, j, a, c, ld = PAD(n);
+    long fk[NMAX * NMAX], fcnt[NMAX], gk[NMAX * NMAX], gcnt[NMAX];
+    long i, j, c, ld = PAD(n);
     if (n < 1 || w < 1)       /* refused by the callers; said here so that the compiler knows every row is set */
         return;
     for (i = 0; i < n; i++) {
@@ -443,25 +464,36 @@ static void series_step(long n, long w, const double *fs, const double *gs, cons
     for (i = 0; i < n; i++)                   /* (F dt)^2 */
         combine_rows(ld, fcnt[i], fk + i * n, fdc + i * n, fdt, ld, sq + i * ld);
     for (i = 0; i < n; i++)                   /* I + F dt, then + (F dt)^2 / 2 */
-        for (j = 0; j < n; j++)
-            ph[i * n + j] = (i == j ? fdt[i * ld + j] + 1.0 : fdt[i * ld + j]) + sq[i * ld + j] * 0.5;
-    for (i = 0; i < n; i++)                   /* G diag(q) */
-        for (a = 0; a < w; a++)
-            gq[i * w + a] = gs[i * w + a] * q_psd[a];
+        for (j = 0; j < n; j++) {
+            double v = (i == j ? fdt[i * ld + j] + 1.0 : fdt[i * ld + j]) + sq[i * ld + j] * 0.5;
+            ph[i * n + j] = sc ? scale_phi(sc, i, j, v) : v;
+        }
+    /* G diag(q)'s terms by rows over G's nonzero entries (an entry of G diag(q) is zero
+     * where G's is; one that is zero by q adds a zero product: the same sums while finite) */
+    for (i = 0; i < n; i++) {
+        gcnt[i] = row_terms(w, gs + i * w, w - 1, gk + i * w, gq + i * w);
+        for (c = 0; c < gcnt[i]; c++)
+            gq[i * w + c] = gq[i * w + c] * q_psd[gk[i * w + c]];
+    }
     pad_transpose(n, w, gs, w, gt, ld);       /* G^T, padded */
-    product(n, w, w, ld, gq, gt, ld, qc, ld);  /* Qc = (G diag(q)) G^T, by rows */
+    for (i = 0; i < n; i++)                   /* Qc = (G diag(q)) G^T, by rows */
+        combine_rows(ld, gcnt[i], gk + i * w, gq + i * w, gt, ld, qc + i * ld);
     for (i = 0; i < n; i++)                   /* F Qc */
         combine_rows(ld, fcnt[i], fk + i * n, fc + i * n, qc, ld, fqc + i * ld);
     for (i = 0; i < n; i++)
-        for (j = 0; j < n; j++)
-            qs[i * n + j] = (fqc[i * ld + j] + fqc[j * ld + i]) * h2 + qc[i * ld + j] * dt;
+        for (j = 0; j < n; j++) {
+            double v = (fqc[i * ld + j] + fqc[j * ld + i]) * h2 + qc[i * ld + j] * dt;
+            qs[i * n + j] = sc && !third ? scale_qd(sc, n, i, j, v) : v;
+        }
     if (third) {
         const double h3 = dt * dt * dt / 3.0;
         pad_transpose(n, n, fs, n, gt, ld);   /* F^T, padded, into gt (its G^T no longer needed) */
         product(n, n, ld, ld, fqc, gt, ld, sq, ld);   /* (F Qc) F^T */
         for (i = 0; i < n; i++)
-            for (j = 0; j < n; j++)
-                qs[i * n + j] += sq[i * ld + j] * h3;
+            for (j = 0; j < n; j++) {
+                double v = qs[i * n + j] + sq[i * ld + j] * h3;
+                qs[i * n + j] = sc ? scale_qd(sc, n, i, j, v) : v;
+            }
     }
 }
 
@@ -472,7 +504,7 @@ long aligner_filter_series(long n, long w, long n_steps, const double *f, const 
     if (n < 1 || n > NMAX || w < 1 || w > NMAX || n_steps < 0)
         return -1;
     for (s = 0; s < n_steps; s++)
-        series_step(n, w, f + s * n * n, g + s * n * w, q_psd, dt_s[s], third && third[s], phi + s * n * n,
+        series_step(n, w, f + s * n * n, g + s * n * w, q_psd, dt_s[s], third && third[s], 0, phi + s * n * n,
                     qd + s * n * n);
     return 0;
 }
@@ -481,7 +513,7 @@ long aligner_filter_series(long n, long w, long n_steps, const double *f, const 
 static void model_step(long n, const long *keep, long s, const double *rpy_rad, const double *v_ned_mps,
                        const double *lat_rad, const double *h_m, const double *f_b_mps2, const double *w_ib_b_radps,
                        const double *flex_omega_radps, const double *flex_zeta, const double *q_psd, const double *dt_s,
-                       const unsigned char *third, double *ph, double *qs)
+                       const unsigned char *third, const struct scaling *sc, double *ph, double *qs)
 {
     double ff[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N], gg[ALIGNER_KALMAN_STATE_N * ALIGNER_KALMAN_STATE_N_NOISE];
     double fr[NMAX * NMAX], gr[NMAX * ALIGNER_KALMAN_STATE_N_NOISE];
@@ -494,7 +526,7 @@ static void model_step(long n, const long *keep, long s, const double *rpy_rad, 
         for (j = 0; j < ALIGNER_KALMAN_STATE_N_NOISE; j++)
             gr[i * ALIGNER_KALMAN_STATE_N_NOISE + j] = gg[keep[i] * ALIGNER_KALMAN_STATE_N_NOISE + j];
     }
-    series_step(n, ALIGNER_KALMAN_STATE_N_NOISE, fr, gr, q_psd, dt_s[s], third && third[s], ph, qs);
+    series_step(n, ALIGNER_KALMAN_STATE_N_NOISE, fr, gr, q_psd, dt_s[s], third && third[s], sc, ph, qs);
 }
 
 static int keep_in_layout(long n, const long *keep)
@@ -517,7 +549,7 @@ long aligner_filter_model(long n, const long *keep, long n_steps, const double *
         return -1;
     for (s = 0; s < n_steps; s++)
         model_step(n, keep, s, rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps, flex_omega_radps, flex_zeta,
-                   q_psd, dt_s, third, phi + s * n * n, qd + s * n * n);
+                   q_psd, dt_s, third, 0, phi + s * n * n, qd + s * n * n);
     return 0;
 }
 
@@ -532,6 +564,7 @@ long aligner_filter_model_steps(long n, const long *keep, long n_steps, const do
 {
     double ph[NMAX * NMAX], qs[NMAX * NMAX], inv_d[NMAX], dd[NMAX * NMAX];
     unsigned char dd_pos[NMAX * NMAX];
+    struct scaling sc;
     long s, i, j, u = 0;
     if (n < 1 || n > NMAX || m < 1 || m > ZMAX || n_steps < 0 || !keep_in_layout(n, keep))
         return -1;
@@ -545,15 +578,14 @@ long aligner_filter_model_steps(long n, const long *keep, long n_steps, const do
             dd[i * n + j] = d[i] * d[j];
             dd_pos[i * n + j] = dd[i * n + j] > 0.0 && dd[i * n + j] <= DBL_MAX;
         }
+    sc.d = d;
+    sc.inv_d = inv_d;
+    sc.dd = dd;
+    sc.dd_pos = dd_pos;
     for (s = 0; s < n_steps; s++) {
+        /* D^-1 Phi D and D^-1 Qd D^-1, as the filter scales them, each entry as it is made */
         model_step(n, keep, s, rpy_rad, v_ned_mps, lat_rad, h_m, f_b_mps2, w_ib_b_radps, flex_omega_radps, flex_zeta,
-                   q_psd, dt_s, third, ph, qs);
-        for (i = 0; i < n; i++)                 /* D^-1 Phi D and D^-1 Qd D^-1, as the filter scales them */
-            for (j = 0; j < n; j++) {
-                ph[i * n + j] = ph[i * n + j] * inv_d[i] * d[j];
-                if (qs[i * n + j] != 0.0 || !dd_pos[i * n + j])
-                    qs[i * n + j] = qs[i * n + j] / dd[i * n + j];
-            }
+                   q_psd, dt_s, third, &sc, ph, qs);
         if (step(n, m, ph, qs, update[s], h, z, r_diag, x, p, x_rows, p_diag_rows, nis_rows, white_rows, &u) != 0)
             return -2;
     }

@@ -5,6 +5,9 @@ blocks; aligner.estimators.kalman.model), propagated per IMU step (or, with prop
 "update", once per measurement interval), updated by the velocity /
 attitude / position measurements on a scaled state, in feedforward or feedback mode, with
 relinearisation passes and the initial covariance from the transfer (docs/methods/kalman.md).
+The loop over the one-second feedback segments hands them to one compiled call many at a
+time where it makes them as the loop does (aligner.estimators.kalman.segment_runs: the
+same bits), and makes every segment itself where that cannot be built.
 """
 from __future__ import annotations
 

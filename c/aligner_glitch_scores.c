@@ -161,48 +161,6 @@ int aligner_glitch_step_means(long m, const double *t_steps, long n, const doubl
     return 0;
 }
 
-int aligner_glitch_quantum(long n, long k, const double *x, double *out)
-{
-    long i, c;
-    for (c = 0; c < k; c++) {
-        double least = HUGE_VAL, most = 0.0;
-        for (i = 1; i < n; i++) {
-            const double s = fabs(x[i * k + c] - x[(i - 1) * k + c]);
-            if (s != s)
-                return 1;
-            if (s > 0.0 && s < least)
-                least = s;
-            if (s > most)
-                most = s;
-        }
-        if (least == HUGE_VAL) {
-            out[c] = 0.0;
-        } else if (1e-9 * most < least) {
-            out[c] = least;
-        } else {
-            return 1;
-        }
-    }
-    return 0;
-}
-
-void aligner_glitch_matmul3(long m, const double *a, const double *b, double *out)
-{
-    long j;
-    int i, c;
-    for (j = 0; j < m; j++) {
-        const double *aj = a + 9 * j, *bj = b + 9 * j;
-        double *o = out + 9 * j;
-        for (i = 0; i < 3; i++)
-            for (c = 0; c < 3; c++) {
-                double s = 0.0 + aj[3 * i] * bj[c];
-                s += aj[3 * i + 1] * bj[3 + c];
-                s += aj[3 * i + 2] * bj[6 + c];
-                o[3 * i + c] = s;
-            }
-    }
-}
-
 /* the kth smallest of v[0..n-1] (no NaN), v reordered: every value before k is <= it */
 static double select_kth(double *v, long n, long k)
 {
@@ -232,6 +190,88 @@ static double select_kth(double *v, long n, long k)
     }
     return v[k];
 }
+
+int aligner_glitch_quantum(long n, long k, const double *x, double *out, double *work)
+{
+    long i, c;
+    for (c = 0; c < k; c++) {
+        double least = HUGE_VAL, most = 0.0, med, floor_step, kept;
+        long m = 0;
+        for (i = 1; i < n; i++) {
+            const double s = fabs(x[i * k + c] - x[(i - 1) * k + c]);
+            if (s != s)
+                return 1;
+            if (s > 0.0 && s < least)
+                least = s;
+            if (s > most)
+                most = s;
+        }
+        if (least == HUGE_VAL) {
+            out[c] = 0.0;
+            continue;
+        }
+        if (1e-9 * most < least) {
+            out[c] = least;
+            continue;
+        }
+        /* the median's case: the nonzero steps' median (numpy.median: the middle one, or
+         * the mean of the two, (lo + hi) / 2), then the least step above 1e-9 x it */
+        for (i = 1; i < n; i++) {
+            const double s = fabs(x[i * k + c] - x[(i - 1) * k + c]);
+            if (s > 0.0)
+                work[m++] = s;
+        }
+        med = select_kth(work, m, m / 2);
+        if (m % 2 == 0) {
+            double lo = work[0];
+            for (i = 1; i < m / 2; i++)
+                if (work[i] > lo)
+                    lo = work[i];
+            med = (lo + med) / 2.0;
+        }
+        floor_step = 1e-9 * med;
+        kept = HUGE_VAL;
+        for (i = 0; i < m; i++)
+            if (work[i] > floor_step && work[i] < kept)
+                kept = work[i];
+        out[c] = kept == HUGE_VAL ? 0.0 : kept;
+    }
+    return 0;
+}
+
+void aligner_glitch_matmul3(long m, const double *a, const double *b, double *out)
+{
+    long j;
+    int i, c;
+    for (j = 0; j < m; j++) {
+        const double *aj = a + 9 * j, *bj = b + 9 * j;
+        double *o = out + 9 * j;
+        for (i = 0; i < 3; i++)
+            for (c = 0; c < 3; c++) {
+                double s = 0.0 + aj[3 * i] * bj[c];
+                s += aj[3 * i + 1] * bj[3 + c];
+                s += aj[3 * i + 2] * bj[6 + c];
+                o[3 * i + c] = s;
+            }
+    }
+}
+
+void aligner_glitch_matvec3t(long m, const double *a, const double *b, double *out)
+{
+    long j;
+    int i;
+    for (j = 0; j < m; j++) {
+        const double *aj = a + 9 * j, *bj = b + 3 * j;
+        double *o = out + 3 * j;
+        for (i = 0; i < 3; i++) {       /* column i of a_j */
+            double s = 0.0 + aj[i] * bj[0];
+            s += aj[3 + i] * bj[1];
+            s += aj[6 + i] * bj[2];
+            o[i] = s;
+        }
+    }
+}
+
 
 double aligner_glitch_median_norm(long n, const double *ref, double *work)
 {

@@ -54,9 +54,10 @@ from ..core import columns as C
 from ..core import earth, validate
 from ..core.data import ImuData, MasterData
 from ..core.errors import InputError, said, user_name
-from ..core.reductions import column_means, column_stds, column_sums
+from ..core.reductions import column_means, column_stds, column_sums, median_step_s
 from ..core.rotations import dcm_from_euler, step_rotations
 from ..core.units import G0_MPS2
+from .glitch_rates import interp_columns, transposed_matvec3
 
 MIN_STEP_S = 1e-5
 MAX_STEP_S = 1.0
@@ -216,7 +217,7 @@ def check_time_step(data, max_step_s: float = MAX_STEP_S) -> float:
     t = np.asarray(data.nav.t_s if isinstance(data, MasterData) else data.t_s, dtype=float)
     if t.size < 2:
         return math.nan
-    step = float(np.median(np.diff(t)))
+    step = median_step_s(t)
     if not (MIN_STEP_S <= step <= max_step_s):
         ratio = step / 0.01  # against a 100-Hz record
         raise InputError.about(data, C.TIME, None,
@@ -234,7 +235,7 @@ def check_master_time_unit(master: MasterData, deferred: list | None = None) -> 
     t = np.asarray(nav.t_s, dtype=float)
     v = np.asarray(nav.v_ned_mps, dtype=float)
     lat = np.asarray(nav.lat_rad, dtype=float)
-    lon = np.unwrap(np.asarray(nav.lon_rad, dtype=float))
+    lon = unwrapped(np.asarray(nav.lon_rad, dtype=float))
     h = np.asarray(nav.h_m, dtype=float)
     rn, re = earth.radii_m(float(np.mean(lat)))
     hm = float(np.mean(h))
@@ -344,7 +345,7 @@ def _shared_master_rates(master: MasterData):
     rel = phi / np.diff(t)[:, None]
     lat = np.asarray(nav.lat_rad, dtype=float)[::stride]
     w_ie_n = np.column_stack([earth.OMEGA_IE_RADPS * np.cos(lat), 0 * lat, -earth.OMEGA_IE_RADPS * np.sin(lat)])
-    w_ie_b = np.einsum("nji,nj->ni", c_bn, w_ie_n)
+    w_ie_b = transposed_matvec3(c_bn, w_ie_n)
     return 0.5 * (t[:-1] + t[1:]), rel + 0.5 * (w_ie_b[:-1] + w_ie_b[1:])
 
 
@@ -362,7 +363,7 @@ def _shared_rates_pair(master: MasterData, slave: ImuData):
     if inside.sum() < 10:
         return None
     tm, wm = tm[inside], wm[inside]
-    return tm, wm, np.column_stack([np.interp(tm, ts, slave.w_ib_b_radps[:, j]) for j in range(3)])
+    return tm, wm, interp_columns(tm, ts, slave.w_ib_b_radps)
 
 
 def check_gyro_scale(master: MasterData, slave: ImuData) -> None:
@@ -460,12 +461,12 @@ def _shared_force_epochs(master: MasterData, slave: ImuData):
     out = {"t": t, "rpy": np.asarray(nav.rpy_rad, dtype=float)[::stride][inside], "v": v,
            "lat": np.asarray(nav.lat_rad, dtype=float)[::stride][inside],
            "h": np.asarray(nav.h_m, dtype=float)[::stride][inside],
-           "f": np.column_stack([np.interp(t, ts, slave.f_b_mps2[:, j]) for j in range(3)])}
+           "f": interp_columns(t, ts, slave.f_b_mps2)}
     out["f_n"] = _ned_force(t, v, out["lat"], out["h"])
     # the attitude's DCMs: step_rotations' of the strided series (the master rates' too,
     # and the glitch screen's), the same numbers as dcm_from_euler of these epochs
     c_bn = step_rotations(np.asarray(nav.rpy_rad, dtype=float)[::stride])[0][inside]
-    out["f_pred"] = np.einsum("nji,nj->ni", c_bn, out["f_n"])
+    out["f_pred"] = transposed_matvec3(c_bn, out["f_n"])
     return out
 
 
@@ -551,6 +552,17 @@ def _unit_factor(k: float, factors) -> str | None:
     return None
 
 
+def unwrapped(p: np.ndarray) -> np.ndarray:
+    """numpy.unwrap(p) of a 1-D float series, bit for bit: where no step reaches pi (the
+    usual longitude) its corrections are all 0, and unwrap gives p[0] and p[1:] + 0.0 (its
+    cumulative sum of them added), made here without the modulo and the sum."""
+    if p.ndim == 1 and p.size > 1 and bool(np.all(np.abs(np.diff(p)) < np.pi)):
+        out = p.copy()
+        out[1:] += 0.0
+        return out
+    return np.unwrap(p)
+
+
 def _nav_arrays(master: MasterData):
     """_shared_nav_arrays(master), once per master object in a row (callers do not change it)."""
     return _shared("nav arrays", _shared_nav_arrays, master)
@@ -561,7 +573,7 @@ def _shared_nav_arrays(master: MasterData):
     nav = master.nav
     stride = max(1, len(nav.t_s) // MAX_RATE_EPOCHS)
     return (np.asarray(nav.t_s, dtype=float)[::stride], np.asarray(nav.v_ned_mps, dtype=float)[::stride],
-            np.asarray(nav.lat_rad, dtype=float)[::stride], np.unwrap(np.asarray(nav.lon_rad, dtype=float)[::stride]),
+            np.asarray(nav.lat_rad, dtype=float)[::stride], unwrapped(np.asarray(nav.lon_rad, dtype=float)[::stride]),
             np.asarray(nav.h_m, dtype=float)[::stride])
 
 

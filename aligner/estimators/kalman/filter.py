@@ -5,6 +5,9 @@ blocks; aligner.estimators.kalman.model), propagated per IMU step (or, with prop
 "update", once per measurement interval), updated by the velocity /
 attitude / position measurements on a scaled state, in feedforward or feedback mode, with
 relinearisation passes and the initial covariance from the transfer (docs/methods/kalman.md).
+The loop over the one-second feedback segments hands them to one compiled call many at a
+time where it makes them as the loop does (aligner.estimators.kalman.segment_runs: the
+same bits), and makes every segment itself where that cannot be built.
 """
 from __future__ import annotations
 
@@ -34,6 +37,8 @@ from ...runtime.streaming import integrate as integrate_streaming
 from ..backends import backend_function
 from ..differential import flags_on
 from ..segments import sym_to_matrix
+from . import segment_runs
+from .blocks import MasterInputs, UpdateMatrices
 from .model import (
     discrete_model,
     extended,
@@ -42,8 +47,6 @@ from .model import (
     interval_ends,
     interval_inputs,
     interval_means,
-    master_inputs,
-    master_quaternions,
     measurement_jacobians,
     measurement_values,
     model_signal,
@@ -108,72 +111,6 @@ def automatic_passes(s, sigma_bias_gyro_radps, first_interval_s: float) -> int:
     return 2 if float(np.max(sigma_bias_gyro_radps)) * float(first_interval_s) > LINEAR_LIMIT_RAD else 1
 #: at most this many IMU steps of F (39x39), G and Phi, Qd (n x n) are formed at once (~25 MB per 39x39 array)
 _BLOCK_STEPS = 2000
-#: the H of at least this many updates are formed at once where they do not depend on the
-#: slave's corrections (UpdateMatrices: 4 x 3 x 39 doubles each from the generated function;
-#: 500 keep a block's ~2 MB of them near the cache, which 2000 did not: ~40 % less time per H)
-_BLOCK_UPDATES = 500
-
-
-class MasterInputs:
-    """aligner.estimators.kalman.model.master_inputs of a run's steps, formed _BLOCK_UPDATES *
-    10 steps at a time when asked for (:meth:`rows`): one set of numpy calls for many feedback
-    segments instead of one each (the same bits: elementwise in each step's epochs)."""
-
-    def __init__(self, nav: NavSolution):
-        self.nav = nav
-        self.lo = self.hi = 0
-        self.parts: tuple[np.ndarray, ...] = ()
-        self.base: tuple[int, ...] = ()
-        self.row_bytes: tuple[int, ...] = ()
-
-    def rows(self, k0: int, k1: int) -> tuple[np.ndarray, ...]:
-        """master_inputs of steps k0..k1-1 (step k: epochs k, k + 1)."""
-        self._cover(k0, k1)
-        return tuple(x[k0 - self.lo:k1 - self.lo] for x in self.parts)
-
-    def addresses(self, k0: int, k1: int) -> tuple[int, ...]:
-        """The addresses of step k0's rows of :meth:`rows`' arrays (C-contiguous float64),
-        which hold steps k0..k1-1: what the compiled model steps take (ModelSteps.into)."""
-        self._cover(k0, k1)
-        return tuple(b + (k0 - self.lo) * r for b, r in zip(self.base, self.row_bytes))
-
-    def _cover(self, k0: int, k1: int) -> None:
-        if not (self.lo <= k0 and k1 <= self.hi):
-            self.lo, self.hi = k0, min(len(self.nav.t_s) - 1, max(k1, k0 + 10 * _BLOCK_UPDATES))
-            self.parts = tuple(np.ascontiguousarray(x, dtype=float) for x in master_inputs(self.nav, self.lo, self.hi))
-            self.base = tuple(address(x) for x in self.parts)
-            self.row_bytes = tuple(x.strides[0] for x in self.parts)
-
-
-class UpdateMatrices:
-    """The scaled H (m, n) of the updates at epochs upd (U,) (every update of a run, in
-    order) and the master's attitude quaternions there, formed _BLOCK_UPDATES at a time
-    when asked for (:meth:`rows`): one call of the generated Jacobians for many feedback
-    segments instead of one each. Only where the lever arm is not kept, as then the
-    corrected slave rate (which enters its columns only) is not needed
-    (aligner.estimators.kalman.model.measurement_jacobians); the entries are the same bits
-    as the per-segment call's."""
-
-    def __init__(self, parts, attitude_form: str, nav: NavSolution, upd, keep, d):
-        self.parts, self.form, self.nav, self.upd = parts, attitude_form, nav, np.asarray(upd, dtype=int)
-        self.keep, self.d = keep, d
-        self.quaternions = "attitude" in parts and attitude_form == "rotvec"
-        self.lo = self.hi = 0
-        self.h: np.ndarray = np.zeros((0, 3 * len(parts), len(keep)))
-        self.q: list = []
-
-    def rows(self, u0: int, u1: int) -> tuple[np.ndarray, list | None]:
-        """(H (u1 - u0, m, n) scaled by d, the master quaternions or None) of updates u0..u1-1."""
-        if not (self.lo <= u0 and u1 <= self.hi):
-            self.lo, self.hi = u0, min(len(self.upd), max(u1, u0 + _BLOCK_UPDATES))
-            ks = self.upd[self.lo:self.hi]
-            h = measurement_jacobians(self.parts, self.form, self.nav, ks, np.zeros((len(ks), 3)))
-            self.h = h[:, :, self.keep] * self.d[None, None, :]
-            self.q = master_quaternions(self.nav, ks) if self.quaternions else []
-        q = self.q[u0 - self.lo:u1 - self.lo] if self.quaternions else None
-        return self.h[u0 - self.lo:u1 - self.lo], q
-
-
 @dataclass
 class KalmanOutput:
     """What the filter computed. t_s (M,) measurement epochs (t0 first, the prior);
@@ -483,6 +420,15 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     meas_u8 = np.ascontiguousarray(meas, dtype=np.uint8)
     meas_at = address(meas_u8)
     bridged_any = bool(q_scale.any())
+    # the feedback segments many at a time in one compiled call where it makes them as the
+    # loop below does (None: the loop makes every one)
+    runs = segment_runs.prepare(compiled=compiled, model_steps_ready=model_steps is not None, streaming=streaming,
+                                samples=slave.samples, per_update=per_update, bridged_any=bridged_any, keep=keep,
+                                parts=parts, attitude_form=s.attitude_form, gravity=s.gravity, t_s=t,
+                                f_b_mps2=slave.f_b_mps2, w_ib_b_radps=slave.w_ib_b_radps, meas_u8=meas_u8,
+                                upd=upd_all, nav=nav, bounds=bounds, seg_first=seg_first,
+                                flex_omega_radps=flex_omega, flex_zeta=flex_zeta, q_psd=q_psd, d=d, r_diag=r_diag,
+                                feedback=s.mode == "feedback")
     for pass_no in range(n_passes):
         corr_g, corr_a, corr_mu, corr_ma, corr_mg = (c.copy() for c in corr0)
         _require_finite(corr_g, corr_a, corr_mu, corr_ma, corr_mg)
@@ -526,7 +472,27 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         master_in = MasterInputs(nav)
         rot_mu: np.ndarray | None = None
         mu_of_rot = b""
-        for i_seg, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+        # the compiled segments (aligner.estimators.kalman.segment_runs) keep the corrections'
+        # rotation at the identity, as there is no misalignment state: only where it starts so
+        rot_identity = runs is not None and bool(np.array_equal(Rotation.from_rotvec(corr_mu).as_matrix(), np.eye(3)))
+        i_seg = 0
+        while i_seg < len(bounds) - 1:
+            if rot_identity and q_start is not None:
+                # the segments from here on by one compiled call as far as it makes them (the
+                # loop's statements, the same bits); the next one, if any, is the loop's below
+                assert runs is not None and pre is not None
+                made, x, p, (corr_g, corr_a, corr_mu, corr_ma, corr_mg), q_start, start, seg_corr, fed = runs.run(
+                    i_seg, x, p, (corr_g, corr_a, corr_mu, corr_ma, corr_mg), q_start, start, pre, master_in, rows)
+                if made:
+                    arithmetic = COMPILED
+                    blk_corr.extend(seg_corr)
+                    blk_counts.extend(seg_first[k + 1] - seg_first[k] for k in range(i_seg, i_seg + made))
+                    feedback_at.extend(fed)
+                    i_seg += made
+                    u_run = seg_first[i_seg]
+                    if i_seg == len(bounds) - 1:
+                        break
+            a, b = bounds[i_seg], bounds[i_seg + 1]
             seg = slice(a, b + 1)
             if rot_mu is None or corr_mu.tobytes() != mu_of_rot:
                 # C_sb_hat^T, formed again only when the fed-back misalignment changed (to the bit)
@@ -662,6 +628,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 else:
                     x = np.zeros(ns)
                 feedback_at.append(t[b])
+            i_seg += 1
 
         est, sig = _update_rows(rows.x, rows.p_diag, blk_corr, blk_counts, keep, d, est0, sig0)
         # relinearise: the next pass starts from this pass's final estimate (see docs/methods/kalman.md)

@@ -40,9 +40,9 @@ def test_node_columns_compiled_equal_the_casadi_map_and_the_uncut_rates():
     starts = np.asarray(M.node_start_function().map(len(rows), "serial")(none, data.nodes.T, none))
     np.testing.assert_array_equal(data.nodes[:, M.NODE_SIZE + n_pre:], starts.reshape(len(rows), -1))
     assert not np.any(data.mids[:, M.NODE_SIZE + n_pre:])
-    _, core, _ = M._rate_parts()
-    rates = M._rate_function()
-    ju_sparsity = M._stage_function().sparsity_out(2)
+    _, core, _ = M.rate_parts()
+    rates = M.rate_function()
+    ju_sparsity = M.stage_function().sparsity_out(2)
     rng = np.random.default_rng(1)
     for k in (0, 57, len(rows) - 1):
         dw, df = rng.normal(size=3) * 1e-4, rng.normal(size=3) * 1e-2
@@ -52,7 +52,7 @@ def test_node_columns_compiled_equal_the_casadi_map_and_the_uncut_rates():
         first = start[:6] + np.asarray(ca.DM(ju_sparsity, start[6:])) @ np.r_[dw, df]
         size = np.r_[np.full(3, max(1e-4, np.max(np.abs(want[:3])))), np.full(3, np.linalg.norm(data.nodes[k, 8:11]))]
         np.testing.assert_array_less(np.abs(first - want), 1e-14 * size)
-    if WS._compiled_pre() is None:
+    if WS.compiled_pre() is None:
         pytest.skip("no C compiler: the CasADi map is the only path")
     np.testing.assert_array_equal(WS.with_node_pre(rows), data.nodes)
 

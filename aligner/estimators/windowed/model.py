@@ -77,7 +77,7 @@ def _sensor_errors(theta, d, axis_matrices: bool = False):
 
 
 @functools.lru_cache(maxsize=None)
-def _rate_function() -> ca.Function:
+def rate_function() -> ca.Function:
     """rates(node[NODE_SIZE], dw[3], df[3]) -> x' (6): eps' rad/s, dv' m/s^2.
 
     The generated residual r(eps', dv') is affine in the rates: r = A x' + r(0), with A =
@@ -104,7 +104,7 @@ def _state_slice() -> slice:
 
 def _rates_and_derivative(node, dw, df):
     """(x' (6), d x'/d (eps, dv, dw, df) (6 x 12, sparse)) at node (its eps, dv the state):
-    the rates as _rate_function makes them (the same operations), and their derivative by
+    the rates as rate_function makes them (the same operations), and their derivative by
     the implicit function theorem on the generated residual r(x', .) = A x' + r(0), zero
     at x': d x' = -A^-1 (d r at fixed x', evaluated at x'), A = blockdiag(J(eps), I)
     (the residual's derivative, a 3 x 3 solve with 12 columns, where CasADi's derivative
@@ -123,7 +123,7 @@ def _rates_and_derivative(node, dw, df):
 
 
 @functools.lru_cache(maxsize=None)
-def _rate_parts() -> tuple:
+def rate_parts() -> tuple:
     """(pre, core, sparsity): the error rates and their derivative (_rates_and_derivative)
     cut at their node-only part (casadi.extract_parametric with the node's columns but
     its state eps, dv as the parameters).
@@ -133,7 +133,7 @@ def _rate_parts() -> tuple:
     radii and gravity: ~200 operations and 14 libm calls); core(pre, node, dw, df) -> (x'
     (6), then the derivative's nonzeros, d x'/d (eps, dv, dw, df) of that sparsity), the
     rest of the graph on pre's values. The same operations on the same numbers (the
-    graph cut, not rewritten): x' the same bits as _rate_function's. A node's pre is
+    graph cut, not rewritten): x' the same bits as rate_function's. A node's pre is
     made once per record (prepare; :func:`node_width`'s columns), where the step
     evaluated it at each of its stages at every pass, twice per node (as a step's start
     and the step before's end)."""
@@ -153,12 +153,12 @@ def _rate_parts() -> tuple:
 
 
 @functools.lru_cache(maxsize=None)
-def _stage_function() -> ca.Function:
+def stage_function() -> ca.Function:
     """stage(pre, node[NODE_SIZE], x (6), dw (3), df (3)) -> (x' (6), d x'/d x (6 x 6),
     d x'/d (dw, df) (6 x 6)): the error rates at a node with state x (its eps, dv replaced),
-    from the node-only part pre, and their derivatives (_rate_parts: the step's chain
+    from the node-only part pre, and their derivatives (rate_parts: the step's chain
     rule over its stages is step_function's)."""
-    pre, core, sparsity = _rate_parts()
+    pre, core, sparsity = rate_parts()
     p = ca.SX.sym("pre", pre.nnz_out(0))
     node = ca.SX.sym("node", NODE_SIZE)
     x, dw, df = ca.SX.sym("x", 6), ca.SX.sym("dw", 3), ca.SX.sym("df", 3)
@@ -170,8 +170,8 @@ def _stage_function() -> ca.Function:
 
 def node_pre_function() -> ca.Function:
     """pre(none[0], node[NODE_SIZE], none[0]) -> (1, P): the rates' node-only part (see
-    _rate_parts), the columns prepare appends to every node and midpoint row."""
-    return _rate_parts()[0]
+    rate_parts), the columns prepare appends to every node and midpoint row."""
+    return rate_parts()[0]
 
 
 @functools.lru_cache(maxsize=None)
@@ -179,13 +179,13 @@ def node_start_function() -> ca.Function:
     """start(none[0], row[node_width()], none[0]) -> (1, 6 + S): a step's first stage,
     which reads its start node alone (the node's own eps, dv as the state): the error
     rates there with no sensor error, x'_0 (6), and their derivative in the sensor error,
-    d x'/d (dw, df) (6 x 6, its S structural nonzeros: _stage_function's sparsity). The
+    d x'/d (dw, df) (6 x 6, its S structural nonzeros: stage_function's sparsity). The
     rates are affine in the sensor error (aligner.generated.bias_solve_casadi's residual
     is), so the stage is x'_0 + D (dw, df): made once per node (prepare's last columns)
     instead of at every pass; the same rates to rounding (the sensor error's terms added
     after the rest, not among them)."""
-    stage = _stage_function()
-    p = int(_rate_parts()[0].nnz_out(0))
+    stage = stage_function()
+    p = int(rate_parts()[0].nnz_out(0))
     # the whole row (its own start columns unread): prepare passes its rows in place
     row = ca.SX.sym("row", NODE_SIZE + p + _start_size())
     state = _state_slice()
@@ -197,21 +197,21 @@ def node_start_function() -> ca.Function:
 
 def _start_size() -> int:
     """node_start_function's columns: x'_0 (6) and the structural nonzeros of D."""
-    return 6 + int(_stage_function().sparsity_out(2).nnz())
+    return 6 + int(stage_function().sparsity_out(2).nnz())
 
 
 def node_width() -> int:
     """The width of prepare's node and midpoint rows: NODE's columns, the node-only part
     of the error rates (node_pre_function), then a node's first stage (node_start_function;
     zeros in the midpoints' rows, which start no step)."""
-    return NODE_SIZE + int(_rate_parts()[0].nnz_out(0)) + _start_size()
+    return NODE_SIZE + int(rate_parts()[0].nnz_out(0)) + _start_size()
 
 
 @functools.lru_cache(maxsize=None)
 def step_function(active: tuple) -> ca.Function:
     """step(theta[N_THETA], a[W], m[W], b[W], wsqrt[6x6], dt) -> (r (6) whitened
     residual, J (6 x p) = d pred / d theta[active] whitened); W = node_width(): each row
-    NODE's columns and the rates' node-only part (_rate_parts).
+    NODE's columns and the rates' node-only part (rate_parts).
 
     Kutta's third-order step of the error ODE from the measured x_a (eps, dv of node a,
     epoch k) over [t_k, t_k+1], with the master data, slave f and dp of node a, the
@@ -232,14 +232,14 @@ def step_function(active: tuple) -> ca.Function:
 
     idx = [i for i, on in enumerate(active) if on]
     unknowns = ca.vertcat(*[theta[i] for i in idx])
-    stage = _stage_function()
+    stage = stage_function()
 
-    n_pre = int(_rate_parts()[0].nnz_out(0))
+    n_pre = int(rate_parts()[0].nnz_out(0))
     ju_sparsity = stage.sparsity_out(2)
 
     def rates(row, x, d):
         """(x' (6), d x'/d x (6 x 6), d x'/d theta[active] at fixed x (6 x p)) of a stage at
-        row (its node-only part precomputed: _rate_parts) with state x"""
+        row (its node-only part precomputed: rate_parts) with state x"""
         dw, df = errors(d)
         k, jx, ju = stage(row[NODE_SIZE:NODE_SIZE + n_pre], row[:NODE_SIZE], x, dw, df)
         return k, jx, ca.mtimes(ju, ca.jacobian(ca.vertcat(dw, df), unknowns))

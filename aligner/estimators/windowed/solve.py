@@ -65,7 +65,7 @@ def _compiled(active: tuple):
 
 
 @functools.lru_cache(maxsize=None)
-def _compiled_pre():
+def compiled_pre():
     """The row functions of prepare's columns (aligner.estimators.windowed.model:
     node_pre_function, node_start_function) compiled with their row loops
     (aligner.runtime.casadi_jit.RowLoop, into windowed_pre_KEY.so), or None (no compiler:
@@ -74,9 +74,9 @@ def _compiled_pre():
 
 
 def _rows_of(index: int, fn: ca.Function, rows: np.ndarray) -> np.ndarray:
-    """(n, m): the row function fn (outputs (1, m)) over rows, compiled (_compiled_pre's
+    """(n, m): the row function fn (outputs (1, m)) over rows, compiled (compiled_pre's
     index-th loop) or by CasADi's map (the same generated operations)."""
-    loops = _compiled_pre()
+    loops = compiled_pre()
     none = np.zeros(0)
     if loops is not None:
         return loops[index](none, rows, none)[0][0]     # (1, n, m): row-major

@@ -77,7 +77,7 @@ def _sensor_errors(theta, d, axis_matrices: bool = False):
 
 
 @functools.lru_cache(maxsize=None)
-def _rate_function() -> ca.Function:
+def rate_function() -> ca.Function:
     """rates(node[NODE_SIZE], dw[3], df[3]) -> x' (6): eps' rad/s, dv' m/s^2.
 
     The generated residual r(eps', dv') is affine in the rates: r = A x' + r(0), with A =
@@ -96,18 +96,130 @@ def _rate_function() -> ca.Function:
     return ca.Function("error_rates", [node, dw, df], [ca.vertcat(eps_dot, dv_dot)])
 
 
+def _state_slice() -> slice:
+    """The node columns the step replaces by its stage state (eps, dv)."""
+    off = {name: sum(s for _, s in NODE[:j]) for j, (name, _) in enumerate(NODE)}
+    return slice(off["eps"], off["dp"])
+
+
+def _rates_and_derivative(node, dw, df):
+    """(x' (6), d x'/d (eps, dv, dw, df) (6 x 12, sparse)) at node (its eps, dv the state):
+    the rates as rate_function makes them (the same operations), and their derivative by
+    the implicit function theorem on the generated residual r(x', .) = A x' + r(0), zero
+    at x': d x' = -A^-1 (d r at fixed x', evaluated at x'), A = blockdiag(J(eps), I)
+    (the residual's derivative, a 3 x 3 solve with 12 columns, where CasADi's derivative
+    of the solved rates was a sixth more operations)."""
+    xdot = ca.SX.sym("xdot", 6)
+    d = _split(node)
+    res = gen.bias_residual_nonlinear(d["rpy"], d["v"], d["lat"], d["h"], d["fs"], d["eps"], d["dv"],
+                                      d["dp"], xdot[:3], xdot[3:], dw, df)
+    res = ca.vertcat(*[res[i] for i in range(6)]) if not isinstance(res, (ca.SX,)) else res
+    zero = ca.substitute(res, xdot, ca.DM.zeros(6))
+    a_g = ca.jacobian(res[:3], xdot[:3])
+    rates = ca.vertcat(-ca.solve(a_g, zero[:3]), -zero[3:])
+    state = _state_slice()
+    d_res = ca.substitute(ca.jacobian(res, ca.vertcat(node[state], dw, df)), xdot, rates)
+    return rates, ca.vertcat(-ca.solve(a_g, d_res[:3, :]), -d_res[3:, :])
+
+
+@functools.lru_cache(maxsize=None)
+def rate_parts() -> tuple:
+    """(pre, core, sparsity): the error rates and their derivative (_rates_and_derivative)
+    cut at their node-only part (casadi.extract_parametric with the node's columns but
+    its state eps, dv as the parameters).
+
+    pre(node[NODE_SIZE]) -> the largest subexpressions that read the node's data alone
+    (its attitude's, latitude's and the slave's latitude's sines, cosines, tangents, the
+    radii and gravity: ~200 operations and 14 libm calls); core(pre, node, dw, df) -> (x'
+    (6), then the derivative's nonzeros, d x'/d (eps, dv, dw, df) of that sparsity), the
+    rest of the graph on pre's values. The same operations on the same numbers (the
+    graph cut, not rewritten): x' the same bits as rate_function's. A node's pre is
+    made once per record (prepare; :func:`node_width`'s columns), where the step
+    evaluated it at each of its stages at every pass, twice per node (as a step's start
+    and the step before's end)."""
+    node = ca.SX.sym("node", NODE_SIZE)
+    dw, df = ca.SX.sym("dw", 3), ca.SX.sym("df", 3)
+    state = _state_slice()
+    rates, deriv = _rates_and_derivative(node, dw, df)
+    par = ca.vertcat(*[node[i] for i in range(NODE_SIZE) if not state.start <= i < state.stop])
+    expr, sym_list, pexpr_list = ca.extract_parametric(ca.vertcat(rates, deriv.nz[:]), par)
+    syms, pexprs = ca.vertcat(*sym_list), ca.vertcat(*pexpr_list)     # (each a list of scalars)
+    # the row loop's signature (a, row, b): no shared inputs
+    none_a, none_b = ca.SX.sym("none_a", 0), ca.SX.sym("none_b", 0)
+    # (a row vector: the row loop then lays the rows' values out as an (n, P) array)
+    pre = ca.Function("windowed_node_pre", [none_a, node, none_b], [pexprs.T])
+    core = ca.Function("error_rates_core", [syms, node, dw, df], [expr])
+    return pre, core, deriv.sparsity()
+
+
+@functools.lru_cache(maxsize=None)
+def stage_function() -> ca.Function:
+    """stage(pre, node[NODE_SIZE], x (6), dw (3), df (3)) -> (x' (6), d x'/d x (6 x 6),
+    d x'/d (dw, df) (6 x 6)): the error rates at a node with state x (its eps, dv replaced),
+    from the node-only part pre, and their derivatives (rate_parts: the step's chain
+    rule over its stages is step_function's)."""
+    pre, core, sparsity = rate_parts()
+    p = ca.SX.sym("pre", pre.nnz_out(0))
+    node = ca.SX.sym("node", NODE_SIZE)
+    x, dw, df = ca.SX.sym("x", 6), ca.SX.sym("dw", 3), ca.SX.sym("df", 3)
+    state = _state_slice()
+    out = core(p, ca.vertcat(node[:state.start], x, node[state.stop:]), dw, df)
+    deriv = ca.SX(sparsity, out[6:])
+    return ca.Function("error_rates_stage", [p, node, x, dw, df], [out[:6], deriv[:, :6], deriv[:, 6:]])
+
+
+def node_pre_function() -> ca.Function:
+    """pre(none[0], node[NODE_SIZE], none[0]) -> (1, P): the rates' node-only part (see
+    rate_parts), the columns prepare appends to every node and midpoint row."""
+    return rate_parts()[0]
+
+
+@functools.lru_cache(maxsize=None)
+def node_start_function() -> ca.Function:
+    """start(none[0], row[node_width()], none[0]) -> (1, 6 + S): a step's first stage,
+    which reads its start node alone (the node's own eps, dv as the state): the error
+    rates there with no sensor error, x'_0 (6), and their derivative in the sensor error,
+    d x'/d (dw, df) (6 x 6, its S structural nonzeros: stage_function's sparsity). The
+    rates are affine in the sensor error (aligner.generated.bias_solve_casadi's residual
+    is), so the stage is x'_0 + D (dw, df): made once per node (prepare's last columns)
+    instead of at every pass; the same rates to rounding (the sensor error's terms added
+    after the rest, not among them)."""
+    stage = stage_function()
+    p = int(rate_parts()[0].nnz_out(0))
+    # the whole row (its own start columns unread): prepare passes its rows in place
+    row = ca.SX.sym("row", NODE_SIZE + p + _start_size())
+    state = _state_slice()
+    k, _, ju = stage(row[NODE_SIZE:NODE_SIZE + p], row[:NODE_SIZE], row[state], ca.DM.zeros(3), ca.DM.zeros(3))
+    none_a, none_b = ca.SX.sym("none_a", 0), ca.SX.sym("none_b", 0)
+    nz = ju.nz[:]                        # its structural nonzeros, in column order (CCS)
+    return ca.Function("windowed_node_start", [none_a, row, none_b], [ca.vertcat(k, nz).T])
+
+
+def _start_size() -> int:
+    """node_start_function's columns: x'_0 (6) and the structural nonzeros of D."""
+    return 6 + int(stage_function().sparsity_out(2).nnz())
+
+
+def node_width() -> int:
+    """The width of prepare's node and midpoint rows: NODE's columns, the node-only part
+    of the error rates (node_pre_function), then a node's first stage (node_start_function;
+    zeros in the midpoints' rows, which start no step)."""
+    return NODE_SIZE + int(rate_parts()[0].nnz_out(0)) + _start_size()
+
+
 @functools.lru_cache(maxsize=None)
 def step_function(active: tuple) -> ca.Function:
-    """step(theta[N_THETA], a[NODE_SIZE], m[NODE_SIZE], b[NODE_SIZE], wsqrt[6x6], dt) ->
-    (r (6) whitened residual, J (6 x p) = d pred / d theta[active] whitened).
+    """step(theta[N_THETA], a[W], m[W], b[W], wsqrt[6x6], dt) -> (r (6) whitened
+    residual, J (6 x p) = d pred / d theta[active] whitened); W = node_width(): each row
+    NODE's columns and the rates' node-only part (rate_parts).
 
     Kutta's third-order step of the error ODE from the measured x_a (eps, dv of node a,
     epoch k) over [t_k, t_k+1], with the master data, slave f and dp of node a, the
     midpoint node m and node b (epoch k+1); each stage's state replaces the node's
     eps, dv. Its weights (1, 4, 1)/6 are Simpson's rule, exact for cubic forcing."""
-    rates = _rate_function()
+    width = node_width()
     theta = ca.SX.sym("theta", N_THETA)
-    a, m, b = ca.SX.sym("a", NODE_SIZE), ca.SX.sym("m", NODE_SIZE), ca.SX.sym("b", NODE_SIZE)
+    a, m, b = ca.SX.sym("a", width), ca.SX.sym("m", width), ca.SX.sym("b", width)
     wsqrt = ca.SX.sym("wsqrt", 6, 6)
     dt = ca.SX.sym("dt")
     da, dm, db = _split(a), _split(m), _split(b)
@@ -118,6 +230,29 @@ def step_function(active: tuple) -> ca.Function:
     def with_state(node, x):
         return ca.vertcat(node[:off["eps"]], x, node[off["dp"]:])
 
+    idx = [i for i, on in enumerate(active) if on]
+    unknowns = ca.vertcat(*[theta[i] for i in idx])
+    stage = stage_function()
+
+    n_pre = int(rate_parts()[0].nnz_out(0))
+    ju_sparsity = stage.sparsity_out(2)
+
+    def rates(row, x, d):
+        """(x' (6), d x'/d x (6 x 6), d x'/d theta[active] at fixed x (6 x p)) of a stage at
+        row (its node-only part precomputed: rate_parts) with state x"""
+        dw, df = errors(d)
+        k, jx, ju = stage(row[NODE_SIZE:NODE_SIZE + n_pre], row[:NODE_SIZE], x, dw, df)
+        return k, jx, ca.mtimes(ju, ca.jacobian(ca.vertcat(dw, df), unknowns))
+
+    def first(row, d):
+        """(x' (6), d x'/d theta[active] (6 x p)) of the first stage, from its start node's
+        columns (node_start_function: x'_0 + D (dw, df))"""
+        dw, df = errors(d)
+        start = row[NODE_SIZE + n_pre:]
+        ju = ca.SX(ju_sparsity, start[6:])
+        u = ca.vertcat(dw, df)
+        return start[:6] + ca.mtimes(ju, u), ca.mtimes(ju, ca.jacobian(u, unknowns))
+
     am = any(active[SLICES["M_a"].start:])     # the axis matrices in the graph only when estimated
     if any(active[SLICES["mu"].start:]):
         errors = lambda d: _sensor_errors(theta, d, am)  # noqa: E731
@@ -125,17 +260,27 @@ def step_function(active: tuple) -> ca.Function:
         # the biases alone: the other unknowns are held at zero (C_sb = I, no lever arm,
         # no time offset) and the nodes carry no master kinematics (zeros: prepare's
         # need_kinematics), so the errors are the biases, exactly the numbers
-        # _sensor_errors computes from those zeros (781 of the step's 16,243 operations;
+        # _sensor_errors computes from those zeros (781 of the step's 16,243 operations before its node-only parts and chain rule;
         # with a flexure model's kinematics they are (f + b) - f there, b here: within
         # an ulp of f)
         errors = lambda d: (theta[SLICES["b_g"]], theta[SLICES["b_a"]])  # noqa: E731
-    k1 = rates(a, *errors(da))
-    k2 = rates(with_state(m, x_a + 0.5 * dt * k1), *errors(dm))
-    k3 = rates(with_state(b, x_a + dt * (2 * k2 - k1)), *errors(db))
+    # the stages and, by the chain rule over them, their derivatives in theta (K_i =
+    # d k_i / d theta: the stage's own at fixed state plus its state Jacobian times the
+    # state's): the same numbers as CasADi's derivative of the whole step (to rounding,
+    # 2e-16 relative). With the node-only parts made once per row (node_pre_function,
+    # node_start_function: 207 and 1,106 operations a row) and each stage's derivative
+    # by the implicit function theorem (_rates_and_derivative) the step is 8,810
+    # operations with the biases alone (15,462 as CasADi's derivative of the whole step;
+    # its residual alone 2,059, was 3,107) and 11,600 with mu (26,720; 2,840, was 3,888)
+    k1, e1 = first(a, da)
+    k2, jx2, e2 = rates(m, x_a + 0.5 * dt * k1, dm)
+    k3, jx3, e3 = rates(b, x_a + dt * (2 * k2 - k1), db)
+    d1 = e1
+    d2 = ca.mtimes(jx2, 0.5 * dt * d1) + e2
+    d3 = ca.mtimes(jx3, dt * (2 * d2 - d1)) + e3
     x_pred = x_a + dt / 6.0 * (k1 + 4 * k2 + k3)
     r = ca.mtimes(wsqrt, x_b - x_pred)
-    idx = [i for i, on in enumerate(active) if on]
-    jac = -ca.jacobian(r, ca.vertcat(*[theta[i] for i in idx]))
+    jac = ca.mtimes(wsqrt, dt / 6.0 * (d1 + 4 * d2 + d3))      # -d r / d theta = W d x_pred / d theta
     return ca.Function("windowed_step", [theta, a, m, b, wsqrt, dt], [r, jac])
 
 
@@ -163,10 +308,10 @@ def normal_function(active: tuple) -> ca.Function:
 class WindowedData:
     """Everything the estimator reads, on common epochs t_s (N,), s.
 
-    nodes: (N, NODE_SIZE) the per-epoch columns of NODE (master attitude rad, NED
+    nodes: (N, node_width()) the per-epoch columns of NODE (master attitude rad, NED
     velocity m/s, lat rad, h m, slave f instant m/s^2, eps rad, dv m/s, dp, master body
-    w, w', w'' rad/s.., f, f', f'' m/s^2..); mids: (N-1, NODE_SIZE) the same at the step
-    midpoints; wsqrt: (N-1, 6, 6) the whitening of each
+    w, w', w'' rad/s.., f, f', f'' m/s^2..), then the error rates' node-only part
+    (node_pre_function); mids: (N-1, node_width()) the same at the step midpoints; wsqrt: (N-1, 6, 6) the whitening of each
     step; dt_s: (N-1,) steps, s (each its own: jitter, bridged drop-outs). noise: (N_a, N_g)
     densities used. c_bn_start: (N-1, 3, 3) C_b^n at the start of each step (set_noise
     resolves the noise in body axes with it). step_variance: (N-1,) the variance of each

@@ -151,7 +151,9 @@ long aligner_kalman_segments(long n_seg, const long *bounds, const long *seg_fir
         z = wm + 3 * ne;
         ins_work = work + fixed_doubles(ne, m);
         /* f_c = (f - corr_a) C_sb_hat, w_c = (w - corr_g) C_sb_hat with C_sb_hat the identity
-         * (the caller's condition): each product's sum is its one nonzero term, exactly */
+         * (the caller's condition): each product's sum is its one nonzero term, exactly, but
+         * for the sign of a zero (a difference of -0.0, a -0.0 sample less a zero correction,
+         * stays -0.0 here where the matrix product's sum with +0.0 terms gives +0.0) */
         for (j = 0; j < ne; j++)
             for (c = 0; c < 3; c++) {
                 fc[3 * j + c] = f_b_mps2[3 * (a + j) + c] - corr[3 + c];

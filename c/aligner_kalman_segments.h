@@ -1,6 +1,6 @@
 /*
  * aligner_kalman_segments: a run of the Python Kalman filter's one-second feedback
- * segments in one call (aligner/estimators/kalman/segments_c.py), each segment what
+ * segments in one call (aligner/estimators/kalman/segment_runs.py), each segment what
  * aligner.estimators.kalman.filter.run's loop makes of it, in the same order and with the
  * same arithmetic (the same bits): the slave's IMU corrected by the fed-back biases, its
  * batch strapdown (aligner_batch_integrate_instant), the updates' measurements (velocity,
@@ -19,7 +19,7 @@ extern "C" {
 /* the measurement parts, in the order of aligner.core.settings.KalmanSettings.measurement_list */
 #define ALIGNER_SEGMENTS_VELOCITY 0
 #define ALIGNER_SEGMENTS_ATTITUDE_ROTVEC 1
-/* at most this many IMU steps a segment (aligner.estimators.kalman.filter's _BLOCK_STEPS:
+/* at most this many IMU steps a segment (aligner.estimators.kalman.filter's BLOCK_STEPS:
  * a longer one is formed in blocks, by the Python loop) */
 #define ALIGNER_SEGMENTS_MAX_STEPS 2000
 

@@ -5,16 +5,41 @@ the bit (exact comparisons: the compiled call makes the loop's statements in its
 whether it makes all the segments after the first or hands some back to the loop."""
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
+from aligner.core.cbuild import source_dir
 from aligner.core.settings import KalmanSettings
 from aligner.estimators.kalman import filter as KF
 from aligner.estimators.kalman import segment_runs as SR
+from aligner.runtime import streaming
 from aligner.sim.simulator import simulate
 
 NAMES = ("t_s", "bias_acc_mps2", "bias_gyro_radps", "sigma_bias_acc_mps2", "sigma_bias_gyro_radps", "nis",
          "innovations_white", "P_final", "feedback_at_s")
+
+
+C_DIR = source_dir("aligner.csrc")
+
+
+def _defines(name: str) -> dict[str, float]:
+    """The numeric #defines of c/NAME."""
+    text = (C_DIR / name).read_text()
+    return {k: float(v) for k, v in re.findall(r"^#define\s+(\w+)\s+([-+0-9.eE]+)\s*$", text, re.M)}
+
+
+def test_the_c_constants_are_the_pythons():
+    """The constants the compiled segments share with the Python side, written twice (C
+    cannot import them): the block of IMU steps, the measurement part codes, the
+    corrections' length, the quaternion series' switch points."""
+    h, c = _defines("aligner_kalman_segments.h"), _defines("aligner_kalman_segments.c")
+    assert h["ALIGNER_SEGMENTS_MAX_STEPS"] == SR.MAX_STEPS == KF.BLOCK_STEPS
+    assert {"velocity": h["ALIGNER_SEGMENTS_VELOCITY"], "attitude": h["ALIGNER_SEGMENTS_ATTITUDE_ROTVEC"]} \
+        == SR.PART_CODES
+    assert c["NCORR"] == SR.N_CORR
+    assert (c["QUAT_SERIES_N2"], c["QUAT_TAYLOR_N2"]) == (streaming.QUAT_SERIES_N2, streaming.QUAT_TAYLOR_N2)
 
 
 def _needs_library():

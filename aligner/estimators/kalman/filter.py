@@ -110,7 +110,7 @@ def automatic_passes(s, sigma_bias_gyro_radps, first_interval_s: float) -> int:
         return 2
     return 2 if float(np.max(sigma_bias_gyro_radps)) * float(first_interval_s) > LINEAR_LIMIT_RAD else 1
 #: at most this many IMU steps of F (39x39), G and Phi, Qd (n x n) are formed at once (~25 MB per 39x39 array)
-_BLOCK_STEPS = 2000
+BLOCK_STEPS = 2000
 @dataclass
 class KalmanOutput:
     """What the filter computed. t_s (M,) measurement epochs (t0 first, the prior);
@@ -529,7 +529,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             h_all = np.ascontiguousarray(h_all, dtype=float)
             h_at, z_at = address(h_all), address(z_all)
             upd = 0
-            blocks = ((0, b - a),) if not per_update and b - a <= _BLOCK_STEPS else _blocks(meas[a + 1:b + 1], per_update)
+            blocks = ((0, b - a),) if not per_update and b - a <= BLOCK_STEPS else _blocks(meas[a + 1:b + 1], per_update)
             for c0, c1 in blocks:
                 steps = q_scale[a + c0:a + c1]
                 bridged_blk = bridged_any and bool(steps.any())
@@ -667,16 +667,16 @@ def _require_finite(*corrections) -> None:
 
 def _blocks(update, per_update: bool) -> list[tuple[int, int]]:
     """The blocks (c0, c1) of a feedback segment's steps (update (K,): an update after step
-    j) the filter forms Phi, Qd of at once: _BLOCK_STEPS steps each; with the propagation
+    j) the filter forms Phi, Qd of at once: BLOCK_STEPS steps each; with the propagation
     per measurement interval each ends at an interval's end (the first update at or after
-    c0 + _BLOCK_STEPS, else the segment's end), so that no interval is split."""
+    c0 + BLOCK_STEPS, else the segment's end), so that no interval is split."""
     k = len(update)
     if not per_update:
-        return [(c0, min(c0 + _BLOCK_STEPS, k)) for c0 in range(0, k, _BLOCK_STEPS)]
+        return [(c0, min(c0 + BLOCK_STEPS, k)) for c0 in range(0, k, BLOCK_STEPS)]
     ends = np.flatnonzero(update) + 1
     out, c0 = [], 0
     while c0 < k:
-        later = ends[ends >= c0 + _BLOCK_STEPS]
+        later = ends[ends >= c0 + BLOCK_STEPS]
         c1 = int(later[0]) if len(later) else k
         out.append((c0, c1))
         c0 = c1

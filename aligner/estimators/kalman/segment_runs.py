@@ -124,8 +124,12 @@ class SegmentRuns:
                 break
             k0 = int(self.bounds[i])
             a_dt, a_rpy, a_v, a_lat, a_h = master_in.addresses(k0, int(self.bounds[j]))
+            # the segments from i on: the C long arrays' addresses advanced by their own item size
+            # (4 bytes where a C long is, as on Windows)
+            a_bounds = self.fixed[0] + self.bounds.itemsize * i
+            a_first = self.fixed[1] + self.seg_first.itemsize * i
             done = int(self.lib.aligner_kalman_segments(
-                j - i, self.fixed[0] + 8 * i, self.fixed[1] + 8 * i, *self.fixed[2:], k0, a_dt, a_rpy, a_v, a_lat,
+                j - i, a_bounds, a_first, *self.fixed[2:], k0, a_dt, a_rpy, a_v, a_lat,
                 a_h, lo, address(h), *self.model_at, *self.ins_args, int(self.feedback), *state,
                 address(seg_corr) + (i - i0) * N_CORR * 8, address(self.work), self.work_doubles))
             if done < 0:

@@ -1,5 +1,5 @@
 """The glitch screen's scores with a level (aligner.records.glitches.axis_scores(level=...),
-running_ranks.compiled_level_scores): exact above the level, at or below it elsewhere, and
+running_ranks.compiled_level_axis_scores): exact above the level, at or below it elsewhere, and
 the screen's glitches, counts and cleaned record the same bits as with every score exact."""
 from __future__ import annotations
 

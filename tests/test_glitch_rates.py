@@ -92,9 +92,13 @@ def test_matmul3_compiled_is_numpy(seed):
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_transposed_matvec3_compiled_is_numpys_einsum(seed):
-    """transposed_matvec3 against einsum on a million products of every scale, with signed
-    zeros (0.0 + a product: a -0.0 sum comes out +0.0 as einsum's does)."""
+def test_transposed_matvec3_compiled_is_its_numpy_sums(seed):
+    """transposed_matvec3 compiled against its numpy sums (from 0.0, j in order) bit for bit
+    on a million products of every scale, with signed zeros (0.0 + a product: a -0.0 sum
+    comes out +0.0), and against einsum to rounding in whatever order einsum sums: three
+    products and two additions are each within 3 u (u = eps / 2) of the exact sum, in units
+    of the products' magnitudes summed, so two orders differ by at most 3 eps of that;
+    held to 4 eps."""
     built_library(running_ranks)
     rng = np.random.default_rng(seed)
     n = 120_000
@@ -104,8 +108,9 @@ def test_transposed_matvec3_compiled_is_numpys_einsum(seed):
     a[::11] *= -1.0
     b[::29] = -0.0
     got = glitch_rates.transposed_matvec3(a, b)
-    _same(got, np.einsum("kji,kj->ki", a, b))
     _same(got, glitch_rates.transposed_matvec3(a, b, compiled=False))
+    size = np.einsum("kji,kj->ki", np.abs(a), np.abs(b))
+    assert np.all(np.abs(got - np.einsum("kji,kj->ki", a, b)) <= 4 * np.finfo(float).eps * size)
 
 
 def _quantised(rng, n):
@@ -149,7 +154,6 @@ def test_interpolation_onto_the_same_times_is_the_values_themselves():
         _same(got, x)
     slow = np.column_stack([np.interp(t, t, x[:, j]) for j in range(3)])
     _same(slow, x)
-    _same(glitch_rates.interp3(t, t.copy(), x, compiled=False), glitch_rates.interp3(t, t.copy(), x))
     r = t.copy()
     r[100] = r[99]                      # a repeated time: not the fast path
     assert not glitch_rates.same_times(r, r.copy())

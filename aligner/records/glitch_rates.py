@@ -40,15 +40,22 @@ def matmul3(a: np.ndarray, b: np.ndarray, compiled: bool = True) -> np.ndarray:
 
 
 def transposed_matvec3(a: np.ndarray, b: np.ndarray, compiled: bool = True) -> np.ndarray:
-    """(K, 3) a_k^T b_k of a (K, 3, 3) and b (K, 3): numpy.einsum("kji,kj->ki", a, b) bit for
-    bit (its sum of products over the strided axis: from 0.0, j = 0, 1, 2 in order, no fused
-    multiply-add; tests/test_glitch_rates.py holds them to the bit): compiled
-    (aligner_glitch_matvec3t), or einsum itself (compiled=False or no compiler), about ten
-    times faster than einsum's strided loop at K = 6,000."""
+    """(K, 3) a_k^T b_k of a (K, 3, 3) and b (K, 3), each sum of products from 0.0 in the
+    order j = 0, 1, 2 with no fused multiply-add (the order numpy.einsum("kji,kj->ki") uses
+    on numpy 2.4, which does not promise it): compiled (aligner_glitch_matvec3t, about ten
+    times faster than einsum's strided loop at K = 6,000) or the same sums in numpy
+    (compiled=False or no compiler), the same bits either way."""
     lib = (running_ranks.library() if compiled and a.ndim == 3 and a.shape[1:] == (3, 3) and b.ndim == 2
            and b.shape[1] == 3 and len(a) == len(b) else None)
     if lib is None:
-        return np.einsum("kji,kj->ki", a, b)
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        out = np.empty(np.broadcast_shapes(a.shape[:-2], b.shape[:-1]) + (3,))
+        for i in range(3):
+            s = 0.0 + a[:, 0, i] * b[:, 0]
+            s += a[:, 1, i] * b[:, 1]
+            s += a[:, 2, i] * b[:, 2]
+            out[:, i] = s
+        return out
     a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
     out = np.empty(b.shape)
     lib.aligner_glitch_matvec3t(len(a), a.ctypes.data, b.ctypes.data, out.ctypes.data)

@@ -300,7 +300,7 @@ def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None, level: flo
     TAIL_LEVEL: level_of): the scores above it bit for bit, and on every other sample a
     number at or below it (the compiled path bounds the scale from below and finds its
     running ranks only where that bound leaves the score above level:
-    running_ranks.compiled_level_scores; the numpy path gives every score). None: every
+    running_ranks.compiled_level_axis_scores; the numpy path gives every score). None: every
     score exact."""
     x = np.asarray(x, dtype=float)
     if len(x) == 0:
@@ -321,7 +321,7 @@ def axis_scores(x: np.ndarray, floor, memo: ScreenMemo | None = None, level: flo
 def _compiled_scores(cols: np.ndarray, floor, memo: ScreenMemo | None, level: float | None = None) -> np.ndarray | None:
     """axis_scores of cols (k, N) C-contiguous by the compiled residual and scale
     (running_ranks.compiled_abs_residual, compiled_scale_scores: numpy's operations below
-    in one pass each, the same numbers; with a level and floors > 0, compiled_level_scores),
+    in one pass each, the same numbers; with a level and floors > 0, compiled_level_axis_scores),
     or None where the numpy path is the one: no compiler, a NaN, a record no longer than
     the scale's window, a floor not one number or one per axis."""
     k, n = cols.shape
@@ -331,7 +331,7 @@ def _compiled_scores(cols: np.ndarray, floor, memo: ScreenMemo | None, level: fl
         return None
     size = 2 * MEDIAN_HALF_WINDOW + 1
     if level is not None and bool(np.all(floor > 0.0)) and level >= 0.0:
-        # the residual and the scores in one compiled call (compiled_level_scores of
+        # the residual and the scores in one compiled call (compiled_level_axis_scores of
         # compiled_abs_residual's a)
         big = 2 * SCALE_HALF_WINDOW + 1
         return running_ranks.compiled_level_axis_scores(

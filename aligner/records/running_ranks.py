@@ -53,10 +53,6 @@ def declare(lib: ctypes.CDLL) -> None:
     lib.aligner_glitch_abs_residual.restype = ctypes.c_int
     lib.aligner_glitch_scale_scores.argtypes = [lg, lg, vp, lg, lg, lg, db, db, vp, lg, vp, vp, vp, vp, vp]
     lib.aligner_glitch_scale_scores.restype = ctypes.c_int
-    lib.aligner_glitch_level_scores.argtypes = [lg, lg, vp, lg, lg, lg, db, db, vp, lg, db, vp, vp, vp]
-    lib.aligner_glitch_level_scores.restype = ctypes.c_int
-    lib.aligner_glitch_level_scores_scratch.argtypes = [lg, lg, vp, vp]
-    lib.aligner_glitch_level_scores_scratch.restype = None
     lib.aligner_glitch_level_axis_scores.argtypes = [lg, lg, vp, lg, lg, lg, lg, lg, db, db, vp, lg, db, vp, vp, vp]
     lib.aligner_glitch_level_axis_scores.restype = ctypes.c_int
     lib.aligner_glitch_level_axis_scores_scratch.argtypes = [lg, lg, lg, lg, vp, vp]
@@ -151,38 +147,16 @@ def compiled_scale_scores(lib: ctypes.CDLL, a: np.ndarray, size: int, med_rank: 
     return scale, scores
 
 
-def compiled_level_scores(lib: ctypes.CDLL, a: np.ndarray, size: int, med_rank: int, upper_rank: int,
-                          mad_to_sigma: float, upper_to_sigma: float, floor: np.ndarray, edge: int,
-                          level: float) -> np.ndarray:
-    """compiled_scale_scores's scores of a (k, N) where they are above `level`, bit for bit,
-    and a number at or below `level` (an upper bound of the score) on every other sample,
-    by the compiled aligner_glitch_level_scores (c/aligner_glitch_level.h): the ranks
-    bounded from below by counting the values above a few levels per window, and selected
-    only where that bound leaves the score above `level`. floor: (k,), every value > 0."""
-    k, n = a.shape
-    _checked(n, size, [med_rank, upper_rank])
-    floor = np.ascontiguousarray(floor, dtype=float)
-    if floor.shape != (k,):
-        raise ValueError(f"floor must be one per column ({k},), got shape {floor.shape}")
-    out = np.empty((k, n))
-    doubles, ints = ctypes.c_long(), ctypes.c_long()
-    lib.aligner_glitch_level_scores_scratch(n, size, ctypes.addressof(doubles), ctypes.addressof(ints))
-    work, iwork = np.empty(max(doubles.value, 1)), np.empty(max(ints.value, 1), dtype=np.intc)
-    rc = lib.aligner_glitch_level_scores(n, k, a.ctypes.data, size, int(med_rank), int(upper_rank),
-                                         float(mad_to_sigma), float(upper_to_sigma), floor.ctypes.data, int(edge),
-                                         float(level), out.ctypes.data, work.ctypes.data, iwork.ctypes.data)
-    if rc != 0:
-        raise ValueError(f"aligner_glitch_level_scores refused n={n}, k={k}, size={size}, edge={edge}, "
-                         f"level={level}, floor={floor}")
-    return out
-
-
 def compiled_level_axis_scores(lib: ctypes.CDLL, cols: np.ndarray, res_size: int, res_rank: int, size: int,
                                med_rank: int, upper_rank: int, mad_to_sigma: float, upper_to_sigma: float,
                                floor: np.ndarray, edge: int, level: float) -> np.ndarray | None:
-    """compiled_level_scores of a = compiled_abs_residual(lib, cols, res_size, res_rank) in
-    one compiled call (aligner_glitch_level_axis_scores: a kept in its scratch), the same
-    numbers; None when a holds a NaN (an infinity in cols: the caller's numpy path)."""
+    """compiled_scale_scores's scores of a = compiled_abs_residual(lib, cols, res_size, res_rank)
+    where they are above `level`, bit for bit, and a number at or below `level` (an upper
+    bound of the score) on every other sample, in one compiled call
+    (aligner_glitch_level_axis_scores, c/aligner_glitch_level.h: a kept in its scratch; the
+    ranks bounded from below by counting the values above a few levels per window, and
+    selected only where that bound leaves the score above `level`); floor: (k,), every
+    value > 0. None when a holds a NaN (an infinity in cols: the caller's numpy path)."""
     k, n = cols.shape
     _checked(n, res_size, [res_rank])
     _checked(n, size, [med_rank, upper_rank])

@@ -164,10 +164,11 @@ def test_row_dots_and_norms_are_numpys_bit_for_bit():
         assert np.array_equal(row_norms(a).view(np.int64), np.linalg.norm(a, axis=1).view(np.int64))
 
 
-
 def test_unwrapped_is_numpys_unwrap_bit_for_bit():
     """plausibility.unwrapped (no modulo where no step reaches pi) against numpy.unwrap:
-    longitudes with and without a wrap at 180 deg, signed zeros, a NaN."""
+    longitudes without a wrap, with signed zeros, take the fast path (lon, -lon, lon[:2]);
+    a wrap at 180 deg, a NaN and a single sample are handed to numpy.unwrap itself, and
+    are here to show that the fast path is not taken for them."""
     from aligner.records.plausibility import unwrapped
     rng = np.random.default_rng(2)
     lon = np.cumsum(rng.normal(size=5000) * 1e-3)

@@ -34,11 +34,14 @@ def test_node_columns_compiled_equal_the_casadi_map_and_the_uncut_rates():
     n_pre = M.node_pre_function().nnz_out(0)
     assert data.nodes.shape[1] == M.node_width() == M.NODE_SIZE + n_pre + M.node_start_function().nnz_out(0)
     none = np.zeros(0)
-    mapped = np.asarray(M.node_pre_function().map(len(rows), "serial")(none, rows.T, none)).reshape(len(rows), -1)
     pre = data.nodes[:, M.NODE_SIZE:M.NODE_SIZE + n_pre]
-    np.testing.assert_array_equal(pre, mapped)
-    starts = np.asarray(M.node_start_function().map(len(rows), "serial")(none, data.nodes.T, none))
-    np.testing.assert_array_equal(data.nodes[:, M.NODE_SIZE + n_pre:], starts.reshape(len(rows), -1))
+    if WS.compiled_pre() is not None:
+        # prepare's compiled row loops against CasADi's map (without a compiler prepare's
+        # columns are the map's own, and only the checks below apply)
+        mapped = np.asarray(M.node_pre_function().map(len(rows), "serial")(none, rows.T, none))
+        np.testing.assert_array_equal(pre, mapped.reshape(len(rows), -1))
+        starts = np.asarray(M.node_start_function().map(len(rows), "serial")(none, data.nodes.T, none))
+        np.testing.assert_array_equal(data.nodes[:, M.NODE_SIZE + n_pre:], starts.reshape(len(rows), -1))
     assert not np.any(data.mids[:, M.NODE_SIZE + n_pre:])
     _, core, _ = M.rate_parts()
     rates = M.rate_function()
@@ -52,9 +55,6 @@ def test_node_columns_compiled_equal_the_casadi_map_and_the_uncut_rates():
         first = start[:6] + np.asarray(ca.DM(ju_sparsity, start[6:])) @ np.r_[dw, df]
         size = np.r_[np.full(3, max(1e-4, np.max(np.abs(want[:3])))), np.full(3, np.linalg.norm(data.nodes[k, 8:11]))]
         np.testing.assert_array_less(np.abs(first - want), 1e-14 * size)
-    if WS.compiled_pre() is None:
-        pytest.skip("no C compiler: the CasADi map is the only path")
-    np.testing.assert_array_equal(WS.with_node_pre(rows), data.nodes)
 
 
 @pytest.mark.parametrize("misalignment", [False, True])

@@ -78,7 +78,9 @@ def _sensor_errors(theta, d, axis_matrices: bool = False):
 
 @functools.lru_cache(maxsize=None)
 def rate_function() -> ca.Function:
-    """rates(node[NODE_SIZE], dw[3], df[3]) -> x' (6): eps' rad/s, dv' m/s^2.
+    """rates(node[NODE_SIZE], dw[3], df[3]) -> x' (6): eps' rad/s, dv' m/s^2, the error rates
+    whole: the graph rate_parts cuts, which the step itself no longer calls (the check that
+    the cut graph is this one: tests/test_windowed_step.py).
 
     The generated residual r(eps', dv') is affine in the rates: r = A x' + r(0), with A =
     blockdiag(J(eps), I), so x' = -A^-1 r(0)."""

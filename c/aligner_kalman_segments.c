@@ -1,90 +1,18 @@
 /* A run of the Python Kalman filter's feedback segments in one call (aligner_kalman_segments.h):
  * the statements of aligner.estimators.kalman.filter.run's loop and of the Python helpers
- * it calls (aligner.runtime.streaming's quaternion functions, as Python floats there),
- * in the same order; the strapdown and the model steps by the compiled functions the
+ * it calls (aligner.runtime.streaming's quaternion functions, as Python floats there: the
+ * C runtime's aligner_ins.h functions, the same arithmetic), in the same order; the strapdown and the model steps by the compiled functions the
  * loop calls through ctypes. */
 #include <math.h>
 
 #include "aligner_batch_ins.h"
 #include "aligner_filter_steps.h"
+#include "aligner_ins.h"
 #include "aligner_kalman_segments.h"
 #include "aligner_kalman_state.h"
 
 #define NS ALIGNER_KALMAN_STATE_N
 #define NCORR 21
-/* aligner.runtime.streaming QUAT_SERIES_N2, QUAT_TAYLOR_N2 */
-#define QUAT_SERIES_N2 1e-8
-#define QUAT_TAYLOR_N2 1e-2
-
-/* aligner.runtime.streaming._quat_mul: a b, (w, x, y, z) */
-static void quat_mul(const double *a, const double *b, double *out)
-{
-    double r0 = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
-    double r1 = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];
-    double r2 = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1];
-    double r3 = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0];
-    out[0] = r0;
-    out[1] = r1;
-    out[2] = r2;
-    out[3] = r3;
-}
-
-/* aligner.runtime.streaming._quat_from_rotvec */
-static void quat_from_rotvec(const double *v, double *q)
-{
-    double n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-    double c, s;
-    if (n2 < QUAT_SERIES_N2) {
-        c = 1.0 - n2 / 8.0;
-        s = 0.5 - n2 / 48.0;
-    } else if (n2 < QUAT_TAYLOR_N2) {
-        c = 1.0 - n2 * (0.125 - n2 * (1.0 / 384.0 - n2 * (1.0 / 46080.0 - n2 * (1.0 / 10321920.0))));
-        s = 0.5 - n2 * (1.0 / 48.0 - n2 * (1.0 / 3840.0 - n2 * (1.0 / 645120.0 - n2 * (1.0 / 185794560.0))));
-    } else {
-        double nn = sqrt(n2);
-        c = cos(0.5 * nn);
-        s = sin(0.5 * nn) / nn;
-    }
-    q[0] = c;
-    q[1] = s * v[0];
-    q[2] = s * v[1];
-    q[3] = s * v[2];
-}
-
-/* aligner.runtime.streaming.quat_from_euler: (w, x, y, z) of C_b^n = Rz(yaw) Ry(pitch) Rx(roll) */
-static void quat_from_euler(const double *rpy, double *q)
-{
-    double cr = cos(0.5 * rpy[0]), sr = sin(0.5 * rpy[0]);
-    double cp = cos(0.5 * rpy[1]), sp = sin(0.5 * rpy[1]);
-    double cy = cos(0.5 * rpy[2]), sy = sin(0.5 * rpy[2]);
-    q[0] = cr * cp * cy + sr * sp * sy;
-    q[1] = sr * cp * cy - cr * sp * sy;
-    q[2] = cr * sp * cy + sr * cp * sy;
-    q[3] = cr * cp * sy - sr * sp * cy;
-}
-
-/* aligner.runtime.streaming.rotvec_between(q_master, q_slave) */
-static void rotvec_between(const double *qm, const double *qs, double *eps)
-{
-    double m[4], r[4], nn, k;
-    m[0] = qm[0];
-    m[1] = -qm[1];
-    m[2] = -qm[2];
-    m[3] = -qm[3];
-    quat_mul(qs, m, r);
-    if (r[0] < 0.0) {
-        r[0] = -r[0];
-        r[1] = -r[1];
-        r[2] = -r[2];
-        r[3] = -r[3];
-    }
-    nn = sqrt(r[1] * r[1] + r[2] * r[2] + r[3] * r[3]);
-    k = nn > 0.0 ? 2.0 * atan2(nn, r[0]) / nn : 2.0 / r[0];
-    eps[0] = k * r[1];
-    eps[1] = k * r[2];
-    eps[2] = k * r[3];
-}
-
 /* whether aligner.runtime.streaming.euler_from_quat(q) is finite (the check
  * aligner.core.ins.integrate makes of the start's Euler angles) */
 static int euler_finite(const double *q)
@@ -192,12 +120,12 @@ long aligner_kalman_segments(long n_seg, const long *bounds, const long *seg_fir
                     zr[2] = v[3 * ii + 2] - nav_v_ned_mps[3 * k + 2];
                 } else {
                     double qs[4], qm[4];
-                    quat_from_euler(nav_rpy_rad + 3 * k, qm);   /* the master's (measurement_values' q_master) */
+                    aligner_quat_from_euler(nav_rpy_rad + 3 * k, qm);   /* the master's (measurement_values' q_master) */
                     qs[0] = q_att[4 * ii + 3];
                     qs[1] = q_att[4 * ii];
                     qs[2] = q_att[4 * ii + 1];
                     qs[3] = q_att[4 * ii + 2];
-                    rotvec_between(qm, qs, zr);
+                    aligner_rotvec_between(qm, qs, zr);
                 }
             }
         }
@@ -238,8 +166,8 @@ long aligner_kalman_segments(long n_seg, const long *bounds, const long *seg_fir
             q_sol[1] = q_end[0];
             q_sol[2] = q_end[1];
             q_sol[3] = q_end[2];
-            quat_from_rotvec(neg_eps, q_eps);
-            quat_mul(q_eps, q_sol, qn);
+            aligner_rotvec_quat(neg_eps, q_eps);
+            aligner_quat_mul(q_eps, q_sol, qn);
             for (c = 0; c < 3; c++) {
                 sn[c] = v[3 * (ne - 1) + c] - est[ALIGNER_KALMAN_STATE_DV + c];
                 sn[3 + c] = (p0[c] + dpos[3 * (ne - 1) + c]) - est[ALIGNER_KALMAN_STATE_DP + c];

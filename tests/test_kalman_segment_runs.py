@@ -35,11 +35,12 @@ def test_the_c_constants_are_the_pythons():
     cannot import them): the block of IMU steps, the measurement part codes, the
     corrections' length, the quaternion series' switch points."""
     h, c = _defines("aligner_kalman_segments.h"), _defines("aligner_kalman_segments.c")
+    ins = _defines("aligner_ins.c")         # the quaternion functions the segments call
     assert h["ALIGNER_SEGMENTS_MAX_STEPS"] == SR.MAX_STEPS == KF.BLOCK_STEPS
     assert {"velocity": h["ALIGNER_SEGMENTS_VELOCITY"], "attitude": h["ALIGNER_SEGMENTS_ATTITUDE_ROTVEC"]} \
         == SR.PART_CODES
     assert c["NCORR"] == SR.N_CORR
-    assert (c["QUAT_SERIES_N2"], c["QUAT_TAYLOR_N2"]) == (streaming.QUAT_SERIES_N2, streaming.QUAT_TAYLOR_N2)
+    assert (ins["QUAT_SERIES_N2"], ins["QUAT_TAYLOR_N2"]) == (streaming.QUAT_SERIES_N2, streaming.QUAT_TAYLOR_N2)
 
 
 def _needs_library():

@@ -28,9 +28,10 @@ from ...runtime.streaming import euler_from_quat
 from .blocks import MasterInputs, UpdateMatrices
 from .steps import UpdateRows
 
-#: the segments' call, its library's model steps and the batch strapdown it calls
+#: the segments' call, its library's model steps, the batch strapdown it calls and the C
+#: runtime's quaternion functions (aligner_ins.c: aligner.runtime.streaming's, the same arithmetic)
 SOURCES = ("aligner_kalman_segments.c", "aligner_filter_steps.c", "aligner_kalman.c", "aligner_batch_ins.c",
-           "aligner_batch_body.c", "aligner_earth.c", "aligner_midpoints.c")
+           "aligner_batch_body.c", "aligner_earth.c", "aligner_midpoints.c", "aligner_ins.c")
 NAME = "aligner_kalman_segments"
 #: c/aligner_kalman_segments.h ALIGNER_SEGMENTS_*: the measurement parts it forms
 PART_CODES = {"velocity": 0, "attitude": 1}

@@ -50,111 +50,62 @@ static double split_exponent(double v, double *e)
 
 /* one series's recursion over its k ratios, stretch by stretch, the ratios in the inner
  * loops. Two passes per stretch: the filter's arithmetic, s kept in sb (loops with no call
- * in them, that the compiler can run two ratios at a time); then s's bits split into its
+ * in them, that the compiler can run W ratios at a time: UNROLL writes W of a statement,
+ * one vector of W per iteration, the last k % W after); then s's bits split into its
  * fraction (multiplied into prod) and biased exponent (added to ebits, the sum of the
  * exponents plus 1022 per stretch). A zero, subnormal, negative, infinite or NaN s sets
  * bit 62 or 63 of its ratio's ebits: the series is then redone by local_level_frexp.
- * Returns whether one did (0 or 1). */
-static int local_level_bits_two(long m, long k, const double *ys, const double *vs, const double *ts,
-                                 const double *ds, const double *rs, double *restrict qs, double *restrict ls,
-                                 double *restrict x, double *restrict p, double *restrict prod,
-                                 double *restrict sb, uint64_t *restrict ebits, uint64_t *restrict fbits)
-{
-    long i, j;
-    uint64_t odd = 0;
-    for (j = 1; j < m; j++) {
-        const double yj = ys[j], vj = vs[j], dj = ds[j], tj = ts[j - 1];
-        /* two ratios an iteration (a loop the compiler runs as one vector of two per
-         * iteration, with no remainder), the last of an odd k after */
-        for (i = 0; i + 1 < k; i += 2) {
-            LOCAL_LEVEL_STEP(i);
-            LOCAL_LEVEL_STEP(i + 1);
-        }
-        if (i < k)
-            LOCAL_LEVEL_STEP(i);
-        memcpy(fbits, sb, (size_t)k * sizeof *fbits);
-        for (i = 0; i + 1 < k; i += 2) {
-            SPLIT_BITS(i);
-            SPLIT_BITS(i + 1);
-        }
-        if (i < k)
-            SPLIT_BITS(i);
-        memcpy(sb, fbits, (size_t)k * sizeof *sb);
-        for (i = 0; i + 1 < k; i += 2) {
-            prod[i] = prod[i] * sb[i];
-            prod[i + 1] = prod[i + 1] * sb[i + 1];
-        }
-        if (i < k)
-            prod[i] = prod[i] * sb[i];
-        if (j % ALIGNER_LOCAL_LEVEL_RENORM == 0)
-            for (i = 0; i < k; i++)
-                prod[i] = split_exponent(prod[i], &ls[i]);
+ * The function NAME returns whether one did (0 or 1); ATTR its attributes (a target). */
+#define PROD_STEP(i) (prod[i] = prod[i] * sb[i])
+#define UNROLL2(S, i) do { S(i); S((i) + 1); } while (0)
+#define UNROLL4(S, i) do { S(i); S((i) + 1); S((i) + 2); S((i) + 3); } while (0)
+#define DEFINE_LOCAL_LEVEL_BITS(NAME, ATTR, W, UNROLL)                                                   \
+    ATTR static int NAME(long m, long k, const double *ys, const double *vs, const double *ts,           \
+                         const double *ds, const double *rs, double *restrict qs, double *restrict ls,   \
+                         double *restrict x, double *restrict p, double *restrict prod,                  \
+                         double *restrict sb, uint64_t *restrict ebits, uint64_t *restrict fbits)        \
+    {                                                                                                    \
+        long i, j;                                                                                       \
+        uint64_t odd = 0;                                                                                \
+        for (j = 1; j < m; j++) {                                                                        \
+            const double yj = ys[j], vj = vs[j], dj = ds[j], tj = ts[j - 1];                             \
+            for (i = 0; i + (W - 1) < k; i += W)                                                         \
+                UNROLL(LOCAL_LEVEL_STEP, i);                                                             \
+            for (; i < k; i++)                                                                           \
+                LOCAL_LEVEL_STEP(i);                                                                     \
+            memcpy(fbits, sb, (size_t)k * sizeof *fbits);                                                \
+            for (i = 0; i + (W - 1) < k; i += W)                                                         \
+                UNROLL(SPLIT_BITS, i);                                                                   \
+            for (; i < k; i++)                                                                           \
+                SPLIT_BITS(i);                                                                           \
+            memcpy(sb, fbits, (size_t)k * sizeof *sb);                                                   \
+            for (i = 0; i + (W - 1) < k; i += W)                                                         \
+                UNROLL(PROD_STEP, i);                                                                    \
+            for (; i < k; i++)                                                                           \
+                PROD_STEP(i);                                                                            \
+            if (j % ALIGNER_LOCAL_LEVEL_RENORM == 0)                                                     \
+                for (i = 0; i < k; i++)                                                                  \
+                    prod[i] = split_exponent(prod[i], &ls[i]);                                           \
+        }                                                                                                \
+        for (i = 0; i < k; i++)                                                                          \
+            odd |= ebits[i] >> 62;                                                                       \
+        if (odd)                                                                                         \
+            return 1;                                                                                    \
+        for (i = 0; i < k; i++)                                                                          \
+            ls[i] = ls[i] + ((double)ebits[i] - 1022.0 * (double)(m - 1));                               \
+        return 0;                                                                                        \
     }
-    for (i = 0; i < k; i++)
-        odd |= ebits[i] >> 62;
-    if (odd)
-        return 1;
-    for (i = 0; i < k; i++)
-        ls[i] = ls[i] + ((double)ebits[i] - 1022.0 * (double)(m - 1));
-    return 0;
-}
+
+/* two ratios at a time (SSE2's vectors, every x86-64; elsewhere what the compiler makes of it) */
+DEFINE_LOCAL_LEVEL_BITS(local_level_bits_two, , 2, UNROLL2)
 
 #if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
-/* local_level_bits_two four ratios at a time, compiled for AVX2 (256-bit vectors: four
- * divisions an instruction where SSE2 does two) and run where the processor has it
- * (local_level_bits asks): the same IEEE operations on each element in the same order
- * (AVX2 brings no fused multiply-add, and the builds pass -ffp-contract=off), so the same numbers */
+/* four ratios at a time, compiled for AVX2 (256-bit vectors: four divisions an instruction
+ * where SSE2 does two) and run where the processor has it (local_level_bits asks): the
+ * same IEEE operations on each element in the same order (AVX2 brings no fused
+ * multiply-add, and the builds pass -ffp-contract=off), so the same numbers */
 #define ALIGNER_DIAGNOSTICS_AVX2 1
-__attribute__((target("avx2")))
-static int local_level_bits_four(long m, long k, const double *ys, const double *vs, const double *ts,
-                                 const double *ds, const double *rs, double *restrict qs, double *restrict ls,
-                                 double *restrict x, double *restrict p, double *restrict prod,
-                                 double *restrict sb, uint64_t *restrict ebits, uint64_t *restrict fbits)
-{
-    long i, j;
-    uint64_t odd = 0;
-    for (j = 1; j < m; j++) {
-        const double yj = ys[j], vj = vs[j], dj = ds[j], tj = ts[j - 1];
-        /* four ratios an iteration (one vector of four), the last k % 4 after */
-        for (i = 0; i + 3 < k; i += 4) {
-            LOCAL_LEVEL_STEP(i);
-            LOCAL_LEVEL_STEP(i + 1);
-            LOCAL_LEVEL_STEP(i + 2);
-            LOCAL_LEVEL_STEP(i + 3);
-        }
-        for (; i < k; i++)
-            LOCAL_LEVEL_STEP(i);
-        memcpy(fbits, sb, (size_t)k * sizeof *fbits);
-        for (i = 0; i + 3 < k; i += 4) {
-            SPLIT_BITS(i);
-            SPLIT_BITS(i + 1);
-            SPLIT_BITS(i + 2);
-            SPLIT_BITS(i + 3);
-        }
-        for (; i < k; i++)
-            SPLIT_BITS(i);
-        memcpy(sb, fbits, (size_t)k * sizeof *sb);
-        for (i = 0; i + 3 < k; i += 4) {
-            prod[i] = prod[i] * sb[i];
-            prod[i + 1] = prod[i + 1] * sb[i + 1];
-            prod[i + 2] = prod[i + 2] * sb[i + 2];
-            prod[i + 3] = prod[i + 3] * sb[i + 3];
-        }
-        for (; i < k; i++)
-            prod[i] = prod[i] * sb[i];
-        if (j % ALIGNER_LOCAL_LEVEL_RENORM == 0)
-            for (i = 0; i < k; i++)
-                prod[i] = split_exponent(prod[i], &ls[i]);
-    }
-    for (i = 0; i < k; i++)
-        odd |= ebits[i] >> 62;
-    if (odd)
-        return 1;
-    for (i = 0; i < k; i++)
-        ls[i] = ls[i] + ((double)ebits[i] - 1022.0 * (double)(m - 1));
-    return 0;
-}
-
+DEFINE_LOCAL_LEVEL_BITS(local_level_bits_four, __attribute__((target("avx2"))), 4, UNROLL4)
 #endif
 
 /* local_level_bits_four where the processor has AVX2, else local_level_bits_two */

@@ -31,21 +31,6 @@ static const double FRACTIONS[LEVELS] = {0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7
  * CANDIDATE_COST takes the running ranks whole */
 #define CANDIDATE_COST 32
 
-/* index j reflected into 0..n-1 as scipy.ndimage's mode="mirror" does (period 2(n-1)) */
-static long mirror_index(long j, long n)
-{
-    long period;
-    if (j >= 0 && j < n)
-        return j;
-    if (n == 1)
-        return 0;
-    period = 2 * (n - 1);
-    j %= period;
-    if (j < 0)
-        j += period;
-    return j < n ? j : period - j;
-}
-
 /* the k-th smallest (0-based) of w[0..m-1], w reordered (Wirth's selection: Hoare's
  * partition about w[k] until it holds k's place; equal values go to either side) */
 static double select_rank(double *w, long m, long k)
@@ -142,7 +127,7 @@ int aligner_glitch_level_scores(long n, long k, const double *a, long size, long
         long m = 0, hist[LEVELS + 1], candidates = 0;
         long lo = 0, hi = 0, i0;
         for (j = 0; j < total; j++)
-            ext[j] = ac[mirror_index(j - left, n)];
+            ext[j] = ac[aligner_mirror_index(j - left, n)];
         for (i = 0; i < n; i += stride)
             sample[m++] = ac[i];
         sort_values(sample, m);

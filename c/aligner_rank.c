@@ -12,21 +12,6 @@
  * at a time (a few moves); above it, the block algorithm (block_ranks) */
 #define SHORT_WINDOW 32
 
-/* index j reflected into 0..n-1 as scipy.ndimage's mode="mirror" does (period 2(n-1)) */
-static long mirror_index(long j, long n)
-{
-    long period;
-    if (j >= 0 && j < n)  /* inside: no division */
-        return j;
-    if (n == 1)
-        return 0;
-    period = 2 * (n - 1);
-    j %= period;
-    if (j < 0)
-        j += period;
-    return j < n ? j : period - j;
-}
-
 /* first position in w[0..m-1] (sorted, m >= 1) whose value is not below v; the
  * halving written without a branch on the data (a conditional move), as the values
  * are noise and a branch on them would be mispredicted half the time */
@@ -77,9 +62,9 @@ static void running_median9(long n, const double *col, double *out)
             const double *q = col + a;
             out[i] = median9(q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8]);
         } else {
-            out[i] = median9(col[mirror_index(a, n)], col[mirror_index(a + 1, n)], col[mirror_index(a + 2, n)],
-                             col[mirror_index(a + 3, n)], col[mirror_index(a + 4, n)], col[mirror_index(a + 5, n)],
-                             col[mirror_index(a + 6, n)], col[mirror_index(a + 7, n)], col[mirror_index(a + 8, n)]);
+            out[i] = median9(col[aligner_mirror_index(a, n)], col[aligner_mirror_index(a + 1, n)], col[aligner_mirror_index(a + 2, n)],
+                             col[aligner_mirror_index(a + 3, n)], col[aligner_mirror_index(a + 4, n)], col[aligner_mirror_index(a + 5, n)],
+                             col[aligner_mirror_index(a + 6, n)], col[aligner_mirror_index(a + 7, n)], col[aligner_mirror_index(a + 8, n)]);
         }
     }
 }
@@ -386,7 +371,7 @@ static void block_ranks(long n, const double *col, long size, long nranks, const
     long j, r, top = -1, zeros = 0, start = 0, held = 0, i;
     int plain = 0;
     for (j = 0; j < total; j++)
-        ext[j] = col[mirror_index(j - left, n)];
+        ext[j] = col[aligner_mirror_index(j - left, n)];
     for (; j < total + size; j++)     /* read as a sentinel's value, never used */
         ext[j] = 0.0;
     for (r = 0; r < nranks; r++)
@@ -459,7 +444,7 @@ int aligner_running_ranks(long n, long k, const double *x, long size, long nrank
         const double *col = x + c * n;
         /* the first window, sorted by insertion */
         for (i = 0; i < size; i++) {
-            double v = col[mirror_index(i - left, n)];
+            double v = col[aligner_mirror_index(i - left, n)];
             long p = i;
             while (p > 0 && window[p - 1] > v) {
                 window[p] = window[p - 1];
@@ -474,8 +459,8 @@ int aligner_running_ranks(long n, long k, const double *x, long size, long nrank
                 out[(r * k + c) * n + i] = window[ranks[r]];
             if (i + 1 >= n)
                 break;
-            gone = col[mirror_index(i - left, n)];
-            in = col[mirror_index(i + 1 - left + size - 1, n)];
+            gone = col[aligner_mirror_index(i - left, n)];
+            in = col[aligner_mirror_index(i + 1 - left + size - 1, n)];
             /* gone is in the window: lower_bound finds it (or a value equal to it); slide
              * `in` from gone's place to its own, shifting the values passed */
             p = lower_bound(window, size, gone);

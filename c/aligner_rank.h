@@ -3,6 +3,22 @@
 #ifndef ALIGNER_RANK_H
 #define ALIGNER_RANK_H
 
+/* index j reflected into 0..n-1 as scipy.ndimage's mode="mirror" does (period 2(n-1));
+ * inline: the running ranks ask it of every sample of their windows */
+static inline long aligner_mirror_index(long j, long n)
+{
+    long period;
+    if (j >= 0 && j < n)  /* inside: no division */
+        return j;
+    if (n == 1)
+        return 0;
+    period = 2 * (n - 1);
+    j %= period;
+    if (j < 0)
+        j += period;
+    return j < n ? j : period - j;
+}
+
 /* For each of the k columns of x (column c is x[c*n .. c*n+n-1], n samples) and each
  * sample i, the ranks[r]-th smallest (0-based) of the `size` values
  * x[i - size/2 .. i - size/2 + size - 1] (scipy.ndimage's window for origin 0), an index

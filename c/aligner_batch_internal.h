@@ -10,6 +10,7 @@
 #include <math.h>
 
 #include "aligner_batch_ins.h"
+#include "aligner_ins.h"
 
 /* |x|^2 below which sin(x)/x and (1 - cos x)/x^2 are their series to x^6 (error < x^8/9! ~ 3e-22) */
 #define SERIES_TH2 1e-4
@@ -110,21 +111,11 @@ static inline void qnormalize(const double q[4], double out[4])
 static inline void dcm_from_quat(const double q_in[4], double c[9])
 {
     double q[4];
-    double x, y, z, w;
     qnormalize(q_in, q);
-    x = q[0];
-    y = q[1];
-    z = q[2];
-    w = q[3];
-    c[0] = 1.0 - 2.0 * (y * y + z * z);
-    c[1] = 2.0 * (x * y - z * w);
-    c[2] = 2.0 * (x * z + y * w);
-    c[3] = 2.0 * (x * y + z * w);
-    c[4] = 1.0 - 2.0 * (x * x + z * z);
-    c[5] = 2.0 * (y * z - x * w);
-    c[6] = 2.0 * (x * z - y * w);
-    c[7] = 2.0 * (y * z + x * w);
-    c[8] = 1.0 - 2.0 * (x * x + y * y);
+    {
+        const double wxyz[4] = {q[3], q[0], q[1], q[2]};
+        aligner_dcm_of_quat(wxyz, c);
+    }
 }
 
 /* The Lagrange basis of the nodes x[0..m-1] as polynomial coefficients:

@@ -86,6 +86,13 @@ def rate_function() -> ca.Function:
     blockdiag(J(eps), I), so x' = -A^-1 r(0)."""
     node = ca.SX.sym("node", NODE_SIZE)
     dw, df = ca.SX.sym("dw", 3), ca.SX.sym("df", 3)
+    rates, *_ = _rates_graph(node, dw, df)
+    return ca.Function("error_rates", [node, dw, df], [rates])
+
+
+def _rates_graph(node, dw, df) -> tuple:
+    """(x' (6), the generated residual r(xdot, .) (6), its symbol xdot, A = d r/d eps' (3 x 3))
+    at node: x' = -A^-1 r(0) (the residual is affine in the rates, A = blockdiag(J(eps), I))."""
     xdot = ca.SX.sym("xdot", 6)
     d = _split(node)
     res = gen.bias_residual_nonlinear(d["rpy"], d["v"], d["lat"], d["h"], d["fs"], d["eps"], d["dv"],
@@ -93,9 +100,7 @@ def rate_function() -> ca.Function:
     res = ca.vertcat(*[res[i] for i in range(6)]) if not isinstance(res, (ca.SX,)) else res
     zero = ca.substitute(res, xdot, ca.DM.zeros(6))
     a_g = ca.jacobian(res[:3], xdot[:3])
-    eps_dot = -ca.solve(a_g, zero[:3])
-    dv_dot = -zero[3:]
-    return ca.Function("error_rates", [node, dw, df], [ca.vertcat(eps_dot, dv_dot)])
+    return ca.vertcat(-ca.solve(a_g, zero[:3]), -zero[3:]), res, xdot, a_g
 
 
 def _state_slice() -> slice:
@@ -106,19 +111,12 @@ def _state_slice() -> slice:
 
 def _rates_and_derivative(node, dw, df):
     """(x' (6), d x'/d (eps, dv, dw, df) (6 x 12, sparse)) at node (its eps, dv the state):
-    the rates as rate_function makes them (the same operations), and their derivative by
+    the rates (_rates_graph, as rate_function makes them), and their derivative by
     the implicit function theorem on the generated residual r(x', .) = A x' + r(0), zero
     at x': d x' = -A^-1 (d r at fixed x', evaluated at x'), A = blockdiag(J(eps), I)
     (the residual's derivative, a 3 x 3 solve with 12 columns, where CasADi's derivative
     of the solved rates was a sixth more operations)."""
-    xdot = ca.SX.sym("xdot", 6)
-    d = _split(node)
-    res = gen.bias_residual_nonlinear(d["rpy"], d["v"], d["lat"], d["h"], d["fs"], d["eps"], d["dv"],
-                                      d["dp"], xdot[:3], xdot[3:], dw, df)
-    res = ca.vertcat(*[res[i] for i in range(6)]) if not isinstance(res, (ca.SX,)) else res
-    zero = ca.substitute(res, xdot, ca.DM.zeros(6))
-    a_g = ca.jacobian(res[:3], xdot[:3])
-    rates = ca.vertcat(-ca.solve(a_g, zero[:3]), -zero[3:])
+    rates, res, xdot, a_g = _rates_graph(node, dw, df)
     state = _state_slice()
     d_res = ca.substitute(ca.jacobian(res, ca.vertcat(node[state], dw, df)), xdot, rates)
     return rates, ca.vertcat(-ca.solve(a_g, d_res[:3, :]), -d_res[3:, :])

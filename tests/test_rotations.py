@@ -39,13 +39,37 @@ def test_step_rotations_are_the_direct_ones_and_follow_a_changed_series():
     for series in (rpy, rpy.copy(), rpy + 1e-3):        # the same, an equal copy (kept), another
         c, phi = R.step_rotations(series)
         c0 = R.dcm_from_euler(series)
-        phi0 = R.rotvec_from_step_dcm(np.einsum("kji,kjl->kil", c0[:-1], c0[1:]))
+        phi0 = R.rotvec_from_step_dcm(R.transposed_products(c0[:-1], c0[1:]))
         assert np.array_equal(c, c0) and np.array_equal(phi, phi0)     # the same operations: bit for bit
     series = rpy.copy()
     R.step_rotations(series)
     series[5, 2] += 0.1                                   # changed in place after the call: not stale
     c, _ = R.step_rotations(series)
     assert np.array_equal(c, R.dcm_from_euler(series)) and not c.flags.writeable
+
+
+def test_transposed_products_sum_in_their_stated_order():
+    """a_k^T b_k: each entry ((0.0 + t0) + t1) + t2 with t_j = a[j, i] b[j, l], to the bit
+    (rotations, products over six decades, signed zeros: 0.0 + (-0.0) is +0.0); against
+    numpy.einsum, whose order numpy does not promise, within the 2 ulp of the sum of
+    |terms| that any order of a 3-term sum may round to."""
+    rng = np.random.default_rng(5)
+    n = 20000
+    rot = R.dcm_from_rotvec(rng.normal(size=(n, 3)))
+    a = rng.normal(size=(n, 3, 3)) * 10 ** rng.uniform(-3, 3, (n, 3, 3))
+    b = rng.normal(size=(n, 3, 3)) * 10 ** rng.uniform(-3, 3, (n, 3, 3))
+    a[rng.random(a.shape) < 0.2] = 0.0
+    b[rng.random(b.shape) < 0.2] = -0.0
+    for x, y in ((rot[:-1], rot[1:]), (a, b), (np.zeros((4, 3, 3)), -np.ones((4, 3, 3)))):
+        got = R.transposed_products(x, y)
+        want = np.empty_like(got)
+        for i in range(3):
+            for m in range(3):
+                t = [x[:, j, i] * y[:, j, m] for j in range(3)]
+                want[:, i, m] = ((0.0 + t[0]) + t[1]) + t[2]
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))
+        scale = np.einsum("kji,kjl->kil", np.abs(x), np.abs(y))
+        assert np.all(np.abs(got - np.einsum("kji,kjl->kil", x, y)) <= 2 * np.spacing(scale))
 
 
 def test_rotvec_from_step_dcm_is_scipys_to_a_few_eps():

@@ -68,6 +68,22 @@ def rotvec_from_step_dcm(c) -> np.ndarray:
     return phi
 
 
+def transposed_products(a, b) -> np.ndarray:
+    """(K, 3, 3) a_k^T b_k of a, b (K, 3, 3): entry (i, l) the sum of a_k[j, i] b_k[j, l]
+    from 0.0 over j = 0, 1, 2 in that order, two roundings a term (no fused multiply-add):
+    numpy.einsum("kji,kjl->kil", a, b)'s numbers on numpy 2.4 (which does not promise its
+    order), at about a fifth of its loop's cost."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    for i in range(3):
+        for m in range(3):
+            s = 0.0 + a[:, 0, i] * b[:, 0, m]
+            s += a[:, 1, i] * b[:, 1, m]
+            s += a[:, 2, i] * b[:, 2, m]
+            out[:, i, m] = s
+    return out
+
+
 #: step_rotations' last attitude series (a copy) and its result
 _LAST_STEPS: list = []
 
@@ -82,7 +98,7 @@ def step_rotations(rpy_rad) -> tuple[np.ndarray, np.ndarray]:
     if _LAST_STEPS and _LAST_STEPS[0].shape == rpy.shape and np.array_equal(_LAST_STEPS[0], rpy):
         return _LAST_STEPS[1], _LAST_STEPS[2]
     c = dcm_from_euler(rpy)
-    phi = rotvec_from_step_dcm(np.einsum("kji,kjl->kil", c[:-1], c[1:]))
+    phi = rotvec_from_step_dcm(transposed_products(c[:-1], c[1:]))
     for a in (c, phi):
         a.flags.writeable = False
     _LAST_STEPS[:] = [rpy.copy(), c, phi]

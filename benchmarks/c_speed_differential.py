@@ -6,8 +6,9 @@ Data: the paper's experiment, S1 paper grade, heading 45 deg, 60 s at 100 Hz (60
 epochs), written to a temporary directory as master/slave CSV files.
 
 Rows of the table:
-- C step: c/bench_runtime (built here by c/Makefile with -std=c99 -O2 and the strict
-  warning flags) streams the record from memory through init / step / read / finish,
+- C step: c/bench_runtime (built here by c/Makefile with -std=c99, the strict warning
+  flags and benchmarks.harness.bench_opt(): -O2 and the instruction set the Python
+  binding builds for on this machine) streams the record from memory through init / step / read / finish,
   again and again until at least --epochs epochs have been stepped; only that loop is
   timed. Best and median of --repeats runs.
 - C backend: aligner.estimate(master, slave, backend="c") -- the whole Python call
@@ -36,7 +37,7 @@ from pathlib import Path
 import aligner
 from aligner.runtime import c_backend
 from aligner.sim.simulator import simulate
-from benchmarks.harness import build_bench_runtime, c_step_ns, load_average, machine_line, write_record
+from benchmarks.harness import bench_opt, build_bench_runtime, c_step_ns, load_average, machine_line, write_record
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -59,8 +60,9 @@ def _best(fn, repeats):
 
 
 def instructions(scenario: str = "S1"):
-    """Instructions per epoch of c/bench_runtime (valgrind --tool=callgrind, -O2 as the
-    build makes it): a run over 2 records minus a run over 1 record (init, loading and
+    """Instructions per epoch of c/bench_runtime (valgrind --tool=callgrind, bench_opt()
+    as the build makes it on this machine; `ALIGNER_C_SIMD=none` for the SSE2 baseline):
+    a run over 2 records minus a run over 1 record (init, loading and
     start-up cancel), divided by the record's epochs; the differential step and the
     Kalman filter's (15, 21 and 39 states, updates at 10 Hz; 15 and 21 with the covariance
     propagated once per update, aligner_kf_config_t.propagate_per_update: not with the
@@ -70,11 +72,13 @@ def instructions(scenario: str = "S1"):
     flag = "" if scenario == "S1" else f" --scenario {scenario}"
     print(f"command: python3 -m benchmarks.c_speed_differential --instructions{flag}")
     print(f"data: {scenario} paper grade, heading 45 deg, 60 s at 100 Hz = {n} epochs; {machine_line(load_average())}")
+    print(f"build: OPT={bench_opt()}")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         mpath, spath = write_record(tmp, sim)
         build = tmp / "build"
-        subprocess.run(["make", "-s", "-C", str(ROOT / "c"), f"BUILD={build}", "OPT=-O2", f"{build}/bench_runtime"],
+        subprocess.run(["make", "-s", "-C", str(ROOT / "c"), f"BUILD={build}", f"OPT={bench_opt()}",
+                        f"{build}/bench_runtime"],
                        capture_output=True, text=True, check=True)
         for what, extra in (("differential step", []), ("Kalman filter, 15 states", ["--kalman", "15"]),
                             ("Kalman filter, 21 states", ["--kalman", "21"]),

@@ -151,12 +151,20 @@ def write_record(folder, sim, master: str = "master.csv", slave: str = "slave.cs
 
 
 # ------------------------------------------------------------------ the C step's timing
+def bench_opt() -> str:
+    """c/Makefile's OPT for the benchmarks' builds: -O2 and the instruction set of
+    aligner.core.cbuild.simd_flags(), the flags the Python binding compiles with on this
+    machine."""
+    from aligner.core.cbuild import simd_flags
+
+    return " ".join(("-O2",) + simd_flags())
+
+
 def build_bench_runtime(build) -> Path:
-    """c/bench_runtime built by c/Makefile into the folder `build` (-std=c99 -O2, the flags
-    the Python binding compiles with); its path. SystemExit with the compiler's output
-    when the build fails."""
+    """c/bench_runtime built by c/Makefile into the folder `build` (-std=c99, OPT=bench_opt());
+    its path. SystemExit with the compiler's output when the build fails."""
     build = Path(build)
-    proc = subprocess.run(["make", "-s", "-C", str(REPO / "c"), f"BUILD={build}", "OPT=-O2",
+    proc = subprocess.run(["make", "-s", "-C", str(REPO / "c"), f"BUILD={build}", f"OPT={bench_opt()}",
                            f"{build}/bench_runtime"], capture_output=True, text=True)
     if proc.returncode != 0:
         sys.exit(f"building c/bench_runtime failed:\n{proc.stdout}{proc.stderr}")
@@ -218,8 +226,11 @@ def machine_line(load_before: float | None = None) -> str:
     m = machine()
     load = (f"load average {load_before:.2f} before, {m['load_1min']:.2f} after" if load_before is not None
             else f"load average {m['load_1min']:.2f}")
-    return (f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']} ({m['blas']}); "
-            f"{load}")
+    from aligner.core.cbuild import simd_flags
+
+    simd = "AVX2" if simd_flags() else "SSE2"
+    return (f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']} ({m['blas']}), "
+            f"C built for {simd}; {load}")
 
 
 def load_average() -> float:

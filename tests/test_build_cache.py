@@ -56,4 +56,6 @@ def test_a_failed_build_leaves_no_library_behind(tmp_path, monkeypatch):
     monkeypatch.setenv("CC", str(cc))
     with pytest.raises(RuntimeError, match="no such luck"):
         CB.build(SOURCE, "cachetest")
-    assert [p.suffix for p in (tmp_path / "cache").iterdir()] == [".lock"]
+    # a lock file per build tried (the baseline one too after the SIMD build failed), nothing else
+    suffixes = [p.suffix for p in (tmp_path / "cache").iterdir()]
+    assert suffixes and set(suffixes) == {".lock"}, suffixes

@@ -31,6 +31,45 @@ SOURCE_PACKAGES = ("aligner.csrc", "aligner.generated_c")
 #: -std=c99 already; clang's is to fuse within an expression), as the numpy paths the
 #: compiled ones are held to the bit against round twice.
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-O2", "-ffp-contract=off", "-fPIC", "-shared")
+#: the environment variable choosing the instruction set the libraries are built for:
+#: "auto" (the default: AVX2 where this machine's x86-64 processor has it), "avx2" or "none"
+#: (SSE2, x86-64's baseline)
+SIMD_ENV = "ALIGNER_C_SIMD"
+SIMD_CHOICES = ("auto", "avx2", "none")
+#: the flags of SIMD_CHOICES' "avx2": AVX2 without FMA (-mavx2 does not enable it, and
+#: -ffp-contract=off would not fuse anyway), so every operation is the same IEEE operation
+#: on wider vectors and the numbers are SSE2's bit for bit (tests/test_build_simd.py)
+AVX2_FLAGS = ("-mavx2", "-mno-fma")
+
+
+def cpu_has_avx2() -> bool:
+    """Whether this machine's processor has AVX2: an x86-64 Linux whose /proc/cpuinfo
+    lists the flag (elsewhere False: the baseline build)."""
+    import platform
+
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return False
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return "avx2" in line.split(":", 1)[1].split()
+    except OSError:
+        return False
+    return False
+
+
+def simd_flags() -> tuple[str, ...]:
+    """The instruction-set flags of the builds, by $ALIGNER_C_SIMD (SIMD_CHOICES; unset or
+    empty: "auto"): AVX2_FLAGS for "avx2", and for "auto" where cpu_has_avx2(); () for
+    "none". ValueError naming the variable for any other value."""
+    choice = os.environ.get(SIMD_ENV, "").strip().lower() or "auto"
+    if choice not in SIMD_CHOICES:
+        raise ValueError(f"${SIMD_ENV}={os.environ[SIMD_ENV]!r} is not one of {', '.join(SIMD_CHOICES)} "
+                         "(auto: AVX2 where the processor has it; avx2; none: SSE2 only)")
+    if choice == "avx2" or (choice == "auto" and cpu_has_avx2()):
+        return AVX2_FLAGS
+    return ()
 
 
 def cache_dir() -> Path:
@@ -99,12 +138,14 @@ def source_files(sources) -> tuple[list[Path], list[Path]]:
     return units, headers
 
 
-def digest(cc: str, units, headers) -> str:
+def digest(cc: str, units, headers, flags=CFLAGS) -> str:
+    """The cache key of a build: a hash of the sources, the headers, the compiler and the
+    flags."""
     h = hashlib.sha256()
     for p in list(units) + list(headers):
         h.update(p.name.encode())
         h.update(p.read_bytes())
-    h.update(" ".join((cc,) + CFLAGS).encode())
+    h.update(" ".join((cc,) + tuple(flags)).encode())
     return h.hexdigest()[:16]
 
 
@@ -113,11 +154,25 @@ def build(sources, name: str, cc: str | None = None,
           out_dir: Path | None = None) -> Path:
     """Compile the C files `sources` (names in SOURCE_PACKAGES; every header of those
     packages is on the include path) into out_dir/lib<name>-<hash>.so and return its
-    path. The hash covers the sources, all the headers, the compiler and CFLAGS, so an
-    edited file is rebuilt and an unchanged one is loaded from the cache (cache_dir()).
+    path. The hash covers the sources, all the headers, the compiler and the flags
+    (CFLAGS and simd_flags()), so an edited file is rebuilt, an unchanged one is loaded
+    from the cache (cache_dir()), and a cache shared by machines with and without AVX2
+    holds a library for each. A compiler that refuses the SIMD flags gets the baseline
+    build instead.
 
     Raises RuntimeError when no C compiler is found or the compilation fails.
     """
+    simd = simd_flags()
+    if simd:
+        try:
+            return _build(sources, name, cc, out_dir, CFLAGS + simd)
+        except RuntimeError:
+            pass          # a compiler without these flags: the baseline build below
+    return _build(sources, name, cc, out_dir, CFLAGS)
+
+
+def _build(sources, name: str, cc: str | None, out_dir: Path | None, flags: tuple[str, ...]) -> Path:
+    """build() with the compiler flags `flags`."""
     units, headers = source_files(sources)
     cc = compiler(cc)
     exe = shutil.which(cc)
@@ -128,7 +183,7 @@ def build(sources, name: str, cc: str | None = None,
             "point ALIGNER_C_LIBRARY at a prebuilt libaligner_runtime.so (`make c` in a checkout)")
     out_dir = Path(out_dir) if out_dir is not None else cache_dir()
     out_dir.mkdir(parents=True, exist_ok=True)
-    target = out_dir / f"lib{name}-{digest(cc, units, headers)}.so"
+    target = out_dir / f"lib{name}-{digest(cc, units, headers, flags)}.so"
     if target.exists():
         return target
     with build_lock(target):
@@ -138,7 +193,7 @@ def build(sources, name: str, cc: str | None = None,
         os.close(fd)
         try:
             includes = sorted({f"-I{p.parent}" for p in units + headers})
-            cmd = [exe, *CFLAGS, *includes, *map(str, units), "-o", tmp, "-lm"]
+            cmd = [exe, *flags, *includes, *map(str, units), "-o", tmp, "-lm"]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
                 raise RuntimeError(f"building the C library {name} failed ({' '.join(cmd)}):\n{proc.stderr}")

@@ -8,67 +8,50 @@
 
 #include "aligner_kf_internal.h"
 
+/* three output rows (c0, c1, c2 of coef; o0, o1, o2 of out) times the rows src over the
+ * columns j .. j + W - 1, for each j = j, j + W, .. while the block fits in ncol: 3 W sums
+ * in registers, each from +0.0 over u ascending (the plain loop's order) */
+#define ROWS3_BLOCKS(W)                                                          \
+    for (; j + (W) <= ncol; j += (W)) {                                          \
+        double s0[W] = {0.0}, s1[W] = {0.0}, s2[W] = {0.0};                      \
+        for (u = 0; u < m; u++) {                                                \
+            const double *pl = src[u] + j, e0 = c0[u], e1 = c1[u], e2 = c2[u];   \
+            for (q = 0; q < (W); q++) {                                          \
+                s0[q] += e0 * pl[q];                                             \
+                s1[q] += e1 * pl[q];                                             \
+                s2[q] += e2 * pl[q];                                             \
+            }                                                                    \
+        }                                                                        \
+        for (q = 0; q < (W); q++) {                                              \
+            o0[j + q] = s0[q];                                                   \
+            o1[j + q] = s1[q];                                                   \
+            o2[j + q] = s2[q];                                                   \
+        }                                                                        \
+    }
+
 /* out[r * ostride + j] = the sum over u = 0, 1, .. m - 1 (ascending, from +0.0) of
  * coef[r * cstride + u] src[u][j], for r < nr (1 or 3) and j < ncol: the product of a few
- * rows with a list of rows, three output rows and six (then four, two, one) columns at a
- * time in registers (pairs of columns: SSE2's vectors), each entry's sum in the plain
- * loop's order, so the bits of the entry do not depend on the blocking */
+ * rows with a list of rows, three output rows and a block of columns at a time in
+ * registers (ROWS3_BLOCKS): with AVX's sixteen 4-wide registers blocks of 12, then 8 and
+ * 4 columns (9 accumulators, 3 broadcast coefficients, 3 rows' loads); with SSE2's 2-wide
+ * ones 6, 4 and 2; then one at a time. Each entry's sum is in the plain loop's order, so
+ * the bits of the entry do not depend on the blocking (nor on the instruction set). */
 void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const double *const *src, int ncol,
                            double *out, int ostride)
 {
-    int j, u, q;
+    int j = 0, u, q;
     if (nr == 3) {
         const double *c0 = coef, *c1 = coef + cstride, *c2 = coef + 2 * cstride;
         double *o0 = out, *o1 = out + ostride, *o2 = out + 2 * ostride;
-        for (j = 0; j + 6 <= ncol; j += 6) {
-            double s0[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0}, s1[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-            double s2[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-            for (u = 0; u < m; u++) {
-                const double *pl = src[u] + j, e0 = c0[u], e1 = c1[u], e2 = c2[u];
-                for (q = 0; q < 6; q++) {
-                    s0[q] += e0 * pl[q];
-                    s1[q] += e1 * pl[q];
-                    s2[q] += e2 * pl[q];
-                }
-            }
-            for (q = 0; q < 6; q++) {
-                o0[j + q] = s0[q];
-                o1[j + q] = s1[q];
-                o2[j + q] = s2[q];
-            }
-        }
-        for (; j + 4 <= ncol; j += 4) {
-            double s0[4] = {0.0, 0.0, 0.0, 0.0}, s1[4] = {0.0, 0.0, 0.0, 0.0}, s2[4] = {0.0, 0.0, 0.0, 0.0};
-            for (u = 0; u < m; u++) {
-                const double *pl = src[u] + j, e0 = c0[u], e1 = c1[u], e2 = c2[u];
-                for (q = 0; q < 4; q++) {
-                    s0[q] += e0 * pl[q];
-                    s1[q] += e1 * pl[q];
-                    s2[q] += e2 * pl[q];
-                }
-            }
-            for (q = 0; q < 4; q++) {
-                o0[j + q] = s0[q];
-                o1[j + q] = s1[q];
-                o2[j + q] = s2[q];
-            }
-        }
-        for (; j + 2 <= ncol; j += 2) {
-            double s0[2] = {0.0, 0.0}, s1[2] = {0.0, 0.0}, s2[2] = {0.0, 0.0};
-            for (u = 0; u < m; u++) {
-                const double *pl = src[u] + j, e0 = c0[u], e1 = c1[u], e2 = c2[u];
-                for (q = 0; q < 2; q++) {
-                    s0[q] += e0 * pl[q];
-                    s1[q] += e1 * pl[q];
-                    s2[q] += e2 * pl[q];
-                }
-            }
-            for (q = 0; q < 2; q++) {
-                o0[j + q] = s0[q];
-                o1[j + q] = s1[q];
-                o2[j + q] = s2[q];
-            }
-        }
+#if defined(__AVX__)
+        ROWS3_BLOCKS(12)
+        ROWS3_BLOCKS(8)
+        ROWS3_BLOCKS(4)
+#else
+        ROWS3_BLOCKS(6)
+        ROWS3_BLOCKS(4)
+        ROWS3_BLOCKS(2)
+#endif
         for (; j < ncol; j++) {
             double s0 = 0.0, s1 = 0.0, s2 = 0.0;
             for (u = 0; u < m; u++) {

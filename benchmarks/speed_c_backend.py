@@ -20,8 +20,12 @@ one run on one machine:
   --out result.json` in this process (aligner.cli.main.main): the API call plus the
   result's JSON written.
 CPU time of this process (time.process_time: the time on a core, not the time the
-scheduler gave to other processes), the least of --repeats calls after a warm-up call.
-Ratio = the row's CPU time per epoch / the C step's.
+scheduler gave to other processes). The shared machine's speed moves by tens of per cent
+from one minute to the next, so the measurement is paired: --repeats rounds, each one C
+step run then the best of 3 API calls and of 3 CLI calls (after a warm-up call), the
+round's ratio = its whole run's CPU time per epoch / its C step's. The table gives each
+row's best time, the best over the best C step ("best/best"), and the median and range of
+the rounds' paired ratios.
 
 --write splices the table into benchmarks/results/c_backend_whole_run.md (made at commit,
 machine and load average before and after).
@@ -58,7 +62,9 @@ METHODS = (("differential", {"method": "differential", "backend": "c"}, ["backen
 
 
 def measure(epochs: int, repeats: int) -> tuple[list, int, float]:
-    """(rows (what, CPU s per record, the method's C step s per record), epochs, load before)."""
+    """(rows (what, CPU s per record of each round, the C step's s per record of each
+    round), epochs, load before): per method a C step row and the API and CLI rows,
+    measured in `repeats` rounds (module docstring)."""
     import aligner
     from aligner.cli.main import main as cli
     from aligner.sim.simulator import simulate
@@ -72,9 +78,6 @@ def measure(epochs: int, repeats: int) -> tuple[list, int, float]:
         mpath, spath = write_record(tmp, sim)
         bench = build_bench_runtime(tmp / "build")
         for name, kw, sets, extra in METHODS:
-            ns, _, stepped = c_step_ns(bench, mpath, spath, epochs, repeats, *extra)
-            step = min(ns) * 1e-9 * n
-
             def api(kw=kw):
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
@@ -91,28 +94,40 @@ def measure(epochs: int, repeats: int) -> tuple[list, int, float]:
                 if rc != 0:
                     raise SystemExit(f"aligner {' '.join(argv)} failed with exit code {rc}")
 
+            steps, apis, clis, ns_all, stepped = [], [], [], [], 0
+            for _ in range(repeats):
+                ns, _, stepped = c_step_ns(bench, mpath, spath, epochs, 1, *extra)
+                ns_all += ns
+                steps.append(ns[0] * 1e-9 * n)
+                apis.append(cpu_best(api, 3))
+                clis.append(cpu_best(run_cli, 3))
             rows += [(f"{name}: C step, c/bench_runtime {' '.join(extra)}".rstrip() +
-                      f" ({stepped} epochs, best of {len(ns)}, median {statistics.median(ns):.0f} ns)", step, step),
+                      f" ({stepped} epochs, median {statistics.median(ns_all):.0f} ns)", steps, steps),
                      (f'{name}: aligner.estimate(master.csv, slave.csv, {", ".join(f"{k}={v!r}" for k, v in kw.items())})',
-                      cpu_best(api, repeats), step),
-                     (f"{name}: aligner estimate ... --set {' --set '.join(sets)} --out result.json", cpu_best(run_cli, repeats),
-                      step)]
+                      apis, steps),
+                     (f"{name}: aligner estimate ... --set {' --set '.join(sets)} --out result.json", clis, steps)]
     return rows, n, load0
 
 
 def table(rows, n: int) -> str:
+    """The rows as a markdown table: best us per epoch and ms per record, best/best ratio,
+    the paired ratios' median and range."""
     wd = max(len(r[0]) for r in rows)
-    out = [f"| {'what':{wd}s} | {'us/epoch':>9s} | {'ms/record':>9s} | {'x C step':>8s} |",
-           f"|{'-' * (wd + 2)}|{'-' * 11}|{'-' * 11}|{'-' * 10}|"]
+    out = [f"| {'what':{wd}s} | {'us/epoch':>9s} | {'ms/record':>9s} | {'x C step, best/best':>19s} "
+           f"| {'x C step, paired: median (range)':>32s} |",
+           f"|{'-' * (wd + 2)}|{'-' * 11}|{'-' * 11}|{'-' * 21}|{'-' * 34}|"]
     for what, cpu, step in rows:
-        out.append(f"| {what:{wd}s} | {cpu / n * 1e6:9.2f} | {cpu * 1e3:9.1f} | {cpu / step:7.1f}x |")
+        ratios = [c / s for c, s in zip(cpu, step)]
+        paired = f"{statistics.median(ratios):.1f}x ({min(ratios):.1f} to {max(ratios):.1f})"
+        out.append(f"| {what:{wd}s} | {min(cpu) / n * 1e6:9.2f} | {min(cpu) * 1e3:9.1f} "
+                   f"| {min(cpu) / min(step):18.1f}x | {paired:>32s} |")
     return "\n".join(out)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--epochs", type=int, default=1_000_000, help="epochs stepped per C timing run (>= 1e6)")
-    ap.add_argument("--repeats", type=int, default=5, help="timing runs per row")
+    ap.add_argument("--repeats", type=int, default=5, help="paired rounds (a C step run, 3 API and 3 CLI calls each)")
     ap.add_argument("--write", action="store_true", help=f"splice the table into {PAGE.relative_to(RESULTS.parent.parent)}")
     args = ap.parse_args(argv)
     cmd = command("speed_c_backend", "--epochs", str(args.epochs), "--repeats", str(args.repeats))

@@ -468,7 +468,7 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
             w0[i] = kf->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV ? 0.5 * (kf->w0_raw[i] + imu->w_ib_b_radps[i])
                                                                      : kf->w0_raw[i];
         }
-        aligner_kf_initial_covariance(kf, w0, p);
+        aligner_kf_initial_covariance(kf, &kf->work, w0, p);
         p_src = p;
         p_new = 1;
     }
@@ -481,7 +481,7 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
         }
         /* the deferred update of epoch k-1: the INS is still there */
         rate_at(kf, kf->w_prev, kf->w_prev, cur.w_ib_b_radps, kf->t_prev2, kf->master_prev.t_s, imu->t_s, w_pt);
-        rc = aligner_kf_update(kf, &kf->master_prev, kf->ins.q, kf->ins.v,
+        rc = aligner_kf_update(kf, &kf->work, &kf->master_prev, kf->ins.q, kf->ins.v,
                                (const double[3]){kf->ins.lat, kf->ins.lon, kf->ins.h}, w_pt, x, p, &nis, white);
         if (rc != ALIGNER_OK) {
             return rc;
@@ -510,18 +510,18 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
                                 cur.w_ib_b_radps, mi ? kf->fm_prev : 0, mi ? kf->wm_prev : 0,
                                 mi ? model->f_b_mps2 : 0, mi ? model->w_ib_b_radps : 0, white_scale);
         if (is_meas) {
-            aligner_kf_interval_propagate(kf, &acc, master, x, p_src, p);
+            aligner_kf_interval_propagate(kf, &kf->work, &acc, master, x, p_src, p);
             p_src = p;
             p_new = 1;
         }
     } else if (kf->cfg.model_imu) {
-        aligner_kf_propagate(kf, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2, cur.w_ib_b_radps,
-                             kf->fm_prev, kf->wm_prev, model->f_b_mps2, model->w_ib_b_radps, white_scale, x, p_src,
-                             p);
+        aligner_kf_propagate(kf, &kf->work, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2,
+                             cur.w_ib_b_radps, kf->fm_prev, kf->wm_prev, model->f_b_mps2, model->w_ib_b_radps,
+                             white_scale, x, p_src, p);
         p_new = 1;
     } else {
-        aligner_kf_propagate(kf, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2, cur.w_ib_b_radps,
-                             0, 0, 0, 0, white_scale, x, p_src, p);
+        aligner_kf_propagate(kf, &kf->work, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2,
+                             cur.w_ib_b_radps, 0, 0, 0, 0, white_scale, x, p_src, p);
         p_new = 1;
     }
     if (is_meas) {
@@ -529,7 +529,7 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
             pending = 1;
         } else {
             rate_at(kf, kf->w_prev, cur.w_ib_b_radps, 0, 0.0, 0.0, 0.0, w_pt);
-            rc = aligner_kf_update(kf, master, q, v, pos, w_pt, x, p, &nis, white);
+            rc = aligner_kf_update(kf, &kf->work, master, q, v, pos, w_pt, x, p, &nis, white);
             if (rc != ALIGNER_OK) {
                 return rc;
             }
@@ -694,7 +694,7 @@ int aligner_kf_finish(aligner_kf_t *kf)
                 x[i] = kf->x[i];
             }
             p = kf->p[1 - kf->p_cur];
-            aligner_kf_interval_propagate(kf, &acc, &kf->master_prev, x, kf->p[kf->p_cur], p);
+            aligner_kf_interval_propagate(kf, &kf->work, &acc, &kf->master_prev, x, kf->p[kf->p_cur], p);
             if (!aligner_kf_finite_n(x, kf->n)) {
                 return ALIGNER_ERR_NUMERIC;
             }
@@ -716,7 +716,7 @@ int aligner_kf_finish(aligner_kf_t *kf)
     p = kf->p[1 - kf->p_cur];
     copy_p(kf->n, kf->p[kf->p_cur], p);
     rate_at(kf, kf->w_prev, kf->w_prev, 0, 0.0, 0.0, 0.0, w_pt);
-    rc = aligner_kf_update(kf, &kf->master_prev, kf->ins.q, kf->ins.v,
+    rc = aligner_kf_update(kf, &kf->work, &kf->master_prev, kf->ins.q, kf->ins.v,
                            (const double[3]){kf->ins.lat, kf->ins.lon, kf->ins.h}, w_pt, x, p, &nis, white);
     if (rc != ALIGNER_OK) {
         return rc;

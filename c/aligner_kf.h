@@ -139,6 +139,50 @@ typedef struct {
     double f[3], w[3], fm[3], wm[3], white; /* the last step's own (an interval of one step is that step) */
 } aligner_kf_interval_t;
 
+/* The scratch of one step's covariance propagation, of one update, of the first step's
+ * initial covariance and of aligner_kf_init's structure finding (private; one at a time,
+ * so a union): kept in
+ * aligner_kf_t, so that a step's stack holds only small locals (c/README.md, "Stack use").
+ * Sized for the full state whatever the configuration, as the stack arrays were. */
+#define ALIGNER_KF_DYN_MAX (ALIGNER_KALMAN_STATE_B_A + ALIGNER_KALMAN_STATE_THETA_SIZE + \
+                            ALIGNER_KALMAN_STATE_THETA_DOT_SIZE) /* dynamic states at most */
+typedef struct {
+    double fj[ALIGNER_KF_N * ALIGNER_KF_N], gj[ALIGNER_KF_N * ALIGNER_KALMAN_STATE_N_NOISE];
+    double cols[ALIGNER_KF_N * (ALIGNER_KF_N - ALIGNER_KALMAN_STATE_M_A)];
+    double fs[ALIGNER_KF_DYN_MAX * ALIGNER_KF_N], fdt[ALIGNER_KF_DYN_MAX * ALIGNER_KF_N];
+    double qc[ALIGNER_KF_N * ALIGNER_KF_N], q_psd[ALIGNER_KALMAN_STATE_N_NOISE];
+    double qd[ALIGNER_KF_N * (ALIGNER_KF_N + 1) / 2], a[ALIGNER_KF_DYN_MAX * ALIGNER_KF_N];
+    double b[ALIGNER_KF_DYN_MAX * ALIGNER_KF_N], bat[ALIGNER_KF_DYN_MAX * ALIGNER_KF_DYN_MAX];
+    double fq[ALIGNER_KF_DYN_MAX * ALIGNER_KF_N], xn[ALIGNER_KF_DYN_MAX];
+} aligner_kf_propagate_work_t;
+typedef struct {
+    double hv[3 * ALIGNER_KF_N], ha[3 * ALIGNER_KF_N], he[3 * ALIGNER_KF_N], hp[3 * ALIGNER_KF_N];
+    double hs[ALIGNER_KF_MAX_Z * ALIGNER_KF_N], ph[ALIGNER_KF_N * ALIGNER_KF_MAX_Z];
+    double kt[ALIGNER_KF_MAX_Z * ALIGNER_KF_N], kg[ALIGNER_KF_N * ALIGNER_KF_MAX_Z];
+    double kgrt[ALIGNER_KF_MAX_Z * ALIGNER_KF_N], hst[ALIGNER_KF_N * ALIGNER_KF_MAX_Z];
+    double ikt[ALIGNER_KF_N * ALIGNER_KF_N], a[ALIGNER_KF_N * ALIGNER_KF_N], at[ALIGNER_KF_N * ALIGNER_KF_N];
+    double krt[ALIGNER_KF_N * ALIGNER_KF_N], cfg[ALIGNER_KF_N * (ALIGNER_KF_N + 3)];
+    const double *src[ALIGNER_KF_N + 3];
+    int colg[ALIGNER_KF_N * (ALIGNER_KF_N + 3)], ncg[ALIGNER_KF_N];
+} aligner_kf_update_work_t;
+typedef struct {
+    double a[ALIGNER_KF_N * ALIGNER_KF_N], pf[ALIGNER_KF_N * ALIGNER_KF_N];
+    double hv[3 * ALIGNER_KF_N], ha[3 * ALIGNER_KF_N], he[3 * ALIGNER_KF_N], hp[3 * ALIGNER_KF_N];
+} aligner_kf_initial_work_t;
+typedef struct {
+    double fj[ALIGNER_KF_N * ALIGNER_KF_N], gj[ALIGNER_KF_N * ALIGNER_KALMAN_STATE_N_NOISE];
+    double hv[3 * ALIGNER_KF_N], ha[3 * ALIGNER_KF_N], he[3 * ALIGNER_KF_N], hp[3 * ALIGNER_KF_N];
+    unsigned char fnz[ALIGNER_KF_N * ALIGNER_KF_N], hnz[ALIGNER_KF_N];
+    unsigned char share[ALIGNER_KF_N * ALIGNER_KF_N], fqs[ALIGNER_KF_N * ALIGNER_KF_N];
+    unsigned char fon[ALIGNER_KF_N * ALIGNER_KF_N];
+} aligner_kf_structure_work_t;
+typedef union {
+    aligner_kf_propagate_work_t propagate;
+    aligner_kf_update_work_t update;
+    aligner_kf_initial_work_t initial;
+    aligner_kf_structure_work_t structure;
+} aligner_kf_work_t;
+
 /* The whole state: caller-owned, fixed size (aligner_kf_state_size()). Treat the fields as private. */
 typedef struct {
     aligner_kf_config_t cfg;
@@ -208,6 +252,7 @@ typedef struct {
     long n_updates;              /* update epochs so far */
     long bridged_prev;           /* sample k-1 was bridged (aligner_kf_step_bridged) */
     aligner_kf_interval_t acc;   /* the steps not yet propagated (propagate_per_update) */
+    aligner_kf_work_t work;      /* a step's scratch (propagation, update): no state between calls */
 } aligner_kf_t;
 
 /* Defaults (KalmanSettings' with the paper grade's noise at 100 Hz, 10 Hz updates,

@@ -114,9 +114,12 @@ void aligner_kf_midpoint_imu(int samples, const double a0[3], const double a1[3]
  * (aligner.kalman._initial_covariance): x0 = A n, A = I with A[eps, r] = -H_att[:, r],
  * A[dv, r] = -H_vel[:, r], A[dp, r] = -H_pos[:, dp]^-1 H_pos[:, r] (H_pos[:, dp] is
  * diagonal). w0: the slave's rate at t_0 as a point value. */
-void aligner_kf_initial_covariance(const aligner_kf_t *kf, const double w0[3], double *p)
+void aligner_kf_initial_covariance(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const double w0[3],
+                                   double *p)
 {
-    double a[N * N], pf[N * N], hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N];
+    aligner_kf_initial_work_t *const ws = &work->initial;
+    double *const a = ws->a, *const pf = ws->pf, *const hv = ws->hv, *const ha = ws->ha, *const he = ws->he;
+    double *const hp = ws->hp;
     int i, j, l;
     for (i = 0; i < N * N; i++) {
         a[i] = 0.0;
@@ -215,10 +218,10 @@ static int dense_span(const aligner_kf_t *kf, int di)
  * triangle, instead of the 2 n^3 of the dense product: the constant block is P's, the rest formed on the lower triangle and
  * mirrored (P' is symmetric by construction; the dense product is, to rounding); Qd is
  * added on its possible nonzeros. Everything is formed scaled (D^-1 F D, D^-1 G). */
-void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const aligner_nav_t *m1,
-                          const double f0[3], const double w0[3], const double f1[3], const double w1[3],
-                          const double *fm0, const double *wm0, const double *fm1, const double *wm1,
-                          double white_scale, double *x, const double *p_src, double *p_dst)
+void aligner_kf_propagate(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const aligner_nav_t *m0,
+                          const aligner_nav_t *m1, const double f0[3], const double w0[3], const double f1[3],
+                          const double w1[3], const double *fm0, const double *wm0, const double *fm1,
+                          const double *wm1, double white_scale, double *x, const double *p_src, double *p_dst)
 {
     double rpy[3], v[3], f[3], w[3], fm[3], wm[3];
     int i;
@@ -232,36 +235,40 @@ void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const
     }
     aligner_kf_midpoint_imu(kf->cfg.imu_samples, f0, f1, f);
     aligner_kf_midpoint_imu(kf->cfg.imu_samples, w0, w1, w);
-    aligner_kf_propagate_at(kf, rpy, v, 0.5 * (m0->lat_rad + m1->lat_rad), 0.5 * (m0->h_m + m1->h_m),
+    aligner_kf_propagate_at(kf, work, rpy, v, 0.5 * (m0->lat_rad + m1->lat_rad), 0.5 * (m0->h_m + m1->h_m),
                             m1->t_s - m0->t_s, f, w, fm0 ? fm : 0, fm0 ? wm : 0, white_scale, 0, x, p_src, p_dst);
 }
 
 /* aligner_kf_propagate over a step of dt at the point (rpy, v, lat, h; the IMU f, w, the
  * model IMU's fm, wm or NULL) its F and G are evaluated at; third: Qd with the term
  * F Qc F^T dt^3 / 3 too (aligner_kf_internal.h) */
-void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const double v[3], double lat, double h,
-                             double dt, const double f[3], const double w[3], const double *fm, const double *wm,
-                             double white_scale, int third, double *x, const double *p_src, double *p_dst)
+void aligner_kf_propagate_at(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const double rpy[3],
+                             const double v[3], double lat, double h, double dt, const double f[3], const double w[3],
+                             const double *fm, const double *wm, double white_scale, int third, double *x,
+                             const double *p_src, double *p_dst)
 {
-    double fj[N * N], gj[N * NW], cols[N * (N - MA_)], fs[ND_MAX * N], fdt[ND_MAX * N], qc[N * N], q_psd[NW];
-    double qd[N * (N + 1) / 2], a[ND_MAX * N], b[ND_MAX * N], bat[ND_MAX * ND_MAX], fq[ND_MAX * N], xn[ND_MAX];
+    /* the step's arrays (F, G, Qc, Qd, A = Phi - I, B = A P, B A^T, F Qc, ...) in kf's scratch
+     * (ws->name: one base register and the array's offset in each address, as on a stack) */
+    aligner_kf_propagate_work_t *const ws = &work->propagate;
     double half_dt2, third_dt3;
     const int n = kf->n, nd = kf->n_dyn, nq = kf->nq;
     const int q0 = nq > 0 ? kf->noisy[0] : 0, q1 = nq > 0 ? kf->noisy[nq - 1] : -1, q_dense = q1 - q0 + 1 == nq;
     int i, j, l, di, u, v2;
     if (fm) {
-        aligner_kalman_jacobians(rpy, v, lat, h, fm, wm, kf->cfg.flexure_omega_radps, kf->cfg.flexure_zeta, fj, gj);
+        aligner_kalman_jacobians(rpy, v, lat, h, fm, wm, kf->cfg.flexure_omega_radps, kf->cfg.flexure_zeta, ws->fj,
+                                 ws->gj);
         for (i = 0; i < N; i++) {
             for (j = MA_; j < N; j++) {
-                cols[i * (N - MA_) + j - MA_] = fj[i * N + j];
+                ws->cols[i * (N - MA_) + j - MA_] = ws->fj[i * N + j];
             }
         }
     }
-    aligner_kalman_jacobians(rpy, v, lat, h, f, w, kf->cfg.flexure_omega_radps, kf->cfg.flexure_zeta, fj, gj);
+    aligner_kalman_jacobians(rpy, v, lat, h, f, w, kf->cfg.flexure_omega_radps, kf->cfg.flexure_zeta, ws->fj,
+                             ws->gj);
     if (fm) {
         for (i = 0; i < N; i++) {
             for (j = MA_; j < N; j++) {
-                fj[i * N + j] = cols[i * (N - MA_) + j - MA_];
+                ws->fj[i * N + j] = ws->cols[i * (N - MA_) + j - MA_];
             }
         }
     }
@@ -290,19 +297,21 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
             for (k = 0; k < 9; k++) {
                 double col[3];
                 for (r = 0; r < 3; r++) {
-                    col[r] = fj[(row + r) * N + fcols[k]];
+                    col[r] = ws->fj[(row + r) * N + fcols[k]];
                 }
                 for (r = 0; r < 3; r++) {
-                    fj[(row + r) * N + fcols[k]] = t[3 * r] * col[0] + t[3 * r + 1] * col[1] + t[3 * r + 2] * col[2];
+                    ws->fj[(row + r) * N + fcols[k]] =
+                        t[3 * r] * col[0] + t[3 * r + 1] * col[1] + t[3 * r + 2] * col[2];
                 }
             }
             for (k = 0; k < 3; k++) {
                 double col[3];
                 for (r = 0; r < 3; r++) {
-                    col[r] = gj[(row + r) * NW + noise + k];
+                    col[r] = ws->gj[(row + r) * NW + noise + k];
                 }
                 for (r = 0; r < 3; r++) {
-                    gj[(row + r) * NW + noise + k] = t[3 * r] * col[0] + t[3 * r + 1] * col[1] + t[3 * r + 2] * col[2];
+                    ws->gj[(row + r) * NW + noise + k] =
+                        t[3 * r] * col[0] + t[3 * r + 1] * col[1] + t[3 * r + 2] * col[2];
                 }
             }
         }
@@ -310,27 +319,27 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
     /* the configuration's rows and columns, scaled (D^-1 F D, D^-1 G): F's dynamic rows
      * (zero off their structure, aligner_kf_model_structure), times dt */
     for (di = 0; di < nd; di++) {
-        const double *frow = fj + kf->keep[kf->dyn[di]] * N;
+        const double *frow = ws->fj + kf->keep[kf->dyn[di]] * N;
         const int *nzr = kf->fnz + di * N;
         for (j = 0; j < n; j++) {
-            fs[di * N + j] = 0.0;
-            fdt[di * N + j] = 0.0;
+            ws->fs[di * N + j] = 0.0;
+            ws->fdt[di * N + j] = 0.0;
         }
         for (u = 0; u < kf->fnzc[di]; u++) {
             j = nzr[u];
-            fs[di * N + j] = frow[kf->keep[j]] * kf->fsc[di * N + u];
-            fdt[di * N + j] = fs[di * N + j] * dt;
+            ws->fs[di * N + j] = frow[kf->keep[j]] * kf->fsc[di * N + u];
+            ws->fdt[di * N + j] = ws->fs[di * N + j] * dt;
         }
     }
     /* the step's densities: the white noises (VRW, ARW) times white_scale on a step a bridged
      * sample enters (aligner.estimators.kalman.filter.bridged_psd), the walks as configured */
     for (l = 0; l < NW; l++) {
-        q_psd[l] = kf->cfg.q_psd[l];
+        ws->q_psd[l] = kf->cfg.q_psd[l];
     }
     if (white_scale != 1.0) {
         for (l = 0; l < 3; l++) {
-            q_psd[ALIGNER_KALMAN_STATE_N_ACC + l] *= white_scale;
-            q_psd[ALIGNER_KALMAN_STATE_N_GYRO + l] *= white_scale;
+            ws->q_psd[ALIGNER_KALMAN_STATE_N_ACC + l] *= white_scale;
+            ws->q_psd[ALIGNER_KALMAN_STATE_N_GYRO + l] *= white_scale;
         }
     }
     /* Qc = G diag(q) G^T (scaled) on the noisy states, as the sum over the noise inputs
@@ -338,7 +347,7 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
     for (u = 0; u < nq; u++) {
         /* the noisy rows zero on the noisy states, over their span where it is them (F Qc
          * then takes the rows dense there) */
-        double *restrict qr = qc + kf->noisy[u] * N;
+        double *restrict qr = ws->qc + kf->noisy[u] * N;
         if (q_dense) {
             for (j = q0; j <= q1; j++) {
                 qr[j] = 0.0;
@@ -353,26 +362,26 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
         const int *gl = kf->gn + l * N, m = kf->gnc[l];
         double gq[N];
         for (u = 0; u < m; u++) {
-            gq[u] = gj[kf->keep[gl[u]] * NW + l] / kf->d[gl[u]];
+            gq[u] = ws->gj[kf->keep[gl[u]] * NW + l] / kf->d[gl[u]];
         }
         for (u = 0; u < m; u++) {
-            const double e = gq[u] * q_psd[l];
+            const double e = gq[u] * ws->q_psd[l];
             for (v2 = 0; v2 <= u; v2++) {
-                qc[gl[u] * N + gl[v2]] += e * gq[v2];
+                ws->qc[gl[u] * N + gl[v2]] += e * gq[v2];
             }
         }
     }
     for (u = 0; u < nq; u++) {
         const int r = kf->noisy[u];
         for (v2 = 0; v2 < u; v2++) {
-            qc[kf->noisy[v2] * N + r] = qc[r * N + kf->noisy[v2]];
+            ws->qc[kf->noisy[v2] * N + r] = ws->qc[r * N + kf->noisy[v2]];
         }
     }
     /* A = Phi - I = F dt + (F dt)^2 / 2 on the dynamic rows, each row dense over the span
      * of its structure (pnz[di * N] to its last; a group's rows share it): a[di * N + j]
      * the entry at column j, exact zeros off the structure */
     for (di = 0; di < nd; di++) {
-        double *ar = a + di * N;
+        double *ar = ws->a + di * N;
         const int *nzr = kf->fnz + di * N, j0 = kf->pnz[di * N], j1 = kf->pnz[di * N + kf->pnzc[di] - 1];
         int t;
         for (t = j0; t <= j1; t++) {
@@ -385,7 +394,7 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
         for (u = 0; u < kf->fnzc[di]; u++) {
             const int dl = kf->dyn_of[nzr[u]];
             if (dl >= 0 && kf->fnzc[dl] > 0) {
-                const double e = fdt[di * N + nzr[u]], *fl = fdt + dl * N;
+                const double e = ws->fdt[di * N + nzr[u]], *fl = ws->fdt + dl * N;
                 const int l0 = kf->fnz[dl * N], l1 = kf->fnz[dl * N + kf->fnzc[dl] - 1];
                 for (t = l0; t <= l1; t++) {
                     ar[t] += e * fl[t];
@@ -393,7 +402,7 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
             }
         }
         for (t = j0; t <= j1; t++) {
-            ar[t] = fdt[di * N + t] + ar[t] / 2;
+            ar[t] = ws->fdt[di * N + t] + ar[t] / 2;
         }
     }
     /* (F Qc)_rc on the dynamic rows: over F's noisy columns, each times its row of Qc over
@@ -403,26 +412,26 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
     for (di = 0; !q_dense && di < nd; di++) {
         const int *qr = kf->fqz + di * N;
         for (v2 = 0; v2 < nq; v2++) {
-            fq[di * N + kf->noisy[v2]] = 0.0;
+            ws->fq[di * N + kf->noisy[v2]] = 0.0;
         }
         for (u = 0; u < kf->fqc[di]; u++) {
             const int c = qr[u], *qn = kf->qn + c * N;
-            const double e = fs[di * N + c];
+            const double e = ws->fs[di * N + c];
             int t;
             for (t = 0; t < kf->qnc[c]; t++) {
-                fq[di * N + qn[t]] += e * qc[c * N + qn[t]];
+                ws->fq[di * N + qn[t]] += e * ws->qc[c * N + qn[t]];
             }
         }
     }
     for (di = 0; q_dense && di < nd; di++) {
         const int *qr = kf->fqz + di * N;
-        double *restrict fr = fq + di * N;
+        double *restrict fr = ws->fq + di * N;
         for (j = q0; j <= q1; j++) {
             fr[j] = 0.0;
         }
         for (u = 0; u < kf->fqc[di]; u++) {
             const int c = qr[u];
-            const double e = fs[di * N + c], *restrict qcr = qc + c * N;
+            const double e = ws->fs[di * N + c], *restrict qcr = ws->qc + c * N;
             for (j = q0; j <= q1; j++) {
                 fr[j] += e * qcr[j];
             }
@@ -433,21 +442,21 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
     third_dt3 = dt * dt * dt / 3;
     for (u = 0; u < kf->nqd; u++) {
         const int *q = kf->qd + 3 * u, r = q[0], c = q[1], kind = q[2];
-        const double q_rc = kind & 1 ? qc[r * N + c] : 0.0;
-        const double a_rc = kind & 2 ? fq[kf->dyn_of[r] * N + c] : 0.0;
-        const double a_cr = kind & 4 ? fq[kf->dyn_of[c] * N + r] : 0.0;
-        qd[u] = q_rc * dt + (a_rc + a_cr) * half_dt2;
+        const double q_rc = kind & 1 ? ws->qc[r * N + c] : 0.0;
+        const double a_rc = kind & 2 ? ws->fq[kf->dyn_of[r] * N + c] : 0.0;
+        const double a_cr = kind & 4 ? ws->fq[kf->dyn_of[c] * N + r] : 0.0;
+        ws->qd[u] = q_rc * dt + (a_rc + a_cr) * half_dt2;
     }
     for (u = 0; third && u < kf->nqd3; u++) {
         /* + (F Qc F^T)_rc dt^3 / 3: F Qc's row r times F's row c over the noisy states */
         const int *q = kf->qd + 3 * u, r = q[0], c = q[1];
         if (q[2] & 8) {
-            const double *fqr = fq + kf->dyn_of[r] * N, *fsc = fs + kf->dyn_of[c] * N;
+            const double *fqr = ws->fq + kf->dyn_of[r] * N, *fsc = ws->fs + kf->dyn_of[c] * N;
             double s3 = 0.0;
             for (v2 = 0; v2 < nq; v2++) {
                 s3 += fqr[kf->noisy[v2]] * fsc[kf->noisy[v2]];
             }
-            qd[u] = (u < kf->nqd ? qd[u] : 0.0) + s3 * third_dt3;
+            ws->qd[u] = (u < kf->nqd ? ws->qd[u] : 0.0) + s3 * third_dt3;
         }
     }
     if (kf->theta >= 0) {
@@ -459,13 +468,13 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
                                         kf->cfg.q_psd[ALIGNER_KALMAN_STATE_U_FLEX + i], dt, pf, qf);
             for (u = 0; u < 2; u++) {
                 for (v2 = 0; v2 < 2; v2++) {
-                    a[kf->flex_a[4 * i + 2 * u + v2]] = u == v2 ? pf[3 * u] - 1.0
+                    ws->a[kf->flex_a[4 * i + 2 * u + v2]] = u == v2 ? pf[3 * u] - 1.0
                                                         : pf[2 * u + v2] / kf->d[r[u]] * kf->d[r[v2]];
                 }
             }
-            qd[kf->flex_q[3 * i]] = qf[0] / (kf->d[r[0]] * kf->d[r[0]]);
-            qd[kf->flex_q[3 * i + 1]] = qf[2] / (kf->d[r[1]] * kf->d[r[0]]);
-            qd[kf->flex_q[3 * i + 2]] = qf[3] / (kf->d[r[1]] * kf->d[r[1]]);
+            ws->qd[kf->flex_q[3 * i]] = qf[0] / (kf->d[r[0]] * kf->d[r[0]]);
+            ws->qd[kf->flex_q[3 * i + 1]] = qf[2] / (kf->d[r[1]] * kf->d[r[0]]);
+            ws->qd[kf->flex_q[3 * i + 2]] = qf[3] / (kf->d[r[1]] * kf->d[r[1]]);
         }
     }
     /* x <- (I + A) x on the dynamic rows (over each row's span: the exact zeros of A
@@ -474,12 +483,12 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
         const int j0 = kf->pnz[di * N], j1 = kf->pnz[di * N + kf->pnzc[di] - 1];
         double sx = 0.0;
         for (j = j0; j <= j1; j++) {
-            sx += a[di * N + j] * x[j];
+            sx += ws->a[di * N + j] * x[j];
         }
-        xn[di] = x[kf->dyn[di]] + sx;
+        ws->xn[di] = x[kf->dyn[di]] + sx;
     }
     for (di = 0; di < nd; di++) {
-        x[kf->dyn[di]] = xn[di];
+        x[kf->dyn[di]] = ws->xn[di];
     }
     /* (I + A) P (I + A)^T = P + B + B^T + B A^T, B = A P (the dynamic rows; a constant
      * row of A is zero): B over A's nonzeros, then the lower triangle of the dynamic rows,
@@ -494,17 +503,17 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
             for (u = 0; u < kf->pnz[di * N + m - 1] + 1 - j0; u++) {
                 rows[u] = p_src + (j0 + u) * N;
             }
-            aligner_kf_rows_times(nr, a + di * N + j0, N, u, rows, n, b + di * N, N);
+            aligner_kf_rows_times(nr, ws->a + di * N + j0, N, u, rows, n, ws->b + di * N, N);
         } else {
             double ac[3 * N];
             int r;
             for (u = 0; u < m; u++) {
                 rows[u] = p_src + kf->pnz[di * N + u] * N;
                 for (r = 0; r < nr; r++) {
-                    ac[r * N + u] = a[(di + r) * N + kf->pnz[di * N + u]];
+                    ac[r * N + u] = ws->a[(di + r) * N + kf->pnz[di * N + u]];
                 }
             }
-            aligner_kf_rows_times(nr, ac, N, m, rows, n, b + di * N, N);
+            aligner_kf_rows_times(nr, ac, N, m, rows, n, ws->b + di * N, N);
         }
     }
     /* B A^T on the lower triangle of the dynamic rows, a group of rows (aligner_kf_model_structure)
@@ -516,21 +525,22 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
             const int j0 = kf->pnz[dj * N], j1 = kf->pnz[dj * N + kf->pnzc[dj] - 1];
             if (kf->dgrp[di] == 3 && kf->dgrp[dj] == 3 && !dense_span(kf, dj)) {
                 /* over the structure */
-                bat_block3(b + di * N, a + dj * N, kf->pnz + dj * N, kf->pnzc[dj], 0, bat + di * ND_MAX + dj,
-                           di - dj);
+                bat_block3(ws->b + di * N, ws->a + dj * N, kf->pnz + dj * N, kf->pnzc[dj], 0,
+                           ws->bat + di * ND_MAX + dj, di - dj);
             } else if (kf->dgrp[di] == 3 && kf->dgrp[dj] == 3) {
-                bat_block3(b + di * N, a + dj * N, NULL, j1 - j0 + 1, j0, bat + di * ND_MAX + dj, di - dj);
+                bat_block3(ws->b + di * N, ws->a + dj * N, NULL, j1 - j0 + 1, j0, ws->bat + di * ND_MAX + dj,
+                           di - dj);
             } else {
                 int r, c, t;
                 for (r = 0; r < (kf->dgrp[di] == 3 ? 3 : 1); r++) {
-                    const double *br = b + (di + r) * N;
+                    const double *br = ws->b + (di + r) * N;
                     for (c = 0; c < (kf->dgrp[dj] == 3 ? 3 : 1) && dj + c <= di + r; c++) {
-                        const double *ac = a + (dj + c) * N;
+                        const double *ac = ws->a + (dj + c) * N;
                         double sp = 0.0;
                         for (t = j0; t <= j1; t++) {
                             sp += br[t] * ac[t];
                         }
-                        bat[(di + r) * ND_MAX + dj + c] = sp;
+                        ws->bat[(di + r) * ND_MAX + dj + c] = sp;
                     }
                 }
             }
@@ -550,11 +560,11 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
     }
     for (di = 0; di < nd; di++) {
         const int i1 = kf->dyn[di];
-        const double *br = b + di * N;
+        const double *br = ws->b + di * N;
         int dj;
         for (dj = 0; dj <= di; dj++) {
             const int j1 = kf->dyn[dj];
-            const double e = ((p_src[i1 * N + j1] + br[j1]) + b[dj * N + i1]) + bat[di * ND_MAX + dj];
+            const double e = ((p_src[i1 * N + j1] + br[j1]) + ws->b[dj * N + i1]) + ws->bat[di * ND_MAX + dj];
             p_dst[i1 * N + j1] = e;
             p_dst[j1 * N + i1] = e;
         }
@@ -568,9 +578,9 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const 
     /* + Qd (scaled), kept symmetric */
     for (u = 0; u < (third ? kf->nqd3 : kf->nqd); u++) {
         const int r = kf->qd[3 * u], c = kf->qd[3 * u + 1];
-        p_dst[r * N + c] += qd[u];
+        p_dst[r * N + c] += ws->qd[u];
         if (r != c) {
-            p_dst[c * N + r] += qd[u];
+            p_dst[c * N + r] += ws->qd[u];
         }
     }
 }

@@ -35,7 +35,7 @@
 #define MA_ ALIGNER_KALMAN_STATE_M_A
 #define MG_ ALIGNER_KALMAN_STATE_M_G
 #define THETA_ ALIGNER_KALMAN_STATE_THETA
-#define ND_MAX (ALIGNER_KALMAN_STATE_B_A + ALIGNER_KALMAN_STATE_THETA_SIZE + ALIGNER_KALMAN_STATE_THETA_DOT_SIZE)
+#define ND_MAX ALIGNER_KF_DYN_MAX
 #define EPS_ ALIGNER_KALMAN_STATE_EPS
 #define DV_ ALIGNER_KALMAN_STATE_DV
 #define DP_ ALIGNER_KALMAN_STATE_DP
@@ -78,23 +78,28 @@ void aligner_kf_model_structure(aligner_kf_t *kf);
  * r < nr (1 or 3), j < ncol, each entry's sum in that order whatever the blocking */
 void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const double *const *src, int ncol,
                            double *out, int ostride);
-/* P0 (scaled, reduced); w0: the slave's rate at t_0 as a point value */
-void aligner_kf_initial_covariance(const aligner_kf_t *kf, const double w0[3], double *p);
+/* P0 (scaled, reduced); w0: the slave's rate at t_0 as a point value; work: its scratch
+ * (&kf->work) */
+void aligner_kf_initial_covariance(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const double w0[3],
+                                   double *p);
 /* x <- Phi x, P <- Phi P Phi^T + Qd over [k-1, k] (scaled, reduced): from p_src into
- * p_dst (the same array or another: each entry is written from its own old value) */
-void aligner_kf_propagate(const aligner_kf_t *kf, const aligner_nav_t *m0, const aligner_nav_t *m1,
-                          const double f0[3], const double w0[3], const double f1[3], const double w1[3],
-                          const double *fm0, const double *wm0, const double *fm1, const double *wm1,
-                          double white_scale, double *x, const double *p_src, double *p_dst);
+ * p_dst (the same array or another: each entry is written from its own old value);
+ * work: the propagation's scratch (kf's own, &kf->work: nothing else reads it through kf
+ * meanwhile, hence restrict) */
+void aligner_kf_propagate(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const aligner_nav_t *m0,
+                          const aligner_nav_t *m1, const double f0[3], const double w0[3], const double f1[3],
+                          const double w1[3], const double *fm0, const double *wm0, const double *fm1,
+                          const double *wm1, double white_scale, double *x, const double *p_src, double *p_dst);
 /* aligner_kf_propagate at the point its F and G are evaluated at (rpy, v, lat, h, the
  * IMU f, w and the model IMU's fm, wm or NULL), over a step of dt. third: Qd with the
  * term F Qc F^T dt^3 / 3 of the exact integral (the per-interval propagation: over an
  * interval the second-order series Qc dt + (F Qc + Qc F^T) dt^2 / 2 is not positive
  * semi-definite where P is tight, e.g. the position driven through the velocity; with the
  * term it is dt (I + F dt / 2) Qc (I + F dt / 2)^T + F Qc F^T dt^3 / 12, a sum of two) */
-void aligner_kf_propagate_at(const aligner_kf_t *kf, const double rpy[3], const double v[3], double lat, double h,
-                             double dt, const double f[3], const double w[3], const double *fm, const double *wm,
-                             double white_scale, int third, double *x, const double *p_src, double *p_dst);
+void aligner_kf_propagate_at(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const double rpy[3],
+                             const double v[3], double lat, double h, double dt, const double f[3], const double w[3],
+                             const double *fm, const double *wm, double white_scale, int third, double *x,
+                             const double *p_src, double *p_dst);
 /* the IMU value over a step [k-1, k] from its samples a0, a1 (ALIGNER_SAMPLES_*) */
 void aligner_kf_midpoint_imu(int samples, const double a0[3], const double a1[3], double out[3]);
 
@@ -109,14 +114,16 @@ void aligner_kf_interval_add(const aligner_kf_t *kf, aligner_kf_interval_t *acc,
                              const double *wm1, double white_scale);
 /* x, P from the interval's start to m1 (its last master) by one step at the interval's
  * mean point; acc emptied. Nothing when acc holds no step (returns 0, else 1). */
-int aligner_kf_interval_propagate(const aligner_kf_t *kf, aligner_kf_interval_t *acc, const aligner_nav_t *m1,
+int aligner_kf_interval_propagate(const aligner_kf_t *kf, aligner_kf_work_t *restrict work,
+                                  aligner_kf_interval_t *acc, const aligner_nav_t *m1,
                                   double *x, const double *p_src, double *p_dst);
 
 /* ------------------------------------------------------------------ aligner_kf_update.c */
 
 /* the measurement update at master epoch m (Joseph form, on p in place), white[kf->m]
- * the whitened innovation; ALIGNER_OK or ALIGNER_ERR_NUMERIC */
-int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q[4], const double v[3],
-                      const double pos[3], const double w_pt[3], double *x, double *p, double *nis, double *white);
+ * the whitened innovation; work: its scratch (&kf->work); ALIGNER_OK or ALIGNER_ERR_NUMERIC */
+int aligner_kf_update(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const aligner_nav_t *m,
+                      const double q[4], const double v[3], const double pos[3], const double w_pt[3], double *x,
+                      double *p, double *nis, double *white);
 
 #endif

@@ -47,8 +47,9 @@ void aligner_kf_interval_add(const aligner_kf_t *kf, aligner_kf_interval_t *acc,
     acc->n++;
 }
 
-int aligner_kf_interval_propagate(const aligner_kf_t *kf, aligner_kf_interval_t *acc, const aligner_nav_t *m1,
-                                  double *x, const double *p_src, double *p_dst)
+int aligner_kf_interval_propagate(const aligner_kf_t *kf, aligner_kf_work_t *restrict work,
+                                  aligner_kf_interval_t *acc, const aligner_nav_t *m1, double *x,
+                                  const double *p_src, double *p_dst)
 {
     const aligner_nav_t *m0 = &acc->m0;
     double rpy[3], v[3], f[3], w[3], fm[3], wm[3], white;
@@ -67,7 +68,7 @@ int aligner_kf_interval_propagate(const aligner_kf_t *kf, aligner_kf_interval_t 
         wm[i] = one ? acc->wm[i] : acc->wm_dt[i] / acc->t_s;
     }
     white = one ? acc->white : acc->white_dt / acc->t_s;
-    aligner_kf_propagate_at(kf, rpy, v, 0.5 * (m0->lat_rad + m1->lat_rad), 0.5 * (m0->h_m + m1->h_m),
+    aligner_kf_propagate_at(kf, work, rpy, v, 0.5 * (m0->lat_rad + m1->lat_rad), 0.5 * (m0->h_m + m1->h_m),
                             m1->t_s - m0->t_s, f, w, model ? fm : 0, model ? wm : 0, white, !one, x, p_src, p_dst);
     acc->n = 0;
     return 1;

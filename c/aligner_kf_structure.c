@@ -14,7 +14,8 @@
  * and the set the discrete Qd can fill (the dynamic and the noisy states). */
 void aligner_kf_noise_structure(aligner_kf_t *kf)
 {
-    double fj[N * N], gj[N * NW];
+    aligner_kf_structure_work_t *const ws = &kf->work.structure;   /* kf's scratch, not its stack */
+    double *const fj = ws->fj, *const gj = ws->gj;
     const double rpy[3] = {0.3, 0.2, 0.7}, v[3] = {10.0, -3.0, 1.0}, f[3] = {0.3, -0.2, -9.7};
     const double w[3] = {0.01, 0.02, -0.03}, one[3] = {1.0, 1.0, 1.0};
     int i, l, is_dyn;
@@ -48,7 +49,8 @@ void aligner_kf_noise_structure(aligner_kf_t *kf)
  * nonzero the scaling d[j] / d[i]. */
 static void sparse_structure(aligner_kf_t *kf)
 {
-    unsigned char share[N * N], fqs[N * N], fon[N * N];
+    aligner_kf_structure_work_t *const ws = &kf->work.structure;
+    unsigned char *const share = ws->share, *const fqs = ws->fqs, *const fon = ws->fon;
     const int n = kf->n, nd = kf->n_dyn;
     int i, j, l, u, v, di, pass, n_series = 0;
     kf->n_const = 0;
@@ -175,8 +177,10 @@ void aligner_kf_model_structure(aligner_kf_t *kf)
     static const double w[2][3] = {{0.01, 0.02, -0.03}, {-0.2, 0.07, 0.11}};
     static const double lat[2] = {0.6, -0.9}, h[2] = {100.0, 2500.0};
     static const double om[2][3] = {{1.0, 1.0, 1.0}, {12.0, 9.0, 14.0}}, ze[2][3] = {{1.0, 1.0, 1.0}, {0.1, 0.2, 0.3}};
-    double fj[N * N], gj[N * NW], hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N];
-    unsigned char fnz[N * N], hnz[N];
+    aligner_kf_structure_work_t *const ws = &kf->work.structure;   /* kf's scratch, not its stack */
+    double *const fj = ws->fj, *const gj = ws->gj, *const hv = ws->hv, *const ha = ws->ha, *const he = ws->he;
+    double *const hp = ws->hp;
+    unsigned char *const fnz = ws->fnz, *const hnz = ws->hnz;
     const int n = kf->n, nd = kf->n_dyn;
     int pt, i, j, l, di, part;
     for (i = 0; i < N * N; i++) {

@@ -83,18 +83,20 @@ static int joseph_columns(const int *hc, int nh, int i, int nr, const double *ik
  * slave's (corrected) body rate w_pt there (aligner.kalman._measurement and
  * joseph_update): x, p updated, *nis, white[kf->m] the whitened innovation L^-1 innov.
  * ALIGNER_OK or ALIGNER_ERR_NUMERIC. */
-int aligner_kf_update(const aligner_kf_t *kf, const aligner_nav_t *m, const double q[4], const double v[3],
-                      const double pos[3], const double w_pt[3], double *x, double *p, double *nis, double *white)
+int aligner_kf_update(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const aligner_nav_t *m,
+                      const double q[4], const double v[3], const double pos[3], const double w_pt[3], double *x,
+                      double *p, double *nis, double *white)
 {
-    double hv[3 * N], ha[3 * N], he[3 * N], hp[3 * N], z[ALIGNER_KF_MAX_Z], hs[ALIGNER_KF_MAX_Z * N];
-    double ph[N * ALIGNER_KF_MAX_Z], s[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z], l[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z];
-    double kt[ALIGNER_KF_MAX_Z * N], kg[N * ALIGNER_KF_MAX_Z], kgrt[ALIGNER_KF_MAX_Z * N], innov[ALIGNER_KF_MAX_Z];
-    double u[ALIGNER_KF_MAX_Z], dx[N], hst[N * ALIGNER_KF_MAX_Z], ikt[N * N], a[N * N], at[N * N], krt[N * N];
-    double cfg[N * (N + 3)], rpy_s[3], radii[2];
+    aligner_kf_update_work_t *const ws = &work->update;
+    double *const hv = ws->hv, *const ha = ws->ha, *const he = ws->he, *const hp = ws->hp, *const hs = ws->hs;
+    double *const ph = ws->ph, *const kt = ws->kt, *const kg = ws->kg, *const kgrt = ws->kgrt, *const hst = ws->hst;
+    double *const ikt = ws->ikt, *const a = ws->a, *const at = ws->at, *const krt = ws->krt, *const cfg = ws->cfg;
+    double z[ALIGNER_KF_MAX_Z], s[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z], l[ALIGNER_KF_MAX_Z * ALIGNER_KF_MAX_Z];
+    double innov[ALIGNER_KF_MAX_Z], u[ALIGNER_KF_MAX_Z], dx[N], rpy_s[3], radii[2];
     double *const pc = a, *const bt = a; /* P on H's columns, then (I - K H) P, then b^T */
-    const double *src[N + 3];
+    const double **const src = ws->src;
     const int n = kf->n, mz = kf->m, nh = kf->nh, *hc = kf->hcols;
-    int i, j, c, t, part, colg[N * (N + 3)], ncg[N];
+    int i, j, c, t, part, *const colg = ws->colg, *const ncg = ws->ncg;
     aligner_euler_from_quat(q, rpy_s);
     aligner_kalman_measurement_jacobians(m->rpy_rad, m->v_ned_mps, m->lat_rad, m->h_m, w_pt, hv, ha, he, hp);
     for (part = 0; part < kf->cfg.n_measurements; part++) {

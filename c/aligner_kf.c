@@ -260,6 +260,7 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
     aligner_kf_correction(kf->additive, kf->corr_mu, kf->corr_ma, kf->corr_mg, kf->rot_mu, kf->a_acc, kf->a_gyro);
     kf->k = 0;
     kf->p_cur = 0;
+    kf->p_cc_same = 0;
     kf->pending = 0;
     kf->finished = 0;
     kf->sched_count = 0.0;
@@ -404,11 +405,16 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     aligner_kf_estimate_t est;
     aligner_kf_interval_t acc;
     long k;
-    int rc, i, n_new = 0, restart = 0, pending = 0, is_meas, is_fb, p_new = 0;
+    int rc, i, n_new = 0, restart = 0, pending = 0, is_meas, is_fb, p_new = 0, cc_same, cc_kept = 1;
     double count, white_scale;
     if (!kf || !imu || !master || (bridged != 0 && bridged != 1)) {
         return ALIGNER_ERR_ARG;
     }
+    /* whether the other buffer shares the state's constant block (p_cc_same); cc_kept: this
+     * step has not changed that block in it. Whatever changes it clears p_cc_same first, so
+     * that a step refused afterwards leaves no stale claim; a step refused before writing
+     * anything leaves the state as it was, byte for byte */
+    cc_same = kf->p_cc_same;
     if (kf->finished) {
         return ALIGNER_ERR_FINISHED;
     }
@@ -468,12 +474,14 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
             w0[i] = kf->cfg.imu_samples == ALIGNER_SAMPLES_MEAN_PREV ? 0.5 * (kf->w0_raw[i] + imu->w_ib_b_radps[i])
                                                                      : kf->w0_raw[i];
         }
+        kf->p_cc_same = cc_kept = 0;
         aligner_kf_initial_covariance(kf, &kf->work, w0, p);
         p_src = p;
         p_new = 1;
     }
     aligner_kf_correct(kf, imu, &cur);
     if (kf->pending) {
+        kf->p_cc_same = cc_kept = 0;     /* the update below changes the constant block too */
         if (p_src != p) {
             copy_p(kf->n, p_src, p);
             p_src = p;
@@ -517,11 +525,11 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     } else if (kf->cfg.model_imu) {
         aligner_kf_propagate(kf, &kf->work, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2,
                              cur.w_ib_b_radps, kf->fm_prev, kf->wm_prev, model->f_b_mps2, model->w_ib_b_radps,
-                             white_scale, x, p_src, p);
+                             white_scale, !cc_same, x, p_src, p);
         p_new = 1;
     } else {
         aligner_kf_propagate(kf, &kf->work, &kf->master_prev, master, kf->f_prev, kf->w_prev, cur.f_b_mps2,
-                             cur.w_ib_b_radps, 0, 0, 0, 0, white_scale, x, p_src, p);
+                             cur.w_ib_b_radps, 0, 0, 0, 0, white_scale, !cc_same, x, p_src, p);
         p_new = 1;
     }
     if (is_meas) {
@@ -529,6 +537,7 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
             pending = 1;
         } else {
             rate_at(kf, kf->w_prev, cur.w_ib_b_radps, 0, 0.0, 0.0, 0.0, w_pt);
+            kf->p_cc_same = cc_kept = 0;
             rc = aligner_kf_update(kf, &kf->work, master, q, v, pos, w_pt, x, p, &nis, white);
             if (rc != ALIGNER_OK) {
                 return rc;
@@ -637,6 +646,7 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     }
     if (p_new) {
         kf->p_cur = 1 - kf->p_cur;
+        kf->p_cc_same = cc_kept;    /* the other buffer is now the step's source */
     }
     if (kf->cfg.propagate_per_update) {
         kf->acc = acc;
@@ -705,6 +715,7 @@ int aligner_kf_finish(aligner_kf_t *kf)
                 kf->x[i] = x[i];
             }
             kf->p_cur = 1 - kf->p_cur;
+            kf->p_cc_same = 0;
             kf->acc = acc;
         }
         kf->finished = 1;
@@ -725,6 +736,7 @@ int aligner_kf_finish(aligner_kf_t *kf)
         kf->x[i] = x[i];
     }
     kf->p_cur = 1 - kf->p_cur;
+    kf->p_cc_same = 0;
     make_estimate(kf, kf->k - 1, kf->master_prev.t_s, x, p, nis, white, &kf->out);
     kf->n_out++;
     kf->pending = 0;

@@ -235,6 +235,9 @@ typedef struct {
     double x[ALIGNER_KF_N];      /* scaled state, reduced */
     double p[2][ALIGNER_KF_N * ALIGNER_KF_N]; /* scaled covariance, reduced, row stride ALIGNER_KF_N: */
     int p_cur;                   /* p[p_cur] is the state's, a step works in the other and swaps */
+    int p_cc_same;               /* 1: the other buffer's block of the constant states (their rows
+                                  * and columns) is the state's, as after a step without an
+                                  * update: a propagation into it need not copy that block */
     double corr_a[3], corr_g[3], corr_mu[3], corr_ma[6], corr_mg[6]; /* the IMU correction */
     double rot_mu[9];            /* C_sb_hat^T */
     double a_acc[9], a_gyro[9];  /* f_c = a_acc (f - corr_a), w_c = a_gyro (w - corr_g) */

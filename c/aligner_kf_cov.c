@@ -221,7 +221,8 @@ static int dense_span(const aligner_kf_t *kf, int di)
 void aligner_kf_propagate(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const aligner_nav_t *m0,
                           const aligner_nav_t *m1, const double f0[3], const double w0[3], const double f1[3],
                           const double w1[3], const double *fm0, const double *wm0, const double *fm1,
-                          const double *wm1, double white_scale, double *x, const double *p_src, double *p_dst)
+                          const double *wm1, double white_scale, int copy_consts, double *x, const double *p_src,
+                          double *p_dst)
 {
     double rpy[3], v[3], f[3], w[3], fm[3], wm[3];
     int i;
@@ -236,7 +237,8 @@ void aligner_kf_propagate(const aligner_kf_t *kf, aligner_kf_work_t *restrict wo
     aligner_kf_midpoint_imu(kf->cfg.imu_samples, f0, f1, f);
     aligner_kf_midpoint_imu(kf->cfg.imu_samples, w0, w1, w);
     aligner_kf_propagate_at(kf, work, rpy, v, 0.5 * (m0->lat_rad + m1->lat_rad), 0.5 * (m0->h_m + m1->h_m),
-                            m1->t_s - m0->t_s, f, w, fm0 ? fm : 0, fm0 ? wm : 0, white_scale, 0, x, p_src, p_dst);
+                            m1->t_s - m0->t_s, f, w, fm0 ? fm : 0, fm0 ? wm : 0, white_scale, 0, copy_consts, x, p_src,
+                            p_dst);
 }
 
 /* aligner_kf_propagate over a step of dt at the point (rpy, v, lat, h; the IMU f, w, the
@@ -244,8 +246,8 @@ void aligner_kf_propagate(const aligner_kf_t *kf, aligner_kf_work_t *restrict wo
  * F Qc F^T dt^3 / 3 too (aligner_kf_internal.h) */
 void aligner_kf_propagate_at(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const double rpy[3],
                              const double v[3], double lat, double h, double dt, const double f[3], const double w[3],
-                             const double *fm, const double *wm, double white_scale, int third, double *x,
-                             const double *p_src, double *p_dst)
+                             const double *fm, const double *wm, double white_scale, int third, int copy_consts,
+                             double *x, const double *p_src, double *p_dst)
 {
     /* the step's arrays (F, G, Qc, Qd, A = Phi - I, B = A P, B A^T, F Qc, ...) in kf's scratch
      * (ws->name: one base register and the array's offset in each address, as on a stack) */
@@ -546,7 +548,7 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, aligner_kf_work_t *restrict
             }
         }
     }
-    if (p_dst != p_src) {
+    if (p_dst != p_src && copy_consts) {
         /* the constant states' rows copied whole (their dynamic columns are written below):
          * the constant block is P's. A plain loop: the library calls nothing from libc but
          * <math.h> (the pragma of aligner_kf_internal.h keeps gcc from making it a memcpy) */

@@ -83,13 +83,15 @@ void aligner_kf_rows_times(int nr, const double *coef, int cstride, int m, const
 void aligner_kf_initial_covariance(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const double w0[3],
                                    double *p);
 /* x <- Phi x, P <- Phi P Phi^T + Qd over [k-1, k] (scaled, reduced): from p_src into
- * p_dst (the same array or another: each entry is written from its own old value);
- * work: the propagation's scratch (kf's own, &kf->work: nothing else reads it through kf
+ * p_dst (the same array or another: each entry is written from its own old value;
+ * copy_consts 0: p_dst's block of the constant states already is p_src's, as after a step
+ * without an update, and is left as it is); work: the propagation's scratch (kf's own, &kf->work: nothing else reads it through kf
  * meanwhile, hence restrict) */
 void aligner_kf_propagate(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const aligner_nav_t *m0,
                           const aligner_nav_t *m1, const double f0[3], const double w0[3], const double f1[3],
                           const double w1[3], const double *fm0, const double *wm0, const double *fm1,
-                          const double *wm1, double white_scale, double *x, const double *p_src, double *p_dst);
+                          const double *wm1, double white_scale, int copy_consts, double *x, const double *p_src,
+                          double *p_dst);
 /* aligner_kf_propagate at the point its F and G are evaluated at (rpy, v, lat, h, the
  * IMU f, w and the model IMU's fm, wm or NULL), over a step of dt. third: Qd with the
  * term F Qc F^T dt^3 / 3 of the exact integral (the per-interval propagation: over an
@@ -98,8 +100,8 @@ void aligner_kf_propagate(const aligner_kf_t *kf, aligner_kf_work_t *restrict wo
  * term it is dt (I + F dt / 2) Qc (I + F dt / 2)^T + F Qc F^T dt^3 / 12, a sum of two) */
 void aligner_kf_propagate_at(const aligner_kf_t *kf, aligner_kf_work_t *restrict work, const double rpy[3],
                              const double v[3], double lat, double h, double dt, const double f[3], const double w[3],
-                             const double *fm, const double *wm, double white_scale, int third, double *x,
-                             const double *p_src, double *p_dst);
+                             const double *fm, const double *wm, double white_scale, int third, int copy_consts,
+                             double *x, const double *p_src, double *p_dst);
 /* the IMU value over a step [k-1, k] from its samples a0, a1 (ALIGNER_SAMPLES_*) */
 void aligner_kf_midpoint_imu(int samples, const double a0[3], const double a1[3], double out[3]);
 

@@ -69,7 +69,8 @@ int aligner_kf_interval_propagate(const aligner_kf_t *kf, aligner_kf_work_t *res
     }
     white = one ? acc->white : acc->white_dt / acc->t_s;
     aligner_kf_propagate_at(kf, work, rpy, v, 0.5 * (m0->lat_rad + m1->lat_rad), 0.5 * (m0->h_m + m1->h_m),
-                            m1->t_s - m0->t_s, f, w, model ? fm : 0, model ? wm : 0, white, !one, x, p_src, p_dst);
+                            m1->t_s - m0->t_s, f, w, model ? fm : 0, model ? wm : 0, white, !one, 1, x, p_src,
+                            p_dst);
     acc->n = 0;
     return 1;
 }

@@ -109,6 +109,7 @@ void aligner_kf_config_default(aligner_kf_config_t *cfg)
     cfg->flexure = 0;
     cfg->model_imu = 0;
     cfg->propagate_per_update = 0;
+    cfg->prior_at_zero = 0;
     for (i = 0; i < 6; i++) {
         cfg->sigma_axis_matrix_acc[i] = 0.03;
         cfg->sigma_axis_matrix_gyro[i] = 0.03;
@@ -164,6 +165,7 @@ static int config_ok(const aligner_kf_config_t *c)
     }
     ok = ok && c->flexure >= 0 && c->flexure <= 1 && c->model_imu >= 0 && c->model_imu <= 1
          && c->propagate_per_update >= 0 && c->propagate_per_update <= 1
+         && c->prior_at_zero >= 0 && c->prior_at_zero <= 1
          /* the flexure's time scale (1 / omega) is shorter than a measurement interval: the
           * series' terms coupling it to eps are not small over one (P loses its definiteness) */
          && !(c->propagate_per_update && c->flexure);
@@ -258,6 +260,18 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
         kf->corr_mg[i] = cfg->start_axis_matrix_gyro[i];
     }
     aligner_kf_correction(kf->additive, kf->corr_mu, kf->corr_ma, kf->corr_mg, kf->rot_mu, kf->a_acc, kf->a_gyro);
+    if (cfg->prior_at_zero) {
+        /* the prior's mean stays zero: the states hold what the correction has not (minus it) */
+        for (i = 0; i < kf->n; i++) {
+            const int f = kf->keep[i];
+            const double c = f >= BG_ && f < BG_ + 3 ? kf->corr_g[f - BG_]
+                             : f >= BA_ && f < BA_ + 3 ? kf->corr_a[f - BA_]
+                             : f >= MU_ && f < MU_ + 3 ? kf->corr_mu[f - MU_]
+                             : f >= MA_ && f < MA_ + 6 ? kf->corr_ma[f - MA_]
+                             : f >= MG_ && f < MG_ + 6 ? kf->corr_mg[f - MG_] : 0.0;
+            kf->x[i] = -c / kf->d[i];
+        }
+    }
     kf->k = 0;
     kf->p_cur = 0;
     kf->p_cc_same = 0;
@@ -282,12 +296,12 @@ int aligner_kf_init(aligner_kf_t *kf, const aligner_kf_config_t *cfg, const alig
     for (i = 0; i < kf->n; i++) {
         kf->out.sigma[kf->keep[i]] = kf->d[i];
     }
-    for (i = 0; i < 3; i++) {
+    for (i = 0; i < 3 && !cfg->prior_at_zero; i++) {      /* the prior's mean: the correction, or zero */
         kf->out.x[BG_ + i] = kf->corr_g[i];
         kf->out.x[BA_ + i] = kf->corr_a[i];
         kf->out.x[MU_ + i] = kf->corr_mu[i];
     }
-    for (i = 0; i < 6; i++) {
+    for (i = 0; i < 6 && !cfg->prior_at_zero; i++) {
         kf->out.x[MA_ + i] = kf->corr_ma[i];
         kf->out.x[MG_ + i] = kf->corr_mg[i];
     }

@@ -110,6 +110,13 @@ typedef struct {
                                         * scales): fewer operations, another discrete model (its accuracy:
                                         * benchmarks/c_kalman_interval.py); not with the flexure, whose
                                         * time scale is shorter than an interval (ALIGNER_ERR_ARG) */
+    long prior_at_zero;                /* 0 (default): the prior of the biases, mu and the axis matrices is
+                                        * centred at the start correction (start_*: a filter started from an
+                                        * earlier estimate taken as its prior), the states starting at 0;
+                                        * 1: centred at zero, the states starting at minus the start
+                                        * correction, so that only the linearisation point moves (a
+                                        * relinearisation pass: the prior keeps its mean in the directions
+                                        * the record does not determine) */
 } aligner_kf_config_t;
 
 /* an epoch counts as at an update edge within this fraction of measurement_interval_s */

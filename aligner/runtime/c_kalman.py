@@ -52,7 +52,7 @@ class KfConfig(ctypes.Structure):
                 ("sigma_flexure_rad", D3), ("sigma_flexure_rate_radps", D3),
                 ("flexure_omega_radps", D3), ("flexure_zeta", D3),
                 ("start_axis_matrix_acc", D6), ("start_axis_matrix_gyro", D6),
-                ("propagate_per_update", ctypes.c_long)]
+                ("propagate_per_update", ctypes.c_long), ("prior_at_zero", ctypes.c_long)]
 
 
 class KfEstimate(ctypes.Structure):
@@ -279,9 +279,12 @@ def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep,
     t, imu, nav = record_arrays(master.nav, slave)
     model = None if signal is None else np.hstack([signal[0], signal[1]])
     start = (np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(6), np.zeros(6))
-    for _ in range(n_passes):
+    for pass_no in range(n_passes):
         cfg = make_config(s, slave.samples, stride, feedback_stride, q_psd, prior_full, parts, start,
                           measurement_interval_s, flexure=flexure, model_imu=model is not None)
+        # a relinearisation pass moves the linearisation point only: the prior stays centred at zero
+        # (aligner.estimators.kalman.filter.run's passes, docs/methods/kalman.md "Relinearisation")
+        cfg.prior_at_zero = int(pass_no > 0)
         out = run_record(cfg, t, imu, nav, source_of(slave), model_imu=model, bridged=bridged)
         final = out["x"][-1]
         start = (final[S.B_G].copy(), final[S.B_A].copy(), final[S.MU].copy(), final[S.M_A].copy(),

@@ -433,6 +433,19 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         corr_g, corr_a, corr_mu, corr_ma, corr_mg = (c.copy() for c in corr0)
         _require_finite(corr_g, corr_a, corr_mu, corr_ma, corr_mg)
         x = np.zeros(ns)
+        relinearised = start_prior is None and pass_no > 0
+        if relinearised:
+            # a relinearisation pass: the IMU is corrected by the previous pass's estimate (the
+            # linearisation point), the prior keeps its mean, zero, so the states start at
+            # minus the correction (in a direction the record does not determine, the previous
+            # pass's value must not count as prior information)
+            mean = np.zeros(S.N_STATE)
+            mean[B_G] -= corr_g
+            mean[B_A] -= corr_a
+            mean[MU] -= corr_mu
+            mean[M_A] -= corr_ma
+            mean[M_G] -= corr_mg
+            x = mean[keep] / d
         if start_prior is not None:
             # the prior's mean stays the prior's whatever the linearisation point (corr0):
             # the states hold what is not yet in the correction
@@ -446,8 +459,9 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         p = p0.copy()                  # the prior covariance, scaled
         start, q_start = nav.at(0), None      # q_start: the restart's attitude quaternion (w, x, y, z)
         est0 = np.zeros(S.N_STATE)
-        est0[B_G], est0[B_A], est0[MU] = corr_g, corr_a, corr_mu
-        est0[M_A], est0[M_G] = corr_ma, corr_mg
+        if not relinearised:        # the first row is the prior's mean: the correction, or zero
+            est0[B_G], est0[B_A], est0[MU] = corr_g, corr_a, corr_mu
+            est0[M_A], est0[M_G] = corr_ma, corr_mg
         sig0 = np.full(S.N_STATE, np.nan)
         sig0[keep] = prior
         if start_prior is not None:

@@ -1,0 +1,49 @@
+"""The Kalman filter's relinearisation passes (docs/methods/kalman.md, "Relinearisation"):
+a later pass moves the linearisation point only, its prior keeping its mean, in the
+Python filter and the C filter alike (aligner_kf_config_t.prior_at_zero)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import aligner
+from aligner.sim.simulator import simulate
+
+
+def _z(res, sim) -> np.ndarray:
+    """(estimate - truth) / sigma of the six biases."""
+    d = res.to_dict()
+    est = np.r_[d["bias_acc_mps2"], d["bias_gyro_radps"]]
+    sig = np.r_[d["sigma_bias_acc_mps2"], d["sigma_bias_gyro_radps"]]
+    return (est - np.r_[sim.truth.bias_acc_mps2, sim.truth.bias_gyro_radps]) / sig
+
+
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_a_second_pass_does_not_take_the_first_ones_estimate_for_prior_information(backend):
+    """Consumer-grade biases (gyro up to 20 deg/s) in straight level flight, the mounting
+    misalignment estimated: its tilt trades against the accelerometer's x and y biases and
+    the record does not determine it, so the first pass's value of it says nothing. The
+    default's two passes (the misalignment estimated) must leave it to the prior: every
+    bias within 4 sigma of the truth (a Gaussian error beyond 4 sigma on one of six axes:
+    P = 4e-4). With the second pass's prior centred at the first pass's estimate this record
+    gave 96 sigma on the accelerometer's z axis and 21 on its y axis."""
+    sim = simulate("S2", heading_deg=0, grade="consumer", duration_s=60, rate_hz=100, seed=2)
+    kw = {"backend": "c"} if backend == "c" else {}
+    res = aligner.estimate(sim.master, sim.slave, method="kalman", estimate_misalignment=True, **kw)
+    assert res.extra["passes"] == 2
+    z = _z(res, sim)
+    assert np.all(np.abs(z) < 4.0), z
+
+
+def test_the_c_filter_runs_its_passes_as_the_python_one():
+    """The same record and settings through both filters, the Python one with the C
+    runtime's strapdown (ins="streaming"): the same estimates and sigmas to 1e-9 of the
+    sigma (rounding only: tests/test_c_kalman.py's bound), the second pass included."""
+    sim = simulate("S2", heading_deg=0, grade="consumer", duration_s=30, rate_hz=100, seed=2)
+    runs = [aligner.estimate(sim.master, sim.slave, method="kalman", estimate_misalignment=True, **kw).to_dict()
+            for kw in ({"ins": "streaming"}, {"backend": "c"})]
+    assert runs[0]["extra"]["passes"] == runs[1]["extra"]["passes"] == 2
+    for key in ("bias_acc_mps2", "bias_gyro_radps"):
+        sig = np.asarray(runs[0]["sigma_" + key])
+        assert np.all(np.abs(np.subtract(runs[0][key], runs[1][key])) <= 1e-9 * sig), key
+        assert np.allclose(runs[0]["sigma_" + key], runs[1]["sigma_" + key], rtol=1e-9, atol=0), key

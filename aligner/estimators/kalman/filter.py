@@ -434,22 +434,12 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         _require_finite(corr_g, corr_a, corr_mu, corr_ma, corr_mg)
         x = np.zeros(ns)
         relinearised = start_prior is None and pass_no > 0
-        if relinearised:
-            # a relinearisation pass: the IMU is corrected by the previous pass's estimate (the
-            # linearisation point), the prior keeps its mean, zero, so the states start at
-            # minus the correction (in a direction the record does not determine, the previous
-            # pass's value must not count as prior information)
-            mean = np.zeros(S.N_STATE)
-            mean[B_G] -= corr_g
-            mean[B_A] -= corr_a
-            mean[MU] -= corr_mu
-            mean[M_A] -= corr_ma
-            mean[M_G] -= corr_mg
-            x = mean[keep] / d
-        if start_prior is not None:
-            # the prior's mean stays the prior's whatever the linearisation point (corr0):
-            # the states hold what is not yet in the correction
-            mean = m0.copy()
+        if start_prior is not None or relinearised:
+            # the prior's mean stays the prior's (the carried estimate, else zero) whatever the
+            # linearisation point (corr0, a relinearisation pass's the previous pass's estimate):
+            # the states hold what is not yet in the correction (in a direction the record does
+            # not determine, the previous pass's value must not count as prior information)
+            mean = m0.copy() if start_prior is not None else np.zeros(S.N_STATE)
             mean[B_G] -= corr_g
             mean[B_A] -= corr_a
             mean[MU] -= corr_mu

@@ -628,14 +628,14 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
                 corr_a[i] += tmp[i];
             }
         }
-        for (i = 0; i < 3; i++) {
-            corr_mu[i] += e[MU_ + i];
-        }
         aligner_kf_correction(kf->additive, corr_mu, corr_ma, corr_mg, rot_mu, a_acc, a_gyro);
-        /* everything is fed back but the lever arm (nothing in the slave removes it) and
-         * the flexure (the mount's state, not an error of the slave INS) */
+        /* everything is fed back but the misalignment (a pass keeps its linearisation point:
+         * fed back into the IMU's rotation mid-pass, it takes out the second-order terms of
+         * the residual the biases had absorbed, and paper-grade records diverged), the lever
+         * arm (nothing in the slave removes it) and the flexure (the mount's state, not an
+         * error of the slave INS) */
         for (i = 0; i < kf->n; i++) {
-            if (kf->keep[i] < LEVER_ || (kf->keep[i] >= MA_ && kf->keep[i] < THETA_)) {
+            if (kf->keep[i] < MU_ || (kf->keep[i] >= MA_ && kf->keep[i] < THETA_)) {
                 x[i] = 0.0;
             }
         }

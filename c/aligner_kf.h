@@ -23,8 +23,8 @@
  * w likewise; with the axis matrices or the flexure also by (I + M_hat)^-1, and the bias
  * and axis-matrix states are then the raw sensor's additive errors, as in
  * aligner/kalman.py), the slave INS restarts from its own state minus the estimated
- * errors and the error, bias, mu and axis-matrix states are reset (the lever arm and the
- * flexure stay states).
+ * errors and the error, bias and axis-matrix states are reset (mu, the lever arm and the
+ * flexure stay states: mu's linearisation point, start_misalignment_rad, is the pass's).
  *
  * Latency: the update at epoch k is made by the step that receives sample k, except
  * with mean-prev samples and the lever arm estimated: its H needs the body rate at t_k,

@@ -47,3 +47,26 @@ def test_the_c_filter_runs_its_passes_as_the_python_one():
         sig = np.asarray(runs[0]["sigma_" + key])
         assert np.all(np.abs(np.subtract(runs[0][key], runs[1][key])) <= 1e-9 * sig), key
         assert np.allclose(runs[0]["sigma_" + key], runs[1]["sigma_" + key], rtol=1e-9, atol=0), key
+
+def _z_mu(res, sim) -> np.ndarray:
+    """(estimate - truth) / sigma of the six biases and the misalignment."""
+    d = res.to_dict()
+    est = np.r_[d["extra"]["filter_misalignment_rad"]]
+    return np.r_[_z(res, sim), (est - np.asarray(sim.truth.params["misalignment_rad"])) / d["sigma_misalignment_rad"]]
+
+
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_a_pass_keeps_the_misalignment_a_state(backend):
+    """Paper-grade IMU, gyro bias 1e-7 rad/s, no mounting misalignment, the misalignment
+    estimated with priors measured from the record, one pass. The misalignment stays a
+    state through the pass's feedbacks: fed back into the IMU's rotation every second, as
+    the filter did before, it took out second-order terms of the residual the biases had
+    absorbed, and this record diverged (NIS 2.7e8, accelerometer biases of 7 m/s^2). Every
+    bias and mu within 4 sigma (P = 1e-3 for nine Gaussian errors)."""
+    sim = simulate("S1", heading_deg=45, grade="paper", duration_s=60, rate_hz=100, seed=1,
+                   bias_gyro_radps=[1e-7] * 3)
+    kw = {"backend": "c"} if backend == "c" else {}
+    res = aligner.estimate(sim.master, sim.slave, method="kalman", estimate_misalignment=True, passes=1, **kw)
+    z = _z_mu(res, sim)
+    assert np.all(np.abs(z) < 4.0), z
+

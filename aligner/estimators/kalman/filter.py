@@ -341,9 +341,10 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     has_mg = bool(np.any((keep >= M_G.start) & (keep < M_G.stop)))
     prior = prior_full[keep]
     d = prior                      # scaling: x = d * x_s (reduced state)
-    # entries no feedback removes: the lever arm (nothing in the slave removes it) and the
-    # flexure (the wing's state, not an error of the slave INS)
-    lever_red = np.flatnonzero(((keep >= LEVER.start) & (keep < LEVER.stop)) | (keep >= THETA.start))
+    # entries no feedback removes: the misalignment (a pass keeps its linearisation point:
+    # docs/methods/kalman.md, "The slave INS and the two modes"), the lever arm (nothing in
+    # the slave removes it) and the flexure (the wing's state, not an error of the slave INS)
+    lever_red = np.flatnonzero(((keep >= MU.start) & (keep < LEVER.stop)) | (keep >= THETA.start))
     lever_kept = bool(np.any((keep >= LEVER.start) & (keep < LEVER.stop)))
     flex_omega = np.broadcast_to(np.asarray(flex["omega_radps"], dtype=float), (3,))
     flex_zeta = np.broadcast_to(np.asarray(flex["zeta"], dtype=float), (3,))
@@ -621,10 +622,9 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                 else:
                     corr_g = corr_g + rot_mu.T @ est[B_G]
                     corr_a = corr_a + rot_mu.T @ est[B_A]
-                corr_mu = corr_mu + est[MU]
                 _require_finite(corr_g, corr_a, corr_mu, corr_ma, corr_mg)
-                # everything is fed back but the lever arm, which no correction of the
-                # slave's IMU or INS removes: it stays a state
+                # everything is fed back but the misalignment, the lever arm and the flexure
+                # (lever_red): they stay states
                 if lever_red.size:
                     x_lever = x[lever_red].copy()
                     x = np.zeros(ns)

@@ -123,7 +123,7 @@ def test_c_kalman_agrees_with_python_on_every_epoch_consumer_grade(s4_consumer, 
         kw.update(estimate_misalignment=True, estimate_lever_arm=True)
     py = kalman_align(sim.master, sim.slave, {"ins": "streaming", **kw})
     c = kalman_align(sim.master, sim.slave, {"backend": "c", **kw})
-    assert len(c.details.state_index) == states and c.details.passes == py.details.passes == 2
+    assert len(c.details.state_index) == states and c.details.passes == py.details.passes >= 2
     worst = _compare(py.details, c.details)
     print(f"\nC vs Python, consumer, {states} states: " + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()))
     assert max(worst.values()) < AGREE, worst

@@ -225,8 +225,9 @@ def test_time_offset_is_refused_and_too_fast_measurements_are_an_error():
 def test_relinearisation_keeps_large_errors_consistent(case):
     """Where the linear model's neglected terms before the first feedback are tens of
     sigma (a 3 mrad mounting misalignment under 0.55 rad/s wing rock; consumer MEMS with
-    up to 20 deg/s gyro bias), the default passes (2 here: aligner.estimators.kalman.filter.LINEAR_LIMIT_RAD)
-    relinearise about the first pass's estimate. Every estimate is then within 4 sigma
+    up to 20 deg/s gyro bias), the default passes (two or more, until they settle:
+    aligner.estimators.kalman.filter.LINEAR_LIMIT_RAD, AUTOMATIC_PASS_CHANGE_SIGMA) relinearise
+    about the previous pass's estimate. Every estimate is then within 4 sigma
     (a 6e-5 two-sided chance per axis) of the truth; with one pass the same runs are
     5-20 sigma off (measured), which the second assertion keeps visible."""
     if case == "mrad_misalignment_wing_rock":
@@ -238,7 +239,7 @@ def test_relinearisation_keeps_large_errors_consistent(case):
         sim = simulate("S4", heading_deg=30.0, grade="consumer", duration_s=60.0, seed=1)
         settings = {"grade": "consumer"}
     res = kalman_align(sim.master, sim.slave, settings)
-    assert res.details.passes == 2
+    assert res.details.passes >= 2 and res.details.passes_converged is True
     z = np.r_[(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) / res.sigma_bias_acc_mps2,
               (res.bias_gyro_radps - sim.truth.bias_gyro_radps) / res.sigma_bias_gyro_radps]
     if mu is not None:
@@ -325,12 +326,12 @@ def test_lever_arm_states():
 def test_full_21_state_filter():
     """All 21 states (15 + mu + lever arm), S4 S-turn, 60 s, mu of 1-2 mrad and a 1.2 m
     lever arm: everything observable, every estimate within 4 sigma (6e-5 two-sided per
-    axis) of the truth; two passes by default (mu is estimated)."""
+    axis) of the truth; relinearising passes by default (mu is estimated)."""
     r = np.array([1.0, -0.5, 0.3])
     mu = np.array([1e-3, -2e-3, 1.5e-3])
     sim = simulate("S4", heading_deg=30.0, grade="paper", duration_s=60.0, seed=5, lever_arm_m=r, misalignment_rad=mu)
     res = kalman_align(sim.master, sim.slave, {"estimate_lever_arm": True, "estimate_misalignment": True})
-    assert len(res.details.state_index) == S.N_WITH_LEVER_ARM and res.details.passes == 2
+    assert len(res.details.state_index) == S.N_WITH_LEVER_ARM and res.details.passes >= 2
     assert all(all(v) for v in res.observable.values())
     for est, sig, truth in ((res.bias_acc_mps2, res.sigma_bias_acc_mps2, sim.truth.bias_acc_mps2),
                             (res.bias_gyro_radps, res.sigma_bias_gyro_radps, sim.truth.bias_gyro_radps),

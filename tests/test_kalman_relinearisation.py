@@ -30,7 +30,7 @@ def test_a_second_pass_does_not_take_the_first_ones_estimate_for_prior_informati
     sim = simulate("S2", heading_deg=0, grade="consumer", duration_s=60, rate_hz=100, seed=2)
     kw = {"backend": "c"} if backend == "c" else {}
     res = aligner.estimate(sim.master, sim.slave, method="kalman", estimate_misalignment=True, **kw)
-    assert res.extra["passes"] == 2
+    assert res.extra["passes"] >= 2
     z = _z(res, sim)
     assert np.all(np.abs(z) < 4.0), z
 
@@ -38,15 +38,18 @@ def test_a_second_pass_does_not_take_the_first_ones_estimate_for_prior_informati
 def test_the_c_filter_runs_its_passes_as_the_python_one():
     """The same record and settings through both filters, the Python one with the C
     runtime's strapdown (ins="streaming"): the same estimates and sigmas to 1e-9 of the
-    sigma (rounding only: tests/test_c_kalman.py's bound), the second pass included."""
+    sigma (rounding only: tests/test_c_kalman.py's bound), the later passes included, and the
+    same number of passes (the stopping rule sees the same moves)."""
     sim = simulate("S2", heading_deg=0, grade="consumer", duration_s=30, rate_hz=100, seed=2)
     runs = [aligner.estimate(sim.master, sim.slave, method="kalman", estimate_misalignment=True, **kw).to_dict()
             for kw in ({"ins": "streaming"}, {"backend": "c"})]
-    assert runs[0]["extra"]["passes"] == runs[1]["extra"]["passes"] == 2
+    assert runs[0]["extra"]["passes"] == runs[1]["extra"]["passes"] >= 2
+    assert runs[0]["extra"]["passes_converged"] == runs[1]["extra"]["passes_converged"]
     for key in ("bias_acc_mps2", "bias_gyro_radps"):
         sig = np.asarray(runs[0]["sigma_" + key])
         assert np.all(np.abs(np.subtract(runs[0][key], runs[1][key])) <= 1e-9 * sig), key
         assert np.allclose(runs[0]["sigma_" + key], runs[1]["sigma_" + key], rtol=1e-9, atol=0), key
+
 
 def _z_mu(res, sim) -> np.ndarray:
     """(estimate - truth) / sigma of the six biases and the misalignment."""
@@ -70,3 +73,23 @@ def test_a_pass_keeps_the_misalignment_a_state(backend):
     z = _z_mu(res, sim)
     assert np.all(np.abs(z) < 4.0), z
 
+
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_the_automatic_passes_go_on_until_they_settle(backend):
+    """A 6-mrad mounting misalignment on a paper-grade record under rotation (S3): two
+    passes leave mu z 12 sigma off (passes=2 below), so the automatic passes go on until a
+    pass moves no estimate by more than AUTOMATIC_PASS_CHANGE_SIGMA of its sigma (here the
+    fourth), and every bias and mu is then within 4 sigma (P = 1e-3)."""
+    from aligner.estimators.kalman.filter import AUTOMATIC_MAX_PASSES, AUTOMATIC_PASS_CHANGE_SIGMA
+
+    sim = simulate("S3", heading_deg=0, grade="paper", duration_s=60, rate_hz=100, seed=0,
+                   misalignment_rad=[0.004, -0.003, 0.006])
+    kw = {"backend": "c"} if backend == "c" else {}
+    res = aligner.estimate(sim.master, sim.slave, method="kalman", estimate_misalignment=True, grade="paper", **kw)
+    assert 2 < res.extra["passes"] < AUTOMATIC_MAX_PASSES and res.extra["passes_converged"] is True
+    assert res.extra["pass_changes_sigma"][-1] <= AUTOMATIC_PASS_CHANGE_SIGMA
+    z = _z_mu(res, sim)
+    assert np.all(np.abs(z) < 4.0), z
+    two = aligner.estimate(sim.master, sim.slave, method="kalman", estimate_misalignment=True, grade="paper",
+                           passes=2, **kw)
+    assert np.max(np.abs(_z_mu(two, sim))) > 4.0        # what the rule's later passes mend

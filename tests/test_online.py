@@ -337,7 +337,8 @@ def test_passes_none_is_refused_where_the_batch_makes_two():
 
 def test_the_batch_makes_two_passes_where_the_online_filter_refuses(record):
     """The other half of the shared rule (aligner.estimators.kalman.filter.automatic_passes): the batch
-    filter picks two passes for the consumer settings the online filter refuses."""
+    filter relinearises (two passes or more, until they settle) for the consumer settings the
+    online filter refuses."""
     master, slave = record
     res = aligner.estimate(master, slave, method="kalman", backend="c", grade="consumer", **ONLINE_R)
-    assert res.details.passes == 2
+    assert res.details.passes >= 2 and res.details.passes_converged is not None

@@ -499,10 +499,12 @@ class KalmanSettings(RecordSettings):
     (the master's error) and the initial error of the transfer; None (default): measured
     from the record (aligner.estimators.kalman.noise.measurement_noise_from_record). passes: 1, or more to
     relinearise (each pass starts the IMU correction at the previous pass's estimate);
-    None = automatic: 2 in feedforward mode (it linearises about the raw slave for the
-    whole record), when the misalignment is estimated, or when the prior gyro bias turns
-    the slave by more than aligner.estimators.kalman.filter.LINEAR_LIMIT_RAD before the first feedback
-    (MEMS); else 1.
+    None = automatic: relinearising in feedforward mode (it linearises about the raw slave
+    for the whole record), when the misalignment or an axis matrix is estimated, or when the
+    prior gyro bias turns the slave by more than aligner.estimators.kalman.filter.LINEAR_LIMIT_RAD
+    before the first feedback (MEMS), as many passes as it takes to settle
+    (aligner.estimators.kalman.filter.AUTOMATIC_PASS_CHANGE_SIGMA, at most AUTOMATIC_MAX_PASSES);
+    else 1.
     """
 
     METHOD: ClassVar[str] = "kalman"
@@ -567,7 +569,7 @@ class KalmanSettings(RecordSettings):
                                              unit="m", check=optional(number(0.0, 1e7, "m", lo_open=True)))
     observable_ratio: float = setting(0.5, "an axis is unobservable when sigma > ratio * prior sigma",
                                       check=number(0.0, 1.0, lo_open=True))
-    passes: int | None = setting(None, "passes (more relinearise), None = automatic", check=optional(integer(1, 10)))
+    passes: int | None = setting(None, "passes (more relinearise), None = automatic (one, or until they settle)", check=optional(integer(1, 10)))
     backend: Backend = choice_setting("python", "python, or the C runtime (c/aligner_kf.c; the streaming INS)",
                                       Backend)
     propagation: KalmanPropagation = choice_setting(

@@ -36,7 +36,7 @@ Contract:
   record is required here (the Kalman filter's noise and bias prior without a grade,
   and the master's errors sigma_velocity_mps, sigma_attitude_rad, sigma_position_m) or
   taken by a rule the batch shares (passes=None: aligner.estimators.kalman.filter.automatic_passes, refused
-  where it picks two; the IMU step: 1 / rate_hz for the median step); docs/online.md
+  where it relinearises; the IMU step: 1 / rate_hz for the median step); docs/online.md
   ("One answer") lists them. estimate() returns the latest epoch estimated so far: the differential method
   estimates epoch k when sample k+1 arrives (central differences); the Kalman filter at
   each update epoch (with mean-prev samples and the lever arm: one sample later).
@@ -670,8 +670,8 @@ class Kalman(_Online):
 
     def _refuse_two_passes(self) -> None:
         """passes=None: the batch filter's automatic choice (aligner.estimators.kalman.filter.automatic_passes,
-        with the first feedback one feedback interval in) must be one pass; where it is
-        two, the online filter (one pass) would not give the batch's answer: refused."""
+        with the first feedback one feedback interval in) must be one pass; where it
+        relinearises, the online filter (one pass) would not give the batch's answer: refused."""
         from ..estimators.kalman.filter import automatic_passes, filter_constants
 
         s = self.settings
@@ -685,7 +685,8 @@ class Kalman(_Online):
                    "the misalignment or an axis matrix estimated" if automatic_passes(s, [0.0], 0.0) > 1 else
                    f"the prior gyro bias sigma {float(np.max(sig_bg)):.3g} rad/s over the {first_s:g} s before "
                    "the first feedback")
-            raise ValueError(f"passes=None: the batch Kalman filter makes 2 passes with these settings ({why}); "
+            raise ValueError(f"passes=None: the batch Kalman filter relinearises with these settings ({why}: "
+                             "two passes or more, until they settle); "
                              "the online filter makes one: give passes=1 (the batch with passes=1 gives the "
                              "online filter's answer)")
 

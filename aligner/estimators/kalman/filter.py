@@ -100,6 +100,32 @@ ATTITUDE_FORMS = get_args(KS.AttitudeForm)
 LINEAR_LIMIT_RAD = 1e-2
 
 
+#: passes=None, where automatic_passes asks for more than one: the passes go on until the
+#: last one moves no constant state's estimate by more than this many of its final sigma
+#: (an iterated EKF's stopping rule: what linearisation error is left then adds a few per
+#: cent to the sigma in quadrature; settled), or until a pass moves the estimate by more
+#: than PASS_GROWTH times the move before (the passes diverge: the result is then the pass
+#: before that one, not settled), at most AUTOMATIC_MAX_PASSES (not settled). A 6-mrad
+#: mounting misalignment on a paper-grade record under rotation (S3) needs more than two
+#: (tests/test_kalman_relinearisation.py)
+AUTOMATIC_PASS_CHANGE_SIGMA = 0.25
+PASS_GROWTH = 2.0
+AUTOMATIC_MAX_PASSES = 6
+#: the constant states the stopping rule looks at (the biases, mu, the lever arm, the axis matrices)
+PASS_CHANGE_STATES = np.r_[B_A.start:B_G.stop, MU.start:LEVER.stop, M_A.start:M_G.stop]
+
+
+def pass_change_sigma(previous, final, sigma) -> float:
+    """The largest move of a constant state's estimate from one pass to the next, in its
+    final sigma: previous, final, sigma (N_STATE,) the two passes' final estimates (full
+    layout, totals) and the later pass's sigma (NaN where not kept). NaN with no state kept."""
+    idx = PASS_CHANGE_STATES[np.isfinite(np.asarray(sigma, dtype=float)[PASS_CHANGE_STATES])]
+    if not idx.size:
+        return math.nan
+    prev, fin, sig = (np.asarray(a, dtype=float)[idx] for a in (previous, final, sigma))
+    return float(np.max(np.abs(fin - prev) / np.maximum(sig, np.finfo(float).tiny)))
+
+
 def automatic_passes(s, sigma_bias_gyro_radps, first_interval_s: float) -> int:
     """The passes passes=None picks (docs/methods/kalman.md, Relinearisation): 2 in feedforward
     mode, with the misalignment or an axis matrix estimated, or when the prior gyro sigma
@@ -122,7 +148,11 @@ class KalmanOutput:
     (their squares sum to nis; NaN at t0); P_final (n, n) the final covariance (physical units) of the states kept,
     state_index (n,) their indices in the full state (aligner.generated.kalman_state: the
     N_BASE first always, then MU, LEVER when estimated); prior_sigma (n,); feedback_at_s: feedback epochs (last pass);
-    passes: how many passes ran; settings. All of the last pass."""
+    passes: how many passes ran; pass_changes_sigma: each later pass's largest move of a
+    constant state (pass_change_sigma), in order; pass_used: the pass the output is of (the
+    last, or with diverging passes the one before it); passes_converged: with passes=None
+    and relinearisation, whether they settled (pass_stop; None where the passes were given
+    or one was enough); settings. All of pass pass_used."""
 
     t_s: np.ndarray
     bias_acc_mps2: np.ndarray
@@ -141,6 +171,9 @@ class KalmanOutput:
     feedback_at_s: np.ndarray
     passes: int
     settings: KalmanSettings
+    pass_changes_sigma: tuple = ()
+    pass_used: int = 1
+    passes_converged: bool | None = None
     #: (M, 6) SYM_ORDER entries of M_a, M_g (NaN sigma where not estimated), or None;
     #: flexure_rad (M, 3) the flexure angle's estimate, or None (derive/kalman.py)
     axis_matrix_acc: np.ndarray | None = None
@@ -385,6 +418,10 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
             left[g[known] - B_G.start] = np.minimum(left[g[known] - B_G.start], sd[known])
             sig_bg = left
         n_passes = automatic_passes(s, sig_bg, first_interval_s)
+    # passes=None and relinearising: on until a pass moves the estimate by little (AUTOMATIC_PASS_CHANGE_SIGMA)
+    until_converged = s.passes is None and n_passes > 1
+    if until_converged:
+        n_passes = AUTOMATIC_MAX_PASSES
 
     run_backend = backend_function("kalman", s.backend)     # None: the Python filter below
     if run_backend is not None:
@@ -394,7 +431,9 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         return KalmanOutput(**run_backend(master, slave, s, stride=stride, feedback_stride=fb, q_psd=q_psd,
                                           prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes,
                                           measurement_interval_s=interval_s, feedback_epochs=fb_epochs,
-                                          flexure=flex, signal=signal, bridged=bridged), arithmetic="c")
+                                          flexure=flex, signal=signal, bridged=bridged,
+                                          change_of=pass_change_sigma, stop=pass_stop if until_converged else None),
+                            arithmetic="c")
     streaming = s.ins == "streaming"
     per_update = s.propagation == "update"
     p0, m0 = _initial_covariance(prior_full, keep, nav, slave, has_r, start_prior)
@@ -430,7 +469,11 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                                 upd=upd_all, nav=nav, bounds=bounds, seg_first=seg_first,
                                 flex_omega_radps=flex_omega, flex_zeta=flex_zeta, q_psd=q_psd, d=d, r_diag=r_diag,
                                 feedback=s.mode == "feedback")
+    converged, passes_run, used, changes = None, 0, 0, []
+    previous: np.ndarray | None = None        # the last pass's final estimate (full layout)
+    kept: tuple = ()                          # the last pass's outputs (the result of diverging passes)
     for pass_no in range(n_passes):
+        passes_run = pass_no + 1
         corr_g, corr_a, corr_mu, corr_ma, corr_mg = (c.copy() for c in corr0)
         _require_finite(corr_g, corr_a, corr_mu, corr_ma, corr_mg)
         x = np.zeros(ns)
@@ -638,6 +681,20 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         # relinearise: the next pass starts from this pass's final estimate (see docs/methods/kalman.md)
         final = est[-1]
         corr0 = (final[B_G], final[B_A], final[MU], final[M_A], final[M_G])
+        used = passes_run
+        if previous is not None:
+            changes.append(pass_change_sigma(previous, final, sig[-1]))
+            if until_converged:
+                verdict = pass_stop(changes)
+                converged = bool(verdict)
+                if verdict is False:
+                    # diverging passes: the result is the pass before this one
+                    est, sig, rows, p, feedback_at, arithmetic = kept
+                    used = passes_run - 1
+                if verdict is not None:
+                    break
+        previous = final
+        kept = (est, sig, rows, p, feedback_at, arithmetic)
     p_phys = p * np.outer(d, d)
     return KalmanOutput(
         t_s=rows_t, bias_acc_mps2=est[:, B_A], bias_gyro_radps=est[:, B_G],
@@ -652,7 +709,21 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         sigma_flexure_rad=sig[:, THETA] if (s.flexure == "gauss-markov") else None,
         nis=np.concatenate([[np.nan], rows.nis]), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
         innovations_white=np.vstack([np.full(len(r_diag), np.nan), rows.white]),
-        state_index=keep, feedback_at_s=np.array(feedback_at), passes=n_passes, settings=s, arithmetic=arithmetic)
+        state_index=keep, feedback_at_s=np.array(feedback_at), passes=passes_run, settings=s, arithmetic=arithmetic,
+        pass_changes_sigma=tuple(changes), pass_used=used, passes_converged=converged)
+
+
+def pass_stop(changes) -> bool | None:
+    """The automatic passes' stopping rule on the moves so far (pass_change_sigma of
+    passes 2, 3, ...): True, stop, settled (the last move at most AUTOMATIC_PASS_CHANGE_SIGMA);
+    False, stop, diverging (the last move more than PASS_GROWTH times the one before: the
+    result is the pass before the last); None, go on (AUTOMATIC_MAX_PASSES ends it, not
+    settled)."""
+    if changes[-1] <= AUTOMATIC_PASS_CHANGE_SIGMA:
+        return True
+    if len(changes) > 1 and changes[-1] > PASS_GROWTH * changes[-2]:
+        return False
+    return None
 
 
 def _sub_nav(nav: NavSolution, c0: int, c1: int) -> NavSolution:

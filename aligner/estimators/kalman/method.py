@@ -192,6 +192,10 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
         "mean_nis": float(nis_ok.mean()) if nis_ok.size else None, "nis_dof": out.nis_dof,
         "feedback_at_s": out.feedback_at_s,
         "passes": out.passes,
+        # each later pass's largest move of a constant state, in its sigma; the pass the result
+        # is of; with passes=None and relinearising, whether the passes settled (filter.pass_stop)
+        "pass_changes_sigma": list(out.pass_changes_sigma), "pass_used": out.pass_used,
+        "passes_converged": out.passes_converged,
         # what made the filter's steps: "compiled" or "numpy" (the Python filter's loop,
         # aligner.estimators.kalman.steps), "c" (the C filter, backend "c")
         "filter_arithmetic": out.arithmetic,
@@ -206,6 +210,14 @@ def kalman_align(master: MasterData, slave: ImuData, settings: KalmanSettings | 
                  + (", M_gyro" if out.axis_matrix_gyro is not None else "")
                  + (", flexure theta rad, theta' rad/s (nuisance)" if (s.flexure == "gauss-markov") else ""),
     }
+    if out.passes_converged is False:
+        moves = ", ".join(f"{v:.3g}" for v in out.pass_changes_sigma)
+        extra["passes_note"] = ("the relinearisation passes did not settle (their largest moves, in sigma: "
+                                f"{moves}): " + (f"the passes diverge, and the result is pass {out.pass_used}'s"
+                                                  if out.pass_used < out.passes else
+                                                  f"the estimate depends on the linearisation point by about "
+                                                  f"{out.pass_changes_sigma[-1]:.3g} sigma")
+                                + " (a grade, tighter priors, or the feedback mode narrow it)")
     n_bridged = 0 if slave.bridged is None else int(np.count_nonzero(slave.bridged))
     if n_bridged:
         extra["bridged_note"] = (f"{n_bridged} bridged sample(s): the white process noise of the steps they enter "

@@ -125,7 +125,7 @@ def report(seeds, jobs) -> str:
     machine_at = len(lines) - 1
     lines.append("")
     lines.append("Wall time of one 60 s record at 100 Hz (6001 epochs), velocity+attitude matching at 10 Hz, "
-                 "15 states unless stated, default passes (feedforward: 2, feedback: 1, with mu: 2), median of 5:")
+                 "15 states unless stated, default passes (feedback: 1; feedforward and with mu: relinearising until they settle), median of 5:")
     lines.append("")
     lines.append("| mode | wall time per 60 s run | CPU time per run | IMU epochs per CPU second |")
     lines.append("|---|---|---|---|")

@@ -381,28 +381,62 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, aligner_kf_work_t *restrict
     }
     /* A = Phi - I = F dt + (F dt)^2 / 2 on the dynamic rows, each row dense over the span
      * of its structure (pnz[di * N] to its last; a group's rows share it): a[di * N + j]
-     * the entry at column j, exact zeros off the structure */
-    for (di = 0; di < nd; di++) {
-        double *ar = ws->a + di * N;
-        const int *nzr = kf->fnz + di * N, j0 = kf->pnz[di * N], j1 = kf->pnz[di * N + kf->pnzc[di] - 1];
-        int t;
-        for (t = j0; t <= j1; t++) {
-            ar[t] = 0.0;
+     * the entry at column j, exact zeros off the structure. (F dt)^2: each entry the sum
+     * over the dynamic columns ascending of its products, exact zero terms included or
+     * not (a finite sum begun at +0.0 is never -0.0, so adding +-0.0 changes no bit): with
+     * the navigation errors the only dynamic states, (F dt)[dyn rows, dyn columns] (F dt)[dyn
+     * rows, :] by the blocked kernel, a group of three rows at a time over every column
+     * (zero off the row's structure, which holds that of (F dt)^2) where AVX's 4-wide
+     * blocks make that cheaper (21 states: 34,893 -> 33,711 instructions a step); else (the
+     * 2-wide SSE2 blocks: 41,613 -> 42,348; the flexure's fifteen dynamic rows) over each
+     * row's structure */
+#if defined(__AVX__)
+    const int dense_square = kf->theta < 0;
+#else
+    const int dense_square = 0;
+#endif
+    if (dense_square) {
+        const double *rows[ND_MAX];
+        double cf[3 * ND_MAX];
+        for (u = 0; u < nd; u++) {
+            rows[u] = ws->fdt + u * N;
         }
-        /* (F dt)^2 into ar: row dl of F dt over the span of its structure, zeros included:
-         * each entry's sum is the sparse one's, in the same order, with exact zeros between
-         * its terms (a finite sum begun at +0.0 is never -0.0, so adding +-0.0 changes no
-         * bit); that span lies in the row's own */
-        for (u = 0; u < kf->fnzc[di]; u++) {
-            const int dl = kf->dyn_of[nzr[u]];
-            if (dl >= 0 && kf->fnzc[dl] > 0) {
-                const double e = ws->fdt[di * N + nzr[u]], *fl = ws->fdt + dl * N;
-                const int l0 = kf->fnz[dl * N], l1 = kf->fnz[dl * N + kf->fnzc[dl] - 1];
-                for (t = l0; t <= l1; t++) {
-                    ar[t] += e * fl[t];
+        for (di = 0; di < nd; di += kf->dgrp[di]) {
+            const int nr = kf->dgrp[di] == 3 ? 3 : 1;
+            int r;
+            for (r = 0; r < nr; r++) {
+                for (u = 0; u < nd; u++) {
+                    cf[r * ND_MAX + u] = ws->fdt[(di + r) * N + kf->dyn[u]];
+                }
+            }
+            aligner_kf_rows_times(nr, cf, ND_MAX, nd, rows, n, ws->a + di * N, N);
+        }
+    } else {
+        for (di = 0; di < nd; di++) {
+            double *ar = ws->a + di * N;
+            const int *nzr = kf->fnz + di * N, j0 = kf->pnz[di * N], j1 = kf->pnz[di * N + kf->pnzc[di] - 1];
+            int t;
+            for (t = j0; t <= j1; t++) {
+                ar[t] = 0.0;
+            }
+            /* row dl of F dt over the span of its structure, zeros included; that span lies
+             * in the row's own */
+            for (u = 0; u < kf->fnzc[di]; u++) {
+                const int dl = kf->dyn_of[nzr[u]];
+                if (dl >= 0 && kf->fnzc[dl] > 0) {
+                    const double e = ws->fdt[di * N + nzr[u]], *fl = ws->fdt + dl * N;
+                    const int l0 = kf->fnz[dl * N], l1 = kf->fnz[dl * N + kf->fnzc[dl] - 1];
+                    for (t = l0; t <= l1; t++) {
+                        ar[t] += e * fl[t];
+                    }
                 }
             }
         }
+    }
+    for (di = 0; di < nd; di++) {
+        double *ar = ws->a + di * N;
+        const int j0 = kf->pnz[di * N], j1 = kf->pnz[di * N + kf->pnzc[di] - 1];
+        int t;
         for (t = j0; t <= j1; t++) {
             ar[t] = ws->fdt[di * N + t] + ar[t] / 2;
         }

@@ -459,18 +459,24 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, aligner_kf_work_t *restrict
             }
         }
     }
-    for (di = 0; q_dense && di < nd; di++) {
-        const int *qr = kf->fqz + di * N;
-        double *restrict fr = ws->fq + di * N;
-        for (j = q0; j <= q1; j++) {
-            fr[j] = 0.0;
+    if (q_dense) {
+        /* F[dyn, noisy] Qc[noisy, q0..q1] by the blocked kernel, a group of three rows at a
+         * time: each entry the sum over the noisy states ascending, F's noisy columns'
+         * order with exact zero terms between (no bit changes) */
+        const double *rows[N];
+        double cf[3 * N];
+        for (v2 = 0; v2 < nq; v2++) {
+            rows[v2] = ws->qc + kf->noisy[v2] * N + q0;
         }
-        for (u = 0; u < kf->fqc[di]; u++) {
-            const int c = qr[u];
-            const double e = ws->fs[di * N + c], *restrict qcr = ws->qc + c * N;
-            for (j = q0; j <= q1; j++) {
-                fr[j] += e * qcr[j];
+        for (di = 0; di < nd; di += kf->dgrp[di]) {
+            const int nr = kf->dgrp[di] == 3 ? 3 : 1;
+            int r;
+            for (r = 0; r < nr; r++) {
+                for (v2 = 0; v2 < nq; v2++) {
+                    cf[r * N + v2] = ws->fs[(di + r) * N + kf->noisy[v2]];
+                }
             }
+            aligner_kf_rows_times(nr, cf, N, nq, rows, q1 - q0 + 1, ws->fq + di * N + q0, N);
         }
     }
     /* Qd = Qc dt + (F Qc + Qc F^T) dt^2 / 2 on its lower triangle's possible nonzeros */

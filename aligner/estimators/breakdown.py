@@ -107,6 +107,9 @@ def run_checked(method: str, fn, master: MasterData, slave: ImuData, settings: d
                           + ("(a unit mistake such as deg/s declared rad/s shows here too)" if getattr(slave, "names", None) else
                              "(a unit mistake such as deg/s under '_radps' or mg under '_mps2' shows here too)"),
                           PlausibilityWarning, stacklevel=2)
+        if res.extra.get("passes_converged") is False:
+            warnings.warn(f"{slave.source}: the {method} result may depend on where it was linearised: "
+                          f"{res.extra.get('passes_note', '')}", PlausibilityWarning, stacklevel=2)
         values = np.r_[np.atleast_1d(res.bias_acc_mps2), np.atleast_1d(res.bias_gyro_radps)]
         # every axis unobservable is a legitimate answer (S1 with the misalignment
         # estimated) when the fit itself is finite; a non-finite fit is a breakdown

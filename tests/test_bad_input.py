@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import aligner
 from aligner.cli.main import main
 from aligner.core import columns as C
 from aligner.core.data import ImuData, MasterData, NavSolution
@@ -228,23 +229,31 @@ def test_infinite_series_value_is_never_written():
 
 @pytest.mark.slow
 def test_open_loop_ten_hour_record_asks_for_feedback(tmp_path, capsys):
-    """The free INS's vertical channel runs away (dv_down 624 m/s after 1 h): differential
-    and windowed end with a message naming the slave file and the remedy, exit 2. Which
-    check sees the runaway first (the misalignment limit, the strapdown fixed point, a
-    non-finite intermediate) depends on the numerical path, so the contract is asserted,
-    not the check (test_every_runaway_check_gives_one_remedy covers each). 1 Hz keeps it
-    cheap. One segment of the whole record (segment_s beyond its length): the default
-    300-s segments restart the INS from the master and never let it run away."""
+    """The free INS's vertical channel runs away (dv_down 968 m/s after 4000 s open loop at
+    1 Hz, the height 530 km off): with the user's own feedback too long to hold it
+    (5990 s), differential and windowed end with a message naming the slave file and the
+    remedy, exit 2. Which check sees the runaway first (the misalignment limit, the
+    strapdown fixed point, a non-finite intermediate) depends on the numerical path, so the
+    contract is asserted, not the check (test_every_runaway_check_gives_one_remedy covers
+    each). With feedback_interval_s not given the differential method feeds back by itself
+    (every 4 s here, 4 of the 1-s steps) and says so. 1 Hz keeps it cheap. One segment of
+    the whole record (segment_s beyond its length): the default 300-s segments restart the
+    INS from the master and never let it run away."""
     d = tmp_path / "long"
     assert main(["simulate", "--scenario", "S2", "--duration-s", "6000", "--rate-hz", "1", "--seed", "1",
                  "--out", str(d), "--quiet"]) == 0
     capsys.readouterr()
-    for method, remedy in (("differential", "--set feedback_interval_s=10"), ("windowed", "no restarts")):
+    for method, remedy, extra in (("differential", "--set feedback_interval_s=10",
+                                   ["--set", "feedback_interval_s=5990"]),
+                                  ("windowed", "no restarts", [])):
         rc, out, err = _estimate(capsys, "--master", d / "master.csv", "--slave", d / "slave.csv",
-                                 "--method", method, "--set", "segment_s=7000")
+                                 "--method", method, "--set", "segment_s=7000", *extra)
         assert rc == 2 and out == ""
         line = _one_line_error(err)
         assert str(d / "slave.csv") in line and f"the {method} method failed" in line and remedy in line, line
+    res = aligner.estimate(d / "master.csv", d / "slave.csv", method="differential", segment_s=7000)
+    assert res.settings["feedback_interval_s"] == 4.0
+    assert "the open-loop slave INS ran away" in res.extra["feedback_note"]
 
 
 @pytest.mark.parametrize("exc", [InsRunawayError("s.csv: the slave INS's misalignment to the master reaches 3.140 "

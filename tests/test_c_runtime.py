@@ -497,3 +497,16 @@ def test_build_cache_and_missing_compiler(tmp_path):
     p2 = CB.build(cc="gcc", out_dir=tmp_path)
     assert p1 == p2 and p1.exists() and p1.parent == tmp_path
     assert len(list(tmp_path.glob("*.so"))) == 1      # no stray temporaries
+
+
+def test_the_binding_s_divergence_code_is_the_header_s():
+    """aligner.runtime.c_backend.ERR_DIVERGED, which turns the C runtime's divergence into the
+    runaway the differential method's automatic feedback catches, is aligner_ins.h's value."""
+    import re
+    from pathlib import Path
+
+    from aligner.runtime import c_backend
+
+    header = (Path(__file__).resolve().parent.parent / "c" / "aligner_ins.h").read_text(encoding="utf-8")
+    value = re.search(r"#define ALIGNER_ERR_DIVERGED \((-?\d+)\)", header)
+    assert value is not None and int(value.group(1)) == c_backend.ERR_DIVERGED

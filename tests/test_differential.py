@@ -192,13 +192,25 @@ def test_consumer_grade_acc_fast_gyro_at_the_cramer_rao_bound():
 
 
 @pytest.mark.slow
-def test_consumer_grade_open_loop_says_to_use_feedback():
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_consumer_grade_open_loop_feeds_back_by_itself(backend):
+    """A gyro bias of 0.3 rad/s turns the open-loop slave INS over in seconds. The method
+    itself says what broke down; estimate() with no feedback_interval_s runs the record again
+    with feedback every AUTOMATIC_FEEDBACK_S and says so, its sigma covering the error (every
+    bias within 4 sigma: a Gaussian error beyond that on one of six axes has P = 4e-4); with
+    the user's own feedback too long to hold it, the API refuses with the remedy."""
     sim = simulate("S1", heading_deg=0, grade="consumer", duration_s=30, seed=1,
                    bias_gyro_radps=[0.3, -0.2, 0.25])
     with pytest.raises(InsRunawayError):   # the method itself says what broke down
         D.run(sim.master, sim.slave)
+    res = estimate(sim.master, sim.slave, method="differential", backend=backend)
+    assert res.settings["feedback_interval_s"] == D.AUTOMATIC_FEEDBACK_S
+    assert "the open-loop slave INS ran away" in res.extra["feedback_note"]
+    z = np.r_[(res.bias_acc_mps2 - sim.truth.bias_acc_mps2) / res.sigma_bias_acc_mps2,
+              (res.bias_gyro_radps - sim.truth.bias_gyro_radps) / res.sigma_bias_gyro_radps]
+    assert np.all(np.abs(z) < 4.0), z
     with pytest.raises(EstimationError, match="--set feedback_interval_s="):   # the API adds the remedy
-        estimate(sim.master, sim.slave, method="differential")
+        estimate(sim.master, sim.slave, method="differential", backend=backend, feedback_interval_s=25.0)
 
 
 def test_feedback_changes_little_on_paper_grade():

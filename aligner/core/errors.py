@@ -212,7 +212,8 @@ class InsRunawayError(ValueError):
     small-angle limit, its latitude at a pole, or (ins.StrapdownDivergedError) the
     strapdown fixed point not converging. Which check sees a runaway first depends on
     the numerical path; aligner.estimators.breakdown gives every one the same message and remedy.
-    Attributes: detail (what the check saw), check ("misalignment" | "pole"), t0_s, t1_s
+    Attributes: detail (what the check saw), check ("misalignment" | "pole" | "diverged", the C
+    runtime's ALIGNER_ERR_DIVERGED), t0_s, t1_s
     (the stretch the INS ran open loop, s)."""
 
     def __init__(self, detail: str, check: str, t0_s: float, t1_s: float) -> None:

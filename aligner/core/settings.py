@@ -387,7 +387,9 @@ class DifferentialSettings(RecordSettings):
     lowpass_init: LowpassInit = choice_setting("zero", "filter start: from zero (the paper's) or the first "
                                                "estimate", LowpassInit)
     feedback_interval_s: float | None = setting(None, "seconds between IMU corrections and slave INS "
-                                                "re-initialisations, None = no feedback", unit="s",
+                                                "re-initialisations, None = open loop, and where the open-loop "
+                                                "slave INS runs away feedback every max(1 s, 4 IMU steps), "
+                                                "which the result's feedback_note says", unit="s",
                                                 check=optional(duration()))
     ins: Ins = choice_setting("batch", "slave INS: 4th-order batch (aligner.core.ins) or the C runtime's causal one "
                               "(aligner.runtime.streaming)", Ins)

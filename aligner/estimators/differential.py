@@ -23,7 +23,7 @@ from ..core import columns as C
 from ..core import generated_kernels
 from ..core import settings as S
 from ..core.data import ImuData, MasterData, NavSolution
-from ..core.errors import InsRunawayError, MisalignmentLimitError, refuse
+from ..core.errors import InsRunawayError, MisalignmentLimitError, StrapdownDivergedError, refuse
 from ..core.ins import integrate
 from ..core.misalignment import misalignment, misalignment_dcm
 from ..core.reductions import cluster_means, column_means, median_step_s
@@ -752,8 +752,45 @@ def estimate_segment(master: MasterData, slave: ImuData, settings: DifferentialS
     slave INS starts from the master at the segment's first epoch; prior (the earlier
     segments' Combined estimate) is not used (every segment's average is its own and
     the combination weights them by information). Returns :func:`segment_estimate` of
-    :func:`segment_result`."""
-    return segment_estimate(segment_result(master, slave, settings))
+    :func:`segment_result`, with :func:`with_automatic_feedback`'s retry."""
+    return with_automatic_feedback(lambda s: segment_estimate(segment_result(master, slave, s)), slave, settings)
+
+
+#: feedback_interval_s=None where the open-loop slave INS runs away: feedback every
+#: max(AUTOMATIC_FEEDBACK_S, AUTOMATIC_FEEDBACK_STEPS median IMU steps) instead (a feedback
+#: segment must hold at least three steps to be differentiated)
+AUTOMATIC_FEEDBACK_S = 1.0
+AUTOMATIC_FEEDBACK_STEPS = 4
+
+
+def automatic_feedback_interval_s(t_s) -> float:
+    """The feedback interval, s, the differential method takes where none is given and
+    the open-loop slave INS runs away: AUTOMATIC_FEEDBACK_S, or AUTOMATIC_FEEDBACK_STEPS
+    median steps of the slave's times t_s (s) where that is longer."""
+    return max(AUTOMATIC_FEEDBACK_S, AUTOMATIC_FEEDBACK_STEPS * median_step_s(t_s))
+
+
+def with_automatic_feedback(run_segment, slave: ImuData, s: DifferentialSettings):
+    """run_segment(s) (a segment's SegmentEstimate under settings s), and where s has no
+    feedback_interval_s and the open-loop slave INS runs away (a MEMS gyro bias turns it
+    over in seconds, a free vertical channel diverges within the hour: InsRunawayError,
+    StrapdownDivergedError), run_segment again with feedback every
+    automatic_feedback_interval_s(slave.t_s), its result's extra["feedback_note"] saying
+    so. A runaway with the user's own feedback is theirs: raised, with its remedy
+    (aligner.estimators.breakdown)."""
+    try:
+        return run_segment(s)
+    except (InsRunawayError, StrapdownDivergedError) as exc:
+        if s.feedback_interval_s is not None:
+            raise
+        runaway = exc
+    fed = dataclasses.replace(s, feedback_interval_s=automatic_feedback_interval_s(slave.t_s))
+    part = run_segment(fed)
+    part.result.extra["feedback_note"] = (
+        f"feedback_interval_s was not given and the open-loop slave INS ran away ({runaway}); the segment from "
+        f"t = {float(slave.t_s[0]):g} s was estimated with feedback every {fed.feedback_interval_s:g} s (the IMU "
+        "corrected by the running estimate, the slave INS restarted from the master)")
+    return part
 
 
 def segment_result(master: MasterData, slave: ImuData, s: DifferentialSettings):

@@ -52,8 +52,9 @@ def estimate_segment_c(master, slave, s, prior=None):
     """The C runtime on one gap-free segment (aligner.estimators.segments): the slave INS starts
     from the master at its first epoch; prior is not used (as the Python method's,
     aligner.estimators.differential.estimate_segment). s: aligner.core.settings.DifferentialSettings.
-    Returns aligner.estimators.differential.segment_estimate of the segment's result."""
-    return D.segment_estimate(segment_result_c(master, slave, s))
+    Returns aligner.estimators.differential.segment_estimate of the segment's result, with
+    the Python method's automatic feedback (aligner.estimators.differential.with_automatic_feedback)."""
+    return D.with_automatic_feedback(lambda s2: D.segment_estimate(segment_result_c(master, slave, s2)), slave, s)
 
 
 def run_on_epochs_c(master, slave, s, position: bool = False):

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..core import cbuild
 from ..core.columns import INSTANT, MEAN_NEXT, MEAN_PREV
-from ..core.errors import refuse
+from ..core.errors import InsRunawayError, refuse
 from ..core.settings import LOWPASS_GROWTH, LOWPASS_TAU_S
 
 #: every translation unit of the shared library (file names in SOURCE_PACKAGES): the
@@ -58,6 +58,9 @@ class Config(ctypes.Structure):
 _lock = threading.Lock()
 _lib = None
 
+
+#: aligner_ins.h ALIGNER_ERR_DIVERGED: the slave INS left the small-error regime or the physical range
+ERR_DIVERGED = -4
 
 def build(sources=RUNTIME_SOURCES, name: str = RUNTIME_NAME, cc: str | None = None,
           out_dir: Path | None = None) -> Path:
@@ -165,6 +168,11 @@ def run(master_nav, slave, weight=None, position: bool = False, **settings) -> d
     if rc != 0:
         msg = library().aligner_runtime_strerror(rc).decode()
         where = f" at epoch {bad.value} (t = {t[bad.value]:g} s)" if 0 <= bad.value < n else ""
+        if rc == ERR_DIVERGED:
+            # the slave INS left the master (aligner.core.errors.InsRunawayError: the remedy, and the
+            # differential method's automatic feedback, are the Python runaway's)
+            t1 = float(t[bad.value]) if 0 <= bad.value < n else float(t[-1])
+            raise InsRunawayError(f"C runtime: {msg}{where}", "diverged", float(t[0]), t1)
         raise ValueError(f"C runtime: {msg}{where}")
     out = {"t_s": t, "acc_mps2": est[:, :3], "gyro_radps": est[:, 3:], "raw_acc_mps2": raw[:, :3],
            "raw_gyro_radps": raw[:, 3:], "eps_rad": err[:, :3], "dv_mps": err[:, 3:], "tau_s": tau}

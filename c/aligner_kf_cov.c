@@ -193,6 +193,29 @@ static inline void bat_block3(const double *b0, const double *a0, const int *pr,
     }
 }
 
+/* the dynamic rows' coefficients at the columns cols[0 .. m-1] of coef (rows N apart, one
+ * per dynamic row) times the rows src (aligner_kf_rows_times: each entry the sum over u
+ * ascending), a group of rows (aligner_kf_model_structure: three, or one) at a time, into
+ * out (rows N apart, one per dynamic row) */
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
+static inline void dyn_groups_times(const aligner_kf_t *kf, const double *coef, const int *cols, int m,
+                                    const double *const *src, int ncol, double *out)
+{
+    double cf[3 * N];
+    int di, r, u;
+    for (di = 0; di < kf->n_dyn; di += kf->dgrp[di]) {
+        const int nr = kf->dgrp[di] == 3 ? 3 : 1;
+        for (r = 0; r < nr; r++) {
+            for (u = 0; u < m; u++) {
+                cf[r * N + u] = coef[(di + r) * N + cols[u]];
+            }
+        }
+        aligner_kf_rows_times(nr, cf, N, m, src, ncol, out + di * N, N);
+    }
+}
+
 /* dynamic row di's products over the span of its structure (A's exact zeros included)
  * rather than over the structure: the span at most an eighth longer */
 static int dense_span(const aligner_kf_t *kf, int di)
@@ -397,20 +420,10 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, aligner_kf_work_t *restrict
 #endif
     if (dense_square) {
         const double *rows[ND_MAX];
-        double cf[3 * ND_MAX];
         for (u = 0; u < nd; u++) {
             rows[u] = ws->fdt + u * N;
         }
-        for (di = 0; di < nd; di += kf->dgrp[di]) {
-            const int nr = kf->dgrp[di] == 3 ? 3 : 1;
-            int r;
-            for (r = 0; r < nr; r++) {
-                for (u = 0; u < nd; u++) {
-                    cf[r * ND_MAX + u] = ws->fdt[(di + r) * N + kf->dyn[u]];
-                }
-            }
-            aligner_kf_rows_times(nr, cf, ND_MAX, nd, rows, n, ws->a + di * N, N);
-        }
+        dyn_groups_times(kf, ws->fdt, kf->dyn, nd, rows, n, ws->a);
     } else {
         for (di = 0; di < nd; di++) {
             double *ar = ws->a + di * N;
@@ -464,20 +477,10 @@ void aligner_kf_propagate_at(const aligner_kf_t *kf, aligner_kf_work_t *restrict
          * time: each entry the sum over the noisy states ascending, F's noisy columns'
          * order with exact zero terms between (no bit changes) */
         const double *rows[N];
-        double cf[3 * N];
         for (v2 = 0; v2 < nq; v2++) {
             rows[v2] = ws->qc + kf->noisy[v2] * N + q0;
         }
-        for (di = 0; di < nd; di += kf->dgrp[di]) {
-            const int nr = kf->dgrp[di] == 3 ? 3 : 1;
-            int r;
-            for (r = 0; r < nr; r++) {
-                for (v2 = 0; v2 < nq; v2++) {
-                    cf[r * N + v2] = ws->fs[(di + r) * N + kf->noisy[v2]];
-                }
-            }
-            aligner_kf_rows_times(nr, cf, N, nq, rows, q1 - q0 + 1, ws->fq + di * N + q0, N);
-        }
+        dyn_groups_times(kf, ws->fs, kf->noisy, nq, rows, q1 - q0 + 1, ws->fq + q0);
     }
     /* Qd = Qc dt + (F Qc + Qc F^T) dt^2 / 2 on its lower triangle's possible nonzeros */
     half_dt2 = dt * dt / 2;

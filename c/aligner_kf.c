@@ -15,12 +15,20 @@
 /* all of a[0..n-1] finite: x - x is 0 for a finite x and NaN otherwise (one branch, vectorisable) */
 int aligner_kf_finite_n(const double *a, int n)
 {
-    double s = 0.0;
+    /* x - x is +0.0 for a finite x and NaN for an infinity or a NaN, and a NaN stays in
+     * any sum: four independent sums (vector lanes) say what one would */
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
     int i;
-    for (i = 0; i < n; i++) {
-        s += a[i] - a[i];
+    for (i = 0; i + 4 <= n; i += 4) {
+        s0 += a[i] - a[i];
+        s1 += a[i + 1] - a[i + 1];
+        s2 += a[i + 2] - a[i + 2];
+        s3 += a[i + 3] - a[i + 3];
     }
-    return s == 0.0;
+    for (; i < n; i++) {
+        s0 += a[i] - a[i];
+    }
+    return (s0 + s1) + (s2 + s3) == 0.0;
 }
 
 /* dst = src on the first n rows and columns (row stride N) */

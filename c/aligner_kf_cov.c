@@ -193,8 +193,8 @@ static inline void bat_block3(const double *b0, const double *a0, const int *pr,
     }
 }
 
-/* the dynamic rows' coefficients at the columns cols[0 .. m-1] of coef (rows N apart, one
- * per dynamic row) times the rows src (aligner_kf_rows_times: each entry the sum over u
+/* the dynamic rows' coefficients at the columns cols[0 .. m-1] (ascending) of coef (rows N
+ * apart, one per dynamic row) times the rows src (aligner_kf_rows_times: each entry the sum over u
  * ascending), a group of rows (aligner_kf_model_structure: three, or one) at a time, into
  * out (rows N apart, one per dynamic row) */
 #if defined(__GNUC__)
@@ -205,8 +205,15 @@ static inline void dyn_groups_times(const aligner_kf_t *kf, const double *coef, 
 {
     double cf[3 * N];
     int di, r, u;
+    /* cols ascending and distinct: cols[u] = u when its ends are 0 and m - 1, and the rows'
+     * own entries are the coefficients, no gather needed */
+    const int identity = m > 0 && cols[0] == 0 && cols[m - 1] == m - 1;
     for (di = 0; di < kf->n_dyn; di += kf->dgrp[di]) {
         const int nr = kf->dgrp[di] == 3 ? 3 : 1;
+        if (identity) {
+            aligner_kf_rows_times(nr, coef + di * N, N, m, src, ncol, out + di * N, N);
+            continue;
+        }
         for (r = 0; r < nr; r++) {
             for (u = 0; u < m; u++) {
                 cf[r * N + u] = coef[(di + r) * N + cols[u]];

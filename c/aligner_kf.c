@@ -31,6 +31,31 @@ int aligner_kf_finite_n(const double *a, int n)
     return (s0 + s1) + (s2 + s3) == 0.0;
 }
 
+/* P (the first n rows and columns, row stride N) finite with a diagonal >= 0: its lower
+ * triangle checked (P is symmetric, its upper triangle a copy of the lower), in four lanes
+ * in one loop (x - x is +0.0 for a finite x, NaN otherwise, and a NaN stays in any sum) */
+static int p_finite(const double *p, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int i, j;
+    for (i = 0; i < n; i++) {
+        const double *r = p + i * N;
+        for (j = 0; j + 4 <= i + 1; j += 4) {
+            s0 += r[j] - r[j];
+            s1 += r[j + 1] - r[j + 1];
+            s2 += r[j + 2] - r[j + 2];
+            s3 += r[j + 3] - r[j + 3];
+        }
+        for (; j <= i; j++) {
+            s0 += r[j] - r[j];
+        }
+        if (!(r[i] >= 0.0)) {
+            return 0;
+        }
+    }
+    return (s0 + s1) + (s2 + s3) == 0.0;
+}
+
 /* dst = src on the first n rows and columns (row stride N) */
 static void copy_p(int n, const double *src, double *dst)
 {
@@ -571,12 +596,10 @@ int aligner_kf_step_bridged(aligner_kf_t *kf, const aligner_imu_t *imu, const al
     if (!aligner_kf_finite_n(x, kf->n)) {
         return ALIGNER_ERR_NUMERIC;
     }
-    /* P is symmetric (its upper triangle a copy of the lower): the lower triangle checked,
-     * where the step made one (not on a step summed into its interval) */
-    for (i = 0; p_new && i < kf->n; i++) {
-        if (!aligner_kf_finite_n(p + i * N, i + 1) || !(p[i * N + i] >= 0.0)) {
-            return ALIGNER_ERR_NUMERIC;
-        }
+    /* where the step made a P (not on a step summed into its interval): finite, with a
+     * diagonal >= 0 */
+    if (p_new && !p_finite(p, kf->n)) {
+        return ALIGNER_ERR_NUMERIC;
     }
     aligner_copy3(kf->corr_a, corr_a);
     aligner_copy3(kf->corr_g, corr_g);
@@ -730,10 +753,10 @@ int aligner_kf_finish(aligner_kf_t *kf)
             if (!aligner_kf_finite_n(x, kf->n)) {
                 return ALIGNER_ERR_NUMERIC;
             }
+            if (!p_finite(p, kf->n)) {
+                return ALIGNER_ERR_NUMERIC;
+            }
             for (i = 0; i < kf->n; i++) {
-                if (!aligner_kf_finite_n(p + i * N, i + 1) || !(p[i * N + i] >= 0.0)) {
-                    return ALIGNER_ERR_NUMERIC;
-                }
                 kf->x[i] = x[i];
             }
             kf->p_cur = 1 - kf->p_cur;

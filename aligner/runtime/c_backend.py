@@ -62,6 +62,7 @@ _lib = None
 #: aligner_ins.h ALIGNER_ERR_DIVERGED: the slave INS left the small-error regime or the physical range
 ERR_DIVERGED = -4
 
+
 def build(sources=RUNTIME_SOURCES, name: str = RUNTIME_NAME, cc: str | None = None,
           out_dir: Path | None = None) -> Path:
     """aligner.core.cbuild.build, by default of the C runtime's sources into lib<RUNTIME_NAME>."""

@@ -265,7 +265,7 @@ def record_arrays(master_nav, slave):
 
 def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep, parts, n_passes,
           measurement_interval_s: float = 0.0, feedback_epochs=None, flexure=None, signal=None, bridged=None,
-          change_of=None, stop=None):
+          log):
     """aligner.estimators.kalman.filter.run's filter in C (called by it for backend="c", after the common
     set-up): every pass one aligner_kf_run; returns the fields of aligner.estimators.kalman.filter.KalmanOutput
     as a dict (aligner.estimators.kalman.filter.run builds it: this module does not import that one).
@@ -273,21 +273,17 @@ def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep,
     schedule (aligner.estimators.kalman.filter.feedback_epochs), else every feedback_stride-th; flexure:
     aligner.estimators.kalman.model.flexure_model(s); signal: None or (f, w) (N, 3) the model IMU
     (aligner.estimators.kalman.model.model_signal); bridged: None or (N,) the slave's bridged
-    flags on its epochs (run_record). change_of: None or the passes' move
-    (aligner.estimators.kalman.filter.pass_change_sigma: previous, final, sigma -> float);
-    stop: None (n_passes passes), or the rule (the moves so far -> True: settled, stop;
-    False: diverging, stop, the result the pass before; None: go on) that ends the passes
-    before n_passes (aligner.estimators.kalman.filter.pass_stop)."""
+    flags on its epochs (run_record). log: the passes' record and stopping rule
+    (aligner.estimators.kalman.filter.PassLog: after(final, sigma) -> "go" | "stop" | "back",
+    fields()); at most n_passes run."""
     from ..io.csv_files import source_of
 
     c_backend.require_wgs84(s.gravity)
     t, imu, nav = record_arrays(master.nav, slave)
     model = None if signal is None else np.hstack([signal[0], signal[1]])
     start = (np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(6), np.zeros(6))
-    converged, passes_run, previous, changes, used = None, 0, None, [], 0
     kept: dict = {}                            # the last pass's output (the result of diverging passes)
     for pass_no in range(n_passes):
-        passes_run = pass_no + 1
         cfg = make_config(s, slave.samples, stride, feedback_stride, q_psd, prior_full, parts, start,
                           measurement_interval_s, flexure=flexure, model_imu=model is not None)
         # a relinearisation pass moves the linearisation point only: the prior stays centred at zero
@@ -297,17 +293,12 @@ def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep,
         final = out["x"][-1]
         start = (final[S.B_G].copy(), final[S.B_A].copy(), final[S.MU].copy(), final[S.M_A].copy(),
                  final[S.M_G].copy())
-        used = passes_run
-        if previous is not None and change_of is not None:
-            changes.append(change_of(previous, final, out["sigma"][-1]))
-            if stop is not None:
-                verdict = stop(changes)
-                converged = bool(verdict)
-                if verdict is False:           # diverging passes: the result is the pass before this one
-                    out, used = kept, passes_run - 1
-                if verdict is not None:
-                    break
-        previous, kept = final, out
+        action = log.after(final, out["sigma"][-1])
+        if action == "back":                   # diverging passes: the result is the pass before this one
+            out = kept
+        if action != "go":
+            break
+        kept = out
     est, sig = out["x"], out["sigma"]
     has_mu, has_r = bool(s.estimate_misalignment), bool(s.estimate_lever_arm)
     has_ma = bool(np.any((keep >= S.M_A.start) & (keep < S.M_A.stop)))
@@ -333,5 +324,4 @@ def run_c(master, slave, s, *, stride, feedback_stride, q_psd, prior_full, keep,
         flexure_rad=est[:, S.THETA] if has_flex else None, sigma_flexure_rad=sig[:, S.THETA] if has_flex else None,
         nis=out["nis"], nis_dof=3 * len(parts), innovations_white=out["white"][:, :3 * len(parts)],
         P_final=p_phys, prior_sigma=prior_full[keep],
-        state_index=keep, feedback_at_s=t[fb_epochs], passes=passes_run, settings=s,
-        pass_changes_sigma=tuple(changes), pass_used=used, passes_converged=converged)
+        state_index=keep, feedback_at_s=t[fb_epochs], settings=s, **log.fields())

@@ -12,7 +12,7 @@ same bits), and makes every segment itself where that cannot be built.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import get_args
 
 import numpy as np
@@ -377,7 +377,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
     # entries no feedback removes: the misalignment (a pass keeps its linearisation point:
     # docs/methods/kalman.md, "The slave INS and the two modes"), the lever arm (nothing in
     # the slave removes it) and the flexure (the wing's state, not an error of the slave INS)
-    lever_red = np.flatnonzero(((keep >= MU.start) & (keep < LEVER.stop)) | (keep >= THETA.start))
+    stay_red = np.flatnonzero(((keep >= MU.start) & (keep < LEVER.stop)) | (keep >= THETA.start))
     lever_kept = bool(np.any((keep >= LEVER.start) & (keep < LEVER.stop)))
     flex_omega = np.broadcast_to(np.asarray(flex["omega_radps"], dtype=float), (3,))
     flex_zeta = np.broadcast_to(np.asarray(flex["zeta"], dtype=float), (3,))
@@ -432,8 +432,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                                           prior_full=prior_full, keep=keep, parts=parts, n_passes=n_passes,
                                           measurement_interval_s=interval_s, feedback_epochs=fb_epochs,
                                           flexure=flex, signal=signal, bridged=bridged,
-                                          change_of=pass_change_sigma, stop=pass_stop if until_converged else None),
-                            arithmetic="c")
+                                          log=PassLog(until_converged)), arithmetic="c")
     streaming = s.ins == "streaming"
     per_update = s.propagation == "update"
     p0, m0 = _initial_covariance(prior_full, keep, nav, slave, has_r, start_prior)
@@ -469,11 +468,9 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                                 upd=upd_all, nav=nav, bounds=bounds, seg_first=seg_first,
                                 flex_omega_radps=flex_omega, flex_zeta=flex_zeta, q_psd=q_psd, d=d, r_diag=r_diag,
                                 feedback=s.mode == "feedback")
-    converged, passes_run, used, changes = None, 0, 0, []
-    previous: np.ndarray | None = None        # the last pass's final estimate (full layout)
+    log = PassLog(until_converged)
     kept: tuple = ()                          # the last pass's outputs (the result of diverging passes)
     for pass_no in range(n_passes):
-        passes_run = pass_no + 1
         corr_g, corr_a, corr_mu, corr_ma, corr_mg = (c.copy() for c in corr0)
         _require_finite(corr_g, corr_a, corr_mu, corr_ma, corr_mg)
         x = np.zeros(ns)
@@ -667,11 +664,11 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
                     corr_a = corr_a + rot_mu.T @ est[B_A]
                 _require_finite(corr_g, corr_a, corr_mu, corr_ma, corr_mg)
                 # everything is fed back but the misalignment, the lever arm and the flexure
-                # (lever_red): they stay states
-                if lever_red.size:
-                    x_lever = x[lever_red].copy()
+                # (stay_red): they stay states
+                if stay_red.size:
+                    x_stay = x[stay_red].copy()
                     x = np.zeros(ns)
-                    x[lever_red] = x_lever
+                    x[stay_red] = x_stay
                 else:
                     x = np.zeros(ns)
                 feedback_at.append(t[b])
@@ -681,19 +678,11 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         # relinearise: the next pass starts from this pass's final estimate (see docs/methods/kalman.md)
         final = est[-1]
         corr0 = (final[B_G], final[B_A], final[MU], final[M_A], final[M_G])
-        used = passes_run
-        if previous is not None:
-            changes.append(pass_change_sigma(previous, final, sig[-1]))
-            if until_converged:
-                verdict = pass_stop(changes)
-                converged = bool(verdict)
-                if verdict is False:
-                    # diverging passes: the result is the pass before this one
-                    est, sig, rows, p, feedback_at, arithmetic = kept
-                    used = passes_run - 1
-                if verdict is not None:
-                    break
-        previous = final
+        action = log.after(final, sig[-1])
+        if action == "back":                  # diverging passes: the result is the pass before this one
+            est, sig, rows, p, feedback_at, arithmetic = kept
+        if action != "go":
+            break
         kept = (est, sig, rows, p, feedback_at, arithmetic)
     p_phys = p * np.outer(d, d)
     return KalmanOutput(
@@ -709,8 +698,7 @@ def run(master: MasterData, slave: ImuData, settings: KalmanSettings | None = No
         sigma_flexure_rad=sig[:, THETA] if (s.flexure == "gauss-markov") else None,
         nis=np.concatenate([[np.nan], rows.nis]), nis_dof=len(r_diag), P_final=p_phys, prior_sigma=prior,
         innovations_white=np.vstack([np.full(len(r_diag), np.nan), rows.white]),
-        state_index=keep, feedback_at_s=np.array(feedback_at), passes=passes_run, settings=s, arithmetic=arithmetic,
-        pass_changes_sigma=tuple(changes), pass_used=used, passes_converged=converged)
+        state_index=keep, feedback_at_s=np.array(feedback_at), settings=s, arithmetic=arithmetic, **log.fields())
 
 
 def pass_stop(changes) -> bool | None:
@@ -724,6 +712,45 @@ def pass_stop(changes) -> bool | None:
     if len(changes) > 1 and changes[-1] > PASS_GROWTH * changes[-2]:
         return False
     return None
+
+
+@dataclass
+class PassLog:
+    """The record of a run's passes and its stopping rule, which both filters' pass loops
+    keep (this one's and aligner.runtime.c_kalman.run_c's). until_converged: passes=None
+    relinearising (pass_stop ends the passes), else the given number runs. After each pass
+    :meth:`after` with its final estimate and sigma (N_STATE,) says what to do; ran, used,
+    changes and converged are KalmanOutput's passes, pass_used, pass_changes_sigma and
+    passes_converged (:meth:`fields`)."""
+
+    until_converged: bool
+    ran: int = 0
+    used: int = 0
+    changes: list = field(default_factory=list)
+    converged: bool | None = None
+    previous: np.ndarray | None = None
+
+    def after(self, final, sigma) -> str:
+        """"go" (another pass), "stop" (this pass is the result), or "back" (the passes
+        diverge: the pass before this one is the result)."""
+        self.ran += 1
+        self.used = self.ran
+        verdict = None
+        if self.previous is not None:
+            self.changes.append(pass_change_sigma(self.previous, final, sigma))
+            if self.until_converged:
+                verdict = pass_stop(self.changes)
+                self.converged = bool(verdict)
+        self.previous = final
+        if verdict is False:
+            self.used -= 1
+            return "back"
+        return "stop" if verdict else "go"
+
+    def fields(self) -> dict:
+        """KalmanOutput's fields of the passes."""
+        return {"passes": self.ran, "pass_used": self.used, "pass_changes_sigma": tuple(self.changes),
+                "passes_converged": self.converged}
 
 
 def _sub_nav(nav: NavSolution, c0: int, c1: int) -> NavSolution:

@@ -98,13 +98,13 @@ def test_the_automatic_passes_go_on_until_they_settle(backend):
 def test_passes_that_do_not_settle_are_said():
     """A tactical-grade record in level flight with the misalignment estimated and nothing
     told: the mounting tilt and the accelerometer biases trade, and the passes move the
-    estimate by about a sigma each to the cap, not settling. The result says so (extra
-    passes_converged False, passes_note) and estimate() warns with it, naming the record."""
-    from aligner.estimators.kalman.filter import AUTOMATIC_MAX_PASSES
+    estimate by about a sigma each, not settling (whether the cap or the growth rule then
+    ends them is not asserted). The result says so (extra passes_converged False,
+    passes_note) and estimate() warns with it, naming the record."""
     from aligner.records.plausibility import PlausibilityWarning
 
     sim = simulate("S1", heading_deg=0, grade="tactical", duration_s=60, rate_hz=100, seed=0)
     with pytest.warns(PlausibilityWarning, match="may depend on where it was linearised"):
         res = aligner.estimate(sim.master, sim.slave, method="kalman", estimate_misalignment=True)
-    assert res.extra["passes_converged"] is False and res.extra["passes"] == AUTOMATIC_MAX_PASSES
+    assert res.extra["passes_converged"] is False and res.extra["passes"] >= 3
     assert "did not settle" in res.extra["passes_note"]

@@ -58,6 +58,8 @@ def one_run(case: tuple) -> dict:
                         (out.bias_gyro_radps[-1] - truth.bias_gyro_radps) / out.sigma_bias_gyro_radps[-1],
                         (out.misalignment_rad[-1] - mu_true) / out.sigma_misalignment_rad[-1]])
     return {"key": (grade, mu_kind, given), "z": z, "consistent": bool(res.consistency["consistent"]),
+            # getattr: the script also runs on code from before the passes' stopping rule (the page's
+            # "before" figures), whose output has no passes_converged (two passes, taken as settled)
             "passes": int(out.passes), "settled": getattr(out, "passes_converged", None) is not False}
 
 
